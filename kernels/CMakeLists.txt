@@ -1,0 +1,13 @@
+# The OpenCL kernels, flattened into one C string at build time (with #line
+# directives naming the real files) and linked into the worker library.
+add_executable(kernel_embed embed.c)
+file(GLOB_RECURSE IBPT_KERNEL_FILES CONFIGURE_DEPENDS
+  ${CMAKE_CURRENT_SOURCE_DIR}/*.h ${CMAKE_CURRENT_SOURCE_DIR}/*.cl)
+add_custom_command(
+  OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/ibpt_kernel_source.c
+  COMMAND kernel_embed ${CMAKE_CURRENT_BINARY_DIR}/ibpt_kernel_source.c
+          ibpt_kernel_source ${CMAKE_CURRENT_SOURCE_DIR} ibpt.cl
+  DEPENDS kernel_embed ${IBPT_KERNEL_FILES}
+  COMMENT "Embedding OpenCL kernels")
+add_library(ibpt_kernels STATIC ${CMAKE_CURRENT_BINARY_DIR}/ibpt_kernel_source.c)
+target_include_directories(ibpt_kernels INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})

@@ -1,0 +1,147 @@
+/*
+ * Rays against triangles, spheres and the BVH: the closest hit, and an
+ * any-hit test for shadow rays. The traversal keeps a fixed stack, so its
+ * memory per work-item does not depend on the scene.
+ */
+#ifndef IBPT_BVH_INTERSECT_H
+#define IBPT_BVH_INTERSECT_H
+
+#include "../util/math.h"
+#include "../util/scene_view.h"
+
+/* Deeper than any tree the builder makes (IBPT_BVH_MAX_DEPTH is 60). */
+#define BVH_STACK_SIZE 64
+
+typedef struct {
+  vec3 o, d; /* d need not be unit length for the tests, it is in the kernels */
+} ray_t;
+
+typedef struct {
+  float t;
+  ibpt_u32 prim; /* primitive reference, IBPT_NO_INDEX for a miss */
+  float u, v;    /* barycentrics of v1 and v2 for a triangle */
+} hit_t;
+
+/* Moller-Trumbore; accepts hits with tmin < t < *tmax and lowers *tmax. */
+IBPT_DEVICE int intersect_triangle(IBPT_GLOBAL const ibpt_triangle_t *tri, ray_t r,
+                                   float tmin, float *tmax, float *bu, float *bv) {
+  vec3 e1 = v3_gload(tri->e1), e2 = v3_gload(tri->e2);
+  vec3 p = v3_cross(r.d, e2);
+  float det = v3_dot(e1, p);
+  if (det == 0.0f) return 0;
+  float inv = 1.0f / det;
+  vec3 s = v3_sub(r.o, v3_gload(tri->v0));
+  float u = v3_dot(s, p) * inv;
+  if (u < 0.0f || u > 1.0f) return 0;
+  vec3 q = v3_cross(s, e1);
+  float v = v3_dot(r.d, q) * inv;
+  if (v < 0.0f || u + v > 1.0f) return 0;
+  float t = v3_dot(e2, q) * inv;
+  if (!(t > tmin && t < *tmax)) return 0;
+  *tmax = t;
+  *bu = u;
+  *bv = v;
+  return 1;
+}
+
+/* Ray-sphere, with the discriminant computed as r^2 - |f - (f.d)d|^2 to
+ * keep precision for distant origins (Haines et al., Ray Tracing Gems 7). */
+IBPT_DEVICE int intersect_sphere(IBPT_GLOBAL const ibpt_sphere_t *sp, ray_t r, float tmin,
+                                 float *tmax) {
+  vec3 c = v3_gload(sp->center);
+  float a = v3_dot(r.d, r.d);
+  vec3 f = v3_sub(r.o, c);
+  float b = -v3_dot(f, r.d);
+  vec3 l = v3_madd(f, r.d, b / a);
+  float rr = sp->radius * sp->radius;
+  float disc = a * (rr - v3_dot(l, l));
+  if (disc < 0.0f) return 0;
+  float sq = ibpt_sqrt(disc);
+  float qq = b + (b >= 0.0f ? sq : -sq);
+  float t0 = v3_dot(f, f) - rr;
+  float ta = qq / a;
+  float tb = qq != 0.0f ? t0 / qq : ta;
+  float tn = ibpt_fmin(ta, tb), tf = ibpt_fmax(ta, tb);
+  float t = tn > tmin ? tn : tf;
+  if (!(t > tmin && t < *tmax)) return 0;
+  *tmax = t;
+  return 1;
+}
+
+/* Slab test; returns the entry distance or a huge value for a miss. */
+IBPT_DEVICE float intersect_box(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, vec3 inv_d,
+                                float tmin, float tmax) {
+  float tx1 = (n->bmin[0] - o.x) * inv_d.x, tx2 = (n->bmax[0] - o.x) * inv_d.x;
+  float ty1 = (n->bmin[1] - o.y) * inv_d.y, ty2 = (n->bmax[1] - o.y) * inv_d.y;
+  float tz1 = (n->bmin[2] - o.z) * inv_d.z, tz2 = (n->bmax[2] - o.z) * inv_d.z;
+  float t0 = ibpt_fmax(ibpt_fmax(ibpt_fmin(tx1, tx2), ibpt_fmin(ty1, ty2)),
+                       ibpt_fmax(ibpt_fmin(tz1, tz2), tmin));
+  float t1 = ibpt_fmin(ibpt_fmin(ibpt_fmax(tx1, tx2), ibpt_fmax(ty1, ty2)),
+                       ibpt_fmin(ibpt_fmax(tz1, tz2), tmax));
+  /* Widen by a few ulps so that rays grazing a flat box are not lost. */
+  return t0 <= t1 * 1.00000024f ? t0 : 3.0e38f;
+}
+
+IBPT_DEVICE float safe_inv(float x) {
+  return ibpt_fabs(x) > 1e-30f ? 1.0f / x : (x >= 0.0f ? 1e30f : -1e30f);
+}
+
+/*
+ * Traverses the BVH for the closest hit with tmin < t < tmax (any_hit 0),
+ * or for any hit at all (any_hit 1, for shadow rays). Returns 1 on a hit.
+ */
+IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tmax,
+                                int any_hit, hit_t *hit) {
+  vec3 inv_d = v3(safe_inv(r.d.x), safe_inv(r.d.y), safe_inv(r.d.z));
+  ibpt_u32 stack[BVH_STACK_SIZE];
+  int sp = 0;
+  ibpt_u32 node = 0;
+  hit->prim = IBPT_NO_INDEX;
+  hit->t = tmax;
+  if (intersect_box(&sc->nodes[0], r.o, inv_d, tmin, tmax) > 1e38f) return 0;
+  for (;;) {
+    IBPT_GLOBAL const ibpt_bvh_node_t *n = &sc->nodes[node];
+    if (n->count > 0) {
+      for (ibpt_u32 i = 0; i < n->count; i++) {
+        ibpt_u32 ref = sc->refs[n->index + i];
+        int got;
+        float bu = 0.0f, bv = 0.0f;
+        if (ref & IBPT_PRIM_SPHERE_BIT)
+          got = intersect_sphere(&sc->spheres[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
+        else
+          got = intersect_triangle(&sc->triangles[ref], r, tmin, &hit->t, &bu, &bv);
+        if (got) {
+          hit->prim = ref;
+          hit->u = bu;
+          hit->v = bv;
+          if (any_hit) return 1;
+        }
+      }
+    } else {
+      ibpt_u32 left = node + 1, right = n->index;
+      float tl = intersect_box(&sc->nodes[left], r.o, inv_d, tmin, hit->t);
+      float tr = intersect_box(&sc->nodes[right], r.o, inv_d, tmin, hit->t);
+      if (tl < 1e38f && tr < 1e38f) {
+        /* Visit the nearer child first, keep the other. */
+        ibpt_u32 near_n = tl <= tr ? left : right;
+        ibpt_u32 far_n = tl <= tr ? right : left;
+        if (sp < BVH_STACK_SIZE) stack[sp++] = far_n;
+        node = near_n;
+        continue;
+      }
+      if (tl < 1e38f) {
+        node = left;
+        continue;
+      }
+      if (tr < 1e38f) {
+        node = right;
+        continue;
+      }
+    }
+    if (sp == 0) break;
+    node = stack[--sp];
+  }
+  return hit->prim != IBPT_NO_INDEX;
+}
+
+#endif

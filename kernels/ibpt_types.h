@@ -1,0 +1,150 @@
+/*
+ * The one truth about memory layouts shared by the host (C11) and the
+ * device (OpenCL C 1.2). Every struct uses 32-bit scalars only, is padded
+ * to a multiple of 16 bytes and has its size checked on both sides.
+ *
+ * A compiled scene is one flat blob: an ibpt_scene_header_t followed by
+ * sections at 16-byte-aligned byte offsets named in the header. The worker
+ * uploads the blob to a device as is and the kernels find every section
+ * through the header (see ibpt_scene_view_t in kernels/util/scene_view.h).
+ */
+#ifndef IBPT_TYPES_H
+#define IBPT_TYPES_H
+
+#include "compat.h"
+
+/* "IBPS" in little-endian byte order. */
+#define IBPT_SCENE_MAGIC 0x53504249u
+/* Bumped whenever any struct below or the blob layout changes. */
+#define IBPT_SCENE_VERSION 1u
+
+#define IBPT_MAT_DIFFUSE 0u
+#define IBPT_MAT_MIRROR 1u
+#define IBPT_MAT_DIELECTRIC 2u
+#define IBPT_MAT_CONDUCTOR 3u
+#define IBPT_MAT_COUNT 4u
+
+#define IBPT_PRIM_TRIANGLE 0u
+#define IBPT_PRIM_SPHERE 1u
+/* A primitive reference: the top bit says sphere, the rest is the index. */
+#define IBPT_PRIM_SPHERE_BIT 0x80000000u
+#define IBPT_NO_INDEX 0xffffffffu
+
+#define IBPT_TECH_PT 0u
+#define IBPT_TECH_LT 1u
+
+/* Pass flags. */
+/* Weight PT and LT contributions against all four strategies (IBPT);
+ * without it each pass is weighted against its own strategies only. */
+#define IBPT_FLAG_BIDIR 1u
+
+typedef struct {
+  float reflectance[3];
+  ibpt_u32 type;
+  float ior;       /* dielectric: index of refraction against vacuum */
+  float roughness; /* conductor: GGX alpha; 0 means a perfect mirror */
+  ibpt_u32 pad[2];
+} ibpt_material_t;
+
+/* A triangle as v0 and two edges (what Moller-Trumbore wants). */
+typedef struct {
+  float v0[3];
+  ibpt_u32 material;
+  float e1[3];
+  ibpt_u32 light; /* index into the light table, or IBPT_NO_INDEX */
+  float e2[3];
+  ibpt_u32 normals; /* index into the shading-normal table, or IBPT_NO_INDEX */
+} ibpt_triangle_t;
+
+/* Per-vertex shading normals of one triangle (unit length). */
+typedef struct {
+  float n[3][3];
+  ibpt_u32 pad[3];
+} ibpt_tri_normals_t;
+
+typedef struct {
+  float center[3];
+  float radius;
+  ibpt_u32 material;
+  ibpt_u32 light; /* index into the light table, or IBPT_NO_INDEX */
+  ibpt_u32 flip;  /* 1: the normal points inward */
+  ibpt_u32 pad;
+} ibpt_sphere_t;
+
+/*
+ * A BVH node in depth-first order. Interior (count == 0): the left child is
+ * the next node, the right child is at `index`. Leaf: `count` primitive
+ * references starting at `index` in the reference table.
+ */
+typedef struct {
+  float bmin[3];
+  ibpt_u32 index;
+  float bmax[3];
+  ibpt_u32 count;
+} ibpt_bvh_node_t;
+
+/* An emitting primitive. Lights are chosen in proportion to power. */
+typedef struct {
+  float emission[3]; /* radiance */
+  ibpt_u32 prim;     /* primitive reference (with IBPT_PRIM_SPHERE_BIT) */
+  float area;
+  float pdf_select; /* probability of choosing this light */
+  float cdf;        /* sum of pdf_select over lights 0..this one */
+  ibpt_u32 pad;
+} ibpt_light_t;
+
+/* Thin-lens camera; the film lies at unit distance along `forward`. */
+typedef struct {
+  float origin[3];
+  float aperture_radius; /* 0: pinhole */
+  float forward[3];
+  float focus_distance;
+  float right[3];
+  float tan_half_w; /* half film width at unit distance */
+  float up[3];
+  float tan_half_h; /* half film height at unit distance */
+  ibpt_u32 width;
+  ibpt_u32 height;
+  ibpt_u32 pad[2];
+} ibpt_camera_t;
+
+typedef struct {
+  ibpt_u32 magic;
+  ibpt_u32 version;
+  ibpt_u32 total_size; /* bytes of the whole blob */
+  ibpt_u32 flags;
+  ibpt_u32 num_materials, off_materials;
+  ibpt_u32 num_triangles, off_triangles;
+  ibpt_u32 num_normals, off_normals;
+  ibpt_u32 num_spheres, off_spheres;
+  ibpt_u32 num_nodes, off_nodes;
+  ibpt_u32 num_refs, off_refs;
+  ibpt_u32 num_lights, off_lights;
+  ibpt_u32 max_depth, rr_depth;
+  float total_power;  /* sum over lights of luminance * area * pi */
+  float scene_extent; /* largest coordinate magnitude, for ray offsets */
+  ibpt_u32 pad[2];
+  ibpt_camera_t camera;
+} ibpt_scene_header_t;
+
+/* Arguments of one kernel launch, passed by value. */
+typedef struct {
+  ibpt_u32 seed;
+  ibpt_u32 flags;
+  ibpt_u32 sample_begin; /* first global sample index of this launch */
+  ibpt_u32 sample_count; /* samples per pixel (PT) or light passes (LT) */
+  ibpt_u32 width, height;
+  ibpt_u32 max_depth, rr_depth;
+} ibpt_pass_params_t;
+
+IBPT_STATIC_ASSERT(sizeof(ibpt_material_t) == 32, material_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_triangle_t) == 48, triangle_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_tri_normals_t) == 48, tri_normals_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_sphere_t) == 32, sphere_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 32, bvh_node_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 32, light_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_camera_t) == 80, camera_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 96 + 80, scene_header_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 32, pass_params_size);
+
+#endif

@@ -1,0 +1,37 @@
+/*
+ * Private to the protocol library: the SAH-binned BVH builder that
+ * ibpt_scene_compile() runs over all primitives of a scene.
+ */
+#ifndef IBPT_BVH_BUILD_H
+#define IBPT_BVH_BUILD_H
+
+#include <stdint.h>
+
+#include "ibpt_types.h"
+
+typedef struct {
+  float bmin[3];
+  float bmax[3];
+} ibpt_aabb_t;
+
+/* Leaves hold at most this many primitives: a small constant keeps the
+ * kernel's leaf loop short, and SAH rarely wants more. */
+#define IBPT_BVH_MAX_LEAF 4
+/* SAH bins per axis and split: 16 is the usual quality/speed balance. */
+#define IBPT_BVH_BINS 16
+/* The kernel's traversal stack holds this many entries, so the builder
+ * never makes a tree deeper than this (it makes a leaf instead). */
+#define IBPT_BVH_MAX_DEPTH 60
+
+/*
+ * Builds a BVH over `n` primitive boxes (n >= 1). On success `*nodes`
+ * receives a malloc'ed array of `*num_nodes` nodes in depth-first order
+ * (ibpt_bvh_node_t: leaves index into `*order`), and `*order` a malloc'ed
+ * permutation of 0..n-1 giving the primitive of each leaf slot. The caller
+ * frees both. Runs in O(n log n). Returns 0 or IBPT_ENOMEM.
+ */
+int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
+                   ibpt_bvh_node_t **nodes, uint32_t *num_nodes,
+                   uint32_t **order);
+
+#endif

@@ -1,0 +1,1102 @@
+/*
+ * The `ibpt-scene/1` reader: JSON (through cJSON) into an
+ * ibpt_scene_desc_t, following shared/scene-format.md.
+ *
+ * Strictness. Everything the format does not describe is refused: unknown
+ * keys at every level, duplicate keys, wrong types, numbers that are not
+ * finite (cJSON turns 1e999 into infinity) or whose magnitude exceeds
+ * IBPT_SCENE_COORD_MAX, and values outside their ranges. Every refusal
+ * fills the diagnostic with "<json path>: <reason>", for example
+ * "shapes[3].radius: must be > 0"; problems with the document as a whole
+ * use the path "(root)". Keys that are not plain identifiers appear in
+ * paths as ["key"], with unprintable bytes escaped as \xHH.
+ *
+ * Required keys: "format", "film" (with "width" and "height"), "camera"
+ * (with "type", "origin", "target", "up" and "fov_y"), "materials" (every
+ * material with "type" and all of its type's parameters: "reflectance" for
+ * diffuse and mirror, "ior" for dielectric, "reflectance" and "roughness"
+ * for conductor) and "shapes" (at least one; every shape with "type",
+ * "material" and its geometry: quad "origin", "edge_u", "edge_v"; sphere
+ * "center", "radius"; mesh "file"). Optional, with defaults: "name" (""),
+ * "render" with "max_depth" (32) and "rr_depth" (4), the camera's
+ * "aperture_radius" (0) and "focus_distance" (|target - origin|), a
+ * shape's "emission" (none), a sphere's "flip_normals" (false), a mesh's
+ * "transform" (identity).
+ *
+ * Mesh paths are restricted on purpose: they must be relative to the
+ * scene's folder and may not contain ".." components, because scenes will
+ * travel over the network as bundles and a scene must not reach files
+ * outside its bundle. (Symbolic links inside the folder are not
+ * resolved; a bundle unpacker must not create them.)
+ *
+ * Error codes: IBPT_EPARSE for text that is not JSON, IBPT_ESCENE for JSON
+ * that is not a valid scene, IBPT_ETOOBIG for the caps in ibpt/scene.h,
+ * IBPT_EIO for files that cannot be read, IBPT_ENOMEM, IBPT_EINVAL for
+ * NULL arguments.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cjson/cJSON.h>
+
+#include "ibpt/scene.h"
+#include "internal.h"
+
+#define SCENE_FORMAT "ibpt-scene/1"
+#define DEFAULT_MAX_DEPTH 32u
+#define DEFAULT_RR_DEPTH 4u
+
+/*
+ * Bytes of JSON path kept for messages. Paths of real scenes are short
+ * ("materials.glass.reflectance[2]"); a longer one is cut and ends in
+ * "...", so the message still fits ibpt_diag_t.
+ */
+#define PATH_BUF 160u
+/* Bytes of a string from the scene quoted in a message before "...": enough
+ * to recognise a name, short enough to leave room for the path. File paths
+ * get more, since a caller needs all of one to find the file. */
+#define QUOTE_MAX 64u
+#define QUOTE_PATH_MAX 200u
+/* Quoted string buffers: each byte may become \xHH, plus "..." and NUL. */
+#define QUOTE_BUF (QUOTE_MAX * 4u + 4u)
+#define QUOTE_PATH_BUF (QUOTE_PATH_MAX * 4u + 4u)
+
+/* An up vector is parallel to the view direction when the sine of the
+ * angle between them is below this: about 0.00006 degrees, beyond which a
+ * basis built from them in 32-bit floats loses all its precision. */
+#define CAMERA_PARALLEL_SIN 1e-6
+
+#define DEG_TO_RAD (3.14159265358979323846 / 180.0)
+
+/* A material name and its index, sorted by name for lookups. */
+typedef struct {
+  const char *name;
+  uint32_t index;
+} mat_ref_t;
+
+typedef struct {
+  char path[PATH_BUF]; /* current JSON path, NUL-terminated */
+  size_t len;          /* strlen(path) */
+  ibpt_diag_t *diag;
+  const char *base_dir;
+  ibpt_scene_desc_t *desc;
+  mat_ref_t *by_name; /* desc->num_materials entries, sorted */
+} ctx_t;
+
+/* ---- Paths and messages ---- */
+
+/* Appends `s` to the path, cutting it with "..." when it does not fit. */
+static void path_append(ctx_t *c, const char *s) {
+  size_t n = strlen(s);
+  if (c->len + n + 4 > PATH_BUF) {
+    if (c->len + 4 <= PATH_BUF) {
+      memcpy(c->path + c->len, "...", 4);
+      c->len += 3;
+    }
+    return;
+  }
+  memcpy(c->path + c->len, s, n + 1);
+  c->len += n;
+}
+
+static void path_pop(ctx_t *c, size_t mark) {
+  c->len = mark;
+  c->path[mark] = '\0';
+}
+
+/* Writes `s` into `out` (4 * max + 4 bytes) with '"', '\\' and
+ * unprintable bytes escaped, cut after `max` bytes of input with "...". */
+static const char *quote_n(const char *s, char *out, size_t max) {
+  static const char hex[] = "0123456789abcdef";
+  size_t o = 0, i = 0;
+  for (; s[i] != '\0' && i < max; i++) {
+    unsigned char ch = (unsigned char)s[i];
+    if (ch == '"' || ch == '\\') {
+      out[o++] = '\\';
+      out[o++] = (char)ch;
+    } else if (ch >= 0x20 && ch < 0x7f) {
+      out[o++] = (char)ch;
+    } else {
+      out[o++] = '\\';
+      out[o++] = 'x';
+      out[o++] = hex[ch >> 4];
+      out[o++] = hex[ch & 15];
+    }
+  }
+  if (s[i] != '\0') {
+    memcpy(out + o, "...", 3);
+    o += 3;
+  }
+  out[o] = '\0';
+  return out;
+}
+
+/* quote_n() for names and values, into a QUOTE_BUF buffer. */
+static const char *quote(const char *s, char *out) {
+  return quote_n(s, out, QUOTE_MAX);
+}
+
+static int is_identifier(const char *s) {
+  if (!((*s >= 'a' && *s <= 'z') || (*s >= 'A' && *s <= 'Z') || *s == '_'))
+    return 0;
+  for (s++; *s; s++)
+    if (!((*s >= 'a' && *s <= 'z') || (*s >= 'A' && *s <= 'Z') ||
+          (*s >= '0' && *s <= '9') || *s == '_' || *s == '-'))
+      return 0;
+  return 1;
+}
+
+/* Appends an object key to the path; returns the mark to pop back to. */
+static size_t push_key(ctx_t *c, const char *key) {
+  size_t mark = c->len;
+  if (key == NULL) key = "";
+  if (is_identifier(key)) {
+    if (c->len > 0) path_append(c, ".");
+    path_append(c, key);
+  } else {
+    char q[QUOTE_BUF], seg[QUOTE_BUF + 8];
+    snprintf(seg, sizeof(seg), "[\"%s\"]", quote(key, q));
+    path_append(c, seg);
+  }
+  return mark;
+}
+
+/* Appends an array index to the path; returns the mark to pop back to. */
+static size_t push_index(ctx_t *c, size_t i) {
+  size_t mark = c->len;
+  char seg[32];
+  snprintf(seg, sizeof(seg), "[%zu]", i);
+  path_append(c, seg);
+  return mark;
+}
+
+/* Fills the diagnostic with "<path>: <reason>" and returns `err`. */
+static int fail(ctx_t *c, int err, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+static int fail(ctx_t *c, int err, const char *fmt, ...) {
+  char reason[IBPT_WHY_MAX];
+  va_list ap;
+  va_start(ap, fmt);
+  vsnprintf(reason, sizeof(reason), fmt, ap);
+  va_end(ap);
+  return ibpt_diag_set(c->diag, err, "%s: %s", c->len ? c->path : "(root)",
+                       reason);
+}
+
+/* Like fail(), for the member `key` of the current object. */
+static int fail_key(ctx_t *c, const char *key, int err, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static int fail_key(ctx_t *c, const char *key, int err, const char *fmt,
+                    ...) {
+  char reason[IBPT_WHY_MAX];
+  va_list ap;
+  va_start(ap, fmt);
+  vsnprintf(reason, sizeof(reason), fmt, ap);
+  va_end(ap);
+  push_key(c, key);
+  return fail(c, err, "%s", reason);
+}
+
+static int fail_missing(ctx_t *c, const char *key) {
+  return fail(c, IBPT_ESCENE, "missing required key \"%s\"", key);
+}
+
+static const char *type_name(const cJSON *it) {
+  if (cJSON_IsObject(it)) return "an object";
+  if (cJSON_IsArray(it)) return "an array";
+  if (cJSON_IsString(it)) return "a string";
+  if (cJSON_IsNumber(it)) return "a number";
+  if (cJSON_IsBool(it)) return "a boolean";
+  if (cJSON_IsNull(it)) return "null";
+  return "an invalid value";
+}
+
+/* ---- Schema helpers ---- */
+
+/*
+ * Checks that every key of `obj` is one of the `n` (at most 32) `allowed`
+ * keys and that none repeats. `what` names the object in the message
+ * ("a sphere"). Returns 0 or IBPT_ESCENE.
+ */
+static int check_keys(ctx_t *c, const cJSON *obj, const char *const *allowed,
+                      size_t n, const char *what) {
+  uint32_t seen = 0;
+  for (const cJSON *it = obj->child; it != NULL; it = it->next) {
+    const char *key = it->string ? it->string : "";
+    size_t k = 0;
+    while (k < n && strcmp(key, allowed[k]) != 0) k++;
+    if (k == n) {
+      char list[IBPT_WHY_MAX / 2];
+      size_t o = 0;
+      list[0] = '\0';
+      for (size_t j = 0; j < n; j++) {
+        int w = snprintf(list + o, sizeof(list) - o, "%s%s", j ? ", " : "",
+                         allowed[j]);
+        if (w < 0 || (size_t)w >= sizeof(list) - o) break;
+        o += (size_t)w;
+      }
+      push_key(c, key);
+      return fail(c, IBPT_ESCENE, "unknown key (%s takes: %s)", what, list);
+    }
+    if (seen & (1u << k)) {
+      push_key(c, key);
+      return fail(c, IBPT_ESCENE, "duplicate key");
+    }
+    seen |= 1u << k;
+  }
+  return 0;
+}
+
+static const cJSON *member(const cJSON *obj, const char *key) {
+  return cJSON_GetObjectItemCaseSensitive(obj, key);
+}
+
+/* Reads the current item as a finite number within IBPT_SCENE_COORD_MAX. */
+static int read_number(ctx_t *c, const cJSON *it, double *out) {
+  if (!cJSON_IsNumber(it))
+    return fail(c, IBPT_ESCENE, "must be a number (got %s)", type_name(it));
+  double v = it->valuedouble;
+  if (!isfinite(v)) return fail(c, IBPT_ESCENE, "must be finite");
+  if (fabs(v) > IBPT_SCENE_COORD_MAX)
+    return fail(c, IBPT_ESCENE, "magnitude must be at most %g",
+                IBPT_SCENE_COORD_MAX);
+  *out = v;
+  return 0;
+}
+
+/* Reads the current item as an integer in [lo, hi]. */
+static int read_uint(ctx_t *c, const cJSON *it, uint32_t lo, uint32_t hi,
+                     uint32_t *out) {
+  if (!cJSON_IsNumber(it))
+    return fail(c, IBPT_ESCENE, "must be an integer (got %s)",
+                type_name(it));
+  double v = it->valuedouble;
+  if (!isfinite(v)) return fail(c, IBPT_ESCENE, "must be finite");
+  if (v != floor(v)) return fail(c, IBPT_ESCENE, "must be an integer");
+  if (v < (double)lo || v > (double)hi)
+    return fail(c, IBPT_ESCENE, "must be in [%u, %u]", lo, hi);
+  *out = (uint32_t)v;
+  return 0;
+}
+
+/* Reads the current item as an array of exactly `n` numbers. */
+static int read_vec(ctx_t *c, const cJSON *it, int n, double *out) {
+  if (!cJSON_IsArray(it))
+    return fail(c, IBPT_ESCENE, "must be an array of %d numbers (got %s)", n,
+                type_name(it));
+  int count = 0;
+  for (const cJSON *e = it->child; e != NULL; e = e->next) count++;
+  if (count != n)
+    return fail(c, IBPT_ESCENE,
+                "must be an array of %d numbers (got %d element%s)", n, count,
+                count == 1 ? "" : "s");
+  int i = 0;
+  for (const cJSON *e = it->child; e != NULL; e = e->next, i++) {
+    size_t mark = push_index(c, (size_t)i);
+    int err = read_number(c, e, &out[i]);
+    if (err) return err;
+    path_pop(c, mark);
+  }
+  return 0;
+}
+
+/*
+ * Looks up obj[key] and reads it with read_number(). `*present` tells
+ * whether it was there; a missing required key is an error.
+ */
+static int get_number(ctx_t *c, const cJSON *obj, const char *key,
+                      int required, double *out, int *present) {
+  const cJSON *it = member(obj, key);
+  *present = it != NULL;
+  if (it == NULL) return required ? fail_missing(c, key) : 0;
+  size_t mark = push_key(c, key);
+  int err = read_number(c, it, out);
+  if (err) return err;
+  path_pop(c, mark);
+  return 0;
+}
+
+/* Like get_number() for an array of `n` numbers. */
+static int get_vec(ctx_t *c, const cJSON *obj, const char *key, int n,
+                   int required, double *out, int *present) {
+  const cJSON *it = member(obj, key);
+  *present = it != NULL;
+  if (it == NULL) return required ? fail_missing(c, key) : 0;
+  size_t mark = push_key(c, key);
+  int err = read_vec(c, it, n, out);
+  if (err) return err;
+  path_pop(c, mark);
+  return 0;
+}
+
+/* Looks up obj[key] as an integer in [lo, hi]; keeps `*out` if absent. */
+static int get_uint(ctx_t *c, const cJSON *obj, const char *key,
+                    int required, uint32_t lo, uint32_t hi, uint32_t *out) {
+  const cJSON *it = member(obj, key);
+  if (it == NULL) return required ? fail_missing(c, key) : 0;
+  size_t mark = push_key(c, key);
+  int err = read_uint(c, it, lo, hi, out);
+  if (err) return err;
+  path_pop(c, mark);
+  return 0;
+}
+
+/* Looks up obj[key] as a string; `*out` is NULL when absent. */
+static int get_string(ctx_t *c, const cJSON *obj, const char *key,
+                      int required, const char **out) {
+  const cJSON *it = member(obj, key);
+  *out = NULL;
+  if (it == NULL) return required ? fail_missing(c, key) : 0;
+  if (!cJSON_IsString(it) || it->valuestring == NULL)
+    return fail_key(c, key, IBPT_ESCENE, "must be a string (got %s)",
+                    type_name(it));
+  *out = it->valuestring;
+  return 0;
+}
+
+/* Checks that the member `key` is an object; `*out` is NULL when absent. */
+static int get_object(ctx_t *c, const cJSON *obj, const char *key,
+                      int required, const cJSON **out) {
+  const cJSON *it = member(obj, key);
+  *out = NULL;
+  if (it == NULL) return required ? fail_missing(c, key) : 0;
+  if (!cJSON_IsObject(it))
+    return fail_key(c, key, IBPT_ESCENE, "must be an object (got %s)",
+                    type_name(it));
+  *out = it;
+  return 0;
+}
+
+/* Checks every component of a colour (already read) against [0, 1]. */
+static int check_unit_vec(ctx_t *c, const char *key, const double *v) {
+  for (int i = 0; i < 3; i++)
+    if (!(v[i] >= 0.0 && v[i] <= 1.0)) {
+      size_t mark = push_key(c, key);
+      push_index(c, (size_t)i);
+      int err = fail(c, IBPT_ESCENE, "must be in [0, 1]");
+      path_pop(c, mark);
+      return err;
+    }
+  return 0;
+}
+
+/* ---- Sections ---- */
+
+static int parse_film(ctx_t *c, const cJSON *film) {
+  static const char *const keys[] = {"width", "height"};
+  int err = check_keys(c, film, keys, 2, "film");
+  if (!err)
+    err = get_uint(c, film, "width", 1, 1, IBPT_FILM_MAX, &c->desc->width);
+  if (!err)
+    err = get_uint(c, film, "height", 1, 1, IBPT_FILM_MAX, &c->desc->height);
+  return err;
+}
+
+static int parse_camera(ctx_t *c, const cJSON *cam) {
+  static const char *const keys[] = {
+      "type", "origin", "target", "up", "fov_y", "aperture_radius",
+      "focus_distance"};
+  ibpt_desc_camera_t *out = &c->desc->camera;
+  int err = check_keys(c, cam, keys, 7, "camera");
+  if (err) return err;
+  const char *type;
+  if ((err = get_string(c, cam, "type", 1, &type))) return err;
+  int pinhole = strcmp(type, "pinhole") == 0;
+  if (!pinhole && strcmp(type, "thinlens") != 0) {
+    char q[QUOTE_BUF];
+    return fail_key(c, "type", IBPT_ESCENE,
+                    "unknown camera type \"%s\" (expected thinlens or "
+                    "pinhole)",
+                    quote(type, q));
+  }
+  double origin[3], target[3], up[3], fov, aperture = 0.0, focus = 0.0;
+  int have, have_focus;
+  if ((err = get_vec(c, cam, "origin", 3, 1, origin, &have))) return err;
+  if ((err = get_vec(c, cam, "target", 3, 1, target, &have))) return err;
+  if ((err = get_vec(c, cam, "up", 3, 1, up, &have))) return err;
+  if ((err = get_number(c, cam, "fov_y", 1, &fov, &have))) return err;
+  if (!(fov > 0.0 && fov < 180.0))
+    return fail_key(c, "fov_y", IBPT_ESCENE, "must be in (0, 180)");
+  if ((err = get_number(c, cam, "aperture_radius", 0, &aperture, &have)))
+    return err;
+  if (!(aperture >= 0.0))
+    return fail_key(c, "aperture_radius", IBPT_ESCENE, "must be >= 0");
+  if (pinhole && aperture != 0.0)
+    return fail_key(c, "aperture_radius", IBPT_ESCENE,
+                    "must be absent or 0 for a pinhole camera");
+  if ((err = get_number(c, cam, "focus_distance", 0, &focus, &have_focus)))
+    return err;
+  if (have_focus && !((float)focus > 0.0f))
+    return fail_key(c, "focus_distance", IBPT_ESCENE, "must be > 0");
+
+  /* The checks below use the 32-bit values that the renderer will see. */
+  for (int i = 0; i < 3; i++) {
+    out->origin[i] = (float)origin[i];
+    out->target[i] = (float)target[i];
+    out->up[i] = (float)up[i];
+  }
+  double dir[3], u[3], len2 = 0.0, up2 = 0.0;
+  for (int i = 0; i < 3; i++) {
+    dir[i] = (double)out->target[i] - out->origin[i];
+    u[i] = out->up[i];
+    len2 += dir[i] * dir[i];
+    up2 += u[i] * u[i];
+  }
+  if (!(len2 > 0.0))
+    return fail_key(c, "target", IBPT_ESCENE, "must differ from origin");
+  double cx = u[1] * dir[2] - u[2] * dir[1];
+  double cy = u[2] * dir[0] - u[0] * dir[2];
+  double cz = u[0] * dir[1] - u[1] * dir[0];
+  double cross = sqrt(cx * cx + cy * cy + cz * cz);
+  if (!(cross > CAMERA_PARALLEL_SIN * sqrt(up2) * sqrt(len2)))
+    return fail_key(c, "up", IBPT_ESCENE,
+                    "must be nonzero and not parallel to the view direction");
+  out->fov_y_degrees = (float)fov;
+  out->aperture_radius = (float)aperture;
+  out->focus_distance = have_focus ? (float)focus : (float)sqrt(len2);
+  return 0;
+}
+
+static int parse_render(ctx_t *c, const cJSON *render) {
+  static const char *const keys[] = {"max_depth", "rr_depth"};
+  int err = check_keys(c, render, keys, 2, "render");
+  if (!err)
+    err = get_uint(c, render, "max_depth", 0, 1, IBPT_MAX_DEPTH_LIMIT,
+                   &c->desc->max_depth);
+  if (!err)
+    err = get_uint(c, render, "rr_depth", 0, 0, IBPT_MAX_DEPTH_LIMIT,
+                   &c->desc->rr_depth);
+  return err;
+}
+
+/* Parses one material (the path names it already). */
+static int parse_material(ctx_t *c, const cJSON *m, ibpt_material_t *out) {
+  static const char *const diffuse[] = {"type", "reflectance"};
+  static const char *const dielectric[] = {"type", "ior"};
+  static const char *const conductor[] = {"type", "reflectance",
+                                          "roughness"};
+  if (!cJSON_IsObject(m))
+    return fail(c, IBPT_ESCENE, "must be an object (got %s)", type_name(m));
+  const char *type;
+  int err = get_string(c, m, "type", 1, &type);
+  if (err) return err;
+  memset(out, 0, sizeof(*out));
+  double refl[3] = {1.0, 1.0, 1.0}, v = 0.0;
+  int have;
+  if (strcmp(type, "diffuse") == 0 || strcmp(type, "mirror") == 0) {
+    int is_diffuse = type[0] == 'd';
+    out->type = is_diffuse ? IBPT_MAT_DIFFUSE : IBPT_MAT_MIRROR;
+    err = check_keys(c, m, diffuse, 2,
+                     is_diffuse ? "a diffuse material" : "a mirror material");
+    if (!err) err = get_vec(c, m, "reflectance", 3, 1, refl, &have);
+    if (!err) err = check_unit_vec(c, "reflectance", refl);
+  } else if (strcmp(type, "dielectric") == 0) {
+    out->type = IBPT_MAT_DIELECTRIC;
+    err = check_keys(c, m, dielectric, 2, "a dielectric material");
+    if (!err) err = get_number(c, m, "ior", 1, &v, &have);
+    if (!err && !((float)v > 0.0f))
+      err = fail_key(c, "ior", IBPT_ESCENE, "must be > 0");
+    if (!err) out->ior = (float)v;
+  } else if (strcmp(type, "conductor") == 0) {
+    out->type = IBPT_MAT_CONDUCTOR;
+    err = check_keys(c, m, conductor, 3, "a conductor material");
+    if (!err) err = get_vec(c, m, "reflectance", 3, 1, refl, &have);
+    if (!err) err = check_unit_vec(c, "reflectance", refl);
+    if (!err) err = get_number(c, m, "roughness", 1, &v, &have);
+    if (!err && !(v >= 0.0 && v <= 1.0))
+      err = fail_key(c, "roughness", IBPT_ESCENE, "must be in [0, 1]");
+    if (!err) out->roughness = (float)v;
+  } else {
+    char q[QUOTE_BUF];
+    return fail_key(c, "type", IBPT_ESCENE,
+                    "unknown material type \"%s\" (expected diffuse, mirror, "
+                    "dielectric or conductor)",
+                    quote(type, q));
+  }
+  if (err) return err;
+  /* A dielectric keeps reflectance 1: it has no tint. */
+  for (int i = 0; i < 3; i++) out->reflectance[i] = (float)refl[i];
+  return 0;
+}
+
+static int cmp_mat_ref(const void *a, const void *b) {
+  return strcmp(((const mat_ref_t *)a)->name, ((const mat_ref_t *)b)->name);
+}
+
+static int parse_materials(ctx_t *c, const cJSON *mats) {
+  ibpt_scene_desc_t *d = c->desc;
+  size_t n = 0;
+  for (const cJSON *it = mats->child; it != NULL; it = it->next) n++;
+  if (n > IBPT_SCENE_MAX_MATERIALS)
+    return fail(c, IBPT_ETOOBIG,
+                "%zu materials exceed the cap of %u "
+                "(IBPT_SCENE_MAX_MATERIALS)",
+                n, IBPT_SCENE_MAX_MATERIALS);
+  if (n == 0) return 0;
+  d->materials = calloc(n, sizeof(*d->materials));
+  d->material_names = calloc(n, sizeof(*d->material_names));
+  c->by_name = calloc(n, sizeof(*c->by_name));
+  if (d->materials == NULL || d->material_names == NULL || c->by_name == NULL)
+    return fail(c, IBPT_ENOMEM, "out of memory for %zu materials", n);
+  uint32_t i = 0;
+  for (const cJSON *it = mats->child; it != NULL; it = it->next, i++) {
+    const char *name = it->string ? it->string : "";
+    size_t mark = push_key(c, name);
+    size_t len = strlen(name);
+    if (len == 0)
+      return fail(c, IBPT_ESCENE, "material name must not be empty");
+    if (len >= IBPT_SCENE_MAX_NAME)
+      return fail(c, IBPT_ESCENE, "material name must be at most %u bytes",
+                  IBPT_SCENE_MAX_NAME - 1);
+    int err = parse_material(c, it, &d->materials[i]);
+    if (err) return err;
+    memcpy(d->material_names[i], name, len + 1);
+    c->by_name[i].name = d->material_names[i];
+    c->by_name[i].index = i;
+    d->num_materials = i + 1;
+    path_pop(c, mark);
+  }
+  qsort(c->by_name, n, sizeof(*c->by_name), cmp_mat_ref);
+  for (size_t k = 1; k < n; k++)
+    if (strcmp(c->by_name[k - 1].name, c->by_name[k].name) == 0) {
+      push_key(c, c->by_name[k].name);
+      return fail(c, IBPT_ESCENE, "duplicate key");
+    }
+  return 0;
+}
+
+/* Index of the material called `name`, or -1. */
+static long find_material(const ctx_t *c, const char *name) {
+  if (c->by_name == NULL) return -1;
+  mat_ref_t key = {name, 0};
+  const mat_ref_t *hit = bsearch(&key, c->by_name, c->desc->num_materials,
+                                 sizeof(*c->by_name), cmp_mat_ref);
+  return hit ? (long)hit->index : -1;
+}
+
+/* Parses a mesh "transform" object (the path names it already). */
+static int parse_transform(ctx_t *c, const cJSON *t, ibpt_xform_t *xf) {
+  static const char *const keys[] = {"scale", "rotate", "translate",
+                                     "matrix"};
+  int err = check_keys(c, t, keys, 4, "a transform");
+  if (err) return err;
+  ibpt_xform_identity(xf);
+  const cJSON *matrix = member(t, "matrix");
+  if (matrix != NULL) {
+    for (int k = 0; k < 3; k++)
+      if (member(t, keys[k]) != NULL)
+        return fail(c, IBPT_ESCENE,
+                    "\"matrix\" cannot be combined with \"%s\"", keys[k]);
+    double m[16];
+    int have;
+    if ((err = get_vec(c, t, "matrix", 16, 1, m, &have))) return err;
+    if (m[12] != 0.0 || m[13] != 0.0 || m[14] != 0.0 || m[15] != 1.0)
+      return fail_key(c, "matrix", IBPT_ESCENE,
+                      "last row must be [0, 0, 0, 1] (only affine "
+                      "transforms are allowed)");
+    for (int i = 0; i < 3; i++) {
+      for (int j = 0; j < 3; j++) xf->lin[i][j] = m[4 * i + j];
+      xf->trans[i] = m[4 * i + 3];
+    }
+  } else {
+    double s[3] = {1.0, 1.0, 1.0};
+    const cJSON *scale = member(t, "scale");
+    if (scale != NULL) {
+      size_t mark = push_key(c, "scale");
+      if (cJSON_IsNumber(scale)) {
+        if ((err = read_number(c, scale, &s[0]))) return err;
+        if (s[0] == 0.0) return fail(c, IBPT_ESCENE, "must be nonzero");
+        s[1] = s[2] = s[0];
+      } else if (cJSON_IsArray(scale)) {
+        if ((err = read_vec(c, scale, 3, s))) return err;
+        for (int i = 0; i < 3; i++)
+          if (s[i] == 0.0) {
+            push_index(c, (size_t)i);
+            return fail(c, IBPT_ESCENE, "must be nonzero");
+          }
+      } else {
+        return fail(c, IBPT_ESCENE,
+                    "must be a number or an array of 3 numbers (got %s)",
+                    type_name(scale));
+      }
+      path_pop(c, mark);
+    }
+    double r[4];
+    int have_rot, have_tr;
+    if ((err = get_vec(c, t, "rotate", 4, 0, r, &have_rot))) return err;
+    double rot[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    if (have_rot) {
+      double al = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+      if (!(al > 0.0) || !isfinite(al))
+        return fail_key(c, "rotate", IBPT_ESCENE,
+                        "axis (the first three numbers) must be nonzero");
+      double x = r[0] / al, y = r[1] / al, z = r[2] / al;
+      double th = r[3] * DEG_TO_RAD, co = cos(th), si = sin(th),
+             tc = 1.0 - co;
+      /* Rodrigues' formula: rotation by th about the unit axis (x, y, z),
+       * counter-clockwise when the axis points at the viewer. */
+      double rr[3][3] = {
+          {tc * x * x + co, tc * x * y - si * z, tc * x * z + si * y},
+          {tc * x * y + si * z, tc * y * y + co, tc * y * z - si * x},
+          {tc * x * z - si * y, tc * y * z + si * x, tc * z * z + co}};
+      memcpy(rot, rr, sizeof(rot));
+    }
+    double tr[3] = {0.0, 0.0, 0.0};
+    if ((err = get_vec(c, t, "translate", 3, 0, tr, &have_tr))) return err;
+    /* Scale, then rotate, then translate: p' = R (S p) + T. */
+    for (int i = 0; i < 3; i++) {
+      for (int j = 0; j < 3; j++) xf->lin[i][j] = rot[i][j] * s[j];
+      xf->trans[i] = tr[i];
+    }
+  }
+  if (ibpt_xform_finish(xf) != 0)
+    return fail(c, IBPT_ESCENE, "singular transform (determinant %g)",
+                xf->det);
+  return 0;
+}
+
+/* Checks a mesh path against the bundle rules (see the file comment). */
+static int check_mesh_path(ctx_t *c, const char *file) {
+  if (c->base_dir == NULL)
+    return fail_key(c, "file", IBPT_ESCENE,
+                    "meshes cannot be loaded: the scene has no base "
+                    "directory");
+  if (file[0] == '\0')
+    return fail_key(c, "file", IBPT_ESCENE, "must not be empty");
+  if (file[0] == '/')
+    return fail_key(c, "file", IBPT_ESCENE,
+                    "must be a path relative to the scene's folder "
+                    "(absolute paths are refused)");
+  for (const char *p = file; *p;) {
+    const char *e = strchr(p, '/');
+    size_t n = e ? (size_t)(e - p) : strlen(p);
+    if (n == 2 && p[0] == '.' && p[1] == '.')
+      return fail_key(c, "file", IBPT_ESCENE,
+                      "must not contain \"..\" components (mesh files must "
+                      "lie inside the scene's folder)");
+    p += n;
+    if (*p == '/') p++;
+  }
+  return 0;
+}
+
+/* Adds a triangle made by the parser (a quad half). */
+static int add_triangle(ctx_t *c, const ibpt_desc_triangle_t *tri) {
+  int err = ibpt_scene_desc_add_triangle(c->desc, tri);
+  if (err == IBPT_ETOOBIG)
+    return fail(c, err,
+                "the scene would exceed the cap of %u triangles "
+                "(IBPT_SCENE_MAX_TRIANGLES)",
+                IBPT_SCENE_MAX_TRIANGLES);
+  if (err) return fail(c, err, "out of memory");
+  return 0;
+}
+
+/* Twice the area of the float triangle (a, b, c), computed in double. */
+static double tri_area2(const float a[3], const float b[3], const float *cc) {
+  double e1[3], e2[3];
+  for (int i = 0; i < 3; i++) {
+    e1[i] = (double)b[i] - a[i];
+    e2[i] = (double)cc[i] - a[i];
+  }
+  double x = e1[1] * e2[2] - e1[2] * e2[1];
+  double y = e1[2] * e2[0] - e1[0] * e2[2];
+  double z = e1[0] * e2[1] - e1[1] * e2[0];
+  return sqrt(x * x + y * y + z * z);
+}
+
+static int parse_quad(ctx_t *c, const cJSON *s, ibpt_desc_triangle_t *proto) {
+  double o[3], u[3], v[3];
+  int have, err;
+  if ((err = get_vec(c, s, "origin", 3, 1, o, &have))) return err;
+  if ((err = get_vec(c, s, "edge_u", 3, 1, u, &have))) return err;
+  if ((err = get_vec(c, s, "edge_v", 3, 1, v, &have))) return err;
+  double cx = u[1] * v[2] - u[2] * v[1];
+  double cy = u[2] * v[0] - u[0] * v[2];
+  double cz = u[0] * v[1] - u[1] * v[0];
+  if (cx == 0.0 && cy == 0.0 && cz == 0.0)
+    return fail(c, IBPT_ESCENE,
+                "zero-area quad (edge_u x edge_v = 0)");
+  /* Corners o, o+u, o+u+v, o+v; the two triangles keep the winding, so
+   * both have the normal edge_u x edge_v. */
+  float q[4][3];
+  for (int i = 0; i < 3; i++) {
+    double p[4] = {o[i], o[i] + u[i], o[i] + u[i] + v[i], o[i] + v[i]};
+    for (int k = 0; k < 4; k++) {
+      if (fabs(p[k]) > IBPT_SCENE_COORD_MAX)
+        return fail(c, IBPT_ESCENE, "corners must lie within +-%g",
+                    IBPT_SCENE_COORD_MAX);
+      q[k][i] = (float)p[k];
+    }
+  }
+  if (!(tri_area2(q[0], q[1], q[2]) > 0.0) ||
+      !(tri_area2(q[0], q[2], q[3]) > 0.0))
+    return fail(c, IBPT_ESCENE,
+                "quad is degenerate at 32-bit float precision");
+  static const int idx[2][3] = {{0, 1, 2}, {0, 2, 3}};
+  for (int t = 0; t < 2; t++) {
+    ibpt_desc_triangle_t tri = *proto;
+    for (int k = 0; k < 3; k++) memcpy(tri.v[k], q[idx[t][k]], sizeof(q[0]));
+    if ((err = add_triangle(c, &tri))) return err;
+  }
+  return 0;
+}
+
+static int parse_sphere(ctx_t *c, const cJSON *s, const ibpt_desc_triangle_t
+                        *proto) {
+  double center[3], radius;
+  int have, err;
+  if ((err = get_vec(c, s, "center", 3, 1, center, &have))) return err;
+  if ((err = get_number(c, s, "radius", 1, &radius, &have))) return err;
+  if (!((float)radius > 0.0f))
+    return fail_key(c, "radius", IBPT_ESCENE, "must be > 0");
+  const cJSON *flip = member(s, "flip_normals");
+  if (flip != NULL && !cJSON_IsBool(flip))
+    return fail_key(c, "flip_normals", IBPT_ESCENE,
+                    "must be a boolean (got %s)", type_name(flip));
+  ibpt_desc_sphere_t sp;
+  memset(&sp, 0, sizeof(sp));
+  for (int i = 0; i < 3; i++) sp.center[i] = (float)center[i];
+  sp.radius = (float)radius;
+  sp.flip = flip != NULL && cJSON_IsTrue(flip);
+  sp.material = proto->material;
+  sp.emissive = proto->emissive;
+  memcpy(sp.emission, proto->emission, sizeof(sp.emission));
+  err = ibpt_scene_desc_add_sphere(c->desc, &sp);
+  if (err == IBPT_ETOOBIG)
+    return fail(c, err,
+                "the scene would exceed the cap of %u spheres "
+                "(IBPT_SCENE_MAX_SPHERES)",
+                IBPT_SCENE_MAX_SPHERES);
+  if (err) return fail(c, err, "out of memory");
+  return 0;
+}
+
+static int parse_mesh(ctx_t *c, const cJSON *s,
+                      const ibpt_desc_triangle_t *proto) {
+  const char *file;
+  int err = get_string(c, s, "file", 1, &file);
+  if (err) return err;
+  if ((err = check_mesh_path(c, file))) return err;
+  ibpt_xform_t xf;
+  ibpt_xform_identity(&xf);
+  const cJSON *t;
+  if ((err = get_object(c, s, "transform", 0, &t))) return err;
+  if (t != NULL) {
+    size_t mark = push_key(c, "transform");
+    if ((err = parse_transform(c, t, &xf))) return err;
+    path_pop(c, mark);
+  }
+  char why[IBPT_WHY_MAX];
+  err = ibpt_mesh_load(c->base_dir, file, &xf, proto->material,
+                       proto->emission, proto->emissive, c->desc, why);
+  if (err) {
+    char q[QUOTE_PATH_BUF];
+    return fail_key(c, "file", err, "mesh \"%s\": %s",
+                    quote_n(file, q, QUOTE_PATH_MAX), why);
+  }
+  return 0;
+}
+
+static int parse_shape(ctx_t *c, const cJSON *s) {
+  static const char *const quad[] = {"type", "material", "emission",
+                                     "origin", "edge_u", "edge_v"};
+  static const char *const sphere[] = {"type", "material", "emission",
+                                       "center", "radius", "flip_normals"};
+  static const char *const mesh[] = {"type", "material", "emission", "file",
+                                     "transform"};
+  if (!cJSON_IsObject(s))
+    return fail(c, IBPT_ESCENE, "must be an object (got %s)", type_name(s));
+  const char *type;
+  int err = get_string(c, s, "type", 1, &type);
+  if (err) return err;
+  int kind;
+  if (strcmp(type, "quad") == 0) {
+    kind = 0;
+    err = check_keys(c, s, quad, 6, "a quad");
+  } else if (strcmp(type, "sphere") == 0) {
+    kind = 1;
+    err = check_keys(c, s, sphere, 6, "a sphere");
+  } else if (strcmp(type, "mesh") == 0) {
+    kind = 2;
+    err = check_keys(c, s, mesh, 5, "a mesh");
+  } else {
+    char q[QUOTE_BUF];
+    return fail_key(c, "type", IBPT_ESCENE,
+                    "unknown shape type \"%s\" (expected quad, sphere or "
+                    "mesh)",
+                    quote(type, q));
+  }
+  if (err) return err;
+
+  ibpt_desc_triangle_t proto;
+  memset(&proto, 0, sizeof(proto));
+  const char *mat;
+  if ((err = get_string(c, s, "material", 1, &mat))) return err;
+  long mi = find_material(c, mat);
+  if (mi < 0) {
+    char q[QUOTE_BUF];
+    return fail_key(c, "material", IBPT_ESCENE, "unknown material \"%s\"",
+                    quote(mat, q));
+  }
+  proto.material = (uint32_t)mi;
+  double em[3] = {0.0, 0.0, 0.0};
+  int have;
+  if ((err = get_vec(c, s, "emission", 3, 0, em, &have))) return err;
+  for (int i = 0; i < 3; i++) {
+    if (!(em[i] >= 0.0)) {
+      push_key(c, "emission");
+      push_index(c, (size_t)i);
+      return fail(c, IBPT_ESCENE, "must be >= 0");
+    }
+    proto.emission[i] = (float)em[i];
+    if (proto.emission[i] > 0.0f) proto.emissive = 1;
+  }
+  if (kind == 0) return parse_quad(c, s, &proto);
+  if (kind == 1) return parse_sphere(c, s, &proto);
+  return parse_mesh(c, s, &proto);
+}
+
+static int parse_shapes(ctx_t *c, const cJSON *shapes) {
+  size_t n = 0;
+  for (const cJSON *it = shapes->child; it != NULL; it = it->next) n++;
+  if (n == 0) return fail(c, IBPT_ESCENE, "must contain at least one shape");
+  if (n > IBPT_SCENE_MAX_SHAPES)
+    return fail(c, IBPT_ETOOBIG,
+                "%zu shapes exceed the cap of %u (IBPT_SCENE_MAX_SHAPES)", n,
+                IBPT_SCENE_MAX_SHAPES);
+  size_t i = 0;
+  for (const cJSON *it = shapes->child; it != NULL; it = it->next, i++) {
+    size_t mark = push_index(c, i);
+    int err = parse_shape(c, it);
+    if (err) return err;
+    path_pop(c, mark);
+  }
+  return 0;
+}
+
+static int parse_root(ctx_t *c, const cJSON *root) {
+  static const char *const keys[] = {"format", "name",      "film",  "camera",
+                                     "render", "materials", "shapes"};
+  if (!cJSON_IsObject(root))
+    return fail(c, IBPT_ESCENE, "must be an object (got %s)",
+                type_name(root));
+  /* "format" first, so that a document of another kind is named as such
+   * rather than for its first unknown key. */
+  const cJSON *format = member(root, "format");
+  if (format == NULL) return fail_missing(c, "format");
+  if (!cJSON_IsString(format) || format->valuestring == NULL)
+    return fail_key(c, "format", IBPT_ESCENE,
+                    "must be the string \"" SCENE_FORMAT "\" (got %s)",
+                    type_name(format));
+  if (strcmp(format->valuestring, SCENE_FORMAT) != 0) {
+    char q[QUOTE_BUF];
+    return fail_key(c, "format", IBPT_ESCENE,
+                    "must be \"" SCENE_FORMAT "\" (got \"%s\")",
+                    quote(format->valuestring, q));
+  }
+  int err = check_keys(c, root, keys, 7, "a scene");
+  if (err) return err;
+
+  const char *name;
+  if ((err = get_string(c, root, "name", 0, &name))) return err;
+  if (name != NULL) {
+    size_t len = strlen(name);
+    if (len >= IBPT_SCENE_MAX_NAME)
+      return fail_key(c, "name", IBPT_ESCENE, "must be at most %u bytes",
+                      IBPT_SCENE_MAX_NAME - 1);
+    memcpy(c->desc->name, name, len + 1);
+  }
+  static const struct {
+    const char *key;
+    int required;
+    int (*parse)(ctx_t *, const cJSON *);
+  } sections[] = {{"film", 1, parse_film},
+                  {"camera", 1, parse_camera},
+                  {"render", 0, parse_render},
+                  {"materials", 1, parse_materials}};
+  for (size_t k = 0; k < sizeof(sections) / sizeof(sections[0]); k++) {
+    const cJSON *sec;
+    if ((err = get_object(c, root, sections[k].key, sections[k].required,
+                          &sec)))
+      return err;
+    if (sec == NULL) continue;
+    size_t mark = push_key(c, sections[k].key);
+    if ((err = sections[k].parse(c, sec))) return err;
+    path_pop(c, mark);
+  }
+  const cJSON *shapes = member(root, "shapes");
+  if (shapes == NULL) return fail_missing(c, "shapes");
+  size_t mark = push_key(c, "shapes");
+  if (!cJSON_IsArray(shapes))
+    return fail(c, IBPT_ESCENE, "must be an array (got %s)",
+                type_name(shapes));
+  if ((err = parse_shapes(c, shapes))) return err;
+  path_pop(c, mark);
+  return 0;
+}
+
+/* ---- JSON errors ---- */
+
+/*
+ * Says whether the JSON text ends inside a string or with brackets still
+ * open, to tell a truncated document from a malformed one.
+ */
+static int json_truncated(const char *s, size_t len) {
+  size_t depth = 0;
+  int in_string = 0, escape = 0;
+  for (size_t i = 0; i < len; i++) {
+    char ch = s[i];
+    if (in_string) {
+      if (escape) escape = 0;
+      else if (ch == '\\') escape = 1;
+      else if (ch == '"') in_string = 0;
+    } else if (ch == '"') {
+      in_string = 1;
+    } else if (ch == '{' || ch == '[') {
+      depth++;
+    } else if ((ch == '}' || ch == ']') && depth > 0) {
+      depth--;
+    }
+  }
+  return in_string || depth > 0;
+}
+
+static int json_error(ibpt_diag_t *diag, const char *s, size_t len,
+                      size_t off) {
+  size_t line = 1, col = 1;
+  if (off > len) off = len;
+  for (size_t i = 0; i < off; i++) {
+    if (s[i] == '\n') {
+      line++;
+      col = 1;
+    } else {
+      col++;
+    }
+  }
+  size_t ws = 0;
+  while (ws < len && (unsigned char)s[ws] <= 32) ws++;
+  if (ws == len)
+    return ibpt_diag_set(diag, IBPT_EPARSE, "(root): invalid JSON: empty "
+                                            "input");
+  return ibpt_diag_set(diag, IBPT_EPARSE,
+                       "(root): invalid JSON at byte %zu (line %zu, column "
+                       "%zu)%s",
+                       off, line, col,
+                       json_truncated(s, len)
+                           ? ": unexpected end of input (truncated?)"
+                           : "");
+}
+
+/* ---- Entry points ---- */
+
+/*
+ * Parses `len` bytes of scene JSON (no NUL needed) into `*desc`, which is
+ * zeroed first. Mesh files resolve against `base_dir` (NULL refuses
+ * meshes). Returns 0 with `*desc` owning its arrays (free it with
+ * ibpt_scene_desc_free), or a negative code with `*desc` zeroed and a
+ * "<json path>: <reason>" message in `diag` (which may be NULL).
+ */
+int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
+                     ibpt_scene_desc_t *desc, ibpt_diag_t *diag) {
+  if (diag != NULL) diag->msg[0] = '\0';
+  if (desc == NULL || (json == NULL && len > 0))
+    return ibpt_diag_set(diag, IBPT_EINVAL,
+                         "(root): no scene description or no JSON given");
+  memset(desc, 0, sizeof(*desc));
+  if (len > IBPT_SCENE_JSON_MAX)
+    return ibpt_diag_set(diag, IBPT_ETOOBIG,
+                         "(root): scene JSON is %zu bytes, above the cap of "
+                         "%u bytes (IBPT_SCENE_JSON_MAX)",
+                         len, IBPT_SCENE_JSON_MAX);
+  const char *nul = len ? memchr(json, '\0', len) : NULL;
+  if (nul != NULL)
+    return ibpt_diag_set(diag, IBPT_EPARSE,
+                         "(root): invalid JSON: NUL byte at byte %zu",
+                         (size_t)(nul - json));
+  /* cJSON gets its own NUL-terminated copy, so that no reading of it can
+   * run past the caller's `len` bytes. */
+  char *text = malloc(len + 1);
+  if (text == NULL)
+    return ibpt_diag_set(diag, IBPT_ENOMEM,
+                         "(root): out of memory for %zu bytes of JSON", len);
+  if (len) memcpy(text, json, len);
+  text[len] = '\0';
+  const char *end = NULL;
+  cJSON *root = cJSON_ParseWithLengthOpts(text, len, &end, 0);
+  int err = 0;
+  if (root == NULL) {
+    size_t off = end != NULL && end >= text ? (size_t)(end - text) : 0;
+    err = json_error(diag, text, len, off);
+  } else {
+    size_t off = end != NULL && end >= text ? (size_t)(end - text) : len;
+    while (off < len && (unsigned char)text[off] <= 32) off++;
+    if (off < len)
+      err = ibpt_diag_set(diag, IBPT_EPARSE,
+                          "(root): invalid JSON: unexpected data after the "
+                          "top-level value at byte %zu",
+                          off);
+  }
+  if (err == 0) {
+    ctx_t c;
+    memset(&c, 0, sizeof(c));
+    c.diag = diag;
+    c.base_dir = base_dir;
+    c.desc = desc;
+    desc->max_depth = DEFAULT_MAX_DEPTH;
+    desc->rr_depth = DEFAULT_RR_DEPTH;
+    err = parse_root(&c, root);
+    free(c.by_name);
+  }
+  cJSON_Delete(root);
+  free(text);
+  if (err) ibpt_scene_desc_free(desc);
+  return err;
+}
+
+/*
+ * Reads the scene file at `path` (refused from its size alone when above
+ * IBPT_SCENE_JSON_MAX) and parses it with mesh paths resolving against
+ * its folder. Same contract as ibpt_scene_parse(); a file that cannot be
+ * read gives IBPT_EIO and a message naming it.
+ */
+int ibpt_scene_load(const char *path, ibpt_scene_desc_t *desc,
+                    ibpt_diag_t *diag) {
+  if (diag != NULL) diag->msg[0] = '\0';
+  if (desc == NULL || path == NULL)
+    return ibpt_diag_set(diag, IBPT_EINVAL,
+                         "(root): no scene description or no path given");
+  memset(desc, 0, sizeof(*desc));
+  char *text = NULL;
+  size_t len = 0;
+  char why[IBPT_WHY_MAX];
+  char q[QUOTE_PATH_BUF];
+  int err = ibpt_file_read_capped(path, IBPT_SCENE_JSON_MAX, &text, &len,
+                                  why);
+  if (err)
+    return ibpt_diag_set(diag, err, "(root): scene file \"%s\": %s%s",
+                         quote_n(path, q, QUOTE_PATH_MAX), why,
+                         err == IBPT_ETOOBIG ? " (IBPT_SCENE_JSON_MAX)" : "");
+  size_t plen = strlen(path);
+  char *dir = malloc(plen + 2);
+  if (dir == NULL) {
+    free(text);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "(root): out of memory");
+  }
+  const char *slash = strrchr(path, '/');
+  if (slash == NULL) {
+    memcpy(dir, ".", 2);
+  } else if (slash == path) {
+    memcpy(dir, "/", 2);
+  } else {
+    memcpy(dir, path, (size_t)(slash - path));
+    dir[slash - path] = '\0';
+  }
+  err = ibpt_scene_parse(text, len, dir, desc, diag);
+  free(dir);
+  free(text);
+  return err;
+}

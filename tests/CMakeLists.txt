@@ -1,0 +1,26 @@
+# One executable per area; labels: unit, integration, slow.
+function(ibpt_test name label)
+  add_executable(${name} ${name}.c)
+  target_link_libraries(${name} PRIVATE ${ARGN})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  add_test(NAME ${name} COMMAND ${name})
+  set_tests_properties(${name} PROPERTIES LABELS ${label}
+    ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};IBPT_SHARED_DIR=${CMAKE_SOURCE_DIR}/../shared;ASAN_OPTIONS=detect_leaks=1:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1"
+    TIMEOUT 600)
+endfunction()
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/test_scene.c) # TEMP
+ibpt_test(test_scene unit ibpt_protocol)
+endif() # TEMP
+ibpt_test(test_image unit ibpt_protocol)
+target_link_libraries(test_image PRIVATE PkgConfig::PNG)
+
+if(IBPT_FUZZ)
+  add_subdirectory(fuzz)
+endif()
+
+ibpt_test(test_bvh unit ibpt_protocol m)
+target_include_directories(test_bvh PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
+ibpt_test(test_kernels unit ibpt_worker ibpt_protocol m)
+target_include_directories(test_kernels PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
+ibpt_test(test_render integration ibpt_worker ibpt_protocol m)

@@ -1,0 +1,77 @@
+/*
+ * Test helpers for whole renders: loading a scene into a blob, opening
+ * PoCL devices, rendering, and batch-means statistics.
+ */
+#ifndef IBPT_TEST_RENDER_UTIL_H
+#define IBPT_TEST_RENDER_UTIL_H
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+
+#include "ibpt/scene.h"
+#include "ibpt_worker.h"
+
+/* Loads and compiles a scene file (width/height 0 keep the scene's). */
+static inline int load_blob(const char *path, uint32_t w, uint32_t h, ibpt_buf_t *blob) {
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag = {{0}};
+  int err = ibpt_scene_load(path, &d, &diag);
+  if (err) {
+    fprintf(stderr, "%s: %s\n", path, diag.msg);
+    return err;
+  }
+  err = ibpt_scene_compile(&d, w, h, blob, &diag);
+  ibpt_scene_desc_free(&d);
+  if (err) fprintf(stderr, "%s: %s\n", path, diag.msg);
+  return err;
+}
+
+/*
+ * Opens up to `want` OpenCL devices. Unless the caller's environment says
+ * otherwise, PoCL is asked for two CPU devices so that multi-device code
+ * is exercised on a machine without GPUs.
+ */
+static inline int open_test_devices(ibpt_device_t **devs, int want) {
+  setenv("POCL_DEVICES", "pthread pthread", 0);
+  int n = 0;
+  for (int i = 0; i < want; i++) {
+    ibpt_diag_t diag = {{0}};
+    if (ibpt_device_open(i, &devs[n], &diag) != 0) {
+      if (i == 0) fprintf(stderr, "cannot open OpenCL device 0: %s\n", diag.msg);
+      break;
+    }
+    n++;
+  }
+  return n;
+}
+
+static inline int render_blob(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                              ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
+                              ibpt_render_result_t *r) {
+  ibpt_render_opts_t o = {0};
+  o.technique = tech;
+  o.spp = spp;
+  o.seed = seed;
+  o.rr_depth_override = UINT32_MAX;
+  ibpt_diag_t diag = {{0}};
+  int err = ibpt_render_local(devs, ndev, blob->base, blob->len, &o, r, &diag);
+  if (err) fprintf(stderr, "render failed: %s\n", diag.msg);
+  return err;
+}
+
+/* Mean and standard error of data[b * stride + index] over b < nb. */
+static inline void batch_stats(const double *data, int nb, size_t stride, size_t index,
+                               double *mean, double *se) {
+  double s = 0, s2 = 0;
+  for (int b = 0; b < nb; b++) s += data[(size_t)b * stride + index];
+  double m = s / nb;
+  for (int b = 0; b < nb; b++) {
+    double d = data[(size_t)b * stride + index] - m;
+    s2 += d * d;
+  }
+  *mean = m;
+  *se = sqrt(s2 / (nb - 1) / nb);
+}
+
+#endif

@@ -1,0 +1,188 @@
+/*
+ * BVH builder and compiled-blob tests on the host: the tree covers every
+ * primitive exactly once, every node bounds its subtree, host traversal
+ * (the kernel's code compiled as C) agrees with brute force, and
+ * ibpt_scene_validate() refuses corrupted blobs.
+ */
+#include <stdlib.h>
+
+#include "bvh/intersect.h"
+#include "scene_gen.h"
+#include "test_util.h"
+
+static int inside(const float *bmin, const float *bmax, const float *p) {
+  for (int a = 0; a < 3; a++)
+    if (p[a] < bmin[a] - 1e-6f || p[a] > bmax[a] + 1e-6f) return 0;
+  return 1;
+}
+
+/* Recursively checks bounds; marks each reference seen. */
+static void check_node(const ibpt_scene_blob_view_t *v, uint32_t ni, const float *pmin,
+                       const float *pmax, int *seen, int depth) {
+  const ibpt_bvh_node_t *n = &v->nodes[ni];
+  ASSERT(depth <= 62);
+  ASSERT(inside(pmin, pmax, n->bmin) && inside(pmin, pmax, n->bmax));
+  if (n->count == 0) {
+    check_node(v, ni + 1, n->bmin, n->bmax, seen, depth + 1);
+    check_node(v, n->index, n->bmin, n->bmax, seen, depth + 1);
+    return;
+  }
+  for (uint32_t i = 0; i < n->count; i++) {
+    uint32_t ref = v->refs[n->index + i];
+    ASSERT_EQ_INT(seen[n->index + i], 0);
+    seen[n->index + i] = 1;
+    if (ref & IBPT_PRIM_SPHERE_BIT) {
+      const ibpt_sphere_t *s = &v->spheres[ref & ~IBPT_PRIM_SPHERE_BIT];
+      float lo[3], hi[3];
+      for (int a = 0; a < 3; a++) {
+        lo[a] = s->center[a] - s->radius;
+        hi[a] = s->center[a] + s->radius;
+      }
+      ASSERT(inside(n->bmin, n->bmax, lo) && inside(n->bmin, n->bmax, hi));
+    } else {
+      const ibpt_triangle_t *t = &v->triangles[ref];
+      float p1[3], p2[3];
+      for (int a = 0; a < 3; a++) {
+        p1[a] = t->v0[a] + t->e1[a];
+        p2[a] = t->v0[a] + t->e2[a];
+      }
+      ASSERT(inside(n->bmin, n->bmax, t->v0));
+      ASSERT(inside(n->bmin, n->bmax, p1) && inside(n->bmin, n->bmax, p2));
+    }
+  }
+}
+
+/* Brute force closest hit over every primitive. */
+static int brute_force(const scene_t *sc, ray_t r, float tmax, float *t_out, uint32_t *prim) {
+  float t = tmax, bu, bv;
+  uint32_t best = IBPT_NO_INDEX;
+  for (uint32_t i = 0; i < sc->h->num_triangles; i++)
+    if (intersect_triangle(&sc->triangles[i], r, 0.0f, &t, &bu, &bv)) best = i;
+  for (uint32_t i = 0; i < sc->h->num_spheres; i++)
+    if (intersect_sphere(&sc->spheres[i], r, 0.0f, &t)) best = i | IBPT_PRIM_SPHERE_BIT;
+  *t_out = t;
+  *prim = best;
+  return best != IBPT_NO_INDEX;
+}
+
+static void test_tree_and_traversal(void) {
+  ibpt_scene_desc_t d;
+  ASSERT(gen_random_scene(&d, 3000, 200, 42) == 0);
+  ibpt_buf_t blob;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_compile(&d, 0, 0, &blob, &diag), 0);
+  ibpt_scene_desc_free(&d);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  ibpt_scene_blob_view_t v;
+  ibpt_scene_blob_view(blob.base, &v);
+  ASSERT_EQ_INT(v.header->num_refs, 3200);
+  int *seen = calloc(v.header->num_refs, sizeof(int));
+  float big_lo[3] = {-1e30f, -1e30f, -1e30f}, big_hi[3] = {1e30f, 1e30f, 1e30f};
+  check_node(&v, 0, big_lo, big_hi, seen, 0);
+  for (uint32_t i = 0; i < v.header->num_refs; i++) ASSERT_EQ_INT(seen[i], 1);
+  free(seen);
+
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  uint64_t s = 7;
+  int hits = 0;
+  for (int i = 0; i < 20000; i++) {
+    ray_t r;
+    r.o = v3(4 * gen_float(&s) - 2, 4 * gen_float(&s) - 2, 4 * gen_float(&s) - 2);
+    r.d = v3_normalize(v3(2 * gen_float(&s) - 1, 2 * gen_float(&s) - 1, 2 * gen_float(&s) - 1));
+    hit_t h;
+    float tb;
+    uint32_t pb;
+    int gb = brute_force(&sc, r, 1e30f, &tb, &pb);
+    int gh = scene_intersect(&sc, r, 0.0f, 1e30f, 0, &h);
+    ASSERT_EQ_INT(gh, gb);
+    if (gb) {
+      hits++;
+      ASSERT_NEAR(h.t, tb, 1e-5 * tb);
+      if (h.prim != pb) ASSERT_NEAR(h.t, tb, 1e-6 * tb); /* a tie */
+    }
+  }
+  printf("host traversal: %d of 20000 rays hit, all agree with brute force\n", hits);
+  ASSERT(hits > 2000);
+  free(blob.base);
+}
+
+/* Corrupting any of these fields must make validation fail. */
+static void test_validate_rejects(void) {
+  ibpt_scene_desc_t d;
+  ASSERT(gen_random_scene(&d, 100, 10, 3) == 0);
+  d.triangles[5].emissive = 1;
+  d.triangles[5].emission[0] = 1;
+  ibpt_buf_t blob;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_compile(&d, 0, 0, &blob, &diag), 0);
+  ibpt_scene_desc_free(&d);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  char *copy = aligned_alloc(16, (blob.len + 15) / 16 * 16);
+  ibpt_scene_header_t *h = (ibpt_scene_header_t *)copy;
+  struct {
+    const char *what;
+    size_t off;
+    uint32_t value;
+    const char *expect;
+  } cases[] = {
+      {"magic", offsetof(ibpt_scene_header_t, magic), 0x12345678u, "bad magic"},
+      {"version", offsetof(ibpt_scene_header_t, version), 99u, "version 99"},
+      {"total_size", offsetof(ibpt_scene_header_t, total_size), 17u, "header says"},
+      {"num_materials", offsetof(ibpt_scene_header_t, num_materials), 0u, "0 materials"},
+      {"num_triangles", offsetof(ibpt_scene_header_t, num_triangles), 0x7fffffffu, "caps"},
+      {"num_refs", offsetof(ibpt_scene_header_t, num_refs), 5u, "references"},
+      {"off_nodes misaligned", offsetof(ibpt_scene_header_t, off_nodes), 20u, "section"},
+      {"off_lights past end", offsetof(ibpt_scene_header_t, off_lights), 0xfffffff0u, "section"},
+      {"num_nodes", offsetof(ibpt_scene_header_t, num_nodes), 0u, "BVH nodes"},
+      {"max_depth", offsetof(ibpt_scene_header_t, max_depth), 0u, "max_depth"},
+      {"film width", offsetof(ibpt_scene_header_t, camera) + offsetof(ibpt_camera_t, width), 0u,
+       "film"},
+  };
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+    memcpy(copy, blob.base, blob.len);
+    memcpy(copy + cases[i].off, &cases[i].value, 4);
+    diag.msg[0] = 0;
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+    ASSERT_STR_CONTAINS(diag.msg, cases[i].expect);
+  }
+  /* Element-level corruption. */
+  ibpt_scene_blob_view_t v;
+  memcpy(copy, blob.base, blob.len);
+  ibpt_scene_blob_view(copy, &v);
+  ((ibpt_triangle_t *)v.triangles)[3].material = 7;
+  ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  ASSERT_STR_CONTAINS(diag.msg, "triangle 3");
+  memcpy(copy, blob.base, blob.len);
+  ((uint32_t *)v.refs)[0] = 100000;
+  ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  ASSERT_STR_CONTAINS(diag.msg, "reference");
+  memcpy(copy, blob.base, blob.len);
+  ((ibpt_bvh_node_t *)v.nodes)[0].index = 0;
+  ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  memcpy(copy, blob.base, blob.len);
+  ((ibpt_light_t *)v.lights)[0].prim = 6;
+  ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  ASSERT_STR_CONTAINS(diag.msg, "light 0");
+  memcpy(copy, blob.base, blob.len);
+  ((ibpt_sphere_t *)v.spheres)[2].radius = -1;
+  ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  ASSERT_STR_CONTAINS(diag.msg, "sphere 2");
+  /* Every truncation is refused without reading past the end. */
+  for (size_t len = 0; len < blob.len; len += 1 + len / 3) {
+    char *t = aligned_alloc(16, (len + 16) / 16 * 16);
+    memcpy(t, blob.base, len);
+    ASSERT(ibpt_scene_validate(t, len, &diag) != 0);
+    free(t);
+  }
+  (void)h;
+  free(copy);
+  free(blob.base);
+  printf("validate: every corruption refused\n");
+}
+
+int main(void) {
+  test_tree_and_traversal();
+  test_validate_rejects();
+  printf("test_bvh: all passed\n");
+  return 0;
+}

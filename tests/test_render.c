@@ -1,0 +1,128 @@
+/*
+ * Whole-render tests on PoCL (two CPU devices, made by POCL_DEVICES):
+ *  - the furnace renders to 1.0 in every channel, over the image and tile
+ *    by tile, within a stated number of standard errors (batch means over
+ *    independent seeds);
+ *  - the same seed on the same devices gives the same image, bit for bit;
+ *  - one device and two devices give the same image (the RNG is keyed by
+ *    sample index, so only the merge order differs).
+ */
+#include <stdlib.h>
+
+#include "ibpt/scene.h"
+#include "ibpt_worker.h"
+#include "render_util.h"
+#include "test_util.h"
+
+/* Tolerance for statistical checks, in standard errors. With B batches
+ * the statistic follows Student's t with B-1 degrees of freedom; at 32
+ * batches |t| > 4.5 has probability about 1e-4 per check, so the dozens of
+ * checks below fail by chance well under 1% of the time (and the seeds are
+ * fixed, so a pass is reproducible). */
+#define TOL_SE 4.5
+#define BATCHES 32
+
+static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+                         const char *scene, uint32_t spp_per_batch) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), scene);
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 0, 0, &blob), 0);
+  const ibpt_scene_header_t *h = (const void *)blob.base;
+  uint32_t w = h->camera.width, hh = h->camera.height;
+  /* Tiles of 16x16 pixels; per batch and channel, the mean of each tile
+   * and of the whole image. */
+  uint32_t tiles_x = (w + 15) / 16, tiles_y = (hh + 15) / 16;
+  uint32_t ntiles = tiles_x * tiles_y;
+  double *tile = calloc((size_t)BATCHES * (ntiles + 1) * 3, sizeof(double));
+  float *rgb = malloc(sizeof(float) * w * hh * 3);
+  for (int b = 0; b < BATCHES; b++) {
+    ibpt_render_result_t r;
+    ASSERT_EQ_INT(render_blob(devs, ndev, &blob, tech, spp_per_batch, 1000 + (uint32_t)b, &r), 0);
+    ibpt_render_result_image(&r, rgb, NULL, NULL);
+    ASSERT_EQ_INT(r.dropped, 0);
+    double *bt = tile + (size_t)b * (ntiles + 1) * 3;
+    for (uint32_t y = 0; y < hh; y++)
+      for (uint32_t x = 0; x < w; x++) {
+        uint32_t t = (y / 16) * tiles_x + x / 16;
+        for (int c = 0; c < 3; c++) {
+          double v = rgb[3 * ((size_t)y * w + x) + c];
+          bt[3 * t + c] += v;
+          bt[3 * ntiles + c] += v;
+        }
+      }
+    for (uint32_t t = 0; t < ntiles; t++) {
+      uint32_t tx = t % tiles_x, ty = t / tiles_x;
+      uint32_t pw = (tx + 1) * 16 > w ? w - tx * 16 : 16, ph = (ty + 1) * 16 > hh ? hh - ty * 16 : 16;
+      for (int c = 0; c < 3; c++) bt[3 * t + c] /= (double)(pw * ph);
+    }
+    for (int c = 0; c < 3; c++) bt[3 * ntiles + c] /= (double)w * hh;
+    ibpt_render_result_free(&r);
+  }
+  double worst = 0;
+  for (uint32_t t = 0; t <= ntiles; t++)
+    for (int c = 0; c < 3; c++) {
+      double mean, se;
+      batch_stats(tile, BATCHES, (ntiles + 1) * 3, 3 * t + c, &mean, &se);
+      double z = (mean - 1.0) / se;
+      if (fabs(z) > fabs(worst)) worst = z;
+      if (t == ntiles)
+        printf("furnace %s %s channel %d: image mean %.5f +- %.5f (z = %.2f)\n", scene,
+               tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt", c, mean,
+               se, z);
+      if (!(fabs(z) <= TOL_SE))
+        fprintf(stderr, "tile %u channel %d: %.5f +- %.5f is %.2f standard errors from 1\n", t, c,
+                mean, se, z);
+      ASSERT(fabs(z) <= TOL_SE);
+      /* The check must be decisive: a tile's error bar is small. */
+      ASSERT(se < (t == ntiles ? 0.005 : 0.05));
+    }
+  printf("furnace %s: %u tiles x 3 channels within %.1f standard errors (worst %.2f)\n", scene,
+         ntiles, TOL_SE, worst);
+  free(tile);
+  free(rgb);
+  free(blob.base);
+}
+
+static void test_determinism(ibpt_device_t **devs, int ndev) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 64, 64, &blob), 0);
+  ibpt_render_result_t a, b, c, other;
+  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_RENDER_PT, 32, 5, &a), 0);
+  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_RENDER_PT, 32, 5, &b), 0);
+  size_t n = (size_t)a.width * a.height * 3;
+  ASSERT(memcmp(a.pt_sum, b.pt_sum, n * sizeof(double)) == 0);
+  printf("determinism: same seed, same device: identical sums\n");
+  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_RENDER_PT, 32, 6, &other), 0);
+  ASSERT(memcmp(a.pt_sum, other.pt_sum, n * sizeof(double)) != 0);
+  ASSERT(ndev >= 2);
+  ASSERT_EQ_INT(render_blob(devs, 2, &blob, IBPT_RENDER_PT, 32, 5, &c), 0);
+  ASSERT_EQ_INT(c.spp_pt, 32);
+  double max_rel = 0;
+  for (size_t i = 0; i < n; i++) {
+    double d = fabs(a.pt_sum[i] - c.pt_sum[i]) / (fabs(a.pt_sum[i]) + 1e-12);
+    if (d > max_rel) max_rel = d;
+  }
+  printf("one vs two devices: largest relative difference %.3g\n", max_rel);
+  /* Only the order of double-precision additions differs. */
+  ASSERT(max_rel < 1e-12);
+  ibpt_render_result_free(&a);
+  ibpt_render_result_free(&b);
+  ibpt_render_result_free(&c);
+  ibpt_render_result_free(&other);
+  free(blob.base);
+}
+
+int main(void) {
+  ibpt_device_t *devs[2];
+  int ndev = open_test_devices(devs, 2);
+  ASSERT(ndev >= 1);
+  test_determinism(devs, ndev);
+  test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4);
+  test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4);
+  for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+  printf("test_render: all passed\n");
+  return 0;
+}

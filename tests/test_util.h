@@ -1,0 +1,63 @@
+/*
+ * Minimal assertion helpers for the test executables (after libuv's
+ * ASSERT_*): each failing assert prints both sides and the location, and
+ * aborts.
+ */
+#ifndef IBPT_TEST_UTIL_H
+#define IBPT_TEST_UTIL_H
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define ASSERT(cond)                                                     \
+  do {                                                                   \
+    if (!(cond)) {                                                       \
+      fprintf(stderr, "%s:%d: assertion failed: %s\n", __FILE__,        \
+              __LINE__, #cond);                                          \
+      abort();                                                           \
+    }                                                                    \
+  } while (0)
+
+#define ASSERT_EQ_INT(a, b)                                              \
+  do {                                                                   \
+    long long a_ = (long long)(a), b_ = (long long)(b);                  \
+    if (a_ != b_) {                                                      \
+      fprintf(stderr, "%s:%d: %s == %s failed: %lld vs %lld\n",         \
+              __FILE__, __LINE__, #a, #b, a_, b_);                       \
+      abort();                                                           \
+    }                                                                    \
+  } while (0)
+
+#define ASSERT_NEAR(a, b, tol)                                           \
+  do {                                                                   \
+    double a_ = (double)(a), b_ = (double)(b), t_ = (double)(tol);       \
+    if (!(fabs(a_ - b_) <= t_)) {                                        \
+      fprintf(stderr, "%s:%d: |%s - %s| <= %s failed: %.9g vs %.9g\n", \
+              __FILE__, __LINE__, #a, #b, #tol, a_, b_);                 \
+      abort();                                                           \
+    }                                                                    \
+  } while (0)
+
+#define ASSERT_STR_CONTAINS(hay, needle)                                 \
+  do {                                                                   \
+    const char *h_ = (hay), *n_ = (needle);                              \
+    if (strstr(h_, n_) == NULL) {                                        \
+      fprintf(stderr, "%s:%d: \"%s\" does not contain \"%s\"\n",        \
+              __FILE__, __LINE__, h_, n_);                               \
+      abort();                                                           \
+    }                                                                    \
+  } while (0)
+
+/* Directory of the source tree and of ../shared (may not exist). */
+static inline const char *test_source_dir(void) {
+  const char *d = getenv("IBPT_SOURCE_DIR");
+  return d ? d : ".";
+}
+static inline const char *test_shared_dir(void) {
+  const char *d = getenv("IBPT_SHARED_DIR");
+  return d ? d : "../shared";
+}
+
+#endif
