@@ -16,6 +16,7 @@ typedef ulong ibpt_u64;
 #define IBPT_STATIC_ASSERT(cond, msg) typedef char ibpt_static_assert_##msg[(cond) ? 1 : -1]
 #else
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #define IBPT_DEVICE static inline
 #define IBPT_GLOBAL

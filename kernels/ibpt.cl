@@ -4,11 +4,12 @@
  * is (see ibpt_types.h).
  */
 #include "ibpt_types.h"
+#include "integrator/path_lt.h"
 #include "integrator/path_pt.h"
 
 /* The device must agree with the host on every shared layout. */
 IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 176, header_layout);
-IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 32, params_layout);
+IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 48, params_layout);
 IBPT_STATIC_ASSERT(sizeof(vec3) == 12, vec3_layout);
 
 /*
@@ -33,6 +34,23 @@ __kernel void ibpt_pt_pass(__global const uchar *blob, ibpt_pass_params_t pp,
       dropped += 1.0f;
   }
   out[pixel] = (float4)(sum.x, sum.y, sum.z, dropped);
+}
+
+/*
+ * LT pass: work-item i traces light path i of each pass sample_begin ..
+ * sample_begin + sample_count - 1 (a pass is W*H light paths) and splats
+ * into `film`, which the host zeroes before the launch.
+ */
+__kernel void ibpt_lt_pass(__global const uchar *blob, ibpt_pass_params_t pp,
+                           __global float *film) {
+  ibpt_u32 index = (ibpt_u32)get_global_id(0);
+  if (index >= pp.width * pp.height) return;
+  scene_t sc = scene_view(blob);
+  camera_t cam = camera_load(&sc);
+  for (ibpt_u32 i = 0; i < pp.sample_count; i++) {
+    rng_t rng = rng_init(pp.seed, IBPT_TECH_LT, pp.sample_begin + i, index);
+    lt_trace_path(&sc, &cam, &pp, &rng, film);
+  }
 }
 
 /*

@@ -33,10 +33,6 @@
 #define IBPT_TECH_PT 0u
 #define IBPT_TECH_LT 1u
 
-/* Pass flags. */
-/* Weight PT and LT contributions against all four strategies (IBPT);
- * without it each pass is weighted against its own strategies only. */
-#define IBPT_FLAG_BIDIR 1u
 
 typedef struct {
   float reflectance[3];
@@ -127,14 +123,22 @@ typedef struct {
   ibpt_camera_t camera;
 } ibpt_scene_header_t;
 
-/* Arguments of one kernel launch, passed by value. */
+/*
+ * Arguments of one kernel launch, passed by value. `n_pt` and `n_lt` are
+ * the relative numbers of PT samples and LT passes of the job (1 and 1 at
+ * the default ratio); the power heuristic weighs each strategy's density
+ * by its pass's count. A count of 0 removes that pass's strategies from
+ * the weights: `pt` alone is MIS path tracing, `lt` alone light tracing.
+ */
 typedef struct {
   ibpt_u32 seed;
-  ibpt_u32 flags;
+  ibpt_u32 pad0;
   ibpt_u32 sample_begin; /* first global sample index of this launch */
   ibpt_u32 sample_count; /* samples per pixel (PT) or light passes (LT) */
   ibpt_u32 width, height;
   ibpt_u32 max_depth, rr_depth;
+  float n_pt, n_lt;
+  ibpt_u32 pad1[2];
 } ibpt_pass_params_t;
 
 IBPT_STATIC_ASSERT(sizeof(ibpt_material_t) == 32, material_size);
@@ -145,6 +149,6 @@ IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 32, bvh_node_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 32, light_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_camera_t) == 80, camera_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 96 + 80, scene_header_size);
-IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 32, pass_params_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 48, pass_params_size);
 
 #endif

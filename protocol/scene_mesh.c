@@ -330,8 +330,9 @@ static int add_mesh(const struct aiMesh *mesh, const ibpt_xform_t *xf,
       double in[3] = {p->x, p->y, p->z}, w[3];
       if (!vec_finite_in_range(in)) {
         snprintf(why, IBPT_WHY_MAX,
-                 "vertex %u is not finite or exceeds +-%g", idx,
-                 IBPT_SCENE_COORD_MAX);
+                 "triangle %u has a vertex that is not finite or exceeds "
+                 "+-%g",
+                 f, IBPT_SCENE_COORD_MAX);
         return IBPT_ESCENE;
       }
       for (int i = 0; i < 3; i++)
@@ -339,7 +340,7 @@ static int add_mesh(const struct aiMesh *mesh, const ibpt_xform_t *xf,
                xf->lin[i][2] * in[2] + xf->trans[i];
       if (!vec_finite_in_range(w)) {
         snprintf(why, IBPT_WHY_MAX,
-                 "vertex %u lies outside +-%g once transformed", idx,
+                 "triangle %u has a vertex outside +-%g once transformed", f,
                  IBPT_SCENE_COORD_MAX);
         return IBPT_ESCENE;
       }
@@ -406,11 +407,12 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
   }
   char *data = NULL;
   size_t len = 0;
-  char reason[IBPT_WHY_MAX];
   int err = ibpt_file_read_capped(path, IBPT_MESH_FILE_MAX, &data, &len,
-                                  reason);
+                                  why);
   if (err) {
-    snprintf(why, IBPT_WHY_MAX, "%s", reason);
+    size_t used = strlen(why);
+    if (err == IBPT_ETOOBIG && used < IBPT_WHY_MAX)
+      snprintf(why + used, IBPT_WHY_MAX - used, " (IBPT_MESH_FILE_MAX)");
     return err;
   }
   if (strcmp(hint, "ply") == 0 && ply_check_header(data, len, why) != 0) {
@@ -450,7 +452,7 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
   free(data);
   if (err) return err;
   if (added == 0) {
-    snprintf(why, IBPT_WHY_MAX, "mesh has no triangle of nonzero area");
+    snprintf(why, IBPT_WHY_MAX, "no triangle of nonzero area");
     return IBPT_ESCENE;
   }
   return 0;

@@ -92,9 +92,12 @@ typedef struct {
 static void path_append(ctx_t *c, const char *s) {
   size_t n = strlen(s);
   if (c->len + n + 4 > PATH_BUF) {
+    /* Keep what fits and mark the cut; room for "..." and NUL is kept. */
     if (c->len + 4 <= PATH_BUF) {
-      memcpy(c->path + c->len, "...", 4);
-      c->len += 3;
+      size_t room = PATH_BUF - 4 - c->len;
+      memcpy(c->path + c->len, s, room);
+      memcpy(c->path + c->len + room, "...", 4);
+      c->len += room + 3;
     }
     return;
   }
@@ -173,32 +176,41 @@ static size_t push_index(ctx_t *c, size_t i) {
   return mark;
 }
 
-/* Fills the diagnostic with "<path>: <reason>" and returns `err`. */
-static int fail(ctx_t *c, int err, const char *fmt, ...)
+/* Fills the diagnostic with "<path>: <reason>" for the code `err`. */
+static void fail_set(ctx_t *c, int err, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
-static int fail(ctx_t *c, int err, const char *fmt, ...) {
+static void fail_set(ctx_t *c, int err, const char *fmt, ...) {
   char reason[IBPT_WHY_MAX];
   va_list ap;
   va_start(ap, fmt);
   vsnprintf(reason, sizeof(reason), fmt, ap);
   va_end(ap);
-  return ibpt_diag_set(c->diag, err, "%s: %s", c->len ? c->path : "(root)",
-                       reason);
+  ibpt_diag_set(c->diag, err, "%s: %s", c->len ? c->path : "(root)", reason);
 }
 
-/* Like fail(), for the member `key` of the current object. */
-static int fail_key(ctx_t *c, const char *key, int err, const char *fmt, ...)
-    __attribute__((format(printf, 4, 5)));
-static int fail_key(ctx_t *c, const char *key, int err, const char *fmt,
-                    ...) {
+/* Like fail_set(), for the member `key` of the current object. */
+static void fail_key_set(ctx_t *c, const char *key, int err, const char *fmt,
+                         ...) __attribute__((format(printf, 4, 5)));
+static void fail_key_set(ctx_t *c, const char *key, int err, const char *fmt,
+                         ...) {
   char reason[IBPT_WHY_MAX];
   va_list ap;
   va_start(ap, fmt);
   vsnprintf(reason, sizeof(reason), fmt, ap);
   va_end(ap);
   push_key(c, key);
-  return fail(c, err, "%s", reason);
+  fail_set(c, err, "%s", reason);
 }
+
+/*
+ * `return fail(c, err, ...)` fills the diagnostic and returns `err`. Macros
+ * rather than functions so that the code returned is visibly `err` (the
+ * static analyser does not look into variadic functions); `err` is always
+ * a constant or a plain variable here.
+ */
+#define fail(c, err, ...) (fail_set((c), (err), __VA_ARGS__), (err))
+#define fail_key(c, key, err, ...) \
+  (fail_key_set((c), (key), (err), __VA_ARGS__), (err))
 
 static int fail_missing(ctx_t *c, const char *key) {
   return fail(c, IBPT_ESCENE, "missing required key \"%s\"", key);
@@ -418,7 +430,8 @@ static int parse_camera(ctx_t *c, const cJSON *cam) {
   if ((err = get_vec(c, cam, "target", 3, 1, target, &have))) return err;
   if ((err = get_vec(c, cam, "up", 3, 1, up, &have))) return err;
   if ((err = get_number(c, cam, "fov_y", 1, &fov, &have))) return err;
-  if (!(fov > 0.0 && fov < 180.0))
+  /* Checked as the 32-bit value: 179.999999999 would round to 180. */
+  if (!((float)fov > 0.0f && (float)fov < 180.0f))
     return fail_key(c, "fov_y", IBPT_ESCENE, "must be in (0, 180)");
   if ((err = get_number(c, cam, "aperture_radius", 0, &aperture, &have)))
     return err;
@@ -980,15 +993,15 @@ static int json_error(ibpt_diag_t *diag, const char *s, size_t len,
   size_t ws = 0;
   while (ws < len && (unsigned char)s[ws] <= 32) ws++;
   if (ws == len)
-    return ibpt_diag_set(diag, IBPT_EPARSE, "(root): invalid JSON: empty "
-                                            "input");
-  return ibpt_diag_set(diag, IBPT_EPARSE,
-                       "(root): invalid JSON at byte %zu (line %zu, column "
-                       "%zu)%s",
-                       off, line, col,
-                       json_truncated(s, len)
-                           ? ": unexpected end of input (truncated?)"
-                           : "");
+    ibpt_diag_set(diag, IBPT_EPARSE, "(root): invalid JSON: empty input");
+  else
+    ibpt_diag_set(diag, IBPT_EPARSE,
+                  "(root): invalid JSON at byte %zu (line %zu, column %zu)%s",
+                  off, line, col,
+                  json_truncated(s, len)
+                      ? ": unexpected end of input (truncated?)"
+                      : "");
+  return IBPT_EPARSE;
 }
 
 /* ---- Entry points ---- */
@@ -1034,11 +1047,13 @@ int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
   } else {
     size_t off = end != NULL && end >= text ? (size_t)(end - text) : len;
     while (off < len && (unsigned char)text[off] <= 32) off++;
-    if (off < len)
-      err = ibpt_diag_set(diag, IBPT_EPARSE,
-                          "(root): invalid JSON: unexpected data after the "
-                          "top-level value at byte %zu",
-                          off);
+    if (off < len) {
+      ibpt_diag_set(diag, IBPT_EPARSE,
+                    "(root): invalid JSON: unexpected data after the "
+                    "top-level value at byte %zu",
+                    off);
+      err = IBPT_EPARSE;
+    }
   }
   if (err == 0) {
     ctx_t c;

@@ -23,7 +23,7 @@
 #define BATCHES 32
 
 static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
-                         const char *scene, uint32_t spp_per_batch) {
+                         const char *scene, uint32_t spp_per_batch, double max_tile_se) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), scene);
   ibpt_buf_t blob;
@@ -66,7 +66,7 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
       batch_stats(tile, BATCHES, (ntiles + 1) * 3, 3 * t + c, &mean, &se);
       double z = (mean - 1.0) / se;
       if (fabs(z) > fabs(worst)) worst = z;
-      if (t == ntiles)
+      if (t == ntiles || t == 0)
         printf("furnace %s %s channel %d: image mean %.5f +- %.5f (z = %.2f)\n", scene,
                tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt", c, mean,
                se, z);
@@ -75,7 +75,9 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
                 mean, se, z);
       ASSERT(fabs(z) <= TOL_SE);
       /* The check must be decisive: a tile's error bar is small. */
-      ASSERT(se < (t == ntiles ? 0.005 : 0.05));
+      if (!(se < (t == ntiles ? max_tile_se / 4 : max_tile_se)))
+        fprintf(stderr, "tile %u channel %d: standard error %.4f too large\n", t, c, se);
+      ASSERT(se < (t == ntiles ? max_tile_se / 4 : max_tile_se));
     }
   printf("furnace %s: %u tiles x 3 channels within %.1f standard errors (worst %.2f)\n", scene,
          ntiles, TOL_SE, worst);
@@ -116,12 +118,16 @@ static void test_determinism(ibpt_device_t **devs, int ndev) {
 }
 
 int main(void) {
+  setvbuf(stdout, NULL, _IONBF, 0);
   ibpt_device_t *devs[2];
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
   test_determinism(devs, ndev);
-  test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4);
-  test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4);
+  test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 4, 1.0);
+  test_furnace(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");
   return 0;

@@ -35,7 +35,7 @@ struct ibpt_device {
   cl_context ctx;
   cl_command_queue queue;
   cl_program program;
-  cl_kernel k_pt, k_trace;
+  cl_kernel k_pt, k_lt, k_trace;
   cl_mem scene;
   cl_mem film;
   size_t film_pixels;
@@ -282,6 +282,7 @@ int ibpt_device_open(int index, ibpt_device_t **out, ibpt_diag_t *diag) {
   err = build_program(d, diag);
   if (err) goto fail;
   d->k_pt = clCreateKernel(d->program, "ibpt_pt_pass", &cerr);
+  if (cerr == CL_SUCCESS) d->k_lt = clCreateKernel(d->program, "ibpt_lt_pass", &cerr);
   if (cerr == CL_SUCCESS) d->k_trace = clCreateKernel(d->program, "ibpt_trace_test", &cerr);
   if (cerr != CL_SUCCESS) {
     err = cl_fail(diag, cerr, "clCreateKernel");
@@ -299,6 +300,7 @@ void ibpt_device_close(ibpt_device_t *d) {
   if (d->film) clReleaseMemObject(d->film);
   if (d->scene) clReleaseMemObject(d->scene);
   if (d->k_pt) clReleaseKernel(d->k_pt);
+  if (d->k_lt) clReleaseKernel(d->k_lt);
   if (d->k_trace) clReleaseKernel(d->k_trace);
   if (d->program) clReleaseProgram(d->program);
   if (d->queue) clReleaseCommandQueue(d->queue);
@@ -344,16 +346,25 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
                          float *out, ibpt_diag_t *diag) {
   if (!d->scene || pp->width != d->width || pp->height != d->height)
     return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: no scene, or a film size mismatch");
-  if (technique != IBPT_TECH_PT)
-    return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: technique %u is not available", technique);
-  cl_kernel k = d->k_pt;
-  cl_int err = clSetKernelArg(k, 0, sizeof(cl_mem), &d->scene);
+  if (technique != IBPT_TECH_PT && technique != IBPT_TECH_LT)
+    return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: unknown technique %u", technique);
+  cl_kernel k = technique == IBPT_TECH_PT ? d->k_pt : d->k_lt;
+  cl_int err;
+  if (technique == IBPT_TECH_LT) {
+    /* Light paths splat anywhere: the film starts from zero. */
+    float zero = 0.0f;
+    err = clEnqueueFillBuffer(d->queue, d->film, &zero, sizeof(zero), 0,
+                              d->film_pixels * 4 * sizeof(float), 0, NULL, NULL);
+    if (err != CL_SUCCESS) return cl_fail(diag, err, "clearing the film");
+  }
+  err = clSetKernelArg(k, 0, sizeof(cl_mem), &d->scene);
   err |= clSetKernelArg(k, 1, sizeof(*pp), pp);
   err |= clSetKernelArg(k, 2, sizeof(cl_mem), &d->film);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "clSetKernelArg");
   size_t gsize = global_size(d->film_pixels);
   err = clEnqueueNDRangeKernel(d->queue, k, 1, NULL, &gsize, NULL, 0, NULL, NULL);
-  if (err != CL_SUCCESS) return cl_fail(diag, err, "launching the PT pass");
+  if (err != CL_SUCCESS)
+    return cl_fail(diag, err, technique == IBPT_TECH_PT ? "launching the PT pass" : "launching the LT pass");
   err = clEnqueueReadBuffer(d->queue, d->film, CL_TRUE, 0, d->film_pixels * 4 * sizeof(float), out,
                             0, NULL, NULL);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "reading the film back");

@@ -85,7 +85,8 @@ static void *device_main(void *arg) {
     if (!more) break;
     ibpt_pass_params_t pp = {0};
     pp.seed = st->opts->seed;
-    pp.flags = st->opts->technique == IBPT_RENDER_IBPT ? IBPT_FLAG_BIDIR : 0;
+    pp.n_pt = st->use[IBPT_TECH_PT] ? 1.0f : 0.0f;
+    pp.n_lt = st->use[IBPT_TECH_LT] ? 1.0f : 0.0f;
     pp.sample_begin = begin;
     pp.sample_count = count;
     pp.width = st->width;

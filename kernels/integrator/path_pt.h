@@ -2,22 +2,22 @@
  * The PT pass: a path from the thin-lens camera, a BSDF-sampled walk with
  * Russian roulette after rr_depth segments and at most max_depth segments,
  * an explicit connection to a random light point at every non-specular
- * vertex (VE) and implicit light hits (VI), weighted by the power
- * heuristic. The state per path is a fixed handful of registers whatever
- * its length.
+ * vertex (VE) and implicit light hits (VI). Each contribution is weighted
+ * by the power heuristic over the four IBPT strategies (or over VE and VI
+ * alone when n_lt is 0), from the one float S the path carries (mis.h).
  */
 #ifndef IBPT_INTEGRATOR_PATH_PT_H
 #define IBPT_INTEGRATOR_PATH_PT_H
 
 #include "../bsdf/bsdf.h"
-#include "../camera/camera.h"
 #include "../light/light.h"
 #include "../util/rng.h"
+#include "mis.h"
 #include "surface.h"
 
 /* Survival probability is capped below 1 so that paths in lossless
  * enclosures (the furnace) still end; the estimator stays unbiased. */
-#define PT_RR_MAX_SURVIVAL 0.95f
+#define RR_MAX_SURVIVAL 0.95f
 
 /* Radiance of one camera path through pixel `pixel`. */
 IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
@@ -27,71 +27,125 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
   float u1 = rng_next(rng), u2 = rng_next(rng);
   vec3 lens;
   ray_t ray = camera_ray(cam, fx, fy, u1, u2, &lens);
+  MIS_RECORD_VERTEX(0, 0, lens, cam->forward, cam->forward, IBPT_NO_INDEX);
+
+  /* Squared count ratio (n_LT / n_PT)^2 of the light strategies. */
+  float c2 = pp->n_pt > 0.0f ? mis_sq(pp->n_lt / pp->n_pt) : 0.0f;
+  float p_lens = mis_lens_pdf(cam);
+  /* p->(x0, x1), projected solid angle at the lens. */
+  float p01 = mis_camera_pdf_proj(cam, ray.d);
 
   vec3 radiance = v3_splat(0.0f);
   vec3 beta = v3_splat(1.0f);
-  /* Solid-angle pdf of the last BSDF sample; delta when the last vertex
-   * cannot be connected to a light (the lens, or a specular vertex). */
-  float prev_pdf = 0.0f;
+  float s_float = 0.0f; /* S_{m-1} while at vertex x_m, m >= 2 */
+  float s0 = 0.0f;      /* 1 / (p->(x0, x1) G(x0, x1)) */
+  float prev_pdf = 0.0f; /* solid-angle pdf of sampling x_m from x_{m-1} */
   int prev_delta = 1;
+  vec3 prev_p = lens; /* x_{m-1}: rays start lifted off it, distances do not */
+  mis_vertex_t pv = {0}; /* x_{m-1}, waiting for x_m */
   ibpt_u32 max_depth = pp->max_depth;
 
-  for (ibpt_u32 depth = 1; depth <= max_depth; depth++) {
+  for (ibpt_u32 m = 1; m <= max_depth; m++) {
     hit_t hit;
     if (!scene_intersect(sc, ray, 0.0f, 3.0e38f, 0, &hit)) break;
     surface_t s = surface_at(sc, ray, &hit);
-    vec3 wo = v3_neg(ray.d);
+    /* Directions and distances between the vertices themselves (rays
+     * start lifted off surfaces), so that both passes and the densities
+     * agree on every path. */
+    vec3 dp = v3_sub(s.p, prev_p);
+    float dist2 = v3_dot(dp, dp);
+    vec3 wo = dist2 > 0.0f ? v3_scale(dp, -1.0f / ibpt_sqrt(dist2)) : v3_neg(ray.d);
+    float cos_in = ibpt_fabs(v3_dot(s.ng, wo)); /* |cos| at x_m toward x_{m-1} */
+    MIS_RECORD_VERTEX(0, (int)m, s.p, s.ng, s.ns, s.material);
+    if (m == 1) {
+      s0 = dist2 / (p01 * v3_dot(ray.d, cam->forward) * cos_in);
+    } else {
+      /* The segment x_{m-1} -> x_m is known: fold x_{m-1} into S. */
+      float pf;
+      float ratio = mis_segment_ratio(&pv, s.p, &prev_pdf, &pf);
+      if (m == 2)
+        s_float = mis_first_float(pv.delta, s0, pf, ratio, p_lens * p01);
+      else
+        s_float = mis_cap(s_float * mis_sq(ratio));
+    }
 
-    /* Implicit view path (VI): this vertex happens to lie on a light. */
+    /* Implicit view path (VI): x_m happens to lie on a light (k = m). */
     if (s.light != IBPT_NO_INDEX) {
       vec3 le = light_emission(sc, s.light, s.ng, wo);
       if (!v3_is_black(le)) {
-        float w = 1.0f;
-        if (!prev_delta) {
-          float cos_l = ibpt_fabs(v3_dot(s.ng, wo));
-          float pl = light_pdf_area(sc, s.light) * hit.t * hit.t / cos_l;
-          w = mis_power(prev_pdf, pl);
-        }
+        float pl = light_pdf_area(sc, s.light);
+        float r_ve = prev_delta ? 0.0f : pl * dist2 / (prev_pdf * cos_in);
+        float r_l2;
+        if (m == 1) /* LE (light point to lens) and LI (emission hits the lens) */
+          r_l2 = mis_sq(pl * s0) +
+                 (p_lens > 0.0f ? mis_sq(pl * MIS_EMISSION_PDF_PROJ / (p_lens * p01)) : 0.0f);
+        else
+          r_l2 = s_float * mis_sq(pl * MIS_EMISSION_PDF_PROJ);
+        float w = mis_weight(mis_sq(r_ve) + c2 * r_l2);
+        MIS_RECORD_WEIGHT(MIS_VI, (int)m, s.p, s.ng, s.light, w);
         radiance = v3_add(radiance, v3_scale(v3_mul(beta, le), w));
       }
     }
-    if (depth == max_depth) break;
+    if (m == max_depth) break;
 
-    IBPT_GLOBAL const ibpt_material_t *m = &sc->materials[s.material];
+    IBPT_GLOBAL const ibpt_material_t *mat = &sc->materials[s.material];
     float ul0 = rng_next(rng), ul1 = rng_next(rng), ul2 = rng_next(rng);
     float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);
     float urr = rng_next(rng);
+    int delta = bsdf_is_delta(mat);
 
-    /* Explicit view path (VE): connect to a random light point. */
+    /* Explicit view path (VE): connect x_m to a light point y (k = m+1). */
     light_sample_t ls;
-    if (!bsdf_is_delta(m) && light_sample(sc, ul0, ul1, ul2, &ls)) {
+    if (!delta && light_sample(sc, ul0, ul1, ul2, &ls)) {
       vec3 d = v3_sub(ls.p, s.p);
-      float dist2 = v3_dot(d, d);
-      vec3 wi = v3_scale(d, 1.0f / ibpt_sqrt(dist2));
+      float d2 = v3_dot(d, d);
+      vec3 wi = v3_scale(d, 1.0f / ibpt_sqrt(d2));
       float cos_l = -v3_dot(ls.n, wi);
-      if (cos_l > 0.0f && dist2 > 0.0f) {
-        float pb, pbr;
-        vec3 f = bsdf_eval(m, s.ns, s.ng, wo, wi, &pb, &pbr);
+      if (cos_l > 0.0f && d2 > 0.0f) {
+        float pb, pb_rev;
+        vec3 f = bsdf_eval(mat, s.ns, s.ng, wo, wi, &pb, &pb_rev);
         if (!v3_is_black(f) && scene_visible(sc, s.p, s.ng, ls.p, ls.n)) {
-          float pl = ls.pdf_a * dist2 / cos_l;
-          float w = mis_power(pl, pb);
-          vec3 c = v3_scale(v3_mul(f, ls.le), ibpt_fabs(v3_dot(wi, s.ns)) * w / pl);
+          float cos_out = ibpt_fabs(v3_dot(s.ng, wi));
+          float g = cos_out * cos_l / d2; /* G(x_m, y) */
+          float r_vi = pb * cos_l / (d2 * ls.pdf_a);
+          /* p<-(x_m, x_{m-1}), with the light side toward y. */
+          float p_rev = mis_proj(pb_rev, cos_in);
+          float r_l2;
+          if (m == 1) {
+            float li = p_lens > 0.0f ? mis_sq(p_rev / (p_lens * p01)) : 0.0f;
+            r_l2 = mis_sq(MIS_EMISSION_PDF_PROJ * g) * (mis_sq(s0) + li);
+          } else {
+            r_l2 = s_float * mis_sq(p_rev * MIS_EMISSION_PDF_PROJ * g);
+          }
+          float w = mis_weight(mis_sq(r_vi) + c2 * r_l2);
+          MIS_RECORD_WEIGHT(MIS_VE, (int)m + 1, ls.p, ls.n, ls.light, w);
+          float pl_sa = ls.pdf_a * d2 / cos_l;
+          vec3 c = v3_scale(v3_mul(f, ls.le), ibpt_fabs(v3_dot(wi, s.ns)) * w / pl_sa);
           radiance = v3_add(radiance, v3_mul(beta, c));
         }
       }
     }
 
     bsdf_sample_t bs;
-    if (!bsdf_sample(m, s.ns, s.ng, wo, ub0, ub1, ub2, 1, &bs)) break;
+    if (!bsdf_sample(mat, s.ns, s.ng, wo, ub0, ub1, ub2, 1, &bs)) break;
+    pv.mat = mat;
+    pv.p = s.p;
+    pv.ng = s.ng;
+    pv.ns = s.ns;
+    pv.w_back = wo;
+    pv.cos_back = cos_in;
+    pv.pdf = bs.pdf;
+    pv.pdf_rev = bs.pdf_rev;
+    pv.delta = bs.delta;
     beta = v3_mul(beta, bs.weight);
-    prev_pdf = bs.pdf;
     prev_delta = bs.delta;
-    if (depth >= pp->rr_depth) {
-      float q = ibpt_fmin(PT_RR_MAX_SURVIVAL, v3_max_component(beta));
+    if (m >= pp->rr_depth) {
+      float q = ibpt_fmin(RR_MAX_SURVIVAL, v3_max_component(beta));
       if (!(urr < q)) break;
       beta = v3_scale(beta, 1.0f / q);
     }
     ray = surface_spawn(sc, s.p, s.ng, bs.wi);
+    prev_p = s.p;
   }
   return radiance;
 }

@@ -1,0 +1,144 @@
+/*
+ * Densities shared by the PT and LT passes for the one-float MIS over four
+ * strategies (VI, VE, LE, LI); see ../shared/ibpt-notes.md and the README.
+ *
+ * Notation: a path x0 x1 ... xk runs from the lens (x0) to a light (xk).
+ * p->(xi, xj) and p<-(xi, xj) are densities at xi of sampling the direction
+ * toward xj, per unit projected solid angle (solid-angle pdf divided by
+ * |cos| at xi against the geometric normal), as the camera-side and the
+ * light-side walk would sample it. G is the geometric term with geometric
+ * normals. Delta vertices have p-> = p<- = 1: their densities cancel in
+ * every ratio, and only the strategies that cannot make them are zeroed.
+ *
+ * The PT pass carries S = (pLE/pVE)^2 (1 + (pLI/pLE)^2) in the form
+ * S_m = S_{m-1} (p<-(xm, xm-1) / p->(xm, xm+1))^2, the LT pass the mirror
+ * float T. Russian roulette stays out of every density, so both passes
+ * agree on every path's weights.
+ */
+#ifndef IBPT_INTEGRATOR_MIS_H
+#define IBPT_INTEGRATOR_MIS_H
+
+#include "../bsdf/bsdf.h"
+#include "../camera/camera.h"
+
+/* Caps the running float below float overflow, so that inf * 0 never
+ * turns a weight into NaN on very long glossy paths; a path whose ratio
+ * reaches this has a weight below 1e-35 under the other pass anyway. */
+#define MIS_FLOAT_MAX 1.0e35f
+
+/* Emission density per unit projected solid angle of a Lambertian
+ * emitter: (cos / pi) / cos. */
+#define MIS_EMISSION_PDF_PROJ IBPT_INV_PI
+
+IBPT_DEVICE float mis_sq(float x) { return x * x; }
+
+IBPT_DEVICE float mis_cap(float x) { return x < MIS_FLOAT_MAX ? x : MIS_FLOAT_MAX; }
+
+/* Camera density p->(x0, x1) per unit projected solid angle for a
+ * direction leaving the lens, film-wide: 1 / (A cos^4), A the film area at
+ * unit distance. */
+IBPT_DEVICE float mis_camera_pdf_proj(const camera_t *c, vec3 dir) {
+  float ct = v3_dot(dir, c->forward);
+  if (ct <= 0.0f) return 0.0f;
+  float area = 4.0f * c->tan_w * c->tan_h;
+  return 1.0f / (area * ct * ct * ct * ct);
+}
+
+/* Lens density per unit area, 1 / (pi r^2); 0 for a pinhole (whose lens
+ * cannot be hit, so it has no LI strategy). */
+IBPT_DEVICE float mis_lens_pdf(const camera_t *c) {
+  return c->radius > 0.0f ? 1.0f / (IBPT_PI * c->radius * c->radius) : 0.0f;
+}
+
+/* A solid-angle pdf as a projected-solid-angle one, against |cos|. */
+IBPT_DEVICE float mis_proj(float pdf_sa, float abs_cos) {
+  return abs_cos > 0.0f ? pdf_sa / abs_cos : 0.0f;
+}
+
+/* The power-heuristic weight 1 / (1 + sum of squared density ratios). */
+IBPT_DEVICE float mis_weight(float sum_sq_ratios) { return 1.0f / (1.0f + sum_sq_ratios); }
+
+
+
+
+/*
+ * A scattering vertex whose sampled direction is waiting for the next
+ * vertex. Rays start lifted off surfaces, so the segment between the two
+ * vertices differs a little from the sampled direction; the densities are
+ * re-evaluated for the segment itself, so that both passes and the
+ * brute-force reference agree on every path to float precision.
+ */
+typedef struct {
+  IBPT_GLOBAL const ibpt_material_t *mat;
+  vec3 p, ng, ns;
+  vec3 w_back;    /* unit direction toward the vertex before this one */
+  float cos_back; /* |ng . w_back| */
+  float pdf, pdf_rev; /* as sampled, solid angle; fallbacks */
+  int delta;
+} mis_vertex_t;
+
+/*
+ * For the segment from `v` to `next_p`: returns the ratio
+ * p(v -> back) / p(v -> next) of projected densities (1 at a delta
+ * vertex), the solid-angle pdf of sampling the segment in `*pdf_sa`, and
+ * its projected density (1 at a delta vertex) in `*pf_proj`.
+ */
+IBPT_DEVICE float mis_segment_ratio(const mis_vertex_t *v, vec3 next_p, float *pdf_sa,
+                                    float *pf_proj) {
+  if (v->delta) {
+    *pdf_sa = 0.0f;
+    *pf_proj = 1.0f;
+    return 1.0f;
+  }
+  vec3 w = v3_normalize(v3_sub(next_p, v->p));
+  float pdf, pdf_rev;
+  bsdf_eval(v->mat, v->ns, v->ng, v->w_back, w, &pdf, &pdf_rev);
+  if (!(pdf > 0.0f) || !(pdf_rev > 0.0f)) {
+    pdf = v->pdf;
+    pdf_rev = v->pdf_rev;
+  }
+  float cos_next = ibpt_fabs(v3_dot(v->ng, w));
+  *pdf_sa = pdf;
+  *pf_proj = mis_proj(pdf, cos_next);
+  return mis_proj(pdf_rev, v->cos_back) / *pf_proj;
+}
+
+/*
+ * The running float after the first scattering vertex: the part of the
+ * other pass's connection strategy (zero when that vertex is a delta) plus
+ * the part of its implicit strategy, whose endpoint density is
+ * `end_scale` (0: that strategy does not exist).
+ */
+IBPT_DEVICE float mis_first_float(int delta, float inv_pg, float pf_proj, float ratio,
+                                  float end_scale) {
+  float connect = delta ? 0.0f : mis_sq(inv_pg / pf_proj);
+  float hit = end_scale > 0.0f ? mis_sq(ratio / end_scale) : 0.0f;
+  return mis_cap(connect + hit);
+}
+
+/* Strategy names, for the test hooks below. */
+#define MIS_VI 0
+#define MIS_VE 1
+#define MIS_LE 2
+#define MIS_LI 3
+
+/*
+ * Host test builds define IBPT_MIS_RECORD and these functions to capture
+ * every path vertex and every weight the passes compute, so that a test
+ * can recompute all four densities from scratch. On the device they
+ * vanish.
+ */
+#ifdef IBPT_MIS_RECORD
+void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, ibpt_u32 material);
+void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt_u32 light,
+                       float w);
+#define MIS_RECORD_VERTEX(side, index, p, ng, ns, material) \
+  mis_record_vertex(side, index, p, ng, ns, material)
+#define MIS_RECORD_WEIGHT(strategy, k, endpoint, endpoint_n, light, w) \
+  mis_record_weight(strategy, k, endpoint, endpoint_n, light, w)
+#else
+#define MIS_RECORD_VERTEX(side, index, p, ng, ns, material) ((void)0)
+#define MIS_RECORD_WEIGHT(strategy, k, endpoint, endpoint_n, light, w) ((void)0)
+#endif
+
+#endif

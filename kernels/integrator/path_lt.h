@@ -1,0 +1,221 @@
+/*
+ * The LT pass: a path from a light (chosen in proportion to power, point
+ * by area, direction cosine-weighted), a BSDF-sampled walk carrying
+ * importance with the adjoint shading-normal correction, an explicit
+ * connection to a random lens point at every non-specular vertex (LE,
+ * splatted to the pixel it lands on), and lens hits by chance when the
+ * aperture is finite (LI). Weights come from the one float T (mis.h).
+ * Each splat is divided by the W*H light paths of a pass.
+ */
+#ifndef IBPT_INTEGRATOR_PATH_LT_H
+#define IBPT_INTEGRATOR_PATH_LT_H
+
+#include "../film/film.h"
+#include "path_pt.h"
+
+/* Where a lens-bound ray crosses the lens disk (the plane through the
+ * camera origin facing `forward`, radius r), at distance t < tmax. */
+IBPT_DEVICE int lt_hit_lens(const camera_t *c, ray_t r, float tmax, float *t_out) {
+  float denom = v3_dot(r.d, c->forward);
+  if (denom >= 0.0f) return 0; /* the lens is hit from the scene side only */
+  float t = v3_dot(v3_sub(c->origin, r.o), c->forward) / denom;
+  if (!(t > 0.0f && t < tmax)) return 0;
+  vec3 q = v3_sub(v3_madd(r.o, r.d, t), c->origin);
+  if (v3_dot(q, q) > c->radius * c->radius) return 0;
+  *t_out = t;
+  return 1;
+}
+
+/* Traces one light path and splats its contributions into `film`. */
+IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
+                               const ibpt_pass_params_t *pp, rng_t *rng,
+                               IBPT_GLOBAL float *film) {
+  float ul0 = rng_next(rng), ul1 = rng_next(rng), ul2 = rng_next(rng);
+  float ud0 = rng_next(rng), ud1 = rng_next(rng);
+  light_sample_t ls;
+  if (!light_sample(sc, ul0, ul1, ul2, &ls)) return;
+  MIS_RECORD_VERTEX(1, 0, ls.p, ls.n, ls.n, IBPT_NO_INDEX);
+  frame_t lf = frame_from_normal(ls.n);
+  vec3 wl = frame_to_world(lf, sample_cosine_hemisphere(ud0, ud1));
+  float cos_light = v3_dot(wl, ls.n);
+  if (!(cos_light > 0.0f)) return;
+
+  /* Squared count ratio (n_PT / n_LT)^2 of the view strategies. */
+  float c2 = pp->n_lt > 0.0f ? mis_sq(pp->n_pt / pp->n_lt) : 0.0f;
+  float p_lens = mis_lens_pdf(cam);
+  float inv_paths = 1.0f / ((float)pp->width * (float)pp->height);
+  float pix_area = camera_pixel_area(cam);
+  ibpt_u32 max_depth = pp->max_depth;
+
+  /* Emitted power per unit projected solid angle over the pdfs. */
+  vec3 beta = v3_scale(ls.le, IBPT_PI / ls.pdf_a);
+  float t_float = 0.0f; /* T_{n-1} while the ray leaves v_n, n >= 2 */
+  float t0 = 0.0f;      /* 1 / (p<-(v0, v1) G(v0, v1)) */
+  float end_scale = ls.pdf_a * MIS_EMISSION_PDF_PROJ; /* pLight p<-(v0, v1) */
+  mis_vertex_t pv = {0}; /* v_n, waiting for the vertex its ray reaches */
+  vec3 prev_p = ls.p; /* v_n: rays start lifted off it, distances do not */
+  ray_t ray = surface_spawn(sc, ls.p, ls.n, wl);
+
+  /* Explicit light path of one segment (LE, k = 1): the light point itself
+   * connected to a lens point, the only way light tracing sees a light
+   * directly through a pinhole. */
+  {
+    float uq0 = rng_next(rng), uq1 = rng_next(rng);
+    vec3 x0 = cam->origin;
+    if (cam->radius > 0.0f) {
+      vec3 dk = sample_disk_concentric(uq0, uq1);
+      x0 = v3_add(x0, v3_add(v3_scale(cam->right, dk.x * cam->radius),
+                             v3_scale(cam->up, dk.y * cam->radius)));
+    }
+    vec3 d = v3_sub(ls.p, x0);
+    float d2 = v3_dot(d, d);
+    vec3 to_scene = v3_scale(d, 1.0f / ibpt_sqrt(d2));
+    float cos_l = -v3_dot(ls.n, to_scene);
+    float fx, fy;
+    if (d2 > 0.0f && cos_l > 0.0f && camera_film_coords(cam, x0, to_scene, &fx, &fy) &&
+        scene_visible(sc, ls.p, ls.n, x0, cam->forward)) {
+      float cos0 = v3_dot(to_scene, cam->forward);
+      float g = cos0 * cos_l / d2; /* G(x0, x1), x1 on the light */
+      float r_vi = mis_camera_pdf_proj(cam, to_scene) * g / ls.pdf_a;
+      float r_li = p_lens > 0.0f ? MIS_EMISSION_PDF_PROJ * g / p_lens : 0.0f;
+      float w = mis_weight(mis_sq(r_li) + c2 * mis_sq(r_vi));
+      MIS_RECORD_WEIGHT(MIS_LE, 1, x0, cam->forward, ls.light, w);
+      float scale = cos_l / (ls.pdf_a * d2 * pix_area * cos0 * cos0 * cos0) * w * inv_paths;
+      film_splat(film, pp->width, fx, fy, v3_scale(ls.le, scale));
+    }
+  }
+
+  /* The ray leaves v_n; n = 0 is the light. */
+  for (ibpt_u32 n = 0;; n++) {
+    hit_t hit;
+    int got = scene_intersect(sc, ray, 0.0f, 3.0e38f, 0, &hit);
+
+    /* Implicit light path (LI): the ray hits the lens (k = n + 1). */
+    float tl;
+    if (p_lens > 0.0f && n + 1 <= max_depth && lt_hit_lens(cam, ray, got ? hit.t : 3.0e38f, &tl)) {
+      vec3 x0 = v3_madd(ray.o, ray.d, tl);
+      vec3 dl = v3_sub(x0, prev_p);
+      float dl2 = v3_dot(dl, dl);
+      vec3 to_scene = v3_scale(dl, -1.0f / ibpt_sqrt(dl2));
+      float fx, fy;
+      if (camera_film_coords(cam, x0, to_scene, &fx, &fy)) {
+        float cos0 = v3_dot(to_scene, cam->forward);
+        float p01 = mis_camera_pdf_proj(cam, to_scene);
+        float r_le, r_v2;
+        if (n == 0) {
+          float g = cos0 * -v3_dot(ls.n, to_scene) / dl2; /* G(x0, x1), x1 on the light */
+          r_le = p_lens / (MIS_EMISSION_PDF_PROJ * g);
+          r_v2 = mis_sq(p_lens * p01 / (ls.pdf_a * MIS_EMISSION_PDF_PROJ));
+        } else {
+          float pdf_sa, pf;
+          float ratio = mis_segment_ratio(&pv, x0, &pdf_sa, &pf);
+          float t_n = n == 1 ? mis_first_float(pv.delta, t0, pf, ratio, end_scale)
+                             : mis_cap(t_float * mis_sq(ratio));
+          float a0 = pdf_sa * cos0 / dl2; /* area density of x0 from v_n */
+          r_le = pv.delta ? 0.0f : p_lens / a0;
+          r_v2 = t_n * mis_sq(p01 * p_lens);
+        }
+        float w = mis_weight(mis_sq(r_le) + c2 * r_v2);
+        MIS_RECORD_WEIGHT(MIS_LI, (int)n + 1, x0, cam->forward, ls.light, w);
+        /* We = 1 / (pi r^2 A_pix cos^4) for film points in the pixel. */
+        float we = p_lens / (pix_area * cos0 * cos0 * cos0 * cos0);
+        film_splat(film, pp->width, fx, fy, v3_scale(beta, we * w * inv_paths));
+      }
+    }
+    if (!got) break;
+    /* v_{n+1} is useful only while a path through it fits max_depth. */
+    if (n + 2 > max_depth) break;
+    surface_t s = surface_at(sc, ray, &hit);
+    /* Directions and distances between the vertices themselves, as in
+     * the PT pass. */
+    vec3 dp = v3_sub(s.p, prev_p);
+    float dist2 = v3_dot(dp, dp);
+    vec3 w_l = dist2 > 0.0f ? v3_scale(dp, -1.0f / ibpt_sqrt(dist2)) : v3_neg(ray.d);
+    float cos_in = ibpt_fabs(v3_dot(s.ng, w_l));
+    MIS_RECORD_VERTEX(1, (int)n + 1, s.p, s.ng, s.ns, s.material);
+    if (n == 0) {
+      cos_light = -v3_dot(ls.n, w_l);
+      t0 = dist2 / (MIS_EMISSION_PDF_PROJ * cos_light * cos_in);
+    } else {
+      /* The segment v_n -> v_{n+1} is known: fold v_n into T. */
+      float pdf_sa, pf;
+      float ratio = mis_segment_ratio(&pv, s.p, &pdf_sa, &pf);
+      t_float = n == 1 ? mis_first_float(pv.delta, t0, pf, ratio, end_scale)
+                       : mis_cap(t_float * mis_sq(ratio));
+    }
+    IBPT_GLOBAL const ibpt_material_t *mat = &sc->materials[s.material];
+    int delta = bsdf_is_delta(mat);
+    float ulens0 = rng_next(rng), ulens1 = rng_next(rng);
+    float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);
+    float urr = rng_next(rng);
+
+    /* Explicit light path (LE): connect v = v_{n+1} to a lens point. */
+    if (!delta) {
+      vec3 x0 = cam->origin;
+      if (cam->radius > 0.0f) {
+        vec3 dk = sample_disk_concentric(ulens0, ulens1);
+        x0 = v3_add(x0, v3_add(v3_scale(cam->right, dk.x * cam->radius),
+                               v3_scale(cam->up, dk.y * cam->radius)));
+      }
+      vec3 d = v3_sub(s.p, x0);
+      float d2 = v3_dot(d, d);
+      vec3 to_scene = v3_scale(d, 1.0f / ibpt_sqrt(d2));
+      vec3 w_c = v3_neg(to_scene);
+      float fx, fy;
+      if (d2 > 0.0f && camera_film_coords(cam, x0, to_scene, &fx, &fy)) {
+        float pf, pf_rev;
+        /* wo toward the camera, wi toward the light: pf = p->(v, v_prev)
+         * (solid angle), pf_rev = density of sampling toward the lens. */
+        vec3 f = bsdf_eval(mat, s.ns, s.ng, w_c, w_l, &pf, &pf_rev);
+        if (!v3_is_black(f) && scene_visible(sc, s.p, s.ng, x0, cam->forward)) {
+          float cos0 = v3_dot(to_scene, cam->forward);
+          float cos_v = ibpt_fabs(v3_dot(s.ng, w_c));
+          float p01 = mis_camera_pdf_proj(cam, to_scene);
+          float g = cos0 * cos_v / d2; /* G(x0, v) */
+          float p_fwd = mis_proj(pf, cos_in); /* p->(v, v_prev) */
+          float r_v2;
+          if (n == 0)
+            r_v2 = mis_sq(p01 * g) * (mis_sq(t0) + mis_sq(p_fwd / end_scale));
+          else
+            r_v2 = t_float * mis_sq(p_fwd * p01 * g);
+          float r_li = p_lens > 0.0f ? pf_rev * cos0 / (d2 * p_lens) : 0.0f;
+          float w = mis_weight(mis_sq(r_li) + c2 * r_v2);
+          MIS_RECORD_WEIGHT(MIS_LE, (int)n + 2, x0, cam->forward, ls.light, w);
+          /* beta f |w_l.ns| |w_c.ng| / |w_l.ng| * We G / p_lens, the lens
+           * area cancelling: 1 / (d^2 A_pix cos0^3). */
+          float adj = ibpt_fabs(v3_dot(w_l, s.ns)) * cos_v / cos_in;
+          float scale = adj / (d2 * pix_area * cos0 * cos0 * cos0) * w * inv_paths;
+          film_splat(film, pp->width, fx, fy, v3_scale(v3_mul(beta, f), scale));
+        }
+      }
+    }
+
+    bsdf_sample_t bs;
+    if (!bsdf_sample(mat, s.ns, s.ng, w_l, ub0, ub1, ub2, 0, &bs)) break;
+    float cos_next = ibpt_fabs(v3_dot(s.ng, bs.wi));
+    pv.mat = mat;
+    pv.p = s.p;
+    pv.ng = s.ng;
+    pv.ns = s.ns;
+    pv.w_back = w_l;
+    pv.cos_back = cos_in;
+    pv.pdf = bs.pdf;
+    pv.pdf_rev = bs.pdf_rev;
+    pv.delta = bs.delta;
+    /* Adjoint BSDF with shading normals (Veach 1997, 5.3). */
+    float corr = cos_next > 0.0f && cos_in > 0.0f
+                     ? ibpt_fabs(v3_dot(w_l, s.ns)) * cos_next /
+                           (cos_in * ibpt_fabs(v3_dot(bs.wi, s.ns)))
+                     : 0.0f;
+    beta = v3_scale(v3_mul(beta, bs.weight), corr);
+    if (n + 1 >= pp->rr_depth) {
+      float q = ibpt_fmin(RR_MAX_SURVIVAL, v3_max_component(beta));
+      if (!(urr < q)) break;
+      beta = v3_scale(beta, 1.0f / q);
+    }
+    ray = surface_spawn(sc, s.p, s.ng, bs.wi);
+    prev_p = s.p;
+  }
+}
+
+#endif

@@ -1,0 +1,205 @@
+/*
+ * The judge of the one-float MIS: the PT and LT passes are compiled here
+ * as host C with recording hooks; for every contribution they weight, the
+ * whole path is rebuilt from its recorded vertices and the four densities
+ * pVI, pVE, pLE, pLI are computed from scratch, in double precision, from
+ * the formulas in ../shared/ibpt-notes.md (area measure, delta vertices
+ * with p-> = p<- = 1, impossible strategies at 0, Russian roulette left
+ * out). The kernel's incremental weight must agree to 1e-4 relative, the
+ * generating strategy must have a positive density, and the reference
+ * weights of each path sum to 1.
+ */
+#define IBPT_MIS_RECORD 1
+#include "integrator/path_lt.h"
+#include "integrator/path_pt.h"
+#include "render_util.h"
+#include "test_util.h"
+
+#define MAX_VERTS 80
+
+typedef struct {
+  vec3 p, ng, ns;
+  ibpt_u32 material;
+} vtx_t;
+
+static vtx_t g_side[2][MAX_VERTS];
+static const scene_t *g_sc;
+static const camera_t *g_cam;
+static double g_n_pt, g_n_lt;
+static long g_checked[4], g_failed;
+static double g_worst;
+
+void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, ibpt_u32 material) {
+  if (index >= MAX_VERTS) return;
+  g_side[side][index] = (vtx_t){p, ng, ns, material};
+}
+
+static double dcos(vec3 n, vec3 from, vec3 to) {
+  vec3 d = v3_normalize(v3_sub(to, from));
+  return fabs((double)v3_dot(n, d));
+}
+
+static double dist2(vec3 a, vec3 b) {
+  vec3 d = v3_sub(a, b);
+  return (double)v3_dot(d, d);
+}
+
+/* Projected-solid-angle density at X[i] (1 <= i <= k-1) of sampling
+ * toward X[j] given the other neighbour X[o]; 1 at a delta vertex. */
+static double bsdf_proj(const vtx_t *X, int i, int o, int j, int *delta) {
+  IBPT_GLOBAL const ibpt_material_t *m = &g_sc->materials[X[i].material];
+  *delta = bsdf_is_delta(m);
+  if (*delta) return 1.0;
+  vec3 wo = v3_normalize(v3_sub(X[o].p, X[i].p));
+  vec3 wi = v3_normalize(v3_sub(X[j].p, X[i].p));
+  float pdf, pdf_rev;
+  bsdf_eval(m, X[i].ns, X[i].ng, wo, wi, &pdf, &pdf_rev);
+  return (double)pdf / dcos(X[i].ng, X[i].p, X[j].p);
+}
+
+/* The four path densities of X[0..k] (X[0] on the lens, X[k] on light). */
+static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[4]) {
+  double r = g_cam->radius;
+  double p_lens = r > 0 ? 1.0 / (M_PI * r * r) : 1.0; /* pinhole: a common factor */
+  const ibpt_light_t *l = &g_sc->lights[light];
+  double p_light = (double)l->pdf_select / l->area;
+  double G[MAX_VERTS];
+  for (int i = 0; i < k; i++) {
+    double c0 = i == 0 ? (double)v3_dot(v3_normalize(v3_sub(X[1].p, X[0].p)), g_cam->forward)
+                       : dcos(X[i].ng, X[i].p, X[i + 1].p);
+    G[i] = c0 * dcos(X[i + 1].ng, X[i + 1].p, X[i].p) / dist2(X[i].p, X[i + 1].p);
+  }
+  /* fwd = pL0 * prod_{i=1}^{k-1} a->_i and rev = pLight * prod_{i=1}^{k-1}
+   * a<-_i, with a->_i = p->(X[i-1], X[i]) G and a<-_i = p<-(X[i+1], X[i]) G. */
+  int d, delta_1 = 0, delta_km1 = 0;
+  vec3 dir01 = v3_normalize(v3_sub(X[1].p, X[0].p));
+  double ct = (double)v3_dot(dir01, g_cam->forward);
+  double area = 4.0 * g_cam->tan_w * g_cam->tan_h;
+  double pcam = 1.0 / (area * ct * ct * ct * ct);
+  double fwd = p_lens, rev = p_light;
+  for (int i = 1; i <= k - 1; i++) {
+    double pf = i == 1 ? pcam : bsdf_proj(X, i - 1, i - 2, i, &d);
+    fwd *= pf * G[i - 1];
+    double pr = i + 1 == k ? 1.0 / M_PI : bsdf_proj(X, i + 1, i + 2, i, &d);
+    rev *= pr * G[i];
+  }
+  double a_k = (k == 1 ? pcam : bsdf_proj(X, k - 1, k - 2, k, &d)) * G[k - 1];
+  double a_0 = (k == 1 ? 1.0 / M_PI : bsdf_proj(X, 1, 2, 0, &d)) * G[0];
+  if (k >= 2) {
+    delta_km1 = bsdf_is_delta(&g_sc->materials[X[k - 1].material]);
+    delta_1 = bsdf_is_delta(&g_sc->materials[X[1].material]);
+  }
+  p[MIS_VI] = fwd * a_k;
+  p[MIS_VE] = (k >= 2 && !delta_km1) ? fwd * p_light : 0.0;
+  p[MIS_LE] = (k == 1 || !delta_1) ? rev * p_lens : 0.0;
+  p[MIS_LI] = r > 0 ? rev * a_0 : 0.0;
+}
+
+void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt_u32 light,
+                       float w) {
+  if (k + 1 > MAX_VERTS) return;
+  vtx_t X[MAX_VERTS];
+  if (strategy == MIS_VI || strategy == MIS_VE) {
+    for (int i = 0; i <= k; i++) X[i] = g_side[0][i];
+    if (strategy == MIS_VE) X[k] = (vtx_t){endpoint, endpoint_n, endpoint_n, IBPT_NO_INDEX};
+  } else {
+    /* Light-side vertices v0..v_{k-1}: X[i] = v_{k-i}; X[0] the lens. */
+    for (int i = 1; i <= k; i++) X[i] = g_side[1][k - i];
+    X[0] = (vtx_t){endpoint, endpoint_n, endpoint_n, IBPT_NO_INDEX};
+  }
+  double p[4];
+  reference_densities(X, k, light, p);
+  double n[4] = {g_n_pt, g_n_pt, g_n_lt, g_n_lt};
+  double sum = 0;
+  for (int s = 0; s < 4; s++) sum += (n[s] * p[s]) * (n[s] * p[s]);
+  double ref = (n[strategy] * p[strategy]) * (n[strategy] * p[strategy]) / sum;
+  g_checked[strategy]++;
+  if (!(p[strategy] > 0)) {
+    g_failed++;
+    fprintf(stderr, "strategy %d, k %d: the generating strategy has density %g\n", strategy, k,
+            p[strategy]);
+    return;
+  }
+  double rel = fabs((double)w - ref) / ref;
+  if (rel > g_worst) g_worst = rel;
+  if (!(rel <= 1e-4)) {
+    if (g_failed < 10)
+      fprintf(stderr, "strategy %d, k %d: kernel weight %.7g, reference %.7g (VI %g VE %g LE %g LI %g)\n",
+              strategy, k, w, ref, p[0], p[1], p[2], p[3]);
+    g_failed++;
+  }
+}
+
+/* Traces `paths` PT and LT paths (LT only when n_lt > 0) of the scene at
+ * 48x48, with the lens radius set to `aperture` when it is >= 0. */
+static void check_scene(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture) {
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 48, 48, &blob), 0);
+  if (aperture >= 0) ((ibpt_scene_header_t *)blob.base)->camera.aperture_radius = aperture;
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  camera_t cam = camera_load(&sc);
+  g_sc = &sc;
+  g_cam = &cam;
+  g_n_pt = n_pt;
+  g_n_lt = n_lt;
+  memset(g_checked, 0, sizeof(g_checked));
+  g_failed = 0;
+  g_worst = 0;
+  ibpt_pass_params_t pp = {0};
+  pp.seed = 77;
+  pp.width = cam.width;
+  pp.height = cam.height;
+  pp.max_depth = 12;
+  pp.rr_depth = 3;
+  pp.n_pt = n_pt;
+  pp.n_lt = n_lt;
+  float *film = calloc((size_t)pp.width * pp.height * 4, sizeof(float));
+  for (uint32_t i = 0; i < paths; i++) {
+    uint32_t pixel = i % (pp.width * pp.height);
+    rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, i / (pp.width * pp.height), pixel);
+    pt_trace_path(&sc, &cam, &pp, pixel, &rng);
+    if (n_lt > 0) {
+      rng = rng_init(pp.seed, IBPT_TECH_LT, i / (pp.width * pp.height), pixel);
+      lt_trace_path(&sc, &cam, &pp, &rng, film);
+    }
+  }
+  printf("%s (n_pt %g, n_lt %g, lens radius %g): checked VI %ld, VE %ld, LE %ld, LI %ld weights; "
+         "worst relative error %.2g\n",
+         path, n_pt, n_lt, (double)cam.radius, g_checked[0], g_checked[1], g_checked[2], g_checked[3], g_worst);
+  ASSERT_EQ_INT(g_failed, 0);
+  ASSERT(g_checked[MIS_VI] > 50 && g_checked[MIS_VE] > 50);
+  if (n_lt > 0) ASSERT(g_checked[MIS_LE] > 50);
+  if (n_lt > 0 && cam.radius >= 0.2f) ASSERT(g_checked[MIS_LI] > 20);
+  free(film);
+  free(blob.base);
+}
+
+int main(void) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  char path[1024];
+  const char *own[] = {"cornell-caustic.json", "furnace.json", "pinhole-furnace.json", "demo.json"};
+  for (int i = 0; i < 4; i++) {
+    snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), own[i]);
+    check_scene(path, 60000, 1, 1, -1);
+  }
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  /* A wide aperture makes lens hits (LI) common. */
+  check_scene(path, 60000, 1, 1, 0.3f);
+  check_scene(path, 30000, 1, 3, 0.3f);
+  check_scene(path, 30000, 1, 0, -1);
+  check_scene(path, 30000, 1, 1, 0.0f);
+  const char *shared[] = {"cornell-glass.json", "glasses.json"};
+  for (int i = 0; i < 2; i++) {
+    snprintf(path, sizeof(path), "%s/scenes/%s", test_shared_dir(), shared[i]);
+    FILE *f = fopen(path, "r");
+    if (!f) {
+      printf("%s not found: shared scenes not checked here\n", path);
+      continue;
+    }
+    fclose(f);
+    check_scene(path, 60000, 1, 1, -1);
+    check_scene(path, 30000, 1, 1, 0.3f);
+  }
+  printf("test_mis: all passed\n");
+  return 0;
+}

@@ -1,0 +1,1085 @@
+/*
+ * Tests of the `ibpt-scene/1` reader: every scene in scenes/ and in the
+ * shared scenes folder loads with the expected counts; a table of
+ * malformed scenes is refused with the expected code, JSON path and
+ * reason; quads, transformed meshes and camera defaults come out with the
+ * right geometry; caps are enforced.
+ */
+#include <dirent.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "ibpt/scene.h"
+#include "test_util.h"
+
+/* Folders the test uses are at most TEST_DIR_MAX bytes, so that a folder
+ * plus a file name always fits TEST_PATH_MAX. */
+#define TEST_DIR_MAX 2048
+#define TEST_PATH_MAX 4096
+
+static char g_data_dir[TEST_DIR_MAX]; /* tests/data in the source tree */
+static char g_tmp_dir[TEST_DIR_MAX];  /* a fresh temporary folder */
+
+/* Returns a malloc'ed copy of `s` with every ' turned into ", so that the
+ * JSON in the tables below reads without backslashes. */
+static char *dq(const char *s) {
+  size_t n = strlen(s);
+  char *out = malloc(n + 1);
+  ASSERT(out != NULL);
+  for (size_t i = 0; i <= n; i++) out[i] = s[i] == '\'' ? '"' : s[i];
+  return out;
+}
+
+static void write_file(const char *dir, const char *name, const char *text) {
+  char path[TEST_PATH_MAX];
+  snprintf(path, sizeof(path), "%s/%s", dir, name);
+  FILE *f = fopen(path, "wb");
+  ASSERT(f != NULL);
+  ASSERT(fwrite(text, 1, strlen(text), f) == strlen(text));
+  ASSERT(fclose(f) == 0);
+}
+
+static void remove_file(const char *dir, const char *name) {
+  char path[TEST_PATH_MAX];
+  snprintf(path, sizeof(path), "%s/%s", dir, name);
+  ASSERT(remove(path) == 0);
+}
+
+static int desc_is_zero(const ibpt_scene_desc_t *d) {
+  return d->materials == NULL && d->material_names == NULL &&
+         d->triangles == NULL && d->spheres == NULL &&
+         d->num_triangles == 0 && d->num_spheres == 0 &&
+         d->num_materials == 0;
+}
+
+/* ---- (a) Scene files ---- */
+
+typedef struct {
+  const char *file;
+  uint32_t triangles, spheres, materials, width, height, max_depth;
+  float aperture;
+} expect_t;
+
+static const expect_t project_expect[] = {
+    {"cornell-caustic.json", 12, 2, 6, 128, 128, 16, 0.02f},
+    {"furnace.json", 8, 5, 4, 64, 64, 1024, 0.04f},
+    {"pinhole-furnace.json", 8, 5, 4, 64, 64, 1024, 0.0f},
+    {"demo.json", 12 + 20, 2, 7, 256, 256, 32, 0.01f},
+};
+
+static const expect_t shared_expect[] = {
+    {"cornell-glass.json", 12, 2, 6, 256, 256, 32, 0.02f},
+    {"furnace.json", 8, 4, 4, 128, 128, 1024, 0.05f},
+    /* Two wine glasses and three quads (table, wall, light). */
+    {"glasses.json", 2 * 5376 + 3 * 2, 0, 4, 320, 240, 32, 0.01f},
+};
+
+static int cmp_str(const void *a, const void *b) {
+  return strcmp(*(char *const *)a, *(char *const *)b);
+}
+
+/* Checks what every valid scene must satisfy. */
+static void check_sane(const ibpt_scene_desc_t *d) {
+  ASSERT(d->width >= 1 && d->width <= IBPT_FILM_MAX);
+  ASSERT(d->height >= 1 && d->height <= IBPT_FILM_MAX);
+  ASSERT(d->max_depth >= 1);
+  ASSERT(d->num_materials >= 1);
+  ASSERT(d->num_triangles + d->num_spheres >= 1);
+  ASSERT(d->camera.fov_y_degrees > 0 && d->camera.fov_y_degrees < 180);
+  ASSERT(d->camera.focus_distance > 0);
+  ASSERT(d->camera.aperture_radius >= 0);
+  int lights = 0;
+  for (uint32_t i = 0; i < d->num_triangles; i++) {
+    const ibpt_desc_triangle_t *t = &d->triangles[i];
+    ASSERT(t->material < d->num_materials);
+    lights += t->emissive;
+    for (int k = 0; k < 3; k++)
+      for (int j = 0; j < 3; j++) ASSERT(isfinite(t->v[k][j]));
+    if (t->has_normals)
+      for (int k = 0; k < 3; k++) {
+        const float *n = t->n[k];
+        ASSERT_NEAR(n[0] * n[0] + n[1] * n[1] + n[2] * n[2], 1.0, 1e-5);
+      }
+  }
+  for (uint32_t i = 0; i < d->num_spheres; i++) {
+    ASSERT(d->spheres[i].material < d->num_materials);
+    ASSERT(d->spheres[i].radius > 0);
+    lights += d->spheres[i].emissive;
+  }
+  ASSERT(lights >= 1);
+}
+
+/* Loads every *.json in `dir`; `exp` lists the files with known counts. */
+static int load_folder(const char *dir, const expect_t *exp, size_t nexp) {
+  DIR *dh = opendir(dir);
+  if (dh == NULL) return -1;
+  char *names[256];
+  size_t n = 0;
+  struct dirent *e;
+  while ((e = readdir(dh)) != NULL) {
+    size_t len = strlen(e->d_name);
+    if (len > 5 && strcmp(e->d_name + len - 5, ".json") == 0) {
+      ASSERT(n < sizeof(names) / sizeof(names[0]));
+      names[n] = strdup(e->d_name);
+      ASSERT(names[n] != NULL);
+      n++;
+    }
+  }
+  closedir(dh);
+  qsort(names, n, sizeof(names[0]), cmp_str);
+  size_t matched = 0;
+  for (size_t i = 0; i < n; i++) {
+    char path[TEST_PATH_MAX];
+    snprintf(path, sizeof(path), "%s/%s", dir, names[i]);
+    ibpt_scene_desc_t d;
+    ibpt_diag_t diag;
+    int rc = ibpt_scene_load(path, &d, &diag);
+    if (rc != 0) fprintf(stderr, "%s: %s\n", path, diag.msg);
+    ASSERT_EQ_INT(rc, 0);
+    check_sane(&d);
+    for (size_t k = 0; k < nexp; k++) {
+      if (strcmp(exp[k].file, names[i]) != 0) continue;
+      matched++;
+      ASSERT_EQ_INT(d.num_triangles, exp[k].triangles);
+      ASSERT_EQ_INT(d.num_spheres, exp[k].spheres);
+      ASSERT_EQ_INT(d.num_materials, exp[k].materials);
+      ASSERT_EQ_INT(d.width, exp[k].width);
+      ASSERT_EQ_INT(d.height, exp[k].height);
+      ASSERT_EQ_INT(d.max_depth, exp[k].max_depth);
+      ASSERT_NEAR(d.camera.aperture_radius, exp[k].aperture, 1e-7);
+    }
+    printf("  %s: %u triangles, %u spheres, %u materials\n", path,
+           d.num_triangles, d.num_spheres, d.num_materials);
+    ibpt_scene_desc_free(&d);
+    free(names[i]);
+  }
+  ASSERT_EQ_INT(matched, nexp);
+  return (int)n;
+}
+
+static void test_scene_files(void) {
+  char dir[TEST_PATH_MAX];
+  snprintf(dir, sizeof(dir), "%s/scenes", test_source_dir());
+  int n = load_folder(dir, project_expect,
+                      sizeof(project_expect) / sizeof(project_expect[0]));
+  ASSERT(n >= 4);
+  snprintf(dir, sizeof(dir), "%s/scenes", test_shared_dir());
+  struct stat st;
+  if (stat(dir, &st) != 0 || !S_ISDIR(st.st_mode)) {
+    printf("  shared scenes folder %s not found: skipped\n", dir);
+    return;
+  }
+  n = load_folder(dir, shared_expect,
+                  sizeof(shared_expect) / sizeof(shared_expect[0]));
+  ASSERT(n >= 3);
+}
+
+/* ---- (b) Malformed scenes ---- */
+
+enum { BASE_NONE, BASE_DATA, BASE_TMP };
+
+typedef struct {
+  const char *json; /* ' stands for " */
+  int base;
+  int rc;
+  const char *path;   /* the message starts with "<path>: " */
+  const char *reason; /* and contains this */
+} bad_t;
+
+#define HEAD "{'format':'ibpt-scene/1',"
+#define FILM "'film':{'width':8,'height':8}"
+#define CAM_BODY "'origin':[0,1,4],'target':[0,1,0],'up':[0,1,0],'fov_y':40"
+#define CAM "'camera':{'type':'thinlens'," CAM_BODY "}"
+#define WHITE "'white':{'type':'diffuse','reflectance':[0.5,0.5,0.5]}"
+#define MATS "'materials':{" WHITE "}"
+#define QUAD                                                        \
+  "{'type':'quad','material':'white','origin':[0,0,0],'edge_u':[1,0,0]," \
+  "'edge_v':[0,0,-1]}"
+#define SHAPES(...) "'shapes':[" __VA_ARGS__ "]"
+#define SCENE(film, cam, mats, shapes) HEAD film "," cam "," mats "," shapes "}"
+/* A valid scene with one extra shape (after a good quad). */
+#define WITH_SHAPE(s) SCENE(FILM, CAM, MATS, SHAPES(s))
+#define WITH_CAM(body) SCENE(FILM, "'camera':{" body "}", MATS, SHAPES(QUAD))
+#define WITH_MAT(m) SCENE(FILM, CAM, "'materials':{" WHITE "," m "}", SHAPES(QUAD))
+#define MESH(file, extra) \
+  "{'type':'mesh','material':'white','file':'" file "'" extra "}"
+#define TMESH(t) MESH("tetra.obj", ",'transform':" t)
+
+static const bad_t bad_cases[] = {
+    /* Not JSON. */
+    {"{'format':'ibpt-scene/1','film':{'width':8", BASE_NONE, IBPT_EPARSE,
+     "(root)", "unexpected end of input"},
+    {"{'format' 'ibpt-scene/1'}", BASE_NONE, IBPT_EPARSE, "(root)",
+     "invalid JSON at byte 10 (line 1, column 11)"},
+    {SCENE(FILM, CAM, MATS, SHAPES(QUAD)) " {}", BASE_NONE, IBPT_EPARSE,
+     "(root)", "unexpected data after the top-level value"},
+    {"", BASE_NONE, IBPT_EPARSE, "(root)", "empty input"},
+    {"{'format':'ibpt-scene/1','film':{'width':NaN}}", BASE_NONE,
+     IBPT_EPARSE, "(root)", "invalid JSON"},
+    /* The top level. */
+    {"[1, 2]", BASE_NONE, IBPT_ESCENE, "(root)",
+     "must be an object (got an array)"},
+    {"{'film':{}}", BASE_NONE, IBPT_ESCENE, "(root)",
+     "missing required key \"format\""},
+    {"{'format':'ibpt-scene/2'}", BASE_NONE, IBPT_ESCENE, "format",
+     "must be \"ibpt-scene/1\" (got \"ibpt-scene/2\")"},
+    {"{'format':1}", BASE_NONE, IBPT_ESCENE, "format",
+     "must be the string \"ibpt-scene/1\" (got a number)"},
+    {HEAD "'extra':1," FILM "," CAM "," MATS "," SHAPES(QUAD) "}", BASE_NONE,
+     IBPT_ESCENE, "extra", "unknown key (a scene takes: format, name"},
+    {HEAD "'a b':1}", BASE_NONE, IBPT_ESCENE, "[\"a b\"]", "unknown key"},
+    {HEAD CAM "," MATS "," SHAPES(QUAD) "}", BASE_NONE, IBPT_ESCENE, "(root)",
+     "missing required key \"film\""},
+    {HEAD FILM "," CAM "," MATS "}", BASE_NONE, IBPT_ESCENE, "(root)",
+     "missing required key \"shapes\""},
+    {HEAD "'name':7," FILM "," CAM "," MATS "," SHAPES(QUAD) "}", BASE_NONE,
+     IBPT_ESCENE, "name", "must be a string (got a number)"},
+    /* film */
+    {SCENE("'film':{'height':8}", CAM, MATS, SHAPES(QUAD)), BASE_NONE,
+     IBPT_ESCENE, "film", "missing required key \"width\""},
+    {SCENE("'film':[8,8]", CAM, MATS, SHAPES(QUAD)), BASE_NONE, IBPT_ESCENE,
+     "film", "must be an object (got an array)"},
+    {SCENE("'film':{'width':0,'height':8}", CAM, MATS, SHAPES(QUAD)),
+     BASE_NONE, IBPT_ESCENE, "film.width", "must be in [1, 16384]"},
+    {SCENE("'film':{'width':8,'height':16385}", CAM, MATS, SHAPES(QUAD)),
+     BASE_NONE, IBPT_ESCENE, "film.height", "must be in [1, 16384]"},
+    {SCENE("'film':{'width':8.5,'height':8}", CAM, MATS, SHAPES(QUAD)),
+     BASE_NONE, IBPT_ESCENE, "film.width", "must be an integer"},
+    {SCENE("'film':{'width':'8','height':8}", CAM, MATS, SHAPES(QUAD)),
+     BASE_NONE, IBPT_ESCENE, "film.width", "must be an integer (got a string)"},
+    {SCENE("'film':{'width':1e999,'height':8}", CAM, MATS, SHAPES(QUAD)),
+     BASE_NONE, IBPT_ESCENE, "film.width", "must be finite"},
+    {SCENE("'film':{'width':8,'height':8,'depth':1}", CAM, MATS, SHAPES(QUAD)),
+     BASE_NONE, IBPT_ESCENE, "film.depth", "unknown key"},
+    /* camera */
+    {WITH_CAM("'type':'thinlens'," CAM_BODY ",'fov':40"), BASE_NONE,
+     IBPT_ESCENE, "camera.fov", "unknown key (camera takes: type, origin"},
+    {WITH_CAM("'type':'ortho'," CAM_BODY), BASE_NONE, IBPT_ESCENE,
+     "camera.type", "unknown camera type \"ortho\""},
+    {WITH_CAM(CAM_BODY), BASE_NONE, IBPT_ESCENE, "camera",
+     "missing required key \"type\""},
+    {WITH_CAM("'type':'thinlens','origin':[0,1,4],'target':[0,1,0],'up':[0,"
+              "1,0],'fov_y':180"),
+     BASE_NONE, IBPT_ESCENE, "camera.fov_y", "must be in (0, 180)"},
+    {WITH_CAM("'type':'thinlens','origin':[0,1,4],'target':[0,1,0],'up':[0,"
+              "1,0],'fov_y':0"),
+     BASE_NONE, IBPT_ESCENE, "camera.fov_y", "must be in (0, 180)"},
+    {WITH_CAM("'type':'thinlens','origin':[0,1,4],'target':[0,1,0],'up':[0,"
+              "1,0],'fov_y':179.999999999"),
+     BASE_NONE, IBPT_ESCENE, "camera.fov_y", "must be in (0, 180)"},
+    {WITH_CAM("'type':'thinlens','origin':[0,1,4],'target':[0,1,4],'up':[0,"
+              "1,0],'fov_y':40"),
+     BASE_NONE, IBPT_ESCENE, "camera.target", "must differ from origin"},
+    {WITH_CAM("'type':'thinlens','origin':[0,1,4],'target':[0,1,0],'up':[0,"
+              "0,-2],'fov_y':40"),
+     BASE_NONE, IBPT_ESCENE, "camera.up",
+     "must be nonzero and not parallel to the view direction"},
+    {WITH_CAM("'type':'thinlens','origin':[0,1,4],'target':[0,1,0],'up':[0,"
+              "0,0],'fov_y':40"),
+     BASE_NONE, IBPT_ESCENE, "camera.up", "must be nonzero"},
+    {WITH_CAM("'type':'thinlens','origin':[0,1],'target':[0,1,0],'up':[0,1,"
+              "0],'fov_y':40"),
+     BASE_NONE, IBPT_ESCENE, "camera.origin",
+     "must be an array of 3 numbers (got 2 elements)"},
+    {WITH_CAM("'type':'thinlens','origin':[0,'1',4],'target':[0,1,0],'up':"
+              "[0,1,0],'fov_y':40"),
+     BASE_NONE, IBPT_ESCENE, "camera.origin[1]",
+     "must be a number (got a string)"},
+    {WITH_CAM("'type':'thinlens','origin':[0,1e999,4],'target':[0,1,0],'up':"
+              "[0,1,0],'fov_y':40"),
+     BASE_NONE, IBPT_ESCENE, "camera.origin[1]", "must be finite"},
+    {WITH_CAM("'type':'thinlens','origin':[0,-1e999,4],'target':[0,1,0],"
+              "'up':[0,1,0],'fov_y':40"),
+     BASE_NONE, IBPT_ESCENE, "camera.origin[1]", "must be finite"},
+    {WITH_CAM("'type':'thinlens','origin':[0,1e19,4],'target':[0,1,0],'up':"
+              "[0,1,0],'fov_y':40"),
+     BASE_NONE, IBPT_ESCENE, "camera.origin[1]",
+     "magnitude must be at most 1e+18"},
+    {WITH_CAM("'type':'thinlens'," CAM_BODY ",'aperture_radius':-0.1"),
+     BASE_NONE, IBPT_ESCENE, "camera.aperture_radius", "must be >= 0"},
+    {WITH_CAM("'type':'pinhole'," CAM_BODY ",'aperture_radius':0.1"),
+     BASE_NONE, IBPT_ESCENE, "camera.aperture_radius",
+     "must be absent or 0 for a pinhole camera"},
+    {WITH_CAM("'type':'thinlens'," CAM_BODY ",'focus_distance':0"), BASE_NONE,
+     IBPT_ESCENE, "camera.focus_distance", "must be > 0"},
+    /* render */
+    {HEAD FILM "," CAM ",'render':{'max_depth':0}," MATS "," SHAPES(QUAD) "}",
+     BASE_NONE, IBPT_ESCENE, "render.max_depth", "must be in [1, 65536]"},
+    {HEAD FILM "," CAM ",'render':{'rr_depth':-1}," MATS "," SHAPES(QUAD) "}",
+     BASE_NONE, IBPT_ESCENE, "render.rr_depth", "must be in [0, 65536]"},
+    {HEAD FILM "," CAM ",'render':{'spp':8}," MATS "," SHAPES(QUAD) "}",
+     BASE_NONE, IBPT_ESCENE, "render.spp", "unknown key"},
+    /* materials */
+    {WITH_MAT("'glass':{'type':'glas','ior':1.5}"), BASE_NONE, IBPT_ESCENE,
+     "materials.glass.type", "unknown material type \"glas\""},
+    {WITH_MAT("'my glass':{'type':'glas','ior':1.5}"), BASE_NONE, IBPT_ESCENE,
+     "materials[\"my glass\"].type", "unknown material type"},
+    {WITH_MAT("'matte':{'type':'diffuse','reflectance':[0.5,0.5,0.5],"
+              "'roughness':0.1}"),
+     BASE_NONE, IBPT_ESCENE, "materials.matte.roughness",
+     "unknown key (a diffuse material takes: type, reflectance)"},
+    {WITH_MAT("'hot':{'type':'diffuse','reflectance':[1.5,0.5,0.5]}"),
+     BASE_NONE, IBPT_ESCENE, "materials.hot.reflectance[0]",
+     "must be in [0, 1]"},
+    {WITH_MAT("'m':{'type':'mirror','reflectance':[1,1,-0.1]}"), BASE_NONE,
+     IBPT_ESCENE, "materials.m.reflectance[2]", "must be in [0, 1]"},
+    {WITH_MAT("'glass':{'type':'dielectric','ior':0}"), BASE_NONE,
+     IBPT_ESCENE, "materials.glass.ior", "must be > 0"},
+    {WITH_MAT("'glass':{'type':'dielectric'}"), BASE_NONE, IBPT_ESCENE,
+     "materials.glass", "missing required key \"ior\""},
+    {WITH_MAT("'metal':{'type':'conductor','reflectance':[1,1,1],"
+              "'roughness':2}"),
+     BASE_NONE, IBPT_ESCENE, "materials.metal.roughness",
+     "must be in [0, 1]"},
+    {WITH_MAT("'metal':{'type':'conductor','reflectance':[1,1,1]}"),
+     BASE_NONE, IBPT_ESCENE, "materials.metal",
+     "missing required key \"roughness\""},
+    {WITH_MAT("'x':3"), BASE_NONE, IBPT_ESCENE, "materials.x",
+     "must be an object (got a number)"},
+    {WITH_MAT("'':{'type':'mirror','reflectance':[1,1,1]}"), BASE_NONE,
+     IBPT_ESCENE, "materials[\"\"]", "material name must not be empty"},
+    {WITH_MAT("'white':{'type':'mirror','reflectance':[1,1,1]}"), BASE_NONE,
+     IBPT_ESCENE, "materials.white", "duplicate key"},
+    {WITH_MAT("'m':{'type':'mirror','type':'mirror','reflectance':[1,1,1]}"),
+     BASE_NONE, IBPT_ESCENE, "materials.m.type", "duplicate key"},
+    /* shapes */
+    {SCENE(FILM, CAM, MATS, SHAPES()), BASE_NONE, IBPT_ESCENE, "shapes",
+     "must contain at least one shape"},
+    {SCENE(FILM, CAM, MATS, "'shapes':{}"), BASE_NONE, IBPT_ESCENE, "shapes",
+     "must be an array (got an object)"},
+    {WITH_SHAPE(QUAD ",7"), BASE_NONE, IBPT_ESCENE, "shapes[1]",
+     "must be an object (got a number)"},
+    {WITH_SHAPE(QUAD ",{'type':'cube','material':'white'}"), BASE_NONE,
+     IBPT_ESCENE, "shapes[1].type", "unknown shape type \"cube\""},
+    {WITH_SHAPE("{'type':'sphere','material':'foo','center':[0,0,0],"
+                "'radius':1}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].material",
+     "unknown material \"foo\""},
+    {WITH_SHAPE("{'type':'sphere','center':[0,0,0],'radius':1}"), BASE_NONE,
+     IBPT_ESCENE, "shapes[0]", "missing required key \"material\""},
+    {WITH_SHAPE("{'type':'sphere','material':'white','center':[0,0,0],"
+                "'radius':1,'colour':[1,1,1]}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].colour", "unknown key (a sphere"},
+    {WITH_SHAPE("{'type':'sphere','material':'white','center':[0,0,0],"
+                "'radius':1,'transform':{'scale':2}}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].transform", "unknown key (a sphere"},
+    {WITH_SHAPE("{'type':'sphere','material':'white','center':[0,0,0],"
+                "'radius':0}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].radius", "must be > 0"},
+    {WITH_SHAPE(QUAD ",{'type':'sphere','material':'white','center':[0,0,0],"
+                "'radius':-1}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[1].radius", "must be > 0"},
+    {WITH_SHAPE("{'type':'sphere','material':'white','center':[0,0,0],"
+                "'radius':1e999}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].radius", "must be finite"},
+    {WITH_SHAPE("{'type':'sphere','material':'white','center':[0,0,0],"
+                "'radius':1e-60}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].radius", "must be > 0"},
+    {WITH_SHAPE("{'type':'sphere','material':'white','center':[0,0,0],"
+                "'radius':1,'flip_normals':1}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].flip_normals",
+     "must be a boolean (got a number)"},
+    {WITH_SHAPE("{'type':'quad','material':'white','origin':[0,0,0],"
+                "'edge_u':[1,0,0],'edge_v':[-2,0,0]}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0]", "zero-area quad"},
+    {WITH_SHAPE("{'type':'quad','material':'white','origin':[1e17,0,0],"
+                "'edge_u':[1,0,0],'edge_v':[0,1,0]}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0]",
+     "quad is degenerate at 32-bit float precision"},
+    {WITH_SHAPE("{'type':'quad','material':'white','origin':[0,0,0],"
+                "'edge_u':[1,0,0]}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0]", "missing required key \"edge_v\""},
+    {WITH_SHAPE("{'type':'quad','material':'white','origin':[0,0,0],"
+                "'edge_u':[1,0,0],'edge_v':[0,1,0],'emission':[1,-1,1]}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].emission[1]", "must be >= 0"},
+    {WITH_SHAPE("{'type':'quad','material':'white','origin':[0,0,0],"
+                "'edge_u':[1,0,0],'edge_v':[0,1,0],'emission':[1,1]}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].emission",
+     "must be an array of 3 numbers (got 2 elements)"},
+    {WITH_SHAPE("{'type':'quad','type':'quad','material':'white'}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].type", "duplicate key"},
+    /* meshes and files */
+    {WITH_SHAPE(MESH("nope.obj", "")), BASE_DATA, IBPT_EIO, "shapes[0].file",
+     "mesh \"nope.obj\": cannot open: No such file or directory"},
+    {WITH_SHAPE(MESH("tetra.stl", "")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].file", "unsupported mesh file extension"},
+    {WITH_SHAPE(MESH("tetra", "")), BASE_DATA, IBPT_ESCENE, "shapes[0].file",
+     "unsupported mesh file extension"},
+    {WITH_SHAPE(MESH("/etc/passwd.obj", "")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].file", "absolute paths are refused"},
+    {WITH_SHAPE(MESH("../data/tetra.obj", "")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].file", "must not contain \"..\" components"},
+    {WITH_SHAPE(MESH("sub/../tetra.obj", "")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].file", "must not contain \"..\" components"},
+    {WITH_SHAPE(MESH("", "")), BASE_DATA, IBPT_ESCENE, "shapes[0].file",
+     "must not be empty"},
+    {WITH_SHAPE(MESH("tetra.obj", "")), BASE_NONE, IBPT_ESCENE,
+     "shapes[0].file", "the scene has no base directory"},
+    {WITH_SHAPE("{'type':'mesh','material':'white'}"), BASE_DATA,
+     IBPT_ESCENE, "shapes[0]", "missing required key \"file\""},
+    {WITH_SHAPE(MESH("dir.obj", "")), BASE_TMP, IBPT_EIO, "shapes[0].file",
+     "not a regular file"},
+    {WITH_SHAPE(MESH("lines.obj", "")), BASE_TMP, IBPT_ESCENE,
+     "shapes[0].file", "\": no triangle of nonzero area"},
+    {WITH_SHAPE(MESH("flat.obj", "")), BASE_TMP, IBPT_ESCENE,
+     "shapes[0].file", "\": no triangle of nonzero area"},
+    {WITH_SHAPE(MESH("nan.obj", "")), BASE_TMP, IBPT_ESCENE,
+     "shapes[0].file", "has a vertex that is not finite"},
+    {WITH_SHAPE(MESH("badindex.obj", "")), BASE_TMP, IBPT_EPARSE,
+     "shapes[0].file", "cannot read the mesh"},
+    {WITH_SHAPE(MESH("liar.ply", "")), BASE_TMP, IBPT_EPARSE,
+     "shapes[0].file", "PLY header declares 4000000000 elements"},
+    {WITH_SHAPE(MESH("garbage.ply", "")), BASE_TMP, IBPT_EPARSE,
+     "shapes[0].file", "cannot read the mesh"},
+    /* transforms */
+    {WITH_SHAPE(TMESH("{'skew':1}")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].transform.skew", "unknown key (a transform takes"},
+    {WITH_SHAPE(TMESH("[1]")), BASE_DATA, IBPT_ESCENE, "shapes[0].transform",
+     "must be an object (got an array)"},
+    {WITH_SHAPE(TMESH("{'matrix':[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0]}")),
+     BASE_DATA, IBPT_ESCENE, "shapes[0].transform.matrix",
+     "must be an array of 16 numbers (got 15 elements)"},
+    {WITH_SHAPE(TMESH("{'scale':2,'matrix':[1,0,0,0, 0,1,0,0, 0,0,1,0, "
+                      "0,0,0,1]}")),
+     BASE_DATA, IBPT_ESCENE, "shapes[0].transform",
+     "\"matrix\" cannot be combined with \"scale\""},
+    {WITH_SHAPE(TMESH("{'matrix':[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,1,1]}")),
+     BASE_DATA, IBPT_ESCENE, "shapes[0].transform.matrix",
+     "last row must be [0, 0, 0, 1]"},
+    {WITH_SHAPE(TMESH("{'matrix':[1,0,0,0, 0,1,0,0, 0,0,0,0, 0,0,0,1]}")),
+     BASE_DATA, IBPT_ESCENE, "shapes[0].transform",
+     "singular transform (determinant 0)"},
+    {WITH_SHAPE(TMESH("{'matrix':[1,0,0,0, 0,1,0,0, 0,0,1e999,0, "
+                      "0,0,0,1]}")),
+     BASE_DATA, IBPT_ESCENE, "shapes[0].transform.matrix[10]",
+     "must be finite"},
+    {WITH_SHAPE(TMESH("{'scale':0}")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].transform.scale", "must be nonzero"},
+    {WITH_SHAPE(TMESH("{'scale':[1,0,1]}")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].transform.scale[1]", "must be nonzero"},
+    {WITH_SHAPE(TMESH("{'scale':'big'}")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].transform.scale",
+     "must be a number or an array of 3 numbers (got a string)"},
+    {WITH_SHAPE(TMESH("{'rotate':[0,0,0,30]}")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].transform.rotate", "axis (the first three numbers)"},
+    {WITH_SHAPE(TMESH("{'rotate':[0,1,0]}")), BASE_DATA, IBPT_ESCENE,
+     "shapes[0].transform.rotate",
+     "must be an array of 4 numbers (got 3 elements)"},
+    {WITH_SHAPE(TMESH("{'translate':[1e18,0,0],'scale':1e18}")), BASE_DATA,
+     IBPT_ESCENE, "shapes[0].file", "once transformed"},
+};
+
+/* Checks a refusal: code, "<path>: " at the start, the reason, and a
+ * description left with nothing to free. */
+static void check_refusal(const char *what, int rc, const ibpt_diag_t *diag,
+                          const ibpt_scene_desc_t *d, int want_rc,
+                          const char *want_path, const char *want_reason) {
+  /* A path ending in '*' only has to start the message (a cut path). */
+  char prefix[256];
+  size_t wl = strlen(want_path);
+  if (wl > 0 && want_path[wl - 1] == '*')
+    snprintf(prefix, sizeof(prefix), "%.*s", (int)(wl - 1), want_path);
+  else
+    snprintf(prefix, sizeof(prefix), "%s: ", want_path);
+  if (rc != want_rc || strncmp(diag->msg, prefix, strlen(prefix)) != 0 ||
+      strstr(diag->msg, want_reason) == NULL) {
+    fprintf(stderr, "case %s\n  got %d (%s) \"%s\"\n  want %d, \"%s\" ... \"%s\"\n",
+            what, rc, ibpt_strerror(rc), diag->msg, want_rc, prefix,
+            want_reason);
+  }
+  ASSERT_EQ_INT(rc, want_rc);
+  ASSERT(strncmp(diag->msg, prefix, strlen(prefix)) == 0);
+  ASSERT_STR_CONTAINS(diag->msg, want_reason);
+  ASSERT(desc_is_zero(d));
+}
+
+static void make_tmp_files(void) {
+  char path[TEST_PATH_MAX];
+  snprintf(path, sizeof(path), "%s/dir.obj", g_tmp_dir);
+  ASSERT(mkdir(path, 0700) == 0);
+  /* Only a polyline and points: no triangles at all. */
+  write_file(g_tmp_dir, "lines.obj",
+             "v 0 0 0\nv 1 0 0\nv 1 1 0\nl 1 2 3\np 1\n");
+  /* Only zero-area triangles (collinear vertices). */
+  write_file(g_tmp_dir, "flat.obj",
+             "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\nf 3 2 1\n");
+  write_file(g_tmp_dir, "nan.obj",
+             "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n");
+  write_file(g_tmp_dir, "badindex.obj",
+             "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n");
+  write_file(g_tmp_dir, "liar.ply",
+             "ply\nformat binary_little_endian 1.0\n"
+             "element vertex 4000000000\nproperty float x\nproperty float y\n"
+             "property float z\nend_header\n");
+  write_file(g_tmp_dir, "garbage.ply", "this is not a PLY file at all\n");
+}
+
+static void remove_tmp_files(void) {
+  static const char *const files[] = {"lines.obj", "flat.obj", "nan.obj",
+                                      "badindex.obj", "liar.ply",
+                                      "garbage.ply"};
+  for (size_t i = 0; i < sizeof(files) / sizeof(files[0]); i++)
+    remove_file(g_tmp_dir, files[i]);
+  char path[TEST_PATH_MAX];
+  snprintf(path, sizeof(path), "%s/dir.obj", g_tmp_dir);
+  ASSERT(rmdir(path) == 0);
+}
+
+static void test_bad_cases(void) {
+  /* The template itself is valid, so each case fails for its own reason. */
+  {
+    char *json = dq(SCENE(FILM, CAM, MATS, SHAPES(QUAD)));
+    ibpt_scene_desc_t d;
+    ibpt_diag_t diag;
+    int rc = ibpt_scene_parse(json, strlen(json), NULL, &d, &diag);
+    if (rc) fprintf(stderr, "%s\n", diag.msg);
+    ASSERT_EQ_INT(rc, 0);
+    ibpt_scene_desc_free(&d);
+    free(json);
+  }
+  size_t n = sizeof(bad_cases) / sizeof(bad_cases[0]);
+  for (size_t i = 0; i < n; i++) {
+    const bad_t *bc = &bad_cases[i];
+    char *json = dq(bc->json);
+    const char *base = bc->base == BASE_DATA  ? g_data_dir
+                       : bc->base == BASE_TMP ? g_tmp_dir
+                                              : NULL;
+    ibpt_scene_desc_t d;
+    ibpt_diag_t diag;
+    memset(&d, 0xab, sizeof(d)); /* the parser must not trust it */
+    int rc = ibpt_scene_parse(json, strlen(json), base, &d, &diag);
+    char what[32];
+    snprintf(what, sizeof(what), "#%zu", i);
+    check_refusal(what, rc, &diag, &d, bc->rc, bc->path, bc->reason);
+    if (getenv("IBPT_TEST_VERBOSE") != NULL)
+      printf("  %-8s %s\n", ibpt_strerror(rc), diag.msg);
+    free(json);
+  }
+  printf("  %zu malformed scenes refused as expected\n", n);
+  ASSERT(n >= 35);
+}
+
+/* Cases that the string table cannot hold: NUL bytes, sizes, depth. */
+static void test_bad_special(void) {
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag;
+
+  /* A NUL byte inside the given length. */
+  static const char with_nul[] = "{\"format\":\"ibpt-scene/1\"\0}";
+  int rc = ibpt_scene_parse(with_nul, sizeof(with_nul) - 1, NULL, &d, &diag);
+  check_refusal("nul", rc, &diag, &d, IBPT_EPARSE, "(root)",
+                "NUL byte at byte 24");
+
+  /* The length is honoured: a valid prefix of a longer buffer parses. */
+  char *full = dq(SCENE(FILM, CAM, MATS, SHAPES(QUAD)) "garbage");
+  rc = ibpt_scene_parse(full, strlen(full) - 7, NULL, &d, &diag);
+  ASSERT_EQ_INT(rc, 0);
+  ibpt_scene_desc_free(&d);
+  free(full);
+
+  /* NULL arguments. */
+  ASSERT_EQ_INT(ibpt_scene_parse("{}", 2, NULL, NULL, &diag), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_scene_parse(NULL, 5, NULL, &d, &diag), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_scene_load(NULL, &d, NULL), IBPT_EINVAL);
+
+  /* Nesting far deeper than cJSON's limit. */
+  size_t depth = 5000;
+  char *deep = malloc(2 * depth + 1);
+  ASSERT(deep != NULL);
+  memset(deep, '[', depth);
+  memset(deep + depth, ']', depth);
+  deep[2 * depth] = '\0';
+  rc = ibpt_scene_parse(deep, 2 * depth, NULL, &d, &diag);
+  check_refusal("deep", rc, &diag, &d, IBPT_EPARSE, "(root)", "invalid JSON");
+  free(deep);
+
+  /* A long key and a long material name: paths and quotes are cut, the
+   * message still names the place. */
+  char name[400];
+  memset(name, 'a', 300);
+  name[300] = '\0';
+  char buf[2048];
+  snprintf(buf, sizeof(buf),
+           HEAD FILM "," CAM ",'materials':{" WHITE
+                     ",'%s':{'type':'mirror','reflectance':[1,1,1]}},"
+                     SHAPES(QUAD) "}",
+           name);
+  char *json = dq(buf);
+  rc = ibpt_scene_parse(json, strlen(json), NULL, &d, &diag);
+  check_refusal("long name", rc, &diag, &d, IBPT_ESCENE, "materials.aaaa*",
+                "...: material name must be at most 255 bytes");
+  ASSERT(strlen(diag.msg) < sizeof(diag.msg));
+  free(json);
+  snprintf(buf, sizeof(buf), HEAD "'name':'%s'," FILM "," CAM "," MATS ","
+                                  SHAPES(QUAD) "}", name);
+  json = dq(buf);
+  rc = ibpt_scene_parse(json, strlen(json), NULL, &d, &diag);
+  check_refusal("long scene name", rc, &diag, &d, IBPT_ESCENE, "name",
+                "must be at most 255 bytes");
+  free(json);
+
+  /* More materials than IBPT_SCENE_MAX_MATERIALS. */
+  size_t nm = IBPT_SCENE_MAX_MATERIALS + 1, cap = nm * 64 + 1024, o = 0;
+  char *big = malloc(cap);
+  ASSERT(big != NULL);
+  o += (size_t)snprintf(big + o, cap - o, "%s", HEAD FILM "," CAM ",'materials':{");
+  for (size_t i = 0; i < nm; i++)
+    o += (size_t)snprintf(big + o, cap - o,
+                          "%s'm%zu':{'type':'mirror','reflectance':[1,1,1]}",
+                          i ? "," : "", i);
+  o += (size_t)snprintf(big + o, cap - o, "}," SHAPES(QUAD) "}");
+  ASSERT(o < cap);
+  json = dq(big);
+  rc = ibpt_scene_parse(json, strlen(json), NULL, &d, &diag);
+  check_refusal("materials cap", rc, &diag, &d, IBPT_ETOOBIG, "materials",
+                "4097 materials exceed the cap of 4096");
+  free(json);
+  free(big);
+
+  /* More shapes than IBPT_SCENE_MAX_SHAPES. */
+  size_t ns = IBPT_SCENE_MAX_SHAPES + 1;
+  static const char sphere[] =
+      "{'type':'sphere','material':'white','center':[0,0,0],'radius':1}";
+  cap = ns * sizeof(sphere) + 1024;
+  o = 0;
+  big = malloc(cap);
+  ASSERT(big != NULL);
+  o += (size_t)snprintf(big + o, cap - o, "%s",
+                        HEAD FILM "," CAM "," MATS ",'shapes':[");
+  for (size_t i = 0; i < ns; i++)
+    o += (size_t)snprintf(big + o, cap - o, "%s%s", i ? "," : "", sphere);
+  o += (size_t)snprintf(big + o, cap - o, "]}");
+  ASSERT(o < cap);
+  json = dq(big);
+  rc = ibpt_scene_parse(json, strlen(json), NULL, &d, &diag);
+  check_refusal("shapes cap", rc, &diag, &d, IBPT_ETOOBIG, "shapes",
+                "65537 shapes exceed the cap of 65536");
+  free(json);
+  free(big);
+}
+
+/* Files: missing, a folder, and one above IBPT_SCENE_JSON_MAX. */
+static void test_load_files(void) {
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag;
+  char path[TEST_PATH_MAX];
+
+  snprintf(path, sizeof(path), "%s/missing.json", g_tmp_dir);
+  int rc = ibpt_scene_load(path, &d, &diag);
+  check_refusal("missing file", rc, &diag, &d, IBPT_EIO, "(root)",
+                "missing.json\": cannot open: No such file or directory");
+
+  rc = ibpt_scene_load(g_tmp_dir, &d, &diag);
+  check_refusal("folder", rc, &diag, &d, IBPT_EIO, "(root)",
+                "not a regular file");
+
+  /* A sparse file one byte over the cap: refused from its size alone. */
+  snprintf(path, sizeof(path), "%s/big.json", g_tmp_dir);
+  int fd = open(path, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+  ASSERT(fd >= 0);
+  ASSERT(ftruncate(fd, (off_t)IBPT_SCENE_JSON_MAX + 1) == 0);
+  ASSERT(close(fd) == 0);
+  rc = ibpt_scene_load(path, &d, &diag);
+  check_refusal("big file", rc, &diag, &d, IBPT_ETOOBIG, "(root)",
+                "big.json\": file is 16777217 bytes, above the cap of "
+                "16777216 bytes (IBPT_SCENE_JSON_MAX)");
+  ASSERT(unlink(path) == 0);
+
+  /* The same cap on JSON held in memory (never read past the check). */
+  size_t over = (size_t)IBPT_SCENE_JSON_MAX + 1;
+  char *huge = malloc(over);
+  ASSERT(huge != NULL);
+  memset(huge, ' ', over);
+  rc = ibpt_scene_parse(huge, over, NULL, &d, &diag);
+  check_refusal("big buffer", rc, &diag, &d, IBPT_ETOOBIG, "(root)",
+                "scene JSON is 16777217 bytes, above the cap of 16777216");
+  free(huge);
+
+  /* A sparse mesh file one byte over IBPT_MESH_FILE_MAX. */
+  snprintf(path, sizeof(path), "%s/huge.obj", g_tmp_dir);
+  fd = open(path, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+  ASSERT(fd >= 0);
+  ASSERT(ftruncate(fd, (off_t)IBPT_MESH_FILE_MAX + 1) == 0);
+  ASSERT(close(fd) == 0);
+  char *js = dq(SCENE(FILM, CAM, MATS, SHAPES(QUAD "," MESH("huge.obj", ""))));
+  rc = ibpt_scene_parse(js, strlen(js), g_tmp_dir, &d, &diag);
+  check_refusal("huge mesh", rc, &diag, &d, IBPT_ETOOBIG, "shapes[1].file",
+                "mesh \"huge.obj\": file is 536870913 bytes, above the cap "
+                "of 536870912 bytes (IBPT_MESH_FILE_MAX)");
+  free(js);
+  ASSERT(unlink(path) == 0);
+
+  /* A good file next to its mesh loads through the folder of its path. */
+  snprintf(path, sizeof(path), "%s/scene.json", g_tmp_dir);
+  char *json = dq(SCENE(FILM, CAM, MATS, SHAPES(MESH("m.obj", ""))));
+  write_file(g_tmp_dir, "scene.json", json);
+  write_file(g_tmp_dir, "m.obj",
+             "mtllib /dev/zero\nmtllib missing.mtl\n"
+             "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+  rc = ibpt_scene_load(path, &d, &diag);
+  if (rc) fprintf(stderr, "%s\n", diag.msg);
+  ASSERT_EQ_INT(rc, 0);
+  ASSERT_EQ_INT(d.num_triangles, 1);
+  ASSERT_EQ_INT(d.triangles[0].has_normals, 0);
+  ibpt_scene_desc_free(&d);
+  ibpt_scene_desc_free(&d); /* freeing twice is harmless */
+  free(json);
+  remove_file(g_tmp_dir, "scene.json");
+  remove_file(g_tmp_dir, "m.obj");
+}
+
+/* ---- (c) Geometry ---- */
+
+static void sub3(const float *a, const float *b, double *out) {
+  for (int i = 0; i < 3; i++) out[i] = (double)a[i] - b[i];
+}
+static void cross3(const double *a, const double *b, double *out) {
+  out[0] = a[1] * b[2] - a[2] * b[1];
+  out[1] = a[2] * b[0] - a[0] * b[2];
+  out[2] = a[0] * b[1] - a[1] * b[0];
+}
+static double dot3(const double *a, const double *b) {
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+static double len3(const double *a) { return sqrt(dot3(a, a)); }
+
+/* The geometric normal (unnormalised, length = twice the area). */
+static void tri_normal(const ibpt_desc_triangle_t *t, double *n) {
+  double e1[3], e2[3];
+  sub3(t->v[1], t->v[0], e1);
+  sub3(t->v[2], t->v[0], e2);
+  cross3(e1, e2, n);
+}
+
+static void parse_ok(const char *single_quoted, const char *base,
+                     ibpt_scene_desc_t *d) {
+  char *json = dq(single_quoted);
+  ibpt_diag_t diag;
+  int rc = ibpt_scene_parse(json, strlen(json), base, d, &diag);
+  if (rc) fprintf(stderr, "%s\n", diag.msg);
+  ASSERT_EQ_INT(rc, 0);
+  free(json);
+}
+
+static void test_quad(void) {
+  ibpt_scene_desc_t d;
+  parse_ok(WITH_SHAPE("{'type':'quad','material':'white','origin':[0.5,0.25,"
+                      "-1],'edge_u':[2,0,0.5],'edge_v':[0,1.5,0.25],"
+                      "'emission':[0,0,0]}"),
+           NULL, &d);
+  ASSERT_EQ_INT(d.num_triangles, 2);
+  const double o[3] = {0.5, 0.25, -1}, u[3] = {2, 0, 0.5},
+               v[3] = {0, 1.5, 0.25};
+  double uv[3];
+  cross3(u, v, uv);
+  double area = 0;
+  for (int t = 0; t < 2; t++) {
+    double n[3];
+    tri_normal(&d.triangles[t], n);
+    area += 0.5 * len3(n);
+    /* Same direction as edge_u x edge_v. */
+    ASSERT_NEAR(dot3(n, uv) / (len3(n) * len3(uv)), 1.0, 1e-6);
+    ASSERT_EQ_INT(d.triangles[t].has_normals, 0);
+    ASSERT_EQ_INT(d.triangles[t].emissive, 0);
+    ASSERT_EQ_INT(d.triangles[t].material, 0);
+  }
+  ASSERT_NEAR(area, len3(uv), 1e-5);
+  /* (o, o+u, o+u+v) and (o, o+u+v, o+v). */
+  const double corner[2][3][2] = {{{0, 0}, {1, 0}, {1, 1}},
+                                  {{0, 0}, {1, 1}, {0, 1}}};
+  for (int t = 0; t < 2; t++)
+    for (int k = 0; k < 3; k++)
+      for (int i = 0; i < 3; i++)
+        ASSERT_NEAR(d.triangles[t].v[k][i],
+                    o[i] + corner[t][k][0] * u[i] + corner[t][k][1] * v[i],
+                    1e-6);
+  ibpt_scene_desc_free(&d);
+}
+
+/* The tetrahedron of tests/data/tetra.obj. */
+static const double tetra_v[4][3] = {
+    {1, 1, 1}, {1, -1, -1}, {-1, 1, -1}, {-1, -1, 1}};
+
+/* Applies lin and trans to p. */
+static void apply(const double lin[3][3], const double *trans,
+                  const double *p, double *out) {
+  for (int i = 0; i < 3; i++)
+    out[i] = lin[i][0] * p[0] + lin[i][1] * p[1] + lin[i][2] * p[2] +
+             trans[i];
+}
+
+/*
+ * Checks a transformed tetrahedron: four triangles whose vertices are the
+ * file's vertices under (lin, trans), unit shading normals equal to the
+ * normalised `nlin` times the file's normal (the vertex direction), and
+ * shading normals on the same side as the winding's normal.
+ */
+static void check_tetra(const ibpt_scene_desc_t *d, const double lin[3][3],
+                        const double *trans, const double nlin[3][3]) {
+  ASSERT_EQ_INT(d->num_triangles, 4);
+  const double zero[3] = {0, 0, 0};
+  double centre[3];
+  apply(lin, trans, zero, centre);
+  for (uint32_t t = 0; t < 4; t++) {
+    const ibpt_desc_triangle_t *tri = &d->triangles[t];
+    ASSERT_EQ_INT(tri->has_normals, 1);
+    double gn[3];
+    tri_normal(tri, gn);
+    for (int k = 0; k < 3; k++) {
+      int found = -1;
+      for (int j = 0; j < 4; j++) {
+        double w[3];
+        apply(lin, trans, tetra_v[j], w);
+        if (fabs(w[0] - tri->v[k][0]) < 1e-5 &&
+            fabs(w[1] - tri->v[k][1]) < 1e-5 &&
+            fabs(w[2] - tri->v[k][2]) < 1e-5)
+          found = j;
+      }
+      ASSERT(found >= 0);
+      double n0[3], n[3];
+      for (int i = 0; i < 3; i++) n0[i] = tetra_v[found][i] / sqrt(3.0);
+      apply(nlin, zero, n0, n);
+      double l = len3(n);
+      const float *got = tri->n[k];
+      ASSERT_NEAR(got[0] * got[0] + got[1] * got[1] + got[2] * got[2], 1.0,
+                  1e-6);
+      for (int i = 0; i < 3; i++) ASSERT_NEAR(got[i], n[i] / l, 1e-5);
+      double gd[3] = {got[0], got[1], got[2]};
+      ASSERT(dot3(gd, gn) > 0);
+    }
+    /* The winding's normal points away from the centre. */
+    double c[3];
+    for (int i = 0; i < 3; i++)
+      c[i] = (tri->v[0][i] + tri->v[1][i] + tri->v[2][i]) / 3.0 - centre[i];
+    double s = dot3(gn, c);
+    /* A mirroring transform turns the front inward (see scene_parse.c). */
+    double det = lin[0][0] * (lin[1][1] * lin[2][2] - lin[1][2] * lin[2][1]) -
+                 lin[0][1] * (lin[1][0] * lin[2][2] - lin[1][2] * lin[2][0]) +
+                 lin[0][2] * (lin[1][0] * lin[2][1] - lin[1][1] * lin[2][0]);
+    ASSERT(det > 0 ? s > 0 : s < 0);
+  }
+}
+
+static void test_mesh_transforms(void) {
+  ibpt_scene_desc_t d;
+  const double id[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+  const double none[3] = {0, 0, 0};
+
+  parse_ok(WITH_SHAPE(MESH("tetra.obj", "")), g_data_dir, &d);
+  check_tetra(&d, id, none, id);
+  ibpt_scene_desc_free(&d);
+
+  /* scale 2, then 90 degrees about +z (x -> y), then translate. */
+  parse_ok(WITH_SHAPE(TMESH("{'scale':2,'rotate':[0,0,3,90],'translate':[1,"
+                            "2,3]}")),
+           g_data_dir, &d);
+  {
+    const double lin[3][3] = {{0, -2, 0}, {2, 0, 0}, {0, 0, 2}};
+    const double tr[3] = {1, 2, 3};
+    const double rot[3][3] = {{0, -1, 0}, {1, 0, 0}, {0, 0, 1}};
+    check_tetra(&d, lin, tr, rot);
+    /* (1, 1, 1) -> (2, 2, 2) -> (-2, 2, 2) -> (-1, 4, 5). */
+    int seen = 0;
+    for (uint32_t t = 0; t < d.num_triangles; t++)
+      for (int k = 0; k < 3; k++)
+        if (fabs(d.triangles[t].v[k][0] + 1) < 1e-5 &&
+            fabs(d.triangles[t].v[k][1] - 4) < 1e-5 &&
+            fabs(d.triangles[t].v[k][2] - 5) < 1e-5)
+          seen++;
+    ASSERT_EQ_INT(seen, 3); /* the vertex is shared by three faces */
+  }
+  ibpt_scene_desc_free(&d);
+
+  /* Non-uniform scale: normals by the inverse transpose. */
+  parse_ok(WITH_SHAPE(TMESH("{'scale':[2,1,1]}")), g_data_dir, &d);
+  {
+    const double lin[3][3] = {{2, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    const double inv_t[3][3] = {{0.5, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    check_tetra(&d, lin, none, inv_t);
+  }
+  ibpt_scene_desc_free(&d);
+
+  /* A mirroring matrix: geometry kept as is, shading normals follow the
+   * world-space winding (cofactor matrix = det * inverse transpose). */
+  parse_ok(WITH_SHAPE(TMESH("{'matrix':[-1,0,0,5, 0,1,0,0, 0,0,1,0, "
+                            "0,0,0,1]}")),
+           g_data_dir, &d);
+  {
+    const double lin[3][3] = {{-1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    const double tr[3] = {5, 0, 0};
+    const double cof[3][3] = {{1, 0, 0}, {0, -1, 0}, {0, 0, -1}};
+    check_tetra(&d, lin, tr, cof);
+  }
+  ibpt_scene_desc_free(&d);
+
+  /* The ASCII PLY cube of quads, through a matrix with scale 3 and a
+   * translation, with an emission. */
+  parse_ok(WITH_SHAPE("{'type':'mesh','material':'white','file':'cube.ply',"
+                      "'emission':[1,2,3],'transform':{'matrix':[3,0,0,10, "
+                      "0,3,0,0, 0,0,3,0, 0,0,0,1]}}"),
+           g_data_dir, &d);
+  ASSERT_EQ_INT(d.num_triangles, 12);
+  {
+    double area = 0;
+    const double centre[3] = {11.5, 1.5, 1.5};
+    for (uint32_t t = 0; t < 12; t++) {
+      const ibpt_desc_triangle_t *tri = &d.triangles[t];
+      ASSERT_EQ_INT(tri->has_normals, 0);
+      ASSERT_EQ_INT(tri->emissive, 1);
+      ASSERT_NEAR(tri->emission[2], 3.0, 0);
+      double n[3], c[3];
+      tri_normal(tri, n);
+      area += 0.5 * len3(n);
+      for (int i = 0; i < 3; i++) {
+        c[i] = (tri->v[0][i] + tri->v[1][i] + tri->v[2][i]) / 3.0 - centre[i];
+        for (int k = 0; k < 3; k++) {
+          double x = tri->v[k][i] - (i == 0 ? 10.0 : 0.0);
+          ASSERT(fabs(x) < 1e-6 || fabs(x - 3.0) < 1e-6);
+        }
+      }
+      ASSERT(dot3(n, c) > 0); /* counter-clockwise seen from outside */
+    }
+    ASSERT_NEAR(area, 6 * 9.0, 1e-4);
+  }
+  ibpt_scene_desc_free(&d);
+
+  /* Upper-case extensions are accepted. */
+  write_file(g_tmp_dir, "T.OBJ", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+  parse_ok(WITH_SHAPE(MESH("T.OBJ", "")), g_tmp_dir, &d);
+  ASSERT_EQ_INT(d.num_triangles, 1);
+  ibpt_scene_desc_free(&d);
+  remove_file(g_tmp_dir, "T.OBJ");
+}
+
+static void test_camera_and_defaults(void) {
+  ibpt_scene_desc_t d;
+  parse_ok(WITH_SHAPE("{'type':'sphere','material':'white','center':[1,2,3],"
+                      "'radius':0.5,'flip_normals':true,"
+                      "'emission':[0,0.5,0]}"),
+           NULL, &d);
+  ASSERT_NEAR(d.camera.focus_distance, 4.0, 1e-6); /* |target - origin| */
+  ASSERT_NEAR(d.camera.aperture_radius, 0.0, 0);
+  ASSERT_NEAR(d.camera.fov_y_degrees, 40.0, 0);
+  ASSERT_EQ_INT(d.max_depth, 32);
+  ASSERT_EQ_INT(d.rr_depth, 4);
+  ASSERT_EQ_INT(d.name[0], 0);
+  ASSERT_EQ_INT(d.width, 8);
+  ASSERT_EQ_INT(d.num_spheres, 1);
+  ASSERT_EQ_INT(d.spheres[0].flip, 1);
+  ASSERT_EQ_INT(d.spheres[0].emissive, 1);
+  ASSERT_NEAR(d.spheres[0].radius, 0.5, 0);
+  ASSERT_NEAR(d.spheres[0].center[2], 3.0, 0);
+  ibpt_scene_desc_free(&d);
+
+  parse_ok(HEAD "'name':'t'," FILM
+                ",'camera':{'type':'thinlens','origin':[1,2,3],'target':[4,"
+                "6,3],'up':[0,0,1],'fov_y':30,'aperture_radius':0.1},"
+                "'render':{'max_depth':7,'rr_depth':0},"
+                "'materials':{'w':{'type':'diffuse','reflectance':[0.1,0.2,"
+                "0.3]},'g':{'type':'dielectric','ior':1.33},"
+                "'m':{'type':'conductor','reflectance':[0.9,0.6,0.3],"
+                "'roughness':0.2},'s':{'type':'mirror','reflectance':[1,1,1]}},"
+                "'shapes':[{'type':'sphere','material':'m','center':[0,0,0],"
+                "'radius':1}]}",
+           NULL, &d);
+  ASSERT(strcmp(d.name, "t") == 0);
+  ASSERT_NEAR(d.camera.focus_distance, 5.0, 1e-6);
+  ASSERT_NEAR(d.camera.aperture_radius, 0.1, 1e-7);
+  ASSERT_EQ_INT(d.max_depth, 7);
+  ASSERT_EQ_INT(d.rr_depth, 0);
+  ASSERT_EQ_INT(d.num_materials, 4);
+  ASSERT(strcmp(d.material_names[2], "m") == 0);
+  ASSERT_EQ_INT(d.materials[0].type, IBPT_MAT_DIFFUSE);
+  ASSERT_NEAR(d.materials[0].reflectance[2], 0.3, 1e-7);
+  ASSERT_EQ_INT(d.materials[1].type, IBPT_MAT_DIELECTRIC);
+  ASSERT_NEAR(d.materials[1].ior, 1.33, 1e-6);
+  ASSERT_EQ_INT(d.materials[2].type, IBPT_MAT_CONDUCTOR);
+  ASSERT_NEAR(d.materials[2].roughness, 0.2, 1e-7);
+  ASSERT_EQ_INT(d.materials[3].type, IBPT_MAT_MIRROR);
+  ASSERT_EQ_INT(d.spheres[0].material, 2);
+  ASSERT_EQ_INT(d.spheres[0].flip, 0);
+  ASSERT_EQ_INT(d.spheres[0].emissive, 0);
+  ibpt_scene_desc_free(&d);
+
+  /* Pinhole: the aperture is 0, explicit 0 is accepted, focus kept. */
+  parse_ok(WITH_CAM("'type':'pinhole'," CAM_BODY
+                    ",'aperture_radius':0,'focus_distance':2"),
+           NULL, &d);
+  ASSERT_NEAR(d.camera.aperture_radius, 0.0, 0);
+  ASSERT_NEAR(d.camera.focus_distance, 2.0, 0);
+  ibpt_scene_desc_free(&d);
+
+  char path[TEST_PATH_MAX];
+  snprintf(path, sizeof(path), "%s/scenes/pinhole-furnace.json",
+           test_source_dir());
+  ibpt_diag_t diag;
+  ASSERT_EQ_INT(ibpt_scene_load(path, &d, &diag), 0);
+  ASSERT_NEAR(d.camera.aperture_radius, 0.0, 0);
+  double dist = 0;
+  for (int i = 0; i < 3; i++) {
+    double x = (double)d.camera.target[i] - d.camera.origin[i];
+    dist += x * x;
+  }
+  ASSERT_NEAR(d.camera.focus_distance, sqrt(dist), 1e-6);
+  ibpt_scene_desc_free(&d);
+}
+
+/* ---- The description's arrays ---- */
+
+static void test_desc_caps(void) {
+  ibpt_scene_desc_t d;
+  memset(&d, 0, sizeof(d));
+  ibpt_desc_sphere_t s;
+  memset(&s, 0, sizeof(s));
+  s.radius = 1;
+  for (uint32_t i = 0; i < IBPT_SCENE_MAX_SPHERES; i++) {
+    s.center[0] = (float)i;
+    ASSERT_EQ_INT(ibpt_scene_desc_add_sphere(&d, &s), 0);
+  }
+  ASSERT_EQ_INT(ibpt_scene_desc_add_sphere(&d, &s), IBPT_ETOOBIG);
+  ASSERT_EQ_INT(d.num_spheres, IBPT_SCENE_MAX_SPHERES);
+  ASSERT(d.cap_spheres == IBPT_SCENE_MAX_SPHERES);
+  ASSERT_NEAR(d.spheres[12345].center[0], 12345.0, 0);
+  ibpt_desc_triangle_t t;
+  memset(&t, 0, sizeof(t));
+  t.material = 3;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_triangle(&d, &t), 0);
+  ASSERT_EQ_INT(d.triangles[0].material, 3);
+  ASSERT_EQ_INT(ibpt_scene_desc_add_triangle(NULL, &t), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_scene_desc_add_sphere(&d, NULL), IBPT_EINVAL);
+  ibpt_scene_desc_free(&d);
+  ASSERT(desc_is_zero(&d));
+  ibpt_scene_desc_free(NULL);
+}
+
+/* Runs every test of this file; any failure aborts with its location. */
+int main(void) {
+  snprintf(g_data_dir, sizeof(g_data_dir), "%s/tests/data",
+           test_source_dir());
+  snprintf(g_tmp_dir, sizeof(g_tmp_dir), "/tmp/ibpt-test-scene-XXXXXX");
+  ASSERT(mkdtemp(g_tmp_dir) != NULL);
+  make_tmp_files();
+
+  printf("scene files\n");
+  test_scene_files();
+  printf("malformed scenes\n");
+  test_bad_cases();
+  test_bad_special();
+  test_load_files();
+  printf("geometry\n");
+  test_quad();
+  test_mesh_transforms();
+  test_camera_and_defaults();
+  test_desc_caps();
+
+  remove_tmp_files();
+  ASSERT(rmdir(g_tmp_dir) == 0);
+  printf("test_scene: all passed\n");
+  return 0;
+}
