@@ -29,6 +29,17 @@
  * outside its bundle. (Symbolic links inside the folder are not
  * resolved; a bundle unpacker must not create them.)
  *
+ * Numbers are stored as 32-bit floats and checked as such where rounding
+ * matters (a radius of 1e-60 is 0, a field of view of 179.999999999 is
+ * 180). Quads become two triangles, (o, o+u, o+u+v) and (o, o+u+v, o+v),
+ * both with the normal edge_u x edge_v. Mesh transforms apply to vertices;
+ * vertex normals go through the cofactor matrix, det * M^-T, and are
+ * renormalised. A mirroring transform (negative determinant) keeps the
+ * triangles as they are: the front follows the winding in world space, as
+ * the format says, so it turns to the other side of the surface, and the
+ * cofactor matrix turns the shading normals with it, keeping them on the
+ * side of the winding's normal exactly as in the file.
+ *
  * Error codes: IBPT_EPARSE for text that is not JSON, IBPT_ESCENE for JSON
  * that is not a valid scene, IBPT_ETOOBIG for the caps in ibpt/scene.h,
  * IBPT_EIO for files that cannot be read, IBPT_ENOMEM, IBPT_EINVAL for
@@ -46,6 +57,8 @@
 #include "internal.h"
 
 #define SCENE_FORMAT "ibpt-scene/1"
+/* Defaults of "render", the values of the format's own example: deep
+ * enough for glass, with Russian roulette after the first few bounces. */
 #define DEFAULT_MAX_DEPTH 32u
 #define DEFAULT_RR_DEPTH 4u
 
@@ -64,9 +77,10 @@
 #define QUOTE_BUF (QUOTE_MAX * 4u + 4u)
 #define QUOTE_PATH_BUF (QUOTE_PATH_MAX * 4u + 4u)
 
-/* An up vector is parallel to the view direction when the sine of the
- * angle between them is below this: about 0.00006 degrees, beyond which a
- * basis built from them in 32-bit floats loses all its precision. */
+/* An up vector counts as parallel to the view direction when the sine of
+ * the angle between them is below this (about 0.00006 degrees): the right
+ * vector of the camera basis, their normalised cross product, would keep
+ * only about one significant digit in 32-bit floats. */
 #define CAMERA_PARALLEL_SIN 1e-6
 
 #define DEG_TO_RAD (3.14159265358979323846 / 180.0)

@@ -9,8 +9,11 @@
 #include <stdio.h>
 #include <stdlib.h>
 
+#include "bsdf/bsdf.h"
+#include "camera/camera.h"
 #include "ibpt/scene.h"
 #include "ibpt_worker.h"
+#include "integrator/surface.h"
 
 /* Loads and compiles a scene file (width/height 0 keep the scene's). */
 static inline int load_blob(const char *path, uint32_t w, uint32_t h, ibpt_buf_t *blob) {
@@ -72,6 +75,28 @@ static inline void batch_stats(const double *data, int nb, size_t stride, size_t
   }
   *mean = m;
   *se = sqrt(s2 / (nb - 1) / nb);
+}
+
+/*
+ * Marks the tiles (tile x tile pixels, row-major) in which some primary
+ * ray, 4x4 per pixel through the lens centre, first hits a delta surface:
+ * there light tracing has only lens hits, which a small lens almost never
+ * gets, so its estimate is heavy-tailed and its standard error useless.
+ */
+static inline void specular_tiles(const ibpt_buf_t *blob, int tile, int *mask) {
+  scene_t sc = scene_view((const unsigned char *)blob->base);
+  camera_t cam = camera_load(&sc);
+  int tx = ((int)cam.width + tile - 1) / tile, ty = ((int)cam.height + tile - 1) / tile;
+  for (int t = 0; t < tx * ty; t++) mask[t] = 0;
+  for (int y = 0; y < (int)cam.height * 4; y++)
+    for (int x = 0; x < (int)cam.width * 4; x++) {
+      vec3 lens;
+      ray_t r = camera_ray(&cam, (x + 0.5f) / 4, (y + 0.5f) / 4, 0.5f, 0.5f, &lens);
+      hit_t h;
+      if (!scene_intersect(&sc, r, 0.0f, 3e38f, 0, &h)) continue;
+      surface_t s = surface_at(&sc, r, &h);
+      if (bsdf_is_delta(&sc.materials[s.material])) mask[(y / 4 / tile) * tx + x / 4 / tile] = 1;
+    }
 }
 
 #endif

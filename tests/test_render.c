@@ -22,6 +22,11 @@
 #define TOL_SE 4.5
 #define BATCHES 32
 
+/* Renders BATCHES batches of a furnace; every 16x16 tile and the whole
+ * image must be 1.0 within TOL_SE standard errors, with a standard error
+ * below max_tile_se (a quarter of it for the image). For light tracing
+ * alone, tiles that see a specular surface directly are left out (see
+ * specular_tiles) and the image mean is taken over the others. */
 static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
                          const char *scene, uint32_t spp_per_batch, double max_tile_se) {
   char path[1024];
@@ -36,6 +41,15 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
   uint32_t ntiles = tiles_x * tiles_y;
   double *tile = calloc((size_t)BATCHES * (ntiles + 1) * 3, sizeof(double));
   float *rgb = malloc(sizeof(float) * w * hh * 3);
+  int *skip = calloc(ntiles, sizeof(int));
+  uint32_t kept = ntiles;
+  if (tech == IBPT_RENDER_LT) {
+    specular_tiles(&blob, 16, skip);
+    for (uint32_t t = 0; t < ntiles; t++) kept -= skip[t] ? 1u : 0u;
+    printf("furnace %s lt: %u of %u tiles see only non-specular surfaces\n", scene, kept, ntiles);
+    ASSERT(kept >= ntiles / 3);
+  }
+  double kept_pixels = 0;
   for (int b = 0; b < BATCHES; b++) {
     ibpt_render_result_t r;
     ASSERT_EQ_INT(render_blob(devs, ndev, &blob, tech, spp_per_batch, 1000 + (uint32_t)b, &r), 0);
@@ -45,10 +59,11 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
     for (uint32_t y = 0; y < hh; y++)
       for (uint32_t x = 0; x < w; x++) {
         uint32_t t = (y / 16) * tiles_x + x / 16;
+        if (b == 0 && !skip[t]) kept_pixels += 1;
         for (int c = 0; c < 3; c++) {
           double v = rgb[3 * ((size_t)y * w + x) + c];
           bt[3 * t + c] += v;
-          bt[3 * ntiles + c] += v;
+          if (!skip[t]) bt[3 * ntiles + c] += v;
         }
       }
     for (uint32_t t = 0; t < ntiles; t++) {
@@ -56,12 +71,13 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
       uint32_t pw = (tx + 1) * 16 > w ? w - tx * 16 : 16, ph = (ty + 1) * 16 > hh ? hh - ty * 16 : 16;
       for (int c = 0; c < 3; c++) bt[3 * t + c] /= (double)(pw * ph);
     }
-    for (int c = 0; c < 3; c++) bt[3 * ntiles + c] /= (double)w * hh;
+    for (int c = 0; c < 3; c++) bt[3 * ntiles + c] /= kept_pixels;
     ibpt_render_result_free(&r);
   }
   double worst = 0;
   for (uint32_t t = 0; t <= ntiles; t++)
     for (int c = 0; c < 3; c++) {
+      if (t < ntiles && skip[t]) continue;
       double mean, se;
       batch_stats(tile, BATCHES, (ntiles + 1) * 3, 3 * t + c, &mean, &se);
       double z = (mean - 1.0) / se;
@@ -80,9 +96,10 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
       ASSERT(se < (t == ntiles ? max_tile_se / 4 : max_tile_se));
     }
   printf("furnace %s: %u tiles x 3 channels within %.1f standard errors (worst %.2f)\n", scene,
-         ntiles, TOL_SE, worst);
+         kept, TOL_SE, worst);
   free(tile);
   free(rgb);
+  free(skip);
   free(blob.base);
 }
 
@@ -125,7 +142,7 @@ int main(void) {
   test_determinism(devs, ndev);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4, 0.05);
-  test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 4, 1.0);
+  test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 16, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
