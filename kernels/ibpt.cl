@@ -16,41 +16,47 @@ IBPT_STATIC_ASSERT(sizeof(vec3) == 12, vec3_layout);
  * PT pass: work-item i renders pixel i for samples sample_begin ..
  * sample_begin + sample_count - 1 and writes the unnormalised sum of their
  * radiance to out[i].xyz; out[i].w counts samples dropped as non-finite.
+ * stats[i] receives the number of rays it traced.
  */
 __kernel void ibpt_pt_pass(__global const uchar *blob, ibpt_pass_params_t pp,
-                           __global float4 *out) {
+                           __global float4 *out, __global uint *stats) {
   ibpt_u32 pixel = (ibpt_u32)get_global_id(0);
   if (pixel >= pp.width * pp.height) return;
   scene_t sc = scene_view(blob);
   camera_t cam = camera_load(&sc);
   vec3 sum = v3_splat(0.0f);
   float dropped = 0.0f;
+  ibpt_u32 nrays = 0;
   for (ibpt_u32 i = 0; i < pp.sample_count; i++) {
     rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, pp.sample_begin + i, pixel);
-    vec3 l = pt_trace_path(&sc, &cam, &pp, pixel, &rng);
+    vec3 l = pt_trace_path(&sc, &cam, &pp, pixel, &rng, &nrays);
     if (isfinite(l.x) && isfinite(l.y) && isfinite(l.z))
       sum = v3_add(sum, l);
     else
       dropped += 1.0f;
   }
   out[pixel] = (float4)(sum.x, sum.y, sum.z, dropped);
+  stats[pixel] = nrays;
 }
 
 /*
  * LT pass: work-item i traces light path i of each pass sample_begin ..
  * sample_begin + sample_count - 1 (a pass is W*H light paths) and splats
- * into `film`, which the host zeroes before the launch.
+ * into `film`, which the host zeroes before the launch. stats[i]
+ * receives the number of rays it traced.
  */
 __kernel void ibpt_lt_pass(__global const uchar *blob, ibpt_pass_params_t pp,
-                           __global float *film) {
+                           __global float *film, __global uint *stats) {
   ibpt_u32 index = (ibpt_u32)get_global_id(0);
   if (index >= pp.width * pp.height) return;
   scene_t sc = scene_view(blob);
   camera_t cam = camera_load(&sc);
+  ibpt_u32 nrays = 0;
   for (ibpt_u32 i = 0; i < pp.sample_count; i++) {
     rng_t rng = rng_init(pp.seed, IBPT_TECH_LT, pp.sample_begin + i, index);
-    lt_trace_path(&sc, &cam, &pp, &rng, film);
+    lt_trace_path(&sc, &cam, &pp, &rng, film, &nrays);
   }
+  stats[index] = nrays;
 }
 
 /*

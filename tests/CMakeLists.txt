@@ -9,9 +9,9 @@ function(ibpt_test name label)
     TIMEOUT 600)
 endfunction()
 
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/test_scene.c) # TEMP
+
 ibpt_test(test_scene unit ibpt_protocol)
-endif() # TEMP
+
 ibpt_test(test_image unit ibpt_protocol)
 target_link_libraries(test_image PRIVATE PkgConfig::PNG)
 

@@ -154,13 +154,14 @@ static void check_scene(const char *path, uint32_t paths, float n_pt, float n_lt
   pp.n_pt = n_pt;
   pp.n_lt = n_lt;
   float *film = calloc((size_t)pp.width * pp.height * 4, sizeof(float));
+  uint32_t nrays = 0;
   for (uint32_t i = 0; i < paths; i++) {
     uint32_t pixel = i % (pp.width * pp.height);
     rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, i / (pp.width * pp.height), pixel);
-    pt_trace_path(&sc, &cam, &pp, pixel, &rng);
+    pt_trace_path(&sc, &cam, &pp, pixel, &rng, &nrays);
     if (n_lt > 0) {
       rng = rng_init(pp.seed, IBPT_TECH_LT, i / (pp.width * pp.height), pixel);
-      lt_trace_path(&sc, &cam, &pp, &rng, film);
+      lt_trace_path(&sc, &cam, &pp, &rng, film, &nrays);
     }
   }
   printf("%s (n_pt %g, n_lt %g, lens radius %g): checked VI %ld, VE %ld, LE %ld, LI %ld weights; "

@@ -38,6 +38,8 @@ struct ibpt_device {
   cl_kernel k_pt, k_lt, k_trace;
   cl_mem scene;
   cl_mem film;
+  cl_mem stats; /* one ray count per work-item */
+  uint32_t *stats_host;
   size_t film_pixels;
   uint32_t width, height;
   int from_source;
@@ -298,6 +300,8 @@ fail:
 void ibpt_device_close(ibpt_device_t *d) {
   if (!d) return;
   if (d->film) clReleaseMemObject(d->film);
+  if (d->stats) clReleaseMemObject(d->stats);
+  free(d->stats_host);
   if (d->scene) clReleaseMemObject(d->scene);
   if (d->k_pt) clReleaseKernel(d->k_pt);
   if (d->k_lt) clReleaseKernel(d->k_lt);
@@ -325,10 +329,17 @@ int ibpt_device_set_scene(ibpt_device_t *d, const void *blob, size_t len, ibpt_d
   size_t pixels = (size_t)h->camera.width * h->camera.height;
   if (pixels != d->film_pixels) {
     if (d->film) clReleaseMemObject(d->film);
+    if (d->stats) clReleaseMemObject(d->stats);
+    free(d->stats_host);
+    d->film_pixels = 0;
+    d->stats = NULL;
+    d->stats_host = malloc(pixels * sizeof(uint32_t));
     d->film = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, pixels * 4 * sizeof(float), NULL, &err);
-    if (err != CL_SUCCESS) {
+    if (err == CL_SUCCESS)
+      d->stats = clCreateBuffer(d->ctx, CL_MEM_WRITE_ONLY, pixels * sizeof(uint32_t), NULL, &err);
+    if (err != CL_SUCCESS || !d->stats_host) {
+      if (d->film) clReleaseMemObject(d->film);
       d->film = NULL;
-      d->film_pixels = 0;
       return cl_fail(diag, err, "allocating the film");
     }
     d->film_pixels = pixels;
@@ -343,7 +354,7 @@ int ibpt_device_set_scene(ibpt_device_t *d, const void *blob, size_t len, ibpt_d
 static size_t global_size(size_t n) { return (n + 63) / 64 * 64; }
 
 int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_params_t *pp,
-                         float *out, ibpt_diag_t *diag) {
+                         float *out, uint64_t *rays, ibpt_diag_t *diag) {
   if (!d->scene || pp->width != d->width || pp->height != d->height)
     return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: no scene, or a film size mismatch");
   if (technique != IBPT_TECH_PT && technique != IBPT_TECH_LT)
@@ -360,14 +371,21 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
   err = clSetKernelArg(k, 0, sizeof(cl_mem), &d->scene);
   err |= clSetKernelArg(k, 1, sizeof(*pp), pp);
   err |= clSetKernelArg(k, 2, sizeof(cl_mem), &d->film);
+  err |= clSetKernelArg(k, 3, sizeof(cl_mem), &d->stats);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "clSetKernelArg");
   size_t gsize = global_size(d->film_pixels);
   err = clEnqueueNDRangeKernel(d->queue, k, 1, NULL, &gsize, NULL, 0, NULL, NULL);
   if (err != CL_SUCCESS)
     return cl_fail(diag, err, technique == IBPT_TECH_PT ? "launching the PT pass" : "launching the LT pass");
-  err = clEnqueueReadBuffer(d->queue, d->film, CL_TRUE, 0, d->film_pixels * 4 * sizeof(float), out,
-                            0, NULL, NULL);
+  err = clEnqueueReadBuffer(d->queue, d->stats, CL_FALSE, 0, d->film_pixels * sizeof(uint32_t),
+                            d->stats_host, 0, NULL, NULL);
+  if (err == CL_SUCCESS)
+    err = clEnqueueReadBuffer(d->queue, d->film, CL_TRUE, 0, d->film_pixels * 4 * sizeof(float),
+                              out, 0, NULL, NULL);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "reading the film back");
+  uint64_t total = 0;
+  for (size_t i = 0; i < d->film_pixels; i++) total += d->stats_host[i];
+  *rays = total;
   return 0;
 }
 

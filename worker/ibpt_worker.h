@@ -62,10 +62,11 @@ int ibpt_device_set_scene(ibpt_device_t *dev, const void *blob, size_t len,
  * `params` and blocks until its film is read back into `out` (width *
  * height * 4 floats: unnormalised R, G, B sums and a count of samples
  * dropped as non-finite). The film is written afresh by each launch.
+ * `*rays` receives the number of rays the launch traced.
  */
 int ibpt_device_run_pass(ibpt_device_t *dev, uint32_t technique,
                          const ibpt_pass_params_t *params, float *out,
-                         ibpt_diag_t *diag);
+                         uint64_t *rays, ibpt_diag_t *diag);
 
 /*
  * Test hook: traces `n` rays (6 floats each: origin, direction) against
@@ -114,6 +115,7 @@ typedef struct {
   double *lt_sum; /* width*height*3, unnormalised sums of the LT pass */
   uint64_t spp_pt, spp_lt;
   uint64_t dropped; /* non-finite samples dropped */
+  uint64_t rays;    /* rays traced, closest-hit and shadow */
   double seconds;
 } ibpt_render_result_t;
 

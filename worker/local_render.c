@@ -93,7 +93,8 @@ static void *device_main(void *arg) {
     pp.height = st->height;
     pp.max_depth = st->max_depth;
     pp.rr_depth = st->rr_depth;
-    int err = ibpt_device_run_pass(dt->dev, tech, &pp, film, &diag);
+    uint64_t rays = 0;
+    int err = ibpt_device_run_pass(dt->dev, tech, &pp, film, &rays, &diag);
     pthread_mutex_lock(&st->lock);
     if (err) {
       if (!st->error) {
@@ -111,6 +112,7 @@ static void *device_main(void *arg) {
       sum[3 * i + 2] += film[4 * i + 2];
       r->dropped += (uint64_t)film[4 * i + 3];
     }
+    r->rays += rays;
     if (tech == IBPT_TECH_PT)
       r->spp_pt += count;
     else

@@ -325,10 +325,10 @@ int main(int argc, char **argv) {
   }
   double paths = (double)(res.spp_pt + res.spp_lt) * res.width * res.height;
   if (!quiet || rc == 0)
-    printf("%s: %llu PT + %llu LT samples per pixel in %.2f s: %.3g samples/s%s\n", out_path,
-           (unsigned long long)res.spp_pt, (unsigned long long)res.spp_lt, res.seconds,
+    printf("%s: %llu PT + %llu LT samples per pixel in %.2f s: %.4g samples/s, %.4g rays/s\n",
+           out_path, (unsigned long long)res.spp_pt, (unsigned long long)res.spp_lt, res.seconds,
            res.seconds > 0 ? paths / res.seconds : 0.0,
-           res.dropped ? " (some non-finite samples dropped)" : "");
+           res.seconds > 0 ? (double)res.rays / res.seconds : 0.0);
   if (res.dropped) fprintf(stderr, "warning: %llu non-finite samples dropped\n",
                            (unsigned long long)res.dropped);
   free(rgb);

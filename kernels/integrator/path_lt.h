@@ -26,10 +26,11 @@ IBPT_DEVICE int lt_hit_lens(const camera_t *c, ray_t r, float tmax, float *t_out
   return 1;
 }
 
-/* Traces one light path and splats its contributions into `film`. */
+/* Traces one light path and splats its contributions into `film`; adds
+ * the rays it traces to *nrays. */
 IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
                                const ibpt_pass_params_t *pp, rng_t *rng,
-                               IBPT_GLOBAL float *film) {
+                               IBPT_GLOBAL float *film, ibpt_u32 *nrays) {
   float ul0 = rng_next(rng), ul1 = rng_next(rng), ul2 = rng_next(rng);
   float ud0 = rng_next(rng), ud1 = rng_next(rng);
   light_sample_t ls;
@@ -73,7 +74,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
     float cos_l = -v3_dot(ls.n, to_scene);
     float fx, fy;
     if (d2 > 0.0f && cos_l > 0.0f && camera_film_coords(cam, x0, to_scene, &fx, &fy) &&
-        scene_visible(sc, ls.p, ls.n, x0, cam->forward)) {
+        (++*nrays, scene_visible(sc, ls.p, ls.n, x0, cam->forward))) {
       float cos0 = v3_dot(to_scene, cam->forward);
       float g = cos0 * cos_l / d2; /* G(x0, x1), x1 on the light */
       float r_vi = mis_camera_pdf_proj(cam, to_scene) * g / ls.pdf_a;
@@ -88,6 +89,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
   /* The ray leaves v_n; n = 0 is the light. */
   for (ibpt_u32 n = 0;; n++) {
     hit_t hit;
+    ++*nrays;
     int got = scene_intersect(sc, ray, 0.0f, 3.0e38f, 0, &hit);
 
     /* Implicit light path (LI): the ray hits the lens (k = n + 1). */
@@ -167,7 +169,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
         /* wo toward the camera, wi toward the light: pf = p->(v, v_prev)
          * (solid angle), pf_rev = density of sampling toward the lens. */
         vec3 f = bsdf_eval(mat, s.ns, s.ng, w_c, w_l, &pf, &pf_rev);
-        if (!v3_is_black(f) && scene_visible(sc, s.p, s.ng, x0, cam->forward)) {
+        if (!v3_is_black(f) && (++*nrays, scene_visible(sc, s.p, s.ng, x0, cam->forward))) {
           float cos0 = v3_dot(to_scene, cam->forward);
           float cos_v = ibpt_fabs(v3_dot(s.ng, w_c));
           float p01 = mis_camera_pdf_proj(cam, to_scene);

@@ -19,9 +19,11 @@
  * enclosures (the furnace) still end; the estimator stays unbiased. */
 #define RR_MAX_SURVIVAL 0.95f
 
-/* Radiance of one camera path through pixel `pixel`. */
+/* Radiance of one camera path through pixel `pixel`; adds the rays it
+ * traces to *nrays. */
 IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
-                               const ibpt_pass_params_t *pp, ibpt_u32 pixel, rng_t *rng) {
+                               const ibpt_pass_params_t *pp, ibpt_u32 pixel, rng_t *rng,
+                               ibpt_u32 *nrays) {
   ibpt_u32 px = pixel % pp->width, py = pixel / pp->width;
   float fx = (float)px + rng_next(rng), fy = (float)py + rng_next(rng);
   float u1 = rng_next(rng), u2 = rng_next(rng);
@@ -47,6 +49,7 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
 
   for (ibpt_u32 m = 1; m <= max_depth; m++) {
     hit_t hit;
+    ++*nrays;
     if (!scene_intersect(sc, ray, 0.0f, 3.0e38f, 0, &hit)) break;
     surface_t s = surface_at(sc, ray, &hit);
     /* Directions and distances between the vertices themselves (rays
@@ -104,7 +107,7 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
       if (cos_l > 0.0f && d2 > 0.0f) {
         float pb, pb_rev;
         vec3 f = bsdf_eval(mat, s.ns, s.ng, wo, wi, &pb, &pb_rev);
-        if (!v3_is_black(f) && scene_visible(sc, s.p, s.ng, ls.p, ls.n)) {
+        if (!v3_is_black(f) && (++*nrays, scene_visible(sc, s.p, s.ng, ls.p, ls.n))) {
           float cos_out = ibpt_fabs(v3_dot(s.ng, wi));
           float g = cos_out * cos_l / d2; /* G(x_m, y) */
           float r_vi = pb * cos_l / (d2 * ls.pdf_a);

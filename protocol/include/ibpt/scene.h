@@ -95,7 +95,8 @@ int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
 /* Frees what a description owns and zeroes it; NULL-safe. */
 void ibpt_scene_desc_free(ibpt_scene_desc_t *desc);
 
-/* Appends a triangle or a sphere, growing the arrays. 0 or IBPT_ENOMEM. */
+/* Appends a triangle or a sphere, growing the arrays. Returns 0,
+ * IBPT_ENOMEM, IBPT_ETOOBIG at the caps above, or IBPT_EINVAL for NULL. */
 int ibpt_scene_desc_add_triangle(ibpt_scene_desc_t *desc,
                                  const ibpt_desc_triangle_t *tri);
 int ibpt_scene_desc_add_sphere(ibpt_scene_desc_t *desc,

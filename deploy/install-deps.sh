@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Installs, from Debian 12's packages, everything ibpt needs to build, run
+# and test. Run as root. Safe to run again.
+set -euo pipefail
+export DEBIAN_FRONTEND=noninteractive
+PKGS=(
+  build-essential cmake pkg-config git
+  ocl-icd-opencl-dev opencl-headers opencl-c-headers pocl-opencl-icd clinfo
+  libuv1-dev libopenexr-dev libcjson-dev libassimp-dev libpng-dev libzstd-dev
+  clang libclang-rt-14-dev
+)
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "installing: ${missing[*]}"
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi

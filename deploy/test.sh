@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Installs the packages and runs the whole test suite twice: a plain
+# optimised build, then a build under AddressSanitizer and
+# UndefinedBehaviorSanitizer; then the libFuzzer targets for a bounded time
+# over their corpora. Ends with one summary line over all runs.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash deploy/install-deps.sh
+jobs=$(nproc)
+# Two PoCL CPU devices, so that multi-device code runs on a machine without GPUs.
+export POCL_DEVICES=${POCL_DEVICES:-"pthread pthread"}
+passed=0
+failed=0
+run_ctest() {
+  local dir=$1; shift
+  local log
+  log=$(mktemp)
+  # Kernel binaries are cached per build tree, so that runs do not share a cache.
+  set +e
+  IBPT_CACHE_DIR="$PWD/$dir/kernel-cache" ctest --test-dir "$dir" --output-on-failure -j"$jobs" "$@" 2>&1 | tee "$log"
+  local rc=${PIPESTATUS[0]}
+  set -e
+  local line total nfail
+  line=$(grep -E "tests passed, [0-9]+ tests? failed out of [0-9]+" "$log" | tail -n 1 || true)
+  total=$(sed -E 's/.*out of ([0-9]+).*/\1/' <<<"$line")
+  nfail=$(sed -E 's/.*passed, ([0-9]+) tests? failed.*/\1/' <<<"$line")
+  rm -f "$log"
+  if [ -z "$line" ]; then echo "ctest in $dir ran no test"; failed=$((failed + 1)); return; fi
+  passed=$((passed + total - nfail))
+  failed=$((failed + nfail))
+  if [ "$rc" -ne 0 ] && [ "$nfail" -eq 0 ]; then failed=$((failed + 1)); fi
+}
+echo "== plain build"
+cmake -S . -B build-test -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
+cmake --build build-test -j"$jobs"
+run_ctest build-test
+echo "== AddressSanitizer + UndefinedBehaviorSanitizer"
+cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_SANITIZE=ON > /dev/null
+cmake --build build-asan -j"$jobs"
+run_ctest build-asan
+echo "== fuzz targets (bounded time, clang libFuzzer)"
+CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_FUZZ=ON > /dev/null
+cmake --build build-fuzz -j"$jobs" --target fuzz_scene
+run_ctest build-fuzz -R '^fuzz_'
+echo "all runs: $passed passed, $failed failed"
+[ "$failed" -eq 0 ]
