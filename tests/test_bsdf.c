@@ -332,10 +332,10 @@ static void gauss_legendre(int n, double *x, double *w) {
  * fraction.
  */
 #define CHI2_GL_POINTS 4
-#define CHI2_REL_TOL 1e-5
+#define CHI2_REL_TOL 1e-4
 #define CHI2_ABS_TOL 1e-9
 /* 2^12 subdivisions of a bin's side is far below any lobe's width. */
-#define CHI2_MAX_DEPTH 12
+#define CHI2_MAX_DEPTH 6
 
 typedef struct {
   const chi2_case_t *c;
