@@ -420,10 +420,14 @@ static long chi2_sample(const chi2_case_t *c, const basis_t *B, rng_t *rng) {
     ASSERT(pdf > 0.0f);
     ASSERT_REL(s.pdf, pdf, 1e-3);
     ASSERT_REL(s.pdf_rev, pdf_rev, 1e-3);
-    double cw = fabs(dot3(s.wi, c->n)) / pdf;
-    ASSERT_REL(s.weight.x, f.x * cw, 1e-4);
-    ASSERT_REL(s.weight.y, f.y * cw, 1e-4);
-    ASSERT_REL(s.weight.z, f.z * cw, 1e-4);
+    /* weight = f |cos(wi, ns)| / pdf. The kernel's float dot product has
+     * an absolute error of a few 1e-8, which near the horizon is a large
+     * relative error; the tolerance says so. */
+    double cos_i = fabs(dot3(s.wi, c->n)), cw = cos_i / pdf;
+    double wtol = 1e-5 + 4e-7 / cos_i;
+    ASSERT_REL(s.weight.x, f.x * cw, wtol);
+    ASSERT_REL(s.weight.y, f.y * cw, wtol);
+    ASSERT_REL(s.weight.z, f.z * cw, wtol);
     double theta, phi;
     basis_coords(B, s.wi, &theta, &phi);
     int ti = (int)(theta * (CHI2_THETA_RES / M_PI));
@@ -468,8 +472,9 @@ static void run_chi2_case(const chi2_case_t *c, double significance, rng_t *rng,
     /* Only u1 == 0 exactly can put a cosine sample on the horizon. */
     ASSERT(q_obs <= 1e-5);
   } else {
-    /* 4 sigma of the binomial, plus 2e-4 for the quadrature. */
-    ASSERT_NEAR(q_obs, q, 4.0 * q_sigma + 2e-4);
+    /* 4 sigma of the binomial, plus 3e-5 for the quadrature (it agrees
+     * with a brute-force 8000 x 8000 midpoint grid to 1e-5). */
+    ASSERT_NEAR(q_obs, q, 4.0 * q_sigma + 3e-5);
   }
 }
 
