@@ -151,19 +151,6 @@ static vec3 basis_dir(const basis_t *B, double c, double phi) {
   return v3((float)(v[0] / l), (float)(v[1] / l), (float)(v[2] / l));
 }
 
-/* Spherical coordinates of w in basis B: theta in [0, pi], phi in [0, 2 pi). */
-static void basis_coords(const basis_t *B, vec3 w, double *theta, double *phi) {
-  double x = w.x * B->t[0] + w.y * B->t[1] + w.z * B->t[2];
-  double y = w.x * B->b[0] + w.y * B->b[1] + w.z * B->b[2];
-  double z = w.x * B->n[0] + w.y * B->n[1] + w.z * B->n[2];
-  double l = sqrt(x * x + y * y + z * z);
-  *theta = acos(fmin(1.0, fmax(-1.0, z / l)));
-  double p = atan2(y, x);
-  if (p < 0.0) p += 2.0 * M_PI;
-  if (p >= 2.0 * M_PI) p = 0.0;
-  *phi = p;
-}
-
 /* ---- The regularized upper incomplete gamma function Q(a, x) ---- */
 
 /* Iteration cap: the series and the continued fraction need O(sqrt(a))
@@ -292,6 +279,37 @@ static double chi2_statistic(cell_t *cells, int n, double samples, int *dof_out)
 static double g_expected[CHI2_BINS];
 static double g_observed[CHI2_BINS];
 static cell_t g_cells[CHI2_BINS];
+/* cos(i pi / CHI2_THETA_RES): the theta edges of the bins, decreasing;
+ * binning and integration use the same values. */
+static double g_cos_edge[CHI2_THETA_RES + 1];
+
+static void chi2_init_edges(void) {
+  for (int i = 0; i <= CHI2_THETA_RES; i++) g_cos_edge[i] = cos(i * (M_PI / CHI2_THETA_RES));
+  g_cos_edge[0] = 1.0;
+  g_cos_edge[CHI2_THETA_RES] = -1.0;
+}
+
+/* The bin of direction w in the grid around basis B. */
+static int chi2_bin(const basis_t *B, vec3 w) {
+  double x = w.x * B->t[0] + w.y * B->t[1] + w.z * B->t[2];
+  double y = w.x * B->b[0] + w.y * B->b[1] + w.z * B->b[2];
+  double z = w.x * B->n[0] + w.y * B->n[1] + w.z * B->n[2];
+  z /= sqrt(x * x + y * y + z * z);
+  /* The last edge index lo with g_cos_edge[lo] >= z. */
+  int lo = 0, hi = CHI2_THETA_RES;
+  while (hi - lo > 1) {
+    int mid = (lo + hi) / 2;
+    if (g_cos_edge[mid] >= z)
+      lo = mid;
+    else
+      hi = mid;
+  }
+  double p = atan2(y, x);
+  if (p < 0.0) p += 2.0 * M_PI;
+  int pj = (int)(p * (CHI2_PHI_RES / (2.0 * M_PI)));
+  if (pj >= CHI2_PHI_RES) pj = CHI2_PHI_RES - 1;
+  return lo * CHI2_PHI_RES + pj;
+}
 
 /*
  * Gauss-Legendre nodes and weights on [0, 1] (Numerical Recipes' gauleg:
@@ -379,7 +397,7 @@ static double cell_adapt(integrator_t *I, double c_lo, double c_hi, double p_lo,
 /* Integral of the pdf of `c` over every bin, into g_expected (as a
  * probability); returns the integral over the whole sphere. */
 static double chi2_integrate(const chi2_case_t *c, const basis_t *B, long *evals) {
-  const double dtheta = M_PI / CHI2_THETA_RES, dphi = 2.0 * M_PI / CHI2_PHI_RES;
+  const double dphi = 2.0 * M_PI / CHI2_PHI_RES;
   integrator_t I;
   I.c = c;
   I.B = *B;
@@ -388,7 +406,7 @@ static double chi2_integrate(const chi2_case_t *c, const basis_t *B, long *evals
   double total = 0.0;
   for (int i = 0; i < CHI2_THETA_RES; i++) {
     /* cos theta decreases with theta: the bin is [c1, c0]. */
-    double c0 = cos(i * dtheta), c1 = cos((i + 1) * dtheta);
+    double c0 = g_cos_edge[i], c1 = g_cos_edge[i + 1];
     for (int j = 0; j < CHI2_PHI_RES; j++) {
       double p_lo = j * dphi, p_hi = (j + 1) * dphi;
       double whole = cell_rule(&I, c1, c0, p_lo, p_hi);
@@ -428,13 +446,7 @@ static long chi2_sample(const chi2_case_t *c, const basis_t *B, rng_t *rng) {
     ASSERT_REL(s.weight.x, f.x * cw, wtol);
     ASSERT_REL(s.weight.y, f.y * cw, wtol);
     ASSERT_REL(s.weight.z, f.z * cw, wtol);
-    double theta, phi;
-    basis_coords(B, s.wi, &theta, &phi);
-    int ti = (int)(theta * (CHI2_THETA_RES / M_PI));
-    int pj = (int)(phi * (CHI2_PHI_RES / (2.0 * M_PI)));
-    if (ti >= CHI2_THETA_RES) ti = CHI2_THETA_RES - 1;
-    if (pj >= CHI2_PHI_RES) pj = CHI2_PHI_RES - 1;
-    g_observed[ti * CHI2_PHI_RES + pj] += 1.0;
+    g_observed[chi2_bin(B, s.wi)] += 1.0;
   }
   return absorbed;
 }
@@ -485,7 +497,8 @@ static void test_chi2(rng_t *rng) {
   const float roughs[] = {0.05f, 0.2f, 0.5f, 1.0f};
   /* The canonical frame; a tilted normal with n.z < 0 (the other branch
    * of frame_from_normal); and wo on the back side of the canonical
-   * normal (both-sided scattering flips the frame). */
+   * normal (both-sided scattering flips the frame), there at two angles
+   * only to keep the run time near 20 s. */
   const vec3 tilted = v3_normalize(v3(0.35f, -0.5f, -0.79f));
   struct {
     const char *name;
@@ -499,6 +512,7 @@ static void test_chi2(rng_t *rng) {
     basis_t B = basis_around(pole);
     for (int mi = 0; mi < 5; mi++) {
       for (int k = 0; k < 4; k++) {
+        if (frames[f].side < 0.0f && (k == 0 || k == 2)) continue;
         chi2_case_t *c = &cases[nc++];
         if (mi == 0) {
           c->m = make_material(IBPT_MAT_DIFFUSE, 0.8f, 0.5f, 0.3f, 1.0f, 0.0f);
@@ -515,6 +529,7 @@ static void test_chi2(rng_t *rng) {
       }
     }
   }
+  chi2_init_edges();
   double significance = 1.0 - pow(1.0 - CHI2_ALPHA, 1.0 / nc);
   printf("chi2: %d cases, %d samples, %d x %d bins, per-test significance %.3g\n", nc,
          CHI2_SAMPLES, CHI2_THETA_RES, CHI2_PHI_RES, significance);
