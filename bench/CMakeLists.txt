@@ -3,3 +3,12 @@ add_executable(render_bench render_bench.c)
 target_link_libraries(render_bench PRIVATE ibpt_worker ibpt_protocol m)
 add_executable(convergence convergence.c)
 target_link_libraries(convergence PRIVATE ibpt_worker ibpt_protocol m)
+# Optional: ray throughput against Intel Embree 3 (libembree-dev), run by
+# run_embree_compare.sh; built only where Embree is installed.
+find_library(EMBREE_LIB embree3)
+if(EMBREE_LIB)
+  add_executable(embree_rays embree_rays.c)
+  target_link_libraries(embree_rays PRIVATE ibpt_worker ibpt_protocol ${EMBREE_LIB} m
+    Threads::Threads)
+  target_include_directories(embree_rays PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
+endif()

@@ -10,9 +10,17 @@ add_library(ibpt_protocol STATIC
   bvh_build.c
   image_exr.c
   image_png.c
+  wire.c
+  messages.c
 )
 target_include_directories(ibpt_protocol PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels)
 target_include_directories(ibpt_protocol PRIVATE ${CJSON_INCLUDE} ${EXRCORE_INCLUDE})
 target_link_libraries(ibpt_protocol PRIVATE ${CJSON_LIB} ${EXRCORE_LIB}
   PkgConfig::ASSIMP PkgConfig::PNG m)
+
+# The wire protocol compresses payloads with zstd and hashes scenes with
+# OpenSSL's SHA-256.
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+find_package(OpenSSL REQUIRED)
+target_link_libraries(ibpt_protocol PRIVATE PkgConfig::ZSTD OpenSSL::Crypto)

@@ -14,6 +14,8 @@ ibpt_test(test_scene unit ibpt_protocol)
 
 ibpt_test(test_image unit ibpt_protocol)
 target_link_libraries(test_image PRIVATE PkgConfig::PNG)
+ibpt_test(test_bsdf unit m)
+target_include_directories(test_bsdf PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
 
 if(IBPT_FUZZ)
   add_subdirectory(fuzz)
@@ -29,3 +31,4 @@ ibpt_test(test_mis unit ibpt_worker ibpt_protocol m)
 target_include_directories(test_mis PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
 ibpt_test(test_agreement integration ibpt_worker ibpt_protocol m)
 target_include_directories(test_agreement PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
+ibpt_test(test_protocol unit ibpt_protocol)

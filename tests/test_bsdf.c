@@ -225,8 +225,10 @@ static void test_gamma_q(void) {
 
 typedef struct {
   char name[64];
-  ibpt_material_t m;
-  vec3 n;    /* shading normal == geometric normal */
+  ibpt_material_t m;      /* sampled */
+  ibpt_material_t m_eval; /* whose pdf gives the expected counts: m, except
+                             in the negative control */
+  vec3 n;                 /* shading normal == geometric normal */
   vec3 pole; /* pole of the grid: n, or -n when wo is on the back side */
   vec3 wo;
 } chi2_case_t;
@@ -337,22 +339,29 @@ static void gauss_legendre(int n, double *x, double *w) {
 
 /*
  * Adaptive cubature of the pdf over one bin in (cos theta, phi), which is
- * the solid-angle measure. A cell's Gauss-Legendre estimate is compared
- * with the sum over its four quadrants, and quadrants are split further
- * until the two agree to CHI2_REL_TOL of the cell's mass plus
- * CHI2_ABS_TOL per bin (prorated by area). A fixed midpoint sub-grid is
- * not enough here: the GGX lobe of alpha 0.05 at cos(theta_o) = 0.05 is
- * only about 0.005 rad wide (h = normalize(wo + wi) moves by alpha when
- * wi moves by about alpha * 2 cos(theta_o)), so an 8 x 8 or 10 x 10
- * midpoint grid in an 80 x 160 bin grid mis-integrates it by several
- * percent, and even at normal incidence the 8 x 8 midpoint rule loses
- * 4e-4 of the mass, ten times the binomial noise of the absorbed
- * fraction.
+ * the solid-angle measure. A cell's 4 x 4 Gauss-Legendre estimate is
+ * compared with the sum over its four quadrants, and quadrants are split
+ * further until the two agree to CHI2_REL_TOL of the cell's mass plus
+ * CHI2_ABS_TOL per bin (prorated by area).
+ *
+ * A fixed midpoint sub-grid is not accurate enough for the absorbed-
+ * fraction check: on the 80 x 160 grid the 8 x 8 midpoint rule gives
+ * 0.99710 for alpha 0.05 at normal incidence (exact: 1 / (1 + alpha^2) =
+ * 0.997506, a gap eight times the binomial noise of the absorbed
+ * fraction) and 0.97955 at cos(theta_o) = 0.05 (0.96861 by an 8000 x 8000
+ * brute-force grid). That grazing lobe is only about 0.005 rad wide:
+ * h = normalize(wo + wi) moves by alpha when wi moves by about
+ * 2 alpha cos(theta_o). This cubature matches both to 1e-5.
  */
 #define CHI2_GL_POINTS 4
+/* The float pdf itself is noisy at about 5e-5 relative near the alpha 0.05
+ * peak (1 - h.z^2 cancels there), so a tighter relative tolerance would
+ * only chase rounding. */
 #define CHI2_REL_TOL 1e-4
 #define CHI2_ABS_TOL 1e-9
-/* 2^12 subdivisions of a bin's side is far below any lobe's width. */
+/* 2^6 splits of a bin's side (6e-4 rad on the full grid) resolve the
+ * narrowest lobe, and the cap bounds the work if the tolerance is never
+ * met. */
 #define CHI2_MAX_DEPTH 6
 
 typedef struct {
@@ -369,7 +378,7 @@ static double cell_rule(integrator_t *I, double c_lo, double c_hi, double p_lo, 
     for (int b = 0; b < CHI2_GL_POINTS; b++) {
       vec3 wi = basis_dir(&I->B, ct, p_lo + I->gx[b] * (p_hi - p_lo));
       float pdf, pdf_rev;
-      (void)bsdf_eval(&I->c->m, I->c->n, I->c->n, I->c->wo, wi, &pdf, &pdf_rev);
+      (void)bsdf_eval(&I->c->m_eval, I->c->n, I->c->n, I->c->wo, wi, &pdf, &pdf_rev);
       ASSERT(pdf >= 0.0f && ibpt_isfinite(pdf));
       sum += I->gw[a] * I->gw[b] * pdf;
     }
@@ -451,8 +460,10 @@ static long chi2_sample(const chi2_case_t *c, const basis_t *B, rng_t *rng) {
   return absorbed;
 }
 
-static void run_chi2_case(const chi2_case_t *c, double significance, rng_t *rng,
-                          double *min_p) {
+/* Runs one chi-square test and prints it; returns the p-value, the pdf's
+ * integral and the absorbed fraction. */
+static double chi2_run(const chi2_case_t *c, rng_t *rng, double *integral_out,
+                       double *q_obs_out) {
   basis_t B = basis_around(c->pole);
   long evals;
   double integral = chi2_integrate(c, &B, &evals);
@@ -466,12 +477,23 @@ static void run_chi2_case(const chi2_case_t *c, double significance, rng_t *rng,
   double chi2 = chi2_statistic(g_cells, CHI2_BINS, N, &dof);
   ASSERT(dof >= 1);
   double p = chi2_pvalue(chi2, dof);
-  /* The absorbed fraction is binomial with probability 1 - integral. */
-  double q = fmax(0.0, 1.0 - integral), q_obs = absorbed / N;
-  double q_sigma = sqrt(fmax(q, 1.0 / N) * (1.0 - q) / N);
+  double q_obs = absorbed / N;
   printf("  %-28s chi2 %9.1f dof %5d p %.4f  int(pdf) %.5f absorbed %.5f (%.1f evals/bin)\n",
          c->name, chi2, dof, p, integral, q_obs, (double)evals / CHI2_BINS);
   fflush(stdout);
+  *integral_out = integral;
+  *q_obs_out = q_obs;
+  return p;
+}
+
+static void run_chi2_case(const chi2_case_t *c, double significance, rng_t *rng,
+                          double *min_p) {
+  double integral, q_obs;
+  double p = chi2_run(c, rng, &integral, &q_obs);
+  const double N = CHI2_SAMPLES;
+  /* The absorbed fraction is binomial with probability 1 - integral. */
+  double q = fmax(0.0, 1.0 - integral);
+  double q_sigma = sqrt(fmax(q, 1.0 / N) * (1.0 - q) / N);
   if (p < *min_p) *min_p = p;
   if (p < significance) {
     fprintf(stderr, "chi2: %s rejected: p = %g < %g\n", c->name, p, significance);
@@ -481,9 +503,17 @@ static void run_chi2_case(const chi2_case_t *c, double significance, rng_t *rng,
   ASSERT(integral <= 1.0 + 1e-2);
   if (c->m.type == IBPT_MAT_DIFFUSE) {
     ASSERT_NEAR(integral, 1.0, 1e-2);
-    /* Only u1 == 0 exactly can put a cosine sample on the horizon. */
+    /* Only a point on the rim of the concentric disk (u1 or u2 exactly 0,
+     * probability about 2^-23) can put a cosine sample on the horizon. */
     ASSERT(q_obs <= 1e-5);
   } else {
+    /* At normal incidence the visible normals are distributed as D(h) h.z
+     * and wi stays above the horizon exactly when theta_h < pi / 4, whose
+     * GGX probability is tan^2 / (alpha^2 + tan^2) = 1 / (1 + alpha^2). */
+    if (dot3(c->wo, c->pole) > 1.0 - 1e-6) {
+      double a = c->m.roughness;
+      ASSERT_NEAR(integral, 1.0 / (1.0 + a * a), 3e-5);
+    }
     /* 4 sigma of the binomial, plus 3e-5 for the quadrature (it agrees
      * with a brute-force 8000 x 8000 midpoint grid to 1e-5). */
     ASSERT_NEAR(q_obs, q, 4.0 * q_sigma + 3e-5);
@@ -497,8 +527,14 @@ static void test_chi2(rng_t *rng) {
   const float roughs[] = {0.05f, 0.2f, 0.5f, 1.0f};
   /* The canonical frame; a tilted normal with n.z < 0 (the other branch
    * of frame_from_normal); and wo on the back side of the canonical
-   * normal (both-sided scattering flips the frame), there at two angles
-   * only to keep the run time near 20 s. */
+   * normal (both-sided scattering flips the frame; the same code for
+   * every material), there for three materials at two angles only, to
+   * keep the run time under 20 s.
+   *
+   * The grid's pole is the normal on wo's side, in the test's own basis:
+   * then the horizon, where the GGX pdf drops to 0 discontinuously, lies
+   * on a bin edge. A grid about world z would cut bins along the tilted
+   * horizon and need far finer cubature there. */
   const vec3 tilted = v3_normalize(v3(0.35f, -0.5f, -0.79f));
   struct {
     const char *name;
@@ -512,7 +548,7 @@ static void test_chi2(rng_t *rng) {
     basis_t B = basis_around(pole);
     for (int mi = 0; mi < 5; mi++) {
       for (int k = 0; k < 4; k++) {
-        if (frames[f].side < 0.0f && (k == 0 || k == 2)) continue;
+        if (frames[f].side < 0.0f && (k == 0 || k == 2 || mi == 2 || mi == 4)) continue;
         chi2_case_t *c = &cases[nc++];
         if (mi == 0) {
           c->m = make_material(IBPT_MAT_DIFFUSE, 0.8f, 0.5f, 0.3f, 1.0f, 0.0f);
@@ -522,6 +558,7 @@ static void test_chi2(rng_t *rng) {
           snprintf(c->name, sizeof c->name, "ggx %.2f %s cos %.2f", roughs[mi - 1],
                    frames[f].name, cos_os[k]);
         }
+        c->m_eval = c->m;
         c->n = frames[f].n;
         c->pole = pole;
         /* An azimuth off the grid's axes. */
@@ -536,6 +573,17 @@ static void test_chi2(rng_t *rng) {
   double min_p = 1.0;
   for (int i = 0; i < nc; i++) run_chi2_case(&cases[i], significance, rng, &min_p);
   printf("chi2: all %d cases accepted (smallest p %.4f)\n", nc, min_p);
+
+  /* Negative control: the test has the power to tell alpha 0.20 from
+   * 0.22, so that the acceptances above mean something. */
+  chi2_case_t ctrl = cases[9]; /* ggx 0.20 z cos 0.70 */
+  ASSERT(ctrl.m.roughness == 0.2f && ctrl.n.z == 1.0f);
+  ctrl.m_eval.roughness = 0.22f;
+  snprintf(ctrl.name, sizeof ctrl.name, "control: 0.20 vs pdf of 0.22");
+  double integral, q_obs;
+  double p = chi2_run(&ctrl, rng, &integral, &q_obs);
+  ASSERT(p < significance);
+  printf("chi2: the control is rejected\n");
 }
 
 /* ---- pdf_rev and reciprocity ---- */

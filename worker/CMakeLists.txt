@@ -9,3 +9,8 @@ add_executable(ibpt-render render_main.c)
 target_compile_definitions(ibpt-render PRIVATE IBPT_VERSION="${PROJECT_VERSION}")
 target_link_libraries(ibpt-render PRIVATE ibpt_worker ibpt_protocol)
 install(TARGETS ibpt-render RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+pkg_check_modules(LIBUV_W REQUIRED IMPORTED_TARGET libuv)
+add_executable(ibpt-worker worker_main.c farm_worker.c)
+target_link_libraries(ibpt-worker PRIVATE ibpt_worker ibpt_protocol PkgConfig::LIBUV_W Threads::Threads)
+install(TARGETS ibpt-worker RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

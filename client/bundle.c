@@ -1,0 +1,311 @@
+/*
+ * Scene bundles for upload. A scene that names mesh files travels as a
+ * tar built in memory with libarchive: "scene.json" (the scene file as it
+ * is, byte for byte) and then each mesh file under the relative path the
+ * scene gives it, so that the daemon can unpack the tar into a folder and
+ * load "scene.json" from there. A scene without meshes travels as its
+ * JSON.
+ *
+ * Mesh paths follow the scene reader's rules (protocol/scene_parse.c):
+ * relative to the scene's folder, no ".." components. They are checked
+ * here again because the bundle is built from the raw JSON, before and
+ * apart from the reader.
+ *
+ * Entries are written deterministically (mode 0644, owner 0, time 0,
+ * pax/ustar format, each file once in the order the shapes name them), so
+ * the same scene always gives the same bytes.
+ */
+#include <errno.h>
+#include <fcntl.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <archive.h>
+#include <archive_entry.h>
+#include <cjson/cJSON.h>
+
+#include "ibpt/scene.h"
+#include "ibpt_client.h"
+
+/* Bytes copied from a mesh file into the tar at a time. */
+#define COPY_CHUNK (256u << 10)
+
+/* The tar being written: a growing buffer under the bundle's cap. */
+typedef struct {
+  char *base;
+  size_t len, alloc, cap;
+  int too_big, nomem;
+} tar_buf_t;
+
+static la_ssize_t tar_write(struct archive *a, void *user, const void *data, size_t n) {
+  tar_buf_t *t = user;
+  if (n > t->cap - t->len) {
+    t->too_big = 1;
+    archive_set_error(a, EFBIG, "bundle exceeds its cap");
+    return -1;
+  }
+  if (t->len + n > t->alloc) {
+    size_t c = t->alloc ? t->alloc : (size_t)1 << 16;
+    while (c < t->len + n) c *= 2;
+    if (c > t->cap) c = t->cap;
+    char *p = realloc(t->base, c);
+    if (p == NULL) {
+      t->nomem = 1;
+      archive_set_error(a, ENOMEM, "out of memory");
+      return -1;
+    }
+    t->base = p;
+    t->alloc = c;
+  }
+  memcpy(t->base + t->len, data, n);
+  t->len += n;
+  return (la_ssize_t)n;
+}
+
+int ibpt_bundle_check_path(const char *file, const char *where, ibpt_diag_t *diag) {
+  if (file == NULL || file[0] == '\0')
+    return ibpt_diag_set(diag, IBPT_ESCENE, "%s: must not be empty", where);
+  if (file[0] == '/')
+    return ibpt_diag_set(diag, IBPT_ESCENE,
+                         "%s: \"%s\" must be a path relative to the scene's folder (absolute "
+                         "paths are refused)",
+                         where, file);
+  for (const char *p = file; *p; p++)
+    if ((unsigned char)*p < 0x20 || *p == 0x7f)
+      return ibpt_diag_set(diag, IBPT_ESCENE, "%s: contains a control character", where);
+  for (const char *p = file; *p;) {
+    const char *e = strchr(p, '/');
+    size_t n = e ? (size_t)(e - p) : strlen(p);
+    if (n == 2 && p[0] == '.' && p[1] == '.')
+      return ibpt_diag_set(diag, IBPT_ESCENE,
+                           "%s: \"%s\" must not contain \"..\" components (mesh files must lie "
+                           "inside the scene's folder)",
+                           where, file);
+    p += n;
+    if (*p == '/') p++;
+  }
+  if (strcmp(file, IBPT_BUNDLE_SCENE_NAME) == 0)
+    return ibpt_diag_set(diag, IBPT_ESCENE,
+                         "%s: a mesh cannot be called \"%s\", the name of the bundle's scene",
+                         where, IBPT_BUNDLE_SCENE_NAME);
+  return 0;
+}
+
+/* Reads a whole regular file of at most `cap` bytes into a malloc'ed
+ * buffer (NUL-terminated, not counted). */
+static int read_capped(const char *path, size_t cap, char **out, size_t *len,
+                       ibpt_diag_t *diag) {
+  int fd = open(path, O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return ibpt_diag_set(diag, IBPT_EIO, "%s: %s", path, strerror(errno));
+  struct stat st;
+  if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    close(fd);
+    return ibpt_diag_set(diag, IBPT_EIO, "%s: not a regular file", path);
+  }
+  if ((unsigned long long)st.st_size > cap) {
+    close(fd);
+    return ibpt_diag_set(diag, IBPT_ETOOBIG, "%s: %lld bytes exceed the cap of %zu", path,
+                         (long long)st.st_size, cap);
+  }
+  size_t n = (size_t)st.st_size;
+  char *buf = malloc(n + 1);
+  if (buf == NULL) {
+    close(fd);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "%s: out of memory", path);
+  }
+  size_t got = 0;
+  while (got < n) {
+    ssize_t r = read(fd, buf + got, n - got);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) {
+      int e = r < 0 ? errno : 0;
+      free(buf);
+      close(fd);
+      return ibpt_diag_set(diag, IBPT_EIO, "%s: %s", path,
+                           e ? strerror(e) : "file shrank while being read");
+    }
+    got += (size_t)r;
+  }
+  close(fd);
+  buf[n] = '\0';
+  *out = buf;
+  *len = n;
+  return 0;
+}
+
+/* Writes one regular-file header of `size` bytes. */
+static int write_header(struct archive *a, const char *name, size_t size) {
+  struct archive_entry *e = archive_entry_new();
+  if (e == NULL) return ARCHIVE_FATAL;
+  archive_entry_set_pathname(e, name);
+  archive_entry_set_size(e, (la_int64_t)size);
+  archive_entry_set_filetype(e, AE_IFREG);
+  archive_entry_set_perm(e, 0644);
+  archive_entry_set_mtime(e, 0, 0);
+  int r = archive_write_header(a, e);
+  archive_entry_free(e);
+  return r;
+}
+
+/* The reason libarchive failed, told from the buffer's flags first. */
+static int tar_error(struct archive *a, const tar_buf_t *t, const char *scene, size_t cap,
+                     ibpt_diag_t *diag) {
+  if (t->too_big)
+    return ibpt_diag_set(diag, IBPT_ETOOBIG,
+                         "%s: the bundle (scene and meshes) exceeds the client's cap of %zu bytes",
+                         scene, cap);
+  if (t->nomem) return ibpt_diag_set(diag, IBPT_ENOMEM, "%s: out of memory", scene);
+  return ibpt_diag_set(diag, IBPT_EIO, "%s: building the bundle: %s", scene,
+                       archive_error_string(a) ? archive_error_string(a) : "libarchive failed");
+}
+
+/* Appends the mesh file `name` (resolved against `dir`) to the tar. */
+static int add_mesh(struct archive *a, const tar_buf_t *t, const char *scene, size_t cap,
+                    const char *dir, const char *name, char *chunk, ibpt_diag_t *diag) {
+  size_t pn = strlen(dir) + strlen(name) + 2;
+  char *path = malloc(pn);
+  if (path == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  snprintf(path, pn, "%s/%s", dir, name);
+  int err = 0;
+  int fd = open(path, O_RDONLY | O_CLOEXEC);
+  struct stat st;
+  if (fd < 0) {
+    err = ibpt_diag_set(diag, IBPT_EIO, "%s: mesh \"%s\": %s", scene, name, strerror(errno));
+  } else if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    err = ibpt_diag_set(diag, IBPT_EIO, "%s: mesh \"%s\": not a regular file", scene, name);
+  } else if ((unsigned long long)st.st_size > IBPT_MESH_FILE_MAX) {
+    err = ibpt_diag_set(diag, IBPT_ETOOBIG,
+                        "%s: mesh \"%s\": %lld bytes exceed the cap of %u (IBPT_MESH_FILE_MAX)",
+                        scene, name, (long long)st.st_size, IBPT_MESH_FILE_MAX);
+  } else if ((unsigned long long)st.st_size > cap - t->len) {
+    err = ibpt_diag_set(diag, IBPT_ETOOBIG,
+                        "%s: the bundle (scene and meshes) exceeds the client's cap of %zu bytes",
+                        scene, cap);
+  } else {
+    size_t size = (size_t)st.st_size, done = 0;
+    if (write_header(a, name, size) != ARCHIVE_OK) err = tar_error(a, t, scene, cap, diag);
+    while (!err && done < size) {
+      size_t want = size - done < COPY_CHUNK ? size - done : COPY_CHUNK;
+      ssize_t r = read(fd, chunk, want);
+      if (r < 0 && errno == EINTR) continue;
+      if (r <= 0) {
+        err = ibpt_diag_set(diag, IBPT_EIO, "%s: mesh \"%s\": %s", scene, name,
+                            r < 0 ? strerror(errno) : "file shrank while being read");
+        break;
+      }
+      if (archive_write_data(a, chunk, (size_t)r) != r) err = tar_error(a, t, scene, cap, diag);
+      done += (size_t)r;
+    }
+  }
+  if (fd >= 0) close(fd);
+  free(path);
+  return err;
+}
+
+/* The folder of `path` ("." when it has none), malloc'ed. */
+static char *dir_of(const char *path) {
+  const char *slash = strrchr(path, '/');
+  if (slash == NULL) return strdup(".");
+  if (slash == path) return strdup("/");
+  return strndup(path, (size_t)(slash - path));
+}
+
+int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
+                      ibpt_diag_t *diag) {
+  if (out != NULL) memset(out, 0, sizeof(*out));
+  if (scene_path == NULL || out == NULL)
+    return ibpt_diag_set(diag, IBPT_EINVAL, "no scene or no bundle given");
+  char *json = NULL;
+  size_t json_len = 0;
+  size_t json_cap = cap < IBPT_SCENE_JSON_MAX ? cap : IBPT_SCENE_JSON_MAX;
+  int err = read_capped(scene_path, json_cap, &json, &json_len, diag);
+  if (err) return err;
+  cJSON *root = cJSON_ParseWithLength(json, json_len);
+  if (root == NULL) {
+    free(json);
+    return ibpt_diag_set(diag, IBPT_EPARSE, "%s: not valid JSON", scene_path);
+  }
+
+  /* The mesh files, each once, in the order the shapes name them. */
+  const cJSON *shapes = cJSON_GetObjectItemCaseSensitive(root, "shapes");
+  if (!cJSON_IsArray(shapes)) shapes = NULL;
+  int nshapes = cJSON_GetArraySize(shapes);
+  const char **names = nshapes ? calloc((size_t)nshapes, sizeof(*names)) : NULL;
+  size_t nnames = 0;
+  if (nshapes && names == NULL) err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  int idx = 0;
+  const cJSON *s;
+  cJSON_ArrayForEach(s, shapes) {
+    if (err) break;
+    const cJSON *type = cJSON_GetObjectItemCaseSensitive(s, "type");
+    const cJSON *file = cJSON_GetObjectItemCaseSensitive(s, "file");
+    if (cJSON_IsString(type) && strcmp(type->valuestring, "mesh") == 0) {
+      char where[48];
+      snprintf(where, sizeof(where), "shapes[%d].file", idx);
+      if (!cJSON_IsString(file)) {
+        err = ibpt_diag_set(diag, IBPT_ESCENE, "%s: %s: must be a string", scene_path, where);
+        break;
+      }
+      ibpt_diag_t d = {{0}};
+      if ((err = ibpt_bundle_check_path(file->valuestring, where, &d))) {
+        ibpt_diag_set(diag, err, "%s: %s", scene_path, d.msg);
+        break;
+      }
+      size_t k = 0;
+      while (k < nnames && strcmp(names[k], file->valuestring) != 0) k++;
+      if (k == nnames) names[nnames++] = file->valuestring;
+    }
+    idx++;
+  }
+
+  if (!err && nnames == 0) {
+    out->body.base = json;
+    out->body.len = json_len;
+    out->content_type = "application/json";
+    json = NULL;
+  } else if (!err) {
+    tar_buf_t t = {NULL, 0, 0, cap, 0, 0};
+    struct archive *a = archive_write_new();
+    char *dir = dir_of(scene_path);
+    char *chunk = malloc(COPY_CHUNK);
+    if (a == NULL || dir == NULL || chunk == NULL) {
+      err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+    } else if (archive_write_set_format_pax_restricted(a) != ARCHIVE_OK ||
+               archive_write_set_bytes_in_last_block(a, 1) != ARCHIVE_OK ||
+               archive_write_open(a, &t, NULL, tar_write, NULL) != ARCHIVE_OK) {
+      err = tar_error(a, &t, scene_path, cap, diag);
+    } else {
+      if (write_header(a, IBPT_BUNDLE_SCENE_NAME, json_len) != ARCHIVE_OK ||
+          archive_write_data(a, json, json_len) != (la_ssize_t)json_len)
+        err = tar_error(a, &t, scene_path, cap, diag);
+      for (size_t k = 0; !err && k < nnames; k++)
+        err = add_mesh(a, &t, scene_path, cap, dir, names[k], chunk, diag);
+      if (archive_write_close(a) != ARCHIVE_OK && !err)
+        err = tar_error(a, &t, scene_path, cap, diag);
+    }
+    if (a) archive_write_free(a);
+    free(chunk);
+    free(dir);
+    if (err) {
+      free(t.base);
+    } else {
+      out->body.base = t.base;
+      out->body.len = t.len;
+      out->content_type = "application/x-tar";
+      out->num_meshes = nnames;
+    }
+  }
+  free(names);
+  cJSON_Delete(root);
+  free(json);
+  return err;
+}
+
+void ibpt_bundle_free(ibpt_bundle_t *b) {
+  if (b == NULL) return;
+  free(b->body.base);
+  memset(b, 0, sizeof(*b));
+}

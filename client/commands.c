@@ -1,0 +1,877 @@
+/*
+ * The `ibpt` commands: submit, status, watch, fetch, cancel, workers and
+ * help, over the daemon's HTTP API (docs/http-api.md).
+ *
+ * Output: results on `out` (a job id, a table, the daemon's raw JSON with
+ * --json), diagnostics and progress on `err`. Exit statuses: 0 success, 1
+ * failure, 2 usage error, 130 interrupted.
+ */
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "ibpt/scene.h"
+#include "internal.h"
+
+/* Overall limit on one request unless --timeout says otherwise: ample for
+ * a JSON reply, and for uploading or fetching a few hundred MiB on a
+ * local network. */
+#define DEFAULT_TIMEOUT_S 120.0
+/* How often `watch` polls, and how often it prints a line when stderr is
+ * not a terminal. */
+#define WATCH_POLL_S 0.5
+#define WATCH_LINE_S 2.0
+/* How long `watch` keeps polling a daemon that stopped answering (a
+ * restart, a network hiccup) before it gives up. */
+#define WATCH_RETRY_S 10.0
+/* Longest job id accepted on the command line; ids are short numbers. */
+#define JOB_ID_MAX 128
+
+static volatile sig_atomic_t g_interrupted;
+
+static void on_sigint(int sig) {
+  (void)sig;
+  g_interrupted = 1;
+}
+
+typedef struct command command_t;
+
+typedef struct {
+  FILE *out, *err;
+  const command_t *cmd; /* NULL before the command is known */
+  const char *daemon;
+  const char *token;
+  double timeout;
+  int json;
+  ibpt_http_t *http; /* opened on first use */
+} cli_t;
+
+/* Options: the common ones and each command's own, matched by table. */
+typedef struct {
+  const char *name;
+  const char *alias; /* a short form such as "-o", or NULL */
+  int takes_value;
+} optspec_t;
+
+#define MAX_OPTS 20
+#define MAX_POS 2
+
+typedef struct {
+  const char *val[MAX_OPTS]; /* by index in the command's table; flags get "" */
+  const char *pos[MAX_POS];
+  int npos;
+} parsed_t;
+
+struct command {
+  const char *name;
+  int (*run)(cli_t *c, int argc, char **argv);
+  const char *synopsis;
+  const char *help;
+};
+
+static const command_t *find_command(const char *name);
+
+static void print_raw(FILE *f, const ibpt_http_response_t *r) {
+  fwrite(r->body, 1, r->len, f);
+  if (r->len == 0 || r->body[r->len - 1] != '\n') fputc('\n', f);
+}
+
+static int usage_error(cli_t *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static int usage_error(cli_t *c, const char *fmt, ...) {
+  const char *name = c->cmd ? c->cmd->name : NULL;
+  fprintf(c->err, "ibpt%s%s: ", name ? " " : "", name ? name : "");
+  va_list ap;
+  va_start(ap, fmt);
+  vfprintf(c->err, fmt, ap);
+  va_end(ap);
+  fprintf(c->err, " (see 'ibpt %s%s--help')\n", name ? name : "", name ? " " : "");
+  return IBPT_EXIT_USAGE;
+}
+
+static int fail(cli_t *c, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static int fail(cli_t *c, const char *fmt, ...) {
+  fprintf(c->err, "ibpt: ");
+  va_list ap;
+  va_start(ap, fmt);
+  vfprintf(c->err, fmt, ap);
+  va_end(ap);
+  fputc('\n', c->err);
+  return IBPT_EXIT_FAIL;
+}
+
+static const optspec_t common_opts[] = {
+    {"--daemon", NULL, 1}, {"--token", NULL, 1}, {"--timeout", NULL, 1}, {"--json", NULL, 0}};
+
+/* Applies a common option; returns 0 or a usage error. */
+static int set_common(cli_t *c, int k, const char *v) {
+  switch (k) {
+  case 0:
+    c->daemon = v;
+    return 0;
+  case 1:
+    c->token = v;
+    return 0;
+  case 2:
+    if (ibpt_args_double(v, 0, 1e7, &c->timeout))
+      return usage_error(c, "--timeout must be a number of seconds >= 0, not \"%s\"", v);
+    return 0;
+  default:
+    c->json = 1;
+    return 0;
+  }
+}
+
+/* Matches argv[*i] against one option spec; as ibpt_args_value(). */
+static int match_opt(int argc, char **argv, int *i, const optspec_t *o, const char **v) {
+  if (!o->takes_value) {
+    if (!strcmp(argv[*i], o->name) || (o->alias && !strcmp(argv[*i], o->alias))) {
+      *v = "";
+      return 1;
+    }
+    return 0;
+  }
+  int m = ibpt_args_value(argc, argv, i, o->name, v);
+  if (m == 0 && o->alias) m = ibpt_args_value(argc, argv, i, o->alias, v);
+  return m;
+}
+
+/*
+ * Parses a command's arguments (argv[0] is the command's name) against
+ * its option table `opts` and at most `max_pos` positional words. Returns
+ * -1 to go on, or an exit status to return at once (0 after --help, 2
+ * after a usage error).
+ */
+static int parse_args(cli_t *c, int argc, char **argv, const optspec_t *opts, int nopts,
+                      int max_pos, parsed_t *p) {
+  memset(p, 0, sizeof(*p));
+  int only_pos = 0;
+  for (int i = 1; i < argc; i++) {
+    const char *a = argv[i];
+    if (!only_pos && (!strcmp(a, "--help") || !strcmp(a, "-h"))) {
+      fprintf(c->out, "usage: ibpt %s\n%s", c->cmd->synopsis, c->cmd->help);
+      return IBPT_EXIT_OK;
+    }
+    if (!only_pos && !strcmp(a, "--")) {
+      only_pos = 1;
+      continue;
+    }
+    if (only_pos || a[0] != '-' || a[1] == '\0') {
+      if (p->npos == max_pos)
+        return usage_error(c, max_pos ? "unexpected argument \"%s\"" : "takes no argument \"%s\"",
+                           a);
+      p->pos[p->npos++] = a;
+      continue;
+    }
+    const char *v;
+    int done = 0;
+    for (int k = 0; k < nopts && !done; k++) {
+      int m = match_opt(argc, argv, &i, &opts[k], &v);
+      if (m < 0) return usage_error(c, "%s needs a value", opts[k].name);
+      if (m > 0) {
+        p->val[k] = v;
+        done = 1;
+      }
+    }
+    for (int k = 0; k < 4 && !done; k++) {
+      int m = match_opt(argc, argv, &i, &common_opts[k], &v);
+      if (m < 0) return usage_error(c, "%s needs a value", common_opts[k].name);
+      if (m > 0) {
+        int rc = set_common(c, k, v);
+        if (rc) return rc;
+        done = 1;
+      }
+    }
+    if (!done) return usage_error(c, "unknown option %s", a);
+  }
+  return -1;
+}
+
+/* Opens the connection to the daemon on first use; returns an exit
+ * status, 0 when connected. */
+static int connect_daemon(cli_t *c) {
+  if (c->http) return 0;
+  ibpt_http_conf_t conf = {c->daemon, c->token, (long)(c->timeout * 1000.0), &g_interrupted};
+  ibpt_diag_t d = {{0}};
+  int err = ibpt_http_open(&conf, &c->http, &d);
+  if (err == IBPT_EINVAL) return usage_error(c, "%s", d.msg);
+  if (err) return fail(c, "%s", d.msg);
+  return 0;
+}
+
+/*
+ * Sends a request and checks the reply: a 2xx status and, when `json` is
+ * not NULL, a body that parses as JSON (`*json` then owns the tree). On
+ * success returns 0 and the caller owns `*resp`; otherwise prints why and
+ * returns an exit status with nothing to free.
+ */
+static int call(cli_t *c, const char *method, const char *path, const char *ctype,
+                const void *body, size_t len, size_t cap, ibpt_http_response_t *resp,
+                cJSON **json) {
+  if (json) *json = NULL;
+  int rc = connect_daemon(c);
+  if (rc) return rc;
+  ibpt_diag_t d = {{0}};
+  int err = ibpt_http_request(c->http, method, path, ctype, body, len, cap, resp, &d);
+  if (err == IBPT_EINTR) return IBPT_EXIT_INTR;
+  if (err) return fail(c, "%s", d.msg);
+  if (resp->status < 200 || resp->status > 299) {
+    char msg[512];
+    ibpt_http_error_message(resp, msg, sizeof(msg));
+    if (strcmp(msg, "HTTP") == 0 || strncmp(msg, "HTTP ", 5) == 0)
+      fail(c, "%s %s: %s", method, path, msg);
+    else
+      fail(c, "%s (HTTP %ld)", msg, resp->status);
+    ibpt_http_response_free(resp);
+    return IBPT_EXIT_FAIL;
+  }
+  if (json) {
+    *json = cJSON_ParseWithLength(resp->body, resp->len);
+    if (*json == NULL) {
+      ibpt_http_response_free(resp);
+      return fail(c, "the daemon's reply to %s %s is not JSON", method, path);
+    }
+  }
+  return 0;
+}
+
+/* Checks a job id from the command line and escapes it for a path. */
+static int job_path(cli_t *c, const char *id, const char *suffix, char *out, size_t size) {
+  if (id == NULL) return usage_error(c, "no job given");
+  if (id[0] == '\0' || strlen(id) > JOB_ID_MAX)
+    return usage_error(c, "a job id has 1 to %d characters", JOB_ID_MAX);
+  char esc[3 * JOB_ID_MAX + 1] = "";
+  ibpt_url_escape(id, esc, sizeof(esc));
+  snprintf(out, size, "/api/v1/jobs/%s%s", esc, suffix);
+  return 0;
+}
+
+static double now_s(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+/* Sleeps, returning early when SIGINT arrives. */
+static void nap(double s) {
+  struct timespec ts = {(time_t)s, (long)((s - floor(s)) * 1e9)};
+  if (!g_interrupted) nanosleep(&ts, NULL);
+}
+
+/* Where `err` is a terminal (fileno is -1 for memory streams). */
+static int is_tty(FILE *f) {
+  int fd = fileno(f);
+  return fd >= 0 && isatty(fd);
+}
+
+/*
+ * Follows a job until it ends, as `watch` does; `id` is the job's id.
+ * Returns 0 when it is done, 1 when it failed or was cancelled (or the
+ * daemon went away), 130 on SIGINT. With --json only the final job object
+ * is printed, on `out`.
+ */
+static int follow(cli_t *c, const char *id) {
+  char path[64 + 3 * JOB_ID_MAX];
+  int rc = job_path(c, id, "", path, sizeof(path));
+  if (rc) return rc;
+  char sid[JOB_ID_MAX + 1];
+  ibpt_fmt_sanitize(id, sid, sizeof(sid));
+  int tty = !c->json && is_tty(c->err);
+  struct sigaction sa, old;
+  memset(&sa, 0, sizeof(sa));
+  sa.sa_handler = on_sigint;
+  sigemptyset(&sa.sa_mask);
+  g_interrupted = 0;
+  sigaction(SIGINT, &sa, &old);
+  rc = connect_daemon(c);
+  double last_line = -1e30, first_failure = -1;
+  char last_state[16] = "";
+  int shown = 0; /* a \r bar is on the terminal */
+  cJSON *job = NULL;
+  ibpt_http_response_t resp = {0};
+  while (!rc) {
+    if (g_interrupted) {
+      rc = IBPT_EXIT_INTR;
+      break;
+    }
+    ibpt_diag_t d = {{0}};
+    ibpt_http_response_free(&resp);
+    int err = ibpt_http_request(c->http, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX,
+                                &resp, &d);
+    if (err == IBPT_EINTR) {
+      rc = IBPT_EXIT_INTR;
+      break;
+    }
+    if (err == IBPT_EIO) {
+      double t = now_s();
+      if (first_failure < 0) first_failure = t;
+      if (t - first_failure >= WATCH_RETRY_S) {
+        if (shown) fputc('\n', c->err);
+        rc = fail(c, "%s (gave up after %.0f s)", d.msg, WATCH_RETRY_S);
+        break;
+      }
+      nap(WATCH_POLL_S);
+      continue;
+    }
+    first_failure = -1;
+    if (err) {
+      if (shown) fputc('\n', c->err);
+      rc = fail(c, "%s", d.msg);
+      break;
+    }
+    if (resp.status < 200 || resp.status > 299) {
+      char msg[512];
+      if (shown) fputc('\n', c->err);
+      rc = fail(c, "job %s: %s (HTTP %ld)", sid, ibpt_http_error_message(&resp, msg, sizeof(msg)),
+                resp.status);
+      break;
+    }
+    cJSON_Delete(job);
+    job = cJSON_ParseWithLength(resp.body, resp.len);
+    if (job == NULL) {
+      if (shown) fputc('\n', c->err);
+      rc = fail(c, "the daemon's reply to GET %s is not JSON", path);
+      break;
+    }
+    ibpt_job_progress_t p;
+    ibpt_job_progress(job, &p);
+    int final_state = ibpt_job_state_final(p.state);
+    char line[256];
+    double t = now_s();
+    if (tty) {
+      fprintf(c->err, "\r%s\033[K", ibpt_job_progress_line(&p, 1, line, sizeof(line)));
+      fflush(c->err);
+      shown = 1;
+    } else if (!c->json &&
+               (t - last_line >= WATCH_LINE_S || strcmp(p.state, last_state) || final_state)) {
+      fprintf(c->err, "job %s %s\n", sid, ibpt_job_progress_line(&p, 0, line, sizeof(line)));
+      fflush(c->err);
+      last_line = t;
+    }
+    snprintf(last_state, sizeof(last_state), "%s", p.state);
+    if (final_state) {
+      if (shown) fputc('\n', c->err);
+      shown = 0;
+      char el[24], pt[24] = "", lt[24] = "";
+      if (p.has_pt) snprintf(pt, sizeof(pt), " pt %.0f", p.spp_pt);
+      if (p.has_lt) snprintf(lt, sizeof(lt), " lt %.0f", p.spp_lt);
+      if (c->json) {
+        print_raw(c->out, &resp);
+      } else if (!strcmp(p.state, "done")) {
+        fprintf(c->out, "job %s done:%s%s spp in %s\n", sid, pt, lt,
+                ibpt_fmt_duration(p.elapsed, el, sizeof(el)));
+      }
+      if (!strcmp(p.state, "done")) {
+        rc = IBPT_EXIT_OK;
+      } else {
+        char why[256];
+        ibpt_fmt_field(job, "error", why, sizeof(why));
+        if (!strcmp(p.state, "failed"))
+          fail(c, "job %s failed: %s", sid, strcmp(why, "-") ? why : "no reason given");
+        else if (strcmp(why, "-"))
+          fail(c, "job %s cancelled: %s", sid, why);
+        else
+          fail(c, "job %s cancelled", sid);
+        rc = IBPT_EXIT_FAIL;
+      }
+      break;
+    }
+    nap(WATCH_POLL_S);
+  }
+  if (shown) fputc('\n', c->err);
+  if (rc == IBPT_EXIT_INTR)
+    fprintf(c->err, "ibpt: interrupted; job %s goes on on the daemon ('ibpt cancel %s' stops it)\n",
+            sid, sid);
+  sigaction(SIGINT, &old, NULL);
+  ibpt_http_response_free(&resp);
+  cJSON_Delete(job);
+  return rc;
+}
+
+/* Writes `len` bytes to `path` through a temporary file in the same
+ * folder and a rename, so that `path` is never seen half written. */
+static int write_atomic(cli_t *c, const char *path, const char *data, size_t len) {
+  size_t n = strlen(path) + sizeof(".tmp.XXXXXX");
+  char *tmp = malloc(n);
+  if (tmp == NULL) return fail(c, "out of memory");
+  snprintf(tmp, n, "%s.tmp.XXXXXX", path);
+  int fd = mkstemp(tmp);
+  if (fd < 0) {
+    int e = errno;
+    free(tmp);
+    return fail(c, "cannot write %s: %s", path, strerror(e));
+  }
+  /* mkstemp makes the file 0600; give it the mode a plain open would. */
+  mode_t mask = umask(0);
+  umask(mask);
+  int e = 0;
+  if (fchmod(fd, 0666 & ~mask) != 0) e = errno;
+  for (size_t done = 0; !e && done < len;) {
+    ssize_t w = write(fd, data + done, len - done);
+    if (w < 0 && errno == EINTR) continue;
+    if (w < 0) e = errno;
+    else done += (size_t)w;
+  }
+  if (!e && fsync(fd) != 0) e = errno;
+  if (close(fd) != 0 && !e) e = errno;
+  if (!e && rename(tmp, path) != 0) e = errno;
+  if (e) unlink(tmp);
+  free(tmp);
+  if (e) return fail(c, "cannot write %s: %s", path, strerror(e));
+  return 0;
+}
+
+/* Ends in `ext` ("exr"), case aside, after a dot. */
+static int has_ext(const char *path, const char *ext) {
+  size_t n = strlen(path), e = strlen(ext);
+  return n > e + 1 && path[n - e - 1] == '.' && strcasecmp(path + n - e, ext) == 0;
+}
+
+/* Downloads the job's image as EXR or PNG into `file`. */
+static int fetch_image(cli_t *c, const char *id, const char *file, int png, int has_exposure,
+                       double exposure) {
+  char path[128 + 3 * JOB_ID_MAX];
+  int rc = job_path(c, id, png ? "/image.png" : "/image.exr", path, sizeof(path));
+  if (rc) return rc;
+  if (png && has_exposure) {
+    ibpt_query_t q;
+    ibpt_query_init(&q);
+    ibpt_query_add_double(&q, "exposure", exposure);
+    snprintf(path + strlen(path), sizeof(path) - strlen(path), "%s", q.s);
+  }
+  ibpt_http_response_t resp;
+  rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_IMAGE_MAX, &resp, NULL);
+  if (rc) return rc;
+  static const unsigned char exr_magic[4] = {0x76, 0x2f, 0x31, 0x01};
+  static const unsigned char png_magic[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  const unsigned char *magic = png ? png_magic : exr_magic;
+  size_t mlen = png ? sizeof(png_magic) : sizeof(exr_magic);
+  if (resp.len < mlen || memcmp(resp.body, magic, mlen) != 0) {
+    char ct[sizeof(resp.content_type)];
+    ibpt_fmt_sanitize(resp.content_type[0] ? resp.content_type : "none", ct, sizeof(ct));
+    rc = fail(c, "the daemon's reply to GET %s is not a%s image (%zu bytes, Content-Type %s)",
+              path, png ? " PNG" : "n EXR", resp.len, ct);
+  } else {
+    rc = write_atomic(c, file, resp.body, resp.len);
+  }
+  if (!rc) {
+    if (c->json) {
+      cJSON *o = cJSON_CreateObject();
+      char *s = NULL;
+      if (o && cJSON_AddStringToObject(o, "job", id) && cJSON_AddStringToObject(o, "file", file) &&
+          cJSON_AddStringToObject(o, "format", png ? "png" : "exr") &&
+          cJSON_AddNumberToObject(o, "bytes", (double)resp.len))
+        s = cJSON_PrintUnformatted(o);
+      if (s)
+        fprintf(c->out, "%s\n", s);
+      else
+        rc = fail(c, "out of memory");
+      free(s);
+      cJSON_Delete(o);
+    } else {
+      char sf[256];
+      ibpt_fmt_sanitize(file, sf, sizeof(sf));
+      fprintf(c->out, "wrote %s (%zu bytes)\n", sf, resp.len);
+    }
+  }
+  ibpt_http_response_free(&resp);
+  return rc;
+}
+
+/* ---- submit ----------------------------------------------------------- */
+
+enum {
+  S_SPP, S_TIME, S_TECH, S_RATIO, S_PRIO, S_WIDTH, S_HEIGHT, S_SEED, S_DEPTH, S_NAME, S_WAIT,
+  S_OUT, S_PNG, S_EXPOSURE, S_COUNT
+};
+static const optspec_t submit_opts[S_COUNT] = {
+    {"--spp", NULL, 1},      {"--time", NULL, 1},   {"--technique", NULL, 1},
+    {"--ratio", NULL, 1},    {"--priority", NULL, 1}, {"--width", NULL, 1},
+    {"--height", NULL, 1},   {"--seed", NULL, 1},   {"--max-depth", NULL, 1},
+    {"--name", NULL, 1},     {"--wait", NULL, 0},   {"--out", "-o", 1},
+    {"--png", NULL, 1},      {"--exposure", NULL, 1}};
+
+static int bad_value(cli_t *c, const char *opt, const char *v, const char *want) {
+  return usage_error(c, "%s must be %s, not \"%s\"", opt, want, v);
+}
+
+/*
+ * Turns submit's options into the query string of POST /api/v1/jobs.
+ * Only the options given are sent; the daemon supplies the defaults.
+ * Returns -1 or a usage error.
+ */
+static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
+  const char *const *v = p->val;
+  uint32_t u, a, b;
+  int32_t i;
+  double d;
+  ibpt_query_init(q);
+  if (v[S_SPP]) {
+    if (ibpt_args_u32(v[S_SPP], 1, 1u << 30, &u))
+      return bad_value(c, "--spp", v[S_SPP], "an integer from 1 to 2^30");
+    ibpt_query_add_u32(q, "spp", u);
+  }
+  if (v[S_TIME]) {
+    if (ibpt_args_double(v[S_TIME], 0, 1e7, &d))
+      return bad_value(c, "--time", v[S_TIME], "a number of seconds from 0 (no limit) to 1e7");
+    ibpt_query_add_double(q, "time", d);
+  }
+  const char *tech = v[S_TECH] ? v[S_TECH] : "ibpt";
+  if (strcmp(tech, "ibpt") && strcmp(tech, "pt") && strcmp(tech, "lt"))
+    return bad_value(c, "--technique", tech, "ibpt, pt or lt");
+  if (v[S_TECH]) ibpt_query_add(q, "technique", tech);
+  if (v[S_RATIO]) {
+    if (ibpt_args_ratio(v[S_RATIO], &a, &b))
+      return bad_value(c, "--ratio", v[S_RATIO], "PT:LT, two integers from 0 to 1000000, not both 0");
+    if (strcmp(tech, "ibpt"))
+      return usage_error(c, "--ratio applies to --technique ibpt only");
+    char r[32];
+    snprintf(r, sizeof(r), "%u:%u", a, b);
+    ibpt_query_add(q, "ratio", r);
+  }
+  if (v[S_PRIO]) {
+    if (ibpt_args_i32(v[S_PRIO], INT32_MIN, INT32_MAX, &i))
+      return bad_value(c, "--priority", v[S_PRIO], "an integer");
+    ibpt_query_add_i32(q, "priority", i);
+  }
+  static const struct {
+    int k;
+    const char *opt, *key;
+    uint32_t lo, hi;
+    const char *want;
+  } ints[] = {
+      {S_WIDTH, "--width", "width", 1, IBPT_FILM_MAX, "an integer from 1 to 16384"},
+      {S_HEIGHT, "--height", "height", 1, IBPT_FILM_MAX, "an integer from 1 to 16384"},
+      {S_SEED, "--seed", "seed", 0, UINT32_MAX, "an integer from 0 to 4294967295"},
+      {S_DEPTH, "--max-depth", "max_depth", 1, IBPT_MAX_DEPTH_LIMIT,
+       "an integer from 1 to 65536"},
+  };
+  for (size_t k = 0; k < sizeof(ints) / sizeof(ints[0]); k++) {
+    const char *s = v[ints[k].k];
+    if (s == NULL) continue;
+    if (ibpt_args_u32(s, ints[k].lo, ints[k].hi, &u)) return bad_value(c, ints[k].opt, s, ints[k].want);
+    ibpt_query_add_u32(q, ints[k].key, u);
+  }
+  if (v[S_NAME]) {
+    const char *n = v[S_NAME];
+    if (n[0] == '\0' || strlen(n) >= IBPT_SCENE_MAX_NAME)
+      return usage_error(c, "--name must have 1 to %u bytes", IBPT_SCENE_MAX_NAME - 1);
+    for (const char *s = n; *s; s++)
+      if ((unsigned char)*s < 0x20 || *s == 0x7f)
+        return usage_error(c, "--name must not contain control characters");
+    ibpt_query_add(q, "name", n);
+  }
+  if (q->overflow) return usage_error(c, "the options do not fit a query string");
+  return -1;
+}
+
+static int cmd_submit(cli_t *c, int argc, char **argv) {
+  parsed_t p;
+  int rc = parse_args(c, argc, argv, submit_opts, S_COUNT, 1, &p);
+  if (rc >= 0) return rc;
+  if (p.npos == 0) return usage_error(c, "no scene given");
+  ibpt_query_t q;
+  if ((rc = submit_query(c, &p, &q)) >= 0) return rc;
+  const char *out = p.val[S_OUT], *png = p.val[S_PNG];
+  double exposure = 0;
+  if (out && (out[0] == '\0' || has_ext(out, "png")))
+    return usage_error(c, "--out writes an EXR file (use --png for a PNG preview)");
+  if (png && png[0] == '\0') return usage_error(c, "--png needs a file name");
+  if (p.val[S_EXPOSURE]) {
+    if (!png) return usage_error(c, "--exposure applies to the --png preview only");
+    if (ibpt_args_double(p.val[S_EXPOSURE], -64, 64, &exposure))
+      return bad_value(c, "--exposure", p.val[S_EXPOSURE], "a number of stops from -64 to 64");
+  }
+  int wait = p.val[S_WAIT] || out || png;
+  const char *scene = p.pos[0];
+
+  /* Check the scene here, so that mistakes show with their JSON path
+   * before anything is uploaded; the daemon checks it again. */
+  ibpt_diag_t d = {{0}};
+  ibpt_scene_desc_t desc;
+  int err = ibpt_scene_load(scene, &desc, &d);
+  if (err) return fail(c, "%s", d.msg);
+  ibpt_scene_desc_free(&desc);
+  ibpt_bundle_t bundle;
+  if ((err = ibpt_bundle_build(scene, IBPT_CLIENT_BUNDLE_MAX, &bundle, &d)))
+    return fail(c, "%s", d.msg);
+
+  char path[16 + IBPT_QUERY_MAX];
+  snprintf(path, sizeof(path), "/api/v1/jobs%s", q.s);
+  ibpt_http_response_t resp;
+  cJSON *job;
+  rc = call(c, "POST", path, bundle.content_type, bundle.body.base, bundle.body.len,
+            IBPT_CLIENT_JSON_MAX, &resp, &job);
+  size_t sent = bundle.body.len, nmesh = bundle.num_meshes;
+  ibpt_bundle_free(&bundle);
+  if (rc) return rc;
+  char id[JOB_ID_MAX + 1];
+  const cJSON *jid = cJSON_GetObjectItemCaseSensitive(job, "id");
+  if (cJSON_IsString(jid) && jid->valuestring[0] && strlen(jid->valuestring) <= JOB_ID_MAX) {
+    snprintf(id, sizeof(id), "%s", jid->valuestring);
+  } else if (cJSON_IsNumber(jid)) {
+    ibpt_fmt_field(job, "id", id, sizeof(id));
+  } else {
+    cJSON_Delete(job);
+    ibpt_http_response_free(&resp);
+    return fail(c, "the daemon's reply to POST /api/v1/jobs has no job \"id\"");
+  }
+  char sid[JOB_ID_MAX + 1], state[32];
+  ibpt_fmt_sanitize(id, sid, sizeof(sid));
+  if (c->json) {
+    print_raw(c->out, &resp);
+  } else {
+    fprintf(c->out, "job %s\n", sid);
+    fprintf(c->out, "  %s: %zu bytes sent (%s", ibpt_fmt_field(job, "state", state, sizeof(state)),
+            sent, nmesh ? "tar bundle with " : "scene JSON");
+    if (nmesh) fprintf(c->out, "%zu mesh file%s", nmesh, nmesh == 1 ? "" : "s");
+    fprintf(c->out, ")\n");
+  }
+  fflush(c->out);
+  cJSON_Delete(job);
+  ibpt_http_response_free(&resp);
+  if (!wait) return IBPT_EXIT_OK;
+  rc = follow(c, id);
+  if (rc == IBPT_EXIT_OK && out) rc = fetch_image(c, id, out, 0, 0, 0);
+  if (rc == IBPT_EXIT_OK && png) rc = fetch_image(c, id, png, 1, p.val[S_EXPOSURE] != NULL, exposure);
+  return rc;
+}
+
+/* ---- status, watch, fetch, cancel, workers ---------------------------- */
+
+static int cmd_status(cli_t *c, int argc, char **argv) {
+  parsed_t p;
+  int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
+  if (rc >= 0) return rc;
+  ibpt_http_response_t resp;
+  cJSON *j;
+  if (p.npos == 0) {
+    if ((rc = call(c, "GET", "/api/v1/jobs", NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j)))
+      return rc;
+    if (c->json) {
+      print_raw(c->out, &resp);
+    } else if (ibpt_jobs_print_table(c->out, j) != 0) {
+      rc = fail(c, "the daemon's reply to GET /api/v1/jobs has no \"jobs\" array");
+    }
+  } else {
+    char path[64 + 3 * JOB_ID_MAX];
+    if ((rc = job_path(c, p.pos[0], "", path, sizeof(path)))) return rc;
+    if ((rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
+    if (c->json) {
+      print_raw(c->out, &resp);
+    } else {
+      /* The workers name the devices; without them the ids still show. */
+      ibpt_http_response_t wr;
+      cJSON *w = NULL;
+      ibpt_diag_t d;
+      if (ibpt_http_request(c->http, "GET", "/api/v1/workers", NULL, NULL, 0,
+                            IBPT_CLIENT_JSON_MAX, &wr, &d) == 0) {
+        if (wr.status >= 200 && wr.status <= 299) w = cJSON_ParseWithLength(wr.body, wr.len);
+        ibpt_http_response_free(&wr);
+      }
+      ibpt_job_print_details(c->out, j, w);
+      cJSON_Delete(w);
+    }
+  }
+  cJSON_Delete(j);
+  ibpt_http_response_free(&resp);
+  return rc;
+}
+
+static int cmd_watch(cli_t *c, int argc, char **argv) {
+  parsed_t p;
+  int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
+  if (rc >= 0) return rc;
+  if (p.npos == 0) return usage_error(c, "no job given");
+  return follow(c, p.pos[0]);
+}
+
+static const optspec_t fetch_opts[] = {{"--out", "-o", 1}, {"--exposure", NULL, 1}};
+
+static int cmd_fetch(cli_t *c, int argc, char **argv) {
+  parsed_t p;
+  int rc = parse_args(c, argc, argv, fetch_opts, 2, 1, &p);
+  if (rc >= 0) return rc;
+  if (p.npos == 0) return usage_error(c, "no job given");
+  const char *file = p.val[0];
+  if (file == NULL) return usage_error(c, "no output given (-o FILE.exr or -o FILE.png)");
+  int png = has_ext(file, "png");
+  if (!png && !has_ext(file, "exr"))
+    return usage_error(c, "the output must end in .exr or .png, not \"%s\"", file);
+  double exposure = 0;
+  if (p.val[1]) {
+    if (!png) return usage_error(c, "--exposure applies to PNG output only");
+    if (ibpt_args_double(p.val[1], -64, 64, &exposure))
+      return bad_value(c, "--exposure", p.val[1], "a number of stops from -64 to 64");
+  }
+  return fetch_image(c, p.pos[0], file, png, p.val[1] != NULL, exposure);
+}
+
+static int cmd_cancel(cli_t *c, int argc, char **argv) {
+  parsed_t p;
+  int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
+  if (rc >= 0) return rc;
+  char path[64 + 3 * JOB_ID_MAX];
+  if ((rc = job_path(c, p.npos ? p.pos[0] : NULL, "/cancel", path, sizeof(path)))) return rc;
+  ibpt_http_response_t resp;
+  cJSON *j;
+  if ((rc = call(c, "POST", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
+  if (c->json) {
+    print_raw(c->out, &resp);
+  } else {
+    char sid[JOB_ID_MAX + 1], state[32];
+    ibpt_fmt_sanitize(p.pos[0], sid, sizeof(sid));
+    ibpt_fmt_field(j, "state", state, sizeof(state));
+    if (!strcmp(state, "cancelled"))
+      fprintf(c->out, "job %s cancelled\n", sid);
+    else
+      fprintf(c->out, "job %s: cancel requested (state now %s)\n", sid, state);
+  }
+  cJSON_Delete(j);
+  ibpt_http_response_free(&resp);
+  return IBPT_EXIT_OK;
+}
+
+static int cmd_workers(cli_t *c, int argc, char **argv) {
+  parsed_t p;
+  int rc = parse_args(c, argc, argv, NULL, 0, 0, &p);
+  if (rc >= 0) return rc;
+  ibpt_http_response_t resp;
+  cJSON *j;
+  if ((rc = call(c, "GET", "/api/v1/workers", NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j)))
+    return rc;
+  if (c->json)
+    print_raw(c->out, &resp);
+  else if (ibpt_workers_print_table(c->out, j) != 0)
+    rc = fail(c, "the daemon's reply to GET /api/v1/workers has no \"workers\" array");
+  cJSON_Delete(j);
+  ibpt_http_response_free(&resp);
+  return rc;
+}
+
+/* ---- help and dispatch ------------------------------------------------ */
+
+static const char common_help[] =
+    "common options (before or after the command):\n"
+    "  --daemon URL    daemon address (default $IBPT_DAEMON, else " IBPT_CLIENT_DEFAULT_DAEMON ")\n"
+    "  --token TOKEN   bearer token sent to the daemon (default $IBPT_TOKEN)\n"
+    "  --timeout S     limit on each request in seconds, 0 for none (default 120)\n"
+    "  --json          print the daemon's JSON instead of text\n"
+    "exit status: 0 success, 1 failure, 2 usage error, 130 interrupted\n";
+
+static int cmd_help(cli_t *c, int argc, char **argv);
+
+static const command_t commands[] = {
+    {"submit", cmd_submit, "submit SCENE.json [options]",
+     "Submits a render job: the scene, and the mesh files it names, uploaded as one bundle.\n"
+     "Prints \"job ID\" on the first line.\n"
+     "options (the daemon's defaults apply to those not given):\n"
+     "  --spp N               samples per pixel of each technique the job uses (default 64)\n"
+     "  --time S              stop after S seconds (with --spp: whichever comes first)\n"
+     "  --technique T         ibpt (default), pt or lt\n"
+     "  --ratio A:B           PT:LT sample ratio for ibpt (default 1:1); the larger side gets\n"
+     "                        --spp samples per pixel, the other proportionally fewer\n"
+     "  --priority P          integer, higher runs first (default 0)\n"
+     "  --width W --height H  override the scene's film size\n"
+     "  --seed S              job seed (default 1)\n"
+     "  --max-depth N         override the scene's max_depth\n"
+     "  --name NAME           job name (default the scene's name)\n"
+     "  --wait                follow the job as 'ibpt watch' does until it ends\n"
+     "  --out FILE.exr        with --wait: fetch the final image (implies --wait)\n"
+     "  --png FILE.png        with --wait: fetch an sRGB preview (implies --wait)\n"
+     "  --exposure EV         exposure of the --png preview in stops (default 0)\n"},
+    {"status", cmd_status, "status [JOB]",
+     "Without JOB: a table of jobs, newest first (spp done/target per technique).\n"
+     "With JOB: the job's details, including the devices working on it.\n"},
+    {"watch", cmd_watch, "watch JOB",
+     "Follows a job's progress (a bar on a terminal, else a line every 2 s) until it ends.\n"
+     "Exits 0 when the job is done, 1 when it failed or was cancelled, 130 on Ctrl-C\n"
+     "(the job goes on).\n"},
+    {"fetch", cmd_fetch, "fetch JOB -o FILE.exr|FILE.png [--exposure EV]",
+     "Downloads a job's current (or final) image: EXR with all layers, or an sRGB PNG\n"
+     "preview, chosen by the output's extension.\n"
+     "  -o, --out FILE   where to write (through a temporary file and a rename)\n"
+     "  --exposure EV    PNG exposure in stops (default 0)\n"},
+    {"cancel", cmd_cancel, "cancel JOB", "Cancels a job.\n"},
+    {"workers", cmd_workers, "workers", "Lists the workers and their devices.\n"},
+    {"help", cmd_help, "help [COMMAND]", "Shows help for ibpt or one of its commands.\n"},
+};
+#define NUM_COMMANDS (sizeof(commands) / sizeof(commands[0]))
+
+static const command_t *find_command(const char *name) {
+  for (size_t i = 0; i < NUM_COMMANDS; i++)
+    if (!strcmp(commands[i].name, name)) return &commands[i];
+  return NULL;
+}
+
+static void main_usage(FILE *f) {
+  fprintf(f,
+          "usage: ibpt [common options] COMMAND [ARGS]\n"
+          "A client for the ibpt render farm's daemon.\n"
+          "commands:\n");
+  for (size_t i = 0; i < NUM_COMMANDS; i++) fprintf(f, "  ibpt %s\n", commands[i].synopsis);
+  fprintf(f, "%s'ibpt COMMAND --help' tells more.\n", common_help);
+}
+
+static int cmd_help(cli_t *c, int argc, char **argv) {
+  parsed_t p;
+  int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
+  if (rc >= 0) return rc;
+  if (p.npos == 0) {
+    main_usage(c->out);
+    return IBPT_EXIT_OK;
+  }
+  const command_t *cmd = find_command(p.pos[0]);
+  if (cmd == NULL) return usage_error(c, "no command \"%s\"", p.pos[0]);
+  fprintf(c->out, "usage: ibpt %s\n%s%s", cmd->synopsis, cmd->help, common_help);
+  return IBPT_EXIT_OK;
+}
+
+int ibpt_client_run(int argc, char **argv, FILE *out, FILE *err) {
+  cli_t c = {out, err, NULL, NULL, NULL, DEFAULT_TIMEOUT_S, 0, NULL};
+  const char *env = getenv("IBPT_DAEMON");
+  c.daemon = env && env[0] ? env : IBPT_CLIENT_DEFAULT_DAEMON;
+  env = getenv("IBPT_TOKEN");
+  c.token = env && env[0] ? env : NULL;
+  int i = 1;
+  for (; i < argc && argv[i][0] == '-'; i++) {
+    if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
+      main_usage(out);
+      return IBPT_EXIT_OK;
+    }
+    if (!strcmp(argv[i], "--version")) {
+      fprintf(out, "ibpt %s\n", IBPT_VERSION);
+      return IBPT_EXIT_OK;
+    }
+    const char *v;
+    int done = 0;
+    for (int k = 0; k < 4 && !done; k++) {
+      int m = match_opt(argc, argv, &i, &common_opts[k], &v);
+      if (m < 0) return usage_error(&c, "%s needs a value", common_opts[k].name);
+      if (m > 0) {
+        int rc = set_common(&c, k, v);
+        if (rc) return rc;
+        done = 1;
+      }
+    }
+    if (!done) return usage_error(&c, "unknown option %s", argv[i]);
+  }
+  if (i == argc) {
+    main_usage(err);
+    return IBPT_EXIT_USAGE;
+  }
+  c.cmd = find_command(argv[i]);
+  if (c.cmd == NULL) return usage_error(&c, "no command \"%s\"", argv[i]);
+  int rc = c.cmd->run(&c, argc - i, argv + i);
+  ibpt_http_close(c.http);
+  fflush(out);
+  return rc;
+}

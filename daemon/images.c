@@ -1,0 +1,147 @@
+/*
+ * Job images off the loop thread: a snapshot of the normalised image is
+ * taken on the loop (a pass over the sums), and EXR encoding and file
+ * writes run in libuv's thread pool.
+ */
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#include "ibpt/image.h"
+#include "internal.h"
+
+int mkdir_p(const char *path) {
+  char tmp[1024];
+  snprintf(tmp, sizeof(tmp), "%s", path);
+  for (char *p = tmp + 1; *p; p++)
+    if (*p == '/') {
+      *p = '\0';
+      if (mkdir(tmp, 0755) != 0 && errno != EEXIST) return -1;
+      *p = '/';
+    }
+  return mkdir(tmp, 0755) != 0 && errno != EEXIST ? -1 : 0;
+}
+
+image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j) {
+  image_snapshot_t *s = calloc(1, sizeof(*s));
+  if (!s) return NULL;
+  size_t n = (size_t)j->width * j->height * 3;
+  s->width = (int)j->width;
+  s->height = (int)j->height;
+  s->rgb = malloc(n * sizeof(float));
+  s->pt = j->ratio[0] ? malloc(n * sizeof(float)) : NULL;
+  s->lt = j->ratio[1] ? malloc(n * sizeof(float)) : NULL;
+  if (!s->rgb || (j->ratio[0] && !s->pt) || (j->ratio[1] && !s->lt)) {
+    image_snapshot_free(s);
+    return NULL;
+  }
+  job_image(j, s->rgb, s->pt, s->lt);
+  s->spp[0] = j->merged[0];
+  s->spp[1] = j->merged[1];
+  s->seed = j->seed;
+  snprintf(s->technique, sizeof(s->technique), "%s",
+           j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
+  snprintf(s->name, sizeof(s->name), "%s", j->name);
+  uint64_t end = j->finished_ms ? j->finished_ms : daemon_now_ms(d);
+  snprintf(s->seconds, sizeof(s->seconds), "%.3f",
+           j->started_ms ? (double)(end - j->started_ms) / 1000.0 : 0.0);
+  snprintf(s->job, sizeof(s->job), "%llu", (unsigned long long)j->id);
+  return s;
+}
+
+void image_snapshot_free(image_snapshot_t *s) {
+  if (!s) return;
+  free(s->rgb);
+  free(s->pt);
+  free(s->lt);
+  free(s);
+}
+
+int image_write_exr(const image_snapshot_t *s, const char *path, ibpt_diag_t *diag) {
+  ibpt_exr_layer_t layers[3];
+  int nl = 0;
+  layers[nl++] = (ibpt_exr_layer_t){"", s->rgb};
+  if (s->pt) layers[nl++] = (ibpt_exr_layer_t){"pt", s->pt};
+  if (s->lt) layers[nl++] = (ibpt_exr_layer_t){"lt", s->lt};
+  ibpt_exr_attr_t attrs[] = {
+      {"ibpt.spp_pt", 1, (int)s->spp[0], NULL},
+      {"ibpt.spp_lt", 1, (int)s->spp[1], NULL},
+      {"ibpt.technique", 0, 0, s->technique},
+      {"ibpt.seed", 1, (int)s->seed, NULL},
+      {"ibpt.scene", 0, 0, s->name},
+      {"ibpt.render_seconds", 0, 0, s->seconds},
+      {"ibpt.version", 0, 0, IBPT_VERSION},
+      {"ibpt.job", 0, 0, s->job},
+  };
+  return ibpt_exr_write(path, s->width, s->height, layers, nl, attrs,
+                        (int)(sizeof(attrs) / sizeof(attrs[0])), diag);
+}
+
+int read_file(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *diag) {
+  out->base = NULL;
+  out->len = 0;
+  FILE *f = fopen(path, "rb");
+  if (!f) return ibpt_diag_set(diag, IBPT_EIO, "cannot open %s: %s", path, strerror(errno));
+  struct stat st;
+  if (fstat(fileno(f), &st) != 0 || st.st_size < 0 || (uint64_t)st.st_size > cap) {
+    fclose(f);
+    return ibpt_diag_set(diag, IBPT_ETOOBIG, "%s is larger than %zu bytes", path, cap);
+  }
+  out->base = malloc((size_t)st.st_size + 1);
+  if (!out->base) {
+    fclose(f);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory reading %s", path);
+  }
+  out->len = fread(out->base, 1, (size_t)st.st_size, f);
+  fclose(f);
+  if (out->len != (size_t)st.st_size) {
+    free(out->base);
+    out->base = NULL;
+    return ibpt_diag_set(diag, IBPT_EIO, "short read of %s", path);
+  }
+  return 0;
+}
+
+typedef struct {
+  uv_work_t req;
+  image_snapshot_t *snap;
+  char path[600];
+  int err;
+  ibpt_diag_t diag;
+} final_work_t;
+
+static void final_work(uv_work_t *req) {
+  final_work_t *w = req->data;
+  char dir[600];
+  snprintf(dir, sizeof(dir), "%s", w->path);
+  char *slash = strrchr(dir, '/');
+  if (slash) *slash = '\0';
+  mkdir_p(dir);
+  w->err = image_write_exr(w->snap, w->path, &w->diag);
+}
+
+static void final_after(uv_work_t *req, int status) {
+  final_work_t *w = req->data;
+  if (status == 0 && w->err) fprintf(stderr, "writing %s failed: %s\n", w->path, w->diag.msg);
+  else if (status == 0) fprintf(stderr, "wrote %s\n", w->path);
+  image_snapshot_free(w->snap);
+  free(w);
+}
+
+void job_write_final_async(daemon_t *d, job_t *j) {
+  final_work_t *w = calloc(1, sizeof(*w));
+  if (!w) return;
+  w->snap = image_snapshot(d, j);
+  if (!w->snap) {
+    free(w);
+    return;
+  }
+  snprintf(w->path, sizeof(w->path), "%s/final.exr", j->dir);
+  w->req.data = w;
+  if (uv_queue_work(d->loop, &w->req, final_work, final_after) != 0) {
+    image_snapshot_free(w->snap);
+    free(w);
+  }
+}

@@ -1,0 +1,191 @@
+/*
+ * Private to ibpt-daemon: the coordinator's state. Everything here lives on
+ * the libuv loop thread; work that blocks (scene files, BVH builds, EXR
+ * encoding) goes to the libuv thread pool and comes back in its after-work
+ * callback.
+ */
+#ifndef IBPT_DAEMON_INTERNAL_H
+#define IBPT_DAEMON_INTERNAL_H
+
+#include <stdint.h>
+#include <uv.h>
+
+#include "ibpt/error.h"
+#include "ibpt/wire.h"
+
+/* Limits, documented in the README. */
+#define DAEMON_MAX_JOBS 1024           /* jobs kept (queued, running or finished) */
+#define DAEMON_MAX_WORKERS 256         /* worker connections at once */
+#define DAEMON_MAX_UPLOAD (512u << 20) /* bytes of one job submission */
+#define DAEMON_MAX_BUNDLE_FILES 4096   /* entries of a tar bundle */
+#define DAEMON_HEARTBEAT_MS 1000       /* workers send a heartbeat this often */
+#define DAEMON_WORKER_TIMEOUT_MS 6000  /* silent this long: the worker is dropped */
+#define DAEMON_HELLO_TIMEOUT_MS 5000   /* a connection must say hello within this */
+/* Target length of one assignment on the device that takes it: long
+ * enough that scheduling and transfers cost little, short enough that a
+ * lost worker loses little and the time limit is kept. */
+#define DAEMON_ASSIGN_SECONDS 2.0
+#define DAEMON_INFLIGHT_PER_DEVICE 2 /* one running, one queued behind it */
+
+typedef enum { JOB_QUEUED, JOB_PREPARING, JOB_RUNNING, JOB_DONE, JOB_CANCELLED, JOB_FAILED } job_state_t;
+
+typedef struct range {
+  uint32_t begin, count;
+  struct range *next;
+} range_t;
+
+typedef struct job job_t;
+typedef struct worker worker_t;
+typedef struct daemon_s daemon_t;
+
+typedef struct {
+  uint32_t index;
+  ibpt_wire_device_t info;
+  int failed;
+  char state[8];
+  double samples_per_second; /* from the last heartbeat */
+  double rate[2];            /* paths per second per technique on rate_job */
+  uint64_t rate_job;
+  uint32_t inflight;
+  uint64_t job; /* job of the last assignment, 0 if none */
+  int role;     /* technique of the last assignment, -1 if none */
+} device_t;
+
+typedef struct assignment {
+  uint64_t id;
+  job_t *job;
+  worker_t *worker;
+  uint32_t device;
+  uint32_t technique;
+  uint32_t sample_begin, sample_count;
+  uint64_t issued_ms;
+  struct assignment *next; /* in the daemon's list */
+} assignment_t;
+
+struct worker {
+  daemon_t *d;
+  uv_tcp_t tcp;
+  uint64_t id;
+  char name[IBPT_WIRE_NAME_MAX];
+  char address[64];
+  int hello_done;
+  int closing;
+  uint64_t last_seen_ms;
+  uint64_t connected_ms;
+  ibpt_frame_reader_t *reader;
+  uint32_t num_devices;
+  device_t devices[IBPT_WIRE_MAX_DEVICES];
+  char scenes_sent[16][65]; /* scenes this connection has received (ring) */
+  uint32_t scenes_sent_next;
+  worker_t *next;
+};
+
+struct job {
+  uint64_t id;
+  char name[128];
+  job_state_t state;
+  char error[512];
+  int technique; /* ibpt_render_technique_t */
+  uint32_t ratio[2];
+  int32_t priority;
+  uint32_t width, height, seed, max_depth, rr_depth;
+  uint32_t spp_target[2]; /* per technique, 0 = unused */
+  double time_limit;
+  uint64_t created_ms, started_ms, finished_ms;
+  char created_iso[32];
+  /* The compiled scene and its content address. */
+  void *blob;
+  size_t blob_len;
+  char scene_hash[65];
+  /* Merged, unnormalised sums per technique, in double precision. */
+  double *sum[2];
+  uint64_t merged[2];  /* samples merged per technique */
+  uint32_t next_sample[2]; /* next sample index never handed out */
+  range_t *holes[2];   /* ranges handed back by lost workers, to reissue */
+  uint32_t inflight;
+  uint64_t rays;
+  double device_seconds; /* device time spent on its assignments */
+  uint64_t results, duplicates;
+  double sps_recent;     /* samples per second over the recent window */
+  uint64_t recent_ms, recent_samples;
+  char dir[512];         /* data folder of the job */
+  int exr_pending;
+  job_t *next;
+};
+
+struct daemon_s {
+  uv_loop_t *loop;
+  char data_dir[400];
+  uv_tcp_t workers_listener;
+  uv_timer_t tick;
+  uv_signal_t sigint, sigterm;
+  char http_addr[64], workers_addr[64];
+  ibpt_wire_limits_t limits;
+  job_t *jobs;
+  uint32_t num_jobs;
+  uint64_t next_job_id, next_assignment_id, next_worker_id;
+  worker_t *workers;
+  uint32_t num_workers;
+  assignment_t *assignments;
+  uint64_t results_total, duplicates_total, bytes_in, bytes_out, dropped_workers;
+  int shutting_down;
+  void *http; /* http.c's state */
+};
+
+uint64_t daemon_now_ms(daemon_t *d);
+
+/* jobs.c */
+job_t *job_find(daemon_t *d, uint64_t id);
+const char *job_state_name(job_state_t s);
+/* Takes ownership of `blob`. `id` comes from daemon_new_job_id(). Returns
+ * the queued job or NULL (with diag). */
+job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
+                  const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
+                  uint32_t seed, ibpt_diag_t *diag);
+void job_cancel(daemon_t *d, job_t *j);
+void job_fail(daemon_t *d, job_t *j, const char *why);
+/* Merges one result; returns 0, or IBPT_EINVAL for a stale or duplicate one. */
+int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb);
+/* Returns the job's ranges of a lost assignment to its holes. */
+void job_return_range(job_t *j, uint32_t tech, uint32_t begin, uint32_t count);
+void job_check_finished(daemon_t *d, job_t *j);
+/* Normalised image (and each pass's part), width*height*3 floats. */
+void job_image(const job_t *j, float *rgb, float *pt, float *lt);
+double job_eta_seconds(const job_t *j, daemon_t *d);
+
+/* images.c: a copy of a job's image taken on the loop thread, encoded in
+ * the thread pool. */
+typedef struct {
+  int width, height;
+  float *rgb, *pt, *lt; /* lt or pt NULL when the job has no such pass */
+  uint64_t spp[2];
+  uint32_t seed;
+  char technique[8], name[128], seconds[32], job[32];
+} image_snapshot_t;
+image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j);
+void image_snapshot_free(image_snapshot_t *s);
+int image_write_exr(const image_snapshot_t *s, const char *path, ibpt_diag_t *diag);
+/* Reads a whole file into a malloc'ed buffer (at most `cap` bytes). */
+int read_file(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *diag);
+/* Writes data/jobs/<id>/final.exr in the thread pool. */
+void job_write_final_async(daemon_t *d, job_t *j);
+/* Creates a folder and its parents. */
+int mkdir_p(const char *path);
+
+/* scheduler.c */
+void scheduler_run(daemon_t *d);
+void assignment_remove(daemon_t *d, assignment_t *a);
+assignment_t *assignment_find(daemon_t *d, uint64_t id);
+
+/* workers.c */
+int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);
+void workers_tick(daemon_t *d);
+int worker_send(worker_t *w, ibpt_buf_t frame); /* takes ownership of frame */
+void worker_drop(worker_t *w, const char *why);
+void workers_close_all(daemon_t *d);
+
+/* http.c */
+int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);
+void http_close(daemon_t *d);
+
+#endif

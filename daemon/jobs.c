@@ -1,0 +1,234 @@
+/*
+ * Jobs: their life cycle, the merge of results in double precision, and
+ * their images. A job's sample indices are handed out per technique as
+ * consecutive ranges; a range lost with a worker goes back to the job as a
+ * hole and is handed out again, so the final counts are exact and no index
+ * is merged twice.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "ibpt/scene.h"
+#include "ibpt_types.h"
+#include "internal.h"
+
+uint64_t daemon_now_ms(daemon_t *d) { return uv_now(d->loop); }
+
+job_t *job_find(daemon_t *d, uint64_t id) {
+  for (job_t *j = d->jobs; j; j = j->next)
+    if (j->id == id) return j;
+  return NULL;
+}
+
+const char *job_state_name(job_state_t s) {
+  switch (s) {
+  case JOB_QUEUED:
+    return "queued";
+  case JOB_PREPARING:
+    return "preparing";
+  case JOB_RUNNING:
+    return "running";
+  case JOB_DONE:
+    return "done";
+  case JOB_CANCELLED:
+    return "cancelled";
+  case JOB_FAILED:
+    return "failed";
+  }
+  return "unknown";
+}
+
+job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
+                  const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
+                  uint32_t seed, ibpt_diag_t *diag) {
+  if (d->num_jobs >= DAEMON_MAX_JOBS) {
+    /* Forget the oldest finished job to make room, if there is one. */
+    job_t **pp = NULL, **it;
+    for (it = &d->jobs; *it; it = &(*it)->next)
+      if ((*it)->state == JOB_DONE || (*it)->state == JOB_CANCELLED || (*it)->state == JOB_FAILED)
+        pp = it;
+    if (!pp) {
+      free(blob);
+      ibpt_diag_set(diag, IBPT_ETOOBIG, "the daemon holds %u unfinished jobs, its cap",
+                    DAEMON_MAX_JOBS);
+      return NULL;
+    }
+    job_t *old = *pp;
+    *pp = old->next;
+    free(old->blob);
+    free(old->sum[0]);
+    free(old->sum[1]);
+    free(old);
+    d->num_jobs--;
+  }
+  job_t *j = calloc(1, sizeof(*j));
+  const ibpt_scene_header_t *h = blob;
+  size_t pixels = (size_t)h->camera.width * h->camera.height;
+  if (j) {
+    j->sum[0] = calloc(pixels * 3, sizeof(double));
+    j->sum[1] = calloc(pixels * 3, sizeof(double));
+  }
+  if (!j || !j->sum[0] || !j->sum[1]) {
+    if (j) {
+      free(j->sum[0]);
+      free(j->sum[1]);
+    }
+    free(j);
+    free(blob);
+    ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the job's film");
+    return NULL;
+  }
+  j->id = id;
+  snprintf(j->name, sizeof(j->name), "%s", name && *name ? name : "job");
+  j->state = JOB_QUEUED;
+  j->technique = technique;
+  j->ratio[0] = technique == 1 ? 0 : ratio[0];
+  j->ratio[1] = technique == 0 ? 0 : ratio[1];
+  uint32_t rmax = j->ratio[0] > j->ratio[1] ? j->ratio[0] : j->ratio[1];
+  for (int t = 0; t < 2; t++)
+    j->spp_target[t] =
+        j->ratio[t] ? (spp ? (uint32_t)(((uint64_t)spp * j->ratio[t] + rmax - 1) / rmax) : UINT32_MAX)
+                    : 0;
+  j->priority = priority;
+  j->width = h->camera.width;
+  j->height = h->camera.height;
+  j->max_depth = h->max_depth;
+  j->rr_depth = h->rr_depth;
+  j->seed = seed;
+  j->time_limit = time_limit;
+  j->blob = blob;
+  j->blob_len = blob_len;
+  ibpt_sha256_hex(blob, blob_len, j->scene_hash);
+  j->created_ms = daemon_now_ms(d);
+  time_t now = time(NULL);
+  struct tm tm;
+  gmtime_r(&now, &tm);
+  strftime(j->created_iso, sizeof(j->created_iso), "%Y-%m-%dT%H:%M:%SZ", &tm);
+  snprintf(j->dir, sizeof(j->dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)j->id);
+  /* Append: the list stays in age order. */
+  job_t **it = &d->jobs;
+  while (*it) it = &(*it)->next;
+  *it = j;
+  d->num_jobs++;
+  return j;
+}
+
+static void free_holes(job_t *j) {
+  for (int t = 0; t < 2; t++)
+    while (j->holes[t]) {
+      range_t *r = j->holes[t];
+      j->holes[t] = r->next;
+      free(r);
+    }
+}
+
+/* Ends a job: drops its assignments (workers are told to cancel). */
+static void job_end(daemon_t *d, job_t *j, job_state_t state) {
+  j->state = state;
+  j->finished_ms = daemon_now_ms(d);
+  free_holes(j);
+  for (assignment_t *a = d->assignments, *next; a; a = next) {
+    next = a->next;
+    if (a->job != j) continue;
+    ibpt_buf_t frame;
+    if (a->worker && ibpt_msg_cancel_encode(j->id, a->id, &frame) == 0) worker_send(a->worker, frame);
+    assignment_remove(d, a);
+  }
+  fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
+          job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
+  if (state == JOB_DONE || j->merged[0] + j->merged[1] > 0) job_write_final_async(d, j);
+}
+
+void job_cancel(daemon_t *d, job_t *j) {
+  if (j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED) return;
+  job_end(d, j, JOB_CANCELLED);
+}
+
+void job_fail(daemon_t *d, job_t *j, const char *why) {
+  snprintf(j->error, sizeof(j->error), "%s", why);
+  job_end(d, j, JOB_FAILED);
+}
+
+void job_return_range(job_t *j, uint32_t tech, uint32_t begin, uint32_t count) {
+  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return;
+  range_t *r = malloc(sizeof(*r));
+  if (!r) return; /* out of memory: those samples are lost, the count stays short */
+  r->begin = begin;
+  r->count = count;
+  r->next = j->holes[tech];
+  j->holes[tech] = r;
+}
+
+int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
+  assignment_t *a = assignment_find(d, m->assignment);
+  job_t *j = job_find(d, m->job);
+  if (!a || !j || a->job != j || a->technique != m->technique || a->sample_begin != m->sample_begin ||
+      a->sample_count != m->sample_count || m->width != j->width || m->height != j->height) {
+    d->duplicates_total++;
+    if (j) j->duplicates++;
+    return IBPT_EINVAL;
+  }
+  size_t n = (size_t)j->width * j->height * 3;
+  double *sum = j->sum[m->technique];
+  for (size_t i = 0; i < n; i++) sum[i] += rgb[i];
+  j->merged[m->technique] += m->sample_count;
+  j->rays += m->rays;
+  j->device_seconds += m->seconds;
+  j->results++;
+  d->results_total++;
+  uint64_t now = daemon_now_ms(d);
+  j->recent_samples += (uint64_t)m->sample_count * j->width * j->height;
+  if (now - j->recent_ms >= 2000) {
+    double secs = (double)(now - j->recent_ms) / 1000.0;
+    j->sps_recent = j->recent_ms ? (double)j->recent_samples / secs : 0;
+    j->recent_ms = now;
+    j->recent_samples = 0;
+  }
+  assignment_remove(d, a);
+  job_check_finished(d, j);
+  return 0;
+}
+
+void job_check_finished(daemon_t *d, job_t *j) {
+  if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) return;
+  int done = 1;
+  for (int t = 0; t < 2; t++)
+    if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->merged[t] < j->spp_target[t]) done = 0;
+  int timed_out = j->time_limit > 0 && j->started_ms &&
+                  (double)(daemon_now_ms(d) - j->started_ms) >= 1000.0 * j->time_limit;
+  if (timed_out && j->inflight == 0) done = 1;
+  if (done && j->inflight == 0) job_end(d, j, JOB_DONE);
+}
+
+void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
+  size_t n = (size_t)j->width * j->height * 3;
+  double s0 = j->merged[0] ? 1.0 / (double)j->merged[0] : 0;
+  double s1 = j->merged[1] ? 1.0 / (double)j->merged[1] : 0;
+  for (size_t i = 0; i < n; i++) {
+    double a = j->sum[0][i] * s0, b = j->sum[1][i] * s1;
+    if (rgb) rgb[i] = (float)(a + b);
+    if (pt) pt[i] = (float)a;
+    if (lt) lt[i] = (float)b;
+  }
+}
+
+double job_eta_seconds(const job_t *j, daemon_t *d) {
+  if (j->state != JOB_RUNNING || !j->started_ms) return -1;
+  double elapsed = (double)(daemon_now_ms(d) - j->started_ms) / 1000.0;
+  double frac = 0;
+  for (int t = 0; t < 2; t++)
+    if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->spp_target[t] > 0) {
+      double f = (double)j->merged[t] / j->spp_target[t];
+      if (frac == 0 || f < frac) frac = f;
+    }
+  double eta = frac > 0 ? elapsed * (1 - frac) / frac : -1;
+  if (j->time_limit > 0) {
+    double left = j->time_limit - elapsed;
+    if (left < 0) left = 0;
+    if (eta < 0 || left < eta) eta = left;
+  }
+  return eta;
+}

@@ -1,0 +1,125 @@
+/*
+ * ibpt-daemon: the coordinator. Takes render jobs over HTTP, hands their
+ * PT and LT passes to workers' devices, merges the results and writes the
+ * EXR. usage: ibpt-daemon [--http HOST:PORT] [--workers HOST:PORT] [--data DIR]
+ */
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+
+/* The scheduler and the timeouts are checked this often. */
+#define TICK_MS 250
+
+static int split_addr(const char *arg, char *host, size_t cap, int *port) {
+  const char *colon = strrchr(arg, ':');
+  if (!colon || colon == arg || (size_t)(colon - arg) >= cap) return -1;
+  memcpy(host, arg, (size_t)(colon - arg));
+  host[colon - arg] = '\0';
+  char *end;
+  long p = strtol(colon + 1, &end, 10);
+  if (!colon[1] || *end || p < 0 || p > 65535) return -1;
+  *port = (int)p;
+  return 0;
+}
+
+static void on_tick(uv_timer_t *t) { workers_tick(t->data); }
+
+static void on_walk_close(uv_handle_t *h, void *arg) {
+  (void)arg;
+  if (!uv_is_closing(h)) uv_close(h, NULL);
+}
+
+static void on_signal(uv_signal_t *s, int signum) {
+  daemon_t *d = s->data;
+  fprintf(stderr, "ibpt-daemon: signal %d, shutting down\n", signum);
+  d->shutting_down = 1;
+  /* Write what every unfinished job has so far. */
+  for (job_t *j = d->jobs; j; j = j->next)
+    if (j->state == JOB_RUNNING && j->merged[0] + j->merged[1] > 0) job_write_final_async(d, j);
+  workers_close_all(d);
+  http_close(d);
+  uv_timer_stop(&d->tick);
+  uv_close((uv_handle_t *)&d->tick, NULL);
+  uv_close((uv_handle_t *)&d->sigint, NULL);
+  uv_close((uv_handle_t *)&d->sigterm, NULL);
+}
+
+static void usage(FILE *f) {
+  fprintf(f, "usage: ibpt-daemon [--http HOST:PORT] [--workers HOST:PORT] [--data DIR]\n"
+             "  --http     client API (default 127.0.0.1:7070; port 0 picks one)\n"
+             "  --workers  worker port (default 127.0.0.1:7071; port 0 picks one)\n"
+             "  --data     data folder for jobs and images (default ./ibpt-data)\n"
+             "The chosen addresses are printed on the first line of standard output.\n");
+}
+
+int main(int argc, char **argv) {
+  const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data";
+  for (int i = 1; i < argc; i++) {
+    if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
+      usage(stdout);
+      return 0;
+    }
+    if (i + 1 >= argc) {
+      fprintf(stderr, "ibpt-daemon: %s needs a value (see --help)\n", argv[i]);
+      return 2;
+    }
+    if (!strcmp(argv[i], "--http"))
+      http = argv[++i];
+    else if (!strcmp(argv[i], "--workers"))
+      workers = argv[++i];
+    else if (!strcmp(argv[i], "--data"))
+      data = argv[++i];
+    else {
+      fprintf(stderr, "ibpt-daemon: unknown option %s (see --help)\n", argv[i]);
+      return 2;
+    }
+  }
+  static daemon_t d;
+  memset(&d, 0, sizeof(d));
+  signal(SIGPIPE, SIG_IGN);
+  d.loop = uv_default_loop();
+  snprintf(d.data_dir, sizeof(d.data_dir), "%s", data);
+  if (mkdir_p(d.data_dir) != 0) {
+    fprintf(stderr, "ibpt-daemon: cannot create the data folder %s\n", d.data_dir);
+    return 1;
+  }
+  ibpt_wire_limits_default(&d.limits);
+  char host[256];
+  int port;
+  ibpt_diag_t diag = {{0}};
+  if (split_addr(http, host, sizeof(host), &port) != 0) {
+    fprintf(stderr, "ibpt-daemon: --http must be HOST:PORT, not %s\n", http);
+    return 2;
+  }
+  if (http_listen(&d, host, port, &diag) != 0) {
+    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    return 1;
+  }
+  if (split_addr(workers, host, sizeof(host), &port) != 0) {
+    fprintf(stderr, "ibpt-daemon: --workers must be HOST:PORT, not %s\n", workers);
+    return 2;
+  }
+  if (workers_listen(&d, host, port, &diag) != 0) {
+    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    return 1;
+  }
+  printf("ibpt-daemon http %s workers %s data %s\n", d.http_addr, d.workers_addr, d.data_dir);
+  fflush(stdout);
+  uv_timer_init(d.loop, &d.tick);
+  d.tick.data = &d;
+  uv_timer_start(&d.tick, on_tick, TICK_MS, TICK_MS);
+  uv_signal_init(d.loop, &d.sigint);
+  uv_signal_init(d.loop, &d.sigterm);
+  d.sigint.data = d.sigterm.data = &d;
+  uv_signal_start(&d.sigint, on_signal, SIGINT);
+  uv_signal_start(&d.sigterm, on_signal, SIGTERM);
+  uv_run(d.loop, UV_RUN_DEFAULT);
+  /* h2o keeps timers of its own; close whatever is left and drain. */
+  uv_walk(d.loop, on_walk_close, NULL);
+  uv_run(d.loop, UV_RUN_DEFAULT);
+  fprintf(stderr, "ibpt-daemon: stopped\n");
+  return 0;
+}

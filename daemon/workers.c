@@ -1,0 +1,373 @@
+/*
+ * The worker port: TCP connections from ibpt-worker processes, framed by
+ * protocol/wire.c. A connection must say HELLO first; then it takes
+ * assignments and sends results and heartbeats. A worker that closes, sends
+ * a malformed frame or falls silent for DAEMON_WORKER_TIMEOUT_MS is dropped
+ * and its assignments go back to their jobs, to be handed out again.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "ibpt_types.h"
+#include "internal.h"
+
+/* Bytes a connection may have queued for sending before it counts as
+ * stalled (a few scenes and assignments; results flow the other way). */
+#define WORKER_MAX_WRITE_QUEUE (1536u << 20)
+
+typedef struct {
+  uv_write_t req;
+  ibpt_buf_t frame;
+} write_req_t;
+
+typedef struct {
+  worker_t w;
+  char rbuf[64 * 1024];
+} worker_conn_t;
+
+static void on_write(uv_write_t *req, int status) {
+  write_req_t *wr = (write_req_t *)req;
+  free(wr->frame.base);
+  free(wr);
+  (void)status; /* a failed write shows up as a read error or a timeout */
+}
+
+int worker_send(worker_t *w, ibpt_buf_t frame) {
+  if (w->closing) {
+    free(frame.base);
+    return IBPT_EIO;
+  }
+  if (uv_stream_get_write_queue_size((uv_stream_t *)&w->tcp) > WORKER_MAX_WRITE_QUEUE) {
+    free(frame.base);
+    worker_drop(w, "stalled: too much unsent data");
+    return IBPT_EIO;
+  }
+  write_req_t *wr = malloc(sizeof(*wr));
+  if (!wr) {
+    free(frame.base);
+    return IBPT_ENOMEM;
+  }
+  wr->frame = frame;
+  uv_buf_t b = uv_buf_init(frame.base, (unsigned)frame.len);
+  if (uv_write(&wr->req, (uv_stream_t *)&w->tcp, &b, 1, on_write) != 0) {
+    free(frame.base);
+    free(wr);
+    return IBPT_EIO;
+  }
+  return 0;
+}
+
+static void on_close(uv_handle_t *h) {
+  worker_t *w = h->data;
+  daemon_t *d = w->d;
+  worker_t **it = &d->workers;
+  while (*it && *it != w) it = &(*it)->next;
+  if (*it) *it = w->next;
+  d->num_workers--;
+  ibpt_frame_reader_free(w->reader);
+  free((worker_conn_t *)w);
+}
+
+void worker_drop(worker_t *w, const char *why) {
+  if (w->closing) return;
+  daemon_t *d = w->d;
+  w->closing = 1;
+  fprintf(stderr, "worker %llu (%s, %s) dropped: %s\n", (unsigned long long)w->id, w->name,
+          w->address, why);
+  if (w->hello_done) d->dropped_workers++;
+  /* Everything it had not handed in goes back to its job. */
+  for (assignment_t *a = d->assignments, *next; a; a = next) {
+    next = a->next;
+    if (a->worker != w) continue;
+    job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
+    assignment_remove(d, a);
+  }
+  uv_close((uv_handle_t *)&w->tcp, on_close);
+  scheduler_run(d);
+}
+
+static void send_error(worker_t *w, const char *msg) {
+  ibpt_buf_t frame;
+  if (ibpt_msg_text_encode(IBPT_MSG_ERROR, msg, &frame) == 0) worker_send(w, frame);
+}
+
+static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
+  ibpt_msg_hello_t *m = malloc(sizeof(*m));
+  if (!m) return IBPT_ENOMEM;
+  int err = ibpt_msg_hello_decode(f, m, diag);
+  if (!err && m->protocol != IBPT_WIRE_VERSION)
+    err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: protocol %u, this daemon speaks %u", m->protocol,
+                        IBPT_WIRE_VERSION);
+  if (!err && m->num_devices == 0) err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: no devices");
+  if (err) {
+    free(m);
+    return err;
+  }
+  snprintf(w->name, sizeof(w->name), "%s", m->name);
+  w->num_devices = m->num_devices;
+  for (uint32_t i = 0; i < m->num_devices; i++) {
+    device_t *dv = &w->devices[i];
+    memset(dv, 0, sizeof(*dv));
+    dv->index = m->devices[i].index;
+    dv->info = m->devices[i];
+    dv->role = -1;
+    snprintf(dv->state, sizeof(dv->state), "idle");
+  }
+  /* Scenes it already has need not be sent again (content addressing). */
+  for (uint32_t i = 0; i < m->num_scenes && i < 16; i++) {
+    snprintf(w->scenes_sent[w->scenes_sent_next], 65, "%s", m->scenes[i]);
+    w->scenes_sent_next = (w->scenes_sent_next + 1) % 16;
+  }
+  free(m);
+  w->hello_done = 1;
+  char id[32];
+  snprintf(id, sizeof(id), "%llu", (unsigned long long)w->id);
+  ibpt_buf_t frame;
+  if (ibpt_msg_welcome_encode(id, DAEMON_HEARTBEAT_MS, &frame) == 0) worker_send(w, frame);
+  fprintf(stderr, "worker %s (%s) joined with %u device(s)\n", w->name, w->address, w->num_devices);
+  scheduler_run(w->d);
+  return 0;
+}
+
+static device_t *find_device(worker_t *w, uint32_t index) {
+  for (uint32_t i = 0; i < w->num_devices; i++)
+    if (w->devices[i].index == index) return &w->devices[i];
+  return NULL;
+}
+
+static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
+  daemon_t *d = w->d;
+  ibpt_msg_result_t m;
+  int err = ibpt_msg_result_decode(f, &m, diag);
+  if (err) return err;
+  void *raw = NULL;
+  err = ibpt_zstd_decompress(f->payload, (size_t)f->payload_len, (size_t)m.raw_size,
+                             (size_t)d->limits.max_result_raw, &raw, diag);
+  if (err) return err;
+  assignment_t *a = assignment_find(d, m.assignment);
+  if (a && a->worker != w) a = NULL;
+  device_t *dv = find_device(w, m.device);
+  if (a && dv && m.seconds > 0) {
+    dv->rate[a->technique] = (double)m.sample_count * m.width * m.height / m.seconds;
+    if (dv->rate_job != a->job->id) dv->rate[1 - a->technique] = 0;
+    dv->rate_job = a->job->id;
+  }
+  if (!a || job_merge(d, &m, raw) != 0)
+    fprintf(stderr, "worker %s: result for assignment %llu dropped (unknown, duplicate or stale)\n",
+            w->name, (unsigned long long)m.assignment);
+  free(raw);
+  scheduler_run(d);
+  return 0;
+}
+
+static int on_heartbeat(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
+  ibpt_msg_heartbeat_t *m = malloc(sizeof(*m));
+  if (!m) return IBPT_ENOMEM;
+  int err = ibpt_msg_heartbeat_decode(f, m, diag);
+  if (!err)
+    for (uint32_t i = 0; i < m->num_devices; i++) {
+      device_t *dv = find_device(w, m->devices[i].index);
+      if (!dv) continue;
+      snprintf(dv->state, sizeof(dv->state), "%s", m->devices[i].state);
+      dv->samples_per_second = m->devices[i].samples_per_second;
+    }
+  free(m);
+  return err;
+}
+
+static int on_device_failed(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
+  uint32_t device;
+  uint64_t assignment;
+  char reason[IBPT_WIRE_REASON_MAX];
+  int err = ibpt_msg_device_failed_decode(f, &device, &assignment, reason, diag);
+  if (err) return err;
+  device_t *dv = find_device(w, device);
+  if (dv) {
+    dv->failed = 1;
+    snprintf(dv->state, sizeof(dv->state), "failed");
+  }
+  fprintf(stderr, "worker %s: device %u failed: %s\n", w->name, device, reason);
+  for (assignment_t *a = w->d->assignments, *next; a; a = next) {
+    next = a->next;
+    if (a->worker != w || a->device >= w->num_devices || w->devices[a->device].index != device)
+      continue;
+    job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
+    assignment_remove(w->d, a);
+  }
+  scheduler_run(w->d);
+  return 0;
+}
+
+static int on_frame(void *user, const ibpt_frame_t *f) {
+  worker_t *w = user;
+  daemon_t *d = w->d;
+  ibpt_diag_t diag = {{0}};
+  int err = 0;
+  w->last_seen_ms = daemon_now_ms(d);
+  if (!w->hello_done && f->type != IBPT_MSG_HELLO) {
+    send_error(w, "the first message must be HELLO");
+    worker_drop(w, "spoke before HELLO");
+    return IBPT_EPARSE;
+  }
+  switch (f->type) {
+  case IBPT_MSG_HELLO:
+    err = w->hello_done ? ibpt_diag_set(&diag, IBPT_EPARSE, "HELLO sent twice") : on_hello(w, f, &diag);
+    break;
+  case IBPT_MSG_RESULT:
+    err = on_result(w, f, &diag);
+    break;
+  case IBPT_MSG_HEARTBEAT:
+    err = on_heartbeat(w, f, &diag);
+    break;
+  case IBPT_MSG_SCENE_REQ: {
+    char hash[65];
+    err = ibpt_msg_scene_req_decode(f, hash, &diag);
+    if (err) break;
+    job_t *j;
+    for (j = d->jobs; j; j = j->next)
+      if (j->blob && !strcmp(j->scene_hash, hash)) break;
+    if (!j) {
+      send_error(w, "unknown scene");
+      break;
+    }
+    ibpt_buf_t frame;
+    if (ibpt_msg_scene_encode(hash, j->blob, j->blob_len, &frame) == 0) {
+      d->bytes_out += frame.len;
+      worker_send(w, frame);
+    }
+    break;
+  }
+  case IBPT_MSG_DEVICE_FAILED:
+    err = on_device_failed(w, f, &diag);
+    break;
+  case IBPT_MSG_BYE:
+    worker_drop(w, "said goodbye");
+    return 1;
+  case IBPT_MSG_ERROR: {
+    char text[IBPT_WIRE_REASON_MAX] = "";
+    ibpt_msg_text_decode(f, text, &diag);
+    fprintf(stderr, "worker %s reports an error: %s\n", w->name, text);
+    worker_drop(w, "reported an error");
+    return 1;
+  }
+  default:
+    err = ibpt_diag_set(&diag, IBPT_EPARSE, "message type %u is not for the daemon", f->type);
+  }
+  if (err) {
+    send_error(w, diag.msg);
+    worker_drop(w, diag.msg);
+  }
+  return err;
+}
+
+static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
+  worker_conn_t *c = h->data;
+  (void)suggested;
+  *buf = uv_buf_init(c->rbuf, sizeof(c->rbuf));
+}
+
+static void on_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf) {
+  worker_t *w = s->data;
+  if (w->closing) return;
+  if (nread < 0) {
+    worker_drop(w, nread == UV_EOF ? "connection closed" : uv_strerror((int)nread));
+    return;
+  }
+  w->d->bytes_in += (uint64_t)nread;
+  ibpt_diag_t diag = {{0}};
+  int err = ibpt_frame_reader_feed(w->reader, buf->base, (size_t)nread, &diag);
+  if (err && !w->closing) {
+    send_error(w, diag.msg);
+    worker_drop(w, diag.msg);
+  }
+}
+
+static void on_connection(uv_stream_t *server, int status) {
+  daemon_t *d = server->data;
+  if (status < 0) return;
+  worker_conn_t *c = calloc(1, sizeof(*c));
+  if (!c) return;
+  worker_t *w = &c->w;
+  w->d = d;
+  uv_tcp_init(d->loop, &w->tcp);
+  w->tcp.data = w;
+  w->next = d->workers;
+  d->workers = w;
+  d->num_workers++;
+  w->id = ++d->next_worker_id;
+  w->connected_ms = w->last_seen_ms = daemon_now_ms(d);
+  if (uv_accept(server, (uv_stream_t *)&w->tcp) != 0) {
+    worker_drop(w, "accept failed");
+    return;
+  }
+  snprintf(w->name, sizeof(w->name), "(connecting)");
+  struct sockaddr_storage sa;
+  int len = sizeof(sa);
+  if (uv_tcp_getpeername(&w->tcp, (struct sockaddr *)&sa, &len) == 0) {
+    char ip[48] = "?";
+    int port = 0;
+    if (sa.ss_family == AF_INET) {
+      uv_ip4_name((struct sockaddr_in *)&sa, ip, sizeof(ip));
+      port = ntohs(((struct sockaddr_in *)&sa)->sin_port);
+    } else {
+      uv_ip6_name((struct sockaddr_in6 *)&sa, ip, sizeof(ip));
+      port = ntohs(((struct sockaddr_in6 *)&sa)->sin6_port);
+    }
+    snprintf(w->address, sizeof(w->address), "%s:%d", ip, port);
+  }
+  w->reader = ibpt_frame_reader_new(&d->limits, on_frame, w);
+  if (!w->reader || d->num_workers > DAEMON_MAX_WORKERS || d->shutting_down) {
+    if (w->reader) send_error(w, "too many workers connected");
+    worker_drop(w, "refused: connection cap or out of memory");
+    return;
+  }
+  uv_tcp_nodelay(&w->tcp, 1);
+  uv_read_start((uv_stream_t *)&w->tcp, on_alloc, on_read);
+}
+
+int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
+  struct sockaddr_storage sa;
+  if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&
+      uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) != 0)
+    return ibpt_diag_set(diag, IBPT_EINVAL, "--workers: bad address %s", host);
+  uv_tcp_init(d->loop, &d->workers_listener);
+  d->workers_listener.data = d;
+  int rc = uv_tcp_bind(&d->workers_listener, (struct sockaddr *)&sa, 0);
+  if (rc == 0) rc = uv_listen((uv_stream_t *)&d->workers_listener, 128, on_connection);
+  if (rc != 0)
+    return ibpt_diag_set(diag, IBPT_EIO, "--workers: cannot listen on %s:%d: %s", host, port,
+                         uv_strerror(rc));
+  struct sockaddr_storage bound;
+  int len = sizeof(bound);
+  uv_tcp_getsockname(&d->workers_listener, (struct sockaddr *)&bound, &len);
+  int p = bound.ss_family == AF_INET ? ntohs(((struct sockaddr_in *)&bound)->sin_port)
+                                     : ntohs(((struct sockaddr_in6 *)&bound)->sin6_port);
+  snprintf(d->workers_addr, sizeof(d->workers_addr), "%s:%d", host, p);
+  return 0;
+}
+
+void workers_tick(daemon_t *d) {
+  uint64_t now = daemon_now_ms(d);
+  for (worker_t *w = d->workers, *next; w; w = next) {
+    next = w->next;
+    if (w->closing) continue;
+    if (!w->hello_done && now - w->connected_ms > DAEMON_HELLO_TIMEOUT_MS)
+      worker_drop(w, "no HELLO in time");
+    else if (w->hello_done && now - w->last_seen_ms > DAEMON_WORKER_TIMEOUT_MS)
+      worker_drop(w, "stopped answering heartbeats");
+  }
+  for (job_t *j = d->jobs; j; j = j->next) job_check_finished(d, j);
+  scheduler_run(d);
+}
+
+void workers_close_all(daemon_t *d) {
+  for (worker_t *w = d->workers; w; w = w->next) {
+    if (w->closing) continue;
+    ibpt_buf_t frame;
+    if (ibpt_msg_text_encode(IBPT_MSG_BYE, "daemon shutting down", &frame) == 0) worker_send(w, frame);
+    worker_drop(w, "daemon shutting down");
+  }
+  if (!uv_is_closing((uv_handle_t *)&d->workers_listener))
+    uv_close((uv_handle_t *)&d->workers_listener, NULL);
+}

@@ -1,0 +1,22 @@
+/*
+ * Private to ibpt-worker: the farm worker engine (farm_worker.c).
+ */
+#ifndef IBPT_FARM_WORKER_H
+#define IBPT_FARM_WORKER_H
+
+#include "ibpt_worker.h"
+
+typedef struct {
+  const char *connect; /* daemon worker port, HOST:PORT (numeric host) */
+  const char *name;    /* this worker's name in the farm */
+  const char *token;   /* worker token, or NULL */
+} farm_options_t;
+
+/*
+ * Serves the daemon with the given open devices (`indices` are their
+ * OpenCL indices) until SIGTERM or SIGINT, reconnecting when the daemon
+ * goes away. The devices stay the caller's. Returns the exit code.
+ */
+int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *indices, int ndev);
+
+#endif
