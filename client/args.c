@@ -53,8 +53,8 @@ int ibpt_args_ratio(const char *s, uint32_t *a, uint32_t *b) {
   memcpy(left, s, n);
   left[n] = '\0';
   uint32_t x, y;
-  if (ibpt_args_u32(left, 0, IBPT_ARGS_RATIO_MAX, &x) ||
-      ibpt_args_u32(colon + 1, 0, IBPT_ARGS_RATIO_MAX, &y) || (x == 0 && y == 0))
+  if (ibpt_args_u32(left, 1, IBPT_ARGS_RATIO_MAX, &x) ||
+      ibpt_args_u32(colon + 1, 1, IBPT_ARGS_RATIO_MAX, &y))
     return -1;
   *a = x;
   *b = y;

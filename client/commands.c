@@ -31,8 +31,11 @@
 #define WATCH_POLL_S 0.5
 #define WATCH_LINE_S 2.0
 /* How long `watch` keeps polling a daemon that stopped answering (a
- * restart, a network hiccup) before it gives up. */
+ * restart, a network hiccup) before it gives up; a daemon that does not
+ * answer the first poll fails at once. */
 #define WATCH_RETRY_S 10.0
+/* The daemon's range of priorities. */
+#define IBPT_PRIORITY_MAX 1000000
 /* Longest job id accepted on the command line; ids are short numbers. */
 #define JOB_ID_MAX 128
 
@@ -108,6 +111,14 @@ static int fail(cli_t *c, const char *fmt, ...) {
   return IBPT_EXIT_FAIL;
 }
 
+static const char common_help[] =
+    "common options (before or after the command):\n"
+    "  --daemon URL    daemon address (default $IBPT_DAEMON, else " IBPT_CLIENT_DEFAULT_DAEMON ")\n"
+    "  --token TOKEN   bearer token sent to the daemon (default $IBPT_TOKEN)\n"
+    "  --timeout S     limit on each request in seconds, 0 for none (default 120)\n"
+    "  --json          print the daemon's JSON instead of text\n"
+    "exit status: 0 success, 1 failure, 2 usage error, 130 interrupted\n";
+
 static const optspec_t common_opts[] = {
     {"--daemon", NULL, 1}, {"--token", NULL, 1}, {"--timeout", NULL, 1}, {"--json", NULL, 0}};
 
@@ -157,7 +168,7 @@ static int parse_args(cli_t *c, int argc, char **argv, const optspec_t *opts, in
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i];
     if (!only_pos && (!strcmp(a, "--help") || !strcmp(a, "-h"))) {
-      fprintf(c->out, "usage: ibpt %s\n%s", c->cmd->synopsis, c->cmd->help);
+      fprintf(c->out, "usage: ibpt %s\n%s%s", c->cmd->synopsis, c->cmd->help, common_help);
       return IBPT_EXIT_OK;
     }
     if (!only_pos && !strcmp(a, "--")) {
@@ -226,7 +237,7 @@ static int call(cli_t *c, const char *method, const char *path, const char *ctyp
   if (resp->status < 200 || resp->status > 299) {
     char msg[512];
     ibpt_http_error_message(resp, msg, sizeof(msg));
-    if (strcmp(msg, "HTTP") == 0 || strncmp(msg, "HTTP ", 5) == 0)
+    if (strncmp(msg, "HTTP ", 5) == 0) /* no reason in the body: name the request */
       fail(c, "%s %s: %s", method, path, msg);
     else
       fail(c, "%s (HTTP %ld)", msg, resp->status);
@@ -295,6 +306,7 @@ static int follow(cli_t *c, const char *id) {
   double last_line = -1e30, first_failure = -1;
   char last_state[16] = "";
   int shown = 0; /* a \r bar is on the terminal */
+  int seen = 0;  /* the daemon answered once: later failures are retried */
   cJSON *job = NULL;
   ibpt_http_response_t resp = {0};
   while (!rc) {
@@ -310,7 +322,7 @@ static int follow(cli_t *c, const char *id) {
       rc = IBPT_EXIT_INTR;
       break;
     }
-    if (err == IBPT_EIO) {
+    if (err == IBPT_EIO && seen) {
       double t = now_s();
       if (first_failure < 0) first_failure = t;
       if (t - first_failure >= WATCH_RETRY_S) {
@@ -322,6 +334,7 @@ static int follow(cli_t *c, const char *id) {
       continue;
     }
     first_failure = -1;
+    seen = 1;
     if (err) {
       if (shown) fputc('\n', c->err);
       rc = fail(c, "%s", d.msg);
@@ -391,6 +404,7 @@ static int follow(cli_t *c, const char *id) {
     fprintf(c->err, "ibpt: interrupted; job %s goes on on the daemon ('ibpt cancel %s' stops it)\n",
             sid, sid);
   sigaction(SIGINT, &old, NULL);
+  g_interrupted = 0; /* SIGINT is the default action again: the flag has done its work */
   ibpt_http_response_free(&resp);
   cJSON_Delete(job);
   return rc;
@@ -512,25 +526,26 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
   const char *const *v = p->val;
   uint32_t u, a, b;
   int32_t i;
-  double d;
   ibpt_query_init(q);
+  double time_limit = 0;
+  if (v[S_TIME]) {
+    if (ibpt_args_double(v[S_TIME], 0, 1e7, &time_limit))
+      return bad_value(c, "--time", v[S_TIME], "a number of seconds from 0 (no limit) to 1e7");
+  }
   if (v[S_SPP]) {
-    if (ibpt_args_u32(v[S_SPP], 1, 1u << 30, &u))
-      return bad_value(c, "--spp", v[S_SPP], "an integer from 1 to 2^30");
+    if (ibpt_args_u32(v[S_SPP], 0, 1u << 30, &u))
+      return bad_value(c, "--spp", v[S_SPP], "an integer from 1 to 2^30 (0 with --time)");
+    if (u == 0 && time_limit == 0) return usage_error(c, "--spp 0 needs a --time limit");
     ibpt_query_add_u32(q, "spp", u);
   }
-  if (v[S_TIME]) {
-    if (ibpt_args_double(v[S_TIME], 0, 1e7, &d))
-      return bad_value(c, "--time", v[S_TIME], "a number of seconds from 0 (no limit) to 1e7");
-    ibpt_query_add_double(q, "time", d);
-  }
+  if (v[S_TIME]) ibpt_query_add_double(q, "time", time_limit);
   const char *tech = v[S_TECH] ? v[S_TECH] : "ibpt";
   if (strcmp(tech, "ibpt") && strcmp(tech, "pt") && strcmp(tech, "lt"))
     return bad_value(c, "--technique", tech, "ibpt, pt or lt");
   if (v[S_TECH]) ibpt_query_add(q, "technique", tech);
   if (v[S_RATIO]) {
     if (ibpt_args_ratio(v[S_RATIO], &a, &b))
-      return bad_value(c, "--ratio", v[S_RATIO], "PT:LT, two integers from 0 to 1000000, not both 0");
+      return bad_value(c, "--ratio", v[S_RATIO], "PT:LT, two integers from 1 to 1000");
     if (strcmp(tech, "ibpt"))
       return usage_error(c, "--ratio applies to --technique ibpt only");
     char r[32];
@@ -538,8 +553,8 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
     ibpt_query_add(q, "ratio", r);
   }
   if (v[S_PRIO]) {
-    if (ibpt_args_i32(v[S_PRIO], INT32_MIN, INT32_MAX, &i))
-      return bad_value(c, "--priority", v[S_PRIO], "an integer");
+    if (ibpt_args_i32(v[S_PRIO], -IBPT_PRIORITY_MAX, IBPT_PRIORITY_MAX, &i))
+      return bad_value(c, "--priority", v[S_PRIO], "an integer from -1000000 to 1000000");
     ibpt_query_add_i32(q, "priority", i);
   }
   static const struct {
@@ -560,6 +575,8 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
     if (ibpt_args_u32(s, ints[k].lo, ints[k].hi, &u)) return bad_value(c, ints[k].opt, s, ints[k].want);
     ibpt_query_add_u32(q, ints[k].key, u);
   }
+  if ((v[S_WIDTH] == NULL) != (v[S_HEIGHT] == NULL))
+    return usage_error(c, "--width and --height go together");
   if (v[S_NAME]) {
     const char *n = v[S_NAME];
     if (n[0] == '\0' || strlen(n) >= IBPT_SCENE_MAX_NAME)
@@ -732,6 +749,8 @@ static int cmd_cancel(cli_t *c, int argc, char **argv) {
     ibpt_fmt_field(j, "state", state, sizeof(state));
     if (!strcmp(state, "cancelled"))
       fprintf(c->out, "job %s cancelled\n", sid);
+    else if (ibpt_job_state_final(state))
+      fprintf(c->out, "job %s already %s; nothing to cancel\n", sid, state);
     else
       fprintf(c->out, "job %s: cancel requested (state now %s)\n", sid, state);
   }
@@ -759,14 +778,6 @@ static int cmd_workers(cli_t *c, int argc, char **argv) {
 
 /* ---- help and dispatch ------------------------------------------------ */
 
-static const char common_help[] =
-    "common options (before or after the command):\n"
-    "  --daemon URL    daemon address (default $IBPT_DAEMON, else " IBPT_CLIENT_DEFAULT_DAEMON ")\n"
-    "  --token TOKEN   bearer token sent to the daemon (default $IBPT_TOKEN)\n"
-    "  --timeout S     limit on each request in seconds, 0 for none (default 120)\n"
-    "  --json          print the daemon's JSON instead of text\n"
-    "exit status: 0 success, 1 failure, 2 usage error, 130 interrupted\n";
-
 static int cmd_help(cli_t *c, int argc, char **argv);
 
 static const command_t commands[] = {
@@ -774,12 +785,14 @@ static const command_t commands[] = {
      "Submits a render job: the scene, and the mesh files it names, uploaded as one bundle.\n"
      "Prints \"job ID\" on the first line.\n"
      "options (the daemon's defaults apply to those not given):\n"
-     "  --spp N               samples per pixel of each technique the job uses (default 64)\n"
+     "  --spp N               samples per pixel of each technique the job uses (default 64;\n"
+     "                        0 with --time: no sample target)\n"
      "  --time S              stop after S seconds (with --spp: whichever comes first)\n"
      "  --technique T         ibpt (default), pt or lt\n"
-     "  --ratio A:B           PT:LT sample ratio for ibpt (default 1:1); the larger side gets\n"
-     "                        --spp samples per pixel, the other proportionally fewer\n"
-     "  --priority P          integer, higher runs first (default 0)\n"
+     "  --ratio A:B           PT:LT sample ratio for ibpt, integers 1..1000 (default 1:1);\n"
+     "                        the larger side gets --spp samples per pixel, the other\n"
+     "                        proportionally fewer\n"
+     "  --priority P          integer in -1000000..1000000, higher runs first (default 0)\n"
      "  --width W --height H  override the scene's film size\n"
      "  --seed S              job seed (default 1)\n"
      "  --max-depth N         override the scene's max_depth\n"

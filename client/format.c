@@ -118,8 +118,8 @@ void ibpt_job_progress(const cJSON *job, ibpt_job_progress_t *p) {
     double b = cJSON_GetArrayItem(ratio, 1)->valuedouble;
     if (isfinite(a) && isfinite(b) && a >= 0 && b >= 0 && (a > 0 || b > 0)) {
       double m = a > b ? a : b;
-      p->target_pt = floor(target * a / m);
-      p->target_lt = floor(target * b / m);
+      p->target_pt = ceil(target * a / m);
+      p->target_lt = ceil(target * b / m);
       if (a == 0) p->has_pt = 0;
       if (b == 0) p->has_lt = 0;
     }

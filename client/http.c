@@ -52,9 +52,9 @@ static int has_control(const char *s) {
 }
 
 int ibpt_http_open(const ibpt_http_conf_t *conf, ibpt_http_t **out, ibpt_diag_t *diag) {
+  if (out != NULL) *out = NULL;
   if (out == NULL || conf == NULL || conf->base_url == NULL || conf->base_url[0] == '\0')
     return ibpt_diag_set(diag, IBPT_EINVAL, "no daemon address given");
-  *out = NULL;
   if (has_control(conf->base_url))
     return ibpt_diag_set(diag, IBPT_EINVAL, "the daemon address contains control characters");
   if (conf->token != NULL && (conf->token[0] == '\0' || has_control(conf->token)))

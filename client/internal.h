@@ -34,10 +34,11 @@ int ibpt_args_i32(const char *s, int32_t lo, int32_t hi, int32_t *out);
 int ibpt_args_double(const char *s, double lo, double hi, double *out);
 
 /*
- * Parses a ratio "A:B" of two integers in [0, IBPT_ARGS_RATIO_MAX], not
- * both 0. Returns 0 or -1.
+ * Parses a ratio "A:B" of two integers in [1, IBPT_ARGS_RATIO_MAX] (the
+ * daemon's range: a pass with no share is a technique of its own, pt or
+ * lt). Returns 0 or -1.
  */
-#define IBPT_ARGS_RATIO_MAX 1000000u
+#define IBPT_ARGS_RATIO_MAX 1000u
 int ibpt_args_ratio(const char *s, uint32_t *a, uint32_t *b);
 
 /*
@@ -112,7 +113,7 @@ typedef struct {
  * Fills `p` from a job object. Per-pass targets come from
  * "spp_target_pt"/"spp_target_lt" when the daemon sends them, otherwise
  * from "spp_target" and "ratio" (a:b gives spp*a/max(a,b) and
- * spp*b/max(a,b), rounded down) and "technique".
+ * spp*b/max(a,b), rounded up as the daemon does) and "technique".
  */
 void ibpt_job_progress(const cJSON *job, ibpt_job_progress_t *p);
 

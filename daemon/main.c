@@ -45,6 +45,9 @@ static void on_signal(uv_signal_t *s, int signum) {
   uv_close((uv_handle_t *)&d->tick, NULL);
   uv_close((uv_handle_t *)&d->sigint, NULL);
   uv_close((uv_handle_t *)&d->sigterm, NULL);
+  /* h2o's own timers keep the loop alive: stop it; main() closes what is
+   * left and drains the thread pool (the final EXRs) before exiting. */
+  uv_stop(d->loop);
 }
 
 static void usage(FILE *f) {

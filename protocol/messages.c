@@ -33,12 +33,13 @@
 #define MSG_U64_DIGITS 20
 /* zstd levels. Results are compressed on the worker between a device's
  * batches and are noisy float sums that barely compress at any level, so
- * the fast default level 3 is used. Scenes are compressed once per send by
- * the coordinator and travel to every worker; level 6 gains a little over
- * 3 on BVH and index arrays while still compressing at some 100 MB/s, so a
- * large scene does not hold the sender for long. */
+ * the fast level 3 is used. Scenes use level 3 as well: on a compiled
+ * scene of 1.4 MB (shared/scenes/glasses.json) level 3 gave 31.3% of the
+ * raw size at about 190 MB/s, level 6 29.3% at 77 MB/s and level 9 28.8%
+ * at 43 MB/s; past level 3 compressing takes longer than the bytes it
+ * saves take to cross a 1 Gbit/s link. */
 #define MSG_ZSTD_RESULT_LEVEL 3
-#define MSG_ZSTD_SCENE_LEVEL 6
+#define MSG_ZSTD_SCENE_LEVEL 3
 
 static const char *msg_name(unsigned type) {
   static const char *const names[] = {"?",         "HELLO",  "WELCOME",   "SCENE_REQ",
@@ -305,7 +306,7 @@ static void enc_u53(enc_t *e, cJSON *obj, const char *key, uint64_t v) {
 /* Adds a string of at most `max` bytes (so that the peer's buffer fits it). */
 static void enc_str(enc_t *e, cJSON *obj, const char *key, const char *s, size_t max) {
   if (obj == NULL) return enc_fail(e, IBPT_ENOMEM);
-  if (s == NULL || strlen(s) > max) return enc_fail(e, IBPT_EINVAL);
+  if (s == NULL || strnlen(s, max + 1) > max) return enc_fail(e, IBPT_EINVAL);
   if (cJSON_AddStringToObject(obj, key, s) == NULL) enc_fail(e, IBPT_ENOMEM);
 }
 
@@ -542,7 +543,7 @@ int ibpt_msg_scene_req_decode(const ibpt_frame_t *f, char scene[65], ibpt_diag_t
 
 /*
  * Encodes a SCENE: compresses the `len` bytes of the compiled blob at
- * `blob` (zstd level 6) as the payload and records `len` as raw_size.
+ * `blob` (zstd level 3) as the payload and records `len` as raw_size.
  * The hash is not recomputed: the caller passes the blob's SHA-256.
  * `*out` receives a malloc'ed frame the caller frees. Returns 0,
  * IBPT_EINVAL or IBPT_ENOMEM.

@@ -16,8 +16,9 @@
 /* JSON headers are small objects of keys and numbers; 64 KiB holds a HELLO
  * with 64 devices and 64 scene hashes many times over. */
 #define WIRE_MAX_HEADER (64u * 1024u)
-/* A compiled scene blob may reach 2 GiB; zstd at least halves the BVH and
- * index sections, so 1 GiB bounds the compressed form a peer may send. */
+/* A compiled scene blob may reach 2 GiB; zstd brings one to about a third
+ * of its size (31% for shared/scenes/glasses.json at level 3), so 1 GiB
+ * bounds the compressed form a peer may send with room to spare. */
 #define WIRE_MAX_SCENE_PAYLOAD (1ull << 30)
 #define WIRE_MAX_SCENE_RAW (2ull << 30)
 /* An 8192 x 8192 image of float32 R, G, B sums is 768 MiB raw; noisy

@@ -32,3 +32,16 @@ target_include_directories(test_mis PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
 ibpt_test(test_agreement integration ibpt_worker ibpt_protocol m)
 target_include_directories(test_agreement PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
 ibpt_test(test_protocol unit ibpt_protocol)
+
+# The farm, end to end: real daemon and worker processes.
+find_package(CURL REQUIRED)
+add_executable(test_farm test_farm.c)
+target_include_directories(test_farm PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/kernels ${CJSON_INCLUDE})
+target_link_libraries(test_farm PRIVATE ibpt_worker ibpt_protocol CURL::libcurl ${CJSON_LIB} m)
+add_test(NAME test_farm COMMAND test_farm $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
+set_tests_properties(test_farm PROPERTIES LABELS integration TIMEOUT 900
+  ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+ibpt_test(test_client unit ibpt_client ibpt_protocol)
+target_include_directories(test_client PRIVATE ${CMAKE_SOURCE_DIR}/client)
+add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties(test_deploy PROPERTIES LABELS unit TIMEOUT 900)

@@ -1226,7 +1226,124 @@ static void test_forward_compat(void) {
   free(json);
 }
 
+/* ---- The fuzzer's seed corpus ---- */
+
+static void write_seed(const char *dir, const char *name, uint8_t sel, const ibpt_buf_t *frames,
+                       size_t n) {
+  char path[4096];
+  snprintf(path, sizeof(path), "%s/%s", dir, name);
+  FILE *f = fopen(path, "wb");
+  ASSERT(f != NULL);
+  ASSERT(fwrite(&sel, 1, 1, f) == 1);
+  for (size_t i = 0; i < n; i++) ASSERT(fwrite(frames[i].base, 1, frames[i].len, f) == frames[i].len);
+  ASSERT(fclose(f) == 0);
+}
+
+/*
+ * Writes tests/fuzz/corpus/frame: one valid frame of every type (two
+ * HEARTBEATs and CANCELs) and two whole sessions, each file led by the
+ * byte that fuzz_frame reads as its split position and mode. Run as
+ * IBPT_WRITE_FRAME_CORPUS=tests/fuzz/corpus/frame test_protocol.
+ */
+static void write_corpus(const char *dir) {
+  ibpt_buf_t fr[13];
+  ibpt_msg_hello_t *h = calloc(1, sizeof(*h));
+  ASSERT(h != NULL);
+  snprintf(h->name, sizeof(h->name), "node-1");
+  snprintf(h->token, sizeof(h->token), "s3cret");
+  h->protocol = IBPT_WIRE_VERSION;
+  h->num_devices = 2;
+  for (uint32_t i = 0; i < 2; i++) {
+    h->devices[i].index = i;
+    snprintf(h->devices[i].name, sizeof(h->devices[i].name), i ? "pthread-cpu" : "RTX 4090");
+    snprintf(h->devices[i].vendor, sizeof(h->devices[i].vendor), i ? "pocl" : "NVIDIA");
+    snprintf(h->devices[i].type, sizeof(h->devices[i].type), i ? "cpu" : "gpu");
+    h->devices[i].compute_units = i ? 16 : 128;
+    h->devices[i].memory = i ? 34359738368ull : 25757220864ull;
+  }
+  h->num_scenes = 1;
+  memcpy(h->scenes[0], H64, 65);
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(h, &fr[0]), 0);
+  free(h);
+  ASSERT_EQ_INT(ibpt_msg_welcome_encode("17", 5000, &fr[1]), 0);
+  ASSERT_EQ_INT(ibpt_msg_scene_req_encode(H64B, &fr[2]), 0);
+  unsigned char blob[256];
+  for (int i = 0; i < 256; i++) blob[i] = (unsigned char)(i < 128 ? i : 7);
+  char hash[65];
+  ibpt_sha256_hex(blob, sizeof(blob), hash);
+  ASSERT_EQ_INT(ibpt_msg_scene_encode(hash, blob, sizeof(blob), &fr[3]), 0);
+  ibpt_msg_assign_t a = {0};
+  a.assignment = 3;
+  a.job = 2;
+  a.device = 1;
+  a.technique = IBPT_TECH_LT;
+  memcpy(a.scene, hash, 65);
+  a.sample_begin = 64;
+  a.sample_count = 32;
+  a.seed = 12345;
+  a.width = 4;
+  a.height = 3;
+  a.max_depth = 16;
+  a.rr_depth = 4;
+  a.n_pt = 0.5f;
+  a.n_lt = 1.25f;
+  ASSERT_EQ_INT(ibpt_msg_assign_encode(&a, &fr[4]), 0);
+  ibpt_msg_result_t res = {0};
+  res.assignment = 3;
+  res.job = 2;
+  res.device = 1;
+  res.technique = IBPT_TECH_LT;
+  res.sample_begin = 64;
+  res.sample_count = 32;
+  res.width = 4;
+  res.height = 3;
+  res.rays = 123456;
+  res.seconds = 0.25;
+  float rgb[36];
+  for (int i = 0; i < 36; i++) rgb[i] = (float)(i % 5) * 0.5f;
+  ASSERT_EQ_INT(ibpt_msg_result_encode(&res, rgb, &fr[5]), 0);
+  ibpt_msg_heartbeat_t *hb = calloc(1, sizeof(*hb));
+  ASSERT(hb != NULL);
+  hb->time_ms = 1700000000000ull;
+  hb->num_devices = 2;
+  hb->devices[0].index = 0;
+  snprintf(hb->devices[0].state, sizeof(hb->devices[0].state), "busy");
+  hb->devices[0].samples_per_second = 1523.5;
+  hb->devices[1].index = 1;
+  snprintf(hb->devices[1].state, sizeof(hb->devices[1].state), "failed");
+  ASSERT_EQ_INT(ibpt_msg_heartbeat_encode(hb, &fr[6]), 0);
+  hb->num_devices = 0;
+  ASSERT_EQ_INT(ibpt_msg_heartbeat_encode(hb, &fr[7]), 0);
+  free(hb);
+  ASSERT_EQ_INT(ibpt_msg_cancel_encode(2, 3, &fr[8]), 0);
+  ASSERT_EQ_INT(ibpt_msg_cancel_encode(2, 0, &fr[9]), 0);
+  ASSERT_EQ_INT(ibpt_msg_device_failed_encode(1, 3, "CL_OUT_OF_RESOURCES", &fr[10]), 0);
+  ASSERT_EQ_INT(ibpt_msg_text_encode(IBPT_MSG_BYE, "shutting down", &fr[11]), 0);
+  ASSERT_EQ_INT(ibpt_msg_text_encode(IBPT_MSG_ERROR, "bad token", &fr[12]), 0);
+  static const char *const names[13] = {
+      "hello", "welcome", "scene_req", "scene", "assign", "result", "heartbeat-worker",
+      "heartbeat-daemon", "cancel", "cancel-job", "device_failed", "bye", "error"};
+  for (int i = 0; i < 13; i++) {
+    char name[64];
+    snprintf(name, sizeof(name), "%02d-%s", i + 1, names[i]);
+    write_seed(dir, name, (uint8_t)(i * 19), &fr[i], 1);
+  }
+  /* A worker's session as the coordinator sees it, split in the middle,
+   * and the coordinator's side, stopping at the first refusal. */
+  ibpt_buf_t w[] = {fr[0], fr[2], fr[5], fr[6], fr[10], fr[11]};
+  write_seed(dir, "14-session-worker", 0x80, w, sizeof(w) / sizeof(w[0]));
+  ibpt_buf_t d[] = {fr[1], fr[3], fr[4], fr[7], fr[8], fr[9], fr[12]};
+  write_seed(dir, "15-session-daemon", 0x41, d, sizeof(d) / sizeof(d[0]));
+  for (int i = 0; i < 13; i++) free(fr[i].base);
+  printf("test_protocol: wrote 15 seeds to %s\n", dir);
+}
+
 int main(void) {
+  const char *corpus = getenv("IBPT_WRITE_FRAME_CORPUS");
+  if (corpus != NULL) {
+    write_corpus(corpus);
+    return 0;
+  }
   struct {
     const char *name;
     void (*fn)(void);

@@ -45,3 +45,40 @@ add_test(NAME fuzz_scene_smoke
           ${FUZZ_SCENE_WORK} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/scene)
 set_tests_properties(fuzz_scene_smoke PROPERTIES LABELS slow TIMEOUT 120
   ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+
+# The wire protocol (frames, messages, zstd payloads) instrumented the same
+# way, for fuzz_frame. zstd and OpenSSL are found again here because their
+# imported targets are visible only in the directory that found them.
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+find_package(OpenSSL REQUIRED)
+add_library(ibpt_frame_fuzz STATIC
+  ${CMAKE_SOURCE_DIR}/protocol/error.c
+  ${CMAKE_SOURCE_DIR}/protocol/wire.c
+  ${CMAKE_SOURCE_DIR}/protocol/messages.c)
+target_include_directories(ibpt_frame_fuzz
+  PUBLIC ${CMAKE_SOURCE_DIR}/protocol/include ${CMAKE_SOURCE_DIR}/kernels
+  PRIVATE ${CJSON_INCLUDE})
+target_compile_options(ibpt_frame_fuzz PRIVATE
+  -fsanitize=fuzzer-no-link,${IBPT_FUZZ_SANITIZERS}
+  -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+target_link_libraries(ibpt_frame_fuzz PRIVATE ${CJSON_LIB} PkgConfig::ZSTD OpenSSL::Crypto m)
+
+add_executable(fuzz_frame fuzz_frame.c)
+target_compile_options(fuzz_frame PRIVATE
+  -fsanitize=fuzzer,${IBPT_FUZZ_SANITIZERS}
+  -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+target_link_options(fuzz_frame PRIVATE -fsanitize=fuzzer,${IBPT_FUZZ_SANITIZERS})
+target_link_libraries(fuzz_frame PRIVATE ibpt_frame_fuzz)
+
+# Smoke run: 20 seconds over the seed corpus (one valid frame of every type
+# and two sessions, written by IBPT_WRITE_FRAME_CORPUS=... test_protocol);
+# new inputs and crash files stay in the build tree.
+set(FUZZ_FRAME_WORK ${CMAKE_CURRENT_BINARY_DIR}/corpus-frame)
+file(MAKE_DIRECTORY ${FUZZ_FRAME_WORK})
+add_test(NAME fuzz_frame_smoke
+  COMMAND fuzz_frame -max_total_time=20 -timeout=10 -rss_limit_mb=4096
+          -dict=${CMAKE_CURRENT_SOURCE_DIR}/frame.dict
+          -artifact_prefix=${CMAKE_CURRENT_BINARY_DIR}/
+          ${FUZZ_FRAME_WORK} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/frame)
+set_tests_properties(fuzz_frame_smoke PROPERTIES LABELS slow TIMEOUT 120
+  ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")

@@ -1,0 +1,221 @@
+/*
+ * Test helpers for the farm: real daemon and worker processes on 127.0.0.1
+ * with ports chosen at run time, HTTP through libcurl, raw worker-port
+ * connections for protocol edge cases.
+ */
+#ifndef IBPT_TEST_FARM_UTIL_H
+#define IBPT_TEST_FARM_UTIL_H
+
+#include <arpa/inet.h>
+#include <curl/curl.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/time.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cjson/cJSON.h>
+
+typedef struct {
+  pid_t pid;
+  char http[64];    /* host:port */
+  char workers[64]; /* host:port */
+} daemon_proc_t;
+
+static inline double farm_now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Starts a daemon on ports chosen by the kernel; its log goes to `log`. */
+static inline int farm_start_daemon(const char *bin, const char *data, const char *log,
+                                    const char *extra, daemon_proc_t *d) {
+  int fds[2];
+  if (pipe(fds) != 0) return -1;
+  pid_t pid = fork();
+  if (pid == 0) {
+    dup2(fds[1], 1);
+    close(fds[0]);
+    close(fds[1]);
+    int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+    if (lf >= 0) dup2(lf, 2);
+    if (extra)
+      execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, extra, (char *)NULL);
+    else
+      execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, (char *)NULL);
+    _exit(127);
+  }
+  close(fds[1]);
+  char line[512];
+  size_t n = 0;
+  while (n < sizeof(line) - 1) {
+    ssize_t r = read(fds[0], line + n, 1);
+    if (r <= 0 || line[n] == '\n') break;
+    n++;
+  }
+  line[n] = '\0';
+  close(fds[0]);
+  d->pid = pid;
+  if (sscanf(line, "ibpt-daemon http %63s workers %63s", d->http, d->workers) != 2) {
+    fprintf(stderr, "daemon's first line: \"%s\"\n", line);
+    kill(pid, SIGKILL);
+    waitpid(pid, NULL, 0);
+    return -1;
+  }
+  return 0;
+}
+
+/* Starts a worker on one PoCL device. */
+static inline pid_t farm_start_worker(const char *bin, const char *workers_addr, const char *device,
+                                      const char *name, const char *log) {
+  pid_t pid = fork();
+  if (pid == 0) {
+    int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+    if (lf >= 0) {
+      dup2(lf, 1);
+      dup2(lf, 2);
+    }
+    setenv("POCL_DEVICES", "pthread pthread", 1);
+    execl(bin, bin, "--connect", workers_addr, "--devices", device, "--name", name, (char *)NULL);
+    _exit(127);
+  }
+  return pid;
+}
+
+/* Sends `sig` and waits up to 30 s for the process to exit (then kills
+ * it). Returns its exit status, or -1 if it had to be killed. */
+static inline int farm_stop(pid_t pid, int sig) {
+  if (pid <= 0) return -1;
+  kill(pid, sig);
+  for (int i = 0; i < 300; i++) {
+    int st;
+    if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    usleep(100000);
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, NULL, 0);
+  return -1;
+}
+
+typedef struct {
+  char *data;
+  size_t len;
+} farm_buf_t;
+
+static inline size_t farm_collect(char *p, size_t s, size_t n, void *u) {
+  farm_buf_t *b = u;
+  char *g = realloc(b->data, b->len + s * n + 1);
+  if (!g) return 0;
+  b->data = g;
+  memcpy(b->data + b->len, p, s * n);
+  b->len += s * n;
+  b->data[b->len] = '\0';
+  return s * n;
+}
+
+/* One HTTP request; returns the status (or -1) and the body in *out
+ * (caller frees out->data). */
+static inline long farm_http(const char *method, const char *url, const char *ctype, const void *body,
+                             size_t body_len, farm_buf_t *out) {
+  CURL *c = curl_easy_init();
+  out->data = NULL;
+  out->len = 0;
+  struct curl_slist *h = NULL;
+  if (ctype) {
+    char hdr[128];
+    snprintf(hdr, sizeof(hdr), "Content-Type: %s", ctype);
+    h = curl_slist_append(h, hdr);
+  }
+  curl_easy_setopt(c, CURLOPT_URL, url);
+  curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, method);
+  if (body) {
+    curl_easy_setopt(c, CURLOPT_POSTFIELDS, body);
+    curl_easy_setopt(c, CURLOPT_POSTFIELDSIZE_LARGE, (curl_off_t)body_len);
+  }
+  if (h) curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
+  curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, farm_collect);
+  curl_easy_setopt(c, CURLOPT_WRITEDATA, out);
+  curl_easy_setopt(c, CURLOPT_TIMEOUT, 60L);
+  long status = -1;
+  if (curl_easy_perform(c) == CURLE_OK) curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &status);
+  curl_slist_free_all(h);
+  curl_easy_cleanup(c);
+  return status;
+}
+
+/* GET of a JSON document; NULL on any failure. */
+static inline cJSON *farm_get_json(const char *http, const char *path) {
+  char url[512];
+  snprintf(url, sizeof(url), "http://%s%s", http, path);
+  farm_buf_t b;
+  long st = farm_http("GET", url, NULL, NULL, 0, &b);
+  cJSON *j = st == 200 && b.data ? cJSON_Parse(b.data) : NULL;
+  free(b.data);
+  return j;
+}
+
+static inline const char *farm_str(const cJSON *o, const char *key) {
+  const cJSON *v = cJSON_GetObjectItemCaseSensitive(o, key);
+  return cJSON_IsString(v) ? v->valuestring : "";
+}
+
+static inline double farm_num(const cJSON *o, const char *key) {
+  const cJSON *v = cJSON_GetObjectItemCaseSensitive(o, key);
+  return cJSON_IsNumber(v) ? v->valuedouble : -1;
+}
+
+static inline int farm_read_file(const char *path, farm_buf_t *out) {
+  FILE *f = fopen(path, "rb");
+  out->data = NULL;
+  out->len = 0;
+  if (!f) return -1;
+  fseek(f, 0, SEEK_END);
+  long n = ftell(f);
+  fseek(f, 0, SEEK_SET);
+  out->data = malloc((size_t)n + 1);
+  out->len = fread(out->data, 1, (size_t)n, f);
+  out->data[out->len] = '\0';
+  fclose(f);
+  return 0;
+}
+
+/* Connects to host:port over TCP with a receive timeout; -1 on failure. */
+static inline int farm_connect(const char *addr) {
+  char host[64];
+  const char *colon = strrchr(addr, ':');
+  snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
+  struct sockaddr_in sa;
+  memset(&sa, 0, sizeof(sa));
+  sa.sin_family = AF_INET;
+  sa.sin_port = htons((uint16_t)atoi(colon + 1));
+  inet_pton(AF_INET, host, &sa.sin_addr);
+  int fd = socket(AF_INET, SOCK_STREAM, 0);
+  struct timeval tv = {5, 0};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+  if (connect(fd, (struct sockaddr *)&sa, sizeof(sa)) != 0) {
+    close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+/* Reads until the peer closes or the timeout; returns bytes read. */
+static inline size_t farm_read_all(int fd, char *buf, size_t cap) {
+  size_t n = 0;
+  while (n < cap) {
+    ssize_t r = recv(fd, buf + n, cap - n, 0);
+    if (r <= 0) break;
+    n += (size_t)r;
+  }
+  return n;
+}
+
+#endif

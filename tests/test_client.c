@@ -1,0 +1,1070 @@
+/*
+ * Tests of the client (client/): argument and query-string helpers, scene
+ * bundles read back with libarchive, path refusals, the tables and
+ * progress lines made from canned JSON, and the HTTP wrapper and the
+ * commands against a small HTTP responder on 127.0.0.1 (a thread with
+ * plain sockets, a port chosen at run time, canned replies).
+ */
+#include <archive.h>
+#include <archive_entry.h>
+#include <arpa/inet.h>
+#include <cjson/cJSON.h>
+#include <errno.h>
+#include <netinet/in.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "ibpt_client.h"
+#include "internal.h"
+#include "test_util.h"
+
+#define ASSERT_STR_EQ(a, b)                                                                 \
+  do {                                                                                      \
+    const char *a_ = (a), *b_ = (b);                                                        \
+    if (strcmp(a_, b_) != 0) {                                                              \
+      fprintf(stderr, "%s:%d: %s == %s failed: \"%s\" vs \"%s\"\n", __FILE__, __LINE__, #a, \
+              #b, a_, b_);                                                                  \
+      abort();                                                                              \
+    }                                                                                       \
+  } while (0)
+
+#define ASSERT_STR_LACKS(hay, needle)                                                  \
+  do {                                                                                 \
+    const char *h_ = (hay), *n_ = (needle);                                            \
+    if (strstr(h_, n_) != NULL) {                                                      \
+      fprintf(stderr, "%s:%d: \"%s\" contains \"%s\"\n", __FILE__, __LINE__, h_, n_); \
+      abort();                                                                         \
+    }                                                                                  \
+  } while (0)
+
+static char g_dir[256]; /* a fresh temporary folder */
+
+static void write_file(const char *rel, const char *text, size_t len) {
+  char path[512];
+  snprintf(path, sizeof(path), "%s/%s", g_dir, rel);
+  FILE *f = fopen(path, "wb");
+  ASSERT(f != NULL);
+  ASSERT_EQ_INT(fwrite(text, 1, len, f), len);
+  ASSERT_EQ_INT(fclose(f), 0);
+}
+
+/* Reads a whole file (test data, small) into a malloc'ed string. */
+static char *slurp(const char *path, size_t *len) {
+  FILE *f = fopen(path, "rb");
+  ASSERT(f != NULL);
+  ASSERT_EQ_INT(fseek(f, 0, SEEK_END), 0);
+  long n = ftell(f);
+  ASSERT(n >= 0);
+  rewind(f);
+  char *b = malloc((size_t)n + 1);
+  ASSERT(b != NULL);
+  ASSERT_EQ_INT(fread(b, 1, (size_t)n, f), n);
+  b[n] = '\0';
+  fclose(f);
+  *len = (size_t)n;
+  return b;
+}
+
+static char *test_data(const char *name, size_t *len) {
+  char path[512];
+  snprintf(path, sizeof(path), "%s/tests/data/%s", test_source_dir(), name);
+  return slurp(path, len);
+}
+
+/* ---- arguments and query strings ------------------------------------- */
+
+static void test_args(void) {
+  uint32_t u = 7;
+  ASSERT_EQ_INT(ibpt_args_u32("64", 1, 100, &u), 0);
+  ASSERT_EQ_INT(u, 64);
+  static const char *const bad_u[] = {"", "-1", "+3", " 4", "4 ", "4x", "0x10", "101", "0",
+                                      "99999999999999999999"};
+  for (size_t i = 0; i < sizeof(bad_u) / sizeof(bad_u[0]); i++) {
+    u = 7;
+    ASSERT_EQ_INT(ibpt_args_u32(bad_u[i], 1, 100, &u), -1);
+    ASSERT_EQ_INT(u, 7);
+  }
+  ASSERT_EQ_INT(ibpt_args_u32("4294967295", 0, UINT32_MAX, &u), 0);
+  ASSERT_EQ_INT(u, UINT32_MAX);
+  ASSERT_EQ_INT(ibpt_args_u32("4294967296", 0, UINT32_MAX, &u), -1);
+
+  int32_t i = 0;
+  ASSERT_EQ_INT(ibpt_args_i32("-5", INT32_MIN, INT32_MAX, &i), 0);
+  ASSERT_EQ_INT(i, -5);
+  ASSERT_EQ_INT(ibpt_args_i32("+5", INT32_MIN, INT32_MAX, &i), 0);
+  ASSERT_EQ_INT(i, 5);
+  ASSERT_EQ_INT(ibpt_args_i32("-2147483649", INT32_MIN, INT32_MAX, &i), -1);
+  ASSERT_EQ_INT(ibpt_args_i32("-", INT32_MIN, INT32_MAX, &i), -1);
+
+  double d = 0;
+  ASSERT_EQ_INT(ibpt_args_double("2.5", 0, 10, &d), 0);
+  ASSERT_NEAR(d, 2.5, 0);
+  ASSERT_EQ_INT(ibpt_args_double("-1.5", -64, 64, &d), 0);
+  ASSERT_NEAR(d, -1.5, 0);
+  static const char *const bad_d[] = {"", "nan", "inf", "1e999", "11", "2.5s", " 1"};
+  for (size_t k = 0; k < sizeof(bad_d) / sizeof(bad_d[0]); k++)
+    ASSERT_EQ_INT(ibpt_args_double(bad_d[k], 0, 10, &d), -1);
+
+  uint32_t a = 0, b = 0;
+  ASSERT_EQ_INT(ibpt_args_ratio("1:3", &a, &b), 0);
+  ASSERT_EQ_INT(a, 1);
+  ASSERT_EQ_INT(b, 3);
+  ASSERT_EQ_INT(ibpt_args_ratio("1000:1", &a, &b), 0);
+  static const char *const bad_r[] = {"1", ":1", "1:", "0:1", "1:0", "1:2:3", "-1:2", "1:2x",
+                                      "1001:1", "12345678901234567:1"};
+  for (size_t k = 0; k < sizeof(bad_r) / sizeof(bad_r[0]); k++)
+    ASSERT_EQ_INT(ibpt_args_ratio(bad_r[k], &a, &b), -1);
+
+  char *argv[] = {"x", "--spp", "8", "--spp=9", "--sppx", "--spp"};
+  int argc = 6, k = 1;
+  const char *v = NULL;
+  ASSERT_EQ_INT(ibpt_args_value(argc, argv, &k, "--spp", &v), 1);
+  ASSERT_STR_EQ(v, "8");
+  ASSERT_EQ_INT(k, 2);
+  k = 3;
+  ASSERT_EQ_INT(ibpt_args_value(argc, argv, &k, "--spp", &v), 1);
+  ASSERT_STR_EQ(v, "9");
+  ASSERT_EQ_INT(k, 3);
+  k = 4;
+  ASSERT_EQ_INT(ibpt_args_value(argc, argv, &k, "--spp", &v), 0);
+  k = 5;
+  ASSERT_EQ_INT(ibpt_args_value(argc, argv, &k, "--spp", &v), -1);
+}
+
+static void test_query(void) {
+  char buf[64] = "";
+  ASSERT_EQ_INT(ibpt_url_escape("a b&c=d/e+f:g~h_i.j-k%\xc3\xa9", buf, sizeof(buf)), 0);
+  ASSERT_STR_EQ(buf, "a%20b%26c%3Dd%2Fe%2Bf:g~h_i.j-k%25%C3%A9");
+  char small[5] = "";
+  ASSERT_EQ_INT(ibpt_url_escape("ab cd", small, sizeof(small)), -1);
+  ASSERT_STR_EQ(small, "ab"); /* "%20" did not fit after "ab" */
+
+  ibpt_query_t q;
+  ibpt_query_init(&q);
+  ASSERT_STR_EQ(q.s, "");
+  ASSERT_EQ_INT(ibpt_query_add_u32(&q, "spp", 64), 0);
+  ASSERT_EQ_INT(ibpt_query_add(&q, "ratio", "1:3"), 0);
+  ASSERT_EQ_INT(ibpt_query_add_i32(&q, "priority", -2), 0);
+  ASSERT_EQ_INT(ibpt_query_add_double(&q, "time", 0.1), 0);
+  ASSERT_EQ_INT(ibpt_query_add_double(&q, "exposure", 1.0 / 3.0), 0);
+  ASSERT_EQ_INT(ibpt_query_add(&q, "name", "my job & co"), 0);
+  ASSERT_STR_EQ(q.s,
+                "?spp=64&ratio=1:3&priority=-2&time=0.1&exposure=0.33333333333333331"
+                "&name=my%20job%20%26%20co");
+  ASSERT_EQ_INT(q.len, strlen(q.s));
+  ASSERT_EQ_INT(q.overflow, 0);
+
+  /* An append that does not fit leaves the query as it was. */
+  char big[IBPT_QUERY_MAX];
+  memset(big, ' ', sizeof(big) - 1);
+  big[sizeof(big) - 1] = '\0';
+  char before[IBPT_QUERY_MAX];
+  snprintf(before, sizeof(before), "%s", q.s);
+  ASSERT_EQ_INT(ibpt_query_add(&q, "name", big), -1);
+  ASSERT_EQ_INT(q.overflow, 1);
+  ASSERT_STR_EQ(q.s, before);
+}
+
+/* ---- bundles ----------------------------------------------------------- */
+
+#define SCENE_HEAD                                                                   \
+  "{\"format\":\"ibpt-scene/1\",\"name\":\"two meshes\","                           \
+  "\"film\":{\"width\":8,\"height\":8},"                                            \
+  "\"camera\":{\"type\":\"thinlens\",\"origin\":[0,1,4],\"target\":[0,1,0],"       \
+  "\"up\":[0,1,0],\"fov_y\":40},"                                                   \
+  "\"materials\":{\"white\":{\"type\":\"diffuse\",\"reflectance\":[0.5,0.5,0.5]}},"
+#define QUAD_SHAPE                                                                   \
+  "{\"type\":\"quad\",\"material\":\"white\",\"origin\":[0,0,0],\"edge_u\":[1,0,0]," \
+  "\"edge_v\":[0,0,-1],\"emission\":[1,1,1]}"
+#define MESH_SHAPE(file) "{\"type\":\"mesh\",\"material\":\"white\",\"file\":\"" file "\"}"
+
+static const char g_two_mesh_scene[] =
+    SCENE_HEAD "\"shapes\":[" QUAD_SHAPE "," MESH_SHAPE("meshes/tetra.obj") "," MESH_SHAPE(
+        "cube.ply") "," MESH_SHAPE("meshes/tetra.obj") "]}";
+
+/* Puts the two-mesh scene and its meshes into g_dir. */
+static void make_scene_files(void) {
+  char path[512];
+  snprintf(path, sizeof(path), "%s/meshes", g_dir);
+  ASSERT_EQ_INT(mkdir(path, 0755), 0);
+  size_t n;
+  char *obj = test_data("tetra.obj", &n);
+  write_file("meshes/tetra.obj", obj, n);
+  free(obj);
+  char *ply = test_data("cube.ply", &n);
+  write_file("cube.ply", ply, n);
+  free(ply);
+  write_file("scene.json", g_two_mesh_scene, strlen(g_two_mesh_scene));
+  static const char quads[] = SCENE_HEAD "\"shapes\":[" QUAD_SHAPE "]}";
+  write_file("quads.json", quads, strlen(quads));
+}
+
+/* Reads entry `k` of a tar in memory: checks name and contents. */
+typedef struct {
+  const char *name;
+  const char *data;
+  size_t len;
+} entry_t;
+
+static void check_tar(const ibpt_buf_t *tar, const entry_t *want, int n) {
+  struct archive *a = archive_read_new();
+  ASSERT(a != NULL);
+  ASSERT_EQ_INT(archive_read_support_format_tar(a), ARCHIVE_OK);
+  ASSERT_EQ_INT(archive_read_open_memory(a, tar->base, tar->len), ARCHIVE_OK);
+  struct archive_entry *e;
+  int k = 0;
+  while (archive_read_next_header(a, &e) == ARCHIVE_OK) {
+    ASSERT(k < n);
+    ASSERT_STR_EQ(archive_entry_pathname(e), want[k].name);
+    ASSERT_EQ_INT(archive_entry_filetype(e), AE_IFREG);
+    ASSERT_EQ_INT(archive_entry_perm(e), 0644);
+    ASSERT_EQ_INT(archive_entry_mtime(e), 0);
+    ASSERT_EQ_INT(archive_entry_size(e), want[k].len);
+    char *got = malloc(want[k].len + 1);
+    ASSERT(got != NULL);
+    ASSERT_EQ_INT(archive_read_data(a, got, want[k].len + 1), want[k].len);
+    ASSERT(memcmp(got, want[k].data, want[k].len) == 0);
+    free(got);
+    k++;
+  }
+  ASSERT_EQ_INT(k, n);
+  ASSERT_EQ_INT(archive_read_free(a), ARCHIVE_OK);
+}
+
+static void test_bundle(void) {
+  char scene[512];
+  snprintf(scene, sizeof(scene), "%s/scene.json", g_dir);
+  ibpt_bundle_t b;
+  ibpt_diag_t d = {{0}};
+  ASSERT_EQ_INT(ibpt_bundle_build(scene, IBPT_CLIENT_BUNDLE_MAX, &b, &d), 0);
+  ASSERT_STR_EQ(b.content_type, "application/x-tar");
+  ASSERT_EQ_INT(b.num_meshes, 2); /* tetra.obj named twice, stored once */
+  size_t on, pn;
+  char *obj = test_data("tetra.obj", &on), *ply = test_data("cube.ply", &pn);
+  entry_t want[] = {{"scene.json", g_two_mesh_scene, strlen(g_two_mesh_scene)},
+                    {"meshes/tetra.obj", obj, on},
+                    {"cube.ply", ply, pn}};
+  check_tar(&b.body, want, 3);
+
+  /* The same scene gives the same bytes. */
+  ibpt_bundle_t b2;
+  ASSERT_EQ_INT(ibpt_bundle_build(scene, IBPT_CLIENT_BUNDLE_MAX, &b2, &d), 0);
+  ASSERT_EQ_INT(b2.body.len, b.body.len);
+  ASSERT(memcmp(b2.body.base, b.body.base, b.body.len) == 0);
+  ibpt_bundle_free(&b2);
+
+  /* Under a cap it does not fit, the bundle is refused. */
+  ASSERT_EQ_INT(ibpt_bundle_build(scene, b.body.len - 1, &b2, &d), IBPT_ETOOBIG);
+  ASSERT_STR_CONTAINS(d.msg, "cap");
+  ASSERT(b2.body.base == NULL);
+  ibpt_bundle_free(&b);
+  free(obj);
+  free(ply);
+
+  /* No meshes: the JSON as it is. */
+  snprintf(scene, sizeof(scene), "%s/quads.json", g_dir);
+  ASSERT_EQ_INT(ibpt_bundle_build(scene, IBPT_CLIENT_BUNDLE_MAX, &b, &d), 0);
+  ASSERT_STR_EQ(b.content_type, "application/json");
+  ASSERT_EQ_INT(b.num_meshes, 0);
+  size_t qn;
+  char *quads = slurp(scene, &qn);
+  ASSERT_EQ_INT(b.body.len, qn);
+  ASSERT(memcmp(b.body.base, quads, qn) == 0);
+  free(quads);
+  ibpt_bundle_free(&b);
+  ibpt_bundle_free(&b); /* freeing twice is harmless: the first zeroed it */
+}
+
+static void test_bundle_refusals(void) {
+  static const struct {
+    const char *file;
+    const char *reason;
+  } bad[] = {
+      {"../x.obj", "\"..\""},        {"meshes/../../x.obj", "\"..\""}, {"a/..", "\"..\""},
+      {"/etc/passwd", "absolute"},   {"", "empty"},                    {"scene.json", "name"},
+      {"a\nb.obj", "control"},
+  };
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    ibpt_diag_t d = {{0}};
+    ASSERT_EQ_INT(ibpt_bundle_check_path(bad[i].file, "shapes[1].file", &d), IBPT_ESCENE);
+    ASSERT_STR_CONTAINS(d.msg, "shapes[1].file: ");
+    ASSERT_STR_CONTAINS(d.msg, bad[i].reason);
+  }
+  static const char *const good[] = {"a.obj", "meshes/a.obj", "./a.obj", "..a/b..", "a/.../b"};
+  for (size_t i = 0; i < sizeof(good) / sizeof(good[0]); i++)
+    ASSERT_EQ_INT(ibpt_bundle_check_path(good[i], "f", NULL), 0);
+
+  /* And through the builder, with the shape's index in the message. */
+  static const struct {
+    const char *json;
+    int err;
+    const char *reason;
+  } scenes[] = {
+      {"{\"shapes\":[" QUAD_SHAPE "," MESH_SHAPE("../x.obj") "]}", IBPT_ESCENE,
+       "shapes[1].file: \"../x.obj\" must not contain"},
+      {"{\"shapes\":[" MESH_SHAPE("/abs/x.obj") "]}", IBPT_ESCENE,
+       "shapes[0].file: \"/abs/x.obj\" must be a path relative"},
+      {"{\"shapes\":[{\"type\":\"mesh\",\"file\":3}]}", IBPT_ESCENE, "shapes[0].file: must be"},
+      {"{\"shapes\":[" MESH_SHAPE("missing.obj") "]}", IBPT_EIO, "mesh \"missing.obj\""},
+      {"{\"shapes\":[" MESH_SHAPE("meshes") "]}", IBPT_EIO, "not a regular file"},
+      {"{\"shapes\":[", IBPT_EPARSE, "not valid JSON"},
+  };
+  char path[512];
+  snprintf(path, sizeof(path), "%s/bad.json", g_dir);
+  for (size_t i = 0; i < sizeof(scenes) / sizeof(scenes[0]); i++) {
+    write_file("bad.json", scenes[i].json, strlen(scenes[i].json));
+    ibpt_bundle_t b;
+    ibpt_diag_t d = {{0}};
+    ASSERT_EQ_INT(ibpt_bundle_build(path, IBPT_CLIENT_BUNDLE_MAX, &b, &d), scenes[i].err);
+    ASSERT_STR_CONTAINS(d.msg, scenes[i].reason);
+    ASSERT(b.body.base == NULL);
+  }
+  unlink(path);
+  ibpt_bundle_t b;
+  ibpt_diag_t d = {{0}};
+  snprintf(path, sizeof(path), "%s/nonexistent.json", g_dir);
+  ASSERT_EQ_INT(ibpt_bundle_build(path, IBPT_CLIENT_BUNDLE_MAX, &b, &d), IBPT_EIO);
+  ASSERT_STR_CONTAINS(d.msg, "nonexistent.json");
+}
+
+/* ---- formatting ---------------------------------------------------------- */
+
+static const char g_jobs_json[] =
+    "{\"jobs\": ["
+    "{\"id\": \"3\", \"name\": \"cornell\", \"state\": \"running\", \"technique\": \"ibpt\","
+    " \"ratio\": [1, 1], \"priority\": 0, \"width\": 256, \"height\": 256,"
+    " \"spp_target\": 64, \"time_limit\": 0, \"spp_pt\": 12, \"spp_lt\": 12,"
+    " \"samples_per_second\": 1.2e6, \"eta_seconds\": 40.5, \"elapsed_seconds\": 10.1,"
+    " \"created\": \"2026-12-12T17:00:00Z\", \"error\": null,"
+    " \"devices\": [{\"worker\": \"w1\", \"device\": 0, \"role\": \"pt\"},"
+    "               {\"worker\": \"w2\", \"device\": 1, \"role\": \"lt\"}]},"
+    "{\"id\": \"2\", \"name\": \"a very long name that will not fit in the table's column at all\","
+    " \"state\": \"queued\", \"technique\": \"ibpt\", \"ratio\": [1, 4], \"spp_target\": 100,"
+    " \"spp_pt\": 0, \"spp_lt\": 0, \"samples_per_second\": 0, \"eta_seconds\": null},"
+    "{\"id\": 1, \"name\": \"evil\\u001b[2J\", \"state\": \"done\", \"technique\": \"pt\","
+    " \"spp_target\": 16, \"spp_pt\": 16, \"spp_lt\": 0, \"elapsed_seconds\": 125}"
+    "]}";
+
+static const char g_workers_json[] =
+    "{\"workers\": ["
+    "{\"id\": \"w1\", \"name\": \"gpu-node-3\", \"address\": \"127.0.0.1:50312\","
+    " \"connected\": true, \"last_heartbeat_seconds\": 0.4,"
+    " \"devices\": [{\"index\": 0, \"name\": \"pthread-x\", \"type\": \"cpu\", \"state\": \"busy\","
+    "  \"job\": \"3\", \"role\": \"pt\", \"samples_per_second\": 8.1e5},"
+    "  {\"index\": 1, \"name\": \"H100\", \"type\": \"gpu\", \"state\": \"idle\", \"job\": null,"
+    "  \"role\": null, \"samples_per_second\": 0}]},"
+    "{\"id\": \"w2\", \"name\": \"old-box\", \"address\": \"10.0.0.2:4000\", \"connected\": false,"
+    " \"last_heartbeat_seconds\": 95, \"devices\": []}"
+    "]}";
+
+/* Runs `print` into a memory stream and returns the text (malloc'ed). */
+static char *capture_table(int (*print)(FILE *, const cJSON *), const char *json, int want) {
+  cJSON *j = cJSON_Parse(json);
+  ASSERT(j != NULL);
+  char *text = NULL;
+  size_t n = 0;
+  FILE *f = open_memstream(&text, &n);
+  ASSERT(f != NULL);
+  ASSERT_EQ_INT(print(f, j), want);
+  fclose(f);
+  cJSON_Delete(j);
+  return text;
+}
+
+static void test_format(void) {
+  char b[64];
+  ASSERT_STR_EQ(ibpt_fmt_duration(40.5, b, sizeof(b)), "40.5s");
+  ASSERT_STR_EQ(ibpt_fmt_duration(245, b, sizeof(b)), "4m05s");
+  ASSERT_STR_EQ(ibpt_fmt_duration(7380, b, sizeof(b)), "2h03m");
+  ASSERT_STR_EQ(ibpt_fmt_duration(3 * 86400 + 4 * 3600, b, sizeof(b)), "3d04h");
+  ASSERT_STR_EQ(ibpt_fmt_duration(-1, b, sizeof(b)), "-");
+  ASSERT_STR_EQ(ibpt_fmt_rate(950, b, sizeof(b)), "950");
+  ASSERT_STR_EQ(ibpt_fmt_rate(1.2e6, b, sizeof(b)), "1.2M");
+  ASSERT_STR_EQ(ibpt_fmt_rate(12345, b, sizeof(b)), "12.3k");
+  ASSERT_STR_EQ(ibpt_fmt_rate(999.7, b, sizeof(b)), "1k");
+  ASSERT_STR_EQ(ibpt_fmt_rate(-1, b, sizeof(b)), "-");
+  char s[8];
+  ibpt_fmt_sanitize("ab\x1b[c", s, sizeof(s));
+  ASSERT_STR_EQ(s, "ab?[c");
+  ibpt_fmt_sanitize("abcdefghij", s, sizeof(s));
+  ASSERT_STR_EQ(s, "abcd...");
+
+  /* The table. */
+  char *t = capture_table(ibpt_jobs_print_table, g_jobs_json, 0);
+  ASSERT_STR_CONTAINS(t, "ID  NAME");
+  ASSERT_STR_CONTAINS(t, "STATE    PT SPP  LT SPP  SAMPLES/S  ETA\n");
+  ASSERT_STR_CONTAINS(t, "3   cornell ");
+  ASSERT_STR_CONTAINS(t, "running  12/64   12/64   1.2M       40.5s\n");
+  /* 1:4 with 100 spp: PT 25, LT 100. */
+  ASSERT_STR_CONTAINS(t, "a very long name that will not fit in the tab...  queued");
+  ASSERT_STR_CONTAINS(t, "queued   0/25    0/100   -          -\n");
+  /* A numeric id prints as an integer; an escape sequence is defused. */
+  ASSERT_STR_CONTAINS(t, "1   evil?[2J");
+  ASSERT_STR_CONTAINS(t, "done     16/16   -       -          -\n");
+  ASSERT_STR_LACKS(t, "\x1b");
+  free(t);
+  t = capture_table(ibpt_jobs_print_table, "{\"jobs\": []}", 0);
+  ASSERT_STR_EQ(t, "no jobs\n");
+  free(t);
+  t = capture_table(ibpt_jobs_print_table, "{\"job\": []}", IBPT_EPARSE);
+  free(t);
+
+  /* Progress of one job, and its line. */
+  cJSON *jobs = cJSON_Parse(g_jobs_json);
+  ASSERT(jobs != NULL);
+  const cJSON *job = cJSON_GetArrayItem(cJSON_GetObjectItem(jobs, "jobs"), 0);
+  ibpt_job_progress_t p;
+  ibpt_job_progress(job, &p);
+  ASSERT_EQ_INT(p.has_pt, 1);
+  ASSERT_EQ_INT(p.has_lt, 1);
+  ASSERT_NEAR(p.target_pt, 64, 0);
+  ASSERT_NEAR(p.fraction, 24.0 / 128.0, 1e-12);
+  ASSERT_NEAR(p.eta, 40.5, 0);
+  char line[256];
+  ASSERT_STR_EQ(ibpt_job_progress_line(&p, 1, line, sizeof(line)),
+                "[#####-------------------------]  19%  pt 12/64  lt 12/64 spp  1.2M samples/s"
+                "  eta 40.5s  running");
+  ASSERT_STR_EQ(ibpt_job_progress_line(&p, 0, line, sizeof(line)),
+                " 19%  pt 12/64  lt 12/64 spp  1.2M samples/s  eta 40.5s  running");
+
+  /* Details, with device names from the workers. */
+  cJSON *workers = cJSON_Parse(g_workers_json);
+  ASSERT(workers != NULL);
+  char *text = NULL;
+  size_t n = 0;
+  FILE *f = open_memstream(&text, &n);
+  ASSERT(f != NULL);
+  ibpt_job_print_details(f, job, workers);
+  fclose(f);
+  ASSERT_STR_CONTAINS(text, "job 3 \"cornell\"\n");
+  ASSERT_STR_CONTAINS(text, "  state        running\n");
+  ASSERT_STR_CONTAINS(text, "  technique    ibpt (ratio pt:lt 1:1)\n");
+  ASSERT_STR_CONTAINS(text, "  resolution   256x256\n");
+  ASSERT_STR_CONTAINS(text, "  progress     19%  pt 12/64 spp  lt 12/64 spp\n");
+  ASSERT_STR_CONTAINS(text, "  devices      w1 (gpu-node-3) device 0 pthread-x  role pt  810k samples/s\n");
+  ASSERT_STR_CONTAINS(text, "               w2 (old-box) device 1  role lt\n");
+  ASSERT_STR_LACKS(text, "error");
+  free(text);
+  cJSON_Delete(jobs);
+  cJSON_Delete(workers);
+
+  /* A time limit nearer than the spp target drives the fraction. */
+  cJSON *tj = cJSON_Parse("{\"state\":\"running\",\"technique\":\"lt\",\"spp_target\":1000,"
+                          "\"spp_lt\":10,\"time_limit\":20,\"elapsed_seconds\":5}");
+  ibpt_job_progress(tj, &p);
+  ASSERT_EQ_INT(p.has_pt, 0);
+  ASSERT_NEAR(p.fraction, 0.25, 1e-12);
+  ASSERT_NEAR(p.eta, 15, 1e-9); /* from elapsed and fraction: no eta_seconds */
+  cJSON_Delete(tj);
+
+  t = capture_table(ibpt_workers_print_table, g_workers_json, 0);
+  ASSERT_STR_CONTAINS(t, "WORKER      ADDRESS          DEVICE       TYPE  STATE         JOB  ROLE  "
+                         "SAMPLES/S  HEARTBEAT\n");
+  ASSERT_STR_CONTAINS(t, "gpu-node-3  127.0.0.1:50312  0 pthread-x  cpu   busy          3    pt    "
+                         "810k       0.4s ago\n");
+  ASSERT_STR_CONTAINS(t, "gpu-node-3  127.0.0.1:50312  1 H100       gpu   idle          -    -     "
+                         "0          0.4s ago\n");
+  ASSERT_STR_CONTAINS(t, "old-box     10.0.0.2:4000    -            -     disconnected  -    -     "
+                         "-          1m35s ago\n");
+  free(t);
+  t = capture_table(ibpt_workers_print_table, "{\"workers\": []}", 0);
+  ASSERT_STR_EQ(t, "no workers connected\n");
+  free(t);
+}
+
+/* ---- a canned HTTP responder -------------------------------------------- */
+
+typedef struct {
+  const char *method, *target; /* target: exact, or a prefix when it ends in '*' */
+  int status;
+  const char *ctype;
+  const char *body[3]; /* successive replies; the last repeats */
+  size_t len[3];       /* 0: strlen(body) */
+  int nbodies;
+  int no_length; /* no Content-Length: the reply ends when the connection closes */
+  int hits;
+  int sigint_at; /* when > 0: after this many hits, SIGINT to the process (Ctrl-C) */
+} route_t;
+
+static struct {
+  int fd, port;
+  pthread_t thread;
+  pthread_mutex_t mu;
+  route_t *routes;
+  int nroutes;
+  int requests;
+  char method[8], target[4096], headers[8192];
+  char *body;
+  size_t body_len;
+} srv = {.mu = PTHREAD_MUTEX_INITIALIZER};
+
+static void send_all(int fd, const char *p, size_t n) {
+  while (n > 0) {
+    ssize_t w = send(fd, p, n, MSG_NOSIGNAL);
+    if (w <= 0) return; /* the client hung up (a cap test): fine */
+    p += w;
+    n -= (size_t)w;
+  }
+}
+
+/* Finds a header's value (case aside) in the raw header block. */
+static const char *header_value(const char *headers, const char *name, char *out, size_t size) {
+  size_t n = strlen(name);
+  for (const char *l = headers; l && *l; l = strstr(l, "\r\n") ? strstr(l, "\r\n") + 2 : NULL) {
+    if (strncasecmp(l, name, n) == 0 && l[n] == ':') {
+      const char *v = l + n + 1;
+      while (*v == ' ') v++;
+      const char *e = strstr(v, "\r\n");
+      size_t m = e ? (size_t)(e - v) : strlen(v);
+      if (m >= size) m = size - 1;
+      memcpy(out, v, m);
+      out[m] = '\0';
+      return out;
+    }
+  }
+  return NULL;
+}
+
+static void serve_one(int c) {
+  /* Read the head (capped at 64 KiB), then the body by Content-Length. */
+  size_t cap = 1 << 16, len = 0;
+  char *buf = malloc(cap + 1);
+  char *end = NULL;
+  while (!end && len < cap) {
+    ssize_t r = recv(c, buf + len, cap - len, 0);
+    if (r <= 0) {
+      free(buf);
+      return;
+    }
+    len += (size_t)r;
+    buf[len] = '\0';
+    end = strstr(buf, "\r\n\r\n");
+  }
+  ASSERT(end != NULL);
+  *end = '\0';
+  char cl[32];
+  size_t blen = header_value(buf, "Content-Length", cl, sizeof(cl)) ? strtoul(cl, NULL, 10) : 0;
+  char *body = malloc(blen + 1);
+  size_t have = len - (size_t)(end + 4 - buf);
+  if (have > blen) have = blen;
+  memcpy(body, end + 4, have);
+  while (have < blen) {
+    ssize_t r = recv(c, body + have, blen - have, 0);
+    if (r <= 0) break;
+    have += (size_t)r;
+  }
+  body[have] = '\0';
+
+  pthread_mutex_lock(&srv.mu);
+  srv.requests++;
+  sscanf(buf, "%7s %4095s", srv.method, srv.target);
+  const char *hl = strstr(buf, "\r\n");
+  snprintf(srv.headers, sizeof(srv.headers), "%s", hl ? hl + 2 : "");
+  free(srv.body);
+  srv.body = body;
+  srv.body_len = have;
+  route_t *rt = NULL;
+  for (int i = 0; i < srv.nroutes && !rt; i++) {
+    route_t *r = &srv.routes[i];
+    size_t tn = strlen(r->target);
+    int match = r->target[tn - 1] == '*' ? strncmp(srv.target, r->target, tn - 1) == 0
+                                         : strcmp(srv.target, r->target) == 0;
+    if (match && !strcmp(srv.method, r->method)) rt = r;
+  }
+  char head[512];
+  const char *rb = "{\"error\": \"no such route\"}";
+  size_t rlen = strlen(rb);
+  int status = 404, no_length = 0, fire = 0;
+  const char *ctype = "application/json";
+  if (rt) {
+    int k = rt->hits < rt->nbodies ? rt->hits : rt->nbodies - 1;
+    rt->hits++;
+    rb = rt->body[k];
+    rlen = rt->len[k] ? rt->len[k] : strlen(rb);
+    status = rt->status;
+    ctype = rt->ctype;
+    no_length = rt->no_length;
+    fire = rt->sigint_at > 0 && rt->hits == rt->sigint_at;
+  }
+  pthread_mutex_unlock(&srv.mu);
+  int hn;
+  if (no_length)
+    hn = snprintf(head, sizeof(head), "HTTP/1.1 %d X\r\nContent-Type: %s\r\nConnection: close\r\n\r\n",
+                  status, ctype);
+  else
+    hn = snprintf(head, sizeof(head),
+                  "HTTP/1.1 %d X\r\nContent-Type: %s\r\nContent-Length: %zu\r\n"
+                  "Connection: close\r\n\r\n",
+                  status, ctype, rlen);
+  send_all(c, head, (size_t)hn);
+  send_all(c, rb, rlen);
+  free(buf);
+  if (fire) kill(getpid(), SIGINT);
+}
+
+static void *serve(void *arg) {
+  (void)arg;
+  for (;;) {
+    int c = accept(srv.fd, NULL, NULL);
+    if (c < 0) {
+      if (errno == EINTR || errno == ECONNABORTED) continue;
+      return NULL; /* shut down */
+    }
+    serve_one(c);
+    close(c);
+  }
+}
+
+static void server_start(route_t *routes, int n) {
+  srv.routes = routes;
+  srv.nroutes = n;
+  srv.fd = socket(AF_INET, SOCK_STREAM, 0);
+  ASSERT(srv.fd >= 0);
+  struct sockaddr_in a = {0};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = 0;
+  ASSERT_EQ_INT(bind(srv.fd, (struct sockaddr *)&a, sizeof(a)), 0);
+  ASSERT_EQ_INT(listen(srv.fd, 16), 0);
+  socklen_t al = sizeof(a);
+  ASSERT_EQ_INT(getsockname(srv.fd, (struct sockaddr *)&a, &al), 0);
+  srv.port = ntohs(a.sin_port);
+  ASSERT_EQ_INT(pthread_create(&srv.thread, NULL, serve, NULL), 0);
+}
+
+static void server_stop(void) {
+  shutdown(srv.fd, SHUT_RDWR);
+  pthread_join(srv.thread, NULL);
+  close(srv.fd);
+  free(srv.body);
+  srv.body = NULL;
+}
+
+/* A port where nothing listens: bound, then closed again. */
+static int dead_port(void) {
+  int fd = socket(AF_INET, SOCK_STREAM, 0);
+  struct sockaddr_in a = {0};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ASSERT_EQ_INT(bind(fd, (struct sockaddr *)&a, sizeof(a)), 0);
+  socklen_t al = sizeof(a);
+  ASSERT_EQ_INT(getsockname(fd, (struct sockaddr *)&a, &al), 0);
+  close(fd);
+  return ntohs(a.sin_port);
+}
+
+static char g_big[2 << 20]; /* a reply larger than the 1 MiB cap used below */
+
+static void test_http(void) {
+  memset(g_big, 'x', sizeof(g_big));
+  route_t routes[] = {
+      {"GET", "/ok", 200, "application/json", {"{\"jobs\": []}"}, {0}, 1, 0, 0, 0},
+      {"GET", "/err", 400, "application/json", {"{\"error\": \"spp: must be >= 1\"}"}, {0}, 1, 0, 0, 0},
+      {"GET", "/text", 503, "text/plain", {"overloaded\r\nmore"}, {0}, 1, 0, 0, 0},
+      {"GET", "/empty", 500, "text/plain", {""}, {0}, 1, 0, 0, 0},
+      {"GET", "/big", 200, "application/octet-stream", {g_big}, {sizeof(g_big)}, 1, 0, 0, 0},
+      {"GET", "/bignolen", 200, "application/octet-stream", {g_big}, {sizeof(g_big)}, 1, 1, 0, 0},
+      {"POST", "/echo", 201, "application/json", {"{}"}, {0}, 1, 0, 0, 0},
+  };
+  server_start(routes, (int)(sizeof(routes) / sizeof(routes[0])));
+  char url[64];
+  snprintf(url, sizeof(url), "127.0.0.1:%d/", srv.port); /* no scheme, a trailing slash */
+  ibpt_http_conf_t conf = {url, "s3cret", 5000, NULL};
+  ibpt_http_t *h;
+  ibpt_diag_t d = {{0}};
+  ASSERT_EQ_INT(ibpt_http_open(&conf, &h, &d), 0);
+  char expect[64];
+  snprintf(expect, sizeof(expect), "http://127.0.0.1:%d", srv.port);
+  ASSERT_STR_EQ(ibpt_http_base_url(h), expect);
+
+  ibpt_http_response_t r;
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/ok", NULL, NULL, 0, 1 << 20, &r, &d), 0);
+  ASSERT_EQ_INT(r.status, 200);
+  ASSERT_STR_EQ(r.body, "{\"jobs\": []}");
+  ASSERT_EQ_INT(r.len, 12);
+  ASSERT_STR_EQ(r.content_type, "application/json");
+  ASSERT_STR_EQ(srv.method, "GET");
+  char hv[128];
+  ASSERT(header_value(srv.headers, "Authorization", hv, sizeof(hv)) != NULL);
+  ASSERT_STR_EQ(hv, "Bearer s3cret");
+  ASSERT(header_value(srv.headers, "User-Agent", hv, sizeof(hv)) != NULL);
+  ASSERT_STR_CONTAINS(hv, "ibpt/");
+  ibpt_http_response_free(&r);
+
+  char msg[256];
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/err", NULL, NULL, 0, 1 << 20, &r, &d), 0);
+  ASSERT_EQ_INT(r.status, 400);
+  ASSERT_STR_EQ(ibpt_http_error_message(&r, msg, sizeof(msg)), "spp: must be >= 1");
+  ibpt_http_response_free(&r);
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/text", NULL, NULL, 0, 1 << 20, &r, &d), 0);
+  ASSERT_STR_EQ(ibpt_http_error_message(&r, msg, sizeof(msg)), "overloaded");
+  ibpt_http_response_free(&r);
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/empty", NULL, NULL, 0, 1 << 20, &r, &d), 0);
+  ASSERT_STR_EQ(ibpt_http_error_message(&r, msg, sizeof(msg)), "HTTP 500");
+  ibpt_http_response_free(&r);
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/nowhere", NULL, NULL, 0, 1 << 20, &r, &d), 0);
+  ASSERT_EQ_INT(r.status, 404);
+  ASSERT_STR_EQ(ibpt_http_error_message(&r, msg, sizeof(msg)), "no such route");
+  ibpt_http_response_free(&r);
+
+  /* The size cap, told by Content-Length and found while reading. */
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/big", NULL, NULL, 0, 1 << 20, &r, &d), IBPT_ETOOBIG);
+  ASSERT_STR_CONTAINS(d.msg, "exceeds the client's cap of 1048576 bytes");
+  ASSERT(r.body == NULL);
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/bignolen", NULL, NULL, 0, 1 << 20, &r, &d),
+                IBPT_ETOOBIG);
+  ASSERT(r.body == NULL);
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/bignolen", NULL, NULL, 0, sizeof(g_big), &r, &d),
+                0);
+  ASSERT_EQ_INT(r.len, sizeof(g_big));
+  ASSERT(memcmp(r.body, g_big, sizeof(g_big)) == 0);
+  ibpt_http_response_free(&r);
+
+  /* POST carries its body and type; an empty POST carries no type. */
+  static const char payload[] = "tar\0bytes";
+  ASSERT_EQ_INT(ibpt_http_request(h, "POST", "/echo", "application/x-tar", payload,
+                                  sizeof(payload), 1 << 20, &r, &d),
+                0);
+  ASSERT_EQ_INT(r.status, 201);
+  ASSERT_EQ_INT(srv.body_len, sizeof(payload));
+  ASSERT(memcmp(srv.body, payload, sizeof(payload)) == 0);
+  ASSERT(header_value(srv.headers, "Content-Type", hv, sizeof(hv)) != NULL);
+  ASSERT_STR_EQ(hv, "application/x-tar");
+  ASSERT(header_value(srv.headers, "Expect", hv, sizeof(hv)) == NULL);
+  ibpt_http_response_free(&r);
+  ASSERT_EQ_INT(ibpt_http_request(h, "POST", "/echo", NULL, NULL, 0, 1 << 20, &r, &d), 0);
+  ASSERT_EQ_INT(srv.body_len, 0);
+  ASSERT(header_value(srv.headers, "Content-Type", hv, sizeof(hv)) == NULL);
+  ibpt_http_response_free(&r);
+
+  ASSERT_EQ_INT(ibpt_http_request(h, "PUT", "/echo", NULL, NULL, 0, 1 << 20, &r, &d), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "ok", NULL, NULL, 0, 1 << 20, &r, &d), IBPT_EINVAL);
+
+  /* A raised cancel flag stops a request before it starts. */
+  static volatile sig_atomic_t flag = 1;
+  ibpt_http_t *hc;
+  ibpt_http_conf_t cc = {url, NULL, 5000, &flag};
+  ASSERT_EQ_INT(ibpt_http_open(&cc, &hc, &d), 0);
+  ASSERT_EQ_INT(ibpt_http_request(hc, "GET", "/ok", NULL, NULL, 0, 1 << 20, &r, &d), IBPT_EINTR);
+  ibpt_http_close(hc);
+  ibpt_http_close(h);
+  server_stop();
+
+  /* Nothing listening. */
+  snprintf(url, sizeof(url), "http://127.0.0.1:%d", dead_port());
+  conf.base_url = url;
+  conf.token = NULL;
+  ASSERT_EQ_INT(ibpt_http_open(&conf, &h, &d), 0);
+  ASSERT_EQ_INT(ibpt_http_request(h, "GET", "/ok", NULL, NULL, 0, 1 << 20, &r, &d), IBPT_EIO);
+  char want[96];
+  snprintf(want, sizeof(want), "cannot reach daemon at %s: ", url);
+  ASSERT_STR_CONTAINS(d.msg, want);
+  ibpt_http_close(h);
+
+  /* Addresses and tokens that are refused up front. */
+  static const ibpt_http_conf_t bad[] = {
+      {"", NULL, 0, NULL},
+      {"ftp://127.0.0.1", NULL, 0, NULL},
+      {"http://127.0.0.1", "a\r\nX-Evil: 1", 0, NULL},
+      {"http://127.0.0.1", "", 0, NULL},
+  };
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    h = (ibpt_http_t *)1;
+    ASSERT_EQ_INT(ibpt_http_open(&bad[i], &h, &d), IBPT_EINVAL);
+    ASSERT(h == NULL);
+  }
+}
+
+/* ---- the commands against the responder ------------------------------- */
+
+typedef struct {
+  int rc;
+  char *out, *err;
+} run_t;
+
+/* Runs `ibpt ARGS...` (NULL-terminated) with --daemon pointing at the
+ * responder. */
+static run_t run_cli(const char *first, ...) {
+  char daemon[64];
+  snprintf(daemon, sizeof(daemon), "http://127.0.0.1:%d", srv.port);
+  char *argv[32] = {"ibpt", "--daemon", daemon};
+  int argc = 3;
+  va_list ap;
+  va_start(ap, first);
+  for (const char *a = first; a; a = va_arg(ap, const char *)) {
+    ASSERT(argc < 31);
+    argv[argc++] = (char *)a;
+  }
+  va_end(ap);
+  argv[argc] = NULL;
+  run_t r;
+  size_t on, en;
+  FILE *out = open_memstream(&r.out, &on), *err = open_memstream(&r.err, &en);
+  ASSERT(out && err);
+  r.rc = ibpt_client_run(argc, argv, out, err);
+  fclose(out);
+  fclose(err);
+  return r;
+}
+
+/* Checks an exit status, showing what the command said when it differs. */
+#define CHECK_RC(r, want)                                               \
+  do {                                                                  \
+    if ((r).rc != (want)) fprintf(stderr, "out: %s\nerr: %s\n", (r).out, (r).err); \
+    ASSERT_EQ_INT((r).rc, (want));                                      \
+  } while (0)
+
+static void run_free(run_t *r) {
+  free(r->out);
+  free(r->err);
+}
+
+static const char g_png[] = "\x89PNG\r\n\x1a\nrest of a png";
+
+static void test_commands(void) {
+  static const char job_queued[] =
+      "{\"id\": \"7\", \"name\": \"two meshes\", \"state\": \"queued\", \"technique\": \"ibpt\","
+      " \"ratio\": [1, 1], \"spp_target\": 4, \"spp_pt\": 0, \"spp_lt\": 0}";
+  static const char job_running[] =
+      "{\"id\": \"7\", \"state\": \"running\", \"technique\": \"ibpt\", \"ratio\": [1, 1],"
+      " \"spp_target\": 4, \"spp_pt\": 2, \"spp_lt\": 2, \"samples_per_second\": 1000}";
+  static const char job_done[] =
+      "{\"id\": \"7\", \"state\": \"done\", \"technique\": \"ibpt\", \"ratio\": [1, 1],"
+      " \"spp_target\": 4, \"spp_pt\": 4, \"spp_lt\": 4, \"elapsed_seconds\": 2.5}";
+  static const char job_failed[] =
+      "{\"id\": \"8\", \"state\": \"failed\", \"technique\": \"pt\", \"spp_target\": 4,"
+      " \"error\": \"worker w1 lost\"}";
+  route_t routes[] = {
+      {"POST", "/api/v1/jobs?*", 201, "application/json", {job_queued}, {0}, 1, 0, 0, 0},
+      {"POST", "/api/v1/jobs", 201, "application/json", {job_queued}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs", 200, "application/json", {g_jobs_json}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs/7", 200, "application/json", {job_running, job_done}, {0}, 2, 0, 0, 0},
+      {"GET", "/api/v1/jobs/8", 200, "application/json", {job_failed}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs/9", 200, "application/json", {job_running}, {0}, 1, 0, 0, 2},
+      {"GET", "/api/v1/jobs/7/image.png?exposure=1.5", 200, "image/png", {g_png},
+       {sizeof(g_png) - 1}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs/7/image.exr", 200, "image/x-exr", {"{\"not\": \"exr\"}"}, {0}, 1, 0, 0, 0},
+      {"POST", "/api/v1/jobs/7/cancel", 200, "application/json",
+       {"{\"id\": \"7\", \"state\": \"running\"}"}, {0}, 1, 0, 0, 0},
+      {"POST", "/api/v1/jobs/8/cancel", 200, "application/json", {job_failed}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/workers", 200, "application/json", {g_workers_json}, {0}, 1, 0, 0, 0},
+  };
+  server_start(routes, (int)(sizeof(routes) / sizeof(routes[0])));
+
+  /* submit: the bundle and the query string. */
+  char scene[512];
+  snprintf(scene, sizeof(scene), "%s/scene.json", g_dir);
+  run_t r = run_cli("submit", scene, "--spp", "4", "--ratio=2:1", "--name", "my job", "--priority",
+                    "-1", "--technique", "ibpt", NULL);
+  CHECK_RC(r, 0);
+  ASSERT(strncmp(r.out, "job 7\n", 6) == 0);
+  ASSERT_STR_CONTAINS(r.out, "tar bundle with 2 mesh files");
+  ASSERT_STR_EQ(srv.target,
+                "/api/v1/jobs?spp=4&technique=ibpt&ratio=2:1&priority=-1&name=my%20job");
+  char hv[128];
+  ASSERT(header_value(srv.headers, "Content-Type", hv, sizeof(hv)) != NULL);
+  ASSERT_STR_EQ(hv, "application/x-tar");
+  ibpt_buf_t sent = {srv.body, srv.body_len};
+  size_t on, pn;
+  char *obj = test_data("tetra.obj", &on), *ply = test_data("cube.ply", &pn);
+  entry_t want[] = {{"scene.json", g_two_mesh_scene, strlen(g_two_mesh_scene)},
+                    {"meshes/tetra.obj", obj, on},
+                    {"cube.ply", ply, pn}};
+  check_tar(&sent, want, 3);
+  free(obj);
+  free(ply);
+  run_free(&r);
+
+  /* --json prints the reply as it came. */
+  snprintf(scene, sizeof(scene), "%s/quads.json", g_dir);
+  r = run_cli("submit", "--json", scene, NULL);
+  CHECK_RC(r, 0);
+  ASSERT(strncmp(r.out, job_queued, strlen(job_queued)) == 0);
+  ASSERT_STR_EQ(r.out + strlen(job_queued), "\n");
+  ASSERT_STR_EQ(srv.target, "/api/v1/jobs");
+  run_free(&r);
+
+  /* Refused before anything is sent. */
+  int before = srv.requests;
+  static const char *const usage[][8] = {
+      {"submit", NULL},
+      {"submit", "x.json", "--spp", "0", NULL},
+      {"submit", "x.json", "--technique", "bdpt", NULL},
+      {"submit", "x.json", "--technique", "pt", "--ratio", "1:1", NULL},
+      {"submit", "x.json", "--width", "0", "--height", "8", NULL},
+      {"submit", "x.json", "--width", "8", NULL},
+      {"submit", "x.json", "--spp", "0", NULL},
+      {"submit", "x.json", "--ratio", "0:1", NULL},
+      {"submit", "x.json", "--exposure", "1", NULL},
+      {"submit", "x.json", "--out", "x.png", NULL},
+      {"submit", "x.json", "--spp", NULL},
+      {"submit", "x.json", "--bogus", NULL},
+      {"fetch", "7", "-o", "x.jpg", NULL},
+      {"fetch", "7", NULL},
+      {"fetch", "7", "-o", "x.exr", "--exposure", "1"},
+      {"watch", NULL},
+      {"workers", "extra", NULL},
+      {"frobnicate", NULL},
+      {"status", "--timeout", "-1", NULL},
+  };
+  for (size_t i = 0; i < sizeof(usage) / sizeof(usage[0]); i++) {
+    r = run_cli(usage[i][0], usage[i][1], usage[i][2], usage[i][3], usage[i][4], usage[i][5],
+                usage[i][6], NULL);
+    if (r.rc != IBPT_EXIT_USAGE) fprintf(stderr, "case %zu\n", i);
+    CHECK_RC(r, IBPT_EXIT_USAGE);
+    ASSERT_STR_CONTAINS(r.err, "--help'");
+    run_free(&r);
+  }
+  ASSERT_EQ_INT(srv.requests, before);
+  /* A scene the reader refuses never reaches the daemon. */
+  write_file("bad.json", "{\"shapes\": []}", 14);
+  snprintf(scene, sizeof(scene), "%s/bad.json", g_dir);
+  r = run_cli("submit", scene, NULL);
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT_STR_CONTAINS(r.err, "ibpt: ");
+  ASSERT_EQ_INT(srv.requests, before);
+  run_free(&r);
+
+  /* Help. */
+  r = run_cli("--help", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.out, "ibpt submit SCENE.json");
+  run_free(&r);
+  r = run_cli("watch", "--help", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.out, "usage: ibpt watch JOB");
+  run_free(&r);
+  ASSERT_EQ_INT(srv.requests, before);
+
+  /* status, as a table, as JSON, and of one job. */
+  r = run_cli("status", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.out, "running  12/64   12/64");
+  run_free(&r);
+  r = run_cli("status", "--json", NULL);
+  CHECK_RC(r, 0);
+  ASSERT(strncmp(r.out, g_jobs_json, strlen(g_jobs_json)) == 0);
+  ASSERT_STR_EQ(r.out + strlen(g_jobs_json), "\n");
+  run_free(&r);
+  r = run_cli("status", "8", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.out, "job 8\n  state        failed\n");
+  ASSERT_STR_CONTAINS(r.out, "  error        worker w1 lost\n");
+  ASSERT_STR_CONTAINS(r.out, "  devices      none\n");
+  ASSERT_STR_EQ(srv.target, "/api/v1/workers");
+  run_free(&r);
+  r = run_cli("status", "9/../x", NULL); /* escaped into one path segment */
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT_STR_EQ(srv.target, "/api/v1/jobs/9%2F..%2Fx");
+  ASSERT_STR_EQ(r.err, "ibpt: no such route (HTTP 404)\n");
+  run_free(&r);
+
+  /* watch: running, then done; a failed job exits 1 with its error. */
+  r = run_cli("watch", "7", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.err, "job 7  50%  pt 2/4  lt 2/4 spp  1k samples/s  eta -  running\n");
+  ASSERT_STR_CONTAINS(r.err, "job 7 100%  pt 4/4  lt 4/4 spp  - samples/s  eta -  done\n");
+  ASSERT_STR_EQ(r.out, "job 7 done: pt 4 lt 4 spp in 2.5s\n");
+  run_free(&r);
+  r = run_cli("watch", "8", "--json", NULL);
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT(strncmp(r.out, job_failed, strlen(job_failed)) == 0);
+  ASSERT_STR_EQ(r.out + strlen(job_failed), "\n");
+  ASSERT_STR_EQ(r.err, "ibpt: job 8 failed: worker w1 lost\n");
+  run_free(&r);
+
+  /* Ctrl-C while watching: 130, and the job is left running. */
+  r = run_cli("watch", "9", NULL);
+  CHECK_RC(r, IBPT_EXIT_INTR);
+  ASSERT_STR_CONTAINS(r.err, "ibpt: interrupted; job 9 goes on on the daemon");
+  run_free(&r);
+  ASSERT(signal(SIGINT, SIG_DFL) == SIG_DFL); /* the handler is gone again */
+
+  /* fetch: written whole through a rename; a reply that is not the
+   * format asked for is refused and nothing is written. */
+  char file[512];
+  snprintf(file, sizeof(file), "%s/out.PNG", g_dir);
+  r = run_cli("fetch", "7", "-o", file, "--exposure", "1.5", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.out, "wrote ");
+  size_t n;
+  char *got = slurp(file, &n);
+  ASSERT_EQ_INT(n, sizeof(g_png) - 1);
+  ASSERT(memcmp(got, g_png, n) == 0);
+  free(got);
+  struct stat st;
+  ASSERT_EQ_INT(stat(file, &st), 0);
+  mode_t mask = umask(0);
+  umask(mask);
+  ASSERT_EQ_INT(st.st_mode & 0777, 0666 & ~mask); /* as a plain open makes it, not mkstemp's 0600 */
+  unlink(file);
+  run_free(&r);
+  snprintf(file, sizeof(file), "%s/out.exr", g_dir);
+  r = run_cli("fetch", "7", "--out", file, "--json", NULL);
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT_STR_CONTAINS(r.err, "is not an EXR image");
+  ASSERT(stat(file, &st) != 0);
+  run_free(&r);
+
+  /* cancel and workers. */
+  r = run_cli("cancel", "7", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_EQ(r.out, "job 7: cancel requested (state now running)\n");
+  ASSERT_STR_EQ(srv.method, "POST");
+  run_free(&r);
+  r = run_cli("cancel", "8", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_EQ(r.out, "job 8 already failed; nothing to cancel\n");
+  run_free(&r);
+  r = run_cli("workers", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.out, "gpu-node-3  127.0.0.1:50312  0 pthread-x");
+  run_free(&r);
+  server_stop();
+
+  /* No daemon at all. */
+  srv.port = dead_port();
+  r = run_cli("workers", NULL);
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT_STR_CONTAINS(r.err, "ibpt: cannot reach daemon at http://127.0.0.1:");
+  run_free(&r);
+}
+
+int main(void) {
+  const char *tmp = getenv("TMPDIR");
+  snprintf(g_dir, sizeof(g_dir), "%s/ibpt-client-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  ASSERT_EQ_INT(ibpt_http_global_init(), 0);
+  make_scene_files();
+
+  test_args();
+  test_query();
+  test_bundle();
+  test_bundle_refusals();
+  test_format();
+  test_http();
+  test_commands();
+
+  ibpt_http_global_cleanup();
+  static const char *const files[] = {"scene.json", "quads.json", "bad.json", "cube.ply",
+                                      "meshes/tetra.obj"};
+  char path[512];
+  for (size_t i = 0; i < sizeof(files) / sizeof(files[0]); i++) {
+    snprintf(path, sizeof(path), "%s/%s", g_dir, files[i]);
+    unlink(path);
+  }
+  snprintf(path, sizeof(path), "%s/meshes", g_dir);
+  rmdir(path);
+  ASSERT_EQ_INT(rmdir(g_dir), 0);
+  printf("test_client: all passed\n");
+  return 0;
+}

@@ -1,0 +1,374 @@
+/*
+ * Integration tests of the farm on 127.0.0.1, ports chosen at run time: a
+ * real ibpt-daemon and two ibpt-worker processes (one PoCL device each)
+ * render scenes/cornell-caustic.json.
+ *  1. The status endpoints show both workers, their roles and the job's
+ *     progress while it runs; the result agrees with a local render of the
+ *     same sample indices (the RNG is keyed by index, so only float
+ *     summation order differs) and has exactly the requested counts.
+ *  2. kill -9 of one worker in the middle still yields a finished job with
+ *     exactly the requested sample counts, agreeing with the local render
+ *     (so no sample was lost or merged twice).
+ *  3. A table of malformed frames, oversized lengths and bad HTTP requests
+ *     each gets its error while a job in flight finishes.
+ */
+#include <math.h>
+
+#include "farm_util.h"
+#include "ibpt/image.h"
+#include "ibpt/wire.h"
+#include "render_util.h"
+#include "test_util.h"
+
+#define SIZE 64
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512];
+static daemon_proc_t g_d;
+static pid_t g_w[2];
+
+static char *job_submit(const char *query) {
+  char path[1024], url[1400];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene, resp;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", g_d.http, query);
+  long st = farm_http("POST", url, "application/json", scene.data, scene.len, &resp);
+  free(scene.data);
+  if (st != 201) fprintf(stderr, "submit: %ld %s\n", st, resp.data ? resp.data : "");
+  ASSERT_EQ_INT(st, 201);
+  cJSON *j = cJSON_Parse(resp.data);
+  free(resp.data);
+  char *id = strdup(farm_str(j, "id"));
+  cJSON_Delete(j);
+  return id;
+}
+
+static cJSON *job_get(const char *id) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  return farm_get_json(g_d.http, path);
+}
+
+/* Waits for a job to end; returns its final JSON. */
+static cJSON *job_wait(const char *id, double timeout) {
+  double t0 = farm_now();
+  for (;;) {
+    cJSON *j = job_get(id);
+    ASSERT(j != NULL);
+    const char *st = farm_str(j, "state");
+    if (!strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled")) return j;
+    cJSON_Delete(j);
+    ASSERT(farm_now() - t0 < timeout);
+    usleep(100000);
+  }
+}
+
+/* The job's EXR, fetched over HTTP and read back. */
+static float *job_image(const char *id, int *spp_pt, int *spp_lt) {
+  char url[256], path[512];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  snprintf(path, sizeof(path), "%s/job-%s.exr", g_dir, id);
+  FILE *f = fopen(path, "wb");
+  fwrite(b.data, 1, b.len, f);
+  fclose(f);
+  free(b.data);
+  int w, h;
+  float *rgb;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &w, &h, &rgb, &diag), 0);
+  ASSERT_EQ_INT(w, SIZE);
+  ASSERT_EQ_INT(h, SIZE);
+  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", spp_pt, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_lt", spp_lt, NULL, 0, &diag), 0);
+  return rgb;
+}
+
+/* The same samples rendered locally, in this process. */
+static float *local_image(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
+  ibpt_render_result_t r;
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, spp, seed, &r), 0);
+  float *rgb = malloc(sizeof(float) * SIZE * SIZE * 3);
+  ibpt_render_result_image(&r, rgb, NULL, NULL);
+  ibpt_render_result_free(&r);
+  free(blob.base);
+  return rgb;
+}
+
+/* Tile means (8x8 tiles) agree to 1e-4 relative: the same samples, summed
+ * in another order (LT splats are float atomics, launches group samples
+ * differently). A lost or doubled assignment moves a tile by percents. */
+static void compare_images(const float *a, const float *b, const char *what) {
+  double worst = 0;
+  for (int ty = 0; ty < SIZE / 8; ty++)
+    for (int tx = 0; tx < SIZE / 8; tx++)
+      for (int c = 0; c < 3; c++) {
+        double sa = 0, sb = 0;
+        for (int y = 0; y < 8; y++)
+          for (int x = 0; x < 8; x++) {
+            size_t i = 3 * ((size_t)(ty * 8 + y) * SIZE + tx * 8 + x) + (size_t)c;
+            sa += a[i];
+            sb += b[i];
+          }
+        double rel = fabs(sa - sb) / (fabs(sb) + 1e-6);
+        if (rel > worst) worst = rel;
+        if (!(rel < 1e-4))
+          fprintf(stderr, "%s: tile (%d,%d) channel %d: farm %.7g, local %.7g\n", what, tx, ty, c, sa, sb);
+        ASSERT(rel < 1e-4);
+      }
+  printf("%s: every tile agrees with the local render (worst relative difference %.2g)\n", what, worst);
+}
+
+static void test_render_and_status(ibpt_device_t **devs, int ndev) {
+  char *id = job_submit("spp=24&seed=7&width=64&height=64&name=farm-test");
+  /* While it runs: both workers, their roles, progress. */
+  int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
+  double t0 = farm_now();
+  for (;;) {
+    cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+    ASSERT(w != NULL);
+    cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
+    if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
+    cJSON *wk;
+    cJSON_ArrayForEach(wk, arr) {
+      cJSON *dv;
+      cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
+        const char *role = farm_str(dv, "role");
+        if (!strcmp(role, "pt")) saw_roles[0] = 1;
+        if (!strcmp(role, "lt")) saw_roles[1] = 1;
+      }
+    }
+    cJSON_Delete(w);
+    cJSON *j = job_get(id);
+    const char *st = farm_str(j, "state");
+    double spp = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+    if (!strcmp(st, "running") && spp > 0 && spp < 48) saw_progress = 1;
+    int over = !strcmp(st, "done") || !strcmp(st, "failed");
+    cJSON_Delete(j);
+    if (over) break;
+    ASSERT(farm_now() - t0 < 300);
+    usleep(50000);
+  }
+  printf("status while running: both workers %d, roles pt %d lt %d, partial progress %d\n", saw_both,
+         saw_roles[0], saw_roles[1], saw_progress);
+  ASSERT(saw_both && saw_roles[0] && saw_roles[1] && saw_progress);
+  cJSON *j = job_wait(id, 60);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), 24);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), 24);
+  cJSON_Delete(j);
+  int spt, slt;
+  float *farm = job_image(id, &spt, &slt);
+  ASSERT_EQ_INT(spt, 24);
+  ASSERT_EQ_INT(slt, 24);
+  float *local = local_image(devs, ndev, 24, 7);
+  compare_images(farm, local, "two workers");
+  free(farm);
+  free(local);
+  free(id);
+}
+
+static void test_kill_worker(ibpt_device_t **devs, int ndev) {
+  char *id = job_submit("spp=40&seed=11&width=64&height=64&name=kill-test");
+  /* Kill worker 0 once some samples have been merged. */
+  double t0 = farm_now();
+  for (;;) {
+    cJSON *j = job_get(id);
+    double spp = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+    cJSON_Delete(j);
+    if (spp >= 4) break;
+    ASSERT(farm_now() - t0 < 120);
+    usleep(20000);
+  }
+  farm_stop(g_w[0], SIGKILL);
+  printf("killed worker 0 (kill -9) in the middle of the job\n");
+  cJSON *j = job_wait(id, 300);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), 40);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), 40);
+  cJSON_Delete(j);
+  int spt, slt;
+  float *farm = job_image(id, &spt, &slt);
+  ASSERT_EQ_INT(spt, 40);
+  ASSERT_EQ_INT(slt, 40);
+  float *local = local_image(devs, ndev, 40, 11);
+  compare_images(farm, local, "after kill -9");
+  free(farm);
+  free(local);
+  free(id);
+  /* A replacement joins. */
+  char log[300];
+  snprintf(log, sizeof(log), "%s/worker0b.log", g_dir);
+  g_w[0] = farm_start_worker(g_worker_bin, g_d.workers, "0", "w0b", log);
+}
+
+/* Sends raw bytes on the worker port; expects an ERROR frame whose message
+ * contains `expect`, then the connection closed. */
+static void bad_frame(const char *what, const void *bytes, size_t len, const char *expect) {
+  int fd = farm_connect(g_d.workers);
+  ASSERT(fd >= 0);
+  ASSERT(send(fd, bytes, len, MSG_NOSIGNAL) == (ssize_t)len);
+  static char buf[1 << 16];
+  size_t n = farm_read_all(fd, buf, sizeof(buf));
+  close(fd);
+  ibpt_wire_limits_t lim;
+  ibpt_wire_limits_default(&lim);
+  ibpt_frame_t f;
+  ibpt_diag_t diag = {{0}};
+  long long used = ibpt_frame_parse(buf, n, &lim, &f, &diag);
+  if (used <= 0 || f.type != IBPT_MSG_ERROR) fprintf(stderr, "%s: no ERROR frame back (%zu bytes)\n", what, n);
+  ASSERT(used > 0 && f.type == IBPT_MSG_ERROR);
+  char text[IBPT_WIRE_REASON_MAX];
+  ASSERT_EQ_INT(ibpt_msg_text_decode(&f, text, &diag), 0);
+  if (!strstr(text, expect)) fprintf(stderr, "%s: error \"%s\" lacks \"%s\"\n", what, text, expect);
+  ASSERT_STR_CONTAINS(text, expect);
+  printf("  frame %-34s -> ERROR \"%s\"\n", what, text);
+}
+
+static void put_le(unsigned char *p, uint64_t v, int n) {
+  for (int i = 0; i < n; i++) p[i] = (unsigned char)(v >> (8 * i));
+}
+
+static void make_header(unsigned char h[24], uint32_t magic, uint16_t ver, uint16_t type,
+                        uint32_t hlen, uint32_t reserved, uint64_t plen) {
+  put_le(h, magic, 4);
+  put_le(h + 4, ver, 2);
+  put_le(h + 6, type, 2);
+  put_le(h + 8, hlen, 4);
+  put_le(h + 12, reserved, 4);
+  put_le(h + 16, plen, 8);
+}
+
+static void bad_http(const char *what, const char *method, const char *path, const char *ctype,
+                     const char *body, long expect_status, const char *expect) {
+  char url[512];
+  snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
+  farm_buf_t b;
+  long st = farm_http(method, url, ctype, body, body ? strlen(body) : 0, &b);
+  if (st != expect_status || !b.data || !strstr(b.data, expect))
+    fprintf(stderr, "%s: got %ld %s\n", what, st, b.data ? b.data : "");
+  ASSERT_EQ_INT(st, expect_status);
+  ASSERT(b.data != NULL);
+  ASSERT_STR_CONTAINS(b.data, expect);
+  printf("  http  %-34s -> %ld %s\n", what, st, b.data);
+  free(b.data);
+}
+
+static void test_bad_input_while_running(void) {
+  char *id = job_submit("spp=32&seed=3&width=64&height=64&name=busy");
+  printf("malformed input while job %s renders:\n", id);
+  unsigned char h[24 + 64];
+  make_header(h, 0x12345678u, 1, IBPT_MSG_HELLO, 2, 0, 0);
+  memcpy(h + 24, "{}", 2);
+  bad_frame("bad magic", h, 26, "magic");
+  make_header(h, IBPT_WIRE_MAGIC, 2, IBPT_MSG_HELLO, 2, 0, 0);
+  bad_frame("version 2", h, 26, "version");
+  make_header(h, IBPT_WIRE_MAGIC, 1, 99, 2, 0, 0);
+  bad_frame("unknown type 99", h, 26, "type");
+  make_header(h, IBPT_WIRE_MAGIC, 1, IBPT_MSG_HELLO, 0xffffffffu, 0, 0);
+  bad_frame("header_len 4 GiB", h, 24, "header");
+  make_header(h, IBPT_WIRE_MAGIC, 1, IBPT_MSG_SCENE, 2, 0, 1ull << 40);
+  bad_frame("scene payload 1 TiB", h, 24, "payload");
+  make_header(h, IBPT_WIRE_MAGIC, 1, IBPT_MSG_HELLO, 2, 0, 5);
+  bad_frame("payload on a HELLO", h, 24, "payload");
+  make_header(h, IBPT_WIRE_MAGIC, 1, IBPT_MSG_HELLO, 2, 7, 0);
+  bad_frame("reserved field set", h, 24, "reserved");
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_cancel_encode(1, 1, &fr), 0);
+  bad_frame("CANCEL before HELLO", fr.base, fr.len, "HELLO");
+  free(fr.base);
+  const char *notjson = "{not json";
+  make_header(h, IBPT_WIRE_MAGIC, 1, IBPT_MSG_HELLO, (uint32_t)strlen(notjson), 0, 0);
+  memcpy(h + 24, notjson, strlen(notjson));
+  bad_frame("HELLO with broken JSON", h, 24 + strlen(notjson), "HELLO");
+  const char *nodev = "{\"name\":\"x\",\"token\":\"\",\"protocol\":1,\"devices\":[],\"scenes\":[]}";
+  make_header(h, IBPT_WIRE_MAGIC, 1, IBPT_MSG_HELLO, (uint32_t)strlen(nodev), 0, 0);
+  char big[512];
+  memcpy(big, h, 24);
+  memcpy(big + 24, nodev, strlen(nodev));
+  bad_frame("HELLO without devices", big, 24 + strlen(nodev), "devices");
+
+  bad_http("unknown job", "GET", "/api/v1/jobs/999999", NULL, NULL, 404, "no such job");
+  bad_http("job id not a number", "GET", "/api/v1/jobs/abc", NULL, NULL, 404, "not a job id");
+  bad_http("unknown route", "GET", "/api/v2/things", NULL, NULL, 404, "no route");
+  bad_http("wrong method", "DELETE", "/healthz", NULL, NULL, 405, "GET");
+  bad_http("spp not a number", "POST", "/api/v1/jobs?spp=lots", "application/json", "{}", 400, "spp");
+  bad_http("bad technique", "POST", "/api/v1/jobs?technique=bdpt", "application/json", "{}", 400, "technique");
+  bad_http("bad ratio", "POST", "/api/v1/jobs?ratio=1-1", "application/json", "{}", 400, "ratio");
+  bad_http("width without height", "POST", "/api/v1/jobs?width=64", "application/json", "{}", 400, "height");
+  bad_http("empty body", "POST", "/api/v1/jobs", "application/json", "", 400, "body");
+  bad_http("wrong content type", "POST", "/api/v1/jobs", "text/plain", "hello", 415, "Content-Type");
+  bad_http("scene not JSON", "POST", "/api/v1/jobs", "application/json", "{oops", 400, "(root)");
+  bad_http("scene missing keys", "POST", "/api/v1/jobs", "application/json",
+           "{\"format\": \"ibpt-scene/1\"}", 400, "film");
+  bad_http("bundle not an archive", "POST", "/api/v1/jobs", "application/x-tar", "not a tar", 400, "bundle");
+  bad_http("cancel with GET", "GET", "/api/v1/jobs/1/cancel", NULL, NULL, 405, "POST");
+  /* Raw garbage on the HTTP port: answered or closed, never a crash. */
+  int fd = farm_connect(g_d.http);
+  ASSERT(fd >= 0);
+  const char *junk = "\x01\x02 NOT HTTP AT ALL\r\n\r\n";
+  send(fd, junk, strlen(junk), MSG_NOSIGNAL);
+  char buf[512];
+  size_t n = farm_read_all(fd, buf, sizeof(buf) - 1);
+  buf[n] = '\0';
+  close(fd);
+  printf("  http  raw garbage -> %zu bytes back (%.12s)\n", n, n ? buf : "closed");
+  ASSERT(n == 0 || strncmp(buf, "HTTP/1.1 4", 10) == 0);
+
+  cJSON *j = job_wait(id, 300);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), 32);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), 32);
+  cJSON_Delete(j);
+  printf("the job in flight finished with 32 + 32 spp\n");
+  cJSON *hz = farm_get_json(g_d.http, "/api/v1/workers");
+  ASSERT(hz != NULL);
+  cJSON_Delete(hz);
+  free(id);
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  if (argc != 3) {
+    fprintf(stderr, "usage: test_farm DAEMON WORKER\n");
+    return 2;
+  }
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-farm-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  char data[300], log[300];
+  snprintf(data, sizeof(data), "%s/data", g_dir);
+  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
+  ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, data, log, NULL, &g_d), 0);
+  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
+  for (int i = 0; i < 2; i++) {
+    char dev[4], name[8];
+    snprintf(dev, sizeof(dev), "%d", i);
+    snprintf(name, sizeof(name), "w%d", i);
+    snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
+    g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
+  }
+  ibpt_device_t *devs[2];
+  int ndev = open_test_devices(devs, 2);
+  ASSERT(ndev >= 1);
+  test_render_and_status(devs, ndev);
+  test_kill_worker(devs, ndev);
+  test_bad_input_while_running();
+  /* Everything leaves cleanly on SIGTERM. */
+  ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  printf("workers and daemon exited with 0 on SIGTERM\n");
+  for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+  curl_global_cleanup();
+  printf("test_farm: all passed\n");
+  return 0;
+}
