@@ -459,7 +459,9 @@ static int fetch_image(cli_t *c, const char *id, const char *file, int png, int 
     ibpt_query_t q;
     ibpt_query_init(&q);
     ibpt_query_add_double(&q, "exposure", exposure);
-    snprintf(path + strlen(path), sizeof(path) - strlen(path), "%s", q.s);
+    size_t used = strlen(path), add = strlen(q.s);
+    if (used + add >= sizeof(path)) return usage_error(c, "fetch: the image URL is too long");
+    memcpy(path + used, q.s, add + 1);
   }
   ibpt_http_response_t resp;
   rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_IMAGE_MAX, &resp, NULL);

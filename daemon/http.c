@@ -152,8 +152,9 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON_AddNumberToObject(o, "spp_lt", (double)j->merged[1]);
   uint64_t end = j->finished_ms ? j->finished_ms : daemon_now_ms(d);
   double elapsed = j->started_ms ? (double)(end - j->started_ms) / 1000.0 : 0;
+  /* Running: over the last few seconds; finished: over the whole job. */
   double sps = j->state == JOB_RUNNING ? j->sps_recent : 0;
-  if (sps == 0 && elapsed > 0 && j->state == JOB_RUNNING)
+  if (sps == 0 && elapsed > 0)
     sps = (double)(j->merged[0] + j->merged[1]) * j->width * j->height / elapsed;
   cJSON_AddNumberToObject(o, "samples_per_second", sps);
   cJSON_AddNumberToObject(o, "eta_seconds", job_eta_seconds(j, d));

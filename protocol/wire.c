@@ -175,7 +175,7 @@ long long ibpt_frame_parse(const char *buf, size_t len, const ibpt_wire_limits_t
   }
   if (len == 0) return 0;
   const unsigned char *b = (const unsigned char *)buf;
-  fixed_t fx;
+  fixed_t fx = {0};
   int rc = check_fixed(b, len, lim, &fx, diag);
   if (rc < 0) return rc;
   if (rc > 0) return 0;
