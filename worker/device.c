@@ -389,6 +389,21 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
   return 0;
 }
 
+int ibpt_device_memory(ibpt_device_t *d, uint64_t *private_pt, uint64_t *private_lt,
+                       uint64_t *buffers) {
+  cl_ulong a = 0, b = 0;
+  cl_int err = clGetKernelWorkGroupInfo(d->k_pt, d->id, CL_KERNEL_PRIVATE_MEM_SIZE, sizeof(a), &a, NULL);
+  if (err == CL_SUCCESS)
+    err = clGetKernelWorkGroupInfo(d->k_lt, d->id, CL_KERNEL_PRIVATE_MEM_SIZE, sizeof(b), &b, NULL);
+  if (err != CL_SUCCESS) return IBPT_ECL;
+  *private_pt = a;
+  *private_lt = b;
+  size_t scene = 0;
+  if (d->scene) clGetMemObjectInfo(d->scene, CL_MEM_SIZE, sizeof(scene), &scene, NULL);
+  *buffers = scene + d->film_pixels * (4 * sizeof(float) + sizeof(uint32_t));
+  return 0;
+}
+
 int ibpt_device_trace(ibpt_device_t *d, const float *rays, const float *tmax, uint32_t n,
                       int any_hit, float *out_t, uint32_t *out_prim, ibpt_diag_t *diag) {
   if (!d->scene) return ibpt_diag_set(diag, IBPT_EINVAL, "trace: no scene");

@@ -77,6 +77,15 @@ int ibpt_device_trace(ibpt_device_t *dev, const float *rays, const float *tmax,
                       uint32_t n, int any_hit, float *out_t, uint32_t *out_prim,
                       ibpt_diag_t *diag);
 
+/*
+ * Device memory of the passes: the private memory of one work-item (one
+ * path) of the PT and LT kernels as the driver reports it, and the bytes
+ * of the device buffers (scene, film, ray counts). Neither depends on
+ * max_depth: a path's state is a fixed set of registers.
+ */
+int ibpt_device_memory(ibpt_device_t *dev, uint64_t *private_pt, uint64_t *private_lt,
+                       uint64_t *buffers);
+
 /* The folder where compiled programs are cached: $IBPT_CACHE_DIR, else
  * $XDG_CACHE_HOME/ibpt, else $HOME/.cache/ibpt. Written into `buf`. */
 void ibpt_device_cache_dir(char *buf, size_t len);
