@@ -22,25 +22,28 @@ typedef struct {
   float u, v;    /* barycentrics of v1 and v2 for a triangle */
 } hit_t;
 
-/* Moller-Trumbore; accepts hits with tmin < t < *tmax and lowers *tmax. */
+/* Moller-Trumbore; accepts hits with tmin < t < *tmax and lowers *tmax.
+ * The barycentric tests compare against the determinant, so the division
+ * happens only for triangles that are hit. */
 IBPT_DEVICE int intersect_triangle(IBPT_GLOBAL const ibpt_triangle_t *tri, ray_t r,
                                    float tmin, float *tmax, float *bu, float *bv) {
   vec3 e1 = v3_gload(tri->e1), e2 = v3_gload(tri->e2);
   vec3 p = v3_cross(r.d, e2);
   float det = v3_dot(e1, p);
   if (det == 0.0f) return 0;
-  float inv = 1.0f / det;
+  float sgn = det > 0.0f ? 1.0f : -1.0f, adet = det * sgn;
   vec3 s = v3_sub(r.o, v3_gload(tri->v0));
-  float u = v3_dot(s, p) * inv;
-  if (u < 0.0f || u > 1.0f) return 0;
+  float u = v3_dot(s, p) * sgn;
+  if (u < 0.0f || u > adet) return 0;
   vec3 q = v3_cross(s, e1);
-  float v = v3_dot(r.d, q) * inv;
-  if (v < 0.0f || u + v > 1.0f) return 0;
-  float t = v3_dot(e2, q) * inv;
-  if (!(t > tmin && t < *tmax)) return 0;
-  *tmax = t;
-  *bu = u;
-  *bv = v;
+  float v = v3_dot(r.d, q) * sgn;
+  if (v < 0.0f || u + v > adet) return 0;
+  float t = v3_dot(e2, q) * sgn;
+  if (!(t > tmin * adet && t < *tmax * adet)) return 0;
+  float inv = 1.0f / adet;
+  *tmax = t * inv;
+  *bu = u * inv;
+  *bv = v * inv;
   return 1;
 }
 
@@ -68,16 +71,21 @@ IBPT_DEVICE int intersect_sphere(IBPT_GLOBAL const ibpt_sphere_t *sp, ray_t r, f
   return 1;
 }
 
+/* Plain comparisons: the slab values are never NaN (safe_inv never
+ * returns inf), so the IEEE min/max with their NaN handling are not needed. */
+IBPT_DEVICE float bvh_min(float a, float b) { return a < b ? a : b; }
+IBPT_DEVICE float bvh_max(float a, float b) { return a > b ? a : b; }
+
 /* Slab test; returns the entry distance or a huge value for a miss. */
 IBPT_DEVICE float intersect_box(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, vec3 inv_d,
                                 float tmin, float tmax) {
   float tx1 = (n->bmin[0] - o.x) * inv_d.x, tx2 = (n->bmax[0] - o.x) * inv_d.x;
   float ty1 = (n->bmin[1] - o.y) * inv_d.y, ty2 = (n->bmax[1] - o.y) * inv_d.y;
   float tz1 = (n->bmin[2] - o.z) * inv_d.z, tz2 = (n->bmax[2] - o.z) * inv_d.z;
-  float t0 = ibpt_fmax(ibpt_fmax(ibpt_fmin(tx1, tx2), ibpt_fmin(ty1, ty2)),
-                       ibpt_fmax(ibpt_fmin(tz1, tz2), tmin));
-  float t1 = ibpt_fmin(ibpt_fmin(ibpt_fmax(tx1, tx2), ibpt_fmax(ty1, ty2)),
-                       ibpt_fmin(ibpt_fmax(tz1, tz2), tmax));
+  float t0 = bvh_max(bvh_max(bvh_min(tx1, tx2), bvh_min(ty1, ty2)),
+                     bvh_max(bvh_min(tz1, tz2), tmin));
+  float t1 = bvh_min(bvh_min(bvh_max(tx1, tx2), bvh_max(ty1, ty2)),
+                     bvh_min(bvh_max(tz1, tz2), tmax));
   /* Widen by a few ulps so that rays grazing a flat box are not lost. */
   return t0 <= t1 * 1.00000024f ? t0 : 3.0e38f;
 }
@@ -94,6 +102,7 @@ IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tm
                                 int any_hit, hit_t *hit) {
   vec3 inv_d = v3(safe_inv(r.d.x), safe_inv(r.d.y), safe_inv(r.d.z));
   ibpt_u32 stack[BVH_STACK_SIZE];
+  float stack_t[BVH_STACK_SIZE]; /* entry distance of each kept node */
   int sp = 0;
   ibpt_u32 node = 0;
   hit->prim = IBPT_NO_INDEX;
@@ -125,7 +134,10 @@ IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tm
         /* Visit the nearer child first, keep the other. */
         ibpt_u32 near_n = tl <= tr ? left : right;
         ibpt_u32 far_n = tl <= tr ? right : left;
-        if (sp < BVH_STACK_SIZE) stack[sp++] = far_n;
+        if (sp < BVH_STACK_SIZE) {
+          stack_t[sp] = tl <= tr ? tr : tl;
+          stack[sp++] = far_n;
+        }
         node = near_n;
         continue;
       }
@@ -138,8 +150,13 @@ IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tm
         continue;
       }
     }
-    if (sp == 0) break;
-    node = stack[--sp];
+    /* Pop, skipping nodes that begin beyond the closest hit so far. */
+    for (;;) {
+      if (sp == 0) return hit->prim != IBPT_NO_INDEX;
+      --sp;
+      if (stack_t[sp] <= hit->t) break;
+    }
+    node = stack[sp];
   }
   return hit->prim != IBPT_NO_INDEX;
 }
