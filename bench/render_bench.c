@@ -5,7 +5,7 @@
  * of random triangle soups of 100k and 1M triangles. Prints a Markdown
  * table.
  *
- * usage: render_bench [--spp N] SCENE.json...
+ * usage: render_bench [--spp N] [--only pt|lt|ibpt] [--no-bvh] SCENE.json...
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -81,10 +81,21 @@ static int render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob, ibpt_rend
 
 int main(int argc, char **argv) {
   uint32_t spp = 16;
-  int first = 1;
-  if (argc > 2 && !strcmp(argv[1], "--spp")) {
-    spp = (uint32_t)atoi(argv[2]);
-    first = 3;
+  int first = 1, only = -1, bvh = 1;
+  while (first < argc && argv[first][0] == '-') {
+    if (!strcmp(argv[first], "--spp") && first + 1 < argc) {
+      spp = (uint32_t)atoi(argv[first + 1]);
+      first += 2;
+    } else if (!strcmp(argv[first], "--only") && first + 1 < argc) {
+      only = !strcmp(argv[first + 1], "pt") ? 0 : !strcmp(argv[first + 1], "lt") ? 1 : 2;
+      first += 2;
+    } else if (!strcmp(argv[first], "--no-bvh")) {
+      bvh = 0;
+      first++;
+    } else {
+      fprintf(stderr, "render_bench: unknown option %s\n", argv[first]);
+      return 2;
+    }
   }
   ibpt_device_info_t *infos;
   int ndev = 0;
@@ -126,6 +137,7 @@ int main(int argc, char **argv) {
     const char *names[] = {"pt", "lt", "ibpt"};
     for (int t = 0; t < 3; t++)
       for (int n = 1; n <= nopen; n++) {
+        if (only >= 0 && t != only) continue;
         if (render(devs, n, &blob, (ibpt_render_technique_t)t, spp, &r) != 0) return 1;
         double paths = (double)(r.spp_pt + r.spp_lt) * h->camera.width * h->camera.height;
         printf("| %s | %ux%u | %s | %d | %llu+%llu | %.2f | %.3g | %.3g | %.2f |\n", d.name,
@@ -139,6 +151,7 @@ int main(int argc, char **argv) {
     ibpt_scene_desc_free(&d);
   }
   for (int i = 0; i < nopen; i++) ibpt_device_close(devs[i]);
+  if (!bvh) return 0;
   printf("\n| BVH build (binned SAH, one thread) | seconds |\n|---|---|\n");
   uint32_t sizes[] = {100000, 1000000};
   for (int i = 0; i < 2; i++)

@@ -26,5 +26,17 @@ out=bench/results/render-$(hostname -s).md
   echo
   POCL_DEVICES="pthread pthread" POCL_MAX_PTHREAD_COUNT=1 build-bench/bench/render_bench --spp "$spp" \
     "$shared/scenes/cornell-glass.json" "$shared/scenes/glasses.json"
+  echo
+  echo "## Splatting in the LT pass: compare-and-swap (default) against the exchange variant"
+  echo
+  echo "Default (\\`atomic_cmpxchg\\` on the float's bits):"
+  echo
+  POCL_DEVICES="pthread" build-bench/bench/render_bench --spp "$spp" --only lt --no-bvh \
+    "$shared/scenes/cornell-glass.json" "$shared/scenes/glasses.json"
+  echo
+  echo "Exchange variant (\\`IBPT_KERNEL_DEFINES=-DIBPT_SPLAT_XCHG\\`):"
+  echo
+  IBPT_KERNEL_DEFINES=-DIBPT_SPLAT_XCHG POCL_DEVICES="pthread" build-bench/bench/render_bench --spp "$spp" \
+    --only lt --no-bvh "$shared/scenes/cornell-glass.json" "$shared/scenes/glasses.json"
 } | tee "$out"
 echo "wrote $out"

@@ -126,6 +126,7 @@ struct daemon_s {
   uint64_t next_job_id, next_assignment_id, next_worker_id;
   worker_t *workers;
   uint32_t num_workers;
+  uint32_t active_devices; /* devices able to take work, counted by the scheduler */
   assignment_t *assignments;
   uint64_t results_total, duplicates_total, bytes_in, bytes_out, dropped_workers;
   int shutting_down;

@@ -85,6 +85,13 @@ static void issue(daemon_t *d, worker_t *w, uint32_t di, job_t *j) {
   double rate = device_rate(dv, j, t);
   uint64_t pixels = (uint64_t)j->width * j->height;
   double want = rate > 0 ? rate * DAEMON_ASSIGN_SECONDS / (double)pixels : 1.0;
+  /* Near the end, split what is left over all devices so that none idles
+   * while another finishes a long last assignment. */
+  uint64_t left_total = 0;
+  for (range_t *r = j->holes[t]; r; r = r->next) left_total += r->count;
+  if (j->spp_target[t] != UINT32_MAX) left_total += j->spp_target[t] - j->next_sample[t];
+  double share = (double)left_total / (double)(d->active_devices ? d->active_devices : 1);
+  if (j->spp_target[t] != UINT32_MAX && want > share) want = share;
   uint32_t count = want < 1 ? 1 : want > 65536 ? 65536 : (uint32_t)want;
   uint32_t begin;
   if (j->holes[t]) {
@@ -165,6 +172,10 @@ static void issue(daemon_t *d, worker_t *w, uint32_t di, job_t *j) {
 
 void scheduler_run(daemon_t *d) {
   if (d->shutting_down) return;
+  d->active_devices = 0;
+  for (worker_t *w = d->workers; w; w = w->next)
+    if (w->hello_done && !w->closing)
+      for (uint32_t i = 0; i < w->num_devices; i++) d->active_devices += w->devices[i].failed ? 0u : 1u;
   /* Round-robin over devices until nothing more can be handed out. */
   for (int pass = 0; pass < DAEMON_INFLIGHT_PER_DEVICE; pass++)
     for (worker_t *w = d->workers; w; w = w->next) {

@@ -153,6 +153,18 @@ static void mkdir_p(const char *path) {
   mkdir(tmp, 0755);
 }
 
+/* Build options: the fixed ones plus $IBPT_KERNEL_DEFINES (a tuning and
+ * benchmarking knob, e.g. -DIBPT_SPLAT_XCHG), which must hold only -D
+ * options. */
+static void build_options(char *buf, size_t len) {
+  const char *extra = getenv("IBPT_KERNEL_DEFINES");
+  int ok = extra != NULL;
+  for (const char *c = extra; ok && *c; c++)
+    ok = (*c >= 'A' && *c <= 'Z') || (*c >= 'a' && *c <= 'z') || (*c >= '0' && *c <= '9') ||
+         *c == '_' || *c == '-' || *c == ' ' || *c == '=';
+  snprintf(buf, len, "%s%s%s", IBPT_CL_BUILD_OPTIONS, ok ? " " : "", ok ? extra : "");
+}
+
 static void cache_path(const ibpt_device_info_t *info, char *buf, size_t len) {
   char dir[900];
   ibpt_device_cache_dir(dir, sizeof(dir));
@@ -161,7 +173,9 @@ static void cache_path(const ibpt_device_info_t *info, char *buf, size_t len) {
   h = ibpt_hash64(info->vendor, strlen(info->vendor), h);
   h = ibpt_hash64(info->driver, strlen(info->driver), h);
   h = ibpt_hash64(info->platform, strlen(info->platform), h);
-  h = ibpt_hash64(IBPT_CL_BUILD_OPTIONS, strlen(IBPT_CL_BUILD_OPTIONS), h);
+  char opts[512];
+  build_options(opts, sizeof(opts));
+  h = ibpt_hash64(opts, strlen(opts), h);
   snprintf(buf, len, "%s/program-%016llx.bin", dir, (unsigned long long)h);
 }
 
@@ -190,7 +204,9 @@ static cl_program load_cached(ibpt_device_t *d, const char *path) {
     if (prog) clReleaseProgram(prog);
     return NULL;
   }
-  if (clBuildProgram(prog, 1, &d->id, IBPT_CL_BUILD_OPTIONS, NULL, NULL) != CL_SUCCESS) {
+  char opts[512];
+  build_options(opts, sizeof(opts));
+  if (clBuildProgram(prog, 1, &d->id, opts, NULL, NULL) != CL_SUCCESS) {
     clReleaseProgram(prog);
     return NULL;
   }
@@ -237,7 +253,9 @@ static int build_program(ibpt_device_t *d, ibpt_diag_t *diag) {
   const char *src = ibpt_kernel_source;
   d->program = clCreateProgramWithSource(d->ctx, 1, &src, NULL, &err);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "clCreateProgramWithSource");
-  err = clBuildProgram(d->program, 1, &d->id, IBPT_CL_BUILD_OPTIONS, NULL, NULL);
+  char opts[512];
+  build_options(opts, sizeof(opts));
+  err = clBuildProgram(d->program, 1, &d->id, opts, NULL, NULL);
   if (err != CL_SUCCESS) {
     char *log = calloc(1, IBPT_CL_LOG_MAX + 1);
     if (log)

@@ -9,7 +9,17 @@
 
 #include "../util/math.h"
 
-#ifdef IBPT_KERNEL_CODE
+#if defined(IBPT_KERNEL_CODE) && defined(IBPT_SPLAT_XCHG)
+/* The exchange variant: take the pixel's value out (leaving 0), add, put
+ * the sum back; whatever another work-item added meanwhile comes back out
+ * and goes round again. Chosen with IBPT_KERNEL_DEFINES=-DIBPT_SPLAT_XCHG
+ * (see bench/run_render_bench.sh for the comparison). */
+IBPT_DEVICE void film_atomic_add(__global float *addr, float v) {
+  while (v != 0.0f) v = atomic_xchg(addr, atomic_xchg(addr, 0.0f) + v);
+}
+#elif defined(IBPT_KERNEL_CODE)
+/* Compare-and-swap on the float's bits: retry until no other work-item
+ * changed the pixel between the read and the swap. */
 IBPT_DEVICE void film_atomic_add(__global float *addr, float v) {
   union {
     unsigned int u;
