@@ -392,7 +392,9 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
   err |= clSetKernelArg(k, 3, sizeof(cl_mem), &d->stats);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "clSetKernelArg");
   size_t gsize = global_size(d->film_pixels);
-  err = clEnqueueNDRangeKernel(d->queue, k, 1, NULL, &gsize, NULL, 0, NULL, NULL);
+  const char *ls = getenv("IBPT_LOCAL_SIZE");
+  size_t lsize = ls ? (size_t)atoi(ls) : 0;
+  err = clEnqueueNDRangeKernel(d->queue, k, 1, NULL, &gsize, lsize ? &lsize : NULL, 0, NULL, NULL);
   if (err != CL_SUCCESS)
     return cl_fail(diag, err, technique == IBPT_TECH_PT ? "launching the PT pass" : "launching the LT pass");
   err = clEnqueueReadBuffer(d->queue, d->stats, CL_FALSE, 0, d->film_pixels * sizeof(uint32_t),
