@@ -391,11 +391,7 @@ BASE=docker.io/library/debian:bookworm
 IMAGE=localhost/ibpt:test-deploy
 read -r -a XARGS <<<"${IBPT_CONTAINER_BUILD_ARGS:-}"
 if [ -z "$ENGINE" ]; then
-  if ! command -v podman >/dev/null; then
-    skip "no container engine (podman info failed: podman not installed; ${why%; }): the image was NOT built"
-  else
-    skip "no container engine (podman info failed; ${why%; }): the image was NOT built"
-  fi
+  skip "no container engine (podman info failed: ${why%; }): the image was NOT built"
 else
   echo "container engine: $ENGINE"
   have_base() {

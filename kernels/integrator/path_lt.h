@@ -50,6 +50,9 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
 
   /* Emitted power per unit projected solid angle over the pdfs. */
   vec3 beta = v3_scale(ls.le, IBPT_PI / ls.pdf_a);
+  /* Russian roulette compares the throughput with the one the path
+   * started with (it carries power, not a fraction in [0, 1]). */
+  float beta_scale = 1.0f / v3_max_component(beta);
   float t_float = 0.0f; /* T_{n-1} while the ray leaves v_n, n >= 2 */
   float t0 = 0.0f;      /* 1 / (p<-(v0, v1) G(v0, v1)) */
   float end_scale = ls.pdf_a * MIS_EMISSION_PDF_PROJ; /* pLight p<-(v0, v1) */
@@ -211,7 +214,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
                      : 0.0f;
     beta = v3_scale(v3_mul(beta, bs.weight), corr);
     if (n + 1 >= pp->rr_depth) {
-      float q = ibpt_fmin(RR_MAX_SURVIVAL, v3_max_component(beta));
+      float q = ibpt_fmin(RR_MAX_SURVIVAL, v3_max_component(beta) * beta_scale);
       if (!(urr < q)) break;
       beta = v3_scale(beta, 1.0f / q);
     }
