@@ -8,11 +8,13 @@
 #          [--max-depth N] [--rr-depth N] [--threads N] [--sphere-segments N]
 #
 # Depth: ibpt's max_depth counts path segments (camera ray included, so a
-# light seen directly is 1 and direct lighting is 2); Cycles' "max bounces"
-# B allows paths of B + 1 segments (B >= 1: NEE from the vertex reached at
-# bounce B - 1, emission picked up by the ray after bounce B). So
-# max_bounces = max_depth - 1 (checked in bench/run_cycles_compare.sh by
-# rendering both at small depths). Russian roulette: ibpt decides after
+# light seen directly is 1 and direct lighting is 2). Cycles 3.4's "max
+# bounces" B allows paths of B + 2 segments: B = 0 is direct lighting (NEE
+# and emission hit by the first BSDF ray), and the vertex reached after
+# bounce b (segment b + 1) is shaded while b <= B. So max_bounces =
+# max_depth - 2; bench/run_cycles_compare.sh checks this by rendering both
+# at max_depth 2 and 3 and comparing mean values (a depth of 1, the light
+# alone, has no Cycles equivalent). Russian roulette: ibpt decides after
 # vertex m >= rr_depth whether to trace segment m + 1; Cycles decides at
 # the vertex reached after bounce b > min_light_bounces (before its NEE and
 # next segment), i.e. min_light_bounces = rr_depth - 1 gives the same
@@ -196,7 +198,7 @@ def setup_render(args, depth, rr_depth, width, height):
     cy.use_adaptive_sampling = False
     cy.use_denoising = False
     cy.time_limit = 0.0
-    bounces = max(depth - 1, 0)
+    bounces = max(depth - 2, 0)
     cy.max_bounces = bounces
     cy.diffuse_bounces = bounces
     cy.glossy_bounces = bounces

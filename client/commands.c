@@ -20,6 +20,7 @@
 #include <unistd.h>
 
 #include "ibpt/scene.h"
+#include "ibpt/token.h"
 #include "internal.h"
 
 /* Overall limit on one request unless --timeout says otherwise: ample for
@@ -114,7 +115,8 @@ static int fail(cli_t *c, const char *fmt, ...) {
 static const char common_help[] =
     "common options (before or after the command):\n"
     "  --daemon URL    daemon address (default $IBPT_DAEMON, else " IBPT_CLIENT_DEFAULT_DAEMON ")\n"
-    "  --token TOKEN   bearer token sent to the daemon (default $IBPT_TOKEN)\n"
+    "  --token TOKEN   bearer token sent to the daemon (default $IBPT_TOKEN, else the admin.token\n"
+    "                  a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n"
     "  --timeout S     limit on each request in seconds, 0 for none (default 120)\n"
     "  --json          print the daemon's JSON instead of text\n"
     "exit status: 0 success, 1 failure, 2 usage error, 130 interrupted\n";
@@ -856,6 +858,9 @@ int ibpt_client_run(int argc, char **argv, FILE *out, FILE *err) {
   c.daemon = env && env[0] ? env : IBPT_CLIENT_DEFAULT_DAEMON;
   env = getenv("IBPT_TOKEN");
   c.token = env && env[0] ? env : NULL;
+  /* A local daemon's admin token, when none is given. */
+  static char found[IBPT_TOKEN_FILE_MAX + 1];
+  if (!c.token && ibpt_token_find("admin.token", found, sizeof(found)) == 0) c.token = found;
   int i = 1;
   for (; i < argc && argv[i][0] == '-'; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {

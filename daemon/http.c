@@ -524,6 +524,33 @@ static int is_method(h2o_req_t *req, const char *m) {
   return h2o_memis(req->method.base, req->method.len, m, strlen(m));
 }
 
+/* The caller's role from "Authorization: Bearer TOKEN"; AUTH_NONE when
+ * missing or unknown. */
+static auth_role_t request_role(daemon_t *d, h2o_req_t *req) {
+  ssize_t i = h2o_find_header(&req->headers, H2O_TOKEN_AUTHORIZATION, -1);
+  if (i < 0) return AUTH_NONE;
+  h2o_iovec_t v = req->headers.entries[i].value;
+  if (v.len < 7 || strncasecmp(v.base, "Bearer ", 7) != 0) return AUTH_NONE;
+  const auth_entry_t *e = auth_check(&d->auth, v.base + 7, v.len - 7);
+  return e ? e->role : AUTH_NONE;
+}
+
+/* 401 without a valid token, 403 for a role that may not do this; the
+ * answers say nothing about which tokens exist. */
+static int deny(h2o_req_t *req, auth_role_t have) {
+  if (have == AUTH_NONE) {
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_WWW_AUTHENTICATE, NULL,
+                   H2O_STRLIT("Bearer realm=\"ibpt\""));
+    return send_error(req, 401, "authentication required: send Authorization: Bearer TOKEN");
+  }
+  return send_error(req, 403, "forbidden: this token's role may not do that");
+}
+
+/* Whether `have` may do what needs `need` (workers only use their port). */
+static int allowed(auth_role_t have, auth_role_t need) {
+  return have != AUTH_NONE && have != AUTH_WORKER && have >= need;
+}
+
 static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   daemon_t *d = ((handler_t *)self)->d;
   /* The path without the query. */
@@ -539,6 +566,10 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     send_body(req, 200, "text/plain", "ok\n", 3);
     return 0;
   }
+  /* Everything but the health check needs a token: reading needs read,
+   * changing needs submit. */
+  auth_role_t role = request_role(d, req);
+  if (!allowed(role, post ? AUTH_SUBMIT : AUTH_READ)) return deny(req, role);
   if (!strcmp(path, "/metrics")) {
     if (!get) return send_error(req, 405, "method: /metrics takes GET");
     return route_metrics(d, req);

@@ -12,6 +12,7 @@
 
 #include "ibpt/error.h"
 #include "ibpt/wire.h"
+#include "auth.h"
 
 /* Limits, documented in the README. */
 #define DAEMON_MAX_JOBS 1024           /* jobs kept (queued, running or finished) */
@@ -130,7 +131,8 @@ struct daemon_s {
   assignment_t *assignments;
   uint64_t results_total, duplicates_total, bytes_in, bytes_out, dropped_workers;
   int shutting_down;
-  void *http; /* http.c's state */
+  auth_t auth; /* tokens allowed in */
+  void *http;  /* http.c's state */
 };
 
 uint64_t daemon_now_ms(daemon_t *d);

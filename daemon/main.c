@@ -51,15 +51,42 @@ static void on_signal(uv_signal_t *s, int signum) {
 }
 
 static void usage(FILE *f) {
-  fprintf(f, "usage: ibpt-daemon [--http HOST:PORT] [--workers HOST:PORT] [--data DIR]\n"
+  fprintf(f, "usage: ibpt-daemon [--http HOST:PORT] [--workers HOST:PORT] [--data DIR] [--auth FILE]\n"
+             "       ibpt-daemon token new NAME ROLE --auth FILE   (ROLE: admin, submit, read, worker)\n"
              "  --http     client API (default 127.0.0.1:7070; port 0 picks one)\n"
              "  --workers  worker port (default 127.0.0.1:7071; port 0 picks one)\n"
              "  --data     data folder for jobs and images (default ./ibpt-data)\n"
+             "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
+             "             token left in DATA/admin.token and DATA/worker.token)\n"
              "The chosen addresses are printed on the first line of standard output.\n");
 }
 
+/* ibpt-daemon token new NAME ROLE --auth FILE: prints the token once. */
+static int token_command(int argc, char **argv) {
+  if (argc != 7 || strcmp(argv[2], "new") || strcmp(argv[5], "--auth")) {
+    fprintf(stderr, "usage: ibpt-daemon token new NAME ROLE --auth FILE\n");
+    return 2;
+  }
+  auth_role_t role;
+  if (auth_role_parse(argv[4], &role) != 0) {
+    fprintf(stderr, "ibpt-daemon: ROLE must be admin, submit, read or worker, not %s\n", argv[4]);
+    return 2;
+  }
+  char token[65];
+  ibpt_diag_t diag = {{0}};
+  if (auth_add(argv[6], argv[3], role, token, &diag) != 0) {
+    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    return 1;
+  }
+  printf("%s\n", token);
+  fprintf(stderr, "ibpt-daemon: added %s token \"%s\" to %s (a running daemon reads it at its next start)\n",
+          argv[4], argv[3], argv[6]);
+  return 0;
+}
+
 int main(int argc, char **argv) {
-  const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data";
+  const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
+  if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
       usage(stdout);
@@ -75,6 +102,8 @@ int main(int argc, char **argv) {
       workers = argv[++i];
     else if (!strcmp(argv[i], "--data"))
       data = argv[++i];
+    else if (!strcmp(argv[i], "--auth"))
+      auth = argv[++i];
     else {
       fprintf(stderr, "ibpt-daemon: unknown option %s (see --help)\n", argv[i]);
       return 2;
@@ -90,6 +119,24 @@ int main(int argc, char **argv) {
     return 1;
   }
   ibpt_wire_limits_default(&d.limits);
+  char auth_path[600];
+  if (auth) {
+    snprintf(auth_path, sizeof(auth_path), "%s", auth);
+  } else {
+    snprintf(auth_path, sizeof(auth_path), "%s/auth.json", d.data_dir);
+    ibpt_diag_t adiag = {{0}};
+    if (auth_init_default(d.data_dir, auth_path, &adiag) != 0) {
+      fprintf(stderr, "ibpt-daemon: %s\n", adiag.msg);
+      return 1;
+    }
+  }
+  {
+    ibpt_diag_t adiag = {{0}};
+    if (auth_load(auth_path, &d.auth, &adiag) != 0) {
+      fprintf(stderr, "ibpt-daemon: --auth: %s\n", adiag.msg);
+      return 1;
+    }
+  }
   char host[256];
   int port;
   ibpt_diag_t diag = {{0}};
@@ -123,6 +170,7 @@ int main(int argc, char **argv) {
   /* h2o keeps timers of its own; close whatever is left and drain. */
   uv_walk(d.loop, on_walk_close, NULL);
   uv_run(d.loop, UV_RUN_DEFAULT);
+  auth_free(&d.auth);
   fprintf(stderr, "ibpt-daemon: stopped\n");
   return 0;
 }

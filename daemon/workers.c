@@ -100,6 +100,11 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
     err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: protocol %u, this daemon speaks %u", m->protocol,
                         IBPT_WIRE_VERSION);
   if (!err && m->num_devices == 0) err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: no devices");
+  if (!err) {
+    const auth_entry_t *e = auth_check(&w->d->auth, m->token, strlen(m->token));
+    if (!e || e->role != AUTH_WORKER)
+      err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: authentication failed (a worker token is needed)");
+  }
   if (err) {
     free(m);
     return err;

@@ -14,6 +14,9 @@ cmake --build build -j"$(nproc)"
 cmake --install build > /dev/null
 mkdir -p out
 rm -rf out/demo-data
+# The daemon leaves an admin and a worker token in its data folder; the
+# client and the worker find them through IBPT_DATA.
+export IBPT_DATA=out/demo-data
 # Ports chosen by the kernel; the daemon prints them on its first line.
 coproc DAEMON { exec "$PREFIX/bin/ibpt-daemon" --http 127.0.0.1:0 --workers 127.0.0.1:0 --data out/demo-data 2> out/daemon.log; }
 read -r _ _ http _ workers _ <&"${DAEMON[0]}"

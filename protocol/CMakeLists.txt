@@ -10,6 +10,7 @@ add_library(ibpt_protocol STATIC
   bvh_build.c
   image_exr.c
   image_png.c
+  token_file.c
   wire.c
   messages.c
 )

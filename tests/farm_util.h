@@ -37,7 +37,7 @@ static inline double farm_now(void) {
 
 /* Starts a daemon on ports chosen by the kernel; its log goes to `log`. */
 static inline int farm_start_daemon(const char *bin, const char *data, const char *log,
-                                    const char *extra, daemon_proc_t *d) {
+                                    const char *auth, daemon_proc_t *d) {
   int fds[2];
   if (pipe(fds) != 0) return -1;
   pid_t pid = fork();
@@ -47,8 +47,9 @@ static inline int farm_start_daemon(const char *bin, const char *data, const cha
     close(fds[1]);
     int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
     if (lf >= 0) dup2(lf, 2);
-    if (extra)
-      execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, extra, (char *)NULL);
+    if (auth)
+      execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, "--auth", auth,
+            (char *)NULL);
     else
       execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, (char *)NULL);
     _exit(127);
@@ -121,6 +122,9 @@ static inline size_t farm_collect(char *p, size_t s, size_t n, void *u) {
   return s * n;
 }
 
+/* The bearer token farm_http() sends; NULL for none. */
+static const char *g_farm_token;
+
 /* One HTTP request; returns the status (or -1) and the body in *out
  * (caller frees out->data). */
 static inline long farm_http(const char *method, const char *url, const char *ctype, const void *body,
@@ -129,6 +133,11 @@ static inline long farm_http(const char *method, const char *url, const char *ct
   out->data = NULL;
   out->len = 0;
   struct curl_slist *h = NULL;
+  if (g_farm_token) {
+    char hdr[400];
+    snprintf(hdr, sizeof(hdr), "Authorization: Bearer %s", g_farm_token);
+    h = curl_slist_append(h, hdr);
+  }
   if (ctype) {
     char hdr[128];
     snprintf(hdr, sizeof(hdr), "Content-Type: %s", ctype);
@@ -216,6 +225,20 @@ static inline size_t farm_read_all(int fd, char *buf, size_t cap) {
     n += (size_t)r;
   }
   return n;
+}
+
+/* Runs `ibpt-daemon token new NAME ROLE --auth FILE`; the token in out. */
+static inline int farm_new_token(const char *bin, const char *name, const char *role, const char *file,
+                                 char out[128]) {
+  char cmd[1200];
+  snprintf(cmd, sizeof(cmd), "'%s' token new '%s' '%s' --auth '%s' 2>/dev/null", bin, name, role, file);
+  FILE *p = popen(cmd, "r");
+  if (!p) return -1;
+  int ok = fgets(out, 128, p) != NULL;
+  int st = pclose(p);
+  if (!ok || st != 0) return -1;
+  out[strcspn(out, "\n")] = '\0';
+  return strlen(out) == 64 ? 0 : -1;
 }
 
 #endif

@@ -11,11 +11,15 @@
  *     (so no sample was lost or merged twice).
  *  3. A table of malformed frames, oversized lengths and bad HTTP requests
  *     each gets its error while a job in flight finishes.
+ *  4. Tokens: every route but /healthz answers 401 without a valid token,
+ *     403 to a read-only token on a mutating route; a worker with a wrong
+ *     token is refused; a daemon without --auth makes its own tokens.
  */
 #include <math.h>
 
 #include "farm_util.h"
 #include "ibpt/image.h"
+#include "ibpt/token.h"
 #include "ibpt/wire.h"
 #include "render_util.h"
 #include "test_util.h"
@@ -23,6 +27,7 @@
 #define SIZE 64
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512];
+static char g_admin[128], g_reader[128], g_worker_token[128];
 static daemon_proc_t g_d;
 static pid_t g_w[2];
 
@@ -332,6 +337,88 @@ static void test_bad_input_while_running(void) {
   free(id);
 }
 
+static void expect_status(const char *method, const char *path, const char *ctype, const char *body,
+                          const char *token, long want) {
+  char url[512];
+  snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
+  const char *saved = g_farm_token;
+  g_farm_token = token;
+  farm_buf_t b;
+  long st = farm_http(method, url, ctype, body, body ? strlen(body) : 0, &b);
+  g_farm_token = saved;
+  if (st != want) fprintf(stderr, "%s %s with %s: %ld, wanted %ld (%s)\n", method, path,
+                          token ? "a token" : "no token", st, want, b.data ? b.data : "");
+  ASSERT_EQ_INT(st, want);
+  /* Refusals say nothing about the farm. */
+  if (want == 401 || want == 403) ASSERT(b.data && !strstr(b.data, "job ") && !strstr(b.data, "worker "));
+  free(b.data);
+}
+
+static void test_auth(void) {
+  const char *routes[][2] = {
+      {"GET", "/api/v1/jobs"},          {"GET", "/api/v1/jobs/1"},          {"GET", "/api/v1/jobs/1/image.exr"},
+      {"GET", "/api/v1/jobs/1/image.png"}, {"GET", "/api/v1/workers"},      {"GET", "/metrics"},
+      {"POST", "/api/v1/jobs"},         {"POST", "/api/v1/jobs/1/cancel"}, {"GET", "/api/v1/nothing"},
+  };
+  for (size_t i = 0; i < sizeof(routes) / sizeof(routes[0]); i++) {
+    expect_status(routes[i][0], routes[i][1], "application/json", "{}", NULL, 401);
+    expect_status(routes[i][0], routes[i][1], "application/json", "{}", "not-a-token", 401);
+    expect_status(routes[i][0], routes[i][1], "application/json", "{}", g_worker_token, 403);
+  }
+  expect_status("GET", "/healthz", NULL, NULL, NULL, 200);
+  expect_status("GET", "/api/v1/jobs", NULL, NULL, g_reader, 200);
+  expect_status("GET", "/metrics", NULL, NULL, g_reader, 200);
+  expect_status("POST", "/api/v1/jobs", "application/json", "{}", g_reader, 403);
+  expect_status("POST", "/api/v1/jobs/1/cancel", NULL, NULL, g_reader, 403);
+  printf("tokens: 9 routes x (none, bad, worker token) -> 401/401/403; read token: GET 200, POST 403\n");
+  /* A worker with a wrong token is refused. */
+  ibpt_msg_hello_t *m = calloc(1, sizeof(*m));
+  snprintf(m->name, sizeof(m->name), "intruder");
+  snprintf(m->token, sizeof(m->token), "%s", g_reader);
+  m->protocol = IBPT_WIRE_VERSION;
+  m->num_devices = 1;
+  snprintf(m->devices[0].name, sizeof(m->devices[0].name), "fake");
+  snprintf(m->devices[0].vendor, sizeof(m->devices[0].vendor), "none");
+  snprintf(m->devices[0].type, sizeof(m->devices[0].type), "cpu");
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &fr), 0);
+  bad_frame("HELLO with a read token", fr.base, fr.len, "authentication failed");
+  free(fr.base);
+  snprintf(m->token, sizeof(m->token), "0123");
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &fr), 0);
+  bad_frame("HELLO with a wrong token", fr.base, fr.len, "authentication failed");
+  free(fr.base);
+  free(m);
+}
+
+/* Without --auth the daemon creates DATA/auth.json (hashes only) and
+ * leaves an admin and a worker token in DATA. */
+static void test_default_tokens(void) {
+  char data[300], log[300], path[400];
+  snprintf(data, sizeof(data), "%s/data-default", g_dir);
+  snprintf(log, sizeof(log), "%s/daemon-default.log", g_dir);
+  daemon_proc_t d2;
+  ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, data, log, NULL, &d2), 0);
+  char admin[300], worker[300];
+  snprintf(path, sizeof(path), "%s/admin.token", data);
+  ASSERT_EQ_INT(ibpt_token_read(path, admin, sizeof(admin)), 0);
+  snprintf(path, sizeof(path), "%s/worker.token", data);
+  ASSERT_EQ_INT(ibpt_token_read(path, worker, sizeof(worker)), 0);
+  snprintf(path, sizeof(path), "%s/auth.json", data);
+  farm_buf_t a;
+  ASSERT_EQ_INT(farm_read_file(path, &a), 0);
+  ASSERT(strstr(a.data, admin) == NULL && strstr(a.data, worker) == NULL);
+  ASSERT_STR_CONTAINS(a.data, "sha256");
+  free(a.data);
+  daemon_proc_t saved = g_d;
+  g_d = d2;
+  expect_status("GET", "/api/v1/jobs", NULL, NULL, admin, 200);
+  expect_status("GET", "/api/v1/jobs", NULL, NULL, NULL, 401);
+  g_d = saved;
+  ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
+  printf("a daemon without --auth made its own admin and worker tokens (only their hashes in auth.json)\n");
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -344,10 +431,16 @@ int main(int argc, char **argv) {
   snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-farm-XXXXXX");
   ASSERT(mkdtemp(g_dir) != NULL);
   curl_global_init(CURL_GLOBAL_ALL);
-  char data[300], log[300];
+  char data[300], log[300], auth[300];
   snprintf(data, sizeof(data), "%s/data", g_dir);
   snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, data, log, NULL, &g_d), 0);
+  snprintf(auth, sizeof(auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "admin", "admin", auth, g_admin), 0);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "reader", "read", auth, g_reader), 0);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "workers", "worker", auth, g_worker_token), 0);
+  setenv("IBPT_WORKER_TOKEN", g_worker_token, 1);
+  g_farm_token = g_admin;
+  ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, data, log, auth, &g_d), 0);
   printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
   for (int i = 0; i < 2; i++) {
     char dev[4], name[8];
@@ -362,6 +455,8 @@ int main(int argc, char **argv) {
   test_render_and_status(devs, ndev);
   test_kill_worker(devs, ndev);
   test_bad_input_while_running();
+  test_auth();
+  test_default_tokens();
   /* Everything leaves cleanly on SIGTERM. */
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);

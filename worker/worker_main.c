@@ -1,6 +1,6 @@
 /*
  * ibpt-worker: runs the farm's passes on this machine's OpenCL devices.
- * usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME]
+ * usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME] [--token-file FILE]
  */
 #include <errno.h>
 #include <stdio.h>
@@ -9,18 +9,21 @@
 #include <unistd.h>
 
 #include "farm_worker.h"
+#include "ibpt/token.h"
 
 #define MAX_DEVICES 64
 
 static void usage(FILE *f) {
-  fprintf(f, "usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME]\n"
+  fprintf(f, "usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME] [--token-file FILE]\n"
              "  --connect  the daemon's worker port, e.g. 127.0.0.1:7071\n"
              "  --devices  OpenCL devices to use (indices from ibpt-render --list-devices; default all)\n"
-             "  --name     name shown in the farm status (default the host name)\n");
+             "  --name     name shown in the farm status (default the host name)\n"
+             "  --token-file  file holding the worker token (default $IBPT_WORKER_TOKEN, else the\n"
+             "             worker.token a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n");
 }
 
 int main(int argc, char **argv) {
-  const char *connect = NULL, *devices = "all", *name = NULL;
+  const char *connect = NULL, *devices = "all", *name = NULL, *token_file = NULL;
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
       usage(stdout);
@@ -36,6 +39,8 @@ int main(int argc, char **argv) {
       devices = argv[++i];
     else if (!strcmp(argv[i], "--name"))
       name = argv[++i];
+    else if (!strcmp(argv[i], "--token-file"))
+      token_file = argv[++i];
     else {
       fprintf(stderr, "ibpt-worker: unknown option %s (see --help)\n", argv[i]);
       return 2;
@@ -90,7 +95,19 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-worker: no device could be opened\n");
     return 1;
   }
-  farm_options_t opt = {connect, name, getenv("IBPT_WORKER_TOKEN")};
+  static char token[IBPT_TOKEN_FILE_MAX + 1];
+  const char *env = getenv("IBPT_WORKER_TOKEN");
+  if (token_file) {
+    if (ibpt_token_read(token_file, token, sizeof(token)) != 0) {
+      fprintf(stderr, "ibpt-worker: --token-file: cannot read a token from %s\n", token_file);
+      return 2;
+    }
+  } else if (env && *env) {
+    snprintf(token, sizeof(token), "%s", env);
+  } else if (ibpt_token_find("worker.token", token, sizeof(token)) != 0) {
+    fprintf(stderr, "ibpt-worker: no worker token (give --token-file or IBPT_WORKER_TOKEN)\n");
+  }
+  farm_options_t opt = {connect, name, token};
   int rc = farm_worker_run(&opt, devs, idx, nopen);
   for (int i = 0; i < nopen; i++) ibpt_device_close(devs[i]);
   return rc;
