@@ -150,8 +150,7 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON_AddNumberToObject(o, "time_limit", j->time_limit);
   cJSON_AddNumberToObject(o, "spp_pt", (double)j->merged[0]);
   cJSON_AddNumberToObject(o, "spp_lt", (double)j->merged[1]);
-  uint64_t end = j->finished_ms ? j->finished_ms : daemon_now_ms(d);
-  double elapsed = j->started_ms ? (double)(end - j->started_ms) / 1000.0 : 0;
+  double elapsed = job_elapsed(d, j);
   /* Running: over the last few seconds; finished: over the whole job. */
   double sps = j->state == JOB_RUNNING ? j->sps_recent : 0;
   if (sps == 0 && elapsed > 0)
@@ -295,6 +294,7 @@ static void submit_after(uv_work_t *w, int status) {
     } else {
       fprintf(stderr, "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
               j->width, j->height, j->scene_hash);
+      store_put_job(d, j);
       if (req) send_json(req, 201, job_json(d, j));
       scheduler_run(d);
     }

@@ -44,9 +44,7 @@ image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j) {
   snprintf(s->technique, sizeof(s->technique), "%s",
            j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
   snprintf(s->name, sizeof(s->name), "%s", j->name);
-  uint64_t end = j->finished_ms ? j->finished_ms : daemon_now_ms(d);
-  snprintf(s->seconds, sizeof(s->seconds), "%.3f",
-           j->started_ms ? (double)(end - j->started_ms) / 1000.0 : 0.0);
+  snprintf(s->seconds, sizeof(s->seconds), "%.3f", job_elapsed(d, j));
   snprintf(s->job, sizeof(s->job), "%llu", (unsigned long long)j->id);
   return s;
 }

@@ -27,6 +27,10 @@
  * lost worker loses little and the time limit is kept. */
 #define DAEMON_ASSIGN_SECONDS 2.0
 #define DAEMON_INFLIGHT_PER_DEVICE 2 /* one running, one queued behind it */
+/* After a restart, how long a worker may take to hand in a result for an
+ * assignment that was in flight (it reconnects with backoff up to 10 s). */
+#define DAEMON_ORPHAN_GRACE_MS 15000
+#define DAEMON_CHECKPOINT_MS 10000 /* default --checkpoint interval */
 
 typedef enum { JOB_QUEUED, JOB_PREPARING, JOB_RUNNING, JOB_DONE, JOB_CANCELLED, JOB_FAILED } job_state_t;
 
@@ -60,6 +64,7 @@ typedef struct assignment {
   uint32_t technique;
   uint32_t sample_begin, sample_count;
   uint64_t issued_ms;
+  uint64_t expires_ms; /* orphans (worker NULL) from a checkpoint: until then */
   struct assignment *next; /* in the daemon's list */
 } assignment_t;
 
@@ -111,6 +116,9 @@ struct job {
   uint64_t recent_ms, recent_samples;
   char dir[512];         /* data folder of the job */
   int exr_pending;
+  int checkpoint_pending;
+  uint64_t checkpointed_merged; /* merged[0] + merged[1] at the last checkpoint */
+  double elapsed_before;        /* seconds rendered before a restart */
   job_t *next;
 };
 
@@ -132,6 +140,9 @@ struct daemon_s {
   uint64_t results_total, duplicates_total, bytes_in, bytes_out, dropped_workers;
   int shutting_down;
   auth_t auth; /* tokens allowed in */
+  void *db;    /* sqlite3 */
+  uint64_t checkpoint_ms;
+  uv_timer_t checkpoint_timer;
   void *http;  /* http.c's state */
 };
 
@@ -186,6 +197,23 @@ void workers_tick(daemon_t *d);
 int worker_send(worker_t *w, ibpt_buf_t frame); /* takes ownership of frame */
 void worker_drop(worker_t *w, const char *why);
 void workers_close_all(daemon_t *d);
+
+/* store.c */
+int store_open(daemon_t *d, ibpt_diag_t *diag);
+void store_close(daemon_t *d);
+void store_put_job(daemon_t *d, const job_t *j);
+void store_put_meta(daemon_t *d, const char *key, uint64_t value);
+/* Checkpoints a job (sync: written before returning, for shutdown). */
+void store_checkpoint(daemon_t *d, job_t *j, int sync);
+void store_checkpoint_all(daemon_t *d, int sync);
+/* Loads the jobs of the database; returns how many. */
+int store_load(daemon_t *d);
+int store_write_atomic(const char *path, const void *data, size_t len);
+/* scheduler.c: an assignment in flight at a checkpoint, after a restart. */
+void orphan_add(daemon_t *d, job_t *j, uint64_t id, uint32_t tech, uint32_t begin, uint32_t count,
+                uint64_t now);
+/* Seconds a job has been rendering, across restarts. */
+double job_elapsed(daemon_t *d, const job_t *j);
 
 /* http.c */
 int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);

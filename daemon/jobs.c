@@ -17,6 +17,11 @@
 
 uint64_t daemon_now_ms(daemon_t *d) { return uv_now(d->loop); }
 
+double job_elapsed(daemon_t *d, const job_t *j) {
+  uint64_t end = j->finished_ms ? j->finished_ms : daemon_now_ms(d);
+  return j->elapsed_before + (j->started_ms ? (double)(end - j->started_ms) / 1000.0 : 0.0);
+}
+
 job_t *job_find(daemon_t *d, uint64_t id) {
   for (job_t *j = d->jobs; j; j = j->next)
     if (j->id == id) return j;
@@ -140,6 +145,8 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
   fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
           job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
   if (state == JOB_DONE || j->merged[0] + j->merged[1] > 0) job_write_final_async(d, j);
+  store_put_job(d, j);
+  store_checkpoint(d, j, 0);
 }
 
 void job_cancel(daemon_t *d, job_t *j) {
@@ -197,8 +204,7 @@ void job_check_finished(daemon_t *d, job_t *j) {
   int done = 1;
   for (int t = 0; t < 2; t++)
     if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->merged[t] < j->spp_target[t]) done = 0;
-  int timed_out = j->time_limit > 0 && j->started_ms &&
-                  (double)(daemon_now_ms(d) - j->started_ms) >= 1000.0 * j->time_limit;
+  int timed_out = j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit;
   if (timed_out && j->inflight == 0) done = 1;
   if (done && j->inflight == 0) job_end(d, j, JOB_DONE);
 }
@@ -217,7 +223,7 @@ void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
 
 double job_eta_seconds(const job_t *j, daemon_t *d) {
   if (j->state != JOB_RUNNING || !j->started_ms) return -1;
-  double elapsed = (double)(daemon_now_ms(d) - j->started_ms) / 1000.0;
+  double elapsed = job_elapsed(d, j);
   double frac = 0;
   for (int t = 0; t < 2; t++)
     if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->spp_target[t] > 0) {

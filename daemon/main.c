@@ -27,6 +27,8 @@ static int split_addr(const char *arg, char *host, size_t cap, int *port) {
 
 static void on_tick(uv_timer_t *t) { workers_tick(t->data); }
 
+static void on_checkpoint(uv_timer_t *t) { store_checkpoint_all(t->data, 0); }
+
 static void on_walk_close(uv_handle_t *h, void *arg) {
   (void)arg;
   if (!uv_is_closing(h)) uv_close(h, NULL);
@@ -41,8 +43,11 @@ static void on_signal(uv_signal_t *s, int signum) {
     if (j->state == JOB_RUNNING && j->merged[0] + j->merged[1] > 0) job_write_final_async(d, j);
   workers_close_all(d);
   http_close(d);
+  /* Every unfinished job's state, on disk before exiting. */
+  store_checkpoint_all(d, 1);
   uv_timer_stop(&d->tick);
   uv_close((uv_handle_t *)&d->tick, NULL);
+  uv_close((uv_handle_t *)&d->checkpoint_timer, NULL);
   uv_close((uv_handle_t *)&d->sigint, NULL);
   uv_close((uv_handle_t *)&d->sigterm, NULL);
   /* h2o's own timers keep the loop alive: stop it; main() closes what is
@@ -56,6 +61,7 @@ static void usage(FILE *f) {
              "  --http     client API (default 127.0.0.1:7070; port 0 picks one)\n"
              "  --workers  worker port (default 127.0.0.1:7071; port 0 picks one)\n"
              "  --data     data folder for jobs and images (default ./ibpt-data)\n"
+             "  --checkpoint SECONDS  how often unfinished jobs are checkpointed (default 10)\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
              "             token left in DATA/admin.token and DATA/worker.token)\n"
              "The chosen addresses are printed on the first line of standard output.\n");
@@ -86,6 +92,7 @@ static int token_command(int argc, char **argv) {
 
 int main(int argc, char **argv) {
   const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
+  double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
@@ -104,6 +111,15 @@ int main(int argc, char **argv) {
       data = argv[++i];
     else if (!strcmp(argv[i], "--auth"))
       auth = argv[++i];
+    else if (!strcmp(argv[i], "--checkpoint")) {
+      char *end;
+      double sec = strtod(argv[++i], &end);
+      if (*end || !(sec >= 0.1 && sec <= 86400)) {
+        fprintf(stderr, "ibpt-daemon: --checkpoint must be seconds in 0.1..86400\n");
+        return 2;
+      }
+      checkpoint_s = sec;
+    }
     else {
       fprintf(stderr, "ibpt-daemon: unknown option %s (see --help)\n", argv[i]);
       return 2;
@@ -140,6 +156,12 @@ int main(int argc, char **argv) {
   char host[256];
   int port;
   ibpt_diag_t diag = {{0}};
+  if (store_open(&d, &diag) != 0) {
+    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    return 1;
+  }
+  int restored = store_load(&d);
+  if (restored > 0) fprintf(stderr, "ibpt-daemon: %d job(s) restored from %s\n", restored, d.data_dir);
   if (split_addr(http, host, sizeof(host), &port) != 0) {
     fprintf(stderr, "ibpt-daemon: --http must be HOST:PORT, not %s\n", http);
     return 2;
@@ -161,6 +183,10 @@ int main(int argc, char **argv) {
   uv_timer_init(d.loop, &d.tick);
   d.tick.data = &d;
   uv_timer_start(&d.tick, on_tick, TICK_MS, TICK_MS);
+  uv_timer_init(d.loop, &d.checkpoint_timer);
+  d.checkpoint_timer.data = &d;
+  d.checkpoint_ms = (uint64_t)(checkpoint_s * 1000.0);
+  uv_timer_start(&d.checkpoint_timer, on_checkpoint, d.checkpoint_ms, d.checkpoint_ms);
   uv_signal_init(d.loop, &d.sigint);
   uv_signal_init(d.loop, &d.sigterm);
   d.sigint.data = d.sigterm.data = &d;
@@ -171,6 +197,7 @@ int main(int argc, char **argv) {
   uv_walk(d.loop, on_walk_close, NULL);
   uv_run(d.loop, UV_RUN_DEFAULT);
   auth_free(&d.auth);
+  store_close(&d);
   fprintf(stderr, "ibpt-daemon: stopped\n");
   return 0;
 }

@@ -32,11 +32,28 @@ void assignment_remove(daemon_t *d, assignment_t *a) {
   free(a);
 }
 
+void orphan_add(daemon_t *d, job_t *j, uint64_t id, uint32_t tech, uint32_t begin, uint32_t count,
+                uint64_t now) {
+  assignment_t *a = calloc(1, sizeof(*a));
+  if (!a) {
+    job_return_range(j, tech, begin, count);
+    return;
+  }
+  a->id = id;
+  a->job = j;
+  a->technique = tech;
+  a->sample_begin = begin;
+  a->sample_count = count;
+  a->issued_ms = now;
+  a->expires_ms = now + DAEMON_ORPHAN_GRACE_MS;
+  a->next = d->assignments;
+  d->assignments = a;
+  j->inflight++;
+}
+
 static int job_wants_work(daemon_t *d, job_t *j) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return 0;
-  if (j->time_limit > 0 && j->started_ms &&
-      (double)(daemon_now_ms(d) - j->started_ms) >= 1000.0 * j->time_limit)
-    return 0;
+  if (j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit) return 0;
   for (int t = 0; t < 2; t++)
     if (j->ratio[t] && (j->holes[t] || j->next_sample[t] < j->spp_target[t])) return 1;
   return 0;
@@ -135,6 +152,7 @@ static void issue(daemon_t *d, worker_t *w, uint32_t di, job_t *j) {
     j->state = JOB_RUNNING;
     j->started_ms = daemon_now_ms(d);
     j->recent_ms = j->started_ms;
+    store_put_job(d, j);
   }
 
   /* The scene first, once per connection. */

@@ -146,6 +146,14 @@ void submit_prepare(submit_work_t *s) {
     free(blob.base);
     return;
   }
+  /* Kept for restarts. */
+  char path[1100];
+  snprintf(path, sizeof(path), "%s/scene.bin", s->dir);
+  if (store_write_atomic(path, blob.base, blob.len) != 0) {
+    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", path);
+    free(blob.base);
+    return;
+  }
   s->blob = blob.base;
   s->blob_len = blob.len;
 }

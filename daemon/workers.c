@@ -151,7 +151,8 @@ static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
                              (size_t)d->limits.max_result_raw, &raw, diag);
   if (err) return err;
   assignment_t *a = assignment_find(d, m.assignment);
-  if (a && a->worker != w) a = NULL;
+  /* Orphans (from before a restart) may be handed in by any worker. */
+  if (a && a->worker && a->worker != w) a = NULL;
   device_t *dv = find_device(w, m.device);
   if (a && dv && m.seconds > 0) {
     dv->rate[a->technique] = (double)m.sample_count * m.width * m.height / m.seconds;
@@ -361,6 +362,13 @@ void workers_tick(daemon_t *d) {
       worker_drop(w, "no HELLO in time");
     else if (w->hello_done && now - w->last_seen_ms > DAEMON_WORKER_TIMEOUT_MS)
       worker_drop(w, "stopped answering heartbeats");
+  }
+  /* Orphans nobody claimed: their ranges go back to be handed out. */
+  for (assignment_t *a = d->assignments, *next; a; a = next) {
+    next = a->next;
+    if (a->worker || now < a->expires_ms) continue;
+    job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
+    assignment_remove(d, a);
   }
   for (job_t *j = d->jobs; j; j = j->next) job_check_finished(d, j);
   scheduler_run(d);

@@ -7,7 +7,7 @@ PKGS=(
   build-essential cmake pkg-config git
   ocl-icd-opencl-dev opencl-headers opencl-c-headers pocl-opencl-icd clinfo
   libuv1-dev libopenexr-dev libcjson-dev libassimp-dev libpng-dev libzstd-dev libssl-dev
-  libh2o-dev libcurl4-openssl-dev libarchive-dev
+  libh2o-dev libcurl4-openssl-dev libarchive-dev libsqlite3-dev
   clang libclang-rt-14-dev
 )
 missing=()

@@ -45,3 +45,11 @@ ibpt_test(test_client unit ibpt_client ibpt_protocol)
 target_include_directories(test_client PRIVATE ${CMAKE_SOURCE_DIR}/client)
 add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties(test_deploy PROPERTIES LABELS unit TIMEOUT 900)
+
+# Crashes and restarts of workers and daemon while a job renders.
+add_executable(test_faults test_faults.c)
+target_include_directories(test_faults PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/kernels ${CJSON_INCLUDE})
+target_link_libraries(test_faults PRIVATE ibpt_worker ibpt_protocol CURL::libcurl ${CJSON_LIB} m)
+add_test(NAME test_faults COMMAND test_faults $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
+set_tests_properties(test_faults PROPERTIES LABELS integration TIMEOUT 600
+  ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")

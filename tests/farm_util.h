@@ -49,7 +49,7 @@ static inline int farm_start_daemon(const char *bin, const char *data, const cha
     if (lf >= 0) dup2(lf, 2);
     if (auth)
       execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, "--auth", auth,
-            (char *)NULL);
+            "--checkpoint", "0.5", (char *)NULL);
     else
       execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, (char *)NULL);
     _exit(127);

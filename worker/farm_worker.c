@@ -3,8 +3,10 @@
  * one thread per OpenCL device with its own queue of assignments. Device
  * threads hand finished results (compressed already) back to the loop
  * through a uv_async_t. Scenes are cached by content hash. When the
- * connection goes, queued work is dropped (the daemon hands it out again)
- * and the worker reconnects with exponential backoff.
+ * connection goes, queued work is dropped (the daemon hands it out again),
+ * running work finishes and its results wait for the reconnect (a daemon
+ * restarted from a checkpoint takes them), and the worker reconnects with
+ * exponential backoff.
  */
 #include <pthread.h>
 #include <stdio.h>
@@ -23,6 +25,9 @@
 /* Scenes kept in memory; the oldest is forgotten beyond this. */
 #define SCENE_CACHE 8
 #define BACKOFF_MIN_MS 250
+/* Finished results kept while the daemon is away; older ones are dropped
+ * (the daemon hands their ranges out again). */
+#define RESULTS_KEPT 64
 #define BACKOFF_MAX_MS 10000
 
 typedef struct job_item {
@@ -32,7 +37,6 @@ typedef struct job_item {
 
 typedef struct result_item {
   ibpt_buf_t frame; /* an encoded RESULT or DEVICE_FAILED */
-  uint64_t generation;
   struct result_item *next;
 } result_item_t;
 
@@ -66,8 +70,7 @@ struct farm {
   uv_timer_t heartbeat, reconnect;
   uv_async_t wake;
   uv_signal_t sigterm, sigint;
-  int connected, connecting, stopping, tcp_open;
-  uint64_t generation; /* bumps per connection: stale results are dropped */
+  int connected, connecting, stopping, tcp_open, welcomed;
   unsigned backoff_ms;
   uint32_t heartbeat_ms;
   ibpt_frame_reader_t *reader;
@@ -160,14 +163,13 @@ static void scene_store(farm_t *f, const char *hash, void *blob, size_t len) {
 
 /* ---- device threads ---- */
 
-static void post_result(farm_t *f, ibpt_buf_t frame, uint64_t generation) {
+static void post_result(farm_t *f, ibpt_buf_t frame) {
   result_item_t *r = malloc(sizeof(*r));
   if (!r) {
     free(frame.base);
     return;
   }
   r->frame = frame;
-  r->generation = generation;
   r->next = NULL;
   pthread_mutex_lock(&f->lock);
   *f->results_tail = r;
@@ -244,7 +246,6 @@ static void *device_main(void *arg) {
     snprintf(s->current_scene, sizeof(s->current_scene), "%s", it->a.scene);
     void *blob = e->blob;
     size_t len = e->len;
-    uint64_t generation = f->generation;
     s->running_job = it->a.job;
     s->abort = 0;
     pthread_mutex_unlock(&f->lock);
@@ -273,14 +274,14 @@ static void *device_main(void *arg) {
       m.height = it->a.height;
       m.rays = rays;
       m.seconds = secs > 1e-6 ? secs : 1e-6;
-      if (ibpt_msg_result_encode(&m, rgb, &frame) == 0) post_result(f, frame, generation);
+      if (ibpt_msg_result_encode(&m, rgb, &frame) == 0) post_result(f, frame);
       pthread_mutex_lock(&f->lock);
       s->samples_per_second = (double)it->a.sample_count * it->a.width * it->a.height / m.seconds;
       pthread_mutex_unlock(&f->lock);
     } else if (rc < 0) {
       fprintf(stderr, "ibpt-worker: device %d failed: %s\n", s->index, diag.msg);
       if (ibpt_msg_device_failed_encode(it->a.device, it->a.assignment, diag.msg, &frame) == 0)
-        post_result(f, frame, generation);
+        post_result(f, frame);
       pthread_mutex_lock(&f->lock);
       s->failed = 1;
       pthread_mutex_unlock(&f->lock);
@@ -310,10 +311,9 @@ static void drop_queues(farm_t *f) {
       f->devs[i].queue = it->next;
       free(it);
     }
-    /* The running assignment is void too: the daemon hands it out again. */
-    if (f->devs[i].busy) f->devs[i].abort = 1;
+    /* A running assignment finishes: its result is handed in after the
+     * reconnect (a daemon restarted from a checkpoint still wants it). */
   }
-  f->generation++;
   pthread_mutex_unlock(&f->lock);
 }
 
@@ -327,6 +327,7 @@ static void disconnect(farm_t *f, const char *why) {
   if (!f->tcp_open || uv_is_closing((uv_handle_t *)&f->tcp)) return;
   if (f->connected) fprintf(stderr, "ibpt-worker: disconnected: %s\n", why);
   f->connected = 0;
+  f->welcomed = 0;
   uv_timer_stop(&f->heartbeat);
   drop_queues(f);
   ibpt_frame_reader_free(f->reader);
@@ -396,6 +397,8 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     err = ibpt_msg_welcome_decode(fr, id, &f->heartbeat_ms, &diag);
     if (err) break;
     fprintf(stderr, "ibpt-worker: joined as worker %s\n", id);
+    f->welcomed = 1;
+    uv_async_send(&f->wake); /* results kept while away go out now */
     f->backoff_ms = BACKOFF_MIN_MS;
     uint32_t every = f->heartbeat_ms < 100 ? 100 : f->heartbeat_ms;
     uv_timer_start(&f->heartbeat, on_heartbeat, every, every);
@@ -573,10 +576,23 @@ static void schedule_reconnect(farm_t *f) {
 static void on_wake(uv_async_t *a) {
   farm_t *f = a->data;
   pthread_mutex_lock(&f->lock);
-  result_item_t *list = f->results;
-  f->results = NULL;
-  f->results_tail = &f->results;
-  uint64_t generation = f->generation;
+  /* Results wait while the daemon is away (at most RESULTS_KEPT). */
+  result_item_t *list = NULL;
+  if (f->welcomed || f->stopping) {
+    list = f->results;
+    f->results = NULL;
+    f->results_tail = &f->results;
+  } else {
+    unsigned n = 0;
+    for (result_item_t *r = f->results; r; r = r->next) n++;
+    while (n-- > RESULTS_KEPT) {
+      result_item_t *r = f->results;
+      f->results = r->next;
+      if (!f->results) f->results_tail = &f->results;
+      free(r->frame.base);
+      free(r);
+    }
+  }
   int busy = 0, queued = 0;
   for (int i = 0; i < f->ndev; i++) {
     busy |= f->devs[i].busy;
@@ -586,10 +602,7 @@ static void on_wake(uv_async_t *a) {
   while (list) {
     result_item_t *r = list;
     list = r->next;
-    if (r->generation == generation)
-      send_frame(f, r->frame);
-    else
-      free(r->frame.base);
+    send_frame(f, r->frame);
     free(r);
   }
   /* Stopping: once every device has handed in its work, say goodbye. */

@@ -1,0 +1,204 @@
+/*
+ * Fault test, bounded in time: a job renders while workers are killed
+ * (kill -9) and restarted at random and the daemon is killed (kill -9) and
+ * restarted twice on the same ports and data folder. The daemon resumes
+ * from its last checkpoint; the final image must have exactly the
+ * requested sample counts and agree with a clean local render of the same
+ * sample indices (to float summation order: a sample merged twice or
+ * skipped would move a tile by percents).
+ */
+#include <math.h>
+
+#include "farm_util.h"
+#include "ibpt/image.h"
+#include "render_util.h"
+#include "test_util.h"
+
+#define SIZE 96
+#define SPP 96
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_auth[300], g_data[300];
+static daemon_proc_t g_d;
+static pid_t g_w[2];
+
+static uint64_t g_rng = 20261212;
+static double urand(void) {
+  g_rng = g_rng * 6364136223846793005ull + 1442695040888963407ull;
+  return (double)(g_rng >> 11) / 9007199254740992.0;
+}
+
+/* Starts (or restarts, on the same ports) the daemon, checkpointing every
+ * half second. */
+static void start_daemon(int restart) {
+  char log[300];
+  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
+  if (!restart) {
+    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
+    return;
+  }
+  pid_t pid = fork();
+  if (pid == 0) {
+    int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+    if (lf >= 0) {
+      dup2(lf, 1);
+      dup2(lf, 2);
+    }
+    execl(g_daemon_bin, g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data, "--auth",
+          g_auth, "--checkpoint", "0.5", (char *)NULL);
+    _exit(127);
+  }
+  g_d.pid = pid;
+}
+
+static void start_worker(int i) {
+  char log[300], dev[4], name[8];
+  snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
+  snprintf(dev, sizeof(dev), "%d", i);
+  snprintf(name, sizeof(name), "w%d", i);
+  g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
+}
+
+/* The job's JSON, or NULL while the daemon is down. */
+static cJSON *job_get(const char *id) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  return farm_get_json(g_d.http, path);
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  ASSERT(argc == 3);
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-faults-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  char wtoken[128];
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "admin", "admin", g_auth, g_token), 0);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "workers", "worker", g_auth, wtoken), 0);
+  setenv("IBPT_WORKER_TOKEN", wtoken, 1);
+  g_farm_token = g_token;
+  /* The first start picks the ports; restarts reuse them. */
+  start_daemon(0);
+  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
+  start_worker(0);
+  start_worker(1);
+
+  char path[1024], url[1400];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene, resp;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=5&width=%d&height=%d&name=faults", g_d.http, SPP,
+           SIZE, SIZE);
+  ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &resp), 201);
+  free(scene.data);
+  cJSON *j = cJSON_Parse(resp.data);
+  free(resp.data);
+  char id[32];
+  snprintf(id, sizeof(id), "%s", farm_str(j, "id"));
+  cJSON_Delete(j);
+
+  int daemon_kills = 0, worker_kills = 0;
+  double t0 = farm_now(), next_worker_kill = t0 + 0.5 + urand();
+  double last_spp = 0;
+  for (;;) {
+    ASSERT(farm_now() - t0 < 300);
+    cJSON *s = job_get(id);
+    if (s) {
+      double spp = farm_num(s, "spp_pt") + farm_num(s, "spp_lt");
+      const char *st = farm_str(s, "state");
+      int over = !strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled");
+      if (over) {
+        cJSON_Delete(s);
+        break;
+      }
+      /* Kill the daemon at a third and at two thirds of the way. */
+      if (daemon_kills < 2 && spp >= (daemon_kills + 1) * 2.0 * SPP / 3.0) {
+        farm_stop(g_d.pid, SIGKILL);
+        daemon_kills++;
+        printf("kill -9 of the daemon at %.0f of %d samples merged; restarting it\n", spp, 2 * SPP);
+        usleep(200000);
+        start_daemon(1);
+      }
+      if (spp < last_spp) printf("resumed from a checkpoint at %.0f samples (had %.0f)\n", spp, last_spp);
+      last_spp = spp;
+      cJSON_Delete(s);
+    }
+    if (farm_now() >= next_worker_kill) {
+      int w = urand() < 0.5 ? 0 : 1;
+      farm_stop(g_w[w], SIGKILL);
+      worker_kills++;
+      start_worker(w);
+      next_worker_kill = farm_now() + 0.7 + 1.5 * urand();
+    }
+    usleep(100000);
+  }
+  printf("%d daemon kills, %d worker kills, %.1f s\n", daemon_kills, worker_kills, farm_now() - t0);
+  ASSERT_EQ_INT(daemon_kills, 2);
+  ASSERT(worker_kills >= 2);
+  cJSON *s = job_get(id);
+  ASSERT(s != NULL);
+  ASSERT(!strcmp(farm_str(s, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(s, "spp_pt"), SPP);
+  ASSERT_EQ_INT(farm_num(s, "spp_lt"), SPP);
+  cJSON_Delete(s);
+
+  /* The final EXR against a clean render of the same sample indices. */
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  farm_buf_t img;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
+  snprintf(path, sizeof(path), "%s/final.exr", g_dir);
+  FILE *f = fopen(path, "wb");
+  fwrite(img.data, 1, img.len, f);
+  fclose(f);
+  free(img.data);
+  int w, h, spt, slt;
+  float *farm;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &w, &h, &farm, &diag), 0);
+  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", &spt, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_lt", &slt, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(spt, SPP);
+  ASSERT_EQ_INT(slt, SPP);
+  ibpt_device_t *devs[2];
+  int ndev = open_test_devices(devs, 2);
+  ASSERT(ndev >= 1);
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
+  ibpt_render_result_t r;
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, SPP, 5, &r), 0);
+  float *clean = malloc(sizeof(float) * SIZE * SIZE * 3);
+  ibpt_render_result_image(&r, clean, NULL, NULL);
+  double worst = 0;
+  for (int ty = 0; ty < SIZE / 8; ty++)
+    for (int tx = 0; tx < SIZE / 8; tx++)
+      for (int c = 0; c < 3; c++) {
+        double sa = 0, sb = 0;
+        for (int y = 0; y < 8; y++)
+          for (int x = 0; x < 8; x++) {
+            size_t i = 3 * ((size_t)(ty * 8 + y) * SIZE + tx * 8 + x) + (size_t)c;
+            sa += farm[i];
+            sb += clean[i];
+          }
+        double rel = fabs(sa - sb) / (fabs(sb) + 1e-6);
+        if (rel > worst) worst = rel;
+        if (!(rel < 1e-4)) fprintf(stderr, "tile (%d,%d) channel %d: farm %.7g clean %.7g\n", tx, ty, c, sa, sb);
+        ASSERT(rel < 1e-4);
+      }
+  printf("the final image agrees with a clean render of the same samples (worst tile difference %.2g)\n", worst);
+  free(farm);
+  free(clean);
+  ibpt_render_result_free(&r);
+  free(blob.base);
+  for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+  farm_stop(g_w[0], SIGTERM);
+  farm_stop(g_w[1], SIGTERM);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  curl_global_cleanup();
+  printf("test_faults: all passed\n");
+  return 0;
+}
