@@ -160,6 +160,7 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON_AddNumberToObject(o, "elapsed_seconds", elapsed);
   cJSON_AddNumberToObject(o, "rays", (double)j->rays);
   cJSON_AddNumberToObject(o, "device_seconds", j->device_seconds);
+  cJSON_AddNumberToObject(o, "device_failures", j->device_failures);
   cJSON_AddStringToObject(o, "created", j->created_iso);
   cJSON_AddStringToObject(o, "scene_hash", j->scene_hash);
   if (j->error[0])

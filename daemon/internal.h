@@ -82,6 +82,10 @@ struct worker {
   uint32_t num_devices;
   device_t devices[IBPT_WIRE_MAX_DEVICES];
   char scenes_sent[16][65]; /* scenes this connection has received (ring) */
+  struct {
+    uint64_t job;
+    uint32_t count;
+  } failures[8]; /* device failures per job on this worker (ring) */
   uint32_t scenes_sent_next;
   worker_t *next;
 };
@@ -112,6 +116,8 @@ struct job {
   uint64_t rays;
   double device_seconds; /* device time spent on its assignments */
   uint64_t results, duplicates;
+  uint32_t device_failures;
+  char last_failure[400];
   double sps_recent;     /* samples per second over the recent window */
   uint64_t recent_ms, recent_samples;
   char dir[512];         /* data folder of the job */
@@ -185,6 +191,11 @@ int read_file(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *diag);
 void job_write_final_async(daemon_t *d, job_t *j);
 /* Creates a folder and its parents. */
 int mkdir_p(const char *path);
+
+/* A worker whose devices failed this job this often is kept away from it. */
+#define DAEMON_MAX_FAILURES_PER_JOB 2
+/* Device failures on a job on this worker. */
+uint32_t worker_failures(const worker_t *w, uint64_t job);
 
 /* scheduler.c */
 void scheduler_run(daemon_t *d);

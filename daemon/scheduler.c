@@ -59,11 +59,13 @@ static int job_wants_work(daemon_t *d, job_t *j) {
   return 0;
 }
 
-/* The most urgent job that still has samples to hand out. */
-static job_t *pick_job(daemon_t *d) {
+/* The most urgent job that still has samples to hand out and that this
+ * worker has not failed too often. */
+static job_t *pick_job(daemon_t *d, const worker_t *w) {
   job_t *best = NULL;
   for (job_t *j = d->jobs; j; j = j->next) {
     if (!job_wants_work(d, j)) continue;
+    if (worker_failures(w, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
     if (!best || j->priority > best->priority) best = j; /* list is in age order */
   }
   return best;
@@ -201,8 +203,8 @@ void scheduler_run(daemon_t *d) {
       for (uint32_t i = 0; i < w->num_devices; i++) {
         device_t *dv = &w->devices[i];
         if (dv->failed || dv->inflight > (uint32_t)pass) continue;
-        job_t *j = pick_job(d);
-        if (!j) return;
+        job_t *j = pick_job(d, w);
+        if (!j) continue;
         issue(d, w, i, j);
       }
     }

@@ -194,14 +194,51 @@ static int on_device_failed(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *dia
     snprintf(dv->state, sizeof(dv->state), "failed");
   }
   fprintf(stderr, "worker %s: device %u failed: %s\n", w->name, device, reason);
-  for (assignment_t *a = w->d->assignments, *next; a; a = next) {
+  daemon_t *d = w->d;
+  assignment_t *failed = assignment_find(d, assignment);
+  job_t *fj = failed && failed->worker == w ? failed->job : NULL;
+  if (fj) {
+    fj->device_failures++;
+    snprintf(fj->last_failure, sizeof(fj->last_failure), "%.60s, device %u: %.300s", w->name, device, reason);
+    unsigned i;
+    for (i = 0; i < 8 && w->failures[i].job != fj->id; i++) {
+    }
+    if (i == 8) {
+      for (i = 0; i < 8 && w->failures[i].job; i++) {
+      }
+      if (i == 8) i = (unsigned)(fj->id % 8);
+      w->failures[i].job = fj->id;
+      w->failures[i].count = 0;
+    }
+    w->failures[i].count++;
+  }
+  for (assignment_t *a = d->assignments, *next; a; a = next) {
     next = a->next;
     if (a->worker != w || a->device >= w->num_devices || w->devices[a->device].index != device)
       continue;
     job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
-    assignment_remove(w->d, a);
+    assignment_remove(d, a);
   }
-  scheduler_run(w->d);
+  /* A job no remaining device may render ends as failed, with the reason. */
+  if (fj) {
+    int usable = 0;
+    for (worker_t *x = d->workers; x; x = x->next) {
+      if (!x->hello_done || x->closing || worker_failures(x, fj->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
+      for (uint32_t k = 0; k < x->num_devices; k++) usable += !x->devices[k].failed;
+    }
+    if (!usable) {
+      char why[512];
+      snprintf(why, sizeof(why), "every device failed; last: %.400s", fj->last_failure);
+      job_fail(d, fj, why);
+    }
+  }
+  scheduler_run(d);
+  return 0;
+}
+
+uint32_t worker_failures(const worker_t *w, uint64_t job) {
+  for (unsigned i = 0; i < 8; i++)
+    if (w->failures[i].job == job) return w->failures[i].count;
   return 0;
 }
 

@@ -6,6 +6,10 @@
  * requested sample counts and agree with a clean local render of the same
  * sample indices (to float summation order: a sample merged twice or
  * skipped would move a tile by percents).
+ * Then device faults: a worker whose device fails every launch (the
+ * IBPT_FAULT_DEVICE hook) is marked failed and its assignments reissued,
+ * the job still finishes with exact counts; with only failing devices left
+ * a job ends as failed, with the reason.
  */
 #include <math.h>
 
@@ -63,6 +67,85 @@ static cJSON *job_get(const char *id) {
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
   return farm_get_json(g_d.http, path);
+}
+
+static char *submit(int spp, int size) {
+  char path[1024], url[1400];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene, resp;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=9&width=%d&height=%d&name=devfault", g_d.http,
+           spp, size, size);
+  ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &resp), 201);
+  free(scene.data);
+  cJSON *j = cJSON_Parse(resp.data);
+  free(resp.data);
+  char *id = strdup(farm_str(j, "id"));
+  cJSON_Delete(j);
+  return id;
+}
+
+static cJSON *wait_end(const char *id) {
+  double t0 = farm_now();
+  for (;;) {
+    ASSERT(farm_now() - t0 < 120);
+    cJSON *s = job_get(id);
+    if (s) {
+      const char *st = farm_str(s, "state");
+      if (!strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled")) return s;
+      cJSON_Delete(s);
+    }
+    usleep(100000);
+  }
+}
+
+static pid_t start_faulty_worker(void) {
+  char log[300];
+  snprintf(log, sizeof(log), "%s/faulty.log", g_dir);
+  setenv("IBPT_FAULT_DEVICE", "0", 1);
+  pid_t p = farm_start_worker(g_worker_bin, g_d.workers, "0", "faulty", log);
+  unsetenv("IBPT_FAULT_DEVICE");
+  return p;
+}
+
+static void test_device_faults(void) {
+  /* With healthy workers beside it: reissued, exact counts. */
+  pid_t bad = start_faulty_worker();
+  usleep(1500000);
+  char *id = submit(32, 64);
+  cJSON *s = wait_end(id);
+  ASSERT(!strcmp(farm_str(s, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(s, "spp_pt"), 32);
+  ASSERT_EQ_INT(farm_num(s, "spp_lt"), 32);
+  double failures = farm_num(s, "device_failures");
+  cJSON_Delete(s);
+  free(id);
+  cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+  ASSERT(w != NULL);
+  int marked = 0;
+  cJSON *wk, *dv;
+  cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers")) {
+    if (strcmp(farm_str(wk, "name"), "faulty")) continue;
+    cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) marked |= !strcmp(farm_str(dv, "state"), "failed");
+  }
+  cJSON_Delete(w);
+  printf("a failing device: job done with exact counts, %.0f device failure(s), device marked failed: %d\n", failures,
+         marked);
+  ASSERT(failures >= 1 && marked);
+  /* Only failing devices left: the job fails with the reason. */
+  farm_stop(g_w[0], SIGTERM);
+  farm_stop(g_w[1], SIGTERM);
+  farm_stop(bad, SIGKILL);
+  bad = start_faulty_worker();
+  usleep(1500000);
+  id = submit(8, 32);
+  s = wait_end(id);
+  printf("only failing devices: job %s: %s\n", farm_str(s, "state"), farm_str(s, "error"));
+  ASSERT(!strcmp(farm_str(s, "state"), "failed"));
+  ASSERT_STR_CONTAINS(farm_str(s, "error"), "injected fault");
+  cJSON_Delete(s);
+  free(id);
+  farm_stop(bad, SIGTERM);
 }
 
 int main(int argc, char **argv) {
@@ -195,8 +278,7 @@ int main(int argc, char **argv) {
   ibpt_render_result_free(&r);
   free(blob.base);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
-  farm_stop(g_w[0], SIGTERM);
-  farm_stop(g_w[1], SIGTERM);
+  test_device_faults();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   curl_global_cleanup();
   printf("test_faults: all passed\n");

@@ -213,7 +213,10 @@ static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *o
     pp.n_pt = a->n_pt;
     pp.n_lt = a->n_lt;
     uint64_t r = 0;
-    rc = ibpt_device_run_pass(s->dev, a->technique, &pp, film, &r, diag);
+    if (s->f->opt->fail_device == s->index)
+      rc = ibpt_diag_set(diag, IBPT_ECL, "injected fault (IBPT_FAULT_DEVICE=%d): kernel launch failed", s->index);
+    else
+      rc = ibpt_device_run_pass(s->dev, a->technique, &pp, film, &r, diag);
     if (rc) break;
     *rays += r;
     for (size_t i = 0; i < pixels; i++)

@@ -10,6 +10,7 @@ typedef struct {
   const char *connect; /* daemon worker port, HOST:PORT (numeric host) */
   const char *name;    /* this worker's name in the farm */
   const char *token;   /* worker token, or NULL */
+  int fail_device;     /* test hook: this OpenCL index fails every launch; -1 none */
 } farm_options_t;
 
 /*

@@ -107,7 +107,10 @@ int main(int argc, char **argv) {
   } else if (ibpt_token_find("worker.token", token, sizeof(token)) != 0) {
     fprintf(stderr, "ibpt-worker: no worker token (give --token-file or IBPT_WORKER_TOKEN)\n");
   }
-  farm_options_t opt = {connect, name, token};
+  /* Test hook: IBPT_FAULT_DEVICE=N makes device N fail every launch, as a
+   * device that lost its context would. */
+  const char *fault = getenv("IBPT_FAULT_DEVICE");
+  farm_options_t opt = {connect, name, token, fault && *fault ? atoi(fault) : -1};
   int rc = farm_worker_run(&opt, devs, idx, nopen);
   for (int i = 0; i < nopen; i++) ibpt_device_close(devs[i]);
   return rc;
