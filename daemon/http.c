@@ -7,6 +7,7 @@
  */
 #include <h2o.h>
 #include <h2o/socket/uv-binding.h>
+#include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -23,9 +24,21 @@
 #define HTTP_REQ_TIMEOUT_MS 10000
 #define HTTP_MAX_CONNECTIONS 512
 
+/* Request-rate limit per client address: a token bucket of `rate`
+ * requests per second holding up to two seconds' worth. Buckets live in a
+ * fixed table indexed by a hash of the address (a collision shares one). */
+#define RATE_BUCKETS 4096
+
+typedef struct {
+  uint64_t key;
+  double tokens;
+  uint64_t last_ms;
+} rate_bucket_t;
+
 typedef struct {
   h2o_globalconf_t config;
   h2o_context_t ctx;
+  rate_bucket_t buckets[RATE_BUCKETS];
   h2o_accept_ctx_t accept_ctx;
   uv_tcp_t listener;
   daemon_t *d;
@@ -547,6 +560,36 @@ static int deny(h2o_req_t *req, auth_role_t have) {
   return send_error(req, 403, "forbidden: this token's role may not do that");
 }
 
+/* 1 if the client may make one more request now. */
+static int rate_ok(daemon_t *d, h2o_req_t *req) {
+  http_t *h = d->http;
+  if (d->rate_limit <= 0) return 1;
+  struct sockaddr_storage sa;
+  memset(&sa, 0, sizeof(sa));
+  socklen_t n = req->conn->callbacks->get_peername(req->conn, (struct sockaddr *)&sa);
+  uint64_t key = 1469598103934665603ull;
+  const unsigned char *p = (const unsigned char *)&sa;
+  /* The address without the port. */
+  size_t off = sa.ss_family == AF_INET6 ? offsetof(struct sockaddr_in6, sin6_addr) : offsetof(struct sockaddr_in, sin_addr);
+  size_t len = sa.ss_family == AF_INET6 ? 16 : 4;
+  if (n < off + len) len = 0;
+  for (size_t i = 0; i < len; i++) key = (key ^ p[off + i]) * 1099511628211ull;
+  rate_bucket_t *b = &h->buckets[key % RATE_BUCKETS];
+  uint64_t now = daemon_now_ms(d);
+  double cap = 2.0 * d->rate_limit;
+  if (b->key != key) {
+    b->key = key;
+    b->tokens = cap;
+    b->last_ms = now;
+  }
+  b->tokens += (double)(now - b->last_ms) / 1000.0 * d->rate_limit;
+  if (b->tokens > cap) b->tokens = cap;
+  b->last_ms = now;
+  if (b->tokens < 1.0) return 0;
+  b->tokens -= 1.0;
+  return 1;
+}
+
 /* Whether `have` may do what needs `need` (workers only use their port). */
 static int allowed(auth_role_t have, auth_role_t need) {
   return have != AUTH_NONE && have != AUTH_WORKER && have >= need;
@@ -566,6 +609,10 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (!get) return send_error(req, 405, "method: /healthz takes GET");
     send_body(req, 200, "text/plain", "ok\n", 3);
     return 0;
+  }
+  if (!rate_ok(d, req)) {
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, NULL, H2O_STRLIT("1"));
+    return send_error(req, 429, "rate limit: more than %g requests per second from this address", d->rate_limit);
   }
   /* Everything but the health check needs a token: reading needs read,
    * changing needs submit. */

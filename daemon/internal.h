@@ -31,6 +31,9 @@
  * assignment that was in flight (it reconnects with backoff up to 10 s). */
 #define DAEMON_ORPHAN_GRACE_MS 15000
 #define DAEMON_CHECKPOINT_MS 10000 /* default --checkpoint interval */
+/* Default --rate-limit: far above what a person or a dashboard sends, low
+ * enough that one client cannot keep the loop busy. */
+#define DAEMON_RATE_LIMIT 5000.0
 
 typedef enum { JOB_QUEUED, JOB_PREPARING, JOB_RUNNING, JOB_DONE, JOB_CANCELLED, JOB_FAILED } job_state_t;
 
@@ -148,6 +151,7 @@ struct daemon_s {
   auth_t auth; /* tokens allowed in */
   void *db;    /* sqlite3 */
   uint64_t checkpoint_ms;
+  double rate_limit; /* HTTP requests per second per client address; 0: none */
   uv_timer_t checkpoint_timer;
   void *http;  /* http.c's state */
 };

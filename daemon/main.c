@@ -62,6 +62,7 @@ static void usage(FILE *f) {
              "  --workers  worker port (default 127.0.0.1:7071; port 0 picks one)\n"
              "  --data     data folder for jobs and images (default ./ibpt-data)\n"
              "  --checkpoint SECONDS  how often unfinished jobs are checkpointed (default 10)\n"
+             "  --rate-limit N  HTTP requests per second per client address (default 5000; 0: none)\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
              "             token left in DATA/admin.token and DATA/worker.token)\n"
              "The chosen addresses are printed on the first line of standard output.\n");
@@ -92,7 +93,7 @@ static int token_command(int argc, char **argv) {
 
 int main(int argc, char **argv) {
   const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
-  double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0;
+  double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0, rate_limit = DAEMON_RATE_LIMIT;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
@@ -119,6 +120,14 @@ int main(int argc, char **argv) {
         return 2;
       }
       checkpoint_s = sec;
+    } else if (!strcmp(argv[i], "--rate-limit")) {
+      char *end;
+      double r = strtod(argv[++i], &end);
+      if (*end || !(r >= 0 && r <= 1e7)) {
+        fprintf(stderr, "ibpt-daemon: --rate-limit must be requests per second in 0..1e7\n");
+        return 2;
+      }
+      rate_limit = r;
     }
     else {
       fprintf(stderr, "ibpt-daemon: unknown option %s (see --help)\n", argv[i]);
@@ -129,6 +138,7 @@ int main(int argc, char **argv) {
   memset(&d, 0, sizeof(d));
   signal(SIGPIPE, SIG_IGN);
   d.loop = uv_default_loop();
+  d.rate_limit = rate_limit;
   snprintf(d.data_dir, sizeof(d.data_dir), "%s", data);
   if (mkdir_p(d.data_dir) != 0) {
     fprintf(stderr, "ibpt-daemon: cannot create the data folder %s\n", d.data_dir);

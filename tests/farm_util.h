@@ -35,9 +35,10 @@ static inline double farm_now(void) {
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-/* Starts a daemon on ports chosen by the kernel; its log goes to `log`. */
-static inline int farm_start_daemon(const char *bin, const char *data, const char *log,
-                                    const char *auth, daemon_proc_t *d) {
+/* Starts a daemon with the given arguments (argv[0] is `bin`, NULL at the
+ * end); reads the ports from its first line; its log goes to `log`. */
+static inline int farm_start_daemon_argv(const char *bin, const char *log, char *const *args,
+                                         daemon_proc_t *d) {
   int fds[2];
   if (pipe(fds) != 0) return -1;
   pid_t pid = fork();
@@ -47,11 +48,7 @@ static inline int farm_start_daemon(const char *bin, const char *data, const cha
     close(fds[1]);
     int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
     if (lf >= 0) dup2(lf, 2);
-    if (auth)
-      execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, "--auth", auth,
-            "--checkpoint", "0.5", (char *)NULL);
-    else
-      execl(bin, bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, (char *)NULL);
+    execv(bin, args);
     _exit(127);
   }
   close(fds[1]);
@@ -72,6 +69,15 @@ static inline int farm_start_daemon(const char *bin, const char *data, const cha
     return -1;
   }
   return 0;
+}
+
+/* Starts a daemon on ports chosen by the kernel, checkpointing every half
+ * second, with the token file `auth` (NULL: the daemon makes its own). */
+static inline int farm_start_daemon(const char *bin, const char *data, const char *log,
+                                    const char *auth, daemon_proc_t *d) {
+  char *args[] = {(char *)bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", (char *)data,
+                  "--checkpoint", "0.5", auth ? "--auth" : NULL, (char *)auth, NULL};
+  return farm_start_daemon_argv(bin, log, args, d);
 }
 
 /* Starts a worker on one PoCL device. */

@@ -14,7 +14,10 @@
  *  4. Tokens: every route but /healthz answers 401 without a valid token,
  *     403 to a read-only token on a mutating route; a worker with a wrong
  *     token is refused; a daemon without --auth makes its own tokens.
+ *  5. Limits: a slowloris client is cut off while other requests are
+ *     served; past the request-rate limit the daemon answers 429.
  */
+#include <errno.h>
 #include <math.h>
 
 #include "farm_util.h"
@@ -419,6 +422,76 @@ static void test_default_tokens(void) {
   printf("a daemon without --auth made its own admin and worker tokens (only their hashes in auth.json)\n");
 }
 
+static void test_slowloris(void) {
+  int fd = farm_connect(g_d.http);
+  ASSERT(fd >= 0);
+  const char *start = "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow: ";
+  ASSERT(send(fd, start, strlen(start), MSG_NOSIGNAL) > 0);
+  double t0 = farm_now(), closed_at = -1;
+  int served = 0;
+  while (farm_now() - t0 < 30) {
+    /* One more byte of the never-ending header each second. */
+    if (send(fd, "a", 1, MSG_NOSIGNAL) != 1) {
+      closed_at = farm_now() - t0;
+      break;
+    }
+    char c;
+    ssize_t r = recv(fd, &c, 1, MSG_DONTWAIT);
+    if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK)) {
+      closed_at = farm_now() - t0;
+      break;
+    }
+    if (r > 0) { /* an error response before closing counts as cut off too */
+      closed_at = farm_now() - t0;
+      break;
+    }
+    /* Meanwhile others are served. */
+    double q0 = farm_now();
+    cJSON *j = farm_get_json(g_d.http, "/api/v1/jobs");
+    ASSERT(j != NULL);
+    cJSON_Delete(j);
+    ASSERT(farm_now() - q0 < 2.0);
+    served++;
+    sleep(1);
+  }
+  close(fd);
+  printf("slowloris: cut off after %.1f s while %d other requests were served\n", closed_at, served);
+  ASSERT(closed_at > 0 && closed_at < 25);
+  ASSERT(served >= 3);
+}
+
+static void test_rate_limit(void) {
+  char data[300], log[300];
+  snprintf(data, sizeof(data), "%s/data-rate", g_dir);
+  snprintf(log, sizeof(log), "%s/daemon-rate.log", g_dir);
+  char auth[300];
+  snprintf(auth, sizeof(auth), "%s/auth.json", g_dir);
+  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data,
+                  "--auth", auth, "--rate-limit", "20", NULL};
+  daemon_proc_t d2;
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d2), 0);
+  int ok = 0, limited = 0;
+  char url[256];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs", d2.http);
+  for (int i = 0; i < 100; i++) {
+    farm_buf_t b;
+    long st = farm_http("GET", url, NULL, NULL, 0, &b);
+    if (st == 200) ok++;
+    if (st == 429) {
+      limited++;
+      ASSERT(b.data && strstr(b.data, "rate limit"));
+    }
+    free(b.data);
+  }
+  printf("rate limit 20/s: %d of 100 quick requests served, %d answered 429\n", ok, limited);
+  ASSERT(limited > 0 && ok >= 20 && ok + limited == 100);
+  sleep(1);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  free(b.data);
+  ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -457,6 +530,8 @@ int main(int argc, char **argv) {
   test_bad_input_while_running();
   test_auth();
   test_default_tokens();
+  test_slowloris();
+  test_rate_limit();
   /* Everything leaves cleanly on SIGTERM. */
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
