@@ -198,6 +198,9 @@ int ibpt_http_request(ibpt_http_t *h, const char *method, const char *path,
   h->errbuf[0] = '\0';
   curl_easy_setopt(c, CURLOPT_URL, url);
   curl_easy_setopt(c, CURLOPT_PROTOCOLS_STR, "http,https");
+  /* A daemon with its own certificate: trust the CA in $IBPT_CA. */
+  const char *ca = getenv("IBPT_CA");
+  if (ca && *ca) curl_easy_setopt(c, CURLOPT_CAINFO, ca);
   curl_easy_setopt(c, CURLOPT_FOLLOWLOCATION, 0L);
   curl_easy_setopt(c, CURLOPT_NOSIGNAL, 1L);
   curl_easy_setopt(c, CURLOPT_CONNECTTIMEOUT_MS, IBPT_HTTP_CONNECT_TIMEOUT_MS);

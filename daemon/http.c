@@ -701,6 +701,29 @@ static void on_accept(uv_stream_t *listener, int status) {
   h2o_accept(&h->accept_ctx, sock);
 }
 
+/* A TLS server context from a PEM certificate chain and key: TLS 1.2 or
+ * newer, HTTP/2 and HTTP/1.1 offered through ALPN. */
+static SSL_CTX *tls_context(const char *cert, const char *key, ibpt_diag_t *diag) {
+  SSL_CTX *ctx = SSL_CTX_new(TLS_server_method());
+  if (!ctx) {
+    ibpt_diag_set(diag, IBPT_EIO, "TLS: cannot create a context");
+    return NULL;
+  }
+  SSL_CTX_set_min_proto_version(ctx, TLS1_2_VERSION);
+  if (SSL_CTX_use_certificate_chain_file(ctx, cert) != 1) {
+    ibpt_diag_set(diag, IBPT_EIO, "--tls-cert: cannot load a PEM certificate chain from %s", cert);
+    SSL_CTX_free(ctx);
+    return NULL;
+  }
+  if (SSL_CTX_use_PrivateKey_file(ctx, key, SSL_FILETYPE_PEM) != 1 || SSL_CTX_check_private_key(ctx) != 1) {
+    ibpt_diag_set(diag, IBPT_EIO, "--tls-key: cannot load %s, or it does not match the certificate", key);
+    SSL_CTX_free(ctx);
+    return NULL;
+  }
+  h2o_ssl_register_alpn_protocols(ctx, h2o_http2_alpn_protocols);
+  return ctx;
+}
+
 int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   http_t *h = calloc(1, sizeof(*h));
   if (!h) return IBPT_ENOMEM;
@@ -721,6 +744,10 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   h2o_context_init(&h->ctx, d->loop, &h->config);
   h->accept_ctx.ctx = &h->ctx;
   h->accept_ctx.hosts = h->config.hosts;
+  if (d->tls_cert) {
+    h->accept_ctx.ssl_ctx = tls_context(d->tls_cert, d->tls_key, diag);
+    if (!h->accept_ctx.ssl_ctx) return IBPT_EIO;
+  }
 
   struct sockaddr_storage sa;
   if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&

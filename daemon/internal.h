@@ -152,6 +152,7 @@ struct daemon_s {
   void *db;    /* sqlite3 */
   uint64_t checkpoint_ms;
   double rate_limit; /* HTTP requests per second per client address; 0: none */
+  const char *tls_cert, *tls_key; /* PEM files: HTTPS on the client port */
   uv_timer_t checkpoint_timer;
   void *http;  /* http.c's state */
 };

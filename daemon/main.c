@@ -63,6 +63,7 @@ static void usage(FILE *f) {
              "  --data     data folder for jobs and images (default ./ibpt-data)\n"
              "  --checkpoint SECONDS  how often unfinished jobs are checkpointed (default 10)\n"
              "  --rate-limit N  HTTP requests per second per client address (default 5000; 0: none)\n"
+             "  --tls-cert FILE --tls-key FILE  serve HTTPS on the client port (PEM)\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
              "             token left in DATA/admin.token and DATA/worker.token)\n"
              "The chosen addresses are printed on the first line of standard output.\n");
@@ -94,6 +95,7 @@ static int token_command(int argc, char **argv) {
 int main(int argc, char **argv) {
   const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
   double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0, rate_limit = DAEMON_RATE_LIMIT;
+  const char *tls_cert = NULL, *tls_key = NULL;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
@@ -112,6 +114,10 @@ int main(int argc, char **argv) {
       data = argv[++i];
     else if (!strcmp(argv[i], "--auth"))
       auth = argv[++i];
+    else if (!strcmp(argv[i], "--tls-cert"))
+      tls_cert = argv[++i];
+    else if (!strcmp(argv[i], "--tls-key"))
+      tls_key = argv[++i];
     else if (!strcmp(argv[i], "--checkpoint")) {
       char *end;
       double sec = strtod(argv[++i], &end);
@@ -139,6 +145,12 @@ int main(int argc, char **argv) {
   signal(SIGPIPE, SIG_IGN);
   d.loop = uv_default_loop();
   d.rate_limit = rate_limit;
+  if ((tls_cert == NULL) != (tls_key == NULL)) {
+    fprintf(stderr, "ibpt-daemon: --tls-cert and --tls-key go together\n");
+    return 2;
+  }
+  d.tls_cert = tls_cert;
+  d.tls_key = tls_key;
   snprintf(d.data_dir, sizeof(d.data_dir), "%s", data);
   if (mkdir_p(d.data_dir) != 0) {
     fprintf(stderr, "ibpt-daemon: cannot create the data folder %s\n", d.data_dir);
@@ -188,7 +200,8 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
-  printf("ibpt-daemon http %s workers %s data %s\n", d.http_addr, d.workers_addr, d.data_dir);
+  printf("ibpt-daemon http %s workers %s data %s%s\n", d.http_addr, d.workers_addr, d.data_dir,
+         d.tls_cert ? " tls" : "");
   fflush(stdout);
   uv_timer_init(d.loop, &d.tick);
   d.tick.data = &d;

@@ -128,8 +128,10 @@ static inline size_t farm_collect(char *p, size_t s, size_t n, void *u) {
   return s * n;
 }
 
-/* The bearer token farm_http() sends; NULL for none. */
+/* The bearer token farm_http() sends, and the CA file it trusts for
+ * https; NULL for none. */
 static const char *g_farm_token;
+static const char *g_farm_ca;
 
 /* One HTTP request; returns the status (or -1) and the body in *out
  * (caller frees out->data). */
@@ -159,6 +161,7 @@ static inline long farm_http(const char *method, const char *url, const char *ct
   curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, farm_collect);
   curl_easy_setopt(c, CURLOPT_WRITEDATA, out);
   curl_easy_setopt(c, CURLOPT_TIMEOUT, 60L);
+  if (g_farm_ca) curl_easy_setopt(c, CURLOPT_CAINFO, g_farm_ca);
   long status = -1;
   if (curl_easy_perform(c) == CURLE_OK) curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &status);
   curl_slist_free_all(h);

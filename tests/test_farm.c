@@ -16,6 +16,8 @@
  *     token is refused; a daemon without --auth makes its own tokens.
  *  5. Limits: a slowloris client is cut off while other requests are
  *     served; past the request-rate limit the daemon answers 429.
+ *  6. TLS on the HTTP port: a client trusting the daemon's CA is served,
+ *     one trusting another CA is refused, plain HTTP gets nothing.
  */
 #include <errno.h>
 #include <math.h>
@@ -492,6 +494,50 @@ static void test_rate_limit(void) {
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 
+/* A self-signed certificate for 127.0.0.1 (openssl from Debian). */
+static void make_cert(const char *name) {
+  char cmd[1400];
+  snprintf(cmd, sizeof(cmd),
+           "openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=127.0.0.1 "
+           "-addext subjectAltName=IP:127.0.0.1 -keyout %s/%s.key -out %s/%s.crt > /dev/null 2>&1",
+           g_dir, name, g_dir, name);
+  ASSERT_EQ_INT(system(cmd), 0);
+}
+
+static void test_tls(void) {
+  make_cert("good");
+  make_cert("other");
+  char data[300], log[300], auth[300], cert[300], key[300], good[300], other[300];
+  snprintf(data, sizeof(data), "%s/data-tls", g_dir);
+  snprintf(log, sizeof(log), "%s/daemon-tls.log", g_dir);
+  snprintf(auth, sizeof(auth), "%s/auth.json", g_dir);
+  snprintf(cert, sizeof(cert), "%s/good.crt", g_dir);
+  snprintf(key, sizeof(key), "%s/good.key", g_dir);
+  snprintf(good, sizeof(good), "%s/good.crt", g_dir);
+  snprintf(other, sizeof(other), "%s/other.crt", g_dir);
+  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data,
+                  "--auth", auth, "--tls-cert", cert, "--tls-key", key, NULL};
+  daemon_proc_t d2;
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d2), 0);
+  char url[256];
+  snprintf(url, sizeof(url), "https://%s/api/v1/jobs", d2.http);
+  farm_buf_t b;
+  g_farm_ca = good;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  free(b.data);
+  g_farm_ca = other;
+  long st = farm_http("GET", url, NULL, NULL, 0, &b);
+  free(b.data);
+  ASSERT_EQ_INT(st, -1); /* the certificate does not verify: no HTTP status at all */
+  g_farm_ca = NULL;
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs", d2.http);
+  st = farm_http("GET", url, NULL, NULL, 0, &b);
+  free(b.data);
+  ASSERT(st != 200);
+  printf("TLS: served with the right CA, refused with another CA, plain HTTP not served (%ld)\n", st);
+  ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -532,6 +578,7 @@ int main(int argc, char **argv) {
   test_default_tokens();
   test_slowloris();
   test_rate_limit();
+  test_tls();
   /* Everything leaves cleanly on SIGTERM. */
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
