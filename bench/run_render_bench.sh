@@ -29,12 +29,12 @@ out=bench/results/render-$(hostname -s).md
   echo
   echo "## Splatting in the LT pass: compare-and-swap (default) against the exchange variant"
   echo
-  echo "Default (\\`atomic_cmpxchg\\` on the float's bits):"
+  echo "Default (atomic_cmpxchg on the float bits):"
   echo
   POCL_DEVICES="pthread" build-bench/bench/render_bench --spp "$spp" --only lt --no-bvh \
     "$shared/scenes/cornell-glass.json" "$shared/scenes/glasses.json"
   echo
-  echo "Exchange variant (\\`IBPT_KERNEL_DEFINES=-DIBPT_SPLAT_XCHG\\`):"
+  echo "Exchange variant (IBPT_KERNEL_DEFINES=-DIBPT_SPLAT_XCHG):"
   echo
   IBPT_KERNEL_DEFINES=-DIBPT_SPLAT_XCHG POCL_DEVICES="pthread" build-bench/bench/render_bench --spp "$spp" \
     --only lt --no-bvh "$shared/scenes/cornell-glass.json" "$shared/scenes/glasses.json"

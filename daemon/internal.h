@@ -82,6 +82,8 @@ struct worker {
   uint64_t last_seen_ms;
   uint64_t connected_ms;
   ibpt_frame_reader_t *reader;
+  struct ibpt_tls *tls; /* TLS session when the worker port has one */
+  ibpt_diag_t reader_diag;
   uint32_t num_devices;
   device_t devices[IBPT_WIRE_MAX_DEVICES];
   char scenes_sent[16][65]; /* scenes this connection has received (ring) */
@@ -152,7 +154,8 @@ struct daemon_s {
   void *db;    /* sqlite3 */
   uint64_t checkpoint_ms;
   double rate_limit; /* HTTP requests per second per client address; 0: none */
-  const char *tls_cert, *tls_key; /* PEM files: HTTPS on the client port */
+  const char *tls_cert, *tls_key; /* PEM files: TLS on both ports */
+  void *tls_ctx;                  /* the worker port's SSL_CTX */
   uv_timer_t checkpoint_timer;
   void *http;  /* http.c's state */
 };

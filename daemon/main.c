@@ -8,6 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/tls.h"
 #include "internal.h"
 
 /* The scheduler and the timeouts are checked this often. */
@@ -63,7 +64,8 @@ static void usage(FILE *f) {
              "  --data     data folder for jobs and images (default ./ibpt-data)\n"
              "  --checkpoint SECONDS  how often unfinished jobs are checkpointed (default 10)\n"
              "  --rate-limit N  HTTP requests per second per client address (default 5000; 0: none)\n"
-             "  --tls-cert FILE --tls-key FILE  serve HTTPS on the client port (PEM)\n"
+             "  --tls-cert FILE --tls-key FILE  TLS on both ports (PEM): HTTPS for clients, and\n"
+             "             workers must connect with --tls-ca\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
              "             token left in DATA/admin.token and DATA/worker.token)\n"
              "The chosen addresses are printed on the first line of standard output.\n");
@@ -151,6 +153,14 @@ int main(int argc, char **argv) {
   }
   d.tls_cert = tls_cert;
   d.tls_key = tls_key;
+  if (tls_cert) {
+    ibpt_diag_t tdiag = {{0}};
+    d.tls_ctx = ibpt_tls_server_context(tls_cert, tls_key, &tdiag);
+    if (!d.tls_ctx) {
+      fprintf(stderr, "ibpt-daemon: --tls-cert/--tls-key: %s\n", tdiag.msg);
+      return 1;
+    }
+  }
   snprintf(d.data_dir, sizeof(d.data_dir), "%s", data);
   if (mkdir_p(d.data_dir) != 0) {
     fprintf(stderr, "ibpt-daemon: cannot create the data folder %s\n", d.data_dir);
@@ -221,6 +231,7 @@ int main(int argc, char **argv) {
   uv_run(d.loop, UV_RUN_DEFAULT);
   auth_free(&d.auth);
   store_close(&d);
+  if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);
   fprintf(stderr, "ibpt-daemon: stopped\n");
   return 0;
 }

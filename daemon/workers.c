@@ -9,6 +9,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/tls.h"
 #include "ibpt_types.h"
 #include "internal.h"
 
@@ -33,7 +34,30 @@ static void on_write(uv_write_t *req, int status) {
   (void)status; /* a failed write shows up as a read error or a timeout */
 }
 
+static int raw_send(worker_t *w, ibpt_buf_t frame);
+
+/* Puts the TLS session's ciphertext on the wire. */
+static int tls_flush(worker_t *w) {
+  ibpt_buf_t out;
+  if (ibpt_tls_take_output(w->tls, &out) != 0) return IBPT_ENOMEM;
+  return out.len ? raw_send(w, out) : (free(out.base), 0);
+}
+
 int worker_send(worker_t *w, ibpt_buf_t frame) {
+  if (w->closing) {
+    free(frame.base);
+    return IBPT_EIO;
+  }
+  if (w->tls) {
+    ibpt_diag_t diag;
+    int err = ibpt_tls_write(w->tls, frame.base, frame.len, &diag);
+    free(frame.base);
+    return err ? err : tls_flush(w);
+  }
+  return raw_send(w, frame);
+}
+
+static int raw_send(worker_t *w, ibpt_buf_t frame) {
   if (w->closing) {
     free(frame.base);
     return IBPT_EIO;
@@ -66,6 +90,7 @@ static void on_close(uv_handle_t *h) {
   if (*it) *it = w->next;
   d->num_workers--;
   ibpt_frame_reader_free(w->reader);
+  ibpt_tls_free(w->tls);
   free((worker_conn_t *)w);
 }
 
@@ -310,6 +335,13 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
   *buf = uv_buf_init(c->rbuf, sizeof(c->rbuf));
 }
 
+/* Plaintext out of the TLS session goes to the frame reader. */
+static int on_plain(void *user, const char *data, size_t len) {
+  worker_t *w = user;
+  if (w->closing) return 1;
+  return ibpt_frame_reader_feed(w->reader, data, len, &w->reader_diag);
+}
+
 static void on_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf) {
   worker_t *w = s->data;
   if (w->closing) return;
@@ -319,7 +351,14 @@ static void on_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf) {
   }
   w->d->bytes_in += (uint64_t)nread;
   ibpt_diag_t diag = {{0}};
-  int err = ibpt_frame_reader_feed(w->reader, buf->base, (size_t)nread, &diag);
+  int err;
+  if (w->tls) {
+    err = ibpt_tls_feed(w->tls, buf->base, (size_t)nread, on_plain, w, &diag);
+    if (!w->closing) tls_flush(w);
+    if (err && w->reader_diag.msg[0]) diag = w->reader_diag;
+  } else {
+    err = ibpt_frame_reader_feed(w->reader, buf->base, (size_t)nread, &diag);
+  }
   if (err && !w->closing) {
     send_error(w, diag.msg);
     worker_drop(w, diag.msg);
@@ -364,6 +403,13 @@ static void on_connection(uv_stream_t *server, int status) {
     if (w->reader) send_error(w, "too many workers connected");
     worker_drop(w, "refused: connection cap or out of memory");
     return;
+  }
+  if (d->tls_ctx) {
+    w->tls = ibpt_tls_new(d->tls_ctx, 1, NULL);
+    if (!w->tls) {
+      worker_drop(w, "out of memory for TLS");
+      return;
+    }
   }
   uv_tcp_nodelay(&w->tcp, 1);
   uv_read_start((uv_stream_t *)&w->tcp, on_alloc, on_read);

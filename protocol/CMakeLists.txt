@@ -11,6 +11,7 @@ add_library(ibpt_protocol STATIC
   image_exr.c
   image_png.c
   token_file.c
+  tls_buf.c
   wire.c
   messages.c
 )
@@ -21,7 +22,7 @@ target_link_libraries(ibpt_protocol PRIVATE ${CJSON_LIB} ${EXRCORE_LIB}
   PkgConfig::ASSIMP PkgConfig::PNG m)
 
 # The wire protocol compresses payloads with zstd and hashes scenes with
-# OpenSSL's SHA-256.
+# OpenSSL: SHA-256 and TLS over buffers.
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 find_package(OpenSSL REQUIRED)
-target_link_libraries(ibpt_protocol PRIVATE PkgConfig::ZSTD OpenSSL::Crypto)
+target_link_libraries(ibpt_protocol PRIVATE PkgConfig::ZSTD OpenSSL::SSL OpenSSL::Crypto)

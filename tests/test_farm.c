@@ -535,6 +535,57 @@ static void test_tls(void) {
   free(b.data);
   ASSERT(st != 200);
   printf("TLS: served with the right CA, refused with another CA, plain HTTP not served (%ld)\n", st);
+  /* The worker port: a worker trusting the right CA joins and renders, one
+   * trusting another CA is refused (it verifies the daemon). */
+  char wlog[300], blog[300];
+  snprintf(wlog, sizeof(wlog), "%s/worker-tls.log", g_dir);
+  snprintf(blog, sizeof(blog), "%s/worker-tls-bad.log", g_dir);
+  setenv("IBPT_TLS_CA", good, 1);
+  pid_t wg = farm_start_worker(g_worker_bin, d2.workers, "0", "tls-good", wlog);
+  setenv("IBPT_TLS_CA", other, 1);
+  pid_t wb = farm_start_worker(g_worker_bin, d2.workers, "1", "tls-bad", blog);
+  unsetenv("IBPT_TLS_CA");
+  g_farm_ca = good;
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(url, sizeof(url), "https://%s/api/v1/jobs?spp=4&width=32&height=32&name=tls", d2.http);
+  ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &b), 201);
+  free(scene.data);
+  cJSON *j = cJSON_Parse(b.data);
+  free(b.data);
+  char jpath[128];
+  snprintf(jpath, sizeof(jpath), "/api/v1/jobs/%s", farm_str(j, "id"));
+  cJSON_Delete(j);
+  daemon_proc_t saved = g_d;
+  g_d = d2;
+  double t0 = farm_now();
+  int done = 0;
+  while (!done && farm_now() - t0 < 60) {
+    snprintf(url, sizeof(url), "https://%s%s", d2.http, jpath);
+    ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+    j = cJSON_Parse(b.data);
+    free(b.data);
+    done = !strcmp(farm_str(j, "state"), "done");
+    cJSON_Delete(j);
+    usleep(100000);
+  }
+  ASSERT(done);
+  snprintf(url, sizeof(url), "https://%s/api/v1/workers", d2.http);
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  ASSERT_STR_CONTAINS(b.data, "tls-good");
+  ASSERT(strstr(b.data, "tls-bad") == NULL);
+  free(b.data);
+  g_d = saved;
+  g_farm_ca = NULL;
+  farm_stop(wb, SIGTERM);
+  ASSERT_EQ_INT(farm_stop(wg, SIGTERM), 0);
+  farm_buf_t lb;
+  ASSERT_EQ_INT(farm_read_file(blog, &lb), 0);
+  ASSERT_STR_CONTAINS(lb.data, "does not verify");
+  free(lb.data);
+  printf("TLS on the worker port: the worker with the right CA rendered the job, the other was refused\n");
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 

@@ -17,6 +17,7 @@
 
 #include "farm_worker.h"
 #include "ibpt/scene.h"
+#include "ibpt/tls.h"
 #include "ibpt/wire.h"
 #include "ibpt_worker.h"
 
@@ -74,6 +75,10 @@ struct farm {
   unsigned backoff_ms;
   uint32_t heartbeat_ms;
   ibpt_frame_reader_t *reader;
+  void *tls_ctx;   /* client SSL_CTX when --tls-ca is given */
+  ibpt_tls_t *tls; /* the session of the current connection */
+  char host[256];  /* the daemon's address, for certificate checks */
+  ibpt_diag_t reader_diag;
   ibpt_wire_limits_t limits;
   char rbuf[64 * 1024];
   pthread_mutex_t lock;
@@ -105,7 +110,32 @@ static void on_write(uv_write_t *req, int status) {
   free(w);
 }
 
+static void raw_send(farm_t *f, ibpt_buf_t frame);
+
+static void tls_flush(farm_t *f) {
+  ibpt_buf_t out;
+  if (ibpt_tls_take_output(f->tls, &out) == 0 && out.len)
+    raw_send(f, out);
+  else
+    free(out.base);
+}
+
 static void send_frame(farm_t *f, ibpt_buf_t frame) {
+  if (!f->connected) {
+    free(frame.base);
+    return;
+  }
+  if (f->tls) {
+    ibpt_diag_t diag;
+    ibpt_tls_write(f->tls, frame.base, frame.len, &diag);
+    free(frame.base);
+    tls_flush(f);
+    return;
+  }
+  raw_send(f, frame);
+}
+
+static void raw_send(farm_t *f, ibpt_buf_t frame) {
   if (!f->connected) {
     free(frame.base);
     return;
@@ -335,6 +365,8 @@ static void disconnect(farm_t *f, const char *why) {
   drop_queues(f);
   ibpt_frame_reader_free(f->reader);
   f->reader = NULL;
+  ibpt_tls_free(f->tls);
+  f->tls = NULL;
   uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
 }
 
@@ -503,6 +535,12 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
   *buf = uv_buf_init(f->rbuf, sizeof(f->rbuf));
 }
 
+static int on_plain(void *user, const char *data, size_t len) {
+  farm_t *f = user;
+  if (!f->reader) return 1;
+  return ibpt_frame_reader_feed(f->reader, data, len, &f->reader_diag);
+}
+
 static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
   farm_t *f = st->data;
   if (nread < 0) {
@@ -511,8 +549,17 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
   }
   if (!f->reader) return;
   ibpt_diag_t diag = {{0}};
-  if (ibpt_frame_reader_feed(f->reader, buf->base, (size_t)nread, &diag) < 0 && f->connected) {
-    fprintf(stderr, "ibpt-worker: bad frame from the daemon: %s\n", diag.msg);
+  int err;
+  if (f->tls) {
+    f->reader_diag.msg[0] = '\0';
+    err = ibpt_tls_feed(f->tls, buf->base, (size_t)nread, on_plain, f, &diag);
+    if (f->tls) tls_flush(f);
+    if (err && f->reader_diag.msg[0]) diag = f->reader_diag;
+  } else {
+    err = ibpt_frame_reader_feed(f->reader, buf->base, (size_t)nread, &diag);
+  }
+  if (err < 0 && f->connected) {
+    fprintf(stderr, "ibpt-worker: %s\n", diag.msg);
     disconnect(f, diag.msg);
   }
 }
@@ -533,6 +580,10 @@ static void on_connect(uv_connect_t *req, int status) {
   }
   f->connected = 1;
   f->reader = ibpt_frame_reader_new(&f->limits, on_frame, f);
+  if (f->tls_ctx) {
+    f->tls = ibpt_tls_new(f->tls_ctx, 0, f->host);
+    if (f->tls) tls_flush(f); /* the ClientHello */
+  }
   uv_tcp_nodelay(&f->tcp, 1);
   uv_read_start((uv_stream_t *)&f->tcp, on_alloc, on_read);
   fprintf(stderr, "ibpt-worker: connected to %s\n", f->opt->connect);
@@ -547,6 +598,7 @@ static void try_connect(farm_t *f) {
   if (!colon || hl == 0 || hl >= sizeof(host)) return;
   memcpy(host, f->opt->connect, hl);
   host[hl] = '\0';
+  snprintf(f->host, sizeof(f->host), "%s", host);
   int port = atoi(colon + 1);
   struct sockaddr_storage sa;
   if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&
@@ -665,6 +717,14 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
   f.sigterm.data = f.sigint.data = &f;
   uv_signal_start(&f.sigterm, on_signal, SIGTERM);
   uv_signal_start(&f.sigint, on_signal, SIGINT);
+  if (opt->tls_ca) {
+    ibpt_diag_t diag = {{0}};
+    f.tls_ctx = ibpt_tls_client_context(opt->tls_ca, &diag);
+    if (!f.tls_ctx) {
+      fprintf(stderr, "ibpt-worker: --tls-ca: %s\n", diag.msg);
+      return 2;
+    }
+  }
   for (int i = 0; i < ndev; i++) {
     f.devs[i].f = &f;
     f.devs[i].index = indices[i];
@@ -686,6 +746,8 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
   }
   for (int i = 0; i < SCENE_CACHE; i++) free(f.scenes[i].blob);
   ibpt_frame_reader_free(f.reader);
+  ibpt_tls_free(f.tls);
+  if (f.tls_ctx) ibpt_tls_context_free(f.tls_ctx);
   uv_loop_close(f.loop);
   pthread_mutex_destroy(&f.lock);
   pthread_cond_destroy(&f.cond);

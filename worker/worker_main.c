@@ -14,16 +14,17 @@
 #define MAX_DEVICES 64
 
 static void usage(FILE *f) {
-  fprintf(f, "usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME] [--token-file FILE]\n"
+  fprintf(f, "usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME] [--token-file FILE] [--tls-ca FILE]\n"
              "  --connect  the daemon's worker port, e.g. 127.0.0.1:7071\n"
              "  --devices  OpenCL devices to use (indices from ibpt-render --list-devices; default all)\n"
              "  --name     name shown in the farm status (default the host name)\n"
+             "  --tls-ca   CA certificate (PEM): connect with TLS and verify the daemon (default $IBPT_TLS_CA)\n"
              "  --token-file  file holding the worker token (default $IBPT_WORKER_TOKEN, else the\n"
              "             worker.token a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n");
 }
 
 int main(int argc, char **argv) {
-  const char *connect = NULL, *devices = "all", *name = NULL, *token_file = NULL;
+  const char *connect = NULL, *devices = "all", *name = NULL, *token_file = NULL, *tls_ca = getenv("IBPT_TLS_CA");
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
       usage(stdout);
@@ -41,6 +42,8 @@ int main(int argc, char **argv) {
       name = argv[++i];
     else if (!strcmp(argv[i], "--token-file"))
       token_file = argv[++i];
+    else if (!strcmp(argv[i], "--tls-ca"))
+      tls_ca = argv[++i];
     else {
       fprintf(stderr, "ibpt-worker: unknown option %s (see --help)\n", argv[i]);
       return 2;
@@ -110,7 +113,8 @@ int main(int argc, char **argv) {
   /* Test hook: IBPT_FAULT_DEVICE=N makes device N fail every launch, as a
    * device that lost its context would. */
   const char *fault = getenv("IBPT_FAULT_DEVICE");
-  farm_options_t opt = {connect, name, token, fault && *fault ? atoi(fault) : -1};
+  farm_options_t opt = {connect, name, token, fault && *fault ? atoi(fault) : -1,
+                        tls_ca && *tls_ca ? tls_ca : NULL};
   int rc = farm_worker_run(&opt, devs, idx, nopen);
   for (int i = 0; i < nopen; i++) ibpt_device_close(devs[i]);
   return rc;
