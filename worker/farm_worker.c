@@ -71,7 +71,7 @@ struct farm {
   uv_timer_t heartbeat, reconnect;
   uv_async_t wake;
   uv_signal_t sigterm, sigint;
-  int connected, connecting, stopping, tcp_open, welcomed;
+  int connected, connecting, stopping, tcp_open, welcomed, resolving;
   unsigned backoff_ms;
   uint32_t heartbeat_ms;
   ibpt_frame_reader_t *reader;
@@ -590,8 +590,35 @@ static void on_connect(uv_connect_t *req, int status) {
   send_hello(f);
 }
 
+static void connect_to(farm_t *f, const struct sockaddr *sa) {
+  uv_tcp_init(f->loop, &f->tcp);
+  f->tcp.data = f;
+  f->tcp_open = 1;
+  f->connecting = 1;
+  f->connect_req.data = f;
+  if (uv_tcp_connect(&f->connect_req, &f->tcp, sa, on_connect) != 0) {
+    f->connecting = 0;
+    uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+  }
+}
+
+static void on_resolved(uv_getaddrinfo_t *req, int status, struct addrinfo *res) {
+  farm_t *f = req->data;
+  free(req);
+  f->resolving = 0;
+  if (status != 0 || !res || f->stopping) {
+    if (status != 0 && f->backoff_ms <= BACKOFF_MIN_MS)
+      fprintf(stderr, "ibpt-worker: cannot resolve %s: %s (retrying)\n", f->host, uv_strerror(status));
+    if (res) uv_freeaddrinfo(res);
+    schedule_reconnect(f);
+    return;
+  }
+  connect_to(f, res->ai_addr);
+  uv_freeaddrinfo(res);
+}
+
 static void try_connect(farm_t *f) {
-  if (f->stopping || f->tcp_open) return;
+  if (f->stopping || f->tcp_open || f->resolving) return;
   char host[256];
   const char *colon = strrchr(f->opt->connect, ':');
   size_t hl = colon ? (size_t)(colon - f->opt->connect) : 0;
@@ -601,21 +628,24 @@ static void try_connect(farm_t *f) {
   snprintf(f->host, sizeof(f->host), "%s", host);
   int port = atoi(colon + 1);
   struct sockaddr_storage sa;
-  if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&
-      uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) != 0) {
-    fprintf(stderr, "ibpt-worker: --connect: %s is not a numeric address\n", host);
-    f->exit_code = 2;
-    f->stopping = 1;
+  if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) == 0 ||
+      uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) == 0) {
+    connect_to(f, (struct sockaddr *)&sa);
     return;
   }
-  uv_tcp_init(f->loop, &f->tcp);
-  f->tcp.data = f;
-  f->tcp_open = 1;
-  f->connecting = 1;
-  f->connect_req.data = f;
-  if (uv_tcp_connect(&f->connect_req, &f->tcp, (struct sockaddr *)&sa, on_connect) != 0) {
-    f->connecting = 0;
-    uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+  /* A host name (e.g. a Kubernetes service): resolved off the loop. */
+  uv_getaddrinfo_t *req = malloc(sizeof(*req));
+  if (!req) return;
+  req->data = f;
+  struct addrinfo hints;
+  memset(&hints, 0, sizeof(hints));
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  f->resolving = 1;
+  if (uv_getaddrinfo(f->loop, req, on_resolved, host, colon + 1, &hints) != 0) {
+    f->resolving = 0;
+    free(req);
+    schedule_reconnect(f);
   }
 }
 

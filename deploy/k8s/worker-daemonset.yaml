@@ -58,6 +58,14 @@ spec:
               value: compute,utility
             - name: IBPT_CACHE_DIR
               value: /var/cache/ibpt/kernels
+            # The worker token (ibpt-daemon token new NAME worker --auth FILE), from a Secret:
+            #   kubectl -n ibpt create secret generic ibpt-worker-token --from-literal=token=TOKEN
+            - name: IBPT_WORKER_TOKEN
+              valueFrom:
+                secretKeyRef:
+                  name: ibpt-worker-token
+                  key: token
+                  optional: true
             - name: XDG_CACHE_HOME
               value: /var/cache/ibpt
             - name: CUDA_CACHE_PATH
