@@ -131,8 +131,13 @@ int main(int argc, char **argv) {
   fprintf(csv, "technique,spp,seconds,mse_all,mse_caustic,mse_other\n");
   printf("| spp | PT s | IBPT s | PT MSE all | IBPT MSE all | PT MSE caustic | IBPT MSE caustic | "
          "equal-spp ratio caustic | equal-time ratio caustic | equal-time ratio all | "
-         "equal-time ratio non-caustic |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+         "equal-time ratio non-caustic | equal-time ratio caustic, reference noise removed |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   float *img = malloc(sizeof(float) * npix * 3);
+  /* The reference's own squared error inflates every measured MSE by the
+   * same amount; IBPT's error falls as 1/spp, so the reference (IBPT at
+   * ref_spp) carries about MSE_IBPT(1 spp) / (ref_spp + 1) of it. */
+  double ref_noise_caustic = -1;
   for (uint32_t spp = 1, k = 0; spp <= max_spp; spp *= 2, k++) {
     mse_t m[2];
     double secs[2];
@@ -147,11 +152,15 @@ int main(int argc, char **argv) {
               m[t].caustic, m[t].other);
       ibpt_render_result_free(&r);
     }
-    printf("| %u | %.2f | %.2f | %.4g | %.4g | %.4g | %.4g | %.1f | %.1f | %.2f | %.2f |\n", spp,
+    if (ref_noise_caustic < 0) ref_noise_caustic = m[1].caustic / (ref_spp + 1.0);
+    double pc = m[0].caustic - ref_noise_caustic, ic = m[1].caustic - ref_noise_caustic;
+    char corrected[32] = "-";
+    if (pc > 0 && ic > 0) snprintf(corrected, sizeof(corrected), "%.1f", pc * secs[0] / (ic * secs[1]));
+    printf("| %u | %.2f | %.2f | %.4g | %.4g | %.4g | %.4g | %.1f | %.1f | %.2f | %.2f | %s |\n", spp,
            secs[0], secs[1], m[0].all, m[1].all, m[0].caustic, m[1].caustic,
            m[0].caustic / m[1].caustic, m[0].caustic * secs[0] / (m[1].caustic * secs[1]),
            m[0].all * secs[0] / (m[1].all * secs[1]),
-           m[0].other * secs[0] / (m[1].other * secs[1]));
+           m[0].other * secs[0] / (m[1].other * secs[1]), corrected);
     fflush(stdout);
   }
   fclose(csv);

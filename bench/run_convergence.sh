@@ -24,7 +24,8 @@ out=bench/results/convergence-$host.md
   echo "Machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores; OpenCL on PoCL (all devices)."
   echo "Command: \`bench/run_convergence.sh $ref $max\`. Ratios are PT's MSE over IBPT's"
   echo "(equal time: MSE x seconds, as MSE falls as 1/time for an unbiased estimator)."
-  echo "The reference's own noise (about 1/$((ref / max)) of the 64-spp IBPT error) is not subtracted."
+  echo "The reference's own noise (about 1/$((ref / max)) of the 64-spp IBPT error) inflates both MSEs;"
+  echo "the last column removes an estimate of it (IBPT's 1-spp MSE / (REF_SPP + 1))."
   for s in cornell-glass glasses; do
     echo
     echo "## $s"

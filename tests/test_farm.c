@@ -637,6 +637,10 @@ int main(int argc, char **argv) {
   printf("workers and daemon exited with 0 on SIGTERM\n");
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   curl_global_cleanup();
+  /* Passed: the logs and data are not needed any more. */
+  char rm[400];
+  snprintf(rm, sizeof(rm), "rm -rf '%s'", g_dir);
+  if (system(rm) != 0) fprintf(stderr, "could not remove %s\n", g_dir);
   printf("test_farm: all passed\n");
   return 0;
 }

@@ -281,6 +281,10 @@ int main(int argc, char **argv) {
   test_device_faults();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   curl_global_cleanup();
+  /* Passed: the logs and data are not needed any more. */
+  char rm[400];
+  snprintf(rm, sizeof(rm), "rm -rf '%s'", g_dir);
+  if (system(rm) != 0) fprintf(stderr, "could not remove %s\n", g_dir);
   printf("test_faults: all passed\n");
   return 0;
 }
