@@ -99,4 +99,34 @@ static inline void specular_tiles(const ibpt_buf_t *blob, int tile, int *mask) {
     }
 }
 
+/*
+ * Whether two renders of the same sample indices agree: every 8x8 tile's
+ * sum, per channel, to `tol` relative (summation order is all that may
+ * differ; a lost or doubled assignment moves a tile by percents). Prints
+ * the worst difference; returns 1 when all agree.
+ */
+static inline int tiles_agree(const float *a, const float *b, int size, double tol, const char *what) {
+  double worst = 0;
+  int ok = 1;
+  for (int ty = 0; ty < size / 8; ty++)
+    for (int tx = 0; tx < size / 8; tx++)
+      for (int c = 0; c < 3; c++) {
+        double sa = 0, sb = 0;
+        for (int y = 0; y < 8; y++)
+          for (int x = 0; x < 8; x++) {
+            size_t i = 3 * ((size_t)(ty * 8 + y) * (size_t)size + (size_t)(tx * 8 + x)) + (size_t)c;
+            sa += a[i];
+            sb += b[i];
+          }
+        double rel = fabs(sa - sb) / (fabs(sb) + 1e-6);
+        if (rel > worst) worst = rel;
+        if (!(rel < tol)) {
+          fprintf(stderr, "%s: tile (%d,%d) channel %d: %.7g vs %.7g\n", what, tx, ty, c, sa, sb);
+          ok = 0;
+        }
+      }
+  printf("%s: every tile agrees with the local render (worst relative difference %.2g)\n", what, worst);
+  return ok;
+}
+
 #endif

@@ -8,6 +8,7 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "bvh/intersect.h"
 #include "ibpt/scene.h"
 
 static inline uint64_t gen_next(uint64_t *s) {
@@ -60,6 +61,20 @@ static inline int gen_random_scene(ibpt_scene_desc_t *d, uint32_t nt, uint32_t n
     if (ibpt_scene_desc_add_sphere(d, &sp) != 0) return -1;
   }
   return 0;
+}
+
+/* The closest hit before tmax over every primitive of the scene, without
+ * the BVH: the reference for traversal tests. */
+static inline int gen_brute_force(const scene_t *sc, ray_t r, float tmax, float *t_out, uint32_t *prim) {
+  float t = tmax, bu, bv;
+  uint32_t best = IBPT_NO_INDEX;
+  for (uint32_t i = 0; i < sc->h->num_triangles; i++)
+    if (intersect_triangle(&sc->triangles[i], r, 0.0f, &t, &bu, &bv)) best = i;
+  for (uint32_t i = 0; i < sc->h->num_spheres; i++)
+    if (intersect_sphere(&sc->spheres[i], r, 0.0f, &t)) best = i | IBPT_PRIM_SPHERE_BIT;
+  *t_out = t;
+  *prim = best;
+  return best != IBPT_NO_INDEX;
 }
 
 #endif

@@ -52,18 +52,6 @@ static void check_node(const ibpt_scene_blob_view_t *v, uint32_t ni, const float
   }
 }
 
-/* Brute force closest hit over every primitive. */
-static int brute_force(const scene_t *sc, ray_t r, float tmax, float *t_out, uint32_t *prim) {
-  float t = tmax, bu, bv;
-  uint32_t best = IBPT_NO_INDEX;
-  for (uint32_t i = 0; i < sc->h->num_triangles; i++)
-    if (intersect_triangle(&sc->triangles[i], r, 0.0f, &t, &bu, &bv)) best = i;
-  for (uint32_t i = 0; i < sc->h->num_spheres; i++)
-    if (intersect_sphere(&sc->spheres[i], r, 0.0f, &t)) best = i | IBPT_PRIM_SPHERE_BIT;
-  *t_out = t;
-  *prim = best;
-  return best != IBPT_NO_INDEX;
-}
 
 static void test_tree_and_traversal(void) {
   ibpt_scene_desc_t d;
@@ -92,7 +80,7 @@ static void test_tree_and_traversal(void) {
     hit_t h;
     float tb;
     uint32_t pb;
-    int gb = brute_force(&sc, r, 1e30f, &tb, &pb);
+    int gb = gen_brute_force(&sc, r, 1e30f, &tb, &pb);
     int gh = scene_intersect(&sc, r, 0.0f, 1e30f, 0, &h);
     ASSERT_EQ_INT(gh, gb);
     if (gb) {

@@ -110,28 +110,8 @@ static float *local_image(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t
   return rgb;
 }
 
-/* Tile means (8x8 tiles) agree to 1e-4 relative: the same samples, summed
- * in another order (LT splats are float atomics, launches group samples
- * differently). A lost or doubled assignment moves a tile by percents. */
 static void compare_images(const float *a, const float *b, const char *what) {
-  double worst = 0;
-  for (int ty = 0; ty < SIZE / 8; ty++)
-    for (int tx = 0; tx < SIZE / 8; tx++)
-      for (int c = 0; c < 3; c++) {
-        double sa = 0, sb = 0;
-        for (int y = 0; y < 8; y++)
-          for (int x = 0; x < 8; x++) {
-            size_t i = 3 * ((size_t)(ty * 8 + y) * SIZE + tx * 8 + x) + (size_t)c;
-            sa += a[i];
-            sb += b[i];
-          }
-        double rel = fabs(sa - sb) / (fabs(sb) + 1e-6);
-        if (rel > worst) worst = rel;
-        if (!(rel < 1e-4))
-          fprintf(stderr, "%s: tile (%d,%d) channel %d: farm %.7g, local %.7g\n", what, tx, ty, c, sa, sb);
-        ASSERT(rel < 1e-4);
-      }
-  printf("%s: every tile agrees with the local render (worst relative difference %.2g)\n", what, worst);
+  ASSERT(tiles_agree(a, b, SIZE, 1e-4, what));
 }
 
 static void test_render_and_status(ibpt_device_t **devs, int ndev) {

@@ -256,23 +256,7 @@ int main(int argc, char **argv) {
   ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, SPP, 5, &r), 0);
   float *clean = malloc(sizeof(float) * SIZE * SIZE * 3);
   ibpt_render_result_image(&r, clean, NULL, NULL);
-  double worst = 0;
-  for (int ty = 0; ty < SIZE / 8; ty++)
-    for (int tx = 0; tx < SIZE / 8; tx++)
-      for (int c = 0; c < 3; c++) {
-        double sa = 0, sb = 0;
-        for (int y = 0; y < 8; y++)
-          for (int x = 0; x < 8; x++) {
-            size_t i = 3 * ((size_t)(ty * 8 + y) * SIZE + tx * 8 + x) + (size_t)c;
-            sa += farm[i];
-            sb += clean[i];
-          }
-        double rel = fabs(sa - sb) / (fabs(sb) + 1e-6);
-        if (rel > worst) worst = rel;
-        if (!(rel < 1e-4)) fprintf(stderr, "tile (%d,%d) channel %d: farm %.7g clean %.7g\n", tx, ty, c, sa, sb);
-        ASSERT(rel < 1e-4);
-      }
-  printf("the final image agrees with a clean render of the same samples (worst tile difference %.2g)\n", worst);
+  ASSERT(tiles_agree(farm, clean, SIZE, 1e-4, "after crashes and restarts"));
   free(farm);
   free(clean);
   ibpt_render_result_free(&r);

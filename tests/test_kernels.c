@@ -12,17 +12,6 @@
 
 #define NUM_RAYS 50000
 
-static int brute_force(const scene_t *sc, ray_t r, float tmax, float *t_out, uint32_t *prim) {
-  float t = tmax, bu, bv;
-  uint32_t best = IBPT_NO_INDEX;
-  for (uint32_t i = 0; i < sc->h->num_triangles; i++)
-    if (intersect_triangle(&sc->triangles[i], r, 0.0f, &t, &bu, &bv)) best = i;
-  for (uint32_t i = 0; i < sc->h->num_spheres; i++)
-    if (intersect_sphere(&sc->spheres[i], r, 0.0f, &t)) best = i | IBPT_PRIM_SPHERE_BIT;
-  *t_out = t;
-  *prim = best;
-  return best != IBPT_NO_INDEX;
-}
 
 int main(void) {
   ibpt_diag_t diag = {{0}};
@@ -64,7 +53,7 @@ int main(void) {
     r.d = v3_load(rays + 6 * i + 3);
     float tb;
     uint32_t pb;
-    int gb = brute_force(&sc, r, tmax[i], &tb, &pb);
+    int gb = gen_brute_force(&sc, r, tmax[i], &tb, &pb);
     if (!gb) {
       if (out_t[i] >= 0) fprintf(stderr, "ray %d: kernel hit at %g, brute force missed\n", i, out_t[i]);
       ASSERT(out_t[i] < 0);
@@ -91,7 +80,7 @@ int main(void) {
     r.d = v3_load(rays + 6 * i + 3);
     float tb;
     uint32_t pb;
-    int gb = brute_force(&sc, r, tmax[i], &tb, &pb);
+    int gb = gen_brute_force(&sc, r, tmax[i], &tb, &pb);
     ASSERT_EQ_INT(out_t[i] >= 0, gb);
     if (gb) {
       occluded++;

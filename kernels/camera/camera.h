@@ -41,6 +41,14 @@ IBPT_DEVICE vec3 camera_film_dir(const camera_t *c, float fx, float fy) {
   return v3_add(c->forward, v3_add(v3_scale(c->right, sx), v3_scale(c->up, sy)));
 }
 
+/* A point on the lens disk, uniform by area, from (u1, u2); the lens
+ * centre for a pinhole. */
+IBPT_DEVICE vec3 camera_sample_lens(const camera_t *c, float u1, float u2) {
+  if (!(c->radius > 0.0f)) return c->origin;
+  vec3 d = sample_disk_concentric(u1, u2);
+  return v3_add(c->origin, v3_add(v3_scale(c->right, d.x * c->radius), v3_scale(c->up, d.y * c->radius)));
+}
+
 /* A camera ray through film point (fx, fy) from lens sample (u1, u2). The
  * direction is unit length; `*lens` receives the lens point. */
 IBPT_DEVICE ray_t camera_ray(const camera_t *c, float fx, float fy, float u1, float u2,
@@ -48,9 +56,7 @@ IBPT_DEVICE ray_t camera_ray(const camera_t *c, float fx, float fy, float u1, fl
   vec3 film = camera_film_dir(c, fx, fy);
   ray_t r;
   if (c->radius > 0.0f) {
-    vec3 d = sample_disk_concentric(u1, u2);
-    vec3 l = v3_add(c->origin, v3_add(v3_scale(c->right, d.x * c->radius),
-                                      v3_scale(c->up, d.y * c->radius)));
+    vec3 l = camera_sample_lens(c, u1, u2);
     vec3 focus = v3_madd(c->origin, film, c->focus);
     r.o = l;
     r.d = v3_normalize(v3_sub(focus, l));

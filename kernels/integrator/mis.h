@@ -20,6 +20,7 @@
 
 #include "../bsdf/bsdf.h"
 #include "../camera/camera.h"
+#include "surface.h"
 
 /* Caps the running float below float overflow, so that inf * 0 never
  * turns a weight into NaN on very long glossy paths; a path whose ratio
@@ -76,6 +77,22 @@ typedef struct {
   float pdf, pdf_rev; /* as sampled, solid angle; fallbacks */
   int delta;
 } mis_vertex_t;
+
+/* The pending vertex of a surface point after its BSDF sample. */
+IBPT_DEVICE mis_vertex_t mis_vertex(IBPT_GLOBAL const ibpt_material_t *mat, const surface_t *s,
+                                    vec3 w_back, float cos_back, const bsdf_sample_t *bs) {
+  mis_vertex_t v;
+  v.mat = mat;
+  v.p = s->p;
+  v.ng = s->ng;
+  v.ns = s->ns;
+  v.w_back = w_back;
+  v.cos_back = cos_back;
+  v.pdf = bs->pdf;
+  v.pdf_rev = bs->pdf_rev;
+  v.delta = bs->delta;
+  return v;
+}
 
 /*
  * For the segment from `v` to `next_p`: returns the ratio

@@ -65,12 +65,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
    * directly through a pinhole. */
   {
     float uq0 = rng_next(rng), uq1 = rng_next(rng);
-    vec3 x0 = cam->origin;
-    if (cam->radius > 0.0f) {
-      vec3 dk = sample_disk_concentric(uq0, uq1);
-      x0 = v3_add(x0, v3_add(v3_scale(cam->right, dk.x * cam->radius),
-                             v3_scale(cam->up, dk.y * cam->radius)));
-    }
+    vec3 x0 = camera_sample_lens(cam, uq0, uq1);
     vec3 d = v3_sub(ls.p, x0);
     float d2 = v3_dot(d, d);
     vec3 to_scene = v3_scale(d, 1.0f / ibpt_sqrt(d2));
@@ -156,12 +151,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
 
     /* Explicit light path (LE): connect v = v_{n+1} to a lens point. */
     if (!delta) {
-      vec3 x0 = cam->origin;
-      if (cam->radius > 0.0f) {
-        vec3 dk = sample_disk_concentric(ulens0, ulens1);
-        x0 = v3_add(x0, v3_add(v3_scale(cam->right, dk.x * cam->radius),
-                               v3_scale(cam->up, dk.y * cam->radius)));
-      }
+      vec3 x0 = camera_sample_lens(cam, ulens0, ulens1);
       vec3 d = v3_sub(s.p, x0);
       float d2 = v3_dot(d, d);
       vec3 to_scene = v3_scale(d, 1.0f / ibpt_sqrt(d2));
@@ -198,15 +188,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
     bsdf_sample_t bs;
     if (!bsdf_sample(mat, s.ns, s.ng, w_l, ub0, ub1, ub2, 0, &bs)) break;
     float cos_next = ibpt_fabs(v3_dot(s.ng, bs.wi));
-    pv.mat = mat;
-    pv.p = s.p;
-    pv.ng = s.ng;
-    pv.ns = s.ns;
-    pv.w_back = w_l;
-    pv.cos_back = cos_in;
-    pv.pdf = bs.pdf;
-    pv.pdf_rev = bs.pdf_rev;
-    pv.delta = bs.delta;
+    pv = mis_vertex(mat, &s, w_l, cos_in, &bs);
     /* Adjoint BSDF with shading normals (Veach 1997, 5.3). */
     float corr = cos_next > 0.0f && cos_in > 0.0f
                      ? ibpt_fabs(v3_dot(w_l, s.ns)) * cos_next /

@@ -131,15 +131,7 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
 
     bsdf_sample_t bs;
     if (!bsdf_sample(mat, s.ns, s.ng, wo, ub0, ub1, ub2, 1, &bs)) break;
-    pv.mat = mat;
-    pv.p = s.p;
-    pv.ng = s.ng;
-    pv.ns = s.ns;
-    pv.w_back = wo;
-    pv.cos_back = cos_in;
-    pv.pdf = bs.pdf;
-    pv.pdf_rev = bs.pdf_rev;
-    pv.delta = bs.delta;
+    pv = mis_vertex(mat, &s, wo, cos_in, &bs);
     beta = v3_mul(beta, bs.weight);
     prev_delta = bs.delta;
     if (m >= pp->rr_depth) {
