@@ -22,7 +22,6 @@
 /* Seconds a client may take to send a request, and idle keep-alive time:
  * a stalled client is cut off while others are served. */
 #define HTTP_REQ_TIMEOUT_MS 10000
-#define HTTP_MAX_CONNECTIONS 512
 
 /* Request-rate limit per client address: a token bucket of `rate`
  * requests per second holding up to two seconds' worth. Buckets live in a
@@ -412,7 +411,7 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
   }
   memcpy(p->sub.body, req->entity.base, req->entity.len);
   p->sub.body_len = req->entity.len;
-  p->sub.max_bytes = DAEMON_MAX_UPLOAD;
+  p->sub.max_bytes = d->max_upload;
   p->sub.max_files = DAEMON_MAX_BUNDLE_FILES;
   if (uv_queue_work(d->loop, &p->work, submit_work, submit_after) != 0) {
     p->token->p = NULL;
@@ -633,10 +632,11 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     cJSON *o = cJSON_CreateObject();
     cJSON *arr = cJSON_AddArrayToObject(o, "jobs");
     /* Newest first. */
-    job_t *list[DAEMON_MAX_JOBS];
+    job_t **list = malloc(sizeof(*list) * (d->num_jobs + 1));
     unsigned n = 0;
-    for (job_t *j = d->jobs; j && n < DAEMON_MAX_JOBS; j = j->next) list[n++] = j;
+    for (job_t *j = d->jobs; j && list && n < d->num_jobs; j = j->next) list[n++] = j;
     while (n > 0) cJSON_AddItemToArray(arr, job_json(d, list[--n]));
+    free(list);
     send_json(req, 200, o);
     return 0;
   }
@@ -692,7 +692,7 @@ static void on_accept(uv_stream_t *listener, int status) {
   c->h = h;
   uv_tcp_init(listener->loop, &c->tcp);
   h->connections++;
-  if (uv_accept(listener, (uv_stream_t *)&c->tcp) != 0 || h->connections > HTTP_MAX_CONNECTIONS ||
+  if (uv_accept(listener, (uv_stream_t *)&c->tcp) != 0 || h->connections > h->d->max_connections ||
       h->d->shutting_down) {
     uv_close((uv_handle_t *)&c->tcp, on_conn_close);
     return;
@@ -733,7 +733,7 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   snprintf(tmp, sizeof(tmp), "%s/tmp", d->data_dir);
   mkdir_p(tmp);
   h2o_config_init(&h->config);
-  h->config.max_request_entity_size = DAEMON_MAX_UPLOAD;
+  h->config.max_request_entity_size = d->max_upload;
   h->config.http1.req_timeout = HTTP_REQ_TIMEOUT_MS;
   h->config.server_name = h2o_iovec_init(H2O_STRLIT("ibpt-daemon"));
   h2o_hostconf_t *hc = h2o_config_register_host(&h->config, h2o_iovec_init(H2O_STRLIT("default")), 65535);

@@ -17,6 +17,7 @@
 /* Limits, documented in the README. */
 #define DAEMON_MAX_JOBS 1024           /* jobs kept (queued, running or finished) */
 #define DAEMON_MAX_WORKERS 256         /* worker connections at once */
+#define DAEMON_MAX_CONNECTIONS 512     /* HTTP connections at once */
 #define DAEMON_MAX_UPLOAD (512u << 20) /* bytes of one job submission */
 #define DAEMON_MAX_BUNDLE_FILES 4096   /* entries of a tar bundle */
 #define DAEMON_HEARTBEAT_MS 1000       /* workers send a heartbeat this often */
@@ -154,6 +155,9 @@ struct daemon_s {
   void *db;    /* sqlite3 */
   uint64_t checkpoint_ms;
   double rate_limit; /* HTTP requests per second per client address; 0: none */
+  /* Caps, from the DAEMON_* defaults or the command line. */
+  uint64_t max_upload;
+  uint32_t max_jobs, max_workers, max_connections;
   const char *tls_cert, *tls_key; /* PEM files: TLS on both ports */
   void *tls_ctx;                  /* the worker port's SSL_CTX */
   uv_timer_t checkpoint_timer;

@@ -49,7 +49,7 @@ const char *job_state_name(job_state_t s) {
 job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag) {
-  if (d->num_jobs >= DAEMON_MAX_JOBS) {
+  if (d->num_jobs >= d->max_jobs) {
     /* Forget the oldest finished job to make room, if there is one. */
     job_t **pp = NULL, **it;
     for (it = &d->jobs; *it; it = &(*it)->next)
@@ -57,8 +57,8 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
         pp = it;
     if (!pp) {
       free(blob);
-      ibpt_diag_set(diag, IBPT_ETOOBIG, "the daemon holds %u unfinished jobs, its cap",
-                    DAEMON_MAX_JOBS);
+      ibpt_diag_set(diag, IBPT_ETOOBIG, "jobs: the daemon holds %u unfinished jobs, its cap (--max-jobs)",
+                    d->max_jobs);
       return NULL;
     }
     job_t *old = *pp;

@@ -64,6 +64,10 @@ static void usage(FILE *f) {
              "  --data     data folder for jobs and images (default ./ibpt-data)\n"
              "  --checkpoint SECONDS  how often unfinished jobs are checkpointed (default 10)\n"
              "  --rate-limit N  HTTP requests per second per client address (default 5000; 0: none)\n"
+             "  --max-upload BYTES  largest job submission (default 512 MiB)\n"
+             "  --max-jobs N  jobs held, finished ones forgotten first (default 1024)\n"
+             "  --max-workers N  worker connections (default 256)\n"
+             "  --max-connections N  HTTP connections (default 512)\n"
              "  --tls-cert FILE --tls-key FILE  TLS on both ports (PEM): HTTPS for clients, and\n"
              "             workers must connect with --tls-ca\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
@@ -98,6 +102,8 @@ int main(int argc, char **argv) {
   const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
   double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0, rate_limit = DAEMON_RATE_LIMIT;
   const char *tls_cert = NULL, *tls_key = NULL;
+  uint64_t max_upload = DAEMON_MAX_UPLOAD;
+  uint32_t max_jobs = DAEMON_MAX_JOBS, max_workers = DAEMON_MAX_WORKERS, max_connections = DAEMON_MAX_CONNECTIONS;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
@@ -128,6 +134,20 @@ int main(int argc, char **argv) {
         return 2;
       }
       checkpoint_s = sec;
+    } else if (!strcmp(argv[i], "--max-upload") || !strcmp(argv[i], "--max-jobs") ||
+               !strcmp(argv[i], "--max-workers") || !strcmp(argv[i], "--max-connections")) {
+      const char *opt = argv[i];
+      char *end;
+      unsigned long long v = strtoull(argv[++i], &end, 10);
+      int upload = !strcmp(opt, "--max-upload");
+      if (*end || argv[i][0] == '-' || v < 1 || v > (upload ? (4ull << 30) : 1000000ull)) {
+        fprintf(stderr, "ibpt-daemon: %s must be a positive integer%s\n", opt, upload ? " of bytes up to 4 GiB" : " up to 1000000");
+        return 2;
+      }
+      if (upload) max_upload = v;
+      else if (!strcmp(opt, "--max-jobs")) max_jobs = (uint32_t)v;
+      else if (!strcmp(opt, "--max-workers")) max_workers = (uint32_t)v;
+      else max_connections = (uint32_t)v;
     } else if (!strcmp(argv[i], "--rate-limit")) {
       char *end;
       double r = strtod(argv[++i], &end);
@@ -147,6 +167,10 @@ int main(int argc, char **argv) {
   signal(SIGPIPE, SIG_IGN);
   d.loop = uv_default_loop();
   d.rate_limit = rate_limit;
+  d.max_upload = max_upload;
+  d.max_jobs = max_jobs;
+  d.max_workers = max_workers;
+  d.max_connections = max_connections;
   if ((tls_cert == NULL) != (tls_key == NULL)) {
     fprintf(stderr, "ibpt-daemon: --tls-cert and --tls-key go together\n");
     return 2;

@@ -399,8 +399,8 @@ static void on_connection(uv_stream_t *server, int status) {
     snprintf(w->address, sizeof(w->address), "%s:%d", ip, port);
   }
   w->reader = ibpt_frame_reader_new(&d->limits, on_frame, w);
-  if (!w->reader || d->num_workers > DAEMON_MAX_WORKERS || d->shutting_down) {
-    if (w->reader) send_error(w, "too many workers connected");
+  if (!w->reader || d->num_workers > d->max_workers || d->shutting_down) {
+    if (w->reader) send_error(w, "too many workers connected (--max-workers)");
     worker_drop(w, "refused: connection cap or out of memory");
     return;
   }

@@ -15,7 +15,8 @@
  *     403 to a read-only token on a mutating route; a worker with a wrong
  *     token is refused; a daemon without --auth makes its own tokens.
  *  5. Limits: a slowloris client is cut off while other requests are
- *     served; past the request-rate limit the daemon answers 429.
+ *     served; past the request-rate limit the daemon answers 429; uploads,
+ *     jobs, worker and HTTP connections over their caps get their errors.
  *  6. TLS on the HTTP port: a client trusting the daemon's CA is served,
  *     one trusting another CA is refused, plain HTTP gets nothing.
  */
@@ -474,6 +475,83 @@ static void test_rate_limit(void) {
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 
+static void test_caps(void) {
+  char data[300], log[300], auth[300];
+  snprintf(data, sizeof(data), "%s/data-caps", g_dir);
+  snprintf(log, sizeof(log), "%s/daemon-caps.log", g_dir);
+  snprintf(auth, sizeof(auth), "%s/auth.json", g_dir);
+  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, "--auth", auth,
+                  "--max-upload", "4096", "--max-jobs", "2", "--max-workers", "1", "--max-connections", "4", NULL};
+  daemon_proc_t d2;
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d2), 0);
+  char url[256], path[1024];
+  farm_buf_t b, scene;
+  /* Upload over --max-upload: 413. */
+  char *big = malloc(8192);
+  memset(big, ' ', 8191);
+  big[0] = '{';
+  big[8190] = '}';
+  big[8191] = '\0';
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs", d2.http);
+  long st = farm_http("POST", url, "application/json", big, 8191, &b);
+  free(big);
+  free(b.data);
+  ASSERT_EQ_INT(st, 413);
+  /* Jobs over --max-jobs (nothing renders them: no worker yet): 503. */
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ASSERT(farm_read_file(path, &scene) == 0);
+  ASSERT(scene.len < 4096);
+  for (int i = 0; i < 3; i++) {
+    st = farm_http("POST", url, "application/json", scene.data, scene.len, &b);
+    if (i < 2) ASSERT_EQ_INT(st, 201);
+    else {
+      ASSERT_EQ_INT(st, 503);
+      ASSERT_STR_CONTAINS(b.data, "max-jobs");
+    }
+    free(b.data);
+  }
+  free(scene.data);
+  /* Workers over --max-workers: the second is refused. */
+  char wlog[300];
+  snprintf(wlog, sizeof(wlog), "%s/worker-caps.log", g_dir);
+  pid_t w1 = farm_start_worker(g_worker_bin, d2.workers, "0", "caps", wlog);
+  for (int i = 0; i < 100; i++) {
+    cJSON *w = NULL;
+    snprintf(url, sizeof(url), "http://%s/api/v1/workers", d2.http);
+    ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+    w = cJSON_Parse(b.data);
+    free(b.data);
+    int n = cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(w, "workers"));
+    cJSON_Delete(w);
+    if (n == 1) break;
+    usleep(100000);
+  }
+  daemon_proc_t saved = g_d;
+  g_d = d2;
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_cancel_encode(1, 1, &fr), 0);
+  bad_frame("a second worker over the cap", fr.base, fr.len, "too many workers");
+  free(fr.base);
+  g_d = saved;
+  ASSERT_EQ_INT(farm_stop(w1, SIGTERM), 0);
+  /* HTTP connections over --max-connections: closed at once. */
+  int fds[4];
+  for (int i = 0; i < 4; i++) ASSERT((fds[i] = farm_connect(d2.http)) >= 0);
+  usleep(200000);
+  int extra = farm_connect(d2.http);
+  ASSERT(extra >= 0);
+  const char *req = "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+  send(extra, req, strlen(req), MSG_NOSIGNAL);
+  char buf[256];
+  size_t n = farm_read_all(extra, buf, sizeof(buf));
+  close(extra);
+  for (int i = 0; i < 4; i++) close(fds[i]);
+  ASSERT_EQ_INT(n, 0);
+  printf("caps: upload over --max-upload 413, a third job over --max-jobs 503, a second worker over "
+         "--max-workers refused, a fifth HTTP connection over --max-connections closed\n");
+  ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
+}
+
 /* A self-signed certificate for 127.0.0.1 (openssl from Debian). */
 static void make_cert(const char *name) {
   char cmd[1400];
@@ -609,6 +687,7 @@ int main(int argc, char **argv) {
   test_default_tokens();
   test_slowloris();
   test_rate_limit();
+  test_caps();
   test_tls();
   /* Everything leaves cleanly on SIGTERM. */
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
