@@ -12,17 +12,6 @@
 #include "ibpt/image.h"
 #include "internal.h"
 
-int mkdir_p(const char *path) {
-  char tmp[1024];
-  snprintf(tmp, sizeof(tmp), "%s", path);
-  for (char *p = tmp + 1; *p; p++)
-    if (*p == '/') {
-      *p = '\0';
-      if (mkdir(tmp, 0755) != 0 && errno != EEXIST) return -1;
-      *p = '/';
-    }
-  return mkdir(tmp, 0755) != 0 && errno != EEXIST ? -1 : 0;
-}
 
 image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j) {
   image_snapshot_t *s = calloc(1, sizeof(*s));
@@ -75,31 +64,6 @@ int image_write_exr(const image_snapshot_t *s, const char *path, ibpt_diag_t *di
   };
   return ibpt_exr_write(path, s->width, s->height, layers, nl, attrs,
                         (int)(sizeof(attrs) / sizeof(attrs[0])), diag);
-}
-
-int read_file(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *diag) {
-  out->base = NULL;
-  out->len = 0;
-  FILE *f = fopen(path, "rb");
-  if (!f) return ibpt_diag_set(diag, IBPT_EIO, "cannot open %s: %s", path, strerror(errno));
-  struct stat st;
-  if (fstat(fileno(f), &st) != 0 || st.st_size < 0 || (uint64_t)st.st_size > cap) {
-    fclose(f);
-    return ibpt_diag_set(diag, IBPT_ETOOBIG, "%s is larger than %zu bytes", path, cap);
-  }
-  out->base = malloc((size_t)st.st_size + 1);
-  if (!out->base) {
-    fclose(f);
-    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory reading %s", path);
-  }
-  out->len = fread(out->base, 1, (size_t)st.st_size, f);
-  fclose(f);
-  if (out->len != (size_t)st.st_size) {
-    free(out->base);
-    out->base = NULL;
-    return ibpt_diag_set(diag, IBPT_EIO, "short read of %s", path);
-  }
-  return 0;
 }
 
 typedef struct {

@@ -13,6 +13,7 @@
 #include "ibpt/error.h"
 #include "ibpt/wire.h"
 #include "auth.h"
+#include "fsutil.h"
 
 /* Limits, documented in the README. */
 #define DAEMON_MAX_JOBS 1024           /* jobs kept (queued, running or finished) */
@@ -197,12 +198,9 @@ typedef struct {
 image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j);
 void image_snapshot_free(image_snapshot_t *s);
 int image_write_exr(const image_snapshot_t *s, const char *path, ibpt_diag_t *diag);
-/* Reads a whole file into a malloc'ed buffer (at most `cap` bytes). */
-int read_file(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *diag);
 /* Writes data/jobs/<id>/final.exr in the thread pool. */
 void job_write_final_async(daemon_t *d, job_t *j);
-/* Creates a folder and its parents. */
-int mkdir_p(const char *path);
+
 
 /* A worker whose devices failed this job this often is kept away from it. */
 #define DAEMON_MAX_FAILURES_PER_JOB 2
@@ -231,7 +229,6 @@ void store_checkpoint(daemon_t *d, job_t *j, int sync);
 void store_checkpoint_all(daemon_t *d, int sync);
 /* Loads the jobs of the database; returns how many. */
 int store_load(daemon_t *d);
-int store_write_atomic(const char *path, const void *data, size_t len);
 /* scheduler.c: an assignment in flight at a checkpoint, after a restart. */
 void orphan_add(daemon_t *d, job_t *j, uint64_t id, uint32_t tech, uint32_t begin, uint32_t count,
                 uint64_t now);

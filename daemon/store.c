@@ -126,42 +126,6 @@ void store_put_job(daemon_t *d, const job_t *j) {
   sqlite3_finalize(st);
 }
 
-/* Writes `len` bytes to `path` atomically. Runs in the thread pool. */
-int store_write_atomic(const char *path, const void *data, size_t len) {
-  char tmp[800];
-  snprintf(tmp, sizeof(tmp), "%s.tmp", path);
-  int fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  if (fd < 0) return -1;
-  const char *p = data;
-  size_t left = len;
-  while (left > 0) {
-    ssize_t n = write(fd, p, left);
-    if (n <= 0) {
-      close(fd);
-      unlink(tmp);
-      return -1;
-    }
-    p += n;
-    left -= (size_t)n;
-  }
-  if (fsync(fd) != 0 || close(fd) != 0 || rename(tmp, path) != 0) {
-    unlink(tmp);
-    return -1;
-  }
-  char dir[800];
-  snprintf(dir, sizeof(dir), "%s", path);
-  char *slash = strrchr(dir, '/');
-  if (slash) {
-    *slash = '\0';
-    int dfd = open(dir, O_RDONLY | O_DIRECTORY);
-    if (dfd >= 0) {
-      fsync(dfd);
-      close(dfd);
-    }
-  }
-  return 0;
-}
-
 /* ---- checkpoints ---- */
 
 typedef struct {

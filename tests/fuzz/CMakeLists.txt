@@ -82,3 +82,31 @@ add_test(NAME fuzz_frame_smoke
           ${FUZZ_FRAME_WORK} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/frame)
 set_tests_properties(fuzz_frame_smoke PROPERTIES LABELS slow TIMEOUT 120
   ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+
+# The daemon's bundle reader (libarchive), instrumented the same way.
+pkg_check_modules(ARCHIVE_F REQUIRED IMPORTED_TARGET libarchive)
+add_library(ibpt_bundle_fuzz STATIC
+  ${CMAKE_SOURCE_DIR}/protocol/error.c
+  ${CMAKE_SOURCE_DIR}/daemon/bundle.c
+  ${CMAKE_SOURCE_DIR}/daemon/fsutil.c)
+target_include_directories(ibpt_bundle_fuzz PUBLIC ${CMAKE_SOURCE_DIR}/protocol/include ${CMAKE_SOURCE_DIR}/daemon)
+target_compile_options(ibpt_bundle_fuzz PRIVATE
+  -fsanitize=fuzzer-no-link,${IBPT_FUZZ_SANITIZERS}
+  -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+target_link_libraries(ibpt_bundle_fuzz PRIVATE PkgConfig::ARCHIVE_F)
+
+add_executable(fuzz_bundle fuzz_bundle.c)
+target_compile_options(fuzz_bundle PRIVATE
+  -fsanitize=fuzzer,${IBPT_FUZZ_SANITIZERS}
+  -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+target_link_options(fuzz_bundle PRIVATE -fsanitize=fuzzer,${IBPT_FUZZ_SANITIZERS})
+target_link_libraries(fuzz_bundle PRIVATE ibpt_bundle_fuzz)
+
+set(FUZZ_BUNDLE_WORK ${CMAKE_CURRENT_BINARY_DIR}/corpus-bundle)
+file(MAKE_DIRECTORY ${FUZZ_BUNDLE_WORK})
+add_test(NAME fuzz_bundle_smoke
+  COMMAND fuzz_bundle -max_total_time=20 -timeout=10 -rss_limit_mb=4096
+          -artifact_prefix=${CMAKE_CURRENT_BINARY_DIR}/
+          ${FUZZ_BUNDLE_WORK} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/bundle)
+set_tests_properties(fuzz_bundle_smoke PROPERTIES LABELS slow TIMEOUT 120
+  ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
