@@ -20,8 +20,13 @@ import urllib.request
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+TOKEN = {}
+
+
 def get(http, path):
-    with urllib.request.urlopen(f"http://{http}{path}", timeout=30) as r:
+    req = urllib.request.Request(f"http://{http}{path}",
+                                 headers={"Authorization": f"Bearer {TOKEN['admin']}"})
+    with urllib.request.urlopen(req, timeout=30) as r:
         return r.read()
 
 
@@ -42,7 +47,10 @@ def run(build, nworkers, spp, width, height, scene):
                          stderr=subprocess.DEVNULL, text=True)
     first = d.stdout.readline().split()
     http, workers = first[2], first[4]
-    env = dict(os.environ, POCL_DEVICES="pthread pthread")
+    # The daemon leaves its tokens in its data folder (no --auth).
+    with open(f"{data}/admin.token") as f:
+        TOKEN["admin"] = f.read().strip()
+    env = dict(os.environ, POCL_DEVICES="pthread pthread", IBPT_DATA=data)
     ws = [subprocess.Popen([f"{build}/worker/ibpt-worker", "--connect", workers, "--devices", str(i),
                             "--name", f"bench{i}"], env=env, stderr=subprocess.DEVNULL)
           for i in range(nworkers)]
@@ -54,7 +62,8 @@ def run(build, nworkers, spp, width, height, scene):
     before = metrics(http)
     req = urllib.request.Request(
         f"http://{http}/api/v1/jobs?spp={spp}&width={width}&height={height}&name=bench",
-        data=body, headers={"Content-Type": "application/json"}, method="POST")
+        data=body, headers={"Content-Type": "application/json", "Authorization": f"Bearer {TOKEN['admin']}"},
+        method="POST")
     t0 = time.time()
     job = json.loads(urllib.request.urlopen(req, timeout=60).read())
     while job["state"] not in ("done", "failed", "cancelled"):
