@@ -128,7 +128,6 @@ struct job {
   double sps_recent;     /* samples per second over the recent window */
   uint64_t recent_ms, recent_samples;
   char dir[512];         /* data folder of the job */
-  int exr_pending;
   int checkpoint_pending;
   uint64_t checkpointed_merged; /* merged[0] + merged[1] at the last checkpoint */
   double elapsed_before;        /* seconds rendered before a restart */
