@@ -171,9 +171,8 @@ static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   ibpt_msg_result_t m;
   int err = ibpt_msg_result_decode(f, &m, diag);
   if (err) return err;
-  void *raw = NULL;
-  err = ibpt_zstd_decompress(f->payload, (size_t)f->payload_len, (size_t)m.raw_size,
-                             (size_t)d->limits.max_result_raw, &raw, diag);
+  float *raw = NULL;
+  err = ibpt_msg_result_image(f, &m, (size_t)d->limits.max_result_raw, &raw, diag);
   if (err) return err;
   assignment_t *a = assignment_find(d, m.assignment);
   /* Orphans (from before a restart) may be handed in by any worker. */

@@ -365,7 +365,7 @@ static int enc_finish(enc_t *e, uint16_t type, const void *payload, size_t paylo
   }
   cJSON_Delete(e->root);
   e->root = NULL;
-  if (rc == 0) rc = ibpt_frame_encode(type, json, strlen(json), payload, payload_len, out);
+  if (rc == 0 && json != NULL) rc = ibpt_frame_encode(type, json, strlen(json), payload, payload_len, out);
   cJSON_free(json);
   return rc;
 }
@@ -684,9 +684,22 @@ int ibpt_msg_result_encode(const ibpt_msg_result_t *m, const float *rgb, ibpt_bu
   enc_u53(&e, root, "rays", m->rays);
   enc_num(&e, root, "seconds", m->seconds);
   enc_u53(&e, root, "raw_size", raw);
+  enc_u53(&e, root, "shuffle", 4);
   if (e.err != 0) return enc_finish(&e, IBPT_MSG_RESULT, NULL, 0, out);
+  /* Byte planes: the exponent bytes of neighbouring floats sit together,
+   * where zstd finds their repetition. */
+  size_t nf = (size_t)raw / 4;
+  unsigned char *planes = malloc((size_t)raw);
+  if (!planes) {
+    enc_fail(&e, IBPT_ENOMEM);
+    return enc_finish(&e, IBPT_MSG_RESULT, NULL, 0, out);
+  }
+  const unsigned char *src = (const unsigned char *)rgb;
+  for (size_t i = 0; i < nf; i++)
+    for (int b = 0; b < 4; b++) planes[(size_t)b * nf + i] = src[4 * i + (size_t)b];
   ibpt_buf_t z;
-  int rc = ibpt_zstd_compress(rgb, (size_t)raw, MSG_ZSTD_RESULT_LEVEL, &z);
+  int rc = ibpt_zstd_compress(planes, (size_t)raw, MSG_ZSTD_RESULT_LEVEL, &z);
+  free(planes);
   if (rc != 0) {
     enc_fail(&e, rc);
     return enc_finish(&e, IBPT_MSG_RESULT, NULL, 0, out);
@@ -730,8 +743,37 @@ int ibpt_msg_result_decode(const ibpt_frame_t *f, ibpt_msg_result_t *m, ibpt_dia
       rc = bad(&d, "raw_size", why);
     }
   }
+  if (rc == 0 && cJSON_GetObjectItemCaseSensitive(root, "shuffle") != NULL) {
+    uint64_t sh = 0;
+    rc = dec_u53(&d, root, "shuffle", "shuffle", &sh);
+    if (rc == 0 && sh != 0 && sh != 4) rc = bad(&d, "shuffle", "must be 0 or 4");
+    m->shuffle = (uint32_t)sh;
+  }
   cJSON_Delete(root);
   return rc;
+}
+
+int ibpt_msg_result_image(const ibpt_frame_t *f, const ibpt_msg_result_t *m, size_t cap, float **rgb,
+                          ibpt_diag_t *diag) {
+  *rgb = NULL;
+  void *raw = NULL;
+  int rc = ibpt_zstd_decompress(f->payload, (size_t)f->payload_len, (size_t)m->raw_size, cap, &raw, diag);
+  if (rc != 0) return rc;
+  if (m->shuffle == 4) {
+    size_t nf = (size_t)m->raw_size / 4;
+    unsigned char *out = malloc((size_t)m->raw_size ? (size_t)m->raw_size : 1);
+    if (!out) {
+      free(raw);
+      return IBPT_ENOMEM;
+    }
+    const unsigned char *planes = raw;
+    for (size_t i = 0; i < nf; i++)
+      for (int b = 0; b < 4; b++) out[4 * i + (size_t)b] = planes[(size_t)b * nf + i];
+    free(raw);
+    raw = out;
+  }
+  *rgb = raw;
+  return 0;
 }
 
 /* ---- HEARTBEAT ---- */

@@ -343,11 +343,12 @@ static void test_scene_result_roundtrip(void) {
   ASSERT_EQ_INT(g.raw_size, n * sizeof(float));
   ibpt_wire_limits_t lim;
   ibpt_wire_limits_default(&lim);
-  ASSERT_EQ_INT(ibpt_zstd_decompress(f.payload, f.payload_len, g.raw_size, lim.max_result_raw,
-                                     &out, &diag),
-                0);
-  ASSERT(memcmp(out, rgb, n * sizeof(float)) == 0);
-  free(out);
+  ASSERT_EQ_INT(g.shuffle, 4);
+  float *img = NULL;
+  ASSERT_EQ_INT(ibpt_msg_result_image(&f, &g, lim.max_result_raw, &img, &diag), 0);
+  ASSERT(memcmp(img, rgb, n * sizeof(float)) == 0);
+  free(img);
+  (void)out;
   free(b.base);
   m.width = 16385;
   ASSERT_EQ_INT(ibpt_msg_result_encode(&m, rgb, &b), IBPT_EINVAL);

@@ -162,13 +162,20 @@ static int decode_frame(const ibpt_frame_t *f) {
     rc = ibpt_msg_result_decode(f, &m, &diag);
     if (rc == 0) {
       check(m.raw_size == (uint64_t)m.width * m.height * 12, "result raw_size", &diag);
-      void *rgb = NULL;
-      rc = ibpt_zstd_decompress(f->payload, f->payload_len, m.raw_size, FUZZ_CAP, &rgb, &diag);
+      float *rgb = NULL;
+      rc = ibpt_msg_result_image(f, &m, FUZZ_CAP, &rgb, &diag);
       if (rc == 0) {
         check(ibpt_msg_result_encode(&m, rgb, &b) == 0, "result re-encode", &diag);
         g = reparse(&b);
         check(ibpt_msg_result_decode(&g, &m2, &diag) == 0, "result re-decode", &diag);
+        /* The encoder always writes byte planes. */
+        m.shuffle = 4;
         check(memcmp(&m, &m2, sizeof(m)) == 0, "result round trip", &diag);
+        float *rgb2 = NULL;
+        check(ibpt_msg_result_image(&g, &m2, FUZZ_CAP, &rgb2, &diag) == 0 &&
+                  memcmp(rgb, rgb2, (size_t)m.raw_size) == 0,
+              "result image round trip", &diag);
+        free(rgb2);
       } else {
         check(rgb == NULL, "refused payload left a buffer", &diag);
       }

@@ -28,7 +28,10 @@
  *                    sample_begin, sample_count, seed, width, height,
  *                    max_depth, rr_depth, n_pt, n_lt
  *   RESULT     w->d  assignment, job, device, technique, sample_begin,
- *                    sample_count, width, height, rays, seconds, raw_size;
+ *                    sample_count, width, height, rays, seconds, raw_size,
+ *                    optional shuffle (4: the float bytes are stored as four
+ *                    planes, all first bytes, then all second bytes...,
+ *                    which zstd compresses better);
  *                    payload = zstd(float32 R,G,B unnormalised sums, row-major)
  *   HEARTBEAT  both  time_ms; from a worker also devices[] {index, state
  *                    "idle"|"busy"|"failed", samples_per_second}
@@ -173,6 +176,7 @@ typedef struct {
   uint64_t rays;
   double seconds;
   uint64_t raw_size;
+  uint32_t shuffle; /* 0 or 4 (byte planes); the encoder always writes 4 */
 } ibpt_msg_result_t;
 
 typedef struct {
@@ -207,6 +211,11 @@ int ibpt_msg_assign_decode(const ibpt_frame_t *f, ibpt_msg_assign_t *m, ibpt_dia
 /* RESULT compresses the width*height*3 floats `rgb` itself and sets raw_size. */
 int ibpt_msg_result_encode(const ibpt_msg_result_t *m, const float *rgb, ibpt_buf_t *out);
 int ibpt_msg_result_decode(const ibpt_frame_t *f, ibpt_msg_result_t *m, ibpt_diag_t *diag);
+/* A decoded RESULT's image: decompresses the payload (raw_size <= `cap`)
+ * and undoes the byte planes; `*rgb` receives width*height*3 malloc'ed
+ * floats the caller frees. Returns 0 or an error with a reason. */
+int ibpt_msg_result_image(const ibpt_frame_t *f, const ibpt_msg_result_t *m, size_t cap, float **rgb,
+                          ibpt_diag_t *diag);
 int ibpt_msg_heartbeat_encode(const ibpt_msg_heartbeat_t *m, ibpt_buf_t *out);
 int ibpt_msg_heartbeat_decode(const ibpt_frame_t *f, ibpt_msg_heartbeat_t *m, ibpt_diag_t *diag);
 int ibpt_msg_cancel_encode(uint64_t job, uint64_t assignment, ibpt_buf_t *out);
