@@ -48,6 +48,14 @@ typedef struct {
   uint64_t used;
 } scene_entry_t;
 
+/* A finished assignment waiting to be compressed and framed, off the
+ * device's thread so that the device goes on to its next assignment. */
+typedef struct pack_item {
+  ibpt_msg_result_t m;
+  float *rgb;
+  struct pack_item *next;
+} pack_item_t;
+
 typedef struct farm farm_t;
 
 typedef struct {
@@ -85,6 +93,9 @@ struct farm {
   pthread_cond_t cond;
   int quit;
   result_item_t *results, **results_tail;
+  pack_item_t *packs, **packs_tail;
+  unsigned packing; /* results queued or being compressed */
+  pthread_t packer;
   scene_entry_t scenes[SCENE_CACHE];
   uint64_t scene_clock;
   int ndev;
@@ -208,6 +219,39 @@ static void post_result(farm_t *f, ibpt_buf_t frame) {
   uv_async_send(&f->wake);
 }
 
+/* The packer thread: compresses and frames finished results. */
+static void *packer_main(void *arg) {
+  farm_t *f = arg;
+  for (;;) {
+    pthread_mutex_lock(&f->lock);
+    while (!f->packs && !f->quit) pthread_cond_wait(&f->cond, &f->lock);
+    if (f->quit) {
+      /* The loop is gone: nothing can be sent any more. */
+      while (f->packs) {
+        pack_item_t *dead = f->packs;
+        f->packs = dead->next;
+        free(dead->rgb);
+        free(dead);
+      }
+      pthread_mutex_unlock(&f->lock);
+      break;
+    }
+    pack_item_t *pk = f->packs;
+    f->packs = pk->next;
+    if (!f->packs) f->packs_tail = &f->packs;
+    pthread_mutex_unlock(&f->lock);
+    ibpt_buf_t frame;
+    if (ibpt_msg_result_encode(&pk->m, pk->rgb, &frame) == 0) post_result(f, frame);
+    free(pk->rgb);
+    free(pk);
+    pthread_mutex_lock(&f->lock);
+    f->packing--;
+    pthread_mutex_unlock(&f->lock);
+    uv_async_send(&f->wake);
+  }
+  return NULL;
+}
+
 /* Renders one assignment; returns 0, 1 if it was cancelled, or an error. */
 static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *out_rgb,
                              uint64_t *rays, ibpt_diag_t *diag) {
@@ -307,9 +351,19 @@ static void *device_main(void *arg) {
       m.height = it->a.height;
       m.rays = rays;
       m.seconds = secs > 1e-6 ? secs : 1e-6;
-      if (ibpt_msg_result_encode(&m, rgb, &frame) == 0) post_result(f, frame);
+      pack_item_t *pk = malloc(sizeof(*pk));
       pthread_mutex_lock(&f->lock);
       s->samples_per_second = (double)it->a.sample_count * it->a.width * it->a.height / m.seconds;
+      if (pk) {
+        pk->m = m;
+        pk->rgb = rgb;
+        pk->next = NULL;
+        *f->packs_tail = pk;
+        f->packs_tail = &pk->next;
+        f->packing++;
+        rgb = NULL; /* the packer owns it now */
+        pthread_cond_broadcast(&f->cond);
+      }
       pthread_mutex_unlock(&f->lock);
     } else if (rc < 0) {
       fprintf(stderr, "ibpt-worker: device %d failed: %s\n", s->index, diag.msg);
@@ -678,7 +732,7 @@ static void on_wake(uv_async_t *a) {
       free(r);
     }
   }
-  int busy = 0, queued = 0;
+  int busy = f->packing > 0, queued = 0;
   for (int i = 0; i < f->ndev; i++) {
     busy |= f->devs[i].busy;
     queued |= f->devs[i].queue != NULL;
@@ -736,6 +790,7 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
   pthread_mutex_init(&f.lock, NULL);
   pthread_cond_init(&f.cond, NULL);
   f.results_tail = &f.results;
+  f.packs_tail = &f.packs;
   f.ndev = ndev;
   uv_timer_init(f.loop, &f.heartbeat);
   uv_timer_init(f.loop, &f.reconnect);
@@ -755,6 +810,7 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
       return 2;
     }
   }
+  pthread_create(&f.packer, NULL, packer_main, &f);
   for (int i = 0; i < ndev; i++) {
     f.devs[i].f = &f;
     f.devs[i].index = indices[i];
@@ -768,6 +824,7 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
   pthread_cond_broadcast(&f.cond);
   pthread_mutex_unlock(&f.lock);
   for (int i = 0; i < ndev; i++) pthread_join(f.devs[i].thread, NULL);
+  pthread_join(f.packer, NULL);
   while (f.results) {
     result_item_t *r = f.results;
     f.results = r->next;
