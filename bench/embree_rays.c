@@ -160,13 +160,11 @@ static double ibpt_trace_set(ibpt_device_t *dev, const rayset_t *s, int any_hit,
 
 /*
  * Work per ray of the kernel's traversal: a step-for-step replica of
- * scene_intersect() in bvh/intersect.h (as of this benchmark's writing)
- * with counters. Inner nodes visited, box tests (two per inner node),
- * leaves, primitive tests, and `stale`: nodes popped from the stack whose
- * entry distance (when pushed) already lies beyond the closest hit found
- * since; the kernel visits them anyway. With `cull`, the replica skips
- * them (what a stack of (node, entry distance) pairs would do), to measure
- * the work that saves; the hits are the same.
+ * scene_intersect() in bvh/intersect.h (4-wide nodes) with counters: nodes
+ * visited, box tests (four per node, one SIMD test in the kernel), leaves,
+ * primitive tests, and `stale`: nodes popped from the stack whose entry
+ * distance lies beyond the closest hit found since. The kernel skips them;
+ * without `cull` the replica visits them, to measure what skipping saves.
  */
 typedef struct {
   double inner, boxes, prims, leaves, stale;
@@ -181,58 +179,50 @@ static int counted_intersect(const scene_t *sc, ray_t r, float tmin, float tmax,
   ibpt_u32 node = 0;
   hit->prim = IBPT_NO_INDEX;
   hit->t = tmax;
-  w->boxes += 1;
-  if (intersect_box(&sc->nodes[0], r.o, inv_d, tmin, tmax) > 1e38f) return 0;
   for (;;) {
     const ibpt_bvh_node_t *n = &sc->nodes[node];
-    if (n->count > 0) {
-      w->leaves += 1;
-      for (ibpt_u32 i = 0; i < n->count; i++) {
-        ibpt_u32 ref = sc->refs[n->index + i];
-        int got;
-        float bu = 0.0f, bv = 0.0f;
-        w->prims += 1;
-        if (ref & IBPT_PRIM_SPHERE_BIT)
-          got = intersect_sphere(&sc->spheres[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
-        else
-          got = intersect_triangle(&sc->triangles[ref], r, tmin, &hit->t, &bu, &bv);
-        if (got) {
-          hit->prim = ref;
-          if (any_hit) return 1;
-        }
-      }
-    } else {
-      w->inner += 1;
-      w->boxes += 2;
-      ibpt_u32 left = node + 1, right = n->index;
-      float tl = intersect_box(&sc->nodes[left], r.o, inv_d, tmin, hit->t);
-      float tr = intersect_box(&sc->nodes[right], r.o, inv_d, tmin, hit->t);
-      if (tl < 1e38f && tr < 1e38f) {
-        ibpt_u32 near_n = tl <= tr ? left : right;
-        ibpt_u32 far_n = tl <= tr ? right : left;
-        if (sp < BVH_STACK_SIZE) {
-          stack_t[sp] = tl <= tr ? tr : tl;
-          stack[sp++] = far_n;
-        }
-        node = near_n;
+    w->inner += 1;
+    w->boxes += 4;
+    float t[4];
+    intersect_box4(n, r.o, inv_d, tmin, hit->t, t);
+    ibpt_u32 kid[4];
+    float kt[4];
+    int nk = 0;
+    for (int i = 0; i < 4; i++) {
+      ibpt_u32 c = n->child[i];
+      if (c == IBPT_NO_INDEX || t[i] > 1e38f || t[i] > hit->t) continue;
+      if (n->count[i] > 0) {
+        w->leaves += 1;
+        w->prims += n->count[i];
+        if (intersect_leaf(sc, r, tmin, c, n->count[i], any_hit, hit) && any_hit) return 1;
         continue;
       }
-      if (tl < 1e38f) {
-        node = left;
-        continue;
+      int j = nk++;
+      while (j > 0 && kt[j - 1] > t[i]) {
+        kt[j] = kt[j - 1];
+        kid[j] = kid[j - 1];
+        j--;
       }
-      if (tr < 1e38f) {
-        node = right;
-        continue;
-      }
+      kt[j] = t[i];
+      kid[j] = c;
     }
-    int stale;
-    do {
+    if (nk > 0) {
+      for (int j = nk - 1; j >= 1; j--)
+        if (sp < BVH_STACK_SIZE) {
+          stack_t[sp] = kt[j];
+          stack[sp++] = kid[j];
+        }
+      node = kid[0];
+      continue;
+    }
+    for (;;) {
       if (sp == 0) return hit->prim != IBPT_NO_INDEX;
-      node = stack[--sp];
-      stale = stack_t[sp] > hit->t;
+      --sp;
+      int stale = stack_t[sp] > hit->t;
       if (stale) w->stale += 1;
-    } while (cull && stale);
+      if (!(cull && stale)) break;
+    }
+    node = stack[sp];
   }
 }
 
@@ -708,11 +698,11 @@ int main(int argc, char **argv) {
            r->set, r->work.inner, r->work.boxes, r->work.leaves, r->work.prims, r->work.stale,
            r->work_mismatch, r->work_cull.inner, r->work_cull.prims, r->cull_mismatch);
   }
-  printf("\nwork per ray: a counting replica of scene_intersect() over the first %u rays of each "
-         "set (mismatches: rays whose hit or miss, or hit distance to 1e-4, differs from the kernel's). Stale pops: "
-         "popped nodes whose entry distance lies beyond the closest hit found since they were "
-         "pushed, which the kernel visits anyway; with culling: the same replica skipping them, "
-         "as a stack of (node, entry distance) pairs would.\n",
+  printf("\nwork per ray: a counting replica of scene_intersect() (4-wide nodes; box tests count four "
+         "per node) over the first %u rays of each set (mismatches: rays whose hit or miss, or hit "
+         "distance to 1e-4, differs from the kernel's). Stale pops: popped nodes whose entry "
+         "distance lies beyond the closest hit found since they were pushed; the first columns "
+         "visit them anyway, the culling columns skip them as the kernel does.\n",
          CHECK_RAYS);
   free(rows);
   rtcReleaseDevice(edev);

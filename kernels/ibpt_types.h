@@ -16,7 +16,7 @@
 /* "IBPS" in little-endian byte order. */
 #define IBPT_SCENE_MAGIC 0x53504249u
 /* Bumped whenever any struct below or the blob layout changes. */
-#define IBPT_SCENE_VERSION 1u
+#define IBPT_SCENE_VERSION 2u
 
 #define IBPT_MAT_DIFFUSE 0u
 #define IBPT_MAT_MIRROR 1u
@@ -29,6 +29,9 @@
 /* A primitive reference: the top bit says sphere, the rest is the index. */
 #define IBPT_PRIM_SPHERE_BIT 0x80000000u
 #define IBPT_NO_INDEX 0xffffffffu
+/* Entries of the traversal stack in the kernel; the scene compiler and the
+ * blob validation make sure no tree needs more. */
+#define IBPT_BVH_STACK 64u
 
 #define IBPT_TECH_PT 0u
 #define IBPT_TECH_LT 1u
@@ -68,15 +71,17 @@ typedef struct {
 } ibpt_sphere_t;
 
 /*
- * A BVH node in depth-first order. Interior (count == 0): the left child is
- * the next node, the right child is at `index`. Leaf: `count` primitive
- * references starting at `index` in the reference table.
+ * A 4-wide BVH node (the binary SAH tree collapsed). Slot i holds a child
+ * box; child[i] is the index of an interior node when count[i] == 0, the
+ * first of count[i] primitive references when count[i] > 0, and
+ * IBPT_NO_INDEX for an empty slot (whose box is empty). Children always
+ * come after their parent; node 0 is the root.
  */
 typedef struct {
-  float bmin[3];
-  ibpt_u32 index;
-  float bmax[3];
-  ibpt_u32 count;
+  float bmin_x[4], bmin_y[4], bmin_z[4];
+  float bmax_x[4], bmax_y[4], bmax_z[4];
+  ibpt_u32 child[4];
+  ibpt_u32 count[4];
 } ibpt_bvh_node_t;
 
 /* An emitting primitive. Lights are chosen in proportion to power. */
@@ -145,7 +150,7 @@ IBPT_STATIC_ASSERT(sizeof(ibpt_material_t) == 32, material_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_triangle_t) == 48, triangle_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_tri_normals_t) == 48, tri_normals_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_sphere_t) == 32, sphere_size);
-IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 32, bvh_node_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 128, bvh_node_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 32, light_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_camera_t) == 80, camera_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 96 + 80, scene_header_size);

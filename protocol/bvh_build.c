@@ -59,7 +59,7 @@ static int bin_of(float c, float lo, float scale) {
 }
 
 int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
-                   ibpt_bvh_node_t **nodes_out, uint32_t *num_nodes_out,
+                   bvh2_node_t **nodes_out, uint32_t *num_nodes_out,
                    uint32_t **order_out) {
   *nodes_out = NULL;
   *order_out = NULL;
@@ -67,7 +67,7 @@ int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
   if (n == 0) return IBPT_EINVAL;
 
   /* A binary tree with at least one primitive per leaf has < 2n nodes. */
-  ibpt_bvh_node_t *nodes = malloc(sizeof(*nodes) * (2 * (size_t)n));
+  bvh2_node_t *nodes = malloc(sizeof(*nodes) * (2 * (size_t)n));
   uint32_t *order = malloc(sizeof(*order) * (size_t)n);
   float (*centroid)[3] = malloc(sizeof(*centroid) * (size_t)n);
   build_task_t *stack = malloc(sizeof(*stack) * (IBPT_BVH_MAX_DEPTH + 2) * 2);
@@ -108,7 +108,7 @@ int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
                        {centroid[p][0], centroid[p][1], centroid[p][2]}};
       aabb_grow(&cbox, &c);
     }
-    ibpt_bvh_node_t *node = &nodes[self];
+    bvh2_node_t *node = &nodes[self];
     memcpy(node->bmin, box.bmin, sizeof(node->bmin));
     memcpy(node->bmax, box.bmax, sizeof(node->bmax));
 
@@ -205,5 +205,93 @@ int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
   *nodes_out = nodes;
   *order_out = order;
   *num_nodes_out = num_nodes;
+  return 0;
+}
+
+/* ---- collapsing into 4-wide nodes ---- */
+
+typedef struct {
+  const bvh2_node_t *b;
+  ibpt_bvh_node_t *out;
+  uint32_t used, cap;
+} collapse_t;
+
+static float node_area(const bvh2_node_t *n) {
+  ibpt_aabb_t a;
+  memcpy(a.bmin, n->bmin, sizeof(a.bmin));
+  memcpy(a.bmax, n->bmax, sizeof(a.bmax));
+  return aabb_half_area(&a);
+}
+
+/* Builds the 4-wide node for binary node `bi`; returns its index and the
+ * worst stack below it in *stack. */
+static uint32_t collapse(collapse_t *c, uint32_t bi, uint32_t *stack) {
+  const bvh2_node_t *b = c->b;
+  uint32_t kids[4], nk = 0;
+  if (b[bi].count > 0) {
+    kids[nk++] = bi;
+  } else {
+    kids[nk++] = bi + 1;
+    kids[nk++] = b[bi].index;
+  }
+  while (nk < 4) {
+    int best = -1;
+    float area = -1;
+    for (uint32_t i = 0; i < nk; i++)
+      if (b[kids[i]].count == 0 && node_area(&b[kids[i]]) > area) {
+        area = node_area(&b[kids[i]]);
+        best = (int)i;
+      }
+    if (best < 0) break;
+    uint32_t open = kids[best];
+    kids[best] = open + 1;
+    kids[nk++] = b[open].index;
+  }
+  uint32_t self = c->used++;
+  ibpt_bvh_node_t n;
+  memset(&n, 0, sizeof(n));
+  uint32_t interior = 0, deepest = 0;
+  for (int i = 0; i < 4; i++) {
+    n.child[i] = IBPT_NO_INDEX;
+    n.bmin_x[i] = n.bmin_y[i] = n.bmin_z[i] = FLT_MAX;
+    n.bmax_x[i] = n.bmax_y[i] = n.bmax_z[i] = -FLT_MAX;
+  }
+  for (uint32_t i = 0; i < nk; i++) {
+    const bvh2_node_t *k = &b[kids[i]];
+    n.bmin_x[i] = k->bmin[0];
+    n.bmin_y[i] = k->bmin[1];
+    n.bmin_z[i] = k->bmin[2];
+    n.bmax_x[i] = k->bmax[0];
+    n.bmax_y[i] = k->bmax[1];
+    n.bmax_z[i] = k->bmax[2];
+    if (k->count > 0) {
+      n.child[i] = k->index;
+      n.count[i] = k->count;
+    } else {
+      uint32_t below;
+      n.child[i] = collapse(c, kids[i], &below);
+      interior++;
+      if (below > deepest) deepest = below;
+    }
+  }
+  c->out[self] = n;
+  /* The kernel keeps all but the nearest interior child on its stack. */
+  *stack = (interior > 0 ? interior - 1 : 0) + deepest;
+  return self;
+}
+
+int ibpt_bvh_collapse4(const bvh2_node_t *nodes, uint32_t num_nodes, ibpt_bvh_node_t **out,
+                       uint32_t *num_out, uint32_t *stack) {
+  /* Every 4-wide node consumes at least one binary interior node (or is
+   * the single root leaf), so num_nodes bounds the count. */
+  collapse_t c = {nodes, malloc(sizeof(ibpt_bvh_node_t) * (num_nodes + 1)), 0, num_nodes + 1};
+  *out = NULL;
+  *num_out = 0;
+  if (!c.out) return IBPT_ENOMEM;
+  uint32_t need;
+  collapse(&c, 0, &need);
+  *out = c.out;
+  *num_out = c.used;
+  *stack = need;
   return 0;
 }

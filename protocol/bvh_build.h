@@ -14,6 +14,16 @@ typedef struct {
   float bmax[3];
 } ibpt_aabb_t;
 
+/* A node of the binary tree, in depth-first order. Interior (count == 0):
+ * the left child is the next node, the right child at `index`. Leaf:
+ * `count` primitives from slot `index` of the order. */
+typedef struct {
+  float bmin[3];
+  uint32_t index;
+  float bmax[3];
+  uint32_t count;
+} bvh2_node_t;
+
 /* Leaves hold at most this many primitives: a small constant keeps the
  * kernel's leaf loop short, and SAH rarely wants more. */
 #define IBPT_BVH_MAX_LEAF 4
@@ -26,12 +36,22 @@ typedef struct {
 /*
  * Builds a BVH over `n` primitive boxes (n >= 1). On success `*nodes`
  * receives a malloc'ed array of `*num_nodes` nodes in depth-first order
- * (ibpt_bvh_node_t: leaves index into `*order`), and `*order` a malloc'ed
+ * (leaves index into `*order`), and `*order` a malloc'ed
  * permutation of 0..n-1 giving the primitive of each leaf slot. The caller
  * frees both. Runs in O(n log n). Returns 0 or IBPT_ENOMEM.
  */
 int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
-                   ibpt_bvh_node_t **nodes, uint32_t *num_nodes,
+                   bvh2_node_t **nodes, uint32_t *num_nodes,
                    uint32_t **order);
+
+/*
+ * Collapses a binary tree into 4-wide nodes: each node takes the children
+ * of its binary node and keeps opening the interior child with the largest
+ * surface area until it has four. `*out` receives a malloc'ed array of
+ * `*num_out` nodes (root first, children after parents); `*stack` the
+ * traversal stack a ray needs in the worst case. Returns 0 or IBPT_ENOMEM.
+ */
+int ibpt_bvh_collapse4(const bvh2_node_t *nodes, uint32_t num_nodes, ibpt_bvh_node_t **out,
+                       uint32_t *num_out, uint32_t *stack);
 
 #endif

@@ -121,11 +121,25 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
       extent = fmaxf(extent, fabsf(s->center[a]) + s->radius);
     }
   }
-  ibpt_bvh_node_t *nodes = NULL;
-  uint32_t *order = NULL, nnodes = 0;
-  err = ibpt_bvh_build(boxes, nprims, &nodes, &nnodes, &order);
+  bvh2_node_t *nodes2 = NULL;
+  uint32_t *order = NULL, nnodes2 = 0;
+  err = ibpt_bvh_build(boxes, nprims, &nodes2, &nnodes2, &order);
   free(boxes);
   if (err) return ibpt_diag_set(diag, err, "BVH build: out of memory");
+  ibpt_bvh_node_t *nodes = NULL;
+  uint32_t nnodes = 0, stack = 0;
+  err = ibpt_bvh_collapse4(nodes2, nnodes2, &nodes, &nnodes, &stack);
+  free(nodes2);
+  if (err) {
+    free(order);
+    return ibpt_diag_set(diag, err, "BVH build: out of memory");
+  }
+  if (stack + 1 > IBPT_BVH_STACK) {
+    free(nodes);
+    free(order);
+    return ibpt_diag_set(diag, IBPT_ETOOBIG, "scene: its BVH needs a traversal stack of %u, more than %u",
+                         stack + 1, IBPT_BVH_STACK);
+  }
 
   /* Lay the sections out, each at a 16-byte-aligned offset. */
   ibpt_scene_header_t h;

@@ -17,6 +17,16 @@ static int finite_n(const float *v, int n) {
   return 1;
 }
 
+/* Node bounds: finite for used slots, anything but NaN for empty ones. */
+static int finite_or_empty(const ibpt_bvh_node_t *n) {
+  for (int i = 0; i < 4; i++) {
+    const float b[6] = {n->bmin_x[i], n->bmin_y[i], n->bmin_z[i], n->bmax_x[i], n->bmax_y[i], n->bmax_z[i]};
+    for (int k = 0; k < 6; k++)
+      if (n->child[i] != IBPT_NO_INDEX ? !isfinite(b[k]) : b[k] != b[k]) return 0;
+  }
+  return 1;
+}
+
 static int section_ok(uint32_t num, uint32_t off, size_t elem, size_t len) {
   if (off % 16 != 0) return 0;
   if (off > len) return 0;
@@ -44,7 +54,7 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   if (nprims == 0 || h.num_refs != nprims)
     FAIL("scene blob: %u references for %llu primitives", h.num_refs,
          (unsigned long long)nprims);
-  if (h.num_nodes == 0 || h.num_nodes > 2 * nprims)
+  if (h.num_nodes == 0 || h.num_nodes > 2 * nprims + 1)
     FAIL("scene blob: %u BVH nodes for %llu primitives", h.num_nodes,
          (unsigned long long)nprims);
   if (h.num_lights > nprims) FAIL("scene blob: more lights than primitives");
@@ -121,31 +131,43 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
       FAIL("scene blob: light %u is invalid", i);
     prev_cdf = l->cdf;
   }
-  /* The BVH must be a tree in depth-first order: a right child lies after
-   * its parent, leaves stay inside the reference table, and every node is
-   * reached exactly once (counted by an explicit walk with a bounded
-   * stack that mirrors the kernel's). */
-  uint32_t stack[64], sp = 0, visited = 0;
+  /* The BVH must be a tree with children after their parents, leaves
+   * inside the reference table, every node reached exactly once, and no
+   * path needing more than the kernel's stack (an explicit walk with a
+   * bounded stack of (node, stack needed so far)). */
+  uint32_t stack[2 * IBPT_BVH_STACK], depth[2 * IBPT_BVH_STACK], sp = 0, visited = 0;
   uint64_t leaf_refs = 0;
-  stack[sp++] = 0;
+  stack[sp] = 0;
+  depth[sp++] = 0;
   while (sp > 0) {
-    uint32_t ni = stack[--sp];
+    --sp;
+    uint32_t ni = stack[sp], need = depth[sp];
     if (ni >= h.num_nodes) FAIL("scene blob: BVH node %u out of range", ni);
     if (++visited > h.num_nodes) FAIL("scene blob: the BVH is not a tree");
     const ibpt_bvh_node_t *n = &v.nodes[ni];
-    if (!finite_n(n->bmin, 3) || !finite_n(n->bmax, 3))
-      FAIL("scene blob: BVH node %u has non-finite bounds", ni);
-    if (n->count > 0) {
-      if ((uint64_t)n->index + n->count > h.num_refs)
-        FAIL("scene blob: BVH leaf %u exceeds the reference table", ni);
-      leaf_refs += n->count;
-      continue;
+    if (!finite_or_empty(n)) FAIL("scene blob: BVH node %u has non-finite bounds", ni);
+    uint32_t interior = 0;
+    for (int i = 0; i < 4; i++)
+      if (n->child[i] != IBPT_NO_INDEX && n->count[i] == 0) interior++;
+    uint32_t below = need + (interior > 0 ? interior - 1 : 0);
+    if (below + 1 > IBPT_BVH_STACK) FAIL("scene blob: the BVH needs more than %u stack entries", IBPT_BVH_STACK);
+    for (int i = 0; i < 4; i++) {
+      uint32_t c = n->child[i];
+      if (c == IBPT_NO_INDEX) {
+        if (n->count[i] != 0) FAIL("scene blob: BVH node %u has a leaf without references", ni);
+        continue;
+      }
+      if (n->count[i] > 0) {
+        if ((uint64_t)c + n->count[i] > h.num_refs)
+          FAIL("scene blob: BVH leaf in node %u exceeds the reference table", ni);
+        leaf_refs += n->count[i];
+        continue;
+      }
+      if (c <= ni || c >= h.num_nodes) FAIL("scene blob: BVH node %u has bad children", ni);
+      if (sp == 2 * IBPT_BVH_STACK) FAIL("scene blob: the BVH is too deep");
+      stack[sp] = c;
+      depth[sp++] = below;
     }
-    if (n->index <= ni + 1 || ni + 1 >= h.num_nodes)
-      FAIL("scene blob: BVH node %u has bad children", ni);
-    if (sp + 2 > 64) FAIL("scene blob: the BVH is deeper than 62 levels");
-    stack[sp++] = n->index;
-    stack[sp++] = ni + 1;
   }
   if (visited != h.num_nodes || leaf_refs != h.num_refs)
     FAIL("scene blob: the BVH does not cover every node and primitive once");

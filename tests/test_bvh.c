@@ -16,42 +16,48 @@ static int inside(const float *bmin, const float *bmax, const float *p) {
   return 1;
 }
 
-/* Recursively checks bounds; marks each reference seen. */
+/* Recursively checks that every child box lies inside its parent's box
+ * and bounds its primitives; marks each reference seen once. */
 static void check_node(const ibpt_scene_blob_view_t *v, uint32_t ni, const float *pmin,
                        const float *pmax, int *seen, int depth) {
   const ibpt_bvh_node_t *n = &v->nodes[ni];
   ASSERT(depth <= 62);
-  ASSERT(inside(pmin, pmax, n->bmin) && inside(pmin, pmax, n->bmax));
-  if (n->count == 0) {
-    check_node(v, ni + 1, n->bmin, n->bmax, seen, depth + 1);
-    check_node(v, n->index, n->bmin, n->bmax, seen, depth + 1);
-    return;
-  }
-  for (uint32_t i = 0; i < n->count; i++) {
-    uint32_t ref = v->refs[n->index + i];
-    ASSERT_EQ_INT(seen[n->index + i], 0);
-    seen[n->index + i] = 1;
-    if (ref & IBPT_PRIM_SPHERE_BIT) {
-      const ibpt_sphere_t *s = &v->spheres[ref & ~IBPT_PRIM_SPHERE_BIT];
-      float lo[3], hi[3];
-      for (int a = 0; a < 3; a++) {
-        lo[a] = s->center[a] - s->radius;
-        hi[a] = s->center[a] + s->radius;
+  for (int i = 0; i < 4; i++) {
+    if (n->child[i] == IBPT_NO_INDEX) continue;
+    float bmin[3] = {n->bmin_x[i], n->bmin_y[i], n->bmin_z[i]};
+    float bmax[3] = {n->bmax_x[i], n->bmax_y[i], n->bmax_z[i]};
+    ASSERT(inside(pmin, pmax, bmin) && inside(pmin, pmax, bmax));
+    if (n->count[i] == 0) {
+      ASSERT(n->child[i] > ni);
+      check_node(v, n->child[i], bmin, bmax, seen, depth + 1);
+      continue;
+    }
+    for (uint32_t k = 0; k < n->count[i]; k++) {
+      uint32_t slot = n->child[i] + k;
+      uint32_t ref = v->refs[slot];
+      ASSERT_EQ_INT(seen[slot], 0);
+      seen[slot] = 1;
+      if (ref & IBPT_PRIM_SPHERE_BIT) {
+        const ibpt_sphere_t *s = &v->spheres[ref & ~IBPT_PRIM_SPHERE_BIT];
+        float lo[3], hi[3];
+        for (int a = 0; a < 3; a++) {
+          lo[a] = s->center[a] - s->radius;
+          hi[a] = s->center[a] + s->radius;
+        }
+        ASSERT(inside(bmin, bmax, lo) && inside(bmin, bmax, hi));
+      } else {
+        const ibpt_triangle_t *t = &v->triangles[ref];
+        float p1[3], p2[3];
+        for (int a = 0; a < 3; a++) {
+          p1[a] = t->v0[a] + t->e1[a];
+          p2[a] = t->v0[a] + t->e2[a];
+        }
+        ASSERT(inside(bmin, bmax, t->v0));
+        ASSERT(inside(bmin, bmax, p1) && inside(bmin, bmax, p2));
       }
-      ASSERT(inside(n->bmin, n->bmax, lo) && inside(n->bmin, n->bmax, hi));
-    } else {
-      const ibpt_triangle_t *t = &v->triangles[ref];
-      float p1[3], p2[3];
-      for (int a = 0; a < 3; a++) {
-        p1[a] = t->v0[a] + t->e1[a];
-        p2[a] = t->v0[a] + t->e2[a];
-      }
-      ASSERT(inside(n->bmin, n->bmax, t->v0));
-      ASSERT(inside(n->bmin, n->bmax, p1) && inside(n->bmin, n->bmax, p2));
     }
   }
 }
-
 
 static void test_tree_and_traversal(void) {
   ibpt_scene_desc_t d;
@@ -145,7 +151,17 @@ static void test_validate_rejects(void) {
   ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
   ASSERT_STR_CONTAINS(diag.msg, "reference");
   memcpy(copy, blob.base, blob.len);
-  ((ibpt_bvh_node_t *)v.nodes)[0].index = 0;
+  {
+    ibpt_bvh_node_t *root = (ibpt_bvh_node_t *)v.nodes;
+    int slot = 0;
+    while (slot < 4 && root->count[slot] != 0) slot++;
+    ASSERT(slot < 4); /* 110 primitives: the root has an interior child */
+    root->child[slot] = 0; /* a cycle back to the root */
+  }
+  ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  ASSERT_STR_CONTAINS(diag.msg, "BVH");
+  memcpy(copy, blob.base, blob.len);
+  ((ibpt_bvh_node_t *)v.nodes)[0].bmin_x[0] = NAN;
   ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
   memcpy(copy, blob.base, blob.len);
   ((ibpt_light_t *)v.lights)[0].prim = 6;

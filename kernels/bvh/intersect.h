@@ -9,8 +9,8 @@
 #include "../util/math.h"
 #include "../util/scene_view.h"
 
-/* Deeper than any tree the builder makes (IBPT_BVH_MAX_DEPTH is 60). */
-#define BVH_STACK_SIZE 64
+/* The compiler and the validation make sure no tree needs more. */
+#define BVH_STACK_SIZE ((int)IBPT_BVH_STACK)
 
 typedef struct {
   vec3 o, d; /* d need not be unit length for the tests, it is in the kernels */
@@ -76,79 +76,114 @@ IBPT_DEVICE int intersect_sphere(IBPT_GLOBAL const ibpt_sphere_t *sp, ray_t r, f
 IBPT_DEVICE float bvh_min(float a, float b) { return a < b ? a : b; }
 IBPT_DEVICE float bvh_max(float a, float b) { return a > b ? a : b; }
 
-/* Slab test; returns the entry distance or a huge value for a miss. */
-IBPT_DEVICE float intersect_box(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, vec3 inv_d,
-                                float tmin, float tmax) {
-  float tx1 = (n->bmin[0] - o.x) * inv_d.x, tx2 = (n->bmax[0] - o.x) * inv_d.x;
-  float ty1 = (n->bmin[1] - o.y) * inv_d.y, ty2 = (n->bmax[1] - o.y) * inv_d.y;
-  float tz1 = (n->bmin[2] - o.z) * inv_d.z, tz2 = (n->bmax[2] - o.z) * inv_d.z;
-  float t0 = bvh_max(bvh_max(bvh_min(tx1, tx2), bvh_min(ty1, ty2)),
-                     bvh_max(bvh_min(tz1, tz2), tmin));
-  float t1 = bvh_min(bvh_min(bvh_max(tx1, tx2), bvh_max(ty1, ty2)),
-                     bvh_min(bvh_max(tz1, tz2), tmax));
-  /* Widen by a few ulps so that rays grazing a flat box are not lost. */
-  return t0 <= t1 * 1.00000024f ? t0 : 3.0e38f;
-}
-
 IBPT_DEVICE float safe_inv(float x) {
   return ibpt_fabs(x) > 1e-30f ? 1.0f / x : (x >= 0.0f ? 1e30f : -1e30f);
 }
 
+/* Slab tests of a node's four child boxes; t[i] is the entry distance of
+ * box i, or 3e38 for a miss. On the device the four run as float4 (SIMD
+ * on CPUs, one instruction stream on GPUs); the host loops. */
+IBPT_DEVICE void intersect_box4(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, vec3 inv_d, float tmin,
+                                float tmax, float t[4]) {
+#ifdef IBPT_KERNEL_CODE
+  float4 tx1 = (vload4(0, n->bmin_x) - o.x) * inv_d.x, tx2 = (vload4(0, n->bmax_x) - o.x) * inv_d.x;
+  float4 ty1 = (vload4(0, n->bmin_y) - o.y) * inv_d.y, ty2 = (vload4(0, n->bmax_y) - o.y) * inv_d.y;
+  float4 tz1 = (vload4(0, n->bmin_z) - o.z) * inv_d.z, tz2 = (vload4(0, n->bmax_z) - o.z) * inv_d.z;
+  float4 t0 = max(max(min(tx1, tx2), min(ty1, ty2)), max(min(tz1, tz2), (float4)(tmin)));
+  float4 t1 = min(min(max(tx1, tx2), max(ty1, ty2)), min(max(tz1, tz2), (float4)(tmax)));
+  /* Widen by a few ulps so that rays grazing a flat box are not lost. */
+  float4 r = select((float4)(3.0e38f), t0, t0 <= t1 * 1.00000024f);
+  t[0] = r.x;
+  t[1] = r.y;
+  t[2] = r.z;
+  t[3] = r.w;
+#else
+  for (int i = 0; i < 4; i++) {
+    float tx1 = (n->bmin_x[i] - o.x) * inv_d.x, tx2 = (n->bmax_x[i] - o.x) * inv_d.x;
+    float ty1 = (n->bmin_y[i] - o.y) * inv_d.y, ty2 = (n->bmax_y[i] - o.y) * inv_d.y;
+    float tz1 = (n->bmin_z[i] - o.z) * inv_d.z, tz2 = (n->bmax_z[i] - o.z) * inv_d.z;
+    float t0 = bvh_max(bvh_max(bvh_min(tx1, tx2), bvh_min(ty1, ty2)), bvh_max(bvh_min(tz1, tz2), tmin));
+    float t1 = bvh_min(bvh_min(bvh_max(tx1, tx2), bvh_max(ty1, ty2)), bvh_min(bvh_max(tz1, tz2), tmax));
+    t[i] = t0 <= t1 * 1.00000024f ? t0 : 3.0e38f;
+  }
+#endif
+}
+
+/* Tests the primitives of one leaf; returns 1 when any was hit. */
+IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 first, ibpt_u32 count,
+                               int any_hit, hit_t *hit) {
+  int got_any = 0;
+  for (ibpt_u32 i = 0; i < count; i++) {
+    ibpt_u32 ref = sc->refs[first + i];
+    int got;
+    float bu = 0.0f, bv = 0.0f;
+    if (ref & IBPT_PRIM_SPHERE_BIT)
+      got = intersect_sphere(&sc->spheres[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
+    else
+      got = intersect_triangle(&sc->triangles[ref], r, tmin, &hit->t, &bu, &bv);
+    if (got) {
+      hit->prim = ref;
+      hit->u = bu;
+      hit->v = bv;
+      got_any = 1;
+      if (any_hit) return 1;
+    }
+  }
+  return got_any;
+}
+
 /*
- * Traverses the BVH for the closest hit with tmin < t < tmax (any_hit 0),
- * or for any hit at all (any_hit 1, for shadow rays). Returns 1 on a hit.
+ * Traverses the 4-wide BVH for the closest hit with tmin < t < tmax
+ * (any_hit 0), or for any hit at all (any_hit 1, for shadow rays).
+ * Returns 1 on a hit. Leaves are tested when their parent is; of the
+ * interior children hit, the nearest is visited next and the others wait
+ * on the stack with their entry distances (skipped once beyond the hit).
  */
-IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tmax,
-                                int any_hit, hit_t *hit) {
+IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tmax, int any_hit,
+                                hit_t *hit) {
   vec3 inv_d = v3(safe_inv(r.d.x), safe_inv(r.d.y), safe_inv(r.d.z));
   ibpt_u32 stack[BVH_STACK_SIZE];
-  float stack_t[BVH_STACK_SIZE]; /* entry distance of each kept node */
+  float stack_t[BVH_STACK_SIZE];
   int sp = 0;
   ibpt_u32 node = 0;
   hit->prim = IBPT_NO_INDEX;
   hit->t = tmax;
-  if (intersect_box(&sc->nodes[0], r.o, inv_d, tmin, tmax) > 1e38f) return 0;
+  hit->u = hit->v = 0.0f;
   for (;;) {
     IBPT_GLOBAL const ibpt_bvh_node_t *n = &sc->nodes[node];
-    if (n->count > 0) {
-      for (ibpt_u32 i = 0; i < n->count; i++) {
-        ibpt_u32 ref = sc->refs[n->index + i];
-        int got;
-        float bu = 0.0f, bv = 0.0f;
-        if (ref & IBPT_PRIM_SPHERE_BIT)
-          got = intersect_sphere(&sc->spheres[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
-        else
-          got = intersect_triangle(&sc->triangles[ref], r, tmin, &hit->t, &bu, &bv);
-        if (got) {
-          hit->prim = ref;
-          hit->u = bu;
-          hit->v = bv;
-          if (any_hit) return 1;
-        }
+    float t[4];
+    intersect_box4(n, r.o, inv_d, tmin, hit->t, t);
+    ibpt_u32 kid[4];
+    float kt[4];
+    int nk = 0;
+    for (int i = 0; i < 4; i++) {
+      ibpt_u32 c = n->child[i];
+      /* Empty slots: their inverted boxes do not fail the slab test. */
+      if (c == IBPT_NO_INDEX || t[i] > 1e38f || t[i] > hit->t) continue;
+      if (n->count[i] > 0) {
+        if (intersect_leaf(sc, r, tmin, c, n->count[i], any_hit, hit) && any_hit) return 1;
+        continue;
       }
-    } else {
-      ibpt_u32 left = node + 1, right = n->index;
-      float tl = intersect_box(&sc->nodes[left], r.o, inv_d, tmin, hit->t);
-      float tr = intersect_box(&sc->nodes[right], r.o, inv_d, tmin, hit->t);
-      if (tl < 1e38f && tr < 1e38f) {
-        /* Visit the nearer child first, keep the other. */
-        ibpt_u32 near_n = tl <= tr ? left : right;
-        ibpt_u32 far_n = tl <= tr ? right : left;
+      /* Insert by entry distance, nearest first. */
+      int j = nk++;
+      while (j > 0 && kt[j - 1] > t[i]) {
+        kt[j] = kt[j - 1];
+        kid[j] = kid[j - 1];
+        j--;
+      }
+      kt[j] = t[i];
+      kid[j] = c;
+    }
+    if (nk > 0) {
+      /* The farther ones wait, farthest deepest. */
+      for (int j = nk - 1; j >= 1; j--) {
         if (sp < BVH_STACK_SIZE) {
-          stack_t[sp] = tl <= tr ? tr : tl;
-          stack[sp++] = far_n;
+          stack_t[sp] = kt[j];
+          stack[sp++] = kid[j];
         }
-        node = near_n;
-        continue;
       }
-      if (tl < 1e38f) {
-        node = left;
-        continue;
-      }
-      if (tr < 1e38f) {
-        node = right;
-        continue;
-      }
+      node = kid[0];
+      continue;
     }
     /* Pop, skipping nodes that begin beyond the closest hit so far. */
     for (;;) {
@@ -158,7 +193,6 @@ IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tm
     }
     node = stack[sp];
   }
-  return hit->prim != IBPT_NO_INDEX;
 }
 
 #endif
