@@ -9,6 +9,7 @@ PKGS=(
   libuv1-dev libopenexr-dev libcjson-dev libassimp-dev libpng-dev libzstd-dev libssl-dev
   libh2o-dev libcurl4-openssl-dev libarchive-dev libsqlite3-dev
   clang libclang-rt-14-dev
+  python3 python3-venv python3-pip ca-certificates openssl systemd
 )
 missing=()
 for p in "${PKGS[@]}"; do
