@@ -67,9 +67,9 @@ int main(int argc, char **argv) {
   uint32_t ref_spp = (uint32_t)atoi(argv[2]), max_spp = (uint32_t)atoi(argv[3]);
   const char *prefix = argv[4];
   ibpt_diag_t diag;
-  ibpt_scene_desc_t d;
+  char name[IBPT_SCENE_MAX_NAME];
   ibpt_buf_t blob;
-  if (ibpt_scene_load(argv[1], &d, &diag) || ibpt_scene_compile(&d, 0, 0, &blob, &diag)) {
+  if (ibpt_scene_load_blob(argv[1], 0, 0, &blob, name, sizeof(name), &diag)) {
     fprintf(stderr, "%s: %s\n", argv[1], diag.msg);
     return 1;
   }
@@ -83,7 +83,7 @@ int main(int argc, char **argv) {
   int nopen = 0;
   for (int i = 0; i < ndev && i < 8; i++)
     if (ibpt_device_open(i, &devs[nopen], &diag) == 0) nopen++;
-  printf("scene %s %ux%u, %d x %s, reference IBPT %u spp\n", d.name, w, hh, nopen, infos[0].name,
+  printf("scene %s %ux%u, %d x %s, reference IBPT %u spp\n", name, w, hh, nopen, infos[0].name,
          ref_spp);
   free(infos);
 
@@ -171,6 +171,5 @@ int main(int argc, char **argv) {
   free(mask);
   free(mask_img);
   free(blob.base);
-  ibpt_scene_desc_free(&d);
   return 0;
 }

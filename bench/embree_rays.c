@@ -558,13 +558,9 @@ int main(int argc, char **argv) {
   row_t *rows = calloc((size_t)nscenes * 2, sizeof(*rows));
   int nrows = 0;
   for (int a = first; a < argc; a++) {
-    ibpt_scene_desc_t d;
-    if (ibpt_scene_load(argv[a], &d, &diag) != 0) {
-      fprintf(stderr, "%s: %s\n", argv[a], diag.msg);
-      return 1;
-    }
+    char name[IBPT_SCENE_MAX_NAME];
     ibpt_buf_t blob;
-    if (ibpt_scene_compile(&d, 0, 0, &blob, &diag) != 0) {
+    if (ibpt_scene_load_blob(argv[a], 0, 0, &blob, name, sizeof(name), &diag) != 0) {
       fprintf(stderr, "%s: %s\n", argv[a], diag.msg);
       return 1;
     }
@@ -575,7 +571,7 @@ int main(int argc, char **argv) {
     double tg = now();
     uint32_t paths = collect_rays(&blob, seed, &sets[0], &sets[1]);
     fprintf(stderr, "%s: %u paths, %u closest-hit and %u shadow rays collected in %.1f s\n",
-            d.name, paths, sets[0].n, sets[1].n, now() - tg);
+            name, paths, sets[0].n, sets[1].n, now() - tg);
 
     if (ibpt_device_set_scene(dev, blob.base, blob.len, &diag) != 0) {
       fprintf(stderr, "%s: %s\n", argv[a], diag.msg);
@@ -615,7 +611,7 @@ int main(int argc, char **argv) {
       rayset_t *set = &sets[s];
       int any = s == 1;
       row_t *r = &rows[nrows++];
-      snprintf(r->scene, sizeof(r->scene), "%s", d.name);
+      snprintf(r->scene, sizeof(r->scene), "%s", name);
       r->set = any ? "shadow (any hit)" : "closest hit";
       r->rays = set->n;
       r->tris = h->num_triangles;
@@ -645,7 +641,7 @@ int main(int argc, char **argv) {
       r->emb16 = set->n / b16;
       fprintf(stderr,
               "%s, %s: ibpt %.3f s (overhead %.3f s), Embree 1-ray %.3f s, 16-wide %.3f s\n",
-              d.name, r->set, bi, bo, b1, b16);
+              name, r->set, bi, bo, b1, b16);
     }
     rtcReleaseScene(escene);
     rayset_free(&null_set);
@@ -657,7 +653,6 @@ int main(int argc, char **argv) {
     free(p_ibpt);
     free(p_emb);
     free(blob.base);
-    ibpt_scene_desc_free(&d);
   }
 
   printf("| scene | ray set | rays | ibpt rays/s | ibpt rays/s (trace only) "

@@ -20,9 +20,9 @@ int main(int argc, char **argv) {
     return 2;
   }
   ibpt_diag_t diag;
-  ibpt_scene_desc_t d;
+  char name[IBPT_SCENE_MAX_NAME];
   ibpt_buf_t blob;
-  if (ibpt_scene_load(argv[1], &d, &diag) || ibpt_scene_compile(&d, 0, 0, &blob, &diag)) {
+  if (ibpt_scene_load_blob(argv[1], 0, 0, &blob, name, sizeof(name), &diag)) {
     fprintf(stderr, "%s: %s\n", argv[1], diag.msg);
     return 1;
   }
@@ -58,6 +58,5 @@ int main(int argc, char **argv) {
   }
   ibpt_device_close(dev);
   free(blob.base);
-  ibpt_scene_desc_free(&d);
   return 0;
 }

@@ -119,13 +119,9 @@ int main(int argc, char **argv) {
   printf("| scene | size | technique | devices | spp (PT+LT) | seconds | samples/s | rays/s | rays/sample |\n");
   printf("|---|---|---|---|---|---|---|---|---|\n");
   for (int a = first; a < argc; a++) {
-    ibpt_scene_desc_t d;
-    if (ibpt_scene_load(argv[a], &d, &diag) != 0) {
-      fprintf(stderr, "%s: %s\n", argv[a], diag.msg);
-      return 1;
-    }
+    char name[IBPT_SCENE_MAX_NAME];
     ibpt_buf_t blob;
-    if (ibpt_scene_compile(&d, 0, 0, &blob, &diag) != 0) {
+    if (ibpt_scene_load_blob(argv[a], 0, 0, &blob, name, sizeof(name), &diag) != 0) {
       fprintf(stderr, "%s: %s\n", argv[a], diag.msg);
       return 1;
     }
@@ -140,7 +136,7 @@ int main(int argc, char **argv) {
         if (only >= 0 && t != only) continue;
         if (render(devs, n, &blob, (ibpt_render_technique_t)t, spp, &r) != 0) return 1;
         double paths = (double)(r.spp_pt + r.spp_lt) * h->camera.width * h->camera.height;
-        printf("| %s | %ux%u | %s | %d | %llu+%llu | %.2f | %.3g | %.3g | %.2f |\n", d.name,
+        printf("| %s | %ux%u | %s | %d | %llu+%llu | %.2f | %.3g | %.3g | %.2f |\n", name,
                h->camera.width, h->camera.height, names[t], n, (unsigned long long)r.spp_pt,
                (unsigned long long)r.spp_lt, r.seconds, paths / r.seconds,
                (double)r.rays / r.seconds, (double)r.rays / paths);
@@ -148,7 +144,6 @@ int main(int argc, char **argv) {
         ibpt_render_result_free(&r);
       }
     free(blob.base);
-    ibpt_scene_desc_free(&d);
   }
   for (int i = 0; i < nopen; i++) ibpt_device_close(devs[i]);
   if (!bvh) return 0;

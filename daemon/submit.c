@@ -34,13 +34,9 @@ void submit_prepare(submit_work_t *s) {
     s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", scene);
     return;
   }
-  ibpt_scene_desc_t desc;
-  s->err = ibpt_scene_load(scene, &desc, &s->diag);
-  if (s->err) return;
-  snprintf(s->scene_name, sizeof(s->scene_name), "%.127s", desc.name);
   ibpt_buf_t blob;
-  s->err = ibpt_scene_compile(&desc, s->width, s->height, &blob, &s->diag);
-  ibpt_scene_desc_free(&desc);
+  s->err = ibpt_scene_load_blob(scene, s->width, s->height, &blob, s->scene_name, sizeof(s->scene_name),
+                                &s->diag);
   if (s->err) return;
   if (s->max_depth) ((ibpt_scene_header_t *)blob.base)->max_depth = s->max_depth;
   s->err = ibpt_scene_validate(blob.base, blob.len, &s->diag);

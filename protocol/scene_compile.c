@@ -5,6 +5,7 @@
  * primitives. The layout is described in kernels/ibpt_types.h.
  */
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -251,6 +252,19 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   blob->base = base;
   blob->len = (size_t)off;
   return 0;
+}
+
+int ibpt_scene_load_blob(const char *path, uint32_t width, uint32_t height, ibpt_buf_t *blob,
+                         char *name, size_t name_len, ibpt_diag_t *diag) {
+  blob->base = NULL;
+  blob->len = 0;
+  ibpt_scene_desc_t desc;
+  int err = ibpt_scene_load(path, &desc, diag);
+  if (err) return err;
+  if (name && name_len) snprintf(name, name_len, "%s", desc.name[0] ? desc.name : path);
+  err = ibpt_scene_compile(&desc, width, height, blob, diag);
+  ibpt_scene_desc_free(&desc);
+  return err;
 }
 
 void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *v) {

@@ -17,15 +17,8 @@
 
 /* Loads and compiles a scene file (width/height 0 keep the scene's). */
 static inline int load_blob(const char *path, uint32_t w, uint32_t h, ibpt_buf_t *blob) {
-  ibpt_scene_desc_t d;
   ibpt_diag_t diag = {{0}};
-  int err = ibpt_scene_load(path, &d, &diag);
-  if (err) {
-    fprintf(stderr, "%s: %s\n", path, diag.msg);
-    return err;
-  }
-  err = ibpt_scene_compile(&d, w, h, blob, &diag);
-  ibpt_scene_desc_free(&d);
+  int err = ibpt_scene_load_blob(path, w, h, blob, NULL, 0, &diag);
   if (err) fprintf(stderr, "%s: %s\n", path, diag.msg);
   return err;
 }

@@ -195,17 +195,9 @@ int main(int argc, char **argv) {
   if (spp == 0 && time_limit == 0) spp = DEFAULT_SPP;
 
   ibpt_diag_t diag = {{0}};
-  ibpt_scene_desc_t desc;
-  int err = ibpt_scene_load(scene_path, &desc, &diag);
-  if (err) {
-    fprintf(stderr, "ibpt-render: %s: %s\n", scene_path, diag.msg);
-    return 1;
-  }
   ibpt_buf_t blob;
-  err = ibpt_scene_compile(&desc, width, height, &blob, &diag);
   char scene_name[IBPT_SCENE_MAX_NAME];
-  snprintf(scene_name, sizeof(scene_name), "%s", desc.name[0] ? desc.name : scene_path);
-  ibpt_scene_desc_free(&desc);
+  int err = ibpt_scene_load_blob(scene_path, width, height, &blob, scene_name, sizeof(scene_name), &diag);
   if (err) {
     fprintf(stderr, "ibpt-render: %s: %s\n", scene_path, diag.msg);
     return 1;

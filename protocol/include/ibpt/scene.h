@@ -111,6 +111,15 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
                        uint32_t height, ibpt_buf_t *blob, ibpt_diag_t *diag);
 
 /*
+ * Reads a scene file and compiles it (ibpt_scene_load, then
+ * ibpt_scene_compile with the same film override). `*blob` receives the
+ * malloc'ed blob the caller frees; the scene's name (or the path, when it
+ * has none) is copied into `name` when it is not NULL.
+ */
+int ibpt_scene_load_blob(const char *path, uint32_t width, uint32_t height, ibpt_buf_t *blob,
+                         char *name, size_t name_len, ibpt_diag_t *diag);
+
+/*
  * Checks that `len` bytes at `data` are a well-formed compiled scene:
  * magic, version, sizes, section bounds and alignment, every index in
  * range, the BVH a tree, finite numbers. Returns 0 or IBPT_EFORMAT with a
