@@ -1,16 +1,16 @@
 # Benchmarks: programs that print figures, run by the scripts beside them.
 add_executable(render_bench render_bench.c)
-target_link_libraries(render_bench PRIVATE ibpt_worker ibpt_protocol m)
+target_link_libraries(render_bench PRIVATE ibpt_device ibpt_scene ibpt_image m)
 add_executable(convergence convergence.c)
-target_link_libraries(convergence PRIVATE ibpt_worker ibpt_protocol m)
+target_link_libraries(convergence PRIVATE ibpt_device ibpt_scene ibpt_image m)
 # Optional: ray throughput against Intel Embree 3 (libembree-dev), run by
 # run_embree_compare.sh; built only where Embree is installed.
 find_library(EMBREE_LIB embree3)
 if(EMBREE_LIB)
   add_executable(embree_rays embree_rays.c)
-  target_link_libraries(embree_rays PRIVATE ibpt_worker ibpt_protocol ${EMBREE_LIB} m
+  target_link_libraries(embree_rays PRIVATE ibpt_device ibpt_scene ibpt_image ${EMBREE_LIB} m
     Threads::Threads)
   target_include_directories(embree_rays PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
 endif()
 add_executable(path_memory path_memory.c)
-target_link_libraries(path_memory PRIVATE ibpt_worker ibpt_protocol m)
+target_link_libraries(path_memory PRIVATE ibpt_device ibpt_scene ibpt_image m)

@@ -20,7 +20,7 @@
 
 #include "ibpt/image.h"
 #include "ibpt/scene.h"
-#include "ibpt_worker.h"
+#include "ibpt/device.h"
 
 typedef struct {
   double all, caustic, other;

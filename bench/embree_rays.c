@@ -38,7 +38,7 @@
 #include "bvh/intersect.h"
 #include "camera/camera.h"
 #include "ibpt/scene.h"
-#include "ibpt_worker.h"
+#include "ibpt/device.h"
 #include "integrator/surface.h"
 #include "light/light.h"
 #include "sample/sampling.h"

@@ -12,7 +12,7 @@
 #include <string.h>
 
 #include "ibpt/scene.h"
-#include "ibpt_worker.h"
+#include "ibpt/device.h"
 
 int main(int argc, char **argv) {
   if (argc != 2) {

@@ -13,7 +13,7 @@
 #include <time.h>
 
 #include "ibpt/scene.h"
-#include "ibpt_worker.h"
+#include "ibpt/device.h"
 
 static double now(void) {
   struct timespec ts;

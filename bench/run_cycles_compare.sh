@@ -51,7 +51,7 @@ echo "$wait_note" >&2
 
 cmake -S . -B build-bench -DCMAKE_BUILD_TYPE=Release > /dev/null
 cmake --build build-bench -j"$(nproc)" --target ibpt-render > /dev/null
-ibpt=build-bench/worker/ibpt-render
+ibpt=build-bench/render/ibpt-render
 # OpenEXR reader for the image check.
 py=build-bench/exr-venv/bin/python
 if ! "$py" -c 'import OpenEXR, numpy' 2> /dev/null; then

@@ -6,7 +6,7 @@
  * load "scene.json" from there. A scene without meshes travels as its
  * JSON.
  *
- * Mesh paths follow the scene reader's rules (protocol/scene_parse.c):
+ * Mesh paths follow the scene reader's rules (scene/parse.c):
  * relative to the scene's folder, no ".." components. They are checked
  * here again because the bundle is built from the raw JSON, before and
  * apart from the reader.
@@ -28,7 +28,7 @@
 #include <cjson/cJSON.h>
 
 #include "ibpt/scene.h"
-#include "ibpt_client.h"
+#include "ibpt/client.h"
 
 /* Bytes copied from a mesh file into the tar at a time. */
 #define COPY_CHUNK (256u << 10)
@@ -260,6 +260,11 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
     }
     idx++;
   }
+  /* The one check made here besides the file names: the format, so that a
+   * file that is not a scene at all is not uploaded. */
+  const cJSON *format = cJSON_GetObjectItemCaseSensitive(root, "format");
+  if (!err && (!cJSON_IsString(format) || strcmp(format->valuestring, "ibpt-scene/1") != 0))
+    err = ibpt_diag_set(diag, IBPT_ESCENE, "%s: format: must be \"ibpt-scene/1\"", scene_path);
 
   if (!err && nnames == 0) {
     out->body.base = json;

@@ -20,7 +20,7 @@
 #include <unistd.h>
 
 #include "ibpt/scene.h"
-#include "ibpt/token.h"
+#include "ibpt/protocol.h"
 #include "internal.h"
 
 /* Overall limit on one request unless --timeout says otherwise: ample for
@@ -614,13 +614,11 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
   int wait = p.val[S_WAIT] || out || png;
   const char *scene = p.pos[0];
 
-  /* Check the scene here, so that mistakes show with their JSON path
-   * before anything is uploaded; the daemon checks it again. */
+  /* The daemon reads and checks the scene (and names the JSON path of a
+   * mistake); the client reads only what it needs to find the files to
+   * bundle, so that it links no mesh or image decoder. */
   ibpt_diag_t d = {{0}};
-  ibpt_scene_desc_t desc;
-  int err = ibpt_scene_load(scene, &desc, &d);
-  if (err) return fail(c, "%s", d.msg);
-  ibpt_scene_desc_free(&desc);
+  int err;
   ibpt_bundle_t bundle;
   if ((err = ibpt_bundle_build(scene, IBPT_CLIENT_BUNDLE_MAX, &bundle, &d)))
     return fail(c, "%s", d.msg);

@@ -16,7 +16,7 @@
 #include <cjson/cJSON.h>
 #include <curl/curl.h>
 
-#include "ibpt_client.h"
+#include "ibpt/client.h"
 
 struct ibpt_http {
   CURL *curl;

@@ -12,7 +12,7 @@
 
 #include <cjson/cJSON.h>
 
-#include "ibpt_client.h"
+#include "ibpt/client.h"
 
 /* Exit statuses of the command line. */
 #define IBPT_EXIT_OK 0

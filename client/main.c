@@ -5,7 +5,7 @@
  */
 #include <stdio.h>
 
-#include "ibpt_client.h"
+#include "ibpt/client.h"
 
 int main(int argc, char **argv) {
   if (ibpt_http_global_init() != 0) {

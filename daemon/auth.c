@@ -19,7 +19,7 @@
 #include <cjson/cJSON.h>
 
 #include "auth.h"
-#include "ibpt/wire.h"
+#include "ibpt/protocol.h"
 #include "internal.h"
 
 /* An auth file holds at most this many tokens and this many bytes. */
@@ -60,7 +60,7 @@ void auth_free(auth_t *a) {
 int auth_load(const char *path, auth_t *a, ibpt_diag_t *diag) {
   memset(a, 0, sizeof(*a));
   ibpt_buf_t b;
-  int err = read_file(path, AUTH_FILE_MAX, &b, diag);
+  int err = ibpt_file_read(path, AUTH_FILE_MAX, &b, diag);
   if (err) return err;
   cJSON *root = cJSON_ParseWithLength(b.base, b.len);
   free(b.base);
@@ -143,7 +143,7 @@ int auth_add(const char *path, const char *name, auth_role_t role, char token[65
   cJSON *root = NULL;
   ibpt_buf_t b;
   ibpt_diag_t ignore;
-  if (read_file(path, AUTH_FILE_MAX, &b, &ignore) == 0) {
+  if (ibpt_file_read(path, AUTH_FILE_MAX, &b, &ignore) == 0) {
     root = cJSON_ParseWithLength(b.base, b.len);
     free(b.base);
     if (!root || !cJSON_IsArray(cJSON_GetObjectItemCaseSensitive(root, "tokens"))) {

@@ -6,7 +6,7 @@
 
 #include <stddef.h>
 
-#include "ibpt/error.h"
+#include "ibpt/base.h"
 
 /* Roles, each allowed what the ones before it are (but worker, which is
  * only for the worker port). */

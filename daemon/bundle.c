@@ -12,7 +12,7 @@
 #include <string.h>
 
 #include "bundle.h"
-#include "fsutil.h"
+#include "ibpt/base.h"
 
 /* A bundle entry's path: relative, no "..", at most this long. */
 #define BUNDLE_PATH_MAX 255
@@ -73,7 +73,7 @@ int bundle_extract(const char *body, size_t body_len, const char *dir, uint64_t 
     snprintf(path, sizeof(path), "%s/%s", dir, name);
     char *slash = strrchr(path, '/');
     *slash = '\0';
-    mkdir_p(path);
+    ibpt_mkdir_p(path);
     *slash = '/';
     FILE *f = fopen(path, "wb");
     if (!f) {

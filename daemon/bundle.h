@@ -7,7 +7,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "ibpt/error.h"
+#include "ibpt/base.h"
 
 /* Unpacks the tar or zip archive in `body` into `dir` (which exists),
  * refusing more than `max_bytes` unpacked or `max_files` entries, links,

@@ -434,7 +434,7 @@ static void image_work(uv_work_t *w) {
   } else {
     p->err = image_write_exr(s, p->path, &p->diag);
   }
-  if (!p->err) p->err = read_file(p->path, (size_t)4 << 30, &p->out, &p->diag);
+  if (!p->err) p->err = ibpt_file_read(p->path, (size_t)4 << 30, &p->out, &p->diag);
   remove(p->path);
 }
 
@@ -731,7 +731,7 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   d->http = h;
   char tmp[600];
   snprintf(tmp, sizeof(tmp), "%s/tmp", d->data_dir);
-  mkdir_p(tmp);
+  ibpt_mkdir_p(tmp);
   h2o_config_init(&h->config);
   h->config.max_request_entity_size = d->max_upload;
   h->config.http1.req_timeout = HTTP_REQ_TIMEOUT_MS;

@@ -80,7 +80,7 @@ static void final_work(uv_work_t *req) {
   snprintf(dir, sizeof(dir), "%s", w->path);
   char *slash = strrchr(dir, '/');
   if (slash) *slash = '\0';
-  mkdir_p(dir);
+  ibpt_mkdir_p(dir);
   w->err = image_write_exr(w->snap, w->path, &w->diag);
 }
 

@@ -10,10 +10,9 @@
 #include <stdint.h>
 #include <uv.h>
 
-#include "ibpt/error.h"
-#include "ibpt/wire.h"
+#include "ibpt/base.h"
+#include "ibpt/protocol.h"
 #include "auth.h"
-#include "fsutil.h"
 
 /* Limits, documented in the README. */
 #define DAEMON_MAX_JOBS 1024           /* jobs kept (queued, running or finished) */

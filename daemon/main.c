@@ -8,7 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "ibpt/tls.h"
+#include "ibpt/protocol.h"
 #include "internal.h"
 
 /* The scheduler and the timeouts are checked this often. */
@@ -186,7 +186,7 @@ int main(int argc, char **argv) {
     }
   }
   snprintf(d.data_dir, sizeof(d.data_dir), "%s", data);
-  if (mkdir_p(d.data_dir) != 0) {
+  if (ibpt_mkdir_p(d.data_dir) != 0) {
     fprintf(stderr, "ibpt-daemon: cannot create the data folder %s\n", d.data_dir);
     return 1;
   }

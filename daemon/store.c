@@ -140,7 +140,7 @@ typedef struct {
 
 static void ckpt_work(uv_work_t *req) {
   ckpt_work_t *w = req->data;
-  w->err = store_write_atomic(w->path, w->data, w->len);
+  w->err = ibpt_file_write_atomic(w->path, w->data, w->len);
 }
 
 static void ckpt_after(uv_work_t *req, int status) {
@@ -213,7 +213,7 @@ void store_checkpoint(daemon_t *d, job_t *j, int sync) {
   j->checkpointed_merged = j->merged[0] + j->merged[1];
   if (sync) {
     /* At shutdown: written before the process exits. */
-    if (store_write_atomic(path, data, len) != 0) fprintf(stderr, "ibpt-daemon: checkpoint %s failed\n", path);
+    if (ibpt_file_write_atomic(path, data, len) != 0) fprintf(stderr, "ibpt-daemon: checkpoint %s failed\n", path);
     free(data);
     return;
   }
@@ -253,7 +253,7 @@ static int load_checkpoint(daemon_t *d, job_t *j) {
   ibpt_buf_t b;
   ibpt_diag_t diag;
   size_t pixels = (size_t)j->width * j->height;
-  if (read_file(path, sizeof(ckpt_header_t) + 2 * CKPT_MAX_RANGES * 8 + CKPT_MAX_RANGES * sizeof(ckpt_orphan_t) +
+  if (ibpt_file_read(path, sizeof(ckpt_header_t) + 2 * CKPT_MAX_RANGES * 8 + CKPT_MAX_RANGES * sizeof(ckpt_orphan_t) +
                           2 * pixels * 3 * sizeof(double), &b, &diag) != 0)
     return 0;
   ckpt_header_t h;
@@ -316,7 +316,7 @@ int store_load(daemon_t *d) {
     snprintf(path, sizeof(path), "%s/scene.bin", dir);
     ibpt_buf_t blob;
     ibpt_diag_t diag;
-    if (read_file(path, IBPT_SCENE_BLOB_MAX, &blob, &diag) != 0 ||
+    if (ibpt_file_read(path, IBPT_SCENE_BLOB_MAX, &blob, &diag) != 0 ||
         ibpt_scene_validate(blob.base, blob.len, &diag) != 0) {
       fprintf(stderr, "ibpt-daemon: job %llu: %s; skipped\n", (unsigned long long)id, diag.msg);
       free(blob.base);

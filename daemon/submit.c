@@ -15,7 +15,7 @@
 
 void submit_prepare(submit_work_t *s) {
   s->err = 0;
-  if (mkdir_p(s->dir) != 0) {
+  if (ibpt_mkdir_p(s->dir) != 0) {
     s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot create %s: %s", s->dir, strerror(errno));
     return;
   }
@@ -30,7 +30,7 @@ void submit_prepare(submit_work_t *s) {
       return;
     }
     fclose(f);
-  } else if (store_write_atomic(scene, s->body, s->body_len) != 0) {
+  } else if (ibpt_file_write_atomic(scene, s->body, s->body_len) != 0) {
     s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", scene);
     return;
   }
@@ -47,7 +47,7 @@ void submit_prepare(submit_work_t *s) {
   /* Kept for restarts. */
   char path[1100];
   snprintf(path, sizeof(path), "%s/scene.bin", s->dir);
-  if (store_write_atomic(path, blob.base, blob.len) != 0) {
+  if (ibpt_file_write_atomic(path, blob.base, blob.len) != 0) {
     s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", path);
     free(blob.base);
     return;

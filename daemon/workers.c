@@ -9,7 +9,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "ibpt/tls.h"
+#include "ibpt/protocol.h"
 #include "ibpt_types.h"
 #include "internal.h"
 

@@ -1,6 +1,5 @@
 # The OpenCL kernels, flattened into one C string at build time (with #line
-# directives naming the real files) and linked into the worker library.
-add_executable(kernel_embed embed.c)
+# directives naming the real files) and linked into the device library.
 file(GLOB_RECURSE IBPT_KERNEL_FILES CONFIGURE_DEPENDS
   ${CMAKE_CURRENT_SOURCE_DIR}/*.h ${CMAKE_CURRENT_SOURCE_DIR}/*.cl)
 add_custom_command(
@@ -10,4 +9,8 @@ add_custom_command(
   DEPENDS kernel_embed ${IBPT_KERNEL_FILES}
   COMMENT "Embedding OpenCL kernels")
 add_library(ibpt_kernels STATIC ${CMAKE_CURRENT_BINARY_DIR}/ibpt_kernel_source.c)
-target_include_directories(ibpt_kernels INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
+
+# The layouts shared by host and device (kernels/shared/): the only part of
+# the kernel tree on other targets' include path.
+add_library(ibpt_kernel_types INTERFACE)
+target_include_directories(ibpt_kernel_types INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/shared)

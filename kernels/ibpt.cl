@@ -3,7 +3,7 @@
  * kernel used by the tests. Every kernel takes the compiled scene blob as
  * is (see ibpt_types.h).
  */
-#include "ibpt_types.h"
+#include "shared/ibpt_types.h"
 #include "integrator/path_lt.h"
 #include "integrator/path_pt.h"
 

@@ -11,7 +11,7 @@
  * precision past 2^53; counts and sizes (memory, rays, raw_size, time_ms)
  * as JSON numbers, which must then be integers in 0 .. 2^53.
  */
-#include "ibpt/wire.h"
+#include "ibpt/protocol.h"
 
 #include <float.h>
 #include <inttypes.h>

@@ -10,7 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "ibpt/tls.h"
+#include "ibpt/protocol.h"
 
 /* Plaintext queued before the handshake ends: a few frames at most (a
  * worker's HELLO). */

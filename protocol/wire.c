@@ -4,7 +4,7 @@
  * SHA-256 helpers that the messages use. Nothing here touches a socket;
  * every parser works on (buffer, length, limits).
  */
-#include "ibpt/wire.h"
+#include "ibpt/protocol.h"
 
 #include <limits.h>
 #include <stdlib.h>

@@ -12,7 +12,7 @@
 #include "bsdf/bsdf.h"
 #include "camera/camera.h"
 #include "ibpt/scene.h"
-#include "ibpt_worker.h"
+#include "ibpt/device.h"
 #include "integrator/surface.h"
 
 /* Loads and compiles a scene file (width/height 0 keep the scene's). */

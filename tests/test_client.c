@@ -23,7 +23,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include "ibpt_client.h"
+#include "ibpt/client.h"
 #include "internal.h"
 #include "test_util.h"
 
@@ -309,14 +309,14 @@ static void test_bundle_refusals(void) {
     int err;
     const char *reason;
   } scenes[] = {
-      {"{\"shapes\":[" QUAD_SHAPE "," MESH_SHAPE("../x.obj") "]}", IBPT_ESCENE,
+      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" QUAD_SHAPE "," MESH_SHAPE("../x.obj") "]}", IBPT_ESCENE,
        "shapes[1].file: \"../x.obj\" must not contain"},
-      {"{\"shapes\":[" MESH_SHAPE("/abs/x.obj") "]}", IBPT_ESCENE,
+      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("/abs/x.obj") "]}", IBPT_ESCENE,
        "shapes[0].file: \"/abs/x.obj\" must be a path relative"},
-      {"{\"shapes\":[{\"type\":\"mesh\",\"file\":3}]}", IBPT_ESCENE, "shapes[0].file: must be"},
-      {"{\"shapes\":[" MESH_SHAPE("missing.obj") "]}", IBPT_EIO, "mesh \"missing.obj\""},
-      {"{\"shapes\":[" MESH_SHAPE("meshes") "]}", IBPT_EIO, "not a regular file"},
-      {"{\"shapes\":[", IBPT_EPARSE, "not valid JSON"},
+      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[{\"type\":\"mesh\",\"file\":3}]}", IBPT_ESCENE, "shapes[0].file: must be"},
+      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("missing.obj") "]}", IBPT_EIO, "mesh \"missing.obj\""},
+      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("meshes") "]}", IBPT_EIO, "not a regular file"},
+      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[", IBPT_EPARSE, "not valid JSON"},
   };
   char path[512];
   snprintf(path, sizeof(path), "%s/bad.json", g_dir);

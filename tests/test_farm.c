@@ -25,8 +25,7 @@
 
 #include "farm_util.h"
 #include "ibpt/image.h"
-#include "ibpt/token.h"
-#include "ibpt/wire.h"
+#include "ibpt/protocol.h"
 #include "render_util.h"
 #include "test_util.h"
 

@@ -6,7 +6,7 @@
 #include <stdlib.h>
 
 #include "bvh/intersect.h"
-#include "ibpt_worker.h"
+#include "ibpt/device.h"
 #include "scene_gen.h"
 #include "test_util.h"
 

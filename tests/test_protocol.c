@@ -15,7 +15,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "ibpt/wire.h"
+#include "ibpt/protocol.h"
 #include "ibpt_types.h"
 #include "test_util.h"
 

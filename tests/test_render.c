@@ -10,7 +10,7 @@
 #include <stdlib.h>
 
 #include "ibpt/scene.h"
-#include "ibpt_worker.h"
+#include "ibpt/device.h"
 #include "render_util.h"
 #include "test_util.h"
 

@@ -19,7 +19,7 @@
 #ifndef IBPT_BSDF_BSDF_H
 #define IBPT_BSDF_BSDF_H
 
-#include "../ibpt_types.h"
+#include "../shared/ibpt_types.h"
 #include "../sample/sampling.h"
 #include "../util/math.h"
 

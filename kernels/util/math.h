@@ -6,7 +6,7 @@
 #ifndef IBPT_UTIL_MATH_H
 #define IBPT_UTIL_MATH_H
 
-#include "../compat.h"
+#include "../shared/compat.h"
 
 typedef struct {
   float x, y, z;

@@ -8,7 +8,7 @@
 #ifndef IBPT_UTIL_RNG_H
 #define IBPT_UTIL_RNG_H
 
-#include "../compat.h"
+#include "../shared/compat.h"
 
 typedef struct {
   ibpt_u64 state;

@@ -5,7 +5,7 @@
 #ifndef IBPT_UTIL_SCENE_VIEW_H
 #define IBPT_UTIL_SCENE_VIEW_H
 
-#include "../ibpt_types.h"
+#include "../shared/ibpt_types.h"
 
 typedef struct {
   IBPT_GLOBAL const ibpt_scene_header_t *h;

@@ -18,7 +18,7 @@ set(IBPT_FUZZ_SANITIZERS address,undefined)
 function(ibpt_fuzz_target name)
   cmake_parse_arguments(F "" "DICT" "SOURCES;INCLUDES;LIBS;DEFINES" ${ARGN})
   add_library(ibpt_${name}_fuzz STATIC ${F_SOURCES})
-  target_include_directories(ibpt_${name}_fuzz PUBLIC ${F_INCLUDES} PRIVATE ${CJSON_INCLUDE})
+  target_include_directories(ibpt_${name}_fuzz PUBLIC ${F_INCLUDES} )
   target_compile_options(ibpt_${name}_fuzz PRIVATE
     -fsanitize=fuzzer-no-link,${IBPT_FUZZ_SANITIZERS}
     -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
@@ -46,30 +46,24 @@ endfunction()
 
 # The scene reader.
 ibpt_fuzz_target(scene
-  SOURCES ${CMAKE_SOURCE_DIR}/protocol/error.c ${CMAKE_SOURCE_DIR}/protocol/scene_desc.c
-          ${CMAKE_SOURCE_DIR}/protocol/scene_parse.c ${CMAKE_SOURCE_DIR}/protocol/scene_mesh.c
-  INCLUDES ${CMAKE_SOURCE_DIR}/protocol/include ${CMAKE_SOURCE_DIR}/kernels
-  LIBS ${CJSON_LIB} PkgConfig::ASSIMP m
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
+          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS PkgConfig::CJSON PkgConfig::ASSIMP m
   DICT scene.dict
   DEFINES IBPT_FUZZ_DATA_DIR="${CMAKE_SOURCE_DIR}/tests/data")
 
 # The wire protocol (frames, messages, zstd payloads); seeds are one valid
 # frame of every type and two sessions (IBPT_WRITE_FRAME_CORPUS=... test_protocol).
-# zstd and OpenSSL are found again here because their imported targets are
-# visible only in the directory that found them.
-pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
-find_package(OpenSSL REQUIRED)
 ibpt_fuzz_target(frame
-  SOURCES ${CMAKE_SOURCE_DIR}/protocol/error.c ${CMAKE_SOURCE_DIR}/protocol/wire.c
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/protocol/wire.c
           ${CMAKE_SOURCE_DIR}/protocol/messages.c
-  INCLUDES ${CMAKE_SOURCE_DIR}/protocol/include ${CMAKE_SOURCE_DIR}/kernels
-  LIBS ${CJSON_LIB} PkgConfig::ZSTD OpenSSL::Crypto m
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS PkgConfig::CJSON PkgConfig::ZSTD OpenSSL::Crypto m
   DICT frame.dict)
 
 # The daemon's bundle reader (libarchive).
-pkg_check_modules(ARCHIVE_F REQUIRED IMPORTED_TARGET libarchive)
 ibpt_fuzz_target(bundle
-  SOURCES ${CMAKE_SOURCE_DIR}/protocol/error.c ${CMAKE_SOURCE_DIR}/daemon/bundle.c
-          ${CMAKE_SOURCE_DIR}/daemon/fsutil.c
-  INCLUDES ${CMAKE_SOURCE_DIR}/protocol/include ${CMAKE_SOURCE_DIR}/daemon
-  LIBS PkgConfig::ARCHIVE_F)
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/daemon/bundle.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon
+  LIBS PkgConfig::ARCHIVE)

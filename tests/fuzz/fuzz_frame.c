@@ -16,7 +16,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "ibpt/wire.h"
+#include "ibpt/protocol.h"
 #include "ibpt_types.h"
 
 /* Caps for the fuzzer: large enough for every frame a seed holds, small

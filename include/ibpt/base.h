@@ -1,0 +1,94 @@
+/*
+ * Error codes shared by every part: functions return 0 or one of the
+ * negative IBPT_E* codes below; ibpt_strerror() names them. Where a failure
+ * needs more than a code (a JSON path, a file name, a driver log) the
+ * function also fills an ibpt_diag_t with a sentence a user can act on.
+ */
+#ifndef IBPT_BASE_H
+#define IBPT_BASE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define IBPT_ERRNO_MAP(XX)                                        \
+  XX(NOMEM, "out of memory")                                      \
+  XX(INVAL, "invalid argument")                                   \
+  XX(IO, "input/output error")                                    \
+  XX(TOOBIG, "input exceeds a size cap")                          \
+  XX(PARSE, "malformed input")                                    \
+  XX(SCENE, "invalid scene")                                      \
+  XX(FORMAT, "unsupported or corrupt binary format")              \
+  XX(CL, "OpenCL error")                                          \
+  XX(NODEV, "no usable OpenCL device")                            \
+  XX(BUILD, "OpenCL program build failed")                        \
+  XX(IMAGE, "image file error")                                   \
+  XX(INTR, "interrupted")
+
+typedef enum {
+  IBPT_OK = 0,
+#define IBPT_ERRNO_ENUM(name, msg) IBPT_E##name,
+  IBPT_ERRNO_BASE_ = -1000,
+  IBPT_ERRNO_MAP(IBPT_ERRNO_ENUM)
+#undef IBPT_ERRNO_ENUM
+  IBPT_ERRNO_END_
+} ibpt_errno_t;
+
+/* Returns a static string naming `err` (0 or a negative IBPT_E* code). */
+const char *ibpt_strerror(int err);
+
+/* A human-readable reason for a failure; always NUL-terminated. */
+typedef struct {
+  char msg[512];
+} ibpt_diag_t;
+
+/*
+ * Formats a reason into `diag` (which may be NULL) and returns `err`, so
+ * that callers can write `return ibpt_diag_set(d, IBPT_ESCENE, "...")`.
+ */
+int ibpt_diag_set(ibpt_diag_t *diag, int err, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+/* One buffer type, layout-compatible with uv_buf_t; passed by value. */
+typedef struct {
+  char *base;
+  size_t len;
+} ibpt_buf_t;
+
+/*
+ * File helpers (base/fs.c).
+ */
+
+/* Creates a folder and its parents; 0 or -1. */
+int ibpt_mkdir_p(const char *path);
+/* Reads a whole file into a malloc'ed buffer (at most `cap` bytes). */
+int ibpt_file_read(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *diag);
+/* Writes `len` bytes to `path` atomically: write, fsync, rename, fsync of
+ * the folder. 0 or -1. */
+int ibpt_file_write_atomic(const char *path, const void *data, size_t len);
+
+/*
+ * Bytes of the reason that helpers such as ibpt_file_read_capped() write for their caller, who
+ * prefixes it with a JSON path; well under ibpt_diag_t's 512 bytes so that
+ * the path fits as well.
+ */
+#define IBPT_WHY_MAX 384
+
+/*
+ * Reads the whole regular file at `path` into a malloc'ed buffer that the
+ * caller frees with free(); `*out` is NUL-terminated one byte past
+ * `*out_len` for the convenience of text parsers. The size is checked
+ * against `cap` with stat() before anything is read. Returns 0,
+ * IBPT_EIO (missing, not a regular file, read error), IBPT_ETOOBIG (larger
+ * than `cap`) or IBPT_ENOMEM, with a sentence in `why` (IBPT_WHY_MAX bytes)
+ * that does not repeat `path`. Nothing is left to free on failure.
+ */
+int ibpt_file_read_capped(const char *path, size_t cap, char **out,
+                          size_t *out_len, char *why);
+
+/*
+ * Returns a 64-bit FNV-1a hash of the blob, for content addressing and
+ * cache keys.
+ */
+uint64_t ibpt_hash64(const void *data, size_t len, uint64_t seed);
+
+#endif

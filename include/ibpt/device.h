@@ -1,0 +1,150 @@
+/*
+ * The worker library: OpenCL devices (enumeration, program build with an
+ * on-disk binary cache, scene upload, pass launches) and the local
+ * multi-device renderer behind `ibpt-render`.
+ */
+#ifndef IBPT_WORKER_H
+#define IBPT_WORKER_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "ibpt/base.h"
+#include "ibpt_types.h"
+
+typedef struct {
+  char name[256];
+  char vendor[256];
+  char driver[128];   /* driver version */
+  char platform[256]; /* platform name and version */
+  int is_gpu;
+  uint32_t compute_units;
+  uint64_t global_mem;
+} ibpt_device_info_t;
+
+/*
+ * Lists every OpenCL device of every platform, in a stable order (platform
+ * by platform). `*infos` receives a malloc'ed array the caller frees.
+ * Returns 0 (possibly with *count == 0) or a negative code.
+ */
+int ibpt_device_list(ibpt_device_info_t **infos, int *count, ibpt_diag_t *diag);
+
+typedef struct ibpt_device ibpt_device_t;
+
+/*
+ * Opens device `index` of ibpt_device_list(): a context, a queue, and the
+ * ibpt program, built from the embedded source or loaded from the binary
+ * cache (see ibpt_device_cache_dir). `*dev` is owned by the caller and
+ * freed with ibpt_device_close(). Not thread-safe per device: use one
+ * device from one thread at a time.
+ */
+int ibpt_device_open(int index, ibpt_device_t **dev, ibpt_diag_t *diag);
+
+/* Releases everything a device holds; NULL-safe. */
+void ibpt_device_close(ibpt_device_t *dev);
+
+/* The description of an open device. */
+const ibpt_device_info_t *ibpt_device_info(const ibpt_device_t *dev);
+
+/* 1 when the last open built the program from source, 0 if from cache. */
+int ibpt_device_built_from_source(const ibpt_device_t *dev);
+
+/*
+ * Uploads a compiled scene blob (which must have passed
+ * ibpt_scene_validate) to the device and sizes the film buffers for its
+ * camera. The device keeps its own copy; `blob` stays the caller's.
+ */
+int ibpt_device_set_scene(ibpt_device_t *dev, const void *blob, size_t len,
+                          ibpt_diag_t *diag);
+
+/*
+ * Runs one launch of pass `technique` (IBPT_TECH_PT or IBPT_TECH_LT) with
+ * `params` and blocks until its film is read back into `out` (width *
+ * height * 4 floats: unnormalised R, G, B sums and a count of samples
+ * dropped as non-finite). The film is written afresh by each launch.
+ * `*rays` receives the number of rays the launch traced.
+ */
+int ibpt_device_run_pass(ibpt_device_t *dev, uint32_t technique,
+                         const ibpt_pass_params_t *params, float *out,
+                         uint64_t *rays, ibpt_diag_t *diag);
+
+/*
+ * Test hook: traces `n` rays (6 floats each: origin, direction) against
+ * the uploaded scene; writes hit distances (-1 for a miss) and primitive
+ * references. With any_hit, only whether something lies before tmax[i].
+ */
+int ibpt_device_trace(ibpt_device_t *dev, const float *rays, const float *tmax,
+                      uint32_t n, int any_hit, float *out_t, uint32_t *out_prim,
+                      ibpt_diag_t *diag);
+
+/*
+ * Device memory of the passes: the private memory of one work-item (one
+ * path) of the PT and LT kernels as the driver reports it, and the bytes
+ * of the device buffers (scene, film, ray counts). Neither depends on
+ * max_depth: a path's state is a fixed set of registers.
+ */
+int ibpt_device_memory(ibpt_device_t *dev, uint64_t *private_pt, uint64_t *private_lt,
+                       uint64_t *buffers);
+
+/* The folder where compiled programs are cached: $IBPT_CACHE_DIR, else
+ * $XDG_CACHE_HOME/ibpt, else $HOME/.cache/ibpt. Written into `buf`. */
+void ibpt_device_cache_dir(char *buf, size_t len);
+
+/* Techniques of a render: one pass or both. */
+typedef enum {
+  IBPT_RENDER_PT = 0,
+  IBPT_RENDER_LT = 1,
+  IBPT_RENDER_IBPT = 2
+} ibpt_render_technique_t;
+
+typedef struct {
+  double seconds;       /* elapsed so far */
+  uint64_t spp_pt;      /* samples per pixel merged, PT */
+  uint64_t spp_lt;      /* light passes merged, LT */
+  uint64_t spp_target;  /* per technique, 0 when time-limited only */
+  double time_limit;    /* 0 when sample-limited only */
+} ibpt_render_progress_t;
+
+typedef struct {
+  ibpt_render_technique_t technique;
+  uint32_t spp;      /* samples per pixel of each technique used; 0: no cap */
+  double time_limit; /* seconds; 0: no limit (then spp must be > 0) */
+  uint32_t seed;
+  uint32_t max_depth; /* 0: the scene's */
+  uint32_t rr_depth_override; /* UINT32_MAX: the scene's */
+  /* Called from the render threads (serialised) after each merge. */
+  void (*on_progress)(void *user, const ibpt_render_progress_t *p);
+  void *user;
+  volatile int *cancel; /* optional: render stops when *cancel != 0 */
+} ibpt_render_opts_t;
+
+typedef struct {
+  uint32_t width, height;
+  double *pt_sum; /* width*height*3, unnormalised sums of the PT pass */
+  double *lt_sum; /* width*height*3, unnormalised sums of the LT pass */
+  uint64_t spp_pt, spp_lt;
+  uint64_t dropped; /* non-finite samples dropped */
+  uint64_t rays;    /* rays traced, closest-hit and shadow */
+  double seconds;
+} ibpt_render_result_t;
+
+/*
+ * Renders a compiled scene on the given open devices at once, each taking
+ * launches of consecutive global sample indices from a shared schedule.
+ * Fills `result` (free its arrays with ibpt_render_result_free).
+ */
+int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob,
+                      size_t len, const ibpt_render_opts_t *opts,
+                      ibpt_render_result_t *result, ibpt_diag_t *diag);
+
+void ibpt_render_result_free(ibpt_render_result_t *r);
+
+/*
+ * The radiance image: pt_sum / spp_pt + lt_sum / spp_lt, as floats, and
+ * each pass's normalised part (pt_rgb, lt_rgb may be NULL). Arrays are
+ * width*height*3, caller-allocated.
+ */
+void ibpt_render_result_image(const ibpt_render_result_t *r, float *rgb,
+                              float *pt_rgb, float *lt_rgb);
+
+#endif

@@ -1,0 +1,65 @@
+/*
+ * Image files: OpenEXR through OpenEXRCore (the C API) and PNG previews
+ * through libpng.
+ */
+#ifndef IBPT_IMAGE_H
+#define IBPT_IMAGE_H
+
+#include <stdint.h>
+
+#include "ibpt/base.h"
+
+/* At most this many RGB layers in one EXR besides the main R, G, B. */
+#define IBPT_EXR_MAX_LAYERS 8
+/* Caps when reading an EXR from outside. */
+#define IBPT_EXR_MAX_SIDE 16384
+#define IBPT_EXR_MAX_CHANNELS 64
+
+/* One RGB layer: `rgb` holds width*height*3 floats, row-major, top row
+ * first. An empty name means the main R, G, B channels. */
+typedef struct {
+  const char *name; /* e.g. "pt" gives pt.R, pt.G, pt.B */
+  const float *rgb;
+} ibpt_exr_layer_t;
+
+typedef struct {
+  const char *key; /* e.g. "ibpt.technique" */
+  int is_int;
+  int ival;
+  const char *sval;
+} ibpt_exr_attr_t;
+
+/*
+ * Writes a scanline EXR (float32 channels, ZIP compression) with the given
+ * layers and header attributes. Nothing is kept; `path` is written whole
+ * (through a temporary file renamed into place, so a reader never sees a
+ * half-written image).
+ */
+int ibpt_exr_write(const char *path, int width, int height,
+                   const ibpt_exr_layer_t *layers, int num_layers,
+                   const ibpt_exr_attr_t *attrs, int num_attrs,
+                   ibpt_diag_t *diag);
+
+/*
+ * Reads the three channels `<layer>.R/G/B` (layer "" for plain R, G, B) of
+ * a float or half EXR into a malloc'ed width*height*3 array that the
+ * caller frees. Refuses images larger than the caps above.
+ */
+int ibpt_exr_read_rgb(const char *path, const char *layer, int *width,
+                      int *height, float **rgb, ibpt_diag_t *diag);
+
+/*
+ * Reads an int attribute (`is_int` 1) or a string attribute (copied into
+ * `sval`, `sval_len` bytes with the NUL) of an EXR's header.
+ */
+int ibpt_exr_read_attr(const char *path, const char *key, int *ival,
+                       char *sval, int sval_len, ibpt_diag_t *diag);
+
+/*
+ * Writes an 8-bit sRGB PNG of linear `rgb` (width*height*3 floats) scaled
+ * by 2^exposure, clamped, and encoded with the sRGB transfer curve.
+ */
+int ibpt_png_write(const char *path, int width, int height, const float *rgb,
+                   float exposure, ibpt_diag_t *diag);
+
+#endif

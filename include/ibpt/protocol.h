@@ -1,0 +1,284 @@
+/*
+ * The worker <-> coordinator wire protocol over TCP.
+ *
+ * A frame is a fixed 24-byte little-endian header, a JSON header (a UTF-8
+ * object, parsed with cJSON) and a binary payload:
+ *
+ *   offset size field
+ *   0      4    magic        "IBPW" (0x57504249 read as little-endian u32)
+ *   4      2    version      IBPT_WIRE_VERSION
+ *   6      2    type         ibpt_msg_type_t
+ *   8      4    header_len   bytes of JSON, 2 .. limits.max_header
+ *   12     4    reserved     must be 0
+ *   16     8    payload_len  bytes of payload, 0 .. the cap of its type
+ *
+ * Every length is checked against its cap before anything is allocated; a
+ * violation is an error that names the field, after which the peer closes
+ * the connection. Images and scenes in payloads are zstd-compressed.
+ *
+ * Messages (JSON keys; unknown keys are ignored for forward compatibility,
+ * missing or ill-typed required keys are errors):
+ *   HELLO      w->d  name, token, protocol (= version), devices[] {index, name,
+ *                    vendor, type "gpu"|"cpu"|"other", compute_units, memory},
+ *                    scenes[] (hashes already cached)
+ *   WELCOME    d->w  worker_id, heartbeat_ms
+ *   SCENE_REQ  w->d  scene
+ *   SCENE      d->w  scene, raw_size; payload = zstd(compiled blob)
+ *   ASSIGN     d->w  assignment, job, device, technique "pt"|"lt", scene,
+ *                    sample_begin, sample_count, seed, width, height,
+ *                    max_depth, rr_depth, n_pt, n_lt
+ *   RESULT     w->d  assignment, job, device, technique, sample_begin,
+ *                    sample_count, width, height, rays, seconds, raw_size,
+ *                    optional shuffle (4: the float bytes are stored as four
+ *                    planes, all first bytes, then all second bytes...,
+ *                    which zstd compresses better);
+ *                    payload = zstd(float32 R,G,B unnormalised sums, row-major)
+ *   HEARTBEAT  both  time_ms; from a worker also devices[] {index, state
+ *                    "idle"|"busy"|"failed", samples_per_second}
+ *   CANCEL     d->w  job (and optionally assignment)
+ *   DEVICE_FAILED w->d device, assignment, reason
+ *   BYE        both  reason
+ *   ERROR      both  message (the sender closes after it)
+ * Scene hashes are 64 hex digits (SHA-256 of the compiled blob); ids are
+ * decimal strings of unsigned 64-bit numbers.
+ */
+#ifndef IBPT_PROTOCOL_H
+#define IBPT_PROTOCOL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "ibpt/base.h"
+
+#define IBPT_WIRE_MAGIC 0x57504249u
+#define IBPT_WIRE_VERSION 1u
+#define IBPT_WIRE_FRAME_HEADER 24u
+
+typedef enum {
+  IBPT_MSG_HELLO = 1,
+  IBPT_MSG_WELCOME = 2,
+  IBPT_MSG_SCENE_REQ = 3,
+  IBPT_MSG_SCENE = 4,
+  IBPT_MSG_ASSIGN = 5,
+  IBPT_MSG_RESULT = 6,
+  IBPT_MSG_HEARTBEAT = 7,
+  IBPT_MSG_CANCEL = 8,
+  IBPT_MSG_DEVICE_FAILED = 9,
+  IBPT_MSG_BYE = 10,
+  IBPT_MSG_ERROR = 11,
+  IBPT_MSG_TYPE_END_
+} ibpt_msg_type_t;
+
+/* Caps on a frame; ibpt_wire_limits_default() gives the documented ones. */
+typedef struct {
+  uint32_t max_header;       /* JSON header bytes: 64 KiB */
+  uint64_t max_scene_payload; /* compressed scene: 1 GiB */
+  uint64_t max_scene_raw;     /* decompressed scene blob: 2 GiB */
+  uint64_t max_result_payload; /* compressed image: 1 GiB */
+  uint64_t max_result_raw;     /* decompressed image: 768 MiB (8192^2 RGB float) */
+} ibpt_wire_limits_t;
+
+void ibpt_wire_limits_default(ibpt_wire_limits_t *lim);
+
+/* A decoded frame; `header` and `payload` point into the buffer parsed. */
+typedef struct {
+  uint16_t type;
+  const char *header;
+  uint32_t header_len;
+  const char *payload;
+  uint64_t payload_len;
+} ibpt_frame_t;
+
+/*
+ * Parses one frame from `len` bytes at `buf` (never reads past `len`,
+ * needs no NUL). Returns the number of bytes the frame takes (> 0) and
+ * fills `*frame`, 0 when more bytes are needed, or a negative code
+ * (IBPT_EPARSE for a bad magic/version/type/reserved field, IBPT_ETOOBIG
+ * for a length over its cap) with `diag` naming the field. Checks the
+ * fixed header before waiting for the rest, so a bad length is refused
+ * after 24 bytes.
+ */
+long long ibpt_frame_parse(const char *buf, size_t len, const ibpt_wire_limits_t *lim,
+                           ibpt_frame_t *frame, ibpt_diag_t *diag);
+
+/*
+ * Builds a frame. `header_json` is `header_len` bytes of JSON; the payload
+ * may be empty. `*out` receives a malloc'ed buffer the caller frees.
+ */
+int ibpt_frame_encode(uint16_t type, const char *header_json, size_t header_len,
+                      const void *payload, size_t payload_len, ibpt_buf_t *out);
+
+/*
+ * Incremental reader for a byte stream: feed it whatever arrived; it calls
+ * `on_frame` for each complete frame (the frame's pointers are valid only
+ * during the call) and returns 0, or the first error (the connection must
+ * then be closed). It holds at most one frame's bytes, allocated only after
+ * the fixed header passed the caps.
+ */
+typedef struct ibpt_frame_reader ibpt_frame_reader_t;
+typedef int (*ibpt_frame_cb)(void *user, const ibpt_frame_t *frame);
+ibpt_frame_reader_t *ibpt_frame_reader_new(const ibpt_wire_limits_t *lim, ibpt_frame_cb on_frame,
+                                           void *user);
+int ibpt_frame_reader_feed(ibpt_frame_reader_t *r, const char *data, size_t len,
+                           ibpt_diag_t *diag);
+/* Bytes currently buffered (for stall and memory accounting). */
+size_t ibpt_frame_reader_buffered(const ibpt_frame_reader_t *r);
+void ibpt_frame_reader_free(ibpt_frame_reader_t *r);
+
+/* zstd helpers. Compress: `*out` malloc'ed. Decompress: the frame's
+ * content size must equal `raw_size` (<= cap), else IBPT_EFORMAT. */
+int ibpt_zstd_compress(const void *data, size_t len, int level, ibpt_buf_t *out);
+int ibpt_zstd_decompress(const void *data, size_t len, size_t raw_size, size_t cap, void **out,
+                         ibpt_diag_t *diag);
+
+/* SHA-256 of `len` bytes as 64 lowercase hex digits plus NUL. */
+void ibpt_sha256_hex(const void *data, size_t len, char out[65]);
+
+#define IBPT_WIRE_NAME_MAX 128
+#define IBPT_WIRE_TOKEN_MAX 256
+#define IBPT_WIRE_MAX_DEVICES 64
+#define IBPT_WIRE_REASON_MAX 512
+
+typedef struct {
+  uint32_t index;
+  char name[IBPT_WIRE_NAME_MAX];
+  char vendor[IBPT_WIRE_NAME_MAX];
+  char type[8]; /* "gpu", "cpu" or "other" */
+  uint32_t compute_units;
+  uint64_t memory;
+} ibpt_wire_device_t;
+
+typedef struct {
+  char name[IBPT_WIRE_NAME_MAX];
+  char token[IBPT_WIRE_TOKEN_MAX];
+  uint32_t protocol;
+  uint32_t num_devices;
+  ibpt_wire_device_t devices[IBPT_WIRE_MAX_DEVICES];
+  uint32_t num_scenes;
+  char scenes[IBPT_WIRE_MAX_DEVICES][65]; /* cached scene hashes, at most 64 listed */
+} ibpt_msg_hello_t;
+
+typedef struct {
+  uint64_t assignment, job;
+  uint32_t device;
+  uint32_t technique; /* IBPT_TECH_PT or IBPT_TECH_LT */
+  char scene[65];
+  uint32_t sample_begin, sample_count, seed;
+  uint32_t width, height, max_depth, rr_depth;
+  float n_pt, n_lt;
+} ibpt_msg_assign_t;
+
+typedef struct {
+  uint64_t assignment, job;
+  uint32_t device, technique;
+  uint32_t sample_begin, sample_count;
+  uint32_t width, height;
+  uint64_t rays;
+  double seconds;
+  uint64_t raw_size;
+  uint32_t shuffle; /* 0 or 4 (byte planes); the encoder always writes 4 */
+} ibpt_msg_result_t;
+
+typedef struct {
+  uint64_t time_ms;
+  uint32_t num_devices;
+  struct {
+    uint32_t index;
+    char state[8]; /* "idle", "busy", "failed" */
+    double samples_per_second;
+  } devices[IBPT_WIRE_MAX_DEVICES];
+} ibpt_msg_heartbeat_t;
+
+/*
+ * Typed messages: encode builds a whole frame (header JSON and payload);
+ * decode reads a frame's JSON header (payload left to the caller), checks
+ * every required key's presence, type and range, and names the bad key in
+ * `diag`. Returns 0 or IBPT_EPARSE.
+ */
+int ibpt_msg_hello_encode(const ibpt_msg_hello_t *m, ibpt_buf_t *out);
+int ibpt_msg_hello_decode(const ibpt_frame_t *f, ibpt_msg_hello_t *m, ibpt_diag_t *diag);
+int ibpt_msg_welcome_encode(const char *worker_id, uint32_t heartbeat_ms, ibpt_buf_t *out);
+int ibpt_msg_welcome_decode(const ibpt_frame_t *f, char worker_id[32], uint32_t *heartbeat_ms,
+                            ibpt_diag_t *diag);
+int ibpt_msg_scene_req_encode(const char scene[65], ibpt_buf_t *out);
+int ibpt_msg_scene_req_decode(const ibpt_frame_t *f, char scene[65], ibpt_diag_t *diag);
+/* SCENE compresses `blob` itself. */
+int ibpt_msg_scene_encode(const char scene[65], const void *blob, size_t len, ibpt_buf_t *out);
+int ibpt_msg_scene_decode(const ibpt_frame_t *f, char scene[65], uint64_t *raw_size,
+                          ibpt_diag_t *diag);
+int ibpt_msg_assign_encode(const ibpt_msg_assign_t *m, ibpt_buf_t *out);
+int ibpt_msg_assign_decode(const ibpt_frame_t *f, ibpt_msg_assign_t *m, ibpt_diag_t *diag);
+/* RESULT compresses the width*height*3 floats `rgb` itself and sets raw_size. */
+int ibpt_msg_result_encode(const ibpt_msg_result_t *m, const float *rgb, ibpt_buf_t *out);
+int ibpt_msg_result_decode(const ibpt_frame_t *f, ibpt_msg_result_t *m, ibpt_diag_t *diag);
+/* A decoded RESULT's image: decompresses the payload (raw_size <= `cap`)
+ * and undoes the byte planes; `*rgb` receives width*height*3 malloc'ed
+ * floats the caller frees. Returns 0 or an error with a reason. */
+int ibpt_msg_result_image(const ibpt_frame_t *f, const ibpt_msg_result_t *m, size_t cap, float **rgb,
+                          ibpt_diag_t *diag);
+int ibpt_msg_heartbeat_encode(const ibpt_msg_heartbeat_t *m, ibpt_buf_t *out);
+int ibpt_msg_heartbeat_decode(const ibpt_frame_t *f, ibpt_msg_heartbeat_t *m, ibpt_diag_t *diag);
+int ibpt_msg_cancel_encode(uint64_t job, uint64_t assignment, ibpt_buf_t *out);
+int ibpt_msg_cancel_decode(const ibpt_frame_t *f, uint64_t *job, uint64_t *assignment,
+                           ibpt_diag_t *diag);
+int ibpt_msg_device_failed_encode(uint32_t device, uint64_t assignment, const char *reason,
+                                  ibpt_buf_t *out);
+int ibpt_msg_device_failed_decode(const ibpt_frame_t *f, uint32_t *device, uint64_t *assignment,
+                                  char reason[IBPT_WIRE_REASON_MAX], ibpt_diag_t *diag);
+/* BYE and ERROR carry one string: "reason" or "message". */
+int ibpt_msg_text_encode(uint16_t type, const char *text, ibpt_buf_t *out);
+int ibpt_msg_text_decode(const ibpt_frame_t *f, char text[IBPT_WIRE_REASON_MAX],
+                         ibpt_diag_t *diag);
+
+/*
+ * Token files: one token on the first line. A daemon started without
+ * --auth leaves DATA/admin.token and DATA/worker.token; clients and workers
+ * on the same machine look for them in $IBPT_DATA, ./ibpt-data and
+ * /var/lib/ibpt, in that order, when no token is given.
+ */
+
+/* Longest token a file may hold (tokens are 64 hex digits). */
+#define IBPT_TOKEN_FILE_MAX 256
+
+/* Reads the first line of `path` into `out`; 0, or -1 if unreadable. */
+int ibpt_token_read(const char *path, char *out, size_t cap);
+
+/* Looks for file `name` ("admin.token", "worker.token") in the default
+ * places; 0 and the token in `out`, or -1. */
+int ibpt_token_find(const char *name, char *out, size_t cap);
+
+/*
+ * TLS over buffers, for the worker port (protocol/tls_buf.c, OpenSSL):
+ * the caller moves ciphertext between the network and an ibpt_tls_t, and
+ * gets plaintext through a callback. No sockets are touched.
+ */
+
+typedef struct ibpt_tls ibpt_tls_t;
+
+/* Contexts (SSL_CTX), freed with ibpt_tls_context_free. A server context
+ * loads a PEM certificate chain and key; a client context verifies the
+ * peer against `ca_file` (NULL: the system's CAs). TLS 1.2 or newer. */
+void *ibpt_tls_server_context(const char *cert, const char *key, ibpt_diag_t *diag);
+void *ibpt_tls_client_context(const char *ca_file, ibpt_diag_t *diag);
+void ibpt_tls_context_free(void *ctx);
+
+/* A session. A client checks that the peer's certificate names
+ * `peer_host` (an IP address or a host name). Free with ibpt_tls_free. */
+ibpt_tls_t *ibpt_tls_new(void *ctx, int server, const char *peer_host);
+void ibpt_tls_free(ibpt_tls_t *t);
+int ibpt_tls_established(const ibpt_tls_t *t);
+
+/* Plaintext handler; a non-zero return stops ibpt_tls_feed with it. */
+typedef int (*ibpt_tls_plain_cb)(void *user, const char *data, size_t len);
+
+/* Takes ciphertext from the network; calls `cb` with plaintext. Returns 0
+ * or a negative code (handshake or verification failure, with a reason). */
+int ibpt_tls_feed(ibpt_tls_t *t, const char *data, size_t len, ibpt_tls_plain_cb cb, void *user,
+                  ibpt_diag_t *diag);
+/* Queues plaintext to send (held until the handshake is done). */
+int ibpt_tls_write(ibpt_tls_t *t, const void *data, size_t len, ibpt_diag_t *diag);
+/* Ciphertext waiting for the network, as a malloc'ed buffer (len 0 if
+ * none); send it after every feed and write. */
+int ibpt_tls_take_output(ibpt_tls_t *t, ibpt_buf_t *out);
+
+#endif

@@ -1,0 +1,146 @@
+/*
+ * Scenes: reading `ibpt-scene/1` (JSON plus OBJ/PLY meshes) into a scene
+ * description, compiling a description into the flat binary blob that
+ * devices consume (BVH included), and validating a blob that came from
+ * outside (a file or the network) before anything trusts it.
+ */
+#ifndef IBPT_SCENE_H
+#define IBPT_SCENE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "ibpt/base.h"
+#include "ibpt_types.h"
+
+/*
+ * Size caps, documented in the README. A scene JSON larger than
+ * IBPT_SCENE_JSON_MAX or a mesh file larger than IBPT_MESH_FILE_MAX is
+ * refused from its size alone, before it is read.
+ */
+#define IBPT_SCENE_JSON_MAX (16u << 20)   /* 16 MiB of JSON */
+#define IBPT_MESH_FILE_MAX (512u << 20)   /* 512 MiB per mesh file */
+#define IBPT_SCENE_MAX_TRIANGLES (16u << 20) /* 16 M triangles in all */
+#define IBPT_SCENE_MAX_SPHERES (1u << 20)
+#define IBPT_SCENE_MAX_MATERIALS 4096u
+#define IBPT_SCENE_MAX_SHAPES 65536u
+#define IBPT_SCENE_MAX_NAME 256u /* bytes of a name or a material key */
+#define IBPT_FILM_MAX 16384u     /* pixels per side, from the format */
+#define IBPT_MAX_DEPTH_LIMIT 65536u
+/* A compiled blob must fit a 32-bit byte offset. */
+#define IBPT_SCENE_BLOB_MAX 0xfffffff0u
+
+/* One triangle before compilation, in world space. */
+typedef struct {
+  float v[3][3];
+  float n[3][3]; /* shading normals, valid when has_normals */
+  int has_normals;
+  uint32_t material;
+  float emission[3];
+  int emissive;
+} ibpt_desc_triangle_t;
+
+typedef struct {
+  float center[3];
+  float radius;
+  int flip;
+  uint32_t material;
+  float emission[3];
+  int emissive;
+} ibpt_desc_sphere_t;
+
+typedef struct {
+  float origin[3], target[3], up[3];
+  float fov_y_degrees;
+  float aperture_radius;
+  float focus_distance;
+} ibpt_desc_camera_t;
+
+/*
+ * A parsed scene, in world space, before the BVH. Owns all its arrays;
+ * free with ibpt_scene_desc_free().
+ */
+typedef struct {
+  char name[IBPT_SCENE_MAX_NAME];
+  uint32_t width, height;
+  ibpt_desc_camera_t camera;
+  uint32_t max_depth, rr_depth;
+  ibpt_material_t *materials;
+  char (*material_names)[IBPT_SCENE_MAX_NAME];
+  uint32_t num_materials;
+  ibpt_desc_triangle_t *triangles;
+  uint32_t num_triangles, cap_triangles;
+  ibpt_desc_sphere_t *spheres;
+  uint32_t num_spheres, cap_spheres;
+} ibpt_scene_desc_t;
+
+/*
+ * Parses the scene file at `path` (mesh paths resolve against its folder).
+ * On success fills `*desc` (the caller frees it with ibpt_scene_desc_free)
+ * and returns 0. On failure returns a negative code, leaves nothing to
+ * free, and `diag` names the offending key as a JSON path and the reason,
+ * e.g. "shapes[3].radius: must be > 0".
+ */
+int ibpt_scene_load(const char *path, ibpt_scene_desc_t *desc,
+                    ibpt_diag_t *diag);
+
+/*
+ * Parses scene JSON held in memory (`len` bytes, no NUL needed). Mesh
+ * paths resolve against `base_dir` (NULL: meshes are refused). Same
+ * contract as ibpt_scene_load().
+ */
+int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
+                     ibpt_scene_desc_t *desc, ibpt_diag_t *diag);
+
+/* Frees what a description owns and zeroes it; NULL-safe. */
+void ibpt_scene_desc_free(ibpt_scene_desc_t *desc);
+
+/* Appends a triangle or a sphere, growing the arrays. Returns 0,
+ * IBPT_ENOMEM, IBPT_ETOOBIG at the caps above, or IBPT_EINVAL for NULL. */
+int ibpt_scene_desc_add_triangle(ibpt_scene_desc_t *desc,
+                                 const ibpt_desc_triangle_t *tri);
+int ibpt_scene_desc_add_sphere(ibpt_scene_desc_t *desc,
+                               const ibpt_desc_sphere_t *sphere);
+
+/*
+ * Builds the BVH and light table and lays everything out as one blob.
+ * `*blob` receives a malloc'ed buffer that the caller frees with free().
+ * `width`/`height` of 0 keep the scene's film size; others override it.
+ */
+int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
+                       uint32_t height, ibpt_buf_t *blob, ibpt_diag_t *diag);
+
+/*
+ * Reads a scene file and compiles it (ibpt_scene_load, then
+ * ibpt_scene_compile with the same film override). `*blob` receives the
+ * malloc'ed blob the caller frees; the scene's name (or the path, when it
+ * has none) is copied into `name` when it is not NULL.
+ */
+int ibpt_scene_load_blob(const char *path, uint32_t width, uint32_t height, ibpt_buf_t *blob,
+                         char *name, size_t name_len, ibpt_diag_t *diag);
+
+/*
+ * Checks that `len` bytes at `data` are a well-formed compiled scene:
+ * magic, version, sizes, section bounds and alignment, every index in
+ * range, the BVH a tree, finite numbers. Returns 0 or IBPT_EFORMAT with a
+ * reason. Nothing is allocated; the blob is never read out of bounds.
+ */
+int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag);
+
+/* A typed view into a validated blob; points into it, owns nothing. */
+typedef struct {
+  const ibpt_scene_header_t *header;
+  const ibpt_material_t *materials;
+  const ibpt_triangle_t *triangles;
+  const ibpt_tri_normals_t *normals;
+  const ibpt_sphere_t *spheres;
+  const ibpt_bvh_node_t *nodes;
+  const uint32_t *refs;
+  const ibpt_light_t *lights;
+} ibpt_scene_blob_view_t;
+
+/* Fills `view` from a blob that ibpt_scene_validate() accepted. */
+void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *view);
+
+
+#endif

@@ -1,0 +1,331 @@
+/*
+ * ibpt-render: renders a scene on this machine's OpenCL devices and
+ * writes an EXR (and optionally a PNG preview).
+ */
+#include <errno.h>
+#include <limits.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "ibpt/image.h"
+#include "ibpt/scene.h"
+#include "ibpt/device.h"
+
+#define MAX_DEVICES 64 /* more OpenCL devices than any one machine has */
+#define DEFAULT_SPP 16
+
+static volatile int g_cancel;
+
+static void on_signal(int sig) {
+  (void)sig;
+  g_cancel = 1;
+}
+
+static void usage(FILE *f) {
+  fprintf(f,
+          "usage: ibpt-render SCENE.json --out IMAGE.exr [options]\n"
+          "       ibpt-render --list-devices\n"
+          "options:\n"
+          "  --technique pt|lt|ibpt   light transport technique (default ibpt)\n"
+          "  --spp N                  samples per pixel of each technique (default %d\n"
+          "                           when no --time is given)\n"
+          "  --time SECONDS           stop after this long (with --spp: whichever first)\n"
+          "  --seed S                 job seed (default 1)\n"
+          "  --devices all|LIST       devices to use, e.g. 0,2 (default all)\n"
+          "  --width W --height H     override the film size\n"
+          "  --max-depth N            override the scene's max_depth\n"
+          "  --png PREVIEW.png        also write an sRGB preview\n"
+          "  --exposure EV            preview exposure in stops (default 0)\n"
+          "  --quiet                  no progress output\n",
+          DEFAULT_SPP);
+}
+
+static int parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out) {
+  char *end;
+  errno = 0;
+  unsigned long long v = strtoull(s, &end, 10);
+  if (errno || end == s || *end || s[0] == '-' || v < lo || v > hi) return -1;
+  *out = (uint32_t)v;
+  return 0;
+}
+
+static int list_devices(void) {
+  ibpt_device_info_t *infos;
+  int n;
+  ibpt_diag_t diag = {{0}};
+  int err = ibpt_device_list(&infos, &n, &diag);
+  if (err) {
+    fprintf(stderr, "ibpt-render: %s\n", diag.msg[0] ? diag.msg : ibpt_strerror(err));
+    return 1;
+  }
+  if (n == 0) printf("no OpenCL devices (is an ICD such as pocl-opencl-icd installed?)\n");
+  for (int i = 0; i < n; i++)
+    printf("%d: %s | %s | %s | %u compute units | %.1f GiB | driver %s | %s\n", i, infos[i].name,
+           infos[i].vendor, infos[i].is_gpu ? "GPU" : "CPU/other", infos[i].compute_units,
+           (double)infos[i].global_mem / (1024.0 * 1024.0 * 1024.0), infos[i].driver,
+           infos[i].platform);
+  free(infos);
+  return 0;
+}
+
+typedef struct {
+  int tty;
+  int quiet;
+  double last_print;
+} progress_t;
+
+static void on_progress(void *user, const ibpt_render_progress_t *p) {
+  progress_t *pr = user;
+  if (pr->quiet) return;
+  double frac = 0;
+  if (p->spp_target) {
+    uint64_t done = p->spp_pt > p->spp_lt ? p->spp_pt : p->spp_lt;
+    frac = (double)done / (double)p->spp_target;
+  }
+  if (p->time_limit > 0 && p->seconds / p->time_limit > frac) frac = p->seconds / p->time_limit;
+  if (frac > 1) frac = 1;
+  if (pr->tty) {
+    char bar[41];
+    int fill = (int)(frac * 40);
+    for (int i = 0; i < 40; i++) bar[i] = i < fill ? '#' : '-';
+    bar[40] = '\0';
+    double eta = frac > 0 ? p->seconds * (1 - frac) / frac : 0;
+    fprintf(stderr, "\r[%s] %3.0f%%  pt %llu  lt %llu spp  %.1fs  eta %.1fs ", bar, frac * 100,
+            (unsigned long long)p->spp_pt, (unsigned long long)p->spp_lt, p->seconds, eta);
+    fflush(stderr);
+  } else if (p->seconds - pr->last_print >= 2.0 || frac >= 1) {
+    pr->last_print = p->seconds;
+    fprintf(stderr, "progress %.0f%% pt %llu lt %llu spp %.1fs\n", frac * 100,
+            (unsigned long long)p->spp_pt, (unsigned long long)p->spp_lt, p->seconds);
+  }
+}
+
+int main(int argc, char **argv) {
+  const char *scene_path = NULL, *out_path = NULL, *png_path = NULL, *devices = "all";
+  const char *tech_name = "ibpt";
+  uint32_t spp = 0, seed = 1, width = 0, height = 0, max_depth = 0;
+  double time_limit = 0, exposure = 0;
+  int quiet = 0;
+  for (int i = 1; i < argc; i++) {
+    const char *a = argv[i];
+    int has_val = i + 1 < argc;
+#define NEED_VALUE()                                                    \
+  do {                                                                  \
+    if (!has_val) {                                                     \
+      fprintf(stderr, "ibpt-render: %s needs a value\n", a);           \
+      return 2;                                                         \
+    }                                                                   \
+  } while (0)
+    if (!strcmp(a, "--list-devices")) return list_devices();
+    if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+      usage(stdout);
+      return 0;
+    }
+    if (!strcmp(a, "--quiet")) {
+      quiet = 1;
+      continue;
+    }
+    if (a[0] != '-') {
+      if (scene_path) {
+        fprintf(stderr, "ibpt-render: more than one scene given (%s)\n", a);
+        return 2;
+      }
+      scene_path = a;
+      continue;
+    }
+    NEED_VALUE();
+    const char *v = argv[++i];
+    int bad = 0;
+    if (!strcmp(a, "--out") || !strcmp(a, "-o"))
+      out_path = v;
+    else if (!strcmp(a, "--png"))
+      png_path = v;
+    else if (!strcmp(a, "--technique"))
+      tech_name = v;
+    else if (!strcmp(a, "--devices"))
+      devices = v;
+    else if (!strcmp(a, "--spp"))
+      bad = parse_u32(v, 1, 1u << 30, &spp);
+    else if (!strcmp(a, "--seed"))
+      bad = parse_u32(v, 0, UINT32_MAX, &seed);
+    else if (!strcmp(a, "--width"))
+      bad = parse_u32(v, 1, IBPT_FILM_MAX, &width);
+    else if (!strcmp(a, "--height"))
+      bad = parse_u32(v, 1, IBPT_FILM_MAX, &height);
+    else if (!strcmp(a, "--max-depth"))
+      bad = parse_u32(v, 1, IBPT_MAX_DEPTH_LIMIT, &max_depth);
+    else if (!strcmp(a, "--time") || !strcmp(a, "--exposure")) {
+      char *end;
+      double d = strtod(v, &end);
+      bad = end == v || *end || d != d;
+      if (!strcmp(a, "--time")) {
+        bad = bad || !(d > 0 && d < 1e7);
+        time_limit = d;
+      } else {
+        bad = bad || !(d > -64 && d < 64);
+        exposure = d;
+      }
+    } else {
+      fprintf(stderr, "ibpt-render: unknown option %s (see --help)\n", a);
+      return 2;
+    }
+    if (bad) {
+      fprintf(stderr, "ibpt-render: bad value for %s: %s\n", a, v);
+      return 2;
+    }
+  }
+  if (!scene_path || !out_path) {
+    usage(stderr);
+    return 2;
+  }
+  ibpt_render_technique_t tech;
+  if (!strcmp(tech_name, "pt"))
+    tech = IBPT_RENDER_PT;
+  else if (!strcmp(tech_name, "lt"))
+    tech = IBPT_RENDER_LT;
+  else if (!strcmp(tech_name, "ibpt"))
+    tech = IBPT_RENDER_IBPT;
+  else {
+    fprintf(stderr, "ibpt-render: --technique must be pt, lt or ibpt, not %s\n", tech_name);
+    return 2;
+  }
+  if (spp == 0 && time_limit == 0) spp = DEFAULT_SPP;
+
+  ibpt_diag_t diag = {{0}};
+  ibpt_buf_t blob;
+  char scene_name[IBPT_SCENE_MAX_NAME];
+  int err = ibpt_scene_load_blob(scene_path, width, height, &blob, scene_name, sizeof(scene_name), &diag);
+  if (err) {
+    fprintf(stderr, "ibpt-render: %s: %s\n", scene_path, diag.msg);
+    return 1;
+  }
+
+  /* Open the devices asked for. */
+  ibpt_device_info_t *infos;
+  int ndev;
+  err = ibpt_device_list(&infos, &ndev, &diag);
+  if (err || ndev == 0) {
+    fprintf(stderr, "ibpt-render: no OpenCL device found%s%s\n", err ? ": " : "",
+            err ? diag.msg : " (install an ICD, e.g. pocl-opencl-icd)");
+    free(blob.base);
+    return 1;
+  }
+  free(infos);
+  int want[MAX_DEVICES], nwant = 0;
+  if (!strcmp(devices, "all")) {
+    for (int i = 0; i < ndev && i < MAX_DEVICES; i++) want[nwant++] = i;
+  } else {
+    char buf[256];
+    snprintf(buf, sizeof(buf), "%s", devices);
+    for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
+      uint32_t idx;
+      if (parse_u32(tok, 0, (uint32_t)ndev - 1, &idx) != 0 || nwant == MAX_DEVICES) {
+        fprintf(stderr, "ibpt-render: --devices: no device %s (this machine has 0..%d)\n", tok,
+                ndev - 1);
+        free(blob.base);
+        return 2;
+      }
+      for (int j = 0; j < nwant; j++)
+        if (want[j] == (int)idx) {
+          fprintf(stderr, "ibpt-render: --devices: device %u given twice\n", idx);
+          free(blob.base);
+          return 2;
+        }
+      want[nwant++] = (int)idx;
+    }
+  }
+  ibpt_device_t *devs[MAX_DEVICES];
+  int nopen = 0;
+  for (int i = 0; i < nwant; i++) {
+    err = ibpt_device_open(want[i], &devs[nopen], &diag);
+    if (err) {
+      fprintf(stderr, "ibpt-render: device %d: %s\n", want[i], diag.msg);
+      for (int j = 0; j < nopen; j++) ibpt_device_close(devs[j]);
+      free(blob.base);
+      return 1;
+    }
+    if (!quiet)
+      fprintf(stderr, "device %d: %s (%s)\n", want[i], ibpt_device_info(devs[nopen])->name,
+              ibpt_device_built_from_source(devs[nopen]) ? "kernels built" : "kernels cached");
+    nopen++;
+  }
+
+  signal(SIGINT, on_signal);
+  signal(SIGTERM, on_signal);
+  progress_t pr = {isatty(2), quiet, -1e9};
+  ibpt_render_opts_t opts = {0};
+  opts.technique = tech;
+  opts.spp = spp;
+  opts.time_limit = time_limit;
+  opts.seed = seed;
+  opts.max_depth = max_depth;
+  opts.rr_depth_override = UINT32_MAX;
+  opts.on_progress = on_progress;
+  opts.user = &pr;
+  opts.cancel = &g_cancel;
+  ibpt_render_result_t res;
+  err = ibpt_render_local(devs, nopen, blob.base, blob.len, &opts, &res, &diag);
+  for (int j = 0; j < nopen; j++) ibpt_device_close(devs[j]);
+  free(blob.base);
+  if (pr.tty && !quiet) fputc('\n', stderr);
+  if (err && err != IBPT_EINTR) {
+    fprintf(stderr, "ibpt-render: %s\n", diag.msg[0] ? diag.msg : ibpt_strerror(err));
+    return 1;
+  }
+  if (err == IBPT_EINTR) fprintf(stderr, "ibpt-render: interrupted, writing what was rendered\n");
+
+  size_t n = (size_t)res.width * res.height * 3;
+  float *rgb = malloc(n * sizeof(float)), *pt = malloc(n * sizeof(float)),
+        *lt = malloc(n * sizeof(float));
+  if (!rgb || !pt || !lt) {
+    fprintf(stderr, "ibpt-render: out of memory\n");
+    return 1;
+  }
+  ibpt_render_result_image(&res, rgb, pt, lt);
+  ibpt_exr_layer_t layers[3];
+  int nl = 0;
+  layers[nl++] = (ibpt_exr_layer_t){"", rgb};
+  if (tech != IBPT_RENDER_LT) layers[nl++] = (ibpt_exr_layer_t){"pt", pt};
+  if (tech != IBPT_RENDER_PT) layers[nl++] = (ibpt_exr_layer_t){"lt", lt};
+  char secs[32];
+  snprintf(secs, sizeof(secs), "%.3f", res.seconds);
+  ibpt_exr_attr_t attrs[] = {
+      {"ibpt.spp_pt", 1, (int)res.spp_pt, NULL},
+      {"ibpt.spp_lt", 1, (int)res.spp_lt, NULL},
+      {"ibpt.technique", 0, 0, tech_name},
+      {"ibpt.seed", 1, (int)seed, NULL},
+      {"ibpt.scene", 0, 0, scene_name},
+      {"ibpt.render_seconds", 0, 0, secs},
+      {"ibpt.version", 0, 0, IBPT_VERSION},
+  };
+  int rc = 0;
+  err = ibpt_exr_write(out_path, (int)res.width, (int)res.height, layers, nl, attrs,
+                       (int)(sizeof(attrs) / sizeof(attrs[0])), &diag);
+  if (err) {
+    fprintf(stderr, "ibpt-render: %s\n", diag.msg);
+    rc = 1;
+  }
+  if (!rc && png_path) {
+    err = ibpt_png_write(png_path, (int)res.width, (int)res.height, rgb, (float)exposure, &diag);
+    if (err) {
+      fprintf(stderr, "ibpt-render: %s\n", diag.msg);
+      rc = 1;
+    }
+  }
+  double paths = (double)(res.spp_pt + res.spp_lt) * res.width * res.height;
+  if (!quiet || rc == 0)
+    printf("%s: %llu PT + %llu LT samples per pixel in %.2f s: %.4g samples/s, %.4g rays/s\n",
+           out_path, (unsigned long long)res.spp_pt, (unsigned long long)res.spp_lt, res.seconds,
+           res.seconds > 0 ? paths / res.seconds : 0.0,
+           res.seconds > 0 ? (double)res.rays / res.seconds : 0.0);
+  if (res.dropped) fprintf(stderr, "warning: %llu non-finite samples dropped\n",
+                           (unsigned long long)res.dropped);
+  free(rgb);
+  free(pt);
+  free(lt);
+  ibpt_render_result_free(&res);
+  return rc;
+}

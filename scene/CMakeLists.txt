@@ -1,0 +1,11 @@
+# The scene library, in two parts behind one header (ibpt/scene.h):
+# ibpt_scene_blob checks a compiled blob from outside (libc only), for
+# those who only consume blobs (the worker); ibpt_scene reads `ibpt-scene/1`
+# (JSON, OBJ/PLY meshes through assimp) into a description and compiles it
+# into the device blob (BVH).
+add_library(ibpt_scene_blob STATIC validate.c)
+target_link_libraries(ibpt_scene_blob PUBLIC ibpt_base ibpt_kernel_types PRIVATE m)
+
+add_library(ibpt_scene STATIC desc.c parse.c mesh.c compile.c bvh_build.c)
+target_link_libraries(ibpt_scene PUBLIC ibpt_scene_blob
+  PRIVATE PkgConfig::CJSON PkgConfig::ASSIMP m)

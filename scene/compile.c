@@ -1,0 +1,268 @@
+/*
+ * Compiles a scene description into the flat blob that devices consume:
+ * camera frame, materials, triangles as (v0, e1, e2), spheres, a light
+ * table for choosing lights in proportion to power, and a BVH over all
+ * primitives. The layout is described in kernels/shared/ibpt_types.h.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bvh_build.h"
+#include "ibpt/scene.h"
+
+/* Rec. 709 luminance of linear RGB. */
+static float luminance(const float c[3]) {
+  return 0.2126f * c[0] + 0.7152f * c[1] + 0.0722f * c[2];
+}
+
+static void sub3(float r[3], const float a[3], const float b[3]) {
+  for (int i = 0; i < 3; i++) r[i] = a[i] - b[i];
+}
+
+static void cross3(float r[3], const float a[3], const float b[3]) {
+  float x = a[1] * b[2] - a[2] * b[1];
+  float y = a[2] * b[0] - a[0] * b[2];
+  float z = a[0] * b[1] - a[1] * b[0];
+  r[0] = x;
+  r[1] = y;
+  r[2] = z;
+}
+
+static float len3(const float a[3]) {
+  return sqrtf(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+}
+
+static int normalize3(float a[3]) {
+  float l = len3(a);
+  if (!(l > 0) || !isfinite(l)) return -1;
+  for (int i = 0; i < 3; i++) a[i] /= l;
+  return 0;
+}
+
+static uint32_t align16(uint32_t x) { return (x + 15u) & ~15u; }
+
+static int compile_camera(const ibpt_scene_desc_t *desc, uint32_t width,
+                          uint32_t height, ibpt_camera_t *cam,
+                          ibpt_diag_t *diag) {
+  const ibpt_desc_camera_t *c = &desc->camera;
+  memset(cam, 0, sizeof(*cam));
+  memcpy(cam->origin, c->origin, sizeof(cam->origin));
+  sub3(cam->forward, c->target, c->origin);
+  if (normalize3(cam->forward) != 0)
+    return ibpt_diag_set(diag, IBPT_ESCENE,
+                         "camera: origin and target coincide");
+  cross3(cam->right, cam->forward, c->up);
+  if (normalize3(cam->right) != 0)
+    return ibpt_diag_set(diag, IBPT_ESCENE,
+                         "camera.up: parallel to the view direction");
+  cross3(cam->up, cam->right, cam->forward);
+  cam->aperture_radius = c->aperture_radius;
+  cam->focus_distance = c->focus_distance;
+  cam->tan_half_h = tanf(0.5f * c->fov_y_degrees * (float)M_PI / 180.0f);
+  cam->tan_half_w = cam->tan_half_h * (float)width / (float)height;
+  cam->width = width;
+  cam->height = height;
+  return 0;
+}
+
+int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
+                       uint32_t height, ibpt_buf_t *blob, ibpt_diag_t *diag) {
+  blob->base = NULL;
+  blob->len = 0;
+  if (width == 0) width = desc->width;
+  if (height == 0) height = desc->height;
+  if (width < 1 || width > IBPT_FILM_MAX || height < 1 ||
+      height > IBPT_FILM_MAX)
+    return ibpt_diag_set(diag, IBPT_EINVAL,
+                         "film: %ux%u is outside 1..%u per side", width,
+                         height, IBPT_FILM_MAX);
+  uint32_t nt = desc->num_triangles, ns = desc->num_spheres;
+  uint32_t nm = desc->num_materials;
+  if (nt + (uint64_t)ns == 0)
+    return ibpt_diag_set(diag, IBPT_ESCENE, "shapes: the scene is empty");
+  if (nt > IBPT_SCENE_MAX_TRIANGLES || ns > IBPT_SCENE_MAX_SPHERES ||
+      nm > IBPT_SCENE_MAX_MATERIALS || nm == 0)
+    return ibpt_diag_set(diag, IBPT_ETOOBIG,
+                         "shapes: %u triangles, %u spheres, %u materials "
+                         "exceed the caps",
+                         nt, ns, nm);
+
+  ibpt_camera_t cam;
+  int err = compile_camera(desc, width, height, &cam, diag);
+  if (err) return err;
+
+  uint32_t nprims = nt + ns;
+  uint32_t nnormals = 0, nlights = 0;
+  for (uint32_t i = 0; i < nt; i++) {
+    nnormals += desc->triangles[i].has_normals ? 1u : 0u;
+    nlights += desc->triangles[i].emissive ? 1u : 0u;
+  }
+  for (uint32_t i = 0; i < ns; i++) nlights += desc->spheres[i].emissive ? 1u : 0u;
+
+  ibpt_aabb_t *boxes = malloc(sizeof(*boxes) * nprims);
+  if (!boxes) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  float extent = 0;
+  for (uint32_t i = 0; i < nt; i++) {
+    const ibpt_desc_triangle_t *t = &desc->triangles[i];
+    for (int a = 0; a < 3; a++) {
+      float lo = fminf(t->v[0][a], fminf(t->v[1][a], t->v[2][a]));
+      float hi = fmaxf(t->v[0][a], fmaxf(t->v[1][a], t->v[2][a]));
+      boxes[i].bmin[a] = lo;
+      boxes[i].bmax[a] = hi;
+      extent = fmaxf(extent, fmaxf(fabsf(lo), fabsf(hi)));
+    }
+  }
+  for (uint32_t i = 0; i < ns; i++) {
+    const ibpt_desc_sphere_t *s = &desc->spheres[i];
+    for (int a = 0; a < 3; a++) {
+      boxes[nt + i].bmin[a] = s->center[a] - s->radius;
+      boxes[nt + i].bmax[a] = s->center[a] + s->radius;
+      extent = fmaxf(extent, fabsf(s->center[a]) + s->radius);
+    }
+  }
+  bvh2_node_t *nodes2 = NULL;
+  uint32_t *order = NULL, nnodes2 = 0;
+  err = ibpt_bvh_build(boxes, nprims, &nodes2, &nnodes2, &order);
+  free(boxes);
+  if (err) return ibpt_diag_set(diag, err, "BVH build: out of memory");
+  ibpt_bvh_node_t *nodes = NULL;
+  uint32_t nnodes = 0, stack = 0;
+  err = ibpt_bvh_collapse4(nodes2, nnodes2, &nodes, &nnodes, &stack);
+  free(nodes2);
+  if (err) {
+    free(order);
+    return ibpt_diag_set(diag, err, "BVH build: out of memory");
+  }
+  if (stack + 1 > IBPT_BVH_STACK) {
+    free(nodes);
+    free(order);
+    return ibpt_diag_set(diag, IBPT_ETOOBIG, "scene: its BVH needs a traversal stack of %u, more than %u",
+                         stack + 1, IBPT_BVH_STACK);
+  }
+
+  /* Lay the sections out, each at a 16-byte-aligned offset. */
+  ibpt_scene_header_t h;
+  memset(&h, 0, sizeof(h));
+  uint64_t off = align16(sizeof(h));
+#define IBPT_SECTION(num_field, off_field, count, elem)               \
+  h.num_field = (count);                                              \
+  h.off_field = (uint32_t)off;                                        \
+  off = (off + (uint64_t)(count) * sizeof(elem) + 15u) & ~(uint64_t)15u;
+  IBPT_SECTION(num_materials, off_materials, nm, ibpt_material_t)
+  IBPT_SECTION(num_triangles, off_triangles, nt, ibpt_triangle_t)
+  IBPT_SECTION(num_normals, off_normals, nnormals, ibpt_tri_normals_t)
+  IBPT_SECTION(num_spheres, off_spheres, ns, ibpt_sphere_t)
+  IBPT_SECTION(num_nodes, off_nodes, nnodes, ibpt_bvh_node_t)
+  IBPT_SECTION(num_refs, off_refs, nprims, uint32_t)
+  IBPT_SECTION(num_lights, off_lights, nlights, ibpt_light_t)
+#undef IBPT_SECTION
+  if (off > IBPT_SCENE_BLOB_MAX) {
+    free(nodes);
+    free(order);
+    return ibpt_diag_set(diag, IBPT_ETOOBIG,
+                         "scene: compiled size %llu bytes exceeds the cap",
+                         (unsigned long long)off);
+  }
+  char *base = calloc(1, (size_t)off);
+  if (!base) {
+    free(nodes);
+    free(order);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  }
+  h.magic = IBPT_SCENE_MAGIC;
+  h.version = IBPT_SCENE_VERSION;
+  h.total_size = (uint32_t)off;
+  h.max_depth = desc->max_depth;
+  h.rr_depth = desc->rr_depth;
+  h.scene_extent = extent;
+  h.camera = cam;
+
+  ibpt_material_t *mats = (ibpt_material_t *)(base + h.off_materials);
+  memcpy(mats, desc->materials, sizeof(*mats) * nm);
+  ibpt_triangle_t *tris = (ibpt_triangle_t *)(base + h.off_triangles);
+  ibpt_tri_normals_t *norms = (ibpt_tri_normals_t *)(base + h.off_normals);
+  ibpt_sphere_t *sph = (ibpt_sphere_t *)(base + h.off_spheres);
+  ibpt_light_t *lights = (ibpt_light_t *)(base + h.off_lights);
+  uint32_t *refs = (uint32_t *)(base + h.off_refs);
+
+  uint32_t in = 0, il = 0;
+  double total_power = 0;
+  for (uint32_t i = 0; i < nt; i++) {
+    const ibpt_desc_triangle_t *t = &desc->triangles[i];
+    ibpt_triangle_t *o = &tris[i];
+    memcpy(o->v0, t->v[0], sizeof(o->v0));
+    sub3(o->e1, t->v[1], t->v[0]);
+    sub3(o->e2, t->v[2], t->v[0]);
+    o->material = t->material;
+    o->normals = IBPT_NO_INDEX;
+    o->light = IBPT_NO_INDEX;
+    if (t->has_normals) {
+      memcpy(norms[in].n, t->n, sizeof(norms[in].n));
+      o->normals = in++;
+    }
+    if (t->emissive) {
+      float cr[3];
+      cross3(cr, o->e1, o->e2);
+      ibpt_light_t *l = &lights[il];
+      memcpy(l->emission, t->emission, sizeof(l->emission));
+      l->prim = i;
+      l->area = 0.5f * len3(cr);
+      total_power += (double)luminance(t->emission) * l->area * M_PI;
+      o->light = il++;
+    }
+  }
+  for (uint32_t i = 0; i < ns; i++) {
+    const ibpt_desc_sphere_t *s = &desc->spheres[i];
+    ibpt_sphere_t *o = &sph[i];
+    memcpy(o->center, s->center, sizeof(o->center));
+    o->radius = s->radius;
+    o->material = s->material;
+    o->flip = s->flip ? 1u : 0u;
+    o->light = IBPT_NO_INDEX;
+    if (s->emissive) {
+      ibpt_light_t *l = &lights[il];
+      memcpy(l->emission, s->emission, sizeof(l->emission));
+      l->prim = i | IBPT_PRIM_SPHERE_BIT;
+      l->area = 4.0f * (float)M_PI * s->radius * s->radius;
+      total_power += (double)luminance(s->emission) * l->area * M_PI;
+      o->light = il++;
+    }
+  }
+  /* Choice probabilities in proportion to power, as a CDF. */
+  double acc = 0;
+  for (uint32_t i = 0; i < nlights; i++) {
+    double p = (double)luminance(lights[i].emission) * lights[i].area * M_PI;
+    lights[i].pdf_select = total_power > 0 ? (float)(p / total_power) : 0;
+    acc += p;
+    lights[i].cdf = total_power > 0 ? (float)(acc / total_power) : 0;
+  }
+  if (nlights > 0 && total_power > 0) lights[nlights - 1].cdf = 1.0f;
+  h.total_power = (float)total_power;
+
+  memcpy(base + h.off_nodes, nodes, sizeof(*nodes) * nnodes);
+  for (uint32_t i = 0; i < nprims; i++) {
+    uint32_t p = order[i];
+    refs[i] = p < nt ? p : ((p - nt) | IBPT_PRIM_SPHERE_BIT);
+  }
+  free(nodes);
+  free(order);
+  memcpy(base, &h, sizeof(h));
+  blob->base = base;
+  blob->len = (size_t)off;
+  return 0;
+}
+
+int ibpt_scene_load_blob(const char *path, uint32_t width, uint32_t height, ibpt_buf_t *blob,
+                         char *name, size_t name_len, ibpt_diag_t *diag) {
+  blob->base = NULL;
+  blob->len = 0;
+  ibpt_scene_desc_t desc;
+  int err = ibpt_scene_load(path, &desc, diag);
+  if (err) return err;
+  if (name && name_len) snprintf(name, name_len, "%s", desc.name[0] ? desc.name : path);
+  err = ibpt_scene_compile(&desc, width, height, blob, diag);
+  ibpt_scene_desc_free(&desc);
+  return err;
+}

@@ -1,0 +1,66 @@
+/*
+ * Declarations shared between the scene library's source files and not
+ * part of its public interface: transforms and the mesh loader that the
+ * scene parser uses.
+ */
+#ifndef IBPT_SCENE_INTERNAL_H
+#define IBPT_SCENE_INTERNAL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "ibpt/scene.h"
+
+/*
+ * Largest magnitude accepted for any coordinate, length or radiance that a
+ * scene gives (and for every mesh vertex once transformed). 1e18 keeps
+ * squared lengths, cross products and areas (at most about 1e37) finite in
+ * 32-bit floats, whose largest value is about 3.4e38, so that the compiler
+ * and the kernels never see an infinity that the scene did not spell out.
+ */
+#define IBPT_SCENE_COORD_MAX 1e18
+
+/*
+ * An affine transform applied to column vectors: p' = lin * p + trans.
+ * `cof` is the cofactor matrix of `lin` (det(lin) * lin^-T): it maps a
+ * normal of a surface to the normal of the transformed surface with the
+ * orientation that the transformed winding gives, also when `lin` mirrors.
+ */
+typedef struct {
+  double lin[3][3];
+  double trans[3];
+  double cof[3][3];
+  double det;
+} ibpt_xform_t;
+
+/* Sets `xf` to the identity. */
+void ibpt_xform_identity(ibpt_xform_t *xf);
+
+/*
+ * Fills `xf->cof` and `xf->det` from `xf->lin`. Returns 0, or -1 when the
+ * linear part is singular or nearly so (|det| below 1e-12 of the cube of
+ * its average column length) or not finite.
+ */
+int ibpt_xform_finish(ibpt_xform_t *xf);
+
+
+/*
+ * Loads the OBJ or PLY mesh `file` (a path relative to `base_dir`, already
+ * checked by the caller to be relative and free of ".." components),
+ * transforms it by `xf` and appends its triangles to `desc` with the given
+ * material and emission. Zero-area triangles are skipped; a mesh with no
+ * triangle left is refused. Vertex normals, when the file has them, become
+ * shading normals (transformed by `xf->cof` and renormalised).
+ * Returns 0 or a negative code with a reason in `why` (IBPT_WHY_MAX bytes):
+ * IBPT_EIO, IBPT_ETOOBIG (file size or triangle cap), IBPT_EPARSE (assimp
+ * cannot read the file, or a PLY header declares more elements than the
+ * file has bytes), IBPT_ESCENE (bad extension, no triangles,
+ * non-finite or out-of-range vertices) or IBPT_ENOMEM. On failure `desc`
+ * may hold some of the mesh's triangles; the caller frees `desc`.
+ */
+int ibpt_mesh_load(const char *base_dir, const char *file,
+                   const ibpt_xform_t *xf, uint32_t material,
+                   const float emission[3], int emissive,
+                   ibpt_scene_desc_t *desc, char *why);
+
+#endif

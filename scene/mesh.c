@@ -1,0 +1,393 @@
+/*
+ * Mesh files (OBJ and PLY) for scene descriptions, read through assimp's C
+ * interface, and the small pieces of file and transform handling that the
+ * scene parser shares with the mesh loader.
+ *
+ * The mesh file is read by us, after its size has been checked against
+ * IBPT_MESH_FILE_MAX, and handed to assimp through an in-memory file system
+ * that serves that one file and refuses every other name. assimp's own
+ * aiImportFileFromMemory() would instead pass any other name (an OBJ's
+ * "mtllib", for instance) to the real file system relative to the current
+ * directory; scenes will arrive over the network in bundles, so a mesh must
+ * not be able to make the reader open files of its choosing. An OBJ whose
+ * material library is refused this way still loads (assimp warns and uses
+ * a default material, which the scene's own material replaces anyway).
+ */
+#include <ctype.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <assimp/cfileio.h>
+#include <assimp/cimport.h>
+#include <assimp/postprocess.h>
+#include <assimp/scene.h>
+
+#include "internal.h"
+
+/*
+ * Longest path that base_dir and a mesh path may make together. PATH_MAX
+ * (4096 on Linux) is what open() accepts; a longer one is refused here
+ * with a reason instead of failing later with ENAMETOOLONG.
+ */
+#define MESH_PATH_MAX 4096u
+
+/* Linear part singular when |det| is below this fraction of the cube of the
+ * average column length: about 1e-4 per axis, far below any useful scale. */
+#define XFORM_SINGULAR_REL 1e-12
+
+/* Sets `xf` to the identity transform (its cofactors included). */
+void ibpt_xform_identity(ibpt_xform_t *xf) {
+  memset(xf, 0, sizeof(*xf));
+  for (int i = 0; i < 3; i++) xf->lin[i][i] = 1.0;
+  ibpt_xform_finish(xf);
+}
+
+/*
+ * Computes the cofactor matrix and the determinant of `xf->lin`; returns 0,
+ * or -1 when the linear part is singular, nearly singular or not finite.
+ */
+int ibpt_xform_finish(ibpt_xform_t *xf) {
+  const double(*m)[3] = xf->lin;
+  /* cof[i][j] is the cofactor of m[i][j]; det = sum_j m[0][j] cof[0][j]. */
+  for (int i = 0; i < 3; i++) {
+    int i1 = (i + 1) % 3, i2 = (i + 2) % 3;
+    for (int j = 0; j < 3; j++) {
+      int j1 = (j + 1) % 3, j2 = (j + 2) % 3;
+      xf->cof[i][j] = m[i1][j1] * m[i2][j2] - m[i1][j2] * m[i2][j1];
+    }
+  }
+  xf->det = m[0][0] * xf->cof[0][0] + m[0][1] * xf->cof[0][1] +
+            m[0][2] * xf->cof[0][2];
+  double frob = 0.0;
+  for (int i = 0; i < 3; i++)
+    for (int j = 0; j < 3; j++) frob += m[i][j] * m[i][j];
+  double avg = sqrt(frob / 3.0);
+  if (!isfinite(xf->det) || !isfinite(avg) || xf->det == 0.0 ||
+      fabs(xf->det) <= XFORM_SINGULAR_REL * avg * avg * avg)
+    return -1;
+  return 0;
+}
+
+/*
+ * Reads a whole regular file no larger than `cap` into a malloc'ed,
+ * NUL-terminated buffer that the caller frees; see internal.h for the codes.
+ */
+
+/* ---- An in-memory file system for assimp with exactly one file. ---- */
+
+typedef struct {
+  const char *name; /* the one name served */
+  const char *data;
+  size_t len;
+} memfs_t;
+
+typedef struct {
+  struct aiFile file; /* first, so that a struct aiFile * converts back */
+  const char *data;
+  size_t len, pos;
+} memfile_t;
+
+static size_t memfile_read(struct aiFile *f, char *buf, size_t size,
+                           size_t count) {
+  memfile_t *m = (memfile_t *)(void *)f;
+  if (size == 0 || count == 0) return 0;
+  size_t whole = (m->len - m->pos) / size;
+  if (count > whole) count = whole;
+  memcpy(buf, m->data + m->pos, count * size);
+  m->pos += count * size;
+  return count;
+}
+
+static size_t memfile_write(struct aiFile *f, const char *buf, size_t size,
+                            size_t count) {
+  (void)f, (void)buf, (void)size, (void)count;
+  return 0;
+}
+
+static size_t memfile_tell(struct aiFile *f) {
+  return ((memfile_t *)(void *)f)->pos;
+}
+
+static size_t memfile_size(struct aiFile *f) {
+  return ((memfile_t *)(void *)f)->len;
+}
+
+static void memfile_flush(struct aiFile *f) { (void)f; }
+
+static enum aiReturn memfile_seek(struct aiFile *f, size_t off,
+                                  enum aiOrigin origin) {
+  memfile_t *m = (memfile_t *)(void *)f;
+  size_t base;
+  switch (origin) {
+  case aiOrigin_SET:
+    base = 0;
+    break;
+  case aiOrigin_CUR:
+    base = m->pos;
+    break;
+  case aiOrigin_END:
+    base = m->len;
+    break;
+  default:
+    return aiReturn_FAILURE;
+  }
+  /* assimp passes negative offsets from the end as a wrapped size_t. */
+  size_t to = base + off;
+  if (to > m->len) return aiReturn_FAILURE;
+  m->pos = to;
+  return aiReturn_SUCCESS;
+}
+
+static struct aiFile *memfs_open(struct aiFileIO *io, const char *name,
+                                 const char *mode) {
+  const memfs_t *fs = (const memfs_t *)(void *)io->UserData;
+  if (name == NULL || strcmp(name, fs->name) != 0) return NULL;
+  if (mode != NULL && strpbrk(mode, "wa+") != NULL) return NULL;
+  memfile_t *m = calloc(1, sizeof(*m));
+  if (m == NULL) return NULL;
+  m->file.ReadProc = memfile_read;
+  m->file.WriteProc = memfile_write;
+  m->file.TellProc = memfile_tell;
+  m->file.FileSizeProc = memfile_size;
+  m->file.SeekProc = memfile_seek;
+  m->file.FlushProc = memfile_flush;
+  m->file.UserData = NULL;
+  m->data = fs->data;
+  m->len = fs->len;
+  return &m->file;
+}
+
+static void memfs_close(struct aiFileIO *io, struct aiFile *f) {
+  (void)io;
+  free(f);
+}
+
+/* ---- PLY header check ---- */
+
+/*
+ * assimp's PLY reader reserves memory for the element counts that the
+ * header declares before it reads the elements, so a few bytes of header
+ * could ask for gigabytes. Every element takes at least one byte of the
+ * file (in ASCII a digit, in binary at least one property), so a count
+ * above the file size is a lie and is refused here. Returns 0 or -1 with
+ * a reason in `why`.
+ */
+static int ply_check_header(const char *data, size_t len, char *why) {
+  size_t pos = 0;
+  while (pos < len) {
+    size_t end = pos;
+    while (end < len && data[end] != '\n') end++;
+    const char *line = data + pos;
+    size_t n = end - pos;
+    if (n >= 10 && memcmp(line, "end_header", 10) == 0) return 0;
+    if (n > 8 && memcmp(line, "element", 7) == 0 &&
+        (line[7] == ' ' || line[7] == '\t')) {
+      /* "element <name> <count>": the count is the last word. */
+      size_t e = n;
+      while (e > 0 && isspace((unsigned char)line[e - 1])) e--;
+      size_t b = e;
+      while (b > 0 && isdigit((unsigned char)line[b - 1])) b--;
+      unsigned long long count = 0;
+      int over = 0;
+      for (size_t i = b; i < e; i++) {
+        if (count > (ULLONG_MAX - 9) / 10) over = 1;
+        else count = count * 10 + (unsigned)(line[i] - '0');
+      }
+      if (over || count > (unsigned long long)len) {
+        snprintf(why, IBPT_WHY_MAX,
+                 "PLY header declares %s%llu elements but the file has "
+                 "only %zu bytes",
+                 over ? "over " : "", count, len);
+        return -1;
+      }
+    }
+    pos = end + 1;
+  }
+  /* No end_header: let assimp say what is wrong. */
+  return 0;
+}
+
+/* ---- Loading ---- */
+
+static int vec_finite_in_range(const double v[3]) {
+  for (int i = 0; i < 3; i++)
+    if (!isfinite(v[i]) || fabs(v[i]) > IBPT_SCENE_COORD_MAX) return 0;
+  return 1;
+}
+
+/*
+ * Transforms the normal `n` with the cofactor matrix and normalises it
+ * into `out`. Returns 0, or -1 when the normal is zero or not finite.
+ */
+static int xform_normal(const ibpt_xform_t *xf, const struct aiVector3D *n,
+                        float out[3]) {
+  double in[3] = {n->x, n->y, n->z}, r[3], len2 = 0.0;
+  for (int i = 0; i < 3; i++) {
+    r[i] = xf->cof[i][0] * in[0] + xf->cof[i][1] * in[1] +
+           xf->cof[i][2] * in[2];
+    len2 += r[i] * r[i];
+  }
+  if (!isfinite(len2) || !(len2 > 0.0)) return -1;
+  double inv = 1.0 / sqrt(len2);
+  for (int i = 0; i < 3; i++) out[i] = (float)(r[i] * inv);
+  return 0;
+}
+
+/* Appends the triangles of one assimp mesh; see ibpt_mesh_load(). */
+static int add_mesh(const struct aiMesh *mesh, const ibpt_xform_t *xf,
+                    const ibpt_desc_triangle_t *proto,
+                    ibpt_scene_desc_t *desc, uint32_t *added,
+                    char *why) {
+  if (mesh->mVertices == NULL || mesh->mFaces == NULL) return 0;
+  for (unsigned f = 0; f < mesh->mNumFaces; f++) {
+    const struct aiFace *face = &mesh->mFaces[f];
+    if (face->mNumIndices != 3 || face->mIndices == NULL) continue;
+    ibpt_desc_triangle_t tri = *proto;
+    int normals_ok = mesh->mNormals != NULL;
+    for (int k = 0; k < 3; k++) {
+      unsigned idx = face->mIndices[k];
+      if (idx >= mesh->mNumVertices) {
+        snprintf(why, IBPT_WHY_MAX,
+                 "face %u refers to vertex %u of %u", f, idx,
+                 mesh->mNumVertices);
+        return IBPT_EPARSE;
+      }
+      const struct aiVector3D *p = &mesh->mVertices[idx];
+      double in[3] = {p->x, p->y, p->z}, w[3];
+      if (!vec_finite_in_range(in)) {
+        snprintf(why, IBPT_WHY_MAX,
+                 "triangle %u has a vertex that is not finite or exceeds "
+                 "+-%g",
+                 f, IBPT_SCENE_COORD_MAX);
+        return IBPT_ESCENE;
+      }
+      for (int i = 0; i < 3; i++)
+        w[i] = xf->lin[i][0] * in[0] + xf->lin[i][1] * in[1] +
+               xf->lin[i][2] * in[2] + xf->trans[i];
+      if (!vec_finite_in_range(w)) {
+        snprintf(why, IBPT_WHY_MAX,
+                 "triangle %u has a vertex outside +-%g once transformed", f,
+                 IBPT_SCENE_COORD_MAX);
+        return IBPT_ESCENE;
+      }
+      for (int i = 0; i < 3; i++) tri.v[k][i] = (float)w[i];
+      if (normals_ok && xform_normal(xf, &mesh->mNormals[idx], tri.n[k]))
+        normals_ok = 0;
+    }
+    tri.has_normals = normals_ok;
+    if (!normals_ok) memset(tri.n, 0, sizeof(tri.n));
+    /* Zero-area test on the float vertices that the renderer will see. */
+    double e1[3], e2[3];
+    for (int i = 0; i < 3; i++) {
+      e1[i] = (double)tri.v[1][i] - tri.v[0][i];
+      e2[i] = (double)tri.v[2][i] - tri.v[0][i];
+    }
+    double c0 = e1[1] * e2[2] - e1[2] * e2[1];
+    double c1 = e1[2] * e2[0] - e1[0] * e2[2];
+    double c2 = e1[0] * e2[1] - e1[1] * e2[0];
+    if (c0 == 0.0 && c1 == 0.0 && c2 == 0.0) continue;
+    int err = ibpt_scene_desc_add_triangle(desc, &tri);
+    if (err == IBPT_ETOOBIG) {
+      snprintf(why, IBPT_WHY_MAX,
+               "the scene would exceed the cap of %u triangles "
+               "(IBPT_SCENE_MAX_TRIANGLES)",
+               IBPT_SCENE_MAX_TRIANGLES);
+      return err;
+    }
+    if (err) {
+      snprintf(why, IBPT_WHY_MAX, "out of memory");
+      return err;
+    }
+    (*added)++;
+  }
+  return 0;
+}
+
+/*
+ * Loads one OBJ or PLY mesh, transforms it and appends its triangles to
+ * `desc`; the assimp scene and the file buffer are released before it
+ * returns. Codes and ownership as described in internal.h.
+ */
+int ibpt_mesh_load(const char *base_dir, const char *file,
+                   const ibpt_xform_t *xf, uint32_t material,
+                   const float emission[3], int emissive,
+                   ibpt_scene_desc_t *desc, char *why) {
+  /* The extension decides the reader: the last '.' of the last component. */
+  const char *slash = strrchr(file, '/');
+  const char *dot = strrchr(slash ? slash + 1 : file, '.');
+  const char *hint = NULL;
+  if (dot != NULL && strcasecmp(dot + 1, "obj") == 0) hint = "obj";
+  else if (dot != NULL && strcasecmp(dot + 1, "ply") == 0) hint = "ply";
+  if (hint == NULL) {
+    snprintf(why, IBPT_WHY_MAX,
+             "unsupported mesh file extension (expected .obj or .ply)");
+    return IBPT_ESCENE;
+  }
+
+  char path[MESH_PATH_MAX];
+  int n = snprintf(path, sizeof(path), "%s/%s", base_dir, file);
+  if (n < 0 || (size_t)n >= sizeof(path)) {
+    snprintf(why, IBPT_WHY_MAX, "path is longer than %u bytes",
+             MESH_PATH_MAX - 1);
+    return IBPT_ESCENE;
+  }
+  char *data = NULL;
+  size_t len = 0;
+  int err = ibpt_file_read_capped(path, IBPT_MESH_FILE_MAX, &data, &len,
+                                  why);
+  if (err) {
+    size_t used = strlen(why);
+    if (err == IBPT_ETOOBIG && used < IBPT_WHY_MAX)
+      snprintf(why + used, IBPT_WHY_MAX - used, " (IBPT_MESH_FILE_MAX)");
+    return err;
+  }
+  if (strcmp(hint, "ply") == 0 && ply_check_header(data, len, why) != 0) {
+    free(data);
+    return IBPT_EPARSE;
+  }
+
+  /* The name only carries the extension that selects assimp's reader. */
+  char name[16];
+  snprintf(name, sizeof(name), "ibpt-mesh.%s", hint);
+  memfs_t fs = {name, data, len};
+  struct aiFileIO io = {memfs_open, memfs_close, (aiUserData)(void *)&fs};
+  const struct aiScene *scene = aiImportFileExWithProperties(
+      name,
+      aiProcess_Triangulate | aiProcess_PreTransformVertices |
+          aiProcess_SortByPType,
+      &io, NULL);
+  if (scene == NULL) {
+    const char *ai = aiGetErrorString();
+    snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s",
+             ai && *ai ? ai : "unknown assimp error");
+    free(data);
+    return IBPT_EPARSE;
+  }
+
+  ibpt_desc_triangle_t proto;
+  memset(&proto, 0, sizeof(proto));
+  proto.material = material;
+  proto.emissive = emissive;
+  memcpy(proto.emission, emission, sizeof(proto.emission));
+  uint32_t added = 0;
+  err = 0;
+  for (unsigned m = 0; m < scene->mNumMeshes && err == 0; m++)
+    if (scene->mMeshes != NULL && scene->mMeshes[m] != NULL)
+      err = add_mesh(scene->mMeshes[m], xf, &proto, desc, &added, why);
+  aiReleaseImport(scene);
+  free(data);
+  if (err) return err;
+  if (added == 0) {
+    snprintf(why, IBPT_WHY_MAX, "no triangle of nonzero area");
+    return IBPT_ESCENE;
+  }
+  return 0;
+}

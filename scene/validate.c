@@ -1,0 +1,187 @@
+/*
+ * Validation of a compiled scene blob that came from outside. Every count
+ * is checked against its cap and every section against the blob's bounds
+ * before any element is read; then every index is checked, so that a
+ * kernel walking a validated blob can never read out of bounds.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "ibpt/scene.h"
+
+#define FAIL(...) return ibpt_diag_set(diag, IBPT_EFORMAT, __VA_ARGS__)
+
+static int finite_n(const float *v, int n) {
+  for (int i = 0; i < n; i++)
+    if (!isfinite(v[i])) return 0;
+  return 1;
+}
+
+/* Node bounds: finite for used slots, anything but NaN for empty ones. */
+static int finite_or_empty(const ibpt_bvh_node_t *n) {
+  for (int i = 0; i < 4; i++) {
+    const float b[6] = {n->bmin_x[i], n->bmin_y[i], n->bmin_z[i], n->bmax_x[i], n->bmax_y[i], n->bmax_z[i]};
+    for (int k = 0; k < 6; k++)
+      if (n->child[i] != IBPT_NO_INDEX ? !isfinite(b[k]) : b[k] != b[k]) return 0;
+  }
+  return 1;
+}
+
+static int section_ok(uint32_t num, uint32_t off, size_t elem, size_t len) {
+  if (off % 16 != 0) return 0;
+  if (off > len) return 0;
+  return (uint64_t)num * elem <= (uint64_t)(len - off);
+}
+void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *v) {
+  const char *b = data;
+  v->header = (const ibpt_scene_header_t *)b;
+  v->materials = (const ibpt_material_t *)(b + v->header->off_materials);
+  v->triangles = (const ibpt_triangle_t *)(b + v->header->off_triangles);
+  v->normals = (const ibpt_tri_normals_t *)(b + v->header->off_normals);
+  v->spheres = (const ibpt_sphere_t *)(b + v->header->off_spheres);
+  v->nodes = (const ibpt_bvh_node_t *)(b + v->header->off_nodes);
+  v->refs = (const uint32_t *)(b + v->header->off_refs);
+  v->lights = (const ibpt_light_t *)(b + v->header->off_lights);
+}
+
+
+int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
+  ibpt_scene_header_t h;
+  if (len < sizeof(h)) FAIL("scene blob: %zu bytes is shorter than its header", len);
+  if (((uintptr_t)data % 16) != 0) FAIL("scene blob: buffer not 16-byte aligned");
+  memcpy(&h, data, sizeof(h));
+  if (h.magic != IBPT_SCENE_MAGIC) FAIL("scene blob: bad magic number");
+  if (h.version != IBPT_SCENE_VERSION)
+    FAIL("scene blob: version %u, this build reads version %u", h.version,
+         IBPT_SCENE_VERSION);
+  if (h.total_size != len || len > IBPT_SCENE_BLOB_MAX)
+    FAIL("scene blob: header says %u bytes, got %zu", h.total_size, len);
+  if (h.num_materials == 0 || h.num_materials > IBPT_SCENE_MAX_MATERIALS)
+    FAIL("scene blob: %u materials", h.num_materials);
+  if (h.num_triangles > IBPT_SCENE_MAX_TRIANGLES ||
+      h.num_spheres > IBPT_SCENE_MAX_SPHERES ||
+      h.num_normals > h.num_triangles)
+    FAIL("scene blob: primitive counts exceed the caps");
+  uint64_t nprims = (uint64_t)h.num_triangles + h.num_spheres;
+  if (nprims == 0 || h.num_refs != nprims)
+    FAIL("scene blob: %u references for %llu primitives", h.num_refs,
+         (unsigned long long)nprims);
+  if (h.num_nodes == 0 || h.num_nodes > 2 * nprims + 1)
+    FAIL("scene blob: %u BVH nodes for %llu primitives", h.num_nodes,
+         (unsigned long long)nprims);
+  if (h.num_lights > nprims) FAIL("scene blob: more lights than primitives");
+  if (!section_ok(h.num_materials, h.off_materials, sizeof(ibpt_material_t), len) ||
+      !section_ok(h.num_triangles, h.off_triangles, sizeof(ibpt_triangle_t), len) ||
+      !section_ok(h.num_normals, h.off_normals, sizeof(ibpt_tri_normals_t), len) ||
+      !section_ok(h.num_spheres, h.off_spheres, sizeof(ibpt_sphere_t), len) ||
+      !section_ok(h.num_nodes, h.off_nodes, sizeof(ibpt_bvh_node_t), len) ||
+      !section_ok(h.num_refs, h.off_refs, sizeof(uint32_t), len) ||
+      !section_ok(h.num_lights, h.off_lights, sizeof(ibpt_light_t), len))
+    FAIL("scene blob: a section lies outside the blob or is misaligned");
+  if (h.max_depth < 1 || h.max_depth > IBPT_MAX_DEPTH_LIMIT)
+    FAIL("scene blob: max_depth %u", h.max_depth);
+  const ibpt_camera_t *c = &h.camera;
+  if (c->width < 1 || c->width > IBPT_FILM_MAX || c->height < 1 ||
+      c->height > IBPT_FILM_MAX)
+    FAIL("scene blob: film %ux%u", c->width, c->height);
+  if (!finite_n(c->origin, 3) || !finite_n(c->forward, 3) ||
+      !finite_n(c->right, 3) || !finite_n(c->up, 3) ||
+      !(c->aperture_radius >= 0) || !isfinite(c->aperture_radius) ||
+      !(c->focus_distance > 0) || !isfinite(c->focus_distance) ||
+      !(c->tan_half_w > 0) || !isfinite(c->tan_half_w) ||
+      !(c->tan_half_h > 0) || !isfinite(c->tan_half_h))
+    FAIL("scene blob: bad camera");
+  if (!isfinite(h.scene_extent) || h.scene_extent < 0 || !isfinite(h.total_power))
+    FAIL("scene blob: bad extent or power");
+
+  ibpt_scene_blob_view_t v;
+  ibpt_scene_blob_view(data, &v);
+  for (uint32_t i = 0; i < h.num_materials; i++) {
+    const ibpt_material_t *m = &v.materials[i];
+    if (m->type >= IBPT_MAT_COUNT || !finite_n(m->reflectance, 3) ||
+        !isfinite(m->ior) || !isfinite(m->roughness))
+      FAIL("scene blob: material %u is invalid", i);
+    if (m->type == IBPT_MAT_DIELECTRIC && !(m->ior > 0))
+      FAIL("scene blob: material %u has ior %g", i, (double)m->ior);
+  }
+  for (uint32_t i = 0; i < h.num_triangles; i++) {
+    const ibpt_triangle_t *t = &v.triangles[i];
+    if (t->material >= h.num_materials ||
+        (t->light != IBPT_NO_INDEX && t->light >= h.num_lights) ||
+        (t->normals != IBPT_NO_INDEX && t->normals >= h.num_normals) ||
+        !finite_n(t->v0, 3) || !finite_n(t->e1, 3) || !finite_n(t->e2, 3))
+      FAIL("scene blob: triangle %u is invalid", i);
+  }
+  for (uint32_t i = 0; i < h.num_normals; i++)
+    if (!finite_n(&v.normals[i].n[0][0], 9))
+      FAIL("scene blob: normals %u are not finite", i);
+  for (uint32_t i = 0; i < h.num_spheres; i++) {
+    const ibpt_sphere_t *s = &v.spheres[i];
+    if (s->material >= h.num_materials ||
+        (s->light != IBPT_NO_INDEX && s->light >= h.num_lights) ||
+        !finite_n(s->center, 3) || !(s->radius > 0) || !isfinite(s->radius))
+      FAIL("scene blob: sphere %u is invalid", i);
+  }
+  for (uint32_t i = 0; i < h.num_refs; i++) {
+    uint32_t r = v.refs[i];
+    uint32_t idx = r & ~IBPT_PRIM_SPHERE_BIT;
+    if ((r & IBPT_PRIM_SPHERE_BIT) ? idx >= h.num_spheres : idx >= h.num_triangles)
+      FAIL("scene blob: primitive reference %u is out of range", i);
+  }
+  float prev_cdf = 0;
+  for (uint32_t i = 0; i < h.num_lights; i++) {
+    const ibpt_light_t *l = &v.lights[i];
+    uint32_t idx = l->prim & ~IBPT_PRIM_SPHERE_BIT;
+    int sphere = (l->prim & IBPT_PRIM_SPHERE_BIT) != 0;
+    if (sphere ? idx >= h.num_spheres : idx >= h.num_triangles)
+      FAIL("scene blob: light %u names a missing primitive", i);
+    uint32_t back = sphere ? v.spheres[idx].light : v.triangles[idx].light;
+    if (back != i) FAIL("scene blob: light %u and its primitive disagree", i);
+    if (!finite_n(l->emission, 3) || !(l->area >= 0) || !isfinite(l->area) ||
+        !(l->pdf_select >= 0 && l->pdf_select <= 1) ||
+        !(l->cdf >= prev_cdf && l->cdf <= 1))
+      FAIL("scene blob: light %u is invalid", i);
+    prev_cdf = l->cdf;
+  }
+  /* The BVH must be a tree with children after their parents, leaves
+   * inside the reference table, every node reached exactly once, and no
+   * path needing more than the kernel's stack (an explicit walk with a
+   * bounded stack of (node, stack needed so far)). */
+  uint32_t stack[2 * IBPT_BVH_STACK], depth[2 * IBPT_BVH_STACK], sp = 0, visited = 0;
+  uint64_t leaf_refs = 0;
+  stack[sp] = 0;
+  depth[sp++] = 0;
+  while (sp > 0) {
+    --sp;
+    uint32_t ni = stack[sp], need = depth[sp];
+    if (ni >= h.num_nodes) FAIL("scene blob: BVH node %u out of range", ni);
+    if (++visited > h.num_nodes) FAIL("scene blob: the BVH is not a tree");
+    const ibpt_bvh_node_t *n = &v.nodes[ni];
+    if (!finite_or_empty(n)) FAIL("scene blob: BVH node %u has non-finite bounds", ni);
+    uint32_t interior = 0;
+    for (int i = 0; i < 4; i++)
+      if (n->child[i] != IBPT_NO_INDEX && n->count[i] == 0) interior++;
+    uint32_t below = need + (interior > 0 ? interior - 1 : 0);
+    if (below + 1 > IBPT_BVH_STACK) FAIL("scene blob: the BVH needs more than %u stack entries", IBPT_BVH_STACK);
+    for (int i = 0; i < 4; i++) {
+      uint32_t c = n->child[i];
+      if (c == IBPT_NO_INDEX) {
+        if (n->count[i] != 0) FAIL("scene blob: BVH node %u has a leaf without references", ni);
+        continue;
+      }
+      if (n->count[i] > 0) {
+        if ((uint64_t)c + n->count[i] > h.num_refs)
+          FAIL("scene blob: BVH leaf in node %u exceeds the reference table", ni);
+        leaf_refs += n->count[i];
+        continue;
+      }
+      if (c <= ni || c >= h.num_nodes) FAIL("scene blob: BVH node %u has bad children", ni);
+      if (sp == 2 * IBPT_BVH_STACK) FAIL("scene blob: the BVH is too deep");
+      stack[sp] = c;
+      depth[sp++] = below;
+    }
+  }
+  if (visited != h.num_nodes || leaf_refs != h.num_refs)
+    FAIL("scene blob: the BVH does not cover every node and primitive once");
+  return 0;
+}

@@ -1,0 +1,841 @@
+/*
+ * ibpt-worker's engine: one connection to the daemon on a libuv loop, and
+ * one thread per OpenCL device with its own queue of assignments. Device
+ * threads hand finished results (compressed already) back to the loop
+ * through a uv_async_t. Scenes are cached by content hash. When the
+ * connection goes, queued work is dropped (the daemon hands it out again),
+ * running work finishes and its results wait for the reconnect (a daemon
+ * restarted from a checkpoint takes them), and the worker reconnects with
+ * exponential backoff.
+ */
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <uv.h>
+
+#include "farm.h"
+#include "ibpt/scene.h"
+#include "ibpt/protocol.h"
+#include "ibpt/device.h"
+
+/* Paths per kernel launch within an assignment (as in local_render.c). */
+#define LAUNCH_PATHS (1u << 18)
+/* Scenes kept in memory; the oldest is forgotten beyond this. */
+#define SCENE_CACHE 8
+#define BACKOFF_MIN_MS 250
+/* Finished results kept while the daemon is away; older ones are dropped
+ * (the daemon hands their ranges out again). */
+#define RESULTS_KEPT 64
+#define BACKOFF_MAX_MS 10000
+
+typedef struct job_item {
+  ibpt_msg_assign_t a;
+  struct job_item *next;
+} job_item_t;
+
+typedef struct result_item {
+  ibpt_buf_t frame; /* an encoded RESULT or DEVICE_FAILED */
+  struct result_item *next;
+} result_item_t;
+
+typedef struct {
+  char hash[65];
+  void *blob;
+  size_t len;
+  uint64_t used;
+} scene_entry_t;
+
+/* A finished assignment waiting to be compressed and framed, off the
+ * device's thread so that the device goes on to its next assignment. */
+typedef struct pack_item {
+  ibpt_msg_result_t m;
+  float *rgb;
+  struct pack_item *next;
+} pack_item_t;
+
+typedef struct farm farm_t;
+
+typedef struct {
+  farm_t *f;
+  int index; /* OpenCL device index */
+  ibpt_device_t *dev;
+  pthread_t thread;
+  job_item_t *queue;
+  int busy, failed;
+  uint64_t running_job; /* job of the running assignment */
+  int abort;            /* the running assignment should stop */
+  char current_scene[65];
+  double samples_per_second;
+} dev_slot_t;
+
+struct farm {
+  const farm_options_t *opt;
+  uv_loop_t *loop;
+  uv_tcp_t tcp;
+  uv_connect_t connect_req;
+  uv_timer_t heartbeat, reconnect;
+  uv_async_t wake;
+  uv_signal_t sigterm, sigint;
+  int connected, connecting, stopping, tcp_open, welcomed, resolving;
+  unsigned backoff_ms;
+  uint32_t heartbeat_ms;
+  ibpt_frame_reader_t *reader;
+  void *tls_ctx;   /* client SSL_CTX when --tls-ca is given */
+  ibpt_tls_t *tls; /* the session of the current connection */
+  char host[256];  /* the daemon's address, for certificate checks */
+  ibpt_diag_t reader_diag;
+  ibpt_wire_limits_t limits;
+  char rbuf[64 * 1024];
+  pthread_mutex_t lock;
+  pthread_cond_t cond;
+  int quit;
+  result_item_t *results, **results_tail;
+  pack_item_t *packs, **packs_tail;
+  unsigned packing; /* results queued or being compressed */
+  pthread_t packer;
+  scene_entry_t scenes[SCENE_CACHE];
+  uint64_t scene_clock;
+  int ndev;
+  dev_slot_t devs[IBPT_WIRE_MAX_DEVICES];
+  int exit_code;
+};
+
+typedef struct {
+  uv_write_t req;
+  ibpt_buf_t frame;
+} write_req_t;
+
+static double now_s(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void on_write(uv_write_t *req, int status) {
+  write_req_t *w = (write_req_t *)req;
+  (void)status;
+  free(w->frame.base);
+  free(w);
+}
+
+static void raw_send(farm_t *f, ibpt_buf_t frame);
+
+static void tls_flush(farm_t *f) {
+  ibpt_buf_t out;
+  if (ibpt_tls_take_output(f->tls, &out) == 0 && out.len)
+    raw_send(f, out);
+  else
+    free(out.base);
+}
+
+static void send_frame(farm_t *f, ibpt_buf_t frame) {
+  if (!f->connected) {
+    free(frame.base);
+    return;
+  }
+  if (f->tls) {
+    ibpt_diag_t diag;
+    ibpt_tls_write(f->tls, frame.base, frame.len, &diag);
+    free(frame.base);
+    tls_flush(f);
+    return;
+  }
+  raw_send(f, frame);
+}
+
+static void raw_send(farm_t *f, ibpt_buf_t frame) {
+  if (!f->connected) {
+    free(frame.base);
+    return;
+  }
+  write_req_t *w = malloc(sizeof(*w));
+  if (!w) {
+    free(frame.base);
+    return;
+  }
+  w->frame = frame;
+  uv_buf_t b = uv_buf_init(frame.base, (unsigned)frame.len);
+  if (uv_write(&w->req, (uv_stream_t *)&f->tcp, &b, 1, on_write) != 0) {
+    free(frame.base);
+    free(w);
+  }
+}
+
+/* ---- scenes (the cache is shared with device threads under f->lock) ---- */
+
+static scene_entry_t *scene_find(farm_t *f, const char *hash) {
+  for (int i = 0; i < SCENE_CACHE; i++)
+    if (f->scenes[i].blob && !strcmp(f->scenes[i].hash, hash)) return &f->scenes[i];
+  return NULL;
+}
+
+static void scene_store(farm_t *f, const char *hash, void *blob, size_t len) {
+  pthread_mutex_lock(&f->lock);
+  scene_entry_t *e = scene_find(f, hash);
+  if (e) {
+    free(blob);
+  } else {
+    /* Replace the least recently used entry no device is rendering. */
+    int victim = -1;
+    for (int i = 0; i < SCENE_CACHE; i++) {
+      int in_use = 0;
+      for (int k = 0; k < f->ndev; k++)
+        if (f->devs[k].busy && !strcmp(f->devs[k].current_scene, f->scenes[i].hash)) in_use = 1;
+      if (in_use) continue;
+      if (victim < 0 || !f->scenes[i].blob || f->scenes[i].used < f->scenes[victim].used) victim = i;
+    }
+    if (victim < 0) {
+      free(blob);
+    } else {
+      free(f->scenes[victim].blob);
+      e = &f->scenes[victim];
+      snprintf(e->hash, sizeof(e->hash), "%s", hash);
+      e->blob = blob;
+      e->len = len;
+    }
+  }
+  if (e) e->used = ++f->scene_clock;
+  pthread_cond_broadcast(&f->cond);
+  pthread_mutex_unlock(&f->lock);
+}
+
+/* ---- device threads ---- */
+
+static void post_result(farm_t *f, ibpt_buf_t frame) {
+  result_item_t *r = malloc(sizeof(*r));
+  if (!r) {
+    free(frame.base);
+    return;
+  }
+  r->frame = frame;
+  r->next = NULL;
+  pthread_mutex_lock(&f->lock);
+  *f->results_tail = r;
+  f->results_tail = &r->next;
+  pthread_mutex_unlock(&f->lock);
+  uv_async_send(&f->wake);
+}
+
+/* The packer thread: compresses and frames finished results. */
+static void *packer_main(void *arg) {
+  farm_t *f = arg;
+  for (;;) {
+    pthread_mutex_lock(&f->lock);
+    while (!f->packs && !f->quit) pthread_cond_wait(&f->cond, &f->lock);
+    if (f->quit) {
+      /* The loop is gone: nothing can be sent any more. */
+      while (f->packs) {
+        pack_item_t *dead = f->packs;
+        f->packs = dead->next;
+        free(dead->rgb);
+        free(dead);
+      }
+      pthread_mutex_unlock(&f->lock);
+      break;
+    }
+    pack_item_t *pk = f->packs;
+    f->packs = pk->next;
+    if (!f->packs) f->packs_tail = &f->packs;
+    pthread_mutex_unlock(&f->lock);
+    ibpt_buf_t frame;
+    if (ibpt_msg_result_encode(&pk->m, pk->rgb, &frame) == 0) post_result(f, frame);
+    free(pk->rgb);
+    free(pk);
+    pthread_mutex_lock(&f->lock);
+    f->packing--;
+    pthread_mutex_unlock(&f->lock);
+    uv_async_send(&f->wake);
+  }
+  return NULL;
+}
+
+/* Renders one assignment; returns 0, 1 if it was cancelled, or an error. */
+static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *out_rgb,
+                             uint64_t *rays, ibpt_diag_t *diag) {
+  farm_t *f = s->f;
+  size_t pixels = (size_t)a->width * a->height;
+  float *film = malloc(pixels * 4 * sizeof(float));
+  double *acc = calloc(pixels * 3, sizeof(double));
+  if (!film || !acc) {
+    free(film);
+    free(acc);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the film");
+  }
+  uint32_t per_launch = (uint32_t)((LAUNCH_PATHS + pixels - 1) / pixels);
+  int rc = 0;
+  *rays = 0;
+  for (uint32_t done = 0; done < a->sample_count && rc == 0;) {
+    pthread_mutex_lock(&f->lock);
+    int cancelled = s->abort || f->quit;
+    pthread_mutex_unlock(&f->lock);
+    if (cancelled) {
+      rc = 1;
+      break;
+    }
+    ibpt_pass_params_t pp;
+    memset(&pp, 0, sizeof(pp));
+    pp.seed = a->seed;
+    pp.sample_begin = a->sample_begin + done;
+    pp.sample_count = a->sample_count - done < per_launch ? a->sample_count - done : per_launch;
+    pp.width = a->width;
+    pp.height = a->height;
+    pp.max_depth = a->max_depth;
+    pp.rr_depth = a->rr_depth;
+    pp.n_pt = a->n_pt;
+    pp.n_lt = a->n_lt;
+    uint64_t r = 0;
+    if (s->f->opt->fail_device == s->index)
+      rc = ibpt_diag_set(diag, IBPT_ECL, "injected fault (IBPT_FAULT_DEVICE=%d): kernel launch failed", s->index);
+    else
+      rc = ibpt_device_run_pass(s->dev, a->technique, &pp, film, &r, diag);
+    if (rc) break;
+    *rays += r;
+    for (size_t i = 0; i < pixels; i++)
+      for (int c = 0; c < 3; c++) acc[3 * i + c] += film[4 * i + c];
+    done += pp.sample_count;
+  }
+  if (rc == 0)
+    for (size_t i = 0; i < pixels * 3; i++) out_rgb[i] = (float)acc[i];
+  free(film);
+  free(acc);
+  return rc;
+}
+
+static void *device_main(void *arg) {
+  dev_slot_t *s = arg;
+  farm_t *f = s->f;
+  for (;;) {
+    pthread_mutex_lock(&f->lock);
+    while (!f->quit && (!s->queue || (s->queue && !scene_find(f, s->queue->a.scene))))
+      pthread_cond_wait(&f->cond, &f->lock);
+    if (f->quit) {
+      pthread_mutex_unlock(&f->lock);
+      break;
+    }
+    job_item_t *it = s->queue;
+    s->queue = it->next;
+    scene_entry_t *e = scene_find(f, it->a.scene);
+    s->busy = 1;
+    int need_upload = strcmp(s->current_scene, it->a.scene) != 0;
+    snprintf(s->current_scene, sizeof(s->current_scene), "%s", it->a.scene);
+    void *blob = e->blob;
+    size_t len = e->len;
+    s->running_job = it->a.job;
+    s->abort = 0;
+    pthread_mutex_unlock(&f->lock);
+
+    ibpt_diag_t diag = {{0}};
+    int rc = 0;
+    if (need_upload) rc = ibpt_device_set_scene(s->dev, blob, len, &diag);
+    size_t n = (size_t)it->a.width * it->a.height * 3;
+    float *rgb = malloc(n * sizeof(float));
+    uint64_t rays = 0;
+    double t0 = now_s();
+    if (!rgb) rc = ibpt_diag_set(&diag, IBPT_ENOMEM, "out of memory for the image");
+    if (rc == 0) rc = render_assignment(s, &it->a, rgb, &rays, &diag);
+    double secs = now_s() - t0;
+    ibpt_buf_t frame = {NULL, 0};
+    if (rc == 0) {
+      ibpt_msg_result_t m;
+      memset(&m, 0, sizeof(m));
+      m.assignment = it->a.assignment;
+      m.job = it->a.job;
+      m.device = it->a.device;
+      m.technique = it->a.technique;
+      m.sample_begin = it->a.sample_begin;
+      m.sample_count = it->a.sample_count;
+      m.width = it->a.width;
+      m.height = it->a.height;
+      m.rays = rays;
+      m.seconds = secs > 1e-6 ? secs : 1e-6;
+      pack_item_t *pk = malloc(sizeof(*pk));
+      pthread_mutex_lock(&f->lock);
+      s->samples_per_second = (double)it->a.sample_count * it->a.width * it->a.height / m.seconds;
+      if (pk) {
+        pk->m = m;
+        pk->rgb = rgb;
+        pk->next = NULL;
+        *f->packs_tail = pk;
+        f->packs_tail = &pk->next;
+        f->packing++;
+        rgb = NULL; /* the packer owns it now */
+        pthread_cond_broadcast(&f->cond);
+      }
+      pthread_mutex_unlock(&f->lock);
+    } else if (rc < 0) {
+      fprintf(stderr, "ibpt-worker: device %d failed: %s\n", s->index, diag.msg);
+      if (ibpt_msg_device_failed_encode(it->a.device, it->a.assignment, diag.msg, &frame) == 0)
+        post_result(f, frame);
+      pthread_mutex_lock(&f->lock);
+      s->failed = 1;
+      pthread_mutex_unlock(&f->lock);
+    }
+    free(rgb);
+    free(it);
+    pthread_mutex_lock(&f->lock);
+    s->busy = 0;
+    pthread_cond_broadcast(&f->cond);
+    int failed = s->failed;
+    pthread_mutex_unlock(&f->lock);
+    uv_async_send(&f->wake);
+    if (failed) break;
+  }
+  return NULL;
+}
+
+/* ---- the connection ---- */
+
+static void schedule_reconnect(farm_t *f);
+
+static void drop_queues(farm_t *f) {
+  pthread_mutex_lock(&f->lock);
+  for (int i = 0; i < f->ndev; i++) {
+    while (f->devs[i].queue) {
+      job_item_t *it = f->devs[i].queue;
+      f->devs[i].queue = it->next;
+      free(it);
+    }
+    /* A running assignment finishes: its result is handed in after the
+     * reconnect (a daemon restarted from a checkpoint still wants it). */
+  }
+  pthread_mutex_unlock(&f->lock);
+}
+
+static void on_tcp_close(uv_handle_t *h) {
+  farm_t *f = h->data;
+  f->tcp_open = 0;
+  if (!f->stopping) schedule_reconnect(f);
+}
+
+static void disconnect(farm_t *f, const char *why) {
+  if (!f->tcp_open || uv_is_closing((uv_handle_t *)&f->tcp)) return;
+  if (f->connected) fprintf(stderr, "ibpt-worker: disconnected: %s\n", why);
+  f->connected = 0;
+  f->welcomed = 0;
+  uv_timer_stop(&f->heartbeat);
+  drop_queues(f);
+  ibpt_frame_reader_free(f->reader);
+  f->reader = NULL;
+  ibpt_tls_free(f->tls);
+  f->tls = NULL;
+  uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+}
+
+static void send_hello(farm_t *f) {
+  ibpt_msg_hello_t *m = calloc(1, sizeof(*m));
+  if (!m) return;
+  snprintf(m->name, sizeof(m->name), "%s", f->opt->name);
+  snprintf(m->token, sizeof(m->token), "%s", f->opt->token ? f->opt->token : "");
+  m->protocol = IBPT_WIRE_VERSION;
+  for (int i = 0; i < f->ndev; i++) {
+    if (f->devs[i].failed) continue;
+    const ibpt_device_info_t *info = ibpt_device_info(f->devs[i].dev);
+    ibpt_wire_device_t *d = &m->devices[m->num_devices++];
+    d->index = (uint32_t)f->devs[i].index;
+    snprintf(d->name, sizeof(d->name), "%.127s", info->name);
+    snprintf(d->vendor, sizeof(d->vendor), "%.127s", info->vendor);
+    snprintf(d->type, sizeof(d->type), "%s", info->is_gpu ? "gpu" : "cpu");
+    d->compute_units = info->compute_units;
+    d->memory = info->global_mem;
+  }
+  pthread_mutex_lock(&f->lock);
+  for (int i = 0; i < SCENE_CACHE; i++)
+    if (f->scenes[i].blob) snprintf(m->scenes[m->num_scenes++], 65, "%s", f->scenes[i].hash);
+  pthread_mutex_unlock(&f->lock);
+  ibpt_buf_t frame;
+  if (ibpt_msg_hello_encode(m, &frame) == 0) send_frame(f, frame);
+  free(m);
+}
+
+static void send_heartbeat(farm_t *f) {
+  ibpt_msg_heartbeat_t *m = calloc(1, sizeof(*m));
+  if (!m) return;
+  m->time_ms = (uint64_t)(now_s() * 1000.0);
+  pthread_mutex_lock(&f->lock);
+  for (int i = 0; i < f->ndev; i++) {
+    dev_slot_t *s = &f->devs[i];
+    m->devices[m->num_devices].index = (uint32_t)s->index;
+    snprintf(m->devices[m->num_devices].state, 8, "%s", s->failed ? "failed" : s->busy ? "busy" : "idle");
+    m->devices[m->num_devices].samples_per_second = s->samples_per_second;
+    m->num_devices++;
+  }
+  pthread_mutex_unlock(&f->lock);
+  ibpt_buf_t frame;
+  if (ibpt_msg_heartbeat_encode(m, &frame) == 0) send_frame(f, frame);
+  free(m);
+}
+
+static void on_heartbeat(uv_timer_t *t) { send_heartbeat(t->data); }
+
+static dev_slot_t *slot_of(farm_t *f, uint32_t index) {
+  for (int i = 0; i < f->ndev; i++)
+    if ((uint32_t)f->devs[i].index == index) return &f->devs[i];
+  return NULL;
+}
+
+static int on_frame(void *user, const ibpt_frame_t *fr) {
+  farm_t *f = user;
+  ibpt_diag_t diag = {{0}};
+  int err = 0;
+  switch (fr->type) {
+  case IBPT_MSG_WELCOME: {
+    char id[32];
+    err = ibpt_msg_welcome_decode(fr, id, &f->heartbeat_ms, &diag);
+    if (err) break;
+    fprintf(stderr, "ibpt-worker: joined as worker %s\n", id);
+    f->welcomed = 1;
+    uv_async_send(&f->wake); /* results kept while away go out now */
+    f->backoff_ms = BACKOFF_MIN_MS;
+    uint32_t every = f->heartbeat_ms < 100 ? 100 : f->heartbeat_ms;
+    uv_timer_start(&f->heartbeat, on_heartbeat, every, every);
+    break;
+  }
+  case IBPT_MSG_SCENE: {
+    char hash[65];
+    uint64_t raw;
+    err = ibpt_msg_scene_decode(fr, hash, &raw, &diag);
+    if (err) break;
+    void *blob = NULL;
+    err = ibpt_zstd_decompress(fr->payload, (size_t)fr->payload_len, (size_t)raw,
+                               (size_t)f->limits.max_scene_raw, &blob, &diag);
+    if (err) break;
+    char got[65];
+    ibpt_sha256_hex(blob, (size_t)raw, got);
+    if (strcmp(got, hash) != 0) {
+      free(blob);
+      err = ibpt_diag_set(&diag, IBPT_EFORMAT, "SCENE: content does not match its hash");
+      break;
+    }
+    err = ibpt_scene_validate(blob, (size_t)raw, &diag);
+    if (err) {
+      free(blob);
+      break;
+    }
+    scene_store(f, hash, blob, (size_t)raw);
+    break;
+  }
+  case IBPT_MSG_ASSIGN: {
+    job_item_t *it = calloc(1, sizeof(*it));
+    if (!it) return IBPT_ENOMEM;
+    err = ibpt_msg_assign_decode(fr, &it->a, &diag);
+    dev_slot_t *s = err ? NULL : slot_of(f, it->a.device);
+    if (!err && !s) err = ibpt_diag_set(&diag, IBPT_EPARSE, "ASSIGN: no device %u here", it->a.device);
+    if (err) {
+      free(it);
+      break;
+    }
+    pthread_mutex_lock(&f->lock);
+    int have = scene_find(f, it->a.scene) != NULL;
+    job_item_t **tail = &s->queue;
+    while (*tail) tail = &(*tail)->next;
+    *tail = it;
+    pthread_cond_broadcast(&f->cond);
+    pthread_mutex_unlock(&f->lock);
+    if (!have) {
+      ibpt_buf_t frame;
+      if (ibpt_msg_scene_req_encode(it->a.scene, &frame) == 0) send_frame(f, frame);
+    }
+    break;
+  }
+  case IBPT_MSG_CANCEL: {
+    uint64_t job, assignment;
+    err = ibpt_msg_cancel_decode(fr, &job, &assignment, &diag);
+    if (err) break;
+    pthread_mutex_lock(&f->lock);
+    for (int i = 0; i < f->ndev; i++) {
+      job_item_t **it = &f->devs[i].queue;
+      while (*it) {
+        if ((*it)->a.job == job) {
+          job_item_t *dead = *it;
+          *it = dead->next;
+          free(dead);
+        } else {
+          it = &(*it)->next;
+        }
+      }
+      if (f->devs[i].busy && f->devs[i].running_job == job) f->devs[i].abort = 1;
+    }
+    pthread_mutex_unlock(&f->lock);
+    break;
+  }
+  case IBPT_MSG_HEARTBEAT:
+    break;
+  case IBPT_MSG_BYE:
+  case IBPT_MSG_ERROR: {
+    char text[IBPT_WIRE_REASON_MAX] = "";
+    ibpt_msg_text_decode(fr, text, &diag);
+    fprintf(stderr, "ibpt-worker: daemon says %s: %s\n", fr->type == IBPT_MSG_BYE ? "bye" : "error", text);
+    disconnect(f, "closed by the daemon");
+    return 1;
+  }
+  default:
+    err = ibpt_diag_set(&diag, IBPT_EPARSE, "message type %u is not for a worker", fr->type);
+  }
+  if (err) {
+    ibpt_buf_t frame;
+    if (ibpt_msg_text_encode(IBPT_MSG_ERROR, diag.msg, &frame) == 0) send_frame(f, frame);
+    fprintf(stderr, "ibpt-worker: protocol error: %s\n", diag.msg);
+    disconnect(f, diag.msg);
+  }
+  return err;
+}
+
+static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
+  farm_t *f = h->data;
+  (void)suggested;
+  *buf = uv_buf_init(f->rbuf, sizeof(f->rbuf));
+}
+
+static int on_plain(void *user, const char *data, size_t len) {
+  farm_t *f = user;
+  if (!f->reader) return 1;
+  return ibpt_frame_reader_feed(f->reader, data, len, &f->reader_diag);
+}
+
+static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
+  farm_t *f = st->data;
+  if (nread < 0) {
+    disconnect(f, nread == UV_EOF ? "the daemon closed the connection" : uv_strerror((int)nread));
+    return;
+  }
+  if (!f->reader) return;
+  ibpt_diag_t diag = {{0}};
+  int err;
+  if (f->tls) {
+    f->reader_diag.msg[0] = '\0';
+    err = ibpt_tls_feed(f->tls, buf->base, (size_t)nread, on_plain, f, &diag);
+    if (f->tls) tls_flush(f);
+    if (err && f->reader_diag.msg[0]) diag = f->reader_diag;
+  } else {
+    err = ibpt_frame_reader_feed(f->reader, buf->base, (size_t)nread, &diag);
+  }
+  if (err < 0 && f->connected) {
+    fprintf(stderr, "ibpt-worker: %s\n", diag.msg);
+    disconnect(f, diag.msg);
+  }
+}
+
+static void on_connect(uv_connect_t *req, int status) {
+  farm_t *f = req->data;
+  f->connecting = 0;
+  if (status != 0) {
+    if (f->backoff_ms <= BACKOFF_MIN_MS)
+      fprintf(stderr, "ibpt-worker: cannot connect to %s: %s (retrying)\n", f->opt->connect,
+              uv_strerror(status));
+    uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+    return;
+  }
+  if (f->stopping) {
+    uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+    return;
+  }
+  f->connected = 1;
+  f->reader = ibpt_frame_reader_new(&f->limits, on_frame, f);
+  if (f->tls_ctx) {
+    f->tls = ibpt_tls_new(f->tls_ctx, 0, f->host);
+    if (f->tls) tls_flush(f); /* the ClientHello */
+  }
+  uv_tcp_nodelay(&f->tcp, 1);
+  uv_read_start((uv_stream_t *)&f->tcp, on_alloc, on_read);
+  fprintf(stderr, "ibpt-worker: connected to %s\n", f->opt->connect);
+  send_hello(f);
+}
+
+static void connect_to(farm_t *f, const struct sockaddr *sa) {
+  uv_tcp_init(f->loop, &f->tcp);
+  f->tcp.data = f;
+  f->tcp_open = 1;
+  f->connecting = 1;
+  f->connect_req.data = f;
+  if (uv_tcp_connect(&f->connect_req, &f->tcp, sa, on_connect) != 0) {
+    f->connecting = 0;
+    uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+  }
+}
+
+static void on_resolved(uv_getaddrinfo_t *req, int status, struct addrinfo *res) {
+  farm_t *f = req->data;
+  free(req);
+  f->resolving = 0;
+  if (status != 0 || !res || f->stopping) {
+    if (status != 0 && f->backoff_ms <= BACKOFF_MIN_MS)
+      fprintf(stderr, "ibpt-worker: cannot resolve %s: %s (retrying)\n", f->host, uv_strerror(status));
+    if (res) uv_freeaddrinfo(res);
+    schedule_reconnect(f);
+    return;
+  }
+  connect_to(f, res->ai_addr);
+  uv_freeaddrinfo(res);
+}
+
+static void try_connect(farm_t *f) {
+  if (f->stopping || f->tcp_open || f->resolving) return;
+  char host[256];
+  const char *colon = strrchr(f->opt->connect, ':');
+  size_t hl = colon ? (size_t)(colon - f->opt->connect) : 0;
+  if (!colon || hl == 0 || hl >= sizeof(host)) return;
+  memcpy(host, f->opt->connect, hl);
+  host[hl] = '\0';
+  snprintf(f->host, sizeof(f->host), "%s", host);
+  int port = atoi(colon + 1);
+  struct sockaddr_storage sa;
+  if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) == 0 ||
+      uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) == 0) {
+    connect_to(f, (struct sockaddr *)&sa);
+    return;
+  }
+  /* A host name (e.g. a Kubernetes service): resolved off the loop. */
+  uv_getaddrinfo_t *req = malloc(sizeof(*req));
+  if (!req) return;
+  req->data = f;
+  struct addrinfo hints;
+  memset(&hints, 0, sizeof(hints));
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  f->resolving = 1;
+  if (uv_getaddrinfo(f->loop, req, on_resolved, host, colon + 1, &hints) != 0) {
+    f->resolving = 0;
+    free(req);
+    schedule_reconnect(f);
+  }
+}
+
+static void on_reconnect(uv_timer_t *t) { try_connect(t->data); }
+
+static void schedule_reconnect(farm_t *f) {
+  if (f->stopping) return;
+  uv_timer_start(&f->reconnect, on_reconnect, f->backoff_ms, 0);
+  f->backoff_ms = f->backoff_ms * 2 > BACKOFF_MAX_MS ? BACKOFF_MAX_MS : f->backoff_ms * 2;
+}
+
+/* Results and state changes from the device threads. */
+static void on_wake(uv_async_t *a) {
+  farm_t *f = a->data;
+  pthread_mutex_lock(&f->lock);
+  /* Results wait while the daemon is away (at most RESULTS_KEPT). */
+  result_item_t *list = NULL;
+  if (f->welcomed || f->stopping) {
+    list = f->results;
+    f->results = NULL;
+    f->results_tail = &f->results;
+  } else {
+    unsigned n = 0;
+    for (result_item_t *r = f->results; r; r = r->next) n++;
+    while (n-- > RESULTS_KEPT) {
+      result_item_t *r = f->results;
+      f->results = r->next;
+      if (!f->results) f->results_tail = &f->results;
+      free(r->frame.base);
+      free(r);
+    }
+  }
+  int busy = f->packing > 0, queued = 0;
+  for (int i = 0; i < f->ndev; i++) {
+    busy |= f->devs[i].busy;
+    queued |= f->devs[i].queue != NULL;
+  }
+  pthread_mutex_unlock(&f->lock);
+  while (list) {
+    result_item_t *r = list;
+    list = r->next;
+    send_frame(f, r->frame);
+    free(r);
+  }
+  /* Stopping: once every device has handed in its work, say goodbye. */
+  if (f->stopping && !busy) {
+    if (f->connected) {
+      ibpt_buf_t frame;
+      if (ibpt_msg_text_encode(IBPT_MSG_BYE, "worker shutting down", &frame) == 0) send_frame(f, frame);
+    }
+    f->connected = 0;
+    uv_timer_stop(&f->heartbeat);
+    uv_timer_stop(&f->reconnect);
+    if (f->tcp_open && !uv_is_closing((uv_handle_t *)&f->tcp)) uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+    uv_close((uv_handle_t *)&f->heartbeat, NULL);
+    uv_close((uv_handle_t *)&f->reconnect, NULL);
+    uv_close((uv_handle_t *)&f->sigterm, NULL);
+    uv_close((uv_handle_t *)&f->sigint, NULL);
+    uv_close((uv_handle_t *)&f->wake, NULL);
+  }
+  (void)queued;
+}
+
+static void on_signal(uv_signal_t *s, int signum) {
+  farm_t *f = s->data;
+  if (f->stopping) return;
+  fprintf(stderr, "ibpt-worker: signal %d: finishing the running assignments, then leaving\n", signum);
+  f->stopping = 1;
+  /* Queued work is not started; the daemon hands it out again. */
+  pthread_mutex_lock(&f->lock);
+  for (int i = 0; i < f->ndev; i++)
+    while (f->devs[i].queue) {
+      job_item_t *it = f->devs[i].queue;
+      f->devs[i].queue = it->next;
+      free(it);
+    }
+  pthread_mutex_unlock(&f->lock);
+  uv_async_send(&f->wake);
+}
+
+int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *indices, int ndev) {
+  static farm_t f;
+  memset(&f, 0, sizeof(f));
+  f.opt = opt;
+  f.loop = uv_default_loop();
+  f.backoff_ms = BACKOFF_MIN_MS;
+  ibpt_wire_limits_default(&f.limits);
+  pthread_mutex_init(&f.lock, NULL);
+  pthread_cond_init(&f.cond, NULL);
+  f.results_tail = &f.results;
+  f.packs_tail = &f.packs;
+  f.ndev = ndev;
+  uv_timer_init(f.loop, &f.heartbeat);
+  uv_timer_init(f.loop, &f.reconnect);
+  f.heartbeat.data = f.reconnect.data = &f;
+  uv_async_init(f.loop, &f.wake, on_wake);
+  f.wake.data = &f;
+  uv_signal_init(f.loop, &f.sigterm);
+  uv_signal_init(f.loop, &f.sigint);
+  f.sigterm.data = f.sigint.data = &f;
+  uv_signal_start(&f.sigterm, on_signal, SIGTERM);
+  uv_signal_start(&f.sigint, on_signal, SIGINT);
+  if (opt->tls_ca) {
+    ibpt_diag_t diag = {{0}};
+    f.tls_ctx = ibpt_tls_client_context(opt->tls_ca, &diag);
+    if (!f.tls_ctx) {
+      fprintf(stderr, "ibpt-worker: --tls-ca: %s\n", diag.msg);
+      return 2;
+    }
+  }
+  pthread_create(&f.packer, NULL, packer_main, &f);
+  for (int i = 0; i < ndev; i++) {
+    f.devs[i].f = &f;
+    f.devs[i].index = indices[i];
+    f.devs[i].dev = devs[i];
+    pthread_create(&f.devs[i].thread, NULL, device_main, &f.devs[i]);
+  }
+  try_connect(&f);
+  uv_run(f.loop, UV_RUN_DEFAULT);
+  pthread_mutex_lock(&f.lock);
+  f.quit = 1;
+  pthread_cond_broadcast(&f.cond);
+  pthread_mutex_unlock(&f.lock);
+  for (int i = 0; i < ndev; i++) pthread_join(f.devs[i].thread, NULL);
+  pthread_join(f.packer, NULL);
+  while (f.results) {
+    result_item_t *r = f.results;
+    f.results = r->next;
+    free(r->frame.base);
+    free(r);
+  }
+  for (int i = 0; i < SCENE_CACHE; i++) free(f.scenes[i].blob);
+  ibpt_frame_reader_free(f.reader);
+  ibpt_tls_free(f.tls);
+  if (f.tls_ctx) ibpt_tls_context_free(f.tls_ctx);
+  uv_loop_close(f.loop);
+  pthread_mutex_destroy(&f.lock);
+  pthread_cond_destroy(&f.cond);
+  return f.exit_code;
+}

@@ -1,0 +1,24 @@
+/*
+ * Private to ibpt-worker: the farm worker engine (farm.c).
+ */
+#ifndef IBPT_FARM_WORKER_H
+#define IBPT_FARM_WORKER_H
+
+#include "ibpt/device.h"
+
+typedef struct {
+  const char *connect; /* daemon worker port, HOST:PORT (numeric host) */
+  const char *name;    /* this worker's name in the farm */
+  const char *token;   /* worker token, or NULL */
+  int fail_device;     /* test hook: this OpenCL index fails every launch; -1 none */
+  const char *tls_ca;  /* CA file: connect with TLS and verify the daemon; NULL: plain TCP */
+} farm_options_t;
+
+/*
+ * Serves the daemon with the given open devices (`indices` are their
+ * OpenCL indices) until SIGTERM or SIGINT, reconnecting when the daemon
+ * goes away. The devices stay the caller's. Returns the exit code.
+ */
+int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *indices, int ndev);
+
+#endif

@@ -1,0 +1,121 @@
+/*
+ * ibpt-worker: runs the farm's passes on this machine's OpenCL devices.
+ * usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME] [--token-file FILE]
+ */
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "farm.h"
+#include "ibpt/protocol.h"
+
+#define MAX_DEVICES 64
+
+static void usage(FILE *f) {
+  fprintf(f, "usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME] [--token-file FILE] [--tls-ca FILE]\n"
+             "  --connect  the daemon's worker port, e.g. 127.0.0.1:7071\n"
+             "  --devices  OpenCL devices to use (indices from ibpt-render --list-devices; default all)\n"
+             "  --name     name shown in the farm status (default the host name)\n"
+             "  --tls-ca   CA certificate (PEM): connect with TLS and verify the daemon (default $IBPT_TLS_CA)\n"
+             "  --token-file  file holding the worker token (default $IBPT_WORKER_TOKEN, else the\n"
+             "             worker.token a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n");
+}
+
+int main(int argc, char **argv) {
+  const char *connect = NULL, *devices = "all", *name = NULL, *token_file = NULL, *tls_ca = getenv("IBPT_TLS_CA");
+  for (int i = 1; i < argc; i++) {
+    if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
+      usage(stdout);
+      return 0;
+    }
+    if (i + 1 >= argc) {
+      fprintf(stderr, "ibpt-worker: %s needs a value (see --help)\n", argv[i]);
+      return 2;
+    }
+    if (!strcmp(argv[i], "--connect"))
+      connect = argv[++i];
+    else if (!strcmp(argv[i], "--devices"))
+      devices = argv[++i];
+    else if (!strcmp(argv[i], "--name"))
+      name = argv[++i];
+    else if (!strcmp(argv[i], "--token-file"))
+      token_file = argv[++i];
+    else if (!strcmp(argv[i], "--tls-ca"))
+      tls_ca = argv[++i];
+    else {
+      fprintf(stderr, "ibpt-worker: unknown option %s (see --help)\n", argv[i]);
+      return 2;
+    }
+  }
+  if (!connect) {
+    usage(stderr);
+    return 2;
+  }
+  char host[256];
+  if (!name) {
+    if (gethostname(host, sizeof(host)) != 0) snprintf(host, sizeof(host), "worker");
+    host[sizeof(host) - 1] = '\0';
+    name = host;
+  }
+  ibpt_device_info_t *infos;
+  int n = 0;
+  ibpt_diag_t diag = {{0}};
+  if (ibpt_device_list(&infos, &n, &diag) != 0 || n == 0) {
+    fprintf(stderr, "ibpt-worker: no OpenCL device found%s%s\n", diag.msg[0] ? ": " : "", diag.msg);
+    return 1;
+  }
+  free(infos);
+  int want[MAX_DEVICES], nwant = 0;
+  if (!strcmp(devices, "all")) {
+    for (int i = 0; i < n && i < MAX_DEVICES; i++) want[nwant++] = i;
+  } else {
+    char buf[256];
+    snprintf(buf, sizeof(buf), "%s", devices);
+    for (char *tok = strtok(buf, ","); tok; tok = strtok(NULL, ",")) {
+      char *end;
+      errno = 0;
+      long v = strtol(tok, &end, 10);
+      if (errno || *end || v < 0 || v >= n || nwant == MAX_DEVICES) {
+        fprintf(stderr, "ibpt-worker: --devices: no device %s (this machine has 0..%d)\n", tok, n - 1);
+        return 2;
+      }
+      want[nwant++] = (int)v;
+    }
+  }
+  ibpt_device_t *devs[MAX_DEVICES];
+  int idx[MAX_DEVICES], nopen = 0;
+  for (int i = 0; i < nwant; i++) {
+    if (ibpt_device_open(want[i], &devs[nopen], &diag) != 0) {
+      fprintf(stderr, "ibpt-worker: device %d: %s (left out)\n", want[i], diag.msg);
+      continue;
+    }
+    fprintf(stderr, "ibpt-worker: device %d: %s\n", want[i], ibpt_device_info(devs[nopen])->name);
+    idx[nopen++] = want[i];
+  }
+  if (nopen == 0) {
+    fprintf(stderr, "ibpt-worker: no device could be opened\n");
+    return 1;
+  }
+  static char token[IBPT_TOKEN_FILE_MAX + 1];
+  const char *env = getenv("IBPT_WORKER_TOKEN");
+  if (token_file) {
+    if (ibpt_token_read(token_file, token, sizeof(token)) != 0) {
+      fprintf(stderr, "ibpt-worker: --token-file: cannot read a token from %s\n", token_file);
+      return 2;
+    }
+  } else if (env && *env) {
+    snprintf(token, sizeof(token), "%s", env);
+  } else if (ibpt_token_find("worker.token", token, sizeof(token)) != 0) {
+    fprintf(stderr, "ibpt-worker: no worker token (give --token-file or IBPT_WORKER_TOKEN)\n");
+  }
+  /* Test hook: IBPT_FAULT_DEVICE=N makes device N fail every launch, as a
+   * device that lost its context would. */
+  const char *fault = getenv("IBPT_FAULT_DEVICE");
+  farm_options_t opt = {connect, name, token, fault && *fault ? atoi(fault) : -1,
+                        tls_ca && *tls_ca ? tls_ca : NULL};
+  int rc = farm_worker_run(&opt, devs, idx, nopen);
+  for (int i = 0; i < nopen; i++) ibpt_device_close(devs[i]);
+  return rc;
+}
