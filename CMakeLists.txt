@@ -8,16 +8,12 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo)
 endif()
 
-option(IBPT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(IBPT_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
+option(IBPT_WERROR "Treat warnings as errors" ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
-add_compile_options(-Wall -Wextra -Werror -D_GNU_SOURCE)
-if(IBPT_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
-                      -fno-sanitize-recover=undefined)
-  add_link_options(-fsanitize=address,undefined)
-endif()
-
+include(cmake/IbptSanitizers.cmake)
+include(cmake/IbptWarnings.cmake)
 include(cmake/IbptDeps.cmake)
 include(GNUInstallDirs)
 enable_testing()
@@ -39,3 +35,6 @@ add_subdirectory(daemon)
 add_subdirectory(client)
 add_subdirectory(tests)
 add_subdirectory(bench)
+
+# Every target of the project gets the warning flags.
+ibpt_apply_warnings(${CMAKE_SOURCE_DIR})

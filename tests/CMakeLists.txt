@@ -1,53 +1,76 @@
-# One executable per area; labels: unit, integration, slow.
-function(ibpt_test name label)
-  add_executable(${name} ${name}.c)
-  target_link_libraries(${name} PRIVATE ${ARGN})
-  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-  add_test(NAME ${name} COMMAND ${name})
-  set_tests_properties(${name} PROPERTIES LABELS ${label}
-    ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};IBPT_SHARED_DIR=${CMAKE_SOURCE_DIR}/../shared;ASAN_OPTIONS=detect_leaks=1:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1"
-    TIMEOUT 600)
+# One executable per area. Labels: `unit` or `integration`, plus `opencl`
+# (needs an OpenCL device; skipped, exit code 77, where none is listed),
+# `network` (starts servers or processes on 127.0.0.1) and `slow`.
+# Timeouts are budgets: a test that needs more has become too slow.
+#
+# Sanitizer options: leak checks are on for the test executables and, in
+# the farm tests, for the daemon and worker processes they start
+# (IBPT_CHILD_ASAN_OPTIONS, applied by tests/farm_util.h; the OpenCL
+# driver's own allocations are suppressed in lsan.supp).
+set(IBPT_TEST_ENV
+  "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR}"
+  "IBPT_SHARED_DIR=${CMAKE_SOURCE_DIR}/../shared"
+  "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1"
+  "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan.supp:print_suppressions=0"
+  "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1"
+  "TSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/tsan.supp:halt_on_error=1:second_deadlock_stack=1")
+
+#   ibpt_test(NAME LABELS l... LIBS lib... [ARGS a...] [ENV k=v...] [TIMEOUT s] [CASE c])
+# builds NAME.c (once) and adds a CTest entry NAME, or NAME.CASE running
+# `NAME CASE`.
+function(ibpt_test name)
+  cmake_parse_arguments(T "" "TIMEOUT;CASE" "LABELS;LIBS;ARGS;ENV" ${ARGN})
+  if(NOT TARGET ${name})
+    add_executable(${name} ${name}.c)
+    target_link_libraries(${name} PRIVATE ${T_LIBS})
+    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/kernels)
+  endif()
+  set(test ${name})
+  if(T_CASE)
+    set(test ${name}.${T_CASE})
+    list(PREPEND T_ARGS ${T_CASE})
+  endif()
+  if(NOT T_TIMEOUT)
+    set(T_TIMEOUT 300)
+  endif()
+  add_test(NAME ${test} COMMAND ${name} ${T_ARGS})
+  set_tests_properties(${test} PROPERTIES LABELS "${T_LABELS}" TIMEOUT ${T_TIMEOUT}
+    SKIP_RETURN_CODE 77 ENVIRONMENT "${IBPT_TEST_ENV};${T_ENV}")
 endfunction()
 
+# The farm tests: real daemon and worker processes. The test executable
+# itself holds libcurl's and the OpenCL driver's globals, so its own leak
+# check is off; the processes it starts are checked.
+set(IBPT_FARM_ENV
+  "ASAN_OPTIONS=detect_leaks=0:abort_on_error=1"
+  "IBPT_CHILD_ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:exitcode=23")
+set(IBPT_FARM_ARGS $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
+set(IBPT_FARM_LIBS ibpt_device ibpt_scene ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON m)
 
-ibpt_test(test_scene unit ibpt_scene)
+ibpt_test(test_scene LABELS unit LIBS ibpt_scene)
+ibpt_test(test_scene CASE shared LABELS unit)
+ibpt_test(test_image LABELS unit LIBS ibpt_image PkgConfig::PNG)
+ibpt_test(test_bsdf LABELS unit LIBS ibpt_kernel_types m)
+ibpt_test(test_bvh LABELS unit LIBS ibpt_scene m)
+ibpt_test(test_protocol LABELS unit LIBS ibpt_protocol ibpt_kernel_types)
+ibpt_test(test_client LABELS unit network LIBS ibpt_client ibpt_protocol ibpt_kernel_types PkgConfig::CJSON)
+target_include_directories(test_client PRIVATE ${CMAKE_SOURCE_DIR}/client)
+ibpt_test(test_kernels LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)
+ibpt_test(test_mis LABELS unit LIBS ibpt_device ibpt_scene ibpt_image m)
+ibpt_test(test_render LABELS integration opencl LIBS ibpt_device ibpt_scene ibpt_image m TIMEOUT 600)
+ibpt_test(test_agreement LABELS integration opencl LIBS ibpt_device ibpt_scene ibpt_image m TIMEOUT 600)
 
-ibpt_test(test_image unit ibpt_image PkgConfig::PNG)
-ibpt_test(test_bsdf unit ibpt_kernel_types m)
-target_include_directories(test_bsdf PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
+# The farm, end to end.
+ibpt_test(test_farm LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
+# Crashes and restarts of workers and daemon while a job renders.
+ibpt_test(test_faults LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
+
+# Installation, systemd units and the container recipe.
+add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties(test_deploy PROPERTIES LABELS "unit;network;slow" TIMEOUT 900 SKIP_RETURN_CODE 77)
 
 if(IBPT_FUZZ)
   add_subdirectory(fuzz)
 endif()
-
-ibpt_test(test_bvh unit ibpt_scene m)
-target_include_directories(test_bvh PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
-ibpt_test(test_kernels unit ibpt_device ibpt_scene ibpt_image m)
-target_include_directories(test_kernels PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
-ibpt_test(test_render integration ibpt_device ibpt_scene ibpt_image m)
-target_include_directories(test_render PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
-ibpt_test(test_mis unit ibpt_device ibpt_scene ibpt_image m)
-target_include_directories(test_mis PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
-ibpt_test(test_agreement integration ibpt_device ibpt_scene ibpt_image m)
-target_include_directories(test_agreement PRIVATE ${CMAKE_SOURCE_DIR}/kernels)
-ibpt_test(test_protocol unit ibpt_protocol ibpt_kernel_types)
-
-# The farm, end to end: real daemon and worker processes.
-add_executable(test_farm test_farm.c)
-target_include_directories(test_farm PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/kernels)
-target_link_libraries(test_farm PRIVATE ibpt_device ibpt_scene ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON m)
-add_test(NAME test_farm COMMAND test_farm $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
-set_tests_properties(test_farm PROPERTIES LABELS integration TIMEOUT 900
-  ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
-ibpt_test(test_client unit ibpt_client ibpt_protocol ibpt_kernel_types PkgConfig::CJSON)
-target_include_directories(test_client PRIVATE ${CMAKE_SOURCE_DIR}/client)
-add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
-set_tests_properties(test_deploy PROPERTIES LABELS unit TIMEOUT 900)
-
-# Crashes and restarts of workers and daemon while a job renders.
-add_executable(test_faults test_faults.c)
-target_include_directories(test_faults PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/kernels)
-target_link_libraries(test_faults PRIVATE ibpt_device ibpt_scene ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON m)
-add_test(NAME test_faults COMMAND test_faults $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
-set_tests_properties(test_faults PROPERTIES LABELS integration TIMEOUT 600
-  ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")

@@ -35,6 +35,13 @@ static inline double farm_now(void) {
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* In a child about to exec a daemon or a worker: its sanitizer options
+ * (leak checks on; the test executable's own are off). */
+static inline void farm_child_env(void) {
+  const char *asan = getenv("IBPT_CHILD_ASAN_OPTIONS");
+  if (asan != NULL) setenv("ASAN_OPTIONS", asan, 1);
+}
+
 /* Starts a daemon with the given arguments (argv[0] is `bin`, NULL at the
  * end); reads the ports from its first line; its log goes to `log`. */
 static inline int farm_start_daemon_argv(const char *bin, const char *log, char *const *args,
@@ -48,6 +55,7 @@ static inline int farm_start_daemon_argv(const char *bin, const char *log, char 
     close(fds[1]);
     int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
     if (lf >= 0) dup2(lf, 2);
+    farm_child_env();
     execv(bin, args);
     _exit(127);
   }
@@ -91,6 +99,7 @@ static inline pid_t farm_start_worker(const char *bin, const char *workers_addr,
       dup2(lf, 2);
     }
     setenv("POCL_DEVICES", "pthread pthread", 1);
+    farm_child_env();
     execl(bin, bin, "--connect", workers_addr, "--devices", device, "--name", name, (char *)NULL);
     _exit(127);
   }

@@ -14,6 +14,7 @@
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
 #include "integrator/surface.h"
+#include "test_util.h"
 
 /* Loads and compiles a scene file (width/height 0 keep the scene's). */
 static inline int load_blob(const char *path, uint32_t w, uint32_t h, ibpt_buf_t *blob) {
@@ -24,12 +25,30 @@ static inline int load_blob(const char *path, uint32_t w, uint32_t h, ibpt_buf_t
 }
 
 /*
+ * Skips the test (TEST_SKIP_CODE) when this machine has no OpenCL device at
+ * all; a device that is listed but fails to open is a failure, not a skip.
+ */
+static inline void test_require_opencl(void) {
+  ibpt_device_info_t *infos = NULL;
+  int count = 0;
+  ibpt_diag_t diag = {{0}};
+  int err = ibpt_device_list(&infos, &count, &diag);
+  free(infos);
+  if (err || count == 0) {
+    char why[600];
+    snprintf(why, sizeof(why), "no OpenCL device (%s)", err ? diag.msg : "none listed");
+    test_skip(why);
+  }
+}
+
+/*
  * Opens up to `want` OpenCL devices. Unless the caller's environment says
  * otherwise, PoCL is asked for two CPU devices so that multi-device code
  * is exercised on a machine without GPUs.
  */
 static inline int open_test_devices(ibpt_device_t **devs, int want) {
   setenv("POCL_DEVICES", "pthread pthread", 0);
+  test_require_opencl();
   int n = 0;
   for (int i = 0; i < want; i++) {
     ibpt_diag_t diag = {{0}};

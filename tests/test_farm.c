@@ -119,7 +119,10 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   /* While it runs: both workers, their roles, progress. */
   int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
   double t0 = farm_now();
-  for (;;) {
+  /* A device keeps its role after its last assignment, so the roles are
+   * read once more after the end: a warm cache can finish this job in
+   * less than a second, between two polls. */
+  for (int over = 0, last = 0; !last; last = over) {
     cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
     ASSERT(w != NULL);
     cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
@@ -138,11 +141,10 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
     const char *st = farm_str(j, "state");
     double spp = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
     if (!strcmp(st, "running") && spp > 0 && spp < 48) saw_progress = 1;
-    int over = !strcmp(st, "done") || !strcmp(st, "failed");
+    over = !strcmp(st, "done") || !strcmp(st, "failed");
     cJSON_Delete(j);
-    if (over) break;
     ASSERT(farm_now() - t0 < 300);
-    usleep(50000);
+    if (!over) usleep(20000);
   }
   printf("status while running: both workers %d, roles pt %d lt %d, partial progress %d\n", saw_both,
          saw_roles[0], saw_roles[1], saw_progress);
@@ -374,6 +376,29 @@ static void test_auth(void) {
   bad_frame("HELLO with a wrong token", fr.base, fr.len, "authentication failed");
   free(fr.base);
   free(m);
+  /* A real worker with a wrong token exits with FARM_EXIT_REFUSED (3) and
+   * the daemon's reason instead of retrying forever. */
+  char wlog[1100];
+  snprintf(wlog, sizeof(wlog), "%s/worker-refused.log", g_dir);
+  setenv("IBPT_WORKER_TOKEN", "0123456789abcdef", 1);
+  pid_t w = farm_start_worker(g_worker_bin, g_d.workers, "0", "refused", wlog);
+  setenv("IBPT_WORKER_TOKEN", g_worker_token, 1);
+  int st = 0, exited = 0;
+  for (double t0 = farm_now(); !exited && farm_now() - t0 < 60;) {
+    if (waitpid(w, &st, WNOHANG) == w)
+      exited = 1;
+    else
+      usleep(50000);
+  }
+  if (!exited) farm_stop(w, SIGKILL);
+  ASSERT(exited);
+  ASSERT(WIFEXITED(st));
+  ASSERT_EQ_INT(WEXITSTATUS(st), 3);
+  farm_buf_t lb;
+  ASSERT_EQ_INT(farm_read_file(wlog, &lb), 0);
+  ASSERT_STR_CONTAINS(lb.data, "refused by the daemon: HELLO: authentication failed");
+  free(lb.data);
+  printf("a worker with a wrong token exits 3 with the daemon's reason\n");
 }
 
 /* Without --auth the daemon creates DATA/auth.json (hashes only) and
@@ -649,6 +674,7 @@ static void test_tls(void) {
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
+  test_require_opencl();
   if (argc != 3) {
     fprintf(stderr, "usage: test_farm DAEMON WORKER\n");
     return 2;

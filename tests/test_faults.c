@@ -47,6 +47,7 @@ static void start_daemon(int restart) {
       dup2(lf, 1);
       dup2(lf, 2);
     }
+    farm_child_env();
     execl(g_daemon_bin, g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data, "--auth",
           g_auth, "--checkpoint", "0.5", (char *)NULL);
     _exit(127);
@@ -151,6 +152,7 @@ static void test_device_faults(void) {
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
+  test_require_opencl();
   ASSERT(argc == 3);
   snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
   snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);

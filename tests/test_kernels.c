@@ -7,6 +7,7 @@
 
 #include "bvh/intersect.h"
 #include "ibpt/device.h"
+#include "render_util.h"
 #include "scene_gen.h"
 #include "test_util.h"
 
@@ -14,6 +15,7 @@
 
 
 int main(void) {
+  test_require_opencl();
   ibpt_diag_t diag = {{0}};
   ibpt_device_t *dev;
   int err = ibpt_device_open(0, &dev, &diag);

@@ -170,13 +170,20 @@ static void test_scene_files(void) {
   int n = load_folder(dir, project_expect,
                       sizeof(project_expect) / sizeof(project_expect[0]));
   ASSERT(n >= 4);
+}
+
+/* The reference scenes of ../shared: a case of its own (`test_scene
+ * shared`), reported as skipped where that folder is missing. */
+static void test_shared_scene_files(void) {
+  char dir[TEST_PATH_MAX];
   snprintf(dir, sizeof(dir), "%s/scenes", test_shared_dir());
   struct stat st;
   if (stat(dir, &st) != 0 || !S_ISDIR(st.st_mode)) {
-    printf("  shared scenes folder %s not found: skipped\n", dir);
-    return;
+    char why[TEST_PATH_MAX + 64];
+    snprintf(why, sizeof(why), "shared scenes folder %s not found", dir);
+    test_skip(why);
   }
-  n = load_folder(dir, shared_expect,
+  int n = load_folder(dir, shared_expect,
                   sizeof(shared_expect) / sizeof(shared_expect[0]));
   ASSERT(n >= 3);
 }
@@ -1060,7 +1067,13 @@ static void test_desc_caps(void) {
 }
 
 /* Runs every test of this file; any failure aborts with its location. */
-int main(void) {
+int main(int argc, char **argv) {
+  if (argc == 2 && strcmp(argv[1], "shared") == 0) {
+    printf("shared scene files\n");
+    test_shared_scene_files();
+    printf("test_scene shared: all passed\n");
+    return 0;
+  }
   snprintf(g_data_dir, sizeof(g_data_dir), "%s/tests/data",
            test_source_dir());
   snprintf(g_tmp_dir, sizeof(g_tmp_dir), "/tmp/ibpt-test-scene-XXXXXX");

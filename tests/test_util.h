@@ -50,6 +50,19 @@
     }                                                                    \
   } while (0)
 
+/*
+ * Exit code of a test that cannot run here (a missing OpenCL device, a
+ * missing ../shared folder): CTest reports it as skipped, not passed
+ * (SKIP_RETURN_CODE in tests/CMakeLists.txt).
+ */
+#define TEST_SKIP_CODE 77
+
+static inline void test_skip(const char *why) {
+  printf("SKIPPED: %s\n", why);
+  fflush(stdout);
+  exit(TEST_SKIP_CODE);
+}
+
 /* Directory of the source tree and of ../shared (may not exist). */
 static inline const char *test_source_dir(void) {
   const char *d = getenv("IBPT_SOURCE_DIR");

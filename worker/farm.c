@@ -79,6 +79,7 @@ struct farm {
   uv_async_t wake;
   uv_signal_t sigterm, sigint;
   int connected, connecting, stopping, tcp_open, welcomed, resolving;
+  int welcomed_once; /* a WELCOME arrived on some connection */
   unsigned backoff_ms;
   uint32_t heartbeat_ms;
   ibpt_frame_reader_t *reader;
@@ -403,11 +404,21 @@ static void drop_queues(farm_t *f) {
   pthread_mutex_unlock(&f->lock);
 }
 
+/* The connection's state is freed here, in the loop's close callback, and
+ * never inside disconnect(): disconnect() runs from callbacks of the frame
+ * reader and the TLS session, which go on using themselves after it
+ * returns. */
 static void on_tcp_close(uv_handle_t *h) {
   farm_t *f = h->data;
+  ibpt_frame_reader_free(f->reader);
+  f->reader = NULL;
+  ibpt_tls_free(f->tls);
+  f->tls = NULL;
   f->tcp_open = 0;
   if (!f->stopping) schedule_reconnect(f);
 }
+
+static void begin_stop(farm_t *f);
 
 static void disconnect(farm_t *f, const char *why) {
   if (!f->tcp_open || uv_is_closing((uv_handle_t *)&f->tcp)) return;
@@ -416,10 +427,6 @@ static void disconnect(farm_t *f, const char *why) {
   f->welcomed = 0;
   uv_timer_stop(&f->heartbeat);
   drop_queues(f);
-  ibpt_frame_reader_free(f->reader);
-  f->reader = NULL;
-  ibpt_tls_free(f->tls);
-  f->tls = NULL;
   uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
 }
 
@@ -486,6 +493,7 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     if (err) break;
     fprintf(stderr, "ibpt-worker: joined as worker %s\n", id);
     f->welcomed = 1;
+    f->welcomed_once = 1;
     uv_async_send(&f->wake); /* results kept while away go out now */
     f->backoff_ms = BACKOFF_MIN_MS;
     uint32_t every = f->heartbeat_ms < 100 ? 100 : f->heartbeat_ms;
@@ -568,6 +576,13 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     ibpt_msg_text_decode(fr, text, &diag);
     fprintf(stderr, "ibpt-worker: daemon says %s: %s\n", fr->type == IBPT_MSG_BYE ? "bye" : "error", text);
     disconnect(f, "closed by the daemon");
+    /* An ERROR before WELCOME is the daemon refusing this worker (its
+     * token, its protocol version): retrying would be refused again. */
+    if (fr->type == IBPT_MSG_ERROR && !f->welcomed_once) {
+      fprintf(stderr, "ibpt-worker: refused by the daemon: %s\n", text);
+      f->exit_code = FARM_EXIT_REFUSED;
+      begin_stop(f);
+    }
     return 1;
   }
   default:
@@ -590,7 +605,7 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
 
 static int on_plain(void *user, const char *data, size_t len) {
   farm_t *f = user;
-  if (!f->reader) return 1;
+  if (!f->reader || uv_is_closing((uv_handle_t *)&f->tcp)) return 1;
   return ibpt_frame_reader_feed(f->reader, data, len, &f->reader_diag);
 }
 
@@ -600,13 +615,13 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
     disconnect(f, nread == UV_EOF ? "the daemon closed the connection" : uv_strerror((int)nread));
     return;
   }
-  if (!f->reader) return;
+  if (!f->reader || uv_is_closing((uv_handle_t *)&f->tcp)) return;
   ibpt_diag_t diag = {{0}};
   int err;
   if (f->tls) {
     f->reader_diag.msg[0] = '\0';
     err = ibpt_tls_feed(f->tls, buf->base, (size_t)nread, on_plain, f, &diag);
-    if (f->tls) tls_flush(f);
+    if (!uv_is_closing((uv_handle_t *)&f->tcp)) tls_flush(f);
     if (err && f->reader_diag.msg[0]) diag = f->reader_diag;
   } else {
     err = ibpt_frame_reader_feed(f->reader, buf->base, (size_t)nread, &diag);
@@ -766,6 +781,13 @@ static void on_signal(uv_signal_t *s, int signum) {
   farm_t *f = s->data;
   if (f->stopping) return;
   fprintf(stderr, "ibpt-worker: signal %d: finishing the running assignments, then leaving\n", signum);
+  begin_stop(f);
+}
+
+/* Stops the worker: running assignments finish and are handed in (see
+ * flush_results), queued ones are dropped, then the loop ends. */
+static void begin_stop(farm_t *f) {
+  if (f->stopping) return;
   f->stopping = 1;
   /* Queued work is not started; the daemon hands it out again. */
   pthread_mutex_lock(&f->lock);

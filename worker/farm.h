@@ -14,10 +14,15 @@ typedef struct {
   const char *tls_ca;  /* CA file: connect with TLS and verify the daemon; NULL: plain TCP */
 } farm_options_t;
 
+/* Exit code when the daemon refuses this worker before welcoming it (a
+ * wrong or missing token, another protocol version): retrying cannot help. */
+#define FARM_EXIT_REFUSED 3
+
 /*
  * Serves the daemon with the given open devices (`indices` are their
  * OpenCL indices) until SIGTERM or SIGINT, reconnecting when the daemon
- * goes away. The devices stay the caller's. Returns the exit code.
+ * goes away. The devices stay the caller's. Returns the exit code: 0, or
+ * FARM_EXIT_REFUSED.
  */
 int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *indices, int ndev);
 
