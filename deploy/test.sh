@@ -42,5 +42,12 @@ echo "== fuzz targets (bounded time, clang libFuzzer)"
 CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_FUZZ=ON > /dev/null
 cmake --build build-fuzz -j"$jobs" --target fuzz_scene fuzz_frame fuzz_bundle
 run_ctest build-fuzz -R '^fuzz_'
+echo "== GPU compile check (offline nvptx64 and amdgcn compilers; no GPU needed)"
+if bash bench/gpu_compile_check.sh build-test build-test/gpu-compile.md; then
+  passed=$((passed + 1))
+else
+  echo "GPU compile check failed"
+  failed=$((failed + 1))
+fi
 echo "all runs: $passed passed, $failed failed"
 [ "$failed" -eq 0 ]
