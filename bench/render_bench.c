@@ -5,7 +5,10 @@
  * of random triangle soups of 100k and 1M triangles. Prints a Markdown
  * table.
  *
- * usage: render_bench [--spp N] [--only pt|lt|ibpt] [--no-bvh] SCENE.json...
+ * usage: render_bench [--spp N] [--only pt|lt|ibpt] [--no-bvh] [--size WxH] [--max-devices N]
+ *                     SCENE.json...
+ * --size renders every scene at WxH instead of its own film size;
+ * --max-devices uses at most N devices (default 2).
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -81,13 +84,27 @@ static int render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob, ibpt_rend
 
 int main(int argc, char **argv) {
   uint32_t spp = 16;
-  int first = 1, only = -1, bvh = 1;
+  int first = 1, only = -1, bvh = 1, max_devices = 2;
+  uint32_t width = 0, height = 0;
   while (first < argc && argv[first][0] == '-') {
     if (!strcmp(argv[first], "--spp") && first + 1 < argc) {
       spp = (uint32_t)atoi(argv[first + 1]);
       first += 2;
     } else if (!strcmp(argv[first], "--only") && first + 1 < argc) {
       only = !strcmp(argv[first + 1], "pt") ? 0 : !strcmp(argv[first + 1], "lt") ? 1 : 2;
+      first += 2;
+    } else if (!strcmp(argv[first], "--size") && first + 1 < argc) {
+      if (sscanf(argv[first + 1], "%ux%u", &width, &height) != 2 || width == 0 || height == 0) {
+        fprintf(stderr, "render_bench: --size wants WxH\n");
+        return 2;
+      }
+      first += 2;
+    } else if (!strcmp(argv[first], "--max-devices") && first + 1 < argc) {
+      max_devices = atoi(argv[first + 1]);
+      if (max_devices < 1 || max_devices > 2) {
+        fprintf(stderr, "render_bench: --max-devices wants 1 or 2\n");
+        return 2;
+      }
       first += 2;
     } else if (!strcmp(argv[first], "--no-bvh")) {
       bvh = 0;
@@ -106,7 +123,7 @@ int main(int argc, char **argv) {
   }
   ibpt_device_t *devs[2];
   int nopen = 0;
-  for (int i = 0; i < ndev && i < 2; i++) {
+  for (int i = 0; i < ndev && i < max_devices; i++) {
     if (ibpt_device_open(i, &devs[nopen], &diag) != 0) {
       fprintf(stderr, "device %d: %s\n", i, diag.msg);
       return 1;
@@ -121,7 +138,7 @@ int main(int argc, char **argv) {
   for (int a = first; a < argc; a++) {
     char name[IBPT_SCENE_MAX_NAME];
     ibpt_buf_t blob;
-    if (ibpt_scene_load_blob(argv[a], 0, 0, &blob, name, sizeof(name), &diag) != 0) {
+    if (ibpt_scene_load_blob(argv[a], width, height, &blob, name, sizeof(name), &diag) != 0) {
       fprintf(stderr, "%s: %s\n", argv[a], diag.msg);
       return 1;
     }
