@@ -15,6 +15,9 @@ scene=$shared/scenes/cornell-glass.json
 cmake -S . -B build-gpu -DCMAKE_BUILD_TYPE=Release > /dev/null
 cmake --build build-gpu -j"$(nproc)" --target render_bench test_kernels test_render test_mis ibpt-render > /dev/null
 export IBPT_CACHE_DIR=$PWD/build-gpu/kernel-cache
+# test_render compares 1 and 2 devices: PoCL adds two CPU devices where it is
+# installed (after the GPU platform in the ICD order).
+export POCL_DEVICES=${POCL_DEVICES:-"pthread pthread"}
 devices=$(clinfo -l 2> /dev/null || true)
 device=$( (clinfo --raw 2> /dev/null | sed -n 's/.*CL_DEVICE_NAME *//p' | head -n 1) || true)
 slug=$(echo "${device:-unknown}" | tr -c 'A-Za-z0-9\n' '-' | tr -s '-' | sed 's/^-//; s/-$//' | tr 'A-Z' 'a-z')
