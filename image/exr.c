@@ -568,7 +568,7 @@ static exr_result_t read_pixels(exr_context_t ctx, const exr_attr_box2i_t *dw,
 }
 
 /* Reads the layer once the arguments are checked; see below. */
-static int read_rgb(const char *path, const char *layer, int *width,
+static int read_rgb(const char *path, const char *layer, uint64_t max_pixels, int *width,
                     int *height, float **rgb, exr_errbuf_t *eb,
                     ibpt_diag_t *diag) {
   exr_context_t ctx = NULL;
@@ -585,6 +585,11 @@ static int read_rgb(const char *path, const char *layer, int *width,
   }
   int w = dw.max.x - dw.min.x + 1;
   int h = dw.max.y - dw.min.y + 1;
+  if ((uint64_t)w * (uint64_t)h > max_pixels) {
+    exr_finish(&ctx);
+    return ibpt_diag_set(diag, IBPT_ETOOBIG, "EXR %s: %d by %d pixels exceed the cap of %llu", path,
+                         w, h, (unsigned long long)max_pixels);
+  }
   float *buf = calloc((size_t)w * (size_t)h * 3, sizeof(float));
   if (buf == NULL) {
     exr_finish(&ctx);
@@ -613,6 +618,13 @@ static int read_rgb(const char *path, const char *layer, int *width,
  */
 int ibpt_exr_read_rgb(const char *path, const char *layer, int *width,
                       int *height, float **rgb, ibpt_diag_t *diag) {
+  return ibpt_exr_read_rgb_capped(path, layer, UINT64_MAX, width, height, rgb, diag);
+}
+
+/* ibpt_exr_read_rgb() refusing, before any pixel is allocated, an image
+ * of more than `max_pixels` pixels (IBPT_ETOOBIG). */
+int ibpt_exr_read_rgb_capped(const char *path, const char *layer, uint64_t max_pixels, int *width,
+                             int *height, float **rgb, ibpt_diag_t *diag) {
   if (rgb != NULL)
     *rgb = NULL;
   if (path == NULL || path[0] == '\0' || layer == NULL || width == NULL ||
@@ -625,7 +637,7 @@ int ibpt_exr_read_rgb(const char *path, const char *layer, int *width,
   exr_errbuf_t eb = {.have = 0};
   exr_errbuf_t *saved = tls_err;
   tls_err = &eb;
-  int err = read_rgb(path, layer, width, height, rgb, &eb, diag);
+  int err = read_rgb(path, layer, max_pixels, width, height, rgb, &eb, diag);
   tls_err = saved;
   return err;
 }

@@ -8,4 +8,4 @@ target_link_libraries(ibpt_scene_blob PUBLIC ibpt_base ibpt_kernel_types PRIVATE
 
 add_library(ibpt_scene STATIC desc.c parse.c mesh.c compile.c bvh_build.c)
 target_link_libraries(ibpt_scene PUBLIC ibpt_scene_blob
-  PRIVATE PkgConfig::CJSON PkgConfig::ASSIMP m)
+  PRIVATE ibpt_image PkgConfig::CJSON PkgConfig::ASSIMP m)

@@ -43,6 +43,56 @@ static int normalize3(float a[3]) {
 
 static uint32_t align16(uint32_t x) { return (x + 15u) & ~15u; }
 
+/* Floats of an environment map's data: texels, marginal and conditional
+ * CDFs (layout in ibpt_types.h). */
+static uint64_t env_data_floats(uint32_t w, uint32_t h) {
+  return (uint64_t)w * h * 3u + (h + 1u) + (uint64_t)h * (w + 1u);
+}
+
+/*
+ * Fills the marginal and conditional CDFs of a map from its texels
+ * (weights luminance * sin(theta) of each row's centre, accumulated in
+ * double). Returns the integral of luminance over the sphere, the
+ * environment's share of the light power before the disk area.
+ */
+static double env_build_cdfs(const ibpt_env_t *env, float *data) {
+  uint32_t w = env->width, h = env->height;
+  const float *rgb = data;
+  float *marg = data + (size_t)w * h * 3u;
+  float *cond = marg + h + 1u;
+  double strength = luminance(env->radiance), total = 0;
+  double *row = malloc(sizeof(double) * (h ? h : 1u));
+  if (!row) return -1;
+  for (uint32_t j = 0; j < h; j++) {
+    double st = sin(M_PI * (j + 0.5) / h), acc = 0;
+    float *c = cond + (size_t)j * (w + 1u);
+    for (uint32_t i = 0; i < w; i++) {
+      double l = luminance(rgb + 3 * ((size_t)j * w + i));
+      acc += (l > 0 ? l : 0) * st;
+    }
+    double run = 0;
+    c[0] = 0;
+    for (uint32_t i = 0; i < w; i++) {
+      double l = luminance(rgb + 3 * ((size_t)j * w + i));
+      run += (l > 0 ? l : 0) * st;
+      c[i + 1] = acc > 0 ? (float)(run / acc) : (float)(i + 1) / (float)w;
+    }
+    c[w] = 1.0f;
+    row[j] = acc;
+    total += acc;
+  }
+  double run = 0;
+  marg[0] = 0;
+  for (uint32_t j = 0; j < h; j++) {
+    run += row[j];
+    marg[j + 1] = total > 0 ? (float)(run / total) : (float)(j + 1) / (float)h;
+  }
+  marg[h] = 1.0f;
+  free(row);
+  /* Sum of luminance * sin * (2 pi / w) (pi / h) over texels. */
+  return strength * total * (2.0 * M_PI / w) * (M_PI / h);
+}
+
 static int compile_camera(const ibpt_scene_desc_t *desc, uint32_t width,
                           uint32_t height, ibpt_camera_t *cam,
                           ibpt_diag_t *diag) {
@@ -100,6 +150,24 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     nlights += desc->triangles[i].emissive ? 1u : 0u;
   }
   for (uint32_t i = 0; i < ns; i++) nlights += desc->spheres[i].emissive ? 1u : 0u;
+  uint32_t narea = nlights;
+  if (desc->num_lights > IBPT_SCENE_MAX_LIGHTS)
+    return ibpt_diag_set(diag, IBPT_ETOOBIG, "lights: %u exceed the cap of %u", desc->num_lights,
+                         IBPT_SCENE_MAX_LIGHTS);
+  nlights += desc->num_lights;
+  const ibpt_desc_env_t *denv = &desc->env;
+  int have_env = denv->type == IBPT_ENV_CONSTANT || denv->type == IBPT_ENV_MAP;
+  uint32_t env_w = 0, env_h = 0;
+  if (denv->type == IBPT_ENV_MAP) {
+    env_w = denv->width;
+    env_h = denv->height;
+    if (env_w < 1 || env_h < 1 || env_w > IBPT_ENV_MAX_SIDE || env_h > IBPT_ENV_MAX_SIDE ||
+        (uint64_t)env_w * env_h > IBPT_ENV_MAX_TEXELS || !denv->rgb)
+      return ibpt_diag_set(diag, IBPT_ETOOBIG, "environment: a %ux%u map is outside the caps",
+                           env_w, env_h);
+  }
+  uint32_t nenv_data = have_env && env_w ? (uint32_t)env_data_floats(env_w, env_h) : 0u;
+  if (have_env) nlights++;
 
   ibpt_aabb_t *boxes = malloc(sizeof(*boxes) * nprims);
   if (!boxes) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
@@ -157,6 +225,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   IBPT_SECTION(num_nodes, off_nodes, nnodes, ibpt_bvh_node_t)
   IBPT_SECTION(num_refs, off_refs, nprims, uint32_t)
   IBPT_SECTION(num_lights, off_lights, nlights, ibpt_light_t)
+  IBPT_SECTION(num_env_data, off_env_data, nenv_data, float)
 #undef IBPT_SECTION
   if (off > IBPT_SCENE_BLOB_MAX) {
     free(nodes);
@@ -178,6 +247,33 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   h.rr_depth = desc->rr_depth;
   h.scene_extent = extent;
   h.camera = cam;
+  {
+    /* The bounding sphere: around the primitives' box and the lens, a
+     * little larger so that the emitting disk lies outside everything. */
+    float lo[3], hi[3];
+    for (int a = 0; a < 3; a++) {
+      lo[a] = cam.origin[a] - cam.aperture_radius;
+      hi[a] = cam.origin[a] + cam.aperture_radius;
+    }
+    for (uint32_t i = 0; i < nt; i++)
+      for (int v = 0; v < 3; v++)
+        for (int a = 0; a < 3; a++) {
+          lo[a] = fminf(lo[a], desc->triangles[i].v[v][a]);
+          hi[a] = fmaxf(hi[a], desc->triangles[i].v[v][a]);
+        }
+    for (uint32_t i = 0; i < ns; i++)
+      for (int a = 0; a < 3; a++) {
+        lo[a] = fminf(lo[a], desc->spheres[i].center[a] - desc->spheres[i].radius);
+        hi[a] = fmaxf(hi[a], desc->spheres[i].center[a] + desc->spheres[i].radius);
+      }
+    double r2 = 0;
+    for (int a = 0; a < 3; a++) {
+      h.bound_center[a] = 0.5f * (lo[a] + hi[a]);
+      double d = 0.5 * ((double)hi[a] - lo[a]);
+      r2 += d * d;
+    }
+    h.bound_radius = (float)(sqrt(r2) * 1.01 + 1e-3 * (1.0 + extent));
+  }
 
   ibpt_material_t *mats = (ibpt_material_t *)(base + h.off_materials);
   memcpy(mats, desc->materials, sizeof(*mats) * nm);
@@ -230,16 +326,82 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
       o->light = il++;
     }
   }
+  for (uint32_t i = 0; i < nlights; i++) {
+    if (i >= narea) lights[i].prim = IBPT_NO_INDEX;
+    lights[i].type = i < narea ? IBPT_LIGHT_AREA : IBPT_LIGHT_POINT;
+  }
+  /* Power of the others: point, 4 pi I; spot, I times its cone's solid
+   * angle; directional and environment, what crosses the disk of the
+   * bounding sphere. Any positive choice keeps the estimate unbiased;
+   * these make the choice follow the light's share of the image. */
+  double *power = calloc(nlights ? nlights : 1u, sizeof(double));
+  if (!power) {
+    free(base);
+    free(nodes);
+    free(order);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  }
+  double disk = M_PI * (double)h.bound_radius * h.bound_radius;
+  for (uint32_t i = 0; i < nlights; i++)
+    power[i] = (double)luminance(lights[i].emission) * lights[i].area * M_PI;
+  for (uint32_t k = 0; k < desc->num_lights; k++) {
+    const ibpt_desc_light_t *d = &desc->lights[k];
+    ibpt_light_t *l = &lights[narea + k];
+    l->type = d->type;
+    memcpy(l->emission, d->emission, sizeof(l->emission));
+    memcpy(l->pos, d->pos, sizeof(l->pos));
+    memcpy(l->dir, d->dir, sizeof(l->dir));
+    l->cos_outer = d->cos_outer;
+    l->cos_blend = d->cos_blend;
+    double li = luminance(d->emission);
+    if (d->type == IBPT_LIGHT_POINT) power[narea + k] = 4 * M_PI * li;
+    else if (d->type == IBPT_LIGHT_SPOT) power[narea + k] = 2 * M_PI * (1.0 - d->cos_outer) * li;
+    else power[narea + k] = disk * li;
+  }
+  if (have_env) {
+    uint32_t ei = nlights - 1;
+    ibpt_light_t *l = &lights[ei];
+    l->type = IBPT_LIGHT_ENV;
+    l->emission[0] = l->emission[1] = l->emission[2] = 1.0f;
+    ibpt_env_t *e = &h.env;
+    e->type = denv->type;
+    e->light = ei;
+    e->width = env_w;
+    e->height = env_h;
+    memcpy(e->radiance, denv->radiance, sizeof(e->radiance));
+    double rot = (double)denv->rotation_degrees * M_PI / 180.0;
+    e->cos_rot = (float)cos(rot);
+    e->sin_rot = (float)sin(rot);
+    double integral;
+    if (env_w) {
+      float *data = (float *)(base + h.off_env_data);
+      memcpy(data, denv->rgb, sizeof(float) * 3u * env_w * env_h);
+      integral = env_build_cdfs(e, data);
+      if (integral < 0) {
+        free(power);
+        free(base);
+        free(nodes);
+        free(order);
+        return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+      }
+    } else {
+      integral = 4 * M_PI * luminance(denv->radiance);
+    }
+    power[ei] = disk * integral;
+  }
+  total_power = 0;
+  for (uint32_t i = 0; i < nlights; i++) total_power += power[i];
   /* Choice probabilities in proportion to power, as a CDF. */
   double acc = 0;
   for (uint32_t i = 0; i < nlights; i++) {
-    double p = (double)luminance(lights[i].emission) * lights[i].area * M_PI;
+    double p = power[i];
     lights[i].pdf_select = total_power > 0 ? (float)(p / total_power) : 0;
     acc += p;
     lights[i].cdf = total_power > 0 ? (float)(acc / total_power) : 0;
   }
   if (nlights > 0 && total_power > 0) lights[nlights - 1].cdf = 1.0f;
   h.total_power = (float)total_power;
+  free(power);
 
   memcpy(base + h.off_nodes, nodes, sizeof(*nodes) * nnodes);
   for (uint32_t i = 0; i < nprims; i++) {

@@ -40,6 +40,8 @@ void ibpt_scene_desc_free(ibpt_scene_desc_t *desc) {
   free(desc->material_names);
   free(desc->triangles);
   free(desc->spheres);
+  free(desc->lights);
+  free(desc->env.rgb);
   memset(desc, 0, sizeof(*desc));
 }
 

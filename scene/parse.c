@@ -53,6 +53,7 @@
 
 #include <cjson/cJSON.h>
 
+#include "ibpt/image.h"
 #include "ibpt/scene.h"
 #include "internal.h"
 
@@ -689,7 +690,7 @@ static int parse_transform(ctx_t *c, const cJSON *t, ibpt_xform_t *xf) {
 static int check_mesh_path(ctx_t *c, const char *file) {
   if (c->base_dir == NULL)
     return fail_key(c, "file", IBPT_ESCENE,
-                    "meshes cannot be loaded: the scene has no base "
+                    "files cannot be loaded: the scene has no base "
                     "directory");
   if (file[0] == '\0')
     return fail_key(c, "file", IBPT_ESCENE, "must not be empty");
@@ -702,7 +703,7 @@ static int check_mesh_path(ctx_t *c, const char *file) {
     size_t n = e ? (size_t)(e - p) : strlen(p);
     if (n == 2 && p[0] == '.' && p[1] == '.')
       return fail_key(c, "file", IBPT_ESCENE,
-                      "must not contain \"..\" components (mesh files must "
+                      "must not contain \"..\" components (files must "
                       "lie inside the scene's folder)");
     p += n;
     if (*p == '/') p++;
@@ -905,9 +906,187 @@ static int parse_shapes(ctx_t *c, const cJSON *shapes) {
   return 0;
 }
 
+/* ---- Lights and environment ---- */
+
+/* Reads obj[key] (required) as a colour or intensity: three finite
+ * numbers >= 0. */
+static int get_nonneg_vec(ctx_t *c, const cJSON *obj, const char *key, float out[3]) {
+  double v[3];
+  int have, err = get_vec(c, obj, key, 3, 1, v, &have);
+  if (err) return err;
+  for (int i = 0; i < 3; i++) {
+    if (!(v[i] >= 0.0)) {
+      size_t mark = push_key(c, key);
+      push_index(c, (size_t)i);
+      err = fail(c, IBPT_ESCENE, "must be >= 0");
+      path_pop(c, mark);
+      return err;
+    }
+    out[i] = (float)v[i];
+  }
+  return 0;
+}
+
+/* Reads obj[key] (required) as a direction, normalised in double. */
+static int get_direction(ctx_t *c, const cJSON *obj, const char *key, float out[3]) {
+  double v[3];
+  int have, err = get_vec(c, obj, key, 3, 1, v, &have);
+  if (err) return err;
+  double l = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+  if (!(l > 0.0) || !isfinite(l)) return fail_key(c, key, IBPT_ESCENE, "must be a nonzero vector");
+  for (int i = 0; i < 3; i++) out[i] = (float)(v[i] / l);
+  return 0;
+}
+
+/* An angle in degrees, optional with a default, within [lo, hi]. */
+static int get_angle(ctx_t *c, const cJSON *obj, const char *key, double def, double lo,
+                     double hi, double *out) {
+  int have, err = get_number(c, obj, key, 0, out, &have);
+  if (err) return err;
+  if (!have) *out = def;
+  if (!(*out >= lo && *out <= hi))
+    return fail_key(c, key, IBPT_ESCENE, "must be in [%g, %g] degrees", lo, hi);
+  return 0;
+}
+
+static int parse_light(ctx_t *c, const cJSON *l, ibpt_desc_light_t *out) {
+  static const char *const point[] = {"type", "position", "intensity"};
+  static const char *const spot[] = {"type", "position", "direction", "intensity",
+                                     "outer_angle", "inner_angle"};
+  static const char *const directional[] = {"type", "direction", "irradiance"};
+  if (!cJSON_IsObject(l))
+    return fail(c, IBPT_ESCENE, "must be an object (got %s)", type_name(l));
+  const char *type;
+  int err = get_string(c, l, "type", 1, &type);
+  if (err) return err;
+  memset(out, 0, sizeof(*out));
+  double p[3];
+  int have;
+  if (strcmp(type, "point") == 0 || strcmp(type, "spot") == 0) {
+    int is_spot = type[0] == 's';
+    out->type = is_spot ? IBPT_LIGHT_SPOT : IBPT_LIGHT_POINT;
+    if ((err = is_spot ? check_keys(c, l, spot, 6, "a spot light")
+                       : check_keys(c, l, point, 3, "a point light")))
+      return err;
+    if ((err = get_vec(c, l, "position", 3, 1, p, &have))) return err;
+    for (int i = 0; i < 3; i++) out->pos[i] = (float)p[i];
+    if ((err = get_nonneg_vec(c, l, "intensity", out->emission))) return err;
+    if (is_spot) {
+      double outer, inner;
+      if ((err = get_direction(c, l, "direction", out->dir))) return err;
+      /* glTF's outerConeAngle and innerConeAngle, as half-angles. */
+      if ((err = get_angle(c, l, "outer_angle", 45.0, 0.0, 90.0, &outer))) return err;
+      if (!(outer > 0.0)) return fail_key(c, "outer_angle", IBPT_ESCENE, "must be > 0");
+      if ((err = get_angle(c, l, "inner_angle", 0.0, 0.0, outer, &inner))) return err;
+      if (!(inner < outer))
+        return fail_key(c, "inner_angle", IBPT_ESCENE, "must be below outer_angle");
+      /* Blender's importer: spot_blend = 1 - inner / outer; Cycles
+       * smooths over (1 - cos(outer)) * spot_blend in cosine. */
+      double co = cos(outer * DEG_TO_RAD);
+      out->cos_outer = (float)co;
+      out->cos_blend = (float)((1.0 - co) * (1.0 - inner / outer));
+    }
+  } else if (strcmp(type, "directional") == 0) {
+    out->type = IBPT_LIGHT_DIRECTIONAL;
+    if ((err = check_keys(c, l, directional, 3, "a directional light"))) return err;
+    if ((err = get_direction(c, l, "direction", out->dir))) return err;
+    if ((err = get_nonneg_vec(c, l, "irradiance", out->emission))) return err;
+  } else {
+    char q[QUOTE_BUF];
+    return fail_key(c, "type", IBPT_ESCENE,
+                    "unknown light type \"%s\" (expected point, spot or directional)",
+                    quote(type, q));
+  }
+  return 0;
+}
+
+static int parse_lights(ctx_t *c, const cJSON *lights) {
+  size_t n = 0;
+  for (const cJSON *it = lights->child; it != NULL; it = it->next) n++;
+  if (n > IBPT_SCENE_MAX_LIGHTS)
+    return fail(c, IBPT_ETOOBIG, "%zu lights exceed the cap of %u (IBPT_SCENE_MAX_LIGHTS)", n,
+                IBPT_SCENE_MAX_LIGHTS);
+  if (n == 0) return 0;
+  c->desc->lights = calloc(n, sizeof(*c->desc->lights));
+  if (!c->desc->lights) return fail(c, IBPT_ENOMEM, "out of memory");
+  size_t i = 0;
+  for (const cJSON *it = lights->child; it != NULL; it = it->next, i++) {
+    size_t mark = push_index(c, i);
+    int err = parse_light(c, it, &c->desc->lights[i]);
+    if (err) return err;
+    c->desc->num_lights = (uint32_t)i + 1;
+    path_pop(c, mark);
+  }
+  return 0;
+}
+
+/* Reads an environment map file (EXR) relative to the scene's folder. */
+static int load_env_map(ctx_t *c, const char *file, ibpt_desc_env_t *env) {
+  int err = check_mesh_path(c, file);
+  if (err) return err;
+  size_t n = strlen(c->base_dir) + strlen(file) + 2;
+  char *full = malloc(n);
+  if (!full) return fail(c, IBPT_ENOMEM, "out of memory");
+  snprintf(full, n, "%s/%s", c->base_dir, file);
+  int w = 0, h = 0;
+  float *rgb = NULL;
+  ibpt_diag_t d = {{0}};
+  err = ibpt_exr_read_rgb_capped(full, "", IBPT_ENV_MAX_TEXELS, &w, &h, &rgb, &d);
+  free(full);
+  char q[QUOTE_PATH_BUF];
+  if (err)
+    return fail_key(c, "file", err == IBPT_ETOOBIG || err == IBPT_ENOMEM ? err : IBPT_ESCENE,
+                    "environment map \"%s\": %s", quote_n(file, q, QUOTE_PATH_MAX), d.msg);
+  env->rgb = rgb;
+  env->width = (uint32_t)w;
+  env->height = (uint32_t)h;
+  if ((uint32_t)w > IBPT_ENV_MAX_SIDE || (uint32_t)h > IBPT_ENV_MAX_SIDE)
+    return fail_key(c, "file", IBPT_ETOOBIG, "environment map \"%s\": %dx%d exceeds %u per side",
+                    quote_n(file, q, QUOTE_PATH_MAX), w, h, IBPT_ENV_MAX_SIDE);
+  for (size_t i = 0; i < (size_t)w * (size_t)h * 3u; i++)
+    if (!(rgb[i] >= 0.0f) || !isfinite(rgb[i]))
+      return fail_key(c, "file", IBPT_ESCENE,
+                      "environment map \"%s\": texel %zu is negative or not finite",
+                      quote_n(file, q, QUOTE_PATH_MAX), i / 3);
+  return 0;
+}
+
+static int parse_environment(ctx_t *c, const cJSON *e) {
+  static const char *const constant[] = {"type", "radiance"};
+  static const char *const map[] = {"type", "file", "rotation", "strength"};
+  ibpt_desc_env_t *env = &c->desc->env;
+  const char *type;
+  int err = get_string(c, e, "type", 1, &type);
+  if (err) return err;
+  if (strcmp(type, "constant") == 0) {
+    if ((err = check_keys(c, e, constant, 2, "a constant environment"))) return err;
+    env->type = IBPT_ENV_CONSTANT;
+    return get_nonneg_vec(c, e, "radiance", env->radiance);
+  }
+  if (strcmp(type, "map") != 0) {
+    char q[QUOTE_BUF];
+    return fail_key(c, "type", IBPT_ESCENE,
+                    "unknown environment type \"%s\" (expected constant or map)", quote(type, q));
+  }
+  if ((err = check_keys(c, e, map, 4, "a map environment"))) return err;
+  double rot = 0.0, strength = 1.0;
+  int have;
+  if ((err = get_number(c, e, "rotation", 0, &rot, &have))) return err;
+  if (!(rot >= -360.0 && rot <= 360.0))
+    return fail_key(c, "rotation", IBPT_ESCENE, "must be in [-360, 360] degrees");
+  if ((err = get_number(c, e, "strength", 0, &strength, &have))) return err;
+  if (!(strength >= 0.0)) return fail_key(c, "strength", IBPT_ESCENE, "must be >= 0");
+  const char *file;
+  if ((err = get_string(c, e, "file", 1, &file))) return err;
+  env->type = IBPT_ENV_MAP;
+  env->rotation_degrees = (float)rot;
+  env->radiance[0] = env->radiance[1] = env->radiance[2] = (float)strength;
+  return load_env_map(c, file, env);
+}
+
 static int parse_root(ctx_t *c, const cJSON *root) {
-  static const char *const keys[] = {"format", "name",      "film",  "camera",
-                                     "render", "materials", "shapes"};
+  static const char *const keys[] = {"format", "name",      "film",   "camera",     "render",
+                                     "materials", "shapes", "lights", "environment"};
   if (!cJSON_IsObject(root))
     return fail(c, IBPT_ESCENE, "must be an object (got %s)",
                 type_name(root));
@@ -925,7 +1104,7 @@ static int parse_root(ctx_t *c, const cJSON *root) {
                     "must be \"" SCENE_FORMAT "\" (got \"%s\")",
                     quote(format->valuestring, q));
   }
-  int err = check_keys(c, root, keys, 7, "a scene");
+  int err = check_keys(c, root, keys, 9, "a scene");
   if (err) return err;
 
   const char *name;
@@ -944,7 +1123,8 @@ static int parse_root(ctx_t *c, const cJSON *root) {
   } sections[] = {{"film", 1, parse_film},
                   {"camera", 1, parse_camera},
                   {"render", 0, parse_render},
-                  {"materials", 1, parse_materials}};
+                  {"materials", 1, parse_materials},
+                  {"environment", 0, parse_environment}};
   for (size_t k = 0; k < sizeof(sections) / sizeof(sections[0]); k++) {
     const cJSON *sec;
     if ((err = get_object(c, root, sections[k].key, sections[k].required,
@@ -963,6 +1143,14 @@ static int parse_root(ctx_t *c, const cJSON *root) {
                 type_name(shapes));
   if ((err = parse_shapes(c, shapes))) return err;
   path_pop(c, mark);
+  const cJSON *lights = member(root, "lights");
+  if (lights != NULL) {
+    mark = push_key(c, "lights");
+    if (!cJSON_IsArray(lights))
+      return fail(c, IBPT_ESCENE, "must be an array (got %s)", type_name(lights));
+    if ((err = parse_lights(c, lights))) return err;
+    path_pop(c, mark);
+  }
   return 0;
 }
 

@@ -42,8 +42,59 @@ void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *v) {
   v->nodes = (const ibpt_bvh_node_t *)(b + v->header->off_nodes);
   v->refs = (const uint32_t *)(b + v->header->off_refs);
   v->lights = (const ibpt_light_t *)(b + v->header->off_lights);
+  v->env_data = (const float *)(b + v->header->off_env_data);
 }
 
+
+/* Whether a primitive's light index `li` is none or the area light that
+ * names primitive `prim` back (the light table lies inside the blob). */
+static int area_light_of(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *v,
+                         uint32_t li, uint32_t prim) {
+  if (li == IBPT_NO_INDEX) return 1;
+  return li < h->num_lights && v->lights[li].type == IBPT_LIGHT_AREA && v->lights[li].prim == prim;
+}
+
+/* A CDF of n + 1 floats: from 0, non-decreasing, ending at 1. */
+static int cdf_ok(const float *c, uint32_t n) {
+  if (c[0] != 0.0f || c[n] != 1.0f) return 0;
+  for (uint32_t i = 0; i < n; i++)
+    if (!(c[i + 1] >= c[i])) return 0;
+  return 1;
+}
+
+/* The environment record and its map data (sections already in bounds). */
+static int validate_env(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *v,
+                        ibpt_diag_t *diag) {
+  const ibpt_env_t *e = &h->env;
+  if (e->type > IBPT_ENV_MAP) FAIL("scene blob: unknown environment type %u", e->type);
+  if (!finite_n(e->radiance, 3) || !(e->radiance[0] >= 0 && e->radiance[1] >= 0 && e->radiance[2] >= 0) ||
+      !isfinite(e->cos_rot) || !isfinite(e->sin_rot))
+    FAIL("scene blob: bad environment");
+  if (e->type != IBPT_ENV_NONE &&
+      (e->light >= h->num_lights || v->lights[e->light].type != IBPT_LIGHT_ENV))
+    FAIL("scene blob: the environment's light is missing");
+  if (e->type != IBPT_ENV_MAP) {
+    if (e->width != 0 || e->height != 0 || h->num_env_data != 0)
+      FAIL("scene blob: environment data without a map");
+    return 0;
+  }
+  uint32_t w = e->width, hh = e->height;
+  if (w < 1 || hh < 1 || w > IBPT_ENV_MAX_SIDE || hh > IBPT_ENV_MAX_SIDE ||
+      (uint64_t)w * hh > IBPT_ENV_MAX_TEXELS)
+    FAIL("scene blob: environment map %ux%u exceeds the caps", w, hh);
+  uint64_t want = (uint64_t)w * hh * 3u + (hh + 1u) + (uint64_t)hh * (w + 1u);
+  if (h->num_env_data != want)
+    FAIL("scene blob: %u floats of environment data for a %ux%u map", h->num_env_data, w, hh);
+  const float *texels = v->env_data;
+  for (uint64_t i = 0; i < (uint64_t)w * hh * 3u; i++)
+    if (!(texels[i] >= 0) || !isfinite(texels[i])) FAIL("scene blob: environment texel %llu is invalid", (unsigned long long)(i / 3));
+  const float *marg = texels + (size_t)w * hh * 3u;
+  if (!cdf_ok(marg, hh)) FAIL("scene blob: the environment's marginal CDF is invalid");
+  for (uint32_t j = 0; j < hh; j++)
+    if (!cdf_ok(marg + hh + 1u + (size_t)j * (w + 1u), w))
+      FAIL("scene blob: the environment's CDF of row %u is invalid", j);
+  return 0;
+}
 
 int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   ibpt_scene_header_t h;
@@ -69,14 +120,16 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   if (h.num_nodes == 0 || h.num_nodes > 2 * nprims + 1)
     FAIL("scene blob: %u BVH nodes for %llu primitives", h.num_nodes,
          (unsigned long long)nprims);
-  if (h.num_lights > nprims) FAIL("scene blob: more lights than primitives");
+  if (h.num_lights > nprims + IBPT_SCENE_MAX_LIGHTS + 1)
+    FAIL("scene blob: %u lights exceed the caps", h.num_lights);
   if (!section_ok(h.num_materials, h.off_materials, sizeof(ibpt_material_t), len) ||
       !section_ok(h.num_triangles, h.off_triangles, sizeof(ibpt_triangle_t), len) ||
       !section_ok(h.num_normals, h.off_normals, sizeof(ibpt_tri_normals_t), len) ||
       !section_ok(h.num_spheres, h.off_spheres, sizeof(ibpt_sphere_t), len) ||
       !section_ok(h.num_nodes, h.off_nodes, sizeof(ibpt_bvh_node_t), len) ||
       !section_ok(h.num_refs, h.off_refs, sizeof(uint32_t), len) ||
-      !section_ok(h.num_lights, h.off_lights, sizeof(ibpt_light_t), len))
+      !section_ok(h.num_lights, h.off_lights, sizeof(ibpt_light_t), len) ||
+      !section_ok(h.num_env_data, h.off_env_data, sizeof(float), len))
     FAIL("scene blob: a section lies outside the blob or is misaligned");
   if (h.max_depth < 1 || h.max_depth > IBPT_MAX_DEPTH_LIMIT)
     FAIL("scene blob: max_depth %u", h.max_depth);
@@ -94,8 +147,13 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   if (!isfinite(h.scene_extent) || h.scene_extent < 0 || !isfinite(h.total_power))
     FAIL("scene blob: bad extent or power");
 
+  if (!finite_n(h.bound_center, 3) || !(h.bound_radius > 0) || !isfinite(h.bound_radius))
+    FAIL("scene blob: bad bounding sphere");
+
   ibpt_scene_blob_view_t v;
   ibpt_scene_blob_view(data, &v);
+  int err = validate_env(&h, &v, diag);
+  if (err) return err;
   for (uint32_t i = 0; i < h.num_materials; i++) {
     const ibpt_material_t *m = &v.materials[i];
     if (m->type >= IBPT_MAT_COUNT || !finite_n(m->reflectance, 3) ||
@@ -107,7 +165,7 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   for (uint32_t i = 0; i < h.num_triangles; i++) {
     const ibpt_triangle_t *t = &v.triangles[i];
     if (t->material >= h.num_materials ||
-        (t->light != IBPT_NO_INDEX && t->light >= h.num_lights) ||
+        !area_light_of(&h, &v, t->light, i) ||
         (t->normals != IBPT_NO_INDEX && t->normals >= h.num_normals) ||
         !finite_n(t->v0, 3) || !finite_n(t->e1, 3) || !finite_n(t->e2, 3))
       FAIL("scene blob: triangle %u is invalid", i);
@@ -118,7 +176,7 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   for (uint32_t i = 0; i < h.num_spheres; i++) {
     const ibpt_sphere_t *s = &v.spheres[i];
     if (s->material >= h.num_materials ||
-        (s->light != IBPT_NO_INDEX && s->light >= h.num_lights) ||
+        !area_light_of(&h, &v, s->light, i | IBPT_PRIM_SPHERE_BIT) ||
         !finite_n(s->center, 3) || !(s->radius > 0) || !isfinite(s->radius))
       FAIL("scene blob: sphere %u is invalid", i);
   }
@@ -131,13 +189,25 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   float prev_cdf = 0;
   for (uint32_t i = 0; i < h.num_lights; i++) {
     const ibpt_light_t *l = &v.lights[i];
-    uint32_t idx = l->prim & ~IBPT_PRIM_SPHERE_BIT;
-    int sphere = (l->prim & IBPT_PRIM_SPHERE_BIT) != 0;
-    if (sphere ? idx >= h.num_spheres : idx >= h.num_triangles)
-      FAIL("scene blob: light %u names a missing primitive", i);
-    uint32_t back = sphere ? v.spheres[idx].light : v.triangles[idx].light;
-    if (back != i) FAIL("scene blob: light %u and its primitive disagree", i);
+    if (l->type >= IBPT_LIGHT_TYPES) FAIL("scene blob: light %u has an unknown type", i);
+    if (l->type == IBPT_LIGHT_AREA) {
+      uint32_t idx = l->prim & ~IBPT_PRIM_SPHERE_BIT;
+      int sphere = (l->prim & IBPT_PRIM_SPHERE_BIT) != 0;
+      if (sphere ? idx >= h.num_spheres : idx >= h.num_triangles)
+        FAIL("scene blob: light %u names a missing primitive", i);
+      uint32_t back = sphere ? v.spheres[idx].light : v.triangles[idx].light;
+      if (back != i) FAIL("scene blob: light %u and its primitive disagree", i);
+    } else if (l->prim != IBPT_NO_INDEX || l->area != 0) {
+      FAIL("scene blob: light %u is not an area light but names a primitive", i);
+    }
+    if (l->type == IBPT_LIGHT_ENV && (h.env.type == IBPT_ENV_NONE || h.env.light != i))
+      FAIL("scene blob: light %u is an environment the header does not name", i);
+    if ((l->type == IBPT_LIGHT_SPOT || l->type == IBPT_LIGHT_DIRECTIONAL) &&
+        !(fabsf(l->dir[0] * l->dir[0] + l->dir[1] * l->dir[1] + l->dir[2] * l->dir[2] - 1.0f) < 1e-3f))
+      FAIL("scene blob: light %u has a direction that is not unit length", i);
     if (!finite_n(l->emission, 3) || !(l->area >= 0) || !isfinite(l->area) ||
+        !finite_n(l->pos, 3) || !finite_n(l->dir, 3) ||
+        !(l->cos_outer >= -1 && l->cos_outer <= 1) || !(l->cos_blend >= 0 && l->cos_blend <= 2) ||
         !(l->pdf_select >= 0 && l->pdf_select <= 1) ||
         !(l->cdf >= prev_cdf && l->cdf <= 1))
       FAIL("scene blob: light %u is invalid", i);

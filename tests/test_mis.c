@@ -26,7 +26,7 @@ static vtx_t g_side[2][MAX_VERTS];
 static const scene_t *g_sc;
 static const camera_t *g_cam;
 static double g_n_pt, g_n_lt;
-static long g_checked[4], g_failed;
+static long g_checked[4], g_failed, g_by_type[IBPT_LIGHT_TYPES];
 static double g_worst;
 
 void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, ibpt_u32 material) {
@@ -34,13 +34,27 @@ void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, ibpt_u32 m
   g_side[side][index] = (vtx_t){p, ng, ns, material};
 }
 
-static double dcos(vec3 n, vec3 from, vec3 to) {
-  vec3 d = v3_normalize(v3_sub(to, from));
-  return fabs((double)v3_dot(n, d));
+/* The path being judged: X[0..k], whether X[k] is a light at infinity
+ * (then X[k].p is the unit direction toward it) and its light. */
+static int g_k, g_inf;
+static const ibpt_light_t *g_light;
+
+/* Unit direction from X[i] to X[j] (neighbours). */
+static vec3 seg_dir(const vtx_t *X, int i, int j) {
+  if (g_inf && j == g_k) return X[g_k].p;
+  if (g_inf && i == g_k) return v3_neg(X[g_k].p);
+  return v3_normalize(v3_sub(X[j].p, X[i].p));
 }
 
-static double dist2(vec3 a, vec3 b) {
-  vec3 d = v3_sub(a, b);
+/* |cos| at X[i] toward X[j]; 1 at a light without a surface. */
+static double seg_cos(const vtx_t *X, int i, int j) {
+  if (i == g_k && (g_inf || g_light->type != IBPT_LIGHT_AREA)) return 1.0;
+  return fabs((double)v3_dot(X[i].ng, seg_dir(X, i, j)));
+}
+
+static double seg_dist2(const vtx_t *X, int i, int j) {
+  if (g_inf && (i == g_k || j == g_k)) return 1.0;
+  vec3 d = v3_sub(X[i].p, X[j].p);
   return (double)v3_dot(d, d);
 }
 
@@ -50,11 +64,11 @@ static double bsdf_proj(const vtx_t *X, int i, int o, int j, int *delta) {
   IBPT_GLOBAL const ibpt_material_t *m = &g_sc->materials[X[i].material];
   *delta = bsdf_is_delta(m);
   if (*delta) return 1.0;
-  vec3 wo = v3_normalize(v3_sub(X[o].p, X[i].p));
-  vec3 wi = v3_normalize(v3_sub(X[j].p, X[i].p));
+  vec3 wo = seg_dir(X, i, o);
+  vec3 wi = seg_dir(X, i, j);
   float pdf, pdf_rev;
   bsdf_eval(m, X[i].ns, X[i].ng, wo, wi, &pdf, &pdf_rev);
-  return (double)pdf / dcos(X[i].ng, X[i].p, X[j].p);
+  return (double)pdf / seg_cos(X, i, j);
 }
 
 /* The four path densities of X[0..k] (X[0] on the lens, X[k] on light). */
@@ -62,17 +76,40 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
   double r = g_cam->radius;
   double p_lens = r > 0 ? 1.0 / (M_PI * r * r) : 1.0; /* pinhole: a common factor */
   const ibpt_light_t *l = &g_sc->lights[light];
-  double p_light = (double)l->pdf_select / l->area;
+  g_k = k;
+  g_light = l;
+  g_inf = l->type == IBPT_LIGHT_DIRECTIONAL || l->type == IBPT_LIGHT_ENV;
+  int delta_pos = l->type == IBPT_LIGHT_POINT || l->type == IBPT_LIGHT_SPOT ||
+                  l->type == IBPT_LIGHT_DIRECTIONAL;
+  /* The light endpoint's density, and the emission density toward X[k-1]
+   * (projected solid angle; per unit disk area at infinity). */
+  double p_light, p_emit;
+  double rb = g_sc->h->bound_radius;
+  if (l->type == IBPT_LIGHT_AREA) {
+    p_light = (double)l->pdf_select / l->area;
+    p_emit = 1.0 / M_PI;
+  } else if (l->type == IBPT_LIGHT_ENV) {
+    p_light = (double)l->pdf_select * env_pdf(g_sc, X[k].p);
+    p_emit = 1.0 / (M_PI * rb * rb);
+  } else if (l->type == IBPT_LIGHT_DIRECTIONAL) {
+    p_light = l->pdf_select;
+    p_emit = 1.0 / (M_PI * rb * rb);
+  } else {
+    p_light = l->pdf_select;
+    double cos_outer = l->type == IBPT_LIGHT_SPOT ? l->cos_outer : -1.0;
+    vec3 w = seg_dir(X, k, k - 1);
+    double inside = l->type == IBPT_LIGHT_POINT || v3_dot(w, v3_load(l->dir)) > l->cos_outer;
+    p_emit = inside ? 1.0 / (2 * M_PI * (1.0 - cos_outer)) : 0.0;
+  }
   double G[MAX_VERTS];
   for (int i = 0; i < k; i++) {
-    double c0 = i == 0 ? (double)v3_dot(v3_normalize(v3_sub(X[1].p, X[0].p)), g_cam->forward)
-                       : dcos(X[i].ng, X[i].p, X[i + 1].p);
-    G[i] = c0 * dcos(X[i + 1].ng, X[i + 1].p, X[i].p) / dist2(X[i].p, X[i + 1].p);
+    double c0 = i == 0 ? (double)v3_dot(seg_dir(X, 0, 1), g_cam->forward) : seg_cos(X, i, i + 1);
+    G[i] = c0 * seg_cos(X, i + 1, i) / seg_dist2(X, i, i + 1);
   }
   /* fwd = pL0 * prod_{i=1}^{k-1} a->_i and rev = pLight * prod_{i=1}^{k-1}
    * a<-_i, with a->_i = p->(X[i-1], X[i]) G and a<-_i = p<-(X[i+1], X[i]) G. */
   int d, delta_1 = 0, delta_km1 = 0;
-  vec3 dir01 = v3_normalize(v3_sub(X[1].p, X[0].p));
+  vec3 dir01 = seg_dir(X, 0, 1);
   double ct = (double)v3_dot(dir01, g_cam->forward);
   double area = 4.0 * g_cam->tan_w * g_cam->tan_h;
   double pcam = 1.0 / (area * ct * ct * ct * ct);
@@ -80,18 +117,22 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
   for (int i = 1; i <= k - 1; i++) {
     double pf = i == 1 ? pcam : bsdf_proj(X, i - 1, i - 2, i, &d);
     fwd *= pf * G[i - 1];
-    double pr = i + 1 == k ? 1.0 / M_PI : bsdf_proj(X, i + 1, i + 2, i, &d);
+    double pr = i + 1 == k ? p_emit : bsdf_proj(X, i + 1, i + 2, i, &d);
     rev *= pr * G[i];
   }
   double a_k = (k == 1 ? pcam : bsdf_proj(X, k - 1, k - 2, k, &d)) * G[k - 1];
-  double a_0 = (k == 1 ? 1.0 / M_PI : bsdf_proj(X, 1, 2, 0, &d)) * G[0];
+  double a_0 = (k == 1 ? p_emit : bsdf_proj(X, 1, 2, 0, &d)) * G[0];
   if (k >= 2) {
     delta_km1 = bsdf_is_delta(&g_sc->materials[X[k - 1].material]);
     delta_1 = bsdf_is_delta(&g_sc->materials[X[1].material]);
   }
-  p[MIS_VI] = fwd * a_k;
+  /* Delta lights cannot be hit (no VI); a directional light's one
+   * direction cannot be connected to the lens (no LE of one segment). */
+  p[MIS_VI] = delta_pos ? 0.0 : fwd * a_k;
   p[MIS_VE] = (k >= 2 && !delta_km1) ? fwd * p_light : 0.0;
-  p[MIS_LE] = (k == 1 || !delta_1) ? rev * p_lens : 0.0;
+  p[MIS_LE] = ((k == 1 && l->type != IBPT_LIGHT_DIRECTIONAL) || (k >= 2 && !delta_1))
+                  ? rev * p_lens
+                  : 0.0;
   p[MIS_LI] = r > 0 ? rev * a_0 : 0.0;
 }
 
@@ -109,6 +150,7 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
   }
   double p[4];
   reference_densities(X, k, light, p);
+  g_by_type[g_sc->lights[light].type]++;
   double n[4] = {g_n_pt, g_n_pt, g_n_lt, g_n_lt};
   double sum = 0;
   for (int s = 0; s < 4; s++) sum += (n[s] * p[s]) * (n[s] * p[s]);
@@ -132,7 +174,8 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
 
 /* Traces `paths` PT and LT paths (LT only when n_lt > 0) of the scene at
  * 48x48, with the lens radius set to `aperture` when it is >= 0. */
-static void check_scene(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture) {
+static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture,
+                           long min_li) {
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, 48, 48, &blob), 0);
   if (aperture >= 0) ((ibpt_scene_header_t *)blob.base)->camera.aperture_radius = aperture;
@@ -143,6 +186,7 @@ static void check_scene(const char *path, uint32_t paths, float n_pt, float n_lt
   g_n_pt = n_pt;
   g_n_lt = n_lt;
   memset(g_checked, 0, sizeof(g_checked));
+  memset(g_by_type, 0, sizeof(g_by_type));
   g_failed = 0;
   g_worst = 0;
   ibpt_pass_params_t pp = {0};
@@ -167,12 +211,30 @@ static void check_scene(const char *path, uint32_t paths, float n_pt, float n_lt
   printf("%s (n_pt %g, n_lt %g, lens radius %g): checked VI %ld, VE %ld, LE %ld, LI %ld weights; "
          "worst relative error %.2g\n",
          path, n_pt, n_lt, (double)cam.radius, g_checked[0], g_checked[1], g_checked[2], g_checked[3], g_worst);
+  printf("  by light: area %ld, point %ld, spot %ld, directional %ld, environment %ld\n",
+         g_by_type[IBPT_LIGHT_AREA], g_by_type[IBPT_LIGHT_POINT], g_by_type[IBPT_LIGHT_SPOT],
+         g_by_type[IBPT_LIGHT_DIRECTIONAL], g_by_type[IBPT_LIGHT_ENV]);
   ASSERT_EQ_INT(g_failed, 0);
-  ASSERT(g_checked[MIS_VI] > 50 && g_checked[MIS_VE] > 50);
+  /* Every kind of light in the scene was judged, and VI wherever a light
+   * can be hit. */
+  int hittable = 0;
+  for (uint32_t i = 0; i < sc.h->num_lights; i++) {
+    ibpt_u32 t = sc.lights[i].type;
+    ASSERT(g_by_type[t] > 50);
+    hittable |= !light_type_delta(t);
+  }
+  ASSERT(g_checked[MIS_VE] > 50);
+  if (hittable) ASSERT(g_checked[MIS_VI] > 50);
   if (n_lt > 0) ASSERT(g_checked[MIS_LE] > 50);
-  if (n_lt > 0 && cam.radius >= 0.2f) ASSERT(g_checked[MIS_LI] > 20);
+  if (n_lt > 0 && cam.radius >= 0.2f) ASSERT(g_checked[MIS_LI] >= min_li);
   free(film);
   free(blob.base);
+}
+
+/* check_scene_li() demanding the 20 lens hits a wide aperture gives a
+ * closed scene with area lights. */
+static void check_scene(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture) {
+  check_scene_li(path, paths, n_pt, n_lt, aperture, 21);
 }
 
 int main(void) {
@@ -182,6 +244,16 @@ int main(void) {
   for (int i = 0; i < 4; i++) {
     snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), own[i]);
     check_scene(path, 60000, 1, 1, -1);
+  }
+  /* Punctual lights and the environment (constant and map). */
+  const char *lights[] = {"point-light.json", "spot-light.json", "punctual-lights.json",
+                          "env-furnace.json", "env-map.json"};
+  for (int i = 0; i < 5; i++) {
+    snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), lights[i]);
+    check_scene(path, 40000, 1, 1, -1);
+    /* Lens hits from far lights are rarer (the disk of a light at
+     * infinity covers the whole scene); some must still be judged. */
+    check_scene_li(path, 20000, 1, 2, 0.3f, 5);
   }
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   /* A wide aperture makes lens hits (LI) common. */

@@ -48,6 +48,12 @@ int ibpt_exr_write(const char *path, int width, int height,
 int ibpt_exr_read_rgb(const char *path, const char *layer, int *width,
                       int *height, float **rgb, ibpt_diag_t *diag);
 
+/* ibpt_exr_read_rgb() that refuses, from the header and before any pixel
+ * is allocated, an image of more than `max_pixels` pixels (IBPT_ETOOBIG):
+ * for files from outside, such as a scene's environment map. */
+int ibpt_exr_read_rgb_capped(const char *path, const char *layer, uint64_t max_pixels, int *width,
+                             int *height, float **rgb, ibpt_diag_t *diag);
+
 /*
  * Reads an int attribute (`is_int` 1) or a string attribute (copied into
  * `sval`, `sval_len` bytes with the NUL) of an EXR's header.

@@ -27,6 +27,14 @@
 #define IBPT_SCENE_MAX_NAME 256u /* bytes of a name or a material key */
 #define IBPT_FILM_MAX 16384u     /* pixels per side, from the format */
 #define IBPT_MAX_DEPTH_LIMIT 65536u
+/* Punctual lights (point, spot, directional) of one scene: a light is
+ * sampled by a binary search over all lights, and far more than this
+ * many delta lights is a scene for a many-light method, not this one. */
+#define IBPT_SCENE_MAX_LIGHTS 65536u
+/* Texels of an environment map: 4096 x 2048 (equirectangular 4k) is 96
+ * MiB of RGB float plus 32 MiB of CDFs in every blob a worker caches. */
+#define IBPT_ENV_MAX_TEXELS (4096u * 2048u)
+#define IBPT_ENV_MAX_SIDE 8192u
 /* A compiled blob must fit a 32-bit byte offset. */
 #define IBPT_SCENE_BLOB_MAX 0xfffffff0u
 
@@ -56,6 +64,26 @@ typedef struct {
   float focus_distance;
 } ibpt_desc_camera_t;
 
+/* A punctual light before compilation (ibpt_light_t for the meaning of
+ * the fields; cone angles as cosines). */
+typedef struct {
+  uint32_t type; /* IBPT_LIGHT_POINT, _SPOT or _DIRECTIONAL */
+  float pos[3];
+  float dir[3]; /* unit */
+  float emission[3];
+  float cos_outer, cos_blend;
+} ibpt_desc_light_t;
+
+/* The environment before compilation. A map owns `rgb` (width * height
+ * RGB texels, top row first). */
+typedef struct {
+  uint32_t type; /* IBPT_ENV_NONE, _CONSTANT or _MAP */
+  float radiance[3]; /* constant: radiance; map: strength */
+  float rotation_degrees; /* about +y */
+  uint32_t width, height;
+  float *rgb;
+} ibpt_desc_env_t;
+
 /*
  * A parsed scene, in world space, before the BVH. Owns all its arrays;
  * free with ibpt_scene_desc_free().
@@ -72,6 +100,9 @@ typedef struct {
   uint32_t num_triangles, cap_triangles;
   ibpt_desc_sphere_t *spheres;
   uint32_t num_spheres, cap_spheres;
+  ibpt_desc_light_t *lights; /* punctual lights */
+  uint32_t num_lights;
+  ibpt_desc_env_t env;
 } ibpt_scene_desc_t;
 
 /*
@@ -137,6 +168,7 @@ typedef struct {
   const ibpt_bvh_node_t *nodes;
   const uint32_t *refs;
   const ibpt_light_t *lights;
+  const float *env_data;
 } ibpt_scene_blob_view_t;
 
 /* Fills `view` from a blob that ibpt_scene_validate() accepted. */

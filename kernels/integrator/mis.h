@@ -95,19 +95,18 @@ IBPT_DEVICE mis_vertex_t mis_vertex(IBPT_GLOBAL const ibpt_material_t *mat, cons
 }
 
 /*
- * For the segment from `v` to `next_p`: returns the ratio
+ * For the segment from `v` in unit direction `w`: returns the ratio
  * p(v -> back) / p(v -> next) of projected densities (1 at a delta
  * vertex), the solid-angle pdf of sampling the segment in `*pdf_sa`, and
  * its projected density (1 at a delta vertex) in `*pf_proj`.
  */
-IBPT_DEVICE float mis_segment_ratio(const mis_vertex_t *v, vec3 next_p, float *pdf_sa,
-                                    float *pf_proj) {
+IBPT_DEVICE float mis_segment_ratio_dir(const mis_vertex_t *v, vec3 w, float *pdf_sa,
+                                        float *pf_proj) {
   if (v->delta) {
     *pdf_sa = 0.0f;
     *pf_proj = 1.0f;
     return 1.0f;
   }
-  vec3 w = v3_normalize(v3_sub(next_p, v->p));
   float pdf, pdf_rev;
   bsdf_eval(v->mat, v->ns, v->ng, v->w_back, w, &pdf, &pdf_rev);
   if (!(pdf > 0.0f) || !(pdf_rev > 0.0f)) {
@@ -118,6 +117,12 @@ IBPT_DEVICE float mis_segment_ratio(const mis_vertex_t *v, vec3 next_p, float *p
   *pdf_sa = pdf;
   *pf_proj = mis_proj(pdf, cos_next);
   return mis_proj(pdf_rev, v->cos_back) / *pf_proj;
+}
+
+/* mis_segment_ratio_dir() for the segment from `v` to the point next_p. */
+IBPT_DEVICE float mis_segment_ratio(const mis_vertex_t *v, vec3 next_p, float *pdf_sa,
+                                    float *pf_proj) {
+  return mis_segment_ratio_dir(v, v3_normalize(v3_sub(next_p, v->p)), pdf_sa, pf_proj);
 }
 
 /*

@@ -34,12 +34,10 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
   float ul0 = rng_next(rng), ul1 = rng_next(rng), ul2 = rng_next(rng);
   float ud0 = rng_next(rng), ud1 = rng_next(rng);
   light_sample_t ls;
-  if (!light_sample(sc, ul0, ul1, ul2, &ls)) return;
-  MIS_RECORD_VERTEX(1, 0, ls.p, ls.n, ls.n, IBPT_NO_INDEX);
-  frame_t lf = frame_from_normal(ls.n);
-  vec3 wl = frame_to_world(lf, sample_cosine_hemisphere(ud0, ud1));
-  float cos_light = v3_dot(wl, ls.n);
-  if (!(cos_light > 0.0f)) return;
+  if (!light_sample_emit(sc, ul0, ul1, ul2, ud0, ud1, &ls)) return;
+  /* A light at infinity is recorded by its direction (toward it). */
+  MIS_RECORD_VERTEX(1, 0, ls.infinite ? v3_neg(ls.w) : ls.p, ls.n, ls.n, IBPT_NO_INDEX);
+  vec3 wl = ls.w;
 
   /* Squared count ratio (n_PT / n_LT)^2 of the view strategies. */
   float c2 = pp->n_lt > 0.0f ? mis_sq(pp->n_pt / pp->n_lt) : 0.0f;
@@ -47,40 +45,61 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
   float inv_paths = 1.0f / ((float)pp->width * (float)pp->height);
   float pix_area = camera_pixel_area(cam);
   ibpt_u32 max_depth = pp->max_depth;
+  int directional = sc->lights[ls.light].type == IBPT_LIGHT_DIRECTIONAL;
 
-  /* Emitted power per unit projected solid angle over the pdfs. */
-  vec3 beta = v3_scale(ls.le, IBPT_PI / ls.pdf_a);
+  /* What leaves along the ray over both densities: for an area light,
+   * emitted power per unit projected solid angle over the pdfs. */
+  vec3 beta = v3_scale(ls.le, 1.0f / (ls.pdf * ls.emit));
   /* Russian roulette compares the throughput with the one the path
    * started with (it carries power, not a fraction in [0, 1]). */
   float beta_scale = 1.0f / v3_max_component(beta);
   float t_float = 0.0f; /* T_{n-1} while the ray leaves v_n, n >= 2 */
   float t0 = 0.0f;      /* 1 / (p<-(v0, v1) G(v0, v1)) */
-  float end_scale = ls.pdf_a * MIS_EMISSION_PDF_PROJ; /* pLight p<-(v0, v1) */
+  /* pLight p<-(v0, v1); 0 for delta lights, which no view path hits. */
+  float end_scale = ls.delta ? 0.0f : ls.pdf * ls.emit;
   mis_vertex_t pv = {0}; /* v_n, waiting for the vertex its ray reaches */
   vec3 prev_p = ls.p; /* v_n: rays start lifted off it, distances do not */
-  ray_t ray = surface_spawn(sc, ls.p, ls.n, wl);
+  ray_t ray;
+  if (ls.infinite) {
+    /* The disk lies outside the scene: no lift. */
+    ray.o = ls.p;
+    ray.d = wl;
+  } else {
+    ray = surface_spawn(sc, ls.p, ls.n, wl);
+  }
 
   /* Explicit light path of one segment (LE, k = 1): the light point itself
    * connected to a lens point, the only way light tracing sees a light
-   * directly through a pinhole. */
-  {
+   * directly through a pinhole. A directional light has none (its one
+   * direction reaches a given lens point with probability 0). */
+  if (!directional) {
     float uq0 = rng_next(rng), uq1 = rng_next(rng);
     vec3 x0 = camera_sample_lens(cam, uq0, uq1);
-    vec3 d = v3_sub(ls.p, x0);
-    float d2 = v3_dot(d, d);
-    vec3 to_scene = v3_scale(d, 1.0f / ibpt_sqrt(d2));
-    float cos_l = -v3_dot(ls.n, to_scene);
+    vec3 to_scene, le = ls.le;
+    float d2 = 1.0f, cos_l = 1.0f, emit = ls.emit;
+    if (ls.infinite) {
+      to_scene = v3_neg(wl);
+    } else {
+      vec3 d = v3_sub(ls.p, x0);
+      d2 = v3_dot(d, d);
+      to_scene = v3_scale(d, 1.0f / ibpt_sqrt(d2));
+      le = light_eval_finite(sc, ls.light, ls.n, v3_neg(to_scene), &emit, &cos_l);
+      if (sc->lights[ls.light].type != IBPT_LIGHT_AREA) cos_l = 1.0f;
+    }
     float fx, fy;
-    if (d2 > 0.0f && cos_l > 0.0f && camera_film_coords(cam, x0, to_scene, &fx, &fy) &&
-        (++*nrays, scene_visible(sc, ls.p, ls.n, x0, cam->forward))) {
+    if (d2 > 0.0f && cos_l > 0.0f && !v3_is_black(le) &&
+        camera_film_coords(cam, x0, to_scene, &fx, &fy) &&
+        (++*nrays, ls.infinite ? scene_unoccluded(sc, x0, cam->forward, to_scene)
+                               : scene_visible(sc, ls.p, ls.n, x0, cam->forward))) {
       float cos0 = v3_dot(to_scene, cam->forward);
-      float g = cos0 * cos_l / d2; /* G(x0, x1), x1 on the light */
-      float r_vi = mis_camera_pdf_proj(cam, to_scene) * g / ls.pdf_a;
-      float r_li = p_lens > 0.0f ? MIS_EMISSION_PDF_PROJ * g / p_lens : 0.0f;
+      float gl = cos_l / d2;
+      float g = cos0 * gl; /* G(x0, x1), x1 on the light */
+      float r_vi = ls.delta ? 0.0f : mis_camera_pdf_proj(cam, to_scene) * g / ls.pdf;
+      float r_li = p_lens > 0.0f ? emit * g / p_lens : 0.0f;
       float w = mis_weight(mis_sq(r_li) + c2 * mis_sq(r_vi));
       MIS_RECORD_WEIGHT(MIS_LE, 1, x0, cam->forward, ls.light, w);
-      float scale = cos_l / (ls.pdf_a * d2 * pix_area * cos0 * cos0 * cos0) * w * inv_paths;
-      film_splat(film, pp->width, fx, fy, v3_scale(ls.le, scale));
+      float scale = gl / (ls.pdf * pix_area * cos0 * cos0 * cos0) * w * inv_paths;
+      film_splat(film, pp->width, fx, fy, v3_scale(le, scale));
     }
   }
 
@@ -96,16 +115,20 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
       vec3 x0 = v3_madd(ray.o, ray.d, tl);
       vec3 dl = v3_sub(x0, prev_p);
       float dl2 = v3_dot(dl, dl);
-      vec3 to_scene = v3_scale(dl, -1.0f / ibpt_sqrt(dl2));
+      vec3 to_scene = n == 0 && ls.infinite ? v3_neg(ray.d) : v3_scale(dl, -1.0f / ibpt_sqrt(dl2));
       float fx, fy;
       if (camera_film_coords(cam, x0, to_scene, &fx, &fy)) {
         float cos0 = v3_dot(to_scene, cam->forward);
         float p01 = mis_camera_pdf_proj(cam, to_scene);
         float r_le, r_v2;
         if (n == 0) {
-          float g = cos0 * -v3_dot(ls.n, to_scene) / dl2; /* G(x0, x1), x1 on the light */
-          r_le = p_lens / (MIS_EMISSION_PDF_PROJ * g);
-          r_v2 = mis_sq(p_lens * p01 / (ls.pdf_a * MIS_EMISSION_PDF_PROJ));
+          /* G(x0, x1), x1 on the light: cos0 alone at infinity. */
+          float g = ls.infinite ? cos0
+                                : cos0 * (sc->lights[ls.light].type == IBPT_LIGHT_AREA
+                                              ? -v3_dot(ls.n, to_scene)
+                                              : 1.0f) / dl2;
+          r_le = directional ? 0.0f : p_lens / (ls.emit * g);
+          r_v2 = ls.delta ? 0.0f : mis_sq(p_lens * p01 / (ls.pdf * ls.emit));
         } else {
           float pdf_sa, pf;
           float ratio = mis_segment_ratio(&pv, x0, &pdf_sa, &pf);
@@ -130,12 +153,18 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
      * the PT pass. */
     vec3 dp = v3_sub(s.p, prev_p);
     float dist2 = v3_dot(dp, dp);
-    vec3 w_l = dist2 > 0.0f ? v3_scale(dp, -1.0f / ibpt_sqrt(dist2)) : v3_neg(ray.d);
+    vec3 w_l = dist2 > 0.0f && !(n == 0 && ls.infinite) ? v3_scale(dp, -1.0f / ibpt_sqrt(dist2))
+                                                         : v3_neg(ray.d);
     float cos_in = ibpt_fabs(v3_dot(s.ng, w_l));
     MIS_RECORD_VERTEX(1, (int)n + 1, s.p, s.ng, s.ns, s.material);
     if (n == 0) {
-      cos_light = -v3_dot(ls.n, w_l);
-      t0 = dist2 / (MIS_EMISSION_PDF_PROJ * cos_light * cos_in);
+      if (ls.infinite) {
+        t0 = 1.0f / (ls.emit * cos_in);
+      } else {
+        float cos_light =
+            sc->lights[ls.light].type == IBPT_LIGHT_AREA ? -v3_dot(ls.n, w_l) : 1.0f;
+        t0 = dist2 / (ls.emit * cos_light * cos_in);
+      }
     } else {
       /* The segment v_n -> v_{n+1} is known: fold v_n into T. */
       float pdf_sa, pf;
@@ -170,7 +199,8 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
           float p_fwd = mis_proj(pf, cos_in); /* p->(v, v_prev) */
           float r_v2;
           if (n == 0)
-            r_v2 = mis_sq(p01 * g) * (mis_sq(t0) + mis_sq(p_fwd / end_scale));
+            r_v2 = mis_sq(p01 * g) *
+                   (mis_sq(t0) + (end_scale > 0.0f ? mis_sq(p_fwd / end_scale) : 0.0f));
           else
             r_v2 = t_float * mis_sq(p_fwd * p01 * g);
           float r_li = p_lens > 0.0f ? pf_rev * cos0 / (d2 * p_lens) : 0.0f;

@@ -19,6 +19,37 @@
  * enclosures (the furnace) still end; the estimator stays unbiased. */
 #define RR_MAX_SURVIVAL 0.95f
 
+/*
+ * The weighted radiance of a view path whose segment m leaves x_{m-1}
+ * (pending in *pv, or the lens when m is 1) in direction w and escapes to
+ * the environment: VI against VE (the environment's density for w) and
+ * the light strategies (emission from the disk of the bounding sphere).
+ */
+IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, vec3 w, ibpt_u32 m,
+                            const mis_vertex_t *pv, float s0, float s_float, float p01,
+                            float p_lens, int prev_delta, float c2, vec3 beta) {
+  vec3 le = env_radiance(sc, w);
+  if (v3_is_black(le)) return le;
+  MIS_RECORD_VERTEX(0, (int)m, w, v3_neg(w), v3_neg(w), IBPT_NO_INDEX);
+  float pl = light_env_pdf(sc, w), e = light_disk_pdf(sc);
+  float r_ve = 0.0f, r_l2;
+  if (m == 1) {
+    /* s0 with G(x0, y) = cos at the lens for a vertex at infinity. */
+    float s0e = 1.0f / (p01 * v3_dot(w, cam->forward));
+    r_l2 = mis_sq(pl * s0e) + (p_lens > 0.0f ? mis_sq(pl * e / (p_lens * p01)) : 0.0f);
+  } else {
+    float pdf_sa, pf;
+    float ratio = mis_segment_ratio_dir(pv, w, &pdf_sa, &pf);
+    float s_m = m == 2 ? mis_first_float(pv->delta, s0, pf, ratio, p_lens * p01)
+                       : mis_cap(s_float * mis_sq(ratio));
+    r_ve = prev_delta ? 0.0f : pl / pdf_sa;
+    r_l2 = s_m * mis_sq(pl * e);
+  }
+  float wt = mis_weight(mis_sq(r_ve) + c2 * r_l2);
+  MIS_RECORD_WEIGHT(MIS_VI, (int)m, w, v3_neg(w), sc->h->env.light, wt);
+  return v3_scale(v3_mul(beta, le), wt);
+}
+
 /* Radiance of one camera path through pixel `pixel`; adds the rays it
  * traces to *nrays. */
 IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
@@ -50,7 +81,13 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
   for (ibpt_u32 m = 1; m <= max_depth; m++) {
     hit_t hit;
     ++*nrays;
-    if (!scene_intersect(sc, ray, 0.0f, 3.0e38f, 0, &hit)) break;
+    if (!scene_intersect(sc, ray, 0.0f, 3.0e38f, 0, &hit)) {
+      /* Implicit view path (VI) to the environment (k = m). */
+      if (sc->h->env.type != IBPT_ENV_NONE)
+        radiance = v3_add(radiance, pt_env_hit(sc, cam, ray.d, m, &pv, s0, s_float, p01, p_lens,
+                                               prev_delta, c2, beta));
+      break;
+    }
     surface_t s = surface_at(sc, ray, &hit);
     /* Directions and distances between the vertices themselves (rays
      * start lifted off surfaces), so that both passes and the densities
@@ -99,33 +136,30 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
 
     /* Explicit view path (VE): connect x_m to a light point y (k = m+1). */
     light_sample_t ls;
-    if (!delta && light_sample(sc, ul0, ul1, ul2, &ls)) {
-      vec3 d = v3_sub(ls.p, s.p);
-      float d2 = v3_dot(d, d);
-      vec3 wi = v3_scale(d, 1.0f / ibpt_sqrt(d2));
-      float cos_l = -v3_dot(ls.n, wi);
-      if (cos_l > 0.0f && d2 > 0.0f) {
-        float pb, pb_rev;
-        vec3 f = bsdf_eval(mat, s.ns, s.ng, wo, wi, &pb, &pb_rev);
-        if (!v3_is_black(f) && (++*nrays, scene_visible(sc, s.p, s.ng, ls.p, ls.n))) {
-          float cos_out = ibpt_fabs(v3_dot(s.ng, wi));
-          float g = cos_out * cos_l / d2; /* G(x_m, y) */
-          float r_vi = pb * cos_l / (d2 * ls.pdf_a);
-          /* p<-(x_m, x_{m-1}), with the light side toward y. */
-          float p_rev = mis_proj(pb_rev, cos_in);
-          float r_l2;
-          if (m == 1) {
-            float li = p_lens > 0.0f ? mis_sq(p_rev / (p_lens * p01)) : 0.0f;
-            r_l2 = mis_sq(MIS_EMISSION_PDF_PROJ * g) * (mis_sq(s0) + li);
-          } else {
-            r_l2 = s_float * mis_sq(p_rev * MIS_EMISSION_PDF_PROJ * g);
-          }
-          float w = mis_weight(mis_sq(r_vi) + c2 * r_l2);
-          MIS_RECORD_WEIGHT(MIS_VE, (int)m + 1, ls.p, ls.n, ls.light, w);
-          float pl_sa = ls.pdf_a * d2 / cos_l;
-          vec3 c = v3_scale(v3_mul(f, ls.le), ibpt_fabs(v3_dot(wi, s.ns)) * w / pl_sa);
-          radiance = v3_add(radiance, v3_mul(beta, c));
+    if (!delta && light_sample(sc, s.p, ul0, ul1, ul2, &ls) && !v3_is_black(ls.le)) {
+      vec3 wi = ls.w;
+      float gl = ls.cos_l / ls.d2; /* the light's part of G; 1 at infinity */
+      float pb, pb_rev;
+      vec3 f = bsdf_eval(mat, s.ns, s.ng, wo, wi, &pb, &pb_rev);
+      if (!v3_is_black(f) &&
+          (++*nrays, ls.infinite ? scene_unoccluded(sc, s.p, s.ng, wi)
+                                 : scene_visible(sc, s.p, s.ng, ls.p, ls.n))) {
+        float cos_out = ibpt_fabs(v3_dot(s.ng, wi));
+        float eg = ls.emit * cos_out * gl; /* emission density times G(x_m, y) */
+        float r_vi = ls.delta ? 0.0f : pb * gl / ls.pdf;
+        /* p<-(x_m, x_{m-1}), with the light side toward y. */
+        float p_rev = mis_proj(pb_rev, cos_in);
+        float r_l2;
+        if (m == 1) {
+          float li = p_lens > 0.0f ? mis_sq(p_rev / (p_lens * p01)) : 0.0f;
+          r_l2 = mis_sq(eg) * (mis_sq(s0) + li);
+        } else {
+          r_l2 = s_float * mis_sq(p_rev * eg);
         }
+        float w = mis_weight(mis_sq(r_vi) + c2 * r_l2);
+        MIS_RECORD_WEIGHT(MIS_VE, (int)m + 1, ls.infinite ? wi : ls.p, ls.n, ls.light, w);
+        vec3 c = v3_scale(v3_mul(f, ls.le), ibpt_fabs(v3_dot(wi, s.ns)) * gl * w / ls.pdf);
+        radiance = v3_add(radiance, v3_mul(beta, c));
       }
     }
 

@@ -69,4 +69,11 @@ IBPT_DEVICE int scene_visible(const scene_t *sc, vec3 p, vec3 ng, vec3 q, vec3 n
   return !scene_intersect(sc, r, 0.0f, 1.0f, 1, &h);
 }
 
+/* 1 when nothing blocks the ray from p (normal ng) in direction w: the
+ * way to a light at infinity is free. */
+IBPT_DEVICE int scene_unoccluded(const scene_t *sc, vec3 p, vec3 ng, vec3 w) {
+  hit_t h;
+  return !scene_intersect(sc, surface_spawn(sc, p, ng, w), 0.0f, 3.0e38f, 1, &h);
+}
+
 #endif

@@ -1,7 +1,28 @@
 /*
- * Area lights: choosing a light in proportion to power, sampling a point
- * on it uniformly by area, the density of that choice, and emission.
- * Lights are one-sided Lambertian emitters.
+ * Lights: choosing one in proportion to power, sampling a connection to
+ * it (PT pass) or an emitted ray from it (LT pass), and the densities the
+ * MIS needs. Five kinds (IBPT_LIGHT_*):
+ *
+ *  - area: one-sided Lambertian emitters on primitives;
+ *  - point and spot: delta positions with a radiant intensity (a spot's
+ *    fades to 0 at its outer cone with Blender's smoothstep blend);
+ *  - directional: a delta direction with an irradiance;
+ *  - environment: radiance from infinitely far away, constant or an
+ *    equirectangular map sampled by luminance * sin(theta).
+ *
+ * Every light endpoint is described by two densities (mis.h uses them in
+ * place of the area light's):
+ *  - `pdf`, of the endpoint itself: per unit area for area lights
+ *    (choice / area), the choice probability alone for delta positions
+ *    and delta directions, and per unit solid angle of the direction for
+ *    the environment (choice * p(w));
+ *  - `emit`, of the next vertex from the light: per unit projected solid
+ *    angle for finite lights (1/pi area, 1/(4 pi) point, 1/(cone solid
+ *    angle) spot; a point light's "cosine" is 1), and per unit area of
+ *    the disk of the bounding sphere, 1/(pi R^2), for lights at infinity,
+ *    whose rays start on that disk, perpendicular to their direction.
+ * The geometric factor of the light's segment is cos_l cos / d^2 for
+ * finite lights (cos_l = 1 for point and spot) and cos alone at infinity.
  */
 #ifndef IBPT_LIGHT_LIGHT_H
 #define IBPT_LIGHT_LIGHT_H
@@ -9,13 +30,29 @@
 #include "../sample/sampling.h"
 #include "../util/scene_view.h"
 
+/* A light endpoint seen from a scene point x (a connection, PT pass) or
+ * an emitted ray (LT pass). */
 typedef struct {
-  vec3 p;       /* point on the light */
-  vec3 n;       /* its emitting normal */
-  vec3 le;      /* emitted radiance toward the front */
-  float pdf_a;  /* density per unit area, choice of the light included */
+  vec3 p;      /* finite lights: the point on the light; at infinity: the ray origin on the disk */
+  vec3 n;      /* area: emitting normal; others: the direction light leaves in */
+  vec3 w;      /* connection: unit direction from x toward the light; emission: the ray direction */
+  vec3 le;     /* radiance (area, environment), intensity (point, spot), irradiance (directional) */
+  float pdf;   /* endpoint density (see above) */
+  float emit;  /* emission density toward the next vertex (see above) */
+  float d2;    /* connection: squared distance, 1 at infinity */
+  float cos_l; /* connection: cosine at the light, 1 unless an area light */
   ibpt_u32 light;
+  int delta;    /* point, spot, directional: no implicit strategy */
+  int infinite; /* directional, environment */
 } light_sample_t;
+
+IBPT_DEVICE int light_type_delta(ibpt_u32 t) {
+  return t == IBPT_LIGHT_POINT || t == IBPT_LIGHT_SPOT || t == IBPT_LIGHT_DIRECTIONAL;
+}
+
+IBPT_DEVICE int light_type_infinite(ibpt_u32 t) {
+  return t == IBPT_LIGHT_DIRECTIONAL || t == IBPT_LIGHT_ENV;
+}
 
 /* Index of the light whose CDF interval holds u (binary search). */
 IBPT_DEVICE ibpt_u32 light_choose(const scene_t *sc, float u) {
@@ -30,42 +67,300 @@ IBPT_DEVICE ibpt_u32 light_choose(const scene_t *sc, float u) {
   return lo;
 }
 
-/* Density per unit area of having sampled a point on light `li`. */
+/* Density per unit area of having sampled a point on area light `li`. */
 IBPT_DEVICE float light_pdf_area(const scene_t *sc, ibpt_u32 li) {
   IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
   return l->area > 0.0f ? l->pdf_select / l->area : 0.0f;
 }
 
-/* Samples a light point; returns 0 when the scene has no lights. */
-IBPT_DEVICE int light_sample(const scene_t *sc, float u0, float u1, float u2,
-                             light_sample_t *ls) {
-  if (sc->h->num_lights == 0 || !(sc->h->total_power > 0.0f)) return 0;
-  ibpt_u32 li = light_choose(sc, u0);
+/* Emission density per unit disk area of a light at infinity. */
+IBPT_DEVICE float light_disk_pdf(const scene_t *sc) {
+  float r = sc->h->bound_radius;
+  return 1.0f / (IBPT_PI * r * r);
+}
+
+/* ---- Environment ---- */
+
+/* Index of the interval of an (n+1)-float CDF holding u, clamped. */
+IBPT_DEVICE ibpt_u32 env_cdf_find(IBPT_GLOBAL const float *cdf, ibpt_u32 n, float u) {
+  ibpt_u32 lo = 0, hi = n - 1;
+  while (lo < hi) {
+    ibpt_u32 mid = (lo + hi) >> 1;
+    if (u < cdf[mid + 1])
+      hi = mid;
+    else
+      lo = mid + 1;
+  }
+  return lo;
+}
+
+/*
+ * Map coordinates of a world direction (unit): the rotation about +y is
+ * undone, then u = 1/2 + atan2(x, -z) / (2 pi), v = acos(y) / pi (v = 0
+ * is the top row, +y; u = 1/2 the centre column, -z).
+ */
+IBPT_DEVICE void env_dir_to_uv(IBPT_GLOBAL const ibpt_env_t *e, vec3 w, float *u, float *v) {
+  float x = e->cos_rot * w.x - e->sin_rot * w.z;
+  float z = e->sin_rot * w.x + e->cos_rot * w.z;
+  float y = ibpt_fmin(1.0f, ibpt_fmax(-1.0f, w.y));
+  *u = 0.5f + ibpt_atan2(x, -z) * (0.5f * IBPT_INV_PI);
+  *v = ibpt_acos(y) * IBPT_INV_PI;
+}
+
+/* The world direction of map coordinates (u, v); the inverse of the
+ * above. */
+IBPT_DEVICE vec3 env_uv_to_dir(IBPT_GLOBAL const ibpt_env_t *e, float u, float v) {
+  float theta = IBPT_PI * v, phi = 2.0f * IBPT_PI * (u - 0.5f);
+  float st = ibpt_sin(theta);
+  float x = st * ibpt_sin(phi), y = ibpt_cos(theta), z = -st * ibpt_cos(phi);
+  return v3(e->cos_rot * x + e->sin_rot * z, y, -e->sin_rot * x + e->cos_rot * z);
+}
+
+/* The texel holding (u, v), clamped into the map. */
+IBPT_DEVICE void env_texel(IBPT_GLOBAL const ibpt_env_t *e, float u, float v, ibpt_u32 *i,
+                           ibpt_u32 *j) {
+  float fi = u * (float)e->width, fj = v * (float)e->height;
+  *i = fi <= 0.0f ? 0u : (fi >= (float)(e->width - 1) ? e->width - 1 : (ibpt_u32)fi);
+  *j = fj <= 0.0f ? 0u : (fj >= (float)(e->height - 1) ? e->height - 1 : (ibpt_u32)fj);
+}
+
+/* Density per unit (u, v) of texel (i, j) under the 2D distribution. */
+IBPT_DEVICE float env_texel_pdf(const scene_t *sc, ibpt_u32 i, ibpt_u32 j) {
+  IBPT_GLOBAL const ibpt_env_t *e = &sc->h->env;
+  ibpt_u32 w = e->width, h = e->height;
+  IBPT_GLOBAL const float *marg = sc->env_data + (ibpt_u32)(w * h * 3u);
+  IBPT_GLOBAL const float *cond = marg + h + 1u + j * (w + 1u);
+  return (marg[j + 1] - marg[j]) * (float)h * (cond[i + 1] - cond[i]) * (float)w;
+}
+
+/* Radiance arriving from direction w (unit, pointing away from the
+ * scene). */
+IBPT_DEVICE vec3 env_radiance(const scene_t *sc, vec3 w) {
+  IBPT_GLOBAL const ibpt_env_t *e = &sc->h->env;
+  vec3 s = v3_gload(e->radiance);
+  if (e->type != IBPT_ENV_MAP) return e->type == IBPT_ENV_CONSTANT ? s : v3_splat(0.0f);
+  float u, v;
+  ibpt_u32 i, j;
+  env_dir_to_uv(e, w, &u, &v);
+  env_texel(e, u, v, &i, &j);
+  return v3_mul(s, v3_gload(sc->env_data + 3u * (j * e->width + i)));
+}
+
+/* Solid-angle density of sampling direction w, the light's choice left
+ * out. */
+IBPT_DEVICE float env_pdf(const scene_t *sc, vec3 w) {
+  IBPT_GLOBAL const ibpt_env_t *e = &sc->h->env;
+  if (e->type != IBPT_ENV_MAP) return 0.25f * IBPT_INV_PI;
+  float u, v;
+  ibpt_u32 i, j;
+  env_dir_to_uv(e, w, &u, &v);
+  env_texel(e, u, v, &i, &j);
+  float st = ibpt_sin(IBPT_PI * v);
+  return st > 0.0f ? env_texel_pdf(sc, i, j) / (2.0f * IBPT_PI * IBPT_PI * st) : 0.0f;
+}
+
+/* Samples a direction toward the environment; returns its solid-angle
+ * density (0: nothing sampled). */
+IBPT_DEVICE float env_sample(const scene_t *sc, float u1, float u2, vec3 *w) {
+  IBPT_GLOBAL const ibpt_env_t *e = &sc->h->env;
+  if (e->type != IBPT_ENV_MAP) {
+    *w = sample_uniform_sphere(u1, u2);
+    return 0.25f * IBPT_INV_PI;
+  }
+  ibpt_u32 wd = e->width, h = e->height;
+  IBPT_GLOBAL const float *marg = sc->env_data + (ibpt_u32)(wd * h * 3u);
+  ibpt_u32 j = env_cdf_find(marg, h, u1);
+  float dm = marg[j + 1] - marg[j];
+  float fv = dm > 0.0f ? ibpt_fmin(1.0f, ibpt_fmax(0.0f, (u1 - marg[j]) / dm)) : 0.5f;
+  IBPT_GLOBAL const float *cond = marg + h + 1u + j * (wd + 1u);
+  ibpt_u32 i = env_cdf_find(cond, wd, u2);
+  float dc = cond[i + 1] - cond[i];
+  float fu = dc > 0.0f ? ibpt_fmin(1.0f, ibpt_fmax(0.0f, (u2 - cond[i]) / dc)) : 0.5f;
+  float u = ((float)i + fu) / (float)wd, v = ((float)j + fv) / (float)h;
+  *w = env_uv_to_dir(e, u, v);
+  /* The density of the texel the direction falls in, as env_pdf() finds
+   * it, so that both passes agree on it. */
+  return env_pdf(sc, *w);
+}
+
+/* ---- Punctual lights ---- */
+
+/* A spot's falloff for a direction w leaving it (unit): 0 outside the
+ * outer cone, a smoothstep over cos_blend in cosine inside its edge. */
+IBPT_DEVICE float spot_falloff(IBPT_GLOBAL const ibpt_light_t *l, vec3 w) {
+  float t = v3_dot(w, v3_gload(l->dir)) - l->cos_outer;
+  if (!(t > 0.0f)) return 0.0f;
+  if (t >= l->cos_blend) return 1.0f;
+  float x = t / l->cos_blend;
+  return x * x * (3.0f - 2.0f * x);
+}
+
+/*
+ * What finite light `li` emits from its point (normal n for area lights)
+ * in direction w (unit, leaving the light): radiance or intensity, the
+ * emission density `*emit` of that direction and the cosine `*cos_l` at
+ * the light (1 for point and spot).
+ */
+IBPT_DEVICE vec3 light_eval_finite(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w, float *emit,
+                                   float *cos_l) {
   IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
-  ibpt_u32 prim = l->prim;
+  vec3 e = v3_gload(l->emission);
+  if (l->type == IBPT_LIGHT_AREA) {
+    *cos_l = v3_dot(n, w);
+    *emit = IBPT_INV_PI;
+    return *cos_l > 0.0f ? e : v3_splat(0.0f);
+  }
+  *cos_l = 1.0f;
+  if (l->type == IBPT_LIGHT_POINT) {
+    *emit = 0.25f * IBPT_INV_PI;
+    return e;
+  }
+  float f = spot_falloff(l, w);
+  *emit = f > 0.0f ? 1.0f / (2.0f * IBPT_PI * (1.0f - l->cos_outer)) : 0.0f;
+  return v3_scale(e, f);
+}
+
+/* Radiance leaving area light `li` with normal n in direction w (unit). */
+IBPT_DEVICE vec3 light_emission(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w) {
+  if (v3_dot(n, w) <= 0.0f) return v3_splat(0.0f);
+  return v3_gload(sc->lights[li].emission);
+}
+
+/* A point on light li's primitive, uniform by area, and its normal. */
+IBPT_DEVICE void light_area_point(const scene_t *sc, ibpt_u32 li, float u1, float u2, vec3 *p,
+                                  vec3 *n) {
+  ibpt_u32 prim = sc->lights[li].prim;
   if (prim & IBPT_PRIM_SPHERE_BIT) {
     IBPT_GLOBAL const ibpt_sphere_t *s = &sc->spheres[prim & ~IBPT_PRIM_SPHERE_BIT];
     vec3 dir = sample_uniform_sphere(u1, u2);
-    ls->p = v3_madd(v3_gload(s->center), dir, s->radius);
-    ls->n = s->flip ? v3_neg(dir) : dir;
+    *p = v3_madd(v3_gload(s->center), dir, s->radius);
+    *n = s->flip ? v3_neg(dir) : dir;
   } else {
     IBPT_GLOBAL const ibpt_triangle_t *t = &sc->triangles[prim];
     float b1, b2;
     sample_triangle(u1, u2, &b1, &b2);
     vec3 e1 = v3_gload(t->e1), e2 = v3_gload(t->e2);
-    ls->p = v3_add(v3_gload(t->v0), v3_add(v3_scale(e1, b1), v3_scale(e2, b2)));
-    ls->n = v3_normalize(v3_cross(e1, e2));
+    *p = v3_add(v3_gload(t->v0), v3_add(v3_scale(e1, b1), v3_scale(e2, b2)));
+    *n = v3_normalize(v3_cross(e1, e2));
   }
-  ls->le = v3_gload(l->emission);
-  ls->pdf_a = light_pdf_area(sc, li);
-  ls->light = li;
-  return ls->pdf_a > 0.0f;
 }
 
-/* Radiance leaving a light with normal n in direction w (unit). */
-IBPT_DEVICE vec3 light_emission(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w) {
-  if (v3_dot(n, w) <= 0.0f) return v3_splat(0.0f);
-  return v3_gload(sc->lights[li].emission);
+/* The endpoint density of the environment for direction w. */
+IBPT_DEVICE float light_env_pdf(const scene_t *sc, vec3 w) {
+  return sc->lights[sc->h->env.light].pdf_select * env_pdf(sc, w);
+}
+
+/* Chooses a light from u0 and fills the sample's light, delta and
+ * infinite fields; NULL when the scene has no lights. */
+IBPT_DEVICE IBPT_GLOBAL const ibpt_light_t *light_pick(const scene_t *sc, float u0,
+                                                       light_sample_t *ls) {
+  if (sc->h->num_lights == 0 || !(sc->h->total_power > 0.0f)) return 0;
+  ls->light = light_choose(sc, u0);
+  IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[ls->light];
+  ls->delta = light_type_delta(l->type);
+  ls->infinite = light_type_infinite(l->type);
+  ls->d2 = 1.0f;
+  ls->cos_l = 1.0f;
+  return l;
+}
+
+/* For a light at infinity: the direction toward it (sampled from (u1,
+ * u2) for the environment), what arrives from there and the endpoint
+ * density. */
+IBPT_DEVICE vec3 light_infinite_dir(const scene_t *sc, IBPT_GLOBAL const ibpt_light_t *l,
+                                    float u1, float u2, light_sample_t *ls) {
+  vec3 w;
+  if (l->type == IBPT_LIGHT_DIRECTIONAL) {
+    w = v3_neg(v3_gload(l->dir));
+    ls->le = v3_gload(l->emission);
+    ls->pdf = l->pdf_select;
+  } else {
+    float pw = env_sample(sc, u1, u2, &w);
+    ls->le = env_radiance(sc, w);
+    ls->pdf = l->pdf_select * pw;
+  }
+  ls->emit = light_disk_pdf(sc);
+  return w;
+}
+
+/*
+ * Samples a connection from scene point x to a light (PT pass). Fills
+ * everything in *ls for the direction toward the light; returns 0 when
+ * nothing was sampled (no lights, zero density, x at the light).
+ */
+IBPT_DEVICE int light_sample(const scene_t *sc, vec3 x, float u0, float u1, float u2,
+                             light_sample_t *ls) {
+  IBPT_GLOBAL const ibpt_light_t *l = light_pick(sc, u0, ls);
+  if (!l) return 0;
+  ibpt_u32 li = ls->light;
+  if (ls->infinite) {
+    ls->w = light_infinite_dir(sc, l, u1, u2, ls);
+    ls->n = v3_neg(ls->w);
+    ls->p = v3_madd(x, ls->w, 2.0f * sc->h->bound_radius);
+    return ls->pdf > 0.0f;
+  }
+  if (l->type == IBPT_LIGHT_AREA) {
+    light_area_point(sc, li, u1, u2, &ls->p, &ls->n);
+    ls->pdf = light_pdf_area(sc, li);
+  } else {
+    ls->p = v3_gload(l->pos);
+    ls->pdf = l->pdf_select;
+  }
+  vec3 d = v3_sub(ls->p, x);
+  ls->d2 = v3_dot(d, d);
+  if (!(ls->d2 > 0.0f)) return 0;
+  ls->w = v3_scale(d, 1.0f / ibpt_sqrt(ls->d2));
+  if (l->type != IBPT_LIGHT_AREA) ls->n = v3_neg(ls->w);
+  ls->le = light_eval_finite(sc, li, ls->n, v3_neg(ls->w), &ls->emit, &ls->cos_l);
+  return ls->pdf > 0.0f && ls->cos_l > 0.0f;
+}
+
+/*
+ * Samples an emitted ray (LT pass) from (u0 .. u4): origin ls->p,
+ * direction ls->w, ls->n the normal to lift the origin along (area) or
+ * the direction itself, ls->le what leaves along it, and both densities.
+ * Returns 0 when nothing was sampled.
+ */
+IBPT_DEVICE int light_sample_emit(const scene_t *sc, float u0, float u1, float u2, float u3,
+                                  float u4, light_sample_t *ls) {
+  IBPT_GLOBAL const ibpt_light_t *l = light_pick(sc, u0, ls);
+  if (!l) return 0;
+  ibpt_u32 li = ls->light;
+  if (ls->infinite) {
+    /* A direction w0 toward the light, then a ray along -w0 from the disk
+     * of radius R facing it, centred R from the bounding sphere's centre. */
+    vec3 w0 = light_infinite_dir(sc, l, u1, u2, ls);
+    float r = sc->h->bound_radius;
+    frame_t f = frame_from_normal(w0);
+    vec3 dk = sample_disk_concentric(u3, u4);
+    vec3 c = v3_madd(v3_gload(sc->h->bound_center), w0, r);
+    ls->p = v3_add(c, v3_add(v3_scale(f.t, dk.x * r), v3_scale(f.b, dk.y * r)));
+    ls->w = v3_neg(w0);
+    ls->n = ls->w;
+    return ls->pdf > 0.0f;
+  }
+  if (l->type == IBPT_LIGHT_AREA) {
+    light_area_point(sc, li, u1, u2, &ls->p, &ls->n);
+    ls->pdf = light_pdf_area(sc, li);
+    frame_t lf = frame_from_normal(ls->n);
+    ls->w = frame_to_world(lf, sample_cosine_hemisphere(u3, u4));
+  } else {
+    ls->p = v3_gload(l->pos);
+    ls->pdf = l->pdf_select;
+    vec3 d = sample_uniform_sphere(u3, u4);
+    if (l->type == IBPT_LIGHT_SPOT) {
+      /* Uniform within the outer cone about the axis. */
+      float z = 1.0f - u3 * (1.0f - l->cos_outer);
+      float sr = ibpt_sqrt(ibpt_fmax(0.0f, 1.0f - z * z)), phi = 2.0f * IBPT_PI * u4;
+      frame_t af = frame_from_normal(v3_gload(l->dir));
+      d = frame_to_world(af, v3(sr * ibpt_cos(phi), sr * ibpt_sin(phi), z));
+    }
+    ls->w = d;
+    ls->n = d;
+  }
+  float cos_l;
+  ls->le = light_eval_finite(sc, li, ls->n, ls->w, &ls->emit, &cos_l);
+  return ls->pdf > 0.0f && ls->emit > 0.0f && cos_l > 0.0f;
 }
 
 #endif

@@ -16,7 +16,7 @@
 /* "IBPS" in little-endian byte order. */
 #define IBPT_SCENE_MAGIC 0x53504249u
 /* Bumped whenever any struct below or the blob layout changes. */
-#define IBPT_SCENE_VERSION 2u
+#define IBPT_SCENE_VERSION 3u
 
 #define IBPT_MAT_DIFFUSE 0u
 #define IBPT_MAT_MIRROR 1u
@@ -32,6 +32,21 @@
 /* Entries of the traversal stack in the kernel; the scene compiler and the
  * blob validation make sure no tree needs more. */
 #define IBPT_BVH_STACK 64u
+
+/* Kinds of light (ibpt_light_t.type). Point, spot and directional lights
+ * are delta lights: nothing can hit them (no implicit strategy). The
+ * environment and directional lights lie at infinity. */
+#define IBPT_LIGHT_AREA 0u
+#define IBPT_LIGHT_POINT 1u
+#define IBPT_LIGHT_SPOT 2u
+#define IBPT_LIGHT_DIRECTIONAL 3u
+#define IBPT_LIGHT_ENV 4u
+#define IBPT_LIGHT_TYPES 5u
+
+/* Kinds of environment (ibpt_env_t.type). */
+#define IBPT_ENV_NONE 0u
+#define IBPT_ENV_CONSTANT 1u
+#define IBPT_ENV_MAP 2u
 
 #define IBPT_TECH_PT 0u
 #define IBPT_TECH_LT 1u
@@ -84,15 +99,43 @@ typedef struct {
   ibpt_u32 count[4];
 } ibpt_bvh_node_t;
 
-/* An emitting primitive. Lights are chosen in proportion to power. */
+/*
+ * A light. Lights are chosen in proportion to power. `emission` is, by
+ * type: area, radiance; point and spot, radiant intensity (W/sr); 
+ * directional, irradiance on a surface facing it (W/m^2); environment,
+ * unused (the radiance is in ibpt_env_t).
+ */
 typedef struct {
-  float emission[3]; /* radiance */
-  ibpt_u32 prim;     /* primitive reference (with IBPT_PRIM_SPHERE_BIT) */
-  float area;
+  float emission[3];
+  ibpt_u32 prim;    /* area: primitive reference (with IBPT_PRIM_SPHERE_BIT); else IBPT_NO_INDEX */
+  float area;       /* area lights; 0 for the others */
   float pdf_select; /* probability of choosing this light */
   float cdf;        /* sum of pdf_select over lights 0..this one */
-  ibpt_u32 pad;
+  ibpt_u32 type;    /* IBPT_LIGHT_* */
+  float pos[3];     /* point, spot: position */
+  float cos_outer;  /* spot: cosine of the outer half-angle (no light beyond) */
+  float dir[3];     /* spot: unit axis; directional: unit direction the light travels */
+  float cos_blend;  /* spot: width in cosine of the smooth edge, (1 - cos_outer) * blend */
 } ibpt_light_t;
+
+/*
+ * The environment: radiance arriving from infinitely far away, constant
+ * or an equirectangular map (see docs/scene-format.md for the mapping).
+ * A map's data are `width * height` RGB texels (top row first), then the
+ * marginal CDF over rows (height + 1 floats, from 0 to 1), then one
+ * conditional CDF per row (width + 1 floats each), of luminance times
+ * sin(theta): the 2D piecewise-constant distribution that directions are
+ * sampled from.
+ */
+typedef struct {
+  ibpt_u32 type;     /* IBPT_ENV_* */
+  ibpt_u32 light;    /* its index in the light table */
+  ibpt_u32 width, height; /* map texels; 0 for a constant */
+  float radiance[3]; /* constant: radiance; map: strength per channel */
+  float cos_rot;     /* rotation about +y */
+  float sin_rot;
+  ibpt_u32 pad[3];
+} ibpt_env_t;
 
 /* Thin-lens camera; the film lies at unit distance along `forward`. */
 typedef struct {
@@ -122,9 +165,14 @@ typedef struct {
   ibpt_u32 num_refs, off_refs;
   ibpt_u32 num_lights, off_lights;
   ibpt_u32 max_depth, rr_depth;
-  float total_power;  /* sum over lights of luminance * area * pi */
+  float total_power;  /* sum over lights of their luminous power */
   float scene_extent; /* largest coordinate magnitude, for ray offsets */
-  ibpt_u32 pad[2];
+  ibpt_u32 num_env_data, off_env_data; /* floats of the environment map */
+  /* A sphere around every primitive and the lens: lights at infinity
+   * emit from a disk of this radius that covers it. */
+  float bound_center[3];
+  float bound_radius;
+  ibpt_env_t env;
   ibpt_camera_t camera;
 } ibpt_scene_header_t;
 
@@ -151,9 +199,10 @@ IBPT_STATIC_ASSERT(sizeof(ibpt_triangle_t) == 48, triangle_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_tri_normals_t) == 48, tri_normals_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_sphere_t) == 32, sphere_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 128, bvh_node_size);
-IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 32, light_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 64, light_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_env_t) == 48, env_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_camera_t) == 80, camera_size);
-IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 96 + 80, scene_header_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 112 + 48 + 80, scene_header_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 48, pass_params_size);
 
 #endif

@@ -16,6 +16,7 @@ typedef struct {
   IBPT_GLOBAL const ibpt_bvh_node_t *nodes;
   IBPT_GLOBAL const ibpt_u32 *refs;
   IBPT_GLOBAL const ibpt_light_t *lights;
+  IBPT_GLOBAL const float *env_data;
   float ray_eps; /* offset that lifts ray origins off surfaces */
 } scene_t;
 
@@ -29,6 +30,7 @@ IBPT_DEVICE scene_t scene_view(IBPT_GLOBAL const unsigned char *blob) {
   s.nodes = (IBPT_GLOBAL const ibpt_bvh_node_t *)(blob + s.h->off_nodes);
   s.refs = (IBPT_GLOBAL const ibpt_u32 *)(blob + s.h->off_refs);
   s.lights = (IBPT_GLOBAL const ibpt_light_t *)(blob + s.h->off_lights);
+  s.env_data = (IBPT_GLOBAL const float *)(blob + s.h->off_env_data);
   /* Float intersection error grows with coordinate magnitude; 2^-15 of
    * the scene's extent stays well above it (about 2^-21 relative for a
    * triangle test) and well below any feature size of a sane scene. */
