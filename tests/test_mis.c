@@ -126,14 +126,12 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
     delta_km1 = bsdf_is_delta(&g_sc->materials[X[k - 1].material]);
     delta_1 = bsdf_is_delta(&g_sc->materials[X[1].material]);
   }
-  /* Delta lights cannot be hit (no VI); a directional light's one
-   * direction cannot be connected to the lens (no LE of one segment). */
+  /* Delta lights cannot be hit (no VI) and are not seen directly (no
+   * strategy makes their paths of one segment). */
   p[MIS_VI] = delta_pos ? 0.0 : fwd * a_k;
   p[MIS_VE] = (k >= 2 && !delta_km1) ? fwd * p_light : 0.0;
-  p[MIS_LE] = ((k == 1 && l->type != IBPT_LIGHT_DIRECTIONAL) || (k >= 2 && !delta_1))
-                  ? rev * p_lens
-                  : 0.0;
-  p[MIS_LI] = r > 0 ? rev * a_0 : 0.0;
+  p[MIS_LE] = (k == 1 ? !delta_pos : !delta_1) ? rev * p_lens : 0.0;
+  p[MIS_LI] = r > 0 && !(k == 1 && delta_pos) ? rev * a_0 : 0.0;
 }
 
 void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt_u32 light,

@@ -80,7 +80,9 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
       if (t < ntiles && skip[t]) continue;
       double mean, se;
       batch_stats(tile, BATCHES, (ntiles + 1) * 3, 3 * t + c, &mean, &se);
-      double z = (mean - 1.0) / se;
+      /* A tile that sees only a constant environment directly is exactly
+       * 1 in every batch under pt (VI with weight 1): no error bar. */
+      double z = se > 0 ? (mean - 1.0) / se : (fabs(mean - 1.0) < 1e-6 ? 0.0 : 1e9);
       if (fabs(z) > fabs(worst)) worst = z;
       if (t == ntiles || t == 0)
         printf("furnace %s %s channel %d: image mean %.5f +- %.5f (z = %.2f)\n", scene,
@@ -100,6 +102,111 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
   free(tile);
   free(rgb);
   free(skip);
+  free(blob.base);
+}
+
+/* Blender's spot falloff, written out again from its definition for the
+ * analytic test: smoothstep over (1 - cos(outer)) * blend in cosine above
+ * cos(outer), with blend = 1 - inner / outer (its glTF importer). */
+static double spot_reference(double cos_theta, double outer_deg, double inner_deg) {
+  double co = cos(outer_deg * M_PI / 180.0);
+  double smooth = (1.0 - co) * (1.0 - inner_deg / outer_deg);
+  double t = cos_theta - co;
+  if (t <= 0) return 0;
+  if (t >= smooth) return 1;
+  double x = t / smooth;
+  return x * x * (3 - 2 * x);
+}
+
+/* A punctual light over the plane y = 0 of albedo 0.5, seen from above:
+ * the radiance at x is albedo / pi * I f(w) cos / r^2 (f the spot
+ * falloff, 1 for a point light), averaged over each pixel's footprint. */
+typedef struct {
+  const char *scene;
+  double pos[3], intensity[3], axis[3];
+  double outer, inner; /* spot half-angles in degrees; outer 0: a point light */
+} punctual_case_t;
+
+static double punctual_radiance(const punctual_case_t *pc, const double x[3], int c) {
+  double d[3] = {x[0] - pc->pos[0], x[1] - pc->pos[1], x[2] - pc->pos[2]};
+  double r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2], r = sqrt(r2);
+  double f = 1;
+  if (pc->outer > 0) {
+    double al = sqrt(pc->axis[0] * pc->axis[0] + pc->axis[1] * pc->axis[1] + pc->axis[2] * pc->axis[2]);
+    double ct = (d[0] * pc->axis[0] + d[1] * pc->axis[1] + d[2] * pc->axis[2]) / (r * al);
+    f = spot_reference(ct, pc->outer, pc->inner);
+  }
+  double cos_plane = pc->pos[1] / r;
+  return 0.5 / M_PI * pc->intensity[c] * f * cos_plane / r2;
+}
+
+/*
+ * Renders BATCHES batches and compares every 4x4-pixel tile, per channel,
+ * with the analytic radiance averaged over the tile (8x8 film points per
+ * pixel through the pinhole): within TOL_SE standard errors, each error
+ * bar below 3% of the tile's value (or 0.003 where it is dark).
+ */
+static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+                          const punctual_case_t *pc, uint32_t spp_per_batch) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), pc->scene);
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 0, 0, &blob), 0);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  camera_t cam = camera_load(&sc);
+  uint32_t w = cam.width, hh = cam.height, tiles_x = w / 4, ntiles = tiles_x * (hh / 4);
+  double *expect = calloc((size_t)ntiles * 3, sizeof(double));
+  for (uint32_t y = 0; y < hh; y++)
+    for (uint32_t x = 0; x < w; x++)
+      for (int sy = 0; sy < 8; sy++)
+        for (int sx = 0; sx < 8; sx++) {
+          vec3 d = camera_film_dir(&cam, x + (sx + 0.5f) / 8, y + (sy + 0.5f) / 8);
+          double t = -(double)cam.origin.y / d.y;
+          double q[3] = {cam.origin.x + t * d.x, 0.0, cam.origin.z + t * d.z};
+          for (int c = 0; c < 3; c++)
+            expect[3 * ((y / 4) * tiles_x + x / 4) + c] += punctual_radiance(pc, q, c) / (64.0 * 16.0);
+        }
+  double *tile = calloc((size_t)BATCHES * ntiles * 3, sizeof(double));
+  float *rgb = malloc(sizeof(float) * w * hh * 3);
+  for (int b = 0; b < BATCHES; b++) {
+    ibpt_render_result_t r;
+    ASSERT_EQ_INT(render_blob(devs, ndev, &blob, tech, spp_per_batch, 7000 + (uint32_t)b, &r), 0);
+    ibpt_render_result_image(&r, rgb, NULL, NULL);
+    ASSERT_EQ_INT(r.dropped, 0);
+    for (uint32_t y = 0; y < hh; y++)
+      for (uint32_t x = 0; x < w; x++)
+        for (int c = 0; c < 3; c++)
+          tile[((size_t)b * ntiles + (y / 4) * tiles_x + x / 4) * 3 + c] +=
+              rgb[3 * ((size_t)y * w + x) + c] / 16.0;
+    ibpt_render_result_free(&r);
+  }
+  const char *tn = tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt";
+  double worst = 0, lit = 0;
+  for (uint32_t t = 0; t < ntiles * 3; t++) {
+    double mean, se;
+    batch_stats(tile, BATCHES, (size_t)ntiles * 3, t, &mean, &se);
+    double e = expect[t];
+    if (e > 1e-3) lit++;
+    if (!(se < 0.03 * e + 0.003))
+      fprintf(stderr, "%s %s: tile %u channel %u: standard error %.5f too large for %.5f\n",
+              pc->scene, tn, t / 3, t % 3, se, e);
+    ASSERT(se < 0.03 * e + 0.003);
+    double z = se > 0 ? (mean - e) / se : (mean == e ? 0 : 1e9);
+    if (getenv("IBPT_TEST_VERBOSE") && fabs(z) > 2.5)
+      printf("  tile %u channel %u: %.5f +- %.5f, analytic %.5f (z = %.2f)\n", t / 3, t % 3, mean, se, e, z);
+    if (fabs(z) > fabs(worst)) worst = z;
+    if (!(fabs(z) <= TOL_SE))
+      fprintf(stderr, "%s %s: tile %u channel %u: %.5f +- %.5f, analytic %.5f (z = %.2f)\n",
+              pc->scene, tn, t / 3, t % 3, mean, se, e, z);
+    ASSERT(fabs(z) <= TOL_SE);
+  }
+  /* The test must see light: most tiles are lit. */
+  ASSERT(lit > ntiles);
+  printf("%s %s: %u tiles x 3 channels match the analytic irradiance within %.1f standard errors "
+         "(worst %.2f)\n", pc->scene, tn, ntiles, TOL_SE, worst);
+  free(expect);
+  free(tile);
+  free(rgb);
   free(blob.base);
 }
 
@@ -145,6 +252,20 @@ int main(void) {
   test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 16, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05);
+  /* Lights at infinity: a white scene inside a constant environment of
+   * radiance 1 is 1 everywhere. */
+  test_furnace(devs, ndev, IBPT_RENDER_PT, "env-furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_RENDER_LT, "env-furnace.json", 16, 0.05);
+  test_furnace(devs, ndev, IBPT_RENDER_IBPT, "env-furnace.json", 4, 0.05);
+  /* Delta lights against the analytic irradiance (the inputs of
+   * scenes/point-light.json and scenes/spot-light.json). */
+  const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0};
+  const punctual_case_t spot = {"spot-light.json", {0, 1.2, 0}, {3, 3, 3}, {0.2, -1, 0}, 40, 20};
+  const ibpt_render_technique_t techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
+  for (int t = 0; t < 3; t++) {
+    test_punctual(devs, ndev, techs[t], &point, 8);
+    test_punctual(devs, ndev, techs[t], &spot, 8);
+  }
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");
   return 0;

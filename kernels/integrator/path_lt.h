@@ -45,7 +45,6 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
   float inv_paths = 1.0f / ((float)pp->width * (float)pp->height);
   float pix_area = camera_pixel_area(cam);
   ibpt_u32 max_depth = pp->max_depth;
-  int directional = sc->lights[ls.light].type == IBPT_LIGHT_DIRECTIONAL;
 
   /* What leaves along the ray over both densities: for an area light,
    * emitted power per unit projected solid angle over the pdfs. */
@@ -70,9 +69,11 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
 
   /* Explicit light path of one segment (LE, k = 1): the light point itself
    * connected to a lens point, the only way light tracing sees a light
-   * directly through a pinhole. A directional light has none (its one
-   * direction reaches a given lens point with probability 0). */
-  if (!directional) {
+   * directly through a pinhole. Delta lights are not seen directly (their
+   * image would be a Dirac on the film, which view paths cannot make;
+   * Blender does not show them either), so they have no paths of one
+   * segment at all. */
+  if (!ls.delta) {
     float uq0 = rng_next(rng), uq1 = rng_next(rng);
     vec3 x0 = camera_sample_lens(cam, uq0, uq1);
     vec3 to_scene, le = ls.le;
@@ -94,7 +95,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
       float cos0 = v3_dot(to_scene, cam->forward);
       float gl = cos_l / d2;
       float g = cos0 * gl; /* G(x0, x1), x1 on the light */
-      float r_vi = ls.delta ? 0.0f : mis_camera_pdf_proj(cam, to_scene) * g / ls.pdf;
+      float r_vi = mis_camera_pdf_proj(cam, to_scene) * g / ls.pdf;
       float r_li = p_lens > 0.0f ? emit * g / p_lens : 0.0f;
       float w = mis_weight(mis_sq(r_li) + c2 * mis_sq(r_vi));
       MIS_RECORD_WEIGHT(MIS_LE, 1, x0, cam->forward, ls.light, w);
@@ -111,7 +112,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
 
     /* Implicit light path (LI): the ray hits the lens (k = n + 1). */
     float tl;
-    if (p_lens > 0.0f && n + 1 <= max_depth && lt_hit_lens(cam, ray, got ? hit.t : 3.0e38f, &tl)) {
+    if (p_lens > 0.0f && n + 1 <= max_depth && !(n == 0 && ls.delta) && lt_hit_lens(cam, ray, got ? hit.t : 3.0e38f, &tl)) {
       vec3 x0 = v3_madd(ray.o, ray.d, tl);
       vec3 dl = v3_sub(x0, prev_p);
       float dl2 = v3_dot(dl, dl);
@@ -127,8 +128,8 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
                                 : cos0 * (sc->lights[ls.light].type == IBPT_LIGHT_AREA
                                               ? -v3_dot(ls.n, to_scene)
                                               : 1.0f) / dl2;
-          r_le = directional ? 0.0f : p_lens / (ls.emit * g);
-          r_v2 = ls.delta ? 0.0f : mis_sq(p_lens * p01 / (ls.pdf * ls.emit));
+          r_le = p_lens / (ls.emit * g);
+          r_v2 = mis_sq(p_lens * p01 / (ls.pdf * ls.emit));
         } else {
           float pdf_sa, pf;
           float ratio = mis_segment_ratio(&pv, x0, &pdf_sa, &pf);
