@@ -6,6 +6,7 @@
  * right geometry; caps are enforced.
  */
 #include <dirent.h>
+#include <math.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <stdint.h>
@@ -55,7 +56,8 @@ static int desc_is_zero(const ibpt_scene_desc_t *d) {
   return d->materials == NULL && d->material_names == NULL &&
          d->triangles == NULL && d->spheres == NULL &&
          d->num_triangles == 0 && d->num_spheres == 0 &&
-         d->num_materials == 0;
+         d->num_materials == 0 && d->lights == NULL && d->num_lights == 0 &&
+         d->env.rgb == NULL && d->env.type == IBPT_ENV_NONE;
 }
 
 /* ---- (a) Scene files ---- */
@@ -211,6 +213,12 @@ typedef struct {
 #define MESH(file, extra) \
   "{'type':'mesh','material':'white','file':'" file "'" extra "}"
 #define TMESH(t) MESH("tetra.obj", ",'transform':" t)
+
+/* A valid scene with a "lights" array or an "environment". */
+#define WITH_LIGHT(l) HEAD FILM "," CAM "," MATS "," SHAPES(QUAD) ",'lights':[" l "]}"
+#define WITH_ENV(e) HEAD FILM "," CAM "," MATS "," SHAPES(QUAD) ",'environment':" e "}"
+#define SPOT(extra) \
+  "{'type':'spot','position':[0,1,0],'direction':[0,-1,0],'intensity':[1,1,1]" extra "}"
 
 static const bad_t bad_cases[] = {
     /* Not JSON. */
@@ -474,6 +482,63 @@ static const bad_t bad_cases[] = {
      "must be an array of 4 numbers (got 3 elements)"},
     {WITH_SHAPE(TMESH("{'translate':[1e18,0,0],'scale':1e18}")), BASE_DATA,
      IBPT_ESCENE, "shapes[0].file", "once transformed"},
+    /* Punctual lights. */
+    {HEAD FILM "," CAM "," MATS "," SHAPES(QUAD) ",'lights':{}}", BASE_NONE, IBPT_ESCENE,
+     "lights", "must be an array (got an object)"},
+    {WITH_LIGHT("{'type':'area'}"), BASE_NONE, IBPT_ESCENE, "lights[0].type",
+     "unknown light type \"area\""},
+    {WITH_LIGHT("7"), BASE_NONE, IBPT_ESCENE, "lights[0]", "must be an object (got a number)"},
+    {WITH_LIGHT("{'type':'point','position':[0,1,0],'intensity':[1,1,1],'radius':1}"), BASE_NONE,
+     IBPT_ESCENE, "lights[0].radius", "unknown key (a point light takes: type, position"},
+    {WITH_LIGHT("{'type':'point','position':[0,1,0]}"), BASE_NONE, IBPT_ESCENE, "lights[0]",
+     "missing required key \"intensity\""},
+    {WITH_LIGHT("{'type':'point','position':[0,1,0],'intensity':[1,-1,1]}"), BASE_NONE,
+     IBPT_ESCENE, "lights[0].intensity[1]", "must be >= 0"},
+    {WITH_LIGHT("{'type':'point','position':[0,1e999,0],'intensity':[1,1,1]}"), BASE_NONE,
+     IBPT_ESCENE, "lights[0].position[1]", "must be finite"},
+    {WITH_LIGHT(SPOT(",'outer_angle':120")), BASE_NONE, IBPT_ESCENE, "lights[0].outer_angle",
+     "must be in [0, 90] degrees"},
+    {WITH_LIGHT(SPOT(",'outer_angle':0")), BASE_NONE, IBPT_ESCENE, "lights[0].outer_angle",
+     "must be > 0"},
+    {WITH_LIGHT(SPOT(",'outer_angle':30,'inner_angle':30")), BASE_NONE, IBPT_ESCENE,
+     "lights[0].inner_angle", "must be below outer_angle"},
+    {WITH_LIGHT(SPOT(",'inner_angle':-1")), BASE_NONE, IBPT_ESCENE, "lights[0].inner_angle",
+     "must be in [0, 45] degrees"},
+    {WITH_LIGHT("{'type':'spot','position':[0,1,0],'direction':[0,0,0],'intensity':[1,1,1]}"),
+     BASE_NONE, IBPT_ESCENE, "lights[0].direction", "must be a nonzero vector"},
+    {WITH_LIGHT("{'type':'directional','direction':[0,-1,0],'irradiance':'bright'}"), BASE_NONE,
+     IBPT_ESCENE, "lights[0].irradiance", "must be an array of 3 numbers (got a string)"},
+    {WITH_LIGHT("{'type':'directional','irradiance':[1,1,1]}"), BASE_NONE, IBPT_ESCENE,
+     "lights[0]", "missing required key \"direction\""},
+    {WITH_LIGHT("{'type':'directional','direction':[0,-1,0],'irradiance':[1,1,1],"
+                "'direction':[0,-1,0]}"),
+     BASE_NONE, IBPT_ESCENE, "lights[0].direction", "duplicate key"},
+    /* The environment. */
+    {WITH_ENV("[1]"), BASE_NONE, IBPT_ESCENE, "environment", "must be an object (got an array)"},
+    {WITH_ENV("{'type':'sky'}"), BASE_NONE, IBPT_ESCENE, "environment.type",
+     "unknown environment type \"sky\""},
+    {WITH_ENV("{'radiance':[1,1,1]}"), BASE_NONE, IBPT_ESCENE, "environment",
+     "missing required key \"type\""},
+    {WITH_ENV("{'type':'constant','radiance':[1,1,1],'file':'a.exr'}"), BASE_NONE, IBPT_ESCENE,
+     "environment.file", "unknown key (a constant environment takes: type, radiance)"},
+    {WITH_ENV("{'type':'constant','radiance':[1,1,-2]}"), BASE_NONE, IBPT_ESCENE,
+     "environment.radiance[2]", "must be >= 0"},
+    {WITH_ENV("{'type':'map','file':'sky.exr'}"), BASE_NONE, IBPT_ESCENE, "environment.file",
+     "files cannot be loaded"},
+    {WITH_ENV("{'type':'map','file':'../sky.exr'}"), BASE_DATA, IBPT_ESCENE, "environment.file",
+     "must not contain \"..\" components"},
+    {WITH_ENV("{'type':'map','file':'/etc/sky.exr'}"), BASE_DATA, IBPT_ESCENE, "environment.file",
+     "must be a path relative"},
+    {WITH_ENV("{'type':'map','file':'missing.exr'}"), BASE_DATA, IBPT_ESCENE, "environment.file",
+     "environment map \"missing.exr\""},
+    {WITH_ENV("{'type':'map','file':'tetra.obj'}"), BASE_DATA, IBPT_ESCENE, "environment.file",
+     "environment map \"tetra.obj\""},
+    {WITH_ENV("{'type':'map','file':'sky.exr','strength':-1}"), BASE_DATA, IBPT_ESCENE,
+     "environment.strength", "must be >= 0"},
+    {WITH_ENV("{'type':'map','file':'sky.exr','rotation':1000}"), BASE_DATA, IBPT_ESCENE,
+     "environment.rotation", "must be in [-360, 360] degrees"},
+    {WITH_ENV("{'type':'map','file':'sky.exr','gamma':2}"), BASE_DATA, IBPT_ESCENE,
+     "environment.gamma", "unknown key (a map environment takes: type, file, rotation, strength)"},
 };
 
 /* Checks a refusal: code, "<path>: " at the start, the reason, and a
@@ -1031,6 +1096,115 @@ static void test_camera_and_defaults(void) {
   ibpt_scene_desc_free(&d);
 }
 
+/* ---- Lights and environment ---- */
+
+/* A scene with every light kind and a map environment parses to the
+ * stated values, compiles, validates, and every corruption of its light
+ * table or environment is refused by the blob validation. */
+static void test_lights_blob(void) {
+  char *json = dq(HEAD FILM "," CAM "," MATS "," SHAPES(QUAD)
+                  ",'lights':[{'type':'point','position':[0,2,0],'intensity':[1,2,3]},"
+                  "{'type':'spot','position':[0,1,0],'direction':[0,-2,0],'intensity':[1,1,1],"
+                  "'outer_angle':60,'inner_angle':15},"
+                  "{'type':'directional','direction':[0,0,-3],'irradiance':[4,4,4]}],"
+                  "'environment':{'type':'map','file':'sky.exr','rotation':90,'strength':2}}");
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag = {{0}};
+  int rc = ibpt_scene_parse(json, strlen(json), g_data_dir, &d, &diag);
+  if (rc) fprintf(stderr, "%s\n", diag.msg);
+  ASSERT_EQ_INT(rc, 0);
+  free(json);
+  ASSERT_EQ_INT(d.num_lights, 3);
+  ASSERT_EQ_INT(d.lights[0].type, IBPT_LIGHT_POINT);
+  ASSERT_NEAR(d.lights[0].emission[2], 3.0, 0);
+  ASSERT_EQ_INT(d.lights[1].type, IBPT_LIGHT_SPOT);
+  ASSERT_NEAR(d.lights[1].dir[1], -1.0, 1e-7);
+  ASSERT_NEAR(d.lights[1].cos_outer, 0.5, 1e-7);
+  /* Blender's blend 1 - 15/60 over 1 - cos(60 degrees) in cosine. */
+  ASSERT_NEAR(d.lights[1].cos_blend, 0.5 * 0.75, 1e-7);
+  ASSERT_EQ_INT(d.lights[2].type, IBPT_LIGHT_DIRECTIONAL);
+  ASSERT_NEAR(d.lights[2].dir[2], -1.0, 1e-7);
+  ASSERT_EQ_INT(d.env.type, IBPT_ENV_MAP);
+  ASSERT_EQ_INT(d.env.width, 64);
+  ASSERT_EQ_INT(d.env.height, 32);
+  ASSERT_NEAR(d.env.radiance[0], 2.0, 0);
+  ASSERT_NEAR(d.env.rotation_degrees, 90.0, 0);
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(ibpt_scene_compile(&d, 0, 0, &blob, &diag), 0);
+  ibpt_scene_desc_free(&d);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  ibpt_scene_blob_view_t v;
+  ibpt_scene_blob_view(blob.base, &v);
+  const ibpt_scene_header_t *h = v.header;
+  ASSERT_EQ_INT(h->num_lights, 4); /* three punctual lights, then the environment */
+  ASSERT_EQ_INT(h->env.light, 3);
+  ASSERT_EQ_INT(v.lights[3].type, IBPT_LIGHT_ENV);
+  double sum = 0;
+  for (uint32_t i = 0; i < h->num_lights - 1; i++) sum += v.lights[i].pdf_select;
+  ASSERT_NEAR(sum + v.lights[3].pdf_select, 1.0, 1e-5);
+  char *copy = aligned_alloc(16, (blob.len + 15) / 16 * 16);
+  ibpt_scene_header_t *ch = (ibpt_scene_header_t *)copy;
+  memcpy(copy, blob.base, blob.len);
+  ibpt_scene_blob_view_t cv;
+  ibpt_scene_blob_view(copy, &cv);
+  ibpt_light_t *cl = (ibpt_light_t *)cv.lights;
+  float *cd = (float *)cv.env_data;
+  uint32_t texels = 3u * h->env.width * h->env.height;
+  struct {
+    int what;
+    const char *expect;
+  } cases[] = {{0, "unknown type"},         {1, "names a primitive"},
+               {2, "not unit length"},      {3, "environment's light"},
+               {4, "unknown environment"},  {5, "environment texel"},
+               {6, "marginal CDF"},         {7, "CDF of row"},
+               {8, "floats of environment"}, {9, "environment data without a map"},
+               {10, "light 0 is invalid"},  {11, "bounding sphere"},
+               {12, "environment the header does not name"}};
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+    memcpy(copy, blob.base, blob.len);
+    switch (cases[i].what) {
+      case 0: cl[1].type = 9; break;
+      case 1: cl[0].prim = 0; break;
+      case 2: cl[1].dir[0] = 0.5f; break;
+      case 3: ch->env.light = 0; break;
+      case 4: ch->env.type = 7; break;
+      case 5: cd[5] = NAN; break;
+      case 6: cd[texels + 1] = 2.0f; break;
+      case 7: cd[texels + h->env.height + 1 + 3] = -1.0f; break;
+      case 8: ch->env.width = 65; break;
+      case 9: ch->env.type = IBPT_ENV_CONSTANT; ch->env.width = 0; ch->env.height = 0; break;
+      case 10: cl[0].cos_outer = 3.0f; break;
+      case 11: ch->bound_radius = -1.0f; break;
+      case 12: cl[0].type = IBPT_LIGHT_ENV; break;
+    }
+    diag.msg[0] = 0;
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+    if (!strstr(diag.msg, cases[i].expect)) fprintf(stderr, "case %d: %s\n", cases[i].what, diag.msg);
+    ASSERT_STR_CONTAINS(diag.msg, cases[i].expect);
+  }
+  /* A primitive may only point at the area light that names it back. */
+  {
+    char *json2 = dq(HEAD FILM "," CAM "," MATS ",'shapes':[{'type':'sphere','material':'white',"
+                     "'center':[0,0,0],'radius':1,'emission':[1,1,1]}],"
+                     "'lights':[{'type':'point','position':[0,2,0],'intensity':[1,1,1]}]}");
+    ASSERT_EQ_INT(ibpt_scene_parse(json2, strlen(json2), NULL, &d, &diag), 0);
+    free(json2);
+    ibpt_buf_t b2;
+    ASSERT_EQ_INT(ibpt_scene_compile(&d, 0, 0, &b2, &diag), 0);
+    ibpt_scene_desc_free(&d);
+    ASSERT_EQ_INT(ibpt_scene_validate(b2.base, b2.len, &diag), 0);
+    ibpt_scene_blob_view(b2.base, &v);
+    ((ibpt_sphere_t *)v.spheres)[0].light = 1; /* the point light */
+    ASSERT_EQ_INT(ibpt_scene_validate(b2.base, b2.len, &diag), IBPT_EFORMAT);
+    ASSERT_STR_CONTAINS(diag.msg, "sphere 0");
+    free(b2.base);
+  }
+  free(copy);
+  free(blob.base);
+  printf("  lights and environment: parsed, compiled, %zu corruptions refused\n",
+         sizeof(cases) / sizeof(cases[0]) + 1);
+}
+
 /* ---- The description's arrays ---- */
 
 static void test_desc_caps(void) {
@@ -1078,6 +1252,7 @@ int main(void) {
   test_mesh_transforms();
   test_camera_and_defaults();
   test_desc_caps();
+  test_lights_blob();
 
   remove_tmp_files();
   ASSERT(rmdir(g_tmp_dir) == 0);

@@ -48,6 +48,27 @@ static void check_desc(const ibpt_scene_desc_t *d, const ibpt_diag_t *diag) {
     check(s->material < d->num_materials, "sphere material", diag);
     check(s->radius > 0 && isfinite(s->radius), "sphere radius", diag);
   }
+  check(d->num_lights <= IBPT_SCENE_MAX_LIGHTS && (d->num_lights == 0) == (d->lights == NULL),
+        "light count", diag);
+  for (uint32_t i = 0; i < d->num_lights; i++) {
+    const ibpt_desc_light_t *l = &d->lights[i];
+    check(l->type == IBPT_LIGHT_POINT || l->type == IBPT_LIGHT_SPOT ||
+              l->type == IBPT_LIGHT_DIRECTIONAL,
+          "light type", diag);
+    for (int k = 0; k < 3; k++)
+      check(isfinite(l->pos[k]) && isfinite(l->dir[k]) && l->emission[k] >= 0 &&
+                isfinite(l->emission[k]),
+            "light numbers", diag);
+    check(l->cos_outer >= -1 && l->cos_outer <= 1 && l->cos_blend >= 0 && l->cos_blend <= 2,
+          "spot cone", diag);
+  }
+  const ibpt_desc_env_t *e = &d->env;
+  check(e->type <= IBPT_ENV_MAP, "environment type", diag);
+  check((e->type == IBPT_ENV_MAP) == (e->rgb != NULL), "environment map", diag);
+  if (e->rgb != NULL)
+    check(e->width >= 1 && e->height >= 1 &&
+              (uint64_t)e->width * e->height <= IBPT_ENV_MAX_TEXELS,
+          "environment size", diag);
 }
 
 /*
@@ -66,7 +87,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   } else {
     check(rc < 0, "positive code", &diag);
     check(desc.triangles == NULL && desc.spheres == NULL &&
-              desc.materials == NULL && desc.material_names == NULL,
+              desc.materials == NULL && desc.material_names == NULL &&
+              desc.lights == NULL && desc.env.rgb == NULL,
           "refusal left arrays", &diag);
     check(memchr(diag.msg, '\0', sizeof(diag.msg)) != NULL, "unterminated",
           &diag);
