@@ -233,9 +233,10 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
   const cJSON *shapes = cJSON_GetObjectItemCaseSensitive(root, "shapes");
   if (!cJSON_IsArray(shapes)) shapes = NULL;
   int nshapes = cJSON_GetArraySize(shapes);
-  const char **names = nshapes ? calloc((size_t)nshapes, sizeof(*names)) : NULL;
+  /* One more name for an environment map. */
+  const char **names = calloc((size_t)nshapes + 1, sizeof(*names));
   size_t nnames = 0;
-  if (nshapes && names == NULL) err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  if (names == NULL) err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
   int idx = 0;
   const cJSON *s;
   cJSON_ArrayForEach(s, shapes) {
@@ -259,6 +260,22 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
       if (k == nnames) names[nnames++] = file->valuestring;
     }
     idx++;
+  }
+  /* An environment map travels like a mesh. */
+  const cJSON *env = cJSON_GetObjectItemCaseSensitive(root, "environment");
+  const cJSON *env_type = cJSON_GetObjectItemCaseSensitive(env, "type");
+  const cJSON *env_file = cJSON_GetObjectItemCaseSensitive(env, "file");
+  if (!err && cJSON_IsString(env_type) && strcmp(env_type->valuestring, "map") == 0) {
+    ibpt_diag_t d = {{0}};
+    if (!cJSON_IsString(env_file)) {
+      err = ibpt_diag_set(diag, IBPT_ESCENE, "%s: environment.file: must be a string", scene_path);
+    } else if ((err = ibpt_bundle_check_path(env_file->valuestring, "environment.file", &d))) {
+      ibpt_diag_set(diag, err, "%s: %s", scene_path, d.msg);
+    } else {
+      size_t k = 0;
+      while (k < nnames && strcmp(names[k], env_file->valuestring) != 0) k++;
+      if (k == nnames) names[nnames++] = env_file->valuestring;
+    }
   }
   /* The one check made here besides the file names: the format, so that a
    * file that is not a scene at all is not uploaded. */

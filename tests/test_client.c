@@ -282,6 +282,21 @@ static void test_bundle(void) {
   free(quads);
   ibpt_bundle_free(&b);
   ibpt_bundle_free(&b); /* freeing twice is harmless: the first zeroed it */
+
+  /* An environment map travels in the bundle like a mesh. */
+  snprintf(scene, sizeof(scene), "%s/scenes/env-map.json", test_source_dir());
+  ASSERT_EQ_INT(ibpt_bundle_build(scene, IBPT_CLIENT_BUNDLE_MAX, &b, &d), 0);
+  ASSERT_STR_EQ(b.content_type, "application/x-tar");
+  ASSERT_EQ_INT(b.num_meshes, 1);
+  size_t sn, xn;
+  char *sj = slurp(scene, &sn);
+  snprintf(scene, sizeof(scene), "%s/scenes/textures/sky.exr", test_source_dir());
+  char *sky = slurp(scene, &xn);
+  entry_t want_env[] = {{"scene.json", sj, sn}, {"textures/sky.exr", sky, xn}};
+  check_tar(&b.body, want_env, 2);
+  free(sj);
+  free(sky);
+  ibpt_bundle_free(&b);
 }
 
 static void test_bundle_refusals(void) {
