@@ -1,6 +1,9 @@
 /*
  * Agreement of independent estimators on a caustic Cornell box
- * (scenes/cornell-caustic.json, rendered at 64x64): MIS path tracing
+ * (scenes/cornell-caustic.json, rendered at 64x64), a box lit by point,
+ * spot and directional lights and objects under an environment map
+ * (punctual-lights.json, env-map.json; pt left out for delta lights, see
+ * main): MIS path tracing
  * (pt), light tracing (lt) and IBPT agree tile by tile (8x8 tiles of 8x8
  * pixels, 3 channels) within their combined standard errors, from batch
  * means over independent seeds. Light tracing alone sees specular surfaces
@@ -75,28 +78,43 @@ static int compare(const char *an, const tiles_t *a, const char *bn, const tiles
   return compared;
 }
 
-int main(void) {
-  setvbuf(stdout, NULL, _IONBF, 0);
-  ibpt_device_t *devs[2];
-  int ndev = open_test_devices(devs, 2);
-  ASSERT(ndev >= 1);
+/* Renders the scene with pt, lt and ibpt and compares them pairwise;
+ * without `pt_complete`, pt is left out (see main). */
+static void agree_scene(ibpt_device_t **devs, int ndev, const char *scene, int pt_complete) {
   char path[1024];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), scene);
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   static tiles_t pt, lt, ibpt;
-  render_tiles(devs, ndev, &blob, IBPT_RENDER_PT, 16, 100, &pt);
+  if (pt_complete) render_tiles(devs, ndev, &blob, IBPT_RENDER_PT, 16, 100, &pt);
   render_tiles(devs, ndev, &blob, IBPT_RENDER_LT, 16, 200, &lt);
   render_tiles(devs, ndev, &blob, IBPT_RENDER_IBPT, 8, 300, &ibpt);
   int specular[NT], nspec = 0;
   specular_tiles(&blob, TILE, specular);
   for (int t = 0; t < NT; t++) nspec += specular[t];
-  printf("%d of %d tiles see a specular surface directly\n", nspec, NT);
+  printf("%s: %d of %d tiles see a specular surface directly\n", scene, nspec, NT);
   /* Most of the image must take part in each comparison. */
-  ASSERT(compare("pt", &pt, "ibpt", &ibpt, NULL) > NT * 3 * 3 / 4);
+  if (pt_complete) ASSERT(compare("pt", &pt, "ibpt", &ibpt, NULL) > NT * 3 * 3 / 4);
   ASSERT(compare("lt", &lt, "ibpt", &ibpt, specular) > NT * 3 / 2);
-  ASSERT(compare("pt", &pt, "lt", &lt, specular) > NT * 3 / 2);
+  if (pt_complete) ASSERT(compare("pt", &pt, "lt", &lt, specular) > NT * 3 / 2);
   free(blob.base);
+}
+
+int main(void) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  ibpt_device_t *devs[2];
+  int ndev = open_test_devices(devs, 2);
+  ASSERT(ndev >= 1);
+  agree_scene(devs, ndev, "cornell-caustic.json", 1);
+  /* An environment map and punctual lights (point, spot, directional):
+   * the estimators of both passes, not only their weights, agree. Path
+   * tracing alone has no strategy for caustics of delta lights (light,
+   * specular surface, diffuse surface: the connection cannot pass the
+   * specular vertex and the light cannot be hit), so with them only lt and
+   * ibpt are complete and compared (pt is checked against the analytic
+   * irradiance in test_render). */
+  agree_scene(devs, ndev, "env-map.json", 1);
+  agree_scene(devs, ndev, "punctual-lights.json", 0);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_agreement: all passed\n");
   return 0;

@@ -235,8 +235,86 @@ static void check_scene(const char *path, uint32_t paths, float n_pt, float n_lt
   check_scene_li(path, paths, n_pt, n_lt, aperture, 21);
 }
 
+/*
+ * The environment map's distribution on its own: the density integrates
+ * to 1 over the sphere, sampled directions report the density env_pdf()
+ * gives them, their histogram over the texels follows it (a chi-square
+ * statistic per degree of freedom near 1), and a texel centre's direction
+ * looks up that texel times the strength.
+ */
+static void check_env_map(void) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/env-map.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 16, 16, &blob), 0);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  IBPT_GLOBAL const ibpt_env_t *e = &sc.h->env;
+  ASSERT_EQ_INT(e->type, IBPT_ENV_MAP);
+  uint32_t w = e->width, h = e->height;
+  /* The integral, with a grid finer than the texels. */
+  double integral = 0;
+  int gu = 8 * (int)w, gv = 8 * (int)h;
+  for (int j = 0; j < gv; j++)
+    for (int i = 0; i < gu; i++) {
+      float u = (i + 0.5f) / gu, v = (j + 0.5f) / gv;
+      vec3 d = env_uv_to_dir(e, u, v);
+      integral += env_pdf(&sc, d) * 2 * M_PI * M_PI * sin(M_PI * v) / ((double)gu * gv);
+    }
+  printf("environment map %ux%u: the density integrates to %.6f\n", w, h, integral);
+  ASSERT_NEAR(integral, 1.0, 2e-3);
+  /* Sampling: reported density, histogram. */
+  uint32_t n = 2000000;
+  double *count = calloc((size_t)w * h, sizeof(double));
+  rng_t rng = rng_init(5, 0, 0, 0);
+  double worst = 0;
+  uint32_t at_pole = 0;
+  for (uint32_t k = 0; k < n; k++) {
+    vec3 d;
+    float pdf = env_sample(&sc, rng_next(&rng), rng_next(&rng), &d);
+    /* Only a direction that rounds onto a pole (sin theta = 0 in float)
+     * has no density: the kernels then skip the sample. */
+    if (!(pdf > 0)) {
+      ASSERT(fabs(d.y) > 0.9999f);
+      at_pole++;
+      continue;
+    }
+    double rel = fabs(pdf - env_pdf(&sc, d)) / pdf;
+    if (rel > worst) worst = rel;
+    float u, v;
+    ibpt_u32 i, j;
+    env_dir_to_uv(e, d, &u, &v);
+    env_texel(e, u, v, &i, &j);
+    count[j * w + i] += 1;
+  }
+  ASSERT(worst < 1e-5);
+  ASSERT(at_pole < n / 100000);
+  double chi2 = 0;
+  int dof = 0;
+  for (uint32_t j = 0; j < h; j++)
+    for (uint32_t i = 0; i < w; i++) {
+      double p = env_texel_pdf(&sc, i, j) / ((double)w * h) * n;
+      if (p < 20) continue;
+      chi2 += (count[j * w + i] - p) * (count[j * w + i] - p) / p;
+      dof++;
+    }
+  printf("  sampling: %d texels, chi-square per degree of freedom %.3f, %u of %u samples at a pole\n",
+         dof, chi2 / dof, at_pole, n);
+  ASSERT(dof > 100);
+  ASSERT(chi2 / dof < 1.5);
+  /* A texel centre looks up its texel. */
+  for (uint32_t j = 1; j < h; j += 5)
+    for (uint32_t i = 0; i < w; i += 7) {
+      vec3 d = env_uv_to_dir(e, (i + 0.5f) / w, (j + 0.5f) / h);
+      vec3 l = env_radiance(&sc, d);
+      ASSERT_NEAR(l.y, sc.env_data[3 * (j * w + i) + 1] * e->radiance[1], 1e-6);
+    }
+  free(count);
+  free(blob.base);
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
+  check_env_map();
   char path[1024];
   const char *own[] = {"cornell-caustic.json", "furnace.json", "pinhole-furnace.json", "demo.json"};
   for (int i = 0; i < 4; i++) {
