@@ -322,9 +322,9 @@ int main(void) {
     check_scene(path, 60000, 1, 1, -1);
   }
   /* Punctual lights and the environment (constant and map). */
-  const char *lights[] = {"point-light.json", "spot-light.json", "punctual-lights.json",
-                          "env-furnace.json", "env-map.json"};
-  for (int i = 0; i < 5; i++) {
+  const char *lights[] = {"point-light.json", "spot-light.json", "sun.json",
+                          "punctual-lights.json", "env-furnace.json", "env-map.json"};
+  for (int i = 0; i < 6; i++) {
     snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), lights[i]);
     check_scene(path, 40000, 1, 1, -1);
     /* Lens hits from far lights are rarer (the disk of a light at

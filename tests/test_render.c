@@ -120,14 +120,20 @@ static double spot_reference(double cos_theta, double outer_deg, double inner_de
 
 /* A punctual light over the plane y = 0 of albedo 0.5, seen from above:
  * the radiance at x is albedo / pi * I f(w) cos / r^2 (f the spot
- * falloff, 1 for a point light), averaged over each pixel's footprint. */
+ * falloff, 1 for a point light), or albedo / pi * E cos under a
+ * directional light, averaged over each pixel's footprint. */
 typedef struct {
   const char *scene;
   double pos[3], intensity[3], axis[3];
-  double outer, inner; /* spot half-angles in degrees; outer 0: a point light */
+  double outer, inner; /* spot half-angles in degrees; outer 0: a point light, < 0: directional
+                        * (intensity the irradiance, axis the direction) */
 } punctual_case_t;
 
 static double punctual_radiance(const punctual_case_t *pc, const double x[3], int c) {
+  if (pc->outer < 0) { /* directional: E cos, the same everywhere */
+    double al = sqrt(pc->axis[0] * pc->axis[0] + pc->axis[1] * pc->axis[1] + pc->axis[2] * pc->axis[2]);
+    return 0.5 / M_PI * pc->intensity[c] * (-pc->axis[1] / al);
+  }
   double d[3] = {x[0] - pc->pos[0], x[1] - pc->pos[1], x[2] - pc->pos[2]};
   double r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2], r = sqrt(r2);
   double f = 1;
@@ -191,7 +197,10 @@ static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_
       fprintf(stderr, "%s %s: tile %u channel %u: standard error %.5f too large for %.5f\n",
               pc->scene, tn, t / 3, t % 3, se, e);
     ASSERT(se < 0.03 * e + 0.003);
-    double z = se > 0 ? (mean - e) / se : (mean == e ? 0 : 1e9);
+    /* Under a directional light pt has no variance at all (one VE of
+     * weight 1 per path): the value must then be the analytic one to float
+     * precision. */
+    double z = se > 0 ? (mean - e) / se : (fabs(mean - e) <= 1e-5 * e ? 0 : 1e9);
     if (getenv("IBPT_TEST_VERBOSE") && fabs(z) > 2.5)
       printf("  tile %u channel %u: %.5f +- %.5f, analytic %.5f (z = %.2f)\n", t / 3, t % 3, mean, se, e, z);
     if (fabs(z) > fabs(worst)) worst = z;
@@ -261,10 +270,14 @@ int main(void) {
    * scenes/point-light.json and scenes/spot-light.json). */
   const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0};
   const punctual_case_t spot = {"spot-light.json", {0, 1.2, 0}, {3, 3, 3}, {0.2, -1, 0}, 40, 20};
+  const punctual_case_t sun = {"sun.json", {0, 0, 0}, {1.5, 1.2, 1.0}, {0.4, -1, 0.3}, -1, 0};
   const ibpt_render_technique_t techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
   for (int t = 0; t < 3; t++) {
     test_punctual(devs, ndev, techs[t], &point, 8);
     test_punctual(devs, ndev, techs[t], &spot, 8);
+    /* Light paths from the sun start anywhere on the bounding sphere's
+     * disk, most of which the plane's 32x32 pixels do not see: more. */
+    test_punctual(devs, ndev, techs[t], &sun, 32);
   }
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");
