@@ -10,6 +10,12 @@
  * normals. Delta vertices have p-> = p<- = 1: their densities cancel in
  * every ratio, and only the strategies that cannot make them are zeroed.
  *
+ * Lights other than area lights enter through two densities (light.h):
+ * the endpoint's (pLight) and the emission's toward the next vertex (p_e,
+ * per unit area of the bounding sphere's disk for lights at infinity,
+ * where G(x, light) is the cosine at x alone); delta lights have no VI
+ * and no paths of one segment.
+ *
  * The PT pass carries S = (pLE/pVE)^2 (1 + (pLI/pLE)^2) in the form
  * S_m = S_{m-1} (p<-(xm, xm-1) / p->(xm, xm+1))^2, the LT pass the mirror
  * float T. Russian roulette stays out of every density, so both passes

@@ -1,6 +1,9 @@
 /*
- * The LT pass: a path from a light (chosen in proportion to power, point
- * by area, direction cosine-weighted), a BSDF-sampled walk carrying
+ * The LT pass: a path from a light (chosen in proportion to power; an
+ * area light's point by area and direction cosine-weighted, a point
+ * light's direction uniform, a spot's uniform in its cone, a light at
+ * infinity's direction by luminance and origin on the disk of the
+ * bounding sphere; light.h), a BSDF-sampled walk carrying
  * importance with the adjoint shading-normal correction, an explicit
  * connection to a random lens point at every non-specular vertex (LE,
  * splatted to the pixel it lands on), and lens hits by chance when the
@@ -85,7 +88,6 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
       d2 = v3_dot(d, d);
       to_scene = v3_scale(d, 1.0f / ibpt_sqrt(d2));
       le = light_eval_finite(sc, ls.light, ls.n, v3_neg(to_scene), &emit, &cos_l);
-      if (sc->lights[ls.light].type != IBPT_LIGHT_AREA) cos_l = 1.0f;
     }
     float fx, fy;
     if (d2 > 0.0f && cos_l > 0.0f && !v3_is_black(le) &&

@@ -2,7 +2,8 @@
  * The PT pass: a path from the thin-lens camera, a BSDF-sampled walk with
  * Russian roulette after rr_depth segments and at most max_depth segments,
  * an explicit connection to a random light point at every non-specular
- * vertex (VE) and implicit light hits (VI). Each contribution is weighted
+ * vertex (VE) and implicit light hits (VI: an area light, or the
+ * environment when the path escapes). Each contribution is weighted
  * by the power heuristic over the four IBPT strategies (or over VE and VI
  * alone when n_lt is 0), from the one float S the path carries (mis.h).
  */
