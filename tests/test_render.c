@@ -106,16 +106,17 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
 }
 
 /* Blender's spot falloff, written out again from its definition for the
- * analytic test: smoothstep over (1 - cos(outer)) * blend in cosine above
- * cos(outer), with blend = 1 - inner / outer (its glTF importer). */
+ * analytic test: cos(theta) times a smoothstep over (1 - cos(outer)) *
+ * blend in cosine above cos(outer), with blend = 1 - inner / outer (its
+ * glTF importer); Cycles 3.4 renders a spot so (tools/blender_lights.py). */
 static double spot_reference(double cos_theta, double outer_deg, double inner_deg) {
   double co = cos(outer_deg * M_PI / 180.0);
   double smooth = (1.0 - co) * (1.0 - inner_deg / outer_deg);
   double t = cos_theta - co;
   if (t <= 0) return 0;
-  if (t >= smooth) return 1;
+  if (t >= smooth) return cos_theta;
   double x = t / smooth;
-  return x * x * (3 - 2 * x);
+  return cos_theta * x * x * (3 - 2 * x);
 }
 
 /* A punctual light over the plane y = 0 of albedo 0.5, seen from above:

@@ -5,7 +5,8 @@
  *
  *  - area: one-sided Lambertian emitters on primitives;
  *  - point and spot: delta positions with a radiant intensity (a spot's
- *    fades to 0 at its outer cone with Blender's smoothstep blend);
+ *    falls off as Cycles': cos(theta) times Blender's smoothstep blend,
+ *    0 beyond its outer cone);
  *  - directional: a delta direction with an irradiance;
  *  - environment: radiance from infinitely far away, constant or an
  *    equirectangular map sampled by luminance * sin(theta).
@@ -185,14 +186,16 @@ IBPT_DEVICE float env_sample(const scene_t *sc, float u1, float u2, vec3 *w) {
 
 /* ---- Punctual lights ---- */
 
-/* A spot's falloff for a direction w leaving it (unit): 0 outside the
- * outer cone, a smoothstep over cos_blend in cosine inside its edge. */
+/* A spot's falloff for a direction w leaving it (unit), as Cycles 3.4
+ * has it: 0 outside the outer cone, else cos(theta) (the angle from the
+ * axis) times a smoothstep over cos_blend in cosine inside its edge. */
 IBPT_DEVICE float spot_falloff(IBPT_GLOBAL const ibpt_light_t *l, vec3 w) {
-  float t = v3_dot(w, v3_gload(l->dir)) - l->cos_outer;
+  float ct = v3_dot(w, v3_gload(l->dir));
+  float t = ct - l->cos_outer;
   if (!(t > 0.0f)) return 0.0f;
-  if (t >= l->cos_blend) return 1.0f;
+  if (t >= l->cos_blend) return ct;
   float x = t / l->cos_blend;
-  return x * x * (3.0f - 2.0f * x);
+  return ct * x * x * (3.0f - 2.0f * x);
 }
 
 /*
