@@ -78,5 +78,8 @@ for row in range(32):
         if e > 1e-3:
             ratios.append(v / e); ratios_cos.append(v / (e * fc))
 ratios.sort(); ratios_cos.sort()
-print("RESULT", case, "pixels", len(ratios), "Cycles / ibpt: median %.4f min %.4f max %.4f" % (ratios[len(ratios)//2], ratios[0], ratios[-1]),
-      "| with a cos factor: median %.4f min %.4f max %.4f" % (ratios_cos[len(ratios_cos)//2], ratios_cos[0], ratios_cos[-1]))
+# ratios_cos is against ibpt's model (for the spot with its cosine);
+# ratios against the model without the spot's cosine.
+print("RESULT", case, "pixels", len(ratios),
+      "Cycles / ibpt: median %.4f min %.4f max %.4f" % (ratios_cos[len(ratios_cos)//2], ratios_cos[0], ratios_cos[-1]),
+      "| without the spot's cosine: median %.4f min %.4f max %.4f" % (ratios[len(ratios)//2], ratios[0], ratios[-1]))
