@@ -308,6 +308,34 @@ static void check_env_map(void) {
       vec3 l = env_radiance(&sc, d);
       ASSERT_NEAR(l.y, sc.env_data[3 * (j * w + i) + 1] * e->radiance[1], 1e-6);
     }
+  /* The mapping is Blender's seen y-up (measured with Blender 3.4: the
+   * centre column along +x_b, u = 1/4 along +y_b = -z, u = 3/4 along
+   * -y_b = +z, the top row straight up), here without rotation. */
+  ibpt_env_t plain = *e;
+  plain.cos_rot = 1;
+  plain.sin_rot = 0;
+  const struct {
+    vec3 d;
+    float u, v;
+  } known[] = {{{1, 0, 0}, 0.5f, 0.5f}, {{0, 0, -1}, 0.25f, 0.5f}, {{0, 0, 1}, 0.75f, 0.5f},
+               {{0.70710678f, 0.70710678f, 0}, 0.5f, 0.25f}};
+  for (int k = 0; k < 4; k++) {
+    float u, v;
+    env_dir_to_uv(&plain, known[k].d, &u, &v);
+    ASSERT_NEAR(u, known[k].u, 1e-6);
+    ASSERT_NEAR(v, known[k].v, 1e-6);
+    vec3 back = env_uv_to_dir(&plain, u, v);
+    ASSERT_NEAR(v3_dot(back, known[k].d), 1.0, 1e-6);
+  }
+  /* The rotation turns the map counter-clockwise seen from above: a
+   * feature along +x appears along -z after 90 degrees. */
+  plain.cos_rot = 0;
+  plain.sin_rot = 1;
+  {
+    float u, v;
+    env_dir_to_uv(&plain, v3(0, 0, -1), &u, &v);
+    ASSERT_NEAR(u, 0.5, 1e-6);
+  }
   free(count);
   free(blob.base);
 }

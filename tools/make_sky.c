@@ -26,13 +26,13 @@ int main(int argc, char **argv) {
   if (!rgb) return 1;
   /* Sun at u = 0.3, v = 0.3 (map coordinates of docs/scene-format.md). */
   double su = 0.3, sv = 0.3, pi = 3.14159265358979323846;
-  double sd[3] = {sin(pi * sv) * sin(2 * pi * (su - 0.5)), cos(pi * sv),
-                  -sin(pi * sv) * cos(2 * pi * (su - 0.5))};
+  double sd[3] = {sin(pi * sv) * cos(2 * pi * (su - 0.5)), cos(pi * sv),
+                  sin(pi * sv) * sin(2 * pi * (su - 0.5))};
   for (int j = 0; j < h; j++)
     for (int i = 0; i < w; i++) {
       double u = (i + 0.5) / w, v = (j + 0.5) / h;
-      double d[3] = {sin(pi * v) * sin(2 * pi * (u - 0.5)), cos(pi * v),
-                     -sin(pi * v) * cos(2 * pi * (u - 0.5))};
+      double d[3] = {sin(pi * v) * cos(2 * pi * (u - 0.5)), cos(pi * v),
+                     sin(pi * v) * sin(2 * pi * (u - 0.5))};
       float *p = rgb + 3 * ((size_t)j * w + i);
       if (d[1] > 0) {
         p[0] = (float)(0.3 + 0.3 * (1 - d[1]));

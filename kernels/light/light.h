@@ -97,14 +97,16 @@ IBPT_DEVICE ibpt_u32 env_cdf_find(IBPT_GLOBAL const float *cdf, ibpt_u32 n, floa
 
 /*
  * Map coordinates of a world direction (unit): the rotation about +y is
- * undone, then u = 1/2 + atan2(x, -z) / (2 pi), v = acos(y) / pi (v = 0
- * is the top row, +y; u = 1/2 the centre column, -z).
+ * undone, then u = 1/2 + atan2(z, x) / (2 pi), v = acos(y) / pi (v = 0
+ * is the top row, +y; u = 1/2 the centre column, +x; u = 1/4 is -z).
+ * This is Blender's equirectangular mapping once its z-up world is seen
+ * y-up as glTF does (x, y, z) = (x_b, z_b, -y_b).
  */
 IBPT_DEVICE void env_dir_to_uv(IBPT_GLOBAL const ibpt_env_t *e, vec3 w, float *u, float *v) {
   float x = e->cos_rot * w.x - e->sin_rot * w.z;
   float z = e->sin_rot * w.x + e->cos_rot * w.z;
   float y = ibpt_fmin(1.0f, ibpt_fmax(-1.0f, w.y));
-  *u = 0.5f + ibpt_atan2(x, -z) * (0.5f * IBPT_INV_PI);
+  *u = 0.5f + ibpt_atan2(z, x) * (0.5f * IBPT_INV_PI);
   *v = ibpt_acos(y) * IBPT_INV_PI;
 }
 
@@ -113,7 +115,7 @@ IBPT_DEVICE void env_dir_to_uv(IBPT_GLOBAL const ibpt_env_t *e, vec3 w, float *u
 IBPT_DEVICE vec3 env_uv_to_dir(IBPT_GLOBAL const ibpt_env_t *e, float u, float v) {
   float theta = IBPT_PI * v, phi = 2.0f * IBPT_PI * (u - 0.5f);
   float st = ibpt_sin(theta);
-  float x = st * ibpt_sin(phi), y = ibpt_cos(theta), z = -st * ibpt_cos(phi);
+  float x = st * ibpt_cos(phi), y = ibpt_cos(theta), z = st * ibpt_sin(phi);
   return v3(e->cos_rot * x + e->sin_rot * z, y, -e->sin_rot * x + e->cos_rot * z);
 }
 
