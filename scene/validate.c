@@ -165,10 +165,11 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   for (uint32_t i = 0; i < h.num_triangles; i++) {
     const ibpt_triangle_t *t = &v.triangles[i];
     if (t->material >= h.num_materials ||
-        !area_light_of(&h, &v, t->light, i) ||
         (t->normals != IBPT_NO_INDEX && t->normals >= h.num_normals) ||
         !finite_n(t->v0, 3) || !finite_n(t->e1, 3) || !finite_n(t->e2, 3))
       FAIL("scene blob: triangle %u is invalid", i);
+    if (!area_light_of(&h, &v, t->light, i))
+      FAIL("scene blob: triangle %u names light %u, which is not its area light", i, t->light);
   }
   for (uint32_t i = 0; i < h.num_normals; i++)
     if (!finite_n(&v.normals[i].n[0][0], 9))
@@ -176,9 +177,10 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   for (uint32_t i = 0; i < h.num_spheres; i++) {
     const ibpt_sphere_t *s = &v.spheres[i];
     if (s->material >= h.num_materials ||
-        !area_light_of(&h, &v, s->light, i | IBPT_PRIM_SPHERE_BIT) ||
         !finite_n(s->center, 3) || !(s->radius > 0) || !isfinite(s->radius))
       FAIL("scene blob: sphere %u is invalid", i);
+    if (!area_light_of(&h, &v, s->light, i | IBPT_PRIM_SPHERE_BIT))
+      FAIL("scene blob: sphere %u names light %u, which is not its area light", i, s->light);
   }
   for (uint32_t i = 0; i < h.num_refs; i++) {
     uint32_t r = v.refs[i];
