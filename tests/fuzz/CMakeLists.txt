@@ -68,3 +68,9 @@ ibpt_fuzz_target(bundle
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/daemon/bundle.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon
   LIBS PkgConfig::ARCHIVE)
+
+# The EXR reader, as environment maps from outside reach it.
+ibpt_fuzz_target(exr
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/exr.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS OpenEXR::OpenEXRCore m)
