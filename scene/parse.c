@@ -1020,7 +1020,8 @@ static int parse_lights(ctx_t *c, const cJSON *lights) {
   return 0;
 }
 
-/* Reads an environment map file (EXR) relative to the scene's folder. */
+/* Reads an environment map file (EXR or Radiance HDR) relative to the
+ * scene's folder. */
 static int load_env_map(ctx_t *c, const char *file, ibpt_desc_env_t *env) {
   int err = check_mesh_path(c, file);
   if (err) return err;
@@ -1031,7 +1032,12 @@ static int load_env_map(ctx_t *c, const char *file, ibpt_desc_env_t *env) {
   int w = 0, h = 0;
   float *rgb = NULL;
   ibpt_diag_t d = {{0}};
-  err = ibpt_exr_read_rgb_capped(full, "", IBPT_ENV_MAX_TEXELS, &w, &h, &rgb, &d);
+  /* Radiance RGBE for a name ending in .hdr (any case), else OpenEXR. */
+  size_t fl = strlen(file);
+  int is_hdr = fl >= 4 && file[fl - 4] == '.' && (file[fl - 3] | 0x20) == 'h' &&
+               (file[fl - 2] | 0x20) == 'd' && (file[fl - 1] | 0x20) == 'r';
+  err = is_hdr ? ibpt_hdr_read_rgb_capped(full, IBPT_ENV_MAX_TEXELS, &w, &h, &rgb, &d)
+               : ibpt_exr_read_rgb_capped(full, "", IBPT_ENV_MAX_TEXELS, &w, &h, &rgb, &d);
   free(full);
   char q[QUOTE_PATH_BUF];
   if (err)

@@ -19,6 +19,10 @@
 
 #include "test_util.h"
 
+/* A pixel cap large enough for the resolution line to pass its own side
+ * check and meet the cap (60000^2 > this). */
+#define IBPT_ENV_CAP_TEST (4096u * 2048u)
+
 static char g_dir[64];
 
 /* A path inside the test's scratch directory, in a static rotating slot. */
@@ -665,6 +669,124 @@ static void test_png(void) {
   rmdir(blocked);
 }
 
+/* ---- Radiance RGBE ---- */
+
+/* Builds an HDR file in memory: header, resolution line, pixel bytes. */
+static size_t hdr_build(unsigned char *out, const char *header, const char *res,
+                        const unsigned char *pix, size_t npix) {
+  size_t n = (size_t)sprintf((char *)out, "%s\n%s\n", header, res);
+  memcpy(out + n, pix, npix);
+  return n + npix;
+}
+
+static void test_hdr(void) {
+  unsigned char buf[4096];
+  int w, h;
+  float *rgb;
+  ibpt_diag_t d = {{0}};
+  /* Flat, 2x2, top row first: (128,64,32,129) is (1, 0.5, 0.25); e = 0
+   * is black; (255,0,0,136) is 255. */
+  const unsigned char flat[16] = {128, 64, 32, 129, 0, 0, 0, 0, 255, 0, 0, 136, 1, 2, 3, 128};
+  size_t n = hdr_build(buf, "#?RADIANCE\nFORMAT=32-bit_rle_rgbe\nEXPOSURE=1.0\n", "-Y 2 +X 2", flat, 16);
+  ASSERT_EQ_INT(ibpt_hdr_decode(buf, n, 100, &w, &h, &rgb, &d), 0);
+  ASSERT_EQ_INT(w, 2);
+  ASSERT_EQ_INT(h, 2);
+  const float want[12] = {1, 0.5f, 0.25f, 0, 0, 0, 255, 0, 0, 1 / 256.f, 2 / 256.f, 3 / 256.f};
+  for (int i = 0; i < 12; i++) ASSERT_NEAR(rgb[i], want[i], 1e-7);
+  free(rgb);
+  /* Bottom row first: the rows swap. */
+  n = hdr_build(buf, "#?RGBE\n", "+Y 2 +X 2", flat, 16);
+  ASSERT_EQ_INT(ibpt_hdr_decode(buf, n, 100, &w, &h, &rgb, &d), 0);
+  ASSERT_NEAR(rgb[0], 255, 0);
+  ASSERT_NEAR(rgb[6], 1, 0);
+  free(rgb);
+  /* Run-length encoded, 8 pixels wide, one row: R a run of 8 x 128, G
+   * literals 0..7 (x 16), B a run of 3 then 5 literals, E a run of 129. */
+  unsigned char rle[64];
+  size_t k = 0;
+  const unsigned char head[4] = {2, 2, 0, 8};
+  memcpy(rle, head, 4);
+  k = 4;
+  rle[k++] = 128 + 8;
+  rle[k++] = 128;
+  rle[k++] = 8;
+  for (int i = 0; i < 8; i++) rle[k++] = (unsigned char)(16 * i);
+  rle[k++] = 128 + 3;
+  rle[k++] = 64;
+  rle[k++] = 5;
+  for (int i = 0; i < 5; i++) rle[k++] = 32;
+  rle[k++] = 128 + 8;
+  rle[k++] = 129;
+  n = hdr_build(buf, "#?RADIANCE\n", "-Y 1 +X 8", rle, k);
+  ASSERT_EQ_INT(ibpt_hdr_decode(buf, n, 100, &w, &h, &rgb, &d), 0);
+  ASSERT_EQ_INT(w, 8);
+  for (int i = 0; i < 8; i++) {
+    ASSERT_NEAR(rgb[3 * i], 1.0, 0);
+    ASSERT_NEAR(rgb[3 * i + 1], 16 * i / 128.0, 1e-7);
+    ASSERT_NEAR(rgb[3 * i + 2], (i < 3 ? 64 : 32) / 128.0, 1e-7);
+  }
+  free(rgb);
+  /* Refusals, each with its reason and no pixels. */
+  unsigned char bad_run[64];
+  memcpy(bad_run, rle, k);
+  bad_run[4] = 128 + 9; /* a run of 9 in a line of 8 */
+  unsigned char zero_lit[64];
+  memcpy(zero_lit, rle, k);
+  zero_lit[4] = 0;
+  const unsigned char old_rle[8] = {1, 1, 1, 3, 0, 0, 0, 0};
+  const struct {
+    const char *header, *res;
+    const unsigned char *pix;
+    size_t npix;
+    uint64_t cap;
+    int rc;
+    const char *reason;
+  } bad[] = {
+      {"P6", "-Y 2 +X 2", flat, 16, 100, IBPT_EIMAGE, "signature"},
+      {"#?RADIANCE\nFORMAT=32-bit_rle_xyze\n", "-Y 2 +X 2", flat, 16, 100, IBPT_EIMAGE, "xyze"},
+      {"#?RADIANCE\n", "-X 2 +Y 2", flat, 16, 100, IBPT_EIMAGE, "resolution line"},
+      {"#?RADIANCE\n", "-Y 0 +X 2", flat, 16, 100, IBPT_EIMAGE, "resolution line"},
+      {"#?RADIANCE\n", "-Y 99999999 +X 2", flat, 16, 100, IBPT_EIMAGE, "resolution line"},
+      {"#?RADIANCE\n", "-Y 2 +X 2 junk", flat, 16, 100, IBPT_EIMAGE, "resolution line"},
+      {"#?RADIANCE\n", "-Y 60000 +X 60000", flat, 16, IBPT_ENV_CAP_TEST, IBPT_ETOOBIG, "exceeds the cap"},
+      {"#?RADIANCE\n", "-Y 3 +X 2", flat, 16, 100, IBPT_EIMAGE, "scanline 2: the pixel data end early"},
+      {"#?RADIANCE\n", "-Y 1 +X 8", rle, k - 1, 100, IBPT_EIMAGE, "end early"},
+      {"#?RADIANCE\n", "-Y 1 +X 8", bad_run, k, 100, IBPT_EIMAGE, "overruns"},
+      {"#?RADIANCE\n", "-Y 1 +X 8", zero_lit, k, 100, IBPT_EIMAGE, "zero bytes"},
+      {"#?RADIANCE\n", "-Y 1 +X 2", old_rle, 8, 100, IBPT_EIMAGE, "old-style"},
+      {"#?RADIANCE\n", "-Y 1 +X 9", rle, k, 100, IBPT_EIMAGE, "width differs"},
+  };
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    n = hdr_build(buf, bad[i].header, bad[i].res, bad[i].pix, bad[i].npix);
+    rgb = (float *)buf;
+    d.msg[0] = 0;
+    int rc = ibpt_hdr_decode(buf, n, bad[i].cap, &w, &h, &rgb, &d);
+    if (rc != bad[i].rc || !strstr(d.msg, bad[i].reason))
+      fprintf(stderr, "hdr case %zu: %d \"%s\"\n", i, rc, d.msg);
+    ASSERT_EQ_INT(rc, bad[i].rc);
+    ASSERT_STR_CONTAINS(d.msg, bad[i].reason);
+    ASSERT(rgb == NULL);
+  }
+  /* A header that never ends, and no input at all. */
+  memset(buf, 'a', sizeof(buf));
+  memcpy(buf, "#?RADIANCE\n", 11);
+  ASSERT_EQ_INT(ibpt_hdr_decode(buf, sizeof(buf), 100, &w, &h, &rgb, &d), IBPT_EIMAGE);
+  ASSERT_EQ_INT(ibpt_hdr_decode(NULL, 0, 100, &w, &h, &rgb, &d), IBPT_EIMAGE);
+  /* From a file. */
+  n = hdr_build(buf, "#?RADIANCE\n", "-Y 2 +X 2", flat, 16);
+  FILE *f = fopen(tpath("t.hdr"), "wb");
+  ASSERT(f != NULL);
+  ASSERT_EQ_INT(fwrite(buf, 1, n, f), n);
+  fclose(f);
+  ASSERT_EQ_INT(ibpt_hdr_read_rgb_capped(tpath("t.hdr"), 100, &w, &h, &rgb, &d), 0);
+  ASSERT_NEAR(rgb[6], 255, 0);
+  free(rgb);
+  /* Refused from the file's size alone under a small cap. */
+  ASSERT_EQ_INT(ibpt_hdr_read_rgb_capped(tpath("t.hdr"), 0, &w, &h, &rgb, &d), IBPT_ETOOBIG);
+  unlink(tpath("t.hdr"));
+  ASSERT_EQ_INT(ibpt_hdr_read_rgb_capped(tpath("none.hdr"), 100, &w, &h, &rgb, &d), IBPT_EIO);
+}
+
 int main(void) {
   snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt_test_image.XXXXXX");
   ASSERT(mkdtemp(g_dir) != NULL);
@@ -679,6 +801,8 @@ int main(void) {
   printf("ok exr_errors\n");
   test_png();
   printf("ok png\n");
+  test_hdr();
+  printf("ok hdr\n");
 
   ASSERT_EQ_INT(rmdir(g_dir), 0);
   return 0;

@@ -533,6 +533,8 @@ static const bad_t bad_cases[] = {
      "environment map \"missing.exr\""},
     {WITH_ENV("{'type':'map','file':'tetra.obj'}"), BASE_DATA, IBPT_ESCENE, "environment.file",
      "environment map \"tetra.obj\""},
+    {WITH_ENV("{'type':'map','file':'sky.exr.HDR'}"), BASE_DATA, IBPT_ESCENE, "environment.file",
+     "environment map \"sky.exr.HDR\": HDR"},
     {WITH_ENV("{'type':'map','file':'sky.exr','strength':-1}"), BASE_DATA, IBPT_ESCENE,
      "environment.strength", "must be >= 0"},
     {WITH_ENV("{'type':'map','file':'sky.exr','rotation':1000}"), BASE_DATA, IBPT_ESCENE,
@@ -1198,6 +1200,30 @@ static void test_lights_blob(void) {
     ASSERT_EQ_INT(ibpt_scene_validate(b2.base, b2.len, &diag), IBPT_EFORMAT);
     ASSERT_STR_CONTAINS(diag.msg, "sphere 0");
     free(b2.base);
+  }
+  /* The same sky as Radiance RGBE (tools/make_sky): the texels agree to
+   * RGBE's 8-bit mantissas. */
+  {
+    char *j1 = dq(WITH_ENV("{'type':'map','file':'sky.exr'}"));
+    char *j2 = dq(WITH_ENV("{'type':'map','file':'sky.hdr'}"));
+    ibpt_scene_desc_t a, b;
+    ASSERT_EQ_INT(ibpt_scene_parse(j1, strlen(j1), g_data_dir, &a, &diag), 0);
+    rc = ibpt_scene_parse(j2, strlen(j2), g_data_dir, &b, &diag);
+    if (rc) fprintf(stderr, "%s\n", diag.msg);
+    ASSERT_EQ_INT(rc, 0);
+    ASSERT_EQ_INT(b.env.width, a.env.width);
+    ASSERT_EQ_INT(b.env.height, a.env.height);
+    /* A channel loses at most one step of the pixel's shared exponent:
+     * 1/128 of its largest channel (the mantissa truncated). */
+    for (size_t i = 0; i < (size_t)a.env.width * a.env.height; i++) {
+      const float *pa = a.env.rgb + 3 * i, *pb = b.env.rgb + 3 * i;
+      double m = fmax(pa[0], fmax(pa[1], pa[2]));
+      for (int c = 0; c < 3; c++) ASSERT_NEAR(pb[c], pa[c], m / 128.0 + 1e-6);
+    }
+    ibpt_scene_desc_free(&a);
+    ibpt_scene_desc_free(&b);
+    free(j1);
+    free(j2);
   }
   free(copy);
   free(blob.base);

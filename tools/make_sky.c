@@ -4,11 +4,14 @@
  * gradient above the horizon, a dim brown ground below, and a small sun
  * 100 times brighter than the sky, so that sampling by luminance matters.
  *
- *   make_sky OUT.exr [WIDTH HEIGHT]     (default 64 x 32)
+ *   make_sky OUT.exr|OUT.hdr [WIDTH HEIGHT]     (default 64 x 32)
+ *
+ * A name ending in .hdr gives Radiance RGBE (flat scanlines), else EXR.
  */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "ibpt/image.h"
 
@@ -50,6 +53,26 @@ int main(int argc, char **argv) {
         p[2] = 70.0f;
       }
     }
+  size_t nl = strlen(argv[1]);
+  if (nl > 4 && strcmp(argv[1] + nl - 4, ".hdr") == 0) {
+    FILE *f = fopen(argv[1], "wb");
+    if (!f) return 1;
+    fprintf(f, "#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y %d +X %d\n", h, w);
+    for (size_t i = 0; i < (size_t)w * h; i++) {
+      const float *p = rgb + 3 * i;
+      float m = fmaxf(p[0], fmaxf(p[1], p[2]));
+      unsigned char e[4] = {0, 0, 0, 0};
+      if (m > 1e-32f) {
+        int ex;
+        float s = frexpf(m, &ex) * 256.0f / m;
+        for (int c = 0; c < 3; c++) e[c] = (unsigned char)(p[c] * s);
+        e[3] = (unsigned char)(ex + 128);
+      }
+      fwrite(e, 1, 4, f);
+    }
+    free(rgb);
+    return fclose(f) == 0 ? 0 : 1;
+  }
   ibpt_exr_layer_t layer = {"", rgb};
   ibpt_diag_t diag = {{0}};
   int err = ibpt_exr_write(argv[1], w, h, &layer, 1, NULL, 0, &diag);

@@ -5,6 +5,7 @@
 #ifndef IBPT_IMAGE_H
 #define IBPT_IMAGE_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 #include "ibpt/base.h"
@@ -60,6 +61,22 @@ int ibpt_exr_read_rgb_capped(const char *path, const char *layer, uint64_t max_p
  */
 int ibpt_exr_read_attr(const char *path, const char *key, int *ival,
                        char *sval, int sval_len, ibpt_diag_t *diag);
+
+/*
+ * Decodes `len` bytes of a Radiance RGBE (.hdr) image into a malloc'ed
+ * width*height*3 array of linear floats, top row first, that the caller
+ * frees; an image of more than `max_pixels` pixels is refused
+ * (IBPT_ETOOBIG) from its resolution line, before anything is allocated.
+ * IBPT_EIMAGE names what is wrong with a malformed file. Made for input
+ * from outside: every length is checked before it is used.
+ */
+int ibpt_hdr_decode(const void *data, size_t len, uint64_t max_pixels, int *width, int *height,
+                    float **rgb, ibpt_diag_t *diag);
+
+/* Reads a .hdr file (refused from its size alone when larger than
+ * `max_pixels` pixels can be) and decodes it with ibpt_hdr_decode(). */
+int ibpt_hdr_read_rgb_capped(const char *path, uint64_t max_pixels, int *width, int *height,
+                             float **rgb, ibpt_diag_t *diag);
 
 /*
  * Writes an 8-bit sRGB PNG of linear `rgb` (width*height*3 floats) scaled

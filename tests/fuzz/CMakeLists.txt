@@ -48,7 +48,7 @@ endfunction()
 ibpt_fuzz_target(scene
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
           ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c
-          ${CMAKE_SOURCE_DIR}/image/exr.c
+          ${CMAKE_SOURCE_DIR}/image/exr.c ${CMAKE_SOURCE_DIR}/image/hdr.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
   LIBS PkgConfig::CJSON PkgConfig::ASSIMP OpenEXR::OpenEXRCore m
   DICT scene.dict
@@ -74,3 +74,9 @@ ibpt_fuzz_target(exr
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/exr.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
   LIBS OpenEXR::OpenEXRCore m)
+
+# The Radiance RGBE reader (environment maps ending in .hdr), from memory.
+ibpt_fuzz_target(hdr
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/image/hdr.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS m)
