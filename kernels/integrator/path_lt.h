@@ -114,22 +114,22 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
 
     /* Implicit light path (LI): the ray hits the lens (k = n + 1). */
     float tl;
-    if (p_lens > 0.0f && n + 1 <= max_depth && !(n == 0 && ls.delta) && lt_hit_lens(cam, ray, got ? hit.t : 3.0e38f, &tl)) {
+    /* Delta lights have no paths of one segment (see above). */
+    if (p_lens > 0.0f && n + 1 <= max_depth && !(n == 0 && ls.delta) &&
+        lt_hit_lens(cam, ray, got ? hit.t : 3.0e38f, &tl)) {
       vec3 x0 = v3_madd(ray.o, ray.d, tl);
       vec3 dl = v3_sub(x0, prev_p);
       float dl2 = v3_dot(dl, dl);
-      vec3 to_scene = n == 0 && ls.infinite ? v3_neg(ray.d) : v3_scale(dl, -1.0f / ibpt_sqrt(dl2));
+      vec3 to_scene =
+          n == 0 && ls.infinite ? v3_neg(ray.d) : v3_scale(dl, -1.0f / ibpt_sqrt(dl2));
       float fx, fy;
       if (camera_film_coords(cam, x0, to_scene, &fx, &fy)) {
         float cos0 = v3_dot(to_scene, cam->forward);
         float p01 = mis_camera_pdf_proj(cam, to_scene);
         float r_le, r_v2;
         if (n == 0) {
-          /* G(x0, x1), x1 on the light: cos0 alone at infinity. */
-          float g = ls.infinite ? cos0
-                                : cos0 * (sc->lights[ls.light].type == IBPT_LIGHT_AREA
-                                              ? -v3_dot(ls.n, to_scene)
-                                              : 1.0f) / dl2;
+          /* G(x0, x1), x1 on the (area) light: cos0 alone at infinity. */
+          float g = ls.infinite ? cos0 : cos0 * -v3_dot(ls.n, to_scene) / dl2;
           r_le = p_lens / (ls.emit * g);
           r_v2 = mis_sq(p_lens * p01 / (ls.pdf * ls.emit));
         } else {
