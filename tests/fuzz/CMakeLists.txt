@@ -48,8 +48,9 @@ endfunction()
 ibpt_fuzz_target(scene
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
           ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c
+          ${CMAKE_SOURCE_DIR}/image/exr.c ${CMAKE_SOURCE_DIR}/image/hdr.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
-  LIBS PkgConfig::CJSON PkgConfig::ASSIMP m
+  LIBS PkgConfig::CJSON PkgConfig::ASSIMP OpenEXR::OpenEXRCore m
   DICT scene.dict
   DEFINES IBPT_FUZZ_DATA_DIR="${CMAKE_SOURCE_DIR}/tests/data")
 
@@ -67,3 +68,15 @@ ibpt_fuzz_target(bundle
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/daemon/bundle.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon
   LIBS PkgConfig::ARCHIVE)
+
+# The EXR reader, as environment maps from outside reach it.
+ibpt_fuzz_target(exr
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/exr.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS OpenEXR::OpenEXRCore m)
+
+# The Radiance RGBE reader (environment maps ending in .hdr), from memory.
+ibpt_fuzz_target(hdr
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/image/hdr.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS m)
