@@ -111,6 +111,7 @@ struct pending {
   ibpt_buf_t out;
   int err;
   ibpt_diag_t diag;
+  pending_t *next_import; /* in the daemon's queue of imports waiting */
 };
 
 static void token_dispose(void *p) {
@@ -288,14 +289,64 @@ static int query_u32(h2o_req_t *req, const char *key, uint32_t lo, uint32_t hi, 
 
 static void submit_work(uv_work_t *w) { submit_prepare(&((pending_t *)w->data)->sub); }
 
+/*
+ * The HTTP status of a failed submission: the scene's own errors 400 (413
+ * when a cap is exceeded); what the submission did to its importer (a
+ * crash, the CPU or memory limit, a bogus answer) 422; a busy machine
+ * (wall clock out with CPU time left) 503; a failure to start one 500.
+ */
+static int submit_status(const submit_work_t *s) {
+  switch (s->outcome) {
+  case IMPORT_REFUSED:
+    return s->err == IBPT_ETOOBIG ? 413 : 400;
+  case IMPORT_CRASHED:
+  case IMPORT_CPU:
+  case IMPORT_MEMORY:
+  case IMPORT_BADOUTPUT:
+    return 422;
+  case IMPORT_TIMEOUT:
+    return 503;
+  default:
+    return 500;
+  }
+}
+
+static void submit_after(uv_work_t *w, int status);
+
+/* Starts queued imports while fewer than --import-jobs run. */
+static void imports_start(daemon_t *d) {
+  while (d->import_queue && d->imports_running < d->import_jobs) {
+    pending_t *p = d->import_queue;
+    d->import_queue = p->next_import;
+    d->import_queued--;
+    if (!p->req) { /* the client went away while it waited */
+      free(p->sub.body);
+      free(p);
+      continue;
+    }
+    if (uv_queue_work(d->loop, &p->work, submit_work, submit_after) != 0) {
+      h2o_req_t *req = pending_take_req(p);
+      send_error(req, 503, "cannot queue the submission");
+      free(p->sub.body);
+      free(p);
+      continue;
+    }
+    d->imports_running++;
+  }
+}
+
 static void submit_after(uv_work_t *w, int status) {
   pending_t *p = w->data;
   daemon_t *d = p->d;
   h2o_req_t *req = pending_take_req(p);
   (void)status;
+  d->imports_running--;
   if (p->sub.err) {
-    if (req)
-      send_error(req, p->sub.err == IBPT_ETOOBIG ? 413 : 400, "%s", p->sub.diag.msg);
+    if (req) {
+      int code = submit_status(&p->sub);
+      if (code == 503) h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, NULL, H2O_STRLIT("10"));
+      send_error(req, code, "%s", p->sub.diag.msg);
+    }
     free(p->sub.blob);
   } else {
     ibpt_diag_t diag = {{0}};
@@ -314,6 +365,7 @@ static void submit_after(uv_work_t *w, int status) {
   }
   free(p->sub.body);
   free(p);
+  imports_start(d);
 }
 
 static int route_submit(daemon_t *d, h2o_req_t *req) {
@@ -411,14 +463,23 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
   }
   memcpy(p->sub.body, req->entity.base, req->entity.len);
   p->sub.body_len = req->entity.len;
-  p->sub.max_bytes = d->max_upload;
-  p->sub.max_files = DAEMON_MAX_BUNDLE_FILES;
-  if (uv_queue_work(d->loop, &p->work, submit_work, submit_after) != 0) {
+  p->sub.limits = d->import_limits;
+  p->sub.limits.max_bytes = d->max_upload;
+  p->sub.limits.max_files = DAEMON_MAX_BUNDLE_FILES;
+  if (d->import_queued >= IMPORT_QUEUE_MAX) {
     p->token->p = NULL;
     free(p->sub.body);
     free(p);
-    return send_error(req, 503, "cannot queue the submission");
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, NULL, H2O_STRLIT("5"));
+    return send_error(req, 503, "%u submissions are being imported and %u wait (--import-jobs; queue of %u): try again",
+                      d->imports_running, d->import_queued, IMPORT_QUEUE_MAX);
   }
+  /* Queued, then started in order as import slots free. */
+  pending_t **tail = &d->import_queue;
+  while (*tail) tail = &(*tail)->next_import;
+  *tail = p;
+  d->import_queued++;
+  imports_start(d);
   return 0;
 }
 

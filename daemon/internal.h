@@ -13,6 +13,7 @@
 #include "ibpt/base.h"
 #include "ibpt/protocol.h"
 #include "auth.h"
+#include "import.h"
 
 /* Limits, documented in the README. */
 #define DAEMON_MAX_JOBS 1024           /* jobs kept (queued, running or finished) */
@@ -161,6 +162,11 @@ struct daemon_s {
   void *tls_ctx;                  /* the worker port's SSL_CTX */
   uv_timer_t checkpoint_timer;
   void *http;  /* http.c's state */
+  /* Submissions are read in child processes (import.h): their limits,
+   * how many run at once, and those waiting (http.c's pending requests). */
+  import_limits_t import_limits;
+  uint32_t import_jobs, imports_running, import_queued;
+  struct pending *import_queue;
 };
 
 uint64_t daemon_now_ms(daemon_t *d);

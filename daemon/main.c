@@ -68,6 +68,10 @@ static void usage(FILE *f) {
              "  --max-jobs N  jobs held, finished ones forgotten first (default 1024)\n"
              "  --max-workers N  worker connections (default 256)\n"
              "  --max-connections N  HTTP connections (default 512)\n"
+             "  --import-memory MIB  memory cap of the child that reads one submission (default 4096)\n"
+             "  --import-cpu S  its CPU-time limit (default 60)\n"
+             "  --import-timeout S  its wall-clock limit (default 90)\n"
+             "  --import-jobs N  submissions read at once, more wait (default 2)\n"
              "  --tls-cert FILE --tls-key FILE  TLS on both ports (PEM): HTTPS for clients, and\n"
              "             workers must connect with --tls-ca\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
@@ -105,6 +109,10 @@ int main(int argc, char **argv) {
   uint64_t max_upload = DAEMON_MAX_UPLOAD;
   uint32_t max_jobs = DAEMON_MAX_JOBS, max_workers = DAEMON_MAX_WORKERS, max_connections = DAEMON_MAX_CONNECTIONS;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
+  /* The import child (import.c), started by the daemon itself. */
+  if (argc > 1 && !strcmp(argv[1], "import")) return import_child_main(argc, argv);
+  import_limits_t import_limits = {IMPORT_MEMORY_DEFAULT, IMPORT_CPU_DEFAULT, IMPORT_TIMEOUT_DEFAULT, 0, 0};
+  uint32_t import_jobs = IMPORT_JOBS_DEFAULT;
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
       usage(stdout);
@@ -148,6 +156,28 @@ int main(int argc, char **argv) {
       else if (!strcmp(opt, "--max-jobs")) max_jobs = (uint32_t)v;
       else if (!strcmp(opt, "--max-workers")) max_workers = (uint32_t)v;
       else max_connections = (uint32_t)v;
+    } else if (!strcmp(argv[i], "--import-memory") || !strcmp(argv[i], "--import-jobs")) {
+      const char *opt = argv[i];
+      char *end;
+      unsigned long long v = strtoull(argv[++i], &end, 10);
+      int mem = !strcmp(opt, "--import-memory");
+      /* 64 MiB: below it the daemon's own binary cannot even start. */
+      if (*end || argv[i][0] == '-' || v < (mem ? 64u : 1u) || v > (mem ? (1ull << 20) : 64u)) {
+        fprintf(stderr, "ibpt-daemon: %s must be an integer in %s\n", opt, mem ? "64..1048576 (MiB)" : "1..64");
+        return 2;
+      }
+      if (mem) import_limits.memory = v << 20;
+      else import_jobs = (uint32_t)v;
+    } else if (!strcmp(argv[i], "--import-cpu") || !strcmp(argv[i], "--import-timeout")) {
+      const char *opt = argv[i];
+      char *end;
+      double sec = strtod(argv[++i], &end);
+      if (*end || !(sec >= 1 && sec <= 86400)) {
+        fprintf(stderr, "ibpt-daemon: %s must be seconds in 1..86400\n", opt);
+        return 2;
+      }
+      if (!strcmp(opt, "--import-cpu")) import_limits.cpu_s = sec;
+      else import_limits.timeout_s = sec;
     } else if (!strcmp(argv[i], "--rate-limit")) {
       char *end;
       double r = strtod(argv[++i], &end);
@@ -171,6 +201,15 @@ int main(int argc, char **argv) {
   d.max_jobs = max_jobs;
   d.max_workers = max_workers;
   d.max_connections = max_connections;
+  d.import_limits = import_limits;
+  d.import_jobs = import_jobs;
+  /* Each import holds a pool thread while its child runs: keep two more
+   * for image encoding and checkpoints (libuv reads this on first use). */
+  if (!getenv("UV_THREADPOOL_SIZE")) {
+    char n[16];
+    snprintf(n, sizeof(n), "%u", import_jobs + 2 < 4 ? 4 : import_jobs + 2);
+    setenv("UV_THREADPOOL_SIZE", n, 1);
+  }
   if ((tls_cert == NULL) != (tls_key == NULL)) {
     fprintf(stderr, "ibpt-daemon: --tls-cert and --tls-key go together\n");
     return 2;

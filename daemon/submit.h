@@ -7,6 +7,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "import.h"
 #include "internal.h"
 
 typedef struct {
@@ -16,9 +17,10 @@ typedef struct {
   size_t body_len;
   int is_bundle;
   uint32_t width, height, max_depth;
-  uint64_t max_bytes;
-  unsigned max_files;
-  /* Out: the compiled blob (malloc'ed) or an error with its reason. */
+  import_limits_t limits; /* of the import child, caps of a bundle included */
+  /* Out: the compiled blob (malloc'ed) or an error with its reason and
+   * how the import ended (the HTTP status follows from it). */
+  import_outcome_t outcome;
   void *blob;
   size_t blob_len;
   char scene_name[128];
@@ -26,8 +28,9 @@ typedef struct {
   ibpt_diag_t diag;
 } submit_work_t;
 
-/* Writes the upload into s->dir, reads and compiles the scene. Runs in
- * the thread pool; touches nothing but `s` and the job's folder. */
+/* Writes the upload into s->dir and has an import child (import.h) read
+ * and compile it. Runs in the thread pool; touches nothing but `s` and the
+ * job's folder. */
 void submit_prepare(submit_work_t *s);
 
 #endif

@@ -63,4 +63,22 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
                    const float emission[3], int emissive,
                    ibpt_scene_desc_t *desc, char *why);
 
+/*
+ * Corners of one mesh face, at most: assimp's triangulation is quadratic in
+ * them (a 150,000-corner face took 40 s); real n-gons have far fewer.
+ */
+#define IBPT_MESH_POLYGON_MAX 1024u
+
+/*
+ * The part of ibpt_mesh_load() after the file is read: imports the `len`
+ * bytes at `data` (NUL-terminated one byte past `len`; modified in place:
+ * an OBJ's material lines become comments) with the reader that `hint`
+ * names ("obj" or "ply"). Same outputs and codes as ibpt_mesh_load(),
+ * plus IBPT_EPARSE for a truncated binary PLY or a face index out of range
+ * and IBPT_ESCENE for a face of more than IBPT_MESH_POLYGON_MAX corners.
+ * The fuzz target fuzz_mesh calls this very function.
+ */
+int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_xform_t *xf, uint32_t material,
+                          const float emission[3], int emissive, ibpt_scene_desc_t *desc, char *why);
+
 #endif

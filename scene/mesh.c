@@ -170,32 +170,86 @@ static void memfs_close(struct aiFileIO *io, struct aiFile *f) {
   free(f);
 }
 
-/* ---- PLY header check ---- */
+/* ---- Pre-checks on the file's bytes, before assimp sees them ---- */
+
+/* Bytes of one PLY scalar of type `t` (n bytes long), 0 if unknown. */
+static unsigned ply_type_size(const char *t, size_t n) {
+  static const struct {
+    const char *name;
+    unsigned size;
+  } types[] = {{"char", 1},   {"uchar", 1},  {"int8", 1},   {"uint8", 1},    {"short", 2},
+               {"ushort", 2}, {"int16", 2},  {"uint16", 2}, {"int", 4},      {"uint", 4},
+               {"int32", 4},  {"uint32", 4}, {"float", 4},  {"float32", 4},  {"double", 8},
+               {"float64", 8}};
+  for (size_t i = 0; i < sizeof(types) / sizeof(types[0]); i++)
+    if (strlen(types[i].name) == n && memcmp(types[i].name, t, n) == 0) return types[i].size;
+  return 0;
+}
+
+/* The `k`-th (from 0) blank-separated word of a line: its start and length. */
+static size_t line_word(const char *line, size_t n, int k, const char **w) {
+  size_t i = 0;
+  for (int j = 0;; j++) {
+    while (i < n && isspace((unsigned char)line[i])) i++;
+    size_t b = i;
+    while (i < n && !isspace((unsigned char)line[i])) i++;
+    if (j == k) {
+      *w = line + b;
+      return i - b;
+    }
+    if (i >= n) return 0;
+  }
+}
 
 /*
  * assimp's PLY reader reserves memory for the element counts that the
  * header declares before it reads the elements, so a few bytes of header
- * could ask for gigabytes. Every element takes at least one byte of the
- * file (in ASCII a digit, in binary at least one property), so a count
- * above the file size is a lie and is refused here. Returns 0 or -1 with
- * a reason in `why`.
+ * could ask for gigabytes; and a binary PLY cut short is read past its end
+ * into faces whose indices point anywhere (the post-processing then
+ * dereferences them: the daemon's segfault of issue 9). So: every element
+ * takes at least one byte of the file (in ASCII a digit, in binary at least
+ * one property), a count above the file size is a lie; and in a binary
+ * file the elements' fixed-size parts (every scalar property, and the
+ * count of every list) must fit in the bytes after the header. Indices out
+ * of range in a file that passes are caught after the import (see
+ * mesh_check_faces). Returns 0 or -1 with a reason in `why`.
  */
 static int ply_check_header(const char *data, size_t len, char *why) {
   size_t pos = 0;
+  int binary = 0;
+  unsigned long long need = 0, count = 0, elem_min = 0;
   while (pos < len) {
     size_t end = pos;
     while (end < len && data[end] != '\n') end++;
     const char *line = data + pos;
     size_t n = end - pos;
-    if (n >= 10 && memcmp(line, "end_header", 10) == 0) return 0;
-    if (n > 8 && memcmp(line, "element", 7) == 0 &&
-        (line[7] == ' ' || line[7] == '\t')) {
+    const char *w0, *w1, *w2;
+    size_t n0 = line_word(line, n, 0, &w0);
+    if (n0 == 6 && memcmp(w0, "format", 6) == 0) {
+      size_t n1 = line_word(line, n, 1, &w1);
+      binary = n1 > 6 && memcmp(w1, "binary", 6) == 0;
+    } else if ((n0 == 7 && memcmp(w0, "element", 7) == 0) || (n0 == 10 && memcmp(w0, "end_header", 10) == 0)) {
+      /* The previous element is complete: count * its fixed bytes. */
+      unsigned long long bytes;
+      if (__builtin_mul_overflow(count, elem_min, &bytes) || __builtin_add_overflow(need, bytes, &need))
+        need = ULLONG_MAX;
+      count = elem_min = 0;
+      if (n0 == 10) {
+        size_t body = end < len ? len - end - 1 : 0;
+        if (binary && need > body) {
+          snprintf(why, IBPT_WHY_MAX,
+                   "binary PLY is truncated: its header declares elements of at least %llu bytes but only "
+                   "%zu bytes follow the header",
+                   need, body);
+          return -1;
+        }
+        return 0;
+      }
       /* "element <name> <count>": the count is the last word. */
       size_t e = n;
       while (e > 0 && isspace((unsigned char)line[e - 1])) e--;
       size_t b = e;
       while (b > 0 && isdigit((unsigned char)line[b - 1])) b--;
-      unsigned long long count = 0;
       int over = 0;
       for (size_t i = b; i < e; i++) {
         if (count > (ULLONG_MAX - 9) / 10) over = 1;
@@ -208,10 +262,74 @@ static int ply_check_header(const char *data, size_t len, char *why) {
                  over ? "over " : "", count, len);
         return -1;
       }
+    } else if (n0 == 8 && memcmp(w0, "property", 8) == 0) {
+      size_t n1 = line_word(line, n, 1, &w1);
+      if (n1 == 4 && memcmp(w1, "list", 4) == 0) {
+        size_t n2 = line_word(line, n, 2, &w2);
+        elem_min += ply_type_size(w2, n2);
+      } else {
+        elem_min += ply_type_size(w1, n1);
+      }
     }
     pos = end + 1;
   }
   /* No end_header: let assimp say what is wrong. */
+  return 0;
+}
+
+/*
+ * Turns an OBJ's "usemtl" and "mtllib" lines into comments, in place.
+ * The scene gives each mesh its material, so an OBJ's own materials are
+ * never used; and assimp's OBJ reader looks each material name up
+ * linearly and its PreTransformVertices step pairs meshes with materials,
+ * so a few hundred KB of "usemtl mN" lines took tens of seconds
+ * (quadratic: 40,000 of them, 860 KB, 5 s to read and 28 s to
+ * post-process). Without them the file reads in linear time.
+ */
+static void obj_drop_materials(char *data, size_t len) {
+  size_t pos = 0;
+  while (pos < len) {
+    size_t b = pos;
+    while (b < len && (data[b] == ' ' || data[b] == '\t')) b++;
+    if ((len - b >= 7 && memcmp(data + b, "usemtl", 6) == 0 && isspace((unsigned char)data[b + 6])) ||
+        (len - b >= 7 && memcmp(data + b, "mtllib", 6) == 0 && isspace((unsigned char)data[b + 6])))
+      data[b] = '#';
+    const char *nl = memchr(data + pos, '\n', len - pos);
+    if (!nl) break;
+    pos = (size_t)(nl - data) + 1;
+  }
+}
+
+/*
+ * Checks the faces of a scene that assimp read without post-processing:
+ * every index in range (a truncated or corrupt file can hold faces that
+ * point past the vertices, and the post-processing steps index with them
+ * unchecked) and at most IBPT_MESH_POLYGON_MAX corners per face (assimp's
+ * triangulation of a polygon is quadratic in its corners: one face of
+ * 60,000 corners, 120 KB of OBJ, took 6 s, of 150,000 about 40 s). Returns
+ * 0 or IBPT_EPARSE / IBPT_ESCENE with a reason.
+ */
+static int mesh_check_faces(const struct aiScene *scene, char *why) {
+  for (unsigned m = 0; m < scene->mNumMeshes; m++) {
+    const struct aiMesh *mesh = scene->mMeshes ? scene->mMeshes[m] : NULL;
+    if (mesh == NULL || mesh->mFaces == NULL) continue;
+    for (unsigned f = 0; f < mesh->mNumFaces; f++) {
+      const struct aiFace *face = &mesh->mFaces[f];
+      if (face->mNumIndices > IBPT_MESH_POLYGON_MAX) {
+        snprintf(why, IBPT_WHY_MAX,
+                 "face %u has %u corners, more than %u (IBPT_MESH_POLYGON_MAX; triangulate it beforehand)", f,
+                 face->mNumIndices, IBPT_MESH_POLYGON_MAX);
+        return IBPT_ESCENE;
+      }
+      if (face->mIndices == NULL) continue;
+      for (unsigned k = 0; k < face->mNumIndices; k++)
+        if (face->mIndices[k] >= mesh->mNumVertices || mesh->mVertices == NULL) {
+          snprintf(why, IBPT_WHY_MAX, "face %u refers to vertex %u of %u (a truncated or corrupt file?)", f,
+                   face->mIndices[k], mesh->mNumVertices);
+          return IBPT_EPARSE;
+        }
+    }
+  }
   return 0;
 }
 
@@ -349,9 +467,25 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
       snprintf(why + used, IBPT_WHY_MAX - used, " (IBPT_MESH_FILE_MAX)");
     return err;
   }
-  if (strcmp(hint, "ply") == 0 && ply_check_header(data, len, why) != 0) {
-    free(data);
-    return IBPT_EPARSE;
+  err = ibpt_mesh_load_memory(data, len, hint, xf, material, emission, emissive, desc, why);
+  free(data);
+  return err;
+}
+
+/*
+ * Imports the mesh in `data` (`len` bytes, modified in place) with the
+ * reader that `hint` ("obj" or "ply") names; see internal.h.
+ */
+int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_xform_t *xf, uint32_t material,
+                          const float emission[3], int emissive, ibpt_scene_desc_t *desc, char *why) {
+  int err;
+  if (strcmp(hint, "ply") == 0) {
+    if (ply_check_header(data, len, why) != 0) return IBPT_EPARSE;
+  } else if (strcmp(hint, "obj") == 0) {
+    obj_drop_materials(data, len);
+  } else {
+    snprintf(why, IBPT_WHY_MAX, "unsupported mesh format \"%.16s\" (expected obj or ply)", hint);
+    return IBPT_ESCENE;
   }
 
   /* The name only carries the extension that selects assimp's reader. */
@@ -359,16 +493,26 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
   snprintf(name, sizeof(name), "ibpt-mesh.%s", hint);
   memfs_t fs = {name, data, len};
   struct aiFileIO io = {memfs_open, memfs_close, (aiUserData)(void *)&fs};
-  const struct aiScene *scene = aiImportFileExWithProperties(
-      name,
-      aiProcess_Triangulate | aiProcess_PreTransformVertices |
-          aiProcess_SortByPType,
-      &io, NULL);
+  /* Read without post-processing first: the faces are checked before any
+   * step indexes vertices with them (see mesh_check_faces). */
+  const struct aiScene *scene = aiImportFileExWithProperties(name, 0, &io, NULL);
   if (scene == NULL) {
     const char *ai = aiGetErrorString();
     snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s",
              ai && *ai ? ai : "unknown assimp error");
-    free(data);
+    return IBPT_EPARSE;
+  }
+  if ((err = mesh_check_faces(scene, why)) != 0) {
+    aiReleaseImport(scene);
+    return err;
+  }
+  /* ValidateDataStructure as well, in case a reader leaves something else
+   * inconsistent; on failure assimp releases the scene itself. */
+  scene = aiApplyPostProcessing(scene, aiProcess_ValidateDataStructure | aiProcess_Triangulate |
+                                           aiProcess_PreTransformVertices | aiProcess_SortByPType);
+  if (scene == NULL) {
+    const char *ai = aiGetErrorString();
+    snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s", ai && *ai ? ai : "unknown assimp error");
     return IBPT_EPARSE;
   }
 
@@ -383,7 +527,6 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
     if (scene->mMeshes != NULL && scene->mMeshes[m] != NULL)
       err = add_mesh(scene->mMeshes[m], xf, &proto, desc, &added, why);
   aiReleaseImport(scene);
-  free(data);
   if (err) return err;
   if (added == 0) {
     snprintf(why, IBPT_WHY_MAX, "no triangle of nonzero area");
