@@ -240,15 +240,24 @@ static int child_sandbox(const char *dir, char *why, size_t cap) {
 }
 
 /*
- * IBPT_IMPORT_TEST (tests only, read by the child alone, after its limits
- * and sandbox are in place): "crash" (SIGSEGV), "spin" (CPU forever),
- * "sleep" (wall clock forever), "hog" (touch memory until the cap
- * refuses), "socket" and "escape" (try the network and a file outside the
- * job folder, and answer what happened). Returns 1 when it answered.
+ * A test hook, honoured by the child alone and only when the daemon runs
+ * with IBPT_IMPORT_TEST=1 in its environment: an upload that contains
+ * "ibpt-import-test:WHAT" makes the child, after its limits and sandbox
+ * are in place, do WHAT: "crash" (SIGSEGV), "spin" (CPU forever), "sleep"
+ * (wall clock forever), "hog" (touch memory until the cap refuses),
+ * "socket" and "escape" (try the network, and files outside the job
+ * folder, and answer what happened), "forge" (answer a bogus blob).
+ * Returns 1 when it answered.
  */
-static int child_test_hook(void) {
-  const char *t = getenv("IBPT_IMPORT_TEST");
-  if (!t || !*t) return 0;
+static int child_test_hook(int is_bundle) {
+  const char *env = getenv("IBPT_IMPORT_TEST");
+  if (!env || strcmp(env, "1")) return 0;
+  ibpt_buf_t up = {NULL, 0};
+  if (ibpt_file_read(is_bundle ? IMPORT_UPLOAD_NAME : "scene.json", 1 << 20, &up, NULL) != 0) return 0;
+  char t[16] = "";
+  const char *m = memmem(up.base, up.len, "ibpt-import-test:", 17);
+  if (m) sscanf(m + 17, "%15[a-z]", t);
+  free(up.base);
   if (!strcmp(t, "crash")) raise(SIGSEGV);
   if (!strcmp(t, "spin"))
     for (volatile uint64_t i = 0;; i++) {
@@ -270,6 +279,10 @@ static int child_test_hook(void) {
     int s = socket(AF_INET, SOCK_STREAM, 0);
     snprintf(msg, sizeof(msg), "test hook: socket %s", s >= 0 ? "opened" : strerror(errno));
     return answer(IBPT_EINVAL, msg, "", NULL, 0), 1;
+  }
+  if (!strcmp(t, "forge")) {
+    static const char bogus[256] = "IBPS";
+    return answer(0, "", "forged", bogus, sizeof(bogus)), 1;
   }
   if (!strcmp(t, "escape")) {
     int fd = open("/tmp/ibpt-import-escape", O_WRONLY | O_CREAT | O_TRUNC, 0600);
@@ -330,7 +343,7 @@ int import_child_main(int argc, char **argv) {
     fprintf(stderr, "ibpt-daemon import: %s\n", msg);
     return answer(IBPT_EIO, msg, "", NULL, 0) ? 1 : 3;
   }
-  if (child_test_hook()) return 0;
+  if (child_test_hook(is_bundle)) return 0;
   return child_import(is_bundle, width, height, max_bytes, max_files);
 }
 

@@ -201,40 +201,63 @@ static size_t line_word(const char *line, size_t n, int k, const char **w) {
   }
 }
 
+/* A PLY header has at most this many elements and properties per element;
+ * real files have two or three elements of a dozen properties. */
+#define PLY_ELEMENTS_MAX 64
+#define PLY_PROPERTIES_MAX 256
+
+static int word_is(const char *w, size_t n, const char *s) { return n == strlen(s) && memcmp(w, s, n) == 0; }
+
 /*
- * assimp's PLY reader reserves memory for the element counts that the
- * header declares before it reads the elements, so a few bytes of header
- * could ask for gigabytes; and a binary PLY cut short is read past its end
- * into faces whose indices point anywhere (the post-processing then
- * dereferences them: the daemon's segfault of issue 9). So: every element
- * takes at least one byte of the file (in ASCII a digit, in binary at least
- * one property), a count above the file size is a lie; and in a binary
- * file the elements' fixed-size parts (every scalar property, and the
- * count of every list) must fit in the bytes after the header. Indices out
- * of range in a file that passes are caught after the import (see
- * mesh_check_faces). Returns 0 or -1 with a reason in `why`.
+ * The PLY header, checked strictly before assimp sees the file: its reader
+ * crashes on malformed headers (fuzz_mesh found several: a second
+ * "format" line, a property with a broken type), reserves memory for the
+ * element counts the header declares before it reads them, and reads a
+ * binary file cut short past its end into faces whose indices point
+ * anywhere (the post-processing then dereferenced them: the daemon's
+ * segfault of issue 9). So the header must be "ply", one "format" line
+ * (ascii, binary_little_endian or binary_big_endian, 1.0), then only
+ * comment/obj_info lines, "element NAME COUNT" and "property TYPE NAME" or
+ * "property list CTYPE TYPE NAME" of the known types after an element, up
+ * to "end_header"; every element takes at least one byte (a count above
+ * the file size is a lie); and in a binary file the elements' fixed-size
+ * parts (every scalar property and the count of every list) must fit in
+ * the bytes after the header. Returns 0 or -1 with a reason in `why`.
  */
 static int ply_check_header(const char *data, size_t len, char *why) {
   size_t pos = 0;
-  int binary = 0;
+  int binary = 0, elements = 0, properties = 0;
   unsigned long long need = 0, count = 0, elem_min = 0;
-  while (pos < len) {
+  for (unsigned lineno = 1; pos < len; lineno++) {
     size_t end = pos;
     while (end < len && data[end] != '\n') end++;
     const char *line = data + pos;
     size_t n = end - pos;
-    const char *w0, *w1, *w2;
-    size_t n0 = line_word(line, n, 0, &w0);
-    if (n0 == 6 && memcmp(w0, "format", 6) == 0) {
-      size_t n1 = line_word(line, n, 1, &w1);
-      binary = n1 > 6 && memcmp(w1, "binary", 6) == 0;
-    } else if ((n0 == 7 && memcmp(w0, "element", 7) == 0) || (n0 == 10 && memcmp(w0, "end_header", 10) == 0)) {
+    const char *w[6];
+    size_t wn[6], nw = 0;
+    for (; nw < 6; nw++)
+      if ((wn[nw] = line_word(line, n, (int)nw, &w[nw])) == 0) break;
+    if (lineno == 1) {
+      if (nw != 1 || !word_is(w[0], wn[0], "ply")) return snprintf(why, IBPT_WHY_MAX, "not a PLY file"), -1;
+    } else if (lineno == 2) {
+      if (nw != 3 || !word_is(w[0], wn[0], "format") || !word_is(w[2], wn[2], "1.0") ||
+          !(word_is(w[1], wn[1], "ascii") || word_is(w[1], wn[1], "binary_little_endian") ||
+            word_is(w[1], wn[1], "binary_big_endian")))
+        return snprintf(why, IBPT_WHY_MAX,
+                        "PLY line 2 must be \"format ascii|binary_little_endian|binary_big_endian 1.0\""),
+               -1;
+      binary = !word_is(w[1], wn[1], "ascii");
+    } else if (nw > 0 && (word_is(w[0], wn[0], "comment") || word_is(w[0], wn[0], "obj_info"))) {
+      /* free text */
+    } else if (nw > 0 && (word_is(w[0], wn[0], "element") || word_is(w[0], wn[0], "end_header"))) {
       /* The previous element is complete: count * its fixed bytes. */
       unsigned long long bytes;
       if (__builtin_mul_overflow(count, elem_min, &bytes) || __builtin_add_overflow(need, bytes, &need))
         need = ULLONG_MAX;
       count = elem_min = 0;
-      if (n0 == 10) {
+      properties = 0;
+      if (word_is(w[0], wn[0], "end_header")) {
+        if (nw != 1) return snprintf(why, IBPT_WHY_MAX, "PLY line %u: \"end_header\" takes nothing", lineno), -1;
         size_t body = end < len ? len - end - 1 : 0;
         if (binary && need > body) {
           snprintf(why, IBPT_WHY_MAX,
@@ -245,15 +268,16 @@ static int ply_check_header(const char *data, size_t len, char *why) {
         }
         return 0;
       }
-      /* "element <name> <count>": the count is the last word. */
-      size_t e = n;
-      while (e > 0 && isspace((unsigned char)line[e - 1])) e--;
-      size_t b = e;
-      while (b > 0 && isdigit((unsigned char)line[b - 1])) b--;
+      if (nw != 3 || ++elements > PLY_ELEMENTS_MAX)
+        return snprintf(why, IBPT_WHY_MAX, "PLY line %u: must be \"element NAME COUNT\" (at most %d elements)",
+                        lineno, PLY_ELEMENTS_MAX),
+               -1;
       int over = 0;
-      for (size_t i = b; i < e; i++) {
+      for (size_t i = 0; i < wn[2]; i++) {
+        if (!isdigit((unsigned char)w[2][i]))
+          return snprintf(why, IBPT_WHY_MAX, "PLY line %u: the element count must be a number", lineno), -1;
         if (count > (ULLONG_MAX - 9) / 10) over = 1;
-        else count = count * 10 + (unsigned)(line[i] - '0');
+        else count = count * 10 + (unsigned)(w[2][i] - '0');
       }
       if (over || count > (unsigned long long)len) {
         snprintf(why, IBPT_WHY_MAX,
@@ -262,19 +286,28 @@ static int ply_check_header(const char *data, size_t len, char *why) {
                  over ? "over " : "", count, len);
         return -1;
       }
-    } else if (n0 == 8 && memcmp(w0, "property", 8) == 0) {
-      size_t n1 = line_word(line, n, 1, &w1);
-      if (n1 == 4 && memcmp(w1, "list", 4) == 0) {
-        size_t n2 = line_word(line, n, 2, &w2);
-        elem_min += ply_type_size(w2, n2);
-      } else {
-        elem_min += ply_type_size(w1, n1);
-      }
+    } else if (nw > 0 && word_is(w[0], wn[0], "property")) {
+      int list = nw >= 2 && word_is(w[1], wn[1], "list");
+      unsigned cs = list && nw == 5 ? ply_type_size(w[2], wn[2]) : 0;
+      unsigned ts = list ? (nw == 5 ? ply_type_size(w[3], wn[3]) : 0) : (nw == 3 ? ply_type_size(w[1], wn[1]) : 0);
+      int ok = elements > 0 && ++properties <= PLY_PROPERTIES_MAX && ts > 0 && (!list || (cs > 0 && cs <= 4)) &&
+               !(list && (word_is(w[2], wn[2], "float") || word_is(w[2], wn[2], "float32") ||
+                          word_is(w[2], wn[2], "double") || word_is(w[2], wn[2], "float64")));
+      if (!ok)
+        return snprintf(why, IBPT_WHY_MAX,
+                        "PLY line %u: must be \"property TYPE NAME\" or \"property list COUNT_TYPE TYPE NAME\" "
+                        "of the PLY types, after an element (at most %d per element)",
+                        lineno, PLY_PROPERTIES_MAX),
+               -1;
+      elem_min += list ? cs : ts;
+    } else {
+      return snprintf(why, IBPT_WHY_MAX, "PLY line %u: not a header line (no \"end_header\" before it?)", lineno),
+             -1;
     }
     pos = end + 1;
   }
-  /* No end_header: let assimp say what is wrong. */
-  return 0;
+  snprintf(why, IBPT_WHY_MAX, "PLY header without \"end_header\"");
+  return -1;
 }
 
 /*
@@ -304,7 +337,7 @@ static void obj_drop_materials(char *data, size_t len) {
  * Checks the faces of a scene that assimp read without post-processing:
  * every index in range (a truncated or corrupt file can hold faces that
  * point past the vertices, and the post-processing steps index with them
- * unchecked) and at most IBPT_MESH_POLYGON_MAX corners per face (assimp's
+ * unchecked), at least one corner, and at most IBPT_MESH_POLYGON_MAX corners per face (assimp's
  * triangulation of a polygon is quadratic in its corners: one face of
  * 60,000 corners, 120 KB of OBJ, took 6 s, of 150,000 about 40 s). Returns
  * 0 or IBPT_EPARSE / IBPT_ESCENE with a reason.
@@ -321,7 +354,11 @@ static int mesh_check_faces(const struct aiScene *scene, char *why) {
                  face->mNumIndices, IBPT_MESH_POLYGON_MAX);
         return IBPT_ESCENE;
       }
-      if (face->mIndices == NULL) continue;
+      /* assimp's SortByPType indexed a table with mNumIndices - 1. */
+      if (face->mNumIndices == 0 || face->mIndices == NULL) {
+        snprintf(why, IBPT_WHY_MAX, "face %u has no corners", f);
+        return IBPT_EPARSE;
+      }
       for (unsigned k = 0; k < face->mNumIndices; k++)
         if (face->mIndices[k] >= mesh->mNumVertices || mesh->mVertices == NULL) {
           snprintf(why, IBPT_WHY_MAX, "face %u refers to vertex %u of %u (a truncated or corrupt file?)", f,
@@ -493,9 +530,13 @@ int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_x
   snprintf(name, sizeof(name), "ibpt-mesh.%s", hint);
   memfs_t fs = {name, data, len};
   struct aiFileIO io = {memfs_open, memfs_close, (aiUserData)(void *)&fs};
-  /* Read without post-processing first: the faces are checked before any
-   * step indexes vertices with them (see mesh_check_faces). */
-  const struct aiScene *scene = aiImportFileExWithProperties(name, 0, &io, NULL);
+  /* Read with assimp's own validation but without post-processing: the
+   * faces are checked before any step indexes vertices with them (see
+   * mesh_check_faces). The validation must run here, in the import: when
+   * it fails inside aiApplyPostProcessing(), assimp 5.2 frees the scene
+   * and then reads it again (a use after free, found by fuzz_mesh). */
+  const struct aiScene *scene =
+      aiImportFileExWithProperties(name, aiProcess_ValidateDataStructure, &io, NULL);
   if (scene == NULL) {
     const char *ai = aiGetErrorString();
     snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s",
@@ -506,10 +547,10 @@ int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_x
     aiReleaseImport(scene);
     return err;
   }
-  /* ValidateDataStructure as well, in case a reader leaves something else
-   * inconsistent; on failure assimp releases the scene itself. */
-  scene = aiApplyPostProcessing(scene, aiProcess_ValidateDataStructure | aiProcess_Triangulate |
-                                           aiProcess_PreTransformVertices | aiProcess_SortByPType);
+  /* These steps do not fail (only the validation can). Points and lines
+   * are skipped below, so the meshes need no sorting by primitive type
+   * (aiProcess_SortByPType, which crashed on faces without corners). */
+  scene = aiApplyPostProcessing(scene, aiProcess_Triangulate | aiProcess_PreTransformVertices);
   if (scene == NULL) {
     const char *ai = aiGetErrorString();
     snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s", ai && *ai ? ai : "unknown assimp error");

@@ -67,3 +67,13 @@ ibpt_fuzz_target(bundle
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/daemon/bundle.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon
   LIBS PkgConfig::ARCHIVE)
+
+# Mesh import (OBJ and PLY through assimp), the code the daemon's import
+# child runs on every mesh; the smoke run has the child's default memory cap.
+ibpt_fuzz_target(mesh
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
+          ${CMAKE_SOURCE_DIR}/scene/mesh.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
+  LIBS PkgConfig::ASSIMP m)
+set_tests_properties(fuzz_mesh_smoke PROPERTIES ENVIRONMENT
+  "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan-assimp.supp")
