@@ -420,12 +420,16 @@ static int answer_parse(const ibpt_buf_t *a, import_result_t *res, const import_
   }
   memcpy(res->scene_name, name, h.name_len);
   res->scene_name[h.name_len] = '\0';
+  /* Copied first: validation wants the blob aligned as malloc aligns. */
+  void *blob = malloc(h.blob_len ? h.blob_len : 1);
+  if (!blob) return result_set(res, IMPORT_INTERNAL, IBPT_ENOMEM, "out of memory");
+  memcpy(blob, name + h.name_len, h.blob_len);
   ibpt_diag_t vd = {{0}};
-  if (ibpt_scene_validate(name + h.name_len, (size_t)h.blob_len, &vd) != 0)
+  if (ibpt_scene_validate(blob, (size_t)h.blob_len, &vd) != 0) {
+    free(blob);
     return result_set(res, IMPORT_BADOUTPUT, IBPT_EFORMAT, "the importer's compiled scene is invalid: %s", vd.msg);
-  res->blob = malloc(h.blob_len ? h.blob_len : 1);
-  if (!res->blob) return result_set(res, IMPORT_INTERNAL, IBPT_ENOMEM, "out of memory");
-  memcpy(res->blob, name + h.name_len, h.blob_len);
+  }
+  res->blob = blob;
   res->blob_len = h.blob_len;
   res->outcome = IMPORT_OK;
   res->err = 0;

@@ -51,3 +51,11 @@ target_link_libraries(test_faults PRIVATE ibpt_device ibpt_scene ibpt_image ibpt
 add_test(NAME test_faults COMMAND test_faults $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
 set_tests_properties(test_faults PROPERTIES LABELS integration TIMEOUT 600
   ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+
+# Submissions read in an isolated child: crash, limits, sandbox, mesh classes.
+add_executable(test_import test_import.c)
+target_include_directories(test_import PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/scene)
+target_link_libraries(test_import PRIVATE ibpt_scene ibpt_client ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m)
+add_test(NAME test_import COMMAND test_import $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
+set_tests_properties(test_import PROPERTIES LABELS integration TIMEOUT 600
+  ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};POCL_DEVICES=pthread;ASAN_OPTIONS=detect_leaks=1:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
