@@ -437,7 +437,7 @@ static const bad_t bad_cases[] = {
     {WITH_SHAPE(MESH("liar.ply", "")), BASE_TMP, IBPT_EPARSE,
      "shapes[0].file", "PLY header declares 4000000000 elements"},
     {WITH_SHAPE(MESH("garbage.ply", "")), BASE_TMP, IBPT_EPARSE,
-     "shapes[0].file", "cannot read the mesh"},
+     "shapes[0].file", "not a PLY file"},
     /* transforms */
     {WITH_SHAPE(TMESH("{'skew':1}")), BASE_DATA, IBPT_ESCENE,
      "shapes[0].transform.skew", "unknown key (a transform takes"},
