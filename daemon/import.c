@@ -249,7 +249,7 @@ static int child_sandbox(const char *dir, char *why, size_t cap) {
  * folder, and answer what happened), "forge" (answer a bogus blob).
  * Returns 1 when it answered.
  */
-static int child_test_hook(int is_bundle) {
+static int child_test_hook(int is_bundle, uint64_t memory) {
   const char *env = getenv("IBPT_IMPORT_TEST");
   if (!env || strcmp(env, "1")) return 0;
   ibpt_buf_t up = {NULL, 0};
@@ -266,14 +266,14 @@ static int child_test_hook(int is_bundle) {
     for (;;) pause();
   char msg[256];
   if (!strcmp(t, "hog")) {
-    /* 64 MiB blocks, touched; at most 64 GiB, so that a missing cap ends
-     * with an answer that says so instead of taking the machine. */
-    for (unsigned i = 0; i < 1024; i++) {
+    /* 64 MiB blocks, touched, up to twice the cap: a cap that does not
+     * hold ends with an answer that says so instead of taking the machine. */
+    for (uint64_t got = 0; got <= 2 * memory; got += 64u << 20) {
       char *p = malloc(64u << 20);
       if (!p) return answer(IBPT_ENOMEM, "out of memory", "", NULL, 0), 1;
-      memset(p, (int)i | 1, 64u << 20);
+      memset(p, 1, 64u << 20);
     }
-    return answer(IBPT_EINVAL, "test hook: 64 GiB allocated, no memory cap", "", NULL, 0), 1;
+    return answer(IBPT_EINVAL, "test hook: twice the memory cap allocated: it does not hold", "", NULL, 0), 1;
   }
   if (!strcmp(t, "socket")) {
     int s = socket(AF_INET, SOCK_STREAM, 0);
@@ -343,7 +343,7 @@ int import_child_main(int argc, char **argv) {
     fprintf(stderr, "ibpt-daemon import: %s\n", msg);
     return answer(IBPT_EIO, msg, "", NULL, 0) ? 1 : 3;
   }
-  if (child_test_hook(is_bundle)) return 0;
+  if (child_test_hook(is_bundle, memory)) return 0;
   return child_import(is_bundle, width, height, max_bytes, max_files);
 }
 
