@@ -38,6 +38,7 @@
 #include <linux/seccomp.h>
 #include <math.h>
 #include <poll.h>
+#include <pthread.h>
 #include <sched.h>
 #include <signal.h>
 #include <spawn.h>
@@ -333,6 +334,11 @@ int import_child_main(int argc, char **argv) {
   double cpu_s = strtod(argv[7], NULL);
   unsigned max_files = (unsigned)strtoul(argv[9], NULL, 10);
   char why[256];
+  /* Dies with the daemon (the thread that started it is a pool thread,
+   * which lives as long as the daemon), even after kill -9. */
+  pid_t parent = getppid();
+  prctl(PR_SET_PDEATHSIG, SIGKILL);
+  if (getppid() != parent) return 1;
   /* Nothing but 0-2 survives, whatever the parent leaked. */
   if (syscall(SYS_close_range, 3u, ~0u, 0u) != 0)
     for (int fd = 3; fd < IMPORT_NOFILE * 16; fd++) close(fd);
@@ -348,6 +354,36 @@ int import_child_main(int argc, char **argv) {
 }
 
 /* ---- the parent ---- */
+
+/* Children running, so that a shutdown can end them at once instead of
+ * waiting for their limits; as many as --import-jobs allows. */
+#define IMPORT_CHILDREN_MAX 64
+static pthread_mutex_t g_children_lock = PTHREAD_MUTEX_INITIALIZER;
+static pid_t g_children[IMPORT_CHILDREN_MAX];
+static int g_stopping;
+
+/* Adds (add) or removes a child; adding fails once the daemon stops. */
+static int children_update(pid_t pid, int add) {
+  int ok = 0;
+  pthread_mutex_lock(&g_children_lock);
+  for (int i = 0; i < IMPORT_CHILDREN_MAX; i++)
+    if (g_children[i] == (add ? 0 : pid)) {
+      if (add && g_stopping) break;
+      g_children[i] = add ? pid : 0;
+      ok = 1;
+      break;
+    }
+  pthread_mutex_unlock(&g_children_lock);
+  return ok;
+}
+
+void import_stop_all(void) {
+  pthread_mutex_lock(&g_children_lock);
+  g_stopping = 1;
+  for (int i = 0; i < IMPORT_CHILDREN_MAX; i++)
+    if (g_children[i] > 0) kill(g_children[i], SIGKILL);
+  pthread_mutex_unlock(&g_children_lock);
+}
 
 static double now_s(void) {
   struct timespec ts;
@@ -504,8 +540,10 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
   ibpt_buf_t out = {NULL, 0};
   /* The answer holds at most what the child could allocate. */
   size_t cap = lim->memory + (1u << 20);
-  int rr = read_answer(fds[0], start + lim->timeout_s, cap, &out);
+  /* Registered until it is reaped below (a zombie keeps its pid). */
+  int rr = children_update(pid, 1) ? read_answer(fds[0], start + lim->timeout_s, cap, &out) : 3;
   if (rr != 0) kill(pid, SIGKILL);
+  children_update(pid, 0);
   close(fds[0]);
   int status = 0;
   struct rusage ru;
@@ -517,7 +555,13 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
   double wall = now_s() - start;
   uint64_t peak = (uint64_t)ru.ru_maxrss << 10;
   int cpu_out = cpu >= lim->cpu_s * 0.95;
-  if (rr == 1 && !cpu_out) {
+  int stopping;
+  pthread_mutex_lock(&g_children_lock);
+  stopping = g_stopping;
+  pthread_mutex_unlock(&g_children_lock);
+  if (stopping && (rr != 0 || WIFSIGNALED(status))) {
+    result_set(res, IMPORT_TIMEOUT, IBPT_EINTR, "the daemon is shutting down");
+  } else if (rr == 1 && !cpu_out) {
     result_set(res, IMPORT_TIMEOUT, IBPT_EINTR,
                "the import did not finish within %g s (--import-timeout) and had used only %.1f s of CPU: the "
                "daemon is busy, try again later",

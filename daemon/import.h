@@ -71,6 +71,12 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
                import_result_t *res);
 
 /*
+ * Kills every import child now running and makes later import_run() calls
+ * fail at once ("shutting down"); for SIGTERM. Thread-safe.
+ */
+void import_stop_all(void);
+
+/*
  * The child: `ibpt-daemon import DIR BUNDLE WIDTH HEIGHT MEMORY CPU
  * MAX_BYTES MAX_FILES`, as import_run() starts it. Applies its limits and
  * sandbox before reading anything, then writes the answer on standard

@@ -39,6 +39,8 @@ static void on_signal(uv_signal_t *s, int signum) {
   daemon_t *d = s->data;
   fprintf(stderr, "ibpt-daemon: signal %d, shutting down\n", signum);
   d->shutting_down = 1;
+  /* Submissions being read are dropped, not waited for. */
+  import_stop_all();
   /* Write what every unfinished job has so far. */
   for (job_t *j = d->jobs; j; j = j->next)
     if (j->state == JOB_RUNNING && j->merged[0] + j->merged[1] > 0) job_write_final_async(d, j);

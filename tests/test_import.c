@@ -16,6 +16,9 @@
  *    sleeping one the daemon answers and a second submission waits for the
  *    only import slot (--import-jobs 1) and then succeeds;
  *  - forged_blob: a bogus blob from the child is refused (422);
+ *  - daemon_exit_ends_imports: SIGTERM ends a running import at once (the
+ *    daemon exits 0 without waiting for its 300 s limit), and after
+ *    kill -9 of the daemon its import child dies too;
  *  - sandbox: the child cannot open a socket, nor (with Landlock) files
  *    outside its job folder;
  *  - same_code_as_fuzzer: on every seed of fuzz_mesh the import child and
@@ -262,20 +265,87 @@ static void test_importer_crash(const daemon_proc_t *d) {
   ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
 }
 
-static void test_wall_timeout(const char *data) {
-  char log[400];
-  snprintf(log, sizeof(log), "%s/daemon-b.log", g_dir);
+/* Starts a daemon on `data` with two more flags and their values; the
+ * admin token it made is used from now on (the caller frees *token). */
+static void start_daemon(const char *data, const char *f1, const char *v1, const char *f2, const char *v2,
+                         daemon_proc_t *d, char **token) {
+  char log[600];
+  snprintf(log, sizeof(log), "%s.log", data);
   char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", (char *)data,
-                  "--import-timeout", "4", "--import-jobs", "1", NULL};
-  daemon_proc_t d;
-  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
+                  (char *)f1, (char *)v1, (char *)f2, (char *)v2, NULL};
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, d), 0);
   char tok[600];
   snprintf(tok, sizeof(tok), "%s/admin.token", data);
   farm_buf_t t;
   ASSERT_EQ_INT(farm_read_file(tok, &t), 0);
   t.data[strcspn(t.data, "\r\n")] = '\0';
-  const char *saved = g_farm_token;
+  *token = t.data;
   g_farm_token = t.data;
+}
+
+/* Import children of daemons whose data folder is under g_dir. */
+static int import_children(void) {
+  DIR *dd = opendir("/proc");
+  ASSERT(dd != NULL);
+  struct dirent *e;
+  int n = 0;
+  while ((e = readdir(dd)) != NULL) {
+    char path[300], buf[2048];
+    if (e->d_name[0] < '1' || e->d_name[0] > '9') continue;
+    snprintf(path, sizeof(path), "/proc/%s/cmdline", e->d_name);
+    FILE *f = fopen(path, "rb");
+    if (!f) continue;
+    size_t len = fread(buf, 1, sizeof(buf) - 1, f);
+    fclose(f);
+    buf[len] = '\0';
+    size_t a0 = strlen(buf);
+    if (a0 + 1 < len && !strcmp(buf + a0 + 1, "import") && a0 + 8 < len && strstr(buf + a0 + 8, g_dir)) n++;
+  }
+  closedir(dd);
+  return n;
+}
+
+static int wait_children(int want, double seconds) {
+  double t0 = farm_now();
+  int n;
+  while ((n = import_children()) != want && farm_now() - t0 < seconds) usleep(100000);
+  return n;
+}
+
+static void test_daemon_exit_ends_imports(void) {
+  char data[400];
+  snprintf(data, sizeof(data), "%s/data-c", g_dir);
+  for (int sig = 0; sig < 2; sig++) {
+    daemon_proc_t d;
+    char *token;
+    start_daemon(data, "--import-timeout", "300", "--import-cpu", "300", &d, &token);
+    async_submit_t a = {&d, "", 0, {NULL, 0}};
+    snprintf(a.dir, sizeof(a.dir), "%s/hook-sleep", g_dir);
+    make_scene_dir(a.dir, "ibpt-import-test:sleep", NULL, NULL, 0);
+    pthread_t th;
+    ASSERT_EQ_INT(pthread_create(&th, NULL, async_submit, &a), 0);
+    ASSERT_EQ_INT(wait_children(1, 60), 1);
+    if (sig == 0) {
+      /* SIGTERM: the import is ended, not waited for (300 s). */
+      ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+    } else {
+      /* kill -9: the child dies with its daemon. */
+      kill(d.pid, SIGKILL);
+      waitpid(d.pid, NULL, 0);
+    }
+    ASSERT_EQ_INT(wait_children(0, 30), 0);
+    pthread_join(th, NULL);
+    free(a.resp.data);
+    free(token);
+    printf("daemon_exit_ends_imports: after %s no import child is left\n", sig ? "kill -9" : "SIGTERM");
+  }
+}
+
+static void test_wall_timeout(const char *data) {
+  daemon_proc_t d;
+  char *token;
+  const char *saved = g_farm_token;
+  start_daemon(data, "--import-timeout", "4", "--import-jobs", "1", &d, &token);
   async_submit_t sleeper = {&d, "", 0, {NULL, 0}}, normal = {&d, "", 0, {NULL, 0}};
   snprintf(sleeper.dir, sizeof(sleeper.dir), "%s/hook-sleep", g_dir);
   make_scene_dir(sleeper.dir, "ibpt-import-test:sleep", NULL, NULL, 0);
@@ -302,7 +372,7 @@ static void test_wall_timeout(const char *data) {
   free(normal.resp.data);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   g_farm_token = saved;
-  free(t.data);
+  free(token);
 }
 
 static int landlock_available(void) {
@@ -455,6 +525,7 @@ int main(int argc, char **argv) {
   test_importer_crash(&d);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   test_wall_timeout(data_b);
+  test_daemon_exit_ends_imports();
   free(t.data);
   curl_global_cleanup();
   char rm[400];
