@@ -40,6 +40,25 @@
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512];
 
+/* Daemons and workers this test started, killed should an assertion
+ * abort it (or an import crash it in process), so that none is left. */
+static pid_t g_started[16];
+
+static void started_add(pid_t pid) {
+  for (int i = 0; i < 16; i++)
+    if (g_started[i] == 0) {
+      g_started[i] = pid;
+      return;
+    }
+}
+
+static void on_fatal(int sig) {
+  for (int i = 0; i < 16; i++)
+    if (g_started[i] > 0) kill(g_started[i], SIGKILL);
+  signal(sig, SIG_DFL);
+  raise(sig);
+}
+
 #define SCENE_HEAD                                                                                  \
   "{\"format\":\"ibpt-scene/1\",\"name\":\"%s\",\"film\":{\"width\":16,\"height\":16},"            \
   "\"camera\":{\"type\":\"thinlens\",\"origin\":[0.3,0.4,4],\"target\":[0.3,0.3,0],\"up\":[0,1,0]," \
@@ -248,6 +267,7 @@ static void test_importer_crash(const daemon_proc_t *d) {
   char log[400];
   snprintf(log, sizeof(log), "%s/worker.log", g_dir);
   pid_t w = farm_start_worker(g_worker_bin, d->workers, "0", "w0", log);
+  started_add(w);
   double t0 = farm_now();
   const char *state = "";
   cJSON *s = NULL;
@@ -274,6 +294,7 @@ static void start_daemon(const char *data, const char *f1, const char *v1, const
   char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", (char *)data,
                   (char *)f1, (char *)v1, (char *)f2, (char *)v2, NULL};
   ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, d), 0);
+  started_add(d->pid);
   char tok[600];
   snprintf(tok, sizeof(tok), "%s/admin.token", data);
   farm_buf_t t;
@@ -477,6 +498,8 @@ static void test_same_code_as_fuzzer(void) {
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
+  signal(SIGABRT, on_fatal);
+  signal(SIGSEGV, on_fatal);
   if (argc != 3) {
     fprintf(stderr, "usage: test_import DAEMON WORKER\n");
     return 2;
@@ -498,6 +521,7 @@ int main(int argc, char **argv) {
                   "--import-memory", "512", "--import-cpu", "3", "--import-timeout", "300", NULL};
   daemon_proc_t d;
   ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
+  started_add(d.pid);
   printf("daemon: http %s (logs in %s)\n", d.http, g_dir);
   char tok[500];
   snprintf(tok, sizeof(tok), "%s/admin.token", data);
