@@ -313,6 +313,12 @@ static int submit_status(const submit_work_t *s) {
 
 static void submit_after(uv_work_t *w, int status);
 
+/* Imports by how they ended, for /metrics (loop thread only). */
+#define IMPORT_OUTCOMES (IMPORT_INTERNAL + 1)
+static uint64_t g_import_outcomes[IMPORT_OUTCOMES];
+static const char *const g_import_outcome_names[IMPORT_OUTCOMES] = {
+    "ok", "refused", "crashed", "cpu_limit", "memory_cap", "timeout", "bad_output", "internal"};
+
 /* Starts queued imports while fewer than --import-jobs run. */
 static void imports_start(daemon_t *d) {
   while (d->import_queue && d->imports_running < d->import_jobs) {
@@ -341,6 +347,7 @@ static void submit_after(uv_work_t *w, int status) {
   h2o_req_t *req = pending_take_req(p);
   (void)status;
   d->imports_running--;
+  if ((unsigned)p->sub.outcome < IMPORT_OUTCOMES) g_import_outcomes[p->sub.outcome]++;
   if (p->sub.err) {
     if (req) {
       int code = submit_status(&p->sub);
@@ -568,6 +575,14 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
     }
   }
   OUT("# HELP ibpt_workers Connected workers.\n# TYPE ibpt_workers gauge\nibpt_workers %u\n", nw);
+  OUT("# HELP ibpt_imports_total Submissions read by import children, by outcome.\n"
+      "# TYPE ibpt_imports_total counter\n");
+  for (int o = 0; o < IMPORT_OUTCOMES; o++)
+    OUT("ibpt_imports_total{outcome=\"%s\"} %llu\n", g_import_outcome_names[o],
+        (unsigned long long)g_import_outcomes[o]);
+  OUT("# HELP ibpt_imports Imports running and waiting.\n# TYPE ibpt_imports gauge\n"
+      "ibpt_imports{state=\"running\"} %u\nibpt_imports{state=\"queued\"} %u\n", d->imports_running,
+      d->import_queued);
   OUT("# HELP ibpt_devices Devices by state.\n# TYPE ibpt_devices gauge\n");
   OUT("ibpt_devices{state=\"busy\"} %u\nibpt_devices{state=\"idle\"} %u\nibpt_devices{state=\"failed\"} %u\n",
       busy, idle, failed);

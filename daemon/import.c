@@ -177,8 +177,12 @@ static int child_landlock(const char *dir) {
   }
   int rs = (int)syscall(SYS_landlock_create_ruleset, &attr, attr_size, 0);
   if (rs < 0) return -1;
+  /* In the job folder: read, unpack (files and folders), remove the
+   * upload; no links, devices, sockets or fifos. */
   struct landlock_path_beneath_attr pb;
-  pb.allowed_access = fs & ~LANDLOCK_ACCESS_FS_EXECUTE;
+  pb.allowed_access = fs & (read_acc | LANDLOCK_ACCESS_FS_WRITE_FILE | LANDLOCK_ACCESS_FS_MAKE_REG |
+                            LANDLOCK_ACCESS_FS_MAKE_DIR | LANDLOCK_ACCESS_FS_REMOVE_FILE |
+                            LANDLOCK_ACCESS_FS_REMOVE_DIR | LANDLOCK_ACCESS_FS_TRUNCATE);
   pb.parent_fd = open(dir, O_PATH | O_CLOEXEC);
   int bad = pb.parent_fd < 0 || syscall(SYS_landlock_add_rule, rs, LANDLOCK_RULE_PATH_BENEATH, &pb, 0);
   if (pb.parent_fd >= 0) close(pb.parent_fd);

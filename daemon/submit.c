@@ -5,12 +5,46 @@
  * it; the blob it returns has been validated.
  */
 #include <errno.h>
+#include <ftw.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "ibpt/scene.h"
 #include "submit.h"
+
+/* Bytes of a failed import's log copied into the daemon's log. */
+#define SUBMIT_LOG_TAIL 2048
+
+static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw) {
+  (void)st, (void)flag, (void)ftw;
+  remove(path);
+  return 0;
+}
+
+/* A refused submission leaves nothing behind (its unpacked bundle could
+ * be hundreds of MiB); what its importer said on stderr, when it broke,
+ * goes to the daemon's log first. Links are removed, never followed. */
+static void submit_discard(const submit_work_t *s) {
+  if (s->outcome != IMPORT_REFUSED && s->outcome != IMPORT_OK) {
+    char path[1100], tail[SUBMIT_LOG_TAIL + 1];
+    snprintf(path, sizeof(path), "%s/import.log", s->dir);
+    FILE *f = fopen(path, "rb");
+    if (f) {
+      if (fseek(f, 0, SEEK_END) == 0 && ftell(f) > SUBMIT_LOG_TAIL) fseek(f, -SUBMIT_LOG_TAIL, SEEK_END);
+      else fseek(f, 0, SEEK_SET);
+      size_t n = fread(tail, 1, SUBMIT_LOG_TAIL, f);
+      fclose(f);
+      for (size_t i = 0; i < n; i++)
+        if ((tail[i] < 0x20 && tail[i] != '\n') || tail[i] == 0x7f) tail[i] = '?';
+      tail[n] = '\0';
+      if (n) fprintf(stderr, "ibpt-daemon: import log of %s (last %zu bytes):\n%s\n", s->dir, n, tail);
+    }
+  }
+  nftw(s->dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
+}
 
 void submit_prepare(submit_work_t *s) {
   s->err = 0;
@@ -29,8 +63,15 @@ void submit_prepare(submit_work_t *s) {
   s->err = import_run(s->dir, s->is_bundle, s->width, s->height, &s->limits, &r);
   s->outcome = r.outcome;
   s->diag = r.diag;
-  if (s->err) return;
+  if (s->err) {
+    submit_discard(s);
+    return;
+  }
   snprintf(s->scene_name, sizeof(s->scene_name), "%s", r.scene_name);
+  /* The importer's log is kept only when it says something. */
+  struct stat st;
+  snprintf(path, sizeof(path), "%s/import.log", s->dir);
+  if (stat(path, &st) == 0 && st.st_size == 0) unlink(path);
   if (s->max_depth) ((ibpt_scene_header_t *)r.blob)->max_depth = s->max_depth;
   s->err = ibpt_scene_validate(r.blob, r.blob_len, &s->diag);
   if (s->err) {

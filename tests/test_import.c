@@ -16,6 +16,8 @@
  *    sleeping one the daemon answers and a second submission waits for the
  *    only import slot (--import-jobs 1) and then succeeds;
  *  - forged_blob: a bogus blob from the child is refused (422);
+ *  - refused submissions leave no job folder; /metrics counts imports by
+ *    outcome;
  *  - daemon_exit_ends_imports: SIGTERM ends a running import at once (the
  *    daemon exits 0 without waiting for its 300 s limit), and after
  *    kill -9 of the daemon its import child dies too;
@@ -253,6 +255,13 @@ static void *async_submit(void *arg) {
 static void test_importer_crash(const daemon_proc_t *d) {
   expect_hook(d, "crash", 422, "importer crashed on this submission");
   ASSERT(healthz(d));
+  char url[200];
+  snprintf(url, sizeof(url), "http://%s/metrics", d->http);
+  farm_buf_t m;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &m), 200);
+  ASSERT(strstr(m.data, "ibpt_imports_total{outcome=\"crashed\"} 1\n"));
+  ASSERT(strstr(m.data, "ibpt_imports_total{outcome=\"cpu_limit\"} 1\n"));
+  free(m.data);
   /* Another job is imported and rendered by a worker. */
   char dir[400];
   snprintf(dir, sizeof(dir), "%s/after-crash", g_dir);
@@ -547,6 +556,16 @@ int main(int argc, char **argv) {
   printf("forged_blob:\n");
   expect_hook(&d, "forge", 422, "compiled scene is invalid");
   test_importer_crash(&d);
+  /* Only the two accepted jobs keep a folder: refused ones leave nothing. */
+  char jobs[500];
+  snprintf(jobs, sizeof(jobs), "%s/jobs", data);
+  DIR *jd = opendir(jobs);
+  ASSERT(jd != NULL);
+  int folders = 0;
+  for (struct dirent *e; (e = readdir(jd)) != NULL;) folders += e->d_name[0] != '.';
+  closedir(jd);
+  printf("refused submissions leave no folder: %d job folders\n", folders);
+  ASSERT_EQ_INT(folders, 2);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   test_wall_timeout(data_b);
   test_daemon_exit_ends_imports();
