@@ -1,57 +1,92 @@
 /*
  * Preparing a submitted job, in the thread pool: the upload (a scene JSON,
- * or a tar/zip bundle of the scene and its meshes read with libarchive) is
- * written into the job's folder, then read and compiled by the protocol
- * library like any scene file.
+ * or a tar/zip bundle of the scene and its meshes) is written into the
+ * job's folder, and a child process (import.c) unpacks, reads and compiles
+ * it; the blob it returns has been validated.
  */
 #include <errno.h>
+#include <ftw.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "ibpt/scene.h"
-#include "bundle.h"
 #include "submit.h"
+
+/* Bytes of a failed import's log copied into the daemon's log. */
+#define SUBMIT_LOG_TAIL 2048
+
+static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw) {
+  (void)st, (void)flag, (void)ftw;
+  remove(path);
+  return 0;
+}
+
+/* A refused submission leaves nothing behind (its unpacked bundle could
+ * be hundreds of MiB); what its importer said on stderr, when it broke,
+ * goes to the daemon's log first. Links are removed, never followed. */
+static void submit_discard(const submit_work_t *s) {
+  if (s->outcome != IMPORT_REFUSED && s->outcome != IMPORT_OK) {
+    char path[1100], tail[SUBMIT_LOG_TAIL + 1];
+    snprintf(path, sizeof(path), "%s/import.log", s->dir);
+    FILE *f = fopen(path, "rb");
+    if (f) {
+      if (fseek(f, 0, SEEK_END) == 0 && ftell(f) > SUBMIT_LOG_TAIL) fseek(f, -SUBMIT_LOG_TAIL, SEEK_END);
+      else fseek(f, 0, SEEK_SET);
+      size_t n = fread(tail, 1, SUBMIT_LOG_TAIL, f);
+      fclose(f);
+      for (size_t i = 0; i < n; i++)
+        if ((tail[i] < 0x20 && tail[i] != '\n') || tail[i] == 0x7f) tail[i] = '?';
+      tail[n] = '\0';
+      if (n) fprintf(stderr, "ibpt-daemon: import log of %s (last %zu bytes):\n%s\n", s->dir, n, tail);
+    }
+  }
+  nftw(s->dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
+}
 
 void submit_prepare(submit_work_t *s) {
   s->err = 0;
+  s->outcome = IMPORT_INTERNAL;
   if (ibpt_mkdir_p(s->dir) != 0) {
     s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot create %s: %s", s->dir, strerror(errno));
     return;
   }
-  char scene[1100];
-  snprintf(scene, sizeof(scene), "%s/scene.json", s->dir);
-  if (s->is_bundle) {
-    s->err = bundle_extract(s->body, s->body_len, s->dir, s->max_bytes, s->max_files, &s->diag);
-    if (s->err) return;
-    FILE *f = fopen(scene, "rb");
-    if (!f) {
-      s->err = ibpt_diag_set(&s->diag, IBPT_EPARSE, "bundle: no scene.json at its top level");
-      return;
-    }
-    fclose(f);
-  } else if (ibpt_file_write_atomic(scene, s->body, s->body_len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", scene);
+  char path[1100];
+  snprintf(path, sizeof(path), "%s/%s", s->dir, s->is_bundle ? ".upload" : "scene.json");
+  if (ibpt_file_write_atomic(path, s->body, s->body_len) != 0) {
+    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", path);
     return;
   }
-  ibpt_buf_t blob;
-  s->err = ibpt_scene_load_blob(scene, s->width, s->height, &blob, s->scene_name, sizeof(s->scene_name),
-                                &s->diag);
-  if (s->err) return;
-  if (s->max_depth) ((ibpt_scene_header_t *)blob.base)->max_depth = s->max_depth;
-  s->err = ibpt_scene_validate(blob.base, blob.len, &s->diag);
+  import_result_t r;
+  s->err = import_run(s->dir, s->is_bundle, s->width, s->height, &s->limits, &r);
+  s->outcome = r.outcome;
+  s->diag = r.diag;
   if (s->err) {
-    free(blob.base);
+    submit_discard(s);
+    return;
+  }
+  snprintf(s->scene_name, sizeof(s->scene_name), "%s", r.scene_name);
+  /* The importer's log is kept only when it says something. */
+  struct stat st;
+  snprintf(path, sizeof(path), "%s/import.log", s->dir);
+  if (stat(path, &st) == 0 && st.st_size == 0) unlink(path);
+  if (s->max_depth) ((ibpt_scene_header_t *)r.blob)->max_depth = s->max_depth;
+  s->err = ibpt_scene_validate(r.blob, r.blob_len, &s->diag);
+  if (s->err) {
+    s->outcome = IMPORT_BADOUTPUT;
+    free(r.blob);
     return;
   }
   /* Kept for restarts. */
-  char path[1100];
   snprintf(path, sizeof(path), "%s/scene.bin", s->dir);
-  if (ibpt_file_write_atomic(path, blob.base, blob.len) != 0) {
+  if (ibpt_file_write_atomic(path, r.blob, r.blob_len) != 0) {
     s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", path);
-    free(blob.base);
+    s->outcome = IMPORT_INTERNAL;
+    free(r.blob);
     return;
   }
-  s->blob = blob.base;
-  s->blob_len = blob.len;
+  s->blob = r.blob;
+  s->blob_len = r.blob_len;
 }

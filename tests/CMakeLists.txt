@@ -74,3 +74,9 @@ set_tests_properties(test_deploy PROPERTIES LABELS "unit;network;slow" TIMEOUT 9
 if(IBPT_FUZZ)
   add_subdirectory(fuzz)
 endif()
+
+# Submissions read in an isolated child: crash, limits, sandbox, mesh classes.
+ibpt_test(test_import LABELS integration network
+  LIBS ibpt_scene ibpt_client ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
+  ARGS ${IBPT_FARM_ARGS} ENV POCL_DEVICES=pthread TIMEOUT 600)
+target_include_directories(test_import PRIVATE ${CMAKE_SOURCE_DIR}/scene)
