@@ -115,6 +115,9 @@ int main(void) {
    * irradiance in test_render). */
   agree_scene(devs, ndev, "env-map.json", 1);
   agree_scene(devs, ndev, "punctual-lights.json", 0);
+  /* Every kind of light at once: an area light, a point light, a sun and
+   * an environment map, chosen among by power. */
+  agree_scene(devs, ndev, "mixed-lights.json", 0);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_agreement: all passed\n");
   return 0;

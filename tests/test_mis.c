@@ -349,10 +349,12 @@ int main(void) {
     snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), own[i]);
     check_scene(path, 60000, 1, 1, -1);
   }
-  /* Punctual lights and the environment (constant and map). */
+  /* Punctual lights and the environment (constant and map), and an area
+   * light, a point light, a sun and a map in one scene. */
   const char *lights[] = {"point-light.json", "spot-light.json", "sun.json",
-                          "punctual-lights.json", "env-furnace.json", "env-map.json"};
-  for (int i = 0; i < 6; i++) {
+                          "punctual-lights.json", "env-furnace.json", "env-map.json",
+                          "mixed-lights.json"};
+  for (int i = 0; i < 7; i++) {
     snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), lights[i]);
     check_scene(path, 40000, 1, 1, -1);
     /* Lens hits from far lights are rarer (the disk of a light at
