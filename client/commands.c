@@ -116,7 +116,8 @@ static const char common_help[] =
     "common options (before or after the command):\n"
     "  --daemon URL    daemon address (default $IBPT_DAEMON, else " IBPT_CLIENT_DEFAULT_DAEMON ")\n"
     "  --token TOKEN   bearer token sent to the daemon (default $IBPT_TOKEN, else the admin.token\n"
-    "                  a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n"
+    "                  a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt, sent\n"
+    "                  only to that daemon's own loopback address)\n"
     "  --timeout S     limit on each request in seconds, 0 for none (default 120)\n"
     "  --json          print the daemon's JSON instead of text\n"
     "exit status: 0 success, 1 failure, 2 usage error, 130 interrupted\n";
@@ -212,6 +213,23 @@ static int parse_args(cli_t *c, int argc, char **argv, const optspec_t *opts, in
  * status, 0 when connected. */
 static int connect_daemon(cli_t *c) {
   if (c->http) return 0;
+  /* A local daemon's admin token, when none is given: only for the daemon
+   * that left it, never for another address (it is a credential). */
+  static char found[IBPT_TOKEN_FILE_MAX + 1];
+  char dir[512];
+  if (!c->token && ibpt_token_find_dir("admin.token", found, sizeof(found), dir, sizeof(dir)) == 0) {
+    char path[600], line[1100] = "", why[600];
+    snprintf(path, sizeof(path), "%s/%s", dir, IBPT_DAEMON_ADDR_FILE);
+    FILE *f = fopen(path, "r");
+    if (f) {
+      if (!fgets(line, sizeof(line), f)) line[0] = '\0';
+      fclose(f);
+    }
+    if (!ibpt_http_token_owner_ok(c->daemon, f ? line : NULL, why, sizeof(why)))
+      return fail(c, "not sending the admin token found in %s to %s: %s; give --token or IBPT_TOKEN", dir,
+                  c->daemon, why);
+    c->token = found;
+  }
   ibpt_http_conf_t conf = {c->daemon, c->token, (long)(c->timeout * 1000.0), &g_interrupted};
   ibpt_diag_t d = {{0}};
   int err = ibpt_http_open(&conf, &c->http, &d);
@@ -856,9 +874,6 @@ int ibpt_client_run(int argc, char **argv, FILE *out, FILE *err) {
   c.daemon = env && env[0] ? env : IBPT_CLIENT_DEFAULT_DAEMON;
   env = getenv("IBPT_TOKEN");
   c.token = env && env[0] ? env : NULL;
-  /* A local daemon's admin token, when none is given. */
-  static char found[IBPT_TOKEN_FILE_MAX + 1];
-  if (!c.token && ibpt_token_find("admin.token", found, sizeof(found)) == 0) c.token = found;
   int i = 1;
   for (; i < argc && argv[i][0] == '-'; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {

@@ -10,6 +10,7 @@
  * not travel to another host.
  */
 #include <stdint.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -17,6 +18,7 @@
 #include <curl/curl.h>
 
 #include "ibpt/client.h"
+#include "ibpt/protocol.h"
 
 struct ibpt_http {
   CURL *curl;
@@ -298,4 +300,24 @@ char *ibpt_http_error_message(const ibpt_http_response_t *resp, char *out, size_
   }
   cJSON_Delete(j);
   return out;
+}
+
+int ibpt_http_token_owner_ok(const char *url, const char *addr_line, char *why, size_t why_size) {
+  char full[1024];
+  snprintf(full, sizeof(full), "%s%s", strstr(url, "://") ? "" : "http://", url);
+  int ok = 0;
+  CURLU *u = curl_url();
+  char *scheme = NULL, *host = NULL, *port = NULL;
+  if (!u || curl_url_set(u, CURLUPART_URL, full, 0) != CURLUE_OK ||
+      curl_url_get(u, CURLUPART_SCHEME, &scheme, 0) != CURLUE_OK ||
+      curl_url_get(u, CURLUPART_HOST, &host, 0) != CURLUE_OK ||
+      curl_url_get(u, CURLUPART_PORT, &port, CURLU_DEFAULT_PORT) != CURLUE_OK)
+    snprintf(why, why_size, "the daemon address %s cannot be parsed", url);
+  else
+    ok = ibpt_token_owner_ok(addr_line, "http", !strcmp(scheme, "https"), host, port, why, why_size);
+  curl_free(scheme);
+  curl_free(host);
+  curl_free(port);
+  curl_url_cleanup(u);
+  return ok;
 }

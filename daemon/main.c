@@ -234,8 +234,14 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
-  printf("ibpt-daemon http %s workers %s data %s%s\n", d.http_addr, d.workers_addr, d.data_dir,
-         d.tls_cert ? " tls" : "");
+  char addr_line[1024], addr_path[600];
+  snprintf(addr_line, sizeof(addr_line), "ibpt-daemon http %s workers %s data %s%s\n", d.http_addr,
+           d.workers_addr, d.data_dir, d.tls_cert ? " tls" : "");
+  /* Next to the tokens it leaves: who owns them (see IBPT_DAEMON_ADDR_FILE). */
+  snprintf(addr_path, sizeof(addr_path), "%s/%s", d.data_dir, IBPT_DAEMON_ADDR_FILE);
+  if (ibpt_file_write_atomic(addr_path, addr_line, strlen(addr_line)) != 0)
+    fprintf(stderr, "ibpt-daemon: cannot write %s (local clients will need --token)\n", addr_path);
+  fputs(addr_line, stdout);
   fflush(stdout);
   uv_timer_init(d.loop, &d.tick);
   d.tick.data = &d;
@@ -253,6 +259,7 @@ int main(int argc, char **argv) {
   /* h2o keeps timers of its own; close whatever is left and drain. */
   uv_walk(d.loop, on_walk_close, NULL);
   uv_run(d.loop, UV_RUN_DEFAULT);
+  remove(addr_path);
   auth_free(&d.auth);
   store_close(&d);
   if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);

@@ -1039,6 +1039,100 @@ static void test_commands(void) {
   run_free(&r);
 }
 
+/* ---- issue 9 item 12: a found token goes only to its own daemon ------ */
+
+/* test_token_leak_to_other_daemon: the admin token a local daemon left in
+ * its data folder reaches that daemon (loopback, the port it wrote in
+ * daemon.addr) and nothing else: another port, a folder without an
+ * address, a non-loopback host all get no request at all and a message
+ * asking for --token; an explicit --token still goes where it is told. */
+static void test_token_leak_to_other_daemon(void) {
+  route_t routes[] = {
+      {"GET", "/api/v1/workers", 200, "application/json", {g_workers_json}, {0}, 1, 0, 0, 0},
+  };
+  server_start(routes, 1);
+  char data[512], path[600], line[256], hv[256], url[128];
+  snprintf(data, sizeof(data), "%s/data", g_dir);
+  ASSERT_EQ_INT(mkdir(data, 0700), 0);
+  write_file("data/admin.token", "found-admin-token\n", 18);
+  setenv("IBPT_DATA", data, 1);
+  unsetenv("IBPT_TOKEN");
+
+  /* Its own daemon: the token is sent. */
+  int n = snprintf(line, sizeof(line), "ibpt-daemon http 127.0.0.1:%d workers 127.0.0.1:1 data %s\n",
+                   srv.port, data);
+  write_file("data/daemon.addr", line, (size_t)n);
+  run_t r = run_cli("workers", NULL);
+  CHECK_RC(r, 0);
+  ASSERT(header_value(srv.headers, "Authorization", hv, sizeof(hv)) != NULL);
+  ASSERT_STR_EQ(hv, "Bearer found-admin-token");
+  run_free(&r);
+  /* localhost is loopback too. */
+  snprintf(url, sizeof(url), "http://localhost:%d", srv.port);
+  r = run_cli("workers", "--daemon", url, NULL);
+  CHECK_RC(r, 0);
+  run_free(&r);
+
+  /* Another daemon's port, a non-loopback host (even with the same port),
+   * a look-alike name, TLS where the owner has none: nothing is sent. */
+  int before = srv.requests;
+  const char *other[] = {"http://127.0.0.1:1", "http://10.0.0.5:%d", "http://127.0.0.1.example.com:%d",
+                         "https://127.0.0.1:%d"};
+  for (size_t i = 0; i < sizeof(other) / sizeof(other[0]); i++) {
+    snprintf(url, sizeof(url), other[i], srv.port);
+    r = run_cli("workers", "--daemon", url, NULL);
+    CHECK_RC(r, IBPT_EXIT_FAIL);
+    ASSERT_STR_CONTAINS(r.err, "not sending the admin token");
+    ASSERT_STR_CONTAINS(r.err, "give --token or IBPT_TOKEN");
+    run_free(&r);
+  }
+  /* A folder whose daemon left no address. */
+  snprintf(path, sizeof(path), "%s/daemon.addr", data);
+  ASSERT_EQ_INT(unlink(path), 0);
+  r = run_cli("workers", NULL);
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT_STR_CONTAINS(r.err, "left no address");
+  run_free(&r);
+  ASSERT_EQ_INT(srv.requests, before);
+
+  /* An explicit token goes where it is told. */
+  r = run_cli("workers", "--token", "explicit-token", NULL);
+  CHECK_RC(r, 0);
+  ASSERT(header_value(srv.headers, "Authorization", hv, sizeof(hv)) != NULL);
+  ASSERT_STR_EQ(hv, "Bearer explicit-token");
+  run_free(&r);
+
+  /* The decision itself, on addresses no test server can have. */
+  static const struct {
+    const char *url, *addr;
+    int ok;
+  } cases[] = {
+      {"http://127.0.0.1:7070", "ibpt-daemon http 127.0.0.1:7070 workers 127.0.0.1:7071 data d", 1},
+      {"127.0.0.1:7070", "ibpt-daemon http 127.0.0.1:7070 workers 127.0.0.1:7071 data d", 1},
+      {"http://[::1]:7070", "ibpt-daemon http 0.0.0.0:7070 workers 0.0.0.0:7071 data d", 1},
+      {"https://127.0.0.2:7070", "ibpt-daemon http :::7070 workers :::7071 data d tls", 1},
+      {"http://127.0.0.1:7070", "ibpt-daemon http 10.0.0.5:7070 workers 10.0.0.5:7071 data d", 0},
+      {"http://192.168.1.2:7070", "ibpt-daemon http 0.0.0.0:7070 workers 0.0.0.0:7071 data d", 0},
+      {"http://localhost.example:7070", "ibpt-daemon http 0.0.0.0:7070 workers 0.0.0.0:7071 data d", 0},
+      {"http://127.0.0.1", "ibpt-daemon http 127.0.0.1:7070 workers 127.0.0.1:7071 data d", 0},
+      {"http://127.0.0.1:7070", "garbage", 0},
+      {"http://127.0.0.1:7070", NULL, 0},
+  };
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+    char why[256] = "";
+    int ok = ibpt_http_token_owner_ok(cases[i].url, cases[i].addr, why, sizeof(why));
+    if (ok != cases[i].ok) fprintf(stderr, "case %zu: %s vs %s: %s\n", i, cases[i].url, cases[i].addr, why);
+    ASSERT_EQ_INT(ok, cases[i].ok);
+    if (!ok) ASSERT(why[0] != '\0');
+  }
+  unsetenv("IBPT_DATA");
+  snprintf(path, sizeof(path), "%s/admin.token", data);
+  unlink(path);
+  ASSERT_EQ_INT(rmdir(data), 0);
+  server_stop();
+  printf("token leak: the found token reached its own daemon only\n");
+}
+
 int main(void) {
   const char *tmp = getenv("TMPDIR");
   snprintf(g_dir, sizeof(g_dir), "%s/ibpt-client-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
@@ -1053,6 +1147,7 @@ int main(void) {
   test_format();
   test_http();
   test_commands();
+  test_token_leak_to_other_daemon();
 
   ibpt_http_global_cleanup();
   static const char *const files[] = {"scene.json", "quads.json", "bad.json", "cube.ply",

@@ -99,6 +99,7 @@ int main(int argc, char **argv) {
     return 1;
   }
   static char token[IBPT_TOKEN_FILE_MAX + 1];
+  char dir[512];
   const char *env = getenv("IBPT_WORKER_TOKEN");
   if (token_file) {
     if (ibpt_token_read(token_file, token, sizeof(token)) != 0) {
@@ -107,8 +108,25 @@ int main(int argc, char **argv) {
     }
   } else if (env && *env) {
     snprintf(token, sizeof(token), "%s", env);
-  } else if (ibpt_token_find("worker.token", token, sizeof(token)) != 0) {
+  } else if (ibpt_token_find_dir("worker.token", token, sizeof(token), dir, sizeof(dir)) != 0) {
     fprintf(stderr, "ibpt-worker: no worker token (give --token-file or IBPT_WORKER_TOKEN)\n");
+  } else {
+    /* A found token goes only to the daemon that left it. */
+    char path[600], line[1100] = "", host[300], why[600];
+    snprintf(path, sizeof(path), "%s/%s", dir, IBPT_DAEMON_ADDR_FILE);
+    FILE *f = fopen(path, "r");
+    if (f) {
+      if (!fgets(line, sizeof(line), f)) line[0] = '\0';
+      fclose(f);
+    }
+    const char *colon = strrchr(connect, ':');
+    snprintf(host, sizeof(host), "%.*s", colon ? (int)(colon - connect) : 0, connect);
+    if (!colon || !ibpt_token_owner_ok(f ? line : NULL, "workers", tls_ca && *tls_ca, host, colon + 1, why,
+                                       sizeof(why))) {
+      fprintf(stderr, "ibpt-worker: not sending the worker token found in %s to %s: %s; give --token-file or "
+                      "IBPT_WORKER_TOKEN\n", dir, connect, why);
+      return 2;
+    }
   }
   /* Test hook: IBPT_FAULT_DEVICE=N makes device N fail every launch, as a
    * device that lost its context would. */

@@ -110,6 +110,18 @@ void ibpt_http_response_free(ibpt_http_response_t *resp);
 char *ibpt_http_error_message(const ibpt_http_response_t *resp, char *out, size_t size);
 
 /*
+ * Whether a token found in a local daemon's data folder may be sent to
+ * `url`: 1 when the URL's host is loopback (127.0.0.0/8, ::1, localhost)
+ * and its scheme and port are those of the daemon that owns the folder,
+ * as that daemon wrote them in `addr_line` (the first line of
+ * DIR/daemon.addr, see IBPT_DAEMON_ADDR_FILE, listening on loopback or on
+ * every address); 0 otherwise, with the reason in `why` (`why_size`
+ * bytes). A token is a credential: anything that cannot be shown to be
+ * its own daemon does not get it.
+ */
+int ibpt_http_token_owner_ok(const char *url, const char *addr_line, char *why, size_t why_size);
+
+/*
  * A scene ready for upload. `body` is malloc'ed and owned by the bundle
  * (free with ibpt_bundle_free()); `content_type` is a static string,
  * "application/json" when the scene names no mesh files (the body is the

@@ -247,6 +247,30 @@ int ibpt_token_read(const char *path, char *out, size_t cap);
  * places; 0 and the token in `out`, or -1. */
 int ibpt_token_find(const char *name, char *out, size_t cap);
 
+/* As ibpt_token_find(), and copies the folder the token was found in
+ * into `dir` (`dir_cap` bytes; may be NULL). A found token is only for
+ * the daemon that owns that folder: see IBPT_DAEMON_ADDR_FILE. */
+int ibpt_token_find_dir(const char *name, char *out, size_t cap, char *dir, size_t dir_cap);
+
+/* A daemon writes the first line of its standard output
+ * ("ibpt-daemon http HOST:PORT workers HOST:PORT data DIR[ tls]") into
+ * this file of its data folder while it runs, so that a client or a
+ * worker that found a token there can tell whether an address belongs to
+ * that daemon before it sends the token anywhere. */
+#define IBPT_DAEMON_ADDR_FILE "daemon.addr"
+
+/*
+ * Whether a token found next to `addr_line` (that file's first line, or
+ * NULL when there is none) may be sent to `host`:`port` on the daemon's
+ * `port_kind` port ("http" or "workers"), `tls` telling whether the
+ * connection uses TLS: 1 when `host` is loopback (127.0.0.0/8, ::1,
+ * localhost) and the daemon wrote that it listens there (on loopback or
+ * every address) with the same port and TLS; 0 otherwise, with the reason
+ * in `why` (`why_size` bytes).
+ */
+int ibpt_token_owner_ok(const char *addr_line, const char *port_kind, int tls, const char *host,
+                        const char *port, char *why, size_t why_size);
+
 /*
  * TLS over buffers, for the worker port (protocol/tls_buf.c, OpenSSL):
  * the caller moves ciphertext between the network and an ibpt_tls_t, and
