@@ -334,6 +334,57 @@ static exr_result_t write_pixels(exr_context_t ctx, int width, int height,
   return rv;
 }
 
+/* Fills `chans` from the caller's layers; returns how many. */
+static int make_channels(const ibpt_exr_layer_t *layers, int num_layers,
+                         out_channel_t chans[WRITE_MAX_CHANNELS]) {
+  int num_chans = 0;
+  for (int i = 0; i < num_layers; i++) {
+    for (int c = 0; c < 3; c++) {
+      out_channel_t *oc = &chans[num_chans++];
+      const char *name = layers[i].name;
+      snprintf(oc->name, sizeof(oc->name), "%s%s%c", name,
+               name[0] != '\0' ? "." : "", "RGB"[c]);
+      oc->base = layers[i].rgb + c;
+    }
+  }
+  return num_chans;
+}
+
+/*
+ * Encodes the whole file through `write_fn` (given `userdata`); `name`
+ * only labels the context. Returns EXR_ERR_SUCCESS or the first error,
+ * its message in `eb`.
+ */
+static exr_result_t encode_all(const char *name, void *userdata,
+                               exr_write_func_ptr_t write_fn, int width,
+                               int height, const ibpt_exr_layer_t *layers,
+                               int num_layers, const ibpt_exr_attr_t *attrs,
+                               int num_attrs, exr_errbuf_t *eb) {
+  out_channel_t chans[WRITE_MAX_CHANNELS];
+  int num_chans = make_channels(layers, num_layers, chans);
+  exr_errbuf_t *saved = tls_err;
+  tls_err = eb;
+  exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+  init.error_handler_fn = exr_error_handler;
+  init.user_data = userdata;
+  init.write_fn = write_fn;
+
+  exr_context_t ctx = NULL;
+  exr_result_t rv = exr_start_write(&ctx, name, EXR_WRITE_FILE_DIRECTLY, &init);
+  if (rv == EXR_ERR_SUCCESS)
+    rv = write_header(ctx, width, height, chans, num_chans, attrs, num_attrs);
+  if (rv == EXR_ERR_SUCCESS)
+    rv = write_pixels(ctx, width, height, chans, num_chans);
+  if (ctx != NULL) {
+    /* exr_finish writes the chunk offset table of a complete file. */
+    exr_result_t frv = exr_finish(&ctx);
+    if (rv == EXR_ERR_SUCCESS)
+      rv = frv;
+  }
+  tls_err = saved;
+  return rv;
+}
+
 /*
  * Writes `path` through "<path>.tmp.<pid>", renamed into place once the
  * file is complete and synced; on failure the temporary file is removed
@@ -350,18 +401,6 @@ int ibpt_exr_write(const char *path, int width, int height,
   if (err != 0)
     return err;
 
-  out_channel_t chans[WRITE_MAX_CHANNELS];
-  int num_chans = 0;
-  for (int i = 0; i < num_layers; i++) {
-    for (int c = 0; c < 3; c++) {
-      out_channel_t *oc = &chans[num_chans++];
-      const char *name = layers[i].name;
-      snprintf(oc->name, sizeof(oc->name), "%s%s%c", name,
-               name[0] != '\0' ? "." : "", "RGB"[c]);
-      oc->base = layers[i].rgb + c;
-    }
-  }
-
   char tmp[PATH_MAX];
   snprintf(tmp, sizeof(tmp), "%s.tmp.%ld", path, (long)getpid());
   exr_out_t out;
@@ -371,27 +410,8 @@ int ibpt_exr_write(const char *path, int width, int height,
                          strerror(errno));
 
   exr_errbuf_t eb = {.have = 0};
-  exr_errbuf_t *saved = tls_err;
-  tls_err = &eb;
-  exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
-  init.error_handler_fn = exr_error_handler;
-  init.user_data = &out;
-  init.write_fn = exr_write_fn;
-
-  exr_context_t ctx = NULL;
-  exr_result_t rv = exr_start_write(&ctx, tmp, EXR_WRITE_FILE_DIRECTLY, &init);
-  if (rv == EXR_ERR_SUCCESS)
-    rv = write_header(ctx, width, height, chans, num_chans, attrs, num_attrs);
-  if (rv == EXR_ERR_SUCCESS)
-    rv = write_pixels(ctx, width, height, chans, num_chans);
-  if (ctx != NULL) {
-    /* exr_finish writes the chunk offset table of a complete file. */
-    exr_result_t frv = exr_finish(&ctx);
-    if (rv == EXR_ERR_SUCCESS)
-      rv = frv;
-  }
-  tls_err = saved;
-
+  exr_result_t rv = encode_all(tmp, &out, exr_write_fn, width, height, layers,
+                               num_layers, attrs, num_attrs, &eb);
   if (rv != EXR_ERR_SUCCESS) {
     close(out.fd);
     unlink(tmp);
@@ -413,6 +433,76 @@ int ibpt_exr_write(const char *path, int width, int height,
     return ibpt_diag_set(diag, IBPT_EIMAGE, "cannot write EXR %s: %s: %s", path,
                          step, strerror(e));
   }
+  return 0;
+}
+
+/* An EXR being encoded into memory, at most `max` bytes. */
+typedef struct {
+  char *base;
+  size_t len, cap, max;
+  int too_big;
+} exr_mem_t;
+
+/* The first allocation of an in-memory file; it doubles from there. */
+#define MEM_INITIAL ((size_t)1 << 20)
+
+static int64_t exr_mem_write_fn(exr_const_context_t ctxt, void *userdata,
+                                const void *buffer, uint64_t sz,
+                                uint64_t offset,
+                                exr_stream_error_func_ptr_t error_cb) {
+  exr_mem_t *m = userdata;
+  if (offset > m->max || sz > m->max - offset) {
+    m->too_big = 1;
+    if (error_cb != NULL)
+      error_cb(ctxt, EXR_ERR_WRITE_IO, "larger than the %zu bytes allowed",
+               m->max);
+    return -1;
+  }
+  size_t end = (size_t)(offset + sz);
+  if (end > m->cap) {
+    size_t cap = m->cap ? m->cap : MEM_INITIAL;
+    while (cap < end)
+      cap = cap > m->max / 2 ? m->max : cap * 2;
+    char *g = realloc(m->base, cap);
+    if (g == NULL) {
+      if (error_cb != NULL)
+        error_cb(ctxt, EXR_ERR_OUT_OF_MEMORY, "out of memory");
+      return -1;
+    }
+    m->base = g;
+    m->cap = cap;
+  }
+  if (offset > m->len) /* a hole: OpenEXR fills the offset table later */
+    memset(m->base + m->len, 0, (size_t)offset - m->len);
+  memcpy(m->base + offset, buffer, (size_t)sz);
+  if (end > m->len)
+    m->len = end;
+  return (int64_t)sz;
+}
+
+int ibpt_exr_encode(int width, int height, const ibpt_exr_layer_t *layers,
+                    int num_layers, const ibpt_exr_attr_t *attrs, int num_attrs,
+                    size_t max_bytes, ibpt_buf_t *out, ibpt_diag_t *diag) {
+  out->base = NULL;
+  out->len = 0;
+  int err = validate_write("(memory)", width, height, layers, num_layers,
+                           attrs, num_attrs, diag);
+  if (err != 0)
+    return err;
+  exr_mem_t m = {NULL, 0, 0, max_bytes, 0};
+  exr_errbuf_t eb = {.have = 0};
+  exr_result_t rv = encode_all("(memory)", &m, exr_mem_write_fn, width, height,
+                               layers, num_layers, attrs, num_attrs, &eb);
+  if (rv != EXR_ERR_SUCCESS) {
+    free(m.base);
+    if (m.too_big)
+      return ibpt_diag_set(diag, IBPT_ETOOBIG,
+                           "EXR encode: larger than the %zu bytes allowed",
+                           max_bytes);
+    return exr_fail(diag, &eb, rv, "cannot encode EXR", "in memory");
+  }
+  out->base = m.base;
+  out->len = m.len;
   return 0;
 }
 

@@ -60,8 +60,9 @@ static png_byte srgb_code(float v, double scale) {
  * longjmp, so nothing that lives across setjmp is changed after it but
  * through volatile objects. Returns 0 or -1 with the reason in `eb`.
  */
-static int png_encode(FILE *fp, int width, int height, const float *rgb,
-                      double scale, png_byte *row, png_errbuf_t *eb) {
+static int png_encode(FILE *fp, png_rw_ptr write_fn, void *io, int width,
+                      int height, const float *rgb, double scale,
+                      png_byte *row, png_errbuf_t *eb) {
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, eb,
                                             png_error_fn, png_warning_fn);
   if (png == NULL) {
@@ -79,7 +80,10 @@ static int png_encode(FILE *fp, int width, int height, const float *rgb,
     png_destroy_write_struct(&png, &info);
     return -1;
   }
-  png_init_io(png, fp);
+  if (write_fn != NULL)
+    png_set_write_fn(png, io, write_fn, NULL);
+  else
+    png_init_io(png, fp);
   png_set_IHDR(png, info, (png_uint_32)width, (png_uint_32)height, 8,
                PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
@@ -134,7 +138,8 @@ int ibpt_png_write(const char *path, int width, int height, const float *rgb,
   }
 
   png_errbuf_t eb = {.msg = ""};
-  int rc = png_encode(fp, width, height, rgb, exp2((double)exposure), row, &eb);
+  int rc = png_encode(fp, NULL, NULL, width, height, rgb, exp2((double)exposure),
+                      row, &eb);
   free(row);
   if (rc != 0) {
     fclose(fp);
@@ -161,5 +166,66 @@ int ibpt_png_write(const char *path, int width, int height, const float *rgb,
     return ibpt_diag_set(diag, IBPT_EIMAGE, "cannot write PNG %s: %s: %s", path,
                          step, strerror(e));
   }
+  return 0;
+}
+
+/* A PNG being encoded into memory, at most `max` bytes. */
+typedef struct {
+  char *base;
+  size_t len, cap, max;
+  int too_big;
+} png_mem_t;
+
+static void png_mem_write(png_structp png, png_bytep data, png_size_t n) {
+  png_mem_t *m = png_get_io_ptr(png);
+  if (n > m->max - m->len) {
+    m->too_big = 1;
+    png_error(png, "larger than the bytes allowed");
+  }
+  if (m->len + n > m->cap) {
+    size_t cap = m->cap ? m->cap : 65536;
+    while (cap < m->len + n)
+      cap = cap > m->max / 2 ? m->max : cap * 2;
+    char *g = realloc(m->base, cap);
+    if (g == NULL)
+      png_error(png, "out of memory");
+    m->base = g;
+    m->cap = cap;
+  }
+  memcpy(m->base + m->len, data, n);
+  m->len += n;
+}
+
+int ibpt_png_encode(int width, int height, const float *rgb, float exposure,
+                    size_t max_bytes, ibpt_buf_t *out, ibpt_diag_t *diag) {
+  out->base = NULL;
+  out->len = 0;
+  if (rgb == NULL)
+    return ibpt_diag_set(diag, IBPT_EINVAL, "PNG encode: no pixels");
+  if (width < 1 || width > PNG_MAX_SIDE || height < 1 || height > PNG_MAX_SIDE)
+    return ibpt_diag_set(diag, IBPT_EINVAL,
+                         "PNG encode: size %d by %d is outside 1..%d", width,
+                         height, PNG_MAX_SIDE);
+  if (!isfinite(exposure))
+    return ibpt_diag_set(diag, IBPT_EINVAL,
+                         "PNG encode: exposure is not a finite number");
+  png_byte *row = malloc((size_t)width * 3);
+  if (row == NULL)
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "PNG encode: out of memory");
+  png_mem_t m = {NULL, 0, 0, max_bytes, 0};
+  png_errbuf_t eb = {.msg = ""};
+  int rc = png_encode(NULL, png_mem_write, &m, width, height, rgb,
+                      exp2((double)exposure), row, &eb);
+  free(row);
+  if (rc != 0) {
+    free(m.base);
+    if (m.too_big)
+      return ibpt_diag_set(diag, IBPT_ETOOBIG,
+                           "PNG encode: larger than the %zu bytes allowed",
+                           max_bytes);
+    return ibpt_diag_set(diag, IBPT_EIMAGE, "cannot encode PNG: %s", eb.msg);
+  }
+  out->base = m.base;
+  out->len = m.len;
   return 0;
 }

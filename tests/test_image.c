@@ -665,6 +665,63 @@ static void test_png(void) {
   rmdir(blocked);
 }
 
+/* Reads a whole small file into a malloc'ed buffer. */
+static char *slurp_file(const char *path, size_t *len) {
+  FILE *f = fopen(path, "rb");
+  ASSERT(f != NULL);
+  fseek(f, 0, SEEK_END);
+  long n = ftell(f);
+  fseek(f, 0, SEEK_SET);
+  char *b = malloc((size_t)n + 1);
+  ASSERT_EQ_INT(fread(b, 1, (size_t)n, f), (size_t)n);
+  fclose(f);
+  *len = (size_t)n;
+  return b;
+}
+
+/* In-memory encoding (for HTTP downloads, no temporary file): the same
+ * bytes as the file writers, and the byte cap is kept. */
+static void test_encode_to_memory(void) {
+  enum { W = 37, H = 23 };
+  float *rgb = malloc(sizeof(float) * W * H * 3), *pt = malloc(sizeof(float) * W * H * 3);
+  for (int i = 0; i < W * H * 3; i++) {
+    rgb[i] = (float)((i * 7919) % 1000) / 250.0f;
+    pt[i] = rgb[i] * 0.5f;
+  }
+  ibpt_exr_layer_t layers[] = {{"", rgb}, {"pt", pt}};
+  ibpt_exr_attr_t attrs[] = {{"ibpt.spp_pt", 1, 12, NULL}, {"ibpt.scene", 0, 0, "mem"}};
+  ibpt_diag_t d = {{0}};
+  const char *path = tpath("mem.exr");
+  ASSERT_EQ_INT(ibpt_exr_write(path, W, H, layers, 2, attrs, 2, &d), 0);
+  size_t flen;
+  char *file = slurp_file(path, &flen);
+  ibpt_buf_t out;
+  ASSERT_EQ_INT(ibpt_exr_encode(W, H, layers, 2, attrs, 2, (size_t)1 << 30, &out, &d), 0);
+  ASSERT_EQ_INT(out.len, flen);
+  ASSERT(memcmp(out.base, file, flen) == 0);
+  free(out.base);
+  ASSERT_EQ_INT(ibpt_exr_encode(W, H, layers, 2, attrs, 2, flen - 1, &out, &d), IBPT_ETOOBIG);
+  ASSERT(out.base == NULL);
+  ASSERT_EQ_INT(ibpt_exr_encode(0, H, layers, 2, attrs, 2, flen, &out, &d), IBPT_EINVAL);
+  free(file);
+  unlink(path);
+
+  path = tpath("mem.png");
+  ASSERT_EQ_INT(ibpt_png_write(path, W, H, rgb, 0.5f, &d), 0);
+  file = slurp_file(path, &flen);
+  ASSERT_EQ_INT(ibpt_png_encode(W, H, rgb, 0.5f, (size_t)1 << 30, &out, &d), 0);
+  ASSERT_EQ_INT(out.len, flen);
+  ASSERT(memcmp(out.base, file, flen) == 0);
+  free(out.base);
+  ASSERT_EQ_INT(ibpt_png_encode(W, H, rgb, 0.5f, flen - 1, &out, &d), IBPT_ETOOBIG);
+  ASSERT(out.base == NULL);
+  ASSERT_EQ_INT(ibpt_png_encode(W, H, rgb, NAN, flen, &out, &d), IBPT_EINVAL);
+  free(file);
+  unlink(path);
+  free(rgb);
+  free(pt);
+}
+
 int main(void) {
   snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt_test_image.XXXXXX");
   ASSERT(mkdtemp(g_dir) != NULL);
@@ -679,6 +736,8 @@ int main(void) {
   printf("ok exr_errors\n");
   test_png();
   printf("ok png\n");
+  test_encode_to_memory();
+  printf("ok encode_to_memory\n");
 
   ASSERT_EQ_INT(rmdir(g_dir), 0);
   return 0;

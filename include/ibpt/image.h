@@ -41,6 +41,17 @@ int ibpt_exr_write(const char *path, int width, int height,
                    ibpt_diag_t *diag);
 
 /*
+ * Encodes the same EXR as ibpt_exr_write() into memory: `out->base` is
+ * malloc'ed (the caller frees it) and holds `out->len` bytes. Encoding
+ * stops with IBPT_ETOOBIG once the file would pass `max_bytes`, so the
+ * caller bounds the memory it takes. Borrows `layers` and `attrs`.
+ * Returns 0, IBPT_EINVAL, IBPT_ETOOBIG or IBPT_EIMAGE (nothing to free).
+ */
+int ibpt_exr_encode(int width, int height, const ibpt_exr_layer_t *layers,
+                    int num_layers, const ibpt_exr_attr_t *attrs, int num_attrs,
+                    size_t max_bytes, ibpt_buf_t *out, ibpt_diag_t *diag);
+
+/*
  * Reads the three channels `<layer>.R/G/B` (layer "" for plain R, G, B) of
  * a float or half EXR into a malloc'ed width*height*3 array that the
  * caller frees. Refuses images larger than the caps above.
@@ -61,5 +72,14 @@ int ibpt_exr_read_attr(const char *path, const char *key, int *ival,
  */
 int ibpt_png_write(const char *path, int width, int height, const float *rgb,
                    float exposure, ibpt_diag_t *diag);
+
+/*
+ * Encodes the same PNG as ibpt_png_write() into memory: `out->base` is
+ * malloc'ed (the caller frees it), at most `max_bytes` long, else
+ * IBPT_ETOOBIG. Returns 0, IBPT_EINVAL, IBPT_ENOMEM, IBPT_ETOOBIG or
+ * IBPT_EIMAGE (nothing to free on failure).
+ */
+int ibpt_png_encode(int width, int height, const float *rgb, float exposure,
+                    size_t max_bytes, ibpt_buf_t *out, ibpt_diag_t *diag);
 
 #endif
