@@ -1,5 +1,6 @@
 #include "ibpt/base.h"
 
+#include <errno.h>
 #include <stdarg.h>
 #include <stdio.h>
 
@@ -25,4 +26,10 @@ int ibpt_diag_set(ibpt_diag_t *diag, int err, const char *fmt, ...) {
     va_end(ap);
   }
   return err;
+}
+
+int ibpt_err_from_errno(int e) {
+  if (e == ENOSPC || e == EDQUOT || e == EFBIG) return IBPT_ENOSPC;
+  if (e == ENOMEM) return IBPT_ENOMEM;
+  return IBPT_EIO;
 }

@@ -61,15 +61,19 @@ int ibpt_file_write_atomic(const char *path, const void *data, size_t len) {
   while (left > 0) {
     ssize_t n = write(fd, p, left);
     if (n <= 0) {
+      int e = n < 0 ? errno : ENOSPC;
       close(fd);
       unlink(tmp);
+      errno = e;
       return -1;
     }
     p += n;
     left -= (size_t)n;
   }
   if (fsync(fd) != 0 || close(fd) != 0 || rename(tmp, path) != 0) {
+    int e = errno;
     unlink(tmp);
+    errno = e;
     return -1;
   }
   char dir[800];

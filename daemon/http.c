@@ -7,6 +7,7 @@
  */
 #include <h2o.h>
 #include <h2o/socket/uv-binding.h>
+#include <openssl/rand.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -17,32 +18,22 @@
 #include "ibpt/image.h"
 #include "ibpt/scene.h"
 #include "internal.h"
+#include "query.h"
+#include "ratelimit.h"
 #include "submit.h"
 
 /* Seconds a client may take to send a request, and idle keep-alive time:
  * a stalled client is cut off while others are served. */
 #define HTTP_REQ_TIMEOUT_MS 10000
 
-/* Request-rate limit per client address: a token bucket of `rate`
- * requests per second holding up to two seconds' worth. Buckets live in a
- * fixed table indexed by a hash of the address (a collision shares one). */
-#define RATE_BUCKETS 4096
-
-typedef struct {
-  uint64_t key;
-  double tokens;
-  uint64_t last_ms;
-} rate_bucket_t;
-
 typedef struct {
   h2o_globalconf_t config;
   h2o_context_t ctx;
-  rate_bucket_t buckets[RATE_BUCKETS];
+  rate_table_t rates; /* request-rate limit per client address (ratelimit.h) */
   h2o_accept_ctx_t accept_ctx;
   uv_tcp_t listener;
   daemon_t *d;
   unsigned connections;
-  uint64_t image_counter;
 } http_t;
 
 typedef struct {
@@ -52,9 +43,40 @@ typedef struct {
 
 /* ---- responses ---- */
 
+/* Adds a string to a JSON object with invalid UTF-8 bytes replaced
+ * (cJSON escapes control characters but copies other bytes as they are),
+ * so that every reply is valid JSON whatever a worker or a scene said. */
+static void json_str(cJSON *o, const char *key, const char *s) {
+  char buf[1024];
+  ibpt_utf8_sanitize(s ? s : "", buf, sizeof(buf));
+  cJSON_AddStringToObject(o, key, buf);
+}
+
+/* The HTTP status of an error code, for every route: the client's
+ * mistakes are 4xx, the daemon's storage and memory 5xx. */
+static int http_status(int err) {
+  switch (err) {
+  case IBPT_ETOOBIG:
+    return 413;
+  case IBPT_EINVAL:
+  case IBPT_EPARSE:
+  case IBPT_ESCENE:
+  case IBPT_EFORMAT:
+    return 400;
+  case IBPT_ENOSPC:
+    return 507;
+  case IBPT_ENOMEM:
+    return 503;
+  default:
+    return 500;
+  }
+}
+
 static void send_body(h2o_req_t *req, int status, const char *ctype, const char *body, size_t len) {
   req->res.status = status;
   req->res.reason = status == 200 ? "OK" : status == 201 ? "Created" : "Error";
+  if (status == 503 || status == 507 || status == 429)
+    h2o_set_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, H2O_STRLIT("1"), 0);
   h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
   h2o_send_inline(req, body, len);
 }
@@ -78,7 +100,7 @@ static int send_error(h2o_req_t *req, int status, const char *fmt, ...) {
   vsnprintf(msg, sizeof(msg), fmt, ap);
   va_end(ap);
   cJSON *o = cJSON_CreateObject();
-  cJSON_AddStringToObject(o, "error", msg);
+  json_str(o, "error", msg);
   send_json(req, status, o);
   return 0;
 }
@@ -103,14 +125,6 @@ struct pending {
   uint32_t ratio[2], spp, seed;
   int32_t priority;
   double time_limit;
-  /* image */
-  image_snapshot_t *snap;
-  int png;
-  float exposure;
-  char path[700];
-  ibpt_buf_t out;
-  int err;
-  ibpt_diag_t diag;
 };
 
 static void token_dispose(void *p) {
@@ -142,10 +156,10 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON *o = cJSON_CreateObject();
   char id[32];
   snprintf(id, sizeof(id), "%llu", (unsigned long long)j->id);
-  cJSON_AddStringToObject(o, "id", id);
-  cJSON_AddStringToObject(o, "name", j->name);
-  cJSON_AddStringToObject(o, "state", job_state_name(j->state));
-  cJSON_AddStringToObject(o, "technique", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
+  json_str(o, "id", id);
+  json_str(o, "name", j->name);
+  json_str(o, "state", job_state_name(j->state));
+  json_str(o, "technique", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
   cJSON *ratio = cJSON_AddArrayToObject(o, "ratio");
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[0]));
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[1]));
@@ -173,10 +187,10 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON_AddNumberToObject(o, "rays", (double)j->rays);
   cJSON_AddNumberToObject(o, "device_seconds", j->device_seconds);
   cJSON_AddNumberToObject(o, "device_failures", j->device_failures);
-  cJSON_AddStringToObject(o, "created", j->created_iso);
-  cJSON_AddStringToObject(o, "scene_hash", j->scene_hash);
+  json_str(o, "created", j->created_iso);
+  json_str(o, "scene_hash", j->scene_hash);
   if (j->error[0])
-    cJSON_AddStringToObject(o, "error", j->error);
+    json_str(o, "error", j->error);
   else
     cJSON_AddNullToObject(o, "error");
   cJSON *devs = cJSON_AddArrayToObject(o, "devices");
@@ -186,10 +200,10 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
       const device_t *dv = &w->devices[i];
       if (dv->job != j->id || dv->inflight == 0) continue;
       cJSON *e = cJSON_CreateObject();
-      cJSON_AddStringToObject(e, "worker", w->name);
+      json_str(e, "worker", w->name);
       cJSON_AddNumberToObject(e, "device", dv->index);
-      cJSON_AddStringToObject(e, "name", dv->info.name);
-      cJSON_AddStringToObject(e, "role", dv->role == 0 ? "pt" : "lt");
+      json_str(e, "name", dv->info.name);
+      json_str(e, "role", dv->role == 0 ? "pt" : "lt");
       cJSON_AddItemToArray(devs, e);
     }
   }
@@ -205,9 +219,9 @@ static cJSON *workers_json(daemon_t *d) {
     cJSON *e = cJSON_CreateObject();
     char id[32];
     snprintf(id, sizeof(id), "%llu", (unsigned long long)w->id);
-    cJSON_AddStringToObject(e, "id", id);
-    cJSON_AddStringToObject(e, "name", w->name);
-    cJSON_AddStringToObject(e, "address", w->address);
+    json_str(e, "id", id);
+    json_str(e, "name", w->name);
+    json_str(e, "address", w->address);
     cJSON_AddBoolToObject(e, "connected", 1);
     cJSON_AddNumberToObject(e, "last_heartbeat_seconds", (double)(now - w->last_seen_ms) / 1000.0);
     cJSON *devs = cJSON_AddArrayToObject(e, "devices");
@@ -215,17 +229,17 @@ static cJSON *workers_json(daemon_t *d) {
       const device_t *dv = &w->devices[i];
       cJSON *x = cJSON_CreateObject();
       cJSON_AddNumberToObject(x, "index", dv->index);
-      cJSON_AddStringToObject(x, "name", dv->info.name);
-      cJSON_AddStringToObject(x, "vendor", dv->info.vendor);
-      cJSON_AddStringToObject(x, "type", dv->info.type);
+      json_str(x, "name", dv->info.name);
+      json_str(x, "vendor", dv->info.vendor);
+      json_str(x, "type", dv->info.type);
       cJSON_AddNumberToObject(x, "compute_units", dv->info.compute_units);
       cJSON_AddNumberToObject(x, "memory", (double)dv->info.memory);
-      cJSON_AddStringToObject(x, "state", dv->failed ? "failed" : dv->inflight ? "busy" : "idle");
+      json_str(x, "state", dv->failed ? "failed" : dv->inflight ? "busy" : "idle");
       if (dv->job && dv->inflight) {
         char jid[32];
         snprintf(jid, sizeof(jid), "%llu", (unsigned long long)dv->job);
-        cJSON_AddStringToObject(x, "job", jid);
-        cJSON_AddStringToObject(x, "role", dv->role == 0 ? "pt" : "lt");
+        json_str(x, "job", jid);
+        json_str(x, "role", dv->role == 0 ? "pt" : "lt");
       } else {
         cJSON_AddNullToObject(x, "job");
         cJSON_AddNullToObject(x, "role");
@@ -238,68 +252,111 @@ static cJSON *workers_json(daemon_t *d) {
   return o;
 }
 
-/* ---- query parameters ---- */
+/* ---- query parameters (query.c) ---- */
 
-/* Finds `key` in the query string; copies its (undecoded) value. */
-static int query_get(h2o_req_t *req, const char *key, char *out, size_t cap) {
-  if (req->query_at == SIZE_MAX) return 0;
-  const char *q = req->path.base + req->query_at + 1, *end = req->path.base + req->path.len;
-  size_t klen = strlen(key);
-  while (q < end) {
-    const char *amp = memchr(q, '&', (size_t)(end - q));
-    const char *stop = amp ? amp : end;
-    if ((size_t)(stop - q) > klen && !memcmp(q, key, klen) && q[klen] == '=') {
-      size_t n = (size_t)(stop - q) - klen - 1;
-      if (n >= cap) return -1;
-      memcpy(out, q + klen + 1, n);
-      out[n] = '\0';
-      /* Undo %XX and '+' for names. */
-      char *r = out, *w = out;
-      while (*r) {
-        if (*r == '%' && r[1] && r[2]) {
-          char hex[3] = {r[1], r[2], 0};
-          *w++ = (char)strtol(hex, NULL, 16);
-          r += 3;
-        } else {
-          *w++ = *r == '+' ? ' ' : *r;
-          r++;
-        }
-      }
-      *w = '\0';
-      return 1;
-    }
-    q = stop + 1;
+static int query_parse(h2o_req_t *req, const char *const *allowed, query_t *q) {
+  char msg[200];
+  if (req->query_at == SIZE_MAX) {
+    q->n = 0;
+    return 0;
   }
-  return 0;
+  const char *p = req->path.base + req->query_at + 1;
+  size_t n = req->path.len - req->query_at - 1;
+  if (query_parse_buf(p, n, allowed, q, msg, sizeof(msg)) == 0) return 0;
+  send_error(req, 400, "%s", msg);
+  return -1;
 }
 
-static int query_u32(h2o_req_t *req, const char *key, uint32_t lo, uint32_t hi, uint32_t *out) {
-  char v[32];
-  int got = query_get(req, key, v, sizeof(v));
-  if (got <= 0) return got;
-  char *e;
-  unsigned long long x = strtoull(v, &e, 10);
-  if (!v[0] || *e || v[0] == '-' || x < lo || x > hi) return -1;
-  *out = (uint32_t)x;
-  return 1;
+/* An integer parameter: 0 when absent, 1 when read, or a 400 sent
+ * (naming the key and its range) and -1. */
+static int query_int(h2o_req_t *req, const query_t *q, const char *key, int64_t lo, int64_t hi, int64_t *out) {
+  const char *v = query_find(q, key);
+  if (!v) return 0;
+  if (parse_int(v, lo, hi, out) == 0) return 1;
+  send_error(req, 400, "%s: must be a decimal integer in %lld..%lld", key, (long long)lo, (long long)hi);
+  return -1;
 }
 
 /* ---- routes ---- */
 
 static void submit_work(uv_work_t *w) { submit_prepare(&((pending_t *)w->data)->sub); }
 
+static int job_passes(int technique) { return technique == 2 ? 2 : 1; }
+
+/* The most one image of any held job (and of a new w x h one) takes. */
+static uint64_t max_image_cost(daemon_t *d, uint32_t w, uint32_t h, int passes) {
+  uint64_t m = image_cost(w, h, passes, 0);
+  for (job_t *j = d->jobs; j; j = j->next) {
+    uint64_t c = image_cost(j->width, j->height, (j->ratio[0] != 0) + (j->ratio[1] != 0), 0);
+    if (c > m) m = c;
+  }
+  return m;
+}
+
+/*
+ * Whether a new w x h job with a `blob_len`-byte scene fits --memory-budget
+ * next to what the daemon holds, so that nothing done for it (its film,
+ * checkpoints, results, one image at a time) can pass the budget. With
+ * `make_room`, the oldest finished jobs are forgotten while that helps.
+ * Returns 0, or the HTTP status (413: it never fits, even alone; 503: not
+ * while the jobs held stay) with the reason in `msg`.
+ */
+static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, int passes, int make_room,
+                        char *msg, size_t cap) {
+  uint64_t job = job_memory_cost(w, h, blob_len, 0), alone = job + image_cost(w, h, passes, 0);
+  if (alone > d->memory_budget) {
+    snprintf(msg, cap,
+             "memory: a %ux%u film needs %llu bytes (sums, checkpoint, results, image), more than "
+             "--memory-budget %llu",
+             w, h, (unsigned long long)alone, (unsigned long long)d->memory_budget);
+    return 413;
+  }
+  for (;;) {
+    uint64_t img = max_image_cost(d, w, h, passes), pinned = images_pinned(d);
+    uint64_t need = jobs_memory(d) + job + (pinned > img ? pinned : img);
+    if (need <= d->memory_budget) {
+      images_trim(d);
+      return 0;
+    }
+    job_t *old = NULL;
+    for (job_t *j = d->jobs; j && make_room && !old; j = j->next)
+      if (j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED) old = j;
+    if (!old) {
+      snprintf(msg, cap,
+               "memory: the jobs held need %llu bytes of --memory-budget %llu; a %ux%u film does not fit "
+               "next to them until one ends",
+               (unsigned long long)(need - job), (unsigned long long)d->memory_budget, w, h);
+      return 503;
+    }
+    fprintf(stderr, "job %llu forgotten to make room in the memory budget\n", (unsigned long long)old->id);
+    job_forget(d, old);
+  }
+}
+
 static void submit_after(uv_work_t *w, int status) {
   pending_t *p = w->data;
   daemon_t *d = p->d;
   h2o_req_t *req = pending_take_req(p);
   (void)status;
+  const char *name = p->name[0] ? p->name : p->sub.scene_name;
+  char msg[600];
+  int st = 0;
   if (p->sub.err) {
-    if (req)
-      send_error(req, p->sub.err == IBPT_ETOOBIG ? 413 : 400, "%s", p->sub.diag.msg);
+    st = http_status(p->sub.err);
+    snprintf(msg, sizeof(msg), "%s", p->sub.diag.msg);
+  } else if (!ibpt_text_name_ok(name, strlen(name))) {
+    st = 400;
+    snprintf(msg, sizeof(msg), "name: the scene's name is not UTF-8 text without control characters; give ?name=");
+  } else {
+    const ibpt_scene_header_t *hd = p->sub.blob;
+    st = memory_admit(d, hd->camera.width, hd->camera.height, p->sub.blob_len, job_passes(p->technique), 1, msg,
+                      sizeof(msg));
+  }
+  if (st) {
+    if (req) send_error(req, st, "%s", msg);
     free(p->sub.blob);
   } else {
     ibpt_diag_t diag = {{0}};
-    const char *name = p->name[0] ? p->name : p->sub.scene_name;
     job_t *j = job_create(d, p->job_id, name, p->sub.blob, p->sub.blob_len, p->technique, p->ratio,
                           p->priority, p->spp, p->time_limit, p->seed, &diag);
     if (!j) {
@@ -316,73 +373,71 @@ static void submit_after(uv_work_t *w, int status) {
   free(p);
 }
 
-static int route_submit(daemon_t *d, h2o_req_t *req) {
-  if (d->shutting_down) return send_error(req, 503, "the daemon is shutting down");
-  pending_t *p = pending_new(d, req);
-  if (!p) return send_error(req, 503, "out of memory");
-  char v[128];
-  int bad = 0;
+static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time",      "priority",
+                                          "seed",      "width", "height", "max_depth", "name",
+                                          NULL};
+
+/* Reads the submission's query into `p`; 0, or -1 with a 400 sent. */
+static int submit_options(h2o_req_t *req, pending_t *p) {
+  query_t q;
+  if (query_parse(req, submit_keys, &q) != 0) return -1;
+  const char *v;
+  int64_t x;
+  int r;
   p->technique = 2;
   p->ratio[0] = p->ratio[1] = 1;
   p->spp = 64;
   p->seed = 1;
-  if (query_get(req, "technique", v, sizeof(v)) > 0) {
+  if ((v = query_find(&q, "technique"))) {
     if (!strcmp(v, "pt")) p->technique = 0;
     else if (!strcmp(v, "lt")) p->technique = 1;
     else if (!strcmp(v, "ibpt")) p->technique = 2;
-    else bad = send_error(req, 400, "technique: must be pt, lt or ibpt, not \"%s\"", v) + 1;
+    else return send_error(req, 400, "technique: must be pt, lt or ibpt, not \"%.32s\"", v) - 1;
   }
-  if (!bad && query_get(req, "ratio", v, sizeof(v)) > 0) {
-    unsigned a, b;
-    char tail;
-    if (sscanf(v, "%u:%u%c", &a, &b, &tail) != 2 || a < 1 || b < 1 || a > 1000 || b > 1000)
-      bad = send_error(req, 400, "ratio: must be PT:LT with integers 1..1000, e.g. 1:1") + 1;
-    else {
-      p->ratio[0] = a;
-      p->ratio[1] = b;
-    }
+  if ((v = query_find(&q, "ratio")) && parse_ratio(v, 1, 1000, p->ratio) != 0)
+    return send_error(req, 400, "ratio: must be PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
+  if ((r = query_int(req, &q, "spp", 0, 1 << 30, &x)) < 0) return -1;
+  if (r) p->spp = (uint32_t)x;
+  if ((v = query_find(&q, "time"))) {
+    double t;
+    if (*v == '-' || parse_decimal(v, 0, 1e7, &t) != 0)
+      return send_error(req, 400, "time: must be decimal seconds in 0..10000000") - 1;
+    p->time_limit = t;
   }
-  uint32_t u;
-  int r;
-  if (!bad && (r = query_u32(req, "spp", 0, 1u << 30, &u)) != 0) {
-    if (r < 0) bad = send_error(req, 400, "spp: must be an integer in 0..1073741824") + 1;
-    else p->spp = u;
+  if (p->spp == 0 && p->time_limit == 0) return send_error(req, 400, "spp: 0 needs a time limit") - 1;
+  if ((r = query_int(req, &q, "priority", -1000000, 1000000, &x)) < 0) return -1;
+  if (r) p->priority = (int32_t)x;
+  if ((r = query_int(req, &q, "seed", 0, UINT32_MAX, &x)) < 0) return -1;
+  if (r) p->seed = (uint32_t)x;
+  if ((r = query_int(req, &q, "width", 1, IBPT_FILM_MAX, &x)) < 0) return -1;
+  if (r) p->sub.width = (uint32_t)x;
+  if ((r = query_int(req, &q, "height", 1, IBPT_FILM_MAX, &x)) < 0) return -1;
+  if (r) p->sub.height = (uint32_t)x;
+  if ((p->sub.width == 0) != (p->sub.height == 0))
+    return send_error(req, 400, "width, height: give both or neither") - 1;
+  if ((r = query_int(req, &q, "max_depth", 1, IBPT_MAX_DEPTH_LIMIT, &x)) < 0) return -1;
+  if (r) p->sub.max_depth = (uint32_t)x;
+  if ((v = query_find(&q, "name"))) {
+    size_t n = strlen(v);
+    if (n >= sizeof(p->name)) return send_error(req, 400, "name: at most %zu bytes", sizeof(p->name) - 1) - 1;
+    if (!ibpt_text_name_ok(v, n))
+      return send_error(req, 400, "name: must be UTF-8 text without control characters") - 1;
+    memcpy(p->name, v, n + 1);
   }
-  if (!bad && query_get(req, "time", v, sizeof(v)) > 0) {
-    char *e;
-    double t = strtod(v, &e);
-    if (!v[0] || *e || !(t >= 0 && t <= 1e7)) bad = send_error(req, 400, "time: must be seconds in 0..1e7") + 1;
-    else p->time_limit = t;
+  return 0;
+}
+
+static int route_submit(daemon_t *d, h2o_req_t *req) {
+  if (d->shutting_down) return send_error(req, 503, "the daemon is shutting down");
+  pending_t *p = pending_new(d, req);
+  if (!p) return send_error(req, 503, "out of memory");
+  int bad = submit_options(req, p) != 0;
+  if (!bad && p->sub.width) {
+    /* The film is known already: refuse what can never fit before any work. */
+    char msg[600];
+    int st = memory_admit(d, p->sub.width, p->sub.height, 0, job_passes(p->technique), 0, msg, sizeof(msg));
+    if (st == 413) bad = send_error(req, st, "%s", msg) + 1;
   }
-  if (!bad && p->spp == 0 && p->time_limit == 0)
-    bad = send_error(req, 400, "spp: 0 needs a time limit") + 1;
-  if (!bad && query_get(req, "priority", v, sizeof(v)) > 0) {
-    char *e;
-    long pr = strtol(v, &e, 10);
-    if (!v[0] || *e || pr < -1000000 || pr > 1000000)
-      bad = send_error(req, 400, "priority: must be an integer in -1000000..1000000") + 1;
-    else p->priority = (int32_t)pr;
-  }
-  if (!bad && (r = query_u32(req, "seed", 0, UINT32_MAX, &u)) != 0) {
-    if (r < 0) bad = send_error(req, 400, "seed: must be an integer in 0..4294967295") + 1;
-    else p->seed = u;
-  }
-  if (!bad && (r = query_u32(req, "width", 1, IBPT_FILM_MAX, &u)) != 0) {
-    if (r < 0) bad = send_error(req, 400, "width: must be an integer in 1..%u", IBPT_FILM_MAX) + 1;
-    else p->sub.width = u;
-  }
-  if (!bad && (r = query_u32(req, "height", 1, IBPT_FILM_MAX, &u)) != 0) {
-    if (r < 0) bad = send_error(req, 400, "height: must be an integer in 1..%u", IBPT_FILM_MAX) + 1;
-    else p->sub.height = u;
-  }
-  if (!bad && (p->sub.width == 0) != (p->sub.height == 0))
-    bad = send_error(req, 400, "width, height: give both or neither") + 1;
-  if (!bad && (r = query_u32(req, "max_depth", 1, IBPT_MAX_DEPTH_LIMIT, &u)) != 0) {
-    if (r < 0) bad = send_error(req, 400, "max_depth: must be an integer in 1..%u", IBPT_MAX_DEPTH_LIMIT) + 1;
-    else p->sub.max_depth = u;
-  }
-  if (!bad && (r = query_get(req, "name", p->name, sizeof(p->name))) < 0)
-    bad = send_error(req, 400, "name: at most %zu bytes", sizeof(p->name) - 1) + 1;
   if (!bad && req->entity.len == 0) bad = send_error(req, 400, "body: empty; send a scene JSON or a tar bundle") + 1;
   ssize_t ct = h2o_find_header(&req->headers, H2O_TOKEN_CONTENT_TYPE, -1);
   if (!bad) {
@@ -422,67 +477,69 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
   return 0;
 }
 
-static void image_work(uv_work_t *w) {
-  pending_t *p = w->data;
-  image_snapshot_t *s = p->snap;
-  if (p->png) {
-    if (p->exposure != 0) {
-      float k = exp2f(p->exposure);
-      for (size_t i = 0; i < (size_t)s->width * s->height * 3; i++) s->rgb[i] *= k;
-    }
-    p->err = ibpt_png_write(p->path, s->width, s->height, s->rgb, 0.0f, &p->diag);
-  } else {
-    p->err = image_write_exr(s, p->path, &p->diag);
-  }
-  if (!p->err) p->err = ibpt_file_read(p->path, (size_t)4 << 30, &p->out, &p->diag);
-  remove(p->path);
+/* An image's bytes sent straight from its (cached) blob: the blob is
+ * released when h2o frees the request, after the bytes are written. */
+typedef struct {
+  h2o_generator_t gen;
+  daemon_t *d;
+  image_blob_t *blob;
+} blob_send_t;
+
+static void blob_send_dispose(void *x) {
+  blob_send_t *b = x;
+  image_blob_release(b->d, b->blob);
 }
 
-static void image_after(uv_work_t *w, int status) {
-  pending_t *p = w->data;
+static void blob_proceed(h2o_generator_t *g, h2o_req_t *req) {
+  (void)g;
+  (void)req;
+}
+
+static void blob_stop(h2o_generator_t *g, h2o_req_t *req) {
+  (void)g;
+  (void)req;
+}
+
+static void image_ready(void *arg, image_blob_t *blob, int status, const char *msg) {
+  pending_t *p = arg;
   h2o_req_t *req = pending_take_req(p);
-  (void)status;
-  if (req) {
-    if (p->err)
-      send_error(req, 500, "%s", p->diag.msg);
-    else
-      send_body(req, 200, p->png ? "image/png" : "image/x-exr", p->out.base, p->out.len);
+  if (req && blob) {
+    blob_send_t *b = h2o_mem_alloc_shared(&req->pool, sizeof(*b), blob_send_dispose);
+    b->gen.proceed = blob_proceed;
+    b->gen.stop = blob_stop;
+    b->d = p->d;
+    b->blob = blob;
+    blob = NULL;
+    const ibpt_buf_t *data = image_blob_data(b->blob);
+    const char *ctype = p->technique ? "image/png" : "image/x-exr";
+    req->res.status = 200;
+    req->res.reason = "OK";
+    req->res.content_length = data->len;
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
+    h2o_start_response(req, &b->gen);
+    h2o_iovec_t body = h2o_iovec_init(data->base, data->len);
+    h2o_send(req, &body, 1, H2O_SEND_STATE_FINAL);
+  } else if (req) {
+    send_error(req, status, "%s", msg);
   }
-  free(p->out.base);
-  image_snapshot_free(p->snap);
+  if (blob) image_blob_release(p->d, blob);
   free(p);
 }
 
+static const char *const png_keys[] = {"exposure", NULL};
+static const char *const no_keys[] = {NULL};
+
 static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
-  http_t *h = d->http;
+  query_t q;
+  if (query_parse(req, png ? png_keys : no_keys, &q) != 0) return 0;
+  double x = 0;
+  const char *v = query_find(&q, "exposure");
+  if (v && (parse_decimal(v, -64, 64, &x) != 0 || x <= -64 || x >= 64))
+    return send_error(req, 400, "exposure: must be decimal stops in (-64, 64)");
   pending_t *p = pending_new(d, req);
   if (!p) return send_error(req, 503, "out of memory");
-  p->png = png;
-  char v[32];
-  if (png && query_get(req, "exposure", v, sizeof(v)) > 0) {
-    char *e;
-    double x = strtod(v, &e);
-    if (!v[0] || *e || !(x > -64 && x < 64)) {
-      p->token->p = NULL;
-      free(p);
-      return send_error(req, 400, "exposure: must be stops in (-64, 64)");
-    }
-    p->exposure = (float)x;
-  }
-  p->snap = image_snapshot(d, j);
-  if (!p->snap) {
-    p->token->p = NULL;
-    free(p);
-    return send_error(req, 503, "out of memory for the image");
-  }
-  snprintf(p->path, sizeof(p->path), "%s/tmp/image-%llu.%s", d->data_dir,
-           (unsigned long long)++h->image_counter, png ? "png" : "exr");
-  if (uv_queue_work(d->loop, &p->work, image_work, image_after) != 0) {
-    p->token->p = NULL;
-    image_snapshot_free(p->snap);
-    free(p);
-    return send_error(req, 503, "cannot queue the image");
-  }
+  p->technique = png; /* which Content-Type */
+  image_request(d, j, png, (float)x, image_ready, p);
   return 0;
 }
 
@@ -520,6 +577,16 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
       "ibpt_worker_bytes_received_total %llu\n", (unsigned long long)d->bytes_in);
   OUT("# HELP ibpt_worker_bytes_sent_total Bytes to workers.\n# TYPE ibpt_worker_bytes_sent_total counter\n"
       "ibpt_worker_bytes_sent_total %llu\n", (unsigned long long)d->bytes_out);
+  unsigned running, queued, cached;
+  images_stats(d, &running, &queued, &cached);
+  OUT("# HELP ibpt_memory_budget_bytes --memory-budget.\n# TYPE ibpt_memory_budget_bytes gauge\n"
+      "ibpt_memory_budget_bytes %llu\n", (unsigned long long)d->memory_budget);
+  OUT("# HELP ibpt_memory_bytes Bytes counted against the budget.\n# TYPE ibpt_memory_bytes gauge\n"
+      "ibpt_memory_bytes{use=\"jobs\"} %llu\nibpt_memory_bytes{use=\"images\"} %llu\n",
+      (unsigned long long)jobs_memory(d), (unsigned long long)images_memory(d));
+  OUT("# HELP ibpt_image_encodes Image encodes by state.\n# TYPE ibpt_image_encodes gauge\n"
+      "ibpt_image_encodes{state=\"running\"} %u\nibpt_image_encodes{state=\"queued\"} %u\n"
+      "ibpt_image_encodes{state=\"cached\"} %u\n", running, queued, cached);
   OUT("# HELP ibpt_job_spp Samples per pixel merged, by job and technique.\n# TYPE ibpt_job_spp gauge\n");
   for (job_t *j = d->jobs; j; j = j->next)
     for (int t = 0; t < 2; t++)
@@ -565,28 +632,8 @@ static int rate_ok(daemon_t *d, h2o_req_t *req) {
   if (d->rate_limit <= 0) return 1;
   struct sockaddr_storage sa;
   memset(&sa, 0, sizeof(sa));
-  socklen_t n = req->conn->callbacks->get_peername(req->conn, (struct sockaddr *)&sa);
-  uint64_t key = 1469598103934665603ull;
-  const unsigned char *p = (const unsigned char *)&sa;
-  /* The address without the port. */
-  size_t off = sa.ss_family == AF_INET6 ? offsetof(struct sockaddr_in6, sin6_addr) : offsetof(struct sockaddr_in, sin_addr);
-  size_t len = sa.ss_family == AF_INET6 ? 16 : 4;
-  if (n < off + len) len = 0;
-  for (size_t i = 0; i < len; i++) key = (key ^ p[off + i]) * 1099511628211ull;
-  rate_bucket_t *b = &h->buckets[key % RATE_BUCKETS];
-  uint64_t now = daemon_now_ms(d);
-  double cap = 2.0 * d->rate_limit;
-  if (b->key != key) {
-    b->key = key;
-    b->tokens = cap;
-    b->last_ms = now;
-  }
-  b->tokens += (double)(now - b->last_ms) / 1000.0 * d->rate_limit;
-  if (b->tokens > cap) b->tokens = cap;
-  b->last_ms = now;
-  if (b->tokens < 1.0) return 0;
-  b->tokens -= 1.0;
-  return 1;
+  req->conn->callbacks->get_peername(req->conn, (struct sockaddr *)&sa);
+  return rate_take(&h->rates, (struct sockaddr *)&sa, d->rate_limit, daemon_now_ms(d));
 }
 
 /* Whether `have` may do what needs `need` (workers only use their port). */
@@ -604,8 +651,12 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   path[plen] = '\0';
   int get = is_method(req, "GET") || is_method(req, "HEAD"), post = is_method(req, "POST");
 
+  int takes_query = !strcmp(path, "/api/v1/jobs") && post;
+  takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && strstr(path, "/image.") != NULL;
   if (!strcmp(path, "/healthz")) {
     if (!get) return send_error(req, 405, "method: /healthz takes GET");
+    query_t q;
+    if (query_parse(req, no_keys, &q) != 0) return 0;
     send_body(req, 200, "text/plain", "ok\n", 3);
     return 0;
   }
@@ -617,6 +668,10 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
    * changing needs submit. */
   auth_role_t role = request_role(d, req);
   if (!allowed(role, post ? AUTH_SUBMIT : AUTH_READ)) return deny(req, role);
+  if (!takes_query) {
+    query_t q;
+    if (query_parse(req, no_keys, &q) != 0) return 0;
+  }
   if (!strcmp(path, "/metrics")) {
     if (!get) return send_error(req, 405, "method: /metrics takes GET");
     return route_metrics(d, req);
@@ -729,9 +784,9 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   if (!h) return IBPT_ENOMEM;
   h->d = d;
   d->http = h;
-  char tmp[600];
-  snprintf(tmp, sizeof(tmp), "%s/tmp", d->data_dir);
-  ibpt_mkdir_p(tmp);
+  uint64_t seed;
+  if (RAND_bytes((unsigned char *)&seed, sizeof(seed)) != 1) seed = (uint64_t)uv_hrtime();
+  rate_init(&h->rates, seed);
   h2o_config_init(&h->config);
   h->config.max_request_entity_size = d->max_upload;
   h->config.http1.req_timeout = HTTP_REQ_TIMEOUT_MS;

@@ -1,109 +1,568 @@
 /*
- * Job images off the loop thread: a snapshot of the normalised image is
- * taken on the loop (a pass over the sums), and EXR encoding and file
- * writes run in libuv's thread pool.
+ * Job images off the loop thread, bounded in concurrency and memory.
+ *
+ * A request (an HTTP download, or a job's final.exr) names a job, a format
+ * and an exposure. Its key is the job, the job's merged sample counts, the
+ * format and the exposure: a request whose key is in the cache is answered
+ * at once with the cached bytes (reference-counted, never copied), one
+ * whose key is being encoded waits for that encode, and any other waits in
+ * a FIFO queue for one of DAEMON_MAX_ENCODES encode slots and for its
+ * memory under the daemon's --memory-budget.
+ *
+ * Starting an encode, the loop copies the job's sums of the passes it runs
+ * (one memcpy per pass: the loop's only per-pixel work, measured in the
+ * log line of each encode); the pool thread normalises them (in place, so
+ * that each pass's float layer lives in its own copy) and encodes into
+ * memory (ibpt_exr_encode / ibpt_png_encode, no temporary file), and for a
+ * final image writes the file.
  */
 #include <errno.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
+#include <time.h>
 
 #include "ibpt/image.h"
 #include "internal.h"
 
-
-image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j) {
-  image_snapshot_t *s = calloc(1, sizeof(*s));
-  if (!s) return NULL;
-  size_t n = (size_t)j->width * j->height * 3;
-  s->width = (int)j->width;
-  s->height = (int)j->height;
-  s->rgb = malloc(n * sizeof(float));
-  s->pt = j->ratio[0] ? malloc(n * sizeof(float)) : NULL;
-  s->lt = j->ratio[1] ? malloc(n * sizeof(float)) : NULL;
-  if (!s->rgb || (j->ratio[0] && !s->pt) || (j->ratio[1] && !s->lt)) {
-    image_snapshot_free(s);
-    return NULL;
-  }
-  job_image(j, s->rgb, s->pt, s->lt);
-  s->spp[0] = j->merged[0];
-  s->spp[1] = j->merged[1];
-  s->seed = j->seed;
-  snprintf(s->technique, sizeof(s->technique), "%s",
-           j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
-  snprintf(s->name, sizeof(s->name), "%s", j->name);
-  snprintf(s->seconds, sizeof(s->seconds), "%.3f", job_elapsed(d, j));
-  snprintf(s->job, sizeof(s->job), "%llu", (unsigned long long)j->id);
-  return s;
-}
-
-void image_snapshot_free(image_snapshot_t *s) {
-  if (!s) return;
-  free(s->rgb);
-  free(s->pt);
-  free(s->lt);
-  free(s);
-}
-
-int image_write_exr(const image_snapshot_t *s, const char *path, ibpt_diag_t *diag) {
-  ibpt_exr_layer_t layers[3];
-  int nl = 0;
-  layers[nl++] = (ibpt_exr_layer_t){"", s->rgb};
-  if (s->pt) layers[nl++] = (ibpt_exr_layer_t){"pt", s->pt};
-  if (s->lt) layers[nl++] = (ibpt_exr_layer_t){"lt", s->lt};
-  ibpt_exr_attr_t attrs[] = {
-      {"ibpt.spp_pt", 1, (int)s->spp[0], NULL},
-      {"ibpt.spp_lt", 1, (int)s->spp[1], NULL},
-      {"ibpt.technique", 0, 0, s->technique},
-      {"ibpt.seed", 1, (int)s->seed, NULL},
-      {"ibpt.scene", 0, 0, s->name},
-      {"ibpt.render_seconds", 0, 0, s->seconds},
-      {"ibpt.version", 0, 0, IBPT_VERSION},
-      {"ibpt.job", 0, 0, s->job},
-  };
-  return ibpt_exr_write(path, s->width, s->height, layers, nl, attrs,
-                        (int)(sizeof(attrs) / sizeof(attrs[0])), diag);
-}
-
 typedef struct {
-  uv_work_t req;
-  image_snapshot_t *snap;
+  uint64_t job;
+  uint64_t spp[2];
+  int png;
+  float exposure;
+} image_key_t;
+
+struct image_blob {
+  image_key_t key;
+  unsigned refs;
+  int cached;
+  ibpt_buf_t data;
+  uint64_t last_use;
+  image_blob_t *next; /* in the cache */
+};
+
+typedef struct waiter {
+  image_cb cb;
+  void *arg;
+  struct waiter *next;
+} waiter_t;
+
+/* A request waiting for an encode slot. */
+typedef struct queued {
+  uint64_t job;
+  int png;
+  float exposure;
+  char path[600]; /* a final image's file; "" for a download */
+  waiter_t *waiter; /* NULL for a final image */
+  struct queued *next;
+} queued_t;
+
+typedef struct encode {
+  uv_work_t alloc_work, work;
+  size_t len; /* doubles per pass */
+  int has[2];  /* the passes the job runs */
+  daemon_t *d;
+  image_key_t key;
+  uint64_t reserved; /* bytes counted against the budget while it runs */
+  /* The snapshot: copies of the sums of the passes the job runs. */
+  int width, height;
+  double *sum[2];
+  uint32_t seed;
+  char technique[8], name[128], seconds[32], job[32];
   char path[600];
+  waiter_t *waiters;
+  ibpt_buf_t out;
   int err;
   ibpt_diag_t diag;
-} final_work_t;
+  double loop_ms, pool_ms;
+  struct encode *next;
+} encode_t;
 
-static void final_work(uv_work_t *req) {
-  final_work_t *w = req->data;
-  char dir[600];
-  snprintf(dir, sizeof(dir), "%s", w->path);
-  char *slash = strrchr(dir, '/');
-  if (slash) *slash = '\0';
-  ibpt_mkdir_p(dir);
-  w->err = image_write_exr(w->snap, w->path, &w->diag);
+typedef struct {
+  encode_t *running;
+  unsigned num_running;
+  queued_t *head, *tail;
+  unsigned num_queued;
+  image_blob_t *cache;
+  unsigned num_cached;
+  uint64_t reserved;   /* bytes of running encodes */
+  uint64_t blob_bytes; /* bytes of live blobs, cached or being sent */
+  uint64_t pinned;     /* bytes of live blobs that are not only cached */
+  uint64_t use_clock;
+} images_t;
+
+static double now_ms(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
 }
 
-static void final_after(uv_work_t *req, int status) {
-  final_work_t *w = req->data;
-  if (status == 0 && w->err) fprintf(stderr, "writing %s failed: %s\n", w->path, w->diag.msg);
-  else if (status == 0) fprintf(stderr, "wrote %s\n", w->path);
-  image_snapshot_free(w->snap);
+static images_t *state(daemon_t *d) {
+  if (!d->images) d->images = calloc(1, sizeof(images_t));
+  return d->images;
+}
+
+static int passes(const job_t *j) { return (j->ratio[0] ? 1 : 0) + (j->ratio[1] ? 1 : 0); }
+
+uint64_t image_cost(uint32_t width, uint32_t height, int num_passes, int png) {
+  uint64_t px = (uint64_t)width * height;
+  /* The copied sums, the main layer's floats, and the output at its cap. */
+  return px * 24 * (uint64_t)num_passes + px * 12 + image_out_max(width, height, num_passes, png);
+}
+
+uint64_t image_out_max(uint32_t width, uint32_t height, int num_passes, int png) {
+  uint64_t px = (uint64_t)width * height;
+  /* EXR: float32 channels stored raw when ZIP does not help, an 8-byte
+   * offset per 16-line chunk, and the header. PNG: 3 bytes a pixel and a
+   * filter byte a row, plus zlib's worst case (0.1% and a little). */
+  if (!png) return px * 12 * (uint64_t)(1 + num_passes) + (height / 16 + 1) * 8 + ((uint64_t)1 << 20);
+  return (px * 3 + height) + (px * 3 + height) / 500 + ((uint64_t)1 << 20);
+}
+
+uint64_t job_memory_cost(uint32_t width, uint32_t height, uint64_t blob_len, int finished) {
+  uint64_t px = (uint64_t)width * height;
+  /* jobs.c keeps both techniques' sums in double. */
+  uint64_t sums = px * 3 * 8 * 2;
+  if (finished) return sums + blob_len;
+  /* store.c's checkpoint buffer (the sums and the ranges), a result being
+   * merged (its frame and its decoded floats), and the blob's zstd frame
+   * for the workers (at most the blob's size). */
+  return sums + (sums + ((uint64_t)1 << 20)) + px * 12 * 2 + blob_len * 2;
+}
+
+static int job_finished(const job_t *j) {
+  return j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED;
+}
+
+uint64_t jobs_memory(daemon_t *d) {
+  uint64_t n = 0;
+  for (job_t *j = d->jobs; j; j = j->next) n += job_memory_cost(j->width, j->height, j->blob_len, job_finished(j));
+  return n;
+}
+
+uint64_t images_memory(daemon_t *d) {
+  images_t *s = state(d);
+  return s ? s->reserved + s->blob_bytes : 0;
+}
+
+uint64_t images_pinned(daemon_t *d) {
+  images_t *s = state(d);
+  return s ? s->reserved + s->pinned : 0;
+}
+
+/* ---- blobs and the cache ---- */
+
+static int key_eq(const image_key_t *a, const image_key_t *b) {
+  return a->job == b->job && a->spp[0] == b->spp[0] && a->spp[1] == b->spp[1] && a->png == b->png &&
+         (!a->png || a->exposure == b->exposure);
+}
+
+static void blob_ref(images_t *s, image_blob_t *b) {
+  /* The first reference besides the cache's pins its bytes. */
+  if (b->refs == (unsigned)b->cached) s->pinned += b->data.len;
+  b->refs++;
+}
+
+void image_blob_release(daemon_t *d, image_blob_t *b) {
+  images_t *s = state(d);
+  if (!b) return;
+  b->refs--;
+  if (b->refs == (unsigned)b->cached) s->pinned -= b->data.len;
+  if (b->refs == 0) {
+    s->blob_bytes -= b->data.len;
+    free(b->data.base);
+    free(b);
+  }
+}
+
+const ibpt_buf_t *image_blob_data(const image_blob_t *b) { return &b->data; }
+
+static void cache_remove(images_t *s, image_blob_t **pp) {
+  image_blob_t *b = *pp;
+  *pp = b->next;
+  s->num_cached--;
+  /* Drops the cache's reference (not pinned: refs counted it as cached). */
+  b->cached = 0;
+  b->refs--;
+  if (b->refs == 0) {
+    s->blob_bytes -= b->data.len;
+    free(b->data.base);
+    free(b);
+  }
+}
+
+/* Drops the least recently used blob that only the cache holds; 0 if none. */
+static int cache_evict_one(images_t *s) {
+  image_blob_t **victim = NULL;
+  for (image_blob_t **pp = &s->cache; *pp; pp = &(*pp)->next)
+    if ((*pp)->refs == 1 && (!victim || (*pp)->last_use < (*victim)->last_use)) victim = pp;
+  if (!victim) return 0;
+  cache_remove(s, victim);
+  return 1;
+}
+
+static image_blob_t *cache_find(images_t *s, const image_key_t *k) {
+  for (image_blob_t *b = s->cache; b; b = b->next)
+    if (key_eq(&b->key, k)) {
+      b->last_use = ++s->use_clock;
+      return b;
+    }
+  return NULL;
+}
+
+void images_trim(daemon_t *d) {
+  images_t *s = state(d);
+  if (!s) return;
+  while (jobs_memory(d) + s->reserved + s->blob_bytes > d->memory_budget && cache_evict_one(s)) {
+  }
+}
+
+void images_forget_job(daemon_t *d, uint64_t job) {
+  images_t *s = state(d);
+  if (!s) return;
+  for (image_blob_t **pp = &s->cache; *pp;)
+    if ((*pp)->key.job == job) cache_remove(s, pp);
+    else pp = &(*pp)->next;
+}
+
+/* ---- the encodes ---- */
+
+static void encode_work(uv_work_t *w) {
+  encode_t *e = w->data;
+  double t0 = now_ms();
+  size_t n = (size_t)e->width * e->height * 3;
+  float *rgb = malloc(n * sizeof(float));
+  if (!rgb) {
+    e->err = ibpt_diag_set(&e->diag, IBPT_ENOMEM, "out of memory for the image");
+    return;
+  }
+  double scale[2];
+  for (int t = 0; t < 2; t++) scale[t] = e->key.spp[t] ? 1.0 / (double)e->key.spp[t] : 0;
+  const double *a = e->sum[0], *b = e->sum[1];
+  for (size_t i = 0; i < n; i++) rgb[i] = (float)((a ? a[i] * scale[0] : 0) + (b ? b[i] * scale[1] : 0));
+  /* Each pass's floats in place over its doubles: float i is written over
+   * bytes of doubles already read. */
+  float *layer[2] = {NULL, NULL};
+  for (int t = 0; t < 2; t++) {
+    if (!e->sum[t]) continue;
+    layer[t] = (float *)e->sum[t];
+    for (size_t i = 0; i < n; i++) layer[t][i] = (float)(e->sum[t][i] * scale[t]);
+  }
+  int np = (e->sum[0] != NULL) + (e->sum[1] != NULL);
+  size_t cap = (size_t)image_out_max((uint32_t)e->width, (uint32_t)e->height, np, e->key.png);
+  if (e->key.png) {
+    e->err = ibpt_png_encode(e->width, e->height, rgb, e->key.exposure, cap, &e->out, &e->diag);
+  } else {
+    ibpt_exr_layer_t layers[3];
+    int nl = 0;
+    layers[nl++] = (ibpt_exr_layer_t){"", rgb};
+    if (layer[0]) layers[nl++] = (ibpt_exr_layer_t){"pt", layer[0]};
+    if (layer[1]) layers[nl++] = (ibpt_exr_layer_t){"lt", layer[1]};
+    ibpt_exr_attr_t attrs[] = {
+        {"ibpt.spp_pt", 1, (int)e->key.spp[0], NULL},
+        {"ibpt.spp_lt", 1, (int)e->key.spp[1], NULL},
+        {"ibpt.technique", 0, 0, e->technique},
+        {"ibpt.seed", 1, (int)e->seed, NULL},
+        {"ibpt.scene", 0, 0, e->name},
+        {"ibpt.render_seconds", 0, 0, e->seconds},
+        {"ibpt.version", 0, 0, IBPT_VERSION},
+        {"ibpt.job", 0, 0, e->job},
+    };
+    e->err = ibpt_exr_encode(e->width, e->height, layers, nl, attrs, (int)(sizeof(attrs) / sizeof(attrs[0])),
+                             cap, &e->out, &e->diag);
+  }
+  free(rgb);
+  for (int t = 0; t < 2; t++) {
+    free(e->sum[t]);
+    e->sum[t] = NULL;
+  }
+  if (!e->err && e->path[0]) {
+    char dir[600];
+    snprintf(dir, sizeof(dir), "%s", e->path);
+    char *slash = strrchr(dir, '/');
+    if (slash) *slash = '\0';
+    ibpt_mkdir_p(dir);
+    if (ibpt_file_write_atomic(e->path, e->out.base, e->out.len) != 0)
+      e->err = ibpt_diag_set(&e->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", e->path, strerror(errno));
+  }
+  e->pool_ms = now_ms() - t0;
+}
+
+static void pump(daemon_t *d);
+
+/* Takes `e` off the running list and gives its memory back. */
+static void finish(images_t *s, encode_t *e) {
+  s->reserved -= e->reserved;
+  for (encode_t **pp = &s->running; *pp; pp = &(*pp)->next)
+    if (*pp == e) {
+      *pp = e->next;
+      break;
+    }
+  s->num_running--;
+}
+
+
+static void answer(waiter_t *w, image_blob_t *b, int status, const char *msg) {
+  w->cb(w->arg, b, status, msg);
   free(w);
 }
 
-void job_write_final_async(daemon_t *d, job_t *j) {
-  final_work_t *w = calloc(1, sizeof(*w));
-  if (!w) return;
-  w->snap = image_snapshot(d, j);
-  if (!w->snap) {
-    free(w);
+/* The HTTP status for an encode's error. */
+static int encode_status(int err) { return err == IBPT_ENOMEM ? 503 : 500; }
+
+static void encode_after(uv_work_t *w, int status) {
+  encode_t *e = w->data;
+  daemon_t *d = e->d;
+  images_t *s = state(d);
+  (void)status;
+  finish(s, e);
+  image_blob_t *b = NULL;
+  if (!e->err) {
+    b = calloc(1, sizeof(*b));
+    if (!b) {
+      free(e->out.base);
+      e->err = ibpt_diag_set(&e->diag, IBPT_ENOMEM, "out of memory for the image");
+    } else {
+      b->key = e->key;
+      b->data = e->out;
+      s->blob_bytes += b->data.len;
+      if (!e->path[0] || e->waiters) {
+        /* Cached (a final image only when someone wants it). */
+        b->cached = 1;
+        b->refs = 1;
+        b->last_use = ++s->use_clock;
+        b->next = s->cache;
+        s->cache = b;
+        s->num_cached++;
+        while (s->num_cached > DAEMON_IMAGE_CACHE && cache_evict_one(s)) {
+        }
+      }
+    }
+  }
+  fprintf(stderr, "image of job %s (%s, %llu+%llu spp): %s; %.1f ms on the loop, %.0f ms in the pool, %zu bytes\n",
+          e->job, e->key.png ? "png" : "exr", (unsigned long long)e->key.spp[0], (unsigned long long)e->key.spp[1],
+          e->err ? e->diag.msg : e->path[0] ? e->path : "encoded", e->loop_ms, e->pool_ms, e->err ? 0 : b->data.len);
+  for (waiter_t *x = e->waiters, *next; x; x = next) {
+    next = x->next;
+    if (b) {
+      blob_ref(s, b);
+      answer(x, b, 200, NULL);
+    } else {
+      answer(x, NULL, encode_status(e->err), e->diag.msg);
+    }
+  }
+  if (b && b->refs == 0) {
+    /* A final image nobody asked for: written, not kept. */
+    s->blob_bytes -= b->data.len;
+    free(b->data.base);
+    free(b);
+  }
+  free(e);
+  pump(d);
+}
+
+static void key_of(const job_t *j, int png, float exposure, image_key_t *k) {
+  memset(k, 0, sizeof(*k));
+  k->job = j->id;
+  k->spp[0] = j->merged[0];
+  k->spp[1] = j->merged[1];
+  k->png = png;
+  k->exposure = png ? exposure : 0;
+}
+
+static void fail_waiters(encode_t *e, int status, const char *msg) {
+  for (waiter_t *x = e->waiters, *next; x; x = next) {
+    next = x->next;
+    answer(x, NULL, status, msg);
+  }
+  e->waiters = NULL;
+}
+
+/* In the pool: the snapshot's buffers, allocated and touched, so that the
+ * loop's copy into them takes no page faults. */
+static void alloc_work(uv_work_t *w) {
+  encode_t *e = w->data;
+  for (int t = 0; t < 2; t++) {
+    if (!e->has[t]) continue;
+    e->sum[t] = malloc(e->len * sizeof(double));
+    if (e->sum[t]) memset(e->sum[t], 0, e->len * sizeof(double));
+    else e->err = ibpt_diag_set(&e->diag, IBPT_ENOMEM, "out of memory for the image");
+  }
+}
+
+/* On the loop: the copy of the sums (the loop's only per-pixel work), then
+ * the encode in the pool. */
+static void alloc_after(uv_work_t *w, int status) {
+  encode_t *e = w->data;
+  daemon_t *d = e->d;
+  images_t *s = state(d);
+  (void)status;
+  job_t *j = job_find(d, e->key.job);
+  if (!j || e->err) {
+    fail_waiters(e, j ? 503 : 404, j ? e->diag.msg : "the job was forgotten before its image was made");
+    free(e->sum[0]);
+    free(e->sum[1]);
+    finish(s, e);
+    free(e);
+    pump(d);
     return;
   }
-  snprintf(w->path, sizeof(w->path), "%s/final.exr", j->dir);
-  w->req.data = w;
-  if (uv_queue_work(d->loop, &w->req, final_work, final_after) != 0) {
-    image_snapshot_free(w->snap);
-    free(w);
+  double t0 = now_ms();
+  for (int t = 0; t < 2; t++)
+    if (e->sum[t]) memcpy(e->sum[t], j->sum[t], e->len * sizeof(double));
+  /* The counts the copy has (newer than asked for, if results came in). */
+  e->key.spp[0] = j->merged[0];
+  e->key.spp[1] = j->merged[1];
+  e->loop_ms = now_ms() - t0;
+  snprintf(e->seconds, sizeof(e->seconds), "%.3f", job_elapsed(d, j));
+  e->work.data = e;
+  if (uv_queue_work(d->loop, &e->work, encode_work, encode_after) != 0) {
+    fail_waiters(e, 503, "cannot queue the image");
+    free(e->sum[0]);
+    free(e->sum[1]);
+    finish(s, e);
+    free(e);
+    pump(d);
   }
+}
+
+/* Starts an encode of `j` for `q`; 0, or -1 when out of memory. */
+static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
+  images_t *s = state(d);
+  encode_t *e = calloc(1, sizeof(*e));
+  if (!e) return -1;
+  key_of(j, q->png, q->exposure, &e->key);
+  e->d = d;
+  e->width = (int)j->width;
+  e->height = (int)j->height;
+  e->len = (size_t)j->width * j->height * 3;
+  for (int t = 0; t < 2; t++) e->has[t] = j->ratio[t] != 0;
+  e->seed = j->seed;
+  snprintf(e->technique, sizeof(e->technique), "%s", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
+  snprintf(e->name, sizeof(e->name), "%s", j->name);
+  snprintf(e->job, sizeof(e->job), "%llu", (unsigned long long)j->id);
+  snprintf(e->path, sizeof(e->path), "%s", q->path);
+  e->waiters = q->waiter;
+  e->reserved = cost;
+  e->alloc_work.data = e;
+  if (uv_queue_work(d->loop, &e->alloc_work, alloc_work, alloc_after) != 0) {
+    free(e);
+    return -1;
+  }
+  s->reserved += cost;
+  e->next = s->running;
+  s->running = e;
+  s->num_running++;
+  return 0;
+}
+
+/* Serves `q` from the cache or a running encode; 1 if it was. */
+static int join_existing(images_t *s, const image_key_t *k, queued_t *q) {
+  if (q->path[0]) return 0;
+  image_blob_t *b = cache_find(s, k);
+  if (b) {
+    blob_ref(s, b);
+    answer(q->waiter, b, 200, NULL);
+    return 1;
+  }
+  for (encode_t *e = s->running; e; e = e->next)
+    if (key_eq(&e->key, k)) {
+      q->waiter->next = e->waiters;
+      e->waiters = q->waiter;
+      return 1;
+    }
+  return 0;
+}
+
+/* Starts what the slots and the budget allow, in order. */
+static void pump(daemon_t *d) {
+  images_t *s = state(d);
+  while (s->head && s->num_running < DAEMON_MAX_ENCODES) {
+    queued_t *q = s->head;
+    job_t *j = job_find(d, q->job);
+    image_key_t k;
+    int done = 0;
+    if (!j) {
+      if (q->waiter) answer(q->waiter, NULL, 404, "the job was forgotten before its image was made");
+      done = 1;
+    } else {
+      key_of(j, q->png, q->exposure, &k);
+      done = join_existing(s, &k, q);
+    }
+    if (!done) {
+      uint64_t cost = image_cost(j->width, j->height, passes(j), q->png);
+      while (jobs_memory(d) + s->reserved + s->blob_bytes + cost > d->memory_budget && cache_evict_one(s)) {
+      }
+      if (jobs_memory(d) + s->reserved + s->blob_bytes + cost > d->memory_budget) {
+        if (s->num_running > 0) return; /* wait for memory */
+        char msg[300];
+        snprintf(msg, sizeof(msg),
+                 "memory: the image needs %llu bytes, more than --memory-budget %llu leaves next to the jobs",
+                 (unsigned long long)cost, (unsigned long long)d->memory_budget);
+        if (q->waiter) answer(q->waiter, NULL, 503, msg);
+        else fprintf(stderr, "image %s of job %llu not written: %s\n", q->path, (unsigned long long)q->job, msg);
+      } else if (start(d, j, q, cost) != 0) {
+        if (q->waiter) answer(q->waiter, NULL, 503, "out of memory for the image");
+      }
+    }
+    s->head = q->next;
+    if (!s->head) s->tail = NULL;
+    s->num_queued--;
+    free(q);
+  }
+}
+
+static int enqueue(daemon_t *d, job_t *j, int png, float exposure, const char *path, waiter_t *w) {
+  images_t *s = state(d);
+  if (!s) return -1;
+  if (!path && s->num_queued >= DAEMON_MAX_IMAGE_QUEUE) return -1;
+  queued_t *q = calloc(1, sizeof(*q));
+  if (!q) return -1;
+  q->job = j->id;
+  q->png = png;
+  q->exposure = exposure;
+  snprintf(q->path, sizeof(q->path), "%s", path ? path : "");
+  q->waiter = w;
+  if (s->tail) s->tail->next = q;
+  else s->head = q;
+  s->tail = q;
+  s->num_queued++;
+  pump(d);
+  return 0;
+}
+
+void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, void *arg) {
+  images_t *s = state(d);
+  waiter_t *w = s ? calloc(1, sizeof(*w)) : NULL;
+  if (!w) {
+    cb(arg, NULL, 503, "out of memory for the image");
+    return;
+  }
+  w->cb = cb;
+  w->arg = arg;
+  image_key_t k;
+  key_of(j, png, exposure, &k);
+  queued_t probe = {0};
+  probe.waiter = w;
+  if (join_existing(s, &k, &probe)) return;
+  if (enqueue(d, j, png, exposure, NULL, w) != 0) {
+    char msg[200];
+    snprintf(msg, sizeof(msg), "busy: %u image requests are waiting already; try again shortly",
+             DAEMON_MAX_IMAGE_QUEUE);
+    answer(w, NULL, 503, msg);
+  }
+}
+
+void job_write_final_async(daemon_t *d, job_t *j) {
+  char path[600];
+  snprintf(path, sizeof(path), "%s/final.exr", j->dir);
+  if (enqueue(d, j, 0, 0, path, NULL) != 0) fprintf(stderr, "cannot queue %s\n", path);
+}
+
+void images_stats(daemon_t *d, unsigned *running, unsigned *queued, unsigned *cached) {
+  images_t *s = state(d);
+  *running = s ? s->num_running : 0;
+  *queued = s ? s->num_queued : 0;
+  *cached = s ? s->num_cached : 0;
 }

@@ -161,6 +161,8 @@ struct daemon_s {
   void *tls_ctx;                  /* the worker port's SSL_CTX */
   uv_timer_t checkpoint_timer;
   void *http;  /* http.c's state */
+  void *images; /* images.c's state */
+  uint64_t memory_budget; /* --memory-budget: bytes for films, blobs and images */
 };
 
 uint64_t daemon_now_ms(daemon_t *d);
@@ -174,6 +176,8 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag);
 void job_cancel(daemon_t *d, job_t *j);
+/* Frees a finished job and takes it out of the list. */
+void job_forget(daemon_t *d, job_t *j);
 void job_fail(daemon_t *d, job_t *j, const char *why);
 /* Merges one result; returns 0, or IBPT_EINVAL for a stale or duplicate one. */
 int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb);
@@ -184,20 +188,43 @@ void job_check_finished(daemon_t *d, job_t *j);
 void job_image(const job_t *j, float *rgb, float *pt, float *lt);
 double job_eta_seconds(const job_t *j, daemon_t *d);
 
-/* images.c: a copy of a job's image taken on the loop thread, encoded in
- * the thread pool. */
-typedef struct {
-  int width, height;
-  float *rgb, *pt, *lt; /* lt or pt NULL when the job has no such pass */
-  uint64_t spp[2];
-  uint32_t seed;
-  char technique[8], name[128], seconds[32], job[32];
-} image_snapshot_t;
-image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j);
-void image_snapshot_free(image_snapshot_t *s);
-int image_write_exr(const image_snapshot_t *s, const char *path, ibpt_diag_t *diag);
-/* Writes data/jobs/<id>/final.exr in the thread pool. */
+/* images.c: job images encoded in the thread pool, at most
+ * DAEMON_MAX_ENCODES at once (the pool's other threads stay free for
+ * submissions and checkpoints), at most DAEMON_MAX_IMAGE_QUEUE requests
+ * waiting (then 503), each encode's memory (copied sums, float layer,
+ * output at its cap) counted against --memory-budget, and the last
+ * DAEMON_IMAGE_CACHE results kept per (job, sample counts, format,
+ * exposure) so that an unchanged image costs nothing to fetch again. */
+#define DAEMON_MAX_ENCODES 2
+#define DAEMON_MAX_IMAGE_QUEUE 64
+#define DAEMON_IMAGE_CACHE 16
+typedef struct image_blob image_blob_t;
+/* On the loop: `blob` is a reference the callee releases with
+ * image_blob_release(), or NULL with an HTTP `status` and a reason. */
+typedef void (*image_cb)(void *arg, image_blob_t *blob, int status, const char *msg);
+/* Asks for job `j`'s current image (EXR, or PNG at `exposure` stops);
+ * `cb` is called once, maybe before this returns. */
+void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, void *arg);
+const ibpt_buf_t *image_blob_data(const image_blob_t *b);
+void image_blob_release(daemon_t *d, image_blob_t *b);
+/* Writes DATA/jobs/<id>/final.exr through the same queue and budget. */
 void job_write_final_async(daemon_t *d, job_t *j);
+/* Bytes one encode of a w x h image with `num_passes` passes needs, and
+ * the cap on its output. */
+uint64_t image_cost(uint32_t width, uint32_t height, int num_passes, int png);
+uint64_t image_out_max(uint32_t width, uint32_t height, int num_passes, int png);
+/* Bytes the daemon holds for a job (sums, checkpoint buffer, a result
+ * being merged, the blob and its frame), fewer once it is finished. */
+uint64_t job_memory_cost(uint32_t width, uint32_t height, uint64_t blob_len, int finished);
+uint64_t jobs_memory(daemon_t *d);
+/* Bytes of the image encodes and blobs; those not evictable from the cache. */
+uint64_t images_memory(daemon_t *d);
+uint64_t images_pinned(daemon_t *d);
+/* Drops cached images until the budget holds again (or only pinned ones are left). */
+void images_trim(daemon_t *d);
+/* Drops a forgotten job's cached images. */
+void images_forget_job(daemon_t *d, uint64_t job);
+void images_stats(daemon_t *d, unsigned *running, unsigned *queued, unsigned *cached);
 
 
 /* A worker whose devices failed this job this often is kept away from it. */

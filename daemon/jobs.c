@@ -61,13 +61,7 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
                     d->max_jobs);
       return NULL;
     }
-    job_t *old = *pp;
-    *pp = old->next;
-    free(old->blob);
-    free(old->sum[0]);
-    free(old->sum[1]);
-    free(old);
-    d->num_jobs--;
+    job_forget(d, *pp);
   }
   job_t *j = calloc(1, sizeof(*j));
   const ibpt_scene_header_t *h = blob;
@@ -119,6 +113,20 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   *it = j;
   d->num_jobs++;
   return j;
+}
+
+void job_forget(daemon_t *d, job_t *j) {
+  for (job_t **pp = &d->jobs; *pp; pp = &(*pp)->next)
+    if (*pp == j) {
+      *pp = j->next;
+      d->num_jobs--;
+      break;
+    }
+  images_forget_job(d, j->id);
+  free(j->blob);
+  free(j->sum[0]);
+  free(j->sum[1]);
+  free(j);
 }
 
 static void free_holes(job_t *j) {

@@ -5,6 +5,7 @@
  */
 #include <signal.h>
 #include <stdio.h>
+#include <unistd.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -24,6 +25,22 @@ static int split_addr(const char *arg, char *host, size_t cap, int *port) {
   if (!colon[1] || *end || p < 0 || p > 65535) return -1;
   *port = (int)p;
   return 0;
+}
+
+/* Default --memory-budget: half the physical memory, or of the cgroup's
+ * limit when that is lower; the other half is for what the budget does
+ * not count (connection buffers, the allocator's slack, the page cache
+ * that the checkpoints and images go through). */
+static uint64_t default_memory_budget(void) {
+  long pages = sysconf(_SC_PHYS_PAGES), size = sysconf(_SC_PAGESIZE);
+  uint64_t phys = pages > 0 && size > 0 ? (uint64_t)pages * (uint64_t)size : (uint64_t)4 << 30;
+  FILE *f = fopen("/sys/fs/cgroup/memory.max", "r");
+  if (f) {
+    unsigned long long v;
+    if (fscanf(f, "%llu", &v) == 1 && v > 0 && v < phys) phys = v;
+    fclose(f);
+  }
+  return phys / 2;
 }
 
 static void on_tick(uv_timer_t *t) { workers_tick(t->data); }
@@ -68,6 +85,9 @@ static void usage(FILE *f) {
              "  --max-jobs N  jobs held, finished ones forgotten first (default 1024)\n"
              "  --max-workers N  worker connections (default 256)\n"
              "  --max-connections N  HTTP connections (default 512)\n"
+             "  --memory-budget BYTES  memory for films, scenes and image encodes: a submission\n"
+             "             that does not fit next to the jobs held is refused (default half the\n"
+             "             physical memory or the cgroup limit)\n"
              "  --tls-cert FILE --tls-key FILE  TLS on both ports (PEM): HTTPS for clients, and\n"
              "             workers must connect with --tls-ca\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
@@ -102,7 +122,7 @@ int main(int argc, char **argv) {
   const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
   double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0, rate_limit = DAEMON_RATE_LIMIT;
   const char *tls_cert = NULL, *tls_key = NULL;
-  uint64_t max_upload = DAEMON_MAX_UPLOAD;
+  uint64_t max_upload = DAEMON_MAX_UPLOAD, memory_budget = default_memory_budget();
   uint32_t max_jobs = DAEMON_MAX_JOBS, max_workers = DAEMON_MAX_WORKERS, max_connections = DAEMON_MAX_CONNECTIONS;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   for (int i = 1; i < argc; i++) {
@@ -148,6 +168,16 @@ int main(int argc, char **argv) {
       else if (!strcmp(opt, "--max-jobs")) max_jobs = (uint32_t)v;
       else if (!strcmp(opt, "--max-workers")) max_workers = (uint32_t)v;
       else max_connections = (uint32_t)v;
+    } else if (!strcmp(argv[i], "--memory-budget")) {
+      char *end;
+      const char *v = argv[++i];
+      unsigned long long b = strtoull(v, &end, 10);
+      /* At least 16 MiB: the daemon's own tables; at most 1 PiB. */
+      if (*end || v[0] < '0' || v[0] > '9' || b < (16ull << 20) || b > (1ull << 50)) {
+        fprintf(stderr, "ibpt-daemon: --memory-budget must be a decimal number of bytes from 16 MiB to 1 PiB\n");
+        return 2;
+      }
+      memory_budget = b;
     } else if (!strcmp(argv[i], "--rate-limit")) {
       char *end;
       double r = strtod(argv[++i], &end);
@@ -165,9 +195,13 @@ int main(int argc, char **argv) {
   static daemon_t d;
   memset(&d, 0, sizeof(d));
   signal(SIGPIPE, SIG_IGN);
+  /* Past a file-size limit a write fails with EFBIG (answered 507), rather
+   * than the signal killing the daemon. */
+  signal(SIGXFSZ, SIG_IGN);
   d.loop = uv_default_loop();
   d.rate_limit = rate_limit;
   d.max_upload = max_upload;
+  d.memory_budget = memory_budget;
   d.max_jobs = max_jobs;
   d.max_workers = max_workers;
   d.max_connections = max_connections;

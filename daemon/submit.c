@@ -16,7 +16,7 @@
 void submit_prepare(submit_work_t *s) {
   s->err = 0;
   if (ibpt_mkdir_p(s->dir) != 0) {
-    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot create %s: %s", s->dir, strerror(errno));
+    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot create %s: %s", s->dir, strerror(errno));
     return;
   }
   char scene[1100];
@@ -31,12 +31,14 @@ void submit_prepare(submit_work_t *s) {
     }
     fclose(f);
   } else if (ibpt_file_write_atomic(scene, s->body, s->body_len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", scene);
+    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", scene, strerror(errno));
     return;
   }
   ibpt_buf_t blob;
   s->err = ibpt_scene_load_blob(scene, s->width, s->height, &blob, s->scene_name, sizeof(s->scene_name),
                                 &s->diag);
+  /* A file the upload names but lacks is the client's mistake, not the disk's. */
+  if (s->err == IBPT_EIO) s->err = IBPT_ESCENE;
   if (s->err) return;
   if (s->max_depth) ((ibpt_scene_header_t *)blob.base)->max_depth = s->max_depth;
   s->err = ibpt_scene_validate(blob.base, blob.len, &s->diag);
@@ -48,7 +50,7 @@ void submit_prepare(submit_work_t *s) {
   char path[1100];
   snprintf(path, sizeof(path), "%s/scene.bin", s->dir);
   if (ibpt_file_write_atomic(path, blob.base, blob.len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", path);
+    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
     free(blob.base);
     return;
   }

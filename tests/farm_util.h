@@ -14,6 +14,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/time.h>
@@ -133,10 +134,16 @@ static inline size_t farm_collect(char *p, size_t s, size_t n, void *u) {
 static const char *g_farm_token;
 static const char *g_farm_ca;
 
+static inline size_t farm_retry_after(char *p, size_t s, size_t n, void *u) {
+  if (s * n >= 12 && !strncasecmp(p, "Retry-After:", 12)) *(int *)u = 1;
+  return s * n;
+}
+
 /* One HTTP request; returns the status (or -1) and the body in *out
- * (caller frees out->data). */
-static inline long farm_http(const char *method, const char *url, const char *ctype, const void *body,
-                             size_t body_len, farm_buf_t *out) {
+ * (caller frees out->data); *retry_after (when not NULL) tells whether
+ * the reply had a Retry-After header. */
+static inline long farm_http_ex(const char *method, const char *url, const char *ctype, const void *body,
+                                size_t body_len, farm_buf_t *out, int *retry_after) {
   CURL *c = curl_easy_init();
   out->data = NULL;
   out->len = 0;
@@ -160,13 +167,23 @@ static inline long farm_http(const char *method, const char *url, const char *ct
   if (h) curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
   curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, farm_collect);
   curl_easy_setopt(c, CURLOPT_WRITEDATA, out);
-  curl_easy_setopt(c, CURLOPT_TIMEOUT, 60L);
+  if (retry_after) {
+    *retry_after = 0;
+    curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, farm_retry_after);
+    curl_easy_setopt(c, CURLOPT_HEADERDATA, retry_after);
+  }
+  curl_easy_setopt(c, CURLOPT_TIMEOUT, 300L);
   if (g_farm_ca) curl_easy_setopt(c, CURLOPT_CAINFO, g_farm_ca);
   long status = -1;
   if (curl_easy_perform(c) == CURLE_OK) curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &status);
   curl_slist_free_all(h);
   curl_easy_cleanup(c);
   return status;
+}
+
+static inline long farm_http(const char *method, const char *url, const char *ctype, const void *body,
+                             size_t body_len, farm_buf_t *out) {
+  return farm_http_ex(method, url, ctype, body, body_len, out, NULL);
 }
 
 /* GET of a JSON document; NULL on any failure. */

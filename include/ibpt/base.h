@@ -22,7 +22,8 @@
   XX(NODEV, "no usable OpenCL device")                            \
   XX(BUILD, "OpenCL program build failed")                        \
   XX(IMAGE, "image file error")                                   \
-  XX(INTR, "interrupted")
+  XX(INTR, "interrupted")                                         \
+  XX(NOSPC, "no space left on the storage")
 
 typedef enum {
   IBPT_OK = 0,
@@ -47,6 +48,26 @@ typedef struct {
  */
 int ibpt_diag_set(ibpt_diag_t *diag, int err, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
+
+/*
+ * The code for a failed system call's errno: IBPT_ENOSPC for a full disk,
+ * a quota or a file-size limit (ENOSPC, EDQUOT, EFBIG), IBPT_ENOMEM for
+ * ENOMEM, else IBPT_EIO.
+ */
+int ibpt_err_from_errno(int e);
+
+/*
+ * Text that is echoed in JSON (base/utf8.c). ibpt_utf8_valid: 1 when
+ * s[0..n) is well-formed UTF-8 (no overlong forms, surrogates or code
+ * points past U+10FFFF), else 0. ibpt_text_name_ok: valid UTF-8 without
+ * control characters (C0, DEL, C1), for names. ibpt_utf8_sanitize: copies
+ * the NUL-terminated `in` into `out` (`cap` bytes, NUL-terminated, cut at
+ * a character boundary) with each invalid byte replaced by '?'; returns
+ * the bytes written.
+ */
+int ibpt_utf8_valid(const char *s, size_t n);
+int ibpt_text_name_ok(const char *s, size_t n);
+size_t ibpt_utf8_sanitize(const char *in, char *out, size_t cap);
 
 /* One buffer type, layout-compatible with uv_buf_t; passed by value. */
 typedef struct {

@@ -67,3 +67,8 @@ ibpt_fuzz_target(bundle
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/daemon/bundle.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon
   LIBS PkgConfig::ARCHIVE)
+
+# The daemon's query strings and the UTF-8 checks of what it echoes.
+ibpt_fuzz_target(query
+  SOURCES ${CMAKE_SOURCE_DIR}/daemon/query.c ${CMAKE_SOURCE_DIR}/base/utf8.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon)

@@ -1,0 +1,55 @@
+/*
+ * Private to ibpt-daemon: strict parsing of URL query strings and of the
+ * numbers in them (daemon/query.c). Buffers in, no h2o: fuzzed by
+ * tests/fuzz/fuzz_query.c.
+ */
+#ifndef IBPT_DAEMON_QUERY_H
+#define IBPT_DAEMON_QUERY_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+/* At most this many parameters (a submission takes ten), keys of at most
+ * 31 bytes, values of at most 1023 bytes decoded (a 127-byte name with
+ * every byte escaped is 381 bytes as sent). */
+#define QUERY_MAX_PARAMS 16
+#define QUERY_KEY_MAX 32
+#define QUERY_VALUE_MAX 1024
+
+typedef struct {
+  char key[QUERY_KEY_MAX];
+  char val[QUERY_VALUE_MAX];
+} qparam_t;
+
+typedef struct {
+  qparam_t p[QUERY_MAX_PARAMS];
+  int n;
+} query_t;
+
+/*
+ * Parses the query string s[0..len) (without the '?') into `q`: every
+ * parameter is KEY=VALUE with a non-empty value, percent-decoded ('+' is a
+ * space; a bad escape or a NUL byte is refused), each key one of `allowed`
+ * (NULL-terminated) and given at most once. Returns 0, or -1 with a
+ * sentence naming the parameter in `msg` (`cap` bytes).
+ */
+int query_parse_buf(const char *s, size_t len, const char *const *allowed, query_t *q, char *msg, size_t cap);
+
+/* The decoded value of `key`, or NULL. */
+const char *query_find(const query_t *q, const char *key);
+
+/* A decimal integer as the whole string, in [lo, hi]: an optional '-'
+ * (only where lo < 0), digits without leading zeros; no '+', space, hex,
+ * octal, "-0" or wrap-around. 0 or -1 (`*out` untouched). */
+int parse_int(const char *s, int64_t lo, int64_t hi, int64_t *out);
+
+/* A decimal number as the whole string, in [lo, hi]:
+ * [-]DIGITS[.DIGITS][e[-+]DIGITS] (what %g prints), at most 32 digits per
+ * part and 3 in the exponent; no hex, inf, nan, leading '+' or space. 0 or
+ * -1 (`*out` untouched). */
+int parse_decimal(const char *s, double lo, double hi, double *out);
+
+/* "A:B" with both decimal integers (parse_int) in [lo, hi]. 0 or -1. */
+int parse_ratio(const char *s, int64_t lo, int64_t hi, uint32_t out[2]);
+
+#endif

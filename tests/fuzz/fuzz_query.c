@@ -1,0 +1,73 @@
+/*
+ * libFuzzer harness for the daemon's query strings (daemon/query.c) and
+ * the UTF-8 checks of text it echoes (base/utf8.c). The first input byte
+ * picks the route's key list, the rest is the query string. A parse that
+ * succeeds must hold only allowed, distinct keys; every value is run
+ * through the number parsers, and an integer that parses must print back
+ * as exactly the same text (the strict form is the canonical one). The
+ * UTF-8 sanitiser's output must always be valid, and equal to its input
+ * exactly when the input is valid.
+ */
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "ibpt/base.h"
+#include "query.h"
+
+static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time",      "priority",
+                                          "seed",      "width", "height", "max_depth", "name",
+                                          NULL};
+static const char *const png_keys[] = {"exposure", NULL};
+static const char *const no_keys[] = {NULL};
+
+static void check(int cond, const char *what) {
+  if (!cond) {
+    fprintf(stderr, "fuzz_query: %s\n", what);
+    abort();
+  }
+}
+
+static void check_value(const char *v) {
+  int64_t x;
+  if (parse_int(v, INT64_MIN + 1, INT64_MAX, &x) == 0) {
+    char back[32];
+    snprintf(back, sizeof(back), "%lld", (long long)x);
+    check(strcmp(back, v) == 0, "an integer that parses prints back differently");
+  }
+  double d;
+  if (parse_decimal(v, -1e7, 1e7, &d) == 0) check(d >= -1e7 && d <= 1e7, "a decimal outside its range");
+  uint32_t r[2];
+  if (parse_ratio(v, 1, 1000, r) == 0) check(r[0] >= 1 && r[0] <= 1000 && r[1] >= 1 && r[1] <= 1000, "ratio range");
+  size_t n = strlen(v);
+  char out[QUERY_VALUE_MAX + 8];
+  size_t m = ibpt_utf8_sanitize(v, out, sizeof(out));
+  check(strlen(out) == m, "sanitised length");
+  check(ibpt_utf8_valid(out, m), "sanitised text is not valid UTF-8");
+  check(ibpt_utf8_valid(v, n) == (m == n && memcmp(out, v, n) == 0), "sanitising changed valid text");
+  if (ibpt_text_name_ok(v, n)) check(ibpt_utf8_valid(v, n), "a name that is not UTF-8");
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
+  if (size == 0) return 0;
+  const char *const *keys = data[0] % 3 == 0 ? submit_keys : data[0] % 3 == 1 ? png_keys : no_keys;
+  static query_t q;
+  char msg[200];
+  if (query_parse_buf((const char *)data + 1, size - 1, keys, &q, msg, sizeof(msg)) != 0) {
+    check(msg[0] != '\0', "a refusal without a reason");
+    return 0;
+  }
+  check(q.n >= 0 && q.n <= QUERY_MAX_PARAMS, "parameter count");
+  for (int i = 0; i < q.n; i++) {
+    int known = 0;
+    for (int k = 0; keys[k]; k++) known |= !strcmp(keys[k], q.p[i].key);
+    check(known, "a key that is not allowed");
+    for (int j = 0; j < i; j++) check(strcmp(q.p[i].key, q.p[j].key) != 0, "a duplicate key");
+    check(q.p[i].val[0] != '\0', "an empty value");
+    check(query_find(&q, q.p[i].key) == q.p[i].val, "query_find");
+    check_value(q.p[i].val);
+  }
+  return 0;
+}

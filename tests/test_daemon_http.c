@@ -1,0 +1,707 @@
+/*
+ * The daemon's HTTP side against hostile use (issue 9, items 5, 9 and 13),
+ * with real ibpt-daemon processes on 127.0.0.1 (ports chosen at run time)
+ * and a fake worker speaking the wire protocol from a thread:
+ *  - test_image_downloads_off_the_loop: many concurrent EXR and PNG
+ *    downloads of a large job while the worker heartbeats: the worker is
+ *    never dropped, every download is the right bytes or a clean 503, and
+ *    the daemon's peak memory stays within its --memory-budget;
+ *  - test_memory_budget_refuses_huge_films: 16384x16384 refused under a
+ *    small machine's budget, a medium film under a smaller one, a film that
+ *    fits alone but not next to the jobs held refused until one ends;
+ *  - test_rate_limit_bucket_collision: a bucket collision never refills a
+ *    bucket (the limiter itself, daemon/ratelimit.c, fed 100000 addresses);
+ *  - test_job_name_utf8_and_json: invalid UTF-8 and control characters in
+ *    names are refused with 400 naming `name`, and every reply is valid
+ *    UTF-8 JSON whatever a worker calls itself;
+ *  - test_strict_query: numbers in odd forms, out-of-range ratios,
+ *    duplicate and unknown keys are 400 naming the key;
+ *  - test_submit_disk_errors_are_5xx: a full disk (a file-size limit) gives
+ *    507 and an unwritable job folder 500, not 400.
+ */
+#include <errno.h>
+#include <poll.h>
+#include <pthread.h>
+#include <sys/resource.h>
+
+#include "farm_util.h"
+#include "ibpt/image.h"
+#include "ibpt/protocol.h"
+#include "test_util.h"
+#include "../daemon/ratelimit.h"
+
+#if defined(__SANITIZE_ADDRESS__)
+#define UNDER_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define UNDER_ASAN 1
+#endif
+#endif
+#ifndef UNDER_ASAN
+#define UNDER_ASAN 0
+#endif
+
+static char g_dir[256], g_daemon_bin[512], g_auth[300];
+static char g_admin[128], g_worker_token[128];
+
+/* ---- HTTP with the status, body and Retry-After ---- */
+
+typedef struct {
+  long status;
+  farm_buf_t body;
+  int retry_after;
+} reply_t;
+
+static void http_do(const char *method, const char *http, const char *path, const char *ctype, const void *body,
+                    size_t len, reply_t *r) {
+  char url[4200];
+  snprintf(url, sizeof(url), "http://%s%s", http, path);
+  memset(r, 0, sizeof(*r));
+  r->status = farm_http_ex(method, url, ctype, body, len, &r->body, &r->retry_after);
+}
+
+static char *read_scene(size_t *len) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_read_file(path, &b), 0);
+  *len = b.len;
+  return b.data;
+}
+
+/* POSTs the test scene (or `scene`) with `query`; the reply in r. */
+static void submit(const char *http, const char *query, const char *scene, reply_t *r) {
+  size_t len;
+  char *s = scene ? strdup(scene) : read_scene(&len);
+  char path[2048];
+  snprintf(path, sizeof(path), "/api/v1/jobs%s%s", query[0] ? "?" : "", query);
+  http_do("POST", http, path, "application/json", s, strlen(s), r);
+  free(s);
+}
+
+/* The error text of a JSON reply; the body must be valid UTF-8 JSON. */
+static const char *error_of(reply_t *r, char *out, size_t cap) {
+  ASSERT(r->body.data != NULL);
+  ASSERT(ibpt_utf8_valid(r->body.data, r->body.len));
+  cJSON *j = cJSON_Parse(r->body.data);
+  ASSERT(j != NULL);
+  snprintf(out, cap, "%s", farm_str(j, "error"));
+  cJSON_Delete(j);
+  return out;
+}
+
+static void expect_refused(const char *http, const char *query, long status, const char *names) {
+  reply_t r;
+  submit(http, query, NULL, &r);
+  char e[600];
+  if (r.status != status) fprintf(stderr, "?%s: %ld %s\n", query, r.status, r.body.data ? r.body.data : "");
+  ASSERT_EQ_INT(r.status, status);
+  error_of(&r, e, sizeof(e));
+  if (!strstr(e, names)) fprintf(stderr, "?%s: \"%s\" does not name %s\n", query, e, names);
+  ASSERT_STR_CONTAINS(e, names);
+  free(r.body.data);
+}
+
+static char *submit_ok(const char *http, const char *query) {
+  reply_t r;
+  submit(http, query, NULL, &r);
+  if (r.status != 201) fprintf(stderr, "?%s: %ld %s\n", query, r.status, r.body.data ? r.body.data : "");
+  ASSERT_EQ_INT(r.status, 201);
+  ASSERT(ibpt_utf8_valid(r.body.data, r.body.len));
+  cJSON *j = cJSON_Parse(r.body.data);
+  ASSERT(j != NULL);
+  char *id = strdup(farm_str(j, "id"));
+  cJSON_Delete(j);
+  free(r.body.data);
+  return id;
+}
+
+static int start_daemon(const char *name, const char *budget, daemon_proc_t *d) {
+  char data[400], log[400];
+  snprintf(data, sizeof(data), "%s/%s", g_dir, name);
+  snprintf(log, sizeof(log), "%s/%s.log", g_dir, name);
+  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data,
+                  "--auth", g_auth, "--rate-limit", "0", budget ? "--memory-budget" : NULL, (char *)budget,
+                  NULL};
+  return farm_start_daemon_argv(g_daemon_bin, log, args, d);
+}
+
+static double metric(const char *http, const char *line_start) {
+  reply_t r;
+  http_do("GET", http, "/metrics", NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 200);
+  char want[200];
+  snprintf(want, sizeof(want), "\n%s", line_start);
+  const char *p = strstr(r.body.data, want);
+  double v = p ? strtod(p + strlen(want), NULL) : -1;
+  free(r.body.data);
+  return v;
+}
+
+/* ---- a fake worker: HELLO, heartbeats, noise for every assignment ---- */
+
+typedef struct {
+  const char *addr;
+  const char *name; /* may hold any bytes */
+  pthread_t thread;
+  volatile int stop;
+  volatile int dropped; /* the daemon closed the connection */
+  volatile int welcomed;
+  int fd;
+  unsigned results;
+} fake_worker_t;
+
+/* What the fake worker renders: one fixed value per pixel component and
+ * technique, whatever the sample (so the image is this, normalised). */
+static float noise(size_t i, uint32_t tech) {
+  return (float)((i * 2654435761u + tech * 977u) % 1000u) / 128.0f;
+}
+
+static void send_frame(fake_worker_t *w, ibpt_buf_t f) {
+  size_t off = 0;
+  while (off < f.len) {
+    ssize_t n = send(w->fd, f.base + off, f.len - off, MSG_NOSIGNAL);
+    if (n <= 0) break;
+    off += (size_t)n;
+  }
+  free(f.base);
+}
+
+static int on_frame(void *user, const ibpt_frame_t *f) {
+  fake_worker_t *w = user;
+  if (f->type == IBPT_MSG_WELCOME) w->welcomed = 1;
+  if (f->type != IBPT_MSG_ASSIGN) return 0;
+  ibpt_msg_assign_t a;
+  ibpt_diag_t d;
+  if (ibpt_msg_assign_decode(f, &a, &d) != 0) return 0;
+  size_t n = (size_t)a.width * a.height * 3;
+  float *rgb = malloc(n * sizeof(float));
+  for (size_t i = 0; i < n; i++) rgb[i] = noise(i, a.technique) * (float)a.sample_count;
+  ibpt_msg_result_t m;
+  memset(&m, 0, sizeof(m));
+  m.assignment = a.assignment;
+  m.job = a.job;
+  m.device = a.device;
+  m.technique = a.technique;
+  m.sample_begin = a.sample_begin;
+  m.sample_count = a.sample_count;
+  m.width = a.width;
+  m.height = a.height;
+  m.rays = n;
+  m.seconds = 0.5;
+  ibpt_buf_t out;
+  if (ibpt_msg_result_encode(&m, rgb, &out) == 0) send_frame(w, out);
+  free(rgb);
+  w->results++;
+  return 0;
+}
+
+static void *fake_worker_run(void *arg) {
+  fake_worker_t *w = arg;
+  ibpt_msg_hello_t *m = calloc(1, sizeof(*m));
+  snprintf(m->name, sizeof(m->name), "%s", w->name);
+  snprintf(m->token, sizeof(m->token), "%s", g_worker_token);
+  m->protocol = IBPT_WIRE_VERSION;
+  m->num_devices = 1;
+  snprintf(m->devices[0].name, sizeof(m->devices[0].name), "fake");
+  snprintf(m->devices[0].vendor, sizeof(m->devices[0].vendor), "none");
+  snprintf(m->devices[0].type, sizeof(m->devices[0].type), "cpu");
+  ibpt_buf_t hello;
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &hello), 0);
+  free(m);
+  send_frame(w, hello);
+  ibpt_wire_limits_t lim;
+  ibpt_wire_limits_default(&lim);
+  ibpt_frame_reader_t *r = ibpt_frame_reader_new(&lim, on_frame, w);
+  char *buf = malloc(1 << 16);
+  double last_hb = 0;
+  while (!w->stop) {
+    double t = farm_now();
+    if (t - last_hb >= 0.5) {
+      ibpt_msg_heartbeat_t hb;
+      memset(&hb, 0, sizeof(hb));
+      hb.time_ms = (uint64_t)(t * 1000);
+      hb.num_devices = 1;
+      snprintf(hb.devices[0].state, sizeof(hb.devices[0].state), "idle");
+      ibpt_buf_t f;
+      if (ibpt_msg_heartbeat_encode(&hb, &f) == 0) send_frame(w, f);
+      last_hb = t;
+    }
+    struct pollfd p = {w->fd, POLLIN, 0};
+    if (poll(&p, 1, 100) <= 0) continue;
+    ssize_t n = recv(w->fd, buf, 1 << 16, 0);
+    if (n <= 0) {
+      w->dropped = 1;
+      break;
+    }
+    ibpt_diag_t d;
+    if (ibpt_frame_reader_feed(r, buf, (size_t)n, &d) != 0) {
+      w->dropped = 1;
+      break;
+    }
+  }
+  free(buf);
+  ibpt_frame_reader_free(r);
+  return NULL;
+}
+
+static void fake_worker_start(fake_worker_t *w, const char *addr, const char *name) {
+  memset(w, 0, sizeof(*w));
+  w->addr = addr;
+  w->name = name;
+  w->fd = farm_connect(addr);
+  ASSERT(w->fd >= 0);
+  ASSERT_EQ_INT(pthread_create(&w->thread, NULL, fake_worker_run, w), 0);
+  for (int i = 0; i < 200 && !w->welcomed && !w->dropped; i++) usleep(50000);
+  ASSERT(w->welcomed);
+}
+
+static void fake_worker_stop(fake_worker_t *w) {
+  w->stop = 1;
+  pthread_join(w->thread, NULL);
+  close(w->fd);
+}
+
+static cJSON *job_wait(const char *http, const char *id, double timeout) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  double t0 = farm_now();
+  for (;;) {
+    reply_t r;
+    http_do("GET", http, path, NULL, NULL, 0, &r);
+    ASSERT_EQ_INT(r.status, 200);
+    cJSON *j = cJSON_Parse(r.body.data);
+    free(r.body.data);
+    if (!strcmp(farm_str(j, "state"), "done")) return j;
+    cJSON_Delete(j);
+    ASSERT(farm_now() - t0 < timeout);
+    usleep(100000);
+  }
+}
+
+static long peak_rss_kib(pid_t pid) {
+  char path[64], line[256];
+  snprintf(path, sizeof(path), "/proc/%d/status", (int)pid);
+  FILE *f = fopen(path, "r");
+  long v = -1;
+  while (f && fgets(line, sizeof(line), f))
+    if (!strncmp(line, "VmHWM:", 6)) v = strtol(line + 6, NULL, 10);
+  if (f) fclose(f);
+  return v;
+}
+
+/* ---- issue 9 item 5: image downloads ---- */
+
+#define BIG 1024
+#define DOWNLOADS 16
+
+typedef struct {
+  const char *http;
+  char path[128];
+  reply_t r;
+} download_t;
+
+static void *download(void *arg) {
+  download_t *x = arg;
+  http_do("GET", x->http, x->path, NULL, NULL, 0, &x->r);
+  return NULL;
+}
+
+static void test_image_downloads_off_the_loop(void) {
+  daemon_proc_t d;
+  /* Room for the job and two encodes at a time, far less than sixteen. */
+  const uint64_t budget = 400000000;
+  char b[32];
+  snprintf(b, sizeof(b), "%llu", (unsigned long long)budget);
+  ASSERT_EQ_INT(start_daemon("images", b, &d), 0);
+  fake_worker_t w;
+  fake_worker_start(&w, d.workers, "fake-worker");
+  char q[128];
+  snprintf(q, sizeof(q), "spp=1&width=%d&height=%d&name=big", BIG, BIG);
+  char *id = submit_ok(d.http, q);
+  cJSON_Delete(job_wait(d.http, id, 120));
+  long rss0 = peak_rss_kib(d.pid);
+
+  /* What the images must be: the worker's values, normalised. */
+  size_t n = (size_t)BIG * BIG * 3;
+  float *want = malloc(n * sizeof(float));
+  for (size_t i = 0; i < n; i++) want[i] = (float)((double)noise(i, 0) + (double)noise(i, 1));
+
+  download_t dl[DOWNLOADS];
+  pthread_t th[DOWNLOADS];
+  for (int i = 0; i < DOWNLOADS; i++) {
+    dl[i].http = d.http;
+    if (i % 2 == 0)
+      snprintf(dl[i].path, sizeof(dl[i].path), "/api/v1/jobs/%s/image.exr", id);
+    else /* every PNG a different exposure: a different image */
+      snprintf(dl[i].path, sizeof(dl[i].path), "/api/v1/jobs/%s/image.png?exposure=-%d.5", id, i);
+    ASSERT_EQ_INT(pthread_create(&th[i], NULL, download, &dl[i]), 0);
+  }
+  for (int i = 0; i < DOWNLOADS; i++) pthread_join(th[i], NULL);
+  int ok = 0, busy = 0;
+  char *exr0 = NULL;
+  size_t exr0_len = 0;
+  for (int i = 0; i < DOWNLOADS; i++) {
+    reply_t *r = &dl[i].r;
+    if (r->status == 503) {
+      char e[600];
+      ASSERT(r->retry_after);
+      ASSERT(error_of(r, e, sizeof(e))[0] != '\0');
+      busy++;
+    } else {
+      if (r->status != 200) fprintf(stderr, "%s: %ld %s\n", dl[i].path, r->status, r->body.data ? r->body.data : "");
+      ASSERT_EQ_INT(r->status, 200);
+      ok++;
+      if (i % 2 == 0) {
+        if (!exr0) {
+          exr0 = r->body.data;
+          exr0_len = r->body.len;
+          r->body.data = NULL;
+          char path[400];
+          snprintf(path, sizeof(path), "%s/big.exr", g_dir);
+          FILE *f = fopen(path, "wb");
+          ASSERT_EQ_INT(fwrite(exr0, 1, exr0_len, f), exr0_len);
+          fclose(f);
+          int ww, hh, spp;
+          float *rgb;
+          ibpt_diag_t dg;
+          ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &ww, &hh, &rgb, &dg), 0);
+          ASSERT_EQ_INT(ww, BIG);
+          ASSERT_EQ_INT(hh, BIG);
+          ASSERT(memcmp(rgb, want, n * sizeof(float)) == 0);
+          free(rgb);
+          ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "pt", &ww, &hh, &rgb, &dg), 0);
+          for (size_t k = 0; k < n; k++) ASSERT(rgb[k] == noise(k, 0));
+          free(rgb);
+          ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", &spp, NULL, 0, &dg), 0);
+          ASSERT_EQ_INT(spp, 1);
+          unlink(path);
+        } else {
+          ASSERT_EQ_INT(r->body.len, exr0_len);
+          ASSERT(memcmp(r->body.data, exr0, exr0_len) == 0);
+        }
+      } else {
+        ibpt_buf_t png;
+        ibpt_diag_t dg;
+        ASSERT_EQ_INT(ibpt_png_encode(BIG, BIG, want, -(float)i - 0.5f, (size_t)1 << 30, &png, &dg), 0);
+        ASSERT_EQ_INT(r->body.len, png.len);
+        ASSERT(memcmp(r->body.data, png.base, png.len) == 0);
+        free(png.base);
+      }
+    }
+    free(r->body.data);
+  }
+  free(exr0);
+  free(want);
+  ASSERT(ok > 0);
+  /* The worker heartbeated all along and was never dropped. */
+  ASSERT(!w.dropped);
+  ASSERT_EQ_INT(metric(d.http, "ibpt_workers_dropped_total "), 0);
+  ASSERT_EQ_INT(metric(d.http, "ibpt_workers "), 1);
+  long rss1 = peak_rss_kib(d.pid);
+  printf("image downloads: %d of %d served (%d busy), worker kept; daemon peak RSS %ld -> %ld KiB (budget %llu KiB)\n",
+         ok, DOWNLOADS, busy, rss0, rss1, (unsigned long long)(budget >> 10));
+  if (!UNDER_ASAN) ASSERT(rss1 - rss0 < (long)(budget >> 10));
+  /* Repeated, unchanged: from the cache. */
+  double cached = metric(d.http, "ibpt_image_encodes{state=\"cached\"} ");
+  ASSERT(cached >= 1);
+  fake_worker_stop(&w);
+  free(id);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  char log[400];
+  farm_buf_t lb;
+  snprintf(log, sizeof(log), "%s/images.log", g_dir);
+  ASSERT_EQ_INT(farm_read_file(log, &lb), 0);
+  const char *on_loop = strstr(lb.data, " ms on the loop");
+  if (on_loop) {
+    const char *s = on_loop;
+    while (s > lb.data && s[-1] != ' ') s--;
+    printf("loop cost of a %dx%d image snapshot: %.*s ms\n", BIG, BIG, (int)(on_loop - s), s);
+  }
+  ASSERT(on_loop != NULL);
+  free(lb.data);
+}
+
+/* ---- issue 9 item 9: the memory budget ---- */
+
+static void test_memory_budget_refuses_huge_films(void) {
+  daemon_proc_t d;
+  /* A small machine's default budget (half of 16 GiB). */
+  ASSERT_EQ_INT(start_daemon("budget8g", "8589934592", &d), 0);
+  expect_refused(d.http, "width=16384&height=16384", 413, "--memory-budget");
+  /* The film given by the scene itself, checked once the scene is read. */
+  size_t len;
+  char *scene = read_scene(&len);
+  char *film = strstr(scene, "\"width\": 128, \"height\": 128");
+  ASSERT(film != NULL);
+  char *big = malloc(len + 64);
+  snprintf(big, len + 64, "%.*s\"width\": 16384, \"height\": 16384%s", (int)(film - scene), scene,
+           film + strlen("\"width\": 128, \"height\": 128"));
+  reply_t r;
+  submit(d.http, "", big, &r);
+  char e[600];
+  ASSERT_EQ_INT(r.status, 413);
+  ASSERT_STR_CONTAINS(error_of(&r, e, sizeof(e)), "--memory-budget");
+  free(r.body.data);
+  free(big);
+  free(scene);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+
+  /* The default budget, read back: 16384x16384 needs some 32 GiB. */
+  ASSERT_EQ_INT(start_daemon("budgetdefault", NULL, &d), 0);
+  double def = metric(d.http, "ibpt_memory_budget_bytes ");
+  ASSERT(def > 0);
+  if (def < 32e9) expect_refused(d.http, "width=16384&height=16384", 413, "--memory-budget");
+  else printf("default budget %.0f bytes: this machine is not small; 16384x16384 left to the 8 GiB case\n", def);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+
+  /* A smaller budget: a medium film never fits; two that fit alone do
+   * not fit together (503 until one ends). No worker: jobs stay queued. */
+  ASSERT_EQ_INT(start_daemon("budget300m", "300000000", &d), 0);
+  expect_refused(d.http, "width=2048&height=2048", 413, "--memory-budget");
+  char *a = submit_ok(d.http, "width=1024&height=1024&name=a");
+  reply_t r2;
+  submit(d.http, "width=1024&height=1024&name=b", NULL, &r2);
+  ASSERT_EQ_INT(r2.status, 503);
+  ASSERT(r2.retry_after);
+  ASSERT_STR_CONTAINS(error_of(&r2, e, sizeof(e)), "--memory-budget");
+  free(r2.body.data);
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/cancel", a);
+  http_do("POST", d.http, path, NULL, NULL, 0, &r2);
+  ASSERT_EQ_INT(r2.status, 200);
+  free(r2.body.data);
+  free(submit_ok(d.http, "width=1024&height=1024&name=b"));
+  double used = metric(d.http, "ibpt_memory_bytes{use=\"jobs\"} ");
+  ASSERT(used > 0 && used <= 300000000);
+  free(a);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  printf("memory budget: 16384^2 refused (413), 2048^2 refused under 300 MB, a second 1024^2 503 until the first ended\n");
+}
+
+/* ---- issue 9 item 13 ---- */
+
+/* The limiter fed far more addresses than it has slots, all at one
+ * instant: the exhausted address stays exhausted. */
+static void test_rate_limit_bucket_collision(void) {
+  rate_table_t *t = malloc(sizeof(*t));
+  rate_init(t, 12345);
+  struct sockaddr_in a;
+  memset(&a, 0, sizeof(a));
+  a.sin_family = AF_INET;
+  inet_pton(AF_INET, "192.0.2.7", &a.sin_addr);
+  const double rate = 5; /* 10 tokens of room */
+  const uint64_t now = 1000000;
+  for (int i = 0; i < 10; i++) ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&a, rate, now), 1);
+  ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&a, rate, now), 0);
+  struct sockaddr_in o = a;
+  for (uint32_t i = 0; i < 100000; i++) {
+    o.sin_addr.s_addr = htonl(0x0A000000u + i);
+    rate_take(t, (struct sockaddr *)&o, rate, now);
+    ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&a, rate, now), 0);
+  }
+  /* It refills with time, and only with time. */
+  ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&a, rate, now + 100), 0);
+  ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&a, rate, now + 400), 1);
+  /* One IPv6 /64 is one client (two seconds on: the flood's buckets are
+   * full again and free to reuse). */
+  const uint64_t later = now + 3000;
+  struct sockaddr_in6 v6;
+  memset(&v6, 0, sizeof(v6));
+  v6.sin6_family = AF_INET6;
+  inet_pton(AF_INET6, "2001:db8:1:2::1", &v6.sin6_addr);
+  for (int i = 0; i < 10; i++) ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&v6, rate, later), 1);
+  inet_pton(AF_INET6, "2001:db8:1:2:ffff::9", &v6.sin6_addr);
+  ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&v6, rate, later), 0);
+  inet_pton(AF_INET6, "2001:db8:1:3::1", &v6.sin6_addr);
+  ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&v6, rate, later), 1);
+  free(t);
+  printf("rate limit: an exhausted bucket stayed exhausted through 100000 colliding addresses\n");
+}
+
+static void test_job_name_utf8_and_json(daemon_proc_t *d) {
+  static const char *const bad[] = {"name=%FF%FEx", "name=a%0Ab", "name=%C2%85x", "name=%ED%A0%80",
+                                    "name=%C0%AF", "name=tab%09"};
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) expect_refused(d->http, bad[i], 400, "name");
+  /* Valid UTF-8 goes through and comes back as it was. */
+  char *id = submit_ok(d->http, "width=8&height=8&name=caf%C3%A9%20%E2%9C%93");
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  reply_t r;
+  http_do("GET", d->http, path, NULL, NULL, 0, &r);
+  cJSON *j = cJSON_Parse(r.body.data);
+  ASSERT_STR_CONTAINS(farm_str(j, "name"), "caf\xc3\xa9 \xe2\x9c\x93");
+  cJSON_Delete(j);
+  free(r.body.data);
+  free(id);
+  /* A scene whose own name is not UTF-8. */
+  size_t len;
+  char *scene = read_scene(&len);
+  char *nm = strstr(scene, "\"cornell-caustic\"");
+  ASSERT(nm != NULL);
+  nm[1] = (char)0xff;
+  submit(d->http, "width=8&height=8", scene, &r);
+  char e[600];
+  ASSERT_EQ_INT(r.status, 400);
+  ASSERT_STR_CONTAINS(error_of(&r, e, sizeof(e)), "name");
+  free(r.body.data);
+  free(scene);
+  /* Bytes echoed in an error are valid UTF-8 JSON. */
+  submit(d->http, "technique=%FF%FE", NULL, &r);
+  ASSERT_EQ_INT(r.status, 400);
+  ASSERT_STR_CONTAINS(error_of(&r, e, sizeof(e)), "technique");
+  free(r.body.data);
+  /* A worker that calls itself something that is not UTF-8. */
+  fake_worker_t w;
+  fake_worker_start(&w, d->workers, "bad\xff\xfe name\x01");
+  http_do("GET", d->http, "/api/v1/workers", NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 200);
+  ASSERT(ibpt_utf8_valid(r.body.data, r.body.len));
+  j = cJSON_Parse(r.body.data);
+  ASSERT(j != NULL);
+  ASSERT_STR_CONTAINS(r.body.data, "name");
+  cJSON_Delete(j);
+  free(r.body.data);
+  http_do("GET", d->http, "/api/v1/jobs", NULL, NULL, 0, &r);
+  ASSERT(ibpt_utf8_valid(r.body.data, r.body.len));
+  free(r.body.data);
+  fake_worker_stop(&w);
+  printf("names: invalid UTF-8 and control characters refused; every reply valid UTF-8 JSON\n");
+}
+
+static void test_strict_query(daemon_proc_t *d) {
+  static const struct {
+    const char *query, *names;
+  } cases[] = {
+      {"ratio=4294967297:1", "ratio"}, {"ratio=1:0", "ratio"},    {"ratio=+1:1", "ratio"},
+      {"ratio=1:1:1", "ratio"},        {"ratio=01:1", "ratio"},   {"ratio=%201:1", "ratio"},
+      {"ratio=1001:1", "ratio"},       {"time=0x10", "time"},     {"time=inf", "time"},
+      {"time=nan", "time"},            {"time=%2010", "time"},    {"time=1e400", "time"},
+      {"time=-1", "time"},             {"time=10%20", "time"},    {"spp=%2B5", "spp"},
+      {"spp=0x10", "spp"},             {"spp=010", "spp"},        {"spp=%205", "spp"},
+      {"spp=99999999999999999999", "spp"}, {"seed=4294967296", "seed"}, {"seed=-1", "seed"},
+      {"priority=--1", "priority"},    {"priority=-0", "priority"}, {"spp=1&spp=2", "spp"},
+      {"foo=1", "foo"},                {"spp", "spp"},            {"spp=", "spp"},
+      {"name=%zz", "name"},            {"name=a%00b", "name"},    {"spp=4&", "query"},
+      {"width=8&height=8&width=8", "width"}, {"max_depth=1e2", "max_depth"},
+      {"priority=77777777777777777777", "priority"}, {"spp=18446744073709551617", "spp"},
+      {"seed=18446744073709551616", "seed"},
+  };
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++)
+    expect_refused(d->http, cases[i].query, 400, cases[i].names);
+  /* Other routes take no parameters (PNG takes exposure only). */
+  reply_t r;
+  char e[600];
+  http_do("GET", d->http, "/api/v1/jobs?x=1", NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 400);
+  ASSERT_STR_CONTAINS(error_of(&r, e, sizeof(e)), "x");
+  free(r.body.data);
+  char *id = submit_ok(d->http, "width=8&height=8&time=1.5&priority=-5&ratio=3:2&spp=0");
+  char path[160];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/image.exr?exposure=1", id);
+  http_do("GET", d->http, path, NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 400);
+  ASSERT_STR_CONTAINS(error_of(&r, e, sizeof(e)), "exposure");
+  free(r.body.data);
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/image.png?exposure=0x1", id);
+  http_do("GET", d->http, path, NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 400);
+  ASSERT_STR_CONTAINS(error_of(&r, e, sizeof(e)), "exposure");
+  free(r.body.data);
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/image.png?exposure=-1.25", id);
+  http_do("GET", d->http, path, NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 200);
+  free(r.body.data);
+  cJSON *j = NULL;
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  http_do("GET", d->http, path, NULL, NULL, 0, &r);
+  j = cJSON_Parse(r.body.data);
+  ASSERT_EQ_INT(farm_num(j, "time_limit"), 1.5);
+  ASSERT_EQ_INT(farm_num(j, "priority"), -5);
+  cJSON_Delete(j);
+  free(r.body.data);
+  free(id);
+  printf("query: %zu malformed, out-of-range, duplicate or unknown parameters refused, each naming its key\n",
+         sizeof(cases) / sizeof(cases[0]));
+}
+
+static void test_submit_disk_errors_are_5xx(void) {
+  daemon_proc_t d;
+  ASSERT_EQ_INT(start_daemon("fulldisk", NULL, &d), 0);
+  /* A file-size limit of 1 MiB: writing a larger upload fails as a full
+   * disk would (EFBIG; ENOSPC is answered the same). */
+  struct rlimit lim = {1 << 20, 1 << 20};
+  ASSERT_EQ_INT(prlimit(d.pid, RLIMIT_FSIZE, &lim, NULL), 0);
+  size_t len;
+  char *scene = read_scene(&len);
+  size_t pad = (size_t)2 << 20;
+  char *big = malloc(len + pad + 1);
+  memcpy(big, scene, len);
+  memset(big + len, ' ', pad);
+  big[len + pad] = '\0';
+  reply_t r;
+  submit(d.http, "width=8&height=8", big, &r);
+  char e[600];
+  if (r.status != 507) fprintf(stderr, "full disk: %ld %s\n", r.status, r.body.data ? r.body.data : "");
+  ASSERT_EQ_INT(r.status, 507);
+  ASSERT(error_of(&r, e, sizeof(e))[0] != '\0');
+  free(r.body.data);
+  free(big);
+  /* The next job's folder cannot be made: the daemon's fault, 500. */
+  char path[600];
+  snprintf(path, sizeof(path), "%s/fulldisk/jobs/2", g_dir);
+  FILE *f = fopen(path, "w");
+  ASSERT(f != NULL);
+  fclose(f);
+  submit(d.http, "width=8&height=8", scene, &r);
+  if (r.status != 500) fprintf(stderr, "blocked folder: %ld %s\n", r.status, r.body.data ? r.body.data : "");
+  ASSERT_EQ_INT(r.status, 500);
+  free(r.body.data);
+  /* A scene that names a mesh the upload lacks is still the client's. */
+  static const char missing[] =
+      "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 8, \"height\": 8}, \"camera\": {\"type\": \"pinhole\","
+      " \"origin\": [0,0,3], \"target\": [0,0,0], \"up\": [0,1,0], \"fov_y\": 40}, \"materials\": {\"w\": "
+      "{\"type\": \"diffuse\", \"reflectance\": [0.5,0.5,0.5]}}, \"shapes\": [{\"type\": \"mesh\", \"file\": "
+      "\"nope.obj\", \"material\": \"w\"}]}";
+  submit(d.http, "", missing, &r);
+  if (r.status != 400) fprintf(stderr, "missing mesh: %ld %s\n", r.status, r.body.data ? r.body.data : "");
+  ASSERT_EQ_INT(r.status, 400);
+  free(r.body.data);
+  free(scene);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  printf("disk errors: full disk 507, unwritable job folder 500, a missing mesh still 400\n");
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  if (argc != 2) {
+    fprintf(stderr, "usage: test_daemon_http DAEMON\n");
+    return 2;
+  }
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-http-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "admin", "admin", g_auth, g_admin), 0);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "workers", "worker", g_auth, g_worker_token), 0);
+  g_farm_token = g_admin;
+
+  test_rate_limit_bucket_collision();
+  daemon_proc_t d;
+  ASSERT_EQ_INT(start_daemon("main", NULL, &d), 0);
+  test_strict_query(&d);
+  test_job_name_utf8_and_json(&d);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  test_submit_disk_errors_are_5xx();
+  test_memory_budget_refuses_huge_films();
+  test_image_downloads_off_the_loop();
+
+  curl_global_cleanup();
+  char rm[400];
+  snprintf(rm, sizeof(rm), "rm -rf '%s'", g_dir);
+  if (system(rm) != 0) fprintf(stderr, "could not remove %s\n", g_dir);
+  printf("test_daemon_http: all passed\n");
+  return 0;
+}
