@@ -374,6 +374,13 @@ static int follow(cli_t *c, const char *id) {
       rc = fail(c, "the daemon's reply to GET %s is not JSON", path);
       break;
     }
+    char why[128];
+    if (ibpt_job_check(job, why, sizeof(why)) != 0) {
+      if (shown) fputc('\n', c->err);
+      shown = 0;
+      rc = fail(c, "the daemon's reply to GET %s %s", path, why);
+      break;
+    }
     ibpt_job_progress_t p;
     ibpt_job_progress(job, &p);
     int final_state = ibpt_job_state_final(p.state);
@@ -650,6 +657,12 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
   size_t sent = bundle.body.len, nmesh = bundle.num_meshes;
   ibpt_bundle_free(&bundle);
   if (rc) return rc;
+  char why[128];
+  if (ibpt_job_check(job, why, sizeof(why)) != 0) {
+    cJSON_Delete(job);
+    ibpt_http_response_free(&resp);
+    return fail(c, "the daemon's reply to POST /api/v1/jobs %s", why);
+  }
   char id[JOB_ID_MAX + 1];
   const cJSON *jid = cJSON_GetObjectItemCaseSensitive(job, "id");
   if (cJSON_IsString(jid) && jid->valuestring[0] && strlen(jid->valuestring) <= JOB_ID_MAX) {
@@ -693,7 +706,12 @@ static int cmd_status(cli_t *c, int argc, char **argv) {
   if (p.npos == 0) {
     if ((rc = call(c, "GET", "/api/v1/jobs", NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j)))
       return rc;
-    if (c->json) {
+    const cJSON *e, *arr = cJSON_GetObjectItemCaseSensitive(j, "jobs");
+    char why[128] = "";
+    cJSON_ArrayForEach(e, arr) if (!why[0] && ibpt_job_check(e, why, sizeof(why)) != 0) break;
+    if (why[0]) {
+      rc = fail(c, "the daemon's reply to GET /api/v1/jobs: a job %s", why);
+    } else if (c->json) {
       print_raw(c->out, &resp);
     } else if (ibpt_jobs_print_table(c->out, j) != 0) {
       rc = fail(c, "the daemon's reply to GET /api/v1/jobs has no \"jobs\" array");
@@ -702,7 +720,10 @@ static int cmd_status(cli_t *c, int argc, char **argv) {
     char path[64 + 3 * JOB_ID_MAX];
     if ((rc = job_path(c, p.pos[0], "", path, sizeof(path)))) return rc;
     if ((rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
-    if (c->json) {
+    char why[128];
+    if (ibpt_job_check(j, why, sizeof(why)) != 0) {
+      rc = fail(c, "the daemon's reply to GET %s %s", path, why);
+    } else if (c->json) {
       print_raw(c->out, &resp);
     } else {
       /* The workers name the devices; without them the ids still show. */
@@ -761,7 +782,10 @@ static int cmd_cancel(cli_t *c, int argc, char **argv) {
   ibpt_http_response_t resp;
   cJSON *j;
   if ((rc = call(c, "POST", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
-  if (c->json) {
+  char why[128];
+  if (ibpt_job_check(j, why, sizeof(why)) != 0) {
+    rc = fail(c, "the daemon's reply to POST %s %s", path, why);
+  } else if (c->json) {
     print_raw(c->out, &resp);
   } else {
     char sid[JOB_ID_MAX + 1], state[32];
@@ -776,7 +800,7 @@ static int cmd_cancel(cli_t *c, int argc, char **argv) {
   }
   cJSON_Delete(j);
   ibpt_http_response_free(&resp);
-  return IBPT_EXIT_OK;
+  return rc;
 }
 
 static int cmd_workers(cli_t *c, int argc, char **argv) {

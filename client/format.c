@@ -99,6 +99,30 @@ int ibpt_job_state_final(const char *state) {
   return !strcmp(state, "done") || !strcmp(state, "failed") || !strcmp(state, "cancelled");
 }
 
+int ibpt_job_check(const cJSON *job, char *why, size_t size) {
+  static const char *const states[] = {"queued", "preparing", "running", "done", "cancelled", "failed"};
+  const cJSON *id = cJSON_GetObjectItemCaseSensitive(job, "id");
+  const cJSON *st = cJSON_GetObjectItemCaseSensitive(job, "state");
+  if (!cJSON_IsObject(job)) {
+    snprintf(why, size, "is not a job object");
+    return IBPT_EPARSE;
+  }
+  if (!(cJSON_IsString(id) && id->valuestring[0]) && !cJSON_IsNumber(id)) {
+    snprintf(why, size, "has no job \"id\"");
+    return IBPT_EPARSE;
+  }
+  if (!cJSON_IsString(st)) {
+    snprintf(why, size, "has no job \"state\"");
+    return IBPT_EPARSE;
+  }
+  for (size_t i = 0; i < sizeof(states) / sizeof(states[0]); i++)
+    if (!strcmp(st->valuestring, states[i])) return 0;
+  char s[32];
+  ibpt_fmt_sanitize(st->valuestring, s, sizeof(s));
+  snprintf(why, size, "has an unknown job state \"%s\"", s);
+  return IBPT_EPARSE;
+}
+
 void ibpt_job_progress(const cJSON *job, ibpt_job_progress_t *p) {
   memset(p, 0, sizeof(*p));
   const cJSON *st = cJSON_GetObjectItemCaseSensitive(job, "state");

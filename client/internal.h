@@ -117,6 +117,14 @@ typedef struct {
  */
 void ibpt_job_progress(const cJSON *job, ibpt_job_progress_t *p);
 
+/*
+ * Checks that a job object from the daemon has what the commands print:
+ * an "id" (string or number) and a known "state". Returns 0, or
+ * IBPT_EPARSE with what is missing in `why` ("has no job \"state\"").
+ * A reply that fails this is an error (exit 1), never printed as "?".
+ */
+int ibpt_job_check(const cJSON *job, char *why, size_t size);
+
 /* True for the states a job does not leave: done, failed, cancelled. */
 int ibpt_job_state_final(const char *state);
 

@@ -1039,6 +1039,51 @@ static void test_commands(void) {
   run_free(&r);
 }
 
+/* ---- issue 9 item 13: replies missing what the commands print ------- */
+
+/* test_reply_missing_fields: a job reply without "state" or "id" (or with
+ * a state nobody knows) is an error with exit 1 naming the field, for
+ * every command that reads one; nothing is printed as "?". */
+static void test_reply_missing_fields(void) {
+  static const char no_state[] = "{\"id\": \"10\", \"technique\": \"ibpt\", \"spp_target\": 4}";
+  static const char no_id[] = "{\"state\": \"queued\"}";
+  static const char odd_state[] = "{\"id\": \"10\", \"state\": \"exploded\"}";
+  static const char list[] = "{\"jobs\": [{\"id\": \"1\", \"state\": \"done\"}, {\"id\": \"2\"}]}";
+  route_t routes[] = {
+      {"POST", "/api/v1/jobs", 201, "application/json", {no_id}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs", 200, "application/json", {list}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs/10", 200, "application/json", {no_state}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs/11", 200, "application/json", {odd_state}, {0}, 1, 0, 0, 0},
+      {"POST", "/api/v1/jobs/10/cancel", 200, "application/json", {no_state}, {0}, 1, 0, 0, 0},
+  };
+  server_start(routes, (int)(sizeof(routes) / sizeof(routes[0])));
+  char scene[512];
+  snprintf(scene, sizeof(scene), "%s/quads.json", g_dir);
+  const struct {
+    const char *a[4];
+    const char *says;
+  } cases[] = {
+      {{"submit", scene, NULL}, "has no job \"id\""},
+      {{"status", NULL}, "a job has no job \"state\""},
+      {{"status", "--json", NULL}, "a job has no job \"state\""},
+      {{"status", "10", NULL}, "has no job \"state\""},
+      {{"status", "10", "--json", NULL}, "has no job \"state\""},
+      {{"watch", "10", NULL}, "has no job \"state\""},
+      {{"watch", "11", NULL}, "unknown job state \"exploded\""},
+      {{"cancel", "10", NULL}, "has no job \"state\""},
+  };
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+    run_t r = run_cli(cases[i].a[0], cases[i].a[1], cases[i].a[2], cases[i].a[3], NULL);
+    if (r.rc != IBPT_EXIT_FAIL) fprintf(stderr, "case %zu\n", i);
+    CHECK_RC(r, IBPT_EXIT_FAIL);
+    ASSERT_STR_CONTAINS(r.err, cases[i].says);
+    ASSERT_STR_LACKS(r.out, "?");
+    run_free(&r);
+  }
+  server_stop();
+  printf("replies missing fields: every command exits 1 naming the field\n");
+}
+
 /* ---- issue 9 item 12: a found token goes only to its own daemon ------ */
 
 /* test_token_leak_to_other_daemon: the admin token a local daemon left in
@@ -1148,6 +1193,7 @@ int main(void) {
   test_http();
   test_commands();
   test_token_leak_to_other_daemon();
+  test_reply_missing_fields();
 
   ibpt_http_global_cleanup();
   static const char *const files[] = {"scene.json", "quads.json", "bad.json", "cube.ply",
