@@ -279,20 +279,24 @@ static cJSON *job_wait(const char *http, const char *id, double timeout) {
   }
 }
 
-static long peak_rss_kib(pid_t pid) {
+/* A process's "VmHWM:" (peak) or "VmRSS:" (now) in KiB. */
+static long rss_kib(pid_t pid, const char *which) {
   char path[64], line[256];
   snprintf(path, sizeof(path), "/proc/%d/status", (int)pid);
   FILE *f = fopen(path, "r");
   long v = -1;
   while (f && fgets(line, sizeof(line), f))
-    if (!strncmp(line, "VmHWM:", 6)) v = strtol(line + 6, NULL, 10);
+    if (!strncmp(line, which, 6)) v = strtol(line + 6, NULL, 10);
   if (f) fclose(f);
   return v;
 }
 
 /* ---- issue 9 item 5: image downloads ---- */
 
-#define BIG 1024
+/* The film of the download test: 1024 (IBPT_TEST_IMAGE_SIDE=4096 to
+ * measure a large job's loop cost by hand; the budget scales with it). */
+static int g_big = 1024;
+#define BIG g_big
 #define DOWNLOADS 16
 
 typedef struct {
@@ -310,17 +314,17 @@ static void *download(void *arg) {
 static void test_image_downloads_off_the_loop(void) {
   daemon_proc_t d;
   /* Room for the job and two encodes at a time, far less than sixteen. */
-  const uint64_t budget = 400000000;
+  const uint64_t budget = (uint64_t)400000000 * (uint64_t)BIG / 1024 * (uint64_t)BIG / 1024;
   char b[32];
   snprintf(b, sizeof(b), "%llu", (unsigned long long)budget);
   ASSERT_EQ_INT(start_daemon("images", b, &d), 0);
+  long rss0 = rss_kib(d.pid, "VmRSS:"); /* before anything counted against the budget */
   fake_worker_t w;
   fake_worker_start(&w, d.workers, "fake-worker");
   char q[128];
   snprintf(q, sizeof(q), "spp=1&width=%d&height=%d&name=big", BIG, BIG);
   char *id = submit_ok(d.http, q);
   cJSON_Delete(job_wait(d.http, id, 120));
-  long rss0 = peak_rss_kib(d.pid);
 
   /* What the images must be: the worker's values, normalised. */
   size_t n = (size_t)BIG * BIG * 3;
@@ -398,8 +402,9 @@ static void test_image_downloads_off_the_loop(void) {
   ASSERT(!w.dropped);
   ASSERT_EQ_INT(metric(d.http, "ibpt_workers_dropped_total "), 0);
   ASSERT_EQ_INT(metric(d.http, "ibpt_workers "), 1);
-  long rss1 = peak_rss_kib(d.pid);
-  printf("image downloads: %d of %d served (%d busy), worker kept; daemon peak RSS %ld -> %ld KiB (budget %llu KiB)\n",
+  long rss1 = rss_kib(d.pid, "VmHWM:");
+  printf("image downloads: %d of %d served (%d busy), worker kept; daemon RSS %ld KiB at start, peak %ld KiB "
+         "(budget %llu KiB)\n",
          ok, DOWNLOADS, busy, rss0, rss1, (unsigned long long)(budget >> 10));
   if (!UNDER_ASAN) ASSERT(rss1 - rss0 < (long)(budget >> 10));
   /* Repeated, unchanged: from the cache. */
@@ -688,15 +693,22 @@ int main(int argc, char **argv) {
   ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "workers", "worker", g_auth, g_worker_token), 0);
   g_farm_token = g_admin;
 
-  test_rate_limit_bucket_collision();
-  daemon_proc_t d;
-  ASSERT_EQ_INT(start_daemon("main", NULL, &d), 0);
-  test_strict_query(&d);
-  test_job_name_utf8_and_json(&d);
-  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
-  test_submit_disk_errors_are_5xx();
-  test_memory_budget_refuses_huge_films();
-  test_image_downloads_off_the_loop();
+  /* IBPT_TEST_ONLY=NAME runs one class (to show it failing on an older daemon). */
+  const char *only = getenv("IBPT_TEST_ONLY");
+  const char *side = getenv("IBPT_TEST_IMAGE_SIDE");
+  if (side && atoi(side) >= 64 && atoi(side) <= 8192) g_big = atoi(side);
+#define WANT(name) (!only || !*only || strstr(#name, only))
+  if (WANT(test_rate_limit_bucket_collision)) test_rate_limit_bucket_collision();
+  if (WANT(test_strict_query) || WANT(test_job_name_utf8_and_json)) {
+    daemon_proc_t d;
+    ASSERT_EQ_INT(start_daemon("main", NULL, &d), 0);
+    if (WANT(test_strict_query)) test_strict_query(&d);
+    if (WANT(test_job_name_utf8_and_json)) test_job_name_utf8_and_json(&d);
+    ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  }
+  if (WANT(test_submit_disk_errors_are_5xx)) test_submit_disk_errors_are_5xx();
+  if (WANT(test_memory_budget_refuses_huge_films)) test_memory_budget_refuses_huge_films();
+  if (WANT(test_image_downloads_off_the_loop)) test_image_downloads_off_the_loop();
 
   curl_global_cleanup();
   char rm[400];
