@@ -75,7 +75,7 @@ static int http_status(int err) {
 static void send_body(h2o_req_t *req, int status, const char *ctype, const char *body, size_t len) {
   req->res.status = status;
   req->res.reason = status == 200 ? "OK" : status == 201 ? "Created" : "Error";
-  if (status == 503 || status == 507 || status == 429)
+  if (status == 503 || status == 429)
     h2o_set_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, H2O_STRLIT("1"), 0);
   h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
   h2o_send_inline(req, body, len);

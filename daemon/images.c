@@ -62,6 +62,9 @@ typedef struct encode {
   uv_work_t alloc_work, work;
   size_t len; /* doubles per pass */
   int has[2];  /* the passes the job runs */
+  size_t copied; /* doubles of the snapshot copied so far (both passes) */
+  int restarts;
+  double loop_max_ms; /* the longest turn of the copy */
   daemon_t *d;
   image_key_t key;
   uint64_t reserved; /* bytes counted against the budget while it runs */
@@ -340,9 +343,12 @@ static void encode_after(uv_work_t *w, int status) {
       }
     }
   }
-  fprintf(stderr, "image of job %s (%s, %llu+%llu spp): %s; %.1f ms on the loop, %.0f ms in the pool, %zu bytes\n",
+  fprintf(stderr,
+          "image of job %s (%s, %llu+%llu spp): %s; %.1f ms on the loop (longest turn %.1f ms, %d restarts), "
+          "%.0f ms in the pool, %zu bytes\n",
           e->job, e->key.png ? "png" : "exr", (unsigned long long)e->key.spp[0], (unsigned long long)e->key.spp[1],
-          e->err ? e->diag.msg : e->path[0] ? e->path : "encoded", e->loop_ms, e->pool_ms, e->err ? 0 : b->data.len);
+          e->err ? e->diag.msg : e->path[0] ? e->path : "encoded", e->loop_ms, e->loop_max_ms, e->restarts,
+          e->pool_ms, e->err ? 0 : b->data.len);
   for (waiter_t *x = e->waiters, *next; x; x = next) {
     next = x->next;
     if (b) {
@@ -391,40 +397,90 @@ static void alloc_work(uv_work_t *w) {
   }
 }
 
-/* On the loop: the copy of the sums (the loop's only per-pixel work), then
- * the encode in the pool. */
-static void alloc_after(uv_work_t *w, int status) {
-  encode_t *e = w->data;
+/* Doubles the loop copies per turn (8 MiB, a few ms), so that a large
+ * film's copy never holds the loop for long; between turns it serves
+ * I/O and merges results. */
+#define COPY_SLICE ((size_t)1 << 20)
+/* Copies restarted because a result was merged in the middle; then the
+ * rest is copied in one turn, which is consistent by construction. */
+#define COPY_RESTARTS 2
+
+static void drop(encode_t *e, int status, const char *msg) {
   daemon_t *d = e->d;
-  images_t *s = state(d);
-  (void)status;
+  fail_waiters(e, status, msg);
+  free(e->sum[0]);
+  free(e->sum[1]);
+  finish(state(d), e);
+  free(e);
+  pump(d);
+}
+
+static void copy_turn(uv_work_t *w, int status);
+static void copy_nothing(uv_work_t *w) { (void)w; }
+
+/*
+ * On the loop: one turn of the copy of the sums (the loop's only
+ * per-pixel work). The snapshot is consistent when the job's merged
+ * counts are the same at its end as at its start (every merge adds
+ * samples); otherwise it starts again. At shutdown, or after
+ * COPY_RESTARTS, the rest is copied in one turn.
+ */
+static void copy_step(encode_t *e) {
+  daemon_t *d = e->d;
   job_t *j = job_find(d, e->key.job);
-  if (!j || e->err) {
-    fail_waiters(e, j ? 503 : 404, j ? e->diag.msg : "the job was forgotten before its image was made");
-    free(e->sum[0]);
-    free(e->sum[1]);
-    finish(s, e);
-    free(e);
-    pump(d);
+  if (!j) {
+    drop(e, 404, "the job was forgotten before its image was made");
     return;
   }
-  double t0 = now_ms();
-  for (int t = 0; t < 2; t++)
-    if (e->sum[t]) memcpy(e->sum[t], j->sum[t], e->len * sizeof(double));
-  /* The counts the copy has (newer than asked for, if results came in). */
-  e->key.spp[0] = j->merged[0];
-  e->key.spp[1] = j->merged[1];
-  e->loop_ms = now_ms() - t0;
-  snprintf(e->seconds, sizeof(e->seconds), "%.3f", job_elapsed(d, j));
-  e->work.data = e;
-  if (uv_queue_work(d->loop, &e->work, encode_work, encode_after) != 0) {
-    fail_waiters(e, 503, "cannot queue the image");
-    free(e->sum[0]);
-    free(e->sum[1]);
-    finish(s, e);
-    free(e);
-    pump(d);
+  if (j->merged[0] != e->key.spp[0] || j->merged[1] != e->key.spp[1]) {
+    /* A result came in since the copy began. */
+    e->key.spp[0] = j->merged[0];
+    e->key.spp[1] = j->merged[1];
+    e->copied = 0;
+    e->restarts++;
   }
+  int all = d->shutting_down || e->restarts > COPY_RESTARTS;
+  double t0 = now_ms();
+  size_t total = e->len * (size_t)(e->has[0] + e->has[1]);
+  while (e->copied < total) {
+    size_t t = e->has[0] && e->copied < e->len ? 0 : 1;
+    size_t off = e->copied - (t == 1 && e->has[0] ? e->len : 0);
+    size_t n = e->len - off;
+    if (!all && n > COPY_SLICE) n = COPY_SLICE;
+    memcpy(e->sum[t] + off, j->sum[t] + off, n * sizeof(double));
+    e->copied += n;
+    if (!all) break;
+  }
+  double ms = now_ms() - t0;
+  e->loop_ms += ms;
+  if (ms > e->loop_max_ms) e->loop_max_ms = ms;
+  e->work.data = e;
+  if (e->copied < total) {
+    if (uv_queue_work(d->loop, &e->work, copy_nothing, copy_turn) != 0) drop(e, 503, "cannot queue the image");
+    return;
+  }
+  snprintf(e->seconds, sizeof(e->seconds), "%.3f", job_elapsed(d, j));
+  if (uv_queue_work(d->loop, &e->work, encode_work, encode_after) != 0) drop(e, 503, "cannot queue the image");
+}
+
+static void copy_turn(uv_work_t *w, int status) {
+  (void)status;
+  copy_step(w->data);
+}
+
+static void alloc_after(uv_work_t *w, int status) {
+  encode_t *e = w->data;
+  (void)status;
+  if (e->err) {
+    drop(e, 503, e->diag.msg);
+    return;
+  }
+  job_t *j = job_find(e->d, e->key.job);
+  if (j) {
+    e->key.spp[0] = j->merged[0];
+    e->key.spp[1] = j->merged[1];
+  }
+  copy_step(e);
 }
 
 /* Starts an encode of `j` for `q`; 0, or -1 when out of memory. */

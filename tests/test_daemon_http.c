@@ -6,6 +6,8 @@
  *    downloads of a large job while the worker heartbeats: the worker is
  *    never dropped, every download is the right bytes or a clean 503, and
  *    the daemon's peak memory stays within its --memory-budget;
+ *  - test_image_snapshot_consistent_while_merging: while results keep
+ *    coming in, each image is exactly the sums of the counts it states;
  *  - test_memory_budget_refuses_huge_films: 16384x16384 refused under a
  *    small machine's budget, a medium film under a smaller one, a film that
  *    fits alone but not next to the jobs held refused until one ends;
@@ -149,6 +151,7 @@ typedef struct {
   volatile int welcomed;
   int fd;
   unsigned results;
+  int per_sample; /* sample s weighs 1 + s % 2, so the image tells its counts */
 } fake_worker_t;
 
 /* What the fake worker renders: one fixed value per pixel component and
@@ -176,7 +179,10 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   if (ibpt_msg_assign_decode(f, &a, &d) != 0) return 0;
   size_t n = (size_t)a.width * a.height * 3;
   float *rgb = malloc(n * sizeof(float));
-  for (size_t i = 0; i < n; i++) rgb[i] = noise(i, a.technique) * (float)a.sample_count;
+  /* Samples begin..end-1; with per_sample, odd ones count twice. */
+  uint32_t end = a.sample_begin + a.sample_count;
+  float k = (float)a.sample_count + (w->per_sample ? (float)(end / 2 - a.sample_begin / 2) : 0.0f);
+  for (size_t i = 0; i < n; i++) rgb[i] = noise(i, a.technique) * k;
   ibpt_msg_result_t m;
   memset(&m, 0, sizeof(m));
   m.assignment = a.assignment;
@@ -188,7 +194,8 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   m.width = a.width;
   m.height = a.height;
   m.rays = n;
-  m.seconds = 0.5;
+  /* Per sample, a steady speed: assignments stay small and results keep coming. */
+  m.seconds = w->per_sample ? 0.5 * a.sample_count : 0.5;
   ibpt_buf_t out;
   if (ibpt_msg_result_encode(&m, rgb, &out) == 0) send_frame(w, out);
   free(rgb);
@@ -421,10 +428,92 @@ static void test_image_downloads_off_the_loop(void) {
   if (on_loop) {
     const char *s = on_loop;
     while (s > lb.data && s[-1] != ' ') s--;
-    printf("loop cost of a %dx%d image snapshot: %.*s ms\n", BIG, BIG, (int)(on_loop - s), s);
+    const char *turn = strstr(on_loop, "longest turn ");
+    printf("loop cost of a %dx%d image snapshot: %.*s ms in all, the longest turn %.*s ms\n", BIG, BIG,
+           (int)(on_loop - s), s, turn ? (int)strcspn(turn + 13, " ") : 0, turn ? turn + 13 : "");
   }
   ASSERT(on_loop != NULL);
   free(lb.data);
+}
+
+/* While results keep coming in, every image is one consistent snapshot:
+ * its pixels are exactly the sums of the sample counts it says it has
+ * (the loop copies the sums in turns and starts again when a merge came
+ * in between). */
+static void test_image_snapshot_consistent_while_merging(void) {
+  daemon_proc_t d;
+  ASSERT_EQ_INT(start_daemon("merging", "400000000", &d), 0);
+  fake_worker_t w;
+  fake_worker_start(&w, d.workers, "busy-worker");
+  w.per_sample = 1;
+  const int side = 1024;
+  char q[128], path[160], file[400];
+  snprintf(q, sizeof(q), "spp=200&width=%d&height=%d&name=busy", side, side);
+  char *id = submit_ok(d.http, q);
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/image.exr", id);
+  snprintf(file, sizeof(file), "%s/busy.exr", g_dir);
+  int images = 0, distinct = 0, last_spp = -1;
+  double t0 = farm_now();
+  for (;;) {
+    reply_t r;
+    http_do("GET", d.http, path, NULL, NULL, 0, &r);
+    ASSERT_EQ_INT(r.status, 200);
+    FILE *f = fopen(file, "wb");
+    ASSERT_EQ_INT(fwrite(r.body.data, 1, r.body.len, f), r.body.len);
+    fclose(f);
+    free(r.body.data);
+    int ww, hh, n[2];
+    float *rgb, *pt;
+    ibpt_diag_t dg;
+    ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_pt", &n[0], NULL, 0, &dg), 0);
+    ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_lt", &n[1], NULL, 0, &dg), 0);
+    ASSERT_EQ_INT(ibpt_exr_read_rgb(file, "", &ww, &hh, &rgb, &dg), 0);
+    ASSERT_EQ_INT(ibpt_exr_read_rgb(file, "pt", &ww, &hh, &pt, &dg), 0);
+    double s[2];
+    for (int t = 0; t < 2; t++) s[t] = n[t] ? 1.0 / (double)n[t] : 0;
+    double kk[2] = {n[0] + n[0] / 2, n[1] + n[1] / 2};
+    for (size_t i = 0; i < (size_t)side * side * 3; i += 7) {
+      double a = (double)(noise(i, 0) * (float)kk[0]) * s[0], b = (double)(noise(i, 1) * (float)kk[1]) * s[1];
+      if (pt[i] != (float)a || rgb[i] != (float)(a + b)) {
+        fprintf(stderr, "image %d (spp %d+%d), value %zu: %g, %g vs %g, %g\n", images, n[0], n[1], i, pt[i], rgb[i],
+                (float)a, (float)(a + b));
+        ASSERT(0);
+      }
+    }
+    free(rgb);
+    free(pt);
+    images++;
+    if (n[0] + n[1] != last_spp) distinct++;
+    last_spp = n[0] + n[1];
+    cJSON *j = NULL;
+    reply_t jr;
+    snprintf(q, sizeof(q), "/api/v1/jobs/%s", id);
+    http_do("GET", d.http, q, NULL, NULL, 0, &jr);
+    j = cJSON_Parse(jr.body.data);
+    free(jr.body.data);
+    int done = !strcmp(farm_str(j, "state"), "done");
+    cJSON_Delete(j);
+    if (done && images >= 2) break;
+    ASSERT(farm_now() - t0 < 300);
+  }
+  unlink(file);
+  ASSERT(!w.dropped);
+  fake_worker_stop(&w);
+  free(id);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  char log[400];
+  farm_buf_t lb;
+  snprintf(log, sizeof(log), "%s/merging.log", g_dir);
+  ASSERT_EQ_INT(farm_read_file(log, &lb), 0);
+  int restarts = 0;
+  for (const char *p = lb.data; (p = strstr(p, " restarts)")) != NULL; p++) {
+    const char *b = p;
+    while (b > lb.data && b[-1] != ' ') b--;
+    restarts += atoi(b);
+  }
+  free(lb.data);
+  printf("images while merging: %d images at %d sample counts, each consistent (%d copies restarted)\n", images,
+         distinct, restarts);
 }
 
 /* ---- issue 9 item 9: the memory budget ---- */
@@ -709,6 +798,7 @@ int main(int argc, char **argv) {
   if (WANT(test_submit_disk_errors_are_5xx)) test_submit_disk_errors_are_5xx();
   if (WANT(test_memory_budget_refuses_huge_films)) test_memory_budget_refuses_huge_films();
   if (WANT(test_image_downloads_off_the_loop)) test_image_downloads_off_the_loop();
+  if (WANT(test_image_snapshot_consistent_while_merging)) test_image_snapshot_consistent_while_merging();
 
   curl_global_cleanup();
   char rm[400];
