@@ -57,6 +57,6 @@ set_tests_properties(test_faults PROPERTIES LABELS integration TIMEOUT 600
 add_executable(test_daemon_http test_daemon_http.c ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
 target_include_directories(test_daemon_http PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(test_daemon_http PRIVATE ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m)
-add_test(NAME test_daemon_http COMMAND test_daemon_http $<TARGET_FILE:ibpt-daemon>)
+add_test(NAME test_daemon_http COMMAND test_daemon_http $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
 set_tests_properties(test_daemon_http PROPERTIES LABELS integration TIMEOUT 600
   ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")

@@ -11,6 +11,8 @@
  *  - test_memory_budget_refuses_huge_films: 16384x16384 refused under a
  *    small machine's budget, a medium film under a smaller one, a film that
  *    fits alone but not next to the jobs held refused until one ends;
+ *  - test_worker_token_leak_to_other_daemon (item 12, the worker's side):
+ *    a worker.token found in a data folder goes only to that daemon;
  *  - test_rate_limit_bucket_collision: a bucket collision never refills a
  *    bucket (the limiter itself, daemon/ratelimit.c, fed 100000 addresses);
  *  - test_job_name_utf8_and_json: invalid UTF-8 and control characters in
@@ -43,7 +45,7 @@
 #define UNDER_ASAN 0
 #endif
 
-static char g_dir[256], g_daemon_bin[512], g_auth[300];
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_auth[300];
 static char g_admin[128], g_worker_token[128];
 
 /* ---- HTTP with the status, body and Retry-After ---- */
@@ -298,6 +300,75 @@ static long rss_kib(pid_t pid, const char *which) {
   return v;
 }
 
+/* A daemon's log, read whole (caller frees). */
+static char *read_log(const char *name) {
+  char log[400];
+  farm_buf_t lb;
+  snprintf(log, sizeof(log), "%s/%s.log", g_dir, name);
+  ASSERT_EQ_INT(farm_read_file(log, &lb), 0);
+  return lb.data;
+}
+
+/* ---- issue 9 item 12, the worker's side: a found worker token goes
+ * only to the daemon that left it ---- */
+
+static int wait_exit(pid_t pid, double timeout) {
+  double t0 = farm_now();
+  for (;;) {
+    int st;
+    if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    if (farm_now() - t0 > timeout) return -1;
+    usleep(100000);
+  }
+}
+
+static void test_worker_token_leak_to_other_daemon(void) {
+  char data[400], log[400], addr[1100], line[1100], wlog[400];
+  snprintf(data, sizeof(data), "%s/owntokens", g_dir);
+  snprintf(log, sizeof(log), "%s/owntokens.log", g_dir);
+  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data, NULL};
+  daemon_proc_t d;
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
+  /* The address file says who owns the tokens beside it. */
+  snprintf(addr, sizeof(addr), "%s/daemon.addr", data);
+  FILE *f = fopen(addr, "r");
+  ASSERT(f != NULL);
+  ASSERT(fgets(line, sizeof(line), f) != NULL);
+  fclose(f);
+  ASSERT_STR_CONTAINS(line, d.workers);
+  setenv("IBPT_DATA", data, 1);
+  unsetenv("IBPT_WORKER_TOKEN");
+  /* Another port on loopback: the worker refuses to send the token. */
+  snprintf(wlog, sizeof(wlog), "%s/worker-other.log", g_dir);
+  pid_t w = farm_start_worker(g_worker_bin, "127.0.0.1:1", "0", "leaky", wlog);
+  ASSERT_EQ_INT(wait_exit(w, 120), 2);
+  char *wl = read_log("worker-other");
+  ASSERT_STR_CONTAINS(wl, "not sending the worker token");
+  free(wl);
+  /* Its own daemon: the worker joins with the found token. */
+  snprintf(wlog, sizeof(wlog), "%s/worker-own.log", g_dir);
+  w = farm_start_worker(g_worker_bin, d.workers, "0", "own", wlog);
+  char admin[300], path[500];
+  snprintf(path, sizeof(path), "%s/admin.token", data);
+  ASSERT_EQ_INT(ibpt_token_read(path, admin, sizeof(admin)), 0);
+  const char *saved = g_farm_token;
+  g_farm_token = admin;
+  int joined = 0;
+  for (int i = 0; i < 600 && !joined; i++) {
+    cJSON *j = farm_get_json(d.http, "/api/v1/workers");
+    joined = j && cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(j, "workers")) == 1;
+    cJSON_Delete(j);
+    if (!joined) usleep(100000);
+  }
+  g_farm_token = saved;
+  ASSERT(joined);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  unsetenv("IBPT_DATA");
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  ASSERT(access(addr, F_OK) != 0); /* gone with its daemon */
+  printf("worker token: refused for another port, sent to its own daemon; daemon.addr removed at exit\n");
+}
+
 /* ---- issue 9 item 5: image downloads ---- */
 
 /* The film of the download test: 1024 (IBPT_TEST_IMAGE_SIDE=4096 to
@@ -420,10 +491,7 @@ static void test_image_downloads_off_the_loop(void) {
   fake_worker_stop(&w);
   free(id);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
-  char log[400];
-  farm_buf_t lb;
-  snprintf(log, sizeof(log), "%s/images.log", g_dir);
-  ASSERT_EQ_INT(farm_read_file(log, &lb), 0);
+  farm_buf_t lb = {read_log("images"), 0};
   const char *on_loop = strstr(lb.data, " ms on the loop");
   if (on_loop) {
     const char *s = on_loop;
@@ -501,10 +569,7 @@ static void test_image_snapshot_consistent_while_merging(void) {
   fake_worker_stop(&w);
   free(id);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
-  char log[400];
-  farm_buf_t lb;
-  snprintf(log, sizeof(log), "%s/merging.log", g_dir);
-  ASSERT_EQ_INT(farm_read_file(log, &lb), 0);
+  farm_buf_t lb = {read_log("merging"), 0};
   int restarts = 0;
   for (const char *p = lb.data; (p = strstr(p, " restarts)")) != NULL; p++) {
     const char *b = p;
@@ -769,11 +834,12 @@ static void test_submit_disk_errors_are_5xx(void) {
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
-  if (argc != 2) {
-    fprintf(stderr, "usage: test_daemon_http DAEMON\n");
+  if (argc != 3) {
+    fprintf(stderr, "usage: test_daemon_http DAEMON WORKER\n");
     return 2;
   }
   snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
   snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-http-XXXXXX");
   ASSERT(mkdtemp(g_dir) != NULL);
   curl_global_init(CURL_GLOBAL_ALL);
@@ -788,6 +854,7 @@ int main(int argc, char **argv) {
   if (side && atoi(side) >= 64 && atoi(side) <= 8192) g_big = atoi(side);
 #define WANT(name) (!only || !*only || strstr(#name, only))
   if (WANT(test_rate_limit_bucket_collision)) test_rate_limit_bucket_collision();
+  if (WANT(test_worker_token_leak_to_other_daemon)) test_worker_token_leak_to_other_daemon();
   if (WANT(test_strict_query) || WANT(test_job_name_utf8_and_json)) {
     daemon_proc_t d;
     ASSERT_EQ_INT(start_daemon("main", NULL, &d), 0);
