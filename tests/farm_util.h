@@ -15,6 +15,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/time.h>
@@ -44,6 +45,7 @@ static inline int farm_start_daemon_argv(const char *bin, const char *log, char 
   if (pipe(fds) != 0) return -1;
   pid_t pid = fork();
   if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL); /* a test that aborts leaves no daemon behind */
     dup2(fds[1], 1);
     close(fds[0]);
     close(fds[1]);
@@ -86,6 +88,7 @@ static inline pid_t farm_start_worker(const char *bin, const char *workers_addr,
                                       const char *name, const char *log) {
   pid_t pid = fork();
   if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL); /* nor a worker */
     int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
     if (lf >= 0) {
       dup2(lf, 1);

@@ -341,7 +341,9 @@ static void test_worker_token_leak_to_other_daemon(void) {
   /* Another port on loopback: the worker refuses to send the token. */
   snprintf(wlog, sizeof(wlog), "%s/worker-other.log", g_dir);
   pid_t w = farm_start_worker(g_worker_bin, "127.0.0.1:1", "0", "leaky", wlog);
-  ASSERT_EQ_INT(wait_exit(w, 120), 2);
+  int rc = wait_exit(w, 120);
+  if (rc < 0) farm_stop(w, SIGKILL); /* it went on trying: leave nothing running */
+  ASSERT_EQ_INT(rc, 2);
   char *wl = read_log("worker-other");
   ASSERT_STR_CONTAINS(wl, "not sending the worker token");
   free(wl);
