@@ -52,7 +52,7 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   if (d->num_jobs >= d->max_jobs) {
     /* Forget the oldest finished job to make room, if there is one. */
     job_t **pp = NULL, **it;
-    for (it = &d->jobs; *it; it = &(*it)->next)
+    for (it = &d->jobs; *it && !pp; it = &(*it)->next)
       if ((*it)->state == JOB_DONE || (*it)->state == JOB_CANCELLED || (*it)->state == JOB_FAILED)
         pp = it;
     if (!pp) {

@@ -640,6 +640,39 @@ static void test_memory_budget_refuses_huge_films(void) {
   printf("memory budget: 16384^2 refused (413), 2048^2 refused under 300 MB, a second 1024^2 503 until the first ended\n");
 }
 
+/* Making room (for --max-jobs, or in the memory budget) forgets the
+ * oldest finished job, not the newest. */
+static void test_forget_oldest_finished_job(void) {
+  char data[400], log[400];
+  snprintf(data, sizeof(data), "%s/maxjobs", g_dir);
+  snprintf(log, sizeof(log), "%s/maxjobs.log", g_dir);
+  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", data,
+                  "--auth", g_auth, "--max-jobs", "2", NULL};
+  daemon_proc_t d;
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
+  char *id[3], path[128];
+  for (int i = 0; i < 2; i++) {
+    id[i] = submit_ok(d.http, "width=8&height=8");
+    snprintf(path, sizeof(path), "/api/v1/jobs/%s/cancel", id[i]);
+    reply_t r;
+    http_do("POST", d.http, path, NULL, NULL, 0, &r);
+    ASSERT_EQ_INT(r.status, 200);
+    free(r.body.data);
+  }
+  id[2] = submit_ok(d.http, "width=8&height=8");
+  long want[3] = {404, 200, 200};
+  for (int i = 0; i < 3; i++) {
+    reply_t r;
+    snprintf(path, sizeof(path), "/api/v1/jobs/%s", id[i]);
+    http_do("GET", d.http, path, NULL, NULL, 0, &r);
+    ASSERT_EQ_INT(r.status, want[i]);
+    free(r.body.data);
+    free(id[i]);
+  }
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  printf("max jobs: the oldest finished job was forgotten to make room\n");
+}
+
 /* ---- issue 9 item 13 ---- */
 
 /* The limiter fed far more addresses than it has slots, all at one
@@ -866,6 +899,7 @@ int main(int argc, char **argv) {
   }
   if (WANT(test_submit_disk_errors_are_5xx)) test_submit_disk_errors_are_5xx();
   if (WANT(test_memory_budget_refuses_huge_films)) test_memory_budget_refuses_huge_films();
+  if (WANT(test_forget_oldest_finished_job)) test_forget_oldest_finished_job();
   if (WANT(test_image_downloads_off_the_loop)) test_image_downloads_off_the_loop();
   if (WANT(test_image_snapshot_consistent_while_merging)) test_image_snapshot_consistent_while_merging();
 
