@@ -578,7 +578,8 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
   OUT("# HELP ibpt_worker_bytes_sent_total Bytes to workers.\n# TYPE ibpt_worker_bytes_sent_total counter\n"
       "ibpt_worker_bytes_sent_total %llu\n", (unsigned long long)d->bytes_out);
   unsigned running, queued, cached;
-  images_stats(d, &running, &queued, &cached);
+  uint64_t encodes;
+  images_stats(d, &running, &queued, &cached, &encodes);
   OUT("# HELP ibpt_memory_budget_bytes --memory-budget.\n# TYPE ibpt_memory_budget_bytes gauge\n"
       "ibpt_memory_budget_bytes %llu\n", (unsigned long long)d->memory_budget);
   OUT("# HELP ibpt_memory_bytes Bytes counted against the budget.\n# TYPE ibpt_memory_bytes gauge\n"
@@ -587,6 +588,8 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
   OUT("# HELP ibpt_image_encodes Image encodes by state.\n# TYPE ibpt_image_encodes gauge\n"
       "ibpt_image_encodes{state=\"running\"} %u\nibpt_image_encodes{state=\"queued\"} %u\n"
       "ibpt_image_encodes{state=\"cached\"} %u\n", running, queued, cached);
+  OUT("# HELP ibpt_image_encodes_total Image encodes started (a cached image costs none).\n"
+      "# TYPE ibpt_image_encodes_total counter\nibpt_image_encodes_total %llu\n", (unsigned long long)encodes);
   OUT("# HELP ibpt_job_spp Samples per pixel merged, by job and technique.\n# TYPE ibpt_job_spp gauge\n");
   for (job_t *j = d->jobs; j; j = j->next)
     for (int t = 0; t < 2; t++)

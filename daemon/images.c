@@ -93,6 +93,7 @@ typedef struct {
   uint64_t blob_bytes; /* bytes of live blobs, cached or being sent */
   uint64_t pinned;     /* bytes of live blobs that are not only cached */
   uint64_t use_clock;
+  uint64_t encodes_total; /* encodes started, for /metrics */
 } images_t;
 
 static double now_ms(void) {
@@ -507,6 +508,7 @@ static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
     return -1;
   }
   s->reserved += cost;
+  s->encodes_total++;
   e->next = s->running;
   s->running = e;
   s->num_running++;
@@ -616,8 +618,9 @@ void job_write_final_async(daemon_t *d, job_t *j) {
   if (enqueue(d, j, 0, 0, path, NULL) != 0) fprintf(stderr, "cannot queue %s\n", path);
 }
 
-void images_stats(daemon_t *d, unsigned *running, unsigned *queued, unsigned *cached) {
+void images_stats(daemon_t *d, unsigned *running, unsigned *queued, unsigned *cached, uint64_t *total) {
   images_t *s = state(d);
+  *total = s ? s->encodes_total : 0;
   *running = s ? s->num_running : 0;
   *queued = s ? s->num_queued : 0;
   *cached = s ? s->num_cached : 0;

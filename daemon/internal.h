@@ -224,7 +224,7 @@ uint64_t images_pinned(daemon_t *d);
 void images_trim(daemon_t *d);
 /* Drops a forgotten job's cached images. */
 void images_forget_job(daemon_t *d, uint64_t job);
-void images_stats(daemon_t *d, unsigned *running, unsigned *queued, unsigned *cached);
+void images_stats(daemon_t *d, unsigned *running, unsigned *queued, unsigned *cached, uint64_t *total);
 
 
 /* A worker whose devices failed this job this often is kept away from it. */

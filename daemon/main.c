@@ -3,6 +3,7 @@
  * PT and LT passes to workers' devices, merges the results and writes the
  * EXR. usage: ibpt-daemon [--http HOST:PORT] [--workers HOST:PORT] [--data DIR]
  */
+#include <malloc.h>
 #include <signal.h>
 #include <stdio.h>
 #include <unistd.h>
@@ -195,6 +196,11 @@ int main(int argc, char **argv) {
   static daemon_t d;
   memset(&d, 0, sizeof(d));
   signal(SIGPIPE, SIG_IGN);
+  /* Films, snapshots and images are large and short-lived: from 1 MiB up
+   * they get their own mappings, given back to the system when freed, so
+   * that the memory held is what --memory-budget counts (glibc's moving
+   * threshold would otherwise keep freed buffers of up to 32 MiB). */
+  mallopt(M_MMAP_THRESHOLD, 1 << 20);
   /* Past a file-size limit a write fails with EFBIG (answered 507), rather
    * than the signal killing the daemon. */
   signal(SIGXFSZ, SIG_IGN);

@@ -2,7 +2,7 @@
  * The daemon's HTTP side against hostile use (issue 9, items 5, 9 and 13),
  * with real ibpt-daemon processes on 127.0.0.1 (ports chosen at run time)
  * and a fake worker speaking the wire protocol from a thread:
- *  - test_image_downloads_off_the_loop: many concurrent EXR and PNG
+ *  - test_image_downloads_off_the_loop: 32 concurrent EXR and PNG
  *    downloads of a large job while the worker heartbeats: the worker is
  *    never dropped, every download is the right bytes or a clean 503, and
  *    the daemon's peak memory stays within its --memory-budget;
@@ -377,7 +377,7 @@ static void test_worker_token_leak_to_other_daemon(void) {
  * measure a large job's loop cost by hand; the budget scales with it). */
 static int g_big = 1024;
 #define BIG g_big
-#define DOWNLOADS 16
+#define DOWNLOADS 32 /* 4 EXR, 28 PNG at as many exposures */
 
 typedef struct {
   const char *http;
@@ -415,7 +415,7 @@ static void test_image_downloads_off_the_loop(void) {
   pthread_t th[DOWNLOADS];
   for (int i = 0; i < DOWNLOADS; i++) {
     dl[i].http = d.http;
-    if (i % 2 == 0)
+    if (i % 8 == 0)
       snprintf(dl[i].path, sizeof(dl[i].path), "/api/v1/jobs/%s/image.exr", id);
     else /* every PNG a different exposure: a different image */
       snprintf(dl[i].path, sizeof(dl[i].path), "/api/v1/jobs/%s/image.png?exposure=-%d.5", id, i);
@@ -436,7 +436,7 @@ static void test_image_downloads_off_the_loop(void) {
       if (r->status != 200) fprintf(stderr, "%s: %ld %s\n", dl[i].path, r->status, r->body.data ? r->body.data : "");
       ASSERT_EQ_INT(r->status, 200);
       ok++;
-      if (i % 2 == 0) {
+      if (i % 8 == 0) {
         if (!exr0) {
           exr0 = r->body.data;
           exr0_len = r->body.len;
@@ -475,6 +475,7 @@ static void test_image_downloads_off_the_loop(void) {
     }
     free(r->body.data);
   }
+  size_t exr_len = exr0_len;
   free(exr0);
   free(want);
   ASSERT(ok > 0);
@@ -486,10 +487,23 @@ static void test_image_downloads_off_the_loop(void) {
   printf("image downloads: %d of %d served (%d busy), worker kept; daemon RSS %ld KiB at start, peak %ld KiB "
          "(budget %llu KiB)\n",
          ok, DOWNLOADS, busy, rss0, rss1, (unsigned long long)(budget >> 10));
+  /* The budget counts what the daemon allocates (large buffers are their
+   * own mappings, so freed ones leave). */
   if (!UNDER_ASAN) ASSERT(rss1 - rss0 < (long)(budget >> 10));
-  /* Repeated, unchanged: from the cache. */
+  /* Repeated, unchanged: from the cache, no new encode. */
   double cached = metric(d.http, "ibpt_image_encodes{state=\"cached\"} ");
   ASSERT(cached >= 1);
+  double encodes = -1;
+  for (int k = 0; k < 4; k++) {
+    /* The first may encode again (the cache keeps the 16 most recent). */
+    if (k == 1) encodes = metric(d.http, "ibpt_image_encodes_total ");
+    reply_t again;
+    http_do("GET", d.http, dl[0].path, NULL, NULL, 0, &again);
+    ASSERT_EQ_INT(again.status, 200);
+    ASSERT_EQ_INT(again.body.len, exr_len);
+    free(again.body.data);
+  }
+  ASSERT_EQ_INT(metric(d.http, "ibpt_image_encodes_total "), encodes);
   fake_worker_stop(&w);
   free(id);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
