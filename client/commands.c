@@ -116,7 +116,8 @@ static const char common_help[] =
     "common options (before or after the command):\n"
     "  --daemon URL    daemon address (default $IBPT_DAEMON, else " IBPT_CLIENT_DEFAULT_DAEMON ")\n"
     "  --token TOKEN   bearer token sent to the daemon (default $IBPT_TOKEN, else the admin.token\n"
-    "                  a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n"
+    "                  a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt, sent\n"
+    "                  only to that daemon's own loopback address)\n"
     "  --timeout S     limit on each request in seconds, 0 for none (default 120)\n"
     "  --json          print the daemon's JSON instead of text\n"
     "exit status: 0 success, 1 failure, 2 usage error, 130 interrupted\n";
@@ -212,6 +213,23 @@ static int parse_args(cli_t *c, int argc, char **argv, const optspec_t *opts, in
  * status, 0 when connected. */
 static int connect_daemon(cli_t *c) {
   if (c->http) return 0;
+  /* A local daemon's admin token, when none is given: only for the daemon
+   * that left it, never for another address (it is a credential). */
+  static char found[IBPT_TOKEN_FILE_MAX + 1];
+  char dir[512];
+  if (!c->token && ibpt_token_find_dir("admin.token", found, sizeof(found), dir, sizeof(dir)) == 0) {
+    char path[600], line[1100] = "", why[600];
+    snprintf(path, sizeof(path), "%s/%s", dir, IBPT_DAEMON_ADDR_FILE);
+    FILE *f = fopen(path, "r");
+    if (f) {
+      if (!fgets(line, sizeof(line), f)) line[0] = '\0';
+      fclose(f);
+    }
+    if (!ibpt_http_token_owner_ok(c->daemon, f ? line : NULL, why, sizeof(why)))
+      return fail(c, "not sending the admin token found in %s to %s: %s; give --token or IBPT_TOKEN", dir,
+                  c->daemon, why);
+    c->token = found;
+  }
   ibpt_http_conf_t conf = {c->daemon, c->token, (long)(c->timeout * 1000.0), &g_interrupted};
   ibpt_diag_t d = {{0}};
   int err = ibpt_http_open(&conf, &c->http, &d);
@@ -354,6 +372,13 @@ static int follow(cli_t *c, const char *id) {
     if (job == NULL) {
       if (shown) fputc('\n', c->err);
       rc = fail(c, "the daemon's reply to GET %s is not JSON", path);
+      break;
+    }
+    char why[128];
+    if (ibpt_job_check(job, why, sizeof(why)) != 0) {
+      if (shown) fputc('\n', c->err);
+      shown = 0;
+      rc = fail(c, "the daemon's reply to GET %s %s", path, why);
       break;
     }
     ibpt_job_progress_t p;
@@ -632,6 +657,12 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
   size_t sent = bundle.body.len, nmesh = bundle.num_meshes;
   ibpt_bundle_free(&bundle);
   if (rc) return rc;
+  char why[128];
+  if (ibpt_job_check(job, why, sizeof(why)) != 0) {
+    cJSON_Delete(job);
+    ibpt_http_response_free(&resp);
+    return fail(c, "the daemon's reply to POST /api/v1/jobs %s", why);
+  }
   char id[JOB_ID_MAX + 1];
   const cJSON *jid = cJSON_GetObjectItemCaseSensitive(job, "id");
   if (cJSON_IsString(jid) && jid->valuestring[0] && strlen(jid->valuestring) <= JOB_ID_MAX) {
@@ -675,7 +706,12 @@ static int cmd_status(cli_t *c, int argc, char **argv) {
   if (p.npos == 0) {
     if ((rc = call(c, "GET", "/api/v1/jobs", NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j)))
       return rc;
-    if (c->json) {
+    const cJSON *e, *arr = cJSON_GetObjectItemCaseSensitive(j, "jobs");
+    char why[128] = "";
+    cJSON_ArrayForEach(e, arr) if (!why[0] && ibpt_job_check(e, why, sizeof(why)) != 0) break;
+    if (why[0]) {
+      rc = fail(c, "the daemon's reply to GET /api/v1/jobs: a job %s", why);
+    } else if (c->json) {
       print_raw(c->out, &resp);
     } else if (ibpt_jobs_print_table(c->out, j) != 0) {
       rc = fail(c, "the daemon's reply to GET /api/v1/jobs has no \"jobs\" array");
@@ -684,7 +720,10 @@ static int cmd_status(cli_t *c, int argc, char **argv) {
     char path[64 + 3 * JOB_ID_MAX];
     if ((rc = job_path(c, p.pos[0], "", path, sizeof(path)))) return rc;
     if ((rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
-    if (c->json) {
+    char why[128];
+    if (ibpt_job_check(j, why, sizeof(why)) != 0) {
+      rc = fail(c, "the daemon's reply to GET %s %s", path, why);
+    } else if (c->json) {
       print_raw(c->out, &resp);
     } else {
       /* The workers name the devices; without them the ids still show. */
@@ -743,7 +782,10 @@ static int cmd_cancel(cli_t *c, int argc, char **argv) {
   ibpt_http_response_t resp;
   cJSON *j;
   if ((rc = call(c, "POST", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
-  if (c->json) {
+  char why[128];
+  if (ibpt_job_check(j, why, sizeof(why)) != 0) {
+    rc = fail(c, "the daemon's reply to POST %s %s", path, why);
+  } else if (c->json) {
     print_raw(c->out, &resp);
   } else {
     char sid[JOB_ID_MAX + 1], state[32];
@@ -758,7 +800,7 @@ static int cmd_cancel(cli_t *c, int argc, char **argv) {
   }
   cJSON_Delete(j);
   ibpt_http_response_free(&resp);
-  return IBPT_EXIT_OK;
+  return rc;
 }
 
 static int cmd_workers(cli_t *c, int argc, char **argv) {
@@ -856,9 +898,6 @@ int ibpt_client_run(int argc, char **argv, FILE *out, FILE *err) {
   c.daemon = env && env[0] ? env : IBPT_CLIENT_DEFAULT_DAEMON;
   env = getenv("IBPT_TOKEN");
   c.token = env && env[0] ? env : NULL;
-  /* A local daemon's admin token, when none is given. */
-  static char found[IBPT_TOKEN_FILE_MAX + 1];
-  if (!c.token && ibpt_token_find("admin.token", found, sizeof(found)) == 0) c.token = found;
   int i = 1;
   for (; i < argc && argv[i][0] == '-'; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {

@@ -3,8 +3,10 @@
  * PT and LT passes to workers' devices, merges the results and writes the
  * EXR. usage: ibpt-daemon [--http HOST:PORT] [--workers HOST:PORT] [--data DIR]
  */
+#include <malloc.h>
 #include <signal.h>
 #include <stdio.h>
+#include <unistd.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -24,6 +26,22 @@ static int split_addr(const char *arg, char *host, size_t cap, int *port) {
   if (!colon[1] || *end || p < 0 || p > 65535) return -1;
   *port = (int)p;
   return 0;
+}
+
+/* Default --memory-budget: half the physical memory, or of the cgroup's
+ * limit when that is lower; the other half is for what the budget does
+ * not count (connection buffers, the allocator's slack, the page cache
+ * that the checkpoints and images go through). */
+static uint64_t default_memory_budget(void) {
+  long pages = sysconf(_SC_PHYS_PAGES), size = sysconf(_SC_PAGESIZE);
+  uint64_t phys = pages > 0 && size > 0 ? (uint64_t)pages * (uint64_t)size : (uint64_t)4 << 30;
+  FILE *f = fopen("/sys/fs/cgroup/memory.max", "r");
+  if (f) {
+    unsigned long long v;
+    if (fscanf(f, "%llu", &v) == 1 && v > 0 && v < phys) phys = v;
+    fclose(f);
+  }
+  return phys / 2;
 }
 
 static void on_tick(uv_timer_t *t) { workers_tick(t->data); }
@@ -74,6 +92,9 @@ static void usage(FILE *f) {
              "  --import-cpu S  its CPU-time limit (default 60)\n"
              "  --import-timeout S  its wall-clock limit (default 90)\n"
              "  --import-jobs N  submissions read at once, more wait (default 2)\n"
+             "  --memory-budget BYTES  memory for films, scenes and image encodes: a submission\n"
+             "             that does not fit next to the jobs held is refused (default half the\n"
+             "             physical memory or the cgroup limit)\n"
              "  --tls-cert FILE --tls-key FILE  TLS on both ports (PEM): HTTPS for clients, and\n"
              "             workers must connect with --tls-ca\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
@@ -108,7 +129,7 @@ int main(int argc, char **argv) {
   const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
   double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0, rate_limit = DAEMON_RATE_LIMIT;
   const char *tls_cert = NULL, *tls_key = NULL;
-  uint64_t max_upload = DAEMON_MAX_UPLOAD;
+  uint64_t max_upload = DAEMON_MAX_UPLOAD, memory_budget = default_memory_budget();
   uint32_t max_jobs = DAEMON_MAX_JOBS, max_workers = DAEMON_MAX_WORKERS, max_connections = DAEMON_MAX_CONNECTIONS;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   /* The import child (import.c), started by the daemon itself. */
@@ -180,6 +201,16 @@ int main(int argc, char **argv) {
       }
       if (!strcmp(opt, "--import-cpu")) import_limits.cpu_s = sec;
       else import_limits.timeout_s = sec;
+    } else if (!strcmp(argv[i], "--memory-budget")) {
+      char *end;
+      const char *v = argv[++i];
+      unsigned long long b = strtoull(v, &end, 10);
+      /* At least 16 MiB: the daemon's own tables; at most 1 PiB. */
+      if (*end || v[0] < '0' || v[0] > '9' || b < (16ull << 20) || b > (1ull << 50)) {
+        fprintf(stderr, "ibpt-daemon: --memory-budget must be a decimal number of bytes from 16 MiB to 1 PiB\n");
+        return 2;
+      }
+      memory_budget = b;
     } else if (!strcmp(argv[i], "--rate-limit")) {
       char *end;
       double r = strtod(argv[++i], &end);
@@ -197,9 +228,18 @@ int main(int argc, char **argv) {
   static daemon_t d;
   memset(&d, 0, sizeof(d));
   signal(SIGPIPE, SIG_IGN);
+  /* Films, snapshots and images are large and short-lived: from 1 MiB up
+   * they get their own mappings, given back to the system when freed, so
+   * that the memory held is what --memory-budget counts (glibc's moving
+   * threshold would otherwise keep freed buffers of up to 32 MiB). */
+  mallopt(M_MMAP_THRESHOLD, 1 << 20);
+  /* Past a file-size limit a write fails with EFBIG (answered 507), rather
+   * than the signal killing the daemon. */
+  signal(SIGXFSZ, SIG_IGN);
   d.loop = uv_default_loop();
   d.rate_limit = rate_limit;
   d.max_upload = max_upload;
+  d.memory_budget = memory_budget;
   d.max_jobs = max_jobs;
   d.max_workers = max_workers;
   d.max_connections = max_connections;
@@ -275,8 +315,14 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
-  printf("ibpt-daemon http %s workers %s data %s%s\n", d.http_addr, d.workers_addr, d.data_dir,
-         d.tls_cert ? " tls" : "");
+  char addr_line[1024], addr_path[600];
+  snprintf(addr_line, sizeof(addr_line), "ibpt-daemon http %s workers %s data %s%s\n", d.http_addr,
+           d.workers_addr, d.data_dir, d.tls_cert ? " tls" : "");
+  /* Next to the tokens it leaves: who owns them (see IBPT_DAEMON_ADDR_FILE). */
+  snprintf(addr_path, sizeof(addr_path), "%s/%s", d.data_dir, IBPT_DAEMON_ADDR_FILE);
+  if (ibpt_file_write_atomic(addr_path, addr_line, strlen(addr_line)) != 0)
+    fprintf(stderr, "ibpt-daemon: cannot write %s (local clients will need --token)\n", addr_path);
+  fputs(addr_line, stdout);
   fflush(stdout);
   uv_timer_init(d.loop, &d.tick);
   d.tick.data = &d;
@@ -294,6 +340,7 @@ int main(int argc, char **argv) {
   /* h2o keeps timers of its own; close whatever is left and drain. */
   uv_walk(d.loop, on_walk_close, NULL);
   uv_run(d.loop, UV_RUN_DEFAULT);
+  remove(addr_path);
   auth_free(&d.auth);
   store_close(&d);
   if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);

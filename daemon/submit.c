@@ -50,13 +50,13 @@ void submit_prepare(submit_work_t *s) {
   s->err = 0;
   s->outcome = IMPORT_INTERNAL;
   if (ibpt_mkdir_p(s->dir) != 0) {
-    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot create %s: %s", s->dir, strerror(errno));
+    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot create %s: %s", s->dir, strerror(errno));
     return;
   }
   char path[1100];
   snprintf(path, sizeof(path), "%s/%s", s->dir, s->is_bundle ? ".upload" : "scene.json");
   if (ibpt_file_write_atomic(path, s->body, s->body_len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", path);
+    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
     return;
   }
   import_result_t r;
@@ -82,7 +82,7 @@ void submit_prepare(submit_work_t *s) {
   /* Kept for restarts. */
   snprintf(path, sizeof(path), "%s/scene.bin", s->dir);
   if (ibpt_file_write_atomic(path, r.blob, r.blob_len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, IBPT_EIO, "cannot write %s", path);
+    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
     s->outcome = IMPORT_INTERNAL;
     free(r.blob);
     return;

@@ -80,3 +80,10 @@ ibpt_test(test_import LABELS integration network
   LIBS ibpt_scene ibpt_client ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS ${IBPT_FARM_ARGS} ENV POCL_DEVICES=pthread TIMEOUT 600)
 target_include_directories(test_import PRIVATE ${CMAKE_SOURCE_DIR}/scene)
+
+# The HTTP side against hostile use (issue 9): image downloads, the memory
+# budget, the rate limiter, names, strict queries, disk errors.
+ibpt_test(test_daemon_http LABELS integration network
+  LIBS ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
+target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)

@@ -14,6 +14,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/time.h>
@@ -50,6 +52,7 @@ static inline int farm_start_daemon_argv(const char *bin, const char *log, char 
   if (pipe(fds) != 0) return -1;
   pid_t pid = fork();
   if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL); /* a test that aborts leaves no daemon behind */
     dup2(fds[1], 1);
     close(fds[0]);
     close(fds[1]);
@@ -93,6 +96,7 @@ static inline pid_t farm_start_worker(const char *bin, const char *workers_addr,
                                       const char *name, const char *log) {
   pid_t pid = fork();
   if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL); /* nor a worker */
     int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
     if (lf >= 0) {
       dup2(lf, 1);
@@ -142,10 +146,16 @@ static inline size_t farm_collect(char *p, size_t s, size_t n, void *u) {
 static const char *g_farm_token;
 static const char *g_farm_ca;
 
+static inline size_t farm_retry_after(char *p, size_t s, size_t n, void *u) {
+  if (s * n >= 12 && !strncasecmp(p, "Retry-After:", 12)) *(int *)u = 1;
+  return s * n;
+}
+
 /* One HTTP request; returns the status (or -1) and the body in *out
- * (caller frees out->data). */
-static inline long farm_http(const char *method, const char *url, const char *ctype, const void *body,
-                             size_t body_len, farm_buf_t *out) {
+ * (caller frees out->data); *retry_after (when not NULL) tells whether
+ * the reply had a Retry-After header. */
+static inline long farm_http_ex(const char *method, const char *url, const char *ctype, const void *body,
+                                size_t body_len, farm_buf_t *out, int *retry_after) {
   CURL *c = curl_easy_init();
   out->data = NULL;
   out->len = 0;
@@ -169,13 +179,23 @@ static inline long farm_http(const char *method, const char *url, const char *ct
   if (h) curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
   curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, farm_collect);
   curl_easy_setopt(c, CURLOPT_WRITEDATA, out);
-  curl_easy_setopt(c, CURLOPT_TIMEOUT, 60L);
+  if (retry_after) {
+    *retry_after = 0;
+    curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, farm_retry_after);
+    curl_easy_setopt(c, CURLOPT_HEADERDATA, retry_after);
+  }
+  curl_easy_setopt(c, CURLOPT_TIMEOUT, 300L);
   if (g_farm_ca) curl_easy_setopt(c, CURLOPT_CAINFO, g_farm_ca);
   long status = -1;
   if (curl_easy_perform(c) == CURLE_OK) curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &status);
   curl_slist_free_all(h);
   curl_easy_cleanup(c);
   return status;
+}
+
+static inline long farm_http(const char *method, const char *url, const char *ctype, const void *body,
+                             size_t body_len, farm_buf_t *out) {
+  return farm_http_ex(method, url, ctype, body, body_len, out, NULL);
 }
 
 /* GET of a JSON document; NULL on any failure. */

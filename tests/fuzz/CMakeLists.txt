@@ -90,3 +90,8 @@ ibpt_fuzz_target(mesh
   LIBS PkgConfig::ASSIMP m)
 set_tests_properties(fuzz_mesh_smoke PROPERTIES ENVIRONMENT
   "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan-assimp.supp")
+
+# The daemon's query strings and the UTF-8 checks of what it echoes.
+ibpt_fuzz_target(query
+  SOURCES ${CMAKE_SOURCE_DIR}/daemon/query.c ${CMAKE_SOURCE_DIR}/base/utf8.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon)
