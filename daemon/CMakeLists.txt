@@ -1,8 +1,12 @@
 # ibpt-daemon: the coordinator (libuv, h2o on the same loop, libarchive
 # for scene bundles, SQLite for jobs).
+# The state files' parsers, shared with test_state and the fuzz targets.
+add_library(ibpt_daemon_state STATIC state_file.c)
+target_include_directories(ibpt_daemon_state PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ibpt_daemon_state PUBLIC ibpt_base PRIVATE ibpt_scene_blob OpenSSL::Crypto m)
 add_executable(ibpt-daemon main.c jobs.c scheduler.c workers.c http.c images.c submit.c auth.c store.c bundle.c)
 target_compile_definitions(ibpt-daemon PRIVATE IBPT_VERSION="${PROJECT_VERSION}" H2O_USE_LIBUV=1)
-target_link_libraries(ibpt-daemon PRIVATE ibpt_scene ibpt_image ibpt_protocol ibpt_kernel_types
+target_link_libraries(ibpt-daemon PRIVATE ibpt_daemon_state ibpt_scene ibpt_image ibpt_protocol ibpt_kernel_types
   PkgConfig::H2O PkgConfig::LIBUV PkgConfig::ARCHIVE PkgConfig::SQLITE OpenSSL::SSL OpenSSL::Crypto
   PkgConfig::CJSON m)
 install(TARGETS ibpt-daemon RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

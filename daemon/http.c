@@ -162,6 +162,7 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON_AddNumberToObject(o, "time_limit", j->time_limit);
   cJSON_AddNumberToObject(o, "spp_pt", (double)j->merged[0]);
   cJSON_AddNumberToObject(o, "spp_lt", (double)j->merged[1]);
+  cJSON_AddNumberToObject(o, "inflight", j->inflight);
   double elapsed = job_elapsed(d, j);
   /* Running: over the last few seconds; finished: over the whole job. */
   double sps = j->state == JOB_RUNNING ? j->sps_recent : 0;
@@ -294,6 +295,7 @@ static void submit_after(uv_work_t *w, int status) {
   h2o_req_t *req = pending_take_req(p);
   (void)status;
   if (p->sub.err) {
+    /* submit_prepare removed the job's folder. */
     if (req)
       send_error(req, p->sub.err == IBPT_ETOOBIG ? 413 : 400, "%s", p->sub.diag.msg);
     free(p->sub.blob);
@@ -303,6 +305,7 @@ static void submit_after(uv_work_t *w, int status) {
     job_t *j = job_create(d, p->job_id, name, p->sub.blob, p->sub.blob_len, p->technique, p->ratio,
                           p->priority, p->spp, p->time_limit, p->seed, &diag);
     if (!j) {
+      store_remove_folder(d, p->sub.dir);
       if (req) send_error(req, 503, "%s", diag.msg);
     } else {
       fprintf(stderr, "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
@@ -401,7 +404,11 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
     free(p);
     return 0;
   }
-  p->job_id = ++d->next_job_id;
+  if (store_new_job_id(d, &p->job_id) != 0) {
+    p->token->p = NULL;
+    free(p);
+    return send_error(req, 503, "cannot record a new job id in the database");
+  }
   snprintf(p->sub.dir, sizeof(p->sub.dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)p->job_id);
   p->sub.body = malloc(req->entity.len);
   if (!p->sub.body) {
@@ -492,10 +499,10 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
   if (!b) return send_error(req, 503, "out of memory");
   size_t n = 0;
 #define OUT(...) n += (size_t)snprintf(b + n, n < cap ? cap - n : 0, __VA_ARGS__)
-  unsigned counts[6] = {0};
+  unsigned counts[JOB_STATES] = {0};
   for (job_t *j = d->jobs; j; j = j->next) counts[j->state]++;
   OUT("# HELP ibpt_jobs Jobs by state.\n# TYPE ibpt_jobs gauge\n");
-  for (int s = 0; s < 6; s++) OUT("ibpt_jobs{state=\"%s\"} %u\n", job_state_name((job_state_t)s), counts[s]);
+  for (int s = 0; s < JOB_STATES; s++) OUT("ibpt_jobs{state=\"%s\"} %u\n", job_state_name((job_state_t)s), counts[s]);
   unsigned nw = 0, busy = 0, idle = 0, failed = 0;
   for (worker_t *w = d->workers; w; w = w->next) {
     if (w->closing || !w->hello_done) continue;

@@ -11,6 +11,7 @@
 
 #include "ibpt/image.h"
 #include "internal.h"
+#include "state_file.h"
 
 
 image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j) {
@@ -81,7 +82,11 @@ static void final_work(uv_work_t *req) {
   char *slash = strrchr(dir, '/');
   if (slash) *slash = '\0';
   ibpt_mkdir_p(dir);
-  w->err = image_write_exr(w->snap, w->path, &w->diag);
+  char tmp[620];
+  snprintf(tmp, sizeof(tmp), "%s.tmp", w->path);
+  w->err = image_write_exr(w->snap, tmp, &w->diag);
+  if (!w->err && state_file_commit(tmp, w->path) != 0)
+    w->err = ibpt_diag_set(&w->diag, IBPT_EIO, "cannot make it durable: %s", strerror(errno));
 }
 
 static void final_after(uv_work_t *req, int status) {
@@ -100,7 +105,7 @@ void job_write_final_async(daemon_t *d, job_t *j) {
     free(w);
     return;
   }
-  snprintf(w->path, sizeof(w->path), "%s/final.exr", j->dir);
+  snprintf(w->path, sizeof(w->path), "%s/state/final.exr", j->dir);
   w->req.data = w;
   if (uv_queue_work(d->loop, &w->req, final_work, final_after) != 0) {
     image_snapshot_free(w->snap);

@@ -28,15 +28,14 @@
  * lost worker loses little and the time limit is kept. */
 #define DAEMON_ASSIGN_SECONDS 2.0
 #define DAEMON_INFLIGHT_PER_DEVICE 2 /* one running, one queued behind it */
-/* After a restart, how long a worker may take to hand in a result for an
- * assignment that was in flight (it reconnects with backoff up to 10 s). */
-#define DAEMON_ORPHAN_GRACE_MS 15000
 #define DAEMON_CHECKPOINT_MS 10000 /* default --checkpoint interval */
 /* Default --rate-limit: far above what a person or a dashboard sends, low
  * enough that one client cannot keep the loop busy. */
 #define DAEMON_RATE_LIMIT 5000.0
 
-typedef enum { JOB_QUEUED, JOB_PREPARING, JOB_RUNNING, JOB_DONE, JOB_CANCELLED, JOB_FAILED } job_state_t;
+/* JOB_FINISHING: ended, its final state being made durable (never stored). */
+typedef enum { JOB_QUEUED, JOB_PREPARING, JOB_RUNNING, JOB_DONE, JOB_CANCELLED, JOB_FAILED, JOB_FINISHING } job_state_t;
+#define JOB_STATES 7
 
 typedef struct range {
   uint32_t begin, count;
@@ -68,7 +67,6 @@ typedef struct assignment {
   uint32_t technique;
   uint32_t sample_begin, sample_count;
   uint64_t issued_ms;
-  uint64_t expires_ms; /* orphans (worker NULL) from a checkpoint: until then */
   struct assignment *next; /* in the daemon's list */
 } assignment_t;
 
@@ -130,6 +128,7 @@ struct job {
   int checkpoint_pending;
   uint64_t checkpointed_merged; /* merged[0] + merged[1] at the last checkpoint */
   double elapsed_before;        /* seconds rendered before a restart */
+  job_state_t end_state;        /* while JOB_FINISHING: the state it ends in */
   job_t *next;
 };
 
@@ -196,7 +195,7 @@ typedef struct {
 image_snapshot_t *image_snapshot(daemon_t *d, const job_t *j);
 void image_snapshot_free(image_snapshot_t *s);
 int image_write_exr(const image_snapshot_t *s, const char *path, ibpt_diag_t *diag);
-/* Writes data/jobs/<id>/final.exr in the thread pool. */
+/* Writes DATA/jobs/ID/state/final.exr (atomically) in the thread pool. */
 void job_write_final_async(daemon_t *d, job_t *j);
 
 
@@ -218,18 +217,31 @@ void worker_drop(worker_t *w, const char *why);
 void workers_close_all(daemon_t *d);
 
 /* store.c */
-int store_open(daemon_t *d, ibpt_diag_t *diag);
+/* Opens DATA/ibpt.db: 0, or IBPT_EIO with the reason (naming the file)
+ * when it is damaged, of another schema, or behind the job folders (empty
+ * or replaced); with `reset` such a database is moved aside and a new one
+ * started, the old job folders kept and their ids never reused. */
+int store_open(daemon_t *d, int reset, ibpt_diag_t *diag);
 void store_close(daemon_t *d);
 void store_put_job(daemon_t *d, const job_t *j);
-void store_put_meta(daemon_t *d, const char *key, uint64_t value);
-/* Checkpoints a job (sync: written before returning, for shutdown). */
-void store_checkpoint(daemon_t *d, job_t *j, int sync);
+/* 0 once the value is committed, or IBPT_EIO. */
+int store_put_meta(daemon_t *d, const char *key, uint64_t value);
+/* A new job id, committed to the database before it is returned (ids are
+ * never reused). 0 or IBPT_EIO. */
+int store_new_job_id(daemon_t *d, uint64_t *id);
+/* Ends a job: its state becomes JOB_FINISHING until its final checkpoint
+ * and image are durable, then `state` (in memory and in the database). */
+void store_job_end(daemon_t *d, job_t *j, job_state_t state);
+/* Checkpoints every unfinished job that changed (sync: every one, written
+ * before returning, for shutdown). */
 void store_checkpoint_all(daemon_t *d, int sync);
-/* Loads the jobs of the database; returns how many. */
+/* Deletes a forgotten job's row, then its folder (in the thread pool). */
+void store_forget_job(daemon_t *d, const job_t *j);
+/* Removes a folder tree in the thread pool (a rejected upload's). */
+void store_remove_folder(daemon_t *d, const char *path);
+/* Loads the jobs of the database, quarantining (failed, with the reason)
+ * those whose state files are not trusted; returns how many. */
 int store_load(daemon_t *d);
-/* scheduler.c: an assignment in flight at a checkpoint, after a restart. */
-void orphan_add(daemon_t *d, job_t *j, uint64_t id, uint32_t tech, uint32_t begin, uint32_t count,
-                uint64_t now);
 /* Seconds a job has been rendering, across restarts. */
 double job_elapsed(daemon_t *d, const job_t *j);
 

@@ -42,6 +42,8 @@ const char *job_state_name(job_state_t s) {
     return "cancelled";
   case JOB_FAILED:
     return "failed";
+  case JOB_FINISHING:
+    return "finishing";
   }
   return "unknown";
 }
@@ -52,9 +54,9 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   if (d->num_jobs >= d->max_jobs) {
     /* Forget the oldest finished job to make room, if there is one. */
     job_t **pp = NULL, **it;
-    for (it = &d->jobs; *it; it = &(*it)->next)
+    for (it = &d->jobs; *it && !pp; it = &(*it)->next)
       if ((*it)->state == JOB_DONE || (*it)->state == JOB_CANCELLED || (*it)->state == JOB_FAILED)
-        pp = it;
+        pp = it; /* the list is in age order: the oldest */
     if (!pp) {
       free(blob);
       ibpt_diag_set(diag, IBPT_ETOOBIG, "jobs: the daemon holds %u unfinished jobs, its cap (--max-jobs)",
@@ -62,6 +64,7 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
       return NULL;
     }
     job_t *old = *pp;
+    store_forget_job(d, old);
     *pp = old->next;
     free(old->blob);
     free(old->sum[0]);
@@ -130,9 +133,9 @@ static void free_holes(job_t *j) {
     }
 }
 
-/* Ends a job: drops its assignments (workers are told to cancel). */
+/* Ends a job: drops its assignments (workers are told to cancel); the
+ * state shows once the final sums and image are durable. */
 static void job_end(daemon_t *d, job_t *j, job_state_t state) {
-  j->state = state;
   j->finished_ms = daemon_now_ms(d);
   free_holes(j);
   for (assignment_t *a = d->assignments, *next; a; a = next) {
@@ -144,17 +147,16 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
   }
   fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
           job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
-  if (state == JOB_DONE || j->merged[0] + j->merged[1] > 0) job_write_final_async(d, j);
-  store_put_job(d, j);
-  store_checkpoint(d, j, 0);
+  store_job_end(d, j, state);
 }
 
 void job_cancel(daemon_t *d, job_t *j) {
-  if (j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED) return;
+  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING && j->state != JOB_PREPARING) return;
   job_end(d, j, JOB_CANCELLED);
 }
 
 void job_fail(daemon_t *d, job_t *j, const char *why) {
+  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING && j->state != JOB_PREPARING) return;
   snprintf(j->error, sizeof(j->error), "%s", why);
   job_end(d, j, JOB_FAILED);
 }

@@ -70,6 +70,9 @@ static void usage(FILE *f) {
              "  --max-connections N  HTTP connections (default 512)\n"
              "  --tls-cert FILE --tls-key FILE  TLS on both ports (PEM): HTTPS for clients, and\n"
              "             workers must connect with --tls-ca\n"
+             "  --reset-db  a damaged database, or one behind the job folders, is moved aside and\n"
+             "             a new one started (the old job folders are kept, not loaded); without it\n"
+             "             such a database stops the daemon\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
              "             token left in DATA/admin.token and DATA/worker.token)\n"
              "The chosen addresses are printed on the first line of standard output.\n");
@@ -104,11 +107,16 @@ int main(int argc, char **argv) {
   const char *tls_cert = NULL, *tls_key = NULL;
   uint64_t max_upload = DAEMON_MAX_UPLOAD;
   uint32_t max_jobs = DAEMON_MAX_JOBS, max_workers = DAEMON_MAX_WORKERS, max_connections = DAEMON_MAX_CONNECTIONS;
+  int reset_db = 0;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
       usage(stdout);
       return 0;
+    }
+    if (!strcmp(argv[i], "--reset-db")) {
+      reset_db = 1;
+      continue;
     }
     if (i + 1 >= argc) {
       fprintf(stderr, "ibpt-daemon: %s needs a value (see --help)\n", argv[i]);
@@ -212,7 +220,7 @@ int main(int argc, char **argv) {
   char host[256];
   int port;
   ibpt_diag_t diag = {{0}};
-  if (store_open(&d, &diag) != 0) {
+  if (store_open(&d, reset_db, &diag) != 0) {
     fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }

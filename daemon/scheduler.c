@@ -32,25 +32,6 @@ void assignment_remove(daemon_t *d, assignment_t *a) {
   free(a);
 }
 
-void orphan_add(daemon_t *d, job_t *j, uint64_t id, uint32_t tech, uint32_t begin, uint32_t count,
-                uint64_t now) {
-  assignment_t *a = calloc(1, sizeof(*a));
-  if (!a) {
-    job_return_range(j, tech, begin, count);
-    return;
-  }
-  a->id = id;
-  a->job = j;
-  a->technique = tech;
-  a->sample_begin = begin;
-  a->sample_count = count;
-  a->issued_ms = now;
-  a->expires_ms = now + DAEMON_ORPHAN_GRACE_MS;
-  a->next = d->assignments;
-  d->assignments = a;
-  j->inflight++;
-}
-
 static int job_wants_work(daemon_t *d, job_t *j) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return 0;
   if (j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit) return 0;

@@ -1,46 +1,40 @@
 /*
- * Persistence: jobs in SQLite (DATA/ibpt.db), each job's compiled scene in
- * DATA/jobs/ID/scene.bin, and its merged sums in DATA/jobs/ID/checkpoint.bin,
- * written atomically (write, fsync, rename, fsync of the folder) from a
- * snapshot taken on the loop. A checkpoint records the sums, the merged
- * counts and every sample range not merged yet (holes; assignments in
- * flight, listed as such; everything from next_sample on), so that a daemon restarted
- * after kill -9 hands out exactly the missing ranges: no index merged twice,
- * none skipped. Assignments in flight at the checkpoint come back as
- * orphans for a grace period, so that a worker holding a finished result
- * for one can still hand it in.
+ * Persistence: jobs in SQLite (DATA/ibpt.db), and per job two folders that
+ * never mix: DATA/jobs/ID/input/ holds the upload (the scene JSON or the
+ * unpacked bundle) and nothing else, DATA/jobs/ID/state/ holds the
+ * daemon's own files: the compiled scene (scene.bin), the checkpoint of
+ * merged sums and unmerged ranges (checkpoint.bin), the final image
+ * (final.exr). Every file is written atomically (write, fsync, rename,
+ * fsync of the folder) from a snapshot taken on the loop, and every state
+ * file is read back as outside bytes (state_file.c): a bad one quarantines
+ * its job (failed, with the reason), it never crashes the daemon.
+ *
+ * Ordering: a job's end becomes visible (in memory, hence the API, and in
+ * the database) only after its final checkpoint and image are durable; a
+ * crash in between restarts it as running, with its merged sums on disk,
+ * and it ends again at once. Job ids come from a counter made durable
+ * before an id is used and never below an existing job folder. A damaged
+ * database, or one that is behind the job folders (empty, replaced), stops
+ * the daemon unless --reset-db is given.
  */
+#include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <signal.h>
 #include <sqlite3.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "ibpt/scene.h"
 #include "internal.h"
+#include "state_file.h"
 
-#define CKPT_MAGIC 0x43504249u /* "IBPC" */
-#define CKPT_VERSION 1u
-/* Ranges a checkpoint may list per technique (holes and orphans). */
-#define CKPT_MAX_RANGES 65536u
-
-typedef struct {
-  uint32_t magic, version, width, height;
-  uint64_t merged[2];
-  uint32_t next_sample[2];
-  uint32_t num_ranges[2];
-  uint32_t num_orphans;
-  uint32_t pad;
-  uint64_t rays;
-  double device_seconds, elapsed;
-} ckpt_header_t;
-
-typedef struct {
-  uint64_t id;
-  uint32_t technique, begin, count, pad;
-} ckpt_orphan_t;
+/* The database's PRAGMA user_version: 2 is the jobs table of this layout
+ * (input/ and state/ folders); 0 with tables is the layout before it. */
+#define STORE_SCHEMA 2
 
 static int exec_sql(sqlite3 *db, const char *sql) {
   char *err = NULL;
@@ -53,42 +47,71 @@ static int exec_sql(sqlite3 *db, const char *sql) {
   return 0;
 }
 
-int store_open(daemon_t *d, ibpt_diag_t *diag) {
-  char path[600];
-  snprintf(path, sizeof(path), "%s/ibpt.db", d->data_dir);
-  sqlite3 *db;
-  if (sqlite3_open(path, &db) != SQLITE_OK) {
-    int err = ibpt_diag_set(diag, IBPT_EIO, "cannot open %s: %s", path, sqlite3_errmsg(db));
-    sqlite3_close(db);
-    return err;
+/* One integer from a query, or -1 when it fails. */
+static int64_t query_int(sqlite3 *db, const char *sql) {
+  sqlite3_stmt *st;
+  int64_t v = -1;
+  if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return -1;
+  if (sqlite3_step(st) == SQLITE_ROW) v = sqlite3_column_int64(st, 0);
+  sqlite3_finalize(st);
+  return v;
+}
+
+#define JOB_COLUMNS                                                                                          \
+  "id, name, state, technique, ratio_pt, ratio_lt, priority, spp_pt, spp_lt, time_limit, seed, created, error," \
+  " scene_hash"
+
+/* Checks a database that opened: integrity, schema, counter. Returns 0,
+ * or a reason in diag. */
+static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
+  sqlite3_stmt *st;
+  int ok = 0;
+  const char *why = "integrity_check failed";
+  if (sqlite3_prepare_v2(db, "PRAGMA integrity_check", -1, &st, NULL) == SQLITE_OK) {
+    ok = sqlite3_step(st) == SQLITE_ROW && !strcmp((const char *)sqlite3_column_text(st, 0), "ok");
+    sqlite3_finalize(st);
+  } else {
+    why = sqlite3_errmsg(db);
   }
-  if (exec_sql(db, "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL;"
-                   "CREATE TABLE IF NOT EXISTS jobs(id INTEGER PRIMARY KEY, name TEXT, state INTEGER,"
-                   " technique INTEGER, ratio_pt INTEGER, ratio_lt INTEGER, priority INTEGER,"
-                   " spp_pt INTEGER, spp_lt INTEGER, time_limit REAL, seed INTEGER, created TEXT,"
-                   " error TEXT, scene_hash TEXT);"
-                   "CREATE TABLE IF NOT EXISTS meta(key TEXT PRIMARY KEY, value INTEGER);") != 0) {
-    sqlite3_close(db);
-    return ibpt_diag_set(diag, IBPT_EIO, "cannot create the tables in %s", path);
+  if (!ok) return ibpt_diag_set(diag, IBPT_EIO, "database %s is damaged (%s)", path, why);
+  int64_t version = query_int(db, "PRAGMA user_version");
+  int64_t tables = query_int(db, "SELECT count(*) FROM sqlite_master WHERE type = 'table'");
+  if (version == 0 && tables == 0) {
+    if (exec_sql(db, "CREATE TABLE jobs(id INTEGER PRIMARY KEY, name TEXT, state INTEGER,"
+                     " technique INTEGER, ratio_pt INTEGER, ratio_lt INTEGER, priority INTEGER,"
+                     " spp_pt INTEGER, spp_lt INTEGER, time_limit REAL, seed INTEGER, created TEXT,"
+                     " error TEXT, scene_hash TEXT);"
+                     "CREATE TABLE meta(key TEXT PRIMARY KEY, value INTEGER);"
+                     "PRAGMA user_version = 2;") != 0)
+      return ibpt_diag_set(diag, IBPT_EIO, "cannot create the tables in %s", path);
+    return 0;
   }
-  d->db = db;
+  if (version != STORE_SCHEMA)
+    return ibpt_diag_set(diag, IBPT_EIO,
+                         "database %s has schema %lld, this daemon reads %d (a data folder of an older "
+                         "ibpt-daemon, whose uploads and state shared the job folders, is not loaded)",
+                         path, (long long)version, STORE_SCHEMA);
+  if (sqlite3_prepare_v2(db, "SELECT " JOB_COLUMNS " FROM jobs", -1, &st, NULL) != SQLITE_OK ||
+      (sqlite3_finalize(st), query_int(db, "SELECT count(*) FROM meta") < 0))
+    return ibpt_diag_set(diag, IBPT_EIO, "database %s: tables do not match schema %d", path, STORE_SCHEMA);
   return 0;
 }
 
-void store_close(daemon_t *d) {
-  if (d->db) sqlite3_close(d->db);
-  d->db = NULL;
-}
-
-void store_put_meta(daemon_t *d, const char *key, uint64_t value) {
-  if (!d->db) return;
-  sqlite3_stmt *st;
-  if (sqlite3_prepare_v2(d->db, "INSERT OR REPLACE INTO meta(key, value) VALUES(?, ?)", -1, &st, NULL) != SQLITE_OK)
-    return;
-  sqlite3_bind_text(st, 1, key, -1, SQLITE_STATIC);
-  sqlite3_bind_int64(st, 2, (sqlite3_int64)value);
-  sqlite3_step(st);
-  sqlite3_finalize(st);
+/* The largest numeric folder name under DATA/jobs, 0 if none. */
+static uint64_t max_job_folder(daemon_t *d) {
+  char path[600];
+  snprintf(path, sizeof(path), "%s/jobs", d->data_dir);
+  DIR *dir = opendir(path);
+  uint64_t max = 0;
+  if (!dir) return 0;
+  struct dirent *e;
+  while ((e = readdir(dir))) {
+    char *end;
+    unsigned long long id = strtoull(e->d_name, &end, 10);
+    if (e->d_name[0] >= '1' && e->d_name[0] <= '9' && !*end && id > max) max = id;
+  }
+  closedir(dir);
+  return max;
 }
 
 static uint64_t get_meta(daemon_t *d, const char *key) {
@@ -101,12 +124,102 @@ static uint64_t get_meta(daemon_t *d, const char *key) {
   return v;
 }
 
+static int open_db(daemon_t *d, const char *path, ibpt_diag_t *diag) {
+  sqlite3 *db;
+  if (sqlite3_open_v2(path, &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, NULL) != SQLITE_OK) {
+    int err = ibpt_diag_set(diag, IBPT_EIO, "cannot open the database %s: %s", path, sqlite3_errmsg(db));
+    sqlite3_close(db);
+    return err;
+  }
+  /* FULL: a commit (a job id, a job's end) is on disk when it returns. */
+  int err = exec_sql(db, "PRAGMA journal_mode=WAL; PRAGMA synchronous=FULL;") != 0
+                ? ibpt_diag_set(diag, IBPT_EIO, "database %s is damaged (cannot set its journal mode)", path)
+                : check_db(db, path, diag);
+  if (err) {
+    sqlite3_close(db);
+    return err;
+  }
+  d->db = db;
+  return 0;
+}
+
+/* --reset-db: the database and its journal are moved aside, by name. */
+static void move_db_aside(const char *path) {
+  char to[700];
+  long now = (long)time(NULL);
+  const char *suffix[] = {"", "-wal", "-shm"};
+  for (int i = 0; i < 3; i++) {
+    char from[700];
+    snprintf(from, sizeof(from), "%s%s", path, suffix[i]);
+    snprintf(to, sizeof(to), "%s.damaged-%ld%s", path, now, suffix[i]);
+    if (rename(from, to) == 0) fprintf(stderr, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
+  }
+}
+
+int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
+  char path[600];
+  snprintf(path, sizeof(path), "%s/ibpt.db", d->data_dir);
+  int err = open_db(d, path, diag);
+  uint64_t folders = max_job_folder(d);
+  if (!err && folders > get_meta(d, "next_job_id")) {
+    err = ibpt_diag_set(diag, IBPT_EIO,
+                        "database %s knows job ids up to %llu but the job folder %s/jobs/%llu exists: the "
+                        "database is empty, replaced or older than the job folders",
+                        path, (unsigned long long)get_meta(d, "next_job_id"), d->data_dir,
+                        (unsigned long long)folders);
+    store_close(d);
+  }
+  if (!err) return 0;
+  if (!reset) {
+    size_t n = strlen(diag->msg);
+    snprintf(diag->msg + n, sizeof(diag->msg) - n, "; not starting (--reset-db moves it aside and starts a new one)");
+    return err;
+  }
+  fprintf(stderr, "ibpt-daemon: %s\n", diag->msg);
+  move_db_aside(path);
+  err = open_db(d, path, diag);
+  if (err) return err;
+  /* The old jobs' folders stay, unloaded; their ids are never reused. */
+  store_put_meta(d, "next_job_id", folders);
+  fprintf(stderr, "ibpt-daemon: --reset-db: new database %s; job folders up to %llu are kept but not loaded\n",
+          path, (unsigned long long)folders);
+  return 0;
+}
+
+void store_close(daemon_t *d) {
+  if (d->db) sqlite3_close(d->db);
+  d->db = NULL;
+}
+
+int store_put_meta(daemon_t *d, const char *key, uint64_t value) {
+  if (!d->db) return IBPT_EIO;
+  sqlite3_stmt *st;
+  if (sqlite3_prepare_v2(d->db, "INSERT OR REPLACE INTO meta(key, value) VALUES(?, ?)", -1, &st, NULL) != SQLITE_OK)
+    return IBPT_EIO;
+  sqlite3_bind_text(st, 1, key, -1, SQLITE_STATIC);
+  sqlite3_bind_int64(st, 2, (sqlite3_int64)value);
+  int rc = sqlite3_step(st);
+  sqlite3_finalize(st);
+  if (rc != SQLITE_DONE) {
+    fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+    return IBPT_EIO;
+  }
+  return 0;
+}
+
+int store_new_job_id(daemon_t *d, uint64_t *id) {
+  uint64_t next = d->next_job_id + 1;
+  int err = store_put_meta(d, "next_job_id", next);
+  if (err) return err;
+  d->next_job_id = next;
+  *id = next;
+  return 0;
+}
+
 void store_put_job(daemon_t *d, const job_t *j) {
   if (!d->db) return;
   sqlite3_stmt *st;
-  const char *sql = "INSERT OR REPLACE INTO jobs(id, name, state, technique, ratio_pt, ratio_lt, priority,"
-                    " spp_pt, spp_lt, time_limit, seed, created, error, scene_hash)"
-                    " VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
+  const char *sql = "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
   if (sqlite3_prepare_v2(d->db, sql, -1, &st, NULL) != SQLITE_OK) return;
   sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
   sqlite3_bind_text(st, 2, j->name, -1, SQLITE_STATIC);
@@ -126,177 +239,313 @@ void store_put_job(daemon_t *d, const job_t *j) {
   sqlite3_finalize(st);
 }
 
-/* ---- checkpoints ---- */
+/* ---- checkpoints and job ends ---- */
+
+/* Test hook: IBPT_FAULT_FINISH=N kills the daemon (SIGKILL, as kill -9
+ * would) at step N of a job's end: 1 before anything is written, 2 once
+ * the final checkpoint is durable, 3 once the final image is, 4 once the
+ * database says the job ended. */
+static void fault_point(int step) {
+  const char *e = getenv("IBPT_FAULT_FINISH");
+  if (e && atoi(e) == step) raise(SIGKILL);
+}
 
 typedef struct {
   uv_work_t req;
   daemon_t *d;
   uint64_t job_id;
-  char path[700];
-  char *data;
-  size_t len;
+  int finish;        /* the job's end: its state once everything is durable */
+  job_state_t state;
+  char dir[600];     /* the job's state folder */
+  ibpt_buf_t ckpt;
+  image_snapshot_t *snap; /* finish: the final image */
   int err;
+  ibpt_diag_t diag;
 } ckpt_work_t;
 
 static void ckpt_work(uv_work_t *req) {
   ckpt_work_t *w = req->data;
-  w->err = ibpt_file_write_atomic(w->path, w->data, w->len);
+  char path[700], tmp[720];
+  snprintf(path, sizeof(path), "%s/checkpoint.bin", w->dir);
+  if (ibpt_mkdir_p(w->dir) != 0 || ibpt_file_write_atomic(path, w->ckpt.base, w->ckpt.len) != 0) {
+    w->err = ibpt_diag_set(&w->diag, IBPT_EIO, "cannot write %s: %s", path, strerror(errno));
+    return;
+  }
+  if (!w->finish) return;
+  fault_point(2);
+  if (w->snap) {
+    snprintf(path, sizeof(path), "%s/final.exr", w->dir);
+    snprintf(tmp, sizeof(tmp), "%s/final.exr.tmp", w->dir);
+    w->err = image_write_exr(w->snap, tmp, &w->diag);
+    if (!w->err && state_file_commit(tmp, path) != 0)
+      w->err = ibpt_diag_set(&w->diag, IBPT_EIO, "cannot make %s durable: %s", path, strerror(errno));
+    if (w->err) return;
+  }
+  fault_point(3);
 }
+
+static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state);
 
 static void ckpt_after(uv_work_t *req, int status) {
   ckpt_work_t *w = req->data;
-  job_t *j = job_find(w->d, w->job_id);
-  if (j) j->checkpoint_pending = 0;
-  if (status == 0 && w->err) fprintf(stderr, "ibpt-daemon: checkpoint %s failed: %s\n", w->path, strerror(errno));
-  free(w->data);
+  daemon_t *d = w->d;
+  job_t *j = job_find(d, w->job_id);
+  if (status == 0 && w->err) fprintf(stderr, "ibpt-daemon: job %llu: %s\n", (unsigned long long)w->job_id, w->diag.msg);
+  if (j) {
+    j->checkpoint_pending = 0;
+    if (w->finish) {
+      /* Only now is the end visible, in the API and in the database. */
+      if (w->err) {
+        snprintf(j->error, sizeof(j->error), "its final state could not be written: %.400s", w->diag.msg);
+        j->state = JOB_FAILED;
+      } else {
+        j->state = w->state;
+      }
+      store_put_job(d, j);
+      fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, job_state_name(j->state));
+      fault_point(4);
+    } else if (j->state == JOB_FINISHING) {
+      /* The end waited for this periodic checkpoint. */
+      ckpt_start(d, j, 1, j->end_state);
+    }
+  }
+  free(w->ckpt.base);
+  image_snapshot_free(w->snap);
   free(w);
 }
 
-/* Serialises a job's state on the loop; returns the buffer (malloc'ed). */
-static char *ckpt_snapshot(daemon_t *d, const job_t *j, size_t *len) {
-  uint32_t nr[2] = {0, 0}, no = 0;
+/* Serialises a job's state on the loop into a sealed checkpoint. */
+static int ckpt_snapshot(daemon_t *d, const job_t *j, int ended, ibpt_buf_t *out) {
+  state_ckpt_t c;
+  memset(&c, 0, sizeof(c));
+  c.job = (state_job_t){j->width, j->height, {j->ratio[0], j->ratio[1]}, {j->spp_target[0], j->spp_target[1]}};
+  uint32_t n[2] = {0, 0};
   for (int t = 0; t < 2; t++)
-    for (range_t *r = j->holes[t]; r; r = r->next) nr[t]++;
+    for (range_t *r = j->holes[t]; r; r = r->next) n[t]++;
   for (assignment_t *a = d->assignments; a; a = a->next)
-    if (a->job == j) no++;
-  if (nr[0] > CKPT_MAX_RANGES || nr[1] > CKPT_MAX_RANGES || no > CKPT_MAX_RANGES) return NULL;
-  size_t pixels = (size_t)j->width * j->height;
-  size_t n = sizeof(ckpt_header_t) + (size_t)(nr[0] + nr[1]) * 8 + (size_t)no * sizeof(ckpt_orphan_t) +
-             2 * pixels * 3 * sizeof(double);
-  char *b = malloc(n);
-  if (!b) return NULL;
-  ckpt_header_t h;
-  memset(&h, 0, sizeof(h));
-  h.magic = CKPT_MAGIC;
-  h.version = CKPT_VERSION;
-  h.width = j->width;
-  h.height = j->height;
-  for (int t = 0; t < 2; t++) {
-    h.merged[t] = j->merged[t];
-    h.next_sample[t] = j->next_sample[t];
-    h.num_ranges[t] = nr[t];
-  }
-  h.num_orphans = no;
-  h.rays = j->rays;
-  h.device_seconds = j->device_seconds;
-  h.elapsed = j->started_ms ? (double)(daemon_now_ms(d) - j->started_ms) / 1000.0 + j->elapsed_before : j->elapsed_before;
-  char *p = b;
-  memcpy(p, &h, sizeof(h));
-  p += sizeof(h);
-  for (uint32_t t = 0; t < 2; t++) {
-    for (range_t *r = j->holes[t]; r; r = r->next) {
-      memcpy(p, &r->begin, 4);
-      memcpy(p + 4, &r->count, 4);
-      p += 8;
+    if (a->job == j && a->technique < 2) n[a->technique]++;
+  if (n[0] > STATE_MAX_RANGES || n[1] > STATE_MAX_RANGES) return IBPT_ETOOBIG;
+  int err = 0;
+  for (int t = 0; t < 2 && !err; t++)
+    if (n[t] && !(c.ranges[t] = malloc((size_t)n[t] * 8))) err = IBPT_ENOMEM;
+  if (!err) {
+    for (int t = 0; t < 2; t++)
+      for (range_t *r = j->holes[t]; r; r = r->next) {
+        c.ranges[t][2 * c.num_ranges[t]] = r->begin;
+        c.ranges[t][2 * c.num_ranges[t]++ + 1] = r->count;
+      }
+    /* Assignments in flight are unmerged ranges like the holes: after a
+     * restart they are handed out again at once. */
+    for (assignment_t *a = d->assignments; a; a = a->next)
+      if (a->job == j && a->technique < 2) {
+        c.ranges[a->technique][2 * c.num_ranges[a->technique]] = a->sample_begin;
+        c.ranges[a->technique][2 * c.num_ranges[a->technique]++ + 1] = a->sample_count;
+      }
+    for (int t = 0; t < 2; t++) {
+      c.merged[t] = j->merged[t];
+      c.next_sample[t] = j->next_sample[t];
+      c.sum[t] = j->sum[t];
     }
+    c.ended = (uint32_t)ended;
+    c.rays = j->rays;
+    c.device_seconds = j->device_seconds;
+    c.elapsed = job_elapsed(d, j);
+    err = state_ckpt_encode(&c, out);
   }
-  for (assignment_t *a = d->assignments; a; a = a->next)
-    if (a->job == j) {
-      ckpt_orphan_t o = {a->id, a->technique, a->sample_begin, a->sample_count, 0};
-      memcpy(p, &o, sizeof(o));
-      p += sizeof(o);
-    }
-  memcpy(p, j->sum[0], pixels * 3 * sizeof(double));
-  p += pixels * 3 * sizeof(double);
-  memcpy(p, j->sum[1], pixels * 3 * sizeof(double));
-  *len = n;
-  return b;
+  free(c.ranges[0]);
+  free(c.ranges[1]);
+  return err;
 }
 
-void store_checkpoint(daemon_t *d, job_t *j, int sync) {
-  if (j->checkpoint_pending) return;
-  size_t len;
-  char *data = ckpt_snapshot(d, j, &len);
-  if (!data) return;
-  char path[700];
-  snprintf(path, sizeof(path), "%s/checkpoint.bin", j->dir);
-  j->checkpointed_merged = j->merged[0] + j->merged[1];
-  if (sync) {
-    /* At shutdown: written before the process exits. */
-    if (ibpt_file_write_atomic(path, data, len) != 0) fprintf(stderr, "ibpt-daemon: checkpoint %s failed\n", path);
-    free(data);
-    return;
-  }
+/* Queues a checkpoint (finish: the job's end, with its image) in the
+ * thread pool. Returns 0 or a code. */
+static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state) {
   ckpt_work_t *w = calloc(1, sizeof(*w));
-  if (!w) {
-    free(data);
-    return;
+  if (!w) return IBPT_ENOMEM;
+  int err = ckpt_snapshot(d, j, finish, &w->ckpt);
+  if (!err && finish && j->merged[0] + j->merged[1] > 0 && !(w->snap = image_snapshot(d, j))) err = IBPT_ENOMEM;
+  if (!err) {
+    w->d = d;
+    w->job_id = j->id;
+    w->finish = finish;
+    w->state = state;
+    snprintf(w->dir, sizeof(w->dir), "%s/state", j->dir);
+    w->req.data = w;
+    err = uv_queue_work(d->loop, &w->req, ckpt_work, ckpt_after) != 0 ? IBPT_EIO : 0;
   }
-  w->d = d;
-  w->job_id = j->id;
-  snprintf(w->path, sizeof(w->path), "%s", path);
-  w->data = data;
-  w->len = len;
-  w->req.data = w;
-  j->checkpoint_pending = 1;
-  if (uv_queue_work(d->loop, &w->req, ckpt_work, ckpt_after) != 0) {
-    j->checkpoint_pending = 0;
-    free(data);
+  if (err) {
+    free(w->ckpt.base);
+    image_snapshot_free(w->snap);
     free(w);
+    return err;
   }
+  j->checkpoint_pending = 1;
+  j->checkpointed_merged = j->merged[0] + j->merged[1];
+  return 0;
+}
+
+void store_job_end(daemon_t *d, job_t *j, job_state_t state) {
+  fault_point(1);
+  j->state = JOB_FINISHING;
+  j->end_state = state;
+  /* One writer of the job's files at a time: a periodic checkpoint in
+   * flight hands over to the end in its after-work callback. */
+  if (j->checkpoint_pending) return;
+  if (ckpt_start(d, j, 1, state) != 0) {
+    snprintf(j->error, sizeof(j->error), "its final state could not be written: out of memory");
+    j->state = JOB_FAILED;
+    store_put_job(d, j);
+  }
+}
+
+/* At shutdown: written before the process exits. */
+static void ckpt_sync(daemon_t *d, job_t *j) {
+  ibpt_buf_t b;
+  char dir[600], path[700];
+  snprintf(dir, sizeof(dir), "%s/state", j->dir);
+  snprintf(path, sizeof(path), "%s/checkpoint.bin", dir);
+  if (ckpt_snapshot(d, j, 0, &b) != 0 || ibpt_mkdir_p(dir) != 0 || ibpt_file_write_atomic(path, b.base, b.len) != 0)
+    fprintf(stderr, "ibpt-daemon: checkpoint %s failed\n", path);
+  free(b.base);
 }
 
 void store_checkpoint_all(daemon_t *d, int sync) {
-  for (job_t *j = d->jobs; j; j = j->next)
-    if ((j->state == JOB_RUNNING || j->state == JOB_QUEUED) &&
-        (sync || j->merged[0] + j->merged[1] != j->checkpointed_merged))
-      store_checkpoint(d, j, sync);
+  for (job_t *j = d->jobs; j; j = j->next) {
+    if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) continue;
+    if (j->checkpoint_pending || (!sync && j->merged[0] + j->merged[1] == j->checkpointed_merged)) continue;
+    if (sync) ckpt_sync(d, j);
+    else ckpt_start(d, j, 0, j->state);
+  }
   store_put_meta(d, "next_assignment_id", d->next_assignment_id + 1000000);
-  store_put_meta(d, "next_job_id", d->next_job_id);
 }
 
-/* Restores a job's counts, sums and unmerged ranges; 0 if there was no
- * usable checkpoint (the job starts from nothing). */
-static int load_checkpoint(daemon_t *d, job_t *j) {
-  char path[700];
-  snprintf(path, sizeof(path), "%s/checkpoint.bin", j->dir);
-  ibpt_buf_t b;
-  ibpt_diag_t diag;
-  size_t pixels = (size_t)j->width * j->height;
-  if (ibpt_file_read(path, sizeof(ckpt_header_t) + 2 * CKPT_MAX_RANGES * 8 + CKPT_MAX_RANGES * sizeof(ckpt_orphan_t) +
-                          2 * pixels * 3 * sizeof(double), &b, &diag) != 0)
-    return 0;
-  ckpt_header_t h;
-  int ok = b.len >= sizeof(h);
-  if (ok) memcpy(&h, b.base, sizeof(h));
-  ok = ok && h.magic == CKPT_MAGIC && h.version == CKPT_VERSION && h.width == j->width && h.height == j->height &&
-       h.num_ranges[0] <= CKPT_MAX_RANGES && h.num_ranges[1] <= CKPT_MAX_RANGES && h.num_orphans <= CKPT_MAX_RANGES;
-  size_t need = ok ? sizeof(h) + (size_t)(h.num_ranges[0] + h.num_ranges[1]) * 8 +
-                         (size_t)h.num_orphans * sizeof(ckpt_orphan_t) + 2 * pixels * 3 * sizeof(double)
-                   : 0;
-  if (!ok || b.len != need) {
-    fprintf(stderr, "ibpt-daemon: job %llu: checkpoint %s is damaged; the job starts over\n",
-            (unsigned long long)j->id, path);
-    free(b.base);
-    return 0;
+/* ---- forgetting ---- */
+
+static void tree_work(uv_work_t *req) {
+  char *path = req->data;
+  if (state_tree_remove(path) != 0) fprintf(stderr, "ibpt-daemon: cannot remove %s: %s\n", path, strerror(errno));
+}
+
+static void tree_after(uv_work_t *req, int status) {
+  (void)status;
+  free(req->data);
+  free(req);
+}
+
+void store_remove_folder(daemon_t *d, const char *path) {
+  uv_work_t *req = malloc(sizeof(*req));
+  char *copy = strdup(path);
+  if (!req || !copy || (req->data = copy, uv_queue_work(d->loop, req, tree_work, tree_after) != 0)) {
+    if (copy) state_tree_remove(copy);
+    free(copy);
+    free(req);
   }
-  const char *p = b.base + sizeof(h);
+}
+
+void store_forget_job(daemon_t *d, const job_t *j) {
+  sqlite3_stmt *st;
+  if (d->db && sqlite3_prepare_v2(d->db, "DELETE FROM jobs WHERE id = ?", -1, &st, NULL) == SQLITE_OK) {
+    sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
+    if (sqlite3_step(st) != SQLITE_DONE) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+    sqlite3_finalize(st);
+  }
+  /* The row first: a crash in between leaves a folder without a row, which
+   * the next start removes. */
+  store_remove_folder(d, j->dir);
+}
+
+/* ---- loading ---- */
+
+/* A job whose state files cannot be trusted: kept, failed, with the reason. */
+static void quarantine(daemon_t *d, job_t *j, const char *what, const char *why) {
+  snprintf(j->error, sizeof(j->error), "quarantined: %s: %.400s", what, why);
+  fprintf(stderr, "ibpt-daemon: job %llu %s\n", (unsigned long long)j->id, j->error);
   for (int t = 0; t < 2; t++) {
-    j->merged[t] = h.merged[t];
-    j->next_sample[t] = h.next_sample[t];
-    for (uint32_t i = 0; i < h.num_ranges[t]; i++, p += 8) {
-      uint32_t begin, count;
-      memcpy(&begin, p, 4);
-      memcpy(&count, p + 4, 4);
-      job_return_range(j, (uint32_t)t, begin, count);
+    memset(j->sum[t], 0, (size_t)j->width * j->height * 3 * sizeof(double));
+    j->merged[t] = 0;
+  }
+  j->state = JOB_FAILED;
+  j->finished_ms = daemon_now_ms(d);
+  store_put_job(d, j);
+}
+
+/* A job whose scene cannot be loaded has no film: a bare record. */
+static job_t *quarantine_bare(daemon_t *d, uint64_t id, const char *name, const char *why) {
+  job_t *j = calloc(1, sizeof(*j));
+  if (!j) return NULL;
+  j->id = id;
+  snprintf(j->name, sizeof(j->name), "%s", name && *name ? name : "job");
+  snprintf(j->dir, sizeof(j->dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)id);
+  j->sum[0] = calloc(1, sizeof(double));
+  j->sum[1] = calloc(1, sizeof(double));
+  job_t **it = &d->jobs;
+  while (*it) it = &(*it)->next;
+  *it = j;
+  d->num_jobs++;
+  quarantine(d, j, "scene.bin", why);
+  return j;
+}
+
+/* Restores a job's counts, sums and unmerged ranges from its checkpoint.
+ * Returns 0 (restored, or none yet: the job starts from nothing), or
+ * IBPT_EFORMAT with the reason. */
+static int load_checkpoint(job_t *j, job_state_t state, ibpt_diag_t *diag) {
+  char path[700];
+  snprintf(path, sizeof(path), "%s/state/checkpoint.bin", j->dir);
+  ibpt_buf_t b;
+  if (access(path, F_OK) != 0 && errno == ENOENT) {
+    if (state == JOB_DONE) return ibpt_diag_set(diag, IBPT_EFORMAT, "done, but it has no checkpoint");
+    return 0;
+  }
+  int err = ibpt_file_read(path, state_ckpt_max_bytes(j->width, j->height), &b, diag);
+  if (err) return ibpt_diag_set(diag, IBPT_EFORMAT, "%.400s", diag->msg);
+  state_job_t e = {j->width, j->height, {j->ratio[0], j->ratio[1]}, {j->spp_target[0], j->spp_target[1]}};
+  state_ckpt_t c;
+  err = state_ckpt_parse(b.base, b.len, &e, &c, diag);
+  if (!err && state == JOB_DONE && !c.ended) err = ibpt_diag_set(diag, IBPT_EFORMAT, "done, but not ended");
+  for (int t = 0; t < 2 && !err; t++)
+    if (state == JOB_DONE && j->time_limit <= 0 && j->ratio[t] && c.merged[t] != j->spp_target[t])
+      err = ibpt_diag_set(diag, IBPT_EFORMAT, "done with %llu of %u samples", (unsigned long long)c.merged[t],
+                          j->spp_target[t]);
+  if (!err) {
+    for (int t = 0; t < 2; t++) {
+      j->merged[t] = c.merged[t];
+      j->next_sample[t] = c.next_sample[t];
+      state_ckpt_sums(&c, t, j->sum[t]);
+      /* Unmerged ranges go back to the holes at once: a result for one of
+       * them from before the restart names an assignment this daemon does
+       * not know, and is dropped. */
+      for (uint32_t i = 0; i < c.num_ranges[t]; i++)
+        job_return_range(j, (uint32_t)t, c.ranges[t][2 * i], c.ranges[t][2 * i + 1]);
     }
+    j->rays = c.rays;
+    j->device_seconds = c.device_seconds;
+    j->elapsed_before = c.elapsed;
+    j->checkpointed_merged = j->merged[0] + j->merged[1];
   }
-  /* Assignments in flight at the checkpoint come back as orphans: a worker
-   * may still hand one in; unclaimed, its range returns to the holes. */
-  uint64_t now = daemon_now_ms(d);
-  for (uint32_t i = 0; i < h.num_orphans; i++, p += sizeof(ckpt_orphan_t)) {
-    ckpt_orphan_t o;
-    memcpy(&o, p, sizeof(o));
-    orphan_add(d, j, o.id, o.technique, o.begin, o.count, now);
-  }
-  memcpy(j->sum[0], p, pixels * 3 * sizeof(double));
-  memcpy(j->sum[1], p + pixels * 3 * sizeof(double), pixels * 3 * sizeof(double));
-  j->rays = h.rays;
-  j->device_seconds = h.device_seconds;
-  j->elapsed_before = h.elapsed;
-  j->checkpointed_merged = j->merged[0] + j->merged[1];
+  state_ckpt_free(&c);
   free(b.base);
-  return 1;
+  return err;
+}
+
+/* Removes the job folders the database has no row for (a submission cut
+ * off by a crash, a forgotten job whose folder outlived its row). */
+static void sweep_folders(daemon_t *d) {
+  char path[600];
+  snprintf(path, sizeof(path), "%s/jobs", d->data_dir);
+  DIR *dir = opendir(path);
+  if (!dir) return;
+  struct dirent *e;
+  while ((e = readdir(dir))) {
+    char *end;
+    unsigned long long id = strtoull(e->d_name, &end, 10);
+    if (e->d_name[0] < '1' || e->d_name[0] > '9' || *end || id > d->next_job_id || job_find(d, id)) continue;
+    char sub[900];
+    snprintf(sub, sizeof(sub), "%s/%s", path, e->d_name);
+    fprintf(stderr, "ibpt-daemon: removing %s: no job of the database owns it\n", sub);
+    state_tree_remove(sub);
+  }
+  closedir(dir);
 }
 
 int store_load(daemon_t *d) {
@@ -304,27 +553,37 @@ int store_load(daemon_t *d) {
   d->next_assignment_id = get_meta(d, "next_assignment_id");
   uint64_t next_job = get_meta(d, "next_job_id");
   sqlite3_stmt *st;
-  const char *sql = "SELECT id, name, state, technique, ratio_pt, ratio_lt, priority, spp_pt, spp_lt,"
-                    " time_limit, seed, created, error FROM jobs ORDER BY id";
-  if (sqlite3_prepare_v2(d->db, sql, -1, &st, NULL) != SQLITE_OK) return -1;
+  if (sqlite3_prepare_v2(d->db, "SELECT " JOB_COLUMNS " FROM jobs ORDER BY id", -1, &st, NULL) != SQLITE_OK) return -1;
   int n = 0;
   while (sqlite3_step(st) == SQLITE_ROW) {
     uint64_t id = (uint64_t)sqlite3_column_int64(st, 0);
     if (id > next_job) next_job = id;
-    char dir[600], path[700];
-    snprintf(dir, sizeof(dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)id);
-    snprintf(path, sizeof(path), "%s/scene.bin", dir);
-    ibpt_buf_t blob;
-    ibpt_diag_t diag;
-    if (ibpt_file_read(path, IBPT_SCENE_BLOB_MAX, &blob, &diag) != 0 ||
-        ibpt_scene_validate(blob.base, blob.len, &diag) != 0) {
-      fprintf(stderr, "ibpt-daemon: job %llu: %s; skipped\n", (unsigned long long)id, diag.msg);
+    const char *name = (const char *)sqlite3_column_text(st, 1);
+    job_state_t state = (job_state_t)sqlite3_column_int(st, 2);
+    char path[700];
+    snprintf(path, sizeof(path), "%s/jobs/%llu/state/scene.bin", d->data_dir, (unsigned long long)id);
+    ibpt_buf_t file, blob = {0};
+    ibpt_diag_t diag = {{0}};
+    int err = ibpt_file_read(path, (size_t)IBPT_SCENE_BLOB_MAX + STATE_HEADER_BYTES, &file, &diag);
+    if (!err) {
+      err = state_scene_parse(file.base, file.len, &blob, &diag);
+      free(file.base);
+    }
+    const char *hash = (const char *)sqlite3_column_text(st, 13);
+    char got[65];
+    if (!err) {
+      ibpt_sha256_hex(blob.base, blob.len, got);
+      if (!hash || strcmp(hash, got))
+        err = ibpt_diag_set(&diag, IBPT_EFORMAT, "its SHA-256 %.16s... is not the job's %.16s...", got,
+                            hash ? hash : "");
+    }
+    if (err) {
       free(blob.base);
+      if (quarantine_bare(d, id, name, diag.msg)) n++;
       continue;
     }
     uint32_t ratio[2] = {(uint32_t)sqlite3_column_int(st, 4), (uint32_t)sqlite3_column_int(st, 5)};
     int tech = sqlite3_column_int(st, 3);
-    const char *name = (const char *)sqlite3_column_text(st, 1);
     ibpt_diag_t cdiag;
     job_t *j = job_create(d, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
                           sqlite3_column_int(st, 6), 0, sqlite3_column_double(st, 9),
@@ -338,17 +597,25 @@ int store_load(daemon_t *d) {
     if (created) snprintf(j->created_iso, sizeof(j->created_iso), "%s", created);
     const char *error = (const char *)sqlite3_column_text(st, 12);
     if (error) snprintf(j->error, sizeof(j->error), "%s", error);
-    job_state_t state = (job_state_t)sqlite3_column_int(st, 2);
-    load_checkpoint(d, j);
-    if (state == JOB_RUNNING || state == JOB_QUEUED || state == JOB_PREPARING) {
-      j->state = JOB_QUEUED; /* runs again when a device asks */
+    n++;
+    if (!strncmp(j->error, "quarantined: ", 13)) {
+      j->state = JOB_FAILED; /* stays as it was found */
+      j->finished_ms = daemon_now_ms(d);
+      continue;
+    }
+    if (load_checkpoint(j, state, &diag) != 0) {
+      quarantine(d, j, "checkpoint.bin", diag.msg);
+      continue;
+    }
+    if (state == JOB_RUNNING || state == JOB_QUEUED || state == JOB_PREPARING || state == JOB_FINISHING) {
+      j->state = JOB_QUEUED; /* runs again when a device asks, or ends at once if it has everything */
     } else {
       j->state = state;
       j->finished_ms = daemon_now_ms(d);
     }
-    n++;
   }
   sqlite3_finalize(st);
   if (next_job > d->next_job_id) d->next_job_id = next_job;
+  sweep_folders(d);
   return n;
 }

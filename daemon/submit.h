@@ -26,8 +26,10 @@ typedef struct {
   ibpt_diag_t diag;
 } submit_work_t;
 
-/* Writes the upload into s->dir, reads and compiles the scene. Runs in
- * the thread pool; touches nothing but `s` and the job's folder. */
+/* Writes the upload into s->dir/input, reads and compiles the scene and
+ * seals it into s->dir/state/scene.bin. On failure (s->err) the job's
+ * folder is removed. Runs in the thread pool; touches nothing but `s` and
+ * the job's folder. */
 void submit_prepare(submit_work_t *s);
 
 #endif

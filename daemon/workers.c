@@ -445,13 +445,6 @@ void workers_tick(daemon_t *d) {
     else if (w->hello_done && now - w->last_seen_ms > DAEMON_WORKER_TIMEOUT_MS)
       worker_drop(w, "stopped answering heartbeats");
   }
-  /* Orphans nobody claimed: their ranges go back to be handed out. */
-  for (assignment_t *a = d->assignments, *next; a; a = next) {
-    next = a->next;
-    if (a->worker || now < a->expires_ms) continue;
-    job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
-    assignment_remove(d, a);
-  }
   for (job_t *j = d->jobs; j; j = j->next) job_check_finished(d, j);
   scheduler_run(d);
 }

@@ -40,7 +40,7 @@ cmake --build build-asan -j"$jobs"
 run_ctest build-asan
 echo "== fuzz targets (bounded time, clang libFuzzer)"
 CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_FUZZ=ON > /dev/null
-cmake --build build-fuzz -j"$jobs" --target fuzz_scene fuzz_frame fuzz_bundle
+cmake --build build-fuzz -j"$jobs" --target fuzz_scene fuzz_frame fuzz_bundle fuzz_checkpoint fuzz_state_scene
 run_ctest build-fuzz -R '^fuzz_'
 echo "all runs: $passed passed, $failed failed"
 [ "$failed" -eq 0 ]

@@ -97,12 +97,10 @@ static inline pid_t farm_start_worker(const char *bin, const char *workers_addr,
   return pid;
 }
 
-/* Sends `sig` and waits up to 30 s for the process to exit (then kills
- * it). Returns its exit status, or -1 if it had to be killed. */
-static inline int farm_stop(pid_t pid, int sig) {
-  if (pid <= 0) return -1;
-  kill(pid, sig);
-  for (int i = 0; i < 300; i++) {
+/* Waits up to `secs` for the process to exit (then kills it). Returns its
+ * exit status (128 + N for signal N), or -1 if it had to be killed. */
+static inline int farm_wait_exit(pid_t pid, double secs) {
+  for (int i = 0; i < (int)(secs * 10); i++) {
     int st;
     if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
     usleep(100000);
@@ -110,6 +108,14 @@ static inline int farm_stop(pid_t pid, int sig) {
   kill(pid, SIGKILL);
   waitpid(pid, NULL, 0);
   return -1;
+}
+
+/* Sends `sig` and waits up to 30 s for the process to exit (then kills
+ * it). Returns its exit status, or -1 if it had to be killed. */
+static inline int farm_stop(pid_t pid, int sig) {
+  if (pid <= 0) return -1;
+  kill(pid, sig);
+  return farm_wait_exit(pid, 30);
 }
 
 typedef struct {

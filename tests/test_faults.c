@@ -11,9 +11,12 @@
  * the job still finishes with exact counts; with only failing devices left
  * a job ends as failed, with the reason.
  */
+#include <dirent.h>
 #include <math.h>
 
 #include "farm_util.h"
+#include "ibpt/base.h"
+#include "state_file.h"
 #include "ibpt/image.h"
 #include "render_util.h"
 #include "test_util.h"
@@ -62,12 +65,14 @@ static void start_worker(int i) {
   g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
 }
 
-/* The job's JSON, or NULL while the daemon is down. */
-static cJSON *job_get(const char *id) {
+/* The job's JSON from a daemon, or NULL while it is down. */
+static cJSON *job_get_at(const daemon_proc_t *d, const char *id) {
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
-  return farm_get_json(g_d.http, path);
+  return farm_get_json(d->http, path);
 }
+
+static cJSON *job_get(const char *id) { return job_get_at(&g_d, id); }
 
 static char *submit(int spp, int size) {
   char path[1024], url[1400];
@@ -96,6 +101,152 @@ static cJSON *wait_end(const char *id) {
       cJSON_Delete(s);
     }
     usleep(100000);
+  }
+}
+
+
+/* The job's EXR from the daemon against a clean local render of the same
+ * sample indices (cornell-caustic, ibpt, `spp` of each technique): every
+ * tile agrees and the image is not black. */
+static void check_image(const char *id, int size, int spp, int seed, const char *what) {
+  char url[400], path[1024];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  farm_buf_t img;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
+  snprintf(path, sizeof(path), "%s/final.exr", g_dir);
+  FILE *f = fopen(path, "wb");
+  fwrite(img.data, 1, img.len, f);
+  fclose(f);
+  free(img.data);
+  int w, h, spt, slt;
+  float *farm;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &w, &h, &farm, &diag), 0);
+  ASSERT_EQ_INT(w, size);
+  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", &spt, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_lt", &slt, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(spt, spp);
+  ASSERT_EQ_INT(slt, spp);
+  double mean = 0;
+  for (size_t i = 0; i < (size_t)size * size * 3; i++) mean += farm[i];
+  ASSERT(mean > 0);
+  ibpt_device_t *devs[2];
+  int ndev = open_test_devices(devs, 2);
+  ASSERT(ndev >= 1);
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, (uint32_t)size, (uint32_t)size, &blob), 0);
+  ibpt_render_result_t r;
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, (uint32_t)spp, (uint32_t)seed, &r), 0);
+  float *clean = malloc(sizeof(float) * (size_t)size * size * 3);
+  ibpt_render_result_image(&r, clean, NULL, NULL);
+  ASSERT(tiles_agree(farm, clean, size, 1e-4, what));
+  free(farm);
+  free(clean);
+  ibpt_render_result_free(&r);
+  free(blob.base);
+  for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+}
+
+/* Class: in-flight ranges frozen after a restart (issue 9, item 13). The
+ * daemon and both workers are killed while assignments are in flight; the
+ * restarted daemon, with no worker that could hand anything in, must hold
+ * no assignment of the job: its unmerged ranges are holes at once. Then the
+ * job finishes with exact counts. */
+static void test_orphans_not_frozen(void) {
+  char *id = submit(400, 96);
+  double t0 = farm_now();
+  for (;;) {
+    ASSERT(farm_now() - t0 < 120);
+    cJSON *s = job_get(id);
+    double spp = s ? farm_num(s, "spp_pt") + farm_num(s, "spp_lt") : 0;
+    cJSON_Delete(s);
+    if (spp >= 8) break;
+    usleep(50000);
+  }
+  usleep(1000000); /* checkpoints (every 0.5 s) taken with assignments in flight */
+  farm_stop(g_d.pid, SIGKILL);
+  farm_stop(g_w[0], SIGKILL);
+  farm_stop(g_w[1], SIGKILL);
+  start_daemon(1);
+  cJSON *s = NULL;
+  for (int i = 0; i < 200 && !s; i++) {
+    s = job_get(id);
+    if (!s) usleep(50000);
+  }
+  ASSERT(s != NULL);
+  printf("restart with assignments in flight: job %s, %.0f + %.0f spp, %.0f in flight (no worker connected)\n",
+         farm_str(s, "state"), farm_num(s, "spp_pt"), farm_num(s, "spp_lt"), farm_num(s, "inflight"));
+  ASSERT(!strcmp(farm_str(s, "state"), "queued"));
+  ASSERT_EQ_INT(farm_num(s, "inflight"), 0);
+  cJSON_Delete(s);
+  start_worker(0);
+  start_worker(1);
+  s = wait_end(id);
+  ASSERT(!strcmp(farm_str(s, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(s, "spp_pt"), 400);
+  ASSERT_EQ_INT(farm_num(s, "spp_lt"), 400);
+  cJSON_Delete(s);
+  free(id);
+}
+
+/* Class: a job visible as done before its final state is durable (issue
+ * 9, item 3). The daemon is killed (SIGKILL, through the IBPT_FAULT_FINISH
+ * hook) at every step of a job's end, and by polling at moments during the
+ * end of a large film; after a restart a job that says done has exactly
+ * its counts and the image of what was merged. */
+static void test_finish_kill_offsets(void) {
+  struct {
+    int size, spp, step;
+  } cases[] = {{32, 4, 1}, {32, 4, 2}, {32, 4, 3}, {32, 4, 4}, {1024, 1, 2}, {1024, 1, 3},
+               {1024, 1, 0}, {1024, 1, 0}};
+  for (size_t k = 0; k < sizeof(cases) / sizeof(cases[0]); k++) {
+    ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+    char step[8];
+    snprintf(step, sizeof(step), "%d", cases[k].step);
+    if (cases[k].step) setenv("IBPT_FAULT_FINISH", step, 1);
+    start_daemon(1);
+    unsetenv("IBPT_FAULT_FINISH");
+    char *id = NULL;
+    for (int i = 0; i < 100 && !id; i++) {
+      cJSON *h = farm_get_json(g_d.http, "/api/v1/jobs");
+      if (h) id = submit(cases[k].spp, cases[k].size);
+      cJSON_Delete(h);
+      if (!id) usleep(100000);
+    }
+    ASSERT(id != NULL);
+    int st;
+    if (cases[k].step) {
+      st = farm_wait_exit(g_d.pid, 180);
+    } else {
+      /* No hook: kill -9 at a random moment once every sample is merged
+       * (the end's writes of a 1024x1024 film take a while). */
+      double t0 = farm_now();
+      for (;;) {
+        ASSERT(farm_now() - t0 < 180);
+        cJSON *s = job_get(id);
+        int all = s && farm_num(s, "spp_pt") + farm_num(s, "spp_lt") >= 2 * cases[k].spp;
+        cJSON_Delete(s);
+        if (all) break;
+        usleep(20000);
+      }
+      usleep((useconds_t)(urand() * 300000));
+      st = farm_stop(g_d.pid, SIGKILL);
+    }
+    printf("%dx%d, kill at %s%d: daemon status %d; restarting\n", cases[k].size, cases[k].size,
+           cases[k].step ? "end step " : "random moment ", cases[k].step, st);
+    ASSERT_EQ_INT(st, 128 + SIGKILL);
+    start_daemon(1);
+    cJSON *s = wait_end(id);
+    ASSERT(!strcmp(farm_str(s, "state"), "done"));
+    ASSERT_EQ_INT(farm_num(s, "spp_pt"), cases[k].spp);
+    ASSERT_EQ_INT(farm_num(s, "spp_lt"), cases[k].spp);
+    cJSON_Delete(s);
+    char what[96];
+    snprintf(what, sizeof(what), "%dx%d killed at %s%d", cases[k].size, cases[k].size,
+             cases[k].step ? "end step " : "random moment ", cases[k].step);
+    check_image(id, cases[k].size, cases[k].spp, 9, what);
+    free(id);
   }
 }
 
@@ -146,6 +297,297 @@ static void test_device_faults(void) {
   cJSON_Delete(s);
   free(id);
   farm_stop(bad, SIGTERM);
+}
+
+
+/* ---- disk and database (issue 9, items 2 and 10) ---- */
+
+/* Appends one regular file to a ustar archive in *t. */
+static void tar_add(farm_buf_t *t, const char *name, const void *data, size_t len) {
+  size_t blocks = 512 + (len + 511) / 512 * 512;
+  t->data = realloc(t->data, t->len + blocks + 1024);
+  ASSERT(t->data != NULL);
+  unsigned char *h = (unsigned char *)t->data + t->len;
+  memset(h, 0, blocks);
+  snprintf((char *)h, 100, "%s", name);
+  memcpy(h + 100, "0000644", 8);
+  memcpy(h + 108, "0000000", 8);
+  memcpy(h + 116, "0000000", 8);
+  snprintf((char *)h + 124, 12, "%011o", (unsigned)len);
+  memcpy(h + 136, "00000000000", 12);
+  h[156] = '0';
+  memcpy(h + 257, "ustar", 6);
+  memcpy(h + 263, "00", 2);
+  memset(h + 148, ' ', 8);
+  unsigned sum = 0;
+  for (int i = 0; i < 512; i++) sum += h[i];
+  snprintf((char *)h + 148, 8, "%06o", sum);
+  memcpy(h + 512, data, len);
+  t->len += blocks;
+  memset(t->data + t->len, 0, 1024); /* the end-of-archive blocks, until the next entry */
+}
+
+static int count_job_folders(const char *data) {
+  char path[400];
+  snprintf(path, sizeof(path), "%s/jobs", data);
+  DIR *d = opendir(path);
+  int n = 0;
+  struct dirent *e;
+  while (d && (e = readdir(d)))
+    if (e->d_name[0] != '.') n++;
+  if (d) closedir(d);
+  return n;
+}
+
+static int exists(const char *data, const char *id, const char *rel) {
+  char path[600];
+  snprintf(path, sizeof(path), "%s/jobs/%s%s", data, id, rel);
+  return access(path, F_OK) == 0;
+}
+
+static daemon_proc_t g_d2;
+static char g_data2[300], g_log2[300];
+
+static void start_d2(const char *extra) {
+  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data2, "--auth",
+                  g_auth, "--max-jobs", "3", (char *)extra, NULL};
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, g_log2, args, &g_d2), 0);
+}
+
+/* Starts the second daemon expecting it to refuse: returns its exit status
+ * and checks that its log names `needle`. */
+static void expect_refusal(const char *what, const char *needle) {
+  truncate(g_log2, 0);
+  pid_t pid = fork();
+  if (pid == 0) {
+    int lf = open(g_log2, O_WRONLY | O_CREAT | O_APPEND, 0644);
+    if (lf >= 0) {
+      dup2(lf, 1);
+      dup2(lf, 2);
+    }
+    execl(g_daemon_bin, g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data2,
+          "--auth", g_auth, (char *)NULL);
+    _exit(127);
+  }
+  int st = farm_wait_exit(pid, 60);
+  farm_buf_t log;
+  ASSERT(farm_read_file(g_log2, &log) == 0);
+  printf("%s: daemon exits %d: %s", what, st, log.data);
+  ASSERT(st > 0 && st < 128);
+  ASSERT_STR_CONTAINS(log.data, needle);
+  ASSERT_STR_CONTAINS(log.data, "ibpt.db");
+  free(log.data);
+}
+
+static char *submit_to(const daemon_proc_t *d, const char *query, const char *ctype, const void *body, size_t len,
+                       long expect, char *err_out, size_t err_cap) {
+  char url[600];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", d->http, query);
+  farm_buf_t resp;
+  long st = farm_http("POST", url, ctype, body, len, &resp);
+  if (st != expect) fprintf(stderr, "POST %s: %ld, expected %ld: %s\n", query, st, expect, resp.data ? resp.data : "");
+  ASSERT_EQ_INT(st, expect);
+  cJSON *j = cJSON_Parse(resp.data);
+  free(resp.data);
+  char *id = NULL;
+  if (st == 201) id = strdup(farm_str(j, "id"));
+  else if (err_out) snprintf(err_out, err_cap, "%s", farm_str(j, "error"));
+  cJSON_Delete(j);
+  return id;
+}
+
+static cJSON *d2_job(const char *id) { return job_get_at(&g_d2, id); }
+
+static void d2_cancel(const char *id) {
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/cancel", g_d2.http, id);
+  farm_buf_t r;
+  ASSERT_EQ_INT(farm_http("POST", url, NULL, "", 0, &r), 200);
+  free(r.data);
+  for (int i = 0; i < 200; i++) {
+    cJSON *s = d2_job(id);
+    int over = s && !strcmp(farm_str(s, "state"), "cancelled");
+    cJSON_Delete(s);
+    if (over) return;
+    usleep(50000);
+  }
+  ASSERT(0 && "cancel did not take");
+}
+
+static void test_db_and_disk(void) {
+  snprintf(g_data2, sizeof(g_data2), "%s/data2", g_dir);
+  snprintf(g_log2, sizeof(g_log2), "%s/daemon2.log", g_dir);
+  start_d2(NULL);
+  char scene_path[1024];
+  snprintf(scene_path, sizeof(scene_path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(scene_path, &scene) == 0);
+  const char *q = "spp=8&width=32&height=32&seed=3";
+
+  /* Class: rejected uploads stay on disk (item 10). Every failure of a
+   * submission after its folder exists: bad JSON, a scene that does not
+   * compile, a bundle that is not one, one without scene.json, one that
+   * unpacks too far. */
+  farm_buf_t nosc = {0}, dotdot = {0}, badmesh = {0};
+  tar_add(&nosc, "other.json", scene.data, scene.len);
+  tar_add(&dotdot, "scene.json", scene.data, scene.len);
+  tar_add(&dotdot, "../escape.json", "{}", 2);
+  const char *mesh_scene = "{\"format\": \"ibpt-scene/1\", \"shapes\": [{\"type\": \"mesh\", \"file\": \"m.obj\"}]}";
+  tar_add(&badmesh, "scene.json", mesh_scene, strlen(mesh_scene));
+  tar_add(&badmesh, "m.obj", "v 1 2\nf 9 9 9\n", 14);
+  struct {
+    const char *what, *ctype;
+    const void *body;
+    size_t len;
+  } bad[] = {
+      {"not JSON", "application/json", "{\"format\": ", 11},
+      {"a scene that does not load", "application/json", "{\"format\": \"ibpt-scene/1\", \"camera\": 3}", 39},
+      {"not an archive", "application/x-tar", "garbage, not a tar file at all", 30},
+      {"a bundle without scene.json", "application/x-tar", nosc.data, nosc.len},
+      {"a bundle with ..", "application/x-tar", dotdot.data, dotdot.len},
+      {"a bundle whose scene does not load", "application/x-tar", badmesh.data, badmesh.len},
+  };
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    char why[512] = "";
+    char *id = submit_to(&g_d2, q, bad[i].ctype, bad[i].body, bad[i].len, 400, why, sizeof(why));
+    ASSERT(id == NULL);
+    printf("rejected upload (%s): %s; job folders left: %d\n", bad[i].what, why, count_job_folders(g_data2));
+    ASSERT_EQ_INT(count_job_folders(g_data2), 0);
+  }
+  free(nosc.data);
+  free(dotdot.data);
+  free(badmesh.data);
+
+  /* Class: a bundle plants the daemon's state files (item 2): a forged
+   * checkpoint claiming every sample (valid checksum, the job's own film and
+   * targets) and a forged scene, at every name the daemon's files have. */
+  state_ckpt_t c;
+  memset(&c, 0, sizeof(c));
+  c.job = (state_job_t){32, 32, {1, 1}, {8, 8}};
+  c.merged[0] = c.merged[1] = 8;
+  c.next_sample[0] = c.next_sample[1] = 8;
+  c.ended = 1;
+  double *forged_sum = malloc(sizeof(double) * 32 * 32 * 3);
+  for (int i = 0; i < 32 * 32 * 3; i++) forged_sum[i] = 1e6;
+  c.sum[0] = c.sum[1] = forged_sum;
+  ibpt_buf_t ck, sc;
+  ASSERT_EQ_INT(state_ckpt_encode(&c, &ck), 0);
+  ASSERT_EQ_INT(state_scene_encode("forged", 6, &sc), 0);
+  free(forged_sum);
+  farm_buf_t plant = {0};
+  tar_add(&plant, "scene.json", scene.data, scene.len);
+  const char *names[] = {"checkpoint.bin", "state/checkpoint.bin", "scene.bin", "state/scene.bin", "final.exr"};
+  for (int i = 0; i < 5; i++) {
+    int is_ckpt = strstr(names[i], "checkpoint") != NULL;
+    tar_add(&plant, names[i], is_ckpt ? ck.base : sc.base, is_ckpt ? ck.len : sc.len);
+  }
+  char *planted = submit_to(&g_d2, q, "application/x-tar", plant.data, plant.len, 201, NULL, 0);
+  free(plant.data);
+  ASSERT(exists(g_data2, planted, "/input/state/checkpoint.bin"));
+  ASSERT(exists(g_data2, planted, "/state/scene.bin"));
+  farm_buf_t real;
+  char path[700];
+  snprintf(path, sizeof(path), "%s/jobs/%s/state/scene.bin", g_data2, planted);
+  ASSERT(farm_read_file(path, &real) == 0);
+  ASSERT(real.len != sc.len);
+  free(real.data);
+  /* kill -9 and restart: the job is what it was (queued, nothing merged),
+   * not what the bundle claimed. */
+  ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGKILL), 128 + SIGKILL);
+  start_d2(NULL);
+  cJSON *s = d2_job(planted);
+  ASSERT(s != NULL);
+  printf("planted state files, after kill -9 and restart: %s, %.0f + %.0f spp\n", farm_str(s, "state"),
+         farm_num(s, "spp_pt"), farm_num(s, "spp_lt"));
+  ASSERT(!strcmp(farm_str(s, "state"), "queued"));
+  ASSERT_EQ_INT(farm_num(s, "spp_pt") + farm_num(s, "spp_lt"), 0);
+  cJSON_Delete(s);
+
+  /* Class: a damaged or forged state file is loaded unchecked (item 2, 13):
+   * it quarantines its job, with the reason; the daemon keeps running, and
+   * a restart does not loop. */
+  char *victim = submit_to(&g_d2, q, "application/json", scene.data, scene.len, 201, NULL, 0);
+  ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGTERM), 0);
+  c.merged[0] = 9; /* beyond the target 8 */
+  c.next_sample[0] = 9;
+  ibpt_buf_t beyond;
+  ASSERT_EQ_INT(state_ckpt_encode(&c, &beyond), 0);
+  snprintf(path, sizeof(path), "%s/jobs/%s/state/checkpoint.bin", g_data2, planted);
+  ASSERT_EQ_INT(ibpt_file_write_atomic(path, beyond.base, beyond.len), 0);
+  snprintf(path, sizeof(path), "%s/jobs/%s/state/scene.bin", g_data2, victim);
+  ASSERT_EQ_INT(truncate(path, 100), 0);
+  free(beyond.base);
+  free(ck.base);
+  free(sc.base);
+  for (int round = 0; round < 2; round++) {
+    start_d2(NULL);
+    const char *ids[] = {planted, victim};
+    for (int i = 0; i < 2; i++) {
+      s = d2_job(ids[i]);
+      ASSERT(s != NULL);
+      printf("restart %d, job %s: %s: %s\n", round + 1, ids[i], farm_str(s, "state"), farm_str(s, "error"));
+      ASSERT(!strcmp(farm_str(s, "state"), "failed"));
+      ASSERT_STR_CONTAINS(farm_str(s, "error"), "quarantined");
+      ASSERT_STR_CONTAINS(farm_str(s, "error"), i ? "scene.bin" : "beyond the target");
+      cJSON_Delete(s);
+    }
+    if (round == 0) ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGKILL), 128 + SIGKILL);
+  }
+
+  /* Class: forgotten jobs' folders stay, ids reused (item 10). With room
+   * for 3 jobs, a fourth forgets the oldest finished one: its row and its
+   * folder go; ids only grow, across restarts too. */
+  char *a = submit_to(&g_d2, q, "application/json", scene.data, scene.len, 201, NULL, 0);
+  d2_cancel(a);
+  char *b = submit_to(&g_d2, q, "application/json", scene.data, scene.len, 201, NULL, 0);
+  printf("jobs %s %s %s %s; submitting a fourth forgets %s\n", planted, victim, a, b, planted);
+  int gone = 0;
+  for (int i = 0; i < 200 && !gone; i++) {
+    gone = !exists(g_data2, planted, "");
+    if (!gone) usleep(50000);
+  }
+  ASSERT(gone);
+  ASSERT(atoll(b) > atoll(a) && atoll(a) > atoll(victim) && atoll(victim) > atoll(planted));
+  ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGKILL), 128 + SIGKILL);
+  start_d2(NULL);
+  s = d2_job(planted);
+  ASSERT(s == NULL);
+  char *c2 = submit_to(&g_d2, q, "application/json", scene.data, scene.len, 201, NULL, 0);
+  printf("after kill -9 and restart: job %s forgotten for good, the next id is %s\n", planted, c2);
+  ASSERT(atoll(c2) > atoll(b));
+  ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGTERM), 0);
+
+  /* Class: a damaged or empty database silently forgets every job (item
+   * 10): the daemon refuses to start, naming the file; --reset-db moves it
+   * aside and never reuses an id of the job folders. */
+  char db[400], saved[420], cmd[1400];
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_data2);
+  snprintf(saved, sizeof(saved), "%s.saved", db);
+  ASSERT_EQ_INT(rename(db, saved), 0);
+  FILE *f = fopen(db, "wb");
+  for (int i = 0; i < 64; i++) fputs("this is not a database page ", f);
+  fclose(f);
+  expect_refusal("garbage database", "damaged");
+  snprintf(cmd, sizeof(cmd), "cp '%s' '%s' && dd if=/dev/zero of='%s' bs=1 seek=100 count=4000 conv=notrunc 2>/dev/null", saved, db, db);
+  ASSERT_EQ_INT(system(cmd), 0);
+  expect_refusal("database with its pages zeroed", "database");
+  ASSERT_EQ_INT(remove(db), 0);
+  expect_refusal("database missing beside job folders", "empty");
+  f = fopen(db, "wb");
+  fclose(f);
+  expect_refusal("empty database file beside job folders", "empty");
+  start_d2("--reset-db");
+  char *d = submit_to(&g_d2, q, "application/json", scene.data, scene.len, 201, NULL, 0);
+  printf("--reset-db: started; the next id is %s\n", d);
+  ASSERT(atoll(d) > atoll(c2));
+  ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGTERM), 0);
+  free(scene.data);
+  free(planted);
+  free(victim);
+  free(a);
+  free(b);
+  free(c2);
+  free(d);
 }
 
 int main(int argc, char **argv) {
@@ -230,40 +672,12 @@ int main(int argc, char **argv) {
   cJSON_Delete(s);
 
   /* The final EXR against a clean render of the same sample indices. */
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
-  farm_buf_t img;
-  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
-  snprintf(path, sizeof(path), "%s/final.exr", g_dir);
-  FILE *f = fopen(path, "wb");
-  fwrite(img.data, 1, img.len, f);
-  fclose(f);
-  free(img.data);
-  int w, h, spt, slt;
-  float *farm;
-  ibpt_diag_t diag = {{0}};
-  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &w, &h, &farm, &diag), 0);
-  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", &spt, NULL, 0, &diag), 0);
-  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_lt", &slt, NULL, 0, &diag), 0);
-  ASSERT_EQ_INT(spt, SPP);
-  ASSERT_EQ_INT(slt, SPP);
-  ibpt_device_t *devs[2];
-  int ndev = open_test_devices(devs, 2);
-  ASSERT(ndev >= 1);
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
-  ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, SPP, 5, &r), 0);
-  float *clean = malloc(sizeof(float) * SIZE * SIZE * 3);
-  ibpt_render_result_image(&r, clean, NULL, NULL);
-  ASSERT(tiles_agree(farm, clean, SIZE, 1e-4, "after crashes and restarts"));
-  free(farm);
-  free(clean);
-  ibpt_render_result_free(&r);
-  free(blob.base);
-  for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+  check_image(id, SIZE, SPP, 5, "after crashes and restarts");
+  test_orphans_not_frozen();
+  test_finish_kill_offsets();
   test_device_faults();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  test_db_and_disk();
   curl_global_cleanup();
   /* Passed: the logs and data are not needed any more. */
   char rm[400];

@@ -67,3 +67,17 @@ ibpt_fuzz_target(bundle
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/daemon/bundle.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon
   LIBS PkgConfig::ARCHIVE)
+
+# The daemon's state files (issue 9, item 2): its checkpoints and stored
+# scenes, read back as outside bytes; seeds from
+# IBPT_WRITE_STATE_CORPUS=tests/fuzz/corpus test_state.
+set(IBPT_STATE_FUZZ_SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c
+    ${CMAKE_SOURCE_DIR}/daemon/state_file.c ${CMAKE_SOURCE_DIR}/scene/validate.c)
+ibpt_fuzz_target(checkpoint
+  SOURCES ${IBPT_STATE_FUZZ_SOURCES}
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS OpenSSL::Crypto m)
+ibpt_fuzz_target(state_scene
+  SOURCES ${IBPT_STATE_FUZZ_SOURCES}
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS OpenSSL::Crypto m)

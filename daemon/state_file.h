@@ -1,0 +1,102 @@
+/*
+ * Private to ibpt-daemon: the files of its own state (state_file.c), each
+ * read back as outside bytes. Every state file is an envelope (magic, kind,
+ * version, payload length, SHA-256 of the payload) around one payload; the
+ * parsers are pure functions of (buffer, length, expected job parameters),
+ * shared by the daemon, the tests and the fuzz targets.
+ */
+#ifndef IBPT_DAEMON_STATE_FILE_H
+#define IBPT_DAEMON_STATE_FILE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "ibpt/base.h"
+
+#define STATE_KIND_CHECKPOINT 1u /* DATA/jobs/ID/state/checkpoint.bin */
+#define STATE_KIND_SCENE 2u      /* DATA/jobs/ID/state/scene.bin */
+#define STATE_VERSION 1u
+/* Envelope: 8 magic bytes, kind, version, payload length, SHA-256. */
+#define STATE_HEADER_BYTES 56u
+/* Ranges a checkpoint may list per technique. A job's unmerged ranges are
+ * its holes (at most one per lost assignment) plus its assignments in
+ * flight (two per device); far below this on any farm. */
+#define STATE_MAX_RANGES 65536u
+/* Largest film a checkpoint may describe: the scene format's cap. */
+#define STATE_MAX_FILM 16384u
+
+/* What the daemon knows of a job from its database row and scene. */
+typedef struct {
+  uint32_t width, height;
+  uint32_t ratio[2];      /* 0: the technique is not used */
+  uint32_t spp_target[2]; /* UINT32_MAX: no sample target (time limit) */
+} state_job_t;
+
+/* A job's checkpoint: merged counts and sums, and every range of sample
+ * indices handed out but not merged (holes and assignments in flight). */
+typedef struct {
+  state_job_t job;
+  uint64_t merged[2];
+  uint32_t next_sample[2];
+  uint32_t num_ranges[2];
+  uint32_t *ranges[2]; /* begin, count pairs; parse: malloc'ed, sorted */
+  uint32_t ended;      /* written at job end: no range may be left */
+  uint64_t rays;
+  double device_seconds, elapsed;
+  /* Encode: the sums (width*height*3 doubles each). Parse: unused. */
+  const double *sum[2];
+  /* Parse: where the sums lie in the buffer (unaligned; use state_ckpt_sums). */
+  const unsigned char *sum_bytes;
+} state_ckpt_t;
+
+/* Encodes `c` (its job, counts, ranges and sums) into a sealed checkpoint
+ * file in *out (malloc'ed; the caller frees out->base). Returns 0,
+ * IBPT_EINVAL (more ranges than STATE_MAX_RANGES) or IBPT_ENOMEM. */
+int state_ckpt_encode(const state_ckpt_t *c, ibpt_buf_t *out);
+
+/* Parses a checkpoint file of `len` bytes as outside bytes against the
+ * job `expect`: envelope and checksum, caps before allocating, film size,
+ * ratio and targets equal to the job's, counts within targets, every range
+ * within [0, next_sample) without overlaps, merged plus unmerged equal to
+ * next_sample (none left at job end), every float finite and
+ * non-negative. Returns 0 with *out filled (free with state_ckpt_free;
+ * out->sum_bytes points into `buf`), or IBPT_EFORMAT with the reason. */
+int state_ckpt_parse(const void *buf, size_t len, const state_job_t *expect, state_ckpt_t *out,
+                     ibpt_diag_t *diag);
+
+/* Copies technique t's sums of a parsed checkpoint into dst
+ * (width*height*3 doubles). */
+void state_ckpt_sums(const state_ckpt_t *c, int t, double *dst);
+
+/* Frees what state_ckpt_parse allocated. */
+void state_ckpt_free(state_ckpt_t *c);
+
+/* Largest checkpoint file of a job of this film size, for a capped read. */
+size_t state_ckpt_max_bytes(uint32_t width, uint32_t height);
+
+/* Seals a compiled scene blob into a scene state file in *out (malloc'ed).
+ * Returns 0 or IBPT_ENOMEM. */
+int state_scene_encode(const void *blob, size_t len, ibpt_buf_t *out);
+
+/* Parses a scene state file: envelope, checksum, then every count, offset
+ * and index of the blob (ibpt_scene_validate). Returns 0 with a malloc'ed
+ * copy of the blob in *blob (the caller frees blob->base), or IBPT_EFORMAT
+ * / IBPT_ENOMEM with the reason. */
+int state_scene_parse(const void *buf, size_t len, ibpt_buf_t *blob, ibpt_diag_t *diag);
+
+/* Rewrites the envelope's payload length and SHA-256 over what follows the
+ * header of `file` (len >= STATE_HEADER_BYTES): what a forger with write
+ * access could do; for tests and fuzz targets, to reach the checks behind
+ * the checksum. */
+void state_file_reseal(void *file, size_t len);
+
+/* Writes the file at `tmp` (already written) to disk, renames it to
+ * `path` and syncs the folder, so that `path` is either the old file or
+ * the whole new one after a crash. Returns 0 or IBPT_EIO. */
+int state_file_commit(const char *tmp, const char *path);
+
+/* Removes the folder `path` and everything under it, without following
+ * links. Returns 0 (also when it does not exist) or IBPT_EIO. */
+int state_tree_remove(const char *path);
+
+#endif
