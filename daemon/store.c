@@ -179,8 +179,12 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
   move_db_aside(path);
   err = open_db(d, path, diag);
   if (err) return err;
-  /* The old jobs' folders stay, unloaded; their ids are never reused. */
-  store_put_meta(d, "next_job_id", folders);
+  /* The old jobs' folders stay, unloaded (and never swept); their ids are
+   * never reused. */
+  if (store_put_meta(d, "next_job_id", folders) != 0 || store_put_meta(d, "kept_folders", folders) != 0) {
+    store_close(d);
+    return ibpt_diag_set(diag, IBPT_EIO, "cannot write the new database %s", path);
+  }
   fprintf(stderr, "ibpt-daemon: --reset-db: new database %s; job folders up to %llu are kept but not loaded\n",
           path, (unsigned long long)folders);
   return 0;
@@ -531,6 +535,7 @@ static int load_checkpoint(job_t *j, job_state_t state, ibpt_diag_t *diag) {
 /* Removes the job folders the database has no row for (a submission cut
  * off by a crash, a forgotten job whose folder outlived its row). */
 static void sweep_folders(daemon_t *d) {
+  uint64_t kept = get_meta(d, "kept_folders"); /* left by --reset-db */
   char path[600];
   snprintf(path, sizeof(path), "%s/jobs", d->data_dir);
   DIR *dir = opendir(path);
@@ -539,7 +544,8 @@ static void sweep_folders(daemon_t *d) {
   while ((e = readdir(dir))) {
     char *end;
     unsigned long long id = strtoull(e->d_name, &end, 10);
-    if (e->d_name[0] < '1' || e->d_name[0] > '9' || *end || id > d->next_job_id || job_find(d, id)) continue;
+    if (e->d_name[0] < '1' || e->d_name[0] > '9' || *end || id > d->next_job_id || id <= kept || job_find(d, id))
+      continue;
     char sub[900];
     snprintf(sub, sizeof(sub), "%s/%s", path, e->d_name);
     fprintf(stderr, "ibpt-daemon: removing %s: no job of the database owns it\n", sub);

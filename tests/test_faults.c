@@ -577,9 +577,14 @@ static void test_db_and_disk(void) {
   fclose(f);
   expect_refusal("empty database file beside job folders", "empty");
   start_d2("--reset-db");
+  /* A restart after the reset keeps them too. */
+  ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGKILL), 128 + SIGKILL);
+  start_d2(NULL);
   char *d = submit_to(&g_d2, q, "application/json", scene.data, scene.len, 201, NULL, 0);
-  printf("--reset-db: started; the next id is %s\n", d);
+  printf("--reset-db: started; the next id is %s; the old job folders are kept\n", d);
   ASSERT(atoll(d) > atoll(c2));
+  ASSERT(exists(g_data2, b, "/state/checkpoint.bin"));
+  ASSERT(exists(g_data2, c2, "/state/scene.bin"));
   ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGTERM), 0);
   free(scene.data);
   free(planted);
@@ -606,6 +611,24 @@ int main(int argc, char **argv) {
   ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "workers", "worker", g_auth, wtoken), 0);
   setenv("IBPT_WORKER_TOKEN", wtoken, 1);
   g_farm_token = g_token;
+  /* A developer's shortcut: IBPT_FAULTS_ONLY=orphans|finish|disk runs one part. */
+  const char *only = getenv("IBPT_FAULTS_ONLY");
+  if (only) {
+    if (strcmp(only, "disk")) {
+      start_daemon(0);
+      start_worker(0);
+      start_worker(1);
+      if (!strcmp(only, "orphans")) test_orphans_not_frozen();
+      if (!strcmp(only, "finish")) test_finish_kill_offsets();
+      farm_stop(g_w[0], SIGTERM);
+      farm_stop(g_w[1], SIGTERM);
+      ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+    } else {
+      test_db_and_disk();
+    }
+    printf("test_faults (%s only): passed; logs in %s\n", only, g_dir);
+    return 0;
+  }
   /* The first start picks the ports; restarts reuse them. */
   start_daemon(0);
   printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
