@@ -501,11 +501,12 @@ static int load_checkpoint(job_t *j, job_state_t state, ibpt_diag_t *diag) {
     if (state == JOB_DONE) return ibpt_diag_set(diag, IBPT_EFORMAT, "done, but it has no checkpoint");
     return 0;
   }
-  int err = ibpt_file_read(path, state_ckpt_max_bytes(j->width, j->height), &b, diag);
-  if (err) return ibpt_diag_set(diag, IBPT_EFORMAT, "%.400s", diag->msg);
+  ibpt_diag_t rd = {{0}};
+  if (ibpt_file_read(path, state_ckpt_max_bytes(j->width, j->height), &b, &rd) != 0)
+    return ibpt_diag_set(diag, IBPT_EFORMAT, "%.400s", rd.msg);
   state_job_t e = {j->width, j->height, {j->ratio[0], j->ratio[1]}, {j->spp_target[0], j->spp_target[1]}};
   state_ckpt_t c;
-  err = state_ckpt_parse(b.base, b.len, &e, &c, diag);
+  int err = state_ckpt_parse(b.base, b.len, &e, &c, diag);
   if (!err && state == JOB_DONE && !c.ended) err = ibpt_diag_set(diag, IBPT_EFORMAT, "done, but not ended");
   for (int t = 0; t < 2 && !err; t++)
     if (state == JOB_DONE && j->time_limit <= 0 && j->ratio[t] && c.merged[t] != j->spp_target[t])
@@ -565,7 +566,8 @@ int store_load(daemon_t *d) {
     uint64_t id = (uint64_t)sqlite3_column_int64(st, 0);
     if (id > next_job) next_job = id;
     const char *name = (const char *)sqlite3_column_text(st, 1);
-    job_state_t state = (job_state_t)sqlite3_column_int(st, 2);
+    int state_num = sqlite3_column_int(st, 2);
+    job_state_t state = state_num >= 0 && state_num <= JOB_FAILED ? (job_state_t)state_num : JOB_FAILED;
     char path[700];
     snprintf(path, sizeof(path), "%s/jobs/%llu/state/scene.bin", d->data_dir, (unsigned long long)id);
     ibpt_buf_t file, blob = {0};
@@ -609,11 +611,16 @@ int store_load(daemon_t *d) {
       j->finished_ms = daemon_now_ms(d);
       continue;
     }
+    if (state_num < 0 || state_num > JOB_FAILED) {
+      ibpt_diag_set(&diag, IBPT_EFORMAT, "state %d in the database is not a state", state_num);
+      quarantine(d, j, "ibpt.db", diag.msg);
+      continue;
+    }
     if (load_checkpoint(j, state, &diag) != 0) {
       quarantine(d, j, "checkpoint.bin", diag.msg);
       continue;
     }
-    if (state == JOB_RUNNING || state == JOB_QUEUED || state == JOB_PREPARING || state == JOB_FINISHING) {
+    if (state == JOB_RUNNING || state == JOB_QUEUED || state == JOB_PREPARING) {
       j->state = JOB_QUEUED; /* runs again when a device asks, or ends at once if it has everything */
     } else {
       j->state = state;

@@ -13,6 +13,7 @@
  */
 #include <dirent.h>
 #include <math.h>
+#include <sqlite3.h>
 
 #include "farm_util.h"
 #include "ibpt/base.h"
@@ -557,11 +558,31 @@ static void test_db_and_disk(void) {
   ASSERT(atoll(c2) > atoll(b));
   ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGTERM), 0);
 
+  /* A database of the layout before state/ is refused, not loaded; a row
+   * with a state that is none quarantines its job. */
+  char db[400], saved[420], cmd[1400], sql[200];
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_data2);
+  sqlite3 *sq;
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  snprintf(sql, sizeof(sql), "UPDATE jobs SET state = 99 WHERE id = %s; PRAGMA user_version = 0;", c2);
+  ASSERT_EQ_INT(sqlite3_exec(sq, sql, NULL, NULL, NULL), SQLITE_OK);
+  sqlite3_close(sq);
+  expect_refusal("database of the old layout", "schema 0");
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  ASSERT_EQ_INT(sqlite3_exec(sq, "PRAGMA user_version = 2;", NULL, NULL, NULL), SQLITE_OK);
+  sqlite3_close(sq);
+  start_d2(NULL);
+  s = d2_job(c2);
+  ASSERT(s != NULL);
+  printf("a row with state 99: %s: %s\n", farm_str(s, "state"), farm_str(s, "error"));
+  ASSERT(!strcmp(farm_str(s, "state"), "failed"));
+  ASSERT_STR_CONTAINS(farm_str(s, "error"), "quarantined: ibpt.db");
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGTERM), 0);
+
   /* Class: a damaged or empty database silently forgets every job (item
    * 10): the daemon refuses to start, naming the file; --reset-db moves it
    * aside and never reuses an id of the job folders. */
-  char db[400], saved[420], cmd[1400];
-  snprintf(db, sizeof(db), "%s/ibpt.db", g_data2);
   snprintf(saved, sizeof(saved), "%s.saved", db);
   ASSERT_EQ_INT(rename(db, saved), 0);
   FILE *f = fopen(db, "wb");
