@@ -474,7 +474,6 @@ static void test_db_and_disk(void) {
   ibpt_buf_t ck, sc;
   ASSERT_EQ_INT(state_ckpt_encode(&c, &ck), 0);
   ASSERT_EQ_INT(state_scene_encode("forged", 6, &sc), 0);
-  free(forged_sum);
   farm_buf_t plant = {0};
   tar_add(&plant, "scene.json", scene.data, scene.len);
   const char *names[] = {"checkpoint.bin", "state/checkpoint.bin", "scene.bin", "state/scene.bin", "final.exr"};
@@ -513,6 +512,7 @@ static void test_db_and_disk(void) {
   c.next_sample[0] = 9;
   ibpt_buf_t beyond;
   ASSERT_EQ_INT(state_ckpt_encode(&c, &beyond), 0);
+  free(forged_sum);
   snprintf(path, sizeof(path), "%s/jobs/%s/state/checkpoint.bin", g_data2, planted);
   ASSERT_EQ_INT(ibpt_file_write_atomic(path, beyond.base, beyond.len), 0);
   snprintf(path, sizeof(path), "%s/jobs/%s/state/scene.bin", g_data2, victim);

@@ -406,6 +406,12 @@ static void drop_queues(farm_t *f) {
 static void on_tcp_close(uv_handle_t *h) {
   farm_t *f = h->data;
   f->tcp_open = 0;
+  /* Freed here rather than in disconnect(), which may run inside the
+   * reader's or the TLS session's own callback (a BYE in on_frame). */
+  ibpt_frame_reader_free(f->reader);
+  f->reader = NULL;
+  ibpt_tls_free(f->tls);
+  f->tls = NULL;
   if (!f->stopping) schedule_reconnect(f);
 }
 
@@ -416,10 +422,6 @@ static void disconnect(farm_t *f, const char *why) {
   f->welcomed = 0;
   uv_timer_stop(&f->heartbeat);
   drop_queues(f);
-  ibpt_frame_reader_free(f->reader);
-  f->reader = NULL;
-  ibpt_tls_free(f->tls);
-  f->tls = NULL;
   uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
 }
 
@@ -590,7 +592,7 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
 
 static int on_plain(void *user, const char *data, size_t len) {
   farm_t *f = user;
-  if (!f->reader) return 1;
+  if (!f->reader || uv_is_closing((uv_handle_t *)&f->tcp)) return 1;
   return ibpt_frame_reader_feed(f->reader, data, len, &f->reader_diag);
 }
 
@@ -606,7 +608,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
   if (f->tls) {
     f->reader_diag.msg[0] = '\0';
     err = ibpt_tls_feed(f->tls, buf->base, (size_t)nread, on_plain, f, &diag);
-    if (f->tls) tls_flush(f);
+    if (f->tls && !uv_is_closing((uv_handle_t *)&f->tcp)) tls_flush(f);
     if (err && f->reader_diag.msg[0]) diag = f->reader_diag;
   } else {
     err = ibpt_frame_reader_feed(f->reader, buf->base, (size_t)nread, &diag);
