@@ -156,7 +156,7 @@ static void check_image(const char *id, int size, int spp, int seed, const char 
  * job finishes with exact counts. */
 static void test_orphans_not_frozen(void) {
   char *id = submit(400, 96);
-  double t0 = farm_now();
+  double t0 = farm_now(), t_start = t0;
   for (;;) {
     ASSERT(farm_now() - t0 < 120);
     cJSON *s = job_get(id);
@@ -189,6 +189,7 @@ static void test_orphans_not_frozen(void) {
   ASSERT_EQ_INT(farm_num(s, "spp_lt"), 400);
   cJSON_Delete(s);
   free(id);
+  printf("restart with assignments in flight: %.1f s\n", farm_now() - t_start);
 }
 
 /* Class: a job visible as done before its final state is durable (issue
@@ -197,6 +198,7 @@ static void test_orphans_not_frozen(void) {
  * end of a large film; after a restart a job that says done has exactly
  * its counts and the image of what was merged. */
 static void test_finish_kill_offsets(void) {
+  double t_start = farm_now();
   struct {
     int size, spp, step;
   } cases[] = {{32, 4, 1}, {32, 4, 2}, {32, 4, 3}, {32, 4, 4}, {1024, 1, 2}, {1024, 1, 3},
@@ -249,6 +251,7 @@ static void test_finish_kill_offsets(void) {
     check_image(id, cases[k].size, cases[k].spp, 9, what);
     free(id);
   }
+  printf("kills during job ends: %.1f s\n", farm_now() - t_start);
 }
 
 static pid_t start_faulty_worker(void) {
@@ -416,6 +419,7 @@ static void d2_cancel(const char *id) {
 }
 
 static void test_db_and_disk(void) {
+  double t_start = farm_now();
   snprintf(g_data2, sizeof(g_data2), "%s/data2", g_dir);
   snprintf(g_log2, sizeof(g_log2), "%s/daemon2.log", g_dir);
   start_d2(NULL);
@@ -614,6 +618,7 @@ static void test_db_and_disk(void) {
   free(b);
   free(c2);
   free(d);
+  printf("disk and database: %.1f s\n", farm_now() - t_start);
 }
 
 int main(int argc, char **argv) {
