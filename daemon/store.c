@@ -335,6 +335,7 @@ static int ckpt_snapshot(daemon_t *d, const job_t *j, int ended, ibpt_buf_t *out
   if (!err) {
     for (int t = 0; t < 2; t++)
       for (range_t *r = j->holes[t]; r; r = r->next) {
+        if (!r->count) continue; /* nothing to hand out; the loader refuses empty ranges */
         c.ranges[t][2 * c.num_ranges[t]] = r->begin;
         c.ranges[t][2 * c.num_ranges[t]++ + 1] = r->count;
       }

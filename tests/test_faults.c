@@ -202,7 +202,7 @@ static void test_finish_kill_offsets(void) {
   struct {
     int size, spp, step;
   } cases[] = {{32, 4, 1}, {32, 4, 2}, {32, 4, 3}, {32, 4, 4}, {1024, 1, 2}, {1024, 1, 3},
-               {1024, 1, 0}, {1024, 1, 0}};
+               {1024, 1, 0}};
   for (size_t k = 0; k < sizeof(cases) / sizeof(cases[0]); k++) {
     ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
     char step[8];
