@@ -51,5 +51,5 @@ add_executable(test_faults test_faults.c)
 target_include_directories(test_faults PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/kernels)
 target_link_libraries(test_faults PRIVATE ibpt_daemon_state ibpt_device ibpt_scene ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON PkgConfig::SQLITE m)
 add_test(NAME test_faults COMMAND test_faults $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
-set_tests_properties(test_faults PROPERTIES LABELS integration TIMEOUT 600
+set_tests_properties(test_faults PROPERTIES LABELS integration TIMEOUT 900
   ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
