@@ -535,10 +535,14 @@ static int load_checkpoint(job_t *j, job_state_t state, ibpt_diag_t *diag) {
 }
 
 /* Removes the job folders the database has no row for (a submission cut
- * off by a crash, a forgotten job whose folder outlived its row). */
+ * off by a crash, a forgotten job whose folder outlived its row), and the
+ * previous run's temporary images. */
 static void sweep_folders(daemon_t *d) {
   uint64_t kept = get_meta(d, "kept_folders"); /* left by --reset-db */
   char path[600];
+  /* Image files of requests a previous run was serving when it stopped. */
+  snprintf(path, sizeof(path), "%s/tmp", d->data_dir);
+  if (state_tree_remove(path) != 0) fprintf(stderr, "ibpt-daemon: cannot empty %s: %s\n", path, strerror(errno));
   snprintf(path, sizeof(path), "%s/jobs", d->data_dir);
   DIR *dir = opendir(path);
   if (!dir) return;

@@ -496,9 +496,16 @@ static void test_db_and_disk(void) {
   ASSERT(real.len != sc.len);
   free(real.data);
   /* kill -9 and restart: the job is what it was (queued, nothing merged),
-   * not what the bundle claimed. */
+   * not what the bundle claimed; a temporary image of the killed run (an
+   * image request in flight) is gone too. */
   ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGKILL), 128 + SIGKILL);
+  char stale[400];
+  snprintf(stale, sizeof(stale), "%s/tmp/image-7.exr", g_data2);
+  FILE *sf = fopen(stale, "wb");
+  ASSERT(sf != NULL);
+  fclose(sf);
   start_d2(NULL);
+  ASSERT(access(stale, F_OK) != 0);
   cJSON *s = d2_job(planted);
   ASSERT(s != NULL);
   printf("planted state files, after kill -9 and restart: %s, %.0f + %.0f spp\n", farm_str(s, "state"),
