@@ -54,7 +54,7 @@ typedef struct queued {
   int png;
   float exposure;
   char path[600]; /* a final image's file; "" for a download */
-  waiter_t *waiter; /* NULL for a final image */
+  waiter_t *waiter; /* NULL for a final image nobody waits for */
   struct queued *next;
 } queued_t;
 
@@ -612,10 +612,22 @@ void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, 
   }
 }
 
-void job_write_final_async(daemon_t *d, job_t *j) {
+void job_write_final(daemon_t *d, job_t *j, image_cb cb, void *arg) {
   char path[600];
-  snprintf(path, sizeof(path), "%s/final.exr", j->dir);
-  if (enqueue(d, j, 0, 0, path, NULL) != 0) fprintf(stderr, "cannot queue %s\n", path);
+  snprintf(path, sizeof(path), "%s/state/final.exr", j->dir);
+  waiter_t *w = NULL;
+  if (cb && !(w = calloc(1, sizeof(*w)))) {
+    cb(arg, NULL, 503, "out of memory for the final image");
+    return;
+  }
+  if (w) {
+    w->cb = cb;
+    w->arg = arg;
+  }
+  if (enqueue(d, j, 0, 0, path, w) != 0) {
+    fprintf(stderr, "cannot queue %s\n", path);
+    if (w) answer(w, NULL, 503, "cannot queue the final image");
+  }
 }
 
 void images_stats(daemon_t *d, unsigned *running, unsigned *queued, unsigned *cached, uint64_t *total) {

@@ -1,11 +1,12 @@
 /*
  * Preparing a submitted job, in the thread pool: the upload (a scene JSON,
  * or a tar/zip bundle of the scene and its meshes) is written into the
- * job's folder, and a child process (import.c) unpacks, reads and compiles
- * it; the blob it returns has been validated.
+ * job's input/ folder, which holds nothing else, and a child process
+ * (import.c), confined to that folder, unpacks, reads and compiles it; the
+ * blob it returns is validated and sealed into the job's state/ folder,
+ * which no upload can name. A rejected upload leaves nothing behind.
  */
 #include <errno.h>
-#include <ftw.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -13,16 +14,11 @@
 #include <unistd.h>
 
 #include "ibpt/scene.h"
+#include "state_file.h"
 #include "submit.h"
 
 /* Bytes of a failed import's log copied into the daemon's log. */
 #define SUBMIT_LOG_TAIL 2048
-
-static int remove_entry(const char *path, const struct stat *st, int flag, struct FTW *ftw) {
-  (void)st, (void)flag, (void)ftw;
-  remove(path);
-  return 0;
-}
 
 /* A refused submission leaves nothing behind (its unpacked bundle could
  * be hundreds of MiB); what its importer said on stderr, when it broke,
@@ -30,7 +26,7 @@ static int remove_entry(const char *path, const struct stat *st, int flag, struc
 static void submit_discard(const submit_work_t *s) {
   if (s->outcome != IMPORT_REFUSED && s->outcome != IMPORT_OK) {
     char path[1100], tail[SUBMIT_LOG_TAIL + 1];
-    snprintf(path, sizeof(path), "%s/import.log", s->dir);
+    snprintf(path, sizeof(path), "%s/input/import.log", s->dir);
     FILE *f = fopen(path, "rb");
     if (f) {
       if (fseek(f, 0, SEEK_END) == 0 && ftell(f) > SUBMIT_LOG_TAIL) fseek(f, -SUBMIT_LOG_TAIL, SEEK_END);
@@ -43,24 +39,29 @@ static void submit_discard(const submit_work_t *s) {
       if (n) fprintf(stderr, "ibpt-daemon: import log of %s (last %zu bytes):\n%s\n", s->dir, n, tail);
     }
   }
-  nftw(s->dir, remove_entry, 16, FTW_DEPTH | FTW_PHYS);
+  if (state_tree_remove(s->dir) != 0)
+    fprintf(stderr, "ibpt-daemon: cannot remove %s: %s\n", s->dir, strerror(errno));
 }
 
 void submit_prepare(submit_work_t *s) {
   s->err = 0;
   s->outcome = IMPORT_INTERNAL;
-  if (ibpt_mkdir_p(s->dir) != 0) {
+  char input[1100], state[1100], path[1200];
+  snprintf(input, sizeof(input), "%s/input", s->dir);
+  snprintf(state, sizeof(state), "%s/state", s->dir);
+  if (ibpt_mkdir_p(input) != 0 || ibpt_mkdir_p(state) != 0) {
     s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot create %s: %s", s->dir, strerror(errno));
+    submit_discard(s);
     return;
   }
-  char path[1100];
-  snprintf(path, sizeof(path), "%s/%s", s->dir, s->is_bundle ? ".upload" : "scene.json");
+  snprintf(path, sizeof(path), "%s/%s", input, s->is_bundle ? ".upload" : "scene.json");
   if (ibpt_file_write_atomic(path, s->body, s->body_len) != 0) {
     s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
+    submit_discard(s);
     return;
   }
   import_result_t r;
-  s->err = import_run(s->dir, s->is_bundle, s->width, s->height, &s->limits, &r);
+  s->err = import_run(input, s->is_bundle, s->width, s->height, &s->limits, &r);
   s->outcome = r.outcome;
   s->diag = r.diag;
   if (s->err) {
@@ -70,23 +71,34 @@ void submit_prepare(submit_work_t *s) {
   snprintf(s->scene_name, sizeof(s->scene_name), "%s", r.scene_name);
   /* The importer's log is kept only when it says something. */
   struct stat st;
-  snprintf(path, sizeof(path), "%s/import.log", s->dir);
+  snprintf(path, sizeof(path), "%s/import.log", input);
   if (stat(path, &st) == 0 && st.st_size == 0) unlink(path);
   if (s->max_depth) ((ibpt_scene_header_t *)r.blob)->max_depth = s->max_depth;
   s->err = ibpt_scene_validate(r.blob, r.blob_len, &s->diag);
   if (s->err) {
     s->outcome = IMPORT_BADOUTPUT;
     free(r.blob);
+    submit_discard(s);
     return;
   }
-  /* Kept for restarts. */
-  snprintf(path, sizeof(path), "%s/scene.bin", s->dir);
-  if (ibpt_file_write_atomic(path, r.blob, r.blob_len) != 0) {
+  /* Kept for restarts, sealed (state_file.h). */
+  ibpt_buf_t sealed = {0};
+  if ((s->err = state_scene_encode(r.blob, r.blob_len, &sealed)) != 0) {
+    ibpt_diag_set(&s->diag, s->err, "out of memory for the scene");
+    free(r.blob);
+    submit_discard(s);
+    return;
+  }
+  snprintf(path, sizeof(path), "%s/scene.bin", state);
+  if (ibpt_file_write_atomic(path, sealed.base, sealed.len) != 0) {
     s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
     s->outcome = IMPORT_INTERNAL;
+    free(sealed.base);
     free(r.blob);
+    submit_discard(s);
     return;
   }
+  free(sealed.base);
   s->blob = r.blob;
   s->blob_len = r.blob_len;
 }

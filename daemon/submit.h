@@ -28,9 +28,10 @@ typedef struct {
   ibpt_diag_t diag;
 } submit_work_t;
 
-/* Writes the upload into s->dir and has an import child (import.h) read
- * and compile it. Runs in the thread pool; touches nothing but `s` and the
- * job's folder. */
+/* Writes the upload into s->dir/input and has an import child (import.h),
+ * confined to that folder, read and compile it; seals the blob into
+ * s->dir/state/scene.bin. On failure (s->err) the job's folder is removed.
+ * Runs in the thread pool; touches nothing but `s` and the job's folder. */
 void submit_prepare(submit_work_t *s);
 
 #endif

@@ -64,8 +64,8 @@ ibpt_test(test_agreement LABELS integration opencl LIBS ibpt_device ibpt_scene i
 ibpt_test(test_farm LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 # Crashes and restarts of workers and daemon while a job renders.
-ibpt_test(test_faults LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
-  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
+ibpt_test(test_faults LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} ibpt_daemon_state PkgConfig::SQLITE
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 
 # Installation, systemd units and the container recipe.
 add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
@@ -87,3 +87,6 @@ ibpt_test(test_daemon_http LABELS integration network
   LIBS ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
+
+# The daemon's state files (issue 9: items 2, 13): the loaders' pure parsers.
+ibpt_test(test_state LABELS unit LIBS ibpt_daemon_state ibpt_scene ibpt_kernel_types m)

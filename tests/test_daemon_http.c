@@ -646,6 +646,15 @@ static void test_memory_budget_refuses_huge_films(void) {
   http_do("POST", d.http, path, NULL, NULL, 0, &r2);
   ASSERT_EQ_INT(r2.status, 200);
   free(r2.body.data);
+  /* A cancel is visible (and its job forgettable) once its end is durable. */
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", a);
+  for (double t0 = farm_now();; usleep(50000)) {
+    http_do("GET", d.http, path, NULL, NULL, 0, &r2);
+    int ended = r2.status == 200 && strstr(r2.body.data, "\"state\":\"cancelled\"") != NULL;
+    free(r2.body.data);
+    if (ended) break;
+    ASSERT(farm_now() - t0 < 60);
+  }
   free(submit_ok(d.http, "width=1024&height=1024&name=b"));
   double used = metric(d.http, "ibpt_memory_bytes{use=\"jobs\"} ");
   ASSERT(used > 0 && used <= 300000000);

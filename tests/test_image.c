@@ -785,6 +785,8 @@ static void test_hdr(void) {
   ASSERT_EQ_INT(ibpt_hdr_read_rgb_capped(tpath("t.hdr"), 0, &w, &h, &rgb, &d), IBPT_ETOOBIG);
   unlink(tpath("t.hdr"));
   ASSERT_EQ_INT(ibpt_hdr_read_rgb_capped(tpath("none.hdr"), 100, &w, &h, &rgb, &d), IBPT_EIO);
+}
+
 /* Reads a whole small file into a malloc'ed buffer. */
 static char *slurp_file(const char *path, size_t *len) {
   FILE *f = fopen(path, "rb");

@@ -415,6 +415,12 @@ static void on_tcp_close(uv_handle_t *h) {
   ibpt_tls_free(f->tls);
   f->tls = NULL;
   f->tcp_open = 0;
+  /* Freed here rather than in disconnect(), which may run inside the
+   * reader's or the TLS session's own callback (a BYE in on_frame). */
+  ibpt_frame_reader_free(f->reader);
+  f->reader = NULL;
+  ibpt_tls_free(f->tls);
+  f->tls = NULL;
   if (!f->stopping) schedule_reconnect(f);
 }
 
@@ -621,7 +627,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
   if (f->tls) {
     f->reader_diag.msg[0] = '\0';
     err = ibpt_tls_feed(f->tls, buf->base, (size_t)nread, on_plain, f, &diag);
-    if (!uv_is_closing((uv_handle_t *)&f->tcp)) tls_flush(f);
+    if (f->tls && !uv_is_closing((uv_handle_t *)&f->tcp)) tls_flush(f);
     if (err && f->reader_diag.msg[0]) diag = f->reader_diag;
   } else {
     err = ibpt_frame_reader_feed(f->reader, buf->base, (size_t)nread, &diag);
