@@ -309,7 +309,7 @@ static void submit_after(uv_work_t *w, int status) {
               j->width, j->height, j->scene_hash);
       store_put_job(d, j);
       if (req) send_json(req, 201, job_json(d, j));
-      scheduler_run(d);
+      d->dirty = 1; /* the scheduler runs after this loop iteration */
     }
   }
   free(p->sub.body);

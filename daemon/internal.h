@@ -22,7 +22,31 @@
 #define DAEMON_MAX_BUNDLE_FILES 4096   /* entries of a tar bundle */
 #define DAEMON_HEARTBEAT_MS 1000       /* workers send a heartbeat this often */
 #define DAEMON_WORKER_TIMEOUT_MS 6000  /* silent this long: the worker is dropped */
-#define DAEMON_HELLO_TIMEOUT_MS 5000   /* a connection must say hello within this */
+/* A connection must say HELLO within this: a real worker does so in
+ * milliseconds (TLS included); an unauthenticated peer holds little long. */
+#define DAEMON_HELLO_TIMEOUT_MS 3000
+/* Unauthenticated worker-port connections: at most this many at once and
+ * per client address; a new one beyond either evicts the oldest (so a
+ * flood cannot lock real workers out, and authenticated workers are never
+ * refused because of unauthenticated ones: they count against
+ * --max-workers only). */
+#define DAEMON_MAX_UNAUTH 64
+#define DAEMON_MAX_UNAUTH_PER_ADDR 8
+/* JSON header before HELLO: a HELLO of 64 devices and 64 scene hashes
+ * fits in 32 KiB; no payload is accepted before HELLO. */
+#define DAEMON_PREAUTH_MAX_HEADER (32u << 10)
+/* Results for assignments that are unknown, stale or duplicated: a worker
+ * back after a daemon restart hands in up to 64 it kept; more than this
+ * within DAEMON_UNKNOWN_WINDOW_MS is a flood and the worker is dropped. */
+#define DAEMON_MAX_UNKNOWN_RESULTS 256
+#define DAEMON_UNKNOWN_WINDOW_MS 10000
+/* A loop iteration busy longer than this counts as a stall: that time is
+ * not held against workers' heartbeats (their bytes waited unread). */
+#define DAEMON_STALL_MS 200
+/* A result's mean per sample may be at most this times the brightest
+ * light's radiance: six orders of magnitude above what a light seen
+ * directly gives, room for any firefly; NaN, Inf and 1e30 do not pass. */
+#define DAEMON_RESULT_BOUND 1e6
 /* Target length of one assignment on the device that takes it: long
  * enough that scheduling and transfers cost little, short enough that a
  * lost worker loses little and the time limit is kept. */
@@ -32,6 +56,14 @@
  * assignment that was in flight (it reconnects with backoff up to 10 s). */
 #define DAEMON_ORPHAN_GRACE_MS 15000
 #define DAEMON_CHECKPOINT_MS 10000 /* default --checkpoint interval */
+/* An assignment not handed in after DAEMON_DEADLINE_FACTOR times its
+ * expected time at the device's measured speed, plus the margin (network,
+ * a result on a slow link, a loaded host), is issued again to another
+ * device; the first result wins. Unmeasured devices (their first
+ * assignment, one sample per pixel) get DAEMON_DEADLINE_UNMEASURED_MS. */
+#define DAEMON_DEADLINE_FACTOR 4.0
+#define DAEMON_DEADLINE_MARGIN_MS 5000
+#define DAEMON_DEADLINE_UNMEASURED_MS 60000
 /* Default --rate-limit: far above what a person or a dashboard sends, low
  * enough that one client cannot keep the loop busy. */
 #define DAEMON_RATE_LIMIT 5000.0
@@ -68,7 +100,10 @@ typedef struct assignment {
   uint32_t technique;
   uint32_t sample_begin, sample_count;
   uint64_t issued_ms;
-  uint64_t expires_ms; /* orphans (worker NULL) from a checkpoint: until then */
+  uint64_t expires_ms;  /* orphans (worker NULL) from a checkpoint: until then */
+  uint64_t deadline_ms; /* issued again to another device after this (0: none) */
+  int reissued;         /* a twin was made for it at its deadline */
+  int pending;          /* a twin waiting for a device (worker NULL, id 0) */
   struct assignment *next; /* in the daemon's list */
 } assignment_t;
 
@@ -80,8 +115,14 @@ struct worker {
   char address[64];
   int hello_done;
   int closing;
-  uint64_t last_seen_ms;
+  uint64_t last_seen_ms;  /* when bytes last arrived (a partial frame counts) */
+  uint64_t lag_at_seen;   /* d->loop_lag_ms then: loop stalls are not silence */
   uint64_t connected_ms;
+  uint64_t lag_at_connect;
+  char ip[48];            /* peer address without port, for per-address caps */
+  int unauth;             /* counted in d->num_unauth */
+  uint32_t unknown_results; /* in the current window */
+  uint64_t unknown_window_ms;
   ibpt_frame_reader_t *reader;
   struct ibpt_tls *tls; /* TLS session when the worker port has one */
   ibpt_diag_t reader_diag;
@@ -122,6 +163,9 @@ struct job {
   uint64_t rays;
   double device_seconds; /* device time spent on its assignments */
   uint64_t results, duplicates;
+  uint64_t reissued;    /* assignments issued again after their deadline */
+  uint64_t bad_results; /* results refused as NaN, Inf, negative or out of bound */
+  float max_radiance;   /* brightest light of the scene, for the result bound */
   uint32_t device_failures;
   char last_failure[400];
   double sps_recent;     /* samples per second over the recent window */
@@ -150,6 +194,19 @@ struct daemon_s {
   assignment_t *assignments;
   uint64_t results_total, duplicates_total, bytes_in, bytes_out, dropped_workers;
   int shutting_down;
+  int dirty;              /* something changed: the scheduler runs after this loop iteration */
+  uint32_t num_unauth;    /* worker-port connections that have not said HELLO */
+  uint64_t bad_results_total, unknown_results_total, preauth_evicted_total, reissued_total;
+  ibpt_wire_limits_t preauth_limits; /* frame caps before HELLO */
+  /* Loop iterations' busy time (main.c): a histogram by powers of two of
+   * milliseconds (bucket k: <= 2^k ms, the last: more), the longest, and
+   * the sum of stalls (iterations over DAEMON_STALL_MS). */
+  uint64_t loop_hist[16];
+  uint64_t loop_iterations, loop_max_us, loop_lag_ms;
+  uint64_t loop_last_ns, loop_last_idle_ns;
+  uv_check_t after_io;    /* runs once per loop iteration, after I/O: reaps, schedules */
+  uint64_t max_write_queue; /* bytes unsent to one worker before it counts as stalled */
+  int test_small_buffers;   /* IBPT_DAEMON_TEST_WRITE_CAP set: small socket send buffers */
   auth_t auth; /* tokens allowed in */
   void *db;    /* sqlite3 */
   uint64_t checkpoint_ms;
@@ -177,8 +234,6 @@ void job_cancel(daemon_t *d, job_t *j);
 void job_fail(daemon_t *d, job_t *j, const char *why);
 /* Merges one result; returns 0, or IBPT_EINVAL for a stale or duplicate one. */
 int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb);
-/* Returns the job's ranges of a lost assignment to its holes. */
-void job_return_range(job_t *j, uint32_t tech, uint32_t begin, uint32_t count);
 void job_check_finished(daemon_t *d, job_t *j);
 /* Normalised image (and each pass's part), width*height*3 floats. */
 void job_image(const job_t *j, float *rgb, float *pt, float *lt);
@@ -205,17 +260,66 @@ void job_write_final_async(daemon_t *d, job_t *j);
 /* Device failures on a job on this worker. */
 uint32_t worker_failures(const worker_t *w, uint64_t job);
 
-/* scheduler.c */
-void scheduler_run(daemon_t *d);
-void assignment_remove(daemon_t *d, assignment_t *a);
+/* assignments.c: the model of ranges and assignments; no I/O, time as `now`. */
+/* The assignment with this id in flight (a twin waiting for a device has
+ * none), or NULL. */
 assignment_t *assignment_find(daemon_t *d, uint64_t id);
+/* Another assignment covering the same job, technique and range, or NULL. */
+assignment_t *assignment_twin(daemon_t *d, const assignment_t *a);
+/* Unlinks and frees `a`, keeping the job's and device's in-flight counts. */
+void assignment_remove(daemon_t *d, assignment_t *a);
+/* A range no longer rendered goes back to the job's holes (ignored once the
+ * job ended). The job owns the hole. */
+void job_return_range(job_t *j, uint32_t tech, uint32_t begin, uint32_t count);
+/* `a` will not be handed in: its range goes back to the job unless a twin
+ * still covers it (so each range returns exactly once); `a` is freed. */
+void assignment_lose(daemon_t *d, assignment_t *a);
+/* Loses every assignment of worker `w` / of its device slot `slot`. */
+void assignments_release_worker(daemon_t *d, const worker_t *w);
+void assignments_release_device(daemon_t *d, const worker_t *w, uint32_t slot);
+/* `a`'s result was merged: counts it and frees `a` and its twins (whose
+ * late results are then unknown, dropped as duplicates). */
+void assignment_done(daemon_t *d, assignment_t *a);
+/* 1 when technique `t` of `j` has samples to hand out (new, holes or a twin). */
+int plan_available(daemon_t *d, const job_t *j, int t);
+/* The technique device `dv` renders next on `j` (its role, unless that
+ * runs ahead of the ratio), or -1 when neither has samples left. */
+int plan_technique(daemon_t *d, const job_t *j, const device_t *dv);
+/* Samples per pixel of the next assignment: DAEMON_ASSIGN_SECONDS at the
+ * measured speed (1 unmeasured), at most an even share of what is left
+ * over `active_devices` (the tail is split), in 1..65536. */
+uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t active_devices);
+/* When an assignment of `count` samples per pixel issued at `now` is overdue. */
+uint64_t plan_deadline(const job_t *j, const device_t *dv, int t, uint32_t count, uint64_t now);
+/* Takes the next range of technique `t` of `j` for device `slot` of `w`
+ * (a waiting twin whole first, then at most `count` samples per pixel from
+ * the holes, then new indices) and records the assignment; the caller
+ * sends it. Returns the assignment (owned by d's list) or NULL. */
+assignment_t *plan_issue(daemon_t *d, job_t *j, worker_t *w, uint32_t slot, int t, uint32_t count,
+                         uint64_t now);
+/* Orphans past their grace are lost; assignments past their deadline get
+ * a twin. Returns how many changed. */
+uint32_t assignments_expire(daemon_t *d, uint64_t now);
+
+/* scheduler.c */
+/* Hands out work to every device with room; sends scenes and ASSIGNs. Run
+ * once per loop iteration when d->dirty (see main.c), never from inside a
+ * send, a drop or a merge. */
+void scheduler_run(daemon_t *d);
 
 /* workers.c */
 int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);
 void workers_tick(daemon_t *d);
 int worker_send(worker_t *w, ibpt_buf_t frame); /* takes ownership of frame */
+/* Marks `w` for closing (deferred: `w` and its assignments stay valid until
+ * workers_reap() runs from the loop). */
 void worker_drop(worker_t *w, const char *why);
+/* Closes the marked workers and returns their assignments, exactly once. */
+void workers_reap(daemon_t *d);
 void workers_close_all(daemon_t *d);
+/* Appends the worker port's counters and the loop histogram to `b` (cap
+ * bytes, Prometheus text); returns the bytes it would write. */
+size_t workers_metrics(daemon_t *d, char *b, size_t cap);
 
 /* store.c */
 int store_open(daemon_t *d, ibpt_diag_t *diag);

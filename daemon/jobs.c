@@ -159,16 +159,6 @@ void job_fail(daemon_t *d, job_t *j, const char *why) {
   job_end(d, j, JOB_FAILED);
 }
 
-void job_return_range(job_t *j, uint32_t tech, uint32_t begin, uint32_t count) {
-  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return;
-  range_t *r = malloc(sizeof(*r));
-  if (!r) return; /* out of memory: those samples are lost, the count stays short */
-  r->begin = begin;
-  r->count = count;
-  r->next = j->holes[tech];
-  j->holes[tech] = r;
-}
-
 int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
   assignment_t *a = assignment_find(d, m->assignment);
   job_t *j = job_find(d, m->job);
@@ -181,7 +171,6 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
   size_t n = (size_t)j->width * j->height * 3;
   double *sum = j->sum[m->technique];
   for (size_t i = 0; i < n; i++) sum[i] += rgb[i];
-  j->merged[m->technique] += m->sample_count;
   j->rays += m->rays;
   j->device_seconds += m->seconds;
   j->results++;
@@ -194,7 +183,15 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
     j->recent_ms = now;
     j->recent_samples = 0;
   }
-  assignment_remove(d, a);
+  /* Twins of an overdue assignment still rendering the range: cancelled. */
+  for (assignment_t *t = d->assignments; t; t = t->next) {
+    ibpt_buf_t frame;
+    if (t != a && t->worker && t->job == j && t->technique == a->technique &&
+        t->sample_begin == a->sample_begin && t->sample_count == a->sample_count &&
+        ibpt_msg_cancel_encode(j->id, t->id, &frame) == 0)
+      worker_send(t->worker, frame);
+  }
+  assignment_done(d, a);
   job_check_finished(d, j);
   return 0;
 }

@@ -28,6 +28,16 @@ static int split_addr(const char *arg, char *host, size_t cap, int *port) {
 
 static void on_tick(uv_timer_t *t) { workers_tick(t->data); }
 
+/* Once per loop iteration, after I/O: connections marked for closing are
+ * closed (their assignments returned), then the scheduler runs if anything
+ * changed. Nothing else frees a worker or runs the scheduler, so no send,
+ * drop or merge can free what its caller still uses. */
+static void on_after_io(uv_check_t *c) {
+  daemon_t *d = c->data;
+  workers_reap(d);
+  if (d->dirty) scheduler_run(d);
+}
+
 static void on_checkpoint(uv_timer_t *t) { store_checkpoint_all(t->data, 0); }
 
 static void on_walk_close(uv_handle_t *h, void *arg) {
@@ -49,6 +59,7 @@ static void on_signal(uv_signal_t *s, int signum) {
   uv_timer_stop(&d->tick);
   uv_close((uv_handle_t *)&d->tick, NULL);
   uv_close((uv_handle_t *)&d->checkpoint_timer, NULL);
+  uv_close((uv_handle_t *)&d->after_io, NULL);
   uv_close((uv_handle_t *)&d->sigint, NULL);
   uv_close((uv_handle_t *)&d->sigterm, NULL);
   /* h2o's own timers keep the loop alive: stop it; main() closes what is
@@ -237,6 +248,9 @@ int main(int argc, char **argv) {
   printf("ibpt-daemon http %s workers %s data %s%s\n", d.http_addr, d.workers_addr, d.data_dir,
          d.tls_cert ? " tls" : "");
   fflush(stdout);
+  uv_check_init(d.loop, &d.after_io);
+  d.after_io.data = &d;
+  uv_check_start(&d.after_io, on_after_io);
   uv_timer_init(d.loop, &d.tick);
   d.tick.data = &d;
   uv_timer_start(&d.tick, on_tick, TICK_MS, TICK_MS);

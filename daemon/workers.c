@@ -14,8 +14,9 @@
 #include "internal.h"
 
 /* Bytes a connection may have queued for sending before it counts as
- * stalled (a few scenes and assignments; results flow the other way). */
-#define WORKER_MAX_WRITE_QUEUE (1536u << 20)
+ * stalled (a few scenes and assignments; results flow the other way).
+ * Tests lower it with IBPT_DAEMON_TEST_WRITE_CAP (see workers_listen). */
+#define WORKER_MAX_WRITE_QUEUE (1536ull << 20)
 
 typedef struct {
   uv_write_t req;
@@ -62,7 +63,7 @@ static int raw_send(worker_t *w, ibpt_buf_t frame) {
     free(frame.base);
     return IBPT_EIO;
   }
-  if (uv_stream_get_write_queue_size((uv_stream_t *)&w->tcp) > WORKER_MAX_WRITE_QUEUE) {
+  if (uv_stream_get_write_queue_size((uv_stream_t *)&w->tcp) > w->d->max_write_queue) {
     free(frame.base);
     worker_drop(w, "stalled: too much unsent data");
     return IBPT_EIO;
@@ -94,6 +95,13 @@ static void on_close(uv_handle_t *h) {
   free((worker_conn_t *)w);
 }
 
+/*
+ * Deferred close (libuv's uv_close, redis' freeClientAsync): the worker is
+ * only marked here, so that every caller up the stack (a send inside the
+ * scheduler, a job's end iterating its assignments, a frame callback) may
+ * go on using the worker and its assignments. workers_reap() returns its
+ * assignments and closes the handle from the loop.
+ */
 void worker_drop(worker_t *w, const char *why) {
   if (w->closing) return;
   daemon_t *d = w->d;
@@ -101,15 +109,21 @@ void worker_drop(worker_t *w, const char *why) {
   fprintf(stderr, "worker %llu (%s, %s) dropped: %s\n", (unsigned long long)w->id, w->name,
           w->address, why);
   if (w->hello_done) d->dropped_workers++;
-  /* Everything it had not handed in goes back to its job. */
-  for (assignment_t *a = d->assignments, *next; a; a = next) {
-    next = a->next;
-    if (a->worker != w) continue;
-    job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
-    assignment_remove(d, a);
+  uv_read_stop((uv_stream_t *)&w->tcp);
+  d->dirty = 1;
+}
+
+/* Closes the workers worker_drop() marked; their assignments go back to
+ * their jobs here, exactly once. Called from the loop, never from inside
+ * a send, a frame or a drop. */
+void workers_reap(daemon_t *d) {
+  for (worker_t *w = d->workers; w; w = w->next) {
+    if (w->closing != 1) continue;
+    w->closing = 2;
+    assignments_release_worker(d, w);
+    uv_close((uv_handle_t *)&w->tcp, on_close);
+    d->dirty = 1;
   }
-  uv_close((uv_handle_t *)&w->tcp, on_close);
-  scheduler_run(d);
 }
 
 static void send_error(worker_t *w, const char *msg) {
@@ -156,7 +170,7 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   ibpt_buf_t frame;
   if (ibpt_msg_welcome_encode(id, DAEMON_HEARTBEAT_MS, &frame) == 0) worker_send(w, frame);
   fprintf(stderr, "worker %s (%s) joined with %u device(s)\n", w->name, w->address, w->num_devices);
-  scheduler_run(w->d);
+  w->d->dirty = 1;
   return 0;
 }
 
@@ -187,7 +201,7 @@ static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
     fprintf(stderr, "worker %s: result for assignment %llu dropped (unknown, duplicate or stale)\n",
             w->name, (unsigned long long)m.assignment);
   free(raw);
-  scheduler_run(d);
+  d->dirty = 1;
   return 0;
 }
 
@@ -236,13 +250,7 @@ static int on_device_failed(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *dia
     }
     w->failures[i].count++;
   }
-  for (assignment_t *a = d->assignments, *next; a; a = next) {
-    next = a->next;
-    if (a->worker != w || a->device >= w->num_devices || w->devices[a->device].index != device)
-      continue;
-    job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
-    assignment_remove(d, a);
-  }
+  if (dv) assignments_release_device(d, w, (uint32_t)(dv - w->devices));
   /* A job no remaining device may render ends as failed, with the reason. */
   if (fj) {
     int usable = 0;
@@ -256,7 +264,7 @@ static int on_device_failed(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *dia
       job_fail(d, fj, why);
     }
   }
-  scheduler_run(d);
+  d->dirty = 1;
   return 0;
 }
 
@@ -411,10 +419,19 @@ static void on_connection(uv_stream_t *server, int status) {
     }
   }
   uv_tcp_nodelay(&w->tcp, 1);
+  if (d->test_small_buffers) {
+    int sz = 4096;
+    uv_send_buffer_size((uv_handle_t *)&w->tcp, &sz);
+  }
   uv_read_start((uv_stream_t *)&w->tcp, on_alloc, on_read);
 }
 
 int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
+  /* Hidden test knob: a small unsent-data cap (and small socket buffers)
+   * so that a peer that stops reading trips it within a test. */
+  const char *cap = getenv("IBPT_DAEMON_TEST_WRITE_CAP");
+  d->max_write_queue = cap && *cap ? strtoull(cap, NULL, 10) : WORKER_MAX_WRITE_QUEUE;
+  d->test_small_buffers = cap && *cap;
   struct sockaddr_storage sa;
   if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&
       uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) != 0)
@@ -445,15 +462,10 @@ void workers_tick(daemon_t *d) {
     else if (w->hello_done && now - w->last_seen_ms > DAEMON_WORKER_TIMEOUT_MS)
       worker_drop(w, "stopped answering heartbeats");
   }
-  /* Orphans nobody claimed: their ranges go back to be handed out. */
-  for (assignment_t *a = d->assignments, *next; a; a = next) {
-    next = a->next;
-    if (a->worker || now < a->expires_ms) continue;
-    job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
-    assignment_remove(d, a);
-  }
+  /* Orphans nobody claimed go back to their jobs; overdue ones get a twin. */
+  assignments_expire(d, now);
   for (job_t *j = d->jobs; j; j = j->next) job_check_finished(d, j);
-  scheduler_run(d);
+  d->dirty = 1;
 }
 
 void workers_close_all(daemon_t *d) {
@@ -463,6 +475,7 @@ void workers_close_all(daemon_t *d) {
     if (ibpt_msg_text_encode(IBPT_MSG_BYE, "daemon shutting down", &frame) == 0) worker_send(w, frame);
     worker_drop(w, "daemon shutting down");
   }
+  workers_reap(d); /* from a signal callback: nothing up the stack holds a worker */
   if (!uv_is_closing((uv_handle_t *)&d->workers_listener))
     uv_close((uv_handle_t *)&d->workers_listener, NULL);
 }

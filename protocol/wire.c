@@ -371,6 +371,9 @@ size_t ibpt_frame_reader_buffered(const ibpt_frame_reader_t *r) {
   return r->buf != NULL ? r->have : r->hdr_have;
 }
 
+/* Copies `lim` into the reader; frames after the current one use it. */
+void ibpt_frame_reader_set_limits(ibpt_frame_reader_t *r, const ibpt_wire_limits_t *lim) { r->lim = *lim; }
+
 /* Frees the reader and any partial frame it holds; NULL is allowed. */
 void ibpt_frame_reader_free(ibpt_frame_reader_t *r) {
   if (r == NULL) return;

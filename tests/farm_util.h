@@ -169,6 +169,26 @@ static inline long farm_http(const char *method, const char *url, const char *ct
   return status;
 }
 
+/* POSTs a scene JSON to /api/v1/jobs?QUERY on `http` (host:port); returns
+ * the new job's id (malloc'ed), or NULL (the status and body printed). */
+static inline char *farm_submit(const char *http, const void *body, size_t len, const char *query) {
+  char url[1400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", http, query);
+  farm_buf_t resp;
+  long st = farm_http("POST", url, "application/json", body, len, &resp);
+  if (st != 201) {
+    fprintf(stderr, "submit: %ld %s\n", st, resp.data ? resp.data : "");
+    free(resp.data);
+    return NULL;
+  }
+  cJSON *j = cJSON_Parse(resp.data);
+  free(resp.data);
+  const cJSON *v = cJSON_GetObjectItemCaseSensitive(j, "id");
+  char *id = cJSON_IsString(v) ? strdup(v->valuestring) : NULL;
+  cJSON_Delete(j);
+  return id;
+}
+
 /* GET of a JSON document; NULL on any failure. */
 static inline cJSON *farm_get_json(const char *http, const char *path) {
   char url[512];
@@ -178,6 +198,13 @@ static inline cJSON *farm_get_json(const char *http, const char *path) {
   cJSON *j = st == 200 && b.data ? cJSON_Parse(b.data) : NULL;
   free(b.data);
   return j;
+}
+
+/* GET /api/v1/jobs/ID; NULL on any failure. */
+static inline cJSON *farm_job_get(const char *http, const char *id) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  return farm_get_json(http, path);
 }
 
 static inline const char *farm_str(const cJSON *o, const char *key) {

@@ -37,19 +37,13 @@ static daemon_proc_t g_d;
 static pid_t g_w[2];
 
 static char *job_submit(const char *query) {
-  char path[1024], url[1400];
+  char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene, resp;
+  farm_buf_t scene;
   ASSERT(farm_read_file(path, &scene) == 0);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", g_d.http, query);
-  long st = farm_http("POST", url, "application/json", scene.data, scene.len, &resp);
+  char *id = farm_submit(g_d.http, scene.data, scene.len, query);
   free(scene.data);
-  if (st != 201) fprintf(stderr, "submit: %ld %s\n", st, resp.data ? resp.data : "");
-  ASSERT_EQ_INT(st, 201);
-  cJSON *j = cJSON_Parse(resp.data);
-  free(resp.data);
-  char *id = strdup(farm_str(j, "id"));
-  cJSON_Delete(j);
+  ASSERT(id != NULL);
   return id;
 }
 

@@ -124,6 +124,10 @@ int ibpt_frame_reader_feed(ibpt_frame_reader_t *r, const char *data, size_t len,
 /* Bytes currently buffered (for stall and memory accounting). */
 size_t ibpt_frame_reader_buffered(const ibpt_frame_reader_t *r);
 void ibpt_frame_reader_free(ibpt_frame_reader_t *r);
+/* Replaces the reader's caps with a copy of `lim` from the next frame on
+ * (may be called from on_frame: tight caps before authentication, the
+ * usual ones after). */
+void ibpt_frame_reader_set_limits(ibpt_frame_reader_t *r, const ibpt_wire_limits_t *lim);
 
 /* zstd helpers. Compress: `*out` malloc'ed. Decompress: the frame's
  * content size must equal `raw_size` (<= cap), else IBPT_EFORMAT. */

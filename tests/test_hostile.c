@@ -1,0 +1,354 @@
+/*
+ * Hostile and broken peers against a real daemon, with fake workers that
+ * speak the wire protocol from this process. Each test is named after the
+ * failure class it covers (issue 8 item 2, issue 9 items 4-8 and 11):
+ *
+ * - stalled_peer_scene_send: a worker says HELLO and stops reading; the
+ *   daemon's unsent-data cap (lowered for the test) trips while the scene
+ *   and the ASSIGN after it are sent (a use-after-free of the assignment
+ *   before the deferred close).
+ * - stalled_peer_job_end: a stalled worker holds four assignments when the
+ *   job ends; the CANCEL sends trip the cap while the job's end iterates
+ *   them (a use-after-free of the list before the deferred close).
+ *
+ * In both the daemon must keep serving and exit 0 on SIGTERM (under ASan
+ * a use after free aborts it); the first job then finishes with exact
+ * counts on a real worker after a restart with the usual cap.
+ */
+#include <math.h>
+#include <poll.h>
+
+#include "farm_util.h"
+#include "ibpt/protocol.h"
+#include "test_util.h"
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_wtoken[128], g_auth[300];
+static daemon_proc_t g_d;
+static int g_run;
+
+/* A scene with 20000 random spheres: its compressed blob is far larger
+ * than the socket buffers plus the lowered unsent-data cap. */
+static char *big_scene(size_t *len, uint64_t seed) {
+  size_t cap = 4u << 20, n = 0;
+  char *s = malloc(cap);
+  ASSERT(s != NULL);
+  n += (size_t)snprintf(s + n, cap - n,
+                        "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 32, \"height\": 32},"
+                        "\"camera\": {\"type\": \"pinhole\", \"origin\": [0, 0, 6], \"target\": [0, 0, 0],"
+                        "\"up\": [0, 1, 0], \"fov_y\": 40}, \"render\": {\"max_depth\": 4, \"rr_depth\": 2},"
+                        "\"materials\": {\"w\": {\"type\": \"diffuse\", \"reflectance\": [0.5, 0.5, 0.5]}},"
+                        "\"shapes\": [{\"type\": \"quad\", \"material\": \"w\", \"origin\": [-1, 3, -1],"
+                        "\"edge_u\": [2, 0, 0], \"edge_v\": [0, 0, 2], \"emission\": [5, 5, 5]}");
+  uint64_t r = seed;
+  for (int i = 0; i < 20000; i++) {
+    double v[4];
+    for (int k = 0; k < 4; k++) {
+      r = r * 6364136223846793005ull + 1442695040888963407ull;
+      v[k] = (double)(r >> 11) / 9007199254740992.0;
+    }
+    n += (size_t)snprintf(s + n, cap - n,
+                          ",{\"type\": \"sphere\", \"material\": \"w\", \"center\": [%.6f, %.6f, %.6f], "
+                          "\"radius\": %.6f}",
+                          4 * v[0] - 2, 4 * v[1] - 2, 4 * v[2] - 2, 0.001 + 0.01 * v[3]);
+    ASSERT(n < cap - 256);
+  }
+  n += (size_t)snprintf(s + n, cap - n, "]}");
+  *len = n;
+  return s;
+}
+
+static void start_daemon(const char *name, const char *write_cap) {
+  char log[400], data[400];
+  snprintf(log, sizeof(log), "%s/%s-daemon.log", g_dir, name);
+  snprintf(data, sizeof(data), "%s/%s-data", g_dir, name);
+  if (write_cap)
+    setenv("IBPT_DAEMON_TEST_WRITE_CAP", write_cap, 1);
+  else
+    unsetenv("IBPT_DAEMON_TEST_WRITE_CAP");
+  ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, data, log, g_auth, &g_d), 0);
+  unsetenv("IBPT_DAEMON_TEST_WRITE_CAP");
+}
+
+/* SIGTERM: the daemon must exit 0 (an ASan abort or a crash does not). */
+static void stop_daemon(void) { ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0); }
+
+static char *submit_body(const char *body, size_t len, const char *query) {
+  char *id = farm_submit(g_d.http, body, len, query);
+  ASSERT(id != NULL);
+  return id;
+}
+
+static cJSON *job_get(const char *id) { return farm_job_get(g_d.http, id); }
+
+static cJSON *wait_state(const char *id, const char *want, double limit_s) {
+  double t0 = farm_now();
+  for (;;) {
+    ASSERT(farm_now() - t0 < limit_s);
+    cJSON *s = job_get(id);
+    if (s) {
+      const char *st = farm_str(s, "state");
+      if (!strcmp(st, want)) return s;
+      if (!strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled")) {
+        fprintf(stderr, "job %s ended %s (%s), expected %s\n", id, st, farm_str(s, "error"), want);
+        ASSERT(0);
+      }
+      cJSON_Delete(s);
+    }
+    usleep(100000);
+  }
+}
+
+/* A fake worker: a TCP connection that said HELLO with `ndev` devices and
+ * the scenes in `scenes` (may be NULL). `rcvbuf` > 0 shrinks its receive
+ * buffer before connecting, so that the daemon's unsent data piles up. */
+static int fake_connect(const char *name, uint32_t ndev, const char *scene, int rcvbuf) {
+  const char *addr = g_d.workers;
+  const char *colon = strrchr(addr, ':');
+  struct sockaddr_in sa;
+  memset(&sa, 0, sizeof(sa));
+  sa.sin_family = AF_INET;
+  sa.sin_port = htons((uint16_t)atoi(colon + 1));
+  char host[64];
+  snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
+  inet_pton(AF_INET, host, &sa.sin_addr);
+  int fd = socket(AF_INET, SOCK_STREAM, 0);
+  ASSERT(fd >= 0);
+  if (rcvbuf > 0) setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
+  struct timeval tv = {10, 0};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+  ASSERT(connect(fd, (struct sockaddr *)&sa, sizeof(sa)) == 0);
+  ibpt_msg_hello_t *m = calloc(1, sizeof(*m));
+  snprintf(m->name, sizeof(m->name), "%s", name);
+  snprintf(m->token, sizeof(m->token), "%s", g_wtoken);
+  m->protocol = IBPT_WIRE_VERSION;
+  m->num_devices = ndev;
+  for (uint32_t i = 0; i < ndev; i++) {
+    m->devices[i].index = i;
+    snprintf(m->devices[i].name, sizeof(m->devices[i].name), "fake%u", i);
+    snprintf(m->devices[i].vendor, sizeof(m->devices[i].vendor), "none");
+    snprintf(m->devices[i].type, sizeof(m->devices[i].type), "cpu");
+  }
+  if (scene) {
+    m->num_scenes = 1;
+    snprintf(m->scenes[0], sizeof(m->scenes[0]), "%s", scene);
+  }
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &fr), 0);
+  ASSERT(send(fd, fr.base, fr.len, 0) == (ssize_t)fr.len);
+  free(fr.base);
+  free(m);
+  return fd;
+}
+
+/* Reads one whole frame into *buf (grown as needed); returns its size or
+ * -1 on EOF/timeout. `f` points into *buf. */
+static int fake_read_frame(int fd, farm_buf_t *buf, ibpt_frame_t *f) {
+  ibpt_wire_limits_t lim;
+  ibpt_wire_limits_default(&lim);
+  for (;;) {
+    if (buf->len > 0) {
+      ibpt_diag_t diag = {{0}};
+      long long n = ibpt_frame_parse(buf->data, buf->len, &lim, f, &diag);
+      ASSERT(n >= 0);
+      if (n > 0) return (int)n;
+    }
+    char tmp[65536];
+    ssize_t r = recv(fd, tmp, sizeof(tmp), 0);
+    if (r <= 0) return -1;
+    char *g = realloc(buf->data, buf->len + (size_t)r);
+    ASSERT(g != NULL);
+    buf->data = g;
+    memcpy(buf->data + buf->len, tmp, (size_t)r);
+    buf->len += (size_t)r;
+  }
+}
+
+/* Drops the first `n` bytes of *buf (a frame consumed). */
+static void buf_consume(farm_buf_t *buf, size_t n) {
+  memmove(buf->data, buf->data + n, buf->len - n);
+  buf->len -= n;
+}
+
+static void check_exact(cJSON *s, int pt, int lt) {
+  ASSERT_EQ_INT(farm_num(s, "spp_pt"), pt);
+  ASSERT_EQ_INT(farm_num(s, "spp_lt"), lt);
+}
+
+static int workers_listed(const char *name) {
+  cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+  ASSERT(w != NULL);
+  int n = 0;
+  cJSON *wk;
+  cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers")) n += !strcmp(farm_str(wk, "name"), name);
+  cJSON_Delete(w);
+  return n;
+}
+
+static pid_t start_real_worker(const char *name) {
+  char log[400];
+  snprintf(log, sizeof(log), "%s/%s.log", g_dir, name);
+  return farm_start_worker(g_worker_bin, g_d.workers, "0", name, log);
+}
+
+static void wait_gone(const char *name) {
+  double t0 = farm_now();
+  while (workers_listed(name)) {
+    ASSERT(farm_now() - t0 < 30);
+    usleep(100000);
+  }
+}
+
+/* The daemon's log contains `what`. */
+static int daemon_log_has(const char *name, const char *what) {
+  char log[400];
+  snprintf(log, sizeof(log), "%s/%s-daemon.log", g_dir, name);
+  farm_buf_t b;
+  if (farm_read_file(log, &b) != 0) return 0;
+  int has = strstr(b.data, what) != NULL;
+  free(b.data);
+  return has;
+}
+
+/* The job's scene hash. */
+static void job_hash(const char *id, char hash[65]) {
+  cJSON *s = job_get(id);
+  ASSERT(s != NULL);
+  snprintf(hash, 65, "%s", farm_str(s, "scene_hash"));
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(strlen(hash), 64);
+}
+
+/* Reads frames until `want` ASSIGNs arrived. */
+static void fake_read_assigns(int fd, farm_buf_t *buf, int want) {
+  ibpt_frame_t f;
+  int assigns = 0, n;
+  while (assigns < want && (n = fake_read_frame(fd, buf, &f)) > 0) {
+    assigns += f.type == IBPT_MSG_ASSIGN;
+    buf_consume(buf, (size_t)n);
+  }
+  ASSERT_EQ_INT(assigns, want);
+}
+
+/* One SCENE_REQ, then no more reading: that scene's bytes stay unsent. */
+static void fake_stall_with_scene(int fd, const char *hash) {
+  ibpt_buf_t req;
+  ASSERT_EQ_INT(ibpt_msg_scene_req_encode(hash, &req), 0);
+  ASSERT(send(fd, req.base, req.len, 0) == (ssize_t)req.len);
+  free(req.base);
+  usleep(500000);
+  ASSERT_EQ_INT(workers_listed("stalled"), 1);
+}
+
+/* A daemon with a 1 KiB unsent-data cap, a job of the big scene with
+ * `query`, and a fake worker of `ndev` devices that claims the scene,
+ * reads its 2 x ndev ASSIGNs (fewer when the job has fewer samples:
+ * `assigns`), asks for the scene once and stops reading. Returns the job. */
+static char *stall_setup(const char *name, const char *query, uint32_t ndev, int assigns, int *fd,
+                         farm_buf_t *buf) {
+  start_daemon(name, "1024");
+  size_t len;
+  char *scene = big_scene(&len, 77);
+  char *id = submit_body(scene, len, query);
+  free(scene);
+  char hash[65];
+  job_hash(id, hash);
+  *fd = fake_connect("stalled", ndev, hash, 4096);
+  fake_read_assigns(*fd, buf, assigns);
+  fake_stall_with_scene(*fd, hash);
+  return id;
+}
+
+static void test_stalled_peer_scene_send(void) {
+  /* Job A: one PT sample, one assignment for the fake worker's device. */
+  int fd;
+  farm_buf_t buf = {0};
+  char *a = stall_setup("scene-send", "spp=1&technique=pt&seed=3&name=stall-a", 1, 1, &fd, &buf);
+  size_t len;
+  char *scene;
+  /* Job B, another scene: the device's second slot takes it, and the cap
+   * trips on B's SCENE, sent right after the assignment was recorded. */
+  scene = big_scene(&len, 78);
+  char *b = submit_body(scene, len, "spp=4&seed=4&name=stall-b");
+  free(scene);
+  wait_gone("stalled");
+  ASSERT(daemon_log_has("scene-send", "stalled: too much unsent data"));
+  cJSON *s = job_get(b);
+  ASSERT(s != NULL);
+  cJSON_Delete(s);
+  close(fd);
+  free(buf.data);
+  /* Exit 0 (no ASan report), then the same data folder with the usual cap:
+   * a real worker (which would trip a 1 KiB cap too) finishes both jobs. */
+  stop_daemon();
+  start_daemon("scene-send", NULL);
+  pid_t w = start_real_worker("real-scene");
+  s = wait_state(a, "done", 240);
+  check_exact(s, 1, 0);
+  cJSON_Delete(s);
+  s = wait_state(b, "done", 240);
+  check_exact(s, 4, 4);
+  cJSON_Delete(s);
+  printf("stalled_peer_scene_send: stalled worker dropped during a scene send, jobs done with exact counts\n");
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+  free(a);
+  free(b);
+}
+
+static void test_stalled_peer_job_end(void) {
+  /* Two devices: four assignments. */
+  int fd;
+  farm_buf_t buf = {0};
+  char *id = stall_setup("job-end", "spp=64&seed=4&name=stall-end", 2, 4, &fd, &buf);
+  cJSON *s;
+  /* The job ends while it holds four assignments: CANCEL trips the cap. */
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/cancel", g_d.http, id);
+  farm_buf_t resp;
+  ASSERT_EQ_INT(farm_http("POST", url, NULL, "", 0, &resp), 200);
+  free(resp.data);
+  s = wait_state(id, "cancelled", 30);
+  cJSON_Delete(s);
+  wait_gone("stalled");
+  ASSERT(daemon_log_has("job-end", "stalled: too much unsent data"));
+  /* The daemon goes on serving, and exits 0 (no ASan report). */
+  s = job_get(id);
+  ASSERT(s != NULL);
+  ASSERT_EQ_INT(farm_num(s, "spp_pt") + farm_num(s, "spp_lt"), 0);
+  cJSON_Delete(s);
+  printf("stalled_peer_job_end: stalled worker with 4 assignments dropped at the job's end, daemon serves on\n");
+  close(fd);
+  free(buf.data);
+  stop_daemon();
+  free(id);
+}
+
+static int selected(const char *name) {
+  const char *only = getenv("IBPT_HOSTILE_ONLY");
+  g_run++;
+  return !only || !*only || strstr(only, name) != NULL;
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  ASSERT(argc == 3);
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-hostile-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "admin", "admin", g_auth, g_token), 0);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "workers", "worker", g_auth, g_wtoken), 0);
+  setenv("IBPT_WORKER_TOKEN", g_wtoken, 1);
+  g_farm_token = g_token;
+  printf("logs in %s\n", g_dir);
+  if (selected("stalled_peer_scene_send")) test_stalled_peer_scene_send();
+  if (selected("stalled_peer_job_end")) test_stalled_peer_job_end();
+  char cmd[400];
+  snprintf(cmd, sizeof(cmd), "rm -rf '%s'", g_dir);
+  if (system(cmd) != 0) fprintf(stderr, "could not remove %s\n", g_dir);
+  curl_global_cleanup();
+  return 0;
+}

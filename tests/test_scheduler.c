@@ -1,0 +1,280 @@
+/*
+ * The daemon's assignment model (daemon/assignments.c) without sockets or
+ * a loop: simulated devices of different speeds take assignments, hand in
+ * results after their simulated duration, hang, and are dropped in every
+ * state (idle, one or two assignments in flight, holding an overdue one
+ * whose twin runs elsewhere, holding a twin). After every event the test
+ * checks that each sample index is exactly once in: never issued, a hole,
+ * an assignment group in flight, or merged; at every issue that the PT:LT
+ * progress stays at the ratio and that the tail is split over the devices;
+ * at the end that the counts are exact.
+ *
+ * The same simulation runs against deliberately broken copies of two model
+ * functions (a release that returns a twin-covered range, a sizing without
+ * the tail split); the checks must catch both, so they can fail.
+ */
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+#include "test_util.h"
+
+#define NDEV 4
+#define PIXELS 64 /* 8 x 8 */
+
+typedef struct {
+  void (*release_worker)(daemon_t *d, const worker_t *w);
+  uint32_t (*count)(const job_t *j, const device_t *dv, int t, uint32_t active);
+} model_ops_t;
+
+/* Broken copy 1: returns every range of the worker, even one a twin still
+ * covers (that range would be rendered and merged twice). */
+static void broken_release_worker(daemon_t *d, const worker_t *w) {
+  for (assignment_t *a = d->assignments, *next; a; a = next) {
+    next = a->next;
+    if (a->worker != w) continue;
+    job_return_range(a->job, a->technique, a->sample_begin, a->sample_count);
+    assignment_remove(d, a);
+  }
+}
+
+/* Broken copy 2: sizes by speed only; the last assignments are not split. */
+static uint32_t broken_count(const job_t *j, const device_t *dv, int t, uint32_t active) {
+  (void)active;
+  double rate = dv->rate_job == j->id ? dv->rate[t] : 0;
+  double want = rate > 0 ? rate * DAEMON_ASSIGN_SECONDS / (double)PIXELS : 1.0;
+  return want < 1 ? 1 : want > 65536 ? 65536 : (uint32_t)want;
+}
+
+typedef struct {
+  daemon_t d;
+  job_t j;
+  worker_t w[NDEV];
+  double speed[NDEV]; /* true paths per second; 0: hung (never hands in) */
+  int alive[NDEV];
+  uint8_t *merged[2]; /* per sample index: times merged */
+  uint32_t target;
+  uint64_t now;
+  int violations;
+  uint32_t max_count; /* largest assignment issued */
+  const model_ops_t *ops;
+} sim_t;
+
+static void violation(sim_t *s, const char *what, uint32_t t, uint32_t i) {
+  if (s->violations++ < 3) fprintf(stderr, "  violation at %llu ms: %s (technique %u, index %u)\n",
+                                   (unsigned long long)s->now, what, t, i);
+}
+
+/* Every index exactly once in: merged, a hole, an in-flight group (an
+ * assignment and its twins count once), or past next_sample. */
+static void check_partition(sim_t *s) {
+  for (uint32_t t = 0; t < 2; t++) {
+    uint32_t n = s->target;
+    uint8_t *cover = calloc(n, 1);
+    for (uint32_t i = 0; i < n; i++) cover[i] = s->merged[t][i];
+    for (uint32_t i = s->j.next_sample[t]; i < n; i++) cover[i]++;
+    for (range_t *r = s->j.holes[t]; r; r = r->next)
+      for (uint32_t i = r->begin; i < r->begin + r->count && i < n; i++) cover[i]++;
+    for (assignment_t *a = s->d.assignments; a; a = a->next) {
+      if (a->technique != t) continue;
+      /* Count a group once: only its first member in the list. */
+      int first = 1;
+      for (assignment_t *b = s->d.assignments; b != a; b = b->next)
+        if (b->technique == t && b->sample_begin == a->sample_begin && b->sample_count == a->sample_count)
+          first = 0;
+      if (!first) continue;
+      for (uint32_t i = a->sample_begin; i < a->sample_begin + a->sample_count && i < n; i++) cover[i]++;
+    }
+    for (uint32_t i = 0; i < n; i++)
+      if (cover[i] != 1) {
+        violation(s, cover[i] ? "index covered twice" : "index lost", t, i);
+        break;
+      }
+    free(cover);
+  }
+}
+
+static uint32_t active_devices(sim_t *s) {
+  uint32_t n = 0;
+  for (int k = 0; k < NDEV; k++) n += (uint32_t)s->alive[k];
+  return n;
+}
+
+static uint64_t left_total(const job_t *j, int t) {
+  uint64_t left = j->spp_target[t] - j->next_sample[t];
+  for (range_t *r = j->holes[t]; r; r = r->next) left += r->count;
+  return left;
+}
+
+/* The scheduler's loop over devices, through the model (and ops->count
+ * in place of plan_count, to let the broken copy in). */
+static void fill(sim_t *s) {
+  for (int pass = 0; pass < DAEMON_INFLIGHT_PER_DEVICE; pass++)
+    for (int k = 0; k < NDEV; k++) {
+      if (!s->alive[k]) continue;
+      device_t *dv = &s->w[k].devices[0];
+      if (dv->inflight > (uint32_t)pass) continue;
+      int t = plan_technique(&s->d, &s->j, dv);
+      if (t < 0) continue;
+      uint32_t active = active_devices(s);
+      uint64_t before = left_total(&s->j, t);
+      uint32_t want = s->ops->count(&s->j, dv, t, active);
+      assignment_t *a = plan_issue(&s->d, &s->j, &s->w[k], 0, t, want, s->now);
+      if (!a) continue;
+      /* Tail split: never more than an even share of what was left. */
+      uint64_t share = (before + active - 1) / active;
+      if (a->sample_count > (share > 1 ? share : 1) && !a->reissued && a->sample_begin >= s->j.next_sample[t] - a->sample_count)
+        violation(s, "tail not split", (uint32_t)t, a->sample_begin);
+      /* Ratio: the issued progress of the two techniques (samples over
+       * their share of the ratio) within one sample per pixel plus the
+       * largest assignment: a device switches role when its technique
+       * runs ahead. */
+      if (a->sample_count > s->max_count) s->max_count = a->sample_count;
+      double p0 = (double)s->j.next_sample[0] / s->j.ratio[0], p1 = (double)s->j.next_sample[1] / s->j.ratio[1];
+      double rmin = s->j.ratio[0] < s->j.ratio[1] ? s->j.ratio[0] : s->j.ratio[1];
+      double lim = 1.0 + (double)s->max_count / rmin + 1e-9;
+      if (p0 - p1 > lim || p1 - p0 > lim) violation(s, "ratio not kept", (uint32_t)t, a->sample_begin);
+      check_partition(s);
+    }
+}
+
+/* Hands in the result of `a` as the daemon does: an id still in flight is
+ * merged once, anything else is a duplicate and dropped. */
+static void hand_in(sim_t *s, uint64_t id, int k) {
+  assignment_t *a = assignment_find(&s->d, id);
+  if (!a || a->worker != &s->w[k]) return; /* unknown, stale or a twin's loser: dropped */
+  for (uint32_t i = a->sample_begin; i < a->sample_begin + a->sample_count; i++) s->merged[a->technique][i]++;
+  device_t *dv = &s->w[k].devices[0];
+  dv->rate[a->technique] = s->speed[k];
+  dv->rate_job = s->j.id;
+  assignment_done(&s->d, a);
+}
+
+static void drop(sim_t *s, int k) {
+  s->alive[k] = 0;
+  s->ops->release_worker(&s->d, &s->w[k]);
+  check_partition(s);
+}
+
+/* Runs one job of `spp` per technique (ratio r0:r1) to its end; returns
+ * the number of violations seen. */
+static int run(const model_ops_t *ops, uint32_t r0, uint32_t r1, uint32_t spp, int scenario) {
+  static sim_t s;
+  memset(&s, 0, sizeof(s));
+  s.ops = ops;
+  s.j.id = 1;
+  s.j.state = JOB_RUNNING;
+  s.j.width = s.j.height = 8;
+  s.j.ratio[0] = r0;
+  s.j.ratio[1] = r1;
+  uint32_t rmax = r0 > r1 ? r0 : r1;
+  s.j.spp_target[0] = (uint32_t)(((uint64_t)spp * r0 + rmax - 1) / rmax);
+  s.j.spp_target[1] = (uint32_t)(((uint64_t)spp * r1 + rmax - 1) / rmax);
+  s.target = spp;
+  s.merged[0] = calloc(spp, 1);
+  s.merged[1] = calloc(spp, 1);
+  /* Speeds in paths per second: 8x8 pixels, so 6400 = 100 spp/s. Device
+   * 3 hangs in scenario 1 (holds assignments, never hands in). */
+  double speeds[NDEV] = {64000, 6400, 1600, scenario == 1 ? 0 : 32000};
+  for (int k = 0; k < NDEV; k++) {
+    s.w[k].num_devices = 1;
+    s.w[k].devices[0].role = -1;
+    s.w[k].hello_done = 1;
+    s.speed[k] = speeds[k];
+    s.alive[k] = 1;
+  }
+  int dropped1 = 0, dropped2 = 0;
+  fill(&s);
+  for (int step = 0; step < 200000; step++) {
+    /* The next event: the earliest result of a working device, or the
+     * earliest deadline. */
+    assignment_t *next = NULL;
+    uint64_t when = UINT64_MAX;
+    for (assignment_t *a = s.d.assignments; a; a = a->next) {
+      if (!a->worker || a->pending) continue;
+      int k = (int)(a->worker - s.w);
+      if (s.speed[k] > 0) {
+        uint64_t done = a->issued_ms + (uint64_t)(1000.0 * a->sample_count * PIXELS / s.speed[k]) + 1;
+        if (done < when) when = done, next = a;
+      }
+      if (a->deadline_ms && !a->reissued && a->deadline_ms < when) when = a->deadline_ms, next = NULL;
+    }
+    if (when == UINT64_MAX) break;
+    if (when > s.now) s.now = when;
+    if (next) {
+      int k = (int)(next->worker - s.w);
+      hand_in(&s, next->id, k);
+    }
+    if (assignments_expire(&s.d, s.now)) check_partition(&s);
+    /* Drops in every state. */
+    if (scenario == 0 && !dropped1 && s.j.next_sample[0] > spp / 3) {
+      drop(&s, 1); /* two assignments in flight */
+      dropped1 = 1;
+    }
+    if (scenario == 0 && !dropped2 && s.j.next_sample[1] > spp / 2) {
+      s.alive[2] = 0; /* no new work; drop it once it is idle */
+      if (!s.w[2].devices[0].inflight) {
+        drop(&s, 2);
+        dropped2 = 1;
+      }
+    }
+    if (scenario == 1 && !dropped1 && s.j.reissued >= 2) {
+      /* The hung worker, holding overdue assignments whose twins are out. */
+      int twins_out = 0;
+      for (assignment_t *a = s.d.assignments; a; a = a->next) twins_out += a->worker && a->worker != &s.w[3];
+      if (twins_out) {
+        drop(&s, 3);
+        dropped1 = 1;
+      }
+    }
+    check_partition(&s);
+    fill(&s);
+  }
+  for (int t = 0; t < 2; t++) {
+    uint64_t merged = 0;
+    for (uint32_t i = 0; i < spp; i++) {
+      if (i < s.j.spp_target[t] && s.merged[t][i] != 1) {
+        violation(&s, "index not merged exactly once", (uint32_t)t, i);
+        break;
+      }
+      merged += s.merged[t][i];
+    }
+    if (merged != s.j.spp_target[t] || s.j.merged[t] != s.j.spp_target[t])
+      violation(&s, "counts not exact", (uint32_t)t, (uint32_t)merged);
+  }
+  if (scenario == 1 && !dropped1) violation(&s, "the hung worker's assignments were never reissued", 0, 0);
+  /* Everything released. */
+  while (s.d.assignments) assignment_remove(&s.d, s.d.assignments);
+  for (int t = 0; t < 2; t++)
+    while (s.j.holes[t]) {
+      range_t *r = s.j.holes[t];
+      s.j.holes[t] = r->next;
+      free(r);
+    }
+  free(s.merged[0]);
+  free(s.merged[1]);
+  return s.violations;
+}
+
+int main(void) {
+  const model_ops_t real = {assignments_release_worker, plan_count};
+  const model_ops_t bad_release = {broken_release_worker, plan_count};
+  const model_ops_t bad_count = {assignments_release_worker, broken_count};
+  /* Drops of idle and busy workers, ratios 1:1 and 1:3. */
+  ASSERT_EQ_INT(run(&real, 1, 1, 4000, 0), 0);
+  ASSERT_EQ_INT(run(&real, 1, 3, 6000, 0), 0);
+  /* A hung worker: deadlines, twins, first result wins, then it is dropped. */
+  ASSERT_EQ_INT(run(&real, 1, 1, 3000, 1), 0);
+  ASSERT_EQ_INT(run(&real, 2, 1, 3000, 1), 0);
+  printf("model: ratios kept, tails split, every index merged exactly once, drops in every state\n");
+  /* The checks catch broken copies. */
+  int v = run(&bad_release, 1, 1, 3000, 1);
+  printf("broken release (returns twin-covered ranges): %d violation(s)\n", v);
+  ASSERT(v > 0);
+  v = run(&bad_count, 1, 1, 4000, 0);
+  printf("broken sizing (no tail split): %d violation(s)\n", v);
+  ASSERT(v > 0);
+  return 0;
+}
