@@ -239,6 +239,7 @@ uint32_t assignments_expire(daemon_t *d, uint64_t now) {
       d->assignments = t;
       a->job->inflight++;
       a->job->reissued++;
+      d->reissued_total++;
       n++;
     }
   }

@@ -22,6 +22,9 @@
 /* Seconds a client may take to send a request, and idle keep-alive time:
  * a stalled client is cut off while others are served. */
 #define HTTP_REQ_TIMEOUT_MS 10000
+/* Connections one client address may hold: far more than a browser or a
+ * dashboard opens, an eighth of the default --max-connections. */
+#define HTTP_MAX_PER_ADDR 64
 
 /* Request-rate limit per client address: a token bucket of `rate`
  * requests per second holding up to two seconds' worth. Buckets live in a
@@ -42,6 +45,7 @@ typedef struct {
   uv_tcp_t listener;
   daemon_t *d;
   unsigned connections;
+  uint16_t addr_connections[RATE_BUCKETS]; /* open connections per address hash */
   uint64_t image_counter;
 } http_t;
 
@@ -173,6 +177,9 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON_AddNumberToObject(o, "rays", (double)j->rays);
   cJSON_AddNumberToObject(o, "device_seconds", j->device_seconds);
   cJSON_AddNumberToObject(o, "device_failures", j->device_failures);
+  cJSON_AddNumberToObject(o, "bad_results", (double)j->bad_results);
+  cJSON_AddNumberToObject(o, "reissued", (double)j->reissued);
+  cJSON_AddNumberToObject(o, "duplicates", (double)j->duplicates);
   cJSON_AddStringToObject(o, "created", j->created_iso);
   cJSON_AddStringToObject(o, "scene_hash", j->scene_hash);
   if (j->error[0])
@@ -487,7 +494,7 @@ static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
 }
 
 static int route_metrics(daemon_t *d, h2o_req_t *req) {
-  size_t cap = 8192 + (size_t)d->num_jobs * 256 + (size_t)d->num_workers * 512;
+  size_t cap = 12288 + (size_t)d->num_jobs * 256 + (size_t)d->num_workers * 512;
   char *b = malloc(cap);
   if (!b) return send_error(req, 503, "out of memory");
   size_t n = 0;
@@ -526,6 +533,7 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
       if (j->ratio[t])
         OUT("ibpt_job_spp{job=\"%llu\",technique=\"%s\"} %llu\n", (unsigned long long)j->id,
             t == 0 ? "pt" : "lt", (unsigned long long)j->merged[t]);
+  n += workers_metrics(d, b + (n < cap ? n : cap), n < cap ? cap - n : 0);
 #undef OUT
   if (n >= cap) n = cap - 1;
   send_body(req, 200, "text/plain; version=0.0.4", b, n);
@@ -560,19 +568,24 @@ static int deny(h2o_req_t *req, auth_role_t have) {
 }
 
 /* 1 if the client may make one more request now. */
+/* FNV-1a of a peer's address without the port. */
+static uint64_t addr_key(const struct sockaddr_storage *sa, size_t n) {
+  uint64_t key = 1469598103934665603ull;
+  const unsigned char *p = (const unsigned char *)sa;
+  size_t off = sa->ss_family == AF_INET6 ? offsetof(struct sockaddr_in6, sin6_addr) : offsetof(struct sockaddr_in, sin_addr);
+  size_t len = sa->ss_family == AF_INET6 ? 16 : 4;
+  if (n < off + len) len = 0;
+  for (size_t i = 0; i < len; i++) key = (key ^ p[off + i]) * 1099511628211ull;
+  return key;
+}
+
 static int rate_ok(daemon_t *d, h2o_req_t *req) {
   http_t *h = d->http;
   if (d->rate_limit <= 0) return 1;
   struct sockaddr_storage sa;
   memset(&sa, 0, sizeof(sa));
   socklen_t n = req->conn->callbacks->get_peername(req->conn, (struct sockaddr *)&sa);
-  uint64_t key = 1469598103934665603ull;
-  const unsigned char *p = (const unsigned char *)&sa;
-  /* The address without the port. */
-  size_t off = sa.ss_family == AF_INET6 ? offsetof(struct sockaddr_in6, sin6_addr) : offsetof(struct sockaddr_in, sin_addr);
-  size_t len = sa.ss_family == AF_INET6 ? 16 : 4;
-  if (n < off + len) len = 0;
-  for (size_t i = 0; i < len; i++) key = (key ^ p[off + i]) * 1099511628211ull;
+  uint64_t key = addr_key(&sa, n);
   rate_bucket_t *b = &h->buckets[key % RATE_BUCKETS];
   uint64_t now = daemon_now_ms(d);
   double cap = 2.0 * d->rate_limit;
@@ -676,11 +689,13 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
 typedef struct {
   uv_tcp_t tcp;
   http_t *h;
+  int bucket; /* index in h->addr_connections, -1 if not counted */
 } http_conn_t;
 
 static void on_conn_close(uv_handle_t *handle) {
   http_conn_t *c = (http_conn_t *)handle;
   if (c->h->connections) c->h->connections--;
+  if (c->bucket >= 0 && c->h->addr_connections[c->bucket]) c->h->addr_connections[c->bucket]--;
   free(c);
 }
 
@@ -692,10 +707,25 @@ static void on_accept(uv_stream_t *listener, int status) {
   c->h = h;
   uv_tcp_init(listener->loop, &c->tcp);
   h->connections++;
+  c->bucket = -1;
   if (uv_accept(listener, (uv_stream_t *)&c->tcp) != 0 || h->connections > h->d->max_connections ||
       h->d->shutting_down) {
     uv_close((uv_handle_t *)&c->tcp, on_conn_close);
     return;
+  }
+  /* One address may hold only a share of the connections, so that one
+   * client holding many cannot lock the others out. */
+  struct sockaddr_storage sa;
+  int salen = sizeof(sa);
+  memset(&sa, 0, sizeof(sa));
+  if (uv_tcp_getpeername(&c->tcp, (struct sockaddr *)&sa, &salen) == 0) {
+    int b = (int)(addr_key(&sa, (size_t)salen) % RATE_BUCKETS);
+    if (h->addr_connections[b] >= HTTP_MAX_PER_ADDR) {
+      uv_close((uv_handle_t *)&c->tcp, on_conn_close);
+      return;
+    }
+    c->bucket = b;
+    h->addr_connections[b]++;
   }
   h2o_socket_t *sock = h2o_uv_socket_create((uv_stream_t *)&c->tcp, on_conn_close);
   h2o_accept(&h->accept_ctx, sock);

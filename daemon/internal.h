@@ -40,8 +40,11 @@
  * within DAEMON_UNKNOWN_WINDOW_MS is a flood and the worker is dropped. */
 #define DAEMON_MAX_UNKNOWN_RESULTS 256
 #define DAEMON_UNKNOWN_WINDOW_MS 10000
-/* A loop iteration busy longer than this counts as a stall: that time is
- * not held against workers' heartbeats (their bytes waited unread). */
+/* The scheduler and the timeouts are checked this often (main.c). */
+#define DAEMON_TICK_MS 250
+/* A tick later than this beyond DAEMON_TICK_MS means the loop stalled:
+ * that time is not held against workers' heartbeats (their bytes waited
+ * unread). */
 #define DAEMON_STALL_MS 200
 /* A result's mean per sample may be at most this times the brightest
  * light's radiance: six orders of magnitude above what a light seen
@@ -75,6 +78,15 @@ typedef struct range {
   struct range *next;
 } range_t;
 
+/* A frame sent to many connections without copies (a job's SCENE):
+ * freed when the last reference goes. */
+typedef struct {
+  int refs;
+  size_t len;
+  char *data;
+} shared_frame_t;
+void shared_frame_unref(shared_frame_t *f);
+
 typedef struct job job_t;
 typedef struct worker worker_t;
 typedef struct daemon_s daemon_t;
@@ -82,7 +94,9 @@ typedef struct daemon_s daemon_t;
 typedef struct {
   uint32_t index;
   ibpt_wire_device_t info;
-  int failed;
+  int failed;          /* no work for it before retry_ms (UINT64_MAX: never again) */
+  uint32_t failures;   /* consecutive DEVICE_FAILED, reset by a merged result */
+  uint64_t retry_ms;
   char state[8];
   double samples_per_second; /* from the last heartbeat */
   double rate[2];            /* paths per second per technique on rate_job */
@@ -104,6 +118,7 @@ typedef struct assignment {
   uint64_t deadline_ms; /* issued again to another device after this (0: none) */
   int reissued;         /* a twin was made for it at its deadline */
   int pending;          /* a twin waiting for a device (worker NULL, id 0) */
+  int result_pending;   /* its RESULT is being decoded in the thread pool */
   struct assignment *next; /* in the daemon's list */
 } assignment_t;
 
@@ -154,6 +169,10 @@ struct job {
   void *blob;
   size_t blob_len;
   char scene_hash[65];
+  /* The SCENE frame (zstd of the blob), made once in the thread pool when
+   * the job is created; the job is not scheduled before it is there. */
+  shared_frame_t *scene_frame;
+  int scene_preparing;
   /* Merged, unnormalised sums per technique, in double precision. */
   double *sum[2];
   uint64_t merged[2];  /* samples merged per technique */
@@ -202,7 +221,8 @@ struct daemon_s {
    * milliseconds (bucket k: <= 2^k ms, the last: more), the longest, and
    * the sum of stalls (iterations over DAEMON_STALL_MS). */
   uint64_t loop_hist[16];
-  uint64_t loop_iterations, loop_max_us, loop_lag_ms;
+  uint64_t loop_iterations, loop_max_us;
+  uint64_t loop_lag_ms, last_tick_ms; /* stalls seen by late ticks, summed */
   uint64_t loop_last_ns, loop_last_idle_ns;
   uv_check_t after_io;    /* runs once per loop iteration, after I/O: reaps, schedules */
   uint64_t max_write_queue; /* bytes unsent to one worker before it counts as stalled */
@@ -255,10 +275,17 @@ int image_write_exr(const image_snapshot_t *s, const char *path, ibpt_diag_t *di
 void job_write_final_async(daemon_t *d, job_t *j);
 
 
-/* A worker whose devices failed this job this often is kept away from it. */
-#define DAEMON_MAX_FAILURES_PER_JOB 2
-/* Device failures on a job on this worker. */
+/* A worker whose devices failed this job this often in a row (no result
+ * merged in between) is kept away from it; a job no device may render
+ * fails with the last reason. With the backoff below that is about 15 s
+ * of persistent failure, while one transient failure costs a second. */
+#define DAEMON_MAX_FAILURES_PER_JOB 5
+#define DAEMON_DEVICE_RETRY_MS 1000ull      /* first backoff after a device failure */
+#define DAEMON_DEVICE_RETRY_MAX_MS 30000ull /* longest backoff */
+/* Device failures on a job on this worker since its last merged result. */
 uint32_t worker_failures(const worker_t *w, uint64_t job);
+/* A result of `w` on `job` was merged: its failures there are forgotten. */
+void worker_failures_reset(worker_t *w, uint64_t job);
 
 /* assignments.c: the model of ranges and assignments; no I/O, time as `now`. */
 /* The assignment with this id in flight (a twin waiting for a device has
@@ -311,6 +338,8 @@ void scheduler_run(daemon_t *d);
 int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);
 void workers_tick(daemon_t *d);
 int worker_send(worker_t *w, ibpt_buf_t frame); /* takes ownership of frame */
+/* Sends a shared frame (a reference is held until written). */
+int worker_send_shared(worker_t *w, shared_frame_t *f);
 /* Marks `w` for closing (deferred: `w` and its assignments stay valid until
  * workers_reap() runs from the loop). */
 void worker_drop(worker_t *w, const char *why);

@@ -46,6 +46,69 @@ const char *job_state_name(job_state_t s) {
   return "unknown";
 }
 
+void shared_frame_unref(shared_frame_t *f) {
+  if (!f || --f->refs > 0) return;
+  free(f->data);
+  free(f);
+}
+
+typedef struct {
+  uv_work_t req;
+  daemon_t *d;
+  uint64_t job;
+  const void *blob; /* the job's: it is not freed while scene_preparing */
+  size_t blob_len;
+  char hash[65];
+  ibpt_buf_t frame;
+  int err;
+} scene_work_t;
+
+static void scene_work(uv_work_t *req) {
+  scene_work_t *w = req->data;
+  w->err = ibpt_msg_scene_encode(w->hash, w->blob, w->blob_len, &w->frame);
+}
+
+static void scene_after(uv_work_t *req, int status) {
+  scene_work_t *w = req->data;
+  job_t *j = job_find(w->d, w->job);
+  shared_frame_t *f = !w->err && status == 0 ? calloc(1, sizeof(*f)) : NULL;
+  if (j) j->scene_preparing = 0;
+  if (f && j) {
+    f->refs = 1;
+    f->len = w->frame.len;
+    f->data = w->frame.base;
+    j->scene_frame = f;
+    w->d->dirty = 1;
+  } else {
+    free(w->frame.base);
+    free(f);
+    if (j) job_fail(w->d, j, "out of memory compressing the scene");
+  }
+  free(w);
+}
+
+/* Compresses the job's scene into its SCENE frame in the thread pool, so
+ * that no send compresses on the loop. */
+static void scene_prepare_async(daemon_t *d, job_t *j) {
+  scene_work_t *w = calloc(1, sizeof(*w));
+  if (!w) {
+    job_fail(d, j, "out of memory compressing the scene");
+    return;
+  }
+  w->req.data = w;
+  w->d = d;
+  w->job = j->id;
+  w->blob = j->blob;
+  w->blob_len = j->blob_len;
+  memcpy(w->hash, j->scene_hash, sizeof(w->hash));
+  j->scene_preparing = 1;
+  if (uv_queue_work(d->loop, &w->req, scene_work, scene_after) != 0) {
+    j->scene_preparing = 0;
+    free(w);
+    job_fail(d, j, "cannot queue the scene's compression");
+  }
+}
+
 job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag) {
@@ -53,9 +116,11 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
     /* Forget the oldest finished job to make room, if there is one. */
     job_t **pp = NULL, **it;
     for (it = &d->jobs; *it; it = &(*it)->next)
-      if ((*it)->state == JOB_DONE || (*it)->state == JOB_CANCELLED || (*it)->state == JOB_FAILED)
+      if (((*it)->state == JOB_DONE || (*it)->state == JOB_CANCELLED || (*it)->state == JOB_FAILED) &&
+          !(*it)->scene_preparing)
         pp = it;
     if (!pp) {
+      /* (a job whose scene frame is still being made is not forgotten) */
       free(blob);
       ibpt_diag_set(diag, IBPT_ETOOBIG, "jobs: the daemon holds %u unfinished jobs, its cap (--max-jobs)",
                     d->max_jobs);
@@ -64,6 +129,7 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
     job_t *old = *pp;
     *pp = old->next;
     free(old->blob);
+    shared_frame_unref(old->scene_frame);
     free(old->sum[0]);
     free(old->sum[1]);
     free(old);
@@ -106,6 +172,12 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   j->time_limit = time_limit;
   j->blob = blob;
   j->blob_len = blob_len;
+  /* The brightest light bounds what a result may hold (workers.c). */
+  ibpt_scene_blob_view_t view;
+  ibpt_scene_blob_view(blob, &view);
+  for (uint32_t i = 0; i < h->num_lights; i++)
+    for (int c = 0; c < 3; c++)
+      if (view.lights[i].emission[c] > j->max_radiance) j->max_radiance = view.lights[i].emission[c];
   ibpt_sha256_hex(blob, blob_len, j->scene_hash);
   j->created_ms = daemon_now_ms(d);
   time_t now = time(NULL);
@@ -118,6 +190,7 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   while (*it) it = &(*it)->next;
   *it = j;
   d->num_jobs++;
+  scene_prepare_async(d, j);
   return j;
 }
 

@@ -11,8 +11,6 @@
 #include "ibpt/protocol.h"
 #include "internal.h"
 
-/* The scheduler and the timeouts are checked this often. */
-#define TICK_MS 250
 
 static int split_addr(const char *arg, char *host, size_t cap, int *port) {
   const char *colon = strrchr(arg, ':');
@@ -28,12 +26,30 @@ static int split_addr(const char *arg, char *host, size_t cap, int *port) {
 
 static void on_tick(uv_timer_t *t) { workers_tick(t->data); }
 
+/* The busy time of the iteration that ends here (wall time since the last
+ * one less the time spent waiting in poll), into the histogram. */
+static void loop_measure(daemon_t *d) {
+  uint64_t t = uv_hrtime(), idle = uv_metrics_idle_time(d->loop);
+  if (d->loop_last_ns) {
+    uint64_t wall = t - d->loop_last_ns, waited = idle - d->loop_last_idle_ns;
+    uint64_t busy_us = (wall > waited ? wall - waited : 0) / 1000;
+    int k = 0;
+    while (k < 15 && busy_us > (1000ull << k)) k++;
+    d->loop_hist[k]++;
+    d->loop_iterations++;
+    if (busy_us > d->loop_max_us) d->loop_max_us = busy_us;
+  }
+  d->loop_last_ns = t;
+  d->loop_last_idle_ns = idle;
+}
+
 /* Once per loop iteration, after I/O: connections marked for closing are
  * closed (their assignments returned), then the scheduler runs if anything
  * changed. Nothing else frees a worker or runs the scheduler, so no send,
  * drop or merge can free what its caller still uses. */
 static void on_after_io(uv_check_t *c) {
   daemon_t *d = c->data;
+  loop_measure(d);
   workers_reap(d);
   if (d->dirty) scheduler_run(d);
 }
@@ -177,6 +193,7 @@ int main(int argc, char **argv) {
   memset(&d, 0, sizeof(d));
   signal(SIGPIPE, SIG_IGN);
   d.loop = uv_default_loop();
+  uv_loop_configure(d.loop, UV_METRICS_IDLE_TIME); /* for the loop-latency histogram */
   d.rate_limit = rate_limit;
   d.max_upload = max_upload;
   d.max_jobs = max_jobs;
@@ -253,7 +270,7 @@ int main(int argc, char **argv) {
   uv_check_start(&d.after_io, on_after_io);
   uv_timer_init(d.loop, &d.tick);
   d.tick.data = &d;
-  uv_timer_start(&d.tick, on_tick, TICK_MS, TICK_MS);
+  uv_timer_start(&d.tick, on_tick, DAEMON_TICK_MS, DAEMON_TICK_MS);
   uv_timer_init(d.loop, &d.checkpoint_timer);
   d.checkpoint_timer.data = &d;
   d.checkpoint_ms = (uint64_t)(checkpoint_s * 1000.0);

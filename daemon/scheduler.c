@@ -18,6 +18,7 @@
 
 static int job_wants_work(daemon_t *d, job_t *j) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return 0;
+  if (!j->scene_frame) return 0; /* still being compressed */
   if (j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit) return 0;
   return plan_available(d, j, 0) || plan_available(d, j, 1);
 }
@@ -49,9 +50,9 @@ static void send_assignment(daemon_t *d, worker_t *w, assignment_t *a) {
   for (int i = 0; i < 16; i++)
     if (!strcmp(w->scenes_sent[i], j->scene_hash)) sent = 1;
   ibpt_buf_t frame;
-  if (!sent && ibpt_msg_scene_encode(j->scene_hash, j->blob, j->blob_len, &frame) == 0) {
-    d->bytes_out += frame.len;
-    worker_send(w, frame);
+  if (!sent) {
+    d->bytes_out += j->scene_frame->len;
+    worker_send_shared(w, j->scene_frame);
     snprintf(w->scenes_sent[w->scenes_sent_next], 65, "%s", j->scene_hash);
     w->scenes_sent_next = (w->scenes_sent_next + 1) % 16;
   }
@@ -80,10 +81,18 @@ static void send_assignment(daemon_t *d, worker_t *w, assignment_t *a) {
 void scheduler_run(daemon_t *d) {
   d->dirty = 0;
   if (d->shutting_down) return;
+  uint64_t now = daemon_now_ms(d);
   d->active_devices = 0;
   for (worker_t *w = d->workers; w; w = w->next)
     if (w->hello_done && !w->closing)
-      for (uint32_t i = 0; i < w->num_devices; i++) d->active_devices += w->devices[i].failed ? 0u : 1u;
+      for (uint32_t i = 0; i < w->num_devices; i++) {
+        device_t *dv = &w->devices[i];
+        if (dv->failed && now >= dv->retry_ms) { /* its backoff is over: try it again */
+          dv->failed = 0;
+          snprintf(dv->state, sizeof(dv->state), "idle");
+        }
+        d->active_devices += dv->failed ? 0u : 1u;
+      }
   /* Round-robin over devices until nothing more can be handed out. */
   for (int pass = 0; pass < DAEMON_INFLIGHT_PER_DEVICE; pass++)
     for (worker_t *w = d->workers; w; w = w->next) {
@@ -96,7 +105,7 @@ void scheduler_run(daemon_t *d) {
         int t = plan_technique(d, j, dv);
         if (t < 0) continue;
         assignment_t *a =
-            plan_issue(d, j, w, i, t, plan_count(j, dv, t, d->active_devices), daemon_now_ms(d));
+            plan_issue(d, j, w, i, t, plan_count(j, dv, t, d->active_devices), now);
         if (a) send_assignment(d, w, a);
       }
     }

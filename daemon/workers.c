@@ -21,6 +21,7 @@
 typedef struct {
   uv_write_t req;
   ibpt_buf_t frame;
+  shared_frame_t *shared; /* instead of frame.base when not NULL */
 } write_req_t;
 
 typedef struct {
@@ -30,7 +31,10 @@ typedef struct {
 
 static void on_write(uv_write_t *req, int status) {
   write_req_t *wr = (write_req_t *)req;
-  free(wr->frame.base);
+  if (wr->shared)
+    shared_frame_unref(wr->shared);
+  else
+    free(wr->frame.base);
   free(wr);
   (void)status; /* a failed write shows up as a read error or a timeout */
 }
@@ -58,29 +62,39 @@ int worker_send(worker_t *w, ibpt_buf_t frame) {
   return raw_send(w, frame);
 }
 
-static int raw_send(worker_t *w, ibpt_buf_t frame) {
-  if (w->closing) {
-    free(frame.base);
+/* Queues `frame` (owned) or `shared` (referenced) on the socket. */
+static int raw_write(worker_t *w, ibpt_buf_t frame, shared_frame_t *shared) {
+  if (w->closing || uv_stream_get_write_queue_size((uv_stream_t *)&w->tcp) > w->d->max_write_queue) {
+    if (!w->closing) worker_drop(w, "stalled: too much unsent data");
+    if (!shared) free(frame.base);
     return IBPT_EIO;
   }
-  if (uv_stream_get_write_queue_size((uv_stream_t *)&w->tcp) > w->d->max_write_queue) {
-    free(frame.base);
-    worker_drop(w, "stalled: too much unsent data");
-    return IBPT_EIO;
-  }
-  write_req_t *wr = malloc(sizeof(*wr));
+  write_req_t *wr = calloc(1, sizeof(*wr));
   if (!wr) {
-    free(frame.base);
+    if (!shared) free(frame.base);
     return IBPT_ENOMEM;
   }
   wr->frame = frame;
-  uv_buf_t b = uv_buf_init(frame.base, (unsigned)frame.len);
+  wr->shared = shared;
+  if (shared) shared->refs++;
+  uv_buf_t b = shared ? uv_buf_init(shared->data, (unsigned)shared->len) : uv_buf_init(frame.base, (unsigned)frame.len);
   if (uv_write(&wr->req, (uv_stream_t *)&w->tcp, &b, 1, on_write) != 0) {
-    free(frame.base);
-    free(wr);
+    on_write(&wr->req, UV_EIO);
     return IBPT_EIO;
   }
   return 0;
+}
+
+static int raw_send(worker_t *w, ibpt_buf_t frame) { return raw_write(w, frame, NULL); }
+
+int worker_send_shared(worker_t *w, shared_frame_t *f) {
+  if (w->closing) return IBPT_EIO;
+  if (w->tls) {
+    ibpt_diag_t diag;
+    int err = ibpt_tls_write(w->tls, f->data, f->len, &diag);
+    return err ? err : tls_flush(w);
+  }
+  return raw_write(w, (ibpt_buf_t){NULL, 0}, f);
 }
 
 static void on_close(uv_handle_t *h) {
@@ -106,6 +120,10 @@ void worker_drop(worker_t *w, const char *why) {
   if (w->closing) return;
   daemon_t *d = w->d;
   w->closing = 1;
+  if (w->unauth) {
+    w->unauth = 0;
+    d->num_unauth--;
+  }
   fprintf(stderr, "worker %llu (%s, %s) dropped: %s\n", (unsigned long long)w->id, w->name,
           w->address, why);
   if (w->hello_done) d->dropped_workers++;
@@ -131,6 +149,12 @@ static void send_error(worker_t *w, const char *msg) {
   if (ibpt_msg_text_encode(IBPT_MSG_ERROR, msg, &frame) == 0) worker_send(w, frame);
 }
 
+static uint32_t workers_authenticated(daemon_t *d) {
+  uint32_t n = 0;
+  for (worker_t *x = d->workers; x; x = x->next) n += x->hello_done && !x->closing;
+  return n;
+}
+
 static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   ibpt_msg_hello_t *m = malloc(sizeof(*m));
   if (!m) return IBPT_ENOMEM;
@@ -144,9 +168,17 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
     if (!e || e->role != AUTH_WORKER)
       err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: authentication failed (a worker token is needed)");
   }
+  if (!err && workers_authenticated(w->d) >= w->d->max_workers)
+    err = ibpt_diag_set(diag, IBPT_ETOOBIG, "too many workers connected (--max-workers)");
   if (err) {
     free(m);
     return err;
+  }
+  /* Authenticated: the usual frame caps from the next frame on. */
+  ibpt_frame_reader_set_limits(w->reader, &w->d->limits);
+  if (w->unauth) {
+    w->unauth = 0;
+    w->d->num_unauth--;
   }
   snprintf(w->name, sizeof(w->name), "%s", m->name);
   w->num_devices = m->num_devices;
@@ -180,44 +212,198 @@ static device_t *find_device(worker_t *w, uint32_t index) {
   return NULL;
 }
 
+/* A RESULT on its way through the thread pool: decompressed and checked
+ * there, merged on the loop. */
+typedef struct {
+  uv_work_t req;
+  daemon_t *d;
+  uint64_t worker_id;
+  ibpt_msg_result_t m;
+  char *payload;
+  uint64_t payload_len;
+  size_t cap;
+  double bound; /* largest value a pixel's sum may have */
+  float *rgb;
+  int err, bad; /* bad: the image decoded but its values are not sane */
+  ibpt_diag_t diag;
+} result_work_t;
+
+static worker_t *worker_by_id(daemon_t *d, uint64_t id) {
+  for (worker_t *w = d->workers; w; w = w->next)
+    if (w->id == id) return w;
+  return NULL;
+}
+
+/* Thread pool: decompression and the check of every value. */
+static void result_work(uv_work_t *req) {
+  result_work_t *r = req->data;
+  ibpt_frame_t f;
+  memset(&f, 0, sizeof(f));
+  f.type = IBPT_MSG_RESULT;
+  f.payload = r->payload;
+  f.payload_len = r->payload_len;
+  r->err = ibpt_msg_result_image(&f, &r->m, r->cap, &r->rgb, &r->diag);
+  free(r->payload);
+  r->payload = NULL;
+  if (r->err) return;
+  size_t n = (size_t)r->m.width * r->m.height * 3;
+  for (size_t i = 0; i < n; i++) {
+    float v = r->rgb[i];
+    if (!(v >= 0.0f && (double)v <= r->bound)) { /* NaN fails both */
+      r->bad = 1;
+      r->err = ibpt_diag_set(&r->diag, IBPT_EFORMAT,
+                             "RESULT: pixel %zu channel %zu is %g (finite, >= 0 and <= %g expected)", i / 3,
+                             i % 3, (double)v, r->bound);
+      return;
+    }
+  }
+}
+
+/* Loop: merge, or drop the worker that sent bad data (its ranges are
+ * handed out again when it is reaped). */
+static void result_after(uv_work_t *req, int status) {
+  result_work_t *r = req->data;
+  daemon_t *d = r->d;
+  worker_t *w = worker_by_id(d, r->worker_id);
+  if (w && w->closing) w = NULL;
+  assignment_t *a = assignment_find(d, r->m.assignment);
+  if (a) a->result_pending = 0;
+  if (status != 0 && !r->err) r->err = ibpt_diag_set(&r->diag, IBPT_EIO, "RESULT: decoding cancelled");
+  if (r->err) {
+    job_t *j = job_find(d, r->m.job);
+    if (r->bad) {
+      d->bad_results_total++;
+      if (j) {
+        j->bad_results++;
+        snprintf(j->last_failure, sizeof(j->last_failure), "bad result from worker %llu: %.300s",
+                 (unsigned long long)r->worker_id, r->diag.msg);
+      }
+    }
+    fprintf(stderr, "job %llu: result for assignment %llu refused: %s\n", (unsigned long long)r->m.job,
+            (unsigned long long)r->m.assignment, r->diag.msg);
+    if (w) {
+      send_error(w, r->diag.msg);
+      worker_drop(w, r->bad ? "sent a result with bad values" : r->diag.msg);
+    }
+  } else {
+    /* A worker dropped meanwhile had its ranges returned: stale. */
+    if (a && a->worker && (!w || a->worker != w)) a = NULL;
+    device_t *dv = w && a ? find_device(w, r->m.device) : NULL;
+    if (dv && r->m.seconds > 0) {
+      dv->rate[a->technique] = (double)r->m.sample_count * r->m.width * r->m.height / r->m.seconds;
+      if (dv->rate_job != a->job->id) dv->rate[1 - a->technique] = 0;
+      dv->rate_job = a->job->id;
+      dv->failures = 0;
+    }
+    if (w && a) worker_failures_reset(w, a->job->id);
+    if (!a || job_merge(d, &r->m, r->rgb) != 0)
+      fprintf(stderr, "worker %llu: result for assignment %llu dropped (stale)\n",
+              (unsigned long long)r->worker_id, (unsigned long long)r->m.assignment);
+  }
+  free(r->rgb);
+  free(r);
+  d->dirty = 1;
+}
+
+/* Unknown, duplicate or stale: dropped at once, before any decompression;
+ * a flood of them drops the worker. */
+static int result_unknown(worker_t *w, const ibpt_msg_result_t *m, ibpt_diag_t *diag) {
+  daemon_t *d = w->d;
+  uint64_t now = daemon_now_ms(d);
+  d->duplicates_total++;
+  d->unknown_results_total++;
+  job_t *j = job_find(d, m->job);
+  if (j) j->duplicates++;
+  if (now - w->unknown_window_ms > DAEMON_UNKNOWN_WINDOW_MS) {
+    w->unknown_window_ms = now;
+    w->unknown_results = 0;
+  }
+  if (++w->unknown_results > DAEMON_MAX_UNKNOWN_RESULTS)
+    return ibpt_diag_set(diag, IBPT_EPARSE, "RESULT: more than %d for unknown assignments in %d s",
+                         DAEMON_MAX_UNKNOWN_RESULTS, DAEMON_UNKNOWN_WINDOW_MS / 1000);
+  if (w->unknown_results <= 4)
+    fprintf(stderr, "worker %s: result for assignment %llu dropped (unknown, duplicate or stale)\n", w->name,
+            (unsigned long long)m->assignment);
+  return 0;
+}
+
 static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   daemon_t *d = w->d;
   ibpt_msg_result_t m;
   int err = ibpt_msg_result_decode(f, &m, diag);
   if (err) return err;
-  float *raw = NULL;
-  err = ibpt_msg_result_image(f, &m, (size_t)d->limits.max_result_raw, &raw, diag);
-  if (err) return err;
   assignment_t *a = assignment_find(d, m.assignment);
   /* Orphans (from before a restart) may be handed in by any worker. */
   if (a && a->worker && a->worker != w) a = NULL;
-  device_t *dv = find_device(w, m.device);
-  if (a && dv && m.seconds > 0) {
-    dv->rate[a->technique] = (double)m.sample_count * m.width * m.height / m.seconds;
-    if (dv->rate_job != a->job->id) dv->rate[1 - a->technique] = 0;
-    dv->rate_job = a->job->id;
+  job_t *j = a ? a->job : NULL;
+  if (!a || a->result_pending || !j || j->id != m.job || a->technique != m.technique ||
+      a->sample_begin != m.sample_begin || a->sample_count != m.sample_count || m.width != j->width ||
+      m.height != j->height)
+    return result_unknown(w, &m, diag);
+  result_work_t *r = calloc(1, sizeof(*r));
+  if (!r || !(r->payload = malloc(f->payload_len ? (size_t)f->payload_len : 1))) {
+    free(r);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "RESULT: out of memory for %llu bytes",
+                         (unsigned long long)f->payload_len);
   }
-  if (!a || job_merge(d, &m, raw) != 0)
-    fprintf(stderr, "worker %s: result for assignment %llu dropped (unknown, duplicate or stale)\n",
-            w->name, (unsigned long long)m.assignment);
-  free(raw);
-  d->dirty = 1;
+  memcpy(r->payload, f->payload, (size_t)f->payload_len);
+  r->payload_len = f->payload_len;
+  r->req.data = r;
+  r->d = d;
+  r->worker_id = w->id;
+  r->m = m;
+  r->cap = (size_t)d->limits.max_result_raw;
+  r->bound = (double)m.sample_count * DAEMON_RESULT_BOUND * (j->max_radiance > 1.0f ? j->max_radiance : 1.0);
+  a->result_pending = 1;
+  if (uv_queue_work(d->loop, &r->req, result_work, result_after) != 0) {
+    a->result_pending = 0;
+    free(r->payload);
+    free(r);
+    return ibpt_diag_set(diag, IBPT_EIO, "RESULT: cannot queue its decoding");
+  }
   return 0;
 }
+
+static void job_fail_if_unrenderable(daemon_t *d, job_t *j);
 
 static int on_heartbeat(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   ibpt_msg_heartbeat_t *m = malloc(sizeof(*m));
   if (!m) return IBPT_ENOMEM;
-  int err = ibpt_msg_heartbeat_decode(f, m, diag);
+  int err = ibpt_msg_heartbeat_decode(f, m, diag), gave_up = 0;
   if (!err)
     for (uint32_t i = 0; i < m->num_devices; i++) {
       device_t *dv = find_device(w, m->devices[i].index);
       if (!dv) continue;
-      snprintf(dv->state, sizeof(dv->state), "%s", m->devices[i].state);
+      if (!strcmp(m->devices[i].state, "failed") && dv->retry_ms != UINT64_MAX) {
+        dv->retry_ms = UINT64_MAX; /* the worker gave up on it */
+        dv->failed = 1;
+        gave_up = 1;
+      }
+      if (!dv->failed || dv->retry_ms == UINT64_MAX)
+        snprintf(dv->state, sizeof(dv->state), "%s", m->devices[i].state);
       dv->samples_per_second = m->devices[i].samples_per_second;
     }
   free(m);
+  /* Jobs this worker failed may now have no device left. */
+  if (gave_up)
+    for (job_t *j = w->d->jobs; j; j = j->next)
+      if (worker_failures(w, j->id)) job_fail_if_unrenderable(w->d, j);
   return err;
+}
+
+/* A job no remaining device may render ends as failed, with the reason. */
+static void job_fail_if_unrenderable(daemon_t *d, job_t *j) {
+  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return;
+  int usable = 0;
+  for (worker_t *x = d->workers; x; x = x->next) {
+    if (!x->hello_done || x->closing || worker_failures(x, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
+    for (uint32_t k = 0; k < x->num_devices; k++) usable += x->devices[k].retry_ms != UINT64_MAX;
+  }
+  if (!usable) {
+    char why[512];
+    snprintf(why, sizeof(why), "every device failed; last: %.400s", j->last_failure);
+    job_fail(d, j, why);
+  }
 }
 
 static int on_device_failed(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
@@ -226,46 +412,45 @@ static int on_device_failed(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *dia
   char reason[IBPT_WIRE_REASON_MAX];
   int err = ibpt_msg_device_failed_decode(f, &device, &assignment, reason, diag);
   if (err) return err;
-  device_t *dv = find_device(w, device);
-  if (dv) {
-    dv->failed = 1;
-    snprintf(dv->state, sizeof(dv->state), "failed");
-  }
-  fprintf(stderr, "worker %s: device %u failed: %s\n", w->name, device, reason);
   daemon_t *d = w->d;
+  device_t *dv = find_device(w, device);
   assignment_t *failed = assignment_find(d, assignment);
-  job_t *fj = failed && failed->worker == w ? failed->job : NULL;
-  if (fj) {
-    fj->device_failures++;
-    snprintf(fj->last_failure, sizeof(fj->last_failure), "%.60s, device %u: %.300s", w->name, device, reason);
-    unsigned i;
-    for (i = 0; i < 8 && w->failures[i].job != fj->id; i++) {
-    }
-    if (i == 8) {
-      for (i = 0; i < 8 && w->failures[i].job; i++) {
-      }
-      if (i == 8) i = (unsigned)(fj->id % 8);
-      w->failures[i].job = fj->id;
-      w->failures[i].count = 0;
-    }
-    w->failures[i].count++;
+  job_t *fj = failed && failed->worker == w && dv && failed->device == (uint32_t)(dv - w->devices) ? failed->job : NULL;
+  fprintf(stderr, "worker %s: device %u failed%s: %s\n", w->name, device, fj ? "" : " (a released assignment)",
+          reason);
+  /* One that was queued behind a failure and already taken back says
+   * nothing new: only failures of assignments in flight count. */
+  if (!fj) return 0;
+  /* Maybe transient: no work for the device until a backoff of 1 s,
+   * doubling per failure in a row, up to DAEMON_DEVICE_RETRY_MAX_MS. */
+  dv->failed = 1;
+  dv->failures++;
+  uint64_t backoff = DAEMON_DEVICE_RETRY_MS << (dv->failures < 16 ? dv->failures - 1 : 15);
+  if (backoff > DAEMON_DEVICE_RETRY_MAX_MS) backoff = DAEMON_DEVICE_RETRY_MAX_MS;
+  if (dv->retry_ms != UINT64_MAX) dv->retry_ms = daemon_now_ms(d) + backoff;
+  snprintf(dv->state, sizeof(dv->state), "failed");
+  fj->device_failures++;
+  snprintf(fj->last_failure, sizeof(fj->last_failure), "%.60s, device %u: %.300s", w->name, device, reason);
+  unsigned i;
+  for (i = 0; i < 8 && w->failures[i].job != fj->id; i++) {
   }
-  if (dv) assignments_release_device(d, w, (uint32_t)(dv - w->devices));
-  /* A job no remaining device may render ends as failed, with the reason. */
-  if (fj) {
-    int usable = 0;
-    for (worker_t *x = d->workers; x; x = x->next) {
-      if (!x->hello_done || x->closing || worker_failures(x, fj->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
-      for (uint32_t k = 0; k < x->num_devices; k++) usable += !x->devices[k].failed;
+  if (i == 8) {
+    for (i = 0; i < 8 && w->failures[i].job; i++) {
     }
-    if (!usable) {
-      char why[512];
-      snprintf(why, sizeof(why), "every device failed; last: %.400s", fj->last_failure);
-      job_fail(d, fj, why);
-    }
+    if (i == 8) i = (unsigned)(fj->id % 8);
+    w->failures[i].job = fj->id;
+    w->failures[i].count = 0;
   }
+  w->failures[i].count++;
+  assignments_release_device(d, w, (uint32_t)(dv - w->devices));
+  job_fail_if_unrenderable(d, fj);
   d->dirty = 1;
   return 0;
+}
+
+void worker_failures_reset(worker_t *w, uint64_t job) {
+  for (unsigned i = 0; i < 8; i++)
+    if (w->failures[i].job == job) w->failures[i].count = 0;
 }
 
 uint32_t worker_failures(const worker_t *w, uint64_t job) {
@@ -301,16 +486,13 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
     if (err) break;
     job_t *j;
     for (j = d->jobs; j; j = j->next)
-      if (j->blob && !strcmp(j->scene_hash, hash)) break;
+      if (j->scene_frame && !strcmp(j->scene_hash, hash)) break;
     if (!j) {
       send_error(w, "unknown scene");
       break;
     }
-    ibpt_buf_t frame;
-    if (ibpt_msg_scene_encode(hash, j->blob, j->blob_len, &frame) == 0) {
-      d->bytes_out += frame.len;
-      worker_send(w, frame);
-    }
+    d->bytes_out += j->scene_frame->len;
+    worker_send_shared(w, j->scene_frame);
     break;
   }
   case IBPT_MSG_DEVICE_FAILED:
@@ -357,6 +539,9 @@ static void on_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf) {
     return;
   }
   w->d->bytes_in += (uint64_t)nread;
+  /* Alive: bytes arrived (a partly received frame counts). */
+  w->last_seen_ms = daemon_now_ms(w->d);
+  w->lag_at_seen = w->d->loop_lag_ms;
   ibpt_diag_t diag = {{0}};
   int err;
   if (w->tls) {
@@ -386,6 +571,7 @@ static void on_connection(uv_stream_t *server, int status) {
   d->num_workers++;
   w->id = ++d->next_worker_id;
   w->connected_ms = w->last_seen_ms = daemon_now_ms(d);
+  w->lag_at_connect = w->lag_at_seen = d->loop_lag_ms;
   if (uv_accept(server, (uv_stream_t *)&w->tcp) != 0) {
     worker_drop(w, "accept failed");
     return;
@@ -405,12 +591,36 @@ static void on_connection(uv_stream_t *server, int status) {
     }
     snprintf(w->address, sizeof(w->address), "%s:%d", ip, port);
   }
-  w->reader = ibpt_frame_reader_new(&d->limits, on_frame, w);
-  if (!w->reader || d->num_workers > d->max_workers || d->shutting_down) {
+  snprintf(w->ip, sizeof(w->ip), "%.*s", (int)(strrchr(w->address, ':') ? strrchr(w->address, ':') - w->address : 0),
+           w->address);
+  /* Tight caps until HELLO: a HELLO fits, nothing big is buffered. */
+  w->reader = ibpt_frame_reader_new(&d->preauth_limits, on_frame, w);
+  if (!w->reader || workers_authenticated(d) >= d->max_workers || d->shutting_down) {
     if (w->reader) send_error(w, "too many workers connected (--max-workers)");
     worker_drop(w, "refused: connection cap or out of memory");
     return;
   }
+  /* Unauthenticated connections beyond their caps evict the oldest (the
+   * list is newest first), so a flood cannot lock real workers out. */
+  worker_t *oldest = NULL, *oldest_here = NULL;
+  uint32_t here = 0;
+  for (worker_t *x = d->workers; x; x = x->next) {
+    if (!x->unauth) continue;
+    oldest = x;
+    if (!strcmp(x->ip, w->ip)) {
+      here++;
+      oldest_here = x;
+    }
+  }
+  if (here >= DAEMON_MAX_UNAUTH_PER_ADDR || d->num_unauth >= DAEMON_MAX_UNAUTH) {
+    worker_t *victim = here >= DAEMON_MAX_UNAUTH_PER_ADDR ? oldest_here : oldest;
+    if (victim) {
+      d->preauth_evicted_total++;
+      worker_drop(victim, "evicted: too many connections without HELLO");
+    }
+  }
+  w->unauth = 1;
+  d->num_unauth++;
   if (d->tls_ctx) {
     w->tls = ibpt_tls_new(d->tls_ctx, 1, NULL);
     if (!w->tls) {
@@ -432,6 +642,9 @@ int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   const char *cap = getenv("IBPT_DAEMON_TEST_WRITE_CAP");
   d->max_write_queue = cap && *cap ? strtoull(cap, NULL, 10) : WORKER_MAX_WRITE_QUEUE;
   d->test_small_buffers = cap && *cap;
+  d->preauth_limits = d->limits;
+  d->preauth_limits.max_header = DAEMON_PREAUTH_MAX_HEADER;
+  d->preauth_limits.max_scene_payload = d->preauth_limits.max_result_payload = 0;
   struct sockaddr_storage sa;
   if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&
       uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) != 0)
@@ -454,12 +667,22 @@ int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
 
 void workers_tick(daemon_t *d) {
   uint64_t now = daemon_now_ms(d);
+  /* A late tick means the loop stalled (busy, or the process was stopped):
+   * the peers' bytes of that time wait unread in their sockets, so the
+   * lateness is not held against them (see the timeouts below). */
+  if (d->last_tick_ms && now - d->last_tick_ms > DAEMON_TICK_MS + DAEMON_STALL_MS)
+    d->loop_lag_ms += now - d->last_tick_ms - DAEMON_TICK_MS;
+  d->last_tick_ms = now;
   for (worker_t *w = d->workers, *next; w; w = next) {
     next = w->next;
     if (w->closing) continue;
-    if (!w->hello_done && now - w->connected_ms > DAEMON_HELLO_TIMEOUT_MS)
+    /* Time the loop itself stalled is not the peer's silence: its bytes
+     * waited unread in the socket. */
+    uint64_t waited = now - w->connected_ms - (d->loop_lag_ms - w->lag_at_connect);
+    uint64_t silent = now - w->last_seen_ms - (d->loop_lag_ms - w->lag_at_seen);
+    if (!w->hello_done && waited > DAEMON_HELLO_TIMEOUT_MS)
       worker_drop(w, "no HELLO in time");
-    else if (w->hello_done && now - w->last_seen_ms > DAEMON_WORKER_TIMEOUT_MS)
+    else if (w->hello_done && silent > DAEMON_WORKER_TIMEOUT_MS)
       worker_drop(w, "stopped answering heartbeats");
   }
   /* Orphans nobody claimed go back to their jobs; overdue ones get a twin. */
@@ -478,4 +701,41 @@ void workers_close_all(daemon_t *d) {
   workers_reap(d); /* from a signal callback: nothing up the stack holds a worker */
   if (!uv_is_closing((uv_handle_t *)&d->workers_listener))
     uv_close((uv_handle_t *)&d->workers_listener, NULL);
+}
+
+size_t workers_metrics(daemon_t *d, char *b, size_t cap) {
+  size_t n = 0;
+#define OUT(...) n += (size_t)snprintf(b + n, n < cap ? cap - n : 0, __VA_ARGS__)
+  OUT("# HELP ibpt_results_bad_total Results refused for NaN, Inf, negative or out-of-bound values (worker dropped).\n"
+      "# TYPE ibpt_results_bad_total counter\nibpt_results_bad_total %llu\n",
+      (unsigned long long)d->bad_results_total);
+  OUT("# HELP ibpt_results_unknown_total Results for unknown, duplicate or stale assignments.\n"
+      "# TYPE ibpt_results_unknown_total counter\nibpt_results_unknown_total %llu\n",
+      (unsigned long long)d->unknown_results_total);
+  OUT("# HELP ibpt_assignments_reissued_total Assignments issued again after their deadline.\n"
+      "# TYPE ibpt_assignments_reissued_total counter\nibpt_assignments_reissued_total %llu\n",
+      (unsigned long long)d->reissued_total);
+  OUT("# HELP ibpt_worker_preauth_connections Worker-port connections that have not said HELLO.\n"
+      "# TYPE ibpt_worker_preauth_connections gauge\nibpt_worker_preauth_connections %u\n", d->num_unauth);
+  OUT("# HELP ibpt_worker_preauth_evicted_total Connections without HELLO evicted by newer ones.\n"
+      "# TYPE ibpt_worker_preauth_evicted_total counter\nibpt_worker_preauth_evicted_total %llu\n",
+      (unsigned long long)d->preauth_evicted_total);
+  OUT("# HELP ibpt_loop_iteration_seconds Busy time of event-loop iterations.\n"
+      "# TYPE ibpt_loop_iteration_seconds histogram\n");
+  uint64_t acc = 0;
+  for (int k = 0; k < 15; k++) {
+    acc += d->loop_hist[k];
+    OUT("ibpt_loop_iteration_seconds_bucket{le=\"%g\"} %llu\n", (double)(1u << k) / 1000.0, (unsigned long long)acc);
+  }
+  acc += d->loop_hist[15];
+  OUT("ibpt_loop_iteration_seconds_bucket{le=\"+Inf\"} %llu\nibpt_loop_iteration_seconds_count %llu\n",
+      (unsigned long long)acc, (unsigned long long)d->loop_iterations);
+  OUT("# HELP ibpt_loop_iteration_max_seconds Longest event-loop iteration.\n"
+      "# TYPE ibpt_loop_iteration_max_seconds gauge\nibpt_loop_iteration_max_seconds %.6f\n",
+      (double)d->loop_max_us / 1e6);
+  OUT("# HELP ibpt_loop_stall_seconds_total Lateness of the timeout tick beyond the stall threshold (not held against workers).\n"
+      "# TYPE ibpt_loop_stall_seconds_total counter\nibpt_loop_stall_seconds_total %.3f\n",
+      (double)d->loop_lag_ms / 1000.0);
+#undef OUT
+  return n;
 }

@@ -55,7 +55,7 @@ set_tests_properties(test_faults PROPERTIES LABELS integration TIMEOUT 600
 # Hostile and broken peers (fake workers speaking the wire protocol) against a real daemon.
 add_executable(test_hostile test_hostile.c)
 target_include_directories(test_hostile PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(test_hostile PRIVATE ibpt_protocol CURL::libcurl PkgConfig::CJSON m)
+target_link_libraries(test_hostile PRIVATE ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON m)
 add_test(NAME test_hostile COMMAND test_hostile $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
 set_tests_properties(test_hostile PROPERTIES LABELS integration TIMEOUT 900
   ENVIRONMENT "IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")

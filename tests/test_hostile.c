@@ -15,12 +15,17 @@
  * a use after free aborts it); the first job then finishes with exact
  * counts on a real worker after a restart with the usual cap.
  */
+#include <errno.h>
 #include <math.h>
 #include <poll.h>
 
 #include "farm_util.h"
+#include "ibpt/image.h"
 #include "ibpt/protocol.h"
 #include "test_util.h"
+
+/* The daemon's cap on results for unknown assignments (daemon/internal.h). */
+#define DAEMON_MAX_UNKNOWN_RESULTS 256
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_wtoken[128], g_auth[300];
 static daemon_proc_t g_d;
@@ -323,6 +328,338 @@ static void test_stalled_peer_job_end(void) {
   free(id);
 }
 
+/* ---- issue 9 classes ---- */
+
+static char *small_job(const char *query) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  char *id = submit_body(scene.data, scene.len, query);
+  free(scene.data);
+  return id;
+}
+
+/* Reads frames until an ASSIGN; fills *m. */
+static void fake_next_assign(int fd, farm_buf_t *buf, ibpt_msg_assign_t *m) {
+  ibpt_frame_t f;
+  int n;
+  while ((n = fake_read_frame(fd, buf, &f)) > 0) {
+    int is = f.type == IBPT_MSG_ASSIGN;
+    ibpt_diag_t diag = {{0}};
+    if (is) ASSERT_EQ_INT(ibpt_msg_assign_decode(&f, m, &diag), 0);
+    buf_consume(buf, (size_t)n);
+    if (is) return;
+  }
+  ASSERT(0);
+}
+
+/* A RESULT for `a` whose every value is `v` (claiming `seconds`). */
+static ibpt_buf_t fake_result(const ibpt_msg_assign_t *a, float v, double seconds) {
+  ibpt_msg_result_t m;
+  memset(&m, 0, sizeof(m));
+  m.assignment = a->assignment;
+  m.job = a->job;
+  m.device = a->device;
+  m.technique = a->technique;
+  m.sample_begin = a->sample_begin;
+  m.sample_count = a->sample_count;
+  m.width = a->width;
+  m.height = a->height;
+  m.seconds = seconds;
+  size_t n = (size_t)a->width * a->height * 3;
+  float *rgb = malloc(n * sizeof(float));
+  for (size_t i = 0; i < n; i++) rgb[i] = i == n / 2 ? v : 0.25f;
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_result_encode(&m, rgb, &fr), 0);
+  free(rgb);
+  return fr;
+}
+
+static void fake_send(int fd, ibpt_buf_t fr) {
+  ASSERT(send(fd, fr.base, fr.len, MSG_NOSIGNAL) == (ssize_t)fr.len);
+  free(fr.base);
+}
+
+static void fake_heartbeat(int fd) {
+  ibpt_msg_heartbeat_t *m = calloc(1, sizeof(*m));
+  m->num_devices = 1;
+  snprintf(m->devices[0].state, sizeof(m->devices[0].state), "busy");
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_heartbeat_encode(m, &fr), 0);
+  free(m);
+  fake_send(fd, fr);
+}
+
+/* 1 when the daemon closed the connection (within the receive timeout). */
+static int fake_closed(int fd) {
+  char tmp[65536];
+  for (;;) {
+    ssize_t r = recv(fd, tmp, sizeof(tmp), 0);
+    if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK)) return 1;
+    if (r < 0) return 0;
+  }
+}
+
+static double metric(const char *name) {
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/metrics", g_d.http);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  char key[128];
+  snprintf(key, sizeof(key), "\n%s ", name);
+  char *p = strstr(b.data, key);
+  double v = p ? atof(p + strlen(key)) : -1;
+  free(b.data);
+  return v;
+}
+
+/* Item 4: NaN, Inf, negative and huge values: the worker is dropped, the
+ * range reissued, the event counted; the job ends exact and finite. */
+static void test_bad_result_values(void) {
+  start_daemon("bad-values", NULL);
+  char *id = small_job("spp=16&seed=6&width=32&height=32&name=bad-values");
+  const float bad[4] = {NAN, INFINITY, -1.0f, 1e30f};
+  for (int k = 0; k < 4; k++) {
+    int fd = fake_connect("poisoner", 1, NULL, 0);
+    farm_buf_t buf = {0};
+    ibpt_msg_assign_t a;
+    fake_next_assign(fd, &buf, &a);
+    fake_send(fd, fake_result(&a, bad[k], 0.01));
+    ASSERT(fake_closed(fd));
+    close(fd);
+    free(buf.data);
+    wait_gone("poisoner");
+  }
+  pid_t w = start_real_worker("real-values");
+  cJSON *s = wait_state(id, "done", 240);
+  check_exact(s, 16, 16);
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  /* The image: every value finite and sane. */
+  char url[300], path[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  farm_buf_t img;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
+  snprintf(path, sizeof(path), "%s/bad-values.exr", g_dir);
+  FILE *fp = fopen(path, "wb");
+  ASSERT(fp && fwrite(img.data, 1, img.len, fp) == img.len);
+  fclose(fp);
+  free(img.data);
+  int iw, ih;
+  float *rgb;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &iw, &ih, &rgb, &diag), 0);
+  for (size_t i = 0; i < (size_t)iw * ih * 3; i++) ASSERT(isfinite(rgb[i]) && rgb[i] >= 0 && rgb[i] < 1e6f);
+  free(rgb);
+  ASSERT_EQ_INT(metric("ibpt_results_bad_total"), 4);
+  s = job_get(id);
+  ASSERT_EQ_INT(farm_num(s, "bad_results"), 4);
+  cJSON_Delete(s);
+  printf("bad_result_values: NaN, Inf, -1, 1e30 refused (4 counted, workers dropped), job exact\n");
+  stop_daemon();
+  free(id);
+}
+
+/* Item 5: results for unknown assignments are dropped without decoding and
+ * a flood of them drops the sender; a healthy worker stays. */
+static void test_unknown_result_flood(void) {
+  start_daemon("unknown-flood", NULL);
+  pid_t w = start_real_worker("healthy");
+  double t0 = farm_now();
+  while (!workers_listed("healthy")) {
+    ASSERT(farm_now() - t0 < 60);
+    usleep(100000);
+  }
+  int fd = fake_connect("flooder", 1, NULL, 0);
+  ibpt_msg_assign_t a;
+  memset(&a, 0, sizeof(a));
+  a.assignment = 999999;
+  a.job = 424242;
+  a.sample_count = 1;
+  a.width = a.height = 512;
+  ibpt_buf_t fr = fake_result(&a, 0.5f, 1);
+  int sent = 0;
+  for (; sent < 2 * DAEMON_MAX_UNKNOWN_RESULTS; sent++)
+    if (send(fd, fr.base, fr.len, MSG_NOSIGNAL) != (ssize_t)fr.len) break;
+  free(fr.base);
+  ASSERT(sent > DAEMON_MAX_UNKNOWN_RESULTS);
+  ASSERT(fake_closed(fd));
+  close(fd);
+  wait_gone("flooder");
+  ASSERT(daemon_log_has("unknown-flood", "for unknown assignments"));
+  ASSERT_EQ_INT(workers_listed("healthy"), 1);
+  ASSERT_EQ_INT(metric("ibpt_workers_dropped_total"), 1);
+  printf("unknown_result_flood: %d RESULTs for an unknown assignment, the flooder dropped, the healthy worker kept\n",
+         sent);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+}
+
+/* Item 5: a loop stall longer than the heartbeat timeout (the daemon
+ * stopped for 8 s) drops no healthy worker. */
+static void test_loop_stall_keeps_workers(void) {
+  start_daemon("stall", NULL);
+  pid_t w1 = start_real_worker("steady1"), w2 = start_real_worker("steady2");
+  char *id = small_job("spp=64&seed=7&width=32&height=32&name=stall");
+  double t0 = farm_now();
+  while (!workers_listed("steady1") || !workers_listed("steady2")) {
+    ASSERT(farm_now() - t0 < 60);
+    usleep(100000);
+  }
+  kill(g_d.pid, SIGSTOP);
+  sleep(8);
+  kill(g_d.pid, SIGCONT);
+  cJSON *s = wait_state(id, "done", 240);
+  check_exact(s, 64, 64);
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(metric("ibpt_workers_dropped_total"), 0);
+  printf("loop_stall_keeps_workers: an 8 s stall of the daemon dropped none of 2 workers\n");
+  ASSERT_EQ_INT(farm_stop(w1, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(w2, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+}
+
+/* Item 6: a result that takes longer than the heartbeat timeout to arrive
+ * (no other frame meanwhile) is merged: a peer that is sending is alive. */
+static void test_slow_result_alive(void) {
+  start_daemon("slow-result", NULL);
+  char *id = small_job("spp=1&technique=pt&seed=8&width=64&height=64&name=slow");
+  int fd = fake_connect("slowlink", 1, NULL, 0);
+  farm_buf_t buf = {0};
+  ibpt_msg_assign_t a;
+  fake_next_assign(fd, &buf, &a);
+  ibpt_buf_t fr = fake_result(&a, 0.5f, 1);
+  /* About 9 s for the frame, in 90 pieces. */
+  size_t step = fr.len / 90 + 1;
+  for (size_t off = 0; off < fr.len; off += step) {
+    size_t n = fr.len - off < step ? fr.len - off : step;
+    ASSERT(send(fd, fr.base + off, n, MSG_NOSIGNAL) == (ssize_t)n);
+    usleep(100000);
+  }
+  free(fr.base);
+  cJSON *s = wait_state(id, "done", 60);
+  check_exact(s, 1, 0);
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(metric("ibpt_workers_dropped_total"), 0);
+  printf("slow_result_alive: a RESULT sent over 9 s was merged, its worker kept\n");
+  close(fd);
+  free(buf.data);
+  stop_daemon();
+  free(id);
+}
+
+/* Item 7: a worker that heartbeats but never hands in: its assignment is
+ * reissued at its deadline, the first result wins, its late result is a
+ * dropped duplicate and the counts stay exact. */
+static void test_hung_worker_reissued(void) {
+  start_daemon("hung", NULL);
+  char *id = small_job("spp=16&technique=pt&seed=9&width=32&height=32&name=hung");
+  int fd = fake_connect("hung", 1, NULL, 0);
+  farm_buf_t buf = {0};
+  ibpt_msg_assign_t a, b, c;
+  /* Two quick results make its speed known (and short deadlines). */
+  fake_next_assign(fd, &buf, &a);
+  fake_next_assign(fd, &buf, &b);
+  fake_send(fd, fake_result(&a, 0.5f, 0.001));
+  fake_send(fd, fake_result(&b, 0.5f, 0.001));
+  fake_next_assign(fd, &buf, &c);
+  /* Now it hangs, heartbeating; a real worker joins. */
+  pid_t w = start_real_worker("rescuer");
+  double t0 = farm_now();
+  cJSON *s = NULL;
+  for (;;) {
+    ASSERT(farm_now() - t0 < 120);
+    fake_heartbeat(fd);
+    s = job_get(id);
+    if (s && !strcmp(farm_str(s, "state"), "done")) break;
+    cJSON_Delete(s);
+    sleep(1);
+  }
+  check_exact(s, 16, 0);
+  ASSERT(farm_num(s, "reissued") >= 1);
+  cJSON_Delete(s);
+  /* The late result: dropped, counts unchanged. */
+  fake_send(fd, fake_result(&c, 0.5f, 1));
+  usleep(500000);
+  s = job_get(id);
+  check_exact(s, 16, 0);
+  cJSON_Delete(s);
+  ASSERT(metric("ibpt_assignments_reissued_total") >= 1);
+  printf("hung_worker_reissued: overdue assignment reissued, job exact, the late result dropped\n");
+  close(fd);
+  free(buf.data);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+}
+
+/* Item 8: before HELLO a big frame is refused at its header, and a flood
+ * of idle connections from the same address does not keep a real worker
+ * out (the oldest unauthenticated ones are evicted). */
+static void test_preauth_caps(void) {
+  start_daemon("preauth", NULL);
+  /* A RESULT header claiming 1 GiB before HELLO: refused at once. */
+  unsigned char h[24 + 2] = {'I', 'B', 'P', 'W', 1, 0, IBPT_MSG_RESULT, 0, 2, 0, 0, 0, 0, 0, 0, 0,
+                             0, 0, 0, 64, 0, 0, 0, 0, '{', '}'};
+  int fd = farm_connect(g_d.workers);
+  ASSERT(send(fd, h, sizeof(h), MSG_NOSIGNAL) == (ssize_t)sizeof(h));
+  char reply[4096];
+  size_t n = farm_read_all(fd, reply, sizeof(reply));
+  close(fd);
+  ASSERT(n > 24);
+  reply[n < sizeof(reply) ? n : sizeof(reply) - 1] = '\0';
+  ASSERT(memmem(reply, n, "exceeds the cap", 15) != NULL);
+  /* 300 idle connections, kept topped up, while a real worker joins. */
+  enum { FLOOD = 300 };
+  int fds[FLOOD];
+  for (int i = 0; i < FLOOD; i++) fds[i] = farm_connect(g_d.workers);
+  pid_t w = start_real_worker("joiner");
+  double t0 = farm_now();
+  int joined = 0, reconnects = 0;
+  while (farm_now() - t0 < 20 && !joined) {
+    for (int i = 0; i < FLOOD; i++) {
+      struct pollfd p = {fds[i], POLLIN, 0};
+      if (fds[i] < 0 || (poll(&p, 1, 0) == 1 && fake_closed(fds[i]))) {
+        if (fds[i] >= 0) close(fds[i]);
+        fds[i] = farm_connect(g_d.workers);
+        reconnects++;
+      }
+    }
+    joined = workers_listed("joiner");
+    usleep(50000);
+  }
+  for (int i = 0; i < FLOOD; i++)
+    if (fds[i] >= 0) close(fds[i]);
+  printf("preauth_caps: 1 GiB header refused; a worker joined in %.1f s through %d idle connections (%d reconnects)\n",
+         farm_now() - t0, FLOOD, reconnects);
+  ASSERT(joined);
+  ASSERT(metric("ibpt_worker_preauth_evicted_total") > 0);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+}
+
+/* Item 11: one transient device failure on the only worker: retried after
+ * a backoff, the job finishes. */
+static void test_transient_device_failure(void) {
+  start_daemon("transient", NULL);
+  char *id = small_job("spp=8&seed=10&width=32&height=32&name=transient");
+  setenv("IBPT_FAULT_DEVICE", "0", 1);
+  setenv("IBPT_FAULT_COUNT", "1", 1);
+  pid_t w = start_real_worker("flaky");
+  unsetenv("IBPT_FAULT_DEVICE");
+  unsetenv("IBPT_FAULT_COUNT");
+  cJSON *s = wait_state(id, "done", 240);
+  check_exact(s, 8, 8);
+  ASSERT_EQ_INT(farm_num(s, "device_failures"), 1);
+  cJSON_Delete(s);
+  printf("transient_device_failure: one failure on the only device, retried, job done\n");
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+}
+
 static int selected(const char *name) {
   const char *only = getenv("IBPT_HOSTILE_ONLY");
   g_run++;
@@ -346,6 +683,13 @@ int main(int argc, char **argv) {
   printf("logs in %s\n", g_dir);
   if (selected("stalled_peer_scene_send")) test_stalled_peer_scene_send();
   if (selected("stalled_peer_job_end")) test_stalled_peer_job_end();
+  if (selected("bad_result_values")) test_bad_result_values();
+  if (selected("unknown_result_flood")) test_unknown_result_flood();
+  if (selected("loop_stall_keeps_workers")) test_loop_stall_keeps_workers();
+  if (selected("slow_result_alive")) test_slow_result_alive();
+  if (selected("hung_worker_reissued")) test_hung_worker_reissued();
+  if (selected("preauth_caps")) test_preauth_caps();
+  if (selected("transient_device_failure")) test_transient_device_failure();
   char cmd[400];
   snprintf(cmd, sizeof(cmd), "rm -rf '%s'", g_dir);
   if (system(cmd) != 0) fprintf(stderr, "could not remove %s\n", g_dir);

@@ -24,6 +24,11 @@
 #define LAUNCH_PATHS (1u << 18)
 /* Scenes kept in memory; the oldest is forgotten beyond this. */
 #define SCENE_CACHE 8
+/* A failed device waits 0.25 s, doubling per failure in a row (ready
+ * before the daemon's own backoff of 1 s, doubling, hands it work again),
+ * and is given up after this many failures in a row (about 30 s). */
+#define WORKER_DEVICE_RETRY_MS 250L
+#define WORKER_DEVICE_MAX_FAILURES 8
 #define BACKOFF_MIN_MS 250
 /* Finished results kept while the daemon is away; older ones are dropped
  * (the daemon hands their ranges out again). */
@@ -64,6 +69,8 @@ typedef struct {
   pthread_t thread;
   job_item_t *queue;
   int busy, failed;
+  int failures;         /* consecutive failed assignments; a success resets it */
+  int faults_injected;  /* launches failed by the IBPT_FAULT_DEVICE hook */
   uint64_t running_job; /* job of the running assignment */
   int abort;            /* the running assignment should stop */
   char current_scene[65];
@@ -286,7 +293,8 @@ static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *o
     pp.n_pt = a->n_pt;
     pp.n_lt = a->n_lt;
     uint64_t r = 0;
-    if (s->f->opt->fail_device == s->index)
+    if (s->f->opt->fail_device == s->index &&
+        (s->f->opt->fail_count <= 0 || s->faults_injected++ < s->f->opt->fail_count))
       rc = ibpt_diag_set(diag, IBPT_ECL, "injected fault (IBPT_FAULT_DEVICE=%d): kernel launch failed", s->index);
     else
       rc = ibpt_device_run_pass(s->dev, a->technique, &pp, film, &r, diag);
@@ -352,6 +360,7 @@ static void *device_main(void *arg) {
       m.seconds = secs > 1e-6 ? secs : 1e-6;
       pack_item_t *pk = malloc(sizeof(*pk));
       pthread_mutex_lock(&f->lock);
+      s->failures = 0;
       s->samples_per_second = (double)it->a.sample_count * it->a.width * it->a.height / m.seconds;
       if (pk) {
         pk->m = m;
@@ -369,7 +378,31 @@ static void *device_main(void *arg) {
       if (ibpt_msg_device_failed_encode(it->a.device, it->a.assignment, diag.msg, &frame) == 0)
         post_result(f, frame);
       pthread_mutex_lock(&f->lock);
-      s->failed = 1;
+      /* Maybe transient: its queue goes back to the daemon (which reissues
+       * it), the scene is uploaded again, and after a backoff the device
+       * takes work again; it gives up after WORKER_DEVICE_MAX_FAILURES in
+       * a row. */
+      while (s->queue) {
+        job_item_t *q = s->queue;
+        s->queue = q->next;
+        free(q);
+      }
+      s->current_scene[0] = '\0';
+      if (++s->failures >= WORKER_DEVICE_MAX_FAILURES) {
+        s->failed = 1;
+      } else {
+        struct timespec until;
+        clock_gettime(CLOCK_REALTIME, &until);
+        long ms = WORKER_DEVICE_RETRY_MS << (s->failures - 1);
+        until.tv_sec += ms / 1000;
+        until.tv_nsec += (ms % 1000) * 1000000L;
+        if (until.tv_nsec >= 1000000000L) {
+          until.tv_sec++;
+          until.tv_nsec -= 1000000000L;
+        }
+        while (!f->quit && pthread_cond_timedwait(&f->cond, &f->lock, &until) == 0) {
+        }
+      }
       pthread_mutex_unlock(&f->lock);
     }
     free(rgb);

@@ -11,6 +11,7 @@ typedef struct {
   const char *name;    /* this worker's name in the farm */
   const char *token;   /* worker token, or NULL */
   int fail_device;     /* test hook: this OpenCL index fails every launch; -1 none */
+  int fail_count;      /* with fail_device: only its first N launches fail (0: all) */
   const char *tls_ca;  /* CA file: connect with TLS and verify the daemon; NULL: plain TCP */
 } farm_options_t;
 

@@ -111,10 +111,11 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-worker: no worker token (give --token-file or IBPT_WORKER_TOKEN)\n");
   }
   /* Test hook: IBPT_FAULT_DEVICE=N makes device N fail every launch, as a
-   * device that lost its context would. */
-  const char *fault = getenv("IBPT_FAULT_DEVICE");
+   * device that lost its context would; with IBPT_FAULT_COUNT=K only its
+   * first K launches fail (a transient fault). */
+  const char *fault = getenv("IBPT_FAULT_DEVICE"), *fault_count = getenv("IBPT_FAULT_COUNT");
   farm_options_t opt = {connect, name, token, fault && *fault ? atoi(fault) : -1,
-                        tls_ca && *tls_ca ? tls_ca : NULL};
+                        fault_count && *fault_count ? atoi(fault_count) : 0, tls_ca && *tls_ca ? tls_ca : NULL};
   int rc = farm_worker_run(&opt, devs, idx, nopen);
   for (int i = 0; i < nopen; i++) ibpt_device_close(devs[i]);
   return rc;

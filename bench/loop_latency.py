@@ -1,0 +1,166 @@
+#!/usr/bin/env python3
+"""Loop-latency benchmark (not a test): how long the daemon's event loop is
+blocked, seen from outside and from inside.
+
+Outside: a probe sends GET /healthz every 20 ms on one kept-alive connection
+and records each answer's latency (a blocked loop answers late); this works
+for any daemon binary, so an old one can be compared. Inside: the daemon's
+own histogram of loop-iteration busy time (ibpt_loop_iteration_seconds in
+/metrics, when the binary has it).
+
+Scenarios: "soak" (one worker, a small job every 0.2 s and 8 clients polling
+/api/v1/workers for SECONDS) and "4k" (a 3840x2160 job of 1 spp per
+technique on 4 workers, one PoCL device each).
+
+usage: bench/loop_latency.py DAEMON WORKER [--scenario soak|4k] [--seconds S] [--label L]
+Prints one Markdown table row per scenario.
+"""
+import argparse
+import http.client
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class Daemon:
+    def __init__(self, binary):
+        self.data = tempfile.mkdtemp(prefix="ibpt-loop-")
+        self.log = open(os.path.join(self.data, "daemon.log"), "w")
+        self.p = subprocess.Popen([binary, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data",
+                                   self.data, "--rate-limit", "0"], stdout=subprocess.PIPE, stderr=self.log,
+                                  text=True)
+        parts = self.p.stdout.readline().split()
+        self.http, self.workers = parts[2], parts[4]
+        self.token = open(os.path.join(self.data, "admin.token")).read().strip()
+        self.wtoken = open(os.path.join(self.data, "worker.token")).read().strip()
+
+    def conn(self):
+        host, port = self.http.rsplit(":", 1)
+        return http.client.HTTPConnection(host, int(port), timeout=120)
+
+    def request(self, method, path, body=None, ctype=None):
+        c = self.conn()
+        h = {"Authorization": f"Bearer {self.token}"}
+        if ctype:
+            h["Content-Type"] = ctype
+        c.request(method, path, body=body, headers=h)
+        r = c.getresponse()
+        out = r.read()
+        c.close()
+        return r.status, out
+
+    def stop(self):
+        self.p.terminate()
+        self.p.wait(timeout=60)
+
+
+def probe(d, stop, out):
+    c = d.conn()
+    while not stop.is_set():
+        t0 = time.monotonic()
+        try:
+            c.request("GET", "/healthz")
+            c.getresponse().read()
+        except Exception:
+            c.close()
+            c = d.conn()
+            continue
+        out.append(time.monotonic() - t0)
+        time.sleep(0.02)
+
+
+def pct(xs, q):
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(q * len(xs)))] if xs else float("nan")
+
+
+def inside(d):
+    st, body = d.request("GET", "/metrics")
+    m = {}
+    for line in body.decode().splitlines():
+        if line and not line.startswith("#"):
+            k, v = line.rsplit(" ", 1)
+            m[k] = float(v)
+    total = m.get("ibpt_loop_iteration_seconds_count")
+    if not total:
+        return None
+    buckets = sorted((float(k.split('"')[1]), v) for k, v in m.items()
+                     if k.startswith("ibpt_loop_iteration_seconds_bucket") and "+Inf" not in k)
+    p99 = next((le for le, v in buckets if v >= 0.99 * total), float("inf"))
+    return p99, m.get("ibpt_loop_iteration_max_seconds", float("nan")), int(total)
+
+
+def start_workers(d, binary, n):
+    env = dict(os.environ, POCL_DEVICES="pthread", IBPT_WORKER_TOKEN=d.wtoken)
+    return [subprocess.Popen([binary, "--connect", d.workers, "--name", f"w{i}"], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(n)]
+
+
+def run(args):
+    d = Daemon(args.daemon)
+    scene = open(os.path.join(ROOT, "scenes", "cornell-caustic.json"), "rb").read()
+    ws = start_workers(d, args.worker, 1 if args.scenario == "soak" else 4)
+    time.sleep(1.5)
+    lat, stop = [], threading.Event()
+    pt = threading.Thread(target=probe, args=(d, stop, lat))
+    pt.start()
+    t0 = time.monotonic()
+    if args.scenario == "soak":
+        def poller():
+            c = d.conn()
+            while not stop.is_set():
+                c.request("GET", "/api/v1/workers", headers={"Authorization": f"Bearer {d.token}"})
+                c.getresponse().read()
+        ps = [threading.Thread(target=poller) for _ in range(8)]
+        for p in ps:
+            p.start()
+        while time.monotonic() - t0 < args.seconds:
+            d.request("POST", "/api/v1/jobs?spp=2&width=32&height=32&name=soak", scene, "application/json")
+            time.sleep(0.2)
+        what = f"soak {args.seconds} s"
+    else:
+        st, body = d.request("POST", "/api/v1/jobs?spp=1&width=3840&height=2160&name=4k", scene,
+                             "application/json")
+        assert st == 201, body
+        jid = body.decode().split('"id":"')[1].split('"')[0]
+        while True:
+            st, body = d.request("GET", f"/api/v1/jobs/{jid}")
+            if b'"state":"done"' in body or b'"state":"failed"' in body:
+                break
+            time.sleep(0.5)
+        what = "3840x2160, 1+1 spp, 4 workers"
+    wall = time.monotonic() - t0
+    stop.set()
+    pt.join()
+    if args.scenario == "soak":
+        for p in ps:
+            p.join()
+    ins = inside(d)
+    for w in ws:
+        w.terminate()
+    for w in ws:
+        w.wait(timeout=60)
+    d.stop()
+    inside_s = (f"{ins[0] * 1000:.0f} ms | {ins[1] * 1000:.0f} ms ({ins[2]} iterations)" if ins else "n/a | n/a")
+    print(f"| {args.label} | {what} | {wall:.1f} s | {len(lat)} | {pct(lat, 0.5) * 1000:.1f} ms | "
+          f"{pct(lat, 0.99) * 1000:.1f} ms | {max(lat) * 1000:.0f} ms | {inside_s} |")
+    subprocess.run(["rm", "-rf", d.data])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("daemon")
+    ap.add_argument("worker")
+    ap.add_argument("--scenario", default="soak", choices=["soak", "4k"])
+    ap.add_argument("--seconds", type=float, default=20)
+    ap.add_argument("--label", default="")
+    run(ap.parse_args())
+
+
+if __name__ == "__main__":
+    sys.exit(main())
