@@ -66,3 +66,7 @@ target_include_directories(test_scheduler PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${
 target_link_libraries(test_scheduler PRIVATE ibpt_protocol PkgConfig::LIBUV)
 add_test(NAME test_scheduler COMMAND test_scheduler)
 set_tests_properties(test_scheduler PROPERTIES LABELS unit TIMEOUT 300)
+# Pre-auth floods and slowloris peers on both ports while a real job finishes (bounded, about a minute).
+add_test(NAME test_flood COMMAND test_hostile $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
+set_tests_properties(test_flood PROPERTIES LABELS slow TIMEOUT 600
+  ENVIRONMENT "IBPT_HOSTILE_ONLY=flood;IBPT_SOURCE_DIR=${CMAKE_SOURCE_DIR};ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")

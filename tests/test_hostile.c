@@ -31,6 +31,20 @@ static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_wt
 static daemon_proc_t g_d;
 static int g_run;
 
+/* Every child started, so that a failed assertion (abort) leaves none
+ * running. */
+static pid_t g_children[64];
+static int g_nchildren;
+static pid_t track(pid_t p) {
+  if (p > 0 && g_nchildren < 64) g_children[g_nchildren++] = p;
+  return p;
+}
+static void on_abort(int sig) {
+  for (int i = 0; i < g_nchildren; i++) kill(g_children[i], SIGKILL);
+  signal(sig, SIG_DFL);
+  raise(sig);
+}
+
 /* A scene with 20000 random spheres: its compressed blob is far larger
  * than the socket buffers plus the lowered unsent-data cap. */
 static char *big_scene(size_t *len, uint64_t seed) {
@@ -71,6 +85,7 @@ static void start_daemon(const char *name, const char *write_cap) {
   else
     unsetenv("IBPT_DAEMON_TEST_WRITE_CAP");
   ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, data, log, g_auth, &g_d), 0);
+  track(g_d.pid);
   unsetenv("IBPT_DAEMON_TEST_WRITE_CAP");
 }
 
@@ -192,7 +207,7 @@ static int workers_listed(const char *name) {
 static pid_t start_real_worker(const char *name) {
   char log[400];
   snprintf(log, sizeof(log), "%s/%s.log", g_dir, name);
-  return farm_start_worker(g_worker_bin, g_d.workers, "0", name, log);
+  return track(farm_start_worker(g_worker_bin, g_d.workers, "0", name, log));
 }
 
 static void wait_gone(const char *name) {
@@ -660,6 +675,137 @@ static void test_transient_device_failure(void) {
   free(id);
 }
 
+/* ---- the flood (label slow) ---- */
+
+/* A TCP connection from `src` (another loopback address than the real
+ * clients') to host:port, non-blocking; -1 on failure. */
+static int attacker_connect(const char *src, const char *addr) {
+  const char *colon = strrchr(addr, ':');
+  struct sockaddr_in sa, me;
+  memset(&sa, 0, sizeof(sa));
+  sa.sin_family = AF_INET;
+  sa.sin_port = htons((uint16_t)atoi(colon + 1));
+  char host[64];
+  snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
+  inet_pton(AF_INET, host, &sa.sin_addr);
+  memset(&me, 0, sizeof(me));
+  me.sin_family = AF_INET;
+  inet_pton(AF_INET, src, &me.sin_addr);
+  int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK, 0);
+  if (fd < 0) return -1;
+  if (bind(fd, (struct sockaddr *)&me, sizeof(me)) != 0 ||
+      (connect(fd, (struct sockaddr *)&sa, sizeof(sa)) != 0 && errno != EINPROGRESS)) {
+    close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+/* The attacker, in a child process until killed: on both ports, from
+ * 127.0.0.2, FLOOD_CONNS idle connections (more than the daemon's caps) kept topped up and FLOOD_SLOW
+ * slowloris peers that send one byte a second (a frame header, a request
+ * line). */
+#define FLOOD_CONNS 600 /* more than either port's connection cap (512 HTTP, 256 workers) */
+#define FLOOD_SLOW 20
+static void attacker(const char *http, const char *workers) {
+  static const char slow_http[] = "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow: aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa";
+  static const unsigned char slow_wire[] = {'I', 'B', 'P', 'W', 1, 0, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0,
+                                            0, 0, 0, 0, 0, 0, 0, 0, '{', '"', 'n', 'a', 'm', 'e'};
+  int fds[2][FLOOD_CONNS], sent[2][FLOOD_CONNS];
+  const char *addrs[2] = {http, workers};
+  for (int p = 0; p < 2; p++)
+    for (int i = 0; i < FLOOD_CONNS; i++) fds[p][i] = -1, sent[p][i] = 0;
+  for (unsigned round = 0;; round++) {
+    for (int p = 0; p < 2; p++)
+      for (int i = 0; i < FLOOD_CONNS; i++) {
+        char tmp[4096];
+        if (fds[p][i] >= 0) {
+          ssize_t r = recv(fds[p][i], tmp, sizeof(tmp), 0);
+          if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != ENOTCONN)) {
+            close(fds[p][i]);
+            fds[p][i] = -1;
+          }
+        }
+        if (fds[p][i] < 0) {
+          fds[p][i] = attacker_connect("127.0.0.2", addrs[p]);
+          sent[p][i] = 0;
+        }
+        /* Slowloris: one byte per second. */
+        if (fds[p][i] >= 0 && i < FLOOD_SLOW && round % 10 == 0) {
+          const char *msg = p == 0 ? slow_http : (const char *)slow_wire;
+          size_t len = p == 0 ? sizeof(slow_http) - 1 : sizeof(slow_wire);
+          if ((size_t)sent[p][i] < len && send(fds[p][i], msg + sent[p][i], 1, MSG_NOSIGNAL) == 1) sent[p][i]++;
+        }
+      }
+    usleep(100000);
+  }
+}
+
+static void test_flood(void) {
+  start_daemon("flood", NULL);
+  pid_t w1 = start_real_worker("real1"), w2 = start_real_worker("real2");
+  pid_t att = fork();
+  track(att);
+  if (att == 0) {
+    attacker(g_d.http, g_d.workers);
+    _exit(0);
+  }
+  sleep(2); /* the flood is on */
+  /* The submission is a real request too (retried, each try counted). */
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  int asked = 0, served = 0, done = 0;
+  char *id = NULL;
+  double ts = farm_now();
+  while (!id && farm_now() - ts < 60) {
+    asked++;
+    id = farm_submit(g_d.http, scene.data, scene.len, "spp=32&seed=11&width=64&height=64&name=flood");
+    served += id != NULL;
+  }
+  free(scene.data);
+  ASSERT(id != NULL);
+  pid_t w3 = start_real_worker("real3"); /* joins during the flood */
+  double t0 = farm_now();
+  while (farm_now() - t0 < 180) {
+    cJSON *s = job_get(id);
+    asked++;
+    if (s) {
+      served++;
+      done = !strcmp(farm_str(s, "state"), "done");
+      if (done) check_exact(s, 32, 32);
+      cJSON_Delete(s);
+    }
+    if (done && farm_now() - t0 > 10) break;
+    usleep(50000);
+  }
+  int joined = workers_listed("real3");
+  double evicted = metric("ibpt_worker_preauth_evicted_total");
+  kill(att, SIGKILL);
+  waitpid(att, NULL, 0);
+  printf("flood: %d of %d real requests served (%.1f%%), job %s in %.1f s, a worker joined during the flood: %d, "
+         "%.0f unauthenticated connections evicted\n",
+         served, asked, 100.0 * served / asked, done ? "done" : "NOT done", farm_now() - t0, joined, evicted);
+  /* The worker that joined during the flood was never turned away. */
+  char log[400];
+  snprintf(log, sizeof(log), "%s/real3.log", g_dir);
+  farm_buf_t wl;
+  ASSERT(farm_read_file(log, &wl) == 0);
+  int refused = strstr(wl.data, "daemon says error") != NULL || strstr(wl.data, "disconnected") != NULL;
+  free(wl.data);
+  printf("flood: the joining worker was turned away first: %d\n", refused);
+  ASSERT(done);
+  ASSERT(joined);
+  ASSERT(!refused);
+  ASSERT_EQ_INT(served, asked);
+  ASSERT_EQ_INT(farm_stop(w1, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(w2, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(w3, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+}
+
 static int selected(const char *name) {
   const char *only = getenv("IBPT_HOSTILE_ONLY");
   g_run++;
@@ -669,6 +815,7 @@ static int selected(const char *name) {
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
+  signal(SIGABRT, on_abort);
   ASSERT(argc == 3);
   snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
   snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
@@ -690,6 +837,9 @@ int main(int argc, char **argv) {
   if (selected("hung_worker_reissued")) test_hung_worker_reissued();
   if (selected("preauth_caps")) test_preauth_caps();
   if (selected("transient_device_failure")) test_transient_device_failure();
+  /* The flood runs only when asked for (ctest: test_flood, label slow). */
+  const char *only = getenv("IBPT_HOSTILE_ONLY");
+  if (only && strstr(only, "flood")) test_flood();
   char cmd[400];
   snprintf(cmd, sizeof(cmd), "rm -rf '%s'", g_dir);
   if (system(cmd) != 0) fprintf(stderr, "could not remove %s\n", g_dir);
