@@ -118,19 +118,23 @@ static cJSON *wait_state(const char *id, const char *want, double limit_s) {
   }
 }
 
+/* host:port (numeric IPv4) into `sa`. */
+static void parse_addr(const char *addr, struct sockaddr_in *sa) {
+  const char *colon = strrchr(addr, ':');
+  memset(sa, 0, sizeof(*sa));
+  sa->sin_family = AF_INET;
+  sa->sin_port = htons((uint16_t)atoi(colon + 1));
+  char host[64];
+  snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
+  inet_pton(AF_INET, host, &sa->sin_addr);
+}
+
 /* A fake worker: a TCP connection that said HELLO with `ndev` devices and
  * the scenes in `scenes` (may be NULL). `rcvbuf` > 0 shrinks its receive
  * buffer before connecting, so that the daemon's unsent data piles up. */
 static int fake_connect(const char *name, uint32_t ndev, const char *scene, int rcvbuf) {
-  const char *addr = g_d.workers;
-  const char *colon = strrchr(addr, ':');
   struct sockaddr_in sa;
-  memset(&sa, 0, sizeof(sa));
-  sa.sin_family = AF_INET;
-  sa.sin_port = htons((uint16_t)atoi(colon + 1));
-  char host[64];
-  snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
-  inet_pton(AF_INET, host, &sa.sin_addr);
+  parse_addr(g_d.workers, &sa);
   int fd = socket(AF_INET, SOCK_STREAM, 0);
   ASSERT(fd >= 0);
   if (rcvbuf > 0) setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
@@ -680,14 +684,8 @@ static void test_transient_device_failure(void) {
 /* A TCP connection from `src` (another loopback address than the real
  * clients') to host:port, non-blocking; -1 on failure. */
 static int attacker_connect(const char *src, const char *addr) {
-  const char *colon = strrchr(addr, ':');
   struct sockaddr_in sa, me;
-  memset(&sa, 0, sizeof(sa));
-  sa.sin_family = AF_INET;
-  sa.sin_port = htons((uint16_t)atoi(colon + 1));
-  char host[64];
-  snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
-  inet_pton(AF_INET, host, &sa.sin_addr);
+  parse_addr(addr, &sa);
   memset(&me, 0, sizeof(me));
   me.sin_family = AF_INET;
   inet_pton(AF_INET, src, &me.sin_addr);
