@@ -9,9 +9,10 @@
  * progress stays at the ratio and that the tail is split over the devices;
  * at the end that the counts are exact.
  *
- * The same simulation runs against deliberately broken copies of two model
- * functions (a release that returns a twin-covered range, a sizing without
- * the tail split); the checks must catch both, so they can fail.
+ * The same simulation runs against deliberately broken copies of three
+ * model functions (a release that returns a twin-covered range, a sizing
+ * without the tail split, roles that never switch); the checks must catch
+ * each, so they can fail.
  */
 #include <stdint.h>
 #include <stdio.h>
@@ -27,7 +28,18 @@
 typedef struct {
   void (*release_worker)(daemon_t *d, const worker_t *w);
   uint32_t (*count)(const job_t *j, const device_t *dv, int t, uint32_t active);
+  int (*technique)(daemon_t *d, const job_t *j, const device_t *dv);
 } model_ops_t;
+
+/* Broken copy 3: a device keeps its first role for good (the faster
+ * devices' technique runs away from the ratio). */
+static int broken_technique(daemon_t *d, const job_t *j, const device_t *dv) {
+  int a0 = plan_available(d, j, 0), a1 = plan_available(d, j, 1);
+  if (!a0) return a1 ? 1 : -1;
+  if (!a1) return 0;
+  if (dv->job == j->id && dv->role >= 0) return dv->role;
+  return (double)j->next_sample[0] / j->ratio[0] <= (double)j->next_sample[1] / j->ratio[1] ? 0 : 1;
+}
 
 /* Broken copy 1: returns every range of the worker, even one a twin still
  * covers (that range would be rendered and merged twice). */
@@ -116,7 +128,7 @@ static void fill(sim_t *s) {
       if (!s->alive[k]) continue;
       device_t *dv = &s->w[k].devices[0];
       if (dv->inflight > (uint32_t)pass) continue;
-      int t = plan_technique(&s->d, &s->j, dv);
+      int t = s->ops->technique(&s->d, &s->j, dv);
       if (t < 0) continue;
       uint32_t active = active_devices(s);
       uint64_t before = left_total(&s->j, t);
@@ -259,9 +271,10 @@ static int run(const model_ops_t *ops, uint32_t r0, uint32_t r1, uint32_t spp, i
 }
 
 int main(void) {
-  const model_ops_t real = {assignments_release_worker, plan_count};
-  const model_ops_t bad_release = {broken_release_worker, plan_count};
-  const model_ops_t bad_count = {assignments_release_worker, broken_count};
+  const model_ops_t real = {assignments_release_worker, plan_count, plan_technique};
+  const model_ops_t bad_release = {broken_release_worker, plan_count, plan_technique};
+  const model_ops_t bad_count = {assignments_release_worker, broken_count, plan_technique};
+  const model_ops_t bad_role = {assignments_release_worker, plan_count, broken_technique};
   /* Drops of idle and busy workers, ratios 1:1 and 1:3. */
   ASSERT_EQ_INT(run(&real, 1, 1, 4000, 0), 0);
   ASSERT_EQ_INT(run(&real, 1, 3, 6000, 0), 0);
@@ -275,6 +288,9 @@ int main(void) {
   ASSERT(v > 0);
   v = run(&bad_count, 1, 1, 4000, 0);
   printf("broken sizing (no tail split): %d violation(s)\n", v);
+  ASSERT(v > 0);
+  v = run(&bad_role, 1, 1, 4000, 0);
+  printf("broken roles (never switch): %d violation(s)\n", v);
   ASSERT(v > 0);
   return 0;
 }
