@@ -170,7 +170,7 @@ struct job {
   size_t blob_len;
   char scene_hash[65];
   /* The SCENE frame (zstd of the blob), made once in the thread pool when
-   * the job is created; the job is not scheduled before it is there. */
+   * the job first wants work; the job is not scheduled before it is there. */
   shared_frame_t *scene_frame;
   int scene_preparing;
   /* Merged, unnormalised sums per technique, in double precision. */
@@ -252,6 +252,10 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
                   uint32_t seed, ibpt_diag_t *diag);
 void job_cancel(daemon_t *d, job_t *j);
 void job_fail(daemon_t *d, job_t *j, const char *why);
+/* Starts compressing the job's scene into j->scene_frame in the thread
+ * pool (once; the scheduler calls it for jobs that want work, so jobs
+ * restored finished never pay for it). */
+void job_scene_prepare(daemon_t *d, job_t *j);
 /* Merges one result; returns 0, or IBPT_EINVAL for a stale or duplicate one. */
 int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb);
 void job_check_finished(daemon_t *d, job_t *j);

@@ -82,19 +82,15 @@ static void scene_after(uv_work_t *req, int status) {
   } else {
     free(w->frame.base);
     free(f);
-    if (j) job_fail(w->d, j, "out of memory compressing the scene");
+    /* Out of memory: the scheduler tries again at its next tick. */
   }
   free(w);
 }
 
-/* Compresses the job's scene into its SCENE frame in the thread pool, so
- * that no send compresses on the loop. */
-static void scene_prepare_async(daemon_t *d, job_t *j) {
+void job_scene_prepare(daemon_t *d, job_t *j) {
+  if (j->scene_frame || j->scene_preparing) return;
   scene_work_t *w = calloc(1, sizeof(*w));
-  if (!w) {
-    job_fail(d, j, "out of memory compressing the scene");
-    return;
-  }
+  if (!w) return; /* out of memory: tried again at the next scheduling */
   w->req.data = w;
   w->d = d;
   w->job = j->id;
@@ -105,7 +101,6 @@ static void scene_prepare_async(daemon_t *d, job_t *j) {
   if (uv_queue_work(d->loop, &w->req, scene_work, scene_after) != 0) {
     j->scene_preparing = 0;
     free(w);
-    job_fail(d, j, "cannot queue the scene's compression");
   }
 }
 
@@ -190,7 +185,6 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   while (*it) it = &(*it)->next;
   *it = j;
   d->num_jobs++;
-  scene_prepare_async(d, j);
   return j;
 }
 

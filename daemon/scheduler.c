@@ -18,9 +18,13 @@
 
 static int job_wants_work(daemon_t *d, job_t *j) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return 0;
-  if (!j->scene_frame) return 0; /* still being compressed */
   if (j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit) return 0;
-  return plan_available(d, j, 0) || plan_available(d, j, 1);
+  if (!plan_available(d, j, 0) && !plan_available(d, j, 1)) return 0;
+  if (!j->scene_frame) { /* compressed in the pool first; the scheduler runs again then */
+    job_scene_prepare(d, j);
+    return 0;
+  }
+  return 1;
 }
 
 /* The most urgent job that still has samples to hand out and that this
