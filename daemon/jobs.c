@@ -48,6 +48,64 @@ const char *job_state_name(job_state_t s) {
   return "unknown";
 }
 
+void shared_frame_unref(shared_frame_t *f) {
+  if (!f || --f->refs > 0) return;
+  free(f->data);
+  free(f);
+}
+
+typedef struct {
+  uv_work_t req;
+  daemon_t *d;
+  uint64_t job;
+  const void *blob; /* the job's: it is not freed while scene_preparing */
+  size_t blob_len;
+  char hash[65];
+  ibpt_buf_t frame;
+  int err;
+} scene_work_t;
+
+static void scene_work(uv_work_t *req) {
+  scene_work_t *w = req->data;
+  w->err = ibpt_msg_scene_encode(w->hash, w->blob, w->blob_len, &w->frame);
+}
+
+static void scene_after(uv_work_t *req, int status) {
+  scene_work_t *w = req->data;
+  job_t *j = job_find(w->d, w->job);
+  shared_frame_t *f = !w->err && status == 0 ? calloc(1, sizeof(*f)) : NULL;
+  if (j) j->scene_preparing = 0;
+  if (f && j) {
+    f->refs = 1;
+    f->len = w->frame.len;
+    f->data = w->frame.base;
+    j->scene_frame = f;
+    w->d->dirty = 1;
+  } else {
+    free(w->frame.base);
+    free(f);
+    /* Out of memory: the scheduler tries again at its next tick. */
+  }
+  free(w);
+}
+
+void job_scene_prepare(daemon_t *d, job_t *j) {
+  if (j->scene_frame || j->scene_preparing) return;
+  scene_work_t *w = calloc(1, sizeof(*w));
+  if (!w) return; /* out of memory: tried again at the next scheduling */
+  w->req.data = w;
+  w->d = d;
+  w->job = j->id;
+  w->blob = j->blob;
+  w->blob_len = j->blob_len;
+  memcpy(w->hash, j->scene_hash, sizeof(w->hash));
+  j->scene_preparing = 1;
+  if (uv_queue_work(d->loop, &w->req, scene_work, scene_after) != 0) {
+    j->scene_preparing = 0;
+    free(w);
+  }
+}
+
 job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag) {
@@ -55,9 +113,11 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
     /* Forget the oldest finished job to make room, if there is one. */
     job_t **pp = NULL, **it;
     for (it = &d->jobs; *it && !pp; it = &(*it)->next)
-      if ((*it)->state == JOB_DONE || (*it)->state == JOB_CANCELLED || (*it)->state == JOB_FAILED)
+      if (((*it)->state == JOB_DONE || (*it)->state == JOB_CANCELLED || (*it)->state == JOB_FAILED) &&
+          !(*it)->scene_preparing)
         pp = it; /* the list is in age order: the oldest */
     if (!pp) {
+      /* (a job whose scene frame is still being made is not forgotten) */
       free(blob);
       ibpt_diag_set(diag, IBPT_ETOOBIG, "jobs: the daemon holds %u unfinished jobs, its cap (--max-jobs)",
                     d->max_jobs);
@@ -102,6 +162,12 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   j->time_limit = time_limit;
   j->blob = blob;
   j->blob_len = blob_len;
+  /* The brightest light bounds what a result may hold (workers.c). */
+  ibpt_scene_blob_view_t view;
+  ibpt_scene_blob_view(blob, &view);
+  for (uint32_t i = 0; i < h->num_lights; i++)
+    for (int c = 0; c < 3; c++)
+      if (view.lights[i].emission[c] > j->max_radiance) j->max_radiance = view.lights[i].emission[c];
   ibpt_sha256_hex(blob, blob_len, j->scene_hash);
   j->created_ms = daemon_now_ms(d);
   time_t now = time(NULL);
@@ -127,6 +193,7 @@ void job_forget(daemon_t *d, job_t *j) {
   images_forget_job(d, j->id);
   store_forget_job(d, j); /* its row, then its folder */
   free(j->blob);
+  shared_frame_unref(j->scene_frame);
   free(j->sum[0]);
   free(j->sum[1]);
   free(j);
@@ -169,16 +236,6 @@ void job_fail(daemon_t *d, job_t *j, const char *why) {
   job_end(d, j, JOB_FAILED);
 }
 
-void job_return_range(job_t *j, uint32_t tech, uint32_t begin, uint32_t count) {
-  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return;
-  range_t *r = malloc(sizeof(*r));
-  if (!r) return; /* out of memory: those samples are lost, the count stays short */
-  r->begin = begin;
-  r->count = count;
-  r->next = j->holes[tech];
-  j->holes[tech] = r;
-}
-
 int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
   assignment_t *a = assignment_find(d, m->assignment);
   job_t *j = job_find(d, m->job);
@@ -191,7 +248,6 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
   size_t n = (size_t)j->width * j->height * 3;
   double *sum = j->sum[m->technique];
   for (size_t i = 0; i < n; i++) sum[i] += rgb[i];
-  j->merged[m->technique] += m->sample_count;
   j->rays += m->rays;
   j->device_seconds += m->seconds;
   j->results++;
@@ -204,7 +260,15 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
     j->recent_ms = now;
     j->recent_samples = 0;
   }
-  assignment_remove(d, a);
+  /* Twins of an overdue assignment still rendering the range: cancelled. */
+  for (assignment_t *t = d->assignments; t; t = t->next) {
+    ibpt_buf_t frame;
+    if (t != a && t->worker && t->job == j && t->technique == a->technique &&
+        t->sample_begin == a->sample_begin && t->sample_count == a->sample_count &&
+        ibpt_msg_cancel_encode(j->id, t->id, &frame) == 0)
+      worker_send(t->worker, frame);
+  }
+  assignment_done(d, a);
   job_check_finished(d, j);
   return 0;
 }

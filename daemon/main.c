@@ -13,8 +13,6 @@
 #include "ibpt/protocol.h"
 #include "internal.h"
 
-/* The scheduler and the timeouts are checked this often. */
-#define TICK_MS 250
 
 static int split_addr(const char *arg, char *host, size_t cap, int *port) {
   const char *colon = strrchr(arg, ':');
@@ -46,6 +44,34 @@ static uint64_t default_memory_budget(void) {
 
 static void on_tick(uv_timer_t *t) { workers_tick(t->data); }
 
+/* The busy time of the iteration that ends here (wall time since the last
+ * one less the time spent waiting in poll), into the histogram. */
+static void loop_measure(daemon_t *d) {
+  uint64_t t = uv_hrtime(), idle = uv_metrics_idle_time(d->loop);
+  if (d->loop_last_ns) {
+    uint64_t wall = t - d->loop_last_ns, waited = idle - d->loop_last_idle_ns;
+    uint64_t busy_us = (wall > waited ? wall - waited : 0) / 1000;
+    int k = 0;
+    while (k < 15 && busy_us > (1000ull << k)) k++;
+    d->loop_hist[k]++;
+    d->loop_iterations++;
+    if (busy_us > d->loop_max_us) d->loop_max_us = busy_us;
+  }
+  d->loop_last_ns = t;
+  d->loop_last_idle_ns = idle;
+}
+
+/* Once per loop iteration, after I/O: connections marked for closing are
+ * closed (their assignments returned), then the scheduler runs if anything
+ * changed. Nothing else frees a worker or runs the scheduler, so no send,
+ * drop or merge can free what its caller still uses. */
+static void on_after_io(uv_check_t *c) {
+  daemon_t *d = c->data;
+  loop_measure(d);
+  workers_reap(d);
+  if (d->dirty) scheduler_run(d);
+}
+
 static void on_checkpoint(uv_timer_t *t) { store_checkpoint_all(t->data, 0); }
 
 static void on_walk_close(uv_handle_t *h, void *arg) {
@@ -69,6 +95,7 @@ static void on_signal(uv_signal_t *s, int signum) {
   uv_timer_stop(&d->tick);
   uv_close((uv_handle_t *)&d->tick, NULL);
   uv_close((uv_handle_t *)&d->checkpoint_timer, NULL);
+  uv_close((uv_handle_t *)&d->after_io, NULL);
   uv_close((uv_handle_t *)&d->sigint, NULL);
   uv_close((uv_handle_t *)&d->sigterm, NULL);
   /* h2o's own timers keep the loop alive: stop it; main() closes what is
@@ -245,6 +272,7 @@ int main(int argc, char **argv) {
    * than the signal killing the daemon. */
   signal(SIGXFSZ, SIG_IGN);
   d.loop = uv_default_loop();
+  uv_loop_configure(d.loop, UV_METRICS_IDLE_TIME); /* for the loop-latency histogram */
   d.rate_limit = rate_limit;
   d.max_upload = max_upload;
   d.memory_budget = memory_budget;
@@ -332,9 +360,12 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-daemon: cannot write %s (local clients will need --token)\n", addr_path);
   fputs(addr_line, stdout);
   fflush(stdout);
+  uv_check_init(d.loop, &d.after_io);
+  d.after_io.data = &d;
+  uv_check_start(&d.after_io, on_after_io);
   uv_timer_init(d.loop, &d.tick);
   d.tick.data = &d;
-  uv_timer_start(&d.tick, on_tick, TICK_MS, TICK_MS);
+  uv_timer_start(&d.tick, on_tick, DAEMON_TICK_MS, DAEMON_TICK_MS);
   uv_timer_init(d.loop, &d.checkpoint_timer);
   d.checkpoint_timer.data = &d;
   d.checkpoint_ms = (uint64_t)(checkpoint_s * 1000.0);

@@ -343,6 +343,17 @@ static void ckpt_after(uv_work_t *req, int status) {
   free(w);
 }
 
+/* Whether `a` is the first assignment of its range in the daemon's list:
+ * an overdue assignment and its twins (assignments.c) share one range,
+ * which a checkpoint lists once (its loader refuses overlapping ranges). */
+static int first_of_range(daemon_t *d, const assignment_t *a) {
+  for (const assignment_t *x = d->assignments; x != a; x = x->next)
+    if (x->job == a->job && x->technique == a->technique && x->sample_begin == a->sample_begin &&
+        x->sample_count == a->sample_count)
+      return 0;
+  return 1;
+}
+
 /* Serialises a job's state on the loop into a sealed checkpoint. */
 static int ckpt_snapshot(daemon_t *d, const job_t *j, int ended, ibpt_buf_t *out) {
   state_ckpt_t c;
@@ -352,7 +363,7 @@ static int ckpt_snapshot(daemon_t *d, const job_t *j, int ended, ibpt_buf_t *out
   for (int t = 0; t < 2; t++)
     for (range_t *r = j->holes[t]; r; r = r->next) n[t]++;
   for (assignment_t *a = d->assignments; a; a = a->next)
-    if (a->job == j && a->technique < 2) n[a->technique]++;
+    if (a->job == j && a->technique < 2 && first_of_range(d, a)) n[a->technique]++;
   if (n[0] > STATE_MAX_RANGES || n[1] > STATE_MAX_RANGES) return IBPT_ETOOBIG;
   int err = 0;
   for (int t = 0; t < 2 && !err; t++)
@@ -367,7 +378,7 @@ static int ckpt_snapshot(daemon_t *d, const job_t *j, int ended, ibpt_buf_t *out
     /* Assignments in flight are unmerged ranges like the holes: after a
      * restart they are handed out again at once. */
     for (assignment_t *a = d->assignments; a; a = a->next)
-      if (a->job == j && a->technique < 2) {
+      if (a->job == j && a->technique < 2 && first_of_range(d, a)) {
         c.ranges[a->technique][2 * c.num_ranges[a->technique]] = a->sample_begin;
         c.ranges[a->technique][2 * c.num_ranges[a->technique]++ + 1] = a->sample_count;
       }

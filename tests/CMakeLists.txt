@@ -90,3 +90,15 @@ target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
 
 # The daemon's state files (issue 9: items 2, 13): the loaders' pure parsers.
 ibpt_test(test_state LABELS unit LIBS ibpt_daemon_state ibpt_scene ibpt_kernel_types m)
+
+# Hostile and broken peers (fake workers speaking the wire protocol) against a real daemon.
+ibpt_test(test_hostile LABELS integration network LIBS ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON m
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
+# Pre-auth floods and slowloris peers on both ports while a real job finishes (bounded, about a minute).
+add_test(NAME test_flood COMMAND test_hostile ${IBPT_FARM_ARGS})
+set_tests_properties(test_flood PROPERTIES LABELS "integration;network;slow" TIMEOUT 600 SKIP_RETURN_CODE 77
+  ENVIRONMENT "${IBPT_TEST_ENV};${IBPT_FARM_ENV};IBPT_HOSTILE_ONLY=flood")
+# The daemon's assignment model, without sockets (daemon/assignments.c).
+ibpt_test(test_scheduler LABELS unit LIBS ibpt_protocol PkgConfig::LIBUV)
+target_sources(test_scheduler PRIVATE ${CMAKE_SOURCE_DIR}/daemon/assignments.c)
+target_include_directories(test_scheduler PRIVATE ${CMAKE_SOURCE_DIR}/daemon)

@@ -154,6 +154,7 @@ typedef struct {
   int fd;
   unsigned results;
   int per_sample; /* sample s weighs 1 + s % 2, so the image tells its counts */
+  double last_hb;  /* when the last heartbeat went out */
 } fake_worker_t;
 
 /* What the fake worker renders: one fixed value per pixel component and
@@ -172,8 +173,26 @@ static void send_frame(fake_worker_t *w, ibpt_buf_t f) {
   free(f.base);
 }
 
+/* Sends a heartbeat when the last is 0.5 s old. Called between frames and
+ * around each result, so that encoding big results on a loaded machine
+ * never silences the fake worker for long (a real worker heartbeats from
+ * its own loop while its devices render). */
+static void heartbeat_due(fake_worker_t *w) {
+  double t = farm_now();
+  if (t - w->last_hb < 0.5) return;
+  ibpt_msg_heartbeat_t hb;
+  memset(&hb, 0, sizeof(hb));
+  hb.time_ms = (uint64_t)(t * 1000);
+  hb.num_devices = 1;
+  snprintf(hb.devices[0].state, sizeof(hb.devices[0].state), "idle");
+  ibpt_buf_t f;
+  if (ibpt_msg_heartbeat_encode(&hb, &f) == 0) send_frame(w, f);
+  w->last_hb = t;
+}
+
 static int on_frame(void *user, const ibpt_frame_t *f) {
   fake_worker_t *w = user;
+  heartbeat_due(w);
   if (f->type == IBPT_MSG_WELCOME) w->welcomed = 1;
   if (f->type != IBPT_MSG_ASSIGN) return 0;
   ibpt_msg_assign_t a;
@@ -199,8 +218,10 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   /* Per sample, a steady speed: assignments stay small and results keep coming. */
   m.seconds = w->per_sample ? 0.5 * a.sample_count : 0.5;
   ibpt_buf_t out;
+  heartbeat_due(w);
   if (ibpt_msg_result_encode(&m, rgb, &out) == 0) send_frame(w, out);
   free(rgb);
+  heartbeat_due(w);
   w->results++;
   return 0;
 }
@@ -224,18 +245,9 @@ static void *fake_worker_run(void *arg) {
   ibpt_frame_reader_t *r = ibpt_frame_reader_new(&lim, on_frame, w);
   char *buf = malloc(1 << 16);
   double last_hb = 0;
+  (void)last_hb;
   while (!w->stop) {
-    double t = farm_now();
-    if (t - last_hb >= 0.5) {
-      ibpt_msg_heartbeat_t hb;
-      memset(&hb, 0, sizeof(hb));
-      hb.time_ms = (uint64_t)(t * 1000);
-      hb.num_devices = 1;
-      snprintf(hb.devices[0].state, sizeof(hb.devices[0].state), "idle");
-      ibpt_buf_t f;
-      if (ibpt_msg_heartbeat_encode(&hb, &f) == 0) send_frame(w, f);
-      last_hb = t;
-    }
+    heartbeat_due(w);
     struct pollfd p = {w->fd, POLLIN, 0};
     if (poll(&p, 1, 100) <= 0) continue;
     ssize_t n = recv(w->fd, buf, 1 << 16, 0);

@@ -1,0 +1,846 @@
+/*
+ * Hostile and broken peers against a real daemon, with fake workers that
+ * speak the wire protocol from this process. Each test is named after the
+ * failure class it covers (issue 8 item 2, issue 9 items 4-8 and 11):
+ *
+ * - stalled_peer_scene_send: a worker says HELLO and stops reading; the
+ *   daemon's unsent-data cap (lowered for the test) trips while the scene
+ *   and the ASSIGN after it are sent (a use-after-free of the assignment
+ *   before the deferred close).
+ * - stalled_peer_job_end: a stalled worker holds four assignments when the
+ *   job ends; the CANCEL sends trip the cap while the job's end iterates
+ *   them (a use-after-free of the list before the deferred close).
+ *
+ * In both the daemon must keep serving and exit 0 on SIGTERM (under ASan
+ * a use after free aborts it); the first job then finishes with exact
+ * counts on a real worker after a restart with the usual cap.
+ */
+#include <errno.h>
+#include <math.h>
+#include <poll.h>
+
+#include "farm_util.h"
+#include "ibpt/image.h"
+#include "ibpt/protocol.h"
+#include "test_util.h"
+
+/* The daemon's cap on results for unknown assignments (daemon/internal.h). */
+#define DAEMON_MAX_UNKNOWN_RESULTS 256
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_wtoken[128], g_auth[300];
+static daemon_proc_t g_d;
+static int g_run;
+
+/* Every child started, so that a failed assertion (abort) leaves none
+ * running. */
+static pid_t g_children[64];
+static int g_nchildren;
+static pid_t track(pid_t p) {
+  if (p > 0 && g_nchildren < 64) g_children[g_nchildren++] = p;
+  return p;
+}
+static void on_abort(int sig) {
+  for (int i = 0; i < g_nchildren; i++) kill(g_children[i], SIGKILL);
+  signal(sig, SIG_DFL);
+  raise(sig);
+}
+
+/* A scene with 20000 random spheres: its compressed blob is far larger
+ * than the socket buffers plus the lowered unsent-data cap. */
+static char *big_scene(size_t *len, uint64_t seed) {
+  size_t cap = 4u << 20, n = 0;
+  char *s = malloc(cap);
+  ASSERT(s != NULL);
+  n += (size_t)snprintf(s + n, cap - n,
+                        "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 32, \"height\": 32},"
+                        "\"camera\": {\"type\": \"pinhole\", \"origin\": [0, 0, 6], \"target\": [0, 0, 0],"
+                        "\"up\": [0, 1, 0], \"fov_y\": 40}, \"render\": {\"max_depth\": 4, \"rr_depth\": 2},"
+                        "\"materials\": {\"w\": {\"type\": \"diffuse\", \"reflectance\": [0.5, 0.5, 0.5]}},"
+                        "\"shapes\": [{\"type\": \"quad\", \"material\": \"w\", \"origin\": [-1, 3, -1],"
+                        "\"edge_u\": [2, 0, 0], \"edge_v\": [0, 0, 2], \"emission\": [5, 5, 5]}");
+  uint64_t r = seed;
+  for (int i = 0; i < 20000; i++) {
+    double v[4];
+    for (int k = 0; k < 4; k++) {
+      r = r * 6364136223846793005ull + 1442695040888963407ull;
+      v[k] = (double)(r >> 11) / 9007199254740992.0;
+    }
+    n += (size_t)snprintf(s + n, cap - n,
+                          ",{\"type\": \"sphere\", \"material\": \"w\", \"center\": [%.6f, %.6f, %.6f], "
+                          "\"radius\": %.6f}",
+                          4 * v[0] - 2, 4 * v[1] - 2, 4 * v[2] - 2, 0.001 + 0.01 * v[3]);
+    ASSERT(n < cap - 256);
+  }
+  n += (size_t)snprintf(s + n, cap - n, "]}");
+  *len = n;
+  return s;
+}
+
+static void start_daemon(const char *name, const char *write_cap) {
+  char log[400], data[400];
+  snprintf(log, sizeof(log), "%s/%s-daemon.log", g_dir, name);
+  snprintf(data, sizeof(data), "%s/%s-data", g_dir, name);
+  if (write_cap)
+    setenv("IBPT_DAEMON_TEST_WRITE_CAP", write_cap, 1);
+  else
+    unsetenv("IBPT_DAEMON_TEST_WRITE_CAP");
+  ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, data, log, g_auth, &g_d), 0);
+  track(g_d.pid);
+  unsetenv("IBPT_DAEMON_TEST_WRITE_CAP");
+}
+
+/* SIGTERM: the daemon must exit 0 (an ASan abort or a crash does not). */
+static void stop_daemon(void) { ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0); }
+
+static char *submit_body(const char *body, size_t len, const char *query) {
+  char *id = farm_submit(g_d.http, body, len, query);
+  ASSERT(id != NULL);
+  return id;
+}
+
+static cJSON *job_get(const char *id) { return farm_job_get(g_d.http, id); }
+
+static cJSON *wait_state(const char *id, const char *want, double limit_s) {
+  double t0 = farm_now();
+  for (;;) {
+    ASSERT(farm_now() - t0 < limit_s);
+    cJSON *s = job_get(id);
+    if (s) {
+      const char *st = farm_str(s, "state");
+      if (!strcmp(st, want)) return s;
+      if (!strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled")) {
+        fprintf(stderr, "job %s ended %s (%s), expected %s\n", id, st, farm_str(s, "error"), want);
+        ASSERT(0);
+      }
+      cJSON_Delete(s);
+    }
+    usleep(100000);
+  }
+}
+
+/* host:port (numeric IPv4) into `sa`. */
+static void parse_addr(const char *addr, struct sockaddr_in *sa) {
+  const char *colon = strrchr(addr, ':');
+  memset(sa, 0, sizeof(*sa));
+  sa->sin_family = AF_INET;
+  sa->sin_port = htons((uint16_t)atoi(colon + 1));
+  char host[64];
+  snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
+  inet_pton(AF_INET, host, &sa->sin_addr);
+}
+
+/* A fake worker: a TCP connection that said HELLO with `ndev` devices and
+ * the scenes in `scenes` (may be NULL). `rcvbuf` > 0 shrinks its receive
+ * buffer before connecting, so that the daemon's unsent data piles up. */
+static int fake_connect(const char *name, uint32_t ndev, const char *scene, int rcvbuf) {
+  struct sockaddr_in sa;
+  parse_addr(g_d.workers, &sa);
+  int fd = socket(AF_INET, SOCK_STREAM, 0);
+  ASSERT(fd >= 0);
+  if (rcvbuf > 0) setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
+  struct timeval tv = {10, 0};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+  ASSERT(connect(fd, (struct sockaddr *)&sa, sizeof(sa)) == 0);
+  ibpt_msg_hello_t *m = calloc(1, sizeof(*m));
+  snprintf(m->name, sizeof(m->name), "%s", name);
+  snprintf(m->token, sizeof(m->token), "%s", g_wtoken);
+  m->protocol = IBPT_WIRE_VERSION;
+  m->num_devices = ndev;
+  for (uint32_t i = 0; i < ndev; i++) {
+    m->devices[i].index = i;
+    snprintf(m->devices[i].name, sizeof(m->devices[i].name), "fake%u", i);
+    snprintf(m->devices[i].vendor, sizeof(m->devices[i].vendor), "none");
+    snprintf(m->devices[i].type, sizeof(m->devices[i].type), "cpu");
+  }
+  if (scene) {
+    m->num_scenes = 1;
+    snprintf(m->scenes[0], sizeof(m->scenes[0]), "%s", scene);
+  }
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &fr), 0);
+  ASSERT(send(fd, fr.base, fr.len, 0) == (ssize_t)fr.len);
+  free(fr.base);
+  free(m);
+  return fd;
+}
+
+/* Reads one whole frame into *buf (grown as needed); returns its size or
+ * -1 on EOF/timeout. `f` points into *buf. */
+static int fake_read_frame(int fd, farm_buf_t *buf, ibpt_frame_t *f) {
+  ibpt_wire_limits_t lim;
+  ibpt_wire_limits_default(&lim);
+  for (;;) {
+    if (buf->len > 0) {
+      ibpt_diag_t diag = {{0}};
+      long long n = ibpt_frame_parse(buf->data, buf->len, &lim, f, &diag);
+      ASSERT(n >= 0);
+      if (n > 0) return (int)n;
+    }
+    char tmp[65536];
+    ssize_t r = recv(fd, tmp, sizeof(tmp), 0);
+    if (r <= 0) return -1;
+    char *g = realloc(buf->data, buf->len + (size_t)r);
+    ASSERT(g != NULL);
+    buf->data = g;
+    memcpy(buf->data + buf->len, tmp, (size_t)r);
+    buf->len += (size_t)r;
+  }
+}
+
+/* Drops the first `n` bytes of *buf (a frame consumed). */
+static void buf_consume(farm_buf_t *buf, size_t n) {
+  memmove(buf->data, buf->data + n, buf->len - n);
+  buf->len -= n;
+}
+
+static void check_exact(cJSON *s, int pt, int lt) {
+  ASSERT_EQ_INT(farm_num(s, "spp_pt"), pt);
+  ASSERT_EQ_INT(farm_num(s, "spp_lt"), lt);
+}
+
+static int workers_listed(const char *name) {
+  cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+  ASSERT(w != NULL);
+  int n = 0;
+  cJSON *wk;
+  cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers")) n += !strcmp(farm_str(wk, "name"), name);
+  cJSON_Delete(w);
+  return n;
+}
+
+static pid_t start_real_worker(const char *name) {
+  char log[400];
+  snprintf(log, sizeof(log), "%s/%s.log", g_dir, name);
+  return track(farm_start_worker(g_worker_bin, g_d.workers, "0", name, log));
+}
+
+static void wait_gone(const char *name) {
+  double t0 = farm_now();
+  while (workers_listed(name)) {
+    ASSERT(farm_now() - t0 < 30);
+    usleep(100000);
+  }
+}
+
+/* The daemon's log contains `what`. */
+static int daemon_log_has(const char *name, const char *what) {
+  char log[400];
+  snprintf(log, sizeof(log), "%s/%s-daemon.log", g_dir, name);
+  farm_buf_t b;
+  if (farm_read_file(log, &b) != 0) return 0;
+  int has = strstr(b.data, what) != NULL;
+  free(b.data);
+  return has;
+}
+
+/* The job's scene hash. */
+static void job_hash(const char *id, char hash[65]) {
+  cJSON *s = job_get(id);
+  ASSERT(s != NULL);
+  snprintf(hash, 65, "%s", farm_str(s, "scene_hash"));
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(strlen(hash), 64);
+}
+
+/* Reads frames until `want` ASSIGNs arrived. */
+static void fake_read_assigns(int fd, farm_buf_t *buf, int want) {
+  ibpt_frame_t f;
+  int assigns = 0, n;
+  while (assigns < want && (n = fake_read_frame(fd, buf, &f)) > 0) {
+    assigns += f.type == IBPT_MSG_ASSIGN;
+    buf_consume(buf, (size_t)n);
+  }
+  ASSERT_EQ_INT(assigns, want);
+}
+
+/* One SCENE_REQ, then no more reading: that scene's bytes stay unsent. */
+static void fake_stall_with_scene(int fd, const char *hash) {
+  ibpt_buf_t req;
+  ASSERT_EQ_INT(ibpt_msg_scene_req_encode(hash, &req), 0);
+  ASSERT(send(fd, req.base, req.len, 0) == (ssize_t)req.len);
+  free(req.base);
+  usleep(500000);
+  ASSERT_EQ_INT(workers_listed("stalled"), 1);
+}
+
+/* A daemon with a 1 KiB unsent-data cap, a job of the big scene with
+ * `query`, and a fake worker of `ndev` devices that claims the scene,
+ * reads its 2 x ndev ASSIGNs (fewer when the job has fewer samples:
+ * `assigns`), asks for the scene once and stops reading. Returns the job. */
+static char *stall_setup(const char *name, const char *query, uint32_t ndev, int assigns, int *fd,
+                         farm_buf_t *buf) {
+  start_daemon(name, "1024");
+  size_t len;
+  char *scene = big_scene(&len, 77);
+  char *id = submit_body(scene, len, query);
+  free(scene);
+  char hash[65];
+  job_hash(id, hash);
+  *fd = fake_connect("stalled", ndev, hash, 4096);
+  fake_read_assigns(*fd, buf, assigns);
+  fake_stall_with_scene(*fd, hash);
+  return id;
+}
+
+static void test_stalled_peer_scene_send(void) {
+  /* Job A: one PT sample, one assignment for the fake worker's device. */
+  int fd;
+  farm_buf_t buf = {0};
+  char *a = stall_setup("scene-send", "spp=1&technique=pt&seed=3&name=stall-a", 1, 1, &fd, &buf);
+  size_t len;
+  char *scene;
+  /* Job B, another scene: the device's second slot takes it, and the cap
+   * trips on B's SCENE, sent right after the assignment was recorded. */
+  scene = big_scene(&len, 78);
+  char *b = submit_body(scene, len, "spp=4&seed=4&name=stall-b");
+  free(scene);
+  wait_gone("stalled");
+  ASSERT(daemon_log_has("scene-send", "stalled: too much unsent data"));
+  cJSON *s = job_get(b);
+  ASSERT(s != NULL);
+  cJSON_Delete(s);
+  close(fd);
+  free(buf.data);
+  /* Exit 0 (no ASan report), then the same data folder with the usual cap:
+   * a real worker (which would trip a 1 KiB cap too) finishes both jobs. */
+  stop_daemon();
+  start_daemon("scene-send", NULL);
+  pid_t w = start_real_worker("real-scene");
+  s = wait_state(a, "done", 240);
+  check_exact(s, 1, 0);
+  cJSON_Delete(s);
+  s = wait_state(b, "done", 240);
+  check_exact(s, 4, 4);
+  cJSON_Delete(s);
+  printf("stalled_peer_scene_send: stalled worker dropped during a scene send, jobs done with exact counts\n");
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+  free(a);
+  free(b);
+}
+
+static void test_stalled_peer_job_end(void) {
+  /* Two devices: four assignments. */
+  int fd;
+  farm_buf_t buf = {0};
+  char *id = stall_setup("job-end", "spp=64&seed=4&name=stall-end", 2, 4, &fd, &buf);
+  cJSON *s;
+  /* The job ends while it holds four assignments: CANCEL trips the cap. */
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/cancel", g_d.http, id);
+  farm_buf_t resp;
+  ASSERT_EQ_INT(farm_http("POST", url, NULL, "", 0, &resp), 200);
+  free(resp.data);
+  s = wait_state(id, "cancelled", 30);
+  cJSON_Delete(s);
+  wait_gone("stalled");
+  ASSERT(daemon_log_has("job-end", "stalled: too much unsent data"));
+  /* The daemon goes on serving, and exits 0 (no ASan report). */
+  s = job_get(id);
+  ASSERT(s != NULL);
+  ASSERT_EQ_INT(farm_num(s, "spp_pt") + farm_num(s, "spp_lt"), 0);
+  cJSON_Delete(s);
+  printf("stalled_peer_job_end: stalled worker with 4 assignments dropped at the job's end, daemon serves on\n");
+  close(fd);
+  free(buf.data);
+  stop_daemon();
+  free(id);
+}
+
+/* ---- issue 9 classes ---- */
+
+static char *small_job(const char *query) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  char *id = submit_body(scene.data, scene.len, query);
+  free(scene.data);
+  return id;
+}
+
+/* Reads frames until an ASSIGN; fills *m. */
+static void fake_next_assign(int fd, farm_buf_t *buf, ibpt_msg_assign_t *m) {
+  ibpt_frame_t f;
+  int n;
+  while ((n = fake_read_frame(fd, buf, &f)) > 0) {
+    int is = f.type == IBPT_MSG_ASSIGN;
+    ibpt_diag_t diag = {{0}};
+    if (is) ASSERT_EQ_INT(ibpt_msg_assign_decode(&f, m, &diag), 0);
+    buf_consume(buf, (size_t)n);
+    if (is) return;
+  }
+  ASSERT(0);
+}
+
+/* A RESULT for `a` whose every value is `v` (claiming `seconds`). */
+static ibpt_buf_t fake_result(const ibpt_msg_assign_t *a, float v, double seconds) {
+  ibpt_msg_result_t m;
+  memset(&m, 0, sizeof(m));
+  m.assignment = a->assignment;
+  m.job = a->job;
+  m.device = a->device;
+  m.technique = a->technique;
+  m.sample_begin = a->sample_begin;
+  m.sample_count = a->sample_count;
+  m.width = a->width;
+  m.height = a->height;
+  m.seconds = seconds;
+  size_t n = (size_t)a->width * a->height * 3;
+  float *rgb = malloc(n * sizeof(float));
+  for (size_t i = 0; i < n; i++) rgb[i] = i == n / 2 ? v : 0.25f;
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_result_encode(&m, rgb, &fr), 0);
+  free(rgb);
+  return fr;
+}
+
+static void fake_send(int fd, ibpt_buf_t fr) {
+  ASSERT(send(fd, fr.base, fr.len, MSG_NOSIGNAL) == (ssize_t)fr.len);
+  free(fr.base);
+}
+
+static void fake_heartbeat(int fd) {
+  ibpt_msg_heartbeat_t *m = calloc(1, sizeof(*m));
+  m->num_devices = 1;
+  snprintf(m->devices[0].state, sizeof(m->devices[0].state), "busy");
+  ibpt_buf_t fr;
+  ASSERT_EQ_INT(ibpt_msg_heartbeat_encode(m, &fr), 0);
+  free(m);
+  fake_send(fd, fr);
+}
+
+/* 1 when the daemon closed the connection (within the receive timeout). */
+static int fake_closed(int fd) {
+  char tmp[65536];
+  for (;;) {
+    ssize_t r = recv(fd, tmp, sizeof(tmp), 0);
+    if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK)) return 1;
+    if (r < 0) return 0;
+  }
+}
+
+static double metric(const char *name) {
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/metrics", g_d.http);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  char key[128];
+  snprintf(key, sizeof(key), "\n%s ", name);
+  char *p = strstr(b.data, key);
+  double v = p ? atof(p + strlen(key)) : -1;
+  free(b.data);
+  return v;
+}
+
+/* Item 4: NaN, Inf, negative and huge values: the worker is dropped, the
+ * range reissued, the event counted; the job ends exact and finite. */
+static void test_bad_result_values(void) {
+  start_daemon("bad-values", NULL);
+  char *id = small_job("spp=16&seed=6&width=32&height=32&name=bad-values");
+  const float bad[4] = {NAN, INFINITY, -1.0f, 1e30f};
+  for (int k = 0; k < 4; k++) {
+    int fd = fake_connect("poisoner", 1, NULL, 0);
+    farm_buf_t buf = {0};
+    ibpt_msg_assign_t a;
+    fake_next_assign(fd, &buf, &a);
+    fake_send(fd, fake_result(&a, bad[k], 0.01));
+    ASSERT(fake_closed(fd));
+    close(fd);
+    free(buf.data);
+    wait_gone("poisoner");
+  }
+  pid_t w = start_real_worker("real-values");
+  cJSON *s = wait_state(id, "done", 240);
+  check_exact(s, 16, 16);
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  /* The image: every value finite and sane. */
+  char url[300], path[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  farm_buf_t img;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
+  snprintf(path, sizeof(path), "%s/bad-values.exr", g_dir);
+  FILE *fp = fopen(path, "wb");
+  ASSERT(fp && fwrite(img.data, 1, img.len, fp) == img.len);
+  fclose(fp);
+  free(img.data);
+  int iw, ih;
+  float *rgb;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &iw, &ih, &rgb, &diag), 0);
+  for (size_t i = 0; i < (size_t)iw * ih * 3; i++) ASSERT(isfinite(rgb[i]) && rgb[i] >= 0 && rgb[i] < 1e6f);
+  free(rgb);
+  ASSERT_EQ_INT(metric("ibpt_results_bad_total"), 4);
+  s = job_get(id);
+  ASSERT_EQ_INT(farm_num(s, "bad_results"), 4);
+  cJSON_Delete(s);
+  printf("bad_result_values: NaN, Inf, -1, 1e30 refused (4 counted, workers dropped), job exact\n");
+  stop_daemon();
+  free(id);
+}
+
+/* Item 5: results for unknown assignments are dropped without decoding and
+ * a flood of them drops the sender; a healthy worker stays. */
+static void test_unknown_result_flood(void) {
+  start_daemon("unknown-flood", NULL);
+  pid_t w = start_real_worker("healthy");
+  double t0 = farm_now();
+  while (!workers_listed("healthy")) {
+    ASSERT(farm_now() - t0 < 60);
+    usleep(100000);
+  }
+  int fd = fake_connect("flooder", 1, NULL, 0);
+  ibpt_msg_assign_t a;
+  memset(&a, 0, sizeof(a));
+  a.assignment = 999999;
+  a.job = 424242;
+  a.sample_count = 1;
+  a.width = a.height = 512;
+  ibpt_buf_t fr = fake_result(&a, 0.5f, 1);
+  int sent = 0;
+  for (; sent < 2 * DAEMON_MAX_UNKNOWN_RESULTS; sent++)
+    if (send(fd, fr.base, fr.len, MSG_NOSIGNAL) != (ssize_t)fr.len) break;
+  free(fr.base);
+  ASSERT(sent > DAEMON_MAX_UNKNOWN_RESULTS);
+  ASSERT(fake_closed(fd));
+  close(fd);
+  wait_gone("flooder");
+  ASSERT(daemon_log_has("unknown-flood", "for unknown assignments"));
+  ASSERT_EQ_INT(workers_listed("healthy"), 1);
+  ASSERT_EQ_INT(metric("ibpt_workers_dropped_total"), 1);
+  printf("unknown_result_flood: %d RESULTs for an unknown assignment, the flooder dropped, the healthy worker kept\n",
+         sent);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+}
+
+/* Item 5: a loop stall longer than the heartbeat timeout (the daemon
+ * stopped for 8 s) drops no healthy worker. */
+static void test_loop_stall_keeps_workers(void) {
+  start_daemon("stall", NULL);
+  pid_t w1 = start_real_worker("steady1"), w2 = start_real_worker("steady2");
+  char *id = small_job("spp=64&seed=7&width=32&height=32&name=stall");
+  double t0 = farm_now();
+  while (!workers_listed("steady1") || !workers_listed("steady2")) {
+    ASSERT(farm_now() - t0 < 60);
+    usleep(100000);
+  }
+  kill(g_d.pid, SIGSTOP);
+  sleep(8);
+  kill(g_d.pid, SIGCONT);
+  cJSON *s = wait_state(id, "done", 240);
+  check_exact(s, 64, 64);
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(metric("ibpt_workers_dropped_total"), 0);
+  printf("loop_stall_keeps_workers: an 8 s stall of the daemon dropped none of 2 workers\n");
+  ASSERT_EQ_INT(farm_stop(w1, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(w2, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+}
+
+/* Item 6: a result that takes longer than the heartbeat timeout to arrive
+ * (no other frame meanwhile) is merged: a peer that is sending is alive. */
+static void test_slow_result_alive(void) {
+  start_daemon("slow-result", NULL);
+  char *id = small_job("spp=1&technique=pt&seed=8&width=64&height=64&name=slow");
+  int fd = fake_connect("slowlink", 1, NULL, 0);
+  farm_buf_t buf = {0};
+  ibpt_msg_assign_t a;
+  fake_next_assign(fd, &buf, &a);
+  ibpt_buf_t fr = fake_result(&a, 0.5f, 1);
+  /* About 9 s for the frame, in 90 pieces. */
+  size_t step = fr.len / 90 + 1;
+  for (size_t off = 0; off < fr.len; off += step) {
+    size_t n = fr.len - off < step ? fr.len - off : step;
+    ASSERT(send(fd, fr.base + off, n, MSG_NOSIGNAL) == (ssize_t)n);
+    usleep(100000);
+  }
+  free(fr.base);
+  cJSON *s = wait_state(id, "done", 60);
+  check_exact(s, 1, 0);
+  cJSON_Delete(s);
+  ASSERT_EQ_INT(metric("ibpt_workers_dropped_total"), 0);
+  printf("slow_result_alive: a RESULT sent over 9 s was merged, its worker kept\n");
+  close(fd);
+  free(buf.data);
+  stop_daemon();
+  free(id);
+}
+
+/* Item 7: a worker that heartbeats but never hands in: its assignment is
+ * reissued at its deadline, the first result wins, its late result is a
+ * dropped duplicate and the counts stay exact. */
+static void test_hung_worker_reissued(void) {
+  start_daemon("hung", NULL);
+  char *id = small_job("spp=16&technique=pt&seed=9&width=32&height=32&name=hung");
+  int fd = fake_connect("hung", 1, NULL, 0);
+  farm_buf_t buf = {0};
+  ibpt_msg_assign_t a, b, c;
+  /* Two quick results make its speed known (and short deadlines). */
+  fake_next_assign(fd, &buf, &a);
+  fake_next_assign(fd, &buf, &b);
+  fake_send(fd, fake_result(&a, 0.5f, 0.001));
+  fake_send(fd, fake_result(&b, 0.5f, 0.001));
+  fake_next_assign(fd, &buf, &c);
+  /* Now it hangs, heartbeating; a real worker joins. */
+  pid_t w = start_real_worker("rescuer");
+  double t0 = farm_now();
+  cJSON *s = NULL;
+  for (;;) {
+    ASSERT(farm_now() - t0 < 120);
+    fake_heartbeat(fd);
+    s = job_get(id);
+    if (s && !strcmp(farm_str(s, "state"), "done")) break;
+    cJSON_Delete(s);
+    sleep(1);
+  }
+  check_exact(s, 16, 0);
+  ASSERT(farm_num(s, "reissued") >= 1);
+  cJSON_Delete(s);
+  /* The late result: dropped, counts unchanged. */
+  fake_send(fd, fake_result(&c, 0.5f, 1));
+  usleep(500000);
+  s = job_get(id);
+  check_exact(s, 16, 0);
+  cJSON_Delete(s);
+  ASSERT(metric("ibpt_assignments_reissued_total") >= 1);
+  printf("hung_worker_reissued: overdue assignment reissued, job exact, the late result dropped\n");
+  close(fd);
+  free(buf.data);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+}
+
+/* Item 8: before HELLO a big frame is refused at its header, and a flood
+ * of idle connections from the same address does not keep a real worker
+ * out (the oldest unauthenticated ones are evicted). */
+static void test_preauth_caps(void) {
+  start_daemon("preauth", NULL);
+  /* A RESULT header claiming 1 GiB before HELLO: refused at once. */
+  unsigned char h[24 + 2] = {'I', 'B', 'P', 'W', 1, 0, IBPT_MSG_RESULT, 0, 2, 0, 0, 0, 0, 0, 0, 0,
+                             0, 0, 0, 64, 0, 0, 0, 0, '{', '}'};
+  int fd = farm_connect(g_d.workers);
+  ASSERT(send(fd, h, sizeof(h), MSG_NOSIGNAL) == (ssize_t)sizeof(h));
+  char reply[4096];
+  size_t n = farm_read_all(fd, reply, sizeof(reply));
+  close(fd);
+  ASSERT(n > 24);
+  reply[n < sizeof(reply) ? n : sizeof(reply) - 1] = '\0';
+  ASSERT(memmem(reply, n, "exceeds the cap", 15) != NULL);
+  /* 300 idle connections, kept topped up, while a real worker joins. */
+  enum { FLOOD = 300 };
+  int fds[FLOOD];
+  for (int i = 0; i < FLOOD; i++) fds[i] = farm_connect(g_d.workers);
+  pid_t w = start_real_worker("joiner");
+  double t0 = farm_now();
+  int joined = 0, reconnects = 0;
+  while (farm_now() - t0 < 20 && !joined) {
+    for (int i = 0; i < FLOOD; i++) {
+      struct pollfd p = {fds[i], POLLIN, 0};
+      if (fds[i] < 0 || (poll(&p, 1, 0) == 1 && fake_closed(fds[i]))) {
+        if (fds[i] >= 0) close(fds[i]);
+        fds[i] = farm_connect(g_d.workers);
+        reconnects++;
+      }
+    }
+    joined = workers_listed("joiner");
+    usleep(50000);
+  }
+  for (int i = 0; i < FLOOD; i++)
+    if (fds[i] >= 0) close(fds[i]);
+  printf("preauth_caps: 1 GiB header refused; a worker joined in %.1f s through %d idle connections (%d reconnects)\n",
+         farm_now() - t0, FLOOD, reconnects);
+  ASSERT(joined);
+  ASSERT(metric("ibpt_worker_preauth_evicted_total") > 0);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+}
+
+/* Item 11: one transient device failure on the only worker: retried after
+ * a backoff, the job finishes. */
+static void test_transient_device_failure(void) {
+  start_daemon("transient", NULL);
+  char *id = small_job("spp=8&seed=10&width=32&height=32&name=transient");
+  setenv("IBPT_FAULT_DEVICE", "0", 1);
+  setenv("IBPT_FAULT_COUNT", "1", 1);
+  pid_t w = start_real_worker("flaky");
+  unsetenv("IBPT_FAULT_DEVICE");
+  unsetenv("IBPT_FAULT_COUNT");
+  cJSON *s = wait_state(id, "done", 240);
+  check_exact(s, 8, 8);
+  ASSERT_EQ_INT(farm_num(s, "device_failures"), 1);
+  cJSON_Delete(s);
+  printf("transient_device_failure: one failure on the only device, retried, job done\n");
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+}
+
+/* ---- the flood (label slow) ---- */
+
+/* A TCP connection from `src` (another loopback address than the real
+ * clients') to host:port, non-blocking; -1 on failure. */
+static int attacker_connect(const char *src, const char *addr) {
+  struct sockaddr_in sa, me;
+  parse_addr(addr, &sa);
+  memset(&me, 0, sizeof(me));
+  me.sin_family = AF_INET;
+  inet_pton(AF_INET, src, &me.sin_addr);
+  int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK, 0);
+  if (fd < 0) return -1;
+  if (bind(fd, (struct sockaddr *)&me, sizeof(me)) != 0 ||
+      (connect(fd, (struct sockaddr *)&sa, sizeof(sa)) != 0 && errno != EINPROGRESS)) {
+    close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+/* The attacker, in a child process until killed: on both ports, from
+ * 127.0.0.2, FLOOD_CONNS idle connections (more than the daemon's caps) kept topped up and FLOOD_SLOW
+ * slowloris peers that send one byte a second (a frame header, a request
+ * line). */
+#define FLOOD_CONNS 600 /* more than either port's connection cap (512 HTTP, 256 workers) */
+#define FLOOD_SLOW 20
+static void attacker(const char *http, const char *workers) {
+  static const char slow_http[] = "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow: aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa";
+  static const unsigned char slow_wire[] = {'I', 'B', 'P', 'W', 1, 0, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0,
+                                            0, 0, 0, 0, 0, 0, 0, 0, '{', '"', 'n', 'a', 'm', 'e'};
+  int fds[2][FLOOD_CONNS], sent[2][FLOOD_CONNS];
+  const char *addrs[2] = {http, workers};
+  for (int p = 0; p < 2; p++)
+    for (int i = 0; i < FLOOD_CONNS; i++) fds[p][i] = -1, sent[p][i] = 0;
+  for (unsigned round = 0;; round++) {
+    for (int p = 0; p < 2; p++)
+      for (int i = 0; i < FLOOD_CONNS; i++) {
+        char tmp[4096];
+        if (fds[p][i] >= 0) {
+          ssize_t r = recv(fds[p][i], tmp, sizeof(tmp), 0);
+          if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != ENOTCONN)) {
+            close(fds[p][i]);
+            fds[p][i] = -1;
+          }
+        }
+        if (fds[p][i] < 0) {
+          fds[p][i] = attacker_connect("127.0.0.2", addrs[p]);
+          sent[p][i] = 0;
+        }
+        /* Slowloris: one byte per second. */
+        if (fds[p][i] >= 0 && i < FLOOD_SLOW && round % 10 == 0) {
+          const char *msg = p == 0 ? slow_http : (const char *)slow_wire;
+          size_t len = p == 0 ? sizeof(slow_http) - 1 : sizeof(slow_wire);
+          if ((size_t)sent[p][i] < len && send(fds[p][i], msg + sent[p][i], 1, MSG_NOSIGNAL) == 1) sent[p][i]++;
+        }
+      }
+    usleep(100000);
+  }
+}
+
+static void test_flood(void) {
+  start_daemon("flood", NULL);
+  pid_t w1 = start_real_worker("real1"), w2 = start_real_worker("real2");
+  pid_t att = fork();
+  track(att);
+  if (att == 0) {
+    attacker(g_d.http, g_d.workers);
+    _exit(0);
+  }
+  sleep(2); /* the flood is on */
+  /* The submission is a real request too (retried, each try counted). */
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  int asked = 0, served = 0, done = 0;
+  char *id = NULL;
+  double ts = farm_now();
+  while (!id && farm_now() - ts < 60) {
+    asked++;
+    id = farm_submit(g_d.http, scene.data, scene.len, "spp=32&seed=11&width=64&height=64&name=flood");
+    served += id != NULL;
+  }
+  free(scene.data);
+  ASSERT(id != NULL);
+  pid_t w3 = start_real_worker("real3"); /* joins during the flood */
+  double t0 = farm_now();
+  while (farm_now() - t0 < 180) {
+    cJSON *s = job_get(id);
+    asked++;
+    if (s) {
+      served++;
+      done = !strcmp(farm_str(s, "state"), "done");
+      if (done) check_exact(s, 32, 32);
+      cJSON_Delete(s);
+    }
+    if (done && farm_now() - t0 > 10) break;
+    usleep(50000);
+  }
+  int joined = workers_listed("real3");
+  double evicted = metric("ibpt_worker_preauth_evicted_total");
+  kill(att, SIGKILL);
+  waitpid(att, NULL, 0);
+  printf("flood: %d of %d real requests served (%.1f%%), job %s in %.1f s, a worker joined during the flood: %d, "
+         "%.0f unauthenticated connections evicted\n",
+         served, asked, 100.0 * served / asked, done ? "done" : "NOT done", farm_now() - t0, joined, evicted);
+  /* The worker that joined during the flood was never turned away. */
+  char log[400];
+  snprintf(log, sizeof(log), "%s/real3.log", g_dir);
+  farm_buf_t wl;
+  ASSERT(farm_read_file(log, &wl) == 0);
+  int refused = strstr(wl.data, "daemon says error") != NULL || strstr(wl.data, "disconnected") != NULL;
+  free(wl.data);
+  printf("flood: the joining worker was turned away first: %d\n", refused);
+  ASSERT(done);
+  ASSERT(joined);
+  ASSERT(!refused);
+  ASSERT_EQ_INT(served, asked);
+  ASSERT_EQ_INT(farm_stop(w1, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(w2, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(w3, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+}
+
+static int selected(const char *name) {
+  const char *only = getenv("IBPT_HOSTILE_ONLY");
+  g_run++;
+  return !only || !*only || strstr(only, name) != NULL;
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  signal(SIGABRT, on_abort);
+  ASSERT(argc == 3);
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-hostile-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "admin", "admin", g_auth, g_token), 0);
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "workers", "worker", g_auth, g_wtoken), 0);
+  setenv("IBPT_WORKER_TOKEN", g_wtoken, 1);
+  g_farm_token = g_token;
+  printf("logs in %s\n", g_dir);
+  if (selected("stalled_peer_scene_send")) test_stalled_peer_scene_send();
+  if (selected("stalled_peer_job_end")) test_stalled_peer_job_end();
+  if (selected("bad_result_values")) test_bad_result_values();
+  if (selected("unknown_result_flood")) test_unknown_result_flood();
+  if (selected("loop_stall_keeps_workers")) test_loop_stall_keeps_workers();
+  if (selected("slow_result_alive")) test_slow_result_alive();
+  if (selected("hung_worker_reissued")) test_hung_worker_reissued();
+  if (selected("preauth_caps")) test_preauth_caps();
+  if (selected("transient_device_failure")) test_transient_device_failure();
+  /* The flood runs only when asked for (ctest: test_flood, label slow). */
+  const char *only = getenv("IBPT_HOSTILE_ONLY");
+  if (only && strstr(only, "flood")) test_flood();
+  char cmd[400];
+  snprintf(cmd, sizeof(cmd), "rm -rf '%s'", g_dir);
+  if (system(cmd) != 0) fprintf(stderr, "could not remove %s\n", g_dir);
+  curl_global_cleanup();
+  return 0;
+}
