@@ -153,7 +153,7 @@ static h2o_req_t *pending_take_req(pending_t *p) {
 
 /* ---- JSON views ---- */
 
-static cJSON *job_json(daemon_t *d, const job_t *j) {
+cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON *o = cJSON_CreateObject();
   char id[32];
   snprintf(id, sizeof(id), "%llu", (unsigned long long)j->id);
@@ -194,6 +194,10 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
     json_str(o, "error", j->error);
   else
     cJSON_AddNullToObject(o, "error");
+  /* The lifecycle actions this job takes now (POST /api/v1/jobs/ID/ACTION). */
+  cJSON *acts = cJSON_AddArrayToObject(o, "actions");
+  if (j->state != JOB_DONE && j->state != JOB_CANCELLED && j->state != JOB_FAILED)
+    cJSON_AddItemToArray(acts, cJSON_CreateString("cancel"));
   cJSON *devs = cJSON_AddArrayToObject(o, "devices");
   for (worker_t *w = d->workers; w; w = w->next) {
     if (w->closing || !w->hello_done) continue;
@@ -211,7 +215,7 @@ static cJSON *job_json(daemon_t *d, const job_t *j) {
   return o;
 }
 
-static cJSON *workers_json(daemon_t *d) {
+cJSON *workers_json(daemon_t *d) {
   cJSON *o = cJSON_CreateObject();
   cJSON *arr = cJSON_AddArrayToObject(o, "workers");
   uint64_t now = daemon_now_ms(d);
@@ -740,6 +744,8 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, NULL, H2O_STRLIT("1"));
     return send_error(req, 429, "rate limit: more than %g requests per second from this address", d->rate_limit);
   }
+  /* The page and the event stream check their own tokens (events.c, web.c). */
+  if (web_route(d, req, path) == 0 || events_route(d, req, path) == 0) return 0;
   /* Everything but the health check needs a token: reading needs read,
    * changing needs submit. */
   auth_role_t role = request_role(d, req);

@@ -269,5 +269,19 @@ double job_elapsed(daemon_t *d, const job_t *j);
 /* http.c */
 int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);
 void http_close(daemon_t *d);
+struct cJSON;
+struct st_h2o_req_t;
+/* A job as the API shows it (GET /api/v1/jobs/ID), and every worker
+ * ({"workers": [...]}); the caller owns the object. */
+struct cJSON *job_json(daemon_t *d, const job_t *j);
+struct cJSON *workers_json(daemon_t *d);
+
+/* events.c: GET /api/v1/events (Server-Sent Events, docs/http-api.md),
+ * observed from a timer of its own; web.c: the page at `/`. Each route
+ * returns -1 when `path` is not its own, else 0 once it has answered. */
+int events_route(daemon_t *d, struct st_h2o_req_t *req, const char *path);
+/* Event-stream clients now, and those dropped for falling behind. */
+void events_stats(unsigned *clients, uint64_t *dropped);
+int web_route(daemon_t *d, struct st_h2o_req_t *req, const char *path);
 
 #endif

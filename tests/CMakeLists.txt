@@ -87,3 +87,9 @@ ibpt_test(test_daemon_http LABELS integration network
   LIBS ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
+
+# The event stream (GET /api/v1/events): order of events, auth, a slow
+# reader dropped, the client cap, shutdown with streams open.
+ibpt_test(test_events LABELS integration opencl network
+  LIBS CURL::libcurl PkgConfig::CJSON Threads::Threads m
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)

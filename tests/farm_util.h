@@ -234,8 +234,10 @@ static inline int farm_read_file(const char *path, farm_buf_t *out) {
   return 0;
 }
 
-/* Connects to host:port over TCP with a receive timeout; -1 on failure. */
-static inline int farm_connect(const char *addr) {
+/* Connects to host:port over TCP with a receive timeout of `timeout_s`
+ * and, when `rcvbuf` is not 0, that receive buffer (set before connecting,
+ * so it bounds the window the peer sees); -1 on failure. */
+static inline int farm_connect_ex(const char *addr, int timeout_s, int rcvbuf) {
   char host[64];
   const char *colon = strrchr(addr, ':');
   snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
@@ -245,14 +247,18 @@ static inline int farm_connect(const char *addr) {
   sa.sin_port = htons((uint16_t)atoi(colon + 1));
   inet_pton(AF_INET, host, &sa.sin_addr);
   int fd = socket(AF_INET, SOCK_STREAM, 0);
-  struct timeval tv = {5, 0};
+  struct timeval tv = {timeout_s, 0};
   setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+  if (rcvbuf) setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
   if (connect(fd, (struct sockaddr *)&sa, sizeof(sa)) != 0) {
     close(fd);
     return -1;
   }
   return fd;
 }
+
+/* Connects to host:port over TCP with a 5 s receive timeout; -1 on failure. */
+static inline int farm_connect(const char *addr) { return farm_connect_ex(addr, 5, 0); }
 
 /* Reads until the peer closes or the timeout; returns bytes read. */
 static inline size_t farm_read_all(int fd, char *buf, size_t cap) {

@@ -95,3 +95,8 @@ set_tests_properties(fuzz_mesh_smoke PROPERTIES ENVIRONMENT
 ibpt_fuzz_target(query
   SOURCES ${CMAKE_SOURCE_DIR}/daemon/query.c ${CMAKE_SOURCE_DIR}/base/utf8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon)
+
+# The Cookie header the event stream reads its token from.
+ibpt_fuzz_target(cookie
+  SOURCES ${CMAKE_SOURCE_DIR}/daemon/cookie.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/daemon)

@@ -1,0 +1,23 @@
+/*
+ * Private to ibpt-daemon: reading one cookie out of a Cookie header
+ * (daemon/cookie.c). Buffers in, no h2o: fuzzed by tests/fuzz/fuzz_cookie.c.
+ */
+#ifndef IBPT_DAEMON_COOKIE_H
+#define IBPT_DAEMON_COOKIE_H
+
+#include <stddef.h>
+
+/* A Cookie header longer than this is not looked at: browsers cap one
+ * cookie at 4 KiB and a page of ours sets one. */
+#define COOKIE_HEADER_MAX 8192
+
+/*
+ * Finds the cookie `name` in the header value s[0..len) ("a=1; b=2"):
+ * copies its value (without quotes) to `out` (`cap` bytes, NUL-terminated)
+ * and returns its length, or -1 when it is absent, empty, longer than
+ * cap - 1, holds bytes outside printable ASCII, or the header is over
+ * COOKIE_HEADER_MAX. Never reads past `len`; needs no NUL.
+ */
+int cookie_find(const char *s, size_t len, const char *name, char *out, size_t cap);
+
+#endif

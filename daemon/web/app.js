@@ -1,0 +1,317 @@
+// The ibpt farm's status page: everything it shows comes from the event
+// stream (GET /api/v1/events); the API is called for images and actions.
+// No framework, no build step: plain DOM.
+'use strict';
+
+// Lifecycle actions, shown on a job when its JSON lists them in `actions`.
+// Adding one the API has learnt is one entry here.
+const ACTIONS = {
+  pause: { label: 'Pause' },
+  resume: { label: 'Resume' },
+  continue: { label: 'Continue', ask: 'More samples per pixel:', param: 'spp' },
+  priority: { label: 'Priority', ask: 'New priority:', param: 'priority' },
+  cancel: { label: 'Cancel', danger: true },
+  delete: { label: 'Delete', danger: true, method: 'DELETE', suffix: '' },
+};
+const PREVIEW_MIN_MS = 1500; // a running job's preview is fetched at most this often
+const POLL_MS = 2000;        // against a daemon without an event stream
+
+const $ = (s) => document.querySelector(s);
+const state = {
+  token: sessionStorage.getItem('ibpt_token') || '',
+  jobs: new Map(), workers: new Map(),
+  selected: null, es: null, poll: null, armed: null,
+  preview: { job: null, key: '', at: 0, busy: false, url: null, timer: null },
+};
+
+function el(tag, attrs, ...kids) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (k === 'class') e.className = v; else if (k === 'text') e.textContent = v;
+    else if (k === 'style') e.style.cssText = v; // CSSOM: allowed by the page's CSP
+    else if (k.startsWith('on')) e.addEventListener(k.slice(2), v); else e.setAttribute(k, v);
+  }
+  for (const k of kids) if (k != null) e.append(k);
+  return e;
+}
+
+function human(x) {
+  if (!(x > 0)) return '0';
+  const u = ['', 'k', 'M', 'G', 'T'];
+  let i = 0;
+  while (x >= 1000 && i < u.length - 1) { x /= 1000; i++; }
+  return (x >= 100 || i === 0 ? x.toFixed(0) : x.toFixed(1)) + u[i];
+}
+
+function duration(s) {
+  if (s == null || !(s >= 0)) return '–';
+  s = Math.round(s);
+  if (s < 60) return s + 's';
+  if (s < 3600) return Math.floor(s / 60) + 'm' + String(s % 60).padStart(2, '0') + 's';
+  return Math.floor(s / 3600) + 'h' + String(Math.floor(s / 60) % 60).padStart(2, '0') + 'm';
+}
+
+function final(st) { return st === 'done' || st === 'cancelled' || st === 'failed'; }
+
+async function api(method, path) {
+  const r = await fetch(path, { method, headers: { Authorization: 'Bearer ' + state.token } });
+  if (r.status === 401) { showLogin('That token is not valid for this daemon.'); throw new Error('401'); }
+  return r;
+}
+
+function message(text) { $('#message').textContent = text || ''; }
+
+// ---- token ----
+
+function showLogin(err) {
+  stopStream();
+  state.token = '';
+  sessionStorage.removeItem('ibpt_token');
+  $('#app').hidden = true;
+  $('#logout').hidden = true;
+  $('#login').hidden = false;
+  $('#login-error').textContent = err || '';
+  $('#token').focus();
+}
+
+async function login(token) {
+  state.token = token.trim();
+  if (!state.token) return showLogin('Enter a token.');
+  let r;
+  try { r = await fetch('/api/v1/workers', { headers: { Authorization: 'Bearer ' + state.token } }); }
+  catch (e) { return showLogin('The daemon does not answer.'); }
+  if (r.status === 401 || r.status === 403) return showLogin('That token is not valid for this daemon.');
+  sessionStorage.setItem('ibpt_token', state.token);
+  $('#login').hidden = true;
+  $('#app').hidden = false;
+  $('#logout').hidden = false;
+  startStream();
+}
+
+// ---- the stream ----
+
+function setConn(on, text) {
+  const c = $('#conn');
+  c.className = 'conn ' + (on ? 'on' : 'off');
+  c.textContent = text;
+}
+
+function stopStream() {
+  if (state.es) { state.es.close(); state.es = null; }
+  if (state.poll) { clearInterval(state.poll); state.poll = null; }
+}
+
+function startStream() {
+  stopStream();
+  const es = new EventSource('/api/v1/events?token=' + encodeURIComponent(state.token));
+  state.es = es;
+  const on = (type, fn) => es.addEventListener(type, (e) => { try { fn(JSON.parse(e.data)); } catch (x) { console.error(x); } });
+  on('job', upsertJob);
+  on('progress', upsertJob);
+  on('job_removed', (d) => { state.jobs.delete(d.id); renderJobs(); });
+  on('worker', (w) => { state.workers.set(w.id, w); renderWorkers(); });
+  on('worker_left', (d) => { state.workers.delete(d.id); renderWorkers(); });
+  on('ready', () => { setConn(true, 'live'); renderJobs(); renderWorkers(); });
+  es.onopen = () => { state.jobs.clear(); state.workers.clear(); };
+  es.onerror = async () => {
+    setConn(false, 'reconnecting');
+    if (es.readyState !== EventSource.CLOSED) return; // the browser retries by itself
+    // Refused outright: a bad token, or a daemon without an event stream.
+    let r;
+    try { r = await api('GET', '/api/v1/events'); } catch (x) { setTimeout(startStream, POLL_MS); return; }
+    if (r.status === 404) startPolling();
+    else setTimeout(startStream, POLL_MS);
+  };
+}
+
+// An older daemon: poll the API instead.
+function startPolling() {
+  stopStream();
+  setConn(true, 'polling');
+  const tick = async () => {
+    try {
+      const [j, w] = await Promise.all([api('GET', '/api/v1/jobs'), api('GET', '/api/v1/workers')]);
+      const jobs = (await j.json()).jobs || [], workers = (await w.json()).workers || [];
+      state.jobs = new Map(jobs.map((x) => [x.id, x]));
+      state.workers = new Map(workers.map((x) => [x.id, x]));
+      renderJobs(); renderWorkers();
+    } catch (x) { setConn(false, 'offline'); }
+  };
+  tick();
+  state.poll = setInterval(tick, POLL_MS);
+}
+
+function upsertJob(j) {
+  state.jobs.set(j.id, j);
+  if (state.selected == null && !final(j.state)) state.selected = j.id;
+  renderJobs();
+}
+
+// ---- jobs ----
+
+function bar(kind, done, target, used) {
+  if (!used) return el('span', { class: 'muted', text: '–' });
+  const f = target > 0 ? Math.min(1, done / target) : 0;
+  const b = el('div', { class: 'bar ' + kind, title: kind.toUpperCase() + ' samples per pixel' },
+    el('span', { style: 'width:' + (100 * f).toFixed(1) + '%' }),
+    el('em', { text: target > 0 ? done + '/' + target : String(done) }));
+  return b;
+}
+
+function uses(j, t) { return t === 'pt' ? j.technique !== 'lt' : j.technique !== 'pt'; }
+
+function actionButtons(j) {
+  const td = el('td', { class: 'actions' });
+  for (const name of j.actions || []) {
+    const a = ACTIONS[name];
+    if (!a) continue;
+    const armed = state.armed && state.armed.job === j.id && state.armed.action === name && Date.now() < state.armed.until;
+    td.append(el('button', {
+      type: 'button', 'data-action': name,
+      class: (a.danger ? 'danger' : '') + (armed ? ' armed' : ''),
+      text: armed ? 'Sure? ' + a.label : a.label,
+      onclick: (e) => { e.stopPropagation(); runAction(j, name); },
+    }));
+  }
+  return td;
+}
+
+async function runAction(j, name) {
+  const a = ACTIONS[name];
+  // Destructive actions take a second click within three seconds.
+  if (a.danger && !(state.armed && state.armed.job === j.id && state.armed.action === name && Date.now() < state.armed.until)) {
+    state.armed = { job: j.id, action: name, until: Date.now() + 3000 };
+    renderJobs();
+    setTimeout(renderJobs, 3100);
+    return;
+  }
+  state.armed = null;
+  let query = '';
+  if (a.ask) {
+    const v = window.prompt(a.ask);
+    if (v == null || v === '') return;
+    query = '?' + a.param + '=' + encodeURIComponent(v);
+  }
+  const path = '/api/v1/jobs/' + encodeURIComponent(j.id) + (a.suffix != null ? a.suffix : '/' + name) + query;
+  try {
+    const r = await api(a.method || 'POST', path);
+    const body = await r.json().catch(() => ({}));
+    if (!r.ok) message(a.label + ' job ' + j.id + ': ' + (body.error || 'HTTP ' + r.status));
+    else { message(''); if (body && body.id) upsertJob(body); }
+  } catch (x) { message(a.label + ': ' + x.message); }
+}
+
+function renderJobs() {
+  const tb = $('#jobs tbody');
+  const jobs = [...state.jobs.values()].sort((a, b) => Number(b.id) - Number(a.id));
+  tb.replaceChildren(...jobs.map((j) => el('tr', {
+    'data-job': j.id, class: j.id === state.selected ? 'selected' : '',
+    onclick: () => { state.selected = j.id; renderJobs(); },
+  },
+  el('td', { text: j.id }),
+  el('td', { class: 'name', text: j.name, title: j.name }),
+  el('td', { class: 'state ' + j.state, text: j.state }),
+  el('td', {}, bar('pt', j.spp_pt, j.spp_target_pt, uses(j, 'pt'))),
+  el('td', {}, bar('lt', j.spp_lt, j.spp_target_lt, uses(j, 'lt'))),
+  el('td', { class: 'num', text: j.state === 'running' ? human(j.samples_per_second) : '–' }),
+  el('td', { class: 'num', text: j.eta_seconds >= 0 ? duration(j.eta_seconds) : '–' }),
+  actionButtons(j))));
+  $('#no-jobs').hidden = jobs.length > 0;
+  $('#job-count').textContent = jobs.length ? '(' + jobs.length + ')' : '';
+  renderDetail();
+}
+
+function renderDetail() {
+  const j = state.selected != null ? state.jobs.get(state.selected) : null;
+  $('#detail').hidden = !j;
+  if (!j) return;
+  $('#detail-id').textContent = j.id;
+  $('#detail-name').textContent = j.name;
+  const f = [
+    ['state', j.state + (j.error ? ': ' + j.error : '')],
+    ['technique', j.technique + (j.technique === 'ibpt' ? ' (ratio ' + j.ratio.join(':') + ')' : '')],
+    ['image', j.width + ' × ' + j.height],
+    ['PT spp', uses(j, 'pt') ? j.spp_pt + ' / ' + (j.spp_target_pt || '∞') : '–'],
+    ['LT spp', uses(j, 'lt') ? j.spp_lt + ' / ' + (j.spp_target_lt || '∞') : '–'],
+    ['samples/s', human(j.samples_per_second)],
+    ['elapsed', duration(j.elapsed_seconds)],
+    ['ETA', j.eta_seconds >= 0 ? duration(j.eta_seconds) : '–'],
+    ['time limit', j.time_limit > 0 ? duration(j.time_limit) : 'none'],
+    ['priority', j.priority],
+    ['rays', human(j.rays)],
+    ['devices', (j.devices || []).map((d) => d.worker + '#' + d.device + ' ' + d.role.toUpperCase()).join(', ') || '–'],
+    ['created', j.created],
+  ];
+  $('#detail-fields').replaceChildren(...f.flatMap(([k, v]) => [el('dt', { text: k }), el('dd', { text: String(v) })]));
+  const frames = Array.isArray(j.frames) ? j.frames : null;
+  $('#frames').hidden = !frames;
+  if (frames) {
+    $('#frame-list').replaceChildren(...frames.map((fr, i) => el('li', {
+      text: (fr.frame != null ? fr.frame : i) + (fr.state ? ' ' + fr.state : ''),
+    })));
+  }
+  refreshPreview(j);
+}
+
+// ---- preview ----
+
+async function refreshPreview(j) {
+  const p = state.preview;
+  const key = j.id + ':' + j.spp_pt + ':' + j.spp_lt;
+  if (p.job !== j.id) {
+    p.job = j.id; p.key = ''; p.at = 0;
+    $('#preview').removeAttribute('src');
+    $('#preview-caption').textContent = 'no image yet';
+  }
+  if (key === p.key || j.spp_pt + j.spp_lt === 0 || p.busy) return;
+  const wait = p.at + PREVIEW_MIN_MS - Date.now();
+  if (wait > 0) {
+    if (!p.timer) p.timer = setTimeout(() => { p.timer = null; const c = state.jobs.get(p.job); if (c) refreshPreview(c); }, wait);
+    return;
+  }
+  p.busy = true; p.at = Date.now();
+  try {
+    const r = await api('GET', '/api/v1/jobs/' + encodeURIComponent(j.id) + '/image.png');
+    if (r.ok && p.job === j.id) {
+      const url = URL.createObjectURL(await r.blob());
+      const img = $('#preview');
+      img.onload = () => { if (p.url && p.url !== url) URL.revokeObjectURL(p.url); p.url = url; };
+      img.src = url;
+      p.key = key;
+      $('#preview-caption').textContent = 'pt ' + j.spp_pt + ' · lt ' + j.spp_lt + ' spp (PNG, refreshed as samples arrive)';
+    }
+  } catch (x) { /* shown by api() */ }
+  p.busy = false;
+  const c = state.jobs.get(p.job);
+  if (c && c.id + ':' + c.spp_pt + ':' + c.spp_lt !== p.key) refreshPreview(c);
+}
+
+// ---- workers ----
+
+function renderWorkers() {
+  const rows = [];
+  const ws = [...state.workers.values()].sort((a, b) => Number(a.id) - Number(b.id));
+  for (const w of ws) {
+    const devs = w.devices && w.devices.length ? w.devices : [null];
+    devs.forEach((d, i) => rows.push(el('tr', { 'data-worker': w.id },
+      el('td', { text: i ? '' : w.name }),
+      el('td', { class: 'muted', text: i ? '' : w.address }),
+      el('td', { class: 'name', text: d ? d.index + ' ' + d.name : '–', title: d ? d.name + ' (' + d.vendor + ')' : '' }),
+      el('td', { text: d ? d.type : '' }),
+      el('td', { class: 'state ' + (d ? d.state : ''), text: d ? d.state : '' }),
+      el('td', { text: d && d.job ? d.job : '–' }),
+      el('td', { text: d && d.role ? d.role.toUpperCase() : '–' }),
+      el('td', { class: 'num', text: d ? human(d.samples_per_second) : '' }))));
+  }
+  $('#workers tbody').replaceChildren(...rows);
+  $('#no-workers').hidden = ws.length > 0;
+  $('#worker-count').textContent = ws.length ? '(' + ws.length + ')' : '';
+}
+
+// ---- start ----
+
+document.addEventListener('DOMContentLoaded', () => {
+  $('#login-form').addEventListener('submit', (e) => { e.preventDefault(); login($('#token').value); });
+  $('#logout').addEventListener('click', () => showLogin(''));
+  if (state.token) login(state.token); else showLogin('');
+});
