@@ -10,6 +10,7 @@ PKGS=(
   libh2o-dev libcurl4-openssl-dev libarchive-dev libsqlite3-dev
   clang libclang-rt-14-dev clang-15 llvm-15 libclc-15
   python3 python3-venv python3-pip ca-certificates openssl systemd
+  chromium # tests only: tests/test_web_ui.py drives the status page in it (skipped without)
 )
 missing=()
 for p in "${PKGS[@]}"; do

@@ -93,3 +93,12 @@ target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
 ibpt_test(test_events LABELS integration opencl network
   LIBS CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
+
+# The status page at / in headless Chromium (DevTools protocol over a
+# pipe, Python's standard library only): token, progress, preview, cancel;
+# writes the screenshot web-ui.png here (docs/web-ui.png is one). Skipped
+# (77) without Chromium.
+add_test(NAME test_web_ui COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/test_web_ui.py
+  $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker> ${CMAKE_CURRENT_BINARY_DIR}/web-ui.png)
+set_tests_properties(test_web_ui PROPERTIES LABELS "integration;opencl;network;slow" TIMEOUT 300
+  SKIP_RETURN_CODE 77 ENVIRONMENT "${IBPT_TEST_ENV}")
