@@ -7,6 +7,7 @@ add_library(ibpt_client STATIC
   commands.c
   format.c
   http.c
+  sse.c
 )
 target_include_directories(ibpt_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(ibpt_client PRIVATE IBPT_VERSION="${PROJECT_VERSION}")

@@ -303,19 +303,165 @@ static int is_tty(FILE *f) {
   return fd >= 0 && isatty(fd);
 }
 
+/* A job being followed: what has been shown of it. */
+typedef struct {
+  cli_t *c;
+  const char *id;
+  char sid[JOB_ID_MAX + 1];
+  int tty;        /* a \r bar on the terminal */
+  int lines;      /* --json: one job object per line, on every change */
+  int shown;      /* a \r bar is on the terminal */
+  double last_line;
+  char last_state[16];
+  char last_json[64]; /* state and counts of the last line printed with --json */
+  int rc;         /* the exit status once final */
+  /* The event stream. */
+  ibpt_sse_t sse;
+  int seen_job;   /* the stream's snapshot had the job */
+  int ended;      /* final state reached */
+  int absent;     /* `ready` came without the job */
+  int bad;        /* an event that is not a job object */
+} watch_t;
+
+/*
+ * Shows one state of the job (`job`, its JSON text `raw` of `len` bytes):
+ * the progress line, or with `lines` the object on one line. Returns 1
+ * once the job has ended (w->rc is its exit status), else 0.
+ */
+static int watch_show(watch_t *w, cJSON *job, const char *raw, size_t len) {
+  cli_t *c = w->c;
+  ibpt_job_progress_t p;
+  ibpt_job_progress(job, &p);
+  int final_state = ibpt_job_state_final(p.state);
+  char line[256];
+  double t = now_s();
+  if (w->lines) {
+    char key[64];
+    snprintf(key, sizeof(key), "%.15s %.0f %.0f", p.state, p.spp_pt, p.spp_lt);
+    if (strcmp(key, w->last_json) || final_state) {
+      /* The daemon's own text, on one line. */
+      for (size_t i = 0; i < len; i++) fputc(raw[i] == '\n' || raw[i] == '\r' ? ' ' : raw[i], c->out);
+      fputc('\n', c->out);
+      fflush(c->out);
+      snprintf(w->last_json, sizeof(w->last_json), "%s", key);
+    }
+  } else if (w->tty) {
+    fprintf(c->err, "\r%s\033[K", ibpt_job_progress_line(&p, 1, line, sizeof(line)));
+    fflush(c->err);
+    w->shown = 1;
+  } else if (!c->json && (t - w->last_line >= WATCH_LINE_S || strcmp(p.state, w->last_state) || final_state)) {
+    fprintf(c->err, "job %s %s\n", w->sid, ibpt_job_progress_line(&p, 0, line, sizeof(line)));
+    fflush(c->err);
+    w->last_line = t;
+  }
+  snprintf(w->last_state, sizeof(w->last_state), "%s", p.state);
+  if (!final_state) return 0;
+  if (w->shown) fputc('\n', c->err);
+  w->shown = 0;
+  char el[24], pt[24] = "", lt[24] = "";
+  if (p.has_pt) snprintf(pt, sizeof(pt), " pt %.0f", p.spp_pt);
+  if (p.has_lt) snprintf(lt, sizeof(lt), " lt %.0f", p.spp_lt);
+  if (c->json && !w->lines) {
+    fwrite(raw, 1, len, c->out);
+    if (len == 0 || raw[len - 1] != '\n') fputc('\n', c->out);
+  } else if (!c->json && !strcmp(p.state, "done")) {
+    fprintf(c->out, "job %s done:%s%s spp in %s\n", w->sid, pt, lt, ibpt_fmt_duration(p.elapsed, el, sizeof(el)));
+  }
+  if (!strcmp(p.state, "done")) {
+    w->rc = IBPT_EXIT_OK;
+  } else {
+    char why[256];
+    ibpt_fmt_field(job, "error", why, sizeof(why));
+    if (!strcmp(p.state, "failed"))
+      fail(c, "job %s failed: %s", w->sid, strcmp(why, "-") ? why : "no reason given");
+    else if (strcmp(why, "-"))
+      fail(c, "job %s cancelled: %s", w->sid, why);
+    else
+      fail(c, "job %s cancelled", w->sid);
+    w->rc = IBPT_EXIT_FAIL;
+  }
+  return 1;
+}
+
+/* One event of the stream: job and progress events of our job are shown. */
+static int watch_event(void *user, const char *type, const char *data, size_t len) {
+  watch_t *w = user;
+  if (!strcmp(type, "ready")) {
+    if (!w->seen_job) w->absent = 1;
+    return w->absent;
+  }
+  if (strcmp(type, "job") && strcmp(type, "progress") && strcmp(type, "job_removed")) return 0;
+  cJSON *job = cJSON_ParseWithLength(data, len);
+  char why[128];
+  const cJSON *jid = cJSON_GetObjectItemCaseSensitive(job, "id");
+  if (!cJSON_IsString(jid) || strcmp(jid->valuestring, w->id)) {
+    cJSON_Delete(job);
+    return 0;
+  }
+  if (!strcmp(type, "job_removed")) { /* forgotten: polling reports it */
+    cJSON_Delete(job);
+    w->absent = 1;
+    return 1;
+  }
+  if (ibpt_job_check(job, why, sizeof(why)) != 0) {
+    cJSON_Delete(job);
+    w->bad = 1;
+    return 1;
+  }
+  w->seen_job = 1;
+  w->ended = watch_show(w, job, data, len);
+  cJSON_Delete(job);
+  return w->ended;
+}
+
+static int watch_data(void *user, const char *data, size_t len) {
+  watch_t *w = user;
+  return ibpt_sse_feed(&w->sse, data, len, watch_event, w) != 0;
+}
+
+/* A silent stream breaks off after this long (the daemon pings every 15 s). */
+#define WATCH_STREAM_IDLE_S 45L
+
+/*
+ * Follows the job through GET /api/v1/events. Returns 1 when it ended
+ * (w->rc set), 0 when the caller should poll instead: a daemon without
+ * the stream (404), a refusal the poll will explain, a stream that broke
+ * off (the poll retries for WATCH_RETRY_S), or a job it does not know.
+ */
+static int watch_stream(watch_t *w) {
+  ibpt_diag_t d = {{0}};
+  long status = 0;
+  ibpt_sse_init(&w->sse);
+  int err = ibpt_http_stream(w->c->http, "/api/v1/events", WATCH_STREAM_IDLE_S, watch_data, w, &status, &d);
+  ibpt_sse_free(&w->sse);
+  if (w->ended) return 1;
+  if (err == IBPT_EINTR) {
+    w->rc = IBPT_EXIT_INTR;
+    return 1;
+  }
+  return 0;
+}
+
 /*
  * Follows a job until it ends, as `watch` does; `id` is the job's id.
- * Returns 0 when it is done, 1 when it failed or was cancelled (or the
- * daemon went away), 130 on SIGINT. With --json only the final job object
- * is printed, on `out`.
+ * The daemon's event stream tells it of every change; against a daemon
+ * without one (or when the stream breaks off) it polls the job. Returns 0
+ * when it is done, 1 when it failed or was cancelled (or the daemon went
+ * away), 130 on SIGINT. With --json only the final job object is printed,
+ * on `out`, unless `lines`: then every change is a job object on a line.
  */
-static int follow(cli_t *c, const char *id) {
+static int follow(cli_t *c, const char *id, int lines) {
   char path[64 + 3 * JOB_ID_MAX];
   int rc = job_path(c, id, "", path, sizeof(path));
   if (rc) return rc;
-  char sid[JOB_ID_MAX + 1];
-  ibpt_fmt_sanitize(id, sid, sizeof(sid));
-  int tty = !c->json && is_tty(c->err);
+  watch_t w;
+  memset(&w, 0, sizeof(w));
+  w.c = c;
+  w.id = id;
+  w.lines = lines && c->json;
+  w.last_line = -1e30;
+  ibpt_fmt_sanitize(id, w.sid, sizeof(w.sid));
+  w.tty = !c->json && is_tty(c->err);
   struct sigaction sa, old;
   memset(&sa, 0, sizeof(sa));
   sa.sa_handler = on_sigint;
@@ -323,13 +469,13 @@ static int follow(cli_t *c, const char *id) {
   g_interrupted = 0;
   sigaction(SIGINT, &sa, &old);
   rc = connect_daemon(c);
-  double last_line = -1e30, first_failure = -1;
-  char last_state[16] = "";
-  int shown = 0; /* a \r bar is on the terminal */
+  int streamed = !rc && watch_stream(&w);
+  if (streamed) rc = w.rc;
+  double first_failure = -1;
   int seen = 0;  /* the daemon answered once: later failures are retried */
   cJSON *job = NULL;
   ibpt_http_response_t resp = {0};
-  while (!rc) {
+  while (!rc && !streamed) {
     if (g_interrupted) {
       rc = IBPT_EXIT_INTR;
       break;
@@ -346,7 +492,7 @@ static int follow(cli_t *c, const char *id) {
       double t = now_s();
       if (first_failure < 0) first_failure = t;
       if (t - first_failure >= WATCH_RETRY_S) {
-        if (shown) fputc('\n', c->err);
+        if (w.shown) fputc('\n', c->err);
         rc = fail(c, "%s (gave up after %.0f s)", d.msg, WATCH_RETRY_S);
         break;
       }
@@ -356,80 +502,41 @@ static int follow(cli_t *c, const char *id) {
     first_failure = -1;
     seen = 1;
     if (err) {
-      if (shown) fputc('\n', c->err);
+      if (w.shown) fputc('\n', c->err);
       rc = fail(c, "%s", d.msg);
       break;
     }
     if (resp.status < 200 || resp.status > 299) {
       char msg[512];
-      if (shown) fputc('\n', c->err);
-      rc = fail(c, "job %s: %s (HTTP %ld)", sid, ibpt_http_error_message(&resp, msg, sizeof(msg)),
+      if (w.shown) fputc('\n', c->err);
+      rc = fail(c, "job %s: %s (HTTP %ld)", w.sid, ibpt_http_error_message(&resp, msg, sizeof(msg)),
                 resp.status);
       break;
     }
     cJSON_Delete(job);
     job = cJSON_ParseWithLength(resp.body, resp.len);
     if (job == NULL) {
-      if (shown) fputc('\n', c->err);
+      if (w.shown) fputc('\n', c->err);
       rc = fail(c, "the daemon's reply to GET %s is not JSON", path);
       break;
     }
     char why[128];
     if (ibpt_job_check(job, why, sizeof(why)) != 0) {
-      if (shown) fputc('\n', c->err);
-      shown = 0;
+      if (w.shown) fputc('\n', c->err);
+      w.shown = 0;
       rc = fail(c, "the daemon's reply to GET %s %s", path, why);
       break;
     }
-    ibpt_job_progress_t p;
-    ibpt_job_progress(job, &p);
-    int final_state = ibpt_job_state_final(p.state);
-    char line[256];
-    double t = now_s();
-    if (tty) {
-      fprintf(c->err, "\r%s\033[K", ibpt_job_progress_line(&p, 1, line, sizeof(line)));
-      fflush(c->err);
-      shown = 1;
-    } else if (!c->json &&
-               (t - last_line >= WATCH_LINE_S || strcmp(p.state, last_state) || final_state)) {
-      fprintf(c->err, "job %s %s\n", sid, ibpt_job_progress_line(&p, 0, line, sizeof(line)));
-      fflush(c->err);
-      last_line = t;
-    }
-    snprintf(last_state, sizeof(last_state), "%s", p.state);
-    if (final_state) {
-      if (shown) fputc('\n', c->err);
-      shown = 0;
-      char el[24], pt[24] = "", lt[24] = "";
-      if (p.has_pt) snprintf(pt, sizeof(pt), " pt %.0f", p.spp_pt);
-      if (p.has_lt) snprintf(lt, sizeof(lt), " lt %.0f", p.spp_lt);
-      if (c->json) {
-        print_raw(c->out, &resp);
-      } else if (!strcmp(p.state, "done")) {
-        fprintf(c->out, "job %s done:%s%s spp in %s\n", sid, pt, lt,
-                ibpt_fmt_duration(p.elapsed, el, sizeof(el)));
-      }
-      if (!strcmp(p.state, "done")) {
-        rc = IBPT_EXIT_OK;
-      } else {
-        char why[256];
-        ibpt_fmt_field(job, "error", why, sizeof(why));
-        if (!strcmp(p.state, "failed"))
-          fail(c, "job %s failed: %s", sid, strcmp(why, "-") ? why : "no reason given");
-        else if (strcmp(why, "-"))
-          fail(c, "job %s cancelled: %s", sid, why);
-        else
-          fail(c, "job %s cancelled", sid);
-        rc = IBPT_EXIT_FAIL;
-      }
+    if (watch_show(&w, job, resp.body, resp.len)) {
+      rc = w.rc;
       break;
     }
     nap(WATCH_POLL_S);
   }
-  if (shown) fputc('\n', c->err);
+  if (w.shown) fputc('\n', c->err);
   if (rc == IBPT_EXIT_INTR)
     fprintf(c->err, "ibpt: interrupted; job %s goes on on the daemon ('ibpt cancel %s' stops it)\n",
-            sid, sid);
+            w.sid, w.sid);
   sigaction(SIGINT, &old, NULL);
   g_interrupted = 0; /* SIGINT is the default action again: the flag has done its work */
   ibpt_http_response_free(&resp);
@@ -689,7 +796,7 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
   cJSON_Delete(job);
   ibpt_http_response_free(&resp);
   if (!wait) return IBPT_EXIT_OK;
-  rc = follow(c, id);
+  rc = follow(c, id, 0);
   if (rc == IBPT_EXIT_OK && out) rc = fetch_image(c, id, out, 0, 0, 0);
   if (rc == IBPT_EXIT_OK && png) rc = fetch_image(c, id, png, 1, p.val[S_EXPOSURE] != NULL, exposure);
   return rc;
@@ -749,7 +856,7 @@ static int cmd_watch(cli_t *c, int argc, char **argv) {
   int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
   if (rc >= 0) return rc;
   if (p.npos == 0) return usage_error(c, "no job given");
-  return follow(c, p.pos[0]);
+  return follow(c, p.pos[0], 1);
 }
 
 static const optspec_t fetch_opts[] = {{"--out", "-o", 1}, {"--exposure", NULL, 1}};
@@ -849,9 +956,10 @@ static const command_t commands[] = {
      "Without JOB: a table of jobs, newest first (spp done/target per technique).\n"
      "With JOB: the job's details, including the devices working on it.\n"},
     {"watch", cmd_watch, "watch JOB",
-     "Follows a job's progress (a bar on a terminal, else a line every 2 s) until it ends.\n"
-     "Exits 0 when the job is done, 1 when it failed or was cancelled, 130 on Ctrl-C\n"
-     "(the job goes on).\n"},
+     "Follows a job's progress (a bar on a terminal, else a line every 2 s) until it ends,\n"
+     "through the daemon's event stream (polling a daemon without one). With --json, one\n"
+     "job object per line on every change. Exits 0 when the job is done, 1 when it failed\n"
+     "or was cancelled, 130 on Ctrl-C (the job goes on).\n"},
     {"fetch", cmd_fetch, "fetch JOB -o FILE.exr|FILE.png [--exposure EV]",
      "Downloads a job's current (or final) image: EXR with all layers, or an sRGB PNG\n"
      "preview, chosen by the output's extension.\n"

@@ -158,6 +158,48 @@ static int on_progress(void *user, curl_off_t dltotal, curl_off_t dlnow, curl_of
   return *h->cancel != 0;
 }
 
+/* The base URL and `path`, malloc'ed; NULL without memory. */
+static char *url_of(const ibpt_http_t *h, const char *path) {
+  size_t un = strlen(h->base_url) + strlen(path) + 1;
+  char *url = malloc(un);
+  if (url) snprintf(url, un, "%s%s", h->base_url, path);
+  return url;
+}
+
+/* Appends a copy of the Authorization header (if any) to *headers; 0 or -1. */
+static int auth_headers(const ibpt_http_t *h, struct curl_slist **headers) {
+  for (const struct curl_slist *s = h->auth; s; s = s->next) {
+    struct curl_slist *tail = curl_slist_append(*headers, s->data);
+    if (tail == NULL) return -1;
+    *headers = tail;
+  }
+  return 0;
+}
+
+/* The options every request shares: the URL, http(s) only, no
+ * redirects, $IBPT_CA, the connect timeout, the cancel flag, `headers`. */
+static void easy_setup(ibpt_http_t *h, const char *url, struct curl_slist *headers) {
+  CURL *c = h->curl;
+  curl_easy_reset(c);
+  h->errbuf[0] = '\0';
+  curl_easy_setopt(c, CURLOPT_URL, url);
+  curl_easy_setopt(c, CURLOPT_PROTOCOLS_STR, "http,https");
+  /* A daemon with its own certificate: trust the CA in $IBPT_CA. */
+  const char *ca = getenv("IBPT_CA");
+  if (ca && *ca) curl_easy_setopt(c, CURLOPT_CAINFO, ca);
+  curl_easy_setopt(c, CURLOPT_FOLLOWLOCATION, 0L);
+  curl_easy_setopt(c, CURLOPT_NOSIGNAL, 1L);
+  curl_easy_setopt(c, CURLOPT_CONNECTTIMEOUT_MS, IBPT_HTTP_CONNECT_TIMEOUT_MS);
+  curl_easy_setopt(c, CURLOPT_USERAGENT, "ibpt/" IBPT_VERSION);
+  curl_easy_setopt(c, CURLOPT_ERRORBUFFER, h->errbuf);
+  if (h->cancel) {
+    curl_easy_setopt(c, CURLOPT_NOPROGRESS, 0L);
+    curl_easy_setopt(c, CURLOPT_XFERINFOFUNCTION, on_progress);
+    curl_easy_setopt(c, CURLOPT_XFERINFODATA, h);
+  }
+  if (headers) curl_easy_setopt(c, CURLOPT_HTTPHEADER, headers);
+}
+
 int ibpt_http_request(ibpt_http_t *h, const char *method, const char *path,
                       const char *content_type, const void *body, size_t body_len,
                       size_t max_reply, ibpt_http_response_t *resp, ibpt_diag_t *diag) {
@@ -169,17 +211,10 @@ int ibpt_http_request(ibpt_http_t *h, const char *method, const char *path,
     return ibpt_diag_set(diag, IBPT_EINVAL, "unsupported HTTP method %s", method);
   if (h->cancel && *h->cancel) return ibpt_diag_set(diag, IBPT_EINTR, "interrupted");
 
-  size_t un = strlen(h->base_url) + strlen(path) + 1;
-  char *url = malloc(un);
+  char *url = url_of(h, path);
   if (url == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
-  snprintf(url, un, "%s%s", h->base_url, path);
-
   struct curl_slist *headers = NULL, *tail;
-  for (const struct curl_slist *s = h->auth; s; s = s->next) {
-    tail = curl_slist_append(headers, s->data);
-    if (tail == NULL) goto nomem;
-    headers = tail;
-  }
+  if (auth_headers(h, &headers) != 0) goto nomem;
   if (post) {
     /* Without a type, "Content-Type:" removes the form type that libcurl
      * would otherwise claim for a POST body. */
@@ -196,29 +231,12 @@ int ibpt_http_request(ibpt_http_t *h, const char *method, const char *path,
 
   reply_buf_t r = {NULL, 0, 0, max_reply, 0, 0};
   CURL *c = h->curl;
-  curl_easy_reset(c);
-  h->errbuf[0] = '\0';
-  curl_easy_setopt(c, CURLOPT_URL, url);
-  curl_easy_setopt(c, CURLOPT_PROTOCOLS_STR, "http,https");
-  /* A daemon with its own certificate: trust the CA in $IBPT_CA. */
-  const char *ca = getenv("IBPT_CA");
-  if (ca && *ca) curl_easy_setopt(c, CURLOPT_CAINFO, ca);
-  curl_easy_setopt(c, CURLOPT_FOLLOWLOCATION, 0L);
-  curl_easy_setopt(c, CURLOPT_NOSIGNAL, 1L);
-  curl_easy_setopt(c, CURLOPT_CONNECTTIMEOUT_MS, IBPT_HTTP_CONNECT_TIMEOUT_MS);
+  easy_setup(h, url, headers);
   curl_easy_setopt(c, CURLOPT_TIMEOUT_MS, h->timeout_ms > 0 ? h->timeout_ms : 0L);
-  curl_easy_setopt(c, CURLOPT_USERAGENT, "ibpt/" IBPT_VERSION);
-  curl_easy_setopt(c, CURLOPT_ERRORBUFFER, h->errbuf);
   curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, on_write);
   curl_easy_setopt(c, CURLOPT_WRITEDATA, &r);
   /* Refuses a reply whose Content-Length already says it is too big. */
   curl_easy_setopt(c, CURLOPT_MAXFILESIZE_LARGE, (curl_off_t)max_reply);
-  if (h->cancel) {
-    curl_easy_setopt(c, CURLOPT_NOPROGRESS, 0L);
-    curl_easy_setopt(c, CURLOPT_XFERINFOFUNCTION, on_progress);
-    curl_easy_setopt(c, CURLOPT_XFERINFODATA, h);
-  }
-  if (headers) curl_easy_setopt(c, CURLOPT_HTTPHEADER, headers);
   if (post) {
     curl_easy_setopt(c, CURLOPT_POST, 1L);
     curl_easy_setopt(c, CURLOPT_POSTFIELDS, body ? (const char *)body : "");
@@ -320,4 +338,64 @@ int ibpt_http_token_owner_ok(const char *url, const char *addr_line, char *why, 
   curl_free(port);
   curl_url_cleanup(u);
   return ok;
+}
+
+/* A stream being read: its chunks go to the caller once the status is 200. */
+typedef struct {
+  CURL *curl;
+  ibpt_http_data_cb cb;
+  void *user;
+  int stopped; /* the callback asked to stop */
+} stream_buf_t;
+
+static size_t on_stream(char *data, size_t size, size_t nmemb, void *user) {
+  stream_buf_t *st = user;
+  long status = 0;
+  curl_easy_getinfo(st->curl, CURLINFO_RESPONSE_CODE, &status);
+  if (status != 200) return size * nmemb; /* not a stream: the status says why */
+  if (st->cb(st->user, data, size * nmemb) != 0) {
+    st->stopped = 1;
+    return 0;
+  }
+  return size * nmemb;
+}
+
+int ibpt_http_stream(ibpt_http_t *h, const char *path, long idle_s, ibpt_http_data_cb cb, void *user,
+                     long *status, ibpt_diag_t *diag) {
+  *status = 0;
+  if (h == NULL || path == NULL || path[0] != '/' || cb == NULL)
+    return ibpt_diag_set(diag, IBPT_EINVAL, "bad HTTP request arguments");
+  if (h->cancel && *h->cancel) return ibpt_diag_set(diag, IBPT_EINTR, "interrupted");
+  char *url = url_of(h, path);
+  if (url == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  struct curl_slist *headers = NULL, *tail;
+  if (auth_headers(h, &headers) != 0 || (tail = curl_slist_append(headers, "Accept: text/event-stream")) == NULL) {
+    curl_slist_free_all(headers);
+    free(url);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  }
+  headers = tail;
+  stream_buf_t st = {h->curl, cb, user, 0};
+  easy_setup(h, url, headers);
+  CURL *c = h->curl;
+  curl_easy_setopt(c, CURLOPT_HTTPGET, 1L);
+  curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, on_stream);
+  curl_easy_setopt(c, CURLOPT_WRITEDATA, &st);
+  /* No overall limit: a silent stream (the daemon pings every 15 s)
+   * breaks off after idle_s. */
+  curl_easy_setopt(c, CURLOPT_LOW_SPEED_LIMIT, 1L);
+  curl_easy_setopt(c, CURLOPT_LOW_SPEED_TIME, idle_s);
+  CURLcode cc = curl_easy_perform(c);
+  curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, status);
+  int err = 0;
+  if (cc == CURLE_OK || st.stopped)
+    err = 0;
+  else if (cc == CURLE_ABORTED_BY_CALLBACK)
+    err = ibpt_diag_set(diag, IBPT_EINTR, "interrupted");
+  else
+    err = ibpt_diag_set(diag, IBPT_EIO, "cannot reach daemon at %s: %s", h->base_url,
+                        h->errbuf[0] ? h->errbuf : curl_easy_strerror(cc));
+  curl_slist_free_all(headers);
+  free(url);
+  return err;
 }

@@ -76,6 +76,35 @@ int ibpt_query_add_u32(ibpt_query_t *q, const char *key, uint32_t value);
 int ibpt_query_add_i32(ibpt_query_t *q, const char *key, int32_t value);
 int ibpt_query_add_double(ibpt_query_t *q, const char *key, double value);
 
+/* ---- sse.c ----------------------------------------------------------- */
+
+/* The most one line or one event's data may hold: the daemon's largest
+ * event (a job object) is a few KiB. */
+#define IBPT_SSE_MAX (1u << 20)
+
+/* Called once per complete event with its type ("message" when it has
+ * none) and data (NUL-terminated, `len` bytes); non-zero stops the feed. */
+typedef int (*ibpt_sse_cb)(void *user, const char *type, const char *data, size_t len);
+
+typedef struct {
+  char *line; /* a line not yet ended */
+  size_t llen, lcap;
+  char *data; /* the event's data so far */
+  size_t dlen, dcap;
+  int has_data;
+  char type[32];
+} ibpt_sse_t;
+
+void ibpt_sse_init(ibpt_sse_t *p);
+/* Frees the reader's buffers (it may be initialised again). */
+void ibpt_sse_free(ibpt_sse_t *p);
+/*
+ * Reads `n` more bytes of a stream. Returns 0, IBPT_ETOOBIG when a line or
+ * an event's data passes IBPT_SSE_MAX (or memory runs out), or the first
+ * non-zero value a callback returned (the rest of the bytes unread).
+ */
+int ibpt_sse_feed(ibpt_sse_t *p, const char *s, size_t n, ibpt_sse_cb cb, void *user);
+
 /* ---- format.c -------------------------------------------------------- */
 
 /* Copies a string for a terminal: control characters and DEL become '?',

@@ -1193,6 +1193,58 @@ static void test_token_leak_to_other_daemon(void) {
   printf("token leak: the found token reached its own daemon only\n");
 }
 
+/* test_watch_event_stream: `watch` follows the job through
+ * GET /api/v1/events (no GET of the job at all: the fake daemon has no
+ * such route), skipping other jobs' and workers' events, comments, ids
+ * and retry lines, joining a multi-line data field, reading CRLF lines;
+ * `watch --json` prints one job object per line, each change once. */
+static void test_watch_event_stream(void) {
+  static const char stream[] =
+      ": hello\n\nretry: 2000\n\n"
+      "id: 1\nevent: job\ndata: {\"id\": \"12\", \"state\": \"queued\", \"technique\": \"ibpt\", \"ratio\": [1, 1],"
+      " \"spp_target\": 4, \"spp_pt\": 0, \"spp_lt\": 0}\n\n"
+      "id: 2\nevent: job\ndata: {\"id\": \"13\", \"state\": \"failed\", \"technique\": \"pt\"}\n\n"
+      "id: 3\nevent: worker\ndata: {\"id\": \"12\", \"name\": \"w\", \"devices\": []}\n\n"
+      "event: ready\ndata: {}\n\n"
+      "id: 4\r\nevent: progress\r\ndata: {\"id\": \"12\", \"state\": \"running\",\r\ndata: \"technique\": \"ibpt\","
+      " \"ratio\": [1, 1], \"spp_target\": 4, \"spp_pt\": 2, \"spp_lt\": 2, \"samples_per_second\": 1000}\r\n\r\n"
+      ": ping\n\n"
+      "id: 5\nevent: progress\ndata: {\"id\": \"12\", \"state\": \"running\", \"technique\": \"ibpt\", \"ratio\": [1, 1],"
+      " \"spp_target\": 4, \"spp_pt\": 2, \"spp_lt\": 2, \"samples_per_second\": 1100}\n\n"
+      "id: 6\nevent: job\ndata: {\"id\": \"12\", \"state\": \"done\", \"technique\": \"ibpt\", \"ratio\": [1, 1],"
+      " \"spp_target\": 4, \"spp_pt\": 4, \"spp_lt\": 4, \"elapsed_seconds\": 1.5}\n\n";
+  route_t routes[] = {
+      {"GET", "/api/v1/events", 200, "text/event-stream", {stream}, {0}, 1, 0, 0, 0},
+  };
+  server_start(routes, 1);
+  run_t r = run_cli("watch", "12", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.err, "job 12  50%  pt 2/4  lt 2/4 spp  1k samples/s  eta -  running\n");
+  ASSERT_STR_EQ(r.out, "job 12 done: pt 4 lt 4 spp in 1.5s\n");
+  ASSERT_STR_EQ(srv.target, "/api/v1/events");
+  run_free(&r);
+  r = run_cli("watch", "12", "--json", NULL);
+  CHECK_RC(r, 0);
+  const char *want[] = {"queued", "running", "done"};
+  int n = 0;
+  for (char *line = strtok(r.out, "\n"); line; line = strtok(NULL, "\n"), n++) {
+    cJSON *j = cJSON_Parse(line);
+    ASSERT(j != NULL);
+    ASSERT(n < 3);
+    ASSERT_STR_EQ(cJSON_GetObjectItemCaseSensitive(j, "state")->valuestring, want[n]);
+    cJSON_Delete(j);
+  }
+  ASSERT_EQ_INT(n, 3); /* the second progress event changed no count: no line */
+  run_free(&r);
+  /* A job the stream does not know: polled, and its 404 reported. */
+  r = run_cli("watch", "14", NULL);
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT_STR_EQ(srv.target, "/api/v1/jobs/14");
+  run_free(&r);
+  server_stop();
+  printf("watch: follows the event stream; --json one object per line\n");
+}
+
 int main(void) {
   const char *tmp = getenv("TMPDIR");
   snprintf(g_dir, sizeof(g_dir), "%s/ibpt-client-XXXXXX", tmp && tmp[0] ? tmp : "/tmp");
@@ -1207,6 +1259,7 @@ int main(void) {
   test_format();
   test_http();
   test_commands();
+  test_watch_event_stream();
   test_token_leak_to_other_daemon();
   test_reply_missing_fields();
 

@@ -98,6 +98,22 @@ int ibpt_http_request(ibpt_http_t *h, const char *method, const char *path,
                       const char *content_type, const void *body, size_t body_len,
                       size_t max_reply, ibpt_http_response_t *resp, ibpt_diag_t *diag);
 
+/* Gets each chunk of a streamed body as it arrives; non-zero stops it. */
+typedef int (*ibpt_http_data_cb)(void *user, const char *data, size_t len);
+
+/*
+ * GETs `path` as a stream (Server-Sent Events): once the status is 200,
+ * every chunk of the body goes to `cb` as it arrives. There is no overall
+ * timeout; a stream silent for `idle_s` seconds breaks off. Sets *status
+ * (0 when no reply came). Returns 0 when the daemon answered and the
+ * stream ended (the daemon closed it, `cb` stopped it, or the status was
+ * not 200: the body is then dropped), IBPT_EIO when it cannot be reached
+ * or the stream broke off, IBPT_EINTR on the cancel flag, IBPT_ENOMEM or
+ * IBPT_EINVAL.
+ */
+int ibpt_http_stream(ibpt_http_t *h, const char *path, long idle_s, ibpt_http_data_cb cb, void *user,
+                     long *status, ibpt_diag_t *diag);
+
 /* Frees the body and zeroes `resp`; NULL-safe. */
 void ibpt_http_response_free(ibpt_http_response_t *resp);
 

@@ -100,3 +100,9 @@ ibpt_fuzz_target(query
 ibpt_fuzz_target(cookie
   SOURCES ${CMAKE_SOURCE_DIR}/daemon/cookie.c
   INCLUDES ${CMAKE_SOURCE_DIR}/daemon)
+
+# The client's reader of the daemon's event stream.
+ibpt_fuzz_target(sse
+  SOURCES ${CMAKE_SOURCE_DIR}/client/sse.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/include
+  LIBS PkgConfig::CJSON)
