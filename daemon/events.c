@@ -194,9 +194,10 @@ static int client_fd(client_t *c) {
   return fd;
 }
 
-/* Drops a client that fell behind (`why`; NULL: one that has gone): its queue is freed now; a write that
- * never drains is cut by shutting the socket down, which makes h2o close
- * the connection (and dispose of the request) on its own. */
+/* Drops a client that fell behind (`why`; NULL: one that has gone): its
+ * queue is freed now; a write that never drains is cut by shutting the
+ * socket down, which makes h2o close the connection (and dispose of the
+ * request) on its own. */
 static void client_drop(client_t *c, const char *why) {
   if (c->ending) return;
   if (why) {
@@ -210,9 +211,9 @@ static void client_drop(client_t *c, const char *why) {
   if (c->sending) {
     int fd = client_fd(c);
     if (fd >= 0) shutdown(fd, SHUT_RDWR);
-  } else {
-    client_flush(c);
   }
+  /* Otherwise the tick's flush_all() ends the response: not here, since
+   * callers walk the client list and ending may dispose of `c`. */
 }
 
 /* Appends raw bytes to a client's queue; drops it past EVENTS_QUEUE_MAX. */

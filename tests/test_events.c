@@ -339,8 +339,9 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
   ASSERT(final_n >= last);
   /* A finished job offers no action; a running one offered cancel. */
   ASSERT_EQ_INT(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(ev.e[done].data, "actions")), 0);
-  ASSERT_STR_CONTAINS(cJSON_PrintUnformatted(cJSON_GetObjectItemCaseSensitive(ev.e[running].data, "actions")),
-                      "\"cancel\"");
+  char *acts = cJSON_PrintUnformatted(cJSON_GetObjectItemCaseSensitive(ev.e[running].data, "actions"));
+  ASSERT_STR_CONTAINS(acts, "\"cancel\"");
+  free(acts);
   ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
   wait_event(st, &ev, done, "worker_left", wid, NULL, 60);
   for (int i = 1; i < ev.n; i++) ASSERT(ev.e[i].id > ev.e[i - 1].id);

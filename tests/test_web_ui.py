@@ -199,7 +199,7 @@ def main():
             fail("the workers table does not name the worker")
 
         scene = open(os.path.join(SRC, "scenes", "cornell-caustic.json"), "rb").read()
-        job = http("POST", base + "/api/v1/jobs?width=160&height=120&spp=256&time=120&name=web-ui", token, scene,
+        job = http("POST", base + "/api/v1/jobs?width=160&height=120&spp=0&time=120&name=web-ui", token, scene,
                    "application/json")
         jid = job["id"]
         row = "document.querySelector('#jobs tr[data-job=\"%s\"]')" % jid
@@ -216,7 +216,7 @@ def main():
         print("progress in the DOM (PT LT):", " -> ".join(seen))
         if len(seen) < 3:
             fail("the DOM shows no progress change: " + " -> ".join(seen))
-        nums = [sum(int(x.split("/")[0]) for x in s.split()) for s in seen]
+        nums = [sum(int(x) for x in s.replace("/", " ").split()[::2] if x.isdigit()) for s in seen]
         if not all(a < b2 for a, b2 in zip(nums, nums[1:])):
             fail("progress went back: %s" % nums)
         b.wait("(() => { const i = document.querySelector('#preview'); return i.src.startsWith('blob:') && i.complete && i.naturalWidth === 160 && i.naturalHeight === 120; })()",
@@ -249,6 +249,12 @@ def main():
         if b.js("!!" + btn % "cancel"):
             fail("a cancelled job still shows a cancel button")
         print("cancel: two clicks, the job cancelled (DOM and API)")
+        browser.close()
+        browser = None
+        for p in reversed(procs):
+            p.send_signal(signal.SIGTERM)
+            if p.wait(60) != 0:
+                fail("%s exited %d after SIGTERM (see its log)" % (p.args[0], p.returncode))
         print("test_web_ui: all passed")
         return 0
     finally:

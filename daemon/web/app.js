@@ -149,13 +149,17 @@ function upsertJob(j) {
 
 // ---- jobs ----
 
-function bar(kind, done, target, used) {
-  if (!used) return el('span', { class: 'muted', text: '–' });
-  const f = target > 0 ? Math.min(1, done / target) : 0;
-  const b = el('div', { class: 'bar ' + kind, title: kind.toUpperCase() + ' samples per pixel' },
-    el('span', { style: 'width:' + (100 * f).toFixed(1) + '%' }),
-    el('em', { text: target > 0 ? done + '/' + target : String(done) }));
-  return b;
+// A pass's progress: samples per pixel against its target, or, for a job
+// with a time limit only, the time used.
+function bar(kind, j) {
+  if (!uses(j, kind)) return el('span', { class: 'muted', text: '–' });
+  const done = j['spp_' + kind], target = j['spp_target_' + kind];
+  let f = 0;
+  if (target > 0) f = done / target;
+  else if (j.time_limit > 0) f = final(j.state) ? 1 : j.elapsed_seconds / j.time_limit;
+  return el('div', { class: 'bar ' + kind, title: kind.toUpperCase() + ' samples per pixel' },
+    el('span', { style: 'width:' + (100 * Math.min(1, f)).toFixed(1) + '%' }),
+    el('em', { text: target > 0 ? done + '/' + target : done + ' spp' }));
 }
 
 function uses(j, t) { return t === 'pt' ? j.technique !== 'lt' : j.technique !== 'pt'; }
@@ -211,8 +215,8 @@ function renderJobs() {
   el('td', { text: j.id }),
   el('td', { class: 'name', text: j.name, title: j.name }),
   el('td', { class: 'state ' + j.state, text: j.state }),
-  el('td', {}, bar('pt', j.spp_pt, j.spp_target_pt, uses(j, 'pt'))),
-  el('td', {}, bar('lt', j.spp_lt, j.spp_target_lt, uses(j, 'lt'))),
+  el('td', {}, bar('pt', j)),
+  el('td', {}, bar('lt', j)),
   el('td', { class: 'num', text: j.state === 'running' ? human(j.samples_per_second) : '–' }),
   el('td', { class: 'num', text: j.eta_seconds >= 0 ? duration(j.eta_seconds) : '–' }),
   actionButtons(j))));
