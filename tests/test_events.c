@@ -14,8 +14,10 @@
  *    event and the API keeps answering;
  *  - test_event_stream_client_cap: the 65th stream at once is a 503;
  *  - test_event_stream_shutdown: SIGTERM with streams open exits 0 and
- *    ends them.
+ *    ends them;
+ *  - test_web_page_served: the status page's files, typed, with ETags.
  */
+#include <ctype.h>
 #include <errno.h>
 #include <pthread.h>
 
@@ -451,6 +453,81 @@ static void test_event_stream_client_cap(daemon_proc_t *d) {
   printf("client cap: %d streams at once, the next one 503\n", CAP);
 }
 
+/* Response headers of a GET of `path` (with an If-None-Match when `etag`
+ * is set): the status; the headers in *hdrs (caller frees). */
+static long get_headers(const char *http, const char *path, const char *etag, farm_buf_t *hdrs, farm_buf_t *body) {
+  char url[300], inm[200];
+  snprintf(url, sizeof(url), "http://%s%s", http, path);
+  CURL *c = curl_easy_init();
+  struct curl_slist *h = NULL;
+  if (etag) {
+    snprintf(inm, sizeof(inm), "If-None-Match: %s", etag);
+    h = curl_slist_append(h, inm);
+  }
+  memset(hdrs, 0, sizeof(*hdrs));
+  memset(body, 0, sizeof(*body));
+  curl_easy_setopt(c, CURLOPT_URL, url);
+  if (h) curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
+  curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, farm_collect);
+  curl_easy_setopt(c, CURLOPT_HEADERDATA, hdrs);
+  curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, farm_collect);
+  curl_easy_setopt(c, CURLOPT_WRITEDATA, body);
+  curl_easy_setopt(c, CURLOPT_TIMEOUT, 60L);
+  long status = -1;
+  if (curl_easy_perform(c) == CURLE_OK) curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &status);
+  curl_slist_free_all(h);
+  curl_easy_cleanup(c);
+  return status;
+}
+
+/* test_web_page_served: / and its files without a token, each with its
+ * Content-Type, an ETag (304 when it matches), no-cache, a CSP that allows
+ * only the daemon itself; nothing from elsewhere in the HTML; the API
+ * still wants a token. */
+static void test_web_page_served(daemon_proc_t *d) {
+  static const struct {
+    const char *path, *ctype;
+  } files[] = {{"/", "text/html; charset=utf-8"},
+               {"/index.html", "text/html; charset=utf-8"},
+               {"/app.js", "text/javascript; charset=utf-8"},
+               {"/style.css", "text/css; charset=utf-8"}};
+  const char *saved = g_farm_token;
+  g_farm_token = NULL;
+  for (size_t i = 0; i < sizeof(files) / sizeof(files[0]); i++) {
+    farm_buf_t h, b;
+    ASSERT_EQ_INT(get_headers(d->http, files[i].path, NULL, &h, &b), 200);
+    char want[128];
+    snprintf(want, sizeof(want), "content-type: %s\r\n", files[i].ctype);
+    for (char *p = h.data; *p; p++) *p = (char)tolower((unsigned char)*p);
+    ASSERT_STR_CONTAINS(h.data, want);
+    ASSERT_STR_CONTAINS(h.data, "cache-control: no-cache\r\n");
+    ASSERT_STR_CONTAINS(h.data, "content-security-policy: default-src 'self'");
+    char *e = strstr(h.data, "etag: ");
+    ASSERT(e != NULL);
+    char etag[64];
+    snprintf(etag, sizeof(etag), "%.*s", (int)strcspn(e + 6, "\r\n"), e + 6);
+    ASSERT(b.len > 100);
+    if (i == 0) {
+      ASSERT_STR_CONTAINS(b.data, "<script src=\"/app.js\"");
+      ASSERT(strstr(b.data, "http://") == NULL && strstr(b.data, "https://") == NULL);
+    }
+    free(h.data);
+    free(b.data);
+    ASSERT_EQ_INT(get_headers(d->http, files[i].path, etag, &h, &b), 304);
+    free(h.data);
+    free(b.data);
+  }
+  farm_buf_t h, b;
+  ASSERT_EQ_INT(get_headers(d->http, "/nope.js", NULL, &h, &b), 401);
+  free(h.data);
+  free(b.data);
+  ASSERT_EQ_INT(get_headers(d->http, "/api/v1/jobs", NULL, &h, &b), 401);
+  free(h.data);
+  free(b.data);
+  g_farm_token = saved;
+  printf("web page: /, app.js, style.css without a token, typed, ETag and 304, no-cache, CSP self\n");
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -478,6 +555,7 @@ int main(int argc, char **argv) {
 #define WANT(name) (!only || !*only || strstr(#name, only))
   daemon_proc_t d;
   ASSERT_EQ_INT(start_daemon("main", &d), 0);
+  if (WANT(test_web_page_served)) test_web_page_served(&d);
   if (WANT(test_event_stream_auth)) test_event_stream_auth(&d);
   if (WANT(test_event_stream_sequence)) test_event_stream_sequence(&d);
   if (WANT(test_event_stream_client_cap)) test_event_stream_client_cap(&d);
