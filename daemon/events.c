@@ -454,9 +454,13 @@ static void events_start(daemon_t *d) {
   if (g_ev.started) return;
   g_ev.started = 1;
   g_ev.d = d;
-  /* Ids go on from the wall clock, so they keep increasing over a restart
-   * (a reconnecting EventSource sends the last one it saw). */
-  g_ev.next_id = (uint64_t)time(NULL) * 1000;
+  /* Ids go on from the wall clock in ms x 1000, so they keep increasing
+   * over a restart unless the daemon sent a thousand events per ms (a
+   * reconnecting EventSource sends the last one it saw); below 2^53 for
+   * two centuries, so JavaScript reads them exactly. */
+  struct timespec ts;
+  clock_gettime(CLOCK_REALTIME, &ts);
+  g_ev.next_id = ((uint64_t)ts.tv_sec * 1000 + (uint64_t)ts.tv_nsec / 1000000) * 1000;
   uv_timer_init(d->loop, &g_ev.timer);
   g_ev.timer.data = d;
   uv_timer_start(&g_ev.timer, on_tick, EVENTS_TICK_MS, EVENTS_TICK_MS);
