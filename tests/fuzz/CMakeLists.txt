@@ -109,3 +109,14 @@ ibpt_fuzz_target(state_scene
   SOURCES ${IBPT_STATE_FUZZ_SOURCES}
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/kernels/shared
   LIBS OpenSSL::Crypto m)
+
+# The Cookie header the event stream reads its token from.
+ibpt_fuzz_target(cookie
+  SOURCES ${CMAKE_SOURCE_DIR}/daemon/cookie.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/daemon)
+
+# The client's reader of the daemon's event stream.
+ibpt_fuzz_target(sse
+  SOURCES ${CMAKE_SOURCE_DIR}/client/sse.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/include
+  LIBS PkgConfig::CJSON)
