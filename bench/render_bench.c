@@ -133,8 +133,9 @@ int main(int argc, char **argv) {
   printf("devices: %d x %s (%u compute units each), driver %s, %s\n\n", nopen, infos[0].name,
          infos[0].compute_units, infos[0].driver, infos[0].platform);
   free(infos);
-  printf("| scene | size | technique | devices | spp (PT+LT) | seconds | samples/s | rays/s | rays/sample |\n");
-  printf("|---|---|---|---|---|---|---|---|---|\n");
+  printf("| scene | size | technique | devices | spp (PT+LT) | seconds | samples/s | rays/s | "
+         "rays/sample | kernel busy |\n");
+  printf("|---|---|---|---|---|---|---|---|---|---|\n");
   for (int a = first; a < argc; a++) {
     char name[IBPT_SCENE_MAX_NAME];
     ibpt_buf_t blob;
@@ -151,12 +152,19 @@ int main(int argc, char **argv) {
     for (int t = 0; t < 3; t++)
       for (int n = 1; n <= nopen; n++) {
         if (only >= 0 && t != only) continue;
+        /* Kernel-busy fraction: kernel time from event profiling over
+         * wall time, summed over the devices used. */
+        double busy0 = 0;
+        for (int i = 0; i < n; i++) busy0 += ibpt_device_busy_seconds(devs[i]);
         if (render(devs, n, &blob, (ibpt_render_technique_t)t, spp, &r) != 0) return 1;
+        double busy = -busy0;
+        for (int i = 0; i < n; i++) busy += ibpt_device_busy_seconds(devs[i]);
         double paths = (double)(r.spp_pt + r.spp_lt) * h->camera.width * h->camera.height;
-        printf("| %s | %ux%u | %s | %d | %llu+%llu | %.2f | %.3g | %.3g | %.2f |\n", name,
+        printf("| %s | %ux%u | %s | %d | %llu+%llu | %.2f | %.3g | %.3g | %.2f | %.0f%% |\n", name,
                h->camera.width, h->camera.height, names[t], n, (unsigned long long)r.spp_pt,
                (unsigned long long)r.spp_lt, r.seconds, paths / r.seconds,
-               (double)r.rays / r.seconds, (double)r.rays / paths);
+               (double)r.rays / r.seconds, (double)r.rays / paths,
+               100.0 * busy / (r.seconds * n));
         fflush(stdout);
         ibpt_render_result_free(&r);
       }

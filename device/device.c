@@ -29,19 +29,46 @@ extern const char ibpt_kernel_source[];
 /* A cached binary larger than this is not trusted (a real one is a few MiB). */
 #define IBPT_CL_BINARY_MAX (256u << 20)
 
+/* Paths in flight per compute unit when nothing else is said: a GPU's
+ * compute unit (an NVIDIA SM, an AMD CU) holds up to 2048 work-items and
+ * wants several per resident slot to hide memory latency (132 SMs of an
+ * H100 give 270k); a CPU core runs one work-item at a time, 1024 of them
+ * are work enough per launch for its threads. */
+#define IBPT_ITEMS_PER_CU_GPU 2048u
+#define IBPT_ITEMS_PER_CU_CPU 1024u
+/* Upper bound of a launch target (items), so the slot buffers of a small
+ * film stay at 16 MiB + 8 MiB whatever is asked for. */
+#define IBPT_LAUNCH_ITEMS_MAX (1u << 20)
+/* Paths per launch at least: a launch is the unit of cancellation, and
+ * about a quarter of a second on a 2-core CPU, a few ms on a GPU. */
+#define IBPT_LAUNCH_PATHS_MIN (1u << 18)
+/* Work-group size aimed at: 4 warps / 2 wavefronts, rounded to the
+ * kernel's preferred multiple and capped by what it can launch. */
+#define IBPT_LOCAL_SIZE_TARGET 128u
+
 struct ibpt_device {
   ibpt_device_info_t info;
   cl_device_id id;
   cl_context ctx;
   cl_command_queue queue;
   cl_program program;
-  cl_kernel k_pt, k_lt, k_trace;
+  cl_kernel k_pt, k_lt, k_trace, k_reduce;
+  size_t lsize[2];  /* work-group size of the PT and LT kernels */
   cl_mem scene;
-  cl_mem film;
-  cl_mem stats; /* one ray count per work-item */
-  uint32_t *stats_host;
+  cl_mem film;      /* float4 per pixel: the LT film, the reduced PT sums */
+  cl_mem rays;      /* ulong per pixel: reduced ray counts */
+  cl_mem acc;       /* float4 per slot: PT sums of an assignment */
+  cl_mem stats;     /* ulong per slot: ray counts of an assignment */
+  size_t slots;     /* slots acc and stats hold */
+  cl_mem pin_film, pin_rays; /* pinned host copies, mapped at pin_*_host */
+  float *pin_film_host;
+  uint64_t *pin_rays_host;
   size_t film_pixels;
   uint32_t width, height;
+  uint32_t launch_items; /* work-items in flight per launch */
+  uint64_t busy_ns;      /* kernel time measured by event profiling */
+  int (*cancel)(void *);
+  void *cancel_user;
   int from_source;
 };
 
@@ -153,19 +180,45 @@ static void mkdir_p(const char *path) {
   mkdir(tmp, 0755);
 }
 
-/* Build options: the fixed ones plus $IBPT_KERNEL_DEFINES (a tuning and
- * benchmarking knob, e.g. -DIBPT_SPLAT_XCHG), which must hold only -D
- * options. */
-static void build_options(char *buf, size_t len) {
+/* 1 when the device lists OpenCL extension `name`. */
+static int has_extension(cl_device_id id, const char *name) {
+  size_t n = 0;
+  if (clGetDeviceInfo(id, CL_DEVICE_EXTENSIONS, 0, NULL, &n) != CL_SUCCESS || n == 0) return 0;
+  char *ext = calloc(1, n + 1);
+  if (!ext) return 0;
+  int found = 0;
+  if (clGetDeviceInfo(id, CL_DEVICE_EXTENSIONS, n, ext, NULL) == CL_SUCCESS) {
+    size_t len = strlen(name);
+    for (const char *p = strstr(ext, name); p && !found; p = strstr(p + 1, name))
+      found = (p == ext || p[-1] == ' ') && (p[len] == ' ' || p[len] == '\0');
+  }
+  free(ext);
+  return found;
+}
+
+/* A register cap of more than this is no cap (sm_90 has 255 per thread). */
+#define IBPT_MAX_REGISTERS_CAP 255
+
+/* Build options: the fixed ones, $IBPT_KERNEL_DEFINES (a tuning and
+ * benchmarking knob, e.g. -DIBPT_SPLAT_XCHG) when it holds only option
+ * characters, and $IBPT_MAX_REGISTERS (16..255) as a register cap where
+ * the driver takes one (NVIDIA's cl_nv_compiler_options; others have no
+ * such option in OpenCL and ignore it). */
+static void build_options(cl_device_id id, char *buf, size_t len) {
   const char *extra = getenv("IBPT_KERNEL_DEFINES");
   int ok = extra != NULL;
   for (const char *c = extra; ok && *c; c++)
     ok = (*c >= 'A' && *c <= 'Z') || (*c >= 'a' && *c <= 'z') || (*c >= '0' && *c <= '9') ||
          *c == '_' || *c == '-' || *c == ' ' || *c == '=';
-  snprintf(buf, len, "%s%s%s", IBPT_CL_BUILD_OPTIONS, ok ? " " : "", ok ? extra : "");
+  char regs[48] = "";
+  const char *cap = getenv("IBPT_MAX_REGISTERS");
+  int n = cap ? atoi(cap) : 0;
+  if (n >= 16 && n <= IBPT_MAX_REGISTERS_CAP && has_extension(id, "cl_nv_compiler_options"))
+    snprintf(regs, sizeof(regs), " -cl-nv-maxrregcount=%d", n);
+  snprintf(buf, len, "%s%s%s%s", IBPT_CL_BUILD_OPTIONS, ok ? " " : "", ok ? extra : "", regs);
 }
 
-static void cache_path(const ibpt_device_info_t *info, char *buf, size_t len) {
+static void cache_path(cl_device_id id, const ibpt_device_info_t *info, char *buf, size_t len) {
   char dir[900];
   ibpt_device_cache_dir(dir, sizeof(dir));
   uint64_t h = ibpt_hash64(ibpt_kernel_source, strlen(ibpt_kernel_source), 0);
@@ -174,7 +227,7 @@ static void cache_path(const ibpt_device_info_t *info, char *buf, size_t len) {
   h = ibpt_hash64(info->driver, strlen(info->driver), h);
   h = ibpt_hash64(info->platform, strlen(info->platform), h);
   char opts[512];
-  build_options(opts, sizeof(opts));
+  build_options(id, opts, sizeof(opts));
   h = ibpt_hash64(opts, strlen(opts), h);
   snprintf(buf, len, "%s/program-%016llx.bin", dir, (unsigned long long)h);
 }
@@ -205,7 +258,7 @@ static cl_program load_cached(ibpt_device_t *d, const char *path) {
     return NULL;
   }
   char opts[512];
-  build_options(opts, sizeof(opts));
+  build_options(d->id, opts, sizeof(opts));
   if (clBuildProgram(prog, 1, &d->id, opts, NULL, NULL) != CL_SUCCESS) {
     clReleaseProgram(prog);
     return NULL;
@@ -243,7 +296,7 @@ static void store_cached(cl_program prog, const char *path) {
 
 static int build_program(ibpt_device_t *d, ibpt_diag_t *diag) {
   char path[1200];
-  cache_path(&d->info, path, sizeof(path));
+  cache_path(d->id, &d->info, path, sizeof(path));
   d->program = load_cached(d, path);
   if (d->program) {
     d->from_source = 0;
@@ -254,7 +307,7 @@ static int build_program(ibpt_device_t *d, ibpt_diag_t *diag) {
   d->program = clCreateProgramWithSource(d->ctx, 1, &src, NULL, &err);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "clCreateProgramWithSource");
   char opts[512];
-  build_options(opts, sizeof(opts));
+  build_options(d->id, opts, sizeof(opts));
   err = clBuildProgram(d->program, 1, &d->id, opts, NULL, NULL);
   if (err != CL_SUCCESS) {
     char *log = calloc(1, IBPT_CL_LOG_MAX + 1);
@@ -267,6 +320,104 @@ static int build_program(ibpt_device_t *d, ibpt_diag_t *diag) {
   }
   d->from_source = 1;
   store_cached(d->program, path);
+  return 0;
+}
+
+/* The work-group size of kernel k: IBPT_LOCAL_SIZE_TARGET rounded down to
+ * the kernel's preferred multiple (at least one multiple) and capped by
+ * the largest group it launches with; $IBPT_LOCAL_SIZE overrides it when
+ * the kernel can take it. */
+static size_t local_size(ibpt_device_t *d, cl_kernel k) {
+  size_t max = 0, mult = 0;
+  if (clGetKernelWorkGroupInfo(k, d->id, CL_KERNEL_WORK_GROUP_SIZE, sizeof(max), &max, NULL) !=
+          CL_SUCCESS ||
+      max == 0)
+    max = 1;
+  if (clGetKernelWorkGroupInfo(k, d->id, CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE,
+                               sizeof(mult), &mult, NULL) != CL_SUCCESS ||
+      mult == 0)
+    mult = 1;
+  const char *env = getenv("IBPT_LOCAL_SIZE");
+  long want = env ? atol(env) : 0;
+  if (want > 0 && (size_t)want <= max) return (size_t)want;
+  size_t ls = IBPT_LOCAL_SIZE_TARGET / mult * mult;
+  if (ls == 0) ls = mult;
+  while (ls > max && ls > mult) ls -= mult;
+  return ls > max ? max : ls;
+}
+
+/* Work-items per launch from the compute units and the kind of device;
+ * $IBPT_LAUNCH_ITEMS overrides it (benchmarks). */
+static uint32_t default_launch_items(const ibpt_device_info_t *info) {
+  const char *env = getenv("IBPT_LAUNCH_ITEMS");
+  long want = env ? atol(env) : 0;
+  if (want > 0) return want > IBPT_LAUNCH_ITEMS_MAX ? IBPT_LAUNCH_ITEMS_MAX : (uint32_t)want;
+  uint64_t cu = info->compute_units ? info->compute_units : 1;
+  uint64_t n = cu * (info->is_gpu ? IBPT_ITEMS_PER_CU_GPU : IBPT_ITEMS_PER_CU_CPU);
+  return n > IBPT_LAUNCH_ITEMS_MAX ? IBPT_LAUNCH_ITEMS_MAX : (uint32_t)n;
+}
+
+static void release_film(ibpt_device_t *d) {
+  if (d->pin_film_host) clEnqueueUnmapMemObject(d->queue, d->pin_film, d->pin_film_host, 0, NULL, NULL);
+  if (d->pin_rays_host) clEnqueueUnmapMemObject(d->queue, d->pin_rays, d->pin_rays_host, 0, NULL, NULL);
+  if (d->queue && (d->pin_film_host || d->pin_rays_host)) clFinish(d->queue);
+  if (d->pin_film) clReleaseMemObject(d->pin_film);
+  if (d->pin_rays) clReleaseMemObject(d->pin_rays);
+  if (d->film) clReleaseMemObject(d->film);
+  if (d->rays) clReleaseMemObject(d->rays);
+  d->pin_film_host = NULL;
+  d->pin_rays_host = NULL;
+  d->pin_film = d->pin_rays = d->film = d->rays = NULL;
+  d->film_pixels = 0;
+}
+
+static void release_slots(ibpt_device_t *d) {
+  if (d->acc) clReleaseMemObject(d->acc);
+  if (d->stats) clReleaseMemObject(d->stats);
+  d->acc = d->stats = NULL;
+  d->slots = 0;
+}
+
+/* Sizes the per-pixel buffers (device and pinned host) for `pixels`. */
+static int alloc_film(ibpt_device_t *d, size_t pixels, ibpt_diag_t *diag) {
+  release_film(d);
+  cl_int err;
+  d->film = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, pixels * 4 * sizeof(float), NULL, &err);
+  if (err == CL_SUCCESS)
+    d->rays = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, pixels * sizeof(cl_ulong), NULL, &err);
+  if (err == CL_SUCCESS)
+    d->pin_film = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE | CL_MEM_ALLOC_HOST_PTR,
+                                 pixels * 4 * sizeof(float), NULL, &err);
+  if (err == CL_SUCCESS)
+    d->pin_rays = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE | CL_MEM_ALLOC_HOST_PTR,
+                                 pixels * sizeof(cl_ulong), NULL, &err);
+  if (err == CL_SUCCESS)
+    d->pin_film_host = clEnqueueMapBuffer(d->queue, d->pin_film, CL_TRUE, CL_MAP_READ | CL_MAP_WRITE,
+                                          0, pixels * 4 * sizeof(float), 0, NULL, NULL, &err);
+  if (err == CL_SUCCESS)
+    d->pin_rays_host = clEnqueueMapBuffer(d->queue, d->pin_rays, CL_TRUE, CL_MAP_READ | CL_MAP_WRITE,
+                                          0, pixels * sizeof(cl_ulong), 0, NULL, NULL, &err);
+  if (err != CL_SUCCESS) {
+    release_film(d);
+    return cl_fail(diag, err, "allocating the film");
+  }
+  d->film_pixels = pixels;
+  return 0;
+}
+
+/* Grows the per-slot buffers to hold `slots`. */
+static int alloc_slots(ibpt_device_t *d, size_t slots, ibpt_diag_t *diag) {
+  if (slots <= d->slots) return 0;
+  release_slots(d);
+  cl_int err;
+  d->acc = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, slots * 4 * sizeof(float), NULL, &err);
+  if (err == CL_SUCCESS)
+    d->stats = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, slots * sizeof(cl_ulong), NULL, &err);
+  if (err != CL_SUCCESS) {
+    release_slots(d);
+    return cl_fail(diag, err, "allocating the sample slots");
+  }
+  d->slots = slots;
   return 0;
 }
 
@@ -294,7 +445,8 @@ int ibpt_device_open(int index, ibpt_device_t **out, ibpt_diag_t *diag) {
     err = cl_fail(diag, cerr, "clCreateContext");
     goto fail;
   }
-  d->queue = clCreateCommandQueue(d->ctx, d->id, 0, &cerr);
+  /* Profiling gives the kernel-busy time (ibpt_device_busy_seconds). */
+  d->queue = clCreateCommandQueue(d->ctx, d->id, CL_QUEUE_PROFILING_ENABLE, &cerr);
   if (cerr != CL_SUCCESS) {
     err = cl_fail(diag, cerr, "clCreateCommandQueue");
     goto fail;
@@ -304,10 +456,14 @@ int ibpt_device_open(int index, ibpt_device_t **out, ibpt_diag_t *diag) {
   d->k_pt = clCreateKernel(d->program, "ibpt_pt_pass", &cerr);
   if (cerr == CL_SUCCESS) d->k_lt = clCreateKernel(d->program, "ibpt_lt_pass", &cerr);
   if (cerr == CL_SUCCESS) d->k_trace = clCreateKernel(d->program, "ibpt_trace_test", &cerr);
+  if (cerr == CL_SUCCESS) d->k_reduce = clCreateKernel(d->program, "ibpt_lane_reduce", &cerr);
   if (cerr != CL_SUCCESS) {
     err = cl_fail(diag, cerr, "clCreateKernel");
     goto fail;
   }
+  d->lsize[IBPT_TECH_PT] = local_size(d, d->k_pt);
+  d->lsize[IBPT_TECH_LT] = local_size(d, d->k_lt);
+  d->launch_items = default_launch_items(&d->info);
   *out = d;
   return 0;
 fail:
@@ -317,10 +473,10 @@ fail:
 
 void ibpt_device_close(ibpt_device_t *d) {
   if (!d) return;
-  if (d->film) clReleaseMemObject(d->film);
-  if (d->stats) clReleaseMemObject(d->stats);
-  free(d->stats_host);
+  release_film(d);
+  release_slots(d);
   if (d->scene) clReleaseMemObject(d->scene);
+  if (d->k_reduce) clReleaseKernel(d->k_reduce);
   if (d->k_pt) clReleaseKernel(d->k_pt);
   if (d->k_lt) clReleaseKernel(d->k_lt);
   if (d->k_trace) clReleaseKernel(d->k_trace);
@@ -346,30 +502,50 @@ int ibpt_device_set_scene(ibpt_device_t *d, const void *blob, size_t len, ibpt_d
   }
   size_t pixels = (size_t)h->camera.width * h->camera.height;
   if (pixels != d->film_pixels) {
-    if (d->film) clReleaseMemObject(d->film);
-    if (d->stats) clReleaseMemObject(d->stats);
-    free(d->stats_host);
-    d->film_pixels = 0;
-    d->stats = NULL;
-    d->stats_host = malloc(pixels * sizeof(uint32_t));
-    d->film = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, pixels * 4 * sizeof(float), NULL, &err);
-    if (err == CL_SUCCESS)
-      d->stats = clCreateBuffer(d->ctx, CL_MEM_WRITE_ONLY, pixels * sizeof(uint32_t), NULL, &err);
-    if (err != CL_SUCCESS || !d->stats_host) {
-      if (d->film) clReleaseMemObject(d->film);
-      d->film = NULL;
-      return cl_fail(diag, err, "allocating the film");
-    }
-    d->film_pixels = pixels;
+    int rc = alloc_film(d, pixels, diag);
+    if (rc) return rc;
   }
   d->width = h->camera.width;
   d->height = h->camera.height;
   return 0;
 }
 
-/* Rounds the global size up to a multiple of 64, a work-group size every
- * device accepts for these kernels. */
-static size_t global_size(size_t n) { return (n + 63) / 64 * 64; }
+/* Rounds the global size up to a multiple of the work-group size. */
+static size_t round_up(size_t n, size_t ls) { return (n + ls - 1) / ls * ls; }
+
+/* Adds the kernel time of a finished launch to busy_ns. */
+static void add_busy(ibpt_device_t *d, cl_event ev) {
+  cl_ulong t0 = 0, t1 = 0;
+  if (clGetEventProfilingInfo(ev, CL_PROFILING_COMMAND_START, sizeof(t0), &t0, NULL) == CL_SUCCESS &&
+      clGetEventProfilingInfo(ev, CL_PROFILING_COMMAND_END, sizeof(t1), &t1, NULL) == CL_SUCCESS &&
+      t1 > t0)
+    d->busy_ns += t1 - t0;
+}
+
+/* Waits for a launch, counts its time and releases it. */
+static cl_int finish_launch(ibpt_device_t *d, cl_event *ev) {
+  if (!*ev) return CL_SUCCESS;
+  cl_int err = clWaitForEvents(1, ev);
+  cl_int status = CL_COMPLETE;
+  if (err == CL_SUCCESS)
+    err = clGetEventInfo(*ev, CL_EVENT_COMMAND_EXECUTION_STATUS, sizeof(status), &status, NULL);
+  if (err == CL_SUCCESS && status < 0) err = status;
+  if (err == CL_SUCCESS) add_busy(d, *ev);
+  clReleaseEvent(*ev);
+  *ev = NULL;
+  return err;
+}
+
+void ibpt_device_launch_shape(const ibpt_device_t *d, uint32_t pixels, uint32_t samples,
+                              uint32_t *lanes, uint32_t *steps) {
+  uint64_t l = ((uint64_t)d->launch_items + pixels - 1) / pixels;
+  if (l > samples) l = samples;
+  if (l < 1) l = 1;
+  uint64_t paths = d->launch_items > IBPT_LAUNCH_PATHS_MIN ? d->launch_items : IBPT_LAUNCH_PATHS_MIN;
+  uint64_t st = (paths + l * pixels - 1) / (l * pixels);
+  *lanes = (uint32_t)l;
+  *steps = st < 1 ? 1 : (uint32_t)st;
+}
 
 int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_params_t *pp,
                          float *out, uint64_t *rays, ibpt_diag_t *diag) {
@@ -377,37 +553,104 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
     return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: no scene, or a film size mismatch");
   if (technique != IBPT_TECH_PT && technique != IBPT_TECH_LT)
     return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: unknown technique %u", technique);
-  cl_kernel k = technique == IBPT_TECH_PT ? d->k_pt : d->k_lt;
-  cl_int err;
-  if (technique == IBPT_TECH_LT) {
-    /* Light paths splat anywhere: the film starts from zero. */
-    float zero = 0.0f;
-    err = clEnqueueFillBuffer(d->queue, d->film, &zero, sizeof(zero), 0,
-                              d->film_pixels * 4 * sizeof(float), 0, NULL, NULL);
-    if (err != CL_SUCCESS) return cl_fail(diag, err, "clearing the film");
+  *rays = 0;
+  if (pp->sample_count == 0) {
+    memset(out, 0, d->film_pixels * 4 * sizeof(float));
+    return 0;
   }
+  cl_kernel k = technique == IBPT_TECH_PT ? d->k_pt : d->k_lt;
+  uint32_t pixels = (uint32_t)d->film_pixels, lanes, steps;
+  ibpt_device_launch_shape(d, pixels, pp->sample_count, &lanes, &steps);
+  size_t slots = (size_t)lanes * pixels;
+  int rc = alloc_slots(d, slots, diag);
+  if (rc) return rc;
+  /* Sums of the whole assignment start at zero, on the device. */
+  float zero = 0.0f;
+  cl_ulong zero64 = 0;
+  cl_int err = clEnqueueFillBuffer(d->queue, d->stats, &zero64, sizeof(zero64), 0,
+                                   slots * sizeof(cl_ulong), 0, NULL, NULL);
+  if (err == CL_SUCCESS)
+    err = technique == IBPT_TECH_PT
+              ? clEnqueueFillBuffer(d->queue, d->acc, &zero, sizeof(zero), 0,
+                                    slots * 4 * sizeof(float), 0, NULL, NULL)
+              : clEnqueueFillBuffer(d->queue, d->film, &zero, sizeof(zero), 0,
+                                    d->film_pixels * 4 * sizeof(float), 0, NULL, NULL);
+  if (err != CL_SUCCESS) return cl_fail(diag, err, "clearing the sums");
+  cl_mem sums = technique == IBPT_TECH_PT ? d->acc : d->film;
   err = clSetKernelArg(k, 0, sizeof(cl_mem), &d->scene);
   err |= clSetKernelArg(k, 1, sizeof(*pp), pp);
-  err |= clSetKernelArg(k, 2, sizeof(cl_mem), &d->film);
-  err |= clSetKernelArg(k, 3, sizeof(cl_mem), &d->stats);
+  err |= clSetKernelArg(k, 2, sizeof(cl_uint), &lanes);
+  err |= clSetKernelArg(k, 4, sizeof(cl_uint), &steps);
+  err |= clSetKernelArg(k, 5, sizeof(cl_mem), &sums);
+  err |= clSetKernelArg(k, 6, sizeof(cl_mem), &d->stats);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "clSetKernelArg");
-  size_t gsize = global_size(d->film_pixels);
-  const char *ls = getenv("IBPT_LOCAL_SIZE");
-  size_t lsize = ls ? (size_t)atoi(ls) : 0;
-  err = clEnqueueNDRangeKernel(d->queue, k, 1, NULL, &gsize, lsize ? &lsize : NULL, 0, NULL, NULL);
+  size_t ls = d->lsize[technique];
+  size_t gsize = round_up(slots, ls);
+  uint32_t total_steps = (uint32_t)((pp->sample_count + (uint64_t)lanes - 1) / lanes);
+  /* Two launches in the queue at a time: the next is queued before the
+   * previous one is waited for, so the device never waits on the host. */
+  cl_event prev = NULL, cur = NULL;
+  int cancelled = 0;
+  for (uint32_t first = 0; first < total_steps && err == CL_SUCCESS; first += steps) {
+    if (d->cancel && d->cancel(d->cancel_user)) {
+      cancelled = 1;
+      break;
+    }
+    err = clSetKernelArg(k, 3, sizeof(cl_uint), &first);
+    if (err == CL_SUCCESS)
+      err = clEnqueueNDRangeKernel(d->queue, k, 1, NULL, &gsize, &ls, 0, NULL, &cur);
+    if (err == CL_SUCCESS) err = clFlush(d->queue);
+    if (err == CL_SUCCESS) err = finish_launch(d, &prev);
+    prev = cur;
+    cur = NULL;
+  }
+  if (err == CL_SUCCESS) err = finish_launch(d, &prev);
+  if (prev) clReleaseEvent(prev);
   if (err != CL_SUCCESS)
-    return cl_fail(diag, err, technique == IBPT_TECH_PT ? "launching the PT pass" : "launching the LT pass");
-  err = clEnqueueReadBuffer(d->queue, d->stats, CL_FALSE, 0, d->film_pixels * sizeof(uint32_t),
-                            d->stats_host, 0, NULL, NULL);
+    return cl_fail(diag, err, technique == IBPT_TECH_PT ? "running the PT pass" : "running the LT pass");
+  if (cancelled) {
+    clFinish(d->queue);
+    return ibpt_diag_set(diag, IBPT_EINTR, "run_pass: cancelled");
+  }
+  /* One reduction and one readback (into pinned memory) per assignment. */
+  cl_uint has_acc = technique == IBPT_TECH_PT, ul = lanes, up = pixels;
+  cl_kernel r = d->k_reduce;
+  err = clSetKernelArg(r, 0, sizeof(cl_mem), &d->acc);
+  err |= clSetKernelArg(r, 1, sizeof(cl_mem), &d->stats);
+  err |= clSetKernelArg(r, 2, sizeof(ul), &ul);
+  err |= clSetKernelArg(r, 3, sizeof(up), &up);
+  err |= clSetKernelArg(r, 4, sizeof(has_acc), &has_acc);
+  err |= clSetKernelArg(r, 5, sizeof(cl_mem), &d->film);
+  err |= clSetKernelArg(r, 6, sizeof(cl_mem), &d->rays);
+  size_t rls = 64, rg = round_up(pixels, rls);
+  if (err == CL_SUCCESS) err = clEnqueueNDRangeKernel(d->queue, r, 1, NULL, &rg, NULL, 0, NULL, NULL);
+  if (err == CL_SUCCESS)
+    err = clEnqueueReadBuffer(d->queue, d->rays, CL_FALSE, 0, d->film_pixels * sizeof(cl_ulong),
+                              d->pin_rays_host, 0, NULL, NULL);
   if (err == CL_SUCCESS)
     err = clEnqueueReadBuffer(d->queue, d->film, CL_TRUE, 0, d->film_pixels * 4 * sizeof(float),
-                              out, 0, NULL, NULL);
+                              d->pin_film_host, 0, NULL, NULL);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "reading the film back");
+  memcpy(out, d->pin_film_host, d->film_pixels * 4 * sizeof(float));
   uint64_t total = 0;
-  for (size_t i = 0; i < d->film_pixels; i++) total += d->stats_host[i];
+  for (size_t i = 0; i < d->film_pixels; i++) total += d->pin_rays_host[i];
   *rays = total;
   return 0;
 }
+
+void ibpt_device_set_launch_items(ibpt_device_t *d, uint32_t items) {
+  if (items == 0) items = default_launch_items(&d->info);
+  d->launch_items = items > IBPT_LAUNCH_ITEMS_MAX ? IBPT_LAUNCH_ITEMS_MAX : items;
+}
+
+uint32_t ibpt_device_launch_items(const ibpt_device_t *d) { return d->launch_items; }
+
+void ibpt_device_set_cancel(ibpt_device_t *d, int (*fn)(void *), void *user) {
+  d->cancel = fn;
+  d->cancel_user = user;
+}
+
+double ibpt_device_busy_seconds(const ibpt_device_t *d) { return 1e-9 * (double)d->busy_ns; }
 
 int ibpt_device_memory(ibpt_device_t *d, uint64_t *private_pt, uint64_t *private_lt,
                        uint64_t *buffers) {
@@ -420,7 +663,8 @@ int ibpt_device_memory(ibpt_device_t *d, uint64_t *private_pt, uint64_t *private
   *private_lt = b;
   size_t scene = 0;
   if (d->scene) clGetMemObjectInfo(d->scene, CL_MEM_SIZE, sizeof(scene), &scene, NULL);
-  *buffers = scene + d->film_pixels * (4 * sizeof(float) + sizeof(uint32_t));
+  *buffers = scene + d->film_pixels * 2 * (4 * sizeof(float) + sizeof(cl_ulong)) +
+             d->slots * (4 * sizeof(float) + sizeof(cl_ulong));
   return 0;
 }
 
@@ -448,8 +692,8 @@ int ibpt_device_trace(ibpt_device_t *d, const float *rays, const float *tmax, ui
   err |= clSetKernelArg(k, 4, sizeof(ua), &ua);
   err |= clSetKernelArg(k, 5, sizeof(cl_mem), &b_t);
   err |= clSetKernelArg(k, 6, sizeof(cl_mem), &b_p);
-  size_t gsize = global_size(n);
-  if (err == CL_SUCCESS) err = clEnqueueNDRangeKernel(d->queue, k, 1, NULL, &gsize, NULL, 0, NULL, NULL);
+  size_t ls = local_size(d, k), gsize = round_up(n, ls);
+  if (err == CL_SUCCESS) err = clEnqueueNDRangeKernel(d->queue, k, 1, NULL, &gsize, &ls, 0, NULL, NULL);
   if (err == CL_SUCCESS)
     err = clEnqueueReadBuffer(d->queue, b_t, CL_TRUE, 0, sizeof(float) * n, out_t, 0, NULL, NULL);
   if (err == CL_SUCCESS)

@@ -12,10 +12,11 @@
 
 #include "ibpt/device.h"
 
-/* Paths per launch: about a quarter of a second on a 2-core CPU and a few
- * milliseconds on a GPU; the launch is also the unit of progress and of the
- * time limit. */
-#define PATHS_PER_LAUNCH (1u << 18)
+/* Paths per chunk handed to a device (which cuts it into launches of its
+ * own size, summing on the device): about half a second on a 2-core CPU;
+ * the chunk is the unit of progress, of the host merge and of the time
+ * limit. */
+#define PATHS_PER_LAUNCH (1u << 19)
 
 typedef struct {
   pthread_mutex_t lock;
@@ -149,7 +150,8 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   st.max_depth = opts->max_depth ? opts->max_depth : h->max_depth;
   st.rr_depth = opts->rr_depth_override != UINT32_MAX ? opts->rr_depth_override : h->rr_depth;
   size_t pixels = (size_t)st.width * st.height;
-  st.launch_spp = (uint32_t)((PATHS_PER_LAUNCH + pixels - 1) / pixels);
+  st.launch_spp = opts->chunk_spp ? opts->chunk_spp
+                                  : (uint32_t)((PATHS_PER_LAUNCH + pixels - 1) / pixels);
   st.target = opts->spp ? opts->spp : UINT64_MAX;
   st.use[IBPT_TECH_PT] = opts->technique != IBPT_RENDER_LT;
   st.use[IBPT_TECH_LT] = opts->technique != IBPT_RENDER_PT;

@@ -13,50 +13,100 @@ IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 48, params_layout);
 IBPT_STATIC_ASSERT(sizeof(vec3) == 12, vec3_layout);
 
 /*
- * PT pass: work-item i renders pixel i for samples sample_begin ..
- * sample_begin + sample_count - 1 and writes the unnormalised sum of their
- * radiance to out[i].xyz; out[i].w counts samples dropped as non-finite.
- * stats[i] receives the number of rays it traced.
+ * Work of a launch, not tied to pixels. An assignment (sample_begin,
+ * sample_count) is cut into `lanes` x W*H slots: slot = lane * W*H +
+ * pixel (or light-path index) takes the assignment's samples s with
+ * s % lanes == lane, `steps` of them per launch starting at step `first`
+ * (sample s = lane + lanes * step). A slot's sums live in acc[slot] on the
+ * device for the whole assignment and ibpt_lane_reduce adds the lanes up
+ * once at its end, so a sample's value depends only on its global index
+ * and the image only on rounding, not on the launch size.
  */
-__kernel void ibpt_pt_pass(__global const uchar *blob, ibpt_pass_params_t pp,
-                           __global float4 *out, __global uint *stats) {
-  ibpt_u32 pixel = (ibpt_u32)get_global_id(0);
-  if (pixel >= pp.width * pp.height) return;
+IBPT_DEVICE int slot_of(const ibpt_pass_params_t *pp, ibpt_u32 lanes, ibpt_u32 *lane,
+                        ibpt_u32 *pixel) {
+  ibpt_u32 pixels = pp->width * pp->height;
+  ibpt_u32 slot = (ibpt_u32)get_global_id(0);
+  if (slot >= lanes * pixels) return 0;
+  *lane = slot / pixels;
+  *pixel = slot - *lane * pixels;
+  return 1;
+}
+
+/*
+ * PT pass: slot (lane, pixel) renders its samples of this launch and adds
+ * their radiance to acc[slot].xyz; acc[slot].w counts samples dropped as
+ * non-finite, stats[slot] the rays traced. The host zeroes both at the
+ * start of an assignment.
+ */
+__kernel void ibpt_pt_pass(__global const uchar *restrict blob, ibpt_pass_params_t pp,
+                           ibpt_u32 lanes, ibpt_u32 first, ibpt_u32 steps,
+                           __global float4 *restrict acc, __global ulong *restrict stats) {
+  ibpt_u32 lane, pixel;
+  if (!slot_of(&pp, lanes, &lane, &pixel)) return;
+  ibpt_u32 slot = (ibpt_u32)get_global_id(0);
   scene_t sc = scene_view(blob);
   camera_t cam = camera_load(&sc);
   vec3 sum = v3_splat(0.0f);
   float dropped = 0.0f;
   ibpt_u32 nrays = 0;
-  for (ibpt_u32 i = 0; i < pp.sample_count; i++) {
-    rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, pp.sample_begin + i, pixel);
+  for (ibpt_u32 j = first; j < first + steps; j++) {
+    ibpt_u32 s = lane + lanes * j;
+    if (s >= pp.sample_count) break;
+    rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, pp.sample_begin + s, pixel);
     vec3 l = pt_trace_path(&sc, &cam, &pp, pixel, &rng, &nrays);
     if (isfinite(l.x) && isfinite(l.y) && isfinite(l.z))
       sum = v3_add(sum, l);
     else
       dropped += 1.0f;
   }
-  out[pixel] = (float4)(sum.x, sum.y, sum.z, dropped);
-  stats[pixel] = nrays;
+  acc[slot] += (float4)(sum.x, sum.y, sum.z, dropped);
+  stats[slot] += nrays;
 }
 
 /*
- * LT pass: work-item i traces light path i of each pass sample_begin ..
- * sample_begin + sample_count - 1 (a pass is W*H light paths) and splats
- * into `film`, which the host zeroes before the launch. stats[i]
- * receives the number of rays it traced.
+ * LT pass: slot (lane, index) traces light path `index` of its passes of
+ * this launch (a pass is W*H light paths) and splats into `film`, which
+ * the host zeroes at the start of an assignment; stats[slot] adds the
+ * rays traced.
  */
-__kernel void ibpt_lt_pass(__global const uchar *blob, ibpt_pass_params_t pp,
-                           __global float *film, __global uint *stats) {
-  ibpt_u32 index = (ibpt_u32)get_global_id(0);
-  if (index >= pp.width * pp.height) return;
+__kernel void ibpt_lt_pass(__global const uchar *restrict blob, ibpt_pass_params_t pp,
+                           ibpt_u32 lanes, ibpt_u32 first, ibpt_u32 steps,
+                           __global float *restrict film, __global ulong *restrict stats) {
+  ibpt_u32 lane, index;
+  if (!slot_of(&pp, lanes, &lane, &index)) return;
+  ibpt_u32 slot = (ibpt_u32)get_global_id(0);
   scene_t sc = scene_view(blob);
   camera_t cam = camera_load(&sc);
   ibpt_u32 nrays = 0;
-  for (ibpt_u32 i = 0; i < pp.sample_count; i++) {
-    rng_t rng = rng_init(pp.seed, IBPT_TECH_LT, pp.sample_begin + i, index);
+  for (ibpt_u32 j = first; j < first + steps; j++) {
+    ibpt_u32 s = lane + lanes * j;
+    if (s >= pp.sample_count) break;
+    rng_t rng = rng_init(pp.seed, IBPT_TECH_LT, pp.sample_begin + s, index);
     lt_trace_path(&sc, &cam, &pp, &rng, film, &nrays);
   }
-  stats[index] = nrays;
+  stats[slot] += nrays;
+}
+
+/*
+ * End of an assignment: work-item p adds the lanes of pixel p in lane
+ * order (a fixed order, so the same configuration gives the same bits):
+ * with acc non-zero (PT) out[p] = sum of acc[lane * pixels + p]; rays[p]
+ * = sum of stats[lane * pixels + p] for both passes.
+ */
+__kernel void ibpt_lane_reduce(__global const float4 *restrict acc,
+                               __global const ulong *restrict stats, ibpt_u32 lanes,
+                               ibpt_u32 pixels, ibpt_u32 has_acc, __global float4 *restrict out,
+                               __global ulong *restrict rays) {
+  ibpt_u32 p = (ibpt_u32)get_global_id(0);
+  if (p >= pixels) return;
+  float4 sum = (float4)(0.0f);
+  ulong n = 0;
+  for (ibpt_u32 l = 0; l < lanes; l++) {
+    if (has_acc) sum += acc[(size_t)l * pixels + p];
+    n += stats[(size_t)l * pixels + p];
+  }
+  if (has_acc) out[p] = sum;
+  rays[p] = n;
 }
 
 /*

@@ -5,7 +5,11 @@
  *    independent seeds);
  *  - the same seed on the same devices gives the same image, bit for bit;
  *  - one device and two devices give the same image (the RNG is keyed by
- *    sample index, so only the merge order differs).
+ *    sample index, so only the merge order differs);
+ *  - launch sizes (work-items per launch, hence lanes per pixel and
+ *    samples per work-item) and chunking across devices change the image
+ *    only by float rounding, and a repeated configuration gives the same
+ *    bits (test_launch_size_independence).
  */
 #include <stdlib.h>
 
@@ -251,12 +255,114 @@ static void test_determinism(ibpt_device_t **devs, int ndev) {
   free(blob.base);
 }
 
+/* Per-pixel tolerance of test_launch_size_independence, relative to the
+ * pixel's sum plus 1% of the image's largest (so nearly black pixels are
+ * not judged on their own ulps): two groupings of the same non-negative
+ * float samples differ by at most about (terms added in float) * 2^-24
+ * of the sum. PT adds 32 samples per pixel in float on the device (1e-5
+ * is ~170 ulps; measured 3e-7); an LT pixel adds many more splats with
+ * float atomics in any order (1e-4; measured 3e-6). */
+#define LAUNCH_TOL_PT 1e-5
+#define LAUNCH_TOL_LT 1e-4
+
+static double max_pixel_diff(const double *a, const double *b, size_t n, double *peak) {
+  double m = 0, top = 0;
+  for (size_t i = 0; i < n; i++) top = fmax(top, fabs(a[i]));
+  for (size_t i = 0; i < n; i++) {
+    double d = fabs(a[i] - b[i]) / (fabs(a[i]) + 1e-2 * top);
+    if (d > m) m = d;
+  }
+  *peak = top;
+  return m;
+}
+
+/* Renders with the given launch size on every device (0: the default)
+ * and chunk (samples per pixel a device takes at a time). */
+static void render_shaped(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                          ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
+                          ibpt_render_result_t *r) {
+  for (int i = 0; i < ndev; i++) ibpt_device_set_launch_items(devs[i], items);
+  ibpt_render_opts_t o = {0};
+  o.technique = tech;
+  o.spp = 32;
+  o.seed = 11;
+  o.rr_depth_override = UINT32_MAX;
+  o.chunk_spp = chunk;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob->base, blob->len, &o, r, &diag), 0);
+  ASSERT_EQ_INT(r->spp_pt, tech == IBPT_RENDER_LT ? 0 : 32);
+  ASSERT_EQ_INT(r->spp_lt, tech == IBPT_RENDER_PT ? 0 : 32);
+  for (int i = 0; i < ndev; i++) ibpt_device_set_launch_items(devs[i], 0);
+}
+
+static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 32, 32, &blob), 0);
+  /* Launch sizes: one lane per pixel; 5 lanes (a stride that does not
+   * divide the 32 samples); 32 lanes (one sample per work-item, the same
+   * float order as one lane); fewer items asked than pixels (one lane).
+   * With chunk 0 one device takes everything; with
+   * chunks of 8 samples the two devices share the samples. */
+  struct {
+    uint32_t items, chunk;
+    int devs;
+  } shapes[] = {{1024, 0, 1}, {5 * 1024, 0, 1}, {32 * 1024, 0, 1}, {300, 0, 1}, {3 * 1024, 8, 2}};
+  const ibpt_render_technique_t techs[2] = {IBPT_RENDER_PT, IBPT_RENDER_LT};
+  for (int t = 0; t < 2; t++) {
+    ibpt_render_result_t base, again;
+    render_shaped(devs, 1, &blob, techs[t], shapes[0].items, 0, &base);
+    uint32_t lanes, steps;
+    ibpt_device_launch_shape(devs[0], 32 * 32, 32, &lanes, &steps);
+    size_t n = (size_t)base.width * base.height * 3;
+    const double *bs = t == 0 ? base.pt_sum : base.lt_sum;
+    for (size_t k = 1; k < sizeof(shapes) / sizeof(shapes[0]); k++) {
+      if (shapes[k].devs > ndev) continue;
+      ibpt_render_result_t r;
+      render_shaped(devs, shapes[k].devs, &blob, techs[t], shapes[k].items, shapes[k].chunk, &r);
+      ibpt_device_set_launch_items(devs[0], shapes[k].items);
+      ibpt_device_launch_shape(devs[0], 32 * 32, shapes[k].chunk ? shapes[k].chunk : 32, &lanes,
+                               &steps);
+      ibpt_device_set_launch_items(devs[0], 0);
+      double peak;
+      double d = max_pixel_diff(bs, t == 0 ? r.pt_sum : r.lt_sum, n, &peak);
+      printf("launch size %s: %u items (%u lanes), chunk %u, %d device(s): largest pixel "
+             "difference %.3g of the pixel\n", t == 0 ? "pt" : "lt", shapes[k].items, lanes,
+             shapes[k].chunk, shapes[k].devs, d);
+      ASSERT(peak > 0);
+      ASSERT(d < (t == 0 ? LAUNCH_TOL_PT : LAUNCH_TOL_LT));
+      /* Lanes really changed the grouping somewhere (else the test
+       * proves nothing): the sums are not all the same bits. */
+      if (k == 1 && t == 0) ASSERT(memcmp(bs, r.pt_sum, n * sizeof(double)) != 0);
+      ibpt_render_result_free(&r);
+    }
+    ibpt_render_result_free(&base);
+    /* The same configuration twice: the same bits for PT (fixed lane
+     * order, no atomics); LT splats with float atomics, whose order the
+     * device's threads decide, so rounding only. */
+    render_shaped(devs, 1, &blob, techs[t], shapes[2].items, 0, &base);
+    render_shaped(devs, 1, &blob, techs[t], shapes[2].items, 0, &again);
+    if (t == 0) {
+      ASSERT(memcmp(base.pt_sum, again.pt_sum, n * sizeof(double)) == 0);
+      printf("launch size pt: the same configuration gives the same bits\n");
+    } else {
+      double peak;
+      ASSERT(max_pixel_diff(base.lt_sum, again.lt_sum, n, &peak) < LAUNCH_TOL_LT);
+    }
+    ibpt_render_result_free(&base);
+    ibpt_render_result_free(&again);
+  }
+  free(blob.base);
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
   ibpt_device_t *devs[2];
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
   test_determinism(devs, ndev);
+  test_launch_size_independence(devs, ndev);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 16, 0.05);

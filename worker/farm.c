@@ -20,8 +20,6 @@
 #include "ibpt/protocol.h"
 #include "ibpt/device.h"
 
-/* Paths per kernel launch within an assignment (as in local_render.c). */
-#define LAUNCH_PATHS (1u << 18)
 /* Scenes kept in memory; the oldest is forgotten beyond this. */
 #define SCENE_CACHE 8
 #define BACKOFF_MIN_MS 250
@@ -252,55 +250,53 @@ static void *packer_main(void *arg) {
   return NULL;
 }
 
-/* Renders one assignment; returns 0, 1 if it was cancelled, or an error. */
+/* The device's cancel hook: stop between launches when the assignment
+ * was taken back or the worker quits. */
+static int assignment_cancelled(void *user) {
+  dev_slot_t *s = user;
+  pthread_mutex_lock(&s->f->lock);
+  int stop = s->abort || s->f->quit;
+  pthread_mutex_unlock(&s->f->lock);
+  return stop;
+}
+
+/* Renders one assignment; returns 0, 1 if it was cancelled, or an error.
+ * The device runs it whole (its own launches, sums kept on the device,
+ * one readback); only the cancel hook runs between launches. */
 static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *out_rgb,
                              uint64_t *rays, ibpt_diag_t *diag) {
-  farm_t *f = s->f;
   size_t pixels = (size_t)a->width * a->height;
   float *film = malloc(pixels * 4 * sizeof(float));
-  double *acc = calloc(pixels * 3, sizeof(double));
-  if (!film || !acc) {
-    free(film);
-    free(acc);
-    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the film");
-  }
-  uint32_t per_launch = (uint32_t)((LAUNCH_PATHS + pixels - 1) / pixels);
-  int rc = 0;
+  if (!film) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the film");
   *rays = 0;
-  for (uint32_t done = 0; done < a->sample_count && rc == 0;) {
-    pthread_mutex_lock(&f->lock);
-    int cancelled = s->abort || f->quit;
-    pthread_mutex_unlock(&f->lock);
-    if (cancelled) {
-      rc = 1;
-      break;
-    }
-    ibpt_pass_params_t pp;
-    memset(&pp, 0, sizeof(pp));
-    pp.seed = a->seed;
-    pp.sample_begin = a->sample_begin + done;
-    pp.sample_count = a->sample_count - done < per_launch ? a->sample_count - done : per_launch;
-    pp.width = a->width;
-    pp.height = a->height;
-    pp.max_depth = a->max_depth;
-    pp.rr_depth = a->rr_depth;
-    pp.n_pt = a->n_pt;
-    pp.n_lt = a->n_lt;
-    uint64_t r = 0;
-    if (s->f->opt->fail_device == s->index)
-      rc = ibpt_diag_set(diag, IBPT_ECL, "injected fault (IBPT_FAULT_DEVICE=%d): kernel launch failed", s->index);
-    else
-      rc = ibpt_device_run_pass(s->dev, a->technique, &pp, film, &r, diag);
-    if (rc) break;
-    *rays += r;
-    for (size_t i = 0; i < pixels; i++)
-      for (int c = 0; c < 3; c++) acc[3 * i + c] += film[4 * i + c];
-    done += pp.sample_count;
+  if (assignment_cancelled(s)) {
+    free(film);
+    return 1;
+  }
+  ibpt_pass_params_t pp;
+  memset(&pp, 0, sizeof(pp));
+  pp.seed = a->seed;
+  pp.sample_begin = a->sample_begin;
+  pp.sample_count = a->sample_count;
+  pp.width = a->width;
+  pp.height = a->height;
+  pp.max_depth = a->max_depth;
+  pp.rr_depth = a->rr_depth;
+  pp.n_pt = a->n_pt;
+  pp.n_lt = a->n_lt;
+  int rc;
+  if (s->f->opt->fail_device == s->index) {
+    rc = ibpt_diag_set(diag, IBPT_ECL, "injected fault (IBPT_FAULT_DEVICE=%d): kernel launch failed", s->index);
+  } else {
+    ibpt_device_set_cancel(s->dev, assignment_cancelled, s);
+    rc = ibpt_device_run_pass(s->dev, a->technique, &pp, film, rays, diag);
+    ibpt_device_set_cancel(s->dev, NULL, NULL);
+    if (rc == IBPT_EINTR) rc = 1;
   }
   if (rc == 0)
-    for (size_t i = 0; i < pixels * 3; i++) out_rgb[i] = (float)acc[i];
+    for (size_t i = 0; i < pixels; i++)
+      for (int c = 0; c < 3; c++) out_rgb[3 * i + c] = film[4 * i + c];
   free(film);
-  free(acc);
   return rc;
 }
 

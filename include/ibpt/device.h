@@ -58,15 +58,48 @@ int ibpt_device_set_scene(ibpt_device_t *dev, const void *blob, size_t len,
                           ibpt_diag_t *diag);
 
 /*
- * Runs one launch of pass `technique` (IBPT_TECH_PT or IBPT_TECH_LT) with
- * `params` and blocks until its film is read back into `out` (width *
- * height * 4 floats: unnormalised R, G, B sums and a count of samples
- * dropped as non-finite). The film is written afresh by each launch.
- * `*rays` receives the number of rays the launch traced.
+ * Runs samples sample_begin .. sample_begin + sample_count - 1 of pass
+ * `technique` (IBPT_TECH_PT or IBPT_TECH_LT; per pixel for PT, light
+ * passes of W*H paths for LT) and blocks until their sums are read back
+ * into `out` (width * height * 4 floats: unnormalised R, G, B sums and a
+ * count of samples dropped as non-finite). The device cuts the work into
+ * launches of about ibpt_device_launch_items() work-items whatever the
+ * film size, keeps the sums on the device for the whole call and reads
+ * them back once; a sample's value depends only on its global index, so
+ * `out` depends on the launch size only through float rounding, and is
+ * the same bits for the same launch size. `*rays` receives the number of
+ * rays traced. Returns IBPT_EINTR when the cancel hook (see
+ * ibpt_device_set_cancel) said stop between two launches.
  */
 int ibpt_device_run_pass(ibpt_device_t *dev, uint32_t technique,
                          const ibpt_pass_params_t *params, float *out,
                          uint64_t *rays, ibpt_diag_t *diag);
+
+/*
+ * Work-items per launch: by default the compute units times a per-kind
+ * target (2048 on a GPU, 1024 on a CPU), or $IBPT_LAUNCH_ITEMS; `items`
+ * 0 restores the default. At most 2^20 (the slot buffers' cap).
+ */
+void ibpt_device_set_launch_items(ibpt_device_t *dev, uint32_t items);
+uint32_t ibpt_device_launch_items(const ibpt_device_t *dev);
+
+/*
+ * How ibpt_device_run_pass cuts `samples` samples of a `pixels` film:
+ * `lanes` work-items per pixel (1 .. samples, about launch_items /
+ * pixels) and `steps` samples per work-item and launch.
+ */
+void ibpt_device_launch_shape(const ibpt_device_t *dev, uint32_t pixels, uint32_t samples,
+                              uint32_t *lanes, uint32_t *steps);
+
+/*
+ * A hook ibpt_device_run_pass calls (from its own thread) before each
+ * launch; a non-zero return stops the call with IBPT_EINTR. NULL clears.
+ */
+void ibpt_device_set_cancel(ibpt_device_t *dev, int (*fn)(void *), void *user);
+
+/* Seconds the device spent running pass kernels since it was opened
+ * (event profiling): the kernel-busy time of the render benchmark. */
+double ibpt_device_busy_seconds(const ibpt_device_t *dev);
 
 /*
  * Test hook: traces `n` rays (6 floats each: origin, direction) against
@@ -116,6 +149,7 @@ typedef struct {
   void (*on_progress)(void *user, const ibpt_render_progress_t *p);
   void *user;
   volatile int *cancel; /* optional: render stops when *cancel != 0 */
+  uint32_t chunk_spp; /* samples per pixel a device takes at a time; 0: ~2^19 paths */
 } ibpt_render_opts_t;
 
 typedef struct {
