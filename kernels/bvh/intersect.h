@@ -86,9 +86,14 @@ IBPT_DEVICE float safe_inv(float x) {
 IBPT_DEVICE void intersect_box4(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, vec3 inv_d, float tmin,
                                 float tmax, float t[4]) {
 #ifdef IBPT_KERNEL_CODE
-  float4 tx1 = (vload4(0, n->bmin_x) - o.x) * inv_d.x, tx2 = (vload4(0, n->bmax_x) - o.x) * inv_d.x;
-  float4 ty1 = (vload4(0, n->bmin_y) - o.y) * inv_d.y, ty2 = (vload4(0, n->bmax_y) - o.y) * inv_d.y;
-  float4 tz1 = (vload4(0, n->bmin_z) - o.z) * inv_d.z, tz2 = (vload4(0, n->bmax_z) - o.z) * inv_d.z;
+  /* Six 16-byte loads: the node section is 16-byte aligned in every blob
+   * (scene/compile.c lays it out so, ibpt_scene_validate rejects any
+   * other), and a node is 128 bytes, so each float4 is aligned. vload4 on
+   * the float arrays (alignment 4) became four scalar loads on GPUs. */
+  IBPT_GLOBAL const float4 *q = (IBPT_GLOBAL const float4 *)n;
+  float4 tx1 = (q[0] - o.x) * inv_d.x, tx2 = (q[3] - o.x) * inv_d.x;
+  float4 ty1 = (q[1] - o.y) * inv_d.y, ty2 = (q[4] - o.y) * inv_d.y;
+  float4 tz1 = (q[2] - o.z) * inv_d.z, tz2 = (q[5] - o.z) * inv_d.z;
   float4 t0 = max(max(min(tx1, tx2), min(ty1, ty2)), max(min(tz1, tz2), (float4)(tmin)));
   float4 t1 = min(min(max(tx1, tx2), max(ty1, ty2)), min(max(tz1, tz2), (float4)(tmax)));
   /* Widen by a few ulps so that rays grazing a flat box are not lost. */
@@ -105,6 +110,21 @@ IBPT_DEVICE void intersect_box4(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, ve
     float t0 = bvh_max(bvh_max(bvh_min(tx1, tx2), bvh_min(ty1, ty2)), bvh_max(bvh_min(tz1, tz2), tmin));
     float t1 = bvh_min(bvh_min(bvh_max(tx1, tx2), bvh_max(ty1, ty2)), bvh_min(bvh_max(tz1, tz2), tmax));
     t[i] = t0 <= t1 * 1.00000024f ? t0 : 3.0e38f;
+  }
+#endif
+}
+
+/* A node's child references and counts, as two 16-byte loads on the
+ * device (aligned as in intersect_box4). */
+IBPT_DEVICE void node_links(IBPT_GLOBAL const ibpt_bvh_node_t *n, ibpt_u32 child[4],
+                            ibpt_u32 count[4]) {
+#ifdef IBPT_KERNEL_CODE
+  vstore4(((IBPT_GLOBAL const uint4 *)n)[6], 0, child);
+  vstore4(((IBPT_GLOBAL const uint4 *)n)[7], 0, count);
+#else
+  for (int i = 0; i < 4; i++) {
+    child[i] = n->child[i];
+    count[i] = n->count[i];
   }
 #endif
 }
@@ -153,15 +173,17 @@ IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tm
     IBPT_GLOBAL const ibpt_bvh_node_t *n = &sc->nodes[node];
     float t[4];
     intersect_box4(n, r.o, inv_d, tmin, hit->t, t);
+    ibpt_u32 child[4], count[4];
+    node_links(n, child, count);
     ibpt_u32 kid[4];
     float kt[4];
     int nk = 0;
     for (int i = 0; i < 4; i++) {
-      ibpt_u32 c = n->child[i];
+      ibpt_u32 c = child[i];
       /* Empty slots: their inverted boxes do not fail the slab test. */
       if (c == IBPT_NO_INDEX || t[i] > 1e38f || t[i] > hit->t) continue;
-      if (n->count[i] > 0) {
-        if (intersect_leaf(sc, r, tmin, c, n->count[i], any_hit, hit) && any_hit) return 1;
+      if (count[i] > 0) {
+        if (intersect_leaf(sc, r, tmin, c, count[i], any_hit, hit) && any_hit) return 1;
         continue;
       }
       /* Insert by entry distance, nearest first. */
