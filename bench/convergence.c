@@ -26,11 +26,14 @@ typedef struct {
   double all, caustic, other;
 } mse_t;
 
+/* IBPT runs with --ratio auto (ibpt-render's default) unless
+ * $IBPT_RATIO is 1:1; the reference always at 1:1, reproducible. */
 static int render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob, ibpt_render_technique_t tech,
-                  uint32_t spp, uint32_t seed, ibpt_render_result_t *r) {
+                  uint32_t spp, uint32_t seed, int ratio_auto, ibpt_render_result_t *r) {
   ibpt_render_opts_t o;
   memset(&o, 0, sizeof(o));
   o.technique = tech;
+  o.ratio_auto = ratio_auto;
   o.spp = spp;
   o.seed = seed;
   o.rr_depth_override = UINT32_MAX;
@@ -99,7 +102,7 @@ int main(int argc, char **argv) {
   if (f) fclose(f);
   if (!have) {
     ibpt_render_result_t r;
-    if (render(devs, nopen, &blob, IBPT_RENDER_IBPT, ref_spp, 987654, &r)) return 1;
+    if (render(devs, nopen, &blob, IBPT_RENDER_IBPT, ref_spp, 987654, 0, &r)) return 1;
     ibpt_render_result_image(&r, ref, NULL, ref_lt);
     printf("reference rendered in %.1f s\n", r.seconds);
     ibpt_render_result_free(&r);
@@ -144,7 +147,12 @@ int main(int argc, char **argv) {
     for (int t = 0; t < 2; t++) {
       ibpt_render_result_t r;
       ibpt_render_technique_t tech = t == 0 ? IBPT_RENDER_PT : IBPT_RENDER_IBPT;
-      if (render(devs, nopen, &blob, tech, spp, 1000 + 10 * k + (uint32_t)t, &r)) return 1;
+      const char *ratio = getenv("IBPT_RATIO");
+      int ratio_auto = t == 1 && !(ratio && !strcmp(ratio, "1:1"));
+      if (render(devs, nopen, &blob, tech, spp, 1000 + 10 * k + (uint32_t)t, ratio_auto, &r)) return 1;
+      if (t == 1)
+        printf("<!-- ibpt %u spp: PT %llu + LT %llu passes, PT time share %.2f -->\n", spp,
+               (unsigned long long)r.spp_pt, (unsigned long long)r.spp_lt, r.share_pt);
       ibpt_render_result_image(&r, img, NULL, NULL);
       m[t] = error_of(img, ref, mask, npix);
       secs[t] = r.seconds;

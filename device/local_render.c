@@ -5,6 +5,7 @@
  * sample's value depends only on its index, the image does not depend on
  * which device rendered which launch.
  */
+#include <math.h>
 #include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
@@ -17,6 +18,9 @@
  * the chunk is the unit of progress, of the host merge and of the time
  * limit. */
 #define PATHS_PER_LAUNCH (1u << 19)
+/* Chunks a small sample-limited render is cut into at least: enough for
+ * 2-4 devices to share it. */
+#define MIN_CHUNKS 4u
 
 typedef struct {
   pthread_mutex_t lock;
@@ -25,7 +29,15 @@ typedef struct {
   uint32_t launch_spp;          /* samples per launch */
   uint64_t next[2];             /* next global sample index to hand out */
   uint64_t target;              /* per technique; UINT64_MAX for none */
+  uint64_t total_cap;           /* both techniques together; UINT64_MAX for none */
   int use[2];                   /* which techniques this render uses */
+  /* --ratio auto (see ratio_update): per technique, merged chunks, their
+   * device seconds, and per pixel the sum over chunks of (chunk's
+   * luminance sum)^2 / (chunk's count); the share of time PT gets. */
+  uint64_t chunks[2];
+  double chunk_seconds[2];
+  double *lum_sq[2];
+  double share_pt;
   double start, deadline;
   ibpt_render_result_t *result;
   int error;
@@ -43,20 +55,40 @@ static double now_seconds(void) {
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* Device seconds per sample pass of technique t so far (1 before any). */
+static double cost_per_sample(const render_state_t *st, int t) {
+  uint64_t n = t == IBPT_TECH_PT ? st->result->spp_pt : st->result->spp_lt;
+  return n && st->chunk_seconds[t] > 0 ? st->chunk_seconds[t] / (double)n : 1.0;
+}
+
+/* The scheduling key of technique t: the samples handed out, or with
+ * --ratio auto the device time they cost over the technique's share. */
+static double launch_key(const render_state_t *st, int t) {
+  if (!st->opts->ratio_auto) return (double)st->next[t];
+  double share = t == IBPT_TECH_PT ? st->share_pt : 1.0 - st->share_pt;
+  return (double)st->next[t] * cost_per_sample(st, t) / share;
+}
+
 /* Picks the next launch under the lock: the used technique that is behind
- * (PT on a tie), so the PT:LT counts stay at 1:1. Returns 0 when done. */
+ * (PT on a tie), so the PT:LT counts stay at 1:1, or with --ratio auto
+ * their device times at share_pt : 1 - share_pt. Returns 0 when done. */
 static int next_launch(render_state_t *st, uint32_t *tech, uint32_t *begin, uint32_t *count) {
   if (st->error) return 0;
   if (st->opts->cancel && *st->opts->cancel) return 0;
   if (st->deadline > 0 && now_seconds() >= st->deadline) return 0;
+  /* With --ratio auto, spp N is 2N sample passes in all, split by the
+   * rule (see ratio_update). */
+  if (st->total_cap != UINT64_MAX && st->next[0] + st->next[1] >= st->total_cap) return 0;
   int pick = -1;
   for (int t = 0; t < 2; t++) {
     if (!st->use[t] || st->next[t] >= st->target) continue;
-    if (pick < 0 || st->next[t] < st->next[pick]) pick = t;
+    if (pick < 0 || launch_key(st, t) < launch_key(st, pick)) pick = t;
   }
   if (pick < 0) return 0;
   uint64_t n = st->launch_spp;
   if (st->target - st->next[pick] < n) n = st->target - st->next[pick];
+  if (st->total_cap != UINT64_MAX && st->total_cap - st->next[0] - st->next[1] < n)
+    n = st->total_cap - st->next[0] - st->next[1];
   /* Global sample indices are 32-bit in the kernels. */
   if (st->next[pick] + n > UINT32_MAX) return 0;
   *tech = (uint32_t)pick;
@@ -64,6 +96,57 @@ static int next_launch(render_state_t *st, uint32_t *tech, uint32_t *begin, uint
   *count = (uint32_t)n;
   st->next[pick] += n;
   return 1;
+}
+
+/* Chunks of each technique merged before --ratio auto moves off 1:1: the
+ * variance comes from the spread between chunks, and fewer than this is
+ * too noisy to act on. */
+#define RATIO_MIN_CHUNKS 3
+/* The auto share of PT time stays in [0.1, 0.9]: a technique is never
+ * starved, whatever a noisy estimate says. */
+#define RATIO_SHARE_MIN 0.1
+
+/*
+ * --ratio auto, under the lock after a merge of `count` samples of
+ * technique t whose luminance sums per pixel are in `film` (4 floats per
+ * pixel). Each technique's per-sample variance V_t (summed over the
+ * pixels) comes from the spread of its chunks: sum_k n_k (e_k - e)^2 /
+ * (K - 1), with e_k a chunk's per-pixel mean. With c_t the device
+ * seconds per sample, the image variance V_pt / N_pt + V_lt / N_lt at a
+ * fixed total time is lowest when the techniques' times are in the
+ * ratio sqrt(V_pt c_pt) : sqrt(V_lt c_lt) (Neyman allocation); that is
+ * share_pt. The MIS weights stay at n_pt = n_lt = 1 throughout, so every
+ * sample is an unbiased estimate of its technique's weighted part, and
+ * the count-aware merge (sum / count per technique) of any counts adds
+ * up to the image.
+ */
+static void ratio_update(render_state_t *st, int t, const float *film, uint32_t count,
+                         double seconds) {
+  size_t pixels = (size_t)st->width * st->height;
+  st->chunks[t]++;
+  st->chunk_seconds[t] += seconds;
+  if (!st->lum_sq[t]) return;
+  for (size_t i = 0; i < pixels; i++) {
+    double y = 0.2126 * film[4 * i] + 0.7152 * film[4 * i + 1] + 0.0722 * film[4 * i + 2];
+    st->lum_sq[t][i] += y * y / count;
+  }
+  if (st->chunks[0] < RATIO_MIN_CHUNKS || st->chunks[1] < RATIO_MIN_CHUNKS) return;
+  double sd[2];
+  for (int k = 0; k < 2; k++) {
+    const double *sum = k == IBPT_TECH_PT ? st->result->pt_sum : st->result->lt_sum;
+    double n = (double)(k == IBPT_TECH_PT ? st->result->spp_pt : st->result->spp_lt), v = 0;
+    for (size_t i = 0; i < pixels; i++) {
+      double y = 0.2126 * sum[3 * i] + 0.7152 * sum[3 * i + 1] + 0.0722 * sum[3 * i + 2];
+      v += st->lum_sq[k][i] - y * y / n;
+    }
+    v = v > 0 ? v / (double)(st->chunks[k] - 1) : 0;
+    sd[k] = sqrt(v * cost_per_sample(st, k));
+  }
+  if (sd[0] + sd[1] > 0) {
+    double share = sd[0] / (sd[0] + sd[1]);
+    st->share_pt = share < RATIO_SHARE_MIN ? RATIO_SHARE_MIN
+                   : share > 1 - RATIO_SHARE_MIN ? 1 - RATIO_SHARE_MIN : share;
+  }
 }
 
 static void *device_main(void *arg) {
@@ -95,7 +178,9 @@ static void *device_main(void *arg) {
     pp.max_depth = st->max_depth;
     pp.rr_depth = st->rr_depth;
     uint64_t rays = 0;
+    double t0 = now_seconds();
     int err = ibpt_device_run_pass(dt->dev, tech, &pp, film, &rays, &diag);
+    double took = now_seconds() - t0;
     pthread_mutex_lock(&st->lock);
     if (err) {
       if (!st->error) {
@@ -118,6 +203,7 @@ static void *device_main(void *arg) {
       r->spp_pt += count;
     else
       r->spp_lt += count;
+    if (st->opts->ratio_auto) ratio_update(st, (int)tech, film, count, took);
     r->seconds = now_seconds() - st->start;
     if (st->opts->on_progress) {
       ibpt_render_progress_t p;
@@ -153,6 +239,12 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   st.launch_spp = opts->chunk_spp ? opts->chunk_spp
                                   : (uint32_t)((PATHS_PER_LAUNCH + pixels - 1) / pixels);
   st.target = opts->spp ? opts->spp : UINT64_MAX;
+  st.total_cap = UINT64_MAX;
+  /* A sample-limited render of fewer than MIN_CHUNKS chunks is cut into
+   * that many, so that every device gets a share; the same cut for any
+   * number of devices, so that the image does not depend on it. */
+  if (!opts->chunk_spp && opts->spp && st.launch_spp * (uint64_t)MIN_CHUNKS > opts->spp)
+    st.launch_spp = (opts->spp + MIN_CHUNKS - 1) / MIN_CHUNKS;
   st.use[IBPT_TECH_PT] = opts->technique != IBPT_RENDER_LT;
   st.use[IBPT_TECH_LT] = opts->technique != IBPT_RENDER_PT;
   st.result = result;
@@ -160,9 +252,21 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   result->height = st.height;
   result->pt_sum = calloc(pixels * 3, sizeof(double));
   result->lt_sum = calloc(pixels * 3, sizeof(double));
+  st.share_pt = 0.5;
+  int auto_ratio = opts->ratio_auto && st.use[0] && st.use[1];
+  for (int t = 0; t < 2 && auto_ratio; t++) st.lum_sq[t] = calloc(pixels, sizeof(double));
+  if (auto_ratio && opts->spp) {
+    /* 2N passes in all; the share's clamp keeps either technique from
+     * taking nearly all of them. */
+    st.total_cap = 2 * (uint64_t)opts->spp;
+    st.target = st.total_cap;
+  }
   device_thread_t *dts = calloc((size_t)num_devs, sizeof(*dts));
   pthread_t *threads = calloc((size_t)num_devs, sizeof(*threads));
-  if (!result->pt_sum || !result->lt_sum || !dts || !threads) {
+  if (!result->pt_sum || !result->lt_sum || !dts || !threads ||
+      (auto_ratio && (!st.lum_sq[0] || !st.lum_sq[1]))) {
+    free(st.lum_sq[0]);
+    free(st.lum_sq[1]);
     free(dts);
     free(threads);
     ibpt_render_result_free(result);
@@ -171,6 +275,8 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   for (int i = 0; i < num_devs; i++) {
     int err = ibpt_device_set_scene(devs[i], blob, len, diag);
     if (err) {
+      free(st.lum_sq[0]);
+      free(st.lum_sq[1]);
       free(dts);
       free(threads);
       ibpt_render_result_free(result);
@@ -190,6 +296,9 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   for (int i = 0; i < started; i++) pthread_join(threads[i], NULL);
   pthread_mutex_destroy(&st.lock);
   result->seconds = now_seconds() - st.start;
+  result->share_pt = st.share_pt;
+  free(st.lum_sq[0]);
+  free(st.lum_sq[1]);
   free(dts);
   free(threads);
   if (started == 0 && !st.error)

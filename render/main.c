@@ -33,6 +33,8 @@ static void usage(FILE *f) {
           "  --spp N                  samples per pixel of each technique (default %d\n"
           "                           when no --time is given)\n"
           "  --time SECONDS           stop after this long (with --spp: whichever first)\n"
+          "  --ratio auto|1:1         ibpt: PT:LT split, auto (default) from measured cost\n"
+          "                           and variance (--spp N is then 2N passes in all)\n"
           "  --seed S                 job seed (default 1)\n"
           "  --devices all|LIST       devices to use, e.g. 0,2 (default all)\n"
           "  --width W --height H     override the film size\n"
@@ -106,6 +108,7 @@ static void on_progress(void *user, const ibpt_render_progress_t *p) {
 int main(int argc, char **argv) {
   const char *scene_path = NULL, *out_path = NULL, *png_path = NULL, *devices = "all";
   const char *tech_name = "ibpt";
+  const char *ratio_name = "auto";
   uint32_t spp = 0, seed = 1, width = 0, height = 0, max_depth = 0;
   double time_limit = 0, exposure = 0;
   int quiet = 0;
@@ -145,6 +148,8 @@ int main(int argc, char **argv) {
       png_path = v;
     else if (!strcmp(a, "--technique"))
       tech_name = v;
+    else if (!strcmp(a, "--ratio"))
+      ratio_name = v;
     else if (!strcmp(a, "--devices"))
       devices = v;
     else if (!strcmp(a, "--spp"))
@@ -190,6 +195,10 @@ int main(int argc, char **argv) {
     tech = IBPT_RENDER_IBPT;
   else {
     fprintf(stderr, "ibpt-render: --technique must be pt, lt or ibpt, not %s\n", tech_name);
+    return 2;
+  }
+  if (strcmp(ratio_name, "auto") != 0 && strcmp(ratio_name, "1:1") != 0) {
+    fprintf(stderr, "ibpt-render: --ratio must be auto or 1:1, not %s\n", ratio_name);
     return 2;
   }
   if (spp == 0 && time_limit == 0) spp = DEFAULT_SPP;
@@ -259,6 +268,7 @@ int main(int argc, char **argv) {
   ibpt_render_opts_t opts = {0};
   opts.technique = tech;
   opts.spp = spp;
+  opts.ratio_auto = tech == IBPT_RENDER_IBPT && !strcmp(ratio_name, "auto");
   opts.time_limit = time_limit;
   opts.seed = seed;
   opts.max_depth = max_depth;

@@ -303,16 +303,16 @@ static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
   /* Launch sizes: one lane per pixel; 5 lanes (a stride that does not
    * divide the 32 samples); 32 lanes (one sample per work-item, the same
    * float order as one lane); fewer items asked than pixels (one lane).
-   * With chunk 0 one device takes everything; with
-   * chunks of 8 samples the two devices share the samples. */
+   * With chunks of 32 one device takes everything; with chunks of 8 the
+   * two devices share the samples. */
   struct {
     uint32_t items, chunk;
     int devs;
-  } shapes[] = {{1024, 0, 1}, {5 * 1024, 0, 1}, {32 * 1024, 0, 1}, {300, 0, 1}, {3 * 1024, 8, 2}};
+  } shapes[] = {{1024, 32, 1}, {5 * 1024, 32, 1}, {32 * 1024, 32, 1}, {300, 32, 1}, {3 * 1024, 8, 2}};
   const ibpt_render_technique_t techs[2] = {IBPT_RENDER_PT, IBPT_RENDER_LT};
   for (int t = 0; t < 2; t++) {
     ibpt_render_result_t base, again;
-    render_shaped(devs, 1, &blob, techs[t], shapes[0].items, 0, &base);
+    render_shaped(devs, 1, &blob, techs[t], shapes[0].items, 32, &base);
     uint32_t lanes, steps;
     ibpt_device_launch_shape(devs[0], 32 * 32, 32, &lanes, &steps);
     size_t n = (size_t)base.width * base.height * 3;
@@ -322,8 +322,7 @@ static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
       ibpt_render_result_t r;
       render_shaped(devs, shapes[k].devs, &blob, techs[t], shapes[k].items, shapes[k].chunk, &r);
       ibpt_device_set_launch_items(devs[0], shapes[k].items);
-      ibpt_device_launch_shape(devs[0], 32 * 32, shapes[k].chunk ? shapes[k].chunk : 32, &lanes,
-                               &steps);
+      ibpt_device_launch_shape(devs[0], 32 * 32, shapes[k].chunk, &lanes, &steps);
       ibpt_device_set_launch_items(devs[0], 0);
       double peak;
       double d = max_pixel_diff(bs, t == 0 ? r.pt_sum : r.lt_sum, n, &peak);
@@ -341,8 +340,8 @@ static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
     /* The same configuration twice: the same bits for PT (fixed lane
      * order, no atomics); LT splats with float atomics, whose order the
      * device's threads decide, so rounding only. */
-    render_shaped(devs, 1, &blob, techs[t], shapes[2].items, 0, &base);
-    render_shaped(devs, 1, &blob, techs[t], shapes[2].items, 0, &again);
+    render_shaped(devs, 1, &blob, techs[t], shapes[2].items, 32, &base);
+    render_shaped(devs, 1, &blob, techs[t], shapes[2].items, 32, &again);
     if (t == 0) {
       ASSERT(memcmp(base.pt_sum, again.pt_sum, n * sizeof(double)) == 0);
       printf("launch size pt: the same configuration gives the same bits\n");
@@ -356,6 +355,59 @@ static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
   free(blob.base);
 }
 
+/* --ratio auto: the split follows the measured variance and cost, the MIS
+ * weights stay at 1:1, so the furnace is still 1 (within TOL_SE over
+ * BATCHES independent renders), every render spends exactly 2N passes,
+ * and the split moved off 1:1. */
+static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 32, 32, &blob), 0);
+  /* The reference: the same scene at 1:1, many samples. */
+  ibpt_render_result_t ref;
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, 2048, 77, &ref), 0);
+  size_t n = (size_t)ref.width * ref.height * 3;
+  float *img = malloc(n * sizeof(float));
+  ibpt_render_result_image(&ref, img, NULL, NULL);
+  double ref_mean = 0;
+  for (size_t i = 0; i < n; i++) ref_mean += img[i] / (double)n;
+  double batch[BATCHES], moved = 0;
+  for (int b = 0; b < BATCHES; b++) {
+    ibpt_render_opts_t o = {0};
+    o.technique = IBPT_RENDER_IBPT;
+    o.spp = 16;
+    o.seed = 3000 + (uint32_t)b;
+    o.rr_depth_override = UINT32_MAX;
+    o.chunk_spp = 1;
+    o.ratio_auto = 1;
+    ibpt_render_result_t r;
+    ibpt_diag_t diag = {{0}};
+    ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob.base, blob.len, &o, &r, &diag), 0);
+    ASSERT_EQ_INT(r.spp_pt + r.spp_lt, 32);
+    ASSERT(r.spp_pt >= 1 && r.spp_lt >= 1);
+    ASSERT(r.share_pt >= 0.1 && r.share_pt <= 0.9);
+    moved = fmax(moved, fabs(r.share_pt - 0.5));
+    ibpt_render_result_image(&r, img, NULL, NULL);
+    batch[b] = 0;
+    for (size_t i = 0; i < n; i++) batch[b] += img[i] / (double)n;
+    ibpt_render_result_free(&r);
+  }
+  double mean, se;
+  batch_stats(batch, BATCHES, 1, 0, &mean, &se);
+  /* The 1:1 reference has 2048 spp against 16: its own error is small
+   * next to se, but add it anyway (an eighth of a batch's, as spread). */
+  double z = (mean - ref_mean) / (se * sqrt(1.0 + 1.0 / 128));
+  printf("ratio auto: image mean %.5f +- %.5f against 1:1 %.5f (z = %.2f); split moved by up "
+         "to %.2f from 0.5\n", mean, se, ref_mean, z, moved);
+  ASSERT(fabs(z) <= TOL_SE);
+  ASSERT(se < 0.02 * ref_mean);
+  ASSERT(moved > 0.01);
+  free(img);
+  ibpt_render_result_free(&ref);
+  free(blob.base);
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
   ibpt_device_t *devs[2];
@@ -363,6 +415,7 @@ int main(void) {
   ASSERT(ndev >= 1);
   test_determinism(devs, ndev);
   test_launch_size_independence(devs, ndev);
+  test_ratio_auto_unbiased(devs, ndev);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 16, 0.05);

@@ -150,6 +150,11 @@ typedef struct {
   void *user;
   volatile int *cancel; /* optional: render stops when *cancel != 0 */
   uint32_t chunk_spp; /* samples per pixel a device takes at a time; 0: ~2^19 paths */
+  /* ibpt only: 0 keeps the PT:LT counts at 1:1; 1 (--ratio auto) gives
+   * each technique device time in proportion to sqrt(variance x cost)
+   * as measured while the render runs (README, ibpt-render --ratio); spp, when
+   * given, still caps each technique. */
+  int ratio_auto;
 } ibpt_render_opts_t;
 
 typedef struct {
@@ -160,6 +165,7 @@ typedef struct {
   uint64_t dropped; /* non-finite samples dropped */
   uint64_t rays;    /* rays traced, closest-hit and shadow */
   double seconds;
+  double share_pt;  /* share of device time given to PT at the end (0.5 at 1:1) */
 } ibpt_render_result_t;
 
 /*
