@@ -81,7 +81,8 @@ __kernel void ibpt_lt_pass(__global const uchar *restrict blob, ibpt_pass_params
   for (ibpt_u32 j = first; j < first + steps; j++) {
     ibpt_u32 s = lane + lanes * j;
     if (s >= pp.sample_count) break;
-    rng_t rng = rng_init(pp.seed, IBPT_TECH_LT, pp.sample_begin + s, index);
+    rng_t rng = rng_init_pass(pp.seed, IBPT_TECH_LT, pp.sample_begin + s, index,
+                              pp.width * pp.height);
     lt_trace_path(&sc, &cam, &pp, &rng, film, &nrays);
   }
   stats[slot] += nrays;

@@ -202,7 +202,8 @@ static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n
     rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, i / (pp.width * pp.height), pixel);
     pt_trace_path(&sc, &cam, &pp, pixel, &rng, &nrays);
     if (n_lt > 0) {
-      rng = rng_init(pp.seed, IBPT_TECH_LT, i / (pp.width * pp.height), pixel);
+      rng = rng_init_pass(pp.seed, IBPT_TECH_LT, i / (pp.width * pp.height), pixel,
+                          pp.width * pp.height);
       lt_trace_path(&sc, &cam, &pp, &rng, film, &nrays);
     }
   }
