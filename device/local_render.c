@@ -178,9 +178,11 @@ static void *device_main(void *arg) {
     pp.max_depth = st->max_depth;
     pp.rr_depth = st->rr_depth;
     uint64_t rays = 0;
-    double t0 = now_seconds();
+    /* The chunk's device time (event profiling), the cost --ratio auto
+     * weighs: host threads and the other devices do not inflate it. */
+    double t0 = ibpt_device_busy_seconds(dt->dev);
     int err = ibpt_device_run_pass(dt->dev, tech, &pp, film, &rays, &diag);
-    double took = now_seconds() - t0;
+    double took = ibpt_device_busy_seconds(dt->dev) - t0;
     pthread_mutex_lock(&st->lock);
     if (err) {
       if (!st->error) {

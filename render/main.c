@@ -331,6 +331,8 @@ int main(int argc, char **argv) {
            out_path, (unsigned long long)res.spp_pt, (unsigned long long)res.spp_lt, res.seconds,
            res.seconds > 0 ? paths / res.seconds : 0.0,
            res.seconds > 0 ? (double)res.rays / res.seconds : 0.0);
+  if ((!quiet || rc == 0) && opts.ratio_auto)
+    printf("ratio auto: PT got %.0f%% of the device time at the end\n", 100.0 * res.share_pt);
   if (res.dropped) fprintf(stderr, "warning: %llu non-finite samples dropped\n",
                            (unsigned long long)res.dropped);
   free(rgb);
