@@ -366,6 +366,10 @@ int main(int argc, char **argv) {
   uv_timer_init(d.loop, &d.tick);
   d.tick.data = &d;
   uv_timer_start(&d.tick, on_tick, DAEMON_TICK_MS, DAEMON_TICK_MS);
+  /* The tick measures loop stalls from the previous tick; the first one
+   * measures from here (a stall before it must count too). */
+  uv_update_time(d.loop);
+  d.last_tick_ms = uv_now(d.loop);
   uv_timer_init(d.loop, &d.checkpoint_timer);
   d.checkpoint_timer.data = &d;
   d.checkpoint_ms = (uint64_t)(checkpoint_s * 1000.0);

@@ -678,7 +678,7 @@ void workers_tick(daemon_t *d) {
   /* A late tick means the loop stalled (busy, or the process was stopped):
    * the peers' bytes of that time wait unread in their sockets, so the
    * lateness is not held against them (see the timeouts below). */
-  if (d->last_tick_ms && now - d->last_tick_ms > DAEMON_TICK_MS + DAEMON_STALL_MS)
+  if (now - d->last_tick_ms > DAEMON_TICK_MS + DAEMON_STALL_MS)
     d->loop_lag_ms += now - d->last_tick_ms - DAEMON_TICK_MS;
   d->last_tick_ms = now;
   for (worker_t *w = d->workers, *next; w; w = next) {
