@@ -26,7 +26,7 @@ static void on_signal(int sig) {
 
 static void usage(FILE *f) {
   fprintf(f,
-          "usage: ibpt-render SCENE.json --out IMAGE.exr [options]\n"
+          "usage: ibpt-render SCENE.json|MODEL.glb|MODEL.gltf --out IMAGE.exr [options]\n"
           "       ibpt-render --list-devices\n"
           "options:\n"
           "  --technique pt|lt|ibpt   light transport technique (default ibpt)\n"

@@ -424,6 +424,10 @@ int ibpt_scene_load_blob(const char *path, uint32_t width, uint32_t height, ibpt
   int err = ibpt_scene_load(path, &desc, diag);
   if (err) return err;
   if (name && name_len) snprintf(name, name_len, "%s", desc.name[0] ? desc.name : path);
+  /* The readers' warnings (a glTF feature that is not rendered, once each)
+   * go to stderr: the terminal of ibpt-render, the import.log of a job. */
+  for (const char *w = desc.warnings, *e; w && (e = strchr(w, '\n')) != NULL; w = e + 1)
+    fprintf(stderr, "warning: %.*s\n", (int)(e - w), w);
   err = ibpt_scene_compile(&desc, width, height, blob, diag);
   ibpt_scene_desc_free(&desc);
   return err;

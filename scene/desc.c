@@ -2,10 +2,14 @@
  * The scene description: growable arrays of world-space triangles and
  * spheres, capped at IBPT_SCENE_MAX_TRIANGLES and IBPT_SCENE_MAX_SPHERES.
  */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "ibpt/scene.h"
+#include "internal.h"
 
 /* First capacity of an array: small scenes (a Cornell box is 12 triangles
  * and two spheres) then need one allocation. */
@@ -42,6 +46,7 @@ void ibpt_scene_desc_free(ibpt_scene_desc_t *desc) {
   free(desc->spheres);
   free(desc->lights);
   free(desc->env.rgb);
+  free(desc->warnings);
   memset(desc, 0, sizeof(*desc));
 }
 
@@ -79,4 +84,44 @@ int ibpt_scene_desc_add_sphere(ibpt_scene_desc_t *desc,
   if (err) return err;
   desc->spheres[desc->num_spheres++] = *sphere;
   return 0;
+}
+
+/* Warnings kept per scene: a few hundred lines of text is plenty to name
+ * every unsupported feature once; more are dropped. */
+#define DESC_WARNINGS_MAX (64u << 10)
+
+/* Appends a warning line unless it is there already; see internal.h. */
+void ibpt_scene_desc_warn(ibpt_scene_desc_t *desc, const char *fmt, ...) {
+  char line[IBPT_WHY_MAX];
+  va_list ap;
+  va_start(ap, fmt);
+  int n = vsnprintf(line, sizeof(line) - 1, fmt, ap);
+  va_end(ap);
+  if (n < 0) return;
+  size_t len = strlen(line);
+  line[len++] = '\n';
+  line[len] = '\0';
+  if (desc->warnings != NULL) {
+    for (const char *p = desc->warnings; p < desc->warnings + desc->warnings_len;) {
+      const char *e = memchr(p, '\n', (size_t)(desc->warnings + desc->warnings_len - p));
+      if (e == NULL) break;
+      if ((size_t)(e - p + 1) == len && memcmp(p, line, len) == 0) return;
+      p = e + 1;
+    }
+  }
+  if (desc->warnings_len + len + 1 > DESC_WARNINGS_MAX) return;
+  char *w = realloc(desc->warnings, desc->warnings_len + len + 1);
+  if (w == NULL) return;
+  memcpy(w + desc->warnings_len, line, len + 1);
+  desc->warnings = w;
+  desc->warnings_len += len;
+}
+
+/* Spot cone from glTF's half-angles, as Blender imports them: spot_size =
+ * 2 outer, spot_blend = 1 - inner / outer, and Cycles smooths over
+ * (1 - cos(outer)) * spot_blend in cosine. */
+void ibpt_light_spot_cone(double outer_deg, double inner_deg, ibpt_desc_light_t *light) {
+  double co = cos(outer_deg * (3.14159265358979323846 / 180.0));
+  light->cos_outer = (float)co;
+  light->cos_blend = (float)((1.0 - co) * (1.0 - inner_deg / outer_deg));
 }

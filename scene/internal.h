@@ -81,4 +81,89 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
 int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_xform_t *xf, uint32_t material,
                           const float emission[3], int emissive, ibpt_scene_desc_t *desc, char *why);
 
+/* ---- Shared between the OBJ/PLY and the glTF readers (mesh.c) ---- */
+
+struct aiScene;
+struct aiMesh;
+
+/* One file that the in-memory file system serves to assimp: `name` is the
+ * exact name assimp asks for (a glTF buffer's URI), `data` is not owned. */
+typedef struct {
+  const char *name;
+  const char *data;
+  size_t len;
+} ibpt_memfile_t;
+
+/*
+ * Reads files[0] through assimp with an in-memory file system that serves
+ * the `count` files given and refuses every other name, checks the faces
+ * (ibpt_mesh_check_faces) and applies the post-processing `steps` (aiProcess_*
+ * flags, 0 for none). On success `*out` is the scene, which the caller
+ * releases with aiReleaseImport(); else returns IBPT_EPARSE or IBPT_ESCENE
+ * with a reason in `why` and `*out` is NULL.
+ */
+int ibpt_assimp_read(const ibpt_memfile_t *files, size_t count, unsigned steps, const struct aiScene **out,
+                     char *why);
+
+/*
+ * Checks every face of a scene read without post-processing: at least one
+ * corner, at most IBPT_MESH_POLYGON_MAX, every index in range. Returns 0,
+ * IBPT_EPARSE or IBPT_ESCENE with a reason.
+ */
+int ibpt_mesh_check_faces(const struct aiScene *scene, char *why);
+
+/*
+ * Appends the triangles of `mesh` transformed by `xf`, each a copy of
+ * `proto` (material, emission) with its vertices and shading normals, and
+ * counts them in `*added`; points, lines and zero-area triangles are
+ * skipped. Returns 0, IBPT_ETOOBIG (triangle cap), IBPT_ESCENE (a vertex
+ * not finite or out of range), IBPT_EPARSE or IBPT_ENOMEM with a reason.
+ */
+int ibpt_mesh_add_triangles(const struct aiMesh *mesh, const ibpt_xform_t *xf, const ibpt_desc_triangle_t *proto,
+                            ibpt_scene_desc_t *desc, uint32_t *added, char *why);
+
+/*
+ * Sets a spot light's cone from glTF's half-angles in degrees (0 <= inner
+ * < outer <= 90) as Blender's importer and Cycles do: see
+ * docs/scene-format.md.
+ */
+void ibpt_light_spot_cone(double outer_deg, double inner_deg, ibpt_desc_light_t *light);
+
+/* One entry of ibpt-scene/1's "import" list, for gltf.c. */
+typedef struct {
+  const ibpt_xform_t *xf; /* placement of the whole glTF scene */
+  const char *camera_name; /* the glTF camera to use, by name; or NULL */
+  long camera_index;       /* by index when camera_name is NULL; -1: none wanted */
+  int camera_default;      /* 1: the first camera, else a framing one */
+  double *aspect;          /* NULL, or receives the camera's aspectRatio (0: none given) */
+} ibpt_gltf_opts_t;
+
+/*
+ * Imports the glTF 2.0 file `file` (relative to `base_dir`, checked by the
+ * caller; .gltf with its buffers, or .glb) into `desc`: its materials
+ * (appended), the triangles of every primitive of every node of its scene
+ * (with the node transforms, then opts->xf), its KHR_lights_punctual
+ * lights (appended, photometric units converted). When a camera is asked
+ * for, it goes into `*camera` and `*has_camera` is set (a framing camera
+ * when the file has none and opts->camera_default). Warnings (each
+ * unsupported feature once) are appended to desc->warnings. Returns 0 or a
+ * negative code with "<file>: <part>: <reason>" in `why`.
+ */
+int ibpt_gltf_load(const char *base_dir, const char *file, const ibpt_gltf_opts_t *opts, ibpt_scene_desc_t *desc,
+                   ibpt_desc_camera_t *camera, int *has_camera, char *why);
+
+/*
+ * The part of ibpt_gltf_load() after the files are read: `main` is the
+ * .gltf or .glb (`is_glb`), `files` the buffers it names (by URI, as
+ * written in it). `label` names the file in messages. The fuzz target
+ * fuzz_gltf calls this.
+ */
+int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int is_glb, const ibpt_memfile_t *files,
+                          size_t nfiles, const ibpt_gltf_opts_t *opts, ibpt_scene_desc_t *desc,
+                          ibpt_desc_camera_t *camera, int *has_camera, char *why);
+
+/* Appends one line to desc->warnings (no effect on a line already there,
+ * so that each warning appears once); quietly drops it past a cap. */
+void ibpt_scene_desc_warn(ibpt_scene_desc_t *desc, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
 #endif

@@ -81,12 +81,13 @@ int ibpt_xform_finish(ibpt_xform_t *xf) {
  * NUL-terminated buffer that the caller frees; see internal.h for the codes.
  */
 
-/* ---- An in-memory file system for assimp with exactly one file. ---- */
+/* ---- An in-memory file system for assimp that serves a fixed list of
+ * files (one mesh; a glTF file and the buffers it names) and nothing else. ---- */
 
+/* The files served: the first is the one assimp is asked to read. */
 typedef struct {
-  const char *name; /* the one name served */
-  const char *data;
-  size_t len;
+  const ibpt_memfile_t *files;
+  size_t count;
 } memfs_t;
 
 typedef struct {
@@ -149,7 +150,14 @@ static enum aiReturn memfile_seek(struct aiFile *f, size_t off,
 static struct aiFile *memfs_open(struct aiFileIO *io, const char *name,
                                  const char *mode) {
   const memfs_t *fs = (const memfs_t *)(void *)io->UserData;
-  if (name == NULL || strcmp(name, fs->name) != 0) return NULL;
+  if (name == NULL) return NULL;
+  /* assimp's glTF reader prefixes buffer URIs with the model's folder,
+   * which is "" or "./" for the names served here. */
+  while (name[0] == '.' && name[1] == '/') name += 2;
+  const ibpt_memfile_t *hit = NULL;
+  for (size_t i = 0; i < fs->count && hit == NULL; i++)
+    if (strcmp(name, fs->files[i].name) == 0) hit = &fs->files[i];
+  if (hit == NULL) return NULL;
   if (mode != NULL && strpbrk(mode, "wa+") != NULL) return NULL;
   memfile_t *m = calloc(1, sizeof(*m));
   if (m == NULL) return NULL;
@@ -160,8 +168,8 @@ static struct aiFile *memfs_open(struct aiFileIO *io, const char *name,
   m->file.SeekProc = memfile_seek;
   m->file.FlushProc = memfile_flush;
   m->file.UserData = NULL;
-  m->data = fs->data;
-  m->len = fs->len;
+  m->data = hit->data;
+  m->len = hit->len;
   return &m->file;
 }
 
@@ -342,7 +350,7 @@ static void obj_drop_materials(char *data, size_t len) {
  * 60,000 corners, 120 KB of OBJ, took 6 s, of 150,000 about 40 s). Returns
  * 0 or IBPT_EPARSE / IBPT_ESCENE with a reason.
  */
-static int mesh_check_faces(const struct aiScene *scene, char *why) {
+int ibpt_mesh_check_faces(const struct aiScene *scene, char *why) {
   for (unsigned m = 0; m < scene->mNumMeshes; m++) {
     const struct aiMesh *mesh = scene->mMeshes ? scene->mMeshes[m] : NULL;
     if (mesh == NULL || mesh->mFaces == NULL) continue;
@@ -396,11 +404,9 @@ static int xform_normal(const ibpt_xform_t *xf, const struct aiVector3D *n,
   return 0;
 }
 
-/* Appends the triangles of one assimp mesh; see ibpt_mesh_load(). */
-static int add_mesh(const struct aiMesh *mesh, const ibpt_xform_t *xf,
-                    const ibpt_desc_triangle_t *proto,
-                    ibpt_scene_desc_t *desc, uint32_t *added,
-                    char *why) {
+/* Appends the triangles of one assimp mesh; see internal.h. */
+int ibpt_mesh_add_triangles(const struct aiMesh *mesh, const ibpt_xform_t *xf, const ibpt_desc_triangle_t *proto,
+                            ibpt_scene_desc_t *desc, uint32_t *added, char *why) {
   if (mesh->mVertices == NULL || mesh->mFaces == NULL) return 0;
   for (unsigned f = 0; f < mesh->mNumFaces; f++) {
     const struct aiFace *face = &mesh->mFaces[f];
@@ -528,34 +534,10 @@ int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_x
   /* The name only carries the extension that selects assimp's reader. */
   char name[16];
   snprintf(name, sizeof(name), "ibpt-mesh.%s", hint);
-  memfs_t fs = {name, data, len};
-  struct aiFileIO io = {memfs_open, memfs_close, (aiUserData)(void *)&fs};
-  /* Read with assimp's own validation but without post-processing: the
-   * faces are checked before any step indexes vertices with them (see
-   * mesh_check_faces). The validation must run here, in the import: when
-   * it fails inside aiApplyPostProcessing(), assimp 5.2 frees the scene
-   * and then reads it again (a use after free, found by fuzz_mesh). */
-  const struct aiScene *scene =
-      aiImportFileExWithProperties(name, aiProcess_ValidateDataStructure, &io, NULL);
-  if (scene == NULL) {
-    const char *ai = aiGetErrorString();
-    snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s",
-             ai && *ai ? ai : "unknown assimp error");
-    return IBPT_EPARSE;
-  }
-  if ((err = mesh_check_faces(scene, why)) != 0) {
-    aiReleaseImport(scene);
+  ibpt_memfile_t file = {name, data, len};
+  const struct aiScene *scene = NULL;
+  if ((err = ibpt_assimp_read(&file, 1, aiProcess_Triangulate | aiProcess_PreTransformVertices, &scene, why)))
     return err;
-  }
-  /* These steps do not fail (only the validation can). Points and lines
-   * are skipped below, so the meshes need no sorting by primitive type
-   * (aiProcess_SortByPType, which crashed on faces without corners). */
-  scene = aiApplyPostProcessing(scene, aiProcess_Triangulate | aiProcess_PreTransformVertices);
-  if (scene == NULL) {
-    const char *ai = aiGetErrorString();
-    snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s", ai && *ai ? ai : "unknown assimp error");
-    return IBPT_EPARSE;
-  }
 
   ibpt_desc_triangle_t proto;
   memset(&proto, 0, sizeof(proto));
@@ -566,12 +548,50 @@ int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_x
   err = 0;
   for (unsigned m = 0; m < scene->mNumMeshes && err == 0; m++)
     if (scene->mMeshes != NULL && scene->mMeshes[m] != NULL)
-      err = add_mesh(scene->mMeshes[m], xf, &proto, desc, &added, why);
+      err = ibpt_mesh_add_triangles(scene->mMeshes[m], xf, &proto, desc, &added, why);
   aiReleaseImport(scene);
   if (err) return err;
   if (added == 0) {
     snprintf(why, IBPT_WHY_MAX, "no triangle of nonzero area");
     return IBPT_ESCENE;
   }
+  return 0;
+}
+
+/*
+ * Reads files[0] through assimp with an in-memory file system serving
+ * `files` only, checks its faces and applies `steps`; see internal.h.
+ */
+int ibpt_assimp_read(const ibpt_memfile_t *files, size_t count, unsigned steps, const struct aiScene **out,
+                     char *why) {
+  *out = NULL;
+  memfs_t fs = {files, count};
+  struct aiFileIO io = {memfs_open, memfs_close, (aiUserData)(void *)&fs};
+  /* Read with assimp's own validation but without post-processing: the
+   * faces are checked before any step indexes vertices with them (see
+   * ibpt_mesh_check_faces). The validation must run here, in the import:
+   * when it fails inside aiApplyPostProcessing(), assimp 5.2 frees the
+   * scene and then reads it again (a use after free, found by fuzz_mesh). */
+  const struct aiScene *scene = aiImportFileExWithProperties(files[0].name, aiProcess_ValidateDataStructure, &io, NULL);
+  if (scene == NULL) {
+    const char *ai = aiGetErrorString();
+    snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s", ai && *ai ? ai : "unknown assimp error");
+    return IBPT_EPARSE;
+  }
+  int err = ibpt_mesh_check_faces(scene, why);
+  if (err) {
+    aiReleaseImport(scene);
+    return err;
+  }
+  /* These steps do not fail (only the validation can). Points and lines
+   * are skipped by the callers, so the meshes need no sorting by primitive
+   * type (aiProcess_SortByPType, which crashed on faces without corners). */
+  if (steps) scene = aiApplyPostProcessing(scene, steps);
+  if (scene == NULL) {
+    const char *ai = aiGetErrorString();
+    snprintf(why, IBPT_WHY_MAX, "cannot read the mesh: %.200s", ai && *ai ? ai : "unknown assimp error");
+    return IBPT_EPARSE;
+  }
+  *out = scene;
   return 0;
 }

@@ -50,6 +50,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 
 #include <cjson/cJSON.h>
 
@@ -980,11 +981,7 @@ static int parse_light(ctx_t *c, const cJSON *l, ibpt_desc_light_t *out) {
       if ((err = get_angle(c, l, "inner_angle", 0.0, 0.0, outer, &inner))) return err;
       if (!(inner < outer))
         return fail_key(c, "inner_angle", IBPT_ESCENE, "must be below outer_angle");
-      /* Blender's importer: spot_blend = 1 - inner / outer; Cycles
-       * smooths over (1 - cos(outer)) * spot_blend in cosine. */
-      double co = cos(outer * DEG_TO_RAD);
-      out->cos_outer = (float)co;
-      out->cos_blend = (float)((1.0 - co) * (1.0 - inner / outer));
+      ibpt_light_spot_cone(outer, inner, out);
     }
   } else if (strcmp(type, "directional") == 0) {
     out->type = IBPT_LIGHT_DIRECTIONAL;
@@ -1090,9 +1087,86 @@ static int parse_environment(ctx_t *c, const cJSON *e) {
   return load_env_map(c, file, env);
 }
 
+/* Says whether an "import" list (any shape) asks for a glTF camera. */
+static int imports_give_camera(const cJSON *imports) {
+  for (const cJSON *it = cJSON_IsArray(imports) ? imports->child : NULL; it; it = it->next)
+    if (member(it, "camera") != NULL) return 1;
+  return 0;
+}
+
+/* Says whether `file` ends in .gltf or .glb (any case). */
+static int is_gltf_name(const char *file) {
+  size_t n = strlen(file);
+  return (n > 5 && strcasecmp(file + n - 5, ".gltf") == 0) || (n > 4 && strcasecmp(file + n - 4, ".glb") == 0);
+}
+
+/* One entry of "import": {"file", "transform", "camera"}. */
+static int parse_import(ctx_t *c, const cJSON *im, int *camera_taken) {
+  static const char *const keys[] = {"file", "transform", "camera"};
+  if (!cJSON_IsObject(im)) return fail(c, IBPT_ESCENE, "must be an object (got %s)", type_name(im));
+  int err = check_keys(c, im, keys, 3, "an import");
+  if (err) return err;
+  const char *file;
+  if ((err = get_string(c, im, "file", 1, &file))) return err;
+  if ((err = check_mesh_path(c, file))) return err;
+  if (!is_gltf_name(file)) return fail_key(c, "file", IBPT_ESCENE, "must be a glTF 2.0 file (.gltf or .glb)");
+  ibpt_xform_t xf;
+  ibpt_xform_identity(&xf);
+  const cJSON *t;
+  if ((err = get_object(c, im, "transform", 0, &t))) return err;
+  if (t != NULL) {
+    size_t mark = push_key(c, "transform");
+    if ((err = parse_transform(c, t, &xf))) return err;
+    path_pop(c, mark);
+  }
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 0, NULL};
+  const cJSON *cam = member(im, "camera");
+  if (cam != NULL) {
+    if (*camera_taken) return fail_key(c, "camera", IBPT_ESCENE, "only one import may give the camera");
+    if (cJSON_IsString(cam) && cam->valuestring != NULL) {
+      o.camera_name = cam->valuestring;
+    } else if (cJSON_IsNumber(cam) && cam->valuedouble >= 0 && cam->valuedouble < 65536 &&
+               cam->valuedouble == floor(cam->valuedouble)) {
+      o.camera_index = (long)cam->valuedouble;
+    } else {
+      return fail_key(c, "camera", IBPT_ESCENE, "must be a camera's name or index (an integer >= 0)");
+    }
+    *camera_taken = 1;
+  }
+  char why[IBPT_WHY_MAX];
+  int has_camera = 0;
+  ibpt_desc_camera_t camera;
+  if ((err = ibpt_gltf_load(c->base_dir, file, &o, c->desc, &camera, &has_camera, why)))
+    return fail_key(c, "file", err, "%s", why);
+  if (has_camera) c->desc->camera = camera;
+  return 0;
+}
+
+static int parse_imports(ctx_t *c, const cJSON *imports) {
+  if (!cJSON_IsArray(imports)) return fail(c, IBPT_ESCENE, "must be an array (got %s)", type_name(imports));
+  /* Each import is a file of up to IBPT_MESH_FILE_MAX; a scene of more
+   * than this many is a scene for a different pipeline. */
+  size_t n = 0, i = 0;
+  for (const cJSON *it = imports->child; it; it = it->next) n++;
+  if (n == 0) return fail(c, IBPT_ESCENE, "must contain at least one import");
+  if (n > IBPT_SCENE_MAX_SHAPES)
+    return fail(c, IBPT_ETOOBIG, "%zu imports exceed the cap of %u (IBPT_SCENE_MAX_SHAPES)", n,
+                IBPT_SCENE_MAX_SHAPES);
+  int camera_taken = 0;
+  for (const cJSON *it = imports->child; it; it = it->next, i++) {
+    size_t mark = push_index(c, i);
+    int err = parse_import(c, it, &camera_taken);
+    if (err) return err;
+    path_pop(c, mark);
+  }
+  if (c->desc->num_triangles == 0 && c->desc->num_spheres == 0)
+    return fail(c, IBPT_ESCENE, "the scene has no shape (none in \"shapes\", none in the imports)");
+  return 0;
+}
+
 static int parse_root(ctx_t *c, const cJSON *root) {
-  static const char *const keys[] = {"format", "name",      "film",   "camera",     "render",
-                                     "materials", "shapes", "lights", "environment"};
+  static const char *const keys[] = {"format", "name",   "film",   "camera",      "render",
+                                     "materials", "shapes", "lights", "environment", "import"};
   if (!cJSON_IsObject(root))
     return fail(c, IBPT_ESCENE, "must be an object (got %s)",
                 type_name(root));
@@ -1110,7 +1184,7 @@ static int parse_root(ctx_t *c, const cJSON *root) {
                     "must be \"" SCENE_FORMAT "\" (got \"%s\")",
                     quote(format->valuestring, q));
   }
-  int err = check_keys(c, root, keys, 9, "a scene");
+  int err = check_keys(c, root, keys, 10, "a scene");
   if (err) return err;
 
   const char *name;
@@ -1131,10 +1205,17 @@ static int parse_root(ctx_t *c, const cJSON *root) {
                   {"render", 0, parse_render},
                   {"materials", 1, parse_materials},
                   {"environment", 0, parse_environment}};
+  /* With "import", the glTF files may bring the camera, the materials and
+   * all the shapes. */
+  const cJSON *imports = member(root, "import");
+  int camera_imported = imports_give_camera(imports);
   for (size_t k = 0; k < sizeof(sections) / sizeof(sections[0]); k++) {
     const cJSON *sec;
-    if ((err = get_object(c, root, sections[k].key, sections[k].required,
-                          &sec)))
+    int required = sections[k].required && !(imports != NULL && sections[k].parse == parse_materials) &&
+                   !(camera_imported && sections[k].parse == parse_camera);
+    if (camera_imported && sections[k].parse == parse_camera && member(root, "camera") != NULL)
+      return fail_key(c, "camera", IBPT_ESCENE, "cannot be given when an import names its \"camera\"");
+    if ((err = get_object(c, root, sections[k].key, required, &sec)))
       return err;
     if (sec == NULL) continue;
     size_t mark = push_key(c, sections[k].key);
@@ -1142,12 +1223,12 @@ static int parse_root(ctx_t *c, const cJSON *root) {
     path_pop(c, mark);
   }
   const cJSON *shapes = member(root, "shapes");
-  if (shapes == NULL) return fail_missing(c, "shapes");
+  if (shapes == NULL && imports == NULL) return fail_missing(c, "shapes");
   size_t mark = push_key(c, "shapes");
-  if (!cJSON_IsArray(shapes))
+  if (shapes != NULL && !cJSON_IsArray(shapes))
     return fail(c, IBPT_ESCENE, "must be an array (got %s)",
                 type_name(shapes));
-  if ((err = parse_shapes(c, shapes))) return err;
+  if (shapes != NULL && (shapes->child != NULL || imports == NULL) && (err = parse_shapes(c, shapes))) return err;
   path_pop(c, mark);
   const cJSON *lights = member(root, "lights");
   if (lights != NULL) {
@@ -1155,6 +1236,13 @@ static int parse_root(ctx_t *c, const cJSON *root) {
     if (!cJSON_IsArray(lights))
       return fail(c, IBPT_ESCENE, "must be an array (got %s)", type_name(lights));
     if ((err = parse_lights(c, lights))) return err;
+    path_pop(c, mark);
+  }
+  /* Last: the materials' name index covers the scene's own materials only,
+   * and the imports append theirs. */
+  if (imports != NULL) {
+    mark = push_key(c, "import");
+    if ((err = parse_imports(c, imports))) return err;
     path_pop(c, mark);
   }
   return 0;
@@ -1280,6 +1368,38 @@ int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
   return err;
 }
 
+/* Film width of a glTF file rendered on its own; the height follows the
+ * camera's aspect ratio (glTF's "aspectRatio", else 4:3). */
+#define GLTF_FILM_WIDTH 1024u
+
+/* A glTF file as a scene of its own: see ibpt_scene_load(). */
+static int gltf_scene_load(const char *path, ibpt_scene_desc_t *desc, ibpt_diag_t *diag) {
+  const char *slash = strrchr(path, '/');
+  char dir[4096];
+  if (slash == NULL) snprintf(dir, sizeof(dir), ".");
+  else if ((size_t)snprintf(dir, sizeof(dir), "%.*s", slash == path ? 1 : (int)(slash - path), path) >= sizeof(dir))
+    return ibpt_diag_set(diag, IBPT_ESCENE, "(root): path too long");
+  desc->max_depth = DEFAULT_MAX_DEPTH;
+  desc->rr_depth = DEFAULT_RR_DEPTH;
+  ibpt_xform_t xf;
+  ibpt_xform_identity(&xf);
+  double aspect = 0;
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 1, &aspect};
+  char why[IBPT_WHY_MAX];
+  int has_camera = 0;
+  int err = ibpt_gltf_load(dir, slash ? slash + 1 : path, &o, desc, &desc->camera, &has_camera, why);
+  if (err) {
+    ibpt_scene_desc_free(desc);
+    return ibpt_diag_set(diag, err, "%s", why);
+  }
+  snprintf(desc->name, sizeof(desc->name), "%.200s", slash ? slash + 1 : path);
+  desc->width = GLTF_FILM_WIDTH;
+  desc->height = (uint32_t)lround(GLTF_FILM_WIDTH / (aspect > 0 ? aspect : 4.0 / 3.0));
+  if (desc->height < 1) desc->height = 1;
+  if (desc->height > IBPT_FILM_MAX) desc->height = IBPT_FILM_MAX;
+  return 0;
+}
+
 /*
  * Reads the scene file at `path` (refused from its size alone when above
  * IBPT_SCENE_JSON_MAX) and parses it with mesh paths resolving against
@@ -1293,6 +1413,7 @@ int ibpt_scene_load(const char *path, ibpt_scene_desc_t *desc,
     return ibpt_diag_set(diag, IBPT_EINVAL,
                          "(root): no scene description or no path given");
   memset(desc, 0, sizeof(*desc));
+  if (is_gltf_name(path)) return gltf_scene_load(path, desc, diag);
   char *text = NULL;
   size_t len = 0;
   char why[IBPT_WHY_MAX];

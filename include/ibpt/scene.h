@@ -103,10 +103,17 @@ typedef struct {
   ibpt_desc_light_t *lights; /* punctual lights */
   uint32_t num_lights;
   ibpt_desc_env_t env;
+  /* Warnings of the readers, one per line (each at most once), e.g. a
+   * glTF extension that is not rendered; NULL when there are none. */
+  char *warnings;
+  size_t warnings_len;
 } ibpt_scene_desc_t;
 
 /*
  * Parses the scene file at `path` (mesh paths resolve against its folder).
+ * A path ending in .gltf or .glb is read as a glTF 2.0 scene of its own
+ * (its first camera, else a framing one; film 1024 wide at the camera's
+ * aspect ratio, default render settings, no environment).
  * On success fills `*desc` (the caller frees it with ibpt_scene_desc_free)
  * and returns 0. On failure returns a negative code, leaves nothing to
  * free, and `diag` names the offending key as a JSON path and the reason,

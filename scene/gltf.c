@@ -1,0 +1,1058 @@
+/*
+ * glTF 2.0 import (.gltf with its .bin buffers, and .glb) for scene
+ * descriptions.
+ *
+ * Geometry is decoded by assimp (its glTF 2.0 reader: accessors, sparse
+ * accessors, strips and fans, node transforms), from memory, through the
+ * same in-memory file system as OBJ/PLY meshes: it serves the model and the
+ * buffers that the model names and nothing else. Before assimp sees a
+ * byte, the JSON (of the .gltf, or the JSON chunk of the .glb) is checked
+ * here with cJSON: every index in range, every accessor inside its buffer
+ * view and every view inside its buffer (whose file must be at least that
+ * long), URIs relative and inside the folder, the node graph a forest no
+ * deeper than GLTF_DEPTH_MAX, the triangles of all mesh instances under
+ * the scene cap; the errors name the file and the part, e.g.
+ * "model.gltf: meshes[3].primitives[0].indices: ...". Cameras,
+ * KHR_lights_punctual lights and materials are read from that JSON
+ * directly (their units and conventions are glTF's, without assimp's
+ * conversions); the triangles come from assimp's node tree.
+ *
+ * Materials are mapped onto the existing ones approximately (diffuse base
+ * colour, a GGX conductor for metals, a dielectric for transmission), each
+ * with a warning; textures are not rendered yet and are named in a
+ * warning. Every extension that is used but not rendered is named once;
+ * an unsupported required extension is an error.
+ */
+#include <ctype.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+
+#include <assimp/postprocess.h>
+#include <assimp/cimport.h>
+#include <assimp/scene.h>
+#include <cjson/cJSON.h>
+
+#include "internal.h"
+
+/* The JSON of a .gltf (data: URIs included) or of a .glb's JSON chunk:
+ * exporters write a few MB for large scenes; cJSON keeps about 10 times
+ * the text in memory. */
+#define GLTF_JSON_MAX (64u << 20)
+/* One data: URI (base64, in the JSON); larger buffers belong in files. */
+#define GLTF_DATA_URI_MAX (16u << 20)
+/* Entries of any one top-level array (nodes, accessors, ...): far above
+ * real files (a city model has tens of thousands of nodes), it bounds the
+ * work of the checks below before assimp builds its own copies. */
+#define GLTF_ARRAY_MAX (1u << 20)
+/* Buffers (files) of one model: exporters write one, tiles a few dozen. */
+#define GLTF_BUFFERS_MAX 1024u
+/* Primitives over all meshes: each becomes one assimp mesh. */
+#define GLTF_PRIMITIVES_MAX 65536u
+/* Depth of the node hierarchy: the traversal recurses. */
+#define GLTF_DEPTH_MAX 64u
+/* 683 lm/W, the luminous efficacy Blender's importer uses (PBR_WATTS_TO_LUMENS). */
+#define GLTF_LM_PER_W 683.0
+#define GLTF_PI 3.14159265358979323846
+
+static const char *const supported_ext[] = {"KHR_lights_punctual", "KHR_materials_emissive_strength",
+                                            "KHR_materials_transmission", "KHR_materials_ior"};
+
+typedef struct {
+  double m[4][4]; /* column-vector convention: p' = m p */
+} mat4_t;
+
+typedef struct {
+  const char *label;
+  char *why;
+  ibpt_scene_desc_t *desc;
+  const cJSON *root;
+  int is_glb;
+  size_t bin_len;
+  const ibpt_memfile_t *files;
+  size_t nfiles;
+  const cJSON *nodes, *meshes, *accessors, *views, *buffers, *materials, *cameras, *lights;
+  int n_nodes, n_meshes, n_accessors, n_views, n_buffers, n_materials, n_cameras, n_lights;
+  double *buffer_len;      /* bytes of each buffer */
+  unsigned char *visited;  /* per node */
+  uint64_t triangles;      /* over all mesh instances */
+  /* the camera chosen and where its node puts it */
+  int camera_want;
+  int camera_found;
+  mat4_t camera_world;
+  const ibpt_gltf_opts_t *opts;
+} gl_t;
+
+/* ---- messages ---- */
+
+static int gl_fail(gl_t *g, int err, const char *part, const char *fmt, ...) __attribute__((format(printf, 4, 5)));
+static int gl_fail(gl_t *g, int err, const char *part, const char *fmt, ...) {
+  char reason[IBPT_WHY_MAX];
+  va_list ap;
+  va_start(ap, fmt);
+  vsnprintf(reason, sizeof(reason), fmt, ap);
+  va_end(ap);
+  snprintf(g->why, IBPT_WHY_MAX, "%.80s: %.80s: %.200s", g->label, part, reason);
+  return err;
+}
+
+/* ---- JSON access ---- */
+
+static const cJSON *member(const cJSON *o, const char *k) {
+  return cJSON_IsObject(o) ? cJSON_GetObjectItemCaseSensitive(o, k) : NULL;
+}
+
+/* A top-level (or nested) array: NULL and 0 when absent, an error when not
+ * an array or too long. */
+static int get_array(gl_t *g, const cJSON *o, const char *key, const char *part, const cJSON **out, int *n) {
+  *out = NULL;
+  *n = 0;
+  const cJSON *a = member(o, key);
+  if (a == NULL) return 0;
+  if (!cJSON_IsArray(a)) return gl_fail(g, IBPT_EPARSE, part, "must be an array");
+  int count = cJSON_GetArraySize(a);
+  if ((unsigned)count > GLTF_ARRAY_MAX)
+    return gl_fail(g, IBPT_ETOOBIG, part, "%d entries exceed the cap of %u", count, GLTF_ARRAY_MAX);
+  *out = a;
+  *n = count;
+  return 0;
+}
+
+/* `def` of get_int() for an optional index without a default: -1. */
+#define GL_OPT (-2e9)
+
+/* An integer member in [lo, hi]; `def` when absent (def < lo: required;
+ * GL_OPT: optional, -1 when absent). */
+static int get_int(gl_t *g, const cJSON *o, const char *key, const char *part, double lo, double hi, double def,
+                   double *out) {
+  const cJSON *v = member(o, key);
+  if (v == NULL && def == GL_OPT) {
+    *out = -1;
+    return 0;
+  }
+  if (v == NULL) {
+    if (def < lo) return gl_fail(g, IBPT_EPARSE, part, "\"%s\" is missing", key);
+    *out = def;
+    return 0;
+  }
+  if (!cJSON_IsNumber(v) || v->valuedouble != floor(v->valuedouble) || v->valuedouble < lo || v->valuedouble > hi)
+    return gl_fail(g, IBPT_EPARSE, part, "\"%s\" must be an integer in [%.0f, %.0f]", key, lo, hi);
+  *out = v->valuedouble;
+  return 0;
+}
+
+/* A finite number member in [lo, hi], `def` when absent. */
+static int get_num(gl_t *g, const cJSON *o, const char *key, const char *part, double lo, double hi, double def,
+                   double *out) {
+  const cJSON *v = member(o, key);
+  if (v == NULL) {
+    *out = def;
+    return 0;
+  }
+  if (!cJSON_IsNumber(v) || !isfinite(v->valuedouble) || v->valuedouble < lo || v->valuedouble > hi)
+    return gl_fail(g, IBPT_EPARSE, part, "\"%s\" must be a number in [%g, %g]", key, lo, hi);
+  *out = v->valuedouble;
+  return 0;
+}
+
+/* `n` finite numbers of an array member, `def` kept when absent. */
+static int get_nums(gl_t *g, const cJSON *o, const char *key, const char *part, int n, double lim, double *out) {
+  const cJSON *v = member(o, key);
+  if (v == NULL) return 0;
+  if (!cJSON_IsArray(v) || cJSON_GetArraySize(v) != n)
+    return gl_fail(g, IBPT_EPARSE, part, "\"%s\" must be an array of %d numbers", key, n);
+  int i = 0;
+  for (const cJSON *it = v->child; it; it = it->next, i++) {
+    if (!cJSON_IsNumber(it) || !isfinite(it->valuedouble) || fabs(it->valuedouble) > lim)
+      return gl_fail(g, IBPT_EPARSE, part, "\"%s\"[%d] must be a finite number within +-%g", key, i, lim);
+    out[i] = it->valuedouble;
+  }
+  return 0;
+}
+
+static const char *get_str(const cJSON *o, const char *key) {
+  const cJSON *v = member(o, key);
+  return cJSON_IsString(v) ? v->valuestring : NULL;
+}
+
+static int is_supported_ext(const char *name) {
+  for (size_t i = 0; i < sizeof(supported_ext) / sizeof(supported_ext[0]); i++)
+    if (strcmp(name, supported_ext[i]) == 0) return 1;
+  return 0;
+}
+
+/* ---- URIs ---- */
+
+/* Decodes %XX escapes of `uri` into `out` (`cap` bytes). Returns 0, or -1
+ * for a bad escape, an escaped NUL or '/' (a hidden separator), or no room. */
+static int uri_decode(const char *uri, char *out, size_t cap) {
+  size_t o = 0;
+  for (const char *p = uri; *p; p++) {
+    int ch = (unsigned char)*p;
+    if (ch == '%') {
+      if (!isxdigit((unsigned char)p[1]) || !isxdigit((unsigned char)p[2])) return -1;
+      char hex[3] = {p[1], p[2], 0};
+      ch = (int)strtol(hex, NULL, 16);
+      if (ch == 0 || ch == '/' || ch == '\\') return -1;
+      p += 2;
+    }
+    if (o + 1 >= cap) return -1;
+    out[o++] = (char)ch;
+  }
+  out[o] = '\0';
+  return 0;
+}
+
+/*
+ * Checks a file URI (buffer or image) against the bundle rules: relative,
+ * no scheme, no "..", no backslash, decodable; writes the decoded path.
+ * Returns 0 or IBPT_ESCENE with the reason.
+ */
+static int check_uri(gl_t *g, const char *uri, const char *part, char *path, size_t cap) {
+  if (uri[0] == '\0') return gl_fail(g, IBPT_ESCENE, part, "empty uri");
+  for (const char *p = uri; *p && *p != '/'; p++)
+    if (*p == ':')
+      return gl_fail(g, IBPT_ESCENE, part,
+                     "uri \"%.64s\" has a scheme: only relative file names inside the model's folder and data: "
+                     "URIs are read",
+                     uri);
+  if (strchr(uri, '\\') != NULL) return gl_fail(g, IBPT_ESCENE, part, "uri \"%.64s\" contains a backslash", uri);
+  if (uri_decode(uri, path, cap) != 0)
+    return gl_fail(g, IBPT_ESCENE, part, "uri \"%.64s\" has a bad %%-escape or is too long", uri);
+  if (path[0] == '/') return gl_fail(g, IBPT_ESCENE, part, "uri \"%.64s\" is an absolute path", uri);
+  for (const char *p = path; *p;) {
+    const char *e = strchr(p, '/');
+    size_t n = e ? (size_t)(e - p) : strlen(p);
+    if (n == 2 && p[0] == '.' && p[1] == '.')
+      return gl_fail(g, IBPT_ESCENE, part, "uri \"%.64s\" leaves the model's folder (\"..\")", uri);
+    p += n;
+    if (*p == '/') p++;
+  }
+  return 0;
+}
+
+/* The file served under `uri` (as written, or decoded), or NULL. */
+static const ibpt_memfile_t *find_file(const gl_t *g, const char *uri, const char *path) {
+  for (size_t i = 0; i < g->nfiles; i++)
+    if (strcmp(g->files[i].name, uri) == 0 || strcmp(g->files[i].name, path) == 0) return &g->files[i];
+  return NULL;
+}
+
+/* ---- checks of the JSON ---- */
+
+static int check_extensions(gl_t *g) {
+  const cJSON *a;
+  int n, err;
+  if ((err = get_array(g, g->root, "extensionsRequired", "extensionsRequired", &a, &n))) return err;
+  for (const cJSON *it = a ? a->child : NULL; it; it = it->next)
+    if (!cJSON_IsString(it) || !is_supported_ext(it->valuestring))
+      return gl_fail(g, IBPT_ESCENE, "extensionsRequired", "extension \"%.64s\" is required but not supported",
+                     cJSON_IsString(it) ? it->valuestring : "?");
+  if ((err = get_array(g, g->root, "extensionsUsed", "extensionsUsed", &a, &n))) return err;
+  for (const cJSON *it = a ? a->child : NULL; it; it = it->next)
+    if (cJSON_IsString(it) && !is_supported_ext(it->valuestring))
+      ibpt_scene_desc_warn(g->desc, "%.100s: extension %.64s is not supported and is ignored", g->label,
+                           it->valuestring);
+  return 0;
+}
+
+static int check_buffers(gl_t *g) {
+  char part[64], path[1024];
+  if ((unsigned)g->n_buffers > GLTF_BUFFERS_MAX)
+    return gl_fail(g, IBPT_ETOOBIG, "buffers", "%d buffers exceed the cap of %u", g->n_buffers, GLTF_BUFFERS_MAX);
+  g->buffer_len = calloc((size_t)g->n_buffers + 1, sizeof(double));
+  if (!g->buffer_len) return gl_fail(g, IBPT_ENOMEM, "buffers", "out of memory");
+  int i = 0;
+  for (const cJSON *b = g->buffers ? g->buffers->child : NULL; b; b = b->next, i++) {
+    snprintf(part, sizeof(part), "buffers[%d]", i);
+    double len;
+    int err = get_int(g, b, "byteLength", part, 1, IBPT_MESH_FILE_MAX, -1, &len);
+    if (err) return err;
+    g->buffer_len[i] = len;
+    const cJSON *u = member(b, "uri");
+    if (u == NULL) {
+      if (!g->is_glb || i != 0)
+        return gl_fail(g, IBPT_EPARSE, part, "has no uri (only the first buffer of a .glb may use its BIN chunk)");
+      if ((double)g->bin_len < len)
+        return gl_fail(g, IBPT_EPARSE, part, "byteLength %.0f exceeds the %zu bytes of the BIN chunk", len,
+                       g->bin_len);
+      continue;
+    }
+    if (!cJSON_IsString(u)) return gl_fail(g, IBPT_EPARSE, part, "\"uri\" must be a string");
+    const char *uri = u->valuestring;
+    if (strncmp(uri, "data:", 5) == 0) {
+      size_t ul = strlen(uri);
+      if (ul > GLTF_DATA_URI_MAX)
+        return gl_fail(g, IBPT_ETOOBIG, part, "data: URI of %zu bytes exceeds the cap of %u (GLTF_DATA_URI_MAX)",
+                       ul, GLTF_DATA_URI_MAX);
+      const char *comma = strchr(uri, ',');
+      if (comma == NULL || comma - uri < 12 || memcmp(comma - 7, ";base64", 7) != 0)
+        return gl_fail(g, IBPT_EPARSE, part, "data: URI must be base64 (\"data:...;base64,...\")");
+      size_t chars = ul - (size_t)(comma + 1 - uri);
+      if ((double)(chars / 4 * 3) + 3 < len)
+        return gl_fail(g, IBPT_EPARSE, part, "data: URI holds fewer than byteLength %.0f bytes", len);
+      continue;
+    }
+    if ((err = check_uri(g, uri, part, path, sizeof(path)))) return err;
+    const ibpt_memfile_t *f = find_file(g, uri, path);
+    if (f == NULL) return gl_fail(g, IBPT_EIO, part, "file \"%.200s\" is missing", path);
+    if ((double)f->len < len)
+      return gl_fail(g, IBPT_EPARSE, part, "file \"%.200s\" has %zu bytes, fewer than byteLength %.0f", path,
+                     f->len, len);
+  }
+  return 0;
+}
+
+static int check_views(gl_t *g) {
+  char part[64];
+  int i = 0;
+  for (const cJSON *v = g->views ? g->views->child : NULL; v; v = v->next, i++) {
+    snprintf(part, sizeof(part), "bufferViews[%d]", i);
+    double b, off, len, stride;
+    int err;
+    if ((err = get_int(g, v, "buffer", part, 0, g->n_buffers - 1, -1, &b))) return err;
+    if ((err = get_int(g, v, "byteOffset", part, 0, IBPT_MESH_FILE_MAX, 0, &off))) return err;
+    if ((err = get_int(g, v, "byteLength", part, 1, IBPT_MESH_FILE_MAX, -1, &len))) return err;
+    if ((err = get_int(g, v, "byteStride", part, 4, 252, 4, &stride))) return err;
+    if (off + len > g->buffer_len[(int)b])
+      return gl_fail(g, IBPT_EPARSE, part, "bytes [%.0f, %.0f) lie outside buffer %d of %.0f bytes", off, off + len,
+                     (int)b, g->buffer_len[(int)b]);
+  }
+  return 0;
+}
+
+static int comp_size(double ct) {
+  switch ((int)ct) {
+  case 5120: case 5121: return 1;
+  case 5122: case 5123: return 2;
+  case 5125: case 5126: return 4;
+  default: return 0;
+  }
+}
+
+static int type_comps(const char *t) {
+  static const struct { const char *n; int c; } types[] = {{"SCALAR", 1}, {"VEC2", 2}, {"VEC3", 3}, {"VEC4", 4},
+                                                           {"MAT2", 4},   {"MAT3", 9}, {"MAT4", 16}};
+  for (size_t i = 0; t && i < sizeof(types) / sizeof(types[0]); i++)
+    if (strcmp(t, types[i].n) == 0) return types[i].c;
+  return 0;
+}
+
+/* Checks that `count` elements of `elem` bytes from `off` in view `vi`
+ * stay inside the view. */
+static int check_in_view(gl_t *g, const char *part, int vi, double off, double count, double elem) {
+  const cJSON *v = cJSON_GetArrayItem(g->views, vi);
+  double vlen = 0, stride = 0;
+  const cJSON *s = member(v, "byteStride");
+  vlen = member(v, "byteLength")->valuedouble;
+  stride = s ? s->valuedouble : elem;
+  if (stride < elem) stride = elem;
+  if (off + stride * (count - 1) + elem > vlen)
+    return gl_fail(g, IBPT_EPARSE, part, "%.0f elements of %.0f bytes (stride %.0f) from byte %.0f exceed buffer view %d of %.0f bytes",
+                   count, elem, stride, off, vi, vlen);
+  return 0;
+}
+
+static int check_accessors(gl_t *g) {
+  char part[96];
+  int i = 0;
+  for (const cJSON *a = g->accessors ? g->accessors->child : NULL; a; a = a->next, i++) {
+    snprintf(part, sizeof(part), "accessors[%d]", i);
+    double ct, count, off, vi;
+    int err;
+    if ((err = get_int(g, a, "componentType", part, 5120, 5126, -1, &ct))) return err;
+    int cs = comp_size(ct), nc = type_comps(get_str(a, "type"));
+    if (cs == 0) return gl_fail(g, IBPT_EPARSE, part, "componentType %.0f is not a glTF component type", ct);
+    if (nc == 0) return gl_fail(g, IBPT_EPARSE, part, "\"type\" must be SCALAR, VEC2..4 or MAT2..4");
+    if ((err = get_int(g, a, "count", part, 1, IBPT_SCENE_MAX_TRIANGLES * 3.0, -1, &count))) return err;
+    if ((err = get_int(g, a, "byteOffset", part, 0, IBPT_MESH_FILE_MAX, 0, &off))) return err;
+    if ((err = get_int(g, a, "bufferView", part, 0, g->n_views - 1, GL_OPT, &vi))) return err;
+    if (member(a, "bufferView") != NULL && (err = check_in_view(g, part, (int)vi, off, count, (double)cs * nc)))
+      return err;
+    const cJSON *sp = member(a, "sparse");
+    if (sp != NULL) {
+      snprintf(part, sizeof(part), "accessors[%d].sparse", i);
+      double sc, ivi, vvi, ioff, voff, ict;
+      const cJSON *ix = member(sp, "indices"), *vx = member(sp, "values");
+      if ((err = get_int(g, sp, "count", part, 1, count, -1, &sc))) return err;
+      if (!cJSON_IsObject(ix) || !cJSON_IsObject(vx))
+        return gl_fail(g, IBPT_EPARSE, part, "needs \"indices\" and \"values\" objects");
+      if ((err = get_int(g, ix, "bufferView", part, 0, g->n_views - 1, -1, &ivi))) return err;
+      if ((err = get_int(g, ix, "byteOffset", part, 0, IBPT_MESH_FILE_MAX, 0, &ioff))) return err;
+      if ((err = get_int(g, ix, "componentType", part, 5121, 5125, -1, &ict))) return err;
+      if (ict != 5121 && ict != 5123 && ict != 5125)
+        return gl_fail(g, IBPT_EPARSE, part, "indices.componentType must be an unsigned integer type");
+      if ((err = check_in_view(g, part, (int)ivi, ioff, sc, comp_size(ict)))) return err;
+      if ((err = get_int(g, vx, "bufferView", part, 0, g->n_views - 1, -1, &vvi))) return err;
+      if ((err = get_int(g, vx, "byteOffset", part, 0, IBPT_MESH_FILE_MAX, 0, &voff))) return err;
+      if ((err = check_in_view(g, part, (int)vvi, voff, sc, (double)cs * nc))) return err;
+    }
+  }
+  return 0;
+}
+
+/* The accessor `key` of `o` (required or not), checked to be of one of
+ * the types given; its element count in *count. */
+static int check_attr(gl_t *g, const cJSON *o, const char *key, const char *part, int required, const char *type,
+                      int float_only, double *count) {
+  char sub[128];
+  snprintf(sub, sizeof(sub), "%s.%s", part, key);
+  const cJSON *v = member(o, key);
+  *count = 0;
+  if (v == NULL) return required ? gl_fail(g, IBPT_EPARSE, part, "\"%s\" is missing", key) : 0;
+  if (!cJSON_IsNumber(v) || v->valuedouble != floor(v->valuedouble) || v->valuedouble < 0 ||
+      v->valuedouble >= g->n_accessors)
+    return gl_fail(g, IBPT_EPARSE, sub, "must be an accessor index below %d", g->n_accessors);
+  const cJSON *a = cJSON_GetArrayItem(g->accessors, (int)v->valuedouble);
+  const char *t = get_str(a, "type");
+  double ct = member(a, "componentType")->valuedouble;
+  if (t == NULL || strcmp(t, type) != 0)
+    return gl_fail(g, IBPT_EPARSE, sub, "accessor %d must be of type %s", (int)v->valuedouble, type);
+  if (float_only && ct != 5126)
+    return gl_fail(g, IBPT_ESCENE, sub, "accessor %d must hold floats (KHR_mesh_quantization is not supported)",
+                   (int)v->valuedouble);
+  if (!float_only && ct != 5121 && ct != 5123 && ct != 5125)
+    return gl_fail(g, IBPT_EPARSE, sub, "accessor %d must hold unsigned integers", (int)v->valuedouble);
+  *count = member(a, "count")->valuedouble;
+  return 0;
+}
+
+/* Checks meshes; writes each mesh's triangle count into tris[]. */
+static int check_meshes(gl_t *g, double *tris) {
+  char part[96];
+  unsigned prims = 0;
+  int i = 0;
+  for (const cJSON *m = g->meshes ? g->meshes->child : NULL; m; m = m->next, i++) {
+    snprintf(part, sizeof(part), "meshes[%d]", i);
+    const cJSON *pa;
+    int np, err;
+    if ((err = get_array(g, m, "primitives", part, &pa, &np))) return err;
+    if (np == 0) return gl_fail(g, IBPT_EPARSE, part, "has no primitives");
+    if ((prims += (unsigned)np) > GLTF_PRIMITIVES_MAX)
+      return gl_fail(g, IBPT_ETOOBIG, part, "more than %u primitives in all", GLTF_PRIMITIVES_MAX);
+    int k = 0;
+    tris[i] = 0;
+    for (const cJSON *p = pa->child; p; p = p->next, k++) {
+      snprintf(part, sizeof(part), "meshes[%d].primitives[%d]", i, k);
+      const cJSON *at = member(p, "attributes");
+      if (!cJSON_IsObject(at)) return gl_fail(g, IBPT_EPARSE, part, "\"attributes\" must be an object");
+      double npos, nn, ni, mode, mat;
+      if ((err = check_attr(g, at, "POSITION", part, 1, "VEC3", 1, &npos))) return err;
+      if ((err = check_attr(g, at, "NORMAL", part, 0, "VEC3", 1, &nn))) return err;
+      if (nn != 0 && nn != npos)
+        return gl_fail(g, IBPT_EPARSE, part, "NORMAL has %.0f elements, POSITION %.0f", nn, npos);
+      if ((err = check_attr(g, p, "indices", part, 0, "SCALAR", 0, &ni))) return err;
+      if ((err = get_int(g, p, "mode", part, 0, 6, 4, &mode))) return err;
+      if ((err = get_int(g, p, "material", part, 0, g->n_materials - 1, GL_OPT, &mat))) return err;
+      if (member(p, "targets") != NULL)
+        ibpt_scene_desc_warn(g->desc, "%.100s: morph targets are not supported (the base shape is rendered)",
+                             g->label);
+      double n = ni > 0 ? ni : npos;
+      if (mode < 4) {
+        ibpt_scene_desc_warn(g->desc, "%.100s: points and lines (primitive mode %.0f) are not rendered", g->label,
+                             mode);
+      } else if (mode == 4) {
+        tris[i] += floor(n / 3);
+      } else if (n >= 3) {
+        tris[i] += n - 2;
+      }
+    }
+  }
+  return 0;
+}
+
+static void mat4_identity(mat4_t *m) {
+  memset(m, 0, sizeof(*m));
+  for (int i = 0; i < 4; i++) m->m[i][i] = 1.0;
+}
+
+static void mat4_mul(const mat4_t *a, const mat4_t *b, mat4_t *out) {
+  mat4_t r;
+  for (int i = 0; i < 4; i++)
+    for (int j = 0; j < 4; j++) {
+      double s = 0;
+      for (int k = 0; k < 4; k++) s += a->m[i][k] * b->m[k][j];
+      r.m[i][j] = s;
+    }
+  *out = r;
+}
+
+/* A node's local transform: "matrix" (column-major) or T * R * S. */
+static int node_local(gl_t *g, const cJSON *n, const char *part, mat4_t *out) {
+  double mat[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  double t[3] = {0, 0, 0}, r[4] = {0, 0, 0, 1}, s[3] = {1, 1, 1};
+  int err;
+  if ((err = get_nums(g, n, "matrix", part, 16, IBPT_SCENE_COORD_MAX, mat))) return err;
+  if ((err = get_nums(g, n, "translation", part, 3, IBPT_SCENE_COORD_MAX, t))) return err;
+  if ((err = get_nums(g, n, "rotation", part, 4, 2.0, r))) return err;
+  if ((err = get_nums(g, n, "scale", part, 3, IBPT_SCENE_COORD_MAX, s))) return err;
+  if (member(n, "matrix") != NULL) {
+    for (int i = 0; i < 4; i++)
+      for (int j = 0; j < 4; j++) out->m[i][j] = mat[4 * j + i];
+    return 0;
+  }
+  double ql = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3]);
+  if (!(ql > 1e-6)) return gl_fail(g, IBPT_EPARSE, part, "\"rotation\" is not a unit quaternion");
+  double x = r[0] / ql, y = r[1] / ql, z = r[2] / ql, w = r[3] / ql;
+  double R[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
+                    {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
+                    {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}};
+  mat4_identity(out);
+  for (int i = 0; i < 3; i++) {
+    for (int j = 0; j < 3; j++) out->m[i][j] = R[i][j] * s[j];
+    out->m[i][3] = t[i];
+  }
+  return 0;
+}
+
+/* `m` applied to a point (w = 1) or a direction (w = 0), then the
+ * placement. */
+static void place(const gl_t *g, const mat4_t *m, const double in[3], double w, double out[3]) {
+  double a[3];
+  for (int i = 0; i < 3; i++) a[i] = m->m[i][0] * in[0] + m->m[i][1] * in[1] + m->m[i][2] * in[2] + m->m[i][3] * w;
+  const ibpt_xform_t *xf = g->opts->xf;
+  for (int i = 0; i < 3; i++)
+    out[i] = xf->lin[i][0] * a[0] + xf->lin[i][1] * a[1] + xf->lin[i][2] * a[2] + (w != 0 ? xf->trans[i] : 0.0);
+}
+
+static int add_light(gl_t *g, int li, const mat4_t *world, const char *part) {
+  char lp[64];
+  snprintf(lp, sizeof(lp), "KHR_lights_punctual.lights[%d]", li);
+  const cJSON *l = cJSON_GetArrayItem(g->lights, li);
+  const char *type = get_str(l, "type");
+  double color[3] = {1, 1, 1}, inten, inner, outer;
+  int err;
+  if ((err = get_nums(g, l, "color", lp, 3, 1e9, color))) return err;
+  for (int i = 0; i < 3; i++)
+    if (color[i] < 0) return gl_fail(g, IBPT_EPARSE, lp, "\"color\" must be >= 0");
+  if ((err = get_num(g, l, "intensity", lp, 0, 1e18, 1.0, &inten))) return err;
+  ibpt_desc_light_t L;
+  memset(&L, 0, sizeof(L));
+  double o[3] = {0, 0, 0}, d[3] = {0, 0, -1}, pos[3], dir[3];
+  place(g, world, o, 1, pos);
+  place(g, world, d, 0, dir);
+  double dl = sqrt(dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]);
+  if (!(dl > 0) || !isfinite(dl)) return gl_fail(g, IBPT_ESCENE, part, "the light's node transform is singular");
+  for (int i = 0; i < 3; i++) {
+    if (!(fabs(pos[i]) <= IBPT_SCENE_COORD_MAX)) return gl_fail(g, IBPT_ESCENE, part, "light position out of range");
+    L.pos[i] = (float)pos[i];
+    L.dir[i] = (float)(dir[i] / dl);
+    /* Blender's importer: W = cd * 4 pi / 683 for point and spot, W/m^2 =
+     * lux / 683 for a sun; see docs/scene-format.md. */
+    L.emission[i] = (float)(color[i] * inten / GLTF_LM_PER_W);
+  }
+  if (type && strcmp(type, "point") == 0) {
+    L.type = IBPT_LIGHT_POINT;
+  } else if (type && strcmp(type, "directional") == 0) {
+    L.type = IBPT_LIGHT_DIRECTIONAL;
+  } else if (type && strcmp(type, "spot") == 0) {
+    const cJSON *sp = member(l, "spot");
+    if ((err = get_num(g, sp, "outerConeAngle", lp, 1e-6, GLTF_PI / 2, GLTF_PI / 4, &outer))) return err;
+    if ((err = get_num(g, sp, "innerConeAngle", lp, 0, outer * (1 - 1e-6), 0, &inner))) return err;
+    L.type = IBPT_LIGHT_SPOT;
+    ibpt_light_spot_cone(outer * 180.0 / GLTF_PI, inner * 180.0 / GLTF_PI, &L);
+  } else {
+    return gl_fail(g, IBPT_EPARSE, lp, "\"type\" must be point, spot or directional");
+  }
+  ibpt_scene_desc_t *desc = g->desc;
+  if (desc->num_lights >= IBPT_SCENE_MAX_LIGHTS)
+    return gl_fail(g, IBPT_ETOOBIG, part, "more than %u lights (IBPT_SCENE_MAX_LIGHTS)", IBPT_SCENE_MAX_LIGHTS);
+  ibpt_desc_light_t *nl = realloc(desc->lights, (desc->num_lights + 1) * sizeof(*nl));
+  if (!nl) return gl_fail(g, IBPT_ENOMEM, part, "out of memory");
+  desc->lights = nl;
+  nl[desc->num_lights++] = L;
+  return 0;
+}
+
+/* Visits node `ni` and its subtree: cycles, depth, indices, triangle
+ * count of the instances, lights and the chosen camera. */
+static int visit_node(gl_t *g, int ni, const mat4_t *parent, unsigned depth, const double *tris) {
+  char part[64];
+  snprintf(part, sizeof(part), "nodes[%d]", ni);
+  if (depth > GLTF_DEPTH_MAX)
+    return gl_fail(g, IBPT_ETOOBIG, part, "lies deeper than %u levels in the hierarchy", GLTF_DEPTH_MAX);
+  if (g->visited[ni])
+    return gl_fail(g, IBPT_EPARSE, part, "appears twice in the hierarchy (a cycle, or two parents)");
+  g->visited[ni] = 1;
+  const cJSON *n = cJSON_GetArrayItem(g->nodes, ni);
+  if (!cJSON_IsObject(n)) return gl_fail(g, IBPT_EPARSE, part, "must be an object");
+  mat4_t local, world;
+  int err;
+  if ((err = node_local(g, n, part, &local))) return err;
+  mat4_mul(parent, &local, &world);
+  double v;
+  if ((err = get_int(g, n, "mesh", part, 0, g->n_meshes - 1, GL_OPT, &v))) return err;
+  if (member(n, "mesh") != NULL) g->triangles += (uint64_t)tris[(int)v];
+  if (member(n, "skin") != NULL)
+    ibpt_scene_desc_warn(g->desc, "%.100s: skins are not supported (meshes are rendered in their bind pose)",
+                         g->label);
+  if ((err = get_int(g, n, "camera", part, 0, g->n_cameras - 1, GL_OPT, &v))) return err;
+  if (member(n, "camera") != NULL && (int)v == g->camera_want && !g->camera_found) {
+    g->camera_found = 1;
+    g->camera_world = world;
+  }
+  const cJSON *ext = member(member(n, "extensions"), "KHR_lights_punctual");
+  if (ext != NULL) {
+    if ((err = get_int(g, ext, "light", part, 0, g->n_lights - 1, -1, &v))) return err;
+    if ((err = add_light(g, (int)v, &world, part))) return err;
+  }
+  const cJSON *ch;
+  int nch;
+  if ((err = get_array(g, n, "children", part, &ch, &nch))) return err;
+  for (const cJSON *c = ch ? ch->child : NULL; c; c = c->next) {
+    if (!cJSON_IsNumber(c) || c->valuedouble != floor(c->valuedouble) || c->valuedouble < 0 ||
+        c->valuedouble >= g->n_nodes)
+      return gl_fail(g, IBPT_EPARSE, part, "\"children\" must hold node indices below %d", g->n_nodes);
+    if ((err = visit_node(g, (int)c->valuedouble, &world, depth + 1, tris))) return err;
+  }
+  return 0;
+}
+
+/* The index of the camera that opts ask for, -1 for none, or an error. */
+static int choose_camera(gl_t *g, int *out) {
+  const ibpt_gltf_opts_t *o = g->opts;
+  *out = -1;
+  if (o->camera_name != NULL) {
+    int i = 0;
+    for (const cJSON *c = g->cameras ? g->cameras->child : NULL; c; c = c->next, i++) {
+      const char *nm = get_str(c, "name");
+      if (nm && strcmp(nm, o->camera_name) == 0) return *out = i, 0;
+    }
+    /* Blender names the camera object's node, not always the camera. */
+    i = 0;
+    for (const cJSON *n = g->nodes ? g->nodes->child : NULL; n; n = n->next, i++) {
+      const char *nm = get_str(n, "name");
+      const cJSON *cam = member(n, "camera");
+      if (nm && cJSON_IsNumber(cam) && strcmp(nm, o->camera_name) == 0 && cam->valuedouble >= 0 &&
+          cam->valuedouble < g->n_cameras)
+        return *out = (int)cam->valuedouble, 0;
+    }
+    return gl_fail(g, IBPT_ESCENE, "cameras", "no camera (or camera node) is named \"%.64s\"", o->camera_name);
+  }
+  if (o->camera_index >= 0) {
+    if (o->camera_index >= g->n_cameras)
+      return gl_fail(g, IBPT_ESCENE, "cameras", "camera %ld asked for, the file has %d", o->camera_index,
+                     g->n_cameras);
+    return *out = (int)o->camera_index, 0;
+  }
+  if (o->camera_default && g->n_cameras > 0) *out = 0;
+  return 0;
+}
+
+static int make_camera(gl_t *g, int ci, ibpt_desc_camera_t *cam) {
+  char part[64];
+  snprintf(part, sizeof(part), "cameras[%d]", ci);
+  const cJSON *c = cJSON_GetArrayItem(g->cameras, ci);
+  const char *type = get_str(c, "type");
+  if (type == NULL || strcmp(type, "perspective") != 0)
+    return gl_fail(g, IBPT_ESCENE, part, "only perspective cameras are supported (this one is \"%.32s\")",
+                   type ? type : "?");
+  double yfov;
+  int err = get_num(g, member(c, "perspective"), "yfov", part, 1e-4, GLTF_PI - 1e-4, -1, &yfov);
+  if (err) return err;
+  if (yfov < 0) return gl_fail(g, IBPT_EPARSE, part, "perspective.yfov is missing");
+  if (!g->camera_found) return gl_fail(g, IBPT_ESCENE, part, "no node of the scene places this camera");
+  double o[3] = {0, 0, 0}, f[3] = {0, 0, -1}, u[3] = {0, 1, 0}, po[3], pf[3], pu[3];
+  place(g, &g->camera_world, o, 1, po);
+  place(g, &g->camera_world, f, 0, pf);
+  place(g, &g->camera_world, u, 0, pu);
+  double fl = sqrt(pf[0] * pf[0] + pf[1] * pf[1] + pf[2] * pf[2]);
+  double ul = sqrt(pu[0] * pu[0] + pu[1] * pu[1] + pu[2] * pu[2]);
+  if (!(fl > 0) || !(ul > 0) || !isfinite(fl) || !isfinite(ul))
+    return gl_fail(g, IBPT_ESCENE, part, "its node transform is singular");
+  memset(cam, 0, sizeof(*cam));
+  for (int i = 0; i < 3; i++) {
+    cam->origin[i] = (float)po[i];
+    cam->target[i] = (float)(po[i] + pf[i] / fl);
+    cam->up[i] = (float)(pu[i] / ul);
+  }
+  cam->fov_y_degrees = (float)(yfov * 180.0 / GLTF_PI);
+  double aspect = 0;
+  if ((err = get_num(g, member(c, "perspective"), "aspectRatio", part, 1e-3, 1e3, 0, &aspect))) return err;
+  if (g->opts->aspect) *g->opts->aspect = aspect;
+  cam->focus_distance = 1.0f;
+  return 0;
+}
+
+/* A camera looking at the bounds of the triangles from `first` on, along
+ * -z, with a 40 degree vertical field of view. */
+static void framing_camera(const ibpt_scene_desc_t *d, uint32_t first, ibpt_desc_camera_t *cam) {
+  double lo[3] = {1e30, 1e30, 1e30}, hi[3] = {-1e30, -1e30, -1e30};
+  for (uint32_t t = first; t < d->num_triangles; t++)
+    for (int k = 0; k < 3; k++)
+      for (int i = 0; i < 3; i++) {
+        lo[i] = fmin(lo[i], d->triangles[t].v[k][i]);
+        hi[i] = fmax(hi[i], d->triangles[t].v[k][i]);
+      }
+  double c[3], r2 = 0;
+  for (int i = 0; i < 3; i++) {
+    c[i] = 0.5 * (lo[i] + hi[i]);
+    r2 += 0.25 * (hi[i] - lo[i]) * (hi[i] - lo[i]);
+  }
+  double r = sqrt(r2) > 0 ? sqrt(r2) : 1.0;
+  double dist = 1.1 * r / sin(20.0 * GLTF_PI / 180.0);
+  memset(cam, 0, sizeof(*cam));
+  for (int i = 0; i < 3; i++) cam->origin[i] = cam->target[i] = (float)c[i];
+  cam->origin[2] = (float)(c[2] + dist);
+  cam->up[1] = 1.0f;
+  cam->fov_y_degrees = 40.0f;
+  cam->focus_distance = (float)dist;
+}
+
+/* Appends the file's materials (and a default one last) approximately. */
+static int add_materials(gl_t *g, uint32_t *base, float (*emission)[3]) {
+  ibpt_scene_desc_t *d = g->desc;
+  uint32_t n = (uint32_t)g->n_materials + 1;
+  if (d->num_materials + n > IBPT_SCENE_MAX_MATERIALS)
+    return gl_fail(g, IBPT_ETOOBIG, "materials", "the scene would exceed %u materials (IBPT_SCENE_MAX_MATERIALS)",
+                   IBPT_SCENE_MAX_MATERIALS);
+  ibpt_material_t *m = realloc(d->materials, (d->num_materials + n) * sizeof(*m));
+  if (m) d->materials = m;
+  char(*names)[IBPT_SCENE_MAX_NAME] = realloc(d->material_names, (d->num_materials + n) * sizeof(*names));
+  if (names) d->material_names = names;
+  if (!m || !names) return gl_fail(g, IBPT_ENOMEM, "materials", "out of memory");
+  *base = d->num_materials;
+  static const char *const tex[] = {"baseColorTexture", "metallicRoughnessTexture", "normalTexture",
+                                    "occlusionTexture", "emissiveTexture"};
+  for (uint32_t i = 0; i < n; i++) {
+    char part[64];
+    snprintf(part, sizeof(part), "materials[%u]", i);
+    const cJSON *mj = i + 1 < n ? cJSON_GetArrayItem(g->materials, (int)i) : NULL;
+    const cJSON *pbr = member(mj, "pbrMetallicRoughness");
+    double bc[4] = {1, 1, 1, 1}, metal = 1, rough = 1, emis[3] = {0, 0, 0}, strength = 1, trans = 0, ior = 1.5;
+    int err;
+    if ((err = get_nums(g, pbr, "baseColorFactor", part, 4, 1.0, bc))) return err;
+    if ((err = get_num(g, pbr, "metallicFactor", part, 0, 1, 1, &metal))) return err;
+    if ((err = get_num(g, pbr, "roughnessFactor", part, 0, 1, 1, &rough))) return err;
+    if ((err = get_nums(g, mj, "emissiveFactor", part, 3, 1.0, emis))) return err;
+    const cJSON *ext = member(mj, "extensions");
+    if ((err = get_num(g, member(ext, "KHR_materials_emissive_strength"), "emissiveStrength", part, 0, 1e9, 1,
+                       &strength)))
+      return err;
+    if ((err = get_num(g, member(ext, "KHR_materials_transmission"), "transmissionFactor", part, 0, 1, 0, &trans)))
+      return err;
+    if ((err = get_num(g, member(ext, "KHR_materials_ior"), "ior", part, 1, 10, 1.5, &ior))) return err;
+    ibpt_material_t *mt = &d->materials[*base + i];
+    memset(mt, 0, sizeof(*mt));
+    const char *kind;
+    if (mj == NULL) {
+      /* Primitives without a material: Blender's default grey. */
+      mt->type = IBPT_MAT_DIFFUSE;
+      for (int k = 0; k < 3; k++) mt->reflectance[k] = 0.8f;
+      kind = NULL;
+    } else if (trans >= 0.5) {
+      mt->type = IBPT_MAT_DIELECTRIC;
+      mt->ior = (float)ior;
+      for (int k = 0; k < 3; k++) mt->reflectance[k] = 1.0f;
+      kind = "a smooth dielectric";
+    } else if (metal >= 0.5) {
+      mt->type = IBPT_MAT_CONDUCTOR;
+      mt->roughness = (float)(rough * rough);
+      kind = "a GGX conductor";
+    } else {
+      mt->type = IBPT_MAT_DIFFUSE;
+      kind = "diffuse";
+    }
+    if (mt->type != IBPT_MAT_DIELECTRIC)
+      for (int k = 0; k < 3 && mj; k++) mt->reflectance[k] = (float)bc[k];
+    for (int k = 0; k < 3; k++) emission[i][k] = (float)(emis[k] * strength);
+    const char *nm = get_str(mj, "name");
+    snprintf(d->material_names[*base + i], IBPT_SCENE_MAX_NAME, "%.100s:%.120s", g->label,
+             nm ? nm : (mj ? part : "(default)"));
+    if (kind)
+      ibpt_scene_desc_warn(g->desc,
+                           "%.100s: materials[%u] (\"%.64s\"): metallic-roughness approximated as %s "
+                           "(base colour %.3g %.3g %.3g, metallic %.3g, roughness %.3g)",
+                           g->label, i, nm ? nm : "", kind, bc[0], bc[1], bc[2], metal, rough);
+    for (size_t t = 0; t < sizeof(tex) / sizeof(tex[0]); t++)
+      if (member(pbr, tex[t]) || member(mj, tex[t]))
+        ibpt_scene_desc_warn(g->desc, "%.100s: textures are not rendered yet (%s)", g->label, tex[t]);
+    const char *am = get_str(mj, "alphaMode");
+    if (am && strcmp(am, "OPAQUE") != 0)
+      ibpt_scene_desc_warn(g->desc, "%.100s: alphaMode %.16s is not supported (rendered opaque)", g->label, am);
+  }
+  d->num_materials += n;
+  return 0;
+}
+
+/* Walks assimp's node tree and appends the triangles of each mesh. */
+static int add_nodes(gl_t *g, const struct aiScene *sc, const struct aiNode *node, const mat4_t *parent,
+                     unsigned depth, uint32_t mat_base, const float (*emission)[3], uint32_t *added) {
+  if (depth > GLTF_DEPTH_MAX + 2) return gl_fail(g, IBPT_ETOOBIG, "nodes", "hierarchy too deep");
+  mat4_t local, world;
+  const struct aiMatrix4x4 *t = &node->mTransformation;
+  const float r[4][4] = {{t->a1, t->a2, t->a3, t->a4},
+                         {t->b1, t->b2, t->b3, t->b4},
+                         {t->c1, t->c2, t->c3, t->c4},
+                         {t->d1, t->d2, t->d3, t->d4}};
+  for (int i = 0; i < 4; i++)
+    for (int j = 0; j < 4; j++) local.m[i][j] = r[i][j];
+  mat4_mul(parent, &local, &world);
+  ibpt_xform_t xf;
+  const ibpt_xform_t *pl = g->opts->xf;
+  for (int i = 0; i < 3; i++) {
+    for (int j = 0; j < 3; j++)
+      xf.lin[i][j] = pl->lin[i][0] * world.m[0][j] + pl->lin[i][1] * world.m[1][j] + pl->lin[i][2] * world.m[2][j];
+    xf.trans[i] = pl->lin[i][0] * world.m[0][3] + pl->lin[i][1] * world.m[1][3] + pl->lin[i][2] * world.m[2][3] +
+                  pl->trans[i];
+  }
+  int singular = ibpt_xform_finish(&xf) != 0;
+  for (unsigned k = 0; k < node->mNumMeshes && node->mMeshes; k++) {
+    unsigned mi = node->mMeshes[k];
+    if (mi >= sc->mNumMeshes || sc->mMeshes[mi] == NULL) continue;
+    if (singular) {
+      ibpt_scene_desc_warn(g->desc, "%.100s: a node with a singular transform is skipped", g->label);
+      break;
+    }
+    const struct aiMesh *mesh = sc->mMeshes[mi];
+    uint32_t m = mesh->mMaterialIndex < (unsigned)g->n_materials ? mesh->mMaterialIndex : (uint32_t)g->n_materials;
+    ibpt_desc_triangle_t proto;
+    memset(&proto, 0, sizeof(proto));
+    proto.material = mat_base + m;
+    memcpy(proto.emission, emission[m], sizeof(proto.emission));
+    proto.emissive = emission[m][0] > 0 || emission[m][1] > 0 || emission[m][2] > 0;
+    char why[IBPT_WHY_MAX];
+    int err = ibpt_mesh_add_triangles(mesh, &xf, &proto, g->desc, added, why);
+    if (err) return gl_fail(g, err, "meshes", "%s", why);
+  }
+  for (unsigned c = 0; c < node->mNumChildren && node->mChildren; c++)
+    if (node->mChildren[c]) {
+      int err = add_nodes(g, sc, node->mChildren[c], &world, depth + 1, mat_base, emission, added);
+      if (err) return err;
+    }
+  return 0;
+}
+
+static uint32_t rd32(const char *p) {
+  const unsigned char *u = (const unsigned char *)p;
+  return (uint32_t)u[0] | (uint32_t)u[1] << 8 | (uint32_t)u[2] << 16 | (uint32_t)u[3] << 24;
+}
+
+/* Finds the JSON and BIN chunks of a .glb. */
+static int glb_split(gl_t *g, const char *data, size_t len, const char **json, size_t *json_len) {
+  if (len < 20 || memcmp(data, "glTF", 4) != 0) return gl_fail(g, IBPT_EPARSE, "header", "not a .glb (no glTF magic)");
+  if (rd32(data + 4) != 2) return gl_fail(g, IBPT_ESCENE, "header", "glTF container version %u, expected 2", rd32(data + 4));
+  if (rd32(data + 8) != len)
+    return gl_fail(g, IBPT_EPARSE, "header", "declares %u bytes, the file has %zu (truncated?)", rd32(data + 8), len);
+  size_t cl = rd32(data + 12);
+  if (rd32(data + 16) != 0x4E4F534Au || cl > len - 20)
+    return gl_fail(g, IBPT_EPARSE, "JSON chunk", "missing, or longer than the file");
+  *json = data + 20;
+  *json_len = cl;
+  size_t at = 20 + ((cl + 3) & ~(size_t)3);
+  g->bin_len = 0;
+  if (at + 8 <= len && rd32(data + at + 4) == 0x004E4942u) {
+    size_t bl = rd32(data + at);
+    if (bl > len - at - 8) return gl_fail(g, IBPT_EPARSE, "BIN chunk", "longer than the file (truncated?)");
+    g->bin_len = bl;
+  }
+  return 0;
+}
+
+/* Imports a glTF held in memory; see internal.h. */
+int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int is_glb, const ibpt_memfile_t *files,
+                          size_t nfiles, const ibpt_gltf_opts_t *opts, ibpt_scene_desc_t *desc,
+                          ibpt_desc_camera_t *camera, int *has_camera, char *why) {
+  gl_t g;
+  memset(&g, 0, sizeof(g));
+  g.label = label;
+  g.why = why;
+  g.desc = desc;
+  g.is_glb = is_glb;
+  g.files = files;
+  g.nfiles = nfiles;
+  g.opts = opts;
+  *has_camera = 0;
+  const char *json = main;
+  size_t json_len = len;
+  int err = 0;
+  if (is_glb && (err = glb_split(&g, main, len, &json, &json_len))) return err;
+  if (json_len > GLTF_JSON_MAX)
+    return gl_fail(&g, IBPT_ETOOBIG, "JSON", "%zu bytes exceed the cap of %u (GLTF_JSON_MAX)", json_len,
+                   GLTF_JSON_MAX);
+  cJSON *root = cJSON_ParseWithLength(json, json_len);
+  if (root == NULL) return gl_fail(&g, IBPT_EPARSE, "JSON", "not valid JSON (truncated?)");
+  g.root = root;
+  double *tris = NULL;
+  const struct aiScene *sc = NULL;
+  float(*emission)[3] = NULL;
+  uint32_t first_tri = desc->num_triangles;
+  const char *ver = get_str(member(root, "asset"), "version");
+  if (!cJSON_IsObject(root) || ver == NULL || strncmp(ver, "2.", 2) != 0) {
+    err = gl_fail(&g, IBPT_ESCENE, "asset.version", "must be \"2.x\" (a glTF 2.0 file)");
+    goto done;
+  }
+  if ((err = check_extensions(&g))) goto done;
+  static const struct {
+    const char *key;
+    size_t off_arr, off_n;
+  } arrays[] = {{"nodes", offsetof(gl_t, nodes), offsetof(gl_t, n_nodes)},
+                {"meshes", offsetof(gl_t, meshes), offsetof(gl_t, n_meshes)},
+                {"accessors", offsetof(gl_t, accessors), offsetof(gl_t, n_accessors)},
+                {"bufferViews", offsetof(gl_t, views), offsetof(gl_t, n_views)},
+                {"buffers", offsetof(gl_t, buffers), offsetof(gl_t, n_buffers)},
+                {"materials", offsetof(gl_t, materials), offsetof(gl_t, n_materials)},
+                {"cameras", offsetof(gl_t, cameras), offsetof(gl_t, n_cameras)}};
+  for (size_t k = 0; k < sizeof(arrays) / sizeof(arrays[0]); k++)
+    if ((err = get_array(&g, root, arrays[k].key, arrays[k].key, (const cJSON **)((char *)&g + arrays[k].off_arr),
+                         (int *)((char *)&g + arrays[k].off_n))))
+      goto done;
+  if ((err = get_array(&g, member(member(root, "extensions"), "KHR_lights_punctual"), "lights",
+                       "KHR_lights_punctual.lights", &g.lights, &g.n_lights)))
+    goto done;
+  if ((err = check_buffers(&g)) || (err = check_views(&g)) || (err = check_accessors(&g))) goto done;
+  tris = calloc((size_t)g.n_meshes + 1, sizeof(double));
+  g.visited = calloc((size_t)g.n_nodes + 1, 1);
+  emission = calloc((size_t)g.n_materials + 1, sizeof(*emission));
+  if (!tris || !g.visited || !emission) {
+    err = gl_fail(&g, IBPT_ENOMEM, "(file)", "out of memory");
+    goto done;
+  }
+  if ((err = check_meshes(&g, tris))) goto done;
+  if ((err = choose_camera(&g, &g.camera_want))) goto done;
+  /* The scene: "scene", else the first; its root nodes. */
+  const cJSON *scenes;
+  int n_scenes;
+  double si;
+  if ((err = get_array(&g, root, "scenes", "scenes", &scenes, &n_scenes))) goto done;
+  if (n_scenes == 0) {
+    err = gl_fail(&g, IBPT_ESCENE, "scenes", "the file has no scene");
+    goto done;
+  }
+  if ((err = get_int(&g, root, "scene", "scene", 0, n_scenes - 1, 0, &si))) goto done;
+  const cJSON *sn = cJSON_GetArrayItem(scenes, (int)si), *rootn;
+  int n_root;
+  char part[64];
+  snprintf(part, sizeof(part), "scenes[%d]", (int)si);
+  if ((err = get_array(&g, sn, "nodes", part, &rootn, &n_root))) goto done;
+  mat4_t id;
+  mat4_identity(&id);
+  for (const cJSON *r = rootn ? rootn->child : NULL; r; r = r->next) {
+    if (!cJSON_IsNumber(r) || r->valuedouble != floor(r->valuedouble) || r->valuedouble < 0 ||
+        r->valuedouble >= g.n_nodes) {
+      err = gl_fail(&g, IBPT_EPARSE, part, "\"nodes\" must hold node indices below %d", g.n_nodes);
+      goto done;
+    }
+    if ((err = visit_node(&g, (int)r->valuedouble, &id, 0, tris))) goto done;
+  }
+  if (g.triangles + desc->num_triangles > IBPT_SCENE_MAX_TRIANGLES) {
+    err = gl_fail(&g, IBPT_ETOOBIG, "meshes", "%llu triangles (all mesh instances) exceed the cap of %u "
+                  "(IBPT_SCENE_MAX_TRIANGLES)", (unsigned long long)g.triangles, IBPT_SCENE_MAX_TRIANGLES);
+    goto done;
+  }
+  uint32_t mat_base = 0;
+  if ((err = add_materials(&g, &mat_base, emission))) goto done;
+  /* assimp reads the model and the buffer files only. */
+  ibpt_memfile_t *served = calloc(nfiles + 1, sizeof(*served));
+  if (!served) {
+    err = gl_fail(&g, IBPT_ENOMEM, "(file)", "out of memory");
+    goto done;
+  }
+  served[0].name = is_glb ? "ibpt-model.glb" : "ibpt-model.gltf";
+  served[0].data = main;
+  served[0].len = len;
+  for (size_t i = 0; i < nfiles; i++) served[i + 1] = files[i];
+  char awhy[IBPT_WHY_MAX];
+  err = ibpt_assimp_read(served, nfiles + 1, aiProcess_Triangulate, &sc, awhy);
+  free(served);
+  if (err) {
+    err = gl_fail(&g, err, "(file)", "%s", awhy);
+    goto done;
+  }
+  uint32_t added = 0;
+  if (sc->mRootNode && (err = add_nodes(&g, sc, sc->mRootNode, &id, 0, mat_base, (const float(*)[3])emission, &added)))
+    goto done;
+  if (g.camera_want >= 0) {
+    if ((err = make_camera(&g, g.camera_want, camera))) goto done;
+    *has_camera = 1;
+  } else if (opts->camera_default) {
+    if (added == 0) {
+      err = gl_fail(&g, IBPT_ESCENE, "meshes", "no triangle to frame and no camera");
+      goto done;
+    }
+    framing_camera(desc, first_tri, camera);
+    *has_camera = 1;
+    ibpt_scene_desc_warn(desc, "%.100s: the file has no camera; a framing camera looks along -z", label);
+  }
+done:
+  if (sc) aiReleaseImport(sc);
+  free(tris);
+  free(emission);
+  free(g.visited);
+  free(g.buffer_len);
+  cJSON_Delete(root);
+  return err;
+}
+
+/* Reads the model and its buffer files from disk; see internal.h. */
+int ibpt_gltf_load(const char *base_dir, const char *file, const ibpt_gltf_opts_t *opts, ibpt_scene_desc_t *desc,
+                   ibpt_desc_camera_t *camera, int *has_camera, char *why) {
+  size_t fl = strlen(file);
+  int is_glb = fl > 4 && strcasecmp(file + fl - 4, ".glb") == 0;
+  char path[4096], dir[4096];
+  const char *slash = strrchr(file, '/');
+  if ((size_t)snprintf(path, sizeof(path), "%s/%s", base_dir, file) >= sizeof(path) ||
+      (size_t)snprintf(dir, sizeof(dir), "%s/%.*s", base_dir, slash ? (int)(slash - file) : 0, file) >= sizeof(dir)) {
+    snprintf(why, IBPT_WHY_MAX, "%.100s: path too long", file);
+    return IBPT_ESCENE;
+  }
+  const char *label = slash ? slash + 1 : file;
+  char *data = NULL;
+  size_t len = 0;
+  char r[IBPT_WHY_MAX];
+  int err = ibpt_file_read_capped(path, is_glb ? IBPT_MESH_FILE_MAX : GLTF_JSON_MAX, &data, &len, r);
+  if (err) {
+    snprintf(why, IBPT_WHY_MAX, "%.80s: %.280s", label, r);
+    return err;
+  }
+  /* The buffer files it names (checked again, with the parts named, by
+   * ibpt_gltf_load_memory). */
+  ibpt_memfile_t *files = NULL;
+  size_t nfiles = 0;
+  cJSON *root = NULL;
+  if (!is_glb) {
+    root = cJSON_ParseWithLength(data, len);
+    const cJSON *bufs = member(root, "buffers");
+    int nb = cJSON_IsArray(bufs) ? cJSON_GetArraySize(bufs) : 0;
+    if (nb > (int)GLTF_BUFFERS_MAX) nb = 0; /* refused with its reason below */
+    files = calloc((size_t)nb + 1, sizeof(*files));
+    uint64_t total = 0;
+    for (const cJSON *b = nb ? bufs->child : NULL; b && files && !err; b = b->next) {
+      const char *uri = get_str(b, "uri");
+      char dec[1024];
+      gl_t g = {.label = label, .why = why};
+      if (uri == NULL || strncmp(uri, "data:", 5) == 0 || check_uri(&g, uri, "buffers", dec, sizeof(dec)) != 0)
+        continue;
+      char fp[8192];
+      snprintf(fp, sizeof(fp), "%s/%s", dir, dec);
+      char *fd = NULL;
+      size_t flen = 0;
+      if (ibpt_file_read_capped(fp, IBPT_MESH_FILE_MAX, &fd, &flen, r) != 0) continue;
+      if ((total += flen) > IBPT_MESH_FILE_MAX) {
+        free(fd);
+        snprintf(why, IBPT_WHY_MAX, "%.100s: buffers: more than %u bytes in all (IBPT_MESH_FILE_MAX)", label,
+                 IBPT_MESH_FILE_MAX);
+        err = IBPT_ETOOBIG;
+        break;
+      }
+      files[nfiles].name = uri;
+      files[nfiles].data = fd;
+      files[nfiles].len = flen;
+      nfiles++;
+    }
+    if (!files && !err) {
+      snprintf(why, IBPT_WHY_MAX, "%.100s: out of memory", label);
+      err = IBPT_ENOMEM;
+    }
+  }
+  if (!err)
+    err = ibpt_gltf_load_memory(label, data, len, is_glb, files, nfiles, opts, desc, camera, has_camera, why);
+  for (size_t i = 0; i < nfiles; i++) free((void *)files[i].data);
+  free(files);
+  cJSON_Delete(root);
+  free(data);
+  return err;
+}
