@@ -76,6 +76,9 @@ typedef struct {
   size_t nfiles;
   const cJSON *nodes, *meshes, *accessors, *views, *buffers, *materials, *cameras, *lights;
   int n_nodes, n_meshes, n_accessors, n_views, n_buffers, n_materials, n_cameras, n_lights;
+  /* The entries of each array by index: cJSON_GetArrayItem() walks the
+   * list, which made a model of 600,000 nodes quadratic (minutes). */
+  const cJSON **ix_nodes, **ix_views, **ix_accessors, **ix_lights, **ix_cameras, **ix_materials;
   double *buffer_len;      /* bytes of each buffer */
   unsigned char *visited;  /* per node */
   uint64_t triangles;      /* over all mesh instances */
@@ -182,6 +185,15 @@ static int is_supported_ext(const char *name) {
   for (size_t i = 0; i < sizeof(supported_ext) / sizeof(supported_ext[0]); i++)
     if (strcmp(name, supported_ext[i]) == 0) return 1;
   return 0;
+}
+
+/* An array of the `n` entries of `a`, by index (malloc'ed; NULL on no
+ * memory). */
+static const cJSON **index_array(const cJSON *a, int n) {
+  const cJSON **ix = calloc((size_t)n + 1, sizeof(*ix));
+  int i = 0;
+  for (const cJSON *it = a ? a->child : NULL; it && ix && i < n; it = it->next) ix[i++] = it;
+  return ix;
 }
 
 /* ---- URIs ---- */
@@ -344,7 +356,7 @@ static int type_comps(const char *t) {
 /* Checks that `count` elements of `elem` bytes from `off` in view `vi`
  * stay inside the view. */
 static int check_in_view(gl_t *g, const char *part, int vi, double off, double count, double elem) {
-  const cJSON *v = cJSON_GetArrayItem(g->views, vi);
+  const cJSON *v = g->ix_views[vi];
   double vlen = 0, stride = 0;
   const cJSON *s = member(v, "byteStride");
   vlen = member(v, "byteLength")->valuedouble;
@@ -406,7 +418,7 @@ static int check_attr(gl_t *g, const cJSON *o, const char *key, const char *part
   if (!cJSON_IsNumber(v) || v->valuedouble != floor(v->valuedouble) || v->valuedouble < 0 ||
       v->valuedouble >= g->n_accessors)
     return gl_fail(g, IBPT_EPARSE, sub, "must be an accessor index below %d", g->n_accessors);
-  const cJSON *a = cJSON_GetArrayItem(g->accessors, (int)v->valuedouble);
+  const cJSON *a = g->ix_accessors[(int)v->valuedouble];
   const char *t = get_str(a, "type");
   double ct = member(a, "componentType")->valuedouble;
   if (t == NULL || strcmp(t, type) != 0)
@@ -521,7 +533,7 @@ static void place(const gl_t *g, const mat4_t *m, const double in[3], double w, 
 static int add_light(gl_t *g, int li, const mat4_t *world, const char *part) {
   char lp[64];
   snprintf(lp, sizeof(lp), "KHR_lights_punctual.lights[%d]", li);
-  const cJSON *l = cJSON_GetArrayItem(g->lights, li);
+  const cJSON *l = g->ix_lights[li];
   const char *type = get_str(l, "type");
   double color[3] = {1, 1, 1}, inten, inner, outer;
   int err;
@@ -577,7 +589,7 @@ static int visit_node(gl_t *g, int ni, const mat4_t *parent, unsigned depth, con
   if (g->visited[ni])
     return gl_fail(g, IBPT_EPARSE, part, "appears twice in the hierarchy (a cycle, or two parents)");
   g->visited[ni] = 1;
-  const cJSON *n = cJSON_GetArrayItem(g->nodes, ni);
+  const cJSON *n = g->ix_nodes[ni];
   if (!cJSON_IsObject(n)) return gl_fail(g, IBPT_EPARSE, part, "must be an object");
   mat4_t local, world;
   int err;
@@ -645,7 +657,7 @@ static int choose_camera(gl_t *g, int *out) {
 static int make_camera(gl_t *g, int ci, ibpt_desc_camera_t *cam) {
   char part[64];
   snprintf(part, sizeof(part), "cameras[%d]", ci);
-  const cJSON *c = cJSON_GetArrayItem(g->cameras, ci);
+  const cJSON *c = g->ix_cameras[ci];
   const char *type = get_str(c, "type");
   if (type == NULL || strcmp(type, "perspective") != 0)
     return gl_fail(g, IBPT_ESCENE, part, "only perspective cameras are supported (this one is \"%.32s\")",
@@ -720,7 +732,7 @@ static int add_materials(gl_t *g, uint32_t *base, float (*emission)[3]) {
   for (uint32_t i = 0; i < n; i++) {
     char part[64];
     snprintf(part, sizeof(part), "materials[%u]", i);
-    const cJSON *mj = i + 1 < n ? cJSON_GetArrayItem(g->materials, (int)i) : NULL;
+    const cJSON *mj = i + 1 < n ? g->ix_materials[i] : NULL;
     const cJSON *pbr = member(mj, "pbrMetallicRoughness");
     double bc[4] = {1, 1, 1, 1}, metal = 1, rough = 1, emis[3] = {0, 0, 0}, strength = 1, trans = 0, ior = 1.5;
     int err;
@@ -903,6 +915,16 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
   if ((err = get_array(&g, member(member(root, "extensions"), "KHR_lights_punctual"), "lights",
                        "KHR_lights_punctual.lights", &g.lights, &g.n_lights)))
     goto done;
+  g.ix_nodes = index_array(g.nodes, g.n_nodes);
+  g.ix_views = index_array(g.views, g.n_views);
+  g.ix_accessors = index_array(g.accessors, g.n_accessors);
+  g.ix_lights = index_array(g.lights, g.n_lights);
+  g.ix_cameras = index_array(g.cameras, g.n_cameras);
+  g.ix_materials = index_array(g.materials, g.n_materials);
+  if (!g.ix_nodes || !g.ix_views || !g.ix_accessors || !g.ix_lights || !g.ix_cameras || !g.ix_materials) {
+    err = gl_fail(&g, IBPT_ENOMEM, "(file)", "out of memory");
+    goto done;
+  }
   if ((err = check_buffers(&g)) || (err = check_views(&g)) || (err = check_accessors(&g))) goto done;
   tris = calloc((size_t)g.n_meshes + 1, sizeof(double));
   g.visited = calloc((size_t)g.n_nodes + 1, 1);
@@ -983,6 +1005,12 @@ done:
   free(emission);
   free(g.visited);
   free(g.buffer_len);
+  free(g.ix_nodes);
+  free(g.ix_views);
+  free(g.ix_accessors);
+  free(g.ix_lights);
+  free(g.ix_cameras);
+  free(g.ix_materials);
   cJSON_Delete(root);
   return err;
 }
