@@ -47,7 +47,7 @@ endfunction()
 # The scene reader.
 ibpt_fuzz_target(scene
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
-          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c
+          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c
           ${CMAKE_SOURCE_DIR}/image/exr.c ${CMAKE_SOURCE_DIR}/image/hdr.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
   LIBS PkgConfig::CJSON PkgConfig::ASSIMP OpenEXR::OpenEXRCore m
@@ -89,4 +89,14 @@ ibpt_fuzz_target(mesh
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
   LIBS PkgConfig::ASSIMP m)
 set_tests_properties(fuzz_mesh_smoke PROPERTIES ENVIRONMENT
+  "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan-assimp.supp")
+
+# glTF import (.glb, and .gltf with data: URIs) from memory: the JSON
+# checks and assimp's glTF 2.0 reader, as the import child runs them.
+ibpt_fuzz_target(gltf
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
+          ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
+  LIBS PkgConfig::CJSON PkgConfig::ASSIMP m)
+set_tests_properties(fuzz_gltf_smoke PROPERTIES ENVIRONMENT
   "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan-assimp.supp")
