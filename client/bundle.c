@@ -20,6 +20,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -164,7 +165,7 @@ static int tar_error(struct archive *a, const tar_buf_t *t, const char *scene, s
 
 /* Appends the mesh file `name` (resolved against `dir`) to the tar. */
 static int add_mesh(struct archive *a, const tar_buf_t *t, const char *scene, size_t cap,
-                    const char *dir, const char *name, char *chunk, ibpt_diag_t *diag) {
+                    const char *dir, const char *name, const char *entry, char *chunk, ibpt_diag_t *diag) {
   size_t pn = strlen(dir) + strlen(name) + 2;
   char *path = malloc(pn);
   if (path == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
@@ -186,7 +187,7 @@ static int add_mesh(struct archive *a, const tar_buf_t *t, const char *scene, si
                         scene, cap);
   } else {
     size_t size = (size_t)st.st_size, done = 0;
-    if (write_header(a, name, size) != ARCHIVE_OK) err = tar_error(a, t, scene, cap, diag);
+    if (write_header(a, entry ? entry : name, size) != ARCHIVE_OK) err = tar_error(a, t, scene, cap, diag);
     while (!err && done < size) {
       size_t want = size - done < COPY_CHUNK ? size - done : COPY_CHUNK;
       ssize_t r = read(fd, chunk, want);
@@ -205,6 +206,116 @@ static int add_mesh(struct archive *a, const tar_buf_t *t, const char *scene, si
   return err;
 }
 
+/* The files of a bundle, each once, in the order they are named. */
+typedef struct {
+  char **v;
+  size_t n, cap;
+} names_t;
+
+static int names_add(names_t *l, const char *s, ibpt_diag_t *diag) {
+  for (size_t k = 0; k < l->n; k++)
+    if (strcmp(l->v[k], s) == 0) return 0;
+  if (l->n == l->cap) {
+    size_t c = l->cap ? 2 * l->cap : 16;
+    char **v = realloc(l->v, c * sizeof(*v));
+    if (v == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+    l->v = v;
+    l->cap = c;
+  }
+  if ((l->v[l->n] = strdup(s)) == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  l->n++;
+  return 0;
+}
+
+static void names_free(names_t *l) {
+  for (size_t k = 0; k < l->n; k++) free(l->v[k]);
+  free(l->v);
+}
+
+/* Says whether `f` ends in `ext` (any case). */
+static int has_ext(const char *f, const char *ext) {
+  size_t n = strlen(f), e = strlen(ext);
+  return n > e && strcasecmp(f + n - e, ext) == 0;
+}
+
+/* Bytes of a .gltf's JSON that the client reads to find its files (the
+ * reader's own cap, GLTF_JSON_MAX in scene/gltf.c). */
+#define GLTF_JSON_CAP (64u << 20)
+
+/*
+ * Adds the files that the .gltf `rel` (relative to `dir`) names: its
+ * buffers' and images' URIs that are not data: URIs, %-decoded, relative
+ * to the .gltf's folder, each checked like a mesh path. A .glb carries
+ * its own buffer and is added as it is.
+ */
+static int add_gltf_files(names_t *l, const char *dir, const char *rel, const char *scene, ibpt_diag_t *diag) {
+  if (!has_ext(rel, ".gltf")) return 0;
+  size_t pn = strlen(dir) + strlen(rel) + 2;
+  char *path = malloc(pn);
+  if (path == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  snprintf(path, pn, "%s/%s", dir, rel);
+  char *json = NULL;
+  size_t len = 0;
+  int err = read_capped(path, GLTF_JSON_CAP, &json, &len, diag);
+  free(path);
+  if (err) return err;
+  cJSON *root = cJSON_ParseWithLength(json, len);
+  free(json);
+  if (root == NULL) return ibpt_diag_set(diag, IBPT_EPARSE, "%s: \"%s\": not valid JSON", scene, rel);
+  const char *slash = strrchr(rel, '/');
+  int prefix = slash ? (int)(slash - rel) + 1 : 0;
+  static const char *const arrays[] = {"buffers", "images"};
+  for (int a = 0; a < 2 && !err; a++) {
+    int i = 0;
+    const cJSON *it;
+    cJSON_ArrayForEach(it, cJSON_GetObjectItemCaseSensitive(root, arrays[a])) {
+      const cJSON *u = cJSON_GetObjectItemCaseSensitive(it, "uri");
+      if (cJSON_IsString(u) && strncmp(u->valuestring, "data:", 5) != 0) {
+        size_t ul = strlen(u->valuestring);
+        char *name = malloc((size_t)prefix + ul + 1), where[96];
+        if (name == NULL) {
+          err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+          break;
+        }
+        memcpy(name, rel, (size_t)prefix);
+        size_t o = (size_t)prefix;
+        int bad = strchr(u->valuestring, ':') != NULL || strchr(u->valuestring, '\\') != NULL;
+        for (const char *p = u->valuestring; *p && !bad; p++) {
+          if (*p == '%') {
+            if (p[1] == '\0' || p[2] == '\0') {
+              bad = 1;
+              break;
+            }
+            char hex[3] = {p[1], p[2], 0};
+            char *end;
+            long ch = strtol(hex, &end, 16);
+            if (end != hex + 2 || ch == 0 || ch == '/') bad = 1;
+            name[o++] = (char)ch;
+            p += 2;
+          } else {
+            name[o++] = *p;
+          }
+        }
+        name[o] = '\0';
+        snprintf(where, sizeof(where), "%.40s: %s[%d].uri", rel, arrays[a], i);
+        ibpt_diag_t d = {{0}};
+        if (bad)
+          err = ibpt_diag_set(diag, IBPT_ESCENE, "%s: %s: must be a relative file name (no scheme, no "
+                              "backslash, no escaped '/')", scene, where);
+        else if ((err = ibpt_bundle_check_path(name + prefix, where, &d)) != 0)
+          ibpt_diag_set(diag, err, "%s: %s", scene, d.msg);
+        else
+          err = names_add(l, name, diag);
+        free(name);
+        if (err) break;
+      }
+      i++;
+    }
+  }
+  cJSON_Delete(root);
+  return err;
+}
+
 /* The folder of `path` ("." when it has none), malloc'ed. */
 static char *dir_of(const char *path) {
   const char *slash = strrchr(path, '/');
@@ -220,23 +331,34 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
     return ibpt_diag_set(diag, IBPT_EINVAL, "no scene or no bundle given");
   char *json = NULL;
   size_t json_len = 0;
+  names_t names = {NULL, 0, 0};
+  char *dir = dir_of(scene_path);
+  if (dir == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  int err = 0;
+  const char *model_entry = NULL;
+  cJSON *root = NULL;
+  if (has_ext(scene_path, ".glb") || has_ext(scene_path, ".gltf")) {
+    /* A glTF model as the scene: under scene.glb or scene.gltf, with the
+     * files it names (relative to its folder, which the bundle's top is). */
+    const char *slash = strrchr(scene_path, '/');
+    const char *base = slash ? slash + 1 : scene_path;
+    model_entry = has_ext(base, ".glb") ? "scene.glb" : "scene.gltf";
+    if (!(err = names_add(&names, base, diag))) err = add_gltf_files(&names, dir, base, scene_path, diag);
+    if (err) goto out;
+    goto build;
+  }
   size_t json_cap = cap < IBPT_SCENE_JSON_MAX ? cap : IBPT_SCENE_JSON_MAX;
-  int err = read_capped(scene_path, json_cap, &json, &json_len, diag);
-  if (err) return err;
-  cJSON *root = cJSON_ParseWithLength(json, json_len);
+  err = read_capped(scene_path, json_cap, &json, &json_len, diag);
+  if (err) goto out;
+  root = cJSON_ParseWithLength(json, json_len);
   if (root == NULL) {
-    free(json);
-    return ibpt_diag_set(diag, IBPT_EPARSE, "%s: not valid JSON", scene_path);
+    err = ibpt_diag_set(diag, IBPT_EPARSE, "%s: not valid JSON", scene_path);
+    goto out;
   }
 
   /* The mesh files, each once, in the order the shapes name them. */
   const cJSON *shapes = cJSON_GetObjectItemCaseSensitive(root, "shapes");
   if (!cJSON_IsArray(shapes)) shapes = NULL;
-  int nshapes = cJSON_GetArraySize(shapes);
-  /* One more name for an environment map. */
-  const char **names = calloc((size_t)nshapes + 1, sizeof(*names));
-  size_t nnames = 0;
-  if (names == NULL) err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
   int idx = 0;
   const cJSON *s;
   cJSON_ArrayForEach(s, shapes) {
@@ -255,11 +377,24 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
         ibpt_diag_set(diag, err, "%s: %s", scene_path, d.msg);
         break;
       }
-      size_t k = 0;
-      while (k < nnames && strcmp(names[k], file->valuestring) != 0) k++;
-      if (k == nnames) names[nnames++] = file->valuestring;
+      err = names_add(&names, file->valuestring, diag);
     }
     idx++;
+  }
+  /* Imported glTF files, each with the files it names. */
+  idx = 0;
+  cJSON_ArrayForEach(s, cJSON_GetObjectItemCaseSensitive(root, "import")) {
+    if (err) break;
+    const cJSON *file = cJSON_GetObjectItemCaseSensitive(s, "file");
+    char where[48];
+    snprintf(where, sizeof(where), "import[%d].file", idx++);
+    ibpt_diag_t d = {{0}};
+    if (!cJSON_IsString(file))
+      err = ibpt_diag_set(diag, IBPT_ESCENE, "%s: %s: must be a string", scene_path, where);
+    else if ((err = ibpt_bundle_check_path(file->valuestring, where, &d)))
+      ibpt_diag_set(diag, err, "%s: %s", scene_path, d.msg);
+    else if (!(err = names_add(&names, file->valuestring, diag)))
+      err = add_gltf_files(&names, dir, file->valuestring, scene_path, diag);
   }
   /* An environment map travels like a mesh. */
   const cJSON *env = cJSON_GetObjectItemCaseSensitive(root, "environment");
@@ -272,9 +407,7 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
     } else if ((err = ibpt_bundle_check_path(env_file->valuestring, "environment.file", &d))) {
       ibpt_diag_set(diag, err, "%s: %s", scene_path, d.msg);
     } else {
-      size_t k = 0;
-      while (k < nnames && strcmp(names[k], env_file->valuestring) != 0) k++;
-      if (k == nnames) names[nnames++] = env_file->valuestring;
+      err = names_add(&names, env_file->valuestring, diag);
     }
   }
   /* The one check made here besides the file names: the format, so that a
@@ -282,8 +415,11 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
   const cJSON *format = cJSON_GetObjectItemCaseSensitive(root, "format");
   if (!err && (!cJSON_IsString(format) || strcmp(format->valuestring, "ibpt-scene/1") != 0))
     err = ibpt_diag_set(diag, IBPT_ESCENE, "%s: format: must be \"ibpt-scene/1\"", scene_path);
+  if (err) goto out;
 
-  if (!err && nnames == 0) {
+build:;
+  size_t nnames = names.n;
+  if (!err && nnames == 0 && model_entry == NULL) {
     out->body.base = json;
     out->body.len = json_len;
     out->content_type = "application/json";
@@ -291,26 +427,25 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
   } else if (!err) {
     tar_buf_t t = {NULL, 0, 0, cap, 0, 0};
     struct archive *a = archive_write_new();
-    char *dir = dir_of(scene_path);
     char *chunk = malloc(COPY_CHUNK);
-    if (a == NULL || dir == NULL || chunk == NULL) {
+    if (a == NULL || chunk == NULL) {
       err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
     } else if (archive_write_set_format_pax_restricted(a) != ARCHIVE_OK ||
                archive_write_set_bytes_in_last_block(a, 1) != ARCHIVE_OK ||
                archive_write_open(a, &t, NULL, tar_write, NULL) != ARCHIVE_OK) {
       err = tar_error(a, &t, scene_path, cap, diag);
     } else {
-      if (write_header(a, IBPT_BUNDLE_SCENE_NAME, json_len) != ARCHIVE_OK ||
-          archive_write_data(a, json, json_len) != (la_ssize_t)json_len)
+      if (model_entry == NULL && (write_header(a, IBPT_BUNDLE_SCENE_NAME, json_len) != ARCHIVE_OK ||
+                                  archive_write_data(a, json, json_len) != (la_ssize_t)json_len))
         err = tar_error(a, &t, scene_path, cap, diag);
+      /* The model itself (first, under its scene name), then its files. */
       for (size_t k = 0; !err && k < nnames; k++)
-        err = add_mesh(a, &t, scene_path, cap, dir, names[k], chunk, diag);
+        err = add_mesh(a, &t, scene_path, cap, dir, names.v[k], k == 0 ? model_entry : NULL, chunk, diag);
       if (archive_write_close(a) != ARCHIVE_OK && !err)
         err = tar_error(a, &t, scene_path, cap, diag);
     }
     if (a) archive_write_free(a);
     free(chunk);
-    free(dir);
     if (err) {
       free(t.base);
     } else {
@@ -320,7 +455,9 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
       out->num_meshes = nnames;
     }
   }
-  free(names);
+out:
+  names_free(&names);
+  free(dir);
   cJSON_Delete(root);
   free(json);
   return err;

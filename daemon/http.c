@@ -452,8 +452,11 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
              (t.len >= 15 && !strncasecmp(t.base, "application/zip", 15)) ||
              (t.len >= 24 && !strncasecmp(t.base, "application/octet-stream", 24)))
       p->sub.is_bundle = 1;
+    else if (t.len >= 17 && !strncasecmp(t.base, "model/gltf-binary", 17))
+      p->sub.is_bundle = 2; /* a .glb as it is */
     else
-      bad = send_error(req, 415, "Content-Type: must be application/json or application/x-tar") + 1;
+      bad = send_error(req, 415,
+                       "Content-Type: must be application/json, application/x-tar or model/gltf-binary") + 1;
   }
   if (bad) {
     p->token->p = NULL;

@@ -304,7 +304,13 @@ static int child_test_hook(int is_bundle, uint64_t memory) {
 static int child_import(int is_bundle, uint32_t width, uint32_t height, uint64_t max_bytes, unsigned max_files) {
   ibpt_diag_t diag = {{0}};
   int err = 0;
-  if (is_bundle) {
+  const char *scene = "scene.json";
+  if (is_bundle == 2) {
+    /* A .glb body (model/gltf-binary): the model is the scene. */
+    scene = "scene.glb";
+    if (rename(IMPORT_UPLOAD_NAME, scene) != 0)
+      return answer(IBPT_EIO, "cannot rename the upload to scene.glb", "", NULL, 0);
+  } else if (is_bundle) {
     ibpt_buf_t up = {NULL, 0};
     err = ibpt_file_read(IMPORT_UPLOAD_NAME, max_bytes, &up, &diag);
     if (!err) {
@@ -312,13 +318,15 @@ static int child_import(int is_bundle, uint32_t width, uint32_t height, uint64_t
       err = bundle_extract(up.base, up.len, ".", max_bytes, max_files, &diag);
       free(up.base);
     }
-    if (!err && access("scene.json", F_OK) != 0)
-      err = ibpt_diag_set(&diag, IBPT_EPARSE, "bundle: no scene.json at its top level");
+    /* The scene: scene.json, else a glTF model as the scene itself. */
+    if (!err && access(scene, F_OK) != 0) scene = access("scene.glb", F_OK) == 0 ? "scene.glb" : "scene.gltf";
+    if (!err && access(scene, F_OK) != 0)
+      err = ibpt_diag_set(&diag, IBPT_EPARSE, "bundle: no scene.json (or scene.glb, scene.gltf) at its top level");
     if (err) return answer(err, diag.msg, "", NULL, 0);
   }
   ibpt_buf_t blob = {NULL, 0};
   char name[128] = "";
-  err = ibpt_scene_load_blob("scene.json", width, height, &blob, name, sizeof(name), &diag);
+  err = ibpt_scene_load_blob(scene, width, height, &blob, name, sizeof(name), &diag);
   /* assimp turns a failed allocation into an error string. */
   if (err && strstr(diag.msg, "bad_alloc")) err = IBPT_ENOMEM;
   int rc = answer(err, err ? diag.msg : "", err ? "" : name, blob.base, err ? 0 : blob.len);
@@ -508,7 +516,7 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
   snprintf(a_bytes, sizeof(a_bytes), "%llu", (unsigned long long)lim->max_bytes);
   snprintf(a_files, sizeof(a_files), "%u", lim->max_files);
   snprintf(log, sizeof(log), "%s/import.log", dir);
-  char *argv[] = {"ibpt-daemon", "import", (char *)dir, is_bundle ? "1" : "0", a_w, a_h, a_mem, a_cpu, a_bytes, a_files,
+  char *argv[] = {"ibpt-daemon", "import", (char *)dir, is_bundle == 2 ? "2" : is_bundle ? "1" : "0", a_w, a_h, a_mem, a_cpu, a_bytes, a_files,
                   NULL};
   int fds[2];
   if (pipe2(fds, O_CLOEXEC) != 0)

@@ -60,7 +60,7 @@ typedef struct {
 
 /*
  * Runs `ibpt-daemon import` on the job folder `dir`, which holds either
- * scene.json or (is_bundle) the upload as .upload; the child unpacks and
+ * scene.json or (is_bundle 1: a tar/zip bundle, 2: a .glb) the upload as .upload; the child unpacks and
  * compiles it with the film size `width` x `height` (0: the scene's) under
  * `lim`. Blocks (a thread-pool thread) until the child ends or is killed
  * at the wall-clock limit. Fills `res`; on IMPORT_OK the blob has passed

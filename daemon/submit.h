@@ -15,7 +15,7 @@ typedef struct {
   char dir[512];
   char *body;
   size_t body_len;
-  int is_bundle;
+  int is_bundle; /* 0: scene JSON, 1: tar/zip bundle, 2: a .glb */
   uint32_t width, height, max_depth;
   import_limits_t limits; /* of the import child, caps of a bundle included */
   /* Out: the compiled blob (malloc'ed) or an error with its reason and

@@ -294,6 +294,82 @@ static void test_importer_crash(const daemon_proc_t *d) {
   ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
 }
 
+/* A job's state once it is done or failed (300 s at most). */
+static char *wait_job_state(const daemon_proc_t *d, const char *id) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  double t0 = farm_now();
+  char *state = NULL;
+  while (farm_now() - t0 < 300) {
+    cJSON *s = farm_get_json(d->http, path);
+    ASSERT(s != NULL);
+    free(state);
+    state = strdup(farm_str(s, "state"));
+    cJSON_Delete(s);
+    if (!strcmp(state, "done") || !strcmp(state, "failed")) break;
+    usleep(200000);
+  }
+  return state;
+}
+
+/* glTF submissions through the import child: a .gltf bundled with its
+ * .bin by the client, a .glb body as it is (model/gltf-binary), both
+ * rendered by a worker, the same compiled scene from both; a broken .glb
+ * is a 400 naming the part; a .gltf
+ * whose buffer URI leaves its folder is refused by the client already. */
+static void test_gltf_jobs(const daemon_proc_t *d) {
+  char path[600], url[400];
+  const char *src = test_source_dir();
+  ibpt_bundle_t b;
+  ibpt_diag_t diag = {{0}};
+  snprintf(path, sizeof(path), "%s/tests/data/gltf/broken/uri-dotdot.gltf", src);
+  ASSERT(ibpt_bundle_build(path, 64u << 20, &b, &diag) != 0);
+  printf("gltf: client refuses %s\n", diag.msg);
+  ASSERT(strstr(diag.msg, "buffers[0].uri") != NULL);
+  snprintf(path, sizeof(path), "%s/tests/data/gltf/scene.gltf", src);
+  ASSERT_EQ_INT(ibpt_bundle_build(path, 64u << 20, &b, &diag), 0);
+  ASSERT_EQ_INT((int)b.num_meshes, 2); /* scene.gltf and scene.bin */
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=2&width=32&height=24", d->http);
+  farm_buf_t r1, r2, r3;
+  long st = farm_http("POST", url, b.content_type, b.body.base, b.body.len, &r1);
+  ibpt_bundle_free(&b);
+  printf("gltf: .gltf bundle -> %ld %s\n", st, r1.data ? r1.data : "");
+  ASSERT_EQ_INT(st, 201);
+  farm_buf_t glb;
+  snprintf(path, sizeof(path), "%s/tests/data/gltf/scene.glb", src);
+  ASSERT_EQ_INT(farm_read_file(path, &glb), 0);
+  st = farm_http("POST", url, "model/gltf-binary", glb.data, glb.len, &r2);
+  printf("gltf: .glb body -> %ld %s\n", st, r2.data ? r2.data : "");
+  ASSERT_EQ_INT(st, 201);
+  st = farm_http("POST", url, "model/gltf-binary", glb.data, glb.len / 2, &r3);
+  printf("gltf: truncated .glb body -> %ld %s\n", st, r3.data ? r3.data : "");
+  ASSERT_EQ_INT(st, 400); /* a parse error of the submission, as for a broken scene JSON */
+  ASSERT(r3.data && strstr(r3.data, "scene.glb: header"));
+  free(r3.data);
+  free(glb.data);
+  char log[400];
+  snprintf(log, sizeof(log), "%s/worker-gltf.log", g_dir);
+  pid_t w = farm_start_worker(g_worker_bin, d->workers, "0", "wg", log);
+  started_add(w);
+  /* The exporter wrote the same scene both ways: the same blob. */
+  cJSON *j1 = cJSON_Parse(r1.data), *j2 = cJSON_Parse(r2.data);
+  ASSERT(j1 && j2 && !strcmp(farm_str(j1, "scene_hash"), farm_str(j2, "scene_hash")));
+  cJSON_Delete(j1);
+  cJSON_Delete(j2);
+  farm_buf_t *rs[2] = {&r1, &r2};
+  for (int i = 0; i < 2; i++) {
+    cJSON *j = cJSON_Parse(rs[i]->data);
+    ASSERT(j != NULL);
+    char *state = wait_job_state(d, farm_str(j, "id"));
+    printf("gltf: job %s %s\n", farm_str(j, "id"), state);
+    ASSERT(!strcmp(state, "done"));
+    free(state);
+    cJSON_Delete(j);
+    free(rs[i]->data);
+  }
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+}
+
 /* Starts a daemon on `data` with two more flags and their values; the
  * admin token it made is used from now on (the caller frees *token). */
 static void start_daemon(const char *data, const char *f1, const char *v1, const char *f2, const char *v2,
@@ -566,6 +642,7 @@ int main(int argc, char **argv) {
   closedir(jd);
   printf("refused submissions leave no folder: %d job folders\n", folders);
   ASSERT_EQ_INT(folders, 2);
+  test_gltf_jobs(&d);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   test_wall_timeout(data_b);
   test_daemon_exit_ends_imports();
