@@ -139,6 +139,10 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
                          "exceed the caps",
                          nt, ns, nm);
 
+  for (uint32_t i = 0; i < nm; i++)
+    if (desc->materials[i].type == IBPT_MAT_PBR)
+      return ibpt_diag_set(diag, IBPT_ESCENE, "materials: %s: PBR is not compiled yet",
+                           desc->material_names ? desc->material_names[i] : "?");
   ibpt_camera_t cam;
   int err = compile_camera(desc, width, height, &cam, diag);
   if (err) return err;

@@ -81,4 +81,11 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
 int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_xform_t *xf, uint32_t material,
                           const float emission[3], int emissive, ibpt_scene_desc_t *desc, char *why);
 
+/*
+ * 1 when every field of a PBR material is in range and its texture
+ * indices are below `num_textures` (the checks of
+ * ibpt_scene_desc_add_pbr, which the compiler repeats).
+ */
+int ibpt_desc_pbr_ok(const ibpt_desc_pbr_t *p, uint32_t num_textures);
+
 #endif

@@ -156,7 +156,8 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   if (err) return err;
   for (uint32_t i = 0; i < h.num_materials; i++) {
     const ibpt_material_t *m = &v.materials[i];
-    if (m->type >= IBPT_MAT_COUNT || !finite_n(m->reflectance, 3) ||
+    /* PBR materials need their table, which this blob version lacks. */
+    if (m->type >= IBPT_MAT_COUNT || m->type == IBPT_MAT_PBR || !finite_n(m->reflectance, 3) ||
         !isfinite(m->ior) || !isfinite(m->roughness))
       FAIL("scene blob: material %u is invalid", i);
     if (m->type == IBPT_MAT_DIELECTRIC && !(m->ior > 0))

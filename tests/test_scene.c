@@ -1266,6 +1266,61 @@ static void test_desc_caps(void) {
   ibpt_scene_desc_free(NULL);
 }
 
+/* The PBR and texture helpers: defaults, field checks, ownership, caps. */
+static void test_desc_pbr_textures(void) {
+  ibpt_scene_desc_t d;
+  memset(&d, 0, sizeof(d));
+  ibpt_desc_pbr_t p;
+  ibpt_desc_pbr_init(&p);
+  ASSERT_NEAR(p.metallic, 1, 0);
+  ASSERT_NEAR(p.ior, 1.5, 0);
+  ASSERT_EQ_INT(p.base_color_tex.texture, IBPT_NO_INDEX);
+  uint32_t mi = 99;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "a", &p, &mi), 0);
+  ASSERT_EQ_INT(mi, 0);
+  ASSERT_EQ_INT(d.materials[0].type, IBPT_MAT_PBR);
+  ASSERT_EQ_INT(d.materials[0].pad[0], 0);
+  ASSERT(strcmp(d.material_names[0], "a") == 0);
+  /* A texture index beyond the table, a bad factor, a bad mode. */
+  p.base_color_tex.texture = 0;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "b", &p, NULL), IBPT_EINVAL);
+  uint8_t texels[2 * 3 * 4] = {1, 2, 3, 4};
+  ibpt_desc_texture_t t = {IBPT_TEX_RGBA8_SRGB, 2, 3, texels};
+  uint32_t ti = 99;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_texture(&d, &t, &ti), 0);
+  ASSERT_EQ_INT(ti, 0);
+  texels[0] = 7; /* the description holds a copy */
+  ASSERT_EQ_INT(((uint8_t *)d.textures[0].texels)[0], 1);
+  ASSERT_EQ_INT(d.texel_bytes, 24);
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "b", &p, &mi), 0);
+  ASSERT_EQ_INT(mi, 1);
+  ASSERT_EQ_INT(d.materials[1].pad[0], 1);
+  p.roughness = NAN;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "c", &p, NULL), IBPT_EINVAL);
+  p.roughness = 1;
+  p.normal_tex.wrap_s = IBPT_WRAP_MODES;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "c", &p, NULL), IBPT_EINVAL);
+  ASSERT_EQ_INT(d.num_materials, 2);
+  t.format = IBPT_TEX_FORMATS;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_texture(&d, &t, NULL), IBPT_EINVAL);
+  t.format = IBPT_TEX_RGBA16F;
+  t.width = IBPT_TEX_MAX_SIDE + 1;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_texture(&d, &t, NULL), IBPT_ETOOBIG);
+  ASSERT_EQ_INT(d.num_textures, 1);
+  /* Growing past the first capacity keeps names and materials in step. */
+  for (int i = 0; i < 40; i++) {
+    char name[16];
+    snprintf(name, sizeof(name), "m%d", i);
+    ibpt_desc_pbr_init(&p);
+    ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, name, &p, &mi), 0);
+    ASSERT_EQ_INT(mi, 2 + i);
+  }
+  ASSERT(strcmp(d.material_names[41], "m39") == 0);
+  ASSERT_EQ_INT(d.materials[41].pad[0], 41);
+  ibpt_scene_desc_free(&d);
+  ASSERT(desc_is_zero(&d));
+}
+
 /* Runs every test of this file; any failure aborts with its location. */
 int main(int argc, char **argv) {
   if (argc == 2 && strcmp(argv[1], "shared") == 0) {
@@ -1291,6 +1346,7 @@ int main(int argc, char **argv) {
   test_mesh_transforms();
   test_camera_and_defaults();
   test_desc_caps();
+  test_desc_pbr_textures();
   test_lights_blob();
 
   remove_tmp_files();

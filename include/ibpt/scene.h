@@ -35,6 +35,17 @@
  * MiB of RGB float plus 32 MiB of CDFs in every blob a worker caches. */
 #define IBPT_ENV_MAX_TEXELS (4096u * 2048u)
 #define IBPT_ENV_MAX_SIDE 8192u
+/* Textures of one scene: glTF scenes seldom use more than a few hundred,
+ * and each costs a table entry the kernel indexes. */
+#define IBPT_SCENE_MAX_TEXTURES 4096u
+/* Side of one texture: 16k is the largest GPUs sample in hardware and
+ * 16k x 16k RGBA8 is already 1 GiB. */
+#define IBPT_TEX_MAX_SIDE 16384u
+/* Bytes of texels in all of a scene's textures, so that the blob stays
+ * within IBPT_SCENE_BLOB_MAX with room for the geometry. */
+#define IBPT_SCENE_TEXEL_BYTES_MAX (2048u << 20)
+/* PBR materials: each is also a material, so the material cap holds. */
+#define IBPT_SCENE_MAX_PBR IBPT_SCENE_MAX_MATERIALS
 /* A compiled blob must fit a 32-bit byte offset. */
 #define IBPT_SCENE_BLOB_MAX 0xfffffff0u
 
@@ -43,6 +54,15 @@ typedef struct {
   float v[3][3];
   float n[3][3]; /* shading normals, valid when has_normals */
   int has_normals;
+  /* Texture coordinates (UV set 0) per vertex, valid when has_uv; glTF
+   * convention: (0, 0) is the top-left texel's corner, v grows down. */
+  float uv[3][2];
+  int has_uv;
+  /* Tangent per vertex (xyz unit, in world space, w = +1 or -1 the
+   * handedness: bitangent = w * cross(n, t)), valid when has_tangents.
+   * Without them a normal-mapped triangle derives its own from the UVs. */
+  float tangent[3][4];
+  int has_tangents;
   uint32_t material;
   float emission[3];
   int emissive;
@@ -85,6 +105,64 @@ typedef struct {
 } ibpt_desc_env_t;
 
 /*
+ * A texture before compilation: `width * height` texels, top row first,
+ * in `format` (IBPT_TEX_*: 4 bytes a texel for RGBA8 and RGBE, 8 for
+ * RGBA16F). The description owns `texels` (malloc'ed).
+ */
+typedef struct {
+  uint32_t format;
+  uint32_t width, height;
+  void *texels;
+} ibpt_desc_texture_t;
+
+/*
+ * A reference from a material parameter to a texture: which texture, the
+ * UV set (0 is the only one), wrap modes (IBPT_WRAP_*) and the
+ * KHR_texture_transform (uv' = T(offset) R(rotation) S(scale) uv, glTF
+ * order, rotation in radians counter-clockwise in UV space). The lookup is
+ * bilinear. `texture` is IBPT_NO_INDEX when the parameter has none.
+ */
+typedef struct {
+  uint32_t texture;
+  uint32_t uv_set;
+  uint32_t wrap_s, wrap_t;
+  float offset[2];
+  float scale[2];
+  float rotation;
+} ibpt_desc_texref_t;
+
+/*
+ * The glTF metallic-roughness material (with KHR_materials_transmission,
+ * _ior and _emissive_strength). Factors multiply their texture's texels:
+ * base colour RGBA (sRGB texture), metallic from the B channel and
+ * roughness (perceptual: GGX alpha = roughness^2) from the G channel of
+ * `metallic_roughness_tex`, transmission from the R channel of
+ * `transmission_tex`, emission = emissive * emissive_strength times the
+ * sRGB `emissive_tex`. `normal_tex` is a tangent-space normal map scaled
+ * by `normal_scale` in x and y. Alpha (base colour alpha) cuts the
+ * surface away below `alpha_cutoff` for IBPT_ALPHA_MASK. A surface that
+ * is not double-sided is invisible from its back (glTF back-face culling
+ * is applied to every ray, so the scene stays reciprocal).
+ */
+typedef struct {
+  float base_color[4]; /* linear RGBA */
+  float metallic, roughness;
+  float emissive[3];
+  float emissive_strength;
+  float transmission;
+  float ior;
+  uint32_t alpha_mode; /* IBPT_ALPHA_* */
+  float alpha_cutoff;
+  int double_sided;
+  float normal_scale;
+  ibpt_desc_texref_t base_color_tex;
+  ibpt_desc_texref_t metallic_roughness_tex;
+  ibpt_desc_texref_t normal_tex;
+  ibpt_desc_texref_t emissive_tex;
+  ibpt_desc_texref_t transmission_tex;
+} ibpt_desc_pbr_t;
+
+/*
  * A parsed scene, in world space, before the BVH. Owns all its arrays;
  * free with ibpt_scene_desc_free().
  */
@@ -95,7 +173,14 @@ typedef struct {
   uint32_t max_depth, rr_depth;
   ibpt_material_t *materials;
   char (*material_names)[IBPT_SCENE_MAX_NAME];
-  uint32_t num_materials;
+  uint32_t num_materials, cap_materials;
+  /* PBR materials: a material of type IBPT_MAT_PBR names its entry here
+   * in pad[0]. */
+  ibpt_desc_pbr_t *pbr;
+  uint32_t num_pbr, cap_pbr;
+  ibpt_desc_texture_t *textures;
+  uint32_t num_textures, cap_textures;
+  uint64_t texel_bytes; /* of all textures, against the cap */
   ibpt_desc_triangle_t *triangles;
   uint32_t num_triangles, cap_triangles;
   ibpt_desc_sphere_t *spheres;
@@ -132,6 +217,38 @@ int ibpt_scene_desc_add_triangle(ibpt_scene_desc_t *desc,
                                  const ibpt_desc_triangle_t *tri);
 int ibpt_scene_desc_add_sphere(ibpt_scene_desc_t *desc,
                                const ibpt_desc_sphere_t *sphere);
+
+/*
+ * Fills `*pbr` with the glTF defaults: white opaque base, metallic 1,
+ * roughness 1, no emission (strength 1), no transmission, ior 1.5, alpha
+ * cutoff 0.5, single-sided, normal scale 1, no textures (every texref
+ * with texture IBPT_NO_INDEX, scale 1, repeat wrap). NULL-safe.
+ */
+void ibpt_desc_pbr_init(ibpt_desc_pbr_t *pbr);
+
+/* Bytes of one texel in `format` (IBPT_TEX_*), 0 for an unknown one. */
+uint32_t ibpt_texture_texel_bytes(uint32_t format);
+
+/*
+ * Appends a PBR material called `name` (at most IBPT_SCENE_MAX_NAME - 1
+ * bytes; the caller keeps names unique) and stores its material index in
+ * `*index` when not NULL. Checks every field (finite factors in range,
+ * known modes, texture indices below desc->num_textures, uv_set 0).
+ * Returns 0, IBPT_EINVAL for a NULL or a bad field, IBPT_ETOOBIG at the
+ * material cap, or IBPT_ENOMEM; on failure the description is unchanged.
+ */
+int ibpt_scene_desc_add_pbr(ibpt_scene_desc_t *desc, const char *name,
+                            const ibpt_desc_pbr_t *pbr, uint32_t *index);
+
+/*
+ * Appends a texture, copying its texels, and stores its index in `*index`
+ * when not NULL. Returns 0, IBPT_EINVAL for a NULL, an unknown format or
+ * a zero side, IBPT_ETOOBIG beyond IBPT_TEX_MAX_SIDE,
+ * IBPT_SCENE_MAX_TEXTURES or IBPT_SCENE_TEXEL_BYTES_MAX, or IBPT_ENOMEM;
+ * on failure the description is unchanged.
+ */
+int ibpt_scene_desc_add_texture(ibpt_scene_desc_t *desc, const ibpt_desc_texture_t *tex,
+                                uint32_t *index);
 
 /*
  * Builds the BVH and light table and lays everything out as one blob.

@@ -22,7 +22,9 @@
 #define IBPT_MAT_MIRROR 1u
 #define IBPT_MAT_DIELECTRIC 2u
 #define IBPT_MAT_CONDUCTOR 3u
-#define IBPT_MAT_COUNT 4u
+/* glTF metallic-roughness; pad[0] of the material indexes the PBR table. */
+#define IBPT_MAT_PBR 4u
+#define IBPT_MAT_COUNT 5u
 
 #define IBPT_PRIM_TRIANGLE 0u
 #define IBPT_PRIM_SPHERE 1u
@@ -47,6 +49,28 @@
 #define IBPT_ENV_NONE 0u
 #define IBPT_ENV_CONSTANT 1u
 #define IBPT_ENV_MAP 2u
+
+/* Texel formats of a texture (ibpt_desc_texture_t.format, and the blob's
+ * texture table). 8-bit sources stay 8 bits per channel; HDR sources are
+ * half floats or shared-exponent RGBE (alpha 1). */
+#define IBPT_TEX_RGBA8_SRGB 0u   /* 4 bytes: RGB sRGB-encoded, A linear */
+#define IBPT_TEX_RGBA8_LINEAR 1u /* 4 bytes: all channels linear */
+#define IBPT_TEX_RGBA16F 2u      /* 8 bytes: IEEE half per channel */
+#define IBPT_TEX_RGBE 3u         /* 4 bytes: Ward's RGBE, linear */
+#define IBPT_TEX_FORMATS 4u
+
+/* Wrap modes of a texture reference (glTF sampler wrapS / wrapT). */
+#define IBPT_WRAP_REPEAT 0u
+#define IBPT_WRAP_CLAMP 1u
+#define IBPT_WRAP_MIRROR 2u
+#define IBPT_WRAP_MODES 3u
+
+/* Alpha modes of a PBR material (glTF alphaMode). BLEND is rendered as
+ * MASK at the cutoff: an unbiased renderer has no sorted blending. */
+#define IBPT_ALPHA_OPAQUE 0u
+#define IBPT_ALPHA_MASK 1u
+#define IBPT_ALPHA_BLEND 2u
+#define IBPT_ALPHA_MODES 3u
 
 #define IBPT_TECH_PT 0u
 #define IBPT_TECH_LT 1u
