@@ -11,6 +11,7 @@
 
 #include "bvh_build.h"
 #include "ibpt/scene.h"
+#include "internal.h"
 
 /* Rec. 709 luminance of linear RGB. */
 static float luminance(const float c[3]) {
@@ -42,6 +43,100 @@ static int normalize3(float a[3]) {
 }
 
 static uint32_t align16(uint32_t x) { return (x + 15u) & ~15u; }
+
+static int finite_n(const float *v, int n) {
+  for (int i = 0; i < n; i++)
+    if (!isfinite(v[i])) return 0;
+  return 1;
+}
+
+/* The PBR record of material `mi`, or NULL for the other materials. */
+static const ibpt_desc_pbr_t *desc_pbr_of(const ibpt_scene_desc_t *d, uint32_t mi) {
+  if (mi >= d->num_materials || d->materials[mi].type != IBPT_MAT_PBR) return NULL;
+  return &d->pbr[d->materials[mi].pbr];
+}
+
+/* Emission of a triangle: its own, else its PBR material's (factor times
+ * strength; an emissive texture scales it at each point). */
+static void tri_emission(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t *t, float e[3]) {
+  const ibpt_desc_pbr_t *p = desc_pbr_of(d, t->material);
+  for (int i = 0; i < 3; i++)
+    e[i] = t->emissive ? t->emission[i] : p ? p->emissive[i] * p->emissive_strength : 0.0f;
+}
+
+static int tri_emissive(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t *t) {
+  float e[3];
+  tri_emission(d, t, e);
+  return t->emissive || e[0] > 0 || e[1] > 0 || e[2] > 0;
+}
+
+/* One triangle's UVs and unit tangents (w forced to +-1). */
+static void compile_uv(const ibpt_desc_triangle_t *t, ibpt_tri_uv_t *o) {
+  memset(o, 0, sizeof(*o));
+  memcpy(o->uv, t->uv, sizeof(o->uv));
+  o->has_tangents = 0;
+  if (!t->has_tangents) return;
+  o->has_tangents = 1;
+  for (int v = 0; v < 3; v++) {
+    float tg[3] = {t->tangent[v][0], t->tangent[v][1], t->tangent[v][2]};
+    if (normalize3(tg) != 0) o->has_tangents = 0;
+    memcpy(o->tangent[v], tg, sizeof(tg));
+    o->tangent[v][3] = t->tangent[v][3] < 0 ? -1.0f : 1.0f;
+  }
+  if (!o->has_tangents) memset(o->tangent, 0, sizeof(o->tangent));
+}
+
+/* glTF's KHR_texture_transform as a 2x3 matrix: T(offset) R(rotation) S(scale). */
+static void compile_texref(const ibpt_desc_texref_t *r, ibpt_texref_t *o) {
+  memset(o, 0, sizeof(*o));
+  o->texture = r->texture;
+  o->wrap_s = r->wrap_s;
+  o->wrap_t = r->wrap_t;
+  float c = cosf(r->rotation), s = sinf(r->rotation);
+  o->m[0] = c * r->scale[0];
+  o->m[1] = -s * r->scale[1];
+  o->m[2] = r->offset[0];
+  o->m[3] = s * r->scale[0];
+  o->m[4] = c * r->scale[1];
+  o->m[5] = r->offset[1];
+}
+
+/* The PBR records, the texture table and the texels (each texture at a
+ * 16-byte-aligned offset of the texel section). */
+static void compile_pbr(const ibpt_scene_desc_t *d, const ibpt_scene_header_t *h, char *base) {
+  ibpt_pbr_t *out = (ibpt_pbr_t *)(base + h->off_pbr);
+  for (uint32_t i = 0; i < d->num_pbr; i++) {
+    const ibpt_desc_pbr_t *p = &d->pbr[i];
+    ibpt_pbr_t *o = &out[i];
+    memcpy(o->base_color, p->base_color, sizeof(o->base_color));
+    for (int k = 0; k < 3; k++) o->emission[k] = p->emissive[k] * p->emissive_strength;
+    o->alpha_cutoff = p->alpha_cutoff;
+    o->metallic = p->metallic;
+    o->roughness = p->roughness;
+    o->transmission = p->transmission;
+    o->ior = p->ior;
+    o->alpha_mode = p->alpha_mode;
+    o->double_sided = p->double_sided ? 1u : 0u;
+    o->normal_scale = p->normal_scale;
+    compile_texref(&p->base_color_tex, &o->tex[IBPT_TEXSLOT_BASE]);
+    compile_texref(&p->metallic_roughness_tex, &o->tex[IBPT_TEXSLOT_MR]);
+    compile_texref(&p->normal_tex, &o->tex[IBPT_TEXSLOT_NORMAL]);
+    compile_texref(&p->emissive_tex, &o->tex[IBPT_TEXSLOT_EMISSIVE]);
+    compile_texref(&p->transmission_tex, &o->tex[IBPT_TEXSLOT_TRANSMISSION]);
+  }
+  ibpt_texture_t *tt = (ibpt_texture_t *)(base + h->off_textures);
+  uint64_t off = 0;
+  for (uint32_t i = 0; i < d->num_textures; i++) {
+    const ibpt_desc_texture_t *t = &d->textures[i];
+    uint64_t bytes = (uint64_t)t->width * t->height * ibpt_texture_texel_bytes(t->format);
+    tt[i].format = t->format;
+    tt[i].width = t->width;
+    tt[i].height = t->height;
+    tt[i].offset = (uint32_t)off;
+    memcpy(base + h->off_texels + off, t->texels, (size_t)bytes);
+    off = (off + bytes + 15u) & ~(uint64_t)15u;
+  }
+}
 
 /* Floats of an environment map's data: texels, marginal and conditional
  * CDFs (layout in ibpt_types.h). */
@@ -140,18 +235,42 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
                          nt, ns, nm);
 
   for (uint32_t i = 0; i < nm; i++)
-    if (desc->materials[i].type == IBPT_MAT_PBR)
-      return ibpt_diag_set(diag, IBPT_ESCENE, "materials: %s: PBR is not compiled yet",
-                           desc->material_names ? desc->material_names[i] : "?");
+    if (desc->materials[i].type == IBPT_MAT_PBR &&
+        (desc->materials[i].pbr >= desc->num_pbr ||
+         !ibpt_desc_pbr_ok(&desc->pbr[desc->materials[i].pbr], desc->num_textures)))
+      return ibpt_diag_set(diag, IBPT_ESCENE, "materials[%u]: a PBR material out of range", i);
+  uint64_t texel_bytes = 0;
+  for (uint32_t i = 0; i < desc->num_textures; i++) {
+    const ibpt_desc_texture_t *t = &desc->textures[i];
+    uint32_t bpt = ibpt_texture_texel_bytes(t->format);
+    if (bpt == 0 || t->width < 1 || t->height < 1 || t->width > IBPT_TEX_MAX_SIDE ||
+        t->height > IBPT_TEX_MAX_SIDE || t->texels == NULL)
+      return ibpt_diag_set(diag, IBPT_ESCENE, "textures[%u]: bad format or size", i);
+    texel_bytes += ((uint64_t)t->width * t->height * bpt + 15u) & ~(uint64_t)15u;
+  }
+  if (desc->num_textures > IBPT_SCENE_MAX_TEXTURES || texel_bytes > IBPT_SCENE_TEXEL_BYTES_MAX)
+    return ibpt_diag_set(diag, IBPT_ETOOBIG, "textures: %u textures of %llu bytes exceed the caps",
+                         desc->num_textures, (unsigned long long)texel_bytes);
   ibpt_camera_t cam;
   int err = compile_camera(desc, width, height, &cam, diag);
   if (err) return err;
 
   uint32_t nprims = nt + ns;
-  uint32_t nnormals = 0, nlights = 0;
+  uint32_t nnormals = 0, nlights = 0, nuvs = 0, cutouts = 0;
   for (uint32_t i = 0; i < nt; i++) {
-    nnormals += desc->triangles[i].has_normals ? 1u : 0u;
-    nlights += desc->triangles[i].emissive ? 1u : 0u;
+    const ibpt_desc_triangle_t *t = &desc->triangles[i];
+    if (t->material >= nm)
+      return ibpt_diag_set(diag, IBPT_ESCENE, "triangles[%u]: material %u out of range", i,
+                           t->material);
+    nnormals += t->has_normals || t->has_uv ? 1u : 0u;
+    nuvs += t->has_uv ? 1u : 0u;
+    nlights += tri_emissive(desc, t) ? 1u : 0u;
+    const ibpt_desc_pbr_t *p = desc_pbr_of(desc, t->material);
+    if (p && (p->alpha_mode != IBPT_ALPHA_OPAQUE)) cutouts = 1;
+    if (t->has_uv && !finite_n(&t->uv[0][0], 6))
+      return ibpt_diag_set(diag, IBPT_ESCENE, "triangles[%u]: UVs not finite", i);
+    if (t->has_tangents && !finite_n(&t->tangent[0][0], 12))
+      return ibpt_diag_set(diag, IBPT_ESCENE, "triangles[%u]: tangents not finite", i);
   }
   for (uint32_t i = 0; i < ns; i++) nlights += desc->spheres[i].emissive ? 1u : 0u;
   uint32_t narea = nlights;
@@ -230,6 +349,10 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   IBPT_SECTION(num_refs, off_refs, nprims, uint32_t)
   IBPT_SECTION(num_lights, off_lights, nlights, ibpt_light_t)
   IBPT_SECTION(num_env_data, off_env_data, nenv_data, float)
+  IBPT_SECTION(num_pbr, off_pbr, desc->num_pbr, ibpt_pbr_t)
+  IBPT_SECTION(num_textures, off_textures, desc->num_textures, ibpt_texture_t)
+  IBPT_SECTION(num_texel_bytes, off_texels, texel_bytes, char)
+  IBPT_SECTION(num_uvs, off_uvs, nuvs, ibpt_tri_uv_t)
 #undef IBPT_SECTION
   if (off > IBPT_SCENE_BLOB_MAX) {
     free(nodes);
@@ -251,6 +374,8 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   h.rr_depth = desc->rr_depth;
   h.scene_extent = extent;
   h.camera = cam;
+  h.flags = cutouts ? IBPT_SCENE_FLAG_CUTOUTS : 0u;
+  compile_pbr(desc, &h, base);
   {
     /* The bounding sphere: around the primitives' box and the lens, a
      * little larger so that the emitting disk lies outside everything. */
@@ -281,6 +406,10 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
 
   ibpt_material_t *mats = (ibpt_material_t *)(base + h.off_materials);
   memcpy(mats, desc->materials, sizeof(*mats) * nm);
+  for (uint32_t i = 0; i < nm; i++)
+    if (mats[i].type != IBPT_MAT_PBR) mats[i].pbr = IBPT_NO_INDEX;
+  ibpt_tri_uv_t *uvs = (ibpt_tri_uv_t *)(base + h.off_uvs);
+  uint32_t iu = 0;
   ibpt_triangle_t *tris = (ibpt_triangle_t *)(base + h.off_triangles);
   ibpt_tri_normals_t *norms = (ibpt_tri_normals_t *)(base + h.off_normals);
   ibpt_sphere_t *sph = (ibpt_sphere_t *)(base + h.off_spheres);
@@ -298,18 +427,32 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     o->material = t->material;
     o->normals = IBPT_NO_INDEX;
     o->light = IBPT_NO_INDEX;
-    if (t->has_normals) {
-      memcpy(norms[in].n, t->n, sizeof(norms[in].n));
+    if (t->has_normals || t->has_uv) {
+      if (t->has_normals) {
+        memcpy(norms[in].n, t->n, sizeof(norms[in].n));
+      } else {
+        float gn[3];
+        cross3(gn, o->e1, o->e2);
+        if (normalize3(gn) != 0) gn[0] = gn[1] = 0, gn[2] = 1;
+        for (int v = 0; v < 3; v++) memcpy(norms[in].n[v], gn, sizeof(gn));
+      }
+      norms[in].uv = IBPT_NO_INDEX;
+      if (t->has_uv) {
+        compile_uv(t, &uvs[iu]);
+        norms[in].uv = iu++;
+      }
       o->normals = in++;
     }
-    if (t->emissive) {
+    if (tri_emissive(desc, t)) {
       float cr[3];
       cross3(cr, o->e1, o->e2);
       ibpt_light_t *l = &lights[il];
-      memcpy(l->emission, t->emission, sizeof(l->emission));
+      float em[3];
+      tri_emission(desc, t, em);
+      memcpy(l->emission, em, sizeof(l->emission));
       l->prim = i;
       l->area = 0.5f * len3(cr);
-      total_power += (double)luminance(t->emission) * l->area * M_PI;
+      total_power += (double)luminance(em) * l->area * M_PI;
       o->light = il++;
     }
   }

@@ -109,20 +109,6 @@ void ibpt_desc_pbr_init(ibpt_desc_pbr_t *pbr) {
   }
 }
 
-/*
- * Bytes of one texel in `format`: 4 for the 8-bit and RGBE formats, 8 for
- * half floats, 0 for an unknown format.
- */
-uint32_t ibpt_texture_texel_bytes(uint32_t format) {
-  switch (format) {
-  case IBPT_TEX_RGBA8_SRGB:
-  case IBPT_TEX_RGBA8_LINEAR:
-  case IBPT_TEX_RGBE: return 4;
-  case IBPT_TEX_RGBA16F: return 8;
-  default: return 0;
-  }
-}
-
 /* 1 when `x` is finite and within [lo, hi]. */
 static int in_range(float x, float lo, float hi) {
   return isfinite(x) && x >= lo && x <= hi;
@@ -197,7 +183,9 @@ int ibpt_scene_desc_add_pbr(ibpt_scene_desc_t *desc, const char *name,
   for (int i = 0; i < 3; i++) m->reflectance[i] = pbr->base_color[i];
   m->ior = pbr->ior;
   m->roughness = pbr->roughness;
-  m->pad[0] = desc->num_pbr;
+  m->metallic = pbr->metallic;
+  m->transmission = pbr->transmission;
+  m->pbr = desc->num_pbr;
   memcpy(desc->material_names[mi], name, len + 1);
   desc->pbr[desc->num_pbr++] = *pbr;
   desc->num_materials++;

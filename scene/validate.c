@@ -43,6 +43,75 @@ void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *v) {
   v->refs = (const uint32_t *)(b + v->header->off_refs);
   v->lights = (const ibpt_light_t *)(b + v->header->off_lights);
   v->env_data = (const float *)(b + v->header->off_env_data);
+  v->pbr = (const ibpt_pbr_t *)(b + v->header->off_pbr);
+  v->textures = (const ibpt_texture_t *)(b + v->header->off_textures);
+  v->texels = (const unsigned char *)(b + v->header->off_texels);
+  v->uvs = (const ibpt_tri_uv_t *)(b + v->header->off_uvs);
+}
+
+/*
+ * Bytes of one texel in `format`: 4 for the 8-bit and RGBE formats, 8 for
+ * half floats, 0 for an unknown format.
+ */
+uint32_t ibpt_texture_texel_bytes(uint32_t format) {
+  switch (format) {
+  case IBPT_TEX_RGBA8_SRGB:
+  case IBPT_TEX_RGBA8_LINEAR:
+  case IBPT_TEX_RGBE: return 4;
+  case IBPT_TEX_RGBA16F: return 8;
+  default: return 0;
+  }
+}
+
+/* 1 when `x` is finite and within [lo, hi]. */
+static int in_range(float x, float lo, float hi) { return isfinite(x) && x >= lo && x <= hi; }
+
+/*
+ * The texture table, the PBR records and the UV table: every texture's
+ * texels inside the texel section, every reference in range, every factor
+ * within what the compiler writes, so that a kernel's lookups stay in
+ * bounds and its arithmetic finite.
+ */
+static int validate_pbr(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *v,
+                        ibpt_diag_t *diag) {
+  if (h->num_textures > IBPT_SCENE_MAX_TEXTURES || h->num_pbr > IBPT_SCENE_MAX_PBR)
+    FAIL("scene blob: %u textures and %u PBR materials exceed the caps", h->num_textures,
+         h->num_pbr);
+  for (uint32_t i = 0; i < h->num_textures; i++) {
+    const ibpt_texture_t *t = &v->textures[i];
+    uint32_t bpt = ibpt_texture_texel_bytes(t->format);
+    if (bpt == 0 || t->width < 1 || t->height < 1 || t->width > IBPT_TEX_MAX_SIDE ||
+        t->height > IBPT_TEX_MAX_SIDE || t->offset % 16 != 0 ||
+        (uint64_t)t->offset + (uint64_t)t->width * t->height * bpt > h->num_texel_bytes)
+      FAIL("scene blob: texture %u is invalid or outside the texel section", i);
+  }
+  for (uint32_t i = 0; i < h->num_pbr; i++) {
+    const ibpt_pbr_t *p = &v->pbr[i];
+    int ok = p->alpha_mode < IBPT_ALPHA_MODES && p->double_sided <= 1 &&
+             in_range(p->alpha_cutoff, 0, 1) && in_range(p->metallic, 0, 1) &&
+             in_range(p->roughness, 0, 1) && in_range(p->transmission, 0, 1) &&
+             in_range(p->ior, 1, 10) && in_range(p->normal_scale, -1e3f, 1e3f);
+    for (int k = 0; k < 4; k++) ok = ok && in_range(p->base_color[k], 0, 1);
+    for (int k = 0; k < 3; k++) ok = ok && in_range(p->emission[k], 0, 1e12f);
+    for (uint32_t k = 0; k < IBPT_TEXSLOTS; k++) {
+      const ibpt_texref_t *r = &p->tex[k];
+      ok = ok && (r->texture == IBPT_NO_INDEX || r->texture < h->num_textures) &&
+           r->wrap_s < IBPT_WRAP_MODES && r->wrap_t < IBPT_WRAP_MODES;
+      for (int j = 0; j < 6; j++) ok = ok && in_range(r->m[j], -1e7f, 1e7f);
+    }
+    if (!ok) FAIL("scene blob: PBR material %u is invalid", i);
+  }
+  for (uint32_t i = 0; i < h->num_uvs; i++) {
+    const ibpt_tri_uv_t *u = &v->uvs[i];
+    int ok = u->has_tangents <= 1;
+    for (int k = 0; k < 3; k++) {
+      ok = ok && in_range(u->uv[k][0], -1e7f, 1e7f) && in_range(u->uv[k][1], -1e7f, 1e7f);
+      for (int j = 0; j < 3; j++) ok = ok && in_range(u->tangent[k][j], -1.01f, 1.01f);
+      ok = ok && (u->tangent[k][3] == 1.0f || u->tangent[k][3] == -1.0f || !u->has_tangents);
+    }
+    if (!ok) FAIL("scene blob: texture coordinates %u are invalid", i);
+  }
+  return 0;
 }
 
 
@@ -129,7 +198,11 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
       !section_ok(h.num_nodes, h.off_nodes, sizeof(ibpt_bvh_node_t), len) ||
       !section_ok(h.num_refs, h.off_refs, sizeof(uint32_t), len) ||
       !section_ok(h.num_lights, h.off_lights, sizeof(ibpt_light_t), len) ||
-      !section_ok(h.num_env_data, h.off_env_data, sizeof(float), len))
+      !section_ok(h.num_env_data, h.off_env_data, sizeof(float), len) ||
+      !section_ok(h.num_pbr, h.off_pbr, sizeof(ibpt_pbr_t), len) ||
+      !section_ok(h.num_textures, h.off_textures, sizeof(ibpt_texture_t), len) ||
+      !section_ok(h.num_texel_bytes, h.off_texels, 1, len) ||
+      !section_ok(h.num_uvs, h.off_uvs, sizeof(ibpt_tri_uv_t), len))
     FAIL("scene blob: a section lies outside the blob or is misaligned");
   if (h.max_depth < 1 || h.max_depth > IBPT_MAX_DEPTH_LIMIT)
     FAIL("scene blob: max_depth %u", h.max_depth);
@@ -152,14 +225,20 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
 
   ibpt_scene_blob_view_t v;
   ibpt_scene_blob_view(data, &v);
+  if (h.flags & ~IBPT_SCENE_FLAG_CUTOUTS) FAIL("scene blob: unknown flags %#x", h.flags);
+  if (h.num_uvs > h.num_normals) FAIL("scene blob: %u UV records for %u normal records", h.num_uvs,
+                                      h.num_normals);
   int err = validate_env(&h, &v, diag);
   if (err) return err;
+  if ((err = validate_pbr(&h, &v, diag))) return err;
   for (uint32_t i = 0; i < h.num_materials; i++) {
     const ibpt_material_t *m = &v.materials[i];
-    /* PBR materials need their table, which this blob version lacks. */
-    if (m->type >= IBPT_MAT_COUNT || m->type == IBPT_MAT_PBR || !finite_n(m->reflectance, 3) ||
-        !isfinite(m->ior) || !isfinite(m->roughness))
+    if (m->type >= IBPT_MAT_COUNT || !finite_n(m->reflectance, 3) ||
+        !isfinite(m->ior) || !isfinite(m->roughness) || !isfinite(m->metallic) ||
+        !isfinite(m->transmission))
       FAIL("scene blob: material %u is invalid", i);
+    if (m->type == IBPT_MAT_PBR && m->pbr >= h.num_pbr)
+      FAIL("scene blob: material %u names PBR record %u of %u", i, m->pbr, h.num_pbr);
     if (m->type == IBPT_MAT_DIELECTRIC && !(m->ior > 0))
       FAIL("scene blob: material %u has ior %g", i, (double)m->ior);
   }
@@ -173,8 +252,9 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
       FAIL("scene blob: triangle %u names light %u, which is not its area light", i, t->light);
   }
   for (uint32_t i = 0; i < h.num_normals; i++)
-    if (!finite_n(&v.normals[i].n[0][0], 9))
-      FAIL("scene blob: normals %u are not finite", i);
+    if (!finite_n(&v.normals[i].n[0][0], 9) ||
+        (v.normals[i].uv != IBPT_NO_INDEX && v.normals[i].uv >= h.num_uvs))
+      FAIL("scene blob: normals %u are not finite or name missing UVs", i);
   for (uint32_t i = 0; i < h.num_spheres; i++) {
     const ibpt_sphere_t *s = &v.spheres[i];
     if (s->material >= h.num_materials ||

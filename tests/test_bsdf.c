@@ -19,6 +19,7 @@
 #include <time.h>
 
 #include "bsdf/bsdf.h"
+#include "pbr_ref.h"
 #include "test_util.h"
 
 /*
@@ -474,6 +475,7 @@ static double chi2_run(const chi2_case_t *c, rng_t *rng, double *integral_out,
     g_cells[i].o = g_observed[i];
   }
   int dof;
+  if (getenv("IBPT_TEST_VERBOSE")) fprintf(stderr, "chi2 case %s\n", c->name);
   double chi2 = chi2_statistic(g_cells, CHI2_BINS, N, &dof);
   ASSERT(dof >= 1);
   double p = chi2_pvalue(chi2, dof);
@@ -510,7 +512,7 @@ static void run_chi2_case(const chi2_case_t *c, double significance, rng_t *rng,
     /* At normal incidence the visible normals are distributed as D(h) h.z
      * and wi stays above the horizon exactly when theta_h < pi / 4, whose
      * GGX probability is tan^2 / (alpha^2 + tan^2) = 1 / (1 + alpha^2). */
-    if (dot3(c->wo, c->pole) > 1.0 - 1e-6) {
+    if (c->m.type == IBPT_MAT_CONDUCTOR && dot3(c->wo, c->pole) > 1.0 - 1e-6) {
       double a = c->m.roughness;
       ASSERT_NEAR(integral, 1.0 / (1.0 + a * a), 3e-5);
     }
@@ -584,6 +586,152 @@ static void test_chi2(rng_t *rng) {
   double p = chi2_run(&ctrl, rng, &integral, &q_obs);
   ASSERT(p < significance);
   printf("chi2: the control is rejected\n");
+}
+
+/* A resolved PBR material (what surface_resolve_pbr hands the BSDF). */
+static ibpt_material_t make_pbr(float r0, float r1, float r2, float metallic, float alpha,
+                                float transmission, float ior) {
+  ibpt_material_t m = make_material(IBPT_MAT_PBR, r0, r1, r2, ior, alpha);
+  m.metallic = metallic;
+  m.transmission = transmission;
+  m.pbr = 0;
+  return m;
+}
+
+/* The PBR lobe mixture: plastic, metal, their blend, rough glass from
+ * outside and inside, and all three lobes at once. */
+static void test_chi2_pbr(rng_t *rng) {
+  static chi2_case_t cases[16];
+  int nc = 0;
+  struct {
+    const char *name;
+    float metallic, alpha, transmission, cos_o, side;
+  } set[] = {{"pbr plastic a 1", 0.0f, 1.0f, 0.0f, 0.7f, 1.0f},
+             {"pbr plastic a 0.1", 0.0f, 0.1f, 0.0f, 0.3f, 1.0f},
+             {"pbr metal a 0.3", 1.0f, 0.3f, 0.0f, 0.7f, 1.0f},
+             {"pbr m 0.5 a 0.25", 0.5f, 0.25f, 0.0f, 0.5f, 1.0f},
+             {"pbr glass a 0.3 out", 0.0f, 0.3f, 1.0f, 0.7f, 1.0f},
+             {"pbr glass a 0.5 in", 0.0f, 0.5f, 1.0f, 0.8f, -1.0f},
+             {"pbr glass a 0.2 in grazing", 0.0f, 0.2f, 1.0f, 0.3f, -1.0f},
+             {"pbr mix m .2 t .5 a .4", 0.2f, 0.4f, 0.5f, 0.6f, 1.0f}};
+  for (size_t i = 0; i < sizeof(set) / sizeof(set[0]); i++) {
+    chi2_case_t *c = &cases[nc++];
+    c->m = make_pbr(0.9f, 0.7f, 0.5f, set[i].metallic, set[i].alpha, set[i].transmission, 1.5f);
+    c->m_eval = c->m;
+    c->n = v3(0.0f, 0.0f, 1.0f);
+    c->pole = v3_scale(c->n, set[i].side);
+    basis_t B = basis_around(c->pole);
+    c->wo = basis_dir(&B, set[i].cos_o, 0.7);
+    snprintf(c->name, sizeof c->name, "%s", set[i].name);
+  }
+  chi2_init_edges();
+  double significance = 1.0 - pow(1.0 - CHI2_ALPHA, 1.0 / nc);
+  double min_p = 1.0;
+  for (int i = 0; i < nc; i++) run_chi2_case(&cases[i], significance, rng, &min_p);
+  printf("chi2 pbr: all %d cases accepted (smallest p %.4f)\n", nc, min_p);
+  /* Negative control: a pdf that forgets the glass lobe's reflection. */
+  chi2_case_t ctrl = cases[7];
+  ctrl.m_eval.transmission = 0.4f;
+  snprintf(ctrl.name, sizeof ctrl.name, "control: t 0.5 vs pdf of t 0.4");
+  double integral, q_obs;
+  ASSERT(chi2_run(&ctrl, rng, &integral, &q_obs) < significance);
+  printf("chi2 pbr: the control is rejected\n");
+}
+
+/* pdf_rev is the pdf with the roles swapped, and f is the adjoint of
+ * itself with the modes swapped (f_radiance(wo, wi) = f_importance(wi,
+ * wo)), for every lobe, both sides, bent shading normals. */
+static void test_pbr_reciprocity(rng_t *rng) {
+  const ibpt_material_t mats[] = {make_pbr(0.8f, 0.5f, 0.3f, 0.0f, 1.0f, 0.0f, 1.5f),
+                                  make_pbr(0.8f, 0.5f, 0.3f, 0.6f, 0.2f, 0.0f, 1.5f),
+                                  make_pbr(0.8f, 0.5f, 0.3f, 0.0f, 0.3f, 1.0f, 1.5f),
+                                  make_pbr(0.8f, 0.5f, 0.3f, 0.1f, 0.5f, 0.6f, 1.33f)};
+  int nonzero = 0, transmit = 0, total = 0;
+  for (int mi = 0; mi < 4; mi++) {
+    for (int k = 0; k < 40000; k++) {
+      vec3 ng = rng_direction(rng);
+      vec3 ns = ng;
+      if (k & 1) ns = v3_normalize(v3_madd(ng, rng_direction(rng), 0.3f));
+      vec3 wo = rng_direction(rng), wi = rng_direction(rng);
+      float pdf, pdf_rev, pdf_s, pdf_rev_s;
+      vec3 f = bsdf_eval_mode(&mats[mi], ns, ng, wo, wi, 1, &pdf, &pdf_rev);
+      vec3 fs = bsdf_eval_mode(&mats[mi], ns, ng, wi, wo, 0, &pdf_s, &pdf_rev_s);
+      /* Refraction near grazing (|cos| < 0.1 on either side: the other
+       * side then lies near the critical angle) computes cos_t and 1 - F
+       * where float is ill-conditioned: 2e-2 relative there, 1e-3
+       * elsewhere, and an absolute floor far below any value that counts. */
+      int refr = v3_dot(wo, ng) * v3_dot(wi, ng) < 0.0f;
+      double gr = fmin(fabs(v3_dot(wo, ns)), fabs(v3_dot(wi, ns)));
+      double rel = refr && gr < 0.1 ? 2e-2 : 1e-3;
+      ASSERT_NEAR(pdf_rev, pdf_s, rel * fmax(pdf_rev, pdf_s) + 1e-6);
+      ASSERT_NEAR(pdf, pdf_rev_s, rel * fmax(pdf, pdf_rev_s) + 1e-6);
+      ASSERT_NEAR(f.x, fs.x, rel * fmax(f.x, fs.x) + 1e-6);
+      ASSERT_NEAR(f.z, fs.z, rel * fmax(f.z, fs.z) + 1e-6);
+      ASSERT(pdf >= 0.0f && pdf_rev >= 0.0f && ibpt_isfinite(pdf));
+      ASSERT_EQ_INT(pdf > 0.0f, !v3_is_black(f));
+      nonzero += pdf > 0.0f;
+      transmit += pdf > 0.0f && v3_dot(wo, ng) * v3_dot(wi, ng) < 0.0f;
+      total++;
+    }
+  }
+  /* Half the pairs can reflect; refraction needs a generalized half
+   * vector on the right side, about a tenth of the glass pairs. */
+  ASSERT(nonzero > total / 4 && transmit > total / 40);
+  printf("pbr pdf_rev and adjoint: %d pairs, %d nonzero (%d refracting), all agree\n", total,
+         nonzero, transmit);
+}
+
+/* White plastic (metallic 0, roughness 1): the sampled albedo equals the
+ * independent quadrature of pbr_ref.h; the glass and metal lobes lose no
+ * more than they should (<= 1 in importance mode). */
+static void test_pbr_energy(rng_t *rng) {
+  const int N = 400000;
+  const vec3 n = v3(0.0f, 0.0f, 1.0f);
+  basis_t B = basis_around(n);
+  const float cos_os[] = {1.0f, 0.6f, 0.2f};
+  for (int k = 0; k < 3; k++) {
+    ibpt_material_t m = make_pbr(1.0f, 1.0f, 1.0f, 0.0f, 1.0f, 0.0f, 1.5f);
+    vec3 wo = basis_dir(&B, cos_os[k], 0.3);
+    double sum = 0.0, sum2 = 0.0;
+    for (int i = 0; i < N; i++) {
+      bsdf_sample_t s;
+      double w = 0.0;
+      if (bsdf_sample(&m, n, n, wo, rng_float(rng), rng_float(rng), rng_float(rng), 1, &s))
+        w = s.weight.x;
+      sum += w;
+      sum2 += w * w;
+    }
+    double mean = sum / N, se = sqrt(fmax(0.0, sum2 / N - mean * mean) / (N - 1));
+    double ref = pbr_ref_albedo(cos_os[k], 1.0, 1.5, 16);
+    printf("  pbr plastic furnace cos %.2f: albedo %.5f +- %.5f, quadrature %.5f\n", cos_os[k],
+           mean, se, ref);
+    ASSERT_NEAR(mean, ref, 4.0 * se + 1e-4);
+  }
+  const ibpt_material_t others[] = {make_pbr(1.0f, 1.0f, 1.0f, 1.0f, 0.3f, 0.0f, 1.5f),
+                                    make_pbr(1.0f, 1.0f, 1.0f, 0.0f, 0.3f, 1.0f, 1.5f),
+                                    make_pbr(1.0f, 1.0f, 1.0f, 0.0f, 0.0f, 1.0f, 1.5f)};
+  for (int mi = 0; mi < 3; mi++) {
+    for (int side = 0; side < 2; side++) {
+      vec3 wo = basis_dir(&B, side ? -0.5f : 0.5f, 0.3);
+      double sum = 0.0;
+      for (int i = 0; i < N / 4; i++) {
+        bsdf_sample_t s;
+        if (bsdf_sample(&others[mi], n, n, wo, rng_float(rng), rng_float(rng), rng_float(rng), 0,
+                        &s))
+          sum += s.weight.x;
+      }
+      double mean = sum / (N / 4);
+      printf("  pbr furnace %d side %d (importance): albedo %.5f\n", mi, side, mean);
+      ASSERT(mean <= 1.0 + 1e-2);
+      /* Importance weights carry power: smooth glass loses nothing,
+       * rough surfaces lose to single-scattering masking (most from
+       * inside, beyond the critical angle). */
+      ASSERT(mean > (mi == 2 ? 0.99 : 0.6));
+    }
+  }
+  ASSERT_EQ_INT(bsdf_is_delta(&others[2]), 1);
+  ASSERT_EQ_INT(bsdf_is_delta(&others[1]), 0);
+  printf("pbr energy: plastic albedo matches the quadrature\n");
 }
 
 /* ---- pdf_rev and reciprocity ---- */
@@ -877,6 +1025,9 @@ int main(void) {
   test_energy(&rng);
   clock_t t1 = clock();
   test_chi2(&rng);
+  test_pbr_reciprocity(&rng);
+  test_pbr_energy(&rng);
+  test_chi2_pbr(&rng);
   clock_t t2 = clock();
   printf("time: %.1f s other tests, %.1f s chi-square\n", seconds(t0, t1), seconds(t1, t2));
   printf("test_bsdf: all passed\n");

@@ -19,7 +19,7 @@
 
 typedef struct {
   vec3 p, ng, ns;
-  ibpt_u32 material;
+  ibpt_material_t mat; /* resolved at the vertex (PBR textures applied) */
 } vtx_t;
 
 static vtx_t g_side[2][MAX_VERTS];
@@ -29,9 +29,11 @@ static double g_n_pt, g_n_lt;
 static long g_checked[4], g_failed, g_by_type[IBPT_LIGHT_TYPES];
 static double g_worst;
 
-void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, ibpt_u32 material) {
+void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat) {
   if (index >= MAX_VERTS) return;
-  g_side[side][index] = (vtx_t){p, ng, ns, material};
+  vtx_t v = {p, ng, ns, {{0, 0, 0}, 0, 0, 0, 0, 0, IBPT_NO_INDEX, 0, {0, 0}}};
+  if (mat) v.mat = *mat;
+  g_side[side][index] = v;
 }
 
 /* The path being judged: X[0..k], whether X[k] is a light at infinity
@@ -61,7 +63,7 @@ static double seg_dist2(const vtx_t *X, int i, int j) {
 /* Projected-solid-angle density at X[i] (1 <= i <= k-1) of sampling
  * toward X[j] given the other neighbour X[o]; 1 at a delta vertex. */
 static double bsdf_proj(const vtx_t *X, int i, int o, int j, int *delta) {
-  IBPT_GLOBAL const ibpt_material_t *m = &g_sc->materials[X[i].material];
+  const ibpt_material_t *m = &X[i].mat;
   *delta = bsdf_is_delta(m);
   if (*delta) return 1.0;
   vec3 wo = seg_dir(X, i, o);
@@ -123,8 +125,8 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
   double a_k = (k == 1 ? pcam : bsdf_proj(X, k - 1, k - 2, k, &d)) * G[k - 1];
   double a_0 = (k == 1 ? p_emit : bsdf_proj(X, 1, 2, 0, &d)) * G[0];
   if (k >= 2) {
-    delta_km1 = bsdf_is_delta(&g_sc->materials[X[k - 1].material]);
-    delta_1 = bsdf_is_delta(&g_sc->materials[X[1].material]);
+    delta_km1 = bsdf_is_delta(&X[k - 1].mat);
+    delta_1 = bsdf_is_delta(&X[1].mat);
   }
   /* Delta lights cannot be hit (no VI) and are not seen directly (no
    * strategy makes their paths of one segment). */
@@ -140,11 +142,11 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
   vtx_t X[MAX_VERTS];
   if (strategy == MIS_VI || strategy == MIS_VE) {
     for (int i = 0; i <= k; i++) X[i] = g_side[0][i];
-    if (strategy == MIS_VE) X[k] = (vtx_t){endpoint, endpoint_n, endpoint_n, IBPT_NO_INDEX};
+    if (strategy == MIS_VE) X[k] = (vtx_t){endpoint, endpoint_n, endpoint_n, {{0, 0, 0}, 0, 0, 0, 0, 0, IBPT_NO_INDEX, 0, {0, 0}}};
   } else {
     /* Light-side vertices v0..v_{k-1}: X[i] = v_{k-i}; X[0] the lens. */
     for (int i = 1; i <= k; i++) X[i] = g_side[1][k - i];
-    X[0] = (vtx_t){endpoint, endpoint_n, endpoint_n, IBPT_NO_INDEX};
+    X[0] = (vtx_t){endpoint, endpoint_n, endpoint_n, {{0, 0, 0}, 0, 0, 0, 0, 0, IBPT_NO_INDEX, 0, {0, 0}}};
   }
   double p[4];
   reference_densities(X, k, light, p);

@@ -1279,7 +1279,7 @@ static void test_desc_pbr_textures(void) {
   ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "a", &p, &mi), 0);
   ASSERT_EQ_INT(mi, 0);
   ASSERT_EQ_INT(d.materials[0].type, IBPT_MAT_PBR);
-  ASSERT_EQ_INT(d.materials[0].pad[0], 0);
+  ASSERT_EQ_INT(d.materials[0].pbr, 0);
   ASSERT(strcmp(d.material_names[0], "a") == 0);
   /* A texture index beyond the table, a bad factor, a bad mode. */
   p.base_color_tex.texture = 0;
@@ -1294,7 +1294,7 @@ static void test_desc_pbr_textures(void) {
   ASSERT_EQ_INT(d.texel_bytes, 24);
   ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "b", &p, &mi), 0);
   ASSERT_EQ_INT(mi, 1);
-  ASSERT_EQ_INT(d.materials[1].pad[0], 1);
+  ASSERT_EQ_INT(d.materials[1].pbr, 1);
   p.roughness = NAN;
   ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "c", &p, NULL), IBPT_EINVAL);
   p.roughness = 1;
@@ -1316,7 +1316,7 @@ static void test_desc_pbr_textures(void) {
     ASSERT_EQ_INT(mi, 2 + i);
   }
   ASSERT(strcmp(d.material_names[41], "m39") == 0);
-  ASSERT_EQ_INT(d.materials[41].pad[0], 41);
+  ASSERT_EQ_INT(d.materials[41].pbr, 41);
   ibpt_scene_desc_free(&d);
   ASSERT(desc_is_zero(&d));
 }

@@ -140,9 +140,11 @@ typedef struct {
  * `transmission_tex`, emission = emissive * emissive_strength times the
  * sRGB `emissive_tex`. `normal_tex` is a tangent-space normal map scaled
  * by `normal_scale` in x and y. Alpha (base colour alpha) cuts the
- * surface away below `alpha_cutoff` for IBPT_ALPHA_MASK. A surface that
- * is not double-sided is invisible from its back (glTF back-face culling
- * is applied to every ray, so the scene stays reciprocal).
+ * surface away below `alpha_cutoff` for IBPT_ALPHA_MASK and BLEND, in
+ * traversal. A surface that is not double-sided absorbs on its back side
+ * (it still occludes, so visibility stays symmetric); transmissive
+ * materials scatter on both sides. Transmission refracts (a closed mesh
+ * is a solid of index `ior`), rough with the GGX alpha.
  */
 typedef struct {
   float base_color[4]; /* linear RGBA */
@@ -175,7 +177,7 @@ typedef struct {
   char (*material_names)[IBPT_SCENE_MAX_NAME];
   uint32_t num_materials, cap_materials;
   /* PBR materials: a material of type IBPT_MAT_PBR names its entry here
-   * in pad[0]. */
+   * in `pbr` (other materials have pbr = IBPT_NO_INDEX or 0: unused). */
   ibpt_desc_pbr_t *pbr;
   uint32_t num_pbr, cap_pbr;
   ibpt_desc_texture_t *textures;
@@ -286,6 +288,10 @@ typedef struct {
   const uint32_t *refs;
   const ibpt_light_t *lights;
   const float *env_data;
+  const ibpt_pbr_t *pbr;
+  const ibpt_texture_t *textures;
+  const unsigned char *texels;
+  const ibpt_tri_uv_t *uvs;
 } ibpt_scene_blob_view_t;
 
 /* Fills `view` from a blob that ibpt_scene_validate() accepted. */

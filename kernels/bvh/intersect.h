@@ -8,6 +8,7 @@
 
 #include "../util/math.h"
 #include "../util/scene_view.h"
+#include "../texture/texture.h"
 
 /* The compiler and the validation make sure no tree needs more. */
 #define BVH_STACK_SIZE ((int)IBPT_BVH_STACK)
@@ -119,8 +120,13 @@ IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 
     float bu = 0.0f, bv = 0.0f;
     if (ref & IBPT_PRIM_SPHERE_BIT)
       got = intersect_sphere(&sc->spheres[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
-    else
-      got = intersect_triangle(&sc->triangles[ref], r, tmin, &hit->t, &bu, &bv);
+    else {
+      /* Alpha cut-outs: a hit the material cuts away does not count. */
+      float t = hit->t;
+      got = intersect_triangle(&sc->triangles[ref], r, tmin, &t, &bu, &bv) &&
+            (!sc->cutouts || tex_hit_kept(sc, ref, bu, bv));
+      if (got) hit->t = t;
+    }
     if (got) {
       hit->prim = ref;
       hit->u = bu;

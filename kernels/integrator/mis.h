@@ -76,7 +76,7 @@ IBPT_DEVICE float mis_weight(float sum_sq_ratios) { return 1.0f / (1.0f + sum_sq
  * brute-force reference agree on every path to float precision.
  */
 typedef struct {
-  IBPT_GLOBAL const ibpt_material_t *mat;
+  ibpt_material_t mat; /* resolved at the vertex */
   vec3 p, ng, ns;
   vec3 w_back;    /* unit direction toward the vertex before this one */
   float cos_back; /* |ng . w_back| */
@@ -85,10 +85,10 @@ typedef struct {
 } mis_vertex_t;
 
 /* The pending vertex of a surface point after its BSDF sample. */
-IBPT_DEVICE mis_vertex_t mis_vertex(IBPT_GLOBAL const ibpt_material_t *mat, const surface_t *s,
+IBPT_DEVICE mis_vertex_t mis_vertex(const ibpt_material_t *mat, const surface_t *s,
                                     vec3 w_back, float cos_back, const bsdf_sample_t *bs) {
   mis_vertex_t v;
-  v.mat = mat;
+  v.mat = *mat;
   v.p = s->p;
   v.ng = s->ng;
   v.ns = s->ns;
@@ -114,7 +114,7 @@ IBPT_DEVICE float mis_segment_ratio_dir(const mis_vertex_t *v, vec3 w, float *pd
     return 1.0f;
   }
   float pdf, pdf_rev;
-  bsdf_eval(v->mat, v->ns, v->ng, v->w_back, w, &pdf, &pdf_rev);
+  bsdf_eval(&v->mat, v->ns, v->ng, v->w_back, w, &pdf, &pdf_rev);
   if (!(pdf > 0.0f) || !(pdf_rev > 0.0f)) {
     pdf = v->pdf;
     pdf_rev = v->pdf_rev;
@@ -157,15 +157,15 @@ IBPT_DEVICE float mis_first_float(int delta, float inv_pg, float pf_proj, float 
  * vanish.
  */
 #ifdef IBPT_MIS_RECORD
-void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, ibpt_u32 material);
+void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat);
 void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt_u32 light,
                        float w);
-#define MIS_RECORD_VERTEX(side, index, p, ng, ns, material) \
-  mis_record_vertex(side, index, p, ng, ns, material)
+#define MIS_RECORD_VERTEX(side, index, p, ng, ns, mat) \
+  mis_record_vertex(side, index, p, ng, ns, mat)
 #define MIS_RECORD_WEIGHT(strategy, k, endpoint, endpoint_n, light, w) \
   mis_record_weight(strategy, k, endpoint, endpoint_n, light, w)
 #else
-#define MIS_RECORD_VERTEX(side, index, p, ng, ns, material) ((void)0)
+#define MIS_RECORD_VERTEX(side, index, p, ng, ns, mat) ((void)0)
 #define MIS_RECORD_WEIGHT(strategy, k, endpoint, endpoint_n, light, w) ((void)0)
 #endif
 

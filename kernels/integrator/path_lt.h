@@ -39,7 +39,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
   light_sample_t ls;
   if (!light_sample_emit(sc, ul0, ul1, ul2, ud0, ud1, &ls)) return;
   /* A light at infinity is recorded by its direction (toward it). */
-  MIS_RECORD_VERTEX(1, 0, ls.infinite ? v3_neg(ls.w) : ls.p, ls.n, ls.n, IBPT_NO_INDEX);
+  MIS_RECORD_VERTEX(1, 0, ls.infinite ? v3_neg(ls.w) : ls.p, ls.n, ls.n, 0 /* no material */);
   vec3 wl = ls.w;
 
   /* Squared count ratio (n_PT / n_LT)^2 of the view strategies. */
@@ -159,7 +159,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
     vec3 w_l = dist2 > 0.0f && !(n == 0 && ls.infinite) ? v3_scale(dp, -1.0f / ibpt_sqrt(dist2))
                                                          : v3_neg(ray.d);
     float cos_in = ibpt_fabs(v3_dot(s.ng, w_l));
-    MIS_RECORD_VERTEX(1, (int)n + 1, s.p, s.ng, s.ns, s.material);
+    MIS_RECORD_VERTEX(1, (int)n + 1, s.p, s.ng, s.ns, &s.mat);
     if (n == 0) {
       if (ls.infinite) {
         t0 = 1.0f / (ls.emit * cos_in);
@@ -175,7 +175,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
       t_float = n == 1 ? mis_first_float(pv.delta, t0, pf, ratio, end_scale)
                        : mis_cap(t_float * mis_sq(ratio));
     }
-    IBPT_GLOBAL const ibpt_material_t *mat = &sc->materials[s.material];
+    const ibpt_material_t *mat = &s.mat;
     int delta = bsdf_is_delta(mat);
     float ulens0 = rng_next(rng), ulens1 = rng_next(rng);
     float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);

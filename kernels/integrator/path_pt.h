@@ -31,7 +31,7 @@ IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, vec3 w, ibpt
                             float p_lens, int prev_delta, float c2, vec3 beta) {
   vec3 le = env_radiance(sc, w);
   if (v3_is_black(le)) return le;
-  MIS_RECORD_VERTEX(0, (int)m, w, v3_neg(w), v3_neg(w), IBPT_NO_INDEX);
+  MIS_RECORD_VERTEX(0, (int)m, w, v3_neg(w), v3_neg(w), 0 /* no material */);
   float pl = light_env_pdf(sc, w), e = light_disk_pdf(sc);
   float r_ve = 0.0f, r_l2;
   if (m == 1) {
@@ -61,7 +61,7 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
   float u1 = rng_next(rng), u2 = rng_next(rng);
   vec3 lens;
   ray_t ray = camera_ray(cam, fx, fy, u1, u2, &lens);
-  MIS_RECORD_VERTEX(0, 0, lens, cam->forward, cam->forward, IBPT_NO_INDEX);
+  MIS_RECORD_VERTEX(0, 0, lens, cam->forward, cam->forward, 0 /* no material */);
 
   /* Squared count ratio (n_LT / n_PT)^2 of the light strategies. */
   float c2 = pp->n_pt > 0.0f ? mis_sq(pp->n_lt / pp->n_pt) : 0.0f;
@@ -97,7 +97,7 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
     float dist2 = v3_dot(dp, dp);
     vec3 wo = dist2 > 0.0f ? v3_scale(dp, -1.0f / ibpt_sqrt(dist2)) : v3_neg(ray.d);
     float cos_in = ibpt_fabs(v3_dot(s.ng, wo)); /* |cos| at x_m toward x_{m-1} */
-    MIS_RECORD_VERTEX(0, (int)m, s.p, s.ng, s.ns, s.material);
+    MIS_RECORD_VERTEX(0, (int)m, s.p, s.ng, s.ns, &s.mat);
     if (m == 1) {
       s0 = dist2 / (p01 * v3_dot(ray.d, cam->forward) * cos_in);
     } else {
@@ -129,7 +129,7 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
     }
     if (m == max_depth) break;
 
-    IBPT_GLOBAL const ibpt_material_t *mat = &sc->materials[s.material];
+    const ibpt_material_t *mat = &s.mat;
     float ul0 = rng_next(rng), ul1 = rng_next(rng), ul2 = rng_next(rng);
     float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);
     float urr = rng_next(rng);

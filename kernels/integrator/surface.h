@@ -6,7 +6,9 @@
 #ifndef IBPT_INTEGRATOR_SURFACE_H
 #define IBPT_INTEGRATOR_SURFACE_H
 
+#include "../bsdf/bsdf.h"
 #include "../bvh/intersect.h"
+#include "../texture/texture.h"
 
 typedef struct {
   vec3 p;
@@ -14,7 +16,76 @@ typedef struct {
   vec3 ns; /* shading normal, turned to ng's hemisphere */
   ibpt_u32 material;
   ibpt_u32 light; /* light index or IBPT_NO_INDEX */
+  ibpt_material_t mat; /* the material here, PBR textures resolved */
 } surface_t;
+
+/* A unit vector orthogonal to n, from t (Gram-Schmidt), or any. */
+IBPT_DEVICE vec3 surface_ortho(vec3 t, vec3 n) {
+  vec3 o = v3_sub(t, v3_scale(n, v3_dot(n, t)));
+  float l2 = v3_dot(o, o);
+  return l2 > 1e-12f ? v3_scale(o, 1.0f / ibpt_sqrt(l2)) : frame_from_normal(n).t;
+}
+
+/*
+ * Resolves a PBR material at a triangle point: base colour, metallic,
+ * roughness (as GGX alpha = roughness^2, floored at BSDF_MIN_ROUGHNESS
+ * when a diffuse part exists) and transmission times their textures, and
+ * the normal map applied to `s->ns` in the tangent frame (the vertex
+ * tangents, or the frame the UVs induce). The adjoint correction of
+ * shading normals in the LT pass then covers normal maps too.
+ */
+IBPT_DEVICE void surface_resolve_pbr(const scene_t *sc, IBPT_GLOBAL const ibpt_triangle_t *t,
+                                     const hit_t *hit, surface_t *s) {
+  IBPT_GLOBAL const ibpt_pbr_t *p = &sc->pbr[s->mat.pbr];
+  IBPT_GLOBAL const ibpt_tri_uv_t *uvr = tex_tri_uv(sc, t);
+  float u, v, a;
+  tex_uv_at(uvr, hit->u, hit->v, &u, &v);
+  vec3 base = v3_mul(v3_gload(p->base_color), tex_lookup(sc, &p->tex[IBPT_TEXSLOT_BASE], u, v, &a));
+  vec3 mr = tex_lookup(sc, &p->tex[IBPT_TEXSLOT_MR], u, v, &a);
+  vec3 tr = tex_lookup(sc, &p->tex[IBPT_TEXSLOT_TRANSMISSION], u, v, &a);
+  float metal = ibpt_clamp(p->metallic * mr.z, 0.0f, 1.0f);
+  float rough = ibpt_clamp(p->roughness * mr.y, 0.0f, 1.0f);
+  float trans = ibpt_clamp(p->transmission * tr.x, 0.0f, 1.0f);
+  float alpha = rough * rough;
+  if ((1.0f - metal) * (1.0f - trans) > 0.0f) alpha = ibpt_fmax(alpha, BSDF_MIN_ROUGHNESS);
+  s->mat.reflectance[0] = ibpt_clamp(base.x, 0.0f, 1.0f);
+  s->mat.reflectance[1] = ibpt_clamp(base.y, 0.0f, 1.0f);
+  s->mat.reflectance[2] = ibpt_clamp(base.z, 0.0f, 1.0f);
+  s->mat.metallic = metal;
+  s->mat.roughness = alpha;
+  s->mat.transmission = trans;
+  s->mat.ior = p->ior;
+  s->mat.flags = p->double_sided ? 0u : IBPT_PBR_ONE_SIDED;
+  IBPT_GLOBAL const ibpt_texref_t *nr = &p->tex[IBPT_TEXSLOT_NORMAL];
+  if (nr->texture == IBPT_NO_INDEX || !uvr) return;
+  vec3 tn = tex_lookup(sc, nr, u, v, &a);
+  tn = v3(p->normal_scale * (2.0f * tn.x - 1.0f), p->normal_scale * (2.0f * tn.y - 1.0f),
+          2.0f * tn.z - 1.0f);
+  vec3 n = s->ns, tg, bt;
+  if (uvr->has_tangents) {
+    float w = 1.0f - hit->u - hit->v;
+    vec3 t3 = v3_add(v3_scale(v3_gload(uvr->tangent[0]), w),
+                     v3_add(v3_scale(v3_gload(uvr->tangent[1]), hit->u),
+                            v3_scale(v3_gload(uvr->tangent[2]), hit->v)));
+    tg = surface_ortho(t3, n);
+    bt = v3_scale(v3_cross(n, tg), uvr->tangent[0][3]);
+  } else {
+    /* dp/du and dp/dv of the triangle from its UVs. */
+    float du1 = uvr->uv[1][0] - uvr->uv[0][0], dv1 = uvr->uv[1][1] - uvr->uv[0][1];
+    float du2 = uvr->uv[2][0] - uvr->uv[0][0], dv2 = uvr->uv[2][1] - uvr->uv[0][1];
+    float det = du1 * dv2 - du2 * dv1;
+    vec3 e1 = v3_gload(t->e1), e2 = v3_gload(t->e2);
+    vec3 dpdu = det != 0.0f ? v3_scale(v3_sub(v3_scale(e1, dv2), v3_scale(e2, dv1)), 1.0f / det)
+                            : frame_from_normal(n).t;
+    vec3 dpdv = det != 0.0f ? v3_scale(v3_sub(v3_scale(e2, du1), v3_scale(e1, du2)), 1.0f / det)
+                            : frame_from_normal(n).b;
+    tg = surface_ortho(dpdu, n);
+    bt = v3_scale(v3_cross(n, tg), v3_dot(v3_cross(n, tg), dpdv) < 0.0f ? -1.0f : 1.0f);
+  }
+  vec3 m = v3_normalize(v3_add(v3_add(v3_scale(tg, tn.x), v3_scale(bt, tn.y)), v3_scale(n, tn.z)));
+  if (ibpt_isfinite(m.x + m.y + m.z) && v3_dot(m, m) > 0.5f)
+    s->ns = v3_dot(m, s->ng) < 0.0f ? v3_neg(m) : m;
+}
 
 IBPT_DEVICE surface_t surface_at(const scene_t *sc, ray_t r, const hit_t *hit) {
   surface_t s;
@@ -27,6 +98,7 @@ IBPT_DEVICE surface_t surface_at(const scene_t *sc, ray_t r, const hit_t *hit) {
     s.ns = s.ng;
     s.material = sp->material;
     s.light = sp->light;
+    s.mat = sc->materials[s.material];
     /* Re-project onto the sphere to cut the intersection error. */
     s.p = v3_madd(v3_gload(sp->center), n, sp->radius);
   } else {
@@ -44,6 +116,8 @@ IBPT_DEVICE surface_t surface_at(const scene_t *sc, ray_t r, const hit_t *hit) {
     }
     s.material = t->material;
     s.light = t->light;
+    s.mat = sc->materials[s.material];
+    if (s.mat.type == IBPT_MAT_PBR) surface_resolve_pbr(sc, t, hit, &s);
   }
   return s;
 }

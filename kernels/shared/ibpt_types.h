@@ -16,7 +16,7 @@
 /* "IBPS" in little-endian byte order. */
 #define IBPT_SCENE_MAGIC 0x53504249u
 /* Bumped whenever any struct below or the blob layout changes. */
-#define IBPT_SCENE_VERSION 3u
+#define IBPT_SCENE_VERSION 4u
 
 #define IBPT_MAT_DIFFUSE 0u
 #define IBPT_MAT_MIRROR 1u
@@ -76,13 +76,75 @@
 #define IBPT_TECH_LT 1u
 
 
+/* Header flags. */
+/* Some triangle has a PBR material with an alpha cut-out or one side:
+ * traversal then asks the material about every triangle hit. */
+#define IBPT_SCENE_FLAG_CUTOUTS 1u
+
+/*
+ * A material. For IBPT_MAT_PBR the blob's entry names its PBR record in
+ * `pbr`; at a hit the kernel resolves textures into a private copy whose
+ * reflectance is the base colour, roughness the GGX alpha, and metallic
+ * and transmission their factors.
+ */
 typedef struct {
   float reflectance[3];
   ibpt_u32 type;
-  float ior;       /* dielectric: index of refraction against vacuum */
-  float roughness; /* conductor: GGX alpha; 0 means a perfect mirror */
+  float ior;       /* dielectric, PBR: index of refraction against vacuum */
+  float roughness; /* conductor, PBR: GGX alpha; 0 means a perfect mirror */
+  float metallic;  /* PBR: 0 dielectric, 1 metal */
+  float transmission; /* PBR: share of the dielectric base that refracts */
+  ibpt_u32 pbr;    /* PBR: index into the PBR table, else IBPT_NO_INDEX */
+  ibpt_u32 flags;  /* PBR at a hit: IBPT_PBR_* */
   ibpt_u32 pad[2];
 } ibpt_material_t;
+
+/* ibpt_material_t.flags of a resolved PBR material. */
+#define IBPT_PBR_ONE_SIDED 1u /* not double-sided: the back side absorbs */
+
+/* Texture reference slots of a PBR record. */
+#define IBPT_TEXSLOT_BASE 0u
+#define IBPT_TEXSLOT_MR 1u
+#define IBPT_TEXSLOT_NORMAL 2u
+#define IBPT_TEXSLOT_EMISSIVE 3u
+#define IBPT_TEXSLOT_TRANSMISSION 4u
+#define IBPT_TEXSLOTS 5u
+
+/* A texture reference: uv' = (m[0] u + m[1] v + m[2], m[3] u + m[4] v + m[5]). */
+typedef struct {
+  ibpt_u32 texture; /* index into the texture table, or IBPT_NO_INDEX */
+  ibpt_u32 wrap_s, wrap_t;
+  float m[6];
+  ibpt_u32 pad[3];
+} ibpt_texref_t;
+
+/* A texture: `width * height` texels in `format` (IBPT_TEX_*), top row
+ * first, from byte `offset` of the texel section. */
+typedef struct {
+  ibpt_u32 format;
+  ibpt_u32 width, height;
+  ibpt_u32 offset;
+} ibpt_texture_t;
+
+/* The glTF metallic-roughness material (see ibpt_desc_pbr_t). */
+typedef struct {
+  float base_color[4];
+  float emission[3]; /* emissive factor times strength */
+  float alpha_cutoff;
+  float metallic, roughness, transmission, ior;
+  ibpt_u32 alpha_mode, double_sided;
+  float normal_scale;
+  ibpt_u32 pad;
+  ibpt_texref_t tex[IBPT_TEXSLOTS];
+} ibpt_pbr_t;
+
+/* Texture coordinates and tangents of one triangle's vertices. */
+typedef struct {
+  float uv[3][2];
+  ibpt_u32 has_tangents;
+  ibpt_u32 pad;
+  float tangent[3][4]; /* xyz unit, w the handedness */
+} ibpt_tri_uv_t;
 
 /* A triangle as v0 and two edges (what Moller-Trumbore wants). */
 typedef struct {
@@ -94,10 +156,13 @@ typedef struct {
   ibpt_u32 normals; /* index into the shading-normal table, or IBPT_NO_INDEX */
 } ibpt_triangle_t;
 
-/* Per-vertex shading normals of one triangle (unit length). */
+/* Per-vertex shading normals of one triangle (unit length), and the index
+ * of its texture coordinates (a triangle with UVs but no normals has its
+ * geometric normal here). */
 typedef struct {
   float n[3][3];
-  ibpt_u32 pad[3];
+  ibpt_u32 uv; /* index into the UV table, or IBPT_NO_INDEX */
+  ibpt_u32 pad[2];
 } ibpt_tri_normals_t;
 
 typedef struct {
@@ -192,6 +257,10 @@ typedef struct {
   float total_power;  /* sum over lights of their luminous power */
   float scene_extent; /* largest coordinate magnitude, for ray offsets */
   ibpt_u32 num_env_data, off_env_data; /* floats of the environment map */
+  ibpt_u32 num_pbr, off_pbr;
+  ibpt_u32 num_textures, off_textures;
+  ibpt_u32 num_texel_bytes, off_texels;
+  ibpt_u32 num_uvs, off_uvs;
   /* A sphere around every primitive and the lens: lights at infinity
    * emit from a disk of this radius that covers it. */
   float bound_center[3];
@@ -218,7 +287,11 @@ typedef struct {
   ibpt_u32 pad1[2];
 } ibpt_pass_params_t;
 
-IBPT_STATIC_ASSERT(sizeof(ibpt_material_t) == 32, material_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_material_t) == 48, material_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_texref_t) == 48, texref_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_texture_t) == 16, texture_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_pbr_t) == 64 + 5 * 48, pbr_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_tri_uv_t) == 80, tri_uv_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_triangle_t) == 48, triangle_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_tri_normals_t) == 48, tri_normals_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_sphere_t) == 32, sphere_size);
@@ -226,7 +299,7 @@ IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 128, bvh_node_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 64, light_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_env_t) == 48, env_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_camera_t) == 80, camera_size);
-IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 112 + 48 + 80, scene_header_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 112 + 32 + 48 + 80, scene_header_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 48, pass_params_size);
 
 #endif

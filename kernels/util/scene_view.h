@@ -17,6 +17,11 @@ typedef struct {
   IBPT_GLOBAL const ibpt_u32 *refs;
   IBPT_GLOBAL const ibpt_light_t *lights;
   IBPT_GLOBAL const float *env_data;
+  IBPT_GLOBAL const ibpt_pbr_t *pbr;
+  IBPT_GLOBAL const ibpt_texture_t *textures;
+  IBPT_GLOBAL const unsigned char *texels;
+  IBPT_GLOBAL const ibpt_tri_uv_t *uvs;
+  ibpt_u32 cutouts; /* IBPT_SCENE_FLAG_CUTOUTS: traversal asks tex_hit_kept */
   float ray_eps; /* offset that lifts ray origins off surfaces */
 } scene_t;
 
@@ -31,6 +36,11 @@ IBPT_DEVICE scene_t scene_view(IBPT_GLOBAL const unsigned char *blob) {
   s.refs = (IBPT_GLOBAL const ibpt_u32 *)(blob + s.h->off_refs);
   s.lights = (IBPT_GLOBAL const ibpt_light_t *)(blob + s.h->off_lights);
   s.env_data = (IBPT_GLOBAL const float *)(blob + s.h->off_env_data);
+  s.pbr = (IBPT_GLOBAL const ibpt_pbr_t *)(blob + s.h->off_pbr);
+  s.textures = (IBPT_GLOBAL const ibpt_texture_t *)(blob + s.h->off_textures);
+  s.texels = blob + s.h->off_texels;
+  s.uvs = (IBPT_GLOBAL const ibpt_tri_uv_t *)(blob + s.h->off_uvs);
+  s.cutouts = s.h->flags & IBPT_SCENE_FLAG_CUTOUTS;
   /* Float intersection error grows with coordinate magnitude; 2^-15 of
    * the scene's extent stays well above it (about 2^-21 relative for a
    * triangle test) and well below any feature size of a sane scene. */
