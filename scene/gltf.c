@@ -17,11 +17,14 @@
  * directly (their units and conventions are glTF's, without assimp's
  * conversions); the triangles come from assimp's node tree.
  *
- * Materials are mapped onto the existing ones approximately (diffuse base
- * colour, a GGX conductor for metals, a dielectric for transmission), each
- * with a warning; textures are not rendered yet and are named in a
- * warning. Every extension that is used but not rendered is named once;
- * an unsupported required extension is an error.
+ * Materials become glTF metallic-roughness materials (ibpt_desc_pbr_t:
+ * factors, KHR_materials_emissive_strength, _transmission, _ior, alpha
+ * mode, double-sided) with their textures: PNG images (a file of the
+ * bundle or a buffer view) decoded with libpng, the header's size checked
+ * before the texels are allocated, with the sampler's wrap modes and
+ * KHR_texture_transform; JPEG and other images are named in a warning.
+ * Every extension that is used but not rendered is named once; an
+ * unsupported required extension is an error.
  */
 #include <ctype.h>
 #include <math.h>
@@ -35,6 +38,7 @@
 #include <assimp/cimport.h>
 #include <assimp/scene.h>
 #include <cjson/cJSON.h>
+#include <png.h>
 
 #include "internal.h"
 
@@ -59,7 +63,8 @@
 #define GLTF_PI 3.14159265358979323846
 
 static const char *const supported_ext[] = {"KHR_lights_punctual", "KHR_materials_emissive_strength",
-                                            "KHR_materials_transmission", "KHR_materials_ior"};
+                                            "KHR_materials_transmission", "KHR_materials_ior",
+                                            "KHR_texture_transform"};
 
 typedef struct {
   double m[4][4]; /* column-vector convention: p' = m p */
@@ -79,6 +84,11 @@ typedef struct {
   /* The entries of each array by index: cJSON_GetArrayItem() walks the
    * list, which made a model of 600,000 nodes quadratic (minutes). */
   const cJSON **ix_nodes, **ix_views, **ix_accessors, **ix_lights, **ix_cameras, **ix_materials;
+  const cJSON **ix_buffers, **ix_textures, **ix_images, **ix_samplers;
+  const cJSON *textures, *images, *samplers;
+  int n_textures, n_images, n_samplers;
+  uint32_t *tex_cache; /* per image and colour space: texture index + 1, 0: not loaded */
+  const char *bin;     /* a .glb's BIN chunk */
   double *buffer_len;      /* bytes of each buffer */
   unsigned char *visited;  /* per node */
   uint64_t triangles;      /* over all mesh instances */
@@ -714,32 +724,198 @@ static void framing_camera(const ibpt_scene_desc_t *d, uint32_t first, ibpt_desc
   cam->focus_distance = (float)dist;
 }
 
-/* Appends the file's materials (and a default one last) approximately. */
+/* ---- textures (PNG through libpng) ---- */
+
+/* The bytes of images[ii]: a file of the bundle (uri) or a buffer view. */
+static int image_bytes(gl_t *g, int ii, const char **data, size_t *len, const char **mime) {
+  char part[64], path[1024];
+  snprintf(part, sizeof(part), "images[%d]", ii);
+  const cJSON *im = g->ix_images[ii];
+  const char *uri = get_str(im, "uri");
+  *mime = get_str(im, "mimeType");
+  int err;
+  if (uri != NULL) {
+    if (strncmp(uri, "data:", 5) == 0) {
+      ibpt_scene_desc_warn(g->desc, "%.100s: images in data: URIs are not read (%s is not rendered)", g->label, part);
+      *data = NULL;
+      return 0;
+    }
+    if ((err = check_uri(g, uri, part, path, sizeof(path)))) return err;
+    const ibpt_memfile_t *f = find_file(g, uri, path);
+    if (f == NULL) return gl_fail(g, IBPT_EIO, part, "file \"%.200s\" is missing", path);
+    *data = f->data;
+    *len = f->len;
+    size_t pl = strlen(path);
+    if (*mime == NULL) *mime = pl > 4 && strcasecmp(path + pl - 4, ".png") == 0 ? "image/png" : "image/jpeg";
+    return 0;
+  }
+  double vi;
+  if ((err = get_int(g, im, "bufferView", part, 0, g->n_views - 1, -1, &vi))) return err;
+  const cJSON *v = g->ix_views[(int)vi];
+  int bi = (int)member(v, "buffer")->valuedouble;
+  double off = member(v, "byteOffset") ? member(v, "byteOffset")->valuedouble : 0;
+  *len = (size_t)member(v, "byteLength")->valuedouble;
+  const char *buf = NULL;
+  const char *buri = get_str(g->ix_buffers[bi], "uri");
+  if (buri == NULL) {
+    buf = g->bin;
+  } else if (strncmp(buri, "data:", 5) != 0) {
+    if ((err = check_uri(g, buri, part, path, sizeof(path)))) return err;
+    const ibpt_memfile_t *f = find_file(g, buri, path);
+    buf = f ? f->data : NULL;
+  }
+  if (buf == NULL) {
+    ibpt_scene_desc_warn(g->desc, "%.100s: images in data: buffers are not read (%s is not rendered)", g->label, part);
+    *data = NULL;
+    return 0;
+  }
+  *data = buf + (size_t)off; /* inside the buffer: check_views */
+  return 0;
+}
+
+/* Decodes images[ii] as RGBA8 into a new texture (sRGB or linear); sets
+ * *tex to its index, or IBPT_NO_INDEX when it is not rendered. */
+static int load_texture(gl_t *g, int ii, int srgb, uint32_t *tex) {
+  *tex = IBPT_NO_INDEX;
+  int slot = ii * 2 + (srgb ? 1 : 0);
+  if (g->tex_cache[slot] != 0) {
+    *tex = g->tex_cache[slot] - 1;
+    return 0;
+  }
+  char part[64];
+  snprintf(part, sizeof(part), "images[%d]", ii);
+  const char *data = NULL, *mime = NULL;
+  size_t len = 0;
+  int err = image_bytes(g, ii, &data, &len, &mime);
+  if (err || data == NULL) return err;
+  if (mime == NULL || strcmp(mime, "image/png") != 0) {
+    ibpt_scene_desc_warn(g->desc, "%.100s: %.32s textures are not supported (only PNG; %s is not rendered)",
+                         g->label, mime ? mime : "untyped", part);
+    return 0;
+  }
+  png_image img;
+  memset(&img, 0, sizeof(img));
+  img.version = PNG_IMAGE_VERSION;
+  if (!png_image_begin_read_from_memory(&img, data, len))
+    return gl_fail(g, IBPT_EPARSE, part, "not a readable PNG: %.200s", img.message);
+  /* The header's size is checked before the texels are allocated. */
+  if (img.width == 0 || img.height == 0 || img.width > IBPT_TEX_MAX_SIDE || img.height > IBPT_TEX_MAX_SIDE ||
+      g->desc->texel_bytes + 4ull * img.width * img.height > IBPT_SCENE_TEXEL_BYTES_MAX) {
+    png_image_free(&img);
+    return gl_fail(g, IBPT_ETOOBIG, part, "%ux%u texels exceed %u per side or the scene's %u MiB of texels",
+                   img.width, img.height, IBPT_TEX_MAX_SIDE, IBPT_SCENE_TEXEL_BYTES_MAX >> 20);
+  }
+  img.format = PNG_FORMAT_RGBA;
+  size_t bytes = (size_t)PNG_IMAGE_SIZE(img);
+  void *px = malloc(bytes);
+  if (px == NULL) {
+    png_image_free(&img);
+    return gl_fail(g, IBPT_ENOMEM, part, "out of memory for %zu bytes of texels", bytes);
+  }
+  if (!png_image_finish_read(&img, NULL, px, 0, NULL)) {
+    free(px);
+    return gl_fail(g, IBPT_EPARSE, part, "PNG: %.200s", img.message);
+  }
+  ibpt_desc_texture_t t = {srgb ? IBPT_TEX_RGBA8_SRGB : IBPT_TEX_RGBA8_LINEAR, img.width, img.height, px};
+  err = ibpt_scene_desc_add_texture(g->desc, &t, tex);
+  free(px);
+  if (err) return gl_fail(g, err, part, "cannot add the texture (%s)", ibpt_strerror(err));
+  g->tex_cache[slot] = *tex + 1;
+  return 0;
+}
+
+static uint32_t wrap_mode(double w) {
+  return w == 33071 ? IBPT_WRAP_CLAMP : w == 33648 ? IBPT_WRAP_MIRROR : IBPT_WRAP_REPEAT;
+}
+
+/* Fills `ref` from the textureInfo `key` of `o`, when present. */
+static int load_texref(gl_t *g, const cJSON *o, const char *key, const char *mpart, int srgb,
+                       ibpt_desc_texref_t *ref, float *scale) {
+  const cJSON *ti = member(o, key);
+  if (ti == NULL) return 0;
+  char part[128];
+  snprintf(part, sizeof(part), "%s.%s", mpart, key);
+  double idx, tc, src, si, ws, wt;
+  int err;
+  if ((err = get_int(g, ti, "index", part, 0, g->n_textures - 1, -1, &idx))) return err;
+  if ((err = get_int(g, ti, "texCoord", part, 0, 255, 0, &tc))) return err;
+  if (scale && (err = get_num(g, ti, "scale", part, -1e6, 1e6, 1.0, &ws)) == 0) *scale = (float)ws;
+  if (err) return err;
+  const cJSON *ext = member(member(ti, "extensions"), "KHR_texture_transform");
+  if (ext && member(ext, "texCoord")) {
+    double t2;
+    if ((err = get_int(g, ext, "texCoord", part, 0, 255, 0, &t2))) return err;
+    tc = t2;
+  }
+  if (tc != 0) {
+    ibpt_scene_desc_warn(g->desc, "%.100s: texture coordinates other than TEXCOORD_0 are not supported (%s)",
+                         g->label, part);
+    return 0;
+  }
+  const cJSON *tx = g->ix_textures[(int)idx];
+  char tpart[64];
+  snprintf(tpart, sizeof(tpart), "textures[%d]", (int)idx);
+  if ((err = get_int(g, tx, "source", tpart, 0, g->n_images - 1, GL_OPT, &src))) return err;
+  if (src < 0) {
+    ibpt_scene_desc_warn(g->desc, "%.100s: %s has no PNG/JPEG source (an extension's image?): not rendered",
+                         g->label, tpart);
+    return 0;
+  }
+  if ((err = get_int(g, tx, "sampler", tpart, 0, g->n_samplers - 1, GL_OPT, &si))) return err;
+  ws = wt = 10497;
+  if (si >= 0) {
+    const cJSON *sm = g->ix_samplers[(int)si];
+    if ((err = get_int(g, sm, "wrapS", tpart, 0, 1e9, 10497, &ws)) || (err = get_int(g, sm, "wrapT", tpart, 0, 1e9, 10497, &wt)))
+      return err;
+  }
+  uint32_t t;
+  if ((err = load_texture(g, (int)src, srgb, &t))) return err;
+  if (t == IBPT_NO_INDEX) return 0;
+  ref->texture = t;
+  ref->uv_set = 0;
+  ref->wrap_s = wrap_mode(ws);
+  ref->wrap_t = wrap_mode(wt);
+  if (ext) {
+    double off[2] = {0, 0}, sc[2] = {1, 1}, rot = 0;
+    if ((err = get_nums(g, ext, "offset", part, 2, 1e6, off)) || (err = get_nums(g, ext, "scale", part, 2, 1e6, sc)) ||
+        (err = get_num(g, ext, "rotation", part, -1e6, 1e6, 0, &rot)))
+      return err;
+    ref->offset[0] = (float)off[0];
+    ref->offset[1] = (float)off[1];
+    ref->scale[0] = (float)sc[0];
+    ref->scale[1] = (float)sc[1];
+    ref->rotation = (float)rot;
+  }
+  return 0;
+}
+
+/* Appends the file's materials (and a default one last) as glTF
+ * metallic-roughness materials with their textures. */
 static int add_materials(gl_t *g, uint32_t *base, float (*emission)[3]) {
   ibpt_scene_desc_t *d = g->desc;
   uint32_t n = (uint32_t)g->n_materials + 1;
+  (void)emission;
   if (d->num_materials + n > IBPT_SCENE_MAX_MATERIALS)
     return gl_fail(g, IBPT_ETOOBIG, "materials", "the scene would exceed %u materials (IBPT_SCENE_MAX_MATERIALS)",
                    IBPT_SCENE_MAX_MATERIALS);
-  ibpt_material_t *m = realloc(d->materials, (d->num_materials + n) * sizeof(*m));
-  if (m) d->materials = m;
-  char(*names)[IBPT_SCENE_MAX_NAME] = realloc(d->material_names, (d->num_materials + n) * sizeof(*names));
-  if (names) d->material_names = names;
-  if (!m || !names) return gl_fail(g, IBPT_ENOMEM, "materials", "out of memory");
+  g->tex_cache = calloc((size_t)g->n_images * 2 + 2, sizeof(uint32_t));
+  if (g->tex_cache == NULL) return gl_fail(g, IBPT_ENOMEM, "images", "out of memory");
   *base = d->num_materials;
-  static const char *const tex[] = {"baseColorTexture", "metallicRoughnessTexture", "normalTexture",
-                                    "occlusionTexture", "emissiveTexture"};
   for (uint32_t i = 0; i < n; i++) {
     char part[64];
     snprintf(part, sizeof(part), "materials[%u]", i);
     const cJSON *mj = i + 1 < n ? g->ix_materials[i] : NULL;
     const cJSON *pbr = member(mj, "pbrMetallicRoughness");
-    double bc[4] = {1, 1, 1, 1}, metal = 1, rough = 1, emis[3] = {0, 0, 0}, strength = 1, trans = 0, ior = 1.5;
+    ibpt_desc_pbr_t p;
+    ibpt_desc_pbr_init(&p);
+    double bc[4] = {1, 1, 1, 1}, metal = 1, rough = 1, emis[3] = {0, 0, 0}, strength = 1, trans = 0, ior = 1.5,
+           cutoff = 0.5;
     int err;
     if ((err = get_nums(g, pbr, "baseColorFactor", part, 4, 1.0, bc))) return err;
     if ((err = get_num(g, pbr, "metallicFactor", part, 0, 1, 1, &metal))) return err;
     if ((err = get_num(g, pbr, "roughnessFactor", part, 0, 1, 1, &rough))) return err;
     if ((err = get_nums(g, mj, "emissiveFactor", part, 3, 1.0, emis))) return err;
+    if ((err = get_num(g, mj, "alphaCutoff", part, 0, 1, 0.5, &cutoff))) return err;
     const cJSON *ext = member(mj, "extensions");
     if ((err = get_num(g, member(ext, "KHR_materials_emissive_strength"), "emissiveStrength", part, 0, 1e9, 1,
                        &strength)))
@@ -747,46 +923,56 @@ static int add_materials(gl_t *g, uint32_t *base, float (*emission)[3]) {
     if ((err = get_num(g, member(ext, "KHR_materials_transmission"), "transmissionFactor", part, 0, 1, 0, &trans)))
       return err;
     if ((err = get_num(g, member(ext, "KHR_materials_ior"), "ior", part, 1, 10, 1.5, &ior))) return err;
-    ibpt_material_t *mt = &d->materials[*base + i];
-    memset(mt, 0, sizeof(*mt));
-    const char *kind;
+    for (int k = 0; k < 4; k++) {
+      if (bc[k] < 0) return gl_fail(g, IBPT_EPARSE, part, "baseColorFactor must be in [0, 1]");
+      p.base_color[k] = (float)bc[k];
+    }
+    for (int k = 0; k < 3; k++) {
+      if (emis[k] < 0) return gl_fail(g, IBPT_EPARSE, part, "emissiveFactor must be in [0, 1]");
+      p.emissive[k] = (float)emis[k];
+    }
     if (mj == NULL) {
       /* Primitives without a material: Blender's default grey. */
-      mt->type = IBPT_MAT_DIFFUSE;
-      for (int k = 0; k < 3; k++) mt->reflectance[k] = 0.8f;
-      kind = NULL;
-    } else if (trans >= 0.5) {
-      mt->type = IBPT_MAT_DIELECTRIC;
-      mt->ior = (float)ior;
-      for (int k = 0; k < 3; k++) mt->reflectance[k] = 1.0f;
-      kind = "a smooth dielectric";
-    } else if (metal >= 0.5) {
-      mt->type = IBPT_MAT_CONDUCTOR;
-      mt->roughness = (float)(rough * rough);
-      kind = "a GGX conductor";
-    } else {
-      mt->type = IBPT_MAT_DIFFUSE;
-      kind = "diffuse";
+      p.base_color[0] = p.base_color[1] = p.base_color[2] = 0.8f;
+      metal = 0;
+      rough = 0.5;
+      p.double_sided = 1;
     }
-    if (mt->type != IBPT_MAT_DIELECTRIC)
-      for (int k = 0; k < 3 && mj; k++) mt->reflectance[k] = (float)bc[k];
-    for (int k = 0; k < 3; k++) emission[i][k] = (float)(emis[k] * strength);
-    const char *nm = get_str(mj, "name");
-    snprintf(d->material_names[*base + i], IBPT_SCENE_MAX_NAME, "%.100s:%.120s", g->label,
-             nm ? nm : (mj ? part : "(default)"));
-    if (kind)
-      ibpt_scene_desc_warn(g->desc,
-                           "%.100s: materials[%u] (\"%.64s\"): metallic-roughness approximated as %s "
-                           "(base colour %.3g %.3g %.3g, metallic %.3g, roughness %.3g)",
-                           g->label, i, nm ? nm : "", kind, bc[0], bc[1], bc[2], metal, rough);
-    for (size_t t = 0; t < sizeof(tex) / sizeof(tex[0]); t++)
-      if (member(pbr, tex[t]) || member(mj, tex[t]))
-        ibpt_scene_desc_warn(g->desc, "%.100s: textures are not rendered yet (%s)", g->label, tex[t]);
+    p.metallic = (float)metal;
+    p.roughness = (float)rough;
+    p.emissive_strength = (float)strength;
+    p.transmission = (float)trans;
+    p.ior = (float)ior;
+    p.alpha_cutoff = (float)cutoff;
+    const cJSON *ds = member(mj, "doubleSided");
+    if (mj) p.double_sided = cJSON_IsTrue(ds);
     const char *am = get_str(mj, "alphaMode");
-    if (am && strcmp(am, "OPAQUE") != 0)
-      ibpt_scene_desc_warn(g->desc, "%.100s: alphaMode %.16s is not supported (rendered opaque)", g->label, am);
+    p.alpha_mode = am && !strcmp(am, "MASK") ? IBPT_ALPHA_MASK : am && !strcmp(am, "BLEND") ? IBPT_ALPHA_BLEND
+                                                                                          : IBPT_ALPHA_OPAQUE;
+    if (am && strcmp(am, "BLEND") == 0)
+      ibpt_scene_desc_warn(g->desc, "%.100s: alphaMode BLEND is rendered as a cut-out at alphaCutoff", g->label);
+    if ((err = load_texref(g, pbr, "baseColorTexture", part, 1, &p.base_color_tex, NULL)) ||
+        (err = load_texref(g, pbr, "metallicRoughnessTexture", part, 0, &p.metallic_roughness_tex, NULL)) ||
+        (err = load_texref(g, mj, "normalTexture", part, 0, &p.normal_tex, &p.normal_scale)) ||
+        (err = load_texref(g, mj, "emissiveTexture", part, 1, &p.emissive_tex, NULL)) ||
+        (err = load_texref(g, member(ext, "KHR_materials_transmission"), "transmissionTexture", part, 0,
+                           &p.transmission_tex, NULL)))
+      return err;
+    if (member(mj, "occlusionTexture"))
+      ibpt_scene_desc_warn(g->desc, "%.100s: occlusionTexture is ignored (a path tracer computes occlusion)",
+                           g->label);
+    char name[IBPT_SCENE_MAX_NAME];
+    const char *nm = get_str(mj, "name");
+    snprintf(name, sizeof(name), "%.100s:%.120s", g->label, nm ? nm : (mj ? part : "(default)"));
+    /* Names stay unique when a model is imported twice or names repeat. */
+    for (uint32_t k = 0; k < d->num_materials; k++)
+      if (strcmp(d->material_names[k], name) == 0) {
+        snprintf(name, sizeof(name), "%.100s:%.100s#%u", g->label, nm ? nm : part, d->num_materials);
+        break;
+      }
+    if ((err = ibpt_scene_desc_add_pbr(d, name, &p, NULL)))
+      return gl_fail(g, err, part, "refused (%s): a factor out of range?", ibpt_strerror(err));
   }
-  d->num_materials += n;
   return 0;
 }
 
@@ -824,8 +1010,8 @@ static int add_nodes(gl_t *g, const struct aiScene *sc, const struct aiNode *nod
     ibpt_desc_triangle_t proto;
     memset(&proto, 0, sizeof(proto));
     proto.material = mat_base + m;
-    memcpy(proto.emission, emission[m], sizeof(proto.emission));
-    proto.emissive = emission[m][0] > 0 || emission[m][1] > 0 || emission[m][2] > 0;
+    proto.has_uv = 1; /* the material's emission makes the triangle a light (compile.c) */
+    (void)emission;
     char why[IBPT_WHY_MAX];
     int err = ibpt_mesh_add_triangles(mesh, &xf, &proto, g->desc, added, why);
     if (err) return gl_fail(g, err, "meshes", "%s", why);
@@ -860,6 +1046,7 @@ static int glb_split(gl_t *g, const char *data, size_t len, const char **json, s
     size_t bl = rd32(data + at);
     if (bl > len - at - 8) return gl_fail(g, IBPT_EPARSE, "BIN chunk", "longer than the file (truncated?)");
     g->bin_len = bl;
+    g->bin = data + at + 8;
   }
   return 0;
 }
@@ -907,7 +1094,10 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
                 {"bufferViews", offsetof(gl_t, views), offsetof(gl_t, n_views)},
                 {"buffers", offsetof(gl_t, buffers), offsetof(gl_t, n_buffers)},
                 {"materials", offsetof(gl_t, materials), offsetof(gl_t, n_materials)},
-                {"cameras", offsetof(gl_t, cameras), offsetof(gl_t, n_cameras)}};
+                {"cameras", offsetof(gl_t, cameras), offsetof(gl_t, n_cameras)},
+                {"textures", offsetof(gl_t, textures), offsetof(gl_t, n_textures)},
+                {"images", offsetof(gl_t, images), offsetof(gl_t, n_images)},
+                {"samplers", offsetof(gl_t, samplers), offsetof(gl_t, n_samplers)}};
   for (size_t k = 0; k < sizeof(arrays) / sizeof(arrays[0]); k++)
     if ((err = get_array(&g, root, arrays[k].key, arrays[k].key, (const cJSON **)((char *)&g + arrays[k].off_arr),
                          (int *)((char *)&g + arrays[k].off_n))))
@@ -921,7 +1111,12 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
   g.ix_lights = index_array(g.lights, g.n_lights);
   g.ix_cameras = index_array(g.cameras, g.n_cameras);
   g.ix_materials = index_array(g.materials, g.n_materials);
-  if (!g.ix_nodes || !g.ix_views || !g.ix_accessors || !g.ix_lights || !g.ix_cameras || !g.ix_materials) {
+  g.ix_buffers = index_array(g.buffers, g.n_buffers);
+  g.ix_textures = index_array(g.textures, g.n_textures);
+  g.ix_images = index_array(g.images, g.n_images);
+  g.ix_samplers = index_array(g.samplers, g.n_samplers);
+  if (!g.ix_nodes || !g.ix_views || !g.ix_accessors || !g.ix_lights || !g.ix_cameras || !g.ix_materials ||
+      !g.ix_buffers || !g.ix_textures || !g.ix_images || !g.ix_samplers) {
     err = gl_fail(&g, IBPT_ENOMEM, "(file)", "out of memory");
     goto done;
   }
@@ -1011,6 +1206,11 @@ done:
   free(g.ix_lights);
   free(g.ix_cameras);
   free(g.ix_materials);
+  free(g.ix_buffers);
+  free(g.ix_textures);
+  free(g.ix_images);
+  free(g.ix_samplers);
+  free(g.tex_cache);
   cJSON_Delete(root);
   return err;
 }
@@ -1043,12 +1243,17 @@ int ibpt_gltf_load(const char *base_dir, const char *file, const ibpt_gltf_opts_
   cJSON *root = NULL;
   if (!is_glb) {
     root = cJSON_ParseWithLength(data, len);
-    const cJSON *bufs = member(root, "buffers");
+    const cJSON *bufs = member(root, "buffers"), *imgs = member(root, "images");
     int nb = cJSON_IsArray(bufs) ? cJSON_GetArraySize(bufs) : 0;
+    int ni = cJSON_IsArray(imgs) ? cJSON_GetArraySize(imgs) : 0;
     if (nb > (int)GLTF_BUFFERS_MAX) nb = 0; /* refused with its reason below */
-    files = calloc((size_t)nb + 1, sizeof(*files));
+    if (ni > (int)GLTF_ARRAY_MAX) ni = 0;
+    files = calloc((size_t)nb + (size_t)ni + 1, sizeof(*files));
     uint64_t total = 0;
-    for (const cJSON *b = nb ? bufs->child : NULL; b && files && !err; b = b->next) {
+    /* Buffers, then images (by URI); each file once. */
+    const cJSON *b = nb ? bufs->child : NULL;
+    for (int pass = 0; pass < 2; pass++, b = ni ? imgs->child : NULL)
+    for (; b && files && !err; b = b->next) {
       const char *uri = get_str(b, "uri");
       char dec[1024];
       gl_t g = {.label = label, .why = why};
@@ -1058,10 +1263,12 @@ int ibpt_gltf_load(const char *base_dir, const char *file, const ibpt_gltf_opts_
       snprintf(fp, sizeof(fp), "%s/%s", dir, dec);
       char *fd = NULL;
       size_t flen = 0;
-      if (ibpt_file_read_capped(fp, IBPT_MESH_FILE_MAX, &fd, &flen, r) != 0) continue;
+      int dup = 0;
+      for (size_t k = 0; k < nfiles && !dup; k++) dup = strcmp(files[k].name, uri) == 0;
+      if (dup || ibpt_file_read_capped(fp, IBPT_MESH_FILE_MAX, &fd, &flen, r) != 0) continue;
       if ((total += flen) > IBPT_MESH_FILE_MAX) {
         free(fd);
-        snprintf(why, IBPT_WHY_MAX, "%.100s: buffers: more than %u bytes in all (IBPT_MESH_FILE_MAX)", label,
+        snprintf(why, IBPT_WHY_MAX, "%.100s: buffers and images: more than %u bytes in all (IBPT_MESH_FILE_MAX)", label,
                  IBPT_MESH_FILE_MAX);
         err = IBPT_ETOOBIG;
         break;

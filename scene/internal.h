@@ -114,7 +114,8 @@ int ibpt_mesh_check_faces(const struct aiScene *scene, char *why);
 
 /*
  * Appends the triangles of `mesh` transformed by `xf`, each a copy of
- * `proto` (material, emission) with its vertices and shading normals, and
+ * `proto` (material, emission) with its vertices and shading normals (and
+ * UV set 0 when proto->has_uv is set and the mesh has one), and
  * counts them in `*added`; points, lines and zero-area triangles are
  * skipped. Returns 0, IBPT_ETOOBIG (triangle cap), IBPT_ESCENE (a vertex
  * not finite or out of range), IBPT_EPARSE or IBPT_ENOMEM with a reason.
@@ -165,5 +166,12 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
 /* Appends one line to desc->warnings (no effect on a line already there,
  * so that each warning appears once); quietly drops it past a cap. */
 void ibpt_scene_desc_warn(ibpt_scene_desc_t *desc, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
+/*
+ * 1 when every field of a PBR material is in range and its texture
+ * indices are below `num_textures` (the checks of
+ * ibpt_scene_desc_add_pbr, which the compiler repeats).
+ */
+int ibpt_desc_pbr_ok(const ibpt_desc_pbr_t *p, uint32_t num_textures);
 
 #endif

@@ -442,9 +442,19 @@ int ibpt_mesh_add_triangles(const struct aiMesh *mesh, const ibpt_xform_t *xf, c
       for (int i = 0; i < 3; i++) tri.v[k][i] = (float)w[i];
       if (normals_ok && xform_normal(xf, &mesh->mNormals[idx], tri.n[k]))
         normals_ok = 0;
+      /* UV set 0 when the caller asks for it (proto->has_uv) and the mesh
+       * has it; assimp flipped glTF's v (v' = 1 - v), which is undone. */
+      if (proto->has_uv && mesh->mTextureCoords[0] != NULL) {
+        tri.uv[k][0] = mesh->mTextureCoords[0][idx].x;
+        tri.uv[k][1] = 1.0f - mesh->mTextureCoords[0][idx].y;
+      }
     }
     tri.has_normals = normals_ok;
     if (!normals_ok) memset(tri.n, 0, sizeof(tri.n));
+    tri.has_uv = proto->has_uv && mesh->mTextureCoords[0] != NULL;
+    if (!tri.has_uv) memset(tri.uv, 0, sizeof(tri.uv));
+    for (int k = 0; k < 6 && tri.has_uv; k++)
+      if (!isfinite(tri.uv[k / 2][k % 2]) || fabsf(tri.uv[k / 2][k % 2]) > 1e6f) tri.has_uv = 0;
     /* Zero-area test on the float vertices that the renderer will see. */
     double e1[3], e2[3];
     for (int i = 0; i < 3; i++) {

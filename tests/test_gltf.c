@@ -21,6 +21,9 @@
 
 static char g_dir[2048]; /* tests/data/gltf */
 
+#define CAM_JSON ", \"camera\": {\"type\": \"pinhole\", \"origin\": [0, 0, 5], \"target\": [0, 0, 0], \"up\": [0, 1, 0], \"fov_y\": 40}"
+
+
 static cJSON *load_expected(void) {
   char path[4096];
   snprintf(path, sizeof(path), "%s/expected.json", g_dir);
@@ -86,6 +89,21 @@ static void check_material_geometry(const ibpt_scene_desc_t *d, const char *labe
   }
 }
 
+/* The PBR record of the material `label:name`. */
+static const ibpt_desc_pbr_t *find_pbr(const ibpt_scene_desc_t *d, const char *label, const char *name) {
+  char full[512];
+  snprintf(full, sizeof(full), "%s:%s", label, name);
+  for (uint32_t m = 0; m < d->num_materials; m++)
+    if (strcmp(d->material_names[m], full) == 0) {
+      ASSERT_EQ_INT((int)d->materials[m].type, (int)IBPT_MAT_PBR);
+      ASSERT(d->materials[m].pbr < d->num_pbr);
+      return &d->pbr[d->materials[m].pbr];
+    }
+  fprintf(stderr, "no material %s\n", full);
+  ASSERT(0);
+  return NULL;
+}
+
 /* Geometry, hierarchy and materials, for the .glb and the .gltf + .bin. */
 static void test_gltf_geometry_matches_exporter(const cJSON *exp) {
   const char *files[] = {"scene.glb", "scene.gltf"};
@@ -103,15 +121,14 @@ static void test_gltf_geometry_matches_exporter(const cJSON *exp) {
         total += (int)num(m, "triangles");
       }
     ASSERT_EQ_INT((int)d.num_triangles, total);
-    /* The emissive material's emission, and only on its triangles. */
-    int lamp = 0;
-    for (uint32_t t = 0; t < d.num_triangles; t++)
-      if (d.triangles[t].emissive) {
-        lamp++;
-        ASSERT_NEAR(d.triangles[t].emission[0], 5.0, 1e-4);
-        ASSERT_NEAR(d.triangles[t].emission[1], 4.5, 1e-4);
-      }
-    ASSERT_EQ_INT(lamp, 2);
+    /* Materials: Blender's Principled values, as glTF metallic-roughness. */
+    const ibpt_desc_pbr_t *lamp = find_pbr(&d, files[f], "Lamp"), *gold = find_pbr(&d, files[f], "Gold");
+    ASSERT_NEAR(lamp->emissive[0] * lamp->emissive_strength, 5.0, 1e-4);
+    ASSERT_NEAR(lamp->emissive[1] * lamp->emissive_strength, 4.5, 1e-4);
+    ASSERT_NEAR(gold->metallic, 1.0, 1e-6);
+    ASSERT_NEAR(gold->roughness, 0.3, 1e-4);
+    ASSERT_NEAR(gold->base_color[1], 0.78, 1e-4);
+    ASSERT_NEAR(find_pbr(&d, files[f], "Red")->metallic, 0.0, 1e-6);
     ibpt_scene_desc_free(&d);
   }
 }
@@ -183,31 +200,67 @@ static int count_in(const char *hay, const char *needle) {
   return n;
 }
 
+/* A textured material (the PNG a file next to the .gltf, or in a buffer
+ * view of the .glb): the PNG decoded (4 x 4 checker, sRGB), the base
+ * colour texture referenced with repeat wrap, UV set 0 as Blender wrote it. */
+static void test_gltf_texture_and_uv(const char *file) {
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(load(file, &d, &diag), 0);
+  ASSERT_EQ_INT((int)d.num_textures, 1);
+  ASSERT_EQ_INT((int)d.textures[0].width, 4);
+  ASSERT_EQ_INT((int)d.textures[0].height, 4);
+  ASSERT_EQ_INT((int)d.textures[0].format, (int)IBPT_TEX_RGBA8_SRGB);
+  const unsigned char *px = d.textures[0].texels;
+  /* The checker: bright and dark texels side by side. */
+  ASSERT(abs((int)px[0] - (int)px[4]) > 100);
+  const ibpt_desc_pbr_t *p = find_pbr(&d, file, "Checker");
+  ASSERT_EQ_INT((int)p->base_color_tex.texture, 0);
+  ASSERT_EQ_INT((int)p->base_color_tex.wrap_s, (int)IBPT_WRAP_REPEAT);
+  ASSERT_EQ_INT((int)d.num_triangles, 2);
+  /* Blender's UV (u, v) is glTF's (u, 1 - v): the corner at Blender
+   * (-1, -1) (glTF x = -1, z = 1) had UV (0, 0). */
+  int seen = 0;
+  for (uint32_t t = 0; t < d.num_triangles; t++) {
+    ASSERT(d.triangles[t].has_uv);
+    for (int k = 0; k < 3; k++)
+      if (fabsf(d.triangles[t].v[k][0] + 1) < 1e-6f && fabsf(d.triangles[t].v[k][2] - 1) < 1e-6f) {
+        ASSERT_NEAR(d.triangles[t].uv[k][0], 0.0, 1e-6);
+        ASSERT_NEAR(d.triangles[t].uv[k][1], 1.0, 1e-6);
+        seen++;
+      }
+  }
+  ASSERT(seen >= 1);
+  ibpt_buf_t blob = {NULL, 0};
+  ASSERT_EQ_INT(ibpt_scene_compile(&d, 8, 8, &blob, &diag), 0);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  free(blob.base);
+  ibpt_scene_desc_free(&d);
+}
+
 static void test_gltf_warnings_once(void) {
   ibpt_scene_desc_t d;
   ibpt_diag_t diag = {{0}};
-  ASSERT_EQ_INT(load("textured.gltf", &d, &diag), 0);
-  ASSERT_EQ_INT(count_in(d.warnings, "textures are not rendered yet (baseColorTexture)"), 1);
-  ibpt_scene_desc_free(&d);
   ASSERT_EQ_INT(load("broken/unknown-ext.gltf", &d, &diag), 0);
   ASSERT_EQ_INT(count_in(d.warnings, "extension EXT_fancy_thing is not supported"), 1);
   ibpt_scene_desc_free(&d);
-  /* The same model imported twice: each warning still once. */
+  /* textured.gltf has no camera: asking for camera 0 is an error. */
   const char *json = "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 8, \"height\": 8},"
                      " \"import\": [{\"file\": \"textured.gltf\"}, {\"file\": \"textured.gltf\", \"camera\": 0}]}";
   int err = ibpt_scene_parse(json, strlen(json), g_dir, &d, &diag);
-  /* textured.gltf has no camera: asking for camera 0 is an error. */
   ASSERT(err != 0);
   ASSERT_STR_CONTAINS(diag.msg, "import[1]");
   ASSERT_STR_CONTAINS(diag.msg, "camera 0 asked for");
-  json = "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 8, \"height\": 8},"
-         " \"camera\": {\"type\": \"pinhole\", \"origin\": [0, 0, 5], \"target\": [0, 0, 0], \"up\": [0, 1, 0],"
-         " \"fov_y\": 40}, \"import\": [{\"file\": \"textured.gltf\"}, {\"file\": \"textured.gltf\"}]}";
+  /* The same model imported twice: each warning still once, material
+   * names unique. */
+  json = "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 8, \"height\": 8}" CAM_JSON
+         ", \"import\": [{\"file\": \"broken/unknown-ext.gltf\"}, {\"file\": \"broken/unknown-ext.gltf\"}]}";
   err = ibpt_scene_parse(json, strlen(json), g_dir, &d, &diag);
   if (err) fprintf(stderr, "%s\n", diag.msg);
   ASSERT_EQ_INT(err, 0);
-  ASSERT_EQ_INT(count_in(d.warnings, "textures are not rendered yet (baseColorTexture)"), 1);
-  ASSERT_EQ_INT((int)d.num_triangles, 4);
+  ASSERT_EQ_INT(count_in(d.warnings, "extension EXT_fancy_thing is not supported"), 1);
+  for (uint32_t a = 0; a < d.num_materials; a++)
+    for (uint32_t b = a + 1; b < d.num_materials; b++) ASSERT(strcmp(d.material_names[a], d.material_names[b]) != 0);
   ibpt_scene_desc_free(&d);
 }
 
@@ -237,7 +290,6 @@ static void test_gltf_broken_files_named(void) {
   }
 }
 
-#define CAM_JSON ", \"camera\": {\"type\": \"pinhole\", \"origin\": [0, 0, 5], \"target\": [0, 0, 0], \"up\": [0, 1, 0], \"fov_y\": 40}"
 
 /* An ibpt-scene/1 file with its own shape and an imported glTF. */
 static void test_gltf_import_in_scene(const cJSON *exp) {
@@ -354,6 +406,9 @@ int main(void) {
   test_gltf_camera(exp);
   printf("lights\n");
   test_gltf_lights_units(exp);
+  printf("texture and uv\n");
+  test_gltf_texture_and_uv("textured.gltf");
+  test_gltf_texture_and_uv("textured.glb");
   printf("warnings\n");
   test_gltf_warnings_once();
   printf("broken files\n");

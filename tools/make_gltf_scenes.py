@@ -6,7 +6,8 @@
 #                        mesh with two materials (two primitives), an emissive
 #                        quad, the camera "Cam", point, spot and sun lights
 #   scene.gltf + .bin    the same, as separate files (GLTF_SEPARATE)
-#   textured.gltf + .bin + checker.png   a textured material (a small PNG)
+#   textured.gltf + .bin + checker.png   a textured material (a small PNG),
+#                        and textured.glb with the PNG in a buffer view
 #   nocamera.glb         one cube, no camera (a framing camera is made)
 #   expected.json        what Blender holds, in glTF's frame (y up: x, z, -y):
 #                        per object its world bounding box and triangle count,
@@ -178,7 +179,8 @@ ob = mesh_object("Board", [(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [(0,
 uv = ob.data.uv_layers.new(name="UVMap")
 for li, (u, v) in enumerate([(0, 0), (1, 0), (1, 1), (0, 1)]):
     uv.data[li].uv = (u, v)
-export(os.path.join(out, "textured.gltf"), 'GLTF_SEPARATE')
+export(os.path.join(out, "textured.gltf"), "GLTF_SEPARATE")
+export(os.path.join(out, "textured.glb"), "GLB")
 
 # No camera: one cube.
 bpy.ops.wm.read_factory_settings(use_empty=True)
