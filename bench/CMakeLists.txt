@@ -14,3 +14,6 @@ if(EMBREE_LIB)
 endif()
 add_executable(path_memory path_memory.c)
 target_link_libraries(path_memory PRIVATE ibpt_device ibpt_scene ibpt_image m)
+# Region means of two EXRs (bench/run_gltf_compare.sh: ibpt against Cycles).
+add_executable(exr_regions exr_regions.c)
+target_link_libraries(exr_regions PRIVATE ibpt_image)
