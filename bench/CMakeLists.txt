@@ -17,3 +17,6 @@ target_link_libraries(path_memory PRIVATE ibpt_device ibpt_scene ibpt_image m)
 # Region means of two EXRs (bench/run_gltf_compare.sh: ibpt against Cycles).
 add_executable(exr_regions exr_regions.c)
 target_link_libraries(exr_regions PRIVATE ibpt_image)
+# Import + compile times and peak memory of one scene (bench/run_scale.sh).
+add_executable(scale_import scale_import.c)
+target_link_libraries(scale_import PRIVATE ibpt_scene)
