@@ -6,7 +6,7 @@ export DEBIAN_FRONTEND=noninteractive
 PKGS=(
   build-essential cmake pkg-config git
   ocl-icd-opencl-dev opencl-headers opencl-c-headers pocl-opencl-icd clinfo
-  libuv1-dev libopenexr-dev libcjson-dev libassimp-dev libpng-dev libzstd-dev libssl-dev
+  libuv1-dev libopenexr-dev libcjson-dev libassimp-dev libpng-dev libjpeg62-turbo-dev libzstd-dev libssl-dev
   libh2o-dev libcurl4-openssl-dev libarchive-dev libsqlite3-dev
   clang libclang-rt-14-dev clang-15 llvm-15 libclc-15
   python3 python3-venv python3-pip ca-certificates openssl systemd

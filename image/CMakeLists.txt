@@ -1,4 +1,6 @@
-# ibpt_image: OpenEXR (OpenEXRCore), Radiance RGBE (read) and PNG (libpng) files.
-add_library(ibpt_image STATIC exr.c hdr.c png.c)
+# ibpt_image: OpenEXR (OpenEXRCore), Radiance RGBE (read), PNG (libpng; write and
+# decode) and JPEG (libjpeg; decode) files.
+find_package(JPEG REQUIRED)
+add_library(ibpt_image STATIC exr.c hdr.c png.c decode8.c)
 target_link_libraries(ibpt_image PUBLIC ibpt_base
-  PRIVATE OpenEXR::OpenEXRCore PkgConfig::PNG m)
+  PRIVATE OpenEXR::OpenEXRCore PkgConfig::PNG JPEG::JPEG m)

@@ -221,3 +221,17 @@ int ibpt_scene_desc_add_texture(ibpt_scene_desc_t *desc, const ibpt_desc_texture
   desc->num_textures++;
   return 0;
 }
+
+/*
+ * Appends `*pbr` to the PBR table only (the parser owns the material
+ * array) and stores its index. Returns 0, IBPT_ETOOBIG or IBPT_ENOMEM.
+ */
+int ibpt_desc_pbr_push(ibpt_scene_desc_t *desc, const ibpt_desc_pbr_t *pbr, uint32_t *index) {
+  void *arr = desc->pbr;
+  int err = grow(&arr, desc->num_pbr, &desc->cap_pbr, IBPT_SCENE_MAX_PBR, sizeof(*pbr));
+  desc->pbr = arr;
+  if (err) return err;
+  *index = desc->num_pbr;
+  desc->pbr[desc->num_pbr++] = *pbr;
+  return 0;
+}

@@ -88,4 +88,15 @@ int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_x
  */
 int ibpt_desc_pbr_ok(const ibpt_desc_pbr_t *p, uint32_t num_textures);
 
+/* Appends to the PBR table alone (the parser fills the material array
+ * itself); returns 0, IBPT_ETOOBIG or IBPT_ENOMEM. */
+int ibpt_desc_pbr_push(ibpt_scene_desc_t *desc, const ibpt_desc_pbr_t *pbr, uint32_t *index);
+
+/* A texture file is refused from its size alone beyond this: a 16k x 16k
+ * PNG compresses to well under it. */
+#define IBPT_TEXTURE_FILE_MAX (256u << 20)
+/* Pixels of one decoded texture (IBPT_TEX_MAX_SIDE squared would be 1
+ * GiB of RGBA8; 64 M pixels is an 8k x 8k map, 256 MiB). */
+#define IBPT_TEXTURE_MAX_PIXELS (64u << 20)
+
 #endif

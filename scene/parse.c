@@ -99,6 +99,9 @@ typedef struct {
   const char *base_dir;
   ibpt_scene_desc_t *desc;
   mat_ref_t *by_name; /* desc->num_materials entries, sorted */
+  char **tex_names;   /* file of each texture loaded, for sharing */
+  uint32_t *tex_formats;
+  uint32_t num_tex_names;
 } ctx_t;
 
 /* ---- Paths and messages ---- */
@@ -500,6 +503,257 @@ static int parse_render(ctx_t *c, const cJSON *render) {
   return err;
 }
 
+static int check_mesh_path(ctx_t *c, const char *file);
+
+/* 1 when `file` ends in `ext` (lower case, with the dot), any case. */
+static int has_ext(const char *file, const char *ext) {
+  size_t fl = strlen(file), el = strlen(ext);
+  if (fl < el) return 0;
+  for (size_t i = 0; i < el; i++)
+    if ((file[fl - el + i] | 0x20) != ext[i]) return 0;
+  return 1;
+}
+
+/* IEEE half of a float (round to nearest even; overflow to infinity is
+ * excluded by the caller's finite, clamped inputs). */
+static uint16_t float_to_half(float f) {
+  uint32_t x;
+  memcpy(&x, &f, sizeof(x));
+  uint32_t sign = (x >> 16) & 0x8000u;
+  x &= 0x7fffffffu;
+  if (x >= 0x477fe000u) return (uint16_t)(sign | 0x7bffu); /* clamp at 65504 */
+  if (x < 0x38800000u) { /* subnormal half */
+    float a;
+    memcpy(&a, &x, sizeof(a));
+    return (uint16_t)(sign | (uint32_t)lrintf(a * 16777216.0f));
+  }
+  uint32_t r = x - 0x38000000u;
+  r = (r + 0x0fffu + ((r >> 13) & 1u)) >> 13;
+  return (uint16_t)(sign | r);
+}
+
+/*
+ * Loads a texture file (PNG, JPEG: 8 bits, `srgb` picks the format; EXR,
+ * HDR: half floats) relative to the scene's folder into the description,
+ * once per (file, colour space); stores its index.
+ */
+static int load_texture(ctx_t *c, const char *file, int srgb, uint32_t *index) {
+  int err = check_mesh_path(c, file);
+  if (err) return err;
+  int hdr = has_ext(file, ".exr") || has_ext(file, ".hdr");
+  uint32_t fmt = hdr ? IBPT_TEX_RGBA16F : srgb ? IBPT_TEX_RGBA8_SRGB : IBPT_TEX_RGBA8_LINEAR;
+  for (uint32_t i = 0; i < c->num_tex_names; i++)
+    if (c->tex_formats[i] == fmt && strcmp(c->tex_names[i], file) == 0) {
+      *index = i;
+      return 0;
+    }
+  char q[QUOTE_PATH_BUF];
+  size_t n = strlen(c->base_dir) + strlen(file) + 2;
+  char *full = malloc(n);
+  if (!full) return fail(c, IBPT_ENOMEM, "out of memory");
+  snprintf(full, n, "%s/%s", c->base_dir, file);
+  ibpt_diag_t d = {{0}};
+  int w = 0, h = 0;
+  void *texels = NULL;
+  if (hdr) {
+    float *rgb = NULL;
+    err = has_ext(file, ".hdr")
+              ? ibpt_hdr_read_rgb_capped(full, IBPT_TEXTURE_MAX_PIXELS, &w, &h, &rgb, &d)
+              : ibpt_exr_read_rgb_capped(full, "", IBPT_TEXTURE_MAX_PIXELS, &w, &h, &rgb, &d);
+    if (!err) {
+      uint16_t *hv = malloc((size_t)w * (size_t)h * 8u);
+      if (!hv) err = IBPT_ENOMEM, snprintf(d.msg, sizeof(d.msg), "out of memory");
+      for (size_t i = 0; hv && i < (size_t)w * (size_t)h; i++) {
+        for (int k = 0; k < 3; k++) {
+          float v = rgb[3 * i + k];
+          if (!(v >= 0.0f) || !isfinite(v)) v = 0.0f; /* no negative or NaN light */
+          hv[4 * i + k] = float_to_half(v);
+        }
+        hv[4 * i + 3] = 0x3c00u; /* 1.0 */
+      }
+      texels = hv;
+    }
+    free(rgb);
+  } else if (has_ext(file, ".png") || has_ext(file, ".jpg") || has_ext(file, ".jpeg")) {
+    char *data = NULL;
+    size_t len = 0;
+    char why[IBPT_WHY_MAX];
+    err = ibpt_file_read_capped(full, IBPT_TEXTURE_FILE_MAX, &data, &len, why);
+    if (err) {
+      snprintf(d.msg, sizeof(d.msg), "%s", why);
+    } else {
+      uint8_t *rgba = NULL;
+      err = has_ext(file, ".png")
+                ? ibpt_png_decode(data, len, IBPT_TEXTURE_MAX_PIXELS, &w, &h, &rgba, &d)
+                : ibpt_jpeg_decode(data, len, IBPT_TEXTURE_MAX_PIXELS, &w, &h, &rgba, &d);
+      texels = rgba;
+    }
+    free(data);
+  } else {
+    free(full);
+    return fail_key(c, "file", IBPT_ESCENE,
+                    "texture \"%s\": expected a .png, .jpg, .jpeg, .exr or .hdr file",
+                    quote_n(file, q, QUOTE_PATH_MAX));
+  }
+  free(full);
+  if (err)
+    return fail_key(c, "file", err == IBPT_ETOOBIG || err == IBPT_ENOMEM ? err : IBPT_ESCENE,
+                    "texture \"%s\": %s", quote_n(file, q, QUOTE_PATH_MAX), d.msg);
+  ibpt_desc_texture_t t = {fmt, (uint32_t)w, (uint32_t)h, texels};
+  err = ibpt_scene_desc_add_texture(c->desc, &t, index);
+  free(texels);
+  if (err)
+    return fail_key(c, "file", err, "texture \"%s\": %dx%d exceeds the texture caps",
+                    quote_n(file, q, QUOTE_PATH_MAX), w, h);
+  char **names = realloc(c->tex_names, sizeof(char *) * (c->num_tex_names + 1));
+  uint32_t *fmts = realloc(c->tex_formats, sizeof(uint32_t) * (c->num_tex_names + 1));
+  if (names) c->tex_names = names;
+  if (fmts) c->tex_formats = fmts;
+  char *dup = names && fmts ? strdup(file) : NULL;
+  if (!dup) return fail(c, IBPT_ENOMEM, "out of memory");
+  c->tex_names[c->num_tex_names] = dup;
+  c->tex_formats[c->num_tex_names++] = fmt;
+  return 0;
+}
+
+/* A wrap mode by name, or -1. */
+static int wrap_mode(const char *s) {
+  if (strcmp(s, "repeat") == 0) return (int)IBPT_WRAP_REPEAT;
+  if (strcmp(s, "clamp") == 0) return (int)IBPT_WRAP_CLAMP;
+  if (strcmp(s, "mirror") == 0) return (int)IBPT_WRAP_MIRROR;
+  return -1;
+}
+
+/* Parses obj[key], a texture reference: a file name, or an object with
+ * "file" and optional "wrap_s", "wrap_t", "offset", "scale", "rotation". */
+static int parse_texref(ctx_t *c, const cJSON *obj, const char *key, int srgb,
+                        ibpt_desc_texref_t *r) {
+  static const char *const keys[] = {"file", "wrap_s", "wrap_t", "offset", "scale", "rotation"};
+  const cJSON *it = member(obj, key);
+  if (it == NULL) return 0;
+  size_t mark = push_key(c, key);
+  const char *file = NULL;
+  int err = 0;
+  if (cJSON_IsString(it) && it->valuestring) {
+    file = it->valuestring;
+  } else if (cJSON_IsObject(it)) {
+    if ((err = check_keys(c, it, keys, 6, "a texture"))) return err;
+    if ((err = get_string(c, it, "file", 1, &file))) return err;
+    const char *wn[2] = {"wrap_s", "wrap_t"};
+    uint32_t *wv[2] = {&r->wrap_s, &r->wrap_t};
+    for (int k = 0; k < 2; k++) {
+      const char *ws;
+      if ((err = get_string(c, it, wn[k], 0, &ws))) return err;
+      if (ws == NULL) continue;
+      int m = wrap_mode(ws);
+      if (m < 0) return fail_key(c, wn[k], IBPT_ESCENE, "must be \"repeat\", \"clamp\" or \"mirror\"");
+      *wv[k] = (uint32_t)m;
+    }
+    double off[2] = {0, 0}, sc[2] = {1, 1}, rot = 0;
+    int have;
+    if ((err = get_vec(c, it, "offset", 2, 0, off, &have))) return err;
+    if ((err = get_vec(c, it, "scale", 2, 0, sc, &have))) return err;
+    if ((err = get_number(c, it, "rotation", 0, &rot, &have))) return err;
+    /* The bounds ibpt_scene_desc_add_pbr checks. */
+    if (fabs(off[0]) > 1e6 || fabs(off[1]) > 1e6 || fabs(sc[0]) > 1e6 || fabs(sc[1]) > 1e6 ||
+        fabs(rot) > 1e6)
+      return fail(c, IBPT_ESCENE, "offset, scale and rotation must lie within +-1e6");
+    for (int k = 0; k < 2; k++) {
+      r->offset[k] = (float)off[k];
+      r->scale[k] = (float)sc[k];
+    }
+    r->rotation = (float)rot;
+  } else {
+    return fail(c, IBPT_ESCENE, "must be a file name or an object (got %s)", type_name(it));
+  }
+  if ((err = load_texture(c, file, srgb, &r->texture))) return err;
+  path_pop(c, mark);
+  return 0;
+}
+
+/* Reads obj[key] as a number in [lo, hi] into `*out` when present. */
+static int get_ranged(ctx_t *c, const cJSON *obj, const char *key, double lo, double hi,
+                      float *out) {
+  double v;
+  int have, err = get_number(c, obj, key, 0, &v, &have);
+  if (err || !have) return err;
+  if (!(v >= lo && v <= hi)) return fail_key(c, key, IBPT_ESCENE, "must be in [%g, %g]", lo, hi);
+  *out = (float)v;
+  return 0;
+}
+
+/* The "pbr" material: glTF metallic-roughness (docs/scene-format.md). */
+static int parse_pbr(ctx_t *c, const cJSON *m, ibpt_material_t *out) {
+  static const char *const keys[] = {
+      "type", "base_color", "metallic", "roughness", "emissive", "emissive_strength",
+      "transmission", "ior", "alpha_mode", "alpha_cutoff", "double_sided", "normal_scale",
+      "base_color_texture", "metallic_roughness_texture", "normal_texture",
+      "emissive_texture", "transmission_texture"};
+  int err = check_keys(c, m, keys, 17, "a pbr material");
+  if (err) return err;
+  ibpt_desc_pbr_t p;
+  ibpt_desc_pbr_init(&p);
+  const cJSON *bc = member(m, "base_color");
+  if (bc != NULL) {
+    int n = cJSON_IsArray(bc) && cJSON_GetArraySize(bc) == 4 ? 4 : 3;
+    double v[4] = {1, 1, 1, 1};
+    int have;
+    if ((err = get_vec(c, m, "base_color", n, 0, v, &have))) return err;
+    for (int i = 0; i < 4; i++) {
+      if (!(v[i] >= 0.0 && v[i] <= 1.0))
+        return fail_key(c, "base_color", IBPT_ESCENE, "components must be in [0, 1]");
+      p.base_color[i] = (float)v[i];
+    }
+  }
+  double e[3] = {0, 0, 0};
+  int have;
+  if ((err = get_vec(c, m, "emissive", 3, 0, e, &have))) return err;
+  for (int i = 0; i < 3; i++) {
+    if (!(e[i] >= 0.0 && e[i] <= 1.0))
+      return fail_key(c, "emissive", IBPT_ESCENE, "components must be in [0, 1]");
+    p.emissive[i] = (float)e[i];
+  }
+  if ((err = get_ranged(c, m, "metallic", 0, 1, &p.metallic)) ||
+      (err = get_ranged(c, m, "roughness", 0, 1, &p.roughness)) ||
+      (err = get_ranged(c, m, "emissive_strength", 0, 1e12, &p.emissive_strength)) ||
+      (err = get_ranged(c, m, "transmission", 0, 1, &p.transmission)) ||
+      (err = get_ranged(c, m, "ior", 1, 10, &p.ior)) ||
+      (err = get_ranged(c, m, "alpha_cutoff", 0, 1, &p.alpha_cutoff)) ||
+      (err = get_ranged(c, m, "normal_scale", -1e3, 1e3, &p.normal_scale)))
+    return err;
+  const char *am;
+  if ((err = get_string(c, m, "alpha_mode", 0, &am))) return err;
+  if (am != NULL) {
+    if (strcmp(am, "opaque") == 0) p.alpha_mode = IBPT_ALPHA_OPAQUE;
+    else if (strcmp(am, "mask") == 0) p.alpha_mode = IBPT_ALPHA_MASK;
+    else if (strcmp(am, "blend") == 0) p.alpha_mode = IBPT_ALPHA_BLEND;
+    else return fail_key(c, "alpha_mode", IBPT_ESCENE, "must be \"opaque\", \"mask\" or \"blend\"");
+  }
+  const cJSON *ds = member(m, "double_sided");
+  if (ds != NULL && !cJSON_IsBool(ds))
+    return fail_key(c, "double_sided", IBPT_ESCENE, "must be a boolean (got %s)", type_name(ds));
+  /* ibpt-scene/1 surfaces scatter on both sides unless told otherwise. */
+  p.double_sided = ds == NULL || cJSON_IsTrue(ds);
+  if ((err = parse_texref(c, m, "base_color_texture", 1, &p.base_color_tex)) ||
+      (err = parse_texref(c, m, "metallic_roughness_texture", 0, &p.metallic_roughness_tex)) ||
+      (err = parse_texref(c, m, "normal_texture", 0, &p.normal_tex)) ||
+      (err = parse_texref(c, m, "emissive_texture", 1, &p.emissive_tex)) ||
+      (err = parse_texref(c, m, "transmission_texture", 0, &p.transmission_tex)))
+    return err;
+  uint32_t idx;
+  err = ibpt_desc_pbr_push(c->desc, &p, &idx);
+  if (err) return fail(c, err, "out of memory or beyond the cap of PBR materials");
+  memset(out, 0, sizeof(*out));
+  out->type = IBPT_MAT_PBR;
+  for (int i = 0; i < 3; i++) out->reflectance[i] = p.base_color[i];
+  out->ior = p.ior;
+  out->roughness = p.roughness;
+  out->metallic = p.metallic;
+  out->transmission = p.transmission;
+  out->pbr = idx;
+  return 0;
+}
+
 /* Parses one material (the path names it already). */
 static int parse_material(ctx_t *c, const cJSON *m, ibpt_material_t *out) {
   static const char *const diffuse[] = {"type", "reflectance"};
@@ -514,6 +768,7 @@ static int parse_material(ctx_t *c, const cJSON *m, ibpt_material_t *out) {
   memset(out, 0, sizeof(*out));
   double refl[3] = {1.0, 1.0, 1.0}, v = 0.0;
   int have;
+  if (strcmp(type, "pbr") == 0) return parse_pbr(c, m, out);
   if (strcmp(type, "diffuse") == 0 || strcmp(type, "mirror") == 0) {
     int is_diffuse = type[0] == 'd';
     out->type = is_diffuse ? IBPT_MAT_DIFFUSE : IBPT_MAT_MIRROR;
@@ -541,7 +796,7 @@ static int parse_material(ctx_t *c, const cJSON *m, ibpt_material_t *out) {
     char q[QUOTE_BUF];
     return fail_key(c, "type", IBPT_ESCENE,
                     "unknown material type \"%s\" (expected diffuse, mirror, "
-                    "dielectric or conductor)",
+                    "dielectric, conductor or pbr)",
                     quote(type, q));
   }
   if (err) return err;
@@ -765,9 +1020,14 @@ static int parse_quad(ctx_t *c, const cJSON *s, ibpt_desc_triangle_t *proto) {
     return fail(c, IBPT_ESCENE,
                 "quad is degenerate at 32-bit float precision");
   static const int idx[2][3] = {{0, 1, 2}, {0, 2, 3}};
+  /* Texture coordinates: (s, t) of origin + s edge_u + t edge_v. */
+  static const float quv[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
   for (int t = 0; t < 2; t++) {
     ibpt_desc_triangle_t tri = *proto;
     for (int k = 0; k < 3; k++) memcpy(tri.v[k], q[idx[t][k]], sizeof(q[0]));
+    for (int k = 0; k < 3; k++) memcpy(tri.uv[k], quv[idx[t][k]], sizeof(quv[0]));
+    /* Only PBR materials look textures up; the others keep no UVs. */
+    tri.has_uv = c->desc->materials[proto->material].type == IBPT_MAT_PBR;
     if ((err = add_triangle(c, &tri))) return err;
   }
   return 0;
@@ -1273,6 +1533,9 @@ int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
     desc->rr_depth = DEFAULT_RR_DEPTH;
     err = parse_root(&c, root);
     free(c.by_name);
+    for (uint32_t i = 0; i < c.num_tex_names; i++) free(c.tex_names[i]);
+    free(c.tex_names);
+    free(c.tex_formats);
   }
   cJSON_Delete(root);
   free(text);

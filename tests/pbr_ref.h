@@ -12,8 +12,11 @@
 
 #include <math.h>
 
-/* f cos(theta_i) of the white plastic for unit local directions (z up). */
-static double pbr_ref_f_cos(const double wo[3], const double wi[3], double alpha, double ior) {
+/* f cos(theta_i) of the white plastic for unit local directions (z up):
+ * `part` 0 all of it, 1 the diffuse part alone (which a base colour
+ * scales), 2 the specular part alone. */
+static inline double pbr_ref_f_cos(const double wo[3], const double wi[3], double alpha, double ior,
+                            int part) {
   if (wo[2] <= 0 || wi[2] <= 0) return 0;
   double h[3] = {wo[0] + wi[0], wo[1] + wi[1], wo[2] + wi[2]};
   double hl = sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2]);
@@ -30,13 +33,13 @@ static double pbr_ref_f_cos(const double wo[3], const double wi[3], double alpha
   double m = 1 - oh;
   double F = f0 + (1 - f0) * m * m * m * m * m;
   double spec = D * G / (4 * wo[2] * wi[2]);
-  return ((1 - F) / M_PI + F * spec) * wi[2];
+  return ((part != 2 ? (1 - F) / M_PI : 0) + (part != 1 ? F * spec : 0)) * wi[2];
 }
 
 /* The directional albedo for wo at cosine `cos_o`: the integral of
  * f cos over the hemisphere, (cos theta, phi) on a 2D Gauss-Legendre
  * product rule split into `n` x `n` panels of 8 points. */
-static double pbr_ref_albedo(double cos_o, double alpha, double ior, int n) {
+static inline double pbr_ref_albedo_part(double cos_o, double alpha, double ior, int n, int part) {
   static const double x8[8] = {-0.9602898564975363, -0.7966664774136267, -0.5255324099163290,
                                -0.1834346424956498, 0.1834346424956498,  0.5255324099163290,
                                0.7966664774136267,  0.9602898564975363};
@@ -53,9 +56,13 @@ static double pbr_ref_albedo(double cos_o, double alpha, double ior, int n) {
           double phi = 2 * M_PI * (pp + 0.5 * (x8[b] + 1)) / n;
           double s = sqrt(fmax(0, 1 - c * c));
           double wi[3] = {s * cos(phi), s * sin(phi), c};
-          sum += w8[a] * w8[b] * 0.25 * pbr_ref_f_cos(wo, wi, alpha, ior);
+          sum += w8[a] * w8[b] * 0.25 * pbr_ref_f_cos(wo, wi, alpha, ior, part);
         }
   return sum * (1.0 / n) * (2 * M_PI / n);
+}
+
+static inline double pbr_ref_albedo(double cos_o, double alpha, double ior, int n) {
+  return pbr_ref_albedo_part(cos_o, alpha, ior, n, 0);
 }
 
 #endif

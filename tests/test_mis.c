@@ -27,6 +27,9 @@ static const scene_t *g_sc;
 static const camera_t *g_cam;
 static double g_n_pt, g_n_lt;
 static long g_checked[4], g_failed, g_by_type[IBPT_LIGHT_TYPES];
+/* Weights judged on paths through a PBR vertex, by what it is. */
+static long g_pbr_paths, g_pbr_glass, g_pbr_metal, g_pbr_boundary;
+static int g_pbr_boundary_ok;
 static double g_worst;
 
 void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat) {
@@ -151,11 +154,31 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
   double p[4];
   reference_densities(X, k, light, p);
   g_by_type[g_sc->lights[light].type]++;
+  int pbr = 0, glass = 0, metal = 0;
+  for (int i = 1; i < k; i++)
+    if (X[i].mat.type == IBPT_MAT_PBR) {
+      pbr = 1;
+      glass |= X[i].mat.transmission > 0;
+      metal |= X[i].mat.metallic > 0.5f;
+    }
+  g_pbr_paths += pbr;
+  g_pbr_glass += glass;
+  g_pbr_metal += metal;
   double n[4] = {g_n_pt, g_n_pt, g_n_lt, g_n_lt};
   double sum = 0;
   for (int s = 0; s < 4; s++) sum += (n[s] * p[s]) * (n[s] * p[s]);
   double ref = (n[strategy] * p[strategy]) * (n[strategy] * p[strategy]) / sum;
   g_checked[strategy]++;
+  if (!(p[strategy] > 0) && g_pbr_boundary_ok && pbr) {
+    /* Rays start lifted off surfaces, so a segment's direction differs
+     * from the sampled one by a few ulps; at the edge of a rough
+     * refraction lobe (the microfacet normal on the wrong side, or past
+     * the critical angle) the segment's density can be exactly 0 where the
+     * sampled one was not, and the kernel keeps the sampled one. Such
+     * measure-zero edge events are counted, and must stay rare. */
+    g_pbr_boundary++;
+    return;
+  }
   if (!(p[strategy] > 0)) {
     g_failed++;
     fprintf(stderr, "strategy %d, k %d: the generating strategy has density %g\n", strategy, k,
@@ -188,6 +211,7 @@ static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n
   memset(g_checked, 0, sizeof(g_checked));
   memset(g_by_type, 0, sizeof(g_by_type));
   g_failed = 0;
+  g_pbr_paths = g_pbr_glass = g_pbr_metal = g_pbr_boundary = 0;
   g_worst = 0;
   ibpt_pass_params_t pp = {0};
   pp.seed = 77;
@@ -214,6 +238,10 @@ static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n
   printf("  by light: area %ld, point %ld, spot %ld, directional %ld, environment %ld\n",
          g_by_type[IBPT_LIGHT_AREA], g_by_type[IBPT_LIGHT_POINT], g_by_type[IBPT_LIGHT_SPOT],
          g_by_type[IBPT_LIGHT_DIRECTIONAL], g_by_type[IBPT_LIGHT_ENV]);
+  if (g_pbr_paths)
+    printf("  through PBR vertices: %ld weights (%ld through glass, %ld through metal), %ld at a "
+           "lobe's edge\n", g_pbr_paths, g_pbr_glass, g_pbr_metal, g_pbr_boundary);
+  ASSERT(g_pbr_boundary * 10000 <= g_pbr_paths + 20000);
   ASSERT_EQ_INT(g_failed, 0);
   /* Every kind of light in the scene was judged, and VI wherever a light
    * can be hit. */
@@ -363,6 +391,16 @@ int main(void) {
      * infinity covers the whole scene); some must still be judged. */
     check_scene_li(path, 20000, 1, 2, 0.3f, 5);
   }
+  /* The glTF PBR material: textured plastic, textured metal, rough
+   * glass, a normal map, an alpha cut-out and an emissive PBR quad, under
+   * that quad and a spot light. */
+  snprintf(path, sizeof(path), "%s/scenes/pbr-mis.json", test_source_dir());
+  g_pbr_boundary_ok = 1;
+  check_scene(path, 60000, 1, 1, -1);
+  ASSERT(g_pbr_paths > 1000 && g_pbr_glass > 100 && g_pbr_metal > 100);
+  check_scene(path, 30000, 1, 2, 0.3f);
+  ASSERT(g_pbr_paths > 1000 && g_pbr_glass > 100 && g_pbr_metal > 100);
+  g_pbr_boundary_ok = 0;
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   /* A wide aperture makes lens hits (LI) common. */
   check_scene(path, 60000, 1, 1, 0.3f);

@@ -12,6 +12,7 @@
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
 #include "render_util.h"
+#include "pbr_ref.h"
 #include "test_util.h"
 
 /* Tolerance for statistical checks, in standard errors. With B batches
@@ -147,6 +148,32 @@ static double punctual_radiance(const punctual_case_t *pc, const double x[3], in
   return 0.5 / M_PI * pc->intensity[c] * f * cos_plane / r2;
 }
 
+/* Renders BATCHES batches (seeds seed0, seed0 + 1, ...) and returns the
+ * mean of every 4x4-pixel tile per batch and channel, [batch][tile][c],
+ * malloc'ed. */
+static double *render_tiles4(ibpt_device_t **devs, int ndev, ibpt_buf_t *blob,
+                             ibpt_render_technique_t tech, uint32_t spp, uint32_t seed0) {
+  const ibpt_scene_header_t *h = (const void *)blob->base;
+  uint32_t w = h->camera.width, hh = h->camera.height, tiles_x = w / 4, ntiles = tiles_x * (hh / 4);
+  double *tile = calloc((size_t)BATCHES * ntiles * 3, sizeof(double));
+  float *rgb = malloc(sizeof(float) * w * hh * 3);
+  ASSERT(tile && rgb);
+  for (int b = 0; b < BATCHES; b++) {
+    ibpt_render_result_t r;
+    ASSERT_EQ_INT(render_blob(devs, ndev, blob, tech, spp, seed0 + (uint32_t)b, &r), 0);
+    ibpt_render_result_image(&r, rgb, NULL, NULL);
+    ASSERT_EQ_INT(r.dropped, 0);
+    for (uint32_t y = 0; y < hh / 4 * 4; y++)
+      for (uint32_t x = 0; x < tiles_x * 4; x++)
+        for (int c = 0; c < 3; c++)
+          tile[((size_t)b * ntiles + (y / 4) * tiles_x + x / 4) * 3 + c] +=
+              rgb[3 * ((size_t)y * w + x) + c] / 16.0;
+    ibpt_render_result_free(&r);
+  }
+  free(rgb);
+  return tile;
+}
+
 /*
  * Renders BATCHES batches and compares every 4x4-pixel tile, per channel,
  * with the analytic radiance averaged over the tile (8x8 film points per
@@ -173,20 +200,7 @@ static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_
           for (int c = 0; c < 3; c++)
             expect[3 * ((y / 4) * tiles_x + x / 4) + c] += punctual_radiance(pc, q, c) / (64.0 * 16.0);
         }
-  double *tile = calloc((size_t)BATCHES * ntiles * 3, sizeof(double));
-  float *rgb = malloc(sizeof(float) * w * hh * 3);
-  for (int b = 0; b < BATCHES; b++) {
-    ibpt_render_result_t r;
-    ASSERT_EQ_INT(render_blob(devs, ndev, &blob, tech, spp_per_batch, 7000 + (uint32_t)b, &r), 0);
-    ibpt_render_result_image(&r, rgb, NULL, NULL);
-    ASSERT_EQ_INT(r.dropped, 0);
-    for (uint32_t y = 0; y < hh; y++)
-      for (uint32_t x = 0; x < w; x++)
-        for (int c = 0; c < 3; c++)
-          tile[((size_t)b * ntiles + (y / 4) * tiles_x + x / 4) * 3 + c] +=
-              rgb[3 * ((size_t)y * w + x) + c] / 16.0;
-    ibpt_render_result_free(&r);
-  }
+  double *tile = render_tiles4(devs, ndev, &blob, tech, spp_per_batch, 7000);
   const char *tn = tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt";
   double worst = 0, lit = 0;
   for (uint32_t t = 0; t < ntiles * 3; t++) {
@@ -216,7 +230,72 @@ static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_
          "(worst %.2f)\n", pc->scene, tn, ntiles, TOL_SE, worst);
   free(expect);
   free(tile);
-  free(rgb);
+  free(blob.base);
+}
+
+/*
+ * The PBR plate under a constant white environment, seen from above
+ * through a pinhole (scenes/pbr-*.json: a 3x3 plane at y = 0, the view
+ * spanning x, z in [-1, 1]): every 4x4 tile, per channel, must equal
+ * base_mean A_d(cos) + A_s(cos) averaged over the tile, with A_d and A_s
+ * the diffuse and specular albedos of the white plastic from the
+ * independent quadrature of pbr_ref.h (tabulated in cos and interpolated),
+ * within TOL_SE standard errors, each below 2% of the value (5% for light
+ * tracing alone, which the sky lights through LE only). A single
+ * bounce sees only the sky, so this is the whole radiance.
+ */
+static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+                           const char *scene, double base_mean, uint32_t spp_per_batch) {
+  enum { NT = 257 };
+  static double ad[NT], as[NT];
+  if (ad[NT - 1] == 0)
+    for (int i = 0; i < NT; i++) {
+      double c = fmax(1e-3, (double)i / (NT - 1));
+      ad[i] = pbr_ref_albedo_part(c, 1.0, 1.5, 8, 1);
+      as[i] = pbr_ref_albedo_part(c, 1.0, 1.5, 8, 2);
+    }
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), scene);
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 0, 0, &blob), 0);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  camera_t cam = camera_load(&sc);
+  uint32_t w = cam.width, hh = cam.height, tiles_x = w / 4, ntiles = tiles_x * (hh / 4);
+  double *expect = calloc(ntiles, sizeof(double));
+  for (uint32_t y = 0; y < hh; y++)
+    for (uint32_t x = 0; x < w; x++)
+      for (int sy = 0; sy < 8; sy++)
+        for (int sx = 0; sx < 8; sx++) {
+          vec3 d = v3_normalize(camera_film_dir(&cam, x + (sx + 0.5f) / 8, y + (sy + 0.5f) / 8));
+          double c = fabs((double)d.y), f = c * (NT - 1);
+          int i = (int)f;
+          if (i >= NT - 1) i = NT - 2;
+          double a = f - i;
+          double v = base_mean * ((1 - a) * ad[i] + a * ad[i + 1]) + (1 - a) * as[i] + a * as[i + 1];
+          expect[(y / 4) * tiles_x + x / 4] += v / (64.0 * 16.0);
+        }
+  double *tile = render_tiles4(devs, ndev, &blob, tech, spp_per_batch, 9000);
+  const char *tn = tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt";
+  double worst = 0, sum = 0, sum_e = 0;
+  for (uint32_t t = 0; t < ntiles * 3; t++) {
+    double mean, se, e = expect[t / 3];
+    batch_stats(tile, BATCHES, (size_t)ntiles * 3, t, &mean, &se);
+    sum += mean;
+    sum_e += e;
+    double z = (mean - e) / se;
+    if (fabs(z) > fabs(worst)) worst = z;
+    double max_se = (tech == IBPT_RENDER_LT ? 0.05 : 0.02) * e;
+    if (!(fabs(z) <= TOL_SE) || !(se < max_se))
+      fprintf(stderr, "%s %s: tile %u channel %u: %.5f +- %.5f, reference %.5f (z = %.2f)\n",
+              scene, tn, t / 3, t % 3, mean, se, e, z);
+    ASSERT(se < max_se);
+    ASSERT(fabs(z) <= TOL_SE);
+  }
+  printf("%s %s: image mean %.5f, reference %.5f; %u tiles x 3 channels within %.1f standard "
+         "errors (worst %.2f)\n", scene, tn, sum / (ntiles * 3), sum_e / (ntiles * 3), ntiles,
+         TOL_SE, worst);
+  free(expect);
+  free(tile);
   free(blob.base);
 }
 
@@ -267,6 +346,22 @@ int main(void) {
   test_furnace(devs, ndev, IBPT_RENDER_PT, "env-furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_LT, "env-furnace.json", 16, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "env-furnace.json", 4, 0.05);
+  /* The PBR plastic at metallic 0, roughness 1, white base: its albedo;
+   * with a flat normal map: the same; with a checker base colour (texels
+   * 1 and sRGB 64/255 = 0.0513 linear): the texture's mean times the
+   * diffuse lighting plus the specular part. */
+  const double checker_mean = 0.5 * (1.0 + 0.05126946);
+  ibpt_render_technique_t pbr_techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
+  for (int t = 0; t < 3; t++) {
+    /* Light tracing reaches the camera only by LE from a sky-lit plate:
+     * far more passes for an error bar of a few percent. */
+    uint32_t spp = pbr_techs[t] == IBPT_RENDER_LT ? 40 : 2;
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-furnace.json", 1.0, spp);
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-normal-flat.json", 1.0, spp);
+    /* The checker varies within a pixel: more samples for the same bar. */
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-textured.json", checker_mean,
+                   pbr_techs[t] == IBPT_RENDER_LT ? 2 * spp : 4 * spp);
+  }
   /* Delta lights against the analytic irradiance (the inputs of
    * scenes/point-light.json and scenes/spot-light.json). */
   const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0};

@@ -85,4 +85,20 @@ int ibpt_hdr_read_rgb_capped(const char *path, uint64_t max_pixels, int *width, 
 int ibpt_png_write(const char *path, int width, int height, const float *rgb,
                    float exposure, ibpt_diag_t *diag);
 
+/*
+ * Decodes `len` bytes of a PNG (any bit depth, palette, grey or alpha)
+ * into a malloc'ed width*height*4 RGBA8 array, top row first, that the
+ * caller frees (16 bits are reduced to 8, a missing alpha is 255). An
+ * image of more than `max_pixels` pixels is refused (IBPT_ETOOBIG) from
+ * its header, before any pixel memory; malformed data give IBPT_EIMAGE
+ * with a reason. For input from outside; nothing to free on failure.
+ */
+int ibpt_png_decode(const void *data, size_t len, uint64_t max_pixels, int *width, int *height,
+                    uint8_t **rgba, ibpt_diag_t *diag);
+
+/* The same for a JPEG (baseline or progressive; decoded to RGB, alpha
+ * 255), through libjpeg. */
+int ibpt_jpeg_decode(const void *data, size_t len, uint64_t max_pixels, int *width, int *height,
+                     uint8_t **rgba, ibpt_diag_t *diag);
+
 #endif

@@ -178,7 +178,11 @@ IBPT_DEVICE float pbr_glass_eval(vec3 lo, vec3 li, float a, float eta, int radia
   if (wm.z < 0.0f) wm = v3_neg(wm);
   float dmi = v3_dot(wm, li), dmo = v3_dot(wm, lo);
   if (dmi * ci < 0.0f || dmo * co < 0.0f) return 0.0f;
-  float fr = pbr_fresnel(dmo, eta);
+  /* Through the interface, F is taken on the outside, where the cosine
+   * of the other side is not near the critical angle (there 1 - F is
+   * ill-conditioned in float); it is the same value either way, and the
+   * swap of wo and wi then gives the same F exactly. */
+  float fr = pbr_fresnel(reflect || co > 0.0f ? dmo : dmi, eta);
   float d = ggx_d(wm, a), g = ggx_g2(lo, li, a);
   if (reflect) {
     *pdf = pbr_d_vis(lo, wm, a) / (4.0f * ibpt_fabs(dmo)) * fr;
