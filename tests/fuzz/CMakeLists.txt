@@ -81,6 +81,18 @@ ibpt_fuzz_target(hdr
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
   LIBS m)
 
+# The 8-bit texture decoders (PNG through libpng, JPEG through libjpeg),
+# from memory, with the scene's texture cap.
+find_package(JPEG REQUIRED)
+ibpt_fuzz_target(png
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/decode8.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS PkgConfig::PNG JPEG::JPEG m)
+ibpt_fuzz_target(jpeg
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/decode8.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS PkgConfig::PNG JPEG::JPEG m)
+
 # Mesh import (OBJ and PLY through assimp), the code the daemon's import
 # child runs on every mesh; the smoke run has the child's default memory cap.
 ibpt_fuzz_target(mesh
