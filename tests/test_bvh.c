@@ -184,8 +184,57 @@ static void test_validate_rejects(void) {
   printf("validate: every corruption refused\n");
 }
 
+/* A ray through the point origin + s edge_u + t edge_v of pbr-mis.json's
+ * alpha-masked quad (mask.png: opaque for s < 1/2, cut away beyond), along
+ * its normal: closest hit and shadow rays. */
+static int leaf_ray(const scene_t *sc, float s, float t, int any_hit, ibpt_u32 *material) {
+  vec3 o = v3(0.2f, 0.2f, 0.4f), eu = v3(0.6f, 0.0f, -0.2f), ev = v3(0.0f, 0.7f, 0.0f);
+  vec3 p = v3_add(o, v3_add(v3_scale(eu, s), v3_scale(ev, t)));
+  vec3 n = v3_normalize(v3_cross(eu, ev));
+  ray_t r;
+  r.o = v3_madd(p, n, 0.05f);
+  r.d = v3_neg(n);
+  hit_t h;
+  int got = scene_intersect(sc, r, 0.0f, any_hit ? 0.1f : 3e38f, any_hit, &h);
+  *material = got && !(h.prim & IBPT_PRIM_SPHERE_BIT) ? sc->triangles[h.prim].material : IBPT_NO_INDEX;
+  return got;
+}
+
+static void test_alpha_cutouts(void) {
+  char path[2048];
+  snprintf(path, sizeof(path), "%s/scenes/pbr-mis.json", test_source_dir());
+  ibpt_buf_t blob;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_load_blob(path, 0, 0, &blob, NULL, 0, &diag), 0);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  ASSERT(sc.cutouts);
+  ibpt_u32 leaf = IBPT_NO_INDEX, m;
+  for (ibpt_u32 i = 0; i < sc.h->num_materials; i++)
+    if (sc.materials[i].type == IBPT_MAT_PBR && sc.pbr[sc.materials[i].pbr].alpha_mode == IBPT_ALPHA_MASK)
+      leaf = i;
+  ASSERT(leaf != IBPT_NO_INDEX);
+  int kept = 0, cut = 0;
+  for (int i = 0; i < 8; i++) {
+    float t = (i + 0.5f) / 8;
+    /* Texel centres of the opaque half, then of the cut half; bilinear
+     * alpha is 1 up to s = 3/8 and 0 from s = 5/8. */
+    ASSERT(leaf_ray(&sc, 0.2f, t, 0, &m) && m == leaf);
+    ASSERT(leaf_ray(&sc, 0.8f, t, 0, &m) && m != leaf);
+    ASSERT(leaf_ray(&sc, 0.2f, t, 1, &m));
+    ASSERT(!leaf_ray(&sc, 0.8f, t, 1, &m));
+    kept += 2;
+    cut += 2;
+  }
+  /* Without the flag traversal ignores alpha: the cut half is hit. */
+  sc.cutouts = 0;
+  ASSERT(leaf_ray(&sc, 0.8f, 0.5f, 0, &m) && m == leaf);
+  printf("alpha cut-outs: %d rays kept, %d passed through the cut half\n", kept, cut);
+  free(blob.base);
+}
+
 int main(void) {
   test_tree_and_traversal();
+  test_alpha_cutouts();
   test_validate_rejects();
   printf("test_bvh: all passed\n");
   return 0;

@@ -334,6 +334,39 @@ static const bad_t bad_cases[] = {
     /* materials */
     {WITH_MAT("'glass':{'type':'glas','ior':1.5}"), BASE_NONE, IBPT_ESCENE,
      "materials.glass.type", "unknown material type \"glas\""},
+    /* The glTF PBR material: keys, ranges, modes, textures. */
+    {WITH_MAT("'p':{'type':'pbr','sheen':1}"), BASE_NONE, IBPT_ESCENE, "materials.p.sheen",
+     "unknown key (a pbr material takes"},
+    {WITH_MAT("'p':{'type':'pbr','metallic':1.5}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.metallic", "must be in [0, 1]"},
+    {WITH_MAT("'p':{'type':'pbr','ior':0.5}"), BASE_NONE, IBPT_ESCENE, "materials.p.ior",
+     "must be in [1, 10]"},
+    {WITH_MAT("'p':{'type':'pbr','base_color':[1,1,1,2]}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.base_color", "must be in [0, 1]"},
+    {WITH_MAT("'p':{'type':'pbr','alpha_mode':'cutout'}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.alpha_mode", "must be \"opaque\""},
+    {WITH_MAT("'p':{'type':'pbr','double_sided':1}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.double_sided", "must be a boolean"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':'sky.exr'}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.base_color_texture.file", "no base directory"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':'tetra.obj'}"), BASE_DATA, IBPT_ESCENE,
+     "materials.p.base_color_texture.file", "expected a .png, .jpg"},
+    {WITH_MAT("'p':{'type':'pbr','normal_texture':'../sky.png'}"), BASE_DATA, IBPT_ESCENE,
+     "materials.p.normal_texture.file", "must not contain \"..\""},
+    {WITH_MAT("'p':{'type':'pbr','normal_texture':'missing.png'}"), BASE_DATA, IBPT_ESCENE,
+     "materials.p.normal_texture.file", "texture \"missing.png\""},
+    {WITH_MAT("'p':{'type':'pbr','emissive_texture':'garbage.png'}"), BASE_TMP, IBPT_ESCENE,
+     "materials.p.emissive_texture.file", "not a PNG file"},
+    {WITH_MAT("'p':{'type':'pbr','emissive_texture':'garbage.jpg'}"), BASE_TMP, IBPT_ESCENE,
+     "materials.p.emissive_texture.file", "JPEG"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':{'file':'sky.hdr','wrap_s':'loop'}}"),
+     BASE_DATA, IBPT_ESCENE, "materials.p.base_color_texture.wrap_s", "must be \"repeat\""},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':{'file':'sky.hdr','lod':2}}"), BASE_DATA,
+     IBPT_ESCENE, "materials.p.base_color_texture.lod", "unknown key (a texture takes"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':{'file':'sky.hdr','scale':[1e9,1]}}"),
+     BASE_DATA, IBPT_ESCENE, "materials.p.base_color_texture", "within +-1e6"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':7}"), BASE_DATA, IBPT_ESCENE,
+     "materials.p.base_color_texture", "must be a file name or an object"},
     {WITH_MAT("'my glass':{'type':'glas','ior':1.5}"), BASE_NONE, IBPT_ESCENE,
      "materials[\"my glass\"].type", "unknown material type"},
     {WITH_MAT("'matte':{'type':'diffuse','reflectance':[0.5,0.5,0.5],"
@@ -593,12 +626,14 @@ static void make_tmp_files(void) {
              "element vertex 4000000000\nproperty float x\nproperty float y\n"
              "property float z\nend_header\n");
   write_file(g_tmp_dir, "garbage.ply", "this is not a PLY file at all\n");
+  write_file(g_tmp_dir, "garbage.png", "this is not a PNG file at all\n");
+  write_file(g_tmp_dir, "garbage.jpg", "\xff\xd8\xff not a JPEG after all\n");
 }
 
 static void remove_tmp_files(void) {
   static const char *const files[] = {"lines.obj", "flat.obj", "nan.obj",
                                       "badindex.obj", "liar.ply",
-                                      "garbage.ply"};
+                                      "garbage.ply", "garbage.png", "garbage.jpg"};
   for (size_t i = 0; i < sizeof(files) / sizeof(files[0]); i++)
     remove_file(g_tmp_dir, files[i]);
   char path[TEST_PATH_MAX];
@@ -1321,6 +1356,56 @@ static void test_desc_pbr_textures(void) {
   ASSERT(desc_is_zero(&d));
 }
 
+/* A compiled PBR scene validates, and each hostile edit of its new
+ * sections (an index or a size a kernel would follow out of bounds, a
+ * factor out of range) is refused. */
+static void test_pbr_blob(void) {
+  char path[TEST_PATH_MAX];
+  snprintf(path, sizeof(path), "%s/scenes/pbr-mis.json", test_source_dir());
+  ibpt_buf_t blob;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_load_blob(path, 0, 0, &blob, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  ibpt_scene_blob_view_t v;
+  ibpt_scene_blob_view(blob.base, &v);
+  const ibpt_scene_header_t *h = v.header;
+  ASSERT(h->num_pbr == 6 && h->num_textures == 4 && h->num_uvs > 0);
+  ASSERT(h->flags == IBPT_SCENE_FLAG_CUTOUTS);
+  /* 8-bit sources stay 8 bits: 4 textures of 2x2, 2x2, 4x4, 4x4 RGBA8. */
+  ASSERT_EQ_INT(h->num_texel_bytes, 16 + 16 + 64 + 64);
+  char *copy = aligned_alloc(16, (blob.len + 15) & ~(size_t)15);
+  ASSERT(copy != NULL);
+  enum { NCASES = 10 };
+  for (int k = 0; k < NCASES; k++) {
+    memcpy(copy, blob.base, blob.len);
+    ibpt_scene_blob_view_t w;
+    ibpt_scene_blob_view(copy, &w);
+    ibpt_scene_header_t *wh = (ibpt_scene_header_t *)copy;
+    ibpt_texture_t *tx = (ibpt_texture_t *)w.textures;
+    ibpt_pbr_t *pb = (ibpt_pbr_t *)w.pbr;
+    ibpt_tri_normals_t *nr = (ibpt_tri_normals_t *)w.normals;
+    ibpt_material_t *mt = (ibpt_material_t *)w.materials;
+    uint32_t pm = 0;
+    while (mt[pm].type != IBPT_MAT_PBR) pm++;
+    switch (k) {
+    case 0: tx[3].offset += 16; break;                         /* texels past the section */
+    case 1: tx[0].width = IBPT_TEX_MAX_SIDE + 1; break;
+    case 2: tx[1].format = IBPT_TEX_FORMATS; break;
+    case 3: pb[0].tex[IBPT_TEXSLOT_BASE].texture = wh->num_textures; break;
+    case 4: pb[1].tex[IBPT_TEXSLOT_NORMAL].wrap_t = IBPT_WRAP_MODES; break;
+    case 5: pb[2].roughness = NAN; break;
+    case 6: mt[pm].pbr = wh->num_pbr; break;
+    case 7: nr[0].uv = wh->num_uvs; break;
+    case 8: wh->flags |= 2u; break;
+    case 9: wh->num_texel_bytes = (uint32_t)(blob.len - wh->off_texels + 1); break;
+    }
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  }
+  printf("  PBR blob: valid, and %d hostile edits refused\n", NCASES);
+  free(copy);
+  free(blob.base);
+}
+
 /* Runs every test of this file; any failure aborts with its location. */
 int main(int argc, char **argv) {
   if (argc == 2 && strcmp(argv[1], "shared") == 0) {
@@ -1347,6 +1432,7 @@ int main(int argc, char **argv) {
   test_camera_and_defaults();
   test_desc_caps();
   test_desc_pbr_textures();
+  test_pbr_blob();
   test_lights_blob();
 
   remove_tmp_files();
