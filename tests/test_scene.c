@@ -1356,6 +1356,52 @@ static void test_desc_pbr_textures(void) {
   ASSERT(desc_is_zero(&d));
 }
 
+/* Texture files through the parser: PNG and JPEG decoded to RGBA8 in the
+ * slot's colour space, one texture per (file, colour space), and an HDR
+ * file as half floats. */
+static void test_pbr_textures_parse(void) {
+  char dir[TEST_PATH_MAX];
+  snprintf(dir, sizeof(dir), "%s/scenes", test_source_dir());
+  char *json = dq(SCENE(FILM, CAM,
+                        "'materials':{'a':{'type':'pbr','base_color_texture':'textures/checker.png',"
+                        "'normal_texture':'textures/checker.png','emissive_texture':"
+                        "'textures/checker.png'},'b':{'type':'pbr','base_color_texture':"
+                        "{'file':'textures/gradient.jpg','wrap_s':'mirror','rotation':0.5},"
+                        "'metallic_roughness_texture':'textures/sky.exr'}}",
+                        SHAPES("{'type':'quad','material':'a','origin':[0,0,0],'edge_u':[1,0,0],"
+                               "'edge_v':[0,0,-1]}")));
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag = {{0}};
+  int rc = ibpt_scene_parse(json, strlen(json), dir, &d, &diag);
+  if (rc) fprintf(stderr, "%s\n", diag.msg);
+  ASSERT_EQ_INT(rc, 0);
+  ASSERT_EQ_INT(d.num_textures, 4); /* checker sRGB, checker linear, gradient, sky */
+  ASSERT_EQ_INT(d.num_pbr, 2);
+  const ibpt_desc_pbr_t *a = &d.pbr[0], *b = &d.pbr[1];
+  ASSERT_EQ_INT(a->base_color_tex.texture, a->emissive_tex.texture);
+  ASSERT(a->normal_tex.texture != a->base_color_tex.texture);
+  const ibpt_desc_texture_t *ck = &d.textures[a->base_color_tex.texture];
+  ASSERT(ck->format == IBPT_TEX_RGBA8_SRGB && ck->width == 2 && ck->height == 2);
+  const uint8_t *px = ck->texels;
+  ASSERT(px[0] == 255 && px[4] == 64 && px[7] == 255);
+  ASSERT_EQ_INT(d.textures[a->normal_tex.texture].format, IBPT_TEX_RGBA8_LINEAR);
+  const ibpt_desc_texture_t *jp = &d.textures[b->base_color_tex.texture];
+  ASSERT(jp->format == IBPT_TEX_RGBA8_SRGB && jp->width == 8 && jp->height == 8);
+  ASSERT_EQ_INT(((const uint8_t *)jp->texels)[3], 255);
+  ASSERT_EQ_INT(b->base_color_tex.wrap_s, IBPT_WRAP_MIRROR);
+  ASSERT_NEAR(b->base_color_tex.rotation, 0.5, 1e-7);
+  ASSERT_EQ_INT(d.textures[b->metallic_roughness_tex.texture].format, IBPT_TEX_RGBA16F);
+  /* Quads with a PBR material carry UVs (s, t) along their edges. */
+  ASSERT(d.triangles[0].has_uv && d.triangles[0].uv[1][0] == 1.0f && d.triangles[0].uv[2][1] == 1.0f);
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(ibpt_scene_compile(&d, 0, 0, &blob, &diag), 0);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  free(blob.base);
+  ibpt_scene_desc_free(&d);
+  free(json);
+  printf("  PBR textures: PNG, JPEG and EXR decoded, shared per colour space\n");
+}
+
 /* A compiled PBR scene validates, and each hostile edit of its new
  * sections (an index or a size a kernel would follow out of bounds, a
  * factor out of range) is refused. */
@@ -1433,6 +1479,7 @@ int main(int argc, char **argv) {
   test_desc_caps();
   test_desc_pbr_textures();
   test_pbr_blob();
+  test_pbr_textures_parse();
   test_lights_blob();
 
   remove_tmp_files();
