@@ -20,9 +20,10 @@
  * Materials become glTF metallic-roughness materials (ibpt_desc_pbr_t:
  * factors, KHR_materials_emissive_strength, _transmission, _ior, alpha
  * mode, double-sided) with their textures: PNG images (a file of the
- * bundle or a buffer view) decoded with libpng, the header's size checked
- * before the texels are allocated, with the sampler's wrap modes and
- * KHR_texture_transform; JPEG and other images are named in a warning.
+ * bundle or a buffer view) and JPEG images decoded by the image library
+ * (sizes checked from the header before the texels are allocated), with
+ * the sampler's wrap modes and KHR_texture_transform; other images are
+ * named in a warning.
  * Every extension that is used but not rendered is named once; an
  * unsupported required extension is an error.
  */
@@ -38,8 +39,8 @@
 #include <assimp/cimport.h>
 #include <assimp/scene.h>
 #include <cjson/cJSON.h>
-#include <png.h>
 
+#include "ibpt/image.h"
 #include "internal.h"
 
 /* The JSON of a .gltf (data: URIs included) or of a .glb's JSON chunk:
@@ -724,7 +725,7 @@ static void framing_camera(const ibpt_scene_desc_t *d, uint32_t first, ibpt_desc
   cam->focus_distance = (float)dist;
 }
 
-/* ---- textures (PNG through libpng) ---- */
+/* ---- textures (PNG and JPEG through image/decode8.c) ---- */
 
 /* The bytes of images[ii]: a file of the bundle (uri) or a buffer view. */
 static int image_bytes(gl_t *g, int ii, const char **data, size_t *len, const char **mime) {
@@ -788,35 +789,25 @@ static int load_texture(gl_t *g, int ii, int srgb, uint32_t *tex) {
   size_t len = 0;
   int err = image_bytes(g, ii, &data, &len, &mime);
   if (err || data == NULL) return err;
-  if (mime == NULL || strcmp(mime, "image/png") != 0) {
-    ibpt_scene_desc_warn(g->desc, "%.100s: %.32s textures are not supported (only PNG; %s is not rendered)",
+  int is_png = mime && strcmp(mime, "image/png") == 0, is_jpeg = mime && strcmp(mime, "image/jpeg") == 0;
+  if (!is_png && !is_jpeg) {
+    ibpt_scene_desc_warn(g->desc, "%.100s: %.32s textures are not supported (PNG and JPEG are; %s is not rendered)",
                          g->label, mime ? mime : "untyped", part);
     return 0;
   }
-  png_image img;
-  memset(&img, 0, sizeof(img));
-  img.version = PNG_IMAGE_VERSION;
-  if (!png_image_begin_read_from_memory(&img, data, len))
-    return gl_fail(g, IBPT_EPARSE, part, "not a readable PNG: %.200s", img.message);
-  /* The header's size is checked before the texels are allocated. */
-  if (img.width == 0 || img.height == 0 || img.width > IBPT_TEX_MAX_SIDE || img.height > IBPT_TEX_MAX_SIDE ||
-      g->desc->texel_bytes + 4ull * img.width * img.height > IBPT_SCENE_TEXEL_BYTES_MAX) {
-    png_image_free(&img);
-    return gl_fail(g, IBPT_ETOOBIG, part, "%ux%u texels exceed %u per side or the scene's %u MiB of texels",
-                   img.width, img.height, IBPT_TEX_MAX_SIDE, IBPT_SCENE_TEXEL_BYTES_MAX >> 20);
-  }
-  img.format = PNG_FORMAT_RGBA;
-  size_t bytes = (size_t)PNG_IMAGE_SIZE(img);
-  void *px = malloc(bytes);
-  if (px == NULL) {
-    png_image_free(&img);
-    return gl_fail(g, IBPT_ENOMEM, part, "out of memory for %zu bytes of texels", bytes);
-  }
-  if (!png_image_finish_read(&img, NULL, px, 0, NULL)) {
-    free(px);
-    return gl_fail(g, IBPT_EPARSE, part, "PNG: %.200s", img.message);
-  }
-  ibpt_desc_texture_t t = {srgb ? IBPT_TEX_RGBA8_SRGB : IBPT_TEX_RGBA8_LINEAR, img.width, img.height, px};
+  /* The decoders refuse, from the header and before the texels are
+   * allocated, an image of more pixels than the side cap allows or than
+   * the scene's texel budget has left (RGBA8: 4 bytes a pixel). */
+  int w = 0, h = 0;
+  uint8_t *px = NULL;
+  ibpt_diag_t dd = {{0}};
+  uint64_t max_px = (uint64_t)IBPT_TEX_MAX_SIDE * IBPT_TEX_MAX_SIDE;
+  uint64_t left = g->desc->texel_bytes < IBPT_SCENE_TEXEL_BYTES_MAX ? (IBPT_SCENE_TEXEL_BYTES_MAX - g->desc->texel_bytes) / 4 : 0;
+  if (left < max_px) max_px = left;
+  err = is_png ? ibpt_png_decode(data, len, max_px, &w, &h, &px, &dd)
+               : ibpt_jpeg_decode(data, len, max_px, &w, &h, &px, &dd);
+  if (err) return gl_fail(g, err == IBPT_ETOOBIG || err == IBPT_ENOMEM ? err : IBPT_EPARSE, part, "%s", dd.msg);
+  ibpt_desc_texture_t t = {srgb ? IBPT_TEX_RGBA8_SRGB : IBPT_TEX_RGBA8_LINEAR, (uint32_t)w, (uint32_t)h, px};
   err = ibpt_scene_desc_add_texture(g->desc, &t, tex);
   free(px);
   if (err) return gl_fail(g, err, part, "cannot add the texture (%s)", ibpt_strerror(err));
