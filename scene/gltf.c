@@ -1002,6 +1002,7 @@ static int add_nodes(gl_t *g, const struct aiScene *sc, const struct aiNode *nod
     memset(&proto, 0, sizeof(proto));
     proto.material = mat_base + m;
     proto.has_uv = 1; /* the material's emission makes the triangle a light (compile.c) */
+    proto.has_tangents = 1; /* the file's TANGENT; without, the kernels derive them from the UVs */
     (void)emission;
     char why[IBPT_WHY_MAX];
     int err = ibpt_mesh_add_triangles(mesh, &xf, &proto, g->desc, added, why);

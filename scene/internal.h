@@ -115,7 +115,9 @@ int ibpt_mesh_check_faces(const struct aiScene *scene, char *why);
 /*
  * Appends the triangles of `mesh` transformed by `xf`, each a copy of
  * `proto` (material, emission) with its vertices and shading normals (and
- * UV set 0 when proto->has_uv is set and the mesh has one), and
+ * UV set 0 when proto->has_uv is set and the mesh has one, the file's
+ * tangents with their handedness when proto->has_tangents is set and the
+ * mesh has them), and
  * counts them in `*added`; points, lines and zero-area triangles are
  * skipped. Returns 0, IBPT_ETOOBIG (triangle cap), IBPT_ESCENE (a vertex
  * not finite or out of range), IBPT_EPARSE or IBPT_ENOMEM with a reason.

@@ -451,6 +451,31 @@ int ibpt_mesh_add_triangles(const struct aiMesh *mesh, const ibpt_xform_t *xf, c
     }
     tri.has_normals = normals_ok;
     if (!normals_ok) memset(tri.n, 0, sizeof(tri.n));
+    /* Tangents from the file when the caller asks (proto->has_tangents)
+     * and the mesh has them with normals: xyz through the linear part,
+     * the handedness w from the (transformed) bitangent, which assimp
+     * built as w * cross(n, t). */
+    tri.has_tangents = proto->has_tangents && normals_ok && mesh->mTangents != NULL && mesh->mBitangents != NULL;
+    for (int k = 0; k < 3 && tri.has_tangents; k++) {
+      unsigned idx = face->mIndices[k];
+      const struct aiVector3D *t = &mesh->mTangents[idx], *b = &mesh->mBitangents[idx];
+      double tw[3], bw[3], l2 = 0;
+      for (int i = 0; i < 3; i++) {
+        tw[i] = xf->lin[i][0] * t->x + xf->lin[i][1] * t->y + xf->lin[i][2] * t->z;
+        bw[i] = xf->lin[i][0] * b->x + xf->lin[i][1] * b->y + xf->lin[i][2] * b->z;
+        l2 += tw[i] * tw[i];
+      }
+      const float *n = tri.n[k];
+      double c[3] = {n[1] * tw[2] - n[2] * tw[1], n[2] * tw[0] - n[0] * tw[2], n[0] * tw[1] - n[1] * tw[0]};
+      double hand = c[0] * bw[0] + c[1] * bw[1] + c[2] * bw[2];
+      if (!isfinite(l2) || !(l2 > 0.0) || !isfinite(hand)) {
+        tri.has_tangents = 0;
+        break;
+      }
+      for (int i = 0; i < 3; i++) tri.tangent[k][i] = (float)(tw[i] / sqrt(l2));
+      tri.tangent[k][3] = hand < 0 ? -1.0f : 1.0f;
+    }
+    if (!tri.has_tangents) memset(tri.tangent, 0, sizeof(tri.tangent));
     tri.has_uv = proto->has_uv && mesh->mTextureCoords[0] != NULL;
     if (!tri.has_uv) memset(tri.uv, 0, sizeof(tri.uv));
     for (int k = 0; k < 6 && tri.has_uv; k++)

@@ -201,7 +201,7 @@ static int count_in(const char *hay, const char *needle) {
 }
 
 /* A textured material (the PNG a file next to the .gltf, or in a buffer
- * view of the .glb): the PNG decoded (4 x 4 checker, sRGB), the base
+ * view of the .glb, with the exporter's tangents): the PNG decoded (4 x 4 checker, sRGB), the base
  * colour texture referenced with repeat wrap, UV set 0 as Blender wrote it. */
 static void test_gltf_texture_and_uv(const char *file) {
   ibpt_scene_desc_t d;
@@ -231,6 +231,18 @@ static void test_gltf_texture_and_uv(const char *file) {
       }
   }
   ASSERT(seen >= 1);
+  /* Tangents: textured.glb was exported with Blender's (u runs along +x);
+   * textured.gltf without, so the kernels derive them from the UVs. */
+  int want_tangents = strstr(file, ".glb") != NULL;
+  for (uint32_t t = 0; t < d.num_triangles; t++) {
+    ASSERT_EQ_INT(d.triangles[t].has_tangents, want_tangents);
+    for (int k = 0; k < 3 && want_tangents; k++) {
+      ASSERT_NEAR(d.triangles[t].tangent[k][0], 1.0, 1e-5);
+      ASSERT_NEAR(d.triangles[t].tangent[k][1], 0.0, 1e-5);
+      ASSERT_NEAR(d.triangles[t].tangent[k][2], 0.0, 1e-5);
+      ASSERT_NEAR(fabsf(d.triangles[t].tangent[k][3]), 1.0, 0);
+    }
+  }
   ibpt_buf_t blob = {NULL, 0};
   ASSERT_EQ_INT(ibpt_scene_compile(&d, 8, 8, &blob, &diag), 0);
   ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);

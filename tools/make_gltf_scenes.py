@@ -7,7 +7,8 @@
 #                        quad, the camera "Cam", point, spot and sun lights
 #   scene.gltf + .bin    the same, as separate files (GLTF_SEPARATE)
 #   textured.gltf + .bin + checker.png   a textured material (a small PNG),
-#                        and textured.glb with the PNG in a buffer view
+#                        and textured.glb with the PNG in a buffer view and
+#                        the exporter's tangents
 #   nocamera.glb         one cube, no camera (a framing camera is made)
 #   expected.json        what Blender holds, in glTF's frame (y up: x, z, -y):
 #                        per object its world bounding box and triangle count,
@@ -157,9 +158,9 @@ def expected():
     return exp
 
 
-def export(path, fmt):
+def export(path, fmt, tangents=False):
     bpy.ops.export_scene.gltf(filepath=path, export_format=fmt, export_cameras=True, export_lights=True,
-                              export_apply=True, export_yup=True)
+                              export_apply=True, export_yup=True, export_tangents=tangents)
 
 
 build_main()
@@ -180,7 +181,7 @@ uv = ob.data.uv_layers.new(name="UVMap")
 for li, (u, v) in enumerate([(0, 0), (1, 0), (1, 1), (0, 1)]):
     uv.data[li].uv = (u, v)
 export(os.path.join(out, "textured.gltf"), "GLTF_SEPARATE")
-export(os.path.join(out, "textured.glb"), "GLB")
+export(os.path.join(out, "textured.glb"), "GLB", tangents=True)
 
 # No camera: one cube.
 bpy.ops.wm.read_factory_settings(use_empty=True)
