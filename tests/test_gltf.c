@@ -256,13 +256,13 @@ static void test_gltf_warnings_once(void) {
   ASSERT_EQ_INT(load("broken/unknown-ext.gltf", &d, &diag), 0);
   ASSERT_EQ_INT(count_in(d.warnings, "extension EXT_fancy_thing is not supported"), 1);
   ibpt_scene_desc_free(&d);
-  /* textured.gltf has no camera: asking for camera 0 is an error. */
+  /* textured.gltf has one camera: asking for camera 3 is an error. */
   const char *json = "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 8, \"height\": 8},"
-                     " \"import\": [{\"file\": \"textured.gltf\"}, {\"file\": \"textured.gltf\", \"camera\": 0}]}";
+                     " \"import\": [{\"file\": \"textured.gltf\"}, {\"file\": \"textured.gltf\", \"camera\": 3}]}";
   int err = ibpt_scene_parse(json, strlen(json), g_dir, &d, &diag);
   ASSERT(err != 0);
   ASSERT_STR_CONTAINS(diag.msg, "import[1]");
-  ASSERT_STR_CONTAINS(diag.msg, "camera 0 asked for");
+  ASSERT_STR_CONTAINS(diag.msg, "camera 3 asked for, the file has 1");
   /* The same model imported twice: each warning still once, material
    * names unique. */
   json = "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 8, \"height\": 8}" CAM_JSON

@@ -180,6 +180,16 @@ ob = mesh_object("Board", [(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [(0,
 uv = ob.data.uv_layers.new(name="UVMap")
 for li, (u, v) in enumerate([(0, 0), (1, 0), (1, 1), (0, 1)]):
     uv.data[li].uv = (u, v)
+# A sun and a camera, so that the texture can be compared with Cycles.
+light("Sun", 'SUN', 3.0, (0, 0, 4), (math.radians(20), 0, 0))
+tcam = bpy.data.cameras.new("TexCam")
+tcam.sensor_fit = 'VERTICAL'
+tcam.angle_y = math.radians(50)
+tco = bpy.data.objects.new("TexCam", tcam)
+tco.location = (0, -2.5, 2.5)
+tco.rotation_euler = (math.radians(45), 0, 0)
+bpy.context.scene.collection.objects.link(tco)
+bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y = 320, 240
 export(os.path.join(out, "textured.gltf"), "GLTF_SEPARATE")
 export(os.path.join(out, "textured.glb"), "GLB", tangents=True)
 
