@@ -334,6 +334,39 @@ static const bad_t bad_cases[] = {
     /* materials */
     {WITH_MAT("'glass':{'type':'glas','ior':1.5}"), BASE_NONE, IBPT_ESCENE,
      "materials.glass.type", "unknown material type \"glas\""},
+    /* The glTF PBR material: keys, ranges, modes, textures. */
+    {WITH_MAT("'p':{'type':'pbr','sheen':1}"), BASE_NONE, IBPT_ESCENE, "materials.p.sheen",
+     "unknown key (a pbr material takes"},
+    {WITH_MAT("'p':{'type':'pbr','metallic':1.5}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.metallic", "must be in [0, 1]"},
+    {WITH_MAT("'p':{'type':'pbr','ior':0.5}"), BASE_NONE, IBPT_ESCENE, "materials.p.ior",
+     "must be in [1, 10]"},
+    {WITH_MAT("'p':{'type':'pbr','base_color':[1,1,1,2]}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.base_color", "must be in [0, 1]"},
+    {WITH_MAT("'p':{'type':'pbr','alpha_mode':'cutout'}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.alpha_mode", "must be \"opaque\""},
+    {WITH_MAT("'p':{'type':'pbr','double_sided':1}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.double_sided", "must be a boolean"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':'sky.exr'}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.base_color_texture.file", "no base directory"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':'tetra.obj'}"), BASE_DATA, IBPT_ESCENE,
+     "materials.p.base_color_texture.file", "expected a .png, .jpg"},
+    {WITH_MAT("'p':{'type':'pbr','normal_texture':'../sky.png'}"), BASE_DATA, IBPT_ESCENE,
+     "materials.p.normal_texture.file", "must not contain \"..\""},
+    {WITH_MAT("'p':{'type':'pbr','normal_texture':'missing.png'}"), BASE_DATA, IBPT_ESCENE,
+     "materials.p.normal_texture.file", "texture \"missing.png\""},
+    {WITH_MAT("'p':{'type':'pbr','emissive_texture':'garbage.png'}"), BASE_TMP, IBPT_ESCENE,
+     "materials.p.emissive_texture.file", "not a PNG file"},
+    {WITH_MAT("'p':{'type':'pbr','emissive_texture':'garbage.jpg'}"), BASE_TMP, IBPT_ESCENE,
+     "materials.p.emissive_texture.file", "JPEG"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':{'file':'sky.hdr','wrap_s':'loop'}}"),
+     BASE_DATA, IBPT_ESCENE, "materials.p.base_color_texture.wrap_s", "must be \"repeat\""},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':{'file':'sky.hdr','lod':2}}"), BASE_DATA,
+     IBPT_ESCENE, "materials.p.base_color_texture.lod", "unknown key (a texture takes"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':{'file':'sky.hdr','scale':[1e9,1]}}"),
+     BASE_DATA, IBPT_ESCENE, "materials.p.base_color_texture", "within +-1e6"},
+    {WITH_MAT("'p':{'type':'pbr','base_color_texture':7}"), BASE_DATA, IBPT_ESCENE,
+     "materials.p.base_color_texture", "must be a file name or an object"},
     {WITH_MAT("'my glass':{'type':'glas','ior':1.5}"), BASE_NONE, IBPT_ESCENE,
      "materials[\"my glass\"].type", "unknown material type"},
     {WITH_MAT("'matte':{'type':'diffuse','reflectance':[0.5,0.5,0.5],"
@@ -593,12 +626,14 @@ static void make_tmp_files(void) {
              "element vertex 4000000000\nproperty float x\nproperty float y\n"
              "property float z\nend_header\n");
   write_file(g_tmp_dir, "garbage.ply", "this is not a PLY file at all\n");
+  write_file(g_tmp_dir, "garbage.png", "this is not a PNG file at all\n");
+  write_file(g_tmp_dir, "garbage.jpg", "\xff\xd8\xff not a JPEG after all\n");
 }
 
 static void remove_tmp_files(void) {
   static const char *const files[] = {"lines.obj", "flat.obj", "nan.obj",
                                       "badindex.obj", "liar.ply",
-                                      "garbage.ply"};
+                                      "garbage.ply", "garbage.png", "garbage.jpg"};
   for (size_t i = 0; i < sizeof(files) / sizeof(files[0]); i++)
     remove_file(g_tmp_dir, files[i]);
   char path[TEST_PATH_MAX];
@@ -1266,6 +1301,157 @@ static void test_desc_caps(void) {
   ibpt_scene_desc_free(NULL);
 }
 
+/* The PBR and texture helpers: defaults, field checks, ownership, caps. */
+static void test_desc_pbr_textures(void) {
+  ibpt_scene_desc_t d;
+  memset(&d, 0, sizeof(d));
+  ibpt_desc_pbr_t p;
+  ibpt_desc_pbr_init(&p);
+  ASSERT_NEAR(p.metallic, 1, 0);
+  ASSERT_NEAR(p.ior, 1.5, 0);
+  ASSERT_EQ_INT(p.base_color_tex.texture, IBPT_NO_INDEX);
+  uint32_t mi = 99;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "a", &p, &mi), 0);
+  ASSERT_EQ_INT(mi, 0);
+  ASSERT_EQ_INT(d.materials[0].type, IBPT_MAT_PBR);
+  ASSERT_EQ_INT(d.materials[0].pbr, 0);
+  ASSERT(strcmp(d.material_names[0], "a") == 0);
+  /* A texture index beyond the table, a bad factor, a bad mode. */
+  p.base_color_tex.texture = 0;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "b", &p, NULL), IBPT_EINVAL);
+  uint8_t texels[2 * 3 * 4] = {1, 2, 3, 4};
+  ibpt_desc_texture_t t = {IBPT_TEX_RGBA8_SRGB, 2, 3, texels};
+  uint32_t ti = 99;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_texture(&d, &t, &ti), 0);
+  ASSERT_EQ_INT(ti, 0);
+  texels[0] = 7; /* the description holds a copy */
+  ASSERT_EQ_INT(((uint8_t *)d.textures[0].texels)[0], 1);
+  ASSERT_EQ_INT(d.texel_bytes, 24);
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "b", &p, &mi), 0);
+  ASSERT_EQ_INT(mi, 1);
+  ASSERT_EQ_INT(d.materials[1].pbr, 1);
+  p.roughness = NAN;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "c", &p, NULL), IBPT_EINVAL);
+  p.roughness = 1;
+  p.normal_tex.wrap_s = IBPT_WRAP_MODES;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, "c", &p, NULL), IBPT_EINVAL);
+  ASSERT_EQ_INT(d.num_materials, 2);
+  t.format = IBPT_TEX_FORMATS;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_texture(&d, &t, NULL), IBPT_EINVAL);
+  t.format = IBPT_TEX_RGBA16F;
+  t.width = IBPT_TEX_MAX_SIDE + 1;
+  ASSERT_EQ_INT(ibpt_scene_desc_add_texture(&d, &t, NULL), IBPT_ETOOBIG);
+  ASSERT_EQ_INT(d.num_textures, 1);
+  /* Growing past the first capacity keeps names and materials in step. */
+  for (int i = 0; i < 40; i++) {
+    char name[16];
+    snprintf(name, sizeof(name), "m%d", i);
+    ibpt_desc_pbr_init(&p);
+    ASSERT_EQ_INT(ibpt_scene_desc_add_pbr(&d, name, &p, &mi), 0);
+    ASSERT_EQ_INT(mi, 2 + i);
+  }
+  ASSERT(strcmp(d.material_names[41], "m39") == 0);
+  ASSERT_EQ_INT(d.materials[41].pbr, 41);
+  ibpt_scene_desc_free(&d);
+  ASSERT(desc_is_zero(&d));
+}
+
+/* Texture files through the parser: PNG and JPEG decoded to RGBA8 in the
+ * slot's colour space, one texture per (file, colour space), and an HDR
+ * file as half floats. */
+static void test_pbr_textures_parse(void) {
+  char dir[TEST_PATH_MAX];
+  snprintf(dir, sizeof(dir), "%s/scenes", test_source_dir());
+  char *json = dq(SCENE(FILM, CAM,
+                        "'materials':{'a':{'type':'pbr','base_color_texture':'textures/checker.png',"
+                        "'normal_texture':'textures/checker.png','emissive_texture':"
+                        "'textures/checker.png'},'b':{'type':'pbr','base_color_texture':"
+                        "{'file':'textures/gradient.jpg','wrap_s':'mirror','rotation':0.5},"
+                        "'metallic_roughness_texture':'textures/sky.exr'}}",
+                        SHAPES("{'type':'quad','material':'a','origin':[0,0,0],'edge_u':[1,0,0],"
+                               "'edge_v':[0,0,-1]}")));
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag = {{0}};
+  int rc = ibpt_scene_parse(json, strlen(json), dir, &d, &diag);
+  if (rc) fprintf(stderr, "%s\n", diag.msg);
+  ASSERT_EQ_INT(rc, 0);
+  ASSERT_EQ_INT(d.num_textures, 4); /* checker sRGB, checker linear, gradient, sky */
+  ASSERT_EQ_INT(d.num_pbr, 2);
+  const ibpt_desc_pbr_t *a = &d.pbr[0], *b = &d.pbr[1];
+  ASSERT_EQ_INT(a->base_color_tex.texture, a->emissive_tex.texture);
+  ASSERT(a->normal_tex.texture != a->base_color_tex.texture);
+  const ibpt_desc_texture_t *ck = &d.textures[a->base_color_tex.texture];
+  ASSERT(ck->format == IBPT_TEX_RGBA8_SRGB && ck->width == 2 && ck->height == 2);
+  const uint8_t *px = ck->texels;
+  ASSERT(px[0] == 255 && px[4] == 64 && px[7] == 255);
+  ASSERT_EQ_INT(d.textures[a->normal_tex.texture].format, IBPT_TEX_RGBA8_LINEAR);
+  const ibpt_desc_texture_t *jp = &d.textures[b->base_color_tex.texture];
+  ASSERT(jp->format == IBPT_TEX_RGBA8_SRGB && jp->width == 8 && jp->height == 8);
+  ASSERT_EQ_INT(((const uint8_t *)jp->texels)[3], 255);
+  ASSERT_EQ_INT(b->base_color_tex.wrap_s, IBPT_WRAP_MIRROR);
+  ASSERT_NEAR(b->base_color_tex.rotation, 0.5, 1e-7);
+  ASSERT_EQ_INT(d.textures[b->metallic_roughness_tex.texture].format, IBPT_TEX_RGBA16F);
+  /* Quads with a PBR material carry UVs (s, t) along their edges. */
+  ASSERT(d.triangles[0].has_uv && d.triangles[0].uv[1][0] == 1.0f && d.triangles[0].uv[2][1] == 1.0f);
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(ibpt_scene_compile(&d, 0, 0, &blob, &diag), 0);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  free(blob.base);
+  ibpt_scene_desc_free(&d);
+  free(json);
+  printf("  PBR textures: PNG, JPEG and EXR decoded, shared per colour space\n");
+}
+
+/* A compiled PBR scene validates, and each hostile edit of its new
+ * sections (an index or a size a kernel would follow out of bounds, a
+ * factor out of range) is refused. */
+static void test_pbr_blob(void) {
+  char path[TEST_PATH_MAX];
+  snprintf(path, sizeof(path), "%s/scenes/pbr-mis.json", test_source_dir());
+  ibpt_buf_t blob;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_load_blob(path, 0, 0, &blob, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  ibpt_scene_blob_view_t v;
+  ibpt_scene_blob_view(blob.base, &v);
+  const ibpt_scene_header_t *h = v.header;
+  ASSERT(h->num_pbr == 6 && h->num_textures == 4 && h->num_uvs > 0);
+  ASSERT(h->flags == IBPT_SCENE_FLAG_CUTOUTS);
+  /* 8-bit sources stay 8 bits: 4 textures of 2x2, 2x2, 4x4, 4x4 RGBA8. */
+  ASSERT_EQ_INT(h->num_texel_bytes, 16 + 16 + 64 + 64);
+  char *copy = aligned_alloc(16, (blob.len + 15) & ~(size_t)15);
+  ASSERT(copy != NULL);
+  enum { NCASES = 10 };
+  for (int k = 0; k < NCASES; k++) {
+    memcpy(copy, blob.base, blob.len);
+    ibpt_scene_blob_view_t w;
+    ibpt_scene_blob_view(copy, &w);
+    ibpt_scene_header_t *wh = (ibpt_scene_header_t *)copy;
+    ibpt_texture_t *tx = (ibpt_texture_t *)w.textures;
+    ibpt_pbr_t *pb = (ibpt_pbr_t *)w.pbr;
+    ibpt_tri_normals_t *nr = (ibpt_tri_normals_t *)w.normals;
+    ibpt_material_t *mt = (ibpt_material_t *)w.materials;
+    uint32_t pm = 0;
+    while (mt[pm].type != IBPT_MAT_PBR) pm++;
+    switch (k) {
+    case 0: tx[3].offset += 16; break;                         /* texels past the section */
+    case 1: tx[0].width = IBPT_TEX_MAX_SIDE + 1; break;
+    case 2: tx[1].format = IBPT_TEX_FORMATS; break;
+    case 3: pb[0].tex[IBPT_TEXSLOT_BASE].texture = wh->num_textures; break;
+    case 4: pb[1].tex[IBPT_TEXSLOT_NORMAL].wrap_t = IBPT_WRAP_MODES; break;
+    case 5: pb[2].roughness = NAN; break;
+    case 6: mt[pm].pbr = wh->num_pbr; break;
+    case 7: nr[0].uv = wh->num_uvs; break;
+    case 8: wh->flags |= 2u; break;
+    case 9: wh->num_texel_bytes = (uint32_t)(blob.len - wh->off_texels + 1); break;
+    }
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  }
+  printf("  PBR blob: valid, and %d hostile edits refused\n", NCASES);
+  free(copy);
+  free(blob.base);
+}
+
 /* Runs every test of this file; any failure aborts with its location. */
 int main(int argc, char **argv) {
   if (argc == 2 && strcmp(argv[1], "shared") == 0) {
@@ -1291,6 +1477,9 @@ int main(int argc, char **argv) {
   test_mesh_transforms();
   test_camera_and_defaults();
   test_desc_caps();
+  test_desc_pbr_textures();
+  test_pbr_blob();
+  test_pbr_textures_parse();
   test_lights_blob();
 
   remove_tmp_files();

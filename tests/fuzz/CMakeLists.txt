@@ -47,10 +47,11 @@ endfunction()
 # The scene reader.
 ibpt_fuzz_target(scene
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
-          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c
-          ${CMAKE_SOURCE_DIR}/image/exr.c ${CMAKE_SOURCE_DIR}/image/hdr.c
+          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c
+          ${CMAKE_SOURCE_DIR}/scene/validate.c ${CMAKE_SOURCE_DIR}/image/exr.c ${CMAKE_SOURCE_DIR}/image/hdr.c
+          ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
-  LIBS PkgConfig::CJSON PkgConfig::ASSIMP OpenEXR::OpenEXRCore m
+  LIBS PkgConfig::CJSON PkgConfig::ASSIMP PkgConfig::PNG JPEG::JPEG OpenEXR::OpenEXRCore m
   DICT scene.dict
   DEFINES IBPT_FUZZ_DATA_DIR="${CMAKE_SOURCE_DIR}/tests/data")
 
@@ -81,11 +82,23 @@ ibpt_fuzz_target(hdr
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
   LIBS m)
 
+# The 8-bit texture decoders (PNG through libpng, JPEG through libjpeg),
+# from memory, with the scene's texture cap.
+find_package(JPEG REQUIRED)
+ibpt_fuzz_target(png
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/decode8.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS PkgConfig::PNG JPEG::JPEG m)
+ibpt_fuzz_target(jpeg
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/decode8.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
+  LIBS PkgConfig::PNG JPEG::JPEG m)
+
 # Mesh import (OBJ and PLY through assimp), the code the daemon's import
 # child runs on every mesh; the smoke run has the child's default memory cap.
 ibpt_fuzz_target(mesh
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
-          ${CMAKE_SOURCE_DIR}/scene/mesh.c
+          ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/validate.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
   LIBS PkgConfig::ASSIMP m)
 set_tests_properties(fuzz_mesh_smoke PROPERTIES ENVIRONMENT
@@ -120,3 +133,14 @@ ibpt_fuzz_target(sse
   SOURCES ${CMAKE_SOURCE_DIR}/client/sse.c
   INCLUDES ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/include
   LIBS PkgConfig::CJSON)
+
+# glTF import (.glb, and .gltf with data: URIs) from memory: the JSON
+# checks and assimp's glTF 2.0 reader, as the import child runs them.
+ibpt_fuzz_target(gltf
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
+          ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c ${CMAKE_SOURCE_DIR}/scene/validate.c
+          ${CMAKE_SOURCE_DIR}/image/decode8.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
+  LIBS PkgConfig::CJSON PkgConfig::ASSIMP PkgConfig::PNG JPEG::JPEG m)
+set_tests_properties(fuzz_gltf_smoke PROPERTIES ENVIRONMENT
+  "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan-assimp.supp")
