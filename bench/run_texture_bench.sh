@@ -9,7 +9,7 @@
 # usage: bench/run_texture_bench.sh [SPP]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-spp=${1:-32}
+spp=${1:-16}
 # BUILD=build reuses an existing (RelWithDebInfo) build instead.
 build=${BUILD:-build-bench}
 if [ "$build" = build-bench ]; then
@@ -59,7 +59,8 @@ out=bench/results/textures-$host.md
       echo
       echo "### $(basename "$s" .json), round $round"
       echo
-      POCL_DEVICES="pthread" "$build/bench/render_bench" --spp "$spp" --no-bvh --max-devices 1 "$s"
+      POCL_DEVICES="pthread" "$build/bench/render_bench" --spp "$spp" --no-bvh --max-devices 1 \
+        --size 96x96 "$s"
     done
   done
 } | tee "$out"
