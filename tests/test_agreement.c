@@ -118,6 +118,13 @@ int main(void) {
   /* Every kind of light at once: an area light, a point light, a sun and
    * an environment map, chosen among by power. */
   agree_scene(devs, ndev, "mixed-lights.json", 0);
+  /* The glTF PBR material in every form (textured plastic and metal,
+   * rough glass, a normal map, a cut-out, an emissive quad) under that
+   * quad and a spot light: all its lobes are rough, so pt is complete, and
+   * the radiance and importance forms of rough refraction, the adjoint
+   * correction of normal-mapped shading normals and the cut-outs must give
+   * the same image in both passes. */
+  agree_scene(devs, ndev, "pbr-mis.json", 1);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_agreement: all passed\n");
   return 0;

@@ -7,6 +7,7 @@ if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
 endif()
 
 set(IBPT_FUZZ_SANITIZERS address,undefined)
+find_package(JPEG REQUIRED)
 
 # One fuzz target: NAME's sources compiled once more with coverage
 # instrumentation (fuzzer-no-link) into a library, so that libFuzzer sees
@@ -48,9 +49,11 @@ endfunction()
 ibpt_fuzz_target(scene
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
           ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c
+          ${CMAKE_SOURCE_DIR}/scene/validate.c
           ${CMAKE_SOURCE_DIR}/image/exr.c ${CMAKE_SOURCE_DIR}/image/hdr.c
+          ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
-  LIBS PkgConfig::CJSON PkgConfig::ASSIMP OpenEXR::OpenEXRCore m
+  LIBS PkgConfig::CJSON PkgConfig::ASSIMP OpenEXR::OpenEXRCore PkgConfig::PNG JPEG::JPEG m
   DICT scene.dict
   DEFINES IBPT_FUZZ_DATA_DIR="${CMAKE_SOURCE_DIR}/tests/data")
 
@@ -83,7 +86,6 @@ ibpt_fuzz_target(hdr
 
 # The 8-bit texture decoders (PNG through libpng, JPEG through libjpeg),
 # from memory, with the scene's texture cap.
-find_package(JPEG REQUIRED)
 ibpt_fuzz_target(png
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
@@ -97,7 +99,7 @@ ibpt_fuzz_target(jpeg
 # child runs on every mesh; the smoke run has the child's default memory cap.
 ibpt_fuzz_target(mesh
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
-          ${CMAKE_SOURCE_DIR}/scene/mesh.c
+          ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/validate.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
   LIBS PkgConfig::ASSIMP m)
 set_tests_properties(fuzz_mesh_smoke PROPERTIES ENVIRONMENT
