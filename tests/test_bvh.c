@@ -232,8 +232,58 @@ static void test_alpha_cutouts(void) {
   free(blob.base);
 }
 
+/* Texel decoding and wrapping of kernels/texture/texture.h on the host:
+ * half floats (normal, subnormal, largest), RGBE, the sRGB table, and the
+ * three wrap modes for indices far outside the texture. */
+static void test_texel_formats(void) {
+  ASSERT(tex_half(0x3c00u) == 1.0f && tex_half(0xc000u) == -2.0f);
+  ASSERT(tex_half(0x7bffu) == 65504.0f && tex_half(0x0001u) == 0x1p-24f);
+  ASSERT_NEAR(tex_half(0x3555u), 1.0 / 3.0, 1e-4);
+  ASSERT(!ibpt_isfinite(tex_half(0x7c00u)));
+  /* Texels: RGBA8 sRGB, RGBA8 linear, RGBE, RGBA16F (1, 0.5, 0.25, 1). */
+  _Alignas(16) unsigned char blob[sizeof(ibpt_scene_header_t) + 64];
+  memset(blob, 0, sizeof(blob));
+  ibpt_scene_header_t *h = (ibpt_scene_header_t *)blob;
+  h->off_texels = sizeof(ibpt_scene_header_t);
+  ibpt_u32 *w = (ibpt_u32 *)(blob + h->off_texels);
+  w[0] = 0xff4080ffu;                 /* a 255, b 64, g 128, r 255 */
+  w[1] = (129u << 24) | (32u << 16) | (64u << 8) | 128u;
+  w[2] = 0x38003c00u;                 /* g 0.5, r 1 */
+  w[3] = 0x3c003400u;                 /* a 1, b 0.25 */
+  scene_t sc = scene_view(blob);
+  ibpt_texture_t t = {IBPT_TEX_RGBA8_SRGB, 1, 1, 0};
+  float a;
+  vec3 c = tex_texel(&sc, &t, 0, 0, &a);
+  ASSERT(c.x == 1.0f && a == 1.0f);
+  ASSERT_NEAR(c.y, pow((128 / 255.0 + 0.055) / 1.055, 2.4), 1e-7);
+  ASSERT_NEAR(c.z, pow((64 / 255.0 + 0.055) / 1.055, 2.4), 1e-7);
+  t.format = IBPT_TEX_RGBA8_LINEAR;
+  c = tex_texel(&sc, &t, 0, 0, &a);
+  ASSERT_NEAR(c.y, 128 / 255.0, 1e-7);
+  t.format = IBPT_TEX_RGBE;
+  t.offset = 4;
+  c = tex_texel(&sc, &t, 0, 0, &a);
+  ASSERT(c.x == 1.0f && c.y == 0.5f && c.z == 0.25f && a == 1.0f);
+  t.format = IBPT_TEX_RGBA16F;
+  t.offset = 8;
+  c = tex_texel(&sc, &t, 0, 0, &a);
+  ASSERT(c.x == 1.0f && c.y == 0.5f && c.z == 0.25f && a == 1.0f);
+  ASSERT_EQ_INT(tex_wrap_index(-1, 4, IBPT_WRAP_REPEAT), 3);
+  ASSERT_EQ_INT(tex_wrap_index(9, 4, IBPT_WRAP_REPEAT), 1);
+  ASSERT_EQ_INT(tex_wrap_index(-1, 4, IBPT_WRAP_MIRROR), 0);
+  ASSERT_EQ_INT(tex_wrap_index(4, 4, IBPT_WRAP_MIRROR), 3);
+  ASSERT_EQ_INT(tex_wrap_index(9, 4, IBPT_WRAP_MIRROR), 1);
+  ASSERT_EQ_INT(tex_wrap_index(-5, 4, IBPT_WRAP_CLAMP), 0);
+  ASSERT_EQ_INT(tex_wrap_index(7, 4, IBPT_WRAP_CLAMP), 3);
+  /* Huge coordinates reduce to one period before they become integers. */
+  ASSERT(tex_wrap_coord(1e30f, IBPT_WRAP_REPEAT) >= 0.0f && tex_wrap_coord(-1e30f, IBPT_WRAP_MIRROR) < 2.0f);
+  ASSERT(tex_wrap_coord(-1e30f, IBPT_WRAP_CLAMP) == -1.0f);
+  printf("texels: half, RGBE, sRGB and linear 8-bit decoded; wrap modes\n");
+}
+
 int main(void) {
   test_tree_and_traversal();
+  test_texel_formats();
   test_alpha_cutouts();
   test_validate_rejects();
   printf("test_bvh: all passed\n");
