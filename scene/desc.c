@@ -148,7 +148,7 @@ int ibpt_desc_pbr_ok(const ibpt_desc_pbr_t *p, uint32_t num_textures) {
 
 /*
  * Appends a PBR material and its material entry (type IBPT_MAT_PBR,
- * pad[0] the PBR index). Returns 0, IBPT_EINVAL, IBPT_ETOOBIG or
+ * `pbr` the PBR index). Returns 0, IBPT_EINVAL, IBPT_ETOOBIG or
  * IBPT_ENOMEM; on failure the description is unchanged.
  */
 int ibpt_scene_desc_add_pbr(ibpt_scene_desc_t *desc, const char *name,

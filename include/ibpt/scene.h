@@ -138,7 +138,9 @@ typedef struct {
  * roughness (perceptual: GGX alpha = roughness^2) from the G channel of
  * `metallic_roughness_tex`, transmission from the R channel of
  * `transmission_tex`, emission = emissive * emissive_strength times the
- * sRGB `emissive_tex`. `normal_tex` is a tangent-space normal map scaled
+ * sRGB `emissive_tex` (read and validated; emission itself is not yet
+ * modulated by it: each emissive triangle is an area light of the
+ * factor's radiance). `normal_tex` is a tangent-space normal map scaled
  * by `normal_scale` in x and y. Alpha (base colour alpha) cuts the
  * surface away below `alpha_cutoff` for IBPT_ALPHA_MASK and BLEND, in
  * traversal. A surface that is not double-sided absorbs on its back side

@@ -22,7 +22,7 @@
 #define IBPT_MAT_MIRROR 1u
 #define IBPT_MAT_DIELECTRIC 2u
 #define IBPT_MAT_CONDUCTOR 3u
-/* glTF metallic-roughness; pad[0] of the material indexes the PBR table. */
+/* glTF metallic-roughness; the material's `pbr` field indexes the PBR table. */
 #define IBPT_MAT_PBR 4u
 #define IBPT_MAT_COUNT 5u
 
