@@ -7,6 +7,7 @@ if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
 endif()
 
 set(IBPT_FUZZ_SANITIZERS address,undefined)
+find_package(JPEG REQUIRED)
 
 # One fuzz target: NAME's sources compiled once more with coverage
 # instrumentation (fuzzer-no-link) into a library, so that libFuzzer sees
@@ -84,7 +85,6 @@ ibpt_fuzz_target(hdr
 
 # The 8-bit texture decoders (PNG through libpng, JPEG through libjpeg),
 # from memory, with the scene's texture cap.
-find_package(JPEG REQUIRED)
 ibpt_fuzz_target(png
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
