@@ -119,3 +119,13 @@ add_test(NAME test_web_ui COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/test_web_u
   $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker> ${CMAKE_CURRENT_BINARY_DIR}/web-ui.png)
 set_tests_properties(test_web_ui PROPERTIES LABELS "integration;opencl;network;slow" TIMEOUT 300
   SKIP_RETURN_CODE 77 ENVIRONMENT "${IBPT_TEST_ENV}")
+
+# Random kill -9 and SIGSTOP of the daemon and the workers over a series of
+# jobs (issue 9's chaos test): 20 rounds, 6 under the sanitizers (slower).
+if(IBPT_ASAN OR IBPT_TSAN)
+  set(IBPT_CHAOS_ROUNDS 6)
+else()
+  set(IBPT_CHAOS_ROUNDS 20)
+endif()
+ibpt_test(test_chaos LABELS integration opencl network slow LIBS ${IBPT_FARM_LIBS}
+  ARGS ${IBPT_FARM_ARGS} ${IBPT_CHAOS_ROUNDS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)

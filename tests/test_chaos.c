@@ -266,7 +266,9 @@ int main(int argc, char **argv) {
           g_actions[A_KILL_AFTER_LAST]++;
           tail_done = 1;
           over = 0;
-        } else if (!tail_done && tail == A_KILL_AFTER_DONE && over) {
+        } else if (!tail_done && over && (tail == A_KILL_AFTER_DONE || dealt == 0)) {
+          /* Also when the job ended before any blow fell: no round goes
+           * untouched. */
           kill_daemon_and_restart();
           g_actions[A_KILL_AFTER_DONE]++;
           tail_done = 1;
