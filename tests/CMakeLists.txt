@@ -117,7 +117,7 @@ ibpt_test(test_events LABELS integration opencl network
 # (77) without Chromium.
 add_test(NAME test_web_ui COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/test_web_ui.py
   $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker> ${CMAKE_CURRENT_BINARY_DIR}/web-ui.png)
-set_tests_properties(test_web_ui PROPERTIES LABELS "integration;opencl;network;slow" TIMEOUT 300
+set_tests_properties(test_web_ui PROPERTIES LABELS "integration;opencl;network;slow" TIMEOUT 480
   SKIP_RETURN_CODE 77 ENVIRONMENT "${IBPT_TEST_ENV}")
 
 # Random kill -9 and SIGSTOP of the daemon and the workers over a series of

@@ -26,7 +26,7 @@ import time
 import urllib.request
 
 SRC = os.environ.get("IBPT_SOURCE_DIR", os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-DEADLINE = time.monotonic() + 240  # the whole test; ctest's TIMEOUT is above it
+DEADLINE = time.monotonic() + 420  # the whole test; ctest's TIMEOUT is above it
 
 
 def fail(msg):
@@ -204,7 +204,8 @@ def main():
         jid = job["id"]
         row = "document.querySelector('#jobs tr[data-job=\"%s\"]')" % jid
         b.wait(row + " !== null", "the job's row")
-        b.wait(row + ".querySelector('.state').textContent === 'running'", "the job running")
+        # The worker may first build its kernels (minutes under ASan on a loaded machine).
+        b.wait(row + ".querySelector('.state').textContent === 'running'", "the job running", timeout=300)
         bars = "(() => { const r = %s; return r ? [...r.querySelectorAll('.bar em')].map(e => e.textContent).join(' ') : ''; })()" % row
         seen = [b.wait(bars, "progress bars")]
         end = min(time.monotonic() + 90, DEADLINE)

@@ -84,20 +84,7 @@ int main(int argc, char **argv) {
       want[nwant++] = (int)v;
     }
   }
-  ibpt_device_t *devs[MAX_DEVICES];
-  int idx[MAX_DEVICES], nopen = 0;
-  for (int i = 0; i < nwant; i++) {
-    if (ibpt_device_open(want[i], &devs[nopen], &diag) != 0) {
-      fprintf(stderr, "ibpt-worker: device %d: %s (left out)\n", want[i], diag.msg);
-      continue;
-    }
-    fprintf(stderr, "ibpt-worker: device %d: %s\n", want[i], ibpt_device_info(devs[nopen])->name);
-    idx[nopen++] = want[i];
-  }
-  if (nopen == 0) {
-    fprintf(stderr, "ibpt-worker: no device could be opened\n");
-    return 1;
-  }
+  /* The token first: a refusal leaves nothing open. */
   static char token[IBPT_TOKEN_FILE_MAX + 1];
   char dir[512];
   const char *env = getenv("IBPT_WORKER_TOKEN");
@@ -127,6 +114,20 @@ int main(int argc, char **argv) {
                       "IBPT_WORKER_TOKEN\n", dir, connect, why);
       return 2;
     }
+  }
+  ibpt_device_t *devs[MAX_DEVICES];
+  int idx[MAX_DEVICES], nopen = 0;
+  for (int i = 0; i < nwant; i++) {
+    if (ibpt_device_open(want[i], &devs[nopen], &diag) != 0) {
+      fprintf(stderr, "ibpt-worker: device %d: %s (left out)\n", want[i], diag.msg);
+      continue;
+    }
+    fprintf(stderr, "ibpt-worker: device %d: %s\n", want[i], ibpt_device_info(devs[nopen])->name);
+    idx[nopen++] = want[i];
+  }
+  if (nopen == 0) {
+    fprintf(stderr, "ibpt-worker: no device could be opened\n");
+    return 1;
   }
   /* Test hook: IBPT_FAULT_DEVICE=N makes device N fail every launch, as a
    * device that lost its context would; with IBPT_FAULT_COUNT=K only its
