@@ -20,3 +20,6 @@ target_link_libraries(exr_regions PRIVATE ibpt_image)
 # Import + compile times and peak memory of one scene (bench/run_scale.sh).
 add_executable(scale_import scale_import.c)
 target_link_libraries(scale_import PRIVATE ibpt_scene)
+# The farm at scale: the real daemon against simulated workers (bench/run_farm_sim.sh).
+add_executable(farm_sim farm_sim.c)
+target_link_libraries(farm_sim PRIVATE ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON Threads::Threads m)
