@@ -70,12 +70,14 @@ static pthread_mutex_t g_mu = PTHREAD_MUTEX_INITIALIZER;
 /* Exact in float for the sums of a few thousand samples: multiples of 1/64. */
 static float value(size_t i, uint32_t tech) { return (float)((i / 3) % 61 + 1 + (i % 3) + 8 * tech) / 64.0f; }
 
+static void sim_close(simw_t *w);
+
 static void sim_flush(simw_t *w) {
   while (w->out_off < w->out_len) {
     ssize_t n = send(w->fd, w->out + w->out_off, w->out_len - w->out_off, MSG_NOSIGNAL);
     if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) break;
-    if (n <= 0) {
-      w->dead = 1;
+    if (n <= 0) { /* the daemon closed it (an eviction before HELLO among them) */
+      sim_close(w);
       return;
     }
     w->out_off += (size_t)n;

@@ -19,10 +19,12 @@ soak=$(mktemp)
 trap 'rm -f "$rows" "$soak"' EXIT
 for w in 100 250 500; do
   for j in 10 50; do
-    "$sim" "$daemon" "$scene" --workers "$w" --jobs "$j" --spp "$spp" --sps "$sps" | tee -a "$rows"
+    "$sim" "$daemon" "$scene" --workers "$w" --jobs "$j" --spp "$spp" --sps "$sps" | tee -a "$rows" ||
+      echo "| $w | $j | FAILED: see the run's standard error |" | tee -a "$rows"
   done
 done
-"$sim" "$daemon" "$scene" --workers 8 --soak 200 --spp 2 --max-jobs 10 | tee -a "$soak"
+"$sim" "$daemon" "$scene" --workers 8 --soak 200 --spp 2 --max-jobs 10 | tee -a "$soak" ||
+  echo "| 200 | FAILED: see the run's standard error |" | tee -a "$soak"
 {
   echo "# The farm at scale, by simulation, $(date -u +%Y-%m-%d)"
   echo
