@@ -39,7 +39,7 @@ done
   echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
   cat "$rows"
   echo
-  echo "Soak (issue 12 item 3): 8 simulated workers, jobs of 1024x1024 four at a time, \`--max-jobs 20\`"
+  echo "Soak (issue 12 item 3): 8 simulated workers, jobs of 1024x1024 four at a time, \`--max-jobs 10\`"
   echo "(the retention setting: finished jobs beyond it are forgotten, their folders removed)."
   echo
   echo "| jobs finished | film | --max-jobs | RSS start (KiB) | RSS after 5 | RSS after all | ratio | data dir after 5 (KiB) | after all (KiB) | run (s) | check |"
