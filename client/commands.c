@@ -1,5 +1,5 @@
 /*
- * The `ibpt` commands: submit, status, watch, fetch, cancel, workers and
+ * The `ibpt` commands: submit, status, watch, fetch, cancel, pause, resume, workers and
  * help, over the daemon's HTTP API (docs/http-api.md).
  *
  * Output: results on `out` (a job id, a table, the daemon's raw JSON with
@@ -880,12 +880,15 @@ static int cmd_fetch(cli_t *c, int argc, char **argv) {
   return fetch_image(c, p.pos[0], file, png, p.val[1] != NULL, exposure);
 }
 
-static int cmd_cancel(cli_t *c, int argc, char **argv) {
+/* POST /api/v1/jobs/JOB/ACTION (cancel, pause, resume) and a line on the
+ * state the job is in after it. */
+static int job_action(cli_t *c, int argc, char **argv, const char *action) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
   if (rc >= 0) return rc;
-  char path[64 + 3 * JOB_ID_MAX];
-  if ((rc = job_path(c, p.npos ? p.pos[0] : NULL, "/cancel", path, sizeof(path)))) return rc;
+  char path[64 + 3 * JOB_ID_MAX], suffix[16];
+  snprintf(suffix, sizeof(suffix), "/%s", action);
+  if ((rc = job_path(c, p.npos ? p.pos[0] : NULL, suffix, path, sizeof(path)))) return rc;
   ibpt_http_response_t resp;
   cJSON *j;
   if ((rc = call(c, "POST", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
@@ -898,17 +901,21 @@ static int cmd_cancel(cli_t *c, int argc, char **argv) {
     char sid[JOB_ID_MAX + 1], state[32];
     ibpt_fmt_sanitize(p.pos[0], sid, sizeof(sid));
     ibpt_fmt_field(j, "state", state, sizeof(state));
-    if (!strcmp(state, "cancelled"))
+    if (!strcmp(action, "cancel") && !strcmp(state, "cancelled"))
       fprintf(c->out, "job %s cancelled\n", sid);
-    else if (ibpt_job_state_final(state))
+    else if (!strcmp(action, "cancel") && ibpt_job_state_final(state))
       fprintf(c->out, "job %s already %s; nothing to cancel\n", sid, state);
     else
-      fprintf(c->out, "job %s: cancel requested (state now %s)\n", sid, state);
+      fprintf(c->out, "job %s: %s requested (state now %s)\n", sid, action, state);
   }
   cJSON_Delete(j);
   ibpt_http_response_free(&resp);
   return rc;
 }
+
+static int cmd_cancel(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "cancel"); }
+static int cmd_pause(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "pause"); }
+static int cmd_resume(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "resume"); }
 
 static int cmd_workers(cli_t *c, int argc, char **argv) {
   parsed_t p;
@@ -966,6 +973,10 @@ static const command_t commands[] = {
      "  -o, --out FILE   where to write (through a temporary file and a rename)\n"
      "  --exposure EV    PNG exposure in stops (default 0)\n"},
     {"cancel", cmd_cancel, "cancel JOB", "Cancels a job.\n"},
+    {"pause", cmd_pause, "pause JOB",
+     "Pauses a queued or running job: it gets no new assignments (those in flight still\n"
+     "merge). Kept across daemon restarts.\n"},
+    {"resume", cmd_resume, "resume JOB", "Resumes a paused job.\n"},
     {"workers", cmd_workers, "workers", "Lists the workers and their devices.\n"},
     {"help", cmd_help, "help [COMMAND]", "Shows help for ibpt or one of its commands.\n"},
 };

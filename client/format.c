@@ -100,7 +100,8 @@ int ibpt_job_state_final(const char *state) {
 }
 
 int ibpt_job_check(const cJSON *job, char *why, size_t size) {
-  static const char *const states[] = {"queued", "preparing", "running", "done", "cancelled", "failed"};
+  static const char *const states[] = {"queued",    "preparing", "running", "paused",
+                                             "finishing", "done",      "cancelled", "failed"};
   const cJSON *id = cJSON_GetObjectItemCaseSensitive(job, "id");
   const cJSON *st = cJSON_GetObjectItemCaseSensitive(job, "state");
   if (!cJSON_IsObject(job)) {

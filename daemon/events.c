@@ -100,6 +100,7 @@ static uint64_t job_fp(const job_t *j) {
   uint64_t h = 1469598103934665603ull;
   int s = (int)j->state;
   h = fnv(h, &s, sizeof(s));
+  h = fnv(h, &j->paused, sizeof(j->paused));
   h = fnv(h, &j->priority, sizeof(j->priority));
   h = fnv(h, j->error, strlen(j->error));
   return h;

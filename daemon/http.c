@@ -166,7 +166,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   snprintf(id, sizeof(id), "%llu", (unsigned long long)j->id);
   json_str(o, "id", id);
   json_str(o, "name", j->name);
-  json_str(o, "state", job_state_name(j->state));
+  json_str(o, "state", job_shown_state(j));
   json_str(o, "technique", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
   cJSON *ratio = cJSON_AddArrayToObject(o, "ratio");
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[0]));
@@ -209,6 +209,8 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON *acts = cJSON_AddArrayToObject(o, "actions");
   if (j->state != JOB_DONE && j->state != JOB_CANCELLED && j->state != JOB_FAILED)
     cJSON_AddItemToArray(acts, cJSON_CreateString("cancel"));
+  if (j->state == JOB_QUEUED || j->state == JOB_RUNNING)
+    cJSON_AddItemToArray(acts, cJSON_CreateString(j->paused ? "resume" : "pause"));
   cJSON *devs = cJSON_AddArrayToObject(o, "devices");
   for (worker_t *w = d->workers; w; w = w->next) {
     if (w->closing || !w->hello_done) continue;
@@ -826,6 +828,14 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (!strcmp(end, "/cancel")) {
       if (!post) return send_error(req, 405, "method: cancel takes POST");
       job_cancel(d, j);
+      send_json(req, 200, job_json(d, j));
+      return 0;
+    }
+    if (!strcmp(end, "/pause") || !strcmp(end, "/resume")) {
+      int pause = end[1] == 'p';
+      if (!post) return send_error(req, 405, "method: %s takes POST", end + 1);
+      if (job_set_paused(d, j, pause) != 0)
+        return send_error(req, 409, "job %llu: %s, it cannot %s", id, job_shown_state(j), end + 1);
       send_json(req, 200, job_json(d, j));
       return 0;
     }

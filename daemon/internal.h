@@ -72,6 +72,9 @@
 /* JOB_FINISHING: ended, its final state being made durable (never stored). */
 typedef enum { JOB_QUEUED, JOB_PREPARING, JOB_RUNNING, JOB_DONE, JOB_CANCELLED, JOB_FAILED, JOB_FINISHING } job_state_t;
 #define JOB_STATES 7
+/* The database's state code of a queued or running job that is paused
+ * (j->paused), distinct from every job_state_t. */
+#define JOB_STORED_PAUSED 100
 
 typedef struct range {
   uint32_t begin, count;
@@ -193,6 +196,7 @@ struct job {
   uint64_t checkpointed_merged; /* merged[0] + merged[1] at the last checkpoint */
   double elapsed_before;        /* seconds rendered before a restart */
   job_state_t end_state;        /* while JOB_FINISHING: the state it ends in */
+  int paused; /* queued or running, but handed no new assignments (shown as "paused") */
   job_t *next;
 };
 
@@ -258,6 +262,13 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag);
 void job_cancel(daemon_t *d, job_t *j);
+/* The state a client sees: job_state_name(), or "paused" for a paused
+ * queued or running job. */
+const char *job_shown_state(const job_t *j);
+/* Pauses (paused = 1) or resumes (0) a queued or running job; persisted.
+ * In-flight assignments of a paused job still finish and merge. Returns 0,
+ * or IBPT_EINVAL if the job has ended. */
+int job_set_paused(daemon_t *d, job_t *j, int paused);
 /* Frees a finished job and takes it out of the list. */
 void job_forget(daemon_t *d, job_t *j);
 void job_fail(daemon_t *d, job_t *j, const char *why);

@@ -225,6 +225,21 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
   store_job_end(d, j, state);
 }
 
+const char *job_shown_state(const job_t *j) {
+  if (j->paused && (j->state == JOB_QUEUED || j->state == JOB_RUNNING)) return "paused";
+  return job_state_name(j->state);
+}
+
+int job_set_paused(daemon_t *d, job_t *j, int paused) {
+  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return IBPT_EINVAL;
+  if (j->paused == !!paused) return 0;
+  j->paused = !!paused;
+  store_put_job(d, j);
+  d->dirty = 1; /* a resumed job takes assignments again */
+  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, paused ? "paused" : "resumed");
+  return 0;
+}
+
 void job_cancel(daemon_t *d, job_t *j) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING && j->state != JOB_PREPARING) return;
   job_end(d, j, JOB_CANCELLED);
@@ -296,7 +311,7 @@ void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
 }
 
 double job_eta_seconds(const job_t *j, daemon_t *d) {
-  if (j->state != JOB_RUNNING || !j->started_ms) return -1;
+  if (j->state != JOB_RUNNING || !j->started_ms || j->paused) return -1;
   double elapsed = job_elapsed(d, j);
   double frac = 0;
   for (int t = 0; t < 2; t++)

@@ -227,7 +227,8 @@ void store_put_job(daemon_t *d, const job_t *j) {
   if (sqlite3_prepare_v2(d->db, sql, -1, &st, NULL) != SQLITE_OK) return;
   sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
   sqlite3_bind_text(st, 2, j->name, -1, SQLITE_STATIC);
-  sqlite3_bind_int(st, 3, (int)j->state);
+  int paused = j->paused && (j->state == JOB_QUEUED || j->state == JOB_RUNNING);
+  sqlite3_bind_int(st, 3, paused ? JOB_STORED_PAUSED : (int)j->state);
   sqlite3_bind_int(st, 4, j->technique);
   sqlite3_bind_int(st, 5, (int)j->ratio[0]);
   sqlite3_bind_int(st, 6, (int)j->ratio[1]);
@@ -606,6 +607,8 @@ int store_load(daemon_t *d) {
     if (id > next_job) next_job = id;
     const char *name = (const char *)sqlite3_column_text(st, 1);
     int state_num = sqlite3_column_int(st, 2);
+    int paused = state_num == JOB_STORED_PAUSED;
+    if (paused) state_num = JOB_QUEUED;
     job_state_t state = state_num >= 0 && state_num <= JOB_FAILED ? (job_state_t)state_num : JOB_FAILED;
     char path[700];
     snprintf(path, sizeof(path), "%s/jobs/%llu/state/scene.bin", d->data_dir, (unsigned long long)id);
@@ -661,6 +664,7 @@ int store_load(daemon_t *d) {
     }
     if (state == JOB_RUNNING || state == JOB_QUEUED || state == JOB_PREPARING) {
       j->state = JOB_QUEUED; /* runs again when a device asks, or ends at once if it has everything */
+      j->paused = paused;
     } else {
       j->state = state;
       j->finished_ms = daemon_now_ms(d);

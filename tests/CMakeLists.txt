@@ -69,6 +69,10 @@ ibpt_test(test_farm LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
 ibpt_test(test_faults LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} ibpt_daemon_state PkgConfig::SQLITE
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 
+# Job lifecycle (issue 12): pause/resume with exact counts, across a restart.
+ibpt_test(test_lifecycle LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
+
 # Installation, systemd units and the container recipe.
 add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties(test_deploy PROPERTIES LABELS "unit;network;slow" TIMEOUT 900 SKIP_RETURN_CODE 77)

@@ -318,4 +318,17 @@ static inline int farm_new_token(const char *bin, const char *name, const char *
   return strlen(out) == 64 ? 0 : -1;
 }
 
+/* Writes the token file `auth` with an admin token (into `admin`, sent
+ * by farm_http() from now on) and a worker token (in IBPT_WORKER_TOKEN,
+ * which the workers started later read). */
+static inline int farm_auth_setup(const char *bin, const char *auth, char admin[128]) {
+  char wtoken[128];
+  if (farm_new_token(bin, "admin", "admin", auth, admin) != 0 ||
+      farm_new_token(bin, "workers", "worker", auth, wtoken) != 0)
+    return -1;
+  setenv("IBPT_WORKER_TOKEN", wtoken, 1);
+  g_farm_token = admin;
+  return 0;
+}
+
 #endif

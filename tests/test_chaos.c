@@ -222,11 +222,7 @@ int main(int argc, char **argv) {
   curl_global_init(CURL_GLOBAL_ALL);
   snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
   snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
-  char wtoken[128];
-  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "admin", "admin", g_auth, g_token), 0);
-  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "workers", "worker", g_auth, wtoken), 0);
-  setenv("IBPT_WORKER_TOKEN", wtoken, 1);
-  g_farm_token = g_token;
+  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
   start_daemon(0);
   printf("daemon: http %s workers %s (logs in %s), %d rounds\n", g_d.http, g_d.workers, g_dir, rounds);
   start_worker(0);

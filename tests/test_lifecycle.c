@@ -1,0 +1,197 @@
+/*
+ * Job lifecycle on a real farm (issue 12, item 1): pause and resume. A
+ * paused job gets no new assignments while its in-flight ones finish and
+ * merge; its state "paused" survives a daemon restart; resumed, it ends
+ * with exactly the requested sample counts. Actions offered in the job's
+ * "actions" match what the daemon accepts.
+ */
+#include "farm_util.h"
+#include "render_util.h"
+#include "test_util.h"
+
+#define ASSERT_STREQ(a, b) ASSERT(strcmp((a), (b)) == 0)
+
+#define SIZE 64
+#define SPP 2048
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_auth[300], g_data[300];
+static daemon_proc_t g_d;
+static pid_t g_w[2];
+
+/* Starts (or restarts, on the same ports) the daemon. */
+static void start_daemon(int restart) {
+  char log[300];
+  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
+  if (!restart) {
+    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
+    return;
+  }
+  daemon_proc_t d;
+  char *args[] = {g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data,
+                  "--checkpoint", "0.5", "--auth", g_auth, NULL};
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
+  g_d.pid = d.pid;
+}
+
+static void start_workers(void) {
+  for (int i = 0; i < 2; i++) {
+    char log[300], dev[4], name[8];
+    snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
+    snprintf(dev, sizeof(dev), "%d", i);
+    snprintf(name, sizeof(name), "w%d", i);
+    g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
+  }
+}
+
+static void stop_workers(void) {
+  for (int i = 0; i < 2; i++) farm_stop(g_w[i], SIGTERM);
+}
+
+/* POST /api/v1/jobs/ID/ACTION; the status, the reply's job in *out (or NULL). */
+static long job_action(const char *id, const char *action, cJSON **out) {
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/%s", g_d.http, id, action);
+  farm_buf_t b;
+  long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  if (out) *out = b.data ? cJSON_Parse(b.data) : NULL;
+  free(b.data);
+  return st;
+}
+
+static int has_action(const cJSON *job, const char *action) {
+  const cJSON *a, *acts = cJSON_GetObjectItemCaseSensitive(job, "actions");
+  cJSON_ArrayForEach(a, acts) if (cJSON_IsString(a) && !strcmp(a->valuestring, action)) return 1;
+  return 0;
+}
+
+/* The job's JSON, waiting up to 60 s for the daemon to answer. */
+static cJSON *job_get(const char *id) {
+  for (int i = 0; i < 600; i++) {
+    cJSON *j = farm_job_get(g_d.http, id);
+    if (j) return j;
+    usleep(100000);
+  }
+  ASSERT(0 && "the daemon does not answer");
+  return NULL;
+}
+
+/* Waits until `pred` holds for the job (up to `secs`); returns its JSON. */
+static cJSON *job_wait(const char *id, double secs, int (*pred)(const cJSON *)) {
+  double t0 = farm_now();
+  for (;;) {
+    cJSON *j = job_get(id);
+    if (pred(j)) return j;
+    ASSERT(farm_now() - t0 < secs);
+    cJSON_Delete(j);
+    usleep(100000);
+  }
+}
+
+static int is_rendering(const cJSON *j) {
+  return !strcmp(farm_str(j, "state"), "running") && farm_num(j, "spp_pt") + farm_num(j, "spp_lt") > 0;
+}
+static int is_quiet(const cJSON *j) { return farm_num(j, "inflight") == 0; }
+static int is_over(const cJSON *j) {
+  const char *s = farm_str(j, "state");
+  return !strcmp(s, "done") || !strcmp(s, "failed") || !strcmp(s, "cancelled");
+}
+
+/* Class: a paused job handed new work, or its pause lost on a restart. */
+static void test_pause_resume(void) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  char q[200];
+  snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=lifecycle", SPP, SIZE, SIZE);
+  char *id = farm_submit(g_d.http, scene.data, scene.len, q);
+  free(scene.data);
+  ASSERT(id != NULL);
+
+  cJSON *j = job_wait(id, 300, is_rendering);
+  ASSERT(has_action(j, "pause"));
+  ASSERT(!has_action(j, "resume"));
+  cJSON_Delete(j);
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/pause", g_d.http, id);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 405);
+  free(b.data);
+  ASSERT_EQ_INT(job_action(id, "pause", &j), 200);
+  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  ASSERT(has_action(j, "resume"));
+  ASSERT(!has_action(j, "pause"));
+  ASSERT(has_action(j, "cancel"));
+  cJSON_Delete(j);
+  ASSERT_EQ_INT(job_action(id, "pause", NULL), 200); /* idempotent */
+
+  /* In-flight assignments finish and merge; then nothing moves. */
+  j = job_wait(id, 120, is_quiet);
+  double pt = farm_num(j, "spp_pt"), lt = farm_num(j, "spp_lt");
+  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  ASSERT(pt < SPP || lt < SPP);
+  ASSERT(farm_num(j, "eta_seconds") < 0);
+  cJSON_Delete(j);
+  sleep(3);
+  j = job_get(id);
+  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  ASSERT(farm_num(j, "spp_pt") == pt && farm_num(j, "spp_lt") == lt);
+  ASSERT(farm_num(j, "inflight") == 0);
+  cJSON_Delete(j);
+  printf("paused at %.0f PT + %.0f LT spp of %d\n", pt, lt, SPP);
+
+  /* A restart keeps it paused, with its counts, while workers are there. */
+  stop_workers();
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  start_daemon(1);
+  start_workers();
+  sleep(4);
+  j = job_get(id);
+  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  ASSERT(farm_num(j, "spp_pt") == pt && farm_num(j, "spp_lt") == lt);
+  ASSERT(farm_num(j, "inflight") == 0);
+  ASSERT(has_action(j, "resume"));
+  cJSON_Delete(j);
+
+  /* Resumed: it ends with exactly the target, in the image too. */
+  ASSERT_EQ_INT(job_action(id, "resume", &j), 200);
+  ASSERT(strcmp(farm_str(j, "state"), "paused"));
+  cJSON_Delete(j);
+  j = job_wait(id, 300, is_over);
+  ASSERT_STREQ(farm_str(j, "state"), "done");
+  ASSERT(farm_num(j, "spp_pt") == SPP && farm_num(j, "spp_lt") == SPP);
+  ASSERT(!has_action(j, "pause") && !has_action(j, "resume"));
+  cJSON_Delete(j);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  ASSERT(b.len > 1000);
+  free(b.data);
+  /* An ended job cannot be paused or resumed. */
+  ASSERT_EQ_INT(job_action(id, "pause", NULL), 409);
+  ASSERT_EQ_INT(job_action(id, "resume", NULL), 409);
+  free(id);
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  test_require_opencl();
+  ASSERT(argc == 3);
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-lifecycle-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
+  start_daemon(0);
+  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
+  start_workers();
+  test_pause_resume();
+  stop_workers();
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  curl_global_cleanup();
+  printf("test_lifecycle: passed (logs in %s)\n", g_dir);
+  return 0;
+}
