@@ -1,6 +1,6 @@
 /*
- * The `ibpt` commands: submit, status, watch, fetch, cancel, pause, resume, workers and
- * help, over the daemon's HTTP API (docs/http-api.md).
+ * The `ibpt` commands: submit, status, watch, fetch, cancel, pause, resume,
+ * priority, workers and help, over the daemon's HTTP API (docs/http-api.md).
  *
  * Output: results on `out` (a job id, a table, the daemon's raw JSON with
  * --json), diagnostics and progress on `err`. Exit statuses: 0 success, 1
@@ -178,7 +178,8 @@ static int parse_args(cli_t *c, int argc, char **argv, const optspec_t *opts, in
       only_pos = 1;
       continue;
     }
-    if (only_pos || a[0] != '-' || a[1] == '\0') {
+    /* "-5" is a value (a priority), not an option. */
+    if (only_pos || a[0] != '-' || a[1] == '\0' || (a[1] >= '0' && a[1] <= '9')) {
       if (p->npos == max_pos)
         return usage_error(c, max_pos ? "unexpected argument \"%s\"" : "takes no argument \"%s\"",
                            a);
@@ -880,14 +881,20 @@ static int cmd_fetch(cli_t *c, int argc, char **argv) {
   return fetch_image(c, p.pos[0], file, png, p.val[1] != NULL, exposure);
 }
 
-/* POST /api/v1/jobs/JOB/ACTION (cancel, pause, resume) and a line on the
- * state the job is in after it. */
-static int job_action(cli_t *c, int argc, char **argv, const char *action) {
+/* POST /api/v1/jobs/JOB/ACTION[?PARAM=VALUE] (cancel, pause, resume,
+ * priority) and a line on the state the job is in after it. With `param`,
+ * the command takes JOB VALUE; the daemon checks VALUE. */
+static int job_action(cli_t *c, int argc, char **argv, const char *action, const char *param) {
   parsed_t p;
-  int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
+  int rc = parse_args(c, argc, argv, NULL, 0, param ? 2 : 1, &p);
   if (rc >= 0) return rc;
-  char path[64 + 3 * JOB_ID_MAX], suffix[16];
-  snprintf(suffix, sizeof(suffix), "/%s", action);
+  if (param && p.npos < 2) return usage_error(c, "no %s given", param);
+  char suffix[16 + 3 * 64] = "", esc[3 * 64 + 1] = "";
+  if (param && strlen(p.pos[1]) > 64) return usage_error(c, "%s: at most 64 characters", param);
+  if (param) ibpt_url_escape(p.pos[1], esc, sizeof(esc));
+  snprintf(suffix, sizeof(suffix), "/%s%s%s%s%s", action, param ? "?" : "", param ? param : "", param ? "=" : "",
+           esc);
+  char path[64 + 3 * JOB_ID_MAX + sizeof(suffix)];
   if ((rc = job_path(c, p.npos ? p.pos[0] : NULL, suffix, path, sizeof(path)))) return rc;
   ibpt_http_response_t resp;
   cJSON *j;
@@ -913,9 +920,12 @@ static int job_action(cli_t *c, int argc, char **argv, const char *action) {
   return rc;
 }
 
-static int cmd_cancel(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "cancel"); }
-static int cmd_pause(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "pause"); }
-static int cmd_resume(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "resume"); }
+static int cmd_cancel(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "cancel", NULL); }
+static int cmd_pause(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "pause", NULL); }
+static int cmd_resume(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "resume", NULL); }
+static int cmd_priority(cli_t *c, int argc, char **argv) {
+  return job_action(c, argc, argv, "priority", "priority");
+}
 
 static int cmd_workers(cli_t *c, int argc, char **argv) {
   parsed_t p;
@@ -977,6 +987,9 @@ static const command_t commands[] = {
      "Pauses a queued or running job: it gets no new assignments (those in flight still\n"
      "merge). Kept across daemon restarts.\n"},
     {"resume", cmd_resume, "resume JOB", "Resumes a paused job.\n"},
+    {"priority", cmd_priority, "priority JOB P",
+     "Sets a queued or running job's priority: an integer in -1000000..1000000, higher runs\n"
+     "first.\n"},
     {"workers", cmd_workers, "workers", "Lists the workers and their devices.\n"},
     {"help", cmd_help, "help [COMMAND]", "Shows help for ibpt or one of its commands.\n"},
 };

@@ -211,6 +211,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
     cJSON_AddItemToArray(acts, cJSON_CreateString("cancel"));
   if (j->state == JOB_QUEUED || j->state == JOB_RUNNING)
     cJSON_AddItemToArray(acts, cJSON_CreateString(j->paused ? "resume" : "pause"));
+  if (j->state == JOB_QUEUED || j->state == JOB_RUNNING) cJSON_AddItemToArray(acts, cJSON_CreateString("priority"));
   cJSON *devs = cJSON_AddArrayToObject(o, "devices");
   for (worker_t *w = d->workers; w; w = w->next) {
     if (w->closing || !w->hello_done) continue;
@@ -620,6 +621,22 @@ static void image_ready(void *arg, image_blob_t *blob, int status, const char *m
 
 static const char *const png_keys[] = {"exposure", NULL};
 static const char *const no_keys[] = {NULL};
+static const char *const priority_keys[] = {"priority", NULL};
+
+/* POST .../priority?priority=N: the range of a submission's priority. */
+static int route_priority(daemon_t *d, h2o_req_t *req, job_t *j) {
+  query_t q;
+  if (query_parse(req, priority_keys, &q) != 0) return 0;
+  int64_t x;
+  int r = query_int(req, &q, "priority", -1000000, 1000000, &x);
+  if (r < 0) return 0;
+  if (r == 0) return send_error(req, 400, "priority: missing (a decimal integer in -1000000..1000000)");
+  if (job_set_priority(d, j, (int32_t)x) != 0)
+    return send_error(req, 409, "job %llu: %s, its priority no longer matters", (unsigned long long)j->id,
+                      job_shown_state(j));
+  send_json(req, 200, job_json(d, j));
+  return 0;
+}
 
 static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
   query_t q;
@@ -768,6 +785,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
 
   int takes_query = !strcmp(path, "/api/v1/jobs") && post;
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && strstr(path, "/image.") != NULL;
+  takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/priority");
   if (!strcmp(path, "/healthz")) {
     if (!get) return send_error(req, 405, "method: /healthz takes GET");
     query_t q;
@@ -838,6 +856,10 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
         return send_error(req, 409, "job %llu: %s, it cannot %s", id, job_shown_state(j), end + 1);
       send_json(req, 200, job_json(d, j));
       return 0;
+    }
+    if (!strcmp(end, "/priority")) {
+      if (!post) return send_error(req, 405, "method: priority takes POST");
+      return route_priority(d, req, j);
     }
     if (!strcmp(end, "/image.exr") || !strcmp(end, "/image.png")) {
       if (!get) return send_error(req, 405, "method: images take GET");

@@ -269,6 +269,9 @@ const char *job_shown_state(const job_t *j);
  * In-flight assignments of a paused job still finish and merge. Returns 0,
  * or IBPT_EINVAL if the job has ended. */
 int job_set_paused(daemon_t *d, job_t *j, int paused);
+/* Sets a queued or running job's priority (persisted; the scheduler picks
+ * by it from its next run). Returns 0, or IBPT_EINVAL if the job has ended. */
+int job_set_priority(daemon_t *d, job_t *j, int32_t priority);
 /* Frees a finished job and takes it out of the list. */
 void job_forget(daemon_t *d, job_t *j);
 void job_fail(daemon_t *d, job_t *j, const char *why);

@@ -240,6 +240,14 @@ int job_set_paused(daemon_t *d, job_t *j, int paused) {
   return 0;
 }
 
+int job_set_priority(daemon_t *d, job_t *j, int32_t priority) {
+  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return IBPT_EINVAL;
+  j->priority = priority;
+  store_put_job(d, j);
+  d->dirty = 1;
+  return 0;
+}
+
 void job_cancel(daemon_t *d, job_t *j) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING && j->state != JOB_PREPARING) return;
   job_end(d, j, JOB_CANCELLED);

@@ -871,6 +871,10 @@ static void test_commands(void) {
       {"POST", "/api/v1/jobs/7/cancel", 200, "application/json",
        {"{\"id\": \"7\", \"state\": \"running\"}"}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs/8/cancel", 200, "application/json", {job_failed}, {0}, 1, 0, 0, 0},
+      {"POST", "/api/v1/jobs/7/pause", 200, "application/json",
+       {"{\"id\": \"7\", \"state\": \"paused\"}"}, {0}, 1, 0, 0, 0},
+      {"POST", "/api/v1/jobs/7/priority?priority=-5", 200, "application/json",
+       {"{\"id\": \"7\", \"state\": \"running\", \"priority\": -5}"}, {0}, 1, 0, 0, 0},
       {"GET", "/api/v1/workers", 200, "application/json", {g_workers_json}, {0}, 1, 0, 0, 0},
   };
   server_start(routes, (int)(sizeof(routes) / sizeof(routes[0])));
@@ -1039,6 +1043,18 @@ static void test_commands(void) {
   r = run_cli("cancel", "8", NULL);
   CHECK_RC(r, 0);
   ASSERT_STR_EQ(r.out, "job 8 already failed; nothing to cancel\n");
+  run_free(&r);
+  /* Lifecycle actions: the path, the query and the state after. */
+  r = run_cli("pause", "7", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_EQ(r.out, "job 7: pause requested (state now paused)\n");
+  run_free(&r);
+  r = run_cli("priority", "7", "-5", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_EQ(r.out, "job 7: priority requested (state now running)\n");
+  run_free(&r);
+  r = run_cli("priority", "7", NULL);
+  CHECK_RC(r, IBPT_EXIT_USAGE);
   run_free(&r);
   r = run_cli("workers", NULL);
   CHECK_RC(r, 0);

@@ -2,7 +2,8 @@
  * Job lifecycle on a real farm (issue 12, item 1): pause and resume. A
  * paused job gets no new assignments while its in-flight ones finish and
  * merge; its state "paused" survives a daemon restart; resumed, it ends
- * with exactly the requested sample counts. Actions offered in the job's
+ * with exactly the requested sample counts. A priority change reorders
+ * waiting jobs and survives a restart. Actions offered in the job's
  * "actions" match what the daemon accepts.
  */
 #include "farm_util.h"
@@ -172,6 +173,59 @@ static void test_pause_resume(void) {
   free(id);
 }
 
+static char *submit_scene(const char *name) {
+  char path[1024], q[200];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=%s", SPP, SIZE, SIZE, name);
+  char *id = farm_submit(g_d.http, scene.data, scene.len, q);
+  free(scene.data);
+  ASSERT(id != NULL);
+  return id;
+}
+
+/* Class: a priority change not taken by the scheduler, or lost on a
+ * restart. With no worker, two jobs wait; the younger one is raised, the
+ * daemon restarted; once workers come, only the raised one renders. */
+static void test_priority(void) {
+  stop_workers();
+  char *a = submit_scene("older"), *b = submit_scene("younger");
+  cJSON *j;
+  ASSERT(job_action(b, "priority?priority=abc", &j) == 400);
+  ASSERT_STR_CONTAINS(farm_str(j, "error"), "priority");
+  cJSON_Delete(j);
+  ASSERT(job_action(b, "priority", NULL) == 400);
+  ASSERT(job_action(b, "priority?priority=1&x=2", NULL) == 400);
+  ASSERT(job_action(b, "priority?priority=1000001", NULL) == 400);
+  ASSERT_EQ_INT(job_action(b, "priority?priority=10", &j), 200);
+  ASSERT(farm_num(j, "priority") == 10);
+  ASSERT(has_action(j, "priority"));
+  cJSON_Delete(j);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  start_daemon(1);
+  j = job_get(b);
+  ASSERT(farm_num(j, "priority") == 10);
+  cJSON_Delete(j);
+  start_workers();
+  double t0 = farm_now();
+  for (;;) {
+    cJSON *jb = job_get(b), *ja = job_get(a);
+    double spp_b = farm_num(jb, "spp_pt") + farm_num(jb, "spp_lt");
+    ASSERT(farm_num(ja, "spp_pt") + farm_num(ja, "spp_lt") == 0);
+    ASSERT_STREQ(farm_str(ja, "state"), "queued");
+    cJSON_Delete(ja);
+    cJSON_Delete(jb);
+    if (spp_b >= SPP / 2) break;
+    ASSERT(farm_now() - t0 < 300);
+    usleep(100000);
+  }
+  ASSERT_EQ_INT(job_action(a, "cancel", NULL), 200);
+  ASSERT_EQ_INT(job_action(b, "cancel", NULL), 200);
+  free(a);
+  free(b);
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -189,6 +243,7 @@ int main(int argc, char **argv) {
   printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
   start_workers();
   test_pause_resume();
+  test_priority();
   stop_workers();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   curl_global_cleanup();
