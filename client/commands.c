@@ -1,6 +1,6 @@
 /*
  * The `ibpt` commands: submit, status, watch, fetch, cancel, pause, resume,
- * priority, workers and help, over the daemon's HTTP API (docs/http-api.md).
+ * priority, delete, workers and help, over the daemon's HTTP API (docs/http-api.md).
  *
  * Output: results on `out` (a job id, a table, the daemon's raw JSON with
  * --json), diagnostics and progress on `err`. Exit statuses: 0 success, 1
@@ -882,7 +882,7 @@ static int cmd_fetch(cli_t *c, int argc, char **argv) {
 }
 
 /* POST /api/v1/jobs/JOB/ACTION[?PARAM=VALUE] (cancel, pause, resume,
- * priority) and a line on the state the job is in after it. With `param`,
+ * priority; delete is DELETE /api/v1/jobs/JOB) and a line on the state the job is in after it. With `param`,
  * the command takes JOB VALUE; the daemon checks VALUE. */
 static int job_action(cli_t *c, int argc, char **argv, const char *action, const char *param) {
   parsed_t p;
@@ -892,26 +892,33 @@ static int job_action(cli_t *c, int argc, char **argv, const char *action, const
   char suffix[16 + 3 * 64] = "", esc[3 * 64 + 1] = "";
   if (param && strlen(p.pos[1]) > 64) return usage_error(c, "%s: at most 64 characters", param);
   if (param) ibpt_url_escape(p.pos[1], esc, sizeof(esc));
-  snprintf(suffix, sizeof(suffix), "/%s%s%s%s%s", action, param ? "?" : "", param ? param : "", param ? "=" : "",
-           esc);
+  int del = !strcmp(action, "delete"); /* DELETE /api/v1/jobs/JOB: 204 when gone at once */
+  const char *method = del ? "DELETE" : "POST";
+  snprintf(suffix, sizeof(suffix), "%s%s%s%s%s%s", del ? "" : "/", del ? "" : action, param ? "?" : "",
+           param ? param : "", param ? "=" : "", esc);
   char path[64 + 3 * JOB_ID_MAX + sizeof(suffix)];
   if ((rc = job_path(c, p.npos ? p.pos[0] : NULL, suffix, path, sizeof(path)))) return rc;
   ibpt_http_response_t resp;
-  cJSON *j;
-  if ((rc = call(c, "POST", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
-  char why[128];
-  if (ibpt_job_check(j, why, sizeof(why)) != 0) {
-    rc = fail(c, "the daemon's reply to POST %s %s", path, why);
+  cJSON *j = NULL;
+  if ((rc = call(c, method, path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, NULL))) return rc;
+  char sid[JOB_ID_MAX + 1], state[32], why[128];
+  ibpt_fmt_sanitize(p.pos[0], sid, sizeof(sid));
+  if (del && resp.status == 204) {
+    fprintf(c->out, "job %s deleted\n", sid);
+  } else if (!(j = cJSON_ParseWithLength(resp.body, resp.len))) {
+    rc = fail(c, "the daemon's reply to %s %s is not JSON", method, path);
+  } else if (ibpt_job_check(j, why, sizeof(why)) != 0) {
+    rc = fail(c, "the daemon's reply to %s %s %s", method, path, why);
   } else if (c->json) {
     print_raw(c->out, &resp);
   } else {
-    char sid[JOB_ID_MAX + 1], state[32];
-    ibpt_fmt_sanitize(p.pos[0], sid, sizeof(sid));
     ibpt_fmt_field(j, "state", state, sizeof(state));
     if (!strcmp(action, "cancel") && !strcmp(state, "cancelled"))
       fprintf(c->out, "job %s cancelled\n", sid);
     else if (!strcmp(action, "cancel") && ibpt_job_state_final(state))
       fprintf(c->out, "job %s already %s; nothing to cancel\n", sid, state);
+    else if (del)
+      fprintf(c->out, "job %s: cancelled, deleted once its end is written (state now %s)\n", sid, state);
     else
       fprintf(c->out, "job %s: %s requested (state now %s)\n", sid, action, state);
   }
@@ -923,6 +930,7 @@ static int job_action(cli_t *c, int argc, char **argv, const char *action, const
 static int cmd_cancel(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "cancel", NULL); }
 static int cmd_pause(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "pause", NULL); }
 static int cmd_resume(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "resume", NULL); }
+static int cmd_delete(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "delete", NULL); }
 static int cmd_priority(cli_t *c, int argc, char **argv) {
   return job_action(c, argc, argv, "priority", "priority");
 }
@@ -987,6 +995,8 @@ static const command_t commands[] = {
      "Pauses a queued or running job: it gets no new assignments (those in flight still\n"
      "merge). Kept across daemon restarts.\n"},
     {"resume", cmd_resume, "resume JOB", "Resumes a paused job.\n"},
+    {"delete", cmd_delete, "delete JOB",
+     "Deletes a job: cancels it if it has not ended, then removes its files and its entry.\n"},
     {"priority", cmd_priority, "priority JOB P",
      "Sets a queued or running job's priority: an integer in -1000000..1000000, higher runs\n"
      "first.\n"},

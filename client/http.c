@@ -206,8 +206,8 @@ int ibpt_http_request(ibpt_http_t *h, const char *method, const char *path,
   if (resp != NULL) memset(resp, 0, sizeof(*resp));
   if (h == NULL || method == NULL || path == NULL || path[0] != '/' || resp == NULL)
     return ibpt_diag_set(diag, IBPT_EINVAL, "bad HTTP request arguments");
-  int post = strcmp(method, "POST") == 0;
-  if (!post && strcmp(method, "GET") != 0)
+  int post = strcmp(method, "POST") == 0, del = strcmp(method, "DELETE") == 0;
+  if (!post && !del && strcmp(method, "GET") != 0)
     return ibpt_diag_set(diag, IBPT_EINVAL, "unsupported HTTP method %s", method);
   if (h->cancel && *h->cancel) return ibpt_diag_set(diag, IBPT_EINTR, "interrupted");
 
@@ -244,6 +244,8 @@ int ibpt_http_request(ibpt_http_t *h, const char *method, const char *path,
   } else {
     curl_easy_setopt(c, CURLOPT_HTTPGET, 1L);
   }
+  /* The handle is reused: a DELETE's verb must not stick to the next request. */
+  curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, del ? "DELETE" : NULL);
 
   CURLcode cc = curl_easy_perform(c);
   int err = 0;

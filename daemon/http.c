@@ -212,6 +212,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   if (j->state == JOB_QUEUED || j->state == JOB_RUNNING)
     cJSON_AddItemToArray(acts, cJSON_CreateString(j->paused ? "resume" : "pause"));
   if (j->state == JOB_QUEUED || j->state == JOB_RUNNING) cJSON_AddItemToArray(acts, cJSON_CreateString("priority"));
+  if (!j->delete_pending) cJSON_AddItemToArray(acts, cJSON_CreateString("delete"));
   cJSON *devs = cJSON_AddArrayToObject(o, "devices");
   for (worker_t *w = d->workers; w; w = w->next) {
     if (w->closing || !w->hello_done) continue;
@@ -782,6 +783,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   memcpy(path, req->path_normalized.base, plen);
   path[plen] = '\0';
   int get = is_method(req, "GET") || is_method(req, "HEAD"), post = is_method(req, "POST");
+  int del = is_method(req, "DELETE");
 
   int takes_query = !strcmp(path, "/api/v1/jobs") && post;
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && strstr(path, "/image.") != NULL;
@@ -802,7 +804,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   /* Everything but the health check needs a token: reading needs read,
    * changing needs submit. */
   auth_role_t role = request_role(d, req);
-  if (!allowed(role, post ? AUTH_SUBMIT : AUTH_READ)) return deny(req, role);
+  if (!allowed(role, post || del ? AUTH_SUBMIT : AUTH_READ)) return deny(req, role);
   if (!takes_query) {
     query_t q;
     if (query_parse(req, no_keys, &q) != 0) return 0;
@@ -838,8 +840,16 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
       return send_error(req, 404, "job: \"%.64s\" is not a job id", rest);
     job_t *j = job_find(d, id);
     if (!j) return send_error(req, 404, "job %llu: no such job", id);
+    if (!*end && del) {
+      if (job_delete(d, j)) { /* gone */
+        send_body(req, 204, "application/json", "", 0);
+        return 0;
+      }
+      send_json(req, 202, job_json(d, j)); /* forgotten once its end is durable */
+      return 0;
+    }
     if (!*end) {
-      if (!get) return send_error(req, 405, "method: a job takes GET");
+      if (!get) return send_error(req, 405, "method: a job takes GET or DELETE");
       send_json(req, 200, job_json(d, j));
       return 0;
     }

@@ -350,6 +350,10 @@ static void encode_after(uv_work_t *w, int status) {
           e->job, e->key.png ? "png" : "exr", (unsigned long long)e->key.spp[0], (unsigned long long)e->key.spp[1],
           e->err ? e->diag.msg : e->path[0] ? e->path : "encoded", e->loop_ms, e->loop_max_ms, e->restarts,
           e->pool_ms, e->err ? 0 : b->data.len);
+  /* Held across the answers: one may forget the job (DELETE, a job_end
+   * that frees it), which drops the cache's reference. Released after, a
+   * final image nobody asked for is written, not kept. */
+  if (b) blob_ref(s, b);
   for (waiter_t *x = e->waiters, *next; x; x = next) {
     next = x->next;
     if (b) {
@@ -359,12 +363,7 @@ static void encode_after(uv_work_t *w, int status) {
       answer(x, NULL, encode_status(e->err), e->diag.msg);
     }
   }
-  if (b && b->refs == 0) {
-    /* A final image nobody asked for: written, not kept. */
-    s->blob_bytes -= b->data.len;
-    free(b->data.base);
-    free(b);
-  }
+  image_blob_release(d, b);
   free(e);
   pump(d);
 }

@@ -197,6 +197,8 @@ struct job {
   double elapsed_before;        /* seconds rendered before a restart */
   job_state_t end_state;        /* while JOB_FINISHING: the state it ends in */
   int paused; /* queued or running, but handed no new assignments (shown as "paused") */
+  int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
+  void *scene_work;   /* while scene_preparing: the work item reading `blob` */
   job_t *next;
 };
 
@@ -272,8 +274,14 @@ int job_set_paused(daemon_t *d, job_t *j, int paused);
 /* Sets a queued or running job's priority (persisted; the scheduler picks
  * by it from its next run). Returns 0, or IBPT_EINVAL if the job has ended. */
 int job_set_priority(daemon_t *d, job_t *j, int32_t priority);
-/* Frees a finished job and takes it out of the list. */
+/* Frees a finished job and takes it out of the list; its row and folder
+ * are removed. Safe while its scene is being compressed (the work item
+ * then owns the blob). */
 void job_forget(daemon_t *d, job_t *j);
+/* DELETE: an ended job is forgotten at once (returns 1); one that has not
+ * ended is cancelled and forgotten once its end is durable (returns 0; `j`
+ * stays valid until then). */
+int job_delete(daemon_t *d, job_t *j);
 void job_fail(daemon_t *d, job_t *j, const char *why);
 /* Starts compressing the job's scene into j->scene_frame in the thread
  * pool (once; the scheduler calls it for jobs that want work, so jobs

@@ -59,6 +59,7 @@ typedef struct {
   daemon_t *d;
   uint64_t job;
   const void *blob; /* the job's: it is not freed while scene_preparing */
+  void *owned;      /* the blob, handed over by job_forget() meanwhile */
   size_t blob_len;
   char hash[65];
   ibpt_buf_t frame;
@@ -72,9 +73,13 @@ static void scene_work(uv_work_t *req) {
 
 static void scene_after(uv_work_t *req, int status) {
   scene_work_t *w = req->data;
-  job_t *j = job_find(w->d, w->job);
-  shared_frame_t *f = !w->err && status == 0 ? calloc(1, sizeof(*f)) : NULL;
-  if (j) j->scene_preparing = 0;
+  job_t *j = w->owned ? NULL : job_find(w->d, w->job); /* owned: that job is gone */
+  free(w->owned);
+  shared_frame_t *f = !w->err && status == 0 && j ? calloc(1, sizeof(*f)) : NULL;
+  if (j) {
+    j->scene_preparing = 0;
+    j->scene_work = NULL;
+  }
   if (f && j) {
     f->refs = 1;
     f->len = w->frame.len;
@@ -100,8 +105,10 @@ void job_scene_prepare(daemon_t *d, job_t *j) {
   w->blob_len = j->blob_len;
   memcpy(w->hash, j->scene_hash, sizeof(w->hash));
   j->scene_preparing = 1;
+  j->scene_work = w;
   if (uv_queue_work(d->loop, &w->req, scene_work, scene_after) != 0) {
     j->scene_preparing = 0;
+    j->scene_work = NULL;
     free(w);
   }
 }
@@ -192,7 +199,8 @@ void job_forget(daemon_t *d, job_t *j) {
     }
   images_forget_job(d, j->id);
   store_forget_job(d, j); /* its row, then its folder */
-  free(j->blob);
+  if (j->scene_preparing && j->scene_work) ((scene_work_t *)j->scene_work)->owned = j->blob;
+  else free(j->blob);
   shared_frame_unref(j->scene_frame);
   free(j->sum[0]);
   free(j->sum[1]);
@@ -246,6 +254,17 @@ int job_set_priority(daemon_t *d, job_t *j, int32_t priority) {
   store_put_job(d, j);
   d->dirty = 1;
   return 0;
+}
+
+int job_delete(daemon_t *d, job_t *j) {
+  job_cancel(d, j);
+  if (j->state == JOB_FINISHING) { /* its final files are being written: forgotten after */
+    j->delete_pending = 1;
+    return 0;
+  }
+  fprintf(stderr, "job %llu deleted\n", (unsigned long long)j->id);
+  job_forget(d, j);
+  return 1;
 }
 
 void job_cancel(daemon_t *d, job_t *j) {

@@ -295,6 +295,7 @@ static void job_end_visible(daemon_t *d, job_t *j, const char *why) {
   store_put_job(d, j);
   fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, job_state_name(j->state));
   fault_point(4);
+  if (j->delete_pending) job_delete(d, j); /* callers do not touch `j` after this */
 }
 
 typedef struct {

@@ -875,6 +875,8 @@ static void test_commands(void) {
        {"{\"id\": \"7\", \"state\": \"paused\"}"}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs/7/priority?priority=-5", 200, "application/json",
        {"{\"id\": \"7\", \"state\": \"running\", \"priority\": -5}"}, {0}, 1, 0, 0, 0},
+      {"DELETE", "/api/v1/jobs/7", 204, "application/json", {""}, {0}, 1, 0, 0, 0},
+      {"DELETE", "/api/v1/jobs/8", 202, "application/json", {"{\"id\": \"8\", \"state\": \"finishing\"}"}, {0}, 1, 0, 0, 0},
       {"GET", "/api/v1/workers", 200, "application/json", {g_workers_json}, {0}, 1, 0, 0, 0},
   };
   server_start(routes, (int)(sizeof(routes) / sizeof(routes[0])));
@@ -1055,6 +1057,15 @@ static void test_commands(void) {
   run_free(&r);
   r = run_cli("priority", "7", NULL);
   CHECK_RC(r, IBPT_EXIT_USAGE);
+  run_free(&r);
+  r = run_cli("delete", "7", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_EQ(r.out, "job 7 deleted\n");
+  ASSERT_STR_EQ(srv.method, "DELETE");
+  run_free(&r);
+  r = run_cli("delete", "8", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.out, "deleted once its end is written (state now finishing)");
   run_free(&r);
   r = run_cli("workers", NULL);
   CHECK_RC(r, 0);

@@ -3,7 +3,8 @@
  * paused job gets no new assignments while its in-flight ones finish and
  * merge; its state "paused" survives a daemon restart; resumed, it ends
  * with exactly the requested sample counts. A priority change reorders
- * waiting jobs and survives a restart. Actions offered in the job's
+ * waiting jobs and survives a restart. DELETE removes a job, whatever its
+ * state, from memory, disk and database. Actions offered in the job's
  * "actions" match what the daemon accepts.
  */
 #include "farm_util.h"
@@ -17,6 +18,7 @@
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_auth[300], g_data[300];
 static daemon_proc_t g_d;
+static char g_done[32]; /* the job test_pause_resume() finished */
 static pid_t g_w[2];
 
 /* Starts (or restarts, on the same ports) the daemon. */
@@ -170,7 +172,45 @@ static void test_pause_resume(void) {
   /* An ended job cannot be paused or resumed. */
   ASSERT_EQ_INT(job_action(id, "pause", NULL), 409);
   ASSERT_EQ_INT(job_action(id, "resume", NULL), 409);
+  snprintf(g_done, sizeof(g_done), "%s", id);
   free(id);
+}
+
+static int folder_exists(const char *id) {
+  char path[600];
+  struct stat st;
+  snprintf(path, sizeof(path), "%s/jobs/%s", g_data, id);
+  return stat(path, &st) == 0;
+}
+
+/* DELETE /api/v1/jobs/ID; then the job is gone from the API, the list and
+ * the disk (the folder is removed off the loop: waited for). */
+static void delete_and_check(const char *id) {
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_d.http, id);
+  ASSERT(folder_exists(id));
+  farm_buf_t b;
+  long st = farm_http("DELETE", url, NULL, NULL, 0, &b);
+  free(b.data);
+  ASSERT(st == 204 || st == 202);
+  double t0 = farm_now();
+  for (;;) {
+    st = farm_http("GET", url, NULL, NULL, 0, &b);
+    free(b.data);
+    if (st == 404 && !folder_exists(id)) break;
+    if (st != 200 && st != 404) printf("GET %s: %ld\n", id, st);
+    ASSERT(st == 200 || st == 404);
+    ASSERT(farm_now() - t0 < 60);
+    usleep(100000);
+  }
+  cJSON *list = farm_get_json(g_d.http, "/api/v1/jobs");
+  const cJSON *e, *jobs = cJSON_GetObjectItemCaseSensitive(list, "jobs");
+  ASSERT(cJSON_IsArray(jobs));
+  cJSON_ArrayForEach(e, jobs) ASSERT(strcmp(farm_str(e, "id"), id));
+  cJSON_Delete(list);
+  st = farm_http("DELETE", url, NULL, NULL, 0, &b);
+  free(b.data);
+  ASSERT_EQ_INT(st, 404);
 }
 
 static char *submit_scene(const char *name) {
@@ -220,8 +260,23 @@ static void test_priority(void) {
     ASSERT(farm_now() - t0 < 300);
     usleep(100000);
   }
-  ASSERT_EQ_INT(job_action(a, "cancel", NULL), 200);
-  ASSERT_EQ_INT(job_action(b, "cancel", NULL), 200);
+  /* Class: a deleted job left in memory, on disk or in the database.
+   * One running, one queued; neither is back after a restart. */
+  j = job_get(b);
+  ASSERT(has_action(j, "delete"));
+  cJSON_Delete(j);
+  delete_and_check(b);
+  delete_and_check(a);
+  stop_workers();
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  start_daemon(1);
+  start_workers();
+  j = job_get(g_done);
+  cJSON_Delete(j);
+  ASSERT(farm_job_get(g_d.http, a) == NULL && farm_job_get(g_d.http, b) == NULL);
+  ASSERT(!folder_exists(a) && !folder_exists(b));
+  /* A finished job: forgotten at once. */
+  delete_and_check(g_done);
   free(a);
   free(b);
 }

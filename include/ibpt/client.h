@@ -82,7 +82,7 @@ void ibpt_http_close(ibpt_http_t *h);
 const char *ibpt_http_base_url(const ibpt_http_t *h);
 
 /*
- * Sends `method` ("GET" or "POST") to `path` (which starts with '/' and
+ * Sends `method` ("GET", "POST" or "DELETE") to `path` (which starts with '/' and
  * carries any query string, already escaped) on the daemon. A POST sends
  * `body_len` bytes of `body` (NULL: empty) with `content_type` (NULL:
  * none). The reply may have at most `max_reply` bytes.
