@@ -240,6 +240,10 @@ struct daemon_s {
   /* Caps, from the DAEMON_* defaults or the command line. */
   uint64_t max_upload;
   uint32_t max_jobs, max_workers, max_connections;
+  /* Retention (--keep-finished, --keep-for): ended jobs kept at most, and
+   * seconds an ended job is kept; 0 = no such rule. */
+  uint32_t keep_finished;
+  double keep_for;
   const char *tls_cert, *tls_key; /* PEM files: TLS on both ports */
   void *tls_ctx;                  /* the worker port's SSL_CTX */
   uv_timer_t checkpoint_timer;
@@ -282,6 +286,11 @@ void job_forget(daemon_t *d, job_t *j);
  * ended is cancelled and forgotten once its end is durable (returns 0; `j`
  * stays valid until then). */
 int job_delete(daemon_t *d, job_t *j);
+/* Applies the retention rules (d->keep_finished, d->keep_for): ended jobs
+ * beyond the newest keep_finished, or ended more than keep_for seconds ago
+ * (since the daemon started, for jobs it loaded ended), are forgotten with
+ * their folders. Quarantined jobs are kept for a person to look at. */
+void jobs_retain(daemon_t *d);
 void job_fail(daemon_t *d, job_t *j, const char *why);
 /* Starts compressing the job's scene into j->scene_frame in the thread
  * pool (once; the scheduler calls it for jobs that want work, so jobs

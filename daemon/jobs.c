@@ -267,6 +267,29 @@ int job_delete(daemon_t *d, job_t *j) {
   return 1;
 }
 
+static int job_ended(const job_t *j) {
+  return j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED;
+}
+
+void jobs_retain(daemon_t *d) {
+  if (!d->keep_finished && d->keep_for <= 0) return;
+  uint64_t now = daemon_now_ms(d);
+  uint32_t ended = 0;
+  for (job_t *j = d->jobs; j; j = j->next) ended += job_ended(j) && strncmp(j->error, "quarantined: ", 13);
+  /* The list is in age order: the oldest ended jobs go first. */
+  for (job_t *j = d->jobs, *next; j; j = next) {
+    next = j->next;
+    if (!job_ended(j) || !strncmp(j->error, "quarantined: ", 13)) continue;
+    int over = d->keep_finished && ended > d->keep_finished;
+    int old = d->keep_for > 0 && (double)(now - j->finished_ms) / 1000.0 >= d->keep_for;
+    if (!over && !old) continue;
+    fprintf(stderr, "job %llu forgotten (%s)\n", (unsigned long long)j->id,
+            over ? "--keep-finished" : "--keep-for");
+    job_forget(d, j);
+    ended--;
+  }
+}
+
 void job_cancel(daemon_t *d, job_t *j) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING && j->state != JOB_PREPARING) return;
   job_end(d, j, JOB_CANCELLED);

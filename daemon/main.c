@@ -42,7 +42,10 @@ static uint64_t default_memory_budget(void) {
   return phys / 2;
 }
 
-static void on_tick(uv_timer_t *t) { workers_tick(t->data); }
+static void on_tick(uv_timer_t *t) {
+  workers_tick(t->data);
+  jobs_retain(t->data);
+}
 
 /* The busy time of the iteration that ends here (wall time since the last
  * one less the time spent waiting in poll), into the histogram. */
@@ -113,6 +116,10 @@ static void usage(FILE *f) {
              "  --rate-limit N  HTTP requests per second per client address (default 5000; 0: none)\n"
              "  --max-upload BYTES  largest job submission (default 512 MiB)\n"
              "  --max-jobs N  jobs held, finished ones forgotten first (default 1024)\n"
+             "  --keep-finished N  ended jobs kept at most, the oldest forgotten with their folders\n"
+             "             (default: no limit but --max-jobs)\n"
+             "  --keep-for SECONDS  an ended job is forgotten with its folder this long after it\n"
+             "             ended (counted from the daemon's start for jobs it loaded; default: never)\n"
              "  --max-workers N  worker connections (default 256)\n"
              "  --max-connections N  HTTP connections (default 512)\n"
              "  --import-memory MIB  memory cap of the child that reads one submission (default 4096)\n"
@@ -162,6 +169,8 @@ int main(int argc, char **argv) {
   uint64_t max_upload = DAEMON_MAX_UPLOAD, memory_budget = default_memory_budget();
   uint32_t max_jobs = DAEMON_MAX_JOBS, max_workers = DAEMON_MAX_WORKERS, max_connections = DAEMON_MAX_CONNECTIONS;
   int reset_db = 0;
+  uint32_t keep_finished = 0;
+  double keep_for = 0;
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   /* The import child (import.c), started by the daemon itself. */
   if (argc > 1 && !strcmp(argv[1], "import")) return import_child_main(argc, argv);
@@ -214,6 +223,24 @@ int main(int argc, char **argv) {
       else if (!strcmp(opt, "--max-jobs")) max_jobs = (uint32_t)v;
       else if (!strcmp(opt, "--max-workers")) max_workers = (uint32_t)v;
       else max_connections = (uint32_t)v;
+    } else if (!strcmp(argv[i], "--keep-finished")) {
+      char *end;
+      unsigned long long v = strtoull(argv[++i], &end, 10);
+      /* 1000000: --max-jobs' own cap; 0 would forget each job as it ends. */
+      if (*end || argv[i][0] == '-' || v < 1 || v > 1000000ull) {
+        fprintf(stderr, "ibpt-daemon: --keep-finished must be a positive integer up to 1000000\n");
+        return 2;
+      }
+      keep_finished = (uint32_t)v;
+    } else if (!strcmp(argv[i], "--keep-for")) {
+      char *end;
+      double sec = strtod(argv[++i], &end);
+      /* At least a second, so a client sees a job end; at most ten years. */
+      if (*end || !(sec >= 1 && sec <= 315360000)) {
+        fprintf(stderr, "ibpt-daemon: --keep-for must be seconds in 1..315360000\n");
+        return 2;
+      }
+      keep_for = sec;
     } else if (!strcmp(argv[i], "--import-memory") || !strcmp(argv[i], "--import-jobs")) {
       const char *opt = argv[i];
       char *end;
@@ -277,6 +304,8 @@ int main(int argc, char **argv) {
   d.max_upload = max_upload;
   d.memory_budget = memory_budget;
   d.max_jobs = max_jobs;
+  d.keep_finished = keep_finished;
+  d.keep_for = keep_for;
   d.max_workers = max_workers;
   d.max_connections = max_connections;
   d.import_limits = import_limits;

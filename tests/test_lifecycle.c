@@ -4,7 +4,8 @@
  * merge; its state "paused" survives a daemon restart; resumed, it ends
  * with exactly the requested sample counts. A priority change reorders
  * waiting jobs and survives a restart. DELETE removes a job, whatever its
- * state, from memory, disk and database. Actions offered in the job's
+ * state, from memory, disk and database; --keep-finished and --keep-for
+ * forget ended jobs. Actions offered in the job's
  * "actions" match what the daemon accepts.
  */
 #include "farm_util.h"
@@ -21,8 +22,9 @@ static daemon_proc_t g_d;
 static char g_done[32]; /* the job test_pause_resume() finished */
 static pid_t g_w[2];
 
-/* Starts (or restarts, on the same ports) the daemon. */
-static void start_daemon(int restart) {
+/* Starts (or restarts, on the same ports) the daemon; a restart may add
+ * one option with its value (`opt`, `val`; NULL: none). */
+static void start_daemon_with(int restart, const char *opt, const char *val) {
   char log[300];
   snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
   if (!restart) {
@@ -31,10 +33,12 @@ static void start_daemon(int restart) {
   }
   daemon_proc_t d;
   char *args[] = {g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data,
-                  "--checkpoint", "0.5", "--auth", g_auth, NULL};
+                  "--checkpoint", "0.5", "--auth", g_auth, (char *)opt, (char *)val, NULL};
   ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
   g_d.pid = d.pid;
 }
+
+static void start_daemon(int restart) { start_daemon_with(restart, NULL, NULL); }
 
 static void start_workers(void) {
   for (int i = 0; i < 2; i++) {
@@ -213,16 +217,60 @@ static void delete_and_check(const char *id) {
   ASSERT_EQ_INT(st, 404);
 }
 
-static char *submit_scene(const char *name) {
+static char *submit_scene_spp(const char *name, int spp, int size) {
   char path[1024], q[200];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   farm_buf_t scene;
   ASSERT(farm_read_file(path, &scene) == 0);
-  snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=%s", SPP, SIZE, SIZE, name);
+  snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=%s", spp, size, size, name);
   char *id = farm_submit(g_d.http, scene.data, scene.len, q);
   free(scene.data);
   ASSERT(id != NULL);
   return id;
+}
+
+static char *submit_scene(const char *name) { return submit_scene_spp(name, SPP, SIZE); }
+
+/* Waits up to 60 s for a job to be gone from the API and the disk. */
+static void wait_gone(const char *id) {
+  double t0 = farm_now();
+  for (;;) {
+    cJSON *j = farm_job_get(g_d.http, id);
+    int gone = j == NULL && !folder_exists(id);
+    cJSON_Delete(j);
+    if (gone) return;
+    ASSERT(farm_now() - t0 < 60);
+    usleep(100000);
+  }
+}
+
+/* Class: ended jobs (and their folders) kept forever. --keep-finished 2:
+ * of three ended jobs the oldest goes, the two newest stay; restarted with
+ * --keep-for 2, those go too. */
+static void test_retention(void) {
+  stop_workers();
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  start_daemon_with(1, "--keep-finished", "2");
+  start_workers();
+  char *ids[3];
+  for (int i = 0; i < 3; i++) {
+    ids[i] = submit_scene_spp("kept", 4, 16);
+    cJSON_Delete(job_wait(ids[i], 300, is_over));
+  }
+  wait_gone(ids[0]);
+  for (int i = 1; i < 3; i++) {
+    cJSON *j = job_get(ids[i]);
+    ASSERT_STREQ(farm_str(j, "state"), "done");
+    ASSERT(folder_exists(ids[i]));
+    cJSON_Delete(j);
+  }
+  stop_workers();
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  start_daemon_with(1, "--keep-for", "2");
+  start_workers();
+  wait_gone(ids[1]);
+  wait_gone(ids[2]);
+  for (int i = 0; i < 3; i++) free(ids[i]);
 }
 
 /* Class: a priority change not taken by the scheduler, or lost on a
@@ -299,6 +347,7 @@ int main(int argc, char **argv) {
   start_workers();
   test_pause_resume();
   test_priority();
+  test_retention();
   stop_workers();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   curl_global_cleanup();
