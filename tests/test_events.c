@@ -339,8 +339,10 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
   ASSERT(progress >= 2);
   ASSERT(last > first);
   ASSERT(final_n >= last);
-  /* A finished job offers no action; a running one offered cancel. */
-  ASSERT_EQ_INT(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(ev.e[done].data, "actions")), 0);
+  /* A finished job offers only delete; a running one offered cancel. */
+  char *done_acts = cJSON_PrintUnformatted(cJSON_GetObjectItemCaseSensitive(ev.e[done].data, "actions"));
+  ASSERT_EQ_INT(strcmp(done_acts, "[\"delete\"]"), 0);
+  free(done_acts);
   char *acts = cJSON_PrintUnformatted(cJSON_GetObjectItemCaseSensitive(ev.e[running].data, "actions"));
   ASSERT_STR_CONTAINS(acts, "\"cancel\"");
   free(acts);
