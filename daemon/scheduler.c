@@ -21,10 +21,6 @@ static int job_wants_work(daemon_t *d, job_t *j) {
   if (j->paused) return 0;
   if (j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit) return 0;
   if (!plan_available(d, j, 0) && !plan_available(d, j, 1)) return 0;
-  if (!j->scene_frame) { /* compressed in the pool first; the scheduler runs again then */
-    job_scene_prepare(d, j);
-    return 0;
-  }
   return 1;
 }
 
@@ -36,6 +32,13 @@ static job_t *pick_job(daemon_t *d, const worker_t *w) {
     if (!job_wants_work(d, j)) continue;
     if (worker_failures(w, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
     if (!best || j->priority > best->priority) best = j; /* list is in age order */
+  }
+  /* Its scene is compressed in the pool first; the scheduler runs again
+   * then. Nothing less urgent is handed out meanwhile: a job whose frame
+   * happens to be ready first must not overtake a higher priority. */
+  if (best && !best->scene_frame) {
+    job_scene_prepare(d, best);
+    return NULL;
   }
   return best;
 }
