@@ -166,7 +166,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   snprintf(id, sizeof(id), "%llu", (unsigned long long)j->id);
   json_str(o, "id", id);
   json_str(o, "name", j->name);
-  json_str(o, "state", job_state_name(j->state));
+  json_str(o, "state", job_shown_state(j));
   json_str(o, "technique", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
   cJSON *ratio = cJSON_AddArrayToObject(o, "ratio");
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[0]));
@@ -209,6 +209,10 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON *acts = cJSON_AddArrayToObject(o, "actions");
   if (j->state != JOB_DONE && j->state != JOB_CANCELLED && j->state != JOB_FAILED)
     cJSON_AddItemToArray(acts, cJSON_CreateString("cancel"));
+  if (j->state == JOB_QUEUED || j->state == JOB_RUNNING)
+    cJSON_AddItemToArray(acts, cJSON_CreateString(j->paused ? "resume" : "pause"));
+  if (j->state == JOB_QUEUED || j->state == JOB_RUNNING) cJSON_AddItemToArray(acts, cJSON_CreateString("priority"));
+  if (!j->delete_pending) cJSON_AddItemToArray(acts, cJSON_CreateString("delete"));
   cJSON *devs = cJSON_AddArrayToObject(o, "devices");
   for (worker_t *w = d->workers; w; w = w->next) {
     if (w->closing || !w->hello_done) continue;
@@ -618,6 +622,22 @@ static void image_ready(void *arg, image_blob_t *blob, int status, const char *m
 
 static const char *const png_keys[] = {"exposure", NULL};
 static const char *const no_keys[] = {NULL};
+static const char *const priority_keys[] = {"priority", NULL};
+
+/* POST .../priority?priority=N: the range of a submission's priority. */
+static int route_priority(daemon_t *d, h2o_req_t *req, job_t *j) {
+  query_t q;
+  if (query_parse(req, priority_keys, &q) != 0) return 0;
+  int64_t x;
+  int r = query_int(req, &q, "priority", -1000000, 1000000, &x);
+  if (r < 0) return 0;
+  if (r == 0) return send_error(req, 400, "priority: missing (a decimal integer in -1000000..1000000)");
+  if (job_set_priority(d, j, (int32_t)x) != 0)
+    return send_error(req, 409, "job %llu: %s, its priority no longer matters", (unsigned long long)j->id,
+                      job_shown_state(j));
+  send_json(req, 200, job_json(d, j));
+  return 0;
+}
 
 static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
   query_t q;
@@ -763,9 +783,11 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   memcpy(path, req->path_normalized.base, plen);
   path[plen] = '\0';
   int get = is_method(req, "GET") || is_method(req, "HEAD"), post = is_method(req, "POST");
+  int del = is_method(req, "DELETE");
 
   int takes_query = !strcmp(path, "/api/v1/jobs") && post;
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && strstr(path, "/image.") != NULL;
+  takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/priority");
   if (!strcmp(path, "/healthz")) {
     if (!get) return send_error(req, 405, "method: /healthz takes GET");
     query_t q;
@@ -782,7 +804,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   /* Everything but the health check needs a token: reading needs read,
    * changing needs submit. */
   auth_role_t role = request_role(d, req);
-  if (!allowed(role, post ? AUTH_SUBMIT : AUTH_READ)) return deny(req, role);
+  if (!allowed(role, post || del ? AUTH_SUBMIT : AUTH_READ)) return deny(req, role);
   if (!takes_query) {
     query_t q;
     if (query_parse(req, no_keys, &q) != 0) return 0;
@@ -818,8 +840,16 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
       return send_error(req, 404, "job: \"%.64s\" is not a job id", rest);
     job_t *j = job_find(d, id);
     if (!j) return send_error(req, 404, "job %llu: no such job", id);
+    if (!*end && del) {
+      if (job_delete(d, j)) { /* gone */
+        send_body(req, 204, "application/json", "", 0);
+        return 0;
+      }
+      send_json(req, 202, job_json(d, j)); /* forgotten once its end is durable */
+      return 0;
+    }
     if (!*end) {
-      if (!get) return send_error(req, 405, "method: a job takes GET");
+      if (!get) return send_error(req, 405, "method: a job takes GET or DELETE");
       send_json(req, 200, job_json(d, j));
       return 0;
     }
@@ -828,6 +858,18 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
       job_cancel(d, j);
       send_json(req, 200, job_json(d, j));
       return 0;
+    }
+    if (!strcmp(end, "/pause") || !strcmp(end, "/resume")) {
+      int pause = end[1] == 'p';
+      if (!post) return send_error(req, 405, "method: %s takes POST", end + 1);
+      if (job_set_paused(d, j, pause) != 0)
+        return send_error(req, 409, "job %llu: %s, it cannot %s", id, job_shown_state(j), end + 1);
+      send_json(req, 200, job_json(d, j));
+      return 0;
+    }
+    if (!strcmp(end, "/priority")) {
+      if (!post) return send_error(req, 405, "method: priority takes POST");
+      return route_priority(d, req, j);
     }
     if (!strcmp(end, "/image.exr") || !strcmp(end, "/image.png")) {
       if (!get) return send_error(req, 405, "method: images take GET");

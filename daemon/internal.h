@@ -72,6 +72,9 @@
 /* JOB_FINISHING: ended, its final state being made durable (never stored). */
 typedef enum { JOB_QUEUED, JOB_PREPARING, JOB_RUNNING, JOB_DONE, JOB_CANCELLED, JOB_FAILED, JOB_FINISHING } job_state_t;
 #define JOB_STATES 7
+/* The database's state code of a queued or running job that is paused
+ * (j->paused), distinct from every job_state_t. */
+#define JOB_STORED_PAUSED 100
 
 typedef struct range {
   uint32_t begin, count;
@@ -193,6 +196,9 @@ struct job {
   uint64_t checkpointed_merged; /* merged[0] + merged[1] at the last checkpoint */
   double elapsed_before;        /* seconds rendered before a restart */
   job_state_t end_state;        /* while JOB_FINISHING: the state it ends in */
+  int paused; /* queued or running, but handed no new assignments (shown as "paused") */
+  int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
+  void *scene_work;   /* while scene_preparing: the work item reading `blob` */
   job_t *next;
 };
 
@@ -234,6 +240,10 @@ struct daemon_s {
   /* Caps, from the DAEMON_* defaults or the command line. */
   uint64_t max_upload;
   uint32_t max_jobs, max_workers, max_connections;
+  /* Retention (--keep-finished, --keep-for): ended jobs kept at most, and
+   * seconds an ended job is kept; 0 = no such rule. */
+  uint32_t keep_finished;
+  double keep_for;
   const char *tls_cert, *tls_key; /* PEM files: TLS on both ports */
   void *tls_ctx;                  /* the worker port's SSL_CTX */
   uv_timer_t checkpoint_timer;
@@ -258,8 +268,29 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag);
 void job_cancel(daemon_t *d, job_t *j);
-/* Frees a finished job and takes it out of the list. */
+/* The state a client sees: job_state_name(), or "paused" for a paused
+ * queued or running job. */
+const char *job_shown_state(const job_t *j);
+/* Pauses (paused = 1) or resumes (0) a queued or running job; persisted.
+ * In-flight assignments of a paused job still finish and merge. Returns 0,
+ * or IBPT_EINVAL if the job has ended. */
+int job_set_paused(daemon_t *d, job_t *j, int paused);
+/* Sets a queued or running job's priority (persisted; the scheduler picks
+ * by it from its next run). Returns 0, or IBPT_EINVAL if the job has ended. */
+int job_set_priority(daemon_t *d, job_t *j, int32_t priority);
+/* Frees a finished job and takes it out of the list; its row and folder
+ * are removed. Safe while its scene is being compressed (the work item
+ * then owns the blob). */
 void job_forget(daemon_t *d, job_t *j);
+/* DELETE: an ended job is forgotten at once (returns 1); one that has not
+ * ended is cancelled and forgotten once its end is durable (returns 0; `j`
+ * stays valid until then). */
+int job_delete(daemon_t *d, job_t *j);
+/* Applies the retention rules (d->keep_finished, d->keep_for): ended jobs
+ * beyond the newest keep_finished, or ended more than keep_for seconds ago
+ * (since the daemon started, for jobs it loaded ended), are forgotten with
+ * their folders. Quarantined jobs are kept for a person to look at. */
+void jobs_retain(daemon_t *d);
 void job_fail(daemon_t *d, job_t *j, const char *why);
 /* Starts compressing the job's scene into j->scene_frame in the thread
  * pool (once; the scheduler calls it for jobs that want work, so jobs

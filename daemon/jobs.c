@@ -59,6 +59,7 @@ typedef struct {
   daemon_t *d;
   uint64_t job;
   const void *blob; /* the job's: it is not freed while scene_preparing */
+  void *owned;      /* the blob, handed over by job_forget() meanwhile */
   size_t blob_len;
   char hash[65];
   ibpt_buf_t frame;
@@ -72,9 +73,13 @@ static void scene_work(uv_work_t *req) {
 
 static void scene_after(uv_work_t *req, int status) {
   scene_work_t *w = req->data;
-  job_t *j = job_find(w->d, w->job);
-  shared_frame_t *f = !w->err && status == 0 ? calloc(1, sizeof(*f)) : NULL;
-  if (j) j->scene_preparing = 0;
+  job_t *j = w->owned ? NULL : job_find(w->d, w->job); /* owned: that job is gone */
+  free(w->owned);
+  shared_frame_t *f = !w->err && status == 0 && j ? calloc(1, sizeof(*f)) : NULL;
+  if (j) {
+    j->scene_preparing = 0;
+    j->scene_work = NULL;
+  }
   if (f && j) {
     f->refs = 1;
     f->len = w->frame.len;
@@ -100,8 +105,10 @@ void job_scene_prepare(daemon_t *d, job_t *j) {
   w->blob_len = j->blob_len;
   memcpy(w->hash, j->scene_hash, sizeof(w->hash));
   j->scene_preparing = 1;
+  j->scene_work = w;
   if (uv_queue_work(d->loop, &w->req, scene_work, scene_after) != 0) {
     j->scene_preparing = 0;
+    j->scene_work = NULL;
     free(w);
   }
 }
@@ -192,7 +199,8 @@ void job_forget(daemon_t *d, job_t *j) {
     }
   images_forget_job(d, j->id);
   store_forget_job(d, j); /* its row, then its folder */
-  free(j->blob);
+  if (j->scene_preparing && j->scene_work) ((scene_work_t *)j->scene_work)->owned = j->blob;
+  else free(j->blob);
   shared_frame_unref(j->scene_frame);
   free(j->sum[0]);
   free(j->sum[1]);
@@ -223,6 +231,63 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
   fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
           job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
   store_job_end(d, j, state);
+}
+
+const char *job_shown_state(const job_t *j) {
+  if (j->paused && (j->state == JOB_QUEUED || j->state == JOB_RUNNING)) return "paused";
+  return job_state_name(j->state);
+}
+
+int job_set_paused(daemon_t *d, job_t *j, int paused) {
+  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return IBPT_EINVAL;
+  if (j->paused == !!paused) return 0;
+  j->paused = !!paused;
+  store_put_job(d, j);
+  d->dirty = 1; /* a resumed job takes assignments again */
+  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, paused ? "paused" : "resumed");
+  return 0;
+}
+
+int job_set_priority(daemon_t *d, job_t *j, int32_t priority) {
+  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return IBPT_EINVAL;
+  j->priority = priority;
+  store_put_job(d, j);
+  d->dirty = 1;
+  return 0;
+}
+
+int job_delete(daemon_t *d, job_t *j) {
+  job_cancel(d, j);
+  if (j->state == JOB_FINISHING) { /* its final files are being written: forgotten after */
+    j->delete_pending = 1;
+    return 0;
+  }
+  fprintf(stderr, "job %llu deleted\n", (unsigned long long)j->id);
+  job_forget(d, j);
+  return 1;
+}
+
+static int job_ended(const job_t *j) {
+  return j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED;
+}
+
+void jobs_retain(daemon_t *d) {
+  if (!d->keep_finished && d->keep_for <= 0) return;
+  uint64_t now = daemon_now_ms(d);
+  uint32_t ended = 0;
+  for (job_t *j = d->jobs; j; j = j->next) ended += job_ended(j) && strncmp(j->error, "quarantined: ", 13);
+  /* The list is in age order: the oldest ended jobs go first. */
+  for (job_t *j = d->jobs, *next; j; j = next) {
+    next = j->next;
+    if (!job_ended(j) || !strncmp(j->error, "quarantined: ", 13)) continue;
+    int over = d->keep_finished && ended > d->keep_finished;
+    int old = d->keep_for > 0 && (double)(now - j->finished_ms) / 1000.0 >= d->keep_for;
+    if (!over && !old) continue;
+    fprintf(stderr, "job %llu forgotten (%s)\n", (unsigned long long)j->id,
+            over ? "--keep-finished" : "--keep-for");
+    job_forget(d, j);
+    ended--;
+  }
 }
 
 void job_cancel(daemon_t *d, job_t *j) {
@@ -296,7 +361,7 @@ void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
 }
 
 double job_eta_seconds(const job_t *j, daemon_t *d) {
-  if (j->state != JOB_RUNNING || !j->started_ms) return -1;
+  if (j->state != JOB_RUNNING || !j->started_ms || j->paused) return -1;
   double elapsed = job_elapsed(d, j);
   double frac = 0;
   for (int t = 0; t < 2; t++)
