@@ -708,6 +708,11 @@ int main(int argc, char **argv) {
       if (spp < last_spp) printf("resumed from a checkpoint at %.0f samples (had %.0f)\n", spp, last_spp);
       last_spp = spp;
       cJSON_Delete(s);
+      /* Workers are killed at random moments, and also at a sixth and at a
+       * half of the way, so that a fast machine, which finishes the job in
+       * a few seconds, sees at least two worker kills too. */
+      if (worker_kills < 2 && spp >= (worker_kills == 0 ? 1.0 : 3.0) * 2.0 * SPP / 6.0)
+        next_worker_kill = farm_now();
     }
     if (farm_now() >= next_worker_kill) {
       int w = urand() < 0.5 ? 0 : 1;
