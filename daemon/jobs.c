@@ -340,9 +340,11 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
 
 void job_check_finished(daemon_t *d, job_t *j) {
   if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) return;
+  /* Done when every pass has its target; a pass without one (spp 0: a
+   * time limit only) is never done by counts, whatever is in flight. */
   int done = 1;
   for (int t = 0; t < 2; t++)
-    if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->merged[t] < j->spp_target[t]) done = 0;
+    if (j->ratio[t] && (j->spp_target[t] == UINT32_MAX || j->merged[t] < j->spp_target[t])) done = 0;
   int timed_out = j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit;
   if (timed_out && j->inflight == 0) done = 1;
   if (done && j->inflight == 0) job_end(d, j, JOB_DONE);
