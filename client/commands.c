@@ -1,6 +1,6 @@
 /*
  * The `ibpt` commands: submit, status, watch, fetch, cancel, pause, resume,
- * priority, delete, workers and help, over the daemon's HTTP API (docs/http-api.md).
+ * priority, continue, delete, workers and help, over the daemon's HTTP API (docs/http-api.md).
  *
  * Output: results on `out` (a job id, a table, the daemon's raw JSON with
  * --json), diagnostics and progress on `err`. Exit statuses: 0 success, 1
@@ -884,6 +884,8 @@ static int cmd_fetch(cli_t *c, int argc, char **argv) {
 /* POST /api/v1/jobs/JOB/ACTION[?PARAM=VALUE] (cancel, pause, resume,
  * priority; delete is DELETE /api/v1/jobs/JOB) and a line on the state the job is in after it. With `param`,
  * the command takes JOB VALUE; the daemon checks VALUE. */
+static int job_action_send(cli_t *c, const char *job, const char *action, const char *suffix);
+
 static int job_action(cli_t *c, int argc, char **argv, const char *action, const char *param) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, NULL, 0, param ? 2 : 1, &p);
@@ -893,16 +895,23 @@ static int job_action(cli_t *c, int argc, char **argv, const char *action, const
   if (param && strlen(p.pos[1]) > 64) return usage_error(c, "%s: at most 64 characters", param);
   if (param) ibpt_url_escape(p.pos[1], esc, sizeof(esc));
   int del = !strcmp(action, "delete"); /* DELETE /api/v1/jobs/JOB: 204 when gone at once */
-  const char *method = del ? "DELETE" : "POST";
   snprintf(suffix, sizeof(suffix), "%s%s%s%s%s%s", del ? "" : "/", del ? "" : action, param ? "?" : "",
            param ? param : "", param ? "=" : "", esc);
-  char path[64 + 3 * JOB_ID_MAX + sizeof(suffix)];
-  if ((rc = job_path(c, p.npos ? p.pos[0] : NULL, suffix, path, sizeof(path)))) return rc;
+  return job_action_send(c, p.npos ? p.pos[0] : NULL, action, suffix);
+}
+
+/* Sends POST (DELETE for delete) /api/v1/jobs/JOB + `suffix` and prints a
+ * line on the state the job is in after it. */
+static int job_action_send(cli_t *c, const char *job, const char *action, const char *suffix) {
+  int rc, del = !strcmp(action, "delete");
+  const char *method = del ? "DELETE" : "POST";
+  char path[64 + 3 * JOB_ID_MAX + IBPT_QUERY_MAX];
+  if ((rc = job_path(c, job, suffix, path, sizeof(path)))) return rc;
   ibpt_http_response_t resp;
   cJSON *j = NULL;
   if ((rc = call(c, method, path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, NULL))) return rc;
   char sid[JOB_ID_MAX + 1], state[32], why[128];
-  ibpt_fmt_sanitize(p.pos[0], sid, sizeof(sid));
+  ibpt_fmt_sanitize(job, sid, sizeof(sid));
   if (del && resp.status == 204) {
     fprintf(c->out, "job %s deleted\n", sid);
   } else if (!(j = cJSON_ParseWithLength(resp.body, resp.len))) {
@@ -933,6 +942,36 @@ static int cmd_resume(cli_t *c, int argc, char **argv) { return job_action(c, ar
 static int cmd_delete(cli_t *c, int argc, char **argv) { return job_action(c, argc, argv, "delete", NULL); }
 static int cmd_priority(cli_t *c, int argc, char **argv) {
   return job_action(c, argc, argv, "priority", "priority");
+}
+
+/* ibpt continue JOB --spp N | --add N [--time S]: POST .../continue. */
+enum { C_SPP, C_ADD, C_TIME, C_COUNT };
+static const optspec_t continue_opts[C_COUNT] = {{"--spp", NULL, 1}, {"--add", NULL, 1}, {"--time", NULL, 1}};
+
+static int cmd_continue(cli_t *c, int argc, char **argv) {
+  parsed_t p;
+  int rc = parse_args(c, argc, argv, continue_opts, C_COUNT, 1, &p);
+  if (rc >= 0) return rc;
+  const char *const *v = p.val;
+  if (!v[C_SPP] && !v[C_ADD] && !v[C_TIME]) return usage_error(c, "give --spp N, --add N or --time S");
+  if (v[C_SPP] && v[C_ADD]) return usage_error(c, "--spp and --add: give one of them");
+  ibpt_query_t q;
+  ibpt_query_init(&q);
+  uint32_t u;
+  double t;
+  for (int k = C_SPP; k <= C_ADD; k++) {
+    if (!v[k]) continue;
+    if (ibpt_args_u32(v[k], 1, 1u << 30, &u)) return bad_value(c, continue_opts[k].name, v[k], "an integer from 1 to 2^30");
+    ibpt_query_add_u32(&q, k == C_SPP ? "spp" : "add", u);
+  }
+  if (v[C_TIME]) {
+    if (ibpt_args_double(v[C_TIME], 0, 1e7, &t) || t <= 0)
+      return bad_value(c, "--time", v[C_TIME], "a number of seconds above 0, at most 1e7");
+    ibpt_query_add_double(&q, "time", t);
+  }
+  char suffix[16 + IBPT_QUERY_MAX];
+  snprintf(suffix, sizeof(suffix), "/continue%s", q.s);
+  return job_action_send(c, p.npos ? p.pos[0] : NULL, "continue", suffix);
 }
 
 static int cmd_workers(cli_t *c, int argc, char **argv) {
@@ -1000,6 +1039,12 @@ static const command_t commands[] = {
     {"priority", cmd_priority, "priority JOB P",
      "Sets a queued or running job's priority: an integer in -1000000..1000000, higher runs\n"
      "first.\n"},
+    {"continue", cmd_continue, "continue JOB --spp N|--add N [--time S]",
+     "Continues a done or cancelled job to more samples: its image keeps growing with new\n"
+     "sample indices and stays unbiased.\n"
+     "  --spp N    the new sample target (as submit's --spp)\n"
+     "  --add N    N samples per pixel more than the current target\n"
+     "  --time S   the new time limit: S seconds of rendering in all\n"},
     {"workers", cmd_workers, "workers", "Lists the workers and their devices.\n"},
     {"help", cmd_help, "help [COMMAND]", "Shows help for ibpt or one of its commands.\n"},
 };

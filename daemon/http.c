@@ -212,6 +212,8 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   if (j->state == JOB_QUEUED || j->state == JOB_RUNNING)
     cJSON_AddItemToArray(acts, cJSON_CreateString(j->paused ? "resume" : "pause"));
   if (j->state == JOB_QUEUED || j->state == JOB_RUNNING) cJSON_AddItemToArray(acts, cJSON_CreateString("priority"));
+  if ((j->state == JOB_DONE || j->state == JOB_CANCELLED) && !j->continuing && !j->delete_pending)
+    cJSON_AddItemToArray(acts, cJSON_CreateString("continue"));
   if (!j->delete_pending) cJSON_AddItemToArray(acts, cJSON_CreateString("delete"));
   cJSON *devs = cJSON_AddArrayToObject(o, "devices");
   for (worker_t *w = d->workers; w; w = w->next) {
@@ -441,7 +443,7 @@ static void submit_after(uv_work_t *w, int status) {
     } else {
       fprintf(stderr, "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
               j->width, j->height, j->scene_hash);
-      store_put_job(d, j);
+      store_put_job_sync(d, j); /* durable before its 201 */
       if (req) send_json(req, 201, job_json(d, j));
       d->dirty = 1; /* the scheduler runs after this loop iteration */
     }
@@ -639,6 +641,36 @@ static int route_priority(daemon_t *d, h2o_req_t *req, job_t *j) {
   return 0;
 }
 
+static const char *const continue_keys[] = {"spp", "add", "time", NULL};
+
+static void continued(void *arg, job_t *j, int status, const char *msg) {
+  pending_t *p = arg;
+  h2o_req_t *req = pending_take_req(p);
+  if (req && status == 200 && j) send_json(req, 200, job_json(p->d, j));
+  else if (req) send_error(req, status, "%s", msg);
+  free(p);
+}
+
+/* POST .../continue?spp=N|add=N[&time=S] (continue.c). */
+static int route_continue(daemon_t *d, h2o_req_t *req, job_t *j) {
+  query_t q;
+  if (query_parse(req, continue_keys, &q) != 0) return 0;
+  job_more_t m = {-1, -1, -1};
+  int64_t x;
+  int r;
+  if ((r = query_int(req, &q, "spp", 1, 1 << 30, &x)) < 0) return 0;
+  if (r) m.spp = x;
+  if ((r = query_int(req, &q, "add", 1, 1 << 30, &x)) < 0) return 0;
+  if (r) m.add = x;
+  const char *v = query_find(&q, "time");
+  if (v && (*v == '-' || parse_decimal(v, 0, 1e7, &m.time) != 0 || m.time <= 0))
+    return send_error(req, 400, "time: must be decimal seconds in (0, 10000000]");
+  pending_t *p = pending_new(d, req);
+  if (!p) return send_error(req, 503, "out of memory");
+  job_continue(d, j, &m, continued, p);
+  return 0;
+}
+
 static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
   query_t q;
   if (query_parse(req, png ? png_keys : no_keys, &q) != 0) return 0;
@@ -788,6 +820,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   int takes_query = !strcmp(path, "/api/v1/jobs") && post;
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && strstr(path, "/image.") != NULL;
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/priority");
+  takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/continue");
   if (!strcmp(path, "/healthz")) {
     if (!get) return send_error(req, 405, "method: /healthz takes GET");
     query_t q;
@@ -870,6 +903,10 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (!strcmp(end, "/priority")) {
       if (!post) return send_error(req, 405, "method: priority takes POST");
       return route_priority(d, req, j);
+    }
+    if (!strcmp(end, "/continue")) {
+      if (!post) return send_error(req, 405, "method: continue takes POST");
+      return route_continue(d, req, j);
     }
     if (!strcmp(end, "/image.exr") || !strcmp(end, "/image.png")) {
       if (!get) return send_error(req, 405, "method: images take GET");

@@ -71,6 +71,12 @@ typedef struct encode {
   /* The snapshot: copies of the sums of the passes the job runs. */
   int width, height;
   double *sum[2];
+  /* The job's sums are on disk (sums_on_disk): read from its checkpoint
+   * in the pool, the key's counts from the file; `expect`, `dir` for it. */
+  int from_disk;
+  state_job_t expect;
+  char dir[512];
+  uint64_t disk_merged[2];
   uint32_t seed;
   char technique[8], name[128], seconds[32], job[32];
   char path[600];
@@ -141,7 +147,9 @@ static int job_finished(const job_t *j) {
 
 uint64_t jobs_memory(daemon_t *d) {
   uint64_t n = 0;
-  for (job_t *j = d->jobs; j; j = j->next) n += job_memory_cost(j->width, j->height, j->blob_len, job_finished(j));
+  for (job_t *j = d->jobs; j; j = j->next)
+    n += !j->sum[0] && !j->sum[1] ? j->blob_len /* ended, its sums on disk or a zero film */
+                                  : job_memory_cost(j->width, j->height, j->blob_len, job_finished(j));
   return n;
 }
 
@@ -389,6 +397,19 @@ static void fail_waiters(encode_t *e, int status, const char *msg) {
  * loop's copy into them takes no page faults. */
 static void alloc_work(uv_work_t *w) {
   encode_t *e = w->data;
+  if (e->from_disk) {
+    job_sums_t s;
+    memset(&s, 0, sizeof(s));
+    for (int t = 0; t < 2; t++) s.sum[t] = e->sum[t];
+    e->err = store_read_sums(e->dir, &e->expect, 0, e->has[0] | e->has[1] << 1, &s, &e->diag);
+    for (int t = 0; t < 2; t++) {
+      e->sum[t] = s.sum[t];
+      s.sum[t] = NULL;
+      e->disk_merged[t] = s.merged[t];
+    }
+    job_sums_free(&s);
+    return;
+  }
   for (int t = 0; t < 2; t++) {
     if (!e->has[t]) continue;
     e->sum[t] = malloc(e->len * sizeof(double));
@@ -417,6 +438,7 @@ static void drop(encode_t *e, int status, const char *msg) {
 
 static void copy_turn(uv_work_t *w, int status);
 static void copy_nothing(uv_work_t *w) { (void)w; }
+static void alloc_after(uv_work_t *w, int status);
 
 /*
  * On the loop: one turn of the copy of the sums (the loop's only
@@ -431,6 +453,16 @@ static void copy_step(encode_t *e) {
   if (!j) {
     drop(e, 404, "the job was forgotten before its image was made");
     return;
+  }
+  if ((e->has[0] && !j->sum[0]) || (e->has[1] && !j->sum[1])) {
+    if (j->sums_on_disk) { /* freed to disk since the encode began: read from there */
+      e->from_disk = 1;
+      e->alloc_work.data = e;
+      if (uv_queue_work(d->loop, &e->alloc_work, alloc_work, alloc_after) != 0)
+        drop(e, 503, "cannot queue the image");
+      return;
+    }
+    e->copied = e->len * (size_t)(e->has[0] + e->has[1]); /* a zero film: the zeroed buffers */
   }
   if (j->merged[0] != e->key.spp[0] || j->merged[1] != e->key.spp[1]) {
     /* A result came in since the copy began. */
@@ -476,6 +508,15 @@ static void alloc_after(uv_work_t *w, int status) {
     return;
   }
   job_t *j = job_find(e->d, e->key.job);
+  if (e->from_disk) {
+    /* The image of what the checkpoint holds, with its counts. */
+    e->key.spp[0] = e->disk_merged[0];
+    e->key.spp[1] = e->disk_merged[1];
+    if (j) snprintf(e->seconds, sizeof(e->seconds), "%.3f", job_elapsed(e->d, j));
+    e->work.data = e;
+    if (uv_queue_work(e->d->loop, &e->work, encode_work, encode_after) != 0) drop(e, 503, "cannot queue the image");
+    return;
+  }
   if (j) {
     e->key.spp[0] = j->merged[0];
     e->key.spp[1] = j->merged[1];
@@ -499,6 +540,9 @@ static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
   snprintf(e->name, sizeof(e->name), "%s", j->name);
   snprintf(e->job, sizeof(e->job), "%llu", (unsigned long long)j->id);
   snprintf(e->path, sizeof(e->path), "%s", q->path);
+  e->from_disk = j->sums_on_disk;
+  e->expect = (state_job_t){j->width, j->height, {j->ratio[0], j->ratio[1]}, {j->spp_target[0], j->spp_target[1]}};
+  snprintf(e->dir, sizeof(e->dir), "%s", j->dir);
   e->waiters = q->waiter;
   e->reserved = cost;
   e->alloc_work.data = e;
@@ -549,6 +593,8 @@ static void pump(daemon_t *d) {
     }
     if (!done) {
       uint64_t cost = image_cost(j->width, j->height, passes(j), q->png);
+      /* Sums on disk: the checkpoint file is read whole beside the copies. */
+      if (j->sums_on_disk) cost += state_ckpt_max_bytes(j->width, j->height);
       while (jobs_memory(d) + s->reserved + s->blob_bytes + cost > d->memory_budget && cache_evict_one(s)) {
       }
       if (jobs_memory(d) + s->reserved + s->blob_bytes + cost > d->memory_budget) {

@@ -14,6 +14,7 @@
 #include "ibpt/protocol.h"
 #include "auth.h"
 #include "import.h"
+#include "state_file.h"
 
 /* Limits, documented in the README. */
 #define DAEMON_MAX_JOBS 1024           /* jobs kept (queued, running or finished) */
@@ -197,6 +198,13 @@ struct job {
   double elapsed_before;        /* seconds rendered before a restart */
   job_state_t end_state;        /* while JOB_FINISHING: the state it ends in */
   int paused; /* queued or running, but handed no new assignments (shown as "paused") */
+  /* Paused time since started_ms, which is not rendering time (job_elapsed). */
+  uint64_t paused_since_ms, paused_total_ms;
+  /* Ended and durable: sum[] freed, the final checkpoint holds the sums
+   * (images and a continue read them back off the loop). */
+  int sums_on_disk;
+  int continuing; /* a continue is reading its sums back */
+  void *ckpt_copy; /* store.c's checkpoint whose copy of the sums is being taken */
   int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
   void *scene_work;   /* while scene_preparing: the work item reading `blob` */
   job_t *next;
@@ -255,6 +263,7 @@ struct daemon_s {
   struct pending *import_queue;
   void *images; /* images.c's state */
   uint64_t memory_budget; /* --memory-budget: bytes for films, blobs and images */
+  void *store_rows;       /* store.c's queue of job-table writes */
 };
 
 uint64_t daemon_now_ms(daemon_t *d);
@@ -299,9 +308,25 @@ void job_scene_prepare(daemon_t *d, job_t *j);
 /* Merges one result; returns 0, or IBPT_EINVAL for a stale or duplicate one. */
 int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb);
 void job_check_finished(daemon_t *d, job_t *j);
-/* Normalised image (and each pass's part), width*height*3 floats. */
-void job_image(const job_t *j, float *rgb, float *pt, float *lt);
 double job_eta_seconds(const job_t *j, daemon_t *d);
+
+/* continue.c: POST /api/v1/jobs/ID/continue. -1: not given. spp: the new
+ * sample target (as a submission's: per pass by the ratio); add: that many
+ * more than the current target; time: the new time limit in seconds of
+ * rendering in all (paused time not counted). */
+typedef struct {
+  int64_t spp, add;
+  double time;
+} job_more_t;
+/* On the loop: status 200 (j is the continued job) or an HTTP status with
+ * the reason (j NULL when it was forgotten meanwhile). */
+typedef void (*job_continue_cb)(void *arg, job_t *j, int status, const char *msg);
+/* Continues a done or cancelled job to the targets of `m`: its sums keep
+ * growing from next_sample on (the ranges it ended without first), it is
+ * queued again; ordered against crashes (store_job_continue). A job whose
+ * sums are on disk has them read back off the loop first. `cb` is called
+ * once, maybe before this returns. */
+void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb, void *arg);
 
 /* images.c: job images encoded in the thread pool, at most
  * DAEMON_MAX_ENCODES at once (the pool's other threads stay free for
@@ -332,7 +357,8 @@ void job_write_final(daemon_t *d, job_t *j, image_cb cb, void *arg);
 uint64_t image_cost(uint32_t width, uint32_t height, int num_passes, int png);
 uint64_t image_out_max(uint32_t width, uint32_t height, int num_passes, int png);
 /* Bytes the daemon holds for a job (sums, checkpoint buffer, a result
- * being merged, the blob and its frame), fewer once it is finished. */
+ * being merged, the blob and its frame), fewer once it is finished; an
+ * ended job whose sums are on disk holds its blob only (jobs_memory). */
 uint64_t job_memory_cost(uint32_t width, uint32_t height, uint64_t blob_len, int finished);
 uint64_t jobs_memory(daemon_t *d);
 /* Bytes of the image encodes and blobs; those not evictable from the cache. */
@@ -427,7 +453,19 @@ size_t workers_metrics(daemon_t *d, char *b, size_t cap);
  * started, the old job folders kept and their ids never reused. */
 int store_open(daemon_t *d, int reset, ibpt_diag_t *diag);
 void store_close(daemon_t *d);
+/* Writes the job's row: a snapshot of it now, committed in order with
+ * the other row writes in the thread pool (a batch per transaction);
+ * `cb` (may be NULL) is called on the loop once it is committed (err 0)
+ * or failed. */
+typedef void (*store_row_cb)(daemon_t *d, void *arg, int err);
+void store_put_job_then(daemon_t *d, const job_t *j, store_row_cb cb, void *arg);
 void store_put_job(daemon_t *d, const job_t *j);
+/* The same, committed before it returns (a submission's 201 promises its
+ * job survives a crash). 0 or IBPT_EIO. Not for a job with queued writes. */
+int store_put_job_sync(daemon_t *d, const job_t *j);
+/* Row-write batches and writes so far (/metrics); the queue's state, freed at exit. */
+void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops);
+void store_rows_free(daemon_t *d);
 /* 0 once the value is committed, or IBPT_EIO. */
 int store_put_meta(daemon_t *d, const char *key, uint64_t value);
 /* A new job id, committed to the database before it is returned (ids are
@@ -439,15 +477,55 @@ void store_job_end(daemon_t *d, job_t *j, job_state_t state);
 /* Checkpoints every unfinished job that changed (sync: every one, written
  * before returning, for shutdown). */
 void store_checkpoint_all(daemon_t *d, int sync);
-/* Deletes a forgotten job's row, then its folder (in the thread pool). */
+/* Deletes a forgotten job's row (after its queued writes), then its
+ * folder (in the thread pool). */
 void store_forget_job(daemon_t *d, const job_t *j);
 /* Removes a folder tree in the thread pool (a rejected upload's). */
 void store_remove_folder(daemon_t *d, const char *path);
 /* Loads the jobs of the database, quarantining (failed, with the reason)
  * those whose state files are not trusted; returns how many. */
 int store_load(daemon_t *d);
-/* Seconds a job has been rendering, across restarts. */
+/* Seconds a job has been rendering, across restarts, paused time not counted. */
 double job_elapsed(daemon_t *d, const job_t *j);
+/* Test hook: kills the daemon (SIGKILL, as kill -9 would) when the
+ * environment variable `var` is `step` (IBPT_FAULT_FINISH: a job's end,
+ * IBPT_FAULT_CONTINUE: a continue, see store_job_continue). */
+void store_fault_point(const char *var, int step);
+/* A job's checkpoint read back: counts, its own targets, unmerged ranges
+ * (malloc'ed begin, count pairs) and, when asked for, the sums. */
+typedef struct {
+  double *sum[2]; /* width*height*3 doubles each (malloc'ed unless given) */
+  uint64_t merged[2];
+  uint32_t next_sample[2], spp_target[2];
+  uint32_t num_ranges[2];
+  uint32_t *ranges[2];
+  int ended;
+  uint64_t rays;
+  double device_seconds, elapsed;
+} job_sums_t;
+/* In any thread: reads DATA/jobs/ID/state/checkpoint.bin of the job in
+ * `job_dir` as outside bytes against `e` (state_ckpt_parse_ex, with
+ * `continued_ok`) into *out,
+ * technique t's sums too when bit t of `want` is set (into out->sum[t]
+ * when set, else malloc'ed).
+ * Returns 0, IBPT_EIO (no file), IBPT_EFORMAT or IBPT_ENOMEM with
+ * the reason. The caller frees with job_sums_free(). */
+int store_read_sums(const char *job_dir, const state_job_t *e, int continued_ok, int want, job_sums_t *out,
+                    ibpt_diag_t *diag);
+void job_sums_free(job_sums_t *s);
+/* On the loop: `sums` (owned by the caller, freed after the call; steal
+ * what you keep) or NULL with `err` and a reason. */
+typedef void (*store_sums_cb)(daemon_t *d, void *arg, uint64_t job, job_sums_t *sums, int err, const char *msg);
+/* Reads an ended job's sums back from its final checkpoint in the thread
+ * pool; `cb` is called once on the loop (maybe before this returns). */
+void store_sums_load(daemon_t *d, const job_t *j, store_sums_cb cb, void *arg);
+/* A result was merged into j's technique t: a checkpoint copying the sums
+ * meanwhile adds it to what it has copied (see store.c). */
+void store_ckpt_merged(job_t *j, int t, const float *rgb);
+/* Makes a continued job durable (the caller has set its new targets and
+ * state, its sums in memory): the row, then a checkpoint with the new
+ * targets. 0 or a code (the row is written either way). */
+int store_job_continue(daemon_t *d, job_t *j);
 
 /* http.c */
 int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);

@@ -18,8 +18,13 @@
 uint64_t daemon_now_ms(daemon_t *d) { return uv_now(d->loop); }
 
 double job_elapsed(daemon_t *d, const job_t *j) {
+  if (!j->started_ms) return j->elapsed_before;
   uint64_t end = j->finished_ms ? j->finished_ms : daemon_now_ms(d);
-  return j->elapsed_before + (j->started_ms ? (double)(end - j->started_ms) / 1000.0 : 0.0);
+  /* Paused time is not rendering time (nor counted toward a time limit). */
+  uint64_t paused = j->paused_total_ms;
+  if (j->paused_since_ms && end > j->paused_since_ms) paused += end - j->paused_since_ms;
+  uint64_t ran = end > j->started_ms ? end - j->started_ms : 0;
+  return j->elapsed_before + (double)(ran > paused ? ran - paused : 0) / 1000.0;
 }
 
 job_t *job_find(daemon_t *d, uint64_t id) {
@@ -190,23 +195,6 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   return j;
 }
 
-void job_forget(daemon_t *d, job_t *j) {
-  for (job_t **pp = &d->jobs; *pp; pp = &(*pp)->next)
-    if (*pp == j) {
-      *pp = j->next;
-      d->num_jobs--;
-      break;
-    }
-  images_forget_job(d, j->id);
-  store_forget_job(d, j); /* its row, then its folder */
-  if (j->scene_preparing && j->scene_work) ((scene_work_t *)j->scene_work)->owned = j->blob;
-  else free(j->blob);
-  shared_frame_unref(j->scene_frame);
-  free(j->sum[0]);
-  free(j->sum[1]);
-  free(j);
-}
-
 static void free_holes(job_t *j) {
   for (int t = 0; t < 2; t++)
     while (j->holes[t]) {
@@ -216,17 +204,36 @@ static void free_holes(job_t *j) {
     }
 }
 
-/* Ends a job: drops its assignments (workers are told to cancel); the
- * state shows once the final sums and image are durable. */
+void job_forget(daemon_t *d, job_t *j) {
+  for (job_t **pp = &d->jobs; *pp; pp = &(*pp)->next)
+    if (*pp == j) {
+      *pp = j->next;
+      d->num_jobs--;
+      break;
+    }
+  images_forget_job(d, j->id);
+  store_forget_job(d, j); /* its row, then its folder */
+  free_holes(j);
+  if (j->scene_preparing && j->scene_work) ((scene_work_t *)j->scene_work)->owned = j->blob;
+  else free(j->blob);
+  shared_frame_unref(j->scene_frame);
+  free(j->sum[0]);
+  free(j->sum[1]);
+  free(j);
+}
+
+/* Ends a job: drops its assignments (workers are told to cancel); their
+ * ranges join the holes, which the final checkpoint keeps, so that a
+ * continue renders exactly the indices never merged. The state shows once
+ * the final sums and image are durable. */
 static void job_end(daemon_t *d, job_t *j, job_state_t state) {
   j->finished_ms = daemon_now_ms(d);
-  free_holes(j);
   for (assignment_t *a = d->assignments, *next; a; a = next) {
     next = a->next;
     if (a->job != j) continue;
     ibpt_buf_t frame;
     if (a->worker && ibpt_msg_cancel_encode(j->id, a->id, &frame) == 0) worker_send(a->worker, frame);
-    assignment_remove(d, a);
+    assignment_lose(d, a); /* the range once per group of twins; removes `a` only */
   }
   fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
           job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
@@ -242,6 +249,14 @@ int job_set_paused(daemon_t *d, job_t *j, int paused) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return IBPT_EINVAL;
   if (j->paused == !!paused) return 0;
   j->paused = !!paused;
+  uint64_t now = daemon_now_ms(d);
+  if (paused && j->started_ms) {
+    j->paused_since_ms = now;
+    j->checkpointed_merged = UINT64_MAX; /* the next checkpoint keeps the elapsed time at the pause */
+  } else if (!paused && j->paused_since_ms) {
+    j->paused_total_ms += now - j->paused_since_ms;
+    j->paused_since_ms = 0;
+  }
   store_put_job(d, j);
   d->dirty = 1; /* a resumed job takes assignments again */
   fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, paused ? "paused" : "resumed");
@@ -313,6 +328,7 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
   size_t n = (size_t)j->width * j->height * 3;
   double *sum = j->sum[m->technique];
   for (size_t i = 0; i < n; i++) sum[i] += rgb[i];
+  store_ckpt_merged(j, (int)m->technique, rgb);
   j->rays += m->rays;
   j->device_seconds += m->seconds;
   j->results++;
@@ -348,18 +364,6 @@ void job_check_finished(daemon_t *d, job_t *j) {
   int timed_out = j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit;
   if (timed_out && j->inflight == 0) done = 1;
   if (done && j->inflight == 0) job_end(d, j, JOB_DONE);
-}
-
-void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
-  size_t n = (size_t)j->width * j->height * 3;
-  double s0 = j->merged[0] ? 1.0 / (double)j->merged[0] : 0;
-  double s1 = j->merged[1] ? 1.0 / (double)j->merged[1] : 0;
-  for (size_t i = 0; i < n; i++) {
-    double a = j->sum[0][i] * s0, b = j->sum[1][i] * s1;
-    if (rgb) rgb[i] = (float)(a + b);
-    if (pt) pt[i] = (float)a;
-    if (lt) lt[i] = (float)b;
-  }
 }
 
 double job_eta_seconds(const job_t *j, daemon_t *d) {

@@ -415,6 +415,7 @@ int main(int argc, char **argv) {
   remove(addr_path);
   auth_free(&d.auth);
   store_close(&d);
+  store_rows_free(&d);
   if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);
   fprintf(stderr, "ibpt-daemon: stopped\n");
   return 0;

@@ -13,6 +13,7 @@
 #include <ftw.h>
 #include <math.h>
 #include <stdarg.h>
+#include <openssl/evp.h>
 #include <openssl/sha.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -86,14 +87,8 @@ size_t state_ckpt_max_bytes(uint32_t width, uint32_t height) {
          2 * (size_t)width * height * 3 * sizeof(double);
 }
 
-int state_ckpt_encode(const state_ckpt_t *c, ibpt_buf_t *out) {
-  out->base = NULL;
-  out->len = 0;
-  if (c->num_ranges[0] > STATE_MAX_RANGES || c->num_ranges[1] > STATE_MAX_RANGES) return IBPT_EINVAL;
-  size_t sums = (size_t)c->job.width * c->job.height * 3 * sizeof(double);
-  size_t payload = sizeof(ckpt_fixed_t) + (size_t)(c->num_ranges[0] + c->num_ranges[1]) * 8 + 2 * sums;
-  unsigned char *b = malloc(STATE_HEADER_BYTES + payload);
-  if (!b) return IBPT_ENOMEM;
+/* The fixed part of `c`'s payload. */
+static void ckpt_fixed(const state_ckpt_t *c, ckpt_fixed_t *out) {
   ckpt_fixed_t h;
   memset(&h, 0, sizeof(h));
   h.width = c->job.width;
@@ -109,6 +104,19 @@ int state_ckpt_encode(const state_ckpt_t *c, ibpt_buf_t *out) {
   h.rays = c->rays;
   h.device_seconds = c->device_seconds;
   h.elapsed = c->elapsed;
+  *out = h;
+}
+
+int state_ckpt_encode(const state_ckpt_t *c, ibpt_buf_t *out) {
+  out->base = NULL;
+  out->len = 0;
+  if (c->num_ranges[0] > STATE_MAX_RANGES || c->num_ranges[1] > STATE_MAX_RANGES) return IBPT_EINVAL;
+  size_t sums = (size_t)c->job.width * c->job.height * 3 * sizeof(double);
+  size_t payload = sizeof(ckpt_fixed_t) + (size_t)(c->num_ranges[0] + c->num_ranges[1]) * 8 + 2 * sums;
+  unsigned char *b = malloc(STATE_HEADER_BYTES + payload);
+  if (!b) return IBPT_ENOMEM;
+  ckpt_fixed_t h;
+  ckpt_fixed(c, &h);
   unsigned char *p = b + STATE_HEADER_BYTES;
   memcpy(p, &h, sizeof(h));
   p += sizeof(h);
@@ -125,6 +133,77 @@ int state_ckpt_encode(const state_ckpt_t *c, ibpt_buf_t *out) {
   out->base = (char *)b;
   out->len = STATE_HEADER_BYTES + payload;
   return 0;
+}
+
+/* The pieces of a checkpoint's payload in file order (a NULL base: that
+ * many zero bytes); returns how many. */
+static int ckpt_pieces(const state_ckpt_t *c, const ckpt_fixed_t *h, ibpt_buf_t piece[5]) {
+  size_t sums = (size_t)c->job.width * c->job.height * 3 * sizeof(double);
+  piece[0] = (ibpt_buf_t){(char *)h, sizeof(*h)};
+  for (int t = 0; t < 2; t++) {
+    piece[1 + t] = (ibpt_buf_t){(char *)c->ranges[t], (size_t)c->num_ranges[t] * 8};
+    piece[3 + t] = (ibpt_buf_t){(char *)c->sum[t], sums};
+  }
+  return 5;
+}
+
+/* Writes `len` bytes of `data` (zeros when NULL) to fd; 0 or -1 (errno). */
+static int write_all(int fd, const char *data, size_t len) {
+  static const char zeros[1 << 16];
+  while (len > 0) {
+    size_t n = data ? len : (len < sizeof(zeros) ? len : sizeof(zeros));
+    ssize_t w = write(fd, data ? data : zeros, n);
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) return -1;
+    len -= (size_t)w;
+    if (data) data += w;
+  }
+  return 0;
+}
+
+int state_ckpt_write(const state_ckpt_t *c, const char *path) {
+  if (c->num_ranges[0] > STATE_MAX_RANGES || c->num_ranges[1] > STATE_MAX_RANGES) return IBPT_EINVAL;
+  ckpt_fixed_t h;
+  ckpt_fixed(c, &h);
+  ibpt_buf_t piece[5];
+  int np = ckpt_pieces(c, &h, piece);
+  /* The checksum first (a pass over the sums), then the file. */
+  unsigned char head[STATE_HEADER_BYTES];
+  uint64_t payload = 0;
+  EVP_MD_CTX *md = EVP_MD_CTX_new();
+  int ok = md && EVP_DigestInit_ex(md, EVP_sha256(), NULL) == 1;
+  static const unsigned char zeros[1 << 16];
+  for (int i = 0; i < np && ok; i++) {
+    payload += piece[i].len;
+    for (size_t off = 0; off < piece[i].len && ok;) {
+      size_t n = piece[i].base ? piece[i].len : (piece[i].len - off < sizeof(zeros) ? piece[i].len - off : sizeof(zeros));
+      ok = EVP_DigestUpdate(md, piece[i].base ? (const void *)piece[i].base : zeros, n) == 1;
+      off += n;
+    }
+  }
+  unsigned int dlen = 0;
+  ok = ok && EVP_DigestFinal_ex(md, head + 24, &dlen) == 1 && dlen == 32;
+  EVP_MD_CTX_free(md);
+  if (!ok) return IBPT_ENOMEM;
+  memcpy(head, STATE_MAGIC, 8);
+  uint32_t v[2] = {STATE_KIND_CHECKPOINT, STATE_VERSION};
+  memcpy(head + 8, v, 8);
+  memcpy(head + 16, &payload, 8);
+  char tmp[1100];
+  snprintf(tmp, sizeof(tmp), "%s.tmp", path);
+  int fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (fd < 0) return ibpt_err_from_errno(errno);
+  int err = write_all(fd, (const char *)head, sizeof(head)) != 0 ? ibpt_err_from_errno(errno) : 0;
+  for (int i = 0; i < np && !err; i++)
+    if (write_all(fd, piece[i].base, piece[i].len) != 0) err = ibpt_err_from_errno(errno);
+  int saved = errno;
+  if (close(fd) != 0 && !err) err = ibpt_err_from_errno(errno);
+  if (err) {
+    unlink(tmp);
+    errno = saved;
+    return err;
+  }
+  return state_file_commit(tmp, path);
 }
 
 static int cmp_range(const void *a, const void *b) {
@@ -147,6 +226,11 @@ static int bad(state_ckpt_t *out, ibpt_diag_t *diag, const char *fmt, ...) {
 }
 
 int state_ckpt_parse(const void *buf, size_t len, const state_job_t *e, state_ckpt_t *out, ibpt_diag_t *diag) {
+  return state_ckpt_parse_ex(buf, len, e, 0, out, diag);
+}
+
+int state_ckpt_parse_ex(const void *buf, size_t len, const state_job_t *e, int continued_ok, state_ckpt_t *out,
+                        ibpt_diag_t *diag) {
   memset(out, 0, sizeof(*out));
   const unsigned char *p;
   size_t plen;
@@ -161,8 +245,11 @@ int state_ckpt_parse(const void *buf, size_t len, const state_job_t *e, state_ck
   if (h.width == 0 || h.height == 0 || h.width > STATE_MAX_FILM || h.height > STATE_MAX_FILM)
     return ibpt_diag_set(diag, IBPT_EFORMAT, "film %ux%u outside 1..%u", h.width, h.height, STATE_MAX_FILM);
   const char *tn[2] = {"PT", "LT"};
+  if (h.ended > 1) return bad(out, diag, "ended flag %u, not 0 or 1", h.ended);
   for (int t = 0; t < 2; t++) {
-    if (h.ratio[t] != e->ratio[t] || h.spp_target[t] != e->spp_target[t])
+    /* A continued job's row has its new targets before its checkpoint. */
+    int continued = continued_ok && h.ended && h.spp_target[t] <= e->spp_target[t];
+    if (h.ratio[t] != e->ratio[t] || (h.spp_target[t] != e->spp_target[t] && !continued))
       return bad(out, diag, "%s: ratio %u, target %u differ from the job's %u, %u", tn[t], h.ratio[t],
                  h.spp_target[t], e->ratio[t], e->spp_target[t]);
     if (h.num_ranges[t] > STATE_MAX_RANGES)
@@ -177,7 +264,6 @@ int state_ckpt_parse(const void *buf, size_t len, const state_job_t *e, state_ck
     if (!h.ratio[t] && h.next_sample[t])
       return bad(out, diag, "%s: %u samples of a technique the job does not use", tn[t], h.next_sample[t]);
   }
-  if (h.ended > 1) return bad(out, diag, "ended flag %u, not 0 or 1", h.ended);
   if (!isfinite(h.device_seconds) || h.device_seconds < 0 || !isfinite(h.elapsed) || h.elapsed < 0)
     return ibpt_diag_set(diag, IBPT_EFORMAT, "device seconds or elapsed time not finite and non-negative");
   size_t sums = (size_t)h.width * h.height * 3 * sizeof(double);
@@ -210,14 +296,13 @@ int state_ckpt_parse(const void *buf, size_t len, const state_job_t *e, state_ck
         return bad(out, diag, "%s: range ends at %llu, beyond the %u handed out", tn[t], (unsigned long long)end,
                    h.next_sample[t]);
     }
-    if (h.ended && n) return bad(out, diag, "%s: %u ranges left in an ended job", tn[t], n);
   }
   for (int t = 0; t < 2; t++) {
     uint64_t unmerged = 0;
     for (uint32_t i = 0; i < out->num_ranges[t]; i++) unmerged += out->ranges[t][2 * i + 1];
-    if (!h.ended && h.merged[t] + unmerged != h.next_sample[t])
-      return bad(out, diag, "%s: merged plus unmerged is %llu, not the %u handed out", tn[t],
-                 (unsigned long long)(h.merged[t] + unmerged), h.next_sample[t]);
+    if (h.ended ? h.merged[t] + unmerged > h.next_sample[t] : h.merged[t] + unmerged != h.next_sample[t])
+      return bad(out, diag, "%s: merged plus unmerged is %llu, %s the %u handed out", tn[t],
+                 (unsigned long long)(h.merged[t] + unmerged), h.ended ? "more than" : "not", h.next_sample[t]);
   }
   size_t nd = 2 * sums / sizeof(double);
   for (size_t i = 0; i < nd; i++) {
@@ -227,6 +312,7 @@ int state_ckpt_parse(const void *buf, size_t len, const state_job_t *e, state_ck
       return bad(out, diag, "film: sum %zu is not finite and non-negative", i);
   }
   out->job = *e;
+  for (int t = 0; t < 2; t++) out->job.spp_target[t] = h.spp_target[t];
   out->ended = h.ended;
   out->rays = h.rays;
   out->device_seconds = h.device_seconds;

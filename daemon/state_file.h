@@ -33,14 +33,15 @@ typedef struct {
 } state_job_t;
 
 /* A job's checkpoint: merged counts and sums, and every range of sample
- * indices handed out but not merged (holes and assignments in flight). */
+ * indices handed out but not merged (holes and assignments in flight; in
+ * an ended job, those it ended without, which a continue hands out). */
 typedef struct {
   state_job_t job;
   uint64_t merged[2];
   uint32_t next_sample[2];
   uint32_t num_ranges[2];
   uint32_t *ranges[2]; /* begin, count pairs; parse: malloc'ed, sorted */
-  uint32_t ended;      /* written at job end: no range may be left */
+  uint32_t ended;      /* written at job end: no range is in flight any more */
   uint64_t rays;
   double device_seconds, elapsed;
   /* Encode: the sums (width*height*3 doubles each). Parse: unused. */
@@ -54,15 +55,31 @@ typedef struct {
  * IBPT_EINVAL (more ranges than STATE_MAX_RANGES) or IBPT_ENOMEM. */
 int state_ckpt_encode(const state_ckpt_t *c, ibpt_buf_t *out);
 
+/* Writes `c` as a sealed checkpoint file at `path` (atomically: PATH.tmp
+ * written, fsync'd, renamed, folder fsync'd), streaming: the sums are read
+ * where c->sum points (NULL: zeros), never copied into one buffer, so that
+ * a thread-pool write needs no second copy of a large film. The same
+ * bytes as state_ckpt_encode(). Returns 0, IBPT_EINVAL (too many ranges),
+ * IBPT_ENOMEM, or an error from the file system (errno set). */
+int state_ckpt_write(const state_ckpt_t *c, const char *path);
+
 /* Parses a checkpoint file of `len` bytes as outside bytes against the
  * job `expect`: envelope and checksum, caps before allocating, film size,
- * ratio and targets equal to the job's, counts within targets, every range
- * within [0, next_sample) without overlaps, merged plus unmerged equal to
- * next_sample (none left at job end), every float finite and
- * non-negative. Returns 0 with *out filled (free with state_ckpt_free;
- * out->sum_bytes points into `buf`), or IBPT_EFORMAT with the reason. */
+ * ratio and targets equal to the job's, counts within the targets,
+ * every range within [0, next_sample) without overlaps, merged plus
+ * unmerged equal to next_sample (at most next_sample at job end, whose
+ * lost ranges an older daemon did not keep), every float finite and
+ * non-negative. Returns 0 with *out filled (out->job: the file's job;
+ * free with state_ckpt_free; out->sum_bytes points into `buf`), or
+ * IBPT_EFORMAT with the reason. */
 int state_ckpt_parse(const void *buf, size_t len, const state_job_t *expect, state_ckpt_t *out,
                      ibpt_diag_t *diag);
+/* The same, with `continued_ok`: the job was continued to more samples
+ * (POST .../continue) and its first checkpoint since may not be written
+ * yet, so an ended checkpoint whose targets are at most expect's passes
+ * too (out->job.spp_target has the file's). */
+int state_ckpt_parse_ex(const void *buf, size_t len, const state_job_t *expect, int continued_ok,
+                        state_ckpt_t *out, ibpt_diag_t *diag);
 
 /* Copies technique t's sums of a parsed checkpoint into dst
  * (width*height*3 doubles). */

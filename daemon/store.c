@@ -132,7 +132,8 @@ static int open_db(daemon_t *d, const char *path, ibpt_diag_t *diag) {
     return err;
   }
   /* FULL: a commit (a job id, a job's end) is on disk when it returns. */
-  int err = exec_sql(db, "PRAGMA journal_mode=WAL; PRAGMA synchronous=FULL;") != 0
+  /* busy_timeout: a write waits for the row writer's transaction (store_put_job). */
+  int err = exec_sql(db, "PRAGMA journal_mode=WAL; PRAGMA synchronous=FULL; PRAGMA busy_timeout=60000;") != 0
                 ? ibpt_diag_set(diag, IBPT_EIO, "database %s is damaged (cannot set its journal mode)", path)
                 : check_db(db, path, diag);
   if (err) {
@@ -220,65 +221,277 @@ int store_new_job_id(daemon_t *d, uint64_t *id) {
   return 0;
 }
 
-void store_put_job(daemon_t *d, const job_t *j) {
-  if (!d->db) return;
+/*
+ * The job table's writes (a commit is an fsync: milliseconds, tens on a
+ * loaded disk) leave the loop: each is a snapshot of the row taken on the
+ * loop, queued in order, and committed in the pool in batches (one
+ * transaction for what queued up meanwhile); their callbacks run on the
+ * loop in the same order once committed. One batch at a time, so a later
+ * write never lands before an earlier one (a DELETE after a row's last
+ * update, a continue's checkpoint after its row).
+ */
+typedef struct row_op {
+  int del; /* DELETE the row (then `folder` is removed), else INSERT OR REPLACE */
+  uint64_t id;
+  char name[128], created[32], error[512], hash[65];
+  int state, technique, ratio[2], priority;
+  int64_t spp[2], seed;
+  double time_limit;
+  char folder[512];
+  store_row_cb cb;
+  void *arg;
+  int err;
+  struct row_op *next;
+} row_op_t;
+
+typedef struct {
+  uv_work_t req;
+  sqlite3 *db; /* a connection of its own: the loop's commits stay outside its transactions */
+  row_op_t *head, *tail; /* waiting */
+  row_op_t *batch;       /* being committed */
+  int busy;
+  uint64_t batches, ops;
+} rows_t;
+
+static rows_t *rows_of(daemon_t *d) {
+  if (d->store_rows || !d->db) return d->store_rows;
+  rows_t *r = calloc(1, sizeof(*r));
+  char path[600];
+  snprintf(path, sizeof(path), "%s/ibpt.db", d->data_dir);
+  if (r && (sqlite3_open_v2(path, &r->db, SQLITE_OPEN_READWRITE, NULL) != SQLITE_OK ||
+            exec_sql(r->db, "PRAGMA synchronous=FULL; PRAGMA busy_timeout=60000;") != 0)) {
+    fprintf(stderr, "ibpt-daemon: cannot open a second connection to %s; row writes stay on the loop\n", path);
+    sqlite3_close(r->db);
+    free(r);
+    r = NULL;
+  }
+  d->store_rows = r;
+  return r;
+}
+
+static int row_exec(sqlite3 *db, const row_op_t *o) {
   sqlite3_stmt *st;
-  const char *sql = "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
-  if (sqlite3_prepare_v2(d->db, sql, -1, &st, NULL) != SQLITE_OK) return;
-  sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
-  sqlite3_bind_text(st, 2, j->name, -1, SQLITE_STATIC);
-  int paused = j->paused && (j->state == JOB_QUEUED || j->state == JOB_RUNNING);
-  sqlite3_bind_int(st, 3, paused ? JOB_STORED_PAUSED : (int)j->state);
-  sqlite3_bind_int(st, 4, j->technique);
-  sqlite3_bind_int(st, 5, (int)j->ratio[0]);
-  sqlite3_bind_int(st, 6, (int)j->ratio[1]);
-  sqlite3_bind_int(st, 7, j->priority);
-  sqlite3_bind_int64(st, 8, j->spp_target[0]);
-  sqlite3_bind_int64(st, 9, j->spp_target[1]);
-  sqlite3_bind_double(st, 10, j->time_limit);
-  sqlite3_bind_int64(st, 11, j->seed);
-  sqlite3_bind_text(st, 12, j->created_iso, -1, SQLITE_STATIC);
-  sqlite3_bind_text(st, 13, j->error, -1, SQLITE_STATIC);
-  sqlite3_bind_text(st, 14, j->scene_hash, -1, SQLITE_STATIC);
-  if (sqlite3_step(st) != SQLITE_DONE) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  const char *sql = o->del ? "DELETE FROM jobs WHERE id = ?"
+                           : "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
+  if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
+  sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
+  if (!o->del) {
+    sqlite3_bind_text(st, 2, o->name, -1, SQLITE_STATIC);
+    sqlite3_bind_int(st, 3, o->state);
+    sqlite3_bind_int(st, 4, o->technique);
+    sqlite3_bind_int(st, 5, o->ratio[0]);
+    sqlite3_bind_int(st, 6, o->ratio[1]);
+    sqlite3_bind_int(st, 7, o->priority);
+    sqlite3_bind_int64(st, 8, o->spp[0]);
+    sqlite3_bind_int64(st, 9, o->spp[1]);
+    sqlite3_bind_double(st, 10, o->time_limit);
+    sqlite3_bind_int64(st, 11, o->seed);
+    sqlite3_bind_text(st, 12, o->created, -1, SQLITE_STATIC);
+    sqlite3_bind_text(st, 13, o->error, -1, SQLITE_STATIC);
+    sqlite3_bind_text(st, 14, o->hash, -1, SQLITE_STATIC);
+  }
+  int rc = sqlite3_step(st);
   sqlite3_finalize(st);
+  return rc == SQLITE_DONE ? 0 : IBPT_EIO;
+}
+
+/* In the pool: one transaction for the batch. */
+static void rows_work(uv_work_t *req) {
+  daemon_t *d = req->data;
+  rows_t *r = d->store_rows;
+  sqlite3 *db = r->db;
+  int err = exec_sql(db, "BEGIN IMMEDIATE") != 0 ? IBPT_EIO : 0;
+  for (row_op_t *o = r->batch; o && !err; o = o->next)
+    if ((err = row_exec(db, o)) != 0) fprintf(stderr, "ibpt-daemon: sqlite: job %llu: %s\n", (unsigned long long)o->id, sqlite3_errmsg(db));
+  if (!err && exec_sql(db, "COMMIT") != 0) err = IBPT_EIO;
+  if (err) exec_sql(db, "ROLLBACK");
+  for (row_op_t *o = r->batch; o; o = o->next) o->err = err;
+}
+
+static void rows_start(daemon_t *d);
+
+static void rows_after(uv_work_t *req, int status) {
+  daemon_t *d = req->data;
+  rows_t *r = d->store_rows;
+  (void)status;
+  row_op_t *batch = r->batch;
+  r->batch = NULL;
+  r->busy = 0;
+  for (row_op_t *o = batch, *next; o; o = next) {
+    next = o->next;
+    /* The row first: a crash in between leaves a folder without a row,
+     * which the next start removes. */
+    if (o->del) store_remove_folder(d, o->folder);
+    if (o->cb) o->cb(d, o->arg, o->err);
+    free(o);
+  }
+  rows_start(d);
+}
+
+static void rows_start(daemon_t *d) {
+  rows_t *r = rows_of(d);
+  if (r->busy || !r->head) return;
+  r->batch = r->head;
+  r->head = r->tail = NULL;
+  r->busy = 1;
+  r->batches++;
+  r->req.data = d;
+  if (uv_queue_work(d->loop, &r->req, rows_work, rows_after) != 0) {
+    rows_work(&r->req); /* cannot queue: written here, in order */
+    rows_after(&r->req, 0);
+  }
+}
+
+static void rows_push(daemon_t *d, row_op_t *o) {
+  rows_t *r = rows_of(d);
+  if (!r) { /* out of memory: written here */
+    o->err = d->db ? row_exec(d->db, o) : IBPT_EIO;
+    if (o->del) store_remove_folder(d, o->folder);
+    if (o->cb) o->cb(d, o->arg, o->err);
+    free(o);
+    return;
+  }
+  r->ops++;
+  if (r->tail) r->tail->next = o;
+  else r->head = o;
+  r->tail = o;
+  rows_start(d);
+}
+
+static row_op_t *row_of(const job_t *j) {
+  row_op_t *o = calloc(1, sizeof(*o));
+  if (!o) return NULL;
+  o->id = j->id;
+  snprintf(o->name, sizeof(o->name), "%s", j->name);
+  int paused = j->paused && (j->state == JOB_QUEUED || j->state == JOB_RUNNING);
+  o->state = paused ? JOB_STORED_PAUSED : (int)j->state;
+  o->technique = j->technique;
+  o->ratio[0] = (int)j->ratio[0];
+  o->ratio[1] = (int)j->ratio[1];
+  o->priority = j->priority;
+  o->spp[0] = j->spp_target[0];
+  o->spp[1] = j->spp_target[1];
+  o->time_limit = j->time_limit;
+  o->seed = j->seed;
+  snprintf(o->created, sizeof(o->created), "%s", j->created_iso);
+  snprintf(o->error, sizeof(o->error), "%s", j->error);
+  snprintf(o->hash, sizeof(o->hash), "%s", j->scene_hash);
+  return o;
+}
+
+void store_put_job_then(daemon_t *d, const job_t *j, store_row_cb cb, void *arg) {
+  row_op_t *o = d->db ? row_of(j) : NULL;
+  if (!o) {
+    if (cb) cb(d, arg, IBPT_EIO);
+    return;
+  }
+  o->cb = cb;
+  o->arg = arg;
+  rows_push(d, o);
+}
+
+void store_put_job(daemon_t *d, const job_t *j) { store_put_job_then(d, j, NULL, NULL); }
+
+int store_put_job_sync(daemon_t *d, const job_t *j) {
+  row_op_t *o = d->db ? row_of(j) : NULL;
+  int err = o ? row_exec(d->db, o) : IBPT_EIO;
+  if (err && o) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  free(o);
+  return err;
+}
+
+void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops) {
+  rows_t *r = d->store_rows;
+  *batches = r ? r->batches : 0;
+  *ops = r ? r->ops : 0;
+}
+
+void store_rows_free(daemon_t *d) {
+  rows_t *r = d->store_rows;
+  if (r) sqlite3_close(r->db);
+  free(r);
+  d->store_rows = NULL;
 }
 
 /* ---- checkpoints and job ends ---- */
 
-/* Test hook: IBPT_FAULT_FINISH=N kills the daemon (SIGKILL, as kill -9
- * would) at step N of a job's end: 1 before anything is written, 2 once
- * the final checkpoint is durable, 3 once the final image is, 4 once the
- * database says the job ended. */
-static void fault_point(int step) {
-  const char *e = getenv("IBPT_FAULT_FINISH");
+void store_fault_point(const char *var, int step) {
+  const char *e = getenv(var);
   if (e && atoi(e) == step) raise(SIGKILL);
 }
 
-typedef struct {
+/* IBPT_FAULT_FINISH=N: step N of a job's end: 1 before anything is
+ * written, 2 once the final checkpoint is durable, 3 once the final image
+ * is, 4 once the database says the job ended. */
+static void fault_point(int step) { store_fault_point("IBPT_FAULT_FINISH", step); }
+
+/*
+ * A checkpoint in flight. Its snapshot is taken without holding the loop:
+ * the copies of the sums are allocated (and touched) in the pool, filled
+ * on the loop CKPT_SLICE doubles per turn, and a result merged meanwhile
+ * is added to the part already copied too (store_ckpt_merged), so that at
+ * the last slice the copy is the job's sums of that moment, exactly;
+ * counts and ranges are taken in that same turn. The file is then written
+ * from the copy in the pool (state_ckpt_write: checksum and write stream
+ * over it, no second buffer).
+ */
+typedef struct ckpt_work {
   uv_work_t req;
   daemon_t *d;
   uint64_t job_id;
   int finish;        /* the job's end: its state once everything is durable */
   job_state_t state;
   char dir[600];     /* the job's state folder */
-  ibpt_buf_t ckpt;
+  int continued; /* the first checkpoint of a continued job (IBPT_FAULT_CONTINUE=3) */
+  size_t len;        /* doubles per technique */
+  double *sum[2];    /* the copies */
+  size_t copied[2];  /* doubles of each copied so far */
+  state_ckpt_t c;    /* the snapshot's counts and ranges, once copied */
+  double loop_ms, loop_max_ms; /* time on the loop, in all and the longest turn */
   int err;
   ibpt_diag_t diag;
 } ckpt_work_t;
+
+/* Doubles copied per loop turn: 8 MiB, a few milliseconds. */
+#define CKPT_SLICE ((size_t)1 << 20)
+
+static double mono_ms(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
 
 static void ckpt_work(uv_work_t *req) {
   ckpt_work_t *w = req->data;
   char path[700];
   snprintf(path, sizeof(path), "%s/checkpoint.bin", w->dir);
-  if (ibpt_mkdir_p(w->dir) != 0 || ibpt_file_write_atomic(path, w->ckpt.base, w->ckpt.len) != 0) {
-    w->err = ibpt_diag_set(&w->diag, IBPT_EIO, "cannot write %s: %s", path, strerror(errno));
+  int err = ibpt_mkdir_p(w->dir) != 0 ? IBPT_EIO : state_ckpt_write(&w->c, path);
+  if (err) {
+    w->err = ibpt_diag_set(&w->diag, err, "cannot write %s: %s", path,
+                           err == IBPT_EINVAL ? "too many ranges" : strerror(errno));
     return;
   }
   if (w->finish) fault_point(2);
+  if (w->continued) store_fault_point("IBPT_FAULT_CONTINUE", 3);
 }
 
-static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state);
+static void ckpt_free(ckpt_work_t *w) {
+  free(w->sum[0]);
+  free(w->sum[1]);
+  free(w->c.ranges[0]);
+  free(w->c.ranges[1]);
+  free(w);
+}
+
+static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state, int continued);
+
+/* The database says the job ended. */
+static void end_committed(daemon_t *d, void *arg, int err) {
+  (void)d;
+  (void)arg;
+  (void)err;
+  fault_point(4);
+}
 
 /* Only now is the end visible, in the API and in the database: after the
  * final checkpoint and the final image are durable (`why`: NULL, or the
@@ -291,10 +504,14 @@ static void job_end_visible(daemon_t *d, job_t *j, const char *why) {
     j->state = JOB_FAILED;
   } else {
     j->state = j->end_state;
+    /* Its sums are in the final checkpoint now: read back when needed. */
+    free(j->sum[0]);
+    free(j->sum[1]);
+    j->sum[0] = j->sum[1] = NULL;
+    j->sums_on_disk = 1;
   }
-  store_put_job(d, j);
+  store_put_job_then(d, j, end_committed, NULL);
   fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, job_state_name(j->state));
-  fault_point(4);
   if (j->delete_pending) job_delete(d, j); /* callers do not touch `j` after this */
 }
 
@@ -338,11 +555,10 @@ static void ckpt_after(uv_work_t *req, int status) {
       }
     } else if (j->state == JOB_FINISHING) {
       /* The end waited for this periodic checkpoint. */
-      ckpt_start(d, j, 1, j->end_state);
+      ckpt_start(d, j, 1, j->end_state, 0);
     }
   }
-  free(w->ckpt.base);
-  free(w);
+  ckpt_free(w);
 }
 
 /* Whether `a` is the first assignment of its range in the daemon's list:
@@ -356,72 +572,185 @@ static int first_of_range(daemon_t *d, const assignment_t *a) {
   return 1;
 }
 
-/* Serialises a job's state on the loop into a sealed checkpoint. */
-static int ckpt_snapshot(daemon_t *d, const job_t *j, int ended, ibpt_buf_t *out) {
-  state_ckpt_t c;
-  memset(&c, 0, sizeof(c));
-  c.job = (state_job_t){j->width, j->height, {j->ratio[0], j->ratio[1]}, {j->spp_target[0], j->spp_target[1]}};
+/* A job's counts and unmerged ranges into `c` (ranges malloc'ed; the
+ * caller sets c->sum). Returns 0, IBPT_ETOOBIG or IBPT_ENOMEM. */
+static int ckpt_meta(daemon_t *d, const job_t *j, int ended, state_ckpt_t *c) {
+  memset(c, 0, sizeof(*c));
+  c->job = (state_job_t){j->width, j->height, {j->ratio[0], j->ratio[1]}, {j->spp_target[0], j->spp_target[1]}};
   uint32_t n[2] = {0, 0};
   for (int t = 0; t < 2; t++)
     for (range_t *r = j->holes[t]; r; r = r->next) n[t]++;
   for (assignment_t *a = d->assignments; a; a = a->next)
     if (a->job == j && a->technique < 2 && first_of_range(d, a)) n[a->technique]++;
   if (n[0] > STATE_MAX_RANGES || n[1] > STATE_MAX_RANGES) return IBPT_ETOOBIG;
-  int err = 0;
-  for (int t = 0; t < 2 && !err; t++)
-    if (n[t] && !(c.ranges[t] = malloc((size_t)n[t] * 8))) err = IBPT_ENOMEM;
-  if (!err) {
-    for (int t = 0; t < 2; t++)
-      for (range_t *r = j->holes[t]; r; r = r->next) {
-        if (!r->count) continue; /* nothing to hand out; the loader refuses empty ranges */
-        c.ranges[t][2 * c.num_ranges[t]] = r->begin;
-        c.ranges[t][2 * c.num_ranges[t]++ + 1] = r->count;
-      }
-    /* Assignments in flight are unmerged ranges like the holes: after a
-     * restart they are handed out again at once. */
-    for (assignment_t *a = d->assignments; a; a = a->next)
-      if (a->job == j && a->technique < 2 && first_of_range(d, a)) {
-        c.ranges[a->technique][2 * c.num_ranges[a->technique]] = a->sample_begin;
-        c.ranges[a->technique][2 * c.num_ranges[a->technique]++ + 1] = a->sample_count;
-      }
-    for (int t = 0; t < 2; t++) {
-      c.merged[t] = j->merged[t];
-      c.next_sample[t] = j->next_sample[t];
-      c.sum[t] = j->sum[t];
+  for (int t = 0; t < 2; t++)
+    if (n[t] && !(c->ranges[t] = malloc((size_t)n[t] * 8))) {
+      free(c->ranges[0]);
+      c->ranges[0] = NULL;
+      return IBPT_ENOMEM;
     }
-    c.ended = (uint32_t)ended;
-    c.rays = j->rays;
-    c.device_seconds = j->device_seconds;
-    c.elapsed = job_elapsed(d, j);
-    err = state_ckpt_encode(&c, out);
+  for (int t = 0; t < 2; t++)
+    for (range_t *r = j->holes[t]; r; r = r->next) {
+      if (!r->count) continue; /* nothing to hand out; the loader refuses empty ranges */
+      c->ranges[t][2 * c->num_ranges[t]] = r->begin;
+      c->ranges[t][2 * c->num_ranges[t]++ + 1] = r->count;
+    }
+  /* Assignments in flight are unmerged ranges like the holes: after a
+   * restart they are handed out again at once. */
+  for (assignment_t *a = d->assignments; a; a = a->next)
+    if (a->job == j && a->technique < 2 && first_of_range(d, a)) {
+      c->ranges[a->technique][2 * c->num_ranges[a->technique]] = a->sample_begin;
+      c->ranges[a->technique][2 * c->num_ranges[a->technique]++ + 1] = a->sample_count;
+    }
+  for (int t = 0; t < 2; t++) {
+    c->merged[t] = j->merged[t];
+    c->next_sample[t] = j->next_sample[t];
   }
-  free(c.ranges[0]);
-  free(c.ranges[1]);
-  return err;
+  c->ended = (uint32_t)ended;
+  c->rays = j->rays;
+  c->device_seconds = j->device_seconds;
+  c->elapsed = job_elapsed(d, j);
+  return 0;
 }
 
-/* Queues a checkpoint (finish: the job's end, with its image) in the
- * thread pool. Returns 0 or a code. */
-static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state) {
+void store_ckpt_merged(job_t *j, int t, const float *rgb) {
+  ckpt_work_t *w = j->ckpt_copy;
+  if (!w) return;
+  /* The same additions as the merge's: the copied part stays equal to the sums. */
+  double *s = w->sum[t];
+  for (size_t i = 0; i < w->copied[t]; i++) s[i] += rgb[i];
+}
+
+static void ckpt_copy_turn(uv_work_t *req, int status);
+static void ckpt_nothing(uv_work_t *req) { (void)req; }
+
+/* A checkpoint that cannot be taken: the job hears of it as of a failed write. */
+static void ckpt_abandon(ckpt_work_t *w, int err, const char *why) {
+  job_t *j = job_find(w->d, w->job_id);
+  if (j && j->ckpt_copy == w) j->ckpt_copy = NULL;
+  w->err = ibpt_diag_set(&w->diag, err, "checkpoint of job %llu: %s", (unsigned long long)w->job_id, why);
+  ckpt_after(&w->req, 0);
+}
+
+/* On the loop: one slice of the copy (all of it at shutdown); once it is
+ * whole, the counts and ranges, and the write goes to the pool. */
+static void ckpt_copy_step(ckpt_work_t *w) {
+  daemon_t *d = w->d;
+  job_t *j = job_find(d, w->job_id);
+  if (!j || !j->sum[0] || !j->sum[1]) {
+    ckpt_abandon(w, IBPT_EIO, "the job's sums are gone");
+    return;
+  }
+  j->ckpt_copy = w;
+  double t0 = mono_ms();
+  size_t budget = d->shutting_down ? SIZE_MAX : CKPT_SLICE;
+  for (int t = 0; t < 2 && budget; t++) {
+    size_t n = w->len - w->copied[t];
+    if (n > budget) n = budget;
+    memcpy(w->sum[t] + w->copied[t], j->sum[t] + w->copied[t], n * sizeof(double));
+    w->copied[t] += n;
+    budget -= n;
+  }
+  int whole = w->copied[0] == w->len && w->copied[1] == w->len;
+  int err = 0;
+  if (whole) {
+    j->ckpt_copy = NULL;
+    err = ckpt_meta(d, j, w->finish, &w->c);
+    w->c.sum[0] = w->sum[0];
+    w->c.sum[1] = w->sum[1];
+    if (!err) j->checkpointed_merged = j->merged[0] + j->merged[1];
+  }
+  double ms = mono_ms() - t0;
+  w->loop_ms += ms;
+  if (ms > w->loop_max_ms) w->loop_max_ms = ms;
+  if (err) {
+    ckpt_abandon(w, err, err == IBPT_ETOOBIG ? "too many unmerged ranges" : "out of memory");
+    return;
+  }
+  if (whole ? uv_queue_work(d->loop, &w->req, ckpt_work, ckpt_after) != 0
+            : uv_queue_work(d->loop, &w->req, ckpt_nothing, ckpt_copy_turn) != 0)
+    ckpt_abandon(w, IBPT_EIO, "cannot queue its work");
+}
+
+static void ckpt_copy_turn(uv_work_t *req, int status) {
+  (void)status;
+  ckpt_copy_step(req->data);
+}
+
+/* In the pool: the copies, allocated and touched (no page faults on the loop). */
+static void ckpt_alloc(uv_work_t *req) {
+  ckpt_work_t *w = req->data;
+  for (int t = 0; t < 2 && !w->err; t++) {
+    w->sum[t] = malloc(w->len * sizeof(double));
+    if (w->sum[t]) memset(w->sum[t], 0, w->len * sizeof(double));
+    else w->err = ibpt_diag_set(&w->diag, IBPT_ENOMEM, "out of memory for the checkpoint's copy of the sums");
+  }
+}
+
+static void ckpt_alloc_after(uv_work_t *req, int status) {
+  ckpt_work_t *w = req->data;
+  (void)status;
+  if (w->err) ckpt_after(req, 0);
+  else ckpt_copy_step(w);
+}
+
+/* Queues a checkpoint (finish: the job's end, with its image): its copy,
+ * then its write in the pool. Returns 0 or a code. */
+static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state, int continued) {
   ckpt_work_t *w = calloc(1, sizeof(*w));
   if (!w) return IBPT_ENOMEM;
-  int err = ckpt_snapshot(d, j, finish, &w->ckpt);
-  if (!err) {
-    w->d = d;
-    w->job_id = j->id;
-    w->finish = finish;
-    w->state = state;
-    snprintf(w->dir, sizeof(w->dir), "%s/state", j->dir);
-    w->req.data = w;
-    err = uv_queue_work(d->loop, &w->req, ckpt_work, ckpt_after) != 0 ? IBPT_EIO : 0;
-  }
-  if (err) {
-    free(w->ckpt.base);
+  w->d = d;
+  w->job_id = j->id;
+  w->finish = finish;
+  w->continued = continued;
+  w->state = state;
+  w->len = (size_t)j->width * j->height * 3;
+  snprintf(w->dir, sizeof(w->dir), "%s/state", j->dir);
+  w->req.data = w;
+  if (uv_queue_work(d->loop, &w->req, ckpt_alloc, ckpt_alloc_after) != 0) {
     free(w);
-    return err;
+    return IBPT_EIO;
   }
   j->checkpoint_pending = 1;
-  j->checkpointed_merged = j->merged[0] + j->merged[1];
+  return 0;
+}
+
+/* A continued job's row is committed: only now may a checkpoint with its
+ * new targets be written (the loader would refuse the row's old targets
+ * beside it). */
+static void continue_committed(daemon_t *d, void *arg, int err) {
+  uint64_t *id = arg;
+  job_t *j = job_find(d, *id);
+  free(id);
+  if (err) fprintf(stderr, "ibpt-daemon: a continued job's row: %s\n", ibpt_strerror(err));
+  store_fault_point("IBPT_FAULT_CONTINUE", 2);
+  if (!j) return;
+  j->checkpoint_pending = 0;
+  int e = ckpt_start(d, j, 0, j->state, 1);
+  if (e) {
+    fprintf(stderr, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
+            ibpt_strerror(e));
+    if (j->state == JOB_FINISHING && ckpt_start(d, j, 1, j->end_state, 0) != 0) { /* the end waited for it */
+      snprintf(j->error, sizeof(j->error), "its final state could not be written: out of memory");
+      j->state = JOB_FAILED;
+      store_put_job(d, j);
+    }
+  }
+}
+
+int store_job_continue(daemon_t *d, job_t *j) {
+  store_fault_point("IBPT_FAULT_CONTINUE", 1);
+  /* The row is the commit point: before it the job is the old ended one
+   * (its ended checkpoint and image untouched); after it the loader takes
+   * that ended checkpoint for a continued job (targets at most the row's,
+   * state_ckpt_parse's continued_ok) until the next one is written. No
+   * checkpoint starts before the row is committed (checkpoint_pending);
+   * an end meanwhile waits for it as for a periodic checkpoint. */
+  uint64_t *id = malloc(sizeof(*id));
+  if (!id) return IBPT_ENOMEM;
+  *id = j->id;
+  j->checkpoint_pending = 1;
+  store_put_job_then(d, j, continue_committed, id);
   return 0;
 }
 
@@ -432,22 +761,26 @@ void store_job_end(daemon_t *d, job_t *j, job_state_t state) {
   /* One writer of the job's files at a time: a periodic checkpoint in
    * flight hands over to the end in its after-work callback. */
   if (j->checkpoint_pending) return;
-  if (ckpt_start(d, j, 1, state) != 0) {
+  if (ckpt_start(d, j, 1, state, 0) != 0) {
     snprintf(j->error, sizeof(j->error), "its final state could not be written: out of memory");
     j->state = JOB_FAILED;
     store_put_job(d, j);
   }
 }
 
-/* At shutdown: written before the process exits. */
+/* At shutdown: written before the process exits, from the sums themselves. */
 static void ckpt_sync(daemon_t *d, job_t *j) {
-  ibpt_buf_t b;
+  state_ckpt_t c;
   char dir[600], path[700];
   snprintf(dir, sizeof(dir), "%s/state", j->dir);
   snprintf(path, sizeof(path), "%s/checkpoint.bin", dir);
-  if (ckpt_snapshot(d, j, 0, &b) != 0 || ibpt_mkdir_p(dir) != 0 || ibpt_file_write_atomic(path, b.base, b.len) != 0)
+  int err = ckpt_meta(d, j, 0, &c);
+  c.sum[0] = j->sum[0];
+  c.sum[1] = j->sum[1];
+  if (err || ibpt_mkdir_p(dir) != 0 || state_ckpt_write(&c, path) != 0)
     fprintf(stderr, "ibpt-daemon: checkpoint %s failed\n", path);
-  free(b.base);
+  free(c.ranges[0]);
+  free(c.ranges[1]);
 }
 
 void store_checkpoint_all(daemon_t *d, int sync) {
@@ -455,7 +788,7 @@ void store_checkpoint_all(daemon_t *d, int sync) {
     if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) continue;
     if (j->checkpoint_pending || (!sync && j->merged[0] + j->merged[1] == j->checkpointed_merged)) continue;
     if (sync) ckpt_sync(d, j);
-    else ckpt_start(d, j, 0, j->state);
+    else ckpt_start(d, j, 0, j->state, 0);
   }
   store_put_meta(d, "next_assignment_id", d->next_assignment_id + 1000000);
 }
@@ -484,15 +817,20 @@ void store_remove_folder(daemon_t *d, const char *path) {
 }
 
 void store_forget_job(daemon_t *d, const job_t *j) {
-  sqlite3_stmt *st;
-  if (d->db && sqlite3_prepare_v2(d->db, "DELETE FROM jobs WHERE id = ?", -1, &st, NULL) == SQLITE_OK) {
-    sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
-    if (sqlite3_step(st) != SQLITE_DONE) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
-    sqlite3_finalize(st);
+  row_op_t *o = calloc(1, sizeof(*o));
+  if (!o) { /* out of memory: the folder without its row is removed at the next start */
+    store_remove_folder(d, j->dir);
+    return;
   }
-  /* The row first: a crash in between leaves a folder without a row, which
-   * the next start removes. */
-  store_remove_folder(d, j->dir);
+  o->del = 1;
+  o->id = j->id;
+  snprintf(o->folder, sizeof(o->folder), "%s", j->dir);
+  if (!d->db) {
+    store_remove_folder(d, o->folder);
+    free(o);
+    return;
+  }
+  rows_push(d, o); /* after the row's earlier writes; the folder once the row is gone */
 }
 
 /* ---- loading ---- */
@@ -502,9 +840,11 @@ static void quarantine(daemon_t *d, job_t *j, const char *what, const char *why)
   snprintf(j->error, sizeof(j->error), "quarantined: %s: %.400s", what, why);
   fprintf(stderr, "ibpt-daemon: job %llu %s\n", (unsigned long long)j->id, j->error);
   for (int t = 0; t < 2; t++) {
-    memset(j->sum[t], 0, (size_t)j->width * j->height * 3 * sizeof(double));
+    free(j->sum[t]); /* a zero film: no sums held, none on disk */
+    j->sum[t] = NULL;
     j->merged[t] = 0;
   }
+  j->sums_on_disk = 0;
   j->state = JOB_FAILED;
   j->finished_ms = daemon_now_ms(d);
   store_put_job(d, j);
@@ -517,8 +857,6 @@ static job_t *quarantine_bare(daemon_t *d, uint64_t id, const char *name, const 
   j->id = id;
   snprintf(j->name, sizeof(j->name), "%s", name && *name ? name : "job");
   snprintf(j->dir, sizeof(j->dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)id);
-  j->sum[0] = calloc(1, sizeof(double));
-  j->sum[1] = calloc(1, sizeof(double));
   job_t **it = &d->jobs;
   while (*it) it = &(*it)->next;
   *it = j;
@@ -527,23 +865,79 @@ static job_t *quarantine_bare(daemon_t *d, uint64_t id, const char *name, const 
   return j;
 }
 
-/* Restores a job's counts, sums and unmerged ranges from its checkpoint.
- * Returns 0 (restored, or none yet: the job starts from nothing), or
- * IBPT_EFORMAT with the reason. */
+void job_sums_free(job_sums_t *s) {
+  for (int t = 0; t < 2; t++) {
+    free(s->sum[t]);
+    free(s->ranges[t]);
+    s->sum[t] = NULL;
+    s->ranges[t] = NULL;
+  }
+}
+
+int store_read_sums(const char *job_dir, const state_job_t *e, int continued_ok, int want, job_sums_t *out,
+                    ibpt_diag_t *diag) {
+  char path[700];
+  snprintf(path, sizeof(path), "%s/state/checkpoint.bin", job_dir);
+  ibpt_buf_t b;
+  ibpt_diag_t rd = {{0}};
+  if (ibpt_file_read(path, state_ckpt_max_bytes(e->width, e->height), &b, &rd) != 0)
+    return ibpt_diag_set(diag, access(path, F_OK) != 0 && errno == ENOENT ? IBPT_EIO : IBPT_EFORMAT, "%.400s",
+                         rd.msg);
+  state_ckpt_t c;
+  int err = state_ckpt_parse_ex(b.base, b.len, e, continued_ok, &c, diag);
+  size_t n = (size_t)e->width * e->height * 3;
+  for (int t = 0; t < 2 && !err; t++) {
+    out->merged[t] = c.merged[t];
+    out->next_sample[t] = c.next_sample[t];
+    out->spp_target[t] = c.job.spp_target[t];
+    out->num_ranges[t] = c.num_ranges[t];
+    out->ranges[t] = c.ranges[t]; /* handed over */
+    c.ranges[t] = NULL;
+    if (!(want & (1 << t))) continue;
+    if (!out->sum[t] && !(out->sum[t] = malloc(n * sizeof(double))))
+      err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the sums of %s", path);
+    else
+      state_ckpt_sums(&c, t, out->sum[t]);
+  }
+  if (!err) {
+    out->ended = (int)c.ended;
+    out->rays = c.rays;
+    out->device_seconds = c.device_seconds;
+    out->elapsed = c.elapsed;
+  }
+  state_ckpt_free(&c);
+  free(b.base);
+  return err;
+}
+
+/* The job as its checkpoint must describe it. */
+static state_job_t ckpt_expect(const job_t *j) {
+  return (state_job_t){j->width, j->height, {j->ratio[0], j->ratio[1]}, {j->spp_target[0], j->spp_target[1]}};
+}
+
+/* Restores a job's counts, sums and unmerged ranges from its checkpoint;
+ * an ended job's sums stay on disk (validated, not kept). Returns 0
+ * (restored, or none yet: the job starts from nothing), or IBPT_EFORMAT
+ * with the reason. */
 static int load_checkpoint(job_t *j, job_state_t state, ibpt_diag_t *diag) {
   char path[700];
   snprintf(path, sizeof(path), "%s/state/checkpoint.bin", j->dir);
-  ibpt_buf_t b;
+  int ended = state == JOB_DONE || state == JOB_CANCELLED || state == JOB_FAILED;
   if (access(path, F_OK) != 0 && errno == ENOENT) {
     if (state == JOB_DONE) return ibpt_diag_set(diag, IBPT_EFORMAT, "done, but it has no checkpoint");
+    if (ended) { /* ended before anything was merged: a zero film */
+      free(j->sum[0]);
+      free(j->sum[1]);
+      j->sum[0] = j->sum[1] = NULL;
+    }
     return 0;
   }
-  ibpt_diag_t rd = {{0}};
-  if (ibpt_file_read(path, state_ckpt_max_bytes(j->width, j->height), &b, &rd) != 0)
-    return ibpt_diag_set(diag, IBPT_EFORMAT, "%.400s", rd.msg);
-  state_job_t e = {j->width, j->height, {j->ratio[0], j->ratio[1]}, {j->spp_target[0], j->spp_target[1]}};
-  state_ckpt_t c;
-  int err = state_ckpt_parse(b.base, b.len, &e, &c, diag);
+  state_job_t e = ckpt_expect(j);
+  job_sums_t c;
+  memset(&c, 0, sizeof(c));
+  c.sum[0] = j->sum[0];
+  c.sum[1] = j->sum[1];
+  int err = store_read_sums(j->dir, &e, !ended, ended ? 0 : 3, &c, diag);
   if (!err && state == JOB_DONE && !c.ended) err = ibpt_diag_set(diag, IBPT_EFORMAT, "done, but not ended");
   for (int t = 0; t < 2 && !err; t++)
     if (state == JOB_DONE && j->time_limit <= 0 && j->ratio[t] && c.merged[t] != j->spp_target[t])
@@ -553,10 +947,9 @@ static int load_checkpoint(job_t *j, job_state_t state, ibpt_diag_t *diag) {
     for (int t = 0; t < 2; t++) {
       j->merged[t] = c.merged[t];
       j->next_sample[t] = c.next_sample[t];
-      state_ckpt_sums(&c, t, j->sum[t]);
       /* Unmerged ranges go back to the holes at once: a result for one of
        * them from before the restart names an assignment this daemon does
-       * not know, and is dropped. */
+       * not know, and is dropped. An ended job keeps them for a continue. */
       for (uint32_t i = 0; i < c.num_ranges[t]; i++)
         job_return_range(j, (uint32_t)t, c.ranges[t][2 * i], c.ranges[t][2 * i + 1]);
     }
@@ -564,10 +957,63 @@ static int load_checkpoint(job_t *j, job_state_t state, ibpt_diag_t *diag) {
     j->device_seconds = c.device_seconds;
     j->elapsed_before = c.elapsed;
     j->checkpointed_merged = j->merged[0] + j->merged[1];
+    if (ended) {
+      free(j->sum[0]);
+      free(j->sum[1]);
+      j->sum[0] = j->sum[1] = NULL;
+      j->sums_on_disk = 1;
+    }
   }
-  state_ckpt_free(&c);
-  free(b.base);
+  c.sum[0] = c.sum[1] = NULL; /* the job's */
+  job_sums_free(&c);
   return err;
+}
+
+/* ---- sums read back for a continue ---- */
+
+typedef struct {
+  uv_work_t req;
+  daemon_t *d;
+  uint64_t job;
+  char dir[512];
+  state_job_t expect;
+  job_sums_t sums;
+  int err;
+  ibpt_diag_t diag;
+  store_sums_cb cb;
+  void *arg;
+} sums_work_t;
+
+static void sums_work(uv_work_t *req) {
+  sums_work_t *w = req->data;
+  w->err = store_read_sums(w->dir, &w->expect, 0, 3, &w->sums, &w->diag);
+}
+
+static void sums_after(uv_work_t *req, int status) {
+  sums_work_t *w = req->data;
+  if (status != 0 && !w->err) w->err = ibpt_diag_set(&w->diag, IBPT_EIO, "the read was cancelled");
+  w->cb(w->d, w->arg, w->job, w->err ? NULL : &w->sums, w->err, w->diag.msg);
+  job_sums_free(&w->sums);
+  free(w);
+}
+
+void store_sums_load(daemon_t *d, const job_t *j, store_sums_cb cb, void *arg) {
+  sums_work_t *w = calloc(1, sizeof(*w));
+  if (!w) {
+    cb(d, arg, j->id, NULL, IBPT_ENOMEM, "out of memory");
+    return;
+  }
+  w->req.data = w;
+  w->d = d;
+  w->job = j->id;
+  snprintf(w->dir, sizeof(w->dir), "%s", j->dir);
+  w->expect = ckpt_expect(j);
+  w->cb = cb;
+  w->arg = arg;
+  if (uv_queue_work(d->loop, &w->req, sums_work, sums_after) != 0) {
+    free(w);
+    cb(d, arg, j->id, NULL, IBPT_EIO, "cannot queue the read of the sums");
+  }
 }
 
 /* Removes the job folders the database has no row for (a submission cut
@@ -650,8 +1096,11 @@ int store_load(daemon_t *d) {
     if (error) snprintf(j->error, sizeof(j->error), "%s", error);
     n++;
     if (!strncmp(j->error, "quarantined: ", 13)) {
-      j->state = JOB_FAILED; /* stays as it was found */
+      j->state = JOB_FAILED; /* stays as it was found, with a zero film */
       j->finished_ms = daemon_now_ms(d);
+      free(j->sum[0]);
+      free(j->sum[1]);
+      j->sum[0] = j->sum[1] = NULL;
       continue;
     }
     if (state_num < 0 || state_num > JOB_FAILED) {

@@ -73,6 +73,10 @@ ibpt_test(test_faults LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} i
 ibpt_test(test_lifecycle LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 
+# Continue, finished sums on disk, paused time (issue 12): exact counts and clean images, kills at each step.
+ibpt_test(test_continue LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
+
 # Installation, systemd units and the container recipe.
 add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties(test_deploy PROPERTIES LABELS "unit;network;slow" TIMEOUT 900 SKIP_RETURN_CODE 77)

@@ -331,4 +331,52 @@ static inline int farm_auth_setup(const char *bin, const char *auth, char admin[
   return 0;
 }
 
+/* ---- a job's lifecycle over the API ---- */
+
+/* POST /api/v1/jobs/ID/ACTION on `http`; the status, the reply in *out
+ * (or NULL; the caller deletes it). */
+static inline long farm_job_action(const char *http, const char *id, const char *action, cJSON **out) {
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/%s", http, id, action);
+  farm_buf_t b;
+  long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  if (out) *out = b.data ? cJSON_Parse(b.data) : NULL;
+  free(b.data);
+  return st;
+}
+
+/* Whether the job's "actions" list `action`. */
+static inline int farm_has_action(const cJSON *job, const char *action) {
+  const cJSON *a, *acts = cJSON_GetObjectItemCaseSensitive(job, "actions");
+  cJSON_ArrayForEach(a, acts) if (cJSON_IsString(a) && !strcmp(a->valuestring, action)) return 1;
+  return 0;
+}
+
+/* The job's JSON, waiting up to 60 s for the daemon to answer; NULL then. */
+static inline cJSON *farm_job_get_wait(const char *http, const char *id) {
+  for (int i = 0; i < 600; i++) {
+    cJSON *j = farm_job_get(http, id);
+    if (j) return j;
+    usleep(100000);
+  }
+  fprintf(stderr, "the daemon at %s does not answer for job %s\n", http, id);
+  return NULL;
+}
+
+/* Waits up to `secs` until `pred` holds for the job; its JSON, or NULL
+ * (the daemon silent for 60 s, or the time is up). */
+static inline cJSON *farm_job_wait(const char *http, const char *id, double secs, int (*pred)(const cJSON *)) {
+  double t0 = farm_now();
+  for (;;) {
+    cJSON *j = farm_job_get_wait(http, id);
+    if (!j || pred(j)) return j;
+    cJSON_Delete(j);
+    if (farm_now() - t0 >= secs) {
+      fprintf(stderr, "job %s: still not there after %.0f s\n", id, secs);
+      return NULL;
+    }
+    usleep(100000);
+  }
+}
+
 #endif

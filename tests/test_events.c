@@ -339,9 +339,9 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
   ASSERT(progress >= 2);
   ASSERT(last > first);
   ASSERT(final_n >= last);
-  /* A finished job offers only delete; a running one offered cancel. */
+  /* A finished job offers only continue and delete; a running one offered cancel. */
   char *done_acts = cJSON_PrintUnformatted(cJSON_GetObjectItemCaseSensitive(ev.e[done].data, "actions"));
-  ASSERT_EQ_INT(strcmp(done_acts, "[\"delete\"]"), 0);
+  ASSERT_EQ_INT(strcmp(done_acts, "[\"continue\",\"delete\"]"), 0);
   free(done_acts);
   char *acts = cJSON_PrintUnformatted(cJSON_GetObjectItemCaseSensitive(ev.e[running].data, "actions"));
   ASSERT_STR_CONTAINS(acts, "\"cancel\"");

@@ -15,6 +15,7 @@
 #include <math.h>
 #include <sqlite3.h>
 
+#include "farm_image.h"
 #include "farm_util.h"
 #include "ibpt/base.h"
 #include "state_file.h"
@@ -107,47 +108,9 @@ static cJSON *wait_end(const char *id) {
 }
 
 
-/* The job's EXR from the daemon against a clean local render of the same
- * sample indices (cornell-caustic, ibpt, `spp` of each technique): every
- * tile agrees and the image is not black. */
+/* The job's EXR against a clean local render of the same sample indices. */
 static void check_image(const char *id, int size, int spp, int seed, const char *what) {
-  char url[400], path[1024];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
-  farm_buf_t img;
-  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
-  snprintf(path, sizeof(path), "%s/final.exr", g_dir);
-  FILE *f = fopen(path, "wb");
-  fwrite(img.data, 1, img.len, f);
-  fclose(f);
-  free(img.data);
-  int w, h, spt, slt;
-  float *farm;
-  ibpt_diag_t diag = {{0}};
-  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &w, &h, &farm, &diag), 0);
-  ASSERT_EQ_INT(w, size);
-  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", &spt, NULL, 0, &diag), 0);
-  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_lt", &slt, NULL, 0, &diag), 0);
-  ASSERT_EQ_INT(spt, spp);
-  ASSERT_EQ_INT(slt, spp);
-  double mean = 0;
-  for (size_t i = 0; i < (size_t)size * size * 3; i++) mean += farm[i];
-  ASSERT(mean > 0);
-  ibpt_device_t *devs[2];
-  int ndev = open_test_devices(devs, 2);
-  ASSERT(ndev >= 1);
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, (uint32_t)size, (uint32_t)size, &blob), 0);
-  ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, (uint32_t)spp, (uint32_t)seed, &r), 0);
-  float *clean = malloc(sizeof(float) * (size_t)size * size * 3);
-  ibpt_render_result_image(&r, clean, NULL, NULL);
-  ASSERT(tiles_agree(farm, clean, size, 1e-4, what));
-  free(farm);
-  free(clean);
-  ibpt_render_result_free(&r);
-  free(blob.base);
-  for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+  farm_check_image(g_d.http, g_dir, id, size, spp, seed, what);
 }
 
 /* Class: in-flight ranges frozen after a restart (issue 9, item 13). The

@@ -54,44 +54,24 @@ static void stop_workers(void) {
   for (int i = 0; i < 2; i++) farm_stop(g_w[i], SIGTERM);
 }
 
-/* POST /api/v1/jobs/ID/ACTION; the status, the reply's job in *out (or NULL). */
 static long job_action(const char *id, const char *action, cJSON **out) {
-  char url[400];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/%s", g_d.http, id, action);
-  farm_buf_t b;
-  long st = farm_http("POST", url, NULL, NULL, 0, &b);
-  if (out) *out = b.data ? cJSON_Parse(b.data) : NULL;
-  free(b.data);
-  return st;
+  return farm_job_action(g_d.http, id, action, out);
 }
 
-static int has_action(const cJSON *job, const char *action) {
-  const cJSON *a, *acts = cJSON_GetObjectItemCaseSensitive(job, "actions");
-  cJSON_ArrayForEach(a, acts) if (cJSON_IsString(a) && !strcmp(a->valuestring, action)) return 1;
-  return 0;
-}
+#define has_action farm_has_action
 
 /* The job's JSON, waiting up to 60 s for the daemon to answer. */
 static cJSON *job_get(const char *id) {
-  for (int i = 0; i < 600; i++) {
-    cJSON *j = farm_job_get(g_d.http, id);
-    if (j) return j;
-    usleep(100000);
-  }
-  ASSERT(0 && "the daemon does not answer");
-  return NULL;
+  cJSON *j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  return j;
 }
 
 /* Waits until `pred` holds for the job (up to `secs`); returns its JSON. */
 static cJSON *job_wait(const char *id, double secs, int (*pred)(const cJSON *)) {
-  double t0 = farm_now();
-  for (;;) {
-    cJSON *j = job_get(id);
-    if (pred(j)) return j;
-    ASSERT(farm_now() - t0 < secs);
-    cJSON_Delete(j);
-    usleep(100000);
-  }
+  cJSON *j = farm_job_wait(g_d.http, id, secs, pred);
+  ASSERT(j != NULL);
+  return j;
 }
 
 static int is_rendering(const cJSON *j) {

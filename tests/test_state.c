@@ -56,10 +56,13 @@ static ibpt_buf_t encode(const state_ckpt_t *c) {
  * parser's checks behind the checksum are reached (a forger can do this). */
 static void reseal(ibpt_buf_t *b) { state_file_reseal(b->base, b->len); }
 
+/* Parsed as a continued job's checkpoint (state_ckpt_parse_ex) when set. */
+static int g_continued_ok;
+
 static void expect_refused(const char *what, const ibpt_buf_t *b, const state_job_t *e, const char *reason) {
   state_ckpt_t c;
   ibpt_diag_t diag = {{0}};
-  int err = state_ckpt_parse(b->base, b->len, e, &c, &diag);
+  int err = state_ckpt_parse_ex(b->base, b->len, e, g_continued_ok, &c, &diag);
   printf("  %-44s -> %s\n", what, diag.msg);
   ASSERT_EQ_INT(err, IBPT_EFORMAT);
   ASSERT_STR_CONTAINS(diag.msg, reason);
@@ -101,8 +104,28 @@ static void test_roundtrip(void) {
   ASSERT(memcmp(s, g_sum[1], sizeof(s)) == 0);
   state_ckpt_free(&out);
   ASSERT(b.len <= state_ckpt_max_bytes(W, H));
+  /* The streaming writer (the daemon's) writes the same bytes, zeros for
+   * absent sums, through a temporary file it leaves nowhere. */
+  char dir[] = "/tmp/ibpt-test-state-XXXXXX", path[600];
+  ASSERT(mkdtemp(dir) != NULL);
+  snprintf(path, sizeof(path), "%s/checkpoint.bin", dir);
+  for (int k = 0; k < 2; k++) {
+    state_ckpt_t w = good();
+    if (k) w.sum[1] = NULL;
+    ibpt_buf_t want = encode(&w), got;
+    ibpt_diag_t rd = {{0}};
+    ASSERT_EQ_INT(state_ckpt_write(&w, path), 0);
+    ASSERT_EQ_INT(ibpt_file_read(path, 1 << 20, &got, &rd), 0);
+    ASSERT_EQ_INT(got.len, want.len);
+    ASSERT(memcmp(got.base, want.base, got.len) == 0);
+    free(got.base);
+    free(want.base);
+  }
+  snprintf(path, sizeof(path), "%s/checkpoint.bin.tmp", dir);
+  ASSERT(access(path, F_OK) != 0);
+  ASSERT_EQ_INT(state_tree_remove(dir), 0);
   free(b.base);
-  printf("checkpoint round trip: exact\n");
+  printf("checkpoint round trip: exact; the streaming writer's bytes are the encoder's\n");
 }
 
 /* Class: a forged or damaged checkpoint (item 2). */
@@ -233,11 +256,49 @@ static void test_counts(void) {
   x = encode(&c);
   expect_refused("a range wrapping around 2^32", &x, &e, "beyond");
   free(x.base);
+  /* An ended job keeps the ranges it ended without (a continue hands
+   * them out); merged plus unmerged may fall short of what was handed out
+   * (an older daemon dropped them) but never exceed it. */
   c = good();
   c.ended = 1;
   x = encode(&c);
-  expect_refused("ranges left in an ended job", &x, &e, "ended job");
+  state_ckpt_t p;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(state_ckpt_parse(x.base, x.len, &e, &p, &diag), 0);
+  ASSERT_EQ_INT(p.num_ranges[0], 2);
+  state_ckpt_free(&p);
   free(x.base);
+  c = good();
+  c.ended = 1;
+  c.merged[0] = 19;
+  x = encode(&c);
+  expect_refused("ended, merged plus unmerged beyond", &x, &e, "more than the 24 handed out");
+  free(x.base);
+  /* Continued (POST .../continue): the row has the new targets before the
+   * checkpoint; only an ended checkpoint at most the row's passes. */
+  state_job_t more = e;
+  more.spp_target[0] = more.spp_target[1] = 64;
+  c = good();
+  c.ended = 1;
+  x = encode(&c);
+  expect_refused("ended, targets below the job's", &x, &more, "target");
+  ASSERT_EQ_INT(state_ckpt_parse_ex(x.base, x.len, &more, 1, &p, &diag), 0);
+  ASSERT_EQ_INT(p.job.spp_target[0], 32);
+  state_ckpt_free(&p);
+  free(x.base);
+  g_continued_ok = 1;
+  c = good();
+  x = encode(&c);
+  expect_refused("continued, but the checkpoint not ended", &x, &more, "target");
+  free(x.base);
+  state_job_t less = more;
+  less.spp_target[1] = 16;
+  c = good();
+  c.ended = 1;
+  x = encode(&c);
+  expect_refused("continued to fewer samples than the file's", &x, &less, "target");
+  free(x.base);
+  g_continued_ok = 0;
 }
 
 /* Class: sums that are not finite and non-negative. */

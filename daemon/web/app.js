@@ -8,7 +8,7 @@
 const ACTIONS = {
   pause: { label: 'Pause' },
   resume: { label: 'Resume' },
-  continue: { label: 'Continue', ask: 'More samples per pixel:', param: 'spp' },
+  continue: { label: 'Continue', ask: 'More samples per pixel:', param: 'add' },
   priority: { label: 'Priority', ask: 'New priority:', param: 'priority' },
   cancel: { label: 'Cancel', danger: true },
   delete: { label: 'Delete', danger: true, method: 'DELETE', suffix: '' },

@@ -1,0 +1,204 @@
+/*
+ * Continue (issue 12, item 1): an ended job (done or cancelled) renders on
+ * to new targets. Its sums keep growing with new sample indices
+ * (next_sample onwards, after the ranges it ended without), so that its
+ * image is that of a clean render of every index below the new targets.
+ *
+ * Order (store_job_continue): the sums are in memory first (read back off
+ * the loop from the final checkpoint when they were freed to disk), then
+ * the database row takes the new targets and the queued state (the commit
+ * point), then a checkpoint with the new targets is written. A crash
+ * before the row leaves the old ended job with its checkpoint and image; a
+ * crash after it restarts the continued job from the ended checkpoint (the
+ * loader accepts an ended checkpoint whose targets are at most the row's
+ * for a job that has not ended), with exact counts.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+
+/* A continue's sample target: at most a submission's spp (http.c). */
+#define CONTINUE_MAX_SPP (1u << 30)
+
+typedef struct {
+  daemon_t *d;
+  uint64_t job;
+  uint32_t target[2];
+  double time_limit;
+  job_continue_cb cb;
+  void *arg;
+} cont_t;
+
+static int ended_for_continue(const job_t *j) { return j->state == JOB_DONE || j->state == JOB_CANCELLED; }
+
+/* The job's current "spp" (the largest sample target of its passes), 0
+ * when it has none (a time limit only). */
+static uint32_t spp_of(const job_t *j) {
+  uint32_t s = 0;
+  for (int t = 0; t < 2; t++)
+    if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->spp_target[t] > s) s = j->spp_target[t];
+  return s;
+}
+
+/* Checks `m` against `j` and fills the new targets and time limit; 0, or
+ * an HTTP status with the reason in `why`. */
+static int plan(daemon_t *d, const job_t *j, const job_more_t *m, uint32_t target[2], double *time_limit, char *why,
+                size_t n) {
+  if (!ended_for_continue(j) || j->continuing || j->delete_pending) {
+    snprintf(why, n, "job %llu: %s%s; only a done or cancelled job continues", (unsigned long long)j->id,
+             job_shown_state(j), j->continuing ? " (a continue is under way)" : "");
+    return 409;
+  }
+  if (m->spp < 0 && m->add < 0 && m->time < 0) {
+    snprintf(why, n, "spp, add, time: give a new sample target (spp=N or add=N) or time limit (time=S)");
+    return 400;
+  }
+  if (m->spp >= 0 && m->add >= 0) {
+    snprintf(why, n, "spp, add: give one of them");
+    return 400;
+  }
+  uint64_t spp = m->spp >= 0 ? (uint64_t)m->spp : 0;
+  if (m->add >= 0) {
+    if (!spp_of(j)) {
+      snprintf(why, n, "add: job %llu has no sample target (a time limit only); give time=S",
+               (unsigned long long)j->id);
+      return 400;
+    }
+    spp = (uint64_t)spp_of(j) + (uint64_t)m->add;
+    if (spp > CONTINUE_MAX_SPP) {
+      snprintf(why, n, "add: the target would be %llu, above %u", (unsigned long long)spp, CONTINUE_MAX_SPP);
+      return 400;
+    }
+  }
+  uint32_t rmax = j->ratio[0] > j->ratio[1] ? j->ratio[0] : j->ratio[1];
+  const char *tn[2] = {"PT", "LT"};
+  for (int t = 0; t < 2; t++) {
+    target[t] = j->spp_target[t];
+    if (!spp || !j->ratio[t]) continue;
+    /* As a submission's spp: per pass by the ratio (job_create). */
+    target[t] = (uint32_t)((spp * j->ratio[t] + rmax - 1) / rmax);
+    if (target[t] < j->next_sample[t]) {
+      snprintf(why, n, "%s: %llu is below the %u samples per pixel of %s the job has handed out",
+                 m->add >= 0 ? "add" : "spp", (unsigned long long)spp, j->next_sample[t], tn[t]);
+      return 400;
+    }
+  }
+  *time_limit = m->time >= 0 ? m->time : j->time_limit;
+  double elapsed = job_elapsed(d, j);
+  if (*time_limit > 0 && *time_limit <= elapsed) {
+    snprintf(why, n, "time: the job has rendered %.3f s already; its time limit %.3f s leaves nothing%s", elapsed,
+             *time_limit, m->time >= 0 ? "" : " (give a larger time=S)");
+    return 400;
+  }
+  int all = 1;
+  for (int t = 0; t < 2; t++)
+    if (j->ratio[t] && (target[t] == UINT32_MAX || j->merged[t] < target[t])) all = 0;
+  if (all) {
+    snprintf(why, n, "spp: job %llu has its %u samples per pixel already; give a larger spp or add",
+             (unsigned long long)j->id, spp_of(j));
+    return 400;
+  }
+  return 0;
+}
+
+/* The job takes its new targets and becomes queued, durably (sums: read
+ * back from disk, or NULL when they are in memory). */
+static void apply(cont_t *c, job_t *j, job_sums_t *sums) {
+  daemon_t *d = c->d;
+  j->continuing = 0;
+  if (sums) {
+    for (int t = 0; t < 2; t++)
+      if (sums->merged[t] != j->merged[t]) {
+        char why[200];
+        snprintf(why, sizeof(why), "job %llu: its checkpoint has %llu %s samples, the job %llu",
+                 (unsigned long long)j->id, (unsigned long long)sums->merged[t], t ? "LT" : "PT",
+                 (unsigned long long)j->merged[t]);
+        c->cb(c->arg, j, 500, why);
+        return;
+      }
+    for (int t = 0; t < 2; t++) {
+      j->sum[t] = sums->sum[t];
+      sums->sum[t] = NULL;
+    }
+    j->sums_on_disk = 0;
+  }
+  j->elapsed_before = job_elapsed(d, j);
+  j->started_ms = j->finished_ms = 0;
+  j->paused = 0;
+  j->paused_since_ms = j->paused_total_ms = 0;
+  j->sps_recent = 0;
+  j->recent_ms = j->recent_samples = 0;
+  j->spp_target[0] = c->target[0];
+  j->spp_target[1] = c->target[1];
+  j->time_limit = c->time_limit;
+  j->error[0] = '\0';
+  j->state = JOB_QUEUED; /* the ranges it ended without are its holes: handed out first */
+  j->checkpointed_merged = UINT64_MAX; /* retried by the periodic checkpoint if this one cannot start */
+  int err = store_job_continue(d, j);
+  if (err) fprintf(stderr, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
+                   ibpt_strerror(err));
+  d->dirty = 1;
+  fprintf(stderr, "job %llu continued to %u PT + %u LT spp, time limit %g s\n", (unsigned long long)j->id,
+          j->spp_target[0], j->spp_target[1], j->time_limit);
+  c->cb(c->arg, j, 200, NULL);
+}
+
+static void sums_loaded(daemon_t *d, void *arg, uint64_t id, job_sums_t *sums, int err, const char *msg) {
+  cont_t *c = arg;
+  job_t *j = job_find(d, id);
+  if (!j) {
+    c->cb(c->arg, NULL, 404, "the job was forgotten while its sums were read back");
+  } else if (!sums) {
+    j->continuing = 0;
+    char why[500];
+    snprintf(why, sizeof(why), "job %llu: its sums cannot be read back: %.400s", (unsigned long long)id, msg);
+    c->cb(c->arg, j, err == IBPT_ENOMEM ? 503 : 500, why);
+  } else if (!ended_for_continue(j) || !j->sums_on_disk) {
+    j->continuing = 0;
+    c->cb(c->arg, j, 409, "the job changed while its sums were read back");
+  } else {
+    apply(c, j, sums);
+  }
+  free(c);
+}
+
+void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb, void *arg) {
+  char why[400];
+  cont_t *c = calloc(1, sizeof(*c));
+  if (!c) {
+    cb(arg, j, 503, "out of memory");
+    return;
+  }
+  *c = (cont_t){d, j->id, {0, 0}, 0, cb, arg};
+  int status = plan(d, j, m, c->target, &c->time_limit, why, sizeof(why));
+  if (!status && j->sums_on_disk) {
+    /* Its sums come back into memory: they count against the budget. */
+    uint64_t need = jobs_memory(d) + job_memory_cost(j->width, j->height, j->blob_len, 0);
+    if (need > d->memory_budget) {
+      snprintf(why, sizeof(why), "memory: the job's film needs %llu bytes more than --memory-budget %llu leaves",
+               (unsigned long long)(need - d->memory_budget), (unsigned long long)d->memory_budget);
+      status = 503;
+    }
+  }
+  if (status) {
+    cb(arg, j, status, why);
+    free(c);
+    return;
+  }
+  if (!j->sums_on_disk) {
+    size_t n = (size_t)j->width * j->height * 3;
+    for (int t = 0; t < 2; t++) /* a zero film (ended before any merge) gets its sums */
+      if (!j->sum[t] && !(j->sum[t] = calloc(n, sizeof(double)))) {
+        cb(arg, j, 503, "out of memory for the job's film");
+        free(c);
+        return;
+      }
+    apply(c, j, NULL);
+    free(c);
+    return;
+  }
+  j->continuing = 1;
+  store_sums_load(d, j, sums_loaded, c);
+}

@@ -1,0 +1,337 @@
+/*
+ * Job lifecycle, part 2 (issue 12, items 1 and 3): continue, finished sums
+ * on disk, paused time. On a real farm (a daemon, two one-device workers):
+ *
+ * - a done job continued (POST .../continue?add=N) ends with exactly the
+ *   new counts and the image of a clean local render of all its samples
+ *   (1e-4 per tile); its sums were read back from disk (a done job holds
+ *   none in memory: the jobs' memory gauge, and an image of it after a
+ *   restart); a cancelled job continued renders exactly the indices it
+ *   ended without; every bad request is refused naming its parameter;
+ * - the daemon killed (IBPT_FAULT_CONTINUE) at each step of a continue
+ *   restarts with either the old done job and its image, or the continued
+ *   job, which ends with the new counts and the clean image; never a
+ *   quarantined job;
+ * - a time-limited job with no sample target runs until its limit, not
+ *   less, and continues to a new limit; paused time counts neither toward
+ *   its limit nor its elapsed time, across a kill -9 of the daemon.
+ */
+#include "farm_image.h"
+#include "farm_util.h"
+#include "render_util.h"
+#include "test_util.h"
+
+#define ASSERT_STREQ(a, b) ASSERT(strcmp((a), (b)) == 0)
+#define SEED 9
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_auth[300], g_data[300];
+static daemon_proc_t g_d;
+static pid_t g_w[2];
+
+/* Starts the daemon (restart: on the same ports and data folder). */
+static void start_daemon(int restart) {
+  char log[300];
+  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
+  if (!restart) {
+    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
+    return;
+  }
+  daemon_proc_t d;
+  char *args[] = {g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data,
+                  "--checkpoint", "0.5", "--auth", g_auth, NULL};
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
+  g_d.pid = d.pid;
+}
+
+static void start_workers(void) {
+  for (int i = 0; i < 2; i++) {
+    char log[300], dev[4], name[8];
+    snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
+    snprintf(dev, sizeof(dev), "%d", i);
+    snprintf(name, sizeof(name), "w%d", i);
+    g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
+  }
+}
+
+static long job_action(const char *id, const char *action, cJSON **out) {
+  return farm_job_action(g_d.http, id, action, out);
+}
+
+/* The status of POST .../continue?QUERY; a refusal's error must name `needle`. */
+static void expect_continue(const char *id, const char *query, long status, const char *needle) {
+  char action[200];
+  snprintf(action, sizeof(action), "continue%s%s", *query ? "?" : "", query);
+  cJSON *j = NULL;
+  long st = job_action(id, action, &j);
+  printf("  continue?%-22s -> %ld %s\n", query, st, farm_str(j, "error"));
+  ASSERT_EQ_INT(st, status);
+  if (needle) ASSERT_STR_CONTAINS(farm_str(j, "error"), needle);
+  cJSON_Delete(j);
+}
+
+#define has_action farm_has_action
+
+static cJSON *job_get(const char *id) {
+  cJSON *j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  return j;
+}
+
+static cJSON *job_wait(const char *id, double secs, int (*pred)(const cJSON *)) {
+  cJSON *j = farm_job_wait(g_d.http, id, secs, pred);
+  ASSERT(j != NULL);
+  return j;
+}
+
+static int is_over(const cJSON *j) {
+  const char *s = farm_str(j, "state");
+  return !strcmp(s, "done") || !strcmp(s, "failed") || !strcmp(s, "cancelled");
+}
+static int is_rendering(const cJSON *j) { return farm_num(j, "spp_pt") + farm_num(j, "spp_lt") > 0; }
+static int is_quiet(const cJSON *j) { return farm_num(j, "inflight") == 0; }
+
+static char *submit(const char *query) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  char *id = farm_submit(g_d.http, scene.data, scene.len, query);
+  free(scene.data);
+  ASSERT(id != NULL);
+  return id;
+}
+
+/* ibpt_memory_bytes{use="jobs"} from /metrics. */
+static double jobs_memory(void) {
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/metrics", g_d.http);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  const char *k = strstr(b.data, "ibpt_memory_bytes{use=\"jobs\"} ");
+  ASSERT(k != NULL);
+  double v = atof(k + strlen("ibpt_memory_bytes{use=\"jobs\"} "));
+  free(b.data);
+  return v;
+}
+
+static void expect_done(const char *id, int spp) {
+  cJSON *j = job_wait(id, 300, is_over);
+  ASSERT_STREQ(farm_str(j, "state"), "done");
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
+  cJSON_Delete(j);
+}
+
+/* Class: a continue that re-renders or skips sample indices, or a done
+ * job's sums kept in memory. */
+static void test_continue_done(void) {
+  const int size = 48;
+  char q[200];
+  snprintf(q, sizeof(q), "spp=16&seed=%d&width=%d&height=%d&name=continued", SEED, size, size);
+  char *id = submit(q);
+  cJSON *j = job_wait(id, 300, is_over);
+  ASSERT(has_action(j, "continue"));
+  cJSON_Delete(j);
+  expect_done(id, 16);
+  /* Its sums are on disk: the jobs hold their blobs only. */
+  double mem = jobs_memory();
+  printf("jobs' memory with one done %dx%d job: %.0f bytes (its sums would be %d)\n", size, size, mem,
+         size * size * 48);
+  ASSERT(mem < size * size * 48);
+  farm_check_image(g_d.http, g_dir, id, size, 16, SEED, "done, from disk");
+
+  printf("refusals:\n");
+  expect_continue(id, "", 400, "spp");
+  expect_continue(id, "spp=8", 400, "spp");
+  expect_continue(id, "spp=16", 400, "spp");
+  expect_continue(id, "spp=20&add=4", 400, "add");
+  expect_continue(id, "spp=abc", 400, "spp");
+  expect_continue(id, "add=0", 400, "add");
+  expect_continue(id, "time=-1", 400, "time");
+  expect_continue(id, "samples=4", 400, "samples");
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/continue?add=4", g_d.http, id);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 405);
+  free(b.data);
+
+  ASSERT_EQ_INT(job_action(id, "continue?add=16", &j), 200);
+  ASSERT(strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(j, "spp_target"), 32);
+  ASSERT(!has_action(j, "continue"));
+  cJSON_Delete(j);
+  expect_continue(id, "add=4", 409, "only a done or cancelled job");
+  expect_done(id, 32);
+  farm_check_image(g_d.http, g_dir, id, size, 32, SEED, "continued 16 -> 32");
+  /* After a restart, the image comes from the checkpoint on disk. */
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  start_daemon(1);
+  expect_done(id, 32);
+  farm_check_image(g_d.http, g_dir, id, size, 32, SEED, "continued, after a restart");
+  /* Continued once more with spp= (the new target). */
+  ASSERT_EQ_INT(job_action(id, "continue?spp=40", NULL), 200);
+  expect_done(id, 40);
+  farm_check_image(g_d.http, g_dir, id, size, 40, SEED, "continued 32 -> 40 after a restart");
+  free(id);
+}
+
+/* Class: a cancelled job continued that loses the ranges it was cancelled
+ * with (in flight, or holes): its image would miss those indices. */
+static void test_continue_cancelled(void) {
+  const int size = 32, spp = 48;
+  char q[200];
+  snprintf(q, sizeof(q), "spp=%d&seed=%d&width=%d&height=%d&name=cancelled", spp, SEED, size, size);
+  char *id = submit(q);
+  cJSON_Delete(job_wait(id, 300, is_rendering));
+  cJSON *j;
+  ASSERT_EQ_INT(job_action(id, "cancel", &j), 200);
+  cJSON_Delete(j);
+  j = job_wait(id, 300, is_over);
+  ASSERT_STREQ(farm_str(j, "state"), "cancelled");
+  printf("cancelled at %.0f PT + %.0f LT of %d\n", farm_num(j, "spp_pt"), farm_num(j, "spp_lt"), spp);
+  ASSERT(farm_num(j, "spp_pt") < spp || farm_num(j, "spp_lt") < spp);
+  ASSERT(has_action(j, "continue"));
+  cJSON_Delete(j);
+  char action[64];
+  snprintf(action, sizeof(action), "continue?spp=%d", spp);
+  ASSERT_EQ_INT(job_action(id, action, NULL), 200);
+  expect_done(id, spp);
+  farm_check_image(g_d.http, g_dir, id, size, spp, SEED, "cancelled, continued");
+  free(id);
+}
+
+/* Class: a crash in the middle of a continue leaving a job whose row and
+ * checkpoint disagree (quarantined), or counts that are not exact. The
+ * daemon is killed at each step: 1 before anything durable, 2 once the
+ * row has the new targets, 3 once the checkpoint has them too. */
+static void test_continue_kills(void) {
+  const int size = 32;
+  char q[200];
+  snprintf(q, sizeof(q), "spp=8&seed=%d&width=%d&height=%d&name=killed", SEED, size, size);
+  char *id = submit(q);
+  expect_done(id, 8);
+  int spp = 8;
+  for (int step = 1; step <= 3; step++) {
+    ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+    char s[8];
+    snprintf(s, sizeof(s), "%d", step);
+    setenv("IBPT_FAULT_CONTINUE", s, 1);
+    start_daemon(1);
+    unsetenv("IBPT_FAULT_CONTINUE");
+    expect_done(id, spp); /* loaded done, its sums on disk */
+    long st = job_action(id, "continue?add=8", NULL);
+    ASSERT_EQ_INT(farm_wait_exit(g_d.pid, 120), 128 + SIGKILL);
+    start_daemon(1);
+    cJSON *j = job_wait(id, 300, is_over);
+    printf("killed at continue step %d (reply %ld): restarted %s with %.0f + %.0f spp, error %s\n", step, st,
+           farm_str(j, "state"), farm_num(j, "spp_pt"), farm_num(j, "spp_lt"), farm_str(j, "error"));
+    ASSERT_STREQ(farm_str(j, "state"), "done");
+    cJSON_Delete(j);
+    if (step > 1) spp += 8; /* the row said continued: it renders on */
+    expect_done(id, spp);
+    char what[64];
+    snprintf(what, sizeof(what), "killed at continue step %d", step);
+    farm_check_image(g_d.http, g_dir, id, size, spp, SEED, what);
+  }
+  free(id);
+}
+
+/* Class: a time-limited job without a sample target that ends before its
+ * limit (it once ended whenever nothing was in flight), and paused time
+ * counted toward the limit or the elapsed time, also across a kill -9. */
+static void test_time_limits(void) {
+  char *id = submit("spp=0&time=3&seed=4&width=32&height=32&name=timed");
+  double t0 = farm_now();
+  cJSON *j = job_wait(id, 300, is_over);
+  double wall = farm_now() - t0, elapsed = farm_num(j, "elapsed_seconds");
+  printf("time=3, spp=0: %s after %.2f s (elapsed %.3f s), %.0f + %.0f spp\n", farm_str(j, "state"), wall,
+         elapsed, farm_num(j, "spp_pt"), farm_num(j, "spp_lt"));
+  ASSERT_STREQ(farm_str(j, "state"), "done");
+  ASSERT(elapsed >= 3.0);
+  ASSERT(farm_num(j, "spp_pt") > 0 && farm_num(j, "spp_lt") > 0);
+  double pt = farm_num(j, "spp_pt");
+  cJSON_Delete(j);
+  expect_continue(id, "add=4", 400, "add");
+  expect_continue(id, "time=2", 400, "time");
+  /* (It ends once its last assignments are in: elapsed passes the limit.) */
+  double limit = elapsed + 2;
+  char action[64];
+  snprintf(action, sizeof(action), "continue?time=%.3f", limit);
+  ASSERT_EQ_INT(job_action(id, action, NULL), 200);
+  j = job_wait(id, 300, is_over);
+  printf("continued to time=%.3f: %s, elapsed %.3f s, %.0f + %.0f spp\n", limit, farm_str(j, "state"),
+         farm_num(j, "elapsed_seconds"), farm_num(j, "spp_pt"), farm_num(j, "spp_lt"));
+  ASSERT_STREQ(farm_str(j, "state"), "done");
+  ASSERT(farm_num(j, "elapsed_seconds") >= limit);
+  ASSERT(farm_num(j, "spp_pt") > pt);
+  cJSON_Delete(j);
+  free(id);
+
+  /* Paused for longer than its whole limit, killed while paused. */
+  id = submit("spp=0&time=4&seed=5&width=32&height=32&name=paused");
+  cJSON_Delete(job_wait(id, 300, is_rendering));
+  ASSERT_EQ_INT(job_action(id, "pause", NULL), 200);
+  j = job_wait(id, 120, is_quiet);
+  double e1 = farm_num(j, "elapsed_seconds");
+  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  cJSON_Delete(j);
+  sleep(5);
+  j = job_get(id);
+  double e2 = farm_num(j, "elapsed_seconds");
+  printf("paused at elapsed %.3f s; 5 s later %.3f s (%s)\n", e1, e2, farm_str(j, "state"));
+  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  ASSERT(e2 == e1);
+  ASSERT(e1 < 4);
+  cJSON_Delete(j);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGKILL), 128 + SIGKILL); /* checkpoints every 0.5 s */
+  start_daemon(1);
+  j = job_get(id);
+  double e3 = farm_num(j, "elapsed_seconds");
+  printf("after kill -9 and restart: %s, elapsed %.3f s\n", farm_str(j, "state"), e3);
+  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  ASSERT_NEAR(e3, e1, 1e-3);
+  cJSON_Delete(j);
+  sleep(2);
+  j = job_get(id);
+  ASSERT_NEAR(farm_num(j, "elapsed_seconds"), e1, 1e-3);
+  cJSON_Delete(j);
+  ASSERT_EQ_INT(job_action(id, "resume", NULL), 200);
+  t0 = farm_now();
+  j = job_wait(id, 300, is_over);
+  wall = farm_now() - t0;
+  printf("resumed: %s after %.2f s more, elapsed %.3f s\n", farm_str(j, "state"), wall,
+         farm_num(j, "elapsed_seconds"));
+  ASSERT_STREQ(farm_str(j, "state"), "done");
+  ASSERT(farm_num(j, "elapsed_seconds") >= 4.0);
+  ASSERT(wall >= 4.0 - e1 - 0.25); /* the rest of its limit, rendered after the resume */
+  cJSON_Delete(j);
+  free(id);
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  test_require_opencl();
+  ASSERT(argc == 3);
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-continue-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
+  start_daemon(0);
+  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
+  start_workers();
+  const char *only = getenv("IBPT_TEST_ONLY");
+  if (!only || !strcmp(only, "done")) test_continue_done();
+  if (!only || !strcmp(only, "cancelled")) test_continue_cancelled();
+  if (!only || !strcmp(only, "kills")) test_continue_kills();
+  if (!only || !strcmp(only, "time")) test_time_limits();
+  for (int i = 0; i < 2; i++) farm_stop(g_w[i], SIGTERM);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  curl_global_cleanup();
+  printf("test_continue: passed (logs in %s)\n", g_dir);
+  return 0;
+}
