@@ -44,15 +44,23 @@ class Daemon:
         return http.client.HTTPConnection(host, int(port), timeout=120)
 
     def request(self, method, path, body=None, ctype=None):
-        c = self.conn()
         h = {"Authorization": f"Bearer {self.token}"}
         if ctype:
             h["Content-Type"] = ctype
-        c.request(method, path, body=body, headers=h)
-        r = c.getresponse()
-        out = r.read()
-        c.close()
-        return r.status, out
+        # A reset connection (a loaded machine's listen queue) is tried again.
+        for attempt in range(5):
+            c = self.conn()
+            try:
+                c.request(method, path, body=body, headers=h)
+                r = c.getresponse()
+                out = r.read()
+                return r.status, out
+            except (ConnectionError, http.client.HTTPException):
+                if attempt == 4 or method != "GET":
+                    raise
+                time.sleep(0.5)
+            finally:
+                c.close()
 
     def stop(self):
         self.p.terminate()
@@ -107,7 +115,7 @@ def run(args):
     ws = start_workers(d, args.worker, 1 if args.scenario == "soak" else 4)
     time.sleep(1.5)
     lat, stop = [], threading.Event()
-    pt = threading.Thread(target=probe, args=(d, stop, lat))
+    pt = threading.Thread(target=probe, args=(d, stop, lat), daemon=True)
     pt.start()
     t0 = time.monotonic()
     if args.scenario == "soak":
@@ -116,7 +124,7 @@ def run(args):
             while not stop.is_set():
                 c.request("GET", "/api/v1/workers", headers={"Authorization": f"Bearer {d.token}"})
                 c.getresponse().read()
-        ps = [threading.Thread(target=poller) for _ in range(8)]
+        ps = [threading.Thread(target=poller, daemon=True) for _ in range(8)]
         for p in ps:
             p.start()
         while time.monotonic() - t0 < args.seconds:

@@ -875,6 +875,8 @@ static void test_commands(void) {
        {"{\"id\": \"7\", \"state\": \"paused\"}"}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs/7/priority?priority=-5", 200, "application/json",
        {"{\"id\": \"7\", \"state\": \"running\", \"priority\": -5}"}, {0}, 1, 0, 0, 0},
+      {"POST", "/api/v1/jobs/7/continue?add=16&time=2.5", 200, "application/json",
+       {"{\"id\": \"7\", \"state\": \"queued\"}"}, {0}, 1, 0, 0, 0},
       {"DELETE", "/api/v1/jobs/7", 204, "application/json", {""}, {0}, 1, 0, 0, 0},
       {"DELETE", "/api/v1/jobs/8", 202, "application/json", {"{\"id\": \"8\", \"state\": \"finishing\"}"}, {0}, 1, 0, 0, 0},
       {"GET", "/api/v1/workers", 200, "application/json", {g_workers_json}, {0}, 1, 0, 0, 0},
@@ -1056,6 +1058,20 @@ static void test_commands(void) {
   ASSERT_STR_EQ(r.out, "job 7: priority requested (state now running)\n");
   run_free(&r);
   r = run_cli("priority", "7", NULL);
+  CHECK_RC(r, IBPT_EXIT_USAGE);
+  run_free(&r);
+  r = run_cli("continue", "7", "--add", "16", "--time", "2.5", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_EQ(srv.target, "/api/v1/jobs/7/continue?add=16&time=2.5");
+  ASSERT_STR_EQ(r.out, "job 7: continue requested (state now queued)\n");
+  run_free(&r);
+  r = run_cli("continue", "7", NULL); /* nothing to continue to */
+  CHECK_RC(r, IBPT_EXIT_USAGE);
+  run_free(&r);
+  r = run_cli("continue", "7", "--spp", "8", "--add", "8", NULL);
+  CHECK_RC(r, IBPT_EXIT_USAGE);
+  run_free(&r);
+  r = run_cli("continue", "7", "--spp", "0", NULL);
   CHECK_RC(r, IBPT_EXIT_USAGE);
   run_free(&r);
   r = run_cli("delete", "7", NULL);
