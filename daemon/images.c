@@ -331,10 +331,16 @@ static void encode_after(uv_work_t *w, int status) {
       b->key = e->key;
       b->data = e->out;
       s->blob_bytes += b->data.len;
+      /* Held across the cache's eviction below (which drops only blobs
+       * the cache alone holds) and across the answers: one may forget
+       * the job (DELETE, a job_end that frees it), which drops the
+       * cache's reference. Released after, a final image nobody asked
+       * for is written, not kept. */
+      blob_ref(s, b);
       if (!e->path[0] || e->waiters) {
         /* Cached (a final image only when someone wants it). */
         b->cached = 1;
-        b->refs = 1;
+        b->refs++;
         b->last_use = ++s->use_clock;
         b->next = s->cache;
         s->cache = b;
@@ -350,10 +356,6 @@ static void encode_after(uv_work_t *w, int status) {
           e->job, e->key.png ? "png" : "exr", (unsigned long long)e->key.spp[0], (unsigned long long)e->key.spp[1],
           e->err ? e->diag.msg : e->path[0] ? e->path : "encoded", e->loop_ms, e->loop_max_ms, e->restarts,
           e->pool_ms, e->err ? 0 : b->data.len);
-  /* Held across the answers: one may forget the job (DELETE, a job_end
-   * that frees it), which drops the cache's reference. Released after, a
-   * final image nobody asked for is written, not kept. */
-  if (b) blob_ref(s, b);
   for (waiter_t *x = e->waiters, *next; x; x = next) {
     next = x->next;
     if (b) {

@@ -288,10 +288,40 @@ static int bind_encode_channels(exr_encode_pipeline_t *enc,
   return 0;
 }
 
+/*
+ * OpenEXRCore's ZIP compressor (3.1 and later, up to the fix of OpenEXR
+ * issue #2306) keeps its zlib bytes when they are exactly as long as the
+ * packed pixels, but a reader takes a chunk whose size equals its packed
+ * size for uncompressed data: that chunk reads back as random floats. It
+ * happens for nearly incompressible chunks (noisy renders at low sample
+ * counts, small films), a few times in a thousand. This wrapper runs the
+ * library's compressor and, in that case, stores the packed pixels
+ * instead, which is what the format means by a chunk of that size. The
+ * library's routine is kept in `encoding_user_data`.
+ */
+typedef exr_result_t (*exr_compress_fn_t)(exr_encode_pipeline_t *);
+
+typedef struct {
+  exr_compress_fn_t compress;
+} compress_hook_t;
+
+static exr_result_t compress_not_ambiguous(exr_encode_pipeline_t *enc) {
+  const compress_hook_t *hook = enc->encoding_user_data;
+  exr_result_t rv = hook->compress(enc);
+  if (rv == EXR_ERR_SUCCESS && enc->compressed_buffer != NULL &&
+      enc->compressed_buffer != enc->packed_buffer &&
+      enc->compressed_bytes == enc->packed_bytes &&
+      enc->compressed_alloc_size >= enc->packed_bytes)
+    memcpy(enc->compressed_buffer, enc->packed_buffer,
+           (size_t)enc->packed_bytes);
+  return rv;
+}
+
 /* Encodes and writes every scanline chunk of part 0. */
 static exr_result_t write_pixels(exr_context_t ctx, int width, int height,
                                  const out_channel_t *chans, int num_chans) {
   exr_encode_pipeline_t enc = EXR_ENCODE_PIPELINE_INITIALIZER;
+  compress_hook_t hook = {NULL};
   int have_enc = 0;
   int32_t lines = 0;
   exr_result_t rv = exr_get_scanlines_per_chunk(ctx, 0, &lines);
@@ -323,6 +353,11 @@ static exr_result_t write_pixels(exr_context_t ctx, int width, int height,
       rv = exr_encoding_choose_default_routines(ctx, 0, &enc);
       if (rv != EXR_ERR_SUCCESS)
         break;
+      if (enc.compress_fn != NULL) {
+        hook.compress = enc.compress_fn;
+        enc.encoding_user_data = &hook;
+        enc.compress_fn = compress_not_ambiguous;
+      }
     }
     rv = exr_encoding_run(ctx, 0, &enc);
   }

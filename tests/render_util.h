@@ -137,7 +137,8 @@ static inline int tiles_agree(const float *a, const float *b, int size, double t
           ok = 0;
         }
       }
-  printf("%s: every tile agrees with the local render (worst relative difference %.2g)\n", what, worst);
+  if (ok) printf("%s: every tile agrees with the local render (worst relative difference %.2g)\n", what, worst);
+  else printf("%s: tiles differ from the local render (worst relative difference %.2g)\n", what, worst);
   return ok;
 }
 
