@@ -24,6 +24,7 @@
 #include <time.h>
 
 #include "ibpt/image.h"
+#include "ibpt/scene.h"
 #include "internal.h"
 
 typedef struct {
@@ -71,8 +72,11 @@ typedef struct encode {
   /* The snapshot: copies of the sums of the passes the job runs. */
   int width, height;
   double *sum[2];
-  uint32_t seed;
-  char technique[8], name[128], seconds[32], job[32];
+  uint32_t seed, max_depth;
+  int has_camera;
+  ibpt_exr_camera_t camera;
+  double seconds;
+  char technique[8], name[128], job[32];
   char path[600];
   waiter_t *waiters;
   ibpt_buf_t out;
@@ -258,23 +262,26 @@ static void encode_work(uv_work_t *w) {
   if (e->key.png) {
     e->err = ibpt_png_encode(e->width, e->height, rgb, e->key.exposure, cap, &e->out, &e->diag);
   } else {
-    ibpt_exr_layer_t layers[3];
-    int nl = 0;
-    layers[nl++] = (ibpt_exr_layer_t){"", rgb};
-    if (layer[0]) layers[nl++] = (ibpt_exr_layer_t){"pt", layer[0]};
-    if (layer[1]) layers[nl++] = (ibpt_exr_layer_t){"lt", layer[1]};
-    ibpt_exr_attr_t attrs[] = {
-        {"ibpt.spp_pt", 1, (int)e->key.spp[0], NULL},
-        {"ibpt.spp_lt", 1, (int)e->key.spp[1], NULL},
-        {"ibpt.technique", 0, 0, e->technique},
-        {"ibpt.seed", 1, (int)e->seed, NULL},
-        {"ibpt.scene", 0, 0, e->name},
-        {"ibpt.render_seconds", 0, 0, e->seconds},
-        {"ibpt.version", 0, 0, IBPT_VERSION},
-        {"ibpt.job", 0, 0, e->job},
+    /* The job's name is also the scene's: a submission names its job
+     * after its scene unless it gives a name. */
+    ibpt_render_exr_t exr = {
+        .width = e->width,
+        .height = e->height,
+        .rgb = rgb,
+        .pt = layer[0],
+        .lt = layer[1],
+        .spp_pt = e->key.spp[0],
+        .spp_lt = e->key.spp[1],
+        .technique = e->technique,
+        .seed = e->seed,
+        .max_depth = e->max_depth,
+        .scene = e->name,
+        .job = e->job,
+        .job_name = e->name,
+        .render_seconds = e->seconds,
+        .camera = e->has_camera ? &e->camera : NULL,
     };
-    e->err = ibpt_exr_encode(e->width, e->height, layers, nl, attrs, (int)(sizeof(attrs) / sizeof(attrs[0])),
-                             cap, &e->out, &e->diag);
+    e->err = ibpt_render_exr_encode(&exr, cap, &e->out, &e->diag);
   }
   free(rgb);
   for (int t = 0; t < 2; t++) {
@@ -461,7 +468,7 @@ static void copy_step(encode_t *e) {
     if (uv_queue_work(d->loop, &e->work, copy_nothing, copy_turn) != 0) drop(e, 503, "cannot queue the image");
     return;
   }
-  snprintf(e->seconds, sizeof(e->seconds), "%.3f", job_elapsed(d, j));
+  e->seconds = job_elapsed(d, j);
   if (uv_queue_work(d->loop, &e->work, encode_work, encode_after) != 0) drop(e, 503, "cannot queue the image");
 }
 
@@ -497,6 +504,11 @@ static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
   e->len = (size_t)j->width * j->height * 3;
   for (int t = 0; t < 2; t++) e->has[t] = j->ratio[t] != 0;
   e->seed = j->seed;
+  e->max_depth = j->max_depth;
+  if (j->blob && j->blob_len >= sizeof(ibpt_scene_header_t)) {
+    ibpt_scene_blob_exr_camera(j->blob, &e->camera);
+    e->has_camera = 1;
+  }
   snprintf(e->technique, sizeof(e->technique), "%s", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
   snprintf(e->name, sizeof(e->name), "%s", j->name);
   snprintf(e->job, sizeof(e->job), "%llu", (unsigned long long)j->id);

@@ -214,7 +214,17 @@ static int validate_write(const char *path, int width, int height,
       return ibpt_diag_set(diag, IBPT_EINVAL,
                            "EXR write %s: attribute \"%s\" is OpenEXR's own",
                            path, key);
-    if (!attrs[i].is_int &&
+    int kind = attrs[i].kind;
+    if (kind < IBPT_EXR_ATTR_STRING || kind > IBPT_EXR_ATTR_CHROMATICITIES)
+      return ibpt_diag_set(diag, IBPT_EINVAL,
+                           "EXR write %s: attribute \"%s\" has kind %d",
+                           path, key, kind);
+    if ((kind == IBPT_EXR_ATTR_M44F || kind == IBPT_EXR_ATTR_CHROMATICITIES) &&
+        attrs[i].mval == NULL)
+      return ibpt_diag_set(diag, IBPT_EINVAL,
+                           "EXR write %s: attribute \"%s\" has no values",
+                           path, key);
+    if (kind == IBPT_EXR_ATTR_STRING &&
         (attrs[i].sval == NULL || strlen(attrs[i].sval) > ATTR_STRING_MAX))
       return ibpt_diag_set(diag, IBPT_EINVAL,
                            "EXR write %s: string attribute \"%s\" is missing "
@@ -249,10 +259,31 @@ static exr_result_t write_header(exr_context_t ctx, int width, int height,
     rv = exr_add_channel(ctx, part, chans[i].name, EXR_PIXEL_FLOAT,
                          EXR_PERCEPTUALLY_LOGARITHMIC, 1, 1);
   for (int i = 0; rv == EXR_ERR_SUCCESS && i < num_attrs; i++) {
-    if (attrs[i].is_int)
-      rv = exr_attr_set_int(ctx, part, attrs[i].key, attrs[i].ival);
-    else
-      rv = exr_attr_set_string(ctx, part, attrs[i].key, attrs[i].sval);
+    const ibpt_exr_attr_t *a = &attrs[i];
+    switch (a->kind) {
+    case IBPT_EXR_ATTR_INT:
+      rv = exr_attr_set_int(ctx, part, a->key, a->ival);
+      break;
+    case IBPT_EXR_ATTR_FLOAT:
+      rv = exr_attr_set_float(ctx, part, a->key, a->fval);
+      break;
+    case IBPT_EXR_ATTR_M44F: {
+      exr_attr_m44f_t m;
+      memcpy(m.m, a->mval, sizeof(m.m));
+      rv = exr_attr_set_m44f(ctx, part, a->key, &m);
+      break;
+    }
+    case IBPT_EXR_ATTR_CHROMATICITIES: {
+      exr_attr_chromaticities_t c = {a->mval[0], a->mval[1], a->mval[2],
+                                     a->mval[3], a->mval[4], a->mval[5],
+                                     a->mval[6], a->mval[7]};
+      rv = exr_attr_set_chromaticities(ctx, part, a->key, &c);
+      break;
+    }
+    default:
+      rv = exr_attr_set_string(ctx, part, a->key, a->sval);
+      break;
+    }
   }
   if (rv == EXR_ERR_SUCCESS)
     rv = exr_write_header(ctx);

@@ -279,6 +279,9 @@ int main(int argc, char **argv) {
   ibpt_render_result_t res;
   err = ibpt_render_local(devs, nopen, blob.base, blob.len, &opts, &res, &diag);
   for (int j = 0; j < nopen; j++) ibpt_device_close(devs[j]);
+  ibpt_exr_camera_t camera;
+  ibpt_scene_blob_exr_camera(blob.base, &camera);
+  uint32_t depth_used = max_depth ? max_depth : ((const ibpt_scene_header_t *)blob.base)->max_depth;
   free(blob.base);
   if (pr.tty && !quiet) fputc('\n', stderr);
   if (err && err != IBPT_EINTR) {
@@ -295,25 +298,23 @@ int main(int argc, char **argv) {
     return 1;
   }
   ibpt_render_result_image(&res, rgb, pt, lt);
-  ibpt_exr_layer_t layers[3];
-  int nl = 0;
-  layers[nl++] = (ibpt_exr_layer_t){"", rgb};
-  if (tech != IBPT_RENDER_LT) layers[nl++] = (ibpt_exr_layer_t){"pt", pt};
-  if (tech != IBPT_RENDER_PT) layers[nl++] = (ibpt_exr_layer_t){"lt", lt};
-  char secs[32];
-  snprintf(secs, sizeof(secs), "%.3f", res.seconds);
-  ibpt_exr_attr_t attrs[] = {
-      {"ibpt.spp_pt", 1, (int)res.spp_pt, NULL},
-      {"ibpt.spp_lt", 1, (int)res.spp_lt, NULL},
-      {"ibpt.technique", 0, 0, tech_name},
-      {"ibpt.seed", 1, (int)seed, NULL},
-      {"ibpt.scene", 0, 0, scene_name},
-      {"ibpt.render_seconds", 0, 0, secs},
-      {"ibpt.version", 0, 0, IBPT_VERSION},
+  ibpt_render_exr_t exr = {
+      .width = (int)res.width,
+      .height = (int)res.height,
+      .rgb = rgb,
+      .pt = tech != IBPT_RENDER_LT ? pt : NULL,
+      .lt = tech != IBPT_RENDER_PT ? lt : NULL,
+      .spp_pt = res.spp_pt,
+      .spp_lt = res.spp_lt,
+      .technique = tech_name,
+      .seed = seed,
+      .max_depth = depth_used,
+      .scene = scene_name,
+      .render_seconds = res.seconds,
+      .camera = &camera,
   };
   int rc = 0;
-  err = ibpt_exr_write(out_path, (int)res.width, (int)res.height, layers, nl, attrs,
-                       (int)(sizeof(attrs) / sizeof(attrs[0])), &diag);
+  err = ibpt_render_exr_write(out_path, &exr, &diag);
   if (err) {
     fprintf(stderr, "ibpt-render: %s\n", diag.msg);
     rc = 1;

@@ -49,6 +49,18 @@ void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *v) {
   v->uvs = (const ibpt_tri_uv_t *)(b + v->header->off_uvs);
 }
 
+void ibpt_scene_blob_exr_camera(const void *data, ibpt_exr_camera_t *out) {
+  const ibpt_camera_t *c = &((const ibpt_scene_header_t *)data)->camera;
+  for (int i = 0; i < 3; i++) {
+    out->origin[i] = c->origin[i];
+    out->right[i] = c->right[i];
+    out->up[i] = c->up[i];
+    out->forward[i] = c->forward[i];
+  }
+  out->tan_half_w = c->tan_half_w;
+  out->tan_half_h = c->tan_half_h;
+}
+
 /*
  * Bytes of one texel in `format`: 4 for the 8-bit and RGBE formats, 8 for
  * half floats, 0 for an unknown format.

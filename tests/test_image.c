@@ -182,13 +182,13 @@ static void test_exr_roundtrip(void) {
   char secs[32];
   snprintf(secs, sizeof(secs), "%.3f", 12.3456);
   ibpt_exr_attr_t attrs[] = {
-      {"ibpt.spp_pt", 1, 64, NULL},
-      {"ibpt.spp_lt", 1, 32, NULL},
-      {"ibpt.technique", 0, 0, "bdpt-mis"},
-      {"ibpt.seed", 1, -7, NULL},
-      {"ibpt.scene", 0, 0, "scenes/cornell box.json"},
-      {"ibpt.render_seconds", 0, 0, secs},
-      {"ibpt.empty", 0, 0, ""},
+      {"ibpt.spp_pt", 1, 64, NULL, 0, NULL},
+      {"ibpt.spp_lt", 1, 32, NULL, 0, NULL},
+      {"ibpt.technique", 0, 0, "bdpt-mis", 0, NULL},
+      {"ibpt.seed", 1, -7, NULL, 0, NULL},
+      {"ibpt.scene", 0, 0, "scenes/cornell box.json", 0, NULL},
+      {"ibpt.render_seconds", 0, 0, secs, 0, NULL},
+      {"ibpt.empty", 0, 0, "", 0, NULL},
   };
   ibpt_diag_t d = {{0}};
   int rc = ibpt_exr_write(path, RT_W, RT_H, layers, 3, attrs,
@@ -451,13 +451,13 @@ static void test_exr_errors(void) {
   ASSERT_EQ_INT(ibpt_exr_write(path, 6, 4, nopix, 1, NULL, 0, &d), IBPT_EINVAL);
   ibpt_exr_layer_t dup[] = {{"pt", px}, {"pt", px}};
   ASSERT_EQ_INT(ibpt_exr_write(path, 6, 4, dup, 2, NULL, 0, &d), IBPT_EINVAL);
-  ibpt_exr_attr_t reserved[] = {{"compression", 1, 3, NULL}};
+  ibpt_exr_attr_t reserved[] = {{"compression", 1, 3, NULL, 0, NULL}};
   ASSERT_EQ_INT(ibpt_exr_write(path, 6, 4, main_l, 1, reserved, 1, &d),
                 IBPT_EINVAL);
-  ibpt_exr_attr_t nostr[] = {{"ibpt.scene", 0, 0, NULL}};
+  ibpt_exr_attr_t nostr[] = {{"ibpt.scene", 0, 0, NULL, 0, NULL}};
   ASSERT_EQ_INT(ibpt_exr_write(path, 6, 4, main_l, 1, nostr, 1, &d),
                 IBPT_EINVAL);
-  ibpt_exr_attr_t dupattr[] = {{"ibpt.a", 1, 1, NULL}, {"ibpt.a", 1, 2, NULL}};
+  ibpt_exr_attr_t dupattr[] = {{"ibpt.a", 1, 1, NULL, 0, NULL}, {"ibpt.a", 1, 2, NULL, 0, NULL}};
   ASSERT_EQ_INT(ibpt_exr_write(path, 6, 4, main_l, 1, dupattr, 2, &d),
                 IBPT_EINVAL);
   ASSERT_EQ_INT(ibpt_exr_write(path, 6, 4, main_l, 1, NULL, 1, &d),
@@ -811,7 +811,7 @@ static void test_encode_to_memory(void) {
     pt[i] = rgb[i] * 0.5f;
   }
   ibpt_exr_layer_t layers[] = {{"", rgb}, {"pt", pt}};
-  ibpt_exr_attr_t attrs[] = {{"ibpt.spp_pt", 1, 12, NULL}, {"ibpt.scene", 0, 0, "mem"}};
+  ibpt_exr_attr_t attrs[] = {{"ibpt.spp_pt", 1, 12, NULL, 0, NULL}, {"ibpt.scene", 0, 0, "mem", 0, NULL}};
   ibpt_diag_t d = {{0}};
   const char *path = tpath("mem.exr");
   ASSERT_EQ_INT(ibpt_exr_write(path, W, H, layers, 2, attrs, 2, &d), 0);
@@ -909,6 +909,93 @@ static void test_exr_incompressible_chunks(void) {
   ASSERT_EQ_INT(bad, 0);
 }
 
+/* Row vector p (x, y, z, 1) times an Imath-order 4x4 matrix. */
+static void mul_point(const float m[16], const float p[3], float out[4]) {
+  for (int k = 0; k < 4; k++) out[k] = p[0] * m[k] + p[1] * m[4 + k] + p[2] * m[8 + k] + m[12 + k];
+}
+
+/*
+ * The render EXR schema (ibpt_render_exr_*: what ibpt-render and the farm
+ * write): channels, the standard attributes with their types, and camera
+ * matrices with OpenEXR's conventions, checked through OpenEXRCore: the
+ * camera's target lands at NDC (0.5, 0.5), the film's right edge at u = 1,
+ * its top edge at v = 0, and camera space has +z along the view.
+ */
+static void test_render_exr_schema(void) {
+  int w = 8, h = 4;
+  size_t n = (size_t)w * h * 3;
+  float *rgb = malloc(n * sizeof(float)), *pt = malloc(n * sizeof(float)), *lt = malloc(n * sizeof(float));
+  ASSERT(rgb && pt && lt);
+  for (size_t i = 0; i < n; i++) {
+    pt[i] = (float)i * 0.25f;
+    lt[i] = 1.0f + (float)(i % 7);
+    rgb[i] = pt[i] + lt[i];
+  }
+  /* Looking from (1, 2, 3) along -x, up +y: right = forward x up = (0, 0, -1). */
+  ibpt_exr_camera_t cam = {{1, 2, 3}, {0, 0, -1}, {0, 1, 0}, {-1, 0, 0}, 0.5f, 0.25f};
+  ibpt_render_exr_t r = {.width = w, .height = h, .rgb = rgb, .pt = pt, .lt = lt, .spp_pt = 16, .spp_lt = 48,
+                         .technique = "ibpt", .seed = 9, .max_depth = 12, .scene = "box", .job = "17",
+                         .job_name = "shot-1", .render_seconds = 2.5, .camera = &cam, .created = 86400};
+  ibpt_diag_t d = {{0}};
+  const char *path = tpath("render.exr");
+  ASSERT_EQ_INT(ibpt_render_exr_write(path, &r, &d), 0);
+  float *back;
+  int bw, bh;
+  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "lt", &bw, &bh, &back, &d), 0);
+  ASSERT(bw == w && bh == h && memcmp(back, lt, n * sizeof(float)) == 0);
+  free(back);
+  exr_context_t ctx;
+  exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+  ASSERT_EQ_INT(exr_start_read(&ctx, path, &init), EXR_ERR_SUCCESS);
+  exr_attr_chromaticities_t chroma;
+  ASSERT_EQ_INT(exr_attr_get_chromaticities(ctx, 0, "chromaticities", &chroma), EXR_ERR_SUCCESS);
+  ASSERT(chroma.red_x == 0.64f && chroma.green_y == 0.6f && chroma.white_x == 0.3127f);
+  float secs = 0;
+  ASSERT_EQ_INT(exr_attr_get_float(ctx, 0, "ibpt.render_seconds", &secs), EXR_ERR_SUCCESS);
+  ASSERT(secs == 2.5f);
+  int32_t depth = 0, spp_lt = 0;
+  ASSERT_EQ_INT(exr_attr_get_int(ctx, 0, "ibpt.max_depth", &depth), EXR_ERR_SUCCESS);
+  ASSERT_EQ_INT(exr_attr_get_int(ctx, 0, "ibpt.spp_lt", &spp_lt), EXR_ERR_SUCCESS);
+  ASSERT(depth == 12 && spp_lt == 48);
+  const char *str = NULL;
+  int32_t len = 0;
+  ASSERT_EQ_INT(exr_attr_get_string(ctx, 0, "capDate", &len, &str), EXR_ERR_SUCCESS);
+  ASSERT(str && !strncmp(str, "1970:01:02 00:00:00", (size_t)len));
+  ASSERT_EQ_INT(exr_attr_get_string(ctx, 0, "ibpt.job_name", &len, &str), EXR_ERR_SUCCESS);
+  ASSERT(str && !strncmp(str, "shot-1", (size_t)len));
+  ASSERT_EQ_INT(exr_attr_get_string(ctx, 0, "software", &len, &str), EXR_ERR_SUCCESS);
+  ASSERT(str && !strncmp(str, "ibpt ", 5));
+  exr_attr_m44f_t w2c, w2n;
+  ASSERT_EQ_INT(exr_attr_get_m44f(ctx, 0, "worldToCamera", &w2c), EXR_ERR_SUCCESS);
+  ASSERT_EQ_INT(exr_attr_get_m44f(ctx, 0, "worldToNDC", &w2n), EXR_ERR_SUCCESS);
+  exr_finish(&ctx);
+  float q[4];
+  const float origin[3] = {1, 2, 3}, target[3] = {-3, 2, 3};
+  mul_point(w2c.m, origin, q);
+  ASSERT(fabsf(q[0]) < 1e-6f && fabsf(q[1]) < 1e-6f && fabsf(q[2]) < 1e-6f && q[3] == 1.0f);
+  mul_point(w2c.m, target, q);
+  ASSERT(fabsf(q[0]) < 1e-6f && fabsf(q[1]) < 1e-6f && fabsf(q[2] - 4.0f) < 1e-6f);
+  /* At distance 4: the film's right edge is 4 * 0.5 along right (-z), its
+   * top edge 4 * 0.25 along up. */
+  const float pts[3][3] = {{-3, 2, 3}, {-3, 2, 1}, {-3, 3, 3}};
+  const float want[3][2] = {{0.5f, 0.5f}, {1.0f, 0.5f}, {0.5f, 0.0f}};
+  for (int i = 0; i < 3; i++) {
+    mul_point(w2n.m, pts[i], q);
+    ASSERT(q[3] > 0);
+    ASSERT(fabsf(q[0] / q[3] - want[i][0]) < 1e-5f && fabsf(q[1] / q[3] - want[i][1]) < 1e-5f);
+  }
+  /* From ibpt-render: no farm attributes. */
+  r.job = r.job_name = NULL;
+  ASSERT_EQ_INT(ibpt_render_exr_write(path, &r, &d), 0);
+  ASSERT_EQ_INT(exr_start_read(&ctx, path, &init), EXR_ERR_SUCCESS);
+  ASSERT(exr_attr_get_string(ctx, 0, "ibpt.job", &len, &str) != EXR_ERR_SUCCESS);
+  exr_finish(&ctx);
+  unlink(path);
+  free(rgb);
+  free(pt);
+  free(lt);
+}
+
 int main(void) {
   snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt_test_image.XXXXXX");
   ASSERT(mkdtemp(g_dir) != NULL);
@@ -929,6 +1016,8 @@ int main(void) {
   printf("ok encode_to_memory\n");
   test_exr_incompressible_chunks();
   printf("ok exr_incompressible_chunks\n");
+  test_render_exr_schema();
+  printf("ok render_exr_schema\n");
 
   ASSERT_EQ_INT(rmdir(g_dir), 0);
   return 0;

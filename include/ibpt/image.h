@@ -23,11 +23,22 @@ typedef struct {
   const float *rgb;
 } ibpt_exr_layer_t;
 
+/* The kinds of header attribute ibpt writes (the values of `kind`). */
+typedef enum {
+  IBPT_EXR_ATTR_STRING = 0,         /* sval */
+  IBPT_EXR_ATTR_INT = 1,            /* ival */
+  IBPT_EXR_ATTR_FLOAT = 2,          /* fval */
+  IBPT_EXR_ATTR_M44F = 3,           /* mval: 16 floats (Imath order: points are row vectors, p' = p M) */
+  IBPT_EXR_ATTR_CHROMATICITIES = 4  /* mval: 8 floats, red/green/blue/white x, y */
+} ibpt_exr_attr_kind_t;
+
 typedef struct {
   const char *key; /* e.g. "ibpt.technique" */
-  int is_int;
+  int kind;        /* ibpt_exr_attr_kind_t */
   int ival;
   const char *sval;
+  float fval;
+  const float *mval;
 } ibpt_exr_attr_t;
 
 /*
@@ -52,6 +63,54 @@ int ibpt_exr_encode(int width, int height, const ibpt_exr_layer_t *layers,
                     int num_layers, const ibpt_exr_attr_t *attrs, int num_attrs,
                     size_t max_bytes, ibpt_buf_t *out, ibpt_diag_t *diag);
 
+/* A render's camera, for the EXR's worldToCamera and worldToNDC: the
+ * lens centre, an orthonormal frame (right, up, forward = the viewing
+ * direction) and the film's half extents at unit distance. */
+typedef struct {
+  float origin[3], right[3], up[3], forward[3];
+  float tan_half_w, tan_half_h;
+} ibpt_exr_camera_t;
+
+/*
+ * What the EXR of a render holds: the one schema of `ibpt-render` and of
+ * the farm's images. Channels R, G, B (the image: the PT pass and the LT
+ * pass, each normalised by its own sample count), pt.R/G/B and lt.R/G/B
+ * (each pass alone, for the passes the render has); attributes
+ * chromaticities (Rec.709 primaries, D65: the renderer's linear RGB),
+ * software, capDate (UTC) and utcOffset 0, worldToCamera and worldToNDC
+ * (OpenEXR's conventions: camera space x right, y up, +z the viewing
+ * direction; NDC (0,0) the top-left and (1,1) the bottom-right corner of
+ * the film), and ibpt.spp_pt, ibpt.spp_lt, ibpt.technique, ibpt.seed,
+ * ibpt.scene, ibpt.max_depth, ibpt.render_seconds (a float), ibpt.version,
+ * and on the farm ibpt.job and ibpt.job_name.
+ */
+typedef struct {
+  int width, height;
+  const float *rgb;     /* width*height*3 floats */
+  const float *pt, *lt; /* each pass alone; NULL for a pass the render has not */
+  uint64_t spp_pt, spp_lt;
+  const char *technique; /* "pt", "lt" or "ibpt" */
+  uint32_t seed;
+  uint32_t max_depth;
+  const char *scene;    /* the scene's name ("" if unknown) */
+  const char *job;      /* the farm's job id, NULL from ibpt-render */
+  const char *job_name; /* the farm's job name, NULL from ibpt-render */
+  double render_seconds;
+  const ibpt_exr_camera_t *camera; /* NULL: no camera matrices */
+  int64_t created;      /* capDate as Unix seconds; 0: now */
+} ibpt_render_exr_t;
+
+/* Encodes a render's EXR into memory (as ibpt_exr_encode(), at most
+ * `max_bytes`). Returns 0, IBPT_EINVAL, IBPT_ETOOBIG or IBPT_EIMAGE. */
+int ibpt_render_exr_encode(const ibpt_render_exr_t *r, size_t max_bytes, ibpt_buf_t *out, ibpt_diag_t *diag);
+
+/* Writes a render's EXR to `path` (as ibpt_exr_write(): atomically). */
+int ibpt_render_exr_write(const char *path, const ibpt_render_exr_t *r, ibpt_diag_t *diag);
+
+/* The world-to-camera and world-to-NDC matrices of `c` (16 floats each,
+ * Imath order), as the render EXR stores them. */
+void ibpt_render_exr_matrices(const ibpt_exr_camera_t *c, float world_to_camera[16], float world_to_ndc[16]);
+
 /*
  * Reads the three channels `<layer>.R/G/B` (layer "" for plain R, G, B) of
  * a float or half EXR into a malloc'ed width*height*3 array that the
@@ -67,7 +126,7 @@ int ibpt_exr_read_rgb_capped(const char *path, const char *layer, uint64_t max_p
                              int *height, float **rgb, ibpt_diag_t *diag);
 
 /*
- * Reads an int attribute (`is_int` 1) or a string attribute (copied into
+ * Reads an int attribute (`ival` given) or a string attribute (copied into
  * `sval`, `sval_len` bytes with the NUL) of an EXR's header.
  */
 int ibpt_exr_read_attr(const char *path, const char *key, int *ival,

@@ -11,6 +11,7 @@
 #include <stdint.h>
 
 #include "ibpt/base.h"
+#include "ibpt/image.h"
 #include "ibpt_types.h"
 
 /*
@@ -305,6 +306,9 @@ typedef struct {
 
 /* Fills `view` from a blob that ibpt_scene_validate() accepted. */
 void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *view);
+
+/* The camera of a validated blob, as a render EXR records it. */
+void ibpt_scene_blob_exr_camera(const void *data, ibpt_exr_camera_t *camera);
 
 
 #endif
