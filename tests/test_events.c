@@ -310,8 +310,9 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
   events_t ev = {0};
   int ready = wait_event(st, &ev, 0, "ready", NULL, NULL, 60);
   /* No worker yet: the job waits. A time limit makes it run long enough
-   * for several results whatever the machine's speed. */
-  char *id = submit_job(d->http, "width=48&height=36&spp=100000&time=6&name=events");
+   * for several results whatever the machine's speed (assignments are
+   * sized to take seconds: on a loaded machine 6 s once gave only two). */
+  char *id = submit_job(d->http, "width=48&height=36&spp=100000&time=12&name=events");
   int queued = wait_event(st, &ev, ready, "job", id, "queued", 60);
   pid_t w = start_worker(d->workers, "ev-worker");
   int joined = wait_event(st, &ev, queued, "worker", NULL, NULL, 120);
