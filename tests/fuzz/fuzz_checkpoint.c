@@ -4,7 +4,8 @@
  * that choose the job the file is checked against (flags, film size,
  * ratio, targets) and the file itself; with flag bit 0 the envelope's
  * length and SHA-256 are recomputed first, so that the checks behind the
- * checksum are reached, as a forger who can write the file would. The
+ * checksum are reached, as a forger who can write the file would; with
+ * bit 1 it is parsed as a continued job's (state_ckpt_parse_ex). The
  * contract: no crash, an error with a reason, or a checkpoint whose
  * ranges are sorted, disjoint, within next_sample and whose sums are
  * finite and non-negative. Seeds: IBPT_WRITE_STATE_CORPUS=tests/fuzz/corpus test_state.
@@ -33,7 +34,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   if ((data[0] & 1) && len >= STATE_HEADER_BYTES) state_file_reseal(file, len);
   state_ckpt_t c;
   ibpt_diag_t diag = {{0}};
-  int err = state_ckpt_parse(file, len, &e, &c, &diag);
+  int continued = (data[0] >> 1) & 1;
+  int err = state_ckpt_parse_ex(file, len, &e, continued, &c, &diag);
   if (err != 0) {
     if (diag.msg[0] == '\0') {
       fprintf(stderr, "fuzz_checkpoint: an error without a reason\n");
@@ -48,8 +50,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         end = (uint64_t)b + n;
         unmerged += n;
       }
-      if (c.next_sample[t] > e.spp_target[t] || c.merged[t] > c.next_sample[t]) abort();
+      if (c.next_sample[t] > c.job.spp_target[t] || c.job.spp_target[t] > e.spp_target[t] ||
+          c.merged[t] > c.next_sample[t])
+        abort();
+      /* Other targets than the job's only for an ended checkpoint of a continued job. */
+      if (c.job.spp_target[t] != e.spp_target[t] && !(continued && c.ended)) abort();
       if (!c.ended && c.merged[t] + unmerged != c.next_sample[t]) abort();
+      if (c.merged[t] + unmerged > c.next_sample[t]) abort();
       size_t n = (size_t)e.width * e.height * 3;
       double *s = malloc(n * sizeof(double));
       if (s) {
