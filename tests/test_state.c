@@ -415,6 +415,9 @@ static void write_corpus(const char *dir) {
   c.ended = 1;
   b = encode(&c);
   write_seed(dir, "checkpoint", "ended", pre, 8, &b);
+  /* The same ended file for a job continued to 64 (parse_ex, flag bit 1). */
+  unsigned char pre_cont[8] = {2, W - 1, H - 1, 3, 16, 16, 0, 0};
+  write_seed(dir, "checkpoint", "ended-continued", pre_cont, 8, &b);
   free(b.base);
   state_ckpt_t p = good();
   p.job = (state_job_t){1, 1, {1, 0}, {UINT32_MAX, 0}};
