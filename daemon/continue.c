@@ -72,6 +72,18 @@ static int plan(daemon_t *d, const job_t *j, const job_more_t *m, uint32_t targe
       return 400;
     }
   }
+  for (int t = 0; t < 2; t++) {
+    /* An older daemon's cancel dropped its in-flight ranges: those indices
+     * are unknown, and a target above them would never be reached. */
+    uint64_t holes = 0;
+    for (const range_t *r = j->holes[t]; r; r = r->next) holes += r->count;
+    if (j->ratio[t] && j->merged[t] + holes < j->next_sample[t]) {
+      snprintf(why, n, "job %llu ended without a record of %llu of its sample indices (an older daemon); it cannot "
+               "continue exactly", (unsigned long long)j->id,
+               (unsigned long long)(j->next_sample[t] - j->merged[t] - holes));
+      return 409;
+    }
+  }
   uint32_t rmax = j->ratio[0] > j->ratio[1] ? j->ratio[0] : j->ratio[1];
   const char *tn[2] = {"PT", "LT"};
   for (int t = 0; t < 2; t++) {
