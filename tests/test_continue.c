@@ -178,7 +178,7 @@ static void test_continue_done(void) {
 /* Class: a cancelled job continued that loses the ranges it was cancelled
  * with (in flight, or holes): its image would miss those indices. */
 static void test_continue_cancelled(void) {
-  const int size = 32, spp = 48;
+  const int size = 32, spp = 256; /* long enough that the cancel lands while it renders */
   char q[200];
   snprintf(q, sizeof(q), "spp=%d&seed=%d&width=%d&height=%d&name=cancelled", spp, SEED, size, size);
   char *id = submit(q);
