@@ -641,14 +641,14 @@ static int fetch_image(cli_t *c, const char *id, const char *file, int png, int 
 
 enum {
   S_SPP, S_TIME, S_TECH, S_RATIO, S_PRIO, S_WIDTH, S_HEIGHT, S_SEED, S_DEPTH, S_NAME, S_WAIT,
-  S_OUT, S_PNG, S_EXPOSURE, S_COUNT
+  S_OUT, S_PNG, S_EXPOSURE, S_REQUIRE, S_COUNT
 };
 static const optspec_t submit_opts[S_COUNT] = {
     {"--spp", NULL, 1},      {"--time", NULL, 1},   {"--technique", NULL, 1},
     {"--ratio", NULL, 1},    {"--priority", NULL, 1}, {"--width", NULL, 1},
     {"--height", NULL, 1},   {"--seed", NULL, 1},   {"--max-depth", NULL, 1},
     {"--name", NULL, 1},     {"--wait", NULL, 0},   {"--out", "-o", 1},
-    {"--png", NULL, 1},      {"--exposure", NULL, 1}};
+    {"--png", NULL, 1},      {"--exposure", NULL, 1}, {"--require", NULL, 1}};
 
 static int bad_value(cli_t *c, const char *opt, const char *v, const char *want) {
   return usage_error(c, "%s must be %s, not \"%s\"", opt, want, v);
@@ -723,6 +723,7 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
         return usage_error(c, "--name must not contain control characters");
     ibpt_query_add(q, "name", n);
   }
+  if (v[S_REQUIRE]) ibpt_query_add(q, "require", v[S_REQUIRE]); /* the daemon checks the tags */
   if (q->overflow) return usage_error(c, "the options do not fit a query string");
   return -1;
 }
@@ -935,10 +936,64 @@ static int cmd_priority(cli_t *c, int argc, char **argv) {
   return job_action(c, argc, argv, "priority", "priority");
 }
 
+/* The id of the one connected worker named `name` (in the GET
+ * /api/v1/workers reply `j`) into `id`; 0, or -1 when none or several. */
+static int worker_id_by_name(const cJSON *j, const char *name, char *id, size_t cap) {
+  int found = 0;
+  const cJSON *w;
+  cJSON_ArrayForEach(w, cJSON_GetObjectItemCaseSensitive(j, "workers")) {
+    const cJSON *n = cJSON_GetObjectItemCaseSensitive(w, "name"), *i = cJSON_GetObjectItemCaseSensitive(w, "id");
+    if (cJSON_IsString(n) && cJSON_IsString(i) && !strcmp(n->valuestring, name)) {
+      snprintf(id, cap, "%s", i->valuestring);
+      found++;
+    }
+  }
+  return found == 1 ? 0 : -1;
+}
+
+/* ibpt workers drain|disable|enable WORKER (an id, or the name of exactly
+ * one connected worker): POST /api/v1/workers/ID/ACTION (admin token). */
+static int worker_action(cli_t *c, const char *action, const char *who) {
+  char id[64], path[128], sw[80];
+  int rc;
+  ibpt_fmt_sanitize(who, sw, sizeof(sw));
+  if (strlen(who) > 63) return usage_error(c, "WORKER: an id or a name of at most 63 bytes");
+  if (who[0] && strspn(who, "0123456789") == strlen(who)) {
+    snprintf(id, sizeof(id), "%s", who);
+  } else {
+    ibpt_http_response_t list;
+    cJSON *lj;
+    if ((rc = call(c, "GET", "/api/v1/workers", NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &list, &lj))) return rc;
+    int bad = worker_id_by_name(lj, who, id, sizeof(id));
+    cJSON_Delete(lj);
+    ibpt_http_response_free(&list);
+    if (bad) return fail(c, "no single connected worker is named \"%s\" (give its id: ibpt workers --json)", sw);
+  }
+  snprintf(path, sizeof(path), "/api/v1/workers/%s/%s", id, action);
+  ibpt_http_response_t resp;
+  cJSON *j;
+  if ((rc = call(c, "POST", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
+  char state[32];
+  if (c->json)
+    print_raw(c->out, &resp);
+  else
+    fprintf(c->out, "worker %s (%s): %s\n", id, sw, ibpt_fmt_field(j, "state", state, sizeof(state)));
+  cJSON_Delete(j);
+  ibpt_http_response_free(&resp);
+  return 0;
+}
+
 static int cmd_workers(cli_t *c, int argc, char **argv) {
   parsed_t p;
-  int rc = parse_args(c, argc, argv, NULL, 0, 0, &p);
+  int rc = parse_args(c, argc, argv, NULL, 0, 2, &p);
   if (rc >= 0) return rc;
+  if (p.npos > 0) {
+    const char *a = p.pos[0];
+    if (strcmp(a, "drain") && strcmp(a, "disable") && strcmp(a, "enable"))
+      return usage_error(c, "workers takes drain, disable or enable WORKER, or nothing");
+    if (p.npos < 2) return usage_error(c, "workers %s: no WORKER given", a);
+    return worker_action(c, a, p.pos[1]);
+  }
   ibpt_http_response_t resp;
   cJSON *j;
   if ((rc = call(c, "GET", "/api/v1/workers", NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j)))
@@ -976,7 +1031,9 @@ static const command_t commands[] = {
      "  --wait                follow the job as 'ibpt watch' does until it ends\n"
      "  --out FILE.exr        with --wait: fetch the final image (implies --wait)\n"
      "  --png FILE.png        with --wait: fetch an sRGB preview (implies --wait)\n"
-     "  --exposure EV         exposure of the --png preview in stops (default 0)\n"},
+     "  --exposure EV         exposure of the --png preview in stops (default 0)\n"
+     "  --require TAGS        run only on workers having every tag (ibpt-worker --tag),\n"
+     "                        e.g. gpu,a100\n"},
     {"status", cmd_status, "status [JOB]",
      "Without JOB: a table of jobs, newest first (spp done/target per technique).\n"
      "With JOB: the job's details, including the devices working on it.\n"},
@@ -1000,7 +1057,12 @@ static const command_t commands[] = {
     {"priority", cmd_priority, "priority JOB P",
      "Sets a queued or running job's priority: an integer in -1000000..1000000, higher runs\n"
      "first.\n"},
-    {"workers", cmd_workers, "workers", "Lists the workers and their devices.\n"},
+    {"workers", cmd_workers, "workers [drain|disable|enable WORKER]",
+     "Lists the workers and their devices. With an action (admin token): drain lets\n"
+     "WORKER (an id, or the name of one connected worker) finish its assignments and gives\n"
+     "it no new ones; disable takes its assignments back at once (handed to other devices)\n"
+     "and gives it none; enable undoes either. The state follows the worker's name across\n"
+     "reconnects until the daemon restarts.\n"},
     {"help", cmd_help, "help [COMMAND]", "Shows help for ibpt or one of its commands.\n"},
 };
 #define NUM_COMMANDS (sizeof(commands) / sizeof(commands[0]))

@@ -401,6 +401,10 @@ int ibpt_workers_print_table(FILE *f, const cJSON *reply) {
         buf2[CELL_MAX + 1];
     const cJSON *nm = cJSON_GetObjectItemCaseSensitive(w, "name");
     ibpt_fmt_field(w, cJSON_IsString(nm) ? "name" : "id", name, sizeof(name));
+    /* A drained or disabled worker says so beside its name. */
+    const cJSON *adm = cJSON_GetObjectItemCaseSensitive(w, "state");
+    if (cJSON_IsString(adm) && strcmp(adm->valuestring, "active") && strlen(name) + 12 < sizeof(name))
+      snprintf(name + strlen(name), sizeof(name) - strlen(name), " [%.9s]", adm->valuestring);
     ibpt_fmt_field(w, "address", addr, sizeof(addr));
     int connected = !cJSON_IsFalse(cJSON_GetObjectItemCaseSensitive(w, "connected"));
     double hb = num(w, "last_heartbeat_seconds", -1);

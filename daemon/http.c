@@ -12,10 +12,12 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/time.h>
 
 #include <cjson/cJSON.h>
 
 #include "ibpt/image.h"
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "internal.h"
 #include "query.h"
@@ -132,6 +134,8 @@ struct pending {
   uint32_t ratio[2], spp, seed;
   int32_t priority;
   double time_limit;
+  uint32_t num_require; /* require=: tags a worker must have */
+  char require[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
   pending_t *next_import; /* in the daemon's queue of imports waiting */
 };
 
@@ -167,6 +171,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   json_str(o, "id", id);
   json_str(o, "name", j->name);
   json_str(o, "state", job_shown_state(j));
+  ops_job_json(d, j, o);
   json_str(o, "technique", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
   cJSON *ratio = cJSON_AddArrayToObject(o, "ratio");
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[0]));
@@ -244,6 +249,7 @@ cJSON *workers_json(daemon_t *d) {
     json_str(e, "address", w->address);
     cJSON_AddBoolToObject(e, "connected", 1);
     cJSON_AddNumberToObject(e, "last_heartbeat_seconds", (double)(now - w->last_seen_ms) / 1000.0);
+    worker_ops_json(w, e);
     cJSON *devs = cJSON_AddArrayToObject(e, "devices");
     for (uint32_t i = 0; i < w->num_devices; i++) {
       const device_t *dv = &w->devices[i];
@@ -441,6 +447,9 @@ static void submit_after(uv_work_t *w, int status) {
     } else {
       fprintf(stderr, "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
               j->width, j->height, j->scene_hash);
+      j->num_require = p->num_require;
+      memcpy(j->require, p->require, sizeof(j->require));
+      ops_put_require(d, j); /* before the job's row: a row alone is swept at start */
       store_put_job(d, j);
       if (req) send_json(req, 201, job_json(d, j));
       d->dirty = 1; /* the scheduler runs after this loop iteration */
@@ -453,7 +462,7 @@ static void submit_after(uv_work_t *w, int status) {
 
 static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time",      "priority",
                                           "seed",      "width", "height", "max_depth", "name",
-                                          NULL};
+                                          "require",   NULL};
 
 /* Reads the submission's query into `p`; 0, or -1 with a 400 sent. */
 static int submit_options(h2o_req_t *req, pending_t *p) {
@@ -501,6 +510,11 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
     if (!ibpt_text_name_ok(v, n))
       return send_error(req, 400, "name: must be UTF-8 text without control characters") - 1;
     memcpy(p->name, v, n + 1);
+  }
+  if ((v = query_find(&q, "require"))) {
+    ibpt_diag_t diag = {{0}};
+    if (ibpt_tags_parse(v, strlen(v), p->require, &p->num_require, &diag) != 0)
+      return send_error(req, 400, "require: %s", diag.msg) - 1;
   }
   return 0;
 }
@@ -654,7 +668,7 @@ static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
 }
 
 static int route_metrics(daemon_t *d, h2o_req_t *req) {
-  size_t cap = 12288 + (size_t)d->num_jobs * 256 + (size_t)d->num_workers * 512;
+  size_t cap = 20480 + (size_t)d->num_workers * 512;
   char *b = malloc(cap);
   if (!b) return send_error(req, 503, "out of memory");
   size_t n = 0;
@@ -708,13 +722,10 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
       "ibpt_image_encodes{state=\"cached\"} %u\n", running, queued, cached);
   OUT("# HELP ibpt_image_encodes_total Image encodes started (a cached image costs none).\n"
       "# TYPE ibpt_image_encodes_total counter\nibpt_image_encodes_total %llu\n", (unsigned long long)encodes);
-  OUT("# HELP ibpt_job_spp Samples per pixel merged, by job and technique.\n# TYPE ibpt_job_spp gauge\n");
-  for (job_t *j = d->jobs; j; j = j->next)
-    for (int t = 0; t < 2; t++)
-      if (j->ratio[t])
-        OUT("ibpt_job_spp{job=\"%llu\",technique=\"%s\"} %llu\n", (unsigned long long)j->id,
-            t == 0 ? "pt" : "lt", (unsigned long long)j->merged[t]);
+  /* No label takes a job's id: the series would grow with every job ever
+   * submitted (per-job counts are in /api/v1/jobs). */
   n += workers_metrics(d, b + (n < cap ? n : cap), n < cap ? cap - n : 0);
+  n += ops_metrics(d, b + (n < cap ? n : cap), n < cap ? cap - n : 0);
 #undef OUT
   if (n >= cap) n = cap - 1;
   send_body(req, 200, "text/plain; version=0.0.4", b, n);
@@ -812,6 +823,15 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   if (!strcmp(path, "/metrics")) {
     if (!get) return send_error(req, 405, "method: /metrics takes GET");
     return route_metrics(d, req);
+  }
+  if (!strncmp(path, "/api/v1/workers/", 16)) {
+    if (!allowed(role, AUTH_ADMIN)) return deny(req, role);
+    cJSON *o;
+    char msg[256];
+    int st = ops_worker_action(d, path + 16, post, &o, msg, sizeof(msg));
+    if (!o) return send_error(req, st, "%s", msg);
+    send_json(req, st, o);
+    return 0;
   }
   if (!strcmp(path, "/api/v1/workers")) {
     if (!get) return send_error(req, 405, "method: /api/v1/workers takes GET");
@@ -953,6 +973,29 @@ static SSL_CTX *tls_context(const char *cert, const char *key, ibpt_diag_t *diag
   return ctx;
 }
 
+/* Every request's end (h2o's access-log hook): its duration into the
+ * histogram, and an access-log line at debug level. */
+typedef struct {
+  h2o_logger_t super;
+  daemon_t *d;
+} request_logger_t;
+
+static void on_request_done(h2o_logger_t *self, h2o_req_t *req) {
+  daemon_t *d = ((request_logger_t *)self)->d;
+  int64_t us = 0;
+  if (!h2o_time_compute_duration(req, &us)) {
+    struct timeval now;
+    gettimeofday(&now, NULL);
+    us = h2o_timeval_is_null(&req->timestamps.request_begin_at) ? 0
+                                                               : h2o_timeval_subtract(&req->timestamps.request_begin_at, &now);
+  }
+  ops_count_request(d, (double)us / 1e6);
+  if (ibpt_log_enabled(IBPT_LOG_DEBUG))
+    ibpt_log_line(IBPT_LOG_DEBUG, NULL, "http %.*s %.*s %d %.3f ms", (int)(req->method.len > 16 ? 16 : req->method.len),
+             req->method.base, (int)(req->path_normalized.len > 200 ? 200 : req->path_normalized.len), req->path_normalized.base, req->res.status,
+             (double)us / 1000.0);
+}
+
 int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   http_t *h = calloc(1, sizeof(*h));
   if (!h) return IBPT_ENOMEM;
@@ -970,6 +1013,9 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   handler_t *hd = (handler_t *)h2o_create_handler(pc, sizeof(*hd));
   hd->super.on_req = on_req;
   hd->d = d;
+  request_logger_t *lg = (request_logger_t *)h2o_create_logger(pc, sizeof(*lg));
+  lg->super.log_access = on_request_done;
+  lg->d = d;
   h2o_context_init(&h->ctx, d->loop, &h->config);
   h->accept_ctx.ctx = &h->ctx;
   h->accept_ctx.hosts = h->config.hosts;

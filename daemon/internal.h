@@ -92,6 +92,8 @@ void shared_frame_unref(shared_frame_t *f);
 
 typedef struct job job_t;
 typedef struct worker worker_t;
+struct cJSON;
+struct st_h2o_req_t;
 typedef struct daemon_s daemon_t;
 
 typedef struct {
@@ -151,6 +153,14 @@ struct worker {
     uint32_t count;
   } failures[8]; /* device failures per job on this worker (ring) */
   uint32_t scenes_sent_next;
+  /* Operations (workers.c): tags from HELLO, the admin state set through
+   * the API, the SHA-256 of the token it joined with (a token removed by
+   * a reload drops it), assignments handed to it. */
+  uint32_t num_tags;
+  char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  int admin; /* worker_admin_t */
+  char token_sha256[65];
+  uint64_t assignments_issued;
   worker_t *next;
 };
 
@@ -199,6 +209,10 @@ struct job {
   int paused; /* queued or running, but handed no new assignments (shown as "paused") */
   int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
   void *scene_work;   /* while scene_preparing: the work item reading `blob` */
+  /* Tags a worker must have for its devices to get this job's work
+   * (require=, persisted by ops.c). */
+  uint32_t num_require;
+  char require[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
   job_t *next;
 };
 
@@ -255,6 +269,7 @@ struct daemon_s {
   struct pending *import_queue;
   void *images; /* images.c's state */
   uint64_t memory_budget; /* --memory-budget: bytes for films, blobs and images */
+  void *ops; /* ops.c's state: token reloads, counters per technique, request durations */
 };
 
 uint64_t daemon_now_ms(daemon_t *d);
@@ -419,6 +434,53 @@ void workers_close_all(daemon_t *d);
 /* Appends the worker port's counters and the loop histogram to `b` (cap
  * bytes, Prometheus text); returns the bytes it would write. */
 size_t workers_metrics(daemon_t *d, char *b, size_t cap);
+
+/* workers.c: operations on workers (docs/http-api.md). An admin drains a
+ * worker (its assignments finish, it gets no new ones) or disables it (its
+ * assignments are taken back and reissued at once, it gets none) until it
+ * is enabled again. The state follows the worker's name across reconnects
+ * (held in memory: a daemon restart forgets it). */
+typedef enum { WORKER_ACTIVE = 0, WORKER_DRAINING, WORKER_DISABLED } worker_admin_t;
+const char *worker_admin_name(int admin);
+/* The connected, welcomed worker with this id, or NULL. */
+worker_t *worker_find(daemon_t *d, uint64_t id);
+/* Sets `w`'s admin state (and its name's); disabling takes its assignments
+ * back (CANCEL sent, ranges reissued). Call from the loop, outside sends. */
+void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin);
+/* 1 when worker `w` may be handed work of job `j`: active, and having
+ * every tag the job requires. */
+int worker_may_take(const worker_t *w, const job_t *j);
+/* Devices that could take `j`'s work now (connected, active, tagged,
+ * not given up). */
+uint32_t job_eligible_devices(daemon_t *d, const job_t *j);
+/* After a token reload: workers whose token is gone are told and dropped. */
+void workers_check_tokens(daemon_t *d);
+/* Adds a worker's tags, admin state and assignment counts to its JSON. */
+void worker_ops_json(const worker_t *w, struct cJSON *e);
+
+/* ops.c: SIGHUP (token reload), counters per technique, the HTTP request
+ * duration histogram, build info, job tag requirements in the database. */
+int ops_init(daemon_t *d, const char *auth_path);
+void ops_close(daemon_t *d);
+/* Reloads the token file: a good one replaces the tokens (workers whose
+ * token is gone are dropped), a broken one keeps the old ones; logged. */
+void ops_reload_tokens(daemon_t *d);
+/* A result of `technique` merged: its samples (paths), rays and device time. */
+void ops_count_result(daemon_t *d, uint32_t technique, uint64_t samples, uint64_t rays, double seconds);
+/* One HTTP request answered after `seconds`. */
+void ops_count_request(daemon_t *d, double seconds);
+/* Appends ops' metrics (Prometheus text) to b; returns the bytes it would write. */
+size_t ops_metrics(daemon_t *d, char *b, size_t cap);
+/* Stores / loads the required tags of jobs (their own table). */
+void ops_put_require(daemon_t *d, const job_t *j);
+void ops_load_require(daemon_t *d);
+/* Adds "require", "eligible_devices" and, when nothing can take its work,
+ * "waiting" to a job's JSON. */
+void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o);
+/* POST /api/v1/workers/ID/drain|disable|enable (`rest` is "ID/ACTION"):
+ * returns the HTTP status, with the worker's JSON in *out (the caller
+ * owns it) or the reason in `err`. */
+int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **out, char *err, size_t cap);
 
 /* store.c */
 /* Opens DATA/ibpt.db: 0, or IBPT_EIO with the reason (naming the file)

@@ -10,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/log.h"
 #include "ibpt/protocol.h"
 #include "internal.h"
 
@@ -136,6 +137,9 @@ static void usage(FILE *f) {
              "             such a database stops the daemon\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
              "             token left in DATA/admin.token and DATA/worker.token)\n"
+             "  --log-format text|json  log lines on stderr: text (default) or one JSON object per line\n"
+             "  --log-level error|warn|info|debug  lowest level logged (default info)\n"
+             "SIGHUP reloads the token file (a broken one keeps the tokens in use).\n"
              "The chosen addresses are printed on the first line of standard output.\n");
 }
 
@@ -165,7 +169,7 @@ static int token_command(int argc, char **argv) {
 int main(int argc, char **argv) {
   const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
   double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0, rate_limit = DAEMON_RATE_LIMIT;
-  const char *tls_cert = NULL, *tls_key = NULL;
+  const char *tls_cert = NULL, *tls_key = NULL, *log_format = NULL, *log_level = NULL;
   uint64_t max_upload = DAEMON_MAX_UPLOAD, memory_budget = default_memory_budget();
   uint32_t max_jobs = DAEMON_MAX_JOBS, max_workers = DAEMON_MAX_WORKERS, max_connections = DAEMON_MAX_CONNECTIONS;
   int reset_db = 0;
@@ -199,6 +203,10 @@ int main(int argc, char **argv) {
       auth = argv[++i];
     else if (!strcmp(argv[i], "--tls-cert"))
       tls_cert = argv[++i];
+    else if (!strcmp(argv[i], "--log-format"))
+      log_format = argv[++i];
+    else if (!strcmp(argv[i], "--log-level"))
+      log_level = argv[++i];
     else if (!strcmp(argv[i], "--tls-key"))
       tls_key = argv[++i];
     else if (!strcmp(argv[i], "--checkpoint")) {
@@ -287,6 +295,10 @@ int main(int argc, char **argv) {
       return 2;
     }
   }
+  if (ibpt_log_setup("ibpt-daemon", log_format, log_level) != 0) {
+    fprintf(stderr, "ibpt-daemon: --log-format must be text or json, --log-level error, warn, info or debug\n");
+    return 2;
+  }
   static daemon_t d;
   memset(&d, 0, sizeof(d));
   signal(SIGPIPE, SIG_IGN);
@@ -362,7 +374,12 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
+  if (ops_init(&d, auth_path) != 0) {
+    fprintf(stderr, "ibpt-daemon: out of memory\n");
+    return 1;
+  }
   int restored = store_load(&d);
+  ops_load_require(&d);
   if (restored > 0) fprintf(stderr, "ibpt-daemon: %d job(s) restored from %s\n", restored, d.data_dir);
   if (split_addr(http, host, sizeof(host), &port) != 0) {
     fprintf(stderr, "ibpt-daemon: --http must be HOST:PORT, not %s\n", http);
@@ -414,6 +431,7 @@ int main(int argc, char **argv) {
   uv_run(d.loop, UV_RUN_DEFAULT);
   remove(addr_path);
   auth_free(&d.auth);
+  ops_close(&d);
   store_close(&d);
   if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);
   fprintf(stderr, "ibpt-daemon: stopped\n");

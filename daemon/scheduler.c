@@ -31,6 +31,7 @@ static job_t *pick_job(daemon_t *d, const worker_t *w) {
   for (job_t *j = d->jobs; j; j = j->next) {
     if (!job_wants_work(d, j)) continue;
     if (worker_failures(w, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
+    if (!worker_may_take(w, j)) continue; /* drained, disabled, or without the job's tags */
     if (!best || j->priority > best->priority) best = j; /* list is in age order */
   }
   /* Its scene is compressed in the pool first; the scheduler runs again
@@ -48,6 +49,7 @@ static job_t *pick_job(daemon_t *d, const worker_t *w) {
 static void send_assignment(daemon_t *d, worker_t *w, assignment_t *a) {
   job_t *j = a->job;
   device_t *dv = &w->devices[a->device];
+  w->assignments_issued++;
   if (j->state == JOB_QUEUED) {
     j->state = JOB_RUNNING;
     j->started_ms = daemon_now_ms(d);
@@ -99,7 +101,7 @@ void scheduler_run(daemon_t *d) {
           dv->failed = 0;
           snprintf(dv->state, sizeof(dv->state), "idle");
         }
-        d->active_devices += dv->failed ? 0u : 1u;
+        d->active_devices += dv->failed || w->admin != WORKER_ACTIVE ? 0u : 1u;
       }
   /* Round-robin over devices until nothing more can be handed out. */
   for (int pass = 0; pass < DAEMON_INFLIGHT_PER_DEVICE; pass++)

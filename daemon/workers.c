@@ -9,6 +9,9 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include <cjson/cJSON.h>
+
+#include "ibpt/log.h"
 #include "ibpt/protocol.h"
 #include "ibpt_types.h"
 #include "internal.h"
@@ -155,6 +158,116 @@ static uint32_t workers_authenticated(daemon_t *d) {
   return n;
 }
 
+/* Admin states by worker name, so that a drained or disabled worker that
+ * reconnects (a new connection, a new id) stays so. One entry per name
+ * not active; a fleet has far fewer names than this, and beyond it the
+ * oldest entry is forgotten (that worker becomes active again). */
+#define ADMIN_NAMES_MAX 1024
+static struct {
+  char name[IBPT_WIRE_NAME_MAX];
+  int admin;
+} g_admin[ADMIN_NAMES_MAX];
+static unsigned g_admin_next;
+
+static int admin_remembered(const char *name) {
+  for (unsigned i = 0; i < ADMIN_NAMES_MAX; i++)
+    if (g_admin[i].admin && !strcmp(g_admin[i].name, name)) return g_admin[i].admin;
+  return WORKER_ACTIVE;
+}
+
+static void admin_remember(const char *name, int admin) {
+  unsigned slot = ADMIN_NAMES_MAX;
+  for (unsigned i = 0; i < ADMIN_NAMES_MAX; i++)
+    if (g_admin[i].admin && !strcmp(g_admin[i].name, name)) slot = i;
+  if (slot == ADMIN_NAMES_MAX) {
+    if (admin == WORKER_ACTIVE) return;
+    slot = g_admin_next;
+    g_admin_next = (g_admin_next + 1) % ADMIN_NAMES_MAX;
+  }
+  snprintf(g_admin[slot].name, sizeof(g_admin[slot].name), "%s", name);
+  g_admin[slot].admin = admin;
+}
+
+const char *worker_admin_name(int admin) {
+  return admin == WORKER_DRAINING ? "draining" : admin == WORKER_DISABLED ? "disabled" : "active";
+}
+
+worker_t *worker_find(daemon_t *d, uint64_t id) {
+  for (worker_t *w = d->workers; w; w = w->next)
+    if (w->id == id && w->hello_done && !w->closing) return w;
+  return NULL;
+}
+
+void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin) {
+  ibpt_log_fields_t lf = {.worker = w->id, .peer = w->name};
+  if (w->admin != (int)admin)
+    ibpt_log_line(IBPT_LOG_INFO, &lf, "worker %llu (%s): %s", (unsigned long long)w->id, w->name,
+             worker_admin_name((int)admin));
+  w->admin = (int)admin;
+  admin_remember(w->name, (int)admin);
+  if (admin == WORKER_DISABLED) {
+    /* Its work is taken back now: the worker stops it (CANCEL of each of
+     * its jobs) and the ranges go to other devices at once. A result that
+     * still comes is for an unknown assignment and dropped. */
+    uint64_t cancelled[64];
+    unsigned nc = 0;
+    for (assignment_t *a = d->assignments; a; a = a->next) {
+      if (a->worker != w || !a->job) continue;
+      unsigned k = 0;
+      while (k < nc && cancelled[k] != a->job->id) k++;
+      if (k < nc || nc == 64) continue;
+      cancelled[nc++] = a->job->id;
+      ibpt_buf_t frame;
+      if (ibpt_msg_cancel_encode(a->job->id, 0, &frame) == 0) worker_send(w, frame);
+    }
+    assignments_release_worker(d, w);
+  }
+  d->dirty = 1;
+}
+
+int worker_may_take(const worker_t *w, const job_t *j) {
+  if (w->admin != WORKER_ACTIVE) return 0;
+  for (uint32_t i = 0; i < j->num_require; i++) {
+    uint32_t k = 0;
+    while (k < w->num_tags && strcmp(w->tags[k], j->require[i])) k++;
+    if (k == w->num_tags) return 0;
+  }
+  return 1;
+}
+
+uint32_t job_eligible_devices(daemon_t *d, const job_t *j) {
+  uint32_t n = 0;
+  for (worker_t *w = d->workers; w; w = w->next) {
+    if (!w->hello_done || w->closing || !worker_may_take(w, j)) continue;
+    if (worker_failures(w, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
+    for (uint32_t k = 0; k < w->num_devices; k++) n += w->devices[k].retry_ms != UINT64_MAX;
+  }
+  return n;
+}
+
+void workers_check_tokens(daemon_t *d) {
+  for (worker_t *w = d->workers; w; w = w->next) {
+    if (!w->hello_done || w->closing) continue;
+    int ok = 0;
+    for (unsigned i = 0; i < d->auth.count; i++)
+      ok |= !strcmp(d->auth.entries[i].sha256, w->token_sha256) && d->auth.entries[i].role == AUTH_WORKER;
+    if (ok) continue;
+    send_error(w, "authentication failed: this worker's token was removed from the daemon's token file");
+    worker_drop(w, "its token was removed (token file reloaded)");
+  }
+}
+
+/* Tags, admin state and assignment counts of a worker in /api/v1/workers. */
+void worker_ops_json(const worker_t *w, struct cJSON *e) {
+  cJSON *tags = cJSON_AddArrayToObject(e, "tags");
+  for (uint32_t i = 0; tags && i < w->num_tags; i++) cJSON_AddItemToArray(tags, cJSON_CreateString(w->tags[i]));
+  cJSON_AddStringToObject(e, "state", worker_admin_name(w->admin));
+  uint32_t inflight = 0;
+  for (uint32_t i = 0; i < w->num_devices; i++) inflight += w->devices[i].inflight;
+  cJSON_AddNumberToObject(e, "assignments_in_flight", inflight);
+  cJSON_AddNumberToObject(e, "assignments_issued", (double)w->assignments_issued);
+}
+
 static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   ibpt_msg_hello_t *m = malloc(sizeof(*m));
   if (!m) return IBPT_ENOMEM;
@@ -195,7 +308,11 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
     snprintf(w->scenes_sent[w->scenes_sent_next], 65, "%s", m->scenes[i]);
     w->scenes_sent_next = (w->scenes_sent_next + 1) % 16;
   }
+  w->num_tags = m->num_tags;
+  memcpy(w->tags, m->tags, sizeof(w->tags));
+  ibpt_sha256_hex(m->token, strlen(m->token), w->token_sha256);
   free(m);
+  w->admin = admin_remembered(w->name);
   w->hello_done = 1;
   char id[32];
   snprintf(id, sizeof(id), "%llu", (unsigned long long)w->id);
@@ -299,6 +416,9 @@ static void result_after(uv_work_t *req, int status) {
     if (!a || job_merge(d, &r->m, r->rgb) != 0)
       fprintf(stderr, "worker %llu: result for assignment %llu dropped (stale)\n",
               (unsigned long long)r->worker_id, (unsigned long long)r->m.assignment);
+    else
+      ops_count_result(d, r->m.technique, (uint64_t)r->m.sample_count * r->m.width * r->m.height, r->m.rays,
+                       r->m.seconds);
   }
   free(r->rgb);
   free(r);

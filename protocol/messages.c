@@ -373,6 +373,44 @@ static int enc_finish(enc_t *e, uint16_t type, const void *payload, size_t paylo
 /* A valid uint32 film side. */
 static int film_ok(uint32_t v) { return v >= 1 && v <= MSG_FILM_MAX; }
 
+/* ---- tags ---- */
+
+int ibpt_tag_ok(const char *s, size_t n) {
+  if (n == 0 || n >= IBPT_WIRE_TAG_MAX) return 0;
+  for (size_t i = 0; i < n; i++) {
+    char c = s[i];
+    int alnum = (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9');
+    if (!alnum && (i == 0 || (c != '_' && c != '.' && c != '-'))) return 0;
+  }
+  return 1;
+}
+
+int ibpt_tags_parse(const char *list, size_t len, char tags[][IBPT_WIRE_TAG_MAX], uint32_t *n, ibpt_diag_t *diag) {
+  uint32_t count = 0;
+  size_t i = 0;
+  *n = 0;
+  if (len == 0) return ibpt_diag_set(diag, IBPT_EINVAL, "empty tag list");
+  while (i <= len) {
+    size_t j = i;
+    while (j < len && list[j] != ',') j++;
+    if (!ibpt_tag_ok(list + i, j - i))
+      return ibpt_diag_set(diag, IBPT_EINVAL,
+                           "tag \"%.*s\": must be 1 to 31 of a-z 0-9 _ . - starting with a letter or digit",
+                           (int)(j - i > 40 ? 40 : j - i), list + i);
+    if (count == IBPT_WIRE_MAX_TAGS)
+      return ibpt_diag_set(diag, IBPT_EINVAL, "more than %d tags", IBPT_WIRE_MAX_TAGS);
+    memcpy(tags[count], list + i, j - i);
+    tags[count][j - i] = '\0';
+    for (uint32_t k = 0; k < count; k++)
+      if (!strcmp(tags[k], tags[count]))
+        return ibpt_diag_set(diag, IBPT_EINVAL, "tag \"%s\" given twice", tags[count]);
+    count++;
+    i = j + 1;
+  }
+  *n = count;
+  return 0;
+}
+
 /* ---- HELLO ---- */
 
 /*
@@ -411,6 +449,19 @@ int ibpt_msg_hello_encode(const ibpt_msg_hello_t *m, ibpt_buf_t *out) {
     }
     cJSON *s = cJSON_CreateString(h);
     if (s == NULL || !cJSON_AddItemToArray(scenes, s)) {
+      cJSON_Delete(s);
+      enc_fail(&e, IBPT_ENOMEM);
+    }
+  }
+  if (m->num_tags > IBPT_WIRE_MAX_TAGS) enc_fail(&e, IBPT_EINVAL);
+  cJSON *tags = m->num_tags && !e.err ? enc_array(&e, root, "tags", m->num_tags) : NULL;
+  for (uint32_t i = 0; tags != NULL && i < m->num_tags; i++) {
+    if (!ibpt_tag_ok(m->tags[i], strnlen(m->tags[i], IBPT_WIRE_TAG_MAX))) {
+      enc_fail(&e, IBPT_EINVAL);
+      break;
+    }
+    cJSON *s = cJSON_CreateString(m->tags[i]);
+    if (s == NULL || !cJSON_AddItemToArray(tags, s)) {
       cJSON_Delete(s);
       enc_fail(&e, IBPT_ENOMEM);
     }
@@ -472,6 +523,31 @@ int ibpt_msg_hello_decode(const ibpt_frame_t *f, ibpt_msg_hello_t *m, ibpt_diag_
       goto done;
   }
   m->num_scenes = ns;
+  /* Optional (older workers send none), but strict when present. */
+  const cJSON *tags = NULL;
+  uint32_t nt = 0;
+  if ((rc = dec_array(&d, root, "tags", 0, &tags, &nt)) != 0) goto done;
+  if (nt > IBPT_WIRE_MAX_TAGS) {
+    rc = bad(&d, "tags", "has more entries than the 16 allowed");
+    goto done;
+  }
+  for (uint32_t i = 0; i < nt; i++) {
+    const cJSON *it = cJSON_GetArrayItem(tags, (int)i);
+    char p[32];
+    snprintf(p, sizeof(p), "tags[%u]", (unsigned)i);
+    if (!cJSON_IsString(it) || it->valuestring == NULL ||
+        !ibpt_tag_ok(it->valuestring, strlen(it->valuestring))) {
+      rc = bad(&d, p, "must be a tag: 1 to 31 of a-z 0-9 _ . - starting with a letter or digit");
+      goto done;
+    }
+    for (uint32_t k = 0; k < i; k++)
+      if (!strcmp(m->tags[k], it->valuestring)) {
+        rc = bad(&d, p, "repeats an earlier tag");
+        goto done;
+      }
+    memcpy(m->tags[i], it->valuestring, strlen(it->valuestring) + 1);
+  }
+  m->num_tags = nt;
 done:
   cJSON_Delete(root);
   return rc;

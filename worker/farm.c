@@ -16,6 +16,8 @@
 #include <uv.h>
 
 #include "farm.h"
+#include "metrics.h"
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "ibpt/protocol.h"
 #include "ibpt/device.h"
@@ -73,6 +75,10 @@ typedef struct {
   int abort;            /* the running assignment should stop */
   char current_scene[65];
   double samples_per_second;
+  /* For --metrics (under f->lock): assignments rendered, their samples
+   * (paths) and rays, time spent rendering, failed assignments. */
+  uint64_t done, samples, rays, failures_total;
+  double busy_seconds;
 } dev_slot_t;
 
 struct farm {
@@ -106,6 +112,10 @@ struct farm {
   int ndev;
   dev_slot_t devs[IBPT_WIRE_MAX_DEVICES];
   int exit_code;
+  worker_http_t *http;   /* --metrics listener, or NULL */
+  double started;        /* now_s() at start */
+  uint64_t welcomes;     /* connections the daemon welcomed */
+  char worker_id[32];    /* the daemon's id for this worker, "" before a WELCOME */
 };
 
 typedef struct {
@@ -358,6 +368,10 @@ static void *device_main(void *arg) {
       pack_item_t *pk = malloc(sizeof(*pk));
       pthread_mutex_lock(&f->lock);
       s->failures = 0;
+      s->done++;
+      s->samples += (uint64_t)it->a.sample_count * it->a.width * it->a.height;
+      s->rays += rays;
+      s->busy_seconds += secs;
       s->samples_per_second = (double)it->a.sample_count * it->a.width * it->a.height / m.seconds;
       if (pk) {
         pk->m = m;
@@ -375,6 +389,8 @@ static void *device_main(void *arg) {
       if (ibpt_msg_device_failed_encode(it->a.device, it->a.assignment, diag.msg, &frame) == 0)
         post_result(f, frame);
       pthread_mutex_lock(&f->lock);
+      s->failures_total++;
+      s->busy_seconds += secs;
       /* Maybe transient: its queue goes back to the daemon (which reissues
        * it), the scene is uploaded again, and after a backoff the device
        * takes work again; it gives up after WORKER_DEVICE_MAX_FAILURES in
@@ -471,6 +487,8 @@ static void send_hello(farm_t *f) {
   snprintf(m->name, sizeof(m->name), "%s", f->opt->name);
   snprintf(m->token, sizeof(m->token), "%s", f->opt->token ? f->opt->token : "");
   m->protocol = IBPT_WIRE_VERSION;
+  m->num_tags = f->opt->num_tags;
+  memcpy(m->tags, f->opt->tags, sizeof(m->tags));
   for (int i = 0; i < f->ndev; i++) {
     if (f->devs[i].failed) continue;
     const ibpt_device_info_t *info = ibpt_device_info(f->devs[i].dev);
@@ -527,6 +545,8 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     err = ibpt_msg_welcome_decode(fr, id, &f->heartbeat_ms, &diag);
     if (err) break;
     fprintf(stderr, "ibpt-worker: joined as worker %s\n", id);
+    snprintf(f->worker_id, sizeof(f->worker_id), "%s", id);
+    f->welcomes++;
     f->welcomed = 1;
     f->welcomed_once = 1;
     uv_async_send(&f->wake); /* results kept while away go out now */
@@ -610,10 +630,15 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     char text[IBPT_WIRE_REASON_MAX] = "";
     ibpt_msg_text_decode(fr, text, &diag);
     fprintf(stderr, "ibpt-worker: daemon says %s: %s\n", fr->type == IBPT_MSG_BYE ? "bye" : "error", text);
+    int was_welcomed = f->welcomed;
     disconnect(f, "closed by the daemon");
     /* An ERROR before WELCOME is the daemon refusing this worker (its
-     * token, its protocol version): retrying would be refused again. */
-    if (fr->type == IBPT_MSG_ERROR && !f->welcomed_once) {
+     * token, its protocol version): retrying would be refused again. A
+     * worker welcomed before goes on retrying (a daemon restarting may
+     * refuse it for a while), unless it is its token that is refused: a
+     * token removed from the daemon's file does not come back by itself. */
+    if (fr->type == IBPT_MSG_ERROR && !was_welcomed &&
+        (!f->welcomed_once || strstr(text, "authentication failed") != NULL)) {
       fprintf(stderr, "ibpt-worker: refused by the daemon: %s\n", text);
       f->exit_code = FARM_EXIT_REFUSED;
       begin_stop(f);
@@ -808,6 +833,8 @@ static void on_wake(uv_async_t *a) {
     uv_close((uv_handle_t *)&f->sigterm, NULL);
     uv_close((uv_handle_t *)&f->sigint, NULL);
     uv_close((uv_handle_t *)&f->wake, NULL);
+    worker_http_close(f->http);
+    f->http = NULL;
   }
   (void)queued;
 }
@@ -834,6 +861,72 @@ static void begin_stop(farm_t *f) {
     }
   pthread_mutex_unlock(&f->lock);
   uv_async_send(&f->wake);
+}
+
+/* GET /metrics (Prometheus text) and GET /healthz of --metrics. */
+static size_t farm_http_answer(void *user, int metrics, int *status, char *b, size_t cap) {
+  farm_t *f = user;
+  size_t n = 0;
+#define OUT(...) n += (size_t)snprintf(b + n, n < cap ? cap - n : 0, __VA_ARGS__)
+  pthread_mutex_lock(&f->lock);
+  int usable = 0;
+  for (int i = 0; i < f->ndev; i++) usable += !f->devs[i].failed;
+  if (!metrics) {
+    if (!f->welcomed) {
+      *status = 503;
+      OUT("not connected to the daemon%s\n", f->stopping ? " (stopping)" : "");
+    } else if (!usable) {
+      *status = 503;
+      OUT("every device failed\n");
+    } else {
+      OUT("ok: worker %s, %d of %d device(s) usable\n", f->worker_id, usable, f->ndev);
+    }
+    pthread_mutex_unlock(&f->lock);
+    return n;
+  }
+  double up = now_s() - f->started;
+  OUT("# HELP ibpt_worker_build_info The worker's version.\n# TYPE ibpt_worker_build_info gauge\n"
+      "ibpt_worker_build_info{version=\"%s\"} 1\n", IBPT_VERSION);
+  OUT("# HELP ibpt_worker_connected 1 while the daemon has welcomed this worker.\n"
+      "# TYPE ibpt_worker_connected gauge\nibpt_worker_connected %d\n", f->welcomed ? 1 : 0);
+  OUT("# HELP ibpt_worker_welcomes_total Connections the daemon welcomed (1 + reconnects).\n"
+      "# TYPE ibpt_worker_welcomes_total counter\nibpt_worker_welcomes_total %llu\n", (unsigned long long)f->welcomes);
+  OUT("# HELP ibpt_worker_uptime_seconds Seconds since the worker started.\n"
+      "# TYPE ibpt_worker_uptime_seconds gauge\nibpt_worker_uptime_seconds %.3f\n", up);
+  int busy = 0, failed = 0;
+  for (int i = 0; i < f->ndev; i++) {
+    failed += f->devs[i].failed;
+    busy += !f->devs[i].failed && f->devs[i].busy;
+  }
+  OUT("# HELP ibpt_worker_devices Devices by state.\n# TYPE ibpt_worker_devices gauge\n"
+      "ibpt_worker_devices{state=\"busy\"} %d\nibpt_worker_devices{state=\"idle\"} %d\n"
+      "ibpt_worker_devices{state=\"failed\"} %d\n", busy, f->ndev - busy - failed, failed);
+  static const struct {
+    const char *name, *help, *type;
+  } series[] = {
+      {"ibpt_worker_assignments_total", "Assignments rendered, by OpenCL device index.", "counter"},
+      {"ibpt_worker_samples_total", "Path samples rendered (samples per pixel times pixels), by device.", "counter"},
+      {"ibpt_worker_rays_total", "Rays traced, by device.", "counter"},
+      {"ibpt_worker_device_failures_total", "Assignments that failed on the device.", "counter"},
+      {"ibpt_worker_device_busy_seconds_total", "Seconds the device spent rendering.", "counter"},
+      {"ibpt_worker_device_busy_ratio", "Busy seconds over the worker's uptime.", "gauge"},
+  };
+  for (size_t k = 0; k < sizeof(series) / sizeof(series[0]); k++) {
+    OUT("# HELP %s %s\n# TYPE %s %s\n", series[k].name, series[k].help, series[k].name, series[k].type);
+    for (int i = 0; i < f->ndev; i++) {
+      const dev_slot_t *s = &f->devs[i];
+      OUT("%s{device=\"%d\"} ", series[k].name, s->index);
+      if (k == 0) OUT("%llu\n", (unsigned long long)s->done);
+      else if (k == 1) OUT("%llu\n", (unsigned long long)s->samples);
+      else if (k == 2) OUT("%llu\n", (unsigned long long)s->rays);
+      else if (k == 3) OUT("%llu\n", (unsigned long long)s->failures_total);
+      else if (k == 4) OUT("%.6f\n", s->busy_seconds);
+      else OUT("%.6f\n", up > 0 ? s->busy_seconds / up : 0.0);
+    }
+  }
+  pthread_mutex_unlock(&f->lock);
+#undef OUT
+  return n;
 }
 
 int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *indices, int ndev) {
@@ -865,6 +958,15 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
       fprintf(stderr, "ibpt-worker: --tls-ca: %s\n", diag.msg);
       return 2;
     }
+  }
+  f.started = now_s();
+  if (opt->metrics) {
+    ibpt_diag_t diag = {{0}};
+    if (worker_http_start(f.loop, opt->metrics, farm_http_answer, &f, &f.http, &diag) != 0) {
+      fprintf(stderr, "ibpt-worker: %s\n", diag.msg);
+      return 2;
+    }
+    ibpt_log_info("ibpt-worker: metrics on http://%s/metrics, health on /healthz", worker_http_address(f.http));
   }
   pthread_create(&f.packer, NULL, packer_main, &f);
   for (int i = 0; i < ndev; i++) {

@@ -5,6 +5,7 @@
 #define IBPT_FARM_WORKER_H
 
 #include "ibpt/device.h"
+#include "ibpt/protocol.h"
 
 typedef struct {
   const char *connect; /* daemon worker port, HOST:PORT (numeric host) */
@@ -13,10 +14,14 @@ typedef struct {
   int fail_device;     /* test hook: this OpenCL index fails every launch; -1 none */
   int fail_count;      /* with fail_device: only its first N launches fail (0: all) */
   const char *tls_ca;  /* CA file: connect with TLS and verify the daemon; NULL: plain TCP */
+  const char *metrics; /* --metrics HOST:PORT: /healthz and /metrics there; NULL: none */
+  uint32_t num_tags;   /* --tag: sent in HELLO */
+  char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
 } farm_options_t;
 
 /* Exit code when the daemon refuses this worker before welcoming it (a
- * wrong or missing token, another protocol version): retrying cannot help. */
+ * wrong or missing token, another protocol version), or refuses its token
+ * after a reconnect (removed from the daemon's file): retrying cannot help. */
 #define FARM_EXIT_REFUSED 3
 
 /*

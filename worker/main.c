@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include "farm.h"
+#include "ibpt/log.h"
 #include "ibpt/protocol.h"
 
 #define MAX_DEVICES 64
@@ -20,11 +21,19 @@ static void usage(FILE *f) {
              "  --name     name shown in the farm status (default the host name)\n"
              "  --tls-ca   CA certificate (PEM): connect with TLS and verify the daemon (default $IBPT_TLS_CA)\n"
              "  --token-file  file holding the worker token (default $IBPT_WORKER_TOKEN, else the\n"
-             "             worker.token a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n");
+             "             worker.token a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n"
+             "  --tag      tags of this worker, e.g. gpu,a100 (at most 16 names of 1 to 31 of a-z 0-9 _ . -);\n"
+             "             a job submitted with require=TAGS runs only on workers having them all\n"
+             "  --metrics  HOST:PORT for GET /healthz and GET /metrics (Prometheus; off unless given;\n"
+             "             a numeric address, 127.0.0.1 keeps it on this machine; port 0 picks one)\n"
+             "  --log-format text|json  log lines on stderr (default text)\n"
+             "  --log-level error|warn|info|debug  lowest level logged (default info)\n"
+             "Exits 3 when the daemon refuses this worker (its token, its protocol version).\n");
 }
 
 int main(int argc, char **argv) {
   const char *connect = NULL, *devices = "all", *name = NULL, *token_file = NULL, *tls_ca = getenv("IBPT_TLS_CA");
+  const char *tags = NULL, *metrics = NULL, *log_format = NULL, *log_level = NULL;
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
       usage(stdout);
@@ -44,6 +53,14 @@ int main(int argc, char **argv) {
       token_file = argv[++i];
     else if (!strcmp(argv[i], "--tls-ca"))
       tls_ca = argv[++i];
+    else if (!strcmp(argv[i], "--tag"))
+      tags = argv[++i];
+    else if (!strcmp(argv[i], "--metrics"))
+      metrics = argv[++i];
+    else if (!strcmp(argv[i], "--log-format"))
+      log_format = argv[++i];
+    else if (!strcmp(argv[i], "--log-level"))
+      log_level = argv[++i];
     else {
       fprintf(stderr, "ibpt-worker: unknown option %s (see --help)\n", argv[i]);
       return 2;
@@ -52,6 +69,18 @@ int main(int argc, char **argv) {
   if (!connect) {
     usage(stderr);
     return 2;
+  }
+  if (ibpt_log_setup("ibpt-worker", log_format, log_level) != 0) {
+    fprintf(stderr, "ibpt-worker: --log-format must be text or json, --log-level error, warn, info or debug\n");
+    return 2;
+  }
+  static farm_options_t opt;
+  if (tags) {
+    ibpt_diag_t tdiag = {{0}};
+    if (ibpt_tags_parse(tags, strlen(tags), opt.tags, &opt.num_tags, &tdiag) != 0) {
+      fprintf(stderr, "ibpt-worker: --tag: %s\n", tdiag.msg);
+      return 2;
+    }
   }
   char host[256];
   if (!name) {
@@ -133,8 +162,13 @@ int main(int argc, char **argv) {
    * device that lost its context would; with IBPT_FAULT_COUNT=K only its
    * first K launches fail (a transient fault). */
   const char *fault = getenv("IBPT_FAULT_DEVICE"), *fault_count = getenv("IBPT_FAULT_COUNT");
-  farm_options_t opt = {connect, name, token, fault && *fault ? atoi(fault) : -1,
-                        fault_count && *fault_count ? atoi(fault_count) : 0, tls_ca && *tls_ca ? tls_ca : NULL};
+  opt.connect = connect;
+  opt.name = name;
+  opt.token = token;
+  opt.fail_device = fault && *fault ? atoi(fault) : -1;
+  opt.fail_count = fault_count && *fault_count ? atoi(fault_count) : 0;
+  opt.tls_ca = tls_ca && *tls_ca ? tls_ca : NULL;
+  opt.metrics = metrics;
   int rc = farm_worker_run(&opt, devs, idx, nopen);
   for (int i = 0; i < nopen; i++) ibpt_device_close(devs[i]);
   return rc;

@@ -20,7 +20,9 @@
  * missing or ill-typed required keys are errors):
  *   HELLO      w->d  name, token, protocol (= version), devices[] {index, name,
  *                    vendor, type "gpu"|"cpu"|"other", compute_units, memory},
- *                    scenes[] (hashes already cached)
+ *                    scenes[] (hashes already cached), optional tags[] (at
+ *                    most IBPT_WIRE_MAX_TAGS names, see ibpt_tag_ok; a daemon
+ *                    that predates them ignores them)
  *   WELCOME    d->w  worker_id, heartbeat_ms
  *   SCENE_REQ  w->d  scene
  *   SCENE      d->w  scene, raw_size; payload = zstd(compiled blob)
@@ -142,6 +144,20 @@ void ibpt_sha256_hex(const void *data, size_t len, char out[65]);
 #define IBPT_WIRE_TOKEN_MAX 256
 #define IBPT_WIRE_MAX_DEVICES 64
 #define IBPT_WIRE_REASON_MAX 512
+/* Worker tags (--tag gpu,a100) and a job's required tags: a fleet needs a
+ * few classes (vendor, model, memory size, pool), not an inventory. */
+#define IBPT_WIRE_MAX_TAGS 16
+#define IBPT_WIRE_TAG_MAX 32 /* bytes with the NUL: names of 1..31 bytes */
+
+/* 1 when s[0..n) is a tag: 1..31 bytes of [a-z0-9_.-] starting with a
+ * letter or digit. */
+int ibpt_tag_ok(const char *s, size_t n);
+/*
+ * Parses a comma-separated tag list (`len` bytes, no NUL needed) into
+ * `tags`, without duplicates. Returns 0 with *n set, or IBPT_EINVAL with
+ * the reason (an empty or bad name, more than IBPT_WIRE_MAX_TAGS).
+ */
+int ibpt_tags_parse(const char *list, size_t len, char tags[][IBPT_WIRE_TAG_MAX], uint32_t *n, ibpt_diag_t *diag);
 
 typedef struct {
   uint32_t index;
@@ -160,6 +176,8 @@ typedef struct {
   ibpt_wire_device_t devices[IBPT_WIRE_MAX_DEVICES];
   uint32_t num_scenes;
   char scenes[IBPT_WIRE_MAX_DEVICES][65]; /* cached scene hashes, at most 64 listed */
+  uint32_t num_tags;                       /* 0 when the key is absent */
+  char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
 } ibpt_msg_hello_t;
 
 typedef struct {
