@@ -11,6 +11,7 @@ PKGS=(
   clang libclang-rt-14-dev clang-15 llvm-15 libclc-15
   python3 python3-venv python3-pip ca-certificates openssl systemd
   chromium # tests only: tests/test_web_ui.py drives the status page in it (skipped without)
+  prometheus # tests only: test_ops.promtool runs its promtool check metrics (skipped without)
 )
 missing=()
 for p in "${PKGS[@]}"; do

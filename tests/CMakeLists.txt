@@ -73,6 +73,14 @@ ibpt_test(test_faults LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} i
 ibpt_test(test_lifecycle LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 
+# Operating the farm (issue 12, item 7): tags and requirements, drain and
+# disable, SIGHUP token reload, JSON logs; promtool on both /metrics.
+ibpt_test(test_ops CASE farm LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
+ibpt_test(test_ops CASE promtool LABELS integration opencl network
+  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
+target_compile_definitions(test_ops PRIVATE IBPT_TEST_VERSION="${PROJECT_VERSION}")
+
 # Installation, systemd units and the container recipe.
 add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties(test_deploy PROPERTIES LABELS "unit;network;slow" TIMEOUT 900 SKIP_RETURN_CODE 77)

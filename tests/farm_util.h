@@ -91,9 +91,9 @@ static inline int farm_start_daemon(const char *bin, const char *data, const cha
   return farm_start_daemon_argv(bin, log, args, d);
 }
 
-/* Starts a worker on one PoCL device. */
-static inline pid_t farm_start_worker(const char *bin, const char *workers_addr, const char *device,
-                                      const char *name, const char *log) {
+/* Starts a worker with the given arguments (argv[0] is `bin`, NULL at the
+ * end) on PoCL's two pthread devices; its output goes to `log`. */
+static inline pid_t farm_start_worker_argv(const char *bin, const char *log, char *const *args) {
   pid_t pid = fork();
   if (pid == 0) {
     prctl(PR_SET_PDEATHSIG, SIGKILL); /* nor a worker */
@@ -104,10 +104,18 @@ static inline pid_t farm_start_worker(const char *bin, const char *workers_addr,
     }
     setenv("POCL_DEVICES", "pthread pthread", 1);
     farm_child_env();
-    execl(bin, bin, "--connect", workers_addr, "--devices", device, "--name", name, (char *)NULL);
+    execv(bin, args);
     _exit(127);
   }
   return pid;
+}
+
+/* Starts a worker on one PoCL device. */
+static inline pid_t farm_start_worker(const char *bin, const char *workers_addr, const char *device,
+                                      const char *name, const char *log) {
+  char *args[] = {(char *)bin, "--connect", (char *)workers_addr, "--devices", (char *)device, "--name", (char *)name,
+                  NULL};
+  return farm_start_worker_argv(bin, log, args);
 }
 
 /* Waits up to `secs` for the process to exit (then kills it). Returns its

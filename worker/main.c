@@ -24,8 +24,8 @@ static void usage(FILE *f) {
              "             worker.token a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n"
              "  --tag      tags of this worker, e.g. gpu,a100 (at most 16 names of 1 to 31 of a-z 0-9 _ . -);\n"
              "             a job submitted with require=TAGS runs only on workers having them all\n"
-             "  --metrics  HOST:PORT for GET /healthz and GET /metrics (Prometheus; off unless given;\n"
-             "             a numeric address, 127.0.0.1 keeps it on this machine; port 0 picks one)\n"
+             "  --metrics  [HOST:]PORT for GET /healthz and GET /metrics (Prometheus; off unless given;\n"
+             "             a numeric host, 127.0.0.1 without one; port 0 picks one)\n"
              "  --log-format text|json  log lines on stderr (default text)\n"
              "  --log-level error|warn|info|debug  lowest level logged (default info)\n"
              "Exits 3 when the daemon refuses this worker (its token, its protocol version).\n");

@@ -163,6 +163,12 @@ static void listener_closed(uv_handle_t *handle) { free(handle->data); }
 int worker_http_start(uv_loop_t *loop, const char *addr, worker_http_fn fn, void *user, worker_http_t **out,
                       ibpt_diag_t *diag) {
   *out = NULL;
+  /* A port alone is on the loopback interface. */
+  char given[96];
+  if (strlen(addr) < 8 && addr[0] && strspn(addr, "0123456789") == strlen(addr)) {
+    snprintf(given, sizeof(given), "127.0.0.1:%s", addr);
+    addr = given;
+  }
   const char *colon = strrchr(addr, ':');
   char host[64];
   if (!colon || colon == addr || (size_t)(colon - addr) >= sizeof(host))

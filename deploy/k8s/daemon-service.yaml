@@ -2,7 +2,8 @@
 # is the client API (ibpt --daemon http://ibpt-daemon.ibpt.svc:7070), port
 # "workers" (7071) is where ibpt-worker connects. ClusterIP only: reach the
 # API from outside with `kubectl -n ibpt port-forward svc/ibpt-daemon 7070`
-# or an Ingress of your own (the API has no authentication).
+# or an Ingress of your own. Every route but /healthz needs a bearer token
+# (k8s/README.md, Tokens); an Ingress beyond the cluster should add TLS.
 apiVersion: v1
 kind: Service
 metadata:

@@ -4,6 +4,13 @@
 # and up to 60 s to hand its work back. For nodes with several GPUs raise
 # nvidia.com/gpu to their count (the worker opens every device it is given).
 # Image: ibpt:latest is a placeholder, as in daemon.yaml.
+# The worker token comes from the Secret ibpt-worker-token (required: without
+# it the pod does not start, visibly, rather than looping on refusals):
+#   kubectl -n ibpt create secret generic ibpt-worker-token --from-file=token=worker.token
+# mounted as a file readable by the worker's group only. A worker refused for
+# its token exits 3 with the reason (kubectl logs), so the pod crash-loops
+# visibly. /healthz (ready once the daemon welcomed it) and /metrics listen on
+# the pod's port 9171 for the kubelet and Prometheus (not on the host).
 apiVersion: apps/v1
 kind: DaemonSet
 metadata:
@@ -37,6 +44,7 @@ spec:
         runAsNonRoot: true
         runAsUser: 10001
         runAsGroup: 10001
+        fsGroup: 10001 # the token file's group
         seccompProfile:
           type: RuntimeDefault
       containers:
@@ -45,7 +53,17 @@ spec:
           imagePullPolicy: IfNotPresent
           # args, not command: the image's entrypoint (tini) stays PID 1.
           args: ["ibpt-worker", "--connect", "ibpt-daemon.ibpt.svc:7071", "--devices", "all",
-                 "--name", "$(NODE_NAME)"]
+                 "--name", "$(NODE_NAME)", "--token-file", "/run/secrets/ibpt/token",
+                 "--tag", "gpu,nvidia", "--metrics", "0.0.0.0:9171", "--log-format", "json"]
+          ports:
+            - name: metrics
+              containerPort: 9171
+          readinessProbe:
+            httpGet:
+              path: /healthz
+              port: metrics
+            periodSeconds: 10
+            failureThreshold: 3
           env:
             - name: NODE_NAME
               valueFrom:
@@ -58,14 +76,6 @@ spec:
               value: compute,utility
             - name: IBPT_CACHE_DIR
               value: /var/cache/ibpt/kernels
-            # The worker token (ibpt-daemon token new NAME worker --auth FILE), from a Secret:
-            #   kubectl -n ibpt create secret generic ibpt-worker-token --from-literal=token=TOKEN
-            - name: IBPT_WORKER_TOKEN
-              valueFrom:
-                secretKeyRef:
-                  name: ibpt-worker-token
-                  key: token
-                  optional: true
             - name: XDG_CACHE_HOME
               value: /var/cache/ibpt
             - name: CUDA_CACHE_PATH
@@ -88,7 +98,14 @@ spec:
               mountPath: /var/cache/ibpt
             - name: tmp
               mountPath: /tmp
+            - name: token
+              mountPath: /run/secrets/ibpt
+              readOnly: true
       volumes:
+        - name: token
+          secret:
+            secretName: ibpt-worker-token
+            defaultMode: 0440
         - name: cache
           emptyDir:
             sizeLimit: 2Gi

@@ -134,6 +134,11 @@ ibpt_fuzz_target(cookie
   SOURCES ${CMAKE_SOURCE_DIR}/daemon/cookie.c
   INCLUDES ${CMAKE_SOURCE_DIR}/daemon)
 
+# The worker's request-head parser (its /healthz and /metrics listener).
+ibpt_fuzz_target(httphead
+  SOURCES ${CMAKE_SOURCE_DIR}/base/httphead.c ${CMAKE_SOURCE_DIR}/base/error.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include)
+
 # The client's reader of the daemon's event stream.
 ibpt_fuzz_target(sse
   SOURCES ${CMAKE_SOURCE_DIR}/client/sse.c

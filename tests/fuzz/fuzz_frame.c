@@ -82,6 +82,9 @@ static int decode_frame(const ibpt_frame_t *f) {
       check(m->num_devices <= IBPT_WIRE_MAX_DEVICES && m->num_scenes <= IBPT_WIRE_MAX_DEVICES,
             "hello counts", &diag);
       for (uint32_t i = 0; i < m->num_scenes; i++) check(is_hash(m->scenes[i]), "hash", &diag);
+      check(m->num_tags <= IBPT_WIRE_MAX_TAGS, "hello tag count", &diag);
+      for (uint32_t i = 0; i < m->num_tags; i++)
+        check(ibpt_tag_ok(m->tags[i], strnlen(m->tags[i], IBPT_WIRE_TAG_MAX)), "hello tag", &diag);
       check(ibpt_msg_hello_encode(m, &b) == 0, "hello re-encode", &diag);
       g = reparse(&b);
       check(ibpt_msg_hello_decode(&g, m2, &diag) == 0, "hello re-decode", &diag);

@@ -1,0 +1,564 @@
+/*
+ * Operating the farm (issue 12, item 7), on a real daemon and two real
+ * workers (PoCL):
+ *  - farm: worker tags in HELLO and /api/v1/workers; a job that requires
+ *    tags runs only on workers having them (exact counts, the other
+ *    worker handed nothing), one no worker can take says so; a worker
+ *    drained finishes its assignments and gets no new ones, a worker
+ *    disabled has its assignments taken back at once and gets none until
+ *    enabled (exact counts in both); the state follows the worker's name
+ *    across a reconnect; admin only. SIGHUP reloads the token file: a new
+ *    token works, a removed one gets 401, a broken file keeps the old
+ *    tokens and says why, and a connected worker whose token is removed
+ *    is dropped and exits 3 with the reason. The tag list parser and
+ *    HELLO's tags[] are strict.
+ *  - promtool: the daemon's and a worker's /metrics pass Debian's
+ *    `promtool check metrics` (skipped, 77, only where promtool is
+ *    absent); samples per technique are exact; no label takes a job id;
+ *    the worker's /healthz follows its connection.
+ */
+#include "farm_util.h"
+#include "ibpt/protocol.h"
+#include "render_util.h"
+#include "test_util.h"
+
+#define SIZE 32
+/* Samples per pixel of the jobs during which a worker is drained or
+ * disabled: enough that most of the job is left when that happens. */
+#define SPP_LONG 1500
+#define STR_(x) #x
+#define STR(x) STR_(x)
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_admin[128], g_auth[300], g_data[300];
+static daemon_proc_t g_d;
+
+static void start_daemon(void) {
+  char log[300];
+  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
+  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data,
+                  "--checkpoint", "0.5", "--auth", g_auth, "--log-format", "json", "--log-level", "debug", NULL};
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &g_d), 0);
+}
+
+/* A worker on PoCL device `dev` named `name`, with `tags` (NULL: none)
+ * and, when `metrics`, a /metrics listener on a port of its choosing. */
+static pid_t start_worker(const char *dev, const char *name, const char *tags, int metrics) {
+  char log[300];
+  snprintf(log, sizeof(log), "%s/%s.log", g_dir, name);
+  char *args[16] = {g_worker_bin, "--connect", g_d.workers, "--devices", (char *)dev, "--name", (char *)name,
+                    "--log-format", "json"};
+  int n = 9;
+  if (tags) {
+    args[n++] = "--tag";
+    args[n++] = (char *)tags;
+  }
+  if (metrics) {
+    args[n++] = "--metrics";
+    args[n++] = "127.0.0.1:0";
+  }
+  args[n] = NULL;
+  return farm_start_worker_argv(g_worker_bin, log, args);
+}
+
+/* The connected worker named `name` in /api/v1/workers (the caller frees
+ * *all), waiting up to `secs` for it. */
+static const cJSON *worker_get(const char *name, double secs, cJSON **all) {
+  double t0 = farm_now();
+  for (;;) {
+    *all = farm_get_json(g_d.http, "/api/v1/workers");
+    const cJSON *w;
+    cJSON_ArrayForEach(w, cJSON_GetObjectItemCaseSensitive(*all, "workers")) if (!strcmp(farm_str(w, "name"), name)) return w;
+    cJSON_Delete(*all);
+    *all = NULL;
+    if (farm_now() - t0 > secs) return NULL;
+    usleep(100000);
+  }
+}
+
+static double worker_num(const char *name, const char *key) {
+  cJSON *all;
+  const cJSON *w = worker_get(name, 60, &all);
+  ASSERT(w != NULL);
+  double v = farm_num(w, key);
+  cJSON_Delete(all);
+  return v;
+}
+
+static char *submit(const char *extra) {
+  char path[1024], q[300];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(q, sizeof(q), "seed=5&width=%d&height=%d&%s", SIZE, SIZE, extra);
+  char *id = farm_submit(g_d.http, scene.data, scene.len, q);
+  free(scene.data);
+  ASSERT(id != NULL);
+  return id;
+}
+
+static cJSON *job_wait(const char *id, double secs, int (*pred)(const cJSON *)) {
+  double t0 = farm_now();
+  for (;;) {
+    cJSON *j = farm_job_get(g_d.http, id);
+    if (j && pred(j)) return j;
+    cJSON_Delete(j);
+    ASSERT(farm_now() - t0 < secs);
+    usleep(100000);
+  }
+}
+
+static int is_over(const cJSON *j) {
+  const char *s = farm_str(j, "state");
+  return !strcmp(s, "done") || !strcmp(s, "failed") || !strcmp(s, "cancelled");
+}
+
+/* The job ended done with exactly `spp` samples per pixel of each pass. */
+static void expect_exact(const char *id, int spp) {
+  cJSON *j = job_wait(id, 600, is_over);
+  if (strcmp(farm_str(j, "state"), "done")) fprintf(stderr, "job %s: %s %s\n", id, farm_str(j, "state"), farm_str(j, "error"));
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), spp);
+  ASSERT_EQ_INT((int)farm_num(j, "spp_lt"), spp);
+  cJSON_Delete(j);
+}
+
+/* The job has most of its samples still to do (so that what follows is
+ * seen on a job that goes on). */
+static void expect_early(const char *id) {
+  cJSON *j = farm_job_get(g_d.http, id);
+  ASSERT(j != NULL);
+  double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+  if (done > SPP_LONG) fprintf(stderr, "job %s: %g of %d samples per pixel done already\n", id, done, 2 * SPP_LONG);
+  ASSERT(done <= SPP_LONG);
+  cJSON_Delete(j);
+}
+
+static long post(const char *path, cJSON **out) {
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
+  farm_buf_t b;
+  long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  if (out) *out = b.data ? cJSON_Parse(b.data) : NULL;
+  free(b.data);
+  return st;
+}
+
+static long get_status(const char *path, const char *token) {
+  const char *saved = g_farm_token;
+  g_farm_token = token;
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
+  farm_buf_t b;
+  long st = farm_http("GET", url, NULL, NULL, 0, &b);
+  free(b.data);
+  g_farm_token = saved;
+  return st;
+}
+
+static long worker_action(const char *name, const char *action, cJSON **out) {
+  char id[32], path[128];
+  cJSON *all;
+  const cJSON *w = worker_get(name, 60, &all);
+  ASSERT(w != NULL);
+  snprintf(id, sizeof(id), "%s", farm_str(w, "id"));
+  cJSON_Delete(all);
+  snprintf(path, sizeof(path), "/api/v1/workers/%s/%s", id, action);
+  return post(path, out);
+}
+
+/* Class: the tag grammar, the list parser and HELLO's tags[] (strict). */
+static void test_tag_parsing(void) {
+  char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  uint32_t n;
+  ASSERT_EQ_INT(ibpt_tags_parse("gpu,a100", 8, tags, &n, NULL), 0);
+  ASSERT_EQ_INT((int)n, 2);
+  ASSERT(!strcmp(tags[1], "a100"));
+  const char *bad[] = {"", ",", "gpu,", ",gpu", "GPU", "-gpu", "gp u", "gpu,gpu", "a,b,c,d,e,f,g,h,i,j,k,l,m,n,o,p,q",
+                       "abcdefghijklmnopqrstuvwxyz012345"};
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    ibpt_diag_t diag = {{0}};
+    ASSERT(ibpt_tags_parse(bad[i], strlen(bad[i]), tags, &n, &diag) == IBPT_EINVAL);
+    ASSERT(diag.msg[0]);
+  }
+  ASSERT_EQ_INT(ibpt_tags_parse("abcdefghijklmnopqrstuvwxyz01234", 31, tags, &n, NULL), 0);
+  /* HELLO: tags round-trip; absent is none; bad entries are refused. */
+  static ibpt_msg_hello_t m, back;
+  memset(&m, 0, sizeof(m));
+  snprintf(m.name, sizeof(m.name), "w");
+  snprintf(m.token, sizeof(m.token), "t");
+  m.protocol = IBPT_WIRE_VERSION;
+  m.num_devices = 1;
+  snprintf(m.devices[0].name, sizeof(m.devices[0].name), "d");
+  snprintf(m.devices[0].vendor, sizeof(m.devices[0].vendor), "v");
+  snprintf(m.devices[0].type, sizeof(m.devices[0].type), "gpu");
+  m.num_tags = 2;
+  snprintf(m.tags[0], IBPT_WIRE_TAG_MAX, "gpu");
+  snprintf(m.tags[1], IBPT_WIRE_TAG_MAX, "a100");
+  ibpt_buf_t frame;
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(&m, &frame), 0);
+  ibpt_frame_t f;
+  memset(&f, 0, sizeof(f));
+  f.type = IBPT_MSG_HELLO;
+  f.header = frame.base + IBPT_WIRE_FRAME_HEADER;
+  f.header_len = (uint32_t)(frame.len - IBPT_WIRE_FRAME_HEADER);
+  ASSERT_EQ_INT(ibpt_msg_hello_decode(&f, &back, NULL), 0);
+  ASSERT_EQ_INT((int)back.num_tags, 2);
+  ASSERT(!strcmp(back.tags[1], "a100"));
+  free(frame.base);
+  snprintf(m.tags[1], IBPT_WIRE_TAG_MAX, "A100");
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(&m, &frame), IBPT_EINVAL);
+  const char *headers[] = {
+      "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":\"gpu\"}",
+      "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[\"GPU\"]}",
+      "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[1]}",
+      "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[\"a\",\"a\"]}",
+      "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[\"a\",\"b\",\"c\",\"d\","
+      "\"e\",\"f\",\"g\",\"h\",\"i\",\"j\",\"k\",\"l\",\"m\",\"n\",\"o\",\"p\",\"q\"]}",
+  };
+  for (size_t i = 0; i < sizeof(headers) / sizeof(headers[0]); i++) {
+    ibpt_diag_t diag = {{0}};
+    f.header = headers[i];
+    f.header_len = (uint32_t)strlen(headers[i]);
+    ASSERT_EQ_INT(ibpt_msg_hello_decode(&f, &back, &diag), IBPT_EPARSE);
+    ASSERT_STR_CONTAINS(diag.msg, "tags");
+  }
+  const char *none = "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[]}";
+  f.header = none;
+  f.header_len = (uint32_t)strlen(none);
+  ASSERT_EQ_INT(ibpt_msg_hello_decode(&f, &back, NULL), 0);
+  ASSERT_EQ_INT((int)back.num_tags, 0);
+  printf("tags: list parser and HELLO tags[] strict, absent tags accepted\n");
+}
+
+static int has_tag(const cJSON *w, const char *tag) {
+  const cJSON *t;
+  cJSON_ArrayForEach(t, cJSON_GetObjectItemCaseSensitive(w, "tags")) if (cJSON_IsString(t) && !strcmp(t->valuestring, tag)) return 1;
+  return 0;
+}
+
+/* Class: a job's work handed to a worker without the tags it requires,
+ * or a job no worker can take that says nothing. */
+static void test_require(void) {
+  cJSON *all;
+  const cJSON *w = worker_get("wa", 120, &all);
+  ASSERT(w != NULL);
+  ASSERT(has_tag(w, "gpu") && has_tag(w, "a100") && !has_tag(w, "cpu"));
+  ASSERT(!strcmp(farm_str(w, "state"), "active"));
+  cJSON_Delete(all);
+  ASSERT((w = worker_get("wb", 120, &all)) != NULL);
+  ASSERT(has_tag(w, "cpu") && !has_tag(w, "gpu"));
+  cJSON_Delete(all);
+  double b0 = worker_num("wb", "assignments_issued");
+
+  char *id = submit("spp=48&require=gpu");
+  expect_exact(id, 48);
+  cJSON *j = farm_job_get(g_d.http, id);
+  const cJSON *req = cJSON_GetObjectItemCaseSensitive(j, "require");
+  ASSERT(cJSON_GetArraySize(req) == 1 && !strcmp(cJSON_GetArrayItem(req, 0)->valuestring, "gpu"));
+  cJSON_Delete(j);
+  ASSERT(worker_num("wa", "assignments_issued") > 0);
+  ASSERT_EQ_INT((int)worker_num("wb", "assignments_issued"), (int)b0);
+  free(id);
+
+  /* No worker has both: it waits, and says why. */
+  id = submit("spp=16&require=a100,cpu");
+  usleep(1500000);
+  j = farm_job_get(g_d.http, id);
+  ASSERT(!strcmp(farm_str(j, "state"), "queued"));
+  ASSERT_EQ_INT((int)farm_num(j, "eligible_devices"), 0);
+  ASSERT_STR_CONTAINS(farm_str(j, "waiting"), "a100,cpu");
+  ASSERT_EQ_INT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")), 0);
+  cJSON_Delete(j);
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/cancel", id);
+  ASSERT_EQ_INT(post(path, NULL), 200);
+  free(id);
+
+  /* Bad requirements: 400 naming require. */
+  const char *bad[] = {"require=GPU", "require=gpu,,x", "require=", "require=a,a"};
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    char url[400];
+    snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=4&%s", g_d.http, bad[i]);
+    farm_buf_t b;
+    ASSERT_EQ_INT(farm_http("POST", url, "application/json", "{}", 2, &b), 400);
+    ASSERT_STR_CONTAINS(b.data, "require");
+    free(b.data);
+  }
+  printf("require: gpu job exact on the gpu worker only (the cpu worker handed nothing); an untakeable job waits and says why\n");
+}
+
+/* Class: a drained worker handed new work, a disabled one keeping or
+ * getting work, a state lost on reconnect, or counts off after either. */
+static void test_drain_disable(pid_t *wb) {
+  /* Roles: a submit token may not. */
+  char sub[128];
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "submitter", "submit", g_auth, sub), 0);
+  kill(g_d.pid, SIGHUP);
+  for (int i = 0; i < 100 && get_status("/api/v1/jobs", sub) != 200; i++) usleep(100000);
+  const char *saved = g_farm_token;
+  g_farm_token = sub;
+  ASSERT_EQ_INT(worker_action("wa", "drain", NULL), 403);
+  g_farm_token = saved;
+  ASSERT_EQ_INT(post("/api/v1/workers/999999/drain", NULL), 404);
+  ASSERT_EQ_INT(post("/api/v1/workers/1/frobnicate", NULL), 404);
+  ASSERT_EQ_INT(get_status("/api/v1/workers/1/drain", g_admin), 405);
+
+  /* Drain wa while it renders: its in-flight work finishes, then nothing.
+   * The job is long enough that most of it is left when wa is drained
+   * (checked), so an active wa would have been handed more. */
+  char *id = submit("spp=" STR(SPP_LONG));
+  double a0 = worker_num("wa", "assignments_issued");
+  for (int i = 0; i < 3000 && worker_num("wa", "assignments_issued") == a0; i++) usleep(100000);
+  cJSON *r;
+  ASSERT_EQ_INT(worker_action("wa", "drain", &r), 200);
+  expect_early(id);
+  ASSERT(!strcmp(farm_str(r, "state"), "draining"));
+  cJSON_Delete(r);
+  for (int i = 0; i < 3000 && worker_num("wa", "assignments_in_flight") > 0; i++) usleep(100000);
+  ASSERT_EQ_INT((int)worker_num("wa", "assignments_in_flight"), 0);
+  double drained = worker_num("wa", "assignments_issued");
+  expect_exact(id, SPP_LONG);
+  ASSERT_EQ_INT((int)worker_num("wa", "assignments_issued"), (int)drained);
+  free(id);
+  ASSERT_EQ_INT(worker_action("wa", "enable", &r), 200);
+  ASSERT(!strcmp(farm_str(r, "state"), "active"));
+  cJSON_Delete(r);
+  printf("drain: wa finished its assignments, got none more (%g issued), job exact\n", drained);
+
+  /* Disable wb while it renders: its work is taken back at once. */
+  id = submit("spp=" STR(SPP_LONG));
+  double b0 = worker_num("wb", "assignments_issued");
+  for (int i = 0; i < 3000 && worker_num("wb", "assignments_issued") == b0; i++) usleep(100000);
+  ASSERT_EQ_INT(worker_action("wb", "disable", &r), 200);
+  expect_early(id);
+  ASSERT(!strcmp(farm_str(r, "state"), "disabled"));
+  ASSERT_EQ_INT((int)farm_num(r, "assignments_in_flight"), 0);
+  double disabled = farm_num(r, "assignments_issued");
+  cJSON_Delete(r);
+  expect_exact(id, SPP_LONG);
+  ASSERT_EQ_INT((int)worker_num("wb", "assignments_issued"), (int)disabled);
+  free(id);
+
+  /* The state follows the name across a reconnect. */
+  ASSERT_EQ_INT(farm_stop(*wb, SIGTERM), 0);
+  *wb = start_worker("1", "wb", "cpu", 0);
+  cJSON *all;
+  const cJSON *w = NULL;
+  for (int i = 0; i < 1200; i++) {
+    w = worker_get("wb", 60, &all);
+    if (w && farm_num(w, "assignments_issued") == 0) break; /* the new connection */
+    cJSON_Delete(all);
+    all = NULL;
+    usleep(100000);
+  }
+  ASSERT(w != NULL && all != NULL);
+  ASSERT(!strcmp(farm_str(w, "state"), "disabled"));
+  cJSON_Delete(all);
+  ASSERT_EQ_INT(worker_action("wb", "enable", NULL), 200);
+  printf("disable: wb's work taken back at once (%g issued, none after), job exact; still disabled after a reconnect\n",
+         disabled);
+}
+
+/* Rewrites the auth file keeping the tokens whose name is not `drop`. */
+static void auth_drop(const char *drop) {
+  farm_buf_t b;
+  ASSERT(farm_read_file(g_auth, &b) == 0);
+  cJSON *root = cJSON_Parse(b.data);
+  free(b.data);
+  cJSON *list = cJSON_GetObjectItemCaseSensitive(root, "tokens");
+  for (int i = cJSON_GetArraySize(list) - 1; i >= 0; i--)
+    if (!strcmp(farm_str(cJSON_GetArrayItem(list, i), "name"), drop)) cJSON_DeleteItemFromArray(list, i);
+  char *text = cJSON_Print(root);
+  char tmp[320];
+  snprintf(tmp, sizeof(tmp), "%s.new", g_auth);
+  FILE *f = fopen(tmp, "w");
+  fputs(text, f);
+  fclose(f);
+  ASSERT(rename(tmp, g_auth) == 0);
+  free(text);
+  cJSON_Delete(root);
+}
+
+static int log_has(const char *file, const char *needle) {
+  farm_buf_t b;
+  char path[400];
+  snprintf(path, sizeof(path), "%s/%s", g_dir, file);
+  if (farm_read_file(path, &b) != 0) return 0;
+  int found = b.data && strstr(b.data, needle) != NULL;
+  free(b.data);
+  return found;
+}
+
+/* Class: tokens fixed at start (SIGHUP killing the daemon), a removed
+ * token still let in, a broken file losing every token, a revoked worker
+ * staying connected or retrying forever. */
+static void test_reload(pid_t wb) {
+  char fresh[128];
+  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "late", "read", g_auth, fresh), 0);
+  ASSERT_EQ_INT((int)get_status("/api/v1/jobs", fresh), 401);
+  kill(g_d.pid, SIGHUP);
+  int st = 0;
+  for (int i = 0; i < 100 && (st = (int)get_status("/api/v1/jobs", fresh)) != 200; i++) usleep(100000);
+  ASSERT_EQ_INT(st, 200);
+  auth_drop("late");
+  kill(g_d.pid, SIGHUP);
+  for (int i = 0; i < 100 && (st = (int)get_status("/api/v1/jobs", fresh)) != 401; i++) usleep(100000);
+  ASSERT_EQ_INT(st, 401);
+  ASSERT_EQ_INT((int)get_status("/api/v1/jobs", g_admin), 200);
+  /* A broken file: the tokens in use stay, and the log says why. */
+  farm_buf_t keep;
+  ASSERT(farm_read_file(g_auth, &keep) == 0);
+  FILE *f = fopen(g_auth, "w");
+  fputs("{\"tokens\": [{\"name\": \"x\"", f);
+  fclose(f);
+  kill(g_d.pid, SIGHUP);
+  for (int i = 0; i < 100 && !log_has("daemon.log", "token file not reloaded"); i++) usleep(100000);
+  ASSERT(log_has("daemon.log", "token file not reloaded"));
+  ASSERT_EQ_INT((int)get_status("/api/v1/jobs", g_admin), 200);
+  ASSERT(waitpid(g_d.pid, NULL, WNOHANG) == 0); /* SIGHUP did not kill it */
+  f = fopen(g_auth, "w");
+  fwrite(keep.data, 1, keep.len, f);
+  fclose(f);
+  free(keep.data);
+  /* The workers' token removed: connected workers are dropped, and exit
+   * 3 with the reason when their reconnect is refused. */
+  auth_drop("workers");
+  kill(g_d.pid, SIGHUP);
+  ASSERT_EQ_INT(farm_wait_exit(wb, 60), 3);
+  ASSERT(log_has("wb.log", "refused by the daemon"));
+  ASSERT(log_has("wb.log", "authentication failed"));
+  ASSERT(log_has("daemon.log", "its token was removed"));
+  printf("SIGHUP: new token in, removed token 401, broken file kept the old tokens, revoked worker dropped and exited 3\n");
+}
+
+static int run_farm(void) {
+  test_tag_parsing();
+  start_daemon();
+  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
+  pid_t wa = start_worker("0", "wa", "gpu,a100", 0), wb = start_worker("1", "wb", "cpu", 0);
+  test_require();
+  test_drain_disable(&wb);
+  test_reload(wb);
+  farm_stop(wa, SIGTERM);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  return 0;
+}
+
+/* The value of the sample `series` (its whole name with labels) in a
+ * Prometheus text, or -1. */
+static double metric(const char *text, const char *series) {
+  size_t n = strlen(series);
+  for (const char *p = text; p && *p; p = strchr(p, '\n'), p = p ? p + 1 : NULL)
+    if (!strncmp(p, series, n) && p[n] == ' ') return atof(p + n + 1);
+  return -1;
+}
+
+/* promtool check metrics on a text; its exit status (its output shown). */
+static int promtool_check(const char *text, const char *what) {
+  char path[400], cmd[900];
+  snprintf(path, sizeof(path), "%s/%s.prom", g_dir, what);
+  FILE *f = fopen(path, "w");
+  fputs(text, f);
+  fclose(f);
+  snprintf(cmd, sizeof(cmd), "promtool check metrics < '%s' 2>&1", path);
+  FILE *p = popen(cmd, "r");
+  char line[512];
+  while (p && fgets(line, sizeof(line), p)) fprintf(stderr, "promtool (%s): %s", what, line);
+  int st = p ? pclose(p) : -1;
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+/* Class: metrics Prometheus cannot ingest or lint, labels that grow with
+ * the jobs ever submitted, counts that do not add up, a worker that
+ * looks healthy while not connected. */
+static int run_promtool(void) {
+  if (system("command -v promtool > /dev/null 2>&1") != 0) {
+    printf("promtool is not installed (Debian package prometheus): skipped\n");
+    return TEST_SKIP_CODE;
+  }
+  start_daemon();
+  pid_t w = start_worker("0", "wm", "gpu", 1);
+  char addr[128] = "";
+  for (int i = 0; i < 600 && !addr[0]; i++) {
+    farm_buf_t b;
+    char path[400];
+    snprintf(path, sizeof(path), "%s/wm.log", g_dir);
+    if (farm_read_file(path, &b) == 0 && b.data) {
+      const char *m = strstr(b.data, "metrics on http://");
+      if (m) sscanf(m + 18, "%127[0-9.:]", addr);
+    }
+    free(b.data);
+    if (!addr[0]) usleep(100000);
+  }
+  ASSERT(addr[0]);
+  ASSERT(strncmp(addr, "127.0.0.1:", 10) == 0);
+  char *ids[2] = {submit("spp=24"), submit("spp=8&technique=pt")};
+  expect_exact(ids[0], 24);
+  cJSON *j = job_wait(ids[1], 600, is_over);
+  ASSERT(!strcmp(farm_str(j, "state"), "done") && farm_num(j, "spp_pt") == 8);
+  cJSON_Delete(j);
+
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/metrics", g_d.http);
+  farm_buf_t dm, wm, hz;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &dm), 200);
+  const char *saved = g_farm_token;
+  g_farm_token = NULL; /* the worker's listener is loopback and asks for none */
+  snprintf(url, sizeof(url), "http://%s/metrics", addr);
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &wm), 200);
+  snprintf(url, sizeof(url), "http://%s/healthz", addr);
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &hz), 200);
+  free(hz.data);
+  ASSERT_EQ_INT(promtool_check(dm.data, "daemon"), 0);
+  ASSERT_EQ_INT(promtool_check(wm.data, "worker"), 0);
+  /* Exact counts: (24 + 8) PT and 24 LT samples per pixel over 32x32. */
+  ASSERT_EQ_INT((int)metric(dm.data, "ibpt_samples_total{technique=\"pt\"}"), 32 * SIZE * SIZE);
+  ASSERT_EQ_INT((int)metric(dm.data, "ibpt_samples_total{technique=\"lt\"}"), 24 * SIZE * SIZE);
+  ASSERT(metric(dm.data, "ibpt_rays_total{technique=\"lt\"}") > 0);
+  ASSERT(metric(dm.data, "ibpt_device_seconds_total{technique=\"pt\"}") > 0);
+  ASSERT(metric(dm.data, "ibpt_http_request_duration_seconds_count") > 0);
+  ASSERT(metric(dm.data, "ibpt_build_info{version=\"" IBPT_TEST_VERSION "\"}") == 1);
+  ASSERT(strstr(dm.data, "job=\"") == NULL);
+  /* The worker rendered all of it (a reissued twin could only add). */
+  ASSERT(metric(wm.data, "ibpt_worker_samples_total{device=\"0\"}") >= 56 * SIZE * SIZE);
+  ASSERT(metric(wm.data, "ibpt_worker_assignments_total{device=\"0\"}") >= 2);
+  ASSERT_EQ_INT((int)metric(wm.data, "ibpt_worker_connected"), 1);
+  free(dm.data);
+  free(wm.data);
+  /* Not connected: unhealthy. */
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  long st = 0;
+  for (int i = 0; i < 100 && (st = farm_http("GET", url, NULL, NULL, 0, &hz)) != 503; i++) {
+    free(hz.data);
+    usleep(100000);
+  }
+  ASSERT_EQ_INT((int)st, 503);
+  ASSERT_STR_CONTAINS(hz.data, "not connected");
+  free(hz.data);
+  g_farm_token = saved;
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  free(ids[0]);
+  free(ids[1]);
+  printf("promtool: daemon and worker /metrics pass; samples per technique exact; no job label; /healthz 503 when away\n");
+  return 0;
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  ASSERT(argc == 4);
+  int promtool = !strcmp(argv[1], "promtool");
+  test_require_opencl();
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[2]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[3]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-ops-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_admin), 0);
+  int rc = promtool ? run_promtool() : run_farm();
+  curl_global_cleanup();
+  if (rc == 0) printf("test_ops %s: passed (logs in %s)\n", argv[1], g_dir);
+  return rc;
+}
