@@ -189,7 +189,9 @@ void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o) {
   cJSON *req = cJSON_AddArrayToObject(o, "require");
   for (uint32_t i = 0; req && i < j->num_require; i++) cJSON_AddItemToArray(req, cJSON_CreateString(j->require[i]));
   int wants = (j->state == JOB_QUEUED || j->state == JOB_RUNNING) && !j->paused;
-  uint32_t n = job_eligible_devices(d, j);
+  /* Counted for jobs that may still get work only: the event stream
+   * builds every job's JSON four times a second. */
+  uint32_t n = j->state == JOB_QUEUED || j->state == JOB_RUNNING ? job_eligible_devices(d, j) : 0;
   cJSON_AddNumberToObject(o, "eligible_devices", n);
   if (!wants || n) {
     cJSON_AddNullToObject(o, "waiting");
