@@ -18,6 +18,7 @@
  *    the worker's /healthz follows its connection.
  */
 #include "farm_util.h"
+#include "ibpt/log.h"
 #include "ibpt/protocol.h"
 #include "render_util.h"
 #include "test_util.h"
@@ -230,6 +231,49 @@ static void test_tag_parsing(void) {
   printf("tags: list parser and HELLO tags[] strict, absent tags accepted\n");
 }
 
+/* Class: a log line that does not parse (quotes, control characters or
+ * bytes that are not UTF-8 in a message), or without its time and level. */
+static void test_log_format(void) {
+  const char *msgs[] = {"job 4 done: 64 PT + 64 LT spp\n", "a \"quoted\" \\ name\twith\ncontrol \x01 bytes",
+                        "not utf-8: \xff\xfe \xc3( end", ""};
+  ibpt_log_fields_t f = {.job = 4, .worker = 7, .assignment = 123456789012345ull, .device_plus1 = IBPT_LOG_DEVICE(0),
+                         .peer = "w\"1\n"};
+  for (size_t i = 0; i < sizeof(msgs) / sizeof(msgs[0]); i++) {
+    char line[10000];
+    size_t n = ibpt_log_format(line, sizeof(line), 1, "ibpt-daemon", IBPT_LOG_WARN, 1797443252123ull, i ? &f : NULL,
+                               msgs[i]);
+    ASSERT(n == strlen(line) && n > 0 && line[n - 1] == '\n' && strchr(line, '\n') == line + n - 1);
+    cJSON *o = cJSON_Parse(line);
+    ASSERT(o != NULL);
+    ASSERT(!strcmp(farm_str(o, "ts"), "2026-12-16T17:47:32.123Z"));
+    ASSERT(!strcmp(farm_str(o, "level"), "warn"));
+    ASSERT(!strcmp(farm_str(o, "prog"), "ibpt-daemon"));
+    const cJSON *m = cJSON_GetObjectItemCaseSensitive(o, "msg");
+    ASSERT(cJSON_IsString(m));
+    if (i == 0) ASSERT(!strcmp(m->valuestring, "job 4 done: 64 PT + 64 LT spp")); /* its newline is the line's */
+    if (i == 1) ASSERT(!strcmp(m->valuestring, msgs[1]));
+    if (i) {
+      ASSERT_EQ_INT((int)farm_num(o, "job"), 4);
+      ASSERT_EQ_INT((int)farm_num(o, "worker"), 7);
+      ASSERT(farm_num(o, "assignment") == 123456789012345.0);
+      ASSERT_EQ_INT((int)farm_num(o, "device"), 0);
+      ASSERT(!strcmp(farm_str(o, "peer"), "w\"1\n"));
+    }
+    cJSON_Delete(o);
+    n = ibpt_log_format(line, sizeof(line), 0, "ibpt-worker", IBPT_LOG_ERROR, 1797443252123ull, i ? &f : NULL, msgs[i]);
+    ASSERT(strchr(line, '\n') == line + n - 1);
+    ASSERT(!strncmp(line, "2026-12-16T17:47:32.123Z error ibpt-worker: ", 44));
+    if (i) ASSERT_STR_CONTAINS(line, " job=4 worker=7 assignment=123456789012345 device=0");
+  }
+  /* Levels and formats: unknown ones refused, nothing changed. */
+  ASSERT_EQ_INT(ibpt_log_setup(NULL, "xml", NULL), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_log_setup(NULL, NULL, "verbose"), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_log_setup("t", "json", "warn"), 0);
+  ASSERT(ibpt_log_enabled(IBPT_LOG_WARN) && !ibpt_log_enabled(IBPT_LOG_INFO));
+  ASSERT_EQ_INT(ibpt_log_setup(NULL, "text", "info"), 0);
+  printf("log: JSON lines parse whatever the message holds, text lines stay one line, levels filter\n");
+}
+
 static int has_tag(const cJSON *w, const char *tag) {
   const cJSON *t;
   cJSON_ArrayForEach(t, cJSON_GetObjectItemCaseSensitive(w, "tags")) if (cJSON_IsString(t) && !strcmp(t->valuestring, tag)) return 1;
@@ -433,6 +477,7 @@ static void test_reload(pid_t wb) {
 
 static int run_farm(void) {
   test_tag_parsing();
+  test_log_format();
   start_daemon();
   printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
   pid_t wa = start_worker("0", "wa", "gpu,a100", 0), wb = start_worker("1", "wb", "cpu", 0);
