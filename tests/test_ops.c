@@ -33,13 +33,18 @@
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_admin[128], g_auth[300], g_data[300];
 static daemon_proc_t g_d;
 
-static void start_daemon(void) {
-  char log[300];
+/* Starts the daemon on these ports (0: chosen by the kernel). */
+static void start_daemon_on(const char *http, const char *workers) {
+  char log[300], h[64], w[64];
   snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data,
-                  "--checkpoint", "0.5", "--auth", g_auth, "--log-format", "json", "--log-level", "debug", NULL};
+  snprintf(h, sizeof(h), "%s", http);
+  snprintf(w, sizeof(w), "%s", workers);
+  char *args[] = {g_daemon_bin, "--http", h, "--workers", w, "--data", g_data, "--checkpoint", "0.5", "--auth",
+                  g_auth, "--log-format", "json", "--log-level", "debug", NULL};
   ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &g_d), 0);
 }
+
+static void start_daemon(void) { start_daemon_on("127.0.0.1:0", "127.0.0.1:0"); }
 
 /* A worker on PoCL device `dev` named `name`, with `tags` (NULL: none)
  * and, when `metrics`, a /metrics listener on a port of its choosing. */
@@ -313,6 +318,24 @@ static void test_require(void) {
   ASSERT_STR_CONTAINS(farm_str(j, "waiting"), "a100,cpu");
   ASSERT_EQ_INT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")), 0);
   cJSON_Delete(j);
+  /* The requirement is kept across a restart (on the same ports). */
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  start_daemon_on(g_d.http, g_d.workers);
+  j = NULL;
+  for (int i = 0; i < 600 && !(j = farm_job_get(g_d.http, id)); i++) usleep(100000);
+  ASSERT(j != NULL);
+  req = cJSON_GetObjectItemCaseSensitive(j, "require");
+  ASSERT(cJSON_GetArraySize(req) == 2 && !strcmp(cJSON_GetArrayItem(req, 1)->valuestring, "cpu"));
+  cJSON_Delete(j);
+  ASSERT(worker_get("wa", 120, &all) != NULL);
+  cJSON_Delete(all);
+  ASSERT(worker_get("wb", 120, &all) != NULL);
+  cJSON_Delete(all);
+  usleep(1000000);
+  j = farm_job_get(g_d.http, id);
+  ASSERT(!strcmp(farm_str(j, "state"), "queued"));
+  ASSERT_STR_CONTAINS(farm_str(j, "waiting"), "a100,cpu");
+  cJSON_Delete(j);
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s/cancel", id);
   ASSERT_EQ_INT(post(path, NULL), 200);
@@ -328,7 +351,8 @@ static void test_require(void) {
     ASSERT_STR_CONTAINS(b.data, "require");
     free(b.data);
   }
-  printf("require: gpu job exact on the gpu worker only (the cpu worker handed nothing); an untakeable job waits and says why\n");
+  printf("require: gpu job exact on the gpu worker only (the cpu worker handed nothing); an untakeable job waits and says "
+         "why, its requirement kept across a restart\n");
 }
 
 /* Class: a drained worker handed new work, a disabled one keeping or
