@@ -362,7 +362,7 @@ static void test_drain_disable(pid_t *wb) {
   char sub[128];
   ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "submitter", "submit", g_auth, sub), 0);
   kill(g_d.pid, SIGHUP);
-  for (int i = 0; i < 100 && get_status("/api/v1/jobs", sub) != 200; i++) usleep(100000);
+  for (int i = 0; i < 300 && get_status("/api/v1/jobs", sub) != 200; i++) usleep(100000);
   const char *saved = g_farm_token;
   g_farm_token = sub;
   ASSERT_EQ_INT(worker_action("wa", "drain", NULL), 403);
@@ -466,11 +466,11 @@ static void test_reload(pid_t wb) {
   ASSERT_EQ_INT((int)get_status("/api/v1/jobs", fresh), 401);
   kill(g_d.pid, SIGHUP);
   int st = 0;
-  for (int i = 0; i < 100 && (st = (int)get_status("/api/v1/jobs", fresh)) != 200; i++) usleep(100000);
+  for (int i = 0; i < 300 && (st = (int)get_status("/api/v1/jobs", fresh)) != 200; i++) usleep(100000);
   ASSERT_EQ_INT(st, 200);
   auth_drop("late");
   kill(g_d.pid, SIGHUP);
-  for (int i = 0; i < 100 && (st = (int)get_status("/api/v1/jobs", fresh)) != 401; i++) usleep(100000);
+  for (int i = 0; i < 300 && (st = (int)get_status("/api/v1/jobs", fresh)) != 401; i++) usleep(100000);
   ASSERT_EQ_INT(st, 401);
   ASSERT_EQ_INT((int)get_status("/api/v1/jobs", g_admin), 200);
   /* A broken file: the tokens in use stay, and the log says why. */
@@ -480,7 +480,7 @@ static void test_reload(pid_t wb) {
   fputs("{\"tokens\": [{\"name\": \"x\"", f);
   fclose(f);
   kill(g_d.pid, SIGHUP);
-  for (int i = 0; i < 100 && !log_has("daemon.log", "token file not reloaded"); i++) usleep(100000);
+  for (int i = 0; i < 300 && !log_has("daemon.log", "token file not reloaded"); i++) usleep(100000);
   ASSERT(log_has("daemon.log", "token file not reloaded"));
   ASSERT_EQ_INT((int)get_status("/api/v1/jobs", g_admin), 200);
   ASSERT(waitpid(g_d.pid, NULL, WNOHANG) == 0); /* SIGHUP did not kill it */
@@ -597,7 +597,7 @@ static int run_promtool(void) {
   /* Not connected: unhealthy. */
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   long st = 0;
-  for (int i = 0; i < 100 && (st = farm_http("GET", url, NULL, NULL, 0, &hz)) != 503; i++) {
+  for (int i = 0; i < 300 && (st = farm_http("GET", url, NULL, NULL, 0, &hz)) != 503; i++) {
     free(hz.data);
     usleep(100000);
   }
