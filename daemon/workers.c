@@ -208,7 +208,10 @@ void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin) {
   if (admin == WORKER_DISABLED) {
     /* Its work is taken back now: the worker stops it (CANCEL of each of
      * its jobs) and the ranges go to other devices at once. A result that
-     * still comes is for an unknown assignment and dropped. */
+     * still comes is for an unknown assignment and dropped. A worker has
+     * at most two assignments per device in flight, so 64 jobs cover all
+     * but a huge worker's; beyond that a job only misses its CANCEL (its
+     * ranges are still taken back). */
     uint64_t cancelled[64];
     unsigned nc = 0;
     for (assignment_t *a = d->assignments; a; a = a->next) {
