@@ -218,8 +218,8 @@ static void test_tag_parsing(void) {
       "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[\"GPU\"]}",
       "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[1]}",
       "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[\"a\",\"a\"]}",
-      "{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[\"a\",\"b\",\"c\",\"d\","
-      "\"e\",\"f\",\"g\",\"h\",\"i\",\"j\",\"k\",\"l\",\"m\",\"n\",\"o\",\"p\",\"q\"]}",
+      ("{\"name\":\"w\",\"token\":\"t\",\"protocol\":1,\"devices\":[],\"scenes\":[],\"tags\":[\"a\",\"b\",\"c\",\"d\","
+       "\"e\",\"f\",\"g\",\"h\",\"i\",\"j\",\"k\",\"l\",\"m\",\"n\",\"o\",\"p\",\"q\"]}"),
   };
   for (size_t i = 0; i < sizeof(headers) / sizeof(headers[0]); i++) {
     ibpt_diag_t diag = {{0}};
