@@ -19,6 +19,7 @@
 #include <cjson/cJSON.h>
 
 #include "auth.h"
+#include "ibpt/log.h"
 #include "ibpt/protocol.h"
 #include "internal.h"
 
@@ -190,7 +191,9 @@ int auth_init_default(const char *data_dir, const char *path, ibpt_diag_t *diag)
     if (write_atomic(file, line, strlen(line), 0600) != 0)
       return ibpt_diag_set(diag, IBPT_EIO, "cannot write %s: %s", file, strerror(errno));
   }
-  fprintf(stderr, "ibpt-daemon: created %s with an admin and a worker token (%s/admin.token, %s/worker.token)\n",
-          path, data_dir, data_dir);
+  ibpt_log_line(IBPT_LOG_INFO, NULL,
+                "ibpt-daemon: created %s with an admin and a worker token (%s/admin.token, "
+                "%s/worker.token)\n",
+                path, data_dir, data_dir);
   return 0;
 }

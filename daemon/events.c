@@ -21,6 +21,7 @@
 #include <cjson/cJSON.h>
 
 #include "cookie.h"
+#include "ibpt/log.h"
 #include "internal.h"
 #include "query.h"
 
@@ -203,7 +204,7 @@ static void client_drop(client_t *c, const char *why) {
   if (c->ending) return;
   if (why) {
     g_ev.dropped++;
-    fprintf(stderr, "events: dropped a slow event-stream client (%s)\n", why);
+    ibpt_log_line(IBPT_LOG_WARN, NULL, "events: dropped a slow event-stream client (%s)\n", why);
   }
   free(c->queue);
   c->queue = NULL;

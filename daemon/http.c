@@ -406,7 +406,9 @@ static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, 
                (unsigned long long)(need - job), (unsigned long long)d->memory_budget, w, h);
       return 503;
     }
-    fprintf(stderr, "job %llu forgotten to make room in the memory budget\n", (unsigned long long)old->id);
+    ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = old->id},
+                  "job %llu forgotten to make room in the memory budget\n",
+                  (unsigned long long)old->id);
     job_forget(d, old);
   }
 }
@@ -445,8 +447,9 @@ static void submit_after(uv_work_t *w, int status) {
       store_remove_folder(d, p->sub.dir);
       if (req) send_error(req, 503, "%s", diag.msg);
     } else {
-      fprintf(stderr, "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
-              j->width, j->height, j->scene_hash);
+      ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                    "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
+                    j->width, j->height, j->scene_hash);
       j->num_require = p->num_require;
       memcpy(j->require, p->require, sizeof(j->require));
       ops_put_require(d, j); /* before the job's row: a row alone is swept at start */

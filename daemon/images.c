@@ -24,6 +24,7 @@
 #include <time.h>
 
 #include "ibpt/image.h"
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "internal.h"
 
@@ -357,12 +358,16 @@ static void encode_after(uv_work_t *w, int status) {
       }
     }
   }
-  fprintf(stderr,
-          "image of job %s (%s, %llu+%llu spp): %s; %.1f ms on the loop (longest turn %.1f ms, %d restarts), "
-          "%.0f ms in the pool, %zu bytes\n",
-          e->job, e->key.png ? "png" : "exr", (unsigned long long)e->key.spp[0], (unsigned long long)e->key.spp[1],
-          e->err ? e->diag.msg : e->path[0] ? e->path : "encoded", e->loop_ms, e->loop_max_ms, e->restarts,
-          e->pool_ms, e->err ? 0 : b->data.len);
+  ibpt_log_line(IBPT_LOG_ERROR, NULL,
+                "image of job %s (%s, %llu+%llu spp): %s; %.1f ms on the loop (longest turn %.1f "
+                "ms, %d restarts), "
+                "%.0f ms in the pool, %zu bytes\n",
+                e->job, e->key.png ? "png" : "exr", (unsigned long long)e->key.spp[0],
+                (unsigned long long)e->key.spp[1],
+                e->err       ? e->diag.msg
+                : e->path[0] ? e->path
+                             : "encoded",
+                e->loop_ms, e->loop_max_ms, e->restarts, e->pool_ms, e->err ? 0 : b->data.len);
   for (waiter_t *x = e->waiters, *next; x; x = next) {
     next = x->next;
     if (b) {
@@ -572,7 +577,9 @@ static void pump(daemon_t *d) {
                  "memory: the image needs %llu bytes, more than --memory-budget %llu leaves next to the jobs",
                  (unsigned long long)cost, (unsigned long long)d->memory_budget);
         if (q->waiter) answer(q->waiter, NULL, 503, msg);
-        else fprintf(stderr, "image %s of job %llu not written: %s\n", q->path, (unsigned long long)q->job, msg);
+        else
+          ibpt_log_line(IBPT_LOG_WARN, NULL, "image %s of job %llu not written: %s\n", q->path,
+                        (unsigned long long)q->job, msg);
       } else if (start(d, j, q, cost) != 0) {
         if (q->waiter) answer(q->waiter, NULL, 503, "out of memory for the image");
       }
@@ -638,7 +645,7 @@ void job_write_final(daemon_t *d, job_t *j, image_cb cb, void *arg) {
     w->arg = arg;
   }
   if (enqueue(d, j, 0, 0, path, w) != 0) {
-    fprintf(stderr, "cannot queue %s\n", path);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "cannot queue %s\n", path);
     if (w) answer(w, NULL, 503, "cannot queue the final image");
   }
 }

@@ -56,6 +56,7 @@
 #include <unistd.h>
 
 #include "bundle.h"
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "import.h"
 
@@ -604,7 +605,9 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
   }
   free(out.base);
   if (res->outcome != IMPORT_OK && res->outcome != IMPORT_REFUSED)
-    fprintf(stderr, "ibpt-daemon: import of %s: %s (%.1f s wall, %.1f s CPU, %llu MiB peak; log in %s)\n", dir,
-            res->diag.msg, wall, cpu, (unsigned long long)(peak >> 20), log);
+    ibpt_log_line(
+        IBPT_LOG_ERROR, NULL,
+        "ibpt-daemon: import of %s: %s (%.1f s wall, %.1f s CPU, %llu MiB peak; log in %s)\n", dir,
+        res->diag.msg, wall, cpu, (unsigned long long)(peak >> 20), log);
   return res->outcome == IMPORT_OK ? 0 : (res->err ? res->err : IBPT_EFORMAT);
 }

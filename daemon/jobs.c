@@ -11,6 +11,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "ibpt_types.h"
 #include "internal.h"
@@ -228,8 +229,10 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
     if (a->worker && ibpt_msg_cancel_encode(j->id, a->id, &frame) == 0) worker_send(a->worker, frame);
     assignment_remove(d, a);
   }
-  fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
-          job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
+                job_state_name(state), (unsigned long long)j->merged[0],
+                (unsigned long long)j->merged[1]);
   store_job_end(d, j, state);
 }
 
@@ -244,7 +247,8 @@ int job_set_paused(daemon_t *d, job_t *j, int paused) {
   j->paused = !!paused;
   store_put_job(d, j);
   d->dirty = 1; /* a resumed job takes assignments again */
-  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, paused ? "paused" : "resumed");
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n",
+                (unsigned long long)j->id, paused ? "paused" : "resumed");
   return 0;
 }
 
@@ -262,7 +266,8 @@ int job_delete(daemon_t *d, job_t *j) {
     j->delete_pending = 1;
     return 0;
   }
-  fprintf(stderr, "job %llu deleted\n", (unsigned long long)j->id);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu deleted\n",
+                (unsigned long long)j->id);
   job_forget(d, j);
   return 1;
 }
@@ -283,8 +288,8 @@ void jobs_retain(daemon_t *d) {
     int over = d->keep_finished && ended > d->keep_finished;
     int old = d->keep_for > 0 && (double)(now - j->finished_ms) / 1000.0 >= d->keep_for;
     if (!over && !old) continue;
-    fprintf(stderr, "job %llu forgotten (%s)\n", (unsigned long long)j->id,
-            over ? "--keep-finished" : "--keep-for");
+    ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu forgotten (%s)\n",
+                  (unsigned long long)j->id, over ? "--keep-finished" : "--keep-for");
     job_forget(d, j);
     ended--;
   }

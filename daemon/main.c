@@ -85,7 +85,7 @@ static void on_walk_close(uv_handle_t *h, void *arg) {
 
 static void on_signal(uv_signal_t *s, int signum) {
   daemon_t *d = s->data;
-  fprintf(stderr, "ibpt-daemon: signal %d, shutting down\n", signum);
+  ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: signal %d, shutting down\n", signum);
   d->shutting_down = 1;
   /* Submissions being read are dropped, not waited for. */
   import_stop_all();
@@ -330,7 +330,7 @@ int main(int argc, char **argv) {
     setenv("UV_THREADPOOL_SIZE", n, 1);
   }
   if ((tls_cert == NULL) != (tls_key == NULL)) {
-    fprintf(stderr, "ibpt-daemon: --tls-cert and --tls-key go together\n");
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --tls-cert and --tls-key go together\n");
     return 2;
   }
   d.tls_cert = tls_cert;
@@ -339,13 +339,14 @@ int main(int argc, char **argv) {
     ibpt_diag_t tdiag = {{0}};
     d.tls_ctx = ibpt_tls_server_context(tls_cert, tls_key, &tdiag);
     if (!d.tls_ctx) {
-      fprintf(stderr, "ibpt-daemon: --tls-cert/--tls-key: %s\n", tdiag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --tls-cert/--tls-key: %s\n", tdiag.msg);
       return 1;
     }
   }
   snprintf(d.data_dir, sizeof(d.data_dir), "%s", data);
   if (ibpt_mkdir_p(d.data_dir) != 0) {
-    fprintf(stderr, "ibpt-daemon: cannot create the data folder %s\n", d.data_dir);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot create the data folder %s\n",
+                  d.data_dir);
     return 1;
   }
   ibpt_wire_limits_default(&d.limits);
@@ -356,14 +357,14 @@ int main(int argc, char **argv) {
     snprintf(auth_path, sizeof(auth_path), "%s/auth.json", d.data_dir);
     ibpt_diag_t adiag = {{0}};
     if (auth_init_default(d.data_dir, auth_path, &adiag) != 0) {
-      fprintf(stderr, "ibpt-daemon: %s\n", adiag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", adiag.msg);
       return 1;
     }
   }
   {
     ibpt_diag_t adiag = {{0}};
     if (auth_load(auth_path, &d.auth, &adiag) != 0) {
-      fprintf(stderr, "ibpt-daemon: --auth: %s\n", adiag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --auth: %s\n", adiag.msg);
       return 1;
     }
   }
@@ -371,30 +372,33 @@ int main(int argc, char **argv) {
   int port;
   ibpt_diag_t diag = {{0}};
   if (store_open(&d, reset_db, &diag) != 0) {
-    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
   if (ops_init(&d, auth_path) != 0) {
-    fprintf(stderr, "ibpt-daemon: out of memory\n");
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: out of memory\n");
     return 1;
   }
   int restored = store_load(&d);
   ops_load_require(&d);
-  if (restored > 0) fprintf(stderr, "ibpt-daemon: %d job(s) restored from %s\n", restored, d.data_dir);
+  if (restored > 0)
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: %d job(s) restored from %s\n", restored,
+                  d.data_dir);
   if (split_addr(http, host, sizeof(host), &port) != 0) {
-    fprintf(stderr, "ibpt-daemon: --http must be HOST:PORT, not %s\n", http);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --http must be HOST:PORT, not %s\n", http);
     return 2;
   }
   if (http_listen(&d, host, port, &diag) != 0) {
-    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
   if (split_addr(workers, host, sizeof(host), &port) != 0) {
-    fprintf(stderr, "ibpt-daemon: --workers must be HOST:PORT, not %s\n", workers);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --workers must be HOST:PORT, not %s\n",
+                  workers);
     return 2;
   }
   if (workers_listen(&d, host, port, &diag) != 0) {
-    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
   char addr_line[1024], addr_path[600];
@@ -403,7 +407,8 @@ int main(int argc, char **argv) {
   /* Next to the tokens it leaves: who owns them (see IBPT_DAEMON_ADDR_FILE). */
   snprintf(addr_path, sizeof(addr_path), "%s/%s", d.data_dir, IBPT_DAEMON_ADDR_FILE);
   if (ibpt_file_write_atomic(addr_path, addr_line, strlen(addr_line)) != 0)
-    fprintf(stderr, "ibpt-daemon: cannot write %s (local clients will need --token)\n", addr_path);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL,
+                  "ibpt-daemon: cannot write %s (local clients will need --token)\n", addr_path);
   fputs(addr_line, stdout);
   fflush(stdout);
   uv_check_init(d.loop, &d.after_io);
@@ -434,6 +439,6 @@ int main(int argc, char **argv) {
   ops_close(&d);
   store_close(&d);
   if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);
-  fprintf(stderr, "ibpt-daemon: stopped\n");
+  ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: stopped\n");
   return 0;
 }

@@ -28,6 +28,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "internal.h"
 #include "state_file.h"
@@ -40,7 +41,8 @@ static int exec_sql(sqlite3 *db, const char *sql) {
   char *err = NULL;
   int rc = sqlite3_exec(db, sql, NULL, NULL, &err);
   if (rc != SQLITE_OK) {
-    fprintf(stderr, "ibpt-daemon: sqlite: %s\n", err ? err : sqlite3_errstr(rc));
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n",
+                  err ? err : sqlite3_errstr(rc));
     sqlite3_free(err);
     return -1;
   }
@@ -152,7 +154,8 @@ static void move_db_aside(const char *path) {
     char from[700];
     snprintf(from, sizeof(from), "%s%s", path, suffix[i]);
     snprintf(to, sizeof(to), "%s.damaged-%ld%s", path, now, suffix[i]);
-    if (rename(from, to) == 0) fprintf(stderr, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
+    if (rename(from, to) == 0)
+      ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
   }
 }
 
@@ -175,7 +178,7 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
     snprintf(diag->msg + n, sizeof(diag->msg) - n, "; not starting (--reset-db moves it aside and starts a new one)");
     return err;
   }
-  fprintf(stderr, "ibpt-daemon: %s\n", diag->msg);
+  ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag->msg);
   move_db_aside(path);
   err = open_db(d, path, diag);
   if (err) return err;
@@ -185,8 +188,10 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
     store_close(d);
     return ibpt_diag_set(diag, IBPT_EIO, "cannot write the new database %s", path);
   }
-  fprintf(stderr, "ibpt-daemon: --reset-db: new database %s; job folders up to %llu are kept but not loaded\n",
-          path, (unsigned long long)folders);
+  ibpt_log_line(
+      IBPT_LOG_WARN, NULL,
+      "ibpt-daemon: --reset-db: new database %s; job folders up to %llu are kept but not loaded\n",
+      path, (unsigned long long)folders);
   return 0;
 }
 
@@ -205,7 +210,7 @@ int store_put_meta(daemon_t *d, const char *key, uint64_t value) {
   int rc = sqlite3_step(st);
   sqlite3_finalize(st);
   if (rc != SQLITE_DONE) {
-    fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
     return IBPT_EIO;
   }
   return 0;
@@ -240,7 +245,8 @@ void store_put_job(daemon_t *d, const job_t *j) {
   sqlite3_bind_text(st, 12, j->created_iso, -1, SQLITE_STATIC);
   sqlite3_bind_text(st, 13, j->error, -1, SQLITE_STATIC);
   sqlite3_bind_text(st, 14, j->scene_hash, -1, SQLITE_STATIC);
-  if (sqlite3_step(st) != SQLITE_DONE) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  if (sqlite3_step(st) != SQLITE_DONE)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
   sqlite3_finalize(st);
 }
 
@@ -293,7 +299,8 @@ static void job_end_visible(daemon_t *d, job_t *j, const char *why) {
     j->state = j->end_state;
   }
   store_put_job(d, j);
-  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, job_state_name(j->state));
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n",
+                (unsigned long long)j->id, job_state_name(j->state));
   fault_point(4);
   if (j->delete_pending) job_delete(d, j); /* callers do not touch `j` after this */
 }
@@ -317,7 +324,9 @@ static void ckpt_after(uv_work_t *req, int status) {
   ckpt_work_t *w = req->data;
   daemon_t *d = w->d;
   job_t *j = job_find(d, w->job_id);
-  if (status == 0 && w->err) fprintf(stderr, "ibpt-daemon: job %llu: %s\n", (unsigned long long)w->job_id, w->diag.msg);
+  if (status == 0 && w->err)
+    ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = w->job_id},
+                  "ibpt-daemon: job %llu: %s\n", (unsigned long long)w->job_id, w->diag.msg);
   if (j) {
     j->checkpoint_pending = 0;
     if (w->finish) {
@@ -446,7 +455,7 @@ static void ckpt_sync(daemon_t *d, job_t *j) {
   snprintf(dir, sizeof(dir), "%s/state", j->dir);
   snprintf(path, sizeof(path), "%s/checkpoint.bin", dir);
   if (ckpt_snapshot(d, j, 0, &b) != 0 || ibpt_mkdir_p(dir) != 0 || ibpt_file_write_atomic(path, b.base, b.len) != 0)
-    fprintf(stderr, "ibpt-daemon: checkpoint %s failed\n", path);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: checkpoint %s failed\n", path);
   free(b.base);
 }
 
@@ -464,7 +473,9 @@ void store_checkpoint_all(daemon_t *d, int sync) {
 
 static void tree_work(uv_work_t *req) {
   char *path = req->data;
-  if (state_tree_remove(path) != 0) fprintf(stderr, "ibpt-daemon: cannot remove %s: %s\n", path, strerror(errno));
+  if (state_tree_remove(path) != 0)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot remove %s: %s\n", path,
+                  strerror(errno));
 }
 
 static void tree_after(uv_work_t *req, int status) {
@@ -487,7 +498,8 @@ void store_forget_job(daemon_t *d, const job_t *j) {
   sqlite3_stmt *st;
   if (d->db && sqlite3_prepare_v2(d->db, "DELETE FROM jobs WHERE id = ?", -1, &st, NULL) == SQLITE_OK) {
     sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
-    if (sqlite3_step(st) != SQLITE_DONE) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+    if (sqlite3_step(st) != SQLITE_DONE)
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
     sqlite3_finalize(st);
   }
   /* The row first: a crash in between leaves a folder without a row, which
@@ -500,7 +512,8 @@ void store_forget_job(daemon_t *d, const job_t *j) {
 /* A job whose state files cannot be trusted: kept, failed, with the reason. */
 static void quarantine(daemon_t *d, job_t *j, const char *what, const char *why) {
   snprintf(j->error, sizeof(j->error), "quarantined: %s: %.400s", what, why);
-  fprintf(stderr, "ibpt-daemon: job %llu %s\n", (unsigned long long)j->id, j->error);
+  ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = j->id}, "ibpt-daemon: job %llu %s\n",
+                (unsigned long long)j->id, j->error);
   for (int t = 0; t < 2; t++) {
     memset(j->sum[t], 0, (size_t)j->width * j->height * 3 * sizeof(double));
     j->merged[t] = 0;
@@ -578,7 +591,9 @@ static void sweep_folders(daemon_t *d) {
   char path[600];
   /* Image files of requests a previous run was serving when it stopped. */
   snprintf(path, sizeof(path), "%s/tmp", d->data_dir);
-  if (state_tree_remove(path) != 0) fprintf(stderr, "ibpt-daemon: cannot empty %s: %s\n", path, strerror(errno));
+  if (state_tree_remove(path) != 0)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot empty %s: %s\n", path,
+                  strerror(errno));
   snprintf(path, sizeof(path), "%s/jobs", d->data_dir);
   DIR *dir = opendir(path);
   if (!dir) return;
@@ -590,7 +605,8 @@ static void sweep_folders(daemon_t *d) {
       continue;
     char sub[900];
     snprintf(sub, sizeof(sub), "%s/%s", path, e->d_name);
-    fprintf(stderr, "ibpt-daemon: removing %s: no job of the database owns it\n", sub);
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: removing %s: no job of the database owns it\n",
+                  sub);
     state_tree_remove(sub);
   }
   closedir(dir);

@@ -13,6 +13,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "state_file.h"
 #include "submit.h"
@@ -36,11 +37,14 @@ static void submit_discard(const submit_work_t *s) {
       for (size_t i = 0; i < n; i++)
         if ((tail[i] < 0x20 && tail[i] != '\n') || tail[i] == 0x7f) tail[i] = '?';
       tail[n] = '\0';
-      if (n) fprintf(stderr, "ibpt-daemon: import log of %s (last %zu bytes):\n%s\n", s->dir, n, tail);
+      if (n)
+        ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: import log of %s (last %zu bytes):\n%s\n",
+                      s->dir, n, tail);
     }
   }
   if (state_tree_remove(s->dir) != 0)
-    fprintf(stderr, "ibpt-daemon: cannot remove %s: %s\n", s->dir, strerror(errno));
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot remove %s: %s\n", s->dir,
+                  strerror(errno));
 }
 
 void submit_prepare(submit_work_t *s) {

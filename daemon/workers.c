@@ -127,8 +127,9 @@ void worker_drop(worker_t *w, const char *why) {
     w->unauth = 0;
     d->num_unauth--;
   }
-  fprintf(stderr, "worker %llu (%s, %s) dropped: %s\n", (unsigned long long)w->id, w->name,
-          w->address, why);
+  ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.worker = w->id, .peer = w->name},
+                "worker %llu (%s, %s) dropped: %s\n", (unsigned long long)w->id, w->name,
+                w->address, why);
   if (w->hello_done) d->dropped_workers++;
   uv_read_stop((uv_stream_t *)&w->tcp);
   d->dirty = 1;
@@ -321,7 +322,8 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   snprintf(id, sizeof(id), "%llu", (unsigned long long)w->id);
   ibpt_buf_t frame;
   if (ibpt_msg_welcome_encode(id, DAEMON_HEARTBEAT_MS, &frame) == 0) worker_send(w, frame);
-  fprintf(stderr, "worker %s (%s) joined with %u device(s)\n", w->name, w->address, w->num_devices);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.worker = w->id, .peer = w->name},
+                "worker %s (%s) joined with %u device(s)\n", w->name, w->address, w->num_devices);
   w->d->dirty = 1;
   return 0;
 }
@@ -399,8 +401,10 @@ static void result_after(uv_work_t *req, int status) {
                  (unsigned long long)r->worker_id, r->diag.msg);
       }
     }
-    fprintf(stderr, "job %llu: result for assignment %llu refused: %s\n", (unsigned long long)r->m.job,
-            (unsigned long long)r->m.assignment, r->diag.msg);
+    ibpt_log_line(IBPT_LOG_WARN,
+                  &(ibpt_log_fields_t){.job = r->m.job, .assignment = r->m.assignment},
+                  "job %llu: result for assignment %llu refused: %s\n",
+                  (unsigned long long)r->m.job, (unsigned long long)r->m.assignment, r->diag.msg);
     if (w) {
       send_error(w, r->diag.msg);
       worker_drop(w, r->bad ? "sent a result with bad values" : r->diag.msg);
@@ -417,8 +421,10 @@ static void result_after(uv_work_t *req, int status) {
     }
     if (w && a) worker_failures_reset(w, a->job->id);
     if (!a || job_merge(d, &r->m, r->rgb) != 0)
-      fprintf(stderr, "worker %llu: result for assignment %llu dropped (stale)\n",
-              (unsigned long long)r->worker_id, (unsigned long long)r->m.assignment);
+      ibpt_log_line(IBPT_LOG_WARN,
+                    &(ibpt_log_fields_t){.worker = r->worker_id, .assignment = r->m.assignment},
+                    "worker %llu: result for assignment %llu dropped (stale)\n",
+                    (unsigned long long)r->worker_id, (unsigned long long)r->m.assignment);
     else
       ops_count_result(d, r->m.technique, (uint64_t)r->m.sample_count * r->m.width * r->m.height, r->m.rays,
                        r->m.seconds);
@@ -445,8 +451,11 @@ static int result_unknown(worker_t *w, const ibpt_msg_result_t *m, ibpt_diag_t *
     return ibpt_diag_set(diag, IBPT_EPARSE, "RESULT: more than %d for unknown assignments in %d s",
                          DAEMON_MAX_UNKNOWN_RESULTS, DAEMON_UNKNOWN_WINDOW_MS / 1000);
   if (w->unknown_results <= 4)
-    fprintf(stderr, "worker %s: result for assignment %llu dropped (unknown, duplicate or stale)\n", w->name,
-            (unsigned long long)m->assignment);
+    ibpt_log_line(
+        IBPT_LOG_WARN,
+        &(ibpt_log_fields_t){.worker = w->id, .peer = w->name, .assignment = m->assignment},
+        "worker %s: result for assignment %llu dropped (unknown, duplicate or stale)\n", w->name,
+        (unsigned long long)m->assignment);
   return 0;
 }
 
@@ -539,8 +548,9 @@ static int on_device_failed(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *dia
   device_t *dv = find_device(w, device);
   assignment_t *failed = assignment_find(d, assignment);
   job_t *fj = failed && failed->worker == w && dv && failed->device == (uint32_t)(dv - w->devices) ? failed->job : NULL;
-  fprintf(stderr, "worker %s: device %u failed%s: %s\n", w->name, device, fj ? "" : " (a released assignment)",
-          reason);
+  ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.worker = w->id, .peer = w->name},
+                "worker %s: device %u failed%s: %s\n", w->name, device,
+                fj ? "" : " (a released assignment)", reason);
   /* One that was queued behind a failure and already taken back says
    * nothing new: only failures of assignments in flight count. */
   if (!fj) return 0;
@@ -627,7 +637,8 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   case IBPT_MSG_ERROR: {
     char text[IBPT_WIRE_REASON_MAX] = "";
     ibpt_msg_text_decode(f, text, &diag);
-    fprintf(stderr, "worker %s reports an error: %s\n", w->name, text);
+    ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.worker = w->id, .peer = w->name},
+                  "worker %s reports an error: %s\n", w->name, text);
     worker_drop(w, "reported an error");
     return 1;
   }

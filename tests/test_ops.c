@@ -11,7 +11,8 @@
  *    token works, a removed one gets 401, a broken file keeps the old
  *    tokens and says why, and a connected worker whose token is removed
  *    is dropped and exits 3 with the reason. The tag list parser and
- *    HELLO's tags[] are strict.
+ *    HELLO's tags[] are strict. Every line the daemon and the workers
+ *    logged (--log-format json) is a JSON object with ts, level and msg.
  *  - promtool: the daemon's and a worker's /metrics pass Debian's
  *    `promtool check metrics` (skipped, 77, only where promtool is
  *    absent); samples per technique are exact; no label takes a job id;
@@ -499,6 +500,49 @@ static void test_reload(pid_t wb) {
   printf("SIGHUP: new token in, removed token 401, broken file kept the old tokens, revoked worker dropped and exited 3\n");
 }
 
+/* Class: a log line of the daemon or a worker without a timestamp and a
+ * level, or one that is not JSON under --log-format json. Checks every
+ * line of `file`; counts lines with a job and with a worker field. */
+static void check_json_log(const char *file, int *with_job, int *with_worker) {
+  farm_buf_t b;
+  char path[400];
+  snprintf(path, sizeof(path), "%s/%s", g_dir, file);
+  ASSERT(farm_read_file(path, &b) == 0 && b.data);
+  int lines = 0;
+  for (char *line = b.data, *next; line && *line; line = next) {
+    next = strchr(line, '\n');
+    if (next) *next++ = '\0';
+    if (!*line) continue;
+    lines++;
+    cJSON *o = cJSON_Parse(line);
+    if (!o) fprintf(stderr, "%s: not a JSON line: %s\n", file, line);
+    ASSERT(o != NULL);
+    const char *ts = farm_str(o, "ts"), *level = farm_str(o, "level");
+    int y, mo, dd, h, mi, sec, ms;
+    char z = 0;
+    ASSERT(strlen(ts) == 24 && sscanf(ts, "%4d-%2d-%2dT%2d:%2d:%2d.%3d%c", &y, &mo, &dd, &h, &mi, &sec, &ms, &z) == 8 &&
+           z == 'Z' && y >= 2024 && mo >= 1 && mo <= 12);
+    ASSERT(!strcmp(level, "error") || !strcmp(level, "warn") || !strcmp(level, "info") || !strcmp(level, "debug"));
+    ASSERT(cJSON_IsString(cJSON_GetObjectItemCaseSensitive(o, "msg")));
+    ASSERT(!strncmp(farm_str(o, "prog"), "ibpt-", 5));
+    *with_job += cJSON_IsNumber(cJSON_GetObjectItemCaseSensitive(o, "job"));
+    *with_worker += cJSON_IsNumber(cJSON_GetObjectItemCaseSensitive(o, "worker"));
+    cJSON_Delete(o);
+  }
+  free(b.data);
+  ASSERT(lines > 0);
+}
+
+static void test_json_logs(void) {
+  int job = 0, worker = 0, wjob = 0, wworker = 0;
+  check_json_log("daemon.log", &job, &worker);
+  ASSERT(job > 0 && worker > 0);
+  check_json_log("wa.log", &wjob, &wworker);
+  check_json_log("wb.log", &wjob, &wworker);
+  printf("logs: every line of the daemon and the workers is JSON with ts, level, prog, msg (%d with a job, %d with "
+         "a worker)\n", job, worker);
+}
+
 static int run_farm(void) {
   test_tag_parsing();
   test_log_format();
@@ -510,6 +554,7 @@ static int run_farm(void) {
   test_reload(wb);
   farm_stop(wa, SIGTERM);
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  test_json_logs();
   return 0;
 }
 

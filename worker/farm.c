@@ -385,7 +385,8 @@ static void *device_main(void *arg) {
       }
       pthread_mutex_unlock(&f->lock);
     } else if (rc < 0) {
-      fprintf(stderr, "ibpt-worker: device %d failed: %s\n", s->index, diag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.device_plus1 = IBPT_LOG_DEVICE(s->index)},
+                    "ibpt-worker: device %d failed: %s\n", s->index, diag.msg);
       if (ibpt_msg_device_failed_encode(it->a.device, it->a.assignment, diag.msg, &frame) == 0)
         post_result(f, frame);
       pthread_mutex_lock(&f->lock);
@@ -473,7 +474,7 @@ static void begin_stop(farm_t *f);
 
 static void disconnect(farm_t *f, const char *why) {
   if (!f->tcp_open || uv_is_closing((uv_handle_t *)&f->tcp)) return;
-  if (f->connected) fprintf(stderr, "ibpt-worker: disconnected: %s\n", why);
+  if (f->connected) ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-worker: disconnected: %s\n", why);
   f->connected = 0;
   f->welcomed = 0;
   uv_timer_stop(&f->heartbeat);
@@ -544,7 +545,7 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     char id[32];
     err = ibpt_msg_welcome_decode(fr, id, &f->heartbeat_ms, &diag);
     if (err) break;
-    fprintf(stderr, "ibpt-worker: joined as worker %s\n", id);
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-worker: joined as worker %s\n", id);
     snprintf(f->worker_id, sizeof(f->worker_id), "%s", id);
     f->welcomes++;
     f->welcomed = 1;
@@ -629,7 +630,8 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
   case IBPT_MSG_ERROR: {
     char text[IBPT_WIRE_REASON_MAX] = "";
     ibpt_msg_text_decode(fr, text, &diag);
-    fprintf(stderr, "ibpt-worker: daemon says %s: %s\n", fr->type == IBPT_MSG_BYE ? "bye" : "error", text);
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-worker: daemon says %s: %s\n",
+                  fr->type == IBPT_MSG_BYE ? "bye" : "error", text);
     int was_welcomed = f->welcomed;
     disconnect(f, "closed by the daemon");
     /* An ERROR before WELCOME is the daemon refusing this worker (its
@@ -639,7 +641,7 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
      * token removed from the daemon's file does not come back by itself. */
     if (fr->type == IBPT_MSG_ERROR && !was_welcomed &&
         (!f->welcomed_once || strstr(text, "authentication failed") != NULL)) {
-      fprintf(stderr, "ibpt-worker: refused by the daemon: %s\n", text);
+      ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-worker: refused by the daemon: %s\n", text);
       f->exit_code = FARM_EXIT_REFUSED;
       begin_stop(f);
     }
@@ -651,7 +653,7 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
   if (err) {
     ibpt_buf_t frame;
     if (ibpt_msg_text_encode(IBPT_MSG_ERROR, diag.msg, &frame) == 0) send_frame(f, frame);
-    fprintf(stderr, "ibpt-worker: protocol error: %s\n", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: protocol error: %s\n", diag.msg);
     disconnect(f, diag.msg);
   }
   return err;
@@ -687,7 +689,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
     err = ibpt_frame_reader_feed(f->reader, buf->base, (size_t)nread, &diag);
   }
   if (err < 0 && f->connected) {
-    fprintf(stderr, "ibpt-worker: %s\n", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: %s\n", diag.msg);
     disconnect(f, diag.msg);
   }
 }
@@ -697,8 +699,8 @@ static void on_connect(uv_connect_t *req, int status) {
   f->connecting = 0;
   if (status != 0) {
     if (f->backoff_ms <= BACKOFF_MIN_MS)
-      fprintf(stderr, "ibpt-worker: cannot connect to %s: %s (retrying)\n", f->opt->connect,
-              uv_strerror(status));
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: cannot connect to %s: %s (retrying)\n",
+                    f->opt->connect, uv_strerror(status));
     uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
     return;
   }
@@ -714,7 +716,7 @@ static void on_connect(uv_connect_t *req, int status) {
   }
   uv_tcp_nodelay(&f->tcp, 1);
   uv_read_start((uv_stream_t *)&f->tcp, on_alloc, on_read);
-  fprintf(stderr, "ibpt-worker: connected to %s\n", f->opt->connect);
+  ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-worker: connected to %s\n", f->opt->connect);
   send_hello(f);
 }
 
@@ -736,7 +738,8 @@ static void on_resolved(uv_getaddrinfo_t *req, int status, struct addrinfo *res)
   f->resolving = 0;
   if (status != 0 || !res || f->stopping) {
     if (status != 0 && f->backoff_ms <= BACKOFF_MIN_MS)
-      fprintf(stderr, "ibpt-worker: cannot resolve %s: %s (retrying)\n", f->host, uv_strerror(status));
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: cannot resolve %s: %s (retrying)\n",
+                    f->host, uv_strerror(status));
     if (res) uv_freeaddrinfo(res);
     schedule_reconnect(f);
     return;
@@ -842,7 +845,9 @@ static void on_wake(uv_async_t *a) {
 static void on_signal(uv_signal_t *s, int signum) {
   farm_t *f = s->data;
   if (f->stopping) return;
-  fprintf(stderr, "ibpt-worker: signal %d: finishing the running assignments, then leaving\n", signum);
+  ibpt_log_line(IBPT_LOG_INFO, NULL,
+                "ibpt-worker: signal %d: finishing the running assignments, then leaving\n",
+                signum);
   begin_stop(f);
 }
 
@@ -955,7 +960,7 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
     ibpt_diag_t diag = {{0}};
     f.tls_ctx = ibpt_tls_client_context(opt->tls_ca, &diag);
     if (!f.tls_ctx) {
-      fprintf(stderr, "ibpt-worker: --tls-ca: %s\n", diag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: --tls-ca: %s\n", diag.msg);
       return 2;
     }
   }
@@ -963,7 +968,7 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
   if (opt->metrics) {
     ibpt_diag_t diag = {{0}};
     if (worker_http_start(f.loop, opt->metrics, farm_http_answer, &f, &f.http, &diag) != 0) {
-      fprintf(stderr, "ibpt-worker: %s\n", diag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: %s\n", diag.msg);
       return 2;
     }
     ibpt_log_info("ibpt-worker: metrics on http://%s/metrics, health on /healthz", worker_http_address(f.http));

@@ -78,7 +78,7 @@ int main(int argc, char **argv) {
   if (tags) {
     ibpt_diag_t tdiag = {{0}};
     if (ibpt_tags_parse(tags, strlen(tags), opt.tags, &opt.num_tags, &tdiag) != 0) {
-      fprintf(stderr, "ibpt-worker: --tag: %s\n", tdiag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: --tag: %s\n", tdiag.msg);
       return 2;
     }
   }
@@ -92,7 +92,8 @@ int main(int argc, char **argv) {
   int n = 0;
   ibpt_diag_t diag = {{0}};
   if (ibpt_device_list(&infos, &n, &diag) != 0 || n == 0) {
-    fprintf(stderr, "ibpt-worker: no OpenCL device found%s%s\n", diag.msg[0] ? ": " : "", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: no OpenCL device found%s%s\n",
+                  diag.msg[0] ? ": " : "", diag.msg);
     return 1;
   }
   free(infos);
@@ -107,7 +108,9 @@ int main(int argc, char **argv) {
       errno = 0;
       long v = strtol(tok, &end, 10);
       if (errno || *end || v < 0 || v >= n || nwant == MAX_DEVICES) {
-        fprintf(stderr, "ibpt-worker: --devices: no device %s (this machine has 0..%d)\n", tok, n - 1);
+        ibpt_log_line(IBPT_LOG_ERROR, NULL,
+                      "ibpt-worker: --devices: no device %s (this machine has 0..%d)\n", tok,
+                      n - 1);
         return 2;
       }
       want[nwant++] = (int)v;
@@ -119,13 +122,15 @@ int main(int argc, char **argv) {
   const char *env = getenv("IBPT_WORKER_TOKEN");
   if (token_file) {
     if (ibpt_token_read(token_file, token, sizeof(token)) != 0) {
-      fprintf(stderr, "ibpt-worker: --token-file: cannot read a token from %s\n", token_file);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL,
+                    "ibpt-worker: --token-file: cannot read a token from %s\n", token_file);
       return 2;
     }
   } else if (env && *env) {
     snprintf(token, sizeof(token), "%s", env);
   } else if (ibpt_token_find_dir("worker.token", token, sizeof(token), dir, sizeof(dir)) != 0) {
-    fprintf(stderr, "ibpt-worker: no worker token (give --token-file or IBPT_WORKER_TOKEN)\n");
+    ibpt_log_line(IBPT_LOG_WARN, NULL,
+                  "ibpt-worker: no worker token (give --token-file or IBPT_WORKER_TOKEN)\n");
   } else {
     /* A found token goes only to the daemon that left it. */
     char path[600], line[1100] = "", host[300], why[600];
@@ -139,8 +144,11 @@ int main(int argc, char **argv) {
     snprintf(host, sizeof(host), "%.*s", colon ? (int)(colon - connect) : 0, connect);
     if (!colon || !ibpt_token_owner_ok(f ? line : NULL, "workers", tls_ca && *tls_ca, host, colon + 1, why,
                                        sizeof(why))) {
-      fprintf(stderr, "ibpt-worker: not sending the worker token found in %s to %s: %s; give --token-file or "
-                      "IBPT_WORKER_TOKEN\n", dir, connect, why);
+      ibpt_log_line(
+          IBPT_LOG_ERROR, NULL,
+          "ibpt-worker: not sending the worker token found in %s to %s: %s; give --token-file or "
+          "IBPT_WORKER_TOKEN\n",
+          dir, connect, why);
       return 2;
     }
   }
@@ -148,14 +156,16 @@ int main(int argc, char **argv) {
   int idx[MAX_DEVICES], nopen = 0;
   for (int i = 0; i < nwant; i++) {
     if (ibpt_device_open(want[i], &devs[nopen], &diag) != 0) {
-      fprintf(stderr, "ibpt-worker: device %d: %s (left out)\n", want[i], diag.msg);
+      ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-worker: device %d: %s (left out)\n", want[i],
+                    diag.msg);
       continue;
     }
-    fprintf(stderr, "ibpt-worker: device %d: %s\n", want[i], ibpt_device_info(devs[nopen])->name);
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-worker: device %d: %s\n", want[i],
+                  ibpt_device_info(devs[nopen])->name);
     idx[nopen++] = want[i];
   }
   if (nopen == 0) {
-    fprintf(stderr, "ibpt-worker: no device could be opened\n");
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: no device could be opened\n");
     return 1;
   }
   /* Test hook: IBPT_FAULT_DEVICE=N makes device N fail every launch, as a
