@@ -244,6 +244,8 @@ function renderDetail() {
     ['priority', j.priority],
     ['rays', human(j.rays)],
     ['devices', (j.devices || []).map((d) => d.worker + '#' + d.device + ' ' + d.role.toUpperCase()).join(', ') || '–'],
+    ...(j.require && j.require.length ? [['requires', j.require.join(', ')]] : []),
+    ...(j.waiting ? [['waiting', j.waiting]] : []),
     ['created', j.created],
   ];
   $('#detail-fields').replaceChildren(...f.flatMap(([k, v]) => [el('dt', { text: k }), el('dd', { text: String(v) })]));
@@ -298,7 +300,8 @@ function renderWorkers() {
   for (const w of ws) {
     const devs = w.devices && w.devices.length ? w.devices : [null];
     devs.forEach((d, i) => rows.push(el('tr', { 'data-worker': w.id },
-      el('td', { text: i ? '' : w.name }),
+      el('td', { text: i ? '' : w.name + (w.state && w.state !== 'active' ? ' [' + w.state + ']' : ''),
+                 title: w.tags && w.tags.length ? 'tags: ' + w.tags.join(', ') : '' }),
       el('td', { class: 'muted', text: i ? '' : w.address }),
       el('td', { class: 'name', text: d ? d.index + ' ' + d.name : '–', title: d ? d.name + ' (' + d.vendor + ')' : '' }),
       el('td', { text: d ? d.type : '' }),
