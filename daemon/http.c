@@ -255,6 +255,7 @@ cJSON *workers_json(daemon_t *d) {
       cJSON_AddNumberToObject(x, "compute_units", dv->info.compute_units);
       cJSON_AddNumberToObject(x, "memory", (double)dv->info.memory);
       json_str(x, "state", dv->failed ? "failed" : dv->inflight ? "busy" : "idle");
+      cJSON_AddNumberToObject(x, "failures", dv->failures); /* in a row, since its last good result */
       if (dv->job && dv->inflight) {
         char jid[32];
         snprintf(jid, sizeof(jid), "%llu", (unsigned long long)dv->job);

@@ -264,10 +264,23 @@ static pid_t start_faulty_worker(void) {
   return p;
 }
 
+/* Waits until a worker named `name` is connected with its devices. */
+static void wait_worker(const char *name) {
+  for (double t0 = farm_now();; usleep(100000)) {
+    ASSERT(farm_now() - t0 < 120);
+    cJSON *w = farm_get_json(g_d.http, "/api/v1/workers"), *wk;
+    int found = 0;
+    cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers"))
+      found |= !strcmp(farm_str(wk, "name"), name) && cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(wk, "devices")) > 0;
+    cJSON_Delete(w);
+    if (found) return;
+  }
+}
+
 static void test_device_faults(void) {
   /* With healthy workers beside it: reissued, exact counts. */
   pid_t bad = start_faulty_worker();
-  usleep(1500000);
+  wait_worker("faulty");
   char *id = submit(32, 64);
   cJSON *s = wait_end(id);
   ASSERT(!strcmp(farm_str(s, "state"), "done"));
@@ -278,14 +291,16 @@ static void test_device_faults(void) {
   free(id);
   cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
   ASSERT(w != NULL);
+  /* Its failures in a row (its state is "failed" only during each
+   * backoff, after which it is tried again). */
   int marked = 0;
   cJSON *wk, *dv;
   cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers")) {
     if (strcmp(farm_str(wk, "name"), "faulty")) continue;
-    cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) marked |= !strcmp(farm_str(dv, "state"), "failed");
+    cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) marked |= farm_num(dv, "failures") >= 1;
   }
   cJSON_Delete(w);
-  printf("a failing device: job done with exact counts, %.0f device failure(s), device marked failed: %d\n", failures,
+  printf("a failing device: job done with exact counts, %.0f device failure(s), failures counted on the device: %d\n", failures,
          marked);
   ASSERT(failures >= 1 && marked);
   /* Only failing devices left: the job fails with the reason. */
@@ -293,7 +308,7 @@ static void test_device_faults(void) {
   farm_stop(g_w[1], SIGTERM);
   farm_stop(bad, SIGKILL);
   bad = start_faulty_worker();
-  usleep(1500000);
+  wait_worker("faulty");
   id = submit(8, 32);
   s = wait_end(id);
   printf("only failing devices: job %s: %s\n", farm_str(s, "state"), farm_str(s, "error"));
