@@ -91,6 +91,8 @@ typedef struct {
   uint32_t *tex_cache; /* per image and colour space: texture index + 1, 0: not loaded */
   const char *bin;     /* a .glb's BIN chunk */
   double *buffer_len;      /* bytes of each buffer */
+  const char **buf_data;   /* each buffer's bytes (BIN chunk, bundle file or decoded data: URI) */
+  char **buf_owned;        /* the decoded data: URIs, freed at the end */
   unsigned char *visited;  /* per node */
   uint64_t triangles;      /* over all mesh instances */
   /* the camera chosen and where its node puts it */
@@ -266,6 +268,83 @@ static const ibpt_memfile_t *find_file(const gl_t *g, const char *uri, const cha
 
 /* ---- checks of the JSON ---- */
 
+/* ---- the bytes behind the JSON ----
+ *
+ * assimp's glTF 2.0 reader (Debian's 5.2) trusts what the data says as
+ * much as what the JSON says: a sparse accessor's indices and a
+ * primitive's vertex indices are used to address memory unchecked. So
+ * every buffer's bytes are at hand during the checks (the BIN chunk, a
+ * file of the bundle, or a data: URI decoded here), the index values are
+ * checked, and assimp is later served each buffer as a plain file of
+ * exactly its bytes (see "the model assimp reads" below). */
+
+static int comp_size(double ct);
+
+static int b64_value(int c) {
+  if (c >= 'A' && c <= 'Z') return c - 'A';
+  if (c >= 'a' && c <= 'z') return c - 'a' + 26;
+  if (c >= '0' && c <= '9') return c - '0' + 52;
+  if (c == '+') return 62;
+  if (c == '/') return 63;
+  return -1;
+}
+
+/* Decodes the `n` base64 characters at `p` (strict: only the alphabet,
+ * '=' padding at the end) into buffer `bi`, which must then hold at least
+ * `need` bytes. */
+static int decode_data_uri(gl_t *g, int bi, const char *p, size_t n, double need, const char *part) {
+  if (n % 4 != 0) return gl_fail(g, IBPT_EPARSE, part, "data: URI: base64 of %zu characters (not a multiple of 4)", n);
+  size_t pad = n >= 1 && p[n - 1] == '=' ? (n >= 2 && p[n - 2] == '=' ? 2 : 1) : 0;
+  char *out = malloc(n / 4 * 3 + 1);
+  if (out == NULL) return gl_fail(g, IBPT_ENOMEM, part, "out of memory");
+  size_t o = 0;
+  for (size_t i = 0; i < n; i += 4) {
+    int v[4];
+    for (int k = 0; k < 4; k++) {
+      v[k] = i + k >= n - pad ? 0 : b64_value((unsigned char)p[i + k]);
+      if (v[k] < 0) {
+        free(out);
+        return gl_fail(g, IBPT_EPARSE, part, "data: URI: character %zu is not base64", i + k);
+      }
+    }
+    uint32_t w = (uint32_t)v[0] << 18 | (uint32_t)v[1] << 12 | (uint32_t)v[2] << 6 | (uint32_t)v[3];
+    out[o++] = (char)(w >> 16);
+    out[o++] = (char)(w >> 8);
+    out[o++] = (char)w;
+  }
+  o -= pad;
+  if ((double)o < need) {
+    free(out);
+    return gl_fail(g, IBPT_EPARSE, part, "data: URI holds %zu bytes, fewer than byteLength %.0f", o, need);
+  }
+  g->buf_owned[bi] = out;
+  g->buf_data[bi] = out;
+  return 0;
+}
+
+/* Checks that the `count` unsigned integers of component type `ct` at
+ * byte `off` of view `vi` (`stride` bytes apart; 0: packed) are all below
+ * `limit`. The view is inside its buffer (check_views) and the elements
+ * inside the view (check_in_view). */
+static int check_uints_below(gl_t *g, const char *part, const char *what, int vi, double off, double count, int ct,
+                             double stride, double limit) {
+  const cJSON *v = g->ix_views[vi];
+  int bi = (int)member(v, "buffer")->valuedouble;
+  const cJSON *vo = member(v, "byteOffset");
+  size_t es = (size_t)comp_size(ct), step = stride > 0 ? (size_t)stride : es;
+  const unsigned char *p = (const unsigned char *)g->buf_data[bi];
+  if (p == NULL) return gl_fail(g, IBPT_EPARSE, part, "the bytes of buffer %d are not at hand", bi);
+  p += (size_t)(vo ? vo->valuedouble : 0) + (size_t)off;
+  for (size_t k = 0; k < (size_t)count; k++, p += step) {
+    uint32_t x = es == 1 ? p[0] : es == 2 ? (uint32_t)(p[0] | p[1] << 8) : (uint32_t)p[0] | (uint32_t)p[1] << 8 |
+                                                                          (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+    if ((double)x >= limit)
+      return gl_fail(g, IBPT_EPARSE, part, "%s %zu is %u, not below %.0f", what, k, x, limit);
+  }
+  return 0;
+}
+
+
 static int check_extensions(gl_t *g) {
   const cJSON *a;
   int n, err;
@@ -287,7 +366,9 @@ static int check_buffers(gl_t *g) {
   if ((unsigned)g->n_buffers > GLTF_BUFFERS_MAX)
     return gl_fail(g, IBPT_ETOOBIG, "buffers", "%d buffers exceed the cap of %u", g->n_buffers, GLTF_BUFFERS_MAX);
   g->buffer_len = calloc((size_t)g->n_buffers + 1, sizeof(double));
-  if (!g->buffer_len) return gl_fail(g, IBPT_ENOMEM, "buffers", "out of memory");
+  g->buf_data = calloc((size_t)g->n_buffers + 1, sizeof(*g->buf_data));
+  g->buf_owned = calloc((size_t)g->n_buffers + 1, sizeof(*g->buf_owned));
+  if (!g->buffer_len || !g->buf_data || !g->buf_owned) return gl_fail(g, IBPT_ENOMEM, "buffers", "out of memory");
   int i = 0;
   for (const cJSON *b = g->buffers ? g->buffers->child : NULL; b; b = b->next, i++) {
     snprintf(part, sizeof(part), "buffers[%d]", i);
@@ -302,6 +383,7 @@ static int check_buffers(gl_t *g) {
       if ((double)g->bin_len < len)
         return gl_fail(g, IBPT_EPARSE, part, "byteLength %.0f exceeds the %zu bytes of the BIN chunk", len,
                        g->bin_len);
+      g->buf_data[i] = g->bin;
       continue;
     }
     if (!cJSON_IsString(u)) return gl_fail(g, IBPT_EPARSE, part, "\"uri\" must be a string");
@@ -317,6 +399,7 @@ static int check_buffers(gl_t *g) {
       size_t chars = ul - (size_t)(comma + 1 - uri);
       if ((double)(chars / 4 * 3) + 3 < len)
         return gl_fail(g, IBPT_EPARSE, part, "data: URI holds fewer than byteLength %.0f bytes", len);
+      if ((err = decode_data_uri(g, i, comma + 1, chars, len, part))) return err;
       continue;
     }
     if ((err = check_uri(g, uri, part, path, sizeof(path)))) return err;
@@ -325,6 +408,7 @@ static int check_buffers(gl_t *g) {
     if ((double)f->len < len)
       return gl_fail(g, IBPT_EPARSE, part, "file \"%.200s\" has %zu bytes, fewer than byteLength %.0f", path,
                      f->len, len);
+    g->buf_data[i] = f->data;
   }
   return 0;
 }
@@ -412,6 +496,8 @@ static int check_accessors(gl_t *g) {
       if ((err = get_int(g, vx, "bufferView", part, 0, g->n_views - 1, -1, &vvi))) return err;
       if ((err = get_int(g, vx, "byteOffset", part, 0, IBPT_MESH_FILE_MAX, 0, &voff))) return err;
       if ((err = check_in_view(g, part, (int)vvi, voff, sc, (double)cs * nc))) return err;
+      /* assimp writes each value at its index unchecked. */
+      if ((err = check_uints_below(g, part, "indices: entry", (int)ivi, ioff, sc, (int)ict, 0, count))) return err;
     }
   }
   return 0;
@@ -443,6 +529,34 @@ static int check_attr(gl_t *g, const cJSON *o, const char *key, const char *part
   return 0;
 }
 
+/* Checks that the vertex indices of primitive `p` (its "indices"
+ * accessor, checked by check_attr, and that accessor's sparse values) are
+ * below `npos`, the primitive's vertex count: assimp 5.2 indexes its
+ * vertex arrays with them before any check of ours could run. */
+static int check_index_values(gl_t *g, const cJSON *p, const char *part, double npos) {
+  char sub[128];
+  snprintf(sub, sizeof(sub), "%s.indices", part);
+  const cJSON *a = g->ix_accessors[(int)member(p, "indices")->valuedouble];
+  int ct = (int)member(a, "componentType")->valuedouble, err;
+  double count = member(a, "count")->valuedouble;
+  const cJSON *vi = member(a, "bufferView"), *ao = member(a, "byteOffset");
+  if (vi != NULL) {
+    const cJSON *st = member(g->ix_views[(int)vi->valuedouble], "byteStride");
+    if ((err = check_uints_below(g, sub, "vertex index", (int)vi->valuedouble, ao ? ao->valuedouble : 0, count, ct,
+                                 st ? st->valuedouble : 0, npos)))
+      return err;
+  }
+  const cJSON *vx = member(member(a, "sparse"), "values");
+  if (vx != NULL) {
+    const cJSON *vo = member(vx, "byteOffset");
+    double sc = member(member(a, "sparse"), "count")->valuedouble;
+    if ((err = check_uints_below(g, sub, "sparse vertex index", (int)member(vx, "bufferView")->valuedouble,
+                                 vo ? vo->valuedouble : 0, sc, ct, 0, npos)))
+      return err;
+  }
+  return 0;
+}
+
 /* Checks meshes; writes each mesh's triangle count into tris[]. */
 static int check_meshes(gl_t *g, double *tris) {
   char part[96];
@@ -467,7 +581,13 @@ static int check_meshes(gl_t *g, double *tris) {
       if ((err = check_attr(g, at, "NORMAL", part, 0, "VEC3", 1, &nn))) return err;
       if (nn != 0 && nn != npos)
         return gl_fail(g, IBPT_EPARSE, part, "NORMAL has %.0f elements, POSITION %.0f", nn, npos);
+      double nuv, ntan;
+      if ((err = check_attr(g, at, "TEXCOORD_0", part, 0, "VEC2", 1, &nuv))) return err;
+      if ((err = check_attr(g, at, "TANGENT", part, 0, "VEC4", 1, &ntan))) return err;
+      if ((nuv != 0 && nuv != npos) || (ntan != 0 && ntan != npos))
+        return gl_fail(g, IBPT_EPARSE, part, "TEXCOORD_0 or TANGENT has not the %.0f elements of POSITION", npos);
       if ((err = check_attr(g, p, "indices", part, 0, "SCALAR", 0, &ni))) return err;
+      if (ni > 0 && (err = check_index_values(g, p, part, npos))) return err;
       if ((err = get_int(g, p, "mode", part, 0, 6, 4, &mode))) return err;
       if ((err = get_int(g, p, "material", part, 0, g->n_materials - 1, GL_OPT, &mat))) return err;
       if (member(p, "targets") != NULL)
@@ -1016,6 +1136,120 @@ static int add_nodes(gl_t *g, const struct aiScene *sc, const struct aiNode *nod
   return 0;
 }
 
+/* ---- the model assimp reads ----
+ *
+ * assimp never sees the file's own JSON. Its glTF 2.0 reader (Debian's
+ * 5.2) dereferences many shapes unchecked: an image's mimeType without a
+ * '/' (a strcmp on address 1, found by fuzz_gltf), members of the wrong
+ * JSON type, samplers, skins, animations, extension objects, base64 with
+ * stray characters... Rather than chase each, it is given a model written
+ * here from the checked JSON alone, with only what it is asked for
+ * (geometry: nodes with one matrix each, meshes with POSITION, NORMAL,
+ * TEXCOORD_0, TANGENT, indices, mode and material, accessors, buffer views
+ * and buffers), every member of the type and range the checks above
+ * established, and each buffer served as a plain file of its bytes (no
+ * data: URI, no %-escape and no .glb container reach assimp). Materials
+ * are empty objects: only their indices matter (cameras, lights,
+ * materials and textures are read from the JSON here). Nodes outside the
+ * scene are empty, so that indices stay the file's. */
+
+/* Adds `item` to the object `o` under `key` (or to the array `o` when
+ * key is NULL); 0 when out of memory (the item is then freed). */
+static int put(cJSON *o, const char *key, cJSON *item) {
+  if (item == NULL) return 0;
+  if (o != NULL && (key ? cJSON_AddItemToObject(o, key, item) : cJSON_AddItemToArray(o, item))) return 1;
+  cJSON_Delete(item);
+  return 0;
+}
+
+/* A new object (or array) added to `o` under `key`; NULL when `o` is NULL
+ * or out of memory. */
+static cJSON *put_new(cJSON *o, const char *key, int array) {
+  cJSON *c = array ? cJSON_CreateArray() : cJSON_CreateObject();
+  return put(o, key, c) ? c : NULL;
+}
+
+/* A copy of member `key` of `from` into `to`, when present. */
+static int put_copy(cJSON *to, const cJSON *from, const char *key) {
+  const cJSON *v = member(from, key);
+  return v == NULL || put(to, key, cJSON_Duplicate(v, 1));
+}
+
+static int put_node(gl_t *g, cJSON *out, int ni) {
+  cJSON *o = put_new(out, NULL, 0);
+  if (o == NULL) return 0;
+  if (!g->visited[ni]) return 1;
+  const cJSON *n = g->ix_nodes[ni];
+  mat4_t local;
+  if (node_local(g, n, "nodes", &local) != 0) return 0; /* checked by visit_node: does not fail */
+  double m[16];
+  for (int i = 0; i < 4; i++)
+    for (int j = 0; j < 4; j++) m[4 * j + i] = local.m[i][j];
+  return put(o, "matrix", cJSON_CreateDoubleArray(m, 16)) && put_copy(o, n, "mesh") && put_copy(o, n, "children");
+}
+
+static int put_mesh(cJSON *out, const cJSON *mesh) {
+  static const char *const attrs[] = {"POSITION", "NORMAL", "TEXCOORD_0", "TANGENT"};
+  cJSON *prims = put_new(put_new(out, NULL, 0), "primitives", 1);
+  if (prims == NULL) return 0;
+  for (const cJSON *p = member(mesh, "primitives")->child; p; p = p->next) {
+    cJSON *q = put_new(prims, NULL, 0), *at = put_new(q, "attributes", 0);
+    if (at == NULL) return 0;
+    for (size_t k = 0; k < sizeof(attrs) / sizeof(attrs[0]); k++)
+      if (!put_copy(at, member(p, "attributes"), attrs[k])) return 0;
+    if (!put_copy(q, p, "indices") || !put_copy(q, p, "mode") || !put_copy(q, p, "material")) return 0;
+  }
+  return 1;
+}
+
+static int put_accessor(cJSON *out, const cJSON *a) {
+  cJSON *o = put_new(out, NULL, 0);
+  if (o == NULL || !put_copy(o, a, "bufferView") || !put_copy(o, a, "byteOffset") ||
+      !put_copy(o, a, "componentType") || !put_copy(o, a, "count") || !put_copy(o, a, "type"))
+    return 0;
+  const cJSON *sp = member(a, "sparse");
+  if (sp == NULL) return 1;
+  cJSON *s = put_new(o, "sparse", 0), *ix = put_new(s, "indices", 0), *vx = put_new(s, "values", 0);
+  if (vx == NULL) return 0;
+  const cJSON *si = member(sp, "indices"), *sv = member(sp, "values");
+  return put_copy(s, sp, "count") && put_copy(ix, si, "bufferView") && put_copy(ix, si, "byteOffset") &&
+         put_copy(ix, si, "componentType") && put_copy(vx, sv, "bufferView") && put_copy(vx, sv, "byteOffset");
+}
+
+/* The buffer file name that the rewritten model gives buffer `i`. */
+static void buffer_name(int i, char *out, size_t cap) { snprintf(out, cap, "ibpt-buffer-%d.bin", i); }
+
+/* The JSON text of the model assimp reads (malloc'ed), for the scene
+ * object `sn`; NULL when out of memory. */
+static char *assimp_model(gl_t *g, const cJSON *sn) {
+  cJSON *m = cJSON_CreateObject();
+  cJSON *asset = put_new(m, "asset", 0), *scenes = put_new(m, "scenes", 1), *scene = put_new(scenes, NULL, 0);
+  cJSON *nodes = put_new(m, "nodes", 1), *meshes = put_new(m, "meshes", 1), *accs = put_new(m, "accessors", 1);
+  cJSON *views = put_new(m, "bufferViews", 1), *bufs = put_new(m, "buffers", 1), *mats = put_new(m, "materials", 1);
+  int ok = asset && scene && nodes && meshes && accs && views && bufs && mats &&
+           put(asset, "version", cJSON_CreateString("2.0")) && put(m, "scene", cJSON_CreateNumber(0)) &&
+           put_copy(scene, sn, "nodes");
+  for (int i = 0; ok && i < g->n_nodes; i++) ok = put_node(g, nodes, i);
+  for (const cJSON *x = g->meshes ? g->meshes->child : NULL; ok && x; x = x->next) ok = put_mesh(meshes, x);
+  for (const cJSON *x = g->accessors ? g->accessors->child : NULL; ok && x; x = x->next) ok = put_accessor(accs, x);
+  for (const cJSON *x = g->views ? g->views->child : NULL; ok && x; x = x->next) {
+    cJSON *o = put_new(views, NULL, 0);
+    ok = o && put_copy(o, x, "buffer") && put_copy(o, x, "byteOffset") &&
+         put_copy(o, x, "byteLength") && put_copy(o, x, "byteStride");
+  }
+  for (int i = 0; ok && i < g->n_buffers; i++) {
+    char name[32];
+    buffer_name(i, name, sizeof(name));
+    cJSON *o = put_new(bufs, NULL, 0);
+    ok = o && put(o, "byteLength", cJSON_CreateNumber(g->buffer_len[i])) &&
+         put(o, "uri", cJSON_CreateString(name));
+  }
+  for (int i = 0; ok && i < g->n_materials; i++) ok = put(mats, NULL, cJSON_CreateObject());
+  char *text = ok ? cJSON_PrintUnformatted(m) : NULL;
+  cJSON_Delete(m);
+  return text;
+}
+
 static uint32_t rd32(const char *p) {
   const unsigned char *u = (const unsigned char *)p;
   return (uint32_t)u[0] | (uint32_t)u[1] << 8 | (uint32_t)u[2] << 16 | (uint32_t)u[3] << 24;
@@ -1154,19 +1388,30 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
   }
   uint32_t mat_base = 0;
   if ((err = add_materials(&g, &mat_base, emission))) goto done;
-  /* assimp reads the model and the buffer files only. */
-  ibpt_memfile_t *served = calloc(nfiles + 1, sizeof(*served));
-  if (!served) {
+  /* assimp reads the model written from the checked JSON and each
+   * buffer's bytes, nothing else (see "the model assimp reads"). */
+  char *model = assimp_model(&g, sn);
+  ibpt_memfile_t *served = calloc((size_t)g.n_buffers + 1, sizeof(*served));
+  char (*names)[32] = calloc((size_t)g.n_buffers + 1, sizeof(*names));
+  if (!model || !served || !names) {
+    free(model), free(served), free(names);
     err = gl_fail(&g, IBPT_ENOMEM, "(file)", "out of memory");
     goto done;
   }
-  served[0].name = is_glb ? "ibpt-model.glb" : "ibpt-model.gltf";
-  served[0].data = main;
-  served[0].len = len;
-  for (size_t i = 0; i < nfiles; i++) served[i + 1] = files[i];
+  served[0].name = "ibpt-model.gltf";
+  served[0].data = model;
+  served[0].len = strlen(model);
+  for (int i = 0; i < g.n_buffers; i++) {
+    buffer_name(i, names[i], sizeof(names[i]));
+    served[i + 1].name = names[i];
+    served[i + 1].data = g.buf_data[i];
+    served[i + 1].len = (size_t)g.buffer_len[i];
+  }
   char awhy[IBPT_WHY_MAX];
-  err = ibpt_assimp_read(served, nfiles + 1, aiProcess_Triangulate, &sc, awhy);
+  err = ibpt_assimp_read(served, (size_t)g.n_buffers + 1, aiProcess_Triangulate, &sc, awhy);
   free(served);
+  free(names);
+  free(model);
   if (err) {
     err = gl_fail(&g, err, "(file)", "%s", awhy);
     goto done;
@@ -1192,6 +1437,9 @@ done:
   free(emission);
   free(g.visited);
   free(g.buffer_len);
+  for (int i = 0; g.buf_owned && i < g.n_buffers; i++) free(g.buf_owned[i]);
+  free(g.buf_owned);
+  free(g.buf_data);
   free(g.ix_nodes);
   free(g.ix_views);
   free(g.ix_accessors);
