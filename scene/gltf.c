@@ -355,9 +355,49 @@ static int check_extensions(gl_t *g) {
                      cJSON_IsString(it) ? it->valuestring : "?");
   if ((err = get_array(g, g->root, "extensionsUsed", "extensionsUsed", &a, &n))) return err;
   for (const cJSON *it = a ? a->child : NULL; it; it = it->next)
-    if (cJSON_IsString(it) && !is_supported_ext(it->valuestring))
+    if (!cJSON_IsString(it))
+      return gl_fail(g, IBPT_EPARSE, "extensionsUsed", "entries must be extension names (strings)");
+  for (const cJSON *it = a ? a->child : NULL; it; it = it->next)
+    if (!is_supported_ext(it->valuestring))
       ibpt_scene_desc_warn(g->desc, "%.100s: extension %.64s is not supported and is ignored", g->label,
                            it->valuestring);
+  return 0;
+}
+
+/* The JSON types of what the checks below and the readers here take for
+ * granted: every entry of a top-level array (and of the lights) an
+ * object, "extensions" objects, an image's uri and mimeType
+ * strings (a MIME type "type/subtype"). A mistyped member is an error
+ * naming it, never a surprise further on. */
+static int check_shapes(gl_t *g) {
+  static const char *const keys[] = {"nodes",   "meshes",   "accessors", "bufferViews", "buffers", "materials",
+                                     "cameras", "textures", "images",    "samplers",    "scenes",  "skins",
+                                     "animations"};
+  char part[64];
+  for (size_t k = 0; k < sizeof(keys) / sizeof(keys[0]) + 1; k++) {
+    const cJSON *a = k < sizeof(keys) / sizeof(keys[0]) ? member(g->root, keys[k]) : g->lights;
+    const char *name = k < sizeof(keys) / sizeof(keys[0]) ? keys[k] : "KHR_lights_punctual.lights";
+    if (a != NULL && !cJSON_IsArray(a)) return gl_fail(g, IBPT_EPARSE, name, "must be an array");
+    int i = 0;
+    for (const cJSON *it = a ? a->child : NULL; it; it = it->next, i++) {
+      snprintf(part, sizeof(part), "%s[%d]", name, i);
+      if (!cJSON_IsObject(it)) return gl_fail(g, IBPT_EPARSE, part, "must be an object");
+      const cJSON *ext = member(it, "extensions");
+      if (ext && !cJSON_IsObject(ext))
+        return gl_fail(g, IBPT_EPARSE, part, "\"extensions\" must be an object");
+    }
+  }
+  const cJSON *ext = member(g->root, "extensions");
+  if (ext && !cJSON_IsObject(ext)) return gl_fail(g, IBPT_EPARSE, "extensions", "must be an object");
+  int i = 0;
+  for (const cJSON *im = g->images ? g->images->child : NULL; im; im = im->next, i++) {
+    snprintf(part, sizeof(part), "images[%d]", i);
+    const cJSON *u = member(im, "uri"), *mt = member(im, "mimeType");
+    if (u && !cJSON_IsString(u)) return gl_fail(g, IBPT_EPARSE, part, "\"uri\" must be a string");
+    const char *slash = cJSON_IsString(mt) ? strchr(mt->valuestring, '/') : NULL;
+    if (mt && (slash == NULL || slash == mt->valuestring || slash[1] == '\0' || strchr(slash + 1, '/')))
+      return gl_fail(g, IBPT_EPARSE, part, "\"mimeType\" must be a MIME type such as \"image/png\"");
+  }
   return 0;
 }
 
@@ -1331,6 +1371,7 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
   if ((err = get_array(&g, member(member(root, "extensions"), "KHR_lights_punctual"), "lights",
                        "KHR_lights_punctual.lights", &g.lights, &g.n_lights)))
     goto done;
+  if ((err = check_shapes(&g))) goto done;
   g.ix_nodes = index_array(g.nodes, g.n_nodes);
   g.ix_views = index_array(g.views, g.n_views);
   g.ix_accessors = index_array(g.accessors, g.n_accessors);

@@ -5,7 +5,8 @@
  * one material per primitive, the camera, the punctual lights in ibpt's
  * units; warnings named once; every broken file an error naming the file
  * and the part; URI escapes refused; caps before allocation; "import" in
- * ibpt-scene/1 with a transform and a camera.
+ * ibpt-scene/1 with a transform and a camera; the shapes assimp's reader
+ * dereferenced unchecked, refused before it sees them.
  */
 #include <math.h>
 #include <stdio.h>
@@ -409,6 +410,148 @@ static void test_gltf_caps(void) {
   ibpt_scene_desc_free(&d);
 }
 
+/*
+ * The shapes that assimp 5.2's glTF reader dereferenced unchecked (found
+ * by fuzz_gltf, or by reading its source), each refused with the file and
+ * the part named before assimp sees a byte. The base model is one
+ * triangle in a data: URI (positions 0,0,0 1,0,0 0,1,0; indices 0 1 2);
+ * each case replaces top-level members of it.
+ */
+#define TRI_B64 "AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAABAAIAAAA="
+static const char *const tri_base =
+    "{\"asset\": {\"version\": \"2.0\"}, \"scene\": 0, \"scenes\": [{\"nodes\": [0]}], \"nodes\": [{\"mesh\": 0}],"
+    " \"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0}, \"indices\": 1}]}],"
+    " \"accessors\": [{\"bufferView\": 0, \"componentType\": 5126, \"count\": 3, \"type\": \"VEC3\"},"
+    " {\"bufferView\": 1, \"componentType\": 5123, \"count\": 3, \"type\": \"SCALAR\"}],"
+    " \"bufferViews\": [{\"buffer\": 0, \"byteLength\": 36}, {\"buffer\": 0, \"byteOffset\": 36, \"byteLength\": 6}],"
+    " \"buffers\": [{\"byteLength\": 44, \"uri\": \"data:application/octet-stream;base64," TRI_B64 "\"}]}";
+
+/* Loads tri_base with the members of `patch` (a JSON object) replaced;
+ * returns the code, the reason in why[]. */
+static int load_patched(const char *patch, ibpt_scene_desc_t *d, char *why) {
+  cJSON *m = cJSON_Parse(tri_base), *p = cJSON_Parse(patch);
+  ASSERT(m != NULL && p != NULL);
+  for (cJSON *it = p->child; it; it = it->next) {
+    cJSON_DeleteItemFromObjectCaseSensitive(m, it->string);
+    cJSON_AddItemToObject(m, it->string, cJSON_Duplicate(it, 1));
+  }
+  char *text = cJSON_PrintUnformatted(m);
+  ASSERT(text != NULL);
+  /* IBPT_WRITE_GLTF_CORPUS=tests/fuzz/corpus/gltf writes each case as a
+   * seed of fuzz_gltf. */
+  static int seed;
+  const char *dir = getenv("IBPT_WRITE_GLTF_CORPUS");
+  if (dir != NULL) {
+    char path[4096];
+    snprintf(path, sizeof(path), "%s/shape-%02d.gltf", dir, seed++);
+    FILE *f = fopen(path, "wb");
+    ASSERT(f != NULL);
+    fputs(text, f);
+    fclose(f);
+  }
+  ibpt_xform_t xf;
+  ibpt_xform_identity(&xf);
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 0, NULL};
+  ibpt_desc_camera_t cam;
+  int has = 0;
+  memset(d, 0, sizeof(*d));
+  why[0] = '\0';
+  int err = ibpt_gltf_load_memory("tri.gltf", text, strlen(text), 0, NULL, 0, &o, d, &cam, &has, why);
+  free(text);
+  cJSON_Delete(m);
+  cJSON_Delete(p);
+  return err;
+}
+
+#define TEX_MAT "\"materials\": [{\"pbrMetallicRoughness\": {\"baseColorTexture\": {\"index\": 0}}}]"
+#define TRI_MESH_MAT "\"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0}, \"indices\": 1, \"material\": 0}]}]"
+#define SPARSE(extra) "\"accessors\": [{\"bufferView\": 0, \"componentType\": 5126, \"count\": 3, \"type\": \"VEC3\"," \
+  " \"sparse\": " extra "}, {\"bufferView\": 1, \"componentType\": 5123, \"count\": 3, \"type\": \"SCALAR\"}]"
+
+static void test_gltf_assimp_shapes_refused(void) {
+  ibpt_scene_desc_t d;
+  char why[IBPT_WHY_MAX];
+  ASSERT_EQ_INT(load_patched("{}", &d, why), 0);
+  ASSERT_EQ_INT((int)d.num_triangles, 1);
+  ibpt_scene_desc_free(&d);
+  static const struct {
+    const char *shape, *patch, *part, *reason;
+  } cases[] = {
+      /* fuzz_gltf's segfault: strchr(mimeType, '/') + 1 handed to strcmp. */
+      {"mimeType without a slash",
+       "{\"images\": [{\"bufferView\": 1, \"mimeType\": \"image?png\"}], \"textures\": [{\"source\": 0}], " TEX_MAT
+       ", " TRI_MESH_MAT "}",
+       "tri.gltf: images[0]", "\"mimeType\" must be a MIME type"},
+      {"mimeType not a string", "{\"images\": [{\"bufferView\": 1, \"mimeType\": 5}]}", "tri.gltf: images[0]",
+       "mimeType"},
+      {"image uri not a string", "{\"images\": [{\"uri\": 5}]}", "tri.gltf: images[0]", "\"uri\" must be a string"},
+      {"array entry not an object", "{\"accessors\": [5]}", "tri.gltf: accessors[0]", "must be an object"},
+      {"top-level member of the wrong type", "{\"skins\": {\"joints\": 1}}", "tri.gltf: skins", "must be an array"},
+      {"extensions not an object", "{\"nodes\": [{\"mesh\": 0, \"extensions\": []}]}", "tri.gltf: nodes[0]",
+       "\"extensions\" must be an object"},
+      {"extensionsUsed entry not a string", "{\"extensionsUsed\": [5]}", "tri.gltf: extensionsUsed",
+       "must be extension names"},
+      {"asset not an object", "{\"asset\": []}", "tri.gltf: asset.version", "2.x"},
+      {"light entry not an object", "{\"extensions\": {\"KHR_lights_punctual\": {\"lights\": [7]}}}",
+       "tri.gltf: KHR_lights_punctual.lights[0]", "must be an object"},
+      /* assimp's sparse patching read outside the view (a segfault). */
+      {"sparse indices outside their view",
+       "{" SPARSE("{\"count\": 1, \"indices\": {\"bufferView\": 1, \"componentType\": 5123, \"byteOffset\": 400000},"
+                  " \"values\": {\"bufferView\": 0}}") "}",
+       "tri.gltf: accessors[0].sparse", "exceed buffer view"},
+      {"sparse count not a number", "{" SPARSE("{\"count\": \"x\"}") "}", "tri.gltf: accessors[0].sparse",
+       "\"count\" must be an integer"},
+      {"sparse index beyond the accessor's count",
+       "{" SPARSE("{\"count\": 1, \"indices\": {\"bufferView\": 0, \"componentType\": 5125, \"byteOffset\": 12},"
+                  " \"values\": {\"bufferView\": 0}}") "}",
+       "tri.gltf: accessors[0].sparse", "indices: entry 0 is 1065353216, not below 3"},
+      {"vertex index beyond the vertices",
+       "{\"buffers\": [{\"byteLength\": 44, \"uri\": "
+       "\"data:application/octet-stream;base64,AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAABAAcAAAA=\"}]}",
+       "tri.gltf: meshes[0].primitives[0].indices", "vertex index 2 is 7, not below 3"},
+      {"data: URI with characters outside base64",
+       "{\"buffers\": [{\"byteLength\": 44, \"uri\": "
+       "\"data:application/octet-stream;base64,AAAA*AAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAABAAIAAAA=\"}]}",
+       "tri.gltf: buffers[0]", "character 4 is not base64"},
+      {"TEXCOORD_0 of the wrong type",
+       "{\"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0, \"TEXCOORD_0\": 1}, \"indices\": 1}]}]}",
+       "tri.gltf: meshes[0].primitives[0].TEXCOORD_0", "must be of type VEC2"},
+      {"TANGENT out of range",
+       "{\"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0, \"TANGENT\": 9}, \"indices\": 1}]}]}",
+       "tri.gltf: meshes[0].primitives[0].TANGENT", "accessor index below 2"},
+      {"sampler member of the wrong type",
+       "{\"samplers\": [{\"wrapS\": \"x\"}], \"images\": [{\"bufferView\": 1, \"mimeType\": \"image/png\"}],"
+       " \"textures\": [{\"source\": 0, \"sampler\": 0}], " TEX_MAT ", " TRI_MESH_MAT "}",
+       "tri.gltf: textures[0]", "\"wrapS\" must be an integer"},
+      {"texture index out of range", "{" TEX_MAT ", " TRI_MESH_MAT "}", "tri.gltf: materials[0].baseColorTexture",
+       "\"index\" must be an integer in [0, -1]"},
+  };
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+    int err = load_patched(cases[i].patch, &d, why);
+    printf("  %s: %s\n", cases[i].shape, why);
+    ASSERT(err != 0);
+    ASSERT_STR_CONTAINS(why, cases[i].part);
+    ASSERT_STR_CONTAINS(why, cases[i].reason);
+    ibpt_scene_desc_free(&d);
+  }
+  /* What assimp is given is the model rewritten from the checked JSON:
+   * members that only assimp would read (a skin's joints, an animation,
+   * an unknown extension's object, a primitive's extra attributes) never
+   * reach it, so they cannot make it fail; the geometry is unchanged. */
+  const char *unread =
+      "{\"nodes\": [{\"mesh\": 0, \"skin\": 0}], \"skins\": [{\"joints\": [5]}],"
+      " \"meshes\": [{\"weights\": \"x\", \"primitives\": [{\"attributes\": {\"POSITION\": 0, \"COLOR_0\": 9},"
+      " \"indices\": 1, \"extensions\": {\"KHR_draco_mesh_compression\": {\"bufferView\": 9}}}]}],"
+      " \"extensionsUsed\": [\"KHR_draco_mesh_compression\"]}";
+  int err = load_patched(unread, &d, why);
+  printf("  members assimp would read: %s\n", err ? why : "accepted");
+  ASSERT_EQ_INT(err, 0);
+  ASSERT_EQ_INT((int)d.num_triangles, 1);
+  ASSERT_NEAR(d.triangles[0].v[1][0], 1.0, 0.0);
+  ASSERT_NEAR(d.triangles[0].v[2][1], 1.0, 0.0);
+  ibpt_scene_desc_free(&d);
+}
+
 int main(void) {
   snprintf(g_dir, sizeof(g_dir), "%s/tests/data/gltf", test_source_dir());
   cJSON *exp = load_expected();
@@ -427,6 +570,8 @@ int main(void) {
   test_gltf_broken_files_named();
   printf("import in a scene\n");
   test_gltf_import_in_scene(exp);
+  printf("shapes assimp dereferenced\n");
+  test_gltf_assimp_shapes_refused();
   printf("caps\n");
   test_gltf_caps();
   cJSON_Delete(exp);
