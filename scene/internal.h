@@ -47,8 +47,12 @@ int ibpt_xform_finish(ibpt_xform_t *xf);
 /*
  * Loads the OBJ or PLY mesh `file` (a path relative to `base_dir`, already
  * checked by the caller to be relative and free of ".." components),
- * transforms it by `xf` and appends its triangles to `desc` with the given
- * material and emission. Zero-area triangles are skipped; a mesh with no
+ * transforms it by `xf` and appends its triangles to `desc` with the
+ * material, emission and emissive flag of `proto`; when proto->has_uv is
+ * set, the file's texture coordinates (OBJ "vt", PLY u/v, s/t,
+ * texture_u/_v) become each triangle's UV set 0 (glTF's orientation, v
+ * down) and its has_uv flag (clear on triangles of a file without them).
+ * Zero-area triangles are skipped; a mesh with no
  * triangle left is refused. Vertex normals, when the file has them, become
  * shading normals (transformed by `xf->cof` and renormalised).
  * Returns 0 or a negative code with a reason in `why` (IBPT_WHY_MAX bytes):
@@ -58,10 +62,8 @@ int ibpt_xform_finish(ibpt_xform_t *xf);
  * non-finite or out-of-range vertices) or IBPT_ENOMEM. On failure `desc`
  * may hold some of the mesh's triangles; the caller frees `desc`.
  */
-int ibpt_mesh_load(const char *base_dir, const char *file,
-                   const ibpt_xform_t *xf, uint32_t material,
-                   const float emission[3], int emissive,
-                   ibpt_scene_desc_t *desc, char *why);
+int ibpt_mesh_load(const char *base_dir, const char *file, const ibpt_xform_t *xf,
+                   const ibpt_desc_triangle_t *proto, ibpt_scene_desc_t *desc, char *why);
 
 /*
  * Corners of one mesh face, at most: assimp's triangulation is quadratic in
@@ -78,8 +80,8 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
  * and IBPT_ESCENE for a face of more than IBPT_MESH_POLYGON_MAX corners.
  * The fuzz target fuzz_mesh calls this very function.
  */
-int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_xform_t *xf, uint32_t material,
-                          const float emission[3], int emissive, ibpt_scene_desc_t *desc, char *why);
+int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_xform_t *xf,
+                          const ibpt_desc_triangle_t *proto, ibpt_scene_desc_t *desc, char *why);
 
 /* ---- Shared between the OBJ/PLY and the glTF readers (mesh.c) ---- */
 

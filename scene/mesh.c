@@ -512,10 +512,8 @@ int ibpt_mesh_add_triangles(const struct aiMesh *mesh, const ibpt_xform_t *xf, c
  * `desc`; the assimp scene and the file buffer are released before it
  * returns. Codes and ownership as described in internal.h.
  */
-int ibpt_mesh_load(const char *base_dir, const char *file,
-                   const ibpt_xform_t *xf, uint32_t material,
-                   const float emission[3], int emissive,
-                   ibpt_scene_desc_t *desc, char *why) {
+int ibpt_mesh_load(const char *base_dir, const char *file, const ibpt_xform_t *xf,
+                   const ibpt_desc_triangle_t *proto, ibpt_scene_desc_t *desc, char *why) {
   /* The extension decides the reader: the last '.' of the last component. */
   const char *slash = strrchr(file, '/');
   const char *dot = strrchr(slash ? slash + 1 : file, '.');
@@ -545,7 +543,7 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
       snprintf(why + used, IBPT_WHY_MAX - used, " (IBPT_MESH_FILE_MAX)");
     return err;
   }
-  err = ibpt_mesh_load_memory(data, len, hint, xf, material, emission, emissive, desc, why);
+  err = ibpt_mesh_load_memory(data, len, hint, xf, proto, desc, why);
   free(data);
   return err;
 }
@@ -554,8 +552,8 @@ int ibpt_mesh_load(const char *base_dir, const char *file,
  * Imports the mesh in `data` (`len` bytes, modified in place) with the
  * reader that `hint` ("obj" or "ply") names; see internal.h.
  */
-int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_xform_t *xf, uint32_t material,
-                          const float emission[3], int emissive, ibpt_scene_desc_t *desc, char *why) {
+int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_xform_t *xf,
+                          const ibpt_desc_triangle_t *proto, ibpt_scene_desc_t *desc, char *why) {
   int err;
   if (strcmp(hint, "ply") == 0) {
     if (ply_check_header(data, len, why) != 0) return IBPT_EPARSE;
@@ -574,16 +572,22 @@ int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_x
   if ((err = ibpt_assimp_read(&file, 1, aiProcess_Triangulate | aiProcess_PreTransformVertices, &scene, why)))
     return err;
 
-  ibpt_desc_triangle_t proto;
-  memset(&proto, 0, sizeof(proto));
-  proto.material = material;
-  proto.emissive = emissive;
-  memcpy(proto.emission, emission, sizeof(proto.emission));
+  /* The caller's material, emission and UV wish; no file tangents (the
+   * kernels derive them from the UVs). OBJ "vt" and PLY u/v, s/t,
+   * texture_u/texture_v (and _s/_t) are assimp's UV set 0, with v up
+   * (OpenGL's convention), which ibpt_mesh_add_triangles turns into
+   * glTF's v down as for glTF meshes. */
+  ibpt_desc_triangle_t tp;
+  memset(&tp, 0, sizeof(tp));
+  tp.material = proto->material;
+  tp.emissive = proto->emissive;
+  memcpy(tp.emission, proto->emission, sizeof(tp.emission));
+  tp.has_uv = proto->has_uv;
   uint32_t added = 0;
   err = 0;
   for (unsigned m = 0; m < scene->mNumMeshes && err == 0; m++)
     if (scene->mMeshes != NULL && scene->mMeshes[m] != NULL)
-      err = ibpt_mesh_add_triangles(scene->mMeshes[m], xf, &proto, desc, &added, why);
+      err = ibpt_mesh_add_triangles(scene->mMeshes[m], xf, &tp, desc, &added, why);
   aiReleaseImport(scene);
   if (err) return err;
   if (added == 0) {

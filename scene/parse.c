@@ -1080,13 +1080,34 @@ static int parse_mesh(ctx_t *c, const cJSON *s,
     path_pop(c, mark);
   }
   char why[IBPT_WHY_MAX];
-  err = ibpt_mesh_load(c->base_dir, file, &xf, proto->material,
-                       proto->emission, proto->emissive, c->desc, why);
-  if (err) {
-    char q[QUOTE_PATH_BUF];
+  /* Only PBR materials look textures up: they take the file's UVs. */
+  const ibpt_material_t *mat = &c->desc->materials[proto->material];
+  ibpt_desc_triangle_t mp = *proto;
+  mp.has_uv = mat->type == IBPT_MAT_PBR;
+  uint32_t first = c->desc->num_triangles;
+  err = ibpt_mesh_load(c->base_dir, file, &xf, &mp, c->desc, why);
+  char q[QUOTE_PATH_BUF];
+  if (err)
     return fail_key(c, "file", err, "mesh \"%s\": %s",
                     quote_n(file, q, QUOTE_PATH_MAX), why);
-  }
+  /* A textured material needs texture coordinates on every triangle: a
+   * mesh without them would show one texel everywhere. */
+  const ibpt_desc_pbr_t *p = mp.has_uv && mat->pbr < c->desc->num_pbr ? &c->desc->pbr[mat->pbr] : NULL;
+  const ibpt_desc_texref_t *refs[] = {p ? &p->base_color_tex : NULL, p ? &p->metallic_roughness_tex : NULL,
+                                      p ? &p->normal_tex : NULL, p ? &p->emissive_tex : NULL,
+                                      p ? &p->transmission_tex : NULL};
+  int textured = 0;
+  for (size_t k = 0; k < sizeof(refs) / sizeof(refs[0]); k++)
+    textured |= refs[k] != NULL && refs[k]->texture != IBPT_NO_INDEX;
+  uint32_t without = 0;
+  char qm[QUOTE_BUF];
+  for (uint32_t t = first; textured && t < c->desc->num_triangles; t++) without += !c->desc->triangles[t].has_uv;
+  if (without > 0)
+    return fail_key(c, "file", IBPT_ESCENE,
+                    "mesh \"%s\": %u of its %u triangles have no texture coordinates (OBJ \"vt\", PLY u/v or "
+                    "s/t), which the textures of material \"%s\" need",
+                    quote_n(file, q, QUOTE_PATH_MAX), without, c->desc->num_triangles - first,
+                    quote(c->desc->material_names[proto->material], qm));
   return 0;
 }
 

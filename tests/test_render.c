@@ -246,10 +246,14 @@ static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_
  * independent quadrature of pbr_ref.h (tabulated in cos and interpolated),
  * within TOL_SE standard errors, each below 2% of the value (5% for light
  * tracing alone, which the sky lights through LE only). A single
- * bounce sees only the sky, so this is the whole radiance.
+ * bounce sees only the sky, so this is the whole radiance. With
+ * `base_at`, the base colour where the pixel's ray meets the plate, at
+ * (x, 0, z), is base_at(x, z) in place of base_mean; a tile where it
+ * returns NaN anywhere is not compared.
  */
 static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
-                           const char *scene, double base_mean, uint32_t spp_per_batch) {
+                           const char *scene, double base_mean, double (*base_at)(double x, double z),
+                           uint32_t spp_per_batch) {
   enum { NT = 257 };
   static double ad[NT], as[NT];
   if (ad[NT - 1] == 0)
@@ -274,15 +278,22 @@ static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique
           double c = fabs((double)d.y), f = c * (NT - 1);
           int i = (int)f;
           if (i >= NT - 1) i = NT - 2;
-          double a = f - i;
-          double v = base_mean * ((1 - a) * ad[i] + a * ad[i + 1]) + (1 - a) * as[i] + a * as[i + 1];
+          double a = f - i, base = base_mean;
+          if (base_at) {
+            double t = -(double)cam.origin.y / d.y;
+            base = base_at(cam.origin.x + t * d.x, cam.origin.z + t * d.z);
+          }
+          double v = base * ((1 - a) * ad[i] + a * ad[i + 1]) + (1 - a) * as[i] + a * as[i + 1];
           expect[(y / 4) * tiles_x + x / 4] += v / (64.0 * 16.0);
         }
   double *tile = render_tiles4(devs, ndev, &blob, tech, spp_per_batch, 9000);
   const char *tn = tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt";
   double worst = 0, sum = 0, sum_e = 0;
+  uint32_t compared = 0;
   for (uint32_t t = 0; t < ntiles * 3; t++) {
     double mean, se, e = expect[t / 3];
+    if (isnan(e)) continue;
+    compared++;
     batch_stats(tile, BATCHES, (size_t)ntiles * 3, t, &mean, &se);
     sum += mean;
     sum_e += e;
@@ -296,11 +307,32 @@ static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique
     ASSERT(fabs(z) <= TOL_SE);
   }
   printf("%s %s: image mean %.5f, reference %.5f; %u tiles x 3 channels within %.1f standard "
-         "errors (worst %.2f)\n", scene, tn, sum / (ntiles * 3), sum_e / (ntiles * 3), ntiles,
-         TOL_SE, worst);
+         "errors (worst %.2f)\n", scene, tn, sum / compared, sum_e / compared, compared / 3, TOL_SE, worst);
   free(expect);
   free(tile);
   free(blob.base);
+}
+
+/* sRGB byte to linear. */
+static double srgb_linear(double b) {
+  double c = b / 255.0;
+  return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
+}
+
+/*
+ * The base colour of scenes/pbr-textured-obj.json at (x, 0, z): the OBJ
+ * quad spans x, z in [-1.5, 1.5] with u = (x + 1.5) / 3 and OBJ's v (up
+ * in the image) = (1.5 - z) / 3, so the image row from the top is
+ * (z + 1.5) / 3 of its height. scenes/textures/quadrants.png holds sRGB
+ * greys 255 (top left), 64 (top right), 188 (bottom left), 137 (bottom
+ * right) in 32x32-texel quadrants of a 64x64 image. NaN within two texels
+ * of a quadrant border, where the bilinear lookup blends them.
+ */
+static double quadrant_base(double x, double z) {
+  double u = (x + 1.5) / 3.0, row = (z + 1.5) / 3.0, band = 2.0 / 64.0;
+  if (fabs(u - 0.5) < band || fabs(row - 0.5) < band) return NAN;
+  static const double bytes[2][2] = {{255, 64}, {188, 137}}; /* [top/bottom][left/right] */
+  return srgb_linear(bytes[row < 0.5 ? 0 : 1][u < 0.5 ? 0 : 1]);
 }
 
 static void test_determinism(ibpt_device_t **devs, int ndev) {
@@ -515,12 +547,15 @@ int main(void) {
     /* Light tracing reaches the camera only by LE from a sky-lit plate:
      * far more passes for an error bar of a few percent. */
     uint32_t spp = pbr_techs[t] == IBPT_RENDER_LT ? 40 : 2;
-    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-furnace.json", 1.0, spp);
-    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-normal-flat.json", 1.0, spp);
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-furnace.json", 1.0, NULL, spp);
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-normal-flat.json", 1.0, NULL, spp);
     /* The checker varies within a pixel: more samples for the same bar. */
-    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-textured.json", checker_mean,
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-textured.json", checker_mean, NULL,
                    pbr_techs[t] == IBPT_RENDER_LT ? 2 * spp : 4 * spp);
   }
+  /* An OBJ quad with texture coordinates ("vt") and a texture of four
+   * grey quadrants: each where the OBJ's UVs put it (issue 10). */
+  test_pbr_plate(devs, ndev, IBPT_RENDER_IBPT, "pbr-textured-obj.json", 0, quadrant_base, 2);
   /* Delta lights against the analytic irradiance (the inputs of
    * scenes/point-light.json and scenes/spot-light.json). */
   const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0};

@@ -877,6 +877,81 @@ static void parse_ok(const char *single_quoted, const char *base,
   free(json);
 }
 
+/*
+ * Texture coordinates of OBJ ("vt") and PLY (u/v, s/t, texture_u/_v)
+ * meshes reach the triangles of a PBR material, in glTF's orientation
+ * (v down: uv = (u, 1 - v_file)); other materials keep none; a textured
+ * material on a mesh without them is refused, naming the mesh and the
+ * material; an untextured PBR material on such a mesh renders its factors.
+ */
+#define PBR_MAT(extra) "'materials':{" WHITE ",'p':{'type':'pbr'" extra "}}"
+#define PBR_MESH(file) "{'type':'mesh','material':'p','file':'" file "'}"
+
+/* Checks that every corner of the quad [0,1]^2 of the xz plane has
+ * uv = (x, z): the file's (x, 1 - z) flipped to glTF's v. */
+static void check_quad_uvs(const ibpt_scene_desc_t *d, uint32_t first) {
+  ASSERT_EQ_INT((int)(d->num_triangles - first), 2);
+  for (uint32_t t = first; t < d->num_triangles; t++) {
+    const ibpt_desc_triangle_t *tri = &d->triangles[t];
+    ASSERT_EQ_INT(tri->has_uv, 1);
+    for (int k = 0; k < 3; k++) {
+      ASSERT_NEAR(tri->uv[k][0], tri->v[k][0], 1e-6);
+      ASSERT_NEAR(tri->uv[k][1], tri->v[k][2], 1e-6);
+    }
+  }
+}
+
+static void test_mesh_uvs(void) {
+  ibpt_scene_desc_t d;
+  parse_ok(SCENE(FILM, CAM, PBR_MAT(",'base_color_texture':'checker.png'"), SHAPES(QUAD "," PBR_MESH("quad-uv.obj"))),
+           g_data_dir, &d);
+  check_quad_uvs(&d, 2);
+  ibpt_scene_desc_free(&d);
+  /* The same quad as PLY, with each naming of the coordinates that
+   * assimp's reader knows. */
+  static const char *const names[][2] = {{"u", "v"}, {"s", "t"}, {"texture_u", "texture_v"}};
+  for (size_t i = 0; i < sizeof(names) / sizeof(names[0]); i++) {
+    char ply[1024];
+    snprintf(ply, sizeof(ply),
+             "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+             "property float %s\nproperty float %s\nelement face 1\nproperty list uchar int vertex_indices\n"
+             "end_header\n0 0 1 0 0\n1 0 1 1 0\n1 0 0 1 1\n0 0 0 0 1\n4 0 1 2 3\n",
+             names[i][0], names[i][1]);
+    write_file(g_tmp_dir, "quad-uv.ply", ply);
+    parse_ok(SCENE(FILM, CAM, PBR_MAT(""), SHAPES(QUAD "," PBR_MESH("quad-uv.ply"))), g_tmp_dir, &d);
+    check_quad_uvs(&d, 2);
+    ibpt_scene_desc_free(&d);
+    remove_file(g_tmp_dir, "quad-uv.ply");
+  }
+  /* A diffuse material looks no texture up: no UVs kept. */
+  parse_ok(WITH_SHAPE(MESH("quad-uv.obj", "")), g_data_dir, &d);
+  for (uint32_t t = 0; t < d.num_triangles; t++) ASSERT_EQ_INT(d.triangles[t].has_uv, 0);
+  ibpt_scene_desc_free(&d);
+  /* No UVs in the file: an untextured PBR material is fine ... */
+  parse_ok(SCENE(FILM, CAM, PBR_MAT(""), SHAPES(QUAD "," PBR_MESH("tetra.obj"))), g_data_dir, &d);
+  ASSERT_EQ_INT((int)d.num_triangles, 6);
+  ibpt_scene_desc_free(&d);
+  /* ... a textured one (any of its textures) is an error naming both. */
+  static const char *const tex[] = {",'base_color_texture':'checker.png'", ",'normal_texture':'checker.png'",
+                                    ",'metallic_roughness_texture':'checker.png'"};
+  for (size_t i = 0; i < sizeof(tex) / sizeof(tex[0]); i++) {
+    char tmpl[1024];
+    snprintf(tmpl, sizeof(tmpl), "%s", SCENE(FILM, CAM, "'materials':{" WHITE ",'p':{'type':'pbr'%s}}",
+                                             SHAPES(QUAD "," PBR_MESH("tetra.obj"))));
+    char doc[1024];
+    snprintf(doc, sizeof(doc), tmpl, tex[i]);
+    char *json = dq(doc);
+    ibpt_diag_t diag;
+    int rc = ibpt_scene_parse(json, strlen(json), g_data_dir, &d, &diag);
+    printf("  %s\n", diag.msg);
+    ASSERT_EQ_INT(rc, IBPT_ESCENE);
+    ASSERT_STR_CONTAINS(diag.msg, "shapes[1].file: mesh \"tetra.obj\": 4 of its 4 triangles have no texture "
+                                  "coordinates");
+    ASSERT_STR_CONTAINS(diag.msg, "material \"p\"");
+    free(json);
+  }
+}
+
 static void test_quad(void) {
   ibpt_scene_desc_t d;
   parse_ok(WITH_SHAPE("{'type':'quad','material':'white','origin':[0.5,0.25,"
@@ -1475,6 +1550,7 @@ int main(int argc, char **argv) {
   printf("geometry\n");
   test_quad();
   test_mesh_transforms();
+  test_mesh_uvs();
   test_camera_and_defaults();
   test_desc_caps();
   test_desc_pbr_textures();

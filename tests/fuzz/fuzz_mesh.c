@@ -7,7 +7,8 @@
  * at the daemon's default memory cap and a per-input -timeout, so that a
  * hog or a quadratic input is a finding too. The contract checked: a
  * refusal has a reason; an accepted mesh has at least one triangle, every
- * vertex and normal finite and every shading normal of unit length.
+ * vertex, normal and texture coordinate finite and every shading normal of
+ * unit length.
  */
 #include <math.h>
 #include <stdio.h>
@@ -41,6 +42,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
           n2 += (double)t->n[k][j] * t->n[k][j];
         }
         if (t->has_normals) check(fabs(n2 - 1.0) < 1e-3, "shading normal not of unit length", why);
+        for (int j = 0; j < 2 && t->has_uv; j++) check(isfinite(t->uv[k][j]), "texture coordinate", why);
       }
     }
   }

@@ -37,8 +37,12 @@ static inline int mesh_input_load(const uint8_t *data, size_t size, ibpt_scene_d
   copy[size] = '\0';
   ibpt_xform_t xf;
   ibpt_xform_identity(&xf);
-  const float none[3] = {0, 0, 0};
-  int err = ibpt_mesh_load_memory(copy, size, mesh_input_hint(data, size), &xf, 0, none, 0, desc, why);
+  /* Material 0, no emission; UVs taken (as for a PBR material), so that
+   * the texture-coordinate path is fuzzed too. */
+  ibpt_desc_triangle_t proto;
+  memset(&proto, 0, sizeof(proto));
+  proto.has_uv = 1;
+  int err = ibpt_mesh_load_memory(copy, size, mesh_input_hint(data, size), &xf, &proto, desc, why);
   free(copy);
   return err;
 }
