@@ -57,6 +57,10 @@
 #define GLTF_BUFFERS_MAX 1024u
 /* Primitives over all meshes: each becomes one assimp mesh. */
 #define GLTF_PRIMITIVES_MAX 65536u
+/* Vertices (POSITION elements) over all primitives: the corners of the
+ * scene's triangle cap, unindexed; assimp decodes each primitive's
+ * attributes, points and lines included, before any triangle counts. */
+#define GLTF_VERTICES_MAX (3.0 * IBPT_SCENE_MAX_TRIANGLES)
 /* Depth of the node hierarchy: the traversal recurses. */
 #define GLTF_DEPTH_MAX 64u
 /* 683 lm/W, the luminous efficacy Blender's importer uses (PBR_WATTS_TO_LUMENS). */
@@ -601,6 +605,7 @@ static int check_index_values(gl_t *g, const cJSON *p, const char *part, double 
 static int check_meshes(gl_t *g, double *tris) {
   char part[96];
   unsigned prims = 0;
+  double vertices = 0;
   int i = 0;
   for (const cJSON *m = g->meshes ? g->meshes->child : NULL; m; m = m->next, i++) {
     snprintf(part, sizeof(part), "meshes[%d]", i);
@@ -633,6 +638,12 @@ static int check_meshes(gl_t *g, double *tris) {
       if (member(p, "targets") != NULL)
         ibpt_scene_desc_warn(g->desc, "%.100s: morph targets are not supported (the base shape is rendered)",
                              g->label);
+      /* assimp decodes every attribute of every primitive (once per
+       * mesh), whatever its triangles: as many vertices in all as the
+       * scene's triangle cap has corners. */
+      if ((vertices += npos) > GLTF_VERTICES_MAX)
+        return gl_fail(g, IBPT_ETOOBIG, part, "more than %.0f vertices over all primitives (GLTF_VERTICES_MAX)",
+                       GLTF_VERTICES_MAX);
       double n = ni > 0 ? ni : npos;
       if (mode < 4) {
         ibpt_scene_desc_warn(g->desc, "%.100s: points and lines (primitive mode %.0f) are not rendered", g->label,

@@ -383,6 +383,16 @@ static void test_gltf_caps(void) {
   ASSERT_EQ_INT(err, IBPT_ETOOBIG);
   ASSERT_STR_CONTAINS(why, "IBPT_SCENE_MAX_TRIANGLES");
   ASSERT_EQ_INT((int)d.num_triangles, 0);
+  /* Points (no triangle) of 30 M vertices, twice: assimp would decode
+   * them all; refused by the vertex count. */
+  const char *points = "{\"asset\": {\"version\": \"2.0\"}, \"scenes\": [{\"nodes\": [0]}], \"nodes\": [{\"mesh\": 0}],"
+                       " \"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0}, \"mode\": 0},"
+                       " {\"attributes\": {\"POSITION\": 0}, \"mode\": 0}]}],"
+                       " \"accessors\": [{\"componentType\": 5126, \"type\": \"VEC3\", \"count\": 30000000}]}";
+  err = ibpt_gltf_load_memory("points.gltf", points, strlen(points), 0, NULL, 0, &o, &d, &cam, &has, why);
+  printf("  %s\n", why);
+  ASSERT_EQ_INT(err, IBPT_ETOOBIG);
+  ASSERT_STR_CONTAINS(why, "points.gltf: meshes[0].primitives[1]: more than 50331648 vertices");
   /* One small mesh instanced by many nodes: the instances count. */
   char *many = malloc(16 << 20);
   ASSERT(many != NULL);

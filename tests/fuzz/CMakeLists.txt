@@ -142,17 +142,16 @@ ibpt_fuzz_target(sse
 
 # glTF import (.glb, and .gltf with data: URIs) from memory: the JSON
 # checks and assimp's glTF 2.0 reader, as the import child runs them.
-# SEEDS_ONLY: mutation finds a segfault inside Debian's assimp 5.2 glTF 2.0
-# reader within seconds (strcmp on a null-page pointer, from
-# aiImportFileExWithProperties); in the daemon that input only makes the
-# sandboxed import child crash (422). Until the input class is refused
-# before assimp, CI runs the seeds; run the target by hand to fuzz.
+# Mutated like the others: assimp reads only the model rewritten from the
+# checked JSON (scene/gltf.c), which ended the segfaults inside Debian's
+# assimp 5.2 reader that mutation found within seconds; the seeds hold
+# each shape class it dereferenced (shape-*.gltf, from test_gltf).
 ibpt_fuzz_target(gltf
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
           ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c ${CMAKE_SOURCE_DIR}/scene/validate.c
           ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
   LIBS PkgConfig::CJSON PkgConfig::ASSIMP PkgConfig::PNG JPEG::JPEG m
-  SEEDS_ONLY)
+  DICT gltf.dict)
 set_tests_properties(fuzz_gltf_smoke PROPERTIES ENVIRONMENT
   "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan-assimp.supp")
