@@ -214,7 +214,17 @@ static int validate_write(const char *path, int width, int height,
       return ibpt_diag_set(diag, IBPT_EINVAL,
                            "EXR write %s: attribute \"%s\" is OpenEXR's own",
                            path, key);
-    if (!attrs[i].is_int &&
+    int kind = attrs[i].kind;
+    if (kind < IBPT_EXR_ATTR_STRING || kind > IBPT_EXR_ATTR_CHROMATICITIES)
+      return ibpt_diag_set(diag, IBPT_EINVAL,
+                           "EXR write %s: attribute \"%s\" has kind %d",
+                           path, key, kind);
+    if ((kind == IBPT_EXR_ATTR_M44F || kind == IBPT_EXR_ATTR_CHROMATICITIES) &&
+        attrs[i].mval == NULL)
+      return ibpt_diag_set(diag, IBPT_EINVAL,
+                           "EXR write %s: attribute \"%s\" has no values",
+                           path, key);
+    if (kind == IBPT_EXR_ATTR_STRING &&
         (attrs[i].sval == NULL || strlen(attrs[i].sval) > ATTR_STRING_MAX))
       return ibpt_diag_set(diag, IBPT_EINVAL,
                            "EXR write %s: string attribute \"%s\" is missing "
@@ -249,10 +259,31 @@ static exr_result_t write_header(exr_context_t ctx, int width, int height,
     rv = exr_add_channel(ctx, part, chans[i].name, EXR_PIXEL_FLOAT,
                          EXR_PERCEPTUALLY_LOGARITHMIC, 1, 1);
   for (int i = 0; rv == EXR_ERR_SUCCESS && i < num_attrs; i++) {
-    if (attrs[i].is_int)
-      rv = exr_attr_set_int(ctx, part, attrs[i].key, attrs[i].ival);
-    else
-      rv = exr_attr_set_string(ctx, part, attrs[i].key, attrs[i].sval);
+    const ibpt_exr_attr_t *a = &attrs[i];
+    switch (a->kind) {
+    case IBPT_EXR_ATTR_INT:
+      rv = exr_attr_set_int(ctx, part, a->key, a->ival);
+      break;
+    case IBPT_EXR_ATTR_FLOAT:
+      rv = exr_attr_set_float(ctx, part, a->key, a->fval);
+      break;
+    case IBPT_EXR_ATTR_M44F: {
+      exr_attr_m44f_t m;
+      memcpy(m.m, a->mval, sizeof(m.m));
+      rv = exr_attr_set_m44f(ctx, part, a->key, &m);
+      break;
+    }
+    case IBPT_EXR_ATTR_CHROMATICITIES: {
+      exr_attr_chromaticities_t c = {a->mval[0], a->mval[1], a->mval[2],
+                                     a->mval[3], a->mval[4], a->mval[5],
+                                     a->mval[6], a->mval[7]};
+      rv = exr_attr_set_chromaticities(ctx, part, a->key, &c);
+      break;
+    }
+    default:
+      rv = exr_attr_set_string(ctx, part, a->key, a->sval);
+      break;
+    }
   }
   if (rv == EXR_ERR_SUCCESS)
     rv = exr_write_header(ctx);
@@ -288,10 +319,40 @@ static int bind_encode_channels(exr_encode_pipeline_t *enc,
   return 0;
 }
 
+/*
+ * OpenEXRCore's ZIP compressor (3.1 and later, up to the fix of OpenEXR
+ * issue #2306) keeps its zlib bytes when they are exactly as long as the
+ * packed pixels, but a reader takes a chunk whose size equals its packed
+ * size for uncompressed data: that chunk reads back as random floats. It
+ * happens for nearly incompressible chunks (noisy renders at low sample
+ * counts, small films), a few times in a thousand. This wrapper runs the
+ * library's compressor and, in that case, stores the packed pixels
+ * instead, which is what the format means by a chunk of that size. The
+ * library's routine is kept in `encoding_user_data`.
+ */
+typedef exr_result_t (*exr_compress_fn_t)(exr_encode_pipeline_t *);
+
+typedef struct {
+  exr_compress_fn_t compress;
+} compress_hook_t;
+
+static exr_result_t compress_not_ambiguous(exr_encode_pipeline_t *enc) {
+  const compress_hook_t *hook = enc->encoding_user_data;
+  exr_result_t rv = hook->compress(enc);
+  if (rv == EXR_ERR_SUCCESS && enc->compressed_buffer != NULL &&
+      enc->compressed_buffer != enc->packed_buffer &&
+      enc->compressed_bytes == enc->packed_bytes &&
+      enc->compressed_alloc_size >= enc->packed_bytes)
+    memcpy(enc->compressed_buffer, enc->packed_buffer,
+           (size_t)enc->packed_bytes);
+  return rv;
+}
+
 /* Encodes and writes every scanline chunk of part 0. */
 static exr_result_t write_pixels(exr_context_t ctx, int width, int height,
                                  const out_channel_t *chans, int num_chans) {
   exr_encode_pipeline_t enc = EXR_ENCODE_PIPELINE_INITIALIZER;
+  compress_hook_t hook = {NULL};
   int have_enc = 0;
   int32_t lines = 0;
   exr_result_t rv = exr_get_scanlines_per_chunk(ctx, 0, &lines);
@@ -323,6 +384,11 @@ static exr_result_t write_pixels(exr_context_t ctx, int width, int height,
       rv = exr_encoding_choose_default_routines(ctx, 0, &enc);
       if (rv != EXR_ERR_SUCCESS)
         break;
+      if (enc.compress_fn != NULL) {
+        hook.compress = enc.compress_fn;
+        enc.encoding_user_data = &hook;
+        enc.compress_fn = compress_not_ambiguous;
+      }
     }
     rv = exr_encoding_run(ctx, 0, &enc);
   }
