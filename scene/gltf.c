@@ -158,6 +158,8 @@ static int get_int(gl_t *g, const cJSON *o, const char *key, const char *part, d
     *out = def;
     return 0;
   }
+  if (hi < lo) /* an index into an array the file does not have, or has empty */
+    return gl_fail(g, IBPT_EPARSE, part, "\"%s\" refers to an entry of an array that is empty or missing", key);
   if (!cJSON_IsNumber(v) || v->valuedouble != floor(v->valuedouble) || v->valuedouble < lo || v->valuedouble > hi)
     return gl_fail(g, IBPT_EPARSE, part, "\"%s\" must be an integer in [%.0f, %.0f]", key, lo, hi);
   *out = v->valuedouble;

@@ -534,7 +534,7 @@ static void test_gltf_assimp_shapes_refused(void) {
        " \"textures\": [{\"source\": 0, \"sampler\": 0}], " TEX_MAT ", " TRI_MESH_MAT "}",
        "tri.gltf: textures[0]", "\"wrapS\" must be an integer"},
       {"texture index out of range", "{" TEX_MAT ", " TRI_MESH_MAT "}", "tri.gltf: materials[0].baseColorTexture",
-       "\"index\" must be an integer in [0, -1]"},
+       "\"index\" refers to an entry of an array that is empty or missing"},
   };
   for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
     int err = load_patched(cases[i].patch, &d, why);
