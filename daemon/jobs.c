@@ -169,12 +169,15 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   j->time_limit = time_limit;
   j->blob = blob;
   j->blob_len = blob_len;
-  /* The brightest light bounds what a result may hold (workers.c). */
+  /* The brightest light bounds what a result may hold (workers.c); a
+   * textured emitter's peak is its emission times its brightest texel. */
   ibpt_scene_blob_view_t view;
   ibpt_scene_blob_view(blob, &view);
-  for (uint32_t i = 0; i < h->num_lights; i++)
+  for (uint32_t i = 0; i < h->num_lights; i++) {
     for (int c = 0; c < 3; c++)
       if (view.lights[i].emission[c] > j->max_radiance) j->max_radiance = view.lights[i].emission[c];
+    if (view.lights[i].peak > j->max_radiance) j->max_radiance = view.lights[i].peak;
+  }
   ibpt_sha256_hex(blob, blob_len, j->scene_hash);
   j->created_ms = daemon_now_ms(d);
   time_t now = time(NULL);

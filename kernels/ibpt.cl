@@ -8,7 +8,7 @@
 #include "integrator/path_pt.h"
 
 /* The device must agree with the host on every shared layout. */
-IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 272, header_layout);
+IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 288, header_layout);
 IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 48, params_layout);
 IBPT_STATIC_ASSERT(sizeof(vec3) == 12, vec3_layout);
 

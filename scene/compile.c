@@ -9,6 +9,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "../kernels/light/emitter.h"
 #include "bvh_build.h"
 #include "ibpt/scene.h"
 #include "internal.h"
@@ -70,6 +71,45 @@ static int tri_emissive(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t *
   return t->emissive || e[0] > 0 || e[1] > 0 || e[2] > 0;
 }
 
+/* glTF's KHR_texture_transform as a 2x3 matrix: T(offset) R(rotation) S(scale). */
+static void compile_texref(const ibpt_desc_texref_t *r, ibpt_texref_t *o) {
+  memset(o, 0, sizeof(*o));
+  o->texture = r->texture;
+  o->wrap_s = r->wrap_s;
+  o->wrap_t = r->wrap_t;
+  float c = cosf(r->rotation), s = sinf(r->rotation);
+  o->m[0] = c * r->scale[0];
+  o->m[1] = -s * r->scale[1];
+  o->m[2] = r->offset[0];
+  o->m[3] = s * r->scale[0];
+  o->m[4] = c * r->scale[1];
+  o->m[5] = r->offset[1];
+}
+
+/*
+ * The longest edge of an emissive triangle in texels of its emissive
+ * texture (after the texture transform), 0 when its emission is not
+ * textured (its own emission, no texture) and -1 when it is textured but
+ * has no UVs (then its texture is looked up at (0, 0) everywhere).
+ */
+static double tri_emissive_texels(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t *t) {
+  const ibpt_desc_pbr_t *p = desc_pbr_of(d, t->material);
+  if (t->emissive || !p || p->emissive_tex.texture == IBPT_NO_INDEX) return 0;
+  if (!t->has_uv) return -1;
+  ibpt_texref_t r;
+  compile_texref(&p->emissive_tex, &r);
+  const ibpt_desc_texture_t *tex = &d->textures[r.texture];
+  double longest = 0;
+  for (int e = 0; e < 3; e++) {
+    double du = (double)t->uv[(e + 1) % 3][0] - t->uv[e][0];
+    double dv = (double)t->uv[(e + 1) % 3][1] - t->uv[e][1];
+    double x = (r.m[0] * du + r.m[1] * dv) * tex->width, y = (r.m[3] * du + r.m[4] * dv) * tex->height;
+    double l = sqrt(x * x + y * y);
+    if (l > longest) longest = l;
+  }
+  return isfinite(longest) ? longest : 1e30;
+}
+
 /* One triangle's UVs and unit tangents (w forced to +-1). */
 static void compile_uv(const ibpt_desc_triangle_t *t, ibpt_tri_uv_t *o) {
   memset(o, 0, sizeof(*o));
@@ -84,21 +124,6 @@ static void compile_uv(const ibpt_desc_triangle_t *t, ibpt_tri_uv_t *o) {
     o->tangent[v][3] = t->tangent[v][3] < 0 ? -1.0f : 1.0f;
   }
   if (!o->has_tangents) memset(o->tangent, 0, sizeof(o->tangent));
-}
-
-/* glTF's KHR_texture_transform as a 2x3 matrix: T(offset) R(rotation) S(scale). */
-static void compile_texref(const ibpt_desc_texref_t *r, ibpt_texref_t *o) {
-  memset(o, 0, sizeof(*o));
-  o->texture = r->texture;
-  o->wrap_s = r->wrap_s;
-  o->wrap_t = r->wrap_t;
-  float c = cosf(r->rotation), s = sinf(r->rotation);
-  o->m[0] = c * r->scale[0];
-  o->m[1] = -s * r->scale[1];
-  o->m[2] = r->offset[0];
-  o->m[3] = s * r->scale[0];
-  o->m[4] = c * r->scale[1];
-  o->m[5] = r->offset[1];
 }
 
 /* The PBR records, the texture table and the texels (each texture at a
@@ -136,6 +161,18 @@ static void compile_pbr(const ibpt_scene_desc_t *d, const ibpt_scene_header_t *h
     memcpy(base + h->off_texels + off, t->texels, (size_t)bytes);
     off = (off + bytes + 15u) & ~(uint64_t)15u;
   }
+}
+
+/* The CDF (n + 1 floats, from 0 to exactly 1) of n weights summing to
+ * `total`; uniform when the total is 0. */
+static void cdf_fill(const double *w, uint32_t n, double total, float *cdf) {
+  double run = 0;
+  cdf[0] = 0;
+  for (uint32_t i = 0; i < n; i++) {
+    run += w[i];
+    cdf[i + 1] = total > 0 ? (float)(run / total) : (float)(i + 1) / (float)n;
+  }
+  cdf[n] = 1.0f;
 }
 
 /* Floats of an environment map's data: texels, marginal and conditional
@@ -176,16 +213,121 @@ static double env_build_cdfs(const ibpt_env_t *env, float *data) {
     row[j] = acc;
     total += acc;
   }
-  double run = 0;
-  marg[0] = 0;
-  for (uint32_t j = 0; j < h; j++) {
-    run += row[j];
-    marg[j + 1] = total > 0 ? (float)(run / total) : (float)(j + 1) / (float)h;
-  }
-  marg[h] = 1.0f;
+  cdf_fill(row, h, total, marg);
   free(row);
   /* Sum of luminance * sin * (2 pi / w) (pi / h) over texels. */
   return strength * total * (2.0 * M_PI / w) * (M_PI / h);
+}
+
+/*
+ * The cells per edge of each triangle light's subdivision (emitter.h):
+ * 0 untextured, 1 textured without a table (no UVs, or under half a
+ * texel), else twice its longest edge in texels, at most
+ * IBPT_LIGHT_CELLS_MAX;
+ * all halved until their CDFs fit IBPT_LIGHT_DIST_MAX floats. Returns
+ * the floats of the light-distribution section.
+ */
+static uint32_t emitter_plan(const ibpt_scene_desc_t *d, uint32_t *cells, uint32_t ntl) {
+  for (uint32_t i = 0, il = 0; i < d->num_triangles && il < ntl; i++) {
+    const ibpt_desc_triangle_t *t = &d->triangles[i];
+    if (!tri_emissive(d, t)) continue;
+    /* Two cells per texel along the longest edge resolve the bilinear
+     * filter's ramps between texel centres. */
+    double want = 2.0 * tri_emissive_texels(d, t);
+    cells[il++] = want == 0 ? 0u : want < 1 ? 1u
+                  : want >= IBPT_LIGHT_CELLS_MAX ? IBPT_LIGHT_CELLS_MAX : (uint32_t)ceil(want);
+  }
+  for (;;) {
+    uint64_t total = 0;
+    for (uint32_t i = 0; i < ntl; i++)
+      if (cells[i] >= 2) total += (uint64_t)cells[i] * cells[i] + 1u;
+    if (total <= IBPT_LIGHT_DIST_MAX) return (uint32_t)total;
+    for (uint32_t i = 0; i < ntl; i++)
+      if (cells[i] >= 2) cells[i] /= 2;
+  }
+}
+
+/* The per-channel peak of a texture's texels as emitter_tex() clamps them. */
+static void texture_peak(const scene_t *sc, uint32_t ti, float peak[3]) {
+  IBPT_GLOBAL const ibpt_texture_t *t = &sc->textures[ti];
+  peak[0] = peak[1] = peak[2] = 0;
+  for (uint32_t y = 0; y < t->height; y++)
+    for (uint32_t x = 0; x < t->width; x++) {
+      float a;
+      vec3 c = tex_texel(sc, t, x, y, &a);
+      float v[3] = {c.x, c.y, c.z};
+      for (int k = 0; k < 3; k++)
+        if (v[k] > peak[k]) peak[k] = fminf(v[k], EMITTER_TEX_MAX);
+    }
+}
+
+/*
+ * Fills the textured triangle lights (light_tri[il] the triangle of
+ * light il) of the blob at `base` (every section but the lights' choice
+ * written): cells, CDF, peak, and their power in power[il] (pi times the
+ * integral of the emitted luminance over the triangle, the cells' floors
+ * included). The integral over each cell is a 3-point rule on k^2
+ * sub-cells, k the cell's size in texels (at most 4).
+ */
+static int emitter_build(const ibpt_scene_desc_t *d, char *base, const uint32_t *cells,
+                         const uint32_t *light_tri, uint32_t ntl, double *power) {
+  scene_t sc = scene_view((const unsigned char *)base);
+  ibpt_light_t *lights = (ibpt_light_t *)(base + sc.h->off_lights);
+  float *dist = (float *)(base + sc.h->off_light_dist);
+  float(*peaks)[3] = calloc(d->num_textures ? d->num_textures : 1u, sizeof(*peaks));
+  unsigned char *have = calloc(d->num_textures ? d->num_textures : 1u, 1);
+  double *w = malloc(sizeof(double) * IBPT_LIGHT_CELLS_MAX * IBPT_LIGHT_CELLS_MAX);
+  if (!peaks || !have || !w) {
+    free(peaks);
+    free(have);
+    free(w);
+    return IBPT_ENOMEM;
+  }
+  static const float rule[3][2] = {{1.0f / 6, 1.0f / 6}, {2.0f / 3, 1.0f / 6}, {1.0f / 6, 2.0f / 3}};
+  uint32_t off = 0;
+  for (uint32_t il = 0; il < ntl; il++) {
+    ibpt_light_t *l = &lights[il];
+    l->cells = cells[il];
+    l->dist = IBPT_NO_INDEX;
+    if (cells[il] == 0) continue;
+    const ibpt_desc_triangle_t *t = &d->triangles[light_tri[il]];
+    uint32_t ti = desc_pbr_of(d, t->material)->emissive_tex.texture;
+    if (!have[ti]) {
+      texture_peak(&sc, ti, peaks[ti]);
+      have[ti] = 1;
+    }
+    float em[3] = {l->emission[0], l->emission[1], l->emission[2]};
+    float top[3] = {em[0] * peaks[ti][0], em[1] * peaks[ti][1], em[2] * peaks[ti][2]};
+    l->peak = fmaxf(top[0], fmaxf(top[1], top[2]));
+    double floor_w = EMITTER_CELL_FLOOR * luminance(top);
+    uint32_t n = cells[il], nc = n * n;
+    double texels = tri_emissive_texels(d, t);
+    uint32_t k = texels <= n ? 1u : texels >= 4.0 * n ? 4u : (uint32_t)ceil(texels / n);
+    double sum = 0;
+    for (uint32_t c = 0; c < nc; c++) {
+      double acc = 0;
+      for (uint32_t q = 0; q < k * k; q++)
+        for (int r = 0; r < 3; r++) {
+          float s1, s2, b1, b2;
+          emitter_cell_point(k, q, rule[r][0], rule[r][1], &s1, &s2);
+          emitter_cell_point(n, c, s1, s2, &b1, &b2);
+          vec3 tx = emitter_tex(&sc, light_tri[il], b1, b2);
+          float e[3] = {em[0] * tx.x, em[1] * tx.y, em[2] * tx.z};
+          acc += luminance(e);
+        }
+      w[c] = acc / (3.0 * k * k) + floor_w;
+      sum += w[c];
+    }
+    power[il] = M_PI * l->area * sum / nc;
+    if (n < 2) continue;
+    l->dist = off;
+    cdf_fill(w, nc, sum, dist + off);
+    off += nc + 1u;
+  }
+  free(peaks);
+  free(have);
+  free(w);
+  return 0;
 }
 
 static int compile_camera(const ibpt_scene_desc_t *desc, uint32_t width,
@@ -272,6 +414,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     if (t->has_tangents && !finite_n(&t->tangent[0][0], 12))
       return ibpt_diag_set(diag, IBPT_ESCENE, "triangles[%u]: tangents not finite", i);
   }
+  uint32_t ntl = nlights; /* triangle lights come first */
   for (uint32_t i = 0; i < ns; i++) nlights += desc->spheres[i].emissive ? 1u : 0u;
   uint32_t narea = nlights;
   if (desc->num_lights > IBPT_SCENE_MAX_LIGHTS)
@@ -333,6 +476,19 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
                          stack + 1, IBPT_BVH_STACK);
   }
 
+  /* Textured emitters' subdivisions (their light indices, in triangle
+   * order, are the first ntl). */
+  uint32_t *cells = calloc(ntl ? ntl : 1u, sizeof(uint32_t));
+  uint32_t *light_tri = calloc(ntl ? ntl : 1u, sizeof(uint32_t));
+  if (!cells || !light_tri) {
+    free(cells);
+    free(light_tri);
+    free(nodes);
+    free(order);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  }
+  uint32_t ndist = emitter_plan(desc, cells, ntl);
+
   /* Lay the sections out, each at a 16-byte-aligned offset. */
   ibpt_scene_header_t h;
   memset(&h, 0, sizeof(h));
@@ -353,8 +509,11 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   IBPT_SECTION(num_textures, off_textures, desc->num_textures, ibpt_texture_t)
   IBPT_SECTION(num_texel_bytes, off_texels, texel_bytes, char)
   IBPT_SECTION(num_uvs, off_uvs, nuvs, ibpt_tri_uv_t)
+  IBPT_SECTION(num_light_dist, off_light_dist, ndist, float)
 #undef IBPT_SECTION
   if (off > IBPT_SCENE_BLOB_MAX) {
+    free(cells);
+    free(light_tri);
     free(nodes);
     free(order);
     return ibpt_diag_set(diag, IBPT_ETOOBIG,
@@ -363,6 +522,8 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   }
   char *base = calloc(1, (size_t)off);
   if (!base) {
+    free(cells);
+    free(light_tri);
     free(nodes);
     free(order);
     return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
@@ -453,6 +614,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
       l->prim = i;
       l->area = 0.5f * len3(cr);
       total_power += (double)luminance(em) * l->area * M_PI;
+      light_tri[il] = i;
       o->light = il++;
     }
   }
@@ -483,14 +645,32 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
    * these make the choice follow the light's share of the image. */
   double *power = calloc(nlights ? nlights : 1u, sizeof(double));
   if (!power) {
+    free(cells);
+    free(light_tri);
     free(base);
     free(nodes);
     free(order);
     return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
   }
   double disk = M_PI * (double)h.bound_radius * h.bound_radius;
-  for (uint32_t i = 0; i < nlights; i++)
+  for (uint32_t i = 0; i < nlights; i++) {
     power[i] = (double)luminance(lights[i].emission) * lights[i].area * M_PI;
+    lights[i].dist = IBPT_NO_INDEX;
+  }
+  /* Textured emitters: their cells, CDFs and power (the sections they
+   * read are written; the view needs the header). */
+  memcpy(base, &h, sizeof(h));
+  if (emitter_build(desc, base, cells, light_tri, ntl, power) != 0) {
+    free(power);
+    free(base);
+    free(nodes);
+    free(order);
+    free(cells);
+    free(light_tri);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  }
+  free(cells);
+  free(light_tri);
   for (uint32_t k = 0; k < desc->num_lights; k++) {
     const ibpt_desc_light_t *d = &desc->lights[k];
     ibpt_light_t *l = &lights[narea + k];
@@ -547,6 +727,9 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     lights[i].cdf = total_power > 0 ? (float)(acc / total_power) : 0;
   }
   if (nlights > 0 && total_power > 0) lights[nlights - 1].cdf = 1.0f;
+  for (uint32_t i = 0; i < nlights; i++)
+    if (!lights[i].cells)
+      lights[i].peak = fmaxf(lights[i].emission[0], fmaxf(lights[i].emission[1], lights[i].emission[2]));
   h.total_power = (float)total_power;
   free(power);
 

@@ -47,6 +47,7 @@ void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *v) {
   v->textures = (const ibpt_texture_t *)(b + v->header->off_textures);
   v->texels = (const unsigned char *)(b + v->header->off_texels);
   v->uvs = (const ibpt_tri_uv_t *)(b + v->header->off_uvs);
+  v->light_dist = (const float *)(b + v->header->off_light_dist);
 }
 
 /*
@@ -202,7 +203,8 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
       !section_ok(h.num_pbr, h.off_pbr, sizeof(ibpt_pbr_t), len) ||
       !section_ok(h.num_textures, h.off_textures, sizeof(ibpt_texture_t), len) ||
       !section_ok(h.num_texel_bytes, h.off_texels, 1, len) ||
-      !section_ok(h.num_uvs, h.off_uvs, sizeof(ibpt_tri_uv_t), len))
+      !section_ok(h.num_uvs, h.off_uvs, sizeof(ibpt_tri_uv_t), len) ||
+      !section_ok(h.num_light_dist, h.off_light_dist, sizeof(float), len))
     FAIL("scene blob: a section lies outside the blob or is misaligned");
   if (h.max_depth < 1 || h.max_depth > IBPT_MAX_DEPTH_LIMIT)
     FAIL("scene blob: max_depth %u", h.max_depth);
@@ -269,7 +271,10 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
     if ((r & IBPT_PRIM_SPHERE_BIT) ? idx >= h.num_spheres : idx >= h.num_triangles)
       FAIL("scene blob: primitive reference %u is out of range", i);
   }
+  if (h.num_light_dist > IBPT_LIGHT_DIST_MAX)
+    FAIL("scene blob: %u floats of light distributions exceed the cap", h.num_light_dist);
   float prev_cdf = 0;
+  uint64_t dist_end = 0; /* the tables lie in light order, apart: each is checked once */
   for (uint32_t i = 0; i < h.num_lights; i++) {
     const ibpt_light_t *l = &v.lights[i];
     if (l->type >= IBPT_LIGHT_TYPES) FAIL("scene blob: light %u has an unknown type", i);
@@ -295,6 +300,18 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
         !(l->cdf >= prev_cdf && l->cdf <= 1))
       FAIL("scene blob: light %u is invalid", i);
     prev_cdf = l->cdf;
+    /* A textured emitter: a triangle light, its CDF inside the section. */
+    int tri_light = l->type == IBPT_LIGHT_AREA && !(l->prim & IBPT_PRIM_SPHERE_BIT);
+    if (!(l->peak >= 0) || !isfinite(l->peak) || l->cells > IBPT_LIGHT_CELLS_MAX ||
+        (l->cells && !tri_light) || (l->cells < 2) != (l->dist == IBPT_NO_INDEX))
+      FAIL("scene blob: light %u has a bad emitter distribution", i);
+    if (l->cells >= 2) {
+      uint64_t nc = (uint64_t)l->cells * l->cells;
+      if (l->dist < dist_end || l->dist + nc + 1 > h.num_light_dist ||
+          !cdf_ok(v.light_dist + l->dist, (uint32_t)nc))
+        FAIL("scene blob: light %u's cell CDF is invalid or outside its section", i);
+      dist_end = l->dist + nc + 1;
+    }
   }
   /* The BVH must be a tree with children after their parents, leaves
    * inside the reference table, every node reached exactly once, and no

@@ -31,6 +31,11 @@ static long g_checked[4], g_failed, g_by_type[IBPT_LIGHT_TYPES];
 static long g_pbr_paths, g_pbr_glass, g_pbr_metal, g_pbr_boundary;
 static int g_pbr_boundary_ok;
 static double g_worst;
+/* Weights judged on paths ending on a textured emitter, and those whose
+ * light point lies within float rounding of a cell's edge (there the
+ * kernel's float barycentrics and the reference's double ones may name
+ * neighbouring cells of different densities; counted, must stay rare). */
+static long g_textured, g_cell_edge;
 
 void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat) {
   if (index >= MAX_VERTS) return;
@@ -76,8 +81,53 @@ static double bsdf_proj(const vtx_t *X, int i, int o, int j, int *delta) {
   return (double)pdf / seg_cos(X, i, j);
 }
 
+/*
+ * The density per unit area of point p on area light l, from scratch:
+ * its barycentrics in double, its cell (the numbering of emitter.h: row
+ * j from 2nj - j^2, upright 2i, inverted 2i + 1) and the cell's share of
+ * the light's CDF. Sets *edge when p lies within 3e-5 (cells) of a cell's edge.
+ */
+static int ref_cell(const ibpt_light_t *l, vec3 p, int *edge) {
+  const ibpt_triangle_t *t = &g_sc->triangles[l->prim];
+  double d[3] = {(double)p.x - t->v0[0], (double)p.y - t->v0[1], (double)p.z - t->v0[2]};
+  double a11 = 0, a12 = 0, a22 = 0, r1 = 0, r2 = 0;
+  for (int c = 0; c < 3; c++) {
+    a11 += (double)t->e1[c] * t->e1[c];
+    a12 += (double)t->e1[c] * t->e2[c];
+    a22 += (double)t->e2[c] * t->e2[c];
+    r1 += d[c] * t->e1[c];
+    r2 += d[c] * t->e2[c];
+  }
+  double det = a11 * a22 - a12 * a12;
+  double b1 = (r1 * a22 - r2 * a12) / det, b2 = (r2 * a11 - r1 * a12) / det;
+  int n = (int)l->cells;
+  double x = b1 * n, y = b2 * n;
+  int j = (int)floor(y), i = (int)floor(x);
+  if (j < 0) j = 0;
+  if (j > n - 1) j = n - 1;
+  if (i < 0) i = 0;
+  if (i > n - 1 - j) i = n - 1 - j;
+  double fx = x - i, fy = y - j;
+  int flip = fx + fy > 1 && i + j + 2 <= n;
+  double m = fmin(fmin(fabs(fx), fabs(1 - fx)), fmin(fmin(fabs(fy), fabs(1 - fy)), fabs(fx + fy - 1)));
+  /* The triangle's own edges are no cell boundary. */
+  double inside = fmin(fmin(x, y), n - x - y);
+  *edge = m < 3e-5 && inside > 3e-5;
+  return 2 * n * j - j * j + 2 * i + flip;
+}
+
+static double ref_area_pdf(const ibpt_light_t *l, vec3 p, int *edge) {
+  *edge = 0;
+  double uniform = (double)l->pdf_select / l->area;
+  if (l->cells < 2) return uniform;
+  int n = (int)l->cells, idx = ref_cell(l, p, edge);
+  const float *cdf = g_sc->light_dist + l->dist;
+  return uniform * ((double)cdf[idx + 1] - cdf[idx]) * n * n;
+}
+
 /* The four path densities of X[0..k] (X[0] on the lens, X[k] on light). */
-static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[4]) {
+static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[4], int *edge) {
+  *edge = 0;
   double r = g_cam->radius;
   double p_lens = r > 0 ? 1.0 / (M_PI * r * r) : 1.0; /* pinhole: a common factor */
   const ibpt_light_t *l = &g_sc->lights[light];
@@ -91,7 +141,7 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
   double p_light, p_emit;
   double rb = g_sc->h->bound_radius;
   if (l->type == IBPT_LIGHT_AREA) {
-    p_light = (double)l->pdf_select / l->area;
+    p_light = ref_area_pdf(l, X[k].p, edge);
     p_emit = 1.0 / M_PI;
   } else if (l->type == IBPT_LIGHT_ENV) {
     p_light = (double)l->pdf_select * env_pdf(g_sc, X[k].p);
@@ -152,8 +202,14 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
     X[0] = (vtx_t){endpoint, endpoint_n, endpoint_n, {{0, 0, 0}, 0, 0, 0, 0, 0, IBPT_NO_INDEX, 0, {0, 0}}};
   }
   double p[4];
-  reference_densities(X, k, light, p);
+  int edge;
+  reference_densities(X, k, light, p, &edge);
   g_by_type[g_sc->lights[light].type]++;
+  if (g_sc->lights[light].cells >= 2) g_textured++;
+  if (edge) {
+    g_cell_edge++;
+    return;
+  }
   int pbr = 0, glass = 0, metal = 0;
   for (int i = 1; i < k; i++)
     if (X[i].mat.type == IBPT_MAT_PBR) {
@@ -212,6 +268,7 @@ static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n
   memset(g_by_type, 0, sizeof(g_by_type));
   g_failed = 0;
   g_pbr_paths = g_pbr_glass = g_pbr_metal = g_pbr_boundary = 0;
+  g_textured = g_cell_edge = 0;
   g_worst = 0;
   ibpt_pass_params_t pp = {0};
   pp.seed = 77;
@@ -239,6 +296,9 @@ static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n
   printf("  by light: area %ld, point %ld, spot %ld, directional %ld, environment %ld\n",
          g_by_type[IBPT_LIGHT_AREA], g_by_type[IBPT_LIGHT_POINT], g_by_type[IBPT_LIGHT_SPOT],
          g_by_type[IBPT_LIGHT_DIRECTIONAL], g_by_type[IBPT_LIGHT_ENV]);
+  if (g_textured)
+    printf("  on textured emitters: %ld weights, %ld at a cell's edge\n", g_textured, g_cell_edge);
+  ASSERT(g_cell_edge * 100 <= g_textured + 100);
   if (g_pbr_paths)
     printf("  through PBR vertices: %ld weights (%ld through glass, %ld through metal), %ld at a "
            "lobe's edge\n", g_pbr_paths, g_pbr_glass, g_pbr_metal, g_pbr_boundary);
@@ -371,9 +431,114 @@ static void check_env_map(void) {
   free(blob.base);
 }
 
+/*
+ * The textured emitters' distribution on its own (kernels/light/emitter.h),
+ * for every textured light of a scene: its density integrates to 1 over
+ * its triangle (at the centroids of a subdivision four times finer than
+ * its cells, exact for a density constant per cell), every sampled point
+ * reports the density ref_area_pdf() finds for it, and the points'
+ * histogram over the cells follows the CDF (chi-square per degree of
+ * freedom near 1). Returns the number of textured lights.
+ */
+static int check_emitter_sampling(const scene_t *sc) {
+  g_sc = sc;
+  int textured = 0;
+  for (uint32_t li = 0; li < sc->h->num_lights; li++) {
+    const ibpt_light_t *l = &sc->lights[li];
+    if (l->cells < 2 || !(l->pdf_select > 0)) continue;
+    textured++;
+    uint32_t n = l->cells, g = 4 * n, nc = n * n;
+    double integral = 0;
+    for (uint32_t j = 0; j < g; j++)
+      for (uint32_t i = 0; i + j < g; i++) {
+        integral += light_pdf_area(sc, li, (i + 1.0f / 3) / g, (j + 1.0f / 3) / g);
+        if (i + j + 2 <= g) integral += light_pdf_area(sc, li, (i + 2.0f / 3) / g, (j + 2.0f / 3) / g);
+      }
+    integral *= (double)l->area / ((double)g * g) / l->pdf_select;
+    ASSERT_NEAR(integral, 1.0, 1e-4);
+    uint32_t ns = 200000;
+    double *count = calloc(nc, sizeof(double));
+    rng_t rng = rng_init(11, 0, li, 0);
+    double worst = 0;
+    long edges = 0;
+    for (uint32_t k = 0; k < ns; k++) {
+      vec3 p, nrm, rad;
+      float pdf;
+      light_area_point(sc, li, rng_next(&rng), rng_next(&rng), &p, &nrm, &rad, &pdf);
+      int edge;
+      int c = ref_cell(l, p, &edge);
+      double ref = ref_area_pdf(l, p, &edge);
+      if (edge) {
+        edges++;
+        continue;
+      }
+      ASSERT(c >= 0 && c < (int)nc);
+      count[c] += 1;
+      double rel = fabs(pdf - ref) / ref;
+      if (rel > worst) worst = rel;
+    }
+    ASSERT(worst < 1e-5);
+    ASSERT(edges * 100 < ns);
+    double chi2 = 0;
+    int dof = 0;
+    const float *cdf = sc->light_dist + l->dist;
+    for (uint32_t c = 0; c < nc; c++) {
+      double e = ((double)cdf[c + 1] - cdf[c]) * (ns - edges);
+      if (e < 20) continue;
+      chi2 += (count[c] - e) * (count[c] - e) / e;
+      dof++;
+    }
+    printf("textured emitter %u (%ux%u cells): density integrates to %.6f; %u samples, "
+           "chi-square per degree of freedom %.3f over %d cells\n",
+           li, n, n, integral, ns, chi2 / dof, dof);
+    /* The statistic per degree of freedom has mean 1 and deviation
+     * sqrt(2 / dof): four deviations. */
+    ASSERT(dof >= 4);
+    ASSERT(chi2 / dof < 1 + 4 * sqrt(2.0 / dof));
+    free(count);
+  }
+  return textured;
+}
+
+/*
+ * scenes/emissive-texture.json: a quad lamp whose 2x1 clamped texture is
+ * bright (luminance Y0) in texel 0 and black in texel 1, so that its
+ * bilinear emission along s is Y0 up to s = 1/4, a ramp to 0 at s = 3/4
+ * and 0 beyond: half the power lies below s = 1/4, half in the ramp, none
+ * beyond. The whole light sampler (light choice by power, then cells)
+ * must follow: the share of emitted rays from s > 3/4 is only the cells'
+ * floors and the cells straddling s = 3/4, and the two regions get about
+ * half each (the piecewise-constant cells approximate the ramp).
+ */
+static void check_emitter_shares(void) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/emissive-texture.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 16, 16, &blob), 0);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  ASSERT_EQ_INT(check_emitter_sampling(&sc), 2);
+  uint32_t ns = 400000, bins[3] = {0, 0, 0};
+  rng_t rng = rng_init(13, 0, 0, 0);
+  for (uint32_t k = 0; k < ns; k++) {
+    light_sample_t ls;
+    float u[5];
+    for (int i = 0; i < 5; i++) u[i] = rng_next(&rng);
+    ASSERT(light_sample_emit(&sc, u[0], u[1], u[2], u[3], u[4], &ls));
+    /* The lamp: origin (-0.3, 1, -0.15), edge_u (0.6, 0, 0). */
+    double sx = (ls.p.x + 0.3) / 0.6;
+    bins[sx < 0.25 ? 0 : sx < 0.75 ? 1 : 2]++;
+  }
+  printf("emissive-texture: rays from s < 1/4 %.4f, 1/4..3/4 %.4f, beyond %.4f (power 1/2, 1/2, 0)\n",
+         bins[0] / (double)ns, bins[1] / (double)ns, bins[2] / (double)ns);
+  ASSERT(bins[2] < 0.03 * ns);
+  ASSERT(fabs(bins[0] / (double)ns - 0.5) < 0.05);
+  free(blob.base);
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
   check_env_map();
+  check_emitter_shares();
   char path[1024];
   const char *own[] = {"cornell-caustic.json", "furnace.json", "pinhole-furnace.json", "demo.json"};
   for (int i = 0; i < 4; i++) {
@@ -401,6 +566,20 @@ int main(void) {
   ASSERT(g_pbr_paths > 1000 && g_pbr_glass > 100 && g_pbr_metal > 100);
   check_scene(path, 30000, 1, 2, 0.3f);
   ASSERT(g_pbr_paths > 1000 && g_pbr_glass > 100 && g_pbr_metal > 100);
+  /* Textured emitters (a mirrored, rotated 8x4 texture on the lamp and a
+   * 2x1 one on a wall panel) in the same box. */
+  snprintf(path, sizeof(path), "%s/scenes/emissive-mis.json", test_source_dir());
+  check_scene(path, 60000, 1, 1, -1);
+  ASSERT(g_textured > 2000);
+  check_scene(path, 30000, 1, 2, 0.3f);
+  ASSERT(g_textured > 1000);
+  {
+    ibpt_buf_t blob;
+    ASSERT_EQ_INT(load_blob(path, 16, 16, &blob), 0);
+    scene_t sc = scene_view((const unsigned char *)blob.base);
+    ASSERT_EQ_INT(check_emitter_sampling(&sc), 4);
+    free(blob.base);
+  }
   g_pbr_boundary_ok = 0;
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   /* A wide aperture makes lens hits (LI) common. */

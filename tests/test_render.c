@@ -133,9 +133,54 @@ typedef struct {
   double pos[3], intensity[3], axis[3];
   double outer, inner; /* spot half-angles in degrees; outer 0: a point light, < 0: directional
                         * (intensity the irradiance, axis the direction) */
+  double (*radiance)(const double x[3], int c); /* another light: the plane's radiance at x */
 } punctual_case_t;
 
+/* The sRGB decoding curve, in double (IEC 61966-2-1). */
+static double srgb_decode(int code) {
+  double c = code / 255.0;
+  return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
+}
+
+/*
+ * scenes/emissive-texture.json: the lamp, origin (-0.3, 1, -0.15), edges
+ * (0.6, 0, 0) and (0, 0, 0.3), facing down, emits 20 (1, 0.8, 0.6) times
+ * its 2x1 clamped sRGB texture, texel 0 = (255, 128, 64), texel 1 black:
+ * bilinearly, T0 for s <= 1/4, a linear ramp to 0 at s = 3/4, 0 beyond,
+ * the same for every t. The plane's radiance at x is
+ * 0.5 / pi * int L(s) cos cos' / r^2 dA = 0.5 / pi * 0.18 * int L(s) h^2 / r^4 ds dt
+ * (h = 1 the lamp's height), here by 12-point Gauss-Legendre on s in
+ * [0, 1/4] and [1/4, 3/4] (the integrand is smooth on each) times t in
+ * [0, 1]: converged far below the test's error bars.
+ */
+static double emissive_texture_radiance(const double x[3], int c) {
+  static const double gx[6] = {0.1252334085114689, 0.3678314989981802, 0.5873179542866175,
+                               0.7699026741943047, 0.9041172563704749, 0.9815606342467192};
+  static const double gw[6] = {0.2491470458134028, 0.2334925365383548, 0.2031674267230659,
+                               0.1600783285433462, 0.1069393259953184, 0.0471753363865118};
+  const double factor[3] = {20.0, 16.0, 12.0};
+  double t0 = c == 0 ? 1.0 : srgb_decode(c == 1 ? 128 : 64);
+  const double seg[2][2] = {{0, 0.25}, {0.25, 0.75}};
+  double sum = 0;
+  for (int g = 0; g < 2; g++)
+    for (int a = 0; a < 12; a++) {
+      double ua = a < 6 ? -gx[5 - a] : gx[a - 6], wa = a < 6 ? gw[5 - a] : gw[a - 6];
+      double sv = seg[g][0] + (seg[g][1] - seg[g][0]) * 0.5 * (ua + 1);
+      double le = factor[c] * t0 * (g == 0 ? 1.0 : (0.75 - sv) / 0.5);
+      for (int b = 0; b < 12; b++) {
+        double ub = b < 6 ? -gx[5 - b] : gx[b - 6], wb = b < 6 ? gw[5 - b] : gw[b - 6];
+        double tv = 0.5 * (ub + 1);
+        double px = -0.3 + 0.6 * sv, pz = -0.15 + 0.3 * tv;
+        double dx = px - x[0], dz = pz - x[2];
+        double r2 = dx * dx + 1.0 + dz * dz;
+        sum += wa * wb * 0.25 * (seg[g][1] - seg[g][0]) * le / (r2 * r2);
+      }
+    }
+  return 0.5 / M_PI * 0.18 * sum;
+}
+
 static double punctual_radiance(const punctual_case_t *pc, const double x[3], int c) {
+  if (pc->radiance) return pc->radiance(x, c);
   if (pc->outer < 0) { /* directional: E cos, the same everywhere */
     double al = sqrt(pc->axis[0] * pc->axis[0] + pc->axis[1] * pc->axis[1] + pc->axis[2] * pc->axis[2]);
     return 0.5 / M_PI * pc->intensity[c] * (-pc->axis[1] / al);
@@ -523,9 +568,13 @@ int main(void) {
   }
   /* Delta lights against the analytic irradiance (the inputs of
    * scenes/point-light.json and scenes/spot-light.json). */
-  const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0};
-  const punctual_case_t spot = {"spot-light.json", {0, 1.2, 0}, {3, 3, 3}, {0.2, -1, 0}, 40, 20};
-  const punctual_case_t sun = {"sun.json", {0, 0, 0}, {1.5, 1.2, 1.0}, {0.4, -1, 0.3}, -1, 0};
+  const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0, NULL};
+  const punctual_case_t spot = {"spot-light.json", {0, 1.2, 0}, {3, 3, 3}, {0.2, -1, 0}, 40, 20, NULL};
+  const punctual_case_t sun = {"sun.json", {0, 0, 0}, {1.5, 1.2, 1.0}, {0.4, -1, 0.3}, -1, 0, NULL};
+  /* A textured area light: its texture modulates what every strategy
+   * sees, and its sampling distribution is the density both passes use. */
+  const punctual_case_t textured = {"emissive-texture.json", {0, 0, 0}, {0, 0, 0}, {0, 0, 0}, 0, 0,
+                                    emissive_texture_radiance};
   const ibpt_render_technique_t techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
   for (int t = 0; t < 3; t++) {
     test_punctual(devs, ndev, techs[t], &point, 8);
@@ -533,6 +582,7 @@ int main(void) {
     /* Light paths from the sun start anywhere on the bounding sphere's
      * disk, most of which the plane's 32x32 pixels do not see: more. */
     test_punctual(devs, ndev, techs[t], &sun, 32);
+    test_punctual(devs, ndev, techs[t], &textured, techs[t] == IBPT_RENDER_LT ? 40 : 8);
   }
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");

@@ -1402,18 +1402,24 @@ static void test_pbr_textures_parse(void) {
   printf("  PBR textures: PNG, JPEG and EXR decoded, shared per colour space\n");
 }
 
+/* Compiles scenes/NAME into *blob, which must validate, and views it. */
+static void load_valid_blob(const char *name, ibpt_buf_t *blob, ibpt_scene_blob_view_t *v) {
+  char path[TEST_PATH_MAX];
+  snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), name);
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_load_blob(path, 0, 0, blob, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob->base, blob->len, &diag), 0);
+  ibpt_scene_blob_view(blob->base, v);
+}
+
 /* A compiled PBR scene validates, and each hostile edit of its new
  * sections (an index or a size a kernel would follow out of bounds, a
  * factor out of range) is refused. */
 static void test_pbr_blob(void) {
-  char path[TEST_PATH_MAX];
-  snprintf(path, sizeof(path), "%s/scenes/pbr-mis.json", test_source_dir());
   ibpt_buf_t blob;
   ibpt_diag_t diag = {{0}};
-  ASSERT_EQ_INT(ibpt_scene_load_blob(path, 0, 0, &blob, NULL, 0, &diag), 0);
-  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
   ibpt_scene_blob_view_t v;
-  ibpt_scene_blob_view(blob.base, &v);
+  load_valid_blob("pbr-mis.json", &blob, &v);
   const ibpt_scene_header_t *h = v.header;
   ASSERT(h->num_pbr == 6 && h->num_textures == 4 && h->num_uvs > 0);
   ASSERT(h->flags == IBPT_SCENE_FLAG_CUTOUTS);
@@ -1452,6 +1458,63 @@ static void test_pbr_blob(void) {
   free(blob.base);
 }
 
+/* Textured emitters compile to cell CDFs (twice the longest edge in
+ * texels per edge; peak = emission times the brightest texel) that
+ * validate, and each hostile edit of a light's distribution (cells beyond
+ * the cap, a table outside its section, overlapping or unordered tables,
+ * a broken CDF, a table on a spot light, cells without a table, an
+ * infinite peak) is refused. */
+static void test_emitter_blob(void) {
+  ibpt_buf_t blob;
+  ibpt_diag_t diag = {{0}};
+  ibpt_scene_blob_view_t v;
+  load_valid_blob("emissive-mis.json", &blob, &v);
+  const ibpt_scene_header_t *h = v.header;
+  /* The lamp's two triangles (8x4 texture, scale 1.5 and a rotation:
+   * longest edge 11.5 texels, 23 cells), the panel's (2x1 texture:
+   * diagonal sqrt(5) texels, 5 cells); the spot untextured. */
+  uint32_t textured = 0, want = 0, first = IBPT_NO_INDEX;
+  for (uint32_t i = 0; i < h->num_lights; i++) {
+    const ibpt_light_t *l = &v.lights[i];
+    if (!l->cells) continue;
+    if (first == IBPT_NO_INDEX) first = i;
+    ASSERT(l->cells == 23 || l->cells == 5);
+    want += l->cells * l->cells + 1;
+    textured++;
+    /* The panel's texel 0 is sRGB (255, 128, 64): red peaks at 0.9 * 4. */
+    if (l->cells == 5) ASSERT_NEAR(l->peak, 3.6, 1e-5);
+  }
+  ASSERT_EQ_INT(textured, 4);
+  ASSERT_EQ_INT(h->num_light_dist, want);
+  char *copy = aligned_alloc(16, (blob.len + 15) & ~(size_t)15);
+  ASSERT(copy != NULL);
+  enum { NCASES = 8 };
+  for (int k = 0; k < NCASES; k++) {
+    memcpy(copy, blob.base, blob.len);
+    ibpt_scene_blob_view_t w;
+    ibpt_scene_blob_view(copy, &w);
+    ibpt_light_t *lt = (ibpt_light_t *)w.lights;
+    float *dist = (float *)w.light_dist;
+    ibpt_light_t *l = &lt[first], *l2 = &lt[first + 1];
+    uint32_t spot = 0;
+    while (lt[spot].type != IBPT_LIGHT_SPOT) spot++;
+    switch (k) {
+    case 0: l->cells = IBPT_LIGHT_CELLS_MAX + 1; break;
+    case 1: l->dist = h->num_light_dist - 3; break;       /* the table past the section */
+    case 2: l2->dist = l->dist; break;                    /* two lights share (overlap) a table */
+    case 3: dist[l->dist + 5] = 2.0f; break;              /* a CDF above 1 */
+    case 4: dist[l->dist + 5] = NAN; break;
+    case 5: lt[spot].cells = 2, lt[spot].dist = 0; break; /* a table on a point */
+    case 6: l->dist = IBPT_NO_INDEX; break;               /* cells without a table */
+    case 7: l->peak = INFINITY; break;
+    }
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  }
+  printf("  emitter blob: %u textured emitters valid, and %d hostile edits refused\n", textured, NCASES);
+  free(copy);
+  free(blob.base);
+}
+
 /* Runs every test of this file; any failure aborts with its location. */
 int main(int argc, char **argv) {
   if (argc == 2 && strcmp(argv[1], "shared") == 0) {
@@ -1479,6 +1542,7 @@ int main(int argc, char **argv) {
   test_desc_caps();
   test_desc_pbr_textures();
   test_pbr_blob();
+  test_emitter_blob();
   test_pbr_textures_parse();
   test_lights_blob();
 

@@ -138,9 +138,8 @@ typedef struct {
  * roughness (perceptual: GGX alpha = roughness^2) from the G channel of
  * `metallic_roughness_tex`, transmission from the R channel of
  * `transmission_tex`, emission = emissive * emissive_strength times the
- * sRGB `emissive_tex` (read and validated; emission itself is not yet
- * modulated by it: each emissive triangle is an area light of the
- * factor's radiance). `normal_tex` is a tangent-space normal map scaled
+ * sRGB `emissive_tex` (each emissive triangle is an area light, its points
+ * sampled by the texture: kernels/light/emitter.h). `normal_tex` is a tangent-space normal map scaled
  * by `normal_scale` in x and y. Alpha (base colour alpha) cuts the
  * surface away below `alpha_cutoff` for IBPT_ALPHA_MASK and BLEND, in
  * traversal. A surface that is not double-sided absorbs on its back side
@@ -301,6 +300,7 @@ typedef struct {
   const ibpt_texture_t *textures;
   const unsigned char *texels;
   const ibpt_tri_uv_t *uvs;
+  const float *light_dist;
 } ibpt_scene_blob_view_t;
 
 /* Fills `view` from a blob that ibpt_scene_validate() accepted. */

@@ -87,7 +87,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
       vec3 d = v3_sub(ls.p, x0);
       d2 = v3_dot(d, d);
       to_scene = v3_scale(d, 1.0f / ibpt_sqrt(d2));
-      le = light_eval_finite(sc, ls.light, ls.n, v3_neg(to_scene), &emit, &cos_l);
+      le = light_eval_finite(sc, ls.light, ls.n, ls.rad, v3_neg(to_scene), &emit, &cos_l);
     }
     float fx, fy;
     if (d2 > 0.0f && cos_l > 0.0f && !v3_is_black(le) &&

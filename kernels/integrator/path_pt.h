@@ -112,9 +112,9 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
 
     /* Implicit view path (VI): x_m happens to lie on a light (k = m). */
     if (s.light != IBPT_NO_INDEX) {
-      vec3 le = light_emission(sc, s.light, s.ng, wo);
+      vec3 le = light_emission(sc, s.light, s.ng, wo, hit.u, hit.v);
       if (!v3_is_black(le)) {
-        float pl = light_pdf_area(sc, s.light);
+        float pl = light_pdf_area(sc, s.light, hit.u, hit.v);
         float r_ve = prev_delta ? 0.0f : pl * dist2 / (prev_pdf * cos_in);
         float r_l2;
         if (m == 1) /* LE (light point to lens) and LI (emission hits the lens) */

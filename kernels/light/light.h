@@ -3,7 +3,9 @@
  * it (PT pass) or an emitted ray from it (LT pass), and the densities the
  * MIS needs. Five kinds (IBPT_LIGHT_*):
  *
- *  - area: one-sided Lambertian emitters on primitives;
+ *  - area: one-sided Lambertian emitters on primitives (a triangle of an
+ *    emissive PBR material with its emissive texture, sampled by the
+ *    texture: emitter.h);
  *  - point and spot: delta positions with a radiant intensity (a spot's
  *    falls off as Cycles': cos(theta) times Blender's smoothstep blend,
  *    0 beyond its outer cone);
@@ -30,6 +32,7 @@
 
 #include "../sample/sampling.h"
 #include "../util/scene_view.h"
+#include "emitter.h"
 
 /* A light endpoint seen from a scene point x (a connection, PT pass) or
  * an emitted ray (LT pass). */
@@ -38,6 +41,7 @@ typedef struct {
   vec3 n;      /* area: emitting normal; others: the direction light leaves in */
   vec3 w;      /* connection: unit direction from x toward the light; emission: the ray direction */
   vec3 le;     /* radiance (area, environment), intensity (point, spot), irradiance (directional) */
+  vec3 rad;    /* finite lights: what the point emits whatever the direction (area: its radiance) */
   float pdf;   /* endpoint density (see above) */
   float emit;  /* emission density toward the next vertex (see above) */
   float d2;    /* connection: squared distance, 1 at infinity */
@@ -68,10 +72,24 @@ IBPT_DEVICE ibpt_u32 light_choose(const scene_t *sc, float u) {
   return lo;
 }
 
-/* Density per unit area of having sampled a point on area light `li`. */
-IBPT_DEVICE float light_pdf_area(const scene_t *sc, ibpt_u32 li) {
+/* Density per unit area of having sampled the point of area light `li`
+ * at barycentrics (b1, b2) (triangles; a sphere's is uniform). */
+IBPT_DEVICE float light_pdf_area(const scene_t *sc, ibpt_u32 li, float b1, float b2) {
   IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
-  return l->area > 0.0f ? l->pdf_select / l->area : 0.0f;
+  if (!(l->area > 0.0f)) return 0.0f;
+  float p = l->pdf_select / l->area;
+  if (l->cells < 2u) return p;
+  ibpt_u32 n = l->cells, c = emitter_cell(n, b1, b2);
+  IBPT_GLOBAL const float *cdf = sc->light_dist + l->dist;
+  return p * (cdf[c + 1u] - cdf[c]) * (float)(n * n);
+}
+
+/* Radiance of area light `li` at barycentrics (b1, b2), any direction
+ * in front of it. */
+IBPT_DEVICE vec3 light_area_radiance(const scene_t *sc, ibpt_u32 li, float b1, float b2) {
+  IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
+  vec3 e = v3_gload(l->emission);
+  return l->cells ? v3_mul(e, emitter_tex(sc, l->prim, b1, b2)) : e;
 }
 
 /* Emission density per unit disk area of a light at infinity. */
@@ -201,15 +219,15 @@ IBPT_DEVICE float spot_falloff(IBPT_GLOBAL const ibpt_light_t *l, vec3 w) {
 }
 
 /*
- * What finite light `li` emits from its point (normal n for area lights)
- * in direction w (unit, leaving the light): radiance or intensity, the
- * emission density `*emit` of that direction and the cosine `*cos_l` at
- * the light (1 for point and spot).
+ * What finite light `li` emits from its point (normal n for area lights,
+ * `e` what the point emits: light_sample_t.rad) in direction w (unit,
+ * leaving the light): radiance or intensity, the emission density
+ * `*emit` of that direction and the cosine `*cos_l` at the light (1 for
+ * point and spot).
  */
-IBPT_DEVICE vec3 light_eval_finite(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w, float *emit,
-                                   float *cos_l) {
+IBPT_DEVICE vec3 light_eval_finite(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 e, vec3 w,
+                                   float *emit, float *cos_l) {
   IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
-  vec3 e = v3_gload(l->emission);
   if (l->type == IBPT_LIGHT_AREA) {
     *cos_l = v3_dot(n, w);
     *emit = IBPT_INV_PI;
@@ -225,28 +243,54 @@ IBPT_DEVICE vec3 light_eval_finite(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 
   return v3_scale(e, f);
 }
 
-/* Radiance leaving area light `li` with normal n in direction w (unit). */
-IBPT_DEVICE vec3 light_emission(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w) {
+/* Radiance leaving area light `li` at barycentrics (b1, b2) (a hit's u
+ * and v), normal n, in direction w (unit). */
+IBPT_DEVICE vec3 light_emission(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w, float b1,
+                                float b2) {
   if (v3_dot(n, w) <= 0.0f) return v3_splat(0.0f);
-  return v3_gload(sc->lights[li].emission);
+  return light_area_radiance(sc, li, b1, b2);
 }
 
-/* A point on light li's primitive, uniform by area, and its normal. */
+/*
+ * A point on light li's primitive and its normal, its radiance in *rad
+ * and its density per unit area in *pdf: uniform by area on spheres and
+ * untextured triangles, by the cells' CDF (emitter.h) on textured ones,
+ * the remainder of u1 within the chosen cell's interval placing the
+ * point inside it.
+ */
 IBPT_DEVICE void light_area_point(const scene_t *sc, ibpt_u32 li, float u1, float u2, vec3 *p,
-                                  vec3 *n) {
-  ibpt_u32 prim = sc->lights[li].prim;
+                                  vec3 *n, vec3 *rad, float *pdf) {
+  IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
+  ibpt_u32 prim = l->prim;
   if (prim & IBPT_PRIM_SPHERE_BIT) {
     IBPT_GLOBAL const ibpt_sphere_t *s = &sc->spheres[prim & ~IBPT_PRIM_SPHERE_BIT];
     vec3 dir = sample_uniform_sphere(u1, u2);
     *p = v3_madd(v3_gload(s->center), dir, s->radius);
     *n = s->flip ? v3_neg(dir) : dir;
+    *rad = v3_gload(l->emission);
+    *pdf = light_pdf_area(sc, li, 0.0f, 0.0f);
   } else {
     IBPT_GLOBAL const ibpt_triangle_t *t = &sc->triangles[prim];
     float b1, b2;
-    sample_triangle(u1, u2, &b1, &b2);
+    if (l->cells >= 2u) {
+      ibpt_u32 nc = l->cells * l->cells;
+      IBPT_GLOBAL const float *cdf = sc->light_dist + l->dist;
+      ibpt_u32 c = env_cdf_find(cdf, nc, u1);
+      float dc = cdf[c + 1u] - cdf[c];
+      float r = dc > 0.0f ? ibpt_fmin(0.99999994f, ibpt_fmax(0.0f, (u1 - cdf[c]) / dc)) : 0.5f;
+      float s1, s2;
+      sample_triangle(r, u2, &s1, &s2);
+      emitter_cell_point(l->cells, c, s1, s2, &b1, &b2);
+    } else {
+      sample_triangle(u1, u2, &b1, &b2);
+    }
     vec3 e1 = v3_gload(t->e1), e2 = v3_gload(t->e2);
     *p = v3_add(v3_gload(t->v0), v3_add(v3_scale(e1, b1), v3_scale(e2, b2)));
     *n = v3_normalize(v3_cross(e1, e2));
+    *rad = light_area_radiance(sc, li, b1, b2);
+    /* The density of the cell the point falls in, as a hit there finds
+     * it, so that both passes agree on it. */
+    *pdf = light_pdf_area(sc, li, b1, b2);
   }
 }
 
@@ -305,18 +349,18 @@ IBPT_DEVICE int light_sample(const scene_t *sc, vec3 x, float u0, float u1, floa
     return ls->pdf > 0.0f;
   }
   if (l->type == IBPT_LIGHT_AREA) {
-    light_area_point(sc, li, u1, u2, &ls->p, &ls->n);
-    ls->pdf = light_pdf_area(sc, li);
+    light_area_point(sc, li, u1, u2, &ls->p, &ls->n, &ls->rad, &ls->pdf);
   } else {
     ls->p = v3_gload(l->pos);
     ls->pdf = l->pdf_select;
+    ls->rad = v3_gload(l->emission);
   }
   vec3 d = v3_sub(ls->p, x);
   ls->d2 = v3_dot(d, d);
   if (!(ls->d2 > 0.0f)) return 0;
   ls->w = v3_scale(d, 1.0f / ibpt_sqrt(ls->d2));
   if (l->type != IBPT_LIGHT_AREA) ls->n = v3_neg(ls->w);
-  ls->le = light_eval_finite(sc, li, ls->n, v3_neg(ls->w), &ls->emit, &ls->cos_l);
+  ls->le = light_eval_finite(sc, li, ls->n, ls->rad, v3_neg(ls->w), &ls->emit, &ls->cos_l);
   return ls->pdf > 0.0f && ls->cos_l > 0.0f;
 }
 
@@ -345,13 +389,13 @@ IBPT_DEVICE int light_sample_emit(const scene_t *sc, float u0, float u1, float u
     return ls->pdf > 0.0f;
   }
   if (l->type == IBPT_LIGHT_AREA) {
-    light_area_point(sc, li, u1, u2, &ls->p, &ls->n);
-    ls->pdf = light_pdf_area(sc, li);
+    light_area_point(sc, li, u1, u2, &ls->p, &ls->n, &ls->rad, &ls->pdf);
     frame_t lf = frame_from_normal(ls->n);
     ls->w = frame_to_world(lf, sample_cosine_hemisphere(u3, u4));
   } else {
     ls->p = v3_gload(l->pos);
     ls->pdf = l->pdf_select;
+    ls->rad = v3_gload(l->emission);
     vec3 d = sample_uniform_sphere(u3, u4);
     if (l->type == IBPT_LIGHT_SPOT) {
       /* Uniform within the outer cone about the axis. */
@@ -364,7 +408,7 @@ IBPT_DEVICE int light_sample_emit(const scene_t *sc, float u0, float u1, float u
     ls->n = d;
   }
   float cos_l;
-  ls->le = light_eval_finite(sc, li, ls->n, ls->w, &ls->emit, &cos_l);
+  ls->le = light_eval_finite(sc, li, ls->n, ls->rad, ls->w, &ls->emit, &cos_l);
   return ls->pdf > 0.0f && ls->emit > 0.0f && cos_l > 0.0f;
 }
 

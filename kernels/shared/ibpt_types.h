@@ -16,7 +16,7 @@
 /* "IBPS" in little-endian byte order. */
 #define IBPT_SCENE_MAGIC 0x53504249u
 /* Bumped whenever any struct below or the blob layout changes. */
-#define IBPT_SCENE_VERSION 4u
+#define IBPT_SCENE_VERSION 5u
 
 #define IBPT_MAT_DIFFUSE 0u
 #define IBPT_MAT_MIRROR 1u
@@ -205,7 +205,24 @@ typedef struct {
   float cos_outer;  /* spot: cosine of the outer half-angle (no light beyond) */
   float dir[3];     /* spot: unit axis; directional: unit direction the light travels */
   float cos_blend;  /* spot: width in cosine of the smooth edge, (1 - cos_outer) * blend */
+  /* Area lights on a triangle of an emissive PBR material (the emission
+   * times its emissive texture): 0 when untextured, else the cells per
+   * edge of the triangle's subdivision (kernels/light/emitter.h); with 2
+   * or more, `dist` is the first of cells^2 + 1 floats of the cells' CDF
+   * in the light-distribution section. */
+  ibpt_u32 cells;
+  ibpt_u32 dist;
+  float peak; /* the largest radiance (intensity, irradiance) of any channel anywhere */
+  ibpt_u32 pad;
 } ibpt_light_t;
+
+/* Cells per edge of a textured emitter's subdivision, at most: 128^2
+ * cells (64 KiB of CDF) resolve a texture finely on the few large
+ * triangles of a panel; the scene's total is capped as well. */
+#define IBPT_LIGHT_CELLS_MAX 128u
+/* Floats of the light-distribution section, at most (16 MiB): 256
+ * emitters at the finest tables, or a million small ones at 2x2. */
+#define IBPT_LIGHT_DIST_MAX (4u << 20)
 
 /*
  * The environment: radiance arriving from infinitely far away, constant
@@ -261,6 +278,8 @@ typedef struct {
   ibpt_u32 num_textures, off_textures;
   ibpt_u32 num_texel_bytes, off_texels;
   ibpt_u32 num_uvs, off_uvs;
+  ibpt_u32 num_light_dist, off_light_dist; /* floats: CDFs of textured emitters' cells */
+  ibpt_u32 pad_sections[2];
   /* A sphere around every primitive and the lens: lights at infinity
    * emit from a disk of this radius that covers it. */
   float bound_center[3];
@@ -296,10 +315,10 @@ IBPT_STATIC_ASSERT(sizeof(ibpt_triangle_t) == 48, triangle_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_tri_normals_t) == 48, tri_normals_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_sphere_t) == 32, sphere_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 128, bvh_node_size);
-IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 64, light_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 80, light_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_env_t) == 48, env_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_camera_t) == 80, camera_size);
-IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 112 + 32 + 48 + 80, scene_header_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 128 + 32 + 48 + 80, scene_header_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 48, pass_params_size);
 
 #endif

@@ -21,6 +21,7 @@ typedef struct {
   IBPT_GLOBAL const ibpt_texture_t *textures;
   IBPT_GLOBAL const unsigned char *texels;
   IBPT_GLOBAL const ibpt_tri_uv_t *uvs;
+  IBPT_GLOBAL const float *light_dist;
   ibpt_u32 cutouts; /* IBPT_SCENE_FLAG_CUTOUTS: traversal asks tex_hit_kept */
   float ray_eps; /* offset that lifts ray origins off surfaces */
 } scene_t;
@@ -40,6 +41,7 @@ IBPT_DEVICE scene_t scene_view(IBPT_GLOBAL const unsigned char *blob) {
   s.textures = (IBPT_GLOBAL const ibpt_texture_t *)(blob + s.h->off_textures);
   s.texels = blob + s.h->off_texels;
   s.uvs = (IBPT_GLOBAL const ibpt_tri_uv_t *)(blob + s.h->off_uvs);
+  s.light_dist = (IBPT_GLOBAL const float *)(blob + s.h->off_light_dist);
   s.cutouts = s.h->flags & IBPT_SCENE_FLAG_CUTOUTS;
   /* Float intersection error grows with coordinate magnitude; 2^-15 of
    * the scene's extent stays well above it (about 2^-21 relative for a
