@@ -409,6 +409,68 @@ static void test_gltf_caps(void) {
   ibpt_scene_desc_free(&d);
 }
 
+/* sRGB code to linear, in double (IEC 61966-2-1). */
+static double srgb_to_linear(int code) {
+  double c = code / 255.0;
+  return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
+}
+
+/*
+ * An emissive texture from Blender (emissive.glb: a 1.2 x 0.6 lamp quad
+ * facing down, Emission from a 2 x 1 image, strength 8, repeat wrap):
+ * the material keeps the texture (sRGB) and the strength, and its two
+ * triangles compile to textured emitters whose peak is the strength times
+ * the brighter texel and whose power (their share of the total) is pi A
+ * times the luminance of the texture's mean (the bilinear filter over a
+ * repeating period averages the texels), within the quadrature and the
+ * cells' floors (1%).
+ */
+static void test_gltf_emissive_texture(void) {
+  const char *file = "emissive.glb";
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(load(file, &d, &diag), 0);
+  const ibpt_desc_pbr_t *p = find_pbr(&d, file, "TexLamp");
+  ASSERT(p->emissive_tex.texture != IBPT_NO_INDEX);
+  ASSERT_NEAR(p->emissive_strength, 8.0, 1e-6);
+  ASSERT_EQ_INT((int)p->emissive_tex.wrap_s, (int)IBPT_WRAP_REPEAT);
+  const ibpt_desc_texture_t *tx = &d.textures[p->emissive_tex.texture];
+  ASSERT(tx->width == 2 && tx->height == 1 && tx->format == IBPT_TEX_RGBA8_SRGB);
+  const unsigned char *px = tx->texels;
+  ASSERT(px[0] > 200 && px[4] == 0 && px[5] == 0 && px[6] == 0);
+  double mean[3], peak = 0;
+  for (int c = 0; c < 3; c++) {
+    double a = srgb_to_linear(px[c]), b = srgb_to_linear(px[4 + c]);
+    mean[c] = p->emissive[c] * p->emissive_strength * 0.5 * (a + b);
+    peak = fmax(peak, p->emissive[c] * p->emissive_strength * fmax(a, b));
+  }
+  ibpt_buf_t blob = {NULL, 0};
+  ASSERT_EQ_INT(ibpt_scene_compile(&d, 8, 8, &blob, &diag), 0);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  ibpt_scene_blob_view_t v;
+  ibpt_scene_blob_view(blob.base, &v);
+  double share = 0, area = 0;
+  int textured = 0;
+  for (uint32_t i = 0; i < v.header->num_lights; i++) {
+    const ibpt_light_t *l = &v.lights[i];
+    if (l->cells < 2) continue;
+    textured++;
+    share += l->pdf_select;
+    area += l->area;
+    ASSERT_NEAR(l->peak, peak, 1e-4 * peak);
+    const ibpt_triangle_t *t = &v.triangles[l->prim];
+    ASSERT(t->e1[2] * t->e2[0] - t->e1[0] * t->e2[2] < 0); /* facing down (-y) */
+  }
+  ASSERT_EQ_INT(textured, 2);
+  ASSERT_NEAR(area, 0.72, 1e-5);
+  double lum = 0.2126 * mean[0] + 0.7152 * mean[1] + 0.0722 * mean[2];
+  double power = share * v.header->total_power, want = M_PI * area * lum;
+  printf("  emissive texture: lamp power %.4f, pi A Y(mean texel) %.4f\n", power, want);
+  ASSERT_NEAR(power, want, 0.01 * want);
+  free(blob.base);
+  ibpt_scene_desc_free(&d);
+}
+
 int main(void) {
   snprintf(g_dir, sizeof(g_dir), "%s/tests/data/gltf", test_source_dir());
   cJSON *exp = load_expected();
@@ -421,6 +483,8 @@ int main(void) {
   printf("texture and uv\n");
   test_gltf_texture_and_uv("textured.gltf");
   test_gltf_texture_and_uv("textured.glb");
+  printf("emissive texture\n");
+  test_gltf_emissive_texture();
   printf("warnings\n");
   test_gltf_warnings_once();
   printf("broken files\n");

@@ -9,6 +9,8 @@
 #   textured.gltf + .bin + checker.png   a textured material (a small PNG),
 #                        and textured.glb with the PNG in a buffer view and
 #                        the exporter's tangents
+#   emissive.glb         a lamp quad whose emission is a 2 x 1 image texture
+#                        (warm and black), strength 8, over a grey floor
 #   nocamera.glb         one cube, no camera (a framing camera is made)
 #   expected.json        what Blender holds, in glTF's frame (y up: x, z, -y):
 #                        per object its world bounding box and triangle count,
@@ -192,6 +194,37 @@ bpy.context.scene.collection.objects.link(tco)
 bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y = 320, 240
 export(os.path.join(out, "textured.gltf"), "GLTF_SEPARATE")
 export(os.path.join(out, "textured.glb"), "GLB", tangents=True)
+
+# An emissive texture: a lamp quad facing down whose 2 x 1 image (a warm
+# texel and a black one) drives the Principled BSDF's Emission, strength 8,
+# over a grey floor (emissiveTexture, KHR_materials_emissive_strength).
+bpy.ops.wm.read_factory_settings(use_empty=True)
+eimg = bpy.data.images.new("emit", 2, 1)
+eimg.pixels = [1.0, 0.5, 0.25, 1.0, 0.0, 0.0, 0.0, 1.0]
+eimg.filepath_raw = os.path.join(out, "emit.png")
+eimg.file_format = 'PNG'
+eimg.save()
+elamp = material("TexLamp", (0, 0, 0), emission=(1, 1, 1), strength=8.0)
+et = elamp.node_tree.nodes.new("ShaderNodeTexImage")
+et.image = eimg
+elamp.node_tree.links.new(et.outputs["Color"], elamp.node_tree.nodes["Principled BSDF"].inputs["Emission"])
+mesh_object("Floor", [(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], [(0, 1, 2, 3)],
+            [material("Grey", (0.5, 0.5, 0.5), roughness=1.0)])
+# Clockwise seen from above: the normal, and the emission, point down.
+eob = mesh_object("TexLamp", [(-0.6, -0.3, 1.5), (-0.6, 0.3, 1.5), (0.6, 0.3, 1.5), (0.6, -0.3, 1.5)],
+                  [(0, 1, 2, 3)], [elamp])
+euv = eob.data.uv_layers.new(name="UVMap")
+for li, (u, v) in enumerate([(0, 0), (0, 1), (1, 1), (1, 0)]):
+    euv.data[li].uv = (u, v)
+ecam = bpy.data.cameras.new("EmitCam")
+ecam.sensor_fit = 'VERTICAL'
+ecam.angle_y = math.radians(50)
+eco = bpy.data.objects.new("EmitCam", ecam)
+eco.location = (0, -3.5, 2.0)
+eco.rotation_euler = (math.radians(60), 0, 0)
+bpy.context.scene.collection.objects.link(eco)
+bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y = 320, 240
+export(os.path.join(out, "emissive.glb"), "GLB")
 
 # No camera: one cube.
 bpy.ops.wm.read_factory_settings(use_empty=True)
