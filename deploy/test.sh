@@ -40,7 +40,7 @@ cmake --build build-asan -j"$jobs"
 run_ctest build-asan
 echo "== fuzz targets (bounded time, clang libFuzzer)"
 CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_FUZZ=ON > /dev/null
-cmake --build build-fuzz -j"$jobs" --target fuzz_scene fuzz_frame fuzz_bundle fuzz_exr fuzz_hdr fuzz_png fuzz_jpeg fuzz_mesh fuzz_gltf fuzz_query fuzz_checkpoint fuzz_state_scene fuzz_cookie fuzz_sse
+cmake --build build-fuzz -j"$jobs" --target fuzz_blob fuzz_scene fuzz_frame fuzz_bundle fuzz_exr fuzz_hdr fuzz_png fuzz_jpeg fuzz_mesh fuzz_gltf fuzz_query fuzz_checkpoint fuzz_state_scene fuzz_cookie fuzz_sse
 run_ctest build-fuzz -R '^fuzz_'
 echo "== GPU compile check (offline nvptx64 and amdgcn compilers; no GPU needed)"
 if bash bench/gpu_compile_check.sh build-test build-test/gpu-compile.md; then

@@ -57,7 +57,9 @@ IBPT_DEVICE ibpt_u32 emitter_row_start(ibpt_u32 n, ibpt_u32 j) { return 2u * n *
 
 /* The cell holding barycentrics (b1, b2) (clamped into the triangle). */
 IBPT_DEVICE ibpt_u32 emitter_cell(ibpt_u32 n, float b1, float b2) {
-  float x = ibpt_clamp(b1, 0.0f, 1.0f) * (float)n, y = ibpt_clamp(b2, 0.0f, 1.0f) * (float)n;
+  /* fmin/fmax also take a NaN to 0: no float-to-integer overflow. */
+  float x = ibpt_fmin(ibpt_fmax(b1, 0.0f), 1.0f) * (float)n;
+  float y = ibpt_fmin(ibpt_fmax(b2, 0.0f), 1.0f) * (float)n;
   ibpt_u32 j = (ibpt_u32)y;
   if (j > n - 1u) j = n - 1u;
   ibpt_u32 i = (ibpt_u32)x;

@@ -16,7 +16,8 @@
  * Every light endpoint is described by two densities (mis.h uses them in
  * place of the area light's):
  *  - `pdf`, of the endpoint itself: per unit area for area lights
- *    (choice / area), the choice probability alone for delta positions
+ *    (choice / area; on a textured emitter choice * P(cell) * n^2 / area,
+ *    emitter.h), the choice probability alone for delta positions
  *    and delta directions, and per unit solid angle of the direction for
  *    the environment (choice * p(w));
  *  - `emit`, of the next vertex from the light: per unit projected solid

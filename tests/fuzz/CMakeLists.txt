@@ -51,6 +51,13 @@ function(ibpt_fuzz_target name)
     ENVIRONMENT "ASAN_OPTIONS=detect_leaks=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
 endfunction()
 
+# The compiled-scene blob validation, its output walked by the kernels'
+# light code (host C).
+ibpt_fuzz_target(blob
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/scene/validate.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/kernels
+  LIBS m)
+
 # The scene reader.
 ibpt_fuzz_target(scene
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c

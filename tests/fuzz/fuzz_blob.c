@@ -1,0 +1,58 @@
+/*
+ * libFuzzer harness for the compiled-scene blob validation
+ * (ibpt_scene_validate, which every worker runs on the blobs it is sent):
+ * a refusal has a message; an accepted blob is walked by the kernels' own
+ * light code compiled as host C (choosing lights, sampling emission and
+ * connections, the densities of points on area lights, textured emitters'
+ * cells and texture lookups included), so that ASan sees any read the
+ * validation let out of bounds.
+ */
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "ibpt/scene.h"
+#include "light/light.h"
+
+static void check(int cond, const char *what, const ibpt_diag_t *diag) {
+  if (!cond) {
+    fprintf(stderr, "fuzz_blob: contract broken: %s (diag \"%s\")\n", what, diag->msg);
+    abort();
+  }
+}
+
+/* Validates one fuzzer input and walks it when accepted; returns 0. */
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
+  /* Blobs arrive 16-byte aligned (the worker's buffers); the exact size
+   * is what the header must name. */
+  unsigned char *buf = aligned_alloc(16, (size + 15) & ~(size_t)15);
+  if (!buf) return 0;
+  memcpy(buf, data, size);
+  ibpt_diag_t diag = {{0}};
+  int rc = ibpt_scene_validate(buf, size, &diag);
+  if (rc != 0) {
+    check(rc < 0 && diag.msg[0] != '\0', "refusal without a message", &diag);
+    free(buf);
+    return 0;
+  }
+  scene_t sc = scene_view(buf);
+  static const float u[6][5] = {{0.1f, 0.2f, 0.3f, 0.4f, 0.5f},   {0.9f, 0.7f, 0.05f, 0.6f, 0.3f},
+                                {0.0f, 0.0f, 0.0f, 0.0f, 0.0f},   {0.99999994f, 0.99999994f, 0.5f, 0.99f, 0.01f},
+                                {0.5f, 0.999f, 0.001f, 0.5f, 0.5f}, {0.33f, 0.5f, 0.99999994f, 0.2f, 0.8f}};
+  for (int k = 0; k < 6; k++) {
+    light_sample_t ls;
+    (void)light_sample_emit(&sc, u[k][0], u[k][1], u[k][2], u[k][3], u[k][4], &ls);
+    (void)light_sample(&sc, v3(0.1f, 0.2f, 0.3f), u[k][0], u[k][1], u[k][2], &ls);
+  }
+  for (ibpt_u32 li = 0; li < sc.h->num_lights && li < 64; li++) {
+    if (sc.lights[li].type != IBPT_LIGHT_AREA) continue;
+    for (int k = 0; k < 6; k++) {
+      (void)light_pdf_area(&sc, li, u[k][1], u[k][2] * (1.0f - u[k][1]));
+      (void)light_emission(&sc, li, v3(0, 1, 0), v3(0, 1, 0), u[k][3], u[k][4]);
+    }
+  }
+  free(buf);
+  return 0;
+}
