@@ -1,7 +1,8 @@
 # Renders a glTF file through Blender's own importer in Cycles, for a
 # comparison with ibpt's EXR of the same file (bench/run_gltf_compare.sh):
-#   blender -b --factory-startup --python bench/gltf_cycles.py -- MODEL OUT.exr W H SPP
-# Cycles is set to what ibpt computes: black world, point and spot lights
+#   blender -b --factory-startup --python bench/gltf_cycles.py -- MODEL OUT.exr W H SPP [ENV]
+# Cycles is set to what ibpt computes: a black world (a constant one of
+# radiance ENV when given, as an ibpt scene's constant environment), point and spot lights
 # of radius 0 (the importer leaves Blender's 0.25 m), no clamping, no
 # denoising, box-like pixel filter, deep bounces with caustics, linear EXR.
 import bpy, sys, os, math
@@ -9,6 +10,7 @@ import numpy
 numpy.bool = bool  # Blender 3.4's glTF add-on still uses numpy.bool
 a = sys.argv[sys.argv.index("--") + 1:]
 model, cy, W, H, spp = a[0], a[1], int(a[2]), int(a[3]), int(a[4])
+env = float(a[5]) if len(a) > 5 else 0.0
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_scene.gltf(filepath=model)
 sc = bpy.context.scene
@@ -19,7 +21,8 @@ for o in bpy.data.objects:
     if o.type == 'LIGHT':
         o.data.shadow_soft_size = 0.0
 w = bpy.data.worlds.new("black"); sc.world = w; w.use_nodes = True
-w.node_tree.nodes["Background"].inputs[1].default_value = 0.0
+w.node_tree.nodes["Background"].inputs[0].default_value = (1, 1, 1, 1)
+w.node_tree.nodes["Background"].inputs[1].default_value = env
 sc.render.engine = 'CYCLES'
 c = sc.cycles
 c.device = 'CPU'; c.samples = spp; c.use_denoising = False; c.use_adaptive_sampling = False

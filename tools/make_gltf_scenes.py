@@ -11,6 +11,11 @@
 #                        the exporter's tangents
 #   emissive.glb         a lamp quad whose emission is a 2 x 1 image texture
 #                        (warm and black), strength 8, over a grey floor
+#   glass.glb            a rough glass ball (transmission, ior) on a floor under
+#                        a spot light: a caustic (bench/run_gltf_compare.sh,
+#                        bench/run_convergence.sh)
+#   mask.glb             an alpha MASK cut-out (4 x 4 alpha image) over a
+#                        floor under a sun
 #   nocamera.glb         one cube, no camera (a framing camera is made)
 #   expected.json        what Blender holds, in glTF's frame (y up: x, z, -y):
 #                        per object its world bounding box and triangle count,
@@ -225,6 +230,58 @@ eco.rotation_euler = (math.radians(60), 0, 0)
 bpy.context.scene.collection.objects.link(eco)
 bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y = 320, 240
 export(os.path.join(out, "emissive.glb"), "GLB")
+
+# Rough glass (Transmission 1, roughness 0.15, IOR 1.5: KHR_materials_
+# transmission + _ior) on a grey floor under a spot light, which makes a
+# caustic on the floor; and an alpha MASK cut-out (blend mode CLIP, a 4 x 4
+# alpha image) leaning over the same floor under a sun.
+def floor_and_camera(name, loc, rot_deg):
+    mesh_object("Floor", [(-3, -3, 0), (3, -3, 0), (3, 3, 0), (-3, 3, 0)], [(0, 1, 2, 3)],
+                [material("Grey", (0.5, 0.5, 0.5), roughness=1.0)])
+    c = bpy.data.cameras.new(name)
+    c.sensor_fit = 'VERTICAL'
+    c.angle_y = math.radians(45)
+    o = bpy.data.objects.new(name, c)
+    o.location = loc
+    o.rotation_euler = tuple(math.radians(a) for a in rot_deg)
+    bpy.context.scene.collection.objects.link(o)
+    bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y = 320, 240
+
+
+bpy.ops.wm.read_factory_settings(use_empty=True)
+floor_and_camera("GlassCam", (0, -3.2, 2.2), (58, 0, 0))
+glass = material("Glass", (1, 1, 1), roughness=0.15)
+gp = glass.node_tree.nodes["Principled BSDF"]
+gp.inputs["Transmission"].default_value = 1.0
+gp.inputs["IOR"].default_value = 1.5
+bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.5, location=(0, 0, 0.5))
+sph = bpy.context.active_object
+sph.name = "GlassBall"
+sph.data.materials.append(glass)
+bpy.ops.object.shade_smooth()
+light("GlassSpot", 'SPOT', 400.0, (0.8, 0.6, 2.8), (math.radians(-12), math.radians(16), 0),
+      spot_size=math.radians(50), spot_blend=0.2)
+export(os.path.join(out, "glass.glb"), "GLB")
+
+bpy.ops.wm.read_factory_settings(use_empty=True)
+floor_and_camera("MaskCam", (0, -3.2, 2.2), (58, 0, 0))
+mimg = bpy.data.images.new("leafmask", 4, 4, alpha=True)
+mimg.pixels = [c for i in range(16) for c in ((0.2, 0.7, 0.2, 1) if (i % 4 + i // 4) % 3 else (0.2, 0.7, 0.2, 0))]
+mimg.filepath_raw = os.path.join(out, "leafmask.png")
+mimg.file_format = 'PNG'
+mimg.save()
+leaf = material("Leaf", (1, 1, 1), roughness=0.9, image=mimg)
+leaf.node_tree.links.new(leaf.node_tree.nodes["Image Texture"].outputs["Alpha"],
+                         leaf.node_tree.nodes["Principled BSDF"].inputs["Alpha"])
+leaf.blend_method = 'CLIP'
+leaf.alpha_threshold = 0.5
+lob = mesh_object("Leaf", [(-0.8, -0.2, 0.1), (0.8, -0.2, 0.1), (0.8, 0.4, 1.4), (-0.8, 0.4, 1.4)],
+                  [(0, 1, 2, 3)], [leaf])
+luv = lob.data.uv_layers.new(name="UVMap")
+for li, (u, v) in enumerate([(0, 0), (1, 0), (1, 1), (0, 1)]):
+    luv.data[li].uv = (u, v)
+light("MaskSun", 'SUN', 3.0, (0, 0, 4), (math.radians(25), math.radians(-15), 0))
+export(os.path.join(out, "mask.glb"), "GLB")
 
 # No camera: one cube.
 bpy.ops.wm.read_factory_settings(use_empty=True)
