@@ -14,7 +14,7 @@ cspp=${3:-256}
 W=160
 H=120
 out=${OUT:-bench/results/gltf-cycles-vm.md}
-models=${MODELS:-scene.glb textured.glb glass.glb mask.glb glass-env.json}
+models=${MODELS:-scene.glb textured.glb emissive.glb glass.glb mask.glb glass-env.json}
 tmp=$(mktemp -d /tmp/ibpt-gltf-compare-XXXXXX)
 trap 'rm -rf "$tmp"' EXIT
 {
@@ -38,6 +38,7 @@ for m in $models; do
       scene.glb) echo "### $m: hierarchy, diffuse and metal PBR, emissive quad, point + spot + sun" ;;
       textured.glb) echo "### $m: a PNG base-colour texture (4 x 4 checker, the exported sampler) under a sun" ;;
       glass.glb) echo "### $m: rough glass (transmission 1, roughness 0.15, ior 1.5) on a floor under a spot: a caustic" ;;
+      emissive.glb) echo "### $m: a lamp whose emission is a 2 x 1 image texture (warm, black), strength 8, over a floor" ;;
       mask.glb) echo "### $m: an alpha MASK cut-out (4 x 4 alpha texture, cutoff 0.5) over a floor under a sun" ;;
       glass-env.json) echo "### $m: glass.glb under a constant environment of radiance 0.5 (and its spot)" ;;
     esac
