@@ -148,8 +148,8 @@ static int bad(state_ckpt_t *out, ibpt_diag_t *diag, const char *fmt, ...) {
 
 int state_ckpt_parse(const void *buf, size_t len, const state_job_t *e, state_ckpt_t *out, ibpt_diag_t *diag) {
   memset(out, 0, sizeof(*out));
-  const unsigned char *p;
-  size_t plen;
+  const unsigned char *p = NULL;
+  size_t plen = 0;
   int err = unseal(buf, len, STATE_KIND_CHECKPOINT, &p, &plen, diag);
   if (err) return err;
   ckpt_fixed_t h;
@@ -261,8 +261,8 @@ int state_scene_encode(const void *blob, size_t len, ibpt_buf_t *out) {
 int state_scene_parse(const void *buf, size_t len, ibpt_buf_t *blob, ibpt_diag_t *diag) {
   blob->base = NULL;
   blob->len = 0;
-  const unsigned char *p;
-  size_t plen;
+  const unsigned char *p = NULL;
+  size_t plen = 0;
   int err = unseal(buf, len, STATE_KIND_SCENE, &p, &plen, diag);
   if (err) return err;
   /* A copy: the blob must be aligned for the validator and owned by the job. */

@@ -31,7 +31,9 @@ run_ctest() {
   if [ "$rc" -ne 0 ] && [ "$nfail" -eq 0 ]; then failed=$((failed + 1)); fi
 }
 echo "== plain build"
-cmake -S . -B build-test -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
+# Release, the configuration deploy/demo.sh installs: its -O3 warnings
+# (maybe-uninitialized) are errors there, and nothing else builds it.
+cmake -S . -B build-test -DCMAKE_BUILD_TYPE=Release > /dev/null
 cmake --build build-test -j"$jobs"
 run_ctest build-test
 echo "== AddressSanitizer + UndefinedBehaviorSanitizer"

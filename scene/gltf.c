@@ -719,7 +719,7 @@ static int add_light(gl_t *g, int li, const mat4_t *world, const char *part) {
   snprintf(lp, sizeof(lp), "KHR_lights_punctual.lights[%d]", li);
   const cJSON *l = g->ix_lights[li];
   const char *type = get_str(l, "type");
-  double color[3] = {1, 1, 1}, inten, inner, outer;
+  double color[3] = {1, 1, 1}, inten = 0, inner = 0, outer = 0;
   int err;
   if ((err = get_nums(g, l, "color", lp, 3, 1e9, color))) return err;
   for (int i = 0; i < 3; i++)
@@ -846,7 +846,7 @@ static int make_camera(gl_t *g, int ci, ibpt_desc_camera_t *cam) {
   if (type == NULL || strcmp(type, "perspective") != 0)
     return gl_fail(g, IBPT_ESCENE, part, "only perspective cameras are supported (this one is \"%.32s\")",
                    type ? type : "?");
-  double yfov;
+  double yfov = 0;
   int err = get_num(g, member(c, "perspective"), "yfov", part, 1e-4, GLTF_PI - 1e-4, -1, &yfov);
   if (err) return err;
   if (yfov < 0) return gl_fail(g, IBPT_EPARSE, part, "perspective.yfov is missing");
@@ -999,7 +999,7 @@ static int load_texref(gl_t *g, const cJSON *o, const char *key, const char *mpa
   if (ti == NULL) return 0;
   char part[128];
   snprintf(part, sizeof(part), "%s.%s", mpart, key);
-  double idx, tc, src, si, ws, wt;
+  double idx = 0, tc = 0, src = 0, si = 0, ws = 0, wt = 0;
   int err;
   if ((err = get_int(g, ti, "index", part, 0, g->n_textures - 1, -1, &idx))) return err;
   if ((err = get_int(g, ti, "texCoord", part, 0, 255, 0, &tc))) return err;
