@@ -578,12 +578,6 @@ static int write_atomic(cli_t *c, const char *path, const char *data, size_t len
   return 0;
 }
 
-/* Ends in `ext` ("exr"), case aside, after a dot. */
-static int has_ext(const char *path, const char *ext) {
-  size_t n = strlen(path), e = strlen(ext);
-  return n > e + 1 && path[n - e - 1] == '.' && strcasecmp(path + n - e, ext) == 0;
-}
-
 /* Downloads the job's image as EXR or PNG into `file`. */
 static int fetch_image(cli_t *c, const char *id, const char *file, int png, int has_exposure,
                        double exposure) {
@@ -736,11 +730,17 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
   if ((rc = submit_query(c, &p, &q)) >= 0) return rc;
   const char *out = p.val[S_OUT], *png = p.val[S_PNG];
   double exposure = 0;
-  if (out && (out[0] == '\0' || has_ext(out, "png")))
-    return usage_error(c, "--out writes an EXR file (use --png for a PNG preview)");
-  if (png && png[0] == '\0') return usage_error(c, "--png needs a file name");
+  /* --out follows its extension (.exr or .png); --png is a PNG. Both are
+   * checked, and their folders tried, before anything is sent. */
+  ibpt_diag_t od = {{0}};
+  int out_png = out ? ibpt_output_format(out, "--out", &od) : 0;
+  if (out_png < 0) return usage_error(c, "%s", od.msg);
+  if (png && ibpt_output_format(png, "--png", &od) != 1)
+    return usage_error(c, "--png: the preview must end in .png, not \"%s\"", png);
+  if ((out && ibpt_output_check(out, "--out", &od) < 0) || (png && ibpt_output_check(png, "--png", &od) < 0))
+    return fail(c, "%s", od.msg);
   if (p.val[S_EXPOSURE]) {
-    if (!png) return usage_error(c, "--exposure applies to the --png preview only");
+    if (!png && !out_png) return usage_error(c, "--exposure applies to PNG output only");
     if (ibpt_args_double(p.val[S_EXPOSURE], -64, 64, &exposure))
       return bad_value(c, "--exposure", p.val[S_EXPOSURE], "a number of stops from -64 to 64");
   }
@@ -793,12 +793,19 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
     if (nmesh) fprintf(c->out, "%zu mesh file%s", nmesh, nmesh == 1 ? "" : "s");
     fprintf(c->out, ")\n");
   }
+  /* The daemon's warnings about the scene (a scene without light). */
+  const cJSON *warns = cJSON_GetObjectItemCaseSensitive(job, "warnings"), *wv;
+  cJSON_ArrayForEach(wv, warns) if (cJSON_IsString(wv)) {
+    char wmsg[300];
+    ibpt_fmt_sanitize(wv->valuestring, wmsg, sizeof(wmsg));
+    fprintf(c->err, "warning: job %s: %s\n", sid, wmsg);
+  }
   fflush(c->out);
   cJSON_Delete(job);
   ibpt_http_response_free(&resp);
   if (!wait) return IBPT_EXIT_OK;
   rc = follow(c, id, 0);
-  if (rc == IBPT_EXIT_OK && out) rc = fetch_image(c, id, out, 0, 0, 0);
+  if (rc == IBPT_EXIT_OK && out) rc = fetch_image(c, id, out, out_png, out_png && p.val[S_EXPOSURE], exposure);
   if (rc == IBPT_EXIT_OK && png) rc = fetch_image(c, id, png, 1, p.val[S_EXPOSURE] != NULL, exposure);
   return rc;
 }
@@ -869,15 +876,17 @@ static int cmd_fetch(cli_t *c, int argc, char **argv) {
   if (p.npos == 0) return usage_error(c, "no job given");
   const char *file = p.val[0];
   if (file == NULL) return usage_error(c, "no output given (-o FILE.exr or -o FILE.png)");
-  int png = has_ext(file, "png");
-  if (!png && !has_ext(file, "exr"))
-    return usage_error(c, "the output must end in .exr or .png, not \"%s\"", file);
+  ibpt_diag_t od = {{0}};
+  int png = ibpt_output_format(file, "-o", &od);
+  if (png < 0) return usage_error(c, "%s", od.msg);
   double exposure = 0;
   if (p.val[1]) {
     if (!png) return usage_error(c, "--exposure applies to PNG output only");
     if (ibpt_args_double(p.val[1], -64, 64, &exposure))
       return bad_value(c, "--exposure", p.val[1], "a number of stops from -64 to 64");
   }
+  /* An output that cannot be written fails before the download. */
+  if (ibpt_output_check(file, "-o", &od) < 0) return fail(c, "%s", od.msg);
   return fetch_image(c, p.pos[0], file, png, p.val[1] != NULL, exposure);
 }
 
@@ -974,7 +983,8 @@ static const command_t commands[] = {
      "  --max-depth N         override the scene's max_depth\n"
      "  --name NAME           job name (default the scene's name)\n"
      "  --wait                follow the job as 'ibpt watch' does until it ends\n"
-     "  --out FILE.exr        with --wait: fetch the final image (implies --wait)\n"
+     "  --out FILE.exr|.png   fetch the final image as EXR or PNG by its extension\n"
+     "                        (implies --wait; checked before submitting)\n"
      "  --png FILE.png        with --wait: fetch an sRGB preview (implies --wait)\n"
      "  --exposure EV         exposure of the --png preview in stops (default 0)\n"},
     {"status", cmd_status, "status [JOB]",

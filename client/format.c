@@ -10,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/progress.h"
 #include "internal.h"
 
 /* Widest a cell of a table may be; longer text is cut with "...". */
@@ -156,29 +157,37 @@ void ibpt_job_progress(const cJSON *job, ibpt_job_progress_t *p) {
   p->rate = num(job, "samples_per_second", -1);
   p->elapsed = num(job, "elapsed_seconds", -1);
 
-  /* Done over planned samples, across the passes the job runs; a time
-   * limit counts when it is the nearer end. */
-  double want = 0, got = 0;
-  if (p->has_pt && p->target_pt > 0) {
-    want += p->target_pt;
-    got += fmin(p->spp_pt, p->target_pt);
+  /* The daemon's own figures (the one definition, ibpt/progress.h); for
+   * an older daemon the same definition from the counts alone. */
+  const cJSON *pr = cJSON_GetObjectItemCaseSensitive(job, "progress");
+  if (cJSON_IsNumber(pr) && isfinite(pr->valuedouble)) {
+    p->fraction = fmin(fmax(pr->valuedouble, 0), 1);
+  } else {
+    ibpt_progress_t in;
+    memset(&in, 0, sizeof(in));
+    in.use[0] = p->has_pt;
+    in.use[1] = p->has_lt;
+    in.done[0] = p->spp_pt > 0 ? (uint64_t)p->spp_pt : 0;
+    in.done[1] = p->spp_lt > 0 ? (uint64_t)p->spp_lt : 0;
+    in.target[0] = p->target_pt > 0 ? (uint64_t)p->target_pt : 0;
+    in.target[1] = p->target_lt > 0 ? (uint64_t)p->target_lt : 0;
+    in.elapsed = p->elapsed > 0 ? p->elapsed : 0;
+    in.time_limit = num(job, "time_limit", 0);
+    if (!(in.time_limit > 0)) in.time_limit = 0;
+    in.done_flag = !strcmp(p->state, "done");
+    ibpt_progress_eval_t e;
+    ibpt_progress_eval(&in, &e);
+    p->fraction = e.fraction;
   }
-  if (p->has_lt && p->target_lt > 0) {
-    want += p->target_lt;
-    got += fmin(p->spp_lt, p->target_lt);
-  }
-  p->fraction = want > 0 ? got / want : -1;
-  double limit = num(job, "time_limit", 0);
-  if (limit > 0 && p->elapsed >= 0) {
-    double ft = fmin(p->elapsed / limit, 1.0);
-    if (ft > p->fraction) p->fraction = ft;
-  }
-  if (!strcmp(p->state, "done")) p->fraction = 1;
-
-  p->eta = num(job, "eta_seconds", -1);
-  if (p->eta < 0 && !strcmp(p->state, "running") && p->fraction > 0 && p->elapsed > 0)
-    p->eta = p->elapsed * (1 - p->fraction) / p->fraction;
+  /* No ETA of the client's own: the daemon's measured one, or none. */
+  const cJSON *eta = cJSON_GetObjectItemCaseSensitive(job, "eta_s");
+  if (eta)
+    p->eta = cJSON_IsNumber(eta) ? eta->valuedouble : -1;
+  else
+    p->eta = num(job, "eta_seconds", -1);
   if (ibpt_job_state_final(p->state)) p->eta = -1;
+  const cJSON *wf = cJSON_GetObjectItemCaseSensitive(job, "waiting_for");
+  if (cJSON_IsString(wf)) ibpt_fmt_sanitize(wf->valuestring, p->waiting, sizeof(p->waiting));
 }
 
 /* "12/64" (done of target) or "12" when there is no target; "-" for a
@@ -209,7 +218,7 @@ const char *ibpt_job_progress_line(const ibpt_job_progress_t *p, int bar, char *
   if (p->fraction < 0)
     snprintf(pct, sizeof(pct), "  ?%%");
   else
-    snprintf(pct, sizeof(pct), "%3.0f%%", f * 100);
+    snprintf(pct, sizeof(pct), "%3d%%", ibpt_progress_percent(f));
   char passes[112] = "";
   if (p->has_pt) {
     snprintf(passes, sizeof(passes), "pt %s",
@@ -220,9 +229,13 @@ const char *ibpt_job_progress_line(const ibpt_job_progress_t *p, int bar, char *
     snprintf(passes + o, sizeof(passes) - o, "%slt %s", o ? "  " : "",
              pass_text(1, p->spp_lt, p->target_lt, lt, sizeof(lt)));
   }
-  snprintf(out, size, "%s%s  %s spp  %s samples/s  eta %s  %s", b, pct, passes,
-           ibpt_fmt_rate(p->rate, rate, sizeof(rate)), ibpt_fmt_duration(p->eta, eta, sizeof(eta)),
-           p->state);
+  if (p->waiting[0])
+    snprintf(eta, sizeof(eta), "-");
+  else
+    ibpt_fmt_duration(p->eta, eta, sizeof(eta));
+  snprintf(out, size, "%s%s  %s spp  %s samples/s  eta %s  %s%s%s", b, pct, passes,
+           ibpt_fmt_rate(p->rate, rate, sizeof(rate)), eta, p->state, p->waiting[0] ? ", waiting for " : "",
+           p->waiting);
   return out;
 }
 
@@ -297,7 +310,11 @@ int ibpt_jobs_print_table(FILE *f, const cJSON *reply) {
     table_set(&t, r, 4, pass_text(p.has_lt, p.spp_lt, p.target_lt, buf, sizeof(buf)));
     table_set(&t, r, 5,
               strcmp(p.state, "running") ? "-" : ibpt_fmt_rate(p.rate, buf, sizeof(buf)));
-    table_set(&t, r, 6, ibpt_fmt_duration(p.eta, buf, sizeof(buf)));
+    if (p.waiting[0])
+      snprintf(buf, sizeof(buf), "waiting for %s", p.waiting);
+    else
+      ibpt_fmt_duration(p.eta, buf, sizeof(buf));
+    table_set(&t, r, 6, buf);
   }
   table_print(f, &t);
   table_free(&t);
@@ -337,12 +354,18 @@ void ibpt_job_print_details(FILE *f, const cJSON *job, const cJSON *workers) {
   fprintf(f, "\n");
   char pt[48], lt[48];
   fprintf(f, "  progress     ");
-  if (p.fraction >= 0) fprintf(f, "%.0f%%  ", p.fraction * 100);
+  if (p.fraction >= 0) fprintf(f, "%d%%  ", ibpt_progress_percent(p.fraction));
   if (p.has_pt) fprintf(f, "pt %s spp  ", pass_text(1, p.spp_pt, p.target_pt, pt, sizeof(pt)));
   if (p.has_lt) fprintf(f, "lt %s spp", pass_text(1, p.spp_lt, p.target_lt, lt, sizeof(lt)));
   fprintf(f, "\n  speed        %s samples/s\n", ibpt_fmt_rate(p.rate, a, sizeof(a)));
   fprintf(f, "  elapsed      %s\n", ibpt_fmt_duration(p.elapsed, a, sizeof(a)));
   fprintf(f, "  eta          %s\n", ibpt_fmt_duration(p.eta, a, sizeof(a)));
+  if (p.waiting[0]) fprintf(f, "  waiting for  %s (nothing renders it now)\n", p.waiting);
+  const cJSON *warns = cJSON_GetObjectItemCaseSensitive(job, "warnings"), *wv;
+  cJSON_ArrayForEach(wv, warns) if (cJSON_IsString(wv)) {
+    ibpt_fmt_sanitize(wv->valuestring, a, sizeof(a));
+    fprintf(f, "  warning      %s\n", a);
+  }
   fprintf(f, "  created      %s\n", ibpt_fmt_field(job, "created", a, sizeof(a)));
   const cJSON *err = cJSON_GetObjectItemCaseSensitive(job, "error");
   if (cJSON_IsString(err)) fprintf(f, "  error        %s\n", ibpt_fmt_field(job, "error", a, sizeof(a)));

@@ -136,6 +136,7 @@ typedef struct {
   double rate;                 /* samples per second; -1 unknown */
   double elapsed;              /* seconds; -1 unknown */
   char state[16];              /* "queued", ... ; "?" when missing */
+  char waiting[16];            /* "workers" or "devices" when nothing renders it; "" */
 } ibpt_job_progress_t;
 
 /*

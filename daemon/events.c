@@ -103,6 +103,8 @@ static uint64_t job_fp(const job_t *j) {
   h = fnv(h, &j->paused, sizeof(j->paused));
   h = fnv(h, &j->priority, sizeof(j->priority));
   h = fnv(h, j->error, strlen(j->error));
+  job_wait_t w = jobinfo_waiting(j); /* waiting_for changed */
+  h = fnv(h, &w, sizeof(w));
   return h;
 }
 

@@ -132,6 +132,7 @@ struct pending {
   uint32_t ratio[2], spp, seed;
   int32_t priority;
   double time_limit;
+  float exposure; /* an image's */
   pending_t *next_import; /* in the daemon's queue of imports waiting */
 };
 
@@ -191,7 +192,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   if (sps == 0 && elapsed > 0)
     sps = (double)(j->merged[0] + j->merged[1]) * j->width * j->height / elapsed;
   cJSON_AddNumberToObject(o, "samples_per_second", sps);
-  cJSON_AddNumberToObject(o, "eta_seconds", job_eta_seconds(j, d));
+  jobinfo_json(d, (job_t *)j, o); /* progress, eta_s, waiting_for, warnings */
   cJSON_AddNumberToObject(o, "elapsed_seconds", elapsed);
   cJSON_AddNumberToObject(o, "rays", (double)j->rays);
   cJSON_AddNumberToObject(o, "device_seconds", j->device_seconds);
@@ -442,6 +443,7 @@ static void submit_after(uv_work_t *w, int status) {
       fprintf(stderr, "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
               j->width, j->height, j->scene_hash);
       store_put_job(d, j);
+      jobinfo_submitted(d, j);
       if (req) send_json(req, 201, job_json(d, j));
       d->dirty = 1; /* the scheduler runs after this loop iteration */
     }
@@ -594,9 +596,53 @@ static void blob_stop(h2o_generator_t *g, h2o_req_t *req) {
   (void)req;
 }
 
+/* An image's entity tag: job, scene, the sample counts it was made from,
+ * format and exposure; the same tag is the same bytes. */
+static void image_etag(const pending_t *p, const uint64_t spp[2], char *out, size_t cap) {
+  if (p->technique)
+    snprintf(out, cap, "\"%llu-%.12s-%llu-%llu-png-%g\"", (unsigned long long)p->job_id, p->name,
+             (unsigned long long)spp[0], (unsigned long long)spp[1], (double)p->exposure);
+  else
+    snprintf(out, cap, "\"%llu-%.12s-%llu-%llu-exr\"", (unsigned long long)p->job_id, p->name,
+             (unsigned long long)spp[0], (unsigned long long)spp[1]);
+}
+
+/* Whether If-None-Match lists `etag` (or is "*"); weak tags compare equal. */
+static int etag_matches(h2o_req_t *req, const char *etag) {
+  ssize_t i = h2o_find_header(&req->headers, H2O_TOKEN_IF_NONE_MATCH, -1);
+  if (i < 0) return 0;
+  h2o_iovec_t v = req->headers.entries[i].value;
+  size_t n = strlen(etag), k = 0;
+  while (k < v.len) {
+    while (k < v.len && (v.base[k] == ' ' || v.base[k] == '\t' || v.base[k] == ',')) k++;
+    size_t b = k;
+    while (k < v.len && v.base[k] != ',') k++;
+    size_t e = k;
+    while (e > b && (v.base[e - 1] == ' ' || v.base[e - 1] == '\t')) e--;
+    if (e - b >= 2 && v.base[b] == 'W' && v.base[b + 1] == '/') b += 2;
+    if ((e - b == 1 && v.base[b] == '*') || (e - b == n && !memcmp(v.base + b, etag, n))) return 1;
+  }
+  return 0;
+}
+
+/* Content-Disposition's file name: the job's name in letters, digits,
+ * '.', '-' and '_' (others become '_'), then the id and the extension. */
+static void image_filename(const job_t *j, int png, char *out, size_t cap) {
+  char base[64];
+  size_t n = 0;
+  for (const char *c = j->name; *c && n < sizeof(base) - 1; c++)
+    base[n++] = (*c >= 'a' && *c <= 'z') || (*c >= 'A' && *c <= 'Z') || (*c >= '0' && *c <= '9') || *c == '.' ||
+                        *c == '-' || *c == '_'
+                    ? *c
+                    : '_';
+  base[n] = '\0';
+  snprintf(out, cap, "%s-%llu.%s", n ? base : "job", (unsigned long long)j->id, png ? "png" : "exr");
+}
+
 static void image_ready(void *arg, image_blob_t *blob, int status, const char *msg) {
   pending_t *p = arg;
   h2o_req_t *req = pending_take_req(p);
+  job_t *j = req ? job_find(p->d, p->job_id) : NULL;
   if (req && blob) {
     blob_send_t *b = h2o_mem_alloc_shared(&req->pool, sizeof(*b), blob_send_dispose);
     b->gen.proceed = blob_proceed;
@@ -610,6 +656,25 @@ static void image_ready(void *arg, image_blob_t *blob, int status, const char *m
     req->res.reason = "OK";
     req->res.content_length = data->len;
     h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
+    uint64_t spp[2];
+    image_blob_counts(b->blob, spp);
+    char etag[160], fname[96], disp[140];
+    image_etag(p, spp, etag, sizeof(etag));
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_ETAG, NULL, h2o_strdup(&req->pool, etag, SIZE_MAX).base,
+                   strlen(etag));
+    if (j) {
+      image_filename(j, p->technique, fname, sizeof(fname));
+      snprintf(disp, sizeof(disp), "attachment; filename=\"%s\"", fname);
+      h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_DISPOSITION, NULL,
+                     h2o_strdup(&req->pool, disp, SIZE_MAX).base, strlen(disp));
+      char *lm = h2o_mem_alloc_pool(&req->pool, H2O_TIMESTR_RFC1123_LEN + 1);
+      time_t when = (time_t)jobinfo_last_modified(p->d, j);
+      struct tm gmt;
+      gmtime_r(&when, &gmt);
+      h2o_time2str_rfc1123(lm, &gmt);
+      h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_LAST_MODIFIED, NULL, lm, strlen(lm));
+    }
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CACHE_CONTROL, NULL, H2O_STRLIT("no-cache"));
     h2o_start_response(req, &b->gen);
     h2o_iovec_t body = h2o_iovec_init(data->base, data->len);
     h2o_send(req, &body, 1, H2O_SEND_STATE_FINAL);
@@ -649,7 +714,128 @@ static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
   pending_t *p = pending_new(d, req);
   if (!p) return send_error(req, 503, "out of memory");
   p->technique = png; /* which Content-Type */
+  p->exposure = (float)x;
+  p->job_id = j->id;
+  snprintf(p->name, sizeof(p->name), "%.12s", j->scene_hash);
+  /* The image of these counts is what the client has: 304, nothing encoded. */
+  char etag[160];
+  image_etag(p, j->merged, etag, sizeof(etag));
+  if (etag_matches(req, etag)) {
+    p->token->p = NULL;
+    free(p);
+    req->res.status = 304;
+    req->res.reason = "Not Modified";
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_ETAG, NULL, h2o_strdup(&req->pool, etag, SIZE_MAX).base,
+                   strlen(etag));
+    h2o_send_inline(req, "", 0);
+    return 0;
+  }
   image_request(d, j, png, (float)x, image_ready, p);
+  return 0;
+}
+
+static const char *const list_keys[] = {"state", "name", "name_prefix", "limit", "after", NULL};
+static const char *const list_states[] = {"queued", "preparing", "running",   "paused",
+                                          "finishing", "done",   "cancelled", "failed"};
+/* Jobs one page may hold: the whole list fits (--max-jobs' default). */
+#define LIST_LIMIT_MAX 10000
+
+/* Appends `v` percent-encoded (unreserved bytes as they are) to out. */
+static void url_append(char *out, size_t cap, const char *v) {
+  size_t n = strlen(out);
+  for (const unsigned char *c = (const unsigned char *)v; *c && n + 4 < cap; c++) {
+    if ((*c >= 'a' && *c <= 'z') || (*c >= 'A' && *c <= 'Z') || (*c >= '0' && *c <= '9') || *c == '-' || *c == '.' ||
+        *c == '_' || *c == '~' || *c == ',')
+      out[n++] = (char)*c;
+    else
+      n += (size_t)snprintf(out + n, cap - n, "%%%02X", *c);
+  }
+  out[n] = '\0';
+}
+
+static int cmp_job_desc(const void *a, const void *b) {
+  uint64_t x = (*(job_t *const *)a)->id, y = (*(job_t *const *)b)->id;
+  return x < y ? 1 : x > y ? -1 : 0;
+}
+
+/*
+ * GET /api/v1/jobs: newest first (by id, which only grows, so the order
+ * is stable), filtered by `state` (a shown state or a comma-separated
+ * list of them) and `name` (exact) or `name_prefix`; paged by `limit`
+ * and the cursor `after` (jobs with a smaller id than it), with `next`
+ * the path of the next page (null on the last).
+ */
+static int route_list(daemon_t *d, h2o_req_t *req) {
+  query_t q;
+  if (query_parse(req, list_keys, &q) != 0) return 0;
+  unsigned mask = 0;
+  const char *sv = query_find(&q, "state");
+  if (sv) {
+    const char *c = sv;
+    for (;;) {
+      const char *comma = strchr(c, ',');
+      size_t len = comma ? (size_t)(comma - c) : strlen(c);
+      int found = -1;
+      for (int k = 0; k < 8 && found < 0; k++)
+        if (strlen(list_states[k]) == len && !strncmp(list_states[k], c, len)) found = k;
+      if (found < 0)
+        return send_error(req, 400,
+                          "state: \"%.*s\" is not a job state (queued, preparing, running, paused, finishing, done, "
+                          "cancelled, failed; several with commas)",
+                          (int)(len > 32 ? 32 : len), c);
+      mask |= 1u << found;
+      if (!comma) break;
+      c = comma + 1;
+    }
+  }
+  const char *name = query_find(&q, "name"), *prefix = query_find(&q, "name_prefix");
+  if (name && prefix) return send_error(req, 400, "name, name_prefix: give one of them");
+  int64_t limit = 0, after = 0;
+  if (query_int(req, &q, "limit", 1, LIST_LIMIT_MAX, &limit) < 0) return 0;
+  if (query_int(req, &q, "after", 1, INT64_MAX, &after) < 0) return 0;
+  job_t **list = malloc(sizeof(*list) * (d->num_jobs + 1));
+  if (!list) return send_error(req, 503, "out of memory");
+  unsigned n = 0;
+  for (job_t *j = d->jobs; j && n < d->num_jobs; j = j->next) {
+    if (after && j->id >= (uint64_t)after) continue;
+    if (mask) {
+      const char *st = job_shown_state(j);
+      int k = 0;
+      while (k < 8 && strcmp(list_states[k], st)) k++;
+      if (k == 8 || !(mask & (1u << k))) continue;
+    }
+    if (name && strcmp(j->name, name)) continue;
+    if (prefix && strncmp(j->name, prefix, strlen(prefix))) continue;
+    list[n++] = j;
+  }
+  qsort(list, n, sizeof(*list), cmp_job_desc);
+  unsigned shown = limit && n > (uint64_t)limit ? (unsigned)limit : n;
+  cJSON *o = cJSON_CreateObject();
+  cJSON *arr = cJSON_AddArrayToObject(o, "jobs");
+  for (unsigned i = 0; i < shown; i++) cJSON_AddItemToArray(arr, job_json(d, list[i]));
+  if (shown < n) {
+    char next[8192] = "/api/v1/jobs?", cur[32]; /* state and name: 1023 bytes each, escaped */
+    if (sv) {
+      strcat(next, "state=");
+      url_append(next, sizeof(next), sv);
+      strcat(next, "&");
+    }
+    if (name || prefix) {
+      strcat(next, name ? "name=" : "name_prefix=");
+      url_append(next, sizeof(next), name ? name : prefix);
+      strcat(next, "&");
+    }
+    snprintf(cur, sizeof(cur), "%llu", (unsigned long long)list[shown - 1]->id);
+    size_t len = strlen(next);
+    snprintf(next + len, sizeof(next) - len, "limit=%lld&after=%s", (long long)limit, cur);
+    json_str(o, "next", next);
+    json_str(o, "next_after", cur);
+  } else {
+    cJSON_AddNullToObject(o, "next");
+    cJSON_AddNullToObject(o, "next_after");
+  }
+  free(list);
+  send_json(req, 200, o);
   return 0;
 }
 
@@ -785,7 +971,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   int get = is_method(req, "GET") || is_method(req, "HEAD"), post = is_method(req, "POST");
   int del = is_method(req, "DELETE");
 
-  int takes_query = !strcmp(path, "/api/v1/jobs") && post;
+  int takes_query = !strcmp(path, "/api/v1/jobs") && (post || get);
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && strstr(path, "/image.") != NULL;
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/priority");
   if (!strcmp(path, "/healthz")) {
@@ -821,16 +1007,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   if (!strcmp(path, "/api/v1/jobs")) {
     if (post) return route_submit(d, req);
     if (!get) return send_error(req, 405, "method: /api/v1/jobs takes GET or POST");
-    cJSON *o = cJSON_CreateObject();
-    cJSON *arr = cJSON_AddArrayToObject(o, "jobs");
-    /* Newest first. */
-    job_t **list = malloc(sizeof(*list) * (d->num_jobs + 1));
-    unsigned n = 0;
-    for (job_t *j = d->jobs; j && list && n < d->num_jobs; j = j->next) list[n++] = j;
-    while (n > 0) cJSON_AddItemToArray(arr, job_json(d, list[--n]));
-    free(list);
-    send_json(req, 200, o);
-    return 0;
+    return route_list(d, req);
   }
   if (!strncmp(path, "/api/v1/jobs/", 13)) {
     const char *rest = path + 13;
@@ -870,6 +1047,11 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (!strcmp(end, "/priority")) {
       if (!post) return send_error(req, 405, "method: priority takes POST");
       return route_priority(d, req, j);
+    }
+    if (!strcmp(end, "/log")) {
+      if (!get) return send_error(req, 405, "method: a job's log takes GET");
+      send_json(req, 200, jobinfo_log_json(d, j));
+      return 0;
     }
     if (!strcmp(end, "/image.exr") || !strcmp(end, "/image.png")) {
       if (!get) return send_error(req, 405, "method: images take GET");

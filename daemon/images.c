@@ -180,6 +180,11 @@ void image_blob_release(daemon_t *d, image_blob_t *b) {
   }
 }
 
+void image_blob_counts(const image_blob_t *b, uint64_t spp[2]) {
+  spp[0] = b->key.spp[0];
+  spp[1] = b->key.spp[1];
+}
+
 const ibpt_buf_t *image_blob_data(const image_blob_t *b) { return &b->data; }
 
 static void cache_remove(images_t *s, image_blob_t **pp) {

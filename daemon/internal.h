@@ -199,6 +199,7 @@ struct job {
   int paused; /* queued or running, but handed no new assignments (shown as "paused") */
   int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
   void *scene_work;   /* while scene_preparing: the work item reading `blob` */
+  struct job_info *info; /* progress clock, ETA, log (jobinfo.c); freed by jobinfo_free() */
   job_t *next;
 };
 
@@ -301,7 +302,34 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb);
 void job_check_finished(daemon_t *d, job_t *j);
 /* Normalised image (and each pass's part), width*height*3 floats. */
 void job_image(const job_t *j, float *rgb, float *pt, float *lt);
-double job_eta_seconds(const job_t *j, daemon_t *d);
+
+/* jobinfo.c: progress, ETA, what a job waits for, its warnings and its
+ * event log (docs/http-api.md). */
+typedef struct job_info job_info_t;
+struct cJSON;
+/* Why an open, unpaused job is not rendering: no connected device can
+ * take it (workers), or every able one is busy with other jobs (devices). */
+typedef enum { JOB_WAIT_NONE, JOB_WAIT_WORKERS, JOB_WAIT_DEVICES } job_wait_t;
+/* A new job was accepted: logs "submitted" (and the no-light warning). */
+void jobinfo_submitted(daemon_t *d, job_t *j);
+/* A result of assignment `a` was merged into `j` (before `a` is freed):
+ * feeds the rate estimator and logs a device's first result. */
+void jobinfo_merged(daemon_t *d, job_t *j, const assignment_t *a, const ibpt_msg_result_t *m);
+/* Every DAEMON_TICK_MS: advances each job's ETA clock, logs changes. */
+void jobinfo_tick(daemon_t *d);
+/* Appends an entry to the job's log (`event` a short word). */
+void jobinfo_log(daemon_t *d, job_t *j, const char *event, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+/* Adds "progress", "eta_s", "eta_seconds", "waiting_for", "warnings" to a job object. */
+void jobinfo_json(daemon_t *d, job_t *j, struct cJSON *o);
+/* {"job", "entries": [{"time", "event", "message"}], "dropped"}; the caller owns it. */
+struct cJSON *jobinfo_log_json(daemon_t *d, job_t *j);
+/* What the job waits for, as of the last tick (the event stream's fingerprint). */
+job_wait_t jobinfo_waiting(const job_t *j);
+/* Wall-clock seconds of the last change of the job's image (its last merge). */
+double jobinfo_last_modified(daemon_t *d, job_t *j);
+/* Frees the job's info (job_forget). */
+void jobinfo_free(job_t *j);
 
 /* images.c: job images encoded in the thread pool, at most
  * DAEMON_MAX_ENCODES at once (the pool's other threads stay free for
@@ -321,6 +349,8 @@ typedef void (*image_cb)(void *arg, image_blob_t *blob, int status, const char *
  * `cb` is called once, maybe before this returns. */
 void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, void *arg);
 const ibpt_buf_t *image_blob_data(const image_blob_t *b);
+/* The sample counts per technique the image was made from. */
+void image_blob_counts(const image_blob_t *b, uint64_t spp[2]);
 void image_blob_release(daemon_t *d, image_blob_t *b);
 /* Writes DATA/jobs/ID/state/final.exr (atomically: written, fsync'd,
  * renamed, folder fsync'd) through the same queue and budget; `cb`, when

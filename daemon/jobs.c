@@ -204,6 +204,7 @@ void job_forget(daemon_t *d, job_t *j) {
   shared_frame_unref(j->scene_frame);
   free(j->sum[0]);
   free(j->sum[1]);
+  jobinfo_free(j);
   free(j);
 }
 
@@ -333,6 +334,7 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
         ibpt_msg_cancel_encode(j->id, t->id, &frame) == 0)
       worker_send(t->worker, frame);
   }
+  jobinfo_merged(d, j, a, m);
   assignment_done(d, a);
   job_check_finished(d, j);
   return 0;
@@ -360,22 +362,4 @@ void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
     if (pt) pt[i] = (float)a;
     if (lt) lt[i] = (float)b;
   }
-}
-
-double job_eta_seconds(const job_t *j, daemon_t *d) {
-  if (j->state != JOB_RUNNING || !j->started_ms || j->paused) return -1;
-  double elapsed = job_elapsed(d, j);
-  double frac = 0;
-  for (int t = 0; t < 2; t++)
-    if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->spp_target[t] > 0) {
-      double f = (double)j->merged[t] / j->spp_target[t];
-      if (frac == 0 || f < frac) frac = f;
-    }
-  double eta = frac > 0 ? elapsed * (1 - frac) / frac : -1;
-  if (j->time_limit > 0) {
-    double left = j->time_limit - elapsed;
-    if (left < 0) left = 0;
-    if (eta < 0 || left < eta) eta = left;
-  }
-  return eta;
 }

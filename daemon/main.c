@@ -44,6 +44,7 @@ static uint64_t default_memory_budget(void) {
 
 static void on_tick(uv_timer_t *t) {
   workers_tick(t->data);
+  jobinfo_tick(t->data);
   jobs_retain(t->data);
 }
 

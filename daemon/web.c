@@ -7,7 +7,10 @@
 #include <h2o.h>
 #include <string.h>
 
+#include <cjson/cJSON.h>
+
 #include "internal.h"
+#include "query.h"
 #include "web.h"
 
 const web_asset_t *web_asset_find(const char *path) {
@@ -30,6 +33,24 @@ int web_route(daemon_t *d, h2o_req_t *req, const char *path) {
     req->res.reason = "Method Not Allowed";
     h2o_add_header(&req->pool, hs, H2O_TOKEN_CONTENT_TYPE, NULL, H2O_STRLIT("text/plain"));
     h2o_send_inline(req, H2O_STRLIT("the page takes GET\n"));
+    return 0;
+  }
+  /* The page's files take no query parameters either (docs/http-api.md). */
+  query_t q;
+  char msg[200], body[260];
+  if (req->query_at != SIZE_MAX &&
+      query_parse_buf(req->path.base + req->query_at + 1, req->path.len - req->query_at - 1,
+                      (const char *const[]){NULL}, &q, msg, sizeof(msg)) != 0) {
+    cJSON *e = cJSON_CreateObject();
+    char clean[200];
+    ibpt_utf8_sanitize(msg, clean, sizeof(clean));
+    cJSON_AddStringToObject(e, "error", clean);
+    int n = cJSON_PrintPreallocated(e, body, sizeof(body), 0) ? (int)strlen(body) : 0;
+    cJSON_Delete(e);
+    req->res.status = 400;
+    req->res.reason = "Bad Request";
+    h2o_add_header(&req->pool, hs, H2O_TOKEN_CONTENT_TYPE, NULL, H2O_STRLIT("application/json"));
+    h2o_send_inline(req, body, (size_t)n);
     return 0;
   }
   h2o_add_header(&req->pool, hs, H2O_TOKEN_ETAG, NULL, a->etag, strlen(a->etag));

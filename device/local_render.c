@@ -38,6 +38,7 @@ typedef struct {
   double chunk_seconds[2];
   double *lum_sq[2];
   double share_pt;
+  double busy[2]; /* device seconds of each technique's merged chunks (progress) */
   double start, deadline;
   ibpt_render_result_t *result;
   int error;
@@ -206,6 +207,7 @@ static void *device_main(void *arg) {
     else
       r->spp_lt += count;
     if (st->opts->ratio_auto) ratio_update(st, (int)tech, film, count, took);
+    st->busy[tech] += took;
     r->seconds = now_seconds() - st->start;
     if (st->opts->on_progress) {
       ibpt_render_progress_t p;
@@ -214,6 +216,11 @@ static void *device_main(void *arg) {
       p.spp_lt = r->spp_lt;
       p.spp_target = st->target == UINT64_MAX ? 0 : st->target;
       p.time_limit = st->opts->time_limit;
+      p.use_pt = st->use[IBPT_TECH_PT];
+      p.use_lt = st->use[IBPT_TECH_LT];
+      p.total_target = st->total_cap == UINT64_MAX ? 0 : st->total_cap;
+      p.busy_pt = st->busy[IBPT_TECH_PT];
+      p.busy_lt = st->busy[IBPT_TECH_LT];
       st->opts->on_progress(st->opts->user, &p);
     }
     pthread_mutex_unlock(&st->lock);

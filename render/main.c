@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include "ibpt/image.h"
+#include "ibpt/progress.h"
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
 
@@ -26,8 +27,11 @@ static void on_signal(int sig) {
 
 static void usage(FILE *f) {
   fprintf(f,
-          "usage: ibpt-render SCENE.json|MODEL.glb|MODEL.gltf --out IMAGE.exr [options]\n"
+          "usage: ibpt-render SCENE.json|MODEL.glb|MODEL.gltf --out IMAGE.exr|IMAGE.png [options]\n"
           "       ibpt-render --list-devices\n"
+          "  --out: .exr writes the OpenEXR (radiance and each pass), .png an 8-bit\n"
+          "  sRGB image; any other extension, or a folder that does not take the file,\n"
+          "  is an error before rendering\n"
           "options:\n"
           "  --technique pt|lt|ibpt   light transport technique (default ibpt)\n"
           "  --spp N                  samples per pixel of each technique (default %d\n"
@@ -77,31 +81,49 @@ typedef struct {
   int tty;
   int quiet;
   double last_print;
+  ibpt_rate_t rate; /* device seconds merged per second (ibpt/progress.h) */
 } progress_t;
 
+/* The bar and the ETA by the one definition of progress (ibpt/progress.h):
+ * both passes weighted by their measured cost, 100% only when both are
+ * finished. */
 static void on_progress(void *user, const ibpt_render_progress_t *p) {
   progress_t *pr = user;
   if (pr->quiet) return;
-  double frac = 0;
-  if (p->spp_target) {
-    uint64_t done = p->spp_pt > p->spp_lt ? p->spp_pt : p->spp_lt;
-    frac = (double)done / (double)p->spp_target;
-  }
-  if (p->time_limit > 0 && p->seconds / p->time_limit > frac) frac = p->seconds / p->time_limit;
-  if (frac > 1) frac = 1;
+  ibpt_progress_t in;
+  memset(&in, 0, sizeof(in));
+  in.use[0] = p->use_pt;
+  in.use[1] = p->use_lt;
+  in.done[0] = p->spp_pt;
+  in.done[1] = p->spp_lt;
+  in.target[0] = in.target[1] = p->spp_target;
+  in.target_total = p->total_target;
+  in.cost[0] = p->spp_pt ? p->busy_pt / (double)p->spp_pt : 0;
+  in.cost[1] = p->spp_lt ? p->busy_lt / (double)p->spp_lt : 0;
+  in.elapsed = p->seconds;
+  in.time_limit = p->time_limit;
+  ibpt_rate_observe(&pr->rate, p->seconds, p->busy_pt + p->busy_lt);
+  ibpt_progress_eval_t e;
+  ibpt_progress_eval(&in, &e);
+  double eta = ibpt_eta_seconds(&pr->rate, &e, p->seconds);
+  int pc = ibpt_progress_percent(e.fraction);
+  char etas[32];
+  if (eta >= 0)
+    snprintf(etas, sizeof(etas), "%.1fs", eta);
+  else
+    snprintf(etas, sizeof(etas), "-");
   if (pr->tty) {
     char bar[41];
-    int fill = (int)(frac * 40);
+    int fill = (int)(e.fraction * 40);
     for (int i = 0; i < 40; i++) bar[i] = i < fill ? '#' : '-';
     bar[40] = '\0';
-    double eta = frac > 0 ? p->seconds * (1 - frac) / frac : 0;
-    fprintf(stderr, "\r[%s] %3.0f%%  pt %llu  lt %llu spp  %.1fs  eta %.1fs ", bar, frac * 100,
-            (unsigned long long)p->spp_pt, (unsigned long long)p->spp_lt, p->seconds, eta);
+    fprintf(stderr, "\r[%s] %3d%%  pt %llu  lt %llu spp  %.1fs  eta %s ", bar, pc, (unsigned long long)p->spp_pt,
+            (unsigned long long)p->spp_lt, p->seconds, etas);
     fflush(stderr);
-  } else if (p->seconds - pr->last_print >= 2.0 || frac >= 1) {
+  } else if (p->seconds - pr->last_print >= 2.0 || e.fraction >= 1) {
     pr->last_print = p->seconds;
-    fprintf(stderr, "progress %.0f%% pt %llu lt %llu spp %.1fs\n", frac * 100,
-            (unsigned long long)p->spp_pt, (unsigned long long)p->spp_lt, p->seconds);
+    fprintf(stderr, "progress %d%% pt %llu lt %llu spp %.1fs eta %s\n", pc, (unsigned long long)p->spp_pt,
+            (unsigned long long)p->spp_lt, p->seconds, etas);
   }
 }
 
@@ -183,8 +205,22 @@ int main(int argc, char **argv) {
     }
   }
   if (!scene_path || !out_path) {
+    if (scene_path) fprintf(stderr, "ibpt-render: --out IMAGE.exr|IMAGE.png is missing\n");
     usage(stderr);
     return 2;
+  }
+  /* The output's format is its extension; its folder must take a file,
+   * all before any rendering. */
+  ibpt_diag_t odiag = {{0}};
+  int out_png = ibpt_output_format(out_path, "--out", &odiag);
+  if (out_png < 0 || (png_path && ibpt_output_format(png_path, "--png", &odiag) != 1)) {
+    if (out_png >= 0) snprintf(odiag.msg, sizeof(odiag.msg), "--png: the preview must end in .png, not \"%.200s\"", png_path);
+    fprintf(stderr, "ibpt-render: %s\n", odiag.msg);
+    return 2;
+  }
+  if (ibpt_output_check(out_path, "--out", &odiag) < 0 || (png_path && ibpt_output_check(png_path, "--png", &odiag) < 0)) {
+    fprintf(stderr, "ibpt-render: %s\n", odiag.msg);
+    return 1;
   }
   ibpt_render_technique_t tech;
   if (!strcmp(tech_name, "pt"))
@@ -211,6 +247,8 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-render: %s: %s\n", scene_path, diag.msg);
     return 1;
   }
+  if (((const ibpt_scene_header_t *)blob.base)->num_lights == 0)
+    fprintf(stderr, "ibpt-render: warning: %s: %s\n", scene_path, IBPT_SCENE_NO_LIGHT_WARNING);
 
   /* Open the devices asked for. */
   ibpt_device_info_t *infos;
@@ -264,7 +302,7 @@ int main(int argc, char **argv) {
 
   signal(SIGINT, on_signal);
   signal(SIGTERM, on_signal);
-  progress_t pr = {isatty(2), quiet, -1e9};
+  progress_t pr = {isatty(2), quiet, -1e9, {0}};
   ibpt_render_opts_t opts = {0};
   opts.technique = tech;
   opts.spp = spp;
@@ -312,8 +350,11 @@ int main(int argc, char **argv) {
       {"ibpt.version", 0, 0, IBPT_VERSION},
   };
   int rc = 0;
-  err = ibpt_exr_write(out_path, (int)res.width, (int)res.height, layers, nl, attrs,
-                       (int)(sizeof(attrs) / sizeof(attrs[0])), &diag);
+  if (out_png)
+    err = ibpt_png_write(out_path, (int)res.width, (int)res.height, rgb, (float)exposure, &diag);
+  else
+    err = ibpt_exr_write(out_path, (int)res.width, (int)res.height, layers, nl, attrs,
+                         (int)(sizeof(attrs) / sizeof(attrs[0])), &diag);
   if (err) {
     fprintf(stderr, "ibpt-render: %s\n", diag.msg);
     rc = 1;
@@ -326,12 +367,12 @@ int main(int argc, char **argv) {
     }
   }
   double paths = (double)(res.spp_pt + res.spp_lt) * res.width * res.height;
-  if (!quiet || rc == 0)
+  if (rc == 0)
     printf("%s: %llu PT + %llu LT samples per pixel in %.2f s: %.4g samples/s, %.4g rays/s\n",
            out_path, (unsigned long long)res.spp_pt, (unsigned long long)res.spp_lt, res.seconds,
            res.seconds > 0 ? paths / res.seconds : 0.0,
            res.seconds > 0 ? (double)res.rays / res.seconds : 0.0);
-  if ((!quiet || rc == 0) && opts.ratio_auto)
+  if (rc == 0 && opts.ratio_auto)
     printf("ratio auto: PT got %.0f%% of the device time at the end\n", 100.0 * res.share_pt);
   if (res.dropped) fprintf(stderr, "warning: %llu non-finite samples dropped\n",
                            (unsigned long long)res.dropped);

@@ -446,10 +446,10 @@ static void test_format(void) {
   ASSERT_NEAR(p.eta, 40.5, 0);
   char line[256];
   ASSERT_STR_EQ(ibpt_job_progress_line(&p, 1, line, sizeof(line)),
-                "[#####-------------------------]  19%  pt 12/64  lt 12/64 spp  1.2M samples/s"
+                "[#####-------------------------]  18%  pt 12/64  lt 12/64 spp  1.2M samples/s"
                 "  eta 40.5s  running");
   ASSERT_STR_EQ(ibpt_job_progress_line(&p, 0, line, sizeof(line)),
-                " 19%  pt 12/64  lt 12/64 spp  1.2M samples/s  eta 40.5s  running");
+                " 18%  pt 12/64  lt 12/64 spp  1.2M samples/s  eta 40.5s  running");
 
   /* Details, with device names from the workers. */
   cJSON *workers = cJSON_Parse(g_workers_json);
@@ -464,7 +464,7 @@ static void test_format(void) {
   ASSERT_STR_CONTAINS(text, "  state        running\n");
   ASSERT_STR_CONTAINS(text, "  technique    ibpt (ratio pt:lt 1:1)\n");
   ASSERT_STR_CONTAINS(text, "  resolution   256x256\n");
-  ASSERT_STR_CONTAINS(text, "  progress     19%  pt 12/64 spp  lt 12/64 spp\n");
+  ASSERT_STR_CONTAINS(text, "  progress     18%  pt 12/64 spp  lt 12/64 spp\n");
   ASSERT_STR_CONTAINS(text, "  devices      w1 (gpu-node-3) device 0 pthread-x  role pt  810k samples/s\n");
   ASSERT_STR_CONTAINS(text, "               w2 (old-box) device 1  role lt\n");
   ASSERT_STR_LACKS(text, "error");
@@ -478,7 +478,18 @@ static void test_format(void) {
   ibpt_job_progress(tj, &p);
   ASSERT_EQ_INT(p.has_pt, 0);
   ASSERT_NEAR(p.fraction, 0.25, 1e-12);
-  ASSERT_NEAR(p.eta, 15, 1e-9); /* from elapsed and fraction: no eta_seconds */
+  ASSERT_NEAR(p.eta, -1, 0); /* no ETA of the client's own: only the daemon's measured one */
+  cJSON_Delete(tj);
+  /* The daemon's progress, eta_s and waiting_for are shown as they are
+   * (an unfinished 0.9995 is 99%, never 100%). */
+  tj = cJSON_Parse("{\"state\":\"running\",\"technique\":\"ibpt\",\"spp_target\":8,\"spp_pt\":8,"
+                   "\"spp_lt\":7,\"progress\":0.9995,\"eta_s\":null,\"eta_seconds\":12,"
+                   "\"waiting_for\":\"workers\",\"samples_per_second\":0}");
+  ibpt_job_progress(tj, &p);
+  ASSERT_NEAR(p.fraction, 0.9995, 0);
+  ASSERT_NEAR(p.eta, -1, 0);
+  ASSERT_STR_EQ(ibpt_job_progress_line(&p, 0, line, sizeof(line)),
+                " 99%  pt 8/8  lt 7/8 spp  0 samples/s  eta -  running, waiting for workers");
   cJSON_Delete(tj);
 
   t = capture_table(ibpt_workers_print_table, g_workers_json, 0);
@@ -926,7 +937,8 @@ static void test_commands(void) {
       {"submit", "x.json", "--spp", "0", NULL},
       {"submit", "x.json", "--ratio", "0:1", NULL},
       {"submit", "x.json", "--exposure", "1", NULL},
-      {"submit", "x.json", "--out", "x.png", NULL},
+      {"submit", "x.json", "--out", "x.jpg", NULL},
+      {"submit", "x.json", "--png", "x.exr", NULL},
       {"submit", "x.json", "--spp", NULL},
       {"submit", "x.json", "--bogus", NULL},
       {"fetch", "7", "-o", "x.jpg", NULL},
@@ -944,6 +956,32 @@ static void test_commands(void) {
     CHECK_RC(r, IBPT_EXIT_USAGE);
     ASSERT_STR_CONTAINS(r.err, "--help'");
     run_free(&r);
+  }
+  ASSERT_EQ_INT(srv.requests, before);
+  /* An output that cannot be written (no such folder, a folder that takes
+   * no file, the output a folder) fails before anything is sent: exit 1. */
+  {
+    char nodir[400];
+    snprintf(nodir, sizeof(nodir), "%s/no/such/folder/x.exr", g_dir);
+    snprintf(scene, sizeof(scene), "%s/quads.json", g_dir);
+    const char *bad[][4] = {{"submit", scene, "--out", nodir},
+                            {"submit", scene, "--png", "/proc/x.png"},
+                            {"fetch", "7", "-o", nodir},
+                            {"fetch", "7", "-o", "/proc/x.png"}};
+    for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+      r = run_cli(bad[i][0], bad[i][1], bad[i][2], bad[i][3], NULL);
+      CHECK_RC(r, IBPT_EXIT_FAIL);
+      ASSERT(strstr(r.err, "does not exist") || strstr(r.err, "cannot write"));
+      run_free(&r);
+    }
+    char dirout[300];
+    snprintf(dirout, sizeof(dirout), "%s/adir.exr", g_dir);
+    ASSERT_EQ_INT(mkdir(dirout, 0755), 0);
+    r = run_cli("fetch", "7", "-o", dirout, NULL);
+    CHECK_RC(r, IBPT_EXIT_FAIL);
+    ASSERT_STR_CONTAINS(r.err, "is a folder");
+    run_free(&r);
+    rmdir(dirout);
   }
   ASSERT_EQ_INT(srv.requests, before);
   /* A scene the reader refuses never reaches the daemon. */

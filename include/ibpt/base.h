@@ -112,4 +112,15 @@ int ibpt_file_read_capped(const char *path, size_t cap, char **out,
  */
 uint64_t ibpt_hash64(const void *data, size_t len, uint64_t seed);
 
+/*
+ * Output images (base/output.c), checked before any work is done.
+ * ibpt_output_format: 0 for a path ending in ".exr", 1 for ".png" (any
+ * case), else IBPT_EINVAL with a sentence naming `what` (the option) in
+ * `diag`. ibpt_output_check: the format as above, and the folder the file
+ * goes in exists and takes a new file (a probe file is created there and
+ * removed), and `path` is not a folder; IBPT_EIO with the reason otherwise.
+ */
+int ibpt_output_format(const char *path, const char *what, ibpt_diag_t *diag);
+int ibpt_output_check(const char *path, const char *what, ibpt_diag_t *diag);
+
 #endif

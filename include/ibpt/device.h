@@ -136,6 +136,9 @@ typedef struct {
   uint64_t spp_lt;      /* light passes merged, LT */
   uint64_t spp_target;  /* per technique, 0 when time-limited only */
   double time_limit;    /* 0 when sample-limited only */
+  int use_pt, use_lt;   /* the passes it has */
+  uint64_t total_target; /* both passes together (--ratio auto: 2N), in place of spp_target; 0: none */
+  double busy_pt, busy_lt; /* device seconds spent on each pass's merged samples */
 } ibpt_render_progress_t;
 
 typedef struct {

@@ -25,6 +25,11 @@
 #define IBPT_SCENE_MAX_MATERIALS 4096u
 #define IBPT_SCENE_MAX_SHAPES 65536u
 #define IBPT_SCENE_MAX_NAME 256u /* bytes of a name or a material key */
+/* The warning for a scene without any light (no emitter, no light, no
+ * environment): it renders black. ibpt-render prints it, the daemon puts
+ * it in a job's "warnings". */
+#define IBPT_SCENE_NO_LIGHT_WARNING \
+  "the scene has no light (no emissive shape, no light, no environment): the image will be black"
 #define IBPT_FILM_MAX 16384u     /* pixels per side, from the format */
 #define IBPT_MAX_DEPTH_LIMIT 65536u
 /* Punctual lights (point, spot, directional) of one scene: a light is

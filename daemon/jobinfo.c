@@ -1,0 +1,371 @@
+/*
+ * What the daemon tells about a job beyond its counts: progress and ETA
+ * (the one definition in ibpt/progress.h), what it waits for, its
+ * warnings, and its event log (GET /api/v1/jobs/ID/log).
+ *
+ * The ETA's clock is the job's active time: it runs while the job has
+ * assignments in flight or could get some (running, not paused, some
+ * connected device able to take it), so paused time and time waiting for
+ * workers do not dilute the measured rate. Work is measured in device
+ * seconds (what workers report per result), so a pass's cost per sample
+ * weighs its remaining samples; a worker that reports none falls back to
+ * samples.
+ *
+ * The log lives in memory and is rebuilt, not persisted: after a daemon
+ * restart a job's log starts with a "restored" entry (with its counts),
+ * the entries of the previous run are gone. Bounded per job: the first
+ * JOBLOG_HEAD entries are kept, then the last ones in a ring, and the
+ * number dropped between them is reported.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include <cjson/cJSON.h>
+
+#include "ibpt/progress.h"
+#include "ibpt/scene.h"
+#include "internal.h"
+
+/* Log entries kept per job: the first JOBLOG_HEAD (submission, start,
+ * the first workers) and the latest JOBLOG_MAX - JOBLOG_HEAD; 48 entries
+ * of 144 bytes are 7 KiB a job, 7 MiB at --max-jobs 1024. */
+#define JOBLOG_HEAD 8
+#define JOBLOG_MAX 48
+/* Devices remembered per job to log each one once when it first takes
+ * part (and when its worker leaves); beyond, one "more devices" entry. */
+#define JOBINFO_PARTS 16
+
+typedef struct {
+  double wall; /* seconds since the epoch */
+  char event[16];
+  char text[120];
+} log_entry_t;
+
+struct job_info {
+  ibpt_rate_t rate;
+  int units_seconds;  /* work in device seconds (1) or in samples (0) */
+  double active_s;    /* the ETA's clock */
+  uint64_t clock_ms;  /* loop time of the last clock update */
+  int active;
+  double pass_seconds[2];   /* device seconds reported by this run's merges */
+  uint64_t pass_samples[2]; /* samples per pixel those cover */
+  job_wait_t waiting;
+  /* What the log has seen, to note changes. */
+  job_state_t seen_state;
+  int seen_paused;
+  int32_t seen_priority;
+  uint64_t seen_reissued, seen_bad;
+  uint32_t seen_failures;
+  struct {
+    uint64_t worker;
+    uint32_t device;
+    int left;
+  } parts[JOBINFO_PARTS];
+  int nparts, parts_full;
+  log_entry_t log[JOBLOG_MAX];
+  uint64_t logged; /* entries ever logged */
+  int no_light;
+  double last_modified; /* wall seconds of the last change of the image */
+};
+
+static double wall_now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_REALTIME, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void log_add(job_info_t *x, double wall, const char *event, const char *fmt, va_list ap) {
+  uint64_t k = x->logged++;
+  size_t slot = k < JOBLOG_HEAD ? (size_t)k : JOBLOG_HEAD + (size_t)((k - JOBLOG_HEAD) % (JOBLOG_MAX - JOBLOG_HEAD));
+  log_entry_t *e = &x->log[slot];
+  e->wall = wall;
+  snprintf(e->event, sizeof(e->event), "%s", event);
+  vsnprintf(e->text, sizeof(e->text), fmt, ap);
+}
+
+static void log_at(job_info_t *x, double wall, const char *event, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static void log_at(job_info_t *x, double wall, const char *event, const char *fmt, ...) {
+  va_list ap;
+  va_start(ap, fmt);
+  log_add(x, wall, event, fmt, ap);
+  va_end(ap);
+}
+
+static const char *tech_name(int t) { return t == 0 ? "pt" : "lt"; }
+
+static int blob_has_light(const job_t *j) {
+  const ibpt_scene_header_t *h = j->blob;
+  return !h || j->blob_len < sizeof(*h) || h->num_lights > 0;
+}
+
+static job_info_t *info_new(daemon_t *d, job_t *j) {
+  job_info_t *x = calloc(1, sizeof(*x));
+  if (!x) return NULL;
+  x->clock_ms = daemon_now_ms(d);
+  x->seen_state = j->state;
+  x->seen_paused = j->paused;
+  x->seen_priority = j->priority;
+  x->seen_reissued = j->reissued;
+  x->seen_bad = j->bad_results;
+  x->seen_failures = j->device_failures;
+  x->no_light = !blob_has_light(j);
+  x->last_modified = wall_now();
+  j->info = x;
+  return x;
+}
+
+void jobinfo_submitted(daemon_t *d, job_t *j) {
+  job_info_t *x = j->info ? j->info : info_new(d, j);
+  if (!x) return;
+  log_at(x, wall_now(), "submitted", "%ux%u, %s, spp %u/%u, time limit %gs, priority %d", j->width, j->height,
+         j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt",
+         j->spp_target[0] == UINT32_MAX ? 0 : j->spp_target[0], j->spp_target[1] == UINT32_MAX ? 0 : j->spp_target[1],
+         j->time_limit, j->priority);
+  if (x->no_light) log_at(x, wall_now(), "warning", "%s", IBPT_SCENE_NO_LIGHT_WARNING);
+}
+
+/* The job's info, made on first use for a job loaded from the database. */
+static job_info_t *info_get(daemon_t *d, job_t *j) {
+  if (j->info) return j->info;
+  job_info_t *x = info_new(d, j);
+  if (x)
+    log_at(x, wall_now(), "restored", "loaded by a daemon start: %s, pt %llu, lt %llu spp merged",
+           job_shown_state(j), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
+  return x;
+}
+
+void jobinfo_log(daemon_t *d, job_t *j, const char *event, const char *fmt, ...) {
+  job_info_t *x = info_get(d, j);
+  if (!x) return;
+  va_list ap;
+  va_start(ap, fmt);
+  log_add(x, wall_now(), event, fmt, ap);
+  va_end(ap);
+}
+
+static int job_open(const job_t *j) {
+  return j->state == JOB_QUEUED || j->state == JOB_PREPARING || j->state == JOB_RUNNING;
+}
+
+/* Whether any connected device could take `j` now, and whether one of
+ * those is idle. */
+static job_wait_t wait_compute(daemon_t *d, const job_t *j) {
+  if (!job_open(j) || j->paused) return JOB_WAIT_NONE;
+  int able = 0, idle = 0;
+  for (worker_t *w = d->workers; w; w = w->next) {
+    if (w->closing || !w->hello_done || worker_failures(w, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
+    for (uint32_t i = 0; i < w->num_devices; i++) {
+      const device_t *dv = &w->devices[i];
+      if (dv->failed) continue;
+      able++;
+      idle += dv->inflight == 0 || dv->job == j->id;
+    }
+  }
+  if (!able) return JOB_WAIT_WORKERS;
+  if (j->inflight == 0 && !idle) return JOB_WAIT_DEVICES;
+  return JOB_WAIT_NONE;
+}
+
+/* Advances the ETA clock to now and decides whether it runs from here. */
+static void clock_update(daemon_t *d, job_t *j, job_info_t *x) {
+  uint64_t now = daemon_now_ms(d);
+  if (x->active && now > x->clock_ms) x->active_s += (double)(now - x->clock_ms) / 1000.0;
+  x->clock_ms = now;
+  x->waiting = wait_compute(d, j);
+  x->active = j->inflight > 0 || (j->state == JOB_RUNNING && !j->paused && x->waiting == JOB_WAIT_NONE);
+}
+
+static double work_now(const job_t *j, const job_info_t *x) {
+  return x->units_seconds ? x->pass_seconds[0] + x->pass_seconds[1] : (double)(j->merged[0] + j->merged[1]);
+}
+
+void jobinfo_merged(daemon_t *d, job_t *j, const assignment_t *a, const ibpt_msg_result_t *m) {
+  job_info_t *x = info_get(d, j);
+  if (!x) return;
+  clock_update(d, j, x);
+  int t = m->technique ? 1 : 0;
+  if (m->seconds > 0 && isfinite(m->seconds)) {
+    if (!x->units_seconds) { /* from samples to device seconds: a new start */
+      x->units_seconds = 1;
+      ibpt_rate_reset(&x->rate);
+    }
+    x->pass_seconds[t] += m->seconds;
+    x->pass_samples[t] += m->sample_count;
+  }
+  ibpt_rate_observe(&x->rate, x->active_s, work_now(j, x));
+  x->last_modified = wall_now();
+  /* Each device that takes part, once. */
+  const worker_t *w = a->worker;
+  if (!w) return;
+  uint32_t dev = a->device < w->num_devices ? w->devices[a->device].index : a->device;
+  for (int i = 0; i < x->nparts; i++)
+    if (x->parts[i].worker == w->id && x->parts[i].device == dev) return;
+  if (x->nparts == JOBINFO_PARTS) {
+    if (!x->parts_full) log_at(x, x->last_modified, "worker", "more than %d devices take part", JOBINFO_PARTS);
+    x->parts_full = 1;
+    return;
+  }
+  x->parts[x->nparts].worker = w->id;
+  x->parts[x->nparts].device = dev;
+  x->parts[x->nparts].left = 0;
+  x->nparts++;
+  char name[64];
+  ibpt_utf8_sanitize(w->name, name, sizeof(name));
+  log_at(x, x->last_modified, "worker", "worker %s (%llu) device %u takes part: first result, %s, %u spp", name,
+         (unsigned long long)w->id, dev, tech_name(t), m->sample_count);
+}
+
+void jobinfo_tick(daemon_t *d) {
+  double wall = wall_now();
+  for (job_t *j = d->jobs; j; j = j->next) {
+    job_info_t *x = info_get(d, j);
+    if (!x) continue;
+    job_wait_t before = x->waiting;
+    clock_update(d, j, x);
+    if (x->waiting != before && job_open(j)) {
+      if (x->waiting == JOB_WAIT_WORKERS)
+        log_at(x, wall, "waiting", "waiting for workers: no connected device can take it");
+      else if (x->waiting == JOB_WAIT_DEVICES)
+        log_at(x, wall, "waiting", "waiting for devices: every able device is busy with other jobs");
+      else if (before != JOB_WAIT_NONE)
+        log_at(x, wall, "waiting", "devices available again");
+    }
+    if (x->seen_state != j->state) {
+      if ((x->seen_state == JOB_QUEUED || x->seen_state == JOB_PREPARING) && j->started_ms)
+        log_at(x, wall, "started", "first assignment handed out");
+      if (j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED)
+        log_at(x, wall, "end", "%s: pt %llu, lt %llu spp in %.1fs%s%.200s", job_state_name(j->state),
+               (unsigned long long)j->merged[0], (unsigned long long)j->merged[1], job_elapsed(d, j),
+               j->error[0] ? ": " : "", j->error);
+      x->seen_state = j->state;
+    }
+    if (x->seen_paused != j->paused) {
+      log_at(x, wall, j->paused ? "paused" : "resumed", "%s", j->paused ? "no new assignments" : "assignments again");
+      x->seen_paused = j->paused;
+    }
+    if (x->seen_priority != j->priority) {
+      log_at(x, wall, "priority", "priority %d (was %d)", j->priority, x->seen_priority);
+      x->seen_priority = j->priority;
+    }
+    if (x->seen_reissued != j->reissued) {
+      log_at(x, wall, "retry", "%llu assignment(s) overdue, issued again to another device",
+             (unsigned long long)(j->reissued - x->seen_reissued));
+      x->seen_reissued = j->reissued;
+    }
+    if (x->seen_bad != j->bad_results) {
+      log_at(x, wall, "bad_result", "%llu result(s) refused (NaN, Inf, negative or out of bound); worker dropped, "
+             "ranges reissued", (unsigned long long)(j->bad_results - x->seen_bad));
+      x->seen_bad = j->bad_results;
+    }
+    if (x->seen_failures != j->device_failures) {
+      log_at(x, wall, "retry", "device failed (%u so far), work reissued: %.80s", j->device_failures, j->last_failure);
+      x->seen_failures = j->device_failures;
+    }
+    /* Devices that took part and whose worker is gone while the job runs. */
+    for (int i = 0; i < x->nparts; i++) {
+      if (x->parts[i].left || !job_open(j)) continue;
+      int here = 0;
+      for (worker_t *w = d->workers; w && !here; w = w->next) here = w->id == x->parts[i].worker && !w->closing;
+      if (here) continue;
+      for (int k = 0; k < x->nparts; k++)
+        if (x->parts[k].worker == x->parts[i].worker) x->parts[k].left = 1;
+      log_at(x, wall, "worker_left", "worker %llu left; its assignments in flight go back to the job",
+             (unsigned long long)x->parts[i].worker);
+    }
+  }
+}
+
+job_wait_t jobinfo_waiting(const job_t *j) { return j->info ? j->info->waiting : JOB_WAIT_NONE; }
+
+double jobinfo_last_modified(daemon_t *d, job_t *j) {
+  job_info_t *x = info_get(d, j);
+  return x ? x->last_modified : wall_now();
+}
+
+void jobinfo_free(job_t *j) {
+  free(j->info);
+  j->info = NULL;
+}
+
+/* The progress inputs of `j` (both passes, cost per sample from this run's merges). */
+static void progress_of(daemon_t *d, const job_t *j, const job_info_t *x, ibpt_progress_t *p) {
+  memset(p, 0, sizeof(*p));
+  for (int t = 0; t < 2; t++) {
+    p->use[t] = j->ratio[t] != 0;
+    p->done[t] = j->merged[t];
+    p->target[t] = j->spp_target[t] == UINT32_MAX ? 0 : j->spp_target[t];
+    if (x && x->units_seconds && x->pass_samples[t]) p->cost[t] = x->pass_seconds[t] / (double)x->pass_samples[t];
+  }
+  p->elapsed = job_elapsed(d, j);
+  p->time_limit = j->time_limit;
+  p->done_flag = j->state == JOB_DONE || (j->state == JOB_FINISHING && j->end_state == JOB_DONE);
+}
+
+void jobinfo_json(daemon_t *d, job_t *j, cJSON *o) {
+  job_info_t *x = info_get(d, j);
+  if (x) clock_update(d, j, x);
+  ibpt_progress_t p;
+  ibpt_progress_eval_t e;
+  progress_of(d, j, x, &p);
+  ibpt_progress_eval(&p, &e);
+  cJSON_AddNumberToObject(o, "progress", e.fraction);
+  double eta = -1;
+  job_wait_t w = x ? x->waiting : JOB_WAIT_NONE;
+  if (x && job_open(j) && !j->paused && w == JOB_WAIT_NONE) {
+    eta = ibpt_eta_seconds(&x->rate, &e, x->active_s);
+    if (j->state != JOB_RUNNING && eta > 0 && e.time_left < 0) eta = -1;
+  }
+  if (eta >= 0)
+    cJSON_AddNumberToObject(o, "eta_s", eta);
+  else
+    cJSON_AddNullToObject(o, "eta_s");
+  /* The old field, kept for older clients: -1 for none. */
+  cJSON_AddNumberToObject(o, "eta_seconds", eta);
+  if (w == JOB_WAIT_WORKERS)
+    cJSON_AddStringToObject(o, "waiting_for", "workers");
+  else if (w == JOB_WAIT_DEVICES)
+    cJSON_AddStringToObject(o, "waiting_for", "devices");
+  else
+    cJSON_AddNullToObject(o, "waiting_for");
+  cJSON *warn = cJSON_AddArrayToObject(o, "warnings");
+  if (x && x->no_light) cJSON_AddItemToArray(warn, cJSON_CreateString(IBPT_SCENE_NO_LIGHT_WARNING));
+}
+
+static void iso_time(double wall, char *out, size_t cap) {
+  time_t s = (time_t)wall;
+  struct tm tm;
+  gmtime_r(&s, &tm);
+  char b[32];
+  strftime(b, sizeof(b), "%Y-%m-%dT%H:%M:%S", &tm);
+  snprintf(out, cap, "%s.%03dZ", b, (int)((wall - (double)s) * 1000) % 1000);
+}
+
+cJSON *jobinfo_log_json(daemon_t *d, job_t *j) {
+  job_info_t *x = info_get(d, j);
+  cJSON *o = cJSON_CreateObject();
+  char id[32];
+  snprintf(id, sizeof(id), "%llu", (unsigned long long)j->id);
+  cJSON_AddStringToObject(o, "job", id);
+  cJSON *arr = cJSON_AddArrayToObject(o, "entries");
+  uint64_t n = x ? x->logged : 0, dropped = n > JOBLOG_MAX ? n - JOBLOG_MAX : 0;
+  for (uint64_t k = 0; k < n; k++) {
+    if (k >= JOBLOG_HEAD && k < JOBLOG_HEAD + dropped) continue;
+    size_t slot = k < JOBLOG_HEAD ? (size_t)k : JOBLOG_HEAD + (size_t)((k - JOBLOG_HEAD) % (JOBLOG_MAX - JOBLOG_HEAD));
+    const log_entry_t *e = &x->log[slot];
+    cJSON *it = cJSON_CreateObject();
+    char t[40], text[sizeof(e->text)];
+    iso_time(e->wall, t, sizeof(t));
+    cJSON_AddStringToObject(it, "time", t);
+    cJSON_AddStringToObject(it, "event", e->event);
+    ibpt_utf8_sanitize(e->text, text, sizeof(text));
+    cJSON_AddStringToObject(it, "message", text);
+    cJSON_AddItemToArray(arr, it);
+  }
+  cJSON_AddNumberToObject(o, "dropped", (double)dropped);
+  return o;
+}
