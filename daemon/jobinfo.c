@@ -184,9 +184,19 @@ static double work_now(const job_t *j, const job_info_t *x) {
   return x->units_seconds ? x->pass_seconds[0] + x->pass_seconds[1] : (double)(j->merged[0] + j->merged[1]);
 }
 
+/* Logs "started" once the job has its first assignment, at that time. */
+static void note_start(daemon_t *d, const job_t *j, job_info_t *x) {
+  if ((x->seen_state != JOB_QUEUED && x->seen_state != JOB_PREPARING) || !j->started_ms) return;
+  uint64_t now = daemon_now_ms(d);
+  double ago = now > j->started_ms ? (double)(now - j->started_ms) / 1000.0 : 0;
+  log_at(x, wall_now() - ago, "started", "first assignment handed out");
+  x->seen_state = JOB_RUNNING;
+}
+
 void jobinfo_merged(daemon_t *d, job_t *j, const assignment_t *a, const ibpt_msg_result_t *m) {
   job_info_t *x = info_get(d, j);
   if (!x) return;
+  note_start(d, j, x);
   clock_update(d, j, x);
   int t = m->technique ? 1 : 0;
   if (m->seconds > 0 && isfinite(m->seconds)) {
@@ -220,11 +230,9 @@ void jobinfo_merged(daemon_t *d, job_t *j, const assignment_t *a, const ibpt_msg
          (unsigned long long)w->id, dev, tech_name(t), m->sample_count);
 }
 
-void jobinfo_tick(daemon_t *d) {
-  double wall = wall_now();
-  for (job_t *j = d->jobs; j; j = j->next) {
-    job_info_t *x = info_get(d, j);
-    if (!x) continue;
+/* Notes what changed in `j` since the last look in its log. */
+static void observe(daemon_t *d, job_t *j, job_info_t *x, double wall) {
+  {
     job_wait_t before = x->waiting;
     clock_update(d, j, x);
     if (x->waiting != before && job_open(j)) {
@@ -235,9 +243,8 @@ void jobinfo_tick(daemon_t *d) {
       else if (before != JOB_WAIT_NONE)
         log_at(x, wall, "waiting", "devices available again");
     }
+    note_start(d, j, x);
     if (x->seen_state != j->state) {
-      if ((x->seen_state == JOB_QUEUED || x->seen_state == JOB_PREPARING) && j->started_ms)
-        log_at(x, wall, "started", "first assignment handed out");
       if (j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED)
         log_at(x, wall, "end", "%s: pt %llu, lt %llu spp in %.1fs%s%.200s", job_state_name(j->state),
                (unsigned long long)j->merged[0], (unsigned long long)j->merged[1], job_elapsed(d, j),
@@ -277,6 +284,14 @@ void jobinfo_tick(daemon_t *d) {
       log_at(x, wall, "worker_left", "worker %llu left; its assignments in flight go back to the job",
              (unsigned long long)x->parts[i].worker);
     }
+  }
+}
+
+void jobinfo_tick(daemon_t *d) {
+  double wall = wall_now();
+  for (job_t *j = d->jobs; j; j = j->next) {
+    job_info_t *x = info_get(d, j);
+    if (x) observe(d, j, x, wall);
   }
 }
 
@@ -347,6 +362,7 @@ static void iso_time(double wall, char *out, size_t cap) {
 
 cJSON *jobinfo_log_json(daemon_t *d, job_t *j) {
   job_info_t *x = info_get(d, j);
+  if (x) observe(d, j, x, wall_now()); /* up to date, not as of the last tick */
   cJSON *o = cJSON_CreateObject();
   char id[32];
   snprintf(id, sizeof(id), "%llu", (unsigned long long)j->id);

@@ -27,15 +27,6 @@
 #include "internal.h"
 #include "test_util.h"
 
-#define ASSERT_STR_EQ(a, b)                                                                 \
-  do {                                                                                      \
-    const char *a_ = (a), *b_ = (b);                                                        \
-    if (strcmp(a_, b_) != 0) {                                                              \
-      fprintf(stderr, "%s:%d: %s == %s failed: \"%s\" vs \"%s\"\n", __FILE__, __LINE__, #a, \
-              #b, a_, b_);                                                                  \
-      abort();                                                                              \
-    }                                                                                       \
-  } while (0)
 
 #define ASSERT_STR_LACKS(hay, needle)                                                  \
   do {                                                                                 \

@@ -23,7 +23,9 @@
  *  - test_submit_disk_errors_are_5xx: a full disk (a file-size limit) gives
  *    507 and an unwritable job folder 500, not 400.
  */
+#define _GNU_SOURCE 1 /* strptime, timegm */
 #include <errno.h>
+#include <math.h>
 #include <poll.h>
 #include <pthread.h>
 #include <sys/resource.h>
@@ -155,6 +157,7 @@ typedef struct {
   unsigned results;
   int per_sample; /* sample s weighs 1 + s % 2, so the image tells its counts */
   double last_hb;  /* when the last heartbeat went out */
+  double sleep_per[2]; /* > 0: seconds per sample per pixel of PT / LT, slept and reported (a steady device) */
 } fake_worker_t;
 
 /* What the fake worker renders: one fixed value per pixel component and
@@ -217,6 +220,16 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   m.rays = n;
   /* Per sample, a steady speed: assignments stay small and results keep coming. */
   m.seconds = w->per_sample ? 0.5 * a.sample_count : 0.5;
+  if (a.technique < 2 && w->sleep_per[a.technique] > 0) {
+    /* A device of a known, steady speed: it takes that long, heartbeating. */
+    m.seconds = w->sleep_per[a.technique] * a.sample_count;
+    double until = farm_now() + m.seconds;
+    while (!w->stop && farm_now() < until) {
+      double left = until - farm_now();
+      usleep((useconds_t)(1e6 * (left < 0.05 ? (left > 0 ? left : 0) : 0.05)));
+      heartbeat_due(w);
+    }
+  }
   ibpt_buf_t out;
   heartbeat_due(w);
   if (ibpt_msg_result_encode(&m, rgb, &out) == 0) send_frame(w, out);
@@ -266,15 +279,20 @@ static void *fake_worker_run(void *arg) {
   return NULL;
 }
 
-static void fake_worker_start(fake_worker_t *w, const char *addr, const char *name) {
-  memset(w, 0, sizeof(*w));
-  w->addr = addr;
-  w->name = name;
-  w->fd = farm_connect(addr);
+/* Connects a fake worker whose fields were set by the caller (addr, name, sleep_per). */
+static void fake_worker_launch(fake_worker_t *w) {
+  w->fd = farm_connect(w->addr);
   ASSERT(w->fd >= 0);
   ASSERT_EQ_INT(pthread_create(&w->thread, NULL, fake_worker_run, w), 0);
   for (int i = 0; i < 200 && !w->welcomed && !w->dropped; i++) usleep(50000);
   ASSERT(w->welcomed);
+}
+
+static void fake_worker_start(fake_worker_t *w, const char *addr, const char *name) {
+  memset(w, 0, sizeof(*w));
+  w->addr = addr;
+  w->name = name;
+  fake_worker_launch(w);
 }
 
 static void fake_worker_stop(fake_worker_t *w) {
@@ -901,6 +919,516 @@ static void test_submit_disk_errors_are_5xx(void) {
   printf("disk errors: full disk 507, unwritable job folder 500, a missing mesh still 400\n");
 }
 
+/* ---- issue 12, items 5 and 6: progress and ETA, a strict API ---- */
+
+/* A reply with its headers. */
+typedef struct {
+  long status;
+  farm_buf_t body, head;
+} hreply_t;
+
+static void http_hdr(const char *method, const char *http, const char *path, const char *extra, hreply_t *r) {
+  char url[4200];
+  snprintf(url, sizeof(url), "http://%s%s", http, path);
+  memset(r, 0, sizeof(*r));
+  CURL *c = curl_easy_init();
+  struct curl_slist *h = NULL;
+  char auth[400];
+  snprintf(auth, sizeof(auth), "Authorization: Bearer %s", g_admin);
+  h = curl_slist_append(h, auth);
+  if (extra) h = curl_slist_append(h, extra);
+  curl_easy_setopt(c, CURLOPT_URL, url);
+  curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, method);
+  curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
+  curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, farm_collect);
+  curl_easy_setopt(c, CURLOPT_WRITEDATA, &r->body);
+  curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, farm_collect);
+  curl_easy_setopt(c, CURLOPT_HEADERDATA, &r->head);
+  curl_easy_setopt(c, CURLOPT_TIMEOUT, 120L);
+  r->status = -1;
+  if (curl_easy_perform(c) == CURLE_OK) curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &r->status);
+  curl_slist_free_all(h);
+  curl_easy_cleanup(c);
+}
+
+/* The value of header `name` (case aside) in r->head, or "" (out: cap bytes). */
+static const char *hdr_value(const hreply_t *r, const char *name, char *out, size_t cap) {
+  out[0] = '\0';
+  size_t n = strlen(name);
+  for (const char *p = r->head.data; p && *p;) {
+    const char *eol = strchr(p, '\n');
+    if (!strncasecmp(p, name, n) && p[n] == ':') {
+      const char *v = p + n + 1;
+      while (*v == ' ') v++;
+      size_t len = (size_t)((eol ? eol : v + strlen(v)) - v);
+      while (len && (v[len - 1] == '\r' || v[len - 1] == ' ')) len--;
+      snprintf(out, cap, "%.*s", (int)len, v);
+      return out;
+    }
+    p = eol ? eol + 1 : NULL;
+  }
+  return out;
+}
+
+static void hreply_free(hreply_t *r) {
+  free(r->body.data);
+  free(r->head.data);
+}
+
+static cJSON *get_json(const char *http, const char *path) {
+  reply_t r;
+  http_do("GET", http, path, NULL, NULL, 0, &r);
+  if (r.status != 200) fprintf(stderr, "GET %s: %ld %s\n", path, r.status, r.body.data ? r.body.data : "");
+  ASSERT_EQ_INT(r.status, 200);
+  ASSERT(ibpt_utf8_valid(r.body.data, r.body.len));
+  cJSON *j = cJSON_Parse(r.body.data);
+  ASSERT(j != NULL);
+  free(r.body.data);
+  return j;
+}
+
+/* Every route, with a parameter it does not take, a malformed query and
+ * the malformed values of the parameters it does take: each a 400 whose
+ * error names the parameter (and nothing was done: the job is still
+ * there, queued, with its priority). */
+static void test_every_route_refuses_bad_queries(void) {
+  daemon_proc_t d;
+  ASSERT_EQ_INT(start_daemon("routes", NULL, &d), 0);
+  char *id = submit_ok(d.http, "width=8&height=8&spp=4&name=keep");
+  char j[64];
+  snprintf(j, sizeof(j), "/api/v1/jobs/%s", id);
+  static const struct {
+    const char *method, *path, *query, *names;
+  } cases[] = {
+      {"GET", "/healthz", "bogus=1", "bogus"},
+      {"GET", "/metrics", "bogus=1", "bogus"},
+      {"GET", "/api/v1/workers", "bogus=1", "bogus"},
+      {"GET", "/api/v1/jobs", "bogus=1", "bogus"},
+      {"GET", "/api/v1/jobs", "state=nope", "state"},
+      {"GET", "/api/v1/jobs", "state=queued,", "state"},
+      {"GET", "/api/v1/jobs", "state=queued&state=done", "state"},
+      {"GET", "/api/v1/jobs", "limit=0", "limit"},
+      {"GET", "/api/v1/jobs", "limit=10001", "limit"},
+      {"GET", "/api/v1/jobs", "limit=x", "limit"},
+      {"GET", "/api/v1/jobs", "limit=-1", "limit"},
+      {"GET", "/api/v1/jobs", "after=0", "after"},
+      {"GET", "/api/v1/jobs", "after=1x", "after"},
+      {"GET", "/api/v1/jobs", "name=", "name"},
+      {"GET", "/api/v1/jobs", "name=a&name_prefix=b", "name"},
+      {"GET", "/api/v1/jobs", "%zz=1", "query"},
+      {"POST", "/api/v1/jobs", "bogus=1", "bogus"},
+      {"GET", "@", "bogus=1", "bogus"},
+      {"DELETE", "@", "bogus=1", "bogus"},
+      {"GET", "@/log", "bogus=1", "bogus"},
+      {"GET", "@/image.exr", "bogus=1", "bogus"},
+      {"GET", "@/image.exr", "exposure=1", "exposure"},
+      {"GET", "@/image.png", "exposure=x", "exposure"},
+      {"GET", "@/image.png", "exposure=64", "exposure"},
+      {"GET", "@/image.png", "bogus=1", "bogus"},
+      {"POST", "@/cancel", "bogus=1", "bogus"},
+      {"POST", "@/pause", "bogus=1", "bogus"},
+      {"POST", "@/resume", "bogus=1", "bogus"},
+      {"POST", "@/priority", "bogus=1", "bogus"},
+      {"POST", "@/priority", "priority=1e3", "priority"},
+      {"POST", "@/priority", "priority=1&priority=2", "priority"},
+      {"GET", "/api/v1/events", "bogus=1", "bogus"},
+      {"GET", "/", "bogus=1", "bogus"},
+      {"GET", "/app.js", "v=2", "v"},
+      {"GET", "/style.css", "%zz", "query"},
+  };
+  size_t n = sizeof(cases) / sizeof(cases[0]);
+  for (size_t i = 0; i < n; i++) {
+    char path[600];
+    snprintf(path, sizeof(path), "%s%s?%s", cases[i].path[0] == '@' ? j : cases[i].path,
+             cases[i].path[0] == '@' ? cases[i].path + 1 : "", cases[i].query);
+    reply_t r;
+    http_do(cases[i].method, d.http, path, NULL, NULL, 0, &r);
+    if (r.status != 400 || !r.body.data || !strstr(r.body.data, cases[i].names))
+      fprintf(stderr, "%s %s: %ld %s (should be 400 naming %s)\n", cases[i].method, path, r.status,
+              r.body.data ? r.body.data : "", cases[i].names);
+    ASSERT_EQ_INT(r.status, 400);
+    ASSERT(ibpt_utf8_valid(r.body.data, r.body.len));
+    ASSERT_STR_CONTAINS(r.body.data, cases[i].names);
+    free(r.body.data);
+  }
+  cJSON *job = get_json(d.http, j);
+  ASSERT_STR_EQ(farm_str(job, "state"), "queued");
+  ASSERT_STR_EQ(farm_str(job, "name"), "keep");
+  cJSON_Delete(job);
+  free(id);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  printf("routes: %zu unknown, repeated or malformed query parameters over every route, each a 400 naming it\n", n);
+}
+
+/* The ids of a {"jobs": [...]} reply, comma-separated, into out. */
+static void list_ids(const cJSON *o, char *out, size_t cap) {
+  out[0] = '\0';
+  const cJSON *e;
+  cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(o, "jobs")) {
+    size_t k = strlen(out);
+    snprintf(out + k, cap - k, "%s%s", k ? "," : "", farm_str(e, "id"));
+  }
+}
+
+static void test_list_filters_and_pages(void) {
+  daemon_proc_t d;
+  ASSERT_EQ_INT(start_daemon("list", NULL, &d), 0);
+  static const char *names[] = {"alpha-1", "alpha-2", "beta", "alpha 3", "gamma"};
+  char *ids[5];
+  for (int i = 0; i < 5; i++) {
+    char q[128], esc[64];
+    snprintf(esc, sizeof(esc), "%s", names[i]);
+    for (char *c = esc; *c; c++)
+      if (*c == ' ') *c = '+';
+    snprintf(q, sizeof(q), "width=8&height=8&spp=4&name=%s", esc);
+    ids[i] = submit_ok(d.http, q);
+  }
+  reply_t r;
+  char path[256], got[256], want[256];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/cancel", ids[2]);
+  http_do("POST", d.http, path, NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 200);
+  free(r.body.data);
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", ids[2]);
+  for (int k = 0; k < 300; k++) { /* cancelled once its end is durable */
+    cJSON *c = get_json(d.http, path);
+    int ok = !strcmp(farm_str(c, "state"), "cancelled");
+    cJSON_Delete(c);
+    if (ok) break;
+    ASSERT(k < 299);
+    usleep(100000);
+  }
+  /* No worker: the others stay queued. Newest first. */
+  static const struct {
+    const char *query;
+    int want[5];
+  } cases[] = {
+      {"", {4, 3, 2, 1, 0}},
+      {"state=queued", {4, 3, 1, 0, -1}},
+      {"state=cancelled", {2, -1}},
+      {"state=cancelled,queued", {4, 3, 2, 1, 0}},
+      {"state=running", {-1}},
+      {"name=alpha-2", {1, -1}},
+      {"name=alpha", {-1}},
+      {"name=alpha+3", {3, -1}},
+      {"name_prefix=alpha", {3, 1, 0, -1}},
+      {"name_prefix=alpha&state=cancelled", {-1}},
+  };
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+    snprintf(path, sizeof(path), "/api/v1/jobs%s%s", cases[i].query[0] ? "?" : "", cases[i].query);
+    cJSON *o = get_json(d.http, path);
+    list_ids(o, got, sizeof(got));
+    want[0] = '\0';
+    for (int k = 0; k < 5 && cases[i].want[k] >= 0; k++) {
+      size_t l = strlen(want);
+      snprintf(want + l, sizeof(want) - l, "%s%s", l ? "," : "", ids[cases[i].want[k]]);
+    }
+    if (strcmp(got, want)) fprintf(stderr, "?%s: [%s], not [%s]\n", cases[i].query, got, want);
+    ASSERT_STR_EQ(got, want);
+    ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(o, "next")));
+    cJSON_Delete(o);
+  }
+  /* Pages of 2 by the cursor, following `next` (which keeps the filter):
+   * every job once, in order, the last page without a next. */
+  const char *starts[] = {"/api/v1/jobs?limit=2", "/api/v1/jobs?name_prefix=alpha&limit=2"};
+  const char *expect[] = {"", ""};
+  char all[256], alpha[256];
+  snprintf(all, sizeof(all), "%s,%s,%s,%s,%s", ids[4], ids[3], ids[2], ids[1], ids[0]);
+  snprintf(alpha, sizeof(alpha), "%s,%s,%s", ids[3], ids[1], ids[0]);
+  expect[0] = all;
+  expect[1] = alpha;
+  for (int s = 0; s < 2; s++) {
+    char next[2048], seen[512] = "";
+    snprintf(next, sizeof(next), "%s", starts[s]);
+    int pages = 0;
+    for (;;) {
+      cJSON *o = get_json(d.http, next);
+      list_ids(o, got, sizeof(got));
+      ASSERT(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(o, "jobs")) <= 2);
+      size_t l = strlen(seen);
+      snprintf(seen + l, sizeof(seen) - l, "%s%s", l && got[0] ? "," : "", got);
+      pages++;
+      const cJSON *nx = cJSON_GetObjectItemCaseSensitive(o, "next");
+      if (cJSON_IsNull(nx)) {
+        cJSON_Delete(o);
+        break;
+      }
+      ASSERT(cJSON_IsString(nx));
+      if (s == 1) ASSERT_STR_CONTAINS(nx->valuestring, "name_prefix=alpha");
+      snprintf(next, sizeof(next), "%s", nx->valuestring);
+      cJSON_Delete(o);
+      ASSERT(pages < 10);
+    }
+    ASSERT_STR_EQ(seen, expect[s]);
+    ASSERT_EQ_INT(pages, s == 0 ? 3 : 2);
+  }
+  for (int i = 0; i < 5; i++) free(ids[i]);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  printf("list: state and name filters, name prefixes, pages of 2 by the cursor with every job once\n");
+}
+
+static const char g_no_light_scene[] =
+    "{\"format\": \"ibpt-scene/1\", \"name\": \"dark\", \"film\": {\"width\": 8, \"height\": 8}, \"camera\": "
+    "{\"type\": \"pinhole\", \"origin\": [0,0,3], \"target\": [0,0,0], \"up\": [0,1,0], \"fov_y\": 40}, "
+    "\"materials\": {\"w\": {\"type\": \"diffuse\", \"reflectance\": [0.5,0.5,0.5]}}, \"shapes\": [{\"type\": "
+    "\"sphere\", \"center\": [0,0,0], \"radius\": 1, \"material\": \"w\"}]}";
+
+/* A done job's images: Content-Length, ETag, Last-Modified,
+ * Content-Disposition, 304 on If-None-Match; its log; warnings. */
+static void test_images_log_warnings(void) {
+  daemon_proc_t d;
+  ASSERT_EQ_INT(start_daemon("headers", NULL, &d), 0);
+  /* A scene without light: a warning in the 201 and in the job. */
+  reply_t r;
+  submit(d.http, "spp=2", g_no_light_scene, &r);
+  ASSERT_EQ_INT(r.status, 201);
+  cJSON *o = cJSON_Parse(r.body.data);
+  const cJSON *w = cJSON_GetObjectItemCaseSensitive(o, "warnings");
+  ASSERT_EQ_INT(cJSON_GetArraySize(w), 1);
+  ASSERT_STR_CONTAINS(cJSON_GetArrayItem(w, 0)->valuestring, "no light");
+  char dark[32];
+  snprintf(dark, sizeof(dark), "%s", farm_str(o, "id"));
+  cJSON_Delete(o);
+  free(r.body.data);
+  char path[256];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", dark);
+  o = get_json(d.http, path);
+  ASSERT_EQ_INT(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(o, "warnings")), 1);
+  /* No worker yet: waiting for workers, no ETA. */
+  ASSERT_STR_EQ(farm_str(o, "waiting_for"), "workers");
+  ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(o, "eta_s")));
+  ASSERT_NEAR(farm_num(o, "progress"), 0, 0);
+  cJSON_Delete(o);
+  /* The lit scene: no warning. */
+  char *id = submit_ok(d.http, "width=8&height=8&spp=6&name=shot+010%2Fa");
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  o = get_json(d.http, path);
+  ASSERT_EQ_INT(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(o, "warnings")), 0);
+  cJSON_Delete(o);
+  fake_worker_t fw;
+  fake_worker_start(&fw, d.workers, "log-worker");
+  cJSON_Delete(job_wait(d.http, dark, 120));
+  o = job_wait(d.http, id, 120);
+  ASSERT_NEAR(farm_num(o, "progress"), 1, 0);
+  ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(o, "waiting_for")));
+  cJSON_Delete(o);
+
+  hreply_t h;
+  char v[512], etag[256];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/image.exr", id);
+  http_hdr("GET", d.http, path, NULL, &h);
+  ASSERT_EQ_INT(h.status, 200);
+  ASSERT(h.body.len > 100);
+  ASSERT_EQ_INT(strtoull(hdr_value(&h, "content-length", v, sizeof(v)), NULL, 10), h.body.len);
+  hdr_value(&h, "etag", etag, sizeof(etag));
+  ASSERT(etag[0] == '"' && strlen(etag) > 4);
+  char fname[128];
+  snprintf(fname, sizeof(fname), "attachment; filename=\"shot_010_a-%s.exr\"", id);
+  ASSERT_STR_EQ(hdr_value(&h, "content-disposition", v, sizeof(v)), fname);
+  struct tm tm;
+  memset(&tm, 0, sizeof(tm));
+  const char *end = strptime(hdr_value(&h, "last-modified", v, sizeof(v)), "%a, %d %b %Y %H:%M:%S GMT", &tm);
+  ASSERT(end != NULL && *end == '\0');
+  double lm = (double)timegm(&tm);
+  ASSERT(fabs(lm - (double)time(NULL)) < 600);
+  hreply_free(&h);
+  /* The same image again: 304 and no body; another tag: the image. */
+  char inm[300];
+  snprintf(inm, sizeof(inm), "If-None-Match: W/\"nope\", %s", etag);
+  http_hdr("GET", d.http, path, inm, &h);
+  ASSERT_EQ_INT(h.status, 304);
+  ASSERT_EQ_INT(h.body.len, 0);
+  ASSERT_STR_EQ(hdr_value(&h, "etag", v, sizeof(v)), etag);
+  hreply_free(&h);
+  http_hdr("GET", d.http, path, "If-None-Match: \"other\"", &h);
+  ASSERT_EQ_INT(h.status, 200);
+  hreply_free(&h);
+  /* PNGs: their own tags, by exposure. */
+  char tags[2][256];
+  for (int k = 0; k < 2; k++) {
+    snprintf(path, sizeof(path), "/api/v1/jobs/%s/image.png?exposure=%s", id, k ? "1.5" : "0");
+    http_hdr("GET", d.http, path, NULL, &h);
+    ASSERT_EQ_INT(h.status, 200);
+    ASSERT_EQ_INT(strtoull(hdr_value(&h, "content-length", v, sizeof(v)), NULL, 10), h.body.len);
+    hdr_value(&h, "etag", tags[k], sizeof(tags[k]));
+    ASSERT_STR_CONTAINS(hdr_value(&h, "content-disposition", v, sizeof(v)), ".png\"");
+    hreply_free(&h);
+  }
+  ASSERT(strcmp(tags[0], tags[1]) && strcmp(tags[0], etag) && strcmp(tags[1], etag));
+
+  /* The log: submitted, started, the worker that took part, the end. */
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", id);
+  o = get_json(d.http, path);
+  ASSERT_STR_EQ(farm_str(o, "job"), id);
+  char events[1024] = "";
+  const cJSON *e;
+  cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(o, "entries")) {
+    size_t l = strlen(events);
+    snprintf(events + l, sizeof(events) - l, "%s ", farm_str(e, "event"));
+    ASSERT(strlen(farm_str(e, "time")) == 24); /* 2026-12-16T18:00:00.000Z */
+    if (!strcmp(farm_str(e, "event"), "worker")) ASSERT_STR_CONTAINS(farm_str(e, "message"), "log-worker");
+  }
+  ASSERT_STR_CONTAINS(events, "submitted started worker ");
+  ASSERT_STR_CONTAINS(events, "end ");
+  cJSON_Delete(o);
+  /* Pause, priority, resume, cancel of a queued job: each logged. */
+  fake_worker_stop(&fw);
+  char *q = submit_ok(d.http, "width=8&height=8&spp=4");
+  const char *acts[] = {"pause", "priority?priority=7", "resume", "cancel"};
+  for (int k = 0; k < 4; k++) {
+    snprintf(path, sizeof(path), "/api/v1/jobs/%s/%s", q, acts[k]);
+    http_do("POST", d.http, path, NULL, NULL, 0, &r);
+    ASSERT_EQ_INT(r.status, 200);
+    free(r.body.data);
+    usleep(600000); /* the log notes changes every 250 ms */
+  }
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", q);
+  o = get_json(d.http, path);
+  events[0] = '\0';
+  cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(o, "entries")) {
+    size_t l = strlen(events);
+    snprintf(events + l, sizeof(events) - l, "%s ", farm_str(e, "event"));
+  }
+  ASSERT_STR_CONTAINS(events, "submitted ");
+  ASSERT_STR_CONTAINS(events, "paused priority resumed end ");
+  ASSERT_EQ_INT(farm_num(o, "dropped"), 0);
+  cJSON_Delete(o);
+  http_do("GET", d.http, "/api/v1/jobs/999/log", NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 404);
+  free(r.body.data);
+  free(q);
+  free(id);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  printf("images: Content-Length, ETag (by counts, format, exposure), Last-Modified, Content-Disposition, "
+         "304 on If-None-Match; log: submitted, started, worker, pause, priority, resume, end; "
+         "no-light warning in the 201 and the job\n");
+}
+
+/*
+ * The ETA of a steady job against the truth: a fake device of a known
+ * speed (PT 40 ms, LT 80 ms per sample per pixel, slept and reported)
+ * renders 170 + 170 spp (about 20 s), paused for 7 s on the way (the
+ * assignments in flight go on for about 4 s, then it idles). Checked:
+ * waiting for workers and no ETA before the worker comes; no ETA before
+ * anything is merged; progress below 1 while a pass is short of its
+ * target and equal to the cost-weighted count; no ETA while paused; from
+ * 10% on an ETA, within 20% of the true remaining time until the last
+ * tenth and the predicted end within 20% of the duration throughout.
+ */
+#define ETA_SPP 170
+#define ETA_POLLS 2048
+static void test_eta_of_a_steady_job(void) {
+  daemon_proc_t d;
+  ASSERT_EQ_INT(start_daemon("eta", NULL, &d), 0);
+  char q[128];
+  snprintf(q, sizeof(q), "width=8&height=8&spp=%d", ETA_SPP);
+  char *id = submit_ok(d.http, q);
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  usleep(600000);
+  cJSON *o = get_json(d.http, path);
+  ASSERT_STR_EQ(farm_str(o, "waiting_for"), "workers");
+  ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(o, "eta_s")));
+  cJSON_Delete(o);
+  fake_worker_t fw;
+  memset(&fw, 0, sizeof(fw));
+  fw.addr = d.workers;
+  fw.name = "steady";
+  fw.sleep_per[0] = 0.04;
+  fw.sleep_per[1] = 0.08;
+  fake_worker_launch(&fw);
+  static struct {
+    double t, progress, eta;
+    int paused, pt, lt;
+  } s[ETA_POLLS];
+  int n = 0, paused = 0;
+  double t0 = farm_now(), pause_at = -1, resumed_at = -1, end = -1;
+  while (n < ETA_POLLS) {
+    o = get_json(d.http, path);
+    double t = farm_now() - t0;
+    const char *st = farm_str(o, "state");
+    const cJSON *eta = cJSON_GetObjectItemCaseSensitive(o, "eta_s");
+    s[n].t = t;
+    s[n].progress = farm_num(o, "progress");
+    s[n].eta = cJSON_IsNumber(eta) ? eta->valuedouble : -1;
+    s[n].paused = !strcmp(st, "paused");
+    s[n].pt = (int)farm_num(o, "spp_pt");
+    s[n].lt = (int)farm_num(o, "spp_lt");
+    /* 100% only with both passes complete; cost-weighted while running. */
+    if (s[n].pt < ETA_SPP || s[n].lt < ETA_SPP) ASSERT(s[n].progress < 1);
+    if (s[n].pt + s[n].lt == 0) ASSERT(s[n].eta < 0);
+    if (s[n].pt > 0 && s[n].lt > 0 && strcmp(st, "done")) {
+      double want = (0.04 * s[n].pt + 0.08 * s[n].lt) / (0.12 * ETA_SPP);
+      ASSERT_NEAR(s[n].progress, want, 1e-6);
+    }
+    if (s[n].paused) ASSERT(s[n].eta < 0);
+    int done = !strcmp(st, "done");
+    cJSON_Delete(o);
+    n++;
+    if (done) {
+      end = t;
+      break;
+    }
+    if (!paused && s[n - 1].progress >= 0.4) {
+      char p2[160];
+      snprintf(p2, sizeof(p2), "%s/pause", path);
+      reply_t r;
+      http_do("POST", d.http, p2, NULL, NULL, 0, &r);
+      ASSERT_EQ_INT(r.status, 200);
+      free(r.body.data);
+      paused = 1;
+      pause_at = t;
+    } else if (paused == 1 && t - pause_at >= 7) {
+      char p2[160];
+      snprintf(p2, sizeof(p2), "%s/resume", path);
+      reply_t r;
+      http_do("POST", d.http, p2, NULL, NULL, 0, &r);
+      ASSERT_EQ_INT(r.status, 200);
+      free(r.body.data);
+      paused = 2;
+      resumed_at = farm_now() - t0;
+    }
+    ASSERT(t < 240);
+    usleep(200000);
+  }
+  ASSERT(end > 0 && resumed_at > 0);
+  fake_worker_stop(&fw);
+  /* The truth: the time left to the end, less the idle part of the pause
+   * still ahead (the assignments in flight when it was paused still
+   * render: idle from the last merge in the pause to the resume). */
+  double stall = pause_at;
+  for (int i = 1; i < n; i++)
+    if (s[i].t > pause_at && s[i].t <= resumed_at && s[i].pt + s[i].lt != s[i - 1].pt + s[i - 1].lt) stall = s[i].t;
+  double idle = resumed_at - stall;
+  double first = -1, duration = end - idle, worst = 0, worst_end = 0;
+  int checked = 0;
+  for (int i = 0; i < n; i++) {
+    if (s[i].progress < 0.1 || s[i].paused || s[i].progress >= 1) continue;
+    if (s[i].t >= pause_at - 0.5 && s[i].t <= resumed_at + 0.5) continue; /* the requests in flight */
+    double truth = end - s[i].t - (s[i].t < pause_at ? idle : 0);
+    if (s[i].eta < 0) fprintf(stderr, "no ETA at %.1f s (%.0f%%)\n", s[i].t, s[i].progress * 100);
+    ASSERT(s[i].eta >= 0);
+    if (first < 0) first = s[i].progress;
+    double e_end = fabs(s[i].eta - truth) / duration;
+    if (e_end > worst_end) worst_end = e_end;
+    if (truth > 0.1 * duration) {
+      double rel = fabs(s[i].eta - truth) / truth;
+      if (rel > worst) worst = rel;
+      if (rel > 0.2) fprintf(stderr, "at %.1f s (%.0f%%): eta %.2f s, truth %.2f s\n", s[i].t, s[i].progress * 100,
+                             s[i].eta, truth);
+      ASSERT(rel <= 0.2);
+      checked++;
+    }
+  }
+  ASSERT(worst_end <= 0.2);
+  ASSERT(checked >= 20);
+  free(id);
+  ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  printf("eta: a steady %.1f s job paused 7 s (%.1f s idle): %d estimates from 10%% on, remaining time within %.1f%% "
+         "(bound 20%%), predicted end within %.1f%% of the duration\n",
+         duration, idle, checked, worst * 100, worst_end * 100);
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -933,6 +1461,10 @@ int main(int argc, char **argv) {
     ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   }
   if (WANT(test_submit_disk_errors_are_5xx)) test_submit_disk_errors_are_5xx();
+  if (WANT(test_every_route_refuses_bad_queries)) test_every_route_refuses_bad_queries();
+  if (WANT(test_list_filters_and_pages)) test_list_filters_and_pages();
+  if (WANT(test_images_log_warnings)) test_images_log_warnings();
+  if (WANT(test_eta_of_a_steady_job)) test_eta_of_a_steady_job();
   if (WANT(test_memory_budget_refuses_huge_films)) test_memory_budget_refuses_huge_films();
   if (WANT(test_forget_oldest_finished_job)) test_forget_oldest_finished_job();
   if (WANT(test_image_downloads_off_the_loop)) test_image_downloads_off_the_loop();

@@ -40,6 +40,18 @@
     }                                                                    \
   } while (0)
 
+#ifndef ASSERT_STR_EQ
+#define ASSERT_STR_EQ(a, b)                                                                 \
+  do {                                                                                      \
+    const char *a_ = (a), *b_ = (b);                                                        \
+    if (strcmp(a_, b_) != 0) {                                                              \
+      fprintf(stderr, "%s:%d: %s == %s failed: \"%s\" vs \"%s\"\n", __FILE__, __LINE__, #a, \
+              #b, a_, b_);                                                                  \
+      abort();                                                                              \
+    }                                                                                       \
+  } while (0)
+#endif
+
 #define ASSERT_STR_CONTAINS(hay, needle)                                 \
   do {                                                                   \
     const char *h_ = (hay), *n_ = (needle);                              \
