@@ -57,7 +57,7 @@ void ibpt_progress_eval(const ibpt_progress_t *p, ibpt_progress_eval_t *out) {
 int ibpt_progress_percent(double fraction) {
   if (!(fraction > 0)) return 0;
   if (fraction >= 1) return 100;
-  int pc = (int)floor(fraction * 100);
+  int pc = (int)floor(fraction * 100 + 1e-9); /* 0.29 * 100 is 28.999...: 29 */
   return pc > 99 ? 99 : pc;
 }
 

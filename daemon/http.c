@@ -607,22 +607,10 @@ static void image_etag(const pending_t *p, const uint64_t spp[2], char *out, siz
              (unsigned long long)spp[0], (unsigned long long)spp[1]);
 }
 
-/* Whether If-None-Match lists `etag` (or is "*"); weak tags compare equal. */
+/* Whether If-None-Match lists `etag` (query.c). */
 static int etag_matches(h2o_req_t *req, const char *etag) {
   ssize_t i = h2o_find_header(&req->headers, H2O_TOKEN_IF_NONE_MATCH, -1);
-  if (i < 0) return 0;
-  h2o_iovec_t v = req->headers.entries[i].value;
-  size_t n = strlen(etag), k = 0;
-  while (k < v.len) {
-    while (k < v.len && (v.base[k] == ' ' || v.base[k] == '\t' || v.base[k] == ',')) k++;
-    size_t b = k;
-    while (k < v.len && v.base[k] != ',') k++;
-    size_t e = k;
-    while (e > b && (v.base[e - 1] == ' ' || v.base[e - 1] == '\t')) e--;
-    if (e - b >= 2 && v.base[b] == 'W' && v.base[b + 1] == '/') b += 2;
-    if ((e - b == 1 && v.base[b] == '*') || (e - b == n && !memcmp(v.base + b, etag, n))) return 1;
-  }
-  return 0;
+  return i >= 0 && query_etag_listed(req->headers.entries[i].value.base, req->headers.entries[i].value.len, etag);
 }
 
 /* Content-Disposition's file name: the job's name in letters, digits,
@@ -770,24 +758,12 @@ static int route_list(daemon_t *d, h2o_req_t *req) {
   if (query_parse(req, list_keys, &q) != 0) return 0;
   unsigned mask = 0;
   const char *sv = query_find(&q, "state");
-  if (sv) {
-    const char *c = sv;
-    for (;;) {
-      const char *comma = strchr(c, ',');
-      size_t len = comma ? (size_t)(comma - c) : strlen(c);
-      int found = -1;
-      for (int k = 0; k < 8 && found < 0; k++)
-        if (strlen(list_states[k]) == len && !strncmp(list_states[k], c, len)) found = k;
-      if (found < 0)
-        return send_error(req, 400,
-                          "state: \"%.*s\" is not a job state (queued, preparing, running, paused, finishing, done, "
-                          "cancelled, failed; several with commas)",
-                          (int)(len > 32 ? 32 : len), c);
-      mask |= 1u << found;
-      if (!comma) break;
-      c = comma + 1;
-    }
-  }
+  char bad[72];
+  if (sv && query_name_list(sv, list_states, 8, &mask, bad, sizeof(bad)) != 0)
+    return send_error(req, 400,
+                      "state: \"%s\" is not a job state (queued, preparing, running, paused, finishing, done, "
+                      "cancelled, failed; several with commas)",
+                      bad);
   const char *name = query_find(&q, "name"), *prefix = query_find(&q, "name_prefix");
   if (name && prefix) return send_error(req, 400, "name, name_prefix: give one of them");
   int64_t limit = 0, after = 0;

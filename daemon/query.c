@@ -155,3 +155,35 @@ int parse_ratio(const char *s, int64_t lo, int64_t hi, uint32_t out[2]) {
   out[1] = (uint32_t)y;
   return 0;
 }
+
+int query_etag_listed(const char *v, size_t len, const char *etag) {
+  size_t n = strlen(etag), k = 0;
+  while (k < len) {
+    while (k < len && (v[k] == ' ' || v[k] == '\t' || v[k] == ',')) k++;
+    size_t b = k;
+    while (k < len && v[k] != ',') k++;
+    size_t e = k;
+    while (e > b && (v[e - 1] == ' ' || v[e - 1] == '\t')) e--;
+    if (e - b >= 2 && v[b] == 'W' && v[b + 1] == '/') b += 2;
+    if ((e - b == 1 && v[b] == '*') || (e - b == n && n && !memcmp(v + b, etag, n))) return 1;
+  }
+  return 0;
+}
+
+int query_name_list(const char *s, const char *const *names, int n, unsigned *mask, char *bad, size_t cap) {
+  *mask = 0;
+  for (const char *c = s;;) {
+    const char *comma = strchr(c, ',');
+    size_t len = comma ? (size_t)(comma - c) : strlen(c);
+    int found = -1;
+    for (int k = 0; k < n && k < 32 && found < 0; k++)
+      if (strlen(names[k]) == len && !strncmp(names[k], c, len)) found = k;
+    if (found < 0) {
+      snprintf(bad, cap, "%.*s", (int)(len > 64 ? 64 : len), c);
+      return -1;
+    }
+    *mask |= 1u << found;
+    if (!comma) return 0;
+    c = comma + 1;
+  }
+}

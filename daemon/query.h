@@ -52,4 +52,14 @@ int parse_decimal(const char *s, double lo, double hi, double *out);
 /* "A:B" with both decimal integers (parse_int) in [lo, hi]. 0 or -1. */
 int parse_ratio(const char *s, int64_t lo, int64_t hi, uint32_t out[2]);
 
+/* Whether an If-None-Match value v[0..len) (a comma-separated list of
+ * entity tags, weak "W/" ones compared as strong) lists `etag` or is "*".
+ * Reads only v[0..len). */
+int query_etag_listed(const char *v, size_t len, const char *etag);
+
+/* A comma-separated list, each item one of names[0..n) (n <= 32): sets
+ * *mask to the bits of the items given and returns 0, or -1 with the
+ * first unknown or empty item copied to `bad` (`cap` bytes, cut). */
+int query_name_list(const char *s, const char *const *names, int n, unsigned *mask, char *bad, size_t cap);
+
 #endif

@@ -970,6 +970,22 @@ static const char *hdr_value(const hreply_t *r, const char *name, char *out, siz
   return out;
 }
 
+/* Whether the space-separated words of `want` occur in `have` in that order. */
+static int in_order(const char *have, const char *want) {
+  char w[256];
+  snprintf(w, sizeof(w), "%s", want);
+  const char *at = have;
+  for (char *tok = strtok(w, " "); tok; tok = strtok(NULL, " ")) {
+    char word[64];
+    snprintf(word, sizeof(word), "%s ", tok);
+    const char *p = at;
+    while ((p = strstr(p, word)) && p != have && p[-1] != ' ') p++;
+    if (!p) return 0;
+    at = p + strlen(word);
+  }
+  return 1;
+}
+
 static void hreply_free(hreply_t *r) {
   free(r->body.data);
   free(r->head.data);
@@ -1268,8 +1284,8 @@ static void test_images_log_warnings(void) {
     ASSERT(strlen(farm_str(e, "time")) == 24); /* 2026-12-16T18:00:00.000Z */
     if (!strcmp(farm_str(e, "event"), "worker")) ASSERT_STR_CONTAINS(farm_str(e, "message"), "log-worker");
   }
-  ASSERT_STR_CONTAINS(events, "submitted started worker ");
-  ASSERT_STR_CONTAINS(events, "end ");
+  if (!in_order(events, "submitted started worker end")) fprintf(stderr, "log: %s\n", events);
+  ASSERT(in_order(events, "submitted started worker end"));
   cJSON_Delete(o);
   /* Pause, priority, resume, cancel of a queued job: each logged. */
   fake_worker_stop(&fw);
@@ -1289,8 +1305,8 @@ static void test_images_log_warnings(void) {
     size_t l = strlen(events);
     snprintf(events + l, sizeof(events) - l, "%s ", farm_str(e, "event"));
   }
-  ASSERT_STR_CONTAINS(events, "submitted ");
-  ASSERT_STR_CONTAINS(events, "paused priority resumed end ");
+  if (!in_order(events, "submitted paused priority resumed end")) fprintf(stderr, "log: %s\n", events);
+  ASSERT(in_order(events, "submitted paused priority resumed end"));
   ASSERT_EQ_INT(farm_num(o, "dropped"), 0);
   cJSON_Delete(o);
   http_do("GET", d.http, "/api/v1/jobs/999/log", NULL, NULL, 0, &r);

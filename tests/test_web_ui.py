@@ -15,6 +15,7 @@ Exit 77 (skipped) when no Chromium is installed.
 """
 import base64
 import json
+import re
 import os
 import shutil
 import signal
@@ -220,6 +221,15 @@ def main():
         nums = [sum(int(x) for x in s.replace("/", " ").split()[::2] if x.isdigit()) for s in seen]
         if not all(a < b2 for a, b2 in zip(nums, nums[1:])):
             fail("progress went back: %s" % nums)
+        # The one progress figure (below 100% while running) and the ETA
+        # (this job has a time limit, so it has one from the start).
+        pc = b.js(row + ".querySelector('.progress').textContent")
+        if not re.fullmatch(r"\d{1,2}%", pc):
+            fail("the Done column shows %r for a running job" % pc)
+        eta = b.js(row + ".querySelector('.eta').textContent")
+        if not re.fullmatch(r"[0-9.]+[smhd].*", eta):
+            fail("the ETA column shows %r for a running job with a time limit" % eta)
+        print("progress column:", pc, " eta:", eta)
         b.wait("(() => { const i = document.querySelector('#preview'); return i.src.startsWith('blob:') && i.complete && i.naturalWidth === 160 && i.naturalHeight === 120; })()",
                "the preview image", timeout=60)
         src1 = b.js("document.querySelector('#preview').src")

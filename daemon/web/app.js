@@ -164,6 +164,21 @@ function bar(kind, j) {
 
 function uses(j, t) { return t === 'pt' ? j.technique !== 'lt' : j.technique !== 'pt'; }
 
+// The daemon's one definition of progress (both passes weighted by cost;
+// 100% only when every pass is finished), rounded down as everywhere.
+function percent(j) {
+  if (typeof j.progress !== 'number') return '–';
+  if (j.progress >= 1) return '100%';
+  return Math.min(99, Math.floor(100 * Math.max(0, j.progress) + 1e-9)) + '%';
+}
+
+// The measured ETA, or what the job waits for, or a dash (no rate yet).
+function etaText(j) {
+  if (j.waiting_for) return 'waiting for ' + j.waiting_for;
+  const e = j.eta_s != null ? j.eta_s : (j.eta_seconds >= 0 ? j.eta_seconds : null);
+  return e != null && !final(j.state) ? duration(e) : '–';
+}
+
 function actionButtons(j) {
   const td = el('td', { class: 'actions' });
   for (const name of j.actions || []) {
@@ -217,8 +232,9 @@ function renderJobs() {
   el('td', { class: 'state ' + j.state, text: j.state }),
   el('td', {}, bar('pt', j)),
   el('td', {}, bar('lt', j)),
+  el('td', { class: 'num progress', text: percent(j) }),
   el('td', { class: 'num', text: j.state === 'running' ? human(j.samples_per_second) : '–' }),
-  el('td', { class: 'num', text: j.eta_seconds >= 0 ? duration(j.eta_seconds) : '–' }),
+  el('td', { class: 'num eta', text: etaText(j) }),
   actionButtons(j))));
   $('#no-jobs').hidden = jobs.length > 0;
   $('#job-count').textContent = jobs.length ? '(' + jobs.length + ')' : '';
@@ -239,7 +255,9 @@ function renderDetail() {
     ['LT spp', uses(j, 'lt') ? j.spp_lt + ' / ' + (j.spp_target_lt || '∞') : '–'],
     ['samples/s', human(j.samples_per_second)],
     ['elapsed', duration(j.elapsed_seconds)],
-    ['ETA', j.eta_seconds >= 0 ? duration(j.eta_seconds) : '–'],
+    ['progress', percent(j)],
+    ['ETA', etaText(j)],
+    ...(j.warnings || []).map((w) => ['warning', w]),
     ['time limit', j.time_limit > 0 ? duration(j.time_limit) : 'none'],
     ['priority', j.priority],
     ['rays', human(j.rays)],

@@ -22,6 +22,8 @@ static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time"
                                           NULL};
 static const char *const png_keys[] = {"exposure", NULL};
 static const char *const no_keys[] = {NULL};
+static const char *const list_keys[] = {"state", "name", "name_prefix", "limit", "after", NULL};
+static const char *const states[] = {"queued", "preparing", "running", "paused", "finishing", "done", "cancelled", "failed"};
 
 static void check(int cond, const char *what) {
   if (!cond) {
@@ -39,6 +41,9 @@ static void check_value(const char *v) {
   }
   double d;
   if (parse_decimal(v, -1e7, 1e7, &d) == 0) check(d >= -1e7 && d <= 1e7, "a decimal outside its range");
+  unsigned mask;
+  char bad[72];
+  if (query_name_list(v, states, 8, &mask, bad, sizeof(bad)) == 0) check(mask != 0 && mask < 256, "state mask");
   uint32_t r[2];
   if (parse_ratio(v, 1, 1000, r) == 0) check(r[0] >= 1 && r[0] <= 1000 && r[1] >= 1 && r[1] <= 1000, "ratio range");
   size_t n = strlen(v);
@@ -52,7 +57,18 @@ static void check_value(const char *v) {
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   if (size == 0) return 0;
-  const char *const *keys = data[0] % 3 == 0 ? submit_keys : data[0] % 3 == 1 ? png_keys : no_keys;
+  const char *const *keys = data[0] % 4 == 0   ? submit_keys
+                            : data[0] % 4 == 1 ? png_keys
+                            : data[0] % 4 == 2 ? list_keys
+                                               : no_keys;
+  /* The raw bytes as an If-None-Match header: only [1, size) is read. */
+  const char *tag = "\"3-abc-1-1-exr\"";
+  if (query_etag_listed((const char *)data + 1, size - 1, tag)) {
+    int star = memchr(data + 1, '*', size - 1) != NULL;
+    int has = 0;
+    for (size_t i = 1; i + strlen(tag) <= size && !has; i++) has = !memcmp(data + i, tag, strlen(tag));
+    check(star || has, "an If-None-Match without the tag or * matched");
+  }
   static query_t q;
   char msg[200];
   if (query_parse_buf((const char *)data + 1, size - 1, keys, &q, msg, sizeof(msg)) != 0) {
