@@ -63,6 +63,11 @@ ibpt_test(test_mis LABELS unit LIBS ibpt_device ibpt_scene ibpt_image m)
 ibpt_test(test_render LABELS integration opencl LIBS ibpt_device ibpt_scene ibpt_image m TIMEOUT 600)
 ibpt_test(test_agreement LABELS integration opencl LIBS ibpt_device ibpt_scene ibpt_image m TIMEOUT 600)
 
+# ibpt-render's command line: outputs by extension, refusals before rendering, the bar.
+add_test(NAME test_render_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_render_cli.sh $<TARGET_FILE:ibpt-render>
+  ${CMAKE_SOURCE_DIR})
+set_tests_properties(test_render_cli PROPERTIES LABELS "integration;opencl" TIMEOUT 300 ENVIRONMENT "${IBPT_TEST_ENV}")
+
 # The farm, end to end.
 ibpt_test(test_farm LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
