@@ -348,9 +348,14 @@ void ibpt_job_print_details(FILE *f, const cJSON *job, const cJSON *workers) {
   fprintf(f, "\n  priority     %s\n", ibpt_fmt_field(job, "priority", a, sizeof(a)));
   fprintf(f, "  resolution   %sx%s\n", ibpt_fmt_field(job, "width", a, sizeof(a)),
           ibpt_fmt_field(job, "height", b, sizeof(b)));
-  fprintf(f, "  target       %s spp per technique", ibpt_fmt_field(job, "spp_target", a, sizeof(a)));
   double limit = num(job, "time_limit", 0);
-  if (limit > 0) fprintf(f, ", at most %s", ibpt_fmt_duration(limit, c, sizeof(c)));
+  if (num(job, "spp_target", 0) > 0) {
+    fprintf(f, "  target       %s spp per technique", ibpt_fmt_field(job, "spp_target", a, sizeof(a)));
+    if (limit > 0) fprintf(f, ", at most %s", ibpt_fmt_duration(limit, c, sizeof(c)));
+  } else {
+    /* A time limit only: no sample target (not "0 spp"). */
+    fprintf(f, "  target       %s of rendering, no sample target", ibpt_fmt_duration(limit, c, sizeof(c)));
+  }
   fprintf(f, "\n");
   char pt[48], lt[48];
   fprintf(f, "  progress     ");

@@ -79,9 +79,35 @@ static int http_status(int err) {
   }
 }
 
+/* The reason phrase of an HTTP/1.1 status line (HTTP/2 has none). */
+static const char *status_reason(int status) {
+  switch (status) {
+  case 200: return "OK";
+  case 201: return "Created";
+  case 202: return "Accepted";
+  case 204: return "No Content";
+  case 304: return "Not Modified";
+  case 400: return "Bad Request";
+  case 401: return "Unauthorized";
+  case 403: return "Forbidden";
+  case 404: return "Not Found";
+  case 405: return "Method Not Allowed";
+  case 409: return "Conflict";
+  case 413: return "Payload Too Large";
+  case 414: return "URI Too Long";
+  case 415: return "Unsupported Media Type";
+  case 422: return "Unprocessable Content";
+  case 429: return "Too Many Requests";
+  case 500: return "Internal Server Error";
+  case 503: return "Service Unavailable";
+  case 507: return "Insufficient Storage";
+  default: return status < 400 ? "OK" : "Error";
+  }
+}
+
 static void send_body(h2o_req_t *req, int status, const char *ctype, const char *body, size_t len) {
   req->res.status = status;
-  req->res.reason = status == 200 ? "OK" : status == 201 ? "Created" : "Error";
+  req->res.reason = status_reason(status);
   if (status == 503 || status == 429)
     h2o_set_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, H2O_STRLIT("1"), 0);
   h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
@@ -532,7 +558,8 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
       p->sub.is_bundle = 2; /* a .glb as it is */
     else
       bad = send_error(req, 415,
-                       "Content-Type: must be application/json, application/x-tar or model/gltf-binary") + 1;
+                       "Content-Type: must be application/json (a scene), application/x-tar, application/zip or "
+                       "application/octet-stream (a bundle), or model/gltf-binary (a .glb)") + 1;
   }
   if (bad) {
     p->token->p = NULL;
@@ -990,7 +1017,8 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     char *end;
     unsigned long long id = strtoull(rest, &end, 10);
     if (end == rest || rest[0] == '-' || rest[0] == '+')
-      return send_error(req, 404, "job: \"%.64s\" is not a job id", rest);
+      return send_error(req, 404, "job: \"%.*s\" is not a job id", (int)strcspn(rest, "/") > 64 ? 64 : (int)strcspn(rest, "/"),
+                        rest);
     job_t *j = job_find(d, id);
     if (!j) return send_error(req, 404, "job %llu: no such job", id);
     if (!*end && del) {

@@ -313,6 +313,7 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
    * for several results whatever the machine's speed. */
   char *id = submit_job(d->http, "width=48&height=36&spp=100000&time=6&name=events");
   int queued = wait_event(st, &ev, ready, "job", id, "queued", 60);
+  ASSERT_EQ_INT(strcmp(farm_str(ev.e[queued].data, "waiting_for"), "workers"), 0);
   pid_t w = start_worker(d->workers, "ev-worker");
   int joined = wait_event(st, &ev, queued, "worker", NULL, NULL, 120);
   ASSERT_EQ_INT(strcmp(farm_str(ev.e[joined].data, "name"), "ev-worker"), 0);
@@ -328,6 +329,11 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
     if (strcmp(ev.e[i].type, "progress") || strcmp(farm_str(ev.e[i].data, "id"), id)) continue;
     double n = farm_num(ev.e[i].data, "spp_pt") + farm_num(ev.e[i].data, "spp_lt");
     ASSERT(n >= prev);
+    /* The one progress figure and what the job waits for come with it
+     * (a time-limited job: an ETA from its limit, progress below 1). */
+    ASSERT(farm_num(ev.e[i].data, "progress") > 0 && farm_num(ev.e[i].data, "progress") < 1);
+    ASSERT(cJSON_IsNumber(cJSON_GetObjectItemCaseSensitive(ev.e[i].data, "eta_s")));
+    ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(ev.e[i].data, "waiting_for")));
     ASSERT_EQ_INT(strcmp(farm_str(ev.e[i].data, "state"), "running"), 0);
     if (first < 0) first = n;
     last = prev = n;
