@@ -850,7 +850,7 @@ static const char g_png[] = "\x89PNG\r\n\x1a\nrest of a png";
 static void test_commands(void) {
   static const char job_queued[] =
       "{\"id\": \"7\", \"name\": \"two meshes\", \"state\": \"queued\", \"technique\": \"ibpt\","
-      " \"ratio\": [1, 1], \"spp_target\": 4, \"spp_pt\": 0, \"spp_lt\": 0}";
+      " \"ratio\": [1, 1], \"spp_target\": 4, \"spp_pt\": 0, \"spp_lt\": 0, \"warnings\": [\"no light here\"]}";
   static const char job_running[] =
       "{\"id\": \"7\", \"state\": \"running\", \"technique\": \"ibpt\", \"ratio\": [1, 1],"
       " \"spp_target\": 4, \"spp_pt\": 2, \"spp_lt\": 2, \"samples_per_second\": 1000}";
@@ -891,6 +891,7 @@ static void test_commands(void) {
   CHECK_RC(r, 0);
   ASSERT(strncmp(r.out, "job 7\n", 6) == 0);
   ASSERT_STR_CONTAINS(r.out, "tar bundle with 2 mesh files");
+  ASSERT_STR_CONTAINS(r.err, "warning: job 7: no light here\n"); /* the daemon's warnings */
   ASSERT_STR_EQ(srv.target,
                 "/api/v1/jobs?spp=4&technique=ibpt&ratio=2:1&priority=-1&name=my%20job");
   char hv[128];
