@@ -55,6 +55,7 @@ struct job_info {
   uint64_t pass_samples[2]; /* samples per pixel those cover */
   job_wait_t waiting;
   /* What the log has seen, to note changes. */
+  job_wait_t seen_waiting;
   job_state_t seen_state;
   int seen_paused;
   int32_t seen_priority;
@@ -232,58 +233,58 @@ void jobinfo_merged(daemon_t *d, job_t *j, const assignment_t *a, const ibpt_msg
 
 /* Notes what changed in `j` since the last look in its log. */
 static void observe(daemon_t *d, job_t *j, job_info_t *x, double wall) {
-  {
-    job_wait_t before = x->waiting;
-    clock_update(d, j, x);
-    if (x->waiting != before && job_open(j)) {
-      if (x->waiting == JOB_WAIT_WORKERS)
-        log_at(x, wall, "waiting", "waiting for workers: no connected device can take it");
-      else if (x->waiting == JOB_WAIT_DEVICES)
-        log_at(x, wall, "waiting", "waiting for devices: every able device is busy with other jobs");
-      else if (before != JOB_WAIT_NONE)
-        log_at(x, wall, "waiting", "devices available again");
-    }
-    note_start(d, j, x);
-    if (x->seen_state != j->state) {
-      if (j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED)
-        log_at(x, wall, "end", "%s: pt %llu, lt %llu spp in %.1fs%s%.200s", job_state_name(j->state),
-               (unsigned long long)j->merged[0], (unsigned long long)j->merged[1], job_elapsed(d, j),
-               j->error[0] ? ": " : "", j->error);
-      x->seen_state = j->state;
-    }
-    if (x->seen_paused != j->paused) {
-      log_at(x, wall, j->paused ? "paused" : "resumed", "%s", j->paused ? "no new assignments" : "assignments again");
-      x->seen_paused = j->paused;
-    }
-    if (x->seen_priority != j->priority) {
-      log_at(x, wall, "priority", "priority %d (was %d)", j->priority, x->seen_priority);
-      x->seen_priority = j->priority;
-    }
-    if (x->seen_reissued != j->reissued) {
-      log_at(x, wall, "retry", "%llu assignment(s) overdue, issued again to another device",
-             (unsigned long long)(j->reissued - x->seen_reissued));
-      x->seen_reissued = j->reissued;
-    }
-    if (x->seen_bad != j->bad_results) {
-      log_at(x, wall, "bad_result", "%llu result(s) refused (NaN, Inf, negative or out of bound); worker dropped, "
-             "ranges reissued", (unsigned long long)(j->bad_results - x->seen_bad));
-      x->seen_bad = j->bad_results;
-    }
-    if (x->seen_failures != j->device_failures) {
-      log_at(x, wall, "retry", "device failed (%u so far), work reissued: %.80s", j->device_failures, j->last_failure);
-      x->seen_failures = j->device_failures;
-    }
-    /* Devices that took part and whose worker is gone while the job runs. */
-    for (int i = 0; i < x->nparts; i++) {
-      if (x->parts[i].left || !job_open(j)) continue;
-      int here = 0;
-      for (worker_t *w = d->workers; w && !here; w = w->next) here = w->id == x->parts[i].worker && !w->closing;
-      if (here) continue;
-      for (int k = 0; k < x->nparts; k++)
-        if (x->parts[k].worker == x->parts[i].worker) x->parts[k].left = 1;
-      log_at(x, wall, "worker_left", "worker %llu left; its assignments in flight go back to the job",
-             (unsigned long long)x->parts[i].worker);
-    }
+  clock_update(d, j, x);
+  note_start(d, j, x);
+  if (x->seen_state != j->state) {
+    if (j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED)
+      log_at(x, wall, "end", "%s: pt %llu, lt %llu spp in %.1fs%s%.200s", job_state_name(j->state),
+             (unsigned long long)j->merged[0], (unsigned long long)j->merged[1], job_elapsed(d, j),
+             j->error[0] ? ": " : "", j->error);
+    x->seen_state = j->state;
+  }
+  if (x->seen_paused != j->paused) {
+    log_at(x, wall, j->paused ? "paused" : "resumed", "%s", j->paused ? "no new assignments" : "assignments again");
+    x->seen_paused = j->paused;
+  }
+  if (x->seen_priority != j->priority) {
+    log_at(x, wall, "priority", "priority %d (was %d)", j->priority, x->seen_priority);
+    x->seen_priority = j->priority;
+  }
+  if (x->seen_reissued != j->reissued) {
+    log_at(x, wall, "retry", "%llu assignment(s) overdue, issued again to another device",
+           (unsigned long long)(j->reissued - x->seen_reissued));
+    x->seen_reissued = j->reissued;
+  }
+  if (x->seen_bad != j->bad_results) {
+    log_at(x, wall, "bad_result", "%llu result(s) refused (NaN, Inf, negative or out of bound); worker dropped, "
+           "ranges reissued", (unsigned long long)(j->bad_results - x->seen_bad));
+    x->seen_bad = j->bad_results;
+  }
+  if (x->seen_failures != j->device_failures) {
+    log_at(x, wall, "retry", "device failed (%u so far), work reissued: %.80s", j->device_failures, j->last_failure);
+    x->seen_failures = j->device_failures;
+  }
+  /* Devices that took part and whose worker is gone while the job runs. */
+  for (int i = 0; i < x->nparts; i++) {
+    if (x->parts[i].left || !job_open(j)) continue;
+    int here = 0;
+    for (worker_t *w = d->workers; w && !here; w = w->next) here = w->id == x->parts[i].worker && !w->closing;
+    if (here) continue;
+    for (int k = 0; k < x->nparts; k++)
+      if (x->parts[k].worker == x->parts[i].worker) x->parts[k].left = 1;
+    log_at(x, wall, "worker_left", "worker %llu left; its assignments in flight go back to the job",
+           (unsigned long long)x->parts[i].worker);
+  }
+  /* Last: what follows from the changes above (a worker gone, now waiting). */
+  job_wait_t before = x->seen_waiting;
+  x->seen_waiting = x->waiting;
+  if (x->waiting != before && job_open(j)) {
+    if (x->waiting == JOB_WAIT_WORKERS)
+      log_at(x, wall, "waiting", "waiting for workers: no connected device can take it");
+    else if (x->waiting == JOB_WAIT_DEVICES)
+      log_at(x, wall, "waiting", "waiting for devices: every able device is busy with other jobs");
+    else if (before != JOB_WAIT_NONE)
+      log_at(x, wall, "waiting", "devices available again");
   }
 }
 

@@ -158,6 +158,7 @@ typedef struct {
   int per_sample; /* sample s weighs 1 + s % 2, so the image tells its counts */
   double last_hb;  /* when the last heartbeat went out */
   double sleep_per[2]; /* > 0: seconds per sample per pixel of PT / LT, slept and reported (a steady device) */
+  unsigned poison_after; /* > 0: results after this many carry a NaN */
 } fake_worker_t;
 
 /* What the fake worker renders: one fixed value per pixel component and
@@ -207,6 +208,7 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   uint32_t end = a.sample_begin + a.sample_count;
   float k = (float)a.sample_count + (w->per_sample ? (float)(end / 2 - a.sample_begin / 2) : 0.0f);
   for (size_t i = 0; i < n; i++) rgb[i] = noise(i, a.technique) * k;
+  if (w->poison_after && w->results >= w->poison_after) rgb[0] = NAN;
   ibpt_msg_result_t m;
   memset(&m, 0, sizeof(m));
   m.assignment = a.assignment;
@@ -1309,6 +1311,52 @@ static void test_images_log_warnings(void) {
   ASSERT(in_order(events, "submitted paused priority resumed end"));
   ASSERT_EQ_INT(farm_num(o, "dropped"), 0);
   cJSON_Delete(o);
+  /* A worker whose second result holds a NaN: a bad result, the worker
+   * dropped, the job waiting for workers, then cancelled. */
+  char *b = submit_ok(d.http, "width=8&height=8&spp=400");
+  memset(&fw, 0, sizeof(fw));
+  fw.addr = d.workers;
+  fw.name = "nan-worker";
+  fw.sleep_per[0] = fw.sleep_per[1] = 0.02;
+  fw.poison_after = 1;
+  fake_worker_launch(&fw);
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", b);
+  for (int k = 0;; k++) { /* until the daemon has dropped it and the job waits */
+    cJSON *c = get_json(d.http, path);
+    int waiting = farm_num(c, "bad_results") >= 1 && !strcmp(farm_str(c, "waiting_for"), "workers");
+    cJSON_Delete(c);
+    if (waiting) break;
+    ASSERT(k < 600);
+    usleep(100000);
+  }
+  usleep(600000);
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/cancel", b);
+  http_do("POST", d.http, path, NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 200);
+  free(r.body.data);
+  fake_worker_stop(&fw);
+  for (int k = 0; k < 300; k++) {
+    snprintf(path, sizeof(path), "/api/v1/jobs/%s", b);
+    cJSON *c = get_json(d.http, path);
+    int ended = !strcmp(farm_str(c, "state"), "cancelled");
+    cJSON_Delete(c);
+    if (ended) break;
+    usleep(100000);
+  }
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", b);
+  o = get_json(d.http, path);
+  events[0] = '\0';
+  cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(o, "entries")) {
+    size_t l = strlen(events);
+    snprintf(events + l, sizeof(events) - l, "%s ", farm_str(e, "event"));
+  }
+  if (!in_order(events, "submitted started worker bad_result worker_left waiting end") &&
+      !in_order(events, "submitted started worker worker_left bad_result waiting end"))
+    fprintf(stderr, "log: %s\n", events);
+  ASSERT(in_order(events, "submitted started worker bad_result worker_left waiting end") ||
+         in_order(events, "submitted started worker worker_left bad_result waiting end"));
+  cJSON_Delete(o);
+  free(b);
   http_do("GET", d.http, "/api/v1/jobs/999/log", NULL, NULL, 0, &r);
   ASSERT_EQ_INT(r.status, 404);
   free(r.body.data);
@@ -1316,8 +1364,8 @@ static void test_images_log_warnings(void) {
   free(id);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   printf("images: Content-Length, ETag (by counts, format, exposure), Last-Modified, Content-Disposition, "
-         "304 on If-None-Match; log: submitted, started, worker, pause, priority, resume, end; "
-         "no-light warning in the 201 and the job\n");
+         "304 on If-None-Match; log: submitted, started, worker, bad_result, worker_left, waiting, pause, "
+         "priority, resume, end; no-light warning in the 201 and the job\n");
 }
 
 /*
