@@ -81,9 +81,35 @@ static int http_status(int err) {
   }
 }
 
+/* The reason phrase of an HTTP/1.1 status line (HTTP/2 has none). */
+static const char *status_reason(int status) {
+  switch (status) {
+  case 200: return "OK";
+  case 201: return "Created";
+  case 202: return "Accepted";
+  case 204: return "No Content";
+  case 304: return "Not Modified";
+  case 400: return "Bad Request";
+  case 401: return "Unauthorized";
+  case 403: return "Forbidden";
+  case 404: return "Not Found";
+  case 405: return "Method Not Allowed";
+  case 409: return "Conflict";
+  case 413: return "Payload Too Large";
+  case 414: return "URI Too Long";
+  case 415: return "Unsupported Media Type";
+  case 422: return "Unprocessable Content";
+  case 429: return "Too Many Requests";
+  case 500: return "Internal Server Error";
+  case 503: return "Service Unavailable";
+  case 507: return "Insufficient Storage";
+  default: return status < 400 ? "OK" : "Error";
+  }
+}
+
 static void send_body(h2o_req_t *req, int status, const char *ctype, const char *body, size_t len) {
   req->res.status = status;
-  req->res.reason = status == 200 ? "OK" : status == 201 ? "Created" : "Error";
+  req->res.reason = status_reason(status);
   if (status == 503 || status == 429)
     h2o_set_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, H2O_STRLIT("1"), 0);
   h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
@@ -136,6 +162,7 @@ struct pending {
   double time_limit;
   uint32_t num_require; /* require=: tags a worker must have */
   char require[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  float exposure; /* an image's */
   pending_t *next_import; /* in the daemon's queue of imports waiting */
 };
 
@@ -196,7 +223,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   if (sps == 0 && elapsed > 0)
     sps = (double)(j->merged[0] + j->merged[1]) * j->width * j->height / elapsed;
   cJSON_AddNumberToObject(o, "samples_per_second", sps);
-  cJSON_AddNumberToObject(o, "eta_seconds", job_eta_seconds(j, d));
+  jobinfo_json(d, (job_t *)j, o); /* progress, eta_s, waiting_for, warnings */
   cJSON_AddNumberToObject(o, "elapsed_seconds", elapsed);
   cJSON_AddNumberToObject(o, "rays", (double)j->rays);
   cJSON_AddNumberToObject(o, "device_seconds", j->device_seconds);
@@ -455,6 +482,7 @@ static void submit_after(uv_work_t *w, int status) {
       memcpy(j->require, p->require, sizeof(j->require));
       ops_put_require(d, j); /* before the job's row: a row alone is swept at start */
       store_put_job(d, j);
+      jobinfo_submitted(d, j);
       if (req) send_json(req, 201, job_json(d, j));
       d->dirty = 1; /* the scheduler runs after this loop iteration */
     }
@@ -548,7 +576,8 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
       p->sub.is_bundle = 2; /* a .glb as it is */
     else
       bad = send_error(req, 415,
-                       "Content-Type: must be application/json, application/x-tar or model/gltf-binary") + 1;
+                       "Content-Type: must be application/json (a scene), application/x-tar, application/zip or "
+                       "application/octet-stream (a bundle), or model/gltf-binary (a .glb)") + 1;
   }
   if (bad) {
     p->token->p = NULL;
@@ -612,9 +641,41 @@ static void blob_stop(h2o_generator_t *g, h2o_req_t *req) {
   (void)req;
 }
 
+/* An image's entity tag: job, scene, the sample counts it was made from,
+ * format and exposure; the same tag is the same bytes. */
+static void image_etag(const pending_t *p, const uint64_t spp[2], char *out, size_t cap) {
+  if (p->technique)
+    snprintf(out, cap, "\"%llu-%.12s-%llu-%llu-png-%g\"", (unsigned long long)p->job_id, p->name,
+             (unsigned long long)spp[0], (unsigned long long)spp[1], (double)p->exposure);
+  else
+    snprintf(out, cap, "\"%llu-%.12s-%llu-%llu-exr\"", (unsigned long long)p->job_id, p->name,
+             (unsigned long long)spp[0], (unsigned long long)spp[1]);
+}
+
+/* Whether If-None-Match lists `etag` (query.c). */
+static int etag_matches(h2o_req_t *req, const char *etag) {
+  ssize_t i = h2o_find_header(&req->headers, H2O_TOKEN_IF_NONE_MATCH, -1);
+  return i >= 0 && query_etag_listed(req->headers.entries[i].value.base, req->headers.entries[i].value.len, etag);
+}
+
+/* Content-Disposition's file name: the job's name in letters, digits,
+ * '.', '-' and '_' (others become '_'), then the id and the extension. */
+static void image_filename(const job_t *j, int png, char *out, size_t cap) {
+  char base[64];
+  size_t n = 0;
+  for (const char *c = j->name; *c && n < sizeof(base) - 1; c++)
+    base[n++] = (*c >= 'a' && *c <= 'z') || (*c >= 'A' && *c <= 'Z') || (*c >= '0' && *c <= '9') || *c == '.' ||
+                        *c == '-' || *c == '_'
+                    ? *c
+                    : '_';
+  base[n] = '\0';
+  snprintf(out, cap, "%s-%llu.%s", n ? base : "job", (unsigned long long)j->id, png ? "png" : "exr");
+}
+
 static void image_ready(void *arg, image_blob_t *blob, int status, const char *msg) {
   pending_t *p = arg;
   h2o_req_t *req = pending_take_req(p);
+  job_t *j = req ? job_find(p->d, p->job_id) : NULL;
   if (req && blob) {
     blob_send_t *b = h2o_mem_alloc_shared(&req->pool, sizeof(*b), blob_send_dispose);
     b->gen.proceed = blob_proceed;
@@ -628,6 +689,25 @@ static void image_ready(void *arg, image_blob_t *blob, int status, const char *m
     req->res.reason = "OK";
     req->res.content_length = data->len;
     h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
+    uint64_t spp[2];
+    image_blob_counts(b->blob, spp);
+    char etag[160], fname[96], disp[140];
+    image_etag(p, spp, etag, sizeof(etag));
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_ETAG, NULL, h2o_strdup(&req->pool, etag, SIZE_MAX).base,
+                   strlen(etag));
+    if (j) {
+      image_filename(j, p->technique, fname, sizeof(fname));
+      snprintf(disp, sizeof(disp), "attachment; filename=\"%s\"", fname);
+      h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_DISPOSITION, NULL,
+                     h2o_strdup(&req->pool, disp, SIZE_MAX).base, strlen(disp));
+      char *lm = h2o_mem_alloc_pool(&req->pool, H2O_TIMESTR_RFC1123_LEN + 1);
+      time_t when = (time_t)jobinfo_last_modified(p->d, j);
+      struct tm gmt;
+      gmtime_r(&when, &gmt);
+      h2o_time2str_rfc1123(lm, &gmt);
+      h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_LAST_MODIFIED, NULL, lm, strlen(lm));
+    }
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CACHE_CONTROL, NULL, H2O_STRLIT("no-cache"));
     h2o_start_response(req, &b->gen);
     h2o_iovec_t body = h2o_iovec_init(data->base, data->len);
     h2o_send(req, &body, 1, H2O_SEND_STATE_FINAL);
@@ -667,7 +747,116 @@ static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
   pending_t *p = pending_new(d, req);
   if (!p) return send_error(req, 503, "out of memory");
   p->technique = png; /* which Content-Type */
+  p->exposure = (float)x;
+  p->job_id = j->id;
+  snprintf(p->name, sizeof(p->name), "%.12s", j->scene_hash);
+  /* The image of these counts is what the client has: 304, nothing encoded. */
+  char etag[160];
+  image_etag(p, j->merged, etag, sizeof(etag));
+  if (etag_matches(req, etag)) {
+    p->token->p = NULL;
+    free(p);
+    req->res.status = 304;
+    req->res.reason = "Not Modified";
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_ETAG, NULL, h2o_strdup(&req->pool, etag, SIZE_MAX).base,
+                   strlen(etag));
+    h2o_send_inline(req, "", 0);
+    return 0;
+  }
   image_request(d, j, png, (float)x, image_ready, p);
+  return 0;
+}
+
+static const char *const list_keys[] = {"state", "name", "name_prefix", "limit", "after", NULL};
+static const char *const list_states[] = {"queued", "preparing", "running",   "paused",
+                                          "finishing", "done",   "cancelled", "failed"};
+/* Jobs one page may hold: the whole list fits (--max-jobs' default). */
+#define LIST_LIMIT_MAX 10000
+
+/* Appends `v` percent-encoded (unreserved bytes as they are) to out. */
+static void url_append(char *out, size_t cap, const char *v) {
+  size_t n = strlen(out);
+  for (const unsigned char *c = (const unsigned char *)v; *c && n + 4 < cap; c++) {
+    if ((*c >= 'a' && *c <= 'z') || (*c >= 'A' && *c <= 'Z') || (*c >= '0' && *c <= '9') || *c == '-' || *c == '.' ||
+        *c == '_' || *c == '~' || *c == ',')
+      out[n++] = (char)*c;
+    else
+      n += (size_t)snprintf(out + n, cap - n, "%%%02X", *c);
+  }
+  out[n] = '\0';
+}
+
+static int cmp_job_desc(const void *a, const void *b) {
+  uint64_t x = (*(job_t *const *)a)->id, y = (*(job_t *const *)b)->id;
+  return x < y ? 1 : x > y ? -1 : 0;
+}
+
+/*
+ * GET /api/v1/jobs: newest first (by id, which only grows, so the order
+ * is stable), filtered by `state` (a shown state or a comma-separated
+ * list of them) and `name` (exact) or `name_prefix`; paged by `limit`
+ * and the cursor `after` (jobs with a smaller id than it), with `next`
+ * the path of the next page (null on the last).
+ */
+static int route_list(daemon_t *d, h2o_req_t *req) {
+  query_t q;
+  if (query_parse(req, list_keys, &q) != 0) return 0;
+  unsigned mask = 0;
+  const char *sv = query_find(&q, "state");
+  char bad[72];
+  if (sv && query_name_list(sv, list_states, 8, &mask, bad, sizeof(bad)) != 0)
+    return send_error(req, 400,
+                      "state: \"%s\" is not a job state (queued, preparing, running, paused, finishing, done, "
+                      "cancelled, failed; several with commas)",
+                      bad);
+  const char *name = query_find(&q, "name"), *prefix = query_find(&q, "name_prefix");
+  if (name && prefix) return send_error(req, 400, "name, name_prefix: give one of them");
+  int64_t limit = 0, after = 0;
+  if (query_int(req, &q, "limit", 1, LIST_LIMIT_MAX, &limit) < 0) return 0;
+  if (query_int(req, &q, "after", 1, INT64_MAX, &after) < 0) return 0;
+  job_t **list = malloc(sizeof(*list) * (d->num_jobs + 1));
+  if (!list) return send_error(req, 503, "out of memory");
+  unsigned n = 0;
+  for (job_t *j = d->jobs; j && n < d->num_jobs; j = j->next) {
+    if (after && j->id >= (uint64_t)after) continue;
+    if (mask) {
+      const char *st = job_shown_state(j);
+      int k = 0;
+      while (k < 8 && strcmp(list_states[k], st)) k++;
+      if (k == 8 || !(mask & (1u << k))) continue;
+    }
+    if (name && strcmp(j->name, name)) continue;
+    if (prefix && strncmp(j->name, prefix, strlen(prefix))) continue;
+    list[n++] = j;
+  }
+  qsort(list, n, sizeof(*list), cmp_job_desc);
+  unsigned shown = limit && n > (uint64_t)limit ? (unsigned)limit : n;
+  cJSON *o = cJSON_CreateObject();
+  cJSON *arr = cJSON_AddArrayToObject(o, "jobs");
+  for (unsigned i = 0; i < shown; i++) cJSON_AddItemToArray(arr, job_json(d, list[i]));
+  if (shown < n) {
+    char next[8192] = "/api/v1/jobs?", cur[32]; /* state and name: 1023 bytes each, escaped */
+    if (sv) {
+      strcat(next, "state=");
+      url_append(next, sizeof(next), sv);
+      strcat(next, "&");
+    }
+    if (name || prefix) {
+      strcat(next, name ? "name=" : "name_prefix=");
+      url_append(next, sizeof(next), name ? name : prefix);
+      strcat(next, "&");
+    }
+    snprintf(cur, sizeof(cur), "%llu", (unsigned long long)list[shown - 1]->id);
+    size_t len = strlen(next);
+    snprintf(next + len, sizeof(next) - len, "limit=%lld&after=%s", (long long)limit, cur);
+    json_str(o, "next", next);
+    json_str(o, "next_after", cur);
+  } else {
+    cJSON_AddNullToObject(o, "next");
+    cJSON_AddNullToObject(o, "next_after");
+  }
+  free(list);
+  send_json(req, 200, o);
   return 0;
 }
 
@@ -800,7 +989,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   int get = is_method(req, "GET") || is_method(req, "HEAD"), post = is_method(req, "POST");
   int del = is_method(req, "DELETE");
 
-  int takes_query = !strcmp(path, "/api/v1/jobs") && post;
+  int takes_query = !strcmp(path, "/api/v1/jobs") && (post || get);
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && strstr(path, "/image.") != NULL;
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/priority");
   if (!strcmp(path, "/healthz")) {
@@ -845,23 +1034,15 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   if (!strcmp(path, "/api/v1/jobs")) {
     if (post) return route_submit(d, req);
     if (!get) return send_error(req, 405, "method: /api/v1/jobs takes GET or POST");
-    cJSON *o = cJSON_CreateObject();
-    cJSON *arr = cJSON_AddArrayToObject(o, "jobs");
-    /* Newest first. */
-    job_t **list = malloc(sizeof(*list) * (d->num_jobs + 1));
-    unsigned n = 0;
-    for (job_t *j = d->jobs; j && list && n < d->num_jobs; j = j->next) list[n++] = j;
-    while (n > 0) cJSON_AddItemToArray(arr, job_json(d, list[--n]));
-    free(list);
-    send_json(req, 200, o);
-    return 0;
+    return route_list(d, req);
   }
   if (!strncmp(path, "/api/v1/jobs/", 13)) {
     const char *rest = path + 13;
     char *end;
     unsigned long long id = strtoull(rest, &end, 10);
     if (end == rest || rest[0] == '-' || rest[0] == '+')
-      return send_error(req, 404, "job: \"%.64s\" is not a job id", rest);
+      return send_error(req, 404, "job: \"%.*s\" is not a job id", (int)strcspn(rest, "/") > 64 ? 64 : (int)strcspn(rest, "/"),
+                        rest);
     job_t *j = job_find(d, id);
     if (!j) return send_error(req, 404, "job %llu: no such job", id);
     if (!*end && del) {
@@ -894,6 +1075,11 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (!strcmp(end, "/priority")) {
       if (!post) return send_error(req, 405, "method: priority takes POST");
       return route_priority(d, req, j);
+    }
+    if (!strcmp(end, "/log")) {
+      if (!get) return send_error(req, 405, "method: a job's log takes GET");
+      send_json(req, 200, jobinfo_log_json(d, j));
+      return 0;
     }
     if (!strcmp(end, "/image.exr") || !strcmp(end, "/image.png")) {
       if (!get) return send_error(req, 405, "method: images take GET");
