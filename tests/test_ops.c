@@ -317,6 +317,8 @@ static void test_require(void) {
   ASSERT(!strcmp(farm_str(j, "state"), "queued"));
   ASSERT_EQ_INT((int)farm_num(j, "eligible_devices"), 0);
   ASSERT_STR_CONTAINS(farm_str(j, "waiting"), "a100,cpu");
+  ASSERT(!strcmp(farm_str(j, "waiting_for"), "workers")); /* and no ETA */
+  ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(j, "eta_s")));
   ASSERT_EQ_INT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")), 0);
   cJSON_Delete(j);
   /* The requirement is kept across a restart (on the same ports). */
