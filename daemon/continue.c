@@ -17,6 +17,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/log.h"
 #include "internal.h"
 
 /* A continue's sample target: at most a submission's spp (http.c). */
@@ -149,10 +150,10 @@ static void apply(cont_t *c, job_t *j, job_sums_t *sums) {
   j->state = JOB_QUEUED; /* the ranges it ended without are its holes: handed out first */
   j->checkpointed_merged = UINT64_MAX; /* retried by the periodic checkpoint if this one cannot start */
   int err = store_job_continue(d, j);
-  if (err) fprintf(stderr, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
+  if (err) ibpt_log_line(IBPT_LOG_ERROR, NULL, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
                    ibpt_strerror(err));
   d->dirty = 1;
-  fprintf(stderr, "job %llu continued to %u PT + %u LT spp, time limit %g s\n", (unsigned long long)j->id,
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu continued to %u PT + %u LT spp, time limit %g s\n", (unsigned long long)j->id,
           j->spp_target[0], j->spp_target[1], j->time_limit);
   c->cb(c->arg, j, 200, NULL);
 }

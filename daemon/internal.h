@@ -93,6 +93,8 @@ void shared_frame_unref(shared_frame_t *f);
 
 typedef struct job job_t;
 typedef struct worker worker_t;
+struct cJSON;
+struct st_h2o_req_t;
 typedef struct daemon_s daemon_t;
 
 typedef struct {
@@ -152,6 +154,14 @@ struct worker {
     uint32_t count;
   } failures[8]; /* device failures per job on this worker (ring) */
   uint32_t scenes_sent_next;
+  /* Operations (workers.c): tags from HELLO, the admin state set through
+   * the API, the SHA-256 of the token it joined with (a token removed by
+   * a reload drops it), assignments handed to it. */
+  uint32_t num_tags;
+  char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  int admin; /* worker_admin_t */
+  char token_sha256[65];
+  uint64_t assignments_issued;
   worker_t *next;
 };
 
@@ -207,6 +217,11 @@ struct job {
   void *ckpt_copy; /* store.c's checkpoint whose copy of the sums is being taken */
   int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
   void *scene_work;   /* while scene_preparing: the work item reading `blob` */
+  /* Tags a worker must have for its devices to get this job's work
+   * (require=, persisted by ops.c). */
+  uint32_t num_require;
+  char require[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  struct job_info *info; /* progress clock, ETA, log (jobinfo.c); freed by jobinfo_free() */
   job_t *next;
 };
 
@@ -264,6 +279,7 @@ struct daemon_s {
   void *images; /* images.c's state */
   uint64_t memory_budget; /* --memory-budget: bytes for films, blobs and images */
   void *store_rows;       /* store.c's queue of job-table writes */
+  void *ops; /* ops.c's state: token reloads, counters per technique, request durations */
 };
 
 uint64_t daemon_now_ms(daemon_t *d);
@@ -308,7 +324,36 @@ void job_scene_prepare(daemon_t *d, job_t *j);
 /* Merges one result; returns 0, or IBPT_EINVAL for a stale or duplicate one. */
 int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb);
 void job_check_finished(daemon_t *d, job_t *j);
-double job_eta_seconds(const job_t *j, daemon_t *d);
+/* Normalised image (and each pass's part), width*height*3 floats. */
+void job_image(const job_t *j, float *rgb, float *pt, float *lt);
+
+/* jobinfo.c: progress, ETA, what a job waits for, its warnings and its
+ * event log (docs/http-api.md). */
+typedef struct job_info job_info_t;
+struct cJSON;
+/* Why an open, unpaused job is not rendering: no connected device can
+ * take it (workers), or every able one is busy with other jobs (devices). */
+typedef enum { JOB_WAIT_NONE, JOB_WAIT_WORKERS, JOB_WAIT_DEVICES } job_wait_t;
+/* A new job was accepted: logs "submitted" (and the no-light warning). */
+void jobinfo_submitted(daemon_t *d, job_t *j);
+/* A result of assignment `a` was merged into `j` (before `a` is freed):
+ * feeds the rate estimator and logs a device's first result. */
+void jobinfo_merged(daemon_t *d, job_t *j, const assignment_t *a, const ibpt_msg_result_t *m);
+/* Every DAEMON_TICK_MS: advances each job's ETA clock, logs changes. */
+void jobinfo_tick(daemon_t *d);
+/* Appends an entry to the job's log (`event` a short word). */
+void jobinfo_log(daemon_t *d, job_t *j, const char *event, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+/* Adds "progress", "eta_s", "eta_seconds", "waiting_for", "warnings" to a job object. */
+void jobinfo_json(daemon_t *d, job_t *j, struct cJSON *o);
+/* {"job", "entries": [{"time", "event", "message"}], "dropped"}; the caller owns it. */
+struct cJSON *jobinfo_log_json(daemon_t *d, job_t *j);
+/* What the job waits for, as of the last tick (the event stream's fingerprint). */
+job_wait_t jobinfo_waiting(const job_t *j);
+/* Wall-clock seconds of the last change of the job's image (its last merge). */
+double jobinfo_last_modified(daemon_t *d, job_t *j);
+/* Frees the job's info (job_forget). */
+void jobinfo_free(job_t *j);
 
 /* continue.c: POST /api/v1/jobs/ID/continue. -1: not given. spp: the new
  * sample target (as a submission's: per pass by the ratio); add: that many
@@ -346,6 +391,8 @@ typedef void (*image_cb)(void *arg, image_blob_t *blob, int status, const char *
  * `cb` is called once, maybe before this returns. */
 void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, void *arg);
 const ibpt_buf_t *image_blob_data(const image_blob_t *b);
+/* The sample counts per technique the image was made from. */
+void image_blob_counts(const image_blob_t *b, uint64_t spp[2]);
 void image_blob_release(daemon_t *d, image_blob_t *b);
 /* Writes DATA/jobs/ID/state/final.exr (atomically: written, fsync'd,
  * renamed, folder fsync'd) through the same queue and budget; `cb`, when
@@ -445,6 +492,53 @@ void workers_close_all(daemon_t *d);
 /* Appends the worker port's counters and the loop histogram to `b` (cap
  * bytes, Prometheus text); returns the bytes it would write. */
 size_t workers_metrics(daemon_t *d, char *b, size_t cap);
+
+/* workers.c: operations on workers (docs/http-api.md). An admin drains a
+ * worker (its assignments finish, it gets no new ones) or disables it (its
+ * assignments are taken back and reissued at once, it gets none) until it
+ * is enabled again. The state follows the worker's name across reconnects
+ * (held in memory: a daemon restart forgets it). */
+typedef enum { WORKER_ACTIVE = 0, WORKER_DRAINING, WORKER_DISABLED } worker_admin_t;
+const char *worker_admin_name(int admin);
+/* The connected, welcomed worker with this id, or NULL. */
+worker_t *worker_find(daemon_t *d, uint64_t id);
+/* Sets `w`'s admin state (and its name's); disabling takes its assignments
+ * back (CANCEL sent, ranges reissued). Call from the loop, outside sends. */
+void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin);
+/* 1 when worker `w` may be handed work of job `j`: active, and having
+ * every tag the job requires. */
+int worker_may_take(const worker_t *w, const job_t *j);
+/* Devices that could take `j`'s work now (connected, active, tagged,
+ * not given up). */
+uint32_t job_eligible_devices(daemon_t *d, const job_t *j);
+/* After a token reload: workers whose token is gone are told and dropped. */
+void workers_check_tokens(daemon_t *d);
+/* Adds a worker's tags, admin state and assignment counts to its JSON. */
+void worker_ops_json(const worker_t *w, struct cJSON *e);
+
+/* ops.c: SIGHUP (token reload), counters per technique, the HTTP request
+ * duration histogram, build info, job tag requirements in the database. */
+int ops_init(daemon_t *d, const char *auth_path);
+void ops_close(daemon_t *d);
+/* Reloads the token file: a good one replaces the tokens (workers whose
+ * token is gone are dropped), a broken one keeps the old ones; logged. */
+void ops_reload_tokens(daemon_t *d);
+/* A result of `technique` merged: its samples (paths), rays and device time. */
+void ops_count_result(daemon_t *d, uint32_t technique, uint64_t samples, uint64_t rays, double seconds);
+/* One HTTP request answered after `seconds`. */
+void ops_count_request(daemon_t *d, double seconds);
+/* Appends ops' metrics (Prometheus text) to b; returns the bytes it would write. */
+size_t ops_metrics(daemon_t *d, char *b, size_t cap);
+/* Stores / loads the required tags of jobs (their own table). */
+void ops_put_require(daemon_t *d, const job_t *j);
+void ops_load_require(daemon_t *d);
+/* Adds "require", "eligible_devices" and, when nothing can take its work,
+ * "waiting" to a job's JSON. */
+void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o);
+/* POST /api/v1/workers/ID/drain|disable|enable (`rest` is "ID/ACTION"):
+ * returns the HTTP status, with the worker's JSON in *out (the caller
+ * owns it) or the reason in `err`. */
+int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **out, char *err, size_t cap);
 
 /* store.c */
 /* Opens DATA/ibpt.db: 0, or IBPT_EIO with the reason (naming the file)

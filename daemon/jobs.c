@@ -11,6 +11,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "ibpt_types.h"
 #include "internal.h"
@@ -174,12 +175,15 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   j->time_limit = time_limit;
   j->blob = blob;
   j->blob_len = blob_len;
-  /* The brightest light bounds what a result may hold (workers.c). */
+  /* The brightest light bounds what a result may hold (workers.c); a
+   * textured emitter's peak is its emission times its brightest texel. */
   ibpt_scene_blob_view_t view;
   ibpt_scene_blob_view(blob, &view);
-  for (uint32_t i = 0; i < h->num_lights; i++)
+  for (uint32_t i = 0; i < h->num_lights; i++) {
     for (int c = 0; c < 3; c++)
       if (view.lights[i].emission[c] > j->max_radiance) j->max_radiance = view.lights[i].emission[c];
+    if (view.lights[i].peak > j->max_radiance) j->max_radiance = view.lights[i].peak;
+  }
   ibpt_sha256_hex(blob, blob_len, j->scene_hash);
   j->created_ms = daemon_now_ms(d);
   time_t now = time(NULL);
@@ -219,6 +223,7 @@ void job_forget(daemon_t *d, job_t *j) {
   shared_frame_unref(j->scene_frame);
   free(j->sum[0]);
   free(j->sum[1]);
+  jobinfo_free(j);
   free(j);
 }
 
@@ -235,8 +240,10 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
     if (a->worker && ibpt_msg_cancel_encode(j->id, a->id, &frame) == 0) worker_send(a->worker, frame);
     assignment_lose(d, a); /* the range once per group of twins; removes `a` only */
   }
-  fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
-          job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
+                job_state_name(state), (unsigned long long)j->merged[0],
+                (unsigned long long)j->merged[1]);
   store_job_end(d, j, state);
 }
 
@@ -259,7 +266,8 @@ int job_set_paused(daemon_t *d, job_t *j, int paused) {
   }
   store_put_job(d, j);
   d->dirty = 1; /* a resumed job takes assignments again */
-  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, paused ? "paused" : "resumed");
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n",
+                (unsigned long long)j->id, paused ? "paused" : "resumed");
   return 0;
 }
 
@@ -277,7 +285,8 @@ int job_delete(daemon_t *d, job_t *j) {
     j->delete_pending = 1;
     return 0;
   }
-  fprintf(stderr, "job %llu deleted\n", (unsigned long long)j->id);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu deleted\n",
+                (unsigned long long)j->id);
   job_forget(d, j);
   return 1;
 }
@@ -298,8 +307,8 @@ void jobs_retain(daemon_t *d) {
     int over = d->keep_finished && ended > d->keep_finished;
     int old = d->keep_for > 0 && (double)(now - j->finished_ms) / 1000.0 >= d->keep_for;
     if (!over && !old) continue;
-    fprintf(stderr, "job %llu forgotten (%s)\n", (unsigned long long)j->id,
-            over ? "--keep-finished" : "--keep-for");
+    ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu forgotten (%s)\n",
+                  (unsigned long long)j->id, over ? "--keep-finished" : "--keep-for");
     job_forget(d, j);
     ended--;
   }
@@ -349,6 +358,7 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
         ibpt_msg_cancel_encode(j->id, t->id, &frame) == 0)
       worker_send(t->worker, frame);
   }
+  jobinfo_merged(d, j, a, m);
   assignment_done(d, a);
   job_check_finished(d, j);
   return 0;
@@ -366,20 +376,15 @@ void job_check_finished(daemon_t *d, job_t *j) {
   if (done && j->inflight == 0) job_end(d, j, JOB_DONE);
 }
 
-double job_eta_seconds(const job_t *j, daemon_t *d) {
-  if (j->state != JOB_RUNNING || !j->started_ms || j->paused) return -1;
-  double elapsed = job_elapsed(d, j);
-  double frac = 0;
-  for (int t = 0; t < 2; t++)
-    if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->spp_target[t] > 0) {
-      double f = (double)j->merged[t] / j->spp_target[t];
-      if (frac == 0 || f < frac) frac = f;
-    }
-  double eta = frac > 0 ? elapsed * (1 - frac) / frac : -1;
-  if (j->time_limit > 0) {
-    double left = j->time_limit - elapsed;
-    if (left < 0) left = 0;
-    if (eta < 0 || left < eta) eta = left;
+void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
+  size_t n = (size_t)j->width * j->height * 3;
+  double s0 = j->merged[0] ? 1.0 / (double)j->merged[0] : 0;
+  double s1 = j->merged[1] ? 1.0 / (double)j->merged[1] : 0;
+  for (size_t i = 0; i < n; i++) {
+    /* (sums on disk or a zero film: NULL) */
+    double a = j->sum[0] ? j->sum[0][i] * s0 : 0, b = j->sum[1] ? j->sum[1][i] * s1 : 0;
+    if (rgb) rgb[i] = (float)(a + b);
+    if (pt) pt[i] = (float)a;
+    if (lt) lt[i] = (float)b;
   }
-  return eta;
 }

@@ -10,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/log.h"
 #include "ibpt/protocol.h"
 #include "internal.h"
 
@@ -44,6 +45,7 @@ static uint64_t default_memory_budget(void) {
 
 static void on_tick(uv_timer_t *t) {
   workers_tick(t->data);
+  jobinfo_tick(t->data);
   jobs_retain(t->data);
 }
 
@@ -84,7 +86,7 @@ static void on_walk_close(uv_handle_t *h, void *arg) {
 
 static void on_signal(uv_signal_t *s, int signum) {
   daemon_t *d = s->data;
-  fprintf(stderr, "ibpt-daemon: signal %d, shutting down\n", signum);
+  ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: signal %d, shutting down\n", signum);
   d->shutting_down = 1;
   /* Submissions being read are dropped, not waited for. */
   import_stop_all();
@@ -136,6 +138,9 @@ static void usage(FILE *f) {
              "             such a database stops the daemon\n"
              "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
              "             token left in DATA/admin.token and DATA/worker.token)\n"
+             "  --log-format text|json  log lines on stderr: text (default) or one JSON object per line\n"
+             "  --log-level error|warn|info|debug  lowest level logged (default info)\n"
+             "SIGHUP reloads the token file (a broken one keeps the tokens in use).\n"
              "The chosen addresses are printed on the first line of standard output.\n");
 }
 
@@ -165,7 +170,7 @@ static int token_command(int argc, char **argv) {
 int main(int argc, char **argv) {
   const char *http = "127.0.0.1:7070", *workers = "127.0.0.1:7071", *data = "ibpt-data", *auth = NULL;
   double checkpoint_s = DAEMON_CHECKPOINT_MS / 1000.0, rate_limit = DAEMON_RATE_LIMIT;
-  const char *tls_cert = NULL, *tls_key = NULL;
+  const char *tls_cert = NULL, *tls_key = NULL, *log_format = NULL, *log_level = NULL;
   uint64_t max_upload = DAEMON_MAX_UPLOAD, memory_budget = default_memory_budget();
   uint32_t max_jobs = DAEMON_MAX_JOBS, max_workers = DAEMON_MAX_WORKERS, max_connections = DAEMON_MAX_CONNECTIONS;
   int reset_db = 0;
@@ -199,6 +204,10 @@ int main(int argc, char **argv) {
       auth = argv[++i];
     else if (!strcmp(argv[i], "--tls-cert"))
       tls_cert = argv[++i];
+    else if (!strcmp(argv[i], "--log-format"))
+      log_format = argv[++i];
+    else if (!strcmp(argv[i], "--log-level"))
+      log_level = argv[++i];
     else if (!strcmp(argv[i], "--tls-key"))
       tls_key = argv[++i];
     else if (!strcmp(argv[i], "--checkpoint")) {
@@ -287,6 +296,10 @@ int main(int argc, char **argv) {
       return 2;
     }
   }
+  if (ibpt_log_setup("ibpt-daemon", log_format, log_level) != 0) {
+    fprintf(stderr, "ibpt-daemon: --log-format must be text or json, --log-level error, warn, info or debug\n");
+    return 2;
+  }
   static daemon_t d;
   memset(&d, 0, sizeof(d));
   signal(SIGPIPE, SIG_IGN);
@@ -318,7 +331,7 @@ int main(int argc, char **argv) {
     setenv("UV_THREADPOOL_SIZE", n, 1);
   }
   if ((tls_cert == NULL) != (tls_key == NULL)) {
-    fprintf(stderr, "ibpt-daemon: --tls-cert and --tls-key go together\n");
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --tls-cert and --tls-key go together\n");
     return 2;
   }
   d.tls_cert = tls_cert;
@@ -327,13 +340,14 @@ int main(int argc, char **argv) {
     ibpt_diag_t tdiag = {{0}};
     d.tls_ctx = ibpt_tls_server_context(tls_cert, tls_key, &tdiag);
     if (!d.tls_ctx) {
-      fprintf(stderr, "ibpt-daemon: --tls-cert/--tls-key: %s\n", tdiag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --tls-cert/--tls-key: %s\n", tdiag.msg);
       return 1;
     }
   }
   snprintf(d.data_dir, sizeof(d.data_dir), "%s", data);
   if (ibpt_mkdir_p(d.data_dir) != 0) {
-    fprintf(stderr, "ibpt-daemon: cannot create the data folder %s\n", d.data_dir);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot create the data folder %s\n",
+                  d.data_dir);
     return 1;
   }
   ibpt_wire_limits_default(&d.limits);
@@ -344,14 +358,14 @@ int main(int argc, char **argv) {
     snprintf(auth_path, sizeof(auth_path), "%s/auth.json", d.data_dir);
     ibpt_diag_t adiag = {{0}};
     if (auth_init_default(d.data_dir, auth_path, &adiag) != 0) {
-      fprintf(stderr, "ibpt-daemon: %s\n", adiag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", adiag.msg);
       return 1;
     }
   }
   {
     ibpt_diag_t adiag = {{0}};
     if (auth_load(auth_path, &d.auth, &adiag) != 0) {
-      fprintf(stderr, "ibpt-daemon: --auth: %s\n", adiag.msg);
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --auth: %s\n", adiag.msg);
       return 1;
     }
   }
@@ -359,25 +373,33 @@ int main(int argc, char **argv) {
   int port;
   ibpt_diag_t diag = {{0}};
   if (store_open(&d, reset_db, &diag) != 0) {
-    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag.msg);
+    return 1;
+  }
+  if (ops_init(&d, auth_path) != 0) {
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: out of memory\n");
     return 1;
   }
   int restored = store_load(&d);
-  if (restored > 0) fprintf(stderr, "ibpt-daemon: %d job(s) restored from %s\n", restored, d.data_dir);
+  ops_load_require(&d);
+  if (restored > 0)
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: %d job(s) restored from %s\n", restored,
+                  d.data_dir);
   if (split_addr(http, host, sizeof(host), &port) != 0) {
-    fprintf(stderr, "ibpt-daemon: --http must be HOST:PORT, not %s\n", http);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --http must be HOST:PORT, not %s\n", http);
     return 2;
   }
   if (http_listen(&d, host, port, &diag) != 0) {
-    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
   if (split_addr(workers, host, sizeof(host), &port) != 0) {
-    fprintf(stderr, "ibpt-daemon: --workers must be HOST:PORT, not %s\n", workers);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: --workers must be HOST:PORT, not %s\n",
+                  workers);
     return 2;
   }
   if (workers_listen(&d, host, port, &diag) != 0) {
-    fprintf(stderr, "ibpt-daemon: %s\n", diag.msg);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag.msg);
     return 1;
   }
   char addr_line[1024], addr_path[600];
@@ -386,7 +408,8 @@ int main(int argc, char **argv) {
   /* Next to the tokens it leaves: who owns them (see IBPT_DAEMON_ADDR_FILE). */
   snprintf(addr_path, sizeof(addr_path), "%s/%s", d.data_dir, IBPT_DAEMON_ADDR_FILE);
   if (ibpt_file_write_atomic(addr_path, addr_line, strlen(addr_line)) != 0)
-    fprintf(stderr, "ibpt-daemon: cannot write %s (local clients will need --token)\n", addr_path);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL,
+                  "ibpt-daemon: cannot write %s (local clients will need --token)\n", addr_path);
   fputs(addr_line, stdout);
   fflush(stdout);
   uv_check_init(d.loop, &d.after_io);
@@ -414,9 +437,10 @@ int main(int argc, char **argv) {
   uv_run(d.loop, UV_RUN_DEFAULT);
   remove(addr_path);
   auth_free(&d.auth);
+  ops_close(&d);
   store_close(&d);
   store_rows_free(&d);
   if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);
-  fprintf(stderr, "ibpt-daemon: stopped\n");
+  ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: stopped\n");
   return 0;
 }

@@ -28,6 +28,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "internal.h"
 #include "state_file.h"
@@ -40,7 +41,8 @@ static int exec_sql(sqlite3 *db, const char *sql) {
   char *err = NULL;
   int rc = sqlite3_exec(db, sql, NULL, NULL, &err);
   if (rc != SQLITE_OK) {
-    fprintf(stderr, "ibpt-daemon: sqlite: %s\n", err ? err : sqlite3_errstr(rc));
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n",
+                  err ? err : sqlite3_errstr(rc));
     sqlite3_free(err);
     return -1;
   }
@@ -153,7 +155,8 @@ static void move_db_aside(const char *path) {
     char from[700];
     snprintf(from, sizeof(from), "%s%s", path, suffix[i]);
     snprintf(to, sizeof(to), "%s.damaged-%ld%s", path, now, suffix[i]);
-    if (rename(from, to) == 0) fprintf(stderr, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
+    if (rename(from, to) == 0)
+      ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
   }
 }
 
@@ -176,7 +179,7 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
     snprintf(diag->msg + n, sizeof(diag->msg) - n, "; not starting (--reset-db moves it aside and starts a new one)");
     return err;
   }
-  fprintf(stderr, "ibpt-daemon: %s\n", diag->msg);
+  ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag->msg);
   move_db_aside(path);
   err = open_db(d, path, diag);
   if (err) return err;
@@ -186,8 +189,10 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
     store_close(d);
     return ibpt_diag_set(diag, IBPT_EIO, "cannot write the new database %s", path);
   }
-  fprintf(stderr, "ibpt-daemon: --reset-db: new database %s; job folders up to %llu are kept but not loaded\n",
-          path, (unsigned long long)folders);
+  ibpt_log_line(
+      IBPT_LOG_WARN, NULL,
+      "ibpt-daemon: --reset-db: new database %s; job folders up to %llu are kept but not loaded\n",
+      path, (unsigned long long)folders);
   return 0;
 }
 
@@ -206,7 +211,7 @@ int store_put_meta(daemon_t *d, const char *key, uint64_t value) {
   int rc = sqlite3_step(st);
   sqlite3_finalize(st);
   if (rc != SQLITE_DONE) {
-    fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
     return IBPT_EIO;
   }
   return 0;
@@ -260,7 +265,7 @@ static rows_t *rows_of(daemon_t *d) {
   snprintf(path, sizeof(path), "%s/ibpt.db", d->data_dir);
   if (r && (sqlite3_open_v2(path, &r->db, SQLITE_OPEN_READWRITE, NULL) != SQLITE_OK ||
             exec_sql(r->db, "PRAGMA synchronous=FULL; PRAGMA busy_timeout=60000;") != 0)) {
-    fprintf(stderr, "ibpt-daemon: cannot open a second connection to %s; row writes stay on the loop\n", path);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot open a second connection to %s; row writes stay on the loop\n", path);
     sqlite3_close(r->db);
     free(r);
     r = NULL;
@@ -302,7 +307,7 @@ static void rows_work(uv_work_t *req) {
   sqlite3 *db = r->db;
   int err = exec_sql(db, "BEGIN IMMEDIATE") != 0 ? IBPT_EIO : 0;
   for (row_op_t *o = r->batch; o && !err; o = o->next)
-    if ((err = row_exec(db, o)) != 0) fprintf(stderr, "ibpt-daemon: sqlite: job %llu: %s\n", (unsigned long long)o->id, sqlite3_errmsg(db));
+    if ((err = row_exec(db, o)) != 0) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: job %llu: %s\n", (unsigned long long)o->id, sqlite3_errmsg(db));
   if (!err && exec_sql(db, "COMMIT") != 0) err = IBPT_EIO;
   if (err) exec_sql(db, "ROLLBACK");
   for (row_op_t *o = r->batch; o; o = o->next) o->err = err;
@@ -395,7 +400,7 @@ void store_put_job(daemon_t *d, const job_t *j) { store_put_job_then(d, j, NULL,
 int store_put_job_sync(daemon_t *d, const job_t *j) {
   row_op_t *o = d->db ? row_of(j) : NULL;
   int err = o ? row_exec(d->db, o) : IBPT_EIO;
-  if (err && o) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  if (err && o) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
   free(o);
   return err;
 }
@@ -511,7 +516,8 @@ static void job_end_visible(daemon_t *d, job_t *j, const char *why) {
     j->sums_on_disk = 1;
   }
   store_put_job_then(d, j, end_committed, NULL);
-  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, job_state_name(j->state));
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n",
+                (unsigned long long)j->id, job_state_name(j->state));
   if (j->delete_pending) job_delete(d, j); /* callers do not touch `j` after this */
 }
 
@@ -534,7 +540,9 @@ static void ckpt_after(uv_work_t *req, int status) {
   ckpt_work_t *w = req->data;
   daemon_t *d = w->d;
   job_t *j = job_find(d, w->job_id);
-  if (status == 0 && w->err) fprintf(stderr, "ibpt-daemon: job %llu: %s\n", (unsigned long long)w->job_id, w->diag.msg);
+  if (status == 0 && w->err)
+    ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = w->job_id},
+                  "ibpt-daemon: job %llu: %s\n", (unsigned long long)w->job_id, w->diag.msg);
   if (j) {
     j->checkpoint_pending = 0;
     if (w->finish) {
@@ -722,13 +730,13 @@ static void continue_committed(daemon_t *d, void *arg, int err) {
   uint64_t *id = arg;
   job_t *j = job_find(d, *id);
   free(id);
-  if (err) fprintf(stderr, "ibpt-daemon: a continued job's row: %s\n", ibpt_strerror(err));
+  if (err) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: a continued job's row: %s\n", ibpt_strerror(err));
   store_fault_point("IBPT_FAULT_CONTINUE", 2);
   if (!j) return;
   j->checkpoint_pending = 0;
   int e = ckpt_start(d, j, 0, j->state, 1);
   if (e) {
-    fprintf(stderr, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
             ibpt_strerror(e));
     if (j->state == JOB_FINISHING && ckpt_start(d, j, 1, j->end_state, 0) != 0) { /* the end waited for it */
       snprintf(j->error, sizeof(j->error), "its final state could not be written: out of memory");
@@ -778,7 +786,7 @@ static void ckpt_sync(daemon_t *d, job_t *j) {
   c.sum[0] = j->sum[0];
   c.sum[1] = j->sum[1];
   if (err || ibpt_mkdir_p(dir) != 0 || state_ckpt_write(&c, path) != 0)
-    fprintf(stderr, "ibpt-daemon: checkpoint %s failed\n", path);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: checkpoint %s failed\n", path);
   free(c.ranges[0]);
   free(c.ranges[1]);
 }
@@ -797,7 +805,9 @@ void store_checkpoint_all(daemon_t *d, int sync) {
 
 static void tree_work(uv_work_t *req) {
   char *path = req->data;
-  if (state_tree_remove(path) != 0) fprintf(stderr, "ibpt-daemon: cannot remove %s: %s\n", path, strerror(errno));
+  if (state_tree_remove(path) != 0)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot remove %s: %s\n", path,
+                  strerror(errno));
 }
 
 static void tree_after(uv_work_t *req, int status) {
@@ -838,7 +848,8 @@ void store_forget_job(daemon_t *d, const job_t *j) {
 /* A job whose state files cannot be trusted: kept, failed, with the reason. */
 static void quarantine(daemon_t *d, job_t *j, const char *what, const char *why) {
   snprintf(j->error, sizeof(j->error), "quarantined: %s: %.400s", what, why);
-  fprintf(stderr, "ibpt-daemon: job %llu %s\n", (unsigned long long)j->id, j->error);
+  ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = j->id}, "ibpt-daemon: job %llu %s\n",
+                (unsigned long long)j->id, j->error);
   for (int t = 0; t < 2; t++) {
     free(j->sum[t]); /* a zero film: no sums held, none on disk */
     j->sum[t] = NULL;
@@ -1024,7 +1035,9 @@ static void sweep_folders(daemon_t *d) {
   char path[600];
   /* Image files of requests a previous run was serving when it stopped. */
   snprintf(path, sizeof(path), "%s/tmp", d->data_dir);
-  if (state_tree_remove(path) != 0) fprintf(stderr, "ibpt-daemon: cannot empty %s: %s\n", path, strerror(errno));
+  if (state_tree_remove(path) != 0)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot empty %s: %s\n", path,
+                  strerror(errno));
   snprintf(path, sizeof(path), "%s/jobs", d->data_dir);
   DIR *dir = opendir(path);
   if (!dir) return;
@@ -1036,7 +1049,8 @@ static void sweep_folders(daemon_t *d) {
       continue;
     char sub[900];
     snprintf(sub, sizeof(sub), "%s/%s", path, e->d_name);
-    fprintf(stderr, "ibpt-daemon: removing %s: no job of the database owns it\n", sub);
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: removing %s: no job of the database owns it\n",
+                  sub);
     state_tree_remove(sub);
   }
   closedir(dir);
