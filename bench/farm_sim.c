@@ -9,7 +9,7 @@
  * counts and that image. Prints one markdown table row of figures.
  *
  * usage: farm_sim DAEMON_BIN SCENE [--workers N] [--jobs M] [--sps X]
- *        [--width W] [--height H] [--spp S] [--soak K] [--max-jobs R]
+ *        [--width W] [--height H] [--spp S] [--soak K] [--max-jobs R] [--label L]
  * Not a test: a benchmark (bench/run_farm_sim.sh runs it).
  */
 #include <math.h>
@@ -361,7 +361,7 @@ typedef struct {
   double le[SIM_BUCKETS];
   unsigned long long n[SIM_BUCKETS];
   int nb;
-  double max;
+  double max, max_cpu; /* max_cpu: -1 when the daemon does not report it */
 } hist_t;
 
 static char *http_text(const char *http, const char *path) {
@@ -378,6 +378,7 @@ static char *http_text(const char *http, const char *path) {
 
 static void hist_read(const char *http, hist_t *h) {
   memset(h, 0, sizeof(*h));
+  h->max_cpu = -1;
   char *t = http_text(http, "/metrics");
   for (char *p = t; p && *p;) {
     char *e = strchr(p, '\n');
@@ -389,6 +390,7 @@ static void hist_read(const char *http, hist_t *h) {
       h->n[h->nb++] = c;
     }
     sscanf(p, "ibpt_loop_iteration_max_seconds %lf", &h->max);
+    sscanf(p, "ibpt_loop_iteration_max_cpu_seconds %lf", &h->max_cpu);
     p = e ? e + 1 : NULL;
   }
   free(t);
@@ -550,11 +552,12 @@ static int soak(const char *http, const char *data, pid_t dpid, const farm_buf_t
 int main(int argc, char **argv) {
   if (argc < 3) {
     fprintf(stderr, "usage: farm_sim DAEMON_BIN SCENE [--workers N] [--jobs M] [--sps X] [--width W] "
-                    "[--height H] [--spp S] [--soak K] [--max-jobs R]\n");
+                    "[--height H] [--spp S] [--soak K] [--max-jobs R] [--label L]\n");
     return 2;
   }
   const char *bin = argv[1];
   int nw = 100, nj = 10, width = 64, height = 64, spp = 1024, soak_k = 0, max_jobs = 1024;
+  const char *label = "daemon";
   for (int i = 3; i + 1 < argc; i += 2) {
     if (!strcmp(argv[i], "--workers")) nw = atoi(argv[i + 1]);
     else if (!strcmp(argv[i], "--jobs")) nj = atoi(argv[i + 1]);
@@ -564,6 +567,7 @@ int main(int argc, char **argv) {
     else if (!strcmp(argv[i], "--spp")) spp = atoi(argv[i + 1]);
     else if (!strcmp(argv[i], "--soak")) soak_k = atoi(argv[i + 1]);
     else if (!strcmp(argv[i], "--max-jobs")) max_jobs = atoi(argv[i + 1]);
+    else if (!strcmp(argv[i], "--label")) label = argv[i + 1];
   }
   /* Why 5000: the simulator's epoll loop and the daemon's limits are what
    * is measured, not this program's memory. */
@@ -624,17 +628,22 @@ int main(int argc, char **argv) {
     char **ids = calloc((size_t)nj, sizeof(char *));
     unsigned long long a0 = g_assigns, r0 = g_results;
     double t0 = farm_now(), dcpu0 = cpu_s(d.pid), scpu0 = cpu_s(getpid());
-    for (int k = 0; k < nj && rc == 0; k++)
+    /* The mass disconnect, while the jobs run: once half of them are
+     * submitted and the first has started (submitting the rest takes
+     * seconds, the jobs a fraction of that each). */
+    int done = 0, dropped_mid = 0;
+    for (int k = 0; k < nj && rc == 0; k++) {
       if (!(ids[k] = submit(d.http, &scene, width, height, spp, k))) rc = 1;
+      if (k + 1 == (nj + 1) / 2 && rc == 0) {
+        for (int tries = 0; tries < 100 && g_assigns == a0; tries++) usleep(10000);
+        jobs_all_done(d.http, ids, k + 1, &done);
+        dropped_mid = done < k + 1;
+        g_drop_half = 1;
+        while (g_drop_half != 2) usleep(1000);
+      }
+    }
     double t_sub = farm_now() - t0;
     long rss2 = rss_kib(d.pid);
-    /* The mass disconnect, while the jobs run. */
-    int done = 0;
-    usleep(500000);
-    jobs_all_done(d.http, ids, nj, &done);
-    int dropped_mid = done < nj;
-    g_drop_half = 1;
-    while (g_drop_half != 2) usleep(1000);
     if (rc == 0 && wait_jobs(d.http, ids, nj, 600) != 0) {
       fprintf(stderr, "farm_sim: jobs did not all end done\n");
       rc = 1;
@@ -652,12 +661,14 @@ int main(int argc, char **argv) {
     pthread_mutex_unlock(&g_mu);
     int devs = 0;
     for (int i = 0; i < nw; i++) devs += g_w[i].ndev;
-    printf("| %d (%d devices) | %d | %dx%d, %d spp | %.1f | %.1f | %.0f | %.0f | %.1f | %.1f | %.1f | %.1f | "
-           "%zu: %s | %llu | %.0f | %.0f | %d/%d |\n",
-           nw, devs, nj, width, height, spp, conn_s, t_all, (double)na / t_all, (double)nr / t_all,
-           1000 * hist_p99(&h0, &h1), 1000 * h1.max, (double)(rss1 - rss0) / nw, (double)(rss2 - rss1) / nj,
+    char cpu_max[32] = "-";
+    if (h1.max_cpu >= 0) snprintf(cpu_max, sizeof(cpu_max), "%.1f", 1000 * h1.max_cpu);
+    printf("| %s | %d (%d devices) | %d | %dx%d, %d spp | %.1f | %.1f | %.1f | %.0f | %.0f | %.1f | %.1f | %s | "
+           "%.1f | %.1f | %zu: %s | %llu | %.0f | %.0f | %d/%d |\n",
+           label, nw, devs, nj, width, height, spp, conn_s, t_sub, t_all, (double)na / t_all, (double)nr / t_all,
+           1000 * hist_p99(&h0, &h1), 1000 * h1.max, cpu_max, (double)(rss1 - rss0) / nw, (double)(rss2 - rss1) / nj,
            nlost,
-           !dropped_mid ? "jobs done before the drop"
+           !dropped_mid ? "first half done before the drop"
            : reassign < 0 ? "not all reissued"
                           : (snprintf(log, sizeof(log), "%.3f s", reassign), log),
            (unsigned long long)g_reconnects, dcpu, scpu, checked, nj);

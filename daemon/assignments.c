@@ -15,8 +15,83 @@
 
 #include "internal.h"
 
+/*
+ * Scale (hundreds of workers, thousands of assignments): the list is
+ * doubly linked (removal in constant time), issued assignments are
+ * indexed by id (a result finds its own in constant time), a job counts
+ * its waiting twins (whether it has work is known in constant time), and
+ * only an assignment marked `twinned` is searched for twins.
+ */
+
+/* Fibonacci hashing of an id into 2^bits buckets. */
+static uint32_t asg_bucket(const daemon_t *d, uint64_t id) {
+  return (uint32_t)((id * 0x9E3779B97F4A7C15ull) >> 32) & (d->asg_nbuckets - 1);
+}
+
+/* Doubles the buckets when the index holds more than two per bucket;
+ * out of memory the chains just grow longer. */
+static void asg_index_grow(daemon_t *d) {
+  if (d->asg_nbuckets && d->asg_hashed <= 2 * d->asg_nbuckets) return;
+  uint32_t n = d->asg_nbuckets ? 2 * d->asg_nbuckets : 256;
+  assignment_t **b = calloc(n, sizeof(*b));
+  if (!b) return;
+  uint32_t old_n = d->asg_nbuckets;
+  assignment_t **old = d->asg_buckets;
+  d->asg_buckets = b;
+  d->asg_nbuckets = n;
+  for (uint32_t i = 0; i < old_n; i++)
+    for (assignment_t *a = old[i], *next; a; a = next) {
+      next = a->hnext;
+      uint32_t k = asg_bucket(d, a->id);
+      a->hnext = b[k];
+      b[k] = a;
+    }
+  free(old);
+}
+
+static void asg_index_add(daemon_t *d, assignment_t *a) {
+  d->asg_hashed++;
+  asg_index_grow(d);
+  if (!d->asg_nbuckets) { /* no index at all (out of memory): found by the list */
+    d->asg_hashed--;
+    return;
+  }
+  uint32_t k = asg_bucket(d, a->id);
+  a->hnext = d->asg_buckets[k];
+  d->asg_buckets[k] = a;
+}
+
+static void asg_index_del(daemon_t *d, assignment_t *a) {
+  if (!d->asg_nbuckets) return;
+  for (assignment_t **it = &d->asg_buckets[asg_bucket(d, a->id)]; *it; it = &(*it)->hnext)
+    if (*it == a) {
+      *it = a->hnext;
+      a->hnext = NULL;
+      d->asg_hashed--;
+      return;
+    }
+}
+
+void assignments_free_index(daemon_t *d) {
+  free(d->asg_buckets);
+  d->asg_buckets = NULL;
+  d->asg_nbuckets = d->asg_hashed = 0;
+}
+
+static void asg_link(daemon_t *d, assignment_t *a) {
+  a->prev = NULL;
+  a->next = d->assignments;
+  if (a->next) a->next->prev = a;
+  d->assignments = a;
+}
+
 assignment_t *assignment_find(daemon_t *d, uint64_t id) {
-  for (assignment_t *a = d->assignments; a; a = a->next)
+  if (!d->asg_nbuckets) {
+    for (assignment_t *a = d->assignments; a; a = a->next)
+      if (a->id == id && !a->pending) return a;
+    return NULL;
+  }
+  for (assignment_t *a = d->asg_buckets[asg_bucket(d, id)]; a; a = a->hnext)
     if (a->id == id && !a->pending) return a;
   return NULL;
 }
@@ -24,6 +99,7 @@ assignment_t *assignment_find(daemon_t *d, uint64_t id) {
 /* The other assignments of the same job and range: the twins issued when
  * an assignment ran past its deadline (NULL when none). */
 assignment_t *assignment_twin(daemon_t *d, const assignment_t *a) {
+  if (!a->twinned) return NULL;
   for (assignment_t *x = d->assignments; x; x = x->next)
     if (x != a && x->job == a->job && x->technique == a->technique && x->sample_begin == a->sample_begin &&
         x->sample_count == a->sample_count)
@@ -32,10 +108,12 @@ assignment_t *assignment_twin(daemon_t *d, const assignment_t *a) {
 }
 
 void assignment_remove(daemon_t *d, assignment_t *a) {
-  assignment_t **it = &d->assignments;
-  while (*it && *it != a) it = &(*it)->next;
-  if (!*it) return;
-  *it = a->next;
+  if (a->prev) a->prev->next = a->next;
+  else if (d->assignments == a) d->assignments = a->next;
+  else return; /* not in the list */
+  if (a->next) a->next->prev = a->prev;
+  if (!a->pending) asg_index_del(d, a);
+  else if (a->job && a->technique < 2 && a->job->pending_twins[a->technique]) a->job->pending_twins[a->technique]--;
   if (a->job && a->job->inflight) a->job->inflight--;
   if (a->worker && a->device < a->worker->num_devices && a->worker->devices[a->device].inflight)
     a->worker->devices[a->device].inflight--;
@@ -85,6 +163,7 @@ static double progress(const job_t *j, int t) { return (double)j->next_sample[t]
 
 /* The twin waiting for a device on this job and technique, if any. */
 static assignment_t *pending_twin(daemon_t *d, const job_t *j, int t, const worker_t *w) {
+  if (!j->pending_twins[t]) return NULL;
   for (assignment_t *a = d->assignments; a; a = a->next)
     if (a->pending && a->job == j && a->technique == (uint32_t)t) {
       /* Not to the worker that holds the overdue one. */
@@ -96,10 +175,8 @@ static assignment_t *pending_twin(daemon_t *d, const job_t *j, int t, const work
 
 int plan_available(daemon_t *d, const job_t *j, int t) {
   if (!j->ratio[t]) return 0;
-  if (j->holes[t] || j->next_sample[t] < j->spp_target[t]) return 1;
-  for (assignment_t *a = d->assignments; a; a = a->next)
-    if (a->pending && a->job == j && a->technique == (uint32_t)t) return 1;
-  return 0;
+  (void)d;
+  return j->holes[t] || j->next_sample[t] < j->spp_target[t] || j->pending_twins[t] > 0;
 }
 
 int plan_technique(daemon_t *d, const job_t *j, const device_t *dv) {
@@ -120,17 +197,46 @@ static double device_rate(const device_t *dv, const job_t *j, int t) {
   return dv->rate_job == j->id ? dv->rate[t] : 0;
 }
 
-uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t active_devices) {
-  double rate = device_rate(dv, j, t);
-  uint64_t pixels = (uint64_t)j->width * j->height;
-  double want = rate > 0 ? rate * DAEMON_ASSIGN_SECONDS / (double)pixels : 1.0;
-  /* Near the end, split what is left over all devices so that none idles
-   * while another finishes a long last assignment. */
-  uint64_t left_total = 0;
-  for (range_t *r = j->holes[t]; r; r = r->next) left_total += r->count;
-  if (j->spp_target[t] != UINT32_MAX) left_total += j->spp_target[t] - j->next_sample[t];
-  double share = (double)left_total / (double)(active_devices ? active_devices : 1);
-  if (j->spp_target[t] != UINT32_MAX && want > share) want = share;
+/* The job's mean paths per second per device on technique t (from the
+ * results merged in this run); 0 when none. */
+static double job_mean_rate(const job_t *j, int t) {
+  return j->measured_seconds[t] > 0 ? j->measured_paths[t] / j->measured_seconds[t] : 0;
+}
+
+void plan_measured(job_t *j, device_t *dv, int t, uint32_t count, double seconds) {
+  if (t < 0 || t > 1 || !(seconds > 0)) return;
+  double paths = (double)count * (double)j->width * (double)j->height;
+  dv->rate[t] = paths / seconds;
+  if (dv->rate_job != j->id) dv->rate[1 - t] = 0;
+  dv->rate_job = j->id;
+  j->measured_paths[t] += paths;
+  j->measured_seconds[t] += seconds;
+}
+
+uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool) {
+  double pixels = (double)j->width * (double)j->height;
+  double rate = device_rate(dv, j, t), mean = job_mean_rate(j, t), seconds = DAEMON_ASSIGN_SECONDS;
+  if (!(rate > 0)) {
+    /* New to this job: the job's mean device speed, else this device's
+     * speed on its last job, for a shorter time (its deadline stays that
+     * of an unmeasured device). */
+    double last = dv->rate_job ? (dv->rate[t] > 0 ? dv->rate[t] : dv->rate[1 - t]) : 0;
+    rate = mean > 0 ? mean : last;
+    seconds *= DAEMON_ASSIGN_UNMEASURED_FRACTION;
+  }
+  if (!(rate > 0)) return 1; /* nothing measured yet: one sample per pixel */
+  double want = rate * seconds / pixels;
+  if (j->spp_target[t] != UINT32_MAX) {
+    /* The tail: what is left, split over the job's devices by speed, so
+     * that they finish together and none holds the end with a long last
+     * assignment; but no finer than DAEMON_ASSIGN_MIN_SECONDS. */
+    uint64_t left = j->spp_target[t] - j->next_sample[t];
+    for (range_t *r = j->holes[t]; r; r = r->next) left += r->count;
+    double share = (double)left * rate / ((double)(pool ? pool : 1) * (mean > 0 ? mean : rate));
+    double least = rate * DAEMON_ASSIGN_MIN_SECONDS / pixels;
+    if (share < least) share = least;
+    if (want > share) want = share;
+  }
   /* 65536 samples per pixel in one assignment: far beyond DAEMON_ASSIGN_SECONDS on any device. */
   return want < 1 ? 1 : want > 65536 ? 65536 : (uint32_t)want;
 }
@@ -151,7 +257,9 @@ assignment_t *plan_issue(daemon_t *d, job_t *j, worker_t *w, uint32_t slot, int 
   if (a) {
     /* An overdue range, handed out whole. */
     a->pending = 0;
+    j->pending_twins[t]--;
     a->id = ++d->next_assignment_id;
+    asg_index_add(d, a);
   } else {
     uint32_t begin;
     if (j->holes[t]) {
@@ -182,8 +290,8 @@ assignment_t *plan_issue(daemon_t *d, job_t *j, worker_t *w, uint32_t slot, int 
     a->technique = (uint32_t)t;
     a->sample_begin = begin;
     a->sample_count = count;
-    a->next = d->assignments;
-    d->assignments = a;
+    asg_link(d, a);
+    asg_index_add(d, a);
     j->inflight++;
   }
   a->worker = w;
@@ -211,9 +319,10 @@ uint32_t assignments_expire(daemon_t *d, uint64_t now) {
       t->sample_begin = a->sample_begin;
       t->sample_count = a->sample_count;
       t->pending = 1;
+      t->twinned = a->twinned = 1;
       t->issued_ms = now;
-      t->next = d->assignments;
-      d->assignments = t;
+      asg_link(d, t);
+      if (t->technique < 2) a->job->pending_twins[t->technique]++;
       a->job->inflight++;
       a->job->reissued++;
       d->reissued_total++;

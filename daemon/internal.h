@@ -55,6 +55,17 @@
  * enough that scheduling and transfers cost little, short enough that a
  * lost worker loses little and the time limit is kept. */
 #define DAEMON_ASSIGN_SECONDS 2.0
+/* The tail of a job is split over its share of the devices, but no
+ * assignment is cut below this much device time (unless it is all that
+ * is left): a job's end waits at most about this long for its slowest
+ * device, and a farm of hundreds of devices is not driven into
+ * assignments of one sample that the loop, not the devices, paces
+ * (bench/results/farm-sim-vm.md). */
+#define DAEMON_ASSIGN_MIN_SECONDS 0.25
+/* A device not yet measured on a job is sized from the job's mean device
+ * speed at this fraction of DAEMON_ASSIGN_SECONDS: one 4x slower than the
+ * mean still hands in within the target. */
+#define DAEMON_ASSIGN_UNMEASURED_FRACTION 0.25
 #define DAEMON_INFLIGHT_PER_DEVICE 2 /* one running, one queued behind it */
 #define DAEMON_CHECKPOINT_MS 10000 /* default --checkpoint interval */
 /* An assignment not handed in after DAEMON_DEADLINE_FACTOR times its
@@ -121,7 +132,9 @@ typedef struct assignment {
   int reissued;         /* a twin was made for it at its deadline */
   int pending;          /* a twin waiting for a device (worker NULL, id 0) */
   int result_pending;   /* its RESULT is being decoded in the thread pool */
-  struct assignment *next; /* in the daemon's list */
+  int twinned;          /* it is, or has, a twin: only then is a twin looked for */
+  struct assignment *next, *prev; /* in the daemon's list */
+  struct assignment *hnext;       /* in its id's bucket (issued ones) */
 } assignment_t;
 
 struct worker {
@@ -181,6 +194,10 @@ struct job {
   uint32_t next_sample[2]; /* next sample index never handed out */
   range_t *holes[2];   /* ranges handed back by lost workers, to reissue */
   uint32_t inflight;
+  uint32_t pending_twins[2]; /* twins waiting for a device, per technique */
+  /* Paths and device seconds of the results merged in this daemon's run,
+   * per technique: the job's mean device speed (plan_count). */
+  double measured_paths[2], measured_seconds[2];
   uint64_t rays;
   double device_seconds; /* device time spent on its assignments */
   uint64_t results, duplicates;
@@ -217,6 +234,10 @@ struct daemon_s {
   uint32_t num_workers;
   uint32_t active_devices; /* devices able to take work, counted by the scheduler */
   assignment_t *assignments;
+  /* Issued assignments by id (assignments.c): a result finds its own in
+   * constant time whatever the farm's size. */
+  assignment_t **asg_buckets;
+  uint32_t asg_nbuckets, asg_hashed;
   uint64_t results_total, duplicates_total, bytes_in, bytes_out, dropped_workers;
   int shutting_down;
   int dirty;              /* something changed: the scheduler runs after this loop iteration */
@@ -230,6 +251,10 @@ struct daemon_s {
   uint64_t loop_iterations, loop_max_us;
   uint64_t loop_lag_ms, last_tick_ms; /* stalls seen by late ticks, summed */
   uint64_t loop_last_ns, loop_last_idle_ns;
+  /* The loop thread's CPU time: the most one iteration used (an iteration
+   * long in wall time but not in CPU waited for the machine, not for the
+   * daemon's work), and the scheduler's part of the current one. */
+  uint64_t loop_max_cpu_us, loop_last_cpu_ns, sched_ns;
   uv_check_t after_io;    /* runs once per loop iteration, after I/O: reaps, schedules */
   uint64_t max_write_queue; /* bytes unsent to one worker before it counts as stalled */
   int test_small_buffers;   /* IBPT_DAEMON_TEST_WRITE_CAP set: small socket send buffers */
@@ -382,10 +407,20 @@ int plan_available(daemon_t *d, const job_t *j, int t);
 /* The technique device `dv` renders next on `j` (its role, unless that
  * runs ahead of the ratio), or -1 when neither has samples left. */
 int plan_technique(daemon_t *d, const job_t *j, const device_t *dv);
-/* Samples per pixel of the next assignment: DAEMON_ASSIGN_SECONDS at the
- * measured speed (1 unmeasured), at most an even share of what is left
- * over `active_devices` (the tail is split), in 1..65536. */
-uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t active_devices);
+/* Samples per pixel of the next assignment of technique `t` of `j` to
+ * `dv`: DAEMON_ASSIGN_SECONDS at the device's measured speed on the job
+ * (a fraction of it at the job's mean device speed when the device is
+ * unmeasured there; 1 when nothing is measured), at most the device's
+ * speed-weighted share of what is left over the `pool` devices the job
+ * has (the tail is split), but never below DAEMON_ASSIGN_MIN_SECONDS of
+ * device time unless less is left; in 1..65536. */
+uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool);
+/* Records a merged result of `count` samples per pixel of technique `t`
+ * that took `seconds` on `dv`: the device's speed on `j` and the job's
+ * mean device speed. */
+void plan_measured(job_t *j, device_t *dv, int t, uint32_t count, double seconds);
+/* Frees the id index (at exit, once the list is empty). */
+void assignments_free_index(daemon_t *d);
 /* When an assignment of `count` samples per pixel issued at `now` is overdue. */
 uint64_t plan_deadline(const job_t *j, const device_t *dv, int t, uint32_t count, uint64_t now);
 /* Takes the next range of technique `t` of `j` for device `slot` of `w`

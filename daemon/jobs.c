@@ -326,7 +326,7 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
     j->recent_samples = 0;
   }
   /* Twins of an overdue assignment still rendering the range: cancelled. */
-  for (assignment_t *t = d->assignments; t; t = t->next) {
+  for (assignment_t *t = a->twinned ? d->assignments : NULL; t; t = t->next) {
     ibpt_buf_t frame;
     if (t != a && t->worker && t->job == j && t->technique == a->technique &&
         t->sample_begin == a->sample_begin && t->sample_count == a->sample_count &&

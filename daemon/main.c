@@ -9,6 +9,7 @@
 #include <unistd.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "ibpt/protocol.h"
 #include "internal.h"
@@ -49,19 +50,37 @@ static void on_tick(uv_timer_t *t) {
 
 /* The busy time of the iteration that ends here (wall time since the last
  * one less the time spent waiting in poll), into the histogram. */
+static uint64_t thread_cpu_ns(void) {
+  struct timespec ts;
+  if (clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts) != 0) return 0;
+  return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+/* An iteration this long is logged with its CPU time and the scheduler's
+ * part: a quarter second of a frozen loop is something to look into. */
+#define LOOP_SLOW_LOG_US 250000
+
 static void loop_measure(daemon_t *d) {
-  uint64_t t = uv_hrtime(), idle = uv_metrics_idle_time(d->loop);
+  uint64_t t = uv_hrtime(), idle = uv_metrics_idle_time(d->loop), cpu = thread_cpu_ns();
   if (d->loop_last_ns) {
     uint64_t wall = t - d->loop_last_ns, waited = idle - d->loop_last_idle_ns;
     uint64_t busy_us = (wall > waited ? wall - waited : 0) / 1000;
+    uint64_t cpu_us = (cpu - d->loop_last_cpu_ns) / 1000;
     int k = 0;
     while (k < 15 && busy_us > (1000ull << k)) k++;
     d->loop_hist[k]++;
     d->loop_iterations++;
     if (busy_us > d->loop_max_us) d->loop_max_us = busy_us;
+    if (cpu_us > d->loop_max_cpu_us) d->loop_max_cpu_us = cpu_us;
+    if (busy_us > LOOP_SLOW_LOG_US)
+      fprintf(stderr, "ibpt-daemon: loop iteration of %llu ms (%llu ms of CPU, scheduler %llu ms)\n",
+              (unsigned long long)(busy_us / 1000), (unsigned long long)(cpu_us / 1000),
+              (unsigned long long)(d->sched_ns / 1000000));
   }
+  d->sched_ns = 0;
   d->loop_last_ns = t;
   d->loop_last_idle_ns = idle;
+  d->loop_last_cpu_ns = cpu;
 }
 
 /* Once per loop iteration, after I/O: connections marked for closing are
@@ -72,7 +91,11 @@ static void on_after_io(uv_check_t *c) {
   daemon_t *d = c->data;
   loop_measure(d);
   workers_reap(d);
-  if (d->dirty) scheduler_run(d);
+  if (d->dirty) {
+    uint64_t t0 = uv_hrtime();
+    scheduler_run(d);
+    d->sched_ns += uv_hrtime() - t0; /* counted in the next iteration's log line */
+  }
 }
 
 static void on_checkpoint(uv_timer_t *t) { store_checkpoint_all(t->data, 0); }
@@ -415,6 +438,7 @@ int main(int argc, char **argv) {
   remove(addr_path);
   auth_free(&d.auth);
   store_close(&d);
+  assignments_free_index(&d);
   if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);
   fprintf(stderr, "ibpt-daemon: stopped\n");
   return 0;

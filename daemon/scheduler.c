@@ -5,7 +5,9 @@
  * while the job's PT:LT counts stay at its ratio; a device switches role
  * when the technique it renders runs ahead. Assignments are sized to
  * DAEMON_ASSIGN_SECONDS on the device that takes them, from its measured
- * speed on that job. The rules live in assignments.c (the model); this
+ * speed on that job; a job's tail is split over its share of the active
+ * devices (those the jobs of the top priority share), no finer than
+ * DAEMON_ASSIGN_MIN_SECONDS. The rules live in assignments.c (the model); this
  * file picks jobs and devices and sends what the model decided.
  */
 #include <math.h>
@@ -86,6 +88,24 @@ static void send_assignment(daemon_t *d, worker_t *w, assignment_t *a) {
   }
 }
 
+/* The devices a job may count on for its tail (plan_count): the active
+ * ones shared by the jobs that want work at the highest priority, which
+ * get them first. */
+static uint32_t job_pool(daemon_t *d) {
+  int32_t top = INT32_MIN;
+  uint32_t n = 0;
+  for (job_t *j = d->jobs; j; j = j->next) {
+    if (!job_wants_work(d, j)) continue;
+    if (!n || j->priority > top) {
+      top = j->priority;
+      n = 1;
+    } else if (j->priority == top) {
+      n++;
+    }
+  }
+  return n ? (d->active_devices + n - 1) / n : d->active_devices;
+}
+
 void scheduler_run(daemon_t *d) {
   d->dirty = 0;
   if (d->shutting_down) return;
@@ -101,6 +121,7 @@ void scheduler_run(daemon_t *d) {
         }
         d->active_devices += dv->failed ? 0u : 1u;
       }
+  uint32_t pool = job_pool(d);
   /* Round-robin over devices until nothing more can be handed out. */
   for (int pass = 0; pass < DAEMON_INFLIGHT_PER_DEVICE; pass++)
     for (worker_t *w = d->workers; w; w = w->next) {
@@ -113,7 +134,7 @@ void scheduler_run(daemon_t *d) {
         int t = plan_technique(d, j, dv);
         if (t < 0) continue;
         assignment_t *a =
-            plan_issue(d, j, w, i, t, plan_count(j, dv, t, d->active_devices), now);
+            plan_issue(d, j, w, i, t, plan_count(j, dv, t, pool), now);
         if (a) send_assignment(d, w, a);
       }
     }

@@ -349,6 +349,7 @@ static void ckpt_after(uv_work_t *req, int status) {
  * an overdue assignment and its twins (assignments.c) share one range,
  * which a checkpoint lists once (its loader refuses overlapping ranges). */
 static int first_of_range(daemon_t *d, const assignment_t *a) {
+  if (!a->twinned) return 1; /* no other shares its range */
   for (const assignment_t *x = d->assignments; x != a; x = x->next)
     if (x->job == a->job && x->technique == a->technique && x->sample_begin == a->sample_begin &&
         x->sample_count == a->sample_count)

@@ -290,9 +290,7 @@ static void result_after(uv_work_t *req, int status) {
     if (a && a->worker && (!w || a->worker != w)) a = NULL;
     device_t *dv = w && a ? find_device(w, r->m.device) : NULL;
     if (dv && r->m.seconds > 0) {
-      dv->rate[a->technique] = (double)r->m.sample_count * r->m.width * r->m.height / r->m.seconds;
-      if (dv->rate_job != a->job->id) dv->rate[1 - a->technique] = 0;
-      dv->rate_job = a->job->id;
+      plan_measured(a->job, dv, (int)a->technique, r->m.sample_count, r->m.seconds);
       dv->failures = 0;
     }
     if (w && a) worker_failures_reset(w, a->job->id);
@@ -741,6 +739,9 @@ size_t workers_metrics(daemon_t *d, char *b, size_t cap) {
   OUT("# HELP ibpt_loop_iteration_max_seconds Longest event-loop iteration.\n"
       "# TYPE ibpt_loop_iteration_max_seconds gauge\nibpt_loop_iteration_max_seconds %.6f\n",
       (double)d->loop_max_us / 1e6);
+  OUT("# HELP ibpt_loop_iteration_max_cpu_seconds Most CPU time of the loop thread in one iteration.\n"
+      "# TYPE ibpt_loop_iteration_max_cpu_seconds gauge\nibpt_loop_iteration_max_cpu_seconds %.6f\n",
+      (double)d->loop_max_cpu_us / 1e6);
   OUT("# HELP ibpt_loop_stall_seconds_total Lateness of the timeout tick beyond the stall threshold (not held against workers).\n"
       "# TYPE ibpt_loop_stall_seconds_total counter\nibpt_loop_stall_seconds_total %.3f\n",
       (double)d->loop_lag_ms / 1000.0);

@@ -3,16 +3,21 @@
  * a loop: simulated devices of different speeds take assignments, hand in
  * results after their simulated duration, hang, and are dropped in every
  * state (idle, one or two assignments in flight, holding an overdue one
- * whose twin runs elsewhere, holding a twin). After every event the test
- * checks that each sample index is exactly once in: never issued, a hole,
- * an assignment group in flight, or merged; at every issue that the PT:LT
- * progress stays at the ratio and that the tail is split over the devices;
- * at the end that the counts are exact.
+ * whose twin runs elsewhere, holding a twin, half of 200 devices at once).
+ * After every event (every 64th with hundreds of devices) the test checks
+ * that each sample index is exactly once in: never issued, a hole, an
+ * assignment group in flight, or merged; at every issue that the PT:LT
+ * progress stays at the ratio, that the tail is split over the job's share
+ * of the devices, and that no assignment of a measured device is cut below
+ * DAEMON_ASSIGN_MIN_SECONDS unless it took all there was; at the end that
+ * the counts are exact. With four devices and one job, and with 200-256
+ * devices and 10-16 jobs.
  *
- * The same simulation runs against deliberately broken copies of three
+ * The same simulation runs against deliberately broken copies of four
  * model functions (a release that returns a twin-covered range, a sizing
- * without the tail split, roles that never switch); the checks must catch
- * each, so they can fail.
+ * without the tail split, roles that never switch, and the sizing before
+ * the farm simulation, whose tail split had no floor); the checks must
+ * catch each, so they can fail.
  */
 #include <stdint.h>
 #include <stdio.h>
@@ -22,12 +27,15 @@
 #include "internal.h"
 #include "test_util.h"
 
-#define NDEV 4
+/* Why 256 and 16: the many-devices case (the farm at scale, by
+ * simulation, has hundreds); a handful of jobs at once. */
+#define MAX_DEV 256
+#define MAX_JOBS 16
 #define PIXELS 64 /* 8 x 8 */
 
 typedef struct {
   void (*release_worker)(daemon_t *d, const worker_t *w);
-  uint32_t (*count)(const job_t *j, const device_t *dv, int t, uint32_t active);
+  uint32_t (*count)(const job_t *j, const device_t *dv, int t, uint32_t pool);
   int (*technique)(daemon_t *d, const job_t *j, const device_t *dv);
 } model_ops_t;
 
@@ -53,24 +61,39 @@ static void broken_release_worker(daemon_t *d, const worker_t *w) {
 }
 
 /* Broken copy 2: sizes by speed only; the last assignments are not split. */
-static uint32_t broken_count(const job_t *j, const device_t *dv, int t, uint32_t active) {
-  (void)active;
+static uint32_t broken_count(const job_t *j, const device_t *dv, int t, uint32_t pool) {
+  (void)pool;
   double rate = dv->rate_job == j->id ? dv->rate[t] : 0;
   double want = rate > 0 ? rate * DAEMON_ASSIGN_SECONDS / (double)PIXELS : 1.0;
   return want < 1 ? 1 : want > 65536 ? 65536 : (uint32_t)want;
 }
 
+/* Broken copy 4, the sizing before the farm simulation: the tail split
+ * evenly over the devices with no floor, so that with many devices the
+ * assignments shrink to one sample and the loop sets the pace. */
+static uint32_t old_count(const job_t *j, const device_t *dv, int t, uint32_t pool) {
+  double rate = dv->rate_job == j->id ? dv->rate[t] : 0;
+  double want = rate > 0 ? rate * DAEMON_ASSIGN_SECONDS / (double)PIXELS : 1.0;
+  uint64_t left = j->spp_target[t] - j->next_sample[t];
+  for (range_t *r = j->holes[t]; r; r = r->next) left += r->count;
+  double share = (double)left / (double)(pool ? pool : 1);
+  if (want > share) want = share;
+  return want < 1 ? 1 : want > 65536 ? 65536 : (uint32_t)want;
+}
+
 typedef struct {
   daemon_t d;
-  job_t j;
-  worker_t w[NDEV];
-  double speed[NDEV]; /* true paths per second; 0: hung (never hands in) */
-  int alive[NDEV];
-  uint8_t *merged[2]; /* per sample index: times merged */
+  job_t j[MAX_JOBS];
+  int nj, nd;
+  worker_t w[MAX_DEV];
+  double speed[MAX_DEV]; /* true paths per second; 0: hung (never hands in) */
+  int alive[MAX_DEV];
+  uint8_t *merged[MAX_JOBS][2]; /* per sample index: times merged */
   uint32_t target;
   uint64_t now;
   int violations;
-  uint32_t max_count; /* largest assignment issued */
+  uint32_t max_count[MAX_JOBS]; /* largest assignment issued */
+  uint64_t issued;              /* assignments issued */
   const model_ops_t *ops;
 } sim_t;
 
@@ -79,22 +102,24 @@ static void violation(sim_t *s, const char *what, uint32_t t, uint32_t i) {
                                    (unsigned long long)s->now, what, t, i);
 }
 
-/* Every index exactly once in: merged, a hole, an in-flight group (an
- * assignment and its twins count once), or past next_sample. */
-static void check_partition(sim_t *s) {
+/* Every index of job `q` exactly once in: merged, a hole, an in-flight
+ * group (an assignment and its twins count once), or past next_sample. */
+static void check_job(sim_t *s, int q) {
+  job_t *j = &s->j[q];
   for (uint32_t t = 0; t < 2; t++) {
     uint32_t n = s->target;
     uint8_t *cover = calloc(n, 1);
-    for (uint32_t i = 0; i < n; i++) cover[i] = s->merged[t][i];
-    for (uint32_t i = s->j.next_sample[t]; i < n; i++) cover[i]++;
-    for (range_t *r = s->j.holes[t]; r; r = r->next)
+    for (uint32_t i = 0; i < n; i++) cover[i] = s->merged[q][t][i];
+    for (uint32_t i = j->next_sample[t]; i < n; i++) cover[i]++;
+    for (range_t *r = j->holes[t]; r; r = r->next)
       for (uint32_t i = r->begin; i < r->begin + r->count && i < n; i++) cover[i]++;
     for (assignment_t *a = s->d.assignments; a; a = a->next) {
-      if (a->technique != t) continue;
+      if (a->job != j || a->technique != t) continue;
       /* Count a group once: only its first member in the list. */
       int first = 1;
       for (assignment_t *b = s->d.assignments; b != a; b = b->next)
-        if (b->technique == t && b->sample_begin == a->sample_begin && b->sample_count == a->sample_count)
+        if (b->job == j && b->technique == t && b->sample_begin == a->sample_begin &&
+            b->sample_count == a->sample_count)
           first = 0;
       if (!first) continue;
       for (uint32_t i = a->sample_begin; i < a->sample_begin + a->sample_count && i < n; i++) cover[i]++;
@@ -108,10 +133,8 @@ static void check_partition(sim_t *s) {
   }
 }
 
-static uint32_t active_devices(sim_t *s) {
-  uint32_t n = 0;
-  for (int k = 0; k < NDEV; k++) n += (uint32_t)s->alive[k];
-  return n;
+static void check_partition(sim_t *s) {
+  for (int q = 0; q < s->nj; q++) check_job(s, q);
 }
 
 static uint64_t left_total(const job_t *j, int t) {
@@ -120,35 +143,67 @@ static uint64_t left_total(const job_t *j, int t) {
   return left;
 }
 
+static int wants_work(sim_t *s, int q) {
+  return plan_available(&s->d, &s->j[q], 0) || plan_available(&s->d, &s->j[q], 1);
+}
+
 /* The scheduler's loop over devices, through the model (and ops->count
- * in place of plan_count, to let the broken copy in). */
+ * in place of plan_count, to let the broken copies in): the oldest job
+ * with work first, its tail split over its share of the live devices. */
 static void fill(sim_t *s) {
+  uint32_t alive = 0, wanting = 0;
+  double alive_speed = 0;
+  for (int k = 0; k < s->nd; k++)
+    if (s->alive[k]) {
+      alive++;
+      alive_speed += s->speed[k];
+    }
+  for (int q = 0; q < s->nj; q++) wanting += (uint32_t)wants_work(s, q);
+  uint32_t pool = wanting ? (alive + wanting - 1) / wanting : alive;
   for (int pass = 0; pass < DAEMON_INFLIGHT_PER_DEVICE; pass++)
-    for (int k = 0; k < NDEV; k++) {
+    for (int k = 0; k < s->nd; k++) {
       if (!s->alive[k]) continue;
       device_t *dv = &s->w[k].devices[0];
       if (dv->inflight > (uint32_t)pass) continue;
-      int t = s->ops->technique(&s->d, &s->j, dv);
+      int q = 0;
+      while (q < s->nj && !wants_work(s, q)) q++;
+      if (q == s->nj) continue;
+      job_t *j = &s->j[q];
+      int t = s->ops->technique(&s->d, j, dv);
       if (t < 0) continue;
-      uint32_t active = active_devices(s);
-      uint64_t before = left_total(&s->j, t);
-      uint32_t want = s->ops->count(&s->j, dv, t, active);
-      assignment_t *a = plan_issue(&s->d, &s->j, &s->w[k], 0, t, want, s->now);
+      uint64_t before = left_total(j, t);
+      int measured = dv->rate_job == j->id && dv->rate[t] > 0;
+      range_t hole = j->holes[t] ? *j->holes[t] : (range_t){0, 0, NULL};
+      uint32_t want = s->ops->count(j, dv, t, pool);
+      assignment_t *a = plan_issue(&s->d, j, &s->w[k], 0, t, want, s->now);
       if (!a) continue;
-      /* Tail split: never more than an even share of what was left. */
-      uint64_t share = (before + active - 1) / active;
-      if (a->sample_count > (share > 1 ? share : 1) && !a->reissued && a->sample_begin >= s->j.next_sample[t] - a->sample_count)
-        violation(s, "tail not split", (uint32_t)t, a->sample_begin);
+      s->issued++;
+      if (measured && !a->twinned && s->speed[k] > 0) {
+        /* Tail split: an assignment of a measured device takes at most
+         * DAEMON_ASSIGN_MIN_SECONDS or three times its speed's share of what
+         * was left over the job's devices (at their mean speed). */
+        double mean = alive_speed / alive;
+        double secs = (double)a->sample_count * PIXELS / s->speed[k];
+        double share = 3.0 * (double)before * PIXELS / ((double)pool * mean);
+        if (secs > DAEMON_ASSIGN_MIN_SECONDS + (double)PIXELS / s->speed[k] && secs > share)
+          violation(s, "tail not split", (uint32_t)t, a->sample_begin);
+        /* Not split too fine: below the least device time only when it
+         * took all there was (the last new indices, or a whole hole). */
+        int whole = (a->sample_begin == hole.begin && a->sample_count == hole.count && hole.count) ||
+                    (a->sample_begin + a->sample_count == j->spp_target[t] && !hole.count);
+        if (secs < 0.99 * DAEMON_ASSIGN_MIN_SECONDS - (double)PIXELS / s->speed[k] && !whole)
+          violation(s, "assignment below the least device time", (uint32_t)t, a->sample_begin);
+      }
       /* Ratio: the issued progress of the two techniques (samples over
        * their share of the ratio) within one sample per pixel plus the
        * largest assignment: a device switches role when its technique
        * runs ahead. */
-      if (a->sample_count > s->max_count) s->max_count = a->sample_count;
-      double p0 = (double)s->j.next_sample[0] / s->j.ratio[0], p1 = (double)s->j.next_sample[1] / s->j.ratio[1];
-      double rmin = s->j.ratio[0] < s->j.ratio[1] ? s->j.ratio[0] : s->j.ratio[1];
-      double lim = 1.0 + (double)s->max_count / rmin + 1e-9;
+      if (a->sample_count > s->max_count[q]) s->max_count[q] = a->sample_count;
+      double p0 = (double)j->next_sample[0] / j->ratio[0], p1 = (double)j->next_sample[1] / j->ratio[1];
+      double rmin = j->ratio[0] < j->ratio[1] ? j->ratio[0] : j->ratio[1];
+      double lim = 1.0 + (double)s->max_count[q] / rmin + 1e-9;
       if (p0 - p1 > lim || p1 - p0 > lim) violation(s, "ratio not kept", (uint32_t)t, a->sample_begin);
-      check_partition(s);
+      if (s->nd <= 8) check_job(s, q);
     }
 }
 
@@ -157,49 +212,57 @@ static void fill(sim_t *s) {
 static void hand_in(sim_t *s, uint64_t id, int k) {
   assignment_t *a = assignment_find(&s->d, id);
   if (!a || a->worker != &s->w[k]) return; /* unknown, stale or a twin's loser: dropped */
-  for (uint32_t i = a->sample_begin; i < a->sample_begin + a->sample_count; i++) s->merged[a->technique][i]++;
+  int q = (int)(a->job - s->j);
+  for (uint32_t i = a->sample_begin; i < a->sample_begin + a->sample_count; i++) s->merged[q][a->technique][i]++;
   device_t *dv = &s->w[k].devices[0];
-  dv->rate[a->technique] = s->speed[k];
-  dv->rate_job = s->j.id;
+  plan_measured(a->job, dv, (int)a->technique, a->sample_count,
+                (double)a->sample_count * PIXELS / s->speed[k]);
   assignment_done(&s->d, a);
 }
 
 static void drop(sim_t *s, int k) {
   s->alive[k] = 0;
   s->ops->release_worker(&s->d, &s->w[k]);
-  check_partition(s);
+  if (s->nd <= 8) check_partition(s);
 }
 
-/* Runs one job of `spp` per technique (ratio r0:r1) to its end; returns
- * the number of violations seen. */
-static int run(const model_ops_t *ops, uint32_t r0, uint32_t r1, uint32_t spp, int scenario) {
+/* Runs `nj` jobs of `spp` per technique (ratio r0:r1) on `nd` devices to
+ * their end; returns the number of violations seen. Scenario 0: four
+ * devices, drops of idle and busy ones; 1: four devices, one hung; 2:
+ * many devices of many speeds, half of them dropped at once mid-way. */
+static int run(const model_ops_t *ops, uint32_t r0, uint32_t r1, uint32_t spp, int scenario, int nd, int nj) {
   static sim_t s;
   memset(&s, 0, sizeof(s));
   s.ops = ops;
-  s.j.id = 1;
-  s.j.state = JOB_RUNNING;
-  s.j.width = s.j.height = 8;
-  s.j.ratio[0] = r0;
-  s.j.ratio[1] = r1;
+  s.nd = nd;
+  s.nj = nj;
   uint32_t rmax = r0 > r1 ? r0 : r1;
-  s.j.spp_target[0] = (uint32_t)(((uint64_t)spp * r0 + rmax - 1) / rmax);
-  s.j.spp_target[1] = (uint32_t)(((uint64_t)spp * r1 + rmax - 1) / rmax);
+  for (int q = 0; q < nj; q++) {
+    job_t *j = &s.j[q];
+    j->id = (uint64_t)q + 1;
+    j->state = JOB_RUNNING;
+    j->width = j->height = 8;
+    j->ratio[0] = r0;
+    j->ratio[1] = r1;
+    j->spp_target[0] = (uint32_t)(((uint64_t)spp * r0 + rmax - 1) / rmax);
+    j->spp_target[1] = (uint32_t)(((uint64_t)spp * r1 + rmax - 1) / rmax);
+    s.merged[q][0] = calloc(spp, 1);
+    s.merged[q][1] = calloc(spp, 1);
+  }
   s.target = spp;
-  s.merged[0] = calloc(spp, 1);
-  s.merged[1] = calloc(spp, 1);
   /* Speeds in paths per second: 8x8 pixels, so 6400 = 100 spp/s. Device
    * 3 hangs in scenario 1 (holds assignments, never hands in). */
-  double speeds[NDEV] = {64000, 6400, 1600, scenario == 1 ? 0 : 32000};
-  for (int k = 0; k < NDEV; k++) {
+  double speeds[4] = {64000, 6400, 1600, scenario == 1 ? 0 : 32000};
+  for (int k = 0; k < nd; k++) {
     s.w[k].num_devices = 1;
     s.w[k].devices[0].role = -1;
     s.w[k].hello_done = 1;
-    s.speed[k] = speeds[k];
+    s.speed[k] = speeds[k % 4];
     s.alive[k] = 1;
   }
   int dropped1 = 0, dropped2 = 0;
   fill(&s);
-  for (int step = 0; step < 200000; step++) {
+  for (int step = 0; step < 400000; step++) {
     /* The next event: the earliest result of a working device, or the
      * earliest deadline. */
     assignment_t *next = NULL;
@@ -219,20 +282,21 @@ static int run(const model_ops_t *ops, uint32_t r0, uint32_t r1, uint32_t spp, i
       int k = (int)(next->worker - s.w);
       hand_in(&s, next->id, k);
     }
-    if (assignments_expire(&s.d, s.now)) check_partition(&s);
+    if (assignments_expire(&s.d, s.now) && nd <= 8) check_partition(&s);
+    job_t *j0 = &s.j[0];
     /* Drops in every state. */
-    if (scenario == 0 && !dropped1 && s.j.next_sample[0] > spp / 3) {
+    if (scenario == 0 && !dropped1 && j0->next_sample[0] > spp / 3) {
       drop(&s, 1); /* two assignments in flight */
       dropped1 = 1;
     }
-    if (scenario == 0 && !dropped2 && s.j.next_sample[1] > spp / 2) {
+    if (scenario == 0 && !dropped2 && j0->next_sample[1] > spp / 2) {
       s.alive[2] = 0; /* no new work; drop it once it is idle */
       if (!s.w[2].devices[0].inflight) {
         drop(&s, 2);
         dropped2 = 1;
       }
     }
-    if (scenario == 1 && !dropped1 && s.j.reissued >= 2) {
+    if (scenario == 1 && !dropped1 && j0->reissued >= 2) {
       /* The hung worker, holding overdue assignments whose twins are out. */
       int twins_out = 0;
       for (assignment_t *a = s.d.assignments; a; a = a->next) twins_out += a->worker && a->worker != &s.w[3];
@@ -241,32 +305,43 @@ static int run(const model_ops_t *ops, uint32_t r0, uint32_t r1, uint32_t spp, i
         dropped1 = 1;
       }
     }
-    check_partition(&s);
+    if (scenario == 2 && !dropped1 && s.j[nj / 2].next_sample[0] > 0) {
+      for (int k = 1; k < nd; k += 2) drop(&s, k); /* the mass disconnect */
+      check_partition(&s);
+      dropped1 = 1;
+    }
+    if (nd <= 8 || step % 64 == 0) check_partition(&s);
     fill(&s);
   }
-  for (int t = 0; t < 2; t++) {
-    uint64_t merged = 0;
-    for (uint32_t i = 0; i < spp; i++) {
-      if (i < s.j.spp_target[t] && s.merged[t][i] != 1) {
-        violation(&s, "index not merged exactly once", (uint32_t)t, i);
-        break;
+  check_partition(&s);
+  for (int q = 0; q < nj; q++)
+    for (int t = 0; t < 2; t++) {
+      uint64_t merged = 0;
+      for (uint32_t i = 0; i < spp; i++) {
+        if (i < s.j[q].spp_target[t] && s.merged[q][t][i] != 1) {
+          violation(&s, "index not merged exactly once", (uint32_t)t, i);
+          break;
+        }
+        merged += s.merged[q][t][i];
       }
-      merged += s.merged[t][i];
+      if (merged != s.j[q].spp_target[t] || s.j[q].merged[t] != s.j[q].spp_target[t])
+        violation(&s, "counts not exact", (uint32_t)t, (uint32_t)merged);
     }
-    if (merged != s.j.spp_target[t] || s.j.merged[t] != s.j.spp_target[t])
-      violation(&s, "counts not exact", (uint32_t)t, (uint32_t)merged);
-  }
-  if (scenario == 1 && !dropped1) violation(&s, "the hung worker's assignments were never reissued", 0, 0);
+  if (scenario != 0 && !dropped1) violation(&s, "the drop never happened", 0, 0);
+  if (scenario == 2) printf("  %d devices, %d jobs: %llu assignments\n", nd, nj, (unsigned long long)s.issued);
   /* Everything released. */
   while (s.d.assignments) assignment_remove(&s.d, s.d.assignments);
-  for (int t = 0; t < 2; t++)
-    while (s.j.holes[t]) {
-      range_t *r = s.j.holes[t];
-      s.j.holes[t] = r->next;
-      free(r);
+  assignments_free_index(&s.d);
+  for (int q = 0; q < nj; q++) {
+    for (int t = 0; t < 2; t++) {
+      while (s.j[q].holes[t]) {
+        range_t *r = s.j[q].holes[t];
+        s.j[q].holes[t] = r->next;
+        free(r);
+      }
+      free(s.merged[q][t]);
     }
-  free(s.merged[0]);
-  free(s.merged[1]);
+  }
   return s.violations;
 }
 
@@ -275,22 +350,30 @@ int main(void) {
   const model_ops_t bad_release = {broken_release_worker, plan_count, plan_technique};
   const model_ops_t bad_count = {assignments_release_worker, broken_count, plan_technique};
   const model_ops_t bad_role = {assignments_release_worker, plan_count, broken_technique};
+  const model_ops_t bad_old = {assignments_release_worker, old_count, plan_technique};
   /* Drops of idle and busy workers, ratios 1:1 and 1:3. */
-  ASSERT_EQ_INT(run(&real, 1, 1, 4000, 0), 0);
-  ASSERT_EQ_INT(run(&real, 1, 3, 6000, 0), 0);
+  ASSERT_EQ_INT(run(&real, 1, 1, 4000, 0, 4, 1), 0);
+  ASSERT_EQ_INT(run(&real, 1, 3, 6000, 0, 4, 1), 0);
   /* A hung worker: deadlines, twins, first result wins, then it is dropped. */
-  ASSERT_EQ_INT(run(&real, 1, 1, 3000, 1), 0);
-  ASSERT_EQ_INT(run(&real, 2, 1, 3000, 1), 0);
-  printf("model: ratios kept, tails split, every index merged exactly once, drops in every state\n");
+  ASSERT_EQ_INT(run(&real, 1, 1, 3000, 1, 4, 1), 0);
+  ASSERT_EQ_INT(run(&real, 2, 1, 3000, 1, 4, 1), 0);
+  /* Many devices and many jobs, half the devices dropped at once. */
+  ASSERT_EQ_INT(run(&real, 1, 1, 3000, 2, 200, 10), 0);
+  ASSERT_EQ_INT(run(&real, 1, 2, 3000, 2, 256, 16), 0);
+  printf("model: ratios kept, tails split, no assignment below the least device time, every index merged\n"
+         "       exactly once, drops in every state, with 4 and with 200-256 devices\n");
   /* The checks catch broken copies. */
-  int v = run(&bad_release, 1, 1, 3000, 1);
+  int v = run(&bad_release, 1, 1, 3000, 1, 4, 1);
   printf("broken release (returns twin-covered ranges): %d violation(s)\n", v);
   ASSERT(v > 0);
-  v = run(&bad_count, 1, 1, 4000, 0);
+  v = run(&bad_count, 1, 1, 3000, 2, 200, 10);
   printf("broken sizing (no tail split): %d violation(s)\n", v);
   ASSERT(v > 0);
-  v = run(&bad_role, 1, 1, 4000, 0);
+  v = run(&bad_role, 1, 1, 4000, 0, 4, 1);
   printf("broken roles (never switch): %d violation(s)\n", v);
+  ASSERT(v > 0);
+  v = run(&bad_old, 1, 1, 3000, 2, 200, 10);
+  printf("the sizing before (tail split evenly with no floor) with 200 devices: %d violation(s)\n", v);
   ASSERT(v > 0);
   return 0;
 }
