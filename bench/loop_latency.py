@@ -9,17 +9,22 @@ own histogram of loop-iteration busy time (ibpt_loop_iteration_seconds in
 /metrics, when the binary has it).
 
 Scenarios: "soak" (one worker, a small job every 0.2 s and 8 clients polling
-/api/v1/workers for SECONDS) and "4k" (a 3840x2160 job of 1 spp per
-technique on 4 workers, one PoCL device each).
+/api/v1/workers for SECONDS), "4k" (a 3840x2160 job of 1 spp per
+technique on 4 workers, one PoCL device each) and "bigscene" (no worker:
+one submission of bench/make_scale_gltf.py's grid of N x N quads, default
+301, whose four 4096 x 4096 textures make a compiled scene of about
+300 MiB: its import, sealing and SHA-256, until the 201).
 
-usage: bench/loop_latency.py DAEMON WORKER [--scenario soak|4k] [--seconds S] [--label L]
+usage: bench/loop_latency.py DAEMON WORKER [--scenario soak|4k|bigscene] [--seconds S] [--grid N] [--label L]
 Prints one Markdown table row per scenario.
 """
 import argparse
 import http.client
+import io
 import os
 import subprocess
 import sys
+import tarfile
 import tempfile
 import threading
 import time
@@ -104,7 +109,19 @@ def start_workers(d, binary, n):
 def run(args):
     d = Daemon(args.daemon)
     scene = open(os.path.join(ROOT, "scenes", "cornell-caustic.json"), "rb").read()
-    ws = start_workers(d, args.worker, 1 if args.scenario == "soak" else 4)
+    ws = start_workers(d, args.worker, {"soak": 1, "4k": 4}.get(args.scenario, 0))
+    bundle = None
+    if args.scenario == "bigscene":
+        src = tempfile.mkdtemp(prefix="ibpt-loop-grid-")
+        subprocess.run([sys.executable, os.path.join(ROOT, "bench", "make_scale_gltf.py"), src, str(args.grid)],
+                       check=True, stdout=subprocess.DEVNULL)
+        os.rename(os.path.join(src, "grid.gltf"), os.path.join(src, "scene.gltf"))
+        buf = io.BytesIO()
+        with tarfile.open(fileobj=buf, mode="w") as tf:
+            for name in sorted(os.listdir(src)):
+                tf.add(os.path.join(src, name), arcname=name)
+        bundle = buf.getvalue()
+        subprocess.run(["rm", "-rf", src])
     time.sleep(1.5)
     lat, stop = [], threading.Event()
     pt = threading.Thread(target=probe, args=(d, stop, lat))
@@ -123,6 +140,10 @@ def run(args):
             d.request("POST", "/api/v1/jobs?spp=2&width=32&height=32&name=soak", scene, "application/json")
             time.sleep(0.2)
         what = f"soak {args.seconds} s"
+    elif args.scenario == "bigscene":
+        st, body = d.request("POST", "/api/v1/jobs?spp=1&width=64&height=64&name=grid", bundle, "application/x-tar")
+        assert st == 201, body
+        what = f"one submission of a {args.grid}x{args.grid} grid with 4 4096x4096 textures"
     else:
         st, body = d.request("POST", "/api/v1/jobs?spp=1&width=3840&height=2160&name=4k", scene,
                              "application/json")
@@ -156,7 +177,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("daemon")
     ap.add_argument("worker")
-    ap.add_argument("--scenario", default="soak", choices=["soak", "4k"])
+    ap.add_argument("--scenario", default="soak", choices=["soak", "4k", "bigscene"])
+    ap.add_argument("--grid", type=int, default=301)
     ap.add_argument("--seconds", type=float, default=20)
     ap.add_argument("--label", default="")
     run(ap.parse_args())

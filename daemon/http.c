@@ -433,8 +433,8 @@ static void submit_after(uv_work_t *w, int status) {
     free(p->sub.blob);
   } else {
     ibpt_diag_t diag = {{0}};
-    job_t *j = job_create(d, p->job_id, name, p->sub.blob, p->sub.blob_len, p->technique, p->ratio,
-                          p->priority, p->spp, p->time_limit, p->seed, &diag);
+    job_t *j = job_create_hashed(d, p->sub.scene_hash, p->job_id, name, p->sub.blob, p->sub.blob_len,
+                                 p->technique, p->ratio, p->priority, p->spp, p->time_limit, p->seed, &diag);
     if (!j) {
       store_remove_folder(d, p->sub.dir);
       if (req) send_error(req, 503, "%s", diag.msg);

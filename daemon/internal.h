@@ -292,6 +292,11 @@ const char *job_state_name(job_state_t s);
 job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag);
+/* As job_create(), with the blob's SHA-256 (64 hex digits) already known,
+ * hashed in the thread pool (a big scene takes seconds to hash). */
+job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const char *name, void *blob,
+                         size_t blob_len, int technique, const uint32_t ratio[2], int32_t priority, uint32_t spp,
+                         double time_limit, uint32_t seed, ibpt_diag_t *diag);
 void job_cancel(daemon_t *d, job_t *j);
 /* The state a client sees: job_state_name(), or "paused" for a paused
  * queued or running job. */

@@ -116,6 +116,15 @@ void job_scene_prepare(daemon_t *d, job_t *j) {
 job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag) {
+  char hash[65];
+  ibpt_sha256_hex(blob, blob_len, hash);
+  return job_create_hashed(d, hash, id, name, blob, blob_len, technique, ratio, priority, spp, time_limit, seed,
+                           diag);
+}
+
+job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const char *name, void *blob,
+                         size_t blob_len, int technique, const uint32_t ratio[2], int32_t priority, uint32_t spp,
+                         double time_limit, uint32_t seed, ibpt_diag_t *diag) {
   if (d->num_jobs >= d->max_jobs) {
     /* Forget the oldest finished job to make room, if there is one. */
     job_t **pp = NULL, **it;
@@ -175,7 +184,7 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   for (uint32_t i = 0; i < h->num_lights; i++)
     for (int c = 0; c < 3; c++)
       if (view.lights[i].emission[c] > j->max_radiance) j->max_radiance = view.lights[i].emission[c];
-  ibpt_sha256_hex(blob, blob_len, j->scene_hash);
+  snprintf(j->scene_hash, sizeof(j->scene_hash), "%s", scene_hash);
   j->created_ms = daemon_now_ms(d);
   time_t now = time(NULL);
   struct tm tm;

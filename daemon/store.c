@@ -637,7 +637,7 @@ int store_load(daemon_t *d) {
     uint32_t ratio[2] = {(uint32_t)sqlite3_column_int(st, 4), (uint32_t)sqlite3_column_int(st, 5)};
     int tech = sqlite3_column_int(st, 3);
     ibpt_diag_t cdiag;
-    job_t *j = job_create(d, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
+    job_t *j = job_create_hashed(d, got, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
                           sqlite3_column_int(st, 6), 0, sqlite3_column_double(st, 9),
                           (uint32_t)sqlite3_column_int64(st, 10), &cdiag);
     if (!j) continue;

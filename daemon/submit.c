@@ -13,6 +13,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "ibpt/protocol.h"
 #include "ibpt/scene.h"
 #include "state_file.h"
 #include "submit.h"
@@ -99,6 +100,9 @@ void submit_prepare(submit_work_t *s) {
     return;
   }
   free(sealed.base);
+  /* The job's content address: a compiled scene can be hundreds of MiB,
+   * seconds of SHA-256 that the loop must not spend. */
+  ibpt_sha256_hex(r.blob, r.blob_len, s->scene_hash);
   s->blob = r.blob;
   s->blob_len = r.blob_len;
 }

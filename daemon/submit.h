@@ -23,6 +23,7 @@ typedef struct {
   import_outcome_t outcome;
   void *blob;
   size_t blob_len;
+  char scene_hash[65]; /* the blob's SHA-256, hashed here rather than on the loop */
   char scene_name[128];
   int err;
   ibpt_diag_t diag;
