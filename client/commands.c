@@ -681,12 +681,14 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
     return bad_value(c, "--technique", tech, "ibpt, pt or lt");
   if (v[S_TECH]) ibpt_query_add(q, "technique", tech);
   if (v[S_RATIO]) {
-    if (ibpt_args_ratio(v[S_RATIO], &a, &b))
-      return bad_value(c, "--ratio", v[S_RATIO], "PT:LT, two integers from 1 to 1000");
+    int is_auto = !strcmp(v[S_RATIO], "auto");
+    if (!is_auto && ibpt_args_ratio(v[S_RATIO], &a, &b))
+      return bad_value(c, "--ratio", v[S_RATIO], "auto, or PT:LT, two integers from 1 to 1000");
     if (strcmp(tech, "ibpt"))
       return usage_error(c, "--ratio applies to --technique ibpt only");
     char r[32];
-    snprintf(r, sizeof(r), "%u:%u", a, b);
+    if (is_auto) snprintf(r, sizeof(r), "auto");
+    else snprintf(r, sizeof(r), "%u:%u", a, b);
     ibpt_query_add(q, "ratio", r);
   }
   if (v[S_PRIO]) {
@@ -965,9 +967,10 @@ static const command_t commands[] = {
      "                        0 with --time: no sample target)\n"
      "  --time S              stop after S seconds (with --spp: whichever comes first)\n"
      "  --technique T         ibpt (default), pt or lt\n"
-     "  --ratio A:B           PT:LT sample ratio for ibpt, integers 1..1000 (default 1:1);\n"
+     "  --ratio A:B|auto      PT:LT sample ratio for ibpt, integers 1..1000 (default 1:1);\n"
      "                        the larger side gets --spp samples per pixel, the other\n"
-     "                        proportionally fewer\n"
+     "                        proportionally fewer; auto: the daemon splits 2 x --spp\n"
+     "                        by the techniques' measured variance and cost\n"
      "  --priority P          integer in -1000000..1000000, higher runs first (default 0)\n"
      "  --width W --height H  override the scene's film size\n"
      "  --seed S              job seed (default 1)\n"

@@ -10,6 +10,7 @@
  * hole, the range of a group of assignments in flight (an assignment and
  * its twins, which all cover the same range), or merged.
  */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -158,8 +159,12 @@ void assignment_done(daemon_t *d, assignment_t *a) {
   assignment_remove(d, a);
 }
 
-/* Issued fraction of a technique against its share of the ratio. */
-static double progress(const job_t *j, int t) { return (double)j->next_sample[t] / (double)j->ratio[t]; }
+/* Issued fraction of a technique against its share of the ratio (of the
+ * split an auto job chose). */
+static double progress(const job_t *j, int t) {
+  double w = j->ratio_auto && j->split[t] > 0 ? j->split[t] : (double)j->ratio[t];
+  return (double)j->next_sample[t] / w;
+}
 
 /* The twin waiting for a device on this job and technique, if any. */
 static assignment_t *pending_twin(daemon_t *d, const job_t *j, int t, const worker_t *w) {
@@ -236,9 +241,70 @@ uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool) {
     double least = rate * DAEMON_ASSIGN_MIN_SECONDS / pixels;
     if (share < least) share = least;
     if (want > share) want = share;
+    /* ratio=auto measures with short assignments first, so that the split
+     * is chosen while most of the job is still to be handed out: at most
+     * the least device time, and at most a quarter of the target over
+     * DAEMON_RATIO_MIN_RESULTS. */
+    double warm = (double)j->spp_target[t] / (4.0 * DAEMON_RATIO_MIN_RESULTS);
+    if (j->ratio_auto == 1 && want > least) want = least;
+    if (j->ratio_auto == 1 && want > warm) want = warm;
   }
   /* 65536 samples per pixel in one assignment: far beyond DAEMON_ASSIGN_SECONDS on any device. */
   return want < 1 ? 1 : want > 65536 ? 65536 : (uint32_t)want;
+}
+
+/*
+ * ratio=auto. Each result k of technique t (n_k samples per pixel, sums
+ * y_ki per pixel i, as luminance) is an independent estimate; over the K_t
+ * results merged so far, with N_t = sum n_k and Y_ti the merged sums,
+ *   V_t = sum_i (sum_k y_ki^2 / n_k - Y_ti^2 / N_t) / (K_t - 1)
+ * is an unbiased estimate of the per-sample variance summed over the
+ * pixels (E sum_k n_k (e_k - e)^2 = (K - 1) sigma^2 for any n_k). With c_t
+ * the device seconds per sample pass (the results' own timings), the
+ * image variance V_pt / N_pt + V_lt / N_lt at a fixed device time is
+ * lowest when the techniques' times are in the ratio sqrt(V_pt c_pt) :
+ * sqrt(V_lt c_lt), as ibpt-render --ratio auto (device/local_render.c).
+ * The MIS weights stay at 1:1 and each pass is normalised by its own
+ * count, so any split is unbiased; it changes only between assignments.
+ */
+int plan_ratio_auto(job_t *j) {
+  if (j->ratio_auto != 1 || (j->state != JOB_RUNNING && j->state != JOB_QUEUED)) return 0;
+  double pixels = (double)j->width * (double)j->height, sd[2], cost[2];
+  for (int t = 0; t < 2; t++) {
+    if (j->auto_results[t] < DAEMON_RATIO_MIN_RESULTS || !j->merged[t] || !(j->measured_paths[t] > 0)) return 0;
+    double yy = 0;
+    for (size_t i = 0; i < (size_t)pixels; i++) {
+      const double *s = j->sum[t] + 3 * i;
+      double y = 0.2126 * s[0] + 0.7152 * s[1] + 0.0722 * s[2];
+      yy += y * y;
+    }
+    double v = (j->auto_q[t] - yy / (double)j->merged[t]) / (double)(j->auto_results[t] - 1);
+    cost[t] = j->measured_seconds[t] * pixels / j->measured_paths[t];
+    j->auto_variance[t] = v > 0 ? v : 0;
+    j->auto_cost[t] = cost[t];
+    sd[t] = sqrt(j->auto_variance[t] * cost[t]);
+  }
+  double s = sd[0] + sd[1] > 0 ? sd[0] / (sd[0] + sd[1]) : 0.5;
+  s = s < DAEMON_RATIO_SHARE_MIN ? DAEMON_RATIO_SHARE_MIN : s > 1 - DAEMON_RATIO_SHARE_MIN ? 1 - DAEMON_RATIO_SHARE_MIN : s;
+  /* Samples in proportion to time over cost. */
+  double f = (s / cost[0]) / (s / cost[0] + (1 - s) / cost[1]);
+  j->auto_share_pt = s;
+  j->split[0] = f;
+  j->split[1] = 1 - f;
+  if (j->spp_target[0] != UINT32_MAX && j->spp_target[1] != UINT32_MAX) {
+    uint64_t total = (uint64_t)j->spp_target[0] + j->spp_target[1];
+    uint64_t lo = j->next_sample[0] > 1 ? j->next_sample[0] : 1;
+    uint64_t hi = total - (j->next_sample[1] > 1 ? j->next_sample[1] : 1);
+    uint64_t pt = (uint64_t)llround((double)total * f);
+    pt = pt < lo ? lo : pt > hi ? hi : pt;
+    j->spp_target[0] = (uint32_t)pt;
+    j->spp_target[1] = (uint32_t)(total - pt);
+  }
+  double m = j->split[0] < j->split[1] ? j->split[0] : j->split[1];
+  j->split[0] /= m;
+  j->split[1] /= m;
+  j->ratio_auto = 2;
+  return 1;
 }
 
 uint64_t plan_deadline(const job_t *j, const device_t *dv, int t, uint32_t count, uint64_t now) {

@@ -130,6 +130,7 @@ struct pending {
   char name[128];
   int technique;
   uint32_t ratio[2], spp, seed;
+  int ratio_auto;
   int32_t priority;
   double time_limit;
   pending_t *next_import; /* in the daemon's queue of imports waiting */
@@ -171,6 +172,15 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON *ratio = cJSON_AddArrayToObject(o, "ratio");
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[0]));
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[1]));
+  if (j->ratio_auto) { /* ratio=auto: what it measured and chose (plan_ratio_auto) */
+    cJSON *a = cJSON_AddObjectToObject(o, "ratio_auto");
+    cJSON_AddBoolToObject(a, "chosen", j->ratio_auto == 2);
+    cJSON_AddNumberToObject(a, "share_pt", j->ratio_auto == 2 ? j->auto_share_pt : 0.5);
+    cJSON_AddNumberToObject(a, "variance_pt", j->auto_variance[0]);
+    cJSON_AddNumberToObject(a, "variance_lt", j->auto_variance[1]);
+    cJSON_AddNumberToObject(a, "cost_pt", j->auto_cost[0]);
+    cJSON_AddNumberToObject(a, "cost_lt", j->auto_cost[1]);
+  }
   cJSON_AddNumberToObject(o, "priority", j->priority);
   cJSON_AddNumberToObject(o, "width", j->width);
   cJSON_AddNumberToObject(o, "height", j->height);
@@ -439,6 +449,7 @@ static void submit_after(uv_work_t *w, int status) {
       store_remove_folder(d, p->sub.dir);
       if (req) send_error(req, 503, "%s", diag.msg);
     } else {
+      j->ratio_auto = p->ratio_auto;
       fprintf(stderr, "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
               j->width, j->height, j->scene_hash);
       store_put_job(d, j);
@@ -472,8 +483,12 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
     else if (!strcmp(v, "ibpt")) p->technique = 2;
     else return send_error(req, 400, "technique: must be pt, lt or ibpt, not \"%.32s\"", v) - 1;
   }
-  if ((v = query_find(&q, "ratio")) && parse_ratio(v, 1, 1000, p->ratio) != 0)
-    return send_error(req, 400, "ratio: must be PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
+  if ((v = query_find(&q, "ratio")) && !strcmp(v, "auto")) {
+    if (p->technique != 2) return send_error(req, 400, "ratio: auto needs technique ibpt") - 1;
+    p->ratio_auto = 1; /* MIS weights at 1:1, the split measured (plan_ratio_auto) */
+  } else if (v && parse_ratio(v, 1, 1000, p->ratio) != 0) {
+    return send_error(req, 400, "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
+  }
   if ((r = query_int(req, &q, "spp", 0, 1 << 30, &x)) < 0) return -1;
   if (r) p->spp = (uint32_t)x;
   if ((v = query_find(&q, "time"))) {

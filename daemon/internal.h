@@ -66,6 +66,13 @@
  * speed at this fraction of DAEMON_ASSIGN_SECONDS: one 4x slower than the
  * mean still hands in within the target. */
 #define DAEMON_ASSIGN_UNMEASURED_FRACTION 0.25
+/* ratio=auto (plan_ratio_auto): results of each technique merged before
+ * the split is chosen (the variance comes from the spread between
+ * results; fewer is too noisy to act on, as in ibpt-render's rule), and
+ * the bounds of PT's share of device time (neither technique starved,
+ * whatever a noisy estimate says). */
+#define DAEMON_RATIO_MIN_RESULTS 4
+#define DAEMON_RATIO_SHARE_MIN 0.1
 #define DAEMON_INFLIGHT_PER_DEVICE 2 /* one running, one queued behind it */
 #define DAEMON_CHECKPOINT_MS 10000 /* default --checkpoint interval */
 /* An assignment not handed in after DAEMON_DEADLINE_FACTOR times its
@@ -195,6 +202,17 @@ struct job {
   range_t *holes[2];   /* ranges handed back by lost workers, to reissue */
   uint32_t inflight;
   uint32_t pending_twins[2]; /* twins waiting for a device, per technique */
+  /* ratio=auto (plan_ratio_auto): 1 while the PT:LT split is measured, 2
+   * once chosen. The MIS weights stay at ratio 1:1 throughout. Per
+   * technique: the results merged meanwhile and the sum over them of
+   * (sum over pixels of the result's luminance sum^2) / its count; the
+   * split (the scheduler's weights, `ratio` for fixed jobs) and PT's
+   * share of device time chosen. */
+  int ratio_auto;
+  uint32_t auto_results[2];
+  double auto_q[2];
+  double split[2];
+  double auto_share_pt, auto_variance[2], auto_cost[2];
   /* Paths and device seconds of the results merged in this daemon's run,
    * per technique: the job's mean device speed (plan_count). */
   double measured_paths[2], measured_seconds[2];
@@ -424,6 +442,13 @@ uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool);
  * that took `seconds` on `dv`: the device's speed on `j` and the job's
  * mean device speed. */
 void plan_measured(job_t *j, device_t *dv, int t, uint32_t count, double seconds);
+/* ratio=auto, after a merge of job `j`: once each technique has
+ * DAEMON_RATIO_MIN_RESULTS results, chooses PT's share of device time by
+ * the sqrt(V c) rule from the results' spread and the measured costs and
+ * sets the split (and, with a sample target, the per-technique targets,
+ * same total, never below what is issued). Returns 1 when it chose (the
+ * caller persists the job), else 0. */
+int plan_ratio_auto(job_t *j);
 /* Frees the id index (at exit, once the list is empty). */
 void assignments_free_index(daemon_t *d);
 /* When an assignment of `count` samples per pixel issued at `now` is overdue. */

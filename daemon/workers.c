@@ -225,6 +225,8 @@ typedef struct {
   double bound; /* largest value a pixel's sum may have */
   float *rgb;
   int err, bad; /* bad: the image decoded but its values are not sane */
+  int lum;      /* its job measures for ratio=auto: lum_q is wanted */
+  double lum_q; /* sum over pixels of the luminance sum^2, over the count */
   ibpt_diag_t diag;
 } result_work_t;
 
@@ -256,6 +258,14 @@ static void result_work(uv_work_t *req) {
                              i % 3, (double)v, r->bound);
       return;
     }
+  }
+  if (r->lum && r->m.sample_count) { /* ratio=auto's spread between results (plan_ratio_auto) */
+    double q = 0;
+    for (size_t i = 0; i < n; i += 3) {
+      double y = 0.2126 * r->rgb[i] + 0.7152 * r->rgb[i + 1] + 0.0722 * r->rgb[i + 2];
+      q += y * y;
+    }
+    r->lum_q = q / (double)r->m.sample_count;
   }
 }
 
@@ -294,9 +304,22 @@ static void result_after(uv_work_t *req, int status) {
       dv->failures = 0;
     }
     if (w && a) worker_failures_reset(w, a->job->id);
-    if (!a || job_merge(d, &r->m, r->rgb) != 0)
+    job_t *j = a ? a->job : NULL; /* job_merge frees `a`, not the job */
+    uint32_t tech = a ? a->technique : 0;
+    if (!a || job_merge(d, &r->m, r->rgb) != 0) {
       fprintf(stderr, "worker %llu: result for assignment %llu dropped (stale)\n",
               (unsigned long long)r->worker_id, (unsigned long long)r->m.assignment);
+    } else if (r->lum && j->ratio_auto == 1 && tech < 2) {
+      j->auto_q[tech] += r->lum_q;
+      j->auto_results[tech]++;
+      if (plan_ratio_auto(j)) {
+        fprintf(stderr, "job %llu: ratio auto: PT gets %.0f%% of the device time, targets %u PT + %u LT spp\n",
+                (unsigned long long)j->id, 100.0 * j->auto_share_pt, j->spp_target[0], j->spp_target[1]);
+        store_put_job(d, j);             /* the new targets, then a checkpoint with them */
+        j->checkpointed_merged = UINT64_MAX; /* (counts as changed) */
+        store_checkpoint_all(d, 0);
+      }
+    }
   }
   free(r->rgb);
   free(r);
@@ -352,6 +375,7 @@ static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   r->m = m;
   r->cap = (size_t)d->limits.max_result_raw;
   r->bound = (double)m.sample_count * DAEMON_RESULT_BOUND * (j->max_radiance > 1.0f ? j->max_radiance : 1.0);
+  r->lum = j->ratio_auto == 1;
   a->result_pending = 1;
   if (uv_queue_work(d->loop, &r->req, result_work, result_after) != 0) {
     a->result_pending = 0;

@@ -105,7 +105,7 @@ add_test(NAME test_flood COMMAND test_hostile ${IBPT_FARM_ARGS})
 set_tests_properties(test_flood PROPERTIES LABELS "integration;network;slow" TIMEOUT 600 SKIP_RETURN_CODE 77
   ENVIRONMENT "${IBPT_TEST_ENV};${IBPT_FARM_ENV};IBPT_HOSTILE_ONLY=flood")
 # The daemon's assignment model, without sockets (daemon/assignments.c).
-ibpt_test(test_scheduler LABELS unit LIBS ibpt_protocol PkgConfig::LIBUV)
+ibpt_test(test_scheduler LABELS unit LIBS ibpt_protocol PkgConfig::LIBUV m)
 target_sources(test_scheduler PRIVATE ${CMAKE_SOURCE_DIR}/daemon/assignments.c)
 target_include_directories(test_scheduler PRIVATE ${CMAKE_SOURCE_DIR}/daemon)
 

@@ -6,6 +6,9 @@
  *     progress while it runs; the result agrees with a local render of the
  *     same sample indices (the RNG is keyed by index, so only float
  *     summation order differs) and has exactly the requested counts.
+ *     With ratio=auto the daemon's PT share of device time is within
+ *     RATIO_AUTO_TOLERANCE of ibpt-render --ratio auto's on the same scene,
+ *     and the image equals a clean render of the same sample indices.
  *  2. kill -9 of one worker in the middle still yields a finished job with
  *     exactly the requested sample counts, agreeing with the local render
  *     (so no sample was lost or merged twice).
@@ -30,6 +33,11 @@
 #include "test_util.h"
 
 #define SIZE 64
+/* How far the farm's ratio=auto share may be from ibpt-render's on the
+ * same scene: both estimate the same V and c, but from a few results
+ * against many chunks, and with timings of other processes on a loaded
+ * machine. */
+#define RATIO_AUTO_TOLERANCE 0.15
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512];
 static char g_admin[128], g_reader[128], g_worker_token[128];
@@ -109,7 +117,12 @@ static void compare_images(const float *a, const float *b, const char *what) {
 }
 
 static void test_render_and_status(ibpt_device_t **devs, int ndev) {
-  char *id = job_submit("spp=24&seed=7&width=64&height=64&name=farm-test");
+  /* Large enough that both devices change roles a few times (assignments
+   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). */
+  const int spp = 48;
+  char q[128];
+  snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
+  char *id = job_submit(q);
   /* While it runs: both workers, their roles, progress. */
   int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
   double t0 = farm_now();
@@ -133,8 +146,8 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
     cJSON_Delete(w);
     cJSON *j = job_get(id);
     const char *st = farm_str(j, "state");
-    double spp = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
-    if (!strcmp(st, "running") && spp > 0 && spp < 48) saw_progress = 1;
+    double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+    if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
     over = !strcmp(st, "done") || !strcmp(st, "failed");
     cJSON_Delete(j);
     ASSERT(farm_now() - t0 < 300);
@@ -145,18 +158,105 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   ASSERT(saw_both && saw_roles[0] && saw_roles[1] && saw_progress);
   cJSON *j = job_wait(id, 60);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_pt"), 24);
-  ASSERT_EQ_INT(farm_num(j, "spp_lt"), 24);
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
   cJSON_Delete(j);
   int spt, slt;
   float *farm = job_image(id, &spt, &slt);
-  ASSERT_EQ_INT(spt, 24);
-  ASSERT_EQ_INT(slt, 24);
-  float *local = local_image(devs, ndev, 24, 7);
+  ASSERT_EQ_INT(spt, spp);
+  ASSERT_EQ_INT(slt, spp);
+  float *local = local_image(devs, ndev, (uint32_t)spp, 7);
   compare_images(farm, local, "two workers");
   free(farm);
   free(local);
   free(id);
+}
+
+/* A clean render of PT samples [0, spp_pt) and LT samples [0, spp_lt)
+ * with the MIS weights at 1:1, each pass normalised by its own count. */
+static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t spp_lt, uint32_t seed) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_device_set_scene(dev, blob.base, blob.len, &diag), 0);
+  const ibpt_scene_header_t *h = (const void *)blob.base;
+  float *film = malloc(sizeof(float) * SIZE * SIZE * 4), *rgb = calloc(SIZE * SIZE * 3, sizeof(float));
+  for (uint32_t t = 0; t < 2; t++) {
+    ibpt_pass_params_t pp = {0};
+    pp.seed = seed;
+    pp.n_pt = pp.n_lt = 1.0f;
+    pp.sample_begin = 0;
+    pp.sample_count = t == 0 ? spp_pt : spp_lt;
+    pp.width = pp.height = SIZE;
+    pp.max_depth = h->max_depth;
+    pp.rr_depth = h->rr_depth;
+    uint64_t rays = 0;
+    ASSERT_EQ_INT(ibpt_device_run_pass(dev, t, &pp, film, &rays, &diag), 0);
+    for (size_t i = 0; i < (size_t)SIZE * SIZE; i++)
+      for (int c = 0; c < 3; c++) rgb[3 * i + c] += film[4 * i + c] / (float)pp.sample_count;
+  }
+  free(film);
+  free(blob.base);
+  return rgb;
+}
+
+/* ratio=auto: the daemon chooses PT's share of device time by the same
+ * sqrt(V c) rule as ibpt-render --ratio auto, from the results' spread
+ * and timings; the share lands near the offline rule's answer on the
+ * same scene, the total is 2 x spp, and the image equals a clean render
+ * of the same sample indices (MIS at 1:1, each pass by its own count). */
+static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
+  const uint32_t spp = 64, seed = 11;
+  char q[128];
+  snprintf(q, sizeof(q), "spp=%u&seed=%u&width=%d&height=%d&ratio=auto&name=auto", spp, seed, SIZE, SIZE);
+  char *id = job_submit(q);
+  cJSON *j = job_wait(id, 300);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  const cJSON *ra = cJSON_GetObjectItemCaseSensitive(j, "ratio_auto");
+  if (!ra || !cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(ra, "chosen"))) {
+    char *txt = cJSON_PrintUnformatted(j);
+    fprintf(stderr, "ratio auto job: %s\n", txt);
+    free(txt);
+  }
+  ASSERT(ra != NULL && cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(ra, "chosen")));
+  double share = farm_num(ra, "share_pt");
+  int npt = (int)farm_num(j, "spp_pt"), nlt = (int)farm_num(j, "spp_lt");
+  printf("ratio auto on the farm: PT share of device time %.3f (V %.3g : %.3g, cost %.3g : %.3g s per pass), "
+         "%d PT + %d LT spp\n", share, farm_num(ra, "variance_pt"), farm_num(ra, "variance_lt"),
+         farm_num(ra, "cost_pt"), farm_num(ra, "cost_lt"), npt, nlt);
+  ASSERT_EQ_INT(npt + nlt, 2 * (int)spp);
+  ASSERT_EQ_INT((int)farm_num(j, "spp_target_pt"), npt);
+  ASSERT_EQ_INT((int)farm_num(j, "spp_target_lt"), nlt);
+  cJSON_Delete(j);
+  int spt, slt;
+  float *farm = job_image(id, &spt, &slt);
+  ASSERT_EQ_INT(spt, npt);
+  ASSERT_EQ_INT(slt, nlt);
+  float *local = local_split_image(devs[0], (uint32_t)npt, (uint32_t)nlt, seed);
+  compare_images(farm, local, "ratio auto");
+  free(farm);
+  free(local);
+  free(id);
+  /* The offline rule on the same scene, in this process. */
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
+  ibpt_render_opts_t o = {0};
+  o.technique = IBPT_RENDER_IBPT;
+  o.spp = spp;
+  o.seed = seed;
+  o.ratio_auto = 1;
+  o.rr_depth_override = UINT32_MAX;
+  ibpt_render_result_t r;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob.base, blob.len, &o, &r, &diag), 0);
+  printf("ratio auto offline (ibpt-render's rule): PT share %.3f; the farm's %.3f\n", r.share_pt, share);
+  ASSERT(fabs(share - r.share_pt) <= RATIO_AUTO_TOLERANCE);
+  ibpt_render_result_free(&r);
+  free(blob.base);
 }
 
 static void test_kill_worker(ibpt_device_t **devs, int ndev) {
@@ -700,6 +800,7 @@ int main(int argc, char **argv) {
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
   test_render_and_status(devs, ndev);
+  test_ratio_auto(devs, ndev);
   test_kill_worker(devs, ndev);
   test_bad_input_while_running();
   test_auth();

@@ -18,7 +18,12 @@
  * without the tail split, roles that never switch, and the sizing before
  * the farm simulation, whose tail split had no floor); the checks must
  * catch each, so they can fail.
+ *
+ * ratio=auto's rule (plan_ratio_auto) against the analytic sqrt(V c)
+ * answer on synthetic results of known variance and cost, within 4
+ * standard errors, and a broken estimator (spread about 0) caught.
  */
+#include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -345,7 +350,90 @@ static int run(const model_ops_t *ops, uint32_t r0, uint32_t r1, uint32_t spp, i
   return s.violations;
 }
 
+/* A standard normal deviate (Box-Muller on a fixed xorshift stream). */
+static double gauss(uint64_t *state) {
+  double u[2];
+  for (int k = 0; k < 2; k++) {
+    *state ^= *state << 13;
+    *state ^= *state >> 7;
+    *state ^= *state << 17;
+    u[k] = ((double)(*state >> 11) + 0.5) / 9007199254740992.0;
+  }
+  return sqrt(-2.0 * log(u[0])) * cos(6.283185307179586 * u[1]);
+}
+
+/* plan_ratio_auto against the analytic rule: per-pixel samples of known
+ * standard deviation sd_t (grey, so luminance = value) and known cost c_t
+ * per sample pass; K results of random sizes per technique. The chosen
+ * share of PT time must be sd_pt sqrt(c_pt) / (sd_pt sqrt(c_pt) + sd_lt
+ * sqrt(c_lt)) within 4 standard errors (the variance estimate of P pixels
+ * over K - 1 degrees of freedom each has relative error sqrt(2 / (P (K -
+ * 1)))), the targets keep their total and the issued counts. With
+ * `broken`, the estimate leaves out the merged mean (the spread about 0,
+ * not about the mean): the check must catch it. */
+static int ratio_auto_case(double sd_pt, double sd_lt, double c_pt, double c_lt, int k, int broken) {
+  static job_t j;
+  memset(&j, 0, sizeof(j));
+  j.id = 1;
+  j.state = JOB_RUNNING;
+  j.width = j.height = 8;
+  j.ratio[0] = j.ratio[1] = 1;
+  j.ratio_auto = 1;
+  j.spp_target[0] = j.spp_target[1] = 100000;
+  double sum[2][PIXELS * 3];
+  memset(sum, 0, sizeof(sum));
+  j.sum[0] = sum[0];
+  j.sum[1] = sum[1];
+  uint64_t rng = 0x9E3779B97F4A7C15ull;
+  double sd[2] = {sd_pt, sd_lt}, c[2] = {c_pt, c_lt}, mean[2] = {20.0, 1.0};
+  device_t dv;
+  memset(&dv, 0, sizeof(dv));
+  int chosen = 0;
+  for (int r = 0; r < k && !chosen; r++)
+    for (int t = 0; t < 2 && !chosen; t++) {
+      uint32_t n = 5 + (uint32_t)(rng >> 60) * 7; /* sizes 5..110 */
+      double q = 0;
+      for (int i = 0; i < PIXELS; i++) {
+        double y = n * mean[t] + sqrt((double)n) * sd[t] * gauss(&rng); /* the sum of n samples */
+        for (int ch = 0; ch < 3; ch++) sum[t][3 * i + ch] += y;
+        q += y * y;
+      }
+      j.next_sample[t] += n;
+      j.merged[t] += n;
+      plan_measured(&j, &dv, t, n, n * c[t]);
+      j.auto_q[t] += q / n;
+      j.auto_results[t]++;
+      chosen = broken ? 0 : plan_ratio_auto(&j);
+      if (broken && j.auto_results[0] >= DAEMON_RATIO_MIN_RESULTS && j.auto_results[1] >= DAEMON_RATIO_MIN_RESULTS) {
+        /* the broken estimator: V = sum_k y_k^2 / n_k / (K - 1), no mean */
+        double s[2];
+        for (int u = 0; u < 2; u++) s[u] = sqrt(j.auto_q[u] / (j.auto_results[u] - 1) * c[u]);
+        j.auto_share_pt = s[0] / (s[0] + s[1]);
+        chosen = 1;
+      }
+    }
+  if (!chosen) return -1;
+  double a = sd_pt * sqrt(c_pt), b = sd_lt * sqrt(c_lt), want = a / (a + b);
+  if (want < DAEMON_RATIO_SHARE_MIN) want = DAEMON_RATIO_SHARE_MIN;
+  if (want > 1 - DAEMON_RATIO_SHARE_MIN) want = 1 - DAEMON_RATIO_SHARE_MIN;
+  int kk = (int)j.auto_results[0];
+  double rel = sqrt(2.0 / (PIXELS * (kk - 1))) / 2; /* of each sqrt(V) */
+  double se = want * (1 - want) * sqrt(2.0) * rel;
+  printf("  sd %g : %g, cost %g : %g, %u + %u results: share %.3f, rule %.3f (se %.3f)\n", sd_pt, sd_lt, c_pt,
+         c_lt, j.auto_results[0], j.auto_results[1], j.auto_share_pt, want, se);
+  int bad = fabs(j.auto_share_pt - want) > 4 * se + 1e-9;
+  if (!broken) {
+    bad |= j.spp_target[0] + j.spp_target[1] != 200000;
+    bad |= j.spp_target[0] < j.next_sample[0] || j.spp_target[1] < j.next_sample[1];
+    double f = (want / c_pt) / (want / c_pt + (1 - want) / c_lt); /* samples over time */
+    bad |= fabs((double)j.spp_target[0] / 200000 - f) > 0.2;
+    bad |= j.ratio_auto != 2 || plan_ratio_auto(&j) != 0; /* chosen once */
+  }
+  return bad;
+}
+
 int main(void) {
+  setvbuf(stdout, NULL, _IONBF, 0);
   const model_ops_t real = {assignments_release_worker, plan_count, plan_technique};
   const model_ops_t bad_release = {broken_release_worker, plan_count, plan_technique};
   const model_ops_t bad_count = {assignments_release_worker, broken_count, plan_technique};
@@ -372,6 +460,15 @@ int main(void) {
   v = run(&bad_role, 1, 1, 4000, 0, 4, 1);
   printf("broken roles (never switch): %d violation(s)\n", v);
   ASSERT(v > 0);
+  /* ratio=auto's rule against the analytic answer, and a broken estimator. */
+  printf("ratio auto (plan_ratio_auto) against sd sqrt(c):\n");
+  ASSERT_EQ_INT(ratio_auto_case(1.0, 3.0, 1e-3, 2e-3, 12, 0), 0);
+  ASSERT_EQ_INT(ratio_auto_case(4.0, 1.0, 1e-3, 1.6e-3, 12, 0), 0);
+  ASSERT_EQ_INT(ratio_auto_case(1.0, 1.0, 1e-3, 1e-3, 12, 0), 0);
+  ASSERT_EQ_INT(ratio_auto_case(1.0, 30.0, 1e-3, 1e-3, 12, 0), 0); /* clamped at the share's bound */
+  v = ratio_auto_case(1.0, 3.0, 1e-3, 2e-3, 12, 1);
+  printf("broken variance estimate (spread about 0, not the mean): %s\n", v ? "caught" : "NOT caught");
+  ASSERT(v == 1);
   v = run(&bad_old, 1, 1, 3000, 2, 200, 10);
   printf("the sizing before (tail split evenly with no floor) with 200 devices: %d violation(s)\n", v);
   ASSERT(v > 0);
