@@ -230,7 +230,7 @@ uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool) {
     seconds *= DAEMON_ASSIGN_UNMEASURED_FRACTION;
   }
   if (!(rate > 0)) return 1; /* nothing measured yet: one sample per pixel */
-  double want = rate * seconds / pixels;
+  double want = rate * seconds / pixels, least = rate * DAEMON_ASSIGN_MIN_SECONDS / pixels;
   if (j->spp_target[t] != UINT32_MAX) {
     /* The tail: what is left, split over the job's devices by speed, so
      * that they finish together and none holds the end with a long last
@@ -238,16 +238,17 @@ uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool) {
     uint64_t left = j->spp_target[t] - j->next_sample[t];
     for (range_t *r = j->holes[t]; r; r = r->next) left += r->count;
     double share = (double)left * rate / ((double)(pool ? pool : 1) * (mean > 0 ? mean : rate));
-    double least = rate * DAEMON_ASSIGN_MIN_SECONDS / pixels;
     if (share < least) share = least;
     if (want > share) want = share;
+  }
+  if (j->ratio_auto == 1) {
     /* ratio=auto measures with short assignments first, so that the split
      * is chosen while most of the job is still to be handed out: at most
      * the least device time, and at most a quarter of the target over
      * DAEMON_RATIO_MIN_RESULTS. */
     double warm = (double)j->spp_target[t] / (4.0 * DAEMON_RATIO_MIN_RESULTS);
-    if (j->ratio_auto == 1 && want > least) want = least;
-    if (j->ratio_auto == 1 && want > warm) want = warm;
+    if (want > least) want = least;
+    if (want > warm) want = warm;
   }
   /* 65536 samples per pixel in one assignment: far beyond DAEMON_ASSIGN_SECONDS on any device. */
   return want < 1 ? 1 : want > 65536 ? 65536 : (uint32_t)want;
