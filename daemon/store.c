@@ -455,6 +455,10 @@ void store_checkpoint_all(daemon_t *d, int sync) {
   for (job_t *j = d->jobs; j; j = j->next) {
     if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) continue;
     if (j->checkpoint_pending || (!sync && j->merged[0] + j->merged[1] == j->checkpointed_merged)) continue;
+    /* ratio=auto: no periodic checkpoint before the split is chosen, so
+     * that none holds the targets the choice replaces (the database row
+     * and the checkpoint must agree after a crash; plan_ratio_auto). */
+    if (!sync && j->ratio_auto == 1) continue;
     if (sync) ckpt_sync(d, j);
     else ckpt_start(d, j, 0, j->state);
   }

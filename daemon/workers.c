@@ -5,6 +5,7 @@
  * a malformed frame or falls silent for DAEMON_WORKER_TIMEOUT_MS is dropped
  * and its assignments go back to their jobs, to be handed out again.
  */
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -315,7 +316,13 @@ static void result_after(uv_work_t *req, int status) {
       if (plan_ratio_auto(j)) {
         fprintf(stderr, "job %llu: ratio auto: PT gets %.0f%% of the device time, targets %u PT + %u LT spp\n",
                 (unsigned long long)j->id, 100.0 * j->auto_share_pt, j->spp_target[0], j->spp_target[1]);
-        store_put_job(d, j);             /* the new targets, then a checkpoint with them */
+        /* The new targets, then a checkpoint with them: none was written
+         * before (store_checkpoint_all), so the row and the checkpoint
+         * agree whenever the daemon stops. */
+        store_put_job(d, j);
+        /* Test hook (tests/test_farm.c): a crash between the new row and
+         * its checkpoint, as kill -9 would. */
+        if (getenv("IBPT_FAULT_RATIO_AUTO")) raise(SIGKILL);
         j->checkpointed_merged = UINT64_MAX; /* (counts as changed) */
         store_checkpoint_all(d, 0);
       }

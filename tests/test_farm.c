@@ -259,6 +259,53 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
   free(blob.base);
 }
 
+/* ratio=auto across a crash of the daemon right after the split is
+ * chosen, between the new targets' database row and their first
+ * checkpoint (IBPT_FAULT_RATIO_AUTO: the daemon kills itself there): the
+ * job comes back (not quarantined: no checkpoint holds the old targets),
+ * ends with exactly the chosen counts, and its image equals a clean
+ * render of the same sample indices (nothing merged twice). */
+static void test_ratio_auto_restart(ibpt_device_t **devs, const char *data, const char *auth) {
+  const uint32_t spp = 256, seed = 5;
+  char log[300];
+  snprintf(log, sizeof(log), "%s/daemon-ratio-auto.log", g_dir);
+  char *args[] = {g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", (char *)data,
+                  "--checkpoint", "0.5", "--auth", (char *)auth, NULL};
+  daemon_proc_t d2;
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  setenv("IBPT_FAULT_RATIO_AUTO", "1", 1);
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d2), 0);
+  unsetenv("IBPT_FAULT_RATIO_AUTO");
+  g_d.pid = d2.pid;
+  char q[128];
+  snprintf(q, sizeof(q), "spp=%u&seed=%u&width=%d&height=%d&ratio=auto&name=auto-restart", spp, seed, SIZE, SIZE);
+  char *id = job_submit(q);
+  ASSERT_EQ_INT(farm_wait_exit(g_d.pid, 120), 128 + SIGKILL); /* at the choice */
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d2), 0);
+  g_d.pid = d2.pid;
+  cJSON *j = job_wait(id, 300);
+  if (strcmp(farm_str(j, "state"), "done")) {
+    char *txt = cJSON_PrintUnformatted(j);
+    fprintf(stderr, "after the restart: %s\n", txt);
+    free(txt);
+  }
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  int npt = (int)farm_num(j, "spp_pt"), nlt = (int)farm_num(j, "spp_lt");
+  ASSERT_EQ_INT(npt + nlt, 2 * (int)spp);
+  ASSERT_EQ_INT((int)farm_num(j, "spp_target_pt"), npt);
+  ASSERT_EQ_INT((int)farm_num(j, "spp_target_lt"), nlt);
+  ASSERT(npt != (int)spp); /* the chosen split, not 1:1 */
+  cJSON_Delete(j);
+  int spt, slt;
+  float *farm = job_image(id, &spt, &slt);
+  float *local = local_split_image(devs[0], (uint32_t)npt, (uint32_t)nlt, seed);
+  compare_images(farm, local, "ratio auto, daemon killed after the choice");
+  printf("ratio auto across kill -9 of the daemon: %d PT + %d LT spp, as chosen\n", npt, nlt);
+  free(farm);
+  free(local);
+  free(id);
+}
+
 static void test_kill_worker(ibpt_device_t **devs, int ndev) {
   char *id = job_submit("spp=40&seed=11&width=64&height=64&name=kill-test");
   /* Kill worker 0 once some samples have been merged. */
@@ -809,6 +856,7 @@ int main(int argc, char **argv) {
   test_rate_limit();
   test_caps();
   test_tls();
+  test_ratio_auto_restart(devs, data, auth);
   /* Everything leaves cleanly on SIGTERM. */
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
