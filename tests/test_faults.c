@@ -264,18 +264,8 @@ static pid_t start_faulty_worker(void) {
   return p;
 }
 
-static void test_device_faults(void) {
-  /* With healthy workers beside it: reissued, exact counts. */
-  pid_t bad = start_faulty_worker();
-  usleep(1500000);
-  char *id = submit(32, 64);
-  cJSON *s = wait_end(id);
-  ASSERT(!strcmp(farm_str(s, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(s, "spp_pt"), 32);
-  ASSERT_EQ_INT(farm_num(s, "spp_lt"), 32);
-  double failures = farm_num(s, "device_failures");
-  cJSON_Delete(s);
-  free(id);
+/* Whether the worker "faulty" shows a device in state "failed" now. */
+static int faulty_marked(void) {
   cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
   ASSERT(w != NULL);
   int marked = 0;
@@ -285,6 +275,33 @@ static void test_device_faults(void) {
     cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) marked |= !strcmp(farm_str(dv, "state"), "failed");
   }
   cJSON_Delete(w);
+  return marked;
+}
+
+static void test_device_faults(void) {
+  /* With healthy workers beside it: reissued, exact counts. The failed
+   * mark lasts for the device's backoff (1 s after a first failure), so
+   * it is looked for while the job runs, and once more at its end. */
+  pid_t bad = start_faulty_worker();
+  usleep(1500000);
+  char *id = submit(32, 64);
+  int marked = 0;
+  cJSON *s = NULL;
+  for (double t0 = farm_now();; usleep(20000)) {
+    ASSERT(farm_now() - t0 < 120);
+    marked |= faulty_marked();
+    s = job_get(id);
+    const char *st = s ? farm_str(s, "state") : "";
+    if (!strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled")) break;
+    cJSON_Delete(s);
+  }
+  marked |= faulty_marked();
+  ASSERT(!strcmp(farm_str(s, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(s, "spp_pt"), 32);
+  ASSERT_EQ_INT(farm_num(s, "spp_lt"), 32);
+  double failures = farm_num(s, "device_failures");
+  cJSON_Delete(s);
+  free(id);
   printf("a failing device: job done with exact counts, %.0f device failure(s), device marked failed: %d\n", failures,
          marked);
   ASSERT(failures >= 1 && marked);
