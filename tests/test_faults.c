@@ -264,45 +264,43 @@ static pid_t start_faulty_worker(void) {
   return p;
 }
 
-/* Whether the worker "faulty" shows a device in state "failed" now. */
-static int faulty_marked(void) {
-  cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
-  ASSERT(w != NULL);
-  int marked = 0;
-  cJSON *wk, *dv;
-  cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers")) {
-    if (strcmp(farm_str(wk, "name"), "faulty")) continue;
-    cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) marked |= !strcmp(farm_str(dv, "state"), "failed");
+/* Waits until a worker named `name` is connected with its devices. */
+static void wait_worker(const char *name) {
+  for (double t0 = farm_now();; usleep(100000)) {
+    ASSERT(farm_now() - t0 < 120);
+    cJSON *w = farm_get_json(g_d.http, "/api/v1/workers"), *wk;
+    int found = 0;
+    cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers"))
+      found |= !strcmp(farm_str(wk, "name"), name) && cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(wk, "devices")) > 0;
+    cJSON_Delete(w);
+    if (found) return;
   }
-  cJSON_Delete(w);
-  return marked;
 }
 
 static void test_device_faults(void) {
-  /* With healthy workers beside it: reissued, exact counts. The failed
-   * mark lasts for the device's backoff (1 s after a first failure), so
-   * it is looked for while the job runs, and once more at its end. */
+  /* With healthy workers beside it: reissued, exact counts. */
   pid_t bad = start_faulty_worker();
-  usleep(1500000);
+  wait_worker("faulty");
   char *id = submit(32, 64);
-  int marked = 0;
-  cJSON *s = NULL;
-  for (double t0 = farm_now();; usleep(20000)) {
-    ASSERT(farm_now() - t0 < 120);
-    marked |= faulty_marked();
-    s = job_get(id);
-    const char *st = s ? farm_str(s, "state") : "";
-    if (!strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled")) break;
-    cJSON_Delete(s);
-  }
-  marked |= faulty_marked();
+  cJSON *s = wait_end(id);
   ASSERT(!strcmp(farm_str(s, "state"), "done"));
   ASSERT_EQ_INT(farm_num(s, "spp_pt"), 32);
   ASSERT_EQ_INT(farm_num(s, "spp_lt"), 32);
   double failures = farm_num(s, "device_failures");
   cJSON_Delete(s);
   free(id);
-  printf("a failing device: job done with exact counts, %.0f device failure(s), device marked failed: %d\n", failures,
+  cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+  ASSERT(w != NULL);
+  /* Its failures in a row (its state is "failed" only during each
+   * backoff, after which it is tried again). */
+  int marked = 0;
+  cJSON *wk, *dv;
+  cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers")) {
+    if (strcmp(farm_str(wk, "name"), "faulty")) continue;
+    cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) marked |= farm_num(dv, "failures") >= 1;
+  }
+  cJSON_Delete(w);
+  printf("a failing device: job done with exact counts, %.0f device failure(s), failures counted on the device: %d\n", failures,
          marked);
   ASSERT(failures >= 1 && marked);
   /* Only failing devices left: the job fails with the reason. */
@@ -310,7 +308,7 @@ static void test_device_faults(void) {
   farm_stop(g_w[1], SIGTERM);
   farm_stop(bad, SIGKILL);
   bad = start_faulty_worker();
-  usleep(1500000);
+  wait_worker("faulty");
   id = submit(8, 32);
   s = wait_end(id);
   printf("only failing devices: job %s: %s\n", farm_str(s, "state"), farm_str(s, "error"));
