@@ -358,6 +358,7 @@ static void ckpt_after(uv_work_t *req, int status) {
  * an overdue assignment and its twins (assignments.c) share one range,
  * which a checkpoint lists once (its loader refuses overlapping ranges). */
 static int first_of_range(daemon_t *d, const assignment_t *a) {
+  if (!a->twinned) return 1; /* no other shares its range */
   for (const assignment_t *x = d->assignments; x != a; x = x->next)
     if (x->job == a->job && x->technique == a->technique && x->sample_begin == a->sample_begin &&
         x->sample_count == a->sample_count)
@@ -463,6 +464,10 @@ void store_checkpoint_all(daemon_t *d, int sync) {
   for (job_t *j = d->jobs; j; j = j->next) {
     if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) continue;
     if (j->checkpoint_pending || (!sync && j->merged[0] + j->merged[1] == j->checkpointed_merged)) continue;
+    /* ratio=auto: no periodic checkpoint before the split is chosen, so
+     * that none holds the targets the choice replaces (the database row
+     * and the checkpoint must agree after a crash; plan_ratio_auto). */
+    if (!sync && j->ratio_auto == 1) continue;
     if (sync) ckpt_sync(d, j);
     else ckpt_start(d, j, 0, j->state);
   }
@@ -652,7 +657,7 @@ int store_load(daemon_t *d) {
     uint32_t ratio[2] = {(uint32_t)sqlite3_column_int(st, 4), (uint32_t)sqlite3_column_int(st, 5)};
     int tech = sqlite3_column_int(st, 3);
     ibpt_diag_t cdiag;
-    job_t *j = job_create(d, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
+    job_t *j = job_create_hashed(d, got, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
                           sqlite3_column_int(st, 6), 0, sqlite3_column_double(st, 9),
                           (uint32_t)sqlite3_column_int64(st, 10), &cdiag);
     if (!j) continue;
