@@ -61,6 +61,8 @@ struct ibpt_device {
   cl_mem stats;     /* ulong per slot: ray counts of an assignment */
   size_t slots;     /* slots acc and stats hold */
   cl_mem pin_film, pin_rays; /* pinned host copies, mapped at pin_*_host */
+  cl_mem pmap;      /* uchar per pixel: the PT multiplier map (1s until set) */
+  uint32_t pmap_boost; /* the pt_boost pmap was made for; 0: none */
   float *pin_film_host;
   uint64_t *pin_rays_host;
   size_t film_pixels;
@@ -365,9 +367,11 @@ static void release_film(ibpt_device_t *d) {
   if (d->pin_rays) clReleaseMemObject(d->pin_rays);
   if (d->film) clReleaseMemObject(d->film);
   if (d->rays) clReleaseMemObject(d->rays);
+  if (d->pmap) clReleaseMemObject(d->pmap);
   d->pin_film_host = NULL;
   d->pin_rays_host = NULL;
-  d->pin_film = d->pin_rays = d->film = d->rays = NULL;
+  d->pin_film = d->pin_rays = d->film = d->rays = d->pmap = NULL;
+  d->pmap_boost = 0;
   d->film_pixels = 0;
 }
 
@@ -385,6 +389,8 @@ static int alloc_film(ibpt_device_t *d, size_t pixels, ibpt_diag_t *diag) {
   d->film = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, pixels * 4 * sizeof(float), NULL, &err);
   if (err == CL_SUCCESS)
     d->rays = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, pixels * sizeof(cl_ulong), NULL, &err);
+  if (err == CL_SUCCESS)
+    d->pmap = clCreateBuffer(d->ctx, CL_MEM_READ_ONLY, pixels, NULL, &err);
   if (err == CL_SUCCESS)
     d->pin_film = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE | CL_MEM_ALLOC_HOST_PTR,
                                  pixels * 4 * sizeof(float), NULL, &err);
@@ -507,6 +513,25 @@ int ibpt_device_set_scene(ibpt_device_t *d, const void *blob, size_t len, ibpt_d
   }
   d->width = h->camera.width;
   d->height = h->camera.height;
+  /* A new scene has no multiplier map until one is set for it. */
+  d->pmap_boost = 0;
+  return 0;
+}
+
+int ibpt_device_set_pt_map(ibpt_device_t *d, const uint8_t *map, uint32_t boost,
+                           ibpt_diag_t *diag) {
+  if (!d->scene || !d->pmap)
+    return ibpt_diag_set(diag, IBPT_EINVAL, "set_pt_map: no scene");
+  if (boost < 2 || boost > IBPT_PT_BOOST_MAX)
+    return ibpt_diag_set(diag, IBPT_EINVAL, "set_pt_map: pt_boost %u not in 2..%u", boost,
+                         IBPT_PT_BOOST_MAX);
+  for (size_t i = 0; i < d->film_pixels; i++)
+    if (map[i] < 1 || map[i] > boost)
+      return ibpt_diag_set(diag, IBPT_EINVAL, "set_pt_map: pixel %zu has multiplier %u, not in 1..%u",
+                           i, map[i], boost);
+  cl_int err = clEnqueueWriteBuffer(d->queue, d->pmap, CL_TRUE, 0, d->film_pixels, map, 0, NULL, NULL);
+  if (err != CL_SUCCESS) return cl_fail(diag, err, "uploading the PT multiplier map");
+  d->pmap_boost = boost;
   return 0;
 }
 
@@ -553,6 +578,10 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
     return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: no scene, or a film size mismatch");
   if (technique != IBPT_TECH_PT && technique != IBPT_TECH_LT)
     return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: unknown technique %u", technique);
+  if (pp->pt_boost > 1 && pp->pt_boost != d->pmap_boost)
+    return ibpt_diag_set(diag, IBPT_EINVAL,
+                         "run_pass: pt_boost %u without its map (ibpt_device_set_pt_map)",
+                         pp->pt_boost);
   *rays = 0;
   if (pp->sample_count == 0) {
     memset(out, 0, d->film_pixels * 4 * sizeof(float));
@@ -583,6 +612,7 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
   err |= clSetKernelArg(k, 4, sizeof(cl_uint), &steps);
   err |= clSetKernelArg(k, 5, sizeof(cl_mem), &sums);
   err |= clSetKernelArg(k, 6, sizeof(cl_mem), &d->stats);
+  err |= clSetKernelArg(k, 7, sizeof(cl_mem), &d->pmap);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "clSetKernelArg");
   size_t ls = d->lsize[technique];
   size_t gsize = round_up(slots, ls);
@@ -663,7 +693,7 @@ int ibpt_device_memory(ibpt_device_t *d, uint64_t *private_pt, uint64_t *private
   *private_lt = b;
   size_t scene = 0;
   if (d->scene) clGetMemObjectInfo(d->scene, CL_MEM_SIZE, sizeof(scene), &scene, NULL);
-  *buffers = scene + d->film_pixels * 2 * (4 * sizeof(float) + sizeof(cl_ulong)) +
+  *buffers = scene + d->film_pixels * (2 * (4 * sizeof(float) + sizeof(cl_ulong)) + 1) +
              d->slots * (4 * sizeof(float) + sizeof(cl_ulong));
   return 0;
 }

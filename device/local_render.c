@@ -31,6 +31,7 @@ typedef struct {
   uint64_t target;              /* per technique; UINT64_MAX for none */
   uint64_t total_cap;           /* both techniques together; UINT64_MAX for none */
   int use[2];                   /* which techniques this render uses */
+  uint32_t pt_boost;            /* the multiplier map's K (ibpt), else 0 */
   /* --ratio auto (see ratio_update): per technique, merged chunks, their
    * device seconds, and per pixel the sum over chunks of (chunk's
    * luminance sum)^2 / (chunk's count); the share of time PT gets. */
@@ -171,6 +172,7 @@ static void *device_main(void *arg) {
     pp.seed = st->opts->seed;
     pp.n_pt = st->use[IBPT_TECH_PT] ? 1.0f : 0.0f;
     pp.n_lt = st->use[IBPT_TECH_LT] ? 1.0f : 0.0f;
+    pp.pt_boost = st->pt_boost;
     pp.sample_begin = begin;
     pp.sample_count = count;
     pp.width = st->width;
@@ -274,17 +276,32 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
     ibpt_render_result_free(result);
     return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the film");
   }
-  for (int i = 0; i < num_devs; i++) {
-    int err = ibpt_device_set_scene(devs[i], blob, len, diag);
-    if (err) {
-      free(st.lum_sq[0]);
-      free(st.lum_sq[1]);
-      free(dts);
-      free(threads);
-      ibpt_render_result_free(result);
-      return err;
-    }
+  /* The PT multiplier map, once for all devices (ibpt only: where LT is
+   * absent it would only move PT samples around). */
+  uint8_t *map = NULL;
+  double map_seconds = now_seconds();
+  int err = 0;
+  if (st.use[0] && st.use[1] && opts->pt_boost > 1) {
+    st.pt_boost = opts->pt_boost;
+    map = malloc(pixels);
+    err = map ? ibpt_pt_map_compute(blob, len, st.pt_boost, map, diag)
+              : ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the PT map");
   }
+  map_seconds = map ? now_seconds() - map_seconds : 0.0;
+  for (int i = 0; i < num_devs && !err; i++) {
+    err = ibpt_device_set_scene(devs[i], blob, len, diag);
+    if (!err && map) err = ibpt_device_set_pt_map(devs[i], map, st.pt_boost, diag);
+  }
+  if (err) {
+    free(map);
+    free(st.lum_sq[0]);
+    free(st.lum_sq[1]);
+    free(dts);
+    free(threads);
+    ibpt_render_result_free(result);
+    return err;
+  }
+  free(map);
   pthread_mutex_init(&st.lock, NULL);
   st.start = now_seconds();
   st.deadline = opts->time_limit > 0 ? st.start + opts->time_limit : 0;
@@ -297,7 +314,8 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   }
   for (int i = 0; i < started; i++) pthread_join(threads[i], NULL);
   pthread_mutex_destroy(&st.lock);
-  result->seconds = now_seconds() - st.start;
+  /* The map's host time counts as render time (equal-time figures). */
+  result->seconds = now_seconds() - st.start + map_seconds;
   result->share_pt = st.share_pt;
   free(st.lum_sq[0]);
   free(st.lum_sq[1]);

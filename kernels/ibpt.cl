@@ -34,30 +34,40 @@ IBPT_DEVICE int slot_of(const ibpt_pass_params_t *pp, ibpt_u32 lanes, ibpt_u32 *
 
 /*
  * PT pass: slot (lane, pixel) renders its samples of this launch and adds
- * their radiance to acc[slot].xyz; acc[slot].w counts samples dropped as
+ * their radiance to acc[slot].xyz; acc[slot].w counts paths dropped as
  * non-finite, stats[slot] the rays traced. The host zeroes both at the
- * start of an assignment.
+ * start of an assignment. With pp.pt_boost > 1, PT sample s at pixel p is
+ * m = pmap[p] paths, keyed by sample index s * m + i (i < m; unique per
+ * pixel, and sample s itself when m is 1), whose mean is the sample's
+ * value: any range of sample indices still sums to its count of samples.
  */
 __kernel void ibpt_pt_pass(__global const uchar *restrict blob, ibpt_pass_params_t pp,
                            ibpt_u32 lanes, ibpt_u32 first, ibpt_u32 steps,
-                           __global float4 *restrict acc, __global ulong *restrict stats) {
+                           __global float4 *restrict acc, __global ulong *restrict stats,
+                           __global const uchar *restrict pmap) {
   ibpt_u32 lane, pixel;
   if (!slot_of(&pp, lanes, &lane, &pixel)) return;
   ibpt_u32 slot = (ibpt_u32)get_global_id(0);
   scene_t sc = scene_view(blob);
   camera_t cam = camera_load(&sc);
+  ibpt_u32 m = pp.pt_boost > 1u ? (ibpt_u32)pmap[pixel] : 1u;
+  float mf = (float)m, inv_m = 1.0f / mf;
   vec3 sum = v3_splat(0.0f);
   float dropped = 0.0f;
   ibpt_u32 nrays = 0;
   for (ibpt_u32 j = first; j < first + steps; j++) {
     ibpt_u32 s = lane + lanes * j;
     if (s >= pp.sample_count) break;
-    rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, pp.sample_begin + s, pixel);
-    vec3 l = pt_trace_path(&sc, &cam, &pp, pixel, &rng, &nrays);
-    if (isfinite(l.x) && isfinite(l.y) && isfinite(l.z))
-      sum = v3_add(sum, l);
-    else
-      dropped += 1.0f;
+    vec3 sub = v3_splat(0.0f);
+    for (ibpt_u32 i = 0; i < m; i++) {
+      rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, (pp.sample_begin + s) * m + i, pixel);
+      vec3 l = pt_trace_path(&sc, &cam, &pp, pixel, mf, &rng, &nrays);
+      if (isfinite(l.x) && isfinite(l.y) && isfinite(l.z))
+        sub = v3_add(sub, l);
+      else
+        dropped += 1.0f;
+    }
+    sum = v3_add(sum, m == 1u ? sub : v3_scale(sub, inv_m));
   }
   acc[slot] += (float4)(sum.x, sum.y, sum.z, dropped);
   stats[slot] += nrays;
@@ -67,11 +77,13 @@ __kernel void ibpt_pt_pass(__global const uchar *restrict blob, ibpt_pass_params
  * LT pass: slot (lane, index) traces light path `index` of its passes of
  * this launch (a pass is W*H light paths) and splats into `film`, which
  * the host zeroes at the start of an assignment; stats[slot] adds the
- * rays traced.
+ * rays traced; a splat's weights count its pixel's PT multiplier pmap[p]
+ * when pp.pt_boost > 1.
  */
 __kernel void ibpt_lt_pass(__global const uchar *restrict blob, ibpt_pass_params_t pp,
                            ibpt_u32 lanes, ibpt_u32 first, ibpt_u32 steps,
-                           __global float *restrict film, __global ulong *restrict stats) {
+                           __global float *restrict film, __global ulong *restrict stats,
+                           __global const uchar *restrict pmap) {
   ibpt_u32 lane, index;
   if (!slot_of(&pp, lanes, &lane, &index)) return;
   ibpt_u32 slot = (ibpt_u32)get_global_id(0);
@@ -83,7 +95,7 @@ __kernel void ibpt_lt_pass(__global const uchar *restrict blob, ibpt_pass_params
     if (s >= pp.sample_count) break;
     rng_t rng = rng_init_pass(pp.seed, IBPT_TECH_LT, pp.sample_begin + s, index,
                               pp.width * pp.height);
-    lt_trace_path(&sc, &cam, &pp, &rng, film, &nrays);
+    lt_trace_path(&sc, &cam, &pp, pmap, &rng, film, &nrays);
   }
   stats[slot] += nrays;
 }

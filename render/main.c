@@ -16,6 +16,11 @@
 
 #define MAX_DEVICES 64 /* more OpenCL devices than any one machine has */
 #define DEFAULT_SPP 16
+/* PT paths per sample where a pixel sees a specular surface first (ibpt):
+ * there light tracing has no strategy, and IBPT would otherwise give such a
+ * pixel fewer PT paths per second than a pure PT render
+ * (bench/results/convergence-boost-vm.md). */
+#define DEFAULT_PT_BOOST 4u
 
 static volatile int g_cancel;
 
@@ -35,6 +40,8 @@ static void usage(FILE *f) {
           "  --time SECONDS           stop after this long (with --spp: whichever first)\n"
           "  --ratio auto|1:1         ibpt: PT:LT split, auto (default) from measured cost\n"
           "                           and variance (--spp N is then 2N passes in all)\n"
+          "  --pt-boost K             ibpt: K PT paths per sample at pixels that see a\n"
+          "                           specular surface first (1..%u, default %u; 1: off)\n"
           "  --seed S                 job seed (default 1)\n"
           "  --devices all|LIST       devices to use, e.g. 0,2 (default all)\n"
           "  --width W --height H     override the film size\n"
@@ -42,7 +49,7 @@ static void usage(FILE *f) {
           "  --png PREVIEW.png        also write an sRGB preview\n"
           "  --exposure EV            preview exposure in stops (default 0)\n"
           "  --quiet                  no progress output\n",
-          DEFAULT_SPP);
+          DEFAULT_SPP, IBPT_PT_BOOST_MAX, DEFAULT_PT_BOOST);
 }
 
 static int parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out) {
@@ -109,7 +116,7 @@ int main(int argc, char **argv) {
   const char *scene_path = NULL, *out_path = NULL, *png_path = NULL, *devices = "all";
   const char *tech_name = "ibpt";
   const char *ratio_name = "auto";
-  uint32_t spp = 0, seed = 1, width = 0, height = 0, max_depth = 0;
+  uint32_t spp = 0, seed = 1, width = 0, height = 0, max_depth = 0, pt_boost = DEFAULT_PT_BOOST;
   double time_limit = 0, exposure = 0;
   int quiet = 0;
   for (int i = 1; i < argc; i++) {
@@ -154,6 +161,8 @@ int main(int argc, char **argv) {
       devices = v;
     else if (!strcmp(a, "--spp"))
       bad = parse_u32(v, 1, 1u << 30, &spp);
+    else if (!strcmp(a, "--pt-boost"))
+      bad = parse_u32(v, 1, IBPT_PT_BOOST_MAX, &pt_boost);
     else if (!strcmp(a, "--seed"))
       bad = parse_u32(v, 0, UINT32_MAX, &seed);
     else if (!strcmp(a, "--width"))
@@ -270,6 +279,7 @@ int main(int argc, char **argv) {
   opts.spp = spp;
   opts.ratio_auto = tech == IBPT_RENDER_IBPT && !strcmp(ratio_name, "auto");
   opts.time_limit = time_limit;
+  opts.pt_boost = tech == IBPT_RENDER_IBPT ? pt_boost : 1;
   opts.seed = seed;
   opts.max_depth = max_depth;
   opts.rr_depth_override = UINT32_MAX;
@@ -307,6 +317,7 @@ int main(int argc, char **argv) {
       {"ibpt.spp_lt", 1, (int)res.spp_lt, NULL},
       {"ibpt.technique", 0, 0, tech_name},
       {"ibpt.seed", 1, (int)seed, NULL},
+      {"ibpt.pt_boost", 1, (int)opts.pt_boost, NULL},
       {"ibpt.scene", 0, 0, scene_name},
       {"ibpt.render_seconds", 0, 0, secs},
       {"ibpt.version", 0, 0, IBPT_VERSION},

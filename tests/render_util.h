@@ -61,18 +61,26 @@ static inline int open_test_devices(ibpt_device_t **devs, int want) {
   return n;
 }
 
-static inline int render_blob(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                              ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
-                              ibpt_render_result_t *r) {
+/* A render at 1:1 with the given PT multiplier map's K (0: none). */
+static inline int render_blob_boost(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                                    ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
+                                    uint32_t pt_boost, ibpt_render_result_t *r) {
   ibpt_render_opts_t o = {0};
   o.technique = tech;
   o.spp = spp;
   o.seed = seed;
+  o.pt_boost = pt_boost;
   o.rr_depth_override = UINT32_MAX;
   ibpt_diag_t diag = {{0}};
   int err = ibpt_render_local(devs, ndev, blob->base, blob->len, &o, r, &diag);
   if (err) fprintf(stderr, "render failed: %s\n", diag.msg);
   return err;
+}
+
+static inline int render_blob(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                              ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
+                              ibpt_render_result_t *r) {
+  return render_blob_boost(devs, ndev, blob, tech, spp, seed, 0, r);
 }
 
 /* Mean and standard error of data[b * stride + index] over b < nb. */

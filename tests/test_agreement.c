@@ -36,12 +36,13 @@ typedef struct {
 } tiles_t;
 
 static void render_tiles(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                         ibpt_render_technique_t tech, uint32_t spp, uint32_t seed0, tiles_t *out) {
+                         ibpt_render_technique_t tech, uint32_t spp, uint32_t seed0,
+                         uint32_t pt_boost, tiles_t *out) {
   double *data = calloc((size_t)BATCHES * NT * 3, sizeof(double));
   float *rgb = malloc(sizeof(float) * SIZE * SIZE * 3);
   for (int b = 0; b < BATCHES; b++) {
     ibpt_render_result_t r;
-    ASSERT_EQ_INT(render_blob(devs, ndev, blob, tech, spp, seed0 + (uint32_t)b, &r), 0);
+    ASSERT_EQ_INT(render_blob_boost(devs, ndev, blob, tech, spp, seed0 + (uint32_t)b, pt_boost, &r), 0);
     ibpt_render_result_image(&r, rgb, NULL, NULL);
     for (int y = 0; y < SIZE; y++)
       for (int x = 0; x < SIZE; x++) {
@@ -79,16 +80,18 @@ static int compare(const char *an, const tiles_t *a, const char *bn, const tiles
 }
 
 /* Renders the scene with pt, lt and ibpt and compares them pairwise;
- * without `pt_complete`, pt is left out (see main). */
-static void agree_scene(ibpt_device_t **devs, int ndev, const char *scene, int pt_complete) {
+ * without `pt_complete`, pt is left out (see main); with `pt_boost` > 1
+ * also ibpt with the PT multiplier map of that K against pt and lt. */
+static void agree_scene(ibpt_device_t **devs, int ndev, const char *scene, int pt_complete,
+                        uint32_t pt_boost) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), scene);
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   static tiles_t pt, lt, ibpt;
-  if (pt_complete) render_tiles(devs, ndev, &blob, IBPT_RENDER_PT, 16, 100, &pt);
-  render_tiles(devs, ndev, &blob, IBPT_RENDER_LT, 16, 200, &lt);
-  render_tiles(devs, ndev, &blob, IBPT_RENDER_IBPT, 8, 300, &ibpt);
+  if (pt_complete) render_tiles(devs, ndev, &blob, IBPT_RENDER_PT, 16, 100, 0, &pt);
+  render_tiles(devs, ndev, &blob, IBPT_RENDER_LT, 16, 200, 0, &lt);
+  render_tiles(devs, ndev, &blob, IBPT_RENDER_IBPT, 8, 300, 0, &ibpt);
   int specular[NT], nspec = 0;
   specular_tiles(&blob, TILE, specular);
   for (int t = 0; t < NT; t++) nspec += specular[t];
@@ -97,6 +100,12 @@ static void agree_scene(ibpt_device_t **devs, int ndev, const char *scene, int p
   if (pt_complete) ASSERT(compare("pt", &pt, "ibpt", &ibpt, NULL) > NT * 3 * 3 / 4);
   ASSERT(compare("lt", &lt, "ibpt", &ibpt, specular) > NT * 3 / 2);
   if (pt_complete) ASSERT(compare("pt", &pt, "lt", &lt, specular) > NT * 3 / 2);
+  if (pt_boost > 1) {
+    static tiles_t boosted;
+    render_tiles(devs, ndev, &blob, IBPT_RENDER_IBPT, 8, 400, pt_boost, &boosted);
+    if (pt_complete) ASSERT(compare("pt", &pt, "ibpt+map", &boosted, NULL) > NT * 3 * 3 / 4);
+    ASSERT(compare("lt", &lt, "ibpt+map", &boosted, specular) > NT * 3 / 2);
+  }
   free(blob.base);
 }
 
@@ -105,7 +114,9 @@ int main(void) {
   ibpt_device_t *devs[2];
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
-  agree_scene(devs, ndev, "cornell-caustic.json", 1);
+  /* With the PT multiplier map too (K = 4 where the glass and mirror
+   * spheres are seen). */
+  agree_scene(devs, ndev, "cornell-caustic.json", 1, 4);
   /* An environment map and punctual lights (point, spot, directional):
    * the estimators of both passes, not only their weights, agree. Path
    * tracing alone has no strategy for caustics of delta lights (light,
@@ -113,18 +124,18 @@ int main(void) {
    * specular vertex and the light cannot be hit), so with them only lt and
    * ibpt are complete and compared (pt is checked against the analytic
    * irradiance in test_render). */
-  agree_scene(devs, ndev, "env-map.json", 1);
-  agree_scene(devs, ndev, "punctual-lights.json", 0);
+  agree_scene(devs, ndev, "env-map.json", 1, 0);
+  agree_scene(devs, ndev, "punctual-lights.json", 0, 0);
   /* Every kind of light at once: an area light, a point light, a sun and
    * an environment map, chosen among by power. */
-  agree_scene(devs, ndev, "mixed-lights.json", 0);
+  agree_scene(devs, ndev, "mixed-lights.json", 0, 0);
   /* The glTF PBR material in every form (textured plastic and metal,
    * rough glass, a normal map, a cut-out, an emissive quad) under that
    * quad and a spot light: all its lobes are rough, so pt is complete, and
    * the radiance and importance forms of rough refraction, the adjoint
    * correction of normal-mapped shading normals and the cut-outs must give
    * the same image in both passes. */
-  agree_scene(devs, ndev, "pbr-mis.json", 1);
+  agree_scene(devs, ndev, "pbr-mis.json", 1, 0);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_agreement: all passed\n");
   return 0;

@@ -31,6 +31,46 @@ static long g_checked[4], g_failed, g_by_type[IBPT_LIGHT_TYPES];
 static long g_pbr_paths, g_pbr_glass, g_pbr_metal, g_pbr_boundary;
 static int g_pbr_boundary_ok;
 static double g_worst;
+/* The per-pixel PT multiplier map (NULL: none), the pixel of the PT path
+ * being traced and the pixel an LT weight about to be recorded counts. */
+static const uint8_t *g_map;
+static uint32_t g_pt_pixel, g_lt_pixel;
+static long g_pixel_checked, g_pixel_edge;
+/* The path being judged: X[0..k], whether X[k] is a light at infinity
+ * (then X[k].p is the unit direction toward it); see reference_densities. */
+static int g_k, g_inf;
+
+void mis_record_pixel(ibpt_u32 pixel) { g_lt_pixel = pixel; }
+
+/* The PT count multiplier of pixel p. */
+static double map_at(uint32_t p) { return g_map ? g_map[p] : 1.0; }
+
+/* The pixel a path X[0] X[1] ... lands on, from the vertices alone,
+ * against the one whose count the kernel used (`used`): the same, but for
+ * film points within a thousandth of a pixel of a pixel's edge (float
+ * rounding may put those on either side; counted). So both passes weigh a
+ * path with the count of one pixel, and its weights sum to 1. */
+static void check_pixel(const vtx_t *X, int k, uint32_t used) {
+  if (!g_map) return;
+  vec3 w = k == 1 && g_inf ? X[1].p : v3_normalize(v3_sub(X[1].p, X[0].p));
+  float fx, fy;
+  if (!camera_film_coords(g_cam, X[0].p, w, &fx, &fy)) {
+    g_pixel_edge++;
+    return;
+  }
+  uint32_t p = (uint32_t)fy * g_cam->width + (uint32_t)fx;
+  g_pixel_checked++;
+  if (p == used) return;
+  double ex = fx - floor(fx), ey = fy - floor(fy);
+  if (fmin(fmin(ex, 1 - ex), fmin(ey, 1 - ey)) < 1e-3) {
+    g_pixel_edge++;
+    return;
+  }
+  if (g_failed < 10)
+    fprintf(stderr, "weight counted pixel %u, the path lands on %u (%.4f, %.4f)\n", used, p, fx,
+            fy);
+  g_failed++;
+}
 
 void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat) {
   if (index >= MAX_VERTS) return;
@@ -39,9 +79,7 @@ void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt
   g_side[side][index] = v;
 }
 
-/* The path being judged: X[0..k], whether X[k] is a light at infinity
- * (then X[k].p is the unit direction toward it) and its light. */
-static int g_k, g_inf;
+/* The light of the path being judged. */
 static const ibpt_light_t *g_light;
 
 /* Unit direction from X[i] to X[j] (neighbours). */
@@ -164,7 +202,12 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
   g_pbr_paths += pbr;
   g_pbr_glass += glass;
   g_pbr_metal += metal;
-  double n[4] = {g_n_pt, g_n_pt, g_n_lt, g_n_lt};
+  /* The PT count of the path's pixel: the one traced (PT) or the one the
+   * splat lands on (LT, checked against the vertices). */
+  int lt = strategy == MIS_LE || strategy == MIS_LI;
+  check_pixel(X, k, lt ? g_lt_pixel : g_pt_pixel);
+  double npt = g_n_pt * map_at(lt ? g_lt_pixel : g_pt_pixel);
+  double n[4] = {npt, npt, g_n_lt, g_n_lt};
   double sum = 0;
   for (int s = 0; s < 4; s++) sum += (n[s] * p[s]) * (n[s] * p[s]);
   double ref = (n[strategy] * p[strategy]) * (n[strategy] * p[strategy]) / sum;
@@ -197,11 +240,30 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
 
 /* Traces `paths` PT and LT paths (LT only when n_lt > 0) of the scene at
  * 48x48, with the lens radius set to `aperture` when it is >= 0. */
-static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture,
-                           long min_li) {
+/* Map kinds for check_scene_map(): none, the renderer's own (specular
+ * first hits get K = 4), a pseudo-random one with every value 1..4. */
+enum { MAP_NONE, MAP_SPECULAR, MAP_RANDOM };
+
+static void check_scene_map(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture,
+                            long min_li, int map_kind) {
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, 48, 48, &blob), 0);
   if (aperture >= 0) ((ibpt_scene_header_t *)blob.base)->camera.aperture_radius = aperture;
+  uint8_t map[48 * 48];
+  uint32_t boost = map_kind == MAP_NONE ? 1 : 4;
+  long boosted = 0;
+  if (map_kind == MAP_SPECULAR) {
+    ibpt_diag_t diag = {{0}};
+    ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, boost, map, &diag), 0);
+  }
+  for (uint32_t i = 0; i < 48 * 48; i++) {
+    if (map_kind == MAP_RANDOM) map[i] = (uint8_t)(1 + (rng_mix64(i + 12345) >> 40) % boost);
+    if (map_kind != MAP_NONE) ASSERT(map[i] >= 1 && map[i] <= boost);
+    boosted += map_kind != MAP_NONE && map[i] > 1;
+  }
+  if (map_kind != MAP_NONE) ASSERT(boosted > 0);
+  g_map = map_kind == MAP_NONE ? NULL : map;
+  g_pixel_checked = g_pixel_edge = 0;
   scene_t sc = scene_view((const unsigned char *)blob.base);
   camera_t cam = camera_load(&sc);
   g_sc = &sc;
@@ -221,16 +283,18 @@ static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n
   pp.rr_depth = 3;
   pp.n_pt = n_pt;
   pp.n_lt = n_lt;
+  pp.pt_boost = boost;
   float *film = calloc((size_t)pp.width * pp.height * 4, sizeof(float));
   uint32_t nrays = 0;
   for (uint32_t i = 0; i < paths; i++) {
     uint32_t pixel = i % (pp.width * pp.height);
+    g_pt_pixel = pixel;
     rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, i / (pp.width * pp.height), pixel);
-    pt_trace_path(&sc, &cam, &pp, pixel, &rng, &nrays);
+    pt_trace_path(&sc, &cam, &pp, pixel, (float)map_at(pixel), &rng, &nrays);
     if (n_lt > 0) {
       rng = rng_init_pass(pp.seed, IBPT_TECH_LT, i / (pp.width * pp.height), pixel,
                           pp.width * pp.height);
-      lt_trace_path(&sc, &cam, &pp, &rng, film, &nrays);
+      lt_trace_path(&sc, &cam, &pp, map, &rng, film, &nrays);
     }
   }
   printf("%s (n_pt %g, n_lt %g, lens radius %g): checked VI %ld, VE %ld, LE %ld, LI %ld weights; "
@@ -242,6 +306,11 @@ static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n
   if (g_pbr_paths)
     printf("  through PBR vertices: %ld weights (%ld through glass, %ld through metal), %ld at a "
            "lobe's edge\n", g_pbr_paths, g_pbr_glass, g_pbr_metal, g_pbr_boundary);
+  if (map_kind != MAP_NONE)
+    printf("  PT multiplier map (%s, K = %u): %ld of %d pixels boosted; LT pixels checked %ld, "
+           "%ld at a pixel's edge\n", map_kind == MAP_SPECULAR ? "specular first hits" : "random",
+           boost, boosted, 48 * 48, g_pixel_checked, g_pixel_edge);
+  ASSERT(g_pixel_edge * 1000 <= g_pixel_checked + 1000);
   ASSERT(g_pbr_boundary * 10000 <= g_pbr_paths + 20000);
   ASSERT_EQ_INT(g_failed, 0);
   /* Every kind of light in the scene was judged, and VI wherever a light
@@ -258,6 +327,12 @@ static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n
   if (n_lt > 0 && cam.radius >= 0.2f) ASSERT(g_checked[MIS_LI] >= min_li);
   free(film);
   free(blob.base);
+  g_map = NULL;
+}
+
+static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture,
+                           long min_li) {
+  check_scene_map(path, paths, n_pt, n_lt, aperture, min_li, MAP_NONE);
 }
 
 /* check_scene_li() demanding the 20 lens hits a wide aperture gives a
@@ -419,7 +494,15 @@ int main(void) {
     fclose(f);
     check_scene(path, 60000, 1, 1, -1);
     check_scene(path, 30000, 1, 1, 0.3f);
+    /* The per-pixel PT multiplier map: a PT path and an LT splat at pixel
+     * p count n_pt * m(p) PT samples; with the renderer's map (specular
+     * first hits) and a random one, a wide lens for lens hits, 1:3. */
+    check_scene_map(path, 60000, 1, 1, -1, 0, MAP_SPECULAR);
+    check_scene_map(path, 30000, 1, 3, 0.3f, 21, MAP_RANDOM);
   }
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  check_scene_map(path, 60000, 1, 1, 0.3f, 21, MAP_RANDOM);
+  check_scene_map(path, 60000, 1, 1, -1, 0, MAP_SPECULAR);
   printf("test_mis: all passed\n");
   return 0;
 }

@@ -32,8 +32,9 @@
  * below max_tile_se (a quarter of it for the image). For light tracing
  * alone, tiles that see a specular surface directly are left out (see
  * specular_tiles) and the image mean is taken over the others. */
-static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
-                         const char *scene, uint32_t spp_per_batch, double max_tile_se) {
+static void test_furnace_boost(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+                               const char *scene, uint32_t spp_per_batch, double max_tile_se,
+                               uint32_t pt_boost) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), scene);
   ibpt_buf_t blob;
@@ -57,7 +58,8 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
   double kept_pixels = 0;
   for (int b = 0; b < BATCHES; b++) {
     ibpt_render_result_t r;
-    ASSERT_EQ_INT(render_blob(devs, ndev, &blob, tech, spp_per_batch, 1000 + (uint32_t)b, &r), 0);
+    ASSERT_EQ_INT(render_blob_boost(devs, ndev, &blob, tech, spp_per_batch, 1000 + (uint32_t)b,
+                                    pt_boost, &r), 0);
     ibpt_render_result_image(&r, rgb, NULL, NULL);
     ASSERT_EQ_INT(r.dropped, 0);
     double *bt = tile + (size_t)b * (ntiles + 1) * 3;
@@ -102,12 +104,17 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
         fprintf(stderr, "tile %u channel %d: standard error %.4f too large\n", t, c, se);
       ASSERT(se < (t == ntiles ? max_tile_se / 4 : max_tile_se));
     }
-  printf("furnace %s: %u tiles x 3 channels within %.1f standard errors (worst %.2f)\n", scene,
-         kept, TOL_SE, worst);
+  printf("furnace %s%s: %u tiles x 3 channels within %.1f standard errors (worst %.2f)\n", scene,
+         pt_boost > 1 ? " with the PT multiplier map" : "", kept, TOL_SE, worst);
   free(tile);
   free(rgb);
   free(skip);
   free(blob.base);
+}
+
+static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+                         const char *scene, uint32_t spp_per_batch, double max_tile_se) {
+  test_furnace_boost(devs, ndev, tech, scene, spp_per_batch, max_tile_se, 0);
 }
 
 /* Blender's spot falloff, written out again from its definition for the
@@ -356,10 +363,11 @@ static double max_pixel_diff(const double *a, const double *b, size_t n, double 
 }
 
 /* Renders with the given launch size on every device (0: the default)
- * and chunk (samples per pixel a device takes at a time). */
-static void render_shaped(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                          ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
-                          ibpt_render_result_t *r) {
+ * and chunk (samples per pixel a device takes at a time), and the PT
+ * multiplier map's K (0: none). */
+static void render_shaped_boost(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                                ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
+                                uint32_t pt_boost, ibpt_render_result_t *r) {
   for (int i = 0; i < ndev; i++) ibpt_device_set_launch_items(devs[i], items);
   ibpt_render_opts_t o = {0};
   o.technique = tech;
@@ -367,11 +375,18 @@ static void render_shaped(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob
   o.seed = 11;
   o.rr_depth_override = UINT32_MAX;
   o.chunk_spp = chunk;
+  o.pt_boost = pt_boost;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob->base, blob->len, &o, r, &diag), 0);
   ASSERT_EQ_INT(r->spp_pt, tech == IBPT_RENDER_LT ? 0 : 32);
   ASSERT_EQ_INT(r->spp_lt, tech == IBPT_RENDER_PT ? 0 : 32);
   for (int i = 0; i < ndev; i++) ibpt_device_set_launch_items(devs[i], 0);
+}
+
+static void render_shaped(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                          ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
+                          ibpt_render_result_t *r) {
+  render_shaped_boost(devs, ndev, blob, tech, items, chunk, 0, r);
 }
 
 static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
@@ -431,6 +446,104 @@ static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
     ibpt_render_result_free(&base);
     ibpt_render_result_free(&again);
   }
+  free(blob.base);
+}
+
+/*
+ * The per-pixel PT multiplier map (issue 11): the map is a deterministic
+ * function of the scene, K where a specular surface is seen first; a run
+ * without it is refused; with it, a pixel of multiplier 1 keeps the same
+ * PT bits as without (its paths and weights are unchanged) while boosted
+ * pixels change; the same configuration gives the same PT bits, one vs
+ * two devices and other launch sizes and chunks (sample ranges merged in
+ * other groupings) only rounding. Unbiasedness: the furnaces in main and
+ * test_agreement.
+ */
+static void test_pt_map(ibpt_device_t **devs, int ndev) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 32, 32, &blob), 0);
+  const uint32_t K = 4, np = 32 * 32;
+  uint8_t map[32 * 32], again[32 * 32];
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, map, &diag), 0);
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, again, &diag), 0);
+  ASSERT(memcmp(map, again, np) == 0);
+  uint32_t boosted = 0;
+  for (uint32_t i = 0; i < np; i++) {
+    ASSERT(map[i] == 1 || map[i] == K);
+    boosted += map[i] == K;
+  }
+  printf("pt map: %u of %u pixels see a specular surface first (K = %u)\n", boosted, np, K);
+  ASSERT(boosted > np / 50 && boosted < np / 2);
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, 1, again, &diag), 0);
+  for (uint32_t i = 0; i < np; i++) ASSERT_EQ_INT(again[i], 1);
+  ASSERT(ibpt_pt_map_compute(blob.base, blob.len, IBPT_PT_BOOST_MAX + 1, again, &diag) != 0);
+  /* A boosted pass without its map is refused. */
+  ASSERT_EQ_INT(ibpt_device_set_scene(devs[0], blob.base, blob.len, &diag), 0);
+  ibpt_pass_params_t pp = {0};
+  pp.width = pp.height = 32;
+  pp.sample_count = 1;
+  pp.max_depth = 4;
+  pp.n_pt = pp.n_lt = 1;
+  pp.pt_boost = K;
+  float *film = malloc(np * 4 * sizeof(float));
+  uint64_t rays;
+  ASSERT_EQ_INT(ibpt_device_run_pass(devs[0], IBPT_TECH_PT, &pp, film, &rays, &diag), IBPT_EINVAL);
+  map[0] = (uint8_t)(K + 1);
+  ASSERT_EQ_INT(ibpt_device_set_pt_map(devs[0], map, K, &diag), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, map, &diag), 0);
+  free(film);
+
+  ibpt_render_result_t off, on, on2, two;
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, 0, &off), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, K, &on), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, K, &on2), 0);
+  ASSERT_EQ_INT(on.spp_pt, 32);
+  ASSERT_EQ_INT(on.spp_lt, 32);
+  size_t n = (size_t)np * 3;
+  ASSERT(memcmp(on.pt_sum, on2.pt_sum, n * sizeof(double)) == 0);
+  uint32_t same = 0, changed = 0;
+  for (uint32_t i = 0; i < np; i++) {
+    int eq = memcmp(on.pt_sum + 3 * i, off.pt_sum + 3 * i, 3 * sizeof(double)) == 0;
+    if (map[i] == 1) {
+      ASSERT(eq);
+      same++;
+    } else {
+      changed += !eq;
+    }
+  }
+  printf("pt map: %u unboosted pixels keep their PT bits, %u of %u boosted ones change\n", same,
+         changed, boosted);
+  ASSERT(changed > boosted * 9 / 10);
+  if (ndev >= 2) {
+    ASSERT_EQ_INT(render_blob_boost(devs, 2, &blob, IBPT_RENDER_IBPT, 32, 11, K, &two), 0);
+    double peak;
+    double dpt = max_pixel_diff(on.pt_sum, two.pt_sum, n, &peak);
+    double dlt = max_pixel_diff(on.lt_sum, two.lt_sum, n, &peak);
+    printf("pt map: one vs two devices: largest pixel difference pt %.3g, lt %.3g\n", dpt, dlt);
+    ASSERT(dpt < 1e-12);
+    ASSERT(dlt < LAUNCH_TOL_LT);
+    ibpt_render_result_free(&two);
+  }
+  /* Other launch sizes and chunks: only rounding. */
+  const uint32_t items[2] = {5 * 1024, 300}, chunk[2] = {32, 8};
+  for (int k = 0; k < 2; k++) {
+    ibpt_render_result_t r;
+    render_shaped_boost(devs, k == 1 ? ndev : 1, &blob, IBPT_RENDER_IBPT, items[k], chunk[k], K, &r);
+    double peak;
+    double dpt = max_pixel_diff(on.pt_sum, r.pt_sum, n, &peak);
+    double dlt = max_pixel_diff(on.lt_sum, r.lt_sum, n, &peak);
+    printf("pt map: %u items, chunk %u: largest pixel difference pt %.3g, lt %.3g\n", items[k],
+           chunk[k], dpt, dlt);
+    ASSERT(dpt < LAUNCH_TOL_PT);
+    ASSERT(dlt < LAUNCH_TOL_LT);
+    ibpt_render_result_free(&r);
+  }
+  ibpt_render_result_free(&off);
+  ibpt_render_result_free(&on);
+  ibpt_render_result_free(&on2);
   free(blob.base);
 }
 
@@ -494,12 +607,17 @@ int main(void) {
   ASSERT(ndev >= 1);
   test_determinism(devs, ndev);
   test_launch_size_independence(devs, ndev);
+  test_pt_map(devs, ndev);
   test_ratio_auto_unbiased(devs, ndev);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 16, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05);
+  /* With the PT multiplier map: 4 PT paths per sample where the mirror
+   * and glass spheres are seen, weighted in both passes. */
+  test_furnace_boost(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05, 4);
+  test_furnace_boost(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05, 4);
   /* Lights at infinity: a white scene inside a constant environment of
    * radiance 1 is 1 everywhere. */
   test_furnace(devs, ndev, IBPT_RENDER_PT, "env-furnace.json", 4, 0.05);

@@ -58,6 +58,33 @@ int ibpt_device_set_scene(ibpt_device_t *dev, const void *blob, size_t len,
                           ibpt_diag_t *diag);
 
 /*
+ * The per-pixel PT multiplier map of an ibpt render with pt_boost K (the
+ * pass parameter; README "Per-pixel PT samples"): m(p) = K where the ray
+ * through pixel p's centre and the lens centre first meets a specular
+ * (delta) surface, the pixels whose paths light tracing cannot connect to
+ * the lens (it reaches them only by lens hits), and 1 elsewhere; K = 1
+ * gives all 1. A deterministic function of the blob (which must have
+ * passed ibpt_scene_validate) and K, the same bits on every machine, so
+ * workers rendering parts of one job recompute the same map. `map` holds
+ * width * height bytes, row-major. Returns 0 or IBPT_EINVAL.
+ */
+/* The largest pt_boost: one PT sample is at most this many paths at a
+ * pixel (a launch's longest work-item is this many times its shortest),
+ * and the map holds one byte per pixel. */
+#define IBPT_PT_BOOST_MAX 16u
+int ibpt_pt_map_compute(const void *blob, size_t len, uint32_t boost, uint8_t *map,
+                        ibpt_diag_t *diag);
+
+/*
+ * Uploads the multiplier map (width * height bytes, each in 1..boost) of
+ * the scene last set, for passes with pt_boost == boost (2..
+ * IBPT_PT_BOOST_MAX); ibpt_device_run_pass refuses a pt_boost > 1 whose
+ * map was not set since the last ibpt_device_set_scene.
+ */
+int ibpt_device_set_pt_map(ibpt_device_t *dev, const uint8_t *map, uint32_t boost,
+                           ibpt_diag_t *diag);
+
+/*
  * Runs samples sample_begin .. sample_begin + sample_count - 1 of pass
  * `technique` (IBPT_TECH_PT or IBPT_TECH_LT; per pixel for PT, light
  * passes of W*H paths for LT) and blocks until their sums are read back
@@ -155,6 +182,10 @@ typedef struct {
    * as measured while the render runs (README, ibpt-render --ratio); spp, when
    * given, still caps each technique. */
   int ratio_auto;
+  /* ibpt only: the per-pixel PT multiplier map's K (ibpt_pt_map_compute;
+   * 0 or 1: none): a PT sample is K paths where the pixel sees a
+   * specular surface first, weighted accordingly in both passes. */
+  uint32_t pt_boost;
 } ibpt_render_opts_t;
 
 typedef struct {

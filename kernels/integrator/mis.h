@@ -160,11 +160,15 @@ IBPT_DEVICE float mis_first_float(int delta, float inv_pg, float pf_proj, float 
 void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat);
 void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt_u32 light,
                        float w);
+void mis_record_pixel(ibpt_u32 pixel);
 #define MIS_RECORD_VERTEX(side, index, p, ng, ns, mat) \
   mis_record_vertex(side, index, p, ng, ns, mat)
 #define MIS_RECORD_WEIGHT(strategy, k, endpoint, endpoint_n, light, w) \
   mis_record_weight(strategy, k, endpoint, endpoint_n, light, w)
+/* The pixel whose PT count an LT weight about to be recorded uses. */
+#define MIS_RECORD_PIXEL(pixel) mis_record_pixel(pixel)
 #else
+#define MIS_RECORD_PIXEL(pixel) ((void)0)
 #define MIS_RECORD_VERTEX(side, index, p, ng, ns, mat) ((void)0)
 #define MIS_RECORD_WEIGHT(strategy, k, endpoint, endpoint_n, light, w) ((void)0)
 #endif

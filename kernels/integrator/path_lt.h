@@ -29,11 +29,27 @@ IBPT_DEVICE int lt_hit_lens(const camera_t *c, ray_t r, float tmax, float *t_out
   return 1;
 }
 
-/* Traces one light path and splats its contributions into `film`; adds
- * the rays it traces to *nrays. */
+/*
+ * The factor m(p)^2 by which a splat at film point (fx, fy), inside the
+ * film, scales the squared count ratio of its view strategies: pixel p
+ * takes m(p) PT paths per PT sample (pmap, used when pt_boost > 1), so
+ * the PT density of a path through it counts m(p) times.
+ */
+IBPT_DEVICE float lt_pixel_count2(const ibpt_pass_params_t *pp, IBPT_GLOBAL const ibpt_u8 *pmap,
+                                  float fx, float fy) {
+  ibpt_u32 pixel = (ibpt_u32)fy * pp->width + (ibpt_u32)fx;
+  MIS_RECORD_PIXEL(pixel);
+  if (pp->pt_boost <= 1u) return 1.0f;
+  float m = (float)pmap[pixel];
+  return m * m;
+}
+
+/* Traces one light path and splats its contributions into `film`; the
+ * weights of a splat count the PT multiplier of its pixel (pmap, see
+ * lt_pixel_count2); adds the rays it traces to *nrays. */
 IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
-                               const ibpt_pass_params_t *pp, rng_t *rng,
-                               IBPT_GLOBAL float *film, ibpt_u32 *nrays) {
+                               const ibpt_pass_params_t *pp, IBPT_GLOBAL const ibpt_u8 *pmap,
+                               rng_t *rng, IBPT_GLOBAL float *film, ibpt_u32 *nrays) {
   float ul0 = rng_next(rng), ul1 = rng_next(rng), ul2 = rng_next(rng);
   float ud0 = rng_next(rng), ud1 = rng_next(rng);
   light_sample_t ls;
@@ -99,7 +115,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
       float g = cos0 * gl; /* G(x0, x1), x1 on the light */
       float r_vi = mis_camera_pdf_proj(cam, to_scene) * g / ls.pdf;
       float r_li = p_lens > 0.0f ? emit * g / p_lens : 0.0f;
-      float w = mis_weight(mis_sq(r_li) + c2 * mis_sq(r_vi));
+      float w = mis_weight(mis_sq(r_li) + c2 * lt_pixel_count2(pp, pmap, fx, fy) * mis_sq(r_vi));
       MIS_RECORD_WEIGHT(MIS_LE, 1, x0, cam->forward, ls.light, w);
       float scale = gl / (ls.pdf * pix_area * cos0 * cos0 * cos0) * w * inv_paths;
       film_splat(film, pp->width, fx, fy, v3_scale(le, scale));
@@ -141,7 +157,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
           r_le = pv.delta ? 0.0f : p_lens / a0;
           r_v2 = t_n * mis_sq(p01 * p_lens);
         }
-        float w = mis_weight(mis_sq(r_le) + c2 * r_v2);
+        float w = mis_weight(mis_sq(r_le) + c2 * lt_pixel_count2(pp, pmap, fx, fy) * r_v2);
         MIS_RECORD_WEIGHT(MIS_LI, (int)n + 1, x0, cam->forward, ls.light, w);
         /* We = 1 / (pi r^2 A_pix cos^4) for film points in the pixel. */
         float we = p_lens / (pix_area * cos0 * cos0 * cos0 * cos0);
@@ -207,7 +223,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
           else
             r_v2 = t_float * mis_sq(p_fwd * p01 * g);
           float r_li = p_lens > 0.0f ? pf_rev * cos0 / (d2 * p_lens) : 0.0f;
-          float w = mis_weight(mis_sq(r_li) + c2 * r_v2);
+          float w = mis_weight(mis_sq(r_li) + c2 * lt_pixel_count2(pp, pmap, fx, fy) * r_v2);
           MIS_RECORD_WEIGHT(MIS_LE, (int)n + 2, x0, cam->forward, ls.light, w);
           /* beta f |w_l.ns| |w_c.ng| / |w_l.ng| * We G / p_lens, the lens
            * area cancelling: 1 / (d^2 A_pix cos0^3). */

@@ -51,11 +51,13 @@ IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, vec3 w, ibpt
   return v3_scale(v3_mul(beta, le), wt);
 }
 
-/* Radiance of one camera path through pixel `pixel`; adds the rays it
- * traces to *nrays. */
+/* Radiance of one camera path through pixel `pixel`, whose PT sample
+ * count is `m` times the job's (its multiplier m(p), 1 without a map:
+ * the weights count n_pt * m PT samples there); adds the rays it traces
+ * to *nrays. */
 IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
-                               const ibpt_pass_params_t *pp, ibpt_u32 pixel, rng_t *rng,
-                               ibpt_u32 *nrays) {
+                               const ibpt_pass_params_t *pp, ibpt_u32 pixel, float m,
+                               rng_t *rng, ibpt_u32 *nrays) {
   ibpt_u32 px = pixel % pp->width, py = pixel / pp->width;
   float fx = (float)px + rng_next(rng), fy = (float)py + rng_next(rng);
   float u1 = rng_next(rng), u2 = rng_next(rng);
@@ -63,8 +65,8 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
   ray_t ray = camera_ray(cam, fx, fy, u1, u2, &lens);
   MIS_RECORD_VERTEX(0, 0, lens, cam->forward, cam->forward, 0 /* no material */);
 
-  /* Squared count ratio (n_LT / n_PT)^2 of the light strategies. */
-  float c2 = pp->n_pt > 0.0f ? mis_sq(pp->n_lt / pp->n_pt) : 0.0f;
+  /* Squared count ratio (n_LT / n_PT(p))^2 of the light strategies. */
+  float c2 = pp->n_pt > 0.0f ? mis_sq(pp->n_lt / (pp->n_pt * m)) : 0.0f;
   float p_lens = mis_lens_pdf(cam);
   /* p->(x0, x1), projected solid angle at the lens. */
   float p01 = mis_camera_pdf_proj(cam, ray.d);

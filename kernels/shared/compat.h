@@ -10,6 +10,7 @@
 #define IBPT_KERNEL_CODE 1
 #define IBPT_DEVICE static inline
 #define IBPT_GLOBAL __global
+typedef uchar ibpt_u8;
 typedef uint ibpt_u32;
 typedef int ibpt_i32;
 typedef ulong ibpt_u64;
@@ -20,6 +21,7 @@ typedef ulong ibpt_u64;
 #include <stdint.h>
 #define IBPT_DEVICE static inline
 #define IBPT_GLOBAL
+typedef uint8_t ibpt_u8;
 typedef uint32_t ibpt_u32;
 typedef int32_t ibpt_i32;
 typedef uint64_t ibpt_u64;

@@ -275,10 +275,15 @@ typedef struct {
  * the default ratio); the power heuristic weighs each strategy's density
  * by its pass's count. A count of 0 removes that pass's strategies from
  * the weights: `pt` alone is MIS path tracing, `lt` alone light tracing.
+ *
+ * `pt_boost` > 1 turns on the per-pixel PT multiplier map m(p) in 1..
+ * pt_boost (ibpt_pt_map_compute): one PT sample index is then m(p) paths
+ * at pixel p, averaged, and every weight of a path through pixel p (PT
+ * or LT) counts n_pt * m(p) PT samples. 0 or 1: no map (m = 1).
  */
 typedef struct {
   ibpt_u32 seed;
-  ibpt_u32 pad0;
+  ibpt_u32 pt_boost;
   ibpt_u32 sample_begin; /* first global sample index of this launch */
   ibpt_u32 sample_count; /* samples per pixel (PT) or light passes (LT) */
   ibpt_u32 width, height;
