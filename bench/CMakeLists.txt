@@ -3,6 +3,10 @@ add_executable(render_bench render_bench.c)
 target_link_libraries(render_bench PRIVATE ibpt_device ibpt_scene ibpt_image m)
 add_executable(convergence convergence.c)
 target_link_libraries(convergence PRIVATE ibpt_device ibpt_scene ibpt_image m)
+# Issue 11: pt against IBPT before and after the PT multiplier map and the
+# cheaper LT pass, at equal time, by region (bench/run_convergence_boost.sh).
+add_executable(convergence_boost convergence_boost.c)
+target_link_libraries(convergence_boost PRIVATE ibpt_device ibpt_scene ibpt_image m)
 # Optional: ray throughput against Intel Embree 3 (libembree-dev), run by
 # run_embree_compare.sh; built only where Embree is installed.
 find_library(EMBREE_LIB embree3)

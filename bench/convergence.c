@@ -18,6 +18,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "bench_util.h"
 #include "ibpt/image.h"
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
@@ -27,20 +28,11 @@ typedef struct {
 } mse_t;
 
 /* IBPT runs with --ratio auto (ibpt-render's default) unless
- * $IBPT_RATIO is 1:1; the reference always at 1:1, reproducible. */
+ * $IBPT_RATIO is 1:1; the reference always at 1:1, reproducible. No PT
+ * multiplier map (bench/convergence_boost.c measures it). */
 static int render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob, ibpt_render_technique_t tech,
                   uint32_t spp, uint32_t seed, int ratio_auto, ibpt_render_result_t *r) {
-  ibpt_render_opts_t o;
-  memset(&o, 0, sizeof(o));
-  o.technique = tech;
-  o.ratio_auto = ratio_auto;
-  o.spp = spp;
-  o.seed = seed;
-  o.rr_depth_override = UINT32_MAX;
-  ibpt_diag_t diag;
-  int err = ibpt_render_local(devs, n, blob->base, blob->len, &o, r, &diag);
-  if (err) fprintf(stderr, "render: %s\n", diag.msg);
-  return err;
+  return bench_render(devs, n, blob, tech, spp, seed, 0, ratio_auto, r);
 }
 
 static mse_t error_of(const float *img, const float *ref, const unsigned char *mask, size_t npix) {

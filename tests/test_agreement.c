@@ -65,7 +65,12 @@ static int compare(const char *an, const tiles_t *a, const char *bn, const tiles
     if (skip && skip[i / 3]) continue;
     if (!(a->se[i] < DECISIVE * a->mean[i]) || !(b->se[i] < DECISIVE * b->mean[i])) continue;
     compared++;
-    double z = (a->mean[i] - b->mean[i]) / sqrt(a->se[i] * a->se[i] + b->se[i] * b->se[i]);
+    /* A tile that sees only a constant environment directly is exact
+     * under pt and ibpt alike (VI with weight 1; no light path connects
+     * it beside a PT pass): no error bar, the means must be equal. */
+    double se2 = a->se[i] * a->se[i] + b->se[i] * b->se[i];
+    double z = se2 > 0 ? (a->mean[i] - b->mean[i]) / sqrt(se2)
+                       : (fabs(a->mean[i] - b->mean[i]) < 1e-6 ? 0.0 : 1e9);
     if (fabs(z) > fabs(worst)) worst = z;
     if (!(fabs(z) <= TOL_SE)) {
       failed++;

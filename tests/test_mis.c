@@ -173,7 +173,9 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
    * strategy makes their paths of one segment). */
   p[MIS_VI] = delta_pos ? 0.0 : fwd * a_k;
   p[MIS_VE] = (k >= 2 && !delta_km1) ? fwd * p_light : 0.0;
-  p[MIS_LE] = (k == 1 ? !delta_pos : !delta_1) ? rev * p_lens : 0.0;
+  /* Paths of one segment have LE only without a PT pass (a light seen
+   * directly is VI's beside one, path_lt.h). */
+  p[MIS_LE] = (k == 1 ? !delta_pos && !(g_n_pt > 0) : !delta_1) ? rev * p_lens : 0.0;
   p[MIS_LI] = r > 0 && !(k == 1 && delta_pos) ? rev * a_0 : 0.0;
 }
 
@@ -245,7 +247,7 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
 enum { MAP_NONE, MAP_SPECULAR, MAP_RANDOM };
 
 static void check_scene_map(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture,
-                            long min_li, int map_kind) {
+                            long min_li, long min_le, int map_kind) {
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, 48, 48, &blob), 0);
   if (aperture >= 0) ((ibpt_scene_header_t *)blob.base)->camera.aperture_radius = aperture;
@@ -290,7 +292,7 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
     uint32_t pixel = i % (pp.width * pp.height);
     g_pt_pixel = pixel;
     rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, i / (pp.width * pp.height), pixel);
-    pt_trace_path(&sc, &cam, &pp, pixel, (float)map_at(pixel), &rng, &nrays);
+    if (n_pt > 0) pt_trace_path(&sc, &cam, &pp, pixel, (float)map_at(pixel), &rng, &nrays);
     if (n_lt > 0) {
       rng = rng_init_pass(pp.seed, IBPT_TECH_LT, i / (pp.width * pp.height), pixel,
                           pp.width * pp.height);
@@ -321,9 +323,9 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
     ASSERT(g_by_type[t] > 50);
     hittable |= !light_type_delta(t);
   }
-  ASSERT(g_checked[MIS_VE] > 50);
-  if (hittable) ASSERT(g_checked[MIS_VI] > 50);
-  if (n_lt > 0) ASSERT(g_checked[MIS_LE] > 50);
+  if (n_pt > 0) ASSERT(g_checked[MIS_VE] > 50);
+  if (n_pt > 0 && hittable) ASSERT(g_checked[MIS_VI] > 50);
+  if (n_lt > 0) ASSERT(g_checked[MIS_LE] >= min_le);
   if (n_lt > 0 && cam.radius >= 0.2f) ASSERT(g_checked[MIS_LI] >= min_li);
   free(film);
   free(blob.base);
@@ -332,7 +334,7 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
 
 static void check_scene_li(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture,
                            long min_li) {
-  check_scene_map(path, paths, n_pt, n_lt, aperture, min_li, MAP_NONE);
+  check_scene_map(path, paths, n_pt, n_lt, aperture, min_li, 51, MAP_NONE);
 }
 
 /* check_scene_li() demanding the 20 lens hits a wide aperture gives a
@@ -453,7 +455,14 @@ int main(void) {
   const char *own[] = {"cornell-caustic.json", "furnace.json", "pinhole-furnace.json", "demo.json"};
   for (int i = 0; i < 4; i++) {
     snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), own[i]);
-    check_scene(path, 60000, 1, 1, -1);
+    /* The furnaces' light paths start on the enclosing emitter, whose
+     * black surface ends nearly all of them at their first vertex: beside
+     * a PT pass (which takes the light seen directly) they make almost no
+     * lens connections. Light tracing alone (n_pt 0) judges the light
+     * point connected to the lens (LE of one segment) too. */
+    int furnace = strstr(own[i], "furnace") != NULL;
+    check_scene_map(path, 60000, 1, 1, -1, 21, furnace ? 0 : 51, MAP_NONE);
+    check_scene_map(path, 20000, 0, 1, -1, 21, 51, MAP_NONE);
   }
   /* Punctual lights and the environment (constant and map), and an area
    * light, a point light, a sun and a map in one scene. */
@@ -497,12 +506,12 @@ int main(void) {
     /* The per-pixel PT multiplier map: a PT path and an LT splat at pixel
      * p count n_pt * m(p) PT samples; with the renderer's map (specular
      * first hits) and a random one, a wide lens for lens hits, 1:3. */
-    check_scene_map(path, 60000, 1, 1, -1, 0, MAP_SPECULAR);
-    check_scene_map(path, 30000, 1, 3, 0.3f, 21, MAP_RANDOM);
+    check_scene_map(path, 60000, 1, 1, -1, 0, 51, MAP_SPECULAR);
+    check_scene_map(path, 30000, 1, 3, 0.3f, 21, 51, MAP_RANDOM);
   }
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  check_scene_map(path, 60000, 1, 1, 0.3f, 21, MAP_RANDOM);
-  check_scene_map(path, 60000, 1, 1, -1, 0, MAP_SPECULAR);
+  check_scene_map(path, 60000, 1, 1, 0.3f, 21, 51, MAP_RANDOM);
+  check_scene_map(path, 60000, 1, 1, -1, 0, 51, MAP_SPECULAR);
   printf("test_mis: all passed\n");
   return 0;
 }
