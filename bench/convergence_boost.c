@@ -19,8 +19,8 @@
  * whose equal-time MSE is worse than pt's are counted.
  *
  * usage: convergence_boost SCENE.json REF_SPP MAX_SPP PREFIX X0,Y0,X1,Y1 [K]
- * (environment: IBPT_RATIO=auto for --ratio auto in both ibpt runs;
- * default 1:1). The reference (new IBPT, 1:1, map on) is cached in
+ * (environment: IBPT_RATIO=auto for --ratio auto in both ibpt runs,
+ * default 1:1; IBPT_CONV_SIZE=WxH for another film size). The reference (new IBPT, 1:1, map on) is cached in
  * PREFIX-ref.bin; writes PREFIX.csv; prints Markdown tables.
  */
 #include <stdio.h>
@@ -78,7 +78,12 @@ int main(int argc, char **argv) {
   ibpt_diag_t diag;
   char name[IBPT_SCENE_MAX_NAME];
   ibpt_buf_t blob;
-  if (ibpt_scene_load_blob(argv[1], 0, 0, &blob, name, sizeof(name), &diag)) {
+  /* $IBPT_CONV_SIZE=WxH renders at another film size (the box is in
+   * those pixels). */
+  unsigned sw = 0, sh = 0;
+  const char *size = getenv("IBPT_CONV_SIZE");
+  if (size && sscanf(size, "%ux%u", &sw, &sh) != 2) return 2;
+  if (ibpt_scene_load_blob(argv[1], sw, sh, &blob, name, sizeof(name), &diag)) {
     fprintf(stderr, "%s: %s\n", argv[1], diag.msg);
     return 1;
   }
