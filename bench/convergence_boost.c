@@ -1,10 +1,8 @@
 /*
  * Equal-time convergence of issue 11's changes (not a test): MSE against a
- * high-spp reference of MIS path tracing (pt), IBPT as it was ("old": no
- * PT multiplier map, the light seen directly connected by every light
- * path, no roulette of lens connections; the kernels built with
- * -DIBPT_LT_CONNECT_RR=0 -DIBPT_LE1_ALWAYS) and IBPT now ("new": the map
- * with K = pt_boost, both LT changes), at 1, 2, 4 ... MAX_SPP samples, in
+ * high-spp reference of MIS path tracing (pt), IBPT without the PT
+ * multiplier map ("old") and with it ("new", K = pt_boost), at 1, 2, 4
+ * ... MAX_SPP samples, in
  * four regions:
  *  - caustic: the pixels where the reference's LT layer carries at least
  *    90% of the light (the caustics light tracing sees directly);
@@ -92,8 +90,9 @@ int main(int argc, char **argv) {
   size_t npix = (size_t)w * hh;
   const char *extra = getenv("IBPT_KERNEL_DEFINES");
   char old_defs[512];
-  snprintf(old_defs, sizeof(old_defs), "%s%s-DIBPT_LT_CONNECT_RR=0 -DIBPT_LE1_ALWAYS",
-           extra ? extra : "", extra ? " " : "");
+  /* Both sets with the same kernels (kept apart for variants built with
+   * other defines). */
+  snprintf(old_defs, sizeof(old_defs), "%s", extra ? extra : "");
   char *new_defs = extra ? strdup(extra) : NULL;
   ibpt_device_t *old_devs[8], *new_devs[8];
   int nold = open_all(old_defs, old_devs, 8), nnew = open_all(new_defs, new_devs, 8);

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 11's equal-time figure: MSE against a high-spp reference of MIS PT,
-# IBPT before (no PT multiplier map, LE of one segment, no connection
-# roulette) and IBPT now (map with K, cheaper LT pass), by region (LT-carried
+# IBPT before (no PT multiplier map, LE of one segment) and IBPT now (map
+# with K, the light seen directly left to VI), by region (LT-carried
 # caustic, a box around a caustic and the glass that shows it, pixels that
 # see a specular surface first, whole image), on cornell-glass
 # (../shared/scenes) and scenes/hidden-caustic.json (a caustic seen only

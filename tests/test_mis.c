@@ -173,9 +173,7 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
    * strategy makes their paths of one segment). */
   p[MIS_VI] = delta_pos ? 0.0 : fwd * a_k;
   p[MIS_VE] = (k >= 2 && !delta_km1) ? fwd * p_light : 0.0;
-  /* Paths of one segment have LE only without a PT pass (a light seen
-   * directly is VI's beside one, path_lt.h). */
-  p[MIS_LE] = (k == 1 ? !delta_pos && !(g_n_pt > 0) : !delta_1) ? rev * p_lens : 0.0;
+  p[MIS_LE] = (k == 1 ? !delta_pos : !delta_1) ? rev * p_lens : 0.0;
   p[MIS_LI] = r > 0 && !(k == 1 && delta_pos) ? rev * a_0 : 0.0;
 }
 
@@ -455,13 +453,9 @@ int main(void) {
   const char *own[] = {"cornell-caustic.json", "furnace.json", "pinhole-furnace.json", "demo.json"};
   for (int i = 0; i < 4; i++) {
     snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), own[i]);
-    /* The furnaces' light paths start on the enclosing emitter, whose
-     * black surface ends nearly all of them at their first vertex: beside
-     * a PT pass (which takes the light seen directly) they make almost no
-     * lens connections. Light tracing alone (n_pt 0) judges the light
-     * point connected to the lens (LE of one segment) too. */
-    int furnace = strstr(own[i], "furnace") != NULL;
-    check_scene_map(path, 60000, 1, 1, -1, 21, furnace ? 0 : 51, MAP_NONE);
+    check_scene(path, 60000, 1, 1, -1);
+    /* Light tracing alone (n_pt 0): the LT weights without view
+     * strategies. */
     check_scene_map(path, 20000, 0, 1, -1, 21, 51, MAP_NONE);
   }
   /* Punctual lights and the environment (constant and map), and an area

@@ -652,18 +652,6 @@ int main(void) {
      * disk, most of which the plane's 32x32 pixels do not see: more. */
     test_punctual(devs, ndev, techs[t], &sun, 32);
   }
-  /* The LT pass's roulette of lens connections with a threshold above
-   * every weight (-DIBPT_LT_CONNECT_RR=4: each connection is made with
-   * probability w beta / 4 and divided by it): light tracing alone and
-   * ibpt still match the analytic point light. */
-  for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
-  setenv("IBPT_KERNEL_DEFINES", "-DIBPT_LT_CONNECT_RR=4", 1);
-  ndev = open_test_devices(devs, 2);
-  ASSERT(ndev >= 1);
-  printf("connection roulette at 4:\n");
-  test_punctual(devs, ndev, IBPT_RENDER_LT, &point, 16);
-  test_punctual(devs, ndev, IBPT_RENDER_IBPT, &point, 8);
-  unsetenv("IBPT_KERNEL_DEFINES");
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");
   return 0;

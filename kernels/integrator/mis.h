@@ -62,18 +62,6 @@ IBPT_DEVICE float mis_proj(float pdf_sa, float abs_cos) {
   return abs_cos > 0.0f ? pdf_sa / abs_cos : 0.0f;
 }
 
-/* Whether paths of one segment (a light seen directly) have the explicit
- * light strategy LE (the light point connected to the lens): only in a
- * light-tracing render without PT samples; with them VI alone (and LI)
- * makes those paths (path_lt.h). */
-#ifdef IBPT_LE1_ALWAYS
-/* The former rule (benchmarks only, bench/convergence_boost.c): LE of one
- * segment in every render. */
-#define MIS_LE1_EXISTS(pp) 1
-#else
-#define MIS_LE1_EXISTS(pp) (!((pp)->n_pt > 0.0f))
-#endif
-
 /* The power-heuristic weight 1 / (1 + sum of squared density ratios). */
 IBPT_DEVICE float mis_weight(float sum_sq_ratios) { return 1.0f / (1.0f + sum_sq_ratios); }
 

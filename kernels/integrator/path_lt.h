@@ -30,21 +30,6 @@ IBPT_DEVICE int lt_hit_lens(const camera_t *c, ray_t r, float tmax, float *t_out
 }
 
 /*
- * Russian roulette of lens connections (LE at a scattering vertex): a
- * connection whose MIS weight times the path's throughput (relative to
- * the light's, as the path's own roulette) is a = w beta / beta0 < this is
- * made with probability a / LT_CONNECT_RR and then divided by it, so a
- * dim or mostly-PT connection costs its shadow ray and three splat
- * atomics only that often; unbiased for any value, 0 turns it off
- * (-DIBPT_LT_CONNECT_RR=0 in IBPT_KERNEL_DEFINES, for benchmarks). The
- * weights themselves are untouched (the roulette is outside every
- * density, as the path's).
- */
-#ifndef IBPT_LT_CONNECT_RR
-#define IBPT_LT_CONNECT_RR 0.25f
-#endif
-
-/*
  * The factor m(p)^2 by which a splat at film point (fx, fy), inside the
  * film, scales the squared count ratio of its view strategies: pixel p
  * takes m(p) PT paths per PT sample (pmap, used when pt_boost > 1), so
@@ -106,12 +91,8 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
    * directly through a pinhole. Delta lights are not seen directly (their
    * image would be a Dirac on the film, which view paths cannot make;
    * Blender does not show them either), so they have no paths of one
-   * segment at all. With a PT pass (n_pt > 0) the strategy is left out in
-   * both passes (MIS_LE1_EXISTS): a light seen directly is exact under
-   * VI, where every camera ray that meets it counts its radiance, and the
-   * connection would cost every light path a shadow ray for the few
-   * pixels that see the light. */
-  if (!ls.delta && MIS_LE1_EXISTS(pp)) {
+   * segment at all. */
+  if (!ls.delta) {
     float uq0 = rng_next(rng), uq1 = rng_next(rng);
     vec3 x0 = camera_sample_lens(cam, uq0, uq1);
     vec3 to_scene, le = ls.le;
@@ -165,7 +146,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
         if (n == 0) {
           /* G(x0, x1), x1 on the (area) light: cos0 alone at infinity. */
           float g = ls.infinite ? cos0 : cos0 * -v3_dot(ls.n, to_scene) / dl2;
-          r_le = MIS_LE1_EXISTS(pp) ? p_lens / (ls.emit * g) : 0.0f;
+          r_le = p_lens / (ls.emit * g);
           r_v2 = mis_sq(p_lens * p01 / (ls.pdf * ls.emit));
         } else {
           float pdf_sa, pf;
@@ -212,7 +193,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
     }
     const ibpt_material_t *mat = &s.mat;
     int delta = bsdf_is_delta(mat);
-    float ulens0 = rng_next(rng), ulens1 = rng_next(rng), uconn = rng_next(rng);
+    float ulens0 = rng_next(rng), ulens1 = rng_next(rng);
     float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);
     float urr = rng_next(rng);
 
@@ -229,33 +210,25 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
         /* wo toward the camera, wi toward the light: pf = p->(v, v_prev)
          * (solid angle), pf_rev = density of sampling toward the lens. */
         vec3 f = bsdf_eval(mat, s.ns, s.ng, w_c, w_l, &pf, &pf_rev);
-        float cos0 = v3_dot(to_scene, cam->forward);
-        float cos_v = ibpt_fabs(v3_dot(s.ng, w_c));
-        float p01 = mis_camera_pdf_proj(cam, to_scene);
-        float g = cos0 * cos_v / d2; /* G(x0, v) */
-        float p_fwd = mis_proj(pf, cos_in); /* p->(v, v_prev) */
-        float r_v2;
-        if (n == 0)
-          r_v2 = mis_sq(p01 * g) *
-                 (mis_sq(t0) + (end_scale > 0.0f ? mis_sq(p_fwd / end_scale) : 0.0f));
-        else
-          r_v2 = t_float * mis_sq(p_fwd * p01 * g);
-        float r_li = p_lens > 0.0f ? pf_rev * cos0 / (d2 * p_lens) : 0.0f;
-        float w = mis_weight(mis_sq(r_li) + c2 * lt_pixel_count2(pp, pmap, fx, fy) * r_v2);
-        /* The connection's roulette (IBPT_LT_CONNECT_RR), before its
-         * shadow ray. */
-        float q = 1.0f;
-        if (IBPT_LT_CONNECT_RR > 0.0f) {
-          float a = w * ibpt_fmin(1.0f, v3_max_component(beta) * beta_scale);
-          q = a < IBPT_LT_CONNECT_RR ? a / IBPT_LT_CONNECT_RR : 1.0f;
-        }
-        if (!v3_is_black(f) && uconn < q &&
-            (++*nrays, scene_visible(sc, s.p, s.ng, x0, cam->forward))) {
+        if (!v3_is_black(f) && (++*nrays, scene_visible(sc, s.p, s.ng, x0, cam->forward))) {
+          float cos0 = v3_dot(to_scene, cam->forward);
+          float cos_v = ibpt_fabs(v3_dot(s.ng, w_c));
+          float p01 = mis_camera_pdf_proj(cam, to_scene);
+          float g = cos0 * cos_v / d2; /* G(x0, v) */
+          float p_fwd = mis_proj(pf, cos_in); /* p->(v, v_prev) */
+          float r_v2;
+          if (n == 0)
+            r_v2 = mis_sq(p01 * g) *
+                   (mis_sq(t0) + (end_scale > 0.0f ? mis_sq(p_fwd / end_scale) : 0.0f));
+          else
+            r_v2 = t_float * mis_sq(p_fwd * p01 * g);
+          float r_li = p_lens > 0.0f ? pf_rev * cos0 / (d2 * p_lens) : 0.0f;
+          float w = mis_weight(mis_sq(r_li) + c2 * lt_pixel_count2(pp, pmap, fx, fy) * r_v2);
           MIS_RECORD_WEIGHT(MIS_LE, (int)n + 2, x0, cam->forward, ls.light, w);
           /* beta f |w_l.ns| |w_c.ng| / |w_l.ng| * We G / p_lens, the lens
-           * area cancelling: 1 / (d^2 A_pix cos0^3); over q. */
+           * area cancelling: 1 / (d^2 A_pix cos0^3). */
           float adj = ibpt_fabs(v3_dot(w_l, s.ns)) * cos_v / cos_in;
-          float scale = adj / (d2 * pix_area * cos0 * cos0 * cos0) * (w / q) * inv_paths;
+          float scale = adj / (d2 * pix_area * cos0 * cos0 * cos0) * w * inv_paths;
           film_splat(film, pp->width, fx, fy, v3_scale(v3_mul(beta, f), scale));
         }
       }

@@ -26,7 +26,7 @@
  * the environment: VI against VE (the environment's density for w) and
  * the light strategies (emission from the disk of the bounding sphere).
  */
-IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, int le1, vec3 w, ibpt_u32 m,
+IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, vec3 w, ibpt_u32 m,
                             const mis_vertex_t *pv, float s0, float s_float, float p01,
                             float p_lens, int prev_delta, float c2, vec3 beta) {
   vec3 le = env_radiance(sc, w);
@@ -35,10 +35,9 @@ IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, int le1, vec
   float pl = light_env_pdf(sc, w), e = light_disk_pdf(sc);
   float r_ve = 0.0f, r_l2;
   if (m == 1) {
-    /* LI; LE of one segment only where it exists (MIS_LE1_EXISTS), with
-     * G(x0, y) = cos at the lens for a vertex at infinity. */
-    r_l2 = (le1 ? mis_sq(pl / (p01 * v3_dot(w, cam->forward))) : 0.0f) +
-           (p_lens > 0.0f ? mis_sq(pl * e / (p_lens * p01)) : 0.0f);
+    /* s0 with G(x0, y) = cos at the lens for a vertex at infinity. */
+    float s0e = 1.0f / (p01 * v3_dot(w, cam->forward));
+    r_l2 = mis_sq(pl * s0e) + (p_lens > 0.0f ? mis_sq(pl * e / (p_lens * p01)) : 0.0f);
   } else {
     float pdf_sa, pf;
     float ratio = mis_segment_ratio_dir(pv, w, &pdf_sa, &pf);
@@ -88,8 +87,8 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
     if (!scene_intersect(sc, ray, 0.0f, 3.0e38f, 0, &hit)) {
       /* Implicit view path (VI) to the environment (k = m). */
       if (sc->h->env.type != IBPT_ENV_NONE)
-        radiance = v3_add(radiance, pt_env_hit(sc, cam, MIS_LE1_EXISTS(pp), ray.d, m, &pv, s0,
-                                               s_float, p01, p_lens, prev_delta, c2, beta));
+        radiance = v3_add(radiance, pt_env_hit(sc, cam, ray.d, m, &pv, s0, s_float, p01, p_lens,
+                                               prev_delta, c2, beta));
       break;
     }
     surface_t s = surface_at(sc, ray, &hit);
@@ -120,8 +119,8 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
         float pl = light_pdf_area(sc, s.light);
         float r_ve = prev_delta ? 0.0f : pl * dist2 / (prev_pdf * cos_in);
         float r_l2;
-        if (m == 1) /* LI (emission hits the lens); LE where it exists (MIS_LE1_EXISTS) */
-          r_l2 = (MIS_LE1_EXISTS(pp) ? mis_sq(pl * s0) : 0.0f) +
+        if (m == 1) /* LE (light point to lens) and LI (emission hits the lens) */
+          r_l2 = mis_sq(pl * s0) +
                  (p_lens > 0.0f ? mis_sq(pl * MIS_EMISSION_PDF_PROJ / (p_lens * p01)) : 0.0f);
         else
           r_l2 = s_float * mis_sq(pl * MIS_EMISSION_PDF_PROJ);
