@@ -17,7 +17,7 @@
  * whose equal-time MSE is worse than pt's are counted.
  *
  * usage: convergence_boost SCENE.json REF_SPP MAX_SPP PREFIX X0,Y0,X1,Y1 [K]
- * (environment: IBPT_RATIO=auto for --ratio auto in both ibpt runs,
+ * (the reference always with K = 4; environment: IBPT_RATIO=auto for --ratio auto in both ibpt runs,
  * default 1:1; IBPT_CONV_SIZE=WxH for another film size). The reference (new IBPT, 1:1, map on) is cached in
  * PREFIX-ref.bin; writes PREFIX.csv; prints Markdown tables.
  */
@@ -71,6 +71,8 @@ int main(int argc, char **argv) {
   int box[4];
   if (sscanf(argv[5], "%d,%d,%d,%d", &box[0], &box[1], &box[2], &box[3]) != 4) return 2;
   uint32_t K = argc == 7 ? (uint32_t)atoi(argv[6]) : 4;
+  /* The reference always uses K = 4, so that runs with other K share it. */
+  const uint32_t ref_k = 4;
   const char *ratio = getenv("IBPT_RATIO");
   int ratio_auto = ratio && !strcmp(ratio, "auto");
   ibpt_diag_t diag;
@@ -97,8 +99,8 @@ int main(int argc, char **argv) {
   ibpt_device_t *old_devs[8], *new_devs[8];
   int nold = open_all(old_defs, old_devs, 8), nnew = open_all(new_defs, new_devs, 8);
   if (nold == 0 || nold != nnew) return 1;
-  printf("scene %s %ux%u, %d device(s) (%s), reference new IBPT %u spp with K = %u, ratio %s\n",
-         name, w, hh, nnew, ibpt_device_info(new_devs[0])->name, ref_spp, K,
+  printf("scene %s %ux%u, %d device(s) (%s), reference new IBPT %u spp with K = 4, new with "
+         "K = %u, ratio %s\n", name, w, hh, nnew, ibpt_device_info(new_devs[0])->name, ref_spp, K,
          ratio_auto ? "auto" : "1:1");
 
   float *ref = malloc(sizeof(float) * npix * 3), *ref_lt = malloc(sizeof(float) * npix * 3);
@@ -107,17 +109,17 @@ int main(int argc, char **argv) {
   FILE *f = fopen(path, "rb");
   uint32_t hdr[4] = {0, 0, 0, 0};
   int have = f && fread(hdr, sizeof(hdr), 1, f) == 1 && hdr[0] == ref_spp && hdr[1] == w &&
-             hdr[2] == hh && hdr[3] == K && fread(ref, sizeof(float), npix * 3, f) == npix * 3 &&
+             hdr[2] == hh && hdr[3] == ref_k && fread(ref, sizeof(float), npix * 3, f) == npix * 3 &&
              fread(ref_lt, sizeof(float), npix * 3, f) == npix * 3;
   if (f) fclose(f);
   if (!have) {
     ibpt_render_result_t r;
-    if (bench_render(new_devs, nnew, &blob, IBPT_RENDER_IBPT, ref_spp, 987654, K, 0, &r)) return 1;
+    if (bench_render(new_devs, nnew, &blob, IBPT_RENDER_IBPT, ref_spp, 987654, ref_k, 0, &r)) return 1;
     ibpt_render_result_image(&r, ref, NULL, ref_lt);
     printf("reference rendered in %.1f s\n", r.seconds);
     ibpt_render_result_free(&r);
     f = fopen(path, "wb");
-    uint32_t out[4] = {ref_spp, w, hh, K};
+    uint32_t out[4] = {ref_spp, w, hh, ref_k};
     if (f) {
       fwrite(out, sizeof(out), 1, f);
       fwrite(ref, sizeof(float), npix * 3, f);
@@ -127,7 +129,7 @@ int main(int argc, char **argv) {
   }
   /* Region membership per pixel. */
   uint8_t *map = malloc(npix);
-  if (ibpt_pt_map_compute(blob.base, blob.len, K, map, &diag)) return 1;
+  if (ibpt_pt_map_compute(blob.base, blob.len, K > 1 ? K : 2, map, &diag)) return 1;
   unsigned char *in[NREG];
   size_t count[NREG] = {0};
   for (int g = 0; g < NREG; g++) in[g] = calloc(npix, 1);

@@ -24,7 +24,7 @@ mkdir -p bench/results
 host=$(hostname -s)
 out=bench/results/convergence-boost-$host.md
 {
-  echo "# Equal-time convergence, issue 11 (PT multiplier map, cheaper LT pass), $(date -u +%Y-%m-%d)"
+  echo "# Equal-time convergence, issue 11 (per-pixel PT multiplier map), $(date -u +%Y-%m-%d)"
   echo
   echo "Machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg) at the start; OpenCL on PoCL."
   echo "Command: \`bench/run_convergence_boost.sh $ref $max $k\`, ratio ${IBPT_RATIO:-1:1}."
