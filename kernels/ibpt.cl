@@ -55,19 +55,18 @@ __kernel void ibpt_pt_pass(__global const uchar *restrict blob, ibpt_pass_params
   vec3 sum = v3_splat(0.0f);
   float dropped = 0.0f;
   ibpt_u32 nrays = 0;
-  for (ibpt_u32 j = first; j < first + steps; j++) {
-    ibpt_u32 s = lane + lanes * j;
+  /* Path t of this launch is path t % m of sample first + t / m: one loop,
+   * as without a map (nested loops cost registers on GPUs). */
+  for (ibpt_u32 t = 0; t < steps * m; t++) {
+    ibpt_u32 s = lane + lanes * (first + t / m);
     if (s >= pp.sample_count) break;
-    vec3 sub = v3_splat(0.0f);
-    for (ibpt_u32 i = 0; i < m; i++) {
-      rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, (pp.sample_begin + s) * m + i, pixel);
-      vec3 l = pt_trace_path(&sc, &cam, &pp, pixel, mf, &rng, &nrays);
-      if (isfinite(l.x) && isfinite(l.y) && isfinite(l.z))
-        sub = v3_add(sub, l);
-      else
-        dropped += 1.0f;
-    }
-    sum = v3_add(sum, m == 1u ? sub : v3_scale(sub, inv_m));
+    rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, (pp.sample_begin + s) * m + t % m, pixel);
+    vec3 l = pt_trace_path(&sc, &cam, &pp, pixel, mf, &rng, &nrays);
+    /* The mean of a sample's m paths (l itself, bit for bit, at m = 1). */
+    if (isfinite(l.x) && isfinite(l.y) && isfinite(l.z))
+      sum = v3_add(sum, v3_scale(l, inv_m));
+    else
+      dropped += 1.0f;
   }
   acc[slot] += (float4)(sum.x, sum.y, sum.z, dropped);
   stats[slot] += nrays;
