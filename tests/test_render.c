@@ -140,9 +140,54 @@ typedef struct {
   double pos[3], intensity[3], axis[3];
   double outer, inner; /* spot half-angles in degrees; outer 0: a point light, < 0: directional
                         * (intensity the irradiance, axis the direction) */
+  double (*radiance)(const double x[3], int c); /* another light: the plane's radiance at x */
 } punctual_case_t;
 
+/* The sRGB decoding curve, in double (IEC 61966-2-1). */
+static double srgb_decode(int code) {
+  double c = code / 255.0;
+  return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
+}
+
+/*
+ * scenes/emissive-texture.json: the lamp, origin (-0.3, 1, -0.15), edges
+ * (0.6, 0, 0) and (0, 0, 0.3), facing down, emits 20 (1, 0.8, 0.6) times
+ * its 2x1 clamped sRGB texture, texel 0 = (255, 128, 64), texel 1 black:
+ * bilinearly, T0 for s <= 1/4, a linear ramp to 0 at s = 3/4, 0 beyond,
+ * the same for every t. The plane's radiance at x is
+ * 0.5 / pi * int L(s) cos cos' / r^2 dA = 0.5 / pi * 0.18 * int L(s) h^2 / r^4 ds dt
+ * (h = 1 the lamp's height), here by 12-point Gauss-Legendre on s in
+ * [0, 1/4] and [1/4, 3/4] (the integrand is smooth on each) times t in
+ * [0, 1]: converged far below the test's error bars.
+ */
+static double emissive_texture_radiance(const double x[3], int c) {
+  static const double gx[6] = {0.1252334085114689, 0.3678314989981802, 0.5873179542866175,
+                               0.7699026741943047, 0.9041172563704749, 0.9815606342467192};
+  static const double gw[6] = {0.2491470458134028, 0.2334925365383548, 0.2031674267230659,
+                               0.1600783285433462, 0.1069393259953184, 0.0471753363865118};
+  const double factor[3] = {20.0, 16.0, 12.0};
+  double t0 = c == 0 ? 1.0 : srgb_decode(c == 1 ? 128 : 64);
+  const double seg[2][2] = {{0, 0.25}, {0.25, 0.75}};
+  double sum = 0;
+  for (int g = 0; g < 2; g++)
+    for (int a = 0; a < 12; a++) {
+      double ua = a < 6 ? -gx[5 - a] : gx[a - 6], wa = a < 6 ? gw[5 - a] : gw[a - 6];
+      double sv = seg[g][0] + (seg[g][1] - seg[g][0]) * 0.5 * (ua + 1);
+      double le = factor[c] * t0 * (g == 0 ? 1.0 : (0.75 - sv) / 0.5);
+      for (int b = 0; b < 12; b++) {
+        double ub = b < 6 ? -gx[5 - b] : gx[b - 6], wb = b < 6 ? gw[5 - b] : gw[b - 6];
+        double tv = 0.5 * (ub + 1);
+        double px = -0.3 + 0.6 * sv, pz = -0.15 + 0.3 * tv;
+        double dx = px - x[0], dz = pz - x[2];
+        double r2 = dx * dx + 1.0 + dz * dz;
+        sum += wa * wb * 0.25 * (seg[g][1] - seg[g][0]) * le / (r2 * r2);
+      }
+    }
+  return 0.5 / M_PI * 0.18 * sum;
+}
+
 static double punctual_radiance(const punctual_case_t *pc, const double x[3], int c) {
+  if (pc->radiance) return pc->radiance(x, c);
   if (pc->outer < 0) { /* directional: E cos, the same everywhere */
     double al = sqrt(pc->axis[0] * pc->axis[0] + pc->axis[1] * pc->axis[1] + pc->axis[2] * pc->axis[2]);
     return 0.5 / M_PI * pc->intensity[c] * (-pc->axis[1] / al);
@@ -253,10 +298,14 @@ static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_
  * independent quadrature of pbr_ref.h (tabulated in cos and interpolated),
  * within TOL_SE standard errors, each below 2% of the value (5% for light
  * tracing alone, which the sky lights through LE only). A single
- * bounce sees only the sky, so this is the whole radiance.
+ * bounce sees only the sky, so this is the whole radiance. With
+ * `base_at`, the base colour where the pixel's ray meets the plate, at
+ * (x, 0, z), is base_at(x, z) in place of base_mean; a tile where it
+ * returns NaN anywhere is not compared.
  */
 static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
-                           const char *scene, double base_mean, uint32_t spp_per_batch) {
+                           const char *scene, double base_mean, double (*base_at)(double x, double z),
+                           uint32_t spp_per_batch) {
   enum { NT = 257 };
   static double ad[NT], as[NT];
   if (ad[NT - 1] == 0)
@@ -281,15 +330,22 @@ static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique
           double c = fabs((double)d.y), f = c * (NT - 1);
           int i = (int)f;
           if (i >= NT - 1) i = NT - 2;
-          double a = f - i;
-          double v = base_mean * ((1 - a) * ad[i] + a * ad[i + 1]) + (1 - a) * as[i] + a * as[i + 1];
+          double a = f - i, base = base_mean;
+          if (base_at) {
+            double t = -(double)cam.origin.y / d.y;
+            base = base_at(cam.origin.x + t * d.x, cam.origin.z + t * d.z);
+          }
+          double v = base * ((1 - a) * ad[i] + a * ad[i + 1]) + (1 - a) * as[i] + a * as[i + 1];
           expect[(y / 4) * tiles_x + x / 4] += v / (64.0 * 16.0);
         }
   double *tile = render_tiles4(devs, ndev, &blob, tech, spp_per_batch, 9000);
   const char *tn = tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt";
   double worst = 0, sum = 0, sum_e = 0;
+  uint32_t compared = 0;
   for (uint32_t t = 0; t < ntiles * 3; t++) {
     double mean, se, e = expect[t / 3];
+    if (isnan(e)) continue;
+    compared++;
     batch_stats(tile, BATCHES, (size_t)ntiles * 3, t, &mean, &se);
     sum += mean;
     sum_e += e;
@@ -303,11 +359,32 @@ static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique
     ASSERT(fabs(z) <= TOL_SE);
   }
   printf("%s %s: image mean %.5f, reference %.5f; %u tiles x 3 channels within %.1f standard "
-         "errors (worst %.2f)\n", scene, tn, sum / (ntiles * 3), sum_e / (ntiles * 3), ntiles,
-         TOL_SE, worst);
+         "errors (worst %.2f)\n", scene, tn, sum / compared, sum_e / compared, compared / 3, TOL_SE, worst);
   free(expect);
   free(tile);
   free(blob.base);
+}
+
+/* sRGB byte to linear. */
+static double srgb_linear(double b) {
+  double c = b / 255.0;
+  return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
+}
+
+/*
+ * The base colour of scenes/pbr-textured-obj.json at (x, 0, z): the OBJ
+ * quad spans x, z in [-1.5, 1.5] with u = (x + 1.5) / 3 and OBJ's v (up
+ * in the image) = (1.5 - z) / 3, so the image row from the top is
+ * (z + 1.5) / 3 of its height. scenes/textures/quadrants.png holds sRGB
+ * greys 255 (top left), 64 (top right), 188 (bottom left), 137 (bottom
+ * right) in 32x32-texel quadrants of a 64x64 image. NaN within two texels
+ * of a quadrant border, where the bilinear lookup blends them.
+ */
+static double quadrant_base(double x, double z) {
+  double u = (x + 1.5) / 3.0, row = (z + 1.5) / 3.0, band = 2.0 / 64.0;
+  if (fabs(u - 0.5) < band || fabs(row - 0.5) < band) return NAN;
+  static const double bytes[2][2] = {{255, 64}, {188, 137}}; /* [top/bottom][left/right] */
+  return srgb_linear(bytes[row < 0.5 ? 0 : 1][u < 0.5 ? 0 : 1]);
 }
 
 static void test_determinism(ibpt_device_t **devs, int ndev) {
@@ -633,17 +710,24 @@ int main(void) {
     /* Light tracing reaches the camera only by LE from a sky-lit plate:
      * far more passes for an error bar of a few percent. */
     uint32_t spp = pbr_techs[t] == IBPT_RENDER_LT ? 40 : 2;
-    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-furnace.json", 1.0, spp);
-    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-normal-flat.json", 1.0, spp);
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-furnace.json", 1.0, NULL, spp);
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-normal-flat.json", 1.0, NULL, spp);
     /* The checker varies within a pixel: more samples for the same bar. */
-    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-textured.json", checker_mean,
+    test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-textured.json", checker_mean, NULL,
                    pbr_techs[t] == IBPT_RENDER_LT ? 2 * spp : 4 * spp);
   }
+  /* An OBJ quad with texture coordinates ("vt") and a texture of four
+   * grey quadrants: each where the OBJ's UVs put it (issue 10). */
+  test_pbr_plate(devs, ndev, IBPT_RENDER_IBPT, "pbr-textured-obj.json", 0, quadrant_base, 2);
   /* Delta lights against the analytic irradiance (the inputs of
    * scenes/point-light.json and scenes/spot-light.json). */
-  const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0};
-  const punctual_case_t spot = {"spot-light.json", {0, 1.2, 0}, {3, 3, 3}, {0.2, -1, 0}, 40, 20};
-  const punctual_case_t sun = {"sun.json", {0, 0, 0}, {1.5, 1.2, 1.0}, {0.4, -1, 0.3}, -1, 0};
+  const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0, NULL};
+  const punctual_case_t spot = {"spot-light.json", {0, 1.2, 0}, {3, 3, 3}, {0.2, -1, 0}, 40, 20, NULL};
+  const punctual_case_t sun = {"sun.json", {0, 0, 0}, {1.5, 1.2, 1.0}, {0.4, -1, 0.3}, -1, 0, NULL};
+  /* A textured area light: its texture modulates what every strategy
+   * sees, and its sampling distribution is the density both passes use. */
+  const punctual_case_t textured = {"emissive-texture.json", {0, 0, 0}, {0, 0, 0}, {0, 0, 0}, 0, 0,
+                                    emissive_texture_radiance};
   const ibpt_render_technique_t techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
   for (int t = 0; t < 3; t++) {
     test_punctual(devs, ndev, techs[t], &point, 8);
@@ -651,6 +735,7 @@ int main(void) {
     /* Light paths from the sun start anywhere on the bounding sphere's
      * disk, most of which the plane's 32x32 pixels do not see: more. */
     test_punctual(devs, ndev, techs[t], &sun, 32);
+    test_punctual(devs, ndev, techs[t], &textured, techs[t] == IBPT_RENDER_LT ? 40 : 8);
   }
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");

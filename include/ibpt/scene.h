@@ -26,6 +26,11 @@
 #define IBPT_SCENE_MAX_MATERIALS 4096u
 #define IBPT_SCENE_MAX_SHAPES 65536u
 #define IBPT_SCENE_MAX_NAME 256u /* bytes of a name or a material key */
+/* The warning for a scene without any light (no emitter, no light, no
+ * environment): it renders black. ibpt-render prints it, the daemon puts
+ * it in a job's "warnings". */
+#define IBPT_SCENE_NO_LIGHT_WARNING \
+  "the scene has no light (no emissive shape, no light, no environment): the image will be black"
 #define IBPT_FILM_MAX 16384u     /* pixels per side, from the format */
 #define IBPT_MAX_DEPTH_LIMIT 65536u
 /* Punctual lights (point, spot, directional) of one scene: a light is
@@ -139,9 +144,8 @@ typedef struct {
  * roughness (perceptual: GGX alpha = roughness^2) from the G channel of
  * `metallic_roughness_tex`, transmission from the R channel of
  * `transmission_tex`, emission = emissive * emissive_strength times the
- * sRGB `emissive_tex` (read and validated; emission itself is not yet
- * modulated by it: each emissive triangle is an area light of the
- * factor's radiance). `normal_tex` is a tangent-space normal map scaled
+ * sRGB `emissive_tex` (each emissive triangle is an area light, its points
+ * sampled by the texture: kernels/light/emitter.h). `normal_tex` is a tangent-space normal map scaled
  * by `normal_scale` in x and y. Alpha (base colour alpha) cuts the
  * surface away below `alpha_cutoff` for IBPT_ALPHA_MASK and BLEND, in
  * traversal. A surface that is not double-sided absorbs on its back side
@@ -302,6 +306,7 @@ typedef struct {
   const ibpt_texture_t *textures;
   const unsigned char *texels;
   const ibpt_tri_uv_t *uvs;
+  const float *light_dist;
 } ibpt_scene_blob_view_t;
 
 /* Fills `view` from a blob that ibpt_scene_validate() accepted. */
