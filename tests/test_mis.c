@@ -305,7 +305,7 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, 48, 48, &blob), 0);
   if (aperture >= 0) ((ibpt_scene_header_t *)blob.base)->camera.aperture_radius = aperture;
-  uint8_t map[48 * 48];
+  uint8_t map[48 * 48] = {0};
   uint32_t boost = map_kind == MAP_NONE ? 1 : 4;
   long boosted = 0;
   if (map_kind == MAP_SPECULAR) {
