@@ -10,13 +10,89 @@
  * hole, the range of a group of assignments in flight (an assignment and
  * its twins, which all cover the same range), or merged.
  */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "internal.h"
 
+/*
+ * Scale (hundreds of workers, thousands of assignments): the list is
+ * doubly linked (removal in constant time), issued assignments are
+ * indexed by id (a result finds its own in constant time), a job counts
+ * its waiting twins (whether it has work is known in constant time), and
+ * only an assignment marked `twinned` is searched for twins.
+ */
+
+/* Fibonacci hashing of an id into 2^bits buckets. */
+static uint32_t asg_bucket(const daemon_t *d, uint64_t id) {
+  return (uint32_t)((id * 0x9E3779B97F4A7C15ull) >> 32) & (d->asg_nbuckets - 1);
+}
+
+/* Doubles the buckets when the index holds more than two per bucket;
+ * out of memory the chains just grow longer. */
+static void asg_index_grow(daemon_t *d) {
+  if (d->asg_nbuckets && d->asg_hashed <= 2 * d->asg_nbuckets) return;
+  uint32_t n = d->asg_nbuckets ? 2 * d->asg_nbuckets : 256;
+  assignment_t **b = calloc(n, sizeof(*b));
+  if (!b) return;
+  uint32_t old_n = d->asg_nbuckets;
+  assignment_t **old = d->asg_buckets;
+  d->asg_buckets = b;
+  d->asg_nbuckets = n;
+  for (uint32_t i = 0; i < old_n; i++)
+    for (assignment_t *a = old[i], *next; a; a = next) {
+      next = a->hnext;
+      uint32_t k = asg_bucket(d, a->id);
+      a->hnext = b[k];
+      b[k] = a;
+    }
+  free(old);
+}
+
+static void asg_index_add(daemon_t *d, assignment_t *a) {
+  d->asg_hashed++;
+  asg_index_grow(d);
+  if (!d->asg_nbuckets) { /* no index at all (out of memory): found by the list */
+    d->asg_hashed--;
+    return;
+  }
+  uint32_t k = asg_bucket(d, a->id);
+  a->hnext = d->asg_buckets[k];
+  d->asg_buckets[k] = a;
+}
+
+static void asg_index_del(daemon_t *d, assignment_t *a) {
+  if (!d->asg_nbuckets) return;
+  for (assignment_t **it = &d->asg_buckets[asg_bucket(d, a->id)]; *it; it = &(*it)->hnext)
+    if (*it == a) {
+      *it = a->hnext;
+      a->hnext = NULL;
+      d->asg_hashed--;
+      return;
+    }
+}
+
+void assignments_free_index(daemon_t *d) {
+  free(d->asg_buckets);
+  d->asg_buckets = NULL;
+  d->asg_nbuckets = d->asg_hashed = 0;
+}
+
+static void asg_link(daemon_t *d, assignment_t *a) {
+  a->prev = NULL;
+  a->next = d->assignments;
+  if (a->next) a->next->prev = a;
+  d->assignments = a;
+}
+
 assignment_t *assignment_find(daemon_t *d, uint64_t id) {
-  for (assignment_t *a = d->assignments; a; a = a->next)
+  if (!d->asg_nbuckets) {
+    for (assignment_t *a = d->assignments; a; a = a->next)
+      if (a->id == id && !a->pending) return a;
+    return NULL;
+  }
+  for (assignment_t *a = d->asg_buckets[asg_bucket(d, id)]; a; a = a->hnext)
     if (a->id == id && !a->pending) return a;
   return NULL;
 }
@@ -24,6 +100,7 @@ assignment_t *assignment_find(daemon_t *d, uint64_t id) {
 /* The other assignments of the same job and range: the twins issued when
  * an assignment ran past its deadline (NULL when none). */
 assignment_t *assignment_twin(daemon_t *d, const assignment_t *a) {
+  if (!a->twinned) return NULL;
   for (assignment_t *x = d->assignments; x; x = x->next)
     if (x != a && x->job == a->job && x->technique == a->technique && x->sample_begin == a->sample_begin &&
         x->sample_count == a->sample_count)
@@ -32,10 +109,12 @@ assignment_t *assignment_twin(daemon_t *d, const assignment_t *a) {
 }
 
 void assignment_remove(daemon_t *d, assignment_t *a) {
-  assignment_t **it = &d->assignments;
-  while (*it && *it != a) it = &(*it)->next;
-  if (!*it) return;
-  *it = a->next;
+  if (a->prev) a->prev->next = a->next;
+  else if (d->assignments == a) d->assignments = a->next;
+  else return; /* not in the list */
+  if (a->next) a->next->prev = a->prev;
+  if (!a->pending) asg_index_del(d, a);
+  else if (a->job && a->technique < 2 && a->job->pending_twins[a->technique]) a->job->pending_twins[a->technique]--;
   if (a->job && a->job->inflight) a->job->inflight--;
   if (a->worker && a->device < a->worker->num_devices && a->worker->devices[a->device].inflight)
     a->worker->devices[a->device].inflight--;
@@ -80,11 +159,16 @@ void assignment_done(daemon_t *d, assignment_t *a) {
   assignment_remove(d, a);
 }
 
-/* Issued fraction of a technique against its share of the ratio. */
-static double progress(const job_t *j, int t) { return (double)j->next_sample[t] / (double)j->ratio[t]; }
+/* Issued fraction of a technique against its share of the ratio (of the
+ * split an auto job chose). */
+static double progress(const job_t *j, int t) {
+  double w = j->ratio_auto && j->split[t] > 0 ? j->split[t] : (double)j->ratio[t];
+  return (double)j->next_sample[t] / w;
+}
 
 /* The twin waiting for a device on this job and technique, if any. */
 static assignment_t *pending_twin(daemon_t *d, const job_t *j, int t, const worker_t *w) {
+  if (!j->pending_twins[t]) return NULL;
   for (assignment_t *a = d->assignments; a; a = a->next)
     if (a->pending && a->job == j && a->technique == (uint32_t)t) {
       /* Not to the worker that holds the overdue one. */
@@ -96,10 +180,8 @@ static assignment_t *pending_twin(daemon_t *d, const job_t *j, int t, const work
 
 int plan_available(daemon_t *d, const job_t *j, int t) {
   if (!j->ratio[t]) return 0;
-  if (j->holes[t] || j->next_sample[t] < j->spp_target[t]) return 1;
-  for (assignment_t *a = d->assignments; a; a = a->next)
-    if (a->pending && a->job == j && a->technique == (uint32_t)t) return 1;
-  return 0;
+  (void)d;
+  return j->holes[t] || j->next_sample[t] < j->spp_target[t] || j->pending_twins[t] > 0;
 }
 
 int plan_technique(daemon_t *d, const job_t *j, const device_t *dv) {
@@ -120,19 +202,110 @@ static double device_rate(const device_t *dv, const job_t *j, int t) {
   return dv->rate_job == j->id ? dv->rate[t] : 0;
 }
 
-uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t active_devices) {
-  double rate = device_rate(dv, j, t);
-  uint64_t pixels = (uint64_t)j->width * j->height;
-  double want = rate > 0 ? rate * DAEMON_ASSIGN_SECONDS / (double)pixels : 1.0;
-  /* Near the end, split what is left over all devices so that none idles
-   * while another finishes a long last assignment. */
-  uint64_t left_total = 0;
-  for (range_t *r = j->holes[t]; r; r = r->next) left_total += r->count;
-  if (j->spp_target[t] != UINT32_MAX) left_total += j->spp_target[t] - j->next_sample[t];
-  double share = (double)left_total / (double)(active_devices ? active_devices : 1);
-  if (j->spp_target[t] != UINT32_MAX && want > share) want = share;
+/* The job's mean paths per second per device on technique t (from the
+ * results merged in this run); 0 when none. */
+static double job_mean_rate(const job_t *j, int t) {
+  return j->measured_seconds[t] > 0 ? j->measured_paths[t] / j->measured_seconds[t] : 0;
+}
+
+void plan_measured(job_t *j, device_t *dv, int t, uint32_t count, double seconds) {
+  if (t < 0 || t > 1 || !(seconds > 0)) return;
+  double paths = (double)count * (double)j->width * (double)j->height;
+  dv->rate[t] = paths / seconds;
+  if (dv->rate_job != j->id) dv->rate[1 - t] = 0;
+  dv->rate_job = j->id;
+  j->measured_paths[t] += paths;
+  j->measured_seconds[t] += seconds;
+}
+
+uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool) {
+  double pixels = (double)j->width * (double)j->height;
+  double rate = device_rate(dv, j, t), mean = job_mean_rate(j, t), seconds = DAEMON_ASSIGN_SECONDS;
+  if (!(rate > 0)) {
+    /* New to this job: the job's mean device speed, else this device's
+     * speed on its last job, for a shorter time (its deadline stays that
+     * of an unmeasured device). */
+    double last = dv->rate_job ? (dv->rate[t] > 0 ? dv->rate[t] : dv->rate[1 - t]) : 0;
+    rate = mean > 0 ? mean : last;
+    seconds *= DAEMON_ASSIGN_UNMEASURED_FRACTION;
+  }
+  if (!(rate > 0)) return 1; /* nothing measured yet: one sample per pixel */
+  double want = rate * seconds / pixels, least = rate * DAEMON_ASSIGN_MIN_SECONDS / pixels;
+  if (j->spp_target[t] != UINT32_MAX) {
+    /* The tail: what is left, split over the job's devices by speed, so
+     * that they finish together and none holds the end with a long last
+     * assignment; but no finer than DAEMON_ASSIGN_MIN_SECONDS. */
+    uint64_t left = j->spp_target[t] - j->next_sample[t];
+    for (range_t *r = j->holes[t]; r; r = r->next) left += r->count;
+    double share = (double)left * rate / ((double)(pool ? pool : 1) * (mean > 0 ? mean : rate));
+    if (share < least) share = least;
+    if (want > share) want = share;
+  }
+  if (j->ratio_auto == 1) {
+    /* ratio=auto measures with short assignments first, so that the split
+     * is chosen while most of the job is still to be handed out: at most
+     * the least device time, and at most a quarter of the target over
+     * DAEMON_RATIO_MIN_RESULTS. */
+    double warm = (double)j->spp_target[t] / (4.0 * DAEMON_RATIO_MIN_RESULTS);
+    if (want > least) want = least;
+    if (want > warm) want = warm;
+  }
   /* 65536 samples per pixel in one assignment: far beyond DAEMON_ASSIGN_SECONDS on any device. */
   return want < 1 ? 1 : want > 65536 ? 65536 : (uint32_t)want;
+}
+
+/*
+ * ratio=auto. Each result k of technique t (n_k samples per pixel, sums
+ * y_ki per pixel i, as luminance) is an independent estimate; over the K_t
+ * results merged so far, with N_t = sum n_k and Y_ti the merged sums,
+ *   V_t = sum_i (sum_k y_ki^2 / n_k - Y_ti^2 / N_t) / (K_t - 1)
+ * is an unbiased estimate of the per-sample variance summed over the
+ * pixels (E sum_k n_k (e_k - e)^2 = (K - 1) sigma^2 for any n_k). With c_t
+ * the device seconds per sample pass (the results' own timings), the
+ * image variance V_pt / N_pt + V_lt / N_lt at a fixed device time is
+ * lowest when the techniques' times are in the ratio sqrt(V_pt c_pt) :
+ * sqrt(V_lt c_lt), as ibpt-render --ratio auto (device/local_render.c).
+ * The MIS weights stay at 1:1 and each pass is normalised by its own
+ * count, so any split is unbiased; it changes only between assignments.
+ */
+int plan_ratio_auto(job_t *j) {
+  if (j->ratio_auto != 1 || (j->state != JOB_RUNNING && j->state != JOB_QUEUED)) return 0;
+  double pixels = (double)j->width * (double)j->height, sd[2], cost[2];
+  for (int t = 0; t < 2; t++) {
+    if (j->auto_results[t] < DAEMON_RATIO_MIN_RESULTS || !j->merged[t] || !(j->measured_paths[t] > 0)) return 0;
+    double yy = 0;
+    for (size_t i = 0; i < (size_t)pixels; i++) {
+      const double *s = j->sum[t] + 3 * i;
+      double y = 0.2126 * s[0] + 0.7152 * s[1] + 0.0722 * s[2];
+      yy += y * y;
+    }
+    double v = (j->auto_q[t] - yy / (double)j->merged[t]) / (double)(j->auto_results[t] - 1);
+    cost[t] = j->measured_seconds[t] * pixels / j->measured_paths[t];
+    j->auto_variance[t] = v > 0 ? v : 0;
+    j->auto_cost[t] = cost[t];
+    sd[t] = sqrt(j->auto_variance[t] * cost[t]);
+  }
+  double s = sd[0] + sd[1] > 0 ? sd[0] / (sd[0] + sd[1]) : 0.5;
+  s = s < DAEMON_RATIO_SHARE_MIN ? DAEMON_RATIO_SHARE_MIN : s > 1 - DAEMON_RATIO_SHARE_MIN ? 1 - DAEMON_RATIO_SHARE_MIN : s;
+  /* Samples in proportion to time over cost. */
+  double f = (s / cost[0]) / (s / cost[0] + (1 - s) / cost[1]);
+  j->auto_share_pt = s;
+  j->split[0] = f;
+  j->split[1] = 1 - f;
+  if (j->spp_target[0] != UINT32_MAX && j->spp_target[1] != UINT32_MAX) {
+    uint64_t total = (uint64_t)j->spp_target[0] + j->spp_target[1];
+    uint64_t lo = j->next_sample[0] > 1 ? j->next_sample[0] : 1;
+    uint64_t hi = total - (j->next_sample[1] > 1 ? j->next_sample[1] : 1);
+    uint64_t pt = (uint64_t)llround((double)total * f);
+    pt = pt < lo ? lo : pt > hi ? hi : pt;
+    j->spp_target[0] = (uint32_t)pt;
+    j->spp_target[1] = (uint32_t)(total - pt);
+  }
+  double m = j->split[0] < j->split[1] ? j->split[0] : j->split[1];
+  j->split[0] /= m;
+  j->split[1] /= m;
+  j->ratio_auto = 2;
+  return 1;
 }
 
 uint64_t plan_deadline(const job_t *j, const device_t *dv, int t, uint32_t count, uint64_t now) {
@@ -151,7 +324,9 @@ assignment_t *plan_issue(daemon_t *d, job_t *j, worker_t *w, uint32_t slot, int 
   if (a) {
     /* An overdue range, handed out whole. */
     a->pending = 0;
+    j->pending_twins[t]--;
     a->id = ++d->next_assignment_id;
+    asg_index_add(d, a);
   } else {
     uint32_t begin;
     if (j->holes[t]) {
@@ -182,8 +357,8 @@ assignment_t *plan_issue(daemon_t *d, job_t *j, worker_t *w, uint32_t slot, int 
     a->technique = (uint32_t)t;
     a->sample_begin = begin;
     a->sample_count = count;
-    a->next = d->assignments;
-    d->assignments = a;
+    asg_link(d, a);
+    asg_index_add(d, a);
     j->inflight++;
   }
   a->worker = w;
@@ -211,9 +386,10 @@ uint32_t assignments_expire(daemon_t *d, uint64_t now) {
       t->sample_begin = a->sample_begin;
       t->sample_count = a->sample_count;
       t->pending = 1;
+      t->twinned = a->twinned = 1;
       t->issued_ms = now;
-      t->next = d->assignments;
-      d->assignments = t;
+      asg_link(d, t);
+      if (t->technique < 2) a->job->pending_twins[t->technique]++;
       a->job->inflight++;
       a->job->reissued++;
       d->reissued_total++;

@@ -402,6 +402,33 @@ int store_put_job_sync(daemon_t *d, const job_t *j) {
   int err = o ? row_exec(d->db, o) : IBPT_EIO;
   if (err && o) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
   free(o);
+  /* Queued (not yet started) writes of this row hold older snapshots: this
+   * one supersedes them, so they must not land after it; their callbacks
+   * run as if they had been committed with it. (One already in a batch
+   * being committed is ordered by SQLite's lock only: a window of
+   * milliseconds, see the README's limits.) */
+  rows_t *r = d->store_rows;
+  row_op_t *done = NULL;
+  for (row_op_t **pp = r ? &r->head : NULL; pp && *pp;) {
+    row_op_t *x = *pp;
+    if (x->id == j->id && !x->del) {
+      *pp = x->next;
+      x->next = done;
+      done = x;
+    } else {
+      pp = &x->next;
+    }
+  }
+  if (r) {
+    r->tail = NULL;
+    for (row_op_t *x = r->head; x; x = x->next) r->tail = x;
+  }
+  while (done) {
+    row_op_t *x = done;
+    done = x->next;
+    if (x->cb) x->cb(d, x->arg, err);
+    free(x);
+  }
   return err;
 }
 
@@ -573,6 +600,7 @@ static void ckpt_after(uv_work_t *req, int status) {
  * an overdue assignment and its twins (assignments.c) share one range,
  * which a checkpoint lists once (its loader refuses overlapping ranges). */
 static int first_of_range(daemon_t *d, const assignment_t *a) {
+  if (!a->twinned) return 1; /* no other shares its range */
   for (const assignment_t *x = d->assignments; x != a; x = x->next)
     if (x->job == a->job && x->technique == a->technique && x->sample_begin == a->sample_begin &&
         x->sample_count == a->sample_count)
@@ -795,6 +823,10 @@ void store_checkpoint_all(daemon_t *d, int sync) {
   for (job_t *j = d->jobs; j; j = j->next) {
     if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) continue;
     if (j->checkpoint_pending || (!sync && j->merged[0] + j->merged[1] == j->checkpointed_merged)) continue;
+    /* ratio=auto: no periodic checkpoint before the split is chosen, so
+     * that none holds the targets the choice replaces (the database row
+     * and the checkpoint must agree after a crash; plan_ratio_auto). */
+    if (!sync && j->ratio_auto == 1) continue;
     if (sync) ckpt_sync(d, j);
     else ckpt_start(d, j, 0, j->state, 0);
   }
@@ -1096,7 +1128,7 @@ int store_load(daemon_t *d) {
     uint32_t ratio[2] = {(uint32_t)sqlite3_column_int(st, 4), (uint32_t)sqlite3_column_int(st, 5)};
     int tech = sqlite3_column_int(st, 3);
     ibpt_diag_t cdiag;
-    job_t *j = job_create(d, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
+    job_t *j = job_create_hashed(d, got, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
                           sqlite3_column_int(st, 6), 0, sqlite3_column_double(st, 9),
                           (uint32_t)sqlite3_column_int64(st, 10), &cdiag);
     if (!j) continue;

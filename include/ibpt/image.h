@@ -82,7 +82,7 @@ typedef struct {
  * direction; NDC (0,0) the top-left and (1,1) the bottom-right corner of
  * the film), and ibpt.spp_pt, ibpt.spp_lt, ibpt.technique, ibpt.seed,
  * ibpt.scene, ibpt.max_depth, ibpt.render_seconds (a float), ibpt.version,
- * and on the farm ibpt.job and ibpt.job_name.
+ * ibpt.pt_boost when set, and on the farm ibpt.job and ibpt.job_name.
  */
 typedef struct {
   int width, height;
@@ -92,6 +92,7 @@ typedef struct {
   const char *technique; /* "pt", "lt" or "ibpt" */
   uint32_t seed;
   uint32_t max_depth;
+  uint32_t pt_boost;    /* ibpt's PT multiplier map K; 0: not written */
   const char *scene;    /* the scene's name ("" if unknown) */
   const char *job;      /* the farm's job id, NULL from ibpt-render */
   const char *job_name; /* the farm's job name, NULL from ibpt-render */
