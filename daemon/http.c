@@ -303,11 +303,13 @@ cJSON *workers_json(daemon_t *d) {
         char jid[32];
         snprintf(jid, sizeof(jid), "%llu", (unsigned long long)dv->job);
         json_str(x, "job", jid);
-        json_str(x, "role", dv->role == 0 ? "pt" : "lt");
       } else {
         cJSON_AddNullToObject(x, "job");
-        cJSON_AddNullToObject(x, "role");
       }
+      /* The technique of its last assignment: a device keeps its role
+       * between assignments (null before its first). */
+      if (dv->role == 0 || dv->role == 1) json_str(x, "role", dv->role == 0 ? "pt" : "lt");
+      else cJSON_AddNullToObject(x, "role");
       cJSON_AddNumberToObject(x, "samples_per_second", dv->samples_per_second);
       cJSON_AddItemToArray(devs, x);
     }
