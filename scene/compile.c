@@ -565,10 +565,15 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
 
 int ibpt_scene_load_blob(const char *path, uint32_t width, uint32_t height, ibpt_buf_t *blob,
                          char *name, size_t name_len, ibpt_diag_t *diag) {
+  return ibpt_scene_compile_frame(path, NULL, width, height, blob, name, name_len, diag);
+}
+
+int ibpt_scene_compile_frame(const char *path, const ibpt_scene_frame_t *frame, uint32_t width, uint32_t height,
+                             ibpt_buf_t *blob, char *name, size_t name_len, ibpt_diag_t *diag) {
   blob->base = NULL;
   blob->len = 0;
   ibpt_scene_desc_t desc;
-  int err = ibpt_scene_load(path, &desc, diag);
+  int err = ibpt_scene_load_frame(path, frame, &desc, diag);
   if (err) return err;
   if (name && name_len) snprintf(name, name_len, "%s", desc.name[0] ? desc.name : path);
   /* The readers' warnings (a glTF feature that is not rendered, once each)

@@ -98,6 +98,9 @@ typedef struct {
   int camera_found;
   mat4_t camera_world;
   const ibpt_gltf_opts_t *opts;
+  /* Animated local transforms at the frame's time (gltf_anim.c), per
+   * node; NULL when no frame is asked for. */
+  ibpt_gltf_trs_t *anim;
 } gl_t;
 
 /* ---- messages ---- */
@@ -503,8 +506,9 @@ static void mat4_mul(const mat4_t *a, const mat4_t *b, mat4_t *out) {
   *out = r;
 }
 
-/* A node's local transform: "matrix" (column-major) or T * R * S. */
-static int node_local(gl_t *g, const cJSON *n, const char *part, mat4_t *out) {
+/* A node's local transform: "matrix" (column-major) or T * R * S, with
+ * the animated properties of node `ni` at the frame's time. */
+static int node_local(gl_t *g, int ni, const cJSON *n, const char *part, mat4_t *out) {
   double mat[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
   double t[3] = {0, 0, 0}, r[4] = {0, 0, 0, 1}, s[3] = {1, 1, 1};
   int err;
@@ -512,6 +516,12 @@ static int node_local(gl_t *g, const cJSON *n, const char *part, mat4_t *out) {
   if ((err = get_nums(g, n, "translation", part, 3, IBPT_SCENE_COORD_MAX, t))) return err;
   if ((err = get_nums(g, n, "rotation", part, 4, 2.0, r))) return err;
   if ((err = get_nums(g, n, "scale", part, 3, IBPT_SCENE_COORD_MAX, s))) return err;
+  const ibpt_gltf_trs_t *an = g->anim ? &g->anim[ni] : NULL;
+  if (an && an->has && member(n, "matrix") != NULL)
+    return gl_fail(g, IBPT_EPARSE, part, "is animated, so it must not have a \"matrix\" (glTF 2.0, 5.25)");
+  if (an && (an->has & 1u)) memcpy(t, an->t, sizeof(t));
+  if (an && (an->has & 2u)) memcpy(r, an->r, sizeof(r));
+  if (an && (an->has & 4u)) memcpy(s, an->s, sizeof(s));
   if (member(n, "matrix") != NULL) {
     for (int i = 0; i < 4; i++)
       for (int j = 0; j < 4; j++) out->m[i][j] = mat[4 * j + i];
@@ -604,7 +614,7 @@ static int visit_node(gl_t *g, int ni, const mat4_t *parent, unsigned depth, con
   if (!cJSON_IsObject(n)) return gl_fail(g, IBPT_EPARSE, part, "must be an object");
   mat4_t local, world;
   int err;
-  if ((err = node_local(g, n, part, &local))) return err;
+  if ((err = node_local(g, ni, n, part, &local))) return err;
   mat4_mul(parent, &local, &world);
   double v;
   if ((err = get_int(g, n, "mesh", part, 0, g->n_meshes - 1, GL_OPT, &v))) return err;
@@ -967,9 +977,36 @@ static int add_materials(gl_t *g, uint32_t *base, float (*emission)[3]) {
   return 0;
 }
 
-/* Walks assimp's node tree and appends the triangles of each mesh. */
-static int add_nodes(gl_t *g, const struct aiScene *sc, const struct aiNode *node, const mat4_t *parent,
-                     unsigned depth, uint32_t mat_base, const float (*emission)[3], uint32_t *added) {
+/*
+ * The glTF node (index) of each child of an assimp node: assimp keeps the
+ * file's hierarchy and order (a single root node is the root; several sit
+ * under a "ROOT" of its own), so `kids` (the JSON node's "children", or
+ * the scene's root list under assimp's own root) pairs with mChildren
+ * when the counts and the names agree; else -1 (static transforms).
+ */
+static int child_node(gl_t *g, const cJSON *kids, const struct aiNode *node, unsigned c) {
+  if (!g->anim) return -1;
+  if (!cJSON_IsArray(kids) || cJSON_GetArraySize(kids) != (int)node->mNumChildren) {
+    if (node->mNumChildren)
+      ibpt_scene_desc_warn(g->desc, "%.100s: assimp's node tree differs from the file's; nodes below \"%.64s\" "
+                           "keep their static transforms", g->label, node->mName.data);
+    return -1;
+  }
+  const cJSON *k = cJSON_GetArrayItem(kids, (int)c);
+  if (!cJSON_IsNumber(k) || k->valuedouble < 0 || k->valuedouble >= g->n_nodes) return -1;
+  int ji = (int)k->valuedouble;
+  const char *nm = get_str(g->ix_nodes[ji], "name");
+  const struct aiNode *ch = node->mChildren[c];
+  if (nm && strncmp(nm, ch->mName.data, sizeof(ch->mName.data)) != 0) return -1;
+  return ji;
+}
+
+/* Walks assimp's node tree and appends the triangles of each mesh; `ji`
+ * is the glTF node of `node` (-1: none known), whose animated transform
+ * replaces assimp's; `kids` lists the glTF nodes of its children. */
+static int add_nodes(gl_t *g, const struct aiScene *sc, const struct aiNode *node, int ji, const cJSON *kids,
+                     const mat4_t *parent, unsigned depth, uint32_t mat_base, const float (*emission)[3],
+                     uint32_t *added) {
   if (depth > GLTF_DEPTH_MAX + 2) return gl_fail(g, IBPT_ETOOBIG, "nodes", "hierarchy too deep");
   mat4_t local, world;
   const struct aiMatrix4x4 *t = &node->mTransformation;
@@ -979,6 +1016,12 @@ static int add_nodes(gl_t *g, const struct aiScene *sc, const struct aiNode *nod
                          {t->d1, t->d2, t->d3, t->d4}};
   for (int i = 0; i < 4; i++)
     for (int j = 0; j < 4; j++) local.m[i][j] = r[i][j];
+  if (ji >= 0 && g->anim && g->anim[ji].has) {
+    char part[64];
+    snprintf(part, sizeof(part), "nodes[%d]", ji);
+    int err = node_local(g, ji, g->ix_nodes[ji], part, &local);
+    if (err) return err;
+  }
   mat4_mul(parent, &local, &world);
   ibpt_xform_t xf;
   const ibpt_xform_t *pl = g->opts->xf;
@@ -1010,8 +1053,76 @@ static int add_nodes(gl_t *g, const struct aiScene *sc, const struct aiNode *nod
   }
   for (unsigned c = 0; c < node->mNumChildren && node->mChildren; c++)
     if (node->mChildren[c]) {
-      int err = add_nodes(g, sc, node->mChildren[c], &world, depth + 1, mat_base, emission, added);
+      int cj = child_node(g, kids, node, c);
+      const cJSON *ck = cj >= 0 ? member(g->ix_nodes[cj], "children") : NULL;
+      int err = add_nodes(g, sc, node->mChildren[c], cj, ck, &world, depth + 1, mat_base, emission, added);
       if (err) return err;
+    }
+  return 0;
+}
+
+/* Reads an accessor for gltf_anim.c (ibpt_gltf_read_fn): floats, or
+ * normalised integers; bounds were checked by check_accessors. */
+static int read_accessor(void *ctx, int ai, int comps, size_t max, double **out, size_t *count, char *why) {
+  gl_t *g = ctx;
+  char part[64];
+  snprintf(part, sizeof(part), "accessors[%d]", ai);
+  *out = NULL;
+  *count = 0;
+  const cJSON *a = g->ix_accessors[ai];
+  int ct = (int)member(a, "componentType")->valuedouble, cs = comp_size(ct);
+  size_t n = (size_t)member(a, "count")->valuedouble;
+  (void)why;
+  if (type_comps(get_str(a, "type")) != comps)
+    return gl_fail(g, IBPT_EPARSE, part, "an animation accessor of %d components must be %s", comps,
+                   comps == 1 ? "SCALAR" : comps == 3 ? "VEC3" : "VEC4");
+  if (ct != 5126 && !cJSON_IsTrue(member(a, "normalized")))
+    return gl_fail(g, IBPT_EPARSE, part, "an animation accessor must hold floats or normalized integers");
+  if (n > max) return gl_fail(g, IBPT_ETOOBIG, part, "%zu animation keys exceed the cap of %zu (GLTF_ANIM_KEYS_MAX)", n, max);
+  if (member(a, "sparse") != NULL) {
+    ibpt_scene_desc_warn(g->desc, "%.100s: sparse animation accessors are not read (%s)", g->label, part);
+    return 1;
+  }
+  double *v = calloc(n * (size_t)comps + 1, sizeof(double));
+  if (!v) return gl_fail(g, IBPT_ENOMEM, part, "out of memory");
+  *out = v;
+  *count = n;
+  const cJSON *bv = member(a, "bufferView");
+  if (bv == NULL) return 0; /* all zeros */
+  const cJSON *view = g->ix_views[(int)bv->valuedouble];
+  const cJSON *buf = g->ix_buffers[(int)member(view, "buffer")->valuedouble];
+  const char *buri = get_str(buf, "uri"), *data = NULL;
+  if (buri == NULL) {
+    data = g->bin;
+  } else if (strncmp(buri, "data:", 5) != 0) {
+    char path[1024];
+    int err = check_uri(g, buri, part, path, sizeof(path));
+    if (err) return err;
+    const ibpt_memfile_t *f = find_file(g, buri, path);
+    data = f ? f->data : NULL;
+  }
+  if (data == NULL) {
+    ibpt_scene_desc_warn(g->desc, "%.100s: animations in data: buffers are not read (%s)", g->label, part);
+    return 1;
+  }
+  const cJSON *so = member(view, "byteStride"), *vo = member(view, "byteOffset"), *ao = member(a, "byteOffset");
+  size_t elem = (size_t)cs * (size_t)comps, stride = so ? (size_t)so->valuedouble : elem;
+  if (stride < elem) stride = elem;
+  const unsigned char *p = (const unsigned char *)data + (vo ? (size_t)vo->valuedouble : 0) +
+                           (ao ? (size_t)ao->valuedouble : 0);
+  for (size_t k = 0; k < n; k++)
+    for (int c = 0; c < comps; c++) {
+      const unsigned char *e = p + k * stride + (size_t)c * (size_t)cs;
+      double x;
+      switch (ct) {
+      case 5126: { float f; memcpy(&f, e, 4); x = f; break; }
+      case 5120: x = fmax((signed char)e[0] / 127.0, -1.0); break;
+      case 5121: x = e[0] / 255.0; break;
+      case 5122: { int16_t q; memcpy(&q, e, 2); x = fmax(q / 32767.0, -1.0); break; }
+      case 5123: { uint16_t q; memcpy(&q, e, 2); x = q / 65535.0; break; }
+      default: { uint32_t q; memcpy(&q, e, 4); x = q / 4294967295.0; break; }
+      }
+      v[k * (size_t)comps + (size_t)c] = x;
     }
   return 0;
 }
@@ -1122,6 +1233,16 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
   }
   if ((err = check_meshes(&g, tris))) goto done;
   if ((err = choose_camera(&g, &g.camera_want))) goto done;
+  if (opts->frame != NULL) { /* the animations at the frame's time (gltf_anim.c) */
+    g.anim = calloc((size_t)g.n_nodes + 1, sizeof(*g.anim));
+    if (!g.anim) {
+      err = gl_fail(&g, IBPT_ENOMEM, "(file)", "out of memory");
+      goto done;
+    }
+    err = ibpt_gltf_animate(root, g.n_nodes, g.n_accessors, (double)opts->frame->frame / opts->frame->fps,
+                            read_accessor, &g, g.anim, desc, label, why);
+    if (err) goto done;
+  }
   /* The scene: "scene", else the first; its root nodes. */
   const cJSON *scenes;
   int n_scenes;
@@ -1172,7 +1293,18 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
     goto done;
   }
   uint32_t added = 0;
-  if (sc->mRootNode && (err = add_nodes(&g, sc, sc->mRootNode, &id, 0, mat_base, (const float(*)[3])emission, &added)))
+  /* The glTF node of assimp's root: the scene's only root node, else
+   * none (assimp's own "ROOT" over the root list). */
+  int root_ji = -1;
+  const cJSON *root_kids = rootn;
+  if (g.anim && sc->mRootNode && cJSON_GetArraySize(rootn) == 1) {
+    root_ji = (int)rootn->child->valuedouble;
+    const char *nm = get_str(g.ix_nodes[root_ji], "name");
+    if (nm && strncmp(nm, sc->mRootNode->mName.data, sizeof(sc->mRootNode->mName.data)) != 0) root_ji = -1;
+    root_kids = root_ji >= 0 ? member(g.ix_nodes[root_ji], "children") : NULL;
+  }
+  if (sc->mRootNode && (err = add_nodes(&g, sc, sc->mRootNode, root_ji, root_kids, &id, 0, mat_base,
+                                        (const float(*)[3])emission, &added)))
     goto done;
   if (g.camera_want >= 0) {
     if ((err = make_camera(&g, g.camera_want, camera))) goto done;
@@ -1203,6 +1335,7 @@ done:
   free(g.ix_images);
   free(g.ix_samplers);
   free(g.tex_cache);
+  free(g.anim);
   cJSON_Delete(root);
   return err;
 }

@@ -139,6 +139,7 @@ typedef struct {
   long camera_index;       /* by index when camera_name is NULL; -1: none wanted */
   int camera_default;      /* 1: the first camera, else a framing one */
   double *aspect;          /* NULL, or receives the camera's aspectRatio (0: none given) */
+  const ibpt_scene_frame_t *frame; /* animations sampled at its time; NULL: none */
 } ibpt_gltf_opts_t;
 
 /*
@@ -164,6 +165,35 @@ int ibpt_gltf_load(const char *base_dir, const char *file, const ibpt_gltf_opts_
 int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int is_glb, const ibpt_memfile_t *files,
                           size_t nfiles, const ibpt_gltf_opts_t *opts, ibpt_scene_desc_t *desc,
                           ibpt_desc_camera_t *camera, int *has_camera, char *why);
+
+/* A node's animated local transform at one time: the properties whose
+ * bit is set in `has` (1 translation, 2 rotation, 4 scale) replace the
+ * node's own. */
+typedef struct {
+  double t[3], r[4], s[3]; /* r: unit quaternion (x, y, z, w) */
+  unsigned has;
+} ibpt_gltf_trs_t;
+
+struct cJSON;
+/*
+ * Reads accessor `accessor` as doubles, `comps` per element (float or
+ * normalised integer components), at most `max` elements: `*out` (the
+ * caller frees it) and `*count`. Returns 0, a positive value when the
+ * accessor cannot be read here (a warning is made; the channel is
+ * skipped), or a negative code with a reason in `why`.
+ */
+typedef int (*ibpt_gltf_read_fn)(void *ctx, int accessor, int comps, size_t max, double **out, size_t *count,
+                                 char *why);
+
+/*
+ * Samples every animation channel of the glTF document `root` (a file of
+ * `n_nodes` nodes and `n_accessors` accessors, already checked) at `time`
+ * seconds into `trs` (n_nodes entries, zeroed by the caller); see
+ * gltf_anim.c for the rules. Warnings go to `desc`. Returns 0 or a
+ * negative code with "<label>: <part>: <reason>" in `why`.
+ */
+int ibpt_gltf_animate(const struct cJSON *root, int n_nodes, int n_accessors, double time, ibpt_gltf_read_fn read,
+                      void *ctx, ibpt_gltf_trs_t *trs, ibpt_scene_desc_t *desc, const char *label, char *why);
 
 /* Appends one line to desc->warnings (no effect on a line already there,
  * so that each warning appears once); quietly drops it past a cap. */

@@ -103,6 +103,7 @@ typedef struct {
   char **tex_names;   /* file of each texture loaded, for sharing */
   uint32_t *tex_formats;
   uint32_t num_tex_names;
+  const ibpt_scene_frame_t *frame; /* the animation frame read, or NULL */
 } ctx_t;
 
 /* ---- Paths and messages ---- */
@@ -426,12 +427,99 @@ static int parse_film(ctx_t *c, const cJSON *film) {
   return err;
 }
 
+/*
+ * Camera keyframes (docs/scene-format.md, "Animation"): "keyframes" is an
+ * array of {"frame", "origin", "target", "fov_y"} in strictly increasing
+ * integer frames; at frame f the camera's origin, target and fov_y are
+ * interpolated linearly between the keys around f (held before the first
+ * and after the last). Without a frame (c->frame NULL) the first key is
+ * used. `fov` holds the camera's own fov_y (or a negative value for none)
+ * on entry. Each key must be a valid camera with the camera's `up`.
+ */
+static int camera_key_check(ctx_t *c, const double o[3], const double t[3], const double up[3]);
+static int parse_camera_keys(ctx_t *c, const cJSON *keys, const double up[3], double origin[3],
+                             double target[3], double *fov) {
+  static const char *const kkeys[] = {"frame", "origin", "target", "fov_y"};
+  if (!cJSON_IsArray(keys)) return fail(c, IBPT_ESCENE, "must be an array (got %s)", type_name(keys));
+  size_t n = 0, i = 0;
+  for (const cJSON *k = keys->child; k; k = k->next) n++;
+  if (n == 0) return fail(c, IBPT_ESCENE, "must hold at least one keyframe");
+  if (n > IBPT_CAMERA_KEYS_MAX)
+    return fail(c, IBPT_ETOOBIG, "%zu keyframes exceed the cap of %u (IBPT_CAMERA_KEYS_MAX)", n,
+                IBPT_CAMERA_KEYS_MAX);
+  double want = 0, prev_f = 0, prev_o[3] = {0}, prev_t[3] = {0}, prev_v = 0;
+  int done = 0;
+  for (const cJSON *k = keys->child; k; k = k->next, i++) {
+    size_t mark = push_index(c, i);
+    if (!cJSON_IsObject(k)) return fail(c, IBPT_ESCENE, "must be an object (got %s)", type_name(k));
+    int err = check_keys(c, k, kkeys, 4, "a camera keyframe"), have;
+    if (err) return err;
+    const cJSON *fi = member(k, "frame");
+    if (fi == NULL) return fail_missing(c, "frame");
+    double fv = cJSON_IsNumber(fi) ? fi->valuedouble : NAN;
+    if (!(fv == floor(fv)) || fabs(fv) > IBPT_FRAME_MAX)
+      return fail_key(c, "frame", IBPT_ESCENE, "must be an integer in [-%d, %d]", IBPT_FRAME_MAX,
+                      IBPT_FRAME_MAX);
+    if (i > 0 && !(fv > prev_f))
+      return fail_key(c, "frame", IBPT_ESCENE, "must be greater than the previous keyframe's (%.0f)", prev_f);
+    double o[3], t[3], v = *fov;
+    if ((err = get_vec(c, k, "origin", 3, 1, o, &have))) return err;
+    if ((err = get_vec(c, k, "target", 3, 1, t, &have))) return err;
+    if ((err = get_number(c, k, "fov_y", 0, &v, &have))) return err;
+    if (!have && v < 0) return fail_missing(c, "fov_y");
+    if (!((float)v > 0.0f && (float)v < 180.0f)) return fail_key(c, "fov_y", IBPT_ESCENE, "must be in (0, 180)");
+    if ((err = camera_key_check(c, o, t, up))) return err;
+    path_pop(c, mark);
+    if (i == 0) want = c->frame ? (double)c->frame->frame : fv;
+    if (!done && want <= fv) {
+      /* the first key at or after the frame: interpolate from the previous */
+      double u = i == 0 ? 1.0 : (want - prev_f) / (fv - prev_f);
+      for (int a = 0; a < 3; a++) {
+        origin[a] = i == 0 ? o[a] : prev_o[a] + u * (o[a] - prev_o[a]);
+        target[a] = i == 0 ? t[a] : prev_t[a] + u * (t[a] - prev_t[a]);
+      }
+      *fov = i == 0 ? v : prev_v + u * (v - prev_v);
+      done = 1;
+    }
+    prev_f = fv;
+    prev_v = v;
+    memcpy(prev_o, o, sizeof(o));
+    memcpy(prev_t, t, sizeof(t));
+  }
+  if (!done) { /* after the last key: held */
+    memcpy(origin, prev_o, sizeof(prev_o));
+    memcpy(target, prev_t, sizeof(prev_t));
+    *fov = prev_v;
+  }
+  return 0;
+}
+
+/* The view of one camera (a key, or the camera at its frame): target away
+ * from origin, up not parallel to the view, checked on the 32-bit values
+ * that the renderer sees. The message names the current path. */
+static int camera_key_check(ctx_t *c, const double o[3], const double t[3], const double up[3]) {
+  double dir[3], len2 = 0.0, up2 = 0.0;
+  for (int i = 0; i < 3; i++) {
+    dir[i] = (double)(float)t[i] - (float)o[i];
+    len2 += dir[i] * dir[i];
+    up2 += (double)(float)up[i] * (float)up[i];
+  }
+  if (!(len2 > 0.0)) return fail_key(c, "target", IBPT_ESCENE, "must differ from origin");
+  double u[3] = {(float)up[0], (float)up[1], (float)up[2]};
+  double cx = u[1] * dir[2] - u[2] * dir[1];
+  double cy = u[2] * dir[0] - u[0] * dir[2];
+  double cz = u[0] * dir[1] - u[1] * dir[0];
+  if (!(sqrt(cx * cx + cy * cy + cz * cz) > CAMERA_PARALLEL_SIN * sqrt(up2) * sqrt(len2)))
+    return fail(c, IBPT_ESCENE, "the camera's up must be nonzero and not parallel to the view direction");
+  return 0;
+}
+
 static int parse_camera(ctx_t *c, const cJSON *cam) {
   static const char *const keys[] = {
       "type", "origin", "target", "up", "fov_y", "aperture_radius",
-      "focus_distance"};
+      "focus_distance", "keyframes"};
   ibpt_desc_camera_t *out = &c->desc->camera;
-  int err = check_keys(c, cam, keys, 7, "camera");
+  int err = check_keys(c, cam, keys, 8, "camera");
   if (err) return err;
   const char *type;
   if ((err = get_string(c, cam, "type", 1, &type))) return err;
@@ -443,12 +531,27 @@ static int parse_camera(ctx_t *c, const cJSON *cam) {
                     "pinhole)",
                     quote(type, q));
   }
-  double origin[3], target[3], up[3], fov, aperture = 0.0, focus = 0.0;
+  double origin[3], target[3], up[3], fov = -1.0, aperture = 0.0, focus = 0.0;
   int have, have_focus;
-  if ((err = get_vec(c, cam, "origin", 3, 1, origin, &have))) return err;
-  if ((err = get_vec(c, cam, "target", 3, 1, target, &have))) return err;
-  if ((err = get_vec(c, cam, "up", 3, 1, up, &have))) return err;
-  if ((err = get_number(c, cam, "fov_y", 1, &fov, &have))) return err;
+  const cJSON *keyframes = member(cam, "keyframes");
+  if (keyframes != NULL) {
+    if (member(cam, "origin") != NULL)
+      return fail_key(c, "origin", IBPT_ESCENE, "cannot be given with \"keyframes\" (each keyframe gives it)");
+    if (member(cam, "target") != NULL)
+      return fail_key(c, "target", IBPT_ESCENE, "cannot be given with \"keyframes\" (each keyframe gives it)");
+    if ((err = get_vec(c, cam, "up", 3, 1, up, &have))) return err;
+    if ((err = get_number(c, cam, "fov_y", 0, &fov, &have))) return err;
+    if (have && !((float)fov > 0.0f && (float)fov < 180.0f))
+      return fail_key(c, "fov_y", IBPT_ESCENE, "must be in (0, 180)");
+    size_t mark = push_key(c, "keyframes");
+    if ((err = parse_camera_keys(c, keyframes, up, origin, target, &fov))) return err;
+    path_pop(c, mark);
+  } else {
+    if ((err = get_vec(c, cam, "origin", 3, 1, origin, &have))) return err;
+    if ((err = get_vec(c, cam, "target", 3, 1, target, &have))) return err;
+    if ((err = get_vec(c, cam, "up", 3, 1, up, &have))) return err;
+    if ((err = get_number(c, cam, "fov_y", 1, &fov, &have))) return err;
+  }
   /* Checked as the 32-bit value: 179.999999999 would round to 180. */
   if (!((float)fov > 0.0f && (float)fov < 180.0f))
     return fail_key(c, "fov_y", IBPT_ESCENE, "must be in (0, 180)");
@@ -463,6 +566,14 @@ static int parse_camera(ctx_t *c, const cJSON *cam) {
     return err;
   if (have_focus && !((float)focus > 0.0f))
     return fail_key(c, "focus_distance", IBPT_ESCENE, "must be > 0");
+  if (keyframes != NULL && c->frame != NULL) {
+    /* The camera between two valid keys may still look along its up. */
+    char at[48];
+    snprintf(at, sizeof(at), "keyframes (at frame %ld)", (long)c->frame->frame);
+    size_t mark = push_key(c, at);
+    if ((err = camera_key_check(c, origin, target, up))) return err;
+    path_pop(c, mark);
+  }
 
   /* The checks below use the 32-bit values that the renderer will see. */
   for (int i = 0; i < 3; i++) {
@@ -1379,7 +1490,7 @@ static int parse_import(ctx_t *c, const cJSON *im, int *camera_taken) {
     if ((err = parse_transform(c, t, &xf))) return err;
     path_pop(c, mark);
   }
-  ibpt_gltf_opts_t o = {&xf, NULL, -1, 0, NULL};
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 0, NULL, c->frame};
   const cJSON *cam = member(im, "camera");
   if (cam != NULL) {
     if (*camera_taken) return fail_key(c, "camera", IBPT_ESCENE, "only one import may give the camera");
@@ -1571,7 +1682,25 @@ static int json_error(ibpt_diag_t *diag, const char *s, size_t len,
  */
 int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
                      ibpt_scene_desc_t *desc, ibpt_diag_t *diag) {
+  return ibpt_scene_parse_frame(json, len, base_dir, NULL, desc, diag);
+}
+
+/* Checks a frame asked for (NULL is none); 0 or IBPT_EINVAL. */
+static int frame_check(const ibpt_scene_frame_t *frame, ibpt_diag_t *diag) {
+  if (frame != NULL && (frame->frame < -IBPT_FRAME_MAX || frame->frame > IBPT_FRAME_MAX ||
+                        !(frame->fps > 0 && frame->fps <= IBPT_FPS_MAX)))
+    return ibpt_diag_set(diag, IBPT_EINVAL, "(root): frame %ld at %g fps: frames lie in [-%d, %d], fps in (0, %g]",
+                         (long)frame->frame, frame->fps, IBPT_FRAME_MAX, IBPT_FRAME_MAX, IBPT_FPS_MAX);
+  return 0;
+}
+
+int ibpt_scene_parse_frame(const char *json, size_t len, const char *base_dir, const ibpt_scene_frame_t *frame,
+                           ibpt_scene_desc_t *desc, ibpt_diag_t *diag) {
   if (diag != NULL) diag->msg[0] = '\0';
+  if (frame_check(frame, diag)) {
+    if (desc) memset(desc, 0, sizeof(*desc));
+    return IBPT_EINVAL;
+  }
   if (desc == NULL || (json == NULL && len > 0))
     return ibpt_diag_set(diag, IBPT_EINVAL,
                          "(root): no scene description or no JSON given");
@@ -1617,6 +1746,7 @@ int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
     c.diag = diag;
     c.base_dir = base_dir;
     c.desc = desc;
+    c.frame = frame;
     desc->max_depth = DEFAULT_MAX_DEPTH;
     desc->rr_depth = DEFAULT_RR_DEPTH;
     err = parse_root(&c, root);
@@ -1636,7 +1766,8 @@ int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
 #define GLTF_FILM_WIDTH 1024u
 
 /* A glTF file as a scene of its own: see ibpt_scene_load(). */
-static int gltf_scene_load(const char *path, ibpt_scene_desc_t *desc, ibpt_diag_t *diag) {
+static int gltf_scene_load(const char *path, const ibpt_scene_frame_t *frame, ibpt_scene_desc_t *desc,
+                           ibpt_diag_t *diag) {
   const char *slash = strrchr(path, '/');
   char dir[4096];
   if (slash == NULL) snprintf(dir, sizeof(dir), ".");
@@ -1647,7 +1778,7 @@ static int gltf_scene_load(const char *path, ibpt_scene_desc_t *desc, ibpt_diag_
   ibpt_xform_t xf;
   ibpt_xform_identity(&xf);
   double aspect = 0;
-  ibpt_gltf_opts_t o = {&xf, NULL, -1, 1, &aspect};
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 1, &aspect, frame};
   char why[IBPT_WHY_MAX];
   int has_camera = 0;
   int err = ibpt_gltf_load(dir, slash ? slash + 1 : path, &o, desc, &desc->camera, &has_camera, why);
@@ -1671,12 +1802,18 @@ static int gltf_scene_load(const char *path, ibpt_scene_desc_t *desc, ibpt_diag_
  */
 int ibpt_scene_load(const char *path, ibpt_scene_desc_t *desc,
                     ibpt_diag_t *diag) {
+  return ibpt_scene_load_frame(path, NULL, desc, diag);
+}
+
+int ibpt_scene_load_frame(const char *path, const ibpt_scene_frame_t *frame, ibpt_scene_desc_t *desc,
+                          ibpt_diag_t *diag) {
   if (diag != NULL) diag->msg[0] = '\0';
   if (desc == NULL || path == NULL)
     return ibpt_diag_set(diag, IBPT_EINVAL,
                          "(root): no scene description or no path given");
   memset(desc, 0, sizeof(*desc));
-  if (is_gltf_name(path)) return gltf_scene_load(path, desc, diag);
+  if (frame_check(frame, diag)) return IBPT_EINVAL;
+  if (is_gltf_name(path)) return gltf_scene_load(path, frame, desc, diag);
   char *text = NULL;
   size_t len = 0;
   char why[IBPT_WHY_MAX];
@@ -1702,7 +1839,7 @@ int ibpt_scene_load(const char *path, ibpt_scene_desc_t *desc,
     memcpy(dir, path, (size_t)(slash - path));
     dir[slash - path] = '\0';
   }
-  err = ibpt_scene_parse(text, len, dir, desc, diag);
+  err = ibpt_scene_parse_frame(text, len, dir, frame, desc, diag);
   free(dir);
   free(text);
   return err;

@@ -50,6 +50,7 @@ set(IBPT_FARM_LIBS ibpt_device ibpt_scene ibpt_image ibpt_protocol CURL::libcurl
 ibpt_test(test_scene LABELS unit LIBS ibpt_scene)
 ibpt_test(test_scene CASE shared LABELS unit)
 ibpt_test(test_gltf LABELS unit LIBS ibpt_scene PkgConfig::CJSON)
+ibpt_test(test_animation LABELS unit LIBS ibpt_scene PkgConfig::CJSON m)
 ibpt_test(test_image LABELS unit LIBS ibpt_image PkgConfig::PNG)
 ibpt_test(test_bsdf LABELS unit LIBS ibpt_kernel_types m)
 ibpt_test(test_bvh LABELS unit LIBS ibpt_scene m)

@@ -366,7 +366,7 @@ static void test_gltf_import_in_scene(const cJSON *exp) {
 static void test_gltf_caps(void) {
   ibpt_xform_t xf;
   ibpt_xform_identity(&xf);
-  ibpt_gltf_opts_t o = {&xf, NULL, -1, 0, NULL};
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 0, NULL, NULL};
   ibpt_desc_camera_t cam;
   int has = 0;
   char why[IBPT_WHY_MAX];

@@ -212,12 +212,43 @@ int ibpt_scene_load(const char *path, ibpt_scene_desc_t *desc,
                     ibpt_diag_t *diag);
 
 /*
+ * An animation frame at which a scene is read (docs/scene-format.md,
+ * "Animation"): ibpt-scene/1 camera keyframes are interpolated at `frame`;
+ * glTF animations are sampled at time frame / fps seconds (Blender's
+ * exporter writes frame f at f / fps). NULL for "no frame": keyframed
+ * cameras at their first key, glTF nodes at their own transforms.
+ */
+typedef struct {
+  int32_t frame;
+  double fps;
+} ibpt_scene_frame_t;
+/* Frames lie in [-IBPT_FRAME_MAX, IBPT_FRAME_MAX]: 11.5 days at 24 fps,
+ * and every frame number stays exact in a float and an int32. */
+#define IBPT_FRAME_MAX 1000000
+#define IBPT_FPS_DEFAULT 24.0
+#define IBPT_FPS_MAX 1000.0 /* far above any film or game rate */
+/* Camera keyframes of one scene: a key for every frame of an hour at 24
+ * fps is 86,400; they are read in order, once per frame compiled. */
+#define IBPT_CAMERA_KEYS_MAX 100000u
+
+/*
+ * ibpt_scene_load() at an animation frame (NULL: none); the frame must lie
+ * within IBPT_FRAME_MAX with fps in (0, IBPT_FPS_MAX], else IBPT_EINVAL.
+ * Same contract otherwise.
+ */
+int ibpt_scene_load_frame(const char *path, const ibpt_scene_frame_t *frame, ibpt_scene_desc_t *desc,
+                          ibpt_diag_t *diag);
+
+/*
  * Parses scene JSON held in memory (`len` bytes, no NUL needed). Mesh
  * paths resolve against `base_dir` (NULL: meshes are refused). Same
  * contract as ibpt_scene_load().
  */
 int ibpt_scene_parse(const char *json, size_t len, const char *base_dir,
                      ibpt_scene_desc_t *desc, ibpt_diag_t *diag);
+/* ibpt_scene_parse() at an animation frame (see ibpt_scene_load_frame). */
+int ibpt_scene_parse_frame(const char *json, size_t len, const char *base_dir, const ibpt_scene_frame_t *frame,
+                           ibpt_scene_desc_t *desc, ibpt_diag_t *diag);
 
 /* Frees what a description owns and zeroes it; NULL-safe. */
 void ibpt_scene_desc_free(ibpt_scene_desc_t *desc);
@@ -277,6 +308,13 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
  */
 int ibpt_scene_load_blob(const char *path, uint32_t width, uint32_t height, ibpt_buf_t *blob,
                          char *name, size_t name_len, ibpt_diag_t *diag);
+
+/*
+ * ibpt_scene_load_blob() at an animation frame (ibpt_scene_load_frame):
+ * every frame of an animation is an ordinary compiled blob.
+ */
+int ibpt_scene_compile_frame(const char *path, const ibpt_scene_frame_t *frame, uint32_t width, uint32_t height,
+                             ibpt_buf_t *blob, char *name, size_t name_len, ibpt_diag_t *diag);
 
 /*
  * Checks that `len` bytes at `data` are a well-formed compiled scene:

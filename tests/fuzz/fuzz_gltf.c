@@ -30,7 +30,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   memset(&desc, 0, sizeof(desc));
   ibpt_xform_t xf;
   ibpt_xform_identity(&xf);
-  ibpt_gltf_opts_t o = {&xf, NULL, -1, 1, NULL};
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 1, NULL, NULL};
   ibpt_desc_camera_t cam;
   int has = 0;
   char why[IBPT_WHY_MAX] = "";
