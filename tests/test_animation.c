@@ -111,9 +111,21 @@ static void test_gltf_frames_match_blender(void) {
     free(blob.base);
     ibpt_scene_desc_free(&d);
   }
-  /* Without a frame: the file's static transforms (the camera's node at z 10). */
+  /* STEP holds between keys: at 48 fps, frame 5 is t = 2.5 / 24 s, between
+   * the keys of frames 2 (0 degrees) and 3 (90); LINEAR would give 45. */
+  ibpt_scene_frame_t half = {5, 2 * fps};
   ibpt_scene_desc_t d;
   ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_load_frame(path, &half, &d, &diag), 0);
+  double c[3];
+  uint32_t first;
+  centre(&d, -6, -2, c, &first);
+  for (int k = 0; k < 3; k++)
+    for (int i = 0; i < 3; i++) ASSERT_NEAR(d.triangles[first].v[k][i], step0[k][i], 1e-5);
+  centre(&d, -2, 2, c, &first);
+  ASSERT_NEAR(c[0], 1.5, 1e-5); /* the Mover halfway between frames 2 and 3 */
+  ibpt_scene_desc_free(&d);
+  /* Without a frame: the file's static transforms (the camera's node at z 10). */
   ASSERT_EQ_INT(ibpt_scene_load(path, &d, &diag), 0);
   ASSERT_NEAR(d.camera.origin[2], 10.0, 1e-6);
   ibpt_scene_desc_free(&d);
