@@ -16,6 +16,9 @@
 
 #define MAX_DEVICES 64 /* more OpenCL devices than any one machine has */
 #define DEFAULT_SPP 16
+/* Frames of one --frames run: a day of film at 24 fps; each is rendered
+ * and written in turn, so this only bounds a typo's cost. */
+#define RENDER_MAX_FRAMES 100000
 
 static volatile int g_cancel;
 
@@ -40,6 +43,10 @@ static void usage(FILE *f) {
           "  --width W --height H     override the film size\n"
           "  --max-depth N            override the scene's max_depth\n"
           "  --png PREVIEW.png        also write an sRGB preview\n"
+          "  --frames A..B            render frames A to B of an animation, each its own\n"
+          "                           image: --out (and --png) name a run of '#' that\n"
+          "                           becomes the frame number, e.g. out.####.exr\n"
+          "  --fps F                  frames per second of glTF animations (default 24)\n"
           "  --exposure EV            preview exposure in stops (default 0)\n"
           "  --quiet                  no progress output\n",
           DEFAULT_SPP);
@@ -111,7 +118,9 @@ int main(int argc, char **argv) {
   const char *ratio_name = "auto";
   uint32_t spp = 0, seed = 1, width = 0, height = 0, max_depth = 0;
   double time_limit = 0, exposure = 0;
-  int quiet = 0;
+  int quiet = 0, animated = 0;
+  int32_t frame_first = 0, frame_last = 0;
+  double fps = IBPT_FPS_DEFAULT;
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i];
     int has_val = i + 1 < argc;
@@ -152,6 +161,15 @@ int main(int argc, char **argv) {
       ratio_name = v;
     else if (!strcmp(a, "--devices"))
       devices = v;
+    else if (!strcmp(a, "--frames")) {
+      bad = ibpt_frames_parse(v, &frame_first, &frame_last) != 0 ||
+            (int64_t)frame_last - frame_first >= RENDER_MAX_FRAMES;
+      animated = 1;
+    } else if (!strcmp(a, "--fps")) {
+      char *end;
+      fps = strtod(v, &end);
+      bad = end == v || *end || !(fps > 0 && fps <= IBPT_FPS_MAX);
+    }
     else if (!strcmp(a, "--spp"))
       bad = parse_u32(v, 1, 1u << 30, &spp);
     else if (!strcmp(a, "--seed"))
@@ -202,15 +220,18 @@ int main(int argc, char **argv) {
     return 2;
   }
   if (spp == 0 && time_limit == 0) spp = DEFAULT_SPP;
+  char probe[4096];
+  if (animated && (ibpt_frame_path(out_path, frame_first, probe, sizeof(probe)) != 0 ||
+                   (png_path && ibpt_frame_path(png_path, frame_first, probe, sizeof(probe)) != 0))) {
+    fprintf(stderr, "ibpt-render: --frames: --out%s must hold one run of '#' for the frame number, "
+            "e.g. out.####.exr\n", png_path ? " and --png" : "");
+    return 2;
+  }
 
   ibpt_diag_t diag = {{0}};
-  ibpt_buf_t blob;
+  ibpt_buf_t blob = {NULL, 0};
   char scene_name[IBPT_SCENE_MAX_NAME];
-  int err = ibpt_scene_load_blob(scene_path, width, height, &blob, scene_name, sizeof(scene_name), &diag);
-  if (err) {
-    fprintf(stderr, "ibpt-render: %s: %s\n", scene_path, diag.msg);
-    return 1;
-  }
+  int err;
 
   /* Open the devices asked for. */
   ibpt_device_info_t *infos;
@@ -264,6 +285,25 @@ int main(int argc, char **argv) {
 
   signal(SIGINT, on_signal);
   signal(SIGTERM, on_signal);
+  int rc = 0;
+  for (int64_t fr = frame_first; fr <= frame_last && !rc && !g_cancel; fr++) {
+  ibpt_scene_frame_t frame = {(int32_t)fr, fps};
+  char out_frame[4096], png_frame[4096];
+  if (animated) {
+    ibpt_frame_path(out_path, frame.frame, out_frame, sizeof(out_frame));
+    if (png_path) ibpt_frame_path(png_path, frame.frame, png_frame, sizeof(png_frame));
+    if (!quiet) fprintf(stderr, "frame %ld -> %s\n", (long)fr, out_frame);
+  } else {
+    snprintf(out_frame, sizeof(out_frame), "%s", out_path);
+    if (png_path) snprintf(png_frame, sizeof(png_frame), "%s", png_path);
+  }
+  err = ibpt_scene_compile_frame(scene_path, animated ? &frame : NULL, width, height, &blob, scene_name,
+                                 sizeof(scene_name), &diag);
+  if (err) {
+    fprintf(stderr, "ibpt-render: %s: %s\n", scene_path, diag.msg);
+    rc = 1;
+    break;
+  }
   progress_t pr = {isatty(2), quiet, -1e9};
   ibpt_render_opts_t opts = {0};
   opts.technique = tech;
@@ -278,12 +318,13 @@ int main(int argc, char **argv) {
   opts.cancel = &g_cancel;
   ibpt_render_result_t res;
   err = ibpt_render_local(devs, nopen, blob.base, blob.len, &opts, &res, &diag);
-  for (int j = 0; j < nopen; j++) ibpt_device_close(devs[j]);
   free(blob.base);
+  blob.base = NULL;
   if (pr.tty && !quiet) fputc('\n', stderr);
   if (err && err != IBPT_EINTR) {
     fprintf(stderr, "ibpt-render: %s\n", diag.msg[0] ? diag.msg : ibpt_strerror(err));
-    return 1;
+    rc = 1;
+    break;
   }
   if (err == IBPT_EINTR) fprintf(stderr, "ibpt-render: interrupted, writing what was rendered\n");
 
@@ -292,7 +333,12 @@ int main(int argc, char **argv) {
         *lt = malloc(n * sizeof(float));
   if (!rgb || !pt || !lt) {
     fprintf(stderr, "ibpt-render: out of memory\n");
-    return 1;
+    free(rgb);
+    free(pt);
+    free(lt);
+    ibpt_render_result_free(&res);
+    rc = 1;
+    break;
   }
   ibpt_render_result_image(&res, rgb, pt, lt);
   ibpt_exr_layer_t layers[3];
@@ -310,16 +356,16 @@ int main(int argc, char **argv) {
       {"ibpt.scene", 0, 0, scene_name},
       {"ibpt.render_seconds", 0, 0, secs},
       {"ibpt.version", 0, 0, IBPT_VERSION},
+      {"ibpt.frame", 1, (int)fr, NULL},
   };
-  int rc = 0;
-  err = ibpt_exr_write(out_path, (int)res.width, (int)res.height, layers, nl, attrs,
-                       (int)(sizeof(attrs) / sizeof(attrs[0])), &diag);
+  int nattrs = (int)(sizeof(attrs) / sizeof(attrs[0])) - (animated ? 0 : 1);
+  err = ibpt_exr_write(out_frame, (int)res.width, (int)res.height, layers, nl, attrs, nattrs, &diag);
   if (err) {
     fprintf(stderr, "ibpt-render: %s\n", diag.msg);
     rc = 1;
   }
   if (!rc && png_path) {
-    err = ibpt_png_write(png_path, (int)res.width, (int)res.height, rgb, (float)exposure, &diag);
+    err = ibpt_png_write(png_frame, (int)res.width, (int)res.height, rgb, (float)exposure, &diag);
     if (err) {
       fprintf(stderr, "ibpt-render: %s\n", diag.msg);
       rc = 1;
@@ -328,7 +374,7 @@ int main(int argc, char **argv) {
   double paths = (double)(res.spp_pt + res.spp_lt) * res.width * res.height;
   if (!quiet || rc == 0)
     printf("%s: %llu PT + %llu LT samples per pixel in %.2f s: %.4g samples/s, %.4g rays/s\n",
-           out_path, (unsigned long long)res.spp_pt, (unsigned long long)res.spp_lt, res.seconds,
+           out_frame, (unsigned long long)res.spp_pt, (unsigned long long)res.spp_lt, res.seconds,
            res.seconds > 0 ? paths / res.seconds : 0.0,
            res.seconds > 0 ? (double)res.rays / res.seconds : 0.0);
   if ((!quiet || rc == 0) && opts.ratio_auto)
@@ -339,5 +385,7 @@ int main(int argc, char **argv) {
   free(pt);
   free(lt);
   ibpt_render_result_free(&res);
+  }
+  for (int j = 0; j < nopen; j++) ibpt_device_close(devs[j]);
   return rc;
 }

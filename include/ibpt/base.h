@@ -69,6 +69,19 @@ int ibpt_utf8_valid(const char *s, size_t n);
 int ibpt_text_name_ok(const char *s, size_t n);
 size_t ibpt_utf8_sanitize(const char *in, char *out, size_t cap);
 
+/*
+ * Frame ranges of animations (base/frames.c). ibpt_frames_parse reads "A..B"
+ * or "A" (decimal integers, A <= B, each within IBPT_FRAMES_ABS_MAX): 0 or
+ * IBPT_EINVAL. ibpt_frame_path writes `pattern` with its one run of '#'
+ * replaced by `frame` zero-padded to the run's length (Blender's
+ * convention: out.####.exr, frame 7 -> out.0007.exr; a negative frame gets
+ * a '-' before its digits): 0, IBPT_EINVAL when the pattern has no run
+ * (or two, or one longer than 9), IBPT_ETOOBIG when `cap` is too small.
+ */
+#define IBPT_FRAMES_ABS_MAX 1000000 /* = IBPT_FRAME_MAX of ibpt/scene.h */
+int ibpt_frames_parse(const char *s, int32_t *first, int32_t *last);
+int ibpt_frame_path(const char *pattern, int32_t frame, char *out, size_t cap);
+
 /* One buffer type, layout-compatible with uv_buf_t; passed by value. */
 typedef struct {
   char *base;
