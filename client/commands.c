@@ -641,14 +641,15 @@ static int fetch_image(cli_t *c, const char *id, const char *file, int png, int 
 
 enum {
   S_SPP, S_TIME, S_TECH, S_RATIO, S_PRIO, S_WIDTH, S_HEIGHT, S_SEED, S_DEPTH, S_NAME, S_WAIT,
-  S_OUT, S_PNG, S_EXPOSURE, S_COUNT
+  S_OUT, S_PNG, S_EXPOSURE, S_FRAMES, S_FPS, S_COUNT
 };
 static const optspec_t submit_opts[S_COUNT] = {
     {"--spp", NULL, 1},      {"--time", NULL, 1},   {"--technique", NULL, 1},
     {"--ratio", NULL, 1},    {"--priority", NULL, 1}, {"--width", NULL, 1},
     {"--height", NULL, 1},   {"--seed", NULL, 1},   {"--max-depth", NULL, 1},
     {"--name", NULL, 1},     {"--wait", NULL, 0},   {"--out", "-o", 1},
-    {"--png", NULL, 1},      {"--exposure", NULL, 1}};
+    {"--png", NULL, 1},      {"--exposure", NULL, 1}, {"--frames", NULL, 1},
+    {"--fps", NULL, 1}};
 
 static int bad_value(cli_t *c, const char *opt, const char *v, const char *want) {
   return usage_error(c, "%s must be %s, not \"%s\"", opt, want, v);
@@ -723,8 +724,81 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
         return usage_error(c, "--name must not contain control characters");
     ibpt_query_add(q, "name", n);
   }
+  if (v[S_FRAMES]) {
+    int32_t fa, fb;
+    if (ibpt_frames_parse(v[S_FRAMES], &fa, &fb))
+      return bad_value(c, "--frames", v[S_FRAMES], "A..B (or A), integers with A <= B");
+    ibpt_query_add(q, "frames", v[S_FRAMES]);
+  }
+  if (v[S_FPS]) {
+    double fps;
+    if (!v[S_FRAMES]) return usage_error(c, "--fps needs --frames");
+    if (ibpt_args_double(v[S_FPS], 1e-9, IBPT_FPS_MAX, &fps))
+      return bad_value(c, "--fps", v[S_FPS], "frames per second, above 0 and at most 1000");
+    ibpt_query_add_double(q, "fps", fps);
+  }
   if (q->overflow) return usage_error(c, "the options do not fit a query string");
   return -1;
+}
+
+/*
+ * Fetches the frames of animation `id` whose numbers lie in [first, last]
+ * into `pattern` with its run of '#' replaced by each frame's number (the
+ * frame's own job's image route). Returns the exit status.
+ */
+static int fetch_frames(cli_t *c, const char *id, const char *pattern, int png, int32_t first, int32_t last) {
+  char path[128 + 3 * JOB_ID_MAX], probe[4096];
+  if (ibpt_frame_path(pattern, first, probe, sizeof(probe)) != 0)
+    return usage_error(c, "--frames: the output must hold one run of '#' for the frame number, e.g. "
+                       "frame.####.exr");
+  int rc = job_path(c, id, "", path, sizeof(path));
+  if (rc) return rc;
+  ibpt_http_response_t resp;
+  cJSON *g;
+  if ((rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &g))) return rc;
+  const cJSON *frames = cJSON_GetObjectItemCaseSensitive(g, "frames");
+  if (!cJSON_IsArray(frames)) rc = fail(c, "job %s is not an animation (its reply lists no \"frames\")", id);
+  int got = 0;
+  for (const cJSON *f = frames ? frames->child : NULL; f && !rc; f = f->next) {
+    const cJSON *num = cJSON_GetObjectItemCaseSensitive(f, "frame"), *job = cJSON_GetObjectItemCaseSensitive(f, "job");
+    if (!cJSON_IsNumber(num) || !cJSON_IsString(job) || fabs(num->valuedouble) > IBPT_FRAMES_ABS_MAX) {
+      rc = fail(c, "the daemon's reply to GET %s has a malformed frame", path);
+      break;
+    }
+    int32_t n = (int32_t)num->valuedouble;
+    if (n < first || n > last) continue;
+    char file[4096];
+    ibpt_frame_path(pattern, n, file, sizeof(file));
+    rc = fetch_image(c, job->valuestring, file, png, 0, 0);
+    got++;
+  }
+  if (!rc && !got) rc = fail(c, "animation %s has no frame in %ld..%ld", id, (long)first, (long)last);
+  cJSON_Delete(g);
+  ibpt_http_response_free(&resp);
+  return rc;
+}
+
+/* Polls animation `id` until every frame has ended; the exit status. */
+static int wait_frames(cli_t *c, const char *id) {
+  char path[128 + 3 * JOB_ID_MAX];
+  int rc = job_path(c, id, "", path, sizeof(path));
+  for (double last = -1; !rc && !g_interrupted; nap(0.5)) {
+    ibpt_http_response_t resp;
+    cJSON *g;
+    if ((rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &g))) break;
+    const cJSON *st = cJSON_GetObjectItemCaseSensitive(g, "state");
+    const char *state = cJSON_IsString(st) ? st->valuestring : "";
+    double pr = cJSON_GetNumberValue(cJSON_GetObjectItemCaseSensitive(g, "progress")), done = cJSON_GetNumberValue(cJSON_GetObjectItemCaseSensitive(g, "frames_done")),
+           total = cJSON_GetNumberValue(cJSON_GetObjectItemCaseSensitive(g, "frames_total"));
+    if (!c->json && pr != last) fprintf(stderr, "animation %s: %.0f of %.0f frames, %.1f%%\n", id, done, total, 100 * pr);
+    last = pr;
+    int over = !strcmp(state, "done") || !strcmp(state, "failed") || !strcmp(state, "cancelled");
+    if (over && strcmp(state, "done")) rc = fail(c, "animation %s ended %s", id, state);
+    cJSON_Delete(g);
+    ibpt_http_response_free(&resp);
+    if (over) return rc;
+  }
+  return rc ? rc : g_interrupted ? IBPT_EXIT_FAIL : IBPT_EXIT_OK;
 }
 
 static int cmd_submit(cli_t *c, int argc, char **argv) {
@@ -736,6 +810,13 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
   if ((rc = submit_query(c, &p, &q)) >= 0) return rc;
   const char *out = p.val[S_OUT], *png = p.val[S_PNG];
   double exposure = 0;
+  int32_t f_first = 0, f_last = 0;
+  int animated = p.val[S_FRAMES] != NULL && ibpt_frames_parse(p.val[S_FRAMES], &f_first, &f_last) == 0;
+  char probe[4096];
+  if (animated && ((out && ibpt_frame_path(out, 0, probe, sizeof(probe))) ||
+                   (png && ibpt_frame_path(png, 0, probe, sizeof(probe)))))
+    return usage_error(c, "--frames: --out and --png must hold one run of '#' for the frame number, e.g. "
+                       "frame.####.exr");
   if (out && (out[0] == '\0' || has_ext(out, "png")))
     return usage_error(c, "--out writes an EXR file (use --png for a PNG preview)");
   if (png && png[0] == '\0') return usage_error(c, "--png needs a file name");
@@ -766,6 +847,22 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
   ibpt_bundle_free(&bundle);
   if (rc) return rc;
   char why[128];
+  if (animated) { /* the answer is the animation (its frames are jobs) */
+    const cJSON *gid = cJSON_GetObjectItemCaseSensitive(job, "id");
+    char gs[JOB_ID_MAX + 1];
+    snprintf(gs, sizeof(gs), "%s", cJSON_IsString(gid) ? gid->valuestring : "");
+    if (c->json) print_raw(c->out, &resp);
+    else fprintf(c->out, "animation %s: frames %ld..%ld, %zu bytes sent\n", gs, (long)f_first, (long)f_last, sent);
+    fflush(c->out);
+    cJSON_Delete(job);
+    ibpt_http_response_free(&resp);
+    if (!gs[0]) return fail(c, "the daemon's reply to POST /api/v1/jobs has no animation \"id\"");
+    if (!wait) return IBPT_EXIT_OK;
+    rc = wait_frames(c, gs);
+    if (rc == IBPT_EXIT_OK && out) rc = fetch_frames(c, gs, out, 0, f_first, f_last);
+    if (rc == IBPT_EXIT_OK && png) rc = fetch_frames(c, gs, png, 1, f_first, f_last);
+    return rc;
+  }
   if (ibpt_job_check(job, why, sizeof(why)) != 0) {
     cJSON_Delete(job);
     ibpt_http_response_free(&resp);
@@ -860,11 +957,11 @@ static int cmd_watch(cli_t *c, int argc, char **argv) {
   return follow(c, p.pos[0], 1);
 }
 
-static const optspec_t fetch_opts[] = {{"--out", "-o", 1}, {"--exposure", NULL, 1}};
+static const optspec_t fetch_opts[] = {{"--out", "-o", 1}, {"--exposure", NULL, 1}, {"--frames", NULL, 1}};
 
 static int cmd_fetch(cli_t *c, int argc, char **argv) {
   parsed_t p;
-  int rc = parse_args(c, argc, argv, fetch_opts, 2, 1, &p);
+  int rc = parse_args(c, argc, argv, fetch_opts, 3, 1, &p);
   if (rc >= 0) return rc;
   if (p.npos == 0) return usage_error(c, "no job given");
   const char *file = p.val[0];
@@ -877,6 +974,13 @@ static int cmd_fetch(cli_t *c, int argc, char **argv) {
     if (!png) return usage_error(c, "--exposure applies to PNG output only");
     if (ibpt_args_double(p.val[1], -64, 64, &exposure))
       return bad_value(c, "--exposure", p.val[1], "a number of stops from -64 to 64");
+  }
+  if (p.val[2]) { /* an animation's frames: "all" or A..B */
+    int32_t a = -IBPT_FRAMES_ABS_MAX, b = IBPT_FRAMES_ABS_MAX;
+    if (strcmp(p.val[2], "all") != 0 && ibpt_frames_parse(p.val[2], &a, &b) != 0)
+      return bad_value(c, "--frames", p.val[2], "all, or A..B (or A) with integers A <= B");
+    if (p.val[1]) return usage_error(c, "--exposure does not apply with --frames");
+    return fetch_frames(c, p.pos[0], file, png, a, b);
   }
   return fetch_image(c, p.pos[0], file, png, p.val[1] != NULL, exposure);
 }
@@ -975,6 +1079,9 @@ static const command_t commands[] = {
      "  --name NAME           job name (default the scene's name)\n"
      "  --wait                follow the job as 'ibpt watch' does until it ends\n"
      "  --out FILE.exr        with --wait: fetch the final image (implies --wait)\n"
+     "  --frames A..B         an animation: one job per frame (--out/--png then name a\n"
+     "                        run of '#' for the frame number, frame.####.exr)\n"
+     "  --fps F               frames per second of glTF animations (default 24)\n"
      "  --png FILE.png        with --wait: fetch an sRGB preview (implies --wait)\n"
      "  --exposure EV         exposure of the --png preview in stops (default 0)\n"},
     {"status", cmd_status, "status [JOB]",
@@ -985,11 +1092,13 @@ static const command_t commands[] = {
      "through the daemon's event stream (polling a daemon without one). With --json, one\n"
      "job object per line on every change. Exits 0 when the job is done, 1 when it failed\n"
      "or was cancelled, 130 on Ctrl-C (the job goes on).\n"},
-    {"fetch", cmd_fetch, "fetch JOB -o FILE.exr|FILE.png [--exposure EV]",
+    {"fetch", cmd_fetch, "fetch JOB -o FILE.exr|FILE.png [--exposure EV] [--frames all|A..B]",
      "Downloads a job's current (or final) image: EXR with all layers, or an sRGB PNG\n"
      "preview, chosen by the output's extension.\n"
      "  -o, --out FILE   where to write (through a temporary file and a rename)\n"
-     "  --exposure EV    PNG exposure in stops (default 0)\n"},
+     "  --exposure EV    PNG exposure in stops (default 0)\n"
+     "  --frames all|A..B  JOB is an animation: fetch those frames, each into FILE with\n"
+     "                   its run of '#' replaced by the frame number (frame.####.exr)\n"},
     {"cancel", cmd_cancel, "cancel JOB", "Cancels a job.\n"},
     {"pause", cmd_pause, "pause JOB",
      "Pauses a queued or running job: it gets no new assignments (those in flight still\n"

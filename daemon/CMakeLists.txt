@@ -10,7 +10,7 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/web_assets.c
   COMMAND ${CMAKE_COMMAND} -DOUT=${CMAKE_CURRENT_BINARY_DIR}/web_assets.c -DDIR=${CMAKE_CURRENT_SOURCE_DIR}/web
           -P ${CMAKE_SOURCE_DIR}/cmake/embed_web.cmake
   DEPENDS ${IBPT_WEB_FILES} ${CMAKE_SOURCE_DIR}/cmake/embed_web.cmake VERBATIM)
-add_executable(ibpt-daemon main.c jobs.c assignments.c scheduler.c workers.c http.c images.c submit.c auth.c store.c bundle.c import.c ratelimit.c query.c
+add_executable(ibpt-daemon main.c jobs.c frames.c assignments.c scheduler.c workers.c http.c images.c submit.c auth.c store.c bundle.c import.c ratelimit.c query.c
   events.c web.c cookie.c ${CMAKE_CURRENT_BINARY_DIR}/web_assets.c)
 target_include_directories(ibpt-daemon PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(ibpt-daemon PRIVATE IBPT_VERSION="${PROJECT_VERSION}" H2O_USE_LIBUV=1)

@@ -21,6 +21,7 @@
 #include "query.h"
 #include "ratelimit.h"
 #include "submit.h"
+#include "frames.h"
 
 /* Seconds a client may take to send a request, and idle keep-alive time:
  * a stalled client is cut off while others are served. */
@@ -201,6 +202,11 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON_AddNumberToObject(o, "duplicates", (double)j->duplicates);
   json_str(o, "created", j->created_iso);
   json_str(o, "scene_hash", j->scene_hash);
+  if (j->group) { /* a frame of an animation (frames.c) */
+    snprintf(id, sizeof(id), "%llu", (unsigned long long)j->group);
+    json_str(o, "group", id);
+    cJSON_AddNumberToObject(o, "frame", j->frame);
+  }
   if (j->error[0])
     json_str(o, "error", j->error);
   else
@@ -374,8 +380,9 @@ static uint64_t max_image_cost(daemon_t *d, uint32_t w, uint32_t h, int passes) 
  * while the jobs held stay) with the reason in `msg`.
  */
 static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, int passes, int make_room,
-                        char *msg, size_t cap) {
-  uint64_t job = job_memory_cost(w, h, blob_len, 0), alone = job + image_cost(w, h, passes, 0);
+                        uint32_t count, char *msg, size_t cap) {
+  /* `count` jobs of that size at once (the frames of an animation). */
+  uint64_t job = job_memory_cost(w, h, blob_len, 0) * count, alone = job + image_cost(w, h, passes, 0);
   if (alone > d->memory_budget) {
     snprintf(msg, cap,
              "memory: a %ux%u film needs %llu bytes (sums, checkpoint, results, image), more than "
@@ -405,6 +412,67 @@ static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, 
   }
 }
 
+/* The ids of an animation: p->job_id is its group, then one job id per
+ * frame, each committed (frames.c); the import runs in the first frame's
+ * folder. 0, or -1. */
+static int frames_new_ids(daemon_t *d, pending_t *p) {
+  p->sub.frame_ids = calloc(p->sub.frames.count, sizeof(uint64_t));
+  if (!p->sub.frame_ids) return -1;
+  for (uint32_t k = 0; k < p->sub.frames.count; k++)
+    if (store_new_job_id(d, &p->sub.frame_ids[k]) != 0) return -1;
+  snprintf(p->sub.data_dir, sizeof(p->sub.data_dir), "%s", d->data_dir);
+  return 0;
+}
+
+/* The end of an animation's import: one job per frame (or, with `st`, the
+ * refusal and every frame's folder removed); the answer is the group. */
+static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const char *name, int st,
+                                const char *msg) {
+  uint32_t n = p->sub.frames.count, made = 0;
+  ibpt_diag_t diag = {{0}};
+  for (uint32_t k = 0; k < n && !st; k++, made++) {
+    char fname[128];
+    snprintf(fname, sizeof(fname), "%.100s", name);
+    job_t *j = job_create(d, p->sub.frame_ids[k], fname, p->sub.frame_blobs[k], p->sub.frame_lens[k], p->technique,
+                          p->ratio, p->priority, p->spp, p->time_limit, p->seed, &diag);
+    if (!j) {
+      st = 503;
+      msg = diag.msg;
+      break;
+    }
+    p->sub.frame_blobs[k] = NULL; /* the job owns it */
+    j->group = p->job_id;
+    j->frame = (int32_t)(p->sub.frames.first + (int64_t)k);
+    store_put_job(d, j);
+  }
+  if (st) {
+    for (uint32_t k = 0; k < made; k++) { /* all or nothing */
+      job_t *j = job_find(d, p->sub.frame_ids[k]);
+      if (j) job_delete(d, j);
+    }
+    for (uint32_t k = made; k < n; k++) {
+      char dir[600];
+      snprintf(dir, sizeof(dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)p->sub.frame_ids[k]);
+      store_remove_folder(d, dir);
+    }
+    if (req) send_error(req, st, "%s", msg);
+  } else {
+    fprintf(stderr, "animation %llu queued: %s, frames %ld..%ld as jobs %llu..%llu\n",
+            (unsigned long long)p->job_id, name, (long)p->sub.frames.first,
+            (long)(p->sub.frames.first + (int64_t)n - 1), (unsigned long long)p->sub.frame_ids[0],
+            (unsigned long long)p->sub.frame_ids[n - 1]);
+    if (req) send_json(req, 201, frames_group_json(d, p->job_id));
+    d->dirty = 1;
+  }
+  for (uint32_t k = 0; k < n; k++) free(p->sub.frame_blobs[k]);
+  free(p->sub.frame_blobs);
+  free(p->sub.frame_lens);
+  free(p->sub.body);
+  free(p->sub.frame_ids);
+  free(p);
+  imports_start(d);
+}
+
 static void submit_after(uv_work_t *w, int status) {
   pending_t *p = w->data;
   daemon_t *d = p->d;
@@ -423,8 +491,24 @@ static void submit_after(uv_work_t *w, int status) {
     snprintf(msg, sizeof(msg), "name: the scene's name is not UTF-8 text without control characters; give ?name=");
   } else {
     const ibpt_scene_header_t *hd = p->sub.blob;
-    st = memory_admit(d, hd->camera.width, hd->camera.height, p->sub.blob_len, job_passes(p->technique), 1, msg,
+    size_t blob_len = p->sub.blob_len;
+    uint32_t count = p->sub.frames.count ? p->sub.frames.count : 1;
+    if (p->sub.frames.count) { /* the frames: the largest blob, count times */
+      hd = p->sub.frame_blobs[0];
+      for (uint32_t k = 0; k < count; k++)
+        if (p->sub.frame_lens[k] > blob_len) blob_len = p->sub.frame_lens[k];
+    }
+    st = memory_admit(d, hd->camera.width, hd->camera.height, blob_len, job_passes(p->technique), 1, count, msg,
                       sizeof(msg));
+    if (!st && p->sub.frames.count && d->num_jobs + count > d->max_jobs) {
+      st = 503;
+      snprintf(msg, sizeof(msg), "frames: %u frame jobs do not fit next to the %u jobs held (at most %u)", count,
+               d->num_jobs, d->max_jobs);
+    }
+  }
+  if (!p->sub.err && p->sub.frames.count) {
+    submit_after_frames(d, p, req, name, st, msg);
+    return;
   }
   if (st) {
     /* A failed import removed the job's folder; one refused here has it. */
@@ -447,13 +531,14 @@ static void submit_after(uv_work_t *w, int status) {
     }
   }
   free(p->sub.body);
+  free(p->sub.frame_ids);
   free(p);
   imports_start(d);
 }
 
 static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time",      "priority",
                                           "seed",      "width", "height", "max_depth", "name",
-                                          NULL};
+                                          "frames",    "fps",   NULL};
 
 /* Reads the submission's query into `p`; 0, or -1 with a 400 sent. */
 static int submit_options(h2o_req_t *req, pending_t *p) {
@@ -495,6 +580,25 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
     return send_error(req, 400, "width, height: give both or neither") - 1;
   if ((r = query_int(req, &q, "max_depth", 1, IBPT_MAX_DEPTH_LIMIT, &x)) < 0) return -1;
   if (r) p->sub.max_depth = (uint32_t)x;
+  if ((v = query_find(&q, "frames"))) {
+    int32_t a, b;
+    if (ibpt_frames_parse(v, &a, &b) != 0)
+      return send_error(req, 400, "frames: must be A..B (or A), decimal integers with A <= B within +-%d",
+                        IBPT_FRAMES_ABS_MAX) - 1;
+    if ((int64_t)b - a >= FRAMES_MAX_PER_SUBMISSION)
+      return send_error(req, 400, "frames: %lld frames exceed the cap of %d per submission (each frame is a job; "
+                        "submit longer animations in parts)", (long long)b - a + 1, FRAMES_MAX_PER_SUBMISSION) - 1;
+    p->sub.frames.first = a;
+    p->sub.frames.count = (uint32_t)(b - a + 1);
+    p->sub.frames.fps = IBPT_FPS_DEFAULT;
+  }
+  if ((v = query_find(&q, "fps"))) {
+    double f;
+    if (!p->sub.frames.count) return send_error(req, 400, "fps: needs frames=A..B") - 1;
+    if (parse_decimal(v, 0, IBPT_FPS_MAX, &f) != 0 || !(f > 0))
+      return send_error(req, 400, "fps: must be decimal frames per second in (0, %g]", IBPT_FPS_MAX) - 1;
+    p->sub.frames.fps = f;
+  }
   if ((v = query_find(&q, "name"))) {
     size_t n = strlen(v);
     if (n >= sizeof(p->name)) return send_error(req, 400, "name: at most %zu bytes", sizeof(p->name) - 1) - 1;
@@ -513,7 +617,8 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
   if (!bad && p->sub.width) {
     /* The film is known already: refuse what can never fit before any work. */
     char msg[600];
-    int st = memory_admit(d, p->sub.width, p->sub.height, 0, job_passes(p->technique), 0, msg, sizeof(msg));
+    int st = memory_admit(d, p->sub.width, p->sub.height, 0, job_passes(p->technique), 0,
+                          p->sub.frames.count ? p->sub.frames.count : 1, msg, sizeof(msg));
     if (st == 413) bad = send_error(req, st, "%s", msg) + 1;
   }
   if (!bad && req->entity.len == 0) bad = send_error(req, 400, "body: empty; send a scene JSON or a tar bundle") + 1;
@@ -537,12 +642,14 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
     free(p);
     return 0;
   }
-  if (store_new_job_id(d, &p->job_id) != 0) {
+  if (store_new_job_id(d, &p->job_id) != 0 || (p->sub.frames.count && frames_new_ids(d, p) != 0)) {
     p->token->p = NULL;
+    free(p->sub.frame_ids);
     free(p);
     return send_error(req, 503, "cannot record a new job id in the database");
   }
-  snprintf(p->sub.dir, sizeof(p->sub.dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)p->job_id);
+  snprintf(p->sub.dir, sizeof(p->sub.dir), "%s/jobs/%llu", d->data_dir,
+           (unsigned long long)(p->sub.frames.count ? p->sub.frame_ids[0] : p->job_id));
   p->sub.body = malloc(req->entity.len);
   if (!p->sub.body) {
     p->token->p = NULL;
@@ -636,6 +743,40 @@ static int route_priority(daemon_t *d, h2o_req_t *req, job_t *j) {
     return send_error(req, 409, "job %llu: %s, its priority no longer matters", (unsigned long long)j->id,
                       job_shown_state(j));
   send_json(req, 200, job_json(d, j));
+  return 0;
+}
+
+/* GET/DELETE /api/v1/jobs/GROUP and its actions (frames.c). */
+static int route_group(daemon_t *d, h2o_req_t *req, uint64_t id, const char *end, int get, int post, int del) {
+  char msg[300] = "";
+  int st;
+  int64_t x = 0;
+  if (!*end && get) {
+    send_json(req, 200, frames_group_json(d, id));
+    return 0;
+  }
+  if (!*end && del) {
+    st = frames_group_action(d, id, "delete", 0, msg, sizeof(msg));
+  } else if (!*end) {
+    return send_error(req, 405, "method: an animation takes GET or DELETE");
+  } else if (!strcmp(end, "/cancel") || !strcmp(end, "/pause") || !strcmp(end, "/resume") ||
+             !strcmp(end, "/priority")) {
+    if (!post) return send_error(req, 405, "method: %s takes POST", end + 1);
+    if (end[1] == 'p' && end[2] == 'r') {
+      query_t q;
+      if (query_parse(req, priority_keys, &q) != 0) return 0;
+      int r = query_int(req, &q, "priority", -1000000, 1000000, &x);
+      if (r < 0) return 0;
+      if (r == 0) return send_error(req, 400, "priority: missing (a decimal integer in -1000000..1000000)");
+    }
+    st = frames_group_action(d, id, end + 1, (int32_t)x, msg, sizeof(msg));
+  } else {
+    return send_error(req, 404, "path: no route /api/v1/jobs/%llu%.64s", (unsigned long long)id, end);
+  }
+  if (st == 204) return send_body(req, 204, "application/json", "", 0), 0;
+  if (st >= 400) return send_error(req, st, "%s", msg);
+  if (st == 202 && !frames_group_exists(d, id)) return send_body(req, 204, "application/json", "", 0), 0;
+  send_json(req, st, frames_group_json(d, id));
   return 0;
 }
 
@@ -839,6 +980,18 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (end == rest || rest[0] == '-' || rest[0] == '+')
       return send_error(req, 404, "job: \"%.64s\" is not a job id", rest);
     job_t *j = job_find(d, id);
+    if (!j && frames_group_exists(d, id)) {
+      /* An animation: GET/DELETE it, its actions, or a frame's routes. */
+      if (!strncmp(end, "/frames/", 8)) {
+        char *fe;
+        long f = strtol(end + 8, &fe, 10);
+        if (fe == end + 8 || (*fe && *fe != '/') || !(j = frames_job(d, id, (int32_t)f)) || labs(f) > IBPT_FRAME_MAX)
+          return send_error(req, 404, "animation %llu: no frame \"%.16s\"", id, end + 8);
+        end = fe; /* the frame's job routes */
+      } else {
+        return route_group(d, req, id, end, get, post, del);
+      }
+    }
     if (!j) return send_error(req, 404, "job %llu: no such job", id);
     if (!*end && del) {
       if (job_delete(d, j)) { /* gone */

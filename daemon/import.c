@@ -300,8 +300,11 @@ static int child_test_hook(int is_bundle, uint64_t memory) {
   return 0;
 }
 
-/* Reads, unpacks and compiles; answers with the blob or the reason. */
-static int child_import(int is_bundle, uint32_t width, uint32_t height, uint64_t max_bytes, unsigned max_files) {
+/* Reads, unpacks and compiles (each of `count` frames from `first` at
+ * `fps`, when count > 0: one answer record per frame, stopping at the
+ * first error, which names its frame); answers with the blob or the reason. */
+static int child_import(int is_bundle, uint32_t width, uint32_t height, uint64_t max_bytes, unsigned max_files,
+                        int32_t first, uint32_t count, double fps) {
   ibpt_diag_t diag = {{0}};
   int err = 0;
   const char *scene = "scene.json";
@@ -324,18 +327,27 @@ static int child_import(int is_bundle, uint32_t width, uint32_t height, uint64_t
       err = ibpt_diag_set(&diag, IBPT_EPARSE, "bundle: no scene.json (or scene.glb, scene.gltf) at its top level");
     if (err) return answer(err, diag.msg, "", NULL, 0);
   }
-  ibpt_buf_t blob = {NULL, 0};
-  char name[128] = "";
-  err = ibpt_scene_load_blob(scene, width, height, &blob, name, sizeof(name), &diag);
-  /* assimp turns a failed allocation into an error string. */
-  if (err && strstr(diag.msg, "bad_alloc")) err = IBPT_ENOMEM;
-  int rc = answer(err, err ? diag.msg : "", err ? "" : name, blob.base, err ? 0 : blob.len);
-  free(blob.base);
+  int rc = 0;
+  for (uint32_t k = 0; k < (count ? count : 1) && rc == 0; k++) {
+    ibpt_buf_t blob = {NULL, 0};
+    char name[128] = "";
+    ibpt_scene_frame_t fr = {(int32_t)(first + (int64_t)k), fps};
+    err = ibpt_scene_compile_frame(scene, count ? &fr : NULL, width, height, &blob, name, sizeof(name), &diag);
+    /* assimp turns a failed allocation into an error string. */
+    if (err && strstr(diag.msg, "bad_alloc")) err = IBPT_ENOMEM;
+    char msg[sizeof(diag.msg) + 32];
+    if (err && count) snprintf(msg, sizeof(msg), "frame %ld: %s", (long)fr.frame, diag.msg);
+    else snprintf(msg, sizeof(msg), "%s", err ? diag.msg : "");
+    msg[sizeof(diag.msg) - 1] = '\0'; /* the parent takes a reason of fewer bytes */
+    rc = answer(err, msg, err ? "" : name, blob.base, err ? 0 : blob.len);
+    free(blob.base);
+    if (err) break;
+  }
   return rc;
 }
 
 int import_child_main(int argc, char **argv) {
-  if (argc != 10) {
+  if (argc != 10 && argc != 13) {
     fprintf(stderr, "ibpt-daemon import: internal subcommand of the daemon\n");
     return 2;
   }
@@ -345,6 +357,9 @@ int import_child_main(int argc, char **argv) {
   uint64_t memory = strtoull(argv[6], NULL, 10), max_bytes = strtoull(argv[8], NULL, 10);
   double cpu_s = strtod(argv[7], NULL);
   unsigned max_files = (unsigned)strtoul(argv[9], NULL, 10);
+  int32_t first = argc == 13 ? (int32_t)strtol(argv[10], NULL, 10) : 0;
+  uint32_t count = argc == 13 ? (uint32_t)strtoul(argv[11], NULL, 10) : 0;
+  double fps = argc == 13 ? strtod(argv[12], NULL) : 0;
   char why[256];
   /* Dies with the daemon (the thread that started it is a pool thread,
    * which lives as long as the daemon), even after kill -9. */
@@ -362,7 +377,7 @@ int import_child_main(int argc, char **argv) {
     return answer(IBPT_EIO, msg, "", NULL, 0) ? 1 : 3;
   }
   if (child_test_hook(is_bundle, memory)) return 0;
-  return child_import(is_bundle, width, height, max_bytes, max_files);
+  return child_import(is_bundle, width, height, max_bytes, max_files, first, count, fps);
 }
 
 /* ---- the parent ---- */
@@ -446,17 +461,23 @@ static int result_set(import_result_t *res, import_outcome_t o, int err, const c
   return err;
 }
 
-/* Parses a complete answer; the blob is copied out and validated. */
-static int answer_parse(const ibpt_buf_t *a, import_result_t *res, const import_limits_t *lim) {
+/* Parses the record at `*off` of an answer (the last one when `last`):
+ * the blob is copied out and validated; `*off` moves past it. */
+static int answer_parse_one(const ibpt_buf_t *a, size_t *off, int last, import_result_t *res,
+                            const import_limits_t *lim, void **blob_out, size_t *len_out) {
   import_answer_t h;
-  if (a->len < sizeof(h))
+  if (a->len - *off < sizeof(h))
     return result_set(res, IMPORT_BADOUTPUT, IBPT_EFORMAT, "the importer's answer is cut short (%zu bytes)",
                       a->len);
-  memcpy(&h, a->base, sizeof(h));
+  memcpy(&h, a->base + *off, sizeof(h));
+  uint64_t rec = sizeof(h) + (uint64_t)h.msg_len + h.name_len + h.blob_len;
   if (h.magic != IMPORT_MAGIC || h.msg_len >= sizeof(res->diag.msg) || h.name_len >= sizeof(res->scene_name) ||
-      (uint64_t)a->len != sizeof(h) + (uint64_t)h.msg_len + h.name_len + h.blob_len)
+      rec > (uint64_t)(a->len - *off) || (last && rec != (uint64_t)(a->len - *off)))
     return result_set(res, IMPORT_BADOUTPUT, IBPT_EFORMAT, "the importer's answer is malformed");
-  const char *msg = a->base + sizeof(h), *name = msg + h.msg_len;
+  const char *msg = a->base + *off + sizeof(h), *name = msg + h.msg_len;
+  *off += (size_t)rec;
+  if (h.err != 0 && *off != a->len)
+    return result_set(res, IMPORT_BADOUTPUT, IBPT_EFORMAT, "the importer's answer is malformed");
   if (h.err != 0) {
     if (h.err == IBPT_ENOMEM)
       return result_set(res, IMPORT_MEMORY, IBPT_ENOMEM,
@@ -477,11 +498,41 @@ static int answer_parse(const ibpt_buf_t *a, import_result_t *res, const import_
     free(blob);
     return result_set(res, IMPORT_BADOUTPUT, IBPT_EFORMAT, "the importer's compiled scene is invalid: %s", vd.msg);
   }
-  res->blob = blob;
-  res->blob_len = h.blob_len;
+  *blob_out = blob;
+  *len_out = h.blob_len;
   res->outcome = IMPORT_OK;
   res->err = 0;
   return 0;
+}
+
+/* Parses a complete answer: one record (a still), or one per frame asked
+ * for, of which only the last may be an error (the child stops there). */
+static int answer_parse(const ibpt_buf_t *a, import_result_t *res, const import_limits_t *lim, uint32_t frames) {
+  size_t off = 0;
+  if (frames == 0) return answer_parse_one(a, &off, 1, res, lim, &res->blob, &res->blob_len);
+  res->frame_blobs = calloc(frames, sizeof(void *));
+  res->frame_lens = calloc(frames, sizeof(size_t));
+  if (!res->frame_blobs || !res->frame_lens) return result_set(res, IMPORT_INTERNAL, IBPT_ENOMEM, "out of memory");
+  for (uint32_t k = 0; k < frames; k++) {
+    int err = answer_parse_one(a, &off, k + 1 == frames, res, lim, &res->frame_blobs[k], &res->frame_lens[k]);
+    if (err) {
+      import_result_free(res);
+      return err;
+    }
+    res->num_frames = k + 1;
+  }
+  return 0;
+}
+
+void import_result_free(import_result_t *res) {
+  for (uint32_t k = 0; res->frame_blobs && k < res->num_frames; k++) free(res->frame_blobs[k]);
+  free(res->frame_blobs);
+  free(res->frame_lens);
+  res->frame_blobs = NULL;
+  res->frame_lens = NULL;
+  res->num_frames = 0;
+  free(res->blob);
+  res->blob = NULL;
 }
 
 /* The child's environment: the daemon's, and in AddressSanitizer builds
@@ -507,7 +558,17 @@ static char **child_env(char *asan_buf, size_t cap) {
 
 int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, const import_limits_t *lim,
                import_result_t *res) {
+  return import_run_frames(dir, is_bundle, width, height, NULL, lim, res);
+}
+
+int import_run_frames(const char *dir, int is_bundle, uint32_t width, uint32_t height, const import_frames_t *frames,
+                      const import_limits_t *lim, import_result_t *res) {
   memset(res, 0, sizeof(*res));
+  uint32_t nframes = frames ? frames->count : 0;
+  char a_first[16], a_count[16], a_fps[32];
+  snprintf(a_first, sizeof(a_first), "%ld", frames ? (long)frames->first : 0L);
+  snprintf(a_count, sizeof(a_count), "%u", nframes);
+  snprintf(a_fps, sizeof(a_fps), "%.17g", frames ? frames->fps : 0.0);
   char a_w[16], a_h[16], a_mem[24], a_cpu[24], a_bytes[24], a_files[16], log[1100], asan[2048];
   snprintf(a_w, sizeof(a_w), "%u", width);
   snprintf(a_h, sizeof(a_h), "%u", height);
@@ -517,7 +578,7 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
   snprintf(a_files, sizeof(a_files), "%u", lim->max_files);
   snprintf(log, sizeof(log), "%s/import.log", dir);
   char *argv[] = {"ibpt-daemon", "import", (char *)dir, is_bundle == 2 ? "2" : is_bundle ? "1" : "0", a_w, a_h, a_mem, a_cpu, a_bytes, a_files,
-                  NULL};
+                  a_first, a_count, a_fps, NULL};
   int fds[2];
   if (pipe2(fds, O_CLOEXEC) != 0)
     return result_set(res, IMPORT_INTERNAL, IBPT_EIO, "cannot start the importer: pipe: %s", strerror(errno));
@@ -550,8 +611,8 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
   }
   double start = now_s();
   ibpt_buf_t out = {NULL, 0};
-  /* The answer holds at most what the child could allocate. */
-  size_t cap = lim->memory + (1u << 20);
+  /* The answer holds at most what the child could allocate, per frame. */
+  size_t cap = (size_t)(lim->memory + (1u << 20)) * (nframes ? nframes : 1);
   /* Registered until it is reaped below (a zombie keeps its pid). */
   int rr = children_update(pid, 1) ? read_answer(fds[0], start + lim->timeout_s, cap, &out) : 3;
   if (rr != 0) kill(pid, SIGKILL);
@@ -596,7 +657,7 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
                  "the scene and mesh importer crashed on this submission (signal %d, %s); the daemon is unaffected",
                  sig, strsignal(sig));
   } else {
-    answer_parse(&out, res, lim);
+    answer_parse(&out, res, lim, nframes);
     if (res->outcome == IMPORT_BADOUTPUT && WIFEXITED(status) && WEXITSTATUS(status) != 0)
       result_set(res, IMPORT_CRASHED, IBPT_EFORMAT,
                  "the scene and mesh importer failed on this submission (exit status %d); the daemon is unaffected",

@@ -56,7 +56,21 @@ typedef struct {
   void *blob;       /* IMPORT_OK: the compiled scene, malloc'ed, caller frees */
   size_t blob_len;
   char scene_name[128];
+  /* import_run_frames with frames: one blob per frame (num_frames of them
+   * on IMPORT_OK; blob above stays NULL), malloc'ed, freed with
+   * import_result_free(). */
+  uint32_t num_frames;
+  void **frame_blobs;
+  size_t *frame_lens;
 } import_result_t;
+
+/* The frames of an animation to compile (docs/scene-format.md): `count`
+ * frames from `first`, glTF animations at `fps`. */
+typedef struct {
+  int32_t first;
+  uint32_t count;
+  double fps;
+} import_frames_t;
 
 /*
  * Runs `ibpt-daemon import` on the job folder `dir`, which holds either
@@ -71,6 +85,17 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
                import_result_t *res);
 
 /*
+ * import_run() compiling each of `frames` (NULL: a still, as import_run):
+ * the child reads the upload once and answers one validated blob per
+ * frame, in order (res->frame_blobs), or the first frame's error, which
+ * names the frame. Same outcomes otherwise.
+ */
+int import_run_frames(const char *dir, int is_bundle, uint32_t width, uint32_t height, const import_frames_t *frames,
+                      const import_limits_t *lim, import_result_t *res);
+/* Frees the blobs an import returned (res->blob and the frames'). */
+void import_result_free(import_result_t *res);
+
+/*
  * Kills every import child now running and makes later import_run() calls
  * fail at once ("shutting down"); for SIGTERM. Thread-safe.
  */
@@ -78,7 +103,7 @@ void import_stop_all(void);
 
 /*
  * The child: `ibpt-daemon import DIR BUNDLE WIDTH HEIGHT MEMORY CPU
- * MAX_BYTES MAX_FILES`, as import_run() starts it. Applies its limits and
+ * MAX_BYTES MAX_FILES [FIRST COUNT FPS]`, as import_run_frames() starts it. Applies its limits and
  * sandbox before reading anything, then writes the answer on standard
  * output. Returns the exit status.
  */

@@ -199,6 +199,8 @@ struct job {
   int paused; /* queued or running, but handed no new assignments (shown as "paused") */
   int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
   void *scene_work;   /* while scene_preparing: the work item reading `blob` */
+  uint64_t group; /* the animation this job is a frame of (frames.c), 0 for a still */
+  int32_t frame;  /* its frame number, when group != 0 */
   job_t *next;
 };
 

@@ -33,8 +33,10 @@
 #include "state_file.h"
 
 /* The database's PRAGMA user_version: 2 is the jobs table of this layout
- * (input/ and state/ folders); 0 with tables is the layout before it. */
-#define STORE_SCHEMA 2
+ * (input/ and state/ folders); 0 with tables is the layout before it; 3
+ * adds each job's animation group and frame (daemon/frames.c), to which
+ * a schema-2 database is migrated (its jobs are stills: group 0). */
+#define STORE_SCHEMA 3
 
 static int exec_sql(sqlite3 *db, const char *sql) {
   char *err = NULL;
@@ -59,7 +61,7 @@ static int64_t query_int(sqlite3 *db, const char *sql) {
 
 #define JOB_COLUMNS                                                                                          \
   "id, name, state, technique, ratio_pt, ratio_lt, priority, spp_pt, spp_lt, time_limit, seed, created, error," \
-  " scene_hash"
+  " scene_hash, group_id, frame"
 
 /* Checks a database that opened: integrity, schema, counter. Returns 0,
  * or a reason in diag. */
@@ -80,11 +82,22 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
     if (exec_sql(db, "CREATE TABLE jobs(id INTEGER PRIMARY KEY, name TEXT, state INTEGER,"
                      " technique INTEGER, ratio_pt INTEGER, ratio_lt INTEGER, priority INTEGER,"
                      " spp_pt INTEGER, spp_lt INTEGER, time_limit REAL, seed INTEGER, created TEXT,"
-                     " error TEXT, scene_hash TEXT);"
+                     " error TEXT, scene_hash TEXT, group_id INTEGER NOT NULL DEFAULT 0,"
+                     " frame INTEGER NOT NULL DEFAULT 0);"
                      "CREATE TABLE meta(key TEXT PRIMARY KEY, value INTEGER);"
-                     "PRAGMA user_version = 2;") != 0)
+                     "PRAGMA user_version = 3;") != 0)
       return ibpt_diag_set(diag, IBPT_EIO, "cannot create the tables in %s", path);
     return 0;
+  }
+  if (version == 2 && tables > 0) { /* schema 2 -> 3: every job a still */
+    if (exec_sql(db, "BEGIN; ALTER TABLE jobs ADD COLUMN group_id INTEGER NOT NULL DEFAULT 0;"
+                     " ALTER TABLE jobs ADD COLUMN frame INTEGER NOT NULL DEFAULT 0;"
+                     " PRAGMA user_version = 3; COMMIT;") != 0) {
+      exec_sql(db, "ROLLBACK");
+      return ibpt_diag_set(diag, IBPT_EIO, "database %s: cannot migrate schema 2 to 3", path);
+    }
+    fprintf(stderr, "ibpt-daemon: database %s migrated from schema 2 to 3 (animation frames)\n", path);
+    version = 3;
   }
   if (version != STORE_SCHEMA)
     return ibpt_diag_set(diag, IBPT_EIO,
@@ -223,7 +236,7 @@ int store_new_job_id(daemon_t *d, uint64_t *id) {
 void store_put_job(daemon_t *d, const job_t *j) {
   if (!d->db) return;
   sqlite3_stmt *st;
-  const char *sql = "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
+  const char *sql = "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
   if (sqlite3_prepare_v2(d->db, sql, -1, &st, NULL) != SQLITE_OK) return;
   sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
   sqlite3_bind_text(st, 2, j->name, -1, SQLITE_STATIC);
@@ -240,6 +253,8 @@ void store_put_job(daemon_t *d, const job_t *j) {
   sqlite3_bind_text(st, 12, j->created_iso, -1, SQLITE_STATIC);
   sqlite3_bind_text(st, 13, j->error, -1, SQLITE_STATIC);
   sqlite3_bind_text(st, 14, j->scene_hash, -1, SQLITE_STATIC);
+  sqlite3_bind_int64(st, 15, (sqlite3_int64)j->group);
+  sqlite3_bind_int64(st, 16, j->frame);
   if (sqlite3_step(st) != SQLITE_DONE) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
   sqlite3_finalize(st);
 }
@@ -648,6 +663,9 @@ int store_load(daemon_t *d) {
     if (created) snprintf(j->created_iso, sizeof(j->created_iso), "%s", created);
     const char *error = (const char *)sqlite3_column_text(st, 12);
     if (error) snprintf(j->error, sizeof(j->error), "%s", error);
+    j->group = (uint64_t)sqlite3_column_int64(st, 14);
+    int64_t frame = sqlite3_column_int64(st, 15);
+    j->frame = frame >= -IBPT_FRAME_MAX && frame <= IBPT_FRAME_MAX ? (int32_t)frame : 0;
     n++;
     if (!strncmp(j->error, "quarantined: ", 13)) {
       j->state = JOB_FAILED; /* stays as it was found */

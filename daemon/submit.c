@@ -41,6 +41,60 @@ static void submit_discard(const submit_work_t *s) {
   }
   if (state_tree_remove(s->dir) != 0)
     fprintf(stderr, "ibpt-daemon: cannot remove %s: %s\n", s->dir, strerror(errno));
+  for (uint32_t k = 1; k < s->frames.count; k++) { /* the other frames' folders */
+    char dir[600];
+    snprintf(dir, sizeof(dir), "%s/jobs/%llu", s->data_dir, (unsigned long long)s->frame_ids[k]);
+    if (state_tree_remove(dir) != 0 && errno != ENOENT)
+      fprintf(stderr, "ibpt-daemon: cannot remove %s: %s\n", dir, strerror(errno));
+  }
+}
+
+/* Overrides, validates and seals one blob into `state`/scene.bin. */
+static int submit_seal(submit_work_t *s, void *blob, size_t len, const char *state) {
+  char path[1200];
+  if (s->max_depth) ((ibpt_scene_header_t *)blob)->max_depth = s->max_depth;
+  if ((s->err = ibpt_scene_validate(blob, len, &s->diag)) != 0) {
+    s->outcome = IMPORT_BADOUTPUT;
+    return s->err;
+  }
+  ibpt_buf_t sealed = {0};
+  if ((s->err = state_scene_encode(blob, len, &sealed)) != 0) return ibpt_diag_set(&s->diag, s->err, "out of memory for the scene");
+  snprintf(path, sizeof(path), "%s/scene.bin", state);
+  if (ibpt_mkdir_p(state) != 0 || ibpt_file_write_atomic(path, sealed.base, sealed.len) != 0) {
+    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
+    s->outcome = IMPORT_INTERNAL;
+  }
+  free(sealed.base);
+  return s->err;
+}
+
+/* The frames of an animation: every blob sealed into its frame's folder. */
+static void submit_frames(submit_work_t *s, const char *input, const char *state) {
+  import_result_t r;
+  s->err = import_run_frames(input, s->is_bundle, s->width, s->height, &s->frames, &s->limits, &r);
+  s->outcome = r.outcome;
+  s->diag = r.diag;
+  if (s->err) {
+    submit_discard(s);
+    return;
+  }
+  snprintf(s->scene_name, sizeof(s->scene_name), "%s", r.scene_name);
+  for (uint32_t k = 0; k < s->frames.count; k++) {
+    char st[1100];
+    if (k == 0) snprintf(st, sizeof(st), "%s", state);
+    else snprintf(st, sizeof(st), "%s/jobs/%llu/state", s->data_dir, (unsigned long long)s->frame_ids[k]);
+    if (submit_seal(s, r.frame_blobs[k], r.frame_lens[k], st) != 0) {
+      import_result_free(&r);
+      submit_discard(s);
+      return;
+    }
+  }
+  s->frame_blobs = r.frame_blobs; /* handed over */
+  s->frame_lens = r.frame_lens;
+  r.frame_blobs = NULL;
+  r.frame_lens = NULL;
+  r.num_frames = 0;
+  import_result_free(&r);
 }
 
 void submit_prepare(submit_work_t *s) {
@@ -58,6 +112,10 @@ void submit_prepare(submit_work_t *s) {
   if (ibpt_file_write_atomic(path, s->body, s->body_len) != 0) {
     s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
     submit_discard(s);
+    return;
+  }
+  if (s->frames.count) {
+    submit_frames(s, input, state);
     return;
   }
   import_result_t r;

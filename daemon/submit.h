@@ -26,6 +26,14 @@ typedef struct {
   char scene_name[128];
   int err;
   ibpt_diag_t diag;
+  /* An animation (frames.count > 0, daemon/frames.c): one job per frame;
+   * frame k's folder is DATA/jobs/frame_ids[k] (dir is the first's, where
+   * the import runs); out: frame k's blob, sealed into its folder. */
+  import_frames_t frames;
+  char data_dir[400];
+  uint64_t *frame_ids;
+  void **frame_blobs;
+  size_t *frame_lens;
 } submit_work_t;
 
 /* Writes the upload into s->dir/input and has an import child (import.h),

@@ -1,0 +1,165 @@
+/*
+ * Animations on the farm (docs/http-api.md, "Animations"): a submission
+ * with frames=A..B becomes one job per frame, each an ordinary job with
+ * its own compiled scene (compiled at its frame in the import child), its
+ * folder, its row and its image, tagged with the animation's group id and
+ * its frame number. The group itself is no object of its own: it is the
+ * set of jobs that carry its id (ids come from the same counter as jobs',
+ * so a group id never names a job), which is what makes it survive a
+ * restart with nothing but the jobs table's group_id and frame columns.
+ * Frames are created in frame order, so the scheduler (priority, then
+ * age) hands out frame A first; when its samples are all handed out the
+ * next devices take frame A+1, so many devices render several frames at
+ * once and few split one frame by samples.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cjson/cJSON.h>
+
+#include "frames.h"
+
+int frames_group_exists(daemon_t *d, uint64_t group) {
+  if (group == 0) return 0;
+  for (job_t *j = d->jobs; j; j = j->next)
+    if (j->group == group) return 1;
+  return 0;
+}
+
+job_t *frames_job(daemon_t *d, uint64_t group, int32_t frame) {
+  for (job_t *j = d->jobs; group && j; j = j->next)
+    if (j->group == group && j->frame == frame) return j;
+  return NULL;
+}
+
+static int job_ended(const job_t *j) {
+  return j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED;
+}
+
+/* A frame's share done, in [0, 1]: both passes count (each technique's
+ * samples up to its target over the sum of the targets); a job without a
+ * sample target counts its time; an ended one is whole. */
+static double frame_progress(daemon_t *d, const job_t *j) {
+  if (job_ended(j)) return 1.0;
+  double done = 0, want = 0;
+  for (int t = 0; t < 2; t++) {
+    if (!j->ratio[t] || j->spp_target[t] == 0 || j->spp_target[t] == UINT32_MAX) continue;
+    want += j->spp_target[t];
+    done += j->merged[t] < j->spp_target[t] ? (double)j->merged[t] : j->spp_target[t];
+  }
+  if (want > 0) return done / want;
+  if (j->time_limit > 0) {
+    double e = job_elapsed(d, j) / j->time_limit;
+    return e < 1 ? e : 1;
+  }
+  return 0;
+}
+
+cJSON *frames_group_json(daemon_t *d, uint64_t group) {
+  cJSON *o = cJSON_CreateObject();
+  char id[32];
+  snprintf(id, sizeof(id), "%llu", (unsigned long long)group);
+  cJSON_AddStringToObject(o, "id", id);
+  cJSON_AddStringToObject(o, "kind", "animation");
+  cJSON *frames = cJSON_CreateArray();
+  unsigned n = 0, running = 0, queued = 0, paused = 0, failed = 0, cancelled = 0, ended = 0;
+  double progress = 0, spp[2] = {0, 0}, target[2] = {0, 0};
+  int32_t first = 0, last = 0;
+  const job_t *any = NULL;
+  for (const job_t *j = d->jobs; j; j = j->next) {
+    if (j->group != group) continue;
+    if (!any || j->frame < first) first = j->frame;
+    if (!any || j->frame > last) last = j->frame;
+    any = j;
+    n++;
+    double p = frame_progress(d, j);
+    progress += p;
+    cJSON *f = cJSON_CreateObject();
+    cJSON_AddNumberToObject(f, "frame", j->frame);
+    snprintf(id, sizeof(id), "%llu", (unsigned long long)j->id);
+    cJSON_AddStringToObject(f, "job", id);
+    cJSON_AddStringToObject(f, "state", job_shown_state(j));
+    cJSON_AddNumberToObject(f, "progress", p);
+    for (int t = 0; t < 2; t++) {
+      uint32_t tg = j->ratio[t] && j->spp_target[t] != UINT32_MAX ? j->spp_target[t] : 0;
+      cJSON_AddNumberToObject(f, t ? "spp_lt" : "spp_pt", (double)j->merged[t]);
+      cJSON_AddNumberToObject(f, t ? "spp_target_lt" : "spp_target_pt", tg);
+      spp[t] += (double)j->merged[t];
+      target[t] += tg;
+    }
+    cJSON_AddItemToArray(frames, f);
+    if (job_ended(j)) {
+      ended++;
+      failed += j->state == JOB_FAILED;
+      cancelled += j->state == JOB_CANCELLED;
+    } else if (j->paused) {
+      paused++;
+    } else if (j->state == JOB_RUNNING || j->state == JOB_FINISHING) {
+      running++;
+    } else {
+      queued++;
+    }
+  }
+  /* The jobs list is in age order, which is frame order here. */
+  cJSON_AddStringToObject(o, "name", any ? any->name : "");
+  const char *state = running ? "running" : queued ? "queued" : paused ? "paused" : failed ? "failed"
+                      : cancelled ? "cancelled" : "done";
+  cJSON_AddStringToObject(o, "state", state);
+  cJSON_AddNumberToObject(o, "frame_first", first);
+  cJSON_AddNumberToObject(o, "frame_last", last);
+  cJSON_AddNumberToObject(o, "frames_total", n);
+  cJSON_AddNumberToObject(o, "frames_done", ended);
+  cJSON_AddNumberToObject(o, "progress", n ? progress / n : 0);
+  cJSON_AddNumberToObject(o, "spp_pt", spp[0]);
+  cJSON_AddNumberToObject(o, "spp_lt", spp[1]);
+  cJSON_AddNumberToObject(o, "spp_target_pt", target[0]);
+  cJSON_AddNumberToObject(o, "spp_target_lt", target[1]);
+  cJSON *acts = cJSON_AddArrayToObject(o, "actions");
+  if (ended < n) cJSON_AddItemToArray(acts, cJSON_CreateString("cancel"));
+  if (queued + running) cJSON_AddItemToArray(acts, cJSON_CreateString("pause"));
+  if (paused) cJSON_AddItemToArray(acts, cJSON_CreateString("resume"));
+  if (ended < n) cJSON_AddItemToArray(acts, cJSON_CreateString("priority"));
+  cJSON_AddItemToArray(acts, cJSON_CreateString("delete"));
+  cJSON_AddItemToObject(o, "frames", frames);
+  return o;
+}
+
+/* The ids of the group's frames (the list may change under an action). */
+static uint64_t *group_ids(daemon_t *d, uint64_t group, unsigned *n) {
+  *n = 0;
+  for (job_t *j = d->jobs; j; j = j->next) *n += j->group == group;
+  uint64_t *ids = malloc(sizeof(*ids) * (*n + 1));
+  unsigned k = 0;
+  for (job_t *j = d->jobs; ids && j; j = j->next)
+    if (j->group == group) ids[k++] = j->id;
+  return ids;
+}
+
+int frames_group_action(daemon_t *d, uint64_t group, const char *action, int32_t priority, char *msg, size_t cap) {
+  unsigned n;
+  uint64_t *ids = group_ids(d, group, &n);
+  if (!ids) return snprintf(msg, cap, "out of memory"), 503;
+  unsigned changed = 0, gone = 0;
+  for (unsigned k = 0; k < n; k++) {
+    job_t *j = job_find(d, ids[k]);
+    if (!j) continue;
+    if (!strcmp(action, "cancel")) {
+      if (!job_ended(j)) job_cancel(d, j), changed++;
+    } else if (!strcmp(action, "pause") || !strcmp(action, "resume")) {
+      if (job_set_paused(d, j, action[0] == 'p') == 0) changed++;
+    } else if (!strcmp(action, "priority")) {
+      if (job_set_priority(d, j, priority) == 0) changed++;
+    } else if (!strcmp(action, "delete")) {
+      gone += job_delete(d, j) != 0;
+      changed++;
+    }
+  }
+  free(ids);
+  if (!strcmp(action, "delete")) return gone == changed ? 204 : 202;
+  if (!changed && strcmp(action, "cancel") != 0) {
+    snprintf(msg, cap, "animation %llu: no frame can %s now", (unsigned long long)group, action);
+    return 409;
+  }
+  return 200;
+}
