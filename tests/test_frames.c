@@ -1,0 +1,419 @@
+/*
+ * Animations on the farm (issue 12 item 2): a real daemon and two workers
+ * (one PoCL device each) render cornell-caustic with a keyframed camera,
+ * frames 1..4 (frames=1..4), while the daemon is killed (kill -9) and
+ * restarted once mid-animation. Then:
+ * - the animation (GET /api/v1/jobs/GROUP) lists its 4 frames, each done
+ *   with exactly the requested PT and LT counts, progress 1;
+ * - each frame's image (GET .../frames/N/image.exr) agrees tile by tile
+ *   (1e-4 relative) with a clean local render of that frame (the scene
+ *   compiled at that frame, the same seed and counts), and differs from
+ *   the clean render of another frame by far more (the camera moved);
+ * - `ibpt fetch GROUP --frames all -o dir/frame.####.exr` writes the four
+ *   files, byte for byte the images of the frames' own routes;
+ * - the group's lifecycle actions reach every frame: pause (every frame
+ *   paused), resume, cancel (every frame cancelled), delete (204, then
+ *   404, every frame's folder gone);
+ * - bad frames/fps parameters are 400 naming the parameter.
+ */
+#include <math.h>
+
+#include "farm_util.h"
+#include "ibpt/image.h"
+#include "render_util.h"
+#include "test_util.h"
+
+#define SIZE 64
+#define SPP 32
+#define SEED 7u
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_client_bin[512], g_token[128], g_auth[300],
+    g_data[300], g_scene[300];
+static daemon_proc_t g_d;
+static pid_t g_w[2];
+
+static void start_daemon(int restart) {
+  char log[300];
+  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
+  if (!restart) {
+    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
+    return;
+  }
+  char *args[] = {g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data,
+                  "--auth",     g_auth,   "--checkpoint", "0.5", NULL};
+  daemon_proc_t d;
+  for (int tries = 0;; tries++) { /* the old ports may take a moment to be free */
+    if (farm_start_daemon_argv(g_daemon_bin, log, args, &d) == 0) break;
+    ASSERT(tries < 50);
+    usleep(100000);
+  }
+  g_d.pid = d.pid;
+}
+
+/* cornell-caustic with its camera keyframed: frame 1 where the scene has
+ * it, frame 4 moved 0.6 to the right and looking 0.2 higher. */
+static void write_scene(void) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t b;
+  ASSERT(farm_read_file(path, &b) == 0);
+  cJSON *s = cJSON_Parse(b.data);
+  free(b.data);
+  ASSERT(s != NULL);
+  cJSON_DeleteItemFromObject(s, "camera");
+  const char *cam = "{\"type\": \"thinlens\", \"up\": [0, 1, 0], \"fov_y\": 40, \"aperture_radius\": 0.02,"
+                    " \"focus_distance\": 3.35, \"keyframes\": ["
+                    "{\"frame\": 1, \"origin\": [0, 1, 3.6], \"target\": [0, 0.9, 0]},"
+                    "{\"frame\": 4, \"origin\": [0.6, 1, 3.6], \"target\": [0, 1.1, 0]}]}";
+  cJSON_AddItemToObject(s, "camera", cJSON_Parse(cam));
+  char *text = cJSON_Print(s);
+  snprintf(g_scene, sizeof(g_scene), "%s/anim.json", g_dir);
+  FILE *f = fopen(g_scene, "w");
+  ASSERT(f != NULL);
+  fputs(text, f);
+  fclose(f);
+  free(text);
+  cJSON_Delete(s);
+}
+
+static long post_scene(const char *query, farm_buf_t *resp) {
+  farm_buf_t scene;
+  ASSERT(farm_read_file(g_scene, &scene) == 0);
+  char url[600];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", g_d.http, query);
+  long st = farm_http("POST", url, "application/json", scene.data, scene.len, resp);
+  free(scene.data);
+  return st;
+}
+
+static char *submit_animation(const char *query) {
+  farm_buf_t resp;
+  long st = -1;
+  for (double t0 = farm_now(); farm_now() - t0 < 60; usleep(100000)) {
+    st = post_scene(query, &resp);
+    if (st == 201) break;
+    free(resp.data);
+  }
+  ASSERT_EQ_INT(st, 201);
+  cJSON *j = cJSON_Parse(resp.data);
+  free(resp.data);
+  ASSERT(!strcmp(farm_str(j, "kind"), "animation"));
+  char *id = strdup(farm_str(j, "id"));
+  cJSON_Delete(j);
+  return id;
+}
+
+static cJSON *get_retry(const char *path) {
+  cJSON *s = NULL;
+  for (double t0 = farm_now(); !s && farm_now() - t0 < 60; usleep(100000)) s = farm_get_json(g_d.http, path);
+  ASSERT(s != NULL);
+  return s;
+}
+
+static cJSON *group_get(const char *gid) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", gid);
+  return get_retry(path);
+}
+
+static float *fetch_exr(const char *url_path, const char *file, int *spt, int *slt) {
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s%s", g_d.http, url_path);
+  farm_buf_t img = {0};
+  long st = -1;
+  for (double t0 = farm_now(); farm_now() - t0 < 60; usleep(100000)) {
+    st = farm_http("GET", url, NULL, NULL, 0, &img);
+    if (st == 200) break;
+    free(img.data);
+  }
+  ASSERT_EQ_INT(st, 200);
+  FILE *f = fopen(file, "wb");
+  ASSERT(f != NULL);
+  ASSERT(fwrite(img.data, 1, img.len, f) == img.len);
+  fclose(f);
+  free(img.data);
+  int w, h;
+  float *rgb;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_exr_read_rgb(file, "", &w, &h, &rgb, &diag), 0);
+  ASSERT_EQ_INT(w, SIZE);
+  ASSERT_EQ_INT(h, SIZE);
+  ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_pt", spt, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_lt", slt, NULL, 0, &diag), 0);
+  return rgb;
+}
+
+/* A clean local render of frame `frame` of the scene. */
+static float *local_frame(int frame, ibpt_device_t **devs, int ndev) {
+  ibpt_scene_frame_t fr = {frame, IBPT_FPS_DEFAULT};
+  ibpt_buf_t blob;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_compile_frame(g_scene, &fr, SIZE, SIZE, &blob, NULL, 0, &diag), 0);
+  ibpt_render_result_t r;
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, SPP, SEED, &r), 0);
+  float *clean = malloc(sizeof(float) * SIZE * SIZE * 3);
+  ibpt_render_result_image(&r, clean, NULL, NULL);
+  ibpt_render_result_free(&r);
+  free(blob.base);
+  return clean;
+}
+
+/* Largest relative difference of an 8x8 tile sum between two images. */
+static double worst_tile(const float *a, const float *b) {
+  double worst = 0;
+  for (int ty = 0; ty < SIZE / 8; ty++)
+    for (int tx = 0; tx < SIZE / 8; tx++)
+      for (int c = 0; c < 3; c++) {
+        double sa = 0, sb = 0;
+        for (int y = 0; y < 8; y++)
+          for (int x = 0; x < 8; x++) {
+            size_t i = 3 * ((size_t)(ty * 8 + y) * SIZE + (size_t)(tx * 8 + x)) + (size_t)c;
+            sa += a[i];
+            sb += b[i];
+          }
+        worst = fmax(worst, fabs(sa - sb) / (fabs(sb) + 1e-6));
+      }
+  return worst;
+}
+
+static int read_whole(const char *path, farm_buf_t *b) { return farm_read_file(path, b); }
+
+static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
+  char query[200];
+  snprintf(query, sizeof(query), "frames=1..4&spp=%d&seed=%u&width=%d&height=%d&name=anim", SPP, SEED, SIZE, SIZE);
+  char *gid = submit_animation(query);
+  printf("animation %s submitted\n", gid);
+  /* kill -9 of the daemon once the animation is under way (a frame done,
+   * or some samples merged), then a restart on the same ports. */
+  int killed = 0;
+  for (double t0 = farm_now();; usleep(50000)) {
+    ASSERT(farm_now() - t0 < 300);
+    cJSON *g = group_get(gid);
+    double progress = farm_num(g, "progress");
+    const char *st = farm_str(g, "state");
+    int over = !strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled");
+    if (!killed && progress > 0.1) {
+      printf("kill -9 of the daemon at %.0f%% of the animation, frames done %.0f\n", 100 * progress,
+             farm_num(g, "frames_done"));
+      cJSON_Delete(g);
+      farm_stop(g_d.pid, SIGKILL);
+      start_daemon(1);
+      killed = 1;
+      continue;
+    }
+    cJSON_Delete(g);
+    if (over) break;
+  }
+  ASSERT(killed);
+  cJSON *g = group_get(gid);
+  ASSERT(!strcmp(farm_str(g, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(g, "frames_total"), 4);
+  ASSERT_EQ_INT(farm_num(g, "frames_done"), 4);
+  ASSERT_NEAR(farm_num(g, "progress"), 1.0, 1e-12);
+  ASSERT_EQ_INT(farm_num(g, "spp_pt"), 4 * SPP);
+  ASSERT_EQ_INT(farm_num(g, "spp_lt"), 4 * SPP);
+  const cJSON *frames = cJSON_GetObjectItemCaseSensitive(g, "frames");
+  ASSERT_EQ_INT(cJSON_GetArraySize(frames), 4);
+  float *farm[5] = {0}, *clean[5] = {0};
+  char jobs[5][32];
+  int k = 0;
+  for (const cJSON *f = frames->child; f; f = f->next, k++) {
+    int n = (int)farm_num(f, "frame");
+    ASSERT_EQ_INT(n, k + 1); /* in frame order */
+    ASSERT(!strcmp(farm_str(f, "state"), "done"));
+    ASSERT_EQ_INT(farm_num(f, "spp_pt"), SPP);
+    ASSERT_EQ_INT(farm_num(f, "spp_lt"), SPP);
+    snprintf(jobs[n], sizeof(jobs[n]), "%s", farm_str(f, "job"));
+    /* the frame's job knows its animation */
+    char path[128];
+    snprintf(path, sizeof(path), "/api/v1/jobs/%s", jobs[n]);
+    cJSON *j = get_retry(path);
+    ASSERT(!strcmp(farm_str(j, "group"), gid));
+    ASSERT_EQ_INT(farm_num(j, "frame"), n);
+    ASSERT(!strcmp(farm_str(j, "state"), "done"));
+    ASSERT_EQ_INT(farm_num(j, "spp_pt"), SPP);
+    ASSERT_EQ_INT(farm_num(j, "spp_lt"), SPP);
+    cJSON_Delete(j);
+    char url_path[128], file[400];
+    snprintf(url_path, sizeof(url_path), "/api/v1/jobs/%s/frames/%d/image.exr", gid, n);
+    snprintf(file, sizeof(file), "%s/farm-%d.exr", g_dir, n);
+    int spt, slt;
+    farm[n] = fetch_exr(url_path, file, &spt, &slt);
+    ASSERT_EQ_INT(spt, SPP);
+    ASSERT_EQ_INT(slt, SPP);
+    clean[n] = local_frame(n, devs, ndev);
+    char what[64];
+    snprintf(what, sizeof(what), "animation %s frame %d", gid, n);
+    ASSERT(tiles_agree(farm[n], clean[n], SIZE, 1e-4, what));
+  }
+  cJSON_Delete(g);
+  /* The frames differ as the camera moved: each farm frame is far from
+   * the clean render of the other frames. */
+  for (int a = 1; a <= 4; a++)
+    for (int b = 1; b <= 4; b++) {
+      if (a == b) continue;
+      double w = worst_tile(farm[a], clean[b]);
+      if (!(w > 0.05)) fprintf(stderr, "frame %d against the clean frame %d: worst tile %.3g\n", a, b, w);
+      ASSERT(w > 0.05);
+    }
+  printf("every frame differs from the others' clean renders by more than 5%% in some tile\n");
+  /* The client fetches them all, byte for byte the frames' images. */
+  char out[400], url[128];
+  snprintf(out, sizeof(out), "%s/fetched/frame.####.exr", g_dir);
+  char fdir[300];
+  snprintf(fdir, sizeof(fdir), "%s/fetched", g_dir);
+  mkdir(fdir, 0755);
+  snprintf(url, sizeof(url), "http://%s", g_d.http);
+  pid_t pid = fork();
+  if (pid == 0) {
+    setenv("IBPT_TOKEN", g_token, 1);
+    execl(g_client_bin, g_client_bin, "--daemon", url, "fetch", gid, "--frames", "all", "-o", out, (char *)NULL);
+    _exit(127);
+  }
+  ASSERT_EQ_INT(farm_wait_exit(pid, 60), 0);
+  for (int n = 1; n <= 4; n++) {
+    char a[400], b[400];
+    snprintf(a, sizeof(a), "%s/fetched/frame.%04d.exr", g_dir, n);
+    snprintf(b, sizeof(b), "%s/farm-%d.exr", g_dir, n);
+    farm_buf_t fa, fb;
+    ASSERT(read_whole(a, &fa) == 0);
+    ASSERT(read_whole(b, &fb) == 0);
+    ASSERT_EQ_INT(fa.len, fb.len);
+    ASSERT(memcmp(fa.data, fb.data, fa.len) == 0);
+    free(fa.data);
+    free(fb.data);
+    unlink(a);
+    unlink(b);
+    free(farm[n]);
+    free(clean[n]);
+  }
+  rmdir(fdir);
+  printf("ibpt fetch --frames all wrote the 4 frames\n");
+  free(gid);
+}
+
+static long group_post(const char *gid, const char *action, cJSON **out) {
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/%s", g_d.http, gid, action);
+  farm_buf_t resp;
+  long st = farm_http("POST", url, NULL, NULL, 0, &resp);
+  *out = resp.data ? cJSON_Parse(resp.data) : NULL;
+  free(resp.data);
+  return st;
+}
+
+/* Every frame of the group in `state`. */
+static void frames_in_state(const char *gid, const char *state) {
+  cJSON *g = group_get(gid);
+  const cJSON *frames = cJSON_GetObjectItemCaseSensitive(g, "frames");
+  ASSERT_EQ_INT(cJSON_GetArraySize(frames), 3);
+  for (const cJSON *f = frames->child; f; f = f->next) {
+    if (strcmp(farm_str(f, "state"), state)) fprintf(stderr, "frame state %s, want %s\n", farm_str(f, "state"), state);
+    ASSERT(!strcmp(farm_str(f, "state"), state));
+  }
+  ASSERT(!strcmp(farm_str(g, "state"), state));
+  cJSON_Delete(g);
+}
+
+static void test_group_lifecycle(void) {
+  char *gid = submit_animation("frames=1..3&spp=100000&width=16&height=16&name=long");
+  cJSON *o;
+  ASSERT_EQ_INT(group_post(gid, "pause", &o), 200);
+  cJSON_Delete(o);
+  frames_in_state(gid, "paused");
+  ASSERT_EQ_INT(group_post(gid, "resume", &o), 200);
+  cJSON_Delete(o);
+  cJSON *g = group_get(gid);
+  ASSERT(strcmp(farm_str(g, "state"), "paused") != 0);
+  char jobs[3][32];
+  int k = 0;
+  for (const cJSON *f = cJSON_GetObjectItemCaseSensitive(g, "frames")->child; f; f = f->next, k++)
+    snprintf(jobs[k], sizeof(jobs[k]), "%s", farm_str(f, "job"));
+  cJSON_Delete(g);
+  ASSERT_EQ_INT(group_post(gid, "cancel", &o), 200);
+  cJSON_Delete(o);
+  for (double t0 = farm_now();; usleep(100000)) { /* cancelled once each end is durable */
+    ASSERT(farm_now() - t0 < 60);
+    g = group_get(gid);
+    int over = !strcmp(farm_str(g, "state"), "cancelled");
+    cJSON_Delete(g);
+    if (over) break;
+  }
+  frames_in_state(gid, "cancelled");
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_d.http, gid);
+  farm_buf_t resp;
+  ASSERT_EQ_INT(farm_http("DELETE", url, NULL, NULL, 0, &resp), 204);
+  free(resp.data);
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &resp), 404);
+  free(resp.data);
+  for (int i = 0; i < 3; i++) {
+    char path[600];
+    snprintf(path, sizeof(path), "%s/jobs/%s", g_data, jobs[i]);
+    struct stat st;
+    int gone = 0;
+    for (double t0 = farm_now(); !gone && farm_now() - t0 < 30; usleep(100000)) gone = stat(path, &st) != 0;
+    ASSERT(gone);
+  }
+  printf("group pause, resume, cancel and delete reached its 3 frames\n");
+  free(gid);
+}
+
+static void test_bad_parameters(void) {
+  static const struct {
+    const char *query, *key;
+  } bad[] = {{"frames=5..2", "frames"},    {"frames=1..1000", "frames"}, {"frames=a..b", "frames"},
+             {"frames=1..", "frames"},     {"fps=24", "fps"},            {"frames=1..2&fps=0", "fps"},
+             {"frames=1..2&fps=x", "fps"}, {"frames=1..2&fps=5000", "fps"}};
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    farm_buf_t resp;
+    long st = post_scene(bad[i].query, &resp);
+    if (st != 400 || !resp.data || !strstr(resp.data, bad[i].key))
+      fprintf(stderr, "%s: %ld %s\n", bad[i].query, st, resp.data ? resp.data : "");
+    ASSERT_EQ_INT(st, 400);
+    ASSERT_STR_CONTAINS(resp.data, bad[i].key);
+    free(resp.data);
+  }
+  printf("%zu bad frames/fps parameters: 400 naming them\n", sizeof(bad) / sizeof(bad[0]));
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  test_require_opencl();
+  ASSERT(argc == 4);
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_client_bin, sizeof(g_client_bin), "%s", argv[3]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-frames-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
+  write_scene();
+  start_daemon(0);
+  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
+  for (int i = 0; i < 2; i++) {
+    char log[300], dev[4], name[8];
+    snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
+    snprintf(dev, sizeof(dev), "%d", i);
+    snprintf(name, sizeof(name), "w%d", i);
+    g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
+  }
+  ibpt_device_t *devs[2];
+  int ndev = open_test_devices(devs, 2);
+  ASSERT(ndev >= 1);
+  test_bad_parameters();
+  test_animation_over_two_workers(devs, ndev);
+  test_group_lifecycle();
+  for (int i = 0; i < 2; i++) ASSERT_EQ_INT(farm_stop(g_w[i], SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+  char cmd[400];
+  snprintf(cmd, sizeof(cmd), "rm -rf %s", g_dir); /* this test's own folder */
+  ASSERT_EQ_INT(system(cmd), 0);
+  curl_global_cleanup();
+  printf("test_frames: all passed\n");
+  return 0;
+}
