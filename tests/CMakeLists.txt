@@ -76,7 +76,7 @@ ibpt_test(test_lifecycle LABELS integration opencl network LIBS ${IBPT_FARM_LIBS
 
 # Animations (issue 12 item 2): 4 frames over 2 workers, a restart mid-way.
 ibpt_test(test_frames LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
-  ARGS ${IBPT_FARM_ARGS} $<TARGET_FILE:ibpt> ENV ${IBPT_FARM_ENV} TIMEOUT 600)
+  ARGS ${IBPT_FARM_ARGS} $<TARGET_FILE:ibpt> $<TARGET_FILE:ibpt-render> ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 
 # Installation, systemd units and the container recipe.
 add_test(NAME test_deploy COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/test_deploy.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})

@@ -125,6 +125,20 @@ static void test_gltf_frames_match_blender(void) {
   centre(&d, -2, 2, c, &first);
   ASSERT_NEAR(c[0], 1.5, 1e-5); /* the Mover halfway between frames 2 and 3 */
   ibpt_scene_desc_free(&d);
+  /* Through ibpt-scene/1's "import" with a placement: the same frame. */
+  const char *imp = "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 16, \"height\": 16},"
+                    " \"import\": [{\"file\": \"anim.gltf\", \"camera\": \"Cam\","
+                    " \"transform\": {\"translate\": [0, 5, 0]}}]}";
+  ibpt_scene_frame_t f4 = {4, fps};
+  int rc = ibpt_scene_parse_frame(imp, strlen(imp), g_dir, &f4, &d, &diag);
+  if (rc) fprintf(stderr, "%s\n", diag.msg);
+  ASSERT_EQ_INT(rc, 0);
+  ASSERT_NEAR(d.camera.origin[1], 5.0, 1e-5);
+  ASSERT_NEAR(d.camera.origin[2], 16.0, 1e-5);
+  centre(&d, -2, 2, c, &first);
+  ASSERT_NEAR(c[0], 3.0, 1e-5);
+  ASSERT_NEAR(c[1], 5.0, 1e-5);
+  ibpt_scene_desc_free(&d);
   /* Without a frame: the file's static transforms (the camera's node at z 10). */
   ASSERT_EQ_INT(ibpt_scene_load(path, &d, &diag), 0);
   ASSERT_NEAR(d.camera.origin[2], 10.0, 1e-6);

@@ -27,7 +27,8 @@
 #define SPP 32
 #define SEED 7u
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_client_bin[512], g_token[128], g_auth[300],
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_client_bin[512], g_render_bin[512], g_token[128],
+    g_auth[300],
     g_data[300], g_scene[300];
 static daemon_proc_t g_d;
 static pid_t g_w[2];
@@ -377,14 +378,60 @@ static void test_bad_parameters(void) {
   printf("%zu bad frames/fps parameters: 400 naming them\n", sizeof(bad) / sizeof(bad[0]));
 }
 
+/* ibpt-render --frames 2..3 --out r.##.exr: each file its frame, equal to
+ * a clean render of that frame (the same devices, seed and counts). */
+static void test_render_frames(ibpt_device_t **devs, int ndev) {
+  char out[400], spp[16], seed[16], size[16];
+  snprintf(out, sizeof(out), "%s/r.##.exr", g_dir);
+  snprintf(spp, sizeof(spp), "%d", SPP);
+  snprintf(seed, sizeof(seed), "%u", SEED);
+  snprintf(size, sizeof(size), "%d", SIZE);
+  pid_t pid = fork();
+  if (pid == 0) {
+    setenv("POCL_DEVICES", "pthread pthread", 1);
+    int null = open("/dev/null", O_WRONLY);
+    dup2(null, 1);
+    execl(g_render_bin, g_render_bin, g_scene, "--frames", "2..3", "--spp", spp, "--seed", seed, "--ratio", "1:1",
+          "--width", size, "--height", size, "--quiet", "--out", out, (char *)NULL);
+    _exit(127);
+  }
+  ASSERT_EQ_INT(farm_wait_exit(pid, 120), 0);
+  for (int n = 2; n <= 3; n++) {
+    char file[400], what[64];
+    snprintf(file, sizeof(file), "%s/r.%02d.exr", g_dir, n);
+    int w, h, spt, slt, fr;
+    float *rgb;
+    ibpt_diag_t diag = {{0}};
+    ASSERT_EQ_INT(ibpt_exr_read_rgb(file, "", &w, &h, &rgb, &diag), 0);
+    ASSERT_EQ_INT(w, SIZE);
+    ASSERT_EQ_INT(h, SIZE);
+    ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_pt", &spt, NULL, 0, &diag), 0);
+    ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_lt", &slt, NULL, 0, &diag), 0);
+    ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.frame", &fr, NULL, 0, &diag), 0);
+    ASSERT_EQ_INT(spt, SPP);
+    ASSERT_EQ_INT(slt, SPP);
+    ASSERT_EQ_INT(fr, n);
+    float *clean = local_frame(n, devs, ndev);
+    snprintf(what, sizeof(what), "ibpt-render --frames, frame %d", n);
+    ASSERT(tiles_agree(rgb, clean, SIZE, 1e-4, what));
+    float *other = local_frame(5 - n, devs, ndev);
+    ASSERT(worst_tile(rgb, other) > 0.05);
+    free(rgb);
+    free(clean);
+    free(other);
+    unlink(file);
+  }
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
   test_require_opencl();
-  ASSERT(argc == 4);
+  ASSERT(argc == 5);
   snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
   snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
   snprintf(g_client_bin, sizeof(g_client_bin), "%s", argv[3]);
+  snprintf(g_render_bin, sizeof(g_render_bin), "%s", argv[4]);
   snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-frames-XXXXXX");
   ASSERT(mkdtemp(g_dir) != NULL);
   curl_global_init(CURL_GLOBAL_ALL);
@@ -407,6 +454,7 @@ int main(int argc, char **argv) {
   test_bad_parameters();
   test_animation_over_two_workers(devs, ndev);
   test_group_lifecycle();
+  test_render_frames(devs, ndev);
   for (int i = 0; i < 2; i++) ASSERT_EQ_INT(farm_stop(g_w[i], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
