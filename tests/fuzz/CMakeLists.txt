@@ -54,7 +54,7 @@ endfunction()
 # The scene reader.
 ibpt_fuzz_target(scene
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
-          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c
+          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c ${CMAKE_SOURCE_DIR}/scene/gltf_anim.c
           ${CMAKE_SOURCE_DIR}/scene/validate.c ${CMAKE_SOURCE_DIR}/image/exr.c ${CMAKE_SOURCE_DIR}/image/hdr.c
           ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
@@ -149,7 +149,7 @@ ibpt_fuzz_target(sse
 # before assimp, CI runs the seeds; run the target by hand to fuzz.
 ibpt_fuzz_target(gltf
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
-          ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c ${CMAKE_SOURCE_DIR}/scene/validate.c
+          ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c ${CMAKE_SOURCE_DIR}/scene/gltf_anim.c ${CMAKE_SOURCE_DIR}/scene/validate.c
           ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
   LIBS PkgConfig::CJSON PkgConfig::ASSIMP PkgConfig::PNG JPEG::JPEG m

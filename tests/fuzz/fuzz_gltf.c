@@ -30,7 +30,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   memset(&desc, 0, sizeof(desc));
   ibpt_xform_t xf;
   ibpt_xform_identity(&xf);
-  ibpt_gltf_opts_t o = {&xf, NULL, -1, 1, NULL, NULL};
+  /* Odd sizes at an animation frame (gltf_anim.c reads the animations),
+   * even ones without. */
+  ibpt_scene_frame_t fr = {(int32_t)(size % 7), 24};
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 1, NULL, size % 2 ? &fr : NULL};
   ibpt_desc_camera_t cam;
   int has = 0;
   char why[IBPT_WHY_MAX] = "";

@@ -81,7 +81,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   if (base == NULL) base = IBPT_FUZZ_DATA_DIR;
   ibpt_scene_desc_t desc;
   ibpt_diag_t diag;
-  int rc = ibpt_scene_parse((const char *)data, size, base, &desc, &diag);
+  /* Odd sizes at an animation frame (camera keyframes interpolated). */
+  ibpt_scene_frame_t fr = {(int32_t)(size % 9), 24};
+  int rc = ibpt_scene_parse_frame((const char *)data, size, base, size % 2 ? &fr : NULL, &desc, &diag);
   if (rc == 0) {
     check_desc(&desc, &diag);
   } else {
