@@ -9,7 +9,8 @@
 
 #include "ibpt/base.h"
 
-/* One signed decimal integer in [-IBPT_FRAMES_ABS_MAX, IBPT_FRAMES_ABS_MAX]. */
+/* One signed decimal integer in [-IBPT_FRAMES_ABS_MAX, IBPT_FRAMES_ABS_MAX],
+ * written as it prints (no '+', spaces or leading zeros). */
 static int frame_number(const char *s, size_t n, int32_t *out) {
   char buf[16];
   if (n == 0 || n >= sizeof(buf)) return -1;
@@ -17,7 +18,10 @@ static int frame_number(const char *s, size_t n, int32_t *out) {
   buf[n] = '\0';
   for (size_t i = buf[0] == '-' ? 1 : 0; i < n; i++)
     if (buf[i] < '0' || buf[i] > '9') return -1;
-  if (buf[0] == '-' && n == 1) return -1;
+  const char *digits = buf[0] == '-' ? buf + 1 : buf;
+  if (digits[0] == '\0') return -1;
+  /* Strict, like the daemon's integers: no leading zeros, no "-0". */
+  if (digits[0] == '0' && (digits[1] != '\0' || digits != buf)) return -1;
   char *end;
   errno = 0;
   long v = strtol(buf, &end, 10);

@@ -93,9 +93,11 @@ cJSON *frames_group_json(daemon_t *d, uint64_t group) {
       ended++;
       failed += j->state == JOB_FAILED;
       cancelled += j->state == JOB_CANCELLED;
+    } else if (j->state == JOB_FINISHING) { /* ending: running until durable */
+      running++;
     } else if (j->paused) {
       paused++;
-    } else if (j->state == JOB_RUNNING || j->state == JOB_FINISHING) {
+    } else if (j->state == JOB_RUNNING) {
       running++;
     } else {
       queued++;

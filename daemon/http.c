@@ -661,6 +661,7 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
   p->sub.limits = d->import_limits;
   p->sub.limits.max_bytes = d->max_upload;
   p->sub.limits.max_files = DAEMON_MAX_BUNDLE_FILES;
+  p->sub.limits.max_answer = d->memory_budget; /* an animation's blobs, all held at once */
   if (d->import_queued >= IMPORT_QUEUE_MAX) {
     p->token->p = NULL;
     free(p->sub.body);

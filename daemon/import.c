@@ -613,6 +613,7 @@ int import_run_frames(const char *dir, int is_bundle, uint32_t width, uint32_t h
   ibpt_buf_t out = {NULL, 0};
   /* The answer holds at most what the child could allocate, per frame. */
   size_t cap = (size_t)(lim->memory + (1u << 20)) * (nframes ? nframes : 1);
+  if (nframes && lim->max_answer && cap > lim->max_answer + (1u << 20)) cap = (size_t)lim->max_answer + (1u << 20);
   /* Registered until it is reaped below (a zombie keeps its pid). */
   int rr = children_update(pid, 1) ? read_answer(fds[0], start + lim->timeout_s, cap, &out) : 3;
   if (rr != 0) kill(pid, SIGKILL);

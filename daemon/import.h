@@ -35,6 +35,10 @@ typedef struct {
   double timeout_s; /* wall clock, enforced by the parent with SIGKILL */
   uint64_t max_bytes; /* a bundle unpacks to at most this (also RLIMIT_FSIZE) */
   unsigned max_files; /* entries of a bundle */
+  /* Bytes of an animation's answer, all frames' blobs together (0: no cap
+   * but the memory limit per frame): the daemon holds them all at once,
+   * so its --memory-budget bounds them. */
+  uint64_t max_answer;
 } import_limits_t;
 
 /* How an import ended, for the HTTP status. */

@@ -174,7 +174,7 @@ int main(int argc, char **argv) {
   if (argc > 1 && !strcmp(argv[1], "token")) return token_command(argc, argv);
   /* The import child (import.c), started by the daemon itself. */
   if (argc > 1 && !strcmp(argv[1], "import")) return import_child_main(argc, argv);
-  import_limits_t import_limits = {IMPORT_MEMORY_DEFAULT, IMPORT_CPU_DEFAULT, IMPORT_TIMEOUT_DEFAULT, 0, 0};
+  import_limits_t import_limits = {IMPORT_MEMORY_DEFAULT, IMPORT_CPU_DEFAULT, IMPORT_TIMEOUT_DEFAULT, 0, 0, 0};
   uint32_t import_jobs = IMPORT_JOBS_DEFAULT;
   for (int i = 1; i < argc; i++) {
     if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {

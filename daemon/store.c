@@ -90,9 +90,13 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
     return 0;
   }
   if (version == 2 && tables > 0) { /* schema 2 -> 3: every job a still */
-    if (exec_sql(db, "BEGIN; ALTER TABLE jobs ADD COLUMN group_id INTEGER NOT NULL DEFAULT 0;"
-                     " ALTER TABLE jobs ADD COLUMN frame INTEGER NOT NULL DEFAULT 0;"
-                     " PRAGMA user_version = 3; COMMIT;") != 0) {
+    sqlite3_stmt *has;
+    int have = sqlite3_prepare_v2(db, "SELECT group_id, frame FROM jobs LIMIT 0", -1, &has, NULL) == SQLITE_OK;
+    if (have) sqlite3_finalize(has); /* the columns are there already: only the version */
+    if (exec_sql(db, have ? "PRAGMA user_version = 3;"
+                          : "BEGIN; ALTER TABLE jobs ADD COLUMN group_id INTEGER NOT NULL DEFAULT 0;"
+                            " ALTER TABLE jobs ADD COLUMN frame INTEGER NOT NULL DEFAULT 0;"
+                            " PRAGMA user_version = 3; COMMIT;") != 0) {
       exec_sql(db, "ROLLBACK");
       return ibpt_diag_set(diag, IBPT_EIO, "database %s: cannot migrate schema 2 to 3", path);
     }

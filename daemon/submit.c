@@ -58,7 +58,8 @@ static int submit_seal(submit_work_t *s, void *blob, size_t len, const char *sta
     return s->err;
   }
   ibpt_buf_t sealed = {0};
-  if ((s->err = state_scene_encode(blob, len, &sealed)) != 0) return ibpt_diag_set(&s->diag, s->err, "out of memory for the scene");
+  if ((s->err = state_scene_encode(blob, len, &sealed)) != 0)
+    return ibpt_diag_set(&s->diag, s->err, "out of memory for the scene");
   snprintf(path, sizeof(path), "%s/scene.bin", state);
   if (ibpt_mkdir_p(state) != 0 || ibpt_file_write_atomic(path, sealed.base, sealed.len) != 0) {
     s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
@@ -66,35 +67,6 @@ static int submit_seal(submit_work_t *s, void *blob, size_t len, const char *sta
   }
   free(sealed.base);
   return s->err;
-}
-
-/* The frames of an animation: every blob sealed into its frame's folder. */
-static void submit_frames(submit_work_t *s, const char *input, const char *state) {
-  import_result_t r;
-  s->err = import_run_frames(input, s->is_bundle, s->width, s->height, &s->frames, &s->limits, &r);
-  s->outcome = r.outcome;
-  s->diag = r.diag;
-  if (s->err) {
-    submit_discard(s);
-    return;
-  }
-  snprintf(s->scene_name, sizeof(s->scene_name), "%s", r.scene_name);
-  for (uint32_t k = 0; k < s->frames.count; k++) {
-    char st[1100];
-    if (k == 0) snprintf(st, sizeof(st), "%s", state);
-    else snprintf(st, sizeof(st), "%s/jobs/%llu/state", s->data_dir, (unsigned long long)s->frame_ids[k]);
-    if (submit_seal(s, r.frame_blobs[k], r.frame_lens[k], st) != 0) {
-      import_result_free(&r);
-      submit_discard(s);
-      return;
-    }
-  }
-  s->frame_blobs = r.frame_blobs; /* handed over */
-  s->frame_lens = r.frame_lens;
-  r.frame_blobs = NULL;
-  r.frame_lens = NULL;
-  r.num_frames = 0;
-  import_result_free(&r);
 }
 
 void submit_prepare(submit_work_t *s) {
@@ -114,12 +86,10 @@ void submit_prepare(submit_work_t *s) {
     submit_discard(s);
     return;
   }
-  if (s->frames.count) {
-    submit_frames(s, input, state);
-    return;
-  }
+  /* A still, or every frame of an animation (one blob each). */
   import_result_t r;
-  s->err = import_run(input, s->is_bundle, s->width, s->height, &s->limits, &r);
+  s->err = import_run_frames(input, s->is_bundle, s->width, s->height, s->frames.count ? &s->frames : NULL,
+                             &s->limits, &r);
   s->outcome = r.outcome;
   s->diag = r.diag;
   if (s->err) {
@@ -131,32 +101,21 @@ void submit_prepare(submit_work_t *s) {
   struct stat st;
   snprintf(path, sizeof(path), "%s/import.log", input);
   if (stat(path, &st) == 0 && st.st_size == 0) unlink(path);
-  if (s->max_depth) ((ibpt_scene_header_t *)r.blob)->max_depth = s->max_depth;
-  s->err = ibpt_scene_validate(r.blob, r.blob_len, &s->diag);
-  if (s->err) {
-    s->outcome = IMPORT_BADOUTPUT;
-    free(r.blob);
-    submit_discard(s);
-    return;
+  /* Kept for restarts, sealed (state_file.h): frame k in its own folder. */
+  for (uint32_t k = 0; k < (s->frames.count ? s->frames.count : 1); k++) {
+    char st_dir[1100];
+    if (k == 0) snprintf(st_dir, sizeof(st_dir), "%s", state);
+    else snprintf(st_dir, sizeof(st_dir), "%s/jobs/%llu/state", s->data_dir, (unsigned long long)s->frame_ids[k]);
+    if (submit_seal(s, s->frames.count ? r.frame_blobs[k] : r.blob, s->frames.count ? r.frame_lens[k] : r.blob_len,
+                    st_dir) != 0) {
+      import_result_free(&r);
+      submit_discard(s);
+      return;
+    }
   }
-  /* Kept for restarts, sealed (state_file.h). */
-  ibpt_buf_t sealed = {0};
-  if ((s->err = state_scene_encode(r.blob, r.blob_len, &sealed)) != 0) {
-    ibpt_diag_set(&s->diag, s->err, "out of memory for the scene");
-    free(r.blob);
-    submit_discard(s);
-    return;
-  }
-  snprintf(path, sizeof(path), "%s/scene.bin", state);
-  if (ibpt_file_write_atomic(path, sealed.base, sealed.len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
-    s->outcome = IMPORT_INTERNAL;
-    free(sealed.base);
-    free(r.blob);
-    submit_discard(s);
-    return;
-  }
-  free(sealed.base);
+  /* Handed over. */
   s->blob = r.blob;
   s->blob_len = r.blob_len;
+  s->frame_blobs = r.frame_blobs;
+  s->frame_lens = r.frame_lens;
 }

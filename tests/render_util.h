@@ -117,19 +117,21 @@ static inline void specular_tiles(const ibpt_buf_t *blob, int tile, int *mask) {
  * differ; a lost or doubled assignment moves a tile by percents). Prints
  * the worst difference; returns 1 when all agree.
  */
+/* Sum of channel `c` over the 8x8 tile (tx, ty) of a size x size RGB image. */
+static inline double tile_sum(const float *img, int size, int tx, int ty, int c) {
+  double sum = 0;
+  for (int y = 0; y < 8; y++)
+    for (int x = 0; x < 8; x++) sum += img[3 * ((size_t)(ty * 8 + y) * (size_t)size + (size_t)(tx * 8 + x)) + (size_t)c];
+  return sum;
+}
+
 static inline int tiles_agree(const float *a, const float *b, int size, double tol, const char *what) {
   double worst = 0;
   int ok = 1;
   for (int ty = 0; ty < size / 8; ty++)
     for (int tx = 0; tx < size / 8; tx++)
       for (int c = 0; c < 3; c++) {
-        double sa = 0, sb = 0;
-        for (int y = 0; y < 8; y++)
-          for (int x = 0; x < 8; x++) {
-            size_t i = 3 * ((size_t)(ty * 8 + y) * (size_t)size + (size_t)(tx * 8 + x)) + (size_t)c;
-            sa += a[i];
-            sb += b[i];
-          }
+        double sa = tile_sum(a, size, tx, ty, c), sb = tile_sum(b, size, tx, ty, c);
         double rel = fabs(sa - sb) / (fabs(sb) + 1e-6);
         if (rel > worst) worst = rel;
         if (!(rel < tol)) {

@@ -14,9 +14,14 @@
  * - the group's lifecycle actions reach every frame: pause (every frame
  *   paused), resume, cancel (every frame cancelled), delete (204, then
  *   404, every frame's folder gone);
- * - bad frames/fps parameters are 400 naming the parameter.
+ * - bad frames/fps parameters are 400 naming the parameter;
+ * - a database of schema 2 (before animations) is migrated: its jobs load
+ *   as stills with their counts;
+ * - ibpt-render --frames writes each frame, equal to its clean render.
  */
 #include <math.h>
+
+#include <sqlite3.h>
 
 #include "farm_util.h"
 #include "ibpt/image.h"
@@ -165,19 +170,15 @@ static double worst_tile(const float *a, const float *b) {
   for (int ty = 0; ty < SIZE / 8; ty++)
     for (int tx = 0; tx < SIZE / 8; tx++)
       for (int c = 0; c < 3; c++) {
-        double sa = 0, sb = 0;
-        for (int y = 0; y < 8; y++)
-          for (int x = 0; x < 8; x++) {
-            size_t i = 3 * ((size_t)(ty * 8 + y) * SIZE + (size_t)(tx * 8 + x)) + (size_t)c;
-            sa += a[i];
-            sb += b[i];
-          }
+        double sa = tile_sum(a, SIZE, tx, ty, c), sb = tile_sum(b, SIZE, tx, ty, c);
         worst = fmax(worst, fabs(sa - sb) / (fabs(sb) + 1e-6));
       }
   return worst;
 }
 
 static int read_whole(const char *path, farm_buf_t *b) { return farm_read_file(path, b); }
+
+static char g_frame_job[32]; /* a frame's job, done (for the migration) */
 
 static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
   char query[200];
@@ -248,6 +249,7 @@ static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
     ASSERT(tiles_agree(farm[n], clean[n], SIZE, 1e-4, what));
   }
   cJSON_Delete(g);
+  snprintf(g_frame_job, sizeof(g_frame_job), "%s", jobs[2]);
   /* The frames differ as the camera moved: each farm frame is far from
    * the clean render of the other frames. */
   for (int a = 1; a <= 4; a++)
@@ -423,6 +425,36 @@ static void test_render_frames(ibpt_device_t **devs, int ndev) {
   }
 }
 
+/* The database made as schema 2 had it (no group_id, frame): the daemon
+ * migrates it and loads the jobs as stills with their counts. */
+static void test_migration(void) {
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  char db[400];
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  sqlite3 *sq;
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  ASSERT_EQ_INT(sqlite3_exec(sq, "ALTER TABLE jobs DROP COLUMN group_id; ALTER TABLE jobs DROP COLUMN frame;"
+                                 " PRAGMA user_version = 2;", NULL, NULL, NULL), SQLITE_OK);
+  sqlite3_close(sq);
+  start_daemon(1);
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", g_frame_job);
+  cJSON *j = get_retry(path);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), SPP);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), SPP);
+  ASSERT(cJSON_GetObjectItemCaseSensitive(j, "group") == NULL);
+  cJSON_Delete(j);
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  sqlite3_stmt *st;
+  ASSERT_EQ_INT(sqlite3_prepare_v2(sq, "PRAGMA user_version", -1, &st, NULL), SQLITE_OK);
+  ASSERT_EQ_INT(sqlite3_step(st), SQLITE_ROW);
+  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 3);
+  sqlite3_finalize(st);
+  sqlite3_close(sq);
+  printf("a schema-2 database migrated to 3: job %s loads as a still, done, %d+%d spp\n", g_frame_job, SPP, SPP);
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -454,9 +486,10 @@ int main(int argc, char **argv) {
   test_bad_parameters();
   test_animation_over_two_workers(devs, ndev);
   test_group_lifecycle();
-  test_render_frames(devs, ndev);
   for (int i = 0; i < 2; i++) ASSERT_EQ_INT(farm_stop(g_w[i], SIGTERM), 0);
+  test_migration();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  test_render_frames(devs, ndev);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   char cmd[400];
   snprintf(cmd, sizeof(cmd), "rm -rf %s", g_dir); /* this test's own folder */

@@ -71,7 +71,8 @@ size_t ibpt_utf8_sanitize(const char *in, char *out, size_t cap);
 
 /*
  * Frame ranges of animations (base/frames.c). ibpt_frames_parse reads "A..B"
- * or "A" (decimal integers, A <= B, each within IBPT_FRAMES_ABS_MAX): 0 or
+ * or "A" (decimal integers as they print: no '+', spaces or leading zeros;
+ * A <= B, each within IBPT_FRAMES_ABS_MAX): 0 or
  * IBPT_EINVAL. ibpt_frame_path writes `pattern` with its one run of '#'
  * replaced by `frame` zero-padded to the run's length (Blender's
  * convention: out.####.exr, frame 7 -> out.0007.exr; a negative frame gets

@@ -112,7 +112,7 @@ set_tests_properties(fuzz_mesh_smoke PROPERTIES ENVIRONMENT
 
 # The daemon's query strings and the UTF-8 checks of what it echoes.
 ibpt_fuzz_target(query
-  SOURCES ${CMAKE_SOURCE_DIR}/daemon/query.c ${CMAKE_SOURCE_DIR}/base/utf8.c
+  SOURCES ${CMAKE_SOURCE_DIR}/daemon/query.c ${CMAKE_SOURCE_DIR}/base/utf8.c ${CMAKE_SOURCE_DIR}/base/frames.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon)
 
 # The daemon's state files (issue 9, item 2): its checkpoints and stored

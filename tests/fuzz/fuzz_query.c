@@ -4,7 +4,8 @@
  * picks the route's key list, the rest is the query string. A parse that
  * succeeds must hold only allowed, distinct keys; every value is run
  * through the number parsers, and an integer that parses must print back
- * as exactly the same text (the strict form is the canonical one). The
+ * as exactly the same text (the strict form is the canonical one), as must
+ * a frame range (frames=A..B, base/frames.c). The
  * UTF-8 sanitiser's output must always be valid, and equal to its input
  * exactly when the input is valid.
  */
@@ -19,7 +20,7 @@
 
 static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time",      "priority",
                                           "seed",      "width", "height", "max_depth", "name",
-                                          NULL};
+                                          "frames",    "fps",   NULL};
 static const char *const png_keys[] = {"exposure", NULL};
 static const char *const no_keys[] = {NULL};
 
@@ -41,6 +42,14 @@ static void check_value(const char *v) {
   if (parse_decimal(v, -1e7, 1e7, &d) == 0) check(d >= -1e7 && d <= 1e7, "a decimal outside its range");
   uint32_t r[2];
   if (parse_ratio(v, 1, 1000, r) == 0) check(r[0] >= 1 && r[0] <= 1000 && r[1] >= 1 && r[1] <= 1000, "ratio range");
+  int32_t fa, fb;
+  if (ibpt_frames_parse(v, &fa, &fb) == 0) { /* frames=A..B: in range, ordered, and printed back */
+    check(fa <= fb && fa >= -IBPT_FRAMES_ABS_MAX && fb <= IBPT_FRAMES_ABS_MAX, "frames range");
+    char back[32], name[48];
+    snprintf(back, sizeof(back), fa == fb && !strstr(v, "..") ? "%ld" : "%ld..%ld", (long)fa, (long)fb);
+    check(strcmp(back, v) == 0, "a frame range that parses prints back differently");
+    check(ibpt_frame_path("f.####.exr", fa, name, sizeof(name)) == 0, "a frame path");
+  }
   size_t n = strlen(v);
   char out[QUERY_VALUE_MAX + 8];
   size_t m = ibpt_utf8_sanitize(v, out, sizeof(out));
