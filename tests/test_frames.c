@@ -295,6 +295,47 @@ static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
   free(gid);
 }
 
+/* A .glb with a glTF animation (model/gltf-binary), frames 1..2: each
+ * frame its own scene (the camera moved: other hashes), both done. */
+static void test_gltf_animation(void) {
+  char path[1024], url[600];
+  snprintf(path, sizeof(path), "%s/tests/fuzz/corpus/gltf/anim.glb", test_source_dir());
+  farm_buf_t glb, resp;
+  ASSERT(farm_read_file(path, &glb) == 0);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?frames=1..2&spp=2&width=16&height=12&name=glb", g_d.http);
+  long st = farm_http("POST", url, "model/gltf-binary", glb.data, glb.len, &resp);
+  free(glb.data);
+  if (st != 201) fprintf(stderr, "%ld %s\n", st, resp.data ? resp.data : "");
+  ASSERT_EQ_INT(st, 201);
+  cJSON *g = cJSON_Parse(resp.data);
+  free(resp.data);
+  char gid[32];
+  snprintf(gid, sizeof(gid), "%s", farm_str(g, "id"));
+  cJSON_Delete(g);
+  for (double t0 = farm_now();; usleep(100000)) {
+    ASSERT(farm_now() - t0 < 120);
+    g = group_get(gid);
+    int over = !strcmp(farm_str(g, "state"), "done");
+    if (over) break;
+    cJSON_Delete(g);
+  }
+  char hash[2][65];
+  int k = 0;
+  for (const cJSON *f = cJSON_GetObjectItemCaseSensitive(g, "frames")->child; f; f = f->next, k++) {
+    ASSERT(k < 2);
+    char jp[128];
+    snprintf(jp, sizeof(jp), "/api/v1/jobs/%s", farm_str(f, "job"));
+    cJSON *j = get_retry(jp);
+    ASSERT_EQ_INT(farm_num(j, "spp_pt"), 2);
+    snprintf(hash[k], sizeof(hash[k]), "%s", farm_str(j, "scene_hash"));
+    cJSON_Delete(j);
+  }
+  ASSERT_EQ_INT(k, 2);
+  ASSERT(strcmp(hash[0], hash[1]) != 0);
+  cJSON_Delete(g);
+  printf("a .glb animation: frames 1..2 done, two scenes\n");
+}
+
 static long group_post(const char *gid, const char *action, cJSON **out) {
   char url[300];
   snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/%s", g_d.http, gid, action);
@@ -486,6 +527,7 @@ int main(int argc, char **argv) {
   test_bad_parameters();
   test_animation_over_two_workers(devs, ndev);
   test_group_lifecycle();
+  test_gltf_animation();
   for (int i = 0; i < 2; i++) ASSERT_EQ_INT(farm_stop(g_w[i], SIGTERM), 0);
   test_migration();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
