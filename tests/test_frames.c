@@ -243,6 +243,10 @@ static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
     farm[n] = fetch_exr(url_path, file, &spt, &slt);
     ASSERT_EQ_INT(spt, SPP);
     ASSERT_EQ_INT(slt, SPP);
+    int fa;
+    ibpt_diag_t ad = {{0}};
+    ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.frame", &fa, NULL, 0, &ad), 0);
+    ASSERT_EQ_INT(fa, n);
     clean[n] = local_frame(n, devs, ndev);
     char what[64];
     snprintf(what, sizeof(what), "animation %s frame %d", gid, n);
