@@ -10,7 +10,8 @@
  *   formula, and a LINEAR rotation against slerp;
  * - ibpt-scene/1 camera keyframes: linear interpolation of origin, target
  *   and fov_y, held outside the keys, the first key without a frame; the
- *   compiled blob's camera; malformed keyframes refused with their paths.
+ *   compiled blob's camera; malformed keyframes refused with their paths;
+ * - frame ranges ("A..B", strict) and per-frame names (out.####.exr).
  */
 #include <math.h>
 #include <stdio.h>
@@ -358,6 +359,34 @@ static void test_camera_keyframes_malformed(void) {
   ASSERT_EQ_INT(ibpt_scene_parse_frame(g_keys, strlen(g_keys), NULL, &nofps, &d, &diag), IBPT_EINVAL);
 }
 
+/* Frame ranges and per-frame names (base/frames.c). */
+static void test_frame_ranges_and_paths(void) {
+  int32_t a, b;
+  ASSERT_EQ_INT(ibpt_frames_parse("1..4", &a, &b), 0);
+  ASSERT(a == 1 && b == 4);
+  ASSERT_EQ_INT(ibpt_frames_parse("-3..-1", &a, &b), 0);
+  ASSERT(a == -3 && b == -1);
+  ASSERT_EQ_INT(ibpt_frames_parse("7", &a, &b), 0);
+  ASSERT(a == 7 && b == 7);
+  static const char *const bad[] = {"", "..", "1..", "..4", "4..1", "01..4", "1..04", "-0", "+1", " 1", "1 ..2",
+                                    "1...4", "1..2..3", "a..b", "1000001", "-1000001..0", "0x10", "99999999999"};
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    if (ibpt_frames_parse(bad[i], &a, &b) == 0) fprintf(stderr, "\"%s\" parsed\n", bad[i]);
+    ASSERT_EQ_INT(ibpt_frames_parse(bad[i], &a, &b), IBPT_EINVAL);
+  }
+  char out[64];
+  ASSERT_EQ_INT(ibpt_frame_path("out.####.exr", 7, out, sizeof(out)), 0);
+  ASSERT(!strcmp(out, "out.0007.exr"));
+  ASSERT_EQ_INT(ibpt_frame_path("d/f#.exr", 123, out, sizeof(out)), 0);
+  ASSERT(!strcmp(out, "d/f123.exr"));
+  ASSERT_EQ_INT(ibpt_frame_path("f.###.exr", -5, out, sizeof(out)), 0);
+  ASSERT(!strcmp(out, "f.-005.exr"));
+  ASSERT_EQ_INT(ibpt_frame_path("out.exr", 1, out, sizeof(out)), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_frame_path("a#b#.exr", 1, out, sizeof(out)), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_frame_path("##########.exr", 1, out, sizeof(out)), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_frame_path("####.exr", 1, out, 6), IBPT_ETOOBIG);
+}
+
 int main(void) {
   snprintf(g_dir, sizeof(g_dir), "%s/tests/data/gltf", test_source_dir());
   snprintf(g_tmp, sizeof(g_tmp), "/tmp/ibpt-test-anim-XXXXXX");
@@ -370,6 +399,8 @@ int main(void) {
   test_camera_keyframes();
   printf("malformed keyframes\n");
   test_camera_keyframes_malformed();
+  printf("frame ranges and paths\n");
+  test_frame_ranges_and_paths();
   const char *files[] = {"cubic.gltf", "cubic.bin", "bad1.gltf"};
   for (size_t i = 0; i < 3; i++) {
     char p[512];
