@@ -451,10 +451,25 @@ static int watch_stream(watch_t *w) {
  * away), 130 on SIGINT. With --json only the final job object is printed,
  * on `out`, unless `lines`: then every change is a job object on a line.
  */
+static int wait_frames(cli_t *c, const char *id);
+
+/* 1 when `path` (GET /api/v1/jobs/ID) answers an animation (frames.c). */
+static int is_animation(cli_t *c, const char *path) {
+  ibpt_http_response_t resp;
+  cJSON *o;
+  if (call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &o) != 0) return 0;
+  const cJSON *k = cJSON_GetObjectItemCaseSensitive(o, "kind");
+  int yes = cJSON_IsString(k) && !strcmp(k->valuestring, "animation");
+  cJSON_Delete(o);
+  ibpt_http_response_free(&resp);
+  return yes;
+}
+
 static int follow(cli_t *c, const char *id, int lines) {
   char path[64 + 3 * JOB_ID_MAX];
   int rc = job_path(c, id, "", path, sizeof(path));
   if (rc) return rc;
+  if (is_animation(c, path)) return wait_frames(c, id); /* its frames are followed by polling */
   watch_t w;
   memset(&w, 0, sizeof(w));
   w.c = c;
