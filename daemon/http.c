@@ -662,6 +662,10 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
   p->sub.limits.max_bytes = d->max_upload;
   p->sub.limits.max_files = DAEMON_MAX_BUNDLE_FILES;
   p->sub.limits.max_answer = d->memory_budget; /* an animation's blobs, all held at once */
+  if (p->sub.frames.count) { /* each frame is read and compiled: its CPU and wall-clock limits per frame */
+    p->sub.limits.cpu_s *= p->sub.frames.count;
+    p->sub.limits.timeout_s *= p->sub.frames.count;
+  }
   if (d->import_queued >= IMPORT_QUEUE_MAX) {
     p->token->p = NULL;
     free(p->sub.body);
