@@ -194,7 +194,10 @@ static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
     double progress = farm_num(g, "progress");
     const char *st = farm_str(g, "state");
     int over = !strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled");
-    if (!killed && progress > 0.1) {
+    if (!killed && (progress > 0.1 || over)) {
+      /* On a machine fast enough to end the animation between two looks,
+       * the kill falls after its end (the restart must still keep it). */
+      if (over) printf("the animation ended before the kill: killed after its end\n");
       printf("kill -9 of the daemon at %.0f%% of the animation, frames done %.0f\n", 100 * progress,
              farm_num(g, "frames_done"));
       cJSON_Delete(g);
