@@ -347,7 +347,7 @@ static int child_import(int is_bundle, uint32_t width, uint32_t height, uint64_t
 }
 
 int import_child_main(int argc, char **argv) {
-  if (argc != 10 && argc != 13) {
+  if (argc != 14) {
     fprintf(stderr, "ibpt-daemon import: internal subcommand of the daemon\n");
     return 2;
   }
@@ -357,13 +357,16 @@ int import_child_main(int argc, char **argv) {
   uint64_t memory = strtoull(argv[6], NULL, 10), max_bytes = strtoull(argv[8], NULL, 10);
   double cpu_s = strtod(argv[7], NULL);
   unsigned max_files = (unsigned)strtoul(argv[9], NULL, 10);
-  int32_t first = argc == 13 ? (int32_t)strtol(argv[10], NULL, 10) : 0;
-  uint32_t count = argc == 13 ? (uint32_t)strtoul(argv[11], NULL, 10) : 0;
-  double fps = argc == 13 ? strtod(argv[12], NULL) : 0;
+  int32_t first = (int32_t)strtol(argv[10], NULL, 10);
+  uint32_t count = (uint32_t)strtoul(argv[11], NULL, 10);
+  double fps = strtod(argv[12], NULL);
   char why[256];
   /* Dies with the daemon (the thread that started it is a pool thread,
    * which lives as long as the daemon), even after kill -9. */
-  pid_t parent = getppid();
+  /* The daemon's pid comes from the daemon: one read here could already
+   * see the reaper, when the daemon died between the spawn and this line
+   * (a slow start, under a sanitizer), and the child would outlive it. */
+  pid_t parent = (pid_t)strtol(argv[13], NULL, 10);
   prctl(PR_SET_PDEATHSIG, SIGKILL);
   if (getppid() != parent) return 1;
   /* Nothing but 0-2 survives, whatever the parent leaked. */
@@ -565,7 +568,8 @@ int import_run_frames(const char *dir, int is_bundle, uint32_t width, uint32_t h
                       const import_limits_t *lim, import_result_t *res) {
   memset(res, 0, sizeof(*res));
   uint32_t nframes = frames ? frames->count : 0;
-  char a_first[16], a_count[16], a_fps[32];
+  char a_first[16], a_count[16], a_fps[32], a_parent[24];
+  snprintf(a_parent, sizeof(a_parent), "%ld", (long)getpid());
   snprintf(a_first, sizeof(a_first), "%ld", frames ? (long)frames->first : 0L);
   snprintf(a_count, sizeof(a_count), "%u", nframes);
   snprintf(a_fps, sizeof(a_fps), "%.17g", frames ? frames->fps : 0.0);
@@ -578,7 +582,7 @@ int import_run_frames(const char *dir, int is_bundle, uint32_t width, uint32_t h
   snprintf(a_files, sizeof(a_files), "%u", lim->max_files);
   snprintf(log, sizeof(log), "%s/import.log", dir);
   char *argv[] = {"ibpt-daemon", "import", (char *)dir, is_bundle == 2 ? "2" : is_bundle ? "1" : "0", a_w, a_h, a_mem, a_cpu, a_bytes, a_files,
-                  a_first, a_count, a_fps, NULL};
+                  a_first, a_count, a_fps, a_parent, NULL};
   int fds[2];
   if (pipe2(fds, O_CLOEXEC) != 0)
     return result_set(res, IMPORT_INTERNAL, IBPT_EIO, "cannot start the importer: pipe: %s", strerror(errno));

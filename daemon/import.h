@@ -107,7 +107,8 @@ void import_stop_all(void);
 
 /*
  * The child: `ibpt-daemon import DIR BUNDLE WIDTH HEIGHT MEMORY CPU
- * MAX_BYTES MAX_FILES [FIRST COUNT FPS]`, as import_run_frames() starts it. Applies its limits and
+ * MAX_BYTES MAX_FILES FIRST COUNT FPS PARENT`, as import_run_frames() starts it
+ * (COUNT 0: a still; PARENT the daemon's pid). Applies its limits and
  * sandbox before reading anything, then writes the answer on standard
  * output. Returns the exit status.
  */

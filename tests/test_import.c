@@ -498,13 +498,15 @@ static void test_sandbox(const daemon_proc_t *d) {
 static int run_child(const char *dir, uint32_t *tris, char *msg, size_t cap) {
   int fds[2];
   ASSERT_EQ_INT(pipe(fds), 0);
+  char parent[24]; /* the child's parent, as the daemon passes its own pid */
+  snprintf(parent, sizeof(parent), "%ld", (long)getpid());
   pid_t pid = fork();
   if (pid == 0) {
     dup2(fds[1], 1);
     close(fds[0]);
     close(fds[1]);
-    execl(g_daemon_bin, g_daemon_bin, "import", dir, "0", "0", "0", "4294967296", "30", "67108864", "16",
-          (char *)NULL);
+    execl(g_daemon_bin, g_daemon_bin, "import", dir, "0", "0", "0", "4294967296", "30", "67108864", "16", "0", "0",
+          "0", parent, (char *)NULL);
     _exit(127);
   }
   close(fds[1]);
