@@ -252,6 +252,26 @@ static inline double farm_num(const cJSON *o, const char *key) {
   return cJSON_IsNumber(v) ? v->valuedouble : -1;
 }
 
+/* GETs `url` until it answers 200 (for at most `secs`: a daemon may be
+ * restarting) and writes the body to `path`. Returns the last status, or
+ * -1 when the file cannot be written. */
+static inline long farm_fetch_file(const char *url, const char *path, double secs) {
+  farm_buf_t b = {0};
+  long st = -1;
+  for (double t0 = farm_now(); farm_now() - t0 < secs; usleep(100000)) {
+    st = farm_http("GET", url, NULL, NULL, 0, &b);
+    if (st == 200) break;
+    free(b.data);
+    b.data = NULL;
+  }
+  if (st != 200) return st;
+  FILE *f = fopen(path, "wb");
+  int ok = f && fwrite(b.data, 1, b.len, f) == b.len;
+  if (f && fclose(f) != 0) ok = 0;
+  free(b.data);
+  return ok ? st : -1;
+}
+
 static inline int farm_read_file(const char *path, farm_buf_t *out) {
   FILE *f = fopen(path, "rb");
   out->data = NULL;

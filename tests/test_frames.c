@@ -125,19 +125,7 @@ static cJSON *group_get(const char *gid) {
 static float *fetch_exr(const char *url_path, const char *file, int *spt, int *slt) {
   char url[400];
   snprintf(url, sizeof(url), "http://%s%s", g_d.http, url_path);
-  farm_buf_t img = {0};
-  long st = -1;
-  for (double t0 = farm_now(); farm_now() - t0 < 60; usleep(100000)) {
-    st = farm_http("GET", url, NULL, NULL, 0, &img);
-    if (st == 200) break;
-    free(img.data);
-  }
-  ASSERT_EQ_INT(st, 200);
-  FILE *f = fopen(file, "wb");
-  ASSERT(f != NULL);
-  ASSERT(fwrite(img.data, 1, img.len, f) == img.len);
-  fclose(f);
-  free(img.data);
+  ASSERT_EQ_INT(farm_fetch_file(url, file, 60), 200);
   int w, h;
   float *rgb;
   ibpt_diag_t diag = {{0}};
