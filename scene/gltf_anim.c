@@ -11,7 +11,8 @@
  * holds, after the last the last. All animations of the file play at once
  * (Blender writes one per animated object); two channels on one property
  * of one node: the later wins, named in a warning. Morph-target weights
- * are named in a warning and not rendered.
+ * are named in a warning and not rendered; sparse animation accessors are
+ * named in a warning and their channels not applied.
  *
  * The accessors' bytes come through gltf.c's reader (indices and bounds
  * were checked there before this runs); this file checks the animation

@@ -5,7 +5,8 @@
  * one material per primitive, the camera, the punctual lights in ibpt's
  * units; warnings named once; every broken file an error naming the file
  * and the part; URI escapes refused; caps before allocation; "import" in
- * ibpt-scene/1 with a transform and a camera.
+ * ibpt-scene/1 with a transform and a camera; the shapes assimp's reader
+ * dereferenced unchecked, refused before it sees them.
  */
 #include <math.h>
 #include <stdio.h>
@@ -382,6 +383,16 @@ static void test_gltf_caps(void) {
   ASSERT_EQ_INT(err, IBPT_ETOOBIG);
   ASSERT_STR_CONTAINS(why, "IBPT_SCENE_MAX_TRIANGLES");
   ASSERT_EQ_INT((int)d.num_triangles, 0);
+  /* Points (no triangle) of 30 M vertices, twice: assimp would decode
+   * them all; refused by the vertex count. */
+  const char *points = "{\"asset\": {\"version\": \"2.0\"}, \"scenes\": [{\"nodes\": [0]}], \"nodes\": [{\"mesh\": 0}],"
+                       " \"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0}, \"mode\": 0},"
+                       " {\"attributes\": {\"POSITION\": 0}, \"mode\": 0}]}],"
+                       " \"accessors\": [{\"componentType\": 5126, \"type\": \"VEC3\", \"count\": 30000000}]}";
+  err = ibpt_gltf_load_memory("points.gltf", points, strlen(points), 0, NULL, 0, &o, &d, &cam, &has, why);
+  printf("  %s\n", why);
+  ASSERT_EQ_INT(err, IBPT_ETOOBIG);
+  ASSERT_STR_CONTAINS(why, "points.gltf: meshes[0].primitives[1]: more than 50331648 vertices");
   /* One small mesh instanced by many nodes: the instances count. */
   char *many = malloc(16 << 20);
   ASSERT(many != NULL);
@@ -409,6 +420,210 @@ static void test_gltf_caps(void) {
   ibpt_scene_desc_free(&d);
 }
 
+/*
+ * The shapes that assimp 5.2's glTF reader dereferenced unchecked (found
+ * by fuzz_gltf, or by reading its source), each refused with the file and
+ * the part named before assimp sees a byte. The base model is one
+ * triangle in a data: URI (positions 0,0,0 1,0,0 0,1,0; indices 0 1 2);
+ * each case replaces top-level members of it.
+ */
+#define TRI_B64 "AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAABAAIAAAA="
+static const char *const tri_base =
+    "{\"asset\": {\"version\": \"2.0\"}, \"scene\": 0, \"scenes\": [{\"nodes\": [0]}], \"nodes\": [{\"mesh\": 0}],"
+    " \"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0}, \"indices\": 1}]}],"
+    " \"accessors\": [{\"bufferView\": 0, \"componentType\": 5126, \"count\": 3, \"type\": \"VEC3\"},"
+    " {\"bufferView\": 1, \"componentType\": 5123, \"count\": 3, \"type\": \"SCALAR\"}],"
+    " \"bufferViews\": [{\"buffer\": 0, \"byteLength\": 36}, {\"buffer\": 0, \"byteOffset\": 36, \"byteLength\": 6}],"
+    " \"buffers\": [{\"byteLength\": 44, \"uri\": \"data:application/octet-stream;base64," TRI_B64 "\"}]}";
+
+/* Loads tri_base with the members of `patch` (a JSON object) replaced;
+ * returns the code, the reason in why[]. */
+static int load_patched(const char *patch, ibpt_scene_desc_t *d, char *why) {
+  cJSON *m = cJSON_Parse(tri_base), *p = cJSON_Parse(patch);
+  ASSERT(m != NULL && p != NULL);
+  for (cJSON *it = p->child; it; it = it->next) {
+    cJSON_DeleteItemFromObjectCaseSensitive(m, it->string);
+    cJSON_AddItemToObject(m, it->string, cJSON_Duplicate(it, 1));
+  }
+  char *text = cJSON_PrintUnformatted(m);
+  ASSERT(text != NULL);
+  /* IBPT_WRITE_GLTF_CORPUS=tests/fuzz/corpus/gltf writes each case as a
+   * seed of fuzz_gltf. */
+  static int seed;
+  const char *dir = getenv("IBPT_WRITE_GLTF_CORPUS");
+  if (dir != NULL) {
+    char path[4096];
+    snprintf(path, sizeof(path), "%s/shape-%02d.gltf", dir, seed++);
+    FILE *f = fopen(path, "wb");
+    ASSERT(f != NULL);
+    fputs(text, f);
+    fclose(f);
+  }
+  ibpt_xform_t xf;
+  ibpt_xform_identity(&xf);
+  ibpt_gltf_opts_t o = {&xf, NULL, -1, 0, NULL, NULL};
+  ibpt_desc_camera_t cam;
+  int has = 0;
+  memset(d, 0, sizeof(*d));
+  why[0] = '\0';
+  int err = ibpt_gltf_load_memory("tri.gltf", text, strlen(text), 0, NULL, 0, &o, d, &cam, &has, why);
+  free(text);
+  cJSON_Delete(m);
+  cJSON_Delete(p);
+  return err;
+}
+
+#define TEX_MAT "\"materials\": [{\"pbrMetallicRoughness\": {\"baseColorTexture\": {\"index\": 0}}}]"
+#define TRI_MESH_MAT "\"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0}, \"indices\": 1, \"material\": 0}]}]"
+#define SPARSE(extra) "\"accessors\": [{\"bufferView\": 0, \"componentType\": 5126, \"count\": 3, \"type\": \"VEC3\"," \
+  " \"sparse\": " extra "}, {\"bufferView\": 1, \"componentType\": 5123, \"count\": 3, \"type\": \"SCALAR\"}]"
+
+static void test_gltf_assimp_shapes_refused(void) {
+  ibpt_scene_desc_t d;
+  char why[IBPT_WHY_MAX];
+  ASSERT_EQ_INT(load_patched("{}", &d, why), 0);
+  ASSERT_EQ_INT((int)d.num_triangles, 1);
+  ibpt_scene_desc_free(&d);
+  static const struct {
+    const char *shape, *patch, *part, *reason;
+  } cases[] = {
+      /* fuzz_gltf's segfault: strchr(mimeType, '/') + 1 handed to strcmp. */
+      {"mimeType without a slash",
+       "{\"images\": [{\"bufferView\": 1, \"mimeType\": \"image?png\"}], \"textures\": [{\"source\": 0}], " TEX_MAT
+       ", " TRI_MESH_MAT "}",
+       "tri.gltf: images[0]", "\"mimeType\" must be a MIME type"},
+      {"mimeType not a string", "{\"images\": [{\"bufferView\": 1, \"mimeType\": 5}]}", "tri.gltf: images[0]",
+       "mimeType"},
+      {"image uri not a string", "{\"images\": [{\"uri\": 5}]}", "tri.gltf: images[0]", "\"uri\" must be a string"},
+      {"array entry not an object", "{\"accessors\": [5]}", "tri.gltf: accessors[0]", "must be an object"},
+      {"top-level member of the wrong type", "{\"skins\": {\"joints\": 1}}", "tri.gltf: skins", "must be an array"},
+      {"extensions not an object", "{\"nodes\": [{\"mesh\": 0, \"extensions\": []}]}", "tri.gltf: nodes[0]",
+       "\"extensions\" must be an object"},
+      {"extensionsUsed entry not a string", "{\"extensionsUsed\": [5]}", "tri.gltf: extensionsUsed",
+       "must be extension names"},
+      {"asset not an object", "{\"asset\": []}", "tri.gltf: asset.version", "2.x"},
+      {"light entry not an object", "{\"extensions\": {\"KHR_lights_punctual\": {\"lights\": [7]}}}",
+       "tri.gltf: KHR_lights_punctual.lights[0]", "must be an object"},
+      /* assimp's sparse patching read outside the view (a segfault). */
+      {"sparse indices outside their view",
+       "{" SPARSE("{\"count\": 1, \"indices\": {\"bufferView\": 1, \"componentType\": 5123, \"byteOffset\": 400000},"
+                  " \"values\": {\"bufferView\": 0}}") "}",
+       "tri.gltf: accessors[0].sparse", "exceed buffer view"},
+      {"sparse count not a number", "{" SPARSE("{\"count\": \"x\"}") "}", "tri.gltf: accessors[0].sparse",
+       "\"count\" must be an integer"},
+      {"sparse index beyond the accessor's count",
+       "{" SPARSE("{\"count\": 1, \"indices\": {\"bufferView\": 0, \"componentType\": 5125, \"byteOffset\": 12},"
+                  " \"values\": {\"bufferView\": 0}}") "}",
+       "tri.gltf: accessors[0].sparse", "indices: entry 0 is 1065353216, not below 3"},
+      {"vertex index beyond the vertices",
+       "{\"buffers\": [{\"byteLength\": 44, \"uri\": "
+       "\"data:application/octet-stream;base64,AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAABAAcAAAA=\"}]}",
+       "tri.gltf: meshes[0].primitives[0].indices", "vertex index 2 is 7, not below 3"},
+      {"data: URI with characters outside base64",
+       "{\"buffers\": [{\"byteLength\": 44, \"uri\": "
+       "\"data:application/octet-stream;base64,AAAA*AAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAABAAIAAAA=\"}]}",
+       "tri.gltf: buffers[0]", "character 4 is not base64"},
+      {"TEXCOORD_0 of the wrong type",
+       "{\"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0, \"TEXCOORD_0\": 1}, \"indices\": 1}]}]}",
+       "tri.gltf: meshes[0].primitives[0].TEXCOORD_0", "must be of type VEC2"},
+      {"TANGENT out of range",
+       "{\"meshes\": [{\"primitives\": [{\"attributes\": {\"POSITION\": 0, \"TANGENT\": 9}, \"indices\": 1}]}]}",
+       "tri.gltf: meshes[0].primitives[0].TANGENT", "accessor index below 2"},
+      {"sampler member of the wrong type",
+       "{\"samplers\": [{\"wrapS\": \"x\"}], \"images\": [{\"bufferView\": 1, \"mimeType\": \"image/png\"}],"
+       " \"textures\": [{\"source\": 0, \"sampler\": 0}], " TEX_MAT ", " TRI_MESH_MAT "}",
+       "tri.gltf: textures[0]", "\"wrapS\" must be an integer"},
+      {"texture index out of range", "{" TEX_MAT ", " TRI_MESH_MAT "}", "tri.gltf: materials[0].baseColorTexture",
+       "\"index\" refers to an entry of an array that is empty or missing"},
+  };
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+    int err = load_patched(cases[i].patch, &d, why);
+    printf("  %s: %s\n", cases[i].shape, why);
+    ASSERT(err != 0);
+    ASSERT_STR_CONTAINS(why, cases[i].part);
+    ASSERT_STR_CONTAINS(why, cases[i].reason);
+    ibpt_scene_desc_free(&d);
+  }
+  /* What assimp is given is the model rewritten from the checked JSON:
+   * members that only assimp would read (a skin's joints, an animation,
+   * an unknown extension's object, a primitive's extra attributes) never
+   * reach it, so they cannot make it fail; the geometry is unchanged. */
+  const char *unread =
+      "{\"nodes\": [{\"mesh\": 0, \"skin\": 0}], \"skins\": [{\"joints\": [5]}],"
+      " \"meshes\": [{\"weights\": \"x\", \"primitives\": [{\"attributes\": {\"POSITION\": 0, \"COLOR_0\": 9},"
+      " \"indices\": 1, \"extensions\": {\"KHR_draco_mesh_compression\": {\"bufferView\": 9}}}]}],"
+      " \"extensionsUsed\": [\"KHR_draco_mesh_compression\"]}";
+  int err = load_patched(unread, &d, why);
+  printf("  members assimp would read: %s\n", err ? why : "accepted");
+  ASSERT_EQ_INT(err, 0);
+  ASSERT_EQ_INT((int)d.num_triangles, 1);
+  ASSERT_NEAR(d.triangles[0].v[1][0], 1.0, 0.0);
+  ASSERT_NEAR(d.triangles[0].v[2][1], 1.0, 0.0);
+  ibpt_scene_desc_free(&d);
+}
+
+/* sRGB code to linear, in double (IEC 61966-2-1). */
+static double srgb_to_linear(int code) {
+  double c = code / 255.0;
+  return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
+}
+
+/*
+ * An emissive texture from Blender (emissive.glb: a 1.2 x 0.6 lamp quad
+ * facing down, Emission from a 2 x 1 image, strength 8, repeat wrap):
+ * the material keeps the texture (sRGB) and the strength, and its two
+ * triangles compile to textured emitters whose peak is the strength times
+ * the brighter texel and whose power (their share of the total) is pi A
+ * times the luminance of the texture's mean (the bilinear filter over a
+ * repeating period averages the texels), within the quadrature and the
+ * cells' floors (1%).
+ */
+static void test_gltf_emissive_texture(void) {
+  const char *file = "emissive.glb";
+  ibpt_scene_desc_t d;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(load(file, &d, &diag), 0);
+  const ibpt_desc_pbr_t *p = find_pbr(&d, file, "TexLamp");
+  ASSERT(p->emissive_tex.texture != IBPT_NO_INDEX);
+  ASSERT_NEAR(p->emissive_strength, 8.0, 1e-6);
+  ASSERT_EQ_INT((int)p->emissive_tex.wrap_s, (int)IBPT_WRAP_REPEAT);
+  const ibpt_desc_texture_t *tx = &d.textures[p->emissive_tex.texture];
+  ASSERT(tx->width == 2 && tx->height == 1 && tx->format == IBPT_TEX_RGBA8_SRGB);
+  const unsigned char *px = tx->texels;
+  ASSERT(px[0] > 200 && px[4] == 0 && px[5] == 0 && px[6] == 0);
+  double mean[3], peak = 0;
+  for (int c = 0; c < 3; c++) {
+    double a = srgb_to_linear(px[c]), b = srgb_to_linear(px[4 + c]);
+    mean[c] = p->emissive[c] * p->emissive_strength * 0.5 * (a + b);
+    peak = fmax(peak, p->emissive[c] * p->emissive_strength * fmax(a, b));
+  }
+  ibpt_buf_t blob = {NULL, 0};
+  ASSERT_EQ_INT(ibpt_scene_compile(&d, 8, 8, &blob, &diag), 0);
+  ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
+  ibpt_scene_blob_view_t v;
+  ibpt_scene_blob_view(blob.base, &v);
+  double share = 0, area = 0;
+  int textured = 0;
+  for (uint32_t i = 0; i < v.header->num_lights; i++) {
+    const ibpt_light_t *l = &v.lights[i];
+    if (l->cells < 2) continue;
+    textured++;
+    share += l->pdf_select;
+    area += l->area;
+    ASSERT_NEAR(l->peak, peak, 1e-4 * peak);
+    const ibpt_triangle_t *t = &v.triangles[l->prim];
+    ASSERT(t->e1[2] * t->e2[0] - t->e1[0] * t->e2[2] < 0); /* facing down (-y) */
+  }
+  ASSERT_EQ_INT(textured, 2);
+  ASSERT_NEAR(area, 0.72, 1e-5);
+  double lum = 0.2126 * mean[0] + 0.7152 * mean[1] + 0.0722 * mean[2];
+  double power = share * v.header->total_power, want = M_PI * area * lum;
+  printf("  emissive texture: lamp power %.4f, pi A Y(mean texel) %.4f\n", power, want);
+  ASSERT_NEAR(power, want, 0.01 * want);
+  free(blob.base);
+  ibpt_scene_desc_free(&d);
+}
+
 int main(void) {
   snprintf(g_dir, sizeof(g_dir), "%s/tests/data/gltf", test_source_dir());
   cJSON *exp = load_expected();
@@ -421,12 +636,16 @@ int main(void) {
   printf("texture and uv\n");
   test_gltf_texture_and_uv("textured.gltf");
   test_gltf_texture_and_uv("textured.glb");
+  printf("emissive texture\n");
+  test_gltf_emissive_texture();
   printf("warnings\n");
   test_gltf_warnings_once();
   printf("broken files\n");
   test_gltf_broken_files_named();
   printf("import in a scene\n");
   test_gltf_import_in_scene(exp);
+  printf("shapes assimp dereferenced\n");
+  test_gltf_assimp_shapes_refused();
   printf("caps\n");
   test_gltf_caps();
   cJSON_Delete(exp);
