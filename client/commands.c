@@ -453,23 +453,10 @@ static int watch_stream(watch_t *w) {
  */
 static int wait_frames(cli_t *c, const char *id);
 
-/* 1 when `path` (GET /api/v1/jobs/ID) answers an animation (frames.c). */
-static int is_animation(cli_t *c, const char *path) {
-  ibpt_http_response_t resp;
-  cJSON *o;
-  if (call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &o) != 0) return 0;
-  const cJSON *k = cJSON_GetObjectItemCaseSensitive(o, "kind");
-  int yes = cJSON_IsString(k) && !strcmp(k->valuestring, "animation");
-  cJSON_Delete(o);
-  ibpt_http_response_free(&resp);
-  return yes;
-}
-
 static int follow(cli_t *c, const char *id, int lines) {
   char path[64 + 3 * JOB_ID_MAX];
   int rc = job_path(c, id, "", path, sizeof(path));
   if (rc) return rc;
-  if (is_animation(c, path)) return wait_frames(c, id); /* its frames are followed by polling */
   watch_t w;
   memset(&w, 0, sizeof(w));
   w.c = c;
@@ -489,6 +476,7 @@ static int follow(cli_t *c, const char *id, int lines) {
   if (streamed) rc = w.rc;
   double first_failure = -1;
   int seen = 0;  /* the daemon answered once: later failures are retried */
+  int animation = 0; /* the id is an animation's */
   cJSON *job = NULL;
   ibpt_http_response_t resp = {0};
   while (!rc && !streamed) {
@@ -537,6 +525,11 @@ static int follow(cli_t *c, const char *id, int lines) {
       break;
     }
     char why[128];
+    const cJSON *kind = cJSON_GetObjectItemCaseSensitive(job, "kind");
+    if (cJSON_IsString(kind) && !strcmp(kind->valuestring, "animation")) { /* frames.c: its frames, polled */
+      animation = 1;
+      break;
+    }
     if (ibpt_job_check(job, why, sizeof(why)) != 0) {
       if (w.shown) fputc('\n', c->err);
       w.shown = 0;
@@ -557,6 +550,7 @@ static int follow(cli_t *c, const char *id, int lines) {
   g_interrupted = 0; /* SIGINT is the default action again: the flag has done its work */
   ibpt_http_response_free(&resp);
   cJSON_Delete(job);
+  if (animation) rc = wait_frames(c, id);
   return rc;
 }
 
