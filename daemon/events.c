@@ -21,6 +21,7 @@
 #include <cjson/cJSON.h>
 
 #include "cookie.h"
+#include "ibpt/log.h"
 #include "internal.h"
 #include "query.h"
 
@@ -103,6 +104,8 @@ static uint64_t job_fp(const job_t *j) {
   h = fnv(h, &j->paused, sizeof(j->paused));
   h = fnv(h, &j->priority, sizeof(j->priority));
   h = fnv(h, j->error, strlen(j->error));
+  job_wait_t w = jobinfo_waiting(j); /* waiting_for changed */
+  h = fnv(h, &w, sizeof(w));
   return h;
 }
 
@@ -203,7 +206,7 @@ static void client_drop(client_t *c, const char *why) {
   if (c->ending) return;
   if (why) {
     g_ev.dropped++;
-    fprintf(stderr, "events: dropped a slow event-stream client (%s)\n", why);
+    ibpt_log_line(IBPT_LOG_WARN, NULL, "events: dropped a slow event-stream client (%s)\n", why);
   }
   free(c->queue);
   c->queue = NULL;

@@ -11,6 +11,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "ibpt_types.h"
 #include "internal.h"
@@ -207,6 +208,7 @@ void job_forget(daemon_t *d, job_t *j) {
   shared_frame_unref(j->scene_frame);
   free(j->sum[0]);
   free(j->sum[1]);
+  jobinfo_free(j);
   free(j);
 }
 
@@ -231,8 +233,10 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
     if (a->worker && ibpt_msg_cancel_encode(j->id, a->id, &frame) == 0) worker_send(a->worker, frame);
     assignment_remove(d, a);
   }
-  fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
-          job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
+                job_state_name(state), (unsigned long long)j->merged[0],
+                (unsigned long long)j->merged[1]);
   store_job_end(d, j, state);
 }
 
@@ -247,7 +251,8 @@ int job_set_paused(daemon_t *d, job_t *j, int paused) {
   j->paused = !!paused;
   store_put_job(d, j);
   d->dirty = 1; /* a resumed job takes assignments again */
-  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, paused ? "paused" : "resumed");
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n",
+                (unsigned long long)j->id, paused ? "paused" : "resumed");
   return 0;
 }
 
@@ -265,7 +270,8 @@ int job_delete(daemon_t *d, job_t *j) {
     j->delete_pending = 1;
     return 0;
   }
-  fprintf(stderr, "job %llu deleted\n", (unsigned long long)j->id);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu deleted\n",
+                (unsigned long long)j->id);
   job_forget(d, j);
   return 1;
 }
@@ -286,8 +292,8 @@ void jobs_retain(daemon_t *d) {
     int over = d->keep_finished && ended > d->keep_finished;
     int old = d->keep_for > 0 && (double)(now - j->finished_ms) / 1000.0 >= d->keep_for;
     if (!over && !old) continue;
-    fprintf(stderr, "job %llu forgotten (%s)\n", (unsigned long long)j->id,
-            over ? "--keep-finished" : "--keep-for");
+    ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu forgotten (%s)\n",
+                  (unsigned long long)j->id, over ? "--keep-finished" : "--keep-for");
     job_forget(d, j);
     ended--;
   }
@@ -336,6 +342,7 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
         ibpt_msg_cancel_encode(j->id, t->id, &frame) == 0)
       worker_send(t->worker, frame);
   }
+  jobinfo_merged(d, j, a, m);
   assignment_done(d, a);
   job_check_finished(d, j);
   return 0;
@@ -363,22 +370,4 @@ void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
     if (pt) pt[i] = (float)a;
     if (lt) lt[i] = (float)b;
   }
-}
-
-double job_eta_seconds(const job_t *j, daemon_t *d) {
-  if (j->state != JOB_RUNNING || !j->started_ms || j->paused) return -1;
-  double elapsed = job_elapsed(d, j);
-  double frac = 0;
-  for (int t = 0; t < 2; t++)
-    if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->spp_target[t] > 0) {
-      double f = (double)j->merged[t] / j->spp_target[t];
-      if (frac == 0 || f < frac) frac = f;
-    }
-  double eta = frac > 0 ? elapsed * (1 - frac) / frac : -1;
-  if (j->time_limit > 0) {
-    double left = j->time_limit - elapsed;
-    if (left < 0) left = 0;
-    if (eta < 0 || left < eta) eta = left;
-  }
-  return eta;
 }
