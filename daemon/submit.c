@@ -14,6 +14,7 @@
 #include <unistd.h>
 
 #include "ibpt/log.h"
+#include "ibpt/protocol.h"
 #include "ibpt/scene.h"
 #include "state_file.h"
 #include "submit.h"
@@ -117,6 +118,12 @@ void submit_prepare(submit_work_t *s) {
       return;
     }
   }
+  /* The content addresses: a compiled scene can be hundreds of MiB,
+   * seconds of SHA-256 that the loop must not spend. */
+  if (r.blob) ibpt_sha256_hex(r.blob, r.blob_len, s->scene_hash);
+  if (s->frames.count && (s->frame_hashes = calloc(s->frames.count, sizeof(*s->frame_hashes))) != NULL)
+    for (uint32_t k = 0; k < s->frames.count; k++)
+      ibpt_sha256_hex(r.frame_blobs[k], r.frame_lens[k], s->frame_hashes[k]);
   /* Handed over. */
   s->blob = r.blob;
   s->blob_len = r.blob_len;

@@ -5,6 +5,7 @@
  * a malformed frame or falls silent for DAEMON_WORKER_TIMEOUT_MS is dropped
  * and its assignments go back to their jobs, to be handed out again.
  */
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -347,6 +348,8 @@ typedef struct {
   double bound; /* largest value a pixel's sum may have */
   float *rgb;
   int err, bad; /* bad: the image decoded but its values are not sane */
+  int lum;      /* its job measures for ratio=auto: lum_q is wanted */
+  double lum_q; /* sum over pixels of the luminance sum^2, over the count */
   ibpt_diag_t diag;
 } result_work_t;
 
@@ -378,6 +381,14 @@ static void result_work(uv_work_t *req) {
                              i % 3, (double)v, r->bound);
       return;
     }
+  }
+  if (r->lum && r->m.sample_count) { /* ratio=auto's spread between results (plan_ratio_auto) */
+    double q = 0;
+    for (size_t i = 0; i < n; i += 3) {
+      double y = 0.2126 * r->rgb[i] + 0.7152 * r->rgb[i + 1] + 0.0722 * r->rgb[i + 2];
+      q += y * y;
+    }
+    r->lum_q = q / (double)r->m.sample_count;
   }
 }
 
@@ -414,20 +425,39 @@ static void result_after(uv_work_t *req, int status) {
     if (a && a->worker && (!w || a->worker != w)) a = NULL;
     device_t *dv = w && a ? find_device(w, r->m.device) : NULL;
     if (dv && r->m.seconds > 0) {
-      dv->rate[a->technique] = (double)r->m.sample_count * r->m.width * r->m.height / r->m.seconds;
-      if (dv->rate_job != a->job->id) dv->rate[1 - a->technique] = 0;
-      dv->rate_job = a->job->id;
+      plan_measured(a->job, dv, (int)a->technique, r->m.sample_count, r->m.seconds);
       dv->failures = 0;
     }
     if (w && a) worker_failures_reset(w, a->job->id);
-    if (!a || job_merge(d, &r->m, r->rgb) != 0)
+    job_t *j = a ? a->job : NULL; /* job_merge frees `a`, not the job */
+    uint32_t tech = a ? a->technique : 0;
+    if (!a || job_merge(d, &r->m, r->rgb) != 0) {
       ibpt_log_line(IBPT_LOG_WARN,
                     &(ibpt_log_fields_t){.worker = r->worker_id, .assignment = r->m.assignment},
                     "worker %llu: result for assignment %llu dropped (stale)\n",
                     (unsigned long long)r->worker_id, (unsigned long long)r->m.assignment);
-    else
+    } else {
       ops_count_result(d, r->m.technique, (uint64_t)r->m.sample_count * r->m.width * r->m.height, r->m.rays,
                        r->m.seconds);
+      if (r->lum && j->ratio_auto == 1 && tech < 2) {
+        j->auto_q[tech] += r->lum_q;
+        j->auto_results[tech]++;
+        if (plan_ratio_auto(j)) {
+          ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                        "job %llu: ratio auto: PT gets %.0f%% of the device time, targets %u PT + %u LT spp\n",
+                        (unsigned long long)j->id, 100.0 * j->auto_share_pt, j->spp_target[0], j->spp_target[1]);
+          /* The new targets, then a checkpoint with them: none was written
+           * before (store_checkpoint_all), so the row and the checkpoint
+           * agree whenever the daemon stops. */
+          store_put_job(d, j);
+          /* Test hook (tests/test_farm.c): a crash between the new row and
+           * its checkpoint, as kill -9 would. */
+          if (getenv("IBPT_FAULT_RATIO_AUTO")) raise(SIGKILL);
+          j->checkpointed_merged = UINT64_MAX; /* (counts as changed) */
+          store_checkpoint_all(d, 0);
+        }
+      }
+    }
   }
   free(r->rgb);
   free(r);
@@ -486,6 +516,7 @@ static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   r->m = m;
   r->cap = (size_t)d->limits.max_result_raw;
   r->bound = (double)m.sample_count * DAEMON_RESULT_BOUND * (j->max_radiance > 1.0f ? j->max_radiance : 1.0);
+  r->lum = j->ratio_auto == 1;
   a->result_pending = 1;
   if (uv_queue_work(d->loop, &r->req, result_work, result_after) != 0) {
     a->result_pending = 0;
@@ -875,6 +906,9 @@ size_t workers_metrics(daemon_t *d, char *b, size_t cap) {
   OUT("# HELP ibpt_loop_iteration_max_seconds Longest event-loop iteration.\n"
       "# TYPE ibpt_loop_iteration_max_seconds gauge\nibpt_loop_iteration_max_seconds %.6f\n",
       (double)d->loop_max_us / 1e6);
+  OUT("# HELP ibpt_loop_iteration_max_cpu_seconds Most CPU time of the loop thread in one iteration.\n"
+      "# TYPE ibpt_loop_iteration_max_cpu_seconds gauge\nibpt_loop_iteration_max_cpu_seconds %.6f\n",
+      (double)d->loop_max_cpu_us / 1e6);
   OUT("# HELP ibpt_loop_stall_seconds_total Lateness of the timeout tick beyond the stall threshold (not held against workers).\n"
       "# TYPE ibpt_loop_stall_seconds_total counter\nibpt_loop_stall_seconds_total %.3f\n",
       (double)d->loop_lag_ms / 1000.0);

@@ -86,6 +86,8 @@ static int fill(const ibpt_render_exr_t *r, schema_t *s, ibpt_diag_t *diag) {
   a[n++] = (ibpt_exr_attr_t){.key = "ibpt.technique", .kind = IBPT_EXR_ATTR_STRING, .sval = r->technique};
   a[n++] = (ibpt_exr_attr_t){.key = "ibpt.seed", .kind = IBPT_EXR_ATTR_INT, .ival = (int)r->seed};
   a[n++] = (ibpt_exr_attr_t){.key = "ibpt.max_depth", .kind = IBPT_EXR_ATTR_INT, .ival = (int)r->max_depth};
+  if (r->pt_boost)
+    a[n++] = (ibpt_exr_attr_t){.key = "ibpt.pt_boost", .kind = IBPT_EXR_ATTR_INT, .ival = (int)r->pt_boost};
   a[n++] = (ibpt_exr_attr_t){.key = "ibpt.scene", .kind = IBPT_EXR_ATTR_STRING, .sval = r->scene ? r->scene : ""};
   a[n++] = (ibpt_exr_attr_t){
       .key = "ibpt.render_seconds", .kind = IBPT_EXR_ATTR_FLOAT, .fval = (float)r->render_seconds};

@@ -20,6 +20,11 @@
 /* Frames of one --frames run: a day of film at 24 fps; each is rendered
  * and written in turn, so this only bounds a typo's cost. */
 #define RENDER_MAX_FRAMES 100000
+/* PT paths per sample where a pixel sees a specular surface first (ibpt):
+ * there light tracing has no strategy, and IBPT would otherwise give such a
+ * pixel fewer PT paths per second than a pure PT render
+ * (bench/results/convergence-boost-vm.md). */
+#define DEFAULT_PT_BOOST 4u
 
 static volatile int g_cancel;
 
@@ -42,6 +47,8 @@ static void usage(FILE *f) {
           "  --time SECONDS           stop after this long (with --spp: whichever first)\n"
           "  --ratio auto|1:1         ibpt: PT:LT split, auto (default) from measured cost\n"
           "                           and variance (--spp N is then 2N passes in all)\n"
+          "  --pt-boost K             ibpt: K PT paths per sample at pixels that see a\n"
+          "                           specular surface first (1..%u, default %u; 1: off)\n"
           "  --seed S                 job seed (default 1)\n"
           "  --devices all|LIST       devices to use, e.g. 0,2 (default all)\n"
           "  --width W --height H     override the film size\n"
@@ -53,7 +60,7 @@ static void usage(FILE *f) {
           "  --fps F                  frames per second of glTF animations (default 24)\n"
           "  --exposure EV            preview exposure in stops (default 0)\n"
           "  --quiet                  no progress output\n",
-          DEFAULT_SPP);
+          DEFAULT_SPP, IBPT_PT_BOOST_MAX, DEFAULT_PT_BOOST);
 }
 
 static int parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out) {
@@ -138,7 +145,7 @@ int main(int argc, char **argv) {
   const char *scene_path = NULL, *out_path = NULL, *png_path = NULL, *devices = "all";
   const char *tech_name = "ibpt";
   const char *ratio_name = "auto";
-  uint32_t spp = 0, seed = 1, width = 0, height = 0, max_depth = 0;
+  uint32_t spp = 0, seed = 1, width = 0, height = 0, max_depth = 0, pt_boost = DEFAULT_PT_BOOST;
   double time_limit = 0, exposure = 0;
   int quiet = 0, animated = 0;
   int32_t frame_first = 0, frame_last = 0;
@@ -194,6 +201,8 @@ int main(int argc, char **argv) {
     }
     else if (!strcmp(a, "--spp"))
       bad = parse_u32(v, 1, 1u << 30, &spp);
+    else if (!strcmp(a, "--pt-boost"))
+      bad = parse_u32(v, 1, IBPT_PT_BOOST_MAX, &pt_boost);
     else if (!strcmp(a, "--seed"))
       bad = parse_u32(v, 0, UINT32_MAX, &seed);
     else if (!strcmp(a, "--width"))
@@ -348,6 +357,7 @@ int main(int argc, char **argv) {
   opts.spp = spp;
   opts.ratio_auto = tech == IBPT_RENDER_IBPT && !strcmp(ratio_name, "auto");
   opts.time_limit = time_limit;
+  opts.pt_boost = tech == IBPT_RENDER_IBPT ? pt_boost : 1;
   opts.seed = seed;
   opts.max_depth = max_depth;
   opts.rr_depth_override = UINT32_MAX;
@@ -392,6 +402,7 @@ int main(int argc, char **argv) {
       .spp_lt = res.spp_lt,
       .technique = tech_name,
       .seed = seed,
+      .pt_boost = opts.pt_boost,
       .max_depth = depth_used,
       .scene = scene_name,
       .render_seconds = res.seconds,
