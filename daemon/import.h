@@ -35,6 +35,10 @@ typedef struct {
   double timeout_s; /* wall clock, enforced by the parent with SIGKILL */
   uint64_t max_bytes; /* a bundle unpacks to at most this (also RLIMIT_FSIZE) */
   unsigned max_files; /* entries of a bundle */
+  /* Bytes of an animation's answer, all frames' blobs together (0: no cap
+   * but the memory limit per frame): the daemon holds them all at once,
+   * so its --memory-budget bounds them. */
+  uint64_t max_answer;
 } import_limits_t;
 
 /* How an import ended, for the HTTP status. */
@@ -56,7 +60,21 @@ typedef struct {
   void *blob;       /* IMPORT_OK: the compiled scene, malloc'ed, caller frees */
   size_t blob_len;
   char scene_name[128];
+  /* import_run_frames with frames: one blob per frame (num_frames of them
+   * on IMPORT_OK; blob above stays NULL), malloc'ed, freed with
+   * import_result_free(). */
+  uint32_t num_frames;
+  void **frame_blobs;
+  size_t *frame_lens;
 } import_result_t;
+
+/* The frames of an animation to compile (docs/scene-format.md): `count`
+ * frames from `first`, glTF animations at `fps`. */
+typedef struct {
+  int32_t first;
+  uint32_t count;
+  double fps;
+} import_frames_t;
 
 /*
  * Runs `ibpt-daemon import` on the job folder `dir`, which holds either
@@ -71,6 +89,17 @@ int import_run(const char *dir, int is_bundle, uint32_t width, uint32_t height, 
                import_result_t *res);
 
 /*
+ * import_run() compiling each of `frames` (NULL: a still, as import_run):
+ * the child reads the upload once and answers one validated blob per
+ * frame, in order (res->frame_blobs), or the first frame's error, which
+ * names the frame. Same outcomes otherwise.
+ */
+int import_run_frames(const char *dir, int is_bundle, uint32_t width, uint32_t height, const import_frames_t *frames,
+                      const import_limits_t *lim, import_result_t *res);
+/* Frees the blobs an import returned (res->blob and the frames'). */
+void import_result_free(import_result_t *res);
+
+/*
  * Kills every import child now running and makes later import_run() calls
  * fail at once ("shutting down"); for SIGTERM. Thread-safe.
  */
@@ -78,7 +107,8 @@ void import_stop_all(void);
 
 /*
  * The child: `ibpt-daemon import DIR BUNDLE WIDTH HEIGHT MEMORY CPU
- * MAX_BYTES MAX_FILES`, as import_run() starts it. Applies its limits and
+ * MAX_BYTES MAX_FILES FIRST COUNT FPS PARENT`, as import_run_frames() starts it
+ * (COUNT 0: a still; PARENT the daemon's pid). Applies its limits and
  * sandbox before reading anything, then writes the answer on standard
  * output. Returns the exit status.
  */

@@ -46,6 +46,32 @@ static void submit_discard(const submit_work_t *s) {
   if (state_tree_remove(s->dir) != 0)
     ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot remove %s: %s\n", s->dir,
                   strerror(errno));
+  for (uint32_t k = 1; k < s->frames.count; k++) { /* the other frames' folders */
+    char dir[600];
+    snprintf(dir, sizeof(dir), "%s/jobs/%llu", s->data_dir, (unsigned long long)s->frame_ids[k]);
+    if (state_tree_remove(dir) != 0 && errno != ENOENT)
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot remove %s: %s\n", dir, strerror(errno));
+  }
+}
+
+/* Overrides, validates and seals one blob into `state`/scene.bin. */
+static int submit_seal(submit_work_t *s, void *blob, size_t len, const char *state) {
+  char path[1200];
+  if (s->max_depth) ((ibpt_scene_header_t *)blob)->max_depth = s->max_depth;
+  if ((s->err = ibpt_scene_validate(blob, len, &s->diag)) != 0) {
+    s->outcome = IMPORT_BADOUTPUT;
+    return s->err;
+  }
+  ibpt_buf_t sealed = {0};
+  if ((s->err = state_scene_encode(blob, len, &sealed)) != 0)
+    return ibpt_diag_set(&s->diag, s->err, "out of memory for the scene");
+  snprintf(path, sizeof(path), "%s/scene.bin", state);
+  if (ibpt_mkdir_p(state) != 0 || ibpt_file_write_atomic(path, sealed.base, sealed.len) != 0) {
+    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
+    s->outcome = IMPORT_INTERNAL;
+  }
+  free(sealed.base);
+  return s->err;
 }
 
 void submit_prepare(submit_work_t *s) {
@@ -65,8 +91,10 @@ void submit_prepare(submit_work_t *s) {
     submit_discard(s);
     return;
   }
+  /* A still, or every frame of an animation (one blob each). */
   import_result_t r;
-  s->err = import_run(input, s->is_bundle, s->width, s->height, &s->limits, &r);
+  s->err = import_run_frames(input, s->is_bundle, s->width, s->height, s->frames.count ? &s->frames : NULL,
+                             &s->limits, &r);
   s->outcome = r.outcome;
   s->diag = r.diag;
   if (s->err) {
@@ -78,35 +106,27 @@ void submit_prepare(submit_work_t *s) {
   struct stat st;
   snprintf(path, sizeof(path), "%s/import.log", input);
   if (stat(path, &st) == 0 && st.st_size == 0) unlink(path);
-  if (s->max_depth) ((ibpt_scene_header_t *)r.blob)->max_depth = s->max_depth;
-  s->err = ibpt_scene_validate(r.blob, r.blob_len, &s->diag);
-  if (s->err) {
-    s->outcome = IMPORT_BADOUTPUT;
-    free(r.blob);
-    submit_discard(s);
-    return;
+  /* Kept for restarts, sealed (state_file.h): frame k in its own folder. */
+  for (uint32_t k = 0; k < (s->frames.count ? s->frames.count : 1); k++) {
+    char st_dir[1100];
+    if (k == 0) snprintf(st_dir, sizeof(st_dir), "%s", state);
+    else snprintf(st_dir, sizeof(st_dir), "%s/jobs/%llu/state", s->data_dir, (unsigned long long)s->frame_ids[k]);
+    if (submit_seal(s, s->frames.count ? r.frame_blobs[k] : r.blob, s->frames.count ? r.frame_lens[k] : r.blob_len,
+                    st_dir) != 0) {
+      import_result_free(&r);
+      submit_discard(s);
+      return;
+    }
   }
-  /* Kept for restarts, sealed (state_file.h). */
-  ibpt_buf_t sealed = {0};
-  if ((s->err = state_scene_encode(r.blob, r.blob_len, &sealed)) != 0) {
-    ibpt_diag_set(&s->diag, s->err, "out of memory for the scene");
-    free(r.blob);
-    submit_discard(s);
-    return;
-  }
-  snprintf(path, sizeof(path), "%s/scene.bin", state);
-  if (ibpt_file_write_atomic(path, sealed.base, sealed.len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
-    s->outcome = IMPORT_INTERNAL;
-    free(sealed.base);
-    free(r.blob);
-    submit_discard(s);
-    return;
-  }
-  free(sealed.base);
-  /* The job's content address: a compiled scene can be hundreds of MiB,
+  /* The content addresses: a compiled scene can be hundreds of MiB,
    * seconds of SHA-256 that the loop must not spend. */
-  ibpt_sha256_hex(r.blob, r.blob_len, s->scene_hash);
+  if (r.blob) ibpt_sha256_hex(r.blob, r.blob_len, s->scene_hash);
+  if (s->frames.count && (s->frame_hashes = calloc(s->frames.count, sizeof(*s->frame_hashes))) != NULL)
+    for (uint32_t k = 0; k < s->frames.count; k++)
+      ibpt_sha256_hex(r.frame_blobs[k], r.frame_lens[k], s->frame_hashes[k]);
+  /* Handed over. */
   s->blob = r.blob;
   s->blob_len = r.blob_len;
+  s->frame_blobs = r.frame_blobs;
+  s->frame_lens = r.frame_lens;
 }

@@ -95,6 +95,7 @@ static int fill(const ibpt_render_exr_t *r, schema_t *s, ibpt_diag_t *diag) {
   if (r->job) a[n++] = (ibpt_exr_attr_t){.key = "ibpt.job", .kind = IBPT_EXR_ATTR_STRING, .sval = r->job};
   if (r->job_name)
     a[n++] = (ibpt_exr_attr_t){.key = "ibpt.job_name", .kind = IBPT_EXR_ATTR_STRING, .sval = r->job_name};
+  if (r->has_frame) a[n++] = (ibpt_exr_attr_t){.key = "ibpt.frame", .kind = IBPT_EXR_ATTR_INT, .ival = r->frame};
   s->num_attrs = n;
   return 0;
 }

@@ -50,6 +50,7 @@ set(IBPT_FARM_LIBS ibpt_device ibpt_scene ibpt_image ibpt_protocol CURL::libcurl
 ibpt_test(test_scene LABELS unit LIBS ibpt_scene)
 ibpt_test(test_scene CASE shared LABELS unit)
 ibpt_test(test_gltf LABELS unit LIBS ibpt_scene PkgConfig::CJSON)
+ibpt_test(test_animation LABELS unit LIBS ibpt_scene PkgConfig::CJSON m)
 ibpt_test(test_image LABELS unit LIBS ibpt_image PkgConfig::PNG)
 ibpt_test(test_bsdf LABELS unit LIBS ibpt_kernel_types m)
 ibpt_test(test_bvh LABELS unit LIBS ibpt_scene m)
@@ -79,6 +80,9 @@ ibpt_test(test_faults LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} i
 ibpt_test(test_lifecycle LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 
+# Animations (issue 12 item 2): 4 frames over 2 workers, a restart mid-way.
+ibpt_test(test_frames LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} PkgConfig::SQLITE
+  ARGS ${IBPT_FARM_ARGS} $<TARGET_FILE:ibpt> $<TARGET_FILE:ibpt-render> ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 # Operating the farm (issue 12, item 7): tags and requirements, drain and
 # disable, SIGHUP token reload, JSON logs; promtool on both /metrics.
 ibpt_test(test_ops CASE farm LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
