@@ -102,7 +102,7 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
       exec_sql(db, "ROLLBACK");
       return ibpt_diag_set(diag, IBPT_EIO, "database %s: cannot migrate schema 2 to 3", path);
     }
-    fprintf(stderr, "ibpt-daemon: database %s migrated from schema 2 to 3 (animation frames)\n", path);
+    ibpt_log_info("database %s migrated from schema 2 to 3 (animation frames)\n", path);
     version = 3;
   }
   if (version != STORE_SCHEMA)
