@@ -82,7 +82,8 @@ typedef struct {
  * direction; NDC (0,0) the top-left and (1,1) the bottom-right corner of
  * the film), and ibpt.spp_pt, ibpt.spp_lt, ibpt.technique, ibpt.seed,
  * ibpt.scene, ibpt.max_depth, ibpt.render_seconds (a float), ibpt.version,
- * ibpt.pt_boost when set, and on the farm ibpt.job and ibpt.job_name.
+ * ibpt.pt_boost when set, on the farm ibpt.job and ibpt.job_name, and for
+ * a frame of an animation ibpt.frame.
  */
 typedef struct {
   int width, height;
@@ -99,6 +100,8 @@ typedef struct {
   double render_seconds;
   const ibpt_exr_camera_t *camera; /* NULL: no camera matrices */
   int64_t created;      /* capDate as Unix seconds; 0: now */
+  int has_frame;        /* a frame of an animation: ibpt.frame = frame */
+  int32_t frame;
 } ibpt_render_exr_t;
 
 /* Encodes a render's EXR into memory (as ibpt_exr_encode(), at most

@@ -61,7 +61,7 @@ ibpt_fuzz_target(blob
 # The scene reader.
 ibpt_fuzz_target(scene
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
-          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c
+          ${CMAKE_SOURCE_DIR}/scene/parse.c ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c ${CMAKE_SOURCE_DIR}/scene/gltf_anim.c
           ${CMAKE_SOURCE_DIR}/scene/validate.c ${CMAKE_SOURCE_DIR}/image/exr.c ${CMAKE_SOURCE_DIR}/image/hdr.c
           ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
@@ -119,7 +119,7 @@ set_tests_properties(fuzz_mesh_smoke PROPERTIES ENVIRONMENT
 
 # The daemon's query strings and the UTF-8 checks of what it echoes.
 ibpt_fuzz_target(query
-  SOURCES ${CMAKE_SOURCE_DIR}/daemon/query.c ${CMAKE_SOURCE_DIR}/base/utf8.c
+  SOURCES ${CMAKE_SOURCE_DIR}/daemon/query.c ${CMAKE_SOURCE_DIR}/base/utf8.c ${CMAKE_SOURCE_DIR}/base/frames.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon)
 
 # The daemon's state files (issue 9, item 2): its checkpoints and stored
@@ -160,7 +160,7 @@ ibpt_fuzz_target(sse
 # each shape class it dereferenced (shape-*.gltf, from test_gltf).
 ibpt_fuzz_target(gltf
   SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/scene/desc.c
-          ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c ${CMAKE_SOURCE_DIR}/scene/validate.c
+          ${CMAKE_SOURCE_DIR}/scene/mesh.c ${CMAKE_SOURCE_DIR}/scene/gltf.c ${CMAKE_SOURCE_DIR}/scene/gltf_anim.c ${CMAKE_SOURCE_DIR}/scene/validate.c
           ${CMAKE_SOURCE_DIR}/image/decode8.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared ${CMAKE_SOURCE_DIR}/scene
   LIBS PkgConfig::CJSON PkgConfig::ASSIMP PkgConfig::PNG JPEG::JPEG m
