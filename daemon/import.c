@@ -61,11 +61,17 @@
 
 extern char **environ;
 
+/* Sanitizer builds (tests): the sanitizer whose runtime reserves shadow
+ * memory before main(), and the variable that holds its options. */
 #if defined(__SANITIZE_ADDRESS__)
-#define IMPORT_ASAN 1
+#define IMPORT_SAN_OPTIONS "ASAN_OPTIONS"
+#elif defined(__SANITIZE_THREAD__)
+#define IMPORT_SAN_OPTIONS "TSAN_OPTIONS"
 #elif defined(__has_feature)
 #if __has_feature(address_sanitizer)
-#define IMPORT_ASAN 1
+#define IMPORT_SAN_OPTIONS "ASAN_OPTIONS"
+#elif __has_feature(thread_sanitizer)
+#define IMPORT_SAN_OPTIONS "TSAN_OPTIONS"
 #endif
 #endif
 
@@ -114,9 +120,10 @@ static int child_limits(uint64_t memory, double cpu_s, uint64_t max_bytes, char 
   struct rlimit r = {0, 0};
   if (setrlimit(RLIMIT_CORE, &r)) return snprintf(why, cap, "RLIMIT_CORE: %s", strerror(errno)), -1;
   uint64_t as = memory;
-#ifdef IMPORT_ASAN
-  /* AddressSanitizer reserves terabytes of shadow before main(): the cap
-   * counts from what is mapped now (large allocations are still capped). */
+#ifdef IMPORT_SAN_OPTIONS
+  /* AddressSanitizer and ThreadSanitizer reserve terabytes of shadow
+   * before main(): the cap counts from what is mapped now (large
+   * allocations are still capped). */
   FILE *f = fopen("/proc/self/statm", "r");
   unsigned long long pages = 0;
   if (f) {
@@ -484,19 +491,22 @@ static int answer_parse(const ibpt_buf_t *a, import_result_t *res, const import_
   return 0;
 }
 
-/* The child's environment: the daemon's, and in AddressSanitizer builds
- * malloc returning NULL at the cap like libc's (instead of a report). */
+/* The child's environment: the daemon's, and in AddressSanitizer and
+ * ThreadSanitizer builds malloc returning NULL at the cap like libc's
+ * (instead of a report) and a deadly signal ending in abort() (instead of
+ * the sanitizer's exit code), so that a crash still reads as one. */
 static char **child_env(char *asan_buf, size_t cap) {
-#ifdef IMPORT_ASAN
+#ifdef IMPORT_SAN_OPTIONS
   size_t n = 0;
   while (environ[n]) n++;
   char **env = calloc(n + 2, sizeof(char *));
   if (!env) return NULL;
-  size_t k = 0;
-  const char *old = getenv("ASAN_OPTIONS");
-  snprintf(asan_buf, cap, "ASAN_OPTIONS=%s%sallocator_may_return_null=1", old ? old : "", old && *old ? ":" : "");
+  size_t k = 0, name_len = strlen(IMPORT_SAN_OPTIONS);
+  const char *old = getenv(IMPORT_SAN_OPTIONS);
+  snprintf(asan_buf, cap, IMPORT_SAN_OPTIONS "=%s%sallocator_may_return_null=1:abort_on_error=1", old ? old : "",
+           old && *old ? ":" : "");
   for (size_t i = 0; i < n; i++)
-    if (strncmp(environ[i], "ASAN_OPTIONS=", 13)) env[k++] = environ[i];
+    if (strncmp(environ[i], IMPORT_SAN_OPTIONS "=", name_len + 1)) env[k++] = environ[i];
   env[k++] = asan_buf;
   return env;
 #else

@@ -44,6 +44,14 @@ endfunction()
 set(IBPT_FARM_ENV
   "ASAN_OPTIONS=detect_leaks=0:abort_on_error=1"
   "IBPT_CHILD_ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:exitcode=23")
+if(IBPT_TSAN)
+  # ThreadSanitizer in those processes: they go on after a report and exit
+  # 66; their reports go to files that fail the test at its exit, even
+  # from a process it killed (tests/farm_util.h).
+  list(APPEND IBPT_FARM_ENV
+    "IBPT_CHILD_TSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/tsan.supp:halt_on_error=0:exitcode=66:second_deadlock_stack=1"
+    "IBPT_CHILD_SANITIZER_LOG=${CMAKE_CURRENT_BINARY_DIR}/sanitizer-logs")
+endif()
 set(IBPT_FARM_ARGS $<TARGET_FILE:ibpt-daemon> $<TARGET_FILE:ibpt-worker>)
 set(IBPT_FARM_LIBS ibpt_device ibpt_scene ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON m)
 

@@ -8,6 +8,7 @@
 
 #include <arpa/inet.h>
 #include <curl/curl.h>
+#include <dirent.h>
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <signal.h>
@@ -37,11 +38,90 @@ static inline double farm_now(void) {
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/*
+ * ThreadSanitizer in the processes a test starts (tests/CMakeLists.txt):
+ * IBPT_CHILD_TSAN_OPTIONS has them go on after a report and exit 66 at
+ * the end, and their reports (theirs and their own children's, the
+ * import children) are written to files under IBPT_CHILD_SANITIZER_LOG,
+ * in a folder of this test process: a report of a process the test
+ * killed with SIGKILL, or whose exit status it does not look at, still
+ * fails the test when it exits (farm_sanitizer_check).
+ */
+static inline void farm_sanitizer_dir(pid_t test, char *out, size_t cap) {
+  const char *root = getenv("IBPT_CHILD_SANITIZER_LOG");
+  if (!root || !*root) {
+    out[0] = '\0';
+    return;
+  }
+  snprintf(out, cap, "%s/test-%ld", root, (long)test);
+}
+
+/* Prints every report under this test's folder; returns how many. */
+static inline int farm_sanitizer_reports(void) {
+  char dir[600];
+  farm_sanitizer_dir(getpid(), dir, sizeof(dir));
+  DIR *dd = dir[0] ? opendir(dir) : NULL;
+  if (!dd) return 0;
+  int n = 0;
+  for (struct dirent *e; (e = readdir(dd)) != NULL;) {
+    if (e->d_name[0] == '.') continue;
+    char path[1200], line[1024];
+    snprintf(path, sizeof(path), "%s/%s", dir, e->d_name);
+    FILE *f = fopen(path, "r");
+    if (!f) continue;
+    fprintf(stderr, "---- sanitizer report of a started process (%s):\n", path);
+    while (fgets(line, sizeof(line), f)) fputs(line, stderr);
+    fclose(f);
+    n++;
+  }
+  closedir(dd);
+  return n;
+}
+
+/* At the test's exit: a started process's report fails it (exit 66). */
+static inline void farm_sanitizer_check(void) {
+  if (farm_sanitizer_reports() > 0) {
+    fprintf(stderr, "a process started by this test had sanitizer reports (above)\n");
+    _exit(66);
+  }
+  char dir[600];
+  farm_sanitizer_dir(getpid(), dir, sizeof(dir));
+  if (dir[0]) rmdir(dir); /* empty: nothing to keep */
+}
+
+/* Before main(): this test's report folder, empty (a pid is reused). */
+__attribute__((constructor)) static void farm_sanitizer_init(void) {
+  char dir[600];
+  farm_sanitizer_dir(getpid(), dir, sizeof(dir));
+  if (!dir[0]) return;
+  const char *root = getenv("IBPT_CHILD_SANITIZER_LOG");
+  mkdir(root, 0755);
+  mkdir(dir, 0755);
+  DIR *dd = opendir(dir);
+  if (dd) {
+    for (struct dirent *e; (e = readdir(dd)) != NULL;) {
+      char path[1200];
+      snprintf(path, sizeof(path), "%s/%s", dir, e->d_name);
+      if (e->d_name[0] != '.') unlink(path);
+    }
+    closedir(dd);
+  }
+  atexit(farm_sanitizer_check);
+}
+
 /* In a child about to exec a daemon or a worker: its sanitizer options
- * (leak checks on; the test executable's own are off). */
+ * (leak checks on; the test executable's own are off; ThreadSanitizer's
+ * reports into this test's folder). */
 static inline void farm_child_env(void) {
   const char *asan = getenv("IBPT_CHILD_ASAN_OPTIONS");
   if (asan != NULL) setenv("ASAN_OPTIONS", asan, 1);
+  const char *tsan = getenv("IBPT_CHILD_TSAN_OPTIONS");
+  char dir[600], opts[2048];
+  farm_sanitizer_dir(getppid(), dir, sizeof(dir));
+  if (tsan != NULL) {
+    snprintf(opts, sizeof(opts), "%s%s%s%s", tsan, dir[0] ? ":log_path=" : "", dir, dir[0] ? "/tsan" : "");
+    setenv("TSAN_OPTIONS", opts, 1);
+  }
 }
 
 /* Starts a daemon with the given arguments (argv[0] is `bin`, NULL at the
@@ -115,7 +195,11 @@ static inline pid_t farm_start_worker(const char *bin, const char *workers_addr,
 static inline int farm_wait_exit(pid_t pid, double secs) {
   for (int i = 0; i < (int)(secs * 10); i++) {
     int st;
-    if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    if (waitpid(pid, &st, WNOHANG) == pid) {
+      int code = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+      if (code == 66) farm_sanitizer_reports(); /* ThreadSanitizer's exit code: say why */
+      return code;
+    }
     usleep(100000);
   }
   kill(pid, SIGKILL);

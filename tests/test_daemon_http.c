@@ -26,6 +26,7 @@
 #include <errno.h>
 #include <poll.h>
 #include <pthread.h>
+#include <stdatomic.h>
 #include <sys/resource.h>
 
 #include "farm_util.h"
@@ -34,15 +35,17 @@
 #include "test_util.h"
 #include "../daemon/ratelimit.h"
 
-#if defined(__SANITIZE_ADDRESS__)
-#define UNDER_ASAN 1
+/* AddressSanitizer and ThreadSanitizer builds: their shadow memory counts
+ * in the daemon's RSS (ThreadSanitizer's several times what it shadows). */
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define UNDER_SHADOW_SANITIZER 1
 #elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-#define UNDER_ASAN 1
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
+#define UNDER_SHADOW_SANITIZER 1
 #endif
 #endif
-#ifndef UNDER_ASAN
-#define UNDER_ASAN 0
+#ifndef UNDER_SHADOW_SANITIZER
+#define UNDER_SHADOW_SANITIZER 0
 #endif
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_auth[300];
@@ -148,9 +151,11 @@ typedef struct {
   const char *addr;
   const char *name; /* may hold any bytes */
   pthread_t thread;
-  volatile int stop;
-  volatile int dropped; /* the daemon closed the connection */
-  volatile int welcomed;
+  /* Flags shared with the worker's thread: atomics, not volatile (a
+   * volatile is no happens-before edge; ThreadSanitizer reports it). */
+  atomic_int stop;
+  atomic_int dropped; /* the daemon closed the connection */
+  atomic_int welcomed;
   int fd;
   unsigned results;
   int per_sample; /* sample s weighs 1 + s % 2, so the image tells its counts */
@@ -385,8 +390,10 @@ static void test_worker_token_leak_to_other_daemon(void) {
 
 /* ---- issue 9 item 5: image downloads ---- */
 
-/* The film of the download test: 1024 (IBPT_TEST_IMAGE_SIDE=4096 to
- * measure a large job's loop cost by hand; the budget scales with it). */
+/* The film of the download and the merging tests: 1024
+ * (IBPT_TEST_IMAGE_SIDE=4096 to measure a large job's loop cost by hand,
+ * the budget scales with it; 256 in CI's ThreadSanitizer stage, where
+ * every access costs several times more: one copy turn per pass there). */
 static int g_big = 1024;
 #define BIG g_big
 #define DOWNLOADS 32 /* 4 EXR, 28 PNG at as many exposures */
@@ -501,7 +508,7 @@ static void test_image_downloads_off_the_loop(void) {
          ok, DOWNLOADS, busy, rss0, rss1, (unsigned long long)(budget >> 10));
   /* The budget counts what the daemon allocates (large buffers are their
    * own mappings, so freed ones leave). */
-  if (!UNDER_ASAN) ASSERT(rss1 - rss0 < (long)(budget >> 10));
+  if (!UNDER_SHADOW_SANITIZER) ASSERT(rss1 - rss0 < (long)(budget >> 10));
   /* Repeated, unchanged: from the cache, no new encode. */
   double cached = metric(d.http, "ibpt_image_encodes{state=\"cached\"} ");
   ASSERT(cached >= 1);
@@ -538,11 +545,14 @@ static void test_image_downloads_off_the_loop(void) {
  * in between). */
 static void test_image_snapshot_consistent_while_merging(void) {
   daemon_proc_t d;
-  ASSERT_EQ_INT(start_daemon("merging", "400000000", &d), 0);
+  const int side = g_big;
+  char budget[32]; /* 400 MB for 1024^2, more for a larger film */
+  snprintf(budget, sizeof(budget), "%llu",
+           (unsigned long long)(side > 1024 ? (uint64_t)400000000 * side / 1024 * side / 1024 : 400000000));
+  ASSERT_EQ_INT(start_daemon("merging", budget, &d), 0);
   fake_worker_t w;
   fake_worker_start(&w, d.workers, "busy-worker");
   w.per_sample = 1;
-  const int side = 1024;
   char q[128], path[160], file[400];
   snprintf(q, sizeof(q), "spp=200&width=%d&height=%d&name=busy", side, side);
   char *id = submit_ok(d.http, q);

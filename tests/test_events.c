@@ -20,6 +20,7 @@
 #include <ctype.h>
 #include <errno.h>
 #include <pthread.h>
+#include <stdatomic.h>
 
 #include "farm_util.h"
 #include "test_util.h"
@@ -35,7 +36,7 @@ typedef struct {
   char header[300]; /* extra request header, or "" */
   pthread_mutex_t mu;
   farm_buf_t buf;
-  volatile int stop;
+  atomic_int stop; /* read by the stream's thread (an atomic, not volatile: TSan) */
   long status;
   int done;
 } stream_t;
@@ -86,6 +87,14 @@ static stream_t *stream_open(const char *http, const char *query, const char *he
   pthread_mutex_init(&st->mu, NULL);
   pthread_create(&st->th, NULL, stream_run, st);
   return st;
+}
+
+/* Whether the stream's transfer ended (read under its lock). */
+static int stream_done(stream_t *st) {
+  pthread_mutex_lock(&st->mu);
+  int done = st->done;
+  pthread_mutex_unlock(&st->mu);
+  return done;
 }
 
 static void stream_close(stream_t *st) {
@@ -259,14 +268,10 @@ static char *submit_job(const char *http, const char *query) {
 static long refused_status(const char *http, const char *query, const char *header) {
   stream_t *st = stream_open(http, query, header);
   double t0 = farm_now();
-  for (;;) {
-    pthread_mutex_lock(&st->mu);
-    int done = st->done;
-    pthread_mutex_unlock(&st->mu);
-    if (done || farm_now() - t0 > 30) break;
-    usleep(20000);
-  }
+  while (!stream_done(st) && farm_now() - t0 <= 30) usleep(20000);
+  pthread_mutex_lock(&st->mu);
   long status = st->done ? st->status : 200;
+  pthread_mutex_unlock(&st->mu);
   stream_close(st);
   return status;
 }
@@ -606,8 +611,8 @@ int main(int argc, char **argv) {
   stream_t *st = stream_ready(d.http, "", hdr, &ev);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   double t0 = farm_now();
-  while (!st->done && farm_now() - t0 < 30) usleep(50000);
-  ASSERT(st->done);
+  while (!stream_done(st) && farm_now() - t0 < 30) usleep(50000);
+  ASSERT(stream_done(st));
   events_free(&ev);
   stream_close(st);
   printf("shutdown: exit 0 with a stream open, the stream ended\n");

@@ -471,6 +471,8 @@ static void send_hello(farm_t *f) {
   snprintf(m->name, sizeof(m->name), "%s", f->opt->name);
   snprintf(m->token, sizeof(m->token), "%s", f->opt->token ? f->opt->token : "");
   m->protocol = IBPT_WIRE_VERSION;
+  /* Under the lock: a device's thread marks it failed. */
+  pthread_mutex_lock(&f->lock);
   for (int i = 0; i < f->ndev; i++) {
     if (f->devs[i].failed) continue;
     const ibpt_device_info_t *info = ibpt_device_info(f->devs[i].dev);
@@ -482,7 +484,6 @@ static void send_hello(farm_t *f) {
     d->compute_units = info->compute_units;
     d->memory = info->global_mem;
   }
-  pthread_mutex_lock(&f->lock);
   for (int i = 0; i < SCENE_CACHE; i++)
     if (f->scenes[i].blob) snprintf(m->scenes[m->num_scenes++], 65, "%s", f->scenes[i].hash);
   pthread_mutex_unlock(&f->lock);
