@@ -12,10 +12,12 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/time.h>
 
 #include <cjson/cJSON.h>
 
 #include "ibpt/image.h"
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "internal.h"
 #include "query.h"
@@ -79,9 +81,35 @@ static int http_status(int err) {
   }
 }
 
+/* The reason phrase of an HTTP/1.1 status line (HTTP/2 has none). */
+static const char *status_reason(int status) {
+  switch (status) {
+  case 200: return "OK";
+  case 201: return "Created";
+  case 202: return "Accepted";
+  case 204: return "No Content";
+  case 304: return "Not Modified";
+  case 400: return "Bad Request";
+  case 401: return "Unauthorized";
+  case 403: return "Forbidden";
+  case 404: return "Not Found";
+  case 405: return "Method Not Allowed";
+  case 409: return "Conflict";
+  case 413: return "Payload Too Large";
+  case 414: return "URI Too Long";
+  case 415: return "Unsupported Media Type";
+  case 422: return "Unprocessable Content";
+  case 429: return "Too Many Requests";
+  case 500: return "Internal Server Error";
+  case 503: return "Service Unavailable";
+  case 507: return "Insufficient Storage";
+  default: return status < 400 ? "OK" : "Error";
+  }
+}
+
 static void send_body(h2o_req_t *req, int status, const char *ctype, const char *body, size_t len) {
   req->res.status = status;
-  req->res.reason = status == 200 ? "OK" : status == 201 ? "Created" : "Error";
+  req->res.reason = status_reason(status);
   if (status == 503 || status == 429)
     h2o_set_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, H2O_STRLIT("1"), 0);
   h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
@@ -130,8 +158,12 @@ struct pending {
   char name[128];
   int technique;
   uint32_t ratio[2], spp, seed;
+  int ratio_auto;
   int32_t priority;
   double time_limit;
+  uint32_t num_require; /* require=: tags a worker must have */
+  char require[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  float exposure; /* an image's */
   pending_t *next_import; /* in the daemon's queue of imports waiting */
 };
 
@@ -167,10 +199,20 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   json_str(o, "id", id);
   json_str(o, "name", j->name);
   json_str(o, "state", job_shown_state(j));
+  ops_job_json(d, j, o);
   json_str(o, "technique", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
   cJSON *ratio = cJSON_AddArrayToObject(o, "ratio");
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[0]));
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[1]));
+  if (j->ratio_auto) { /* ratio=auto: what it measured and chose (plan_ratio_auto) */
+    cJSON *a = cJSON_AddObjectToObject(o, "ratio_auto");
+    cJSON_AddBoolToObject(a, "chosen", j->ratio_auto == 2);
+    cJSON_AddNumberToObject(a, "share_pt", j->ratio_auto == 2 ? j->auto_share_pt : 0.5);
+    cJSON_AddNumberToObject(a, "variance_pt", j->auto_variance[0]);
+    cJSON_AddNumberToObject(a, "variance_lt", j->auto_variance[1]);
+    cJSON_AddNumberToObject(a, "cost_pt", j->auto_cost[0]);
+    cJSON_AddNumberToObject(a, "cost_lt", j->auto_cost[1]);
+  }
   cJSON_AddNumberToObject(o, "priority", j->priority);
   cJSON_AddNumberToObject(o, "width", j->width);
   cJSON_AddNumberToObject(o, "height", j->height);
@@ -191,7 +233,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   if (sps == 0 && elapsed > 0)
     sps = (double)(j->merged[0] + j->merged[1]) * j->width * j->height / elapsed;
   cJSON_AddNumberToObject(o, "samples_per_second", sps);
-  cJSON_AddNumberToObject(o, "eta_seconds", job_eta_seconds(j, d));
+  jobinfo_json(d, (job_t *)j, o); /* progress, eta_s, waiting_for, warnings */
   cJSON_AddNumberToObject(o, "elapsed_seconds", elapsed);
   cJSON_AddNumberToObject(o, "rays", (double)j->rays);
   cJSON_AddNumberToObject(o, "device_seconds", j->device_seconds);
@@ -244,6 +286,7 @@ cJSON *workers_json(daemon_t *d) {
     json_str(e, "address", w->address);
     cJSON_AddBoolToObject(e, "connected", 1);
     cJSON_AddNumberToObject(e, "last_heartbeat_seconds", (double)(now - w->last_seen_ms) / 1000.0);
+    worker_ops_json(w, e);
     cJSON *devs = cJSON_AddArrayToObject(e, "devices");
     for (uint32_t i = 0; i < w->num_devices; i++) {
       const device_t *dv = &w->devices[i];
@@ -401,7 +444,9 @@ static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, 
                (unsigned long long)(need - job), (unsigned long long)d->memory_budget, w, h);
       return 503;
     }
-    fprintf(stderr, "job %llu forgotten to make room in the memory budget\n", (unsigned long long)old->id);
+    ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = old->id},
+                  "job %llu forgotten to make room in the memory budget\n",
+                  (unsigned long long)old->id);
     job_forget(d, old);
   }
 }
@@ -434,15 +479,21 @@ static void submit_after(uv_work_t *w, int status) {
     free(p->sub.blob);
   } else {
     ibpt_diag_t diag = {{0}};
-    job_t *j = job_create(d, p->job_id, name, p->sub.blob, p->sub.blob_len, p->technique, p->ratio,
-                          p->priority, p->spp, p->time_limit, p->seed, &diag);
+    job_t *j = job_create_hashed(d, p->sub.scene_hash, p->job_id, name, p->sub.blob, p->sub.blob_len,
+                                 p->technique, p->ratio, p->priority, p->spp, p->time_limit, p->seed, &diag);
     if (!j) {
       store_remove_folder(d, p->sub.dir);
       if (req) send_error(req, 503, "%s", diag.msg);
     } else {
-      fprintf(stderr, "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
-              j->width, j->height, j->scene_hash);
+      j->ratio_auto = p->ratio_auto;
+      ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                    "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
+                    j->width, j->height, j->scene_hash);
+      j->num_require = p->num_require;
+      memcpy(j->require, p->require, sizeof(j->require));
+      ops_put_require(d, j); /* before the job's row: a row alone is swept at start */
       store_put_job(d, j);
+      jobinfo_submitted(d, j);
       if (req) send_json(req, 201, job_json(d, j));
       d->dirty = 1; /* the scheduler runs after this loop iteration */
     }
@@ -454,7 +505,7 @@ static void submit_after(uv_work_t *w, int status) {
 
 static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time",      "priority",
                                           "seed",      "width", "height", "max_depth", "name",
-                                          NULL};
+                                          "require",   NULL};
 
 /* Reads the submission's query into `p`; 0, or -1 with a 400 sent. */
 static int submit_options(h2o_req_t *req, pending_t *p) {
@@ -473,8 +524,12 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
     else if (!strcmp(v, "ibpt")) p->technique = 2;
     else return send_error(req, 400, "technique: must be pt, lt or ibpt, not \"%.32s\"", v) - 1;
   }
-  if ((v = query_find(&q, "ratio")) && parse_ratio(v, 1, 1000, p->ratio) != 0)
-    return send_error(req, 400, "ratio: must be PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
+  if ((v = query_find(&q, "ratio")) && !strcmp(v, "auto")) {
+    if (p->technique != 2) return send_error(req, 400, "ratio: auto needs technique ibpt") - 1;
+    p->ratio_auto = 1; /* MIS weights at 1:1, the split measured (plan_ratio_auto) */
+  } else if (v && parse_ratio(v, 1, 1000, p->ratio) != 0) {
+    return send_error(req, 400, "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
+  }
   if ((r = query_int(req, &q, "spp", 0, 1 << 30, &x)) < 0) return -1;
   if (r) p->spp = (uint32_t)x;
   if ((v = query_find(&q, "time"))) {
@@ -502,6 +557,11 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
     if (!ibpt_text_name_ok(v, n))
       return send_error(req, 400, "name: must be UTF-8 text without control characters") - 1;
     memcpy(p->name, v, n + 1);
+  }
+  if ((v = query_find(&q, "require"))) {
+    ibpt_diag_t diag = {{0}};
+    if (ibpt_tags_parse(v, strlen(v), p->require, &p->num_require, &diag) != 0)
+      return send_error(req, 400, "require: %s", diag.msg) - 1;
   }
   return 0;
 }
@@ -531,7 +591,8 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
       p->sub.is_bundle = 2; /* a .glb as it is */
     else
       bad = send_error(req, 415,
-                       "Content-Type: must be application/json, application/x-tar or model/gltf-binary") + 1;
+                       "Content-Type: must be application/json (a scene), application/x-tar, application/zip or "
+                       "application/octet-stream (a bundle), or model/gltf-binary (a .glb)") + 1;
   }
   if (bad) {
     p->token->p = NULL;
@@ -595,9 +656,41 @@ static void blob_stop(h2o_generator_t *g, h2o_req_t *req) {
   (void)req;
 }
 
+/* An image's entity tag: job, scene, the sample counts it was made from,
+ * format and exposure; the same tag is the same bytes. */
+static void image_etag(const pending_t *p, const uint64_t spp[2], char *out, size_t cap) {
+  if (p->technique)
+    snprintf(out, cap, "\"%llu-%.12s-%llu-%llu-png-%g\"", (unsigned long long)p->job_id, p->name,
+             (unsigned long long)spp[0], (unsigned long long)spp[1], (double)p->exposure);
+  else
+    snprintf(out, cap, "\"%llu-%.12s-%llu-%llu-exr\"", (unsigned long long)p->job_id, p->name,
+             (unsigned long long)spp[0], (unsigned long long)spp[1]);
+}
+
+/* Whether If-None-Match lists `etag` (query.c). */
+static int etag_matches(h2o_req_t *req, const char *etag) {
+  ssize_t i = h2o_find_header(&req->headers, H2O_TOKEN_IF_NONE_MATCH, -1);
+  return i >= 0 && query_etag_listed(req->headers.entries[i].value.base, req->headers.entries[i].value.len, etag);
+}
+
+/* Content-Disposition's file name: the job's name in letters, digits,
+ * '.', '-' and '_' (others become '_'), then the id and the extension. */
+static void image_filename(const job_t *j, int png, char *out, size_t cap) {
+  char base[64];
+  size_t n = 0;
+  for (const char *c = j->name; *c && n < sizeof(base) - 1; c++)
+    base[n++] = (*c >= 'a' && *c <= 'z') || (*c >= 'A' && *c <= 'Z') || (*c >= '0' && *c <= '9') || *c == '.' ||
+                        *c == '-' || *c == '_'
+                    ? *c
+                    : '_';
+  base[n] = '\0';
+  snprintf(out, cap, "%s-%llu.%s", n ? base : "job", (unsigned long long)j->id, png ? "png" : "exr");
+}
+
 static void image_ready(void *arg, image_blob_t *blob, int status, const char *msg) {
   pending_t *p = arg;
   h2o_req_t *req = pending_take_req(p);
+  job_t *j = req ? job_find(p->d, p->job_id) : NULL;
   if (req && blob) {
     blob_send_t *b = h2o_mem_alloc_shared(&req->pool, sizeof(*b), blob_send_dispose);
     b->gen.proceed = blob_proceed;
@@ -611,6 +704,25 @@ static void image_ready(void *arg, image_blob_t *blob, int status, const char *m
     req->res.reason = "OK";
     req->res.content_length = data->len;
     h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_TYPE, NULL, ctype, strlen(ctype));
+    uint64_t spp[2];
+    image_blob_counts(b->blob, spp);
+    char etag[160], fname[96], disp[140];
+    image_etag(p, spp, etag, sizeof(etag));
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_ETAG, NULL, h2o_strdup(&req->pool, etag, SIZE_MAX).base,
+                   strlen(etag));
+    if (j) {
+      image_filename(j, p->technique, fname, sizeof(fname));
+      snprintf(disp, sizeof(disp), "attachment; filename=\"%s\"", fname);
+      h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CONTENT_DISPOSITION, NULL,
+                     h2o_strdup(&req->pool, disp, SIZE_MAX).base, strlen(disp));
+      char *lm = h2o_mem_alloc_pool(&req->pool, H2O_TIMESTR_RFC1123_LEN + 1);
+      time_t when = (time_t)jobinfo_last_modified(p->d, j);
+      struct tm gmt;
+      gmtime_r(&when, &gmt);
+      h2o_time2str_rfc1123(lm, &gmt);
+      h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_LAST_MODIFIED, NULL, lm, strlen(lm));
+    }
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_CACHE_CONTROL, NULL, H2O_STRLIT("no-cache"));
     h2o_start_response(req, &b->gen);
     h2o_iovec_t body = h2o_iovec_init(data->base, data->len);
     h2o_send(req, &body, 1, H2O_SEND_STATE_FINAL);
@@ -650,12 +762,121 @@ static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
   pending_t *p = pending_new(d, req);
   if (!p) return send_error(req, 503, "out of memory");
   p->technique = png; /* which Content-Type */
+  p->exposure = (float)x;
+  p->job_id = j->id;
+  snprintf(p->name, sizeof(p->name), "%.12s", j->scene_hash);
+  /* The image of these counts is what the client has: 304, nothing encoded. */
+  char etag[160];
+  image_etag(p, j->merged, etag, sizeof(etag));
+  if (etag_matches(req, etag)) {
+    p->token->p = NULL;
+    free(p);
+    req->res.status = 304;
+    req->res.reason = "Not Modified";
+    h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_ETAG, NULL, h2o_strdup(&req->pool, etag, SIZE_MAX).base,
+                   strlen(etag));
+    h2o_send_inline(req, "", 0);
+    return 0;
+  }
   image_request(d, j, png, (float)x, image_ready, p);
   return 0;
 }
 
+static const char *const list_keys[] = {"state", "name", "name_prefix", "limit", "after", NULL};
+static const char *const list_states[] = {"queued", "preparing", "running",   "paused",
+                                          "finishing", "done",   "cancelled", "failed"};
+/* Jobs one page may hold: the whole list fits (--max-jobs' default). */
+#define LIST_LIMIT_MAX 10000
+
+/* Appends `v` percent-encoded (unreserved bytes as they are) to out. */
+static void url_append(char *out, size_t cap, const char *v) {
+  size_t n = strlen(out);
+  for (const unsigned char *c = (const unsigned char *)v; *c && n + 4 < cap; c++) {
+    if ((*c >= 'a' && *c <= 'z') || (*c >= 'A' && *c <= 'Z') || (*c >= '0' && *c <= '9') || *c == '-' || *c == '.' ||
+        *c == '_' || *c == '~' || *c == ',')
+      out[n++] = (char)*c;
+    else
+      n += (size_t)snprintf(out + n, cap - n, "%%%02X", *c);
+  }
+  out[n] = '\0';
+}
+
+static int cmp_job_desc(const void *a, const void *b) {
+  uint64_t x = (*(job_t *const *)a)->id, y = (*(job_t *const *)b)->id;
+  return x < y ? 1 : x > y ? -1 : 0;
+}
+
+/*
+ * GET /api/v1/jobs: newest first (by id, which only grows, so the order
+ * is stable), filtered by `state` (a shown state or a comma-separated
+ * list of them) and `name` (exact) or `name_prefix`; paged by `limit`
+ * and the cursor `after` (jobs with a smaller id than it), with `next`
+ * the path of the next page (null on the last).
+ */
+static int route_list(daemon_t *d, h2o_req_t *req) {
+  query_t q;
+  if (query_parse(req, list_keys, &q) != 0) return 0;
+  unsigned mask = 0;
+  const char *sv = query_find(&q, "state");
+  char bad[72];
+  if (sv && query_name_list(sv, list_states, 8, &mask, bad, sizeof(bad)) != 0)
+    return send_error(req, 400,
+                      "state: \"%s\" is not a job state (queued, preparing, running, paused, finishing, done, "
+                      "cancelled, failed; several with commas)",
+                      bad);
+  const char *name = query_find(&q, "name"), *prefix = query_find(&q, "name_prefix");
+  if (name && prefix) return send_error(req, 400, "name, name_prefix: give one of them");
+  int64_t limit = 0, after = 0;
+  if (query_int(req, &q, "limit", 1, LIST_LIMIT_MAX, &limit) < 0) return 0;
+  if (query_int(req, &q, "after", 1, INT64_MAX, &after) < 0) return 0;
+  job_t **list = malloc(sizeof(*list) * (d->num_jobs + 1));
+  if (!list) return send_error(req, 503, "out of memory");
+  unsigned n = 0;
+  for (job_t *j = d->jobs; j && n < d->num_jobs; j = j->next) {
+    if (after && j->id >= (uint64_t)after) continue;
+    if (mask) {
+      const char *st = job_shown_state(j);
+      int k = 0;
+      while (k < 8 && strcmp(list_states[k], st)) k++;
+      if (k == 8 || !(mask & (1u << k))) continue;
+    }
+    if (name && strcmp(j->name, name)) continue;
+    if (prefix && strncmp(j->name, prefix, strlen(prefix))) continue;
+    list[n++] = j;
+  }
+  qsort(list, n, sizeof(*list), cmp_job_desc);
+  unsigned shown = limit && n > (uint64_t)limit ? (unsigned)limit : n;
+  cJSON *o = cJSON_CreateObject();
+  cJSON *arr = cJSON_AddArrayToObject(o, "jobs");
+  for (unsigned i = 0; i < shown; i++) cJSON_AddItemToArray(arr, job_json(d, list[i]));
+  if (shown < n) {
+    char next[8192] = "/api/v1/jobs?", cur[32]; /* state and name: 1023 bytes each, escaped */
+    if (sv) {
+      strcat(next, "state=");
+      url_append(next, sizeof(next), sv);
+      strcat(next, "&");
+    }
+    if (name || prefix) {
+      strcat(next, name ? "name=" : "name_prefix=");
+      url_append(next, sizeof(next), name ? name : prefix);
+      strcat(next, "&");
+    }
+    snprintf(cur, sizeof(cur), "%llu", (unsigned long long)list[shown - 1]->id);
+    size_t len = strlen(next);
+    snprintf(next + len, sizeof(next) - len, "limit=%lld&after=%s", (long long)limit, cur);
+    json_str(o, "next", next);
+    json_str(o, "next_after", cur);
+  } else {
+    cJSON_AddNullToObject(o, "next");
+    cJSON_AddNullToObject(o, "next_after");
+  }
+  free(list);
+  send_json(req, 200, o);
+  return 0;
+}
+
 static int route_metrics(daemon_t *d, h2o_req_t *req) {
-  size_t cap = 12288 + (size_t)d->num_jobs * 256 + (size_t)d->num_workers * 512;
+  size_t cap = 20480 + (size_t)d->num_workers * 512;
   char *b = malloc(cap);
   if (!b) return send_error(req, 503, "out of memory");
   size_t n = 0;
@@ -709,13 +930,10 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
       "ibpt_image_encodes{state=\"cached\"} %u\n", running, queued, cached);
   OUT("# HELP ibpt_image_encodes_total Image encodes started (a cached image costs none).\n"
       "# TYPE ibpt_image_encodes_total counter\nibpt_image_encodes_total %llu\n", (unsigned long long)encodes);
-  OUT("# HELP ibpt_job_spp Samples per pixel merged, by job and technique.\n# TYPE ibpt_job_spp gauge\n");
-  for (job_t *j = d->jobs; j; j = j->next)
-    for (int t = 0; t < 2; t++)
-      if (j->ratio[t])
-        OUT("ibpt_job_spp{job=\"%llu\",technique=\"%s\"} %llu\n", (unsigned long long)j->id,
-            t == 0 ? "pt" : "lt", (unsigned long long)j->merged[t]);
+  /* No label takes a job's id: the series would grow with every job ever
+   * submitted (per-job counts are in /api/v1/jobs). */
   n += workers_metrics(d, b + (n < cap ? n : cap), n < cap ? cap - n : 0);
+  n += ops_metrics(d, b + (n < cap ? n : cap), n < cap ? cap - n : 0);
 #undef OUT
   if (n >= cap) n = cap - 1;
   send_body(req, 200, "text/plain; version=0.0.4", b, n);
@@ -786,7 +1004,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   int get = is_method(req, "GET") || is_method(req, "HEAD"), post = is_method(req, "POST");
   int del = is_method(req, "DELETE");
 
-  int takes_query = !strcmp(path, "/api/v1/jobs") && post;
+  int takes_query = !strcmp(path, "/api/v1/jobs") && (post || get);
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && strstr(path, "/image.") != NULL;
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/priority");
   if (!strcmp(path, "/healthz")) {
@@ -814,6 +1032,15 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (!get) return send_error(req, 405, "method: /metrics takes GET");
     return route_metrics(d, req);
   }
+  if (!strncmp(path, "/api/v1/workers/", 16)) {
+    if (!allowed(role, AUTH_ADMIN)) return deny(req, role);
+    cJSON *o;
+    char msg[256];
+    int st = ops_worker_action(d, path + 16, post, &o, msg, sizeof(msg));
+    if (!o) return send_error(req, st, "%s", msg);
+    send_json(req, st, o);
+    return 0;
+  }
   if (!strcmp(path, "/api/v1/workers")) {
     if (!get) return send_error(req, 405, "method: /api/v1/workers takes GET");
     send_json(req, 200, workers_json(d));
@@ -822,23 +1049,15 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   if (!strcmp(path, "/api/v1/jobs")) {
     if (post) return route_submit(d, req);
     if (!get) return send_error(req, 405, "method: /api/v1/jobs takes GET or POST");
-    cJSON *o = cJSON_CreateObject();
-    cJSON *arr = cJSON_AddArrayToObject(o, "jobs");
-    /* Newest first. */
-    job_t **list = malloc(sizeof(*list) * (d->num_jobs + 1));
-    unsigned n = 0;
-    for (job_t *j = d->jobs; j && list && n < d->num_jobs; j = j->next) list[n++] = j;
-    while (n > 0) cJSON_AddItemToArray(arr, job_json(d, list[--n]));
-    free(list);
-    send_json(req, 200, o);
-    return 0;
+    return route_list(d, req);
   }
   if (!strncmp(path, "/api/v1/jobs/", 13)) {
     const char *rest = path + 13;
     char *end;
     unsigned long long id = strtoull(rest, &end, 10);
     if (end == rest || rest[0] == '-' || rest[0] == '+')
-      return send_error(req, 404, "job: \"%.64s\" is not a job id", rest);
+      return send_error(req, 404, "job: \"%.*s\" is not a job id", (int)strcspn(rest, "/") > 64 ? 64 : (int)strcspn(rest, "/"),
+                        rest);
     job_t *j = job_find(d, id);
     if (!j) return send_error(req, 404, "job %llu: no such job", id);
     if (!*end && del) {
@@ -871,6 +1090,11 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (!strcmp(end, "/priority")) {
       if (!post) return send_error(req, 405, "method: priority takes POST");
       return route_priority(d, req, j);
+    }
+    if (!strcmp(end, "/log")) {
+      if (!get) return send_error(req, 405, "method: a job's log takes GET");
+      send_json(req, 200, jobinfo_log_json(d, j));
+      return 0;
     }
     if (!strcmp(end, "/image.exr") || !strcmp(end, "/image.png")) {
       if (!get) return send_error(req, 405, "method: images take GET");
@@ -954,6 +1178,29 @@ static SSL_CTX *tls_context(const char *cert, const char *key, ibpt_diag_t *diag
   return ctx;
 }
 
+/* Every request's end (h2o's access-log hook): its duration into the
+ * histogram, and an access-log line at debug level. */
+typedef struct {
+  h2o_logger_t super;
+  daemon_t *d;
+} request_logger_t;
+
+static void on_request_done(h2o_logger_t *self, h2o_req_t *req) {
+  daemon_t *d = ((request_logger_t *)self)->d;
+  int64_t us = 0;
+  if (!h2o_time_compute_duration(req, &us)) {
+    struct timeval now;
+    gettimeofday(&now, NULL);
+    us = h2o_timeval_is_null(&req->timestamps.request_begin_at) ? 0
+                                                               : h2o_timeval_subtract(&req->timestamps.request_begin_at, &now);
+  }
+  ops_count_request(d, (double)us / 1e6);
+  if (ibpt_log_enabled(IBPT_LOG_DEBUG))
+    ibpt_log_line(IBPT_LOG_DEBUG, NULL, "http %.*s %.*s %d %.3f ms", (int)(req->method.len > 16 ? 16 : req->method.len),
+             req->method.base, (int)(req->path_normalized.len > 200 ? 200 : req->path_normalized.len), req->path_normalized.base, req->res.status,
+             (double)us / 1000.0);
+}
+
 int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   http_t *h = calloc(1, sizeof(*h));
   if (!h) return IBPT_ENOMEM;
@@ -971,6 +1218,9 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   handler_t *hd = (handler_t *)h2o_create_handler(pc, sizeof(*hd));
   hd->super.on_req = on_req;
   hd->d = d;
+  request_logger_t *lg = (request_logger_t *)h2o_create_logger(pc, sizeof(*lg));
+  lg->super.log_access = on_request_done;
+  lg->d = d;
   h2o_context_init(&h->ctx, d->loop, &h->config);
   h->accept_ctx.ctx = &h->ctx;
   h->accept_ctx.hosts = h->config.hosts;

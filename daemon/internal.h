@@ -55,6 +55,24 @@
  * enough that scheduling and transfers cost little, short enough that a
  * lost worker loses little and the time limit is kept. */
 #define DAEMON_ASSIGN_SECONDS 2.0
+/* The tail of a job is split over its share of the devices, but no
+ * assignment is cut below this much device time (unless it is all that
+ * is left): a job's end waits at most about this long for its slowest
+ * device, and a farm of hundreds of devices is not driven into
+ * assignments of one sample that the loop, not the devices, paces
+ * (bench/results/farm-sim-vm.md). */
+#define DAEMON_ASSIGN_MIN_SECONDS 0.25
+/* A device not yet measured on a job is sized from the job's mean device
+ * speed at this fraction of DAEMON_ASSIGN_SECONDS: one 4x slower than the
+ * mean still hands in within the target. */
+#define DAEMON_ASSIGN_UNMEASURED_FRACTION 0.25
+/* ratio=auto (plan_ratio_auto): results of each technique merged before
+ * the split is chosen (the variance comes from the spread between
+ * results; fewer is too noisy to act on, as in ibpt-render's rule), and
+ * the bounds of PT's share of device time (neither technique starved,
+ * whatever a noisy estimate says). */
+#define DAEMON_RATIO_MIN_RESULTS 4
+#define DAEMON_RATIO_SHARE_MIN 0.1
 #define DAEMON_INFLIGHT_PER_DEVICE 2 /* one running, one queued behind it */
 #define DAEMON_CHECKPOINT_MS 10000 /* default --checkpoint interval */
 /* An assignment not handed in after DAEMON_DEADLINE_FACTOR times its
@@ -92,6 +110,8 @@ void shared_frame_unref(shared_frame_t *f);
 
 typedef struct job job_t;
 typedef struct worker worker_t;
+struct cJSON;
+struct st_h2o_req_t;
 typedef struct daemon_s daemon_t;
 
 typedef struct {
@@ -121,7 +141,9 @@ typedef struct assignment {
   int reissued;         /* a twin was made for it at its deadline */
   int pending;          /* a twin waiting for a device (worker NULL, id 0) */
   int result_pending;   /* its RESULT is being decoded in the thread pool */
-  struct assignment *next; /* in the daemon's list */
+  int twinned;          /* it is, or has, a twin: only then is a twin looked for */
+  struct assignment *next, *prev; /* in the daemon's list */
+  struct assignment *hnext;       /* in its id's bucket (issued ones) */
 } assignment_t;
 
 struct worker {
@@ -151,6 +173,14 @@ struct worker {
     uint32_t count;
   } failures[8]; /* device failures per job on this worker (ring) */
   uint32_t scenes_sent_next;
+  /* Operations (workers.c): tags from HELLO, the admin state set through
+   * the API, the SHA-256 of the token it joined with (a token removed by
+   * a reload drops it), assignments handed to it. */
+  uint32_t num_tags;
+  char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  int admin; /* worker_admin_t */
+  char token_sha256[65];
+  uint64_t assignments_issued;
   worker_t *next;
 };
 
@@ -181,6 +211,21 @@ struct job {
   uint32_t next_sample[2]; /* next sample index never handed out */
   range_t *holes[2];   /* ranges handed back by lost workers, to reissue */
   uint32_t inflight;
+  uint32_t pending_twins[2]; /* twins waiting for a device, per technique */
+  /* ratio=auto (plan_ratio_auto): 1 while the PT:LT split is measured, 2
+   * once chosen. The MIS weights stay at ratio 1:1 throughout. Per
+   * technique: the results merged meanwhile and the sum over them of
+   * (sum over pixels of the result's luminance sum^2) / its count; the
+   * split (the scheduler's weights, `ratio` for fixed jobs) and PT's
+   * share of device time chosen. */
+  int ratio_auto;
+  uint32_t auto_results[2];
+  double auto_q[2];
+  double split[2];
+  double auto_share_pt, auto_variance[2], auto_cost[2];
+  /* Paths and device seconds of the results merged in this daemon's run,
+   * per technique: the job's mean device speed (plan_count). */
+  double measured_paths[2], measured_seconds[2];
   uint64_t rays;
   double device_seconds; /* device time spent on its assignments */
   uint64_t results, duplicates;
@@ -199,6 +244,11 @@ struct job {
   int paused; /* queued or running, but handed no new assignments (shown as "paused") */
   int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
   void *scene_work;   /* while scene_preparing: the work item reading `blob` */
+  /* Tags a worker must have for its devices to get this job's work
+   * (require=, persisted by ops.c). */
+  uint32_t num_require;
+  char require[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  struct job_info *info; /* progress clock, ETA, log (jobinfo.c); freed by jobinfo_free() */
   job_t *next;
 };
 
@@ -217,6 +267,10 @@ struct daemon_s {
   uint32_t num_workers;
   uint32_t active_devices; /* devices able to take work, counted by the scheduler */
   assignment_t *assignments;
+  /* Issued assignments by id (assignments.c): a result finds its own in
+   * constant time whatever the farm's size. */
+  assignment_t **asg_buckets;
+  uint32_t asg_nbuckets, asg_hashed;
   uint64_t results_total, duplicates_total, bytes_in, bytes_out, dropped_workers;
   int shutting_down;
   int dirty;              /* something changed: the scheduler runs after this loop iteration */
@@ -230,6 +284,10 @@ struct daemon_s {
   uint64_t loop_iterations, loop_max_us;
   uint64_t loop_lag_ms, last_tick_ms; /* stalls seen by late ticks, summed */
   uint64_t loop_last_ns, loop_last_idle_ns;
+  /* The loop thread's CPU time: the most one iteration used (an iteration
+   * long in wall time but not in CPU waited for the machine, not for the
+   * daemon's work), and the scheduler's part of the current one. */
+  uint64_t loop_max_cpu_us, loop_last_cpu_ns, sched_ns;
   uv_check_t after_io;    /* runs once per loop iteration, after I/O: reaps, schedules */
   uint64_t max_write_queue; /* bytes unsent to one worker before it counts as stalled */
   int test_small_buffers;   /* IBPT_DAEMON_TEST_WRITE_CAP set: small socket send buffers */
@@ -255,6 +313,7 @@ struct daemon_s {
   struct pending *import_queue;
   void *images; /* images.c's state */
   uint64_t memory_budget; /* --memory-budget: bytes for films, blobs and images */
+  void *ops; /* ops.c's state: token reloads, counters per technique, request durations */
 };
 
 uint64_t daemon_now_ms(daemon_t *d);
@@ -267,6 +326,11 @@ const char *job_state_name(job_state_t s);
 job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag);
+/* As job_create(), with the blob's SHA-256 (64 hex digits) already known,
+ * hashed in the thread pool (a big scene takes seconds to hash). */
+job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const char *name, void *blob,
+                         size_t blob_len, int technique, const uint32_t ratio[2], int32_t priority, uint32_t spp,
+                         double time_limit, uint32_t seed, ibpt_diag_t *diag);
 void job_cancel(daemon_t *d, job_t *j);
 /* The state a client sees: job_state_name(), or "paused" for a paused
  * queued or running job. */
@@ -301,7 +365,34 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb);
 void job_check_finished(daemon_t *d, job_t *j);
 /* Normalised image (and each pass's part), width*height*3 floats. */
 void job_image(const job_t *j, float *rgb, float *pt, float *lt);
-double job_eta_seconds(const job_t *j, daemon_t *d);
+
+/* jobinfo.c: progress, ETA, what a job waits for, its warnings and its
+ * event log (docs/http-api.md). */
+typedef struct job_info job_info_t;
+struct cJSON;
+/* Why an open, unpaused job is not rendering: no connected device can
+ * take it (workers), or every able one is busy with other jobs (devices). */
+typedef enum { JOB_WAIT_NONE, JOB_WAIT_WORKERS, JOB_WAIT_DEVICES } job_wait_t;
+/* A new job was accepted: logs "submitted" (and the no-light warning). */
+void jobinfo_submitted(daemon_t *d, job_t *j);
+/* A result of assignment `a` was merged into `j` (before `a` is freed):
+ * feeds the rate estimator and logs a device's first result. */
+void jobinfo_merged(daemon_t *d, job_t *j, const assignment_t *a, const ibpt_msg_result_t *m);
+/* Every DAEMON_TICK_MS: advances each job's ETA clock, logs changes. */
+void jobinfo_tick(daemon_t *d);
+/* Appends an entry to the job's log (`event` a short word). */
+void jobinfo_log(daemon_t *d, job_t *j, const char *event, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+/* Adds "progress", "eta_s", "eta_seconds", "waiting_for", "warnings" to a job object. */
+void jobinfo_json(daemon_t *d, job_t *j, struct cJSON *o);
+/* {"job", "entries": [{"time", "event", "message"}], "dropped"}; the caller owns it. */
+struct cJSON *jobinfo_log_json(daemon_t *d, job_t *j);
+/* What the job waits for, as of the last tick (the event stream's fingerprint). */
+job_wait_t jobinfo_waiting(const job_t *j);
+/* Wall-clock seconds of the last change of the job's image (its last merge). */
+double jobinfo_last_modified(daemon_t *d, job_t *j);
+/* Frees the job's info (job_forget). */
+void jobinfo_free(job_t *j);
 
 /* images.c: job images encoded in the thread pool, at most
  * DAEMON_MAX_ENCODES at once (the pool's other threads stay free for
@@ -321,6 +412,8 @@ typedef void (*image_cb)(void *arg, image_blob_t *blob, int status, const char *
  * `cb` is called once, maybe before this returns. */
 void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, void *arg);
 const ibpt_buf_t *image_blob_data(const image_blob_t *b);
+/* The sample counts per technique the image was made from. */
+void image_blob_counts(const image_blob_t *b, uint64_t spp[2]);
 void image_blob_release(daemon_t *d, image_blob_t *b);
 /* Writes DATA/jobs/ID/state/final.exr (atomically: written, fsync'd,
  * renamed, folder fsync'd) through the same queue and budget; `cb`, when
@@ -382,10 +475,27 @@ int plan_available(daemon_t *d, const job_t *j, int t);
 /* The technique device `dv` renders next on `j` (its role, unless that
  * runs ahead of the ratio), or -1 when neither has samples left. */
 int plan_technique(daemon_t *d, const job_t *j, const device_t *dv);
-/* Samples per pixel of the next assignment: DAEMON_ASSIGN_SECONDS at the
- * measured speed (1 unmeasured), at most an even share of what is left
- * over `active_devices` (the tail is split), in 1..65536. */
-uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t active_devices);
+/* Samples per pixel of the next assignment of technique `t` of `j` to
+ * `dv`: DAEMON_ASSIGN_SECONDS at the device's measured speed on the job
+ * (a fraction of it at the job's mean device speed when the device is
+ * unmeasured there; 1 when nothing is measured), at most the device's
+ * speed-weighted share of what is left over the `pool` devices the job
+ * has (the tail is split), but never below DAEMON_ASSIGN_MIN_SECONDS of
+ * device time unless less is left; in 1..65536. */
+uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool);
+/* Records a merged result of `count` samples per pixel of technique `t`
+ * that took `seconds` on `dv`: the device's speed on `j` and the job's
+ * mean device speed. */
+void plan_measured(job_t *j, device_t *dv, int t, uint32_t count, double seconds);
+/* ratio=auto, after a merge of job `j`: once each technique has
+ * DAEMON_RATIO_MIN_RESULTS results, chooses PT's share of device time by
+ * the sqrt(V c) rule from the results' spread and the measured costs and
+ * sets the split (and, with a sample target, the per-technique targets,
+ * same total, never below what is issued). Returns 1 when it chose (the
+ * caller persists the job), else 0. */
+int plan_ratio_auto(job_t *j);
+/* Frees the id index (at exit, once the list is empty). */
+void assignments_free_index(daemon_t *d);
 /* When an assignment of `count` samples per pixel issued at `now` is overdue. */
 uint64_t plan_deadline(const job_t *j, const device_t *dv, int t, uint32_t count, uint64_t now);
 /* Takes the next range of technique `t` of `j` for device `slot` of `w`
@@ -419,6 +529,53 @@ void workers_close_all(daemon_t *d);
 /* Appends the worker port's counters and the loop histogram to `b` (cap
  * bytes, Prometheus text); returns the bytes it would write. */
 size_t workers_metrics(daemon_t *d, char *b, size_t cap);
+
+/* workers.c: operations on workers (docs/http-api.md). An admin drains a
+ * worker (its assignments finish, it gets no new ones) or disables it (its
+ * assignments are taken back and reissued at once, it gets none) until it
+ * is enabled again. The state follows the worker's name across reconnects
+ * (held in memory: a daemon restart forgets it). */
+typedef enum { WORKER_ACTIVE = 0, WORKER_DRAINING, WORKER_DISABLED } worker_admin_t;
+const char *worker_admin_name(int admin);
+/* The connected, welcomed worker with this id, or NULL. */
+worker_t *worker_find(daemon_t *d, uint64_t id);
+/* Sets `w`'s admin state (and its name's); disabling takes its assignments
+ * back (CANCEL sent, ranges reissued). Call from the loop, outside sends. */
+void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin);
+/* 1 when worker `w` may be handed work of job `j`: active, and having
+ * every tag the job requires. */
+int worker_may_take(const worker_t *w, const job_t *j);
+/* Devices that could take `j`'s work now (connected, active, tagged,
+ * not given up). */
+uint32_t job_eligible_devices(daemon_t *d, const job_t *j);
+/* After a token reload: workers whose token is gone are told and dropped. */
+void workers_check_tokens(daemon_t *d);
+/* Adds a worker's tags, admin state and assignment counts to its JSON. */
+void worker_ops_json(const worker_t *w, struct cJSON *e);
+
+/* ops.c: SIGHUP (token reload), counters per technique, the HTTP request
+ * duration histogram, build info, job tag requirements in the database. */
+int ops_init(daemon_t *d, const char *auth_path);
+void ops_close(daemon_t *d);
+/* Reloads the token file: a good one replaces the tokens (workers whose
+ * token is gone are dropped), a broken one keeps the old ones; logged. */
+void ops_reload_tokens(daemon_t *d);
+/* A result of `technique` merged: its samples (paths), rays and device time. */
+void ops_count_result(daemon_t *d, uint32_t technique, uint64_t samples, uint64_t rays, double seconds);
+/* One HTTP request answered after `seconds`. */
+void ops_count_request(daemon_t *d, double seconds);
+/* Appends ops' metrics (Prometheus text) to b; returns the bytes it would write. */
+size_t ops_metrics(daemon_t *d, char *b, size_t cap);
+/* Stores / loads the required tags of jobs (their own table). */
+void ops_put_require(daemon_t *d, const job_t *j);
+void ops_load_require(daemon_t *d);
+/* Adds "require", "eligible_devices" and, when nothing can take its work,
+ * "waiting" to a job's JSON. */
+void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o);
+/* POST /api/v1/workers/ID/drain|disable|enable (`rest` is "ID/ACTION"):
+ * returns the HTTP status, with the worker's JSON in *out (the caller
+ * owns it) or the reason in `err`. */
+int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **out, char *err, size_t cap);
 
 /* store.c */
 /* Opens DATA/ibpt.db: 0, or IBPT_EIO with the reason (naming the file)

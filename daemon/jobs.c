@@ -11,6 +11,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "ibpt_types.h"
 #include "internal.h"
@@ -116,6 +117,15 @@ void job_scene_prepare(daemon_t *d, job_t *j) {
 job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag) {
+  char hash[65];
+  ibpt_sha256_hex(blob, blob_len, hash);
+  return job_create_hashed(d, hash, id, name, blob, blob_len, technique, ratio, priority, spp, time_limit, seed,
+                           diag);
+}
+
+job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const char *name, void *blob,
+                         size_t blob_len, int technique, const uint32_t ratio[2], int32_t priority, uint32_t spp,
+                         double time_limit, uint32_t seed, ibpt_diag_t *diag) {
   if (d->num_jobs >= d->max_jobs) {
     /* Forget the oldest finished job to make room, if there is one. */
     job_t **pp = NULL, **it;
@@ -169,13 +179,16 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
   j->time_limit = time_limit;
   j->blob = blob;
   j->blob_len = blob_len;
-  /* The brightest light bounds what a result may hold (workers.c). */
+  /* The brightest light bounds what a result may hold (workers.c); a
+   * textured emitter's peak is its emission times its brightest texel. */
   ibpt_scene_blob_view_t view;
   ibpt_scene_blob_view(blob, &view);
-  for (uint32_t i = 0; i < h->num_lights; i++)
+  for (uint32_t i = 0; i < h->num_lights; i++) {
     for (int c = 0; c < 3; c++)
       if (view.lights[i].emission[c] > j->max_radiance) j->max_radiance = view.lights[i].emission[c];
-  ibpt_sha256_hex(blob, blob_len, j->scene_hash);
+    if (view.lights[i].peak > j->max_radiance) j->max_radiance = view.lights[i].peak;
+  }
+  snprintf(j->scene_hash, sizeof(j->scene_hash), "%s", scene_hash);
   j->created_ms = daemon_now_ms(d);
   time_t now = time(NULL);
   struct tm tm;
@@ -204,6 +217,7 @@ void job_forget(daemon_t *d, job_t *j) {
   shared_frame_unref(j->scene_frame);
   free(j->sum[0]);
   free(j->sum[1]);
+  jobinfo_free(j);
   free(j);
 }
 
@@ -228,8 +242,10 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
     if (a->worker && ibpt_msg_cancel_encode(j->id, a->id, &frame) == 0) worker_send(a->worker, frame);
     assignment_remove(d, a);
   }
-  fprintf(stderr, "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
-          job_state_name(state), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
+                job_state_name(state), (unsigned long long)j->merged[0],
+                (unsigned long long)j->merged[1]);
   store_job_end(d, j, state);
 }
 
@@ -244,7 +260,8 @@ int job_set_paused(daemon_t *d, job_t *j, int paused) {
   j->paused = !!paused;
   store_put_job(d, j);
   d->dirty = 1; /* a resumed job takes assignments again */
-  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, paused ? "paused" : "resumed");
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n",
+                (unsigned long long)j->id, paused ? "paused" : "resumed");
   return 0;
 }
 
@@ -262,7 +279,8 @@ int job_delete(daemon_t *d, job_t *j) {
     j->delete_pending = 1;
     return 0;
   }
-  fprintf(stderr, "job %llu deleted\n", (unsigned long long)j->id);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu deleted\n",
+                (unsigned long long)j->id);
   job_forget(d, j);
   return 1;
 }
@@ -283,8 +301,8 @@ void jobs_retain(daemon_t *d) {
     int over = d->keep_finished && ended > d->keep_finished;
     int old = d->keep_for > 0 && (double)(now - j->finished_ms) / 1000.0 >= d->keep_for;
     if (!over && !old) continue;
-    fprintf(stderr, "job %llu forgotten (%s)\n", (unsigned long long)j->id,
-            over ? "--keep-finished" : "--keep-for");
+    ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu forgotten (%s)\n",
+                  (unsigned long long)j->id, over ? "--keep-finished" : "--keep-for");
     job_forget(d, j);
     ended--;
   }
@@ -326,13 +344,14 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
     j->recent_samples = 0;
   }
   /* Twins of an overdue assignment still rendering the range: cancelled. */
-  for (assignment_t *t = d->assignments; t; t = t->next) {
+  for (assignment_t *t = a->twinned ? d->assignments : NULL; t; t = t->next) {
     ibpt_buf_t frame;
     if (t != a && t->worker && t->job == j && t->technique == a->technique &&
         t->sample_begin == a->sample_begin && t->sample_count == a->sample_count &&
         ibpt_msg_cancel_encode(j->id, t->id, &frame) == 0)
       worker_send(t->worker, frame);
   }
+  jobinfo_merged(d, j, a, m);
   assignment_done(d, a);
   job_check_finished(d, j);
   return 0;
@@ -360,22 +379,4 @@ void job_image(const job_t *j, float *rgb, float *pt, float *lt) {
     if (pt) pt[i] = (float)a;
     if (lt) lt[i] = (float)b;
   }
-}
-
-double job_eta_seconds(const job_t *j, daemon_t *d) {
-  if (j->state != JOB_RUNNING || !j->started_ms || j->paused) return -1;
-  double elapsed = job_elapsed(d, j);
-  double frac = 0;
-  for (int t = 0; t < 2; t++)
-    if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->spp_target[t] > 0) {
-      double f = (double)j->merged[t] / j->spp_target[t];
-      if (frac == 0 || f < frac) frac = f;
-    }
-  double eta = frac > 0 ? elapsed * (1 - frac) / frac : -1;
-  if (j->time_limit > 0) {
-    double left = j->time_limit - elapsed;
-    if (left < 0) left = 0;
-    if (eta < 0 || left < eta) eta = left;
-  }
-  return eta;
 }

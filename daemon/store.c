@@ -28,6 +28,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "internal.h"
 #include "state_file.h"
@@ -40,7 +41,8 @@ static int exec_sql(sqlite3 *db, const char *sql) {
   char *err = NULL;
   int rc = sqlite3_exec(db, sql, NULL, NULL, &err);
   if (rc != SQLITE_OK) {
-    fprintf(stderr, "ibpt-daemon: sqlite: %s\n", err ? err : sqlite3_errstr(rc));
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n",
+                  err ? err : sqlite3_errstr(rc));
     sqlite3_free(err);
     return -1;
   }
@@ -152,7 +154,8 @@ static void move_db_aside(const char *path) {
     char from[700];
     snprintf(from, sizeof(from), "%s%s", path, suffix[i]);
     snprintf(to, sizeof(to), "%s.damaged-%ld%s", path, now, suffix[i]);
-    if (rename(from, to) == 0) fprintf(stderr, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
+    if (rename(from, to) == 0)
+      ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
   }
 }
 
@@ -175,7 +178,7 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
     snprintf(diag->msg + n, sizeof(diag->msg) - n, "; not starting (--reset-db moves it aside and starts a new one)");
     return err;
   }
-  fprintf(stderr, "ibpt-daemon: %s\n", diag->msg);
+  ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag->msg);
   move_db_aside(path);
   err = open_db(d, path, diag);
   if (err) return err;
@@ -185,8 +188,10 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
     store_close(d);
     return ibpt_diag_set(diag, IBPT_EIO, "cannot write the new database %s", path);
   }
-  fprintf(stderr, "ibpt-daemon: --reset-db: new database %s; job folders up to %llu are kept but not loaded\n",
-          path, (unsigned long long)folders);
+  ibpt_log_line(
+      IBPT_LOG_WARN, NULL,
+      "ibpt-daemon: --reset-db: new database %s; job folders up to %llu are kept but not loaded\n",
+      path, (unsigned long long)folders);
   return 0;
 }
 
@@ -205,7 +210,7 @@ int store_put_meta(daemon_t *d, const char *key, uint64_t value) {
   int rc = sqlite3_step(st);
   sqlite3_finalize(st);
   if (rc != SQLITE_DONE) {
-    fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
     return IBPT_EIO;
   }
   return 0;
@@ -240,7 +245,8 @@ void store_put_job(daemon_t *d, const job_t *j) {
   sqlite3_bind_text(st, 12, j->created_iso, -1, SQLITE_STATIC);
   sqlite3_bind_text(st, 13, j->error, -1, SQLITE_STATIC);
   sqlite3_bind_text(st, 14, j->scene_hash, -1, SQLITE_STATIC);
-  if (sqlite3_step(st) != SQLITE_DONE) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  if (sqlite3_step(st) != SQLITE_DONE)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
   sqlite3_finalize(st);
 }
 
@@ -293,7 +299,8 @@ static void job_end_visible(daemon_t *d, job_t *j, const char *why) {
     j->state = j->end_state;
   }
   store_put_job(d, j);
-  fprintf(stderr, "job %llu %s\n", (unsigned long long)j->id, job_state_name(j->state));
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n",
+                (unsigned long long)j->id, job_state_name(j->state));
   fault_point(4);
   if (j->delete_pending) job_delete(d, j); /* callers do not touch `j` after this */
 }
@@ -317,7 +324,9 @@ static void ckpt_after(uv_work_t *req, int status) {
   ckpt_work_t *w = req->data;
   daemon_t *d = w->d;
   job_t *j = job_find(d, w->job_id);
-  if (status == 0 && w->err) fprintf(stderr, "ibpt-daemon: job %llu: %s\n", (unsigned long long)w->job_id, w->diag.msg);
+  if (status == 0 && w->err)
+    ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = w->job_id},
+                  "ibpt-daemon: job %llu: %s\n", (unsigned long long)w->job_id, w->diag.msg);
   if (j) {
     j->checkpoint_pending = 0;
     if (w->finish) {
@@ -349,6 +358,7 @@ static void ckpt_after(uv_work_t *req, int status) {
  * an overdue assignment and its twins (assignments.c) share one range,
  * which a checkpoint lists once (its loader refuses overlapping ranges). */
 static int first_of_range(daemon_t *d, const assignment_t *a) {
+  if (!a->twinned) return 1; /* no other shares its range */
   for (const assignment_t *x = d->assignments; x != a; x = x->next)
     if (x->job == a->job && x->technique == a->technique && x->sample_begin == a->sample_begin &&
         x->sample_count == a->sample_count)
@@ -446,7 +456,7 @@ static void ckpt_sync(daemon_t *d, job_t *j) {
   snprintf(dir, sizeof(dir), "%s/state", j->dir);
   snprintf(path, sizeof(path), "%s/checkpoint.bin", dir);
   if (ckpt_snapshot(d, j, 0, &b) != 0 || ibpt_mkdir_p(dir) != 0 || ibpt_file_write_atomic(path, b.base, b.len) != 0)
-    fprintf(stderr, "ibpt-daemon: checkpoint %s failed\n", path);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: checkpoint %s failed\n", path);
   free(b.base);
 }
 
@@ -454,6 +464,10 @@ void store_checkpoint_all(daemon_t *d, int sync) {
   for (job_t *j = d->jobs; j; j = j->next) {
     if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) continue;
     if (j->checkpoint_pending || (!sync && j->merged[0] + j->merged[1] == j->checkpointed_merged)) continue;
+    /* ratio=auto: no periodic checkpoint before the split is chosen, so
+     * that none holds the targets the choice replaces (the database row
+     * and the checkpoint must agree after a crash; plan_ratio_auto). */
+    if (!sync && j->ratio_auto == 1) continue;
     if (sync) ckpt_sync(d, j);
     else ckpt_start(d, j, 0, j->state);
   }
@@ -464,7 +478,9 @@ void store_checkpoint_all(daemon_t *d, int sync) {
 
 static void tree_work(uv_work_t *req) {
   char *path = req->data;
-  if (state_tree_remove(path) != 0) fprintf(stderr, "ibpt-daemon: cannot remove %s: %s\n", path, strerror(errno));
+  if (state_tree_remove(path) != 0)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot remove %s: %s\n", path,
+                  strerror(errno));
 }
 
 static void tree_after(uv_work_t *req, int status) {
@@ -487,7 +503,8 @@ void store_forget_job(daemon_t *d, const job_t *j) {
   sqlite3_stmt *st;
   if (d->db && sqlite3_prepare_v2(d->db, "DELETE FROM jobs WHERE id = ?", -1, &st, NULL) == SQLITE_OK) {
     sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
-    if (sqlite3_step(st) != SQLITE_DONE) fprintf(stderr, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+    if (sqlite3_step(st) != SQLITE_DONE)
+      ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
     sqlite3_finalize(st);
   }
   /* The row first: a crash in between leaves a folder without a row, which
@@ -500,7 +517,8 @@ void store_forget_job(daemon_t *d, const job_t *j) {
 /* A job whose state files cannot be trusted: kept, failed, with the reason. */
 static void quarantine(daemon_t *d, job_t *j, const char *what, const char *why) {
   snprintf(j->error, sizeof(j->error), "quarantined: %s: %.400s", what, why);
-  fprintf(stderr, "ibpt-daemon: job %llu %s\n", (unsigned long long)j->id, j->error);
+  ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = j->id}, "ibpt-daemon: job %llu %s\n",
+                (unsigned long long)j->id, j->error);
   for (int t = 0; t < 2; t++) {
     memset(j->sum[t], 0, (size_t)j->width * j->height * 3 * sizeof(double));
     j->merged[t] = 0;
@@ -578,7 +596,9 @@ static void sweep_folders(daemon_t *d) {
   char path[600];
   /* Image files of requests a previous run was serving when it stopped. */
   snprintf(path, sizeof(path), "%s/tmp", d->data_dir);
-  if (state_tree_remove(path) != 0) fprintf(stderr, "ibpt-daemon: cannot empty %s: %s\n", path, strerror(errno));
+  if (state_tree_remove(path) != 0)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot empty %s: %s\n", path,
+                  strerror(errno));
   snprintf(path, sizeof(path), "%s/jobs", d->data_dir);
   DIR *dir = opendir(path);
   if (!dir) return;
@@ -590,7 +610,8 @@ static void sweep_folders(daemon_t *d) {
       continue;
     char sub[900];
     snprintf(sub, sizeof(sub), "%s/%s", path, e->d_name);
-    fprintf(stderr, "ibpt-daemon: removing %s: no job of the database owns it\n", sub);
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: removing %s: no job of the database owns it\n",
+                  sub);
     state_tree_remove(sub);
   }
   closedir(dir);
@@ -636,7 +657,7 @@ int store_load(daemon_t *d) {
     uint32_t ratio[2] = {(uint32_t)sqlite3_column_int(st, 4), (uint32_t)sqlite3_column_int(st, 5)};
     int tech = sqlite3_column_int(st, 3);
     ibpt_diag_t cdiag;
-    job_t *j = job_create(d, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
+    job_t *j = job_create_hashed(d, got, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
                           sqlite3_column_int(st, 6), 0, sqlite3_column_double(st, 9),
                           (uint32_t)sqlite3_column_int64(st, 10), &cdiag);
     if (!j) continue;

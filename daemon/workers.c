@@ -5,10 +5,14 @@
  * a malformed frame or falls silent for DAEMON_WORKER_TIMEOUT_MS is dropped
  * and its assignments go back to their jobs, to be handed out again.
  */
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include <cjson/cJSON.h>
+
+#include "ibpt/log.h"
 #include "ibpt/protocol.h"
 #include "ibpt_types.h"
 #include "internal.h"
@@ -124,8 +128,9 @@ void worker_drop(worker_t *w, const char *why) {
     w->unauth = 0;
     d->num_unauth--;
   }
-  fprintf(stderr, "worker %llu (%s, %s) dropped: %s\n", (unsigned long long)w->id, w->name,
-          w->address, why);
+  ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.worker = w->id, .peer = w->name},
+                "worker %llu (%s, %s) dropped: %s\n", (unsigned long long)w->id, w->name,
+                w->address, why);
   if (w->hello_done) d->dropped_workers++;
   uv_read_stop((uv_stream_t *)&w->tcp);
   d->dirty = 1;
@@ -153,6 +158,119 @@ static uint32_t workers_authenticated(daemon_t *d) {
   uint32_t n = 0;
   for (worker_t *x = d->workers; x; x = x->next) n += x->hello_done && !x->closing;
   return n;
+}
+
+/* Admin states by worker name, so that a drained or disabled worker that
+ * reconnects (a new connection, a new id) stays so. One entry per name
+ * not active; a fleet has far fewer names than this, and beyond it the
+ * oldest entry is forgotten (that worker becomes active again). */
+#define ADMIN_NAMES_MAX 1024
+static struct {
+  char name[IBPT_WIRE_NAME_MAX];
+  int admin;
+} g_admin[ADMIN_NAMES_MAX];
+static unsigned g_admin_next;
+
+static int admin_remembered(const char *name) {
+  for (unsigned i = 0; i < ADMIN_NAMES_MAX; i++)
+    if (g_admin[i].admin && !strcmp(g_admin[i].name, name)) return g_admin[i].admin;
+  return WORKER_ACTIVE;
+}
+
+static void admin_remember(const char *name, int admin) {
+  unsigned slot = ADMIN_NAMES_MAX;
+  for (unsigned i = 0; i < ADMIN_NAMES_MAX; i++)
+    if (g_admin[i].admin && !strcmp(g_admin[i].name, name)) slot = i;
+  if (slot == ADMIN_NAMES_MAX) {
+    if (admin == WORKER_ACTIVE) return;
+    slot = g_admin_next;
+    g_admin_next = (g_admin_next + 1) % ADMIN_NAMES_MAX;
+  }
+  snprintf(g_admin[slot].name, sizeof(g_admin[slot].name), "%s", name);
+  g_admin[slot].admin = admin;
+}
+
+const char *worker_admin_name(int admin) {
+  return admin == WORKER_DRAINING ? "draining" : admin == WORKER_DISABLED ? "disabled" : "active";
+}
+
+worker_t *worker_find(daemon_t *d, uint64_t id) {
+  for (worker_t *w = d->workers; w; w = w->next)
+    if (w->id == id && w->hello_done && !w->closing) return w;
+  return NULL;
+}
+
+void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin) {
+  ibpt_log_fields_t lf = {.worker = w->id, .peer = w->name};
+  if (w->admin != (int)admin)
+    ibpt_log_line(IBPT_LOG_INFO, &lf, "worker %llu (%s): %s", (unsigned long long)w->id, w->name,
+             worker_admin_name((int)admin));
+  w->admin = (int)admin;
+  admin_remember(w->name, (int)admin);
+  if (admin == WORKER_DISABLED) {
+    /* Its work is taken back now: the worker stops it (CANCEL of each of
+     * its jobs) and the ranges go to other devices at once. A result that
+     * still comes is for an unknown assignment and dropped. A worker has
+     * at most two assignments per device in flight, so 64 jobs cover all
+     * but a huge worker's; beyond that a job only misses its CANCEL (its
+     * ranges are still taken back). */
+    uint64_t cancelled[64];
+    unsigned nc = 0;
+    for (assignment_t *a = d->assignments; a; a = a->next) {
+      if (a->worker != w || !a->job) continue;
+      unsigned k = 0;
+      while (k < nc && cancelled[k] != a->job->id) k++;
+      if (k < nc || nc == 64) continue;
+      cancelled[nc++] = a->job->id;
+      ibpt_buf_t frame;
+      if (ibpt_msg_cancel_encode(a->job->id, 0, &frame) == 0) worker_send(w, frame);
+    }
+    assignments_release_worker(d, w);
+  }
+  d->dirty = 1;
+}
+
+int worker_may_take(const worker_t *w, const job_t *j) {
+  if (w->admin != WORKER_ACTIVE) return 0;
+  for (uint32_t i = 0; i < j->num_require; i++) {
+    uint32_t k = 0;
+    while (k < w->num_tags && strcmp(w->tags[k], j->require[i])) k++;
+    if (k == w->num_tags) return 0;
+  }
+  return 1;
+}
+
+uint32_t job_eligible_devices(daemon_t *d, const job_t *j) {
+  uint32_t n = 0;
+  for (worker_t *w = d->workers; w; w = w->next) {
+    if (!w->hello_done || w->closing || !worker_may_take(w, j)) continue;
+    if (worker_failures(w, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
+    for (uint32_t k = 0; k < w->num_devices; k++) n += w->devices[k].retry_ms != UINT64_MAX;
+  }
+  return n;
+}
+
+void workers_check_tokens(daemon_t *d) {
+  for (worker_t *w = d->workers; w; w = w->next) {
+    if (!w->hello_done || w->closing) continue;
+    int ok = 0;
+    for (unsigned i = 0; i < d->auth.count; i++)
+      ok |= !strcmp(d->auth.entries[i].sha256, w->token_sha256) && d->auth.entries[i].role == AUTH_WORKER;
+    if (ok) continue;
+    send_error(w, "authentication failed: this worker's token was removed from the daemon's token file");
+    worker_drop(w, "its token was removed (token file reloaded)");
+  }
+}
+
+/* Tags, admin state and assignment counts of a worker in /api/v1/workers. */
+void worker_ops_json(const worker_t *w, struct cJSON *e) {
+  cJSON *tags = cJSON_AddArrayToObject(e, "tags");
+  for (uint32_t i = 0; tags && i < w->num_tags; i++) cJSON_AddItemToArray(tags, cJSON_CreateString(w->tags[i]));
+  cJSON_AddStringToObject(e, "state", worker_admin_name(w->admin));
+  uint32_t inflight = 0;
+  for (uint32_t i = 0; i < w->num_devices; i++) inflight += w->devices[i].inflight;
+  cJSON_AddNumberToObject(e, "assignments_in_flight", inflight);
+  cJSON_AddNumberToObject(e, "assignments_issued", (double)w->assignments_issued);
 }
 
 static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
@@ -195,13 +313,18 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
     snprintf(w->scenes_sent[w->scenes_sent_next], 65, "%s", m->scenes[i]);
     w->scenes_sent_next = (w->scenes_sent_next + 1) % 16;
   }
+  w->num_tags = m->num_tags;
+  memcpy(w->tags, m->tags, sizeof(w->tags));
+  ibpt_sha256_hex(m->token, strlen(m->token), w->token_sha256);
   free(m);
+  w->admin = admin_remembered(w->name);
   w->hello_done = 1;
   char id[32];
   snprintf(id, sizeof(id), "%llu", (unsigned long long)w->id);
   ibpt_buf_t frame;
   if (ibpt_msg_welcome_encode(id, DAEMON_HEARTBEAT_MS, &frame) == 0) worker_send(w, frame);
-  fprintf(stderr, "worker %s (%s) joined with %u device(s)\n", w->name, w->address, w->num_devices);
+  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.worker = w->id, .peer = w->name},
+                "worker %s (%s) joined with %u device(s)\n", w->name, w->address, w->num_devices);
   w->d->dirty = 1;
   return 0;
 }
@@ -225,6 +348,8 @@ typedef struct {
   double bound; /* largest value a pixel's sum may have */
   float *rgb;
   int err, bad; /* bad: the image decoded but its values are not sane */
+  int lum;      /* its job measures for ratio=auto: lum_q is wanted */
+  double lum_q; /* sum over pixels of the luminance sum^2, over the count */
   ibpt_diag_t diag;
 } result_work_t;
 
@@ -257,6 +382,14 @@ static void result_work(uv_work_t *req) {
       return;
     }
   }
+  if (r->lum && r->m.sample_count) { /* ratio=auto's spread between results (plan_ratio_auto) */
+    double q = 0;
+    for (size_t i = 0; i < n; i += 3) {
+      double y = 0.2126 * r->rgb[i] + 0.7152 * r->rgb[i + 1] + 0.0722 * r->rgb[i + 2];
+      q += y * y;
+    }
+    r->lum_q = q / (double)r->m.sample_count;
+  }
 }
 
 /* Loop: merge, or drop the worker that sent bad data (its ranges are
@@ -279,8 +412,10 @@ static void result_after(uv_work_t *req, int status) {
                  (unsigned long long)r->worker_id, r->diag.msg);
       }
     }
-    fprintf(stderr, "job %llu: result for assignment %llu refused: %s\n", (unsigned long long)r->m.job,
-            (unsigned long long)r->m.assignment, r->diag.msg);
+    ibpt_log_line(IBPT_LOG_WARN,
+                  &(ibpt_log_fields_t){.job = r->m.job, .assignment = r->m.assignment},
+                  "job %llu: result for assignment %llu refused: %s\n",
+                  (unsigned long long)r->m.job, (unsigned long long)r->m.assignment, r->diag.msg);
     if (w) {
       send_error(w, r->diag.msg);
       worker_drop(w, r->bad ? "sent a result with bad values" : r->diag.msg);
@@ -290,15 +425,39 @@ static void result_after(uv_work_t *req, int status) {
     if (a && a->worker && (!w || a->worker != w)) a = NULL;
     device_t *dv = w && a ? find_device(w, r->m.device) : NULL;
     if (dv && r->m.seconds > 0) {
-      dv->rate[a->technique] = (double)r->m.sample_count * r->m.width * r->m.height / r->m.seconds;
-      if (dv->rate_job != a->job->id) dv->rate[1 - a->technique] = 0;
-      dv->rate_job = a->job->id;
+      plan_measured(a->job, dv, (int)a->technique, r->m.sample_count, r->m.seconds);
       dv->failures = 0;
     }
     if (w && a) worker_failures_reset(w, a->job->id);
-    if (!a || job_merge(d, &r->m, r->rgb) != 0)
-      fprintf(stderr, "worker %llu: result for assignment %llu dropped (stale)\n",
-              (unsigned long long)r->worker_id, (unsigned long long)r->m.assignment);
+    job_t *j = a ? a->job : NULL; /* job_merge frees `a`, not the job */
+    uint32_t tech = a ? a->technique : 0;
+    if (!a || job_merge(d, &r->m, r->rgb) != 0) {
+      ibpt_log_line(IBPT_LOG_WARN,
+                    &(ibpt_log_fields_t){.worker = r->worker_id, .assignment = r->m.assignment},
+                    "worker %llu: result for assignment %llu dropped (stale)\n",
+                    (unsigned long long)r->worker_id, (unsigned long long)r->m.assignment);
+    } else {
+      ops_count_result(d, r->m.technique, (uint64_t)r->m.sample_count * r->m.width * r->m.height, r->m.rays,
+                       r->m.seconds);
+      if (r->lum && j->ratio_auto == 1 && tech < 2) {
+        j->auto_q[tech] += r->lum_q;
+        j->auto_results[tech]++;
+        if (plan_ratio_auto(j)) {
+          ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                        "job %llu: ratio auto: PT gets %.0f%% of the device time, targets %u PT + %u LT spp\n",
+                        (unsigned long long)j->id, 100.0 * j->auto_share_pt, j->spp_target[0], j->spp_target[1]);
+          /* The new targets, then a checkpoint with them: none was written
+           * before (store_checkpoint_all), so the row and the checkpoint
+           * agree whenever the daemon stops. */
+          store_put_job(d, j);
+          /* Test hook (tests/test_farm.c): a crash between the new row and
+           * its checkpoint, as kill -9 would. */
+          if (getenv("IBPT_FAULT_RATIO_AUTO")) raise(SIGKILL);
+          j->checkpointed_merged = UINT64_MAX; /* (counts as changed) */
+          store_checkpoint_all(d, 0);
+        }
+      }
+    }
   }
   free(r->rgb);
   free(r);
@@ -322,8 +481,11 @@ static int result_unknown(worker_t *w, const ibpt_msg_result_t *m, ibpt_diag_t *
     return ibpt_diag_set(diag, IBPT_EPARSE, "RESULT: more than %d for unknown assignments in %d s",
                          DAEMON_MAX_UNKNOWN_RESULTS, DAEMON_UNKNOWN_WINDOW_MS / 1000);
   if (w->unknown_results <= 4)
-    fprintf(stderr, "worker %s: result for assignment %llu dropped (unknown, duplicate or stale)\n", w->name,
-            (unsigned long long)m->assignment);
+    ibpt_log_line(
+        IBPT_LOG_WARN,
+        &(ibpt_log_fields_t){.worker = w->id, .peer = w->name, .assignment = m->assignment},
+        "worker %s: result for assignment %llu dropped (unknown, duplicate or stale)\n", w->name,
+        (unsigned long long)m->assignment);
   return 0;
 }
 
@@ -354,6 +516,7 @@ static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   r->m = m;
   r->cap = (size_t)d->limits.max_result_raw;
   r->bound = (double)m.sample_count * DAEMON_RESULT_BOUND * (j->max_radiance > 1.0f ? j->max_radiance : 1.0);
+  r->lum = j->ratio_auto == 1;
   a->result_pending = 1;
   if (uv_queue_work(d->loop, &r->req, result_work, result_after) != 0) {
     a->result_pending = 0;
@@ -416,8 +579,9 @@ static int on_device_failed(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *dia
   device_t *dv = find_device(w, device);
   assignment_t *failed = assignment_find(d, assignment);
   job_t *fj = failed && failed->worker == w && dv && failed->device == (uint32_t)(dv - w->devices) ? failed->job : NULL;
-  fprintf(stderr, "worker %s: device %u failed%s: %s\n", w->name, device, fj ? "" : " (a released assignment)",
-          reason);
+  ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.worker = w->id, .peer = w->name},
+                "worker %s: device %u failed%s: %s\n", w->name, device,
+                fj ? "" : " (a released assignment)", reason);
   /* One that was queued behind a failure and already taken back says
    * nothing new: only failures of assignments in flight count. */
   if (!fj) return 0;
@@ -504,7 +668,8 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   case IBPT_MSG_ERROR: {
     char text[IBPT_WIRE_REASON_MAX] = "";
     ibpt_msg_text_decode(f, text, &diag);
-    fprintf(stderr, "worker %s reports an error: %s\n", w->name, text);
+    ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.worker = w->id, .peer = w->name},
+                  "worker %s reports an error: %s\n", w->name, text);
     worker_drop(w, "reported an error");
     return 1;
   }
@@ -741,6 +906,9 @@ size_t workers_metrics(daemon_t *d, char *b, size_t cap) {
   OUT("# HELP ibpt_loop_iteration_max_seconds Longest event-loop iteration.\n"
       "# TYPE ibpt_loop_iteration_max_seconds gauge\nibpt_loop_iteration_max_seconds %.6f\n",
       (double)d->loop_max_us / 1e6);
+  OUT("# HELP ibpt_loop_iteration_max_cpu_seconds Most CPU time of the loop thread in one iteration.\n"
+      "# TYPE ibpt_loop_iteration_max_cpu_seconds gauge\nibpt_loop_iteration_max_cpu_seconds %.6f\n",
+      (double)d->loop_max_cpu_us / 1e6);
   OUT("# HELP ibpt_loop_stall_seconds_total Lateness of the timeout tick beyond the stall threshold (not held against workers).\n"
       "# TYPE ibpt_loop_stall_seconds_total counter\nibpt_loop_stall_seconds_total %.3f\n",
       (double)d->loop_lag_ms / 1000.0);

@@ -27,15 +27,6 @@
 #include "internal.h"
 #include "test_util.h"
 
-#define ASSERT_STR_EQ(a, b)                                                                 \
-  do {                                                                                      \
-    const char *a_ = (a), *b_ = (b);                                                        \
-    if (strcmp(a_, b_) != 0) {                                                              \
-      fprintf(stderr, "%s:%d: %s == %s failed: \"%s\" vs \"%s\"\n", __FILE__, __LINE__, #a, \
-              #b, a_, b_);                                                                  \
-      abort();                                                                              \
-    }                                                                                       \
-  } while (0)
 
 #define ASSERT_STR_LACKS(hay, needle)                                                  \
   do {                                                                                 \
@@ -446,10 +437,10 @@ static void test_format(void) {
   ASSERT_NEAR(p.eta, 40.5, 0);
   char line[256];
   ASSERT_STR_EQ(ibpt_job_progress_line(&p, 1, line, sizeof(line)),
-                "[#####-------------------------]  19%  pt 12/64  lt 12/64 spp  1.2M samples/s"
+                "[#####-------------------------]  18%  pt 12/64  lt 12/64 spp  1.2M samples/s"
                 "  eta 40.5s  running");
   ASSERT_STR_EQ(ibpt_job_progress_line(&p, 0, line, sizeof(line)),
-                " 19%  pt 12/64  lt 12/64 spp  1.2M samples/s  eta 40.5s  running");
+                " 18%  pt 12/64  lt 12/64 spp  1.2M samples/s  eta 40.5s  running");
 
   /* Details, with device names from the workers. */
   cJSON *workers = cJSON_Parse(g_workers_json);
@@ -464,7 +455,7 @@ static void test_format(void) {
   ASSERT_STR_CONTAINS(text, "  state        running\n");
   ASSERT_STR_CONTAINS(text, "  technique    ibpt (ratio pt:lt 1:1)\n");
   ASSERT_STR_CONTAINS(text, "  resolution   256x256\n");
-  ASSERT_STR_CONTAINS(text, "  progress     19%  pt 12/64 spp  lt 12/64 spp\n");
+  ASSERT_STR_CONTAINS(text, "  progress     18%  pt 12/64 spp  lt 12/64 spp\n");
   ASSERT_STR_CONTAINS(text, "  devices      w1 (gpu-node-3) device 0 pthread-x  role pt  810k samples/s\n");
   ASSERT_STR_CONTAINS(text, "               w2 (old-box) device 1  role lt\n");
   ASSERT_STR_LACKS(text, "error");
@@ -478,7 +469,18 @@ static void test_format(void) {
   ibpt_job_progress(tj, &p);
   ASSERT_EQ_INT(p.has_pt, 0);
   ASSERT_NEAR(p.fraction, 0.25, 1e-12);
-  ASSERT_NEAR(p.eta, 15, 1e-9); /* from elapsed and fraction: no eta_seconds */
+  ASSERT_NEAR(p.eta, -1, 0); /* no ETA of the client's own: only the daemon's measured one */
+  cJSON_Delete(tj);
+  /* The daemon's progress, eta_s and waiting_for are shown as they are
+   * (an unfinished 0.9995 is 99%, never 100%). */
+  tj = cJSON_Parse("{\"state\":\"running\",\"technique\":\"ibpt\",\"spp_target\":8,\"spp_pt\":8,"
+                   "\"spp_lt\":7,\"progress\":0.9995,\"eta_s\":null,\"eta_seconds\":12,"
+                   "\"waiting_for\":\"workers\",\"samples_per_second\":0}");
+  ibpt_job_progress(tj, &p);
+  ASSERT_NEAR(p.fraction, 0.9995, 0);
+  ASSERT_NEAR(p.eta, -1, 0);
+  ASSERT_STR_EQ(ibpt_job_progress_line(&p, 0, line, sizeof(line)),
+                " 99%  pt 8/8  lt 7/8 spp  0 samples/s  eta -  running, waiting for workers");
   cJSON_Delete(tj);
 
   t = capture_table(ibpt_workers_print_table, g_workers_json, 0);
@@ -848,7 +850,7 @@ static const char g_png[] = "\x89PNG\r\n\x1a\nrest of a png";
 static void test_commands(void) {
   static const char job_queued[] =
       "{\"id\": \"7\", \"name\": \"two meshes\", \"state\": \"queued\", \"technique\": \"ibpt\","
-      " \"ratio\": [1, 1], \"spp_target\": 4, \"spp_pt\": 0, \"spp_lt\": 0}";
+      " \"ratio\": [1, 1], \"spp_target\": 4, \"spp_pt\": 0, \"spp_lt\": 0, \"warnings\": [\"no light here\"]}";
   static const char job_running[] =
       "{\"id\": \"7\", \"state\": \"running\", \"technique\": \"ibpt\", \"ratio\": [1, 1],"
       " \"spp_target\": 4, \"spp_pt\": 2, \"spp_lt\": 2, \"samples_per_second\": 1000}";
@@ -889,6 +891,7 @@ static void test_commands(void) {
   CHECK_RC(r, 0);
   ASSERT(strncmp(r.out, "job 7\n", 6) == 0);
   ASSERT_STR_CONTAINS(r.out, "tar bundle with 2 mesh files");
+  ASSERT_STR_CONTAINS(r.err, "warning: job 7: no light here\n"); /* the daemon's warnings */
   ASSERT_STR_EQ(srv.target,
                 "/api/v1/jobs?spp=4&technique=ibpt&ratio=2:1&priority=-1&name=my%20job");
   char hv[128];
@@ -926,7 +929,8 @@ static void test_commands(void) {
       {"submit", "x.json", "--spp", "0", NULL},
       {"submit", "x.json", "--ratio", "0:1", NULL},
       {"submit", "x.json", "--exposure", "1", NULL},
-      {"submit", "x.json", "--out", "x.png", NULL},
+      {"submit", "x.json", "--out", "x.jpg", NULL},
+      {"submit", "x.json", "--png", "x.exr", NULL},
       {"submit", "x.json", "--spp", NULL},
       {"submit", "x.json", "--bogus", NULL},
       {"fetch", "7", "-o", "x.jpg", NULL},
@@ -944,6 +948,32 @@ static void test_commands(void) {
     CHECK_RC(r, IBPT_EXIT_USAGE);
     ASSERT_STR_CONTAINS(r.err, "--help'");
     run_free(&r);
+  }
+  ASSERT_EQ_INT(srv.requests, before);
+  /* An output that cannot be written (no such folder, a folder that takes
+   * no file, the output a folder) fails before anything is sent: exit 1. */
+  {
+    char nodir[400];
+    snprintf(nodir, sizeof(nodir), "%s/no/such/folder/x.exr", g_dir);
+    snprintf(scene, sizeof(scene), "%s/quads.json", g_dir);
+    const char *bad[][4] = {{"submit", scene, "--out", nodir},
+                            {"submit", scene, "--png", "/proc/x.png"},
+                            {"fetch", "7", "-o", nodir},
+                            {"fetch", "7", "-o", "/proc/x.png"}};
+    for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+      r = run_cli(bad[i][0], bad[i][1], bad[i][2], bad[i][3], NULL);
+      CHECK_RC(r, IBPT_EXIT_FAIL);
+      ASSERT(strstr(r.err, "does not exist") || strstr(r.err, "cannot write"));
+      run_free(&r);
+    }
+    char dirout[300];
+    snprintf(dirout, sizeof(dirout), "%s/adir.exr", g_dir);
+    ASSERT_EQ_INT(mkdir(dirout, 0755), 0);
+    r = run_cli("fetch", "7", "-o", dirout, NULL);
+    CHECK_RC(r, IBPT_EXIT_FAIL);
+    ASSERT_STR_CONTAINS(r.err, "is a folder");
+    run_free(&r);
+    rmdir(dirout);
   }
   ASSERT_EQ_INT(srv.requests, before);
   /* A scene the reader refuses never reaches the daemon. */

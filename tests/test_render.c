@@ -32,8 +32,9 @@
  * below max_tile_se (a quarter of it for the image). For light tracing
  * alone, tiles that see a specular surface directly are left out (see
  * specular_tiles) and the image mean is taken over the others. */
-static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
-                         const char *scene, uint32_t spp_per_batch, double max_tile_se) {
+static void test_furnace_boost(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+                               const char *scene, uint32_t spp_per_batch, double max_tile_se,
+                               uint32_t pt_boost) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), scene);
   ibpt_buf_t blob;
@@ -57,7 +58,8 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
   double kept_pixels = 0;
   for (int b = 0; b < BATCHES; b++) {
     ibpt_render_result_t r;
-    ASSERT_EQ_INT(render_blob(devs, ndev, &blob, tech, spp_per_batch, 1000 + (uint32_t)b, &r), 0);
+    ASSERT_EQ_INT(render_blob_boost(devs, ndev, &blob, tech, spp_per_batch, 1000 + (uint32_t)b,
+                                    pt_boost, &r), 0);
     ibpt_render_result_image(&r, rgb, NULL, NULL);
     ASSERT_EQ_INT(r.dropped, 0);
     double *bt = tile + (size_t)b * (ntiles + 1) * 3;
@@ -102,12 +104,17 @@ static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t
         fprintf(stderr, "tile %u channel %d: standard error %.4f too large\n", t, c, se);
       ASSERT(se < (t == ntiles ? max_tile_se / 4 : max_tile_se));
     }
-  printf("furnace %s: %u tiles x 3 channels within %.1f standard errors (worst %.2f)\n", scene,
-         kept, TOL_SE, worst);
+  printf("furnace %s%s: %u tiles x 3 channels within %.1f standard errors (worst %.2f)\n", scene,
+         pt_boost > 1 ? " with the PT multiplier map" : "", kept, TOL_SE, worst);
   free(tile);
   free(rgb);
   free(skip);
   free(blob.base);
+}
+
+static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+                         const char *scene, uint32_t spp_per_batch, double max_tile_se) {
+  test_furnace_boost(devs, ndev, tech, scene, spp_per_batch, max_tile_se, 0);
 }
 
 /* Blender's spot falloff, written out again from its definition for the
@@ -133,9 +140,54 @@ typedef struct {
   double pos[3], intensity[3], axis[3];
   double outer, inner; /* spot half-angles in degrees; outer 0: a point light, < 0: directional
                         * (intensity the irradiance, axis the direction) */
+  double (*radiance)(const double x[3], int c); /* another light: the plane's radiance at x */
 } punctual_case_t;
 
+/* The sRGB decoding curve, in double (IEC 61966-2-1). */
+static double srgb_decode(int code) {
+  double c = code / 255.0;
+  return c <= 0.04045 ? c / 12.92 : pow((c + 0.055) / 1.055, 2.4);
+}
+
+/*
+ * scenes/emissive-texture.json: the lamp, origin (-0.3, 1, -0.15), edges
+ * (0.6, 0, 0) and (0, 0, 0.3), facing down, emits 20 (1, 0.8, 0.6) times
+ * its 2x1 clamped sRGB texture, texel 0 = (255, 128, 64), texel 1 black:
+ * bilinearly, T0 for s <= 1/4, a linear ramp to 0 at s = 3/4, 0 beyond,
+ * the same for every t. The plane's radiance at x is
+ * 0.5 / pi * int L(s) cos cos' / r^2 dA = 0.5 / pi * 0.18 * int L(s) h^2 / r^4 ds dt
+ * (h = 1 the lamp's height), here by 12-point Gauss-Legendre on s in
+ * [0, 1/4] and [1/4, 3/4] (the integrand is smooth on each) times t in
+ * [0, 1]: converged far below the test's error bars.
+ */
+static double emissive_texture_radiance(const double x[3], int c) {
+  static const double gx[6] = {0.1252334085114689, 0.3678314989981802, 0.5873179542866175,
+                               0.7699026741943047, 0.9041172563704749, 0.9815606342467192};
+  static const double gw[6] = {0.2491470458134028, 0.2334925365383548, 0.2031674267230659,
+                               0.1600783285433462, 0.1069393259953184, 0.0471753363865118};
+  const double factor[3] = {20.0, 16.0, 12.0};
+  double t0 = c == 0 ? 1.0 : srgb_decode(c == 1 ? 128 : 64);
+  const double seg[2][2] = {{0, 0.25}, {0.25, 0.75}};
+  double sum = 0;
+  for (int g = 0; g < 2; g++)
+    for (int a = 0; a < 12; a++) {
+      double ua = a < 6 ? -gx[5 - a] : gx[a - 6], wa = a < 6 ? gw[5 - a] : gw[a - 6];
+      double sv = seg[g][0] + (seg[g][1] - seg[g][0]) * 0.5 * (ua + 1);
+      double le = factor[c] * t0 * (g == 0 ? 1.0 : (0.75 - sv) / 0.5);
+      for (int b = 0; b < 12; b++) {
+        double ub = b < 6 ? -gx[5 - b] : gx[b - 6], wb = b < 6 ? gw[5 - b] : gw[b - 6];
+        double tv = 0.5 * (ub + 1);
+        double px = -0.3 + 0.6 * sv, pz = -0.15 + 0.3 * tv;
+        double dx = px - x[0], dz = pz - x[2];
+        double r2 = dx * dx + 1.0 + dz * dz;
+        sum += wa * wb * 0.25 * (seg[g][1] - seg[g][0]) * le / (r2 * r2);
+      }
+    }
+  return 0.5 / M_PI * 0.18 * sum;
+}
+
 static double punctual_radiance(const punctual_case_t *pc, const double x[3], int c) {
+  if (pc->radiance) return pc->radiance(x, c);
   if (pc->outer < 0) { /* directional: E cos, the same everywhere */
     double al = sqrt(pc->axis[0] * pc->axis[0] + pc->axis[1] * pc->axis[1] + pc->axis[2] * pc->axis[2]);
     return 0.5 / M_PI * pc->intensity[c] * (-pc->axis[1] / al);
@@ -388,10 +440,11 @@ static double max_pixel_diff(const double *a, const double *b, size_t n, double 
 }
 
 /* Renders with the given launch size on every device (0: the default)
- * and chunk (samples per pixel a device takes at a time). */
-static void render_shaped(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                          ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
-                          ibpt_render_result_t *r) {
+ * and chunk (samples per pixel a device takes at a time), and the PT
+ * multiplier map's K (0: none). */
+static void render_shaped_boost(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                                ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
+                                uint32_t pt_boost, ibpt_render_result_t *r) {
   for (int i = 0; i < ndev; i++) ibpt_device_set_launch_items(devs[i], items);
   ibpt_render_opts_t o = {0};
   o.technique = tech;
@@ -399,11 +452,18 @@ static void render_shaped(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob
   o.seed = 11;
   o.rr_depth_override = UINT32_MAX;
   o.chunk_spp = chunk;
+  o.pt_boost = pt_boost;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob->base, blob->len, &o, r, &diag), 0);
   ASSERT_EQ_INT(r->spp_pt, tech == IBPT_RENDER_LT ? 0 : 32);
   ASSERT_EQ_INT(r->spp_lt, tech == IBPT_RENDER_PT ? 0 : 32);
   for (int i = 0; i < ndev; i++) ibpt_device_set_launch_items(devs[i], 0);
+}
+
+static void render_shaped(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                          ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
+                          ibpt_render_result_t *r) {
+  render_shaped_boost(devs, ndev, blob, tech, items, chunk, 0, r);
 }
 
 static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
@@ -463,6 +523,104 @@ static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
     ibpt_render_result_free(&base);
     ibpt_render_result_free(&again);
   }
+  free(blob.base);
+}
+
+/*
+ * The per-pixel PT multiplier map (issue 11): the map is a deterministic
+ * function of the scene, K where a specular surface is seen first; a run
+ * without it is refused; with it, a pixel of multiplier 1 keeps the same
+ * PT bits as without (its paths and weights are unchanged) while boosted
+ * pixels change; the same configuration gives the same PT bits, one vs
+ * two devices and other launch sizes and chunks (sample ranges merged in
+ * other groupings) only rounding. Unbiasedness: the furnaces in main and
+ * test_agreement.
+ */
+static void test_pt_map(ibpt_device_t **devs, int ndev) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 32, 32, &blob), 0);
+  const uint32_t K = 4, np = 32 * 32;
+  uint8_t map[32 * 32], again[32 * 32];
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, map, &diag), 0);
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, again, &diag), 0);
+  ASSERT(memcmp(map, again, np) == 0);
+  uint32_t boosted = 0;
+  for (uint32_t i = 0; i < np; i++) {
+    ASSERT(map[i] == 1 || map[i] == K);
+    boosted += map[i] == K;
+  }
+  printf("pt map: %u of %u pixels see a specular surface first (K = %u)\n", boosted, np, K);
+  ASSERT(boosted > np / 50 && boosted < np / 2);
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, 1, again, &diag), 0);
+  for (uint32_t i = 0; i < np; i++) ASSERT_EQ_INT(again[i], 1);
+  ASSERT(ibpt_pt_map_compute(blob.base, blob.len, IBPT_PT_BOOST_MAX + 1, again, &diag) != 0);
+  /* A boosted pass without its map is refused. */
+  ASSERT_EQ_INT(ibpt_device_set_scene(devs[0], blob.base, blob.len, &diag), 0);
+  ibpt_pass_params_t pp = {0};
+  pp.width = pp.height = 32;
+  pp.sample_count = 1;
+  pp.max_depth = 4;
+  pp.n_pt = pp.n_lt = 1;
+  pp.pt_boost = K;
+  float *film = malloc(np * 4 * sizeof(float));
+  uint64_t rays;
+  ASSERT_EQ_INT(ibpt_device_run_pass(devs[0], IBPT_TECH_PT, &pp, film, &rays, &diag), IBPT_EINVAL);
+  map[0] = (uint8_t)(K + 1);
+  ASSERT_EQ_INT(ibpt_device_set_pt_map(devs[0], map, K, &diag), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, map, &diag), 0);
+  free(film);
+
+  ibpt_render_result_t off, on, on2, two;
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, 0, &off), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, K, &on), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, K, &on2), 0);
+  ASSERT_EQ_INT(on.spp_pt, 32);
+  ASSERT_EQ_INT(on.spp_lt, 32);
+  size_t n = (size_t)np * 3;
+  ASSERT(memcmp(on.pt_sum, on2.pt_sum, n * sizeof(double)) == 0);
+  uint32_t same = 0, changed = 0;
+  for (uint32_t i = 0; i < np; i++) {
+    int eq = memcmp(on.pt_sum + 3 * i, off.pt_sum + 3 * i, 3 * sizeof(double)) == 0;
+    if (map[i] == 1) {
+      ASSERT(eq);
+      same++;
+    } else {
+      changed += !eq;
+    }
+  }
+  printf("pt map: %u unboosted pixels keep their PT bits, %u of %u boosted ones change\n", same,
+         changed, boosted);
+  ASSERT(changed > boosted * 9 / 10);
+  if (ndev >= 2) {
+    ASSERT_EQ_INT(render_blob_boost(devs, 2, &blob, IBPT_RENDER_IBPT, 32, 11, K, &two), 0);
+    double peak;
+    double dpt = max_pixel_diff(on.pt_sum, two.pt_sum, n, &peak);
+    double dlt = max_pixel_diff(on.lt_sum, two.lt_sum, n, &peak);
+    printf("pt map: one vs two devices: largest pixel difference pt %.3g, lt %.3g\n", dpt, dlt);
+    ASSERT(dpt < 1e-12);
+    ASSERT(dlt < LAUNCH_TOL_LT);
+    ibpt_render_result_free(&two);
+  }
+  /* Other launch sizes and chunks: only rounding. */
+  const uint32_t items[2] = {5 * 1024, 300}, chunk[2] = {32, 8};
+  for (int k = 0; k < 2; k++) {
+    ibpt_render_result_t r;
+    render_shaped_boost(devs, k == 1 ? ndev : 1, &blob, IBPT_RENDER_IBPT, items[k], chunk[k], K, &r);
+    double peak;
+    double dpt = max_pixel_diff(on.pt_sum, r.pt_sum, n, &peak);
+    double dlt = max_pixel_diff(on.lt_sum, r.lt_sum, n, &peak);
+    printf("pt map: %u items, chunk %u: largest pixel difference pt %.3g, lt %.3g\n", items[k],
+           chunk[k], dpt, dlt);
+    ASSERT(dpt < LAUNCH_TOL_PT);
+    ASSERT(dlt < LAUNCH_TOL_LT);
+    ibpt_render_result_free(&r);
+  }
+  ibpt_render_result_free(&off);
+  ibpt_render_result_free(&on);
+  ibpt_render_result_free(&on2);
   free(blob.base);
 }
 
@@ -526,12 +684,17 @@ int main(void) {
   ASSERT(ndev >= 1);
   test_determinism(devs, ndev);
   test_launch_size_independence(devs, ndev);
+  test_pt_map(devs, ndev);
   test_ratio_auto_unbiased(devs, ndev);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 16, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05);
+  /* With the PT multiplier map: 4 PT paths per sample where the mirror
+   * and glass spheres are seen, weighted in both passes. */
+  test_furnace_boost(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05, 4);
+  test_furnace_boost(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05, 4);
   /* Lights at infinity: a white scene inside a constant environment of
    * radiance 1 is 1 everywhere. */
   test_furnace(devs, ndev, IBPT_RENDER_PT, "env-furnace.json", 4, 0.05);
@@ -558,9 +721,13 @@ int main(void) {
   test_pbr_plate(devs, ndev, IBPT_RENDER_IBPT, "pbr-textured-obj.json", 0, quadrant_base, 2);
   /* Delta lights against the analytic irradiance (the inputs of
    * scenes/point-light.json and scenes/spot-light.json). */
-  const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0};
-  const punctual_case_t spot = {"spot-light.json", {0, 1.2, 0}, {3, 3, 3}, {0.2, -1, 0}, 40, 20};
-  const punctual_case_t sun = {"sun.json", {0, 0, 0}, {1.5, 1.2, 1.0}, {0.4, -1, 0.3}, -1, 0};
+  const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0, NULL};
+  const punctual_case_t spot = {"spot-light.json", {0, 1.2, 0}, {3, 3, 3}, {0.2, -1, 0}, 40, 20, NULL};
+  const punctual_case_t sun = {"sun.json", {0, 0, 0}, {1.5, 1.2, 1.0}, {0.4, -1, 0.3}, -1, 0, NULL};
+  /* A textured area light: its texture modulates what every strategy
+   * sees, and its sampling distribution is the density both passes use. */
+  const punctual_case_t textured = {"emissive-texture.json", {0, 0, 0}, {0, 0, 0}, {0, 0, 0}, 0, 0,
+                                    emissive_texture_radiance};
   const ibpt_render_technique_t techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
   for (int t = 0; t < 3; t++) {
     test_punctual(devs, ndev, techs[t], &point, 8);
@@ -568,6 +735,7 @@ int main(void) {
     /* Light paths from the sun start anywhere on the bounding sphere's
      * disk, most of which the plane's 32x32 pixels do not see: more. */
     test_punctual(devs, ndev, techs[t], &sun, 32);
+    test_punctual(devs, ndev, techs[t], &textured, techs[t] == IBPT_RENDER_LT ? 40 : 8);
   }
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");
