@@ -46,8 +46,8 @@ echo "== ThreadSanitizer: the daemon and the worker"
 # encodes, checkpoints, scene frames, imports and their child list) and the
 # worker's device and packer threads against its loop: the tests that drive
 # those (real and fake workers, image downloads while results merge,
-# hostile peers, the event stream, the import children) plus the
-# assignment model. Not test_faults and test_lifecycle (clean under TSan,
+# hostile peers, the event stream, the import children, the worker's
+# --metrics reading its devices' counters) plus the assignment model. Not test_faults and test_lifecycle (clean under TSan,
 # but 5 and 1.5 minutes there), the render and agreement tests (one host
 # thread per device, as in test_farm), nor the slow-labelled ones. Reports
 # of the started daemons and workers fail the tests too
@@ -55,9 +55,9 @@ echo "== ThreadSanitizer: the daemon and the worker"
 # every access costs several times more. About 3 min here (README, Tests).
 cmake -S . -B build-tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_TSAN=ON > /dev/null
 cmake --build build-tsan -j"$jobs" --target ibpt-daemon ibpt-worker test_scheduler test_daemon_http test_hostile \
-  test_events test_farm test_import
+  test_events test_farm test_import test_ops
 IBPT_TEST_IMAGE_SIDE=256 run_ctest build-tsan \
-  -R '^(test_scheduler|test_daemon_http|test_hostile|test_events|test_farm|test_import)$'
+  -R '^(test_scheduler|test_daemon_http|test_hostile|test_events|test_farm|test_import|test_ops\.farm)$'
 echo "== fuzz targets (bounded time, clang libFuzzer)"
 CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_FUZZ=ON > /dev/null
 cmake --build build-fuzz -j"$jobs" --target fuzz_blob fuzz_scene fuzz_frame fuzz_bundle fuzz_exr fuzz_hdr fuzz_png fuzz_jpeg fuzz_mesh fuzz_gltf fuzz_query fuzz_checkpoint fuzz_state_scene fuzz_cookie fuzz_sse fuzz_httphead
