@@ -76,6 +76,8 @@ typedef struct encode {
   uint32_t seed, max_depth;
   int has_camera;
   ibpt_exr_camera_t camera;
+  int has_frame; /* a frame of an animation (frames.c) */
+  int32_t frame;
   double seconds;
   char technique[8], name[128], job[32];
   char path[600];
@@ -286,6 +288,8 @@ static void encode_work(uv_work_t *w) {
         .job_name = e->name,
         .render_seconds = e->seconds,
         .camera = e->has_camera ? &e->camera : NULL,
+        .has_frame = e->has_frame,
+        .frame = e->frame,
     };
     e->err = ibpt_render_exr_encode(&exr, cap, &e->out, &e->diag);
   }
@@ -522,6 +526,8 @@ static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
   snprintf(e->technique, sizeof(e->technique), "%s", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
   snprintf(e->name, sizeof(e->name), "%s", j->name);
   snprintf(e->job, sizeof(e->job), "%llu", (unsigned long long)j->id);
+  e->has_frame = j->group != 0;
+  e->frame = j->frame;
   snprintf(e->path, sizeof(e->path), "%s", q->path);
   e->waiters = q->waiter;
   e->reserved = cost;
