@@ -490,6 +490,8 @@ static void send_hello(farm_t *f) {
   m->protocol = IBPT_WIRE_VERSION;
   m->num_tags = f->opt->num_tags;
   memcpy(m->tags, f->opt->tags, sizeof(m->tags));
+  /* Under the lock: a device's thread marks it failed. */
+  pthread_mutex_lock(&f->lock);
   for (int i = 0; i < f->ndev; i++) {
     if (f->devs[i].failed) continue;
     const ibpt_device_info_t *info = ibpt_device_info(f->devs[i].dev);
@@ -501,7 +503,6 @@ static void send_hello(farm_t *f) {
     d->compute_units = info->compute_units;
     d->memory = info->global_mem;
   }
-  pthread_mutex_lock(&f->lock);
   for (int i = 0; i < SCENE_CACHE; i++)
     if (f->scenes[i].blob) snprintf(m->scenes[m->num_scenes++], 65, "%s", f->scenes[i].hash);
   pthread_mutex_unlock(&f->lock);
