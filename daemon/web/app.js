@@ -228,7 +228,7 @@ function renderJobs() {
     onclick: () => { state.selected = j.id; renderJobs(); },
   },
   el('td', { text: j.id }),
-  el('td', { class: 'name', text: j.name, title: j.name }),
+  el('td', { class: 'name', text: j.name + (j.group ? ' · frame ' + j.frame : ''), title: j.group ? j.name + ': frame ' + j.frame + ' of animation ' + j.group : j.name }),
   el('td', { class: 'state ' + j.state, text: j.state }),
   el('td', {}, bar('pt', j)),
   el('td', {}, bar('lt', j)),
@@ -249,6 +249,7 @@ function renderDetail() {
   $('#detail-name').textContent = j.name;
   const f = [
     ['state', j.state + (j.error ? ': ' + j.error : '')],
+    ...(j.group ? [['frame', j.frame + ' of animation ' + j.group]] : []),
     ['technique', j.technique + (j.technique === 'ibpt' ? ' (ratio ' + j.ratio.join(':') + ')' : '')],
     ['image', j.width + ' × ' + j.height],
     ['PT spp', uses(j, 'pt') ? j.spp_pt + ' / ' + (j.spp_target_pt || '∞') : '–'],
