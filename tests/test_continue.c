@@ -178,15 +178,30 @@ static void test_continue_done(void) {
 /* Class: a cancelled job continued that loses the ranges it was cancelled
  * with (in flight, or holes): its image would miss those indices. */
 static void test_continue_cancelled(void) {
-  const int size = 32, spp = 256; /* long enough that the cancel lands while it renders */
+  const int size = 32;
+  int spp = 256;
   char q[200];
-  snprintf(q, sizeof(q), "spp=%d&seed=%d&width=%d&height=%d&name=cancelled", spp, SEED, size, size);
-  char *id = submit(q);
-  cJSON_Delete(job_wait(id, 300, is_rendering));
-  cJSON *j;
-  ASSERT_EQ_INT(job_action(id, "cancel", &j), 200);
-  cJSON_Delete(j);
-  j = job_wait(id, 300, is_over);
+  char *id = NULL;
+  cJSON *j = NULL;
+  /* The cancel must land while the job renders: a fast idle machine can
+   * finish a job between two polls, so a job that ended done first is
+   * followed by one four times longer. */
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 5);
+    snprintf(q, sizeof(q), "spp=%d&seed=%d&width=%d&height=%d&name=cancelled", spp, SEED, size, size);
+    id = submit(q);
+    cJSON_Delete(job_wait(id, 300, is_rendering));
+    j = NULL;
+    long st = job_action(id, "cancel", &j);
+    ASSERT(st == 200 || st == 409); /* 409: it had ended already */
+    cJSON_Delete(j);
+    j = job_wait(id, 300, is_over);
+    if (!strcmp(farm_str(j, "state"), "cancelled")) break;
+    ASSERT_STREQ(farm_str(j, "state"), "done");
+    printf("job %s of %d spp was done before its cancel landed; a longer one\n", id, spp);
+    cJSON_Delete(j);
+    free(id);
+  }
   ASSERT_STREQ(farm_str(j, "state"), "cancelled");
   printf("cancelled at %.0f PT + %.0f LT of %d\n", farm_num(j, "spp_pt"), farm_num(j, "spp_lt"), spp);
   ASSERT(farm_num(j, "spp_pt") < spp || farm_num(j, "spp_lt") < spp);
