@@ -610,6 +610,83 @@ static void test_db_and_disk(void) {
   printf("disk and database: %.1f s\n", farm_now() - t_start);
 }
 
+/* Class: kill -9 of the daemon and of workers mid-job (restarts resume
+ * from checkpoints, counts stay exact, the image equals a clean render of
+ * the same sample indices). The daemon is killed at a third and at two
+ * thirds of the way. A fast machine can finish a small job between two
+ * polls, before the second kill lands; such a run proves too little, so it
+ * is repeated with a job four times longer (the two kills are asserted,
+ * never skipped). Returns the number of daemon kills that landed. */
+static int crash_run(int spp) {
+  char path[1024], url[1400];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene, resp;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=5&width=%d&height=%d&name=faults", g_d.http, spp,
+           SIZE, SIZE);
+  ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &resp), 201);
+  free(scene.data);
+  cJSON *j = cJSON_Parse(resp.data);
+  free(resp.data);
+  char id[32];
+  snprintf(id, sizeof(id), "%s", farm_str(j, "id"));
+  cJSON_Delete(j);
+
+  int daemon_kills = 0, worker_kills = 0;
+  double t0 = farm_now(), next_worker_kill = t0 + 0.5 + urand();
+  double last_spp = 0;
+  for (;;) {
+    ASSERT(farm_now() - t0 < 300);
+    cJSON *s = job_get(id);
+    if (s) {
+      double got = farm_num(s, "spp_pt") + farm_num(s, "spp_lt");
+      const char *st = farm_str(s, "state");
+      int over = !strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled");
+      if (over) {
+        cJSON_Delete(s);
+        break;
+      }
+      /* Kill the daemon at a third and at two thirds of the way. */
+      if (daemon_kills < 2 && got >= (daemon_kills + 1) * 2.0 * spp / 3.0) {
+        farm_stop(g_d.pid, SIGKILL);
+        daemon_kills++;
+        printf("kill -9 of the daemon at %.0f of %d samples merged; restarting it\n", got, 2 * spp);
+        usleep(200000);
+        start_daemon(1);
+      }
+      if (got < last_spp) printf("resumed from a checkpoint at %.0f samples (had %.0f)\n", got, last_spp);
+      last_spp = got;
+      cJSON_Delete(s);
+      /* Workers are killed at random moments, and also at a sixth and at a
+       * half of the way, so that a fast machine, which finishes the job in
+       * a few seconds, sees at least two worker kills too. */
+      if (worker_kills < 2 && got >= (worker_kills == 0 ? 1.0 : 3.0) * 2.0 * spp / 6.0)
+        next_worker_kill = farm_now();
+    }
+    if (farm_now() >= next_worker_kill) {
+      int w = urand() < 0.5 ? 0 : 1;
+      farm_stop(g_w[w], SIGKILL);
+      worker_kills++;
+      start_worker(w);
+      next_worker_kill = farm_now() + 0.7 + 1.5 * urand();
+    }
+    usleep(100000);
+  }
+  printf("%d daemon kills, %d worker kills, %.1f s (%d spp per pass)\n", daemon_kills, worker_kills,
+         farm_now() - t0, spp);
+  cJSON *s = job_get(id);
+  ASSERT(s != NULL);
+  ASSERT(!strcmp(farm_str(s, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(s, "spp_pt"), spp);
+  ASSERT_EQ_INT(farm_num(s, "spp_lt"), spp);
+  cJSON_Delete(s);
+  /* Whatever the kills, the final EXR equals a clean render of the same
+   * sample indices. */
+  check_image(id, SIZE, spp, 5, "after crashes and restarts");
+  if (daemon_kills == 2) ASSERT(worker_kills >= 2);
+  return daemon_kills;
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -647,72 +724,12 @@ int main(int argc, char **argv) {
   start_worker(0);
   start_worker(1);
 
-  char path[1024], url[1400];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene, resp;
-  ASSERT(farm_read_file(path, &scene) == 0);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=5&width=%d&height=%d&name=faults", g_d.http, SPP,
-           SIZE, SIZE);
-  ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &resp), 201);
-  free(scene.data);
-  cJSON *j = cJSON_Parse(resp.data);
-  free(resp.data);
-  char id[32];
-  snprintf(id, sizeof(id), "%s", farm_str(j, "id"));
-  cJSON_Delete(j);
-
-  int daemon_kills = 0, worker_kills = 0;
-  double t0 = farm_now(), next_worker_kill = t0 + 0.5 + urand();
-  double last_spp = 0;
-  for (;;) {
-    ASSERT(farm_now() - t0 < 300);
-    cJSON *s = job_get(id);
-    if (s) {
-      double spp = farm_num(s, "spp_pt") + farm_num(s, "spp_lt");
-      const char *st = farm_str(s, "state");
-      int over = !strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled");
-      if (over) {
-        cJSON_Delete(s);
-        break;
-      }
-      /* Kill the daemon at a third and at two thirds of the way. */
-      if (daemon_kills < 2 && spp >= (daemon_kills + 1) * 2.0 * SPP / 3.0) {
-        farm_stop(g_d.pid, SIGKILL);
-        daemon_kills++;
-        printf("kill -9 of the daemon at %.0f of %d samples merged; restarting it\n", spp, 2 * SPP);
-        usleep(200000);
-        start_daemon(1);
-      }
-      if (spp < last_spp) printf("resumed from a checkpoint at %.0f samples (had %.0f)\n", spp, last_spp);
-      last_spp = spp;
-      cJSON_Delete(s);
-      /* Workers are killed at random moments, and also at a sixth and at a
-       * half of the way, so that a fast machine, which finishes the job in
-       * a few seconds, sees at least two worker kills too. */
-      if (worker_kills < 2 && spp >= (worker_kills == 0 ? 1.0 : 3.0) * 2.0 * SPP / 6.0)
-        next_worker_kill = farm_now();
-    }
-    if (farm_now() >= next_worker_kill) {
-      int w = urand() < 0.5 ? 0 : 1;
-      farm_stop(g_w[w], SIGKILL);
-      worker_kills++;
-      start_worker(w);
-      next_worker_kill = farm_now() + 0.7 + 1.5 * urand();
-    }
-    usleep(100000);
+  int spp = SPP, kills = 0;
+  for (int attempt = 0; attempt < 4 && kills < 2; attempt++, spp *= 4) {
+    kills = crash_run(spp);
+    if (kills < 2) printf("the job ended before both daemon kills landed; again with a job four times longer\n");
   }
-  printf("%d daemon kills, %d worker kills, %.1f s\n", daemon_kills, worker_kills, farm_now() - t0);
-  ASSERT_EQ_INT(daemon_kills, 2);
-  ASSERT(worker_kills >= 2);
-  cJSON *s = job_get(id);
-  ASSERT(s != NULL);
-  ASSERT(!strcmp(farm_str(s, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(s, "spp_pt"), SPP);
-  ASSERT_EQ_INT(farm_num(s, "spp_lt"), SPP);
-  cJSON_Delete(s);
-
-  /* The final EXR against a clean render of the same sample indices. */
-  check_image(id, SIZE, SPP, 5, "after crashes and restarts");
+  ASSERT_EQ_INT(kills, 2);
   test_orphans_not_frozen();
   test_finish_kill_offsets();
   test_device_faults();
