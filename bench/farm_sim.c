@@ -326,6 +326,7 @@ static int sim_start_worker(const char *addr, int i) {
   snprintf(m->name, sizeof(m->name), "sim-%d", i);
   snprintf(m->token, sizeof(m->token), "%s", g_wtok);
   m->protocol = IBPT_WIRE_VERSION;
+  m->pt_boost_max = IBPT_WIRE_PT_BOOST_MAX; /* takes jobs of any pt_boost (its images are made up) */
   m->num_devices = (uint32_t)w->ndev;
   for (int k = 0; k < w->ndev; k++) {
     m->devices[k].index = (uint32_t)k;

@@ -644,7 +644,7 @@ static int fetch_image(cli_t *c, const char *id, const char *file, int png, int 
 
 enum {
   S_SPP, S_TIME, S_TECH, S_RATIO, S_PRIO, S_WIDTH, S_HEIGHT, S_SEED, S_DEPTH, S_NAME, S_WAIT,
-  S_OUT, S_PNG, S_EXPOSURE, S_REQUIRE, S_FRAMES, S_FPS, S_COUNT
+  S_OUT, S_PNG, S_EXPOSURE, S_REQUIRE, S_FRAMES, S_FPS, S_BOOST, S_COUNT
 };
 static const optspec_t submit_opts[S_COUNT] = {
     {"--spp", NULL, 1},      {"--time", NULL, 1},   {"--technique", NULL, 1},
@@ -652,7 +652,7 @@ static const optspec_t submit_opts[S_COUNT] = {
     {"--height", NULL, 1},   {"--seed", NULL, 1},   {"--max-depth", NULL, 1},
     {"--name", NULL, 1},     {"--wait", NULL, 0},   {"--out", "-o", 1},
     {"--png", NULL, 1},      {"--exposure", NULL, 1}, {"--require", NULL, 1},
-    {"--frames", NULL, 1},   {"--fps", NULL, 1}};
+    {"--frames", NULL, 1},   {"--fps", NULL, 1},    {"--pt-boost", NULL, 1}};
 
 static int bad_value(cli_t *c, const char *opt, const char *v, const char *want) {
   return usage_error(c, "%s must be %s, not \"%s\"", opt, want, v);
@@ -694,6 +694,12 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
     if (is_auto) snprintf(r, sizeof(r), "auto");
     else snprintf(r, sizeof(r), "%u:%u", a, b);
     ibpt_query_add(q, "ratio", r);
+  }
+  if (v[S_BOOST]) { /* the daemon's default is ibpt-render's */
+    if (ibpt_args_u32(v[S_BOOST], 1, IBPT_WIRE_PT_BOOST_MAX, &u))
+      return bad_value(c, "--pt-boost", v[S_BOOST], "an integer from 1 (off) to 16");
+    if (u > 1 && strcmp(tech, "ibpt")) return usage_error(c, "--pt-boost applies to --technique ibpt only");
+    ibpt_query_add_u32(q, "pt_boost", u);
   }
   if (v[S_PRIO]) {
     if (ibpt_args_i32(v[S_PRIO], -IBPT_PRIORITY_MAX, IBPT_PRIORITY_MAX, &i))
@@ -1187,6 +1193,8 @@ static const command_t commands[] = {
      "                        the larger side gets --spp samples per pixel, the other\n"
      "                        proportionally fewer; auto: the daemon splits 2 x --spp\n"
      "                        by the techniques' measured variance and cost\n"
+     "  --pt-boost K          ibpt's PT paths per sample at pixels that see a mirror or\n"
+     "                        glass first, 1..16, 1 off (default 4, as ibpt-render)\n"
      "  --priority P          integer in -1000000..1000000, higher runs first (default 0)\n"
      "  --width W --height H  override the scene's film size\n"
      "  --seed S              job seed (default 1)\n"

@@ -16,6 +16,7 @@
 
 #include <cjson/cJSON.h>
 
+#include "ibpt/device.h" /* IBPT_PT_BOOST_DEFAULT and _MAX, no device code */
 #include "ibpt/image.h"
 #include "ibpt/log.h"
 #include "ibpt/scene.h"
@@ -159,6 +160,7 @@ struct pending {
   char name[128];
   int technique;
   uint32_t ratio[2], spp, seed;
+  uint32_t pt_boost; /* pt_boost=: the PT multiplier map's K */
   int ratio_auto;
   int32_t priority;
   double time_limit;
@@ -218,6 +220,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   cJSON_AddNumberToObject(o, "width", j->width);
   cJSON_AddNumberToObject(o, "height", j->height);
   cJSON_AddNumberToObject(o, "seed", j->seed);
+  cJSON_AddNumberToObject(o, "pt_boost", j->pt_boost);
   uint32_t target = 0;
   for (int t = 0; t < 2; t++)
     if (j->ratio[t] && j->spp_target[t] != UINT32_MAX && j->spp_target[t] > target) target = j->spp_target[t];
@@ -495,6 +498,7 @@ static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const
       break;
     }
     p->sub.frame_blobs[k] = NULL; /* the job owns it */
+    j->pt_boost = p->pt_boost;
     j->group = p->job_id;
     j->frame = (int32_t)(p->sub.frames.first + (int64_t)k);
     j->num_require = p->num_require;
@@ -583,6 +587,7 @@ static void submit_after(uv_work_t *w, int status) {
       if (req) send_error(req, 503, "%s", diag.msg);
     } else {
       j->ratio_auto = p->ratio_auto;
+      j->pt_boost = p->pt_boost;
       ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
                     "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
                     j->width, j->height, j->scene_hash);
@@ -603,7 +608,7 @@ static void submit_after(uv_work_t *w, int status) {
 
 static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time",      "priority",
                                           "seed",      "width", "height", "max_depth", "name",
-                                          "require",   "frames",    "fps",   NULL};
+                                          "require",   "frames",    "fps",   "pt_boost", NULL};
 
 /* Reads the submission's query into `p`; 0, or -1 with a 400 sent. */
 static int submit_options(h2o_req_t *req, pending_t *p) {
@@ -628,6 +633,12 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
   } else if (v && parse_ratio(v, 1, 1000, p->ratio) != 0) {
     return send_error(req, 400, "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
   }
+  /* ibpt's PT multiplier map, by default as ibpt-render's (README "Per-pixel
+   * PT samples"); pt and lt never use one. */
+  p->pt_boost = p->technique == 2 ? IBPT_PT_BOOST_DEFAULT : 1;
+  if ((r = query_int(req, &q, "pt_boost", 1, IBPT_PT_BOOST_MAX, &x)) < 0) return -1;
+  if (r && x > 1 && p->technique != 2) return send_error(req, 400, "pt_boost: above 1 needs technique ibpt") - 1;
+  if (r) p->pt_boost = (uint32_t)x;
   if ((r = query_int(req, &q, "spp", 0, 1 << 30, &x)) < 0) return -1;
   if (r) p->spp = (uint32_t)x;
   if ((v = query_find(&q, "time"))) {

@@ -79,7 +79,7 @@ typedef struct encode {
   state_job_t expect;
   char dir[512];
   uint64_t disk_merged[2];
-  uint32_t seed, max_depth;
+  uint32_t seed, max_depth, pt_boost;
   int has_camera;
   ibpt_exr_camera_t camera;
   int has_frame; /* a frame of an animation (frames.c) */
@@ -291,6 +291,7 @@ static void encode_work(uv_work_t *w) {
         .technique = e->technique,
         .seed = e->seed,
         .max_depth = e->max_depth,
+        .pt_boost = e->pt_boost,
         .scene = e->name,
         .job = e->job,
         .job_name = e->name,
@@ -560,6 +561,7 @@ static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
   for (int t = 0; t < 2; t++) e->has[t] = j->ratio[t] != 0;
   e->seed = j->seed;
   e->max_depth = j->max_depth;
+  e->pt_boost = j->pt_boost;
   if (j->blob && j->blob_len >= sizeof(ibpt_scene_header_t)) {
     ibpt_scene_blob_exr_camera(j->blob, &e->camera);
     e->has_camera = 1;

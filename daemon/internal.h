@@ -179,6 +179,7 @@ struct worker {
    * a reload drops it), assignments handed to it. */
   uint32_t num_tags;
   char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  uint32_t pt_boost_max; /* HELLO's: the largest pt_boost it renders (1: a worker without the map) */
   int admin; /* worker_admin_t */
   char token_sha256[65];
   uint64_t assignments_issued;
@@ -194,6 +195,10 @@ struct job {
   uint32_t ratio[2];
   int32_t priority;
   uint32_t width, height, seed, max_depth, rr_depth;
+  /* ibpt's PT multiplier map K (pt_boost=, 1: none), sent in every ASSIGN:
+   * both passes' MIS weights count n_pt m(p), so it is fixed for the job's
+   * life (a continue keeps it) and stored in its row. */
+  uint32_t pt_boost;
   uint32_t spp_target[2]; /* per technique, 0 = unused */
   double time_limit;
   uint64_t created_ms, started_ms, finished_ms;
@@ -572,8 +577,9 @@ worker_t *worker_find(daemon_t *d, uint64_t id);
 /* Sets `w`'s admin state (and its name's); disabling takes its assignments
  * back (CANCEL sent, ranges reissued). Call from the loop, outside sends. */
 void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin);
-/* 1 when worker `w` may be handed work of job `j`: active, and having
- * every tag the job requires. */
+/* 1 when worker `w` may be handed work of job `j`: active, having every
+ * tag the job requires, and rendering the job's pt_boost (a worker that
+ * predates the PT map would mix m = 1 samples into the job's sums). */
 int worker_may_take(const worker_t *w, const job_t *j);
 /* Devices that could take `j`'s work now (connected, active, tagged,
  * not given up). */

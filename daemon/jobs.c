@@ -180,6 +180,7 @@ job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const
   j->height = h->camera.height;
   j->max_depth = h->max_depth;
   j->rr_depth = h->rr_depth;
+  j->pt_boost = 1; /* no map unless the submission (or the job's row) says so */
   j->seed = seed;
   j->time_limit = time_limit;
   j->blob = blob;

@@ -84,6 +84,7 @@ static void send_assignment(daemon_t *d, worker_t *w, assignment_t *a) {
   m.rr_depth = j->rr_depth;
   m.n_pt = (float)j->ratio[0];
   m.n_lt = (float)j->ratio[1];
+  m.pt_boost = j->pt_boost;
   if (ibpt_msg_assign_encode(&m, &frame) == 0) {
     d->bytes_out += frame.len;
     worker_send(w, frame);

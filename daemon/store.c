@@ -37,7 +37,7 @@
  * (input/ and state/ folders); 0 with tables is the layout before it; 3
  * adds each job's animation group and frame (daemon/frames.c), to which
  * a schema-2 database is migrated (its jobs are stills: group 0). */
-#define STORE_SCHEMA 3
+#define STORE_SCHEMA 4
 
 static int exec_sql(sqlite3 *db, const char *sql) {
   char *err = NULL;
@@ -63,7 +63,7 @@ static int64_t query_int(sqlite3 *db, const char *sql) {
 
 #define JOB_COLUMNS                                                                                          \
   "id, name, state, technique, ratio_pt, ratio_lt, priority, spp_pt, spp_lt, time_limit, seed, created, error," \
-  " scene_hash, group_id, frame"
+  " scene_hash, group_id, frame, pt_boost"
 
 /* Checks a database that opened: integrity, schema, counter. Returns 0,
  * or a reason in diag. */
@@ -85,9 +85,9 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
                      " technique INTEGER, ratio_pt INTEGER, ratio_lt INTEGER, priority INTEGER,"
                      " spp_pt INTEGER, spp_lt INTEGER, time_limit REAL, seed INTEGER, created TEXT,"
                      " error TEXT, scene_hash TEXT, group_id INTEGER NOT NULL DEFAULT 0,"
-                     " frame INTEGER NOT NULL DEFAULT 0);"
+                     " frame INTEGER NOT NULL DEFAULT 0, pt_boost INTEGER NOT NULL DEFAULT 1);"
                      "CREATE TABLE meta(key TEXT PRIMARY KEY, value INTEGER);"
-                     "PRAGMA user_version = 3;") != 0)
+                     "PRAGMA user_version = 4;") != 0)
       return ibpt_diag_set(diag, IBPT_EIO, "cannot create the tables in %s", path);
     return 0;
   }
@@ -104,6 +104,19 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
     }
     ibpt_log_info("database %s migrated from schema 2 to 3 (animation frames)\n", path);
     version = 3;
+  }
+  if (version == 3 && tables > 0) { /* schema 3 -> 4: every job rendered without the PT map (K = 1) */
+    sqlite3_stmt *has;
+    int have = sqlite3_prepare_v2(db, "SELECT pt_boost FROM jobs LIMIT 0", -1, &has, NULL) == SQLITE_OK;
+    if (have) sqlite3_finalize(has);
+    if (exec_sql(db, have ? "PRAGMA user_version = 4;"
+                          : "BEGIN; ALTER TABLE jobs ADD COLUMN pt_boost INTEGER NOT NULL DEFAULT 1;"
+                            " PRAGMA user_version = 4; COMMIT;") != 0) {
+      exec_sql(db, "ROLLBACK");
+      return ibpt_diag_set(diag, IBPT_EIO, "database %s: cannot migrate schema 3 to 4", path);
+    }
+    ibpt_log_info("database %s migrated from schema 3 to 4 (pt_boost: its jobs keep K = 1)\n", path);
+    version = 4;
   }
   if (version != STORE_SCHEMA)
     return ibpt_diag_set(diag, IBPT_EIO,
@@ -260,6 +273,7 @@ typedef struct row_op {
   int64_t spp[2], seed;
   uint64_t group; /* an animation's frame jobs: their group and frame */
   int64_t frame;
+  int pt_boost;
   double time_limit;
   char folder[512];
   store_row_cb cb;
@@ -296,7 +310,7 @@ static rows_t *rows_of(daemon_t *d) {
 static int row_exec(sqlite3 *db, const row_op_t *o) {
   sqlite3_stmt *st;
   const char *sql = o->del ? "DELETE FROM jobs WHERE id = ?"
-                           : "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
+                           : "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
   if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
   sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
   if (!o->del) {
@@ -315,6 +329,7 @@ static int row_exec(sqlite3 *db, const row_op_t *o) {
     sqlite3_bind_text(st, 14, o->hash, -1, SQLITE_STATIC);
     sqlite3_bind_int64(st, 15, (sqlite3_int64)o->group);
     sqlite3_bind_int64(st, 16, o->frame);
+    sqlite3_bind_int(st, 17, o->pt_boost);
   }
   int rc = sqlite3_step(st);
   sqlite3_finalize(st);
@@ -404,6 +419,7 @@ static row_op_t *row_of(const job_t *j) {
   snprintf(o->hash, sizeof(o->hash), "%s", j->scene_hash);
   o->group = j->group;
   o->frame = j->frame;
+  o->pt_boost = (int)j->pt_boost;
   return o;
 }
 
@@ -1166,6 +1182,9 @@ int store_load(daemon_t *d) {
     j->group = (uint64_t)sqlite3_column_int64(st, 14);
     int64_t frame = sqlite3_column_int64(st, 15);
     j->frame = frame >= -IBPT_FRAME_MAX && frame <= IBPT_FRAME_MAX ? (int32_t)frame : 0;
+    /* Outside bytes too: a K the wire cannot carry quarantines the job below. */
+    int64_t boost = sqlite3_column_int64(st, 16);
+    j->pt_boost = boost >= 1 && boost <= IBPT_WIRE_PT_BOOST_MAX ? (uint32_t)boost : 1;
     n++;
     if (!strncmp(j->error, "quarantined: ", 13)) {
       j->state = JOB_FAILED; /* stays as it was found, with a zero film */
@@ -1177,6 +1196,12 @@ int store_load(daemon_t *d) {
     }
     if (state_num < 0 || state_num > JOB_FAILED) {
       ibpt_diag_set(&diag, IBPT_EFORMAT, "state %d in the database is not a state", state_num);
+      quarantine(d, j, "ibpt.db", diag.msg);
+      continue;
+    }
+    if (boost < 1 || boost > IBPT_WIRE_PT_BOOST_MAX) {
+      ibpt_diag_set(&diag, IBPT_EFORMAT, "pt_boost %lld in the database is not in 1..%u", (long long)boost,
+                    IBPT_WIRE_PT_BOOST_MAX);
       quarantine(d, j, "ibpt.db", diag.msg);
       continue;
     }

@@ -414,7 +414,8 @@ int ibpt_tags_parse(const char *list, size_t len, char tags[][IBPT_WIRE_TAG_MAX]
 /* ---- HELLO ---- */
 
 /*
- * Encodes a HELLO (name, token, protocol, devices[], scenes[]) into a
+ * Encodes a HELLO (name, token, protocol, devices[], scenes[], tags[] and
+ * pt_boost_max when > 1) into a
  * malloc'ed frame at `*out` that the caller frees. Returns 0, IBPT_ENOMEM,
  * or IBPT_EINVAL for a value the decoder would refuse (a string too long
  * for its buffer, an unknown device type, a bad scene hash, more than 64
@@ -453,7 +454,8 @@ int ibpt_msg_hello_encode(const ibpt_msg_hello_t *m, ibpt_buf_t *out) {
       enc_fail(&e, IBPT_ENOMEM);
     }
   }
-  if (m->num_tags > IBPT_WIRE_MAX_TAGS) enc_fail(&e, IBPT_EINVAL);
+  if (m->num_tags > IBPT_WIRE_MAX_TAGS || m->pt_boost_max > IBPT_WIRE_PT_BOOST_MAX) enc_fail(&e, IBPT_EINVAL);
+  if (m->pt_boost_max > 1) enc_u53(&e, root, "pt_boost_max", m->pt_boost_max);
   cJSON *tags = m->num_tags && !e.err ? enc_array(&e, root, "tags", m->num_tags) : NULL;
   for (uint32_t i = 0; tags != NULL && i < m->num_tags; i++) {
     if (!ibpt_tag_ok(m->tags[i], strnlen(m->tags[i], IBPT_WIRE_TAG_MAX))) {
@@ -548,6 +550,9 @@ int ibpt_msg_hello_decode(const ibpt_frame_t *f, ibpt_msg_hello_t *m, ibpt_diag_
     memcpy(m->tags[i], it->valuestring, strlen(it->valuestring) + 1);
   }
   m->num_tags = nt;
+  m->pt_boost_max = 1;
+  if (cJSON_GetObjectItemCaseSensitive(root, "pt_boost_max") != NULL)
+    rc = dec_u32(&d, root, "pt_boost_max", "pt_boost_max", 1, IBPT_WIRE_PT_BOOST_MAX, &m->pt_boost_max);
 done:
   cJSON_Delete(root);
   return rc;
@@ -689,15 +694,18 @@ int ibpt_msg_assign_encode(const ibpt_msg_assign_t *m, ibpt_buf_t *out) {
   enc_u53(&e, root, "rr_depth", m->rr_depth);
   enc_num(&e, root, "n_pt", m->n_pt);
   enc_num(&e, root, "n_lt", m->n_lt);
+  if (m->pt_boost > IBPT_WIRE_PT_BOOST_MAX) enc_fail(&e, IBPT_EINVAL);
+  if (m->pt_boost > 1) enc_u53(&e, root, "pt_boost", m->pt_boost);
   return enc_finish(&e, IBPT_MSG_ASSIGN, NULL, 0, out);
 }
 
 /*
  * Decodes an ASSIGN frame into `*m` (partly written on failure). All keys
- * are required: ids as decimal strings, technique "pt" or "lt", the scene
- * hash, width and height in 1..16384, max_depth and sample_count >= 1,
- * the other integers any uint32, and n_pt, n_lt finite floats >= 0.
- * Returns 0 or IBPT_EPARSE.
+ * but pt_boost are required: ids as decimal strings, technique "pt" or
+ * "lt", the scene hash, width and height in 1..16384, max_depth and
+ * sample_count >= 1, the other integers any uint32, and n_pt, n_lt finite
+ * floats >= 0; pt_boost, when present, in 1..IBPT_WIRE_PT_BOOST_MAX (1
+ * when absent). Returns 0 or IBPT_EPARSE.
  */
 int ibpt_msg_assign_decode(const ibpt_frame_t *f, ibpt_msg_assign_t *m, ibpt_diag_t *diag) {
   dec_t d;
@@ -724,6 +732,9 @@ int ibpt_msg_assign_decode(const ibpt_frame_t *f, ibpt_msg_assign_t *m, ibpt_dia
       (rc = dec_nonneg(&d, root, "n_lt", "n_lt", FLT_MAX, &n_lt)) == 0) {
     m->n_pt = (float)n_pt;
     m->n_lt = (float)n_lt;
+    m->pt_boost = 1;
+    if (cJSON_GetObjectItemCaseSensitive(root, "pt_boost") != NULL)
+      rc = dec_u32(&d, root, "pt_boost", "pt_boost", 1, IBPT_WIRE_PT_BOOST_MAX, &m->pt_boost);
   }
   cJSON_Delete(root);
   return rc;

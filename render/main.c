@@ -20,11 +20,9 @@
 /* Frames of one --frames run: a day of film at 24 fps; each is rendered
  * and written in turn, so this only bounds a typo's cost. */
 #define RENDER_MAX_FRAMES 100000
-/* PT paths per sample where a pixel sees a specular surface first (ibpt):
- * there light tracing has no strategy, and IBPT would otherwise give such a
- * pixel fewer PT paths per second than a pure PT render
- * (bench/results/convergence-boost-vm.md). */
-#define DEFAULT_PT_BOOST 4u
+/* PT paths per sample where a pixel sees a specular surface first (ibpt);
+ * a farm job's default is the same (IBPT_PT_BOOST_DEFAULT). */
+#define DEFAULT_PT_BOOST IBPT_PT_BOOST_DEFAULT
 
 static volatile int g_cancel;
 

@@ -120,7 +120,7 @@ target_include_directories(test_import PRIVATE ${CMAKE_SOURCE_DIR}/scene)
 # The HTTP side against hostile use (issue 9): image downloads, the memory
 # budget, the rate limiter, names, strict queries, disk errors.
 ibpt_test(test_daemon_http LABELS integration network
-  LIBS ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
+  LIBS ibpt_image ibpt_protocol ibpt_kernel_types CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
 

@@ -83,6 +83,15 @@ static inline int render_blob(ibpt_device_t **devs, int ndev, const ibpt_buf_t *
   return render_blob_boost(devs, ndev, blob, tech, spp, seed, 0, r);
 }
 
+/* A clean render as a farm job with default options renders it: ibpt with
+ * the PT multiplier map at IBPT_PT_BOOST_DEFAULT, as ibpt-render's default
+ * (the daemon's pt_boost default; docs/http-api.md). */
+static inline int render_blob_farm(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                                   ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
+                                   ibpt_render_result_t *r) {
+  return render_blob_boost(devs, ndev, blob, tech, spp, seed, tech == IBPT_RENDER_IBPT ? IBPT_PT_BOOST_DEFAULT : 0, r);
+}
+
 /* Mean and standard error of data[b * stride + index] over b < nb. */
 static inline void batch_stats(const double *data, int nb, size_t stride, size_t index,
                                double *mean, double *se) {

@@ -32,6 +32,7 @@
 #include <sys/resource.h>
 
 #include "farm_util.h"
+#include "ibpt/device.h"
 #include "ibpt/image.h"
 #include "ibpt/protocol.h"
 #include "test_util.h"
@@ -164,6 +165,7 @@ typedef struct {
   double last_hb;  /* when the last heartbeat went out */
   double sleep_per[2]; /* > 0: seconds per sample per pixel of PT / LT, slept and reported (a steady device) */
   unsigned poison_after; /* > 0: results after this many carry a NaN */
+  int no_pt_map; /* its HELLO has no pt_boost_max: a worker that predates the PT map */
 } fake_worker_t;
 
 /* What the fake worker renders: one fixed value per pixel component and
@@ -252,6 +254,7 @@ static void *fake_worker_run(void *arg) {
   snprintf(m->name, sizeof(m->name), "%s", w->name);
   snprintf(m->token, sizeof(m->token), "%s", g_worker_token);
   m->protocol = IBPT_WIRE_VERSION;
+  m->pt_boost_max = w->no_pt_map ? 0 : IBPT_WIRE_PT_BOOST_MAX; /* any pt_boost (its images are made up) */
   m->num_devices = 1;
   snprintf(m->devices[0].name, sizeof(m->devices[0].name), "fake");
   snprintf(m->devices[0].vendor, sizeof(m->devices[0].vendor), "none");
@@ -707,6 +710,41 @@ static void test_memory_budget_refuses_huge_films(void) {
 
 /* Making room (for --max-jobs, or in the memory budget) forgets the
  * oldest finished job, not the newest. */
+/* Issue 11: a worker that predates the PT multiplier map (no pt_boost_max
+ * in its HELLO) renders every ASSIGN with m = 1, which mixed into a job of
+ * pt_boost 4 would bias it: it gets the job of pt_boost=1, never the one of
+ * the default pt_boost, which waits for workers; the job says its K. */
+static void test_pt_boost_needs_a_worker_with_the_map(daemon_proc_t *d) {
+  fake_worker_t w;
+  memset(&w, 0, sizeof(w));
+  w.addr = d->workers;
+  w.name = "old-worker";
+  w.no_pt_map = 1;
+  fake_worker_launch(&w);
+  char *plain = submit_ok(d->http, "width=8&height=8&spp=2&pt_boost=1&name=plain");
+  char *boosted = submit_ok(d->http, "width=8&height=8&spp=2&name=boosted");
+  cJSON *j = job_wait(d->http, plain, 120);
+  ASSERT_EQ_INT(farm_num(j, "pt_boost"), 1);
+  cJSON_Delete(j);
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", boosted);
+  reply_t r;
+  http_do("GET", d->http, path, NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 200);
+  j = cJSON_Parse(r.body.data);
+  free(r.body.data);
+  printf("pt_boost: a worker without the PT map rendered the pt_boost=1 job; the job of pt_boost %g is "
+         "%s, waiting for %s\n", farm_num(j, "pt_boost"), farm_str(j, "state"), farm_str(j, "waiting_for"));
+  ASSERT_EQ_INT(farm_num(j, "pt_boost"), IBPT_PT_BOOST_DEFAULT);
+  ASSERT_STR_EQ(farm_str(j, "state"), "queued");
+  ASSERT_STR_EQ(farm_str(j, "waiting_for"), "workers");
+  ASSERT_EQ_INT(farm_num(j, "spp_pt") + farm_num(j, "spp_lt"), 0);
+  cJSON_Delete(j);
+  fake_worker_stop(&w);
+  free(plain);
+  free(boosted);
+}
+
 static void test_forget_oldest_finished_job(void) {
   char data[400], log[400];
   snprintf(data, sizeof(data), "%s/maxjobs", g_dir);
@@ -844,7 +882,8 @@ static void test_strict_query(daemon_proc_t *d) {
       {"name=%zz", "name"},            {"name=a%00b", "name"},    {"spp=4&", "query"},
       {"width=8&height=8&width=8", "width"}, {"max_depth=1e2", "max_depth"},
       {"priority=77777777777777777777", "priority"}, {"spp=18446744073709551617", "spp"},
-      {"seed=18446744073709551616", "seed"},
+      {"seed=18446744073709551616", "seed"}, {"pt_boost=0", "pt_boost"}, {"pt_boost=17", "pt_boost"},
+      {"pt_boost=2&technique=pt", "pt_boost"}, {"technique=lt&pt_boost=4", "pt_boost"},
   };
   for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++)
     expect_refused(d->http, cases[i].query, 400, cases[i].names);
@@ -1532,6 +1571,12 @@ int main(int argc, char **argv) {
     ASSERT_EQ_INT(start_daemon("main", NULL, &d), 0);
     if (WANT(test_strict_query)) test_strict_query(&d);
     if (WANT(test_job_name_utf8_and_json)) test_job_name_utf8_and_json(&d);
+    ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
+  }
+  if (WANT(test_pt_boost_needs_a_worker_with_the_map)) {
+    daemon_proc_t d;
+    ASSERT_EQ_INT(start_daemon("ptmap", NULL, &d), 0);
+    test_pt_boost_needs_a_worker_with_the_map(&d);
     ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   }
   if (WANT(test_submit_disk_errors_are_5xx)) test_submit_disk_errors_are_5xx();

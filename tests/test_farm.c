@@ -97,19 +97,25 @@ static float *job_image(const char *id, int *spp_pt, int *spp_lt) {
   return rgb;
 }
 
-/* The same samples rendered locally, in this process. */
-static float *local_image(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed) {
+/* The same samples rendered locally, in this process, as ibpt-render
+ * renders them with --pt-boost `boost` (0 or 1: no map). */
+static float *local_image_boost(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed, uint32_t boost) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, spp, seed, &r), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, ndev, &blob, IBPT_RENDER_IBPT, spp, seed, boost, &r), 0);
   float *rgb = malloc(sizeof(float) * SIZE * SIZE * 3);
   ibpt_render_result_image(&r, rgb, NULL, NULL);
   ibpt_render_result_free(&r);
   free(blob.base);
   return rgb;
+}
+
+/* ... with the farm's default pt_boost, which is ibpt-render's. */
+static float *local_image(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed) {
+  return local_image_boost(devs, ndev, spp, seed, IBPT_PT_BOOST_DEFAULT);
 }
 
 static void compare_images(const float *a, const float *b, const char *what) {
@@ -118,41 +124,52 @@ static void compare_images(const float *a, const float *b, const char *what) {
 
 static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   /* Large enough that both devices change roles a few times (assignments
-   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). */
-  const int spp = 48;
-  char q[128];
-  snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
-  char *id = job_submit(q);
-  /* While it runs: both workers, their roles, progress. */
+   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time); a job that
+   * ends before the polls saw both roles and partial progress (a fast or
+   * idle machine: 48 spp took 0.6 s here) is rerun four times longer. */
+  int spp = 48;
+  char q[128], *id = NULL;
   int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
-  double t0 = farm_now();
-  /* A device keeps its role after its last assignment, so the roles are
-   * read once more after the end: a warm cache can finish this job in
-   * less than a second, between two polls. */
-  for (int over = 0, last = 0; !last; last = over) {
-    cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
-    ASSERT(w != NULL);
-    cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
-    if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
-    cJSON *wk;
-    cJSON_ArrayForEach(wk, arr) {
-      cJSON *dv;
-      cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
-        const char *role = farm_str(dv, "role");
-        if (!strcmp(role, "pt")) saw_roles[0] = 1;
-        if (!strcmp(role, "lt")) saw_roles[1] = 1;
-      }
+  for (int attempt = 0; attempt < 4 && !(saw_both && saw_roles[0] && saw_roles[1] && saw_progress);
+       attempt++, spp *= 4) {
+    if (id) {
+      printf("the job of %d spp ended before both roles and partial progress were seen: again, 4x longer\n", spp / 4);
+      free(id);
     }
-    cJSON_Delete(w);
-    cJSON *j = job_get(id);
-    const char *st = farm_str(j, "state");
-    double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
-    if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
-    over = !strcmp(st, "done") || !strcmp(st, "failed");
-    cJSON_Delete(j);
-    ASSERT(farm_now() - t0 < 300);
-    if (!over) usleep(20000);
+    snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
+    id = job_submit(q);
+    /* While it runs: both workers, their roles, progress. */
+    saw_roles[0] = saw_roles[1] = saw_both = saw_progress = 0;
+    double t0 = farm_now();
+    /* A device keeps its role after its last assignment, so the roles are
+     * read once more after the end: a warm cache can finish this job in
+     * less than a second, between two polls. */
+    for (int over = 0, last = 0; !last; last = over) {
+      cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+      ASSERT(w != NULL);
+      cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
+      if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
+      cJSON *wk;
+      cJSON_ArrayForEach(wk, arr) {
+        cJSON *dv;
+        cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
+          const char *role = farm_str(dv, "role");
+          if (!strcmp(role, "pt")) saw_roles[0] = 1;
+          if (!strcmp(role, "lt")) saw_roles[1] = 1;
+        }
+      }
+      cJSON_Delete(w);
+      cJSON *j = job_get(id);
+      const char *st = farm_str(j, "state");
+      double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+      if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
+      over = !strcmp(st, "done") || !strcmp(st, "failed");
+      cJSON_Delete(j);
+      ASSERT(farm_now() - t0 < 300);
+      if (!over) usleep(20000);
+    }
   }
+  spp /= 4; /* the last attempt's */
   printf("status while running: both workers %d, roles pt %d lt %d, partial progress %d\n", saw_both,
          saw_roles[0], saw_roles[1], saw_progress);
   ASSERT(saw_both && saw_roles[0] && saw_roles[1] && saw_progress);
@@ -160,6 +177,7 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
   ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
   ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
+  ASSERT_EQ_INT(farm_num(j, "pt_boost"), IBPT_PT_BOOST_DEFAULT);
   cJSON_Delete(j);
   int spt, slt;
   float *farm = job_image(id, &spt, &slt);
@@ -167,13 +185,52 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(slt, spp);
   float *local = local_image(devs, ndev, (uint32_t)spp, 7);
   compare_images(farm, local, "two workers");
+  /* Issue 11: the job carries ibpt-render's default pt_boost to every
+   * worker, whose PT and LT passes both use the map: the farm's image is
+   * ibpt-render's with --pt-boost 4. The scene has pixels where the map
+   * is K (its glass), and there the render without the map differs, so
+   * this comparison fails when the farm leaves the map out. */
+  char exr[512];
+  snprintf(exr, sizeof(exr), "%s/job-%s.exr", g_dir, id);
+  int boost = 0;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_exr_read_attr(exr, "ibpt.pt_boost", &boost, NULL, 0, &diag), 0);
+  ASSERT_EQ_INT(boost, IBPT_PT_BOOST_DEFAULT);
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
+  uint8_t map[SIZE * SIZE];
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, IBPT_PT_BOOST_DEFAULT, map, &diag), 0);
+  int boosted = 0;
+  for (int i = 0; i < SIZE * SIZE; i++) boosted += map[i] == IBPT_PT_BOOST_DEFAULT;
+  free(blob.base);
+  printf("PT map: %d of %d pixels at K = %u\n", boosted, SIZE * SIZE, IBPT_PT_BOOST_DEFAULT);
+  ASSERT(boosted > 0);
+  float *plain = local_image_boost(devs, ndev, (uint32_t)spp, 7, 1);
+  ASSERT(!tiles_agree(farm, plain, SIZE, 1e-4, "two workers against a render without the PT map (must differ)"));
+  free(plain);
+  free(farm);
+  free(local);
+  free(id);
+  /* pt_boost=1 turns the map off: the job equals ibpt-render --pt-boost 1. */
+  snprintf(q, sizeof(q), "spp=8&seed=9&width=64&height=64&pt_boost=1&name=no-boost");
+  id = job_submit(q);
+  j = job_wait(id, 120);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(j, "pt_boost"), 1);
+  cJSON_Delete(j);
+  farm = job_image(id, &spt, &slt);
+  local = local_image_boost(devs, ndev, 8, 9, 1);
+  compare_images(farm, local, "pt_boost=1");
   free(farm);
   free(local);
   free(id);
 }
 
 /* A clean render of PT samples [0, spp_pt) and LT samples [0, spp_lt)
- * with the MIS weights at 1:1, each pass normalised by its own count. */
+ * with the MIS weights at 1:1, each pass normalised by its own count, and
+ * the default PT multiplier map in both passes (a job's default). */
 static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t spp_lt, uint32_t seed) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
@@ -181,12 +238,16 @@ static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t sp
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_device_set_scene(dev, blob.base, blob.len, &diag), 0);
+  uint8_t map[SIZE * SIZE];
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, IBPT_PT_BOOST_DEFAULT, map, &diag), 0);
+  ASSERT_EQ_INT(ibpt_device_set_pt_map(dev, map, IBPT_PT_BOOST_DEFAULT, &diag), 0);
   const ibpt_scene_header_t *h = (const void *)blob.base;
   float *film = malloc(sizeof(float) * SIZE * SIZE * 4), *rgb = calloc(SIZE * SIZE * 3, sizeof(float));
   for (uint32_t t = 0; t < 2; t++) {
     ibpt_pass_params_t pp = {0};
     pp.seed = seed;
     pp.n_pt = pp.n_lt = 1.0f;
+    pp.pt_boost = IBPT_PT_BOOST_DEFAULT;
     pp.sample_begin = 0;
     pp.sample_count = t == 0 ? spp_pt : spp_lt;
     pp.width = pp.height = SIZE;
@@ -249,6 +310,7 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
   o.spp = spp;
   o.seed = seed;
   o.ratio_auto = 1;
+  o.pt_boost = IBPT_PT_BOOST_DEFAULT; /* as the job's */
   o.rr_depth_override = UINT32_MAX;
   ibpt_render_result_t r;
   ibpt_diag_t diag = {{0}};

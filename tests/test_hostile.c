@@ -145,6 +145,7 @@ static int fake_connect(const char *name, uint32_t ndev, const char *scene, int 
   snprintf(m->name, sizeof(m->name), "%s", name);
   snprintf(m->token, sizeof(m->token), "%s", g_wtoken);
   m->protocol = IBPT_WIRE_VERSION;
+  m->pt_boost_max = IBPT_WIRE_PT_BOOST_MAX; /* takes jobs of any pt_boost (its images are made up) */
   m->num_devices = ndev;
   for (uint32_t i = 0; i < ndev; i++) {
     m->devices[i].index = i;

@@ -93,6 +93,13 @@ static void test_hello_roundtrip(void) {
   }
   ASSERT_EQ_INT(g->num_scenes, 2);
   ASSERT(strcmp(g->scenes[0], H64) == 0 && strcmp(g->scenes[1], H64B) == 0);
+  ASSERT_EQ_INT(g->pt_boost_max, 1); /* absent: a worker without the PT map */
+  free(b.base);
+  m->pt_boost_max = 4;
+  ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &b), 0);
+  f = parse_whole(&b);
+  ASSERT_EQ_INT(ibpt_msg_hello_decode(&f, g, &diag), 0);
+  ASSERT_EQ_INT(g->pt_boost_max, 4);
   /* The wrong decoder refuses the frame by type. */
   ibpt_msg_assign_t a;
   ASSERT_EQ_INT(ibpt_msg_assign_decode(&f, &a, &diag), IBPT_EPARSE);
@@ -259,7 +266,19 @@ static void test_assign_roundtrip(void) {
   ASSERT_EQ_INT(g.max_depth, 1024);
   ASSERT_EQ_INT(g.rr_depth, 0);
   ASSERT(g.n_pt == m.n_pt && g.n_lt == m.n_lt);
+  ASSERT_EQ_INT(g.pt_boost, 1); /* no pt_boost key: the map is off */
+  ASSERT(strstr(b.base + IBPT_WIRE_FRAME_HEADER, "pt_boost") == NULL);
   free(b.base);
+  /* The PT multiplier map's K travels (issue 11); over the cap it does not encode. */
+  m.pt_boost = IBPT_WIRE_PT_BOOST_MAX;
+  ASSERT_EQ_INT(ibpt_msg_assign_encode(&m, &b), 0);
+  f = parse_whole(&b);
+  ASSERT_EQ_INT(ibpt_msg_assign_decode(&f, &g, &diag), 0);
+  ASSERT_EQ_INT(g.pt_boost, IBPT_WIRE_PT_BOOST_MAX);
+  free(b.base);
+  m.pt_boost = IBPT_WIRE_PT_BOOST_MAX + 1;
+  ASSERT_EQ_INT(ibpt_msg_assign_encode(&m, &b), IBPT_EINVAL);
+  m.pt_boost = 0;
   m.technique = IBPT_TECH_PT;
   ASSERT_EQ_INT(ibpt_msg_assign_encode(&m, &b), 0);
   f = parse_whole(&b);
@@ -792,6 +811,18 @@ static const bad_t bad_cases[] = {
     {"boolean for a number", K_DECODE, IBPT_MSG_WELCOME,
      "{'worker_id':'1','heartbeat_ms':true}", 0, P_NONE, IBPT_EPARSE,
      "WELCOME: key \"heartbeat_ms\": must be an integer"},
+    {"pt_boost 0", K_DECODE, IBPT_MSG_ASSIGN,
+     "{" ASG_A ASG_B "'sample_count':1,'n_pt':1,'n_lt':1,'pt_boost':0}", 0, P_NONE, IBPT_EPARSE,
+     "ASSIGN: key \"pt_boost\": must be an integer in 1..16"},
+    {"pt_boost over the cap", K_DECODE, IBPT_MSG_ASSIGN,
+     "{" ASG_A ASG_B "'sample_count':1,'n_pt':1,'n_lt':1,'pt_boost':17}", 0, P_NONE, IBPT_EPARSE,
+     "ASSIGN: key \"pt_boost\": must be an integer in 1..16"},
+    {"pt_boost a string", K_DECODE, IBPT_MSG_ASSIGN,
+     "{" ASG_A ASG_B "'sample_count':1,'n_pt':1,'n_lt':1,'pt_boost':'4'}", 0, P_NONE, IBPT_EPARSE,
+     "ASSIGN: key \"pt_boost\": must be an integer"},
+    {"HELLO pt_boost_max over the cap", K_DECODE, IBPT_MSG_HELLO,
+     "{'name':'w','token':'t','protocol':1,'devices':[],'scenes':[],'pt_boost_max':99}", 0, P_NONE,
+     IBPT_EPARSE, "HELLO: key \"pt_boost_max\": must be an integer in 1..16"},
     {"sample_count 0", K_DECODE, IBPT_MSG_ASSIGN,
      "{" ASG_A ASG_B "'sample_count':0,'n_pt':1,'n_lt':0}", 0, P_NONE, IBPT_EPARSE,
      "key \"sample_count\": must be an integer in 1..4294967295"},

@@ -35,6 +35,8 @@
 #define RESULTS_KEPT 64
 #define BACKOFF_MAX_MS 10000
 
+_Static_assert(IBPT_WIRE_PT_BOOST_MAX == IBPT_PT_BOOST_MAX, "ASSIGN's pt_boost cap is the device's");
+
 typedef struct job_item {
   ibpt_msg_assign_t a;
   struct job_item *next;
@@ -74,6 +76,7 @@ typedef struct {
   uint64_t running_job; /* job of the running assignment */
   int abort;            /* the running assignment should stop */
   char current_scene[65];
+  uint32_t map_boost; /* the K of the PT map set on the device for current_scene; 0: none */
   double samples_per_second;
   /* For --metrics (under f->lock): assignments rendered, their samples
    * (paths) and rays, time spent rendering, failed assignments. */
@@ -280,6 +283,29 @@ static int assignment_cancelled(void *user) {
 /* Renders one assignment; returns 0, 1 if it was cancelled, or an error.
  * The device runs it whole (its own launches, sums kept on the device,
  * one readback); only the cancel hook runs between launches. */
+/*
+ * Sets the PT multiplier map of assignment `a`'s K on the device (the
+ * scene `blob` is the one on it), unless it is there already: both passes
+ * of a job with pt_boost > 1 use it, and it is the same map ibpt-render
+ * builds (ibpt_pt_map_compute is a deterministic function of the blob and
+ * K), so farm and local images agree. A new scene clears it.
+ */
+static int map_for(dev_slot_t *s, const ibpt_msg_assign_t *a, const void *blob, size_t len,
+                   ibpt_diag_t *diag) {
+  if (a->pt_boost <= 1 || s->map_boost == a->pt_boost) return 0;
+  if (len < sizeof(ibpt_scene_header_t)) return ibpt_diag_set(diag, IBPT_EINVAL, "PT map: scene blob too short");
+  /* The map covers the scene's film (the ASSIGN's width and height are the
+   * daemon's word; the pass checks they agree). */
+  const ibpt_scene_header_t *h = blob;
+  uint8_t *map = malloc((size_t)h->camera.width * h->camera.height + 1);
+  if (!map) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the PT map");
+  int rc = ibpt_pt_map_compute(blob, len, a->pt_boost, map, diag);
+  if (rc == 0) rc = ibpt_device_set_pt_map(s->dev, map, a->pt_boost, diag);
+  free(map);
+  if (rc == 0) s->map_boost = a->pt_boost;
+  return rc;
+}
+
 static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *out_rgb,
                              uint64_t *rays, ibpt_diag_t *diag) {
   size_t pixels = (size_t)a->width * a->height;
@@ -301,6 +327,7 @@ static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *o
   pp.rr_depth = a->rr_depth;
   pp.n_pt = a->n_pt;
   pp.n_lt = a->n_lt;
+  pp.pt_boost = a->pt_boost > 1 ? a->pt_boost : 0;
   int rc;
   if (s->f->opt->fail_device == s->index &&
       (s->f->opt->fail_count <= 0 || s->faults_injected++ < s->f->opt->fail_count)) {
@@ -343,12 +370,16 @@ static void *device_main(void *arg) {
 
     ibpt_diag_t diag = {{0}};
     int rc = 0;
-    if (need_upload) rc = ibpt_device_set_scene(s->dev, blob, len, &diag);
+    if (need_upload) {
+      s->map_boost = 0;
+      rc = ibpt_device_set_scene(s->dev, blob, len, &diag);
+    }
     size_t n = (size_t)it->a.width * it->a.height * 3;
     float *rgb = malloc(n * sizeof(float));
     uint64_t rays = 0;
     double t0 = now_s();
     if (!rgb) rc = ibpt_diag_set(&diag, IBPT_ENOMEM, "out of memory for the image");
+    if (rc == 0) rc = map_for(s, &it->a, blob, len, &diag);
     if (rc == 0) rc = render_assignment(s, &it->a, rgb, &rays, &diag);
     double secs = now_s() - t0;
     ibpt_buf_t frame = {NULL, 0};
@@ -489,6 +520,7 @@ static void send_hello(farm_t *f) {
   snprintf(m->token, sizeof(m->token), "%s", f->opt->token ? f->opt->token : "");
   m->protocol = IBPT_WIRE_VERSION;
   m->num_tags = f->opt->num_tags;
+  m->pt_boost_max = IBPT_PT_BOOST_MAX; /* it builds the PT map for any K (see map_for) */
   memcpy(m->tags, f->opt->tags, sizeof(m->tags));
   /* Under the lock: a device's thread marks it failed. */
   pthread_mutex_lock(&f->lock);

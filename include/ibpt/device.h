@@ -72,6 +72,12 @@ int ibpt_device_set_scene(ibpt_device_t *dev, const void *blob, size_t len,
  * pixel (a launch's longest work-item is this many times its shortest),
  * and the map holds one byte per pixel. */
 #define IBPT_PT_BOOST_MAX 16u
+/* ibpt's default K, the same for ibpt-render --pt-boost and a farm job's
+ * pt_boost (one scene and seed give one image either way): where a pixel
+ * sees a specular surface first light tracing has no strategy, and IBPT
+ * would otherwise give it fewer PT paths per second than a pure PT render
+ * (bench/results/convergence-boost-vm.md). */
+#define IBPT_PT_BOOST_DEFAULT 4u
 int ibpt_pt_map_compute(const void *blob, size_t len, uint32_t boost, uint8_t *map,
                         ibpt_diag_t *diag);
 

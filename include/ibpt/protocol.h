@@ -22,13 +22,20 @@
  *                    vendor, type "gpu"|"cpu"|"other", compute_units, memory},
  *                    scenes[] (hashes already cached), optional tags[] (at
  *                    most IBPT_WIRE_MAX_TAGS names, see ibpt_tag_ok; a daemon
- *                    that predates them ignores them)
+ *                    that predates them ignores them), optional pt_boost_max
+ *                    (the largest ASSIGN pt_boost it renders, 1..
+ *                    IBPT_WIRE_PT_BOOST_MAX; absent: 1, a worker that
+ *                    predates the PT multiplier map and renders every
+ *                    ASSIGN with m = 1, so it gets no job with pt_boost > 1)
  *   WELCOME    d->w  worker_id, heartbeat_ms
  *   SCENE_REQ  w->d  scene
  *   SCENE      d->w  scene, raw_size; payload = zstd(compiled blob)
  *   ASSIGN     d->w  assignment, job, device, technique "pt"|"lt", scene,
  *                    sample_begin, sample_count, seed, width, height,
- *                    max_depth, rr_depth, n_pt, n_lt
+ *                    max_depth, rr_depth, n_pt, n_lt, optional pt_boost
+ *                    (the job's PT multiplier map K, 1..IBPT_WIRE_PT_BOOST_MAX;
+ *                    absent: 1; the worker recomputes the map from the
+ *                    scene with ibpt_pt_map_compute and both passes use it)
  *   RESULT     w->d  assignment, job, device, technique, sample_begin,
  *                    sample_count, width, height, rays, seconds, raw_size,
  *                    optional shuffle (4: the float bytes are stored as four
@@ -148,6 +155,9 @@ void ibpt_sha256_hex(const void *data, size_t len, char out[65]);
  * few classes (vendor, model, memory size, pool), not an inventory. */
 #define IBPT_WIRE_MAX_TAGS 16
 #define IBPT_WIRE_TAG_MAX 32 /* bytes with the NUL: names of 1..31 bytes */
+/* ASSIGN's pt_boost cap: IBPT_PT_BOOST_MAX of ibpt/device.h (one PT
+ * sample is at most that many paths; worker/farm.c checks they agree). */
+#define IBPT_WIRE_PT_BOOST_MAX 16u
 
 /* 1 when s[0..n) is a tag: 1..31 bytes of [a-z0-9_.-] starting with a
  * letter or digit. */
@@ -178,6 +188,7 @@ typedef struct {
   char scenes[IBPT_WIRE_MAX_DEVICES][65]; /* cached scene hashes, at most 64 listed */
   uint32_t num_tags;                       /* 0 when the key is absent */
   char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
+  uint32_t pt_boost_max; /* 1 when the key is absent (written only when > 1) */
 } ibpt_msg_hello_t;
 
 typedef struct {
@@ -188,6 +199,7 @@ typedef struct {
   uint32_t sample_begin, sample_count, seed;
   uint32_t width, height, max_depth, rr_depth;
   float n_pt, n_lt;
+  uint32_t pt_boost; /* PT multiplier map K; 0 or 1: none (the key is written only when > 1) */
 } ibpt_msg_assign_t;
 
 typedef struct {
