@@ -308,6 +308,83 @@ int plan_ratio_auto(job_t *j) {
   return 1;
 }
 
+/* The paths per second `dv` is expected to render of technique t of `j`,
+ * and in *room the fraction of the time left to plan with at that speed:
+ * measured (room 1); else its speed on the job's other technique (a
+ * device switches roles; the techniques' costs differ by a small factor,
+ * 1.6 on cornell-glass: room for twice as slow); else the job's mean
+ * device speed (room for a device four times slower, as plan_count's
+ * DAEMON_ASSIGN_UNMEASURED_FRACTION; the means of the two techniques
+ * cannot correct each other: different devices measured them); 0 when
+ * nothing is known. An unmeasured device's next assignment is measured
+ * and fills the rest. */
+static double rate_estimate(const device_t *dv, const job_t *j, int t, double *room) {
+  double rate = device_rate(dv, j, t), other = device_rate(dv, j, 1 - t);
+  *room = rate > 0 ? 1.0 : other > 0 ? 0.5 : DAEMON_ASSIGN_UNMEASURED_FRACTION;
+  return rate > 0 ? rate : other > 0 ? other : job_mean_rate(j, t);
+}
+
+/* Expected seconds of device time of an assignment in flight on `dv`
+ * (rate_estimate), DAEMON_ASSIGN_MIN_SECONDS when nothing is known (it was
+ * sized as one sample per pixel). */
+static double inflight_seconds(const device_t *dv, const assignment_t *a) {
+  const job_t *j = a->job;
+  int t = a->technique < 2 ? (int)a->technique : 0;
+  double room;
+  double rate = rate_estimate(dv, j, t, &room);
+  if (!(rate > 0)) return DAEMON_ASSIGN_MIN_SECONDS;
+  return (double)a->sample_count * (double)j->width * (double)j->height / rate;
+}
+
+/* Seconds from `now` until device `slot` of `w` is expected to be done
+ * with the assignments it holds: the worker runs them in turn, in the
+ * order they were issued, each from when the one before ended (or from
+ * its own issue, when the device was idle then). */
+static double device_busy_seconds(daemon_t *d, const worker_t *w, uint32_t slot, uint64_t now) {
+  const device_t *dv = &w->devices[slot];
+  if (!dv->inflight) return 0;
+  /* A device holds DAEMON_INFLIGHT_PER_DEVICE (a twin handed to it may add
+   * one); past this many the rest count at their issue order anyway. */
+  enum { HELD_MAX = 8 };
+  const assignment_t *held[HELD_MAX];
+  int n = 0;
+  for (const assignment_t *a = d->assignments; a && n < HELD_MAX; a = a->next)
+    if (a->worker == w && a->device == slot && !a->pending) held[n++] = a;
+  for (int i = 1; i < n; i++) /* insertion sort by issue time (a handful) */
+    for (int k = i; k > 0 && held[k]->issued_ms < held[k - 1]->issued_ms; k--) {
+      const assignment_t *x = held[k];
+      held[k] = held[k - 1];
+      held[k - 1] = x;
+    }
+  double end = 0; /* seconds relative to `now` */
+  for (int i = 0; i < n; i++) {
+    double issued = -(double)(now - (held[i]->issued_ms < now ? held[i]->issued_ms : now)) / 1000.0;
+    double start = end > issued ? end : issued;
+    end = start + inflight_seconds(dv, held[i]);
+  }
+  return end > 0 ? end : 0;
+}
+
+uint32_t plan_fit_time(daemon_t *d, const job_t *j, const worker_t *w, uint32_t slot, int t, uint32_t count,
+                       double time_left, uint64_t now) {
+  if (!(j->time_limit > 0) || count == 0 || t < 0 || t > 1) return count;
+  if (time_left >= DAEMON_TIME_FIT_HORIZON_S) return count;
+  const device_t *dv = &w->devices[slot];
+  double room;
+  double rate = rate_estimate(dv, j, t, &room);
+  if (!(rate > 0)) return count; /* nothing measured: plan_count's one sample per pixel */
+  double left = time_left - device_busy_seconds(d, w, slot, now), plan = left * room;
+  /* The floor: DAEMON_ASSIGN_MIN_SECONDS at the estimate while that much
+   * is left (a device slower than estimated overshoots by at most about
+   * that), nothing once less is left. */
+  if (plan < DAEMON_ASSIGN_MIN_SECONDS) plan = DAEMON_ASSIGN_MIN_SECONDS;
+  double pixels = (double)j->width * (double)j->height;
+  double fit = left >= DAEMON_ASSIGN_MIN_SECONDS ? floor(rate * plan / pixels) : 0;
+  if (fit > count) fit = count;
+  if (fit < 1 && j->next_sample[t] == 0 && !j->holes[t]) fit = 1; /* both passes in the image */
+  return (uint32_t)fit;
+}
+
 uint64_t plan_deadline(const job_t *j, const device_t *dv, int t, uint32_t count, uint64_t now) {
   double rate = device_rate(dv, j, t);
   if (!(rate > 0)) return now + DAEMON_DEADLINE_UNMEASURED_MS;

@@ -67,6 +67,12 @@
  * speed at this fraction of DAEMON_ASSIGN_SECONDS: one 4x slower than the
  * mean still hands in within the target. */
 #define DAEMON_ASSIGN_UNMEASURED_FRACTION 0.25
+/* plan_fit_time looks at a device's queue only when less than this is left
+ * of a job's time limit: a device holds at most DAEMON_INFLIGHT_PER_DEVICE
+ * assignments of about DAEMON_ASSIGN_SECONDS, so with this much left a new
+ * one (about as long again) fits with twice the room (and the walk over
+ * the assignments stays off the scheduler's path for most of a job). */
+#define DAEMON_TIME_FIT_HORIZON_S (2.0 * (DAEMON_INFLIGHT_PER_DEVICE + 1) * DAEMON_ASSIGN_SECONDS)
 /* ratio=auto (plan_ratio_auto): results of each technique merged before
  * the split is chosen (the variance comes from the spread between
  * results; fewer is too noisy to act on, as in ibpt-render's rule), and
@@ -531,6 +537,22 @@ void plan_measured(job_t *j, device_t *dv, int t, uint32_t count, double seconds
 int plan_ratio_auto(job_t *j);
 /* Frees the id index (at exit, once the list is empty). */
 void assignments_free_index(daemon_t *d);
+/* A job with a time limit (time=S): caps `count`, from plan_count, so that
+ * the assignment to device `slot` of `w`, started once the device's
+ * assignments in flight are expected to be done (in issue order, at its
+ * measured speeds), ends by the limit, `time_left` seconds after `now`,
+ * at the device's measured speed on this technique of the job (else its
+ * speed on the other technique with room for twice as slow, else the
+ * job's mean device speed with room for four times slower). Returns `count`, fewer, or 0 (nothing to issue: less than
+ * DAEMON_ASSIGN_MIN_SECONDS of device time is left before the limit, or
+ * less than one sample per pixel), so that the job's end overshoots its
+ * limit only by what the speeds were misjudged and the transfers, and
+ * falls short of it by at most DAEMON_ASSIGN_MIN_SECONDS of the device's
+ * time. Unchanged: a job without a limit, nothing measured yet (plan_count's
+ * one sample per pixel), and a technique never issued (one sample per
+ * pixel at least, so the image has both passes). */
+uint32_t plan_fit_time(daemon_t *d, const job_t *j, const worker_t *w, uint32_t slot, int t, uint32_t count,
+                       double time_left, uint64_t now);
 /* When an assignment of `count` samples per pixel issued at `now` is overdue. */
 uint64_t plan_deadline(const job_t *j, const device_t *dv, int t, uint32_t count, uint64_t now);
 /* Takes the next range of technique `t` of `j` for device `slot` of `w`

@@ -7,7 +7,8 @@
  * DAEMON_ASSIGN_SECONDS on the device that takes them, from its measured
  * speed on that job; a job's tail is split over its share of the active
  * devices (those the jobs of the top priority share), no finer than
- * DAEMON_ASSIGN_MIN_SECONDS. The rules live in assignments.c (the model); this
+ * DAEMON_ASSIGN_MIN_SECONDS; a job with a time limit gets assignments
+ * that end by it (plan_fit_time). The rules live in assignments.c (the model); this
  * file picks jobs and devices and sends what the model decided.
  */
 #include <math.h>
@@ -136,8 +137,9 @@ void scheduler_run(daemon_t *d) {
         if (!j) continue;
         int t = plan_technique(d, j, dv);
         if (t < 0) continue;
-        assignment_t *a =
-            plan_issue(d, j, w, i, t, plan_count(j, dv, t, pool), now);
+        uint32_t count = plan_count(j, dv, t, pool);
+        if (j->time_limit > 0) count = plan_fit_time(d, j, w, i, t, count, j->time_limit - job_elapsed(d, j), now);
+        assignment_t *a = plan_issue(d, j, w, i, t, count, now);
         if (a) send_assignment(d, w, a);
       }
     }

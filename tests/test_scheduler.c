@@ -19,6 +19,14 @@
  * the farm simulation, whose tail split had no floor); the checks must
  * catch each, so they can fail.
  *
+ * Time limits (plan_fit_time): a job of time=S with no sample target on
+ * four devices of speeds 40:4:1:20 (with and without a drop mid-way, and
+ * S as short as 0.5 s) ends within 2 ms (the simulation's rounding) of its
+ * limit, with no live device idle more than DAEMON_ASSIGN_MIN_SECONDS and
+ * two samples per pixel before it, no index merged twice and counts that
+ * are exactly the indices merged; the sizing before it (assignments not
+ * fitted to the time left) ends 3.4 s late and is caught.
+ *
  * ratio=auto's rule (plan_ratio_auto) against the analytic sqrt(V c)
  * answer on synthetic results of known variance and cost, within 4
  * standard errors, and a broken estimator (spread about 0) caught.
@@ -42,6 +50,9 @@ typedef struct {
   void (*release_worker)(daemon_t *d, const worker_t *w);
   uint32_t (*count)(const job_t *j, const device_t *dv, int t, uint32_t pool);
   int (*technique)(daemon_t *d, const job_t *j, const device_t *dv);
+  /* plan_fit_time for jobs with a time limit; NULL: none (the sizing before it). */
+  uint32_t (*fit)(daemon_t *d, const job_t *j, const worker_t *w, uint32_t slot, int t, uint32_t count,
+                  double time_left, uint64_t now);
 } model_ops_t;
 
 /* Broken copy 3: a device keeps its first role for good (the faster
@@ -149,6 +160,8 @@ static uint64_t left_total(const job_t *j, int t) {
 }
 
 static int wants_work(sim_t *s, int q) {
+  const job_t *j = &s->j[q];
+  if (j->time_limit > 0 && (double)s->now >= 1000.0 * j->time_limit) return 0; /* job_wants_work */
   return plan_available(&s->d, &s->j[q], 0) || plan_available(&s->d, &s->j[q], 1);
 }
 
@@ -180,6 +193,8 @@ static void fill(sim_t *s) {
       int measured = dv->rate_job == j->id && dv->rate[t] > 0;
       range_t hole = j->holes[t] ? *j->holes[t] : (range_t){0, 0, NULL};
       uint32_t want = s->ops->count(j, dv, t, pool);
+      if (j->time_limit > 0 && s->ops->fit) /* as scheduler_run */
+        want = s->ops->fit(&s->d, j, &s->w[k], 0, t, want, j->time_limit - (double)s->now / 1000.0, s->now);
       assignment_t *a = plan_issue(&s->d, j, &s->w[k], 0, t, want, s->now);
       if (!a) continue;
       s->issued++;
@@ -350,6 +365,115 @@ static int run(const model_ops_t *ops, uint32_t r0, uint32_t r1, uint32_t spp, i
   return s.violations;
 }
 
+/*
+ * A job with a time limit and no sample target (time=S, spp=0) on four
+ * devices of speeds 1:0.1:0.025:0.5 (1000 down to 25 samples per pixel per
+ * second), starting at t = 0, to its end; with `drop_one`, the device holding
+ * two assignments is dropped at half the limit (its ranges are handed out
+ * again). The job ends once the limit has passed and nothing is in
+ * flight: at its last merge, or at the limit. Checks: no index merged
+ * twice, the counts exactly the indices merged (a time-limited job's sums
+ * are whatever complete samples merged), both passes present, the job's
+ * end within TIMED_OVER_MS of the limit, and no live device idle more
+ * than DAEMON_ASSIGN_MIN_SECONDS plus a sample per pixel before it.
+ * Returns the violations; *over and *idle get the end's lateness and the
+ * longest idle time before the limit, in seconds.
+ */
+#define TIMED_INDICES 65536 /* 1000 spp/s for at most a minute: far more than is reached */
+#define TIMED_OVER_MS 2     /* the simulated completions' rounding (1 ms each) */
+static int run_timed(const model_ops_t *ops, double limit, int drop_one, double *over, double *idle) {
+  static sim_t s;
+  memset(&s, 0, sizeof(s));
+  s.ops = ops;
+  s.nd = 4;
+  s.nj = 1;
+  job_t *j = &s.j[0];
+  j->id = 1;
+  j->state = JOB_RUNNING;
+  j->width = j->height = 8;
+  j->ratio[0] = j->ratio[1] = 1;
+  j->spp_target[0] = j->spp_target[1] = UINT32_MAX;
+  j->time_limit = limit;
+  s.merged[0][0] = calloc(TIMED_INDICES, 1);
+  s.merged[0][1] = calloc(TIMED_INDICES, 1);
+  s.target = TIMED_INDICES;
+  double speeds[4] = {64000, 6400, 1600, 32000};
+  uint64_t last_done[4] = {0, 0, 0, 0};
+  for (int k = 0; k < s.nd; k++) {
+    s.w[k].num_devices = 1;
+    s.w[k].devices[0].role = -1;
+    s.w[k].hello_done = 1;
+    s.speed[k] = speeds[k];
+    s.alive[k] = 1;
+  }
+  uint64_t limit_ms = (uint64_t)(1000.0 * limit), end = 0;
+  int dropped = 0;
+  fill(&s);
+  for (int step = 0; step < 400000; step++) {
+    assignment_t *next = NULL;
+    uint64_t when = UINT64_MAX;
+    for (assignment_t *a = s.d.assignments; a; a = a->next) {
+      if (!a->worker || a->pending) continue;
+      int k = (int)(a->worker - s.w);
+      /* Each device renders its assignments in turn, in issue order. */
+      uint64_t start = a->issued_ms > last_done[k] ? a->issued_ms : last_done[k];
+      for (assignment_t *b = s.d.assignments; b; b = b->next)
+        if (b != a && b->worker == a->worker && !b->pending && b->issued_ms < a->issued_ms) start = UINT64_MAX;
+      if (start == UINT64_MAX) continue; /* one issued before it runs first */
+      uint64_t done = start + (uint64_t)(1000.0 * a->sample_count * PIXELS / s.speed[k]) + 1;
+      if (done < when) when = done, next = a;
+    }
+    if (!next) break;
+    if (when > s.now) s.now = when;
+    int k = (int)(next->worker - s.w);
+    last_done[k] = s.now;
+    if (s.now > end) end = s.now;
+    hand_in(&s, next->id, k);
+    if (drop_one && !dropped && s.now >= limit_ms / 2 && s.w[1].devices[0].inflight == 2) {
+      drop(&s, 1);
+      dropped = 1;
+    }
+    check_partition(&s);
+    fill(&s);
+  }
+  if (end < limit_ms) end = limit_ms;
+  int v0 = s.violations;
+  for (int t = 0; t < 2; t++) {
+    uint64_t merged = 0;
+    for (uint32_t i = 0; i < TIMED_INDICES; i++) {
+      if (s.merged[0][t][i] > 1) violation(&s, "index merged twice", (uint32_t)t, i);
+      merged += s.merged[0][t][i];
+    }
+    if (merged != j->merged[t]) violation(&s, "counts not the indices merged", (uint32_t)t, (uint32_t)merged);
+    if (!merged) violation(&s, "a pass without samples", (uint32_t)t, 0);
+  }
+  if (drop_one && !dropped) violation(&s, "the drop never happened", 0, 0);
+  *over = ((double)end - (double)limit_ms) / 1000.0;
+  *idle = 0;
+  for (int k = 0; k < s.nd; k++) {
+    if (!s.alive[k]) continue;
+    double gap = ((double)limit_ms - (double)last_done[k]) / 1000.0;
+    if (gap > *idle) *idle = gap;
+    if (gap > DAEMON_ASSIGN_MIN_SECONDS + 2.0 * PIXELS / s.speed[k] + 0.002)
+      violation(&s, "a device idle long before the limit", 0, (uint32_t)k);
+  }
+  if (end > limit_ms + TIMED_OVER_MS) violation(&s, "the job ended past its time limit", 0, (uint32_t)(end - limit_ms));
+  printf("  time=%g%s: %llu + %llu spp, ended %+.3f s from the limit, longest idle before it %.3f s%s\n", limit,
+         drop_one ? ", a device dropped" : "", (unsigned long long)j->merged[0], (unsigned long long)j->merged[1], *over,
+         *idle, s.violations > v0 ? " (violations)" : "");
+  while (s.d.assignments) assignment_remove(&s.d, s.d.assignments);
+  assignments_free_index(&s.d);
+  for (int t = 0; t < 2; t++) {
+    while (j->holes[t]) {
+      range_t *r = j->holes[t];
+      j->holes[t] = r->next;
+      free(r);
+    }
+    free(s.merged[0][t]);
+  }
+  return s.violations;
+}
+
 /* A standard normal deviate (Box-Muller on a fixed xorshift stream). */
 static double gauss(uint64_t *state) {
   double u[2];
@@ -434,11 +558,23 @@ static int ratio_auto_case(double sd_pt, double sd_lt, double c_pt, double c_lt,
 
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
-  const model_ops_t real = {assignments_release_worker, plan_count, plan_technique};
-  const model_ops_t bad_release = {broken_release_worker, plan_count, plan_technique};
-  const model_ops_t bad_count = {assignments_release_worker, broken_count, plan_technique};
-  const model_ops_t bad_role = {assignments_release_worker, plan_count, broken_technique};
-  const model_ops_t bad_old = {assignments_release_worker, old_count, plan_technique};
+  const model_ops_t real = {assignments_release_worker, plan_count, plan_technique, plan_fit_time};
+  const model_ops_t bad_release = {broken_release_worker, plan_count, plan_technique, plan_fit_time};
+  const model_ops_t bad_count = {assignments_release_worker, broken_count, plan_technique, plan_fit_time};
+  const model_ops_t bad_role = {assignments_release_worker, plan_count, broken_technique, plan_fit_time};
+  const model_ops_t bad_old = {assignments_release_worker, old_count, plan_technique, plan_fit_time};
+  const model_ops_t no_fit = {assignments_release_worker, plan_count, plan_technique, NULL};
+  /* Time limits (plan_fit_time): the job ends at its limit, not an
+   * assignment or two later, with its devices busy until then. */
+  printf("time limits:\n");
+  double over, idle;
+  ASSERT_EQ_INT(run_timed(&real, 3.0, 0, &over, &idle), 0);
+  ASSERT_EQ_INT(run_timed(&real, 10.0, 0, &over, &idle), 0);
+  ASSERT_EQ_INT(run_timed(&real, 10.0, 1, &over, &idle), 0);
+  ASSERT_EQ_INT(run_timed(&real, 0.5, 0, &over, &idle), 0);
+  int v = run_timed(&no_fit, 10.0, 0, &over, &idle);
+  printf("the sizing before (assignments not fitted to the time left): %d violation(s), %.3f s late\n", v, over);
+  ASSERT(v > 0 && over > 0.5);
   /* Drops of idle and busy workers, ratios 1:1 and 1:3. */
   ASSERT_EQ_INT(run(&real, 1, 1, 4000, 0, 4, 1), 0);
   ASSERT_EQ_INT(run(&real, 1, 3, 6000, 0, 4, 1), 0);
@@ -451,7 +587,7 @@ int main(void) {
   printf("model: ratios kept, tails split, no assignment below the least device time, every index merged\n"
          "       exactly once, drops in every state, with 4 and with 200-256 devices\n");
   /* The checks catch broken copies. */
-  int v = run(&bad_release, 1, 1, 3000, 1, 4, 1);
+  v = run(&bad_release, 1, 1, 3000, 1, 4, 1);
   printf("broken release (returns twin-covered ranges): %d violation(s)\n", v);
   ASSERT(v > 0);
   v = run(&bad_count, 1, 1, 3000, 2, 200, 10);
