@@ -211,8 +211,16 @@ static double job_mean_rate(const job_t *j, int t) {
 void plan_measured(job_t *j, device_t *dv, int t, uint32_t count, double seconds) {
   if (t < 0 || t > 1 || !(seconds > 0)) return;
   double paths = (double)count * (double)j->width * (double)j->height;
-  dv->rate[t] = paths / seconds;
-  if (dv->rate_job != j->id) dv->rate[1 - t] = 0;
+  if (dv->rate_job != j->id) {
+    dv->rate[1 - t] = 0;
+    dv->rate_paths[0] = dv->rate_paths[1] = dv->rate_seconds[0] = dv->rate_seconds[1] = 0;
+  }
+  /* Weighted by duration, the older evidence halved: a device's speed
+   * follows its long results (a one-sample result, launch overheads and
+   * a machine to itself, was 5x off here), and still its changes. */
+  dv->rate_paths[t] = 0.5 * dv->rate_paths[t] + paths;
+  dv->rate_seconds[t] = 0.5 * dv->rate_seconds[t] + seconds;
+  dv->rate[t] = dv->rate_paths[t] / dv->rate_seconds[t];
   dv->rate_job = j->id;
   j->measured_paths[t] += paths;
   j->measured_seconds[t] += seconds;
@@ -315,12 +323,17 @@ int plan_ratio_auto(job_t *j) {
  * 1.6 on cornell-glass: room for twice as slow); else the job's mean
  * device speed (room for a device four times slower, as plan_count's
  * DAEMON_ASSIGN_UNMEASURED_FRACTION; the means of the two techniques
- * cannot correct each other: different devices measured them); 0 when
- * nothing is known. An unmeasured device's next assignment is measured
- * and fills the rest. */
+ * cannot correct each other: different devices measured them); room 0
+ * when measured over too short a time; 0 when nothing is known. An
+ * unmeasured device's next assignment is measured and fills the rest. */
 static double rate_estimate(const device_t *dv, const job_t *j, int t, double *room) {
   double rate = device_rate(dv, j, t), other = device_rate(dv, j, 1 - t);
   *room = rate > 0 ? 1.0 : other > 0 ? 0.5 : DAEMON_ASSIGN_UNMEASURED_FRACTION;
+  /* Measured over less than the floor's device time (the first results
+   * of a job are one sample per pixel, 4-5x too fast here): a probe of
+   * the floor's length (plan_fit_time) measures it first. */
+  int by = rate > 0 ? t : 1 - t;
+  if ((rate > 0 || other > 0) && dv->rate_seconds[by] < DAEMON_ASSIGN_MIN_SECONDS) *room = 0;
   return rate > 0 ? rate : other > 0 ? other : job_mean_rate(j, t);
 }
 
@@ -374,6 +387,11 @@ uint32_t plan_fit_time(daemon_t *d, const job_t *j, const worker_t *w, uint32_t 
   double rate = rate_estimate(dv, j, t, &room);
   if (!(rate > 0)) return count; /* nothing measured: plan_count's one sample per pixel */
   double left = time_left - device_busy_seconds(d, w, slot, now), plan = left * room;
+  /* Half of what is left while that is more than twice the floor: the
+   * last assignments get shorter and each is sized from the speed the one
+   * before measured, so a misjudged speed costs a short piece's error at
+   * the end, not a long one's. */
+  if (left > 2 * DAEMON_ASSIGN_MIN_SECONDS && plan > left / 2) plan = left / 2;
   /* The floor: DAEMON_ASSIGN_MIN_SECONDS at the estimate while that much
    * is left (a device slower than estimated overshoots by at most about
    * that), nothing once less is left. */

@@ -130,6 +130,10 @@ typedef struct {
   char state[8];
   double samples_per_second; /* from the last heartbeat */
   double rate[2];            /* paths per second per technique on rate_job */
+  /* The evidence behind rate[]: paths and seconds of its results, the older
+   * halved at each new one (plan_measured), so that long results outweigh
+   * the one-sample first ones, whose speed is off by several times. */
+  double rate_paths[2], rate_seconds[2];
   uint64_t rate_job;
   uint32_t inflight;
   uint64_t job; /* job of the last assignment, 0 if none */
@@ -543,7 +547,11 @@ void assignments_free_index(daemon_t *d);
  * measured speeds), ends by the limit, `time_left` seconds after `now`,
  * at the device's measured speed on this technique of the job (else its
  * speed on the other technique with room for twice as slow, else the
- * job's mean device speed with room for four times slower). Returns `count`, fewer, or 0 (nothing to issue: less than
+ * job's mean device speed with room for four times slower; a speed
+ * measured over less than DAEMON_ASSIGN_MIN_SECONDS gets a probe of that
+ * length first), and at most half of what is left while that is over
+ * twice the floor (the last assignments shorten, each sized by the one
+ * before). Returns `count`, fewer, or 0 (nothing to issue: less than
  * DAEMON_ASSIGN_MIN_SECONDS of device time is left before the limit, or
  * less than one sample per pixel), so that the job's end overshoots its
  * limit only by what the speeds were misjudged and the transfers, and
