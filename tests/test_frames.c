@@ -462,8 +462,10 @@ static void test_render_frames(ibpt_device_t **devs, int ndev) {
   }
 }
 
-/* The database made as schema 2 had it (no group_id, frame): the daemon
- * migrates it and loads the jobs as stills with their counts. */
+/* The database made as schema 2 had it (no group_id, frame, pt_boost):
+ * the daemon migrates it (2 -> 3 -> 4) and loads the jobs as stills with
+ * their counts, rendered without the PT map (pt_boost 1, as every job
+ * before schema 4 was). */
 static void test_migration(void) {
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   char db[400];
@@ -471,7 +473,8 @@ static void test_migration(void) {
   sqlite3 *sq;
   ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
   ASSERT_EQ_INT(sqlite3_exec(sq, "ALTER TABLE jobs DROP COLUMN group_id; ALTER TABLE jobs DROP COLUMN frame;"
-                                 " PRAGMA user_version = 2;", NULL, NULL, NULL), SQLITE_OK);
+                                 " ALTER TABLE jobs DROP COLUMN pt_boost; PRAGMA user_version = 2;", NULL, NULL, NULL),
+                SQLITE_OK);
   sqlite3_close(sq);
   start_daemon(1);
   char path[128];
@@ -481,15 +484,17 @@ static void test_migration(void) {
   ASSERT_EQ_INT(farm_num(j, "spp_pt"), SPP);
   ASSERT_EQ_INT(farm_num(j, "spp_lt"), SPP);
   ASSERT(cJSON_GetObjectItemCaseSensitive(j, "group") == NULL);
+  ASSERT_EQ_INT(farm_num(j, "pt_boost"), 1);
   cJSON_Delete(j);
   ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
   sqlite3_stmt *st;
   ASSERT_EQ_INT(sqlite3_prepare_v2(sq, "PRAGMA user_version", -1, &st, NULL), SQLITE_OK);
   ASSERT_EQ_INT(sqlite3_step(st), SQLITE_ROW);
-  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 3);
+  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 4);
   sqlite3_finalize(st);
   sqlite3_close(sq);
-  printf("a schema-2 database migrated to 3: job %s loads as a still, done, %d+%d spp\n", g_frame_job, SPP, SPP);
+  printf("a schema-2 database migrated to 4: job %s loads as a still, done, %d+%d spp, pt_boost 1\n", g_frame_job, SPP,
+         SPP);
 }
 
 int main(int argc, char **argv) {

@@ -280,9 +280,6 @@ static int assignment_cancelled(void *user) {
   return stop;
 }
 
-/* Renders one assignment; returns 0, 1 if it was cancelled, or an error.
- * The device runs it whole (its own launches, sums kept on the device,
- * one readback); only the cancel hook runs between launches. */
 /*
  * Sets the PT multiplier map of assignment `a`'s K on the device (the
  * scene `blob` is the one on it), unless it is there already: both passes
@@ -306,6 +303,9 @@ static int map_for(dev_slot_t *s, const ibpt_msg_assign_t *a, const void *blob, 
   return rc;
 }
 
+/* Renders one assignment; returns 0, 1 if it was cancelled, or an error.
+ * The device runs it whole (its own launches, sums kept on the device,
+ * one readback); only the cancel hook runs between launches. */
 static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *out_rgb,
                              uint64_t *rays, ibpt_diag_t *diag) {
   size_t pixels = (size_t)a->width * a->height;
