@@ -889,13 +889,13 @@ static void test_commands(void) {
   char scene[512];
   snprintf(scene, sizeof(scene), "%s/scene.json", g_dir);
   run_t r = run_cli("submit", scene, "--spp", "4", "--ratio=2:1", "--name", "my job", "--priority",
-                    "-1", "--technique", "ibpt", NULL);
+                    "-1", "--technique", "ibpt", "--pt-boost", "2", NULL);
   CHECK_RC(r, 0);
   ASSERT(strncmp(r.out, "job 7\n", 6) == 0);
   ASSERT_STR_CONTAINS(r.out, "tar bundle with 2 mesh files");
   ASSERT_STR_CONTAINS(r.err, "warning: job 7: no light here\n"); /* the daemon's warnings */
   ASSERT_STR_EQ(srv.target,
-                "/api/v1/jobs?spp=4&technique=ibpt&ratio=2:1&priority=-1&name=my%20job");
+                "/api/v1/jobs?spp=4&technique=ibpt&ratio=2:1&pt_boost=2&priority=-1&name=my%20job");
   char hv[128];
   ASSERT(header_value(srv.headers, "Content-Type", hv, sizeof(hv)) != NULL);
   ASSERT_STR_EQ(hv, "application/x-tar");
@@ -935,6 +935,9 @@ static void test_commands(void) {
       {"submit", "x.json", "--png", "x.exr", NULL},
       {"submit", "x.json", "--spp", NULL},
       {"submit", "x.json", "--bogus", NULL},
+      {"submit", "x.json", "--pt-boost", "0", NULL},
+      {"submit", "x.json", "--pt-boost", "17", NULL},
+      {"submit", "x.json", "--technique", "lt", "--pt-boost", "2", NULL},
       {"fetch", "7", "-o", "x.jpg", NULL},
       {"fetch", "7", NULL},
       {"fetch", "7", "-o", "x.exr", "--exposure", "1"},

@@ -430,7 +430,7 @@ static void test_render_frames(ibpt_device_t **devs, int ndev) {
     int null = open("/dev/null", O_WRONLY);
     dup2(null, 1);
     execl(g_render_bin, g_render_bin, g_scene, "--frames", "2..3", "--spp", spp, "--seed", seed, "--ratio", "1:1",
-          "--pt-boost", "1", /* the local render has no PT multiplier map */
+          /* its default --pt-boost is the farm's, which the clean render uses */
           "--width", size, "--height", size, "--quiet", "--out", out, (char *)NULL);
     _exit(127);
   }
