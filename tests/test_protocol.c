@@ -267,7 +267,7 @@ static void test_assign_roundtrip(void) {
   ASSERT_EQ_INT(g.rr_depth, 0);
   ASSERT(g.n_pt == m.n_pt && g.n_lt == m.n_lt);
   ASSERT_EQ_INT(g.pt_boost, 1); /* no pt_boost key: the map is off */
-  ASSERT(strstr(b.base + IBPT_WIRE_FRAME_HEADER, "pt_boost") == NULL);
+  ASSERT(memmem(b.base, b.len, "pt_boost", 8) == NULL);
   free(b.base);
   /* The PT multiplier map's K travels (issue 11); over the cap it does not encode. */
   m.pt_boost = IBPT_WIRE_PT_BOOST_MAX;
