@@ -266,8 +266,9 @@ static void test_time_limits(void) {
   /* Its assignments are sized to end by the limit (plan_fit_time): it ends
    * within a tick, transfers and misjudged speeds of it, not an assignment
    * or two (2 s each, sized from one-sample speeds 4-5x off) later, as it
-   * did (+1.0 to +4.4 s here). The bound is one such assignment, loose for
-   * a loaded machine's changing speeds (+0.08 to +0.12 s measured here). */
+   * did (+4.2 and +7.8 s here before plan_fit_time). The bound is one such
+   * assignment, loose for a loaded machine's changing speeds (+0.01 to
+   * +0.2 s measured here). */
   ASSERT(elapsed <= 3.0 + 2.0 /* DAEMON_ASSIGN_SECONDS */);
   ASSERT(farm_num(j, "spp_pt") > 0 && farm_num(j, "spp_lt") > 0);
   double pt = farm_num(j, "spp_pt");
