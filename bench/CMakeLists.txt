@@ -26,4 +26,4 @@ add_executable(scale_import scale_import.c)
 target_link_libraries(scale_import PRIVATE ibpt_scene)
 # The farm at scale: the real daemon against simulated workers (bench/run_farm_sim.sh).
 add_executable(farm_sim farm_sim.c)
-target_link_libraries(farm_sim PRIVATE ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON Threads::Threads m)
+target_link_libraries(farm_sim PRIVATE ibpt_fake_worker ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON Threads::Threads m)

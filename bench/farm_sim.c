@@ -18,6 +18,7 @@
 #include <sys/epoll.h>
 
 #include "../tests/farm_util.h"
+#include "fake_worker.h"
 #include "ibpt/image.h"
 #include "ibpt/protocol.h"
 
@@ -30,8 +31,7 @@ typedef struct {
 } range_t;
 
 typedef struct {
-  uint64_t asg, job;
-  uint32_t dev, tech, begin, count, w, h;
+  ibpt_msg_assign_t a; /* what it answers */
   double due;
   int worker;
   unsigned gen; /* the worker's connection it came on */
@@ -108,17 +108,10 @@ static void sim_send(simw_t *w, ibpt_buf_t f) {
 }
 
 static void sim_heartbeat(simw_t *w, double now) {
-  ibpt_msg_heartbeat_t hb;
-  memset(&hb, 0, sizeof(hb));
-  hb.time_ms = (uint64_t)(now * 1000);
-  hb.num_devices = (uint32_t)w->ndev;
-  for (int k = 0; k < w->ndev; k++) {
-    hb.devices[k].index = (uint32_t)k;
-    snprintf(hb.devices[k].state, sizeof(hb.devices[k].state), "%s", w->dev_free[k] > now ? "busy" : "idle");
-    hb.devices[k].samples_per_second = g_sps;
-  }
+  const char *states[SIM_MAX_DEV];
+  for (int k = 0; k < w->ndev; k++) states[k] = w->dev_free[k] > now ? "busy" : "idle";
   ibpt_buf_t f;
-  if (ibpt_msg_heartbeat_encode(&hb, &f) == 0) sim_send(w, f);
+  if (fake_heartbeat_encode((uint64_t)(now * 1000), (uint32_t)w->ndev, states, g_sps, &f) == 0) sim_send(w, f);
   w->next_hb = now + 1.0;
 }
 
@@ -156,30 +149,17 @@ static int sim_on_frame(void *user, const ibpt_frame_t *f) {
     g_cap_pend = g_cap_pend ? 2 * g_cap_pend : 1024;
     g_pend = realloc(g_pend, g_cap_pend * sizeof(pend_t));
   }
-  g_pend[g_npend++] = (pend_t){a.assignment, a.job, a.device, a.technique, a.sample_begin,
-                               a.sample_count, a.width, a.height, start + dur, (int)(w - g_w), w->gen};
+  g_pend[g_npend++] = (pend_t){a, start + dur, (int)(w - g_w), w->gen};
   return 0;
 }
 
 static void sim_result(const pend_t *p) {
   simw_t *w = &g_w[p->worker];
-  size_t n = (size_t)p->w * p->h * 3;
-  float *rgb = malloc(n * sizeof(float));
-  for (size_t i = 0; i < n; i++) rgb[i] = value(i, p->tech) * (float)p->count;
-  ibpt_msg_result_t m;
-  memset(&m, 0, sizeof(m));
-  m.assignment = p->asg;
-  m.job = p->job;
-  m.device = p->dev;
-  m.technique = p->tech;
-  m.sample_begin = p->begin;
-  m.sample_count = p->count;
-  m.width = p->w;
-  m.height = p->h;
-  m.rays = (uint64_t)p->w * p->h * p->count;
-  m.seconds = (double)m.rays / g_sps;
+  float *rgb = fake_image(&p->a, value, (float)p->a.sample_count);
+  if (!rgb) return;
+  uint64_t rays = (uint64_t)p->a.width * p->a.height * p->a.sample_count;
   ibpt_buf_t out;
-  if (ibpt_msg_result_encode(&m, rgb, &out) == 0) {
+  if (fake_result_encode(&p->a, rgb, (double)rays / g_sps, rays, &out) == 0) {
     sim_send(w, out);
     g_results++;
   }
@@ -207,7 +187,8 @@ static void sim_drop_half(double now) {
   g_lost = malloc((g_npend + 1) * sizeof(range_t));
   for (size_t i = 0; i < g_npend; i++)
     if (g_pend[i].worker % 2 == 1 && g_pend[i].gen == g_w[g_pend[i].worker].gen)
-      g_lost[g_nlost++] = (range_t){g_pend[i].job, g_pend[i].tech, g_pend[i].begin, g_pend[i].count};
+      g_lost[g_nlost++] = (range_t){g_pend[i].a.job, g_pend[i].a.technique, g_pend[i].a.sample_begin,
+                                    g_pend[i].a.sample_count};
   g_lost_left = g_nlost;
   g_drop_t = now;
   g_reassign_done = g_nlost ? -1 : 0;
@@ -286,23 +267,9 @@ static void *sim_loop(void *arg) {
 /* Connects worker i from 127.0.0.(2 + i % 200): the daemon allows 8
  * unauthenticated connections per address. */
 static int sim_connect(const char *addr, int i) {
-  const char *colon = strrchr(addr, ':');
-  struct sockaddr_in sa, src;
-  memset(&sa, 0, sizeof(sa));
-  sa.sin_family = AF_INET;
-  sa.sin_port = htons((uint16_t)atoi(colon + 1));
-  inet_pton(AF_INET, "127.0.0.1", &sa.sin_addr);
-  memset(&src, 0, sizeof(src));
-  src.sin_family = AF_INET;
-  src.sin_addr.s_addr = htonl(0x7f000002u + (uint32_t)(i % 200));
-  int fd = socket(AF_INET, SOCK_STREAM, 0);
-  if (fd < 0) return -1;
-  if (bind(fd, (struct sockaddr *)&src, sizeof(src)) != 0 || connect(fd, (struct sockaddr *)&sa, sizeof(sa)) != 0) {
-    close(fd);
-    return -1;
-  }
-  fcntl(fd, F_SETFL, fcntl(fd, F_GETFL) | O_NONBLOCK);
-  return fd;
+  char src[32];
+  snprintf(src, sizeof(src), "127.0.0.%d", 2 + i % 200);
+  return fake_tcp_connect(addr, src, 0, 0, FAKE_TCP_NONBLOCK);
 }
 
 static int sim_start_worker(const char *addr, int i) {
@@ -322,23 +289,12 @@ static int sim_start_worker(const char *addr, int i) {
   w->r = ibpt_frame_reader_new(&lim, sim_on_frame, w);
   struct epoll_event ev = {.events = EPOLLIN, .data.u32 = (uint32_t)i};
   epoll_ctl(g_ep, EPOLL_CTL_ADD, w->fd, &ev);
-  ibpt_msg_hello_t *m = calloc(1, sizeof(*m));
-  snprintf(m->name, sizeof(m->name), "sim-%d", i);
-  snprintf(m->token, sizeof(m->token), "%s", g_wtok);
-  m->protocol = IBPT_WIRE_VERSION;
-  m->num_devices = (uint32_t)w->ndev;
-  for (int k = 0; k < w->ndev; k++) {
-    m->devices[k].index = (uint32_t)k;
-    snprintf(m->devices[k].name, sizeof(m->devices[k].name), "simulated-gpu");
-    snprintf(m->devices[k].vendor, sizeof(m->devices[k].vendor), "farm_sim");
-    snprintf(m->devices[k].type, sizeof(m->devices[k].type), "gpu");
-    m->devices[k].compute_units = 80;
-    m->devices[k].memory = 16ull << 30;
-  }
+  char name[32];
+  snprintf(name, sizeof(name), "sim-%d", i);
+  fake_hello_t h = {.name = name, .token = g_wtok, .ndev = (uint32_t)w->ndev, .dev_name = "simulated-gpu",
+                    .vendor = "farm_sim", .type = "gpu", .compute_units = 80, .memory = 16ull << 30};
   ibpt_buf_t hello;
-  int err = ibpt_msg_hello_encode(m, &hello);
-  free(m);
-  if (err != 0) return -1;
+  if (fake_hello_encode(&h, &hello) != 0) return -1;
   w->next_hb = farm_now() + 1.0;
   sim_send(w, hello);
   return 0;

@@ -117,10 +117,16 @@ ibpt_test(test_import LABELS integration network
   ARGS ${IBPT_FARM_ARGS} ENV POCL_DEVICES=pthread TIMEOUT 600)
 target_include_directories(test_import PRIVATE ${CMAKE_SOURCE_DIR}/scene)
 
+# Fake workers: the worker side of the wire protocol, on the protocol
+# library, for test_daemon_http, test_hostile and bench/farm_sim.
+add_library(ibpt_fake_worker STATIC fake_worker.c)
+target_link_libraries(ibpt_fake_worker PUBLIC ibpt_protocol Threads::Threads m)
+target_include_directories(ibpt_fake_worker PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+
 # The HTTP side against hostile use (issue 9): image downloads, the memory
 # budget, the rate limiter, names, strict queries, disk errors.
 ibpt_test(test_daemon_http LABELS integration network
-  LIBS ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
+  LIBS ibpt_fake_worker ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
 
@@ -128,7 +134,7 @@ target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
 ibpt_test(test_state LABELS unit LIBS ibpt_daemon_state ibpt_scene ibpt_kernel_types m)
 
 # Hostile and broken peers (fake workers speaking the wire protocol) against a real daemon.
-ibpt_test(test_hostile LABELS integration network LIBS ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON m
+ibpt_test(test_hostile LABELS integration network LIBS ibpt_fake_worker ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON m
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 # Pre-auth floods and slowloris peers on both ports while a real job finishes (bounded, about a minute).
 add_test(NAME test_flood COMMAND test_hostile ${IBPT_FARM_ARGS})

@@ -26,13 +26,12 @@
 #define _GNU_SOURCE 1 /* strptime, timegm */
 #include <errno.h>
 #include <math.h>
-#include <poll.h>
 #include <pthread.h>
-#include <stdatomic.h>
 #include <sys/resource.h>
 
 #include "farm_util.h"
 #include "ibpt/image.h"
+#include "fake_worker.h"
 #include "ibpt/protocol.h"
 #include "test_util.h"
 #include "../daemon/ratelimit.h"
@@ -147,165 +146,22 @@ static double metric(const char *http, const char *line_start) {
   return v;
 }
 
-/* ---- a fake worker: HELLO, heartbeats, noise for every assignment ---- */
+/* ---- fake workers (tests/fake_worker.h): HELLO, heartbeats, noise for
+ * every assignment ---- */
 
-typedef struct {
-  const char *addr;
-  const char *name; /* may hold any bytes */
-  pthread_t thread;
-  /* Flags shared with the worker's thread: atomics, not volatile (a
-   * volatile is no happens-before edge; ThreadSanitizer reports it). */
-  atomic_int stop;
-  atomic_int dropped; /* the daemon closed the connection */
-  atomic_int welcomed;
-  int fd;
-  unsigned results;
-  int per_sample; /* sample s weighs 1 + s % 2, so the image tells its counts */
-  double last_hb;  /* when the last heartbeat went out */
-  double sleep_per[2]; /* > 0: seconds per sample per pixel of PT / LT, slept and reported (a steady device) */
-  unsigned poison_after; /* > 0: results after this many carry a NaN */
-} fake_worker_t;
-
-/* What the fake worker renders: one fixed value per pixel component and
- * technique, whatever the sample (so the image is this, normalised). */
-static float noise(size_t i, uint32_t tech) {
-  return (float)((i * 2654435761u + tech * 977u) % 1000u) / 128.0f;
+/* Connects a fake worker whose fields were set by the caller (addr, name,
+ * sleep_per, ...) with the test's worker token; it must be welcomed (30 s:
+ * a loaded machine). */
+static void worker_launch(fake_worker_t *w) {
+  w->token = g_worker_token;
+  ASSERT_EQ_INT(fake_worker_launch(w, 30), 0);
 }
 
-static void send_frame(fake_worker_t *w, ibpt_buf_t f) {
-  size_t off = 0;
-  while (off < f.len) {
-    ssize_t n = send(w->fd, f.base + off, f.len - off, MSG_NOSIGNAL);
-    if (n <= 0) break;
-    off += (size_t)n;
-  }
-  free(f.base);
-}
-
-/* Sends a heartbeat when the last is 0.5 s old. Called between frames and
- * around each result, so that encoding big results on a loaded machine
- * never silences the fake worker for long (a real worker heartbeats from
- * its own loop while its devices render). */
-static void heartbeat_due(fake_worker_t *w) {
-  double t = farm_now();
-  if (t - w->last_hb < 0.5) return;
-  ibpt_msg_heartbeat_t hb;
-  memset(&hb, 0, sizeof(hb));
-  hb.time_ms = (uint64_t)(t * 1000);
-  hb.num_devices = 1;
-  snprintf(hb.devices[0].state, sizeof(hb.devices[0].state), "idle");
-  ibpt_buf_t f;
-  if (ibpt_msg_heartbeat_encode(&hb, &f) == 0) send_frame(w, f);
-  w->last_hb = t;
-}
-
-static int on_frame(void *user, const ibpt_frame_t *f) {
-  fake_worker_t *w = user;
-  heartbeat_due(w);
-  if (f->type == IBPT_MSG_WELCOME) w->welcomed = 1;
-  if (f->type != IBPT_MSG_ASSIGN) return 0;
-  ibpt_msg_assign_t a;
-  ibpt_diag_t d;
-  if (ibpt_msg_assign_decode(f, &a, &d) != 0) return 0;
-  size_t n = (size_t)a.width * a.height * 3;
-  float *rgb = malloc(n * sizeof(float));
-  /* Samples begin..end-1; with per_sample, odd ones count twice. */
-  uint32_t end = a.sample_begin + a.sample_count;
-  float k = (float)a.sample_count + (w->per_sample ? (float)(end / 2 - a.sample_begin / 2) : 0.0f);
-  for (size_t i = 0; i < n; i++) rgb[i] = noise(i, a.technique) * k;
-  if (w->poison_after && w->results >= w->poison_after) rgb[0] = NAN;
-  ibpt_msg_result_t m;
-  memset(&m, 0, sizeof(m));
-  m.assignment = a.assignment;
-  m.job = a.job;
-  m.device = a.device;
-  m.technique = a.technique;
-  m.sample_begin = a.sample_begin;
-  m.sample_count = a.sample_count;
-  m.width = a.width;
-  m.height = a.height;
-  m.rays = n;
-  /* Per sample, a steady speed: assignments stay small and results keep coming. */
-  m.seconds = w->per_sample ? 0.5 * a.sample_count : 0.5;
-  if (a.technique < 2 && w->sleep_per[a.technique] > 0) {
-    /* A device of a known, steady speed: it takes that long, heartbeating. */
-    m.seconds = w->sleep_per[a.technique] * a.sample_count;
-    double until = farm_now() + m.seconds;
-    while (!w->stop && farm_now() < until) {
-      double left = until - farm_now();
-      usleep((useconds_t)(1e6 * (left < 0.05 ? (left > 0 ? left : 0) : 0.05)));
-      heartbeat_due(w);
-    }
-  }
-  ibpt_buf_t out;
-  heartbeat_due(w);
-  if (ibpt_msg_result_encode(&m, rgb, &out) == 0) send_frame(w, out);
-  free(rgb);
-  heartbeat_due(w);
-  w->results++;
-  return 0;
-}
-
-static void *fake_worker_run(void *arg) {
-  fake_worker_t *w = arg;
-  ibpt_msg_hello_t *m = calloc(1, sizeof(*m));
-  snprintf(m->name, sizeof(m->name), "%s", w->name);
-  snprintf(m->token, sizeof(m->token), "%s", g_worker_token);
-  m->protocol = IBPT_WIRE_VERSION;
-  m->num_devices = 1;
-  snprintf(m->devices[0].name, sizeof(m->devices[0].name), "fake");
-  snprintf(m->devices[0].vendor, sizeof(m->devices[0].vendor), "none");
-  snprintf(m->devices[0].type, sizeof(m->devices[0].type), "cpu");
-  ibpt_buf_t hello;
-  ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &hello), 0);
-  free(m);
-  send_frame(w, hello);
-  ibpt_wire_limits_t lim;
-  ibpt_wire_limits_default(&lim);
-  ibpt_frame_reader_t *r = ibpt_frame_reader_new(&lim, on_frame, w);
-  char *buf = malloc(1 << 16);
-  double last_hb = 0;
-  (void)last_hb;
-  while (!w->stop) {
-    heartbeat_due(w);
-    struct pollfd p = {w->fd, POLLIN, 0};
-    if (poll(&p, 1, 100) <= 0) continue;
-    ssize_t n = recv(w->fd, buf, 1 << 16, 0);
-    if (n <= 0) {
-      w->dropped = 1;
-      break;
-    }
-    ibpt_diag_t d;
-    if (ibpt_frame_reader_feed(r, buf, (size_t)n, &d) != 0) {
-      w->dropped = 1;
-      break;
-    }
-  }
-  free(buf);
-  ibpt_frame_reader_free(r);
-  return NULL;
-}
-
-/* Connects a fake worker whose fields were set by the caller (addr, name, sleep_per). */
-static void fake_worker_launch(fake_worker_t *w) {
-  w->fd = farm_connect(w->addr);
-  ASSERT(w->fd >= 0);
-  ASSERT_EQ_INT(pthread_create(&w->thread, NULL, fake_worker_run, w), 0);
-  for (int i = 0; i < 200 && !w->welcomed && !w->dropped; i++) usleep(50000);
-  ASSERT(w->welcomed);
-}
-
-static void fake_worker_start(fake_worker_t *w, const char *addr, const char *name) {
+static void worker_start(fake_worker_t *w, const char *addr, const char *name) {
   memset(w, 0, sizeof(*w));
   w->addr = addr;
   w->name = name;
-  fake_worker_launch(w);
-}
-
-static void fake_worker_stop(fake_worker_t *w) {
-  w->stop = 1;
-  pthread_join(w->thread, NULL);
-  close(w->fd);
+  worker_launch(w);
 }
 
 static cJSON *job_wait(const char *http, const char *id, double timeout) {
@@ -439,7 +295,7 @@ static void test_image_downloads_off_the_loop(void) {
   ASSERT_EQ_INT(start_daemon("images", b, &d), 0);
   long rss0 = rss_kib(d.pid, "VmRSS:"); /* before anything counted against the budget */
   fake_worker_t w;
-  fake_worker_start(&w, d.workers, "fake-worker");
+  worker_start(&w, d.workers, "fake-worker");
   char q[128];
   snprintf(q, sizeof(q), "spp=1&width=%d&height=%d&name=big", BIG, BIG);
   char *id = submit_ok(d.http, q);
@@ -448,7 +304,7 @@ static void test_image_downloads_off_the_loop(void) {
   /* What the images must be: the worker's values, normalised. */
   size_t n = (size_t)BIG * BIG * 3;
   float *want = malloc(n * sizeof(float));
-  for (size_t i = 0; i < n; i++) want[i] = (float)((double)noise(i, 0) + (double)noise(i, 1));
+  for (size_t i = 0; i < n; i++) want[i] = (float)((double)fake_noise(i, 0) + (double)fake_noise(i, 1));
 
   download_t dl[DOWNLOADS];
   pthread_t th[DOWNLOADS];
@@ -494,7 +350,7 @@ static void test_image_downloads_off_the_loop(void) {
           ASSERT(memcmp(rgb, want, n * sizeof(float)) == 0);
           free(rgb);
           ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "pt", &ww, &hh, &rgb, &dg), 0);
-          for (size_t k = 0; k < n; k++) ASSERT(rgb[k] == noise(k, 0));
+          for (size_t k = 0; k < n; k++) ASSERT(rgb[k] == fake_noise(k, 0));
           free(rgb);
           ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", &spp, NULL, 0, &dg), 0);
           ASSERT_EQ_INT(spp, 1);
@@ -571,8 +427,11 @@ static void test_image_snapshot_consistent_while_merging(void) {
            (unsigned long long)(side > 1024 ? (uint64_t)400000000 * side / 1024 * side / 1024 : 400000000));
   ASSERT_EQ_INT(start_daemon("merging", budget, &d), 0);
   fake_worker_t w;
-  fake_worker_start(&w, d.workers, "busy-worker");
-  w.per_sample = 1;
+  memset(&w, 0, sizeof(w));
+  w.addr = d.workers;
+  w.name = "busy-worker";
+  w.per_sample = 1; /* before its thread starts: it reads it */
+  worker_launch(&w);
   char q[128], path[160], file[400];
   snprintf(q, sizeof(q), "spp=200&width=%d&height=%d&name=busy", side, side);
   char *id = submit_ok(d.http, q);
@@ -599,7 +458,8 @@ static void test_image_snapshot_consistent_while_merging(void) {
     for (int t = 0; t < 2; t++) s[t] = n[t] ? 1.0 / (double)n[t] : 0;
     double kk[2] = {n[0] + n[0] / 2, n[1] + n[1] / 2};
     for (size_t i = 0; i < (size_t)side * side * 3; i += 7) {
-      double a = (double)(noise(i, 0) * (float)kk[0]) * s[0], b = (double)(noise(i, 1) * (float)kk[1]) * s[1];
+      double a = (double)(fake_noise(i, 0) * (float)kk[0]) * s[0];
+      double b = (double)(fake_noise(i, 1) * (float)kk[1]) * s[1];
       if (pt[i] != (float)a || rgb[i] != (float)(a + b)) {
         fprintf(stderr, "image %d (spp %d+%d), value %zu: %g, %g vs %g, %g\n", images, n[0], n[1], i, pt[i], rgb[i],
                 (float)a, (float)(a + b));
@@ -812,7 +672,7 @@ static void test_job_name_utf8_and_json(daemon_proc_t *d) {
   free(r.body.data);
   /* A worker that calls itself something that is not UTF-8. */
   fake_worker_t w;
-  fake_worker_start(&w, d->workers, "bad\xff\xfe name\x01");
+  worker_start(&w, d->workers, "bad\xff\xfe name\x01");
   http_do("GET", d->http, "/api/v1/workers", NULL, NULL, 0, &r);
   ASSERT_EQ_INT(r.status, 200);
   ASSERT(ibpt_utf8_valid(r.body.data, r.body.len));
@@ -1013,6 +873,37 @@ static cJSON *get_json(const char *http, const char *path) {
   ASSERT(j != NULL);
   free(r.body.data);
   return j;
+}
+
+/* The events of job `id`'s log, each followed by a space, into `out`
+ * (`cap` bytes); returns the log's count of dropped entries. */
+static int log_events(const char *http, const char *id, char *out, size_t cap) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", id);
+  cJSON *o = get_json(http, path);
+  out[0] = '\0';
+  const cJSON *e;
+  cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(o, "entries")) {
+    size_t l = strlen(out);
+    snprintf(out + l, cap - l, "%s ", farm_str(e, "event"));
+  }
+  int dropped = (int)farm_num(o, "dropped");
+  cJSON_Delete(o);
+  return dropped;
+}
+
+/* Waits until job `id`'s log holds the events `want` in that order (the
+ * daemon notes changes on a 250 ms timer, later on a loaded machine); its
+ * events in `out`. */
+static void wait_log(const char *http, const char *id, const char *want, char *out, size_t cap) {
+  double t0 = farm_now();
+  for (;;) {
+    log_events(http, id, out, cap);
+    if (in_order(out, want)) return;
+    if (farm_now() - t0 > 60) fprintf(stderr, "log: %s (waiting for %s)\n", out, want);
+    ASSERT(farm_now() - t0 <= 60);
+    usleep(100000);
+  }
 }
 
 /* Every route, with a parameter it does not take, a malformed query and
@@ -1234,7 +1125,7 @@ static void test_images_log_warnings(void) {
   ASSERT_EQ_INT(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(o, "warnings")), 0);
   cJSON_Delete(o);
   fake_worker_t fw;
-  fake_worker_start(&fw, d.workers, "log-worker");
+  worker_start(&fw, d.workers, "log-worker");
   cJSON_Delete(job_wait(d.http, dark, 120));
   o = job_wait(d.http, id, 120);
   ASSERT_NEAR(farm_num(o, "progress"), 1, 0);
@@ -1285,10 +1176,12 @@ static void test_images_log_warnings(void) {
   ASSERT(strcmp(tags[0], tags[1]) && strcmp(tags[0], etag) && strcmp(tags[1], etag));
 
   /* The log: submitted, started, the worker that took part, the end. */
+  char events[1024] = "";
+  wait_log(d.http, id, "submitted started worker end", events, sizeof(events));
+  events[0] = '\0';
   snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", id);
   o = get_json(d.http, path);
   ASSERT_STR_EQ(farm_str(o, "job"), id);
-  char events[1024] = "";
   const cJSON *e;
   cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(o, "entries")) {
     size_t l = strlen(events);
@@ -1303,24 +1196,17 @@ static void test_images_log_warnings(void) {
   fake_worker_stop(&fw);
   char *q = submit_ok(d.http, "width=8&height=8&spp=4");
   const char *acts[] = {"pause", "priority?priority=7", "resume", "cancel"};
+  const char *logged[] = {"submitted paused", "submitted paused priority", "submitted paused priority resumed",
+                          "submitted paused priority resumed end"};
   for (int k = 0; k < 4; k++) {
     snprintf(path, sizeof(path), "/api/v1/jobs/%s/%s", q, acts[k]);
     http_do("POST", d.http, path, NULL, NULL, 0, &r);
     ASSERT_EQ_INT(r.status, 200);
     free(r.body.data);
-    usleep(600000); /* the log notes changes every 250 ms */
+    /* Each change noted before the next is made. */
+    wait_log(d.http, q, logged[k], events, sizeof(events));
   }
-  snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", q);
-  o = get_json(d.http, path);
-  events[0] = '\0';
-  cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(o, "entries")) {
-    size_t l = strlen(events);
-    snprintf(events + l, sizeof(events) - l, "%s ", farm_str(e, "event"));
-  }
-  if (!in_order(events, "submitted paused priority resumed end")) fprintf(stderr, "log: %s\n", events);
-  ASSERT(in_order(events, "submitted paused priority resumed end"));
-  ASSERT_EQ_INT(farm_num(o, "dropped"), 0);
-  cJSON_Delete(o);
+  ASSERT_EQ_INT(log_events(d.http, q, events, sizeof(events)), 0);
   /* A worker whose second result holds a NaN: a bad result, the worker
    * dropped, the job waiting for workers, then cancelled. */
   char *b = submit_ok(d.http, "width=8&height=8&spp=400");
@@ -1329,7 +1215,7 @@ static void test_images_log_warnings(void) {
   fw.name = "nan-worker";
   fw.sleep_per[0] = fw.sleep_per[1] = 0.02;
   fw.poison_after = 1;
-  fake_worker_launch(&fw);
+  worker_launch(&fw);
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", b);
   for (int k = 0;; k++) { /* until the daemon has dropped it and the job waits */
     cJSON *c = get_json(d.http, path);
@@ -1339,33 +1225,28 @@ static void test_images_log_warnings(void) {
     ASSERT(k < 600);
     usleep(100000);
   }
-  usleep(600000);
+  /* The wait noted (both orders of bad_result and worker_left end so). */
+  wait_log(d.http, b, "bad_result waiting", events, sizeof(events));
   snprintf(path, sizeof(path), "/api/v1/jobs/%s/cancel", b);
   http_do("POST", d.http, path, NULL, NULL, 0, &r);
   ASSERT_EQ_INT(r.status, 200);
   free(r.body.data);
   fake_worker_stop(&fw);
-  for (int k = 0; k < 300; k++) {
+  for (int k = 0;; k++) {
     snprintf(path, sizeof(path), "/api/v1/jobs/%s", b);
     cJSON *c = get_json(d.http, path);
     int ended = !strcmp(farm_str(c, "state"), "cancelled");
     cJSON_Delete(c);
     if (ended) break;
+    ASSERT(k < 600);
     usleep(100000);
   }
-  snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", b);
-  o = get_json(d.http, path);
-  events[0] = '\0';
-  cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(o, "entries")) {
-    size_t l = strlen(events);
-    snprintf(events + l, sizeof(events) - l, "%s ", farm_str(e, "event"));
-  }
+  wait_log(d.http, b, "waiting end", events, sizeof(events));
   if (!in_order(events, "submitted started worker bad_result worker_left waiting end") &&
       !in_order(events, "submitted started worker worker_left bad_result waiting end"))
     fprintf(stderr, "log: %s\n", events);
   ASSERT(in_order(events, "submitted started worker bad_result worker_left waiting end") ||
          in_order(events, "submitted started worker worker_left bad_result waiting end"));
-  cJSON_Delete(o);
   free(b);
   http_do("GET", d.http, "/api/v1/jobs/999/log", NULL, NULL, 0, &r);
   ASSERT_EQ_INT(r.status, 404);
@@ -1410,7 +1291,7 @@ static void test_eta_of_a_steady_job(void) {
   fw.name = "steady";
   fw.sleep_per[0] = 0.04;
   fw.sleep_per[1] = 0.08;
-  fake_worker_launch(&fw);
+  worker_launch(&fw);
   static struct {
     double t, progress, eta;
     int paused, pt, lt;

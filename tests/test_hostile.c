@@ -19,6 +19,7 @@
 #include <math.h>
 #include <poll.h>
 
+#include "fake_worker.h"
 #include "farm_util.h"
 #include "ibpt/image.h"
 #include "ibpt/protocol.h"
@@ -118,79 +119,13 @@ static cJSON *wait_state(const char *id, const char *want, double limit_s) {
   }
 }
 
-/* host:port (numeric IPv4) into `sa`. */
-static void parse_addr(const char *addr, struct sockaddr_in *sa) {
-  const char *colon = strrchr(addr, ':');
-  memset(sa, 0, sizeof(*sa));
-  sa->sin_family = AF_INET;
-  sa->sin_port = htons((uint16_t)atoi(colon + 1));
-  char host[64];
-  snprintf(host, sizeof(host), "%.*s", (int)(colon - addr), addr);
-  inet_pton(AF_INET, host, &sa->sin_addr);
-}
-
-/* A fake worker: a TCP connection that said HELLO with `ndev` devices and
- * the scenes in `scenes` (may be NULL). `rcvbuf` > 0 shrinks its receive
- * buffer before connecting, so that the daemon's unsent data piles up. */
-static int fake_connect(const char *name, uint32_t ndev, const char *scene, int rcvbuf) {
-  struct sockaddr_in sa;
-  parse_addr(g_d.workers, &sa);
-  int fd = socket(AF_INET, SOCK_STREAM, 0);
-  ASSERT(fd >= 0);
-  if (rcvbuf > 0) setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
-  struct timeval tv = {10, 0};
-  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
-  ASSERT(connect(fd, (struct sockaddr *)&sa, sizeof(sa)) == 0);
-  ibpt_msg_hello_t *m = calloc(1, sizeof(*m));
-  snprintf(m->name, sizeof(m->name), "%s", name);
-  snprintf(m->token, sizeof(m->token), "%s", g_wtoken);
-  m->protocol = IBPT_WIRE_VERSION;
-  m->num_devices = ndev;
-  for (uint32_t i = 0; i < ndev; i++) {
-    m->devices[i].index = i;
-    snprintf(m->devices[i].name, sizeof(m->devices[i].name), "fake%u", i);
-    snprintf(m->devices[i].vendor, sizeof(m->devices[i].vendor), "none");
-    snprintf(m->devices[i].type, sizeof(m->devices[i].type), "cpu");
-  }
-  if (scene) {
-    m->num_scenes = 1;
-    snprintf(m->scenes[0], sizeof(m->scenes[0]), "%s", scene);
-  }
-  ibpt_buf_t fr;
-  ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &fr), 0);
-  ASSERT(send(fd, fr.base, fr.len, 0) == (ssize_t)fr.len);
-  free(fr.base);
-  free(m);
-  return fd;
-}
-
-/* Reads one whole frame into *buf (grown as needed); returns its size or
- * -1 on EOF/timeout. `f` points into *buf. */
-static int fake_read_frame(int fd, farm_buf_t *buf, ibpt_frame_t *f) {
-  ibpt_wire_limits_t lim;
-  ibpt_wire_limits_default(&lim);
-  for (;;) {
-    if (buf->len > 0) {
-      ibpt_diag_t diag = {{0}};
-      long long n = ibpt_frame_parse(buf->data, buf->len, &lim, f, &diag);
-      ASSERT(n >= 0);
-      if (n > 0) return (int)n;
-    }
-    char tmp[65536];
-    ssize_t r = recv(fd, tmp, sizeof(tmp), 0);
-    if (r <= 0) return -1;
-    char *g = realloc(buf->data, buf->len + (size_t)r);
-    ASSERT(g != NULL);
-    buf->data = g;
-    memcpy(buf->data + buf->len, tmp, (size_t)r);
-    buf->len += (size_t)r;
-  }
-}
-
-/* Drops the first `n` bytes of *buf (a frame consumed). */
-static void buf_consume(farm_buf_t *buf, size_t n) {
-  memmove(buf->data, buf->data + n, buf->len - n);
-  buf->len -= n;
+/* A fake worker (tests/fake_worker.h): a connection that said HELLO with
+ * `ndev` devices and the scene `scene` cached (may be NULL), with a 10 s
+ * receive timeout. `rcvbuf` > 0 shrinks its receive buffer before
+ * connecting, so that the daemon's unsent data piles up. */
+static void fake_open(fake_conn_t *c, const char *name, uint32_t ndev, const char *scene, int rcvbuf) {
+  fake_hello_t h = {.name = name, .token = g_wtoken, .ndev = ndev, .scene = scene};
+  ASSERT_EQ_INT(fake_conn_open(c, g_d.workers, &h, rcvbuf, 10), 0);
 }
 
 static void check_exact(cJSON *s, int pt, int lt) {
@@ -243,22 +178,18 @@ static void job_hash(const char *id, char hash[65]) {
 }
 
 /* Reads frames until `want` ASSIGNs arrived. */
-static void fake_read_assigns(int fd, farm_buf_t *buf, int want) {
+static void fake_read_assigns(fake_conn_t *c, int want) {
   ibpt_frame_t f;
-  int assigns = 0, n;
-  while (assigns < want && (n = fake_read_frame(fd, buf, &f)) > 0) {
-    assigns += f.type == IBPT_MSG_ASSIGN;
-    buf_consume(buf, (size_t)n);
-  }
+  int assigns = 0;
+  while (assigns < want && fake_conn_read(c, &f) == 0) assigns += f.type == IBPT_MSG_ASSIGN;
   ASSERT_EQ_INT(assigns, want);
 }
 
 /* One SCENE_REQ, then no more reading: that scene's bytes stay unsent. */
-static void fake_stall_with_scene(int fd, const char *hash) {
+static void fake_stall_with_scene(fake_conn_t *c, const char *hash) {
   ibpt_buf_t req;
   ASSERT_EQ_INT(ibpt_msg_scene_req_encode(hash, &req), 0);
-  ASSERT(send(fd, req.base, req.len, 0) == (ssize_t)req.len);
-  free(req.base);
+  ASSERT_EQ_INT(fake_send_frame(c->fd, req), 0);
   usleep(500000);
   ASSERT_EQ_INT(workers_listed("stalled"), 1);
 }
@@ -267,8 +198,7 @@ static void fake_stall_with_scene(int fd, const char *hash) {
  * `query`, and a fake worker of `ndev` devices that claims the scene,
  * reads its 2 x ndev ASSIGNs (fewer when the job has fewer samples:
  * `assigns`), asks for the scene once and stops reading. Returns the job. */
-static char *stall_setup(const char *name, const char *query, uint32_t ndev, int assigns, int *fd,
-                         farm_buf_t *buf) {
+static char *stall_setup(const char *name, const char *query, uint32_t ndev, int assigns, fake_conn_t *c) {
   start_daemon(name, "1024");
   size_t len;
   char *scene = big_scene(&len, 77);
@@ -276,17 +206,16 @@ static char *stall_setup(const char *name, const char *query, uint32_t ndev, int
   free(scene);
   char hash[65];
   job_hash(id, hash);
-  *fd = fake_connect("stalled", ndev, hash, 4096);
-  fake_read_assigns(*fd, buf, assigns);
-  fake_stall_with_scene(*fd, hash);
+  fake_open(c, "stalled", ndev, hash, 4096);
+  fake_read_assigns(c, assigns);
+  fake_stall_with_scene(c, hash);
   return id;
 }
 
 static void test_stalled_peer_scene_send(void) {
   /* Job A: one PT sample, one assignment for the fake worker's device. */
-  int fd;
-  farm_buf_t buf = {0};
-  char *a = stall_setup("scene-send", "spp=1&technique=pt&seed=3&name=stall-a", 1, 1, &fd, &buf);
+  fake_conn_t c;
+  char *a = stall_setup("scene-send", "spp=1&technique=pt&seed=3&name=stall-a", 1, 1, &c);
   size_t len;
   char *scene;
   /* Job B, another scene: the device's second slot takes it, and the cap
@@ -299,8 +228,7 @@ static void test_stalled_peer_scene_send(void) {
   cJSON *s = job_get(b);
   ASSERT(s != NULL);
   cJSON_Delete(s);
-  close(fd);
-  free(buf.data);
+  fake_conn_close(&c);
   /* Exit 0 (no ASan report), then the same data folder with the usual cap:
    * a real worker (which would trip a 1 KiB cap too) finishes both jobs. */
   stop_daemon();
@@ -321,9 +249,8 @@ static void test_stalled_peer_scene_send(void) {
 
 static void test_stalled_peer_job_end(void) {
   /* Two devices: four assignments. */
-  int fd;
-  farm_buf_t buf = {0};
-  char *id = stall_setup("job-end", "spp=64&seed=4&name=stall-end", 2, 4, &fd, &buf);
+  fake_conn_t c;
+  char *id = stall_setup("job-end", "spp=64&seed=4&name=stall-end", 2, 4, &c);
   cJSON *s;
   /* The job ends while it holds four assignments: CANCEL trips the cap. */
   char url[300];
@@ -341,8 +268,7 @@ static void test_stalled_peer_job_end(void) {
   ASSERT_EQ_INT(farm_num(s, "spp_pt") + farm_num(s, "spp_lt"), 0);
   cJSON_Delete(s);
   printf("stalled_peer_job_end: stalled worker with 4 assignments dropped at the job's end, daemon serves on\n");
-  close(fd);
-  free(buf.data);
+  fake_conn_close(&c);
   stop_daemon();
   free(id);
 }
@@ -360,64 +286,28 @@ static char *small_job(const char *query) {
 }
 
 /* Reads frames until an ASSIGN; fills *m. */
-static void fake_next_assign(int fd, farm_buf_t *buf, ibpt_msg_assign_t *m) {
-  ibpt_frame_t f;
-  int n;
-  while ((n = fake_read_frame(fd, buf, &f)) > 0) {
-    int is = f.type == IBPT_MSG_ASSIGN;
-    ibpt_diag_t diag = {{0}};
-    if (is) ASSERT_EQ_INT(ibpt_msg_assign_decode(&f, m, &diag), 0);
-    buf_consume(buf, (size_t)n);
-    if (is) return;
-  }
-  ASSERT(0);
-}
+static void fake_next_assign(fake_conn_t *c, ibpt_msg_assign_t *m) { ASSERT_EQ_INT(fake_conn_next_assign(c, m), 0); }
 
-/* A RESULT for `a` whose every value is `v` (claiming `seconds`). */
+/* A RESULT for `a` whose every value is 0.25 but the middle one, `v`
+ * (claiming `seconds`). */
 static ibpt_buf_t fake_result(const ibpt_msg_assign_t *a, float v, double seconds) {
-  ibpt_msg_result_t m;
-  memset(&m, 0, sizeof(m));
-  m.assignment = a->assignment;
-  m.job = a->job;
-  m.device = a->device;
-  m.technique = a->technique;
-  m.sample_begin = a->sample_begin;
-  m.sample_count = a->sample_count;
-  m.width = a->width;
-  m.height = a->height;
-  m.seconds = seconds;
   size_t n = (size_t)a->width * a->height * 3;
   float *rgb = malloc(n * sizeof(float));
+  ASSERT(rgb != NULL);
   for (size_t i = 0; i < n; i++) rgb[i] = i == n / 2 ? v : 0.25f;
   ibpt_buf_t fr;
-  ASSERT_EQ_INT(ibpt_msg_result_encode(&m, rgb, &fr), 0);
+  ASSERT_EQ_INT(fake_result_encode(a, rgb, seconds, 0, &fr), 0);
   free(rgb);
   return fr;
 }
 
-static void fake_send(int fd, ibpt_buf_t fr) {
-  ASSERT(send(fd, fr.base, fr.len, MSG_NOSIGNAL) == (ssize_t)fr.len);
-  free(fr.base);
-}
+static void fake_send(fake_conn_t *c, ibpt_buf_t fr) { ASSERT_EQ_INT(fake_send_frame(c->fd, fr), 0); }
 
-static void fake_heartbeat(int fd) {
-  ibpt_msg_heartbeat_t *m = calloc(1, sizeof(*m));
-  m->num_devices = 1;
-  snprintf(m->devices[0].state, sizeof(m->devices[0].state), "busy");
+static void fake_heartbeat(fake_conn_t *c) {
+  static const char *const busy[] = {"busy"};
   ibpt_buf_t fr;
-  ASSERT_EQ_INT(ibpt_msg_heartbeat_encode(m, &fr), 0);
-  free(m);
-  fake_send(fd, fr);
-}
-
-/* 1 when the daemon closed the connection (within the receive timeout). */
-static int fake_closed(int fd) {
-  char tmp[65536];
-  for (;;) {
-    ssize_t r = recv(fd, tmp, sizeof(tmp), 0);
-    if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK)) return 1;
-    if (r < 0) return 0;
-  }
+  ASSERT_EQ_INT(fake_heartbeat_encode(0, 1, busy, 0, &fr), 0);
+  fake_send(c, fr);
 }
 
 static double metric(const char *name) {
@@ -440,14 +330,13 @@ static void test_bad_result_values(void) {
   char *id = small_job("spp=16&seed=6&width=32&height=32&name=bad-values");
   const float bad[4] = {NAN, INFINITY, -1.0f, 1e30f};
   for (int k = 0; k < 4; k++) {
-    int fd = fake_connect("poisoner", 1, NULL, 0);
-    farm_buf_t buf = {0};
+    fake_conn_t c;
+    fake_open(&c, "poisoner", 1, NULL, 0);
     ibpt_msg_assign_t a;
-    fake_next_assign(fd, &buf, &a);
-    fake_send(fd, fake_result(&a, bad[k], 0.01));
-    ASSERT(fake_closed(fd));
-    close(fd);
-    free(buf.data);
+    fake_next_assign(&c, &a);
+    fake_send(&c, fake_result(&a, bad[k], 0.01));
+    ASSERT(fake_closed(c.fd));
+    fake_conn_close(&c);
     wait_gone("poisoner");
   }
   pid_t w = start_real_worker("real-values");
@@ -490,7 +379,8 @@ static void test_unknown_result_flood(void) {
     ASSERT(farm_now() - t0 < 60);
     usleep(100000);
   }
-  int fd = fake_connect("flooder", 1, NULL, 0);
+  fake_conn_t c;
+  fake_open(&c, "flooder", 1, NULL, 0);
   ibpt_msg_assign_t a;
   memset(&a, 0, sizeof(a));
   a.assignment = 999999;
@@ -500,11 +390,11 @@ static void test_unknown_result_flood(void) {
   ibpt_buf_t fr = fake_result(&a, 0.5f, 1);
   int sent = 0;
   for (; sent < 2 * DAEMON_MAX_UNKNOWN_RESULTS; sent++)
-    if (send(fd, fr.base, fr.len, MSG_NOSIGNAL) != (ssize_t)fr.len) break;
+    if (fake_send_all(c.fd, fr.base, fr.len) != 0) break;
   free(fr.base);
   ASSERT(sent > DAEMON_MAX_UNKNOWN_RESULTS);
-  ASSERT(fake_closed(fd));
-  close(fd);
+  ASSERT(fake_closed(c.fd));
+  fake_conn_close(&c);
   wait_gone("flooder");
   ASSERT(daemon_log_has("unknown-flood", "for unknown assignments"));
   ASSERT_EQ_INT(workers_listed("healthy"), 1);
@@ -545,16 +435,16 @@ static void test_loop_stall_keeps_workers(void) {
 static void test_slow_result_alive(void) {
   start_daemon("slow-result", NULL);
   char *id = small_job("spp=1&technique=pt&seed=8&width=64&height=64&name=slow");
-  int fd = fake_connect("slowlink", 1, NULL, 0);
-  farm_buf_t buf = {0};
+  fake_conn_t c;
+  fake_open(&c, "slowlink", 1, NULL, 0);
   ibpt_msg_assign_t a;
-  fake_next_assign(fd, &buf, &a);
+  fake_next_assign(&c, &a);
   ibpt_buf_t fr = fake_result(&a, 0.5f, 1);
   /* About 9 s for the frame, in 90 pieces. */
   size_t step = fr.len / 90 + 1;
   for (size_t off = 0; off < fr.len; off += step) {
     size_t n = fr.len - off < step ? fr.len - off : step;
-    ASSERT(send(fd, fr.base + off, n, MSG_NOSIGNAL) == (ssize_t)n);
+    ASSERT_EQ_INT(fake_send_all(c.fd, fr.base + off, n), 0);
     usleep(100000);
   }
   free(fr.base);
@@ -563,8 +453,7 @@ static void test_slow_result_alive(void) {
   cJSON_Delete(s);
   ASSERT_EQ_INT(metric("ibpt_workers_dropped_total"), 0);
   printf("slow_result_alive: a RESULT sent over 9 s was merged, its worker kept\n");
-  close(fd);
-  free(buf.data);
+  fake_conn_close(&c);
   stop_daemon();
   free(id);
 }
@@ -575,22 +464,22 @@ static void test_slow_result_alive(void) {
 static void test_hung_worker_reissued(void) {
   start_daemon("hung", NULL);
   char *id = small_job("spp=16&technique=pt&seed=9&width=32&height=32&name=hung");
-  int fd = fake_connect("hung", 1, NULL, 0);
-  farm_buf_t buf = {0};
+  fake_conn_t conn;
+  fake_open(&conn, "hung", 1, NULL, 0);
   ibpt_msg_assign_t a, b, c;
   /* Two quick results make its speed known (and short deadlines). */
-  fake_next_assign(fd, &buf, &a);
-  fake_next_assign(fd, &buf, &b);
-  fake_send(fd, fake_result(&a, 0.5f, 0.001));
-  fake_send(fd, fake_result(&b, 0.5f, 0.001));
-  fake_next_assign(fd, &buf, &c);
+  fake_next_assign(&conn, &a);
+  fake_next_assign(&conn, &b);
+  fake_send(&conn, fake_result(&a, 0.5f, 0.001));
+  fake_send(&conn, fake_result(&b, 0.5f, 0.001));
+  fake_next_assign(&conn, &c);
   /* Now it hangs, heartbeating; a real worker joins. */
   pid_t w = start_real_worker("rescuer");
   double t0 = farm_now();
   cJSON *s = NULL;
   for (;;) {
     ASSERT(farm_now() - t0 < 120);
-    fake_heartbeat(fd);
+    fake_heartbeat(&conn);
     s = job_get(id);
     if (s && !strcmp(farm_str(s, "state"), "done")) break;
     cJSON_Delete(s);
@@ -600,15 +489,14 @@ static void test_hung_worker_reissued(void) {
   ASSERT(farm_num(s, "reissued") >= 1);
   cJSON_Delete(s);
   /* The late result: dropped, counts unchanged. */
-  fake_send(fd, fake_result(&c, 0.5f, 1));
+  fake_send(&conn, fake_result(&c, 0.5f, 1));
   usleep(500000);
   s = job_get(id);
   check_exact(s, 16, 0);
   cJSON_Delete(s);
   ASSERT(metric("ibpt_assignments_reissued_total") >= 1);
   printf("hung_worker_reissued: overdue assignment reissued, job exact, the late result dropped\n");
-  close(fd);
-  free(buf.data);
+  fake_conn_close(&conn);
   ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
   stop_daemon();
   free(id);
@@ -620,8 +508,9 @@ static void test_hung_worker_reissued(void) {
 static void test_preauth_caps(void) {
   start_daemon("preauth", NULL);
   /* A RESULT header claiming 1 GiB before HELLO: refused at once. */
-  unsigned char h[24 + 2] = {'I', 'B', 'P', 'W', 1, 0, IBPT_MSG_RESULT, 0, 2, 0, 0, 0, 0, 0, 0, 0,
-                             0, 0, 0, 64, 0, 0, 0, 0, '{', '}'};
+  unsigned char h[IBPT_WIRE_FRAME_HEADER + 2];
+  fake_raw_header(h, IBPT_MSG_RESULT, 2, 1ull << 30);
+  memcpy(h + IBPT_WIRE_FRAME_HEADER, "{}", 2);
   int fd = farm_connect(g_d.workers);
   ASSERT(send(fd, h, sizeof(h), MSG_NOSIGNAL) == (ssize_t)sizeof(h));
   char reply[4096];
@@ -681,24 +570,6 @@ static void test_transient_device_failure(void) {
 
 /* ---- the flood (label slow) ---- */
 
-/* A TCP connection from `src` (another loopback address than the real
- * clients') to host:port, non-blocking; -1 on failure. */
-static int attacker_connect(const char *src, const char *addr) {
-  struct sockaddr_in sa, me;
-  parse_addr(addr, &sa);
-  memset(&me, 0, sizeof(me));
-  me.sin_family = AF_INET;
-  inet_pton(AF_INET, src, &me.sin_addr);
-  int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK, 0);
-  if (fd < 0) return -1;
-  if (bind(fd, (struct sockaddr *)&me, sizeof(me)) != 0 ||
-      (connect(fd, (struct sockaddr *)&sa, sizeof(sa)) != 0 && errno != EINPROGRESS)) {
-    close(fd);
-    return -1;
-  }
-  return fd;
-}
-
 /* The attacker, in a child process until killed: on both ports, from
  * 127.0.0.2, FLOOD_CONNS idle connections (more than the daemon's caps) kept topped up and FLOOD_SLOW
  * slowloris peers that send one byte a second (a frame header, a request
@@ -707,8 +578,10 @@ static int attacker_connect(const char *src, const char *addr) {
 #define FLOOD_SLOW 20
 static void attacker(const char *http, const char *workers) {
   static const char slow_http[] = "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow: aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa";
-  static const unsigned char slow_wire[] = {'I', 'B', 'P', 'W', 1, 0, 1, 0, 0, 1, 0, 0, 0, 0, 0, 0,
-                                            0, 0, 0, 0, 0, 0, 0, 0, '{', '"', 'n', 'a', 'm', 'e'};
+  /* A HELLO header announcing 256 bytes of JSON, and the first six. */
+  unsigned char slow_wire[IBPT_WIRE_FRAME_HEADER + 6];
+  fake_raw_header(slow_wire, IBPT_MSG_HELLO, 256, 0);
+  memcpy(slow_wire + IBPT_WIRE_FRAME_HEADER, "{\"name", 6);
   int fds[2][FLOOD_CONNS], sent[2][FLOOD_CONNS];
   const char *addrs[2] = {http, workers};
   for (int p = 0; p < 2; p++)
@@ -725,7 +598,8 @@ static void attacker(const char *http, const char *workers) {
           }
         }
         if (fds[p][i] < 0) {
-          fds[p][i] = attacker_connect("127.0.0.2", addrs[p]);
+          /* from another loopback address than the real clients' */
+          fds[p][i] = fake_tcp_connect(addrs[p], "127.0.0.2", 0, 0, FAKE_TCP_ASYNC);
           sent[p][i] = 0;
         }
         /* Slowloris: one byte per second. */
