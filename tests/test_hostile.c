@@ -487,11 +487,17 @@ static void test_hung_worker_reissued(void) {
   }
   check_exact(s, 16, 0);
   ASSERT(farm_num(s, "reissued") >= 1);
+  /* The late result: dropped (the job counts it as a duplicate, whenever a
+   * loaded daemon gets to it), counts unchanged. */
+  double dup0 = farm_num(s, "duplicates");
   cJSON_Delete(s);
-  /* The late result: dropped, counts unchanged. */
   fake_send(&conn, fake_result(&c, 0.5f, 1));
-  usleep(500000);
-  s = job_get(id);
+  for (t0 = farm_now();; usleep(100000)) {
+    ASSERT(farm_now() - t0 < 60);
+    s = job_get(id);
+    if (s && farm_num(s, "duplicates") > dup0) break;
+    cJSON_Delete(s);
+  }
   check_exact(s, 16, 0);
   cJSON_Delete(s);
   ASSERT(metric("ibpt_assignments_reissued_total") >= 1);
@@ -526,7 +532,9 @@ static void test_preauth_caps(void) {
   pid_t w = start_real_worker("joiner");
   double t0 = farm_now();
   int joined = 0, reconnects = 0;
-  while (farm_now() - t0 < 20 && !joined) {
+  /* 120 s: a worker starting on a loaded machine (the flood holds it off
+   * for good or not at all). */
+  while (farm_now() - t0 < 120 && !joined) {
     for (int i = 0; i < FLOOD; i++) {
       struct pollfd p = {fds[i], POLLIN, 0};
       if (fds[i] < 0 || (poll(&p, 1, 0) == 1 && fake_closed(fds[i]))) {
@@ -576,7 +584,7 @@ static void test_transient_device_failure(void) {
  * line). */
 #define FLOOD_CONNS 600 /* more than either port's connection cap (512 HTTP, 256 workers) */
 #define FLOOD_SLOW 20
-static void attacker(const char *http, const char *workers) {
+static void attacker(const char *http, const char *workers, int ready_fd) {
   static const char slow_http[] = "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow: aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa";
   /* A HELLO header announcing 256 bytes of JSON, and the first six. */
   unsigned char slow_wire[IBPT_WIRE_FRAME_HEADER + 6];
@@ -609,6 +617,10 @@ static void attacker(const char *http, const char *workers) {
           if ((size_t)sent[p][i] < len && send(fds[p][i], msg + sent[p][i], 1, MSG_NOSIGNAL) == 1) sent[p][i]++;
         }
       }
+    if (round == 0) { /* every connection tried once: the flood is on */
+      if (write(ready_fd, "1", 1) != 1) _exit(1);
+      close(ready_fd);
+    }
     usleep(100000);
   }
 }
@@ -616,13 +628,24 @@ static void attacker(const char *http, const char *workers) {
 static void test_flood(void) {
   start_daemon("flood", NULL);
   pid_t w1 = start_real_worker("real1"), w2 = start_real_worker("real2");
+  int ready[2];
+  ASSERT_EQ_INT(pipe(ready), 0);
   pid_t att = fork();
   track(att);
   if (att == 0) {
-    attacker(g_d.http, g_d.workers);
+    close(ready[0]);
+    attacker(g_d.http, g_d.workers, ready[1]);
     _exit(0);
   }
-  sleep(2); /* the flood is on */
+  close(ready[1]);
+  /* The flood is on: the attacker has tried all its connections and the
+   * daemon has begun evicting them (however long that takes here). */
+  struct pollfd rp = {ready[0], POLLIN, 0};
+  char rb;
+  ASSERT(poll(&rp, 1, 120000) == 1 && read(ready[0], &rb, 1) == 1);
+  close(ready[0]);
+  for (double tf = farm_now(); metric("ibpt_worker_preauth_evicted_total") <= 0; usleep(100000))
+    ASSERT(farm_now() - tf < 120);
   /* The submission is a real request too (retried, each try counted). */
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
