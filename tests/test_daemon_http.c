@@ -418,7 +418,9 @@ static void test_image_downloads_off_the_loop(void) {
 /* While results keep coming in, every image is one consistent snapshot:
  * its pixels are exactly the sums of the sample counts it says it has
  * (the loop copies the sums in turns and starts again when a merge came
- * in between). */
+ * in between). At least one image must be taken mid-job (some but not all
+ * samples in): a job that ended before that (a fast machine) is run again
+ * four times longer. */
 static void test_image_snapshot_consistent_while_merging(void) {
   daemon_proc_t d;
   const int side = g_big;
@@ -433,59 +435,64 @@ static void test_image_snapshot_consistent_while_merging(void) {
   w.per_sample = 1; /* before its thread starts: it reads it */
   worker_launch(&w);
   char q[128], path[160], file[400];
-  snprintf(q, sizeof(q), "spp=200&width=%d&height=%d&name=busy", side, side);
-  char *id = submit_ok(d.http, q);
-  snprintf(path, sizeof(path), "/api/v1/jobs/%s/image.exr", id);
   snprintf(file, sizeof(file), "%s/busy.exr", g_dir);
-  int images = 0, distinct = 0, last_spp = -1;
-  double t0 = farm_now();
-  for (;;) {
-    reply_t r;
-    http_do("GET", d.http, path, NULL, NULL, 0, &r);
-    ASSERT_EQ_INT(r.status, 200);
-    FILE *f = fopen(file, "wb");
-    ASSERT_EQ_INT(fwrite(r.body.data, 1, r.body.len, f), r.body.len);
-    fclose(f);
-    free(r.body.data);
-    int ww, hh, n[2];
-    float *rgb, *pt;
-    ibpt_diag_t dg;
-    ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_pt", &n[0], NULL, 0, &dg), 0);
-    ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_lt", &n[1], NULL, 0, &dg), 0);
-    ASSERT_EQ_INT(ibpt_exr_read_rgb(file, "", &ww, &hh, &rgb, &dg), 0);
-    ASSERT_EQ_INT(ibpt_exr_read_rgb(file, "pt", &ww, &hh, &pt, &dg), 0);
-    double s[2];
-    for (int t = 0; t < 2; t++) s[t] = n[t] ? 1.0 / (double)n[t] : 0;
-    double kk[2] = {n[0] + n[0] / 2, n[1] + n[1] / 2};
-    for (size_t i = 0; i < (size_t)side * side * 3; i += 7) {
-      double a = (double)(fake_noise(i, 0) * (float)kk[0]) * s[0];
-      double b = (double)(fake_noise(i, 1) * (float)kk[1]) * s[1];
-      if (pt[i] != (float)a || rgb[i] != (float)(a + b)) {
-        fprintf(stderr, "image %d (spp %d+%d), value %zu: %g, %g vs %g, %g\n", images, n[0], n[1], i, pt[i], rgb[i],
-                (float)a, (float)(a + b));
-        ASSERT(0);
+  int images = 0, distinct = 0, mid = 0, spp = 200;
+  for (int attempt = 0; mid == 0; attempt++, spp *= 4) {
+    ASSERT(attempt < 3);
+    snprintf(q, sizeof(q), "spp=%d&width=%d&height=%d&name=busy", spp, side, side);
+    char *id = submit_ok(d.http, q);
+    snprintf(path, sizeof(path), "/api/v1/jobs/%s/image.exr", id);
+    int last_spp = -1;
+    double t0 = farm_now();
+    for (;;) {
+      reply_t r;
+      http_do("GET", d.http, path, NULL, NULL, 0, &r);
+      ASSERT_EQ_INT(r.status, 200);
+      FILE *f = fopen(file, "wb");
+      ASSERT_EQ_INT(fwrite(r.body.data, 1, r.body.len, f), r.body.len);
+      fclose(f);
+      free(r.body.data);
+      int ww, hh, n[2];
+      float *rgb, *pt;
+      ibpt_diag_t dg;
+      ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_pt", &n[0], NULL, 0, &dg), 0);
+      ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.spp_lt", &n[1], NULL, 0, &dg), 0);
+      ASSERT_EQ_INT(ibpt_exr_read_rgb(file, "", &ww, &hh, &rgb, &dg), 0);
+      ASSERT_EQ_INT(ibpt_exr_read_rgb(file, "pt", &ww, &hh, &pt, &dg), 0);
+      double s[2];
+      for (int t = 0; t < 2; t++) s[t] = n[t] ? 1.0 / (double)n[t] : 0;
+      double kk[2] = {n[0] + n[0] / 2, n[1] + n[1] / 2};
+      for (size_t i = 0; i < (size_t)side * side * 3; i += 7) {
+        double a = (double)(fake_noise(i, 0) * (float)kk[0]) * s[0];
+        double b = (double)(fake_noise(i, 1) * (float)kk[1]) * s[1];
+        if (pt[i] != (float)a || rgb[i] != (float)(a + b)) {
+          fprintf(stderr, "image %d (spp %d+%d), value %zu: %g, %g vs %g, %g\n", images, n[0], n[1], i, pt[i], rgb[i],
+                  (float)a, (float)(a + b));
+          ASSERT(0);
+        }
       }
+      free(rgb);
+      free(pt);
+      images++;
+      if (n[0] + n[1] != last_spp) distinct++;
+      if (n[0] + n[1] > 0 && n[0] + n[1] < 2 * spp) mid++;
+      last_spp = n[0] + n[1];
+      cJSON *j = NULL;
+      reply_t jr;
+      snprintf(q, sizeof(q), "/api/v1/jobs/%s", id);
+      http_do("GET", d.http, q, NULL, NULL, 0, &jr);
+      j = cJSON_Parse(jr.body.data);
+      free(jr.body.data);
+      int done = !strcmp(farm_str(j, "state"), "done");
+      cJSON_Delete(j);
+      if (done && images >= 2) break;
+      ASSERT(farm_now() - t0 < 300);
     }
-    free(rgb);
-    free(pt);
-    images++;
-    if (n[0] + n[1] != last_spp) distinct++;
-    last_spp = n[0] + n[1];
-    cJSON *j = NULL;
-    reply_t jr;
-    snprintf(q, sizeof(q), "/api/v1/jobs/%s", id);
-    http_do("GET", d.http, q, NULL, NULL, 0, &jr);
-    j = cJSON_Parse(jr.body.data);
-    free(jr.body.data);
-    int done = !strcmp(farm_str(j, "state"), "done");
-    cJSON_Delete(j);
-    if (done && images >= 2) break;
-    ASSERT(farm_now() - t0 < 300);
+    free(id);
   }
   unlink(file);
   ASSERT(!w.dropped);
   fake_worker_stop(&w);
-  free(id);
   ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   farm_buf_t lb = {read_log("merging"), 0};
   int restarts = 0;
@@ -495,8 +502,8 @@ static void test_image_snapshot_consistent_while_merging(void) {
     restarts += atoi(b);
   }
   free(lb.data);
-  printf("images while merging: %d images at %d sample counts, each consistent (%d copies restarted)\n", images,
-         distinct, restarts);
+  printf("images while merging: %d images at %d sample counts (%d mid-job), each consistent (%d copies restarted)\n",
+         images, distinct, mid, restarts);
 }
 
 /* ---- issue 9 item 9: the memory budget ---- */
