@@ -249,6 +249,32 @@ void fake_conn_close(fake_conn_t *c) {
   c->fd = -1;
 }
 
+static void *pulse_run(void *arg) {
+  fake_pulse_t *p = arg;
+  const char *busy[IBPT_WIRE_MAX_DEVICES];
+  for (uint32_t k = 0; k < p->ndev; k++) busy[k] = "busy";
+  while (!p->stop) {
+    ibpt_buf_t f;
+    if (fake_heartbeat_encode((uint64_t)(fake_now() * 1000), p->ndev, busy, 0, &f) != 0 ||
+        fake_send_frame(p->fd, f) != 0)
+      break;
+    for (int i = 0; i < 10 && !p->stop; i++) usleep(50000);
+  }
+  return NULL;
+}
+
+int fake_pulse_start(fake_pulse_t *p, int fd, uint32_t ndev) {
+  p->fd = fd;
+  p->ndev = ndev > IBPT_WIRE_MAX_DEVICES ? IBPT_WIRE_MAX_DEVICES : ndev;
+  p->stop = 0;
+  return pthread_create(&p->thread, NULL, pulse_run, p) == 0 ? 0 : IBPT_ENOMEM;
+}
+
+void fake_pulse_stop(fake_pulse_t *p) {
+  p->stop = 1;
+  pthread_join(p->thread, NULL);
+}
+
 /* ---- a threaded fake worker ---- */
 
 /* Sends a heartbeat when the last is 0.5 s old. Called between frames and

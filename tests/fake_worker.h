@@ -143,6 +143,23 @@ int fake_conn_next_assign(fake_conn_t *c, ibpt_msg_assign_t *a);
  * whose fake_conn_open failed). */
 void fake_conn_close(fake_conn_t *c);
 
+/*
+ * A pulse: a thread that sends a HEARTBEAT ("busy" for devices
+ * 0..ndev-1) on `fd` every 0.5 s and reads nothing, so that a peer that
+ * has stopped reading stays alive to the daemon however long the test
+ * takes around it (the daemon drops a worker silent for 6 s). It stops at
+ * fake_pulse_stop or at the first failed send. 0 or IBPT_ENOMEM.
+ */
+typedef struct {
+  int fd;
+  uint32_t ndev;
+  atomic_int stop;
+  pthread_t thread;
+} fake_pulse_t;
+int fake_pulse_start(fake_pulse_t *p, int fd, uint32_t ndev);
+/* Stops and joins the pulse's thread (before the caller closes its fd). */
+void fake_pulse_stop(fake_pulse_t *p);
+
 /* ---- a threaded fake worker ---- */
 
 /*

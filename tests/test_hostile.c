@@ -120,12 +120,13 @@ static cJSON *wait_state(const char *id, const char *want, double limit_s) {
 }
 
 /* A fake worker (tests/fake_worker.h): a connection that said HELLO with
- * `ndev` devices and the scene `scene` cached (may be NULL), with a 10 s
- * receive timeout. `rcvbuf` > 0 shrinks its receive buffer before
- * connecting, so that the daemon's unsent data piles up. */
+ * `ndev` devices and the scene `scene` cached (may be NULL). Its reads
+ * give up after 60 s (only a failing case waits that long: a loaded
+ * machine's daemon may take seconds). `rcvbuf` > 0 shrinks its receive
+ * buffer before connecting, so that the daemon's unsent data piles up. */
 static void fake_open(fake_conn_t *c, const char *name, uint32_t ndev, const char *scene, int rcvbuf) {
   fake_hello_t h = {.name = name, .token = g_wtoken, .ndev = ndev, .scene = scene};
-  ASSERT_EQ_INT(fake_conn_open(c, g_d.workers, &h, rcvbuf, 10), 0);
+  ASSERT_EQ_INT(fake_conn_open(c, g_d.workers, &h, rcvbuf, 60), 0);
 }
 
 static void check_exact(cJSON *s, int pt, int lt) {
@@ -152,7 +153,7 @@ static pid_t start_real_worker(const char *name) {
 static void wait_gone(const char *name) {
   double t0 = farm_now();
   while (workers_listed(name)) {
-    ASSERT(farm_now() - t0 < 30);
+    ASSERT(farm_now() - t0 < 120);
     usleep(100000);
   }
 }
@@ -185,11 +186,15 @@ static void fake_read_assigns(fake_conn_t *c, int want) {
   ASSERT_EQ_INT(assigns, want);
 }
 
-/* One SCENE_REQ, then no more reading: that scene's bytes stay unsent. */
-static void fake_stall_with_scene(fake_conn_t *c, const char *hash) {
+/* One SCENE_REQ, then no more reading: that scene's bytes stay unsent.
+ * Heartbeats go on (`pulse`, stopped by the caller), so that the peer is
+ * dropped for what it does not read and never for silence, however long
+ * a loaded machine takes to import the next job. */
+static void fake_stall_with_scene(fake_conn_t *c, const char *hash, uint32_t ndev, fake_pulse_t *pulse) {
   ibpt_buf_t req;
   ASSERT_EQ_INT(ibpt_msg_scene_req_encode(hash, &req), 0);
   ASSERT_EQ_INT(fake_send_frame(c->fd, req), 0);
+  ASSERT_EQ_INT(fake_pulse_start(pulse, c->fd, ndev), 0);
   usleep(500000);
   ASSERT_EQ_INT(workers_listed("stalled"), 1);
 }
@@ -197,8 +202,10 @@ static void fake_stall_with_scene(fake_conn_t *c, const char *hash) {
 /* A daemon with a 1 KiB unsent-data cap, a job of the big scene with
  * `query`, and a fake worker of `ndev` devices that claims the scene,
  * reads its 2 x ndev ASSIGNs (fewer when the job has fewer samples:
- * `assigns`), asks for the scene once and stops reading. Returns the job. */
-static char *stall_setup(const char *name, const char *query, uint32_t ndev, int assigns, fake_conn_t *c) {
+ * `assigns`), asks for the scene once and stops reading (heartbeating
+ * with `pulse`). Returns the job. */
+static char *stall_setup(const char *name, const char *query, uint32_t ndev, int assigns, fake_conn_t *c,
+                         fake_pulse_t *pulse) {
   start_daemon(name, "1024");
   size_t len;
   char *scene = big_scene(&len, 77);
@@ -208,14 +215,15 @@ static char *stall_setup(const char *name, const char *query, uint32_t ndev, int
   job_hash(id, hash);
   fake_open(c, "stalled", ndev, hash, 4096);
   fake_read_assigns(c, assigns);
-  fake_stall_with_scene(c, hash);
+  fake_stall_with_scene(c, hash, ndev, pulse);
   return id;
 }
 
 static void test_stalled_peer_scene_send(void) {
   /* Job A: one PT sample, one assignment for the fake worker's device. */
   fake_conn_t c;
-  char *a = stall_setup("scene-send", "spp=1&technique=pt&seed=3&name=stall-a", 1, 1, &c);
+  fake_pulse_t pulse;
+  char *a = stall_setup("scene-send", "spp=1&technique=pt&seed=3&name=stall-a", 1, 1, &c, &pulse);
   size_t len;
   char *scene;
   /* Job B, another scene: the device's second slot takes it, and the cap
@@ -228,6 +236,7 @@ static void test_stalled_peer_scene_send(void) {
   cJSON *s = job_get(b);
   ASSERT(s != NULL);
   cJSON_Delete(s);
+  fake_pulse_stop(&pulse);
   fake_conn_close(&c);
   /* Exit 0 (no ASan report), then the same data folder with the usual cap:
    * a real worker (which would trip a 1 KiB cap too) finishes both jobs. */
@@ -250,7 +259,8 @@ static void test_stalled_peer_scene_send(void) {
 static void test_stalled_peer_job_end(void) {
   /* Two devices: four assignments. */
   fake_conn_t c;
-  char *id = stall_setup("job-end", "spp=64&seed=4&name=stall-end", 2, 4, &c);
+  fake_pulse_t pulse;
+  char *id = stall_setup("job-end", "spp=64&seed=4&name=stall-end", 2, 4, &c, &pulse);
   cJSON *s;
   /* The job ends while it holds four assignments: CANCEL trips the cap. */
   char url[300];
@@ -268,6 +278,7 @@ static void test_stalled_peer_job_end(void) {
   ASSERT_EQ_INT(farm_num(s, "spp_pt") + farm_num(s, "spp_lt"), 0);
   cJSON_Delete(s);
   printf("stalled_peer_job_end: stalled worker with 4 assignments dropped at the job's end, daemon serves on\n");
+  fake_pulse_stop(&pulse);
   fake_conn_close(&c);
   stop_daemon();
   free(id);
