@@ -421,24 +421,38 @@ static void test_unknown_result_flood(void) {
 static void test_loop_stall_keeps_workers(void) {
   start_daemon("stall", NULL);
   pid_t w1 = start_real_worker("steady1"), w2 = start_real_worker("steady2");
-  char *id = small_job("spp=64&seed=7&width=32&height=32&name=stall");
-  double t0 = farm_now();
-  while (!workers_listed("steady1") || !workers_listed("steady2")) {
-    ASSERT(farm_now() - t0 < 60);
-    usleep(100000);
+  /* The stall must land mid-job (assignments in flight): a job already
+   * done when the daemon is stopped (a fast machine) is run again four
+   * times longer. */
+  int spp = 64, tries = 0;
+  for (int mid = 0; !mid; spp *= 4) {
+    ASSERT(tries++ < 4);
+    char q[128];
+    snprintf(q, sizeof(q), "spp=%d&seed=7&width=32&height=32&name=stall", spp);
+    char *id = small_job(q);
+    double t0 = farm_now();
+    while (!workers_listed("steady1") || !workers_listed("steady2")) {
+      ASSERT(farm_now() - t0 < 60);
+      usleep(100000);
+    }
+    cJSON *s = job_get(id);
+    ASSERT(s != NULL);
+    mid = strcmp(farm_str(s, "state"), "done") != 0;
+    cJSON_Delete(s);
+    kill(g_d.pid, SIGSTOP);
+    sleep(8);
+    kill(g_d.pid, SIGCONT);
+    s = wait_state(id, "done", 240);
+    check_exact(s, spp, spp);
+    cJSON_Delete(s);
+    free(id);
   }
-  kill(g_d.pid, SIGSTOP);
-  sleep(8);
-  kill(g_d.pid, SIGCONT);
-  cJSON *s = wait_state(id, "done", 240);
-  check_exact(s, 64, 64);
-  cJSON_Delete(s);
   ASSERT_EQ_INT(metric("ibpt_workers_dropped_total"), 0);
-  printf("loop_stall_keeps_workers: an 8 s stall of the daemon dropped none of 2 workers\n");
+  printf("loop_stall_keeps_workers: an 8 s stall of the daemon mid-job (%d spp, try %d) dropped none of 2 workers\n",
+         spp / 4, tries);
   ASSERT_EQ_INT(farm_stop(w1, SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(w2, SIGTERM), 0);
   stop_daemon();
-  free(id);
 }
 
 /* Item 6: a result that takes longer than the heartbeat timeout to arrive
