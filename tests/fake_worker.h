@@ -12,13 +12,17 @@
  *    the fakes render (value(pixel component, technique) x a weight);
  *  - a blocking connection (fake_conn_t): connect with a chosen receive
  *    buffer, source address and timeout, say HELLO, send frames, read
- *    whole frames and ASSIGNs, tell whether the daemon closed it;
+ *    whole frames and ASSIGNs, tell whether the daemon closed it, keep a
+ *    peer that stopped reading alive with heartbeats (fake_pulse_t);
+ *    fake_tcp_connect alone for non-blocking loops (farm_sim's epoll,
+ *    the flood's attacker);
  *  - a threaded fake worker (fake_worker_t): one connection on its own
  *    thread that answers every ASSIGN with a known image, heartbeating,
  *    optionally at a steady simulated speed or with a poisoned result.
  *
- * Every function returns 0 or a negative IBPT_E* code (IBPT_EIO for a
- * closed or timed-out connection); nothing here aborts, the caller asserts.
+ * Fallible functions return 0 or a negative IBPT_E* code (IBPT_EIO for a
+ * closed or timed-out connection; fake_tcp_connect a socket or -1);
+ * nothing here aborts, the caller asserts.
  */
 #ifndef IBPT_TESTS_FAKE_WORKER_H
 #define IBPT_TESTS_FAKE_WORKER_H
