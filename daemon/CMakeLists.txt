@@ -14,7 +14,7 @@ add_executable(ibpt-daemon main.c jobs.c continue.c frames.c assignments.c sched
   events.c web.c cookie.c jobinfo.c ops.c ${CMAKE_CURRENT_BINARY_DIR}/web_assets.c)
 target_include_directories(ibpt-daemon PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(ibpt-daemon PRIVATE IBPT_VERSION="${PROJECT_VERSION}" H2O_USE_LIBUV=1)
-target_link_libraries(ibpt-daemon PRIVATE ibpt_daemon_state ibpt_scene ibpt_image ibpt_protocol ibpt_kernel_types
+target_link_libraries(ibpt-daemon PRIVATE ibpt_daemon_state ibpt_scene ibpt_image ibpt_conn ibpt_protocol ibpt_kernel_types
   PkgConfig::H2O PkgConfig::LIBUV PkgConfig::ARCHIVE PkgConfig::SQLITE OpenSSL::SSL OpenSSL::Crypto
   PkgConfig::CJSON m)
 install(TARGETS ibpt-daemon RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

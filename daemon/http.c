@@ -1435,23 +1435,10 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
     if (!h->accept_ctx.ssl_ctx) return IBPT_EIO;
   }
 
-  struct sockaddr_storage sa;
-  if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&
-      uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) != 0)
-    return ibpt_diag_set(diag, IBPT_EINVAL, "--http: bad address %s", host);
-  uv_tcp_init(d->loop, &h->listener);
+  int rc = ibpt_listen(d->loop, &h->listener, host, port, 128, on_accept, d->http_addr, sizeof(d->http_addr),
+                       "--http", diag);
   h->listener.data = h;
-  int rc = uv_tcp_bind(&h->listener, (struct sockaddr *)&sa, 0);
-  if (rc == 0) rc = uv_listen((uv_stream_t *)&h->listener, 128, on_accept);
-  if (rc != 0)
-    return ibpt_diag_set(diag, IBPT_EIO, "--http: cannot listen on %s:%d: %s", host, port, uv_strerror(rc));
-  struct sockaddr_storage bound;
-  int len = sizeof(bound);
-  uv_tcp_getsockname(&h->listener, (struct sockaddr *)&bound, &len);
-  int p = bound.ss_family == AF_INET ? ntohs(((struct sockaddr_in *)&bound)->sin_port)
-                                     : ntohs(((struct sockaddr_in6 *)&bound)->sin6_port);
-  snprintf(d->http_addr, sizeof(d->http_addr), "%s:%d", host, p);
-  return 0;
+  return rc;
 }
 
 void http_close(daemon_t *d) {

@@ -149,7 +149,7 @@ typedef struct assignment {
 
 struct worker {
   daemon_t *d;
-  uv_tcp_t tcp;
+  ibpt_conn_t *conn; /* protocol/conn.c: closed by workers_reap, freed with `w` */
   uint64_t id;
   char name[IBPT_WIRE_NAME_MAX];
   char address[64];
@@ -163,9 +163,6 @@ struct worker {
   int unauth;             /* counted in d->num_unauth */
   uint32_t unknown_results; /* in the current window */
   uint64_t unknown_window_ms;
-  ibpt_frame_reader_t *reader;
-  struct ibpt_tls *tls; /* TLS session when the worker port has one */
-  ibpt_diag_t reader_diag;
   uint32_t num_devices;
   device_t devices[IBPT_WIRE_MAX_DEVICES];
   char scenes_sent[16][65]; /* scenes this connection has received (ring) */

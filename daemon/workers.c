@@ -22,34 +22,12 @@
  * Tests lower it with IBPT_DAEMON_TEST_WRITE_CAP (see workers_listen). */
 #define WORKER_MAX_WRITE_QUEUE (1536ull << 20)
 
-typedef struct {
-  uv_write_t req;
-  ibpt_buf_t frame;
-  shared_frame_t *shared; /* instead of frame.base when not NULL */
-} write_req_t;
+static void shared_release(void *arg) { shared_frame_unref(arg); }
 
-typedef struct {
-  worker_t w;
-  char rbuf[64 * 1024];
-} worker_conn_t;
-
-static void on_write(uv_write_t *req, int status) {
-  write_req_t *wr = (write_req_t *)req;
-  if (wr->shared)
-    shared_frame_unref(wr->shared);
-  else
-    free(wr->frame.base);
-  free(wr);
-  (void)status; /* a failed write shows up as a read error or a timeout */
-}
-
-static int raw_send(worker_t *w, ibpt_buf_t frame);
-
-/* Puts the TLS session's ciphertext on the wire. */
-static int tls_flush(worker_t *w) {
-  ibpt_buf_t out;
-  if (ibpt_tls_take_output(w->tls, &out) != 0) return IBPT_ENOMEM;
-  return out.len ? raw_send(w, out) : (free(out.base), 0);
+/* A send refused for the cap drops the worker (deferred: see worker_drop). */
+static int sent(worker_t *w, int err) {
+  if (err == IBPT_ETOOBIG) worker_drop(w, "stalled: too much unsent data");
+  return err;
 }
 
 int worker_send(worker_t *w, ibpt_buf_t frame) {
@@ -57,60 +35,25 @@ int worker_send(worker_t *w, ibpt_buf_t frame) {
     free(frame.base);
     return IBPT_EIO;
   }
-  if (w->tls) {
-    ibpt_diag_t diag;
-    int err = ibpt_tls_write(w->tls, frame.base, frame.len, &diag);
-    free(frame.base);
-    return err ? err : tls_flush(w);
-  }
-  return raw_send(w, frame);
+  return sent(w, ibpt_conn_send(w->conn, frame));
 }
-
-/* Queues `frame` (owned) or `shared` (referenced) on the socket. */
-static int raw_write(worker_t *w, ibpt_buf_t frame, shared_frame_t *shared) {
-  if (w->closing || uv_stream_get_write_queue_size((uv_stream_t *)&w->tcp) > w->d->max_write_queue) {
-    if (!w->closing) worker_drop(w, "stalled: too much unsent data");
-    if (!shared) free(frame.base);
-    return IBPT_EIO;
-  }
-  write_req_t *wr = calloc(1, sizeof(*wr));
-  if (!wr) {
-    if (!shared) free(frame.base);
-    return IBPT_ENOMEM;
-  }
-  wr->frame = frame;
-  wr->shared = shared;
-  if (shared) shared->refs++;
-  uv_buf_t b = shared ? uv_buf_init(shared->data, (unsigned)shared->len) : uv_buf_init(frame.base, (unsigned)frame.len);
-  if (uv_write(&wr->req, (uv_stream_t *)&w->tcp, &b, 1, on_write) != 0) {
-    on_write(&wr->req, UV_EIO);
-    return IBPT_EIO;
-  }
-  return 0;
-}
-
-static int raw_send(worker_t *w, ibpt_buf_t frame) { return raw_write(w, frame, NULL); }
 
 int worker_send_shared(worker_t *w, shared_frame_t *f) {
   if (w->closing) return IBPT_EIO;
-  if (w->tls) {
-    ibpt_diag_t diag;
-    int err = ibpt_tls_write(w->tls, f->data, f->len, &diag);
-    return err ? err : tls_flush(w);
-  }
-  return raw_write(w, (ibpt_buf_t){NULL, 0}, f);
+  f->refs++;
+  return sent(w, ibpt_conn_send_ref(w->conn, f->data, f->len, shared_release, f));
 }
 
-static void on_close(uv_handle_t *h) {
-  worker_t *w = h->data;
+/* The connection's close callback (from the loop, after workers_reap). */
+static void on_conn_close(ibpt_conn_t *c, void *user) {
+  worker_t *w = user;
   daemon_t *d = w->d;
+  (void)c;
   worker_t **it = &d->workers;
   while (*it && *it != w) it = &(*it)->next;
   if (*it) *it = w->next;
   d->num_workers--;
-  ibpt_frame_reader_free(w->reader);
-  ibpt_tls_free(w->tls);
-  free((worker_conn_t *)w);
+  free(w);
 }
 
 /*
@@ -132,7 +75,7 @@ void worker_drop(worker_t *w, const char *why) {
                 "worker %llu (%s, %s) dropped: %s\n", (unsigned long long)w->id, w->name,
                 w->address, why);
   if (w->hello_done) d->dropped_workers++;
-  uv_read_stop((uv_stream_t *)&w->tcp);
+  ibpt_conn_stop(w->conn);
   d->dirty = 1;
 }
 
@@ -144,7 +87,7 @@ void workers_reap(daemon_t *d) {
     if (w->closing != 1) continue;
     w->closing = 2;
     assignments_release_worker(d, w);
-    uv_close((uv_handle_t *)&w->tcp, on_close);
+    ibpt_conn_close(w->conn);
     d->dirty = 1;
   }
 }
@@ -293,7 +236,7 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
     return err;
   }
   /* Authenticated: the usual frame caps from the next frame on. */
-  ibpt_frame_reader_set_limits(w->reader, &w->d->limits);
+  ibpt_conn_set_limits(w->conn, &w->d->limits);
   if (w->unauth) {
     w->unauth = 0;
     w->d->num_unauth--;
@@ -623,8 +566,9 @@ uint32_t worker_failures(const worker_t *w, uint64_t job) {
   return 0;
 }
 
-static int on_frame(void *user, const ibpt_frame_t *f) {
+static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *f) {
   worker_t *w = user;
+  (void)c;
   daemon_t *d = w->d;
   ibpt_diag_t diag = {{0}};
   int err = 0;
@@ -683,86 +627,58 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   return err;
 }
 
-static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
-  worker_conn_t *c = h->data;
-  (void)suggested;
-  *buf = uv_buf_init(c->rbuf, sizeof(c->rbuf));
-}
-
-/* Plaintext out of the TLS session goes to the frame reader. */
-static int on_plain(void *user, const char *data, size_t len) {
+/* Bytes arrived: the worker is alive (a partly received frame counts). */
+static void on_conn_bytes(ibpt_conn_t *c, void *user, size_t n) {
   worker_t *w = user;
-  if (w->closing) return 1;
-  return ibpt_frame_reader_feed(w->reader, data, len, &w->reader_diag);
-}
-
-static void on_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf) {
-  worker_t *w = s->data;
-  if (w->closing) return;
-  if (nread < 0) {
-    worker_drop(w, nread == UV_EOF ? "connection closed" : uv_strerror((int)nread));
-    return;
-  }
-  w->d->bytes_in += (uint64_t)nread;
-  /* Alive: bytes arrived (a partly received frame counts). */
+  (void)c;
+  w->d->bytes_in += n;
   w->last_seen_ms = daemon_now_ms(w->d);
   w->lag_at_seen = w->d->loop_lag_ms;
-  ibpt_diag_t diag = {{0}};
-  int err;
-  if (w->tls) {
-    err = ibpt_tls_feed(w->tls, buf->base, (size_t)nread, on_plain, w, &diag);
-    if (!w->closing) tls_flush(w);
-    if (err && w->reader_diag.msg[0]) diag = w->reader_diag;
-  } else {
-    err = ibpt_frame_reader_feed(w->reader, buf->base, (size_t)nread, &diag);
-  }
-  if (err && !w->closing) {
-    send_error(w, diag.msg);
-    worker_drop(w, diag.msg);
-  }
+}
+
+/* The stream ended or failed (a malformed frame, TLS). */
+static void on_conn_error(ibpt_conn_t *c, void *user, int err, int gone, const char *why) {
+  worker_t *w = user;
+  (void)c;
+  (void)err;
+  if (w->closing) return;
+  if (!gone) send_error(w, why);
+  worker_drop(w, why);
 }
 
 static void on_connection(uv_stream_t *server, int status) {
   daemon_t *d = server->data;
   if (status < 0) return;
-  worker_conn_t *c = calloc(1, sizeof(*c));
-  if (!c) return;
-  worker_t *w = &c->w;
+  worker_t *w = calloc(1, sizeof(*w));
+  if (!w) return;
   w->d = d;
-  uv_tcp_init(d->loop, &w->tcp);
-  w->tcp.data = w;
+  ibpt_conn_config_t cfg = {
+      .cb = {.on_frame = on_frame, .on_error = on_conn_error, .on_close = on_conn_close, .on_bytes = on_conn_bytes},
+      .user = w,
+      /* Tight caps until HELLO: a HELLO fits, nothing big is buffered. */
+      .limits = &d->preauth_limits,
+      .tls_ctx = d->tls_ctx,
+      .tls_server = 1,
+      .max_write_queue = d->max_write_queue,
+      .send_buffer = d->test_small_buffers ? 4096 : 0,
+  };
+  if (ibpt_conn_accept(server, &cfg, &w->conn) != 0) {
+    free(w);
+    return;
+  }
   w->next = d->workers;
   d->workers = w;
   d->num_workers++;
   w->id = ++d->next_worker_id;
   w->connected_ms = w->last_seen_ms = daemon_now_ms(d);
   w->lag_at_connect = w->lag_at_seen = d->loop_lag_ms;
-  if (uv_accept(server, (uv_stream_t *)&w->tcp) != 0) {
-    worker_drop(w, "accept failed");
-    return;
-  }
   snprintf(w->name, sizeof(w->name), "(connecting)");
-  struct sockaddr_storage sa;
-  int len = sizeof(sa);
-  if (uv_tcp_getpeername(&w->tcp, (struct sockaddr *)&sa, &len) == 0) {
-    char ip[48] = "?";
-    int port = 0;
-    if (sa.ss_family == AF_INET) {
-      uv_ip4_name((struct sockaddr_in *)&sa, ip, sizeof(ip));
-      port = ntohs(((struct sockaddr_in *)&sa)->sin_port);
-    } else {
-      uv_ip6_name((struct sockaddr_in6 *)&sa, ip, sizeof(ip));
-      port = ntohs(((struct sockaddr_in6 *)&sa)->sin6_port);
-    }
-    snprintf(w->address, sizeof(w->address), "%s:%d", ip, port);
-  }
+  ibpt_conn_peer(w->conn, w->address, sizeof(w->address));
   snprintf(w->ip, sizeof(w->ip), "%.*s", (int)(strrchr(w->address, ':') ? strrchr(w->address, ':') - w->address : 0),
            w->address);
-  /* Tight caps until HELLO: a HELLO fits, nothing big is buffered. */
-  w->reader = ibpt_frame_reader_new(&d->preauth_limits, on_frame, w);
-  if (!w->reader || workers_authenticated(d) >= d->max_workers || d->shutting_down) {
-    if (w->reader) send_error(w, "too many workers connected (--max-workers)");
-    worker_drop(w, "refused: connection cap or out of memory");
+  if (workers_authenticated(d) >= d->max_workers || d->shutting_down) {
+    send_error(w, "too many workers connected (--max-workers)");
+    worker_drop(w, "refused: connection cap");
     return;
   }
   /* Unauthenticated connections beyond their caps evict the oldest (the
@@ -786,19 +702,6 @@ static void on_connection(uv_stream_t *server, int status) {
   }
   w->unauth = 1;
   d->num_unauth++;
-  if (d->tls_ctx) {
-    w->tls = ibpt_tls_new(d->tls_ctx, 1, NULL);
-    if (!w->tls) {
-      worker_drop(w, "out of memory for TLS");
-      return;
-    }
-  }
-  uv_tcp_nodelay(&w->tcp, 1);
-  if (d->test_small_buffers) {
-    int sz = 4096;
-    uv_send_buffer_size((uv_handle_t *)&w->tcp, &sz);
-  }
-  uv_read_start((uv_stream_t *)&w->tcp, on_alloc, on_read);
 }
 
 int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
@@ -810,24 +713,10 @@ int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   d->preauth_limits = d->limits;
   d->preauth_limits.max_header = DAEMON_PREAUTH_MAX_HEADER;
   d->preauth_limits.max_scene_payload = d->preauth_limits.max_result_payload = 0;
-  struct sockaddr_storage sa;
-  if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&
-      uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) != 0)
-    return ibpt_diag_set(diag, IBPT_EINVAL, "--workers: bad address %s", host);
-  uv_tcp_init(d->loop, &d->workers_listener);
+  int rc = ibpt_listen(d->loop, &d->workers_listener, host, port, 128, on_connection, d->workers_addr,
+                       sizeof(d->workers_addr), "--workers", diag);
   d->workers_listener.data = d;
-  int rc = uv_tcp_bind(&d->workers_listener, (struct sockaddr *)&sa, 0);
-  if (rc == 0) rc = uv_listen((uv_stream_t *)&d->workers_listener, 128, on_connection);
-  if (rc != 0)
-    return ibpt_diag_set(diag, IBPT_EIO, "--workers: cannot listen on %s:%d: %s", host, port,
-                         uv_strerror(rc));
-  struct sockaddr_storage bound;
-  int len = sizeof(bound);
-  uv_tcp_getsockname(&d->workers_listener, (struct sockaddr *)&bound, &len);
-  int p = bound.ss_family == AF_INET ? ntohs(((struct sockaddr_in *)&bound)->sin_port)
-                                     : ntohs(((struct sockaddr_in6 *)&bound)->sin6_port);
-  snprintf(d->workers_addr, sizeof(d->workers_addr), "%s:%d", host, p);
-  return 0;
+  return rc;
 }
 
 /* Milliseconds from `since` to `now` less the loop's stalls counted since

@@ -63,6 +63,8 @@ ibpt_test(test_image LABELS unit LIBS ibpt_image PkgConfig::PNG)
 ibpt_test(test_bsdf LABELS unit LIBS ibpt_kernel_types m)
 ibpt_test(test_bvh LABELS unit LIBS ibpt_scene m)
 ibpt_test(test_protocol LABELS unit LIBS ibpt_protocol ibpt_kernel_types)
+# The framed libuv connection and the listen helper on loopback (protocol/conn.c, listen.c).
+ibpt_test(test_conn LABELS unit network LIBS ibpt_conn PkgConfig::LIBUV TIMEOUT 300)
 ibpt_test(test_client LABELS unit network LIBS ibpt_client ibpt_protocol ibpt_kernel_types PkgConfig::CJSON)
 target_include_directories(test_client PRIVATE ${CMAKE_SOURCE_DIR}/client)
 ibpt_test(test_kernels LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)

@@ -717,19 +717,9 @@ static void test_caps(void) {
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 
-/* A self-signed certificate for 127.0.0.1 (openssl from Debian). */
-static void make_cert(const char *name) {
-  char cmd[1400];
-  snprintf(cmd, sizeof(cmd),
-           "openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=127.0.0.1 "
-           "-addext subjectAltName=IP:127.0.0.1 -keyout %s/%s.key -out %s/%s.crt > /dev/null 2>&1",
-           g_dir, name, g_dir, name);
-  ASSERT_EQ_INT(system(cmd), 0);
-}
-
 static void test_tls(void) {
-  make_cert("good");
-  make_cert("other");
+  test_make_cert(g_dir, "good");
+  test_make_cert(g_dir, "other");
   char data[300], log[300], auth[300], cert[300], key[300], good[300], other[300];
   snprintf(data, sizeof(data), "%s/data-tls", g_dir);
   snprintf(log, sizeof(log), "%s/daemon-tls.log", g_dir);

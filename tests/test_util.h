@@ -85,4 +85,15 @@ static inline const char *test_shared_dir(void) {
   return d ? d : "../shared";
 }
 
+/* A self-signed certificate for 127.0.0.1 (openssl from Debian) as
+ * DIR/NAME.crt and DIR/NAME.key. */
+static inline void test_make_cert(const char *dir, const char *name) {
+  char cmd[1400];
+  snprintf(cmd, sizeof(cmd),
+           "openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=127.0.0.1 "
+           "-addext subjectAltName=IP:127.0.0.1 -keyout %s/%s.key -out %s/%s.crt > /dev/null 2>&1",
+           dir, name, dir, name);
+  ASSERT_EQ_INT(system(cmd), 0);
+}
+
 #endif

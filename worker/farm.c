@@ -84,22 +84,18 @@ typedef struct {
 struct farm {
   const farm_options_t *opt;
   uv_loop_t *loop;
-  uv_tcp_t tcp;
-  uv_connect_t connect_req;
+  ibpt_conn_t *conn; /* the connection to the daemon (protocol/conn.c), NULL between connections */
+  int conn_closing;  /* ibpt_conn_close called on it; on_conn_close clears conn */
   uv_timer_t heartbeat, reconnect;
   uv_async_t wake;
   uv_signal_t sigterm, sigint;
-  int connected, connecting, stopping, tcp_open, welcomed, resolving;
+  int connected, connecting, stopping, welcomed, resolving;
   int welcomed_once; /* a WELCOME arrived on some connection */
   unsigned backoff_ms;
   uint32_t heartbeat_ms;
-  ibpt_frame_reader_t *reader;
   void *tls_ctx;   /* client SSL_CTX when --tls-ca is given */
-  ibpt_tls_t *tls; /* the session of the current connection */
   char host[256];  /* the daemon's address, for certificate checks */
-  ibpt_diag_t reader_diag;
   ibpt_wire_limits_t limits;
-  char rbuf[64 * 1024];
   pthread_mutex_t lock;
   pthread_cond_t cond;
   int quit;
@@ -118,32 +114,10 @@ struct farm {
   char worker_id[32];    /* the daemon's id for this worker, "" before a WELCOME */
 };
 
-typedef struct {
-  uv_write_t req;
-  ibpt_buf_t frame;
-} write_req_t;
-
 static double now_s(void) {
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
-static void on_write(uv_write_t *req, int status) {
-  write_req_t *w = (write_req_t *)req;
-  (void)status;
-  free(w->frame.base);
-  free(w);
-}
-
-static void raw_send(farm_t *f, ibpt_buf_t frame);
-
-static void tls_flush(farm_t *f) {
-  ibpt_buf_t out;
-  if (ibpt_tls_take_output(f->tls, &out) == 0 && out.len)
-    raw_send(f, out);
-  else
-    free(out.base);
 }
 
 static void send_frame(farm_t *f, ibpt_buf_t frame) {
@@ -151,32 +125,7 @@ static void send_frame(farm_t *f, ibpt_buf_t frame) {
     free(frame.base);
     return;
   }
-  if (f->tls) {
-    ibpt_diag_t diag;
-    ibpt_tls_write(f->tls, frame.base, frame.len, &diag);
-    free(frame.base);
-    tls_flush(f);
-    return;
-  }
-  raw_send(f, frame);
-}
-
-static void raw_send(farm_t *f, ibpt_buf_t frame) {
-  if (!f->connected) {
-    free(frame.base);
-    return;
-  }
-  write_req_t *w = malloc(sizeof(*w));
-  if (!w) {
-    free(frame.base);
-    return;
-  }
-  w->frame = frame;
-  uv_buf_t b = uv_buf_init(frame.base, (unsigned)frame.len);
-  if (uv_write(&w->req, (uv_stream_t *)&f->tcp, &b, 1, on_write) != 0) {
-    free(frame.base);
-    free(w);
-  }
+  ibpt_conn_send(f->conn, frame);
 }
 
 /* ---- scenes (the cache is shared with device threads under f->lock) ---- */
@@ -450,36 +399,32 @@ static void drop_queues(farm_t *f) {
   pthread_mutex_unlock(&f->lock);
 }
 
-/* The connection's state is freed here, in the loop's close callback, and
- * never inside disconnect(): disconnect() runs from callbacks of the frame
- * reader and the TLS session, which go on using themselves after it
- * returns. */
-static void on_tcp_close(uv_handle_t *h) {
-  farm_t *f = h->data;
-  ibpt_frame_reader_free(f->reader);
-  f->reader = NULL;
-  ibpt_tls_free(f->tls);
-  f->tls = NULL;
-  f->tcp_open = 0;
-  /* Freed here rather than in disconnect(), which may run inside the
-   * reader's or the TLS session's own callback (a BYE in on_frame). */
-  ibpt_frame_reader_free(f->reader);
-  f->reader = NULL;
-  ibpt_tls_free(f->tls);
-  f->tls = NULL;
+/* The connection's close callback, from the loop: the connection frees
+ * its reader and TLS session itself after this returns. */
+static void on_conn_close(ibpt_conn_t *c, void *user) {
+  farm_t *f = user;
+  (void)c;
+  f->conn = NULL;
+  f->conn_closing = 0;
   if (!f->stopping) schedule_reconnect(f);
+}
+
+static void conn_close(farm_t *f) {
+  if (!f->conn || f->conn_closing) return;
+  f->conn_closing = 1;
+  ibpt_conn_close(f->conn);
 }
 
 static void begin_stop(farm_t *f);
 
 static void disconnect(farm_t *f, const char *why) {
-  if (!f->tcp_open || uv_is_closing((uv_handle_t *)&f->tcp)) return;
+  if (!f->conn || f->conn_closing) return;
   if (f->connected) ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-worker: disconnected: %s\n", why);
   f->connected = 0;
   f->welcomed = 0;
   uv_timer_stop(&f->heartbeat);
   drop_queues(f);
-  uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+  conn_close(f);
 }
 
 static void send_hello(farm_t *f) {
@@ -537,8 +482,9 @@ static dev_slot_t *slot_of(farm_t *f, uint32_t index) {
   return NULL;
 }
 
-static int on_frame(void *user, const ibpt_frame_t *fr) {
+static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
   farm_t *f = user;
+  (void)c;
   ibpt_diag_t diag = {{0}};
   int err = 0;
   switch (fr->type) {
@@ -660,76 +606,53 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
   return err;
 }
 
-static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
-  farm_t *f = h->data;
-  (void)suggested;
-  *buf = uv_buf_init(f->rbuf, sizeof(f->rbuf));
-}
-
-static int on_plain(void *user, const char *data, size_t len) {
+/* The stream ended or failed: a malformed frame, TLS, the daemon gone. */
+static void on_conn_error(ibpt_conn_t *c, void *user, int err, int gone, const char *why) {
   farm_t *f = user;
-  if (!f->reader || uv_is_closing((uv_handle_t *)&f->tcp)) return 1;
-  return ibpt_frame_reader_feed(f->reader, data, len, &f->reader_diag);
-}
-
-static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
-  farm_t *f = st->data;
-  if (nread < 0) {
-    disconnect(f, nread == UV_EOF ? "the daemon closed the connection" : uv_strerror((int)nread));
+  (void)c;
+  (void)err;
+  if (gone) {
+    disconnect(f, !strcmp(why, "connection closed") ? "the daemon closed the connection" : why);
     return;
   }
-  if (!f->reader || uv_is_closing((uv_handle_t *)&f->tcp)) return;
-  ibpt_diag_t diag = {{0}};
-  int err;
-  if (f->tls) {
-    f->reader_diag.msg[0] = '\0';
-    err = ibpt_tls_feed(f->tls, buf->base, (size_t)nread, on_plain, f, &diag);
-    if (f->tls && !uv_is_closing((uv_handle_t *)&f->tcp)) tls_flush(f);
-    if (err && f->reader_diag.msg[0]) diag = f->reader_diag;
-  } else {
-    err = ibpt_frame_reader_feed(f->reader, buf->base, (size_t)nread, &diag);
-  }
-  if (err < 0 && f->connected) {
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: %s\n", diag.msg);
-    disconnect(f, diag.msg);
-  }
+  if (f->connected) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: %s\n", why);
+  disconnect(f, why);
 }
 
-static void on_connect(uv_connect_t *req, int status) {
-  farm_t *f = req->data;
+static void on_connect(ibpt_conn_t *c, void *user, int status) {
+  farm_t *f = user;
+  (void)c;
   f->connecting = 0;
-  if (status != 0) {
+  if (status != 0) { /* the connection closes itself; on_conn_close retries */
     if (f->backoff_ms <= BACKOFF_MIN_MS)
       ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-worker: cannot connect to %s: %s (retrying)\n",
                     f->opt->connect, uv_strerror(status));
-    uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
     return;
   }
   if (f->stopping) {
-    uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+    conn_close(f);
     return;
   }
   f->connected = 1;
-  f->reader = ibpt_frame_reader_new(&f->limits, on_frame, f);
-  if (f->tls_ctx) {
-    f->tls = ibpt_tls_new(f->tls_ctx, 0, f->host);
-    if (f->tls) tls_flush(f); /* the ClientHello */
-  }
-  uv_tcp_nodelay(&f->tcp, 1);
-  uv_read_start((uv_stream_t *)&f->tcp, on_alloc, on_read);
   ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-worker: connected to %s\n", f->opt->connect);
   send_hello(f);
 }
 
 static void connect_to(farm_t *f, const struct sockaddr *sa) {
-  uv_tcp_init(f->loop, &f->tcp);
-  f->tcp.data = f;
-  f->tcp_open = 1;
+  ibpt_conn_config_t cfg = {
+      .cb = {.on_frame = on_frame, .on_error = on_conn_error, .on_close = on_conn_close, .on_connect = on_connect},
+      .user = f,
+      .limits = &f->limits,
+      .tls_ctx = f->tls_ctx,
+      .peer_host = f->host,
+      /* No cap: what a worker sends is bounded by itself (RESULTS_KEPT
+       * results, one heartbeat per period). */
+      .max_write_queue = 0,
+  };
   f->connecting = 1;
-  f->connect_req.data = f;
-  if (uv_tcp_connect(&f->connect_req, &f->tcp, sa, on_connect) != 0) {
+  if (ibpt_conn_connect(f->loop, sa, &cfg, &f->conn) != 0) {
     f->connecting = 0;
-    uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+    schedule_reconnect(f);
   }
 }
 
@@ -750,7 +673,7 @@ static void on_resolved(uv_getaddrinfo_t *req, int status, struct addrinfo *res)
 }
 
 static void try_connect(farm_t *f) {
-  if (f->stopping || f->tcp_open || f->resolving) return;
+  if (f->stopping || f->conn || f->resolving) return;
   char host[256];
   const char *colon = strrchr(f->opt->connect, ':');
   size_t hl = colon ? (size_t)(colon - f->opt->connect) : 0;
@@ -831,7 +754,7 @@ static void on_wake(uv_async_t *a) {
     f->connected = 0;
     uv_timer_stop(&f->heartbeat);
     uv_timer_stop(&f->reconnect);
-    if (f->tcp_open && !uv_is_closing((uv_handle_t *)&f->tcp)) uv_close((uv_handle_t *)&f->tcp, on_tcp_close);
+    conn_close(f);
     uv_close((uv_handle_t *)&f->heartbeat, NULL);
     uv_close((uv_handle_t *)&f->reconnect, NULL);
     uv_close((uv_handle_t *)&f->sigterm, NULL);
@@ -996,8 +919,6 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
     free(r);
   }
   for (int i = 0; i < SCENE_CACHE; i++) free(f.scenes[i].blob);
-  ibpt_frame_reader_free(f.reader);
-  ibpt_tls_free(f.tls);
   if (f.tls_ctx) ibpt_tls_context_free(f.tls_ctx);
   uv_loop_close(f.loop);
   pthread_mutex_destroy(&f.lock);

@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "ibpt/httphead.h"
+#include "ibpt/protocol.h"
 #include "metrics.h"
 
 /* A probe and a scraper or two; beyond that a peer is misbehaving. */
@@ -179,28 +180,17 @@ int worker_http_start(uv_loop_t *loop, const char *addr, worker_http_fn fn, void
   long port = strtol(colon + 1, &end, 10);
   if (!colon[1] || *end || port < 0 || port > 65535)
     return ibpt_diag_set(diag, IBPT_EINVAL, "--metrics: bad port in %.80s", addr);
-  struct sockaddr_storage sa;
-  if (uv_ip4_addr(host, (int)port, (struct sockaddr_in *)&sa) != 0 &&
-      uv_ip6_addr(host, (int)port, (struct sockaddr_in6 *)&sa) != 0)
-    return ibpt_diag_set(diag, IBPT_EINVAL, "--metrics: %s is not a numeric address", host);
   worker_http_t *h = calloc(1, sizeof(*h));
   if (!h) return IBPT_ENOMEM;
   h->fn = fn;
   h->user = user;
-  uv_tcp_init(loop, &h->listener);
+  int rc = ibpt_listen(loop, &h->listener, host, (int)port, 16, on_connection, h->address, sizeof(h->address),
+                       "--metrics", diag);
   h->listener.data = h;
-  int rc = uv_tcp_bind(&h->listener, (struct sockaddr *)&sa, 0);
-  if (rc == 0) rc = uv_listen((uv_stream_t *)&h->listener, 16, on_connection);
   if (rc != 0) {
     uv_close((uv_handle_t *)&h->listener, listener_closed);
-    return ibpt_diag_set(diag, IBPT_EIO, "--metrics: cannot listen on %s:%ld: %s", host, port, uv_strerror(rc));
+    return rc;
   }
-  struct sockaddr_storage bound;
-  int len = sizeof(bound);
-  uv_tcp_getsockname(&h->listener, (struct sockaddr *)&bound, &len);
-  int p = bound.ss_family == AF_INET ? ntohs(((struct sockaddr_in *)&bound)->sin_port)
-                                     : ntohs(((struct sockaddr_in6 *)&bound)->sin6_port);
-  snprintf(h->address, sizeof(h->address), "%s:%d", host, p);
   *out = h;
   return 0;
 }

@@ -327,4 +327,137 @@ int ibpt_tls_write(ibpt_tls_t *t, const void *data, size_t len, ibpt_diag_t *dia
  * none); send it after every feed and write. */
 int ibpt_tls_take_output(ibpt_tls_t *t, ibpt_buf_t *out);
 
+/*
+ * A framed connection over libuv (protocol/conn.c, library ibpt_conn):
+ * one TCP stream, an optional TLS session, a frame reader and a write
+ * queue with a cap, shared by the daemon's worker port and the worker.
+ * It owns its uv_tcp_t, its read buffer, its reader and its TLS session,
+ * and frees them itself, in libuv's close callback, after on_close.
+ *
+ * Re-entrance, by construction: no ibpt_conn_* call ever calls back into
+ * the user. Callbacks run only from libuv's own callbacks (read, connect,
+ * write, close), so a send inside on_frame or a close inside any callback
+ * is safe, and the reader and the TLS session are never freed while one
+ * of their callbacks runs (they go in the close callback). After
+ * ibpt_conn_stop() or ibpt_conn_close() no on_frame, on_bytes or on_error
+ * is called any more; on_close comes exactly once, from the loop, after
+ * ibpt_conn_close() (or a failed connect), and is the last callback.
+ */
+struct uv_loop_s;
+struct uv_stream_s;
+struct uv_tcp_s;
+struct sockaddr;
+typedef struct ibpt_conn ibpt_conn_t;
+
+typedef struct {
+  /* A whole frame (pointers valid during the call). 0: go on; anything
+   * else stops reading this connection for good (the callback has dealt
+   * with it: sent an ERROR, closed or stopped the connection). */
+  int (*on_frame)(ibpt_conn_t *c, void *user, const ibpt_frame_t *frame);
+  /* The stream failed, with the reason: `gone` 1 when the peer closed
+   * ("connection closed") or the socket failed (`err` IBPT_EIO; nothing
+   * can be sent any more), 0 for a malformed frame or a TLS failure (an
+   * ERROR frame may still be sent). Reading has stopped; the owner closes
+   * (or stops) the connection. */
+  void (*on_error)(ibpt_conn_t *c, void *user, int err, int gone, const char *why);
+  /* The handle is closed; `c` is freed when this returns. Required. */
+  void (*on_close)(ibpt_conn_t *c, void *user);
+  /* Optional: `n` bytes arrived (liveness: a partial frame counts). */
+  void (*on_bytes)(ibpt_conn_t *c, void *user, size_t n);
+  /* ibpt_conn_connect only: 0 when connected (reading has started, a TLS
+   * ClientHello is on its way), else a libuv error and on_close follows. */
+  void (*on_connect)(ibpt_conn_t *c, void *user, int status);
+  /* Optional: a queued write finished (status 0) or failed. */
+  void (*on_written)(ibpt_conn_t *c, void *user, int status);
+} ibpt_conn_callbacks_t;
+
+typedef struct {
+  ibpt_conn_callbacks_t cb;
+  void *user;
+  /* Frame caps (copied; NULL: ibpt_wire_limits_default). */
+  const ibpt_wire_limits_t *limits;
+  /* TLS: an ibpt_tls_*_context (NULL: plaintext), the side, and for a
+   * client the name or address its peer's certificate must carry. */
+  void *tls_ctx;
+  int tls_server;
+  const char *peer_host;
+  /* Bytes that may wait unsent before a send trips the cap (a peer that
+   * stopped reading); 0: no cap. */
+  uint64_t max_write_queue;
+  /* Kernel send buffer in bytes (tests: a small one makes the cap trip
+   * soon); 0 keeps the system's. */
+  int send_buffer;
+} ibpt_conn_config_t;
+
+/*
+ * Accepts a connection from the listening `server` (a uv_tcp_t from
+ * ibpt_listen) and starts reading. Returns 0 with `*out`, or IBPT_ENOMEM /
+ * IBPT_EIO (nothing to free: a failed accept closes what it opened; no
+ * callback comes). `cfg` is copied (peer_host too).
+ */
+int ibpt_conn_accept(struct uv_stream_s *server, const ibpt_conn_config_t *cfg, ibpt_conn_t **out);
+
+/*
+ * Connects to `addr` (copied). Returns 0 with `*out` (cb.on_connect comes
+ * later, from the loop), or an error with nothing allocated.
+ */
+int ibpt_conn_connect(struct uv_loop_s *loop, const struct sockaddr *addr, const ibpt_conn_config_t *cfg,
+                      ibpt_conn_t **out);
+
+/*
+ * Sends an encoded frame, taking ownership of `frame.base` in every case.
+ * Returns 0 when queued, IBPT_EIO on a stopped or closing connection,
+ * IBPT_ETOOBIG when more than max_write_queue bytes already wait unsent:
+ * the connection is then stopped (see ibpt_conn_stop) and the owner is
+ * expected to close it; nothing is called back from here.
+ */
+int ibpt_conn_send(ibpt_conn_t *c, ibpt_buf_t frame);
+
+/*
+ * As ibpt_conn_send, for `len` bytes at `data` that the caller keeps
+ * (one frame sent to many connections): `release(arg)` is called exactly
+ * once when the bytes are no longer needed (after the write, at once when
+ * TLS copied them or the send was refused), possibly before this returns.
+ */
+int ibpt_conn_send_ref(ibpt_conn_t *c, const void *data, size_t len, void (*release)(void *arg), void *arg);
+
+/* Replaces the frame caps from the next frame on (may be called from
+ * on_frame: tight caps before authentication, the usual ones after). */
+void ibpt_conn_set_limits(ibpt_conn_t *c, const ibpt_wire_limits_t *lim);
+
+/* The peer's "ADDRESS:PORT" into `buf` (`cap` bytes; "?" when unknown). */
+void ibpt_conn_peer(const ibpt_conn_t *c, char *buf, size_t cap);
+
+/* Bytes written to the socket and still unsent. */
+size_t ibpt_conn_write_queue(const ibpt_conn_t *c);
+
+/*
+ * Stops the connection without closing it: no more reads and no more
+ * callbacks except on_written of writes already queued; later sends are
+ * refused. For owners that close later, from their own loop step (the
+ * daemon marks a worker dropped and closes it when it is reaped).
+ */
+void ibpt_conn_stop(ibpt_conn_t *c);
+
+/*
+ * Closes the connection (idempotent): stops it, cancels unsent writes and
+ * closes the handle; on_close follows from the loop and `c` is freed after
+ * it. Safe from inside any callback of `c`.
+ */
+void ibpt_conn_close(ibpt_conn_t *c);
+
+/*
+ * One listening TCP socket (protocol/listen.c, every listener of the daemon
+ * and the worker): initialises `server` on `loop`, binds `host` (a numeric
+ * IPv4 or IPv6 address) and `port` (0: one the system picks), listens with
+ * `backlog` and `on_connection` (a uv_connection_cb), and writes the bound
+ * "HOST:PORT" into `addr` (`addr_cap` bytes). `server` is initialised on
+ * every return (close it with uv_close, also after a failure). Returns 0,
+ * IBPT_EINVAL for a bad address, or IBPT_EIO with the reason; `what` (the
+ * option, e.g. "--workers") starts the reason.
+ */
+int ibpt_listen(struct uv_loop_s *loop, struct uv_tcp_s *server, const char *host, int port, int backlog,
+                void (*on_connection)(struct uv_stream_s *server, int status), char *addr, size_t addr_cap,
+                const char *what, ibpt_diag_t *diag);
+
 #endif
