@@ -55,9 +55,9 @@ echo "== ThreadSanitizer: the daemon and the worker"
 # every access costs several times more. About 3 min here (README, Tests).
 cmake -S . -B build-tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_TSAN=ON > /dev/null
 cmake --build build-tsan -j"$jobs" --target ibpt-daemon ibpt-worker test_scheduler test_daemon_http test_hostile \
-  test_events test_farm test_import test_ops
+  test_events test_farm test_import test_ops test_conn
 IBPT_TEST_IMAGE_SIDE=256 run_ctest build-tsan \
-  -R '^(test_scheduler|test_daemon_http|test_hostile|test_events|test_farm|test_import|test_ops\.farm)$'
+  -R '^(test_scheduler|test_daemon_http|test_hostile|test_events|test_farm|test_import|test_ops\.farm|test_conn)$'
 echo "== fuzz targets (bounded time, clang libFuzzer)"
 CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_FUZZ=ON > /dev/null
 cmake --build build-fuzz -j"$jobs" --target fuzz_blob fuzz_scene fuzz_frame fuzz_bundle fuzz_exr fuzz_hdr fuzz_png fuzz_jpeg fuzz_mesh fuzz_gltf fuzz_query fuzz_checkpoint fuzz_state_scene fuzz_cookie fuzz_sse fuzz_httphead

@@ -396,7 +396,7 @@ static void test_cap(void *srv_ctx, void *cli_ctx) {
   const size_t chunk = 64 * 1024;
   int err = 0;
   size_t sent = 0;
-  for (int i = 0; i < 100000 && !err; i++) {
+  for (int i = 0; i < 1024 && !err; i++) { /* 64 MiB at most */
     ibpt_buf_t f = frame_make(IBPT_MSG_SCENE, "{\"s\":1}", chunk - 32);
     char *copy = malloc(f.len);
     ASSERT(copy != NULL);
@@ -411,7 +411,6 @@ static void test_cap(void *srv_ctx, void *cli_ctx) {
   }
   ASSERT_EQ_INT(err, IBPT_ETOOBIG);
   ASSERT(ibpt_conn_write_queue(srv.c) > cap);
-  ASSERT(sent < (size_t)1 << 30);
   /* Refused from now on (the frame is still released). */
   ASSERT_EQ_INT(send_frame(&srv, frame_make(IBPT_MSG_HEARTBEAT, "{}", 0)), IBPT_EIO);
   ASSERT_EQ_INT(srv.errors, 0);
