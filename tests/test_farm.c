@@ -118,44 +118,51 @@ static void compare_images(const float *a, const float *b, const char *what) {
 
 static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   /* Large enough that both devices change roles a few times (assignments
-   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). */
-  const int spp = 48;
-  char q[128];
-  snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
-  char *id = job_submit(q);
-  /* While it runs: both workers, their roles, progress. */
-  int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
-  double t0 = farm_now();
-  /* A device keeps its role after its last assignment, so the roles are
-   * read once more after the end: a warm cache can finish this job in
-   * less than a second, between two polls. */
-  for (int over = 0, last = 0; !last; last = over) {
-    cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
-    ASSERT(w != NULL);
-    cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
-    if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
-    cJSON *wk;
-    cJSON_ArrayForEach(wk, arr) {
-      cJSON *dv;
-      cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
-        const char *role = farm_str(dv, "role");
-        if (!strcmp(role, "pt")) saw_roles[0] = 1;
-        if (!strcmp(role, "lt")) saw_roles[1] = 1;
+   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). A job that
+   * ends before a poll saw both roles and partial progress (a fast
+   * machine with a warm program cache: 48 spp in 0.6 s) is rerun four
+   * times longer, so the observations always land mid-job. */
+  int spp = 48;
+  char *id = NULL;
+  for (int attempt = 0;; attempt++, spp *= 4) {
+    free(id);
+    char q[128];
+    snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
+    id = job_submit(q);
+    /* While it runs: both workers, their roles, progress. */
+    int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
+    double t0 = farm_now();
+    /* A device keeps its role after its last assignment, so the roles are
+     * read once more after the end. */
+    for (int over = 0, last = 0; !last; last = over) {
+      cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+      ASSERT(w != NULL);
+      cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
+      if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
+      cJSON *wk;
+      cJSON_ArrayForEach(wk, arr) {
+        cJSON *dv;
+        cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
+          const char *role = farm_str(dv, "role");
+          if (!strcmp(role, "pt")) saw_roles[0] = 1;
+          if (!strcmp(role, "lt")) saw_roles[1] = 1;
+        }
       }
+      cJSON_Delete(w);
+      cJSON *j = job_get(id);
+      const char *st = farm_str(j, "state");
+      double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+      if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
+      over = !strcmp(st, "done") || !strcmp(st, "failed");
+      cJSON_Delete(j);
+      ASSERT(farm_now() - t0 < 600);
+      if (!over) usleep(20000);
     }
-    cJSON_Delete(w);
-    cJSON *j = job_get(id);
-    const char *st = farm_str(j, "state");
-    double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
-    if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
-    over = !strcmp(st, "done") || !strcmp(st, "failed");
-    cJSON_Delete(j);
-    ASSERT(farm_now() - t0 < 300);
-    if (!over) usleep(20000);
+    printf("status while running (%d spp): both workers %d, roles pt %d lt %d, partial progress %d\n", spp, saw_both,
+           saw_roles[0], saw_roles[1], saw_progress);
+    if (saw_both && saw_roles[0] && saw_roles[1] && saw_progress) break;
+    ASSERT(attempt < 2); /* 48, 192 and 768 spp: the last is 16 times the first */
   }
-  printf("status while running: both workers %d, roles pt %d lt %d, partial progress %d\n", saw_both,
-         saw_roles[0], saw_roles[1], saw_progress);
-  ASSERT(saw_both && saw_roles[0] && saw_roles[1] && saw_progress);
   cJSON *j = job_wait(id, 60);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
   ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
