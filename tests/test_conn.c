@@ -184,7 +184,7 @@ static void expect_accept(side_t *s, ibpt_conn_config_t cfg) {
 }
 
 static ibpt_buf_t frame_make(uint16_t type, const char *json, size_t payload) {
-  char *p = malloc(payload ? payload : 1);
+  char *p = calloc(payload ? payload : 1, 1);
   ASSERT(p != NULL);
   for (size_t i = 0; i < payload; i++) p[i] = (char)(unsigned char)(i * 7 + 3);
   ibpt_buf_t out;
