@@ -5,6 +5,18 @@
 # radiance ENV when given, as an ibpt scene's constant environment), point and spot lights
 # of radius 0 (the importer leaves Blender's 0.25 m), no clamping, no
 # denoising, box-like pixel filter, deep bounces with caustics, linear EXR.
+# Controls for the emissive-texture comparison (bench/run_gltf_mitsuba.sh):
+# CYCLES_TEX_INTERP=Closest|Linear sets every image texture node's
+# interpolation; CYCLES_NO_LIGHT_SAMPLING=1 turns off each material's
+# "Multiple Importance" (sample_as_light): emissive meshes are then reached
+# by BSDF sampling alone, with no light-sampled (NEE) estimate; =textured
+# does so only for materials whose emission is an image texture (Cycles
+# 3.4's light sampling of such a mesh light loses the texture's layout on
+# what it lights: bench/results/gltf-mitsuba-emissive-vm.md);
+# CYCLES_LINEAR_TEXTURES=1 replaces each 8-bit sRGB image by a float copy of
+# its decoded (linear) texels, so that Cycles filters after decoding, as the
+# glTF spec and ibpt do (Cycles 3.4 interpolates 8-bit sRGB texels and
+# decodes afterwards); CYCLES_SEED=S sets the sampling seed.
 import bpy, sys, os, math
 import numpy
 numpy.bool = bool  # Blender 3.4's glTF add-on still uses numpy.bool
@@ -20,12 +32,52 @@ if cams:
 for o in bpy.data.objects:
     if o.type == 'LIGHT':
         o.data.shadow_soft_size = 0.0
+interp = os.environ.get("CYCLES_TEX_INTERP")
+linear_copies = {}
+
+
+def textured_emission(m):
+    """Whether an image texture of material m feeds an emission input."""
+    if not m.node_tree:
+        return False
+    return any(l.from_node.type == 'TEX_IMAGE' and (l.to_socket.name == "Emission" or l.to_node.type == 'EMISSION')
+               for l in m.node_tree.links)
+
+
+def linear_copy(img):
+    """A float image of img's texels decoded from sRGB (same size)."""
+    if img.name not in linear_copies:
+        w, h = img.size
+        px = numpy.array(img.pixels[:], dtype=numpy.float64).reshape(-1, 4)
+        rgb = px[:, :3]
+        px[:, :3] = numpy.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+        new = bpy.data.images.new(img.name + "-linear", w, h, alpha=True, float_buffer=True)
+        new.colorspace_settings.name = 'Linear'
+        new.pixels[:] = px.reshape(-1).tolist()
+        new.update()
+        linear_copies[img.name] = new
+    return linear_copies[img.name]
+
+
+for m in bpy.data.materials:
+    nls = os.environ.get("CYCLES_NO_LIGHT_SAMPLING")
+    if nls == "1" or (nls == "textured" and textured_emission(m)):
+        m.cycles.sample_as_light = False
+    if m.node_tree:
+        for n in m.node_tree.nodes:
+            if n.type != 'TEX_IMAGE' or n.image is None:
+                continue
+            if interp:
+                n.interpolation = interp
+            if (os.environ.get("CYCLES_LINEAR_TEXTURES") == "1" and not n.image.is_float and
+                    n.image.colorspace_settings.name == 'sRGB'):
+                n.image = linear_copy(n.image)
 w = bpy.data.worlds.new("black"); sc.world = w; w.use_nodes = True
 w.node_tree.nodes["Background"].inputs[0].default_value = (1, 1, 1, 1)
 w.node_tree.nodes["Background"].inputs[1].default_value = env
 sc.render.engine = 'CYCLES'
 c = sc.cycles
-c.device = 'CPU'; c.samples = spp; c.use_denoising = False; c.use_adaptive_sampling = False
+c.device = 'CPU'; c.samples = spp; c.seed = int(os.environ.get("CYCLES_SEED", "0")); c.use_denoising = False; c.use_adaptive_sampling = False
 c.max_bounces = 32; c.diffuse_bounces = 32; c.glossy_bounces = 32; c.transmission_bounces = 32
 c.transparent_max_bounces = 32; c.min_light_bounces = 0
 c.sample_clamp_direct = 0.0; c.sample_clamp_indirect = 0.0; c.blur_glossy = 0.0

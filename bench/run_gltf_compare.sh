@@ -5,7 +5,10 @@
 # own importer (bench/gltf_cycles.py), and writes region means per model
 # to OUT (default bench/results/gltf-cycles-vm.md). MODELS (default all)
 # picks the models; glass-env.json is glass.glb under a constant
-# environment of 0.5, given to Cycles as its world.
+# environment of 0.5, given to Cycles as its world. Cycles filters textures
+# after sRGB decoding (as the glTF spec and ibpt) and reaches textured mesh
+# lights by BSDF sampling only (gltf_cycles.py's controls; the reasons in
+# bench/results/gltf-mitsuba-emissive-vm.md).
 #   [MODELS="..."] [OUT=FILE] bench/run_gltf_compare.sh [BUILD_DIR] [SPP_IBPT] [SPP_CYCLES]
 set -eu
 build=${1:-build}
@@ -30,7 +33,8 @@ for m in $models; do
   case $m in glass-env.json) cm=glass.glb env=0.5 ;; esac
   POCL_DEVICES=pthread "$build"/render/ibpt-render tests/data/gltf/$m --out "$tmp/$m.exr" --spp "$spp" \
     --width $W --height $H --quiet 2>/dev/null
-  blender -b --factory-startup --python bench/gltf_cycles.py -- tests/data/gltf/$cm "$tmp/$m-cycles.exr" $W $H \
+  env CYCLES_LINEAR_TEXTURES=1 CYCLES_NO_LIGHT_SAMPLING=textured \
+    blender -b --factory-startup --python bench/gltf_cycles.py -- tests/data/gltf/$cm "$tmp/$m-cycles.exr" $W $H \
     "$cspp" $env > "$tmp/blender.log" 2>&1 || { tail -20 "$tmp/blender.log"; exit 1; }
   {
     echo
