@@ -22,7 +22,7 @@ py=${PY:-.venv-mitsuba/bin/python}
 tmp=$(mktemp -d /tmp/ibpt-gltf-mitsuba-XXXXXX)
 [ -n "${KEEP:-}" ] || trap 'rm -rf "$tmp"' EXIT
 
-# render NAME K COMMAND... : K images $tmp/NAME-S.exr of seeds S = 1..K
+# render NAME K COMMAND... : K images $tmp/$tag-NAME-S.exr of seeds S = 1..K
 # (the command reads OUT and SEED); appends NAME=files to $list.
 list=
 render() {
@@ -31,7 +31,7 @@ render() {
   files=
   SEED=1
   while [ "$SEED" -le "$k" ]; do
-    OUT=$tmp/$name-$SEED.exr
+    OUT=$tmp/$tag-$name-$SEED.exr
     "$@" > "$tmp/log" 2>&1 || { tail -20 "$tmp/log"; exit 1; }
     files="$files${files:+,}$OUT"
     SEED=$((SEED + 1))
@@ -55,6 +55,7 @@ header() {
 
 # --- emissive.glb
 m=tests/data/gltf/emissive.glb
+tag=emissive
 list=
 render ibpt "$K" ibpt "$m"
 render mitsuba "$K" mits "$m" --emissive-cells 16
@@ -64,6 +65,20 @@ render cycles "$KC" cyc "CYCLES_DEFAULTS=1" "$m"
 render cycles_no_nee "$KC" cyc "CYCLES_NO_LIGHT_SAMPLING=1" "$m"
 render cycles_linear "$KC" cyc "CYCLES_LINEAR_TEXTURES=1" "$m"
 render cycles_linear_no_nee "$KC" cyc "CYCLES_LINEAR_TEXTURES=1 CYCLES_NO_LIGHT_SAMPLING=1" "$m"
+emissive_list=$list
+# The control: the same lamp with a constant emissive factor, the mean of
+# the texture's decoded texels (so the same power), no texture.
+mean=$("$py" -c "import sys; sys.argv = ['x']; sys.path.insert(0, 'tools'); import gltf_mitsuba as g
+j, b = g.read_glb('$m'); lin, _ = g.bitmap_linear(g.image_bytes(j, b, 0))
+print(','.join('%.8f' % x for x in lin.reshape(-1, 3).mean(axis=0)))" 2>/dev/null)
+python3 tools/gltf_edit.py "$m" "$tmp/const.glb" --del /materials/1/emissiveTexture \
+  --set "/materials/1/emissiveFactor=[$mean]"
+tag=const
+list=
+render ibpt "$K" ibpt "$tmp/const.glb"
+render mitsuba "$K" mits "$tmp/const.glb"
+render cycles "$KC" cyc "CYCLES_DEFAULTS=1" "$tmp/const.glb"
+const_list=$list
 {
   header
   echo
@@ -82,7 +97,7 @@ render cycles_linear_no_nee "$KC" cyc "CYCLES_LINEAR_TEXTURES=1 CYCLES_NO_LIGHT_
       2) set -- cycles cycles_no_nee cycles_linear cycles_linear_no_nee ;;
     esac
     sel=
-    for e in $list; do
+    for e in $emissive_list; do
       n=${e%%=*}
       [ "$n" = ibpt ] && sel="$e $sel"
       for want in "$@"; do [ "$n" = "$want" ] && sel="$sel $e"; done
@@ -91,10 +106,17 @@ render cycles_linear_no_nee "$KC" cyc "CYCLES_LINEAR_TEXTURES=1 CYCLES_NO_LIGHT_
     "$py" tools/region_stats.py $sel
     echo
   done
+  echo "The control: the lamp's emissive factor the texture's mean decoded texel ($mean), no texture (the same"
+  echo "power), in all three renderers (Cycles as it comes: nothing textured to control):"
+  echo
+  # shellcheck disable=SC2086
+  "$py" tools/region_stats.py $const_list
+  echo
 } > "$tmp/emissive.md"
 
 # --- textured.glb
 m=tests/data/gltf/textured.glb
+tag=textured
 list=
 render ibpt "$K" ibpt "$m"
 render mitsuba "$K" mits "$m"

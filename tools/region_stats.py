@@ -62,7 +62,7 @@ def main():
     rows = [(f"r{r}c{c}", r, c) for r in range(R) for c in range(C)] + [("whole image", R, 0)]
     for label, r, c in rows:
         m0, s0 = stats[0][2][r, c], stats[0][3][r, c]
-        line = f"| {label} | " + " | ".join(f"{m[r, c]:.5f} ± {s[r, c]:.5f}" for _, _, m, s in stats)
+        line = f"| {label} | " + " | ".join(f"{m[r, c]:.5g} ± {s[r, c]:.2g}" for _, _, m, s in stats)
         for _, _, m, s in stats[1:]:
             if m0 < dark:
                 line += " | (dark) | "
