@@ -404,6 +404,11 @@ job_wait_t jobinfo_waiting(const job_t *j);
 double jobinfo_last_modified(daemon_t *d, job_t *j);
 /* Frees the job's info (job_forget). */
 void jobinfo_free(job_t *j);
+/* At a start: a log entry read back from the database (checked: a row
+ * not in its slot is ignored), then, once all are, the "restored" entry. */
+void jobinfo_log_restore(daemon_t *d, job_t *j, uint64_t slot, uint64_t seq, double wall, const char *event,
+                         const char *text);
+void jobinfo_restored(daemon_t *d, job_t *j);
 
 /* continue.c: POST /api/v1/jobs/ID/continue. -1: not given. spp: the new
  * sample target (as a submission's: per pass by the ratio); add: that many
@@ -564,7 +569,7 @@ size_t workers_metrics(daemon_t *d, char *b, size_t cap);
  * worker (its assignments finish, it gets no new ones) or disables it (its
  * assignments are taken back and reissued at once, it gets none) until it
  * is enabled again. The state follows the worker's name across reconnects
- * (held in memory: a daemon restart forgets it). */
+ * and daemon restarts (the database's worker_admin table). */
 typedef enum { WORKER_ACTIVE = 0, WORKER_DRAINING, WORKER_DISABLED } worker_admin_t;
 const char *worker_admin_name(int admin);
 /* The connected, welcomed worker with this id, or NULL. */
@@ -572,6 +577,9 @@ worker_t *worker_find(daemon_t *d, uint64_t id);
 /* Sets `w`'s admin state (and its name's); disabling takes its assignments
  * back (CANCEL sent, ranges reissued). Call from the loop, outside sends. */
 void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin);
+/* At a start: a name's state read back from the database (a value that
+ * is no state is ignored). */
+void worker_admin_restore(daemon_t *d, const char *name, int admin);
 /* 1 when worker `w` may be handed work of job `j`: active, and having
  * every tag the job requires. */
 int worker_may_take(const worker_t *w, const job_t *j);
@@ -626,6 +634,14 @@ void store_put_job(daemon_t *d, const job_t *j);
  * checkpoint); queued older writes of the row are dropped (their
  * callbacks called). 0 or IBPT_EIO. */
 int store_put_job_sync(daemon_t *d, const job_t *j);
+/* Queues log entry `seq` of job `job`, in `slot` of its bounded log
+ * (replacing that slot's row), with the row writes. */
+void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, double wall, const char *event,
+                   const char *text);
+/* A worker name's admin state (0, active: its row deleted), committed
+ * before it returns (an admin's action is rare and its 200 promises it
+ * outlives a restart). 0 or IBPT_EIO. */
+int store_put_worker_admin(daemon_t *d, const char *name, int admin);
 /* Row-write batches and writes so far (/metrics); the queue's state, freed at exit. */
 void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops);
 void store_rows_free(daemon_t *d);

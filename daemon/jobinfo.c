@@ -11,11 +11,15 @@
  * weighs its remaining samples; a worker that reports none falls back to
  * samples.
  *
- * The log lives in memory and is rebuilt, not persisted: after a daemon
- * restart a job's log starts with a "restored" entry (with its counts),
- * the entries of the previous run are gone. Bounded per job: the first
- * JOBLOG_HEAD entries are kept, then the last ones in a ring, and the
- * number dropped between them is reported.
+ * The log is bounded per job: the first JOBLOG_HEAD entries are kept,
+ * then the last ones in a ring (the oldest of those dropped first), and
+ * the number dropped between them is reported. It is persisted: each
+ * entry is written to the database's job_log table in the slot it holds
+ * (so the table holds at most JOBLOG_MAX rows a job), queued with the
+ * other row writes (daemon/store.c: committed in batches in the thread
+ * pool, never on the loop); a daemon start reads them back (an entry a
+ * crash kept from the disk is missing, never shown out of order) and
+ * adds a "restored" entry; a forgotten job's rows go with its row.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -35,17 +39,23 @@
  * of 144 bytes are 7 KiB a job, 7 MiB at --max-jobs 1024. */
 #define JOBLOG_HEAD 8
 #define JOBLOG_MAX 48
+/* Entries a job's log may count, read back from the database: far more
+ * than a job logs (a few per state change), so a larger number is damage. */
+#define JOBLOG_SEQ_MAX (1ull << 40)
 /* Devices remembered per job to log each one once when it first takes
  * part (and when its worker leaves); beyond, one "more devices" entry. */
 #define JOBINFO_PARTS 16
 
 typedef struct {
-  double wall; /* seconds since the epoch */
+  uint64_t seq; /* which entry of the job's log this is (0 first) */
+  double wall;  /* seconds since the epoch */
   char event[16];
   char text[120];
 } log_entry_t;
 
 struct job_info {
+  daemon_t *d; /* to persist log entries */
+  uint64_t job;
   ibpt_rate_t rate;
   int units_seconds;  /* work in device seconds (1) or in samples (0) */
   double active_s;    /* the ETA's clock */
@@ -79,13 +89,20 @@ static double wall_now(void) {
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* The slot of entry `k` in a job's log. */
+static size_t log_slot(uint64_t k) {
+  return k < JOBLOG_HEAD ? (size_t)k : JOBLOG_HEAD + (size_t)((k - JOBLOG_HEAD) % (JOBLOG_MAX - JOBLOG_HEAD));
+}
+
 static void log_add(job_info_t *x, double wall, const char *event, const char *fmt, va_list ap) {
   uint64_t k = x->logged++;
-  size_t slot = k < JOBLOG_HEAD ? (size_t)k : JOBLOG_HEAD + (size_t)((k - JOBLOG_HEAD) % (JOBLOG_MAX - JOBLOG_HEAD));
+  size_t slot = log_slot(k);
   log_entry_t *e = &x->log[slot];
+  e->seq = k;
   e->wall = wall;
   snprintf(e->event, sizeof(e->event), "%s", event);
   vsnprintf(e->text, sizeof(e->text), fmt, ap);
+  store_put_log(x->d, x->job, (uint32_t)slot, k, wall, e->event, e->text);
 }
 
 static void log_at(job_info_t *x, double wall, const char *event, const char *fmt, ...)
@@ -107,6 +124,8 @@ static int blob_has_light(const job_t *j) {
 static job_info_t *info_new(daemon_t *d, job_t *j) {
   job_info_t *x = calloc(1, sizeof(*x));
   if (!x) return NULL;
+  x->d = d;
+  x->job = j->id;
   x->clock_ms = daemon_now_ms(d);
   x->seen_state = j->state;
   x->seen_paused = j->paused;
@@ -131,13 +150,35 @@ void jobinfo_submitted(daemon_t *d, job_t *j) {
 }
 
 /* The job's info, made on first use for a job loaded from the database. */
+static void note_restored(job_info_t *x, const job_t *j) {
+  log_at(x, wall_now(), "restored", "loaded by a daemon start: %s, pt %llu, lt %llu spp merged",
+         job_shown_state(j), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
+}
+
 static job_info_t *info_get(daemon_t *d, job_t *j) {
   if (j->info) return j->info;
   job_info_t *x = info_new(d, j);
-  if (x)
-    log_at(x, wall_now(), "restored", "loaded by a daemon start: %s, pt %llu, lt %llu spp merged",
-           job_shown_state(j), (unsigned long long)j->merged[0], (unsigned long long)j->merged[1]);
+  if (x) note_restored(x, j);
   return x;
+}
+
+void jobinfo_log_restore(daemon_t *d, job_t *j, uint64_t slot, uint64_t seq, double wall, const char *event,
+                         const char *text) {
+  /* Outside bytes: an entry must sit in its own slot, at a time that is one. */
+  if (seq > JOBLOG_SEQ_MAX || slot != log_slot(seq) || !isfinite(wall) || wall < 0 || wall > 1e11) return;
+  job_info_t *x = j->info ? j->info : info_new(d, j);
+  if (!x) return;
+  log_entry_t *e = &x->log[slot];
+  e->seq = seq;
+  e->wall = wall;
+  snprintf(e->event, sizeof(e->event), "%s", event);
+  snprintf(e->text, sizeof(e->text), "%s", text);
+  if (seq >= x->logged) x->logged = seq + 1;
+}
+
+void jobinfo_restored(daemon_t *d, job_t *j) {
+  if (j->info) note_restored(j->info, j);
+  else info_get(d, j); /* made now, with its "restored" entry */
 }
 
 void jobinfo_log(daemon_t *d, job_t *j, const char *event, const char *fmt, ...) {
@@ -371,10 +412,9 @@ cJSON *jobinfo_log_json(daemon_t *d, job_t *j) {
   cJSON_AddStringToObject(o, "job", id);
   cJSON *arr = cJSON_AddArrayToObject(o, "entries");
   uint64_t n = x ? x->logged : 0, dropped = n > JOBLOG_MAX ? n - JOBLOG_MAX : 0;
-  for (uint64_t k = 0; k < n; k++) {
-    if (k >= JOBLOG_HEAD && k < JOBLOG_HEAD + dropped) continue;
-    size_t slot = k < JOBLOG_HEAD ? (size_t)k : JOBLOG_HEAD + (size_t)((k - JOBLOG_HEAD) % (JOBLOG_MAX - JOBLOG_HEAD));
-    const log_entry_t *e = &x->log[slot];
+  for (uint64_t k = 0; k < n; k = k + 1 == JOBLOG_HEAD ? JOBLOG_HEAD + dropped : k + 1) {
+    const log_entry_t *e = &x->log[log_slot(k)];
+    if (e->seq != k || !e->event[0]) continue; /* lost to a crash before it was written */
     cJSON *it = cJSON_CreateObject();
     char t[40], text[sizeof(e->text)];
     iso_time(e->wall, t, sizeof(t));

@@ -36,8 +36,16 @@
 /* The database's PRAGMA user_version: 2 is the jobs table of this layout
  * (input/ and state/ folders); 0 with tables is the layout before it; 3
  * adds each job's animation group and frame (daemon/frames.c), to which
- * a schema-2 database is migrated (its jobs are stills: group 0). */
-#define STORE_SCHEMA 3
+ * a schema-2 database is migrated (its jobs are stills: group 0); 4 adds
+ * the admin states of workers by name (worker_admin) and the jobs' event
+ * logs (job_log: one row per kept entry, the slot it holds in the job's
+ * bounded log, daemon/jobinfo.c), to which a schema-3 database is
+ * migrated (no worker drained, every log empty). */
+#define STORE_SCHEMA 4
+#define STORE_TABLES_4                                                                                      \
+  "CREATE TABLE IF NOT EXISTS worker_admin(name TEXT PRIMARY KEY, admin INTEGER NOT NULL);"                 \
+  " CREATE TABLE IF NOT EXISTS job_log(job INTEGER NOT NULL, slot INTEGER NOT NULL, seq INTEGER NOT NULL,"  \
+  " wall REAL NOT NULL, event TEXT, message TEXT, PRIMARY KEY(job, slot));"
 
 static int exec_sql(sqlite3 *db, const char *sql) {
   char *err = NULL;
@@ -86,8 +94,8 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
                      " spp_pt INTEGER, spp_lt INTEGER, time_limit REAL, seed INTEGER, created TEXT,"
                      " error TEXT, scene_hash TEXT, group_id INTEGER NOT NULL DEFAULT 0,"
                      " frame INTEGER NOT NULL DEFAULT 0);"
-                     "CREATE TABLE meta(key TEXT PRIMARY KEY, value INTEGER);"
-                     "PRAGMA user_version = 3;") != 0)
+                     "CREATE TABLE meta(key TEXT PRIMARY KEY, value INTEGER);" STORE_TABLES_4
+                     "PRAGMA user_version = 4;") != 0)
       return ibpt_diag_set(diag, IBPT_EIO, "cannot create the tables in %s", path);
     return 0;
   }
@@ -105,13 +113,22 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
     ibpt_log_info("database %s migrated from schema 2 to 3 (animation frames)\n", path);
     version = 3;
   }
+  if (version == 3 && tables > 0) { /* schema 3 -> 4: no admin state, empty logs */
+    if (exec_sql(db, "BEGIN; " STORE_TABLES_4 " PRAGMA user_version = 4; COMMIT;") != 0) {
+      exec_sql(db, "ROLLBACK");
+      return ibpt_diag_set(diag, IBPT_EIO, "database %s: cannot migrate schema 3 to 4", path);
+    }
+    ibpt_log_info("database %s migrated from schema 3 to 4 (worker states, job logs)\n", path);
+    version = 4;
+  }
   if (version != STORE_SCHEMA)
     return ibpt_diag_set(diag, IBPT_EIO,
                          "database %s has schema %lld, this daemon reads %d (a data folder of an older "
                          "ibpt-daemon, whose uploads and state shared the job folders, is not loaded)",
                          path, (long long)version, STORE_SCHEMA);
   if (sqlite3_prepare_v2(db, "SELECT " JOB_COLUMNS " FROM jobs", -1, &st, NULL) != SQLITE_OK ||
-      (sqlite3_finalize(st), query_int(db, "SELECT count(*) FROM meta") < 0))
+      (sqlite3_finalize(st), query_int(db, "SELECT count(*) FROM meta") < 0) ||
+      query_int(db, "SELECT count(*) FROM worker_admin") < 0 || query_int(db, "SELECT count(*) FROM job_log") < 0)
     return ibpt_diag_set(diag, IBPT_EIO, "database %s: tables do not match schema %d", path, STORE_SCHEMA);
   return 0;
 }
@@ -253,7 +270,12 @@ int store_new_job_id(daemon_t *d, uint64_t *id) {
  * update, a continue's checkpoint after its row).
  */
 typedef struct row_op {
-  int del; /* DELETE the row (then `folder` is removed), else INSERT OR REPLACE */
+  int del; /* DELETE the row and its log (then `folder` is removed), else INSERT OR REPLACE */
+  int log; /* a log entry of job `id` (see store_put_log), not the job's row */
+  uint32_t slot;
+  uint64_t seq;
+  double wall;
+  char event[16], text[120];
   uint64_t id;
   char name[128], created[32], error[512], hash[65];
   int state, technique, ratio[2], priority;
@@ -293,8 +315,33 @@ static rows_t *rows_of(daemon_t *d) {
   return r;
 }
 
+/* A log entry's row: the entry that held its slot before is replaced. */
+static int log_exec(sqlite3 *db, const row_op_t *o) {
+  sqlite3_stmt *st;
+  if (sqlite3_prepare_v2(db, "INSERT OR REPLACE INTO job_log(job, slot, seq, wall, event, message)"
+                             " VALUES(?, ?, ?, ?, ?, ?)", -1, &st, NULL) != SQLITE_OK)
+    return IBPT_EIO;
+  sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
+  sqlite3_bind_int64(st, 2, (sqlite3_int64)o->slot);
+  sqlite3_bind_int64(st, 3, (sqlite3_int64)o->seq);
+  sqlite3_bind_double(st, 4, o->wall);
+  sqlite3_bind_text(st, 5, o->event, -1, SQLITE_STATIC);
+  sqlite3_bind_text(st, 6, o->text, -1, SQLITE_STATIC);
+  int rc = sqlite3_step(st);
+  sqlite3_finalize(st);
+  return rc == SQLITE_DONE ? 0 : IBPT_EIO;
+}
+
 static int row_exec(sqlite3 *db, const row_op_t *o) {
   sqlite3_stmt *st;
+  if (o->log) return log_exec(db, o);
+  if (o->del) { /* the log first: the job's row is what the next start goes by */
+    if (sqlite3_prepare_v2(db, "DELETE FROM job_log WHERE job = ?", -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
+    sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
+    int rc = sqlite3_step(st);
+    sqlite3_finalize(st);
+    if (rc != SQLITE_DONE) return IBPT_EIO;
+  }
   const char *sql = o->del ? "DELETE FROM jobs WHERE id = ?"
                            : "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
   if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
@@ -434,7 +481,7 @@ int store_put_job_sync(daemon_t *d, const job_t *j) {
   row_op_t *done = NULL;
   for (row_op_t **pp = r ? &r->head : NULL; pp && *pp;) {
     row_op_t *x = *pp;
-    if (x->id == j->id && !x->del) {
+    if (x->id == j->id && !x->del && !x->log) {
       *pp = x->next;
       x->next = done;
       done = x;
@@ -453,6 +500,37 @@ int store_put_job_sync(daemon_t *d, const job_t *j) {
     free(x);
   }
   return err;
+}
+
+void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, double wall, const char *event,
+                   const char *text) {
+  row_op_t *o = d->db ? calloc(1, sizeof(*o)) : NULL;
+  if (!o) return; /* no database, or out of memory: the entry stays in memory only */
+  o->log = 1;
+  o->id = job;
+  o->slot = slot;
+  o->seq = seq;
+  o->wall = wall;
+  snprintf(o->event, sizeof(o->event), "%s", event);
+  snprintf(o->text, sizeof(o->text), "%s", text);
+  rows_push(d, o);
+}
+
+int store_put_worker_admin(daemon_t *d, const char *name, int admin) {
+  if (!d->db) return IBPT_EIO;
+  sqlite3_stmt *st;
+  const char *sql = admin ? "INSERT OR REPLACE INTO worker_admin(name, admin) VALUES(?, ?)"
+                          : "DELETE FROM worker_admin WHERE name = ?";
+  if (sqlite3_prepare_v2(d->db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
+  sqlite3_bind_text(st, 1, name, -1, SQLITE_STATIC);
+  if (admin) sqlite3_bind_int(st, 2, admin);
+  int rc = sqlite3_step(st);
+  sqlite3_finalize(st);
+  if (rc != SQLITE_DONE) {
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: worker %s: %s\n", name, sqlite3_errmsg(d->db));
+    return IBPT_EIO;
+  }
+  return 0;
 }
 
 void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops) {
@@ -1111,6 +1189,43 @@ static void sweep_folders(daemon_t *d) {
   closedir(dir);
 }
 
+/* The jobs' logs, read back as outside bytes (jobinfo_log_restore checks
+ * each row against its job's log layout); rows of jobs no longer there
+ * (a forget cut off by a crash) are deleted. Then each job's log notes
+ * this start. */
+static void load_logs(daemon_t *d) {
+  exec_sql(d->db, "DELETE FROM job_log WHERE job NOT IN (SELECT id FROM jobs)");
+  sqlite3_stmt *st;
+  if (sqlite3_prepare_v2(d->db, "SELECT job, slot, seq, wall, event, message FROM job_log ORDER BY job, seq", -1, &st,
+                         NULL) == SQLITE_OK) {
+    job_t *j = NULL;
+    while (sqlite3_step(st) == SQLITE_ROW) {
+      uint64_t id = (uint64_t)sqlite3_column_int64(st, 0);
+      if (!j || j->id != id) j = job_find(d, id);
+      if (!j) continue;
+      int64_t slot = sqlite3_column_int64(st, 1), seq = sqlite3_column_int64(st, 2);
+      const char *event = (const char *)sqlite3_column_text(st, 4), *text = (const char *)sqlite3_column_text(st, 5);
+      if (slot < 0 || seq < 0) continue;
+      jobinfo_log_restore(d, j, (uint64_t)slot, (uint64_t)seq, sqlite3_column_double(st, 3), event ? event : "",
+                          text ? text : "");
+    }
+    sqlite3_finalize(st);
+  }
+  for (job_t *j = d->jobs; j; j = j->next) jobinfo_restored(d, j);
+}
+
+/* Workers' admin states by name (workers.c keeps them as it would have). */
+static void load_worker_admin(daemon_t *d) {
+  sqlite3_stmt *st;
+  if (sqlite3_prepare_v2(d->db, "SELECT name, admin FROM worker_admin ORDER BY rowid", -1, &st, NULL) != SQLITE_OK)
+    return;
+  while (sqlite3_step(st) == SQLITE_ROW) {
+    const char *name = (const char *)sqlite3_column_text(st, 0);
+    if (name) worker_admin_restore(d, name, sqlite3_column_int(st, 1));
+  }
+  sqlite3_finalize(st);
+}
+
 int store_load(daemon_t *d) {
   if (!d->db) return 0;
   d->next_assignment_id = get_meta(d, "next_assignment_id");
@@ -1194,6 +1309,8 @@ int store_load(daemon_t *d) {
   }
   sqlite3_finalize(st);
   if (next_job > d->next_job_id) d->next_job_id = next_job;
+  load_logs(d);
+  load_worker_admin(d);
   sweep_folders(d);
   return n;
 }

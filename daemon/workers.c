@@ -161,7 +161,8 @@ static uint32_t workers_authenticated(daemon_t *d) {
 }
 
 /* Admin states by worker name, so that a drained or disabled worker that
- * reconnects (a new connection, a new id) stays so. One entry per name
+ * reconnects (a new connection, a new id) stays so, mirrored in the
+ * database so that a daemon restart keeps them. One entry per name
  * not active; a fleet has far fewer names than this, and beyond it the
  * oldest entry is forgotten (that worker becomes active again). */
 #define ADMIN_NAMES_MAX 1024
@@ -177,17 +178,28 @@ static int admin_remembered(const char *name) {
   return WORKER_ACTIVE;
 }
 
-static void admin_remember(const char *name, int admin) {
+/* Remembers `name`'s state; returns the name it forgot to make room
+ * (into `forgot`, "" if none). */
+static void admin_remember(const char *name, int admin, char forgot[IBPT_WIRE_NAME_MAX]) {
   unsigned slot = ADMIN_NAMES_MAX;
+  forgot[0] = '\0';
   for (unsigned i = 0; i < ADMIN_NAMES_MAX; i++)
     if (g_admin[i].admin && !strcmp(g_admin[i].name, name)) slot = i;
   if (slot == ADMIN_NAMES_MAX) {
     if (admin == WORKER_ACTIVE) return;
     slot = g_admin_next;
     g_admin_next = (g_admin_next + 1) % ADMIN_NAMES_MAX;
+    if (g_admin[slot].admin) snprintf(forgot, IBPT_WIRE_NAME_MAX, "%s", g_admin[slot].name);
   }
   snprintf(g_admin[slot].name, sizeof(g_admin[slot].name), "%s", name);
   g_admin[slot].admin = admin;
+}
+
+void worker_admin_restore(daemon_t *d, const char *name, int admin) {
+  (void)d;
+  char forgot[IBPT_WIRE_NAME_MAX];
+  if (admin != WORKER_DRAINING && admin != WORKER_DISABLED) return;
+  admin_remember(name, admin, forgot);
 }
 
 const char *worker_admin_name(int admin) {
@@ -206,7 +218,10 @@ void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin) {
     ibpt_log_line(IBPT_LOG_INFO, &lf, "worker %llu (%s): %s", (unsigned long long)w->id, w->name,
              worker_admin_name((int)admin));
   w->admin = (int)admin;
-  admin_remember(w->name, (int)admin);
+  char forgot[IBPT_WIRE_NAME_MAX];
+  admin_remember(w->name, (int)admin, forgot);
+  if (forgot[0]) store_put_worker_admin(d, forgot, WORKER_ACTIVE);
+  store_put_worker_admin(d, w->name, (int)admin);
   if (admin == WORKER_DISABLED) {
     /* Its work is taken back now: the worker stops it (CANCEL of each of
      * its jobs) and the ranges go to other devices at once. A result that

@@ -491,4 +491,25 @@ static inline cJSON *farm_job_wait(const char *http, const char *id, double secs
   }
 }
 
+/* Whether a job's JSON says it ended (done, failed or cancelled). */
+static inline int farm_job_over(const cJSON *j) {
+  const char *s = farm_str(j, "state");
+  return !strcmp(s, "done") || !strcmp(s, "failed") || !strcmp(s, "cancelled");
+}
+
+/* The connected worker named `name` in /api/v1/workers on `http` (the
+ * caller frees *all), waiting up to `secs` for it; NULL then. */
+static inline const cJSON *farm_worker_get(const char *http, const char *name, double secs, cJSON **all) {
+  double t0 = farm_now();
+  for (;;) {
+    *all = farm_get_json(http, "/api/v1/workers");
+    const cJSON *w;
+    cJSON_ArrayForEach(w, cJSON_GetObjectItemCaseSensitive(*all, "workers")) if (!strcmp(farm_str(w, "name"), name)) return w;
+    cJSON_Delete(*all);
+    *all = NULL;
+    if (farm_now() - t0 > secs) return NULL;
+    usleep(100000);
+  }
+}
+
 #endif

@@ -486,10 +486,10 @@ static void test_migration(void) {
   sqlite3_stmt *st;
   ASSERT_EQ_INT(sqlite3_prepare_v2(sq, "PRAGMA user_version", -1, &st, NULL), SQLITE_OK);
   ASSERT_EQ_INT(sqlite3_step(st), SQLITE_ROW);
-  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 3);
+  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 4); /* then on to 4 (tests/test_persist.c) */
   sqlite3_finalize(st);
   sqlite3_close(sq);
-  printf("a schema-2 database migrated to 3: job %s loads as a still, done, %d+%d spp\n", g_frame_job, SPP, SPP);
+  printf("a schema-2 database migrated to 4: job %s loads as a still, done, %d+%d spp\n", g_frame_job, SPP, SPP);
 }
 
 int main(int argc, char **argv) {

@@ -70,16 +70,7 @@ static pid_t start_worker(const char *dev, const char *name, const char *tags, i
 /* The connected worker named `name` in /api/v1/workers (the caller frees
  * *all), waiting up to `secs` for it. */
 static const cJSON *worker_get(const char *name, double secs, cJSON **all) {
-  double t0 = farm_now();
-  for (;;) {
-    *all = farm_get_json(g_d.http, "/api/v1/workers");
-    const cJSON *w;
-    cJSON_ArrayForEach(w, cJSON_GetObjectItemCaseSensitive(*all, "workers")) if (!strcmp(farm_str(w, "name"), name)) return w;
-    cJSON_Delete(*all);
-    *all = NULL;
-    if (farm_now() - t0 > secs) return NULL;
-    usleep(100000);
-  }
+  return farm_worker_get(g_d.http, name, secs, all);
 }
 
 static double worker_num(const char *name, const char *key) {

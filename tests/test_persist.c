@@ -1,0 +1,298 @@
+/*
+ * What the daemon keeps across a kill -9 besides jobs (issues 9 and 12),
+ * on a real daemon and a real worker (PoCL):
+ *  - a worker disabled before the kill is still disabled when it
+ *    reconnects to the restarted daemon: a job submitted then gets no
+ *    assignment (no eligible device, the worker handed nothing) until the
+ *    worker is enabled, then finishes with exact counts; a drained one
+ *    stays drained;
+ *  - a job's event log (GET /api/v1/jobs/ID/log) comes back after the kill
+ *    with every entry it had, in order, then a "restored" entry; a deleted
+ *    job's log rows leave the database with it;
+ *  - a database of schema 3 (before both) is migrated to 4: its jobs load,
+ *    the new tables are there and empty.
+ */
+#include <sqlite3.h>
+
+#include "farm_util.h"
+#include "render_util.h"
+#include "test_util.h"
+
+#define SIZE 16
+#define SPP 8
+
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_admin[128], g_auth[300], g_data[300];
+static daemon_proc_t g_d;
+
+/* Starts the daemon on these ports (0: chosen by the kernel). */
+static void start_daemon_on(const char *http, const char *workers) {
+  char log[300], h[64], w[64];
+  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
+  snprintf(h, sizeof(h), "%s", http);
+  snprintf(w, sizeof(w), "%s", workers);
+  char *args[] = {g_daemon_bin, "--http", h, "--workers", w, "--data", g_data, "--checkpoint", "0.5", "--auth",
+                  g_auth, NULL};
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &g_d), 0);
+}
+
+/* kill -9, then the same ports again (the worker reconnects by itself). */
+static void restart_daemon(int sig) {
+  char http[64], workers[64];
+  snprintf(http, sizeof(http), "%s", g_d.http);
+  snprintf(workers, sizeof(workers), "%s", g_d.workers);
+  int st = farm_stop(g_d.pid, sig);
+  ASSERT_EQ_INT(st, sig == SIGKILL ? 128 + SIGKILL : 0);
+  /* The port may be held a moment by the dead process's sockets. */
+  for (int i = 0;; i++) {
+    char log[300];
+    snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
+    char *args[] = {g_daemon_bin, "--http", http, "--workers", workers, "--data", g_data, "--checkpoint", "0.5",
+                    "--auth", g_auth, NULL};
+    if (farm_start_daemon_argv(g_daemon_bin, log, args, &g_d) == 0) break;
+    ASSERT(i < 100);
+    usleep(200000);
+  }
+}
+
+static const cJSON *worker_get(const char *name, double secs, cJSON **all) {
+  return farm_worker_get(g_d.http, name, secs, all);
+}
+
+static long worker_action(const char *name, const char *action) {
+  char path[300], url[400];
+  cJSON *all;
+  const cJSON *w = worker_get(name, 120, &all);
+  ASSERT(w != NULL);
+  snprintf(path, sizeof(path), "/api/v1/workers/%s/%s", farm_str(w, "id"), action);
+  cJSON_Delete(all);
+  snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
+  farm_buf_t b;
+  long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  free(b.data);
+  return st;
+}
+
+static const char *worker_state(const char *name) {
+  static char state[32];
+  cJSON *all;
+  const cJSON *w = worker_get(name, 120, &all);
+  ASSERT(w != NULL);
+  snprintf(state, sizeof(state), "%s", farm_str(w, "state"));
+  cJSON_Delete(all);
+  return state;
+}
+
+static char *submit(int spp) {
+  char path[1024], q[300];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d", SIZE, SIZE, spp);
+  char *id = farm_submit(g_d.http, scene.data, scene.len, q);
+  free(scene.data);
+  ASSERT(id != NULL);
+  return id;
+}
+
+static void expect_exact(const char *id, int spp) {
+  cJSON *j = farm_job_wait(g_d.http, id, 600, farm_job_over);
+  ASSERT(j != NULL);
+  if (strcmp(farm_str(j, "state"), "done")) fprintf(stderr, "job %s: %s %s\n", id, farm_str(j, "state"), farm_str(j, "error"));
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), spp);
+  ASSERT_EQ_INT((int)farm_num(j, "spp_lt"), spp);
+  cJSON_Delete(j);
+}
+
+static cJSON *job_log(const char *id) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", id);
+  for (int i = 0; i < 600; i++) {
+    cJSON *l = farm_get_json(g_d.http, path);
+    if (l) return l;
+    usleep(100000);
+  }
+  ASSERT(!"the job's log never came");
+  return NULL;
+}
+
+/* Rows of the database for `sql` (one integer), -1 when it fails. The
+ * daemon may be running (WAL: a reader sees what is committed). */
+static long long db_int(const char *sql) {
+  char db[400];
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  sqlite3 *sq;
+  long long v = -1;
+  if (sqlite3_open_v2(db, &sq, SQLITE_OPEN_READONLY, NULL) == SQLITE_OK) {
+    sqlite3_busy_timeout(sq, 10000);
+    sqlite3_stmt *st;
+    if (sqlite3_prepare_v2(sq, sql, -1, &st, NULL) == SQLITE_OK) {
+      if (sqlite3_step(st) == SQLITE_ROW) v = sqlite3_column_int64(st, 0);
+      sqlite3_finalize(st);
+    }
+  }
+  sqlite3_close(sq);
+  return v;
+}
+
+/* Class: a worker's admin state forgotten by a daemon restart (it gets
+ * work it was kept from). */
+static void test_disabled_survives(void) {
+  ASSERT_EQ_INT(worker_action("wp", "disable"), 200);
+  ASSERT(!strcmp(worker_state("wp"), "disabled"));
+  restart_daemon(SIGKILL);
+  /* The worker reconnects by itself; until then it is not listed. */
+  ASSERT(!strcmp(worker_state("wp"), "disabled"));
+  char *id = submit(SPP);
+  /* With the worker connected and disabled nothing can take the job:
+   * the daemon says so, and hands it nothing. */
+  cJSON *j = NULL;
+  for (int i = 0; i < 600; i++) {
+    j = farm_job_get_wait(g_d.http, id);
+    ASSERT(j != NULL);
+    if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "waiting"))) break;
+    cJSON_Delete(j);
+    j = NULL;
+    usleep(100000);
+  }
+  ASSERT(j != NULL);
+  ASSERT_EQ_INT((int)farm_num(j, "eligible_devices"), 0);
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt") + (int)farm_num(j, "spp_lt"), 0);
+  cJSON_Delete(j);
+  cJSON *all;
+  const cJSON *w = worker_get("wp", 120, &all);
+  ASSERT(w != NULL);
+  ASSERT(!strcmp(farm_str(w, "state"), "disabled"));
+  ASSERT_EQ_INT((int)farm_num(w, "assignments_issued"), 0);
+  cJSON_Delete(all);
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  expect_exact(id, SPP);
+  printf("disabled before a kill -9: still disabled after the restart (job %s waited, none issued); enabled: "
+         "job exact\n", id);
+  free(id);
+
+  /* Draining is kept the same way; enabling deletes the row. */
+  ASSERT_EQ_INT(worker_action("wp", "drain"), 200);
+  restart_daemon(SIGKILL);
+  ASSERT(!strcmp(worker_state("wp"), "draining"));
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
+  printf("drained before a kill -9: still draining after the restart; enabled: no row left\n");
+}
+
+/* The log's entries as "event|message|time" lines, into `out`. */
+static int log_lines(const cJSON *l, char *out, size_t cap) {
+  const cJSON *e;
+  int n = 0;
+  size_t len = 0;
+  out[0] = '\0';
+  cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(l, "entries")) {
+    len += (size_t)snprintf(out + len, len < cap ? cap - len : 0, "%s|%s|%s\n", farm_str(e, "event"),
+                            farm_str(e, "message"), farm_str(e, "time"));
+    n++;
+  }
+  ASSERT(len < cap);
+  return n;
+}
+
+/* Class: a job's log lost, reordered or left behind by a restart or a
+ * delete. */
+static void test_log_survives(void) {
+  char *id = submit(SPP);
+  expect_exact(id, SPP);
+  /* Ended: "end" is logged at the next tick, and committed soon after. */
+  char sql[200];
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM job_log WHERE job = %s AND event = 'end'", id);
+  for (int i = 0; i < 600 && db_int(sql) != 1; i++) usleep(100000);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+  cJSON *before = job_log(id);
+  static char a[16384], b[16384];
+  int na = log_lines(before, a, sizeof(a));
+  ASSERT(na >= 4); /* submitted, started, a worker, end */
+  ASSERT_STR_CONTAINS(a, "submitted|");
+  ASSERT_STR_CONTAINS(a, "end|done");
+  /* Every entry the API shows is committed before the kill. */
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM job_log WHERE job = %s", id);
+  for (int i = 0; i < 600 && db_int(sql) < na; i++) usleep(100000);
+  ASSERT_EQ_INT((int)db_int(sql), na);
+  restart_daemon(SIGKILL);
+  cJSON *after = job_log(id);
+  int nb = log_lines(after, b, sizeof(b));
+  ASSERT_EQ_INT(nb, na + 1);
+  ASSERT(strncmp(a, b, strlen(a)) == 0); /* the same entries, same order and times */
+  ASSERT(strncmp(b + strlen(a), "restored|", 9) == 0);
+  ASSERT_EQ_INT((int)farm_num(after, "dropped"), 0);
+  cJSON_Delete(before);
+  cJSON_Delete(after);
+  printf("job %s's log after a kill -9: its %d entries, then \"restored\"\n", id, na);
+
+  /* A deleted job's log goes with it. */
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_d.http, id);
+  farm_buf_t r;
+  long st = farm_http("DELETE", url, NULL, NULL, 0, &r);
+  free(r.data);
+  ASSERT(st == 200 || st == 204);
+  for (int i = 0; i < 600 && db_int(sql) != 0; i++) usleep(100000);
+  ASSERT_EQ_INT((int)db_int(sql), 0);
+  printf("job %s deleted: its log rows are gone\n", id);
+  free(id);
+}
+
+/* Class: a database of the schema before these tables not loaded, or
+ * loaded without them. */
+static void test_migration(void) {
+  char *id = submit(SPP);
+  expect_exact(id, SPP);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  char db[400];
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  sqlite3 *sq;
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  ASSERT_EQ_INT(sqlite3_exec(sq, "DROP TABLE worker_admin; DROP TABLE job_log; PRAGMA user_version = 3;", NULL, NULL,
+                             NULL), SQLITE_OK);
+  sqlite3_close(sq);
+  g_d.pid = 0;
+  start_daemon_on(g_d.http, g_d.workers);
+  cJSON *j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), SPP);
+  cJSON_Delete(j);
+  ASSERT_EQ_INT((int)db_int("PRAGMA user_version"), 4);
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
+  ASSERT(db_int("SELECT count(*) FROM job_log") >= 1); /* this start's "restored" entries */
+  ASSERT_EQ_INT(worker_action("wp", "disable"), 200);
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin WHERE name = 'wp' AND admin = 2"), 1);
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  printf("a schema-3 database migrated to 4: job %s loads done, the new tables are used\n", id);
+  free(id);
+}
+
+int main(int argc, char **argv) {
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  ASSERT(argc == 3);
+  test_require_opencl();
+  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
+  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-persist-XXXXXX");
+  ASSERT(mkdtemp(g_dir) != NULL);
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
+  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_admin), 0);
+  start_daemon_on("127.0.0.1:0", "127.0.0.1:0");
+  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
+  char wlog[300];
+  snprintf(wlog, sizeof(wlog), "%s/wp.log", g_dir);
+  pid_t wp = farm_start_worker(g_worker_bin, g_d.workers, "0", "wp", wlog);
+  test_log_survives();
+  test_disabled_survives();
+  test_migration();
+  farm_stop(wp, SIGTERM);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  curl_global_cleanup();
+  printf("test_persist: passed (logs in %s)\n", g_dir);
+  return 0;
+}
