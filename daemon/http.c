@@ -12,6 +12,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
 #include <sys/time.h>
 
 #include <cjson/cJSON.h>
@@ -25,9 +28,18 @@
 #include "submit.h"
 #include "frames.h"
 
-/* Seconds a client may take to send a request, and idle keep-alive time:
- * a stalled client is cut off while others are served. */
+/* Time a client may take to send a request's headers, and idle keep-alive
+ * time between requests (h2o's http1 req_timeout covers both, http2's
+ * idle_timeout the second, handshake_timeout a TLS handshake): a stalled
+ * client is cut off while others are served. */
 #define HTTP_REQ_TIMEOUT_MS 10000
+/* A backstop behind h2o's timers: a connection with no request being
+ * answered for this long that has received nothing for HTTP_REQ_TIMEOUT_MS
+ * (the kernel's count, so an upload still arriving is never cut) is closed
+ * by the daemon itself; six times h2o's own, which come first. */
+#define HTTP_IDLE_MAX_MS (6 * HTTP_REQ_TIMEOUT_MS)
+/* How often the idle connections are looked at. */
+#define HTTP_SWEEP_MS 1000
 /* Connections one client address may hold: far more than a browser or a
  * dashboard opens, an eighth of the default --max-connections. */
 #define HTTP_MAX_PER_ADDR 64
@@ -35,9 +47,16 @@
  * collision shares one count, which errs towards refusing). */
 #define HTTP_ADDR_BUCKETS 4096
 
+typedef struct http_conn http_conn_t;
+
 typedef struct {
   h2o_globalconf_t config;
   h2o_context_t ctx;
+  http_conn_t *conns; /* every open connection, oldest first */
+  http_conn_t *conns_tail;
+  unsigned evicting; /* connections shut down, not yet closed */
+  uint64_t evicted_full, evicted_idle; /* evictions so far: to make room, for idling too long */
+  uv_timer_t sweep;
   rate_table_t rates; /* request-rate limit per client address (ratelimit.h) */
   h2o_accept_ctx_t accept_ctx;
   uv_tcp_t listener;
@@ -50,6 +69,8 @@ typedef struct {
   h2o_handler_t super;
   daemon_t *d;
 } handler_t;
+
+static void conn_count_request(http_t *h, h2o_conn_t *conn, int delta);
 
 /* ---- responses ---- */
 
@@ -1184,6 +1205,7 @@ static int allowed(auth_role_t have, auth_role_t need) {
 
 static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   daemon_t *d = ((handler_t *)self)->d;
+  conn_count_request(d->http, req->conn, +1); /* until its end (on_request_done): not idle */
   /* The path without the query. */
   char path[512];
   size_t plen = req->path_normalized.len;
@@ -1316,17 +1338,99 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
 /* h2o takes the handle's data pointer for itself, so a connection keeps
  * its owner beside the handle (the handle first, so the close callback can
  * find the whole). */
-typedef struct {
+struct http_conn {
   uv_tcp_t tcp;
   http_t *h;
   int bucket; /* index in h->addr_connections, -1 if not counted */
-} http_conn_t;
+  h2o_socket_t *sock; /* h2o's socket over `tcp` (NULL until handed to h2o) */
+  unsigned inflight;  /* requests being answered */
+  uint64_t idle_ms;   /* loop time it last became idle (accepted, or its last request answered) */
+  int evicted;        /* shut down; h2o closes it */
+  http_conn_t *prev, *next;
+};
 
 static void on_conn_close(uv_handle_t *handle) {
   http_conn_t *c = (http_conn_t *)handle;
-  if (c->h->connections) c->h->connections--;
-  if (c->bucket >= 0 && c->h->addr_connections[c->bucket]) c->h->addr_connections[c->bucket]--;
+  http_t *h = c->h;
+  if (h->connections) h->connections--;
+  if (c->bucket >= 0 && h->addr_connections[c->bucket]) h->addr_connections[c->bucket]--;
+  if (c->evicted && h->evicting) h->evicting--;
+  if (c->sock) { /* linked */
+    if (c->prev) c->prev->next = c->next;
+    else h->conns = c->next;
+    if (c->next) c->next->prev = c->prev;
+    else h->conns_tail = c->prev;
+  }
   free(c);
+}
+
+/* The open connection under h2o's connection `conn`, or NULL. */
+static http_conn_t *conn_of(http_t *h, h2o_conn_t *conn) {
+  h2o_socket_t *sock = conn && conn->callbacks->get_socket ? conn->callbacks->get_socket(conn) : NULL;
+  if (!sock) return NULL;
+  for (http_conn_t *c = h->conns; c; c = c->next)
+    if (c->sock == sock) return c;
+  return NULL;
+}
+
+/* A request of `conn` starts (+1) or ends (-1). */
+static void conn_count_request(http_t *h, h2o_conn_t *conn, int delta) {
+  http_conn_t *c = conn_of(h, conn);
+  if (!c) return;
+  if (delta > 0) {
+    c->inflight++;
+  } else if (c->inflight && --c->inflight == 0) {
+    c->idle_ms = uv_now(c->tcp.loop);
+  }
+}
+
+/* Closes an idle connection: its socket is shut down, so h2o reads the end
+ * of the stream and closes it itself (never freed under h2o's feet). */
+static void conn_evict(http_conn_t *c) {
+  uv_os_fd_t fd;
+  c->evicted = 1;
+  c->h->evicting++;
+  if (uv_fileno((uv_handle_t *)&c->tcp, &fd) == 0) shutdown(fd, SHUT_RDWR);
+}
+
+/* The connection to make room with: an idle one (those answering a
+ * request are never evicted) of the address holding the most connections
+ * (a flood's, not a client's that holds one or two), the one idle the
+ * longest among those; NULL when none is idle. */
+static http_conn_t *conn_victim(http_t *h) {
+  http_conn_t *best = NULL;
+  unsigned best_n = 0;
+  for (http_conn_t *c = h->conns; c; c = c->next) {
+    if (c->inflight || c->evicted) continue;
+    unsigned n = c->bucket >= 0 ? h->addr_connections[c->bucket] : 0;
+    if (!best || n > best_n || (n == best_n && c->idle_ms < best->idle_ms)) {
+      best = c;
+      best_n = n;
+    }
+  }
+  return best;
+}
+
+/* Milliseconds since the connection last received data (the kernel's
+ * count), or UINT64_MAX when unknown. */
+static uint64_t conn_quiet_ms(http_conn_t *c) {
+  uv_os_fd_t fd;
+  struct tcp_info ti;
+  socklen_t len = sizeof(ti);
+  if (uv_fileno((uv_handle_t *)&c->tcp, &fd) != 0 || getsockopt(fd, IPPROTO_TCP, TCP_INFO, &ti, &len) != 0)
+    return UINT64_MAX;
+  return ti.tcpi_last_data_recv;
+}
+
+/* Every HTTP_SWEEP_MS: connections idle too long are closed. */
+static void on_sweep(uv_timer_t *t) {
+  http_t *h = t->data;
+  uint64_t now = uv_now(t->loop);
+  for (http_conn_t *c = h->conns; c; c = c->next)
+    if (!c->inflight && !c->evicted && now - c->idle_ms > HTTP_IDLE_MAX_MS && conn_quiet_ms(c) > HTTP_REQ_TIMEOUT_MS) {
+      conn_evict(c);
+      h->evicted_idle++;
+    }
 }
 
 static void on_accept(uv_stream_t *listener, int status) {
@@ -1338,10 +1442,22 @@ static void on_accept(uv_stream_t *listener, int status) {
   uv_tcp_init(listener->loop, &c->tcp);
   h->connections++;
   c->bucket = -1;
-  if (uv_accept(listener, (uv_stream_t *)&c->tcp) != 0 || h->connections > h->d->max_connections ||
-      h->d->shutting_down) {
+  if (uv_accept(listener, (uv_stream_t *)&c->tcp) != 0 || h->d->shutting_down) {
     uv_close((uv_handle_t *)&c->tcp, on_conn_close);
     return;
+  }
+  /* At the cap the connection idle the longest makes room (a flood of
+   * idle or half-sent connections cannot turn real clients away); when
+   * every one is answering a request, the new one is refused. Connections
+   * being evicted do not count: they are gone by the next iteration. */
+  if (h->connections - h->evicting > h->d->max_connections) {
+    http_conn_t *idle = conn_victim(h);
+    if (!idle) {
+      uv_close((uv_handle_t *)&c->tcp, on_conn_close);
+      return;
+    }
+    conn_evict(idle);
+    h->evicted_full++;
   }
   /* One address may hold only a share of the connections, so that one
    * client holding many cannot lock the others out. */
@@ -1358,6 +1474,12 @@ static void on_accept(uv_stream_t *listener, int status) {
     h->addr_connections[b]++;
   }
   h2o_socket_t *sock = h2o_uv_socket_create((uv_stream_t *)&c->tcp, on_conn_close);
+  c->sock = sock;
+  c->idle_ms = uv_now(listener->loop);
+  c->prev = h->conns_tail;
+  if (h->conns_tail) h->conns_tail->next = c;
+  else h->conns = c;
+  h->conns_tail = c;
   h2o_accept(&h->accept_ctx, sock);
 }
 
@@ -1401,6 +1523,7 @@ static void on_request_done(h2o_logger_t *self, h2o_req_t *req) {
                                                                : h2o_timeval_subtract(&req->timestamps.request_begin_at, &now);
   }
   ops_count_request(d, (double)us / 1e6);
+  conn_count_request(d->http, req->conn, -1);
   if (ibpt_log_enabled(IBPT_LOG_DEBUG))
     ibpt_log_line(IBPT_LOG_DEBUG, NULL, "http %.*s %.*s %d %.3f ms", (int)(req->method.len > 16 ? 16 : req->method.len),
              req->method.base, (int)(req->path_normalized.len > 200 ? 200 : req->path_normalized.len), req->path_normalized.base, req->res.status,
@@ -1418,6 +1541,8 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   h2o_config_init(&h->config);
   h->config.max_request_entity_size = d->max_upload;
   h->config.http1.req_timeout = HTTP_REQ_TIMEOUT_MS;
+  h->config.http2.idle_timeout = HTTP_REQ_TIMEOUT_MS;
+  h->config.handshake_timeout = HTTP_REQ_TIMEOUT_MS;
   h->config.server_name = h2o_iovec_init(H2O_STRLIT("ibpt-daemon"));
   h2o_hostconf_t *hc = h2o_config_register_host(&h->config, h2o_iovec_init(H2O_STRLIT("default")), 65535);
   h2o_pathconf_t *pc = h2o_config_register_path(hc, "/", 0);
@@ -1443,6 +1568,12 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   h->listener.data = h;
   int rc = uv_tcp_bind(&h->listener, (struct sockaddr *)&sa, 0);
   if (rc == 0) rc = uv_listen((uv_stream_t *)&h->listener, 128, on_accept);
+  if (rc == 0) {
+    uv_timer_init(d->loop, &h->sweep);
+    h->sweep.data = h;
+    uv_timer_start(&h->sweep, on_sweep, HTTP_SWEEP_MS, HTTP_SWEEP_MS);
+    uv_unref((uv_handle_t *)&h->sweep);
+  }
   if (rc != 0)
     return ibpt_diag_set(diag, IBPT_EIO, "--http: cannot listen on %s:%d: %s", host, port, uv_strerror(rc));
   struct sockaddr_storage bound;
@@ -1458,5 +1589,7 @@ void http_close(daemon_t *d) {
   http_t *h = d->http;
   if (!h) return;
   if (!uv_is_closing((uv_handle_t *)&h->listener)) uv_close((uv_handle_t *)&h->listener, NULL);
+  if (uv_is_active((uv_handle_t *)&h->sweep) && !uv_is_closing((uv_handle_t *)&h->sweep))
+    uv_close((uv_handle_t *)&h->sweep, NULL);
   h2o_context_request_shutdown(&h->ctx);
 }

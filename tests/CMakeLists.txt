@@ -128,6 +128,10 @@ ibpt_test(test_daemon_http LABELS integration network
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
 
+# Idle HTTP connections filling the cap are evicted; header and idle timeouts (issue 9).
+ibpt_test(test_http_idle LABELS integration network LIBS CURL::libcurl PkgConfig::CJSON m
+  ARGS $<TARGET_FILE:ibpt-daemon> ENV ${IBPT_FARM_ENV} TIMEOUT 300)
+
 # The daemon's state files (issue 9: items 2, 13): the loaders' pure parsers.
 ibpt_test(test_state LABELS unit LIBS ibpt_daemon_state ibpt_scene ibpt_kernel_types m)
 
