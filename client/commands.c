@@ -945,7 +945,11 @@ static int cmd_status(cli_t *c, int argc, char **argv) {
     if ((rc = job_path(c, p.pos[0], "", path, sizeof(path)))) return rc;
     if ((rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &j))) return rc;
     char why[128];
-    if (ibpt_job_check(j, why, sizeof(why)) != 0) {
+    if (ibpt_group_is(j)) { /* an animation: its frames (checked before anything is printed) */
+      if (c->json) print_raw(c->out, &resp);
+      else if (ibpt_group_print_details(c->out, j, why, sizeof(why)) != 0)
+        rc = fail(c, "the daemon's reply to GET %s %s", path, why);
+    } else if (ibpt_job_check(j, why, sizeof(why)) != 0) {
       rc = fail(c, "the daemon's reply to GET %s %s", path, why);
     } else if (c->json) {
       print_raw(c->out, &resp);
@@ -1204,7 +1208,9 @@ static const command_t commands[] = {
      "                        e.g. gpu,a100\n"},
     {"status", cmd_status, "status [JOB]",
      "Without JOB: a table of jobs, newest first (spp done/target per technique).\n"
-     "With JOB: the job's details, including the devices working on it.\n"},
+     "With JOB: the job's details, including the devices working on it; an animation\n"
+     "(the id submit --frames printed): each frame's state and progress, the whole one's\n"
+     "progress and ETA. --json prints the daemon's reply.\n"},
     {"watch", cmd_watch, "watch JOB",
      "Follows a job's progress (a bar on a terminal, else a line every 2 s) until it ends,\n"
      "through the daemon's event stream (polling a daemon without one). With --json, one\n"

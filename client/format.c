@@ -321,6 +321,69 @@ int ibpt_jobs_print_table(FILE *f, const cJSON *reply) {
   return 0;
 }
 
+int ibpt_group_is(const cJSON *reply) {
+  const cJSON *kind = cJSON_GetObjectItemCaseSensitive(reply, "kind");
+  return cJSON_IsString(kind) && !strcmp(kind->valuestring, "animation");
+}
+
+/* A frame's (or the group's) progress as a job's, its passes those with
+ * a target or samples (a frame object names no technique). */
+static void frame_progress(const cJSON *o, ibpt_job_progress_t *p) {
+  ibpt_job_progress(o, p);
+  p->has_pt = p->target_pt > 0 || p->spp_pt > 0;
+  p->has_lt = p->target_lt > 0 || p->spp_lt > 0;
+}
+
+int ibpt_group_print_details(FILE *f, const cJSON *group, char *why, size_t size) {
+  const cJSON *frames = cJSON_GetObjectItemCaseSensitive(group, "frames"), *fr;
+  if (ibpt_job_check(group, why, size) != 0) return IBPT_EPARSE;
+  if (!cJSON_IsArray(frames)) return snprintf(why, size, "has no \"frames\" array"), IBPT_EPARSE;
+  cJSON_ArrayForEach(fr, frames) {
+    const cJSON *st = cJSON_GetObjectItemCaseSensitive(fr, "state");
+    if (!cJSON_IsNumber(cJSON_GetObjectItemCaseSensitive(fr, "frame")) || !cJSON_IsString(st))
+      return snprintf(why, size, "has a frame without \"frame\" or \"state\""), IBPT_EPARSE;
+  }
+  char a[160], b[160], pt[48], lt[48];
+  ibpt_job_progress_t p;
+  frame_progress(group, &p);
+  fprintf(f, "animation %s", ibpt_fmt_field(group, "id", a, sizeof(a)));
+  const cJSON *name = cJSON_GetObjectItemCaseSensitive(group, "name");
+  if (cJSON_IsString(name) && name->valuestring[0]) fprintf(f, " \"%s\"", ibpt_fmt_field(group, "name", a, sizeof(a)));
+  fprintf(f, "\n  state        %s\n", p.state);
+  fprintf(f, "  frames       %s..%s: %s of %s done\n", ibpt_fmt_field(group, "frame_first", a, sizeof(a)),
+          ibpt_fmt_field(group, "frame_last", b, sizeof(b)), ibpt_fmt_field(group, "frames_done", pt, sizeof(pt)),
+          ibpt_fmt_field(group, "frames_total", lt, sizeof(lt)));
+  fprintf(f, "  progress     %d%%  ", ibpt_progress_percent(p.fraction < 0 ? 0 : p.fraction));
+  if (p.has_pt) fprintf(f, "pt %s spp  ", pass_text(1, p.spp_pt, p.target_pt, pt, sizeof(pt)));
+  if (p.has_lt) fprintf(f, "lt %s spp", pass_text(1, p.spp_lt, p.target_lt, lt, sizeof(lt)));
+  fprintf(f, "\n  eta          %s\n", ibpt_fmt_duration(p.eta, a, sizeof(a)));
+  static const char *const head[] = {"FRAME", "JOB", "STATE", "PROGRESS", "PT SPP", "LT SPP", "ETA"};
+  table_t t = {7, 0, 0, NULL};
+  int r = table_row(&t);
+  if (r < 0) return snprintf(why, size, "out of memory"), IBPT_ENOMEM;
+  for (int c = 0; c < 7; c++) table_set(&t, r, c, head[c]);
+  cJSON_ArrayForEach(fr, frames) {
+    if ((r = table_row(&t)) < 0) {
+      table_free(&t);
+      return snprintf(why, size, "out of memory"), IBPT_ENOMEM;
+    }
+    ibpt_job_progress_t q;
+    frame_progress(fr, &q);
+    char buf[CELL_MAX + 1];
+    table_set(&t, r, 0, ibpt_fmt_field(fr, "frame", buf, sizeof(buf)));
+    table_set(&t, r, 1, ibpt_fmt_field(fr, "job", buf, sizeof(buf)));
+    table_set(&t, r, 2, q.state);
+    snprintf(buf, sizeof(buf), "%d%%", ibpt_progress_percent(q.fraction < 0 ? 0 : q.fraction));
+    table_set(&t, r, 3, buf);
+    table_set(&t, r, 4, pass_text(q.has_pt, q.spp_pt, q.target_pt, buf, sizeof(buf)));
+    table_set(&t, r, 5, pass_text(q.has_lt, q.spp_lt, q.target_lt, buf, sizeof(buf)));
+    table_set(&t, r, 6, ibpt_fmt_duration(q.eta, buf, sizeof(buf)));
+  }
+  table_print(f, &t);
+  table_free(&t);
+  return 0;
+}
+
 /* The worker object whose "id" is `id` in a {"workers": [...]} reply. */
 static const cJSON *find_worker(const cJSON *workers, const char *id) {
   const cJSON *w;

@@ -155,6 +155,18 @@ void ibpt_job_progress(const cJSON *job, ibpt_job_progress_t *p);
  */
 int ibpt_job_check(const cJSON *job, char *why, size_t size);
 
+/* True when a reply of GET /api/v1/jobs/ID is an animation (a frame
+ * group, "kind": "animation"), not a job. */
+int ibpt_group_is(const cJSON *reply);
+
+/*
+ * Prints `ibpt status GROUP`: the group's state, frames, progress and ETA
+ * (the daemon's, by the one definition of ibpt/progress.h), then a table
+ * of its frames: FRAME, JOB, STATE, PROGRESS, PT SPP, LT SPP, ETA.
+ * Returns 0, or IBPT_EPARSE with what is missing in `why` (nothing printed).
+ */
+int ibpt_group_print_details(FILE *f, const cJSON *group, char *why, size_t size);
+
 /* True for the states a job does not leave: done, failed, cancelled. */
 int ibpt_job_state_final(const char *state);
 

@@ -19,6 +19,7 @@
 #include <cjson/cJSON.h>
 
 #include "frames.h"
+#include "ibpt/progress.h"
 
 int frames_group_exists(daemon_t *d, uint64_t group) {
   if (group == 0) return 0;
@@ -37,23 +38,10 @@ static int job_ended(const job_t *j) {
   return j->state == JOB_DONE || j->state == JOB_CANCELLED || j->state == JOB_FAILED;
 }
 
-/* A frame's share done, in [0, 1]: both passes count (each technique's
- * samples up to its target over the sum of the targets); a job without a
- * sample target counts its time; an ended one is whole. */
-static double frame_progress(daemon_t *d, const job_t *j) {
-  if (job_ended(j)) return 1.0;
-  double done = 0, want = 0;
-  for (int t = 0; t < 2; t++) {
-    if (!j->ratio[t] || j->spp_target[t] == 0 || j->spp_target[t] == UINT32_MAX) continue;
-    want += j->spp_target[t];
-    done += j->merged[t] < j->spp_target[t] ? (double)j->merged[t] : j->spp_target[t];
-  }
-  if (want > 0) return done / want;
-  if (j->time_limit > 0) {
-    double e = job_elapsed(d, j) / j->time_limit;
-    return e < 1 ? e : 1;
-  }
-  return 0;
+/* ETA to JSON: a number, or null for none. */
+static void add_eta(cJSON *o, double eta) {
+  if (eta >= 0) cJSON_AddNumberToObject(o, "eta_s", eta);
+  else cJSON_AddNullToObject(o, "eta_s");
 }
 
 cJSON *frames_group_json(daemon_t *d, uint64_t group) {
@@ -65,6 +53,16 @@ cJSON *frames_group_json(daemon_t *d, uint64_t group) {
   cJSON *frames = cJSON_CreateArray();
   unsigned n = 0, running = 0, queued = 0, paused = 0, failed = 0, cancelled = 0, ended = 0;
   double progress = 0, spp[2] = {0, 0}, target[2] = {0, 0};
+  /* The group's progress and ETA by the one definition (ibpt/progress.h):
+   * its frames' samples and targets summed per pass (an ended frame
+   * whole), weighted by the cost per sample measured over its frames;
+   * the ETA is the work left over the rates of the frames rendering now
+   * (frames render at once on a big farm, one after another on a small
+   * one: what renders now is what the rest will get). */
+  ibpt_progress_t gp;
+  memset(&gp, 0, sizeof(gp));
+  double secs[2] = {0, 0}, samples[2] = {0, 0}, rate_s = 0, rate_n = 0, mean = 0;
+  int rendering = 0;
   int32_t first = 0, last = 0;
   const job_t *any = NULL;
   for (const job_t *j = d->jobs; j; j = j->next) {
@@ -73,20 +71,35 @@ cJSON *frames_group_json(daemon_t *d, uint64_t group) {
     if (!any || j->frame > last) last = j->frame;
     any = j;
     n++;
-    double p = frame_progress(d, j);
-    progress += p;
+    jobinfo_progress_t jp;
+    jobinfo_progress(d, (job_t *)j, &jp);
+    double p = job_ended(j) ? 1.0 : jp.fraction; /* an ended frame is whole */
+    mean += p;
     cJSON *f = cJSON_CreateObject();
     cJSON_AddNumberToObject(f, "frame", j->frame);
     snprintf(id, sizeof(id), "%llu", (unsigned long long)j->id);
     cJSON_AddStringToObject(f, "job", id);
     cJSON_AddStringToObject(f, "state", job_shown_state(j));
     cJSON_AddNumberToObject(f, "progress", p);
+    add_eta(f, jp.eta);
     for (int t = 0; t < 2; t++) {
       uint32_t tg = j->ratio[t] && j->spp_target[t] != UINT32_MAX ? j->spp_target[t] : 0;
       cJSON_AddNumberToObject(f, t ? "spp_lt" : "spp_pt", (double)j->merged[t]);
       cJSON_AddNumberToObject(f, t ? "spp_target_lt" : "spp_target_pt", tg);
       spp[t] += (double)j->merged[t];
       target[t] += tg;
+      gp.use[t] |= j->ratio[t] != 0;
+      gp.target[t] += tg;
+      gp.done[t] += job_ended(j) ? tg : j->merged[t] < tg ? j->merged[t] : tg;
+      if (jp.units_seconds) {
+        secs[t] += jp.pass_seconds[t];
+        samples[t] += (double)jp.pass_samples[t];
+      }
+    }
+    if (!job_ended(j) && jp.rate > 0) {
+      rendering = 1;
+      if (jp.units_seconds) rate_s += jp.rate;
+      else rate_n += jp.rate;
     }
     cJSON_AddItemToArray(frames, f);
     if (job_ended(j)) {
@@ -112,7 +125,21 @@ cJSON *frames_group_json(daemon_t *d, uint64_t group) {
   cJSON_AddNumberToObject(o, "frame_last", last);
   cJSON_AddNumberToObject(o, "frames_total", n);
   cJSON_AddNumberToObject(o, "frames_done", ended);
-  cJSON_AddNumberToObject(o, "progress", n ? progress / n : 0);
+  for (int t = 0; t < 2; t++) gp.cost[t] = samples[t] > 0 ? secs[t] / samples[t] : 0;
+  gp.done_flag = n && ended == n;
+  ibpt_progress_eval_t ge;
+  ibpt_progress_eval(&gp, &ge);
+  int seconds = gp.cost[0] > 0 || gp.cost[1] > 0; /* the units of ge's work */
+  double rate = seconds ? rate_s : rate_n, eta = -1;
+  if (gp.target[0] + gp.target[1] > 0) {
+    progress = ge.fraction;
+    if (ended < n && rendering && rate > 0 && ge.work_left >= 0) eta = ge.work_left / rate;
+  } else {
+    progress = n ? mean / n : 0; /* frames with a time limit only: no work to sum */
+  }
+  if (ended < n && progress > IBPT_PROGRESS_UNFINISHED_MAX) progress = IBPT_PROGRESS_UNFINISHED_MAX;
+  cJSON_AddNumberToObject(o, "progress", progress);
+  add_eta(o, eta);
   cJSON_AddNumberToObject(o, "spp_pt", spp[0]);
   cJSON_AddNumberToObject(o, "spp_lt", spp[1]);
   cJSON_AddNumberToObject(o, "spp_target_pt", target[0]);

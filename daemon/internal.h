@@ -394,6 +394,19 @@ void jobinfo_tick(daemon_t *d);
 /* Appends an entry to the job's log (`event` a short word). */
 void jobinfo_log(daemon_t *d, job_t *j, const char *event, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
+/* A job's progress and ETA (the one definition, ibpt/progress.h) and
+ * what they come from: the rate (work per second now; 0 when none is
+ * measured or the job is not rendering), in device seconds when
+ * `units_seconds` (from this run's merges) else in samples. */
+typedef struct {
+  double fraction, eta; /* eta: -1 for none */
+  double rate, work_left;
+  int units_seconds;
+  double pass_seconds[2];
+  uint64_t pass_samples[2];
+  job_wait_t waiting;
+} jobinfo_progress_t;
+void jobinfo_progress(daemon_t *d, job_t *j, jobinfo_progress_t *out);
 /* Adds "progress", "eta_s", "eta_seconds", "waiting_for", "warnings" to a job object. */
 void jobinfo_json(daemon_t *d, job_t *j, struct cJSON *o);
 /* {"job", "entries": [{"time", "event", "message"}], "dropped"}; the caller owns it. */

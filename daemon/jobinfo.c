@@ -364,20 +364,38 @@ static void progress_of(daemon_t *d, const job_t *j, const job_info_t *x, ibpt_p
   p->done_flag = j->state == JOB_DONE || (j->state == JOB_FINISHING && j->end_state == JOB_DONE);
 }
 
-void jobinfo_json(daemon_t *d, job_t *j, cJSON *o) {
+void jobinfo_progress(daemon_t *d, job_t *j, jobinfo_progress_t *out) {
   job_info_t *x = info_get(d, j);
   if (x) clock_update(d, j, x);
   ibpt_progress_t p;
   ibpt_progress_eval_t e;
   progress_of(d, j, x, &p);
   ibpt_progress_eval(&p, &e);
-  cJSON_AddNumberToObject(o, "progress", e.fraction);
-  double eta = -1;
-  job_wait_t w = x ? x->waiting : JOB_WAIT_NONE;
-  if (x && job_open(j) && !j->paused && w == JOB_WAIT_NONE) {
-    eta = ibpt_eta_seconds(&x->rate, &e, x->active_s);
-    if (j->state != JOB_RUNNING && eta > 0 && e.time_left < 0) eta = -1;
+  memset(out, 0, sizeof(*out));
+  out->fraction = e.fraction;
+  out->work_left = e.work_left;
+  out->eta = -1;
+  out->waiting = x ? x->waiting : JOB_WAIT_NONE;
+  if (!x) return;
+  if (job_open(j) && !j->paused && out->waiting == JOB_WAIT_NONE) {
+    out->eta = ibpt_eta_seconds(&x->rate, &e, x->active_s);
+    if (j->state != JOB_RUNNING && out->eta > 0 && e.time_left < 0) out->eta = -1;
+    out->rate = ibpt_rate_value(&x->rate);
   }
+  out->units_seconds = x->units_seconds;
+  for (int t = 0; t < 2; t++) {
+    out->pass_seconds[t] = x->pass_seconds[t];
+    out->pass_samples[t] = x->pass_samples[t];
+  }
+}
+
+void jobinfo_json(daemon_t *d, job_t *j, cJSON *o) {
+  jobinfo_progress_t pr;
+  jobinfo_progress(d, j, &pr);
+  job_info_t *x = j->info;
+  cJSON_AddNumberToObject(o, "progress", pr.fraction);
+  double eta = pr.eta;
+  job_wait_t w = pr.waiting;
   if (eta >= 0)
     cJSON_AddNumberToObject(o, "eta_s", eta);
   else

@@ -93,8 +93,9 @@ ibpt_test(test_continue LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 
 # Worker admin states and job logs across kill -9, the schema 3 -> 4 migration.
+# The status of an animation (frame group): per frame, the group's progress and ETA.
 ibpt_test(test_persist LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} PkgConfig::SQLITE
-  ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
+  ARGS ${IBPT_FARM_ARGS} $<TARGET_FILE:ibpt> ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 
 # Animations (issue 12 item 2): 4 frames over 2 workers, a restart mid-way.
 ibpt_test(test_frames LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} PkgConfig::SQLITE

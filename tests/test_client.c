@@ -860,7 +860,22 @@ static void test_commands(void) {
   static const char job_failed[] =
       "{\"id\": \"8\", \"state\": \"failed\", \"technique\": \"pt\", \"spp_target\": 4,"
       " \"error\": \"worker w1 lost\"}";
+  /* An animation of three frames: one done, one running, one queued. */
+  static const char group[] =
+      "{\"id\": \"20\", \"kind\": \"animation\", \"name\": \"walk\", \"state\": \"running\","
+      " \"frame_first\": 1, \"frame_last\": 3, \"frames_total\": 3, \"frames_done\": 1, \"progress\": 0.5,"
+      " \"eta_s\": 42, \"spp_pt\": 12, \"spp_lt\": 12, \"spp_target_pt\": 24, \"spp_target_lt\": 24,"
+      " \"frames\": [{\"frame\": 1, \"job\": \"21\", \"state\": \"done\", \"progress\": 1, \"eta_s\": null,"
+      " \"spp_pt\": 8, \"spp_lt\": 8, \"spp_target_pt\": 8, \"spp_target_lt\": 8},"
+      " {\"frame\": 2, \"job\": \"22\", \"state\": \"running\", \"progress\": 0.5, \"eta_s\": 4,"
+      " \"spp_pt\": 4, \"spp_lt\": 4, \"spp_target_pt\": 8, \"spp_target_lt\": 8},"
+      " {\"frame\": 3, \"job\": \"23\", \"state\": \"queued\", \"progress\": 0, \"eta_s\": null,"
+      " \"spp_pt\": 0, \"spp_lt\": 0, \"spp_target_pt\": 8, \"spp_target_lt\": 8}]}";
+  static const char group_bad[] =
+      "{\"id\": \"30\", \"kind\": \"animation\", \"state\": \"running\", \"frames\": [{\"job\": \"31\"}]}";
   route_t routes[] = {
+      {"GET", "/api/v1/jobs/20", 200, "application/json", {group}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs/30", 200, "application/json", {group_bad}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs?*", 201, "application/json", {job_queued}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs", 201, "application/json", {job_queued}, {0}, 1, 0, 0, 0},
       {"GET", "/api/v1/jobs", 200, "application/json", {g_jobs_json}, {0}, 1, 0, 0, 0},
@@ -1014,6 +1029,28 @@ static void test_commands(void) {
   ASSERT_STR_CONTAINS(r.out, "  error        worker w1 lost\n");
   ASSERT_STR_CONTAINS(r.out, "  devices      none\n");
   ASSERT_STR_EQ(srv.target, "/api/v1/workers");
+  run_free(&r);
+  /* An animation: the group's line and one row per frame, not a job's details. */
+  r = run_cli("status", "20", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.out, "animation 20 \"walk\"\n  state        running\n");
+  ASSERT_STR_CONTAINS(r.out, "  frames       1..3: 1 of 3 done\n");
+  ASSERT_STR_CONTAINS(r.out, "  progress     50%  pt 12/24 spp  lt 12/24 spp\n");
+  ASSERT_STR_CONTAINS(r.out, "  eta          42.0s\n");
+  ASSERT_STR_CONTAINS(r.out, "FRAME  JOB  STATE    PROGRESS  PT SPP  LT SPP  ETA\n");
+  ASSERT_STR_CONTAINS(r.out, "1      21   done     100%      8/8     8/8     -\n");
+  ASSERT_STR_CONTAINS(r.out, "2      22   running  50%       4/8     4/8     4.0s\n");
+  ASSERT_STR_CONTAINS(r.out, "3      23   queued   0%        0/8     0/8     -\n");
+  ASSERT(strstr(r.out, "technique") == NULL && strstr(r.out, "devices") == NULL);
+  run_free(&r);
+  r = run_cli("status", "20", "--json", NULL);
+  CHECK_RC(r, 0);
+  ASSERT(strncmp(r.out, group, strlen(group)) == 0);
+  run_free(&r);
+  r = run_cli("status", "30", NULL);
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT_STR_CONTAINS(r.err, "a frame without \"frame\" or \"state\"");
+  ASSERT_STR_EQ(r.out, "");
   run_free(&r);
   r = run_cli("status", "9/../x", NULL); /* escaped into one path segment */
   CHECK_RC(r, IBPT_EXIT_FAIL);

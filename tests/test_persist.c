@@ -10,7 +10,11 @@
  *    with every entry it had, in order, then a "restored" entry; a deleted
  *    job's log rows leave the database with it;
  *  - a database of schema 3 (before both) is migrated to 4: its jobs load,
- *    the new tables are there and empty.
+ *    the new tables are there and empty;
+ *  - an animation's status (GET of the group, `ibpt status GROUP`): each
+ *    frame's state, progress and ETA, the group's progress (below 1 until
+ *    every frame has ended, then 1) and an ETA (work left over the rate,
+ *    ibpt/progress.h) that is within a factor of the time it really took.
  */
 #include <sqlite3.h>
 
@@ -21,7 +25,8 @@
 #define SIZE 16
 #define SPP 8
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_admin[128], g_auth[300], g_data[300];
+static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_client_bin[512], g_admin[128], g_auth[300],
+    g_data[300];
 static daemon_proc_t g_d;
 
 /* Starts the daemon on these ports (0: chosen by the kernel). */
@@ -269,13 +274,119 @@ static void test_migration(void) {
   free(id);
 }
 
+/* `ibpt status ID [--json]` against the daemon: its output (malloc'ed) and exit status. */
+static char *client_status(const char *id, int json, int *rc) {
+  char cmd[1600];
+  snprintf(cmd, sizeof(cmd), "IBPT_TOKEN='%s' '%s' --daemon http://%s status %s %s 2>&1", g_admin, g_client_bin,
+           g_d.http, id, json ? "--json" : "");
+  FILE *p = popen(cmd, "r");
+  ASSERT(p != NULL);
+  size_t cap = 1 << 16, len = 0;
+  char *out = calloc(1, cap);
+  for (size_t n; (n = fread(out + len, 1, cap - 1 - len, p)) > 0;) len += n;
+  int st = pclose(p);
+  *rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return out;
+}
+
+/* Class: a frame group shown as a job (no frames), a group progress of
+ * its own definition (100% before its last frame ends), an ETA in the
+ * wrong units or none while it renders. */
+static void test_group_status(void) {
+  int spp = 384;
+  for (int attempt = 0;; attempt++, spp *= 4) {
+    char path[1024], q[300];
+    snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+    farm_buf_t scene;
+    ASSERT(farm_read_file(path, &scene) == 0);
+    snprintf(q, sizeof(q), "frames=1..3&seed=4&width=%d&height=%d&spp=%d&name=walk", 2 * SIZE, 2 * SIZE, spp);
+    char *gid = farm_submit(g_d.http, scene.data, scene.len, q);
+    free(scene.data);
+    ASSERT(gid != NULL);
+    double seen_eta = -1, seen_at = 0, seen_progress = 0, t_end = 0;
+    int shown = 0;
+    for (double t0 = farm_now(); farm_now() - t0 < 600;) {
+      cJSON *g = farm_job_get_wait(g_d.http, gid);
+      ASSERT(g != NULL);
+      ASSERT(!strcmp(farm_str(g, "kind"), "animation"));
+      double pr = farm_num(g, "progress");
+      const cJSON *eta = cJSON_GetObjectItemCaseSensitive(g, "eta_s");
+      ASSERT(eta != NULL);
+      int over = farm_num(g, "frames_done") == 3;
+      ASSERT(pr >= 0 && pr <= 1);
+      if (!over) ASSERT(pr < 1);
+      if (!over && cJSON_IsNumber(eta) && seen_eta < 0 && pr >= 0.2 && pr <= 0.7) {
+        seen_eta = eta->valuedouble;
+        seen_at = farm_now();
+        seen_progress = pr;
+        ASSERT(seen_eta > 0);
+      }
+      if (!over && !shown && !strcmp(farm_str(g, "state"), "running")) { /* the client's view, mid-run */
+        int rc;
+        char *out = client_status(gid, 0, &rc);
+        ASSERT_EQ_INT(rc, 0);
+        ASSERT(strncmp(out, "animation ", 10) == 0);
+        ASSERT_STR_CONTAINS(out, "\"walk\"\n");
+        ASSERT_STR_CONTAINS(out, "  frames       1..3: ");
+        ASSERT_STR_CONTAINS(out, "FRAME  JOB");
+        for (int k = 1; k <= 3; k++) {
+          char row[16];
+          snprintf(row, sizeof(row), "\n%d  ", k);
+          ASSERT_STR_CONTAINS(out, row);
+        }
+        free(out);
+        shown = 1;
+      }
+      if (over) {
+        t_end = farm_now();
+        ASSERT_NEAR(pr, 1.0, 1e-12);
+        ASSERT(cJSON_IsNull(eta));
+        const cJSON *f;
+        cJSON_ArrayForEach(f, cJSON_GetObjectItemCaseSensitive(g, "frames")) {
+          ASSERT(!strcmp(farm_str(f, "state"), "done"));
+          ASSERT_NEAR(farm_num(f, "progress"), 1.0, 1e-12);
+          ASSERT_EQ_INT((int)farm_num(f, "spp_pt"), spp);
+          ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(f, "eta_s")));
+        }
+        cJSON_Delete(g);
+        break;
+      }
+      cJSON_Delete(g);
+      usleep(100000);
+    }
+    ASSERT(t_end > 0);
+    int rc;
+    char *out = client_status(gid, 1, &rc);
+    ASSERT_EQ_INT(rc, 0);
+    cJSON *j = cJSON_Parse(out);
+    ASSERT(j != NULL && cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(j, "frames")) == 3);
+    cJSON_Delete(j);
+    free(out);
+    if (seen_eta < 0 || !shown) { /* ended before a rate was measured mid-way (a fast machine): longer */
+      printf("animation %s of %d spp ended before an ETA was seen mid-way: again, 4 times longer\n", gid, spp);
+      free(gid);
+      ASSERT(attempt < 4);
+      continue;
+    }
+    double took = t_end - seen_at;
+    printf("animation %s (3 frames of %d spp): at %.0f%% its ETA was %.1f s, it took %.1f s more; ended at "
+           "100%% with no ETA\n", gid, spp, 100 * seen_progress, seen_eta, took);
+    /* A steady rate, one worker: the ETA is the right size (units, work
+     * of every frame), loosely (a shared machine's speed varies). */
+    ASSERT(seen_eta < 4 * took + 2 && seen_eta > took / 4 - 2);
+    free(gid);
+    break;
+  }
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
-  ASSERT(argc == 3);
+  ASSERT(argc == 4);
   test_require_opencl();
   snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
   snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  snprintf(g_client_bin, sizeof(g_client_bin), "%s", argv[3]);
   snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-persist-XXXXXX");
   ASSERT(mkdtemp(g_dir) != NULL);
   curl_global_init(CURL_GLOBAL_ALL);
@@ -287,6 +398,7 @@ int main(int argc, char **argv) {
   char wlog[300];
   snprintf(wlog, sizeof(wlog), "%s/wp.log", g_dir);
   pid_t wp = farm_start_worker(g_worker_bin, g_d.workers, "0", "wp", wlog);
+  test_group_status();
   test_log_survives();
   test_disabled_survives();
   test_migration();
