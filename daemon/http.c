@@ -1106,6 +1106,14 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
     }
   }
   OUT("# HELP ibpt_workers Connected workers.\n# TYPE ibpt_workers gauge\nibpt_workers %u\n", nw);
+  http_t *h = d->http;
+  OUT("# HELP ibpt_http_connections Open HTTP connections.\n# TYPE ibpt_http_connections gauge\n"
+      "ibpt_http_connections %u\n", h->connections - h->evicting);
+  OUT("# HELP ibpt_http_connections_evicted_total Idle HTTP connections closed by the daemon: to make room at "
+      "the cap (full), or idle too long (idle).\n# TYPE ibpt_http_connections_evicted_total counter\n"
+      "ibpt_http_connections_evicted_total{reason=\"full\"} %llu\n"
+      "ibpt_http_connections_evicted_total{reason=\"idle\"} %llu\n",
+      (unsigned long long)h->evicted_full, (unsigned long long)h->evicted_idle);
   OUT("# HELP ibpt_imports_total Submissions read by import children, by outcome.\n"
       "# TYPE ibpt_imports_total counter\n");
   for (int o = 0; o < IMPORT_OUTCOMES; o++)

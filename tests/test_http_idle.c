@@ -136,6 +136,14 @@ static void test_flood_evicted(void) {
   for (int i = 0; i < nflood; i++) evicted += closed_within(flood[i], 1);
   ASSERT(evicted >= REAL + 1); /* one for the flood's last, one for each real request */
   ASSERT(!closed_within(sse, 1)); /* a request being answered is never evicted */
+  char url[200];
+  snprintf(url, sizeof(url), "http://%s/metrics", g_d.http);
+  farm_buf_t m;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &m), 200);
+  const char *full = strstr(m.data, "ibpt_http_connections_evicted_total{reason=\"full\"} ");
+  ASSERT(full != NULL);
+  ASSERT(atoi(full + strlen("ibpt_http_connections_evicted_total{reason=\"full\"} ")) >= REAL + 1);
+  free(m.data);
   printf("a flood of %d idle / half-sent connections from %d addresses: %d real requests answered, %d flood "
          "connections evicted, the event stream kept\n", nflood, ADDRS, REAL, evicted);
 
@@ -169,11 +177,13 @@ int main(int argc, char **argv) {
   ASSERT(mkdtemp(g_dir) != NULL);
   snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
   snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
+  curl_global_init(CURL_GLOBAL_ALL);
   ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_admin), 0);
   start_daemon();
   printf("daemon: http %s (logs in %s)\n", g_d.http, g_dir);
   test_flood_evicted();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  curl_global_cleanup();
   printf("test_http_idle: passed\n");
   return 0;
 }
