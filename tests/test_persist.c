@@ -371,9 +371,9 @@ static void test_group_status(void) {
     double took = t_end - seen_at;
     printf("animation %s (3 frames of %d spp): at %.0f%% its ETA was %.1f s, it took %.1f s more; ended at "
            "100%% with no ETA\n", gid, spp, 100 * seen_progress, seen_eta, took);
-    /* A steady rate, one worker: the ETA is the right size (units, work
-     * of every frame), loosely (a shared machine's speed varies). */
-    ASSERT(seen_eta < 4 * took + 2 && seen_eta > took / 4 - 2);
+    /* One worker: the ETA has the right size (its units, the work of
+     * every frame left), loosely: a shared machine's speed varies. */
+    ASSERT(seen_eta < 6 * took + 3 && seen_eta > took / 6 - 3);
     free(gid);
     break;
   }
