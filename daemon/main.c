@@ -118,8 +118,11 @@ static void on_signal(uv_signal_t *s, int signum) {
     if (j->state == JOB_RUNNING && j->merged[0] + j->merged[1] > 0) job_write_final(d, j, NULL, NULL);
   workers_close_all(d);
   http_close(d);
-  /* Every unfinished job's state, on disk before exiting. */
+  /* Every unfinished job's state, on disk before exiting; the jobs' logs
+   * note what changed since the last tick (their rows are committed as
+   * the loop drains). */
   store_checkpoint_all(d, 1);
+  jobinfo_tick(d);
   uv_timer_stop(&d->tick);
   uv_close((uv_handle_t *)&d->tick, NULL);
   uv_close((uv_handle_t *)&d->checkpoint_timer, NULL);

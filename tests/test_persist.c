@@ -10,7 +10,8 @@
  *    with every entry it had, in order, then a "restored" entry; a deleted
  *    job's log rows leave the database with it;
  *  - a database of schema 3 (before both) is migrated to 4: its jobs load,
- *    the new tables are there and empty;
+ *    the new tables are there and empty; damaged rows of them are ignored
+ *    (orphans deleted), never shown or crashing the daemon;
  *  - an animation's status (GET of the group, `ibpt status GROUP`): each
  *    frame's state, progress and ETA, the group's progress (below 1 until
  *    every frame has ended, then 1) and an ETA (work left over the rate,
@@ -379,6 +380,52 @@ static void test_group_status(void) {
   }
 }
 
+/* Class: damaged rows of the new tables (outside bytes on load): an entry
+ * out of its slot, a count or a time that is none, a huge message, rows
+ * of a job that is gone, an admin state that is none. The daemon starts,
+ * ignores what is not a row of its layout, deletes the orphans. */
+static void test_damaged_rows(void) {
+  char *id = submit(SPP);
+  expect_exact(id, SPP);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  char db[400], sql[4000], big[2100];
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  memset(big, 'm', sizeof(big) - 1);
+  big[sizeof(big) - 1] = '\0';
+  snprintf(sql, sizeof(sql),
+           "INSERT OR REPLACE INTO job_log VALUES(%s, 5, 1000, 1.7e9, 'x', 'bogus-slot');"
+           "INSERT OR REPLACE INTO job_log VALUES(%s, 40, 1000, 1e300, 'x', 'bogus-wall');"
+           "INSERT OR REPLACE INTO job_log VALUES(%s, 9, 1125899906842625, 1.7e9, 'x', 'bogus-seq');"
+           "INSERT OR REPLACE INTO job_log VALUES(%s, 10, -5, 1.7e9, 'x', 'bogus-negative');"
+           "INSERT OR REPLACE INTO job_log VALUES(%s, 47, 47, 1.7e9, 'long', '%s');"
+           "INSERT OR REPLACE INTO job_log VALUES(999999, 0, 0, 1.7e9, 'x', 'orphan');"
+           "INSERT OR REPLACE INTO worker_admin VALUES('wp', 7);",
+           id, id, id, id, id, big);
+  sqlite3 *sq;
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  ASSERT_EQ_INT(sqlite3_exec(sq, sql, NULL, NULL, NULL), SQLITE_OK);
+  sqlite3_close(sq);
+  g_d.pid = 0;
+  start_daemon_on(g_d.http, g_d.workers);
+  cJSON *l = job_log(id);
+  static char lines[16384];
+  int n = log_lines(l, lines, sizeof(lines));
+  ASSERT(strstr(lines, "bogus") == NULL);
+  ASSERT_STR_CONTAINS(lines, "end|done"); /* logged by the SIGTERM shutdown, at the latest */
+  const char *lg = strstr(lines, "long|");
+  ASSERT(lg != NULL);
+  ASSERT(strchr(lg + 5, '|') - (lg + 5) < 120); /* the message capped as the log's own */
+  ASSERT_STR_CONTAINS(lines, "restored|");
+  ASSERT_EQ_INT((int)farm_num(l, "dropped"), 1); /* 49 entries counted, 48 kept */
+  ASSERT_EQ_INT(n, 6); /* submitted, started, worker, end, long, restored */
+  cJSON_Delete(l);
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM job_log WHERE job = 999999"), 0);
+  ASSERT(!strcmp(worker_state("wp"), "active"));
+  printf("damaged rows: %d entries shown, the out-of-slot, bad-count and bad-time rows ignored, the long message "
+         "capped, orphans deleted, a bad admin state ignored\n", n);
+  free(id);
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -402,6 +449,7 @@ int main(int argc, char **argv) {
   test_log_survives();
   test_disabled_survives();
   test_migration();
+  test_damaged_rows();
   farm_stop(wp, SIGTERM);
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   curl_global_cleanup();
