@@ -38,7 +38,8 @@
  * (the kernel's count, so an upload still arriving is never cut) is closed
  * by the daemon itself; six times h2o's own, which come first. */
 #define HTTP_IDLE_MAX_MS (6 * HTTP_REQ_TIMEOUT_MS)
-/* How often the idle connections are looked at. */
+/* How often the idle connections are looked at: a backstop of a minute
+ * need not be exact, and 512 connections a second cost nothing. */
 #define HTTP_SWEEP_MS 1000
 /* Connections one client address may hold: far more than a browser or a
  * dashboard opens, an eighth of the default --max-connections. */
