@@ -38,6 +38,15 @@
  * (the kernel's count, so an upload still arriving is never cut) is closed
  * by the daemon itself; six times h2o's own, which come first. */
 #define HTTP_IDLE_MAX_MS (6 * HTTP_REQ_TIMEOUT_MS)
+/* A connection that received data this recently, after its first packet
+ * (an upload's body still arriving, which h2o answers only once it is
+ * whole), is not taken to make room for this long, while others are; a
+ * second is many round trips. */
+#define HTTP_ACTIVE_MS 1000
+/* Connections looked at (by the kernel's count of their last data) per
+ * connection accepted at the cap: bounded, so a flood of accepts costs a
+ * few system calls each; when all are receiving, the first is taken. */
+#define HTTP_VICTIM_TRIES 8
 /* How often the idle connections are looked at: a backstop of a minute
  * need not be exact, and 512 connections a second cost nothing. */
 #define HTTP_SWEEP_MS 1000
@@ -1355,6 +1364,7 @@ struct http_conn {
   unsigned inflight;  /* requests being answered */
   uint64_t idle_ms;   /* loop time it last became idle (accepted, or its last request answered) */
   int evicted;        /* shut down; h2o closes it */
+  uint64_t spared_ms; /* loop time until which it is not taken to make room (it was receiving) */
   http_conn_t *prev, *next;
 };
 
@@ -1406,11 +1416,11 @@ static void conn_evict(http_conn_t *c) {
  * request are never evicted) of the address holding the most connections
  * (a flood's, not a client's that holds one or two), the one idle the
  * longest among those; NULL when none is idle. */
-static http_conn_t *conn_victim(http_t *h) {
+static http_conn_t *conn_victim(http_t *h, uint64_t now) {
   http_conn_t *best = NULL;
   unsigned best_n = 0;
   for (http_conn_t *c = h->conns; c; c = c->next) {
-    if (c->inflight || c->evicted) continue;
+    if (c->inflight || c->evicted || c->spared_ms > now) continue;
     unsigned n = c->bucket >= 0 ? h->addr_connections[c->bucket] : 0;
     if (!best || n > best_n || (n == best_n && c->idle_ms < best->idle_ms)) {
       best = c;
@@ -1420,15 +1430,40 @@ static http_conn_t *conn_victim(http_t *h) {
   return best;
 }
 
-/* Milliseconds since the connection last received data (the kernel's
- * count), or UINT64_MAX when unknown. */
-static uint64_t conn_quiet_ms(http_conn_t *c) {
+/* The kernel's count of milliseconds since the connection last received
+ * data (UINT64_MAX when unknown) and of the data segments it received. */
+static uint64_t conn_quiet_ms(http_conn_t *c, uint32_t *segments) {
+  /* glibc's struct tcp_info stops before the kernel's later fields (Linux
+   * 4.6 and newer fill them; an older kernel's shorter answer leaves
+   * `segments` unknown: taken as many). */
+  struct tcp_info_more {
+    struct tcp_info base;
+    uint64_t pacing_rate, max_pacing_rate, bytes_acked, bytes_received;
+    uint32_t segs_out, segs_in, notsent_bytes, min_rtt, data_segs_in;
+  } ti;
   uv_os_fd_t fd;
-  struct tcp_info ti;
   socklen_t len = sizeof(ti);
+  memset(&ti, 0, sizeof(ti));
+  *segments = UINT32_MAX;
   if (uv_fileno((uv_handle_t *)&c->tcp, &fd) != 0 || getsockopt(fd, IPPROTO_TCP, TCP_INFO, &ti, &len) != 0)
     return UINT64_MAX;
-  return ti.tcpi_last_data_recv;
+  if (len >= offsetof(struct tcp_info_more, data_segs_in) + sizeof(ti.data_segs_in)) *segments = ti.data_segs_in;
+  return ti.base.tcpi_last_data_recv;
+}
+
+/* Whether the connection is receiving a request still: data within the
+ * last HTTP_ACTIVE_MS, and more than one segment of it (a connection that
+ * sent nothing, or one packet of a request and then nothing, is idle). */
+static int conn_receiving(http_conn_t *c) {
+  uint32_t segs;
+  uint64_t quiet = conn_quiet_ms(c, &segs);
+  return quiet < HTTP_ACTIVE_MS && segs >= 2;
+}
+
+/* Nothing received for HTTP_REQ_TIMEOUT_MS (the sweep's backstop). */
+static int quiet_enough(http_conn_t *c) {
+  uint32_t segs;
+  return conn_quiet_ms(c, &segs) > HTTP_REQ_TIMEOUT_MS;
 }
 
 /* Every HTTP_SWEEP_MS: connections idle too long are closed. */
@@ -1436,7 +1471,7 @@ static void on_sweep(uv_timer_t *t) {
   http_t *h = t->data;
   uint64_t now = uv_now(t->loop);
   for (http_conn_t *c = h->conns; c; c = c->next)
-    if (!c->inflight && !c->evicted && now - c->idle_ms > HTTP_IDLE_MAX_MS && conn_quiet_ms(c) > HTTP_REQ_TIMEOUT_MS) {
+    if (!c->inflight && !c->evicted && now - c->idle_ms > HTTP_IDLE_MAX_MS && quiet_enough(c)) {
       conn_evict(c);
       h->evicted_idle++;
     }
@@ -1460,7 +1495,18 @@ static void on_accept(uv_stream_t *listener, int status) {
    * every one is answering a request, the new one is refused. Connections
    * being evicted do not count: they are gone by the next iteration. */
   if (h->connections - h->evicting > h->d->max_connections) {
-    http_conn_t *idle = conn_victim(h);
+    uint64_t now = uv_now(listener->loop);
+    http_conn_t *idle = NULL;
+    for (int k = 0; k < HTTP_VICTIM_TRIES; k++) {
+      http_conn_t *v = conn_victim(h, now);
+      if (!v) break;
+      if (!idle) idle = v; /* the first, should all be receiving */
+      if (!conn_receiving(v)) {
+        idle = v;
+        break;
+      }
+      v->spared_ms = now + HTTP_ACTIVE_MS;
+    }
     if (!idle) {
       uv_close((uv_handle_t *)&c->tcp, on_conn_close);
       return;

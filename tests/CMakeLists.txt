@@ -130,7 +130,7 @@ ibpt_test(test_daemon_http LABELS integration network
 target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
 
 # Idle HTTP connections filling the cap are evicted; header and idle timeouts (issue 9).
-ibpt_test(test_http_idle LABELS integration network LIBS CURL::libcurl PkgConfig::CJSON m
+ibpt_test(test_http_idle LABELS integration network LIBS CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS $<TARGET_FILE:ibpt-daemon> ENV ${IBPT_FARM_ENV} TIMEOUT 300)
 
 # The daemon's state files (issue 9: items 2, 13): the loaders' pure parsers.

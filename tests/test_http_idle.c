@@ -9,13 +9,17 @@
  *    stream) is never evicted;
  *  - idle connections are closed by their timeouts (a half-sent request
  *    by the header timeout, a keep-alive one by the idle timeout) while
- *    the event stream stays.
+ *    the event stream stays;
+ *  - an upload whose body is still arriving (no request being answered
+ *    yet) is spared while others make room, even as the first choice
+ *    (the oldest connection of the address holding the most).
  */
 #include <arpa/inet.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <pthread.h>
 #include <sys/socket.h>
 
 #include "farm_util.h"
@@ -168,6 +172,96 @@ static void test_flood_evicted(void) {
   close(sse);
 }
 
+/* A metric of the daemon's /metrics (its whole name with labels), or -1. */
+static double metric(const char *series) {
+  char url[200];
+  snprintf(url, sizeof(url), "http://%s/metrics", g_d.http);
+  farm_buf_t m;
+  double v = -1;
+  if (farm_http("GET", url, NULL, NULL, 0, &m) == 200 && m.data) {
+    size_t n = strlen(series);
+    for (const char *p = m.data; p; p = strchr(p, '\n'), p = p ? p + 1 : NULL)
+      if (!strncmp(p, series, n) && p[n] == ' ') v = atof(p + n + 1);
+  }
+  free(m.data);
+  return v;
+}
+
+static struct {
+  int fd, stop, failed;
+} g_up;
+
+/* Sends the upload's body a byte every 50 ms until told to stop. */
+static void *upload_feed(void *arg) {
+  (void)arg;
+  while (!__atomic_load_n(&g_up.stop, __ATOMIC_SEQ_CST)) {
+    if (send(g_up.fd, "x", 1, MSG_NOSIGNAL) != 1) __atomic_store_n(&g_up.failed, 1, __ATOMIC_SEQ_CST);
+    usleep(50000);
+  }
+  return NULL;
+}
+
+/* Class: an upload still arriving taken to make room (it holds no request
+ * being answered until its body is whole). It is the first choice here:
+ * the oldest connection of the address holding the most (127.0.0.11, ten). */
+static void test_upload_spared(void) {
+  for (int attempt = 0;; attempt++) {
+    ASSERT(attempt < 4);
+    for (int i = 0; i < 600 && metric("ibpt_http_connections") > 1; i++) usleep(100000); /* the last test's gone */
+    ASSERT(metric("ibpt_http_connections") <= 1);
+    double evicted0 = metric("ibpt_http_connections_evicted_total{reason=\"full\"}");
+    g_up.fd = conn_from(11);
+    ASSERT(g_up.fd >= 0);
+    g_up.stop = g_up.failed = 0;
+    const char *head = "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                       "Content-Length: 1000000\r\n\r\n";
+    ASSERT(send(g_up.fd, head, strlen(head), MSG_NOSIGNAL) == (ssize_t)strlen(head));
+    double t_up = farm_now();
+    pthread_t feeder;
+    ASSERT_EQ_INT(pthread_create(&feeder, NULL, upload_feed, NULL), 0);
+    int sib[9], flood[CAP + REAL], nflood = 0;
+    for (int i = 0; i < 9; i++) ASSERT((sib[i] = conn_from(11)) >= 0);
+    while (nflood < CAP) flood_one(flood, &nflood);
+    for (int k = 0; k < REAL; k++) {
+      int fd = conn_from(1);
+      ASSERT(fd >= 0);
+      char *r = exchange(fd, "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+      ASSERT(r != NULL);
+      ASSERT_STR_CONTAINS(r, " 200 ");
+      free(r);
+      close(fd);
+    }
+    /* The flood passed the cap by 10 connections (1 + 9 + 64 for 64), the
+     * first real request by one more: at least that many evictions. */
+    double ev = 0;
+    for (int i = 0; i < 600 && (ev = metric("ibpt_http_connections_evicted_total{reason=\"full\"}")) < evicted0 + 11; i++)
+      usleep(100000);
+    ASSERT(ev >= evicted0 + 11);
+    int up_closed = closed_within(g_up.fd, 1);
+    __atomic_store_n(&g_up.stop, 1, __ATOMIC_SEQ_CST);
+    pthread_join(feeder, NULL);
+    double took = farm_now() - t_up;
+    int sib_gone = 0;
+    for (int i = 0; i < 9; i++) sib_gone += closed_within(sib[i], 1);
+    close(g_up.fd);
+    for (int i = 0; i < 9; i++) close(sib[i]);
+    for (int i = 0; i < nflood; i++) close(flood[i]);
+    if (!up_closed && !g_up.failed) {
+      printf("an upload still arriving, the first choice to make room, spared through %.0f evictions (%d of its "
+             "address's idle connections taken instead) in %.1f s\n", ev - evicted0, sib_gone, took);
+      ASSERT(sib_gone >= 1);
+      return;
+    }
+    /* h2o gives a whole request 10 s: past that, its timeout may be what
+     * closed the upload (a slow machine): again. */
+    if (took >= 9) {
+      printf("the upload was closed after %.1f s (h2o's request timeout, 10 s): again\n", took);
+      continue;
+    }
+    ASSERT(!"an upload still arriving was evicted");
+  }
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -182,6 +276,7 @@ int main(int argc, char **argv) {
   start_daemon();
   printf("daemon: http %s (logs in %s)\n", g_d.http, g_dir);
   test_flood_evicted();
+  test_upload_spared();
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   curl_global_cleanup();
   printf("test_http_idle: passed\n");
