@@ -699,21 +699,53 @@ static void test_caps(void) {
   free(fr.base);
   g_d = saved;
   ASSERT_EQ_INT(farm_stop(w1, SIGTERM), 0);
-  /* HTTP connections over --max-connections: closed at once. */
+  /* HTTP connections over --max-connections: an idle one makes room (the
+   * new one is answered, an idle one closed); requests being answered
+   * (event streams) are never evicted, so beyond four of them a new
+   * connection is closed at once. */
   int fds[4];
   for (int i = 0; i < 4; i++) ASSERT((fds[i] = farm_connect(d2.http)) >= 0);
-  usleep(200000);
   int extra = farm_connect(d2.http);
   ASSERT(extra >= 0);
-  const char *req = "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+  const char *req = "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n";
   send(extra, req, strlen(req), MSG_NOSIGNAL);
   char buf[256];
-  size_t n = farm_read_all(extra, buf, sizeof(buf));
+  size_t n = farm_read_all(extra, buf, sizeof(buf) - 1);
+  buf[n] = '\0';
+  close(extra);
+  ASSERT_STR_CONTAINS(buf, " 200 ");
+  int evicted = 0;
+  for (int i = 0; i < 4; i++) {
+    char c;
+    evicted += recv(fds[i], &c, 1, MSG_DONTWAIT) == 0;
+  }
+  for (int i = 0; i < 4; i++) close(fds[i]);
+  ASSERT(evicted <= 1);
+  char sse_req[300];
+  snprintf(sse_req, sizeof(sse_req), "GET /api/v1/events HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer %s\r\n\r\n",
+           g_admin);
+  for (int i = 0; i < 4; i++) { /* the idle ones just closed may still count: retried until answered */
+    char head[512] = "";
+    for (int k = 0; k < 100 && !strstr(head, " 200 "); k++) {
+      if (k) close(fds[i]), usleep(100000);
+      ASSERT((fds[i] = farm_connect(d2.http)) >= 0);
+      send(fds[i], sse_req, strlen(sse_req), MSG_NOSIGNAL);
+      ssize_t got = recv(fds[i], head, sizeof(head) - 1, 0);
+      head[got > 0 ? got : 0] = '\0';
+    }
+    ASSERT_STR_CONTAINS(head, " 200 ");
+  }
+  extra = farm_connect(d2.http);
+  ASSERT(extra >= 0);
+  req = "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+  send(extra, req, strlen(req), MSG_NOSIGNAL);
+  n = farm_read_all(extra, buf, sizeof(buf));
   close(extra);
   for (int i = 0; i < 4; i++) close(fds[i]);
   ASSERT_EQ_INT(n, 0);
   printf("caps: upload over --max-upload 413, a third job over --max-jobs 503, a second worker over "
-         "--max-workers refused, a fifth HTTP connection over --max-connections closed\n");
+         "--max-workers refused, a fifth HTTP connection over --max-connections served by evicting an idle "
+         "one (%d seen closed), closed at once when all four are event streams\n", evicted);
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 
