@@ -90,6 +90,18 @@ static void flood_one(int *flood, int *n) {
   if (i % 2) ASSERT(send(flood[i], "GET /healthz HTTP/1.1\r\nHo", 25, MSG_NOSIGNAL) == 25);
 }
 
+/* A real request from 127.0.0.1 on a new connection: answered 200. */
+static void real_request(int k) {
+  int fd = conn_from(1);
+  ASSERT(fd >= 0);
+  char *r = exchange(fd, "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+  if (!r) fprintf(stderr, "real request %d: closed without an answer (the cap full of idle connections)\n", k);
+  ASSERT(r != NULL);
+  ASSERT_STR_CONTAINS(r, " 200 ");
+  free(r);
+  close(fd);
+}
+
 static void start_daemon(void) {
   char log[300];
   snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
@@ -127,14 +139,7 @@ static void test_flood_evicted(void) {
    * each (one more flood connection): all answered. */
   for (int k = 0; k < REAL; k++) {
     if (k) flood_one(flood, &nflood);
-    int fd = conn_from(1);
-    ASSERT(fd >= 0);
-    char *r = exchange(fd, "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
-    if (!r) fprintf(stderr, "real request %d: closed without an answer (the cap full of idle connections)\n", k);
-    ASSERT(r != NULL);
-    ASSERT_STR_CONTAINS(r, " 200 ");
-    free(r);
-    close(fd);
+    real_request(k);
   }
   int evicted = 0;
   for (int i = 0; i < nflood; i++) evicted += closed_within(flood[i], 1);
@@ -222,15 +227,7 @@ static void test_upload_spared(void) {
     int sib[9], flood[CAP + REAL], nflood = 0;
     for (int i = 0; i < 9; i++) ASSERT((sib[i] = conn_from(11)) >= 0);
     while (nflood < CAP) flood_one(flood, &nflood);
-    for (int k = 0; k < REAL; k++) {
-      int fd = conn_from(1);
-      ASSERT(fd >= 0);
-      char *r = exchange(fd, "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
-      ASSERT(r != NULL);
-      ASSERT_STR_CONTAINS(r, " 200 ");
-      free(r);
-      close(fd);
-    }
+    for (int k = 0; k < REAL; k++) real_request(k);
     /* The flood passed the cap by 10 connections (1 + 9 + 64 for 64), the
      * first real request by one more: at least that many evictions. */
     double ev = 0;

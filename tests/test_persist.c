@@ -30,7 +30,8 @@ static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_client_bin[512],
     g_data[300];
 static daemon_proc_t g_d;
 
-/* Starts the daemon on these ports (0: chosen by the kernel). */
+/* Starts the daemon on these ports (0: chosen by the kernel), retrying
+ * for a while: a port may be held a moment by a dead daemon's sockets. */
 static void start_daemon_on(const char *http, const char *workers) {
   char log[300], h[64], w[64];
   snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
@@ -38,26 +39,20 @@ static void start_daemon_on(const char *http, const char *workers) {
   snprintf(w, sizeof(w), "%s", workers);
   char *args[] = {g_daemon_bin, "--http", h, "--workers", w, "--data", g_data, "--checkpoint", "0.5", "--auth",
                   g_auth, NULL};
-  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &g_d), 0);
+  for (int i = 0; farm_start_daemon_argv(g_daemon_bin, log, args, &g_d) != 0; i++) {
+    ASSERT(i < 100);
+    usleep(200000);
+  }
 }
 
-/* kill -9, then the same ports again (the worker reconnects by itself). */
+/* kill -9 (or `sig`), then the same ports again (the worker reconnects by itself). */
 static void restart_daemon(int sig) {
   char http[64], workers[64];
   snprintf(http, sizeof(http), "%s", g_d.http);
   snprintf(workers, sizeof(workers), "%s", g_d.workers);
   int st = farm_stop(g_d.pid, sig);
   ASSERT_EQ_INT(st, sig == SIGKILL ? 128 + SIGKILL : 0);
-  /* The port may be held a moment by the dead process's sockets. */
-  for (int i = 0;; i++) {
-    char log[300];
-    snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-    char *args[] = {g_daemon_bin, "--http", http, "--workers", workers, "--data", g_data, "--checkpoint", "0.5",
-                    "--auth", g_auth, NULL};
-    if (farm_start_daemon_argv(g_daemon_bin, log, args, &g_d) == 0) break;
-    ASSERT(i < 100);
-    usleep(200000);
-  }
+  start_daemon_on(http, workers);
 }
 
 static const cJSON *worker_get(const char *name, double secs, cJSON **all) {
