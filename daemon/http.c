@@ -12,6 +12,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
 #include <sys/time.h>
 
 #include <cjson/cJSON.h>
@@ -26,9 +29,28 @@
 #include "submit.h"
 #include "frames.h"
 
-/* Seconds a client may take to send a request, and idle keep-alive time:
- * a stalled client is cut off while others are served. */
+/* Time a client may take to send a request's headers, and idle keep-alive
+ * time between requests (h2o's http1 req_timeout covers both, http2's
+ * idle_timeout the second, handshake_timeout a TLS handshake): a stalled
+ * client is cut off while others are served. */
 #define HTTP_REQ_TIMEOUT_MS 10000
+/* A backstop behind h2o's timers: a connection with no request being
+ * answered for this long that has received nothing for HTTP_REQ_TIMEOUT_MS
+ * (the kernel's count, so an upload still arriving is never cut) is closed
+ * by the daemon itself; six times h2o's own, which come first. */
+#define HTTP_IDLE_MAX_MS (6 * HTTP_REQ_TIMEOUT_MS)
+/* A connection that received data this recently, after its first packet
+ * (an upload's body still arriving, which h2o answers only once it is
+ * whole), is not taken to make room for this long, while others are; a
+ * second is many round trips. */
+#define HTTP_ACTIVE_MS 1000
+/* Connections looked at (by the kernel's count of their last data) per
+ * connection accepted at the cap: bounded, so a flood of accepts costs a
+ * few system calls each; when all are receiving, the first is taken. */
+#define HTTP_VICTIM_TRIES 8
+/* How often the idle connections are looked at: a backstop of a minute
+ * need not be exact, and 512 connections a second cost nothing. */
+#define HTTP_SWEEP_MS 1000
 /* Connections one client address may hold: far more than a browser or a
  * dashboard opens, an eighth of the default --max-connections. */
 #define HTTP_MAX_PER_ADDR 64
@@ -36,9 +58,16 @@
  * collision shares one count, which errs towards refusing). */
 #define HTTP_ADDR_BUCKETS 4096
 
+typedef struct http_conn http_conn_t;
+
 typedef struct {
   h2o_globalconf_t config;
   h2o_context_t ctx;
+  http_conn_t *conns; /* every open connection, oldest first */
+  http_conn_t *conns_tail;
+  unsigned evicting; /* connections shut down, not yet closed */
+  uint64_t evicted_full, evicted_idle; /* evictions so far: to make room, for idling too long */
+  uv_timer_t sweep;
   rate_table_t rates; /* request-rate limit per client address (ratelimit.h) */
   h2o_accept_ctx_t accept_ctx;
   uv_tcp_t listener;
@@ -51,6 +80,8 @@ typedef struct {
   h2o_handler_t super;
   daemon_t *d;
 } handler_t;
+
+static void conn_count_request(http_t *h, h2o_conn_t *conn, int delta);
 
 /* ---- responses ---- */
 
@@ -1096,6 +1127,14 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
     }
   }
   OUT("# HELP ibpt_workers Connected workers.\n# TYPE ibpt_workers gauge\nibpt_workers %u\n", nw);
+  http_t *h = d->http;
+  OUT("# HELP ibpt_http_connections Open HTTP connections.\n# TYPE ibpt_http_connections gauge\n"
+      "ibpt_http_connections %u\n", h->connections - h->evicting);
+  OUT("# HELP ibpt_http_connections_evicted_total Idle HTTP connections closed by the daemon: to make room at "
+      "the cap (full), or idle too long (idle).\n# TYPE ibpt_http_connections_evicted_total counter\n"
+      "ibpt_http_connections_evicted_total{reason=\"full\"} %llu\n"
+      "ibpt_http_connections_evicted_total{reason=\"idle\"} %llu\n",
+      (unsigned long long)h->evicted_full, (unsigned long long)h->evicted_idle);
   OUT("# HELP ibpt_imports_total Submissions read by import children, by outcome.\n"
       "# TYPE ibpt_imports_total counter\n");
   for (int o = 0; o < IMPORT_OUTCOMES; o++)
@@ -1195,6 +1234,7 @@ static int allowed(auth_role_t have, auth_role_t need) {
 
 static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   daemon_t *d = ((handler_t *)self)->d;
+  conn_count_request(d->http, req->conn, +1); /* until its end (on_request_done): not idle */
   /* The path without the query. */
   char path[512];
   size_t plen = req->path_normalized.len;
@@ -1327,17 +1367,125 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
 /* h2o takes the handle's data pointer for itself, so a connection keeps
  * its owner beside the handle (the handle first, so the close callback can
  * find the whole). */
-typedef struct {
+struct http_conn {
   uv_tcp_t tcp;
   http_t *h;
   int bucket; /* index in h->addr_connections, -1 if not counted */
-} http_conn_t;
+  h2o_socket_t *sock; /* h2o's socket over `tcp` (NULL until handed to h2o) */
+  unsigned inflight;  /* requests being answered */
+  uint64_t idle_ms;   /* loop time it last became idle (accepted, or its last request answered) */
+  int evicted;        /* shut down; h2o closes it */
+  uint64_t spared_ms; /* loop time until which it is not taken to make room (it was receiving) */
+  http_conn_t *prev, *next;
+};
 
 static void on_conn_close(uv_handle_t *handle) {
   http_conn_t *c = (http_conn_t *)handle;
-  if (c->h->connections) c->h->connections--;
-  if (c->bucket >= 0 && c->h->addr_connections[c->bucket]) c->h->addr_connections[c->bucket]--;
+  http_t *h = c->h;
+  if (h->connections) h->connections--;
+  if (c->bucket >= 0 && h->addr_connections[c->bucket]) h->addr_connections[c->bucket]--;
+  if (c->evicted && h->evicting) h->evicting--;
+  if (c->sock) { /* linked */
+    if (c->prev) c->prev->next = c->next;
+    else h->conns = c->next;
+    if (c->next) c->next->prev = c->prev;
+    else h->conns_tail = c->prev;
+  }
   free(c);
+}
+
+/* The open connection under h2o's connection `conn`, or NULL. */
+static http_conn_t *conn_of(http_t *h, h2o_conn_t *conn) {
+  h2o_socket_t *sock = conn && conn->callbacks->get_socket ? conn->callbacks->get_socket(conn) : NULL;
+  if (!sock) return NULL;
+  for (http_conn_t *c = h->conns; c; c = c->next)
+    if (c->sock == sock) return c;
+  return NULL;
+}
+
+/* A request of `conn` starts (+1) or ends (-1). */
+static void conn_count_request(http_t *h, h2o_conn_t *conn, int delta) {
+  http_conn_t *c = conn_of(h, conn);
+  if (!c) return;
+  if (delta > 0) {
+    c->inflight++;
+  } else if (c->inflight && --c->inflight == 0) {
+    c->idle_ms = uv_now(c->tcp.loop);
+  }
+}
+
+/* Closes an idle connection: its socket is shut down, so h2o reads the end
+ * of the stream and closes it itself (never freed under h2o's feet). */
+static void conn_evict(http_conn_t *c) {
+  uv_os_fd_t fd;
+  c->evicted = 1;
+  c->h->evicting++;
+  if (uv_fileno((uv_handle_t *)&c->tcp, &fd) == 0) shutdown(fd, SHUT_RDWR);
+}
+
+/* The connection to make room with: an idle one (those answering a
+ * request are never evicted) of the address holding the most connections
+ * (a flood's, not a client's that holds one or two), the one idle the
+ * longest among those; NULL when none is idle. */
+static http_conn_t *conn_victim(http_t *h, uint64_t now) {
+  http_conn_t *best = NULL;
+  unsigned best_n = 0;
+  for (http_conn_t *c = h->conns; c; c = c->next) {
+    if (c->inflight || c->evicted || c->spared_ms > now) continue;
+    unsigned n = c->bucket >= 0 ? h->addr_connections[c->bucket] : 0;
+    if (!best || n > best_n || (n == best_n && c->idle_ms < best->idle_ms)) {
+      best = c;
+      best_n = n;
+    }
+  }
+  return best;
+}
+
+/* The kernel's count of milliseconds since the connection last received
+ * data (UINT64_MAX when unknown) and of the data segments it received. */
+static uint64_t conn_quiet_ms(http_conn_t *c, uint32_t *segments) {
+  /* glibc's struct tcp_info stops before the kernel's later fields (Linux
+   * 4.6 and newer fill them; an older kernel's shorter answer leaves
+   * `segments` unknown: taken as many). */
+  struct tcp_info_more {
+    struct tcp_info base;
+    uint64_t pacing_rate, max_pacing_rate, bytes_acked, bytes_received;
+    uint32_t segs_out, segs_in, notsent_bytes, min_rtt, data_segs_in;
+  } ti;
+  uv_os_fd_t fd;
+  socklen_t len = sizeof(ti);
+  memset(&ti, 0, sizeof(ti));
+  *segments = UINT32_MAX;
+  if (uv_fileno((uv_handle_t *)&c->tcp, &fd) != 0 || getsockopt(fd, IPPROTO_TCP, TCP_INFO, &ti, &len) != 0)
+    return UINT64_MAX;
+  if (len >= offsetof(struct tcp_info_more, data_segs_in) + sizeof(ti.data_segs_in)) *segments = ti.data_segs_in;
+  return ti.base.tcpi_last_data_recv;
+}
+
+/* Whether the connection is receiving a request still: data within the
+ * last HTTP_ACTIVE_MS, and more than one segment of it (a connection that
+ * sent nothing, or one packet of a request and then nothing, is idle). */
+static int conn_receiving(http_conn_t *c) {
+  uint32_t segs;
+  uint64_t quiet = conn_quiet_ms(c, &segs);
+  return quiet < HTTP_ACTIVE_MS && segs >= 2;
+}
+
+/* Nothing received for HTTP_REQ_TIMEOUT_MS (the sweep's backstop). */
+static int quiet_enough(http_conn_t *c) {
+  uint32_t segs;
+  return conn_quiet_ms(c, &segs) > HTTP_REQ_TIMEOUT_MS;
+}
+
+/* Every HTTP_SWEEP_MS: connections idle too long are closed. */
+static void on_sweep(uv_timer_t *t) {
+  http_t *h = t->data;
+  uint64_t now = uv_now(t->loop);
+  for (http_conn_t *c = h->conns; c; c = c->next)
+    if (!c->inflight && !c->evicted && now - c->idle_ms > HTTP_IDLE_MAX_MS && quiet_enough(c)) {
+      conn_evict(c);
+      h->evicted_idle++;
+    }
 }
 
 static void on_accept(uv_stream_t *listener, int status) {
@@ -1349,10 +1497,33 @@ static void on_accept(uv_stream_t *listener, int status) {
   uv_tcp_init(listener->loop, &c->tcp);
   h->connections++;
   c->bucket = -1;
-  if (uv_accept(listener, (uv_stream_t *)&c->tcp) != 0 || h->connections > h->d->max_connections ||
-      h->d->shutting_down) {
+  if (uv_accept(listener, (uv_stream_t *)&c->tcp) != 0 || h->d->shutting_down) {
     uv_close((uv_handle_t *)&c->tcp, on_conn_close);
     return;
+  }
+  /* At the cap the connection idle the longest makes room (a flood of
+   * idle or half-sent connections cannot turn real clients away); when
+   * every one is answering a request, the new one is refused. Connections
+   * being evicted do not count: they are gone by the next iteration. */
+  if (h->connections - h->evicting > h->d->max_connections) {
+    uint64_t now = uv_now(listener->loop);
+    http_conn_t *idle = NULL;
+    for (int k = 0; k < HTTP_VICTIM_TRIES; k++) {
+      http_conn_t *v = conn_victim(h, now);
+      if (!v) break;
+      if (!idle) idle = v; /* the first, should all be receiving */
+      if (!conn_receiving(v)) {
+        idle = v;
+        break;
+      }
+      v->spared_ms = now + HTTP_ACTIVE_MS;
+    }
+    if (!idle) {
+      uv_close((uv_handle_t *)&c->tcp, on_conn_close);
+      return;
+    }
+    conn_evict(idle);
+    h->evicted_full++;
   }
   /* One address may hold only a share of the connections, so that one
    * client holding many cannot lock the others out. */
@@ -1369,6 +1540,12 @@ static void on_accept(uv_stream_t *listener, int status) {
     h->addr_connections[b]++;
   }
   h2o_socket_t *sock = h2o_uv_socket_create((uv_stream_t *)&c->tcp, on_conn_close);
+  c->sock = sock;
+  c->idle_ms = uv_now(listener->loop);
+  c->prev = h->conns_tail;
+  if (h->conns_tail) h->conns_tail->next = c;
+  else h->conns = c;
+  h->conns_tail = c;
   h2o_accept(&h->accept_ctx, sock);
 }
 
@@ -1412,6 +1589,7 @@ static void on_request_done(h2o_logger_t *self, h2o_req_t *req) {
                                                                : h2o_timeval_subtract(&req->timestamps.request_begin_at, &now);
   }
   ops_count_request(d, (double)us / 1e6);
+  conn_count_request(d->http, req->conn, -1);
   if (ibpt_log_enabled(IBPT_LOG_DEBUG))
     ibpt_log_line(IBPT_LOG_DEBUG, NULL, "http %.*s %.*s %d %.3f ms", (int)(req->method.len > 16 ? 16 : req->method.len),
              req->method.base, (int)(req->path_normalized.len > 200 ? 200 : req->path_normalized.len), req->path_normalized.base, req->res.status,
@@ -1429,6 +1607,8 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   h2o_config_init(&h->config);
   h->config.max_request_entity_size = d->max_upload;
   h->config.http1.req_timeout = HTTP_REQ_TIMEOUT_MS;
+  h->config.http2.idle_timeout = HTTP_REQ_TIMEOUT_MS;
+  h->config.handshake_timeout = HTTP_REQ_TIMEOUT_MS;
   h->config.server_name = h2o_iovec_init(H2O_STRLIT("ibpt-daemon"));
   h2o_hostconf_t *hc = h2o_config_register_host(&h->config, h2o_iovec_init(H2O_STRLIT("default")), 65535);
   h2o_pathconf_t *pc = h2o_config_register_path(hc, "/", 0);
@@ -1446,28 +1626,23 @@ int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
     if (!h->accept_ctx.ssl_ctx) return IBPT_EIO;
   }
 
-  struct sockaddr_storage sa;
-  if (uv_ip4_addr(host, port, (struct sockaddr_in *)&sa) != 0 &&
-      uv_ip6_addr(host, port, (struct sockaddr_in6 *)&sa) != 0)
-    return ibpt_diag_set(diag, IBPT_EINVAL, "--http: bad address %s", host);
-  uv_tcp_init(d->loop, &h->listener);
+  int rc = ibpt_listen(d->loop, &h->listener, host, port, 128, on_accept, d->http_addr, sizeof(d->http_addr),
+                       "--http", diag);
   h->listener.data = h;
-  int rc = uv_tcp_bind(&h->listener, (struct sockaddr *)&sa, 0);
-  if (rc == 0) rc = uv_listen((uv_stream_t *)&h->listener, 128, on_accept);
-  if (rc != 0)
-    return ibpt_diag_set(diag, IBPT_EIO, "--http: cannot listen on %s:%d: %s", host, port, uv_strerror(rc));
-  struct sockaddr_storage bound;
-  int len = sizeof(bound);
-  uv_tcp_getsockname(&h->listener, (struct sockaddr *)&bound, &len);
-  int p = bound.ss_family == AF_INET ? ntohs(((struct sockaddr_in *)&bound)->sin_port)
-                                     : ntohs(((struct sockaddr_in6 *)&bound)->sin6_port);
-  snprintf(d->http_addr, sizeof(d->http_addr), "%s:%d", host, p);
-  return 0;
+  if (rc == 0) {
+    uv_timer_init(d->loop, &h->sweep);
+    h->sweep.data = h;
+    uv_timer_start(&h->sweep, on_sweep, HTTP_SWEEP_MS, HTTP_SWEEP_MS);
+    uv_unref((uv_handle_t *)&h->sweep);
+  }
+  return rc;
 }
 
 void http_close(daemon_t *d) {
   http_t *h = d->http;
   if (!h) return;
   if (!uv_is_closing((uv_handle_t *)&h->listener)) uv_close((uv_handle_t *)&h->listener, NULL);
+  if (uv_is_active((uv_handle_t *)&h->sweep) && !uv_is_closing((uv_handle_t *)&h->sweep))
+    uv_close((uv_handle_t *)&h->sweep, NULL);
   h2o_context_request_shutdown(&h->ctx);
 }

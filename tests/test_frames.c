@@ -463,9 +463,9 @@ static void test_render_frames(ibpt_device_t **devs, int ndev) {
 }
 
 /* The database made as schema 2 had it (no group_id, frame, pt_boost):
- * the daemon migrates it (2 -> 3 -> 4) and loads the jobs as stills with
+ * the daemon migrates it (2 -> 3 -> 4 -> 5) and loads the jobs as stills with
  * their counts, rendered without the PT map (pt_boost 1, as every job
- * before schema 4 was). */
+ * before schema 5 was). */
 static void test_migration(void) {
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   char db[400];
@@ -490,10 +490,10 @@ static void test_migration(void) {
   sqlite3_stmt *st;
   ASSERT_EQ_INT(sqlite3_prepare_v2(sq, "PRAGMA user_version", -1, &st, NULL), SQLITE_OK);
   ASSERT_EQ_INT(sqlite3_step(st), SQLITE_ROW);
-  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 4);
+  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 5); /* through 4 (tests/test_persist.c) to 5 (pt_boost) */
   sqlite3_finalize(st);
   sqlite3_close(sq);
-  printf("a schema-2 database migrated to 4: job %s loads as a still, done, %d+%d spp, pt_boost 1\n", g_frame_job, SPP,
+  printf("a schema-2 database migrated to 5: job %s loads as a still, done, %d+%d spp, pt_boost 1\n", g_frame_job, SPP,
          SPP);
 }
 
