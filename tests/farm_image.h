@@ -12,46 +12,44 @@
 #include "render_util.h"
 #include "test_util.h"
 
-/* `http`: the daemon's address; `dir`: a folder for the downloaded file. */
-static inline void farm_check_image(const char *http, const char *dir, const char *id, int size, int spp, int seed,
-                                    const char *what) {
+/* `http`: the daemon's address; `dir`: a folder for the downloaded file
+ * (fetched again while the daemon answers otherwise, for up to 60 s: it
+ * may be restarting); `devs`: the devices of the clean render. */
+static inline void farm_check_image_on(ibpt_device_t **devs, int ndev, const char *http, const char *dir,
+                                       const char *id, int size, int spp, int seed, const char *what) {
   char url[400], path[1024];
   snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", http, id);
-  farm_buf_t img;
-  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
-  snprintf(path, sizeof(path), "%s/final.exr", dir);
-  FILE *f = fopen(path, "wb");
-  ASSERT(f != NULL);
-  fwrite(img.data, 1, img.len, f);
-  fclose(f);
-  free(img.data);
+  snprintf(path, sizeof(path), "%s/job-%s.exr", dir, id);
+  ASSERT_EQ_INT(farm_fetch_file(url, path, 60), 200);
   int w, h, spt, slt;
   float *farm;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &w, &h, &farm, &diag), 0);
   ASSERT_EQ_INT(w, size);
+  ASSERT_EQ_INT(h, size);
   ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", &spt, NULL, 0, &diag), 0);
   ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_lt", &slt, NULL, 0, &diag), 0);
   ASSERT_EQ_INT(spt, spp);
   ASSERT_EQ_INT(slt, spp);
+  unlink(path);
   double mean = 0;
   for (size_t i = 0; i < (size_t)size * size * 3; i++) mean += farm[i];
   ASSERT(mean > 0);
-  ibpt_device_t *devs[2];
-  int ndev = open_test_devices(devs, 2);
-  ASSERT(ndev >= 1);
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, (uint32_t)size, (uint32_t)size, &blob), 0);
-  ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, (uint32_t)spp, (uint32_t)seed, &r), 0);
-  float *clean = malloc(sizeof(float) * (size_t)size * size * 3);
-  ibpt_render_result_image(&r, clean, NULL, NULL);
+  float *clean = render_clean_file(devs, ndev, path, size, (uint32_t)spp, (uint32_t)seed);
+  ASSERT(clean != NULL);
   ASSERT(tiles_agree(farm, clean, size, 1e-4, what));
   free(farm);
   free(clean);
-  ibpt_render_result_free(&r);
-  free(blob.base);
+}
+
+/* The same on devices opened for it. */
+static inline void farm_check_image(const char *http, const char *dir, const char *id, int size, int spp, int seed,
+                                    const char *what) {
+  ibpt_device_t *devs[2];
+  int ndev = open_test_devices(devs, 2);
+  ASSERT(ndev >= 1);
+  farm_check_image_on(devs, ndev, http, dir, id, size, spp, seed, what);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
 }
 

@@ -491,4 +491,111 @@ static inline cJSON *farm_job_wait(const char *http, const char *id, double secs
   }
 }
 
+/* ---- one farm per test: a folder, tokens, a daemon and its workers ---- */
+
+/* What a farm test's main() sets up: its folder under /tmp, a token file
+ * with an admin token (sent by farm_http()) and a worker token, a daemon
+ * on ports chosen by the kernel (kept across restarts), and up to two
+ * one-device workers named w0, w1. Logs in DIR/daemon.log and
+ * DIR/workerN.log, the daemon's data in DIR/data. */
+typedef struct {
+  char dir[256], daemon_bin[512], worker_bin[512];
+  char data[300], auth[300], log[300];
+  char token[128]; /* the admin token */
+  daemon_proc_t d;
+  pid_t w[2]; /* 0: not running */
+} farm_fixture_t;
+
+/* The prologue of a farm test: stdout unbuffered, SIGPIPE ignored, the
+ * folder /tmp/ibpt-test-NAME-XXXXXX, curl, the tokens, the daemon (no
+ * worker yet: farm_fixture_start_workers()). 0, or -1 (said why). */
+static inline int farm_fixture_start(farm_fixture_t *f, const char *name, const char *daemon_bin,
+                                     const char *worker_bin) {
+  memset(f, 0, sizeof(*f));
+  setvbuf(stdout, NULL, _IONBF, 0);
+  signal(SIGPIPE, SIG_IGN);
+  snprintf(f->daemon_bin, sizeof(f->daemon_bin), "%s", daemon_bin);
+  snprintf(f->worker_bin, sizeof(f->worker_bin), "%s", worker_bin);
+  snprintf(f->dir, sizeof(f->dir), "/tmp/ibpt-test-%s-XXXXXX", name);
+  if (!mkdtemp(f->dir)) {
+    perror("mkdtemp");
+    return -1;
+  }
+  curl_global_init(CURL_GLOBAL_ALL);
+  snprintf(f->data, sizeof(f->data), "%s/data", f->dir);
+  snprintf(f->auth, sizeof(f->auth), "%s/auth.json", f->dir);
+  snprintf(f->log, sizeof(f->log), "%s/daemon.log", f->dir);
+  if (farm_auth_setup(f->daemon_bin, f->auth, f->token) != 0) {
+    fprintf(stderr, "cannot write the token file %s\n", f->auth);
+    return -1;
+  }
+  if (farm_start_daemon(f->daemon_bin, f->data, f->log, f->auth, &f->d) != 0) return -1;
+  printf("daemon: http %s workers %s (logs in %s)\n", f->d.http, f->d.workers, f->dir);
+  return 0;
+}
+
+/* Starts the daemon again on the same ports and data folder (the old one
+ * must be gone), with one more option and its value (`opt`, `val`; NULL:
+ * none); returns once it listens. The old ports may take a moment to be
+ * free: tried for up to 30 s. 0, or -1. */
+static inline int farm_fixture_restart_daemon_with(farm_fixture_t *f, const char *opt, const char *val) {
+  char *args[] = {f->daemon_bin, "--http", f->d.http, "--workers", f->d.workers, "--data", f->data,
+                  "--checkpoint", "0.5", "--auth", f->auth, (char *)opt, (char *)val, NULL};
+  daemon_proc_t d;
+  for (double t0 = farm_now(); farm_start_daemon_argv(f->daemon_bin, f->log, args, &d) != 0; usleep(100000))
+    if (farm_now() - t0 > 30) return -1;
+  f->d.pid = d.pid;
+  return 0;
+}
+
+static inline int farm_fixture_restart_daemon(farm_fixture_t *f) {
+  return farm_fixture_restart_daemon_with(f, NULL, NULL);
+}
+
+/* Starts (or starts again) worker `i` (0 or 1): PoCL device i, named wI. */
+static inline void farm_fixture_start_worker(farm_fixture_t *f, int i) {
+  char log[300], dev[16], name[16];
+  snprintf(log, sizeof(log), "%s/worker%d.log", f->dir, i);
+  snprintf(dev, sizeof(dev), "%d", i);
+  snprintf(name, sizeof(name), "w%d", i);
+  f->w[i] = farm_start_worker(f->worker_bin, f->d.workers, dev, name, log);
+}
+
+static inline void farm_fixture_start_workers(farm_fixture_t *f) {
+  for (int i = 0; i < 2; i++) farm_fixture_start_worker(f, i);
+}
+
+/* Stops both workers with SIGTERM; 0 when each that ran exited 0. */
+static inline int farm_fixture_stop_workers(farm_fixture_t *f) {
+  int bad = 0;
+  for (int i = 0; i < 2; i++) {
+    if (f->w[i] > 0 && farm_stop(f->w[i], SIGTERM) != 0) bad = 1;
+    f->w[i] = 0;
+  }
+  return bad ? -1 : 0;
+}
+
+/* Stops the daemon with `sig` (waiting up to 30 s); its exit status (-1:
+ * it had to be killed; 0 when none was running). */
+static inline int farm_fixture_stop_daemon(farm_fixture_t *f, int sig) {
+  int st = f->d.pid > 0 ? farm_stop(f->d.pid, sig) : 0;
+  f->d.pid = 0;
+  return st;
+}
+
+/* The end of a farm test: workers and daemon stopped (SIGTERM), curl
+ * cleaned up, the folder removed when `remove` (a test that passed).
+ * Returns the daemon's exit status, or -1 when a worker did not exit 0. */
+static inline int farm_fixture_stop(farm_fixture_t *f, int remove) {
+  int workers = farm_fixture_stop_workers(f);
+  int st = farm_fixture_stop_daemon(f, SIGTERM);
+  curl_global_cleanup();
+  if (remove && st == 0 && workers == 0) {
+    char rm[400];
+    snprintf(rm, sizeof(rm), "rm -rf '%s'", f->dir);
+    if (system(rm) != 0) fprintf(stderr, "could not remove %s\n", f->dir);
+  }
+  return workers ? -1 : st;
+}
+
 #endif

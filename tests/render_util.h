@@ -83,6 +83,29 @@ static inline int render_blob(ibpt_device_t **devs, int ndev, const ibpt_buf_t *
   return render_blob_boost(devs, ndev, blob, tech, spp, seed, 0, r);
 }
 
+/* A clean local render of the compiled scene `blob` (ibpt, MIS at 1:1,
+ * `spp` samples per pixel of each technique, `seed`): its RGB image, the
+ * scene's width x height x 3 floats (the caller frees), or NULL. */
+static inline float *render_clean_image(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob, uint32_t spp,
+                                        uint32_t seed) {
+  ibpt_render_result_t r;
+  if (render_blob(devs, ndev, blob, IBPT_RENDER_IBPT, spp, seed, &r) != 0) return NULL;
+  float *rgb = malloc(sizeof(float) * r.width * r.height * 3);
+  if (rgb) ibpt_render_result_image(&r, rgb, NULL, NULL);
+  ibpt_render_result_free(&r);
+  return rgb;
+}
+
+/* The same of the scene file `path` at size x size. */
+static inline float *render_clean_file(ibpt_device_t **devs, int ndev, const char *path, int size, uint32_t spp,
+                                       uint32_t seed) {
+  ibpt_buf_t blob;
+  if (load_blob(path, (uint32_t)size, (uint32_t)size, &blob) != 0) return NULL;
+  float *rgb = render_clean_image(devs, ndev, &blob, spp, seed);
+  free(blob.base);
+  return rgb;
+}
+
 /* Mean and standard error of data[b * stride + index] over b < nb. */
 static inline void batch_stats(const double *data, int nb, size_t stride, size_t index,
                                double *mean, double *se) {

@@ -20,14 +20,13 @@
  */
 #include <math.h>
 
+#include "farm_image.h"
 #include "farm_util.h"
 #include "ibpt/image.h"
 #include "render_util.h"
 #include "test_util.h"
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_auth[300], g_data[300];
-static daemon_proc_t g_d;
-static pid_t g_w[2];
+static farm_fixture_t g_f;
 static int g_daemon_stopped, g_worker_stopped[2];
 
 static uint64_t g_rng = 20261216;
@@ -44,46 +43,27 @@ static const char *const g_action_names[A_COUNT] = {
     "kill -9 of the daemon right after the last results", "kill -9 of the daemon right after done"};
 static int g_actions[A_COUNT];
 
-static void start_daemon(int restart) {
-  char log[300];
-  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  if (!restart) {
-    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
-    return;
-  }
-  char *args[] = {g_daemon_bin, "--http",       g_d.http, "--workers", g_d.workers, "--data",
-                  g_data,       "--auth",       g_auth,   "--checkpoint", "0.5",    NULL};
-  daemon_proc_t d;
-  /* The old process's ports may take a moment to be free again. */
-  for (int tries = 0;; tries++) {
-    if (farm_start_daemon_argv(g_daemon_bin, log, args, &d) == 0) break;
-    ASSERT(tries < 50);
-    usleep(100000);
-  }
-  g_d.pid = d.pid;
+static void restart_daemon(void) {
+  ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
   g_daemon_stopped = 0;
 }
 
 static void start_worker(int i) {
-  char log[300], dev[4], name[8];
-  snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
-  snprintf(dev, sizeof(dev), "%d", i);
-  snprintf(name, sizeof(name), "w%d", i);
-  g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
+  farm_fixture_start_worker(&g_f, i);
   g_worker_stopped[i] = 0;
 }
 
 static void kill_daemon_and_restart(void) {
-  if (g_daemon_stopped) kill(g_d.pid, SIGCONT);
-  farm_stop(g_d.pid, SIGKILL);
+  if (g_daemon_stopped) kill(g_f.d.pid, SIGCONT);
+  farm_stop(g_f.d.pid, SIGKILL);
   usleep((useconds_t)(300000 * urand()));
-  start_daemon(1);
+  restart_daemon();
 }
 
 static cJSON *job_get(const char *id) {
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
-  return farm_get_json(g_d.http, path);
+  return farm_get_json(g_f.d.http, path);
 }
 
 static char *submit(int spp, int size, uint32_t seed) {
@@ -91,7 +71,7 @@ static char *submit(int spp, int size, uint32_t seed) {
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   farm_buf_t scene, resp;
   ASSERT(farm_read_file(path, &scene) == 0);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=%u&width=%d&height=%d&name=chaos", g_d.http,
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=%u&width=%d&height=%d&name=chaos", g_f.d.http,
            spp, seed, size, size);
   long st = -1;
   /* The daemon may be frozen or restarting from the previous round. */
@@ -111,10 +91,10 @@ static char *submit(int spp, int size, uint32_t seed) {
 
 /* Resumes whatever the schedule froze. */
 static void resume_all(void) {
-  if (g_daemon_stopped) kill(g_d.pid, SIGCONT);
+  if (g_daemon_stopped) kill(g_f.d.pid, SIGCONT);
   g_daemon_stopped = 0;
   for (int i = 0; i < 2; i++) {
-    if (g_worker_stopped[i]) kill(g_w[i], SIGCONT);
+    if (g_worker_stopped[i]) kill(g_f.w[i], SIGCONT);
     g_worker_stopped[i] = 0;
   }
 }
@@ -127,24 +107,24 @@ static void chaos_action(void) {
     g_actions[A_KILL_DAEMON]++;
   } else if (u < 0.5) {
     int w = urand() < 0.5 ? 0 : 1;
-    if (g_worker_stopped[w]) kill(g_w[w], SIGCONT);
-    farm_stop(g_w[w], SIGKILL);
+    if (g_worker_stopped[w]) kill(g_f.w[w], SIGCONT);
+    farm_stop(g_f.w[w], SIGKILL);
     start_worker(w);
     g_actions[A_KILL_WORKER]++;
   } else if (u < 0.75) {
     /* Frozen up to 8 s: longer than the workers' heartbeat timeout. */
-    kill(g_d.pid, SIGSTOP);
+    kill(g_f.d.pid, SIGSTOP);
     g_daemon_stopped = 1;
     usleep((useconds_t)(200000 + 7800000 * urand() * urand()));
-    kill(g_d.pid, SIGCONT);
+    kill(g_f.d.pid, SIGCONT);
     g_daemon_stopped = 0;
     g_actions[A_STOP_DAEMON]++;
   } else {
     int w = urand() < 0.5 ? 0 : 1;
-    kill(g_w[w], SIGSTOP);
+    kill(g_f.w[w], SIGSTOP);
     g_worker_stopped[w] = 1;
     usleep((useconds_t)(200000 + 8800000 * urand() * urand()));
-    kill(g_w[w], SIGCONT);
+    kill(g_f.w[w], SIGCONT);
     g_worker_stopped[w] = 0;
     g_actions[A_STOP_WORKER]++;
   }
@@ -162,69 +142,21 @@ static void check_job(const char *id, int spp, int size, uint32_t seed, ibpt_dev
   ASSERT_EQ_INT(farm_num(s, "spp_pt"), spp);
   ASSERT_EQ_INT(farm_num(s, "spp_lt"), spp);
   cJSON_Delete(s);
-  char url[400], path[1024];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
-  farm_buf_t img = {0};
-  long st = -1;
-  for (double t0 = farm_now(); farm_now() - t0 < 60; usleep(100000)) {
-    st = farm_http("GET", url, NULL, NULL, 0, &img);
-    if (st == 200) break;
-    free(img.data);
-  }
-  ASSERT_EQ_INT(st, 200);
-  snprintf(path, sizeof(path), "%s/job-%s.exr", g_dir, id);
-  FILE *f = fopen(path, "wb");
-  ASSERT(f != NULL);
-  ASSERT(fwrite(img.data, 1, img.len, f) == img.len);
-  fclose(f);
-  free(img.data);
-  int w, h, spt, slt;
-  float *farm;
-  ibpt_diag_t diag = {{0}};
-  ASSERT_EQ_INT(ibpt_exr_read_rgb(path, "", &w, &h, &farm, &diag), 0);
-  ASSERT_EQ_INT(w, size);
-  ASSERT_EQ_INT(h, size);
-  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_pt", &spt, NULL, 0, &diag), 0);
-  ASSERT_EQ_INT(ibpt_exr_read_attr(path, "ibpt.spp_lt", &slt, NULL, 0, &diag), 0);
-  ASSERT_EQ_INT(spt, spp);
-  ASSERT_EQ_INT(slt, spp);
-  unlink(path);
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, (uint32_t)size, (uint32_t)size, &blob), 0);
-  ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, (uint32_t)spp, seed, &r), 0);
-  float *clean = malloc(sizeof(float) * (size_t)size * (size_t)size * 3);
-  ibpt_render_result_image(&r, clean, NULL, NULL);
   char what[64];
   snprintf(what, sizeof(what), "job %s after chaos", id);
-  ASSERT(tiles_agree(farm, clean, size, 1e-4, what));
-  free(farm);
-  free(clean);
-  ibpt_render_result_free(&r);
-  free(blob.base);
+  farm_check_image_on(devs, ndev, g_f.d.http, g_f.dir, id, size, spp, (int)seed, what);
 }
 
 int main(int argc, char **argv) {
-  setvbuf(stdout, NULL, _IONBF, 0);
-  signal(SIGPIPE, SIG_IGN);
   test_require_opencl();
   ASSERT(argc == 3 || argc == 4);
-  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
-  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
   int rounds = 20;
   const char *env = getenv("IBPT_CHAOS_ROUNDS");
   if (argc == 4) rounds = atoi(argv[3]);
   else if (env) rounds = atoi(env);
   ASSERT(rounds >= 1 && rounds <= 1000);
-  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-chaos-XXXXXX");
-  ASSERT(mkdtemp(g_dir) != NULL);
-  curl_global_init(CURL_GLOBAL_ALL);
-  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
-  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
-  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
-  start_daemon(0);
-  printf("daemon: http %s workers %s (logs in %s), %d rounds\n", g_d.http, g_d.workers, g_dir, rounds);
+  ASSERT_EQ_INT(farm_fixture_start(&g_f, "chaos", argv[1], argv[2]), 0);
+  printf("%d rounds\n", rounds);
   start_worker(0);
   start_worker(1);
   ibpt_device_t *devs[2];
@@ -320,13 +252,7 @@ int main(int argc, char **argv) {
   free(done_ids);
   free(done_spp);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
-  ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
-  ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  curl_global_cleanup();
-  char rm[400];
-  snprintf(rm, sizeof(rm), "rm -rf '%s'", g_dir);
-  if (system(rm) != 0) fprintf(stderr, "could not remove %s\n", g_dir);
+  ASSERT_EQ_INT(farm_fixture_stop(&g_f, 1), 0);
   printf("test_chaos: all passed\n");
   return 0;
 }

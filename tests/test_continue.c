@@ -24,37 +24,13 @@
 #define ASSERT_STREQ(a, b) ASSERT(strcmp((a), (b)) == 0)
 #define SEED 9
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_auth[300], g_data[300];
-static daemon_proc_t g_d;
-static pid_t g_w[2];
+static farm_fixture_t g_f;
 
-/* Starts the daemon (restart: on the same ports and data folder). */
-static void start_daemon(int restart) {
-  char log[300];
-  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  if (!restart) {
-    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
-    return;
-  }
-  daemon_proc_t d;
-  char *args[] = {g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data,
-                  "--checkpoint", "0.5", "--auth", g_auth, NULL};
-  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
-  g_d.pid = d.pid;
-}
-
-static void start_workers(void) {
-  for (int i = 0; i < 2; i++) {
-    char log[300], dev[4], name[8];
-    snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
-    snprintf(dev, sizeof(dev), "%d", i);
-    snprintf(name, sizeof(name), "w%d", i);
-    g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
-  }
-}
+/* Restarts the daemon on the same ports and data folder. */
+static void restart_daemon(void) { ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0); }
 
 static long job_action(const char *id, const char *action, cJSON **out) {
-  return farm_job_action(g_d.http, id, action, out);
+  return farm_job_action(g_f.d.http, id, action, out);
 }
 
 /* The status of POST .../continue?QUERY; a refusal's error must name `needle`. */
@@ -72,13 +48,13 @@ static void expect_continue(const char *id, const char *query, long status, cons
 #define has_action farm_has_action
 
 static cJSON *job_get(const char *id) {
-  cJSON *j = farm_job_get_wait(g_d.http, id);
+  cJSON *j = farm_job_get_wait(g_f.d.http, id);
   ASSERT(j != NULL);
   return j;
 }
 
 static cJSON *job_wait(const char *id, double secs, int (*pred)(const cJSON *)) {
-  cJSON *j = farm_job_wait(g_d.http, id, secs, pred);
+  cJSON *j = farm_job_wait(g_f.d.http, id, secs, pred);
   ASSERT(j != NULL);
   return j;
 }
@@ -95,7 +71,7 @@ static char *submit(const char *query) {
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   farm_buf_t scene;
   ASSERT(farm_read_file(path, &scene) == 0);
-  char *id = farm_submit(g_d.http, scene.data, scene.len, query);
+  char *id = farm_submit(g_f.d.http, scene.data, scene.len, query);
   free(scene.data);
   ASSERT(id != NULL);
   return id;
@@ -104,7 +80,7 @@ static char *submit(const char *query) {
 /* ibpt_memory_bytes{use="jobs"} from /metrics. */
 static double jobs_memory(void) {
   char url[300];
-  snprintf(url, sizeof(url), "http://%s/metrics", g_d.http);
+  snprintf(url, sizeof(url), "http://%s/metrics", g_f.d.http);
   farm_buf_t b;
   ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
   const char *k = strstr(b.data, "ibpt_memory_bytes{use=\"jobs\"} ");
@@ -138,7 +114,7 @@ static void test_continue_done(void) {
   printf("jobs' memory with one done %dx%d job: %.0f bytes (its sums would be %d)\n", size, size, mem,
          size * size * 48);
   ASSERT(mem < size * size * 48);
-  farm_check_image(g_d.http, g_dir, id, size, 16, SEED, "done, from disk");
+  farm_check_image(g_f.d.http, g_f.dir, id, size, 16, SEED, "done, from disk");
 
   printf("refusals:\n");
   expect_continue(id, "", 400, "spp");
@@ -150,28 +126,53 @@ static void test_continue_done(void) {
   expect_continue(id, "time=-1", 400, "time");
   expect_continue(id, "samples=4", 400, "samples");
   char url[400];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/continue?add=4", g_d.http, id);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/continue?add=4", g_f.d.http, id);
   farm_buf_t b;
   ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 405);
   free(b.data);
 
-  ASSERT_EQ_INT(job_action(id, "continue?add=16", &j), 200);
-  ASSERT(strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_target"), 32);
-  ASSERT(!has_action(j, "continue"));
-  cJSON_Delete(j);
-  expect_continue(id, "add=4", 409, "only a done or cancelled job");
-  expect_done(id, 32);
-  farm_check_image(g_d.http, g_dir, id, size, 32, SEED, "continued 16 -> 32");
+  /* Continued, it renders: a second continue is refused. A fast machine
+   * can render the added samples before that probe lands; then the probe
+   * was a continue (200, 4 more samples), and the job is continued again
+   * with four times more until a probe lands while it renders. */
+  int spp = 16;
+  char action[64];
+  for (int tries = 0, add = 16;; tries++, add *= 4) {
+    ASSERT(tries < 5);
+    snprintf(action, sizeof(action), "continue?add=%d", add);
+    ASSERT_EQ_INT(job_action(id, action, &j), 200);
+    ASSERT(strcmp(farm_str(j, "state"), "done"));
+    ASSERT_EQ_INT(farm_num(j, "spp_target"), spp + add);
+    ASSERT(!has_action(j, "continue"));
+    cJSON_Delete(j);
+    spp += add;
+    long st = job_action(id, "continue?add=4", &j);
+    printf("  continue?add=4 while it renders -> %ld %s\n", st, farm_str(j, "error"));
+    if (st == 409) {
+      ASSERT_STR_CONTAINS(farm_str(j, "error"), "only a done or cancelled job");
+      cJSON_Delete(j);
+      break;
+    }
+    ASSERT_EQ_INT(st, 200); /* it had ended: the probe continued it by 4 */
+    cJSON_Delete(j);
+    spp += 4;
+    printf("job %s rendered its added samples before the probe landed; a longer continue\n", id);
+    expect_done(id, spp);
+  }
+  expect_done(id, spp);
+  char what[64];
+  snprintf(what, sizeof(what), "continued 16 -> %d", spp);
+  farm_check_image(g_f.d.http, g_f.dir, id, size, spp, SEED, what);
   /* After a restart, the image comes from the checkpoint on disk. */
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  start_daemon(1);
-  expect_done(id, 32);
-  farm_check_image(g_d.http, g_dir, id, size, 32, SEED, "continued, after a restart");
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
+  restart_daemon();
+  expect_done(id, spp);
+  farm_check_image(g_f.d.http, g_f.dir, id, size, spp, SEED, "continued, after a restart");
   /* Continued once more with spp= (the new target). */
-  ASSERT_EQ_INT(job_action(id, "continue?spp=40", NULL), 200);
-  expect_done(id, 40);
-  farm_check_image(g_d.http, g_dir, id, size, 40, SEED, "continued 32 -> 40 after a restart");
+  snprintf(action, sizeof(action), "continue?spp=%d", spp + 8);
+  ASSERT_EQ_INT(job_action(id, action, NULL), 200);
+  expect_done(id, spp + 8);
+  farm_check_image(g_f.d.http, g_f.dir, id, size, spp + 8, SEED, "continued by 8 after a restart");
   free(id);
 }
 
@@ -211,7 +212,7 @@ static void test_continue_cancelled(void) {
   snprintf(action, sizeof(action), "continue?spp=%d", spp);
   ASSERT_EQ_INT(job_action(id, action, NULL), 200);
   expect_done(id, spp);
-  farm_check_image(g_d.http, g_dir, id, size, spp, SEED, "cancelled, continued");
+  farm_check_image(g_f.d.http, g_f.dir, id, size, spp, SEED, "cancelled, continued");
   free(id);
 }
 
@@ -227,16 +228,16 @@ static void test_continue_kills(void) {
   expect_done(id, 8);
   int spp = 8;
   for (int step = 1; step <= 3; step++) {
-    ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+    ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
     char s[8];
     snprintf(s, sizeof(s), "%d", step);
     setenv("IBPT_FAULT_CONTINUE", s, 1);
-    start_daemon(1);
+    restart_daemon();
     unsetenv("IBPT_FAULT_CONTINUE");
     expect_done(id, spp); /* loaded done, its sums on disk */
     long st = job_action(id, "continue?add=8", NULL);
-    ASSERT_EQ_INT(farm_wait_exit(g_d.pid, 120), 128 + SIGKILL);
-    start_daemon(1);
+    ASSERT_EQ_INT(farm_wait_exit(g_f.d.pid, 120), 128 + SIGKILL);
+    restart_daemon();
     cJSON *j = job_wait(id, 300, is_over);
     printf("killed at continue step %d (reply %ld): restarted %s with %.0f + %.0f spp, error %s\n", step, st,
            farm_str(j, "state"), farm_num(j, "spp_pt"), farm_num(j, "spp_lt"), farm_str(j, "error"));
@@ -246,7 +247,7 @@ static void test_continue_kills(void) {
     expect_done(id, spp);
     char what[64];
     snprintf(what, sizeof(what), "killed at continue step %d", step);
-    farm_check_image(g_d.http, g_dir, id, size, spp, SEED, what);
+    farm_check_image(g_f.d.http, g_f.dir, id, size, spp, SEED, what);
   }
   free(id);
 }
@@ -282,24 +283,37 @@ static void test_time_limits(void) {
   cJSON_Delete(j);
   free(id);
 
-  /* Paused for longer than its whole limit, killed while paused. */
-  id = submit("spp=0&time=4&seed=5&width=32&height=32&name=paused");
-  cJSON_Delete(job_wait(id, 300, is_rendering));
-  ASSERT_EQ_INT(job_action(id, "pause", NULL), 200);
-  j = job_wait(id, 120, is_quiet);
-  double e1 = farm_num(j, "elapsed_seconds");
-  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  /* Paused for longer than its whole limit, killed while paused. The
+   * pause must land while it renders: on a slow machine the first results
+   * can come late in a short limit, so a job that ended before its pause
+   * is followed by one with a limit four times longer. */
+  double limit_p = 4, e1 = 0;
+  for (int tries = 0;; tries++, limit_p *= 4) {
+    ASSERT(tries < 3);
+    char q[200];
+    snprintf(q, sizeof(q), "spp=0&time=%g&seed=5&width=32&height=32&name=paused", limit_p);
+    id = submit(q);
+    cJSON_Delete(job_wait(id, 300, is_rendering));
+    long st = job_action(id, "pause", NULL);
+    ASSERT(st == 200 || st == 409); /* 409: it had ended */
+    j = st == 200 ? job_wait(id, 120, is_quiet) : NULL;
+    e1 = j ? farm_num(j, "elapsed_seconds") : 0;
+    if (j && !strcmp(farm_str(j, "state"), "paused")) break;
+    printf("time-limited job %s (%g s) ended before its pause landed; a longer one\n", id, limit_p);
+    cJSON_Delete(j);
+    free(id);
+  }
   cJSON_Delete(j);
-  sleep(5);
+  sleep((unsigned)limit_p + 1);
   j = job_get(id);
   double e2 = farm_num(j, "elapsed_seconds");
-  printf("paused at elapsed %.3f s; 5 s later %.3f s (%s)\n", e1, e2, farm_str(j, "state"));
+  printf("paused at elapsed %.3f s; %.0f s later %.3f s (%s)\n", e1, limit_p + 1, e2, farm_str(j, "state"));
   ASSERT_STREQ(farm_str(j, "state"), "paused");
   ASSERT(e2 == e1);
-  ASSERT(e1 < 4);
+  ASSERT(e1 < limit_p);
   cJSON_Delete(j);
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGKILL), 128 + SIGKILL); /* checkpoints every 0.5 s */
-  start_daemon(1);
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGKILL), 128 + SIGKILL); /* checkpoints every 0.5 s */
+  restart_daemon();
   j = job_get(id);
   double e3 = farm_num(j, "elapsed_seconds");
   printf("after kill -9 and restart: %s, elapsed %.3f s\n", farm_str(j, "state"), e3);
@@ -317,36 +331,23 @@ static void test_time_limits(void) {
   printf("resumed: %s after %.2f s more, elapsed %.3f s\n", farm_str(j, "state"), wall,
          farm_num(j, "elapsed_seconds"));
   ASSERT_STREQ(farm_str(j, "state"), "done");
-  ASSERT(farm_num(j, "elapsed_seconds") >= 4.0);
-  ASSERT(wall >= 4.0 - e1 - 0.25); /* the rest of its limit, rendered after the resume */
+  ASSERT(farm_num(j, "elapsed_seconds") >= limit_p);
+  ASSERT(wall >= limit_p - e1 - 0.25); /* the rest of its limit, rendered after the resume */
   cJSON_Delete(j);
   free(id);
 }
 
 int main(int argc, char **argv) {
-  setvbuf(stdout, NULL, _IONBF, 0);
-  signal(SIGPIPE, SIG_IGN);
   test_require_opencl();
   ASSERT(argc == 3);
-  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
-  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
-  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-continue-XXXXXX");
-  ASSERT(mkdtemp(g_dir) != NULL);
-  curl_global_init(CURL_GLOBAL_ALL);
-  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
-  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
-  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
-  start_daemon(0);
-  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
-  start_workers();
+  ASSERT_EQ_INT(farm_fixture_start(&g_f, "continue", argv[1], argv[2]), 0);
+  farm_fixture_start_workers(&g_f);
   const char *only = getenv("IBPT_TEST_ONLY");
   if (!only || !strcmp(only, "done")) test_continue_done();
   if (!only || !strcmp(only, "cancelled")) test_continue_cancelled();
   if (!only || !strcmp(only, "kills")) test_continue_kills();
   if (!only || !strcmp(only, "time")) test_time_limits();
-  for (int i = 0; i < 2; i++) farm_stop(g_w[i], SIGTERM);
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  curl_global_cleanup();
-  printf("test_continue: passed (logs in %s)\n", g_dir);
+  ASSERT_EQ_INT(farm_fixture_stop(&g_f, 0), 0);
+  printf("test_continue: passed (logs in %s)\n", g_f.dir);
   return 0;
 }

@@ -308,6 +308,30 @@ static void test_event_stream_auth(daemon_proc_t *d) {
          "header, ?token= and cookie let in\n");
 }
 
+/* The progress events of job `id` between indices `running` and `done`
+ * (each checked: counts never going back, the one progress figure below
+ * 1, an ETA, running); their number, the first and last counts. */
+static int count_progress(const events_t *ev, const char *id, int running, int done, double *first, double *last) {
+  double prev = -1;
+  int progress = 0;
+  *first = *last = -1;
+  for (int i = running + 1; i < done; i++) {
+    if (strcmp(ev->e[i].type, "progress") || strcmp(farm_str(ev->e[i].data, "id"), id)) continue;
+    double n = farm_num(ev->e[i].data, "spp_pt") + farm_num(ev->e[i].data, "spp_lt");
+    ASSERT(n >= prev);
+    /* The one progress figure and what the job waits for come with it
+     * (a time-limited job: an ETA from its limit, progress below 1). */
+    ASSERT(farm_num(ev->e[i].data, "progress") > 0 && farm_num(ev->e[i].data, "progress") < 1);
+    ASSERT(cJSON_IsNumber(cJSON_GetObjectItemCaseSensitive(ev->e[i].data, "eta_s")));
+    ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(ev->e[i].data, "waiting_for")));
+    ASSERT_EQ_INT(strcmp(farm_str(ev->e[i].data, "state"), "running"), 0);
+    if (*first < 0) *first = n;
+    *last = prev = n;
+    progress++;
+  }
+  return progress;
+}
+
 static void test_event_stream_sequence(daemon_proc_t *d) {
   char hdr[300];
   snprintf(hdr, sizeof(hdr), "Authorization: Bearer %s", g_reader);
@@ -328,24 +352,25 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
   int running = wait_event(st, &ev, queued, "job", id, "running", 120);
   int done = wait_event(st, &ev, running, "job", id, "done", 180);
   /* Progress between running and done: at least two, counts never going
-   * back, the last ahead of the first, none beyond the final counts. */
-  double first = -1, last = -1, prev = -1;
-  int progress = 0;
-  for (int i = running + 1; i < done; i++) {
-    if (strcmp(ev.e[i].type, "progress") || strcmp(farm_str(ev.e[i].data, "id"), id)) continue;
-    double n = farm_num(ev.e[i].data, "spp_pt") + farm_num(ev.e[i].data, "spp_lt");
-    ASSERT(n >= prev);
-    /* The one progress figure and what the job waits for come with it
-     * (a time-limited job: an ETA from its limit, progress below 1). */
-    ASSERT(farm_num(ev.e[i].data, "progress") > 0 && farm_num(ev.e[i].data, "progress") < 1);
-    ASSERT(cJSON_IsNumber(cJSON_GetObjectItemCaseSensitive(ev.e[i].data, "eta_s")));
-    ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(ev.e[i].data, "waiting_for")));
-    ASSERT_EQ_INT(strcmp(farm_str(ev.e[i].data, "state"), "running"), 0);
-    if (first < 0) first = n;
-    last = prev = n;
-    progress++;
+   * back, the last ahead of the first, none beyond the final counts. A
+   * machine slow enough to hand in fewer results in the limit is given a
+   * job with a limit four times longer (the worker connected). */
+  double first = -1, last = -1, final_n = 0;
+  int progress = count_progress(&ev, id, running, done, &first, &last);
+  for (int tries = 0, limit = 48; progress < 2; tries++, limit *= 4) {
+    ASSERT(tries < 2);
+    printf("sequence: %d progress events of job %s; again with time=%d\n", progress, id, limit);
+    char q[200];
+    snprintf(q, sizeof(q), "width=48&height=36&spp=100000&time=%d&name=events-longer", limit);
+    char *id2 = submit_job(d->http, q);
+    int r2 = wait_event(st, &ev, done, "job", id2, "running", 120);
+    int d2 = wait_event(st, &ev, r2, "job", id2, "done", 3 * limit + 180);
+    progress = count_progress(&ev, id2, r2, d2, &first, &last);
+    final_n = farm_num(ev.e[d2].data, "spp_pt") + farm_num(ev.e[d2].data, "spp_lt");
+    done = d2;
+    free(id2);
   }
-  double final_n = farm_num(ev.e[done].data, "spp_pt") + farm_num(ev.e[done].data, "spp_lt");
+  if (final_n == 0) final_n = farm_num(ev.e[done].data, "spp_pt") + farm_num(ev.e[done].data, "spp_lt");
   printf("sequence: queued, worker joined, running, %d progress events (%.0f -> %.0f spp), done at %.0f\n",
          progress, first, last, final_n);
   ASSERT(progress >= 2);

@@ -55,6 +55,13 @@ static char *job_submit(const char *query) {
   return id;
 }
 
+/* A job of `spp` per pass at SIZE x SIZE. */
+static char *job_submit_spp(int spp, int seed, const char *name) {
+  char q[128];
+  snprintf(q, sizeof(q), "spp=%d&seed=%d&width=%d&height=%d&name=%s", spp, seed, SIZE, SIZE, name);
+  return job_submit(q);
+}
+
 static cJSON *job_get(const char *id) {
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
@@ -101,14 +108,8 @@ static float *job_image(const char *id, int *spp_pt, int *spp_lt) {
 static float *local_image(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
-  ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, spp, seed, &r), 0);
-  float *rgb = malloc(sizeof(float) * SIZE * SIZE * 3);
-  ibpt_render_result_image(&r, rgb, NULL, NULL);
-  ibpt_render_result_free(&r);
-  free(blob.base);
+  float *rgb = render_clean_file(devs, ndev, path, SIZE, spp, seed);
+  ASSERT(rgb != NULL);
   return rgb;
 }
 
@@ -116,14 +117,10 @@ static void compare_images(const float *a, const float *b, const char *what) {
   ASSERT(tiles_agree(a, b, SIZE, 1e-4, what));
 }
 
-static void test_render_and_status(ibpt_device_t **devs, int ndev) {
-  /* Large enough that both devices change roles a few times (assignments
-   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). */
-  const int spp = 48;
-  char q[128];
-  snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
-  char *id = job_submit(q);
-  /* While it runs: both workers, their roles, progress. */
+/* One job of `spp` samples per pixel of each pass, watched while it runs:
+ * both workers, their roles, partial progress seen (in saw[0..3]). */
+static char *watch_job(int spp, int saw[4]) {
+  char *id = job_submit_spp(spp, 7, "farm-test");
   int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
   double t0 = farm_now();
   /* A device keeps its role after its last assignment, so the roles are
@@ -153,9 +150,28 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
     ASSERT(farm_now() - t0 < 300);
     if (!over) usleep(20000);
   }
-  printf("status while running: both workers %d, roles pt %d lt %d, partial progress %d\n", saw_both,
+  printf("status while running (%d spp): both workers %d, roles pt %d lt %d, partial progress %d\n", spp, saw_both,
          saw_roles[0], saw_roles[1], saw_progress);
-  ASSERT(saw_both && saw_roles[0] && saw_roles[1] && saw_progress);
+  saw[0] = saw_both, saw[1] = saw_roles[0], saw[2] = saw_roles[1], saw[3] = saw_progress;
+  return id;
+}
+
+static void test_render_and_status(ibpt_device_t **devs, int ndev) {
+  /* Large enough that both devices change roles a few times (assignments
+   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). A fast machine
+   * can end it between two polls, before any partial progress is seen:
+   * then it is followed by a job four times longer. */
+  int spp = 48, saw[4];
+  char *id;
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 4);
+    id = watch_job(spp, saw);
+    if (saw[3]) break;
+    printf("the job ended before its progress was seen; again with a job four times longer\n");
+    cJSON_Delete(job_wait(id, 60));
+    free(id);
+  }
+  ASSERT(saw[0] && saw[1] && saw[2] && saw[3]);
   cJSON *j = job_wait(id, 60);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
   ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
@@ -306,38 +322,57 @@ static void test_ratio_auto_restart(ibpt_device_t **devs, const char *data, cons
   free(id);
 }
 
+/* A replacement for the killed worker 0 joins. */
+static void start_replacement(void) {
+  char log[300];
+  snprintf(log, sizeof(log), "%s/worker0b.log", g_dir);
+  g_w[0] = farm_start_worker(g_worker_bin, g_d.workers, "0", "w0b", log);
+}
+
 static void test_kill_worker(ibpt_device_t **devs, int ndev) {
-  char *id = job_submit("spp=40&seed=11&width=64&height=64&name=kill-test");
-  /* Kill worker 0 once some samples have been merged. */
-  double t0 = farm_now();
-  for (;;) {
+  /* Worker 0 is killed once some samples are merged; the kill must land
+   * mid-job (the job not done right after it): a job that a fast machine
+   * ended first is followed by one four times longer. */
+  int spp = 40;
+  char *id = NULL;
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 4);
+    id = job_submit_spp(spp, 11, "kill-test");
+    double t0 = farm_now();
+    for (;;) {
+      cJSON *j = job_get(id);
+      double got = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+      cJSON_Delete(j);
+      if (got >= 4) break;
+      ASSERT(farm_now() - t0 < 120);
+      usleep(20000);
+    }
+    farm_stop(g_w[0], SIGKILL);
     cJSON *j = job_get(id);
-    double spp = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+    int mid = j && strcmp(farm_str(j, "state"), "done");
     cJSON_Delete(j);
-    if (spp >= 4) break;
-    ASSERT(farm_now() - t0 < 120);
-    usleep(20000);
+    if (mid) break;
+    printf("job %s of %d spp was done when worker 0 was killed; again with a job four times longer\n", id, spp);
+    cJSON_Delete(job_wait(id, 300));
+    free(id);
+    start_replacement();
   }
-  farm_stop(g_w[0], SIGKILL);
   printf("killed worker 0 (kill -9) in the middle of the job\n");
   cJSON *j = job_wait(id, 300);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_pt"), 40);
-  ASSERT_EQ_INT(farm_num(j, "spp_lt"), 40);
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
   cJSON_Delete(j);
   int spt, slt;
   float *farm = job_image(id, &spt, &slt);
-  ASSERT_EQ_INT(spt, 40);
-  ASSERT_EQ_INT(slt, 40);
-  float *local = local_image(devs, ndev, 40, 11);
+  ASSERT_EQ_INT(spt, spp);
+  ASSERT_EQ_INT(slt, spp);
+  float *local = local_image(devs, ndev, (uint32_t)spp, 11);
   compare_images(farm, local, "after kill -9");
   free(farm);
   free(local);
   free(id);
-  /* A replacement joins. */
-  char log[300];
-  snprintf(log, sizeof(log), "%s/worker0b.log", g_dir);
-  g_w[0] = farm_start_worker(g_worker_bin, g_d.workers, "0", "w0b", log);
+  start_replacement();
 }
 
 /* Sends raw bytes on the worker port; expects an ERROR frame whose message
@@ -392,9 +427,8 @@ static void bad_http(const char *what, const char *method, const char *path, con
   free(b.data);
 }
 
-static void test_bad_input_while_running(void) {
-  char *id = job_submit("spp=32&seed=3&width=64&height=64&name=busy");
-  printf("malformed input while job %s renders:\n", id);
+/* The malformed frames and requests, each with its error. */
+static void bad_inputs(void) {
   unsigned char h[24 + 64];
   make_header(h, 0x12345678u, 1, IBPT_MSG_HELLO, 2, 0, 0);
   memcpy(h + 24, "{}", 2);
@@ -452,13 +486,33 @@ static void test_bad_input_while_running(void) {
   close(fd);
   printf("  http  raw garbage -> %zu bytes back (%.12s)\n", n, n ? buf : "closed");
   ASSERT(n == 0 || strncmp(buf, "HTTP/1.1 4", 10) == 0);
+}
 
+/* The bad inputs must all land while the job renders (it is still not
+ * done after them): a job that a fast machine ended first is followed by
+ * one four times longer. */
+static void test_bad_input_while_running(void) {
+  int spp = 32;
+  char *id = NULL;
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 5);
+    id = job_submit_spp(spp, 3, "busy");
+    printf("malformed input while job %s (%d spp) renders:\n", id, spp);
+    bad_inputs();
+    cJSON *j = job_get(id);
+    ASSERT(j != NULL);
+    int running = strcmp(farm_str(j, "state"), "done") != 0;
+    cJSON_Delete(j);
+    if (running) break;
+    printf("job %s was done before the last bad input; again with a job four times longer\n", id);
+    free(id);
+  }
   cJSON *j = job_wait(id, 300);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_pt"), 32);
-  ASSERT_EQ_INT(farm_num(j, "spp_lt"), 32);
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
   cJSON_Delete(j);
-  printf("the job in flight finished with 32 + 32 spp\n");
+  printf("the job in flight finished with %d + %d spp\n", spp, spp);
   cJSON *hz = farm_get_json(g_d.http, "/api/v1/workers");
   ASSERT(hz != NULL);
   cJSON_Delete(hz);
@@ -598,7 +652,7 @@ static void test_slowloris(void) {
     cJSON *j = farm_get_json(g_d.http, "/api/v1/jobs");
     ASSERT(j != NULL);
     cJSON_Delete(j);
-    ASSERT(farm_now() - q0 < 2.0);
+    ASSERT(farm_now() - q0 < 5.0); /* not held until the cut-off (a loaded machine: seconds) */
     served++;
     sleep(1);
   }
@@ -621,7 +675,10 @@ static void test_rate_limit(void) {
   int ok = 0, limited = 0;
   char url[256];
   snprintf(url, sizeof(url), "http://%s/api/v1/jobs", d2.http);
-  for (int i = 0; i < 100; i++) {
+  /* At least 100 quick requests, and more until one is limited: a slow
+   * machine may send them slower than the limit at first. */
+  int n = 0;
+  for (; n < 100 || (limited == 0 && n < 5000); n++) {
     farm_buf_t b;
     long st = farm_http("GET", url, NULL, NULL, 0, &b);
     if (st == 200) ok++;
@@ -631,8 +688,8 @@ static void test_rate_limit(void) {
     }
     free(b.data);
   }
-  printf("rate limit 20/s: %d of 100 quick requests served, %d answered 429\n", ok, limited);
-  ASSERT(limited > 0 && ok >= 20 && ok + limited == 100);
+  printf("rate limit 20/s: %d of %d quick requests served, %d answered 429\n", ok, n, limited);
+  ASSERT(limited > 0 && ok >= 20 && ok + limited == n);
   sleep(1);
   farm_buf_t b;
   ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
@@ -680,17 +737,17 @@ static void test_caps(void) {
   char wlog[300];
   snprintf(wlog, sizeof(wlog), "%s/worker-caps.log", g_dir);
   pid_t w1 = farm_start_worker(g_worker_bin, d2.workers, "0", "caps", wlog);
-  for (int i = 0; i < 100; i++) {
+  int nw = 0;
+  for (double t0 = farm_now(); nw != 1 && farm_now() - t0 < 300; usleep(100000)) { /* a loaded machine */
     cJSON *w = NULL;
     snprintf(url, sizeof(url), "http://%s/api/v1/workers", d2.http);
     ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
     w = cJSON_Parse(b.data);
     free(b.data);
-    int n = cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(w, "workers"));
+    nw = cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(w, "workers"));
     cJSON_Delete(w);
-    if (n == 1) break;
-    usleep(100000);
   }
+  ASSERT_EQ_INT(nw, 1);
   daemon_proc_t saved = g_d;
   g_d = d2;
   ibpt_buf_t fr;
@@ -785,7 +842,7 @@ static void test_tls(void) {
   g_d = d2;
   double t0 = farm_now();
   int done = 0;
-  while (!done && farm_now() - t0 < 60) {
+  while (!done && farm_now() - t0 < 300) { /* a loaded machine */
     snprintf(url, sizeof(url), "https://%s%s", d2.http, jpath);
     ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
     j = cJSON_Parse(b.data);

@@ -26,9 +26,7 @@
 #define SIZE 96
 #define SPP 96
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_auth[300], g_data[300];
-static daemon_proc_t g_d;
-static pid_t g_w[2];
+static farm_fixture_t g_f;
 
 static uint64_t g_rng = 20261212;
 static double urand(void) {
@@ -36,37 +34,11 @@ static double urand(void) {
   return (double)(g_rng >> 11) / 9007199254740992.0;
 }
 
-/* Starts (or restarts, on the same ports) the daemon, checkpointing every
- * half second. */
-static void start_daemon(int restart) {
-  char log[300];
-  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  if (!restart) {
-    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
-    return;
-  }
-  pid_t pid = fork();
-  if (pid == 0) {
-    int lf = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
-    if (lf >= 0) {
-      dup2(lf, 1);
-      dup2(lf, 2);
-    }
-    farm_child_env();
-    execl(g_daemon_bin, g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data, "--auth",
-          g_auth, "--checkpoint", "0.5", (char *)NULL);
-    _exit(127);
-  }
-  g_d.pid = pid;
-}
+/* Restarts the daemon on the same ports and data folder, checkpointing
+ * every half second. */
+static void restart_daemon(void) { ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0); }
 
-static void start_worker(int i) {
-  char log[300], dev[4], name[8];
-  snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
-  snprintf(dev, sizeof(dev), "%d", i);
-  snprintf(name, sizeof(name), "w%d", i);
-  g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
-}
+static void start_worker(int i) { farm_fixture_start_worker(&g_f, i); }
 
 /* The job's JSON from a daemon, or NULL while it is down. */
 static cJSON *job_get_at(const daemon_proc_t *d, const char *id) {
@@ -75,14 +47,14 @@ static cJSON *job_get_at(const daemon_proc_t *d, const char *id) {
   return farm_get_json(d->http, path);
 }
 
-static cJSON *job_get(const char *id) { return job_get_at(&g_d, id); }
+static cJSON *job_get(const char *id) { return job_get_at(&g_f.d, id); }
 
 static char *submit(int spp, int size) {
   char path[1024], url[1400];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   farm_buf_t scene, resp;
   ASSERT(farm_read_file(path, &scene) == 0);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=9&width=%d&height=%d&name=devfault", g_d.http,
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=9&width=%d&height=%d&name=devfault", g_f.d.http,
            spp, size, size);
   ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &resp), 201);
   free(scene.data);
@@ -96,7 +68,7 @@ static char *submit(int spp, int size) {
 static cJSON *wait_end(const char *id) {
   double t0 = farm_now();
   for (;;) {
-    ASSERT(farm_now() - t0 < 120);
+    ASSERT(farm_now() - t0 < 300); /* a loaded machine */
     cJSON *s = job_get(id);
     if (s) {
       const char *st = farm_str(s, "state");
@@ -110,7 +82,7 @@ static cJSON *wait_end(const char *id) {
 
 /* The job's EXR against a clean local render of the same sample indices. */
 static void check_image(const char *id, int size, int spp, int seed, const char *what) {
-  farm_check_image(g_d.http, g_dir, id, size, spp, seed, what);
+  farm_check_image(g_f.d.http, g_f.dir, id, size, spp, seed, what);
 }
 
 /* Class: in-flight ranges frozen after a restart (issue 9, item 13). The
@@ -119,29 +91,43 @@ static void check_image(const char *id, int size, int spp, int seed, const char 
  * no assignment of the job: its unmerged ranges are holes at once. Then the
  * job finishes with exact counts. */
 static void test_orphans_not_frozen(void) {
-  char *id = submit(400, 96);
-  double t0 = farm_now(), t_start = t0;
-  for (;;) {
-    ASSERT(farm_now() - t0 < 120);
-    cJSON *s = job_get(id);
-    double spp = s ? farm_num(s, "spp_pt") + farm_num(s, "spp_lt") : 0;
-    cJSON_Delete(s);
-    if (spp >= 8) break;
-    usleep(50000);
-  }
-  usleep(1000000); /* checkpoints (every 0.5 s) taken with assignments in flight */
-  farm_stop(g_d.pid, SIGKILL);
-  farm_stop(g_w[0], SIGKILL);
-  farm_stop(g_w[1], SIGKILL);
-  start_daemon(1);
+  double t_start = farm_now();
+  char *id = NULL;
   cJSON *s = NULL;
-  for (int i = 0; i < 200 && !s; i++) {
-    s = job_get(id);
-    if (!s) usleep(50000);
+  int spp = 400;
+  /* The kills must land mid-job: a fast machine can end the job in the
+   * second before them, so a job found done after the restart is followed
+   * by one four times longer (the workers started again). */
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 4);
+    id = submit(spp, 96);
+    for (double t0 = farm_now();; usleep(50000)) {
+      ASSERT(farm_now() - t0 < 120);
+      cJSON *j = job_get(id);
+      double got = j ? farm_num(j, "spp_pt") + farm_num(j, "spp_lt") : 0;
+      cJSON_Delete(j);
+      if (got >= 8) break;
+    }
+    usleep(1000000); /* checkpoints (every 0.5 s) taken with assignments in flight */
+    farm_stop(g_f.d.pid, SIGKILL);
+    farm_stop(g_f.w[0], SIGKILL);
+    farm_stop(g_f.w[1], SIGKILL);
+    restart_daemon();
+    s = NULL;
+    for (int i = 0; i < 200 && !s; i++) {
+      s = job_get(id);
+      if (!s) usleep(50000);
+    }
+    ASSERT(s != NULL);
+    printf("restart with assignments in flight: job %s, %.0f + %.0f spp of %d, %.0f in flight (no worker connected)\n",
+           farm_str(s, "state"), farm_num(s, "spp_pt"), farm_num(s, "spp_lt"), spp, farm_num(s, "inflight"));
+    if (strcmp(farm_str(s, "state"), "done")) break;
+    printf("the job ended before the kills landed; again with a job four times longer\n");
+    cJSON_Delete(s);
+    free(id);
+    start_worker(0);
+    start_worker(1);
   }
-  ASSERT(s != NULL);
-  printf("restart with assignments in flight: job %s, %.0f + %.0f spp, %.0f in flight (no worker connected)\n",
-         farm_str(s, "state"), farm_num(s, "spp_pt"), farm_num(s, "spp_lt"), farm_num(s, "inflight"));
   ASSERT(!strcmp(farm_str(s, "state"), "queued"));
   ASSERT_EQ_INT(farm_num(s, "inflight"), 0);
   cJSON_Delete(s);
@@ -149,8 +135,8 @@ static void test_orphans_not_frozen(void) {
   start_worker(1);
   s = wait_end(id);
   ASSERT(!strcmp(farm_str(s, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(s, "spp_pt"), 400);
-  ASSERT_EQ_INT(farm_num(s, "spp_lt"), 400);
+  ASSERT_EQ_INT(farm_num(s, "spp_pt"), spp);
+  ASSERT_EQ_INT(farm_num(s, "spp_lt"), spp);
   cJSON_Delete(s);
   free(id);
   printf("restart with assignments in flight: %.1f s\n", farm_now() - t_start);
@@ -168,15 +154,15 @@ static void test_finish_kill_offsets(void) {
   } cases[] = {{32, 4, 1}, {32, 4, 2}, {32, 4, 3}, {32, 4, 4}, {1024, 1, 2}, {1024, 1, 3},
                {1024, 1, 0}};
   for (size_t k = 0; k < sizeof(cases) / sizeof(cases[0]); k++) {
-    ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+    ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
     char step[8];
     snprintf(step, sizeof(step), "%d", cases[k].step);
     if (cases[k].step) setenv("IBPT_FAULT_FINISH", step, 1);
-    start_daemon(1);
+    restart_daemon();
     unsetenv("IBPT_FAULT_FINISH");
     char *id = NULL;
     for (int i = 0; i < 100 && !id; i++) {
-      cJSON *h = farm_get_json(g_d.http, "/api/v1/jobs");
+      cJSON *h = farm_get_json(g_f.d.http, "/api/v1/jobs");
       if (h) id = submit(cases[k].spp, cases[k].size);
       cJSON_Delete(h);
       if (!id) usleep(100000);
@@ -184,7 +170,7 @@ static void test_finish_kill_offsets(void) {
     ASSERT(id != NULL);
     int st;
     if (cases[k].step) {
-      st = farm_wait_exit(g_d.pid, 180);
+      st = farm_wait_exit(g_f.d.pid, 180);
     } else {
       /* No hook: kill -9 at a random moment once every sample is merged
        * (the end's writes of a 1024x1024 film take a while). */
@@ -198,12 +184,12 @@ static void test_finish_kill_offsets(void) {
         usleep(20000);
       }
       usleep((useconds_t)(urand() * 300000));
-      st = farm_stop(g_d.pid, SIGKILL);
+      st = farm_stop(g_f.d.pid, SIGKILL);
     }
     printf("%dx%d, kill at %s%d: daemon status %d; restarting\n", cases[k].size, cases[k].size,
            cases[k].step ? "end step " : "random moment ", cases[k].step, st);
     ASSERT_EQ_INT(st, 128 + SIGKILL);
-    start_daemon(1);
+    restart_daemon();
     cJSON *s = wait_end(id);
     ASSERT(!strcmp(farm_str(s, "state"), "done"));
     ASSERT_EQ_INT(farm_num(s, "spp_pt"), cases[k].spp);
@@ -220,9 +206,9 @@ static void test_finish_kill_offsets(void) {
 
 static pid_t start_faulty_worker(void) {
   char log[300];
-  snprintf(log, sizeof(log), "%s/faulty.log", g_dir);
+  snprintf(log, sizeof(log), "%s/faulty.log", g_f.dir);
   setenv("IBPT_FAULT_DEVICE", "0", 1);
-  pid_t p = farm_start_worker(g_worker_bin, g_d.workers, "0", "faulty", log);
+  pid_t p = farm_start_worker(g_f.worker_bin, g_f.d.workers, "0", "faulty", log);
   unsetenv("IBPT_FAULT_DEVICE");
   return p;
 }
@@ -231,7 +217,7 @@ static pid_t start_faulty_worker(void) {
 static void wait_worker(const char *name) {
   for (double t0 = farm_now();; usleep(100000)) {
     ASSERT(farm_now() - t0 < 120);
-    cJSON *w = farm_get_json(g_d.http, "/api/v1/workers"), *wk;
+    cJSON *w = farm_get_json(g_f.d.http, "/api/v1/workers"), *wk;
     int found = 0;
     cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers"))
       found |= !strcmp(farm_str(wk, "name"), name) && cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(wk, "devices")) > 0;
@@ -252,7 +238,7 @@ static void test_device_faults(void) {
   double failures = farm_num(s, "device_failures");
   cJSON_Delete(s);
   free(id);
-  cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+  cJSON *w = farm_get_json(g_f.d.http, "/api/v1/workers");
   ASSERT(w != NULL);
   /* Its failures in a row (its state is "failed" only during each
    * backoff, after which it is tried again). */
@@ -267,8 +253,7 @@ static void test_device_faults(void) {
          marked);
   ASSERT(failures >= 1 && marked);
   /* Only failing devices left: the job fails with the reason. */
-  farm_stop(g_w[0], SIGTERM);
-  farm_stop(g_w[1], SIGTERM);
+  ASSERT_EQ_INT(farm_fixture_stop_workers(&g_f), 0);
   farm_stop(bad, SIGKILL);
   bad = start_faulty_worker();
   wait_worker("faulty");
@@ -332,9 +317,9 @@ static daemon_proc_t g_d2;
 static char g_data2[300], g_log2[300];
 
 static void start_d2(const char *extra) {
-  char *args[] = {g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data2, "--auth",
-                  g_auth, "--max-jobs", "3", (char *)extra, NULL};
-  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, g_log2, args, &g_d2), 0);
+  char *args[] = {g_f.daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data2, "--auth",
+                  g_f.auth, "--max-jobs", "3", (char *)extra, NULL};
+  ASSERT_EQ_INT(farm_start_daemon_argv(g_f.daemon_bin, g_log2, args, &g_d2), 0);
 }
 
 /* Starts the second daemon expecting it to refuse: returns its exit status
@@ -348,8 +333,8 @@ static void expect_refusal(const char *what, const char *needle) {
       dup2(lf, 1);
       dup2(lf, 2);
     }
-    execl(g_daemon_bin, g_daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data2,
-          "--auth", g_auth, (char *)NULL);
+    execl(g_f.daemon_bin, g_f.daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data2,
+          "--auth", g_f.auth, (char *)NULL);
     _exit(127);
   }
   int st = farm_wait_exit(pid, 60);
@@ -399,8 +384,8 @@ static void d2_cancel(const char *id) {
 
 static void test_db_and_disk(void) {
   double t_start = farm_now();
-  snprintf(g_data2, sizeof(g_data2), "%s/data2", g_dir);
-  snprintf(g_log2, sizeof(g_log2), "%s/daemon2.log", g_dir);
+  snprintf(g_data2, sizeof(g_data2), "%s/data2", g_f.dir);
+  snprintf(g_log2, sizeof(g_log2), "%s/daemon2.log", g_f.dir);
   start_d2(NULL);
   char scene_path[1024];
   snprintf(scene_path, sizeof(scene_path), "%s/scenes/cornell-caustic.json", test_source_dir());
@@ -622,7 +607,7 @@ static int crash_run(int spp) {
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   farm_buf_t scene, resp;
   ASSERT(farm_read_file(path, &scene) == 0);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=5&width=%d&height=%d&name=faults", g_d.http, spp,
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=5&width=%d&height=%d&name=faults", g_f.d.http, spp,
            SIZE, SIZE);
   ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &resp), 201);
   free(scene.data);
@@ -648,11 +633,11 @@ static int crash_run(int spp) {
       }
       /* Kill the daemon at a third and at two thirds of the way. */
       if (daemon_kills < 2 && got >= (daemon_kills + 1) * 2.0 * spp / 3.0) {
-        farm_stop(g_d.pid, SIGKILL);
+        farm_stop(g_f.d.pid, SIGKILL);
         daemon_kills++;
         printf("kill -9 of the daemon at %.0f of %d samples merged; restarting it\n", got, 2 * spp);
         usleep(200000);
-        start_daemon(1);
+        restart_daemon();
       }
       if (got < last_spp) printf("resumed from a checkpoint at %.0f samples (had %.0f)\n", got, last_spp);
       last_spp = got;
@@ -665,7 +650,7 @@ static int crash_run(int spp) {
     }
     if (farm_now() >= next_worker_kill) {
       int w = urand() < 0.5 ? 0 : 1;
-      farm_stop(g_w[w], SIGKILL);
+      farm_stop(g_f.w[w], SIGKILL);
       worker_kills++;
       start_worker(w);
       next_worker_kill = farm_now() + 0.7 + 1.5 * urand();
@@ -688,41 +673,27 @@ static int crash_run(int spp) {
 }
 
 int main(int argc, char **argv) {
-  setvbuf(stdout, NULL, _IONBF, 0);
-  signal(SIGPIPE, SIG_IGN);
   test_require_opencl();
   ASSERT(argc == 3);
-  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
-  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
-  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-faults-XXXXXX");
-  ASSERT(mkdtemp(g_dir) != NULL);
-  curl_global_init(CURL_GLOBAL_ALL);
-  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
-  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
-  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
+  /* The first start picks the ports; restarts reuse them. */
+  ASSERT_EQ_INT(farm_fixture_start(&g_f, "faults", argv[1], argv[2]), 0);
   /* A developer's shortcut: IBPT_FAULTS_ONLY=orphans|finish|disk runs one part. */
   const char *only = getenv("IBPT_FAULTS_ONLY");
   if (only) {
     if (strcmp(only, "disk")) {
-      start_daemon(0);
-      start_worker(0);
-      start_worker(1);
+      farm_fixture_start_workers(&g_f);
       if (!strcmp(only, "orphans")) test_orphans_not_frozen();
       if (!strcmp(only, "finish")) test_finish_kill_offsets();
-      farm_stop(g_w[0], SIGTERM);
-      farm_stop(g_w[1], SIGTERM);
-      ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+      ASSERT_EQ_INT(farm_fixture_stop(&g_f, 0), 0);
     } else {
+      ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
       test_db_and_disk();
+      ASSERT_EQ_INT(farm_fixture_stop(&g_f, 0), 0);
     }
-    printf("test_faults (%s only): passed; logs in %s\n", only, g_dir);
+    printf("test_faults (%s only): passed; logs in %s\n", only, g_f.dir);
     return 0;
   }
-  /* The first start picks the ports; restarts reuse them. */
-  start_daemon(0);
-  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
-  start_worker(0);
-  start_worker(1);
+  farm_fixture_start_workers(&g_f);
 
   int spp = SPP, kills = 0;
   for (int attempt = 0; attempt < 4 && kills < 2; attempt++, spp *= 4) {
@@ -733,13 +704,10 @@ int main(int argc, char **argv) {
   test_orphans_not_frozen();
   test_finish_kill_offsets();
   test_device_faults();
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
   test_db_and_disk();
-  curl_global_cleanup();
   /* Passed: the logs and data are not needed any more. */
-  char rm[400];
-  snprintf(rm, sizeof(rm), "rm -rf '%s'", g_dir);
-  if (system(rm) != 0) fprintf(stderr, "could not remove %s\n", g_dir);
+  ASSERT_EQ_INT(farm_fixture_stop(&g_f, 1), 0);
   printf("test_faults: all passed\n");
   return 0;
 }

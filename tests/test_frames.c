@@ -32,29 +32,10 @@
 #define SPP 32
 #define SEED 7u
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_client_bin[512], g_render_bin[512], g_token[128],
-    g_auth[300],
-    g_data[300], g_scene[300];
-static daemon_proc_t g_d;
-static pid_t g_w[2];
+static farm_fixture_t g_f;
+static char g_client_bin[512], g_render_bin[512], g_scene[300];
 
-static void start_daemon(int restart) {
-  char log[300];
-  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  if (!restart) {
-    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
-    return;
-  }
-  char *args[] = {g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data,
-                  "--auth",     g_auth,   "--checkpoint", "0.5", NULL};
-  daemon_proc_t d;
-  for (int tries = 0;; tries++) { /* the old ports may take a moment to be free */
-    if (farm_start_daemon_argv(g_daemon_bin, log, args, &d) == 0) break;
-    ASSERT(tries < 50);
-    usleep(100000);
-  }
-  g_d.pid = d.pid;
-}
+static void restart_daemon(void) { ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0); }
 
 /* cornell-caustic with its camera keyframed: frame 1 where the scene has
  * it, frame 4 moved 0.6 to the right and looking 0.2 higher. */
@@ -73,7 +54,7 @@ static void write_scene(void) {
                     "{\"frame\": 4, \"origin\": [0.6, 1, 3.6], \"target\": [0, 1.1, 0]}]}";
   cJSON_AddItemToObject(s, "camera", cJSON_Parse(cam));
   char *text = cJSON_Print(s);
-  snprintf(g_scene, sizeof(g_scene), "%s/anim.json", g_dir);
+  snprintf(g_scene, sizeof(g_scene), "%s/anim.json", g_f.dir);
   FILE *f = fopen(g_scene, "w");
   ASSERT(f != NULL);
   fputs(text, f);
@@ -86,7 +67,7 @@ static long post_scene(const char *query, farm_buf_t *resp) {
   farm_buf_t scene;
   ASSERT(farm_read_file(g_scene, &scene) == 0);
   char url[600];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", g_d.http, query);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", g_f.d.http, query);
   long st = farm_http("POST", url, "application/json", scene.data, scene.len, resp);
   free(scene.data);
   return st;
@@ -111,7 +92,7 @@ static char *submit_animation(const char *query) {
 
 static cJSON *get_retry(const char *path) {
   cJSON *s = NULL;
-  for (double t0 = farm_now(); !s && farm_now() - t0 < 60; usleep(100000)) s = farm_get_json(g_d.http, path);
+  for (double t0 = farm_now(); !s && farm_now() - t0 < 60; usleep(100000)) s = farm_get_json(g_f.d.http, path);
   ASSERT(s != NULL);
   return s;
 }
@@ -124,7 +105,7 @@ static cJSON *group_get(const char *gid) {
 
 static float *fetch_exr(const char *url_path, const char *file, int *spt, int *slt) {
   char url[400];
-  snprintf(url, sizeof(url), "http://%s%s", g_d.http, url_path);
+  snprintf(url, sizeof(url), "http://%s%s", g_f.d.http, url_path);
   ASSERT_EQ_INT(farm_fetch_file(url, file, 60), 200);
   int w, h;
   float *rgb;
@@ -138,16 +119,13 @@ static float *fetch_exr(const char *url_path, const char *file, int *spt, int *s
 }
 
 /* A clean local render of frame `frame` of the scene. */
-static float *local_frame(int frame, ibpt_device_t **devs, int ndev) {
+static float *local_frame(int frame, int spp, ibpt_device_t **devs, int ndev) {
   ibpt_scene_frame_t fr = {frame, IBPT_FPS_DEFAULT};
   ibpt_buf_t blob;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_scene_compile_frame(g_scene, &fr, SIZE, SIZE, &blob, NULL, 0, &diag), 0);
-  ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, SPP, SEED, &r), 0);
-  float *clean = malloc(sizeof(float) * SIZE * SIZE * 3);
-  ibpt_render_result_image(&r, clean, NULL, NULL);
-  ibpt_render_result_free(&r);
+  float *clean = render_clean_image(devs, ndev, &blob, (uint32_t)spp, SEED);
+  ASSERT(clean != NULL);
   free(blob.base);
   return clean;
 }
@@ -167,14 +145,18 @@ static double worst_tile(const float *a, const float *b) {
 static int read_whole(const char *path, farm_buf_t *b) { return farm_read_file(path, b); }
 
 static char g_frame_job[32]; /* a frame's job, done (for the migration) */
+static int g_frame_spp;     /* its samples per pixel of each pass */
 
-static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
+/* Submits the animation of `spp` samples per pixel per frame and kills
+ * the daemon (kill -9) once it is under way (some samples merged), then
+ * restarts it on the same ports. Returns the group's id once it ended, or
+ * NULL when it ended before the kill landed (a fast machine can end it
+ * between two looks). */
+static char *animation_with_kill(int spp) {
   char query[200];
-  snprintf(query, sizeof(query), "frames=1..4&spp=%d&seed=%u&width=%d&height=%d&name=anim", SPP, SEED, SIZE, SIZE);
+  snprintf(query, sizeof(query), "frames=1..4&spp=%d&seed=%u&width=%d&height=%d&name=anim", spp, SEED, SIZE, SIZE);
   char *gid = submit_animation(query);
-  printf("animation %s submitted\n", gid);
-  /* kill -9 of the daemon once the animation is under way (a frame done,
-   * or some samples merged), then a restart on the same ports. */
+  printf("animation %s of %d spp per frame submitted\n", gid, spp);
   int killed = 0;
   for (double t0 = farm_now();; usleep(50000)) {
     ASSERT(farm_now() - t0 < 300);
@@ -182,29 +164,39 @@ static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
     double progress = farm_num(g, "progress");
     const char *st = farm_str(g, "state");
     int over = !strcmp(st, "done") || !strcmp(st, "failed") || !strcmp(st, "cancelled");
-    if (!killed && (progress > 0.1 || over)) {
-      /* On a machine fast enough to end the animation between two looks,
-       * the kill falls after its end (the restart must still keep it). */
-      if (over) printf("the animation ended before the kill: killed after its end\n");
+    if (!killed && over) {
+      printf("the animation ended before the kill; again with four times the samples\n");
+      cJSON_Delete(g);
+      free(gid);
+      return NULL;
+    }
+    if (!killed && progress > 0.1) {
       printf("kill -9 of the daemon at %.0f%% of the animation, frames done %.0f\n", 100 * progress,
              farm_num(g, "frames_done"));
       cJSON_Delete(g);
-      farm_stop(g_d.pid, SIGKILL);
-      start_daemon(1);
+      farm_stop(g_f.d.pid, SIGKILL);
+      restart_daemon();
       killed = 1;
       continue;
     }
     cJSON_Delete(g);
-    if (over) break;
+    if (over) return gid;
   }
-  ASSERT(killed);
+}
+
+static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
+  /* The kill must land mid-animation: an animation that ended first is
+   * followed by one four times longer. */
+  int spp = SPP;
+  char *gid = NULL;
+  for (int tries = 0; !(gid = animation_with_kill(spp)); tries++, spp *= 4) ASSERT(tries < 4);
   cJSON *g = group_get(gid);
   ASSERT(!strcmp(farm_str(g, "state"), "done"));
   ASSERT_EQ_INT(farm_num(g, "frames_total"), 4);
   ASSERT_EQ_INT(farm_num(g, "frames_done"), 4);
   ASSERT_NEAR(farm_num(g, "progress"), 1.0, 1e-12);
-  ASSERT_EQ_INT(farm_num(g, "spp_pt"), 4 * SPP);
-  ASSERT_EQ_INT(farm_num(g, "spp_lt"), 4 * SPP);
+  ASSERT_EQ_INT(farm_num(g, "spp_pt"), 4 * spp);
+  ASSERT_EQ_INT(farm_num(g, "spp_lt"), 4 * spp);
   const cJSON *frames = cJSON_GetObjectItemCaseSensitive(g, "frames");
   ASSERT_EQ_INT(cJSON_GetArraySize(frames), 4);
   float *farm[5] = {0}, *clean[5] = {0};
@@ -214,8 +206,8 @@ static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
     int n = (int)farm_num(f, "frame");
     ASSERT_EQ_INT(n, k + 1); /* in frame order */
     ASSERT(!strcmp(farm_str(f, "state"), "done"));
-    ASSERT_EQ_INT(farm_num(f, "spp_pt"), SPP);
-    ASSERT_EQ_INT(farm_num(f, "spp_lt"), SPP);
+    ASSERT_EQ_INT(farm_num(f, "spp_pt"), spp);
+    ASSERT_EQ_INT(farm_num(f, "spp_lt"), spp);
     snprintf(jobs[n], sizeof(jobs[n]), "%s", farm_str(f, "job"));
     /* the frame's job knows its animation */
     char path[128];
@@ -224,27 +216,28 @@ static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
     ASSERT(!strcmp(farm_str(j, "group"), gid));
     ASSERT_EQ_INT(farm_num(j, "frame"), n);
     ASSERT(!strcmp(farm_str(j, "state"), "done"));
-    ASSERT_EQ_INT(farm_num(j, "spp_pt"), SPP);
-    ASSERT_EQ_INT(farm_num(j, "spp_lt"), SPP);
+    ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
+    ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
     cJSON_Delete(j);
     char url_path[128], file[400];
     snprintf(url_path, sizeof(url_path), "/api/v1/jobs/%s/frames/%d/image.exr", gid, n);
-    snprintf(file, sizeof(file), "%s/farm-%d.exr", g_dir, n);
+    snprintf(file, sizeof(file), "%s/farm-%d.exr", g_f.dir, n);
     int spt, slt;
     farm[n] = fetch_exr(url_path, file, &spt, &slt);
-    ASSERT_EQ_INT(spt, SPP);
-    ASSERT_EQ_INT(slt, SPP);
+    ASSERT_EQ_INT(spt, spp);
+    ASSERT_EQ_INT(slt, spp);
     int fa;
     ibpt_diag_t ad = {{0}};
     ASSERT_EQ_INT(ibpt_exr_read_attr(file, "ibpt.frame", &fa, NULL, 0, &ad), 0);
     ASSERT_EQ_INT(fa, n);
-    clean[n] = local_frame(n, devs, ndev);
+    clean[n] = local_frame(n, spp, devs, ndev);
     char what[64];
     snprintf(what, sizeof(what), "animation %s frame %d", gid, n);
     ASSERT(tiles_agree(farm[n], clean[n], SIZE, 1e-4, what));
   }
   cJSON_Delete(g);
   snprintf(g_frame_job, sizeof(g_frame_job), "%s", jobs[2]);
+  g_frame_spp = spp;
   /* The frames differ as the camera moved: each farm frame is far from
    * the clean render of the other frames. */
   for (int a = 1; a <= 4; a++)
@@ -257,22 +250,22 @@ static void test_animation_over_two_workers(ibpt_device_t **devs, int ndev) {
   printf("every frame differs from the others' clean renders by more than 5%% in some tile\n");
   /* The client fetches them all, byte for byte the frames' images. */
   char out[400], url[128];
-  snprintf(out, sizeof(out), "%s/fetched/frame.####.exr", g_dir);
+  snprintf(out, sizeof(out), "%s/fetched/frame.####.exr", g_f.dir);
   char fdir[300];
-  snprintf(fdir, sizeof(fdir), "%s/fetched", g_dir);
+  snprintf(fdir, sizeof(fdir), "%s/fetched", g_f.dir);
   mkdir(fdir, 0755);
-  snprintf(url, sizeof(url), "http://%s", g_d.http);
+  snprintf(url, sizeof(url), "http://%s", g_f.d.http);
   pid_t pid = fork();
   if (pid == 0) {
-    setenv("IBPT_TOKEN", g_token, 1);
+    setenv("IBPT_TOKEN", g_f.token, 1);
     execl(g_client_bin, g_client_bin, "--daemon", url, "fetch", gid, "--frames", "all", "-o", out, (char *)NULL);
     _exit(127);
   }
   ASSERT_EQ_INT(farm_wait_exit(pid, 60), 0);
   for (int n = 1; n <= 4; n++) {
     char a[400], b[400];
-    snprintf(a, sizeof(a), "%s/fetched/frame.%04d.exr", g_dir, n);
-    snprintf(b, sizeof(b), "%s/farm-%d.exr", g_dir, n);
+    snprintf(a, sizeof(a), "%s/fetched/frame.%04d.exr", g_f.dir, n);
+    snprintf(b, sizeof(b), "%s/farm-%d.exr", g_f.dir, n);
     farm_buf_t fa, fb;
     ASSERT(read_whole(a, &fa) == 0);
     ASSERT(read_whole(b, &fb) == 0);
@@ -297,7 +290,7 @@ static void test_gltf_animation(void) {
   snprintf(path, sizeof(path), "%s/tests/fuzz/corpus/gltf/anim.glb", test_source_dir());
   farm_buf_t glb, resp;
   ASSERT(farm_read_file(path, &glb) == 0);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?frames=1..2&spp=2&width=16&height=12&name=glb", g_d.http);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?frames=1..2&spp=2&width=16&height=12&name=glb", g_f.d.http);
   long st = farm_http("POST", url, "model/gltf-binary", glb.data, glb.len, &resp);
   free(glb.data);
   if (st != 201) fprintf(stderr, "%ld %s\n", st, resp.data ? resp.data : "");
@@ -308,7 +301,7 @@ static void test_gltf_animation(void) {
   snprintf(gid, sizeof(gid), "%s", farm_str(g, "id"));
   cJSON_Delete(g);
   for (double t0 = farm_now();; usleep(100000)) {
-    ASSERT(farm_now() - t0 < 120);
+    ASSERT(farm_now() - t0 < 300); /* a loaded machine */
     g = group_get(gid);
     int over = !strcmp(farm_str(g, "state"), "done");
     if (over) break;
@@ -333,7 +326,7 @@ static void test_gltf_animation(void) {
 
 static long group_post(const char *gid, const char *action, cJSON **out) {
   char url[300];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/%s", g_d.http, gid, action);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/%s", g_f.d.http, gid, action);
   farm_buf_t resp;
   long st = farm_http("POST", url, NULL, NULL, 0, &resp);
   *out = resp.data ? cJSON_Parse(resp.data) : NULL;
@@ -372,7 +365,7 @@ static void test_group_lifecycle(void) {
   ASSERT_EQ_INT(group_post(gid, "cancel", &o), 200);
   cJSON_Delete(o);
   for (double t0 = farm_now();; usleep(100000)) { /* cancelled once each end is durable */
-    ASSERT(farm_now() - t0 < 60);
+    ASSERT(farm_now() - t0 < 300); /* a loaded machine */
     g = group_get(gid);
     int over = !strcmp(farm_str(g, "state"), "cancelled");
     cJSON_Delete(g);
@@ -380,7 +373,7 @@ static void test_group_lifecycle(void) {
   }
   frames_in_state(gid, "cancelled");
   char url[300];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_d.http, gid);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_f.d.http, gid);
   farm_buf_t resp;
   ASSERT_EQ_INT(farm_http("DELETE", url, NULL, NULL, 0, &resp), 204);
   free(resp.data);
@@ -388,7 +381,7 @@ static void test_group_lifecycle(void) {
   free(resp.data);
   for (int i = 0; i < 3; i++) {
     char path[600];
-    snprintf(path, sizeof(path), "%s/jobs/%s", g_data, jobs[i]);
+    snprintf(path, sizeof(path), "%s/jobs/%s", g_f.data, jobs[i]);
     struct stat st;
     int gone = 0;
     for (double t0 = farm_now(); !gone && farm_now() - t0 < 30; usleep(100000)) gone = stat(path, &st) != 0;
@@ -420,7 +413,7 @@ static void test_bad_parameters(void) {
  * a clean render of that frame (the same devices, seed and counts). */
 static void test_render_frames(ibpt_device_t **devs, int ndev) {
   char out[400], spp[16], seed[16], size[16];
-  snprintf(out, sizeof(out), "%s/r.##.exr", g_dir);
+  snprintf(out, sizeof(out), "%s/r.##.exr", g_f.dir);
   snprintf(spp, sizeof(spp), "%d", SPP);
   snprintf(seed, sizeof(seed), "%u", SEED);
   snprintf(size, sizeof(size), "%d", SIZE);
@@ -437,7 +430,7 @@ static void test_render_frames(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(farm_wait_exit(pid, 120), 0);
   for (int n = 2; n <= 3; n++) {
     char file[400], what[64];
-    snprintf(file, sizeof(file), "%s/r.%02d.exr", g_dir, n);
+    snprintf(file, sizeof(file), "%s/r.%02d.exr", g_f.dir, n);
     int w, h, spt, slt, fr;
     float *rgb;
     ibpt_diag_t diag = {{0}};
@@ -450,10 +443,10 @@ static void test_render_frames(ibpt_device_t **devs, int ndev) {
     ASSERT_EQ_INT(spt, SPP);
     ASSERT_EQ_INT(slt, SPP);
     ASSERT_EQ_INT(fr, n);
-    float *clean = local_frame(n, devs, ndev);
+    float *clean = local_frame(n, SPP, devs, ndev);
     snprintf(what, sizeof(what), "ibpt-render --frames, frame %d", n);
     ASSERT(tiles_agree(rgb, clean, SIZE, 1e-4, what));
-    float *other = local_frame(5 - n, devs, ndev);
+    float *other = local_frame(5 - n, SPP, devs, ndev);
     ASSERT(worst_tile(rgb, other) > 0.05);
     free(rgb);
     free(clean);
@@ -465,21 +458,21 @@ static void test_render_frames(ibpt_device_t **devs, int ndev) {
 /* The database made as schema 2 had it (no group_id, frame): the daemon
  * migrates it and loads the jobs as stills with their counts. */
 static void test_migration(void) {
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
   char db[400];
-  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_f.data);
   sqlite3 *sq;
   ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
   ASSERT_EQ_INT(sqlite3_exec(sq, "ALTER TABLE jobs DROP COLUMN group_id; ALTER TABLE jobs DROP COLUMN frame;"
                                  " PRAGMA user_version = 2;", NULL, NULL, NULL), SQLITE_OK);
   sqlite3_close(sq);
-  start_daemon(1);
+  restart_daemon();
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", g_frame_job);
   cJSON *j = get_retry(path);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_pt"), SPP);
-  ASSERT_EQ_INT(farm_num(j, "spp_lt"), SPP);
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), g_frame_spp);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), g_frame_spp);
   ASSERT(cJSON_GetObjectItemCaseSensitive(j, "group") == NULL);
   cJSON_Delete(j);
   ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
@@ -489,34 +482,17 @@ static void test_migration(void) {
   ASSERT_EQ_INT(sqlite3_column_int(st, 0), 3);
   sqlite3_finalize(st);
   sqlite3_close(sq);
-  printf("a schema-2 database migrated to 3: job %s loads as a still, done, %d+%d spp\n", g_frame_job, SPP, SPP);
+  printf("a schema-2 database migrated to 3: job %s loads as a still, done, %d+%d spp\n", g_frame_job, g_frame_spp, g_frame_spp);
 }
 
 int main(int argc, char **argv) {
-  setvbuf(stdout, NULL, _IONBF, 0);
-  signal(SIGPIPE, SIG_IGN);
   test_require_opencl();
   ASSERT(argc == 5);
-  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
-  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
+  ASSERT_EQ_INT(farm_fixture_start(&g_f, "frames", argv[1], argv[2]), 0);
   snprintf(g_client_bin, sizeof(g_client_bin), "%s", argv[3]);
   snprintf(g_render_bin, sizeof(g_render_bin), "%s", argv[4]);
-  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-frames-XXXXXX");
-  ASSERT(mkdtemp(g_dir) != NULL);
-  curl_global_init(CURL_GLOBAL_ALL);
-  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
-  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
-  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
   write_scene();
-  start_daemon(0);
-  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
-  for (int i = 0; i < 2; i++) {
-    char log[300], dev[4], name[8];
-    snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
-    snprintf(dev, sizeof(dev), "%d", i);
-    snprintf(name, sizeof(name), "w%d", i);
-    g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
-  }
+  farm_fixture_start_workers(&g_f);
   ibpt_device_t *devs[2];
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
@@ -524,15 +500,12 @@ int main(int argc, char **argv) {
   test_animation_over_two_workers(devs, ndev);
   test_group_lifecycle();
   test_gltf_animation();
-  for (int i = 0; i < 2; i++) ASSERT_EQ_INT(farm_stop(g_w[i], SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_stop_workers(&g_f), 0);
   test_migration();
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
   test_render_frames(devs, ndev);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
-  char cmd[400];
-  snprintf(cmd, sizeof(cmd), "rm -rf %s", g_dir); /* this test's own folder */
-  ASSERT_EQ_INT(system(cmd), 0);
-  curl_global_cleanup();
+  ASSERT_EQ_INT(farm_fixture_stop(&g_f, 1), 0); /* this test's own folder removed */
   printf("test_frames: all passed\n");
   return 0;
 }

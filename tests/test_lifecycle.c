@@ -17,59 +17,37 @@
 #define SIZE 64
 #define SPP 2048
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_token[128], g_auth[300], g_data[300];
-static daemon_proc_t g_d;
+static farm_fixture_t g_f;
 static char g_done[32]; /* the job test_pause_resume() finished */
-static pid_t g_w[2];
 
-/* Starts (or restarts, on the same ports) the daemon; a restart may add
- * one option with its value (`opt`, `val`; NULL: none). */
-static void start_daemon_with(int restart, const char *opt, const char *val) {
-  char log[300];
-  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  if (!restart) {
-    ASSERT_EQ_INT(farm_start_daemon(g_daemon_bin, g_data, log, g_auth, &g_d), 0);
-    return;
-  }
-  daemon_proc_t d;
-  char *args[] = {g_daemon_bin, "--http", g_d.http, "--workers", g_d.workers, "--data", g_data,
-                  "--checkpoint", "0.5", "--auth", g_auth, (char *)opt, (char *)val, NULL};
-  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &d), 0);
-  g_d.pid = d.pid;
+/* Restarts the daemon on the same ports, with one more option and its
+ * value (`opt`, `val`; NULL: none). */
+static void restart_daemon_with(const char *opt, const char *val) {
+  ASSERT_EQ_INT(farm_fixture_restart_daemon_with(&g_f, opt, val), 0);
 }
 
-static void start_daemon(int restart) { start_daemon_with(restart, NULL, NULL); }
+static void restart_daemon(void) { restart_daemon_with(NULL, NULL); }
 
-static void start_workers(void) {
-  for (int i = 0; i < 2; i++) {
-    char log[300], dev[4], name[8];
-    snprintf(log, sizeof(log), "%s/worker%d.log", g_dir, i);
-    snprintf(dev, sizeof(dev), "%d", i);
-    snprintf(name, sizeof(name), "w%d", i);
-    g_w[i] = farm_start_worker(g_worker_bin, g_d.workers, dev, name, log);
-  }
-}
+static void start_workers(void) { farm_fixture_start_workers(&g_f); }
 
-static void stop_workers(void) {
-  for (int i = 0; i < 2; i++) farm_stop(g_w[i], SIGTERM);
-}
+static void stop_workers(void) { farm_fixture_stop_workers(&g_f); }
 
 static long job_action(const char *id, const char *action, cJSON **out) {
-  return farm_job_action(g_d.http, id, action, out);
+  return farm_job_action(g_f.d.http, id, action, out);
 }
 
 #define has_action farm_has_action
 
 /* The job's JSON, waiting up to 60 s for the daemon to answer. */
 static cJSON *job_get(const char *id) {
-  cJSON *j = farm_job_get_wait(g_d.http, id);
+  cJSON *j = farm_job_get_wait(g_f.d.http, id);
   ASSERT(j != NULL);
   return j;
 }
 
 /* Waits until `pred` holds for the job (up to `secs`); returns its JSON. */
 static cJSON *job_wait(const char *id, double secs, int (*pred)(const cJSON *)) {
-  cJSON *j = farm_job_wait(g_d.http, id, secs, pred);
+  cJSON *j = farm_job_wait(g_f.d.http, id, secs, pred);
   ASSERT(j != NULL);
   return j;
 }
@@ -83,28 +61,43 @@ static int is_over(const cJSON *j) {
   return !strcmp(s, "done") || !strcmp(s, "failed") || !strcmp(s, "cancelled");
 }
 
-/* Class: a paused job handed new work, or its pause lost on a restart. */
-static void test_pause_resume(void) {
+static int is_rendering_or_over(const cJSON *j) { return is_rendering(j) || is_over(j); }
+
+/* Submits the pause test's job of `spp` samples per pixel and pauses it
+ * once it renders. Returns its id (the caller frees), or NULL when it
+ * ended, or had every sample, before the pause landed: a fast machine can
+ * finish a job between two polls. */
+static char *submit_and_pause(int spp, double *pt, double *lt) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   farm_buf_t scene;
   ASSERT(farm_read_file(path, &scene) == 0);
   char q[200];
-  snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=lifecycle", SPP, SIZE, SIZE);
-  char *id = farm_submit(g_d.http, scene.data, scene.len, q);
+  snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=lifecycle", spp, SIZE, SIZE);
+  char *id = farm_submit(g_f.d.http, scene.data, scene.len, q);
   free(scene.data);
   ASSERT(id != NULL);
 
-  cJSON *j = job_wait(id, 300, is_rendering);
-  ASSERT(has_action(j, "pause"));
-  ASSERT(!has_action(j, "resume"));
+  cJSON *j = job_wait(id, 300, is_rendering_or_over);
+  int over = is_over(j);
+  if (!over) {
+    ASSERT(has_action(j, "pause"));
+    ASSERT(!has_action(j, "resume"));
+  }
   cJSON_Delete(j);
   char url[400];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/pause", g_d.http, id);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/pause", g_f.d.http, id);
   farm_buf_t b;
   ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 405);
   free(b.data);
-  ASSERT_EQ_INT(job_action(id, "pause", &j), 200);
+  long st = over ? 409 : job_action(id, "pause", &j);
+  if (st == 409) { /* it had ended */
+    if (!over) cJSON_Delete(j);
+    printf("job %s of %d spp ended before its pause landed\n", id, spp);
+    free(id);
+    return NULL;
+  }
+  ASSERT_EQ_INT(st, 200);
   ASSERT_STREQ(farm_str(j, "state"), "paused");
   ASSERT(has_action(j, "resume"));
   ASSERT(!has_action(j, "pause"));
@@ -114,25 +107,59 @@ static void test_pause_resume(void) {
 
   /* In-flight assignments finish and merge; then nothing moves. */
   j = job_wait(id, 120, is_quiet);
-  double pt = farm_num(j, "spp_pt"), lt = farm_num(j, "spp_lt");
+  *pt = farm_num(j, "spp_pt"), *lt = farm_num(j, "spp_lt");
+  if (is_over(j) || (*pt >= spp && *lt >= spp)) {
+    printf("job %s of %d spp got all its samples from the assignments in flight at its pause (%s)\n", id, spp,
+           farm_str(j, "state"));
+    cJSON_Delete(j);
+    free(id);
+    return NULL;
+  }
   ASSERT_STREQ(farm_str(j, "state"), "paused");
-  ASSERT(pt < SPP || lt < SPP);
   ASSERT(farm_num(j, "eta_seconds") < 0);
   cJSON_Delete(j);
+  return id;
+}
+
+/* Waits until the workers named w0 and w1 are both connected with their
+ * devices (a restarted farm's workers take a while on a loaded machine). */
+static void wait_workers(void) {
+  for (double t0 = farm_now();; usleep(100000)) {
+    ASSERT(farm_now() - t0 < 300);
+    cJSON *w = farm_get_json(g_f.d.http, "/api/v1/workers"), *wk;
+    int n = 0;
+    cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers"))
+      n += cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(wk, "devices")) > 0;
+    cJSON_Delete(w);
+    if (n == 2) return;
+  }
+}
+
+/* Class: a paused job handed new work, or its pause lost on a restart.
+ * The pause must land while the job renders: a job that ended first is
+ * followed by one four times longer. */
+static void test_pause_resume(void) {
+  int spp = SPP;
+  double pt = 0, lt = 0;
+  char *id = NULL;
+  for (int tries = 0; !(id = submit_and_pause(spp, &pt, &lt)); tries++, spp *= 4) ASSERT(tries < 4);
   sleep(3);
-  j = job_get(id);
+  cJSON *j = job_get(id);
   ASSERT_STREQ(farm_str(j, "state"), "paused");
   ASSERT(farm_num(j, "spp_pt") == pt && farm_num(j, "spp_lt") == lt);
   ASSERT(farm_num(j, "inflight") == 0);
   cJSON_Delete(j);
-  printf("paused at %.0f PT + %.0f LT spp of %d\n", pt, lt, SPP);
+  printf("paused at %.0f PT + %.0f LT spp of %d\n", pt, lt, spp);
+  char url[400];
+  farm_buf_t b;
 
   /* A restart keeps it paused, with its counts, while workers are there. */
   stop_workers();
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  start_daemon(1);
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
+  restart_daemon();
   start_workers();
-  sleep(4);
+  wait_workers();
+  sleep(2); /* workers there, the job paused: they would have had work by now */
   j = job_get(id);
   ASSERT_STREQ(farm_str(j, "state"), "paused");
   ASSERT(farm_num(j, "spp_pt") == pt && farm_num(j, "spp_lt") == lt);
@@ -146,10 +173,10 @@ static void test_pause_resume(void) {
   cJSON_Delete(j);
   j = job_wait(id, 300, is_over);
   ASSERT_STREQ(farm_str(j, "state"), "done");
-  ASSERT(farm_num(j, "spp_pt") == SPP && farm_num(j, "spp_lt") == SPP);
+  ASSERT(farm_num(j, "spp_pt") == spp && farm_num(j, "spp_lt") == spp);
   ASSERT(!has_action(j, "pause") && !has_action(j, "resume"));
   cJSON_Delete(j);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_f.d.http, id);
   ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
   ASSERT(b.len > 1000);
   free(b.data);
@@ -163,7 +190,7 @@ static void test_pause_resume(void) {
 static int folder_exists(const char *id) {
   char path[600];
   struct stat st;
-  snprintf(path, sizeof(path), "%s/jobs/%s", g_data, id);
+  snprintf(path, sizeof(path), "%s/jobs/%s", g_f.data, id);
   return stat(path, &st) == 0;
 }
 
@@ -171,7 +198,7 @@ static int folder_exists(const char *id) {
  * the disk (the folder is removed off the loop: waited for). */
 static void delete_and_check(const char *id) {
   char url[400];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_d.http, id);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_f.d.http, id);
   ASSERT(folder_exists(id));
   farm_buf_t b;
   long st = farm_http("DELETE", url, NULL, NULL, 0, &b);
@@ -187,7 +214,7 @@ static void delete_and_check(const char *id) {
     ASSERT(farm_now() - t0 < 60);
     usleep(100000);
   }
-  cJSON *list = farm_get_json(g_d.http, "/api/v1/jobs");
+  cJSON *list = farm_get_json(g_f.d.http, "/api/v1/jobs");
   const cJSON *e, *jobs = cJSON_GetObjectItemCaseSensitive(list, "jobs");
   ASSERT(cJSON_IsArray(jobs));
   cJSON_ArrayForEach(e, jobs) ASSERT(strcmp(farm_str(e, "id"), id));
@@ -203,19 +230,17 @@ static char *submit_scene_spp(const char *name, int spp, int size) {
   farm_buf_t scene;
   ASSERT(farm_read_file(path, &scene) == 0);
   snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=%s", spp, size, size, name);
-  char *id = farm_submit(g_d.http, scene.data, scene.len, q);
+  char *id = farm_submit(g_f.d.http, scene.data, scene.len, q);
   free(scene.data);
   ASSERT(id != NULL);
   return id;
 }
 
-static char *submit_scene(const char *name) { return submit_scene_spp(name, SPP, SIZE); }
-
 /* Waits up to 60 s for a job to be gone from the API and the disk. */
 static void wait_gone(const char *id) {
   double t0 = farm_now();
   for (;;) {
-    cJSON *j = farm_job_get(g_d.http, id);
+    cJSON *j = farm_job_get(g_f.d.http, id);
     int gone = j == NULL && !folder_exists(id);
     cJSON_Delete(j);
     if (gone) return;
@@ -229,8 +254,8 @@ static void wait_gone(const char *id) {
  * --keep-for 2, those go too. */
 static void test_retention(void) {
   stop_workers();
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  start_daemon_with(1, "--keep-finished", "2");
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
+  restart_daemon_with("--keep-finished", "2");
   start_workers();
   char *ids[3];
   for (int i = 0; i < 3; i++) {
@@ -245,49 +270,74 @@ static void test_retention(void) {
     cJSON_Delete(j);
   }
   stop_workers();
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  start_daemon_with(1, "--keep-for", "2");
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
+  restart_daemon_with("--keep-for", "2");
   start_workers();
   wait_gone(ids[1]);
   wait_gone(ids[2]);
   for (int i = 0; i < 3; i++) free(ids[i]);
 }
 
-/* Class: a priority change not taken by the scheduler, or lost on a
- * restart. With no worker, two jobs wait; the younger one is raised, the
- * daemon restarted; once workers come, only the raised one renders. */
-static void test_priority(void) {
+/* One round of the priority test with jobs of `spp`: a and b submitted
+ * with no worker, b raised, the daemon restarted, workers started. 1 when
+ * a stayed queued, with nothing, until b had a quarter of its samples; 0
+ * when a started first (a fast machine can hand out all of a short b, and
+ * start a, between two polls): a longer round is needed. */
+static int priority_round(int spp, char **a, char **b) {
   stop_workers();
-  char *a = submit_scene("older"), *b = submit_scene("younger");
+  *a = submit_scene_spp("older", spp, SIZE), *b = submit_scene_spp("younger", spp, SIZE);
   cJSON *j;
-  ASSERT(job_action(b, "priority?priority=abc", &j) == 400);
+  ASSERT(job_action(*b, "priority?priority=abc", &j) == 400);
   ASSERT_STR_CONTAINS(farm_str(j, "error"), "priority");
   cJSON_Delete(j);
-  ASSERT(job_action(b, "priority", NULL) == 400);
-  ASSERT(job_action(b, "priority?priority=1&x=2", NULL) == 400);
-  ASSERT(job_action(b, "priority?priority=1000001", NULL) == 400);
-  ASSERT_EQ_INT(job_action(b, "priority?priority=10", &j), 200);
+  ASSERT(job_action(*b, "priority", NULL) == 400);
+  ASSERT(job_action(*b, "priority?priority=1&x=2", NULL) == 400);
+  ASSERT(job_action(*b, "priority?priority=1000001", NULL) == 400);
+  ASSERT_EQ_INT(job_action(*b, "priority?priority=10", &j), 200);
   ASSERT(farm_num(j, "priority") == 10);
   ASSERT(has_action(j, "priority"));
   cJSON_Delete(j);
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  start_daemon(1);
-  j = job_get(b);
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
+  restart_daemon();
+  j = job_get(*b);
   ASSERT(farm_num(j, "priority") == 10);
   cJSON_Delete(j);
   start_workers();
-  double t0 = farm_now();
-  for (;;) {
-    cJSON *jb = job_get(b), *ja = job_get(a);
+  for (double t0 = farm_now();; usleep(50000)) {
+    ASSERT(farm_now() - t0 < 300);
+    /* a before b: a's emptiness is seen no later than b's progress. */
+    cJSON *ja = job_get(*a), *jb = job_get(*b);
     double spp_b = farm_num(jb, "spp_pt") + farm_num(jb, "spp_lt");
-    ASSERT(farm_num(ja, "spp_pt") + farm_num(ja, "spp_lt") == 0);
-    ASSERT_STREQ(farm_str(ja, "state"), "queued");
+    int a_started = farm_num(ja, "spp_pt") + farm_num(ja, "spp_lt") > 0 || strcmp(farm_str(ja, "state"), "queued");
     cJSON_Delete(ja);
     cJSON_Delete(jb);
-    if (spp_b >= SPP / 2) break;
-    ASSERT(farm_now() - t0 < 300);
-    usleep(100000);
+    if (a_started) {
+      /* Rightly once all of b is handed out (in flight or merged): on a
+       * short job that can be before b is seen at a quarter. A scheduler
+       * that ignores the priority starts a at once in every round. */
+      printf("job %s started before job %s (%d spp) was seen at a quarter (%.0f); a longer round\n", *a, *b, spp,
+             spp_b);
+      return 0;
+    }
+    if (spp_b >= spp / 2) return 1;
   }
+}
+
+/* Class: a priority change not taken by the scheduler, or lost on a
+ * restart. With no worker, two jobs wait; the younger one is raised, the
+ * daemon restarted; once workers come, only the raised one renders (until
+ * a quarter of it is merged: rounds of four times longer jobs until that
+ * is seen, at most four). */
+static void test_priority(void) {
+  char *a, *b;
+  for (int tries = 0, spp = SPP; !priority_round(spp, &a, &b); tries++, spp *= 4) {
+    ASSERT(tries < 3);
+    delete_and_check(b);
+    delete_and_check(a);
+    free(a);
+    free(b);
+  }
+  cJSON *j;
   /* Class: a deleted job left in memory, on disk or in the database.
    * One running, one queued; neither is back after a restart. */
   j = job_get(b);
@@ -296,12 +346,12 @@ static void test_priority(void) {
   delete_and_check(b);
   delete_and_check(a);
   stop_workers();
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  start_daemon(1);
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGTERM), 0);
+  restart_daemon();
   start_workers();
   j = job_get(g_done);
   cJSON_Delete(j);
-  ASSERT(farm_job_get(g_d.http, a) == NULL && farm_job_get(g_d.http, b) == NULL);
+  ASSERT(farm_job_get(g_f.d.http, a) == NULL && farm_job_get(g_f.d.http, b) == NULL);
   ASSERT(!folder_exists(a) && !folder_exists(b));
   /* A finished job: forgotten at once. */
   delete_and_check(g_done);
@@ -310,27 +360,14 @@ static void test_priority(void) {
 }
 
 int main(int argc, char **argv) {
-  setvbuf(stdout, NULL, _IONBF, 0);
-  signal(SIGPIPE, SIG_IGN);
   test_require_opencl();
   ASSERT(argc == 3);
-  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
-  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
-  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-lifecycle-XXXXXX");
-  ASSERT(mkdtemp(g_dir) != NULL);
-  curl_global_init(CURL_GLOBAL_ALL);
-  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
-  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
-  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_token), 0);
-  start_daemon(0);
-  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
+  ASSERT_EQ_INT(farm_fixture_start(&g_f, "lifecycle", argv[1], argv[2]), 0);
   start_workers();
   test_pause_resume();
   test_priority();
   test_retention();
-  stop_workers();
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  curl_global_cleanup();
-  printf("test_lifecycle: passed (logs in %s)\n", g_dir);
+  ASSERT_EQ_INT(farm_fixture_stop(&g_f, 0), 0);
+  printf("test_lifecycle: passed (logs in %s)\n", g_f.dir);
   return 0;
 }

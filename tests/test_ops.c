@@ -129,15 +129,15 @@ static void expect_exact(const char *id, int spp) {
   cJSON_Delete(j);
 }
 
-/* The job has most of its samples still to do (so that what follows is
- * seen on a job that goes on). */
-static void expect_early(const char *id) {
+/* Whether the job of `spp` samples per pixel has most of them still to
+ * do (so that what follows is seen on a job that goes on). */
+static int is_early(const char *id, int spp) {
   cJSON *j = farm_job_get(g_d.http, id);
   ASSERT(j != NULL);
   double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
-  if (done > SPP_LONG) fprintf(stderr, "job %s: %g of %d samples per pixel done already\n", id, done, 2 * SPP_LONG);
-  ASSERT(done <= SPP_LONG);
   cJSON_Delete(j);
+  if (done > spp) printf("job %s: %g of %d samples per pixel done already: a job four times longer\n", id, done, 2 * spp);
+  return done <= spp;
 }
 
 static long post(const char *path, cJSON **out) {
@@ -358,6 +358,20 @@ static void test_require(void) {
          "why, its requirement kept across a restart\n");
 }
 
+/* Submits a job of `spp` and, once worker `name` has been handed a part
+ * of it, POSTs `action` on that worker: 200, its state then `state` (the
+ * reply in *r; the caller deletes it). Returns the job's id. */
+static char *submit_and_act(int spp, const char *name, const char *action, const char *state, cJSON **r) {
+  char q[32];
+  snprintf(q, sizeof(q), "spp=%d", spp);
+  char *id = submit(q);
+  double issued = worker_num(name, "assignments_issued");
+  for (int i = 0; i < 3000 && worker_num(name, "assignments_issued") == issued; i++) usleep(100000);
+  ASSERT_EQ_INT(worker_action(name, action, r), 200);
+  ASSERT(!strcmp(farm_str(*r, "state"), state));
+  return id;
+}
+
 /* Class: a drained worker handed new work, a disabled one keeping or
  * getting work, a state lost on reconnect, or counts off after either. */
 static void test_drain_disable(pid_t *wb) {
@@ -376,19 +390,24 @@ static void test_drain_disable(pid_t *wb) {
 
   /* Drain wa while it renders: its in-flight work finishes, then nothing.
    * The job is long enough that most of it is left when wa is drained
-   * (checked), so an active wa would have been handed more. */
-  char *id = submit("spp=" STR(SPP_LONG));
-  double a0 = worker_num("wa", "assignments_issued");
-  for (int i = 0; i < 3000 && worker_num("wa", "assignments_issued") == a0; i++) usleep(100000);
+   * (checked), so an active wa would have been handed more; on a machine
+   * fast enough to do most of it first, a job four times longer. */
   cJSON *r;
-  ASSERT_EQ_INT(worker_action("wa", "drain", &r), 200);
-  expect_early(id);
-  ASSERT(!strcmp(farm_str(r, "state"), "draining"));
-  cJSON_Delete(r);
+  char *id = NULL;
+  int spp = SPP_LONG;
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 4);
+    id = submit_and_act(spp, "wa", "drain", "draining", &r);
+    cJSON_Delete(r);
+    if (is_early(id, spp)) break;
+    expect_exact(id, spp);
+    free(id);
+    ASSERT_EQ_INT(worker_action("wa", "enable", NULL), 200);
+  }
   for (int i = 0; i < 3000 && worker_num("wa", "assignments_in_flight") > 0; i++) usleep(100000);
   ASSERT_EQ_INT((int)worker_num("wa", "assignments_in_flight"), 0);
   double drained = worker_num("wa", "assignments_issued");
-  expect_exact(id, SPP_LONG);
+  expect_exact(id, spp);
   ASSERT_EQ_INT((int)worker_num("wa", "assignments_issued"), (int)drained);
   free(id);
   ASSERT_EQ_INT(worker_action("wa", "enable", &r), 200);
@@ -396,19 +415,22 @@ static void test_drain_disable(pid_t *wb) {
   cJSON_Delete(r);
   printf("drain: wa finished its assignments, got none more (%g issued), job exact\n", drained);
 
-  /* Disable wb while it renders: its work is taken back at once. */
-  id = submit("spp=" STR(SPP_LONG));
-  double b0 = worker_num("wb", "assignments_issued");
-  for (int i = 0; i < 3000 && worker_num("wb", "assignments_issued") == b0; i++) usleep(100000);
-  ASSERT_EQ_INT(worker_action("wb", "disable", &r), 200);
-  expect_early(id);
-  ASSERT(!strcmp(farm_str(r, "state"), "disabled"));
-  ASSERT_EQ_INT((int)farm_num(r, "assignments_in_flight"), 0);
-  double disabled = farm_num(r, "assignments_issued");
-  cJSON_Delete(r);
-  expect_exact(id, SPP_LONG);
-  ASSERT_EQ_INT((int)worker_num("wb", "assignments_issued"), (int)disabled);
-  free(id);
+  /* Disable wb while it renders: its work is taken back at once (the
+   * job, again, with most of it left). */
+  double disabled = 0;
+  for (int tries = 0, spp_d = SPP_LONG;; tries++, spp_d *= 4) {
+    ASSERT(tries < 4);
+    id = submit_and_act(spp_d, "wb", "disable", "disabled", &r);
+    ASSERT_EQ_INT((int)farm_num(r, "assignments_in_flight"), 0);
+    disabled = farm_num(r, "assignments_issued");
+    cJSON_Delete(r);
+    int early = is_early(id, spp_d);
+    expect_exact(id, spp_d);
+    ASSERT_EQ_INT((int)worker_num("wb", "assignments_issued"), (int)disabled);
+    free(id);
+    if (early) break;
+    ASSERT_EQ_INT(worker_action("wb", "enable", NULL), 200);
+  }
 
   /* The state follows the name across a reconnect. */
   ASSERT_EQ_INT(farm_stop(*wb, SIGTERM), 0);
