@@ -286,6 +286,9 @@ static int has_tag(const cJSON *w, const char *tag) {
   return 0;
 }
 
+/* The job says it waits for a worker with a100 and cpu. */
+static int says_no_worker_has_both(const cJSON *j) { return strstr(farm_str(j, "waiting"), "a100,cpu") != NULL; }
+
 /* Class: a job's work handed to a worker without the tags it requires,
  * or a job no worker can take that says nothing. */
 static void test_require(void) {
@@ -312,8 +315,7 @@ static void test_require(void) {
 
   /* No worker has both: it waits, and says why. */
   id = submit("spp=16&require=a100,cpu");
-  usleep(1500000);
-  j = farm_job_get(g_d.http, id);
+  j = job_wait(id, 120, says_no_worker_has_both); /* once the scheduler looked (a loaded machine: seconds) */
   ASSERT(!strcmp(farm_str(j, "state"), "queued"));
   ASSERT_EQ_INT((int)farm_num(j, "eligible_devices"), 0);
   ASSERT_STR_CONTAINS(farm_str(j, "waiting"), "a100,cpu");
@@ -334,10 +336,9 @@ static void test_require(void) {
   cJSON_Delete(all);
   ASSERT(worker_get("wb", 120, &all) != NULL);
   cJSON_Delete(all);
-  usleep(1000000);
-  j = farm_job_get(g_d.http, id);
+  j = job_wait(id, 120, says_no_worker_has_both);
   ASSERT(!strcmp(farm_str(j, "state"), "queued"));
-  ASSERT_STR_CONTAINS(farm_str(j, "waiting"), "a100,cpu");
+  ASSERT_EQ_INT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")), 0);
   cJSON_Delete(j);
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s/cancel", id);
