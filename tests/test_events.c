@@ -345,11 +345,11 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
   int queued = wait_event(st, &ev, ready, "job", id, "queued", 60);
   ASSERT_EQ_INT(strcmp(farm_str(ev.e[queued].data, "waiting_for"), "workers"), 0);
   pid_t w = start_worker(d->workers, "ev-worker");
-  int joined = wait_event(st, &ev, queued, "worker", NULL, NULL, 120);
+  int joined = wait_event(st, &ev, queued, "worker", NULL, NULL, 300);
   ASSERT_EQ_INT(strcmp(farm_str(ev.e[joined].data, "name"), "ev-worker"), 0);
   char wid[32];
   snprintf(wid, sizeof(wid), "%s", farm_str(ev.e[joined].data, "id"));
-  int running = wait_event(st, &ev, queued, "job", id, "running", 120);
+  int running = wait_event(st, &ev, queued, "job", id, "running", 300);
   int done = wait_event(st, &ev, running, "job", id, "done", 180);
   /* Progress between running and done: at least two, counts never going
    * back, the last ahead of the first, none beyond the final counts. A

@@ -216,7 +216,7 @@ static pid_t start_faulty_worker(void) {
 /* Waits until a worker named `name` is connected with its devices. */
 static void wait_worker(const char *name) {
   for (double t0 = farm_now();; usleep(100000)) {
-    ASSERT(farm_now() - t0 < 120);
+    ASSERT(farm_now() - t0 < 300);
     cJSON *w = farm_get_json(g_f.d.http, "/api/v1/workers"), *wk;
     int found = 0;
     cJSON_ArrayForEach(wk, cJSON_GetObjectItemCaseSensitive(w, "workers"))

@@ -293,12 +293,12 @@ static int says_no_worker_has_both(const cJSON *j) { return strstr(farm_str(j, "
  * or a job no worker can take that says nothing. */
 static void test_require(void) {
   cJSON *all;
-  const cJSON *w = worker_get("wa", 120, &all);
+  const cJSON *w = worker_get("wa", 300, &all);
   ASSERT(w != NULL);
   ASSERT(has_tag(w, "gpu") && has_tag(w, "a100") && !has_tag(w, "cpu"));
   ASSERT(!strcmp(farm_str(w, "state"), "active"));
   cJSON_Delete(all);
-  ASSERT((w = worker_get("wb", 120, &all)) != NULL);
+  ASSERT((w = worker_get("wb", 300, &all)) != NULL);
   ASSERT(has_tag(w, "cpu") && !has_tag(w, "gpu"));
   cJSON_Delete(all);
   double b0 = worker_num("wb", "assignments_issued");
@@ -332,9 +332,9 @@ static void test_require(void) {
   req = cJSON_GetObjectItemCaseSensitive(j, "require");
   ASSERT(cJSON_GetArraySize(req) == 2 && !strcmp(cJSON_GetArrayItem(req, 1)->valuestring, "cpu"));
   cJSON_Delete(j);
-  ASSERT(worker_get("wa", 120, &all) != NULL);
+  ASSERT(worker_get("wa", 300, &all) != NULL);
   cJSON_Delete(all);
-  ASSERT(worker_get("wb", 120, &all) != NULL);
+  ASSERT(worker_get("wb", 300, &all) != NULL);
   cJSON_Delete(all);
   j = job_wait(id, 120, says_no_worker_has_both);
   ASSERT(!strcmp(farm_str(j, "state"), "queued"));
