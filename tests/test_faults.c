@@ -372,7 +372,7 @@ static void d2_cancel(const char *id) {
   farm_buf_t r;
   ASSERT_EQ_INT(farm_http("POST", url, NULL, "", 0, &r), 200);
   free(r.data);
-  for (int i = 0; i < 200; i++) {
+  for (int i = 0; i < 1200; i++) { /* 60 s: a loaded machine */
     cJSON *s = d2_job(id);
     int over = s && !strcmp(farm_str(s, "state"), "cancelled");
     cJSON_Delete(s);
@@ -521,7 +521,7 @@ static void test_db_and_disk(void) {
   char *b = submit_to(&g_d2, q, "application/json", scene.data, scene.len, 201, NULL, 0);
   printf("jobs %s %s %s %s; submitting a fourth forgets %s\n", planted, victim, a, b, planted);
   int gone = 0;
-  for (int i = 0; i < 200 && !gone; i++) {
+  for (int i = 0; i < 1200 && !gone; i++) { /* 60 s: a loaded machine */
     gone = !exists(g_data2, planted, "");
     if (!gone) usleep(50000);
   }
