@@ -117,6 +117,24 @@ static void compare_images(const float *a, const float *b, const char *what) {
   ASSERT(tiles_agree(a, b, SIZE, 1e-4, what));
 }
 
+/* The job ends done with exactly `spp` of each pass, in its EXR too, and
+ * its image equals a clean local render of the same sample indices. */
+static void expect_clean(const char *id, int spp, uint32_t seed, ibpt_device_t **devs, int ndev, const char *what) {
+  cJSON *j = job_wait(id, 300);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
+  cJSON_Delete(j);
+  int spt, slt;
+  float *farm = job_image(id, &spt, &slt);
+  ASSERT_EQ_INT(spt, spp);
+  ASSERT_EQ_INT(slt, spp);
+  float *local = local_image(devs, ndev, (uint32_t)spp, seed);
+  compare_images(farm, local, what);
+  free(farm);
+  free(local);
+}
+
 /* One job of `spp` samples per pixel of each pass, watched while it runs:
  * both workers, their roles, partial progress seen (in saw[0..3]). */
 static char *watch_job(int spp, int saw[4]) {
@@ -172,19 +190,7 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
     free(id);
   }
   ASSERT(saw[0] && saw[1] && saw[2] && saw[3]);
-  cJSON *j = job_wait(id, 60);
-  ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
-  ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
-  cJSON_Delete(j);
-  int spt, slt;
-  float *farm = job_image(id, &spt, &slt);
-  ASSERT_EQ_INT(spt, spp);
-  ASSERT_EQ_INT(slt, spp);
-  float *local = local_image(devs, ndev, (uint32_t)spp, 7);
-  compare_images(farm, local, "two workers");
-  free(farm);
-  free(local);
+  expect_clean(id, spp, 7, devs, ndev, "two workers");
   free(id);
 }
 
@@ -358,19 +364,7 @@ static void test_kill_worker(ibpt_device_t **devs, int ndev) {
     start_replacement();
   }
   printf("killed worker 0 (kill -9) in the middle of the job\n");
-  cJSON *j = job_wait(id, 300);
-  ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
-  ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
-  cJSON_Delete(j);
-  int spt, slt;
-  float *farm = job_image(id, &spt, &slt);
-  ASSERT_EQ_INT(spt, spp);
-  ASSERT_EQ_INT(slt, spp);
-  float *local = local_image(devs, ndev, (uint32_t)spp, 11);
-  compare_images(farm, local, "after kill -9");
-  free(farm);
-  free(local);
+  expect_clean(id, spp, 11, devs, ndev, "after kill -9");
   free(id);
   start_replacement();
 }
