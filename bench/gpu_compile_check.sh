@@ -47,39 +47,63 @@ cflags=(-cl-std=CL1.2 -Xclang -finclude-default-header -O2 ${IBPT_GPU_CFLAGS:-})
 rows=()
 fail=0
 
-# NVIDIA
-if clang-15 "${cflags[@]}" -target nvptx64-nvidia-nvcl -emit-llvm -c "$flat" -o "$tmp/nv.bc" 2> "$tmp/nv.err" &&
-  "$L/llvm-link" --only-needed "$tmp/nv.bc" "$CLC/nvptx64--nvidiacl.bc" -o "$tmp/nvl.bc" 2> /dev/null &&
-  "$L/opt" -O3 -inline-threshold=100000 "$tmp/nvl.bc" -o "$tmp/nvo.bc" &&
-  "$L/llc" -mcpu=sm_80 -mattr=+ptx72 "$tmp/nvo.bc" -o "$tmp/k.ptx" &&
-  "$ptxas" -arch=sm_90 -v -O3 "$tmp/k.ptx" -o /dev/null 2> "$tmp/ptxas.txt"; then
-  while IFS= read -r r; do rows+=("$r"); done < <(awk '
-    /Compiling entry function/ { k = $0; sub(/.*function .?/, "", k); sub(/.? for .*/, "", k) }
-    /bytes stack frame/ { sf = $1; ss = $5; sl = $9 }
-    /Used [0-9]+ registers/ { for (i = 1; i <= NF; i++) if ($i == "Used") r = $(i + 1);
-      printf "| nvidia sm_90 | %s | %s regs | %s B stack | %s B spill stores, %s B spill loads |\n", k, r, sf, ss, sl }' "$tmp/ptxas.txt")
-else
-  echo "gpu_compile_check: the kernels do not compile for nvptx64:"; cat "$tmp/nv.err" "$tmp/ptxas.txt" 2> /dev/null | head -n 40
-  fail=1
-fi
+# The LT pass's splat variants (kernels/film/film.h): the CAS loop every
+# device gets without a native float add, then what the host picks where
+# there is one: inline PTX red.global.add.f32 on NVIDIA, cl_ext_float_atomics
+# (built as OpenCL C 3.0, as the host does) elsewhere, which the AMD back end lowers to
+# global_atomic_add_f32 where the chip has it (gfx90a; -munsafe-fp-atomics,
+# as for coarse-grained buffers such as ours) and to a CAS loop where not
+# (gfx1030). Rows name the variant; atomics counts the splat instructions.
+atomics=()
 
-# AMD
-for cpu in gfx1030 gfx90a; do
-  if clang-15 "${cflags[@]}" -target amdgcn-amd-amdhsa -mcpu=$cpu -nogpulib -emit-llvm -c "$flat" -o "$tmp/a.bc" 2> "$tmp/a.err" &&
+# NVIDIA: nv VARIANT [clang options]
+nv() {
+  local v=$1
+  shift
+  if clang-15 "${cflags[@]}" "$@" -target nvptx64-nvidia-nvcl -emit-llvm -c "$flat" -o "$tmp/nv.bc" 2> "$tmp/nv.err" &&
+    "$L/llvm-link" --only-needed "$tmp/nv.bc" "$CLC/nvptx64--nvidiacl.bc" -o "$tmp/nvl.bc" 2> /dev/null &&
+    "$L/opt" -O3 -inline-threshold=100000 "$tmp/nvl.bc" -o "$tmp/nvo.bc" &&
+    "$L/llc" -mcpu=sm_80 -mattr=+ptx72 "$tmp/nvo.bc" -o "$tmp/k.ptx" &&
+    "$ptxas" -arch=sm_90 -v -O3 "$tmp/k.ptx" -o /dev/null 2> "$tmp/ptxas.txt"; then
+    while IFS= read -r r; do rows+=("$r"); done < <(awk -v t="nvidia sm_90$v" '
+      /Compiling entry function/ { k = $0; sub(/.*function .?/, "", k); sub(/.? for .*/, "", k) }
+      /bytes stack frame/ { sf = $1; ss = $5; sl = $9 }
+      /Used [0-9]+ registers/ { for (i = 1; i <= NF; i++) if ($i == "Used") r = $(i + 1);
+        printf "| %s | %s | %s regs | %s B stack | %s B spill stores, %s B spill loads |\n", t, k, r, sf, ss, sl }' "$tmp/ptxas.txt")
+    atomics+=("| nvidia sm_90$v | $(grep -c 'atom.global.cas' "$tmp/k.ptx" || true) \`atom.global.cas\` | $(grep -c -E '(red|atom)\.global(\.[a-z]+)*\.add\.f32' "$tmp/k.ptx" || true) \`red/atom.global.add.f32\` |")
+  else
+    echo "gpu_compile_check: the kernels do not compile for nvptx64$v:"; cat "$tmp/nv.err" "$tmp/ptxas.txt" 2> /dev/null | head -n 40
+    fail=1
+  fi
+}
+
+# AMD: amd CPU VARIANT [clang options]
+amd() {
+  local cpu=$1 v=$2
+  shift 2
+  if clang-15 "${cflags[@]}" "$@" -target amdgcn-amd-amdhsa -mcpu=$cpu -nogpulib -emit-llvm -c "$flat" -o "$tmp/a.bc" 2> "$tmp/a.err" &&
     "$L/llvm-link" --only-needed "$tmp/a.bc" "$CLC/amdgcn--amdhsa.bc" -o "$tmp/al.bc" 2> /dev/null &&
     "$L/opt" -O3 "$tmp/al.bc" -o "$tmp/ao.bc" && "$L/llc" "$tmp/ao.bc" -o "$tmp/a.s" 2> "$tmp/a.err"; then
-    while IFS= read -r r; do rows+=("$r"); done < <(awk -v c="$cpu" '
+    while IFS= read -r r; do rows+=("$r"); done < <(awk -v c="$cpu$v" '
       /^[ \t]+\.name:/ { n = $2 } /\.sgpr_count:/ { s = $2 } /\.vgpr_count:/ { v = $2 }
       /\.private_segment_fixed_size:/ { p = $2 }
       /\.vgpr_spill_count:/ { if (n ~ /^ibpt_/) printf "| amd %s | %s | %s VGPR, %s SGPR | %s B scratch | %s VGPR spills |\n", c, n, v, s, p, $2 }' "$tmp/a.s")
+    atomics+=("| amd $cpu$v | $(grep -c 'global_atomic_cmpswap ' "$tmp/a.s" || true) \`global_atomic_cmpswap\` | $(grep -c 'global_atomic_add_f32' "$tmp/a.s" || true) \`global_atomic_add_f32\` |")
   else
-    echo "gpu_compile_check: the kernels do not compile for amdgcn $cpu:"; head -n 40 "$tmp/a.err"
+    echo "gpu_compile_check: the kernels do not compile for amdgcn $cpu$v:"; head -n 40 "$tmp/a.err"
     fail=1
   fi
+}
+
+nv ""
+nv " (ptx-red)" -DIBPT_SPLAT_PTX_RED
+for cpu in gfx1030 gfx90a; do
+  amd $cpu ""
+  amd $cpu " (float-atomic)" -cl-std=CL3.0 -munsafe-fp-atomics -DIBPT_SPLAT_FLOAT_ATOMIC
 done
 
 kernels=$(grep -c '^__kernel' "$flat")
-reported=$(printf '%s\n' "${rows[@]}" | grep -c '^| nvidia' || true)
+reported=$(printf '%s\n' "${rows[@]}" | grep -c '^| nvidia sm_90 |' || true)
 if [ "$fail" -eq 0 ] && [ "$reported" -ne "$kernels" ]; then
   echo "gpu_compile_check: ptxas reported $reported kernels, the source has $kernels"
   fail=1
@@ -94,6 +118,12 @@ fi
   echo "| target | kernel | registers | stack / scratch | spills |"
   echo "|---|---|---|---|---|"
   printf '%s\n' "${rows[@]}"
+  echo
+  echo "LT splat instructions (whole program; the CAS loop is the default, the other rows the native variant):"
+  echo
+  echo "| target | CAS | native float add |"
+  echo "|---|---|---|"
+  printf '%s\n' "${atomics[@]}"
 } > "$tmp/table.md"
 cat "$tmp/table.md"
 if [ "$fail" -eq 0 ]; then

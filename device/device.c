@@ -21,9 +21,6 @@ extern const char ibpt_kernel_source[];
  * (CL_PLATFORM_NOT_FOUND_KHR from cl_khr_icd). */
 #define CL_PLATFORM_NOT_FOUND_KHR_VALUE (-1001)
 
-/* Options every build gets: OpenCL C 1.2, IEEE-conformant float (no fast
- * math: the kernels test for non-finite values). */
-#define IBPT_CL_BUILD_OPTIONS "-cl-std=CL1.2"
 /* A build log longer than this is cut when reported. */
 #define IBPT_CL_LOG_MAX 8192
 /* A cached binary larger than this is not trusted (a real one is a few MiB). */
@@ -111,8 +108,14 @@ static int enumerate(cl_device_id **ids_out, int *count, ibpt_diag_t *diag) {
   return 0;
 }
 
+static void splat_mode(cl_device_id id, const char **std, const char **define,
+                       const char **name);
+
 static void describe(cl_device_id id, ibpt_device_info_t *info) {
   memset(info, 0, sizeof(*info));
+  const char *std, *define, *splat;
+  splat_mode(id, &std, &define, &splat);
+  snprintf(info->splat, sizeof(info->splat), "%s", splat);
   clGetDeviceInfo(id, CL_DEVICE_NAME, sizeof(info->name) - 1, info->name, NULL);
   clGetDeviceInfo(id, CL_DEVICE_VENDOR, sizeof(info->vendor) - 1, info->vendor, NULL);
   clGetDeviceInfo(id, CL_DRIVER_VERSION, sizeof(info->driver) - 1, info->driver, NULL);
@@ -201,11 +204,98 @@ static int has_extension(cl_device_id id, const char *name) {
 /* A register cap of more than this is no cap (sm_90 has 255 per thread). */
 #define IBPT_MAX_REGISTERS_CAP 255
 
-/* Build options: the fixed ones, $IBPT_KERNEL_DEFINES (a tuning and
+/* OpenCL 3.0 and cl_ext_float_atomics names, absent from the 1.2 headers
+ * this file builds against (values from the Khronos registry). */
+#define IBPT_CL_DEVICE_OPENCL_C_ALL_VERSIONS 0x1066
+#define IBPT_CL_DEVICE_SINGLE_FP_ATOMIC_CAPABILITIES_EXT 0x4231
+#define IBPT_CL_DEVICE_GLOBAL_FP_ATOMIC_ADD_EXT (1u << 1)
+/* cl_name_version: a packed version (major << 22) and a 64-byte name. */
+#define IBPT_CL_NAME_VERSION_SIZE 68
+/* More OpenCL C versions than this in a device's list are not read. */
+#define IBPT_CL_C_VERSIONS_MAX 32
+
+/* "CL3.0" when the device compiles OpenCL C 3.0, else NULL. Not 2.0:
+ * there every unqualified pointer is generic, which in the offline GPU
+ * check (bench/gpu_compile_check.sh, AMD) moved the path state to scratch
+ * memory (17 KB per work-item, with spills); 3.0 keeps them private unless
+ * the generic address space is asked for. */
+static const char *device_cl3_std(cl_device_id id) {
+  unsigned char vers[IBPT_CL_C_VERSIONS_MAX * IBPT_CL_NAME_VERSION_SIZE];
+  size_t got = 0;
+  int best = 0;
+  if (clGetDeviceInfo(id, IBPT_CL_DEVICE_OPENCL_C_ALL_VERSIONS, sizeof(vers), vers, &got) ==
+          CL_SUCCESS &&
+      got <= sizeof(vers)) {
+    for (size_t off = 0; off + IBPT_CL_NAME_VERSION_SIZE <= got; off += IBPT_CL_NAME_VERSION_SIZE) {
+      uint32_t v;
+      memcpy(&v, vers + off, sizeof(v));
+      if ((int)(v >> 22) > best) best = (int)(v >> 22);
+    }
+  }
+  char cver[64] = {0};
+  int major = 0;
+  if (clGetDeviceInfo(id, CL_DEVICE_OPENCL_C_VERSION, sizeof(cver) - 1, cver, NULL) ==
+          CL_SUCCESS &&
+      sscanf(cver, "OpenCL C %d", &major) == 1 && major > best)
+    best = major;
+  return best >= 3 ? "CL3.0" : NULL;
+}
+
+/* 1 when the device adds floats atomically in global memory
+ * (cl_ext_float_atomics with the global fp32 add capability). */
+static int device_float_atomic_add(cl_device_id id) {
+  if (!has_extension(id, "cl_ext_float_atomics")) return 0;
+  cl_ulong caps = 0; /* cl_device_fp_atomic_capabilities_ext, a bitfield */
+  return clGetDeviceInfo(id, IBPT_CL_DEVICE_SINGLE_FP_ATOMIC_CAPABILITIES_EXT, sizeof(caps),
+                         &caps, NULL) == CL_SUCCESS &&
+         (caps & IBPT_CL_DEVICE_GLOBAL_FP_ATOMIC_ADD_EXT) != 0;
+}
+
+/* 1 for an NVIDIA device: its OpenCL compiler takes inline PTX. */
+static int device_is_nvidia(cl_device_id id) {
+  char vendor[256] = {0};
+  clGetDeviceInfo(id, CL_DEVICE_VENDOR, sizeof(vendor) - 1, vendor, NULL);
+  return strstr(vendor, "NVIDIA") != NULL && has_extension(id, "cl_nv_device_attribute_query");
+}
+
+/*
+ * How the LT pass adds its splats (kernels/film/film.h): the OpenCL C
+ * standard to build with and the define. $IBPT_SPLAT forces one where
+ * the device can build it, else the CAS loop: "cas", "float-atomic" (any
+ * device that compiles OpenCL C 3.0: clang-based compilers such as PoCL
+ * lower the add themselves), "ptx-red" (NVIDIA only: other compilers
+ * would not take, or would silently drop, PTX). Otherwise ("auto"):
+ * cl_ext_float_atomics where the device has a global float add, inline
+ * PTX on NVIDIA, else the CAS loop. `*name` says which was chosen.
+ */
+static void splat_mode(cl_device_id id, const char **std, const char **define,
+                       const char **name) {
+  const char *force = getenv("IBPT_SPLAT");
+  const char *cl3 = device_cl3_std(id);
+  *std = "CL1.2";
+  *define = "";
+  *name = "cas";
+  if (force && strcmp(force, "cas") == 0) return;
+  int want_fa = force && strcmp(force, "float-atomic") == 0;
+  int want_ptx = force && strcmp(force, "ptx-red") == 0;
+  int automatic = !want_fa && !want_ptx;
+  if (cl3 && (want_fa || (automatic && device_float_atomic_add(id)))) {
+    *std = cl3;
+    *define = " -DIBPT_SPLAT_FLOAT_ATOMIC";
+    *name = "float-atomic";
+  } else if ((want_ptx || automatic) && device_is_nvidia(id)) {
+    *define = " -DIBPT_SPLAT_PTX_RED";
+    *name = "ptx-red";
+  }
+}
+
+/* Build options: the OpenCL C standard (1.2, or the one the splat mode
+ * needs) with its splat define, $IBPT_KERNEL_DEFINES (a tuning and
  * benchmarking knob, e.g. -DIBPT_SPLAT_XCHG) when it holds only option
  * characters, and $IBPT_MAX_REGISTERS (16..255) as a register cap where
  * the driver takes one (NVIDIA's cl_nv_compiler_options; others have no
- * such option in OpenCL and ignore it). */
+ * such option in OpenCL and ignore it). IEEE-conformant float always (no
+ * fast math: the kernels test for non-finite values). */
 static void build_options(cl_device_id id, char *buf, size_t len) {
   const char *extra = getenv("IBPT_KERNEL_DEFINES");
   int ok = extra != NULL;
@@ -217,7 +307,9 @@ static void build_options(cl_device_id id, char *buf, size_t len) {
   int n = cap ? atoi(cap) : 0;
   if (n >= 16 && n <= IBPT_MAX_REGISTERS_CAP && has_extension(id, "cl_nv_compiler_options"))
     snprintf(regs, sizeof(regs), " -cl-nv-maxrregcount=%d", n);
-  snprintf(buf, len, "%s%s%s%s", IBPT_CL_BUILD_OPTIONS, ok ? " " : "", ok ? extra : "", regs);
+  const char *std, *define, *name;
+  splat_mode(id, &std, &define, &name);
+  snprintf(buf, len, "-cl-std=%s%s%s%s%s", std, define, ok ? " " : "", ok ? extra : "", regs);
 }
 
 static void cache_path(cl_device_id id, const ibpt_device_info_t *info, char *buf, size_t len) {

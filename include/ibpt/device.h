@@ -20,6 +20,7 @@ typedef struct {
   int is_gpu;
   uint32_t compute_units;
   uint64_t global_mem;
+  char splat[16]; /* how the LT pass adds splats: "cas", "float-atomic", "ptx-red" */
 } ibpt_device_info_t;
 
 /*
