@@ -113,7 +113,7 @@ static uint32_t collect_rays(const ibpt_buf_t *blob, uint32_t seed, rayset_t *cl
       hit_t h = {0.0f, IBPT_NO_INDEX, 0.0f, 0.0f};
       if (!scene_intersect(&sc, ray, 0.0f, T_HUGE, 0, &h)) break;
       surface_t s = surface_at(&sc, ray, &h);
-      IBPT_GLOBAL const ibpt_material_t *mat = &sc.materials[s.material];
+      IBPT_GLOBAL const ibpt_material_t *mat = &scene_materials(&sc)[s.material];
       float ul0 = rng_next(&rng), ul1 = rng_next(&rng), ul2 = rng_next(&rng);
       float ub0 = rng_next(&rng), ub1 = rng_next(&rng), ub2 = rng_next(&rng);
       light_sample_t ls;
@@ -180,7 +180,7 @@ static int counted_intersect(const scene_t *sc, ray_t r, float tmin, float tmax,
   hit->prim = IBPT_NO_INDEX;
   hit->t = tmax;
   for (;;) {
-    const ibpt_bvh_node_t *n = &sc->nodes[node];
+    const ibpt_bvh_node_t *n = &scene_nodes(sc)[node];
     w->inner += 1;
     w->boxes += 4;
     float t[4];
@@ -269,7 +269,7 @@ static RTCScene embree_scene(RTCDevice dev, const ibpt_buf_t *blob, enum RTCBuil
     unsigned *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
                                            3 * sizeof(unsigned), h->num_triangles);
     for (uint32_t i = 0; i < h->num_triangles; i++) {
-      const ibpt_triangle_t *t = &sc.triangles[i];
+      const ibpt_triangle_t *t = &scene_triangles(&sc)[i];
       for (int a = 0; a < 3; a++) {
         vb[9 * (size_t)i + a] = t->v0[a];
         vb[9 * (size_t)i + 3 + a] = t->v0[a] + t->e1[a];
@@ -287,7 +287,7 @@ static RTCScene embree_scene(RTCDevice dev, const ibpt_buf_t *blob, enum RTCBuil
     float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT4,
                                         4 * sizeof(float), h->num_spheres);
     for (uint32_t i = 0; i < h->num_spheres; i++) {
-      const ibpt_sphere_t *s = &sc.spheres[i];
+      const ibpt_sphere_t *s = &scene_spheres(&sc)[i];
       vb[4 * (size_t)i] = s->center[0];
       vb[4 * (size_t)i + 1] = s->center[1];
       vb[4 * (size_t)i + 2] = s->center[2];

@@ -49,7 +49,6 @@ __kernel void ibpt_pt_pass(__global const uchar *restrict blob, ibpt_pass_params
   if (!slot_of(&pp, lanes, &lane, &pixel)) return;
   ibpt_u32 slot = (ibpt_u32)get_global_id(0);
   scene_t sc = scene_view(blob);
-  camera_t cam = camera_load(&sc);
   ibpt_u32 m = pp.pt_boost > 1u ? (ibpt_u32)pmap[pixel] : 1u;
   float mf = (float)m, inv_m = 1.0f / mf;
   vec3 sum = v3_splat(0.0f);
@@ -61,7 +60,7 @@ __kernel void ibpt_pt_pass(__global const uchar *restrict blob, ibpt_pass_params
     ibpt_u32 s = lane + lanes * (first + t / m);
     if (s >= pp.sample_count) break;
     rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, (pp.sample_begin + s) * m + t % m, pixel);
-    vec3 l = pt_trace_path(&sc, &cam, &pp, pixel, mf, &rng, &nrays);
+    vec3 l = pt_trace_path(&sc, &pp, pixel, mf, &rng, &nrays);
     /* The mean of a sample's m paths (l itself, bit for bit, at m = 1). */
     if (isfinite(l.x) && isfinite(l.y) && isfinite(l.z))
       sum = v3_add(sum, v3_scale(l, inv_m));
@@ -87,14 +86,13 @@ __kernel void ibpt_lt_pass(__global const uchar *restrict blob, ibpt_pass_params
   if (!slot_of(&pp, lanes, &lane, &index)) return;
   ibpt_u32 slot = (ibpt_u32)get_global_id(0);
   scene_t sc = scene_view(blob);
-  camera_t cam = camera_load(&sc);
   ibpt_u32 nrays = 0;
   for (ibpt_u32 j = first; j < first + steps; j++) {
     ibpt_u32 s = lane + lanes * j;
     if (s >= pp.sample_count) break;
     rng_t rng = rng_init_pass(pp.seed, IBPT_TECH_LT, pp.sample_begin + s, index,
                               pp.width * pp.height);
-    lt_trace_path(&sc, &cam, &pp, pmap, &rng, film, &nrays);
+    lt_trace_path(&sc, &pp, pmap, &rng, film, &nrays);
   }
   stats[slot] += nrays;
 }

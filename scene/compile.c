@@ -249,7 +249,7 @@ static uint32_t emitter_plan(const ibpt_scene_desc_t *d, uint32_t *cells, uint32
 
 /* The per-channel peak of a texture's texels as emitter_tex() clamps them. */
 static void texture_peak(const scene_t *sc, uint32_t ti, float peak[3]) {
-  IBPT_GLOBAL const ibpt_texture_t *t = &sc->textures[ti];
+  IBPT_GLOBAL const ibpt_texture_t *t = &scene_textures(sc)[ti];
   peak[0] = peak[1] = peak[2] = 0;
   for (uint32_t y = 0; y < t->height; y++)
     for (uint32_t x = 0; x < t->width; x++) {

@@ -115,7 +115,7 @@ static inline void specular_tiles(const ibpt_buf_t *blob, int tile, int *mask) {
       hit_t h;
       if (!scene_intersect(&sc, r, 0.0f, 3e38f, 0, &h)) continue;
       surface_t s = surface_at(&sc, r, &h);
-      if (bsdf_is_delta(&sc.materials[s.material])) mask[(y / 4 / tile) * tx + x / 4 / tile] = 1;
+      if (bsdf_is_delta(&scene_materials(&sc)[s.material])) mask[(y / 4 / tile) * tx + x / 4 / tile] = 1;
     }
 }
 

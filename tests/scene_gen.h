@@ -69,9 +69,9 @@ static inline int gen_brute_force(const scene_t *sc, ray_t r, float tmax, float 
   float t = tmax, bu, bv;
   uint32_t best = IBPT_NO_INDEX;
   for (uint32_t i = 0; i < sc->h->num_triangles; i++)
-    if (intersect_triangle(&sc->triangles[i], r, 0.0f, &t, &bu, &bv)) best = i;
+    if (intersect_triangle(&scene_triangles(sc)[i], r, 0.0f, &t, &bu, &bv)) best = i;
   for (uint32_t i = 0; i < sc->h->num_spheres; i++)
-    if (intersect_sphere(&sc->spheres[i], r, 0.0f, &t)) best = i | IBPT_PRIM_SPHERE_BIT;
+    if (intersect_sphere(&scene_spheres(sc)[i], r, 0.0f, &t)) best = i | IBPT_PRIM_SPHERE_BIT;
   *t_out = t;
   *prim = best;
   return best != IBPT_NO_INDEX;

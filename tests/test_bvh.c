@@ -196,7 +196,7 @@ static int leaf_ray(const scene_t *sc, float s, float t, int any_hit, ibpt_u32 *
   r.d = v3_neg(n);
   hit_t h;
   int got = scene_intersect(sc, r, 0.0f, any_hit ? 0.1f : 3e38f, any_hit, &h);
-  *material = got && !(h.prim & IBPT_PRIM_SPHERE_BIT) ? sc->triangles[h.prim].material : IBPT_NO_INDEX;
+  *material = got && !(h.prim & IBPT_PRIM_SPHERE_BIT) ? scene_triangles(sc)[h.prim].material : IBPT_NO_INDEX;
   return got;
 }
 
@@ -210,7 +210,7 @@ static void test_alpha_cutouts(void) {
   ASSERT(sc.cutouts);
   ibpt_u32 leaf = IBPT_NO_INDEX, m;
   for (ibpt_u32 i = 0; i < sc.h->num_materials; i++)
-    if (sc.materials[i].type == IBPT_MAT_PBR && sc.pbr[sc.materials[i].pbr].alpha_mode == IBPT_ALPHA_MASK)
+    if (scene_materials(&sc)[i].type == IBPT_MAT_PBR && scene_pbr(&sc)[scene_materials(&sc)[i].pbr].alpha_mode == IBPT_ALPHA_MASK)
       leaf = i;
   ASSERT(leaf != IBPT_NO_INDEX);
   int kept = 0, cut = 0;

@@ -126,7 +126,7 @@ static double bsdf_proj(const vtx_t *X, int i, int o, int j, int *delta) {
  * the light's CDF. Sets *edge when p lies within 3e-5 (cells) of a cell's edge.
  */
 static int ref_cell(const ibpt_light_t *l, vec3 p, int *edge) {
-  const ibpt_triangle_t *t = &g_sc->triangles[l->prim];
+  const ibpt_triangle_t *t = &scene_triangles(g_sc)[l->prim];
   double d[3] = {(double)p.x - t->v0[0], (double)p.y - t->v0[1], (double)p.z - t->v0[2]};
   double a11 = 0, a12 = 0, a22 = 0, r1 = 0, r2 = 0;
   for (int c = 0; c < 3; c++) {
@@ -159,7 +159,7 @@ static double ref_area_pdf(const ibpt_light_t *l, vec3 p, int *edge) {
   double uniform = (double)l->pdf_select / l->area;
   if (l->cells < 2) return uniform;
   int n = (int)l->cells, idx = ref_cell(l, p, edge);
-  const float *cdf = g_sc->light_dist + l->dist;
+  const float *cdf = scene_light_dist(g_sc) + l->dist;
   return uniform * ((double)cdf[idx + 1] - cdf[idx]) * n * n;
 }
 
@@ -168,7 +168,7 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
   *edge = 0;
   double r = g_cam->radius;
   double p_lens = r > 0 ? 1.0 / (M_PI * r * r) : 1.0; /* pinhole: a common factor */
-  const ibpt_light_t *l = &g_sc->lights[light];
+  const ibpt_light_t *l = &scene_lights(g_sc)[light];
   g_k = k;
   g_light = l;
   g_inf = l->type == IBPT_LIGHT_DIRECTIONAL || l->type == IBPT_LIGHT_ENV;
@@ -242,8 +242,8 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
   double p[4];
   int edge;
   reference_densities(X, k, light, p, &edge);
-  g_by_type[g_sc->lights[light].type]++;
-  if (g_sc->lights[light].cells >= 2) g_textured++;
+  g_by_type[scene_lights(g_sc)[light].type]++;
+  if (scene_lights(g_sc)[light].cells >= 2) g_textured++;
   if (edge) {
     g_cell_edge++;
     return;
@@ -347,11 +347,11 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
     uint32_t pixel = i % (pp.width * pp.height);
     g_pt_pixel = pixel;
     rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, i / (pp.width * pp.height), pixel);
-    if (n_pt > 0) pt_trace_path(&sc, &cam, &pp, pixel, (float)map_at(pixel), &rng, &nrays);
+    if (n_pt > 0) pt_trace_path(&sc, &pp, pixel, (float)map_at(pixel), &rng, &nrays);
     if (n_lt > 0) {
       rng = rng_init_pass(pp.seed, IBPT_TECH_LT, i / (pp.width * pp.height), pixel,
                           pp.width * pp.height);
-      lt_trace_path(&sc, &cam, &pp, map, &rng, film, &nrays);
+      lt_trace_path(&sc, &pp, map, &rng, film, &nrays);
     }
   }
   printf("%s (n_pt %g, n_lt %g, lens radius %g): checked VI %ld, VE %ld, LE %ld, LI %ld weights; "
@@ -377,7 +377,7 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
    * can be hit. */
   int hittable = 0;
   for (uint32_t i = 0; i < sc.h->num_lights; i++) {
-    ibpt_u32 t = sc.lights[i].type;
+    ibpt_u32 t = scene_lights(&sc)[i].type;
     ASSERT(g_by_type[t] > 50);
     hittable |= !light_type_delta(t);
   }
@@ -472,7 +472,7 @@ static void check_env_map(void) {
     for (uint32_t i = 0; i < w; i += 7) {
       vec3 d = env_uv_to_dir(e, (i + 0.5f) / w, (j + 0.5f) / h);
       vec3 l = env_radiance(&sc, d);
-      ASSERT_NEAR(l.y, sc.env_data[3 * (j * w + i) + 1] * e->radiance[1], 1e-6);
+      ASSERT_NEAR(l.y, scene_env_data(&sc)[3 * (j * w + i) + 1] * e->radiance[1], 1e-6);
     }
   /* The mapping is Blender's seen y-up (measured with Blender 3.4: the
    * centre column along +x_b, u = 1/4 along +y_b = -z, u = 3/4 along
@@ -519,7 +519,7 @@ static int check_emitter_sampling(const scene_t *sc) {
   g_sc = sc;
   int textured = 0;
   for (uint32_t li = 0; li < sc->h->num_lights; li++) {
-    const ibpt_light_t *l = &sc->lights[li];
+    const ibpt_light_t *l = &scene_lights(sc)[li];
     if (l->cells < 2 || !(l->pdf_select > 0)) continue;
     textured++;
     uint32_t n = l->cells, g = 4 * n, nc = n * n;
@@ -556,7 +556,7 @@ static int check_emitter_sampling(const scene_t *sc) {
     ASSERT(edges * 100 < ns);
     double chi2 = 0;
     int dof = 0;
-    const float *cdf = sc->light_dist + l->dist;
+    const float *cdf = scene_light_dist(sc) + l->dist;
     for (uint32_t c = 0; c < nc; c++) {
       double e = ((double)cdf[c + 1] - cdf[c]) * (ns - edges);
       if (e < 20) continue;

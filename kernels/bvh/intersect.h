@@ -135,15 +135,15 @@ IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 
                                int any_hit, hit_t *hit) {
   int got_any = 0;
   for (ibpt_u32 i = 0; i < count; i++) {
-    ibpt_u32 ref = sc->refs[first + i];
+    ibpt_u32 ref = scene_refs(sc)[first + i];
     int got;
     float bu = 0.0f, bv = 0.0f;
     if (ref & IBPT_PRIM_SPHERE_BIT)
-      got = intersect_sphere(&sc->spheres[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
+      got = intersect_sphere(&scene_spheres(sc)[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
     else {
       /* Alpha cut-outs: a hit the material cuts away does not count. */
       float t = hit->t;
-      got = intersect_triangle(&sc->triangles[ref], r, tmin, &t, &bu, &bv) &&
+      got = intersect_triangle(&scene_triangles(sc)[ref], r, tmin, &t, &bu, &bv) &&
             (!sc->cutouts || tex_hit_kept(sc, ref, bu, bv));
       if (got) hit->t = t;
     }
@@ -176,7 +176,7 @@ IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tm
   hit->t = tmax;
   hit->u = hit->v = 0.0f;
   for (;;) {
-    IBPT_GLOBAL const ibpt_bvh_node_t *n = &sc->nodes[node];
+    IBPT_GLOBAL const ibpt_bvh_node_t *n = &scene_nodes(sc)[node];
     float t[4];
     intersect_box4(n, r.o, inv_d, tmin, hit->t, t);
     ibpt_u32 child[4], count[4];

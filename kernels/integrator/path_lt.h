@@ -46,10 +46,12 @@ IBPT_DEVICE float lt_pixel_count2(const ibpt_pass_params_t *pp, IBPT_GLOBAL cons
 
 /* Traces one light path and splats its contributions into `film`; the
  * weights of a splat count the PT multiplier of its pixel (pmap, see
- * lt_pixel_count2); adds the rays it traces to *nrays. */
-IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
-                               const ibpt_pass_params_t *pp, IBPT_GLOBAL const ibpt_u8 *pmap,
-                               rng_t *rng, IBPT_GLOBAL float *film, ibpt_u32 *nrays) {
+ * lt_pixel_count2); adds the rays it traces to *nrays. The camera is
+ * read where a connection or a lens hit needs it, not carried through
+ * the path (registers, issue 11). */
+IBPT_DEVICE void lt_trace_path(const scene_t *sc, const ibpt_pass_params_t *pp,
+                               IBPT_GLOBAL const ibpt_u8 *pmap, rng_t *rng,
+                               IBPT_GLOBAL float *film, ibpt_u32 *nrays) {
   float ul0 = rng_next(rng), ul1 = rng_next(rng), ul2 = rng_next(rng);
   float ud0 = rng_next(rng), ud1 = rng_next(rng);
   light_sample_t ls;
@@ -60,9 +62,10 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
 
   /* Squared count ratio (n_PT / n_LT)^2 of the view strategies. */
   float c2 = pp->n_lt > 0.0f ? mis_sq(pp->n_pt / pp->n_lt) : 0.0f;
-  float p_lens = mis_lens_pdf(cam);
+  camera_t lcam = camera_load(sc);
+  float p_lens = mis_lens_pdf(&lcam);
   float inv_paths = 1.0f / ((float)pp->width * (float)pp->height);
-  float pix_area = camera_pixel_area(cam);
+  float pix_area = camera_pixel_area(&lcam);
   ibpt_u32 max_depth = pp->max_depth;
 
   /* What leaves along the ray over both densities: for an area light,
@@ -75,8 +78,11 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
   float t0 = 0.0f;      /* 1 / (p<-(v0, v1) G(v0, v1)) */
   /* pLight p<-(v0, v1); 0 for delta lights, which no view path hits. */
   float end_scale = ls.delta ? 0.0f : ls.pdf * ls.emit;
-  mis_vertex_t pv = {0}; /* v_n, waiting for the vertex its ray reaches */
-  vec3 prev_p = ls.p; /* v_n: rays start lifted off it, distances do not */
+  /* v_n, waiting for the vertex its ray reaches; pv.p is v_n from n = 0
+   * on (the light point first): rays start lifted off it, distances do
+   * not. */
+  mis_vertex_t pv = {0};
+  pv.p = ls.p;
   ray_t ray;
   if (ls.infinite) {
     /* The disk lies outside the scene: no lift. */
@@ -93,6 +99,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
    * Blender does not show them either), so they have no paths of one
    * segment at all. */
   if (!ls.delta) {
+    const camera_t *cam = &lcam;
     float uq0 = rng_next(rng), uq1 = rng_next(rng);
     vec3 x0 = camera_sample_lens(cam, uq0, uq1);
     vec3 to_scene, le = ls.le;
@@ -132,9 +139,10 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
     float tl;
     /* Delta lights have no paths of one segment (see above). */
     if (p_lens > 0.0f && n + 1 <= max_depth && !(n == 0 && ls.delta) &&
-        lt_hit_lens(cam, ray, got ? hit.t : 3.0e38f, &tl)) {
+        lt_hit_lens((lcam = camera_load(sc), &lcam), ray, got ? hit.t : 3.0e38f, &tl)) {
+      const camera_t *cam = &lcam;
       vec3 x0 = v3_madd(ray.o, ray.d, tl);
-      vec3 dl = v3_sub(x0, prev_p);
+      vec3 dl = v3_sub(x0, pv.p);
       float dl2 = v3_dot(dl, dl);
       vec3 to_scene =
           n == 0 && ls.infinite ? v3_neg(ray.d) : v3_scale(dl, -1.0f / ibpt_sqrt(dl2));
@@ -170,7 +178,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
     surface_t s = surface_at(sc, ray, &hit);
     /* Directions and distances between the vertices themselves, as in
      * the PT pass. */
-    vec3 dp = v3_sub(s.p, prev_p);
+    vec3 dp = v3_sub(s.p, pv.p);
     float dist2 = v3_dot(dp, dp);
     vec3 w_l = dist2 > 0.0f && !(n == 0 && ls.infinite) ? v3_scale(dp, -1.0f / ibpt_sqrt(dist2))
                                                          : v3_neg(ray.d);
@@ -181,7 +189,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
         t0 = 1.0f / (ls.emit * cos_in);
       } else {
         float cos_light =
-            sc->lights[ls.light].type == IBPT_LIGHT_AREA ? -v3_dot(ls.n, w_l) : 1.0f;
+            scene_lights(sc)[ls.light].type == IBPT_LIGHT_AREA ? -v3_dot(ls.n, w_l) : 1.0f;
         t0 = dist2 / (ls.emit * cos_light * cos_in);
       }
     } else {
@@ -193,12 +201,15 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
     }
     const ibpt_material_t *mat = &s.mat;
     int delta = bsdf_is_delta(mat);
+    /* The draws in their fixed order: the lens point's two here, the
+     * BSDF's three and roulette's after the connection (nothing draws
+     * between), so that they are not live through its shadow ray. */
     float ulens0 = rng_next(rng), ulens1 = rng_next(rng);
-    float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);
-    float urr = rng_next(rng);
 
     /* Explicit light path (LE): connect v = v_{n+1} to a lens point. */
     if (!delta) {
+      lcam = camera_load(sc);
+      const camera_t *cam = &lcam;
       vec3 x0 = camera_sample_lens(cam, ulens0, ulens1);
       vec3 d = v3_sub(s.p, x0);
       float d2 = v3_dot(d, d);
@@ -210,7 +221,9 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
         /* wo toward the camera, wi toward the light: pf = p->(v, v_prev)
          * (solid angle), pf_rev = density of sampling toward the lens. */
         vec3 f = bsdf_eval(mat, s.ns, s.ng, w_c, w_l, &pf, &pf_rev);
-        if (!v3_is_black(f) && (++*nrays, scene_visible(sc, s.p, s.ng, x0, cam->forward))) {
+        if (!v3_is_black(f)) {
+          /* The splat first, the shadow ray last: only the splat and the
+           * ray's ends stay live through the traversal. */
           float cos0 = v3_dot(to_scene, cam->forward);
           float cos_v = ibpt_fabs(v3_dot(s.ng, w_c));
           float p01 = mis_camera_pdf_proj(cam, to_scene);
@@ -224,16 +237,22 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
             r_v2 = t_float * mis_sq(p_fwd * p01 * g);
           float r_li = p_lens > 0.0f ? pf_rev * cos0 / (d2 * p_lens) : 0.0f;
           float w = mis_weight(mis_sq(r_li) + c2 * lt_pixel_count2(pp, pmap, fx, fy) * r_v2);
-          MIS_RECORD_WEIGHT(MIS_LE, (int)n + 2, x0, cam->forward, ls.light, w);
           /* beta f |w_l.ns| |w_c.ng| / |w_l.ng| * We G / p_lens, the lens
            * area cancelling: 1 / (d^2 A_pix cos0^3). */
           float adj = ibpt_fabs(v3_dot(w_l, s.ns)) * cos_v / cos_in;
           float scale = adj / (d2 * pix_area * cos0 * cos0 * cos0) * w * inv_paths;
-          film_splat(film, pp->width, fx, fy, v3_scale(v3_mul(beta, f), scale));
+          vec3 splat = v3_scale(v3_mul(beta, f), scale);
+          ++*nrays;
+          if (scene_visible(sc, s.p, s.ng, x0, cam->forward)) {
+            MIS_RECORD_WEIGHT(MIS_LE, (int)n + 2, x0, cam->forward, ls.light, w);
+            film_splat(film, pp->width, fx, fy, splat);
+          }
         }
       }
     }
 
+    float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);
+    float urr = rng_next(rng);
     bsdf_sample_t bs;
     if (!bsdf_sample(mat, s.ns, s.ng, w_l, ub0, ub1, ub2, 0, &bs)) break;
     float cos_next = ibpt_fabs(v3_dot(s.ng, bs.wi));
@@ -250,7 +269,6 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
       beta = v3_scale(beta, 1.0f / q);
     }
     ray = surface_spawn(sc, s.p, s.ng, bs.wi);
-    prev_p = s.p;
   }
 }
 

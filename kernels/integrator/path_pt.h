@@ -24,9 +24,10 @@
  * The weighted radiance of a view path whose segment m leaves x_{m-1}
  * (pending in *pv, or the lens when m is 1) in direction w and escapes to
  * the environment: VI against VE (the environment's density for w) and
- * the light strategies (emission from the disk of the bounding sphere).
+ * the light strategies (emission from the disk of the bounding sphere);
+ * cos_cam is the cosine of the camera ray (w when m is 1) at the lens.
  */
-IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, vec3 w, ibpt_u32 m,
+IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, float cos_cam, vec3 w, ibpt_u32 m,
                             const mis_vertex_t *pv, float s0, float s_float, float p01,
                             float p_lens, int prev_delta, float c2, vec3 beta) {
   vec3 le = env_radiance(sc, w);
@@ -36,7 +37,7 @@ IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, vec3 w, ibpt
   float r_ve = 0.0f, r_l2;
   if (m == 1) {
     /* s0 with G(x0, y) = cos at the lens for a vertex at infinity. */
-    float s0e = 1.0f / (p01 * v3_dot(w, cam->forward));
+    float s0e = 1.0f / (p01 * cos_cam);
     r_l2 = mis_sq(pl * s0e) + (p_lens > 0.0f ? mis_sq(pl * e / (p_lens * p01)) : 0.0f);
   } else {
     float pdf_sa, pf;
@@ -54,10 +55,12 @@ IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, const camera_t *cam, vec3 w, ibpt
 /* Radiance of one camera path through pixel `pixel`, whose PT sample
  * count is `m` times the job's (its multiplier m(p), 1 without a map:
  * the weights count n_pt * m PT samples there); adds the rays it traces
- * to *nrays. */
-IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
-                               const ibpt_pass_params_t *pp, ibpt_u32 pixel, float m,
-                               rng_t *rng, ibpt_u32 *nrays) {
+ * to *nrays. The camera is read here, per path, and only a few of its
+ * values go on into the bounce loop (registers, issue 11). */
+IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const ibpt_pass_params_t *pp, ibpt_u32 pixel,
+                               float m, rng_t *rng, ibpt_u32 *nrays) {
+  camera_t cam_v = camera_load(sc);
+  const camera_t *cam = &cam_v;
   ibpt_u32 px = pixel % pp->width, py = pixel / pp->width;
   float fx = (float)px + rng_next(rng), fy = (float)py + rng_next(rng);
   float u1 = rng_next(rng), u2 = rng_next(rng);
@@ -70,6 +73,7 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
   float p_lens = mis_lens_pdf(cam);
   /* p->(x0, x1), projected solid angle at the lens. */
   float p01 = mis_camera_pdf_proj(cam, ray.d);
+  float cos_cam = v3_dot(ray.d, cam->forward); /* at the lens, for m = 1 */
 
   vec3 radiance = v3_splat(0.0f);
   vec3 beta = v3_splat(1.0f);
@@ -77,8 +81,10 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
   float s0 = 0.0f;      /* 1 / (p->(x0, x1) G(x0, x1)) */
   float prev_pdf = 0.0f; /* solid-angle pdf of sampling x_m from x_{m-1} */
   int prev_delta = 1;
-  vec3 prev_p = lens; /* x_{m-1}: rays start lifted off it, distances do not */
-  mis_vertex_t pv = {0}; /* x_{m-1}, waiting for x_m */
+  /* x_{m-1}, waiting for x_m; pv.p is x_{m-1} from m = 1 on (the lens
+   * first): rays start lifted off it, distances do not. */
+  mis_vertex_t pv = {0};
+  pv.p = lens;
   ibpt_u32 max_depth = pp->max_depth;
 
   for (ibpt_u32 m = 1; m <= max_depth; m++) {
@@ -87,7 +93,7 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
     if (!scene_intersect(sc, ray, 0.0f, 3.0e38f, 0, &hit)) {
       /* Implicit view path (VI) to the environment (k = m). */
       if (sc->h->env.type != IBPT_ENV_NONE)
-        radiance = v3_add(radiance, pt_env_hit(sc, cam, ray.d, m, &pv, s0, s_float, p01, p_lens,
+        radiance = v3_add(radiance, pt_env_hit(sc, cos_cam, ray.d, m, &pv, s0, s_float, p01, p_lens,
                                                prev_delta, c2, beta));
       break;
     }
@@ -95,13 +101,13 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
     /* Directions and distances between the vertices themselves (rays
      * start lifted off surfaces), so that both passes and the densities
      * agree on every path. */
-    vec3 dp = v3_sub(s.p, prev_p);
+    vec3 dp = v3_sub(s.p, pv.p);
     float dist2 = v3_dot(dp, dp);
     vec3 wo = dist2 > 0.0f ? v3_scale(dp, -1.0f / ibpt_sqrt(dist2)) : v3_neg(ray.d);
     float cos_in = ibpt_fabs(v3_dot(s.ng, wo)); /* |cos| at x_m toward x_{m-1} */
     MIS_RECORD_VERTEX(0, (int)m, s.p, s.ng, s.ns, &s.mat);
     if (m == 1) {
-      s0 = dist2 / (p01 * v3_dot(ray.d, cam->forward) * cos_in);
+      s0 = dist2 / (p01 * cos_cam * cos_in);
     } else {
       /* The segment x_{m-1} -> x_m is known: fold x_{m-1} into S. */
       float pf;
@@ -132,9 +138,10 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
     if (m == max_depth) break;
 
     const ibpt_material_t *mat = &s.mat;
+    /* The draws in their fixed order: the light's three here, the BSDF's
+     * three and roulette's after the connection (nothing draws between),
+     * so that they are not live through its shadow ray. */
     float ul0 = rng_next(rng), ul1 = rng_next(rng), ul2 = rng_next(rng);
-    float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);
-    float urr = rng_next(rng);
     int delta = bsdf_is_delta(mat);
 
     /* Explicit view path (VE): connect x_m to a light point y (k = m+1). */
@@ -144,9 +151,9 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
       float gl = ls.cos_l / ls.d2; /* the light's part of G; 1 at infinity */
       float pb, pb_rev;
       vec3 f = bsdf_eval(mat, s.ns, s.ng, wo, wi, &pb, &pb_rev);
-      if (!v3_is_black(f) &&
-          (++*nrays, ls.infinite ? scene_unoccluded(sc, s.p, s.ng, wi)
-                                 : scene_visible(sc, s.p, s.ng, ls.p, ls.n))) {
+      if (!v3_is_black(f)) {
+        /* The weighted contribution first, the shadow ray last: only c
+         * (and the ray's ends) stays live through the traversal. */
         float cos_out = ibpt_fabs(v3_dot(s.ng, wi));
         float eg = ls.emit * cos_out * gl; /* emission density times G(x_m, y) */
         float r_vi = ls.delta ? 0.0f : pb * gl / ls.pdf;
@@ -160,12 +167,19 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
           r_l2 = s_float * mis_sq(p_rev * eg);
         }
         float w = mis_weight(mis_sq(r_vi) + c2 * r_l2);
-        MIS_RECORD_WEIGHT(MIS_VE, (int)m + 1, ls.infinite ? wi : ls.p, ls.n, ls.light, w);
         vec3 c = v3_scale(v3_mul(f, ls.le), ibpt_fabs(v3_dot(wi, s.ns)) * gl * w / ls.pdf);
-        radiance = v3_add(radiance, v3_mul(beta, c));
+        c = v3_mul(beta, c);
+        ++*nrays;
+        if (ls.infinite ? scene_unoccluded(sc, s.p, s.ng, wi)
+                        : scene_visible(sc, s.p, s.ng, ls.p, ls.n)) {
+          MIS_RECORD_WEIGHT(MIS_VE, (int)m + 1, ls.infinite ? wi : ls.p, ls.n, ls.light, w);
+          radiance = v3_add(radiance, c);
+        }
       }
     }
 
+    float ub0 = rng_next(rng), ub1 = rng_next(rng), ub2 = rng_next(rng);
+    float urr = rng_next(rng);
     bsdf_sample_t bs;
     if (!bsdf_sample(mat, s.ns, s.ng, wo, ub0, ub1, ub2, 1, &bs)) break;
     pv = mis_vertex(mat, &s, wo, cos_in, &bs);
@@ -177,7 +191,6 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
       beta = v3_scale(beta, 1.0f / q);
     }
     ray = surface_spawn(sc, s.p, s.ng, bs.wi);
-    prev_p = s.p;
   }
   return radiance;
 }

@@ -36,7 +36,7 @@ IBPT_DEVICE vec3 surface_ortho(vec3 t, vec3 n) {
  */
 IBPT_DEVICE void surface_resolve_pbr(const scene_t *sc, IBPT_GLOBAL const ibpt_triangle_t *t,
                                      const hit_t *hit, surface_t *s) {
-  IBPT_GLOBAL const ibpt_pbr_t *p = &sc->pbr[s->mat.pbr];
+  IBPT_GLOBAL const ibpt_pbr_t *p = &scene_pbr(sc)[s->mat.pbr];
   IBPT_GLOBAL const ibpt_tri_uv_t *uvr = tex_tri_uv(sc, t);
   float u, v, a;
   tex_uv_at(uvr, hit->u, hit->v, &u, &v);
@@ -91,22 +91,22 @@ IBPT_DEVICE surface_t surface_at(const scene_t *sc, ray_t r, const hit_t *hit) {
   surface_t s;
   s.p = v3_madd(r.o, r.d, hit->t);
   if (hit->prim & IBPT_PRIM_SPHERE_BIT) {
-    IBPT_GLOBAL const ibpt_sphere_t *sp = &sc->spheres[hit->prim & ~IBPT_PRIM_SPHERE_BIT];
+    IBPT_GLOBAL const ibpt_sphere_t *sp = &scene_spheres(sc)[hit->prim & ~IBPT_PRIM_SPHERE_BIT];
     vec3 n = v3_scale(v3_sub(s.p, v3_gload(sp->center)), 1.0f / sp->radius);
     n = v3_normalize(n);
     s.ng = sp->flip ? v3_neg(n) : n;
     s.ns = s.ng;
     s.material = sp->material;
     s.light = sp->light;
-    s.mat = sc->materials[s.material];
+    s.mat = scene_materials(sc)[s.material];
     /* Re-project onto the sphere to cut the intersection error. */
     s.p = v3_madd(v3_gload(sp->center), n, sp->radius);
   } else {
-    IBPT_GLOBAL const ibpt_triangle_t *t = &sc->triangles[hit->prim];
+    IBPT_GLOBAL const ibpt_triangle_t *t = &scene_triangles(sc)[hit->prim];
     s.ng = v3_normalize(v3_cross(v3_gload(t->e1), v3_gload(t->e2)));
     s.ns = s.ng;
     if (t->normals != IBPT_NO_INDEX) {
-      IBPT_GLOBAL const ibpt_tri_normals_t *tn = &sc->normals[t->normals];
+      IBPT_GLOBAL const ibpt_tri_normals_t *tn = &scene_normals(sc)[t->normals];
       float w = 1.0f - hit->u - hit->v;
       vec3 n = v3_add(v3_scale(v3_gload(tn->n[0]), w),
                       v3_add(v3_scale(v3_gload(tn->n[1]), hit->u),
@@ -116,7 +116,7 @@ IBPT_DEVICE surface_t surface_at(const scene_t *sc, ray_t r, const hit_t *hit) {
     }
     s.material = t->material;
     s.light = t->light;
-    s.mat = sc->materials[s.material];
+    s.mat = scene_materials(sc)[s.material];
     if (s.mat.type == IBPT_MAT_PBR) surface_resolve_pbr(sc, t, hit, &s);
   }
   return s;

@@ -39,10 +39,10 @@
  * (b1, b2) (of v1 and v2), clamped to [0, EMITTER_TEX_MAX] (NaN to 0);
  * white without a PBR material or a texture. */
 IBPT_DEVICE vec3 emitter_tex(const scene_t *sc, ibpt_u32 prim, float b1, float b2) {
-  IBPT_GLOBAL const ibpt_triangle_t *t = &sc->triangles[prim];
-  IBPT_GLOBAL const ibpt_material_t *m = &sc->materials[t->material];
+  IBPT_GLOBAL const ibpt_triangle_t *t = &scene_triangles(sc)[prim];
+  IBPT_GLOBAL const ibpt_material_t *m = &scene_materials(sc)[t->material];
   if (m->type != IBPT_MAT_PBR) return v3_splat(1.0f);
-  IBPT_GLOBAL const ibpt_texref_t *r = &sc->pbr[m->pbr].tex[IBPT_TEXSLOT_EMISSIVE];
+  IBPT_GLOBAL const ibpt_texref_t *r = &scene_pbr(sc)[m->pbr].tex[IBPT_TEXSLOT_EMISSIVE];
   if (r->texture == IBPT_NO_INDEX) return v3_splat(1.0f);
   float u, v, a;
   tex_uv_at(tex_tri_uv(sc, t), b1, b2, &u, &v);

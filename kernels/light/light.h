@@ -65,7 +65,7 @@ IBPT_DEVICE ibpt_u32 light_choose(const scene_t *sc, float u) {
   ibpt_u32 lo = 0, hi = sc->h->num_lights - 1;
   while (lo < hi) {
     ibpt_u32 mid = (lo + hi) >> 1;
-    if (u < sc->lights[mid].cdf)
+    if (u < scene_lights(sc)[mid].cdf)
       hi = mid;
     else
       lo = mid + 1;
@@ -76,19 +76,19 @@ IBPT_DEVICE ibpt_u32 light_choose(const scene_t *sc, float u) {
 /* Density per unit area of having sampled the point of area light `li`
  * at barycentrics (b1, b2) (triangles; a sphere's is uniform). */
 IBPT_DEVICE float light_pdf_area(const scene_t *sc, ibpt_u32 li, float b1, float b2) {
-  IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
+  IBPT_GLOBAL const ibpt_light_t *l = &scene_lights(sc)[li];
   if (!(l->area > 0.0f)) return 0.0f;
   float p = l->pdf_select / l->area;
   if (l->cells < 2u) return p;
   ibpt_u32 n = l->cells, c = emitter_cell(n, b1, b2);
-  IBPT_GLOBAL const float *cdf = sc->light_dist + l->dist;
+  IBPT_GLOBAL const float *cdf = scene_light_dist(sc) + l->dist;
   return p * (cdf[c + 1u] - cdf[c]) * (float)(n * n);
 }
 
 /* Radiance of area light `li` at barycentrics (b1, b2), any direction
  * in front of it. */
 IBPT_DEVICE vec3 light_area_radiance(const scene_t *sc, ibpt_u32 li, float b1, float b2) {
-  IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
+  IBPT_GLOBAL const ibpt_light_t *l = &scene_lights(sc)[li];
   vec3 e = v3_gload(l->emission);
   return l->cells ? v3_mul(e, emitter_tex(sc, l->prim, b1, b2)) : e;
 }
@@ -150,7 +150,7 @@ IBPT_DEVICE void env_texel(IBPT_GLOBAL const ibpt_env_t *e, float u, float v, ib
 IBPT_DEVICE float env_texel_pdf(const scene_t *sc, ibpt_u32 i, ibpt_u32 j) {
   IBPT_GLOBAL const ibpt_env_t *e = &sc->h->env;
   ibpt_u32 w = e->width, h = e->height;
-  IBPT_GLOBAL const float *marg = sc->env_data + (ibpt_u32)(w * h * 3u);
+  IBPT_GLOBAL const float *marg = scene_env_data(sc) + (ibpt_u32)(w * h * 3u);
   IBPT_GLOBAL const float *cond = marg + h + 1u + j * (w + 1u);
   return (marg[j + 1] - marg[j]) * (float)h * (cond[i + 1] - cond[i]) * (float)w;
 }
@@ -165,7 +165,7 @@ IBPT_DEVICE vec3 env_radiance(const scene_t *sc, vec3 w) {
   ibpt_u32 i, j;
   env_dir_to_uv(e, w, &u, &v);
   env_texel(e, u, v, &i, &j);
-  return v3_mul(s, v3_gload(sc->env_data + 3u * (j * e->width + i)));
+  return v3_mul(s, v3_gload(scene_env_data(sc) + 3u * (j * e->width + i)));
 }
 
 /* Solid-angle density of sampling direction w, the light's choice left
@@ -190,7 +190,7 @@ IBPT_DEVICE float env_sample(const scene_t *sc, float u1, float u2, vec3 *w) {
     return 0.25f * IBPT_INV_PI;
   }
   ibpt_u32 wd = e->width, h = e->height;
-  IBPT_GLOBAL const float *marg = sc->env_data + (ibpt_u32)(wd * h * 3u);
+  IBPT_GLOBAL const float *marg = scene_env_data(sc) + (ibpt_u32)(wd * h * 3u);
   ibpt_u32 j = env_cdf_find(marg, h, u1);
   float dm = marg[j + 1] - marg[j];
   float fv = dm > 0.0f ? ibpt_fmin(1.0f, ibpt_fmax(0.0f, (u1 - marg[j]) / dm)) : 0.5f;
@@ -228,7 +228,7 @@ IBPT_DEVICE float spot_falloff(IBPT_GLOBAL const ibpt_light_t *l, vec3 w) {
  */
 IBPT_DEVICE vec3 light_eval_finite(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 e, vec3 w,
                                    float *emit, float *cos_l) {
-  IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
+  IBPT_GLOBAL const ibpt_light_t *l = &scene_lights(sc)[li];
   if (l->type == IBPT_LIGHT_AREA) {
     *cos_l = v3_dot(n, w);
     *emit = IBPT_INV_PI;
@@ -261,21 +261,21 @@ IBPT_DEVICE vec3 light_emission(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w, 
  */
 IBPT_DEVICE void light_area_point(const scene_t *sc, ibpt_u32 li, float u1, float u2, vec3 *p,
                                   vec3 *n, vec3 *rad, float *pdf) {
-  IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
+  IBPT_GLOBAL const ibpt_light_t *l = &scene_lights(sc)[li];
   ibpt_u32 prim = l->prim;
   if (prim & IBPT_PRIM_SPHERE_BIT) {
-    IBPT_GLOBAL const ibpt_sphere_t *s = &sc->spheres[prim & ~IBPT_PRIM_SPHERE_BIT];
+    IBPT_GLOBAL const ibpt_sphere_t *s = &scene_spheres(sc)[prim & ~IBPT_PRIM_SPHERE_BIT];
     vec3 dir = sample_uniform_sphere(u1, u2);
     *p = v3_madd(v3_gload(s->center), dir, s->radius);
     *n = s->flip ? v3_neg(dir) : dir;
     *rad = v3_gload(l->emission);
     *pdf = light_pdf_area(sc, li, 0.0f, 0.0f);
   } else {
-    IBPT_GLOBAL const ibpt_triangle_t *t = &sc->triangles[prim];
+    IBPT_GLOBAL const ibpt_triangle_t *t = &scene_triangles(sc)[prim];
     float b1, b2;
     if (l->cells >= 2u) {
       ibpt_u32 nc = l->cells * l->cells;
-      IBPT_GLOBAL const float *cdf = sc->light_dist + l->dist;
+      IBPT_GLOBAL const float *cdf = scene_light_dist(sc) + l->dist;
       ibpt_u32 c = env_cdf_find(cdf, nc, u1);
       float dc = cdf[c + 1u] - cdf[c];
       float r = dc > 0.0f ? ibpt_fmin(0.99999994f, ibpt_fmax(0.0f, (u1 - cdf[c]) / dc)) : 0.5f;
@@ -297,7 +297,7 @@ IBPT_DEVICE void light_area_point(const scene_t *sc, ibpt_u32 li, float u1, floa
 
 /* The endpoint density of the environment for direction w. */
 IBPT_DEVICE float light_env_pdf(const scene_t *sc, vec3 w) {
-  return sc->lights[sc->h->env.light].pdf_select * env_pdf(sc, w);
+  return scene_lights(sc)[sc->h->env.light].pdf_select * env_pdf(sc, w);
 }
 
 /* Chooses a light from u0 and fills the sample's light, delta and
@@ -306,7 +306,7 @@ IBPT_DEVICE IBPT_GLOBAL const ibpt_light_t *light_pick(const scene_t *sc, float 
                                                        light_sample_t *ls) {
   if (sc->h->num_lights == 0 || !(sc->h->total_power > 0.0f)) return 0;
   ls->light = light_choose(sc, u0);
-  IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[ls->light];
+  IBPT_GLOBAL const ibpt_light_t *l = &scene_lights(sc)[ls->light];
   ls->delta = light_type_delta(l->type);
   ls->infinite = light_type_infinite(l->type);
   ls->d2 = 1.0f;

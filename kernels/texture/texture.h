@@ -81,7 +81,7 @@ static const float tex_srgb_lut[256] = {
 IBPT_DEVICE vec3 tex_texel(const scene_t *sc, IBPT_GLOBAL const ibpt_texture_t *t, ibpt_u32 x,
                            ibpt_u32 y, float *a) {
   ibpt_u32 i = y * t->width + x;
-  IBPT_GLOBAL const ibpt_u32 *w = (IBPT_GLOBAL const ibpt_u32 *)(sc->texels + t->offset);
+  IBPT_GLOBAL const ibpt_u32 *w = (IBPT_GLOBAL const ibpt_u32 *)(scene_texels(sc) + t->offset);
   if (t->format == IBPT_TEX_RGBA16F) {
     ibpt_u32 lo = w[2 * i], hi = w[2 * i + 1];
     *a = tex_half(hi >> 16);
@@ -133,7 +133,7 @@ IBPT_DEVICE vec3 tex_lookup(const scene_t *sc, IBPT_GLOBAL const ibpt_texref_t *
                             float *a) {
   *a = 1.0f;
   if (r->texture == IBPT_NO_INDEX) return v3_splat(1.0f);
-  IBPT_GLOBAL const ibpt_texture_t *t = &sc->textures[r->texture];
+  IBPT_GLOBAL const ibpt_texture_t *t = &scene_textures(sc)[r->texture];
   float tu = r->m[0] * u + r->m[1] * v + r->m[2];
   float tv = r->m[3] * u + r->m[4] * v + r->m[5];
   if (!ibpt_isfinite(tu)) tu = 0.0f;
@@ -159,8 +159,8 @@ IBPT_DEVICE vec3 tex_lookup(const scene_t *sc, IBPT_GLOBAL const ibpt_texref_t *
 IBPT_DEVICE IBPT_GLOBAL const ibpt_tri_uv_t *tex_tri_uv(const scene_t *sc,
                                                        IBPT_GLOBAL const ibpt_triangle_t *tri) {
   if (tri->normals == IBPT_NO_INDEX) return 0;
-  ibpt_u32 ui = sc->normals[tri->normals].uv;
-  return ui == IBPT_NO_INDEX ? 0 : &sc->uvs[ui];
+  ibpt_u32 ui = scene_normals(sc)[tri->normals].uv;
+  return ui == IBPT_NO_INDEX ? 0 : &scene_uvs(sc)[ui];
 }
 
 /* Interpolated UVs at barycentrics (bu, bv); (0, 0) without a record. */
@@ -181,10 +181,10 @@ IBPT_DEVICE void tex_uv_at(IBPT_GLOBAL const ibpt_tri_uv_t *uv, float bu, float 
  * triangle hit when the scene has cut-outs.
  */
 IBPT_DEVICE int tex_hit_kept(const scene_t *sc, ibpt_u32 ref, float bu, float bv) {
-  IBPT_GLOBAL const ibpt_triangle_t *tri = &sc->triangles[ref];
-  IBPT_GLOBAL const ibpt_material_t *m = &sc->materials[tri->material];
+  IBPT_GLOBAL const ibpt_triangle_t *tri = &scene_triangles(sc)[ref];
+  IBPT_GLOBAL const ibpt_material_t *m = &scene_materials(sc)[tri->material];
   if (m->type != IBPT_MAT_PBR) return 1;
-  IBPT_GLOBAL const ibpt_pbr_t *p = &sc->pbr[m->pbr];
+  IBPT_GLOBAL const ibpt_pbr_t *p = &scene_pbr(sc)[m->pbr];
   if (p->alpha_mode == IBPT_ALPHA_OPAQUE) return 1;
   float u, v, a;
   tex_uv_at(tex_tri_uv(sc, tri), bu, bv, &u, &v);

@@ -1,47 +1,50 @@
 /*
  * Typed pointers into a compiled scene blob on the device (the layout is in
- * ibpt_types.h). Built once per work-item from the blob's header.
+ * ibpt_types.h), made from the blob's header where they are used.
  */
 #ifndef IBPT_UTIL_SCENE_VIEW_H
 #define IBPT_UTIL_SCENE_VIEW_H
 
 #include "../shared/ibpt_types.h"
 
+/*
+ * Only the header pointer and two scalars are held: every section pointer
+ * is made from the header's offset where it is used (a warp-uniform,
+ * cached load), so a path kernel does not keep 13 more 64-bit pointers
+ * live through its bounce loop (issue 11: registers limit GPU occupancy).
+ */
 typedef struct {
-  IBPT_GLOBAL const ibpt_scene_header_t *h;
-  IBPT_GLOBAL const ibpt_material_t *materials;
-  IBPT_GLOBAL const ibpt_triangle_t *triangles;
-  IBPT_GLOBAL const ibpt_tri_normals_t *normals;
-  IBPT_GLOBAL const ibpt_sphere_t *spheres;
-  IBPT_GLOBAL const ibpt_bvh_node_t *nodes;
-  IBPT_GLOBAL const ibpt_u32 *refs;
-  IBPT_GLOBAL const ibpt_light_t *lights;
-  IBPT_GLOBAL const float *env_data;
-  IBPT_GLOBAL const ibpt_pbr_t *pbr;
-  IBPT_GLOBAL const ibpt_texture_t *textures;
-  IBPT_GLOBAL const unsigned char *texels;
-  IBPT_GLOBAL const ibpt_tri_uv_t *uvs;
-  IBPT_GLOBAL const float *light_dist;
+  IBPT_GLOBAL const ibpt_scene_header_t *h; /* also the blob's first byte */
   ibpt_u32 cutouts; /* IBPT_SCENE_FLAG_CUTOUTS: traversal asks tex_hit_kept */
   float ray_eps; /* offset that lifts ray origins off surfaces */
 } scene_t;
 
+/* Section `off` of the blob as a pointer to `type`. */
+#define SCENE_SECTION(sc, type, off) \
+  ((IBPT_GLOBAL const type *)((IBPT_GLOBAL const unsigned char *)(sc)->h + (sc)->h->off))
+
+/* scene_NAME(sc): the section NAME (see ibpt_scene_header_t). */
+#define SCENE_ACCESSOR(name, type)                                           \
+  IBPT_DEVICE IBPT_GLOBAL const type *scene_##name(const scene_t *sc) {      \
+    return SCENE_SECTION(sc, type, off_##name);                              \
+  }
+SCENE_ACCESSOR(materials, ibpt_material_t)
+SCENE_ACCESSOR(triangles, ibpt_triangle_t)
+SCENE_ACCESSOR(normals, ibpt_tri_normals_t)
+SCENE_ACCESSOR(spheres, ibpt_sphere_t)
+SCENE_ACCESSOR(nodes, ibpt_bvh_node_t)
+SCENE_ACCESSOR(refs, ibpt_u32)
+SCENE_ACCESSOR(lights, ibpt_light_t)
+SCENE_ACCESSOR(env_data, float)
+SCENE_ACCESSOR(pbr, ibpt_pbr_t)
+SCENE_ACCESSOR(textures, ibpt_texture_t)
+SCENE_ACCESSOR(texels, unsigned char)
+SCENE_ACCESSOR(uvs, ibpt_tri_uv_t)
+SCENE_ACCESSOR(light_dist, float)
+
 IBPT_DEVICE scene_t scene_view(IBPT_GLOBAL const unsigned char *blob) {
   scene_t s;
   s.h = (IBPT_GLOBAL const ibpt_scene_header_t *)blob;
-  s.materials = (IBPT_GLOBAL const ibpt_material_t *)(blob + s.h->off_materials);
-  s.triangles = (IBPT_GLOBAL const ibpt_triangle_t *)(blob + s.h->off_triangles);
-  s.normals = (IBPT_GLOBAL const ibpt_tri_normals_t *)(blob + s.h->off_normals);
-  s.spheres = (IBPT_GLOBAL const ibpt_sphere_t *)(blob + s.h->off_spheres);
-  s.nodes = (IBPT_GLOBAL const ibpt_bvh_node_t *)(blob + s.h->off_nodes);
-  s.refs = (IBPT_GLOBAL const ibpt_u32 *)(blob + s.h->off_refs);
-  s.lights = (IBPT_GLOBAL const ibpt_light_t *)(blob + s.h->off_lights);
-  s.env_data = (IBPT_GLOBAL const float *)(blob + s.h->off_env_data);
-  s.pbr = (IBPT_GLOBAL const ibpt_pbr_t *)(blob + s.h->off_pbr);
-  s.textures = (IBPT_GLOBAL const ibpt_texture_t *)(blob + s.h->off_textures);
-  s.texels = blob + s.h->off_texels;
-  s.uvs = (IBPT_GLOBAL const ibpt_tri_uv_t *)(blob + s.h->off_uvs);
-  s.light_dist = (IBPT_GLOBAL const float *)(blob + s.h->off_light_dist);
   s.cutouts = s.h->flags & IBPT_SCENE_FLAG_CUTOUTS;
   /* Float intersection error grows with coordinate magnitude; 2^-15 of
    * the scene's extent stays well above it (about 2^-21 relative for a

@@ -47,7 +47,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     (void)light_sample(&sc, v3(0.1f, 0.2f, 0.3f), u[k][0], u[k][1], u[k][2], &ls);
   }
   for (ibpt_u32 li = 0; li < sc.h->num_lights && li < 64; li++) {
-    if (sc.lights[li].type != IBPT_LIGHT_AREA) continue;
+    if (scene_lights(&sc)[li].type != IBPT_LIGHT_AREA) continue;
     for (int k = 0; k < 6; k++) {
       (void)light_pdf_area(&sc, li, u[k][1], u[k][2] * (1.0f - u[k][1]));
       (void)light_emission(&sc, li, v3(0, 1, 0), v3(0, 1, 0), u[k][3], u[k][4]);
