@@ -251,6 +251,17 @@ static int device_float_atomic_add(cl_device_id id) {
          (caps & IBPT_CL_DEVICE_GLOBAL_FP_ATOMIC_ADD_EXT) != 0;
 }
 
+/* 1 for a PoCL device: its compiler is clang, whose atomic builtin takes
+ * floats (film.h), so the float-atomic variant builds there without the
+ * extension (tests/test_splat.c runs it so). */
+static int device_is_pocl(cl_device_id id) {
+  cl_platform_id plat;
+  char name[128] = {0};
+  return clGetDeviceInfo(id, CL_DEVICE_PLATFORM, sizeof(plat), &plat, NULL) == CL_SUCCESS &&
+         clGetPlatformInfo(plat, CL_PLATFORM_NAME, sizeof(name) - 1, name, NULL) == CL_SUCCESS &&
+         strstr(name, "Portable Computing Language") != NULL;
+}
+
 /* 1 for an NVIDIA device: its OpenCL compiler takes inline PTX. */
 static int device_is_nvidia(cl_device_id id) {
   char vendor[256] = {0};
@@ -261,10 +272,10 @@ static int device_is_nvidia(cl_device_id id) {
 /*
  * How the LT pass adds its splats (kernels/film/film.h): the OpenCL C
  * standard to build with and the define. $IBPT_SPLAT forces one where
- * the device can build it, else the CAS loop: "cas", "float-atomic" (any
- * device that compiles OpenCL C 3.0: clang-based compilers such as PoCL
- * lower the add themselves), "ptx-red" (NVIDIA only: other compilers
- * would not take, or would silently drop, PTX). Otherwise ("auto"):
+ * the device can build it, else the CAS loop: "cas", "float-atomic" (an
+ * OpenCL C 3.0 device with the extension, or PoCL, whose clang lowers the
+ * add itself), "ptx-red" (NVIDIA only: other compilers would not take, or
+ * would silently drop, PTX). Otherwise ("auto"):
  * cl_ext_float_atomics where the device has a global float add, inline
  * PTX on NVIDIA, else the CAS loop. `*name` says which was chosen.
  */
@@ -279,7 +290,8 @@ static void splat_mode(cl_device_id id, const char **std, const char **define,
   int want_fa = force && strcmp(force, "float-atomic") == 0;
   int want_ptx = force && strcmp(force, "ptx-red") == 0;
   int automatic = !want_fa && !want_ptx;
-  if (cl3 && (want_fa || (automatic && device_float_atomic_add(id)))) {
+  int native_fa = cl3 && device_float_atomic_add(id);
+  if ((want_fa && (native_fa || (cl3 && device_is_pocl(id)))) || (automatic && native_fa)) {
     *std = cl3;
     *define = " -DIBPT_SPLAT_FLOAT_ATOMIC";
     *name = "float-atomic";

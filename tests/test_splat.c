@@ -6,8 +6,9 @@
  * order of float additions, pixel by pixel (a lost, doubled or misplaced
  * splat would differ by whole splats: many orders of magnitude above the
  * tolerance). Run on device 0 with the same seed; a variant the device
- * cannot build (no OpenCL C 2.0 for the float atomic, not NVIDIA for
- * inline PTX) is reported and left out.
+ * cannot build (the float atomic needs OpenCL C 3.0 with
+ * cl_ext_float_atomics, or PoCL; inline PTX needs NVIDIA) is reported and
+ * left out: on PoCL here the float atomic is compared.
  */
 #include <stdlib.h>
 #include <string.h>
