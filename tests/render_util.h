@@ -83,13 +83,29 @@ static inline int render_blob(ibpt_device_t **devs, int ndev, const ibpt_buf_t *
   return render_blob_boost(devs, ndev, blob, tech, spp, seed, 0, r);
 }
 
-/* A clean render as a farm job with default options renders it: ibpt with
- * the PT multiplier map at IBPT_PT_BOOST_DEFAULT, as ibpt-render's default
- * (the daemon's pt_boost default; docs/http-api.md). */
-static inline int render_blob_farm(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                                   ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
-                                   ibpt_render_result_t *r) {
-  return render_blob_boost(devs, ndev, blob, tech, spp, seed, tech == IBPT_RENDER_IBPT ? IBPT_PT_BOOST_DEFAULT : 0, r);
+/* A clean local render of the compiled scene `blob` as a farm job with
+ * default options renders it (ibpt, MIS at 1:1, the PT multiplier map at
+ * IBPT_PT_BOOST_DEFAULT: the daemon's pt_boost default, ibpt-render's;
+ * `spp` samples per pixel of each technique, `seed`): its RGB image, the
+ * scene's width x height x 3 floats (the caller frees), or NULL. */
+static inline float *render_clean_image(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob, uint32_t spp,
+                                        uint32_t seed) {
+  ibpt_render_result_t r;
+  if (render_blob_boost(devs, ndev, blob, IBPT_RENDER_IBPT, spp, seed, IBPT_PT_BOOST_DEFAULT, &r) != 0) return NULL;
+  float *rgb = malloc(sizeof(float) * r.width * r.height * 3);
+  if (rgb) ibpt_render_result_image(&r, rgb, NULL, NULL);
+  ibpt_render_result_free(&r);
+  return rgb;
+}
+
+/* The same of the scene file `path` at size x size. */
+static inline float *render_clean_file(ibpt_device_t **devs, int ndev, const char *path, int size, uint32_t spp,
+                                       uint32_t seed) {
+  ibpt_buf_t blob;
+  if (load_blob(path, (uint32_t)size, (uint32_t)size, &blob) != 0) return NULL;
+  float *rgb = render_clean_image(devs, ndev, &blob, spp, seed);
+  free(blob.base);
+  return rgb;
 }
 
 /* Mean and standard error of data[b * stride + index] over b < nb. */
@@ -124,7 +140,7 @@ static inline void specular_tiles(const ibpt_buf_t *blob, int tile, int *mask) {
       hit_t h;
       if (!scene_intersect(&sc, r, 0.0f, 3e38f, 0, &h)) continue;
       surface_t s = surface_at(&sc, r, &h);
-      if (bsdf_is_delta(&sc.materials[s.material])) mask[(y / 4 / tile) * tx + x / 4 / tile] = 1;
+      if (bsdf_is_delta(&scene_materials(&sc)[s.material])) mask[(y / 4 / tile) * tx + x / 4 / tile] = 1;
     }
 }
 

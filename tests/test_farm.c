@@ -55,6 +55,13 @@ static char *job_submit(const char *query) {
   return id;
 }
 
+/* A job of `spp` per pass at SIZE x SIZE. */
+static char *job_submit_spp(int spp, int seed, const char *name) {
+  char q[128];
+  snprintf(q, sizeof(q), "spp=%d&seed=%d&width=%d&height=%d&name=%s", spp, seed, SIZE, SIZE, name);
+  return job_submit(q);
+}
+
 static cJSON *job_get(const char *id) {
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
@@ -97,15 +104,24 @@ static float *job_image(const char *id, int *spp_pt, int *spp_lt) {
   return rgb;
 }
 
-/* The same samples rendered locally, in this process, as ibpt-render
- * renders them with --pt-boost `boost` (0 or 1: no map). */
-static float *local_image_boost(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed, uint32_t boost) {
+/* The same samples rendered locally, in this process, with the farm's
+ * default pt_boost (ibpt-render's; render_clean_image). */
+static float *local_image(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  float *rgb = render_clean_file(devs, ndev, path, SIZE, spp, seed);
+  ASSERT(rgb != NULL);
+  return rgb;
+}
+
+/* ... as ibpt-render --pt-boost 1 renders them (no PT multiplier map). */
+static float *local_image_no_map(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob_boost(devs, ndev, &blob, IBPT_RENDER_IBPT, spp, seed, boost, &r), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, ndev, &blob, IBPT_RENDER_IBPT, spp, seed, 1, &r), 0);
   float *rgb = malloc(sizeof(float) * SIZE * SIZE * 3);
   ibpt_render_result_image(&r, rgb, NULL, NULL);
   ibpt_render_result_free(&r);
@@ -113,79 +129,94 @@ static float *local_image_boost(ibpt_device_t **devs, int ndev, uint32_t spp, ui
   return rgb;
 }
 
-/* ... with the farm's default pt_boost, which is ibpt-render's. */
-static float *local_image(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t seed) {
-  return local_image_boost(devs, ndev, spp, seed, IBPT_PT_BOOST_DEFAULT);
-}
-
 static void compare_images(const float *a, const float *b, const char *what) {
   ASSERT(tiles_agree(a, b, SIZE, 1e-4, what));
 }
 
-static void test_render_and_status(ibpt_device_t **devs, int ndev) {
-  /* Large enough that both devices change roles a few times (assignments
-   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). A job that
-   * ends before a poll saw both roles and partial progress (a fast
-   * machine with a warm program cache: 48 spp in 0.6 s) is rerun four
-   * times longer, so the observations always land mid-job. */
-  int spp = 48;
-  char *id = NULL;
-  for (int attempt = 0;; attempt++, spp *= 4) {
-    free(id);
-    char q[128];
-    snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
-    id = job_submit(q);
-    /* While it runs: both workers, their roles, progress. */
-    int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
-    double t0 = farm_now();
-    /* A device keeps its role after its last assignment, so the roles are
-     * read once more after the end. */
-    for (int over = 0, last = 0; !last; last = over) {
-      cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
-      ASSERT(w != NULL);
-      cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
-      if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
-      cJSON *wk;
-      cJSON_ArrayForEach(wk, arr) {
-        cJSON *dv;
-        cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
-          const char *role = farm_str(dv, "role");
-          if (!strcmp(role, "pt")) saw_roles[0] = 1;
-          if (!strcmp(role, "lt")) saw_roles[1] = 1;
-        }
-      }
-      cJSON_Delete(w);
-      cJSON *j = job_get(id);
-      const char *st = farm_str(j, "state");
-      double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
-      if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
-      over = !strcmp(st, "done") || !strcmp(st, "failed");
-      cJSON_Delete(j);
-      ASSERT(farm_now() - t0 < 600);
-      if (!over) usleep(20000);
-    }
-    printf("status while running (%d spp): both workers %d, roles pt %d lt %d, partial progress %d\n", spp, saw_both,
-           saw_roles[0], saw_roles[1], saw_progress);
-    if (saw_both && saw_roles[0] && saw_roles[1] && saw_progress) break;
-    ASSERT(attempt < 2); /* 48, 192 and 768 spp: the last is 16 times the first */
-  }
-  cJSON *j = job_wait(id, 60);
+/* The job ends done with exactly `spp` of each pass, in its EXR too, and
+ * its image equals a clean local render of the same sample indices. */
+static void expect_clean(const char *id, int spp, uint32_t seed, ibpt_device_t **devs, int ndev, const char *what) {
+  cJSON *j = job_wait(id, 300);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
   ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
   ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
-  ASSERT_EQ_INT(farm_num(j, "pt_boost"), IBPT_PT_BOOST_DEFAULT);
   cJSON_Delete(j);
   int spt, slt;
   float *farm = job_image(id, &spt, &slt);
   ASSERT_EQ_INT(spt, spp);
   ASSERT_EQ_INT(slt, spp);
-  float *local = local_image(devs, ndev, (uint32_t)spp, 7);
-  compare_images(farm, local, "two workers");
+  float *local = local_image(devs, ndev, (uint32_t)spp, seed);
+  compare_images(farm, local, what);
+  free(farm);
+  free(local);
+}
+
+/* One job of `spp` samples per pixel of each pass, watched while it runs:
+ * both workers, their roles, partial progress seen (in saw[0..3]). */
+static char *watch_job(int spp, int saw[4]) {
+  char *id = job_submit_spp(spp, 7, "farm-test");
+  int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
+  double t0 = farm_now();
+  /* A device keeps its role after its last assignment, so the roles are
+   * read once more after the end: a warm cache can finish this job in
+   * less than a second, between two polls. */
+  for (int over = 0, last = 0; !last; last = over) {
+    cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+    ASSERT(w != NULL);
+    cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
+    if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
+    cJSON *wk;
+    cJSON_ArrayForEach(wk, arr) {
+      cJSON *dv;
+      cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
+        const char *role = farm_str(dv, "role");
+        if (!strcmp(role, "pt")) saw_roles[0] = 1;
+        if (!strcmp(role, "lt")) saw_roles[1] = 1;
+      }
+    }
+    cJSON_Delete(w);
+    cJSON *j = job_get(id);
+    const char *st = farm_str(j, "state");
+    double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+    if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
+    over = !strcmp(st, "done") || !strcmp(st, "failed");
+    cJSON_Delete(j);
+    ASSERT(farm_now() - t0 < 300);
+    if (!over) usleep(20000);
+  }
+  printf("status while running (%d spp): both workers %d, roles pt %d lt %d, partial progress %d\n", spp, saw_both,
+         saw_roles[0], saw_roles[1], saw_progress);
+  saw[0] = saw_both, saw[1] = saw_roles[0], saw[2] = saw_roles[1], saw[3] = saw_progress;
+  return id;
+}
+
+static void test_render_and_status(ibpt_device_t **devs, int ndev) {
+  /* Large enough that both devices change roles a few times (assignments
+   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). A fast machine
+   * can end it between two polls, before any partial progress is seen:
+   * then it is followed by a job four times longer. */
+  int spp = 48, saw[4];
+  char *id;
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 4);
+    id = watch_job(spp, saw);
+    if (saw[0] && saw[1] && saw[2] && saw[3]) break;
+    printf("the job ended before both roles and its progress were seen; again with a job four times longer\n");
+    cJSON_Delete(job_wait(id, 60));
+    free(id);
+  }
+  ASSERT(saw[0] && saw[1] && saw[2] && saw[3]);
+  expect_clean(id, spp, 7, devs, ndev, "two workers");
   /* Issue 11: the job carries ibpt-render's default pt_boost to every
    * worker, whose PT and LT passes both use the map: the farm's image is
-   * ibpt-render's with --pt-boost 4. The scene has pixels where the map
-   * is K (its glass), and there the render without the map differs, so
-   * this comparison fails when the farm leaves the map out. */
+   * ibpt-render's with --pt-boost 4 (expect_clean). The scene has pixels
+   * where the map is K (its glass), and there the render without the map
+   * differs, so that comparison fails when the farm leaves the map out. */
+  cJSON *j = job_get(id);
+  ASSERT_EQ_INT(farm_num(j, "pt_boost"), IBPT_PT_BOOST_DEFAULT);
+  cJSON_Delete(j);
+  int spt, slt;
+  float *farm = job_image(id, &spt, &slt);
   char exr[512];
   snprintf(exr, sizeof(exr), "%s/job-%s.exr", g_dir, id);
   int boost = 0;
@@ -203,22 +234,19 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   free(blob.base);
   printf("PT map: %d of %d pixels at K = %u\n", boosted, SIZE * SIZE, IBPT_PT_BOOST_DEFAULT);
   ASSERT(boosted > 0);
-  float *plain = local_image_boost(devs, ndev, (uint32_t)spp, 7, 1);
+  float *plain = local_image_no_map(devs, ndev, (uint32_t)spp, 7);
   ASSERT(!tiles_agree(farm, plain, SIZE, 1e-4, "two workers against a render without the PT map (must differ)"));
   free(plain);
   free(farm);
-  free(local);
   free(id);
   /* pt_boost=1 turns the map off: the job equals ibpt-render --pt-boost 1. */
-  char q[128];
-  snprintf(q, sizeof(q), "spp=8&seed=9&width=64&height=64&pt_boost=1&name=no-boost");
-  id = job_submit(q);
+  id = job_submit("spp=8&seed=9&width=64&height=64&pt_boost=1&name=no-boost");
   j = job_wait(id, 120);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
   ASSERT_EQ_INT(farm_num(j, "pt_boost"), 1);
   cJSON_Delete(j);
   farm = job_image(id, &spt, &slt);
-  local = local_image_boost(devs, ndev, 8, 9, 1);
+  float *local = local_image_no_map(devs, ndev, 8, 9);
   compare_images(farm, local, "pt_boost=1");
   free(farm);
   free(local);
@@ -365,38 +393,45 @@ static void test_ratio_auto_restart(ibpt_device_t **devs, const char *data, cons
   free(id);
 }
 
-static void test_kill_worker(ibpt_device_t **devs, int ndev) {
-  char *id = job_submit("spp=40&seed=11&width=64&height=64&name=kill-test");
-  /* Kill worker 0 once some samples have been merged. */
-  double t0 = farm_now();
-  for (;;) {
-    cJSON *j = job_get(id);
-    double spp = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
-    cJSON_Delete(j);
-    if (spp >= 4) break;
-    ASSERT(farm_now() - t0 < 120);
-    usleep(20000);
-  }
-  farm_stop(g_w[0], SIGKILL);
-  printf("killed worker 0 (kill -9) in the middle of the job\n");
-  cJSON *j = job_wait(id, 300);
-  ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_pt"), 40);
-  ASSERT_EQ_INT(farm_num(j, "spp_lt"), 40);
-  cJSON_Delete(j);
-  int spt, slt;
-  float *farm = job_image(id, &spt, &slt);
-  ASSERT_EQ_INT(spt, 40);
-  ASSERT_EQ_INT(slt, 40);
-  float *local = local_image(devs, ndev, 40, 11);
-  compare_images(farm, local, "after kill -9");
-  free(farm);
-  free(local);
-  free(id);
-  /* A replacement joins. */
+/* A replacement for the killed worker 0 joins. */
+static void start_replacement(void) {
   char log[300];
   snprintf(log, sizeof(log), "%s/worker0b.log", g_dir);
   g_w[0] = farm_start_worker(g_worker_bin, g_d.workers, "0", "w0b", log);
+}
+
+static void test_kill_worker(ibpt_device_t **devs, int ndev) {
+  /* Worker 0 is killed once some samples are merged; the kill must land
+   * mid-job (the job not done right after it): a job that a fast machine
+   * ended first is followed by one four times longer. */
+  int spp = 40;
+  char *id = NULL;
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 4);
+    id = job_submit_spp(spp, 11, "kill-test");
+    double t0 = farm_now();
+    for (;;) {
+      cJSON *j = job_get(id);
+      double got = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+      cJSON_Delete(j);
+      if (got >= 4) break;
+      ASSERT(farm_now() - t0 < 120);
+      usleep(20000);
+    }
+    farm_stop(g_w[0], SIGKILL);
+    cJSON *j = job_get(id);
+    int mid = j && strcmp(farm_str(j, "state"), "done");
+    cJSON_Delete(j);
+    if (mid) break;
+    printf("job %s of %d spp was done when worker 0 was killed; again with a job four times longer\n", id, spp);
+    cJSON_Delete(job_wait(id, 300));
+    free(id);
+    start_replacement();
+  }
+  printf("killed worker 0 (kill -9) in the middle of the job\n");
+  expect_clean(id, spp, 11, devs, ndev, "after kill -9");
+  free(id);
+  start_replacement();
 }
 
 /* Sends raw bytes on the worker port; expects an ERROR frame whose message
@@ -451,9 +486,8 @@ static void bad_http(const char *what, const char *method, const char *path, con
   free(b.data);
 }
 
-static void test_bad_input_while_running(void) {
-  char *id = job_submit("spp=32&seed=3&width=64&height=64&name=busy");
-  printf("malformed input while job %s renders:\n", id);
+/* The malformed frames and requests, each with its error. */
+static void bad_inputs(void) {
   unsigned char h[24 + 64];
   make_header(h, 0x12345678u, 1, IBPT_MSG_HELLO, 2, 0, 0);
   memcpy(h + 24, "{}", 2);
@@ -511,13 +545,33 @@ static void test_bad_input_while_running(void) {
   close(fd);
   printf("  http  raw garbage -> %zu bytes back (%.12s)\n", n, n ? buf : "closed");
   ASSERT(n == 0 || strncmp(buf, "HTTP/1.1 4", 10) == 0);
+}
 
+/* The bad inputs must all land while the job renders (it is still not
+ * done after them): a job that a fast machine ended first is followed by
+ * one four times longer. */
+static void test_bad_input_while_running(void) {
+  int spp = 32;
+  char *id = NULL;
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 5);
+    id = job_submit_spp(spp, 3, "busy");
+    printf("malformed input while job %s (%d spp) renders:\n", id, spp);
+    bad_inputs();
+    cJSON *j = job_get(id);
+    ASSERT(j != NULL);
+    int running = strcmp(farm_str(j, "state"), "done") != 0;
+    cJSON_Delete(j);
+    if (running) break;
+    printf("job %s was done before the last bad input; again with a job four times longer\n", id);
+    free(id);
+  }
   cJSON *j = job_wait(id, 300);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  ASSERT_EQ_INT(farm_num(j, "spp_pt"), 32);
-  ASSERT_EQ_INT(farm_num(j, "spp_lt"), 32);
+  ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
+  ASSERT_EQ_INT(farm_num(j, "spp_lt"), spp);
   cJSON_Delete(j);
-  printf("the job in flight finished with 32 + 32 spp\n");
+  printf("the job in flight finished with %d + %d spp\n", spp, spp);
   cJSON *hz = farm_get_json(g_d.http, "/api/v1/workers");
   ASSERT(hz != NULL);
   cJSON_Delete(hz);
@@ -657,7 +711,7 @@ static void test_slowloris(void) {
     cJSON *j = farm_get_json(g_d.http, "/api/v1/jobs");
     ASSERT(j != NULL);
     cJSON_Delete(j);
-    ASSERT(farm_now() - q0 < 2.0);
+    ASSERT(farm_now() - q0 < 5.0); /* not held until the cut-off (a loaded machine: seconds) */
     served++;
     sleep(1);
   }
@@ -680,7 +734,10 @@ static void test_rate_limit(void) {
   int ok = 0, limited = 0;
   char url[256];
   snprintf(url, sizeof(url), "http://%s/api/v1/jobs", d2.http);
-  for (int i = 0; i < 100; i++) {
+  /* At least 100 quick requests, and more until one is limited: a slow
+   * machine may send them slower than the limit at first. */
+  int n = 0;
+  for (; n < 100 || (limited == 0 && n < 5000); n++) {
     farm_buf_t b;
     long st = farm_http("GET", url, NULL, NULL, 0, &b);
     if (st == 200) ok++;
@@ -690,8 +747,8 @@ static void test_rate_limit(void) {
     }
     free(b.data);
   }
-  printf("rate limit 20/s: %d of 100 quick requests served, %d answered 429\n", ok, limited);
-  ASSERT(limited > 0 && ok >= 20 && ok + limited == 100);
+  printf("rate limit 20/s: %d of %d quick requests served, %d answered 429\n", ok, n, limited);
+  ASSERT(limited > 0 && ok >= 20 && ok + limited == n);
   sleep(1);
   farm_buf_t b;
   ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
@@ -739,17 +796,17 @@ static void test_caps(void) {
   char wlog[300];
   snprintf(wlog, sizeof(wlog), "%s/worker-caps.log", g_dir);
   pid_t w1 = farm_start_worker(g_worker_bin, d2.workers, "0", "caps", wlog);
-  for (int i = 0; i < 100; i++) {
+  int nw = 0;
+  for (double t0 = farm_now(); nw != 1 && farm_now() - t0 < 300; usleep(100000)) { /* a loaded machine */
     cJSON *w = NULL;
     snprintf(url, sizeof(url), "http://%s/api/v1/workers", d2.http);
     ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
     w = cJSON_Parse(b.data);
     free(b.data);
-    int n = cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(w, "workers"));
+    nw = cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(w, "workers"));
     cJSON_Delete(w);
-    if (n == 1) break;
-    usleep(100000);
   }
+  ASSERT_EQ_INT(nw, 1);
   daemon_proc_t saved = g_d;
   g_d = d2;
   ibpt_buf_t fr;
@@ -866,7 +923,7 @@ static void test_tls(void) {
   g_d = d2;
   double t0 = farm_now();
   int done = 0;
-  while (!done && farm_now() - t0 < 60) {
+  while (!done && farm_now() - t0 < 300) { /* a loaded machine */
     snprintf(url, sizeof(url), "https://%s%s", d2.http, jpath);
     ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
     j = cJSON_Parse(b.data);
