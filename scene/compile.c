@@ -493,24 +493,26 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   ibpt_scene_header_t h;
   memset(&h, 0, sizeof(h));
   uint64_t off = align16(sizeof(h));
-#define IBPT_SECTION(num_field, off_field, count, elem)               \
-  h.num_field = (count);                                              \
-  h.off_field = (uint32_t)off;                                        \
-  off = (off + (uint64_t)(count) * sizeof(elem) + 15u) & ~(uint64_t)15u;
-  IBPT_SECTION(num_materials, off_materials, nm, ibpt_material_t)
-  IBPT_SECTION(num_triangles, off_triangles, nt, ibpt_triangle_t)
-  IBPT_SECTION(num_normals, off_normals, nnormals, ibpt_tri_normals_t)
-  IBPT_SECTION(num_spheres, off_spheres, ns, ibpt_sphere_t)
-  IBPT_SECTION(num_nodes, off_nodes, nnodes, ibpt_bvh_node_t)
-  IBPT_SECTION(num_refs, off_refs, nprims, uint32_t)
-  IBPT_SECTION(num_lights, off_lights, nlights, ibpt_light_t)
-  IBPT_SECTION(num_env_data, off_env_data, nenv_data, float)
-  IBPT_SECTION(num_pbr, off_pbr, desc->num_pbr, ibpt_pbr_t)
-  IBPT_SECTION(num_textures, off_textures, desc->num_textures, ibpt_texture_t)
-  IBPT_SECTION(num_texel_bytes, off_texels, texel_bytes, char)
-  IBPT_SECTION(num_uvs, off_uvs, nuvs, ibpt_tri_uv_t)
-  IBPT_SECTION(num_light_dist, off_light_dist, ndist, float)
-#undef IBPT_SECTION
+  uint64_t count[IBPT_BLOB_NUM_SECTIONS] = {0}; /* elements per section */
+  count[IBPT_BLOB_SEC_materials] = nm;
+  count[IBPT_BLOB_SEC_triangles] = nt;
+  count[IBPT_BLOB_SEC_normals] = nnormals;
+  count[IBPT_BLOB_SEC_spheres] = ns;
+  count[IBPT_BLOB_SEC_nodes] = nnodes;
+  count[IBPT_BLOB_SEC_refs] = nprims;
+  count[IBPT_BLOB_SEC_lights] = nlights;
+  count[IBPT_BLOB_SEC_env_data] = nenv_data;
+  count[IBPT_BLOB_SEC_pbr] = desc->num_pbr;
+  count[IBPT_BLOB_SEC_textures] = desc->num_textures;
+  count[IBPT_BLOB_SEC_texels] = texel_bytes;
+  count[IBPT_BLOB_SEC_uvs] = nuvs;
+  count[IBPT_BLOB_SEC_light_dist] = ndist;
+#define IBPT_BLOB_LAYOUT_(name, type, num)                                \
+  h.num = (uint32_t)count[IBPT_BLOB_SEC_##name];                          \
+  h.off_##name = (uint32_t)off;                                           \
+  off = (off + count[IBPT_BLOB_SEC_##name] * sizeof(type) + 15u) & ~(uint64_t)15u;
+  IBPT_BLOB_SECTIONS(IBPT_BLOB_LAYOUT_)
+#undef IBPT_BLOB_LAYOUT_
   if (off > IBPT_SCENE_BLOB_MAX) {
     free(cells);
     free(light_tri);

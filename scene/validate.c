@@ -5,6 +5,7 @@
  * kernel walking a validated blob can never read out of bounds.
  */
 #include <math.h>
+#include <stddef.h>
 #include <string.h>
 
 #include "ibpt/scene.h"
@@ -27,6 +28,10 @@ static int finite_or_empty(const ibpt_bvh_node_t *n) {
   return 1;
 }
 
+/* The header keeps the layout of version 5 whatever the section list. */
+_Static_assert(offsetof(ibpt_scene_header_t, max_depth) == 16 + 7 * 8, "header: first sections");
+_Static_assert(offsetof(ibpt_scene_header_t, bound_center) == 16 + 7 * 8 + 16 + 7 * 8, "header: all slots");
+
 static int section_ok(uint32_t num, uint32_t off, size_t elem, size_t len) {
   if (off % 16 != 0) return 0;
   if (off > len) return 0;
@@ -35,19 +40,9 @@ static int section_ok(uint32_t num, uint32_t off, size_t elem, size_t len) {
 void ibpt_scene_blob_view(const void *data, ibpt_scene_blob_view_t *v) {
   const char *b = data;
   v->header = (const ibpt_scene_header_t *)b;
-  v->materials = (const ibpt_material_t *)(b + v->header->off_materials);
-  v->triangles = (const ibpt_triangle_t *)(b + v->header->off_triangles);
-  v->normals = (const ibpt_tri_normals_t *)(b + v->header->off_normals);
-  v->spheres = (const ibpt_sphere_t *)(b + v->header->off_spheres);
-  v->nodes = (const ibpt_bvh_node_t *)(b + v->header->off_nodes);
-  v->refs = (const uint32_t *)(b + v->header->off_refs);
-  v->lights = (const ibpt_light_t *)(b + v->header->off_lights);
-  v->env_data = (const float *)(b + v->header->off_env_data);
-  v->pbr = (const ibpt_pbr_t *)(b + v->header->off_pbr);
-  v->textures = (const ibpt_texture_t *)(b + v->header->off_textures);
-  v->texels = (const unsigned char *)(b + v->header->off_texels);
-  v->uvs = (const ibpt_tri_uv_t *)(b + v->header->off_uvs);
-  v->light_dist = (const float *)(b + v->header->off_light_dist);
+#define IBPT_BLOB_VIEW_SET_(name, type, num) v->name = (const type *)(b + v->header->off_##name);
+  IBPT_BLOB_SECTIONS(IBPT_BLOB_VIEW_SET_)
+#undef IBPT_BLOB_VIEW_SET_
 }
 
 void ibpt_scene_blob_exr_camera(const void *data, ibpt_exr_camera_t *out) {
@@ -204,19 +199,11 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
          (unsigned long long)nprims);
   if (h.num_lights > nprims + IBPT_SCENE_MAX_LIGHTS + 1)
     FAIL("scene blob: %u lights exceed the caps", h.num_lights);
-  if (!section_ok(h.num_materials, h.off_materials, sizeof(ibpt_material_t), len) ||
-      !section_ok(h.num_triangles, h.off_triangles, sizeof(ibpt_triangle_t), len) ||
-      !section_ok(h.num_normals, h.off_normals, sizeof(ibpt_tri_normals_t), len) ||
-      !section_ok(h.num_spheres, h.off_spheres, sizeof(ibpt_sphere_t), len) ||
-      !section_ok(h.num_nodes, h.off_nodes, sizeof(ibpt_bvh_node_t), len) ||
-      !section_ok(h.num_refs, h.off_refs, sizeof(uint32_t), len) ||
-      !section_ok(h.num_lights, h.off_lights, sizeof(ibpt_light_t), len) ||
-      !section_ok(h.num_env_data, h.off_env_data, sizeof(float), len) ||
-      !section_ok(h.num_pbr, h.off_pbr, sizeof(ibpt_pbr_t), len) ||
-      !section_ok(h.num_textures, h.off_textures, sizeof(ibpt_texture_t), len) ||
-      !section_ok(h.num_texel_bytes, h.off_texels, 1, len) ||
-      !section_ok(h.num_uvs, h.off_uvs, sizeof(ibpt_tri_uv_t), len) ||
-      !section_ok(h.num_light_dist, h.off_light_dist, sizeof(float), len))
+  int sections_ok = 1;
+#define IBPT_BLOB_CHECK_(name, type, num) sections_ok &= section_ok(h.num, h.off_##name, sizeof(type), len);
+  IBPT_BLOB_SECTIONS(IBPT_BLOB_CHECK_)
+#undef IBPT_BLOB_CHECK_
+  if (!sections_ok)
     FAIL("scene blob: a section lies outside the blob or is misaligned");
   if (h.max_depth < 1 || h.max_depth > IBPT_MAX_DEPTH_LIMIT)
     FAIL("scene blob: max_depth %u", h.max_depth);

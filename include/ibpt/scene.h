@@ -332,19 +332,9 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag);
 /* A typed view into a validated blob; points into it, owns nothing. */
 typedef struct {
   const ibpt_scene_header_t *header;
-  const ibpt_material_t *materials;
-  const ibpt_triangle_t *triangles;
-  const ibpt_tri_normals_t *normals;
-  const ibpt_sphere_t *spheres;
-  const ibpt_bvh_node_t *nodes;
-  const uint32_t *refs;
-  const ibpt_light_t *lights;
-  const float *env_data;
-  const ibpt_pbr_t *pbr;
-  const ibpt_texture_t *textures;
-  const unsigned char *texels;
-  const ibpt_tri_uv_t *uvs;
-  const float *light_dist;
+#define IBPT_BLOB_VIEW_FIELD_(name, type, num) const type *name;
+  IBPT_BLOB_SECTIONS(IBPT_BLOB_VIEW_FIELD_) /* every section (ibpt_types.h) */
+#undef IBPT_BLOB_VIEW_FIELD_
 } ibpt_scene_blob_view_t;
 
 /* Fills `view` from a blob that ibpt_scene_validate() accepted. */

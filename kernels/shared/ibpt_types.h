@@ -258,28 +258,57 @@ typedef struct {
   ibpt_u32 pad[2];
 } ibpt_camera_t;
 
+/*
+ * The blob's sections, in layout order, as one list that every reader and
+ * writer expands (Cycles' KERNEL_DATA_ARRAY): X(name, element type, count
+ * field). Section `name` has the header fields `count field` (its
+ * elements) and off_<name> (its byte offset, 16-byte aligned). Expanded by
+ * the header below, the writer (scene/compile.c), the validator and the
+ * host view (scene/validate.c), the kernels' view (kernels/util/
+ * scene_view.h) and the fuzz target (tests/fuzz/fuzz_blob.c): a new
+ * section is one line in IBPT_BLOB_SECTIONS_B (it takes one of the
+ * header's spare slots, so the header keeps its size) and its count in
+ * the writer. Two lists only because the header's first seven pairs come
+ * before max_depth (the layout of version 5).
+ */
+#define IBPT_BLOB_SECTIONS_A(X)                                         \
+  X(materials, ibpt_material_t, num_materials)                          \
+  X(triangles, ibpt_triangle_t, num_triangles)                          \
+  X(normals, ibpt_tri_normals_t, num_normals)                           \
+  X(spheres, ibpt_sphere_t, num_spheres)                                \
+  X(nodes, ibpt_bvh_node_t, num_nodes)                                  \
+  X(refs, ibpt_u32, num_refs)                                           \
+  X(lights, ibpt_light_t, num_lights)
+#define IBPT_BLOB_SECTIONS_B(X)                                         \
+  X(env_data, float, num_env_data) /* floats of the environment map */  \
+  X(pbr, ibpt_pbr_t, num_pbr)                                           \
+  X(textures, ibpt_texture_t, num_textures)                             \
+  X(texels, unsigned char, num_texel_bytes)                             \
+  X(uvs, ibpt_tri_uv_t, num_uvs)                                        \
+  X(light_dist, float, num_light_dist) /* CDFs of textured emitters' cells */
+#define IBPT_BLOB_SECTIONS(X) IBPT_BLOB_SECTIONS_A(X) IBPT_BLOB_SECTIONS_B(X)
+
+/* Section indices (IBPT_BLOB_SEC_materials, ...) and their number. */
+#define IBPT_BLOB_SEC_ENUM_(name, type, num) IBPT_BLOB_SEC_##name,
+enum { IBPT_BLOB_SECTIONS(IBPT_BLOB_SEC_ENUM_) IBPT_BLOB_NUM_SECTIONS };
+#undef IBPT_BLOB_SEC_ENUM_
+
+/* Header slots of the second list: 7 pairs, the unused ones padding. */
+#define IBPT_BLOB_SLOTS_B 7
+#define IBPT_BLOB_ONE_(name, type, num) +1
+#define IBPT_BLOB_HEADER_FIELDS_(name, type, num) ibpt_u32 num, off_##name;
+
 typedef struct {
   ibpt_u32 magic;
   ibpt_u32 version;
   ibpt_u32 total_size; /* bytes of the whole blob */
   ibpt_u32 flags;
-  ibpt_u32 num_materials, off_materials;
-  ibpt_u32 num_triangles, off_triangles;
-  ibpt_u32 num_normals, off_normals;
-  ibpt_u32 num_spheres, off_spheres;
-  ibpt_u32 num_nodes, off_nodes;
-  ibpt_u32 num_refs, off_refs;
-  ibpt_u32 num_lights, off_lights;
+  IBPT_BLOB_SECTIONS_A(IBPT_BLOB_HEADER_FIELDS_)
   ibpt_u32 max_depth, rr_depth;
   float total_power;  /* sum over lights of their luminous power */
   float scene_extent; /* largest coordinate magnitude, for ray offsets */
-  ibpt_u32 num_env_data, off_env_data; /* floats of the environment map */
-  ibpt_u32 num_pbr, off_pbr;
-  ibpt_u32 num_textures, off_textures;
-  ibpt_u32 num_texel_bytes, off_texels;
-  ibpt_u32 num_uvs, off_uvs;
-  ibpt_u32 num_light_dist, off_light_dist; /* floats: CDFs of textured emitters' cells */
-  ibpt_u32 pad_sections[2];
+  IBPT_BLOB_SECTIONS_B(IBPT_BLOB_HEADER_FIELDS_)
+  ibpt_u32 pad_sections[2 * (IBPT_BLOB_SLOTS_B - (0 IBPT_BLOB_SECTIONS_B(IBPT_BLOB_ONE_)))];
   /* A sphere around every primitive and the lens: lights at infinity
    * emit from a disk of this radius that covers it. */
   float bound_center[3];

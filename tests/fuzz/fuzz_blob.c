@@ -4,8 +4,9 @@
  * a refusal has a message; an accepted blob is walked by the kernels' own
  * light code compiled as host C (choosing lights, sampling emission and
  * connections, the densities of points on area lights, textured emitters'
- * cells and texture lookups included), so that ASan sees any read the
- * validation let out of bounds.
+ * cells and texture lookups included), and the first and last element of
+ * every section (the list of ibpt_types.h, through the host view) is read,
+ * so that ASan sees any read the validation let out of bounds.
  */
 #include <stdint.h>
 #include <stdio.h>
@@ -37,6 +38,17 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     free(buf);
     return 0;
   }
+  ibpt_scene_blob_view_t view;
+  ibpt_scene_blob_view(buf, &view);
+  volatile unsigned char sink = 0;
+#define FUZZ_SECTION_TOUCH_(name, type, num)                                      \
+  if (view.header->num > 0) {                                                     \
+    sink ^= ((const unsigned char *)view.name)[0];                                \
+    sink ^= ((const unsigned char *)(view.name + view.header->num))[-1];          \
+  }
+  IBPT_BLOB_SECTIONS(FUZZ_SECTION_TOUCH_)
+#undef FUZZ_SECTION_TOUCH_
+  (void)sink;
   scene_t sc = scene_view(buf);
   static const float u[6][5] = {{0.1f, 0.2f, 0.3f, 0.4f, 0.5f},   {0.9f, 0.7f, 0.05f, 0.6f, 0.3f},
                                 {0.0f, 0.0f, 0.0f, 0.0f, 0.0f},   {0.99999994f, 0.99999994f, 0.5f, 0.99f, 0.01f},
