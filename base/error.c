@@ -3,6 +3,7 @@
 #include <errno.h>
 #include <stdarg.h>
 #include <stdio.h>
+#include <string.h>
 
 const char *ibpt_strerror(int err) {
   switch (err) {
@@ -32,4 +33,22 @@ int ibpt_err_from_errno(int e) {
   if (e == ENOSPC || e == EDQUOT || e == EFBIG) return IBPT_ENOSPC;
   if (e == ENOMEM) return IBPT_ENOMEM;
   return IBPT_EIO;
+}
+
+const char *ibpt_technique_name(int t) {
+  static const char *const names[] = {
+#define IBPT_TECHNIQUE_STR(name, str) str,
+      IBPT_TECHNIQUE_MAP(IBPT_TECHNIQUE_STR)
+#undef IBPT_TECHNIQUE_STR
+  };
+  return t >= 0 && t < IBPT_TECHNIQUE_COUNT ? names[t] : "?";
+}
+
+int ibpt_technique_parse(const char *s, ibpt_technique_t *out) {
+  for (int t = 0; s != NULL && t < IBPT_TECHNIQUE_COUNT; t++)
+    if (strcmp(s, ibpt_technique_name(t)) == 0) {
+      *out = (ibpt_technique_t)t;
+      return 0;
+    }
+  return IBPT_EINVAL;
 }

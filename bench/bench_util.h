@@ -14,7 +14,7 @@
  * none) and --ratio auto when `ratio_auto`. Prints the reason of a
  * failure; returns the render's code. */
 static inline int bench_render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob,
-                               ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
+                               ibpt_technique_t tech, uint32_t spp, uint32_t seed,
                                uint32_t boost, int ratio_auto, ibpt_render_result_t *r) {
   ibpt_render_opts_t o;
   memset(&o, 0, sizeof(o));

@@ -30,7 +30,7 @@ typedef struct {
 /* IBPT runs with --ratio auto (ibpt-render's default) unless
  * $IBPT_RATIO is 1:1; the reference always at 1:1, reproducible. No PT
  * multiplier map (bench/convergence_boost.c measures it). */
-static int render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob, ibpt_render_technique_t tech,
+static int render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob, ibpt_technique_t tech,
                   uint32_t spp, uint32_t seed, int ratio_auto, ibpt_render_result_t *r) {
   return bench_render(devs, n, blob, tech, spp, seed, 0, ratio_auto, r);
 }
@@ -94,7 +94,7 @@ int main(int argc, char **argv) {
   if (f) fclose(f);
   if (!have) {
     ibpt_render_result_t r;
-    if (render(devs, nopen, &blob, IBPT_RENDER_IBPT, ref_spp, 987654, 0, &r)) return 1;
+    if (render(devs, nopen, &blob, IBPT_TECHNIQUE_IBPT, ref_spp, 987654, 0, &r)) return 1;
     ibpt_render_result_image(&r, ref, NULL, ref_lt);
     printf("reference rendered in %.1f s\n", r.seconds);
     ibpt_render_result_free(&r);
@@ -138,7 +138,7 @@ int main(int argc, char **argv) {
     double secs[2];
     for (int t = 0; t < 2; t++) {
       ibpt_render_result_t r;
-      ibpt_render_technique_t tech = t == 0 ? IBPT_RENDER_PT : IBPT_RENDER_IBPT;
+      ibpt_technique_t tech = t == 0 ? IBPT_TECHNIQUE_PT : IBPT_TECHNIQUE_IBPT;
       const char *ratio = getenv("IBPT_RATIO");
       int ratio_auto = t == 1 && !(ratio && !strcmp(ratio, "1:1"));
       if (render(devs, nopen, &blob, tech, spp, 1000 + 10 * k + (uint32_t)t, ratio_auto, &r)) return 1;

@@ -114,7 +114,7 @@ int main(int argc, char **argv) {
   if (f) fclose(f);
   if (!have) {
     ibpt_render_result_t r;
-    if (bench_render(new_devs, nnew, &blob, IBPT_RENDER_IBPT, ref_spp, 987654, ref_k, 0, &r)) return 1;
+    if (bench_render(new_devs, nnew, &blob, IBPT_TECHNIQUE_IBPT, ref_spp, 987654, ref_k, 0, &r)) return 1;
     ibpt_render_result_image(&r, ref, NULL, ref_lt);
     printf("reference rendered in %.1f s\n", r.seconds);
     ibpt_render_result_free(&r);
@@ -163,7 +163,7 @@ int main(int argc, char **argv) {
     for (int t = 0; t < NTECH; t++) {
       ibpt_render_result_t r;
       ibpt_device_t **devs = t == T_OLD ? old_devs : new_devs;
-      if (bench_render(devs, nnew, &blob, t == T_PT ? IBPT_RENDER_PT : IBPT_RENDER_IBPT, spp,
+      if (bench_render(devs, nnew, &blob, t == T_PT ? IBPT_TECHNIQUE_PT : IBPT_TECHNIQUE_IBPT, spp,
                  1000 + 10 * k + (uint32_t)t, t == T_NEW ? K : 0, t != T_PT && ratio_auto, &r))
         return 1;
       ibpt_render_result_image(&r, img, NULL, NULL);

@@ -38,7 +38,7 @@ int main(int argc, char **argv) {
   for (int i = 0; i < 2; i++) {
     ibpt_render_opts_t o;
     memset(&o, 0, sizeof(o));
-    o.technique = IBPT_RENDER_IBPT;
+    o.technique = IBPT_TECHNIQUE_IBPT;
     o.spp = 4;
     o.seed = 1;
     o.max_depth = depths[i];

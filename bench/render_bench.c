@@ -68,7 +68,7 @@ static double bvh_build_seconds(uint32_t n) {
   return t1 - t0;
 }
 
-static int render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob, ibpt_render_technique_t tech,
+static int render(ibpt_device_t **devs, int n, const ibpt_buf_t *blob, ibpt_technique_t tech,
                   uint32_t spp, ibpt_render_result_t *r) {
   ibpt_render_opts_t o;
   memset(&o, 0, sizeof(o));
@@ -146,7 +146,7 @@ int main(int argc, char **argv) {
     const ibpt_scene_header_t *h = (const void *)blob.base;
     /* Warm-up: builds and caches the kernels, fills the caches. */
     ibpt_render_result_t r;
-    if (render(devs, nopen, &blob, IBPT_RENDER_IBPT, 1, &r) != 0) return 1;
+    if (render(devs, nopen, &blob, IBPT_TECHNIQUE_IBPT, 1, &r) != 0) return 1;
     ibpt_render_result_free(&r);
     const char *names[] = {"pt", "lt", "ibpt"};
     for (int t = 0; t < 3; t++)
@@ -156,7 +156,7 @@ int main(int argc, char **argv) {
          * wall time, summed over the devices used. */
         double busy0 = 0;
         for (int i = 0; i < n; i++) busy0 += ibpt_device_busy_seconds(devs[i]);
-        if (render(devs, n, &blob, (ibpt_render_technique_t)t, spp, &r) != 0) return 1;
+        if (render(devs, n, &blob, (ibpt_technique_t)t, spp, &r) != 0) return 1;
         double busy = -busy0;
         for (int i = 0; i < n; i++) busy += ibpt_device_busy_seconds(devs[i]);
         double paths = (double)(r.spp_pt + r.spp_lt) * h->camera.width * h->camera.height;

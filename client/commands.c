@@ -680,15 +680,16 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
     ibpt_query_add_u32(q, "spp", u);
   }
   if (v[S_TIME]) ibpt_query_add_double(q, "time", time_limit);
-  const char *tech = v[S_TECH] ? v[S_TECH] : "ibpt";
-  if (strcmp(tech, "ibpt") && strcmp(tech, "pt") && strcmp(tech, "lt"))
+  const char *tech = v[S_TECH] ? v[S_TECH] : ibpt_technique_name(IBPT_TECHNIQUE_IBPT);
+  ibpt_technique_t tech_id;
+  if (ibpt_technique_parse(tech, &tech_id) != 0)
     return bad_value(c, "--technique", tech, "ibpt, pt or lt");
   if (v[S_TECH]) ibpt_query_add(q, "technique", tech);
   if (v[S_RATIO]) {
     int is_auto = !strcmp(v[S_RATIO], "auto");
     if (!is_auto && ibpt_args_ratio(v[S_RATIO], &a, &b))
       return bad_value(c, "--ratio", v[S_RATIO], "auto, or PT:LT, two integers from 1 to 1000");
-    if (strcmp(tech, "ibpt"))
+    if (tech_id != IBPT_TECHNIQUE_IBPT)
       return usage_error(c, "--ratio applies to --technique ibpt only");
     char r[32];
     if (is_auto) snprintf(r, sizeof(r), "auto");

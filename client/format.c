@@ -130,9 +130,10 @@ void ibpt_job_progress(const cJSON *job, ibpt_job_progress_t *p) {
   const cJSON *st = cJSON_GetObjectItemCaseSensitive(job, "state");
   ibpt_fmt_sanitize(cJSON_IsString(st) ? st->valuestring : "?", p->state, sizeof(p->state));
   const cJSON *tech = cJSON_GetObjectItemCaseSensitive(job, "technique");
-  const char *t = cJSON_IsString(tech) ? tech->valuestring : "ibpt";
-  p->has_pt = strcmp(t, "lt") != 0;
-  p->has_lt = strcmp(t, "pt") != 0;
+  ibpt_technique_t t = IBPT_TECHNIQUE_IBPT; /* an older daemon, or a name this client does not know */
+  if (cJSON_IsString(tech) && ibpt_technique_parse(tech->valuestring, &t) != 0) t = IBPT_TECHNIQUE_IBPT;
+  p->has_pt = t != IBPT_TECHNIQUE_LT;
+  p->has_lt = t != IBPT_TECHNIQUE_PT;
   double target = num(job, "spp_target", 0);
   if (target < 0) target = 0;
   p->target_pt = p->has_pt ? target : 0;

@@ -201,7 +201,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   json_str(o, "name", j->name);
   json_str(o, "state", job_shown_state(j));
   ops_job_json(d, j, o);
-  json_str(o, "technique", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
+  json_str(o, "technique", ibpt_technique_name(j->technique));
   cJSON *ratio = cJSON_AddArrayToObject(o, "ratio");
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[0]));
   cJSON_AddItemToArray(ratio, cJSON_CreateNumber(j->ratio[1]));
@@ -273,7 +273,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
       json_str(e, "worker", w->name);
       cJSON_AddNumberToObject(e, "device", dv->index);
       json_str(e, "name", dv->info.name);
-      json_str(e, "role", dv->role == 0 ? "pt" : "lt");
+      json_str(e, "role", ibpt_technique_name(dv->role));
       cJSON_AddItemToArray(devs, e);
     }
   }
@@ -316,7 +316,7 @@ cJSON *workers_json(daemon_t *d) {
       }
       /* The technique of its last assignment: a device keeps its role
        * between assignments (null before its first). */
-      if (dv->role == 0 || dv->role == 1) json_str(x, "role", dv->role == 0 ? "pt" : "lt");
+      if (dv->role == 0 || dv->role == 1) json_str(x, "role", ibpt_technique_name(dv->role));
       else cJSON_AddNullToObject(x, "role");
       cJSON_AddNumberToObject(x, "samples_per_second", dv->samples_per_second);
       cJSON_AddItemToArray(devs, x);
@@ -612,18 +612,17 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
   const char *v;
   int64_t x;
   int r;
-  p->technique = 2;
+  p->technique = IBPT_TECHNIQUE_IBPT;
   p->ratio[0] = p->ratio[1] = 1;
   p->spp = 64;
   p->seed = 1;
   if ((v = query_find(&q, "technique"))) {
-    if (!strcmp(v, "pt")) p->technique = 0;
-    else if (!strcmp(v, "lt")) p->technique = 1;
-    else if (!strcmp(v, "ibpt")) p->technique = 2;
+    ibpt_technique_t t;
+    if (ibpt_technique_parse(v, &t) == 0) p->technique = (int)t;
     else return send_error(req, 400, "technique: must be pt, lt or ibpt, not \"%.32s\"", v) - 1;
   }
   if ((v = query_find(&q, "ratio")) && !strcmp(v, "auto")) {
-    if (p->technique != 2) return send_error(req, 400, "ratio: auto needs technique ibpt") - 1;
+    if (p->technique != IBPT_TECHNIQUE_IBPT) return send_error(req, 400, "ratio: auto needs technique ibpt") - 1;
     p->ratio_auto = 1; /* MIS weights at 1:1, the split measured (plan_ratio_auto) */
   } else if (v && parse_ratio(v, 1, 1000, p->ratio) != 0) {
     return send_error(req, 400, "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;

@@ -564,7 +564,7 @@ static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
     ibpt_scene_blob_exr_camera(j->blob, &e->camera);
     e->has_camera = 1;
   }
-  snprintf(e->technique, sizeof(e->technique), "%s", j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt");
+  snprintf(e->technique, sizeof(e->technique), "%s", ibpt_technique_name(j->technique));
   snprintf(e->name, sizeof(e->name), "%s", j->name);
   snprintf(e->job, sizeof(e->job), "%llu", (unsigned long long)j->id);
   e->has_frame = j->group != 0;

@@ -190,7 +190,7 @@ struct job {
   char name[128];
   job_state_t state;
   char error[512];
-  int technique; /* ibpt_render_technique_t */
+  int technique; /* ibpt_technique_t */
   uint32_t ratio[2];
   int32_t priority;
   uint32_t width, height, seed, max_depth, rr_depth;

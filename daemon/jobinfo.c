@@ -97,8 +97,6 @@ static void log_at(job_info_t *x, double wall, const char *event, const char *fm
   va_end(ap);
 }
 
-static const char *tech_name(int t) { return t == 0 ? "pt" : "lt"; }
-
 static int blob_has_light(const job_t *j) {
   const ibpt_scene_header_t *h = j->blob;
   return !h || j->blob_len < sizeof(*h) || h->num_lights > 0;
@@ -124,7 +122,7 @@ void jobinfo_submitted(daemon_t *d, job_t *j) {
   job_info_t *x = j->info ? j->info : info_new(d, j);
   if (!x) return;
   log_at(x, wall_now(), "submitted", "%ux%u, %s, spp %u/%u, time limit %gs, priority %d", j->width, j->height,
-         j->technique == 0 ? "pt" : j->technique == 1 ? "lt" : "ibpt",
+         ibpt_technique_name(j->technique),
          j->spp_target[0] == UINT32_MAX ? 0 : j->spp_target[0], j->spp_target[1] == UINT32_MAX ? 0 : j->spp_target[1],
          j->time_limit, j->priority);
   if (x->no_light) log_at(x, wall_now(), "warning", "%s", IBPT_SCENE_NO_LIGHT_WARNING);
@@ -229,7 +227,7 @@ void jobinfo_merged(daemon_t *d, job_t *j, const assignment_t *a, const ibpt_msg
   char name[64];
   ibpt_utf8_sanitize(w->name, name, sizeof(name));
   log_at(x, x->last_modified, "worker", "worker %s (%llu) device %u takes part: first result, %s, %u spp", name,
-         (unsigned long long)w->id, dev, tech_name(t), m->sample_count);
+         (unsigned long long)w->id, dev, ibpt_technique_name(t), m->sample_count);
 }
 
 /* Notes what changed in `j` since the last look in its log. */

@@ -104,17 +104,16 @@ size_t ops_metrics(daemon_t *d, char *b, size_t cap) {
   size_t n = 0;
   if (!o) return 0;
 #define OUT(...) n += (size_t)snprintf(b + n, n < cap ? cap - n : 0, __VA_ARGS__)
-  static const char *const tech[2] = {"pt", "lt"};
   OUT("# HELP ibpt_build_info The daemon's version.\n# TYPE ibpt_build_info gauge\n"
       "ibpt_build_info{version=\"%s\"} 1\n", IBPT_VERSION);
   OUT("# HELP ibpt_samples_total Path samples merged (samples per pixel times pixels), by technique.\n"
       "# TYPE ibpt_samples_total counter\n");
-  for (int t = 0; t < 2; t++) OUT("ibpt_samples_total{technique=\"%s\"} %llu\n", tech[t], (unsigned long long)o->samples[t]);
+  for (int t = 0; t < 2; t++) OUT("ibpt_samples_total{technique=\"%s\"} %llu\n", ibpt_technique_name(t), (unsigned long long)o->samples[t]);
   OUT("# HELP ibpt_rays_total Rays traced for merged results, by technique.\n# TYPE ibpt_rays_total counter\n");
-  for (int t = 0; t < 2; t++) OUT("ibpt_rays_total{technique=\"%s\"} %llu\n", tech[t], (unsigned long long)o->rays[t]);
+  for (int t = 0; t < 2; t++) OUT("ibpt_rays_total{technique=\"%s\"} %llu\n", ibpt_technique_name(t), (unsigned long long)o->rays[t]);
   OUT("# HELP ibpt_device_seconds_total Device time spent on merged results, by technique.\n"
       "# TYPE ibpt_device_seconds_total counter\n");
-  for (int t = 0; t < 2; t++) OUT("ibpt_device_seconds_total{technique=\"%s\"} %.6f\n", tech[t], o->device_seconds[t]);
+  for (int t = 0; t < 2; t++) OUT("ibpt_device_seconds_total{technique=\"%s\"} %.6f\n", ibpt_technique_name(t), o->device_seconds[t]);
   OUT("# HELP ibpt_http_request_duration_seconds Time from a request's arrival to its answer.\n"
       "# TYPE ibpt_http_request_duration_seconds histogram\n");
   uint64_t acc = 0;

@@ -15,6 +15,9 @@
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
 
+/* The kernels' pass numbers are the techniques of ibpt/base.h. */
+_Static_assert(IBPT_TECH_PT == IBPT_TECHNIQUE_PT && IBPT_TECH_LT == IBPT_TECHNIQUE_LT, "pass numbers");
+
 extern const char ibpt_kernel_source[];
 
 /* What the ICD loader returns when no platform is installed

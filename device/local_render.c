@@ -256,8 +256,8 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
    * number of devices, so that the image does not depend on it. */
   if (!opts->chunk_spp && opts->spp && st.launch_spp * (uint64_t)MIN_CHUNKS > opts->spp)
     st.launch_spp = (opts->spp + MIN_CHUNKS - 1) / MIN_CHUNKS;
-  st.use[IBPT_TECH_PT] = opts->technique != IBPT_RENDER_LT;
-  st.use[IBPT_TECH_LT] = opts->technique != IBPT_RENDER_PT;
+  st.use[IBPT_TECH_PT] = opts->technique != IBPT_TECHNIQUE_LT;
+  st.use[IBPT_TECH_LT] = opts->technique != IBPT_TECHNIQUE_PT;
   st.result = result;
   result->width = st.width;
   result->height = st.height;

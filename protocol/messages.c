@@ -229,12 +229,10 @@ static int dec_technique(const dec_t *d, const cJSON *obj, uint32_t *out) {
   const cJSON *it;
   int rc = dec_item(d, obj, "technique", "technique", 1, &it);
   if (rc != 0) return rc;
-  if (cJSON_IsString(it) && it->valuestring != NULL && strcmp(it->valuestring, "pt") == 0)
-    *out = IBPT_TECH_PT;
-  else if (cJSON_IsString(it) && it->valuestring != NULL && strcmp(it->valuestring, "lt") == 0)
-    *out = IBPT_TECH_LT;
-  else
+  ibpt_technique_t t; /* one pass: "pt" or "lt" */
+  if (!cJSON_IsString(it) || ibpt_technique_parse(it->valuestring, &t) != 0 || t == IBPT_TECHNIQUE_IBPT)
     return bad(d, "technique", "must be \"pt\" or \"lt\"");
+  *out = (uint32_t)t;
   return 0;
 }
 
@@ -322,8 +320,8 @@ static void enc_hash(enc_t *e, cJSON *obj, const char *key, const char *h) {
 }
 
 static void enc_technique(enc_t *e, cJSON *obj, uint32_t t) {
-  if (t != IBPT_TECH_PT && t != IBPT_TECH_LT) return enc_fail(e, IBPT_EINVAL);
-  enc_str(e, obj, "technique", t == IBPT_TECH_PT ? "pt" : "lt", 2);
+  if (t != IBPT_TECHNIQUE_PT && t != IBPT_TECHNIQUE_LT) return enc_fail(e, IBPT_EINVAL);
+  enc_str(e, obj, "technique", ibpt_technique_name((int)t), 2);
 }
 
 static cJSON *enc_array(enc_t *e, cJSON *obj, const char *key, uint32_t n) {

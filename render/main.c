@@ -249,14 +249,8 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-render: %s\n", odiag.msg);
     return 1;
   }
-  ibpt_render_technique_t tech;
-  if (!strcmp(tech_name, "pt"))
-    tech = IBPT_RENDER_PT;
-  else if (!strcmp(tech_name, "lt"))
-    tech = IBPT_RENDER_LT;
-  else if (!strcmp(tech_name, "ibpt"))
-    tech = IBPT_RENDER_IBPT;
-  else {
+  ibpt_technique_t tech;
+  if (ibpt_technique_parse(tech_name, &tech) != 0) {
     fprintf(stderr, "ibpt-render: --technique must be pt, lt or ibpt, not %s\n", tech_name);
     return 2;
   }
@@ -355,9 +349,9 @@ int main(int argc, char **argv) {
   ibpt_render_opts_t opts = {0};
   opts.technique = tech;
   opts.spp = spp;
-  opts.ratio_auto = tech == IBPT_RENDER_IBPT && !strcmp(ratio_name, "auto");
+  opts.ratio_auto = tech == IBPT_TECHNIQUE_IBPT && !strcmp(ratio_name, "auto");
   opts.time_limit = time_limit;
-  opts.pt_boost = tech == IBPT_RENDER_IBPT ? pt_boost : 1;
+  opts.pt_boost = tech == IBPT_TECHNIQUE_IBPT ? pt_boost : 1;
   opts.seed = seed;
   opts.max_depth = max_depth;
   opts.rr_depth_override = UINT32_MAX;
@@ -396,8 +390,8 @@ int main(int argc, char **argv) {
       .width = (int)res.width,
       .height = (int)res.height,
       .rgb = rgb,
-      .pt = tech != IBPT_RENDER_LT ? pt : NULL,
-      .lt = tech != IBPT_RENDER_PT ? lt : NULL,
+      .pt = tech != IBPT_TECHNIQUE_LT ? pt : NULL,
+      .lt = tech != IBPT_TECHNIQUE_PT ? lt : NULL,
       .spp_pt = res.spp_pt,
       .spp_lt = res.spp_lt,
       .technique = tech_name,

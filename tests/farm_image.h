@@ -44,7 +44,7 @@ static inline void farm_check_image(const char *http, const char *dir, const cha
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, (uint32_t)size, (uint32_t)size, &blob), 0);
   ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, (uint32_t)spp, (uint32_t)seed, &r), 0);
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_TECHNIQUE_IBPT, (uint32_t)spp, (uint32_t)seed, &r), 0);
   float *clean = malloc(sizeof(float) * (size_t)size * size * 3);
   ibpt_render_result_image(&r, clean, NULL, NULL);
   ASSERT(tiles_agree(farm, clean, size, 1e-4, what));

@@ -63,7 +63,7 @@ static inline int open_test_devices(ibpt_device_t **devs, int want) {
 
 /* A render at 1:1 with the given PT multiplier map's K (0: none). */
 static inline int render_blob_boost(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                                    ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
+                                    ibpt_technique_t tech, uint32_t spp, uint32_t seed,
                                     uint32_t pt_boost, ibpt_render_result_t *r) {
   ibpt_render_opts_t o = {0};
   o.technique = tech;
@@ -78,7 +78,7 @@ static inline int render_blob_boost(ibpt_device_t **devs, int ndev, const ibpt_b
 }
 
 static inline int render_blob(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                              ibpt_render_technique_t tech, uint32_t spp, uint32_t seed,
+                              ibpt_technique_t tech, uint32_t spp, uint32_t seed,
                               ibpt_render_result_t *r) {
   return render_blob_boost(devs, ndev, blob, tech, spp, seed, 0, r);
 }

@@ -36,7 +36,7 @@ typedef struct {
 } tiles_t;
 
 static void render_tiles(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                         ibpt_render_technique_t tech, uint32_t spp, uint32_t seed0,
+                         ibpt_technique_t tech, uint32_t spp, uint32_t seed0,
                          uint32_t pt_boost, tiles_t *out) {
   double *data = calloc((size_t)BATCHES * NT * 3, sizeof(double));
   float *rgb = malloc(sizeof(float) * SIZE * SIZE * 3);
@@ -94,9 +94,9 @@ static void agree_scene(ibpt_device_t **devs, int ndev, const char *scene, int p
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   static tiles_t pt, lt, ibpt;
-  if (pt_complete) render_tiles(devs, ndev, &blob, IBPT_RENDER_PT, 16, 100, 0, &pt);
-  render_tiles(devs, ndev, &blob, IBPT_RENDER_LT, 16, 200, 0, &lt);
-  render_tiles(devs, ndev, &blob, IBPT_RENDER_IBPT, 8, 300, 0, &ibpt);
+  if (pt_complete) render_tiles(devs, ndev, &blob, IBPT_TECHNIQUE_PT, 16, 100, 0, &pt);
+  render_tiles(devs, ndev, &blob, IBPT_TECHNIQUE_LT, 16, 200, 0, &lt);
+  render_tiles(devs, ndev, &blob, IBPT_TECHNIQUE_IBPT, 8, 300, 0, &ibpt);
   int specular[NT], nspec = 0;
   specular_tiles(&blob, TILE, specular);
   for (int t = 0; t < NT; t++) nspec += specular[t];
@@ -107,7 +107,7 @@ static void agree_scene(ibpt_device_t **devs, int ndev, const char *scene, int p
   if (pt_complete) ASSERT(compare("pt", &pt, "lt", &lt, specular) > NT * 3 / 2);
   if (pt_boost > 1) {
     static tiles_t boosted;
-    render_tiles(devs, ndev, &blob, IBPT_RENDER_IBPT, 8, 400, pt_boost, &boosted);
+    render_tiles(devs, ndev, &blob, IBPT_TECHNIQUE_IBPT, 8, 400, pt_boost, &boosted);
     if (pt_complete) ASSERT(compare("pt", &pt, "ibpt+map", &boosted, NULL) > NT * 3 * 3 / 4);
     ASSERT(compare("lt", &lt, "ibpt+map", &boosted, specular) > NT * 3 / 2);
   }

@@ -193,7 +193,7 @@ static void check_job(const char *id, int spp, int size, uint32_t seed, ibpt_dev
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, (uint32_t)size, (uint32_t)size, &blob), 0);
   ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, (uint32_t)spp, seed, &r), 0);
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_TECHNIQUE_IBPT, (uint32_t)spp, seed, &r), 0);
   float *clean = malloc(sizeof(float) * (size_t)size * (size_t)size * 3);
   ibpt_render_result_image(&r, clean, NULL, NULL);
   char what[64];

@@ -104,7 +104,7 @@ static float *local_image(ibpt_device_t **devs, int ndev, uint32_t spp, uint32_t
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, spp, seed, &r), 0);
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_TECHNIQUE_IBPT, spp, seed, &r), 0);
   float *rgb = malloc(sizeof(float) * SIZE * SIZE * 3);
   ibpt_render_result_image(&r, rgb, NULL, NULL);
   ibpt_render_result_free(&r);
@@ -245,7 +245,7 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   ibpt_render_opts_t o = {0};
-  o.technique = IBPT_RENDER_IBPT;
+  o.technique = IBPT_TECHNIQUE_IBPT;
   o.spp = spp;
   o.seed = seed;
   o.ratio_auto = 1;

@@ -144,7 +144,7 @@ static float *local_frame(int frame, ibpt_device_t **devs, int ndev) {
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_scene_compile_frame(g_scene, &fr, SIZE, SIZE, &blob, NULL, 0, &diag), 0);
   ibpt_render_result_t r;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, SPP, SEED, &r), 0);
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_TECHNIQUE_IBPT, SPP, SEED, &r), 0);
   float *clean = malloc(sizeof(float) * SIZE * SIZE * 3);
   ibpt_render_result_image(&r, clean, NULL, NULL);
   ibpt_render_result_free(&r);

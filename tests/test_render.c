@@ -32,7 +32,7 @@
  * below max_tile_se (a quarter of it for the image). For light tracing
  * alone, tiles that see a specular surface directly are left out (see
  * specular_tiles) and the image mean is taken over the others. */
-static void test_furnace_boost(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+static void test_furnace_boost(ibpt_device_t **devs, int ndev, ibpt_technique_t tech,
                                const char *scene, uint32_t spp_per_batch, double max_tile_se,
                                uint32_t pt_boost) {
   char path[1024];
@@ -49,7 +49,7 @@ static void test_furnace_boost(ibpt_device_t **devs, int ndev, ibpt_render_techn
   float *rgb = malloc(sizeof(float) * w * hh * 3);
   int *skip = calloc(ntiles, sizeof(int));
   uint32_t kept = ntiles;
-  if (tech == IBPT_RENDER_LT) {
+  if (tech == IBPT_TECHNIQUE_LT) {
     specular_tiles(&blob, 16, skip);
     for (uint32_t t = 0; t < ntiles; t++) kept -= skip[t] ? 1u : 0u;
     printf("furnace %s lt: %u of %u tiles see only non-specular surfaces\n", scene, kept, ntiles);
@@ -93,7 +93,7 @@ static void test_furnace_boost(ibpt_device_t **devs, int ndev, ibpt_render_techn
       if (fabs(z) > fabs(worst)) worst = z;
       if (t == ntiles || t == 0)
         printf("furnace %s %s channel %d: image mean %.5f +- %.5f (z = %.2f)\n", scene,
-               tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt", c, mean,
+               tech == IBPT_TECHNIQUE_PT ? "pt" : tech == IBPT_TECHNIQUE_LT ? "lt" : "ibpt", c, mean,
                se, z);
       if (!(fabs(z) <= TOL_SE))
         fprintf(stderr, "tile %u channel %d: %.5f +- %.5f is %.2f standard errors from 1\n", t, c,
@@ -112,7 +112,7 @@ static void test_furnace_boost(ibpt_device_t **devs, int ndev, ibpt_render_techn
   free(blob.base);
 }
 
-static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+static void test_furnace(ibpt_device_t **devs, int ndev, ibpt_technique_t tech,
                          const char *scene, uint32_t spp_per_batch, double max_tile_se) {
   test_furnace_boost(devs, ndev, tech, scene, spp_per_batch, max_tile_se, 0);
 }
@@ -208,7 +208,7 @@ static double punctual_radiance(const punctual_case_t *pc, const double x[3], in
  * mean of every 4x4-pixel tile per batch and channel, [batch][tile][c],
  * malloc'ed. */
 static double *render_tiles4(ibpt_device_t **devs, int ndev, ibpt_buf_t *blob,
-                             ibpt_render_technique_t tech, uint32_t spp, uint32_t seed0) {
+                             ibpt_technique_t tech, uint32_t spp, uint32_t seed0) {
   const ibpt_scene_header_t *h = (const void *)blob->base;
   uint32_t w = h->camera.width, hh = h->camera.height, tiles_x = w / 4, ntiles = tiles_x * (hh / 4);
   double *tile = calloc((size_t)BATCHES * ntiles * 3, sizeof(double));
@@ -236,7 +236,7 @@ static double *render_tiles4(ibpt_device_t **devs, int ndev, ibpt_buf_t *blob,
  * pixel through the pinhole): within TOL_SE standard errors, each error
  * bar below 3% of the tile's value (or 0.003 where it is dark).
  */
-static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_technique_t tech,
                           const punctual_case_t *pc, uint32_t spp_per_batch) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), pc->scene);
@@ -257,7 +257,7 @@ static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_
             expect[3 * ((y / 4) * tiles_x + x / 4) + c] += punctual_radiance(pc, q, c) / (64.0 * 16.0);
         }
   double *tile = render_tiles4(devs, ndev, &blob, tech, spp_per_batch, 7000);
-  const char *tn = tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt";
+  const char *tn = tech == IBPT_TECHNIQUE_PT ? "pt" : tech == IBPT_TECHNIQUE_LT ? "lt" : "ibpt";
   double worst = 0, lit = 0;
   for (uint32_t t = 0; t < ntiles * 3; t++) {
     double mean, se;
@@ -303,7 +303,7 @@ static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_render_technique_
  * (x, 0, z), is base_at(x, z) in place of base_mean; a tile where it
  * returns NaN anywhere is not compared.
  */
-static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique_t tech,
+static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_technique_t tech,
                            const char *scene, double base_mean, double (*base_at)(double x, double z),
                            uint32_t spp_per_batch) {
   enum { NT = 257 };
@@ -339,7 +339,7 @@ static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique
           expect[(y / 4) * tiles_x + x / 4] += v / (64.0 * 16.0);
         }
   double *tile = render_tiles4(devs, ndev, &blob, tech, spp_per_batch, 9000);
-  const char *tn = tech == IBPT_RENDER_PT ? "pt" : tech == IBPT_RENDER_LT ? "lt" : "ibpt";
+  const char *tn = tech == IBPT_TECHNIQUE_PT ? "pt" : tech == IBPT_TECHNIQUE_LT ? "lt" : "ibpt";
   double worst = 0, sum = 0, sum_e = 0;
   uint32_t compared = 0;
   for (uint32_t t = 0; t < ntiles * 3; t++) {
@@ -351,7 +351,7 @@ static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_render_technique
     sum_e += e;
     double z = (mean - e) / se;
     if (fabs(z) > fabs(worst)) worst = z;
-    double max_se = (tech == IBPT_RENDER_LT ? 0.05 : 0.02) * e;
+    double max_se = (tech == IBPT_TECHNIQUE_LT ? 0.05 : 0.02) * e;
     if (!(fabs(z) <= TOL_SE) || !(se < max_se))
       fprintf(stderr, "%s %s: tile %u channel %u: %.5f +- %.5f, reference %.5f (z = %.2f)\n",
               scene, tn, t / 3, t % 3, mean, se, e, z);
@@ -393,15 +393,15 @@ static void test_determinism(ibpt_device_t **devs, int ndev) {
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, 64, 64, &blob), 0);
   ibpt_render_result_t a, b, c, other;
-  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_RENDER_PT, 32, 5, &a), 0);
-  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_RENDER_PT, 32, 5, &b), 0);
+  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_TECHNIQUE_PT, 32, 5, &a), 0);
+  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_TECHNIQUE_PT, 32, 5, &b), 0);
   size_t n = (size_t)a.width * a.height * 3;
   ASSERT(memcmp(a.pt_sum, b.pt_sum, n * sizeof(double)) == 0);
   printf("determinism: same seed, same device: identical sums\n");
-  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_RENDER_PT, 32, 6, &other), 0);
+  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_TECHNIQUE_PT, 32, 6, &other), 0);
   ASSERT(memcmp(a.pt_sum, other.pt_sum, n * sizeof(double)) != 0);
   ASSERT(ndev >= 2);
-  ASSERT_EQ_INT(render_blob(devs, 2, &blob, IBPT_RENDER_PT, 32, 5, &c), 0);
+  ASSERT_EQ_INT(render_blob(devs, 2, &blob, IBPT_TECHNIQUE_PT, 32, 5, &c), 0);
   ASSERT_EQ_INT(c.spp_pt, 32);
   double max_rel = 0;
   for (size_t i = 0; i < n; i++) {
@@ -443,7 +443,7 @@ static double max_pixel_diff(const double *a, const double *b, size_t n, double 
  * and chunk (samples per pixel a device takes at a time), and the PT
  * multiplier map's K (0: none). */
 static void render_shaped_boost(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                                ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
+                                ibpt_technique_t tech, uint32_t items, uint32_t chunk,
                                 uint32_t pt_boost, ibpt_render_result_t *r) {
   for (int i = 0; i < ndev; i++) ibpt_device_set_launch_items(devs[i], items);
   ibpt_render_opts_t o = {0};
@@ -455,13 +455,13 @@ static void render_shaped_boost(ibpt_device_t **devs, int ndev, const ibpt_buf_t
   o.pt_boost = pt_boost;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob->base, blob->len, &o, r, &diag), 0);
-  ASSERT_EQ_INT(r->spp_pt, tech == IBPT_RENDER_LT ? 0 : 32);
-  ASSERT_EQ_INT(r->spp_lt, tech == IBPT_RENDER_PT ? 0 : 32);
+  ASSERT_EQ_INT(r->spp_pt, tech == IBPT_TECHNIQUE_LT ? 0 : 32);
+  ASSERT_EQ_INT(r->spp_lt, tech == IBPT_TECHNIQUE_PT ? 0 : 32);
   for (int i = 0; i < ndev; i++) ibpt_device_set_launch_items(devs[i], 0);
 }
 
 static void render_shaped(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
-                          ibpt_render_technique_t tech, uint32_t items, uint32_t chunk,
+                          ibpt_technique_t tech, uint32_t items, uint32_t chunk,
                           ibpt_render_result_t *r) {
   render_shaped_boost(devs, ndev, blob, tech, items, chunk, 0, r);
 }
@@ -480,7 +480,7 @@ static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
     uint32_t items, chunk;
     int devs;
   } shapes[] = {{1024, 32, 1}, {5 * 1024, 32, 1}, {32 * 1024, 32, 1}, {300, 32, 1}, {3 * 1024, 8, 2}};
-  const ibpt_render_technique_t techs[2] = {IBPT_RENDER_PT, IBPT_RENDER_LT};
+  const ibpt_technique_t techs[2] = {IBPT_TECHNIQUE_PT, IBPT_TECHNIQUE_LT};
   for (int t = 0; t < 2; t++) {
     ibpt_render_result_t base, again;
     render_shaped(devs, 1, &blob, techs[t], shapes[0].items, 32, &base);
@@ -574,9 +574,9 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   free(film);
 
   ibpt_render_result_t off, on, on2, two;
-  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, 0, &off), 0);
-  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, K, &on), 0);
-  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_RENDER_IBPT, 32, 11, K, &on2), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, 0, &off), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, K, &on), 0);
+  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, K, &on2), 0);
   ASSERT_EQ_INT(on.spp_pt, 32);
   ASSERT_EQ_INT(on.spp_lt, 32);
   size_t n = (size_t)np * 3;
@@ -595,7 +595,7 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
          changed, boosted);
   ASSERT(changed > boosted * 9 / 10);
   if (ndev >= 2) {
-    ASSERT_EQ_INT(render_blob_boost(devs, 2, &blob, IBPT_RENDER_IBPT, 32, 11, K, &two), 0);
+    ASSERT_EQ_INT(render_blob_boost(devs, 2, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, K, &two), 0);
     double peak;
     double dpt = max_pixel_diff(on.pt_sum, two.pt_sum, n, &peak);
     double dlt = max_pixel_diff(on.lt_sum, two.lt_sum, n, &peak);
@@ -608,7 +608,7 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   const uint32_t items[2] = {5 * 1024, 300}, chunk[2] = {32, 8};
   for (int k = 0; k < 2; k++) {
     ibpt_render_result_t r;
-    render_shaped_boost(devs, k == 1 ? ndev : 1, &blob, IBPT_RENDER_IBPT, items[k], chunk[k], K, &r);
+    render_shaped_boost(devs, k == 1 ? ndev : 1, &blob, IBPT_TECHNIQUE_IBPT, items[k], chunk[k], K, &r);
     double peak;
     double dpt = max_pixel_diff(on.pt_sum, r.pt_sum, n, &peak);
     double dlt = max_pixel_diff(on.lt_sum, r.lt_sum, n, &peak);
@@ -635,7 +635,7 @@ static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(load_blob(path, 32, 32, &blob), 0);
   /* The reference: the same scene at 1:1, many samples. */
   ibpt_render_result_t ref;
-  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_RENDER_IBPT, 2048, 77, &ref), 0);
+  ASSERT_EQ_INT(render_blob(devs, ndev, &blob, IBPT_TECHNIQUE_IBPT, 2048, 77, &ref), 0);
   size_t n = (size_t)ref.width * ref.height * 3;
   float *img = malloc(n * sizeof(float));
   ibpt_render_result_image(&ref, img, NULL, NULL);
@@ -644,7 +644,7 @@ static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev) {
   double batch[BATCHES], moved = 0;
   for (int b = 0; b < BATCHES; b++) {
     ibpt_render_opts_t o = {0};
-    o.technique = IBPT_RENDER_IBPT;
+    o.technique = IBPT_TECHNIQUE_IBPT;
     o.spp = 16;
     o.seed = 3000 + (uint32_t)b;
     o.rr_depth_override = UINT32_MAX;
@@ -686,39 +686,39 @@ int main(void) {
   test_launch_size_independence(devs, ndev);
   test_pt_map(devs, ndev);
   test_ratio_auto_unbiased(devs, ndev);
-  test_furnace(devs, ndev, IBPT_RENDER_PT, "furnace.json", 4, 0.05);
-  test_furnace(devs, ndev, IBPT_RENDER_PT, "pinhole-furnace.json", 4, 0.05);
-  test_furnace(devs, ndev, IBPT_RENDER_LT, "furnace.json", 16, 0.05);
-  test_furnace(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05);
-  test_furnace(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_TECHNIQUE_PT, "furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_TECHNIQUE_PT, "pinhole-furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_TECHNIQUE_LT, "furnace.json", 16, 0.05);
+  test_furnace(devs, ndev, IBPT_TECHNIQUE_IBPT, "furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_TECHNIQUE_IBPT, "pinhole-furnace.json", 4, 0.05);
   /* With the PT multiplier map: 4 PT paths per sample where the mirror
    * and glass spheres are seen, weighted in both passes. */
-  test_furnace_boost(devs, ndev, IBPT_RENDER_IBPT, "furnace.json", 4, 0.05, 4);
-  test_furnace_boost(devs, ndev, IBPT_RENDER_IBPT, "pinhole-furnace.json", 4, 0.05, 4);
+  test_furnace_boost(devs, ndev, IBPT_TECHNIQUE_IBPT, "furnace.json", 4, 0.05, 4);
+  test_furnace_boost(devs, ndev, IBPT_TECHNIQUE_IBPT, "pinhole-furnace.json", 4, 0.05, 4);
   /* Lights at infinity: a white scene inside a constant environment of
    * radiance 1 is 1 everywhere. */
-  test_furnace(devs, ndev, IBPT_RENDER_PT, "env-furnace.json", 4, 0.05);
-  test_furnace(devs, ndev, IBPT_RENDER_LT, "env-furnace.json", 16, 0.05);
-  test_furnace(devs, ndev, IBPT_RENDER_IBPT, "env-furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_TECHNIQUE_PT, "env-furnace.json", 4, 0.05);
+  test_furnace(devs, ndev, IBPT_TECHNIQUE_LT, "env-furnace.json", 16, 0.05);
+  test_furnace(devs, ndev, IBPT_TECHNIQUE_IBPT, "env-furnace.json", 4, 0.05);
   /* The PBR plastic at metallic 0, roughness 1, white base: its albedo;
    * with a flat normal map: the same; with a checker base colour (texels
    * 1 and sRGB 64/255 = 0.0513 linear): the texture's mean times the
    * diffuse lighting plus the specular part. */
   const double checker_mean = 0.5 * (1.0 + 0.05126946);
-  ibpt_render_technique_t pbr_techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
+  ibpt_technique_t pbr_techs[3] = {IBPT_TECHNIQUE_PT, IBPT_TECHNIQUE_LT, IBPT_TECHNIQUE_IBPT};
   for (int t = 0; t < 3; t++) {
     /* Light tracing reaches the camera only by LE from a sky-lit plate:
      * far more passes for an error bar of a few percent. */
-    uint32_t spp = pbr_techs[t] == IBPT_RENDER_LT ? 40 : 2;
+    uint32_t spp = pbr_techs[t] == IBPT_TECHNIQUE_LT ? 40 : 2;
     test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-furnace.json", 1.0, NULL, spp);
     test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-normal-flat.json", 1.0, NULL, spp);
     /* The checker varies within a pixel: more samples for the same bar. */
     test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-textured.json", checker_mean, NULL,
-                   pbr_techs[t] == IBPT_RENDER_LT ? 2 * spp : 4 * spp);
+                   pbr_techs[t] == IBPT_TECHNIQUE_LT ? 2 * spp : 4 * spp);
   }
   /* An OBJ quad with texture coordinates ("vt") and a texture of four
    * grey quadrants: each where the OBJ's UVs put it (issue 10). */
-  test_pbr_plate(devs, ndev, IBPT_RENDER_IBPT, "pbr-textured-obj.json", 0, quadrant_base, 2);
+  test_pbr_plate(devs, ndev, IBPT_TECHNIQUE_IBPT, "pbr-textured-obj.json", 0, quadrant_base, 2);
   /* Delta lights against the analytic irradiance (the inputs of
    * scenes/point-light.json and scenes/spot-light.json). */
   const punctual_case_t point = {"point-light.json", {0.3, 1, -0.2}, {2, 1.5, 1}, {0, 0, 0}, 0, 0, NULL};
@@ -728,14 +728,14 @@ int main(void) {
    * sees, and its sampling distribution is the density both passes use. */
   const punctual_case_t textured = {"emissive-texture.json", {0, 0, 0}, {0, 0, 0}, {0, 0, 0}, 0, 0,
                                     emissive_texture_radiance};
-  const ibpt_render_technique_t techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
+  const ibpt_technique_t techs[3] = {IBPT_TECHNIQUE_PT, IBPT_TECHNIQUE_LT, IBPT_TECHNIQUE_IBPT};
   for (int t = 0; t < 3; t++) {
     test_punctual(devs, ndev, techs[t], &point, 8);
     test_punctual(devs, ndev, techs[t], &spot, 8);
     /* Light paths from the sun start anywhere on the bounding sphere's
      * disk, most of which the plane's 32x32 pixels do not see: more. */
     test_punctual(devs, ndev, techs[t], &sun, 32);
-    test_punctual(devs, ndev, techs[t], &textured, techs[t] == IBPT_RENDER_LT ? 40 : 8);
+    test_punctual(devs, ndev, techs[t], &textured, techs[t] == IBPT_TECHNIQUE_LT ? 40 : 8);
   }
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");

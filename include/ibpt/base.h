@@ -37,6 +37,31 @@ typedef enum {
 /* Returns a static string naming `err` (0 or a negative IBPT_E* code). */
 const char *ibpt_strerror(int err);
 
+/*
+ * The techniques of a render, one definition for the renderer, the wire
+ * protocol, the daemon and the client: the PT pass, the LT pass, or both
+ * combined by MIS (IBPT). PT and LT are also the kernels' pass numbers
+ * (IBPT_TECH_PT, IBPT_TECH_LT of kernels/shared/ibpt_types.h, asserted
+ * equal in device/device.c). XX(NAME, "name as written").
+ */
+#define IBPT_TECHNIQUE_MAP(XX) XX(PT, "pt") XX(LT, "lt") XX(IBPT, "ibpt")
+typedef enum {
+#define IBPT_TECHNIQUE_ENUM(name, str) IBPT_TECHNIQUE_##name,
+  IBPT_TECHNIQUE_MAP(IBPT_TECHNIQUE_ENUM)
+#undef IBPT_TECHNIQUE_ENUM
+  IBPT_TECHNIQUE_COUNT
+} ibpt_technique_t;
+
+/* The name of technique `t` ("pt", "lt", "ibpt"); "?" for any other value. */
+const char *ibpt_technique_name(int t);
+
+/*
+ * Parses a technique's name (exactly as ibpt_technique_name() writes it)
+ * into `*out`: 0, or IBPT_EINVAL (`*out` untouched) for NULL or any other
+ * string.
+ */
+int ibpt_technique_parse(const char *s, ibpt_technique_t *out);
+
 /* A human-readable reason for a failure; always NUL-terminated. */
 typedef struct {
   char msg[512];

@@ -150,13 +150,6 @@ int ibpt_device_memory(ibpt_device_t *dev, uint64_t *private_pt, uint64_t *priva
  * $XDG_CACHE_HOME/ibpt, else $HOME/.cache/ibpt. Written into `buf`. */
 void ibpt_device_cache_dir(char *buf, size_t len);
 
-/* Techniques of a render: one pass or both. */
-typedef enum {
-  IBPT_RENDER_PT = 0,
-  IBPT_RENDER_LT = 1,
-  IBPT_RENDER_IBPT = 2
-} ibpt_render_technique_t;
-
 typedef struct {
   double seconds;       /* elapsed so far */
   uint64_t spp_pt;      /* samples per pixel merged, PT */
@@ -169,7 +162,7 @@ typedef struct {
 } ibpt_render_progress_t;
 
 typedef struct {
-  ibpt_render_technique_t technique;
+  ibpt_technique_t technique;
   uint32_t spp;      /* samples per pixel of each technique used; 0: no cap */
   double time_limit; /* seconds; 0: no limit (then spp must be > 0) */
   uint32_t seed;
