@@ -15,14 +15,17 @@
 
 int ibpt_mkdir_p(const char *path) {
   char tmp[1024];
-  snprintf(tmp, sizeof(tmp), "%s", path);
+  if ((size_t)snprintf(tmp, sizeof(tmp), "%s", path) >= sizeof(tmp)) {
+    errno = ENAMETOOLONG;
+    return IBPT_ETOOLONG;
+  }
   for (char *p = tmp + 1; *p; p++)
     if (*p == '/') {
       *p = '\0';
-      if (mkdir(tmp, 0755) != 0 && errno != EEXIST) return -1;
+      if (mkdir(tmp, 0755) != 0 && errno != EEXIST) return ibpt_err_from_errno(errno);
       *p = '/';
     }
-  return mkdir(tmp, 0755) != 0 && errno != EEXIST ? -1 : 0;
+  return mkdir(tmp, 0755) != 0 && errno != EEXIST ? ibpt_err_from_errno(errno) : 0;
 }
 
 int ibpt_file_read(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *diag) {
@@ -53,9 +56,12 @@ int ibpt_file_read(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *d
 /* Writes `len` bytes to `path` atomically. Runs in the thread pool. */
 int ibpt_file_write_atomic(const char *path, const void *data, size_t len) {
   char tmp[800];
-  snprintf(tmp, sizeof(tmp), "%s.tmp", path);
+  if ((size_t)snprintf(tmp, sizeof(tmp), "%s.tmp", path) >= sizeof(tmp)) {
+    errno = ENAMETOOLONG;
+    return IBPT_ETOOLONG;
+  }
   int fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  if (fd < 0) return -1;
+  if (fd < 0) return ibpt_err_from_errno(errno);
   const char *p = data;
   size_t left = len;
   while (left > 0) {
@@ -65,7 +71,7 @@ int ibpt_file_write_atomic(const char *path, const void *data, size_t len) {
       close(fd);
       unlink(tmp);
       errno = e;
-      return -1;
+      return ibpt_err_from_errno(e);
     }
     p += n;
     left -= (size_t)n;
@@ -74,7 +80,7 @@ int ibpt_file_write_atomic(const char *path, const void *data, size_t len) {
     int e = errno;
     unlink(tmp);
     errno = e;
-    return -1;
+    return ibpt_err_from_errno(e);
   }
   char dir[800];
   snprintf(dir, sizeof(dir), "%s", path);

@@ -77,7 +77,7 @@ int bundle_extract(const char *body, size_t body_len, const char *dir, uint64_t 
     *slash = '/';
     FILE *f = fopen(path, "wb");
     if (!f) {
-      err = ibpt_diag_set(diag, ibpt_err_from_errno(errno), "bundle: cannot write %s: %s", name, strerror(errno));
+      err = ibpt_diag_errno(diag, errno, "bundle: cannot write %s", name);
       break;
     }
     la_ssize_t n;
@@ -89,7 +89,7 @@ int bundle_extract(const char *body, size_t body_len, const char *dir, uint64_t 
         break;
       }
       if (fwrite(buf, 1, (size_t)n, f) != (size_t)n) {
-        err = ibpt_diag_set(diag, ibpt_err_from_errno(errno), "bundle: short write of %s: %s", name, strerror(errno));
+        err = ibpt_diag_errno(diag, errno, "bundle: short write of %s", name);
         break;
       }
     }
@@ -97,7 +97,7 @@ int bundle_extract(const char *body, size_t body_len, const char *dir, uint64_t 
       err = ibpt_diag_set(diag, IBPT_EPARSE, "bundle: %s: %s", name, archive_error_string(a));
     /* Buffered data reaches the disk here: a full disk may show only now. */
     if (fclose(f) != 0 && !err)
-      err = ibpt_diag_set(diag, ibpt_err_from_errno(errno), "bundle: cannot write %s: %s", name, strerror(errno));
+      err = ibpt_diag_errno(diag, errno, "bundle: cannot write %s", name);
   }
   if (!err && rc != ARCHIVE_EOF && rc != ARCHIVE_OK)
     err = ibpt_diag_set(diag, IBPT_EPARSE, "bundle: %s", archive_error_string(a));

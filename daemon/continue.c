@@ -44,33 +44,34 @@ static uint32_t spp_of(const job_t *j) {
 }
 
 /* Checks `m` against `j` and fills the new targets and time limit; 0, or
- * an HTTP status with the reason in `why`. */
+ * IBPT_ESTATE (the job cannot continue now) or IBPT_EINVAL (the request)
+ * with the reason in `why`. */
 static int plan(daemon_t *d, const job_t *j, const job_more_t *m, uint32_t target[2], double *time_limit, char *why,
                 size_t n) {
   if (!ended_for_continue(j) || j->continuing || j->delete_pending) {
     snprintf(why, n, "job %llu: %s%s; only a done or cancelled job continues", (unsigned long long)j->id,
              job_shown_state(j), j->continuing ? " (a continue is under way)" : "");
-    return 409;
+    return IBPT_ESTATE;
   }
   if (m->spp < 0 && m->add < 0 && m->time < 0) {
     snprintf(why, n, "spp, add, time: give a new sample target (spp=N or add=N) or time limit (time=S)");
-    return 400;
+    return IBPT_EINVAL;
   }
   if (m->spp >= 0 && m->add >= 0) {
     snprintf(why, n, "spp, add: give one of them");
-    return 400;
+    return IBPT_EINVAL;
   }
   uint64_t spp = m->spp >= 0 ? (uint64_t)m->spp : 0;
   if (m->add >= 0) {
     if (!spp_of(j)) {
       snprintf(why, n, "add: job %llu has no sample target (a time limit only); give time=S",
                (unsigned long long)j->id);
-      return 400;
+      return IBPT_EINVAL;
     }
     spp = (uint64_t)spp_of(j) + (uint64_t)m->add;
     if (spp > CONTINUE_MAX_SPP) {
       snprintf(why, n, "add: the target would be %llu, above %u", (unsigned long long)spp, CONTINUE_MAX_SPP);
-      return 400;
+      return IBPT_EINVAL;
     }
   }
   for (int t = 0; t < 2; t++) {
@@ -82,7 +83,7 @@ static int plan(daemon_t *d, const job_t *j, const job_more_t *m, uint32_t targe
       snprintf(why, n, "job %llu ended without a record of %llu of its sample indices (an older daemon); it cannot "
                "continue exactly", (unsigned long long)j->id,
                (unsigned long long)(j->next_sample[t] - j->merged[t] - holes));
-      return 409;
+      return IBPT_ESTATE;
     }
   }
   uint32_t rmax = j->ratio[0] > j->ratio[1] ? j->ratio[0] : j->ratio[1];
@@ -95,7 +96,7 @@ static int plan(daemon_t *d, const job_t *j, const job_more_t *m, uint32_t targe
     if (target[t] < j->next_sample[t]) {
       snprintf(why, n, "%s: %llu is below the %u samples per pixel of %s the job has handed out",
                  m->add >= 0 ? "add" : "spp", (unsigned long long)spp, j->next_sample[t], tn[t]);
-      return 400;
+      return IBPT_EINVAL;
     }
   }
   *time_limit = m->time >= 0 ? m->time : j->time_limit;
@@ -103,7 +104,7 @@ static int plan(daemon_t *d, const job_t *j, const job_more_t *m, uint32_t targe
   if (*time_limit > 0 && *time_limit <= elapsed) {
     snprintf(why, n, "time: the job has rendered %.3f s already; its time limit %.3f s leaves nothing%s", elapsed,
              *time_limit, m->time >= 0 ? "" : " (give a larger time=S)");
-    return 400;
+    return IBPT_EINVAL;
   }
   int all = 1;
   for (int t = 0; t < 2; t++)
@@ -111,7 +112,7 @@ static int plan(daemon_t *d, const job_t *j, const job_more_t *m, uint32_t targe
   if (all) {
     snprintf(why, n, "spp: job %llu has its %u samples per pixel already; give a larger spp or add",
              (unsigned long long)j->id, spp_of(j));
-    return 400;
+    return IBPT_EINVAL;
   }
   return 0;
 }
@@ -128,7 +129,7 @@ static void apply(cont_t *c, job_t *j, job_sums_t *sums) {
         snprintf(why, sizeof(why), "job %llu: its checkpoint has %llu %s samples, the job %llu",
                  (unsigned long long)j->id, (unsigned long long)sums->merged[t], t ? "LT" : "PT",
                  (unsigned long long)j->merged[t]);
-        c->cb(c->arg, j, 500, why);
+        c->cb(c->arg, j, IBPT_EIO, why); /* the checkpoint disagrees: 500 */
         return;
       }
     for (int t = 0; t < 2; t++) {
@@ -155,22 +156,22 @@ static void apply(cont_t *c, job_t *j, job_sums_t *sums) {
   d->dirty = 1;
   ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu continued to %u PT + %u LT spp, time limit %g s\n", (unsigned long long)j->id,
           j->spp_target[0], j->spp_target[1], j->time_limit);
-  c->cb(c->arg, j, 200, NULL);
+  c->cb(c->arg, j, 0, NULL);
 }
 
 static void sums_loaded(daemon_t *d, void *arg, uint64_t id, job_sums_t *sums, int err, const char *msg) {
   cont_t *c = arg;
   job_t *j = job_find(d, id);
   if (!j) {
-    c->cb(c->arg, NULL, 404, "the job was forgotten while its sums were read back");
+    c->cb(c->arg, NULL, IBPT_ENOTFOUND, "the job was forgotten while its sums were read back");
   } else if (!sums) {
     j->continuing = 0;
     char why[500];
     snprintf(why, sizeof(why), "job %llu: its sums cannot be read back: %.400s", (unsigned long long)id, msg);
-    c->cb(c->arg, j, err == IBPT_ENOMEM ? 503 : 500, why);
+    c->cb(c->arg, j, err == IBPT_ENOMEM ? IBPT_ENOMEM : IBPT_EIO, why);
   } else if (!ended_for_continue(j) || !j->sums_on_disk) {
     j->continuing = 0;
-    c->cb(c->arg, j, 409, "the job changed while its sums were read back");
+    c->cb(c->arg, j, IBPT_ESTATE, "the job changed while its sums were read back");
   } else {
     apply(c, j, sums);
   }
@@ -181,7 +182,7 @@ void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb
   char why[400];
   cont_t *c = calloc(1, sizeof(*c));
   if (!c) {
-    cb(arg, j, 503, "out of memory");
+    cb(arg, j, IBPT_ENOMEM, "out of memory");
     return;
   }
   *c = (cont_t){d, j->id, {0, 0}, 0, cb, arg};
@@ -192,7 +193,7 @@ void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb
     if (need > d->memory_budget) {
       snprintf(why, sizeof(why), "memory: the job's film needs %llu bytes more than --memory-budget %llu leaves",
                (unsigned long long)(need - d->memory_budget), (unsigned long long)d->memory_budget);
-      status = 503;
+      status = IBPT_ELIMIT;
     }
   }
   if (status) {
@@ -204,7 +205,7 @@ void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb
     size_t n = (size_t)j->width * j->height * 3;
     for (int t = 0; t < 2; t++) /* a zero film (ended before any merge) gets its sums */
       if (!j->sum[t] && !(j->sum[t] = calloc(n, sizeof(double)))) {
-        cb(arg, j, 503, "out of memory for the job's film");
+        cb(arg, j, IBPT_ENOMEM, "out of memory for the job's film");
         free(c);
         return;
       }

@@ -437,7 +437,9 @@ static auth_role_t stream_role(daemon_t *d, h2o_req_t *req, const query_t *q) {
   return AUTH_NONE;
 }
 
-static void send_plain(h2o_req_t *req, int status, const char *msg) {
+/* An error answer; the status is the table's for `err` (ibpt/base.h). */
+static void send_plain(h2o_req_t *req, int err, const char *msg) {
+  int status = ibpt_err_http_status(err);
   req->res.status = status;
   req->res.reason = "Error";
   if (status == 401)
@@ -479,7 +481,7 @@ static const char *const events_keys[] = {"token", NULL};
 int events_route(daemon_t *d, h2o_req_t *req, const char *path) {
   if (strcmp(path, "/api/v1/events") != 0) return -1;
   if (!h2o_memis(req->method.base, req->method.len, H2O_STRLIT("GET"))) {
-    send_plain(req, 405, "method: /api/v1/events takes GET");
+    send_plain(req, IBPT_EMETHOD, "method: /api/v1/events takes GET");
     return 0;
   }
   query_t q;
@@ -488,24 +490,24 @@ int events_route(daemon_t *d, h2o_req_t *req, const char *path) {
   if (req->query_at != SIZE_MAX &&
       query_parse_buf(req->path.base + req->query_at + 1, req->path.len - req->query_at - 1, events_keys, &q, msg,
                       sizeof(msg)) != 0) {
-    send_plain(req, 400, msg);
+    send_plain(req, IBPT_EINVAL, msg);
     return 0;
   }
   auth_role_t role = stream_role(d, req, &q);
   if (role == AUTH_NONE) {
-    send_plain(req, 401, "authentication required: Authorization: Bearer TOKEN, ?token= or the ibpt_token cookie");
+    send_plain(req, IBPT_EAUTH, "authentication required: Authorization: Bearer TOKEN, ?token= or the ibpt_token cookie");
     return 0;
   }
   if (role == AUTH_WORKER) {
-    send_plain(req, 403, "forbidden: this token's role may not do that");
+    send_plain(req, IBPT_EPERM, "forbidden: this token's role may not do that");
     return 0;
   }
   if (d->shutting_down) {
-    send_plain(req, 503, "the daemon is shutting down");
+    send_plain(req, IBPT_ELIMIT, "the daemon is shutting down");
     return 0;
   }
   if (g_ev.num_clients >= EVENTS_MAX_CLIENTS) {
-    send_plain(req, 503, "events: too many event-stream clients");
+    send_plain(req, IBPT_ELIMIT, "events: too many event-stream clients");
     return 0;
   }
   events_start(d);

@@ -141,7 +141,7 @@ static uint64_t *group_ids(daemon_t *d, uint64_t group, unsigned *n) {
 int frames_group_action(daemon_t *d, uint64_t group, const char *action, int32_t priority, char *msg, size_t cap) {
   unsigned n;
   uint64_t *ids = group_ids(d, group, &n);
-  if (!ids) return snprintf(msg, cap, "out of memory"), 503;
+  if (!ids) return snprintf(msg, cap, "out of memory"), IBPT_ENOMEM;
   unsigned changed = 0, gone = 0;
   for (unsigned k = 0; k < n; k++) {
     job_t *j = job_find(d, ids[k]);
@@ -161,7 +161,7 @@ int frames_group_action(daemon_t *d, uint64_t group, const char *action, int32_t
   if (!strcmp(action, "delete")) return gone == changed ? 204 : 202;
   if (!changed && strcmp(action, "cancel") != 0) {
     snprintf(msg, cap, "animation %llu: no frame can %s now", (unsigned long long)group, action);
-    return 409;
+    return IBPT_ESTATE;
   }
   return 200;
 }

@@ -62,26 +62,6 @@ static void json_str(cJSON *o, const char *key, const char *s) {
   cJSON_AddStringToObject(o, key, buf);
 }
 
-/* The HTTP status of an error code, for every route: the client's
- * mistakes are 4xx, the daemon's storage and memory 5xx. */
-static int http_status(int err) {
-  switch (err) {
-  case IBPT_ETOOBIG:
-    return 413;
-  case IBPT_EINVAL:
-  case IBPT_EPARSE:
-  case IBPT_ESCENE:
-  case IBPT_EFORMAT:
-    return 400;
-  case IBPT_ENOSPC:
-    return 507;
-  case IBPT_ENOMEM:
-    return 503;
-  default:
-    return 500;
-  }
-}
-
 /* The reason phrase of an HTTP/1.1 status line (HTTP/2 has none). */
 static const char *status_reason(int status) {
   switch (status) {
@@ -128,8 +108,11 @@ static void send_json(h2o_req_t *req, int status, cJSON *obj) {
   free(s);
 }
 
-static int send_error(h2o_req_t *req, int status, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-static int send_error(h2o_req_t *req, int status, const char *fmt, ...) {
+/* Answers an error: the status is the table's for the code `err`
+ * (ibpt_err_http_status, ibpt/base.h: one mapping for every route), the
+ * body {"error": the formatted reason}. Returns 0. */
+static int send_error(h2o_req_t *req, int err, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+static int send_error(h2o_req_t *req, int err, const char *fmt, ...) {
   char msg[600];
   va_list ap;
   va_start(ap, fmt);
@@ -137,7 +120,7 @@ static int send_error(h2o_req_t *req, int status, const char *fmt, ...) {
   va_end(ap);
   cJSON *o = cJSON_CreateObject();
   json_str(o, "error", msg);
-  send_json(req, status, o);
+  send_json(req, ibpt_err_http_status(err), o);
   return 0;
 }
 
@@ -337,7 +320,7 @@ static int query_parse(h2o_req_t *req, const char *const *allowed, query_t *q) {
   const char *p = req->path.base + req->query_at + 1;
   size_t n = req->path.len - req->query_at - 1;
   if (query_parse_buf(p, n, allowed, q, msg, sizeof(msg)) == 0) return 0;
-  send_error(req, 400, "%s", msg);
+  send_error(req, IBPT_EINVAL, "%s", msg);
   return -1;
 }
 
@@ -347,7 +330,7 @@ static int query_int(h2o_req_t *req, const query_t *q, const char *key, int64_t 
   const char *v = query_find(q, key);
   if (!v) return 0;
   if (parse_int(v, lo, hi, out) == 0) return 1;
-  send_error(req, 400, "%s: must be a decimal integer in %lld..%lld", key, (long long)lo, (long long)hi);
+  send_error(req, IBPT_EINVAL, "%s: must be a decimal integer in %lld..%lld", key, (long long)lo, (long long)hi);
   return -1;
 }
 
@@ -356,24 +339,25 @@ static int query_int(h2o_req_t *req, const query_t *q, const char *key, int64_t 
 static void submit_work(uv_work_t *w) { submit_prepare(&((pending_t *)w->data)->sub); }
 
 /*
- * The HTTP status of a failed submission: the scene's own errors 400 (413
- * when a cap is exceeded); what the submission did to its importer (a
- * crash, the CPU or memory limit, a bogus answer) 422; a busy machine
- * (wall clock out with CPU time left) 503; a failure to start one 500.
+ * The error code of a failed submission (its status by the table): the
+ * scene's own errors 400 (413 when a cap is exceeded); what the submission
+ * did to its importer (a crash, the CPU or memory limit, a bogus answer)
+ * IBPT_EIMPORT, 422; a busy machine (wall clock out with CPU time left)
+ * IBPT_ELIMIT, 503; a failure to start one 500.
  */
 static int submit_status(const submit_work_t *s) {
   switch (s->outcome) {
   case IMPORT_REFUSED:
-    return http_status(s->err) == 500 ? 400 : http_status(s->err);
+    return ibpt_err_http_status(s->err) == 500 ? IBPT_EINVAL : s->err;
   case IMPORT_CRASHED:
   case IMPORT_CPU:
   case IMPORT_MEMORY:
   case IMPORT_BADOUTPUT:
-    return 422;
+    return IBPT_EIMPORT;
   case IMPORT_TIMEOUT:
-    return 503;
+    return IBPT_ELIMIT;
   default:
-    return http_status(s->err);
+    return s->err;
   }
 }
 
@@ -398,7 +382,7 @@ static void imports_start(daemon_t *d) {
     }
     if (uv_queue_work(d->loop, &p->work, submit_work, submit_after) != 0) {
       h2o_req_t *req = pending_take_req(p);
-      send_error(req, 503, "cannot queue the submission");
+      send_error(req, IBPT_ELIMIT, "cannot queue the submission");
       free(p->sub.body);
       free(p);
       continue;
@@ -424,8 +408,8 @@ static uint64_t max_image_cost(daemon_t *d, uint32_t w, uint32_t h, int passes) 
  * next to what the daemon holds, so that nothing done for it (its film,
  * checkpoints, results, one image at a time) can pass the budget. With
  * `make_room`, the oldest finished jobs are forgotten while that helps.
- * Returns 0, or the HTTP status (413: it never fits, even alone; 503: not
- * while the jobs held stay) with the reason in `msg`.
+ * Returns 0, or IBPT_ETOOBIG (413: it never fits, even alone) or
+ * IBPT_ELIMIT (503: not while the jobs held stay) with the reason in `msg`.
  */
 static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, int passes, int make_room,
                         uint32_t count, char *msg, size_t cap) {
@@ -436,7 +420,7 @@ static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, 
              "memory: a %ux%u film needs %llu bytes (sums, checkpoint, results, image), more than "
              "--memory-budget %llu",
              w, h, (unsigned long long)alone, (unsigned long long)d->memory_budget);
-    return 413;
+    return IBPT_ETOOBIG;
   }
   for (;;) {
     uint64_t img = max_image_cost(d, w, h, passes), pinned = images_pinned(d);
@@ -453,7 +437,7 @@ static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, 
                "memory: the jobs held need %llu bytes of --memory-budget %llu; a %ux%u film does not fit "
                "next to them until one ends",
                (unsigned long long)(need - job), (unsigned long long)d->memory_budget, w, h);
-      return 503;
+      return IBPT_ELIMIT;
     }
     ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = old->id},
                   "job %llu forgotten to make room in the memory budget\n",
@@ -490,7 +474,7 @@ static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const
                    : job_create(d, p->sub.frame_ids[k], fname, p->sub.frame_blobs[k], p->sub.frame_lens[k],
                                 p->technique, p->ratio, p->priority, p->spp, p->time_limit, p->seed, &diag);
     if (!j) {
-      st = 503;
+      st = IBPT_ELIMIT;
       msg = diag.msg;
       break;
     }
@@ -546,7 +530,7 @@ static void submit_after(uv_work_t *w, int status) {
     st = submit_status(&p->sub);
     snprintf(msg, sizeof(msg), "%s", p->sub.diag.msg);
   } else if (!ibpt_text_name_ok(name, strlen(name))) {
-    st = 400;
+    st = IBPT_EINVAL;
     snprintf(msg, sizeof(msg), "name: the scene's name is not UTF-8 text without control characters; give ?name=");
   } else {
     const ibpt_scene_header_t *hd = p->sub.blob;
@@ -560,7 +544,7 @@ static void submit_after(uv_work_t *w, int status) {
     st = memory_admit(d, hd->camera.width, hd->camera.height, blob_len, job_passes(p->technique), 1, count, msg,
                       sizeof(msg));
     if (!st && p->sub.frames.count && d->num_jobs + count > d->max_jobs) {
-      st = 503;
+      st = IBPT_ELIMIT;
       snprintf(msg, sizeof(msg), "frames: %u frame jobs do not fit next to the %u jobs held (at most %u)", count,
                d->num_jobs, d->max_jobs);
     }
@@ -580,7 +564,7 @@ static void submit_after(uv_work_t *w, int status) {
                                  p->technique, p->ratio, p->priority, p->spp, p->time_limit, p->seed, &diag);
     if (!j) {
       store_remove_folder(d, p->sub.dir);
-      if (req) send_error(req, 503, "%s", diag.msg);
+      if (req) send_error(req, IBPT_ELIMIT, "%s", diag.msg);
     } else {
       j->ratio_auto = p->ratio_auto;
       ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
@@ -619,23 +603,23 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
   if ((v = query_find(&q, "technique"))) {
     ibpt_technique_t t;
     if (ibpt_technique_parse(v, &t) == 0) p->technique = (int)t;
-    else return send_error(req, 400, "technique: must be pt, lt or ibpt, not \"%.32s\"", v) - 1;
+    else return send_error(req, IBPT_EINVAL, "technique: must be pt, lt or ibpt, not \"%.32s\"", v) - 1;
   }
   if ((v = query_find(&q, "ratio")) && !strcmp(v, "auto")) {
-    if (p->technique != IBPT_TECHNIQUE_IBPT) return send_error(req, 400, "ratio: auto needs technique ibpt") - 1;
+    if (p->technique != IBPT_TECHNIQUE_IBPT) return send_error(req, IBPT_EINVAL, "ratio: auto needs technique ibpt") - 1;
     p->ratio_auto = 1; /* MIS weights at 1:1, the split measured (plan_ratio_auto) */
   } else if (v && parse_ratio(v, 1, 1000, p->ratio) != 0) {
-    return send_error(req, 400, "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
+    return send_error(req, IBPT_EINVAL, "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
   }
   if ((r = query_int(req, &q, "spp", 0, 1 << 30, &x)) < 0) return -1;
   if (r) p->spp = (uint32_t)x;
   if ((v = query_find(&q, "time"))) {
     double t;
     if (*v == '-' || parse_decimal(v, 0, 1e7, &t) != 0)
-      return send_error(req, 400, "time: must be decimal seconds in 0..10000000") - 1;
+      return send_error(req, IBPT_EINVAL, "time: must be decimal seconds in 0..10000000") - 1;
     p->time_limit = t;
   }
-  if (p->spp == 0 && p->time_limit == 0) return send_error(req, 400, "spp: 0 needs a time limit") - 1;
+  if (p->spp == 0 && p->time_limit == 0) return send_error(req, IBPT_EINVAL, "spp: 0 needs a time limit") - 1;
   if ((r = query_int(req, &q, "priority", -1000000, 1000000, &x)) < 0) return -1;
   if (r) p->priority = (int32_t)x;
   if ((r = query_int(req, &q, "seed", 0, UINT32_MAX, &x)) < 0) return -1;
@@ -645,16 +629,16 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
   if ((r = query_int(req, &q, "height", 1, IBPT_FILM_MAX, &x)) < 0) return -1;
   if (r) p->sub.height = (uint32_t)x;
   if ((p->sub.width == 0) != (p->sub.height == 0))
-    return send_error(req, 400, "width, height: give both or neither") - 1;
+    return send_error(req, IBPT_EINVAL, "width, height: give both or neither") - 1;
   if ((r = query_int(req, &q, "max_depth", 1, IBPT_MAX_DEPTH_LIMIT, &x)) < 0) return -1;
   if (r) p->sub.max_depth = (uint32_t)x;
   if ((v = query_find(&q, "frames"))) {
     int32_t a, b;
     if (ibpt_frames_parse(v, &a, &b) != 0)
-      return send_error(req, 400, "frames: must be A..B (or A), decimal integers with A <= B within +-%d",
+      return send_error(req, IBPT_EINVAL, "frames: must be A..B (or A), decimal integers with A <= B within +-%d",
                         IBPT_FRAMES_ABS_MAX) - 1;
     if ((int64_t)b - a >= FRAMES_MAX_PER_SUBMISSION)
-      return send_error(req, 400, "frames: %lld frames exceed the cap of %d per submission (each frame is a job; "
+      return send_error(req, IBPT_EINVAL, "frames: %lld frames exceed the cap of %d per submission (each frame is a job; "
                         "submit longer animations in parts)", (long long)b - a + 1, FRAMES_MAX_PER_SUBMISSION) - 1;
     p->sub.frames.first = a;
     p->sub.frames.count = (uint32_t)(b - a + 1);
@@ -662,39 +646,39 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
   }
   if ((v = query_find(&q, "fps"))) {
     double f;
-    if (!p->sub.frames.count) return send_error(req, 400, "fps: needs frames=A..B") - 1;
+    if (!p->sub.frames.count) return send_error(req, IBPT_EINVAL, "fps: needs frames=A..B") - 1;
     if (parse_decimal(v, 0, IBPT_FPS_MAX, &f) != 0 || !(f > 0))
-      return send_error(req, 400, "fps: must be decimal frames per second in (0, %g]", IBPT_FPS_MAX) - 1;
+      return send_error(req, IBPT_EINVAL, "fps: must be decimal frames per second in (0, %g]", IBPT_FPS_MAX) - 1;
     p->sub.frames.fps = f;
   }
   if ((v = query_find(&q, "name"))) {
     size_t n = strlen(v);
-    if (n >= sizeof(p->name)) return send_error(req, 400, "name: at most %zu bytes", sizeof(p->name) - 1) - 1;
+    if (n >= sizeof(p->name)) return send_error(req, IBPT_EINVAL, "name: at most %zu bytes", sizeof(p->name) - 1) - 1;
     if (!ibpt_text_name_ok(v, n))
-      return send_error(req, 400, "name: must be UTF-8 text without control characters") - 1;
+      return send_error(req, IBPT_EINVAL, "name: must be UTF-8 text without control characters") - 1;
     memcpy(p->name, v, n + 1);
   }
   if ((v = query_find(&q, "require"))) {
     ibpt_diag_t diag = {{0}};
     if (ibpt_tags_parse(v, strlen(v), p->require, &p->num_require, &diag) != 0)
-      return send_error(req, 400, "require: %s", diag.msg) - 1;
+      return send_error(req, IBPT_EINVAL, "require: %s", diag.msg) - 1;
   }
   return 0;
 }
 
 static int route_submit(daemon_t *d, h2o_req_t *req) {
-  if (d->shutting_down) return send_error(req, 503, "the daemon is shutting down");
+  if (d->shutting_down) return send_error(req, IBPT_ELIMIT, "the daemon is shutting down");
   pending_t *p = pending_new(d, req);
-  if (!p) return send_error(req, 503, "out of memory");
+  if (!p) return send_error(req, IBPT_ENOMEM, "out of memory");
   int bad = submit_options(req, p) != 0;
   if (!bad && p->sub.width) {
     /* The film is known already: refuse what can never fit before any work. */
     char msg[600];
     int st = memory_admit(d, p->sub.width, p->sub.height, 0, job_passes(p->technique), 0,
                           p->sub.frames.count ? p->sub.frames.count : 1, msg, sizeof(msg));
-    if (st == 413) bad = send_error(req, st, "%s", msg) + 1;
+    if (st == IBPT_ETOOBIG) bad = send_error(req, st, "%s", msg) + 1;
   }
-  if (!bad && req->entity.len == 0) bad = send_error(req, 400, "body: empty; send a scene JSON or a tar bundle") + 1;
+  if (!bad && req->entity.len == 0) bad = send_error(req, IBPT_EINVAL, "body: empty; send a scene JSON or a tar bundle") + 1;
   ssize_t ct = h2o_find_header(&req->headers, H2O_TOKEN_CONTENT_TYPE, -1);
   if (!bad) {
     h2o_iovec_t t = ct >= 0 ? req->headers.entries[ct].value : h2o_iovec_init(H2O_STRLIT(""));
@@ -707,7 +691,7 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
     else if (t.len >= 17 && !strncasecmp(t.base, "model/gltf-binary", 17))
       p->sub.is_bundle = 2; /* a .glb as it is */
     else
-      bad = send_error(req, 415,
+      bad = send_error(req, IBPT_EMEDIA,
                        "Content-Type: must be application/json (a scene), application/x-tar, application/zip or "
                        "application/octet-stream (a bundle), or model/gltf-binary (a .glb)") + 1;
   }
@@ -720,7 +704,7 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
     p->token->p = NULL;
     free(p->sub.frame_ids);
     free(p);
-    return send_error(req, 503, "cannot record a new job id in the database");
+    return send_error(req, IBPT_ELIMIT, "cannot record a new job id in the database");
   }
   snprintf(p->sub.dir, sizeof(p->sub.dir), "%s/jobs/%llu", d->data_dir,
            (unsigned long long)(p->sub.frames.count ? p->sub.frame_ids[0] : p->job_id));
@@ -728,7 +712,7 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
   if (!p->sub.body) {
     p->token->p = NULL;
     free(p);
-    return send_error(req, 503, "out of memory");
+    return send_error(req, IBPT_ENOMEM, "out of memory");
   }
   memcpy(p->sub.body, req->entity.base, req->entity.len);
   p->sub.body_len = req->entity.len;
@@ -745,7 +729,7 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
     free(p->sub.body);
     free(p);
     h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, NULL, H2O_STRLIT("5"));
-    return send_error(req, 503, "%u submissions are being imported and %u wait (--import-jobs; queue of %u): try again",
+    return send_error(req, IBPT_ELIMIT, "%u submissions are being imported and %u wait (--import-jobs; queue of %u): try again",
                       d->imports_running, d->import_queued, IMPORT_QUEUE_MAX);
   }
   /* Queued, then started in order as import slots free. */
@@ -811,7 +795,7 @@ static void image_filename(const job_t *j, int png, char *out, size_t cap) {
   snprintf(out, cap, "%s-%llu.%s", n ? base : "job", (unsigned long long)j->id, png ? "png" : "exr");
 }
 
-static void image_ready(void *arg, image_blob_t *blob, int status, const char *msg) {
+static void image_ready(void *arg, image_blob_t *blob, int err, const char *msg) {
   pending_t *p = arg;
   h2o_req_t *req = pending_take_req(p);
   job_t *j = req ? job_find(p->d, p->job_id) : NULL;
@@ -851,7 +835,7 @@ static void image_ready(void *arg, image_blob_t *blob, int status, const char *m
     h2o_iovec_t body = h2o_iovec_init(data->base, data->len);
     h2o_send(req, &body, 1, H2O_SEND_STATE_FINAL);
   } else if (req) {
-    send_error(req, status, "%s", msg);
+    send_error(req, err, "%s", msg);
   }
   if (blob) image_blob_release(p->d, blob);
   free(p);
@@ -868,9 +852,9 @@ static int route_priority(daemon_t *d, h2o_req_t *req, job_t *j) {
   int64_t x;
   int r = query_int(req, &q, "priority", -1000000, 1000000, &x);
   if (r < 0) return 0;
-  if (r == 0) return send_error(req, 400, "priority: missing (a decimal integer in -1000000..1000000)");
+  if (r == 0) return send_error(req, IBPT_EINVAL, "priority: missing (a decimal integer in -1000000..1000000)");
   if (job_set_priority(d, j, (int32_t)x) != 0)
-    return send_error(req, 409, "job %llu: %s, its priority no longer matters", (unsigned long long)j->id,
+    return send_error(req, IBPT_ESTATE, "job %llu: %s, its priority no longer matters", (unsigned long long)j->id,
                       job_shown_state(j));
   send_json(req, 200, job_json(d, j));
   return 0;
@@ -878,11 +862,11 @@ static int route_priority(daemon_t *d, h2o_req_t *req, job_t *j) {
 
 static const char *const continue_keys[] = {"spp", "add", "time", NULL};
 
-static void continued(void *arg, job_t *j, int status, const char *msg) {
+static void continued(void *arg, job_t *j, int err, const char *msg) {
   pending_t *p = arg;
   h2o_req_t *req = pending_take_req(p);
-  if (req && status == 200 && j) send_json(req, 200, job_json(p->d, j));
-  else if (req) send_error(req, status, "%s", msg);
+  if (req && err == 0 && j) send_json(req, 200, job_json(p->d, j));
+  else if (req) send_error(req, err ? err : IBPT_ENOTFOUND, "%s", msg ? msg : "the job was forgotten");
   free(p);
 }
 
@@ -899,9 +883,9 @@ static int route_continue(daemon_t *d, h2o_req_t *req, job_t *j) {
   if (r) m.add = x;
   const char *v = query_find(&q, "time");
   if (v && (*v == '-' || parse_decimal(v, 0, 1e7, &m.time) != 0 || m.time <= 0))
-    return send_error(req, 400, "time: must be decimal seconds in (0, 10000000]");
+    return send_error(req, IBPT_EINVAL, "time: must be decimal seconds in (0, 10000000]");
   pending_t *p = pending_new(d, req);
-  if (!p) return send_error(req, 503, "out of memory");
+  if (!p) return send_error(req, IBPT_ENOMEM, "out of memory");
   job_continue(d, j, &m, continued, p);
   return 0;
 }
@@ -918,23 +902,23 @@ static int route_group(daemon_t *d, h2o_req_t *req, uint64_t id, const char *end
   if (!*end && del) {
     st = frames_group_action(d, id, "delete", 0, msg, sizeof(msg));
   } else if (!*end) {
-    return send_error(req, 405, "method: an animation takes GET or DELETE");
+    return send_error(req, IBPT_EMETHOD, "method: an animation takes GET or DELETE");
   } else if (!strcmp(end, "/cancel") || !strcmp(end, "/pause") || !strcmp(end, "/resume") ||
              !strcmp(end, "/priority")) {
-    if (!post) return send_error(req, 405, "method: %s takes POST", end + 1);
+    if (!post) return send_error(req, IBPT_EMETHOD, "method: %s takes POST", end + 1);
     if (end[1] == 'p' && end[2] == 'r') {
       query_t q;
       if (query_parse(req, priority_keys, &q) != 0) return 0;
       int r = query_int(req, &q, "priority", -1000000, 1000000, &x);
       if (r < 0) return 0;
-      if (r == 0) return send_error(req, 400, "priority: missing (a decimal integer in -1000000..1000000)");
+      if (r == 0) return send_error(req, IBPT_EINVAL, "priority: missing (a decimal integer in -1000000..1000000)");
     }
     st = frames_group_action(d, id, end + 1, (int32_t)x, msg, sizeof(msg));
   } else {
-    return send_error(req, 404, "path: no route /api/v1/jobs/%llu%.64s", (unsigned long long)id, end);
+    return send_error(req, IBPT_ENOTFOUND, "path: no route /api/v1/jobs/%llu%.64s", (unsigned long long)id, end);
   }
   if (st == 204) return send_body(req, 204, "application/json", "", 0), 0;
-  if (st >= 400) return send_error(req, st, "%s", msg);
+  if (st < 0) return send_error(req, st, "%s", msg);
   if (st == 202 && !frames_group_exists(d, id)) return send_body(req, 204, "application/json", "", 0), 0;
   send_json(req, st, frames_group_json(d, id));
   return 0;
@@ -946,9 +930,9 @@ static int route_image(daemon_t *d, h2o_req_t *req, job_t *j, int png) {
   double x = 0;
   const char *v = query_find(&q, "exposure");
   if (v && (parse_decimal(v, -64, 64, &x) != 0 || x <= -64 || x >= 64))
-    return send_error(req, 400, "exposure: must be decimal stops in (-64, 64)");
+    return send_error(req, IBPT_EINVAL, "exposure: must be decimal stops in (-64, 64)");
   pending_t *p = pending_new(d, req);
-  if (!p) return send_error(req, 503, "out of memory");
+  if (!p) return send_error(req, IBPT_ENOMEM, "out of memory");
   p->technique = png; /* which Content-Type */
   p->exposure = (float)x;
   p->job_id = j->id;
@@ -1008,17 +992,17 @@ static int route_list(daemon_t *d, h2o_req_t *req) {
   const char *sv = query_find(&q, "state");
   char bad[72];
   if (sv && query_name_list(sv, list_states, 8, &mask, bad, sizeof(bad)) != 0)
-    return send_error(req, 400,
+    return send_error(req, IBPT_EINVAL,
                       "state: \"%s\" is not a job state (queued, preparing, running, paused, finishing, done, "
                       "cancelled, failed; several with commas)",
                       bad);
   const char *name = query_find(&q, "name"), *prefix = query_find(&q, "name_prefix");
-  if (name && prefix) return send_error(req, 400, "name, name_prefix: give one of them");
+  if (name && prefix) return send_error(req, IBPT_EINVAL, "name, name_prefix: give one of them");
   int64_t limit = 0, after = 0;
   if (query_int(req, &q, "limit", 1, LIST_LIMIT_MAX, &limit) < 0) return 0;
   if (query_int(req, &q, "after", 1, INT64_MAX, &after) < 0) return 0;
   job_t **list = malloc(sizeof(*list) * (d->num_jobs + 1));
-  if (!list) return send_error(req, 503, "out of memory");
+  if (!list) return send_error(req, IBPT_ENOMEM, "out of memory");
   unsigned n = 0;
   for (job_t *j = d->jobs; j && n < d->num_jobs; j = j->next) {
     if (after && j->id >= (uint64_t)after) continue;
@@ -1066,7 +1050,7 @@ static int route_list(daemon_t *d, h2o_req_t *req) {
 static int route_metrics(daemon_t *d, h2o_req_t *req) {
   size_t cap = 20480 + (size_t)d->num_workers * 512;
   char *b = malloc(cap);
-  if (!b) return send_error(req, 503, "out of memory");
+  if (!b) return send_error(req, IBPT_ENOMEM, "out of memory");
   size_t n = 0;
 #define OUT(...) n += (size_t)snprintf(b + n, n < cap ? cap - n : 0, __VA_ARGS__)
   unsigned counts[JOB_STATES] = {0};
@@ -1150,9 +1134,9 @@ static int deny(h2o_req_t *req, auth_role_t have) {
   if (have == AUTH_NONE) {
     h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_WWW_AUTHENTICATE, NULL,
                    H2O_STRLIT("Bearer realm=\"ibpt\""));
-    return send_error(req, 401, "authentication required: send Authorization: Bearer TOKEN");
+    return send_error(req, IBPT_EAUTH, "authentication required: send Authorization: Bearer TOKEN");
   }
-  return send_error(req, 403, "forbidden: this token's role may not do that");
+  return send_error(req, IBPT_EPERM, "forbidden: this token's role may not do that");
 }
 
 /* 1 if the client may make one more request now. */
@@ -1186,7 +1170,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   /* The path without the query. */
   char path[512];
   size_t plen = req->path_normalized.len;
-  if (plen >= sizeof(path)) return send_error(req, 414, "path: longer than %zu bytes", sizeof(path) - 1);
+  if (plen >= sizeof(path)) return send_error(req, IBPT_ETOOLONG, "path: longer than %zu bytes", sizeof(path) - 1);
   memcpy(path, req->path_normalized.base, plen);
   path[plen] = '\0';
   int get = is_method(req, "GET") || is_method(req, "HEAD"), post = is_method(req, "POST");
@@ -1197,7 +1181,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/priority");
   takes_query |= !strncmp(path, "/api/v1/jobs/", 13) && plen > 9 && !strcmp(path + plen - 9, "/continue");
   if (!strcmp(path, "/healthz")) {
-    if (!get) return send_error(req, 405, "method: /healthz takes GET");
+    if (!get) return send_error(req, IBPT_EMETHOD, "method: /healthz takes GET");
     query_t q;
     if (query_parse(req, no_keys, &q) != 0) return 0;
     send_body(req, 200, "text/plain", "ok\n", 3);
@@ -1205,7 +1189,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   }
   if (!rate_ok(d, req)) {
     h2o_add_header(&req->pool, &req->res.headers, H2O_TOKEN_RETRY_AFTER, NULL, H2O_STRLIT("1"));
-    return send_error(req, 429, "rate limit: more than %g requests per second from this address", d->rate_limit);
+    return send_error(req, IBPT_ERATE, "rate limit: more than %g requests per second from this address", d->rate_limit);
   }
   /* The page and the event stream check their own tokens (events.c, web.c). */
   if (web_route(d, req, path) == 0 || events_route(d, req, path) == 0) return 0;
@@ -1218,7 +1202,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (query_parse(req, no_keys, &q) != 0) return 0;
   }
   if (!strcmp(path, "/metrics")) {
-    if (!get) return send_error(req, 405, "method: /metrics takes GET");
+    if (!get) return send_error(req, IBPT_EMETHOD, "method: /metrics takes GET");
     return route_metrics(d, req);
   }
   if (!strncmp(path, "/api/v1/workers/", 16)) {
@@ -1226,18 +1210,18 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     cJSON *o;
     char msg[256];
     int st = ops_worker_action(d, path + 16, post, &o, msg, sizeof(msg));
-    if (!o) return send_error(req, st, "%s", msg);
-    send_json(req, st, o);
+    if (!o) return send_error(req, st ? st : IBPT_ENOMEM, "%s", msg);
+    send_json(req, 200, o);
     return 0;
   }
   if (!strcmp(path, "/api/v1/workers")) {
-    if (!get) return send_error(req, 405, "method: /api/v1/workers takes GET");
+    if (!get) return send_error(req, IBPT_EMETHOD, "method: /api/v1/workers takes GET");
     send_json(req, 200, workers_json(d));
     return 0;
   }
   if (!strcmp(path, "/api/v1/jobs")) {
     if (post) return route_submit(d, req);
-    if (!get) return send_error(req, 405, "method: /api/v1/jobs takes GET or POST");
+    if (!get) return send_error(req, IBPT_EMETHOD, "method: /api/v1/jobs takes GET or POST");
     return route_list(d, req);
   }
   if (!strncmp(path, "/api/v1/jobs/", 13)) {
@@ -1245,7 +1229,7 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     char *end;
     unsigned long long id = strtoull(rest, &end, 10);
     if (end == rest || rest[0] == '-' || rest[0] == '+')
-      return send_error(req, 404, "job: \"%.*s\" is not a job id", (int)strcspn(rest, "/") > 64 ? 64 : (int)strcspn(rest, "/"),
+      return send_error(req, IBPT_ENOTFOUND, "job: \"%.*s\" is not a job id", (int)strcspn(rest, "/") > 64 ? 64 : (int)strcspn(rest, "/"),
                         rest);
     job_t *j = job_find(d, id);
     if (!j && frames_group_exists(d, id)) {
@@ -1254,13 +1238,13 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
         char *fe;
         long f = strtol(end + 8, &fe, 10);
         if (fe == end + 8 || (*fe && *fe != '/') || !(j = frames_job(d, id, (int32_t)f)) || labs(f) > IBPT_FRAME_MAX)
-          return send_error(req, 404, "animation %llu: no frame \"%.16s\"", id, end + 8);
+          return send_error(req, IBPT_ENOTFOUND, "animation %llu: no frame \"%.16s\"", id, end + 8);
         end = fe; /* the frame's job routes */
       } else {
         return route_group(d, req, id, end, get, post, del);
       }
     }
-    if (!j) return send_error(req, 404, "job %llu: no such job", id);
+    if (!j) return send_error(req, IBPT_ENOTFOUND, "job %llu: no such job", id);
     if (!*end && del) {
       if (job_delete(d, j)) { /* gone */
         send_body(req, 204, "application/json", "", 0);
@@ -1270,44 +1254,44 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
       return 0;
     }
     if (!*end) {
-      if (!get) return send_error(req, 405, "method: a job takes GET or DELETE");
+      if (!get) return send_error(req, IBPT_EMETHOD, "method: a job takes GET or DELETE");
       send_json(req, 200, job_json(d, j));
       return 0;
     }
     if (!strcmp(end, "/cancel")) {
-      if (!post) return send_error(req, 405, "method: cancel takes POST");
+      if (!post) return send_error(req, IBPT_EMETHOD, "method: cancel takes POST");
       job_cancel(d, j);
       send_json(req, 200, job_json(d, j));
       return 0;
     }
     if (!strcmp(end, "/pause") || !strcmp(end, "/resume")) {
       int pause = end[1] == 'p';
-      if (!post) return send_error(req, 405, "method: %s takes POST", end + 1);
+      if (!post) return send_error(req, IBPT_EMETHOD, "method: %s takes POST", end + 1);
       if (job_set_paused(d, j, pause) != 0)
-        return send_error(req, 409, "job %llu: %s, it cannot %s", id, job_shown_state(j), end + 1);
+        return send_error(req, IBPT_ESTATE, "job %llu: %s, it cannot %s", id, job_shown_state(j), end + 1);
       send_json(req, 200, job_json(d, j));
       return 0;
     }
     if (!strcmp(end, "/priority")) {
-      if (!post) return send_error(req, 405, "method: priority takes POST");
+      if (!post) return send_error(req, IBPT_EMETHOD, "method: priority takes POST");
       return route_priority(d, req, j);
     }
     if (!strcmp(end, "/continue")) {
-      if (!post) return send_error(req, 405, "method: continue takes POST");
+      if (!post) return send_error(req, IBPT_EMETHOD, "method: continue takes POST");
       return route_continue(d, req, j);
     }
     if (!strcmp(end, "/log")) {
-      if (!get) return send_error(req, 405, "method: a job's log takes GET");
+      if (!get) return send_error(req, IBPT_EMETHOD, "method: a job's log takes GET");
       send_json(req, 200, jobinfo_log_json(d, j));
       return 0;
     }
     if (!strcmp(end, "/image.exr") || !strcmp(end, "/image.png")) {
-      if (!get) return send_error(req, 405, "method: images take GET");
+      if (!get) return send_error(req, IBPT_EMETHOD, "method: images take GET");
       return route_image(d, req, j, end[7] == 'p');
     }
-    return send_error(req, 404, "path: no route %s", path);
+    return send_error(req, IBPT_ENOTFOUND, "path: no route %s", path);
   }
-  return send_error(req, 404, "path: no route %s (see /api/v1)", path);
+  return send_error(req, IBPT_ENOTFOUND, "path: no route %s (see /api/v1)", path);
 }
 
 /* ---- the listener ---- */

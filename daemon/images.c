@@ -313,7 +313,7 @@ static void encode_work(uv_work_t *w) {
     if (slash) *slash = '\0';
     ibpt_mkdir_p(dir);
     if (ibpt_file_write_atomic(e->path, e->out.base, e->out.len) != 0)
-      e->err = ibpt_diag_set(&e->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", e->path, strerror(errno));
+      e->err = ibpt_diag_errno(&e->diag, errno, "cannot write %s", e->path);
   }
   e->pool_ms = now_ms() - t0;
 }
@@ -332,13 +332,13 @@ static void finish(images_t *s, encode_t *e) {
 }
 
 
-static void answer(waiter_t *w, image_blob_t *b, int status, const char *msg) {
-  w->cb(w->arg, b, status, msg);
+static void answer(waiter_t *w, image_blob_t *b, int err, const char *msg) {
+  w->cb(w->arg, b, err, msg);
   free(w);
 }
 
-/* The HTTP status for an encode's error. */
-static int encode_status(int err) { return err == IBPT_ENOMEM ? 503 : 500; }
+/* The code answered for an encode's error: 503 out of memory, else 500. */
+static int encode_status(int err) { return err == IBPT_ENOMEM ? IBPT_ENOMEM : IBPT_EIO; }
 
 static void encode_after(uv_work_t *w, int status) {
   encode_t *e = w->data;
@@ -389,7 +389,7 @@ static void encode_after(uv_work_t *w, int status) {
     next = x->next;
     if (b) {
       blob_ref(s, b);
-      answer(x, b, 200, NULL);
+      answer(x, b, 0, NULL);
     } else {
       answer(x, NULL, encode_status(e->err), e->diag.msg);
     }
@@ -408,10 +408,10 @@ static void key_of(const job_t *j, int png, float exposure, image_key_t *k) {
   k->exposure = png ? exposure : 0;
 }
 
-static void fail_waiters(encode_t *e, int status, const char *msg) {
+static void fail_waiters(encode_t *e, int err, const char *msg) {
   for (waiter_t *x = e->waiters, *next; x; x = next) {
     next = x->next;
-    answer(x, NULL, status, msg);
+    answer(x, NULL, err, msg);
   }
   e->waiters = NULL;
 }
@@ -449,9 +449,9 @@ static void alloc_work(uv_work_t *w) {
  * rest is copied in one turn, which is consistent by construction. */
 #define COPY_RESTARTS 2
 
-static void drop(encode_t *e, int status, const char *msg) {
+static void drop(encode_t *e, int err, const char *msg) {
   daemon_t *d = e->d;
-  fail_waiters(e, status, msg);
+  fail_waiters(e, err, msg);
   free(e->sum[0]);
   free(e->sum[1]);
   finish(state(d), e);
@@ -474,7 +474,7 @@ static void copy_step(encode_t *e) {
   daemon_t *d = e->d;
   job_t *j = job_find(d, e->key.job);
   if (!j) {
-    drop(e, 404, "the job was forgotten before its image was made");
+    drop(e, IBPT_ENOTFOUND, "the job was forgotten before its image was made");
     return;
   }
   if ((e->has[0] && !j->sum[0]) || (e->has[1] && !j->sum[1])) {
@@ -482,7 +482,7 @@ static void copy_step(encode_t *e) {
       e->from_disk = 1;
       e->alloc_work.data = e;
       if (uv_queue_work(d->loop, &e->alloc_work, alloc_work, alloc_after) != 0)
-        drop(e, 503, "cannot queue the image");
+        drop(e, IBPT_ELIMIT, "cannot queue the image");
       return;
     }
     e->copied = e->len * (size_t)(e->has[0] + e->has[1]); /* a zero film: the zeroed buffers */
@@ -511,11 +511,11 @@ static void copy_step(encode_t *e) {
   if (ms > e->loop_max_ms) e->loop_max_ms = ms;
   e->work.data = e;
   if (e->copied < total) {
-    if (uv_queue_work(d->loop, &e->work, copy_nothing, copy_turn) != 0) drop(e, 503, "cannot queue the image");
+    if (uv_queue_work(d->loop, &e->work, copy_nothing, copy_turn) != 0) drop(e, IBPT_ELIMIT, "cannot queue the image");
     return;
   }
   e->seconds = job_elapsed(d, j);
-  if (uv_queue_work(d->loop, &e->work, encode_work, encode_after) != 0) drop(e, 503, "cannot queue the image");
+  if (uv_queue_work(d->loop, &e->work, encode_work, encode_after) != 0) drop(e, IBPT_ELIMIT, "cannot queue the image");
 }
 
 static void copy_turn(uv_work_t *w, int status) {
@@ -527,7 +527,7 @@ static void alloc_after(uv_work_t *w, int status) {
   encode_t *e = w->data;
   (void)status;
   if (e->err) {
-    drop(e, 503, e->diag.msg);
+    drop(e, IBPT_ELIMIT, e->diag.msg);
     return;
   }
   job_t *j = job_find(e->d, e->key.job);
@@ -537,7 +537,7 @@ static void alloc_after(uv_work_t *w, int status) {
     e->key.spp[1] = e->disk_merged[1];
     if (j) e->seconds = job_elapsed(e->d, j);
     e->work.data = e;
-    if (uv_queue_work(e->d->loop, &e->work, encode_work, encode_after) != 0) drop(e, 503, "cannot queue the image");
+    if (uv_queue_work(e->d->loop, &e->work, encode_work, encode_after) != 0) drop(e, IBPT_ELIMIT, "cannot queue the image");
     return;
   }
   if (j) {
@@ -594,7 +594,7 @@ static int join_existing(images_t *s, const image_key_t *k, queued_t *q) {
   image_blob_t *b = cache_find(s, k);
   if (b) {
     blob_ref(s, b);
-    answer(q->waiter, b, 200, NULL);
+    answer(q->waiter, b, 0, NULL);
     return 1;
   }
   for (encode_t *e = s->running; e; e = e->next)
@@ -615,7 +615,7 @@ static void pump(daemon_t *d) {
     image_key_t k;
     int done = 0;
     if (!j) {
-      if (q->waiter) answer(q->waiter, NULL, 404, "the job was forgotten before its image was made");
+      if (q->waiter) answer(q->waiter, NULL, IBPT_ENOTFOUND, "the job was forgotten before its image was made");
       done = 1;
     } else {
       key_of(j, q->png, q->exposure, &k);
@@ -633,12 +633,12 @@ static void pump(daemon_t *d) {
         snprintf(msg, sizeof(msg),
                  "memory: the image needs %llu bytes, more than --memory-budget %llu leaves next to the jobs",
                  (unsigned long long)cost, (unsigned long long)d->memory_budget);
-        if (q->waiter) answer(q->waiter, NULL, 503, msg);
+        if (q->waiter) answer(q->waiter, NULL, IBPT_ELIMIT, msg);
         else
           ibpt_log_line(IBPT_LOG_WARN, NULL, "image %s of job %llu not written: %s\n", q->path,
                         (unsigned long long)q->job, msg);
       } else if (start(d, j, q, cost) != 0) {
-        if (q->waiter) answer(q->waiter, NULL, 503, "out of memory for the image");
+        if (q->waiter) answer(q->waiter, NULL, IBPT_ENOMEM, "out of memory for the image");
       }
     }
     s->head = q->next;
@@ -671,7 +671,7 @@ void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, 
   images_t *s = state(d);
   waiter_t *w = s ? calloc(1, sizeof(*w)) : NULL;
   if (!w) {
-    cb(arg, NULL, 503, "out of memory for the image");
+    cb(arg, NULL, IBPT_ENOMEM, "out of memory for the image");
     return;
   }
   w->cb = cb;
@@ -685,7 +685,7 @@ void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, 
     char msg[200];
     snprintf(msg, sizeof(msg), "busy: %u image requests are waiting already; try again shortly",
              DAEMON_MAX_IMAGE_QUEUE);
-    answer(w, NULL, 503, msg);
+    answer(w, NULL, IBPT_ELIMIT, msg);
   }
 }
 
@@ -694,7 +694,7 @@ void job_write_final(daemon_t *d, job_t *j, image_cb cb, void *arg) {
   snprintf(path, sizeof(path), "%s/state/final.exr", j->dir);
   waiter_t *w = NULL;
   if (cb && !(w = calloc(1, sizeof(*w)))) {
-    cb(arg, NULL, 503, "out of memory for the final image");
+    cb(arg, NULL, IBPT_ENOMEM, "out of memory for the final image");
     return;
   }
   if (w) {
@@ -703,7 +703,7 @@ void job_write_final(daemon_t *d, job_t *j, image_cb cb, void *arg) {
   }
   if (enqueue(d, j, 0, 0, path, w) != 0) {
     ibpt_log_line(IBPT_LOG_ERROR, NULL, "cannot queue %s\n", path);
-    if (w) answer(w, NULL, 503, "cannot queue the final image");
+    if (w) answer(w, NULL, IBPT_ELIMIT, "cannot queue the final image");
   }
 }
 

@@ -413,9 +413,9 @@ typedef struct {
   int64_t spp, add;
   double time;
 } job_more_t;
-/* On the loop: status 200 (j is the continued job) or an HTTP status with
+/* On the loop: err 0 (j is the continued job) or an IBPT_E* code with
  * the reason (j NULL when it was forgotten meanwhile). */
-typedef void (*job_continue_cb)(void *arg, job_t *j, int status, const char *msg);
+typedef void (*job_continue_cb)(void *arg, job_t *j, int err, const char *msg);
 /* Continues a done or cancelled job to the targets of `m`: its sums keep
  * growing from next_sample on (the ranges it ended without first), it is
  * queued again; ordered against crashes (store_job_continue). A job whose
@@ -435,8 +435,8 @@ void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb
 #define DAEMON_IMAGE_CACHE 16
 typedef struct image_blob image_blob_t;
 /* On the loop: `blob` is a reference the callee releases with
- * image_blob_release(), or NULL with an HTTP `status` and a reason. */
-typedef void (*image_cb)(void *arg, image_blob_t *blob, int status, const char *msg);
+ * image_blob_release() (err 0), or NULL with an IBPT_E* `err` and a reason. */
+typedef void (*image_cb)(void *arg, image_blob_t *blob, int err, const char *msg);
 /* Asks for job `j`'s current image (EXR, or PNG at `exposure` stops);
  * `cb` is called once, maybe before this returns. */
 void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, void *arg);
@@ -603,8 +603,8 @@ void ops_load_require(daemon_t *d);
  * "waiting" to a job's JSON. */
 void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o);
 /* POST /api/v1/workers/ID/drain|disable|enable (`rest` is "ID/ACTION"):
- * returns the HTTP status, with the worker's JSON in *out (the caller
- * owns it) or the reason in `err`. */
+ * returns 0 with the worker's JSON in *out (the caller owns it), or
+ * IBPT_ENOTFOUND or IBPT_EMETHOD with the reason in `err`. */
 int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **out, char *err, size_t cap);
 
 /* store.c */

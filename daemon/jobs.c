@@ -141,7 +141,7 @@ job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const
     if (!pp) {
       /* (a job whose scene frame is still being made is not forgotten) */
       free(blob);
-      ibpt_diag_set(diag, IBPT_ETOOBIG, "jobs: the daemon holds %u unfinished jobs, its cap (--max-jobs)",
+      ibpt_diag_set(diag, IBPT_ELIMIT, "jobs: the daemon holds %u unfinished jobs, its cap (--max-jobs)",
                     d->max_jobs);
       return NULL;
     }

@@ -211,7 +211,7 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
   unsigned long long id = strtoull(rest, &end, 10);
   if (end == rest || rest[0] < '0' || rest[0] > '9' || *end != '/') {
     snprintf(err, cap, "worker: \"%.64s\" is not a worker id followed by /drain, /disable or /enable", rest);
-    return 404;
+    return IBPT_ENOTFOUND;
   }
   worker_admin_t admin;
   if (!strcmp(end, "/drain")) admin = WORKER_DRAINING;
@@ -219,16 +219,16 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
   else if (!strcmp(end, "/enable")) admin = WORKER_ACTIVE;
   else {
     snprintf(err, cap, "path: no route %.64s (drain, disable or enable)", end);
-    return 404;
+    return IBPT_ENOTFOUND;
   }
   if (!post) {
     snprintf(err, cap, "method: %s takes POST", end + 1);
-    return 405;
+    return IBPT_EMETHOD;
   }
   worker_t *w = worker_find(d, id);
   if (!w) {
     snprintf(err, cap, "worker %llu: no such worker connected", id);
-    return 404;
+    return IBPT_ENOTFOUND;
   }
   worker_set_admin(d, w, admin);
   cJSON *o = cJSON_CreateObject();
@@ -238,5 +238,5 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
   cJSON_AddStringToObject(o, "name", w->name);
   worker_ops_json(w, o);
   *out = o;
-  return 200;
+  return 0;
 }

@@ -520,10 +520,12 @@ static void ckpt_work(uv_work_t *req) {
   ckpt_work_t *w = req->data;
   char path[700];
   snprintf(path, sizeof(path), "%s/checkpoint.bin", w->dir);
-  int err = ibpt_mkdir_p(w->dir) != 0 ? IBPT_EIO : state_ckpt_write(&w->c, path);
+  /* The codes carry the errno back from this pool thread. */
+  int err = ibpt_mkdir_p(w->dir);
+  if (!err) err = state_ckpt_write(&w->c, path);
   if (err) {
     w->err = ibpt_diag_set(&w->diag, err, "cannot write %s: %s", path,
-                           err == IBPT_EINVAL ? "too many ranges" : strerror(errno));
+                           err == IBPT_EINVAL ? "too many ranges" : ibpt_strerror(err));
     return;
   }
   if (w->finish) fault_point(2);
@@ -577,13 +579,13 @@ typedef struct {
 } final_arg_t;
 
 /* images.c's answer for a job's final image (`arg`, a final_arg_t). */
-static void final_written(void *arg, image_blob_t *blob, int status, const char *msg) {
+static void final_written(void *arg, image_blob_t *blob, int err, const char *msg) {
   final_arg_t *a = arg;
   daemon_t *d = a->d;
   if (blob) image_blob_release(d, blob);
   job_t *j = job_find(d, a->job_id);
   free(a);
-  if (j && j->state == JOB_FINISHING) job_end_visible(d, j, status == 200 ? NULL : msg);
+  if (j && j->state == JOB_FINISHING) job_end_visible(d, j, err == 0 ? NULL : msg);
 }
 
 static void ckpt_after(uv_work_t *req, int status) {

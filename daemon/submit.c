@@ -67,7 +67,7 @@ static int submit_seal(submit_work_t *s, void *blob, size_t len, const char *sta
     return ibpt_diag_set(&s->diag, s->err, "out of memory for the scene");
   snprintf(path, sizeof(path), "%s/scene.bin", state);
   if (ibpt_mkdir_p(state) != 0 || ibpt_file_write_atomic(path, sealed.base, sealed.len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
+    s->err = ibpt_diag_errno(&s->diag, errno, "cannot write %s", path);
     s->outcome = IMPORT_INTERNAL;
   }
   free(sealed.base);
@@ -81,13 +81,13 @@ void submit_prepare(submit_work_t *s) {
   snprintf(input, sizeof(input), "%s/input", s->dir);
   snprintf(state, sizeof(state), "%s/state", s->dir);
   if (ibpt_mkdir_p(input) != 0 || ibpt_mkdir_p(state) != 0) {
-    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot create %s: %s", s->dir, strerror(errno));
+    s->err = ibpt_diag_errno(&s->diag, errno, "cannot create %s", s->dir);
     submit_discard(s);
     return;
   }
   snprintf(path, sizeof(path), "%s/%s", input, s->is_bundle ? ".upload" : "scene.json");
   if (ibpt_file_write_atomic(path, s->body, s->body_len) != 0) {
-    s->err = ibpt_diag_set(&s->diag, ibpt_err_from_errno(errno), "cannot write %s: %s", path, strerror(errno));
+    s->err = ibpt_diag_errno(&s->diag, errno, "cannot write %s", path);
     submit_discard(s);
     return;
   }

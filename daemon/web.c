@@ -29,7 +29,7 @@ int web_route(daemon_t *d, h2o_req_t *req, const char *path) {
   int head = h2o_memis(req->method.base, req->method.len, H2O_STRLIT("HEAD"));
   h2o_headers_t *hs = &req->res.headers;
   if (!get && !head) {
-    req->res.status = 405;
+    req->res.status = ibpt_err_http_status(IBPT_EMETHOD);
     req->res.reason = "Method Not Allowed";
     h2o_add_header(&req->pool, hs, H2O_TOKEN_CONTENT_TYPE, NULL, H2O_STRLIT("text/plain"));
     h2o_send_inline(req, H2O_STRLIT("the page takes GET\n"));
@@ -47,7 +47,7 @@ int web_route(daemon_t *d, h2o_req_t *req, const char *path) {
     cJSON_AddStringToObject(e, "error", clean);
     int n = cJSON_PrintPreallocated(e, body, sizeof(body), 0) ? (int)strlen(body) : 0;
     cJSON_Delete(e);
-    req->res.status = 400;
+    req->res.status = ibpt_err_http_status(IBPT_EINVAL);
     req->res.reason = "Bad Request";
     h2o_add_header(&req->pool, hs, H2O_TOKEN_CONTENT_TYPE, NULL, H2O_STRLIT("application/json"));
     h2o_send_inline(req, body, (size_t)n);

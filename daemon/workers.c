@@ -278,16 +278,16 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   if (!m) return IBPT_ENOMEM;
   int err = ibpt_msg_hello_decode(f, m, diag);
   if (!err && m->protocol != IBPT_WIRE_VERSION)
-    err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: protocol %u, this daemon speaks %u", m->protocol,
+    err = ibpt_diag_set(diag, IBPT_EPROTO, "HELLO: protocol %u, this daemon speaks %u", m->protocol,
                         IBPT_WIRE_VERSION);
-  if (!err && m->num_devices == 0) err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: no devices");
+  if (!err && m->num_devices == 0) err = ibpt_diag_set(diag, IBPT_EPROTO, "HELLO: no devices");
   if (!err) {
     const auth_entry_t *e = auth_check(&w->d->auth, m->token, strlen(m->token));
     if (!e || e->role != AUTH_WORKER)
-      err = ibpt_diag_set(diag, IBPT_EPARSE, "HELLO: authentication failed (a worker token is needed)");
+      err = ibpt_diag_set(diag, IBPT_EAUTH, "HELLO: authentication failed (a worker token is needed)");
   }
   if (!err && workers_authenticated(w->d) >= w->d->max_workers)
-    err = ibpt_diag_set(diag, IBPT_ETOOBIG, "too many workers connected (--max-workers)");
+    err = ibpt_diag_set(diag, IBPT_ELIMIT, "too many workers connected (--max-workers)");
   if (err) {
     free(m);
     return err;
@@ -478,7 +478,7 @@ static int result_unknown(worker_t *w, const ibpt_msg_result_t *m, ibpt_diag_t *
     w->unknown_results = 0;
   }
   if (++w->unknown_results > DAEMON_MAX_UNKNOWN_RESULTS)
-    return ibpt_diag_set(diag, IBPT_EPARSE, "RESULT: more than %d for unknown assignments in %d s",
+    return ibpt_diag_set(diag, IBPT_ELIMIT, "RESULT: more than %d for unknown assignments in %d s",
                          DAEMON_MAX_UNKNOWN_RESULTS, DAEMON_UNKNOWN_WINDOW_MS / 1000);
   if (w->unknown_results <= 4)
     ibpt_log_line(
@@ -632,11 +632,11 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
   if (!w->hello_done && f->type != IBPT_MSG_HELLO) {
     send_error(w, "the first message must be HELLO");
     worker_drop(w, "spoke before HELLO");
-    return IBPT_EPARSE;
+    return IBPT_EPROTO;
   }
   switch (f->type) {
   case IBPT_MSG_HELLO:
-    err = w->hello_done ? ibpt_diag_set(&diag, IBPT_EPARSE, "HELLO sent twice") : on_hello(w, f, &diag);
+    err = w->hello_done ? ibpt_diag_set(&diag, IBPT_EPROTO, "HELLO sent twice") : on_hello(w, f, &diag);
     break;
   case IBPT_MSG_RESULT:
     err = on_result(w, f, &diag);
@@ -674,7 +674,7 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
     return 1;
   }
   default:
-    err = ibpt_diag_set(&diag, IBPT_EPARSE, "message type %u is not for the daemon", f->type);
+    err = ibpt_diag_set(&diag, IBPT_EPROTO, "message type %u is not for the daemon", f->type);
   }
   if (err) {
     send_error(w, diag.msg);

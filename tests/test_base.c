@@ -1,10 +1,16 @@
 /*
- * The one-of-each definitions of base/error.c: the technique names (the
- * renderer, the wire protocol, the daemon and the client parse and print
- * through them).
+ * The one-of-each definitions of base/error.c: the error table (names,
+ * messages, the HTTP status every daemon route answers for a code), errno
+ * pass-through (the code and the message carry the errno, across threads,
+ * from the file helpers too), and the technique names (the renderer, the
+ * wire protocol, the daemon and the client parse and print through them).
  */
+#include <errno.h>
+#include <pthread.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "ibpt/base.h"
 #include "test_util.h"

@@ -277,7 +277,8 @@ static int assignment_cancelled(void *user) {
   return stop;
 }
 
-/* Renders one assignment; returns 0, 1 if it was cancelled, or an error.
+/* Renders one assignment; returns 0, IBPT_ECANCELLED if it was
+ * cancelled, or another error code.
  * The device runs it whole (its own launches, sums kept on the device,
  * one readback); only the cancel hook runs between launches. */
 static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *out_rgb,
@@ -288,7 +289,7 @@ static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *o
   *rays = 0;
   if (assignment_cancelled(s)) {
     free(film);
-    return 1;
+    return IBPT_ECANCELLED;
   }
   ibpt_pass_params_t pp;
   memset(&pp, 0, sizeof(pp));
@@ -309,7 +310,7 @@ static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *o
     ibpt_device_set_cancel(s->dev, assignment_cancelled, s);
     rc = ibpt_device_run_pass(s->dev, a->technique, &pp, film, rays, diag);
     ibpt_device_set_cancel(s->dev, NULL, NULL);
-    if (rc == IBPT_EINTR) rc = 1;
+    if (rc == IBPT_EINTR) rc = IBPT_ECANCELLED;
   }
   if (rc == 0)
     for (size_t i = 0; i < pixels; i++)
@@ -384,7 +385,7 @@ static void *device_main(void *arg) {
         pthread_cond_broadcast(&f->cond);
       }
       pthread_mutex_unlock(&f->lock);
-    } else if (rc < 0) {
+    } else if (rc != IBPT_ECANCELLED) {
       ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.device_plus1 = IBPT_LOG_DEVICE(s->index)},
                     "ibpt-worker: device %d failed: %s\n", s->index, diag.msg);
       if (ibpt_msg_device_failed_encode(it->a.device, it->a.assignment, diag.msg, &frame) == 0)
@@ -586,7 +587,7 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     if (!it) return IBPT_ENOMEM;
     err = ibpt_msg_assign_decode(fr, &it->a, &diag);
     dev_slot_t *s = err ? NULL : slot_of(f, it->a.device);
-    if (!err && !s) err = ibpt_diag_set(&diag, IBPT_EPARSE, "ASSIGN: no device %u here", it->a.device);
+    if (!err && !s) err = ibpt_diag_set(&diag, IBPT_EPROTO, "ASSIGN: no device %u here", it->a.device);
     if (err) {
       free(it);
       break;
@@ -649,7 +650,7 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     return 1;
   }
   default:
-    err = ibpt_diag_set(&diag, IBPT_EPARSE, "message type %u is not for a worker", fr->type);
+    err = ibpt_diag_set(&diag, IBPT_EPROTO, "message type %u is not for a worker", fr->type);
   }
   if (err) {
     ibpt_buf_t frame;

@@ -1,8 +1,15 @@
 /*
- * Error codes shared by every part: functions return 0 or one of the
- * negative IBPT_E* codes below; ibpt_strerror() names them. Where a failure
- * needs more than a code (a JSON path, a file name, a driver log) the
- * function also fills an ibpt_diag_t with a sentence a user can act on.
+ * Error codes shared by every part: functions return 0 or a negative code,
+ * either one of the IBPT_E* codes below or a system call's errno passed
+ * through as -errno (libuv's convention: Linux's errno values are below
+ * 134, the IBPT_E* codes are -999 and up, below -IBPT_ERR_SYS_MAX).
+ * ibpt_strerror() names them. Where a failure needs more than a code (a
+ * JSON path, a file name, a driver log) the function also fills an
+ * ibpt_diag_t with a sentence a user can act on.
+ *
+ * The one table of codes: XX(NAME, message, HTTP status). The status is
+ * what every daemon route answers for the code (ibpt_err_http_status):
+ * the client's mistakes 4xx, the daemon's own failures 5xx.
  */
 #ifndef IBPT_BASE_H
 #define IBPT_BASE_H
@@ -10,32 +17,73 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define IBPT_ERRNO_MAP(XX)                                        \
-  XX(NOMEM, "out of memory")                                      \
-  XX(INVAL, "invalid argument")                                   \
-  XX(IO, "input/output error")                                    \
-  XX(TOOBIG, "input exceeds a size cap")                          \
-  XX(PARSE, "malformed input")                                    \
-  XX(SCENE, "invalid scene")                                      \
-  XX(FORMAT, "unsupported or corrupt binary format")              \
-  XX(CL, "OpenCL error")                                          \
-  XX(NODEV, "no usable OpenCL device")                            \
-  XX(BUILD, "OpenCL program build failed")                        \
-  XX(IMAGE, "image file error")                                   \
-  XX(INTR, "interrupted")                                         \
-  XX(NOSPC, "no space left on the storage")
+#define IBPT_ERRNO_MAP(XX)                                                         \
+  XX(NOMEM, "out of memory", 503)                                                  \
+  XX(INVAL, "invalid argument", 400)                                               \
+  XX(IO, "input/output error", 500)                                                \
+  XX(TOOBIG, "input exceeds a size cap", 413)                                      \
+  XX(PARSE, "malformed input", 400)                                                \
+  XX(SCENE, "invalid scene", 400)                                                  \
+  XX(FORMAT, "unsupported or corrupt binary format", 400)                          \
+  XX(CL, "OpenCL error", 500)                                                      \
+  XX(NODEV, "no usable OpenCL device", 500)                                        \
+  XX(BUILD, "OpenCL program build failed", 500)                                    \
+  XX(IMAGE, "image file error", 500)                                               \
+  XX(INTR, "interrupted", 500)                                                     \
+  XX(NOSPC, "no space left on the storage", 507)                                   \
+  XX(AUTH, "authentication required or failed", 401)                               \
+  XX(PERM, "not permitted for this role", 403)                                     \
+  XX(PROTO, "protocol violation", 400)                                             \
+  XX(LIMIT, "a limit is reached (busy): try again later", 503)                     \
+  XX(RATE, "request rate limit exceeded", 429)                                     \
+  XX(NOTFOUND, "no such object", 404)                                              \
+  XX(METHOD, "method not allowed", 405)                                            \
+  XX(STATE, "not possible in the object's current state", 409)                     \
+  XX(CANCELLED, "cancelled", 409)                                                  \
+  XX(TOOLONG, "name or path too long", 414)                                        \
+  XX(MEDIA, "unsupported media type", 415)                                         \
+  XX(IMPORT, "the input made its importer fail (crash, memory or CPU limit)", 422)
 
 typedef enum {
   IBPT_OK = 0,
-#define IBPT_ERRNO_ENUM(name, msg) IBPT_E##name,
+#define IBPT_ERRNO_ENUM(name, msg, http) IBPT_E##name,
   IBPT_ERRNO_BASE_ = -1000,
   IBPT_ERRNO_MAP(IBPT_ERRNO_ENUM)
 #undef IBPT_ERRNO_ENUM
   IBPT_ERRNO_END_
 } ibpt_errno_t;
 
-/* Returns a static string naming `err` (0 or a negative IBPT_E* code). */
+/* Codes -1 .. -IBPT_ERR_SYS_MAX are a system errno passed through
+ * (any errno Linux has, with room; the IBPT_E* codes lie below). */
+#define IBPT_ERR_SYS_MAX 511
+_Static_assert(IBPT_ERRNO_END_ - 1 < -IBPT_ERR_SYS_MAX, "IBPT_E* codes overlap passed-through errnos");
+
+/*
+ * Returns a static string for `err`: "success" for 0, the table's message
+ * for an IBPT_E* code, the system's description of the errno (without
+ * translation) for a passed-through -errno, "unknown error" otherwise.
+ */
 const char *ibpt_strerror(int err);
+
+/* The code's name without its prefix ("NOMEM", ...; "OK" for 0, "ERRNO"
+ * for a passed-through errno, "UNKNOWN" otherwise); static. */
+const char *ibpt_err_name(int err);
+
+/* The errno a code carries (a passed-through -errno), else 0. */
+int ibpt_err_errno(int err);
+
+/*
+ * The IBPT_E* class of a code: itself for IBPT_E* codes; for a
+ * passed-through errno IBPT_ENOSPC for a full disk, a quota or a file-size
+ * limit (ENOSPC, EDQUOT, EFBIG), IBPT_ENOMEM for ENOMEM, else IBPT_EIO.
+ */
+int ibpt_err_class(int err);
+
+/*
+ * The HTTP status every daemon route answers for `err` (the table above,
+ * through ibpt_err_class): 200 for 0, 500 for an unknown code.
+ */
+int ibpt_err_http_status(int err);
 
 /*
  * The techniques of a render, one definition for the renderer, the wire
@@ -75,11 +123,19 @@ int ibpt_diag_set(ibpt_diag_t *diag, int err, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));
 
 /*
- * The code for a failed system call's errno: IBPT_ENOSPC for a full disk,
- * a quota or a file-size limit (ENOSPC, EDQUOT, EFBIG), IBPT_ENOMEM for
- * ENOMEM, else IBPT_EIO.
+ * The code for a failed system call's errno `e`: -e, the errno passed
+ * through (ibpt_err_class() gives its IBPT_E* class); IBPT_EIO when `e`
+ * is not a positive errno.
  */
 int ibpt_err_from_errno(int e);
+
+/*
+ * ibpt_diag_set() for a failed system call: formats the reason into
+ * `diag` (which may be NULL) followed by ": " and the errno's description
+ * and "(errno N)", and returns ibpt_err_from_errno(e), so that the code
+ * and the message both carry the errno.
+ */
+int ibpt_diag_errno(ibpt_diag_t *diag, int e, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 
 /*
  * Text that is echoed in JSON (base/utf8.c). ibpt_utf8_valid: 1 when
@@ -118,12 +174,15 @@ typedef struct {
  * File helpers (base/fs.c).
  */
 
-/* Creates a folder and its parents; 0 or -1. */
+/* Creates a folder and its parents: 0, the failing mkdir's -errno
+ * (errno also set), or IBPT_ETOOLONG for a path of 1024 bytes or more. */
 int ibpt_mkdir_p(const char *path);
 /* Reads a whole file into a malloc'ed buffer (at most `cap` bytes). */
 int ibpt_file_read(const char *path, size_t cap, ibpt_buf_t *out, ibpt_diag_t *diag);
 /* Writes `len` bytes to `path` atomically: write, fsync, rename, fsync of
- * the folder. 0 or -1. */
+ * the folder. 0, the failing call's -errno (errno also set; a write of no
+ * bytes counts as ENOSPC), or IBPT_ETOOLONG for a path of 796 bytes or
+ * more. Safe on any thread: the code carries the errno back. */
 int ibpt_file_write_atomic(const char *path, const void *data, size_t len);
 
 /*
