@@ -88,7 +88,7 @@ int auth_load(const char *path, auth_t *a, ibpt_diag_t *diag) {
     const cJSON *hash = cJSON_GetObjectItemCaseSensitive(e, "sha256");
     auth_entry_t *x = &a->entries[i];
     if (!cJSON_IsString(name) || !cJSON_IsString(role) || !cJSON_IsString(hash) ||
-        strlen(hash->valuestring) != 64 || strlen(name->valuestring) >= sizeof(x->name) ||
+        !ibpt_sha256_hex_valid(hash->valuestring) || strlen(name->valuestring) >= sizeof(x->name) ||
         auth_role_parse(role->valuestring, &x->role) != 0) {
       cJSON_Delete(root);
       auth_free(a);
@@ -96,7 +96,7 @@ int auth_load(const char *path, auth_t *a, ibpt_diag_t *diag) {
                            path, i);
     }
     snprintf(x->name, sizeof(x->name), "%s", name->valuestring);
-    memcpy(x->sha256, hash->valuestring, 65);
+    memcpy(x->sha256, hash->valuestring, IBPT_SHA256_HEX_LEN);
     i++;
   }
   a->count = (unsigned)i;
@@ -106,12 +106,12 @@ int auth_load(const char *path, auth_t *a, ibpt_diag_t *diag) {
 
 const auth_entry_t *auth_check(const auth_t *a, const char *token, size_t len) {
   if (len == 0 || len > IBPT_WIRE_TOKEN_MAX) return NULL;
-  char h[65];
+  char h[IBPT_SHA256_HEX_LEN];
   ibpt_sha256_hex(token, len, h);
   const auth_entry_t *found = NULL;
   /* Every entry is compared, in constant time, whatever matches. */
   for (unsigned i = 0; i < a->count; i++)
-    if (CRYPTO_memcmp(h, a->entries[i].sha256, 64) == 0) found = &a->entries[i];
+    if (CRYPTO_memcmp(h, a->entries[i].sha256, IBPT_SHA256_HEX_LEN) == 0) found = &a->entries[i];
   return found;
 }
 
@@ -159,7 +159,7 @@ int auth_add(const char *path, const char *name, auth_role_t role, char token[65
     cJSON_Delete(root);
     return ibpt_diag_set(diag, IBPT_EIO, "no random bytes for a token");
   }
-  char h[65];
+  char h[IBPT_SHA256_HEX_LEN];
   ibpt_sha256_hex(token, 64, h);
   cJSON *e = cJSON_CreateObject();
   cJSON_AddStringToObject(e, "name", name);

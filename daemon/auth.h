@@ -15,7 +15,7 @@ typedef enum { AUTH_NONE = 0, AUTH_READ, AUTH_SUBMIT, AUTH_ADMIN, AUTH_WORKER } 
 typedef struct {
   char name[64];
   auth_role_t role;
-  char sha256[65]; /* of the token, hex */
+  char sha256[IBPT_SHA256_HEX_LEN]; /* of the token, hex */
 } auth_entry_t;
 
 typedef struct {

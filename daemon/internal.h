@@ -168,7 +168,7 @@ struct worker {
   ibpt_diag_t reader_diag;
   uint32_t num_devices;
   device_t devices[IBPT_WIRE_MAX_DEVICES];
-  char scenes_sent[16][65]; /* scenes this connection has received (ring) */
+  char scenes_sent[16][IBPT_SHA256_HEX_LEN]; /* scenes this connection has received (ring) */
   struct {
     uint64_t job;
     uint32_t count;
@@ -180,7 +180,7 @@ struct worker {
   uint32_t num_tags;
   char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
   int admin; /* worker_admin_t */
-  char token_sha256[65];
+  char token_sha256[IBPT_SHA256_HEX_LEN];
   uint64_t assignments_issued;
   worker_t *next;
 };
@@ -201,7 +201,7 @@ struct job {
   /* The compiled scene and its content address. */
   void *blob;
   size_t blob_len;
-  char scene_hash[65];
+  char scene_hash[IBPT_SHA256_HEX_LEN];
   /* The SCENE frame (zstd of the blob), made once in the thread pool when
    * the job first wants work; the job is not scheduled before it is there. */
   shared_frame_t *scene_frame;

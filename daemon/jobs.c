@@ -67,7 +67,7 @@ typedef struct {
   const void *blob; /* the job's: it is not freed while scene_preparing */
   void *owned;      /* the blob, handed over by job_forget() meanwhile */
   size_t blob_len;
-  char hash[65];
+  char hash[IBPT_SHA256_HEX_LEN];
   ibpt_buf_t frame;
   int err;
 } scene_work_t;
@@ -122,7 +122,7 @@ void job_scene_prepare(daemon_t *d, job_t *j) {
 job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t blob_len, int technique,
                   const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit,
                   uint32_t seed, ibpt_diag_t *diag) {
-  char hash[65];
+  char hash[IBPT_SHA256_HEX_LEN];
   ibpt_sha256_hex(blob, blob_len, hash);
   return job_create_hashed(d, hash, id, name, blob, blob_len, technique, ratio, priority, spp, time_limit, seed,
                            diag);

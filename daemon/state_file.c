@@ -46,14 +46,18 @@ static void seal(unsigned char *file, uint32_t kind, size_t payload_len) {
   uint64_t n = payload_len;
   memcpy(file + 8, v, 8);
   memcpy(file + 16, &n, 8);
-  SHA256(file + STATE_HEADER_BYTES, payload_len, file + 24);
+  ibpt_sha256_t h;
+  SHA256(file + STATE_HEADER_BYTES, payload_len, h.b);
+  memcpy(file + 24, h.b, IBPT_SHA256_LEN);
 }
 
 void state_file_reseal(void *file, size_t len) {
   unsigned char *b = file;
   uint64_t n = len - STATE_HEADER_BYTES;
   memcpy(b + 16, &n, 8);
-  SHA256(b + STATE_HEADER_BYTES, (size_t)n, b + 24);
+  ibpt_sha256_t h;
+  SHA256(b + STATE_HEADER_BYTES, (size_t)n, h.b);
+  memcpy(b + 24, h.b, IBPT_SHA256_LEN);
 }
 
 /* Checks the envelope of `buf`; on success *payload and *plen name the
@@ -74,9 +78,10 @@ static int unseal(const void *buf, size_t len, uint32_t kind, const unsigned cha
   if (n != len - STATE_HEADER_BYTES)
     return ibpt_diag_set(diag, IBPT_EFORMAT, "payload of %llu bytes announced, %zu present", (unsigned long long)n,
                          len - STATE_HEADER_BYTES);
-  unsigned char sum[32];
-  SHA256(b + STATE_HEADER_BYTES, (size_t)n, sum);
-  if (memcmp(sum, b + 24, 32) != 0) return ibpt_diag_set(diag, IBPT_EFORMAT, "checksum mismatch (SHA-256)");
+  ibpt_sha256_t sum, want;
+  memcpy(want.b, b + 24, IBPT_SHA256_LEN);
+  SHA256(b + STATE_HEADER_BYTES, (size_t)n, sum.b);
+  if (!ibpt_sha256_equal(&sum, &want)) return ibpt_diag_set(diag, IBPT_EFORMAT, "checksum mismatch (SHA-256)");
   *payload = b + STATE_HEADER_BYTES;
   *plen = (size_t)n;
   return 0;

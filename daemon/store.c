@@ -255,7 +255,7 @@ int store_new_job_id(daemon_t *d, uint64_t *id) {
 typedef struct row_op {
   int del; /* DELETE the row (then `folder` is removed), else INSERT OR REPLACE */
   uint64_t id;
-  char name[128], created[32], error[512], hash[65];
+  char name[128], created[32], error[512], hash[IBPT_SHA256_HEX_LEN];
   int state, technique, ratio[2], priority;
   int64_t spp[2], seed;
   uint64_t group; /* an animation's frame jobs: their group and frame */
@@ -1138,7 +1138,7 @@ int store_load(daemon_t *d) {
       free(file.base);
     }
     const char *hash = (const char *)sqlite3_column_text(st, 13);
-    char got[65];
+    char got[IBPT_SHA256_HEX_LEN];
     if (!err) {
       ibpt_sha256_hex(blob.base, blob.len, got);
       if (!hash || strcmp(hash, got))

@@ -23,7 +23,7 @@ typedef struct {
   import_outcome_t outcome;
   void *blob;
   size_t blob_len;
-  char scene_hash[65]; /* the blob's SHA-256, hashed here rather than on the loop */
+  char scene_hash[IBPT_SHA256_HEX_LEN]; /* the blob's SHA-256, hashed here rather than on the loop */
   char scene_name[128];
   int err;
   ibpt_diag_t diag;
@@ -35,7 +35,7 @@ typedef struct {
   uint64_t *frame_ids;
   void **frame_blobs;
   size_t *frame_lens;
-  char (*frame_hashes)[65]; /* each frame's SHA-256 (NULL: out of memory, hashed on the loop) */
+  char (*frame_hashes)[IBPT_SHA256_HEX_LEN]; /* each frame's SHA-256 (NULL: out of memory, hashed on the loop) */
 } submit_work_t;
 
 /* Writes the upload into s->dir/input and has an import child (import.h),

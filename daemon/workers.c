@@ -645,7 +645,7 @@ static int on_frame(void *user, const ibpt_frame_t *f) {
     err = on_heartbeat(w, f, &diag);
     break;
   case IBPT_MSG_SCENE_REQ: {
-    char hash[65];
+    char hash[IBPT_SHA256_HEX_LEN];
     err = ibpt_msg_scene_req_decode(f, hash, &diag);
     if (err) break;
     job_t *j;

@@ -204,21 +204,14 @@ static int dec_id(const dec_t *d, const cJSON *obj, const char *key, const char 
   return 0;
 }
 
-static int is_hash(const char *s) {
-  for (int i = 0; i < 64; i++)
-    if (!((s[i] >= '0' && s[i] <= '9') || (s[i] >= 'a' && s[i] <= 'f'))) return 0;
-  return s[64] == '\0';
-}
-
-static int dec_hash_item(const dec_t *d, const cJSON *it, const char *path, char out[65]) {
-  if (!cJSON_IsString(it) || it->valuestring == NULL || strlen(it->valuestring) != 64 ||
-      !is_hash(it->valuestring))
+static int dec_hash_item(const dec_t *d, const cJSON *it, const char *path, char out[IBPT_SHA256_HEX_LEN]) {
+  if (!cJSON_IsString(it) || !ibpt_sha256_hex_valid(it->valuestring))
     return bad(d, path, "must be 64 lowercase hex digits (a SHA-256)");
-  memcpy(out, it->valuestring, 65);
+  memcpy(out, it->valuestring, IBPT_SHA256_HEX_LEN);
   return 0;
 }
 
-static int dec_hash(const dec_t *d, const cJSON *obj, const char *key, char out[65]) {
+static int dec_hash(const dec_t *d, const cJSON *obj, const char *key, char out[IBPT_SHA256_HEX_LEN]) {
   const cJSON *it;
   int rc = dec_item(d, obj, key, key, 1, &it);
   if (rc != 0) return rc;
@@ -315,7 +308,7 @@ static void enc_id(enc_t *e, cJSON *obj, const char *key, uint64_t v) {
 }
 
 static void enc_hash(enc_t *e, cJSON *obj, const char *key, const char *h) {
-  if (h == NULL || strnlen(h, 65) != 64 || !is_hash(h)) return enc_fail(e, IBPT_EINVAL);
+  if (h == NULL || !ibpt_sha256_hex_valid(h)) return enc_fail(e, IBPT_EINVAL);
   enc_str(e, obj, key, h, 64);
 }
 
@@ -441,7 +434,7 @@ int ibpt_msg_hello_encode(const ibpt_msg_hello_t *m, ibpt_buf_t *out) {
   cJSON *scenes = enc_array(&e, root, "scenes", m->num_scenes);
   for (uint32_t i = 0; scenes != NULL && i < m->num_scenes; i++) {
     const char *h = m->scenes[i];
-    if (strnlen(h, 65) != 64 || !is_hash(h)) {
+    if (!ibpt_sha256_hex_valid(h)) {
       enc_fail(&e, IBPT_EINVAL);
       break;
     }
@@ -594,7 +587,7 @@ int ibpt_msg_welcome_decode(const ibpt_frame_t *f, char worker_id[32], uint32_t 
  * digits) into a malloc'ed frame at `*out` that the caller frees.
  * Returns 0, IBPT_EINVAL or IBPT_ENOMEM.
  */
-int ibpt_msg_scene_req_encode(const char scene[65], ibpt_buf_t *out) {
+int ibpt_msg_scene_req_encode(const char scene[IBPT_SHA256_HEX_LEN], ibpt_buf_t *out) {
   enc_t e;
   cJSON *root = enc_begin(&e);
   enc_hash(&e, root, "scene", scene);
@@ -605,7 +598,7 @@ int ibpt_msg_scene_req_encode(const char scene[65], ibpt_buf_t *out) {
  * Decodes a SCENE_REQ frame's scene hash into `scene` (NUL-terminated).
  * Returns 0 or IBPT_EPARSE.
  */
-int ibpt_msg_scene_req_decode(const ibpt_frame_t *f, char scene[65], ibpt_diag_t *diag) {
+int ibpt_msg_scene_req_decode(const ibpt_frame_t *f, char scene[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
   dec_t d;
   cJSON *root;
   int rc = dec_begin(&d, f, IBPT_MSG_SCENE_REQ, &root, diag);
@@ -622,7 +615,7 @@ int ibpt_msg_scene_req_decode(const ibpt_frame_t *f, char scene[65], ibpt_diag_t
  * `*out` receives a malloc'ed frame the caller frees. Returns 0,
  * IBPT_EINVAL or IBPT_ENOMEM.
  */
-int ibpt_msg_scene_encode(const char scene[65], const void *blob, size_t len, ibpt_buf_t *out) {
+int ibpt_msg_scene_encode(const char scene[IBPT_SHA256_HEX_LEN], const void *blob, size_t len, ibpt_buf_t *out) {
   out->base = NULL;
   out->len = 0;
   if ((uint64_t)len > MSG_EXACT_MAX_U64 || (blob == NULL && len != 0)) return IBPT_EINVAL;
@@ -648,7 +641,7 @@ int ibpt_msg_scene_encode(const char scene[65], const void *blob, size_t len, ib
  * ibpt_zstd_decompress() with raw_size and limits.max_scene_raw and
  * checks the blob's SHA-256 against `scene`. Returns 0 or IBPT_EPARSE.
  */
-int ibpt_msg_scene_decode(const ibpt_frame_t *f, char scene[65], uint64_t *raw_size,
+int ibpt_msg_scene_decode(const ibpt_frame_t *f, char scene[IBPT_SHA256_HEX_LEN], uint64_t *raw_size,
                           ibpt_diag_t *diag) {
   dec_t d;
   cJSON *root;

@@ -456,23 +456,19 @@ int ibpt_zstd_decompress(const void *data, size_t len, size_t raw_size, size_t c
   return 0;
 }
 
-/*
- * Writes the SHA-256 of `len` bytes at `data` as 64 lowercase hex digits
- * and a NUL into `out`. Should OpenSSL fail (it does not for SHA-256
- * short of memory exhaustion), `out` is the empty string, which no hash
- * check accepts.
- */
-void ibpt_sha256_hex(const void *data, size_t len, char out[65]) {
-  static const char hex[] = "0123456789abcdef";
+int ibpt_sha256(const void *data, size_t len, ibpt_sha256_t *out) {
   static const unsigned char empty = 0;
   unsigned char md[EVP_MAX_MD_SIZE];
   unsigned int md_len = 0;
+  memset(out, 0, sizeof(*out));
   if (data == NULL) data = &empty;
+  if (EVP_Digest(data, len, md, &md_len, EVP_sha256(), NULL) != 1 || md_len != IBPT_SHA256_LEN) return IBPT_ENOMEM;
+  memcpy(out->b, md, IBPT_SHA256_LEN);
+  return 0;
+}
+
+void ibpt_sha256_hex(const void *data, size_t len, char out[IBPT_SHA256_HEX_LEN]) {
+  ibpt_sha256_t h;
   out[0] = '\0';
-  if (EVP_Digest(data, len, md, &md_len, EVP_sha256(), NULL) != 1 || md_len != 32) return;
-  for (unsigned i = 0; i < 32; i++) {
-    out[2 * i] = hex[md[i] >> 4];
-    out[2 * i + 1] = hex[md[i] & 15];
-  }
-  out[64] = '\0';
+  if (ibpt_sha256(data, len, &h) == 0) ibpt_sha256_to_hex(&h, out);
 }

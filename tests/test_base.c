@@ -40,7 +40,157 @@ static void test_techniques(void) {
   ASSERT_EQ_INT(ibpt_technique_parse(NULL, &got), IBPT_EINVAL);
 }
 
+/* The statuses the daemon's routes answer (docs/http-api.md,
+ * tests/test_daemon_http.c's table): one row per code. */
+static void test_http_table(void) {
+  static const struct {
+    int err, status;
+  } want[] = {
+      {0, 200},
+      {IBPT_EINVAL, 400},      {IBPT_EPARSE, 400},   {IBPT_ESCENE, 400},     {IBPT_EFORMAT, 400},
+      {IBPT_EPROTO, 400},      {IBPT_EAUTH, 401},    {IBPT_EPERM, 403},      {IBPT_ENOTFOUND, 404},
+      {IBPT_EMETHOD, 405},     {IBPT_ESTATE, 409},   {IBPT_ECANCELLED, 409}, {IBPT_ETOOBIG, 413},
+      {IBPT_ETOOLONG, 414},    {IBPT_EMEDIA, 415},   {IBPT_EIMPORT, 422},    {IBPT_ERATE, 429},
+      {IBPT_EIO, 500},         {IBPT_ECL, 500},      {IBPT_ENODEV, 500},     {IBPT_EBUILD, 500},
+      {IBPT_EIMAGE, 500},      {IBPT_EINTR, 500},    {IBPT_ENOMEM, 503},     {IBPT_ELIMIT, 503},
+      {IBPT_ENOSPC, 507},
+      /* passed-through errnos by their class */
+      {-ENOSPC, 507},          {-EDQUOT, 507},       {-EFBIG, 507},          {-ENOMEM, 503},
+      {-ENOENT, 500},          {-EACCES, 500},       {-EIO, 500},
+      /* not a code */
+      {-5000, 500},            {IBPT_ERRNO_END_, 500}, {7, 500},
+  };
+  for (size_t i = 0; i < sizeof(want) / sizeof(want[0]); i++) {
+    if (ibpt_err_http_status(want[i].err) != want[i].status)
+      fprintf(stderr, "code %d (%s): status %d, want %d\n", want[i].err, ibpt_err_name(want[i].err),
+              ibpt_err_http_status(want[i].err), want[i].status);
+    ASSERT_EQ_INT(ibpt_err_http_status(want[i].err), want[i].status);
+  }
+  /* Every code of the table: a name, a message and an error status, all
+   * distinct names, and no code inside the errno range. */
+  int n = 0;
+  for (int e = IBPT_ERRNO_BASE_ + 1; e < IBPT_ERRNO_END_; e++, n++) {
+    ASSERT(e < -IBPT_ERR_SYS_MAX);
+    ASSERT(strcmp(ibpt_err_name(e), "UNKNOWN") != 0 && strcmp(ibpt_err_name(e), "ERRNO") != 0);
+    ASSERT(strcmp(ibpt_strerror(e), "unknown error") != 0);
+    int st = ibpt_err_http_status(e);
+    ASSERT(st >= 400 && st <= 599);
+    ASSERT_EQ_INT(ibpt_err_errno(e), 0);
+    ASSERT_EQ_INT(ibpt_err_class(e), e);
+    for (int f = IBPT_ERRNO_BASE_ + 1; f < e; f++) ASSERT(strcmp(ibpt_err_name(e), ibpt_err_name(f)) != 0);
+  }
+  ASSERT_EQ_INT(n, 25);
+  ASSERT_STR_EQ(ibpt_err_name(IBPT_EAUTH), "AUTH");
+  ASSERT_STR_EQ(ibpt_err_name(IBPT_ECANCELLED), "CANCELLED");
+  ASSERT_STR_EQ(ibpt_err_name(0), "OK");
+  ASSERT_STR_EQ(ibpt_err_name(-ENOENT), "ERRNO");
+  ASSERT_STR_EQ(ibpt_err_name(-5000), "UNKNOWN");
+  ASSERT_STR_EQ(ibpt_strerror(IBPT_ENOTFOUND), "no such object");
+  ASSERT_STR_EQ(ibpt_strerror(0), "success");
+  ASSERT_STR_EQ(ibpt_strerror(-5000), "unknown error");
+}
+
+/* A write on another thread (as the daemon's pool does): its errno comes
+ * back in the code, whatever errno the caller's thread has meanwhile. */
+typedef struct {
+  const char *path;
+  int rc;
+} write_job_t;
+
+static void *write_thread(void *arg) {
+  write_job_t *w = arg;
+  w->rc = ibpt_file_write_atomic(w->path, "x", 1);
+  errno = 0; /* what a pool thread's next call would do to it */
+  return NULL;
+}
+
+static void test_errno_pass_through(void) {
+  /* The code is -errno; the class and status follow it. */
+  ASSERT_EQ_INT(ibpt_err_from_errno(ENOENT), -ENOENT);
+  ASSERT_EQ_INT(ibpt_err_errno(-ENOENT), ENOENT);
+  ASSERT_EQ_INT(ibpt_err_class(-ENOENT), IBPT_EIO);
+  ASSERT_EQ_INT(ibpt_err_class(-ENOSPC), IBPT_ENOSPC);
+  ASSERT_EQ_INT(ibpt_err_class(-ENOMEM), IBPT_ENOMEM);
+  ASSERT_EQ_INT(ibpt_err_from_errno(0), IBPT_EIO); /* no errno: no pass-through */
+  ASSERT_EQ_INT(ibpt_err_from_errno(-3), IBPT_EIO);
+  ASSERT_STR_EQ(ibpt_strerror(-ENOENT), "No such file or directory");
+  ASSERT_STR_EQ(ibpt_strerror(-ENOSPC), "No space left on device");
+  /* The message says so. */
+  ibpt_diag_t diag = {{0}};
+  int err = ibpt_diag_errno(&diag, EACCES, "cannot write %s", "/x/y");
+  ASSERT_EQ_INT(err, -EACCES);
+  ASSERT_STR_EQ(diag.msg, "cannot write /x/y: Permission denied (errno 13)");
+  ASSERT_EQ_INT(ibpt_diag_errno(NULL, ENOSPC, "x"), -ENOSPC);
+  /* A long reason keeps its errno when there is room and never overflows. */
+  char longpath[600];
+  memset(longpath, 'a', sizeof(longpath) - 1);
+  longpath[sizeof(longpath) - 1] = '\0';
+  ASSERT_EQ_INT(ibpt_diag_errno(&diag, ENOENT, "cannot write %s", longpath), -ENOENT);
+  ASSERT_EQ_INT((int)strlen(diag.msg), (int)sizeof(diag.msg) - 1);
+
+  /* The file helpers return the failing call's -errno. */
+  char dir[] = "/tmp/ibpt-test-base-XXXXXX";
+  ASSERT(mkdtemp(dir) != NULL);
+  char path[256], file[256];
+  snprintf(file, sizeof(file), "%s/file", dir);
+  ASSERT_EQ_INT(ibpt_file_write_atomic(file, "x", 1), 0);
+  snprintf(path, sizeof(path), "%s/file/sub", dir); /* below a file */
+  ASSERT_EQ_INT(ibpt_mkdir_p(path), -ENOTDIR);
+  snprintf(path, sizeof(path), "%s/missing/file", dir);
+  write_job_t w = {path, 0};
+  pthread_t th;
+  ASSERT_EQ_INT(pthread_create(&th, NULL, write_thread, &w), 0);
+  ASSERT_EQ_INT(pthread_join(th, NULL), 0);
+  ASSERT_EQ_INT(w.rc, -ENOENT);
+  ASSERT_EQ_INT(ibpt_err_http_status(w.rc), 500);
+  /* Paths the helpers cannot hold: a code of their own, nothing written. */
+  char huge[2048];
+  memset(huge, 'b', sizeof(huge) - 1);
+  huge[sizeof(huge) - 1] = '\0';
+  ASSERT_EQ_INT(ibpt_mkdir_p(huge), IBPT_ETOOLONG);
+  ASSERT_EQ_INT(ibpt_file_write_atomic(huge, "x", 1), IBPT_ETOOLONG);
+  ASSERT_EQ_INT(ibpt_err_http_status(IBPT_ETOOLONG), 414);
+  ASSERT_EQ_INT(unlink(file), 0);
+  ASSERT_EQ_INT(rmdir(dir), 0);
+}
+
+/* The digest's text form: exactly 64 lowercase hex digits. */
+static void test_sha256_text(void) {
+  ibpt_sha256_t h, back;
+  for (int i = 0; i < IBPT_SHA256_LEN; i++) h.b[i] = (uint8_t)(i * 37 + 5);
+  char hex[IBPT_SHA256_HEX_LEN];
+  ibpt_sha256_to_hex(&h, hex);
+  ASSERT_EQ_INT((int)strlen(hex), 64);
+  ASSERT_STR_EQ(hex, "052a4f7499bee3082d52779cc1e60b30557a9fc4e90e33587da2c7ec11365b80");
+  ASSERT_EQ_INT(ibpt_sha256_from_hex(hex, &back), 0);
+  ASSERT(ibpt_sha256_equal(&h, &back));
+  ASSERT(ibpt_sha256_hex_valid(hex));
+  back.b[31] ^= 1;
+  ASSERT(!ibpt_sha256_equal(&h, &back));
+  char bad[80];
+  static const int cut[] = {0, 1, 63};
+  for (size_t i = 0; i < sizeof(cut) / sizeof(cut[0]); i++) { /* too short */
+    memcpy(bad, hex, (size_t)cut[i]);
+    bad[cut[i]] = '\0';
+    ASSERT_EQ_INT(ibpt_sha256_from_hex(bad, &back), IBPT_EINVAL);
+  }
+  snprintf(bad, sizeof(bad), "%s0", hex); /* too long */
+  ASSERT_EQ_INT(ibpt_sha256_from_hex(bad, &back), IBPT_EINVAL);
+  static const char subst[] = {'A', 'F', 'g', ' ', '-', 'x'};
+  for (size_t i = 0; i < sizeof(subst); i++) { /* not lowercase hex */
+    memcpy(bad, hex, sizeof(hex));
+    bad[17] = subst[i];
+    ASSERT_EQ_INT(ibpt_sha256_from_hex(bad, &back), IBPT_EINVAL);
+    ASSERT(!ibpt_sha256_hex_valid(bad));
+  }
+  ASSERT_EQ_INT(ibpt_sha256_from_hex(NULL, &back), IBPT_EINVAL);
+  ASSERT(!ibpt_sha256_hex_valid(NULL));
+}
+
 int main(void) {
+  test_sha256_text();
+  test_http_table();
+  test_errno_pass_through();
   test_techniques();
   printf("test_base: all passed\n");
   return 0;

@@ -414,6 +414,15 @@ static void test_sha256(void) {
   ASSERT(strcmp(hex, "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855") == 0);
   ibpt_sha256_hex(NULL, 0, hex);
   ASSERT(strcmp(hex, "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855") == 0);
+  /* The binary digest and its text form agree both ways. */
+  ibpt_sha256_t d, back;
+  ASSERT_EQ_INT(ibpt_sha256("abc", 3, &d), 0);
+  ASSERT_EQ_INT(d.b[0], 0xba);
+  ASSERT_EQ_INT(d.b[31], 0xad);
+  ASSERT_EQ_INT(ibpt_sha256_from_hex("ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad", &back), 0);
+  ASSERT(ibpt_sha256_equal(&d, &back));
+  ibpt_sha256_to_hex(&d, hex);
+  ASSERT(strcmp(hex, "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad") == 0);
 }
 
 static void test_zstd(void) {

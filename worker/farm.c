@@ -46,7 +46,7 @@ typedef struct result_item {
 } result_item_t;
 
 typedef struct {
-  char hash[65];
+  char hash[IBPT_SHA256_HEX_LEN];
   void *blob;
   size_t len;
   uint64_t used;
@@ -73,7 +73,7 @@ typedef struct {
   int faults_injected;  /* launches failed by the IBPT_FAULT_DEVICE hook */
   uint64_t running_job; /* job of the running assignment */
   int abort;            /* the running assignment should stop */
-  char current_scene[65];
+  char current_scene[IBPT_SHA256_HEX_LEN];
   double samples_per_second;
   /* For --metrics (under f->lock): assignments rendered, their samples
    * (paths) and rays, time spent rendering, failed assignments. */
@@ -559,7 +559,7 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     break;
   }
   case IBPT_MSG_SCENE: {
-    char hash[65];
+    char hash[IBPT_SHA256_HEX_LEN];
     uint64_t raw;
     err = ibpt_msg_scene_decode(fr, hash, &raw, &diag);
     if (err) break;
@@ -567,7 +567,7 @@ static int on_frame(void *user, const ibpt_frame_t *fr) {
     err = ibpt_zstd_decompress(fr->payload, (size_t)fr->payload_len, (size_t)raw,
                                (size_t)f->limits.max_scene_raw, &blob, &diag);
     if (err) break;
-    char got[65];
+    char got[IBPT_SHA256_HEX_LEN];
     ibpt_sha256_hex(blob, (size_t)raw, got);
     if (strcmp(got, hash) != 0) {
       free(blob);

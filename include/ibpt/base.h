@@ -205,6 +205,28 @@ int ibpt_file_read_capped(const char *path, size_t cap, char **out,
                           size_t *out_len, char *why);
 
 /*
+ * The one digest type (base/hash.c): a SHA-256, as binary, and its text
+ * form, 64 lowercase hex digits and a NUL (IBPT_SHA256_HEX_LEN bytes), the
+ * form the wire protocol, the job table, the auth file and the logs use
+ * wherever a digest appears. ibpt_sha256_to_hex writes the text form;
+ * ibpt_sha256_from_hex reads exactly 64 lowercase hex digits followed by
+ * the NUL (`out` may be NULL: a check only): 0 or IBPT_EINVAL, never
+ * reading past the string's end; ibpt_sha256_hex_valid: 1 when it would
+ * read. ibpt_sha256_equal: 1 when equal, in time independent of the
+ * contents (for token digests). The digest of bytes: ibpt_sha256 in
+ * ibpt/protocol.h (libcrypto).
+ */
+#define IBPT_SHA256_LEN 32
+#define IBPT_SHA256_HEX_LEN (2 * IBPT_SHA256_LEN + 1)
+typedef struct {
+  uint8_t b[IBPT_SHA256_LEN];
+} ibpt_sha256_t;
+void ibpt_sha256_to_hex(const ibpt_sha256_t *h, char out[IBPT_SHA256_HEX_LEN]);
+int ibpt_sha256_from_hex(const char *s, ibpt_sha256_t *out);
+int ibpt_sha256_hex_valid(const char *s);
+int ibpt_sha256_equal(const ibpt_sha256_t *a, const ibpt_sha256_t *b);
+
+/*
  * Returns a 64-bit FNV-1a hash of the blob, for content addressing and
  * cache keys.
  */

@@ -137,8 +137,12 @@ int ibpt_zstd_compress(const void *data, size_t len, int level, ibpt_buf_t *out)
 int ibpt_zstd_decompress(const void *data, size_t len, size_t raw_size, size_t cap, void **out,
                          ibpt_diag_t *diag);
 
-/* SHA-256 of `len` bytes as 64 lowercase hex digits plus NUL. */
-void ibpt_sha256_hex(const void *data, size_t len, char out[65]);
+/* The SHA-256 of `len` bytes (ibpt_sha256_t, ibpt/base.h): 0, or
+ * IBPT_ENOMEM should OpenSSL fail (`*out` zeroed). */
+int ibpt_sha256(const void *data, size_t len, ibpt_sha256_t *out);
+/* The same in its text form (ibpt_sha256_to_hex); should OpenSSL fail,
+ * `out` is the empty string, which no hash check accepts. */
+void ibpt_sha256_hex(const void *data, size_t len, char out[IBPT_SHA256_HEX_LEN]);
 
 #define IBPT_WIRE_NAME_MAX 128
 #define IBPT_WIRE_TOKEN_MAX 256
@@ -175,7 +179,7 @@ typedef struct {
   uint32_t num_devices;
   ibpt_wire_device_t devices[IBPT_WIRE_MAX_DEVICES];
   uint32_t num_scenes;
-  char scenes[IBPT_WIRE_MAX_DEVICES][65]; /* cached scene hashes, at most 64 listed */
+  char scenes[IBPT_WIRE_MAX_DEVICES][IBPT_SHA256_HEX_LEN]; /* cached scene hashes, at most 64 listed */
   uint32_t num_tags;                       /* 0 when the key is absent */
   char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
 } ibpt_msg_hello_t;
@@ -184,7 +188,7 @@ typedef struct {
   uint64_t assignment, job;
   uint32_t device;
   uint32_t technique; /* IBPT_TECH_PT or IBPT_TECH_LT */
-  char scene[65];
+  char scene[IBPT_SHA256_HEX_LEN];
   uint32_t sample_begin, sample_count, seed;
   uint32_t width, height, max_depth, rr_depth;
   float n_pt, n_lt;
@@ -222,11 +226,11 @@ int ibpt_msg_hello_decode(const ibpt_frame_t *f, ibpt_msg_hello_t *m, ibpt_diag_
 int ibpt_msg_welcome_encode(const char *worker_id, uint32_t heartbeat_ms, ibpt_buf_t *out);
 int ibpt_msg_welcome_decode(const ibpt_frame_t *f, char worker_id[32], uint32_t *heartbeat_ms,
                             ibpt_diag_t *diag);
-int ibpt_msg_scene_req_encode(const char scene[65], ibpt_buf_t *out);
-int ibpt_msg_scene_req_decode(const ibpt_frame_t *f, char scene[65], ibpt_diag_t *diag);
+int ibpt_msg_scene_req_encode(const char scene[IBPT_SHA256_HEX_LEN], ibpt_buf_t *out);
+int ibpt_msg_scene_req_decode(const ibpt_frame_t *f, char scene[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag);
 /* SCENE compresses `blob` itself. */
-int ibpt_msg_scene_encode(const char scene[65], const void *blob, size_t len, ibpt_buf_t *out);
-int ibpt_msg_scene_decode(const ibpt_frame_t *f, char scene[65], uint64_t *raw_size,
+int ibpt_msg_scene_encode(const char scene[IBPT_SHA256_HEX_LEN], const void *blob, size_t len, ibpt_buf_t *out);
+int ibpt_msg_scene_decode(const ibpt_frame_t *f, char scene[IBPT_SHA256_HEX_LEN], uint64_t *raw_size,
                           ibpt_diag_t *diag);
 int ibpt_msg_assign_encode(const ibpt_msg_assign_t *m, ibpt_buf_t *out);
 int ibpt_msg_assign_decode(const ibpt_frame_t *f, ibpt_msg_assign_t *m, ibpt_diag_t *diag);

@@ -72,8 +72,8 @@ ibpt_fuzz_target(scene
 # The wire protocol (frames, messages, zstd payloads); seeds are one valid
 # frame of every type and two sessions (IBPT_WRITE_FRAME_CORPUS=... test_protocol).
 ibpt_fuzz_target(frame
-  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/protocol/wire.c
-          ${CMAKE_SOURCE_DIR}/protocol/messages.c
+  SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c ${CMAKE_SOURCE_DIR}/base/hash.c
+          ${CMAKE_SOURCE_DIR}/protocol/wire.c ${CMAKE_SOURCE_DIR}/protocol/messages.c
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/kernels/shared
   LIBS PkgConfig::CJSON PkgConfig::ZSTD OpenSSL::Crypto m
   DICT frame.dict)
@@ -126,7 +126,7 @@ ibpt_fuzz_target(query
 # scenes, read back as outside bytes; seeds from
 # IBPT_WRITE_STATE_CORPUS=tests/fuzz/corpus test_state.
 set(IBPT_STATE_FUZZ_SOURCES ${CMAKE_SOURCE_DIR}/base/error.c ${CMAKE_SOURCE_DIR}/base/fs.c
-    ${CMAKE_SOURCE_DIR}/daemon/state_file.c ${CMAKE_SOURCE_DIR}/scene/validate.c)
+    ${CMAKE_SOURCE_DIR}/base/hash.c ${CMAKE_SOURCE_DIR}/daemon/state_file.c ${CMAKE_SOURCE_DIR}/scene/validate.c)
 ibpt_fuzz_target(checkpoint
   SOURCES ${IBPT_STATE_FUZZ_SOURCES}
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/kernels/shared
