@@ -19,6 +19,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "ibpt/opts.h"
 #include "ibpt/scene.h"
 #include "ibpt/protocol.h"
 #include "internal.h"
@@ -59,14 +60,11 @@ typedef struct {
   ibpt_http_t *http; /* opened on first use */
 } cli_t;
 
-/* Options: the common ones and each command's own, matched by table. */
-typedef struct {
-  const char *name;
-  const char *alias; /* a short form such as "-o", or NULL */
-  int takes_value;
-} optspec_t;
-
-#define MAX_OPTS 20
+/* Options: the common ones and each command's own, matched by table
+ * (ibpt/opts.h, the style of every program); --help is written from the
+ * tables. */
+#define MAX_OPTS 20 /* of one command: submit has 17 */
+#define NUM_COMMON 4
 #define MAX_POS 2
 
 typedef struct {
@@ -79,7 +77,9 @@ struct command {
   const char *name;
   int (*run)(cli_t *c, int argc, char **argv);
   const char *synopsis;
-  const char *help;
+  const char *help; /* what it does; its options follow from `opts` */
+  const ibpt_opt_t *opts;
+  int nopts;
 };
 
 static const command_t *find_command(const char *name);
@@ -112,18 +112,27 @@ static int fail(cli_t *c, const char *fmt, ...) {
   return IBPT_EXIT_FAIL;
 }
 
-static const char common_help[] =
-    "common options (before or after the command):\n"
-    "  --daemon URL    daemon address (default $IBPT_DAEMON, else " IBPT_CLIENT_DEFAULT_DAEMON ")\n"
-    "  --token TOKEN   bearer token sent to the daemon (default $IBPT_TOKEN, else the admin.token\n"
-    "                  a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt, sent\n"
-    "                  only to that daemon's own loopback address)\n"
-    "  --timeout S     limit on each request in seconds, 0 for none (default 120)\n"
-    "  --json          print the daemon's JSON instead of text\n"
-    "exit status: 0 success, 1 failure, 2 usage error, 130 interrupted\n";
+static const ibpt_opt_t common_opts[NUM_COMMON] = {
+    {"--daemon", NULL, "URL", "daemon address (default $IBPT_DAEMON, else " IBPT_CLIENT_DEFAULT_DAEMON ")"},
+    {"--token", NULL, "TOKEN", "bearer token sent to the daemon (default $IBPT_TOKEN, else the\n"
+                               "admin.token a local daemon left in $IBPT_DATA, ./ibpt-data or\n"
+                               "/var/lib/ibpt, sent only to that daemon's own loopback address)"},
+    {"--timeout", NULL, "S", "limit on each request in seconds, 0 for none (default 120)"},
+    {"--json", NULL, NULL, "print the daemon's JSON instead of text"}};
 
-static const optspec_t common_opts[] = {
-    {"--daemon", NULL, 1}, {"--token", NULL, 1}, {"--timeout", NULL, 1}, {"--json", NULL, 0}};
+/* The common options' part of every --help. */
+static void common_help(FILE *f) {
+  ibpt_opts_help_list(f, "common options (before or after the command):", common_opts, NUM_COMMON);
+  fprintf(f, "exit status: 0 success, 1 failure, 2 usage error, 130 interrupted\n");
+}
+
+/* A command's --help: its synopsis, what it does, its options and the
+ * common ones. */
+static void command_help(FILE *f, const command_t *cmd) {
+  fprintf(f, "usage: ibpt %s\n%s", cmd->synopsis, cmd->help);
+  ibpt_opts_help_list(f, "options:", cmd->opts, cmd->nopts);
+  common_help(f);
+}
 
 /* Applies a common option; returns 0 or a usage error. */
 static int set_common(cli_t *c, int k, const char *v) {
@@ -144,69 +153,33 @@ static int set_common(cli_t *c, int k, const char *v) {
   }
 }
 
-/* Matches argv[*i] against one option spec; as ibpt_args_value(). */
-static int match_opt(int argc, char **argv, int *i, const optspec_t *o, const char **v) {
-  if (!o->takes_value) {
-    if (!strcmp(argv[*i], o->name) || (o->alias && !strcmp(argv[*i], o->alias))) {
-      *v = "";
-      return 1;
-    }
-    return 0;
-  }
-  int m = ibpt_args_value(argc, argv, i, o->name, v);
-  if (m == 0 && o->alias) m = ibpt_args_value(argc, argv, i, o->alias, v);
-  return m;
-}
-
 /*
  * Parses a command's arguments (argv[0] is the command's name) against
- * its option table `opts` and at most `max_pos` positional words. Returns
- * -1 to go on, or an exit status to return at once (0 after --help, 2
- * after a usage error).
+ * its option table `opts` and the common options, with at most `max_pos`
+ * positional words. Returns -1 to go on, or an exit status to return at
+ * once (0 after --help, 2 after a usage error).
  */
-static int parse_args(cli_t *c, int argc, char **argv, const optspec_t *opts, int nopts,
+static int parse_args(cli_t *c, int argc, char **argv, const ibpt_opt_t *opts, int nopts,
                       int max_pos, parsed_t *p) {
   memset(p, 0, sizeof(*p));
-  int only_pos = 0;
-  for (int i = 1; i < argc; i++) {
-    const char *a = argv[i];
-    if (!only_pos && (!strcmp(a, "--help") || !strcmp(a, "-h"))) {
-      fprintf(c->out, "usage: ibpt %s\n%s%s", c->cmd->synopsis, c->cmd->help, common_help);
-      return IBPT_EXIT_OK;
-    }
-    if (!only_pos && !strcmp(a, "--")) {
-      only_pos = 1;
-      continue;
-    }
-    /* "-5" is a value (a priority), not an option. */
-    if (only_pos || a[0] != '-' || a[1] == '\0' || (a[1] >= '0' && a[1] <= '9')) {
-      if (p->npos == max_pos)
-        return usage_error(c, max_pos ? "unexpected argument \"%s\"" : "takes no argument \"%s\"",
-                           a);
-      p->pos[p->npos++] = a;
-      continue;
-    }
-    const char *v;
-    int done = 0;
-    for (int k = 0; k < nopts && !done; k++) {
-      int m = match_opt(argc, argv, &i, &opts[k], &v);
-      if (m < 0) return usage_error(c, "%s needs a value", opts[k].name);
-      if (m > 0) {
-        p->val[k] = v;
-        done = 1;
-      }
-    }
-    for (int k = 0; k < 4 && !done; k++) {
-      int m = match_opt(argc, argv, &i, &common_opts[k], &v);
-      if (m < 0) return usage_error(c, "%s needs a value", common_opts[k].name);
-      if (m > 0) {
-        int rc = set_common(c, k, v);
-        if (rc) return rc;
-        done = 1;
-      }
-    }
-    if (!done) return usage_error(c, "unknown option %s", a);
+  ibpt_opt_t all[MAX_OPTS + NUM_COMMON];
+  if (nopts > MAX_OPTS) return usage_error(c, "internal: %d options", nopts);
+  if (nopts) memcpy(all, opts, sizeof(*opts) * (size_t)nopts);
+  memcpy(all + nopts, common_opts, sizeof(common_opts));
+  ibpt_opts_t o;
+  ibpt_diag_t d = {{0}};
+  if (ibpt_opts_parse(all, nopts + NUM_COMMON, max_pos, argc, argv, 1, &o, &d) != 0) return usage_error(c, "%s", d.msg);
+  if (o.help) {
+    command_help(c->out, c->cmd);
+    return IBPT_EXIT_OK;
   }
+  for (int k = 0; k < nopts; k++) p->val[k] = o.value[k];
+  for (int k = 0; k < NUM_COMMON; k++) {
+    int rc = o.value[nopts + k] ? set_common(c, k, o.value[nopts + k]) : 0;
+    if (rc) return rc;
+  }
+  p->npos = o.num_positional;
+  for (int k = 0; k < p->npos; k++) p->pos[k] = o.positional[k];
   return -1;
 }
 
@@ -646,13 +619,32 @@ enum {
   S_SPP, S_TIME, S_TECH, S_RATIO, S_PRIO, S_WIDTH, S_HEIGHT, S_SEED, S_DEPTH, S_NAME, S_WAIT,
   S_OUT, S_PNG, S_EXPOSURE, S_REQUIRE, S_FRAMES, S_FPS, S_COUNT
 };
-static const optspec_t submit_opts[S_COUNT] = {
-    {"--spp", NULL, 1},      {"--time", NULL, 1},   {"--technique", NULL, 1},
-    {"--ratio", NULL, 1},    {"--priority", NULL, 1}, {"--width", NULL, 1},
-    {"--height", NULL, 1},   {"--seed", NULL, 1},   {"--max-depth", NULL, 1},
-    {"--name", NULL, 1},     {"--wait", NULL, 0},   {"--out", "-o", 1},
-    {"--png", NULL, 1},      {"--exposure", NULL, 1}, {"--require", NULL, 1},
-    {"--frames", NULL, 1},   {"--fps", NULL, 1}};
+static const ibpt_opt_t submit_opts[S_COUNT] = {
+    [S_SPP] = {"--spp", NULL, "N", "samples per pixel of each technique the job uses (default\n"
+                                   "64; 0 with --time: no sample target)"},
+    [S_TIME] = {"--time", NULL, "S", "stop after S seconds (with --spp: whichever comes first)"},
+    [S_TECH] = {"--technique", NULL, "T", "ibpt (default), pt or lt"},
+    [S_RATIO] = {"--ratio", NULL, "A:B|auto", "PT:LT sample ratio for ibpt, integers 1..1000 (default\n"
+                                             "1:1); the larger side gets --spp samples per pixel, the\n"
+                                             "other proportionally fewer; auto: the daemon splits\n"
+                                             "2 x --spp by the techniques' measured variance and cost"},
+    [S_PRIO] = {"--priority", NULL, "P", "integer in -1000000..1000000, higher runs first (default 0)"},
+    [S_WIDTH] = {"--width", NULL, "W", "override the scene's film width (with --height)"},
+    [S_HEIGHT] = {"--height", NULL, "H", "override the scene's film height (with --width)"},
+    [S_SEED] = {"--seed", NULL, "S", "job seed (default 1)"},
+    [S_DEPTH] = {"--max-depth", NULL, "N", "override the scene's max_depth"},
+    [S_NAME] = {"--name", NULL, "NAME", "job name (default the scene's name)"},
+    [S_WAIT] = {"--wait", NULL, NULL, "follow the job as 'ibpt watch' does until it ends"},
+    [S_OUT] = {"--out", "-o", "FILE", "fetch the final image as EXR or PNG by its extension\n"
+                                      "(.exr, .png; implies --wait; checked before submitting)"},
+    [S_PNG] = {"--png", NULL, "FILE.png", "with --wait: fetch an sRGB preview (implies --wait)"},
+    [S_EXPOSURE] = {"--exposure", NULL, "EV", "exposure of the --png preview in stops (default 0)"},
+    [S_REQUIRE] = {"--require", NULL, "TAGS", "run only on workers having every tag (ibpt-worker --tag),\n"
+                                             "e.g. gpu,a100"},
+    [S_FRAMES] = {"--frames", NULL, "A..B", "an animation: one job per frame (--out/--png then name a\n"
+                                           "run of '#' for the frame number, frame.####.exr)"},
+    [S_FPS] = {"--fps", NULL, "F", "frames per second of glTF animations (default 24)"},
+};
 
 static int bad_value(cli_t *c, const char *opt, const char *v, const char *want) {
   return usage_error(c, "%s must be %s, not \"%s\"", opt, want, v);
@@ -977,7 +969,12 @@ static int cmd_watch(cli_t *c, int argc, char **argv) {
   return follow(c, p.pos[0], 1);
 }
 
-static const optspec_t fetch_opts[] = {{"--out", "-o", 1}, {"--exposure", NULL, 1}, {"--frames", NULL, 1}};
+static const ibpt_opt_t fetch_opts[] = {
+    {"--out", "-o", "FILE", "where to write (through a temporary file and a rename)"},
+    {"--exposure", NULL, "EV", "PNG exposure in stops (default 0)"},
+    {"--frames", NULL, "all|A..B", "JOB is an animation: fetch those frames, each into FILE\n"
+                                   "with its run of '#' replaced by the frame number\n"
+                                   "(frame.####.exr)"}};
 
 static int cmd_fetch(cli_t *c, int argc, char **argv) {
   parsed_t p;
@@ -1072,7 +1069,10 @@ static int cmd_priority(cli_t *c, int argc, char **argv) {
 
 /* ibpt continue JOB --spp N | --add N [--time S]: POST .../continue. */
 enum { C_SPP, C_ADD, C_TIME, C_COUNT };
-static const optspec_t continue_opts[C_COUNT] = {{"--spp", NULL, 1}, {"--add", NULL, 1}, {"--time", NULL, 1}};
+static const ibpt_opt_t continue_opts[C_COUNT] = {
+    [C_SPP] = {"--spp", NULL, "N", "the new sample target (as submit's --spp)"},
+    [C_ADD] = {"--add", NULL, "N", "N samples per pixel more than the current target"},
+    [C_TIME] = {"--time", NULL, "S", "the new time limit: S seconds of rendering in all"}};
 
 static int cmd_continue(cli_t *c, int argc, char **argv) {
   parsed_t p;
@@ -1179,68 +1179,41 @@ static const command_t commands[] = {
     {"submit", cmd_submit, "submit SCENE.json [options]",
      "Submits a render job: the scene, and the mesh files it names, uploaded as one bundle.\n"
      "Prints \"job ID\" on the first line.\n"
-     "options (the daemon's defaults apply to those not given):\n"
-     "  --spp N               samples per pixel of each technique the job uses (default 64;\n"
-     "                        0 with --time: no sample target)\n"
-     "  --time S              stop after S seconds (with --spp: whichever comes first)\n"
-     "  --technique T         ibpt (default), pt or lt\n"
-     "  --ratio A:B|auto      PT:LT sample ratio for ibpt, integers 1..1000 (default 1:1);\n"
-     "                        the larger side gets --spp samples per pixel, the other\n"
-     "                        proportionally fewer; auto: the daemon splits 2 x --spp\n"
-     "                        by the techniques' measured variance and cost\n"
-     "  --priority P          integer in -1000000..1000000, higher runs first (default 0)\n"
-     "  --width W --height H  override the scene's film size\n"
-     "  --seed S              job seed (default 1)\n"
-     "  --max-depth N         override the scene's max_depth\n"
-     "  --name NAME           job name (default the scene's name)\n"
-     "  --wait                follow the job as 'ibpt watch' does until it ends\n"
-     "  --out FILE.exr|.png   fetch the final image as EXR or PNG by its extension\n"
-     "                        (implies --wait; checked before submitting)\n"
-     "  --frames A..B         an animation: one job per frame (--out/--png then name a\n"
-     "                        run of '#' for the frame number, frame.####.exr)\n"
-     "  --fps F               frames per second of glTF animations (default 24)\n"
-     "  --png FILE.png        with --wait: fetch an sRGB preview (implies --wait)\n"
-     "  --exposure EV         exposure of the --png preview in stops (default 0)\n"
-     "  --require TAGS        run only on workers having every tag (ibpt-worker --tag),\n"
-     "                        e.g. gpu,a100\n"},
+     "Options not given take the daemon's defaults.\n",
+     submit_opts, S_COUNT},
     {"status", cmd_status, "status [JOB]",
      "Without JOB: a table of jobs, newest first (spp done/target per technique).\n"
-     "With JOB: the job's details, including the devices working on it.\n"},
+     "With JOB: the job's details, including the devices working on it.\n", NULL, 0},
     {"watch", cmd_watch, "watch JOB",
      "Follows a job's progress (a bar on a terminal, else a line every 2 s) until it ends,\n"
      "through the daemon's event stream (polling a daemon without one). With --json, one\n"
      "job object per line on every change. Exits 0 when the job is done, 1 when it failed\n"
-     "or was cancelled, 130 on Ctrl-C (the job goes on).\n"},
+     "or was cancelled, 130 on Ctrl-C (the job goes on).\n", NULL, 0},
     {"fetch", cmd_fetch, "fetch JOB -o FILE.exr|FILE.png [--exposure EV] [--frames all|A..B]",
      "Downloads a job's current (or final) image: EXR with all layers, or an sRGB PNG\n"
-     "preview, chosen by the output's extension.\n"
-     "  -o, --out FILE   where to write (through a temporary file and a rename)\n"
-     "  --exposure EV    PNG exposure in stops (default 0)\n"
-     "  --frames all|A..B  JOB is an animation: fetch those frames, each into FILE with\n"
-     "                   its run of '#' replaced by the frame number (frame.####.exr)\n"},
-    {"cancel", cmd_cancel, "cancel JOB", "Cancels a job.\n"},
+     "preview, chosen by the output's extension.\n",
+     fetch_opts, 3},
+    {"cancel", cmd_cancel, "cancel JOB", "Cancels a job.\n", NULL, 0},
     {"pause", cmd_pause, "pause JOB",
      "Pauses a queued or running job: it gets no new assignments (those in flight still\n"
-     "merge). Kept across daemon restarts.\n"},
-    {"resume", cmd_resume, "resume JOB", "Resumes a paused job.\n"},
+     "merge). Kept across daemon restarts.\n", NULL, 0},
+    {"resume", cmd_resume, "resume JOB", "Resumes a paused job.\n", NULL, 0},
     {"delete", cmd_delete, "delete JOB",
-     "Deletes a job: cancels it if it has not ended, then removes its files and its entry.\n"},
+     "Deletes a job: cancels it if it has not ended, then removes its files and its entry.\n", NULL, 0},
     {"priority", cmd_priority, "priority JOB P",
      "Sets a queued or running job's priority: an integer in -1000000..1000000, higher runs\n"
-     "first.\n"},
+     "first.\n", NULL, 0},
     {"continue", cmd_continue, "continue JOB --spp N|--add N [--time S]",
      "Continues a done or cancelled job to more samples: its image keeps growing with new\n"
-     "sample indices and stays unbiased.\n"
-     "  --spp N    the new sample target (as submit's --spp)\n"
-     "  --add N    N samples per pixel more than the current target\n"
-     "  --time S   the new time limit: S seconds of rendering in all\n"},
+     "sample indices and stays unbiased.\n",
+     continue_opts, C_COUNT},
     {"workers", cmd_workers, "workers [drain|disable|enable WORKER]",
      "Lists the workers and their devices. With an action (admin token): drain lets\n"
      "WORKER (an id, or the name of one connected worker) finish its assignments and gives\n"
      "it no new ones; disable takes its assignments back at once (handed to other devices)\n"
      "and gives it none; enable undoes either. The state follows the worker's name across\n"
-     "reconnects until the daemon restarts.\n"},
-    {"help", cmd_help, "help [COMMAND]", "Shows help for ibpt or one of its commands.\n"},
+     "reconnects until the daemon restarts.\n", NULL, 0},
+    {"help", cmd_help, "help [COMMAND]", "Shows help for ibpt or one of its commands.\n", NULL, 0},
 };
 #define NUM_COMMANDS (sizeof(commands) / sizeof(commands[0]))
 
@@ -1256,7 +1229,8 @@ static void main_usage(FILE *f) {
           "A client for the ibpt render farm's daemon.\n"
           "commands:\n");
   for (size_t i = 0; i < NUM_COMMANDS; i++) fprintf(f, "  ibpt %s\n", commands[i].synopsis);
-  fprintf(f, "%s'ibpt COMMAND --help' tells more.\n", common_help);
+  common_help(f);
+  fprintf(f, "'ibpt COMMAND --help' tells more.\n");
 }
 
 static int cmd_help(cli_t *c, int argc, char **argv) {
@@ -1269,7 +1243,7 @@ static int cmd_help(cli_t *c, int argc, char **argv) {
   }
   const command_t *cmd = find_command(p.pos[0]);
   if (cmd == NULL) return usage_error(c, "no command \"%s\"", p.pos[0]);
-  fprintf(c->out, "usage: ibpt %s\n%s%s", cmd->synopsis, cmd->help, common_help);
+  command_help(c->out, cmd);
   return IBPT_EXIT_OK;
 }
 
@@ -1290,17 +1264,11 @@ int ibpt_client_run(int argc, char **argv, FILE *out, FILE *err) {
       return IBPT_EXIT_OK;
     }
     const char *v;
-    int done = 0;
-    for (int k = 0; k < 4 && !done; k++) {
-      int m = match_opt(argc, argv, &i, &common_opts[k], &v);
-      if (m < 0) return usage_error(&c, "%s needs a value", common_opts[k].name);
-      if (m > 0) {
-        int rc = set_common(&c, k, v);
-        if (rc) return rc;
-        done = 1;
-      }
-    }
-    if (!done) return usage_error(&c, "unknown option %s", argv[i]);
+    ibpt_diag_t d = {{0}};
+    int k = ibpt_opts_match(common_opts, NUM_COMMON, argc, argv, &i, &v, &d);
+    if (k < 0) return usage_error(&c, "%s", d.msg);
+    int rc = set_common(&c, k, v);
+    if (rc) return rc;
   }
   if (i == argc) {
     main_usage(err);

@@ -12,6 +12,7 @@
 #include <time.h>
 
 #include "ibpt/log.h"
+#include "ibpt/opts.h"
 #include "ibpt/protocol.h"
 #include "internal.h"
 
@@ -131,40 +132,59 @@ static void on_signal(uv_signal_t *s, int signum) {
   uv_stop(d->loop);
 }
 
+enum {
+  O_HTTP, O_WORKERS, O_DATA, O_CHECKPOINT, O_RATE_LIMIT, O_MAX_UPLOAD, O_MAX_JOBS, O_KEEP_FINISHED, O_KEEP_FOR,
+  O_MAX_WORKERS, O_MAX_CONNECTIONS, O_IMPORT_MEMORY, O_IMPORT_CPU, O_IMPORT_TIMEOUT, O_IMPORT_JOBS, O_MEMORY_BUDGET,
+  O_TLS_CERT, O_TLS_KEY, O_RESET_DB, O_AUTH, O_LOG_FORMAT, O_LOG_LEVEL, O_COUNT
+};
+
+/* ibpt-daemon's options; --help is written from this table. */
+static const ibpt_opt_t daemon_opts[O_COUNT] = {
+    [O_HTTP] = {"--http", NULL, "HOST:PORT", "client API (default 127.0.0.1:7070; port 0 picks one)"},
+    [O_WORKERS] = {"--workers", NULL, "HOST:PORT", "worker port (default 127.0.0.1:7071; port 0 picks one)"},
+    [O_DATA] = {"--data", NULL, "DIR", "data folder for jobs and images (default ./ibpt-data)"},
+    [O_CHECKPOINT] = {"--checkpoint", NULL, "SECONDS", "how often unfinished jobs are checkpointed (default 10)"},
+    [O_RATE_LIMIT] = {"--rate-limit", NULL, "N", "HTTP requests per second per client address (default 5000;\n0: none)"},
+    [O_MAX_UPLOAD] = {"--max-upload", NULL, "BYTES", "largest job submission (default 512 MiB)"},
+    [O_MAX_JOBS] = {"--max-jobs", NULL, "N", "jobs held, finished ones forgotten first (default 1024)"},
+    [O_KEEP_FINISHED] = {"--keep-finished", NULL, "N", "ended jobs kept at most, the oldest forgotten with their\n"
+                                                      "folders (default: no limit but --max-jobs)"},
+    [O_KEEP_FOR] = {"--keep-for", NULL, "SECONDS", "an ended job is forgotten with its folder this long after\n"
+                                                  "it ended (counted from the daemon's start for jobs it\n"
+                                                  "loaded; default: never)"},
+    [O_MAX_WORKERS] = {"--max-workers", NULL, "N", "worker connections (default 256)"},
+    [O_MAX_CONNECTIONS] = {"--max-connections", NULL, "N", "HTTP connections (default 512)"},
+    [O_IMPORT_MEMORY] = {"--import-memory", NULL, "MIB", "memory cap of the child that reads one submission\n"
+                                                        "(default 4096)"},
+    [O_IMPORT_CPU] = {"--import-cpu", NULL, "S", "its CPU-time limit (default 60)"},
+    [O_IMPORT_TIMEOUT] = {"--import-timeout", NULL, "S", "its wall-clock limit (default 90)"},
+    [O_IMPORT_JOBS] = {"--import-jobs", NULL, "N", "submissions read at once, more wait (default 2)"},
+    [O_MEMORY_BUDGET] = {"--memory-budget", NULL, "BYTES", "memory for films, scenes and image encodes: a\n"
+                                                          "submission that does not fit next to the jobs held is\n"
+                                                          "refused (default half the physical memory or the\n"
+                                                          "cgroup limit)"},
+    [O_TLS_CERT] = {"--tls-cert", NULL, "FILE", "TLS on both ports (PEM, with --tls-key): HTTPS for\n"
+                                               "clients, and workers must connect with --tls-ca"},
+    [O_TLS_KEY] = {"--tls-key", NULL, "FILE", "the certificate's private key (PEM)"},
+    [O_RESET_DB] = {"--reset-db", NULL, NULL, "a damaged database, or one behind the job folders, is\n"
+                                             "moved aside and a new one started (the old job folders\n"
+                                             "are kept, not loaded); without it such a database stops\n"
+                                             "the daemon"},
+    [O_AUTH] = {"--auth", NULL, "FILE", "token file (default DATA/auth.json, created with an admin\n"
+                                       "and a worker token left in DATA/admin.token and\n"
+                                       "DATA/worker.token)"},
+    [O_LOG_FORMAT] = {"--log-format", NULL, "text|json", "log lines on stderr: text (default) or one JSON object\n"
+                                                        "per line"},
+    [O_LOG_LEVEL] = {"--log-level", NULL, "L", "lowest level logged: error, warn, info (default) or debug"},
+};
+
 static void usage(FILE *f) {
-  fprintf(f, "usage: ibpt-daemon [--http HOST:PORT] [--workers HOST:PORT] [--data DIR] [--auth FILE]\n"
-             "       ibpt-daemon token new NAME ROLE --auth FILE   (ROLE: admin, submit, read, worker)\n"
-             "  --http     client API (default 127.0.0.1:7070; port 0 picks one)\n"
-             "  --workers  worker port (default 127.0.0.1:7071; port 0 picks one)\n"
-             "  --data     data folder for jobs and images (default ./ibpt-data)\n"
-             "  --checkpoint SECONDS  how often unfinished jobs are checkpointed (default 10)\n"
-             "  --rate-limit N  HTTP requests per second per client address (default 5000; 0: none)\n"
-             "  --max-upload BYTES  largest job submission (default 512 MiB)\n"
-             "  --max-jobs N  jobs held, finished ones forgotten first (default 1024)\n"
-             "  --keep-finished N  ended jobs kept at most, the oldest forgotten with their folders\n"
-             "             (default: no limit but --max-jobs)\n"
-             "  --keep-for SECONDS  an ended job is forgotten with its folder this long after it\n"
-             "             ended (counted from the daemon's start for jobs it loaded; default: never)\n"
-             "  --max-workers N  worker connections (default 256)\n"
-             "  --max-connections N  HTTP connections (default 512)\n"
-             "  --import-memory MIB  memory cap of the child that reads one submission (default 4096)\n"
-             "  --import-cpu S  its CPU-time limit (default 60)\n"
-             "  --import-timeout S  its wall-clock limit (default 90)\n"
-             "  --import-jobs N  submissions read at once, more wait (default 2)\n"
-             "  --memory-budget BYTES  memory for films, scenes and image encodes: a submission\n"
-             "             that does not fit next to the jobs held is refused (default half the\n"
-             "             physical memory or the cgroup limit)\n"
-             "  --tls-cert FILE --tls-key FILE  TLS on both ports (PEM): HTTPS for clients, and\n"
-             "             workers must connect with --tls-ca\n"
-             "  --reset-db  a damaged database, or one behind the job folders, is moved aside and\n"
-             "             a new one started (the old job folders are kept, not loaded); without it\n"
-             "             such a database stops the daemon\n"
-             "  --auth     token file (default DATA/auth.json, created with an admin and a worker\n"
-             "             token left in DATA/admin.token and DATA/worker.token)\n"
-             "  --log-format text|json  log lines on stderr: text (default) or one JSON object per line\n"
-             "  --log-level error|warn|info|debug  lowest level logged (default info)\n"
-             "SIGHUP reloads the token file (a broken one keeps the tokens in use).\n"
-             "The chosen addresses are printed on the first line of standard output.\n");
+  ibpt_opts_help(f,
+                 "ibpt-daemon [--http HOST:PORT] [--workers HOST:PORT] [--data DIR] [--auth FILE] [options]\n"
+                 "       ibpt-daemon token new NAME ROLE --auth FILE   (ROLE: admin, submit, read, worker)",
+                 daemon_opts, O_COUNT,
+                 "SIGHUP reloads the token file (a broken one keeps the tokens in use).\n"
+                 "The chosen addresses are printed on the first line of standard output.\n");
 }
 
 /* ibpt-daemon token new NAME ROLE --auth FILE: prints the token once. */
@@ -204,100 +224,99 @@ int main(int argc, char **argv) {
   if (argc > 1 && !strcmp(argv[1], "import")) return import_child_main(argc, argv);
   import_limits_t import_limits = {IMPORT_MEMORY_DEFAULT, IMPORT_CPU_DEFAULT, IMPORT_TIMEOUT_DEFAULT, 0, 0, 0};
   uint32_t import_jobs = IMPORT_JOBS_DEFAULT;
-  for (int i = 1; i < argc; i++) {
-    if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-      usage(stdout);
-      return 0;
-    }
-    if (!strcmp(argv[i], "--reset-db")) {
-      reset_db = 1;
-      continue;
-    }
-    if (i + 1 >= argc) {
-      fprintf(stderr, "ibpt-daemon: %s needs a value (see --help)\n", argv[i]);
-      return 2;
-    }
-    if (!strcmp(argv[i], "--http"))
-      http = argv[++i];
-    else if (!strcmp(argv[i], "--workers"))
-      workers = argv[++i];
-    else if (!strcmp(argv[i], "--data"))
-      data = argv[++i];
-    else if (!strcmp(argv[i], "--auth"))
-      auth = argv[++i];
-    else if (!strcmp(argv[i], "--tls-cert"))
-      tls_cert = argv[++i];
-    else if (!strcmp(argv[i], "--log-format"))
-      log_format = argv[++i];
-    else if (!strcmp(argv[i], "--log-level"))
-      log_level = argv[++i];
-    else if (!strcmp(argv[i], "--tls-key"))
-      tls_key = argv[++i];
-    else if (!strcmp(argv[i], "--checkpoint")) {
+  ibpt_opts_t o;
+  int prc = ibpt_opts_main("ibpt-daemon", daemon_opts, O_COUNT, 0, argc, argv, usage, &o);
+  if (prc >= 0) return prc;
+  for (int k = 0; k < O_COUNT; k++) {
+    const char *v = o.value[k], *opt = daemon_opts[k].name;
+    if (!v) continue;
+    switch (k) {
+    case O_RESET_DB: reset_db = 1; break;
+    case O_HTTP: http = v; break;
+    case O_WORKERS: workers = v; break;
+    case O_DATA: data = v; break;
+    case O_AUTH: auth = v; break;
+    case O_TLS_CERT: tls_cert = v; break;
+    case O_LOG_FORMAT: log_format = v; break;
+    case O_LOG_LEVEL: log_level = v; break;
+    case O_TLS_KEY: tls_key = v; break;
+    case O_CHECKPOINT: {
       char *end;
-      double sec = strtod(argv[++i], &end);
+      double sec = strtod(v, &end);
       if (*end || !(sec >= 0.1 && sec <= 86400)) {
         fprintf(stderr, "ibpt-daemon: --checkpoint must be seconds in 0.1..86400\n");
         return 2;
       }
       checkpoint_s = sec;
-    } else if (!strcmp(argv[i], "--max-upload") || !strcmp(argv[i], "--max-jobs") ||
-               !strcmp(argv[i], "--max-workers") || !strcmp(argv[i], "--max-connections")) {
-      const char *opt = argv[i];
+      break;
+    }
+    case O_MAX_UPLOAD:
+    case O_MAX_JOBS:
+    case O_MAX_WORKERS:
+    case O_MAX_CONNECTIONS: {
       char *end;
-      unsigned long long v = strtoull(argv[++i], &end, 10);
-      int upload = !strcmp(opt, "--max-upload");
-      if (*end || argv[i][0] == '-' || v < 1 || v > (upload ? (4ull << 30) : 1000000ull)) {
+      unsigned long long x = strtoull(v, &end, 10);
+      int upload = k == O_MAX_UPLOAD;
+      if (*end || v[0] == '-' || x < 1 || x > (upload ? (4ull << 30) : 1000000ull)) {
         fprintf(stderr, "ibpt-daemon: %s must be a positive integer%s\n", opt, upload ? " of bytes up to 4 GiB" : " up to 1000000");
         return 2;
       }
-      if (upload) max_upload = v;
-      else if (!strcmp(opt, "--max-jobs")) max_jobs = (uint32_t)v;
-      else if (!strcmp(opt, "--max-workers")) max_workers = (uint32_t)v;
-      else max_connections = (uint32_t)v;
-    } else if (!strcmp(argv[i], "--keep-finished")) {
+      if (upload) max_upload = x;
+      else if (k == O_MAX_JOBS) max_jobs = (uint32_t)x;
+      else if (k == O_MAX_WORKERS) max_workers = (uint32_t)x;
+      else max_connections = (uint32_t)x;
+      break;
+    }
+    case O_KEEP_FINISHED: {
       char *end;
-      unsigned long long v = strtoull(argv[++i], &end, 10);
+      unsigned long long x = strtoull(v, &end, 10);
       /* 1000000: --max-jobs' own cap; 0 would forget each job as it ends. */
-      if (*end || argv[i][0] == '-' || v < 1 || v > 1000000ull) {
+      if (*end || v[0] == '-' || x < 1 || x > 1000000ull) {
         fprintf(stderr, "ibpt-daemon: --keep-finished must be a positive integer up to 1000000\n");
         return 2;
       }
-      keep_finished = (uint32_t)v;
-    } else if (!strcmp(argv[i], "--keep-for")) {
+      keep_finished = (uint32_t)x;
+      break;
+    }
+    case O_KEEP_FOR: {
       char *end;
-      double sec = strtod(argv[++i], &end);
+      double sec = strtod(v, &end);
       /* At least a second, so a client sees a job end; at most ten years. */
       if (*end || !(sec >= 1 && sec <= 315360000)) {
         fprintf(stderr, "ibpt-daemon: --keep-for must be seconds in 1..315360000\n");
         return 2;
       }
       keep_for = sec;
-    } else if (!strcmp(argv[i], "--import-memory") || !strcmp(argv[i], "--import-jobs")) {
-      const char *opt = argv[i];
+      break;
+    }
+    case O_IMPORT_MEMORY:
+    case O_IMPORT_JOBS: {
       char *end;
-      unsigned long long v = strtoull(argv[++i], &end, 10);
-      int mem = !strcmp(opt, "--import-memory");
+      unsigned long long x = strtoull(v, &end, 10);
+      int mem = k == O_IMPORT_MEMORY;
       /* 64 MiB: below it the daemon's own binary cannot even start. */
-      if (*end || argv[i][0] == '-' || v < (mem ? 64u : 1u) || v > (mem ? (1ull << 20) : 64u)) {
+      if (*end || v[0] == '-' || x < (mem ? 64u : 1u) || x > (mem ? (1ull << 20) : 64u)) {
         fprintf(stderr, "ibpt-daemon: %s must be an integer in %s\n", opt, mem ? "64..1048576 (MiB)" : "1..64");
         return 2;
       }
-      if (mem) import_limits.memory = v << 20;
-      else import_jobs = (uint32_t)v;
-    } else if (!strcmp(argv[i], "--import-cpu") || !strcmp(argv[i], "--import-timeout")) {
-      const char *opt = argv[i];
+      if (mem) import_limits.memory = x << 20;
+      else import_jobs = (uint32_t)x;
+      break;
+    }
+    case O_IMPORT_CPU:
+    case O_IMPORT_TIMEOUT: {
       char *end;
-      double sec = strtod(argv[++i], &end);
+      double sec = strtod(v, &end);
       if (*end || !(sec >= 1 && sec <= 86400)) {
         fprintf(stderr, "ibpt-daemon: %s must be seconds in 1..86400\n", opt);
         return 2;
       }
-      if (!strcmp(opt, "--import-cpu")) import_limits.cpu_s = sec;
+      if (k == O_IMPORT_CPU) import_limits.cpu_s = sec;
       else import_limits.timeout_s = sec;
-    } else if (!strcmp(argv[i], "--memory-budget")) {
+      break;
+    }
+    case O_MEMORY_BUDGET: {
       char *end;
-      const char *v = argv[++i];
       unsigned long long b = strtoull(v, &end, 10);
       /* At least 16 MiB: the daemon's own tables; at most 1 PiB. */
       if (*end || v[0] < '0' || v[0] > '9' || b < (16ull << 20) || b > (1ull << 50)) {
@@ -305,18 +324,17 @@ int main(int argc, char **argv) {
         return 2;
       }
       memory_budget = b;
-    } else if (!strcmp(argv[i], "--rate-limit")) {
+      break;
+    }
+    default: { /* O_RATE_LIMIT */
       char *end;
-      double r = strtod(argv[++i], &end);
+      double r = strtod(v, &end);
       if (*end || !(r >= 0 && r <= 1e7)) {
         fprintf(stderr, "ibpt-daemon: --rate-limit must be requests per second in 0..1e7\n");
         return 2;
       }
       rate_limit = r;
     }
-    else {
-      fprintf(stderr, "ibpt-daemon: unknown option %s (see --help)\n", argv[i]);
-      return 2;
     }
   }
   if (ibpt_log_setup("ibpt-daemon", log_format, log_level) != 0) {

@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include "ibpt/image.h"
+#include "ibpt/opts.h"
 #include "ibpt/progress.h"
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
@@ -33,34 +34,47 @@ static void on_signal(int sig) {
   g_cancel = 1;
 }
 
+enum {
+  O_OUT, O_PNG, O_TECHNIQUE, O_SPP, O_TIME, O_RATIO, O_PT_BOOST, O_SEED, O_DEVICES, O_WIDTH, O_HEIGHT, O_MAX_DEPTH,
+  O_FRAMES, O_FPS, O_EXPOSURE, O_QUIET, O_LIST_DEVICES, O_COUNT
+};
+
+#define STR_(x) #x
+#define STR(x) STR_(x)
+_Static_assert(IBPT_PT_BOOST_MAX == 16u && DEFAULT_PT_BOOST == 4u, "--pt-boost's help text");
+/* ibpt-render's options; --help is written from this table. */
+static const ibpt_opt_t render_opts[O_COUNT] = {
+    [O_OUT] = {"--out", "-o", "IMAGE", ".exr writes the OpenEXR (radiance and each pass), .png an\n"
+                                       "8-bit sRGB image; any other extension, or a folder that does\n"
+                                       "not take the file, is an error before rendering"},
+    [O_PNG] = {"--png", NULL, "PREVIEW.png", "also write an sRGB preview"},
+    [O_TECHNIQUE] = {"--technique", NULL, "pt|lt|ibpt", "light transport technique (default ibpt)"},
+    [O_SPP] = {"--spp", NULL, "N", "samples per pixel of each technique (default " STR(DEFAULT_SPP) "\n"
+                                   "when no --time is given)"},
+    [O_TIME] = {"--time", NULL, "SECONDS", "stop after this long (with --spp: whichever first)"},
+    [O_RATIO] = {"--ratio", NULL, "auto|1:1", "ibpt: PT:LT split, auto (default) from measured cost\n"
+                                             "and variance (--spp N is then 2N passes in all)"},
+    [O_PT_BOOST] = {"--pt-boost", NULL, "K", "ibpt: K PT paths per sample at pixels that see a\n"
+                                             "specular surface first (1..16, default 4; 1: off)"},
+    [O_SEED] = {"--seed", NULL, "S", "job seed (default 1)"},
+    [O_DEVICES] = {"--devices", NULL, "all|LIST", "devices to use, e.g. 0,2 (default all)"},
+    [O_WIDTH] = {"--width", NULL, "W", "override the film width (with --height)"},
+    [O_HEIGHT] = {"--height", NULL, "H", "override the film height"},
+    [O_MAX_DEPTH] = {"--max-depth", NULL, "N", "override the scene's max_depth"},
+    [O_FRAMES] = {"--frames", NULL, "A..B", "render frames A to B of an animation, each its own\n"
+                                           "image: --out (and --png) name a run of '#' that\n"
+                                           "becomes the frame number, e.g. out.####.exr"},
+    [O_FPS] = {"--fps", NULL, "F", "frames per second of glTF animations (default 24)"},
+    [O_EXPOSURE] = {"--exposure", NULL, "EV", "preview exposure in stops (default 0)"},
+    [O_QUIET] = {"--quiet", NULL, NULL, "no progress output"},
+    [O_LIST_DEVICES] = {"--list-devices", NULL, NULL, "list the OpenCL devices and exit"},
+};
+
 static void usage(FILE *f) {
-  fprintf(f,
-          "usage: ibpt-render SCENE.json|MODEL.glb|MODEL.gltf --out IMAGE.exr|IMAGE.png [options]\n"
-          "       ibpt-render --list-devices\n"
-          "  --out: .exr writes the OpenEXR (radiance and each pass), .png an 8-bit\n"
-          "  sRGB image; any other extension, or a folder that does not take the file,\n"
-          "  is an error before rendering\n"
-          "options:\n"
-          "  --technique pt|lt|ibpt   light transport technique (default ibpt)\n"
-          "  --spp N                  samples per pixel of each technique (default %d\n"
-          "                           when no --time is given)\n"
-          "  --time SECONDS           stop after this long (with --spp: whichever first)\n"
-          "  --ratio auto|1:1         ibpt: PT:LT split, auto (default) from measured cost\n"
-          "                           and variance (--spp N is then 2N passes in all)\n"
-          "  --pt-boost K             ibpt: K PT paths per sample at pixels that see a\n"
-          "                           specular surface first (1..%u, default %u; 1: off)\n"
-          "  --seed S                 job seed (default 1)\n"
-          "  --devices all|LIST       devices to use, e.g. 0,2 (default all)\n"
-          "  --width W --height H     override the film size\n"
-          "  --max-depth N            override the scene's max_depth\n"
-          "  --png PREVIEW.png        also write an sRGB preview\n"
-          "  --frames A..B            render frames A to B of an animation, each its own\n"
-          "                           image: --out (and --png) name a run of '#' that\n"
-          "                           becomes the frame number, e.g. out.####.exr\n"
-          "  --fps F                  frames per second of glTF animations (default 24)\n"
-          "  --exposure EV            preview exposure in stops (default 0)\n"
-          "  --quiet                  no progress output\n",
-          DEFAULT_SPP, IBPT_PT_BOOST_MAX, DEFAULT_PT_BOOST);
+  ibpt_opts_help(f,
+                 "ibpt-render SCENE.json|MODEL.glb|MODEL.gltf --out IMAGE.exr|IMAGE.png [options]\n"
+                 "       ibpt-render --list-devices",
+                 render_opts, O_COUNT, NULL);
 }
 
 static int parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out) {
@@ -150,84 +164,58 @@ int main(int argc, char **argv) {
   int quiet = 0, animated = 0;
   int32_t frame_first = 0, frame_last = 0;
   double fps = IBPT_FPS_DEFAULT;
-  for (int i = 1; i < argc; i++) {
-    const char *a = argv[i];
-    int has_val = i + 1 < argc;
-#define NEED_VALUE()                                                    \
-  do {                                                                  \
-    if (!has_val) {                                                     \
-      fprintf(stderr, "ibpt-render: %s needs a value\n", a);           \
-      return 2;                                                         \
-    }                                                                   \
-  } while (0)
-    if (!strcmp(a, "--list-devices")) return list_devices();
-    if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
-      usage(stdout);
-      return 0;
-    }
-    if (!strcmp(a, "--quiet")) {
-      quiet = 1;
-      continue;
-    }
-    if (a[0] != '-') {
-      if (scene_path) {
-        fprintf(stderr, "ibpt-render: more than one scene given (%s)\n", a);
-        return 2;
-      }
-      scene_path = a;
-      continue;
-    }
-    NEED_VALUE();
-    const char *v = argv[++i];
+  ibpt_opts_t o;
+  int prc = ibpt_opts_main("ibpt-render", render_opts, O_COUNT, 2, argc, argv, usage, &o);
+  if (prc >= 0) return prc;
+  if (o.value[O_LIST_DEVICES]) return list_devices();
+  if (o.num_positional > 1) {
+    fprintf(stderr, "ibpt-render: more than one scene given (%s)\n", o.positional[1]);
+    return 2;
+  }
+  if (o.num_positional) scene_path = o.positional[0];
+  quiet = o.value[O_QUIET] != NULL;
+  for (int k = 0; k < O_COUNT; k++) {
+    const char *v = o.value[k];
+    if (!v || k == O_QUIET || k == O_LIST_DEVICES) continue;
     int bad = 0;
-    if (!strcmp(a, "--out") || !strcmp(a, "-o"))
-      out_path = v;
-    else if (!strcmp(a, "--png"))
-      png_path = v;
-    else if (!strcmp(a, "--technique"))
-      tech_name = v;
-    else if (!strcmp(a, "--ratio"))
-      ratio_name = v;
-    else if (!strcmp(a, "--devices"))
-      devices = v;
-    else if (!strcmp(a, "--frames")) {
+    switch (k) {
+    case O_OUT: out_path = v; break;
+    case O_PNG: png_path = v; break;
+    case O_TECHNIQUE: tech_name = v; break;
+    case O_RATIO: ratio_name = v; break;
+    case O_DEVICES: devices = v; break;
+    case O_FRAMES:
       bad = ibpt_frames_parse(v, &frame_first, &frame_last) != 0 ||
             (int64_t)frame_last - frame_first >= RENDER_MAX_FRAMES;
       animated = 1;
-    } else if (!strcmp(a, "--fps")) {
+      break;
+    case O_FPS: {
       char *end;
       fps = strtod(v, &end);
       bad = end == v || *end || !(fps > 0 && fps <= IBPT_FPS_MAX);
+      break;
     }
-    else if (!strcmp(a, "--spp"))
-      bad = parse_u32(v, 1, 1u << 30, &spp);
-    else if (!strcmp(a, "--pt-boost"))
-      bad = parse_u32(v, 1, IBPT_PT_BOOST_MAX, &pt_boost);
-    else if (!strcmp(a, "--seed"))
-      bad = parse_u32(v, 0, UINT32_MAX, &seed);
-    else if (!strcmp(a, "--width"))
-      bad = parse_u32(v, 1, IBPT_FILM_MAX, &width);
-    else if (!strcmp(a, "--height"))
-      bad = parse_u32(v, 1, IBPT_FILM_MAX, &height);
-    else if (!strcmp(a, "--max-depth"))
-      bad = parse_u32(v, 1, IBPT_MAX_DEPTH_LIMIT, &max_depth);
-    else if (!strcmp(a, "--time") || !strcmp(a, "--exposure")) {
+    case O_SPP: bad = parse_u32(v, 1, 1u << 30, &spp); break;
+    case O_PT_BOOST: bad = parse_u32(v, 1, IBPT_PT_BOOST_MAX, &pt_boost); break;
+    case O_SEED: bad = parse_u32(v, 0, UINT32_MAX, &seed); break;
+    case O_WIDTH: bad = parse_u32(v, 1, IBPT_FILM_MAX, &width); break;
+    case O_HEIGHT: bad = parse_u32(v, 1, IBPT_FILM_MAX, &height); break;
+    case O_MAX_DEPTH: bad = parse_u32(v, 1, IBPT_MAX_DEPTH_LIMIT, &max_depth); break;
+    default: { /* --time, --exposure */
       char *end;
       double d = strtod(v, &end);
       bad = end == v || *end || d != d;
-      if (!strcmp(a, "--time")) {
+      if (k == O_TIME) {
         bad = bad || !(d > 0 && d < 1e7);
         time_limit = d;
       } else {
         bad = bad || !(d > -64 && d < 64);
         exposure = d;
       }
-    } else {
-      fprintf(stderr, "ibpt-render: unknown option %s (see --help)\n", a);
-      return 2;
+    }
     }
     if (bad) {
-      fprintf(stderr, "ibpt-render: bad value for %s: %s\n", a, v);
+      fprintf(stderr, "ibpt-render: bad value for %s: %s\n", render_opts[k].name, v);
       return 2;
     }
   }

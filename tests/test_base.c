@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include "ibpt/base.h"
+#include "ibpt/opts.h"
 #include "test_util.h"
 
 static void test_techniques(void) {
@@ -187,7 +188,95 @@ static void test_sha256_text(void) {
   ASSERT(!ibpt_sha256_hex_valid(NULL));
 }
 
+/* The one command-line style (base/opts.c). */
+enum { T_SPP, T_OUT, T_QUIET, T_HIDDEN, T_COUNT };
+static const ibpt_opt_t g_table[T_COUNT] = {
+    [T_SPP] = {"--spp", NULL, "N", "samples per pixel\nsecond line"},
+    [T_OUT] = {"--out", "-o", "FILE", "where to write"},
+    [T_QUIET] = {"--quiet", NULL, NULL, "no output"},
+    [T_HIDDEN] = {"--secret", NULL, "X", NULL},
+};
+
+static int parse(int max_pos, ibpt_opts_t *o, ibpt_diag_t *d, const char *const *words) {
+  char *argv[16];
+  int argc = 0;
+  argv[argc++] = (char *)"prog";
+  while (*words && argc < 16) argv[argc++] = (char *)*words++;
+  memset(d, 0, sizeof(*d));
+  return ibpt_opts_parse(g_table, T_COUNT, max_pos, argc, argv, 1, o, d);
+}
+
+static void test_opts(void) {
+  ibpt_opts_t o;
+  ibpt_diag_t d;
+  /* Every form: separate value, "=", alias, flag, last one wins, a
+   * negative number and "-" are positional, "--" ends the options. */
+  ASSERT_EQ_INT(parse(4, &o, &d, (const char *const[]){"scene.json", "--spp", "4", "-o", "a.exr", "--quiet",
+                                                         "--spp=8", "-5", "-", "--", "--out", NULL}), 0);
+  ASSERT_STR_EQ(o.value[T_SPP], "8");
+  ASSERT_STR_EQ(o.value[T_OUT], "a.exr");
+  ASSERT_STR_EQ(o.value[T_QUIET], "");
+  ASSERT(o.value[T_HIDDEN] == NULL);
+  ASSERT_EQ_INT(o.num_positional, 4);
+  ASSERT_STR_EQ(o.positional[0], "scene.json");
+  ASSERT_STR_EQ(o.positional[1], "-5");
+  ASSERT_STR_EQ(o.positional[2], "-");
+  ASSERT_STR_EQ(o.positional[3], "--out");
+  ASSERT_EQ_INT(o.help, 0);
+  /* A value may look like an option; the alias takes "=" too. */
+  ASSERT_EQ_INT(parse(0, &o, &d, (const char *const[]){"--out", "--quiet", "--secret=-x", NULL}), 0);
+  ASSERT_STR_EQ(o.value[T_OUT], "--quiet");
+  ASSERT(o.value[T_QUIET] == NULL);
+  ASSERT_STR_EQ(o.value[T_HIDDEN], "-x");
+  ASSERT_EQ_INT(parse(0, &o, &d, (const char *const[]){"-o=x.png", NULL}), 0);
+  ASSERT_STR_EQ(o.value[T_OUT], "x.png");
+  /* Refusals name the word. */
+  static const struct {
+    const char *words[4];
+    const char *msg;
+  } bad[] = {
+      {{"--bogus", NULL}, "unknown option --bogus"},
+      {{"--spp", NULL}, "--spp needs a value"},
+      {{"--quiet=1", NULL}, "--quiet takes no value"},
+      {{"a", "b", NULL}, "unexpected argument \"b\""},
+      {{"--sp", "1", NULL}, "unknown option --sp"},   /* no prefixes */
+      {{"--spp2", "1", NULL}, "unknown option --spp2"},
+      {{"-x", NULL}, "unknown option -x"},
+  };
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    ASSERT_EQ_INT(parse(1, &o, &d, bad[i].words), IBPT_EINVAL);
+    ASSERT_STR_EQ(d.msg, bad[i].msg);
+  }
+  /* --help or -h anywhere before "--", whatever follows. */
+  ASSERT_EQ_INT(parse(0, &o, &d, (const char *const[]){"--spp", "1", "-h", "--bogus", NULL}), 0);
+  ASSERT_EQ_INT(o.help, 1);
+  ASSERT_EQ_INT(parse(1, &o, &d, (const char *const[]){"--", "--help", NULL}), 0);
+  ASSERT_EQ_INT(o.help, 0);
+  ASSERT_STR_EQ(o.positional[0], "--help");
+  /* Caps of the parser itself. */
+  char *none[] = {(char *)"prog"};
+  ASSERT_EQ_INT(ibpt_opts_parse(g_table, IBPT_OPTS_MAX + 1, 0, 1, none, 1, &o, &d), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_opts_parse(g_table, T_COUNT, IBPT_OPTS_POSITIONAL_MAX + 1, 1, none, 1, &o, &d), IBPT_EINVAL);
+
+  /* --help is the table: every listed option with its value and help,
+   * continuation lines indented, the unlisted one left out. */
+  char *text = NULL;
+  size_t len = 0;
+  FILE *f = open_memstream(&text, &len);
+  ASSERT(f != NULL);
+  ibpt_opts_help(f, "prog [options]", g_table, T_COUNT, "the end\n");
+  fclose(f);
+  ASSERT_STR_CONTAINS(text, "usage: prog [options]\noptions:\n");
+  ASSERT_STR_CONTAINS(text, "  --spp N                   samples per pixel\n                            second line\n");
+  ASSERT_STR_CONTAINS(text, "  --out, -o FILE            where to write\n");
+  ASSERT_STR_CONTAINS(text, "  --quiet                   no output\n");
+  ASSERT(strstr(text, "--secret") == NULL);
+  ASSERT_STR_CONTAINS(text, "the end\n");
+  free(text);
+}
+
 int main(void) {
+  test_opts();
   test_sha256_text();
   test_http_table();
   test_errno_pass_through();

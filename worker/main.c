@@ -10,62 +10,48 @@
 
 #include "farm.h"
 #include "ibpt/log.h"
+#include "ibpt/opts.h"
 #include "ibpt/protocol.h"
 
 #define MAX_DEVICES 64
 
+enum { O_CONNECT, O_DEVICES, O_NAME, O_TLS_CA, O_TOKEN_FILE, O_TAG, O_METRICS, O_LOG_FORMAT, O_LOG_LEVEL, O_COUNT };
+
+/* ibpt-worker's options; --help is written from this table. */
+static const ibpt_opt_t worker_opts[O_COUNT] = {
+    [O_CONNECT] = {"--connect", NULL, "HOST:PORT", "the daemon's worker port, e.g. 127.0.0.1:7071"},
+    [O_DEVICES] = {"--devices", NULL, "all|LIST", "OpenCL devices to use (indices from ibpt-render\n"
+                                                 "--list-devices; default all)"},
+    [O_NAME] = {"--name", NULL, "NAME", "name shown in the farm status (default the host name)"},
+    [O_TLS_CA] = {"--tls-ca", NULL, "FILE", "CA certificate (PEM): connect with TLS and verify the\n"
+                                           "daemon (default $IBPT_TLS_CA)"},
+    [O_TOKEN_FILE] = {"--token-file", NULL, "FILE", "file holding the worker token (default $IBPT_WORKER_TOKEN,\n"
+                                                   "else the worker.token a local daemon left in $IBPT_DATA,\n"
+                                                   "./ibpt-data or /var/lib/ibpt)"},
+    [O_TAG] = {"--tag", NULL, "TAGS", "tags of this worker, e.g. gpu,a100 (at most 16 names of 1\n"
+                                     "to 31 of a-z 0-9 _ . -); a job submitted with require=TAGS\n"
+                                     "runs only on workers having them all"},
+    [O_METRICS] = {"--metrics", NULL, "[HOST:]PORT", "GET /healthz and GET /metrics (Prometheus; off unless\n"
+                                                    "given; a numeric host, 127.0.0.1 without one; port 0\n"
+                                                    "picks one)"},
+    [O_LOG_FORMAT] = {"--log-format", NULL, "text|json", "log lines on stderr (default text)"},
+    [O_LOG_LEVEL] = {"--log-level", NULL, "L", "lowest level logged: error, warn, info (default) or debug"},
+};
+
 static void usage(FILE *f) {
-  fprintf(f, "usage: ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME] [--token-file FILE] [--tls-ca FILE]\n"
-             "  --connect  the daemon's worker port, e.g. 127.0.0.1:7071\n"
-             "  --devices  OpenCL devices to use (indices from ibpt-render --list-devices; default all)\n"
-             "  --name     name shown in the farm status (default the host name)\n"
-             "  --tls-ca   CA certificate (PEM): connect with TLS and verify the daemon (default $IBPT_TLS_CA)\n"
-             "  --token-file  file holding the worker token (default $IBPT_WORKER_TOKEN, else the\n"
-             "             worker.token a local daemon left in $IBPT_DATA, ./ibpt-data or /var/lib/ibpt)\n"
-             "  --tag      tags of this worker, e.g. gpu,a100 (at most 16 names of 1 to 31 of a-z 0-9 _ . -);\n"
-             "             a job submitted with require=TAGS runs only on workers having them all\n"
-             "  --metrics  [HOST:]PORT for GET /healthz and GET /metrics (Prometheus; off unless given;\n"
-             "             a numeric host, 127.0.0.1 without one; port 0 picks one)\n"
-             "  --log-format text|json  log lines on stderr (default text)\n"
-             "  --log-level error|warn|info|debug  lowest level logged (default info)\n"
-             "Exits 3 when the daemon refuses this worker (its token, its protocol version).\n");
+  ibpt_opts_help(f, "ibpt-worker --connect HOST:PORT [--devices all|LIST] [--name NAME] [--token-file FILE] [options]",
+                 worker_opts, O_COUNT, "Exits 3 when the daemon refuses this worker (its token, its protocol version).\n");
 }
 
 int main(int argc, char **argv) {
-  const char *connect = NULL, *devices = "all", *name = NULL, *token_file = NULL, *tls_ca = getenv("IBPT_TLS_CA");
-  const char *tags = NULL, *metrics = NULL, *log_format = NULL, *log_level = NULL;
-  for (int i = 1; i < argc; i++) {
-    if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-      usage(stdout);
-      return 0;
-    }
-    if (i + 1 >= argc) {
-      fprintf(stderr, "ibpt-worker: %s needs a value (see --help)\n", argv[i]);
-      return 2;
-    }
-    if (!strcmp(argv[i], "--connect"))
-      connect = argv[++i];
-    else if (!strcmp(argv[i], "--devices"))
-      devices = argv[++i];
-    else if (!strcmp(argv[i], "--name"))
-      name = argv[++i];
-    else if (!strcmp(argv[i], "--token-file"))
-      token_file = argv[++i];
-    else if (!strcmp(argv[i], "--tls-ca"))
-      tls_ca = argv[++i];
-    else if (!strcmp(argv[i], "--tag"))
-      tags = argv[++i];
-    else if (!strcmp(argv[i], "--metrics"))
-      metrics = argv[++i];
-    else if (!strcmp(argv[i], "--log-format"))
-      log_format = argv[++i];
-    else if (!strcmp(argv[i], "--log-level"))
-      log_level = argv[++i];
-    else {
-      fprintf(stderr, "ibpt-worker: unknown option %s (see --help)\n", argv[i]);
-      return 2;
-    }
-  }
+  ibpt_opts_t o;
+  int prc = ibpt_opts_main("ibpt-worker", worker_opts, O_COUNT, 0, argc, argv, usage, &o);
+  if (prc >= 0) return prc;
+  const char *connect = o.value[O_CONNECT], *devices = o.value[O_DEVICES] ? o.value[O_DEVICES] : "all";
+  const char *name = o.value[O_NAME], *token_file = o.value[O_TOKEN_FILE];
+  const char *tls_ca = o.value[O_TLS_CA] ? o.value[O_TLS_CA] : getenv("IBPT_TLS_CA");
+  const char *tags = o.value[O_TAG], *metrics = o.value[O_METRICS], *log_format = o.value[O_LOG_FORMAT];
+  const char *log_level = o.value[O_LOG_LEVEL];
   if (!connect) {
     usage(stderr);
     return 2;
