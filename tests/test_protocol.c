@@ -230,7 +230,7 @@ static void test_assign_roundtrip(void) {
   m.assignment = UINT64_MAX;
   m.job = 12345678901234567ull;
   m.device = 4;
-  m.technique = IBPT_TECH_LT;
+  m.technique = IBPT_TECHNIQUE_LT;
   memcpy(m.scene, H64, 65);
   m.sample_begin = 4000000000u;
   m.sample_count = 294967295u;
@@ -250,7 +250,7 @@ static void test_assign_roundtrip(void) {
   ASSERT_EQ_INT(rc, 0);
   ASSERT(g.assignment == m.assignment && g.job == m.job);
   ASSERT_EQ_INT(g.device, 4);
-  ASSERT_EQ_INT(g.technique, IBPT_TECH_LT);
+  ASSERT_EQ_INT(g.technique, IBPT_TECHNIQUE_LT);
   ASSERT(strcmp(g.scene, H64) == 0);
   ASSERT(g.sample_begin == m.sample_begin && g.sample_count == m.sample_count);
   ASSERT(g.seed == m.seed);
@@ -260,15 +260,15 @@ static void test_assign_roundtrip(void) {
   ASSERT_EQ_INT(g.rr_depth, 0);
   ASSERT(g.n_pt == m.n_pt && g.n_lt == m.n_lt);
   free(b.base);
-  m.technique = IBPT_TECH_PT;
+  m.technique = IBPT_TECHNIQUE_PT;
   ASSERT_EQ_INT(ibpt_msg_assign_encode(&m, &b), 0);
   f = parse_whole(&b);
   ASSERT_EQ_INT(ibpt_msg_assign_decode(&f, &g, &diag), 0);
-  ASSERT_EQ_INT(g.technique, IBPT_TECH_PT);
+  ASSERT_EQ_INT(g.technique, IBPT_TECHNIQUE_PT);
   free(b.base);
   m.technique = 2;
   ASSERT_EQ_INT(ibpt_msg_assign_encode(&m, &b), IBPT_EINVAL);
-  m.technique = IBPT_TECH_PT;
+  m.technique = IBPT_TECHNIQUE_PT;
   m.width = 0;
   ASSERT_EQ_INT(ibpt_msg_assign_encode(&m, &b), IBPT_EINVAL);
   m.width = 8;
@@ -314,7 +314,7 @@ static void test_scene_result_roundtrip(void) {
   m.assignment = 77;
   m.job = 9;
   m.device = 1;
-  m.technique = IBPT_TECH_PT;
+  m.technique = IBPT_TECHNIQUE_PT;
   m.sample_begin = 64;
   m.sample_count = 32;
   m.width = 37;
@@ -333,7 +333,7 @@ static void test_scene_result_roundtrip(void) {
   ASSERT_EQ_INT(rc, 0);
   ASSERT(g.assignment == 77 && g.job == 9);
   ASSERT_EQ_INT(g.device, 1);
-  ASSERT_EQ_INT(g.technique, IBPT_TECH_PT);
+  ASSERT_EQ_INT(g.technique, IBPT_TECHNIQUE_PT);
   ASSERT_EQ_INT(g.sample_begin, 64);
   ASSERT_EQ_INT(g.sample_count, 32);
   ASSERT_EQ_INT(g.width, 37);
@@ -1286,7 +1286,7 @@ static void write_corpus(const char *dir) {
   a.assignment = 3;
   a.job = 2;
   a.device = 1;
-  a.technique = IBPT_TECH_LT;
+  a.technique = IBPT_TECHNIQUE_LT;
   memcpy(a.scene, hash, 65);
   a.sample_begin = 64;
   a.sample_count = 32;
@@ -1302,7 +1302,7 @@ static void write_corpus(const char *dir) {
   res.assignment = 3;
   res.job = 2;
   res.device = 1;
-  res.technique = IBPT_TECH_LT;
+  res.technique = IBPT_TECHNIQUE_LT;
   res.sample_begin = 64;
   res.sample_count = 32;
   res.width = 4;

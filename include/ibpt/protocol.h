@@ -187,7 +187,7 @@ typedef struct {
 typedef struct {
   uint64_t assignment, job;
   uint32_t device;
-  uint32_t technique; /* IBPT_TECH_PT or IBPT_TECH_LT */
+  uint32_t technique; /* IBPT_TECHNIQUE_PT or IBPT_TECHNIQUE_LT (ibpt/base.h) */
   char scene[IBPT_SHA256_HEX_LEN];
   uint32_t sample_begin, sample_count, seed;
   uint32_t width, height, max_depth, rr_depth;

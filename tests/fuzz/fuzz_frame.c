@@ -150,7 +150,7 @@ static int decode_frame(const ibpt_frame_t *f) {
     if (rc == 0) {
       check(m.width >= 1 && m.width <= 16384 && m.height >= 1 && m.height <= 16384,
             "assign film", &diag);
-      check(m.technique == IBPT_TECH_PT || m.technique == IBPT_TECH_LT, "technique", &diag);
+      check(m.technique == IBPT_TECHNIQUE_PT || m.technique == IBPT_TECHNIQUE_LT, "technique", &diag);
       check(m.sample_count >= 1 && m.max_depth >= 1 && m.n_pt >= 0 && m.n_lt >= 0,
             "assign ranges", &diag);
       check(ibpt_msg_assign_encode(&m, &b) == 0, "assign re-encode", &diag);
