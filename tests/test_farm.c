@@ -118,44 +118,51 @@ static void compare_images(const float *a, const float *b, const char *what) {
 
 static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   /* Large enough that both devices change roles a few times (assignments
-   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). */
-  const int spp = 48;
-  char q[128];
-  snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
-  char *id = job_submit(q);
-  /* While it runs: both workers, their roles, progress. */
-  int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
-  double t0 = farm_now();
-  /* A device keeps its role after its last assignment, so the roles are
-   * read once more after the end: a warm cache can finish this job in
-   * less than a second, between two polls. */
-  for (int over = 0, last = 0; !last; last = over) {
-    cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
-    ASSERT(w != NULL);
-    cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
-    if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
-    cJSON *wk;
-    cJSON_ArrayForEach(wk, arr) {
-      cJSON *dv;
-      cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
-        const char *role = farm_str(dv, "role");
-        if (!strcmp(role, "pt")) saw_roles[0] = 1;
-        if (!strcmp(role, "lt")) saw_roles[1] = 1;
+   * are at least DAEMON_ASSIGN_MIN_SECONDS of device time). A job that
+   * ends before a poll saw both roles and partial progress (a fast
+   * machine with a warm program cache: 48 spp in 0.6 s) is rerun four
+   * times longer, so the observations always land mid-job. */
+  int spp = 48;
+  char *id = NULL;
+  for (int attempt = 0;; attempt++, spp *= 4) {
+    free(id);
+    char q[128];
+    snprintf(q, sizeof(q), "spp=%d&seed=7&width=64&height=64&name=farm-test", spp);
+    id = job_submit(q);
+    /* While it runs: both workers, their roles, progress. */
+    int saw_roles[2] = {0, 0}, saw_both = 0, saw_progress = 0;
+    double t0 = farm_now();
+    /* A device keeps its role after its last assignment, so the roles are
+     * read once more after the end. */
+    for (int over = 0, last = 0; !last; last = over) {
+      cJSON *w = farm_get_json(g_d.http, "/api/v1/workers");
+      ASSERT(w != NULL);
+      cJSON *arr = cJSON_GetObjectItemCaseSensitive(w, "workers");
+      if (cJSON_GetArraySize(arr) == 2) saw_both = 1;
+      cJSON *wk;
+      cJSON_ArrayForEach(wk, arr) {
+        cJSON *dv;
+        cJSON_ArrayForEach(dv, cJSON_GetObjectItemCaseSensitive(wk, "devices")) {
+          const char *role = farm_str(dv, "role");
+          if (!strcmp(role, "pt")) saw_roles[0] = 1;
+          if (!strcmp(role, "lt")) saw_roles[1] = 1;
+        }
       }
+      cJSON_Delete(w);
+      cJSON *j = job_get(id);
+      const char *st = farm_str(j, "state");
+      double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
+      if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
+      over = !strcmp(st, "done") || !strcmp(st, "failed");
+      cJSON_Delete(j);
+      ASSERT(farm_now() - t0 < 600);
+      if (!over) usleep(20000);
     }
-    cJSON_Delete(w);
-    cJSON *j = job_get(id);
-    const char *st = farm_str(j, "state");
-    double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
-    if (!strcmp(st, "running") && done > 0 && done < 2 * spp) saw_progress = 1;
-    over = !strcmp(st, "done") || !strcmp(st, "failed");
-    cJSON_Delete(j);
-    ASSERT(farm_now() - t0 < 300);
-    if (!over) usleep(20000);
+    printf("status while running (%d spp): both workers %d, roles pt %d lt %d, partial progress %d\n", spp, saw_both,
+           saw_roles[0], saw_roles[1], saw_progress);
+    if (saw_both && saw_roles[0] && saw_roles[1] && saw_progress) break;
+    ASSERT(attempt < 2); /* 48, 192 and 768 spp: the last is 16 times the first */
   }
-  printf("status while running: both workers %d, roles pt %d lt %d, partial progress %d\n", saw_both,
-         saw_roles[0], saw_roles[1], saw_progress);
-  ASSERT(saw_both && saw_roles[0] && saw_roles[1] && saw_progress);
   cJSON *j = job_wait(id, 60);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
   ASSERT_EQ_INT(farm_num(j, "spp_pt"), spp);
@@ -699,37 +706,59 @@ static void test_caps(void) {
   free(fr.base);
   g_d = saved;
   ASSERT_EQ_INT(farm_stop(w1, SIGTERM), 0);
-  /* HTTP connections over --max-connections: closed at once. */
+  /* HTTP connections over --max-connections: an idle one makes room (the
+   * new one is answered, an idle one closed); requests being answered
+   * (event streams) are never evicted, so beyond four of them a new
+   * connection is closed at once. */
   int fds[4];
   for (int i = 0; i < 4; i++) ASSERT((fds[i] = farm_connect(d2.http)) >= 0);
-  usleep(200000);
   int extra = farm_connect(d2.http);
   ASSERT(extra >= 0);
-  const char *req = "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+  const char *req = "GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n";
   send(extra, req, strlen(req), MSG_NOSIGNAL);
   char buf[256];
-  size_t n = farm_read_all(extra, buf, sizeof(buf));
+  size_t n = farm_read_all(extra, buf, sizeof(buf) - 1);
+  buf[n] = '\0';
+  close(extra);
+  ASSERT_STR_CONTAINS(buf, " 200 ");
+  int evicted = 0;
+  for (int i = 0; i < 4; i++) {
+    char c;
+    evicted += recv(fds[i], &c, 1, MSG_DONTWAIT) == 0;
+  }
+  for (int i = 0; i < 4; i++) close(fds[i]);
+  ASSERT(evicted <= 1);
+  char sse_req[300];
+  snprintf(sse_req, sizeof(sse_req), "GET /api/v1/events HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer %s\r\n\r\n",
+           g_admin);
+  for (int i = 0; i < 4; i++) { /* the idle ones just closed may still count: retried until answered */
+    char head[512] = "";
+    for (int k = 0; k < 100 && !strstr(head, " 200 "); k++) {
+      if (k) close(fds[i]), usleep(100000);
+      ASSERT((fds[i] = farm_connect(d2.http)) >= 0);
+      send(fds[i], sse_req, strlen(sse_req), MSG_NOSIGNAL);
+      ssize_t got = recv(fds[i], head, sizeof(head) - 1, 0);
+      head[got > 0 ? got : 0] = '\0';
+    }
+    ASSERT_STR_CONTAINS(head, " 200 ");
+  }
+  extra = farm_connect(d2.http);
+  ASSERT(extra >= 0);
+  req = "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+  send(extra, req, strlen(req), MSG_NOSIGNAL);
+  n = farm_read_all(extra, buf, sizeof(buf));
   close(extra);
   for (int i = 0; i < 4; i++) close(fds[i]);
   ASSERT_EQ_INT(n, 0);
   printf("caps: upload over --max-upload 413, a third job over --max-jobs 503, a second worker over "
-         "--max-workers refused, a fifth HTTP connection over --max-connections closed\n");
+         "--max-workers refused, a fifth HTTP connection over --max-connections served by evicting an idle "
+         "one (%d seen closed), closed at once when all four are event streams\n", evicted);
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 
-/* A self-signed certificate for 127.0.0.1 (openssl from Debian). */
-static void make_cert(const char *name) {
-  char cmd[1400];
-  snprintf(cmd, sizeof(cmd),
-           "openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=127.0.0.1 "
-           "-addext subjectAltName=IP:127.0.0.1 -keyout %s/%s.key -out %s/%s.crt > /dev/null 2>&1",
-           g_dir, name, g_dir, name);
-  ASSERT_EQ_INT(system(cmd), 0);
-}
-
 static void test_tls(void) {
-  make_cert("good");
-  make_cert("other");
+  test_make_cert(g_dir, "good");
+  test_make_cert(g_dir, "other");
   char data[300], log[300], auth[300], cert[300], key[300], good[300], other[300];
   snprintf(data, sizeof(data), "%s/data-tls", g_dir);
   snprintf(log, sizeof(log), "%s/daemon-tls.log", g_dir);
