@@ -39,7 +39,7 @@ static int render_mode(const char *mode, const ibpt_buf_t *blob, ibpt_render_res
   const ibpt_device_info_t *info = ibpt_device_info(dev);
   printf("IBPT_SPLAT=%s on %s: %s\n", mode, info->name, info->splat);
   int ok = strcmp(info->splat, mode) == 0 || strcmp(mode, "auto") == 0;
-  if (ok) ASSERT_EQ_INT(render_blob(&dev, 1, blob, IBPT_RENDER_LT, 32, 5, r), 0);
+  if (ok) ASSERT_EQ_INT(render_blob(&dev, 1, blob, IBPT_TECHNIQUE_LT, 32, 5, r), 0);
   ibpt_device_close(dev);
   unsetenv("IBPT_SPLAT");
   return ok;
