@@ -48,7 +48,7 @@ typedef struct result_item {
 } result_item_t;
 
 typedef struct {
-  char hash[65];
+  char hash[IBPT_SHA256_HEX_LEN];
   void *blob;
   size_t len;
   uint64_t used;
@@ -75,7 +75,7 @@ typedef struct {
   int faults_injected;  /* launches failed by the IBPT_FAULT_DEVICE hook */
   uint64_t running_job; /* job of the running assignment */
   int abort;            /* the running assignment should stop */
-  char current_scene[65];
+  char current_scene[IBPT_SHA256_HEX_LEN];
   uint32_t map_boost; /* the K of the PT map set on the device for current_scene; 0: none */
   double samples_per_second;
   /* For --metrics (under f->lock): assignments rendered, their samples
@@ -252,7 +252,8 @@ static int map_for(dev_slot_t *s, const ibpt_msg_assign_t *a, const void *blob, 
   return rc;
 }
 
-/* Renders one assignment; returns 0, 1 if it was cancelled, or an error.
+/* Renders one assignment; returns 0, IBPT_ECANCELLED if it was
+ * cancelled, or another error code.
  * The device runs it whole (its own launches, sums kept on the device,
  * one readback); only the cancel hook runs between launches. */
 static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *out_rgb,
@@ -263,7 +264,7 @@ static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *o
   *rays = 0;
   if (assignment_cancelled(s)) {
     free(film);
-    return 1;
+    return IBPT_ECANCELLED;
   }
   ibpt_pass_params_t pp;
   memset(&pp, 0, sizeof(pp));
@@ -285,7 +286,7 @@ static int render_assignment(dev_slot_t *s, const ibpt_msg_assign_t *a, float *o
     ibpt_device_set_cancel(s->dev, assignment_cancelled, s);
     rc = ibpt_device_run_pass(s->dev, a->technique, &pp, film, rays, diag);
     ibpt_device_set_cancel(s->dev, NULL, NULL);
-    if (rc == IBPT_EINTR) rc = 1;
+    if (rc == IBPT_EINTR) rc = IBPT_ECANCELLED;
   }
   if (rc == 0)
     for (size_t i = 0; i < pixels; i++)
@@ -364,7 +365,7 @@ static void *device_main(void *arg) {
         pthread_cond_broadcast(&f->cond);
       }
       pthread_mutex_unlock(&f->lock);
-    } else if (rc < 0) {
+    } else if (rc != IBPT_ECANCELLED) {
       ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.device_plus1 = IBPT_LOG_DEVICE(s->index)},
                     "ibpt-worker: device %d failed: %s\n", s->index, diag.msg);
       if (ibpt_msg_device_failed_encode(it->a.device, it->a.assignment, diag.msg, &frame) == 0)
@@ -536,7 +537,7 @@ static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
     break;
   }
   case IBPT_MSG_SCENE: {
-    char hash[65];
+    char hash[IBPT_SHA256_HEX_LEN];
     uint64_t raw;
     err = ibpt_msg_scene_decode(fr, hash, &raw, &diag);
     if (err) break;
@@ -544,7 +545,7 @@ static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
     err = ibpt_zstd_decompress(fr->payload, (size_t)fr->payload_len, (size_t)raw,
                                (size_t)f->limits.max_scene_raw, &blob, &diag);
     if (err) break;
-    char got[65];
+    char got[IBPT_SHA256_HEX_LEN];
     ibpt_sha256_hex(blob, (size_t)raw, got);
     if (strcmp(got, hash) != 0) {
       free(blob);
@@ -564,7 +565,7 @@ static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
     if (!it) return IBPT_ENOMEM;
     err = ibpt_msg_assign_decode(fr, &it->a, &diag);
     dev_slot_t *s = err ? NULL : slot_of(f, it->a.device);
-    if (!err && !s) err = ibpt_diag_set(&diag, IBPT_EPARSE, "ASSIGN: no device %u here", it->a.device);
+    if (!err && !s) err = ibpt_diag_set(&diag, IBPT_EPROTO, "ASSIGN: no device %u here", it->a.device);
     if (err) {
       free(it);
       break;
@@ -627,7 +628,7 @@ static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
     return 1;
   }
   default:
-    err = ibpt_diag_set(&diag, IBPT_EPARSE, "message type %u is not for a worker", fr->type);
+    err = ibpt_diag_set(&diag, IBPT_EPROTO, "message type %u is not for a worker", fr->type);
   }
   if (err) {
     ibpt_buf_t frame;
