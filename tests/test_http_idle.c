@@ -193,15 +193,22 @@ static double metric(const char *series) {
 }
 
 static struct {
-  int fd, stop, failed;
+  int fd, stop, failed, sent;
+  double max_gap; /* the longest time between two sends (s): a feeder held off the CPU */
 } g_up;
 
-/* Sends the upload's body a byte every 50 ms until told to stop. */
+/* Sends the upload's body a byte every 20 ms until told to stop, counting
+ * the sends and the longest gap between two of them. */
 static void *upload_feed(void *arg) {
   (void)arg;
+  double last = farm_now();
   while (!__atomic_load_n(&g_up.stop, __ATOMIC_SEQ_CST)) {
     if (send(g_up.fd, "x", 1, MSG_NOSIGNAL) != 1) __atomic_store_n(&g_up.failed, 1, __ATOMIC_SEQ_CST);
-    usleep(50000);
+    __atomic_add_fetch(&g_up.sent, 1, __ATOMIC_SEQ_CST);
+    double t = farm_now();
+    if (t - last > g_up.max_gap) g_up.max_gap = t - last;
+    last = t;
+    usleep(20000);
   }
   return NULL;
 }
@@ -217,13 +224,18 @@ static void test_upload_spared(void) {
     double evicted0 = metric("ibpt_http_connections_evicted_total{reason=\"full\"}");
     g_up.fd = conn_from(11);
     ASSERT(g_up.fd >= 0);
-    g_up.stop = g_up.failed = 0;
+    g_up.stop = g_up.failed = g_up.sent = 0;
+    g_up.max_gap = 0;
     const char *head = "POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
                        "Content-Length: 1000000\r\n\r\n";
     ASSERT(send(g_up.fd, head, strlen(head), MSG_NOSIGNAL) == (ssize_t)strlen(head));
     double t_up = farm_now();
     pthread_t feeder;
     ASSERT_EQ_INT(pthread_create(&feeder, NULL, upload_feed, NULL), 0);
+    /* The body must be arriving before the flood starts: a connection that
+     * sent one segment of a request and then nothing is idle by the
+     * daemon's rule (on a loaded machine the feeder may not have run yet). */
+    while (__atomic_load_n(&g_up.sent, __ATOMIC_SEQ_CST) < 3) usleep(5000);
     int sib[9], flood[CAP + REAL], nflood = 0;
     for (int i = 0; i < 9; i++) ASSERT((sib[i] = conn_from(11)) >= 0);
     while (nflood < CAP) flood_one(flood, &nflood);
@@ -255,6 +267,14 @@ static void test_upload_spared(void) {
       printf("the upload was closed after %.1f s (h2o's request timeout, 10 s): again\n", took);
       continue;
     }
+    /* A feeder held off the CPU for most of HTTP_ACTIVE_MS (1 s) made the
+     * upload look idle, rightly: again. */
+    if (g_up.max_gap > 0.5) {
+      printf("the upload's feeder was held off for %.1f s (a loaded machine): again\n", g_up.max_gap);
+      continue;
+    }
+    printf("upload: closed %d, send failed %d, after %.1f s, %.0f evictions, siblings taken %d\n", up_closed,
+           g_up.failed, took, ev - evicted0, sib_gone);
     ASSERT(!"an upload still arriving was evicted");
   }
 }
