@@ -65,6 +65,13 @@ static void tri_emission(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t 
     e[i] = t->emissive ? t->emission[i] : p ? p->emissive[i] * p->emissive_strength : 0.0f;
 }
 
+/* Whether a triangle's emission leaves both faces: its own emission's
+ * flag, else its PBR material's (glTF doubleSided). */
+static int tri_two_sided(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t *t) {
+  const ibpt_desc_pbr_t *p = desc_pbr_of(d, t->material);
+  return t->emissive ? t->two_sided != 0 : p != NULL && p->emissive_two_sided;
+}
+
 static int tri_emissive(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t *t) {
   float e[3];
   tri_emission(d, t, e);
@@ -612,6 +619,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
       tri_emission(desc, t, em);
       memcpy(l->emission, em, sizeof(l->emission));
       l->prim = i;
+      l->flags = tri_two_sided(desc, t) ? IBPT_LIGHT_FLAG_TWO_SIDED : 0u;
       l->area = 0.5f * len3(cr);
       total_power += (double)luminance(em) * l->area * M_PI;
       light_tri[il] = i;
@@ -630,6 +638,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
       ibpt_light_t *l = &lights[il];
       memcpy(l->emission, s->emission, sizeof(l->emission));
       l->prim = i | IBPT_PRIM_SPHERE_BIT;
+      l->flags = s->two_sided ? IBPT_LIGHT_FLAG_TWO_SIDED : 0u;
       l->area = 4.0f * (float)M_PI * s->radius * s->radius;
       total_power += (double)luminance(s->emission) * l->area * M_PI;
       o->light = il++;
@@ -671,6 +680,9 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   }
   free(cells);
   free(light_tri);
+  /* A two-sided emitter sends the same radiance out of both faces. */
+  for (uint32_t i = 0; i < narea; i++)
+    if (lights[i].flags & IBPT_LIGHT_FLAG_TWO_SIDED) power[i] *= 2.0;
   for (uint32_t k = 0; k < desc->num_lights; k++) {
     const ibpt_desc_light_t *d = &desc->lights[k];
     ibpt_light_t *l = &lights[narea + k];

@@ -183,6 +183,7 @@ int ibpt_desc_pbr_ok(const ibpt_desc_pbr_t *p, uint32_t num_textures) {
          in_range(p->emissive_strength, 0.0f, emax) && in_range(p->transmission, 0.0f, 1.0f) &&
          in_range(p->ior, 1.0f, 10.0f) && p->alpha_mode < IBPT_ALPHA_MODES &&
          in_range(p->alpha_cutoff, 0.0f, 1.0f) && (p->double_sided == 0 || p->double_sided == 1) &&
+         (p->emissive_two_sided == 0 || p->emissive_two_sided == 1) &&
          in_range(p->normal_scale, -1e3f, 1e3f) && texref_ok(&p->base_color_tex, num_textures) &&
          texref_ok(&p->metallic_roughness_tex, num_textures) &&
          texref_ok(&p->normal_tex, num_textures) && texref_ok(&p->emissive_tex, num_textures) &&

@@ -1120,6 +1120,9 @@ static int add_materials(gl_t *g, uint32_t *base, float (*emission)[3]) {
     p.alpha_cutoff = (float)cutoff;
     const cJSON *ds = member(mj, "doubleSided");
     if (mj) p.double_sided = cJSON_IsTrue(ds);
+    /* glTF 2.0: doubleSided enables double-sided lighting, the back face's
+     * normal reversed; an emissive back face emits (as Cycles does). */
+    p.emissive_two_sided = mj != NULL && p.double_sided;
     const char *am = get_str(mj, "alphaMode");
     p.alpha_mode = am && !strcmp(am, "MASK") ? IBPT_ALPHA_MASK : am && !strcmp(am, "BLEND") ? IBPT_ALPHA_BLEND
                                                                                           : IBPT_ALPHA_OPAQUE;

@@ -581,6 +581,7 @@ int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_x
   memset(&tp, 0, sizeof(tp));
   tp.material = proto->material;
   tp.emissive = proto->emissive;
+  tp.two_sided = proto->two_sided;
   memcpy(tp.emission, proto->emission, sizeof(tp.emission));
   tp.has_uv = proto->has_uv;
   uint32_t added = 0;

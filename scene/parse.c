@@ -389,6 +389,17 @@ static int get_string(ctx_t *c, const cJSON *obj, const char *key,
   return 0;
 }
 
+/* Looks up obj[key] as a boolean, 0 or 1; `*out` is 0 when absent. */
+static int get_bool(ctx_t *c, const cJSON *obj, const char *key, int *out) {
+  const cJSON *it = member(obj, key);
+  *out = 0;
+  if (it == NULL) return 0;
+  if (!cJSON_IsBool(it))
+    return fail_key(c, key, IBPT_ESCENE, "must be a boolean (got %s)", type_name(it));
+  *out = cJSON_IsTrue(it) ? 1 : 0;
+  return 0;
+}
+
 /* Checks that the member `key` is an object; `*out` is NULL when absent. */
 static int get_object(ctx_t *c, const cJSON *obj, const char *key,
                       int required, const cJSON **out) {
@@ -800,8 +811,8 @@ static int parse_pbr(ctx_t *c, const cJSON *m, ibpt_material_t *out) {
       "type", "base_color", "metallic", "roughness", "emissive", "emissive_strength",
       "transmission", "ior", "alpha_mode", "alpha_cutoff", "double_sided", "normal_scale",
       "base_color_texture", "metallic_roughness_texture", "normal_texture",
-      "emissive_texture", "transmission_texture"};
-  int err = check_keys(c, m, keys, 17, "a pbr material");
+      "emissive_texture", "transmission_texture", "emissive_two_sided"};
+  int err = check_keys(c, m, keys, 18, "a pbr material");
   if (err) return err;
   ibpt_desc_pbr_t p;
   ibpt_desc_pbr_init(&p);
@@ -846,6 +857,7 @@ static int parse_pbr(ctx_t *c, const cJSON *m, ibpt_material_t *out) {
     return fail_key(c, "double_sided", IBPT_ESCENE, "must be a boolean (got %s)", type_name(ds));
   /* ibpt-scene/1 surfaces scatter on both sides unless told otherwise. */
   p.double_sided = ds == NULL || cJSON_IsTrue(ds);
+  if ((err = get_bool(c, m, "emissive_two_sided", &p.emissive_two_sided))) return err;
   if ((err = parse_texref(c, m, "base_color_texture", 1, &p.base_color_tex)) ||
       (err = parse_texref(c, m, "metallic_roughness_texture", 0, &p.metallic_roughness_tex)) ||
       (err = parse_texref(c, m, "normal_texture", 0, &p.normal_tex)) ||
@@ -1164,6 +1176,7 @@ static int parse_sphere(ctx_t *c, const cJSON *s, const ibpt_desc_triangle_t
   sp.flip = flip != NULL && cJSON_IsTrue(flip);
   sp.material = proto->material;
   sp.emissive = proto->emissive;
+  sp.two_sided = proto->two_sided;
   memcpy(sp.emission, proto->emission, sizeof(sp.emission));
   err = ibpt_scene_desc_add_sphere(c->desc, &sp);
   if (err == IBPT_ETOOBIG)
@@ -1224,11 +1237,11 @@ static int parse_mesh(ctx_t *c, const cJSON *s,
 
 static int parse_shape(ctx_t *c, const cJSON *s) {
   static const char *const quad[] = {"type", "material", "emission",
-                                     "origin", "edge_u", "edge_v"};
+                                     "origin", "edge_u", "edge_v", "two_sided"};
   static const char *const sphere[] = {"type", "material", "emission",
-                                       "center", "radius", "flip_normals"};
+                                       "center", "radius", "flip_normals", "two_sided"};
   static const char *const mesh[] = {"type", "material", "emission", "file",
-                                     "transform"};
+                                     "transform", "two_sided"};
   if (!cJSON_IsObject(s))
     return fail(c, IBPT_ESCENE, "must be an object (got %s)", type_name(s));
   const char *type;
@@ -1237,13 +1250,13 @@ static int parse_shape(ctx_t *c, const cJSON *s) {
   int kind;
   if (strcmp(type, "quad") == 0) {
     kind = 0;
-    err = check_keys(c, s, quad, 6, "a quad");
+    err = check_keys(c, s, quad, 7, "a quad");
   } else if (strcmp(type, "sphere") == 0) {
     kind = 1;
-    err = check_keys(c, s, sphere, 6, "a sphere");
+    err = check_keys(c, s, sphere, 7, "a sphere");
   } else if (strcmp(type, "mesh") == 0) {
     kind = 2;
-    err = check_keys(c, s, mesh, 5, "a mesh");
+    err = check_keys(c, s, mesh, 6, "a mesh");
   } else {
     char q[QUOTE_BUF];
     return fail_key(c, "type", IBPT_ESCENE,
@@ -1276,6 +1289,7 @@ static int parse_shape(ctx_t *c, const cJSON *s) {
     proto.emission[i] = (float)em[i];
     if (proto.emission[i] > 0.0f) proto.emissive = 1;
   }
+  if ((err = get_bool(c, s, "two_sided", &proto.two_sided))) return err;
   if (kind == 0) return parse_quad(c, s, &proto);
   if (kind == 1) return parse_sphere(c, s, &proto);
   return parse_mesh(c, s, &proto);

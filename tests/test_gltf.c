@@ -573,8 +573,8 @@ static double srgb_to_linear(int code) {
  * facing down, Emission from a 2 x 1 image, strength 8, repeat wrap):
  * the material keeps the texture (sRGB) and the strength, and its two
  * triangles compile to textured emitters whose peak is the strength times
- * the brighter texel and whose power (their share of the total) is pi A
- * times the luminance of the texture's mean (the bilinear filter over a
+ * the brighter texel and whose power (their share of the total) is 2 pi A
+ * (doubleSided: both faces emit) times the luminance of the texture's mean (the bilinear filter over a
  * repeating period averages the texels), within the quadrature and the
  * cells' floors (1%).
  */
@@ -586,6 +586,9 @@ static void test_gltf_emissive_texture(void) {
   const ibpt_desc_pbr_t *p = find_pbr(&d, file, "TexLamp");
   ASSERT(p->emissive_tex.texture != IBPT_NO_INDEX);
   ASSERT_NEAR(p->emissive_strength, 8.0, 1e-6);
+  /* doubleSided: true, double-sided lighting: both faces emit. */
+  ASSERT_EQ_INT(p->double_sided, 1);
+  ASSERT_EQ_INT(p->emissive_two_sided, 1);
   ASSERT_EQ_INT((int)p->emissive_tex.wrap_s, (int)IBPT_WRAP_REPEAT);
   const ibpt_desc_texture_t *tx = &d.textures[p->emissive_tex.texture];
   ASSERT(tx->width == 2 && tx->height == 1 && tx->format == IBPT_TEX_RGBA8_SRGB);
@@ -611,14 +614,15 @@ static void test_gltf_emissive_texture(void) {
     share += l->pdf_select;
     area += l->area;
     ASSERT_NEAR(l->peak, peak, 1e-4 * peak);
+    ASSERT_EQ_INT((int)l->flags, (int)IBPT_LIGHT_FLAG_TWO_SIDED);
     const ibpt_triangle_t *t = &v.triangles[l->prim];
     ASSERT(t->e1[2] * t->e2[0] - t->e1[0] * t->e2[2] < 0); /* facing down (-y) */
   }
   ASSERT_EQ_INT(textured, 2);
   ASSERT_NEAR(area, 0.72, 1e-5);
   double lum = 0.2126 * mean[0] + 0.7152 * mean[1] + 0.0722 * mean[2];
-  double power = share * v.header->total_power, want = M_PI * area * lum;
-  printf("  emissive texture: lamp power %.4f, pi A Y(mean texel) %.4f\n", power, want);
+  double power = share * v.header->total_power, want = 2 * M_PI * area * lum;
+  printf("  emissive texture: lamp power %.4f, 2 pi A Y(mean texel) (two faces) %.4f\n", power, want);
   ASSERT_NEAR(power, want, 0.01 * want);
   free(blob.base);
   ibpt_scene_desc_free(&d);

@@ -76,6 +76,10 @@ static void check_pixel(const vtx_t *X, int k, uint32_t used) {
  * kernel's float barycentrics and the reference's double ones may name
  * neighbouring cells of different densities; counted, must stay rare). */
 static long g_textured, g_cell_edge;
+/* Weights judged on paths that leave an area light by its back face, by
+ * strategy (two-sided emitters only; a one-sided light's back face
+ * emitting is a failure). */
+static long g_back[4];
 
 void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat) {
   if (index >= MAX_VERTS) return;
@@ -180,7 +184,8 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
   double rb = g_sc->h->bound_radius;
   if (l->type == IBPT_LIGHT_AREA) {
     p_light = ref_area_pdf(l, X[k].p, edge);
-    p_emit = 1.0 / M_PI;
+    /* Cosine-weighted on one face, or on either with probability 1/2. */
+    p_emit = (l->flags & IBPT_LIGHT_FLAG_TWO_SIDED) ? 1.0 / (2.0 * M_PI) : 1.0 / M_PI;
   } else if (l->type == IBPT_LIGHT_ENV) {
     p_light = (double)l->pdf_select * env_pdf(g_sc, X[k].p);
     p_emit = 1.0 / (M_PI * rb * rb);
@@ -244,6 +249,17 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
   reference_densities(X, k, light, p, &edge);
   g_by_type[g_sc->lights[light].type]++;
   if (g_sc->lights[light].cells >= 2) g_textured++;
+  if (g_sc->lights[light].type == IBPT_LIGHT_AREA &&
+      (double)v3_dot(X[k].ng, v3_sub(X[k - 1].p, X[k].p)) < 0) {
+    if (!(g_sc->lights[light].flags & IBPT_LIGHT_FLAG_TWO_SIDED)) {
+      if (g_failed < 10)
+        fprintf(stderr, "strategy %d, k %d: light %u is one-sided, the path leaves its back\n",
+                strategy, k, light);
+      g_failed++;
+      return;
+    }
+    g_back[strategy]++;
+  }
   if (edge) {
     g_cell_edge++;
     return;
@@ -331,6 +347,7 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
   g_failed = 0;
   g_pbr_paths = g_pbr_glass = g_pbr_metal = g_pbr_boundary = 0;
   g_textured = g_cell_edge = 0;
+  memset(g_back, 0, sizeof(g_back));
   g_worst = 0;
   ibpt_pass_params_t pp = {0};
   pp.seed = 77;
@@ -360,6 +377,9 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
   printf("  by light: area %ld, point %ld, spot %ld, directional %ld, environment %ld\n",
          g_by_type[IBPT_LIGHT_AREA], g_by_type[IBPT_LIGHT_POINT], g_by_type[IBPT_LIGHT_SPOT],
          g_by_type[IBPT_LIGHT_DIRECTIONAL], g_by_type[IBPT_LIGHT_ENV]);
+  if (g_back[0] + g_back[1] + g_back[2] + g_back[3])
+    printf("  leaving a two-sided emitter's back face: VI %ld, VE %ld, LE %ld, LI %ld weights\n",
+           g_back[0], g_back[1], g_back[2], g_back[3]);
   if (g_textured)
     printf("  on textured emitters: %ld weights, %ld at a cell's edge\n", g_textured, g_cell_edge);
   ASSERT(g_cell_edge * 100 <= g_textured + 100);
@@ -610,6 +630,64 @@ static void check_emitter_shares(void) {
   free(blob.base);
 }
 
+/*
+ * scenes/two-sided-mis.json's emitters: a two-sided quad lamp, a
+ * one-sided one of the same radiance, a two-sided textured PBR panel and
+ * a two-sided inside-out sphere. The untextured lights' power (their
+ * choice probability times the total) is pi A Y(L) on one face and twice
+ * that on two; and the rays a two-sided light emits leave its back face
+ * half of the time (within 5 standard errors), its front face otherwise,
+ * each reporting the density 1 / (2 pi) per unit projected solid angle.
+ */
+static void check_two_sided_emitters(const char *path) {
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 16, 16, &blob), 0);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  int two = 0, one = 0, textured_two = 0;
+  for (uint32_t i = 0; i < sc.h->num_lights; i++) {
+    const ibpt_light_t *l = &sc.lights[i];
+    if (l->type != IBPT_LIGHT_AREA) continue;
+    int ts = (l->flags & IBPT_LIGHT_FLAG_TWO_SIDED) != 0;
+    two += ts;
+    one += !ts;
+    if (l->cells) {
+      textured_two += ts;
+      continue;
+    }
+    double y = v3_luminance(v3_load(l->emission));
+    double want = (ts ? 2.0 : 1.0) * M_PI * l->area * y;
+    double got = (double)l->pdf_select * sc.h->total_power;
+    ASSERT_NEAR(got, want, 1e-5 * want);
+  }
+  /* Two triangles per quad, one sphere. */
+  ASSERT_EQ_INT(two, 5);
+  ASSERT_EQ_INT(one, 2);
+  ASSERT_EQ_INT(textured_two, 2);
+  rng_t rng = rng_init(5, 0, 0, 0);
+  long n_two = 0, back = 0;
+  for (int i = 0; i < 40000; i++) {
+    float u[5];
+    light_sample_t ls;
+    for (int j = 0; j < 5; j++) u[j] = rng_next(&rng);
+    if (!light_sample_emit(&sc, u[0], u[1], u[2], u[3], u[4], &ls)) continue;
+    const ibpt_light_t *l = &sc.lights[ls.light];
+    if (!(l->flags & IBPT_LIGHT_FLAG_TWO_SIDED)) {
+      ASSERT(v3_dot(ls.n, ls.w) > 0);
+      ASSERT_NEAR(ls.emit, 1.0 / M_PI, 1e-6);
+      continue;
+    }
+    ASSERT_NEAR(ls.emit, 0.5 / M_PI, 1e-6);
+    n_two++;
+    back += v3_dot(ls.n, ls.w) < 0;
+  }
+  double share = back / (double)n_two, se = sqrt(0.25 / (double)n_two);
+  printf("two-sided emitters: %ld of %ld emitted rays leave the back face (%.4f, 1/2 +- %.4f)\n",
+         back, n_two, share, se);
+  ASSERT(n_two > 10000);
+  ASSERT(fabs(share - 0.5) < 5 * se);
+  free(blob.base);
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
   check_env_map();
@@ -658,6 +736,16 @@ int main(void) {
     ASSERT_EQ_INT(check_emitter_sampling(&sc), 4);
     free(blob.base);
   }
+  g_pbr_boundary_ok = 0;
+  /* Two-sided emitters (a quad lamp, a textured PBR panel, an inside-out
+   * sphere) beside a one-sided lamp: every strategy judged on paths that
+   * leave a back face, with the emission density 1 / (2 pi). */
+  snprintf(path, sizeof(path), "%s/scenes/two-sided-mis.json", test_source_dir());
+  check_two_sided_emitters(path);
+  check_scene(path, 60000, 1, 1, -1);
+  ASSERT(g_back[MIS_VI] > 500 && g_back[MIS_VE] > 500 && g_back[MIS_LE] > 500);
+  check_scene(path, 30000, 1, 2, 0.3f);
+  ASSERT(g_back[MIS_LI] > 20 && g_back[MIS_VE] > 500);
   g_pbr_boundary_ok = 0;
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   /* A wide aperture makes lens hits (LI) common. */

@@ -728,6 +728,11 @@ int main(void) {
    * sees, and its sampling distribution is the density both passes use. */
   const punctual_case_t textured = {"emissive-texture.json", {0, 0, 0}, {0, 0, 0}, {0, 0, 0}, 0, 0,
                                     emissive_texture_radiance};
+  /* The same lamp turned over and two-sided (emissive_two_sided, glTF's
+   * doubleSided): its back face lights the plane with the same radiance,
+   * sampled by the same cells, in every strategy. */
+  const punctual_case_t two_sided = {"emissive-two-sided.json", {0, 0, 0}, {0, 0, 0}, {0, 0, 0}, 0, 0,
+                                     emissive_texture_radiance};
   const ibpt_render_technique_t techs[3] = {IBPT_RENDER_PT, IBPT_RENDER_LT, IBPT_RENDER_IBPT};
   for (int t = 0; t < 3; t++) {
     test_punctual(devs, ndev, techs[t], &point, 8);
@@ -736,6 +741,7 @@ int main(void) {
      * disk, most of which the plane's 32x32 pixels do not see: more. */
     test_punctual(devs, ndev, techs[t], &sun, 32);
     test_punctual(devs, ndev, techs[t], &textured, techs[t] == IBPT_RENDER_LT ? 40 : 8);
+    test_punctual(devs, ndev, techs[t], &two_sided, techs[t] == IBPT_RENDER_LT ? 40 : 8);
   }
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_render: all passed\n");

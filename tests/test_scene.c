@@ -347,6 +347,8 @@ static const bad_t bad_cases[] = {
      "materials.p.alpha_mode", "must be \"opaque\""},
     {WITH_MAT("'p':{'type':'pbr','double_sided':1}"), BASE_NONE, IBPT_ESCENE,
      "materials.p.double_sided", "must be a boolean"},
+    {WITH_MAT("'p':{'type':'pbr','emissive_two_sided':'yes'}"), BASE_NONE, IBPT_ESCENE,
+     "materials.p.emissive_two_sided", "must be a boolean"},
     {WITH_MAT("'p':{'type':'pbr','base_color_texture':'sky.exr'}"), BASE_NONE, IBPT_ESCENE,
      "materials.p.base_color_texture.file", "no base directory"},
     {WITH_MAT("'p':{'type':'pbr','base_color_texture':'tetra.obj'}"), BASE_DATA, IBPT_ESCENE,
@@ -434,6 +436,9 @@ static const bad_t bad_cases[] = {
                 "'radius':1,'flip_normals':1}"),
      BASE_NONE, IBPT_ESCENE, "shapes[0].flip_normals",
      "must be a boolean (got a number)"},
+    {WITH_SHAPE("{'type':'quad','material':'white','origin':[0,0,0],"
+                "'edge_u':[1,0,0],'edge_v':[0,1,0],'emission':[1,1,1],'two_sided':1}"),
+     BASE_NONE, IBPT_ESCENE, "shapes[0].two_sided", "must be a boolean (got a number)"},
     {WITH_SHAPE("{'type':'quad','material':'white','origin':[0,0,0],"
                 "'edge_u':[1,0,0],'edge_v':[-2,0,0]}"),
      BASE_NONE, IBPT_ESCENE, "shapes[0]", "zero-area quad"},
@@ -1563,7 +1568,7 @@ static void test_emitter_blob(void) {
   ASSERT_EQ_INT(h->num_light_dist, want);
   char *copy = aligned_alloc(16, (blob.len + 15) & ~(size_t)15);
   ASSERT(copy != NULL);
-  enum { NCASES = 8 };
+  enum { NCASES = 10 };
   for (int k = 0; k < NCASES; k++) {
     memcpy(copy, blob.base, blob.len);
     ibpt_scene_blob_view_t w;
@@ -1582,6 +1587,8 @@ static void test_emitter_blob(void) {
     case 5: lt[spot].cells = 2, lt[spot].dist = 0; break; /* a table on a point */
     case 6: l->dist = IBPT_NO_INDEX; break;               /* cells without a table */
     case 7: l->peak = INFINITY; break;
+    case 8: l->flags = 2u; break;                         /* an unknown light flag */
+    case 9: lt[spot].flags = IBPT_LIGHT_FLAG_TWO_SIDED; break; /* two-sided on a spot */
     }
     ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
   }

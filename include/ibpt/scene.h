@@ -72,6 +72,8 @@ typedef struct {
   uint32_t material;
   float emission[3];
   int emissive;
+  /* 1: its own emission (emissive) leaves both faces (IBPT_LIGHT_FLAG_TWO_SIDED). */
+  int two_sided;
 } ibpt_desc_triangle_t;
 
 typedef struct {
@@ -81,6 +83,7 @@ typedef struct {
   uint32_t material;
   float emission[3];
   int emissive;
+  int two_sided; /* 1: it emits from both faces, inside and out */
 } ibpt_desc_sphere_t;
 
 typedef struct {
@@ -163,6 +166,9 @@ typedef struct {
   uint32_t alpha_mode; /* IBPT_ALPHA_* */
   float alpha_cutoff;
   int double_sided;
+  /* 1: its emission leaves both faces of its triangles (glTF doubleSided:
+   * double-sided lighting), 0: the front face only. */
+  int emissive_two_sided;
   float normal_scale;
   ibpt_desc_texref_t base_color_tex;
   ibpt_desc_texref_t metallic_roughness_tex;

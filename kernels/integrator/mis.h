@@ -33,10 +33,6 @@
  * reaches this has a weight below 1e-35 under the other pass anyway. */
 #define MIS_FLOAT_MAX 1.0e35f
 
-/* Emission density per unit projected solid angle of a Lambertian
- * emitter: (cos / pi) / cos. */
-#define MIS_EMISSION_PDF_PROJ IBPT_INV_PI
-
 IBPT_DEVICE float mis_sq(float x) { return x * x; }
 
 IBPT_DEVICE float mis_cap(float x) { return x < MIS_FLOAT_MAX ? x : MIS_FLOAT_MAX; }

@@ -145,7 +145,7 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
         float r_le, r_v2;
         if (n == 0) {
           /* G(x0, x1), x1 on the (area) light: cos0 alone at infinity. */
-          float g = ls.infinite ? cos0 : cos0 * -v3_dot(ls.n, to_scene) / dl2;
+          float g = ls.infinite ? cos0 : cos0 * light_area_cos(sc, ls.light, ls.n, v3_neg(to_scene)) / dl2;
           r_le = p_lens / (ls.emit * g);
           r_v2 = mis_sq(p_lens * p01 / (ls.pdf * ls.emit));
         } else {
@@ -180,8 +180,9 @@ IBPT_DEVICE void lt_trace_path(const scene_t *sc, const camera_t *cam,
       if (ls.infinite) {
         t0 = 1.0f / (ls.emit * cos_in);
       } else {
-        float cos_light =
-            sc->lights[ls.light].type == IBPT_LIGHT_AREA ? -v3_dot(ls.n, w_l) : 1.0f;
+        float cos_light = sc->lights[ls.light].type == IBPT_LIGHT_AREA
+                              ? light_area_cos(sc, ls.light, ls.n, v3_neg(w_l))
+                              : 1.0f;
         t0 = dist2 / (ls.emit * cos_light * cos_in);
       }
     } else {

@@ -119,11 +119,11 @@ IBPT_DEVICE vec3 pt_trace_path(const scene_t *sc, const camera_t *cam,
         float pl = light_pdf_area(sc, s.light, hit.u, hit.v);
         float r_ve = prev_delta ? 0.0f : pl * dist2 / (prev_pdf * cos_in);
         float r_l2;
+        float pe = light_area_emit_pdf(sc, s.light);
         if (m == 1) /* LE (light point to lens) and LI (emission hits the lens) */
-          r_l2 = mis_sq(pl * s0) +
-                 (p_lens > 0.0f ? mis_sq(pl * MIS_EMISSION_PDF_PROJ / (p_lens * p01)) : 0.0f);
+          r_l2 = mis_sq(pl * s0) + (p_lens > 0.0f ? mis_sq(pl * pe / (p_lens * p01)) : 0.0f);
         else
-          r_l2 = s_float * mis_sq(pl * MIS_EMISSION_PDF_PROJ);
+          r_l2 = s_float * mis_sq(pl * pe);
         float w = mis_weight(mis_sq(r_ve) + c2 * r_l2);
         MIS_RECORD_WEIGHT(MIS_VI, (int)m, s.p, s.ng, s.light, w);
         radiance = v3_add(radiance, v3_scale(v3_mul(beta, le), w));

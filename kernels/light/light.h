@@ -3,9 +3,10 @@
  * it (PT pass) or an emitted ray from it (LT pass), and the densities the
  * MIS needs. Five kinds (IBPT_LIGHT_*):
  *
- *  - area: one-sided Lambertian emitters on primitives (a triangle of an
- *    emissive PBR material with its emissive texture, sampled by the
- *    texture: emitter.h);
+ *  - area: Lambertian emitters on primitives (a triangle of an emissive
+ *    PBR material with its emissive texture, sampled by the texture:
+ *    emitter.h), one-sided (the front face) or two-sided
+ *    (IBPT_LIGHT_FLAG_TWO_SIDED: both faces, emission density 1/(2 pi));
  *  - point and spot: delta positions with a radiant intensity (a spot's
  *    falls off as Cycles': cos(theta) times Blender's smoothstep blend,
  *    0 beyond its outer cone);
@@ -21,7 +22,7 @@
  *    and delta directions, and per unit solid angle of the direction for
  *    the environment (choice * p(w));
  *  - `emit`, of the next vertex from the light: per unit projected solid
- *    angle for finite lights (1/pi area, 1/(4 pi) point, 1/(cone solid
+ *    angle for finite lights (1/pi area, 1/(2 pi) two-sided area, 1/(4 pi) point, 1/(cone solid
  *    angle) spot; a point light's "cosine" is 1), and per unit area of
  *    the disk of the bounding sphere, 1/(pi R^2), for lights at infinity,
  *    whose rays start on that disk, perpendicular to their direction.
@@ -91,6 +92,20 @@ IBPT_DEVICE vec3 light_area_radiance(const scene_t *sc, ibpt_u32 li, float b1, f
   IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
   vec3 e = v3_gload(l->emission);
   return l->cells ? v3_mul(e, emitter_tex(sc, l->prim, b1, b2)) : e;
+}
+
+/* The cosine at area light `li` (normal n) of direction w leaving it: the
+ * signed one for a one-sided light (<= 0 behind it: nothing leaves),
+ * |cos| for a two-sided one. */
+IBPT_DEVICE float light_area_cos(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w) {
+  float c = v3_dot(n, w);
+  return (sc->lights[li].flags & IBPT_LIGHT_FLAG_TWO_SIDED) ? ibpt_fabs(c) : c;
+}
+
+/* Emission density per unit projected solid angle of area light `li`:
+ * (cos / pi) / cos one-sided, half of it on each face two-sided. */
+IBPT_DEVICE float light_area_emit_pdf(const scene_t *sc, ibpt_u32 li) {
+  return (sc->lights[li].flags & IBPT_LIGHT_FLAG_TWO_SIDED) ? 0.5f * IBPT_INV_PI : IBPT_INV_PI;
 }
 
 /* Emission density per unit disk area of a light at infinity. */
@@ -230,8 +245,8 @@ IBPT_DEVICE vec3 light_eval_finite(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 
                                    float *emit, float *cos_l) {
   IBPT_GLOBAL const ibpt_light_t *l = &sc->lights[li];
   if (l->type == IBPT_LIGHT_AREA) {
-    *cos_l = v3_dot(n, w);
-    *emit = IBPT_INV_PI;
+    *cos_l = light_area_cos(sc, li, n, w);
+    *emit = light_area_emit_pdf(sc, li);
     return *cos_l > 0.0f ? e : v3_splat(0.0f);
   }
   *cos_l = 1.0f;
@@ -245,10 +260,10 @@ IBPT_DEVICE vec3 light_eval_finite(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 
 }
 
 /* Radiance leaving area light `li` at barycentrics (b1, b2) (a hit's u
- * and v), normal n, in direction w (unit). */
+ * and v), normal n, in direction w (unit): 0 behind a one-sided light. */
 IBPT_DEVICE vec3 light_emission(const scene_t *sc, ibpt_u32 li, vec3 n, vec3 w, float b1,
                                 float b2) {
-  if (v3_dot(n, w) <= 0.0f) return v3_splat(0.0f);
+  if (light_area_cos(sc, li, n, w) <= 0.0f) return v3_splat(0.0f);
   return light_area_radiance(sc, li, b1, b2);
 }
 
@@ -391,7 +406,16 @@ IBPT_DEVICE int light_sample_emit(const scene_t *sc, float u0, float u1, float u
   }
   if (l->type == IBPT_LIGHT_AREA) {
     light_area_point(sc, li, u1, u2, &ls->p, &ls->n, &ls->rad, &ls->pdf);
-    frame_t lf = frame_from_normal(ls->n);
+    /* Two-sided: a face with probability 1/2 (u3 halved and stretched),
+     * then cosine-weighted about it; ls->n stays the geometric normal
+     * (rays are lifted to the side they leave on). */
+    vec3 side = ls->n;
+    if (l->flags & IBPT_LIGHT_FLAG_TWO_SIDED) {
+      int back = u3 >= 0.5f;
+      u3 = ibpt_fmin(0.99999994f, back ? 2.0f * u3 - 1.0f : 2.0f * u3);
+      if (back) side = v3_neg(side);
+    }
+    frame_t lf = frame_from_normal(side);
     ls->w = frame_to_world(lf, sample_cosine_hemisphere(u3, u4));
   } else {
     ls->p = v3_gload(l->pos);

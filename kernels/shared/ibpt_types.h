@@ -16,7 +16,7 @@
 /* "IBPS" in little-endian byte order. */
 #define IBPT_SCENE_MAGIC 0x53504249u
 /* Bumped whenever any struct below or the blob layout changes. */
-#define IBPT_SCENE_VERSION 5u
+#define IBPT_SCENE_VERSION 6u
 
 #define IBPT_MAT_DIFFUSE 0u
 #define IBPT_MAT_MIRROR 1u
@@ -213,8 +213,15 @@ typedef struct {
   ibpt_u32 cells;
   ibpt_u32 dist;
   float peak; /* the largest radiance (intensity, irradiance) of any channel anywhere */
-  ibpt_u32 pad;
+  ibpt_u32 flags; /* IBPT_LIGHT_FLAG_*; area lights only, else 0 */
 } ibpt_light_t;
+
+/* ibpt_light_t.flags. A two-sided area light (glTF doubleSided) emits its
+ * radiance from both faces: cosine-weighted on either side with
+ * probability 1/2 each, so its emission density per unit projected solid
+ * angle is 1 / (2 pi) and its power 2 pi A L. */
+#define IBPT_LIGHT_FLAG_TWO_SIDED 1u
+#define IBPT_LIGHT_FLAGS_ALL 1u
 
 /* Cells per edge of a textured emitter's subdivision, at most: 128^2
  * cells (64 KiB of CDF) resolve a texture finely on the few large
