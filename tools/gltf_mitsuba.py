@@ -18,8 +18,12 @@
 #   Python BSDF, both sides where doubleSided; baseColorFactor x
 #   baseColorTexture;
 # - emission: Mitsuba's own `area` emitter (one-sided, on the side of the
-#   triangle's winding normal, as ibpt's) with radiance = emissiveFactor x
-#   KHR_materials_emissive_strength x emissiveTexture. With --emissive-cells
+#   triangle's winding normal) with radiance = emissiveFactor x
+#   KHR_materials_emissive_strength x emissiveTexture; a doubleSided
+#   material emits from both faces (glTF's double-sided lighting, as ibpt
+#   and Cycles): every emissive triangle gets a copy of reversed winding,
+#   BACK_OFFSET behind it, that emits from the back (each copy hides the
+#   other's dark side, so each face shows exactly one emitter). With --emissive-cells
 #   N a textured emitter is cut into 2 N^2 constant emitters per triangle
 #   (cell_meshes), so that only Mitsuba's constant-emitter path is used: its
 #   native bilinear textured area emitter (3.5.2 and 3.6.4 alike) lights
@@ -48,6 +52,9 @@ mi.set_variant(os.environ.get("MI_VARIANT", "llvm_ad_rgb"))
 
 LM_PER_W = 683.0
 UPSAMPLE = 64
+# How far behind a doubleSided emitter its reversed copy lies, relative to
+# the scene's extent: far above float rounding, far below a pixel.
+BACK_OFFSET = 1e-5
 TWO_PI = 2.0 * math.pi
 
 
@@ -291,7 +298,32 @@ def tex_mean(tex, uvs):
     return rgb.reshape(n, q, 3).mean(axis=1)
 
 
-def cell_meshes(pos, uv, idx, tex, n, bsdf_name):
+def tri_mesh(name, p, props):
+    """A one-triangle Mitsuba mesh of the corners p (3 x 3)."""
+    mesh = mi.Mesh(name, 3, 1, props)
+    prm = mi.traverse(mesh)
+    prm["vertex_positions"] = dr.ravel(mi.Point3f(*[p[:, j].astype(np.float32) for j in range(3)]))
+    prm["faces"] = mi.UInt32([0, 1, 2])
+    prm.update()
+    return mesh
+
+
+def back_copies(tris, rads, bsdf_name, extent):
+    """The reversed copies of emissive triangles (BACK_OFFSET behind each):
+    constant emitters of radiance rads[k] seen from the back."""
+    out = []
+    for k, (p, r) in enumerate(zip(tris, rads)):
+        nrm = np.cross(p[1] - p[0], p[2] - p[0])
+        nrm /= np.linalg.norm(nrm)
+        q = p[[0, 2, 1]] - nrm * (BACK_OFFSET * extent)
+        props = mi.Properties()
+        props["bsdf"] = mi.load_dict({"type": bsdf_name})
+        props["emitter"] = mi.load_dict({"type": "area", "radiance": {"type": "rgb", "value": list(r)}})
+        out.append(tri_mesh(f"back{k}", q, props))
+    return out
+
+
+def cell_meshes(pos, uv, idx, tex, n, bsdf_name, two=False, extent=1.0):
     """The textured emitter as constant ones: each triangle cut into n^2
     triangles of a barycentric grid, each an `area` emitter of constant
     radiance, the texture's mean over it (Mitsuba's lookups at the centroids
@@ -329,12 +361,10 @@ def cell_meshes(pos, uv, idx, tex, n, bsdf_name):
         props["bsdf"] = mi.load_dict({"type": bsdf_name})
         if em is not None:
             props["emitter"] = em
-        mesh = mi.Mesh(f"cell{k}", 3, 1, props)
-        prm = mi.traverse(mesh)
-        prm["vertex_positions"] = dr.ravel(mi.Point3f(*[p[:, j].astype(np.float32) for j in range(3)]))
-        prm["faces"] = mi.UInt32([0, 1, 2])
-        prm.update()
-        out.append(mesh)
+        out.append(tri_mesh(f"cell{k}", p, props))
+    if two:
+        lit = [(p, r.tolist()) for p, r in zip(tris, rad) if r.max() > 0]
+        out += back_copies([p for p, _ in lit], [r for _, r in lit], bsdf_name, extent)
     return out
 
 
@@ -377,10 +407,19 @@ def build(path, W, H, spp, seed, efilt, cells=0):
                 em = {"type": "area", "radiance": rad, "textured": True}
             else:
                 em = {"type": "area", "radiance": {"type": "rgb", "value": scale.tolist()}}
+        if em is not None:
+            em["two"] = bool(m.get("doubleSided", False))
         mats.append((name, em))
     cam = None
     probe = None
     k = 0
+    # The scene's extent (for BACK_OFFSET): the largest world coordinate.
+    extent = 1e-3
+    for n, w in walk(g, roots):
+        if "mesh" in n:
+            for prim in g["meshes"][n["mesh"]]["primitives"]:
+                pp = accessor(g, binc, prim["attributes"]["POSITION"])
+                extent = max(extent, float(np.abs((np.c_[pp, np.ones(len(pp))] @ w.T)[:, :3]).max()))
     for n, w in walk(g, roots):
         if "camera" in n and cam is None:
             c = g["cameras"][n["camera"]]
@@ -423,7 +462,7 @@ def build(path, W, H, spp, seed, efilt, cells=0):
             if em is not None and em.get("textured") and cells:
                 if uv is None:
                     raise SystemExit("an emissive texture on a primitive without TEXCOORD_0")
-                for c in cell_meshes(pos, uv, idx, em["radiance"], cells, name):
+                for c in cell_meshes(pos, uv, idx, em["radiance"], cells, name, em["two"], extent):
                     scene[f"shape{k}"] = c
                     k += 1
                 continue
@@ -431,6 +470,27 @@ def build(path, W, H, spp, seed, efilt, cells=0):
             props["bsdf"] = mi.load_dict({"type": name})
             if em is not None:
                 props["emitter"] = mi.load_dict({"type": "area", "radiance": em["radiance"]})
+                if em["two"]:
+                    # The whole primitive reversed and BACK_OFFSET behind
+                    # (flat triangles: each moved along its own normal).
+                    bp = mi.Properties()
+                    bp["bsdf"] = mi.load_dict({"type": name})
+                    bp["emitter"] = mi.load_dict({"type": "area", "radiance": em["radiance"]})
+                    tri = pos[idx]
+                    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+                    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+                    tri = tri[:, [0, 2, 1]] - nrm[:, None, :] * (BACK_OFFSET * extent)
+                    bm = mi.Mesh(f"b{k}", 3 * len(idx), len(idx), bp, has_vertex_texcoords=uv is not None)
+                    bprm = mi.traverse(bm)
+                    flat = tri.reshape(-1, 3)
+                    bprm["vertex_positions"] = dr.ravel(mi.Point3f(*[flat[:, j].astype(np.float32) for j in range(3)]))
+                    bprm["faces"] = mi.UInt32(np.arange(3 * len(idx), dtype=np.uint32))
+                    if uv is not None:
+                        buv = uv[idx][:, [0, 2, 1]].reshape(-1, 2)
+                        bprm["vertex_texcoords"] = dr.ravel(mi.Point2f(*[buv[:, j].astype(np.float32) for j in range(2)]))
+                    bprm.update()
+                    scene[f"shape{k}"] = bm
+                    k += 1
             mesh = mi.Mesh(f"m{k}", len(pos), len(idx), props, has_vertex_normals="NORMAL" in at,
                            has_vertex_texcoords="TEXCOORD_0" in at)
             prm = mi.traverse(mesh)
