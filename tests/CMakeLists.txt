@@ -68,6 +68,7 @@ ibpt_test(test_conn LABELS unit network LIBS ibpt_conn PkgConfig::LIBUV TIMEOUT 
 ibpt_test(test_client LABELS unit network LIBS ibpt_client ibpt_protocol ibpt_kernel_types PkgConfig::CJSON)
 target_include_directories(test_client PRIVATE ${CMAKE_SOURCE_DIR}/client)
 ibpt_test(test_kernels LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)
+ibpt_test(test_splat LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)
 ibpt_test(test_sampler LABELS unit LIBS m)
 ibpt_test(test_progress LABELS unit LIBS ibpt_base TIMEOUT 60)
 ibpt_test(test_mis LABELS unit LIBS ibpt_device ibpt_scene ibpt_image m)
@@ -93,6 +94,11 @@ ibpt_test(test_lifecycle LABELS integration opencl network LIBS ${IBPT_FARM_LIBS
 # Continue, finished sums on disk, paused time (issue 12): exact counts and clean images, kills at each step.
 ibpt_test(test_continue LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
+
+# Worker admin states and job logs across kill -9, the schema 3 -> 4 migration.
+# The status of an animation (frame group): per frame, the group's progress and ETA.
+ibpt_test(test_persist LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} PkgConfig::SQLITE
+  ARGS ${IBPT_FARM_ARGS} $<TARGET_FILE:ibpt> ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 
 # Animations (issue 12 item 2): 4 frames over 2 workers, a restart mid-way.
 ibpt_test(test_frames LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} PkgConfig::SQLITE
@@ -131,6 +137,10 @@ ibpt_test(test_daemon_http LABELS integration network
   LIBS ibpt_fake_worker ibpt_image ibpt_protocol CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
+
+# Idle HTTP connections filling the cap are evicted; header and idle timeouts (issue 9).
+ibpt_test(test_http_idle LABELS integration network LIBS CURL::libcurl PkgConfig::CJSON Threads::Threads m
+  ARGS $<TARGET_FILE:ibpt-daemon> ENV ${IBPT_FARM_ENV} TIMEOUT 300)
 
 # The daemon's state files (issue 9: items 2, 13): the loaders' pure parsers.
 ibpt_test(test_state LABELS unit LIBS ibpt_daemon_state ibpt_scene ibpt_kernel_types m)
