@@ -104,17 +104,16 @@ size_t ops_metrics(daemon_t *d, char *b, size_t cap) {
   size_t n = 0;
   if (!o) return 0;
 #define OUT(...) n += (size_t)snprintf(b + n, n < cap ? cap - n : 0, __VA_ARGS__)
-  static const char *const tech[2] = {"pt", "lt"};
   OUT("# HELP ibpt_build_info The daemon's version.\n# TYPE ibpt_build_info gauge\n"
       "ibpt_build_info{version=\"%s\"} 1\n", IBPT_VERSION);
   OUT("# HELP ibpt_samples_total Path samples merged (samples per pixel times pixels), by technique.\n"
       "# TYPE ibpt_samples_total counter\n");
-  for (int t = 0; t < 2; t++) OUT("ibpt_samples_total{technique=\"%s\"} %llu\n", tech[t], (unsigned long long)o->samples[t]);
+  for (int t = 0; t < 2; t++) OUT("ibpt_samples_total{technique=\"%s\"} %llu\n", ibpt_technique_name(t), (unsigned long long)o->samples[t]);
   OUT("# HELP ibpt_rays_total Rays traced for merged results, by technique.\n# TYPE ibpt_rays_total counter\n");
-  for (int t = 0; t < 2; t++) OUT("ibpt_rays_total{technique=\"%s\"} %llu\n", tech[t], (unsigned long long)o->rays[t]);
+  for (int t = 0; t < 2; t++) OUT("ibpt_rays_total{technique=\"%s\"} %llu\n", ibpt_technique_name(t), (unsigned long long)o->rays[t]);
   OUT("# HELP ibpt_device_seconds_total Device time spent on merged results, by technique.\n"
       "# TYPE ibpt_device_seconds_total counter\n");
-  for (int t = 0; t < 2; t++) OUT("ibpt_device_seconds_total{technique=\"%s\"} %.6f\n", tech[t], o->device_seconds[t]);
+  for (int t = 0; t < 2; t++) OUT("ibpt_device_seconds_total{technique=\"%s\"} %.6f\n", ibpt_technique_name(t), o->device_seconds[t]);
   OUT("# HELP ibpt_http_request_duration_seconds Time from a request's arrival to its answer.\n"
       "# TYPE ibpt_http_request_duration_seconds histogram\n");
   uint64_t acc = 0;
@@ -212,7 +211,7 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
   unsigned long long id = strtoull(rest, &end, 10);
   if (end == rest || rest[0] < '0' || rest[0] > '9' || *end != '/') {
     snprintf(err, cap, "worker: \"%.64s\" is not a worker id followed by /drain, /disable or /enable", rest);
-    return 404;
+    return IBPT_ENOTFOUND;
   }
   worker_admin_t admin;
   if (!strcmp(end, "/drain")) admin = WORKER_DRAINING;
@@ -220,16 +219,16 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
   else if (!strcmp(end, "/enable")) admin = WORKER_ACTIVE;
   else {
     snprintf(err, cap, "path: no route %.64s (drain, disable or enable)", end);
-    return 404;
+    return IBPT_ENOTFOUND;
   }
   if (!post) {
     snprintf(err, cap, "method: %s takes POST", end + 1);
-    return 405;
+    return IBPT_EMETHOD;
   }
   worker_t *w = worker_find(d, id);
   if (!w) {
     snprintf(err, cap, "worker %llu: no such worker connected", id);
-    return 404;
+    return IBPT_ENOTFOUND;
   }
   worker_set_admin(d, w, admin);
   cJSON *o = cJSON_CreateObject();
@@ -239,5 +238,5 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
   cJSON_AddStringToObject(o, "name", w->name);
   worker_ops_json(w, o);
   *out = o;
-  return 200;
+  return 0;
 }

@@ -71,6 +71,7 @@ ibpt_test(test_kernels LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image
 ibpt_test(test_splat LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)
 ibpt_test(test_sampler LABELS unit LIBS m)
 ibpt_test(test_progress LABELS unit LIBS ibpt_base TIMEOUT 60)
+ibpt_test(test_base LABELS unit LIBS ibpt_base TIMEOUT 60)
 ibpt_test(test_mis LABELS unit LIBS ibpt_device ibpt_scene ibpt_image m)
 ibpt_test(test_render LABELS integration opencl LIBS ibpt_device ibpt_scene ibpt_image m TIMEOUT 600)
 ibpt_test(test_agreement LABELS integration opencl LIBS ibpt_device ibpt_scene ibpt_image m TIMEOUT 600)

@@ -267,7 +267,7 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   ibpt_render_opts_t o = {0};
-  o.technique = IBPT_RENDER_IBPT;
+  o.technique = IBPT_TECHNIQUE_IBPT;
   o.spp = spp;
   o.seed = seed;
   o.ratio_auto = 1;

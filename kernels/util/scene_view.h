@@ -28,19 +28,10 @@ typedef struct {
   IBPT_DEVICE IBPT_GLOBAL const type *scene_##name(const scene_t *sc) {      \
     return SCENE_SECTION(sc, type, off_##name);                              \
   }
-SCENE_ACCESSOR(materials, ibpt_material_t)
-SCENE_ACCESSOR(triangles, ibpt_triangle_t)
-SCENE_ACCESSOR(normals, ibpt_tri_normals_t)
-SCENE_ACCESSOR(spheres, ibpt_sphere_t)
-SCENE_ACCESSOR(nodes, ibpt_bvh_node_t)
-SCENE_ACCESSOR(refs, ibpt_u32)
-SCENE_ACCESSOR(lights, ibpt_light_t)
-SCENE_ACCESSOR(env_data, float)
-SCENE_ACCESSOR(pbr, ibpt_pbr_t)
-SCENE_ACCESSOR(textures, ibpt_texture_t)
-SCENE_ACCESSOR(texels, unsigned char)
-SCENE_ACCESSOR(uvs, ibpt_tri_uv_t)
-SCENE_ACCESSOR(light_dist, float)
+/* One accessor per section of the one list (IBPT_BLOB_SECTIONS). */
+#define SCENE_ACCESSOR_X_(name, type, num) SCENE_ACCESSOR(name, type)
+IBPT_BLOB_SECTIONS(SCENE_ACCESSOR_X_)
+#undef SCENE_ACCESSOR_X_
 
 IBPT_DEVICE scene_t scene_view(IBPT_GLOBAL const unsigned char *blob) {
   scene_t s;
