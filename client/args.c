@@ -12,50 +12,50 @@
 #include "internal.h"
 
 int ibpt_args_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out) {
-  if (s == NULL || *s < '0' || *s > '9') return -1; /* no sign, no space */
+  if (s == NULL || *s < '0' || *s > '9') return IBPT_EINVAL; /* no sign, no space */
   char *end;
   errno = 0;
   unsigned long long v = strtoull(s, &end, 10);
-  if (errno || *end || v < lo || v > hi) return -1;
+  if (errno || *end || v < lo || v > hi) return IBPT_EINVAL;
   *out = (uint32_t)v;
   return 0;
 }
 
 int ibpt_args_i32(const char *s, int32_t lo, int32_t hi, int32_t *out) {
-  if (s == NULL) return -1;
+  if (s == NULL) return IBPT_EINVAL;
   const char *d = (*s == '-' || *s == '+') ? s + 1 : s;
-  if (*d < '0' || *d > '9') return -1;
+  if (*d < '0' || *d > '9') return IBPT_EINVAL;
   char *end;
   errno = 0;
   long long v = strtoll(s, &end, 10);
-  if (errno || *end || v < lo || v > hi) return -1;
+  if (errno || *end || v < lo || v > hi) return IBPT_EINVAL;
   *out = (int32_t)v;
   return 0;
 }
 
 int ibpt_args_double(const char *s, double lo, double hi, double *out) {
-  if (s == NULL || *s == '\0' || *s == ' ' || *s == '\t') return -1;
+  if (s == NULL || *s == '\0' || *s == ' ' || *s == '\t') return IBPT_EINVAL;
   char *end;
   errno = 0;
   double v = strtod(s, &end);
-  if (errno == ERANGE || *end || !isfinite(v) || v < lo || v > hi) return -1;
+  if (errno == ERANGE || *end || !isfinite(v) || v < lo || v > hi) return IBPT_EINVAL;
   *out = v;
   return 0;
 }
 
 int ibpt_args_ratio(const char *s, uint32_t *a, uint32_t *b) {
-  if (s == NULL) return -1;
+  if (s == NULL) return IBPT_EINVAL;
   const char *colon = strchr(s, ':');
-  if (colon == NULL || colon == s) return -1;
+  if (colon == NULL || colon == s) return IBPT_EINVAL;
   char left[16];
   size_t n = (size_t)(colon - s);
-  if (n >= sizeof(left)) return -1;
+  if (n >= sizeof(left)) return IBPT_EINVAL;
   memcpy(left, s, n);
   left[n] = '\0';
   uint32_t x, y;
   if (ibpt_args_u32(left, 1, IBPT_ARGS_RATIO_MAX, &x) ||
       ibpt_args_u32(colon + 1, 1, IBPT_ARGS_RATIO_MAX, &y))
-    return -1;
+    return IBPT_EINVAL;
   *a = x;
   *b = y;
   return 0;
@@ -70,14 +70,14 @@ int ibpt_args_value(int argc, char **argv, int *i, const char *name, const char 
     return 1;
   }
   if (a[n] != '\0') return 0;
-  if (*i + 1 >= argc) return -1;
+  if (*i + 1 >= argc) return IBPT_EINVAL;
   *val = argv[++*i];
   return 1;
 }
 
 int ibpt_url_escape(const char *s, char *dst, size_t size) {
   static const char hex[] = "0123456789ABCDEF";
-  if (size == 0) return -1;
+  if (size == 0) return IBPT_ETOOBIG;
   size_t o = strlen(dst);
   for (const unsigned char *p = (const unsigned char *)s; *p; p++) {
     int keep = (*p >= 'A' && *p <= 'Z') || (*p >= 'a' && *p <= 'z') || (*p >= '0' && *p <= '9') ||
@@ -85,7 +85,7 @@ int ibpt_url_escape(const char *s, char *dst, size_t size) {
     size_t need = keep ? 1 : 3;
     if (o + need >= size) {
       dst[o] = '\0';
-      return -1;
+      return IBPT_ETOOBIG;
     }
     if (keep) {
       dst[o++] = (char)*p;
@@ -113,7 +113,7 @@ int ibpt_query_add(ibpt_query_t *q, const char *key, const char *value) {
     q->s[save] = '\0';
     q->len = save;
     q->overflow = 1;
-    return -1;
+    return IBPT_ETOOBIG;
   }
   q->len = strlen(q->s);
   return 0;

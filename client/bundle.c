@@ -41,6 +41,9 @@ typedef struct {
   int too_big, nomem;
 } tar_buf_t;
 
+/* libarchive's write callback: the bytes written, or -1 (libarchive's
+ * failure value, not an IBPT_E* code) with the cause in too_big or nomem
+ * and archive_set_error(). */
 static la_ssize_t tar_write(struct archive *a, void *user, const void *data, size_t n) {
   tar_buf_t *t = user;
   if (n > t->cap - t->len) {

@@ -24,6 +24,10 @@
 #include "ibpt/protocol.h"
 #include "internal.h"
 
+/* What parse_args() and submit_query() return to say "go on": a sentinel,
+ * not an error (they return exit statuses, all >= 0, otherwise). */
+#define CLI_GO_ON (-1)
+
 /* Overall limit on one request unless --timeout says otherwise: ample for
  * a JSON reply, and for uploading or fetching a few hundred MiB on a
  * local network. */
@@ -156,8 +160,8 @@ static int set_common(cli_t *c, int k, const char *v) {
 /*
  * Parses a command's arguments (argv[0] is the command's name) against
  * its option table `opts` and the common options, with at most `max_pos`
- * positional words. Returns -1 to go on, or an exit status to return at
- * once (0 after --help, 2 after a usage error).
+ * positional words. Returns CLI_GO_ON (a sentinel) to go on, or an exit
+ * status to return at once (0 after --help, 2 after a usage error).
  */
 static int parse_args(cli_t *c, int argc, char **argv, const ibpt_opt_t *opts, int nopts,
                       int max_pos, parsed_t *p) {
@@ -180,7 +184,7 @@ static int parse_args(cli_t *c, int argc, char **argv, const ibpt_opt_t *opts, i
   }
   p->npos = o.num_positional;
   for (int k = 0; k < p->npos; k++) p->pos[k] = o.positional[k];
-  return -1;
+  return CLI_GO_ON;
 }
 
 /* Opens the connection to the daemon on first use; returns an exit
@@ -655,7 +659,8 @@ static int bad_value(cli_t *c, const char *opt, const char *v, const char *want)
 /*
  * Turns submit's options into the query string of POST /api/v1/jobs.
  * Only the options given are sent; the daemon supplies the defaults.
- * Returns -1 or a usage error.
+ * Returns CLI_GO_ON (a sentinel: the query is ready) or a usage error's
+ * exit status.
  */
 static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
   const char *const *v = p->val;
@@ -745,7 +750,7 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
     ibpt_query_add_double(q, "fps", fps);
   }
   if (q->overflow) return usage_error(c, "the options do not fit a query string");
-  return -1;
+  return CLI_GO_ON;
 }
 
 /*
@@ -811,10 +816,10 @@ static int wait_frames(cli_t *c, const char *id) {
 static int cmd_submit(cli_t *c, int argc, char **argv) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, submit_opts, S_COUNT, 1, &p);
-  if (rc >= 0) return rc;
+  if (rc != CLI_GO_ON) return rc;
   if (p.npos == 0) return usage_error(c, "no scene given");
   ibpt_query_t q;
-  if ((rc = submit_query(c, &p, &q)) >= 0) return rc;
+  if ((rc = submit_query(c, &p, &q)) != CLI_GO_ON) return rc;
   const char *out = p.val[S_OUT], *png = p.val[S_PNG];
   double exposure = 0;
   int32_t f_first = 0, f_last = 0;
@@ -925,7 +930,7 @@ static int cmd_submit(cli_t *c, int argc, char **argv) {
 static int cmd_status(cli_t *c, int argc, char **argv) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
-  if (rc >= 0) return rc;
+  if (rc != CLI_GO_ON) return rc;
   ibpt_http_response_t resp;
   cJSON *j;
   if (p.npos == 0) {
@@ -976,7 +981,7 @@ static int cmd_status(cli_t *c, int argc, char **argv) {
 static int cmd_watch(cli_t *c, int argc, char **argv) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
-  if (rc >= 0) return rc;
+  if (rc != CLI_GO_ON) return rc;
   if (p.npos == 0) return usage_error(c, "no job given");
   return follow(c, p.pos[0], 1);
 }
@@ -991,7 +996,7 @@ static const ibpt_opt_t fetch_opts[] = {
 static int cmd_fetch(cli_t *c, int argc, char **argv) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, fetch_opts, 3, 1, &p);
-  if (rc >= 0) return rc;
+  if (rc != CLI_GO_ON) return rc;
   if (p.npos == 0) return usage_error(c, "no job given");
   const char *file = p.val[0];
   if (file == NULL) return usage_error(c, "no output given (-o FILE.exr or -o FILE.png)");
@@ -1024,7 +1029,7 @@ static int job_action_send(cli_t *c, const char *job, const char *action, const 
 static int job_action(cli_t *c, int argc, char **argv, const char *action, const char *param) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, NULL, 0, param ? 2 : 1, &p);
-  if (rc >= 0) return rc;
+  if (rc != CLI_GO_ON) return rc;
   if (param && p.npos < 2) return usage_error(c, "no %s given", param);
   char suffix[16 + 3 * 64] = "", esc[3 * 64 + 1] = "";
   if (param && strlen(p.pos[1]) > 64) return usage_error(c, "%s: at most 64 characters", param);
@@ -1089,7 +1094,7 @@ static const ibpt_opt_t continue_opts[C_COUNT] = {
 static int cmd_continue(cli_t *c, int argc, char **argv) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, continue_opts, C_COUNT, 1, &p);
-  if (rc >= 0) return rc;
+  if (rc != CLI_GO_ON) return rc;
   const char *const *v = p.val;
   if (!v[C_SPP] && !v[C_ADD] && !v[C_TIME]) return usage_error(c, "give --spp N, --add N or --time S");
   if (v[C_SPP] && v[C_ADD]) return usage_error(c, "--spp and --add: give one of them");
@@ -1162,7 +1167,7 @@ static int worker_action(cli_t *c, const char *action, const char *who) {
 static int cmd_workers(cli_t *c, int argc, char **argv) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, NULL, 0, 2, &p);
-  if (rc >= 0) return rc;
+  if (rc != CLI_GO_ON) return rc;
   if (p.npos > 0) {
     const char *a = p.pos[0];
     if (strcmp(a, "drain") && strcmp(a, "disable") && strcmp(a, "enable"))
@@ -1250,7 +1255,7 @@ static void main_usage(FILE *f) {
 static int cmd_help(cli_t *c, int argc, char **argv) {
   parsed_t p;
   int rc = parse_args(c, argc, argv, NULL, 0, 1, &p);
-  if (rc >= 0) return rc;
+  if (rc != CLI_GO_ON) return rc;
   if (p.npos == 0) {
     main_usage(c->out);
     return IBPT_EXIT_OK;

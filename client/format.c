@@ -247,11 +247,12 @@ typedef struct {
   char (*cells)[TABLE_COLS][CELL_MAX + 1];
 } table_t;
 
+/* Adds an empty row: its index, or IBPT_ENOMEM (negative). */
 static int table_row(table_t *t) {
   if (t->nrows == t->cap) {
     int c = t->cap ? t->cap * 2 : 16;
     void *p = realloc(t->cells, (size_t)c * sizeof(*t->cells));
-    if (p == NULL) return -1;
+    if (p == NULL) return IBPT_ENOMEM;
     t->cells = p;
     t->cap = c;
   }

@@ -166,11 +166,12 @@ static char *url_of(const ibpt_http_t *h, const char *path) {
   return url;
 }
 
-/* Appends a copy of the Authorization header (if any) to *headers; 0 or -1. */
+/* Appends a copy of the Authorization header (if any) to *headers: 0 or
+ * IBPT_ENOMEM. */
 static int auth_headers(const ibpt_http_t *h, struct curl_slist **headers) {
   for (const struct curl_slist *s = h->auth; s; s = s->next) {
     struct curl_slist *tail = curl_slist_append(*headers, s->data);
-    if (tail == NULL) return -1;
+    if (tail == NULL) return IBPT_ENOMEM;
     *headers = tail;
   }
   return 0;

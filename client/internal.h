@@ -25,18 +25,18 @@
 /*
  * Parses a whole decimal string into a number in [lo, hi]. No sign for
  * unsigned values, no trailing characters, no empty strings. Returns 0 or
- * -1 (and leaves `*out` alone).
+ * IBPT_EINVAL (and leaves `*out` alone).
  */
 int ibpt_args_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out);
 int ibpt_args_i32(const char *s, int32_t lo, int32_t hi, int32_t *out);
 
-/* Parses a finite number in [lo, hi] (the whole string). 0 or -1. */
+/* Parses a finite number in [lo, hi] (the whole string). 0 or IBPT_EINVAL. */
 int ibpt_args_double(const char *s, double lo, double hi, double *out);
 
 /*
  * Parses a ratio "A:B" of two integers in [1, IBPT_ARGS_RATIO_MAX] (the
  * daemon's range: a pass with no share is a technique of its own, pt or
- * lt). Returns 0 or -1.
+ * lt). Returns 0 or IBPT_EINVAL.
  */
 #define IBPT_ARGS_RATIO_MAX 1000u
 int ibpt_args_ratio(const char *s, uint32_t *a, uint32_t *b);
@@ -45,8 +45,8 @@ int ibpt_args_ratio(const char *s, uint32_t *a, uint32_t *b);
  * Matches argv[*i] against the option `name` ("--spp"), written either as
  * "--spp VALUE" or "--spp=VALUE". On a match stores the value (pointing
  * into argv) in `*val`, moves *i to the last word used and returns 1.
- * Returns 0 when argv[*i] is not this option and -1 when it is but has no
- * value.
+ * Returns 0 when argv[*i] is not this option and IBPT_EINVAL when it is
+ * but has no value.
  */
 int ibpt_args_value(int argc, char **argv, int *i, const char *name, const char **val);
 
@@ -54,7 +54,8 @@ int ibpt_args_value(int argc, char **argv, int *i, const char *name, const char 
  * Appends `s` to `dst` (of `size` bytes) percent-encoded for a URL query
  * value or path segment: RFC 3986 unreserved characters and ':' stay, all
  * else becomes %XX (so '/', '&', '=', '+', ' ' are all escaped). Returns 0,
- * or -1 when it does not fit (dst is then left NUL-terminated, truncated).
+ * or IBPT_ETOOBIG when it does not fit (dst is then left NUL-terminated,
+ * truncated).
  */
 int ibpt_url_escape(const char *s, char *dst, size_t size);
 
@@ -70,7 +71,8 @@ typedef struct {
 /* Empties `q`. */
 void ibpt_query_init(ibpt_query_t *q);
 
-/* Appends "key=value" with the value escaped; returns 0 or -1 on overflow. */
+/* Appends "key=value" with the value escaped; returns 0 or IBPT_ETOOBIG
+ * on overflow (`q` then unchanged but for its overflow flag). */
 int ibpt_query_add(ibpt_query_t *q, const char *key, const char *value);
 int ibpt_query_add_u32(ibpt_query_t *q, const char *key, uint32_t value);
 int ibpt_query_add_i32(ibpt_query_t *q, const char *key, int32_t value);
@@ -100,7 +102,7 @@ void ibpt_sse_init(ibpt_sse_t *p);
 void ibpt_sse_free(ibpt_sse_t *p);
 /*
  * Reads `n` more bytes of a stream. Returns 0, IBPT_ETOOBIG when a line or
- * an event's data passes IBPT_SSE_MAX (or memory runs out), or the first
+ * an event's data passes IBPT_SSE_MAX, IBPT_ENOMEM, or the first
  * non-zero value a callback returned (the rest of the bytes unread).
  */
 int ibpt_sse_feed(ibpt_sse_t *p, const char *s, size_t n, ibpt_sse_cb cb, void *user);

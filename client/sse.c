@@ -17,14 +17,15 @@ void ibpt_sse_free(ibpt_sse_t *p) {
   memset(p, 0, sizeof(*p));
 }
 
-/* Appends n bytes to a growing buffer capped at IBPT_SSE_MAX; 0 or -1. */
+/* Appends n bytes to a growing buffer capped at IBPT_SSE_MAX: 0,
+ * IBPT_ETOOBIG past the cap or IBPT_ENOMEM. */
 static int grow(char **b, size_t *len, size_t *cap, const char *s, size_t n) {
-  if (n > IBPT_SSE_MAX - *len) return -1;
+  if (n > IBPT_SSE_MAX - *len) return IBPT_ETOOBIG;
   if (*len + n + 1 > *cap) {
     size_t c = *cap ? *cap : 256;
     while (c < *len + n + 1) c *= 2;
     char *q = realloc(*b, c);
-    if (!q) return -1;
+    if (!q) return IBPT_ENOMEM;
     *b = q;
     *cap = c;
   }
@@ -34,7 +35,8 @@ static int grow(char **b, size_t *len, size_t *cap, const char *s, size_t n) {
   return 0;
 }
 
-/* One line without its end; returns 0, IBPT_ETOOBIG or the callback's value. */
+/* One line without its end; returns 0, IBPT_ETOOBIG, IBPT_ENOMEM or the
+ * callback's value. */
 static int line_done(ibpt_sse_t *p, const char *s, size_t n, ibpt_sse_cb cb, void *user) {
   if (n > 0 && s[n - 1] == '\r') n--;
   if (n == 0) { /* the end of an event */
@@ -58,8 +60,9 @@ static int line_done(ibpt_sse_t *p, const char *s, size_t n, ibpt_sse_cb cb, voi
     memcpy(p->type, s + v, k);
     p->type[k] = '\0';
   } else if (f == 4 && !memcmp(s, "data", 4)) {
-    if (grow(&p->data, &p->dlen, &p->dcap, s + v, n - v) != 0 || grow(&p->data, &p->dlen, &p->dcap, "\n", 1) != 0)
-      return IBPT_ETOOBIG;
+    int rc = grow(&p->data, &p->dlen, &p->dcap, s + v, n - v);
+    if (rc == 0) rc = grow(&p->data, &p->dlen, &p->dcap, "\n", 1);
+    if (rc != 0) return rc;
     p->has_data = 1;
   }
   return 0;
@@ -73,7 +76,8 @@ int ibpt_sse_feed(ibpt_sse_t *p, const char *s, size_t n, ibpt_sse_cb cb, void *
     if (p->llen == 0 && nl) {
       r = line_done(p, s, k, cb, user); /* a whole line: no copy */
     } else {
-      if (grow(&p->line, &p->llen, &p->lcap, s, k) != 0) return IBPT_ETOOBIG;
+      int rc = grow(&p->line, &p->llen, &p->lcap, s, k);
+      if (rc != 0) return rc;
       if (!nl) return 0;
       r = line_done(p, p->line, p->llen, cb, user);
       p->llen = 0;

@@ -75,11 +75,13 @@ static void usage(FILE *f) {
                  render_opts, O_COUNT, NULL);
 }
 
+/* Parses a whole decimal string in [lo, hi] into `*out`: 0 or IBPT_EINVAL
+ * (`*out` untouched). */
 static int parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out) {
   char *end;
   errno = 0;
   unsigned long long v = strtoull(s, &end, 10);
-  if (errno || end == s || *end || s[0] == '-' || v < lo || v > hi) return -1;
+  if (errno || end == s || *end || s[0] == '-' || v < lo || v > hi) return IBPT_EINVAL;
   *out = (uint32_t)v;
   return 0;
 }

@@ -81,20 +81,20 @@ static void test_args(void) {
                                       "99999999999999999999"};
   for (size_t i = 0; i < sizeof(bad_u) / sizeof(bad_u[0]); i++) {
     u = 7;
-    ASSERT_EQ_INT(ibpt_args_u32(bad_u[i], 1, 100, &u), -1);
+    ASSERT_EQ_INT(ibpt_args_u32(bad_u[i], 1, 100, &u), IBPT_EINVAL);
     ASSERT_EQ_INT(u, 7);
   }
   ASSERT_EQ_INT(ibpt_args_u32("4294967295", 0, UINT32_MAX, &u), 0);
   ASSERT_EQ_INT(u, UINT32_MAX);
-  ASSERT_EQ_INT(ibpt_args_u32("4294967296", 0, UINT32_MAX, &u), -1);
+  ASSERT_EQ_INT(ibpt_args_u32("4294967296", 0, UINT32_MAX, &u), IBPT_EINVAL);
 
   int32_t i = 0;
   ASSERT_EQ_INT(ibpt_args_i32("-5", INT32_MIN, INT32_MAX, &i), 0);
   ASSERT_EQ_INT(i, -5);
   ASSERT_EQ_INT(ibpt_args_i32("+5", INT32_MIN, INT32_MAX, &i), 0);
   ASSERT_EQ_INT(i, 5);
-  ASSERT_EQ_INT(ibpt_args_i32("-2147483649", INT32_MIN, INT32_MAX, &i), -1);
-  ASSERT_EQ_INT(ibpt_args_i32("-", INT32_MIN, INT32_MAX, &i), -1);
+  ASSERT_EQ_INT(ibpt_args_i32("-2147483649", INT32_MIN, INT32_MAX, &i), IBPT_EINVAL);
+  ASSERT_EQ_INT(ibpt_args_i32("-", INT32_MIN, INT32_MAX, &i), IBPT_EINVAL);
 
   double d = 0;
   ASSERT_EQ_INT(ibpt_args_double("2.5", 0, 10, &d), 0);
@@ -103,7 +103,7 @@ static void test_args(void) {
   ASSERT_NEAR(d, -1.5, 0);
   static const char *const bad_d[] = {"", "nan", "inf", "1e999", "11", "2.5s", " 1"};
   for (size_t k = 0; k < sizeof(bad_d) / sizeof(bad_d[0]); k++)
-    ASSERT_EQ_INT(ibpt_args_double(bad_d[k], 0, 10, &d), -1);
+    ASSERT_EQ_INT(ibpt_args_double(bad_d[k], 0, 10, &d), IBPT_EINVAL);
 
   uint32_t a = 0, b = 0;
   ASSERT_EQ_INT(ibpt_args_ratio("1:3", &a, &b), 0);
@@ -113,7 +113,7 @@ static void test_args(void) {
   static const char *const bad_r[] = {"1", ":1", "1:", "0:1", "1:0", "1:2:3", "-1:2", "1:2x",
                                       "1001:1", "12345678901234567:1"};
   for (size_t k = 0; k < sizeof(bad_r) / sizeof(bad_r[0]); k++)
-    ASSERT_EQ_INT(ibpt_args_ratio(bad_r[k], &a, &b), -1);
+    ASSERT_EQ_INT(ibpt_args_ratio(bad_r[k], &a, &b), IBPT_EINVAL);
 
   char *argv[] = {"x", "--spp", "8", "--spp=9", "--sppx", "--spp"};
   int argc = 6, k = 1;
@@ -128,7 +128,7 @@ static void test_args(void) {
   k = 4;
   ASSERT_EQ_INT(ibpt_args_value(argc, argv, &k, "--spp", &v), 0);
   k = 5;
-  ASSERT_EQ_INT(ibpt_args_value(argc, argv, &k, "--spp", &v), -1);
+  ASSERT_EQ_INT(ibpt_args_value(argc, argv, &k, "--spp", &v), IBPT_EINVAL);
 }
 
 static void test_query(void) {
@@ -136,7 +136,7 @@ static void test_query(void) {
   ASSERT_EQ_INT(ibpt_url_escape("a b&c=d/e+f:g~h_i.j-k%\xc3\xa9", buf, sizeof(buf)), 0);
   ASSERT_STR_EQ(buf, "a%20b%26c%3Dd%2Fe%2Bf:g~h_i.j-k%25%C3%A9");
   char small[5] = "";
-  ASSERT_EQ_INT(ibpt_url_escape("ab cd", small, sizeof(small)), -1);
+  ASSERT_EQ_INT(ibpt_url_escape("ab cd", small, sizeof(small)), IBPT_ETOOBIG);
   ASSERT_STR_EQ(small, "ab"); /* "%20" did not fit after "ab" */
 
   ibpt_query_t q;
@@ -160,7 +160,7 @@ static void test_query(void) {
   big[sizeof(big) - 1] = '\0';
   char before[IBPT_QUERY_MAX];
   snprintf(before, sizeof(before), "%s", q.s);
-  ASSERT_EQ_INT(ibpt_query_add(&q, "name", big), -1);
+  ASSERT_EQ_INT(ibpt_query_add(&q, "name", big), IBPT_ETOOBIG);
   ASSERT_EQ_INT(q.overflow, 1);
   ASSERT_STR_EQ(q.s, before);
 }
