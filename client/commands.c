@@ -1118,7 +1118,8 @@ static int cmd_continue(cli_t *c, int argc, char **argv) {
 }
 
 /* The id of the one connected worker named `name` (in the GET
- * /api/v1/workers reply `j`) into `id`; 0, or -1 when none or several. */
+ * /api/v1/workers reply `j`) into `id`: 0, IBPT_ENOTFOUND when none is,
+ * IBPT_EINVAL when several are (the name is ambiguous). */
 static int worker_id_by_name(const cJSON *j, const char *name, char *id, size_t cap) {
   int found = 0;
   const cJSON *w;
@@ -1129,7 +1130,7 @@ static int worker_id_by_name(const cJSON *j, const char *name, char *id, size_t 
       found++;
     }
   }
-  return found == 1 ? 0 : -1;
+  return found == 1 ? 0 : found == 0 ? IBPT_ENOTFOUND : IBPT_EINVAL;
 }
 
 /* ibpt workers drain|disable|enable WORKER (an id, or the name of exactly

@@ -1033,6 +1033,15 @@ static void test_commands(void) {
   ASSERT_STR_CONTAINS(r.out, "  devices      none\n");
   ASSERT_STR_EQ(srv.target, "/api/v1/workers");
   run_free(&r);
+  /* A worker name no connected worker has: the list is fetched, nothing
+   * is posted. */
+  int before_w = srv.requests;
+  r = run_cli("workers", "drain", "no-such-node", NULL);
+  CHECK_RC(r, IBPT_EXIT_FAIL);
+  ASSERT_STR_CONTAINS(r.err, "no single connected worker is named \"no-such-node\"");
+  ASSERT_EQ_INT(srv.requests, before_w + 1);
+  ASSERT_STR_EQ(srv.target, "/api/v1/workers");
+  run_free(&r);
   /* An animation: the group's line and one row per frame, not a job's details. */
   r = run_cli("status", "20", NULL);
   CHECK_RC(r, 0);
