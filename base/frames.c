@@ -10,22 +10,22 @@
 #include "ibpt/base.h"
 
 /* One signed decimal integer in [-IBPT_FRAMES_ABS_MAX, IBPT_FRAMES_ABS_MAX],
- * written as it prints (no '+', spaces or leading zeros). */
+ * written as it prints (no '+', spaces or leading zeros): 0 or IBPT_EINVAL. */
 static int frame_number(const char *s, size_t n, int32_t *out) {
   char buf[16];
-  if (n == 0 || n >= sizeof(buf)) return -1;
+  if (n == 0 || n >= sizeof(buf)) return IBPT_EINVAL;
   memcpy(buf, s, n);
   buf[n] = '\0';
   for (size_t i = buf[0] == '-' ? 1 : 0; i < n; i++)
-    if (buf[i] < '0' || buf[i] > '9') return -1;
+    if (buf[i] < '0' || buf[i] > '9') return IBPT_EINVAL;
   const char *digits = buf[0] == '-' ? buf + 1 : buf;
-  if (digits[0] == '\0') return -1;
+  if (digits[0] == '\0') return IBPT_EINVAL;
   /* Strict, like the daemon's integers: no leading zeros, no "-0". */
-  if (digits[0] == '0' && (digits[1] != '\0' || digits != buf)) return -1;
+  if (digits[0] == '0' && (digits[1] != '\0' || digits != buf)) return IBPT_EINVAL;
   char *end;
   errno = 0;
   long v = strtol(buf, &end, 10);
-  if (errno || *end || v < -IBPT_FRAMES_ABS_MAX || v > IBPT_FRAMES_ABS_MAX) return -1;
+  if (errno || *end || v < -IBPT_FRAMES_ABS_MAX || v > IBPT_FRAMES_ABS_MAX) return IBPT_EINVAL;
   *out = (int32_t)v;
   return 0;
 }

@@ -11,7 +11,8 @@
 int ibpt_opts_is_option(const char *a) { return a[0] == '-' && a[1] != '\0' && !(a[1] >= '0' && a[1] <= '9'); }
 
 /* The option `a` names (exactly, or as "NAME=" for one with a value);
- * `*eq` points past the '=' or is NULL. -1 when none. */
+ * `*eq` points past the '=' or is NULL. -1 when none (a sentinel index,
+ * not an error code). */
 static int find(const ibpt_opt_t *table, int n, const char *a, const char **eq) {
   *eq = NULL;
   for (int k = 0; k < n; k++) {

@@ -79,7 +79,10 @@ static int exr_fail(ibpt_diag_t *diag, const exr_errbuf_t *eb, exr_result_t rv,
                        exr_get_error_code_as_string(rv));
 }
 
-/* Writing goes through our own descriptor, so that we can fsync it. */
+/* Writing goes through our own descriptor, so that we can fsync it. The
+ * write callbacks below return the bytes written or -1: OpenEXRCore's
+ * exr_write_func_ptr_t contract, not an IBPT_E* code (the reason goes to
+ * `error_cb`). */
 typedef struct {
   int fd;
 } exr_out_t;
@@ -292,8 +295,8 @@ static exr_result_t write_header(exr_context_t ctx, int width, int height,
 
 /*
  * Points every channel of the encoder at its samples for the chunk that
- * starts at row `row` (0 is the top row). Returns 0, or -1 when the
- * encoder lists a channel we did not define.
+ * starts at row `row` (0 is the top row). Returns 0, or IBPT_EINVAL when
+ * the encoder lists a channel we did not define.
  */
 static int bind_encode_channels(exr_encode_pipeline_t *enc,
                                 const out_channel_t *chans, int num_chans,
@@ -308,7 +311,7 @@ static int bind_encode_channels(exr_encode_pipeline_t *enc,
       }
     }
     if (src == NULL)
-      return -1;
+      return IBPT_EINVAL;
     c->user_bytes_per_element = 4;
     c->user_data_type = EXR_PIXEL_FLOAT;
     c->user_pixel_stride = 3 * (int32_t)sizeof(float);

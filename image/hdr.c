@@ -29,7 +29,7 @@
 #define HDR_SIDE_MAX 65535
 
 /* Reads one line (without its '\n') starting at *pos; returns its length
- * or -1 when no '\n' comes within `max` bytes or the input. */
+ * or IBPT_EPARSE when no '\n' comes within `max` bytes or the input. */
 static long hdr_line(const unsigned char *d, size_t len, size_t *pos, size_t max,
                      const char **line) {
   size_t start = *pos;
@@ -39,29 +39,30 @@ static long hdr_line(const unsigned char *d, size_t len, size_t *pos, size_t max
       *pos = i + 1;
       return (long)(i - start);
     }
-  return -1;
+  return IBPT_EPARSE;
 }
 
-/* Parses a decimal side length in [1, HDR_SIDE_MAX] at *p; advances. */
+/* Parses a decimal side length in [1, HDR_SIDE_MAX] at *p; advances.
+ * 0 or IBPT_EPARSE. */
 static int hdr_side(const char **p, const char *end, int *out) {
   long v = 0;
   const char *s = *p;
-  if (s >= end || *s < '0' || *s > '9') return -1;
+  if (s >= end || *s < '0' || *s > '9') return IBPT_EPARSE;
   while (s < end && *s >= '0' && *s <= '9') {
     v = v * 10 + (*s - '0');
-    if (v > HDR_SIDE_MAX) return -1;
+    if (v > HDR_SIDE_MAX) return IBPT_EPARSE;
     s++;
   }
-  if (v < 1) return -1;
+  if (v < 1) return IBPT_EPARSE;
   *p = s;
   *out = (int)v;
   return 0;
 }
 
-/* Expects the literal `lit` at *p; advances. */
+/* Expects the literal `lit` at *p; advances. 0 or IBPT_EPARSE. */
 static int hdr_expect(const char **p, const char *end, const char *lit) {
   size_t n = strlen(lit);
-  if ((size_t)(end - *p) < n || memcmp(*p, lit, n) != 0) return -1;
+  if ((size_t)(end - *p) < n || memcmp(*p, lit, n) != 0) return IBPT_EPARSE;
   *p += n;
   return 0;
 }

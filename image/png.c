@@ -58,7 +58,8 @@ static png_byte srgb_code(float v, double scale) {
 /*
  * Encodes the image into `fp`; libpng errors come back here through
  * longjmp, so nothing that lives across setjmp is changed after it but
- * through volatile objects. Returns 0 or -1 with the reason in `eb`.
+ * through volatile objects. Returns 0 or IBPT_EIMAGE with the reason in
+ * `eb`.
  */
 static int png_encode(FILE *fp, png_rw_ptr write_fn, void *io, int width,
                       int height, const float *rgb, double scale,
@@ -67,18 +68,18 @@ static int png_encode(FILE *fp, png_rw_ptr write_fn, void *io, int width,
                                             png_error_fn, png_warning_fn);
   if (png == NULL) {
     snprintf(eb->msg, sizeof(eb->msg), "cannot create a libpng writer");
-    return -1;
+    return IBPT_EIMAGE;
   }
   png_infop info = png_create_info_struct(png);
   if (info == NULL) {
     png_destroy_write_struct(&png, NULL);
     snprintf(eb->msg, sizeof(eb->msg), "cannot create a libpng info struct");
-    return -1;
+    return IBPT_EIMAGE;
   }
   volatile int y = 0;
   if (setjmp(png_jmpbuf(png))) {
     png_destroy_write_struct(&png, &info);
-    return -1;
+    return IBPT_EIMAGE;
   }
   if (write_fn != NULL)
     png_set_write_fn(png, io, write_fn, NULL);

@@ -179,15 +179,16 @@ static int dec_str(const dec_t *d, const cJSON *obj, const char *key, const char
   return 0;
 }
 
-/* Parses a decimal u64 of 1..20 digits with no sign; returns 0 or -1. */
+/* Parses a decimal u64 of 1..20 digits with no sign; returns 0 or
+ * IBPT_EPARSE. */
 static int parse_u64(const char *s, uint64_t *out) {
   size_t n = strlen(s);
-  if (n == 0 || n > MSG_U64_DIGITS) return -1;
+  if (n == 0 || n > MSG_U64_DIGITS) return IBPT_EPARSE;
   uint64_t v = 0;
   for (size_t i = 0; i < n; i++) {
-    if (s[i] < '0' || s[i] > '9') return -1;
+    if (s[i] < '0' || s[i] > '9') return IBPT_EPARSE;
     unsigned digit = (unsigned)(s[i] - '0');
-    if (v > (UINT64_MAX - digit) / 10) return -1;
+    if (v > (UINT64_MAX - digit) / 10) return IBPT_EPARSE;
     v = v * 10 + digit;
   }
   *out = v;

@@ -3,6 +3,7 @@
  * same machine (see daemon/auth.c).
  */
 #include <arpa/inet.h>
+#include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -12,13 +13,14 @@
 
 int ibpt_token_read(const char *path, char *out, size_t cap) {
   FILE *f = fopen(path, "r");
-  if (!f) return -1;
+  if (!f) return ibpt_err_from_errno(errno);
   char line[IBPT_TOKEN_FILE_MAX + 2];
   int ok = fgets(line, sizeof(line), f) != NULL;
   fclose(f);
-  if (!ok) return -1;
+  if (!ok) return IBPT_EPARSE;
   size_t n = strcspn(line, "\r\n");
-  if (n == 0 || n >= cap || n > IBPT_TOKEN_FILE_MAX) return -1;
+  if (n == 0) return IBPT_EPARSE;
+  if (n >= cap || n > IBPT_TOKEN_FILE_MAX) return IBPT_ETOOBIG;
   memcpy(out, line, n);
   out[n] = '\0';
   return 0;
@@ -36,7 +38,7 @@ int ibpt_token_find_dir(const char *name, char *out, size_t cap, char *dir, size
       return 0;
     }
   }
-  return -1;
+  return IBPT_ENOTFOUND;
 }
 
 int ibpt_token_find(const char *name, char *out, size_t cap) {

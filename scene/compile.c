@@ -36,9 +36,11 @@ static float len3(const float a[3]) {
   return sqrtf(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
 }
 
+/* Scales `a` to unit length: 0, or IBPT_EINVAL (`a` untouched) when its
+ * length is zero or not finite. */
 static int normalize3(float a[3]) {
   float l = len3(a);
-  if (!(l > 0) || !isfinite(l)) return -1;
+  if (!(l > 0) || !isfinite(l)) return IBPT_EINVAL;
   for (int i = 0; i < 3; i++) a[i] /= l;
   return 0;
 }
@@ -96,8 +98,9 @@ static void compile_texref(const ibpt_desc_texref_t *r, ibpt_texref_t *o) {
 /*
  * The longest edge of an emissive triangle in texels of its emissive
  * texture (after the texture transform), 0 when its emission is not
- * textured (its own emission, no texture) and -1 when it is textured but
- * has no UVs (then its texture is looked up at (0, 0) everywhere).
+ * textured (its own emission, no texture) and -1 (a sentinel, not an error
+ * code) when it is textured but has no UVs (then its texture is looked up
+ * at (0, 0) everywhere).
  */
 static double tri_emissive_texels(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t *t) {
   const ibpt_desc_pbr_t *p = desc_pbr_of(d, t->material);
@@ -191,17 +194,18 @@ static uint64_t env_data_floats(uint32_t w, uint32_t h) {
 /*
  * Fills the marginal and conditional CDFs of a map from its texels
  * (weights luminance * sin(theta) of each row's centre, accumulated in
- * double). Returns the integral of luminance over the sphere, the
- * environment's share of the light power before the disk area.
+ * double). Writes into `*integral` the integral of luminance over the
+ * sphere, the environment's share of the light power before the disk
+ * area. Returns 0 or IBPT_ENOMEM.
  */
-static double env_build_cdfs(const ibpt_env_t *env, float *data) {
+static int env_build_cdfs(const ibpt_env_t *env, float *data, double *integral) {
   uint32_t w = env->width, h = env->height;
   const float *rgb = data;
   float *marg = data + (size_t)w * h * 3u;
   float *cond = marg + h + 1u;
   double strength = luminance(env->radiance), total = 0;
   double *row = malloc(sizeof(double) * (h ? h : 1u));
-  if (!row) return -1;
+  if (!row) return IBPT_ENOMEM;
   for (uint32_t j = 0; j < h; j++) {
     double st = sin(M_PI * (j + 0.5) / h), acc = 0;
     float *c = cond + (size_t)j * (w + 1u);
@@ -223,7 +227,8 @@ static double env_build_cdfs(const ibpt_env_t *env, float *data) {
   cdf_fill(row, h, total, marg);
   free(row);
   /* Sum of luminance * sin * (2 pi / w) (pi / h) over texels. */
-  return strength * total * (2.0 * M_PI / w) * (M_PI / h);
+  *integral = strength * total * (2.0 * M_PI / w) * (M_PI / h);
+  return 0;
 }
 
 /*
@@ -717,8 +722,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     if (env_w) {
       float *data = (float *)(base + h.off_env_data);
       memcpy(data, denv->rgb, sizeof(float) * 3u * env_w * env_h);
-      integral = env_build_cdfs(e, data);
-      if (integral < 0) {
+      if (env_build_cdfs(e, data, &integral) != 0) {
         free(power);
         free(base);
         free(nodes);

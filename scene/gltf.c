@@ -220,20 +220,21 @@ static const cJSON **index_array(const cJSON *a, int n) {
 
 /* ---- URIs ---- */
 
-/* Decodes %XX escapes of `uri` into `out` (`cap` bytes). Returns 0, or -1
- * for a bad escape, an escaped NUL or '/' (a hidden separator), or no room. */
+/* Decodes %XX escapes of `uri` into `out` (`cap` bytes). Returns 0,
+ * IBPT_EPARSE for a bad escape, an escaped NUL or '/' (a hidden separator),
+ * or IBPT_ETOOLONG when `out` has no room. */
 static int uri_decode(const char *uri, char *out, size_t cap) {
   size_t o = 0;
   for (const char *p = uri; *p; p++) {
     int ch = (unsigned char)*p;
     if (ch == '%') {
-      if (!isxdigit((unsigned char)p[1]) || !isxdigit((unsigned char)p[2])) return -1;
+      if (!isxdigit((unsigned char)p[1]) || !isxdigit((unsigned char)p[2])) return IBPT_EPARSE;
       char hex[3] = {p[1], p[2], 0};
       ch = (int)strtol(hex, NULL, 16);
-      if (ch == 0 || ch == '/' || ch == '\\') return -1;
+      if (ch == 0 || ch == '/' || ch == '\\') return IBPT_EPARSE;
       p += 2;
     }
-    if (o + 1 >= cap) return -1;
+    if (o + 1 >= cap) return IBPT_ETOOLONG;
     out[o++] = (char)ch;
   }
   out[o] = '\0';
@@ -289,6 +290,8 @@ static const ibpt_memfile_t *find_file(const gl_t *g, const char *uri, const cha
 
 static int comp_size(double ct);
 
+/* The 6-bit value of base64 character `c`, or -1 (a sentinel, not an
+ * error code) for a character outside the alphabet. */
 static int b64_value(int c) {
   if (c >= 'A' && c <= 'Z') return c - 'A';
   if (c >= 'a' && c <= 'z') return c - 'a' + 26;

@@ -39,6 +39,8 @@ static const cJSON *member(const cJSON *o, const char *k) {
   return cJSON_IsObject(o) ? cJSON_GetObjectItemCaseSensitive(o, k) : NULL;
 }
 
+/* The integer index `v` holds in [0, n), or -1 (a sentinel, not an error
+ * code) when `v` is missing, not an integer or out of range. */
 static int index_of(const cJSON *v, int n) {
   if (!cJSON_IsNumber(v) || v->valuedouble != floor(v->valuedouble) || v->valuedouble < 0 || v->valuedouble >= n)
     return -1;

@@ -37,7 +37,7 @@ typedef struct {
 void ibpt_xform_identity(ibpt_xform_t *xf);
 
 /*
- * Fills `xf->cof` and `xf->det` from `xf->lin`. Returns 0, or -1 when the
+ * Fills `xf->cof` and `xf->det` from `xf->lin`. Returns 0, or IBPT_EINVAL when the
  * linear part is singular or nearly so (|det| below 1e-12 of the cube of
  * its average column length) or not finite.
  */

@@ -52,7 +52,8 @@ void ibpt_xform_identity(ibpt_xform_t *xf) {
 
 /*
  * Computes the cofactor matrix and the determinant of `xf->lin`; returns 0,
- * or -1 when the linear part is singular, nearly singular or not finite.
+ * or IBPT_EINVAL when the linear part is singular, nearly singular or not
+ * finite.
  */
 int ibpt_xform_finish(ibpt_xform_t *xf) {
   const double(*m)[3] = xf->lin;
@@ -72,7 +73,7 @@ int ibpt_xform_finish(ibpt_xform_t *xf) {
   double avg = sqrt(frob / 3.0);
   if (!isfinite(xf->det) || !isfinite(avg) || xf->det == 0.0 ||
       fabs(xf->det) <= XFORM_SINGULAR_REL * avg * avg * avg)
-    return -1;
+    return IBPT_EINVAL;
   return 0;
 }
 
@@ -230,7 +231,8 @@ static int word_is(const char *w, size_t n, const char *s) { return n == strlen(
  * to "end_header"; every element takes at least one byte (a count above
  * the file size is a lie); and in a binary file the elements' fixed-size
  * parts (every scalar property and the count of every list) must fit in
- * the bytes after the header. Returns 0 or -1 with a reason in `why`.
+ * the bytes after the header. Returns 0 or IBPT_EPARSE with a reason in
+ * `why`.
  */
 static int ply_check_header(const char *data, size_t len, char *why) {
   size_t pos = 0;
@@ -246,14 +248,14 @@ static int ply_check_header(const char *data, size_t len, char *why) {
     for (; nw < 6; nw++)
       if ((wn[nw] = line_word(line, n, (int)nw, &w[nw])) == 0) break;
     if (lineno == 1) {
-      if (nw != 1 || !word_is(w[0], wn[0], "ply")) return snprintf(why, IBPT_WHY_MAX, "not a PLY file"), -1;
+      if (nw != 1 || !word_is(w[0], wn[0], "ply")) return snprintf(why, IBPT_WHY_MAX, "not a PLY file"), IBPT_EPARSE;
     } else if (lineno == 2) {
       if (nw != 3 || !word_is(w[0], wn[0], "format") || !word_is(w[2], wn[2], "1.0") ||
           !(word_is(w[1], wn[1], "ascii") || word_is(w[1], wn[1], "binary_little_endian") ||
             word_is(w[1], wn[1], "binary_big_endian")))
         return snprintf(why, IBPT_WHY_MAX,
                         "PLY line 2 must be \"format ascii|binary_little_endian|binary_big_endian 1.0\""),
-               -1;
+               IBPT_EPARSE;
       binary = !word_is(w[1], wn[1], "ascii");
     } else if (nw > 0 && (word_is(w[0], wn[0], "comment") || word_is(w[0], wn[0], "obj_info"))) {
       /* free text */
@@ -265,25 +267,25 @@ static int ply_check_header(const char *data, size_t len, char *why) {
       count = elem_min = 0;
       properties = 0;
       if (word_is(w[0], wn[0], "end_header")) {
-        if (nw != 1) return snprintf(why, IBPT_WHY_MAX, "PLY line %u: \"end_header\" takes nothing", lineno), -1;
+        if (nw != 1) return snprintf(why, IBPT_WHY_MAX, "PLY line %u: \"end_header\" takes nothing", lineno), IBPT_EPARSE;
         size_t body = end < len ? len - end - 1 : 0;
         if (binary && need > body) {
           snprintf(why, IBPT_WHY_MAX,
                    "binary PLY is truncated: its header declares elements of at least %llu bytes but only "
                    "%zu bytes follow the header",
                    need, body);
-          return -1;
+          return IBPT_EPARSE;
         }
         return 0;
       }
       if (nw != 3 || ++elements > PLY_ELEMENTS_MAX)
         return snprintf(why, IBPT_WHY_MAX, "PLY line %u: must be \"element NAME COUNT\" (at most %d elements)",
                         lineno, PLY_ELEMENTS_MAX),
-               -1;
+               IBPT_EPARSE;
       int over = 0;
       for (size_t i = 0; i < wn[2]; i++) {
         if (!isdigit((unsigned char)w[2][i]))
-          return snprintf(why, IBPT_WHY_MAX, "PLY line %u: the element count must be a number", lineno), -1;
+          return snprintf(why, IBPT_WHY_MAX, "PLY line %u: the element count must be a number", lineno), IBPT_EPARSE;
         if (count > (ULLONG_MAX - 9) / 10) over = 1;
         else count = count * 10 + (unsigned)(w[2][i] - '0');
       }
@@ -292,7 +294,7 @@ static int ply_check_header(const char *data, size_t len, char *why) {
                  "PLY header declares %s%llu elements but the file has "
                  "only %zu bytes",
                  over ? "over " : "", count, len);
-        return -1;
+        return IBPT_EPARSE;
       }
     } else if (nw > 0 && word_is(w[0], wn[0], "property")) {
       int list = nw >= 2 && word_is(w[1], wn[1], "list");
@@ -306,16 +308,16 @@ static int ply_check_header(const char *data, size_t len, char *why) {
                         "PLY line %u: must be \"property TYPE NAME\" or \"property list COUNT_TYPE TYPE NAME\" "
                         "of the PLY types, after an element (at most %d per element)",
                         lineno, PLY_PROPERTIES_MAX),
-               -1;
+               IBPT_EPARSE;
       elem_min += list ? cs : ts;
     } else {
       return snprintf(why, IBPT_WHY_MAX, "PLY line %u: not a header line (no \"end_header\" before it?)", lineno),
-             -1;
+             IBPT_EPARSE;
     }
     pos = end + 1;
   }
   snprintf(why, IBPT_WHY_MAX, "PLY header without \"end_header\"");
-  return -1;
+  return IBPT_EPARSE;
 }
 
 /*
@@ -388,7 +390,8 @@ static int vec_finite_in_range(const double v[3]) {
 
 /*
  * Transforms the normal `n` with the cofactor matrix and normalises it
- * into `out`. Returns 0, or -1 when the normal is zero or not finite.
+ * into `out`. Returns 0, or IBPT_EINVAL when the normal is zero or not
+ * finite.
  */
 static int xform_normal(const ibpt_xform_t *xf, const struct aiVector3D *n,
                         float out[3]) {
@@ -398,7 +401,7 @@ static int xform_normal(const ibpt_xform_t *xf, const struct aiVector3D *n,
            xf->cof[i][2] * in[2];
     len2 += r[i] * r[i];
   }
-  if (!isfinite(len2) || !(len2 > 0.0)) return -1;
+  if (!isfinite(len2) || !(len2 > 0.0)) return IBPT_EINVAL;
   double inv = 1.0 / sqrt(len2);
   for (int i = 0; i < 3; i++) out[i] = (float)(r[i] * inv);
   return 0;
@@ -556,7 +559,7 @@ int ibpt_mesh_load_memory(char *data, size_t len, const char *hint, const ibpt_x
                           const ibpt_desc_triangle_t *proto, ibpt_scene_desc_t *desc, char *why) {
   int err;
   if (strcmp(hint, "ply") == 0) {
-    if (ply_check_header(data, len, why) != 0) return IBPT_EPARSE;
+    if ((err = ply_check_header(data, len, why)) != 0) return err;
   } else if (strcmp(hint, "obj") == 0) {
     obj_drop_materials(data, len);
   } else {

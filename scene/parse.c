@@ -739,7 +739,7 @@ static int load_texture(ctx_t *c, const char *file, int srgb, uint32_t *index) {
   return 0;
 }
 
-/* A wrap mode by name, or -1. */
+/* A wrap mode by name, or -1 (a sentinel, not an error code) for none. */
 static int wrap_mode(const char *s) {
   if (strcmp(s, "repeat") == 0) return (int)IBPT_WRAP_REPEAT;
   if (strcmp(s, "clamp") == 0) return (int)IBPT_WRAP_CLAMP;
@@ -975,7 +975,8 @@ static int parse_materials(ctx_t *c, const cJSON *mats) {
   return 0;
 }
 
-/* Index of the material called `name`, or -1. */
+/* Index of the material called `name`, or -1 (a sentinel "not found",
+ * not an error code). */
 static long find_material(const ctx_t *c, const char *name) {
   if (c->by_name == NULL) return -1;
   mat_ref_t key = {name, 0};

@@ -8,12 +8,14 @@
  * ibpt_frame_parse and by the reader alike; the zstd and SHA-256 helpers
  * meet their contracts.
  */
+#include <errno.h>
 #include <float.h>
 #include <inttypes.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "ibpt/protocol.h"
 #include "ibpt_types.h"
@@ -1379,6 +1381,51 @@ static void write_corpus(const char *dir) {
   printf("test_protocol: wrote 15 seeds to %s\n", dir);
 }
 
+/* ibpt_token_read/_find_dir return a code that says why (issue 8 item 5),
+ * not a bare -1. */
+static void test_token_codes(void) {
+  char dir[] = "/tmp/ibpt-test-token-XXXXXX";
+  ASSERT(mkdtemp(dir) != NULL);
+  char path[256], tok[IBPT_TOKEN_FILE_MAX + 1], found[256];
+  snprintf(path, sizeof(path), "%s/missing.token", dir);
+  ASSERT_EQ_INT(ibpt_token_read(path, tok, sizeof(tok)), -ENOENT);
+  snprintf(path, sizeof(path), "%s/empty.token", dir);
+  FILE *f = fopen(path, "w");
+  ASSERT(f != NULL);
+  fclose(f);
+  ASSERT_EQ_INT(ibpt_token_read(path, tok, sizeof(tok)), IBPT_EPARSE);
+  snprintf(path, sizeof(path), "%s/long.token", dir);
+  f = fopen(path, "w");
+  ASSERT(f != NULL);
+  for (int i = 0; i < IBPT_TOKEN_FILE_MAX + 10; i++) fputc('a', f);
+  fputc('\n', f);
+  fclose(f);
+  ASSERT_EQ_INT(ibpt_token_read(path, tok, sizeof(tok)), IBPT_ETOOBIG);
+  snprintf(path, sizeof(path), "%s/admin.token", dir);
+  f = fopen(path, "w");
+  ASSERT(f != NULL);
+  fputs("abcdef\n", f);
+  fclose(f);
+  ASSERT_EQ_INT(ibpt_token_read(path, tok, 4), IBPT_ETOOBIG); /* no room */
+  ASSERT_EQ_INT(ibpt_token_read(path, tok, sizeof(tok)), 0);
+  ASSERT_STR_EQ(tok, "abcdef");
+  const char *old = getenv("IBPT_DATA");
+  char *saved = old ? strdup(old) : NULL;
+  setenv("IBPT_DATA", dir, 1);
+  ASSERT_EQ_INT(ibpt_token_find_dir("admin.token", tok, sizeof(tok), found, sizeof(found)), 0);
+  ASSERT_STR_EQ(found, dir);
+  ASSERT_EQ_INT(ibpt_token_find("ibpt-test-no-such.token", tok, sizeof(tok)), IBPT_ENOTFOUND);
+  if (saved) setenv("IBPT_DATA", saved, 1);
+  else unsetenv("IBPT_DATA");
+  free(saved);
+  const char *names[] = {"empty.token", "long.token", "admin.token"};
+  for (int i = 0; i < 3; i++) {
+    snprintf(path, sizeof(path), "%s/%s", dir, names[i]);
+    ASSERT_EQ_INT(unlink(path), 0);
+  }
+  ASSERT_EQ_INT(rmdir(dir), 0);
+}
+
 int main(void) {
   const char *corpus = getenv("IBPT_WRITE_FRAME_CORPUS");
   if (corpus != NULL) {
@@ -1400,6 +1447,7 @@ int main(void) {
       {"reader: callback error stops", test_reader_callback_error},
       {"malformed table", test_bad_table},
       {"forward compatibility", test_forward_compat},
+      {"token files: error codes", test_token_codes},
   };
   size_t n = sizeof(tests) / sizeof(tests[0]);
   for (size_t i = 0; i < n; i++) {

@@ -54,8 +54,8 @@ int ibpt_opts_parse(const ibpt_opt_t *table, int n, int max_positional, int argc
 /*
  * ibpt_opts_parse() of argv[1..argc) for a program's main(): on a refusal
  * writes "PROG: reason (see --help)" to stderr and returns 2 (the usage
- * exit status); after --help calls help(stdout) and returns 0; else -1:
- * go on with `*out`.
+ * exit status); after --help calls help(stdout) and returns 0; else -1, a
+ * sentinel (not an error code): go on with `*out`.
  */
 int ibpt_opts_main(const char *prog, const ibpt_opt_t *table, int n, int max_positional, int argc, char *const *argv,
                    void (*help)(FILE *f), ibpt_opts_t *out);

@@ -278,11 +278,14 @@ int ibpt_msg_text_decode(const ibpt_frame_t *f, char text[IBPT_WIRE_REASON_MAX],
 /* Longest token a file may hold (tokens are 64 hex digits). */
 #define IBPT_TOKEN_FILE_MAX 256
 
-/* Reads the first line of `path` into `out`; 0, or -1 if unreadable. */
+/* Reads the first line of `path` into `out`: 0, the failing fopen's
+ * -errno, IBPT_EPARSE for an empty first line or file, or IBPT_ETOOBIG for
+ * a line of `cap` bytes or more (or above IBPT_TOKEN_FILE_MAX). */
 int ibpt_token_read(const char *path, char *out, size_t cap);
 
 /* Looks for file `name` ("admin.token", "worker.token") in the default
- * places; 0 and the token in `out`, or -1. */
+ * places; 0 and the token in `out`, or IBPT_ENOTFOUND when no place has a
+ * readable one. */
 int ibpt_token_find(const char *name, char *out, size_t cap);
 
 /* As ibpt_token_find(), and copies the folder the token was found in
