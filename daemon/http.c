@@ -142,18 +142,34 @@ static void send_json(h2o_req_t *req, int status, cJSON *obj) {
 
 /* Answers an error: the status is the table's for the code `err`
  * (ibpt_err_http_status, ibpt/base.h: one mapping for every route), the
- * body {"error": the formatted reason}. Returns 0. */
-static int send_error(h2o_req_t *req, int err, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
-static int send_error(h2o_req_t *req, int err, const char *fmt, ...) {
+ * body {"error": the reason formatted from `fmt` and `ap`}. */
+static void send_errorv(h2o_req_t *req, int err, const char *fmt, va_list ap) {
   char msg[600];
-  va_list ap;
-  va_start(ap, fmt);
   vsnprintf(msg, sizeof(msg), fmt, ap);
-  va_end(ap);
   cJSON *o = cJSON_CreateObject();
   json_str(o, "error", msg);
   send_json(req, ibpt_err_http_status(err), o);
+}
+
+/* send_errorv() for a route: returns 0 (the request is answered). */
+static int send_error(h2o_req_t *req, int err, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+static int send_error(h2o_req_t *req, int err, const char *fmt, ...) {
+  va_list ap;
+  va_start(ap, fmt);
+  send_errorv(req, err, fmt, ap);
+  va_end(ap);
   return 0;
+}
+
+/* send_errorv() for a helper that refuses rather than answers: returns
+ * `err` (an IBPT_E* code) for its caller to pass on. */
+static int send_refusal(h2o_req_t *req, int err, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+static int send_refusal(h2o_req_t *req, int err, const char *fmt, ...) {
+  va_list ap;
+  va_start(ap, fmt);
+  send_errorv(req, err, fmt, ap);
+  va_end(ap);
+  return err;
 }
 
 /* ---- pending requests that outlive their handler call ---- */
@@ -354,18 +370,17 @@ static int query_parse(h2o_req_t *req, const char *const *allowed, query_t *q) {
   const char *p = req->path.base + req->query_at + 1;
   size_t n = req->path.len - req->query_at - 1;
   if (query_parse_buf(p, n, allowed, q, msg, sizeof(msg)) == 0) return 0;
-  send_error(req, IBPT_EINVAL, "%s", msg);
-  return -1;
+  return send_refusal(req, IBPT_EINVAL, "%s", msg); /* a 400 whatever the class, as documented */
 }
 
 /* An integer parameter: 0 when absent, 1 when read, or a 400 sent
- * (naming the key and its range) and -1. */
+ * (naming the key and its range) and IBPT_EINVAL. */
 static int query_int(h2o_req_t *req, const query_t *q, const char *key, int64_t lo, int64_t hi, int64_t *out) {
   const char *v = query_find(q, key);
   if (!v) return 0;
   if (parse_int(v, lo, hi, out) == 0) return 1;
-  send_error(req, IBPT_EINVAL, "%s: must be a decimal integer in %lld..%lld", key, (long long)lo, (long long)hi);
-  return -1;
+  return send_refusal(req, IBPT_EINVAL, "%s: must be a decimal integer in %lld..%lld", key,
+                      (long long)lo, (long long)hi);
 }
 
 /* ---- routes ---- */
@@ -482,12 +497,14 @@ static int memory_admit(daemon_t *d, uint32_t w, uint32_t h, uint64_t blob_len, 
 
 /* The ids of an animation: p->job_id is its group, then one job id per
  * frame, each committed (frames.c); the import runs in the first frame's
- * folder. 0, or -1. */
+ * folder. 0, IBPT_ENOMEM or store_new_job_id's IBPT_EIO. */
 static int frames_new_ids(daemon_t *d, pending_t *p) {
   p->sub.frame_ids = calloc(p->sub.frames.count, sizeof(uint64_t));
-  if (!p->sub.frame_ids) return -1;
-  for (uint32_t k = 0; k < p->sub.frames.count; k++)
-    if (store_new_job_id(d, &p->sub.frame_ids[k]) != 0) return -1;
+  if (!p->sub.frame_ids) return IBPT_ENOMEM;
+  for (uint32_t k = 0; k < p->sub.frames.count; k++) {
+    int err = store_new_job_id(d, &p->sub.frame_ids[k]);
+    if (err != 0) return err;
+  }
   snprintf(p->sub.data_dir, sizeof(p->sub.data_dir), "%s", d->data_dir);
   return 0;
 }
@@ -625,13 +642,13 @@ static const char *const submit_keys[] = {"technique", "ratio", "spp",    "time"
                                           "seed",      "width", "height", "max_depth", "name",
                                           "require",   "frames",    "fps",   "pt_boost", NULL};
 
-/* Reads the submission's query into `p`; 0, or -1 with a 400 sent. */
+/* Reads the submission's query into `p`; 0, or IBPT_EINVAL with a 400 sent. */
 static int submit_options(h2o_req_t *req, pending_t *p) {
   query_t q;
-  if (query_parse(req, submit_keys, &q) != 0) return -1;
+  int r;
+  if ((r = query_parse(req, submit_keys, &q)) != 0) return r;
   const char *v;
   int64_t x;
-  int r;
   p->technique = IBPT_TECHNIQUE_IBPT;
   p->ratio[0] = p->ratio[1] = 1;
   p->spp = 64;
@@ -639,71 +656,82 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
   if ((v = query_find(&q, "technique"))) {
     ibpt_technique_t t;
     if (ibpt_technique_parse(v, &t) == 0) p->technique = (int)t;
-    else return send_error(req, IBPT_EINVAL, "technique: must be pt, lt or ibpt, not \"%.32s\"", v) - 1;
+    else
+      return send_refusal(req, IBPT_EINVAL, "technique: must be pt, lt or ibpt, not \"%.32s\"", v);
   }
   if ((v = query_find(&q, "ratio")) && !strcmp(v, "auto")) {
-    if (p->technique != IBPT_TECHNIQUE_IBPT) return send_error(req, IBPT_EINVAL, "ratio: auto needs technique ibpt") - 1;
+    if (p->technique != IBPT_TECHNIQUE_IBPT)
+      return send_refusal(req, IBPT_EINVAL, "ratio: auto needs technique ibpt");
     p->ratio_auto = 1; /* MIS weights at 1:1, the split measured (plan_ratio_auto) */
   } else if (v && parse_ratio(v, 1, 1000, p->ratio) != 0) {
-    return send_error(req, IBPT_EINVAL, "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1") - 1;
+    return send_refusal(req, IBPT_EINVAL,
+                        "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1");
   }
   /* ibpt's PT multiplier map, by default as ibpt-render's (README "Per-pixel
    * PT samples"); pt and lt never use one. */
   p->pt_boost = p->technique == IBPT_TECHNIQUE_IBPT ? IBPT_PT_BOOST_DEFAULT : 1;
-  if ((r = query_int(req, &q, "pt_boost", 1, IBPT_PT_BOOST_MAX, &x)) < 0) return -1;
-  if (r && x > 1 && p->technique != IBPT_TECHNIQUE_IBPT) return send_error(req, IBPT_EINVAL, "pt_boost: above 1 needs technique ibpt") - 1;
+  if ((r = query_int(req, &q, "pt_boost", 1, IBPT_PT_BOOST_MAX, &x)) < 0) return r;
+  if (r && x > 1 && p->technique != IBPT_TECHNIQUE_IBPT)
+    return send_refusal(req, IBPT_EINVAL, "pt_boost: above 1 needs technique ibpt");
   if (r) p->pt_boost = (uint32_t)x;
-  if ((r = query_int(req, &q, "spp", 0, 1 << 30, &x)) < 0) return -1;
+  if ((r = query_int(req, &q, "spp", 0, 1 << 30, &x)) < 0) return r;
   if (r) p->spp = (uint32_t)x;
   if ((v = query_find(&q, "time"))) {
     double t;
     if (*v == '-' || parse_decimal(v, 0, 1e7, &t) != 0)
-      return send_error(req, IBPT_EINVAL, "time: must be decimal seconds in 0..10000000") - 1;
+      return send_refusal(req, IBPT_EINVAL, "time: must be decimal seconds in 0..10000000");
     p->time_limit = t;
   }
-  if (p->spp == 0 && p->time_limit == 0) return send_error(req, IBPT_EINVAL, "spp: 0 needs a time limit") - 1;
-  if ((r = query_int(req, &q, "priority", -1000000, 1000000, &x)) < 0) return -1;
+  if (p->spp == 0 && p->time_limit == 0)
+    return send_refusal(req, IBPT_EINVAL, "spp: 0 needs a time limit");
+  if ((r = query_int(req, &q, "priority", -1000000, 1000000, &x)) < 0) return r;
   if (r) p->priority = (int32_t)x;
-  if ((r = query_int(req, &q, "seed", 0, UINT32_MAX, &x)) < 0) return -1;
+  if ((r = query_int(req, &q, "seed", 0, UINT32_MAX, &x)) < 0) return r;
   if (r) p->seed = (uint32_t)x;
-  if ((r = query_int(req, &q, "width", 1, IBPT_FILM_MAX, &x)) < 0) return -1;
+  if ((r = query_int(req, &q, "width", 1, IBPT_FILM_MAX, &x)) < 0) return r;
   if (r) p->sub.width = (uint32_t)x;
-  if ((r = query_int(req, &q, "height", 1, IBPT_FILM_MAX, &x)) < 0) return -1;
+  if ((r = query_int(req, &q, "height", 1, IBPT_FILM_MAX, &x)) < 0) return r;
   if (r) p->sub.height = (uint32_t)x;
   if ((p->sub.width == 0) != (p->sub.height == 0))
-    return send_error(req, IBPT_EINVAL, "width, height: give both or neither") - 1;
-  if ((r = query_int(req, &q, "max_depth", 1, IBPT_MAX_DEPTH_LIMIT, &x)) < 0) return -1;
+    return send_refusal(req, IBPT_EINVAL, "width, height: give both or neither");
+  if ((r = query_int(req, &q, "max_depth", 1, IBPT_MAX_DEPTH_LIMIT, &x)) < 0) return r;
   if (r) p->sub.max_depth = (uint32_t)x;
   if ((v = query_find(&q, "frames"))) {
     int32_t a, b;
     if (ibpt_frames_parse(v, &a, &b) != 0)
-      return send_error(req, IBPT_EINVAL, "frames: must be A..B (or A), decimal integers with A <= B within +-%d",
-                        IBPT_FRAMES_ABS_MAX) - 1;
+      return send_refusal(req, IBPT_EINVAL,
+                          "frames: must be A..B (or A), decimal integers with A <= B within +-%d",
+                          IBPT_FRAMES_ABS_MAX);
     if ((int64_t)b - a >= FRAMES_MAX_PER_SUBMISSION)
-      return send_error(req, IBPT_EINVAL, "frames: %lld frames exceed the cap of %d per submission (each frame is a job; "
-                        "submit longer animations in parts)", (long long)b - a + 1, FRAMES_MAX_PER_SUBMISSION) - 1;
+      return send_refusal(
+          req, IBPT_EINVAL,
+          "frames: %lld frames exceed the cap of %d per submission (each frame is a job; "
+          "submit longer animations in parts)",
+          (long long)b - a + 1, FRAMES_MAX_PER_SUBMISSION);
     p->sub.frames.first = a;
     p->sub.frames.count = (uint32_t)(b - a + 1);
     p->sub.frames.fps = IBPT_FPS_DEFAULT;
   }
   if ((v = query_find(&q, "fps"))) {
     double f;
-    if (!p->sub.frames.count) return send_error(req, IBPT_EINVAL, "fps: needs frames=A..B") - 1;
+    if (!p->sub.frames.count) return send_refusal(req, IBPT_EINVAL, "fps: needs frames=A..B");
     if (parse_decimal(v, 0, IBPT_FPS_MAX, &f) != 0 || !(f > 0))
-      return send_error(req, IBPT_EINVAL, "fps: must be decimal frames per second in (0, %g]", IBPT_FPS_MAX) - 1;
+      return send_refusal(req, IBPT_EINVAL, "fps: must be decimal frames per second in (0, %g]",
+                          IBPT_FPS_MAX);
     p->sub.frames.fps = f;
   }
   if ((v = query_find(&q, "name"))) {
     size_t n = strlen(v);
-    if (n >= sizeof(p->name)) return send_error(req, IBPT_EINVAL, "name: at most %zu bytes", sizeof(p->name) - 1) - 1;
+    if (n >= sizeof(p->name))
+      return send_refusal(req, IBPT_EINVAL, "name: at most %zu bytes", sizeof(p->name) - 1);
     if (!ibpt_text_name_ok(v, n))
-      return send_error(req, IBPT_EINVAL, "name: must be UTF-8 text without control characters") - 1;
+      return send_refusal(req, IBPT_EINVAL, "name: must be UTF-8 text without control characters");
     memcpy(p->name, v, n + 1);
   }
   if ((v = query_find(&q, "require"))) {
     ibpt_diag_t diag = {{0}};
     if (ibpt_tags_parse(v, strlen(v), p->require, &p->num_require, &diag) != 0)
-      return send_error(req, IBPT_EINVAL, "require: %s", diag.msg) - 1;
+      return send_refusal(req, IBPT_EINVAL, "require: %s", diag.msg);
   }
   return 0;
 }

@@ -137,7 +137,7 @@ target_include_directories(ibpt_fake_worker PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 ibpt_test(test_daemon_http LABELS integration network
   LIBS ibpt_fake_worker ibpt_image ibpt_protocol ibpt_kernel_types CURL::libcurl PkgConfig::CJSON Threads::Threads m
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 600)
-target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c)
+target_sources(test_daemon_http PRIVATE ${CMAKE_SOURCE_DIR}/daemon/ratelimit.c ${CMAKE_SOURCE_DIR}/daemon/query.c)
 
 # Idle HTTP connections filling the cap are evicted; header and idle timeouts (issue 9).
 ibpt_test(test_http_idle LABELS integration network LIBS CURL::libcurl PkgConfig::CJSON Threads::Threads m

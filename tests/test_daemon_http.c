@@ -29,13 +29,14 @@
 #include <pthread.h>
 #include <sys/resource.h>
 
+#include "../daemon/query.h"
+#include "../daemon/ratelimit.h"
+#include "fake_worker.h"
 #include "farm_util.h"
 #include "ibpt/device.h"
 #include "ibpt/image.h"
-#include "fake_worker.h"
 #include "ibpt/protocol.h"
 #include "test_util.h"
-#include "../daemon/ratelimit.h"
 
 /* AddressSanitizer and ThreadSanitizer builds: their shadow memory counts
  * in the daemon's RSS (ThreadSanitizer's several times what it shadows). */
@@ -679,6 +680,70 @@ static void test_rate_limit_bucket_collision(void) {
   ASSERT_EQ_INT(rate_take(t, (struct sockaddr *)&v6, rate, later), 1);
   free(t);
   printf("rate limit: an exhausted bucket stayed exhausted through 100000 colliding addresses\n");
+}
+
+/* The query parsers' refusals are IBPT_E* codes, each the class of what
+ * is wrong (issue 8 item 5: no bare -1), with a reason where they give one. */
+static void test_query_error_codes(void) {
+  static query_t q;
+  static const char *const keys[] = {"spp", "name", NULL};
+  char msg[200];
+#define QP(s) query_parse_buf(s, strlen(s), keys, &q, msg, sizeof(msg))
+  ASSERT_EQ_INT(QP("spp=4&name=a%20b"), 0);
+  ASSERT_EQ_INT(q.n, 2);
+  ASSERT_EQ_INT(QP("bogus=1"), IBPT_EINVAL);
+  ASSERT(strstr(msg, "bogus") != NULL);
+  ASSERT_EQ_INT(QP("spp=1&spp=2"), IBPT_EPARSE);
+  ASSERT_EQ_INT(QP("spp"), IBPT_EPARSE);
+  ASSERT_EQ_INT(QP("spp=1&"), IBPT_EPARSE);
+  ASSERT_EQ_INT(QP("name=%zz"), IBPT_EPARSE);
+  ASSERT_EQ_INT(QP("name=%00"), IBPT_EPARSE);
+  ASSERT_EQ_INT(QP("%zz=1"), IBPT_EPARSE);
+  char longv[QUERY_VALUE_MAX + 16] = "name=";
+  memset(longv + 5, 'x', QUERY_VALUE_MAX);
+  longv[5 + QUERY_VALUE_MAX] = '\0';
+  ASSERT_EQ_INT(QP(longv), IBPT_ETOOBIG);
+  char longk[QUERY_KEY_MAX + 8];
+  memset(longk, 'k', QUERY_KEY_MAX);
+  memcpy(longk + QUERY_KEY_MAX, "=1", 3);
+  ASSERT_EQ_INT(QP(longk), IBPT_ETOOBIG);
+  static const char *const many[] = {"a", "b", "c", "d", "e", "f", "g", "h", "i",
+                                     "j", "k", "l", "m", "n", "o", "p", "q", NULL};
+  ASSERT_EQ_INT(
+      query_parse_buf("a=1&b=1&c=1&d=1&e=1&f=1&g=1&h=1&i=1&j=1&k=1&l=1&m=1&n=1&o=1&p=1&q=1", 67,
+                      many, &q, msg, sizeof(msg)),
+      IBPT_ETOOBIG);
+#undef QP
+  int64_t x = 7;
+  ASSERT_EQ_INT(parse_int("12", 0, 100, &x), 0);
+  ASSERT_EQ_INT((int)x, 12);
+  ASSERT_EQ_INT(parse_int("012", 0, 100, &x), IBPT_EPARSE);
+  ASSERT_EQ_INT(parse_int("1x", 0, 100, &x), IBPT_EPARSE);
+  ASSERT_EQ_INT(parse_int("-0", -5, 100, &x), IBPT_EPARSE);
+  ASSERT_EQ_INT(parse_int("101", 0, 100, &x), IBPT_EINVAL);
+  ASSERT_EQ_INT(parse_int("-1", 0, 100, &x), IBPT_EINVAL);
+  ASSERT_EQ_INT(parse_int("99999999999999999999", 0, INT64_MAX, &x), IBPT_EINVAL);
+  ASSERT_EQ_INT((int)x, 12); /* untouched by the refusals */
+  double f = 0;
+  ASSERT_EQ_INT(parse_decimal("1.5e1", 0, 100, &f), 0);
+  ASSERT(f == 15);
+  ASSERT_EQ_INT(parse_decimal("inf", 0, 100, &f), IBPT_EPARSE);
+  ASSERT_EQ_INT(parse_decimal("1.", 0, 100, &f), IBPT_EPARSE);
+  ASSERT_EQ_INT(parse_decimal("200", 0, 100, &f), IBPT_EINVAL);
+  uint32_t r[2];
+  ASSERT_EQ_INT(parse_ratio("3:4", 1, 1000, r), 0);
+  ASSERT_EQ_INT((int)r[1], 4);
+  ASSERT_EQ_INT(parse_ratio("34", 1, 1000, r), IBPT_EPARSE);
+  ASSERT_EQ_INT(parse_ratio("3:x", 1, 1000, r), IBPT_EPARSE);
+  ASSERT_EQ_INT(parse_ratio("3:1001", 1, 1000, r), IBPT_EINVAL);
+  static const char *const names[] = {"queued", "done"};
+  unsigned mask = 0;
+  char bad[16];
+  ASSERT_EQ_INT(query_name_list("done,queued", names, 2, &mask, bad, sizeof(bad)), 0);
+  ASSERT_EQ_INT((int)mask, 3);
+  ASSERT_EQ_INT(query_name_list("done,nope", names, 2, &mask, bad, sizeof(bad)), IBPT_EINVAL);
+  ASSERT(!strcmp(bad, "nope"));
+  printf("query codes: refusals are IBPT_EPARSE, IBPT_EINVAL or IBPT_ETOOBIG by class\n");
 }
 
 static void test_job_name_utf8_and_json(daemon_proc_t *d) {
@@ -1451,6 +1516,7 @@ int main(int argc, char **argv) {
   if (side && atoi(side) >= 64 && atoi(side) <= 8192) g_big = atoi(side);
 #define WANT(name) (!only || !*only || strstr(#name, only))
   if (WANT(test_rate_limit_bucket_collision)) test_rate_limit_bucket_collision();
+  if (WANT(test_query_error_codes)) test_query_error_codes();
   if (WANT(test_worker_token_leak_to_other_daemon)) test_worker_token_leak_to_other_daemon();
   if (WANT(test_strict_query) || WANT(test_job_name_utf8_and_json)) {
     daemon_proc_t d;

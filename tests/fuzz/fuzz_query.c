@@ -5,7 +5,8 @@
  * succeeds must hold only allowed, distinct keys; every value is run
  * through the number parsers, and an integer that parses must print back
  * as exactly the same text (the strict form is the canonical one), as must
- * a frame range (frames=A..B, base/frames.c). The
+ * a frame range (frames=A..B, base/frames.c); every refusal is one of its
+ * parser's documented IBPT_E* codes. The
  * UTF-8 sanitiser's output must always be valid, and equal to its input
  * exactly when the input is valid.
  */
@@ -35,18 +36,27 @@ static void check(int cond, const char *what) {
 
 static void check_value(const char *v) {
   int64_t x;
-  if (parse_int(v, INT64_MIN + 1, INT64_MAX, &x) == 0) {
+  int err = parse_int(v, INT64_MIN + 1, INT64_MAX, &x);
+  check(err == 0 || err == IBPT_EPARSE || err == IBPT_EINVAL, "parse_int: an undocumented code");
+  if (err == 0) {
     char back[32];
     snprintf(back, sizeof(back), "%lld", (long long)x);
     check(strcmp(back, v) == 0, "an integer that parses prints back differently");
   }
   double d;
-  if (parse_decimal(v, -1e7, 1e7, &d) == 0) check(d >= -1e7 && d <= 1e7, "a decimal outside its range");
+  err = parse_decimal(v, -1e7, 1e7, &d);
+  check(err == 0 || err == IBPT_EPARSE || err == IBPT_EINVAL,
+        "parse_decimal: an undocumented code");
+  if (err == 0) check(d >= -1e7 && d <= 1e7, "a decimal outside its range");
   unsigned mask;
   char bad[72];
-  if (query_name_list(v, states, 8, &mask, bad, sizeof(bad)) == 0) check(mask != 0 && mask < 256, "state mask");
+  err = query_name_list(v, states, 8, &mask, bad, sizeof(bad));
+  check(err == 0 || err == IBPT_EINVAL, "query_name_list: an undocumented code");
+  if (err == 0) check(mask != 0 && mask < 256, "state mask");
   uint32_t r[2];
-  if (parse_ratio(v, 1, 1000, r) == 0) check(r[0] >= 1 && r[0] <= 1000 && r[1] >= 1 && r[1] <= 1000, "ratio range");
+  err = parse_ratio(v, 1, 1000, r);
+  check(err == 0 || err == IBPT_EPARSE || err == IBPT_EINVAL, "parse_ratio: an undocumented code");
+  if (err == 0) check(r[0] >= 1 && r[0] <= 1000 && r[1] >= 1 && r[1] <= 1000, "ratio range");
   int32_t fa, fb;
   if (ibpt_frames_parse(v, &fa, &fb) == 0) { /* frames=A..B: in range, ordered, and printed back */
     check(fa <= fb && fa >= -IBPT_FRAMES_ABS_MAX && fb <= IBPT_FRAMES_ABS_MAX, "frames range");
@@ -80,8 +90,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   }
   static query_t q;
   char msg[200];
-  if (query_parse_buf((const char *)data + 1, size - 1, keys, &q, msg, sizeof(msg)) != 0) {
+  int err = query_parse_buf((const char *)data + 1, size - 1, keys, &q, msg, sizeof(msg));
+  if (err != 0) {
     check(msg[0] != '\0', "a refusal without a reason");
+    check(err == IBPT_EPARSE || err == IBPT_EINVAL || err == IBPT_ETOOBIG,
+          "query_parse_buf: an undocumented code");
     return 0;
   }
   check(q.n >= 0 && q.n <= QUERY_MAX_PARAMS, "parameter count");
