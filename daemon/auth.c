@@ -49,7 +49,7 @@ int auth_role_parse(const char *s, auth_role_t *r) {
       *r = all[i];
       return 0;
     }
-  return -1;
+  return IBPT_EINVAL;
 }
 
 void auth_free(auth_t *a) {
@@ -115,25 +115,31 @@ const auth_entry_t *auth_check(const auth_t *a, const char *token, size_t len) {
   return found;
 }
 
+/* Writes `path` through a temporary file and a rename; 0, or the failed
+ * call's -errno (EIO for a short write that set none). */
 static int write_atomic(const char *path, const char *data, size_t len, mode_t mode) {
   char tmp[1100];
   snprintf(tmp, sizeof(tmp), "%s.tmp.%ld", path, (long)getpid());
   int fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC, mode);
-  if (fd < 0) return -1;
-  int ok = write(fd, data, len) == (ssize_t)len;
-  ok = fsync(fd) == 0 && ok;
-  ok = close(fd) == 0 && ok;
-  if (!ok || rename(tmp, path) != 0) {
+  if (fd < 0) return ibpt_err_from_errno(errno);
+  int e = 0;
+  errno = 0;
+  if (write(fd, data, len) != (ssize_t)len) e = errno ? errno : EIO;
+  if (fsync(fd) != 0 && !e) e = errno;
+  if (close(fd) != 0 && !e) e = errno;
+  if (!e && rename(tmp, path) != 0) e = errno;
+  if (e) {
     unlink(tmp);
-    return -1;
+    return ibpt_err_from_errno(e);
   }
   return 0;
 }
 
-/* A fresh token: 32 random bytes as 64 hex digits. */
+/* A fresh token: 32 random bytes as 64 hex digits; 0, or IBPT_EIO when
+ * OpenSSL has no random bytes. */
 static int new_token(char out[65]) {
   unsigned char r[32];
-  if (RAND_bytes(r, sizeof(r)) != 1) return -1;
+  if (RAND_bytes(r, sizeof(r)) != 1) return IBPT_EIO;
   for (int i = 0; i < 32; i++) snprintf(out + 2 * i, 3, "%02x", r[i]);
   return 0;
 }
@@ -168,9 +174,10 @@ int auth_add(const char *path, const char *name, auth_role_t role, char token[65
   cJSON_AddItemToArray(cJSON_GetObjectItemCaseSensitive(root, "tokens"), e);
   char *text = cJSON_Print(root);
   cJSON_Delete(root);
-  int rc = text ? write_atomic(path, text, strlen(text), 0600) : -1;
+  if (!text) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for %s", path);
+  int rc = write_atomic(path, text, strlen(text), 0600);
   free(text);
-  if (rc != 0) return ibpt_diag_set(diag, IBPT_EIO, "cannot write %s: %s", path, strerror(errno));
+  if (rc != 0) return ibpt_diag_errno(diag, ibpt_err_errno(rc), "cannot write %s", path);
   return 0;
 }
 
@@ -188,8 +195,8 @@ int auth_init_default(const char *data_dir, const char *path, ibpt_diag_t *diag)
     snprintf(file, sizeof(file), "%s/%s", data_dir, first[i].file);
     char line[80];
     snprintf(line, sizeof(line), "%s\n", token);
-    if (write_atomic(file, line, strlen(line), 0600) != 0)
-      return ibpt_diag_set(diag, IBPT_EIO, "cannot write %s: %s", file, strerror(errno));
+    int rc = write_atomic(file, line, strlen(line), 0600);
+    if (rc != 0) return ibpt_diag_errno(diag, ibpt_err_errno(rc), "cannot write %s", file);
   }
   ibpt_log_line(IBPT_LOG_INFO, NULL,
                 "ibpt-daemon: created %s with an admin and a worker token (%s/admin.token, "

@@ -8,7 +8,8 @@
 
 int cookie_find(const char *s, size_t len, const char *name, char *out, size_t cap) {
   size_t nlen = strlen(name);
-  if (len > COOKIE_HEADER_MAX || cap == 0) return -1;
+  if (cap == 0) return IBPT_EINVAL;
+  if (len > COOKIE_HEADER_MAX) return IBPT_ETOOBIG;
   size_t i = 0;
   while (i < len) {
     while (i < len && (s[i] == ' ' || s[i] == '\t' || s[i] == ';')) i++;
@@ -24,13 +25,15 @@ int cookie_find(const char *s, size_t len, const char *name, char *out, size_t c
         v++;
         vlen -= 2;
       }
-      if (vlen == 0 || vlen >= cap) return -1;
+      if (vlen == 0) return IBPT_EPARSE;
+      if (vlen >= cap) return IBPT_ETOOBIG;
       for (size_t k = 0; k < vlen; k++)
-        if ((unsigned char)v[k] < 0x21 || (unsigned char)v[k] > 0x7e || v[k] == '"' || v[k] == '\\') return -1;
+        if ((unsigned char)v[k] < 0x21 || (unsigned char)v[k] > 0x7e || v[k] == '"' || v[k] == '\\')
+          return IBPT_EPARSE;
       memcpy(out, v, vlen);
       out[vlen] = '\0';
       return (int)vlen;
     }
   }
-  return -1;
+  return IBPT_ENOTFOUND;
 }

@@ -7,6 +7,8 @@
 
 #include <stddef.h>
 
+#include "ibpt/base.h"
+
 /* A Cookie header longer than this is not looked at: browsers cap one
  * cookie at 4 KiB and a page of ours sets one. */
 #define COOKIE_HEADER_MAX 8192
@@ -14,9 +16,11 @@
 /*
  * Finds the cookie `name` in the header value s[0..len) ("a=1; b=2"):
  * copies its value (without quotes) to `out` (`cap` bytes, NUL-terminated)
- * and returns its length, or -1 when it is absent, empty, longer than
- * cap - 1, holds bytes outside printable ASCII, or the header is over
- * COOKIE_HEADER_MAX. Never reads past `len`; needs no NUL.
+ * and returns its length (> 0), or a negative code: IBPT_ENOTFOUND when it
+ * is absent, IBPT_EPARSE when it is empty or holds bytes outside printable
+ * ASCII, IBPT_ETOOBIG when it is longer than cap - 1 or the header is over
+ * COOKIE_HEADER_MAX, IBPT_EINVAL for cap 0. Never reads past `len`; needs
+ * no NUL.
  */
 int cookie_find(const char *s, size_t len, const char *name, char *out, size_t cap);
 

@@ -186,7 +186,8 @@ static void client_flush(client_t *c) {
   h2o_send(c->req, &b, 1, H2O_SEND_STATE_IN_PROGRESS);
 }
 
-/* The stream's socket descriptor, or -1. h2o does not expose it; its
+/* The stream's socket descriptor, or -1 (a sentinel, not an error code:
+ * no descriptor to look at). h2o does not expose it; its
  * libuv socket keeps the stream right after the h2o_socket_t, and the
  * stream's data points back at the socket, which is checked. */
 static int client_fd(client_t *c) {

@@ -548,11 +548,12 @@ static void alloc_after(uv_work_t *w, int status) {
   copy_step(e);
 }
 
-/* Starts an encode of `j` for `q`; 0, or -1 when out of memory. */
+/* Starts an encode of `j` for `q`; 0, IBPT_ENOMEM when out of memory, or
+ * IBPT_ELIMIT when libuv cannot queue the work. */
 static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
   images_t *s = state(d);
   encode_t *e = calloc(1, sizeof(*e));
-  if (!e) return -1;
+  if (!e) return IBPT_ENOMEM;
   key_of(j, q->png, q->exposure, &e->key);
   e->d = d;
   e->width = (int)j->width;
@@ -580,7 +581,7 @@ static int start(daemon_t *d, job_t *j, queued_t *q, uint64_t cost) {
   e->alloc_work.data = e;
   if (uv_queue_work(d->loop, &e->alloc_work, alloc_work, alloc_after) != 0) {
     free(e);
-    return -1;
+    return IBPT_ELIMIT;
   }
   s->reserved += cost;
   s->encodes_total++;
@@ -624,6 +625,7 @@ static void pump(daemon_t *d) {
       done = join_existing(s, &k, q);
     }
     if (!done) {
+      int rc;
       uint64_t cost = image_cost(j->width, j->height, passes(j), q->png);
       /* Sums on disk: the checkpoint file is read whole beside the copies. */
       if (j->sums_on_disk) cost += state_ckpt_max_bytes(j->width, j->height);
@@ -639,8 +641,9 @@ static void pump(daemon_t *d) {
         else
           ibpt_log_line(IBPT_LOG_WARN, NULL, "image %s of job %llu not written: %s\n", q->path,
                         (unsigned long long)q->job, msg);
-      } else if (start(d, j, q, cost) != 0) {
-        if (q->waiter) answer(q->waiter, NULL, IBPT_ENOMEM, "out of memory for the image");
+      } else if ((rc = start(d, j, q, cost)) != 0) {
+        if (q->waiter)
+          answer(q->waiter, NULL, rc, rc == IBPT_ENOMEM ? "out of memory for the image" : "cannot queue the image");
       }
     }
     s->head = q->next;
@@ -650,12 +653,15 @@ static void pump(daemon_t *d) {
   }
 }
 
+/* Queues an image of `j` for `w` (a response) or into `path` (a file, which
+ * the queue's cap does not refuse); 0, IBPT_ENOMEM when out of memory, or
+ * IBPT_ELIMIT when DAEMON_MAX_IMAGE_QUEUE responses wait already. */
 static int enqueue(daemon_t *d, job_t *j, int png, float exposure, const char *path, waiter_t *w) {
   images_t *s = state(d);
-  if (!s) return -1;
-  if (!path && s->num_queued >= DAEMON_MAX_IMAGE_QUEUE) return -1;
+  if (!s) return IBPT_ENOMEM;
+  if (!path && s->num_queued >= DAEMON_MAX_IMAGE_QUEUE) return IBPT_ELIMIT;
   queued_t *q = calloc(1, sizeof(*q));
-  if (!q) return -1;
+  if (!q) return IBPT_ENOMEM;
   q->job = j->id;
   q->png = png;
   q->exposure = exposure;
@@ -683,11 +689,14 @@ void image_request(daemon_t *d, job_t *j, int png, float exposure, image_cb cb, 
   queued_t probe = {0};
   probe.waiter = w;
   if (join_existing(s, &k, &probe)) return;
-  if (enqueue(d, j, png, exposure, NULL, w) != 0) {
+  int rc = enqueue(d, j, png, exposure, NULL, w);
+  if (rc == IBPT_ENOMEM) {
+    answer(w, NULL, rc, "out of memory for the image request");
+  } else if (rc != 0) {
     char msg[200];
     snprintf(msg, sizeof(msg), "busy: %u image requests are waiting already; try again shortly",
              DAEMON_MAX_IMAGE_QUEUE);
-    answer(w, NULL, IBPT_ELIMIT, msg);
+    answer(w, NULL, rc, msg);
   }
 }
 
@@ -703,9 +712,10 @@ void job_write_final(daemon_t *d, job_t *j, image_cb cb, void *arg) {
     w->cb = cb;
     w->arg = arg;
   }
-  if (enqueue(d, j, 0, 0, path, w) != 0) {
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "cannot queue %s\n", path);
-    if (w) answer(w, NULL, IBPT_ELIMIT, "cannot queue the final image");
+  int rc = enqueue(d, j, 0, 0, path, w);
+  if (rc != 0) {
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "cannot queue %s: %s\n", path, ibpt_strerror(rc));
+    if (w) answer(w, NULL, rc, "cannot queue the final image");
   }
 }
 

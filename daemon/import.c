@@ -96,12 +96,14 @@ typedef struct {
 
 /* ---- the child ---- */
 
+/* Writes n bytes of `p` to fd; 0, or the write's -errno (-EIO for a write
+ * that wrote nothing and set none). */
 static int write_all(int fd, const void *p, size_t n) {
   const char *c = p;
   while (n > 0) {
     ssize_t w = write(fd, c, n);
     if (w < 0 && errno == EINTR) continue;
-    if (w <= 0) return -1;
+    if (w <= 0) return ibpt_err_from_errno(w < 0 ? errno : EIO);
     c += w;
     n -= (size_t)w;
   }
@@ -116,10 +118,18 @@ static int answer(int err, const char *msg, const char *name, const void *blob, 
   return 0;
 }
 
-/* Limits first: nothing of the submission has been read yet. */
+/* Writes "WHAT: the errno's description" into `why`; returns -errno. */
+static int child_why(char *why, size_t cap, const char *what) {
+  int e = errno;
+  snprintf(why, cap, "%s: %s", what, strerror(e));
+  return ibpt_err_from_errno(e);
+}
+
+/* Limits first: nothing of the submission has been read yet. 0, or the
+ * failed setrlimit's -errno with `why` set. */
 static int child_limits(uint64_t memory, double cpu_s, uint64_t max_bytes, char *why, size_t cap) {
   struct rlimit r = {0, 0};
-  if (setrlimit(RLIMIT_CORE, &r)) return snprintf(why, cap, "RLIMIT_CORE: %s", strerror(errno)), -1;
+  if (setrlimit(RLIMIT_CORE, &r)) return child_why(why, cap, "RLIMIT_CORE");
   uint64_t as = memory;
 #ifdef IMPORT_SAN_OPTIONS
   /* AddressSanitizer and ThreadSanitizer reserve terabytes of shadow
@@ -134,17 +144,17 @@ static int child_limits(uint64_t memory, double cpu_s, uint64_t max_bytes, char 
   as += pages * (uint64_t)sysconf(_SC_PAGESIZE);
 #endif
   r.rlim_cur = r.rlim_max = as;
-  if (setrlimit(RLIMIT_AS, &r)) return snprintf(why, cap, "RLIMIT_AS: %s", strerror(errno)), -1;
+  if (setrlimit(RLIMIT_AS, &r)) return child_why(why, cap, "RLIMIT_AS");
   /* SIGXCPU at the soft limit, SIGKILL a second later should it be caught. */
   r.rlim_cur = (rlim_t)ceil(cpu_s);
   r.rlim_max = r.rlim_cur + 1;
-  if (setrlimit(RLIMIT_CPU, &r)) return snprintf(why, cap, "RLIMIT_CPU: %s", strerror(errno)), -1;
+  if (setrlimit(RLIMIT_CPU, &r)) return child_why(why, cap, "RLIMIT_CPU");
   /* Writes past it fail with EFBIG (SIGXFSZ ignored) instead of killing. */
   signal(SIGXFSZ, SIG_IGN);
   r.rlim_cur = r.rlim_max = max_bytes + IMPORT_LOG_SLACK;
-  if (setrlimit(RLIMIT_FSIZE, &r)) return snprintf(why, cap, "RLIMIT_FSIZE: %s", strerror(errno)), -1;
+  if (setrlimit(RLIMIT_FSIZE, &r)) return child_why(why, cap, "RLIMIT_FSIZE");
   r.rlim_cur = r.rlim_max = IMPORT_NOFILE;
-  if (setrlimit(RLIMIT_NOFILE, &r)) return snprintf(why, cap, "RLIMIT_NOFILE: %s", strerror(errno)), -1;
+  if (setrlimit(RLIMIT_NOFILE, &r)) return child_why(why, cap, "RLIMIT_NOFILE");
   return 0;
 }
 
@@ -159,7 +169,8 @@ static int child_limits(uint64_t memory, double cpu_s, uint64_t max_bytes, char 
  * Landlock: files only under `dir` (read, write, create) and /proc (read,
  * for the sanitizers' reports); TCP bind and connect nowhere (ABI 4);
  * no abstract Unix sockets and no signals to processes outside (ABI 6).
- * Returns the ABI version used, or 0 when the kernel has no Landlock.
+ * Returns the ABI version used, 0 when the kernel has no Landlock, or the
+ * first failed call's -errno.
  */
 static int child_landlock(const char *dir) {
   long abi = syscall(SYS_landlock_create_ruleset, NULL, 0, LANDLOCK_CREATE_RULESET_VERSION);
@@ -184,7 +195,7 @@ static int child_landlock(const char *dir) {
     attr_size = 3 * sizeof(uint64_t);
   }
   int rs = (int)syscall(SYS_landlock_create_ruleset, &attr, attr_size, 0);
-  if (rs < 0) return -1;
+  if (rs < 0) return ibpt_err_from_errno(errno);
   /* In the job folder: read, unpack (files and folders), remove the
    * upload; no links, devices, sockets or fifos. */
   struct landlock_path_beneath_attr pb;
@@ -193,6 +204,7 @@ static int child_landlock(const char *dir) {
                             LANDLOCK_ACCESS_FS_REMOVE_DIR | LANDLOCK_ACCESS_FS_TRUNCATE);
   pb.parent_fd = open(dir, O_PATH | O_CLOEXEC);
   int bad = pb.parent_fd < 0 || syscall(SYS_landlock_add_rule, rs, LANDLOCK_RULE_PATH_BENEATH, &pb, 0);
+  int e = bad ? errno : 0;
   if (pb.parent_fd >= 0) close(pb.parent_fd);
   pb.allowed_access = read_acc;
   pb.parent_fd = open("/proc", O_PATH | O_CLOEXEC);
@@ -200,9 +212,12 @@ static int child_landlock(const char *dir) {
     syscall(SYS_landlock_add_rule, rs, LANDLOCK_RULE_PATH_BENEATH, &pb, 0);
     close(pb.parent_fd);
   }
-  if (!bad && syscall(SYS_landlock_restrict_self, rs, 0)) bad = 1;
+  if (!bad && syscall(SYS_landlock_restrict_self, rs, 0)) {
+    bad = 1;
+    e = errno;
+  }
   close(rs);
-  return bad ? -1 : (int)abi;
+  return bad ? ibpt_err_from_errno(e) : (int)abi;
 }
 
 #if defined(__x86_64__)
@@ -243,12 +258,16 @@ static int child_seccomp(void) {
 
 /* Leaves the network and the file system but the job's folder; the
  * seccomp filter is required, the namespace and Landlock are used where
- * the kernel allows them. */
+ * the kernel allows them. 0, or the failed call's -errno with `why` set. */
 static int child_sandbox(const char *dir, char *why, size_t cap) {
   if (unshare(CLONE_NEWNET) != 0) (void)unshare(CLONE_NEWUSER | CLONE_NEWNET);
-  if (prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0)) return snprintf(why, cap, "no_new_privs: %s", strerror(errno)), -1;
-  if (child_landlock(dir) < 0) return snprintf(why, cap, "landlock: %s", strerror(errno)), -1;
-  if (child_seccomp()) return snprintf(why, cap, "seccomp: %s", strerror(errno)), -1;
+  if (prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0)) return child_why(why, cap, "no_new_privs");
+  int rc = child_landlock(dir);
+  if (rc < 0) {
+    errno = ibpt_err_errno(rc);
+    return child_why(why, cap, "landlock");
+  }
+  if (child_seccomp()) return child_why(why, cap, "seccomp");
   return 0;
 }
 

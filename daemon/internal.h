@@ -708,7 +708,8 @@ void store_forget_job(daemon_t *d, const job_t *j);
 /* Removes a folder tree in the thread pool (a rejected upload's). */
 void store_remove_folder(daemon_t *d, const char *path);
 /* Loads the jobs of the database, quarantining (failed, with the reason)
- * those whose state files are not trusted; returns how many. */
+ * those whose state files are not trusted; returns how many, or IBPT_EIO
+ * (logged) when the jobs table cannot be read. */
 int store_load(daemon_t *d);
 /* Seconds a job has been rendering, across restarts, paused time not counted. */
 double job_elapsed(daemon_t *d, const job_t *j);
@@ -764,7 +765,8 @@ struct cJSON *workers_json(daemon_t *d);
 
 /* events.c: GET /api/v1/events (Server-Sent Events, docs/http-api.md),
  * observed from a timer of its own; web.c: the page at `/`. Each route
- * returns -1 when `path` is not its own, else 0 once it has answered. */
+ * returns -1 when `path` is not its own (a sentinel, not an error code:
+ * the next route is tried), else 0 once it has answered. */
 int events_route(daemon_t *d, struct st_h2o_req_t *req, const char *path);
 /* Event-stream clients now, and those dropped for falling behind. */
 void events_stats(unsigned *clients, uint64_t *dropped);

@@ -17,14 +17,17 @@
 #include "internal.h"
 
 
+/* Splits "HOST:PORT" into `host` (`cap` bytes) and `*port`; 0, or
+ * IBPT_EINVAL for no colon, an empty or too long host, or a port that is
+ * not a number in 0..65535. */
 static int split_addr(const char *arg, char *host, size_t cap, int *port) {
   const char *colon = strrchr(arg, ':');
-  if (!colon || colon == arg || (size_t)(colon - arg) >= cap) return -1;
+  if (!colon || colon == arg || (size_t)(colon - arg) >= cap) return IBPT_EINVAL;
   memcpy(host, arg, (size_t)(colon - arg));
   host[colon - arg] = '\0';
   char *end;
   long p = strtol(colon + 1, &end, 10);
-  if (!colon[1] || *end || p < 0 || p > 65535) return -1;
+  if (!colon[1] || *end || p < 0 || p > 65535) return IBPT_EINVAL;
   *port = (int)p;
   return 0;
 }

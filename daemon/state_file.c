@@ -152,14 +152,15 @@ static int ckpt_pieces(const state_ckpt_t *c, const ckpt_fixed_t *h, ibpt_buf_t 
   return 5;
 }
 
-/* Writes `len` bytes of `data` (zeros when NULL) to fd; 0 or -1 (errno). */
+/* Writes `len` bytes of `data` (zeros when NULL) to fd; 0, or the write's
+ * -errno (-EIO for a write that wrote nothing and set none). */
 static int write_all(int fd, const char *data, size_t len) {
   static const char zeros[1 << 16];
   while (len > 0) {
     size_t n = data ? len : (len < sizeof(zeros) ? len : sizeof(zeros));
     ssize_t w = write(fd, data ? data : zeros, n);
     if (w < 0 && errno == EINTR) continue;
-    if (w <= 0) return -1;
+    if (w <= 0) return ibpt_err_from_errno(w < 0 ? errno : EIO);
     len -= (size_t)w;
     if (data) data += w;
   }
@@ -198,9 +199,9 @@ int state_ckpt_write(const state_ckpt_t *c, const char *path) {
   snprintf(tmp, sizeof(tmp), "%s.tmp", path);
   int fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0644);
   if (fd < 0) return ibpt_err_from_errno(errno);
-  int err = write_all(fd, (const char *)head, sizeof(head)) != 0 ? ibpt_err_from_errno(errno) : 0;
+  int err = write_all(fd, (const char *)head, sizeof(head));
   for (int i = 0; i < np && !err; i++)
-    if (write_all(fd, piece[i].base, piece[i].len) != 0) err = ibpt_err_from_errno(errno);
+    err = write_all(fd, piece[i].base, piece[i].len);
   int saved = errno;
   if (close(fd) != 0 && !err) err = ibpt_err_from_errno(errno);
   if (err) {

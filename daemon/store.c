@@ -49,6 +49,7 @@
   " CREATE TABLE IF NOT EXISTS job_log(job INTEGER NOT NULL, slot INTEGER NOT NULL, seq INTEGER NOT NULL,"  \
   " wall REAL NOT NULL, event TEXT, message TEXT, PRIMARY KEY(job, slot));"
 
+/* Runs `sql` (one or more statements); 0, or IBPT_EIO (logged). */
 static int exec_sql(sqlite3 *db, const char *sql) {
   char *err = NULL;
   int rc = sqlite3_exec(db, sql, NULL, NULL, &err);
@@ -56,12 +57,13 @@ static int exec_sql(sqlite3 *db, const char *sql) {
     ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n",
                   err ? err : sqlite3_errstr(rc));
     sqlite3_free(err);
-    return -1;
+    return IBPT_EIO;
   }
   return 0;
 }
 
-/* One integer from a query, or -1 when it fails. */
+/* One integer from a query, or -1 when it fails: a sentinel, not an error
+ * code (the queries count rows or read user_version, never negative). */
 static int64_t query_int(sqlite3 *db, const char *sql) {
   sqlite3_stmt *st;
   int64_t v = -1;
@@ -1251,7 +1253,10 @@ int store_load(daemon_t *d) {
   d->next_assignment_id = get_meta(d, "next_assignment_id");
   uint64_t next_job = get_meta(d, "next_job_id");
   sqlite3_stmt *st;
-  if (sqlite3_prepare_v2(d->db, "SELECT " JOB_COLUMNS " FROM jobs ORDER BY id", -1, &st, NULL) != SQLITE_OK) return -1;
+  if (sqlite3_prepare_v2(d->db, "SELECT " JOB_COLUMNS " FROM jobs ORDER BY id", -1, &st, NULL) != SQLITE_OK) {
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+    return IBPT_EIO;
+  }
   int n = 0;
   while (sqlite3_step(st) == SQLITE_ROW) {
     uint64_t id = (uint64_t)sqlite3_column_int64(st, 0);

@@ -3,7 +3,8 @@
  * first input byte picks the output size, the rest is the header value
  * (not NUL-terminated: the reader must stay inside it). A cookie found
  * must fit the buffer, be printable ASCII without quotes, backslashes or
- * separators' whitespace, and occur in the input after "ibpt_token=".
+ * separators' whitespace, and occur in the input after "ibpt_token="; a
+ * failure is one of the codes cookie.h names.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -34,6 +35,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     return 0;
   }
   int n = cookie_find(s, len, "ibpt_token", out, cap);
+  check(n >= 0 || n == IBPT_ENOTFOUND || n == IBPT_EPARSE || n == IBPT_ETOOBIG || (n == IBPT_EINVAL && cap == 0),
+        "a code outside the contract");
+  check(cap != 0 || n == IBPT_EINVAL, "no buffer but not IBPT_EINVAL");
   if (n >= 0) {
     check(n > 0 && (size_t)n < cap, "length out of the buffer");
     check(strlen(out) == (size_t)n, "not NUL-terminated at its length");
