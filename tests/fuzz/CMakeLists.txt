@@ -139,7 +139,7 @@ ibpt_fuzz_target(state_scene
 # The Cookie header the event stream reads its token from.
 ibpt_fuzz_target(cookie
   SOURCES ${CMAKE_SOURCE_DIR}/daemon/cookie.c
-  INCLUDES ${CMAKE_SOURCE_DIR}/daemon)
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon)
 
 # The worker's request-head parser (its /healthz and /metrics listener).
 ibpt_fuzz_target(httphead
