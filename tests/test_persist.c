@@ -136,6 +136,18 @@ static long long db_int(const char *sql) {
   return v;
 }
 
+/* db_int(sql) once it reaches `n` (row writes are committed in batches
+ * off the daemon's loop, so a row can land after the action that made it
+ * answered), or its last value after 60 s. */
+static long long db_wait_at_least(const char *sql, long long n) {
+  long long v = db_int(sql);
+  for (int i = 0; i < 600 && v < n; i++) {
+    usleep(100000);
+    v = db_int(sql);
+  }
+  return v;
+}
+
 /* Class: a worker's admin state forgotten by a daemon restart (it gets
  * work it was kept from). */
 static void test_disabled_survives(void) {
@@ -262,7 +274,10 @@ static void test_migration(void) {
   cJSON_Delete(j);
   ASSERT_EQ_INT((int)db_int("PRAGMA user_version"), 5); /* and on to 5 (pt_boost, tests/test_frames.c) */
   ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
-  ASSERT(db_int("SELECT count(*) FROM job_log") >= 1); /* this start's "restored" entries */
+  /* This start's "restored" entries: queued with the other row writes,
+   * committed in a batch off the loop, so they may land after the job
+   * answers (at once on a fast machine, later on a loaded one). */
+  ASSERT(db_wait_at_least("SELECT count(*) FROM job_log", 1) >= 1);
   ASSERT_EQ_INT(worker_action("wp", "disable"), 200);
   ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin WHERE name = 'wp' AND admin = 2"), 1);
   ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
