@@ -55,6 +55,18 @@ static double now(void) {
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* CPU seconds of the whole process (every thread: PoCL's and Embree's
+ * workers included); on a machine shared with other work a variant's
+ * CPU time moves much less than its wall time. */
+static double cpu_now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* CPU seconds of the last ibpt_trace_set / embree_trace_set call. */
+static double g_last_cpu;
+
 static void *xmalloc(size_t n) {
   void *p = malloc(n ? n : 1);
   if (!p) {
@@ -117,7 +129,8 @@ static uint32_t collect_rays(const ibpt_buf_t *blob, uint32_t seed, rayset_t *cl
       float ul0 = rng_next(&rng), ul1 = rng_next(&rng), ul2 = rng_next(&rng);
       float ub0 = rng_next(&rng), ub1 = rng_next(&rng), ub2 = rng_next(&rng);
       light_sample_t ls;
-      if (!bsdf_is_delta(mat) && light_sample(&sc, ul0, ul1, ul2, &ls) &&
+      memset(&ls, 0, sizeof(ls));
+      if (!bsdf_is_delta(mat) && light_sample(&sc, s.p, ul0, ul1, ul2, &ls) && !ls.infinite &&
           v3_dot(ls.n, v3_sub(s.p, ls.p)) > 0.0f) {
         /* Exactly the ray scene_visible() traces. */
         vec3 d = v3_sub(ls.p, s.p);
@@ -144,7 +157,7 @@ static uint32_t collect_rays(const ibpt_buf_t *blob, uint32_t seed, rayset_t *cl
 static double ibpt_trace_set(ibpt_device_t *dev, const rayset_t *s, int any_hit, float *out_t,
                              uint32_t *out_prim) {
   ibpt_diag_t diag;
-  double t0 = now();
+  double t0 = now(), c0 = cpu_now();
   for (uint32_t b = 0; b < s->n; b += CHUNK) {
     uint32_t n = s->n - b < CHUNK ? s->n - b : CHUNK;
     if (ibpt_device_trace(dev, s->rays + 6 * (size_t)b, s->tmax + b, n, any_hit, out_t + b,
@@ -153,6 +166,7 @@ static double ibpt_trace_set(ibpt_device_t *dev, const rayset_t *s, int any_hit,
       exit(1);
     }
   }
+  g_last_cpu = cpu_now() - c0;
   return now() - t0;
 }
 
@@ -414,7 +428,7 @@ static double embree_trace_set(RTCScene scene, const rayset_t *s, int any_hit, i
   pthread_t tid[256];
   job_t jobs[256];
   uint32_t per = (s->n / (uint32_t)threads + 15) / 16 * 16;
-  double t0 = now();
+  double t0 = now(), c0 = cpu_now();
   for (int t = 0; t < threads; t++) {
     uint32_t b = per * (uint32_t)t, e = b + per;
     if (b > s->n) b = s->n;
@@ -426,6 +440,7 @@ static double embree_trace_set(RTCScene scene, const rayset_t *s, int any_hit, i
     }
   }
   for (int t = 0; t < threads; t++) pthread_join(tid[t], NULL);
+  g_last_cpu = cpu_now() - c0;
   return now() - t0;
 }
 
@@ -467,6 +482,7 @@ typedef struct {
   const char *set;
   uint32_t rays, tris, spheres, nodes;
   double ibpt, ibpt_trace, emb1, emb16;
+  double cpu_ibpt, cpu_emb1, cpu_emb16; /* best CPU seconds of each */
   agree_t agree, agree16;
   work_t work, work_cull;
   uint32_t work_mismatch, cull_mismatch;
@@ -618,16 +634,22 @@ int main(int argc, char **argv) {
       r->spheres = h->num_spheres;
       r->nodes = h->num_nodes;
       if (set->n == 0) continue;
-      double bi = 1e30, bo = 1e30, b1 = 1e30, b16 = 1e30;
+      double bi = 1e30, bo = 1e30, b1 = 1e30, b16 = 1e30, ci = 1e30, c1 = 1e30, c16 = 1e30;
       for (int rep = 0; rep < repeats; rep++) {
         bi = best_of(bi, ibpt_trace_set(dev, set, any, t_ibpt, p_ibpt));
+        ci = best_of(ci, g_last_cpu);
         rayset_t ns = null_set;
         ns.n = set->n;
         /* null_set's tmax is huge; for any_hit the same (it misses). */
         bo = best_of(bo, ibpt_trace_set(dev, &ns, any, t_emb16, p_emb));
         b1 = best_of(b1, embree_trace_set(escene, set, any, 0, threads, t_emb, p_emb));
+        c1 = best_of(c1, g_last_cpu);
         b16 = best_of(b16, embree_trace_set(escene, set, any, 1, threads, t_emb16, p_emb));
+        c16 = best_of(c16, g_last_cpu);
       }
+      r->cpu_ibpt = ci;
+      r->cpu_emb1 = c1;
+      r->cpu_emb16 = c16;
       /* t_emb16 holds the packet results of the last run, t_emb the 1-ray
        * ones (its p_emb was overwritten by the packets; only t is compared). */
       uint32_t nc = set->n < CHECK_RAYS ? set->n : CHECK_RAYS;
@@ -640,8 +662,9 @@ int main(int argc, char **argv) {
       r->work_cull = measure_work(&blob, set, nc, any, 1, t_ibpt, &r->cull_mismatch);
       r->emb16 = set->n / b16;
       fprintf(stderr,
-              "%s, %s: ibpt %.3f s (overhead %.3f s), Embree 1-ray %.3f s, 16-wide %.3f s\n",
-              name, r->set, bi, bo, b1, b16);
+              "%s, %s: ibpt %.3f s (overhead %.3f s), Embree 1-ray %.3f s, 16-wide %.3f s; "
+              "CPU seconds: ibpt %.3f, Embree 1-ray %.3f, 16-wide %.3f\n",
+              name, r->set, bi, bo, b1, b16, ci, c1, c16);
     }
     rtcReleaseScene(escene);
     rayset_free(&null_set);
@@ -656,17 +679,22 @@ int main(int argc, char **argv) {
   }
 
   printf("| scene | ray set | rays | ibpt rays/s | ibpt rays/s (trace only) "
-         "| Embree rays/s (1-ray API) | Embree rays/s (16-wide) | ratio Embree/ibpt |\n");
-  printf("|---|---|---|---|---|---|---|---|\n");
+         "| Embree rays/s (1-ray API) | Embree rays/s (16-wide) | ratio Embree/ibpt "
+         "| ratio Embree/ibpt, CPU time |\n");
+  printf("|---|---|---|---|---|---|---|---|---|\n");
   for (int i = 0; i < nrows; i++) {
     row_t *r = &rows[i];
     double best = r->emb1 > r->emb16 ? r->emb1 : r->emb16;
-    printf("| %s | %s | %u | %.3g | %.3g | %.3g | %.3g | %.2f |\n", r->scene, r->set, r->rays,
-           r->ibpt, r->ibpt_trace, r->emb1, r->emb16, r->ibpt > 0 ? best / r->ibpt : 0.0);
+    double best_cpu = r->cpu_emb1 < r->cpu_emb16 ? r->cpu_emb1 : r->cpu_emb16;
+    printf("| %s | %s | %u | %.3g | %.3g | %.3g | %.3g | %.2f | %.2f |\n", r->scene, r->set,
+           r->rays, r->ibpt, r->ibpt_trace, r->emb1, r->emb16, r->ibpt > 0 ? best / r->ibpt : 0.0,
+           best_cpu > 0 ? r->cpu_ibpt / best_cpu : 0.0);
   }
   printf("\n- ibpt rays/s: ibpt_device_trace() on OpenCL device 0, copies of rays and hits "
          "included; trace only: minus the time of the same calls for rays that miss the root box.\n"
-         "- ratio: the faster Embree variant over ibpt rays/s (copies included).\n\n");
+         "- ratio: the faster Embree variant over ibpt rays/s (copies included); CPU time: "
+         "the same from the process's CPU seconds (all threads; best of the runs), which other "
+         "work on the machine disturbs far less than wall time.\n\n");
   printf("| scene | triangles | spheres | ibpt BVH nodes | ray set | rays checked | hits "
          "| hit/miss disagreements | distance disagreements (rel > 1e-3) | worst rel. distance "
          "| Embree 1-ray vs 16-wide disagreements (all rays) |\n");

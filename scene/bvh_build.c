@@ -13,10 +13,17 @@
 
 #include "ibpt/base.h"
 
-/* Relative costs of one traversal step and one primitive test; the usual
- * values for a BVH with triangles and spheres. */
+/* Relative costs of one traversal step and one leaf packet test (up to
+ * IBPT_LEAF_LANES primitives at once, kernels/bvh/intersect.h): a leaf's
+ * cost grows with its packets, not its primitives (Embree's SAH counts
+ * its 4-triangle blocks the same way). */
 #define SAH_TRAVERSAL_COST 1.0f
 #define SAH_INTERSECT_COST 1.0f
+
+/* Leaf packets that n primitives fill. */
+static float sah_blocks(uint32_t n) {
+  return (float)((n + IBPT_LEAF_LANES - 1) / IBPT_LEAF_LANES);
+}
 
 typedef struct {
   uint32_t parent; /* interior node whose right child this is, or none */
@@ -148,8 +155,8 @@ int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
         aabb_grow(&acc, &bins[b].box);
         acc_n += bins[b].count;
         if (acc_n == 0 || right_count[b + 1] == 0) continue;
-        float cost = aabb_half_area(&acc) * (float)acc_n +
-                     right_area[b + 1] * (float)right_count[b + 1];
+        float cost = aabb_half_area(&acc) * sah_blocks(acc_n) +
+                     right_area[b + 1] * sah_blocks(right_count[b + 1]);
         if (cost < best_cost) {
           best_cost = cost;
           best_axis = a;
@@ -164,7 +171,7 @@ int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
                       : SAH_TRAVERSAL_COST +
                             SAH_INTERSECT_COST * best_cost /
                                 (parent_area > 0 ? parent_area : 1.0f);
-    float leaf_cost = SAH_INTERSECT_COST * (float)count;
+    float leaf_cost = SAH_INTERSECT_COST * sah_blocks(count);
     int make_leaf = count == 1 || t.depth >= IBPT_BVH_MAX_DEPTH ||
                     (count <= IBPT_BVH_MAX_LEAF && leaf_cost <= split_cost);
 
@@ -214,6 +221,8 @@ typedef struct {
   const bvh2_node_t *b;
   ibpt_bvh_node_t *out;
   uint32_t used, cap;
+  bvh_packet_t *packets;
+  uint32_t npackets;
 } collapse_t;
 
 static float node_area(const bvh2_node_t *n) {
@@ -265,8 +274,14 @@ static uint32_t collapse(collapse_t *c, uint32_t bi, uint32_t *stack) {
     n.bmax_y[i] = k->bmax[1];
     n.bmax_z[i] = k->bmax[2];
     if (k->count > 0) {
-      n.child[i] = k->index;
+      /* The leaf's primitives, four to a packet, in order. */
+      n.child[i] = c->npackets;
       n.count[i] = k->count;
+      for (uint32_t f = 0; f < k->count; f += IBPT_LEAF_LANES) {
+        uint32_t left = k->count - f;
+        c->packets[c->npackets].first = k->index + f;
+        c->packets[c->npackets++].count = left < IBPT_LEAF_LANES ? left : IBPT_LEAF_LANES;
+      }
     } else {
       uint32_t below;
       n.child[i] = collapse(c, kids[i], &below);
@@ -281,17 +296,31 @@ static uint32_t collapse(collapse_t *c, uint32_t bi, uint32_t *stack) {
 }
 
 int ibpt_bvh_collapse4(const bvh2_node_t *nodes, uint32_t num_nodes, ibpt_bvh_node_t **out,
-                       uint32_t *num_out, uint32_t *stack) {
+                       uint32_t *num_out, uint32_t *stack, bvh_packet_t **packets,
+                       uint32_t *num_packets) {
   /* Every 4-wide node consumes at least one binary interior node (or is
-   * the single root leaf), so num_nodes bounds the count. */
-  collapse_t c = {nodes, malloc(sizeof(ibpt_bvh_node_t) * (num_nodes + 1)), 0, num_nodes + 1};
+   * the single root leaf), so num_nodes bounds the count; each binary
+   * leaf fills ceil(count / 4) packets. */
+  size_t npk = 0;
+  for (uint32_t i = 0; i < num_nodes; i++)
+    npk += (nodes[i].count + IBPT_LEAF_LANES - 1) / IBPT_LEAF_LANES;
+  collapse_t c = {nodes, malloc(sizeof(ibpt_bvh_node_t) * (num_nodes + 1)), 0, num_nodes + 1,
+                  malloc(sizeof(bvh_packet_t) * (npk ? npk : 1)), 0};
   *out = NULL;
   *num_out = 0;
-  if (!c.out) return IBPT_ENOMEM;
+  *packets = NULL;
+  *num_packets = 0;
+  if (!c.out || !c.packets) {
+    free(c.out);
+    free(c.packets);
+    return IBPT_ENOMEM;
+  }
   uint32_t need;
   collapse(&c, 0, &need);
   *out = c.out;
   *num_out = c.used;
   *stack = need;
+  *packets = c.packets;
+  *num_packets = c.npackets;
   return 0;
 }

@@ -44,14 +44,24 @@ int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
                    bvh2_node_t **nodes, uint32_t *num_nodes,
                    uint32_t **order);
 
+/* A leaf packet to fill (ibpt_bvh_leaf_t): `count` (1..IBPT_LEAF_LANES)
+ * primitives from slot `first` of the build's order. */
+typedef struct {
+  uint32_t first, count;
+} bvh_packet_t;
+
 /*
  * Collapses a binary tree into 4-wide nodes: each node takes the children
  * of its binary node and keeps opening the interior child with the largest
  * surface area until it has four. `*out` receives a malloc'ed array of
  * `*num_out` nodes (root first, children after parents); `*stack` the
- * traversal stack a ray needs in the worst case. Returns 0 or IBPT_ENOMEM.
+ * traversal stack a ray needs in the worst case; `*packets` a malloc'ed
+ * array of `*num_packets` leaf packets, a leaf's in a row, numbered as its
+ * node slot names them. The caller frees both arrays. Returns 0 or
+ * IBPT_ENOMEM.
  */
 int ibpt_bvh_collapse4(const bvh2_node_t *nodes, uint32_t num_nodes, ibpt_bvh_node_t **out,
-                       uint32_t *num_out, uint32_t *stack);
+                       uint32_t *num_out, uint32_t *stack, bvh_packet_t **packets,
+                       uint32_t *num_packets);
 
 #endif

@@ -474,12 +474,28 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   free(boxes);
   if (err) return ibpt_diag_set(diag, err, "BVH build: out of memory");
   ibpt_bvh_node_t *nodes = NULL;
-  uint32_t nnodes = 0, stack = 0;
-  err = ibpt_bvh_collapse4(nodes2, nnodes2, &nodes, &nnodes, &stack);
+  bvh_packet_t *packets = NULL;
+  uint32_t nnodes = 0, stack = 0, npackets = 0;
+  err = ibpt_bvh_collapse4(nodes2, nnodes2, &nodes, &nnodes, &stack, &packets, &npackets);
   free(nodes2);
-  if (err) {
+  /* From here `order` holds the packets' lanes: IBPT_LEAF_LANES primitive
+   * references per packet, IBPT_NO_INDEX in its unused lanes. */
+  uint32_t *lanes = err ? NULL : malloc(sizeof(uint32_t) * IBPT_LEAF_LANES * (size_t)npackets);
+  if (lanes) {
+    for (uint32_t k = 0; k < npackets; k++)
+      for (uint32_t i = 0; i < IBPT_LEAF_LANES; i++) {
+        uint32_t p = i < packets[k].count ? order[packets[k].first + i] : UINT32_MAX;
+        lanes[IBPT_LEAF_LANES * (size_t)k + i] =
+            p == UINT32_MAX ? IBPT_NO_INDEX : p < nt ? p : ((p - nt) | IBPT_PRIM_SPHERE_BIT);
+      }
+  }
+  free(packets);
+  free(order);
+  order = lanes;
+  if (err || !lanes) {
+    free(nodes);
     free(order);
-    return ibpt_diag_set(diag, err, "BVH build: out of memory");
+    return ibpt_diag_set(diag, err ? err : IBPT_ENOMEM, "BVH build: out of memory");
   }
   if (stack + 1 > IBPT_BVH_STACK) {
     free(nodes);
@@ -511,7 +527,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   count[IBPT_BLOB_SEC_normals] = nnormals;
   count[IBPT_BLOB_SEC_spheres] = ns;
   count[IBPT_BLOB_SEC_nodes] = nnodes;
-  count[IBPT_BLOB_SEC_refs] = nprims;
+  count[IBPT_BLOB_SEC_leaves] = npackets;
   count[IBPT_BLOB_SEC_lights] = nlights;
   count[IBPT_BLOB_SEC_env_data] = nenv_data;
   count[IBPT_BLOB_SEC_pbr] = desc->num_pbr;
@@ -589,7 +605,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   ibpt_tri_normals_t *norms = (ibpt_tri_normals_t *)(base + h.off_normals);
   ibpt_sphere_t *sph = (ibpt_sphere_t *)(base + h.off_spheres);
   ibpt_light_t *lights = (ibpt_light_t *)(base + h.off_lights);
-  uint32_t *refs = (uint32_t *)(base + h.off_refs);
+  ibpt_bvh_leaf_t *leaves = (ibpt_bvh_leaf_t *)(base + h.off_leaves);
 
   uint32_t in = 0, il = 0;
   double total_power = 0;
@@ -752,9 +768,18 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   free(power);
 
   memcpy(base + h.off_nodes, nodes, sizeof(*nodes) * nnodes);
-  for (uint32_t i = 0; i < nprims; i++) {
-    uint32_t p = order[i];
-    refs[i] = p < nt ? p : ((p - nt) | IBPT_PRIM_SPHERE_BIT);
+  for (uint32_t k = 0; k < npackets; k++) {
+    ibpt_bvh_leaf_t *lf = &leaves[k];
+    for (uint32_t i = 0; i < IBPT_LEAF_LANES; i++) {
+      uint32_t p = order[IBPT_LEAF_LANES * (size_t)k + i];
+      lf->prim[i] = p;
+      /* Spheres and empty lanes keep the calloc's zeros: no triangle. */
+      if (p == IBPT_NO_INDEX || (p & IBPT_PRIM_SPHERE_BIT)) continue;
+      const ibpt_triangle_t *t = &tris[p];
+      lf->v0x[i] = t->v0[0], lf->v0y[i] = t->v0[1], lf->v0z[i] = t->v0[2];
+      lf->e1x[i] = t->e1[0], lf->e1y[i] = t->e1[1], lf->e1z[i] = t->e1[2];
+      lf->e2x[i] = t->e2[0], lf->e2y[i] = t->e2[1], lf->e2z[i] = t->e2[2];
+    }
   }
   free(nodes);
   free(order);

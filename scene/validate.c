@@ -6,6 +6,7 @@
  */
 #include <math.h>
 #include <stddef.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "ibpt/scene.h"
@@ -26,6 +27,42 @@ static int finite_or_empty(const ibpt_bvh_node_t *n) {
       if (n->child[i] != IBPT_NO_INDEX ? !isfinite(b[k]) : b[k] != b[k]) return 0;
   }
   return 1;
+}
+
+/* Lanes of leaf packet `k` in use (the used ones come first), or -1 when
+ * its lanes are not a valid prefix of references whose triangle data
+ * match their triangles (zeros for spheres and empty lanes). `seen`
+ * marks each primitive; one seen twice is invalid too. */
+static int leaf_lanes(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *v, uint32_t k,
+                      unsigned char *seen) {
+  const ibpt_bvh_leaf_t *lf = &v->leaves[k];
+  int used = 0;
+  for (uint32_t i = 0; i < IBPT_LEAF_LANES; i++) {
+    uint32_t r = lf->prim[i];
+    float want[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+    if (r == IBPT_NO_INDEX) {
+      if (i == 0) return -1;
+    } else {
+      if ((uint32_t)used != i) return -1;
+      used++;
+      uint32_t idx = r & ~IBPT_PRIM_SPHERE_BIT;
+      int sphere = (r & IBPT_PRIM_SPHERE_BIT) != 0;
+      if (sphere ? idx >= h->num_spheres : idx >= h->num_triangles) return -1;
+      uint64_t bit = sphere ? (uint64_t)h->num_triangles + idx : idx;
+      if (seen[bit / 8] & (1u << (bit % 8))) return -1;
+      seen[bit / 8] |= (unsigned char)(1u << (bit % 8));
+      if (!sphere) {
+        const ibpt_triangle_t *t = &v->triangles[idx];
+        memcpy(want, t->v0, sizeof(t->v0));
+        memcpy(want + 3, t->e1, sizeof(t->e1));
+        memcpy(want + 6, t->e2, sizeof(t->e2));
+      }
+    }
+    const float got[9] = {lf->v0x[i], lf->v0y[i], lf->v0z[i], lf->e1x[i], lf->e1y[i],
+                          lf->e1z[i], lf->e2x[i], lf->e2y[i], lf->e2z[i]};
+    if (memcmp(got, want, sizeof(got)) != 0) return -1;
+  }
+  return used;
 }
 
 /* The header keeps the layout of version 5 whatever the section list. */
@@ -173,6 +210,54 @@ static int validate_env(const ibpt_scene_header_t *h, const ibpt_scene_blob_view
   return 0;
 }
 
+/* The BVH walk of ibpt_scene_validate (below); stack and depth hold
+ * 2 * IBPT_BVH_STACK entries. Returns 0 or IBPT_EFORMAT. */
+static int walk_bvh(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *v,
+                    unsigned char *seen, uint32_t *stack, uint32_t *depth, uint32_t *visited,
+                    uint64_t *leaf_prims, uint64_t *leaf_packets, ibpt_diag_t *diag) {
+  uint32_t sp = 0;
+  stack[sp] = 0;
+  depth[sp++] = 0;
+  while (sp > 0) {
+    --sp;
+    uint32_t ni = stack[sp], need = depth[sp];
+    if (ni >= h->num_nodes) FAIL("scene blob: BVH node %u out of range", ni);
+    if (++*visited > h->num_nodes) FAIL("scene blob: the BVH is not a tree");
+    const ibpt_bvh_node_t *n = &v->nodes[ni];
+    if (!finite_or_empty(n)) FAIL("scene blob: BVH node %u has non-finite bounds", ni);
+    uint32_t interior = 0;
+    for (int i = 0; i < 4; i++)
+      if (n->child[i] != IBPT_NO_INDEX && n->count[i] == 0) interior++;
+    uint32_t below = need + (interior > 0 ? interior - 1 : 0);
+    if (below + 1 > IBPT_BVH_STACK) FAIL("scene blob: the BVH needs more than %u stack entries", IBPT_BVH_STACK);
+    for (int i = 0; i < 4; i++) {
+      uint32_t c = n->child[i];
+      if (c == IBPT_NO_INDEX) {
+        if (n->count[i] != 0) FAIL("scene blob: BVH node %u has a leaf without references", ni);
+        continue;
+      }
+      if (n->count[i] > 0) {
+        uint64_t npk = ((uint64_t)n->count[i] + IBPT_LEAF_LANES - 1) / IBPT_LEAF_LANES;
+        if ((uint64_t)c + npk > h->num_leaves || *leaf_packets + npk > h->num_leaves)
+          FAIL("scene blob: BVH leaf in node %u exceeds the leaf packets", ni);
+        for (uint32_t k = 0; k < npk; k++) {
+          uint32_t left = n->count[i] - IBPT_LEAF_LANES * k;
+          if (leaf_lanes(h, v, c + k, seen) != (int)(left < IBPT_LEAF_LANES ? left : IBPT_LEAF_LANES))
+            FAIL("scene blob: leaf packet %u is invalid or does not hold its leaf", c + k);
+        }
+        *leaf_prims += n->count[i];
+        *leaf_packets += npk;
+        continue;
+      }
+      if (c <= ni || c >= h->num_nodes) FAIL("scene blob: BVH node %u has bad children", ni);
+      if (sp == 2 * IBPT_BVH_STACK) FAIL("scene blob: the BVH is too deep");
+      stack[sp] = c;
+      depth[sp++] = below;
+    }
+  }
+  return 0;
+}
+
 int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   ibpt_scene_header_t h;
   if (len < sizeof(h)) FAIL("scene blob: %zu bytes is shorter than its header", len);
@@ -191,8 +276,8 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
       h.num_normals > h.num_triangles)
     FAIL("scene blob: primitive counts exceed the caps");
   uint64_t nprims = (uint64_t)h.num_triangles + h.num_spheres;
-  if (nprims == 0 || h.num_refs != nprims)
-    FAIL("scene blob: %u references for %llu primitives", h.num_refs,
+  if (nprims == 0 || h.num_leaves == 0 || h.num_leaves > nprims)
+    FAIL("scene blob: %u leaf packets for %llu primitives", h.num_leaves,
          (unsigned long long)nprims);
   if (h.num_nodes == 0 || h.num_nodes > 2 * nprims + 1)
     FAIL("scene blob: %u BVH nodes for %llu primitives", h.num_nodes,
@@ -264,12 +349,6 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
     if (!area_light_of(&h, &v, s->light, i | IBPT_PRIM_SPHERE_BIT))
       FAIL("scene blob: sphere %u names light %u, which is not its area light", i, s->light);
   }
-  for (uint32_t i = 0; i < h.num_refs; i++) {
-    uint32_t r = v.refs[i];
-    uint32_t idx = r & ~IBPT_PRIM_SPHERE_BIT;
-    if ((r & IBPT_PRIM_SPHERE_BIT) ? idx >= h.num_spheres : idx >= h.num_triangles)
-      FAIL("scene blob: primitive reference %u is out of range", i);
-  }
   if (h.num_light_dist > IBPT_LIGHT_DIST_MAX)
     FAIL("scene blob: %u floats of light distributions exceed the cap", h.num_light_dist);
   float prev_cdf = 0;
@@ -315,44 +394,19 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
     }
   }
   /* The BVH must be a tree with children after their parents, leaves
-   * inside the reference table, every node reached exactly once, and no
+   * inside the leaf packets, every node reached exactly once, and no
    * path needing more than the kernel's stack (an explicit walk with a
    * bounded stack of (node, stack needed so far)). */
-  uint32_t stack[2 * IBPT_BVH_STACK], depth[2 * IBPT_BVH_STACK], sp = 0, visited = 0;
-  uint64_t leaf_refs = 0;
-  stack[sp] = 0;
-  depth[sp++] = 0;
-  while (sp > 0) {
-    --sp;
-    uint32_t ni = stack[sp], need = depth[sp];
-    if (ni >= h.num_nodes) FAIL("scene blob: BVH node %u out of range", ni);
-    if (++visited > h.num_nodes) FAIL("scene blob: the BVH is not a tree");
-    const ibpt_bvh_node_t *n = &v.nodes[ni];
-    if (!finite_or_empty(n)) FAIL("scene blob: BVH node %u has non-finite bounds", ni);
-    uint32_t interior = 0;
-    for (int i = 0; i < 4; i++)
-      if (n->child[i] != IBPT_NO_INDEX && n->count[i] == 0) interior++;
-    uint32_t below = need + (interior > 0 ? interior - 1 : 0);
-    if (below + 1 > IBPT_BVH_STACK) FAIL("scene blob: the BVH needs more than %u stack entries", IBPT_BVH_STACK);
-    for (int i = 0; i < 4; i++) {
-      uint32_t c = n->child[i];
-      if (c == IBPT_NO_INDEX) {
-        if (n->count[i] != 0) FAIL("scene blob: BVH node %u has a leaf without references", ni);
-        continue;
-      }
-      if (n->count[i] > 0) {
-        if ((uint64_t)c + n->count[i] > h.num_refs)
-          FAIL("scene blob: BVH leaf in node %u exceeds the reference table", ni);
-        leaf_refs += n->count[i];
-        continue;
-      }
-      if (c <= ni || c >= h.num_nodes) FAIL("scene blob: BVH node %u has bad children", ni);
-      if (sp == 2 * IBPT_BVH_STACK) FAIL("scene blob: the BVH is too deep");
-      stack[sp] = c;
-      depth[sp++] = below;
-    }
-  }
-  if (visited != h.num_nodes || leaf_refs != h.num_refs)
+  uint32_t stack[2 * IBPT_BVH_STACK], depth[2 * IBPT_BVH_STACK], visited = 0;
+  uint64_t leaf_prims = 0, leaf_packets = 0;
+  /* Leaf packets are checked as the tree reaches them, each primitive
+   * marked once: every one in exactly one lane, every packet used once. */
+  unsigned char *seen = calloc(nprims / 8 + 1, 1);
+  if (!seen) return ibpt_diag_set(diag, IBPT_ENOMEM, "scene blob: out of memory");
+  err = walk_bvh(&h, &v, seen, stack, depth, &visited, &leaf_prims, &leaf_packets, diag);
+  free(seen);
+  if (err) return err;
+  if (visited != h.num_nodes || leaf_prims != nprims || leaf_packets != h.num_leaves)
     FAIL("scene blob: the BVH does not cover every node and primitive once");
   return 0;
 }

@@ -33,8 +33,10 @@ static void check_node(const ibpt_scene_blob_view_t *v, uint32_t ni, const float
       continue;
     }
     for (uint32_t k = 0; k < n->count[i]; k++) {
-      uint32_t slot = n->child[i] + k;
-      uint32_t ref = v->refs[slot];
+      const ibpt_bvh_leaf_t *lf = &v->leaves[n->child[i] + k / IBPT_LEAF_LANES];
+      uint32_t ref = lf->prim[k % IBPT_LEAF_LANES];
+      uint32_t slot = ref & IBPT_PRIM_SPHERE_BIT ? v->header->num_triangles + (ref & ~IBPT_PRIM_SPHERE_BIT) : ref;
+      ASSERT(slot < v->header->num_triangles + v->header->num_spheres);
       ASSERT_EQ_INT(seen[slot], 0);
       seen[slot] = 1;
       if (ref & IBPT_PRIM_SPHERE_BIT) {
@@ -52,6 +54,11 @@ static void check_node(const ibpt_scene_blob_view_t *v, uint32_t ni, const float
           p1[a] = t->v0[a] + t->e1[a];
           p2[a] = t->v0[a] + t->e2[a];
         }
+        /* The packet's lane holds the triangle's own floats. */
+        uint32_t l = k % IBPT_LEAF_LANES;
+        ASSERT(lf->v0x[l] == t->v0[0] && lf->v0y[l] == t->v0[1] && lf->v0z[l] == t->v0[2]);
+        ASSERT(lf->e1x[l] == t->e1[0] && lf->e1y[l] == t->e1[1] && lf->e1z[l] == t->e1[2]);
+        ASSERT(lf->e2x[l] == t->e2[0] && lf->e2y[l] == t->e2[1] && lf->e2z[l] == t->e2[2]);
         ASSERT(inside(bmin, bmax, t->v0));
         ASSERT(inside(bmin, bmax, p1) && inside(bmin, bmax, p2));
       }
@@ -69,11 +76,14 @@ static void test_tree_and_traversal(void) {
   ASSERT_EQ_INT(ibpt_scene_validate(blob.base, blob.len, &diag), 0);
   ibpt_scene_blob_view_t v;
   ibpt_scene_blob_view(blob.base, &v);
-  ASSERT_EQ_INT(v.header->num_refs, 3200);
-  int *seen = calloc(v.header->num_refs, sizeof(int));
+  uint32_t nprims = v.header->num_triangles + v.header->num_spheres;
+  ASSERT_EQ_INT(nprims, 3200);
+  /* Leaves fill their packets: fewer packets than primitives. */
+  ASSERT(v.header->num_leaves > nprims / IBPT_LEAF_LANES && v.header->num_leaves < nprims);
+  int *seen = calloc(nprims, sizeof(int));
   float big_lo[3] = {-1e30f, -1e30f, -1e30f}, big_hi[3] = {1e30f, 1e30f, 1e30f};
   check_node(&v, 0, big_lo, big_hi, seen, 0);
-  for (uint32_t i = 0; i < v.header->num_refs; i++) ASSERT_EQ_INT(seen[i], 1);
+  for (uint32_t i = 0; i < nprims; i++) ASSERT_EQ_INT(seen[i], 1);
   free(seen);
 
   scene_t sc = scene_view((const unsigned char *)blob.base);
@@ -124,7 +134,8 @@ static void test_validate_rejects(void) {
       {"total_size", offsetof(ibpt_scene_header_t, total_size), 17u, "header says"},
       {"num_materials", offsetof(ibpt_scene_header_t, num_materials), 0u, "0 materials"},
       {"num_triangles", offsetof(ibpt_scene_header_t, num_triangles), 0x7fffffffu, "caps"},
-      {"num_refs", offsetof(ibpt_scene_header_t, num_refs), 5u, "references"},
+      {"num_leaves", offsetof(ibpt_scene_header_t, num_leaves), 0u, "leaf packets"},
+      {"num_leaves short", offsetof(ibpt_scene_header_t, num_leaves), 5u, "leaf packets"},
       {"off_nodes misaligned", offsetof(ibpt_scene_header_t, off_nodes), 20u, "section"},
       {"off_lights past end", offsetof(ibpt_scene_header_t, off_lights), 0xfffffff0u, "section"},
       {"num_nodes", offsetof(ibpt_scene_header_t, num_nodes), 0u, "BVH nodes"},
@@ -146,10 +157,31 @@ static void test_validate_rejects(void) {
   ((ibpt_triangle_t *)v.triangles)[3].material = 7;
   ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
   ASSERT_STR_CONTAINS(diag.msg, "triangle 3");
+  /* A packet's reference out of range, twice the same primitive, a gap
+   * before a used lane, a lane whose floats are not its triangle's. */
+  ibpt_bvh_leaf_t *lv = (ibpt_bvh_leaf_t *)v.leaves;
+  uint32_t full = 0;
+  while (full < v.header->num_leaves && lv[full].prim[1] == IBPT_NO_INDEX) full++;
+  ASSERT(full < v.header->num_leaves);
   memcpy(copy, blob.base, blob.len);
-  ((uint32_t *)v.refs)[0] = 100000;
+  lv[0].prim[0] = 100000;
   ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
-  ASSERT_STR_CONTAINS(diag.msg, "reference");
+  ASSERT_STR_CONTAINS(diag.msg, "leaf packet 0");
+  memcpy(copy, blob.base, blob.len);
+  lv[full].prim[1] = lv[full].prim[0];
+  ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  ASSERT_STR_CONTAINS(diag.msg, "leaf packet");
+  memcpy(copy, blob.base, blob.len);
+  lv[full].prim[0] = IBPT_NO_INDEX;
+  ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  ASSERT_STR_CONTAINS(diag.msg, "leaf packet");
+  for (int f = 0; f < 9; f++) {
+    memcpy(copy, blob.base, blob.len);
+    uint32_t l = (lv[full].prim[0] & IBPT_PRIM_SPHERE_BIT) ? 1u : 0u;
+    ((float *)&lv[full])[4 * f + l] += 0.25f;
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+    ASSERT_STR_CONTAINS(diag.msg, "leaf packet");
+  }
   memcpy(copy, blob.base, blob.len);
   {
     ibpt_bvh_node_t *root = (ibpt_bvh_node_t *)v.nodes;

@@ -16,7 +16,7 @@
 /* "IBPS" in little-endian byte order. */
 #define IBPT_SCENE_MAGIC 0x53504249u
 /* Bumped whenever any struct below or the blob layout changes. */
-#define IBPT_SCENE_VERSION 6u
+#define IBPT_SCENE_VERSION 7u
 
 #define IBPT_MAT_DIFFUSE 0u
 #define IBPT_MAT_MIRROR 1u
@@ -177,9 +177,10 @@ typedef struct {
 /*
  * A 4-wide BVH node (the binary SAH tree collapsed). Slot i holds a child
  * box; child[i] is the index of an interior node when count[i] == 0, the
- * first of count[i] primitive references when count[i] > 0, and
- * IBPT_NO_INDEX for an empty slot (whose box is empty). Children always
- * come after their parent; node 0 is the root.
+ * first of the ceil(count[i] / 4) consecutive leaf packets that hold its
+ * count[i] primitives when count[i] > 0, and IBPT_NO_INDEX for an empty
+ * slot (whose box is empty). Children always come after their parent;
+ * node 0 is the root.
  */
 typedef struct {
   float bmin_x[4], bmin_y[4], bmin_z[4];
@@ -187,6 +188,26 @@ typedef struct {
   ibpt_u32 child[4];
   ibpt_u32 count[4];
 } ibpt_bvh_node_t;
+
+/* Primitives per leaf packet: one float4 lane each. */
+#define IBPT_LEAF_LANES 4u
+
+/*
+ * A leaf packet: up to four primitives of one BVH leaf, their triangles
+ * copied in structure-of-arrays form (lane i: v0 and the edges e1 = v1 -
+ * v0, e2 = v2 - v0, exactly the ibpt_triangle_t's floats), so that a
+ * ray is tested against all four with float4 arithmetic from ten aligned
+ * 16-byte loads and no indirection. prim[i] is lane i's primitive
+ * reference (IBPT_PRIM_SPHERE_BIT for a sphere, whose lane data are 0 so
+ * that the triangle test misses it), IBPT_NO_INDEX for an empty lane
+ * (data 0); the used lanes come first.
+ */
+typedef struct {
+  float v0x[4], v0y[4], v0z[4];
+  float e1x[4], e1y[4], e1z[4];
+  float e2x[4], e2y[4], e2z[4];
+  ibpt_u32 prim[4];
+} ibpt_bvh_leaf_t;
 
 /*
  * A light. Lights are chosen in proportion to power. `emission` is, by
@@ -284,7 +305,7 @@ typedef struct {
   X(normals, ibpt_tri_normals_t, num_normals)                           \
   X(spheres, ibpt_sphere_t, num_spheres)                                \
   X(nodes, ibpt_bvh_node_t, num_nodes)                                  \
-  X(refs, ibpt_u32, num_refs)                                           \
+  X(leaves, ibpt_bvh_leaf_t, num_leaves)                                \
   X(lights, ibpt_light_t, num_lights)
 #define IBPT_BLOB_SECTIONS_B(X)                                         \
   X(env_data, float, num_env_data) /* floats of the environment map */  \
@@ -356,6 +377,7 @@ IBPT_STATIC_ASSERT(sizeof(ibpt_triangle_t) == 48, triangle_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_tri_normals_t) == 48, tri_normals_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_sphere_t) == 32, sphere_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 128, bvh_node_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_leaf_t) == 160, bvh_leaf_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 80, light_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_env_t) == 48, env_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_camera_t) == 80, camera_size);

@@ -4,7 +4,9 @@
  * a refusal has a message; an accepted blob is walked by the kernels' own
  * light code compiled as host C (choosing lights, sampling emission and
  * connections, the densities of points on area lights, textured emitters'
- * cells and texture lookups included), and the first and last element of
+ * cells and texture lookups included), rays are traced through its BVH
+ * (closest and any hit: nodes, leaf packets, cut-out lookups), and the
+ * first and last element of
  * every section (the list of ibpt_types.h, through the host view) is read,
  * so that ASan sees any read the validation let out of bounds.
  */
@@ -14,6 +16,7 @@
 #include <string.h>
 
 #include "ibpt/scene.h"
+#include "bvh/intersect.h"
 #include "light/light.h"
 
 static void check(int cond, const char *what, const ibpt_diag_t *diag) {
@@ -64,6 +67,22 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
       (void)light_pdf_area(&sc, li, u[k][1], u[k][2] * (1.0f - u[k][1]));
       (void)light_emission(&sc, li, v3(0, 1, 0), v3(0, 1, 0), u[k][3], u[k][4]);
     }
+  }
+  /* Rays through the BVH (the kernels' traversal as host C): nodes, leaf
+   * packets and the primitives they name, as far as validation let them
+   * point. Aimed from outside at the scene's centre and from the centre
+   * out, closest and any hit. */
+  vec3 c = v3_gload(sc.h->bound_center);
+  float rad = sc.h->bound_radius;
+  for (int k = 0; k < 6; k++) {
+    vec3 d = v3_normalize(v3(u[k][0] - 0.5f, u[k][1] - 0.5f + 1e-3f, u[k][2] - 0.5f));
+    ray_t r;
+    r.o = v3_madd(c, d, -2.0f * rad);
+    r.d = d;
+    hit_t h;
+    (void)scene_intersect(&sc, r, 0.0f, 3.0e38f, k & 1, &h);
+    r.o = c;
+    (void)scene_intersect(&sc, r, 0.0f, 3.0e38f, !(k & 1), &h);
   }
   free(buf);
   return 0;
