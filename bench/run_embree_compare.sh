@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Ray throughput of ibpt's BVH traversal (OpenCL kernel on one PoCL device)
 # against Intel Embree 3 on the same CPU, for the same rays, on cornell-glass
-# and glasses (../shared/scenes). Needs libembree-dev (Debian 12: Embree
-# 3.13). Writes bench/results/embree-compare-<host>.md.
+# and glasses (../shared/scenes) and bvh-2m, a procedural scene of 2 million
+# triangles (bench/make_bvh_scene.py, written to a temporary folder). Needs
+# libembree-dev (Debian 12: Embree 3.13). Writes
+# bench/results/embree-compare-<host>.md.
 # usage: bench/run_embree_compare.sh [RAYS]   (closest-hit rays per scene, default 2000000)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,8 +23,10 @@ export POCL_DEVICES=pthread
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 tmp=$(mktemp)
 log=$(mktemp)
-trap 'rm -f "$tmp" "$log" "$tmp.medium" "$log.medium" "$tmp.one" "$log.one"' EXIT
-scenes=("$shared/scenes/cornell-glass.json" "$shared/scenes/glasses.json")
+big=$(mktemp -d /tmp/ibpt-bvh2m-XXXXXX)
+trap 'rm -f "$tmp" "$log" "$tmp.medium" "$log.medium" "$tmp.one" "$log.one"; rm -rf "$big"' EXIT
+python3 bench/make_bvh_scene.py "$big" > /dev/null
+scenes=("$shared/scenes/cornell-glass.json" "$shared/scenes/glasses.json" "$big/bvh-2m.json")
 build-embree/bench/embree_rays --rays "$rays" --quality high "${scenes[@]}" > "$tmp" 2> "$log" ||
   { cat "$log" >&2; exit 1; }
 # Embree's MEDIUM build (no spatial splits: closer to ibpt's binned SAH);
@@ -40,7 +44,7 @@ load_after=$(cut -d' ' -f1-3 /proc/loadavg)
   echo "Machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GiB; $(uname -sr)."
   echo "Embree: $(dpkg-query -W -f='${Package} ${Version}' libembree3-3 2>/dev/null || echo unknown);" \
     "PoCL: $(dpkg-query -W -f='${Package} ${Version}' pocl-opencl-icd 2>/dev/null || echo unknown)."
-  echo "Command: \`bench/run_embree_compare.sh $rays\` (Release build, POCL_DEVICES=pthread; the same ray sets, seed 1, in every section)."
+  echo "Command: \`bench/run_embree_compare.sh $rays\` (Release build, POCL_DEVICES=pthread; the same ray sets, seed 1, in every section; bvh-2m from \`bench/make_bvh_scene.py\`)."
   echo "Load average (1, 5, 15 min) before: $load_before; after: $load_after (other work may share the machine)."
   echo
   echo "## Embree build quality HIGH"

@@ -24,11 +24,14 @@ typedef struct {
   uint32_t count;
 } bvh2_node_t;
 
-/* Leaves hold at most this many primitives: a small constant keeps the
- * kernel's leaf loop short, and SAH rarely wants more. */
-#define IBPT_BVH_MAX_LEAF 4
-/* SAH bins per axis and split: 16 is the usual quality/speed balance. */
-#define IBPT_BVH_BINS 16
+/* Leaves hold at most this many primitives (two leaf packets, tested
+ * from contiguous memory): the SAH, which counts a leaf's packets, takes
+ * a second packet where that saves a node; more left the 2M-triangle
+ * benchmark scene's traversal no faster. */
+#define IBPT_BVH_MAX_LEAF 8
+/* SAH bins per axis and split: 32 visit about 10% fewer nodes per ray
+ * than 16 on glasses (bench/embree_rays), for a build still O(n log n). */
+#define IBPT_BVH_BINS 32
 /* The kernel's traversal stack holds this many entries, so the builder
  * never makes a tree deeper than this (it makes a leaf instead). */
 #define IBPT_BVH_MAX_DEPTH 60

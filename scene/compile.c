@@ -535,8 +535,14 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   count[IBPT_BLOB_SEC_texels] = texel_bytes;
   count[IBPT_BLOB_SEC_uvs] = nuvs;
   count[IBPT_BLOB_SEC_light_dist] = ndist;
+  /* The BVH's nodes and leaf packets start on a 64-byte line (the
+   * device buffer's base is aligned at least so): a 128-byte node is then
+   * two cache lines, not three, for every ray that reads it. */
 #define IBPT_BLOB_LAYOUT_(name, type, num)                                \
   h.num = (uint32_t)count[IBPT_BLOB_SEC_##name];                          \
+  if (IBPT_BLOB_SEC_##name == IBPT_BLOB_SEC_nodes ||                      \
+      IBPT_BLOB_SEC_##name == IBPT_BLOB_SEC_leaves)                       \
+    off = (off + 63u) & ~(uint64_t)63u;                                   \
   h.off_##name = (uint32_t)off;                                           \
   off = (off + count[IBPT_BLOB_SEC_##name] * sizeof(type) + 15u) & ~(uint64_t)15u;
   IBPT_BLOB_SECTIONS(IBPT_BLOB_LAYOUT_)

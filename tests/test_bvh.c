@@ -168,7 +168,8 @@ static void test_validate_rejects(void) {
   ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
   ASSERT_STR_CONTAINS(diag.msg, "leaf packet 0");
   memcpy(copy, blob.base, blob.len);
-  lv[full].prim[1] = lv[full].prim[0];
+  lv[full].prim[1] = lv[full].prim[0]; /* lane 1 a faithful copy of lane 0 */
+  for (int f = 0; f < 9; f++) ((float *)&lv[full])[4 * f + 1] = ((float *)&lv[full])[4 * f];
   ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
   ASSERT_STR_CONTAINS(diag.msg, "leaf packet");
   memcpy(copy, blob.base, blob.len);
