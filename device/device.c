@@ -324,7 +324,13 @@ static void build_options(cl_device_id id, char *buf, size_t len) {
     snprintf(regs, sizeof(regs), " -cl-nv-maxrregcount=%d", n);
   const char *std, *define, *name;
   splat_mode(id, &std, &define, &name);
-  snprintf(buf, len, "-cl-std=%s%s%s%s%s", std, define, ok ? " " : "", ok ? extra : "", regs);
+  /* CPUs test a leaf packet's four triangles as one float4 SIMD test;
+   * GPUs (SIMT: float4 is four registers per work-item) loop the lanes. */
+  cl_device_type type = 0;
+  clGetDeviceInfo(id, CL_DEVICE_TYPE, sizeof(type), &type, NULL);
+  const char *simd = (type & CL_DEVICE_TYPE_CPU) ? " -DIBPT_LEAF_SIMD" : "";
+  snprintf(buf, len, "-cl-std=%s%s%s%s%s%s", std, define, simd, ok ? " " : "", ok ? extra : "",
+           regs);
 }
 
 static void cache_path(cl_device_id id, const ibpt_device_info_t *info, char *buf, size_t len) {

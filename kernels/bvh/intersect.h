@@ -23,17 +23,17 @@ typedef struct {
   float u, v;    /* barycentrics of v1 and v2 for a triangle */
 } hit_t;
 
-/* Moller-Trumbore; accepts hits with tmin < t < *tmax and lowers *tmax.
+/* Moller-Trumbore on v0 and the edges e1, e2; accepts hits with tmin < t
+ * < *tmax and lowers *tmax.
  * The barycentric tests compare against the determinant, so the division
  * happens only for triangles that are hit. */
-IBPT_DEVICE int intersect_triangle(IBPT_GLOBAL const ibpt_triangle_t *tri, ray_t r,
-                                   float tmin, float *tmax, float *bu, float *bv) {
-  vec3 e1 = v3_gload(tri->e1), e2 = v3_gload(tri->e2);
+IBPT_DEVICE int intersect_tri(vec3 v0, vec3 e1, vec3 e2, ray_t r, float tmin, float *tmax,
+                              float *bu, float *bv) {
   vec3 p = v3_cross(r.d, e2);
   float det = v3_dot(e1, p);
   if (det == 0.0f) return 0;
   float sgn = det > 0.0f ? 1.0f : -1.0f, adet = det * sgn;
-  vec3 s = v3_sub(r.o, v3_gload(tri->v0));
+  vec3 s = v3_sub(r.o, v0);
   float u = v3_dot(s, p) * sgn;
   if (u < 0.0f || u > adet) return 0;
   vec3 q = v3_cross(s, e1);
@@ -46,6 +46,13 @@ IBPT_DEVICE int intersect_triangle(IBPT_GLOBAL const ibpt_triangle_t *tri, ray_t
   *bu = u * inv;
   *bv = v * inv;
   return 1;
+}
+
+/* intersect_tri on a triangle of the blob. */
+IBPT_DEVICE int intersect_triangle(IBPT_GLOBAL const ibpt_triangle_t *tri, ray_t r,
+                                   float tmin, float *tmax, float *bu, float *bv) {
+  return intersect_tri(v3_gload(tri->v0), v3_gload(tri->e1), v3_gload(tri->e2), r, tmin, tmax, bu,
+                       bv);
 }
 
 /* Ray-sphere, with the discriminant computed as r^2 - |f - (f.d)d|^2 to
@@ -138,18 +145,18 @@ IBPT_DEVICE void node_links(IBPT_GLOBAL const ibpt_bvh_node_t *n, ibpt_u32 child
 #endif
 }
 
+#if defined(IBPT_KERNEL_CODE) && defined(IBPT_LEAF_SIMD)
 /*
  * Moller-Trumbore, as intersect_triangle, on the four lanes of a leaf
  * packet at once: ok[i] is 1 when lane i's triangle is hit with tmin < t
  * < tmax (empty and sphere lanes have zero edges: det 0, no hit); then
- * t[i], u[i], v[i] are its distance and barycentrics. On the device the
- * lanes run as float4 from ten aligned 16-byte loads (the leaf section is
- * 16-byte aligned and a packet is 160 bytes); the host loops. Returns 1
- * when any lane was hit.
+ * t[i], u[i], v[i] are its distance and barycentrics. The lanes run as
+ * float4 from ten aligned 16-byte loads (the leaf section is 16-byte
+ * aligned and a packet is 160 bytes): in kernels built for a CPU only
+ * (IBPT_LEAF_SIMD, device/device.c). Returns 1 when any lane was hit.
  */
 IBPT_DEVICE int intersect_tri4(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf, ray_t r, float tmin,
                                float tmax, int ok[4], float t[4], float u[4], float v[4]) {
-#ifdef IBPT_KERNEL_CODE
   IBPT_GLOBAL const float4 *q = (IBPT_GLOBAL const float4 *)lf;
   float4 e1x = q[3], e1y = q[4], e1z = q[5], e2x = q[6], e2y = q[7], e2z = q[8];
   float4 px = r.d.y * e2z - r.d.z * e2y;
@@ -174,42 +181,15 @@ IBPT_DEVICE int intersect_tri4(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf, ray_t r, f
   vstore4(uu * inv, 0, u);
   vstore4(vv * inv, 0, v);
   return 1;
-#else
-  int any_lane = 0;
-  for (int i = 0; i < 4; i++) {
-    vec3 e1 = v3(lf->e1x[i], lf->e1y[i], lf->e1z[i]), e2 = v3(lf->e2x[i], lf->e2y[i], lf->e2z[i]);
-    vec3 p = v3_cross(r.d, e2);
-    float det = v3_dot(e1, p);
-    float sgn = det > 0.0f ? 1.0f : -1.0f, adet = det * sgn;
-    vec3 sv = v3_sub(r.o, v3(lf->v0x[i], lf->v0y[i], lf->v0z[i]));
-    float uu = v3_dot(sv, p) * sgn;
-    vec3 qv = v3_cross(sv, e1);
-    float vv = v3_dot(r.d, qv) * sgn;
-    float tt = v3_dot(e2, qv) * sgn;
-    ok[i] = det != 0.0f && uu >= 0.0f && uu <= adet && vv >= 0.0f && uu + vv <= adet &&
-            tt > tmin * adet && tt < tmax * adet;
-    float inv = ok[i] ? 1.0f / adet : 0.0f;
-    t[i] = tt * inv;
-    u[i] = uu * inv;
-    v[i] = vv * inv;
-    any_lane |= ok[i];
-  }
-  return any_lane;
-#endif
 }
 
 /* 1 when a lane of the packet holds a sphere (empty lanes, IBPT_NO_INDEX,
  * have the sphere bit too). */
 IBPT_DEVICE int leaf_has_sphere(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf) {
-#ifdef IBPT_KERNEL_CODE
   uint4 pr = ((IBPT_GLOBAL const uint4 *)lf)[9];
   return any(((pr & IBPT_PRIM_SPHERE_BIT) != 0u) & (pr != IBPT_NO_INDEX));
-#else
-  for (int i = 0; i < 4; i++)
-    if ((lf->prim[i] & IBPT_PRIM_SPHERE_BIT) && lf->prim[i] != IBPT_NO_INDEX) return 1;
-  return 0;
-#endif
 }
+#endif
 
 /*
  * Tests the `count` primitives of the leaf whose packets begin at `first`
@@ -222,11 +202,13 @@ IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 
   int got_any = 0;
   for (ibpt_u32 k = 0; k * IBPT_LEAF_LANES < count; k++) {
     IBPT_GLOBAL const ibpt_bvh_leaf_t *lf = &scene_leaves(sc)[first + k];
+#if defined(IBPT_KERNEL_CODE) && defined(IBPT_LEAF_SIMD)
     int ok[4];
     float t[4], u[4], v[4];
     int tris = intersect_tri4(lf, r, tmin, hit->t, ok, t, u, v);
     int spheres = sc->h->num_spheres > 0 && leaf_has_sphere(lf);
     if (!tris && !spheres) continue;
+#endif
     ibpt_u32 lanes = count - k * IBPT_LEAF_LANES;
     if (lanes > IBPT_LEAF_LANES) lanes = IBPT_LEAF_LANES;
     for (ibpt_u32 i = 0; i < lanes; i++) {
@@ -236,13 +218,22 @@ IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 
       if (ref & IBPT_PRIM_SPHERE_BIT) {
         got = intersect_sphere(&scene_spheres(sc)[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
       } else {
-        /* Alpha cut-outs: a hit the material cuts away does not count. */
-        got = tris && ok[i] && t[i] < hit->t && (!sc->cutouts || tex_hit_kept(sc, ref, u[i], v[i]));
+        float th = hit->t;
+#if defined(IBPT_KERNEL_CODE) && defined(IBPT_LEAF_SIMD)
+        got = tris && ok[i] && t[i] < th;
         if (got) {
-          hit->t = t[i];
+          th = t[i];
           bu = u[i];
           bv = v[i];
         }
+#else
+        /* One lane at a time, with early outs: GPUs and the host. */
+        got = intersect_tri(v3(lf->v0x[i], lf->v0y[i], lf->v0z[i]), v3(lf->e1x[i], lf->e1y[i], lf->e1z[i]),
+                            v3(lf->e2x[i], lf->e2y[i], lf->e2z[i]), r, tmin, &th, &bu, &bv);
+#endif
+        /* Alpha cut-outs: a hit the material cuts away does not count. */
+        got = got && (!sc->cutouts || tex_hit_kept(sc, ref, bu, bv));
+        if (got) hit->t = th;
       }
       if (got) {
         hit->prim = ref;
@@ -314,7 +305,7 @@ IBPT_DEVICE ibpt_u32 intersect_node(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o
  * interior children hit, the nearest is visited next and the others wait
  * on the stack with their entry distances (skipped once beyond the hit).
  * A leaf's primitives lie in leaf packets (ibpt_bvh_leaf_t), four tested
- * at once.
+ * at once on CPUs.
  */
 IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tmax, int any_hit,
                                 hit_t *hit) {
