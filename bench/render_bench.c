@@ -130,8 +130,9 @@ int main(int argc, char **argv) {
     }
     nopen++;
   }
-  printf("devices: %d x %s (%u compute units each), driver %s, %s, LT splat %s\n\n", nopen,
-         infos[0].name, infos[0].compute_units, infos[0].driver, infos[0].platform, infos[0].splat);
+  printf("devices: %d x %s (%u compute units each), driver %s, %s, LT splat %s, path regeneration %s\n\n",
+         nopen, infos[0].name, infos[0].compute_units, infos[0].driver, infos[0].platform,
+         infos[0].splat, infos[0].regen ? "on" : "off");
   free(infos);
   printf("| scene | size | technique | devices | spp (PT+LT) | seconds | samples/s | rays/s | "
          "rays/sample | kernel busy |\n");

@@ -113,12 +113,14 @@ static int enumerate(cl_device_id **ids_out, int *count, ibpt_diag_t *diag) {
 
 static void splat_mode(cl_device_id id, const char **std, const char **define,
                        const char **name);
+static int regen_mode(cl_device_id id);
 
 static void describe(cl_device_id id, ibpt_device_info_t *info) {
   memset(info, 0, sizeof(*info));
   const char *std, *define, *splat;
   splat_mode(id, &std, &define, &splat);
   snprintf(info->splat, sizeof(info->splat), "%s", splat);
+  info->regen = regen_mode(id);
   clGetDeviceInfo(id, CL_DEVICE_NAME, sizeof(info->name) - 1, info->name, NULL);
   clGetDeviceInfo(id, CL_DEVICE_VENDOR, sizeof(info->vendor) - 1, info->vendor, NULL);
   clGetDeviceInfo(id, CL_DRIVER_VERSION, sizeof(info->driver) - 1, info->driver, NULL);
@@ -304,8 +306,26 @@ static void splat_mode(cl_device_id id, const char **std, const char **define,
   }
 }
 
+/*
+ * Path regeneration in the pass kernels (kernels/ibpt.cl, IBPT_REGEN: a
+ * work-item starts its next path as soon as one ends instead of waiting
+ * at the end of each round for the longest path of its warp). The same
+ * image either way. $IBPT_REGEN=0 or 1 forces it; otherwise on for GPUs
+ * (SIMT lanes idle without it) and off for other devices, where a
+ * work-item runs alone on its core and nothing waits
+ * (bench/results/path-regen-vm.md).
+ */
+static int regen_mode(cl_device_id id) {
+  const char *force = getenv("IBPT_REGEN");
+  if (force && (strcmp(force, "0") == 0 || strcmp(force, "1") == 0)) return force[0] == '1';
+  cl_device_type type = 0;
+  clGetDeviceInfo(id, CL_DEVICE_TYPE, sizeof(type), &type, NULL);
+  return (type & CL_DEVICE_TYPE_GPU) != 0;
+}
+
 /* Build options: the OpenCL C standard (1.2, or the one the splat mode
- * needs) with its splat define, $IBPT_KERNEL_DEFINES (a tuning and
+ * needs) with its splat define, the path regeneration define
+ * (regen_mode), $IBPT_KERNEL_DEFINES (a tuning and
  * benchmarking knob, e.g. -DIBPT_SPLAT_XCHG) when it holds only option
  * characters, and $IBPT_MAX_REGISTERS (16..255) as a register cap where
  * the driver takes one (NVIDIA's cl_nv_compiler_options; others have no
@@ -324,7 +344,8 @@ static void build_options(cl_device_id id, char *buf, size_t len) {
     snprintf(regs, sizeof(regs), " -cl-nv-maxrregcount=%d", n);
   const char *std, *define, *name;
   splat_mode(id, &std, &define, &name);
-  snprintf(buf, len, "-cl-std=%s%s%s%s%s", std, define, ok ? " " : "", ok ? extra : "", regs);
+  snprintf(buf, len, "-cl-std=%s%s -DIBPT_REGEN=%d%s%s%s", std, define, regen_mode(id),
+           ok ? " " : "", ok ? extra : "", regs);
 }
 
 static void cache_path(cl_device_id id, const ibpt_device_info_t *info, char *buf, size_t len) {

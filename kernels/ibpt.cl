@@ -7,6 +7,15 @@
 #include "integrator/path_lt.h"
 #include "integrator/path_pt.h"
 
+/* Path regeneration in the pass kernels (issue 11): 1 (the default) lets
+ * a work-item start its next path as soon as one ends, one bounce per
+ * loop iteration; 0 traces each path to its end before the next (the
+ * order as before, for A/B runs). The same sums either way; the host
+ * picks per device (device.c, regen_mode). */
+#ifndef IBPT_REGEN
+#define IBPT_REGEN 1
+#endif
+
 /* The device must agree with the host on every shared layout. */
 IBPT_STATIC_ASSERT(sizeof(ibpt_scene_header_t) == 288, header_layout);
 IBPT_STATIC_ASSERT(sizeof(ibpt_pass_params_t) == 48, params_layout);
@@ -54,13 +63,35 @@ __kernel void ibpt_pt_pass(__global const uchar *restrict blob, ibpt_pass_params
   vec3 sum = v3_splat(0.0f);
   float dropped = 0.0f;
   ibpt_u32 nrays = 0;
+  ibpt_u32 paths = steps * m;
   /* Path t of this launch is path t % m of sample first + t / m: one loop,
    * as without a map (nested loops cost registers on GPUs). */
-  for (ibpt_u32 t = 0; t < steps * m; t++) {
+#if IBPT_REGEN
+  /* Path regeneration: every iteration is one bounce of the work-item's
+   * live path; when it ends, the next of its queue starts in the same
+   * iteration, so lanes of a warp do not wait for the longest path of
+   * each round. Paths run in the same order, so the sums are the same
+   * bits as tracing each to its end. */
+  pt_path_t P;
+  int live = 0;
+  for (ibpt_u32 t = 0;;) {
+    if (!live) {
+      ibpt_u32 s = lane + lanes * (first + t / m);
+      if (t >= paths || s >= pp.sample_count) break;
+      pt_path_start(&sc, &pp, pixel, mf,
+                    rng_init(pp.seed, IBPT_TECH_PT, (pp.sample_begin + s) * m + t % m, pixel), &P);
+      t++;
+    }
+    live = pt_path_bounce(&sc, &pp, &P, &nrays);
+    if (live) continue;
+    vec3 l = P.radiance;
+#else
+  for (ibpt_u32 t = 0; t < paths; t++) {
     ibpt_u32 s = lane + lanes * (first + t / m);
     if (s >= pp.sample_count) break;
     rng_t rng = rng_init(pp.seed, IBPT_TECH_PT, (pp.sample_begin + s) * m + t % m, pixel);
     vec3 l = pt_trace_path(&sc, &pp, pixel, mf, &rng, &nrays);
+#endif
     /* The mean of a sample's m paths (l itself, bit for bit, at m = 1). */
     if (isfinite(l.x) && isfinite(l.y) && isfinite(l.z))
       sum = v3_add(sum, v3_scale(l, inv_m));
@@ -87,6 +118,26 @@ __kernel void ibpt_lt_pass(__global const uchar *restrict blob, ibpt_pass_params
   ibpt_u32 slot = (ibpt_u32)get_global_id(0);
   scene_t sc = scene_view(blob);
   ibpt_u32 nrays = 0;
+#if IBPT_REGEN
+  /* Path regeneration, as in the PT pass: one bounce per iteration, the
+   * next light path of the queue started as soon as one ends (a path
+   * that leaves no light starts the next at once). */
+  lt_path_t P;
+  int live = 0;
+  for (ibpt_u32 j = first;;) {
+    while (!live) {
+      ibpt_u32 s = lane + lanes * j;
+      if (j >= first + steps || s >= pp.sample_count) break;
+      live = lt_path_start(&sc, &pp, pmap,
+                           rng_init_pass(pp.seed, IBPT_TECH_LT, pp.sample_begin + s, index,
+                                         pp.width * pp.height),
+                           film, &P, &nrays);
+      j++;
+    }
+    if (!live) break;
+    live = lt_path_bounce(&sc, &pp, pmap, film, &P, &nrays);
+  }
+#else
   for (ibpt_u32 j = first; j < first + steps; j++) {
     ibpt_u32 s = lane + lanes * j;
     if (s >= pp.sample_count) break;
@@ -94,6 +145,7 @@ __kernel void ibpt_lt_pass(__global const uchar *restrict blob, ibpt_pass_params
                               pp.width * pp.height);
     lt_trace_path(&sc, &pp, pmap, &rng, film, &nrays);
   }
+#endif
   stats[slot] += nrays;
 }
 

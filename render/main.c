@@ -97,10 +97,10 @@ static int list_devices(void) {
   }
   if (n == 0) printf("no OpenCL devices (is an ICD such as pocl-opencl-icd installed?)\n");
   for (int i = 0; i < n; i++)
-    printf("%d: %s | %s | %s | %u compute units | %.1f GiB | driver %s | %s | LT splat %s\n", i,
+    printf("%d: %s | %s | %s | %u compute units | %.1f GiB | driver %s | %s | LT splat %s | path regeneration %s\n", i,
            infos[i].name, infos[i].vendor, infos[i].is_gpu ? "GPU" : "CPU/other",
            infos[i].compute_units, (double)infos[i].global_mem / (1024.0 * 1024.0 * 1024.0),
-           infos[i].driver, infos[i].platform, infos[i].splat);
+           infos[i].driver, infos[i].platform, infos[i].splat, infos[i].regen ? "on" : "off");
   free(infos);
   return 0;
 }

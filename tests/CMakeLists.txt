@@ -69,6 +69,7 @@ ibpt_test(test_client LABELS unit network LIBS ibpt_client ibpt_protocol ibpt_ke
 target_include_directories(test_client PRIVATE ${CMAKE_SOURCE_DIR}/client)
 ibpt_test(test_kernels LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)
 ibpt_test(test_splat LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)
+ibpt_test(test_regen LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m TIMEOUT 600)
 ibpt_test(test_sampler LABELS unit LIBS m)
 ibpt_test(test_progress LABELS unit LIBS ibpt_base TIMEOUT 60)
 ibpt_test(test_base LABELS unit LIBS ibpt_base TIMEOUT 60)

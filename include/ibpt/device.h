@@ -21,6 +21,7 @@ typedef struct {
   uint32_t compute_units;
   uint64_t global_mem;
   char splat[16]; /* how the LT pass adds splats: "cas", "float-atomic", "ptx-red" */
+  int regen;      /* 1: the pass kernels regenerate paths ($IBPT_REGEN, else GPUs only) */
 } ibpt_device_info_t;
 
 /*
