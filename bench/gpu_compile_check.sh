@@ -101,6 +101,11 @@ for cpu in gfx1030 gfx90a; do
   amd $cpu ""
   amd $cpu " (float-atomic)" -cl-std=CL3.0 -munsafe-fp-atomics -DIBPT_SPLAT_FLOAT_ATOMIC
 done
+# The pass kernels without path regeneration (kernels/ibpt.cl, what the
+# host builds for CPU devices or with IBPT_REGEN=0); the rows above are
+# the GPU default, with it.
+nv " (no regen)" -DIBPT_REGEN=0
+amd gfx90a " (no regen)" -DIBPT_REGEN=0
 
 kernels=$(grep -c '^__kernel' "$flat")
 reported=$(printf '%s\n' "${rows[@]}" | grep -c '^| nvidia sm_90 |' || true)

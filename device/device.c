@@ -42,6 +42,13 @@ extern const char ibpt_kernel_source[];
 /* Paths per launch at least: a launch is the unit of cancellation, and
  * about a quarter of a second on a 2-core CPU, a few ms on a GPU. */
 #define IBPT_LAUNCH_PATHS_MIN (1u << 18)
+/* Paths per work-item and launch at least where the kernels regenerate
+ * paths (GPUs by default, regen_mode): a lane whose path ends starts the
+ * next of its queue, and only a queue of several paths gives it one
+ * (bench/results/path-regen-vm.md: the SIMT model's lane use with queues of
+ * 1, 4, 8, 16); launches are then this many times longer (a few tens of
+ * ms on a GPU), the work-items per launch the same. */
+#define IBPT_REGEN_QUEUE 8u
 /* Work-group size aimed at: 4 warps / 2 wavefronts, rounded to the
  * kernel's preferred multiple and capped by what it can launch. */
 #define IBPT_LOCAL_SIZE_TARGET 128u
@@ -696,6 +703,7 @@ void ibpt_device_launch_shape(const ibpt_device_t *d, uint32_t pixels, uint32_t 
   if (l < 1) l = 1;
   uint64_t paths = d->launch_items > IBPT_LAUNCH_PATHS_MIN ? d->launch_items : IBPT_LAUNCH_PATHS_MIN;
   uint64_t st = (paths + l * pixels - 1) / (l * pixels);
+  if (d->info.regen && st < IBPT_REGEN_QUEUE) st = IBPT_REGEN_QUEUE;
   *lanes = (uint32_t)l;
   *steps = st < 1 ? 1 : (uint32_t)st;
 }

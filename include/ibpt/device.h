@@ -121,7 +121,8 @@ uint32_t ibpt_device_launch_items(const ibpt_device_t *dev);
 /*
  * How ibpt_device_run_pass cuts `samples` samples of a `pixels` film:
  * `lanes` work-items per pixel (1 .. samples, about launch_items /
- * pixels) and `steps` samples per work-item and launch.
+ * pixels) and `steps` samples per work-item and launch (at least 8
+ * where the device regenerates paths: ibpt_device_info_t.regen).
  */
 void ibpt_device_launch_shape(const ibpt_device_t *dev, uint32_t pixels, uint32_t samples,
                               uint32_t *lanes, uint32_t *steps);

@@ -85,9 +85,9 @@ IBPT_DEVICE float lt_inv_paths(const ibpt_pass_params_t *pp) {
  * when no path leaves the light (nothing to bounce). The camera is read
  * where a connection or a lens hit needs it, not carried through the path
  * (registers, issue 11). */
-IBPT_DEVICE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t *pp,
-                              IBPT_GLOBAL const ibpt_u8 *pmap, rng_t rng,
-                              IBPT_GLOBAL float *film, lt_path_t *P, ibpt_u32 *nrays) {
+IBPT_DEVICE_INLINE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t *pp,
+                                     IBPT_GLOBAL const ibpt_u8 *pmap, rng_t rng,
+                                     IBPT_GLOBAL float *film, lt_path_t *P, ibpt_u32 *nrays) {
   P->rng = rng;
   rng_t *r = &P->rng;
   float ul0 = rng_next(r), ul1 = rng_next(r), ul2 = rng_next(r);
@@ -176,9 +176,9 @@ IBPT_DEVICE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t *pp,
  * path goes on (P's ray leaves v_{n+1}), 0 once it has ended. Adds the
  * rays it traces to *nrays.
  */
-IBPT_DEVICE int lt_path_bounce(const scene_t *sc, const ibpt_pass_params_t *pp,
-                               IBPT_GLOBAL const ibpt_u8 *pmap, IBPT_GLOBAL float *film,
-                               lt_path_t *P, ibpt_u32 *nrays) {
+IBPT_DEVICE_INLINE int lt_path_bounce(const scene_t *sc, const ibpt_pass_params_t *pp,
+                                      IBPT_GLOBAL const ibpt_u8 *pmap, IBPT_GLOBAL float *film,
+                                      lt_path_t *P, ibpt_u32 *nrays) {
   ibpt_u32 n = P->n, max_depth = pp->max_depth;
   float c2 = P->c2, p_lens = P->p_lens;
   camera_t lcam;
@@ -204,8 +204,9 @@ IBPT_DEVICE int lt_path_bounce(const scene_t *sc, const ibpt_pass_params_t *pp,
       float r_le, r_v2;
       if (n == 0) {
         /* G(x0, x1), x1 on the (area) light: cos0 alone at infinity. */
-        float g = P->l_infinite ? cos0
-                                : cos0 * light_area_cos(sc, P->light, P->l_n, v3_neg(to_scene)) / dl2;
+        float g = P->l_infinite
+                      ? cos0
+                      : cos0 * light_area_cos(sc, P->light, P->l_n, v3_neg(to_scene)) / dl2;
         r_le = p_lens / (P->l_emit * g);
         r_v2 = mis_sq(p_lens * p01 / (P->l_pdf * P->l_emit));
       } else {

@@ -83,8 +83,8 @@ typedef struct {
  * map: the weights count n_pt * m PT samples there). The camera is read
  * here, per path, and only a few of its values go on into the bounce
  * loop (registers, issue 11). */
-IBPT_DEVICE void pt_path_start(const scene_t *sc, const ibpt_pass_params_t *pp, ibpt_u32 pixel,
-                               float m, rng_t rng, pt_path_t *P) {
+IBPT_DEVICE_INLINE void pt_path_start(const scene_t *sc, const ibpt_pass_params_t *pp,
+                                      ibpt_u32 pixel, float m, rng_t rng, pt_path_t *P) {
   camera_t cam_v = camera_load(sc);
   const camera_t *cam = &cam_v;
   P->rng = rng;
@@ -117,8 +117,8 @@ IBPT_DEVICE void pt_path_start(const scene_t *sc, const ibpt_pass_params_t *pp, 
  * path goes on (P holds segment m + 1), 0 once it has ended (P->radiance
  * is its radiance). Adds the rays it traces to *nrays.
  */
-IBPT_DEVICE int pt_path_bounce(const scene_t *sc, const ibpt_pass_params_t *pp, pt_path_t *P,
-                               ibpt_u32 *nrays) {
+IBPT_DEVICE_INLINE int pt_path_bounce(const scene_t *sc, const ibpt_pass_params_t *pp,
+                                      pt_path_t *P, ibpt_u32 *nrays) {
   ibpt_u32 m = P->m, max_depth = pp->max_depth;
   if (m > max_depth) return 0;
   hit_t hit;

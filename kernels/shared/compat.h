@@ -28,6 +28,17 @@ typedef uint64_t ibpt_u64;
 #define IBPT_STATIC_ASSERT(cond, msg) _Static_assert(cond, #msg)
 #endif
 
+/* A device function every compiler must inline: the path bounce and
+ * start functions, whose state struct stays in registers only when they
+ * are (LLVM's default threshold leaves them out of line for AMD, with
+ * the state in scratch memory). Clang-based OpenCL compilers take the
+ * attribute; others inline as they see fit. */
+#if defined(IBPT_KERNEL_CODE) && defined(__clang__)
+#define IBPT_DEVICE_INLINE IBPT_DEVICE __attribute__((always_inline))
+#else
+#define IBPT_DEVICE_INLINE IBPT_DEVICE
+#endif
+
 #define IBPT_PI 3.14159265358979323846f
 #define IBPT_INV_PI 0.31830988618379067154f
 
