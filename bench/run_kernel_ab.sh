@@ -7,6 +7,9 @@
 # shared machine wall time changes between runs by more than any kernel
 # change).
 # usage: bench/run_kernel_ab.sh BASE_COMMIT [SPP] [ROUNDS]
+# AB_BASE_ENV / AB_TREE_ENV: VAR=VALUE words set for the base's / the
+# tree's runs only, e.g. AB_BASE_ENV=IBPT_REGEN=0 AB_TREE_ENV=IBPT_REGEN=1
+# with BASE_COMMIT HEAD compares two settings of one tree.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 base=${1:?usage: bench/run_kernel_ab.sh BASE_COMMIT [SPP] [ROUNDS]}
@@ -39,8 +42,9 @@ for r in $(seq 0 "$rounds"); do
     for t in pt lt ibpt; do
       for v in base tree; do
         bin=build-bench/bench/render_bench
-        [ "$v" = base ] && bin=$basedir/build/bench/render_bench
-        cpu=$( { time "$bin" --spp "$spp" --no-bvh --max-devices 1 --only "$t" "$sc" > "$tmp/out.txt"; } 2>&1 | awk '{ print $1 + $2 }')
+        envs=${AB_TREE_ENV:-}
+        [ "$v" = base ] && bin=$basedir/build/bench/render_bench && envs=${AB_BASE_ENV:-}
+        cpu=$( { time env $envs "$bin" --spp "$spp" --no-bvh --max-devices 1 --only "$t" "$sc" > "$tmp/out.txt"; } 2>&1 | awk '{ print $1 + $2 }')
         sps=$(awk -F'|' '/^\| [a-z]/ && $2 !~ /scene/ { gsub(/ /, "", $8); print $8 }' "$tmp/out.txt")
         [ "$r" -gt 0 ] && echo "$v $r $(basename "$sc" .json) $t $sps $cpu" >> "$tmp/runs.txt"
       done
@@ -53,7 +57,7 @@ out=bench/results/kernel-ab-$(hostname -s).md
   echo "# Kernel A/B on PoCL, $(date -u +%Y-%m-%d)"
   echo
   echo "Machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, shared with other jobs; one PoCL device (POCL_DEVICES=pthread)."
-  echo "Command: \`bench/run_kernel_ab.sh $base $spp $rounds\`: base \`$(git rev-parse --short "$base")\` against the"
+  echo "Command: \`${AB_BASE_ENV:+AB_BASE_ENV=$AB_BASE_ENV }${AB_TREE_ENV:+AB_TREE_ENV=$AB_TREE_ENV }bench/run_kernel_ab.sh $base $spp $rounds\`: base \`$(git rev-parse --short "$base")\` against the"
   echo "working tree at \`$(git rev-parse --short HEAD)\`$(git diff --quiet HEAD -- kernels device || echo ' (with uncommitted kernel changes)'), $rounds interleaved rounds after a warm-up, $spp spp, Release builds,"
   echo "one render_bench process per scene and technique. Speed-up = base CPU seconds / tree CPU seconds for"
   echo "the same render (median over rounds, each round's in brackets); samples/s by wall time for reference."
