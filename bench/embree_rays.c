@@ -117,7 +117,8 @@ static uint32_t collect_rays(const ibpt_buf_t *blob, uint32_t seed, rayset_t *cl
       float ul0 = rng_next(&rng), ul1 = rng_next(&rng), ul2 = rng_next(&rng);
       float ub0 = rng_next(&rng), ub1 = rng_next(&rng), ub2 = rng_next(&rng);
       light_sample_t ls;
-      if (!bsdf_is_delta(mat) && light_sample(&sc, ul0, ul1, ul2, &ls) &&
+      memset(&ls, 0, sizeof(ls));
+      if (!bsdf_is_delta(mat) && light_sample(&sc, s.p, ul0, ul1, ul2, &ls) &&
           v3_dot(ls.n, v3_sub(s.p, ls.p)) > 0.0f) {
         /* Exactly the ray scene_visible() traces. */
         vec3 d = v3_sub(ls.p, s.p);
