@@ -66,6 +66,8 @@ struct job_info {
   job_wait_t waiting;
   /* What the log has seen, to note changes. */
   job_wait_t seen_waiting;
+  uint64_t wait_changes;      /* changes of `waiting` seen by clock_update */
+  uint64_t seen_wait_changes; /* ... as of the last look (observe) */
   job_state_t seen_state;
   int seen_paused;
   int32_t seen_priority;
@@ -217,7 +219,9 @@ static void clock_update(daemon_t *d, job_t *j, job_info_t *x) {
   uint64_t now = daemon_now_ms(d);
   if (x->active && now > x->clock_ms) x->active_s += (double)(now - x->clock_ms) / 1000.0;
   x->clock_ms = now;
-  x->waiting = wait_compute(d, j);
+  job_wait_t w = wait_compute(d, j);
+  x->wait_changes += w != x->waiting;
+  x->waiting = w;
   x->active = j->inflight > 0 || (j->state == JOB_RUNNING && !j->paused && x->waiting == JOB_WAIT_NONE);
 }
 
@@ -316,9 +320,14 @@ static void observe(daemon_t *d, job_t *j, job_info_t *x, double wall) {
            (unsigned long long)x->parts[i].worker);
   }
   /* Last: what follows from the changes above (a worker gone, now waiting). */
+  /* A wait that ended and began again between two looks (a worker came,
+   * took part and was dropped within a tick) is a change too: the log
+   * must not say the job still runs on a worker that left. */
   job_wait_t before = x->seen_waiting;
+  int flipped = x->wait_changes != x->seen_wait_changes;
   x->seen_waiting = x->waiting;
-  if (x->waiting != before && job_open(j)) {
+  x->seen_wait_changes = x->wait_changes;
+  if ((x->waiting != before || (flipped && x->waiting != JOB_WAIT_NONE)) && job_open(j)) {
     if (x->waiting == JOB_WAIT_WORKERS)
       log_at(x, wall, "waiting", "waiting for workers: no connected device can take it");
     else if (x->waiting == JOB_WAIT_DEVICES)

@@ -269,8 +269,11 @@ static void test_time_limits(void) {
    * or two (2 s each, sized from one-sample speeds 4-5x off) later, as it
    * did (+4.2 and +7.8 s here before plan_fit_time). The bound is one such
    * assignment, loose for a loaded machine's changing speeds (+0.01 to
-   * +0.2 s measured here). */
-  ASSERT(elapsed <= 3.0 + 2.0 /* DAEMON_ASSIGN_SECONDS */);
+   * +0.2 s measured here, idle). On a machine at load 18 it ended +2.5 s
+   * late (speeds changing under the load), so the bound is two such
+   * assignments; the exact bound (2 ms) is test_scheduler's, on the model
+   * with `now` as an argument, where the old sizing is caught 3.4 s late. */
+  ASSERT(elapsed <= 3.0 + 2 * 2.0 /* DAEMON_ASSIGN_SECONDS */);
   ASSERT(farm_num(j, "spp_pt") > 0 && farm_num(j, "spp_lt") > 0);
   double pt = farm_num(j, "spp_pt");
   cJSON_Delete(j);
