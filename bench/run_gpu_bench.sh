@@ -13,7 +13,7 @@ scene=$shared/scenes/cornell-glass.json
 [ -f "$scene" ] || scene=scenes/cornell-caustic.json
 [ -x /usr/bin/cmake ] || bash deploy/install-deps.sh > /dev/null
 cmake -S . -B build-gpu -DCMAKE_BUILD_TYPE=Release > /dev/null
-cmake --build build-gpu -j"$(nproc)" --target render_bench test_kernels test_render test_mis ibpt-render > /dev/null
+cmake --build build-gpu -j"$(nproc)" --target render_bench test_kernels test_render test_mis test_regen ibpt-render > /dev/null
 export IBPT_CACHE_DIR=$PWD/build-gpu/kernel-cache
 # test_render compares 1 and 2 devices: PoCL adds two CPU devices where it is
 # installed (after the GPU platform in the ICD order).
@@ -40,11 +40,19 @@ log=$(mktemp)
     build-gpu/bench/render_bench --spp "$spp" --no-bvh --size "$size" --max-devices 1 "$scene"
     echo
   done
+  # Path regeneration (issue 11): the same render without and with it
+  # (the GPU default is with it; bench/results/path-regen-vm.md has the model).
+  for regen in 0 1; do
+    echo "### 256x256, IBPT_REGEN=$regen"
+    echo
+    IBPT_REGEN=$regen build-gpu/bench/render_bench --spp "$spp" --no-bvh --size 256x256 --max-devices 1 "$scene"
+    echo
+  done
   echo "### Tests on the device"
   echo
   echo "| test | result | seconds |"
   echo "|---|---|---|"
-  for t in test_kernels test_render test_mis; do
+  for t in test_kernels test_render test_mis test_regen; do
     t0=$(date +%s.%N)
     if IBPT_SOURCE_DIR=$PWD IBPT_SHARED_DIR=$shared build-gpu/tests/$t > "$log" 2>&1; then r=passed; else r="FAILED: $(tail -n 1 "$log")"; fi
     echo "| $t | $r | $(awk -v a="$t0" -v b="$(date +%s.%N)" 'BEGIN { printf "%.1f", b - a }') |"
