@@ -78,7 +78,7 @@ int main(int argc, char **argv) {
     fprintf(stderr, "%s\n", d.msg);
     return 1;
   }
-  scene_t sc = scene_view(blob.base);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
   const ibpt_scene_header_t *hd = (const void *)blob.base;
   ibpt_pass_params_t pp = {0};
   pp.seed = 1;
