@@ -74,7 +74,7 @@ typedef struct {
   ibpt_u32 n;       /* the ray leaves v_n; n = 0 is the light */
 } lt_path_t;
 
-/* The camera's film quantities a splat needs, per pass. */
+/* 1 / (W*H): a splat's share, a pass being W*H light paths. */
 IBPT_DEVICE float lt_inv_paths(const ibpt_pass_params_t *pp) {
   return 1.0f / ((float)pp->width * (float)pp->height);
 }
