@@ -42,6 +42,13 @@ extern const char ibpt_kernel_source[];
 /* Paths per launch at least: a launch is the unit of cancellation, and
  * about a quarter of a second on a 2-core CPU, a few ms on a GPU. */
 #define IBPT_LAUNCH_PATHS_MIN (1u << 18)
+/* Paths per work-item and launch at least where the kernels regenerate
+ * paths (GPUs by default, regen_mode): a lane whose path ends starts the
+ * next of its queue, and only a queue of several paths gives it one
+ * (bench/results/path-regen-vm.md: the SIMT model's lane use with queues of
+ * 1, 4, 8, 16); launches are then this many times longer (a few tens of
+ * ms on a GPU), the work-items per launch the same. */
+#define IBPT_REGEN_QUEUE 8u
 /* Work-group size aimed at: 4 warps / 2 wavefronts, rounded to the
  * kernel's preferred multiple and capped by what it can launch. */
 #define IBPT_LOCAL_SIZE_TARGET 128u
@@ -113,12 +120,14 @@ static int enumerate(cl_device_id **ids_out, int *count, ibpt_diag_t *diag) {
 
 static void splat_mode(cl_device_id id, const char **std, const char **define,
                        const char **name);
+static int regen_mode(cl_device_id id);
 
 static void describe(cl_device_id id, ibpt_device_info_t *info) {
   memset(info, 0, sizeof(*info));
   const char *std, *define, *splat;
   splat_mode(id, &std, &define, &splat);
   snprintf(info->splat, sizeof(info->splat), "%s", splat);
+  info->regen = regen_mode(id);
   clGetDeviceInfo(id, CL_DEVICE_NAME, sizeof(info->name) - 1, info->name, NULL);
   clGetDeviceInfo(id, CL_DEVICE_VENDOR, sizeof(info->vendor) - 1, info->vendor, NULL);
   clGetDeviceInfo(id, CL_DRIVER_VERSION, sizeof(info->driver) - 1, info->driver, NULL);
@@ -304,8 +313,26 @@ static void splat_mode(cl_device_id id, const char **std, const char **define,
   }
 }
 
+/*
+ * Path regeneration in the pass kernels (kernels/ibpt.cl, IBPT_REGEN: a
+ * work-item starts its next path as soon as one ends instead of waiting
+ * at the end of each round for the longest path of its warp). The same
+ * image either way. $IBPT_REGEN=0 or 1 forces it; otherwise on for GPUs
+ * (SIMT lanes idle without it) and off for other devices, where a
+ * work-item runs alone on its core and nothing waits
+ * (bench/results/path-regen-vm.md).
+ */
+static int regen_mode(cl_device_id id) {
+  const char *force = getenv("IBPT_REGEN");
+  if (force && (strcmp(force, "0") == 0 || strcmp(force, "1") == 0)) return force[0] == '1';
+  cl_device_type type = 0;
+  clGetDeviceInfo(id, CL_DEVICE_TYPE, sizeof(type), &type, NULL);
+  return (type & CL_DEVICE_TYPE_GPU) != 0;
+}
+
 /* Build options: the OpenCL C standard (1.2, or the one the splat mode
- * needs) with its splat define, $IBPT_KERNEL_DEFINES (a tuning and
+ * needs) with its splat define, the path regeneration define
+ * (regen_mode), IBPT_LEAF_SIMD on CPUs, $IBPT_KERNEL_DEFINES (a tuning and
  * benchmarking knob, e.g. -DIBPT_SPLAT_XCHG) when it holds only option
  * characters, and $IBPT_MAX_REGISTERS (16..255) as a register cap where
  * the driver takes one (NVIDIA's cl_nv_compiler_options; others have no
@@ -329,8 +356,8 @@ static void build_options(cl_device_id id, char *buf, size_t len) {
   cl_device_type type = 0;
   clGetDeviceInfo(id, CL_DEVICE_TYPE, sizeof(type), &type, NULL);
   const char *simd = (type & CL_DEVICE_TYPE_CPU) ? " -DIBPT_LEAF_SIMD" : "";
-  snprintf(buf, len, "-cl-std=%s%s%s%s%s%s", std, define, simd, ok ? " " : "", ok ? extra : "",
-           regs);
+  snprintf(buf, len, "-cl-std=%s%s -DIBPT_REGEN=%d%s%s%s%s", std, define, regen_mode(id), simd,
+           ok ? " " : "", ok ? extra : "", regs);
 }
 
 static void cache_path(cl_device_id id, const ibpt_device_info_t *info, char *buf, size_t len) {
@@ -681,6 +708,7 @@ void ibpt_device_launch_shape(const ibpt_device_t *d, uint32_t pixels, uint32_t 
   if (l < 1) l = 1;
   uint64_t paths = d->launch_items > IBPT_LAUNCH_PATHS_MIN ? d->launch_items : IBPT_LAUNCH_PATHS_MIN;
   uint64_t st = (paths + l * pixels - 1) / (l * pixels);
+  if (d->info.regen && st < IBPT_REGEN_QUEUE) st = IBPT_REGEN_QUEUE;
   *lanes = (uint32_t)l;
   *steps = st < 1 ? 1 : (uint32_t)st;
 }
