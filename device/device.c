@@ -332,7 +332,7 @@ static int regen_mode(cl_device_id id) {
 
 /* Build options: the OpenCL C standard (1.2, or the one the splat mode
  * needs) with its splat define, the path regeneration define
- * (regen_mode), IBPT_LEAF_SIMD on CPUs, $IBPT_KERNEL_DEFINES (a tuning and
+ * (regen_mode), IBPT_CPU_SIMD on CPUs, $IBPT_KERNEL_DEFINES (a tuning and
  * benchmarking knob, e.g. -DIBPT_SPLAT_XCHG) when it holds only option
  * characters, and $IBPT_MAX_REGISTERS (16..255) as a register cap where
  * the driver takes one (NVIDIA's cl_nv_compiler_options; others have no
@@ -351,11 +351,12 @@ static void build_options(cl_device_id id, char *buf, size_t len) {
     snprintf(regs, sizeof(regs), " -cl-nv-maxrregcount=%d", n);
   const char *std, *define, *name;
   splat_mode(id, &std, &define, &name);
-  /* CPUs test a leaf packet's four triangles as one float4 SIMD test;
-   * GPUs (SIMT: float4 is four registers per work-item) loop the lanes. */
+  /* CPUs test a leaf packet's four triangles as one float4 SIMD test and
+   * find a node's hit slots with vector compares; GPUs (SIMT: a float4 is
+   * four registers per work-item) loop the lanes and slots. */
   cl_device_type type = 0;
   clGetDeviceInfo(id, CL_DEVICE_TYPE, sizeof(type), &type, NULL);
-  const char *simd = (type & CL_DEVICE_TYPE_CPU) ? " -DIBPT_LEAF_SIMD" : "";
+  const char *simd = (type & CL_DEVICE_TYPE_CPU) ? " -DIBPT_CPU_SIMD" : "";
   snprintf(buf, len, "-cl-std=%s%s -DIBPT_REGEN=%d%s%s%s%s", std, define, regen_mode(id), simd,
            ok ? " " : "", ok ? extra : "", regs);
 }

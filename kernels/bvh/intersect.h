@@ -10,6 +10,13 @@
 #include "../util/scene_view.h"
 #include "../texture/texture.h"
 
+/* The vector forms of the leaf and node tests: in kernels built for a CPU
+ * device (device.c passes -DIBPT_CPU_SIMD), unless IBPT_NO_CPU_SIMD (in
+ * $IBPT_KERNEL_DEFINES) asks for the GPUs' form there, to test it. */
+#if defined(IBPT_KERNEL_CODE) && defined(IBPT_CPU_SIMD) && !defined(IBPT_NO_CPU_SIMD)
+#define BVH_SIMD 1
+#endif
+
 /* The compiler and the validation make sure no tree needs more. */
 #define BVH_STACK_SIZE ((int)IBPT_BVH_STACK)
 
@@ -145,7 +152,7 @@ IBPT_DEVICE void node_links(IBPT_GLOBAL const ibpt_bvh_node_t *n, ibpt_u32 child
 #endif
 }
 
-#if defined(IBPT_KERNEL_CODE) && defined(IBPT_LEAF_SIMD)
+#ifdef BVH_SIMD
 /*
  * Moller-Trumbore, as intersect_triangle, on the four lanes of a leaf
  * packet at once: ok[i] is 1 when lane i's triangle is hit with tmin < t
@@ -153,7 +160,7 @@ IBPT_DEVICE void node_links(IBPT_GLOBAL const ibpt_bvh_node_t *n, ibpt_u32 child
  * t[i], u[i], v[i] are its distance and barycentrics. The lanes run as
  * float4 from ten aligned 16-byte loads (the leaf section is 16-byte
  * aligned and a packet is 160 bytes): in kernels built for a CPU only
- * (IBPT_LEAF_SIMD, device/device.c). Returns 1 when any lane was hit.
+ * (IBPT_CPU_SIMD, device/device.c). Returns 1 when any lane was hit.
  */
 IBPT_DEVICE int intersect_tri4(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf, ray_t r, float tmin,
                                float tmax, int ok[4], float t[4], float u[4], float v[4]) {
@@ -202,7 +209,7 @@ IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 
   int got_any = 0;
   for (ibpt_u32 k = 0; k * IBPT_LEAF_LANES < count; k++) {
     IBPT_GLOBAL const ibpt_bvh_leaf_t *lf = &scene_leaves(sc)[first + k];
-#if defined(IBPT_KERNEL_CODE) && defined(IBPT_LEAF_SIMD)
+#ifdef BVH_SIMD
     int ok[4];
     float t[4], u[4], v[4];
     int tris = intersect_tri4(lf, r, tmin, hit->t, ok, t, u, v);
@@ -219,7 +226,7 @@ IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 
         got = intersect_sphere(&scene_spheres(sc)[ref & ~IBPT_PRIM_SPHERE_BIT], r, tmin, &hit->t);
       } else {
         float th = hit->t;
-#if defined(IBPT_KERNEL_CODE) && defined(IBPT_LEAF_SIMD)
+#ifdef BVH_SIMD
         got = tris && ok[i] && t[i] < th;
         if (got) {
           th = t[i];
@@ -261,14 +268,15 @@ IBPT_DEVICE int bvh_lowest_bit(ibpt_u32 x) {
  * intersect_box4) and its links. Returns the bits (1 << slot) of the
  * interior children whose box the ray enters before tmax, *leaf_bits
  * those of the leaves; t[i], child[i] and count[i] are slot i's entry
- * distance and links (meaningful for the slots with a bit). On the device
- * the masks are float4 and uint4 comparisons, so that no branch depends
- * on which boxes were hit.
+ * distance and links (meaningful for the slots with a bit). On CPU
+ * devices (IBPT_CPU_SIMD) the masks are float4 and uint4 comparisons, so
+ * that no branch depends on which boxes were hit; GPUs and the host test
+ * the slots one by one (fewer registers per work-item).
  */
 IBPT_DEVICE ibpt_u32 intersect_node(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, vec3 inv_d,
                                     float tmin, float tmax, float t[4], ibpt_u32 child[4],
                                     ibpt_u32 count[4], ibpt_u32 *leaf_bits) {
-#ifdef IBPT_KERNEL_CODE
+#ifdef BVH_SIMD
   float4 t0;
   int4 ok = box4_slabs(n, o, inv_d, tmin, tmax, &t0);
   uint4 ch = ((IBPT_GLOBAL const uint4 *)n)[6], cn = ((IBPT_GLOBAL const uint4 *)n)[7];
