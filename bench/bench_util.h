@@ -30,4 +30,16 @@ static inline int bench_render(ibpt_device_t **devs, int n, const ibpt_buf_t *bl
   return err;
 }
 
+/* Squared error per pixel of `img` against `ref` (both npix * 3
+ * floats), the mean over the channels, into e[npix]. */
+static inline void bench_pixel_errors(const float *img, const float *ref, size_t npix, double *e) {
+  for (size_t i = 0; i < npix; i++) {
+    e[i] = 0;
+    for (int c = 0; c < 3; c++) {
+      double d = (double)img[3 * i + c] - ref[3 * i + c];
+      e[i] += d * d / 3;
+    }
+  }
+}
+
 #endif

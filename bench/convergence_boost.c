@@ -50,17 +50,6 @@ static int open_all(const char *defines, ibpt_device_t **devs, int max) {
   return open;
 }
 
-/* Squared error per pixel (mean over the channels). */
-static void pixel_errors(const float *img, const float *ref, size_t npix, double *e) {
-  for (size_t i = 0; i < npix; i++) {
-    e[i] = 0;
-    for (int c = 0; c < 3; c++) {
-      double d = (double)img[3 * i + c] - ref[3 * i + c];
-      e[i] += d * d / 3;
-    }
-  }
-}
-
 int main(int argc, char **argv) {
   if (argc != 6 && argc != 7) {
     fprintf(stderr, "usage: convergence_boost SCENE.json REF_SPP MAX_SPP PREFIX X0,Y0,X1,Y1 [K]\n");
@@ -167,7 +156,7 @@ int main(int argc, char **argv) {
                  1000 + 10 * k + (uint32_t)t, t == T_NEW ? K : 0, t != T_PT && ratio_auto, &r))
         return 1;
       ibpt_render_result_image(&r, img, NULL, NULL);
-      pixel_errors(img, ref, npix, err[t]);
+      bench_pixel_errors(img, ref, npix, err[t]);
       secs[t] = r.seconds;
       for (int g = 0; g < NREG; g++) {
         double s = 0;

@@ -34,6 +34,9 @@ def main():
                           label=f"{tech.upper()} caustic regions")
                 ax.loglog(x, [float(r["mse_all"]) for r in rs], "--s", color=colour, alpha=0.6,
                           label=f"{tech.upper()} whole image")
+                if rs and "mse_focus" in rs[0] and float(rs[0]["mse_focus"]) > 0:
+                    ax.loglog(x, [float(r["mse_focus"]) for r in rs], ":^", color=colour,
+                              alpha=0.8, label=f"{tech.upper()} focus seen through glass")
             ax.set_xlabel("samples per pixel (IBPT: PT + LT)" if xkey == "spp" else "seconds")
             ax.set_ylabel("mean squared error")
             ax.set_title(f"{name}: error vs {'samples' if xkey == 'spp' else 'time'}")

@@ -6,36 +6,46 @@
 # usage: bench/run_convergence.sh [REF_SPP] [MAX_SPP]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-ref=${1:-2048}
-max=${2:-64}
+ref=${1:-512}
+max=${2:-32}
 shared=${IBPT_SHARED_DIR:-../shared}
-cmake -S . -B build-bench -DCMAKE_BUILD_TYPE=Release > /dev/null
-cmake --build build-bench -j"$(nproc)" --target convergence > /dev/null
+# IBPT_BENCH_BUILD=DIR uses an existing build tree instead of build-bench;
+# IBPT_CONV_NAME=NAME writes bench/results/NAME-HOST.md (and its CSV, mask
+# and plot files) in place of convergence-HOST.
+b=${IBPT_BENCH_BUILD:-build-bench}
+name=${IBPT_CONV_NAME:-convergence}
+[ -n "${IBPT_BENCH_BUILD:-}" ] || cmake -S . -B "$b" -DCMAKE_BUILD_TYPE=Release > /dev/null
+cmake --build "$b" -j"$(nproc)" --target convergence > /dev/null
 if [ ! -x build-bench/venv/bin/python ]; then
   python3 -m venv build-bench/venv
   build-bench/venv/bin/pip install -q matplotlib
 fi
 mkdir -p bench/results
 host=$(hostname -s)
-out=bench/results/convergence-$host.md
+out=bench/results/$name-$host.md
 {
   echo "# Convergence benchmark, $(date -u +%Y-%m-%d)"
   echo
   echo "Machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores; OpenCL on PoCL (all devices)."
-  echo "Command: \`bench/run_convergence.sh $ref $max\`. Ratios are PT's MSE over IBPT's"
-  echo "(equal time: MSE x seconds, as MSE falls as 1/time for an unbiased estimator)."
-  echo "The reference's own noise (about 1/$((ref / max)) of the 64-spp IBPT error) inflates both MSEs;"
-  echo "the last column removes an estimate of it (IBPT's 1-spp MSE / (REF_SPP + 1))."
+  echo "Command: \`bench/run_convergence.sh $ref $max\`, load $(cut -d' ' -f1-3 /proc/loadavg) at the start."
+  echo "Ratios are PT's MSE over IBPT's at equal time (MSE x seconds, as MSE falls as 1/time"
+  echo "for an unbiased estimator) and at equal rays (MSE x rays traced: deterministic, the"
+  echo "figure to read on a loaded machine), the reference's own noise (a quarter of the squared"
+  echo "difference of its two halves) removed; regions and rules in bench/convergence.c."
   for s in cornell-glass glasses; do
     echo
     echo "## $s"
     echo
-    build-bench/bench/convergence "$shared/scenes/$s.json" "$ref" "$max" "build-bench/conv-$s"
-    cp "build-bench/conv-$s.csv" "bench/results/convergence-$s-$host.csv"
-    cp "build-bench/conv-$s-mask.png" "bench/results/convergence-$s-mask.png"
+    # cornell-glass's focus region: the glass sphere's lower half and the
+    # focus under it, seen through it (256x256 pixels); glasses: anywhere.
+    box=0,0,100000,100000
+    [ "$s" = cornell-glass ] && box=125,130,220,235
+    IBPT_FOCUS_BOX=$box "$b"/bench/convergence "$shared/scenes/$s.json" "$ref" "$max" "$b/conv-$s"
+    cp "$b/conv-$s.csv" "bench/results/$name-$s-$host.csv"
+    cp "$b/conv-$s-mask.png" "bench/results/$name-$s-mask.png"
   done
 } | tee "$out"
-build-bench/venv/bin/python bench/plot_convergence.py bench/results/convergence-$host.png \
-  "cornell-glass=bench/results/convergence-cornell-glass-$host.csv" \
-  "glasses=bench/results/convergence-glasses-$host.csv"
-echo "wrote $out and bench/results/convergence-$host.png"
+build-bench/venv/bin/python bench/plot_convergence.py "bench/results/$name-$host.png" \
+  "cornell-glass=bench/results/$name-cornell-glass-$host.csv" \
+  "glasses=bench/results/$name-glasses-$host.csv"
+echo "wrote $out and bench/results/$name-$host.png"

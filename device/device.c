@@ -632,10 +632,11 @@ int ibpt_device_set_pt_map(ibpt_device_t *d, const uint8_t *map, uint32_t boost,
   if (boost < 2 || boost > IBPT_PT_BOOST_MAX)
     return ibpt_diag_set(diag, IBPT_EINVAL, "set_pt_map: pt_boost %u not in 2..%u", boost,
                          IBPT_PT_BOOST_MAX);
+  uint32_t top = ibpt_pt_map_multiplier(boost, IBPT_PT_CLASS_CAUSTIC);
   for (size_t i = 0; i < d->film_pixels; i++)
-    if (map[i] < 1 || map[i] > boost)
+    if (map[i] < 1 || map[i] > top)
       return ibpt_diag_set(diag, IBPT_EINVAL, "set_pt_map: pixel %zu has multiplier %u, not in 1..%u",
-                           i, map[i], boost);
+                           i, map[i], top);
   cl_int err = clEnqueueWriteBuffer(d->queue, d->pmap, CL_TRUE, 0, d->film_pixels, map, 0, NULL, NULL);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "uploading the PT multiplier map");
   d->pmap_boost = boost;

@@ -291,8 +291,12 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   if (st.use[0] && st.use[1] && opts->pt_boost > 1) {
     st.pt_boost = opts->pt_boost;
     map = malloc(pixels);
-    err = map ? ibpt_pt_map_compute(blob, len, st.pt_boost, map, diag)
-              : ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the PT map");
+    if (!map)
+      err = ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the PT map");
+    else if (opts->pt_map)
+      memcpy(map, opts->pt_map, pixels);
+    else
+      err = ibpt_pt_map_compute(blob, len, st.pt_boost, map, diag);
   }
   map_seconds = map ? now_seconds() - map_seconds : 0.0;
   for (int i = 0; i < num_devs && !err; i++) {

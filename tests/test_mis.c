@@ -313,7 +313,8 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
 /* Traces `paths` PT and LT paths (LT only when n_lt > 0) of the scene at
  * 48x48, with the lens radius set to `aperture` when it is >= 0. */
 /* Map kinds for check_scene_map(): none, the renderer's own (specular
- * first hits get K = 4), a pseudo-random one with every value 1..4. */
+ * first hits get K = 4, those that show a caustic 4K), a pseudo-random
+ * one with every value 1..4K. */
 enum { MAP_NONE, MAP_SPECULAR, MAP_RANDOM };
 
 static void check_scene_map(const char *path, uint32_t paths, float n_pt, float n_lt, float aperture,
@@ -328,12 +329,20 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
     ibpt_diag_t diag = {{0}};
     ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, boost, map, &diag), 0);
   }
+  /* The renderer's map holds K and the caustic class's multiplier; the
+   * random one every value up to the latter. */
+  uint32_t top = ibpt_pt_map_multiplier(boost, IBPT_PT_CLASS_CAUSTIC);
+  long at_top = 0;
   for (uint32_t i = 0; i < 48 * 48; i++) {
-    if (map_kind == MAP_RANDOM) map[i] = (uint8_t)(1 + (rng_mix64(i + 12345) >> 40) % boost);
-    if (map_kind != MAP_NONE) ASSERT(map[i] >= 1 && map[i] <= boost);
+    if (map_kind == MAP_RANDOM) map[i] = (uint8_t)(1 + (rng_mix64(i + 12345) >> 40) % top);
+    if (map_kind != MAP_NONE) ASSERT(map[i] >= 1 && map[i] <= top);
     boosted += map_kind != MAP_NONE && map[i] > 1;
+    at_top += map_kind != MAP_NONE && map[i] == top;
   }
-  if (map_kind != MAP_NONE) ASSERT(boosted > 0);
+  if (map_kind != MAP_NONE) {
+    ASSERT(boosted > 0);
+    printf("map: %ld pixels above 1, %ld at %u\n", boosted, at_top, top);
+  }
   g_map = map_kind == MAP_NONE ? NULL : map;
   g_pixel_checked = g_pixel_edge = 0;
   scene_t sc = scene_view((const unsigned char *)blob.base);
@@ -773,6 +782,9 @@ int main(void) {
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   check_scene_map(path, 60000, 1, 1, 0.3f, 21, 51, MAP_RANDOM);
   check_scene_map(path, 60000, 1, 1, -1, 0, 51, MAP_SPECULAR);
+  /* A caustic seen through glass: the map's caustic class (4K). */
+  snprintf(path, sizeof(path), "%s/scenes/hidden-caustic.json", test_source_dir());
+  check_scene_map(path, 60000, 1, 1, 0.3f, 0, 51, MAP_SPECULAR);
   printf("test_mis: all passed\n");
   return 0;
 }

@@ -15,6 +15,8 @@
 
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
+#include "camera/camera.h"
+#include "integrator/surface.h"
 #include "render_util.h"
 #include "pbr_ref.h"
 #include "test_util.h"
@@ -527,6 +529,88 @@ static void test_launch_size_independence(ibpt_device_t **devs, int ndev) {
 }
 
 /*
+ * The map's pixel classes (ibpt_pt_map_classify): the multipliers of each
+ * class; on hidden-caustic (a caustic seen only through a glass sphere)
+ * some specular-first pixels are of the caustic class, brighter than the
+ * other specular-first pixels on average and with over twice their
+ * variance per PT path (the class finds the caustic, not just glass); on `cornell`
+ * (the caustic scene's blob with every material made diffuse) none is
+ * specular. `blob` is cornell-caustic at 32x32.
+ */
+static void test_pt_map_classes(const ibpt_buf_t *cornell) {
+  ASSERT_EQ_INT(ibpt_pt_map_multiplier(1, IBPT_PT_CLASS_CAUSTIC), 1);
+  ASSERT_EQ_INT(ibpt_pt_map_multiplier(4, IBPT_PT_CLASS_DIFFUSE), 1);
+  ASSERT_EQ_INT(ibpt_pt_map_multiplier(4, IBPT_PT_CLASS_SPECULAR), 4);
+  ASSERT_EQ_INT(ibpt_pt_map_multiplier(4, IBPT_PT_CLASS_CAUSTIC), 4 * IBPT_PT_CAUSTIC_FACTOR);
+  ASSERT_EQ_INT(ibpt_pt_map_multiplier(IBPT_PT_BOOST_MAX, IBPT_PT_CLASS_CAUSTIC), IBPT_PT_MAP_MAX);
+  ASSERT(IBPT_PT_MAP_MAX <= 255); /* one byte per pixel */
+  ibpt_diag_t diag = {{0}};
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/hidden-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  enum { S = 48 };
+  ASSERT_EQ_INT(load_blob(path, S, S, &blob), 0);
+  uint8_t cls[S * S], again[S * S];
+  ASSERT_EQ_INT(ibpt_pt_map_classify(blob.base, blob.len, cls, &diag), 0);
+  ASSERT_EQ_INT(ibpt_pt_map_classify(blob.base, blob.len, again, &diag), 0);
+  ASSERT(memcmp(cls, again, sizeof(cls)) == 0);
+  /* The specular-first pixels are those of the first-hit test. */
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  camera_t cam = camera_load(&sc);
+  uint32_t n[3] = {0, 0, 0};
+  for (uint32_t i = 0; i < S * S; i++) {
+    ray_t r;
+    r.o = cam.origin;
+    r.d = v3_normalize(camera_film_dir(&cam, (float)(i % S) + 0.5f, (float)(i / S) + 0.5f));
+    hit_t h;
+    int spec = 0;
+    if (scene_intersect(&sc, r, 0.0f, 3.0e38f, 0, &h)) {
+      surface_t s = surface_at(&sc, r, &h);
+      spec = bsdf_is_delta(&s.mat);
+    }
+    ASSERT_EQ_INT(cls[i] != IBPT_PT_CLASS_DIFFUSE, spec);
+    n[cls[i]]++;
+  }
+  printf("pt map classes, hidden-caustic %dx%d: diffuse %u, specular %u, caustic %u\n", S, S, n[0],
+         n[1], n[2]);
+  ASSERT(n[IBPT_PT_CLASS_CAUSTIC] >= 4);
+  ASSERT(n[IBPT_PT_CLASS_SPECULAR] >= 4);
+  /* Mean luminance and variance per path of each class, from two
+   * independent PT renders (no map: pt) of 32 samples. */
+  ibpt_render_result_t r[2];
+  ibpt_device_t *dev = NULL;
+  ASSERT_EQ_INT(ibpt_device_open(0, &dev, &diag), 0);
+  for (int k = 0; k < 2; k++)
+    ASSERT_EQ_INT(render_blob_boost(&dev, 1, &blob, IBPT_TECHNIQUE_PT, 32, 5 + (uint32_t)k, 0, &r[k]), 0);
+  double mean[3] = {0, 0, 0}, var[3] = {0, 0, 0};
+  for (uint32_t i = 0; i < S * S; i++) {
+    double l[2];
+    for (int k = 0; k < 2; k++)
+      l[k] = (0.2126 * r[k].pt_sum[3 * i] + 0.7152 * r[k].pt_sum[3 * i + 1] +
+              0.0722 * r[k].pt_sum[3 * i + 2]) / 32.0;
+    mean[cls[i]] += (l[0] + l[1]) / (2.0 * n[cls[i]]);
+    var[cls[i]] += (l[0] - l[1]) * (l[0] - l[1]) / 2 * 32 / n[cls[i]];
+  }
+  printf("pt map classes: mean luminance specular %.3g, caustic %.3g; variance per path %.3g, %.3g\n",
+         mean[1], mean[2], var[1], var[2]);
+  ASSERT(mean[IBPT_PT_CLASS_CAUSTIC] > 1.3 * mean[IBPT_PT_CLASS_SPECULAR]);
+  ASSERT(var[IBPT_PT_CLASS_CAUSTIC] > 2 * var[IBPT_PT_CLASS_SPECULAR]);
+  for (int k = 0; k < 2; k++) ibpt_render_result_free(&r[k]);
+  ibpt_device_close(dev);
+  free(blob.base);
+  /* Nothing specular: all diffuse. */
+  ibpt_buf_t plain = {malloc(cornell->len), cornell->len};
+  memcpy(plain.base, cornell->base, cornell->len);
+  const ibpt_scene_header_t *hd = (const void *)plain.base;
+  ibpt_material_t *mats = (ibpt_material_t *)(plain.base + hd->off_materials);
+  for (uint32_t m = 0; m < hd->num_materials; m++) mats[m].type = IBPT_MAT_DIFFUSE;
+  uint8_t c32[32 * 32];
+  ASSERT_EQ_INT(ibpt_pt_map_classify(plain.base, plain.len, c32, &diag), 0);
+  for (uint32_t i = 0; i < 32 * 32; i++) ASSERT_EQ_INT(c32[i], IBPT_PT_CLASS_DIFFUSE);
+  free(plain.base);
+}
+
+/*
  * The per-pixel PT multiplier map (issue 11): the map is a deterministic
  * function of the scene, K where a specular surface is seen first; a run
  * without it is refused; with it, a pixel of multiplier 1 keeps the same
@@ -547,13 +631,17 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, map, &diag), 0);
   ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, again, &diag), 0);
   ASSERT(memcmp(map, again, np) == 0);
+  uint8_t cls[32 * 32];
+  ASSERT_EQ_INT(ibpt_pt_map_classify(blob.base, blob.len, cls, &diag), 0);
   uint32_t boosted = 0;
   for (uint32_t i = 0; i < np; i++) {
-    ASSERT(map[i] == 1 || map[i] == K);
-    boosted += map[i] == K;
+    ASSERT(cls[i] <= IBPT_PT_CLASS_CAUSTIC);
+    ASSERT_EQ_INT(map[i], ibpt_pt_map_multiplier(K, cls[i]));
+    boosted += map[i] > 1;
   }
   printf("pt map: %u of %u pixels see a specular surface first (K = %u)\n", boosted, np, K);
   ASSERT(boosted > np / 50 && boosted < np / 2);
+  test_pt_map_classes(&blob);
   ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, 1, again, &diag), 0);
   for (uint32_t i = 0; i < np; i++) ASSERT_EQ_INT(again[i], 1);
   ASSERT(ibpt_pt_map_compute(blob.base, blob.len, IBPT_PT_BOOST_MAX + 1, again, &diag) != 0);
@@ -568,7 +656,7 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   float *film = malloc(np * 4 * sizeof(float));
   uint64_t rays;
   ASSERT_EQ_INT(ibpt_device_run_pass(devs[0], IBPT_TECH_PT, &pp, film, &rays, &diag), IBPT_EINVAL);
-  map[0] = (uint8_t)(K + 1);
+  map[0] = (uint8_t)(ibpt_pt_map_multiplier(K, IBPT_PT_CLASS_CAUSTIC) + 1);
   ASSERT_EQ_INT(ibpt_device_set_pt_map(devs[0], map, K, &diag), IBPT_EINVAL);
   ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, map, &diag), 0);
   free(film);

@@ -60,11 +60,12 @@ int ibpt_device_set_scene(ibpt_device_t *dev, const void *blob, size_t len,
 
 /*
  * The per-pixel PT multiplier map of an ibpt render with pt_boost K (the
- * pass parameter; README "Per-pixel PT samples"): m(p) = K where the ray
- * through pixel p's centre and the lens centre first meets a specular
- * (delta) surface, the pixels whose paths light tracing cannot connect to
- * the lens (it reaches them only by lens hits), and 1 elsewhere; K = 1
- * gives all 1. A deterministic function of the blob (which must have
+ * pass parameter; README "Per-pixel PT samples"): m(p) =
+ * ibpt_pt_map_multiplier(K, class of p) (ibpt_pt_map_classify): above 1
+ * where the ray through pixel p's centre and the lens centre first meets
+ * a specular (delta) surface, the pixels whose paths light tracing cannot
+ * connect to the lens (it reaches them only by lens hits), most where it
+ * shows a caustic, and 1 elsewhere; K = 1 gives all 1. A deterministic function of the blob (which must have
  * passed ibpt_scene_validate) and K, the same bits on every machine, so
  * workers rendering parts of one job recompute the same map. `map` holds
  * width * height bytes, row-major. Returns 0 or IBPT_EINVAL.
@@ -82,8 +83,47 @@ int ibpt_device_set_scene(ibpt_device_t *dev, const void *blob, size_t len,
 int ibpt_pt_map_compute(const void *blob, size_t len, uint32_t boost, uint8_t *map,
                         ibpt_diag_t *diag);
 
+/* Pixel classes of the map (ibpt_pt_map_classify). */
+#define IBPT_PT_CLASS_DIFFUSE 0  /* the centre ray meets a non-specular surface first, or nothing */
+#define IBPT_PT_CLASS_SPECULAR 1 /* it meets a mirror or glass first */
+/* ... and the first non-specular point behind the specular chain gets
+ * light through a mirror or glass (a caustic seen through glass):
+ * specular-diffuse-specular paths that only PT's implicit hits make. */
+#define IBPT_PT_CLASS_CAUSTIC 2
+
 /*
- * Uploads the multiplier map (width * height bytes, each in 1..boost) of
+ * The class of every pixel (width * height bytes, row-major, into `cls`):
+ * the ray through the pixel's centre and the lens centre is followed
+ * through up to 8 specular vertices (refracting where glass refracts,
+ * else reflecting) to its first non-specular point x; a pixel is of the
+ * caustic class when one of 76 fixed, cosine-distributed directions from
+ * x, followed the same way, meets a light after a specular vertex.
+ * Deterministic like ibpt_pt_map_compute (a few hundred host rays per
+ * specular-first pixel). Returns 0 or IBPT_EINVAL.
+ */
+int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t *diag);
+
+/* The caustic class gets this many times K (capped at IBPT_PT_MAP_MAX):
+ * the sqrt(V/c) rule (README "Per-pixel PT samples") measured 2.1x the specular
+ * class's multiplier on cornell-glass, whose own rule says 8 where K is 4
+ * (bench/results/convergence-glass-focus-vm.md); 4 gives the caustic
+ * class the rule's 16 at the default K while K stays 4 for the LT-carried
+ * caustic's sake. */
+#define IBPT_PT_CAUSTIC_FACTOR 4u
+/* The largest multiplier of any pixel: the map holds a byte per pixel,
+ * and a launch's longest work-item is this many times its shortest (only
+ * at caustic-class pixels, about 1% of cornell-glass's). */
+#define IBPT_PT_MAP_MAX 64u
+
+/* The multiplier m of a pixel of class `cls` under pt_boost K = `boost`:
+ * 1 for K <= 1 or a diffuse-first pixel, K for the specular class, and
+ * min(IBPT_PT_CAUSTIC_FACTOR K, IBPT_PT_MAP_MAX) for the caustic class
+ * (README "Per-pixel PT samples"). */
+uint32_t ibpt_pt_map_multiplier(uint32_t boost, int cls);
+
+/*
+ * Uploads the multiplier map (width * height bytes, each in 1..
+ * ibpt_pt_map_multiplier(boost, IBPT_PT_CLASS_CAUSTIC)) of
  * the scene last set, for passes with pt_boost == boost (2..
  * IBPT_PT_BOOST_MAX); ibpt_device_run_pass refuses a pt_boost > 1 whose
  * map was not set since the last ibpt_device_set_scene.
@@ -189,6 +229,11 @@ typedef struct {
    * 0 or 1: none): a PT sample is K paths where the pixel sees a
    * specular surface first, weighted accordingly in both passes. */
   uint32_t pt_boost;
+  /* With pt_boost > 1: NULL computes the map (ibpt_pt_map_compute); else
+   * this one is used, width * height bytes in 1..
+   * ibpt_pt_map_multiplier(pt_boost, IBPT_PT_CLASS_CAUSTIC), the
+   * caller's (bench/convergence.c compares map rules with it). */
+  const uint8_t *pt_map;
 } ibpt_render_opts_t;
 
 typedef struct {
