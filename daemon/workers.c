@@ -190,7 +190,7 @@ void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin) {
 
 int worker_may_take(const worker_t *w, const job_t *j) {
   if (w->admin != WORKER_ACTIVE) return 0;
-  if (j->pt_boost > 1 && w->pt_boost_max < j->pt_boost) return 0;
+  if (j->pt_boost > 1 && (w->pt_boost_max < j->pt_boost || w->pt_map != IBPT_WIRE_PT_MAP_RULE)) return 0;
   for (uint32_t i = 0; i < j->num_require; i++) {
     uint32_t k = 0;
     while (k < w->num_tags && strcmp(w->tags[k], j->require[i])) k++;
@@ -275,6 +275,7 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   w->num_tags = m->num_tags;
   memcpy(w->tags, m->tags, sizeof(w->tags));
   w->pt_boost_max = m->pt_boost_max;
+  w->pt_map = m->pt_map;
   ibpt_sha256_hex(m->token, strlen(m->token), w->token_sha256);
   free(m);
   w->admin = admin_remembered(w->name);

@@ -407,7 +407,7 @@ int ibpt_tags_parse(const char *list, size_t len, char tags[][IBPT_WIRE_TAG_MAX]
 
 /*
  * Encodes a HELLO (name, token, protocol, devices[], scenes[], tags[] and
- * pt_boost_max when > 1) into a
+ * pt_boost_max and pt_map when > 1) into a
  * malloc'ed frame at `*out` that the caller frees. Returns 0, IBPT_ENOMEM,
  * or IBPT_EINVAL for a value the decoder would refuse (a string too long
  * for its buffer, an unknown device type, a bad scene hash, more than 64
@@ -448,6 +448,8 @@ int ibpt_msg_hello_encode(const ibpt_msg_hello_t *m, ibpt_buf_t *out) {
   }
   if (m->num_tags > IBPT_WIRE_MAX_TAGS || m->pt_boost_max > IBPT_WIRE_PT_BOOST_MAX) enc_fail(&e, IBPT_EINVAL);
   if (m->pt_boost_max > 1) enc_u53(&e, root, "pt_boost_max", m->pt_boost_max);
+  if (m->pt_map > IBPT_WIRE_PT_MAP_RULE_MAX) enc_fail(&e, IBPT_EINVAL);
+  if (m->pt_map > 1) enc_u53(&e, root, "pt_map", m->pt_map);
   cJSON *tags = m->num_tags && !e.err ? enc_array(&e, root, "tags", m->num_tags) : NULL;
   for (uint32_t i = 0; tags != NULL && i < m->num_tags; i++) {
     if (!ibpt_tag_ok(m->tags[i], strnlen(m->tags[i], IBPT_WIRE_TAG_MAX))) {
@@ -545,6 +547,9 @@ int ibpt_msg_hello_decode(const ibpt_frame_t *f, ibpt_msg_hello_t *m, ibpt_diag_
   m->pt_boost_max = 1;
   if (cJSON_GetObjectItemCaseSensitive(root, "pt_boost_max") != NULL)
     rc = dec_u32(&d, root, "pt_boost_max", "pt_boost_max", 1, IBPT_WIRE_PT_BOOST_MAX, &m->pt_boost_max);
+  m->pt_map = 1;
+  if (rc == 0 && cJSON_GetObjectItemCaseSensitive(root, "pt_map") != NULL)
+    rc = dec_u32(&d, root, "pt_map", "pt_map", 1, IBPT_WIRE_PT_MAP_RULE_MAX, &m->pt_map);
 done:
   cJSON_Delete(root);
   return rc;

@@ -575,15 +575,19 @@ static void test_memory_budget_refuses_huge_films(void) {
 }
 
 /* Issue 11: a worker that predates the PT multiplier map (no pt_boost_max
- * in its HELLO) renders every ASSIGN with m = 1, which mixed into a job of
- * pt_boost 4 would bias it: it gets the job of pt_boost=1, never the one of
- * the default pt_boost, which waits for workers; the job says its K. */
-static void test_pt_boost_needs_a_worker_with_the_map(daemon_proc_t *d) {
+ * in its HELLO) renders every ASSIGN with m = 1, and one of another map
+ * rule (HELLO's pt_map, e.g. the first rule, without the caustic class)
+ * computes another map; either, mixed into a job of pt_boost 4, would
+ * bias it: it gets the job of pt_boost=1, never the one of the default
+ * pt_boost, which waits for workers; the job says its K. */
+static void pt_boost_worker_case(daemon_proc_t *d, const char *name, uint32_t pt_boost_max,
+                                 uint32_t pt_map) {
   fake_worker_t w;
   memset(&w, 0, sizeof(w));
   w.addr = d->workers;
-  w.name = "old-worker";
-  w.pt_boost_max = 1;
+  w.name = name;
+  w.pt_boost_max = pt_boost_max;
+  w.pt_map = pt_map;
   worker_launch(&w);
   char *plain = submit_ok(d->http, "width=8&height=8&spp=2&pt_boost=1&name=plain");
   char *boosted = submit_ok(d->http, "width=8&height=8&spp=2&name=boosted");
@@ -597,8 +601,9 @@ static void test_pt_boost_needs_a_worker_with_the_map(daemon_proc_t *d) {
   ASSERT_EQ_INT(r.status, 200);
   j = cJSON_Parse(r.body.data);
   free(r.body.data);
-  printf("pt_boost: a worker without the PT map rendered the pt_boost=1 job; the job of pt_boost %g is "
-         "%s, waiting for %s\n", farm_num(j, "pt_boost"), farm_str(j, "state"), farm_str(j, "waiting_for"));
+  printf("pt_boost: worker %s (pt_boost_max %u, pt_map %u) rendered the pt_boost=1 job; the job of "
+         "pt_boost %g is %s, waiting for %s\n", name, pt_boost_max, pt_map, farm_num(j, "pt_boost"),
+         farm_str(j, "state"), farm_str(j, "waiting_for"));
   ASSERT_EQ_INT(farm_num(j, "pt_boost"), IBPT_PT_BOOST_DEFAULT);
   ASSERT_STR_EQ(farm_str(j, "state"), "queued");
   ASSERT_STR_EQ(farm_str(j, "waiting_for"), "workers");
@@ -607,6 +612,11 @@ static void test_pt_boost_needs_a_worker_with_the_map(daemon_proc_t *d) {
   fake_worker_stop(&w);
   free(plain);
   free(boosted);
+}
+
+static void test_pt_boost_needs_a_worker_with_the_map(daemon_proc_t *d) {
+  pt_boost_worker_case(d, "old-worker", 1, 0);
+  pt_boost_worker_case(d, "first-rule-worker", 0, 1);
 }
 
 /* Making room (for --max-jobs, or in the memory budget) forgets the

@@ -96,12 +96,15 @@ static void test_hello_roundtrip(void) {
   ASSERT_EQ_INT(g->num_scenes, 2);
   ASSERT(strcmp(g->scenes[0], H64) == 0 && strcmp(g->scenes[1], H64B) == 0);
   ASSERT_EQ_INT(g->pt_boost_max, 1); /* absent: a worker without the PT map */
+  ASSERT_EQ_INT(g->pt_map, 1);       /* absent: the first map rule */
   free(b.base);
   m->pt_boost_max = 4;
+  m->pt_map = IBPT_WIRE_PT_MAP_RULE;
   ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &b), 0);
   f = parse_whole(&b);
   ASSERT_EQ_INT(ibpt_msg_hello_decode(&f, g, &diag), 0);
   ASSERT_EQ_INT(g->pt_boost_max, 4);
+  ASSERT_EQ_INT(g->pt_map, IBPT_WIRE_PT_MAP_RULE);
   /* The wrong decoder refuses the frame by type. */
   ibpt_msg_assign_t a;
   ASSERT_EQ_INT(ibpt_msg_assign_decode(&f, &a, &diag), IBPT_EPARSE);
@@ -834,6 +837,9 @@ static const bad_t bad_cases[] = {
     {"HELLO pt_boost_max over the cap", K_DECODE, IBPT_MSG_HELLO,
      "{'name':'w','token':'t','protocol':1,'devices':[],'scenes':[],'pt_boost_max':99}", 0, P_NONE,
      IBPT_EPARSE, "HELLO: key \"pt_boost_max\": must be an integer in 1..16"},
+    {"HELLO pt_map 0", K_DECODE, IBPT_MSG_HELLO,
+     "{'name':'w','token':'t','protocol':1,'devices':[],'scenes':[],'pt_map':0}", 0, P_NONE,
+     IBPT_EPARSE, "HELLO: key \"pt_map\": must be an integer in 1..255"},
     {"sample_count 0", K_DECODE, IBPT_MSG_ASSIGN,
      "{" ASG_A ASG_B "'sample_count':0,'n_pt':1,'n_lt':0}", 0, P_NONE, IBPT_EPARSE,
      "key \"sample_count\": must be an integer in 1..4294967295"},

@@ -36,6 +36,7 @@
 #define BACKOFF_MAX_MS 10000
 
 _Static_assert(IBPT_WIRE_PT_BOOST_MAX == IBPT_PT_BOOST_MAX, "ASSIGN's pt_boost cap is the device's");
+_Static_assert(IBPT_WIRE_PT_MAP_RULE == IBPT_PT_MAP_RULE, "HELLO's pt_map is the device's map rule");
 
 typedef struct job_item {
   ibpt_msg_assign_t a;
@@ -467,6 +468,7 @@ static void send_hello(farm_t *f) {
   m->protocol = IBPT_WIRE_VERSION;
   m->num_tags = f->opt->num_tags;
   m->pt_boost_max = IBPT_PT_BOOST_MAX; /* it builds the PT map for any K (see map_for) */
+  m->pt_map = IBPT_WIRE_PT_MAP_RULE;     /* ibpt_pt_map_compute's rule */
   memcpy(m->tags, f->opt->tags, sizeof(m->tags));
   /* Under the lock: a device's thread marks it failed. */
   pthread_mutex_lock(&f->lock);

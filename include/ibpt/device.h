@@ -110,6 +110,10 @@ int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t
  * class the rule's 16 at the default K while K stays 4 for the LT-carried
  * caustic's sake. */
 #define IBPT_PT_CAUSTIC_FACTOR 4u
+/* The map rule ibpt_pt_map_compute follows (HELLO's pt_map,
+ * IBPT_WIRE_PT_MAP_RULE): 2, the classes with the caustic one. Change it
+ * with any change of the map. */
+#define IBPT_PT_MAP_RULE 2u
 /* The largest multiplier of any pixel: the map holds a byte per pixel,
  * and a launch's longest work-item is this many times its shortest (only
  * at caustic-class pixels, about 1% of cornell-glass's). */

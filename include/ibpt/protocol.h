@@ -26,7 +26,10 @@
  *                    (the largest ASSIGN pt_boost it renders, 1..
  *                    IBPT_WIRE_PT_BOOST_MAX; absent: 1, a worker that
  *                    predates the PT multiplier map and renders every
- *                    ASSIGN with m = 1, so it gets no job with pt_boost > 1)
+ *                    ASSIGN with m = 1, so it gets no job with pt_boost > 1),
+ *                    optional pt_map (the map rule it computes, see
+ *                    IBPT_WIRE_PT_MAP_RULE; absent: 1; a worker whose rule
+ *                    is not the daemon's gets no job with pt_boost > 1)
  *   WELCOME    d->w  worker_id, heartbeat_ms
  *   SCENE_REQ  w->d  scene
  *   SCENE      d->w  scene, raw_size; payload = zstd(compiled blob)
@@ -162,6 +165,14 @@ void ibpt_sha256_hex(const void *data, size_t len, char out[IBPT_SHA256_HEX_LEN]
 /* ASSIGN's pt_boost cap: IBPT_PT_BOOST_MAX of ibpt/device.h (one PT
  * sample is at most that many paths; worker/farm.c checks they agree). */
 #define IBPT_WIRE_PT_BOOST_MAX 16u
+/* The PT multiplier map rule of this build (HELLO's pt_map): 1, K at the
+ * pixels that see a specular surface first (the first map); 2, also 4K
+ * where such a pixel shows a caustic (ibpt_pt_map_classify). Every worker
+ * of a job must compute the same map (both passes' weights use it), so a
+ * job with pt_boost > 1 goes only to workers of the daemon's rule. */
+#define IBPT_WIRE_PT_MAP_RULE 2u
+/* The largest pt_map a HELLO may carry (a byte; later rules decode). */
+#define IBPT_WIRE_PT_MAP_RULE_MAX 255u
 
 /* 1 when s[0..n) is a tag: 1..31 bytes of [a-z0-9_.-] starting with a
  * letter or digit. */
@@ -193,6 +204,7 @@ typedef struct {
   uint32_t num_tags;                       /* 0 when the key is absent */
   char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
   uint32_t pt_boost_max; /* 1 when the key is absent (written only when > 1) */
+  uint32_t pt_map;       /* the map rule; 1 when the key is absent (written only when > 1) */
 } ibpt_msg_hello_t;
 
 typedef struct {
