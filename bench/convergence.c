@@ -41,7 +41,8 @@
  * box), IBPT_FOCUS_GAIN=G (in place of FOCUS_GAIN), IBPT_RATIO=1:1 (IBPT at 1:1; default auto), IBPT_PT_BOOST=K
  * (IBPT's K, 1 off; default IBPT_PT_BOOST_DEFAULT), IBPT_CONV_SIZE=WxH
  * (another film size), IBPT_CONV_PREV=1 (also IBPT with the previous map
- * rule, K at every specular-first pixel: rows "N prev"). The reference is cached in PREFIX-ref.bin; writes
+ * rule, K at every specular-first pixel: rows "N prev"; =S:C, S there and
+ * C at the caustic class's pixels). The reference is cached in PREFIX-ref.bin; writes
  * PREFIX.csv and PREFIX-mask.png (lt white, focus red, other caustic-class
  * pixels blue, the rest the dimmed reference); prints Markdown tables.
  */
@@ -241,10 +242,21 @@ int main(int argc, char **argv) {
    * map rule (K at every specular-first pixel, the caustic class too),
    * for the comparison with the step before. */
   const char *prev_env = getenv("IBPT_CONV_PREV");
-  int nvar = prev_env && !strcmp(prev_env, "1") && boost > 1 ? 3 : 2;
+  unsigned prev_s = boost, prev_c = boost;
+  int nvar = prev_env && (!strcmp(prev_env, "1") || sscanf(prev_env, "%u:%u", &prev_s, &prev_c) == 2) &&
+                     boost > 1 && prev_s >= 1 && prev_c >= 1 && prev_s <= IBPT_PT_MAP_MAX &&
+                     prev_c <= IBPT_PT_MAP_MAX
+                 ? 3
+                 : 2;
   static const char *const var_name[3] = {"pt", "ibpt", "ibpt-prev"};
   uint8_t *prev_map = malloc(npix);
-  for (size_t i = 0; i < npix; i++) prev_map[i] = cls[i] == IBPT_PT_CLASS_DIFFUSE ? 1 : (uint8_t)boost;
+  for (size_t i = 0; i < npix; i++)
+    prev_map[i] = (uint8_t)(cls[i] == IBPT_PT_CLASS_DIFFUSE   ? 1
+                            : cls[i] == IBPT_PT_CLASS_CAUSTIC ? prev_c
+                                                              : prev_s);
+  if (nvar == 3)
+    printf("ibpt-prev (rows \"N prev\"): map %u at specular-first pixels, %u at caustic-class ones\n\n",
+           prev_s, prev_c);
   double *err[3] = {malloc(sizeof(double) * npix), malloc(sizeof(double) * npix),
                     malloc(sizeof(double) * npix)};
   double pooled[3][NREG] = {{0}}, pooled_rays[3][NREG] = {{0}}, secs[3] = {0, 0, 0},
@@ -261,7 +273,8 @@ int main(int argc, char **argv) {
       o.spp = spp;
       /* The previous rule renders the same samples as the new one. */
       o.seed = 1000 + 10 * k + (uint32_t)(t == 2 ? 1 : t);
-      o.pt_boost = t == 0 ? 0 : boost;
+      /* A caller's map is checked against pt_boost's largest multiplier. */
+      o.pt_boost = t == 0 ? 0 : t == 2 ? IBPT_PT_BOOST_MAX : boost;
       o.pt_map = t == 2 ? prev_map : NULL;
       o.ratio_auto = t > 0 && ratio_auto;
       o.rr_depth_override = UINT32_MAX;

@@ -15,7 +15,7 @@ def load(path):
     rows = {"pt": [], "ibpt": []}
     with open(path) as f:
         for r in csv.DictReader(f):
-            rows[r["technique"]].append(r)
+            rows.setdefault(r["technique"], []).append(r)
     return rows
 
 

@@ -37,8 +37,9 @@ out=bench/results/$name-$host.md
     echo "## $s"
     echo
     # cornell-glass's focus region: the glass sphere's lower half and the
-    # focus under it, seen through it (256x256 pixels); glasses: anywhere.
-    box=0,0,100000,100000
+    # focus under it, seen through it (256x256 pixels); glasses has none
+    # (its caustic region is the LT-carried one, as issue 11 judges it).
+    box=0,0,0,0
     [ "$s" = cornell-glass ] && box=125,130,220,235
     IBPT_FOCUS_BOX=$box "$b"/bench/convergence "$shared/scenes/$s.json" "$ref" "$max" "$b/conv-$s"
     cp "$b/conv-$s.csv" "bench/results/$name-$s-$host.csv"

@@ -649,7 +649,7 @@ static const ibpt_opt_t submit_opts[S_COUNT] = {
                                            "run of '#' for the frame number, frame.####.exr)"},
     [S_FPS] = {"--fps", NULL, "F", "frames per second of glTF animations (default 24)"},
     [S_BOOST] = {"--pt-boost", NULL, "K", "ibpt's PT paths per sample at pixels that see a mirror or\n"
-                                        "glass first, 1..16, 1 off (default 4, as ibpt-render)"},
+                                        "glass first, 1..16, 1 off (default 8, as ibpt-render)"},
 };
 
 static int bad_value(cli_t *c, const char *opt, const char *v, const char *want) {

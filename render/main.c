@@ -39,7 +39,7 @@ enum {
 
 #define STR_(x) #x
 #define STR(x) STR_(x)
-_Static_assert(IBPT_PT_BOOST_MAX == 16u && DEFAULT_PT_BOOST == 4u, "--pt-boost's help text");
+_Static_assert(IBPT_PT_BOOST_MAX == 16u && DEFAULT_PT_BOOST == 8u, "--pt-boost's help text");
 /* ibpt-render's options; --help is written from this table. */
 static const ibpt_opt_t render_opts[O_COUNT] = {
     [O_OUT] = {"--out", "-o", "IMAGE", ".exr writes the OpenEXR (radiance and each pass), .png an\n"
@@ -53,7 +53,7 @@ static const ibpt_opt_t render_opts[O_COUNT] = {
     [O_RATIO] = {"--ratio", NULL, "auto|1:1", "ibpt: PT:LT split, auto (default) from measured cost\n"
                                              "and variance (--spp N is then 2N passes in all)"},
     [O_PT_BOOST] = {"--pt-boost", NULL, "K", "ibpt: K PT paths per sample at pixels that see a\n"
-                                             "specular surface first (1..16, default 4; 1: off)"},
+                                             "specular surface first (1..16, default 8; 1: off)"},
     [O_SEED] = {"--seed", NULL, "S", "job seed (default 1)"},
     [O_DEVICES] = {"--devices", NULL, "all|LIST", "devices to use, e.g. 0,2 (default all)"},
     [O_WIDTH] = {"--width", NULL, "W", "override the film width (with --height)"},

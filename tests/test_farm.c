@@ -209,7 +209,7 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   expect_clean(id, spp, 7, devs, ndev, "two workers");
   /* Issue 11: the job carries ibpt-render's default pt_boost to every
    * worker, whose PT and LT passes both use the map: the farm's image is
-   * ibpt-render's with --pt-boost 4 (expect_clean). The scene has pixels
+   * ibpt-render's with the default --pt-boost (expect_clean). The scene has pixels
    * where the map is K (its glass), and there the render without the map
    * differs, so that comparison fails when the farm leaves the map out. */
   cJSON *j = job_get(id);

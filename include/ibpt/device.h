@@ -78,8 +78,12 @@ int ibpt_device_set_scene(ibpt_device_t *dev, const void *blob, size_t len,
  * pt_boost (one scene and seed give one image either way): where a pixel
  * sees a specular surface first light tracing has no strategy, and IBPT
  * would otherwise give it fewer PT paths per second than a pure PT render
- * (bench/results/convergence-boost-vm.md). */
-#define IBPT_PT_BOOST_DEFAULT 4u
+ * (bench/results/convergence-boost-vm.md). 8 rather than 4: with
+ * --ratio auto every region of cornell-glass and glasses, the LT-carried
+ * caustic included, has a lower error at equal rays
+ * (bench/results/convergence-glass-focus-vm.md), and the sqrt(V/c) rule
+ * says 8-10 (cornell-glass) and 13-38 (glasses) for the specular class. */
+#define IBPT_PT_BOOST_DEFAULT 8u
 int ibpt_pt_map_compute(const void *blob, size_t len, uint32_t boost, uint8_t *map,
                         ibpt_diag_t *diag);
 
@@ -104,11 +108,12 @@ int ibpt_pt_map_compute(const void *blob, size_t len, uint32_t boost, uint8_t *m
 int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t *diag);
 
 /* The caustic class gets this many times K (capped at IBPT_PT_MAP_MAX):
- * the sqrt(V/c) rule (README "Per-pixel PT samples") measured 2.1x the specular
- * class's multiplier on cornell-glass, whose own rule says 8 where K is 4
- * (bench/results/convergence-glass-focus-vm.md); 4 gives the caustic
- * class the rule's 16 at the default K while K stays 4 for the LT-carried
- * caustic's sake. */
+ * the sqrt(V/c) rule (README "Per-pixel PT samples"), which minimises the
+ * whole image's error, gives it 1.3-2.0x the specular class's multiplier
+ * on cornell-glass and glasses; 4 is above that for the error of the
+ * focus seen through glass, the region issue 11 judges (at K = 8, 64 in
+ * place of 32 there no longer lowers it:
+ * bench/results/convergence-glass-focus-vm.md). */
 #define IBPT_PT_CAUSTIC_FACTOR 4u
 /* The map rule ibpt_pt_map_compute follows (HELLO's pt_map,
  * IBPT_WIRE_PT_MAP_RULE): 2, the classes with the caustic one. Change it
