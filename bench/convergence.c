@@ -50,6 +50,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "bench_util.h"
 #include "ibpt/device.h"
@@ -177,7 +178,12 @@ int main(int argc, char **argv) {
 
   /* Regions. */
   uint8_t *cls = malloc(npix);
+  struct timespec t0, t1;
+  clock_gettime(CLOCK_MONOTONIC, &t0);
   if (ibpt_pt_map_classify(blob.base, blob.len, cls, &diag)) return 1;
+  clock_gettime(CLOCK_MONOTONIC, &t1);
+  printf("map classes computed in %.3f s (host, one thread)\n",
+         (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec));
   /* The median luminance of the diffuse-first pixels (robust to the
    * lights and caustics among them). */
   double *lums = malloc(sizeof(double) * npix), diffuse_lum = 0;
