@@ -410,6 +410,12 @@ void ibpt_job_print_details(FILE *f, const cJSON *job, const cJSON *workers) {
   if (p.has_pt && p.has_lt && cJSON_GetArraySize(ratio) == 2)
     fprintf(f, " (ratio pt:lt %g:%g)", cJSON_GetArrayItem(ratio, 0)->valuedouble,
             cJSON_GetArrayItem(ratio, 1)->valuedouble);
+  /* pt_boost K: PT paths per PT sample where a pixel sees a specular
+   * surface first (technique ibpt only; 1 is off). */
+  const cJSON *boost = cJSON_GetObjectItemCaseSensitive(job, "pt_boost");
+  if (p.has_pt && p.has_lt && cJSON_IsNumber(boost))
+    fprintf(f, "\n  pt boost     %s%s", ibpt_fmt_field(job, "pt_boost", a, sizeof(a)),
+            boost->valuedouble == 1 ? " (off)" : " PT paths per PT sample where a pixel sees a mirror or glass first");
   fprintf(f, "\n  priority     %s\n", ibpt_fmt_field(job, "priority", a, sizeof(a)));
   fprintf(f, "  resolution   %sx%s\n", ibpt_fmt_field(job, "width", a, sizeof(a)),
           ibpt_fmt_field(job, "height", b, sizeof(b)));

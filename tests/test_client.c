@@ -347,7 +347,7 @@ static void test_bundle_refusals(void) {
 static const char g_jobs_json[] =
     "{\"jobs\": ["
     "{\"id\": \"3\", \"name\": \"cornell\", \"state\": \"running\", \"technique\": \"ibpt\","
-    " \"ratio\": [1, 1], \"priority\": 0, \"width\": 256, \"height\": 256,"
+    " \"ratio\": [1, 1], \"pt_boost\": 4, \"priority\": 0, \"width\": 256, \"height\": 256,"
     " \"spp_target\": 64, \"time_limit\": 0, \"spp_pt\": 12, \"spp_lt\": 12,"
     " \"samples_per_second\": 1.2e6, \"eta_seconds\": 40.5, \"elapsed_seconds\": 10.1,"
     " \"created\": \"2026-12-12T17:00:00Z\", \"error\": null,"
@@ -454,6 +454,8 @@ static void test_format(void) {
   ASSERT_STR_CONTAINS(text, "job 3 \"cornell\"\n");
   ASSERT_STR_CONTAINS(text, "  state        running\n");
   ASSERT_STR_CONTAINS(text, "  technique    ibpt (ratio pt:lt 1:1)\n");
+  /* The job's pt_boost, as the JSON has it (issue 11). */
+  ASSERT_STR_CONTAINS(text, "  pt boost     4 PT paths per PT sample where a pixel sees a mirror or glass first\n");
   ASSERT_STR_CONTAINS(text, "  resolution   256x256\n");
   ASSERT_STR_CONTAINS(text, "  progress     18%  pt 12/64 spp  lt 12/64 spp\n");
   ASSERT_STR_CONTAINS(text, "  devices      w1 (gpu-node-3) device 0 pthread-x  role pt  810k samples/s\n");
