@@ -619,9 +619,11 @@ typedef enum { WORKER_ACTIVE = 0, WORKER_DRAINING, WORKER_DISABLED } worker_admi
 const char *worker_admin_name(int admin);
 /* The connected, welcomed worker with this id, or NULL. */
 worker_t *worker_find(daemon_t *d, uint64_t id);
-/* Sets `w`'s admin state (and its name's); disabling takes its assignments
- * back (CANCEL sent, ranges reissued). Call from the loop, outside sends. */
-void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin);
+/* Sets `w`'s admin state (and its name's), stored in the database first;
+ * disabling takes its assignments back (CANCEL sent, ranges reissued).
+ * Call from the loop, outside sends. 0, or store_put_worker_admin's
+ * IBPT_ENOSPC / IBPT_EIO (reason in `diag`) with nothing changed. */
+int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, ibpt_diag_t *diag);
 /* At a start: a name's state read back from the database (a value that
  * is no state is ignored). */
 void worker_admin_restore(daemon_t *d, const char *name, int admin);
@@ -658,7 +660,8 @@ void ops_load_require(daemon_t *d);
 void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o);
 /* POST /api/v1/workers/ID/drain|disable|enable (`rest` is "ID/ACTION"):
  * returns 0 with the worker's JSON in *out (the caller owns it), or
- * IBPT_ENOTFOUND or IBPT_EMETHOD with the reason in `err`. */
+ * IBPT_ENOTFOUND, IBPT_EMETHOD, or worker_set_admin's IBPT_ENOSPC /
+ * IBPT_EIO (the state not stored, nothing changed) with the reason in `err`. */
 int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **out, char *err, size_t cap);
 
 /* store.c */
@@ -684,10 +687,12 @@ int store_put_job_sync(daemon_t *d, const job_t *j);
  * (replacing that slot's row), with the row writes. */
 void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, double wall, const char *event,
                    const char *text);
-/* A worker name's admin state (0, active: its row deleted), committed
- * before it returns (an admin's action is rare and its 200 promises it
- * outlives a restart). 0 or IBPT_EIO. */
-int store_put_worker_admin(daemon_t *d, const char *name, int admin);
+/* A worker name's admin state (0, active: its row deleted) and, when
+ * `forget` is not NULL, that name's row deleted, committed together before
+ * it returns (an admin's action is rare and its 200 promises it outlives
+ * a restart). 0, or IBPT_ENOSPC / IBPT_EIO with the reason in `diag` and
+ * the database unchanged. */
+int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, ibpt_diag_t *diag);
 /* Row-write batches and writes so far (/metrics); the queue's state, freed at exit. */
 void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops);
 void store_rows_free(daemon_t *d);

@@ -230,7 +230,13 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
     snprintf(err, cap, "worker %llu: no such worker connected", id);
     return IBPT_ENOTFOUND;
   }
-  worker_set_admin(d, w, admin);
+  ibpt_diag_t diag = {{0}};
+  int st = worker_set_admin(d, w, admin, &diag);
+  if (st) {
+    snprintf(err, cap, "worker %llu: its %s state could not be stored (nothing changed): %s", id,
+             worker_admin_name((int)admin), diag.msg);
+    return st;
+  }
   cJSON *o = cJSON_CreateObject();
   char sid[32];
   snprintf(sid, sizeof(sid), "%llu", id);

@@ -536,21 +536,37 @@ void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, doubl
   rows_push(d, o);
 }
 
-int store_put_worker_admin(daemon_t *d, const char *name, int admin) {
-  if (!d->db) return IBPT_EIO;
+/* One admin row: `name`'s state, or its row deleted for the active state.
+ * 0, or IBPT_ENOSPC (a full disk or database) / IBPT_EIO. */
+static int admin_row(sqlite3 *db, const char *name, int admin) {
   sqlite3_stmt *st;
   const char *sql = admin ? "INSERT OR REPLACE INTO worker_admin(name, admin) VALUES(?, ?)"
                           : "DELETE FROM worker_admin WHERE name = ?";
-  if (sqlite3_prepare_v2(d->db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
+  if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
   sqlite3_bind_text(st, 1, name, -1, SQLITE_STATIC);
   if (admin) sqlite3_bind_int(st, 2, admin);
   int rc = sqlite3_step(st);
   sqlite3_finalize(st);
-  if (rc != SQLITE_DONE) {
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: worker %s: %s\n", name, sqlite3_errmsg(d->db));
-    return IBPT_EIO;
-  }
-  return 0;
+  if (rc == SQLITE_DONE) return 0;
+  return sqlite3_errcode(db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO;
+}
+
+int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, ibpt_diag_t *diag) {
+  if (!d->db) return ibpt_diag_set(diag, IBPT_EIO, "no database is open");
+  /* One savepoint: both rows or neither, so that a failure leaves the
+   * database as the caller's unchanged memory. */
+  if (sqlite3_exec(d->db, "SAVEPOINT worker_admin", NULL, NULL, NULL) != SQLITE_OK)
+    return ibpt_diag_set(diag, sqlite3_errcode(d->db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO, "sqlite: %s",
+                         sqlite3_errmsg(d->db));
+  int err = admin_row(d->db, name, admin);
+  if (!err && forget) err = admin_row(d->db, forget, WORKER_ACTIVE);
+  if (!err && sqlite3_exec(d->db, "RELEASE worker_admin", NULL, NULL, NULL) != SQLITE_OK)
+    err = sqlite3_errcode(d->db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO;
+  if (!err) return 0;
+  ibpt_diag_set(diag, err, "sqlite: %s", sqlite3_errmsg(d->db));
+  ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: worker %s: %s\n", name, diag->msg);
+  sqlite3_exec(d->db, "ROLLBACK TO worker_admin; RELEASE worker_admin", NULL, NULL, NULL);
+  return err;
 }
 
 void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops) {

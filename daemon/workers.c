@@ -121,21 +121,32 @@ static int admin_remembered(const char *name) {
   return WORKER_ACTIVE;
 }
 
+/* The slot `name`'s state `admin` goes to (ADMIN_NAMES_MAX: none, an
+ * active name not remembered), and the name that slot's entry would
+ * forget to make room (into `forgot`, "" if none). Changes nothing. */
+static unsigned admin_slot(const char *name, int admin, char forgot[IBPT_WIRE_NAME_MAX]) {
+  forgot[0] = '\0';
+  for (unsigned i = 0; i < ADMIN_NAMES_MAX; i++)
+    if (g_admin[i].admin && !strcmp(g_admin[i].name, name)) return i;
+  if (admin == WORKER_ACTIVE) return ADMIN_NAMES_MAX;
+  unsigned slot = g_admin_next;
+  if (g_admin[slot].admin) snprintf(forgot, IBPT_WIRE_NAME_MAX, "%s", g_admin[slot].name);
+  return slot;
+}
+
+/* Remembers `name`'s state in the slot admin_slot() gave. */
+static void admin_remember_at(unsigned slot, const char *name, int admin) {
+  if (slot == ADMIN_NAMES_MAX) return;
+  if (slot == g_admin_next && !(g_admin[slot].admin && !strcmp(g_admin[slot].name, name)))
+    g_admin_next = (g_admin_next + 1) % ADMIN_NAMES_MAX;
+  snprintf(g_admin[slot].name, sizeof(g_admin[slot].name), "%s", name);
+  g_admin[slot].admin = admin;
+}
+
 /* Remembers `name`'s state; returns the name it forgot to make room
  * (into `forgot`, "" if none). */
 static void admin_remember(const char *name, int admin, char forgot[IBPT_WIRE_NAME_MAX]) {
-  unsigned slot = ADMIN_NAMES_MAX;
-  forgot[0] = '\0';
-  for (unsigned i = 0; i < ADMIN_NAMES_MAX; i++)
-    if (g_admin[i].admin && !strcmp(g_admin[i].name, name)) slot = i;
-  if (slot == ADMIN_NAMES_MAX) {
-    if (admin == WORKER_ACTIVE) return;
-    slot = g_admin_next;
-    g_admin_next = (g_admin_next + 1) % ADMIN_NAMES_MAX;
-    if (g_admin[slot].admin) snprintf(forgot, IBPT_WIRE_NAME_MAX, "%s", g_admin[slot].name);
-  }
-  snprintf(g_admin[slot].name, sizeof(g_admin[slot].name), "%s", name);
-  g_admin[slot].admin = admin;
+  admin_remember_at(admin_slot(name, admin, forgot), name, admin);
 }
 
 void worker_admin_restore(daemon_t *d, const char *name, int admin) {
@@ -155,16 +166,19 @@ worker_t *worker_find(daemon_t *d, uint64_t id) {
   return NULL;
 }
 
-void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin) {
+int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, ibpt_diag_t *diag) {
   ibpt_log_fields_t lf = {.worker = w->id, .peer = w->name};
+  /* The database first: a state it could not keep is not taken (the
+   * admin is told, and a restart cannot undo what was answered). */
+  char forgot[IBPT_WIRE_NAME_MAX];
+  unsigned slot = admin_slot(w->name, (int)admin, forgot);
+  int err = store_put_worker_admin(d, w->name, (int)admin, forgot[0] ? forgot : NULL, diag);
+  if (err) return err;
+  admin_remember_at(slot, w->name, (int)admin);
   if (w->admin != (int)admin)
     ibpt_log_line(IBPT_LOG_INFO, &lf, "worker %llu (%s): %s", (unsigned long long)w->id, w->name,
              worker_admin_name((int)admin));
   w->admin = (int)admin;
-  char forgot[IBPT_WIRE_NAME_MAX];
-  admin_remember(w->name, (int)admin, forgot);
-  if (forgot[0]) store_put_worker_admin(d, forgot, WORKER_ACTIVE);
-  store_put_worker_admin(d, w->name, (int)admin);
   if (admin == WORKER_DISABLED) {
     /* Its work is taken back now: the worker stops it (CANCEL of each of
      * its jobs) and the ranges go to other devices at once. A result that
@@ -186,6 +200,7 @@ void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin) {
     assignments_release_worker(d, w);
   }
   d->dirty = 1;
+  return 0;
 }
 
 int worker_may_take(const worker_t *w, const job_t *j) {

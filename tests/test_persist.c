@@ -5,7 +5,8 @@
  *    reconnects to the restarted daemon: a job submitted then gets no
  *    assignment (no eligible device, the worker handed nothing) until the
  *    worker is enabled, then finishes with exact counts; a drained one
- *    stays drained;
+ *    stays drained; an admin action the database refuses is a 500 that
+ *    changes nothing;
  *  - a job's event log (GET /api/v1/jobs/ID/log) comes back after the kill
  *    with every entry it had, in order, then a "restored" entry; a deleted
  *    job's log rows leave the database with it;
@@ -59,7 +60,9 @@ static const cJSON *worker_get(const char *name, double secs, cJSON **all) {
   return farm_worker_get(g_d.http, name, secs, all);
 }
 
-static long worker_action(const char *name, const char *action) {
+/* POST of `action` to worker `name`; its status, and its body into
+ * `body` (malloc'ed, NUL-terminated) when `body` is not NULL. */
+static long worker_action_body(const char *name, const char *action, char **body) {
   char path[300], url[400];
   cJSON *all;
   const cJSON *w = worker_get(name, 120, &all);
@@ -69,9 +72,16 @@ static long worker_action(const char *name, const char *action) {
   snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
   farm_buf_t b;
   long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  if (body) {
+    *body = calloc(1, b.len + 1);
+    ASSERT(*body != NULL);
+    if (b.len) memcpy(*body, b.data, b.len);
+  }
   free(b.data);
   return st;
 }
+
+static long worker_action(const char *name, const char *action) { return worker_action_body(name, action, NULL); }
 
 static const char *worker_state(const char *name) {
   static char state[32];
@@ -146,6 +156,58 @@ static long long db_wait_at_least(const char *sql, long long n) {
     v = db_int(sql);
   }
   return v;
+}
+
+/* Runs `sql` on the database (the daemon may be running: WAL). */
+static void db_exec(const char *sql) {
+  char db[400];
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  sqlite3 *sq;
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  sqlite3_busy_timeout(sq, 60000);
+  char *msg = NULL;
+  int rc = sqlite3_exec(sq, sql, NULL, NULL, &msg);
+  if (rc != SQLITE_OK) fprintf(stderr, "sqlite: %s: %s\n", sql, msg ? msg : sqlite3_errstr(rc));
+  sqlite3_free(msg);
+  ASSERT_EQ_INT(rc, SQLITE_OK);
+  sqlite3_close(sq);
+}
+
+/* `action` on wp while the database refuses the write: a 500 naming why,
+ * and wp's state still `state` (memory and database). */
+static void expect_admin_refused(const char *action, const char *state) {
+  char *body = NULL;
+  ASSERT_EQ_INT(worker_action_body("wp", action, &body), 500);
+  cJSON *e = cJSON_Parse(body);
+  ASSERT(e != NULL);
+  ASSERT_STR_CONTAINS(farm_str(e, "error"), "could not be stored (nothing changed)");
+  ASSERT_STR_CONTAINS(farm_str(e, "error"), "test: the disk refuses");
+  cJSON_Delete(e);
+  free(body);
+  ASSERT(!strcmp(worker_state("wp"), state));
+}
+
+/* Class: an admin action answered 200 (and taken in memory) that the
+ * database did not keep, so that a restart silently undoes it. The
+ * database refuses by triggers (deterministic, unlike a full disk). */
+static void test_admin_store_fails(void) {
+  ASSERT(!strcmp(worker_state("wp"), "active"));
+  db_exec("CREATE TRIGGER test_no_insert BEFORE INSERT ON worker_admin BEGIN SELECT RAISE(ABORT, 'test: the disk "
+          "refuses'); END; CREATE TRIGGER test_no_delete BEFORE DELETE ON worker_admin BEGIN SELECT RAISE(ABORT, "
+          "'test: the disk refuses'); END;");
+  expect_admin_refused("disable", "active");
+  expect_admin_refused("drain", "active");
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
+  /* Refused while leaving a stored state: it stays, in both. */
+  db_exec("DROP TRIGGER test_no_insert");
+  ASSERT_EQ_INT(worker_action("wp", "drain"), 200);
+  expect_admin_refused("enable", "draining");
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin WHERE name = 'wp' AND admin = 1"), 1);
+  db_exec("DROP TRIGGER test_no_delete");
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  ASSERT(!strcmp(worker_state("wp"), "active"));
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
+  printf("admin state the database refused: 500 with the reason, the state unchanged in memory and on disk\n");
 }
 
 /* Class: a worker's admin state forgotten by a daemon restart (it gets
@@ -458,6 +520,7 @@ int main(int argc, char **argv) {
   test_group_status();
   test_log_survives();
   test_disabled_survives();
+  test_admin_store_fails();
   test_migration();
   test_damaged_rows();
   farm_stop(wp, SIGTERM);
