@@ -429,10 +429,11 @@ job_wait_t jobinfo_waiting(const job_t *j);
 double jobinfo_last_modified(daemon_t *d, job_t *j);
 /* Frees the job's info (job_forget). */
 void jobinfo_free(job_t *j);
-/* At a start: a log entry read back from the database (checked: a row
- * not in its slot is ignored), then, once all are, the "restored" entry. */
-void jobinfo_log_restore(daemon_t *d, job_t *j, uint64_t slot, uint64_t seq, double wall, const char *event,
-                         const char *text);
+/* At a start: a log entry read back from the database (checked by
+ * joblog_row_check, daemon/joblog.h), then, once all are, the "restored"
+ * entry. */
+struct joblog_entry;
+void jobinfo_log_restore(daemon_t *d, job_t *j, const struct joblog_entry *e);
 void jobinfo_restored(daemon_t *d, job_t *j);
 
 /* continue.c: POST /api/v1/jobs/ID/continue. -1: not given. spp: the new

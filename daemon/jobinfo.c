@@ -33,25 +33,13 @@
 #include "ibpt/progress.h"
 #include "ibpt/scene.h"
 #include "internal.h"
+#include "joblog.h"
 
-/* Log entries kept per job: the first JOBLOG_HEAD (submission, start,
- * the first workers) and the latest JOBLOG_MAX - JOBLOG_HEAD; 48 entries
- * of 144 bytes are 7 KiB a job, 7 MiB at --max-jobs 1024. */
-#define JOBLOG_HEAD 8
-#define JOBLOG_MAX 48
-/* Entries a job's log may count, read back from the database: far more
- * than a job logs (a few per state change), so a larger number is damage. */
-#define JOBLOG_SEQ_MAX (1ull << 40)
 /* Devices remembered per job to log each one once when it first takes
  * part (and when its worker leaves); beyond, one "more devices" entry. */
 #define JOBINFO_PARTS 16
 
-typedef struct {
-  uint64_t seq; /* which entry of the job's log this is (0 first) */
-  double wall;  /* seconds since the epoch */
-  char event[16];
-  char text[120];
-} log_entry_t;
+typedef joblog_entry_t log_entry_t;
 
 struct job_info {
   daemon_t *d; /* to persist log entries */
@@ -89,14 +77,9 @@ static double wall_now(void) {
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-/* The slot of entry `k` in a job's log. */
-static size_t log_slot(uint64_t k) {
-  return k < JOBLOG_HEAD ? (size_t)k : JOBLOG_HEAD + (size_t)((k - JOBLOG_HEAD) % (JOBLOG_MAX - JOBLOG_HEAD));
-}
-
 static void log_add(job_info_t *x, double wall, const char *event, const char *fmt, va_list ap) {
   uint64_t k = x->logged++;
-  size_t slot = log_slot(k);
+  size_t slot = joblog_slot(k);
   log_entry_t *e = &x->log[slot];
   e->seq = k;
   e->wall = wall;
@@ -160,18 +143,11 @@ static job_info_t *info_get(daemon_t *d, job_t *j) {
   return x;
 }
 
-void jobinfo_log_restore(daemon_t *d, job_t *j, uint64_t slot, uint64_t seq, double wall, const char *event,
-                         const char *text) {
-  /* Outside bytes: an entry must sit in its own slot, at a time that is one. */
-  if (seq > JOBLOG_SEQ_MAX || slot != log_slot(seq) || !isfinite(wall) || wall < 0 || wall > 1e11) return;
+void jobinfo_log_restore(daemon_t *d, job_t *j, const joblog_entry_t *e) {
   job_info_t *x = j->info ? j->info : info_new(d, j);
   if (!x) return;
-  log_entry_t *e = &x->log[slot];
-  e->seq = seq;
-  e->wall = wall;
-  snprintf(e->event, sizeof(e->event), "%s", event);
-  snprintf(e->text, sizeof(e->text), "%s", text);
-  if (seq >= x->logged) x->logged = seq + 1;
+  x->log[joblog_slot(e->seq)] = *e;
+  if (e->seq >= x->logged) x->logged = e->seq + 1;
 }
 
 void jobinfo_restored(daemon_t *d, job_t *j) {
@@ -429,7 +405,7 @@ cJSON *jobinfo_log_json(daemon_t *d, job_t *j) {
   cJSON *arr = cJSON_AddArrayToObject(o, "entries");
   uint64_t n = x ? x->logged : 0, dropped = n > JOBLOG_MAX ? n - JOBLOG_MAX : 0;
   for (uint64_t k = 0; k < n; k = k + 1 == JOBLOG_HEAD ? JOBLOG_HEAD + dropped : k + 1) {
-    const log_entry_t *e = &x->log[log_slot(k)];
+    const log_entry_t *e = &x->log[joblog_slot(k)];
     if (e->seq != k || !e->event[0]) continue; /* lost to a crash before it was written */
     cJSON *it = cJSON_CreateObject();
     char t[40], text[sizeof(e->text)];

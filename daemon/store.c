@@ -31,6 +31,7 @@
 #include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "internal.h"
+#include "joblog.h"
 #include "state_file.h"
 
 /* The database's PRAGMA user_version: 2 is the jobs table of this layout
@@ -1227,7 +1228,7 @@ static void sweep_folders(daemon_t *d) {
   closedir(dir);
 }
 
-/* The jobs' logs, read back as outside bytes (jobinfo_log_restore checks
+/* The jobs' logs, read back as outside bytes (joblog_row_check checks
  * each row against its job's log layout); rows of jobs no longer there
  * (a forget cut off by a crash) are deleted. Then each job's log notes
  * this start. */
@@ -1241,11 +1242,15 @@ static void load_logs(daemon_t *d) {
       uint64_t id = (uint64_t)sqlite3_column_int64(st, 0);
       if (!j || j->id != id) j = job_find(d, id);
       if (!j) continue;
-      int64_t slot = sqlite3_column_int64(st, 1), seq = sqlite3_column_int64(st, 2);
-      const char *event = (const char *)sqlite3_column_text(st, 4), *text = (const char *)sqlite3_column_text(st, 5);
-      if (slot < 0 || seq < 0) continue;
-      jobinfo_log_restore(d, j, (uint64_t)slot, (uint64_t)seq, sqlite3_column_double(st, 3), event ? event : "",
-                          text ? text : "");
+      /* Text before bytes: sqlite3_column_bytes gives the length of the text form. */
+      const char *event = (const char *)sqlite3_column_text(st, 4);
+      size_t event_len = (size_t)sqlite3_column_bytes(st, 4);
+      const char *text = (const char *)sqlite3_column_text(st, 5);
+      size_t text_len = (size_t)sqlite3_column_bytes(st, 5);
+      joblog_entry_t e;
+      if (joblog_row_check(sqlite3_column_int64(st, 1), sqlite3_column_int64(st, 2), sqlite3_column_double(st, 3),
+                           event, event_len, text, text_len, &e) == 0)
+        jobinfo_log_restore(d, j, &e);
     }
     sqlite3_finalize(st);
   }

@@ -60,7 +60,7 @@ IBPT_TEST_IMAGE_SIDE=256 run_ctest build-tsan \
   -R '^(test_scheduler|test_daemon_http|test_hostile|test_events|test_farm|test_import|test_ops\.farm|test_conn)$'
 echo "== fuzz targets (bounded time, clang libFuzzer)"
 CC=clang cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DIBPT_FUZZ=ON > /dev/null
-cmake --build build-fuzz -j"$jobs" --target fuzz_blob fuzz_scene fuzz_frame fuzz_bundle fuzz_exr fuzz_hdr fuzz_png fuzz_jpeg fuzz_mesh fuzz_gltf fuzz_query fuzz_checkpoint fuzz_state_scene fuzz_cookie fuzz_sse fuzz_httphead
+cmake --build build-fuzz -j"$jobs" --target fuzz_blob fuzz_scene fuzz_frame fuzz_bundle fuzz_exr fuzz_hdr fuzz_png fuzz_jpeg fuzz_mesh fuzz_gltf fuzz_query fuzz_checkpoint fuzz_state_scene fuzz_cookie fuzz_joblog fuzz_sse fuzz_httphead
 run_ctest build-fuzz -R '^fuzz_'
 echo "== GPU compile check (offline nvptx64 and amdgcn compilers; no GPU needed)"
 if bash bench/gpu_compile_check.sh build-test build-test/gpu-compile.md; then

@@ -136,6 +136,12 @@ ibpt_fuzz_target(state_scene
   INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/kernels/shared
   LIBS OpenSSL::Crypto m)
 
+# The job-log rows the daemon reads back from its database (issue 12).
+ibpt_fuzz_target(joblog
+  SOURCES ${CMAKE_SOURCE_DIR}/daemon/joblog.c ${CMAKE_SOURCE_DIR}/base/utf8.c
+  INCLUDES ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/daemon
+  LIBS m)
+
 # The Cookie header the event stream reads its token from.
 ibpt_fuzz_target(cookie
   SOURCES ${CMAKE_SOURCE_DIR}/daemon/cookie.c
