@@ -351,6 +351,12 @@ int state_scene_encode(const void *blob, size_t len, ibpt_buf_t *out) {
 }
 
 int state_scene_parse(const void *buf, size_t len, ibpt_buf_t *blob, ibpt_diag_t *diag) {
+  return state_scene_parse_ex(buf, len, blob, NULL, NULL, diag);
+}
+
+int state_scene_parse_ex(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *from,
+                         char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
+  if (from) *from = 0;
   blob->base = NULL;
   blob->len = 0;
   const unsigned char *p = NULL;
@@ -361,13 +367,20 @@ int state_scene_parse(const void *buf, size_t len, ibpt_buf_t *blob, ibpt_diag_t
   char *copy = malloc(plen ? plen : 1);
   if (!copy) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for a scene of %zu bytes", plen);
   memcpy(copy, p, plen);
+  if (stored_sha) {
+    ibpt_sha256_t h;
+    SHA256((const unsigned char *)copy, plen, h.b);
+    ibpt_sha256_to_hex(&h, stored_sha);
+  }
   ibpt_diag_t vd = {{0}};
-  if (ibpt_scene_validate(copy, plen, &vd) != 0) {
+  uint32_t version = 0;
+  if (ibpt_scene_upgrade(copy, plen, &version, &vd) != 0 || ibpt_scene_validate(copy, plen, &vd) != 0) {
     free(copy);
     return ibpt_diag_set(diag, IBPT_EFORMAT, "%.400s", vd.msg);
   }
   blob->base = copy;
   blob->len = plen;
+  if (from) *from = version;
   return 0;
 }
 

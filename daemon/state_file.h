@@ -100,6 +100,12 @@ int state_scene_encode(const void *blob, size_t len, ibpt_buf_t *out);
  * copy of the blob in *blob (the caller frees blob->base), or IBPT_EFORMAT
  * / IBPT_ENOMEM with the reason. */
 int state_scene_parse(const void *buf, size_t len, ibpt_buf_t *blob, ibpt_diag_t *diag);
+/* The same, saying what was stored: *from (may be NULL) the blob's version
+ * in the file (an older one is converted by ibpt_scene_upgrade before it
+ * is validated: *blob is IBPT_SCENE_VERSION), stored_sha (may be NULL) the
+ * SHA-256 of the blob as the file holds it. */
+int state_scene_parse_ex(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *from,
+                         char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag);
 
 /* Rewrites the envelope's payload length and SHA-256 over what follows the
  * header of `file` (len >= STATE_HEADER_BYTES): what a forger with write

@@ -1257,6 +1257,28 @@ static void load_logs(daemon_t *d) {
   for (job_t *j = d->jobs; j; j = j->next) jobinfo_restored(d, j);
 }
 
+/* A job whose stored blob was of an older version (`from`) and is now
+ * IBPT_SCENE_VERSION in memory, with the converted blob's SHA-256: the row
+ * first (synchronously), then scene.bin, so that a crash in between
+ * leaves a pair the loader accepts (the old file converts to the row's
+ * hash). A failure is logged: the job renders on from memory, and the
+ * next start converts again. */
+static void scene_upgraded(daemon_t *d, job_t *j, uint32_t from) {
+  ibpt_log_fields_t lf = {.job = j->id};
+  ibpt_log_line(IBPT_LOG_INFO, &lf, "ibpt-daemon: job %llu: scene blob version %u converted to %u\n",
+                (unsigned long long)j->id, from, IBPT_SCENE_VERSION);
+  if (store_put_job_sync(d, j) != 0) return;
+  char path[700];
+  snprintf(path, sizeof(path), "%s/state/scene.bin", j->dir);
+  ibpt_buf_t sealed = {0};
+  int err = state_scene_encode(j->blob, j->blob_len, &sealed);
+  if (!err) err = ibpt_file_write_atomic(path, sealed.base, sealed.len);
+  free(sealed.base);
+  if (err)
+    ibpt_log_line(IBPT_LOG_ERROR, &lf, "ibpt-daemon: job %llu: cannot rewrite %s: %s\n", (unsigned long long)j->id,
+                  path, ibpt_strerror(err));
+}
+
 /* Workers' admin states by name (workers.c keeps them as it would have). */
 static void load_worker_admin(daemon_t *d) {
   sqlite3_stmt *st;
@@ -1292,15 +1314,20 @@ int store_load(daemon_t *d) {
     ibpt_buf_t file, blob = {0};
     ibpt_diag_t diag = {{0}};
     int err = ibpt_file_read(path, (size_t)IBPT_SCENE_BLOB_MAX + STATE_HEADER_BYTES, &file, &diag);
+    uint32_t from = 0;
+    char stored[IBPT_SHA256_HEX_LEN];
     if (!err) {
-      err = state_scene_parse(file.base, file.len, &blob, &diag);
+      err = state_scene_parse_ex(file.base, file.len, &blob, &from, stored, &diag);
       free(file.base);
     }
     const char *hash = (const char *)sqlite3_column_text(st, 13);
     char got[IBPT_SHA256_HEX_LEN];
     if (!err) {
+      /* A blob of an older version was converted (upgraded below): the row
+       * names the stored bytes, or the converted ones once it was written
+       * after a conversion that scene.bin has not caught up with. */
       ibpt_sha256_hex(blob.base, blob.len, got);
-      if (!hash || strcmp(hash, got))
+      if (!hash || (strcmp(hash, got) && (from == IBPT_SCENE_VERSION || strcmp(hash, stored))))
         err = ibpt_diag_set(&diag, IBPT_EFORMAT, "its SHA-256 %.16s... is not the job's %.16s...", got,
                             hash ? hash : "");
     }
@@ -1361,6 +1388,7 @@ int store_load(daemon_t *d) {
       j->state = state;
       j->finished_ms = daemon_now_ms(d);
     }
+    if (from != IBPT_SCENE_VERSION) scene_upgraded(d, j, from);
   }
   sqlite3_finalize(st);
   if (next_job > d->next_job_id) d->next_job_id = next_job;

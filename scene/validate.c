@@ -173,6 +173,31 @@ static int validate_env(const ibpt_scene_header_t *h, const ibpt_scene_blob_view
   return 0;
 }
 
+/* Each step converts one version to the next with the same meaning; a
+ * new IBPT_SCENE_VERSION needs its step here (or a higher
+ * IBPT_SCENE_VERSION_OLDEST, quarantining older stored jobs). */
+_Static_assert(IBPT_SCENE_VERSION == 6u, "a new blob version: add its step to ibpt_scene_upgrade");
+
+int ibpt_scene_upgrade(void *data, size_t len, uint32_t *from, ibpt_diag_t *diag) {
+  ibpt_scene_header_t h;
+  if (from) *from = 0;
+  if (len < sizeof(h) || ((uintptr_t)data % 16) != 0) return 0; /* ibpt_scene_validate says why */
+  memcpy(&h, data, sizeof(h));
+  if (from) *from = h.version;
+  if (h.magic != IBPT_SCENE_MAGIC || h.version < IBPT_SCENE_VERSION_OLDEST || h.version >= IBPT_SCENE_VERSION)
+    return 0;
+  if (h.total_size != len || len > IBPT_SCENE_BLOB_MAX || !section_ok(h.num_lights, h.off_lights, sizeof(ibpt_light_t), len))
+    FAIL("scene blob: version %u with its lights outside the blob", h.version);
+  /* 5 -> 6: the same layout; version 5's lights were one-sided and the
+   * word that is now ibpt_light_t.flags was padding (zero as written, but
+   * never read: cleared, so that it means what version 5 rendered). */
+  ibpt_light_t *lights = (ibpt_light_t *)((char *)data + h.off_lights);
+  for (uint32_t i = 0; i < h.num_lights; i++) lights[i].flags = 0;
+  h.version = 6u;
+  memcpy(data, &h, sizeof(h));
+  return 0;
+}
+
 int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   ibpt_scene_header_t h;
   if (len < sizeof(h)) FAIL("scene blob: %zu bytes is shorter than its header", len);

@@ -98,7 +98,7 @@ ibpt_test(test_continue LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
 
 # Worker admin states and job logs across kill -9, the schema 3 -> 4 migration.
 # The status of an animation (frame group): per frame, the group's progress and ETA.
-ibpt_test(test_persist LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} PkgConfig::SQLITE
+ibpt_test(test_persist LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} ibpt_daemon_state PkgConfig::SQLITE
   ARGS ${IBPT_FARM_ARGS} $<TARGET_FILE:ibpt> ENV ${IBPT_FARM_ENV} TIMEOUT 600)
 
 # Animations (issue 12 item 2): 4 frames over 2 workers, a restart mid-way.
@@ -144,7 +144,7 @@ ibpt_test(test_http_idle LABELS integration network LIBS CURL::libcurl PkgConfig
   ARGS $<TARGET_FILE:ibpt-daemon> ENV ${IBPT_FARM_ENV} TIMEOUT 300)
 
 # The daemon's state files (issue 9: items 2, 13): the loaders' pure parsers.
-ibpt_test(test_state LABELS unit LIBS ibpt_daemon_state ibpt_scene ibpt_kernel_types m)
+ibpt_test(test_state LABELS unit LIBS ibpt_daemon_state ibpt_scene ibpt_kernel_types OpenSSL::Crypto m)
 
 # Hostile and broken peers (fake workers speaking the wire protocol) against a real daemon.
 ibpt_test(test_hostile LABELS integration network LIBS ibpt_fake_worker ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON m

@@ -7,6 +7,9 @@
  *    worker is enabled, then finishes with exact counts; a drained one
  *    stays drained; an admin action the database refuses is a 500 that
  *    changes nothing;
+ *  - a job whose scene.bin and row are of blob version 5 (before two-sided
+ *    lights) loads after the restart with its sums, is stored at version
+ *    6 and renders on (not quarantined);
  *  - a job's event log (GET /api/v1/jobs/ID/log) comes back after the kill
  *    with every entry it had, in order, then a "restored" entry; a deleted
  *    job's log rows leave the database with it;
@@ -21,6 +24,9 @@
 #include <sqlite3.h>
 
 #include "farm_util.h"
+#include "ibpt/protocol.h"
+#include "ibpt/scene.h"
+#include "state_file.h"
 #include "render_util.h"
 #include "test_util.h"
 
@@ -253,6 +259,120 @@ static void test_disabled_survives(void) {
   ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
   ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
   printf("drained before a kill -9: still draining after the restart; enabled: no row left\n");
+}
+
+/* The job's JSON once `pred` holds (60 s at most). */
+static int g_spp_min;
+static int has_spp(const cJSON *j) { return farm_num(j, "spp_pt") + farm_num(j, "spp_lt") >= g_spp_min; }
+static cJSON *job_when_spp(const char *id, int spp) {
+  g_spp_min = spp;
+  cJSON *j = farm_job_wait(g_d.http, id, 120, has_spp);
+  ASSERT(j != NULL && has_spp(j));
+  return j;
+}
+
+/* The job's scene.bin: its blob (malloc'ed, 16-byte aligned copy) and the
+ * version it was stored at. */
+static ibpt_buf_t read_scene_bin(const char *id, uint32_t *from) {
+  char path[600];
+  snprintf(path, sizeof(path), "%s/jobs/%s/state/scene.bin", g_data, id);
+  farm_buf_t f;
+  ASSERT(farm_read_file(path, &f) == 0);
+  ibpt_buf_t blob = {0};
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(state_scene_parse_ex(f.data, f.len, &blob, from, NULL, &diag), 0);
+  free(f.data);
+  return blob;
+}
+
+/* Class: a job stored by the previous build quarantined by an upgrade
+ * that bumped the blob version (5 -> 6, two-sided lights). The job runs
+ * partway, the daemon stops, its scene.bin and row are made what a
+ * version-5 daemon wrote (version 5, the pad word zero, the row's
+ * SHA-256 of those bytes); the restarted daemon loads it with its sums,
+ * renders on, and stores it at version 6. */
+static void test_scene_v5_restart(void) {
+  /* A target far beyond what the worker renders before it is disabled:
+   * the job is unfinished at the stop on any machine. */
+  char *id = submit(1000000);
+  cJSON *j = job_when_spp(id, 2);
+  cJSON_Delete(j);
+  ASSERT_EQ_INT(worker_action("wp", "disable"), 200);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  g_d.pid = 0;
+  uint32_t from = 0;
+  ibpt_buf_t blob = read_scene_bin(id, &from);
+  ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
+  ibpt_scene_header_t *h = (ibpt_scene_header_t *)blob.base;
+  h->version = 5;
+  for (uint32_t i = 0; i < h->num_lights; i++) ((ibpt_light_t *)((char *)blob.base + h->off_lights))[i].flags = 0;
+  char v5_hash[IBPT_SHA256_HEX_LEN], sql[400], path[600];
+  ibpt_sha256_hex(blob.base, blob.len, v5_hash);
+  ibpt_buf_t sealed = {0};
+  ASSERT_EQ_INT(state_scene_encode(blob.base, blob.len, &sealed), 0);
+  snprintf(path, sizeof(path), "%s/jobs/%s/state/scene.bin", g_data, id);
+  ASSERT_EQ_INT(ibpt_file_write_atomic(path, sealed.base, sealed.len), 0);
+  free(sealed.base);
+  free(blob.base);
+  snprintf(sql, sizeof(sql), "UPDATE jobs SET scene_hash = '%s' WHERE id = %s", v5_hash, id);
+  db_exec(sql);
+  /* The checkpoint's counts, to see them restored. */
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s AND scene_hash = '%s'", id, v5_hash);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+  start_daemon_on(g_d.http, g_d.workers);
+  j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "job %s: %s\n", id, farm_str(j, "error"));
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(strcmp(farm_str(j, "state"), "failed"));
+  int before = (int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt"));
+  ASSERT(before >= 2); /* its sums came back with it */
+  cJSON_Delete(j);
+  /* Stored at version 6 now, the row naming those bytes. */
+  blob = read_scene_bin(id, &from);
+  ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
+  char v6_hash[IBPT_SHA256_HEX_LEN];
+  ibpt_sha256_hex(blob.base, blob.len, v6_hash);
+  free(blob.base);
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s AND scene_hash = '%s'", id, v6_hash);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+  /* It renders on. */
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  j = job_when_spp(id, before + 2);
+  cJSON_Delete(j);
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/cancel", g_d.http, id);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("POST", url, NULL, NULL, 0, &b), 200);
+  free(b.data);
+  j = farm_job_wait(g_d.http, id, 600, farm_job_over);
+  ASSERT(j != NULL);
+  ASSERT(!strcmp(farm_str(j, "state"), "cancelled"));
+  cJSON_Delete(j);
+  /* A stop between the row's commit and scene.bin's rewrite: the row names
+   * the converted bytes, the file still holds version 5. Loaded as well. */
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  g_d.pid = 0;
+  blob = read_scene_bin(id, &from);
+  h = (ibpt_scene_header_t *)blob.base;
+  h->version = 5;
+  ASSERT_EQ_INT(state_scene_encode(blob.base, blob.len, &sealed), 0);
+  ASSERT_EQ_INT(ibpt_file_write_atomic(path, sealed.base, sealed.len), 0);
+  free(sealed.base);
+  free(blob.base);
+  ASSERT_EQ_INT((int)db_int(sql), 1); /* the row: v6_hash */
+  start_daemon_on(g_d.http, g_d.workers);
+  j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(!strcmp(farm_str(j, "state"), "cancelled"));
+  cJSON_Delete(j);
+  blob = read_scene_bin(id, &from);
+  ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
+  free(blob.base);
+  printf("a job stored at blob version 5: loaded after the restart with its %d spp, rewritten at version %u, "
+         "rendered on; a version-5 file under a row of the converted hash loads too\n", before, IBPT_SCENE_VERSION);
+  free(id);
 }
 
 /* The log's entries as "event|message|time" lines, into `out`. */
@@ -521,6 +641,7 @@ int main(int argc, char **argv) {
   test_log_survives();
   test_disabled_survives();
   test_admin_store_fails();
+  test_scene_v5_restart();
   test_migration();
   test_damaged_rows();
   farm_stop(wp, SIGTERM);

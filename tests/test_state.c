@@ -10,6 +10,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <openssl/sha.h>
+
 #include "ibpt/scene.h"
 #include "state_file.h"
 #include "test_util.h"
@@ -354,6 +356,79 @@ static void test_scene_state(void) {
   free(blob.base);
 }
 
+/* Reads a committed file of the source tree into a 16-byte aligned buffer. */
+static ibpt_buf_t read_aligned(const char *rel) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/%s", test_source_dir(), rel);
+  ibpt_buf_t f = {0}, out = {0};
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_file_read(path, 1u << 24, &f, &diag), 0);
+  out.base = aligned_alloc(16, (f.len + 15) / 16 * 16);
+  ASSERT(out.base != NULL);
+  memcpy(out.base, f.base, f.len);
+  out.len = f.len;
+  free(f.base);
+  return out;
+}
+
+/* Class: a stored scene of the previous blob version (5, before two-sided
+ * lights) quarantined across an upgrade. tests/data/blob-v5 holds a blob
+ * the version-5 compiler wrote (dc0dc66^'s fuzz seed); the version-6
+ * compiler's blob of the same scene is the fuzz seed of dc0dc66. */
+static void test_scene_upgrade(void) {
+  printf("stored scenes of blob version 5:\n");
+  ibpt_buf_t v5 = read_aligned("tests/data/blob-v5/emissive-texture.blob");
+  ibpt_buf_t v6 = read_aligned("tests/fuzz/corpus/blob/emissive-texture.blob");
+  ibpt_scene_header_t *h = (ibpt_scene_header_t *)v5.base;
+  ASSERT_EQ_INT(h->version, 5);
+  ASSERT(h->num_lights > 0);
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_scene_validate(v5.base, v5.len, &diag), IBPT_EFORMAT); /* as it is: this build's version only */
+  /* The word version 6 reads as flags was a pad: never read, so cleared
+   * (one-sided, as version 5 rendered it) even where it is not zero. */
+  ((ibpt_light_t *)(v5.base + h->off_lights))[0].flags = IBPT_LIGHT_FLAG_TWO_SIDED;
+  char want_stored[IBPT_SHA256_HEX_LEN], stored[IBPT_SHA256_HEX_LEN];
+  ibpt_sha256_t sum;
+  SHA256((const unsigned char *)v5.base, v5.len, sum.b);
+  ibpt_sha256_to_hex(&sum, want_stored);
+  ibpt_buf_t file, out;
+  ASSERT_EQ_INT(state_scene_encode(v5.base, v5.len, &file), 0);
+  uint32_t from = 0;
+  ASSERT_EQ_INT(state_scene_parse_ex(file.base, file.len, &out, &from, stored, &diag), 0);
+  ASSERT_EQ_INT(from, 5);
+  ASSERT_STR_EQ(stored, want_stored);
+  ASSERT_EQ_INT(out.len, v6.len);
+  ASSERT(memcmp(out.base, v6.base, v6.len) == 0); /* what the version-6 compiler wrote, byte for byte */
+  printf("  version 5 (a pad set) -> version 6, equal to the version-6 compiler's blob of the scene\n");
+  free(out.base);
+  free(file.base);
+  /* A current blob passes as it is. */
+  ASSERT_EQ_INT(state_scene_encode(v6.base, v6.len, &file), 0);
+  ASSERT_EQ_INT(state_scene_parse_ex(file.base, file.len, &out, &from, stored, &diag), 0);
+  ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
+  ASSERT(out.len == v6.len && memcmp(out.base, v6.base, v6.len) == 0);
+  free(out.base);
+  free(file.base);
+  /* What cannot be read stays refused: an older version, and a version-5
+   * blob whose lights lie outside it (nothing written past it). */
+  h->version = 4;
+  ASSERT_EQ_INT(ibpt_scene_upgrade(v5.base, v5.len, &from, &diag), 0);
+  ASSERT_EQ_INT(from, 4);
+  ASSERT_EQ_INT(ibpt_scene_validate(v5.base, v5.len, &diag), IBPT_EFORMAT);
+  ASSERT_STR_CONTAINS(diag.msg, "version 4");
+  h->version = 5;
+  h->num_lights = 0x7fffffff;
+  ASSERT_EQ_INT(ibpt_scene_upgrade(v5.base, v5.len, &from, &diag), IBPT_EFORMAT);
+  printf("  forged light count -> %s\n", diag.msg);
+  ASSERT_EQ_INT(h->version, 5);
+  ASSERT_EQ_INT(state_scene_encode(v5.base, v5.len, &file), 0);
+  ASSERT_EQ_INT(state_scene_parse_ex(file.base, file.len, &out, &from, stored, &diag), IBPT_EFORMAT);
+  ASSERT(out.base == NULL);
+  free(file.base);
+  free(v5.base);
+  free(v6.base);
+}
+
 /* Removal of a job folder: everything under it, never through a link. */
 static void test_tree_remove(void) {
   char dir[] = "/tmp/ibpt-test-state-XXXXXX";
@@ -454,6 +529,7 @@ int main(void) {
   test_counts();
   test_floats();
   test_scene_state();
+  test_scene_upgrade();
   test_tree_remove();
   printf("test_state: all passed\n");
   return 0;

@@ -335,6 +335,24 @@ int ibpt_scene_compile_frame(const char *path, const ibpt_scene_frame_t *frame, 
  */
 int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag);
 
+/* The oldest blob version ibpt_scene_upgrade() converts: 5, version 6's
+ * layout with ibpt_light_t.flags a pad (every light one-sided). */
+#define IBPT_SCENE_VERSION_OLDEST 5u
+
+/*
+ * Converts, in place, a blob of an older version this build still reads
+ * (IBPT_SCENE_VERSION_OLDEST up to IBPT_SCENE_VERSION - 1) to
+ * IBPT_SCENE_VERSION with the same meaning (5 -> 6: every light's flags
+ * cleared: one-sided, as version 5 rendered it), so that a stored job
+ * renders on across an upgrade; its bytes, so its SHA-256, change. Any
+ * other blob (current, newer, too old, too short, misaligned) is left as
+ * it is for ibpt_scene_validate() to judge, which must follow. *from (may
+ * be NULL) gets the version the header had (0 when it has none). Returns
+ * 0, or IBPT_EFORMAT (nothing changed) when an old blob's size or light
+ * section is out of bounds.
+ */
+int ibpt_scene_upgrade(void *data, size_t len, uint32_t *from, ibpt_diag_t *diag);
+
 /* A typed view into a validated blob; points into it, owns nothing. */
 typedef struct {
   const ibpt_scene_header_t *header;
