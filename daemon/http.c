@@ -509,12 +509,25 @@ static int frames_new_ids(daemon_t *d, pending_t *p) {
   return 0;
 }
 
+/* A new job's rows, committed before its 201 (its required tags first: a
+ * row alone is swept at start). 0, or the store's code with the reason in
+ * `msg`: the caller forgets the job (nothing answered 201 is lost). */
+static int job_store_new(daemon_t *d, const job_t *j, char *msg, size_t cap) {
+  int err = ops_put_require(d, j);
+  if (!err) err = store_put_job_sync(d, j);
+  if (err)
+    snprintf(msg, cap, "job %llu could not be stored, so it is not kept: %s: %.300s", (unsigned long long)j->id,
+             ibpt_strerror(err), store_db_errmsg(d));
+  return err;
+}
+
 /* The end of an animation's import: one job per frame (or, with `st`, the
  * refusal and every frame's folder removed); the answer is the group. */
 static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const char *name, int st,
                                 const char *msg) {
   uint32_t n = p->sub.frames.count, made = 0;
   ibpt_diag_t diag = {{0}};
+  char store_msg[512];
   for (uint32_t k = 0; k < n && !st; k++, made++) {
     char fname[128];
     snprintf(fname, sizeof(fname), "%.100s", name);
@@ -535,14 +548,17 @@ static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const
     j->frame = (int32_t)(p->sub.frames.first + (int64_t)k);
     j->num_require = p->num_require;
     memcpy(j->require, p->require, sizeof(j->require));
-    ops_put_require(d, j); /* before the job's row: a row alone is swept at start */
-    store_put_job_sync(d, j); /* durable before its 201 */
+    if ((st = job_store_new(d, j, store_msg, sizeof(store_msg))) != 0) {
+      made++; /* forgotten with the frames before it */
+      msg = store_msg;
+      break;
+    }
     jobinfo_submitted(d, j);
   }
   if (st) {
-    for (uint32_t k = 0; k < made; k++) { /* all or nothing */
+    for (uint32_t k = 0; k < made; k++) { /* all or nothing: none has run or been answered */
       job_t *j = job_find(d, p->sub.frame_ids[k]);
-      if (j) job_delete(d, j);
+      if (j) job_forget(d, j);
     }
     for (uint32_t k = made; k < n; k++) {
       char dir[600];
@@ -625,11 +641,14 @@ static void submit_after(uv_work_t *w, int status) {
                     j->width, j->height, j->scene_hash);
       j->num_require = p->num_require;
       memcpy(j->require, p->require, sizeof(j->require));
-      ops_put_require(d, j); /* before the job's row: a row alone is swept at start */
-      store_put_job_sync(d, j); /* durable before its 201 */
-      jobinfo_submitted(d, j);
-      if (req) send_json(req, 201, job_json(d, j));
-      d->dirty = 1; /* the scheduler runs after this loop iteration */
+      if ((st = job_store_new(d, j, msg, sizeof(msg))) != 0) {
+        job_forget(d, j); /* its folder and any row written go with it */
+        if (req) send_error(req, st, "%s", msg);
+      } else {
+        jobinfo_submitted(d, j);
+        if (req) send_json(req, 201, job_json(d, j));
+        d->dirty = 1; /* the scheduler runs after this loop iteration */
+      }
     }
   }
   free(p->sub.body);

@@ -653,8 +653,10 @@ void ops_count_result(daemon_t *d, uint32_t technique, uint64_t samples, uint64_
 void ops_count_request(daemon_t *d, double seconds);
 /* Appends ops' metrics (Prometheus text) to b; returns the bytes it would write. */
 size_t ops_metrics(daemon_t *d, char *b, size_t cap);
-/* Stores / loads the required tags of jobs (their own table). */
-void ops_put_require(daemon_t *d, const job_t *j);
+/* Stores / loads the required tags of jobs (their own table). Storing
+ * is committed before it returns: 0 (also for a job without tags), or
+ * IBPT_ENOSPC / IBPT_EIO (store_db_errmsg says why). */
+int ops_put_require(daemon_t *d, const job_t *j);
 void ops_load_require(daemon_t *d);
 /* Adds "require", "eligible_devices" and, when nothing can take its work,
  * "waiting" to a job's JSON. */
@@ -682,7 +684,8 @@ void store_put_job(daemon_t *d, const job_t *j);
 /* The same, committed before it returns (a submission's 201 promises its
  * job survives a crash; ratio=auto's new targets precede their
  * checkpoint); queued older writes of the row are dropped (their
- * callbacks called). 0 or IBPT_EIO. */
+ * callbacks called). 0, or IBPT_ENOSPC (a full disk) / IBPT_EIO
+ * (store_db_errmsg says why). */
 int store_put_job_sync(daemon_t *d, const job_t *j);
 /* Queues log entry `seq` of job `job`, in `slot` of its bounded log
  * (replacing that slot's row), with the row writes. */
@@ -694,6 +697,9 @@ void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, doubl
  * a restart). 0, or IBPT_ENOSPC / IBPT_EIO with the reason in `diag` and
  * the database unchanged. */
 int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, ibpt_diag_t *diag);
+/* SQLite's message for the last failure on the loop's connection (static
+ * or SQLite's; valid until the next call on it). */
+const char *store_db_errmsg(daemon_t *d);
 /* Row-write batches and writes so far (/metrics); the queue's state, freed at exit. */
 void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops);
 void store_rows_free(daemon_t *d);

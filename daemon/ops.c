@@ -145,20 +145,24 @@ static void tags_join(const job_t *j, char *out, size_t cap) {
     n += (size_t)snprintf(out + n, cap - n, "%s%s", i ? "," : "", j->require[i]);
 }
 
-void ops_put_require(daemon_t *d, const job_t *j) {
-  if (!d->db || !j->num_require) return;
+int ops_put_require(daemon_t *d, const job_t *j) {
+  if (!j->num_require) return 0;
+  if (!d->db) return IBPT_EIO;
   char tags[IBPT_WIRE_MAX_TAGS * IBPT_WIRE_TAG_MAX + 1];
   tags_join(j, tags, sizeof(tags));
   sqlite3_stmt *st;
   if (sqlite3_prepare_v2(d->db, "INSERT OR REPLACE INTO job_require(id, tags) VALUES(?, ?)", -1, &st, NULL) !=
       SQLITE_OK)
-    return;
+    return IBPT_EIO;
   sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
   sqlite3_bind_text(st, 2, tags, -1, SQLITE_STATIC);
-  if (sqlite3_step(st) != SQLITE_DONE)
+  int rc = sqlite3_step(st);
+  int err = rc == SQLITE_DONE ? 0 : sqlite3_errcode(d->db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO;
+  if (err)
     ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = j->id}, "job %llu: cannot store its required tags: %s",
-             (unsigned long long)j->id, sqlite3_errmsg(d->db));
+                  (unsigned long long)j->id, sqlite3_errmsg(d->db));
   sqlite3_finalize(st);
+  return err;
 }
 
 void ops_load_require(daemon_t *d) {

@@ -63,6 +63,10 @@ static int exec_sql(sqlite3 *db, const char *sql) {
   return 0;
 }
 
+/* The IBPT_E* class of the last failure on `db`: IBPT_ENOSPC for a full
+ * database or disk, else IBPT_EIO. */
+static int db_err(sqlite3 *db) { return sqlite3_errcode(db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO; }
+
 /* One integer from a query, or -1 when it fails: a sentinel, not an error
  * code (the queries count rows or read user_version, never negative). */
 static int64_t query_int(sqlite3 *db, const char *sql) {
@@ -491,7 +495,10 @@ void store_put_job(daemon_t *d, const job_t *j) { store_put_job_then(d, j, NULL,
 int store_put_job_sync(daemon_t *d, const job_t *j) {
   row_op_t *o = d->db ? row_of(j) : NULL;
   int err = o ? row_exec(d->db, o) : IBPT_EIO;
-  if (err && o) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  if (err && o) {
+    err = db_err(d->db);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  }
   free(o);
   /* Queued (not yet started) writes of this row hold older snapshots: this
    * one supersedes them, so they must not land after it; their callbacks
@@ -537,6 +544,8 @@ void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, doubl
   rows_push(d, o);
 }
 
+const char *store_db_errmsg(daemon_t *d) { return d->db ? sqlite3_errmsg(d->db) : "no database is open"; }
+
 /* One admin row: `name`'s state, or its row deleted for the active state.
  * 0, or IBPT_ENOSPC (a full disk or database) / IBPT_EIO. */
 static int admin_row(sqlite3 *db, const char *name, int admin) {
@@ -548,8 +557,7 @@ static int admin_row(sqlite3 *db, const char *name, int admin) {
   if (admin) sqlite3_bind_int(st, 2, admin);
   int rc = sqlite3_step(st);
   sqlite3_finalize(st);
-  if (rc == SQLITE_DONE) return 0;
-  return sqlite3_errcode(db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO;
+  return rc == SQLITE_DONE ? 0 : db_err(db);
 }
 
 int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, ibpt_diag_t *diag) {
@@ -557,12 +565,11 @@ int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char 
   /* One savepoint: both rows or neither, so that a failure leaves the
    * database as the caller's unchanged memory. */
   if (sqlite3_exec(d->db, "SAVEPOINT worker_admin", NULL, NULL, NULL) != SQLITE_OK)
-    return ibpt_diag_set(diag, sqlite3_errcode(d->db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO, "sqlite: %s",
-                         sqlite3_errmsg(d->db));
+    return ibpt_diag_set(diag, db_err(d->db), "sqlite: %s", sqlite3_errmsg(d->db));
   int err = admin_row(d->db, name, admin);
   if (!err && forget) err = admin_row(d->db, forget, WORKER_ACTIVE);
   if (!err && sqlite3_exec(d->db, "RELEASE worker_admin", NULL, NULL, NULL) != SQLITE_OK)
-    err = sqlite3_errcode(d->db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO;
+    err = db_err(d->db);
   if (!err) return 0;
   ibpt_diag_set(diag, err, "sqlite: %s", sqlite3_errmsg(d->db));
   ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: worker %s: %s\n", name, diag->msg);

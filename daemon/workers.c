@@ -417,19 +417,35 @@ static void result_after(uv_work_t *req, int status) {
       if (r->lum && j->ratio_auto == 1 && tech < 2) {
         j->auto_q[tech] += r->lum_q;
         j->auto_results[tech]++;
+        uint32_t targets[2] = {j->spp_target[0], j->spp_target[1]};
+        double split[2] = {j->split[0], j->split[1]}, share = j->auto_share_pt;
         if (plan_ratio_auto(j)) {
-          ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
-                        "job %llu: ratio auto: PT gets %.0f%% of the device time, targets %u PT + %u LT spp\n",
-                        (unsigned long long)j->id, 100.0 * j->auto_share_pt, j->spp_target[0], j->spp_target[1]);
           /* The new targets, then a checkpoint with them: none was written
            * before (store_checkpoint_all), so the row and the checkpoint
            * agree whenever the daemon stops. */
-          store_put_job_sync(d, j); /* committed before the checkpoint starts */
-          /* Test hook (tests/test_farm.c): a crash between the new row and
-           * its checkpoint, as kill -9 would. */
-          if (getenv("IBPT_FAULT_RATIO_AUTO")) raise(SIGKILL);
-          j->checkpointed_merged = UINT64_MAX; /* (counts as changed) */
-          store_checkpoint_all(d, 0);
+          if (store_put_job_sync(d, j) != 0) { /* committed before the checkpoint starts */
+            /* The row kept the old targets: the choice is undone (a
+             * checkpoint with targets the row lacks would quarantine the
+             * job at the next start) and made again at a later result. */
+            ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = j->id},
+                          "job %llu: ratio auto: the new targets could not be stored (%s), kept %u PT + %u LT spp\n",
+                          (unsigned long long)j->id, store_db_errmsg(d), targets[0], targets[1]);
+            j->spp_target[0] = targets[0];
+            j->spp_target[1] = targets[1];
+            j->split[0] = split[0];
+            j->split[1] = split[1];
+            j->auto_share_pt = share;
+            j->ratio_auto = 1;
+          } else {
+            ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                          "job %llu: ratio auto: PT gets %.0f%% of the device time, targets %u PT + %u LT spp\n",
+                          (unsigned long long)j->id, 100.0 * j->auto_share_pt, j->spp_target[0], j->spp_target[1]);
+            /* Test hook (tests/test_farm.c): a crash between the new row and
+             * its checkpoint, as kill -9 would. */
+            if (getenv("IBPT_FAULT_RATIO_AUTO")) raise(SIGKILL);
+            j->checkpointed_merged = UINT64_MAX; /* (counts as changed) */
+            store_checkpoint_all(d, 0);
+          }
         }
       }
     }

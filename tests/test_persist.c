@@ -6,7 +6,9 @@
  *    assignment (no eligible device, the worker handed nothing) until the
  *    worker is enabled, then finishes with exact counts; a drained one
  *    stays drained; an admin action the database refuses is a 500 that
- *    changes nothing;
+ *    changes nothing; so is a submission whose rows it refuses (nothing
+ *    kept), and ratio=auto's new targets it refuses are undone (the job
+ *    ends at its old ones and loads after a restart, not quarantined);
  *  - a job whose scene.bin and row are of blob version 5 (before two-sided
  *    lights) loads after the restart with its sums, is stored at version
  *    6 and renders on (not quarantined);
@@ -214,6 +216,113 @@ static void test_admin_store_fails(void) {
   ASSERT(!strcmp(worker_state("wp"), "active"));
   ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
   printf("admin state the database refused: 500 with the reason, the state unchanged in memory and on disk\n");
+}
+
+/* Occurrences of `needle` in the daemon's log (all its runs). */
+static int daemon_log_count(const char *needle) {
+  char path[300];
+  snprintf(path, sizeof(path), "%s/daemon.log", g_dir);
+  farm_buf_t f;
+  if (farm_read_file(path, &f) != 0) return 0;
+  char *t = calloc(1, f.len + 1);
+  ASSERT(t != NULL);
+  memcpy(t, f.data, f.len);
+  int n = 0;
+  for (const char *p = strstr(t, needle); p; p = strstr(p + 1, needle)) n++;
+  free(t);
+  free(f.data);
+  return n;
+}
+
+/* Class: a submission answered 201 whose row (or required tags) the
+ * database did not keep: the job is lost, or runs anywhere, after a
+ * restart. Refused instead (500 with the reason), nothing kept; one
+ * frame of an animation refused refuses the animation. */
+static void test_submit_store_fails(void) {
+  char path[1024], q[300], url[600];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  db_exec("CREATE TRIGGER test_no_job BEFORE INSERT ON jobs WHEN NEW.name LIKE 'refused%' BEGIN SELECT "
+          "RAISE(ABORT, 'test: the disk refuses'); END; CREATE TRIGGER test_no_tags BEFORE INSERT ON job_require "
+          "WHEN NEW.tags = 'refused' BEGIN SELECT RAISE(ABORT, 'test: the disk refuses'); END;");
+  const char *queries[] = {"name=refused-row", "name=tags-refused&require=refused", "name=refused-frames&frames=1..3"};
+  for (int i = 0; i < 3; i++) {
+    long long jobs = db_int("SELECT count(*) FROM jobs");
+    snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&%s", SIZE, SIZE, SPP, queries[i]);
+    snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", g_d.http, q);
+    farm_buf_t b;
+    long st = farm_http("POST", url, "application/json", scene.data, scene.len, &b);
+    char *body = calloc(1, b.len + 1);
+    ASSERT(body != NULL);
+    memcpy(body, b.data, b.len);
+    free(b.data);
+    if (st != 500) fprintf(stderr, "%s: %ld %s\n", queries[i], st, body);
+    ASSERT_EQ_INT(st, 500);
+    ASSERT_STR_CONTAINS(body, "could not be stored, so it is not kept");
+    ASSERT_STR_CONTAINS(body, "test: the disk refuses");
+    free(body);
+    /* Nothing of it is listed or kept. */
+    cJSON *all = farm_get_json(g_d.http, "/api/v1/jobs");
+    ASSERT(all != NULL);
+    char *txt = cJSON_PrintUnformatted(all);
+    if (strstr(txt, "refused")) fprintf(stderr, "%s: listed: %s\n", queries[i], txt);
+    ASSERT(strstr(txt, "refused") == NULL);
+    free(txt);
+    cJSON_Delete(all);
+    ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM jobs"), (int)jobs);
+  }
+  db_exec("DROP TRIGGER test_no_job; DROP TRIGGER test_no_tags;");
+  free(scene.data);
+  printf("submissions whose rows the database refused: 500 with the reason, nothing listed or kept\n");
+}
+
+/* Class: ratio=auto's new targets applied (and checkpointed) when their
+ * row could not be written: the checkpoint then disagrees with the row
+ * and the restarted daemon quarantines the job. Refused, the choice is
+ * undone: the job ends at its old targets and loads after a restart. */
+static void test_ratio_auto_store_fails(void) {
+  char path[1024], q[300];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  const char *needle = "ratio auto: the new targets could not be stored";
+  int seen = daemon_log_count(needle);
+  char *id = NULL;
+  uint32_t spp = 256;
+  /* The choice needs DAEMON_RATIO_MIN_RESULTS results of each pass: a
+   * job that a fast machine ends in fewer is followed by a longer one. */
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 3);
+    char sql[300];
+    snprintf(sql, sizeof(sql), "CREATE TRIGGER test_no_split BEFORE INSERT ON jobs WHEN NEW.name = 'auto-refused' "
+             "AND (NEW.spp_pt != %u OR NEW.spp_lt != %u) BEGIN SELECT RAISE(ABORT, 'test: the disk refuses'); END;",
+             spp, spp);
+    db_exec(sql);
+    snprintf(q, sizeof(q), "seed=3&width=64&height=64&spp=%u&ratio=auto&name=auto-refused", spp);
+    id = farm_submit(g_d.http, scene.data, scene.len, q);
+    ASSERT(id != NULL);
+    cJSON *j = farm_job_wait(g_d.http, id, 600, farm_job_over);
+    ASSERT(j != NULL);
+    ASSERT(!strcmp(farm_str(j, "state"), "done"));
+    ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), (int)spp); /* the old targets */
+    ASSERT_EQ_INT((int)farm_num(j, "spp_lt"), (int)spp);
+    cJSON_Delete(j);
+    db_exec("DROP TRIGGER test_no_split");
+    if (daemon_log_count(needle) > seen) break;
+    free(id);
+  }
+  restart_daemon(SIGTERM);
+  cJSON *j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), (int)spp);
+  cJSON_Delete(j);
+  printf("ratio auto's targets refused by the database (%u spp): undone, the job ends at %u + %u and loads after a "
+         "restart\n", spp, spp, spp);
+  free(id);
+  free(scene.data);
 }
 
 /* Class: a worker's admin state forgotten by a daemon restart (it gets
@@ -641,6 +750,8 @@ int main(int argc, char **argv) {
   test_log_survives();
   test_disabled_survives();
   test_admin_store_fails();
+  test_submit_store_fails();
+  test_ratio_auto_store_fails();
   test_scene_v5_restart();
   test_migration();
   test_damaged_rows();
