@@ -202,8 +202,11 @@ static int open_db(daemon_t *d, const char *path, ibpt_diag_t *diag) {
   return 0;
 }
 
-/* --reset-db: the database and its journal are moved aside, by name. */
-static void move_db_aside(const char *path) {
+/* --reset-db: the database and its journal are moved aside, by name.
+ * 0 (also for a file that is not there), or the -errno of a rename that
+ * failed, with the reason in `diag`: the new database must not be opened
+ * over the old one (or beside its stale WAL). */
+static int move_db_aside(const char *path, ibpt_diag_t *diag) {
   char to[700];
   long now = (long)time(NULL);
   const char *suffix[] = {"", "-wal", "-shm"};
@@ -213,7 +216,10 @@ static void move_db_aside(const char *path) {
     snprintf(to, sizeof(to), "%s.damaged-%ld%s", path, now, suffix[i]);
     if (rename(from, to) == 0)
       ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
+    else if (errno != ENOENT)
+      return ibpt_diag_errno(diag, errno, "--reset-db: cannot move %s aside to %s", from, to);
   }
+  return 0;
 }
 
 int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
@@ -236,7 +242,7 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
     return err;
   }
   ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag->msg);
-  move_db_aside(path);
+  if ((err = move_db_aside(path, diag)) != 0) return err;
   err = open_db(d, path, diag);
   if (err) return err;
   /* The old jobs' folders stay, unloaded (and never swept); their ids are

@@ -324,7 +324,7 @@ static void start_d2(const char *extra) {
 
 /* Starts the second daemon expecting it to refuse: returns its exit status
  * and checks that its log names `needle`. */
-static void expect_refusal(const char *what, const char *needle) {
+static void expect_refusal_ex(const char *what, const char *needle, const char *extra) {
   truncate(g_log2, 0);
   pid_t pid = fork();
   if (pid == 0) {
@@ -334,7 +334,7 @@ static void expect_refusal(const char *what, const char *needle) {
       dup2(lf, 2);
     }
     execl(g_f.daemon_bin, g_f.daemon_bin, "--http", "127.0.0.1:0", "--workers", "127.0.0.1:0", "--data", g_data2,
-          "--auth", g_f.auth, (char *)NULL);
+          "--auth", g_f.auth, extra, (char *)NULL);
     _exit(127);
   }
   int st = farm_wait_exit(pid, 60);
@@ -346,6 +346,7 @@ static void expect_refusal(const char *what, const char *needle) {
   ASSERT_STR_CONTAINS(log.data, "ibpt.db");
   free(log.data);
 }
+static void expect_refusal(const char *what, const char *needle) { expect_refusal_ex(what, needle, NULL); }
 
 static char *submit_to(const daemon_proc_t *d, const char *query, const char *ctype, const void *body, size_t len,
                        long expect, char *err_out, size_t err_cap) {
@@ -575,6 +576,32 @@ static void test_db_and_disk(void) {
   f = fopen(db, "wb");
   fclose(f);
   expect_refusal("empty database file beside job folders", "empty");
+  /* Class: --reset-db opening its new database over the old one when
+   * that cannot be moved aside (the rename's failure was ignored): it
+   * refuses to start, the old file untouched. Folders hold the names it
+   * would move to. */
+  char taken[500];
+  long now = (long)time(NULL);
+  for (long t = now - 2; t < now + 600; t++) {
+    snprintf(taken, sizeof(taken), "%s.damaged-%ld", db, t);
+    ASSERT_EQ_INT(mkdir(taken, 0755), 0);
+  }
+  expect_refusal_ex("--reset-db that cannot move the database aside", "cannot move", "--reset-db");
+  /* The old file was not taken as the new database (a reset writes
+   * kept_folders into the one it opens). */
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  sqlite3_stmt *kst;
+  int kept = 0;
+  if (sqlite3_prepare_v2(sq, "SELECT count(*) FROM meta WHERE key = 'kept_folders'", -1, &kst, NULL) == SQLITE_OK) {
+    if (sqlite3_step(kst) == SQLITE_ROW) kept = sqlite3_column_int(kst, 0);
+    sqlite3_finalize(kst);
+  }
+  sqlite3_close(sq);
+  ASSERT_EQ_INT(kept, 0);
+  for (long t = now - 2; t < now + 600; t++) {
+    snprintf(taken, sizeof(taken), "%s.damaged-%ld", db, t);
+    ASSERT_EQ_INT(rmdir(taken), 0);
+  }
   start_d2("--reset-db");
   /* A restart after the reset keeps them too. */
   ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGKILL), 128 + SIGKILL);
