@@ -430,10 +430,11 @@ job_wait_t jobinfo_waiting(const job_t *j);
 double jobinfo_last_modified(daemon_t *d, job_t *j);
 /* Frees the job's info (job_forget). */
 void jobinfo_free(job_t *j);
-/* At a start: a log entry read back from the database (checked: a row
- * not in its slot is ignored), then, once all are, the "restored" entry. */
-void jobinfo_log_restore(daemon_t *d, job_t *j, uint64_t slot, uint64_t seq, double wall, const char *event,
-                         const char *text);
+/* At a start: a log entry read back from the database (checked by
+ * joblog_row_check, daemon/joblog.h), then, once all are, the "restored"
+ * entry. */
+struct joblog_entry;
+void jobinfo_log_restore(daemon_t *d, job_t *j, const struct joblog_entry *e);
 void jobinfo_restored(daemon_t *d, job_t *j);
 
 /* continue.c: POST /api/v1/jobs/ID/continue. -1: not given. spp: the new
@@ -620,9 +621,11 @@ typedef enum { WORKER_ACTIVE = 0, WORKER_DRAINING, WORKER_DISABLED } worker_admi
 const char *worker_admin_name(int admin);
 /* The connected, welcomed worker with this id, or NULL. */
 worker_t *worker_find(daemon_t *d, uint64_t id);
-/* Sets `w`'s admin state (and its name's); disabling takes its assignments
- * back (CANCEL sent, ranges reissued). Call from the loop, outside sends. */
-void worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin);
+/* Sets `w`'s admin state (and its name's), stored in the database first;
+ * disabling takes its assignments back (CANCEL sent, ranges reissued).
+ * Call from the loop, outside sends. 0, or store_put_worker_admin's
+ * IBPT_ENOSPC / IBPT_EIO (reason in `diag`) with nothing changed. */
+int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, ibpt_diag_t *diag);
 /* At a start: a name's state read back from the database (a value that
  * is no state is ignored). */
 void worker_admin_restore(daemon_t *d, const char *name, int admin);
@@ -651,15 +654,18 @@ void ops_count_result(daemon_t *d, uint32_t technique, uint64_t samples, uint64_
 void ops_count_request(daemon_t *d, double seconds);
 /* Appends ops' metrics (Prometheus text) to b; returns the bytes it would write. */
 size_t ops_metrics(daemon_t *d, char *b, size_t cap);
-/* Stores / loads the required tags of jobs (their own table). */
-void ops_put_require(daemon_t *d, const job_t *j);
+/* Stores / loads the required tags of jobs (their own table). Storing
+ * is committed before it returns: 0 (also for a job without tags), or
+ * IBPT_ENOSPC / IBPT_EIO (store_db_errmsg says why). */
+int ops_put_require(daemon_t *d, const job_t *j);
 void ops_load_require(daemon_t *d);
 /* Adds "require", "eligible_devices" and, when nothing can take its work,
  * "waiting" to a job's JSON. */
 void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o);
 /* POST /api/v1/workers/ID/drain|disable|enable (`rest` is "ID/ACTION"):
  * returns 0 with the worker's JSON in *out (the caller owns it), or
- * IBPT_ENOTFOUND or IBPT_EMETHOD with the reason in `err`. */
+ * IBPT_ENOTFOUND, IBPT_EMETHOD, or worker_set_admin's IBPT_ENOSPC /
+ * IBPT_EIO (the state not stored, nothing changed) with the reason in `err`. */
 int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **out, char *err, size_t cap);
 
 /* store.c */
@@ -679,16 +685,22 @@ void store_put_job(daemon_t *d, const job_t *j);
 /* The same, committed before it returns (a submission's 201 promises its
  * job survives a crash; ratio=auto's new targets precede their
  * checkpoint); queued older writes of the row are dropped (their
- * callbacks called). 0 or IBPT_EIO. */
+ * callbacks called). 0, or IBPT_ENOSPC (a full disk) / IBPT_EIO
+ * (store_db_errmsg says why). */
 int store_put_job_sync(daemon_t *d, const job_t *j);
 /* Queues log entry `seq` of job `job`, in `slot` of its bounded log
  * (replacing that slot's row), with the row writes. */
 void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, double wall, const char *event,
                    const char *text);
-/* A worker name's admin state (0, active: its row deleted), committed
- * before it returns (an admin's action is rare and its 200 promises it
- * outlives a restart). 0 or IBPT_EIO. */
-int store_put_worker_admin(daemon_t *d, const char *name, int admin);
+/* A worker name's admin state (0, active: its row deleted) and, when
+ * `forget` is not NULL, that name's row deleted, committed together before
+ * it returns (an admin's action is rare and its 200 promises it outlives
+ * a restart). 0, or IBPT_ENOSPC / IBPT_EIO with the reason in `diag` and
+ * the database unchanged. */
+int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, ibpt_diag_t *diag);
+/* SQLite's message for the last failure on the loop's connection (static
+ * or SQLite's; valid until the next call on it). */
+const char *store_db_errmsg(daemon_t *d);
 /* Row-write batches and writes so far (/metrics); the queue's state, freed at exit. */
 void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops);
 void store_rows_free(daemon_t *d);
