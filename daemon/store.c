@@ -31,6 +31,7 @@
 #include "ibpt/log.h"
 #include "ibpt/scene.h"
 #include "internal.h"
+#include "joblog.h"
 #include "state_file.h"
 
 /* The database's PRAGMA user_version: 2 is the jobs table of this layout
@@ -61,6 +62,10 @@ static int exec_sql(sqlite3 *db, const char *sql) {
   }
   return 0;
 }
+
+/* The IBPT_E* class of the last failure on `db`: IBPT_ENOSPC for a full
+ * database or disk, else IBPT_EIO. */
+static int db_err(sqlite3 *db) { return sqlite3_errcode(db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO; }
 
 /* One integer from a query, or -1 when it fails: a sentinel, not an error
  * code (the queries count rows or read user_version, never negative). */
@@ -197,8 +202,11 @@ static int open_db(daemon_t *d, const char *path, ibpt_diag_t *diag) {
   return 0;
 }
 
-/* --reset-db: the database and its journal are moved aside, by name. */
-static void move_db_aside(const char *path) {
+/* --reset-db: the database and its journal are moved aside, by name.
+ * 0 (also for a file that is not there), or the -errno of a rename that
+ * failed, with the reason in `diag`: the new database must not be opened
+ * over the old one (or beside its stale WAL). */
+static int move_db_aside(const char *path, ibpt_diag_t *diag) {
   char to[700];
   long now = (long)time(NULL);
   const char *suffix[] = {"", "-wal", "-shm"};
@@ -208,7 +216,10 @@ static void move_db_aside(const char *path) {
     snprintf(to, sizeof(to), "%s.damaged-%ld%s", path, now, suffix[i]);
     if (rename(from, to) == 0)
       ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-daemon: --reset-db: moved %s to %s\n", from, to);
+    else if (errno != ENOENT)
+      return ibpt_diag_errno(diag, errno, "--reset-db: cannot move %s aside to %s", from, to);
   }
+  return 0;
 }
 
 int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
@@ -231,7 +242,7 @@ int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
     return err;
   }
   ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: %s\n", diag->msg);
-  move_db_aside(path);
+  if ((err = move_db_aside(path, diag)) != 0) return err;
   err = open_db(d, path, diag);
   if (err) return err;
   /* The old jobs' folders stay, unloaded (and never swept); their ids are
@@ -490,7 +501,10 @@ void store_put_job(daemon_t *d, const job_t *j) { store_put_job_then(d, j, NULL,
 int store_put_job_sync(daemon_t *d, const job_t *j) {
   row_op_t *o = d->db ? row_of(j) : NULL;
   int err = o ? row_exec(d->db, o) : IBPT_EIO;
-  if (err && o) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  if (err && o) {
+    err = db_err(d->db);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
+  }
   free(o);
   /* Queued (not yet started) writes of this row hold older snapshots: this
    * one supersedes them, so they must not land after it; their callbacks
@@ -536,21 +550,37 @@ void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, doubl
   rows_push(d, o);
 }
 
-int store_put_worker_admin(daemon_t *d, const char *name, int admin) {
-  if (!d->db) return IBPT_EIO;
+const char *store_db_errmsg(daemon_t *d) { return d->db ? sqlite3_errmsg(d->db) : "no database is open"; }
+
+/* One admin row: `name`'s state, or its row deleted for the active state.
+ * 0, or IBPT_ENOSPC (a full disk or database) / IBPT_EIO. */
+static int admin_row(sqlite3 *db, const char *name, int admin) {
   sqlite3_stmt *st;
   const char *sql = admin ? "INSERT OR REPLACE INTO worker_admin(name, admin) VALUES(?, ?)"
                           : "DELETE FROM worker_admin WHERE name = ?";
-  if (sqlite3_prepare_v2(d->db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
+  if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
   sqlite3_bind_text(st, 1, name, -1, SQLITE_STATIC);
   if (admin) sqlite3_bind_int(st, 2, admin);
   int rc = sqlite3_step(st);
   sqlite3_finalize(st);
-  if (rc != SQLITE_DONE) {
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: worker %s: %s\n", name, sqlite3_errmsg(d->db));
-    return IBPT_EIO;
-  }
-  return 0;
+  return rc == SQLITE_DONE ? 0 : db_err(db);
+}
+
+int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, ibpt_diag_t *diag) {
+  if (!d->db) return ibpt_diag_set(diag, IBPT_EIO, "no database is open");
+  /* One savepoint: both rows or neither, so that a failure leaves the
+   * database as the caller's unchanged memory. */
+  if (sqlite3_exec(d->db, "SAVEPOINT worker_admin", NULL, NULL, NULL) != SQLITE_OK)
+    return ibpt_diag_set(diag, db_err(d->db), "sqlite: %s", sqlite3_errmsg(d->db));
+  int err = admin_row(d->db, name, admin);
+  if (!err && forget) err = admin_row(d->db, forget, WORKER_ACTIVE);
+  if (!err && sqlite3_exec(d->db, "RELEASE worker_admin", NULL, NULL, NULL) != SQLITE_OK)
+    err = db_err(d->db);
+  if (!err) return 0;
+  ibpt_diag_set(diag, err, "sqlite: %s", sqlite3_errmsg(d->db));
+  ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: worker %s: %s\n", name, diag->msg);
+  sqlite3_exec(d->db, "ROLLBACK TO worker_admin; RELEASE worker_admin", NULL, NULL, NULL);
+  return err;
 }
 
 void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops) {
@@ -1211,7 +1241,7 @@ static void sweep_folders(daemon_t *d) {
   closedir(dir);
 }
 
-/* The jobs' logs, read back as outside bytes (jobinfo_log_restore checks
+/* The jobs' logs, read back as outside bytes (joblog_row_check checks
  * each row against its job's log layout); rows of jobs no longer there
  * (a forget cut off by a crash) are deleted. Then each job's log notes
  * this start. */
@@ -1225,15 +1255,41 @@ static void load_logs(daemon_t *d) {
       uint64_t id = (uint64_t)sqlite3_column_int64(st, 0);
       if (!j || j->id != id) j = job_find(d, id);
       if (!j) continue;
-      int64_t slot = sqlite3_column_int64(st, 1), seq = sqlite3_column_int64(st, 2);
-      const char *event = (const char *)sqlite3_column_text(st, 4), *text = (const char *)sqlite3_column_text(st, 5);
-      if (slot < 0 || seq < 0) continue;
-      jobinfo_log_restore(d, j, (uint64_t)slot, (uint64_t)seq, sqlite3_column_double(st, 3), event ? event : "",
-                          text ? text : "");
+      /* Text before bytes: sqlite3_column_bytes gives the length of the text form. */
+      const char *event = (const char *)sqlite3_column_text(st, 4);
+      size_t event_len = (size_t)sqlite3_column_bytes(st, 4);
+      const char *text = (const char *)sqlite3_column_text(st, 5);
+      size_t text_len = (size_t)sqlite3_column_bytes(st, 5);
+      joblog_entry_t e;
+      if (joblog_row_check(sqlite3_column_int64(st, 1), sqlite3_column_int64(st, 2), sqlite3_column_double(st, 3),
+                           event, event_len, text, text_len, &e) == 0)
+        jobinfo_log_restore(d, j, &e);
     }
     sqlite3_finalize(st);
   }
   for (job_t *j = d->jobs; j; j = j->next) jobinfo_restored(d, j);
+}
+
+/* A job whose stored blob was of an older version (`from`) and is now
+ * IBPT_SCENE_VERSION in memory, with the converted blob's SHA-256: the row
+ * first (synchronously), then scene.bin, so that a crash in between
+ * leaves a pair the loader accepts (the old file converts to the row's
+ * hash). A failure is logged: the job renders on from memory, and the
+ * next start converts again. */
+static void scene_upgraded(daemon_t *d, job_t *j, uint32_t from) {
+  ibpt_log_fields_t lf = {.job = j->id};
+  ibpt_log_line(IBPT_LOG_INFO, &lf, "ibpt-daemon: job %llu: scene blob version %u converted to %u\n",
+                (unsigned long long)j->id, from, IBPT_SCENE_VERSION);
+  if (store_put_job_sync(d, j) != 0) return;
+  char path[700];
+  snprintf(path, sizeof(path), "%s/state/scene.bin", j->dir);
+  ibpt_buf_t sealed = {0};
+  int err = state_scene_encode(j->blob, j->blob_len, &sealed);
+  if (!err) err = ibpt_file_write_atomic(path, sealed.base, sealed.len);
+  free(sealed.base);
+  if (err)
+    ibpt_log_line(IBPT_LOG_ERROR, &lf, "ibpt-daemon: job %llu: cannot rewrite %s: %s\n", (unsigned long long)j->id,
+                  path, ibpt_strerror(err));
 }
 
 /* Workers' admin states by name (workers.c keeps them as it would have). */
@@ -1271,15 +1327,20 @@ int store_load(daemon_t *d) {
     ibpt_buf_t file, blob = {0};
     ibpt_diag_t diag = {{0}};
     int err = ibpt_file_read(path, (size_t)IBPT_SCENE_BLOB_MAX + STATE_HEADER_BYTES, &file, &diag);
+    uint32_t from = 0;
+    char stored[IBPT_SHA256_HEX_LEN];
     if (!err) {
-      err = state_scene_parse(file.base, file.len, &blob, &diag);
+      err = state_scene_parse_ex(file.base, file.len, &blob, &from, stored, &diag);
       free(file.base);
     }
     const char *hash = (const char *)sqlite3_column_text(st, 13);
     char got[IBPT_SHA256_HEX_LEN];
     if (!err) {
+      /* A blob of an older version was converted (upgraded below): the row
+       * names the stored bytes, or the converted ones once it was written
+       * after a conversion that scene.bin has not caught up with. */
       ibpt_sha256_hex(blob.base, blob.len, got);
-      if (!hash || strcmp(hash, got))
+      if (!hash || (strcmp(hash, got) && (from == IBPT_SCENE_VERSION || strcmp(hash, stored))))
         err = ibpt_diag_set(&diag, IBPT_EFORMAT, "its SHA-256 %.16s... is not the job's %.16s...", got,
                             hash ? hash : "");
     }
@@ -1340,6 +1401,7 @@ int store_load(daemon_t *d) {
       j->state = state;
       j->finished_ms = daemon_now_ms(d);
     }
+    if (from != IBPT_SCENE_VERSION) scene_upgraded(d, j, from);
   }
   sqlite3_finalize(st);
   if (next_job > d->next_job_id) d->next_job_id = next_job;

@@ -258,6 +258,28 @@ static int walk_bvh(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *
   return 0;
 }
 
+/* Each step converts one version to the next with the same meaning; a
+ * new IBPT_SCENE_VERSION needs its step here (or a higher
+ * IBPT_SCENE_VERSION_OLDEST, quarantining older stored jobs). */
+_Static_assert(IBPT_SCENE_VERSION == 7u, "a new blob version: add its step to ibpt_scene_upgrade");
+
+int ibpt_scene_upgrade(void *data, size_t len, uint32_t *from, ibpt_diag_t *diag) {
+  ibpt_scene_header_t h;
+  if (from) *from = 0;
+  if (len < sizeof(h) || ((uintptr_t)data % 16) != 0) return 0; /* ibpt_scene_validate says why */
+  memcpy(&h, data, sizeof(h));
+  if (from) *from = h.version;
+  if (h.magic != IBPT_SCENE_MAGIC || h.version < IBPT_SCENE_VERSION_OLDEST || h.version >= IBPT_SCENE_VERSION)
+    return 0;
+  /* No step yet: 5 -> 6 (lights' flags cleared) was one until version 7
+   * changed the BVH's layout (leaf packets, a larger section than the
+   * references it replaced), which cannot be converted in place; with
+   * IBPT_SCENE_VERSION_OLDEST 7 no blob reaches here. */
+  if (h.total_size != len || len > IBPT_SCENE_BLOB_MAX)
+    FAIL("scene blob: version %u of the wrong size", h.version);
+  return 0;
+}
+
 int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   ibpt_scene_header_t h;
   if (len < sizeof(h)) FAIL("scene blob: %zu bytes is shorter than its header", len);

@@ -10,6 +10,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <openssl/sha.h>
+
 #include "ibpt/scene.h"
 #include "state_file.h"
 #include "test_util.h"
@@ -354,6 +356,66 @@ static void test_scene_state(void) {
   free(blob.base);
 }
 
+/* Reads a committed file of the source tree into a 16-byte aligned buffer. */
+static ibpt_buf_t read_aligned(const char *rel) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/%s", test_source_dir(), rel);
+  ibpt_buf_t f = {0}, out = {0};
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_file_read(path, 1u << 24, &f, &diag), 0);
+  out.base = aligned_alloc(16, (f.len + 15) / 16 * 16);
+  ASSERT(out.base != NULL);
+  memcpy(out.base, f.base, f.len);
+  out.len = f.len;
+  free(f.base);
+  return out;
+}
+
+/* Class: a stored scene of an older blob version across an upgrade.
+ * tests/data/blob-v5 and blob-v6 hold the blobs the version-5 and
+ * version-6 compilers wrote of emissive-texture.json; version 7 changed
+ * the BVH's layout (leaf packets) and converts neither
+ * (IBPT_SCENE_VERSION_OLDEST 7): both are refused with the version named,
+ * untouched, so that their job is quarantined with the reason; the
+ * current compiler's blob (the fuzz seed) passes as it is. */
+static void test_scene_upgrade(void) {
+  printf("stored scenes of blob versions 5 and 6:\n");
+  const char *old[2] = {"tests/data/blob-v5/emissive-texture.blob", "tests/data/blob-v6/emissive-texture.blob"};
+  ibpt_diag_t diag = {{0}};
+  char stored[IBPT_SHA256_HEX_LEN];
+  ibpt_buf_t file, out;
+  uint32_t from = 0;
+  for (int k = 0; k < 2; k++) {
+    ibpt_buf_t b = read_aligned(old[k]);
+    ibpt_scene_header_t *h = (ibpt_scene_header_t *)b.base;
+    ASSERT_EQ_INT(h->version, 5u + (uint32_t)k);
+    char *copy = malloc(b.len);
+    ASSERT(copy != NULL);
+    memcpy(copy, b.base, b.len);
+    ASSERT_EQ_INT(ibpt_scene_upgrade(b.base, b.len, &from, &diag), 0);
+    ASSERT_EQ_INT(from, 5u + (uint32_t)k);
+    ASSERT(memcmp(copy, b.base, b.len) == 0); /* left as it is */
+    ASSERT_EQ_INT(ibpt_scene_validate(b.base, b.len, &diag), IBPT_EFORMAT);
+    ASSERT_STR_CONTAINS(diag.msg, k == 0 ? "version 5" : "version 6");
+    ASSERT_EQ_INT(state_scene_encode(b.base, b.len, &file), 0);
+    ASSERT_EQ_INT(state_scene_parse_ex(file.base, file.len, &out, &from, stored, &diag), IBPT_EFORMAT);
+    ASSERT(out.base == NULL);
+    printf("  version %d -> refused: %s\n", 5 + k, diag.msg);
+    free(file.base);
+    free(copy);
+    free(b.base);
+  }
+  /* A current blob passes as it is. */
+  ibpt_buf_t cur = read_aligned("tests/fuzz/corpus/blob/emissive-texture.blob");
+  ASSERT_EQ_INT(state_scene_encode(cur.base, cur.len, &file), 0);
+  ASSERT_EQ_INT(state_scene_parse_ex(file.base, file.len, &out, &from, stored, &diag), 0);
+  ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
+  ASSERT(out.len == cur.len && memcmp(out.base, cur.base, cur.len) == 0);
+  free(out.base);
+  free(file.base);
+  free(cur.base);
+}
+
 /* Removal of a job folder: everything under it, never through a link. */
 static void test_tree_remove(void) {
   char dir[] = "/tmp/ibpt-test-state-XXXXXX";
@@ -454,6 +516,7 @@ int main(void) {
   test_counts();
   test_floats();
   test_scene_state();
+  test_scene_upgrade();
   test_tree_remove();
   printf("test_state: all passed\n");
   return 0;
