@@ -159,7 +159,7 @@ static void sim_result(const pend_t *p) {
   if (!rgb) return;
   uint64_t rays = (uint64_t)p->a.width * p->a.height * p->a.sample_count;
   ibpt_buf_t out;
-  if (fake_result_encode(&p->a, rgb, (double)rays / g_sps, rays, &out) == 0) {
+  if (ibpt_msg_result_encode_for(&p->a, rgb, rays, (double)rays / g_sps, &out) == 0) {
     sim_send(w, out);
     g_results++;
   }

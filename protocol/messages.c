@@ -735,6 +735,40 @@ int ibpt_msg_assign_decode(const ibpt_frame_t *f, ibpt_msg_assign_t *m, ibpt_dia
 /* ---- RESULT ---- */
 
 /*
+ * Fills `*m` with the RESULT header answering assignment `*a`: its ids,
+ * device, technique, sample range and film copied, `rays` and `seconds`
+ * as the caller measured them, raw_size and shuffle 0 (the encoder writes
+ * both). Keeps no pointer.
+ */
+void ibpt_msg_result_init(ibpt_msg_result_t *m, const ibpt_msg_assign_t *a, uint64_t rays,
+                          double seconds) {
+  memset(m, 0, sizeof(*m));
+  m->assignment = a->assignment;
+  m->job = a->job;
+  m->device = a->device;
+  m->technique = a->technique;
+  m->sample_begin = a->sample_begin;
+  m->sample_count = a->sample_count;
+  m->width = a->width;
+  m->height = a->height;
+  m->rays = rays;
+  m->seconds = seconds;
+}
+
+/*
+ * Encodes the RESULT answering `*a` (ibpt_msg_result_init, then
+ * ibpt_msg_result_encode with the width*height*3 floats at `rgb`).
+ * `*out` receives a malloc'ed frame the caller frees. Returns what
+ * ibpt_msg_result_encode returns.
+ */
+int ibpt_msg_result_encode_for(const ibpt_msg_assign_t *a, const float *rgb, uint64_t rays,
+                               double seconds, ibpt_buf_t *out) {
+  ibpt_msg_result_t m;
+  ibpt_msg_result_init(&m, a, rays, seconds);
+  return ibpt_msg_result_encode(&m, rgb, out);
+}
+
+/*
  * Encodes a RESULT: the header from `*m` (its raw_size is ignored and
  * written as width*height*12) and, as payload, the width*height*3 floats
  * at `rgb` compressed with zstd level 3. `*out` receives a malloc'ed

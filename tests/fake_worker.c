@@ -72,23 +72,6 @@ int fake_heartbeat_encode(uint64_t time_ms, uint32_t ndev, const char *const *st
   return err;
 }
 
-int fake_result_encode(const ibpt_msg_assign_t *a, const float *rgb, double seconds, uint64_t rays,
-                       ibpt_buf_t *out) {
-  ibpt_msg_result_t m;
-  memset(&m, 0, sizeof(m));
-  m.assignment = a->assignment;
-  m.job = a->job;
-  m.device = a->device;
-  m.technique = a->technique;
-  m.sample_begin = a->sample_begin;
-  m.sample_count = a->sample_count;
-  m.width = a->width;
-  m.height = a->height;
-  m.rays = rays;
-  m.seconds = seconds;
-  return ibpt_msg_result_encode(&m, rgb, out);
-}
-
 float fake_noise(size_t i, uint32_t tech) {
   /* Knuth's multiplicative hash: neighbouring components differ. */
   return (float)((i * 2654435761u + tech * 977u) % 1000u) / 128.0f;
@@ -319,7 +302,7 @@ static int worker_on_frame(void *user, const ibpt_frame_t *f) {
   }
   ibpt_buf_t out;
   worker_heartbeat_due(w);
-  if (fake_result_encode(&a, rgb, seconds, (uint64_t)a.width * a.height * 3, &out) == 0) fake_send_frame(w->fd, out);
+  if (ibpt_msg_result_encode_for(&a, rgb, (uint64_t)a.width * a.height * 3, seconds, &out) == 0) fake_send_frame(w->fd, out);
   free(rgb);
   worker_heartbeat_due(w);
   w->results++;

@@ -63,12 +63,6 @@ int fake_hello_encode(const fake_hello_t *h, ibpt_buf_t *out);
 int fake_heartbeat_encode(uint64_t time_ms, uint32_t ndev, const char *const *states, double sps,
                           ibpt_buf_t *out);
 
-/* The RESULT answering `a`: its ids, device, technique, sample range and
- * film, `rays` and `seconds` as claimed, the width*height*3 floats `rgb`
- * (compressed by the protocol library); `*out` malloc'ed (caller frees). */
-int fake_result_encode(const ibpt_msg_assign_t *a, const float *rgb, double seconds, uint64_t rays,
-                       ibpt_buf_t *out);
-
 /* What a fake renders at pixel component i (0 .. width*height*3) for
  * technique `tech`. */
 typedef float (*fake_value_fn)(size_t i, uint32_t tech);

@@ -307,7 +307,7 @@ static ibpt_buf_t fake_result(const ibpt_msg_assign_t *a, float v, double second
   ASSERT(rgb != NULL);
   for (size_t i = 0; i < n; i++) rgb[i] = i == n / 2 ? v : 0.25f;
   ibpt_buf_t fr;
-  ASSERT_EQ_INT(fake_result_encode(a, rgb, seconds, 0, &fr), 0);
+  ASSERT_EQ_INT(ibpt_msg_result_encode_for(a, rgb, 0, seconds, &fr), 0);
   free(rgb);
   return fr;
 }

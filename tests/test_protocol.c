@@ -130,29 +130,114 @@ static void test_hello_roundtrip(void) {
   free(g);
 }
 
+/* One of the small messages, as sent and as decoded: a text (worker id,
+ * scene hash, reason) and up to two numbers (WELCOME: heartbeat_ms;
+ * CANCEL: job, assignment; DEVICE_FAILED: device, assignment). */
+typedef struct {
+  const char *text; /* NULL for CANCEL, which has none */
+  uint64_t a, b;
+} small_msg_t;
+
+/* Encodes `*m` as a message of `type` with its typed encoder (BYE, ERROR
+ * and any other type through ibpt_msg_text_encode). */
+static int small_encode(uint16_t type, const small_msg_t *m, ibpt_buf_t *b) {
+  switch (type) {
+  case IBPT_MSG_WELCOME:
+    return ibpt_msg_welcome_encode(m->text, (uint32_t)m->a, b);
+  case IBPT_MSG_SCENE_REQ:
+    return ibpt_msg_scene_req_encode(m->text, b);
+  case IBPT_MSG_CANCEL:
+    return ibpt_msg_cancel_encode(m->a, m->b, b);
+  case IBPT_MSG_DEVICE_FAILED:
+    return ibpt_msg_device_failed_encode((uint32_t)m->a, m->b, m->text, b);
+  default:
+    return ibpt_msg_text_encode(type, m->text, b);
+  }
+}
+
+/* Decodes `f` with the typed decoder of `type` into `*g`, whose text is
+ * `text` (IBPT_WIRE_REASON_MAX bytes, "" where the message has none). */
+static int small_decode(uint16_t type, const ibpt_frame_t *f, small_msg_t *g, char *text,
+                        ibpt_diag_t *diag) {
+  text[0] = '\0';
+  g->text = text;
+  g->a = g->b = 0;
+  switch (type) {
+  case IBPT_MSG_WELCOME: {
+    uint32_t hb = 0;
+    int rc = ibpt_msg_welcome_decode(f, text, &hb, diag);
+    g->a = hb;
+    return rc;
+  }
+  case IBPT_MSG_SCENE_REQ:
+    return ibpt_msg_scene_req_decode(f, text, diag);
+  case IBPT_MSG_CANCEL:
+    return ibpt_msg_cancel_decode(f, &g->a, &g->b, diag);
+  case IBPT_MSG_DEVICE_FAILED: {
+    uint32_t dev = 0;
+    int rc = ibpt_msg_device_failed_decode(f, &dev, &g->b, text, diag);
+    g->a = dev;
+    return rc;
+  }
+  default:
+    return ibpt_msg_text_decode(f, text, diag);
+  }
+}
+
 static void test_small_roundtrips(void) {
   ibpt_buf_t b;
   ibpt_frame_t f;
   ibpt_diag_t diag;
 
-  char wid[32];
-  uint32_t hb = 0;
-  ASSERT_EQ_INT(ibpt_msg_welcome_encode("18446744073709551615", 4294967295u, &b), 0);
-  f = parse_whole(&b);
-  ASSERT_EQ_INT(ibpt_msg_welcome_decode(&f, wid, &hb, &diag), 0);
-  ASSERT(strcmp(wid, "18446744073709551615") == 0);
-  ASSERT(hb == 4294967295u);
-  free(b.base);
-  ASSERT_EQ_INT(ibpt_msg_welcome_encode("w-1", 1000, &b), IBPT_EINVAL);
-
-  char scene[65];
-  ASSERT_EQ_INT(ibpt_msg_scene_req_encode(H64B, &b), 0);
-  f = parse_whole(&b);
-  ASSERT_EQ_INT(ibpt_msg_scene_req_decode(&f, scene, &diag), 0);
-  ASSERT(strcmp(scene, H64B) == 0);
-  free(b.base);
+  /* WELCOME, SCENE_REQ, CANCEL, DEVICE_FAILED, BYE, ERROR: every value
+   * survives encode, frame parse and decode; what a decoder would refuse
+   * does not encode (want IBPT_EINVAL, nothing allocated). */
+  char longest[IBPT_WIRE_REASON_MAX], too_long[IBPT_WIRE_REASON_MAX + 1];
+  memset(longest, 'r', sizeof(longest) - 1);
+  longest[sizeof(longest) - 1] = '\0';
+  memset(too_long, 'x', IBPT_WIRE_REASON_MAX);
+  too_long[IBPT_WIRE_REASON_MAX] = '\0';
   char short_hash[65] = "abc";
-  ASSERT_EQ_INT(ibpt_msg_scene_req_encode(short_hash, &b), IBPT_EINVAL);
+  const struct {
+    const char *name;
+    uint16_t type;
+    small_msg_t m;
+    int want;
+  } cases[] = {
+      {"welcome, largest id and period", IBPT_MSG_WELCOME, {"18446744073709551615", 4294967295u, 0}, 0},
+      {"welcome, id not decimal", IBPT_MSG_WELCOME, {"w-1", 1000, 0}, IBPT_EINVAL},
+      {"scene_req", IBPT_MSG_SCENE_REQ, {H64B, 0, 0}, 0},
+      {"scene_req, short hash", IBPT_MSG_SCENE_REQ, {short_hash, 0, 0}, IBPT_EINVAL},
+      {"cancel, whole job", IBPT_MSG_CANCEL, {NULL, UINT64_MAX - 1, 0}, 0},
+      {"cancel, id past 2^53", IBPT_MSG_CANCEL, {NULL, 3, 9007199254740993ull}, 0},
+      {"device_failed, escapes", IBPT_MSG_DEVICE_FAILED, {"CL_OUT_OF_RESOURCES\n\t\"x\"", 3, 42}, 0},
+      {"device_failed, longest reason", IBPT_MSG_DEVICE_FAILED, {longest, 0, 0}, 0},
+      {"bye", IBPT_MSG_BYE, {"shutting down", 0, 0}, 0},
+      {"error, longest message", IBPT_MSG_ERROR, {longest, 0, 0}, 0},
+      {"text as HELLO", IBPT_MSG_HELLO, {"x", 0, 0}, IBPT_EINVAL},
+      {"error, message too long", IBPT_MSG_ERROR, {too_long, 0, 0}, IBPT_EINVAL},
+  };
+  char text[IBPT_WIRE_REASON_MAX];
+  for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+    const char *name = cases[i].name;
+    const small_msg_t *m = &cases[i].m;
+    b.base = NULL;
+    ASSERT_CASE_EQ_INT(name, small_encode(cases[i].type, m, &b), cases[i].want);
+    if (cases[i].want != 0) {
+      ASSERT_CASE(name, b.base == NULL);
+      continue;
+    }
+    f = parse_whole(&b);
+    ASSERT_CASE_EQ_INT(name, f.type, cases[i].type);
+    small_msg_t g;
+    int rc = small_decode(cases[i].type, &f, &g, text, &diag);
+    if (rc != 0) fprintf(stderr, "case \"%s\": %s\n", name, diag.msg);
+    ASSERT_CASE_EQ_INT(name, rc, 0);
+    ASSERT_CASE_STR_EQ(name, g.text, m->text ? m->text : "");
+    ASSERT_CASE_EQ_INT(name, g.a, m->a);
+    ASSERT_CASE_EQ_INT(name, g.b, m->b);
+    free(b.base);
+  }
 
   ibpt_msg_heartbeat_t *h = calloc(1, sizeof(*h)), *hg = calloc(1, sizeof(*hg));
   ASSERT(h != NULL && hg != NULL);
@@ -184,54 +269,6 @@ static void test_small_roundtrips(void) {
   free(b.base);
   free(h);
   free(hg);
-
-  uint64_t job = 0, asg = 7;
-  ASSERT_EQ_INT(ibpt_msg_cancel_encode(UINT64_MAX - 1, 0, &b), 0);
-  f = parse_whole(&b);
-  ASSERT_EQ_INT(ibpt_msg_cancel_decode(&f, &job, &asg, &diag), 0);
-  ASSERT(job == UINT64_MAX - 1 && asg == 0);
-  free(b.base);
-  ASSERT_EQ_INT(ibpt_msg_cancel_encode(3, 9007199254740993ull, &b), 0);
-  f = parse_whole(&b);
-  ASSERT_EQ_INT(ibpt_msg_cancel_decode(&f, &job, &asg, &diag), 0);
-  ASSERT(job == 3 && asg == 9007199254740993ull);
-  free(b.base);
-
-  uint32_t dev = 0;
-  char reason[IBPT_WIRE_REASON_MAX];
-  char longest[IBPT_WIRE_REASON_MAX];
-  memset(longest, 'r', sizeof(longest) - 1);
-  longest[sizeof(longest) - 1] = '\0';
-  ASSERT_EQ_INT(ibpt_msg_device_failed_encode(3, 42, "CL_OUT_OF_RESOURCES\n\t\"x\"", &b), 0);
-  f = parse_whole(&b);
-  ASSERT_EQ_INT(ibpt_msg_device_failed_decode(&f, &dev, &asg, reason, &diag), 0);
-  ASSERT(dev == 3 && asg == 42);
-  ASSERT(strcmp(reason, "CL_OUT_OF_RESOURCES\n\t\"x\"") == 0);
-  free(b.base);
-  ASSERT_EQ_INT(ibpt_msg_device_failed_encode(0, 0, longest, &b), 0);
-  f = parse_whole(&b);
-  ASSERT_EQ_INT(ibpt_msg_device_failed_decode(&f, &dev, &asg, reason, &diag), 0);
-  ASSERT(dev == 0 && asg == 0 && strcmp(reason, longest) == 0);
-  free(b.base);
-
-  char text[IBPT_WIRE_REASON_MAX];
-  ASSERT_EQ_INT(ibpt_msg_text_encode(IBPT_MSG_BYE, "shutting down", &b), 0);
-  f = parse_whole(&b);
-  ASSERT_EQ_INT(f.type, IBPT_MSG_BYE);
-  ASSERT_EQ_INT(ibpt_msg_text_decode(&f, text, &diag), 0);
-  ASSERT(strcmp(text, "shutting down") == 0);
-  free(b.base);
-  ASSERT_EQ_INT(ibpt_msg_text_encode(IBPT_MSG_ERROR, longest, &b), 0);
-  f = parse_whole(&b);
-  ASSERT_EQ_INT(f.type, IBPT_MSG_ERROR);
-  ASSERT_EQ_INT(ibpt_msg_text_decode(&f, text, &diag), 0);
-  ASSERT(strcmp(text, longest) == 0);
-  free(b.base);
-  ASSERT_EQ_INT(ibpt_msg_text_encode(IBPT_MSG_HELLO, "x", &b), IBPT_EINVAL);
-  char too_long[IBPT_WIRE_REASON_MAX + 1];
-  memset(too_long, 'x', IBPT_WIRE_REASON_MAX);
-  too_long[IBPT_WIRE_REASON_MAX] = '\0';
-  ASSERT_EQ_INT(ibpt_msg_text_encode(IBPT_MSG_ERROR, too_long, &b), IBPT_EINVAL);
 }
 
 static void test_assign_roundtrip(void) {
@@ -377,6 +414,86 @@ static void test_scene_result_roundtrip(void) {
   m.rays = (1ull << 53) + 1;
   ASSERT_EQ_INT(ibpt_msg_result_encode(&m, rgb, &b), IBPT_EINVAL);
   ASSERT(b.base == NULL);
+  free(rgb);
+}
+
+/* The one RESULT builder (ibpt_msg_result_init / _encode_for, used by the
+ * worker, the fake workers and the farm simulator): every field of the
+ * assignment it answers comes back from the daemon's decoder, with the
+ * rays and seconds given, and the image bit for bit; what the decoder
+ * would refuse does not encode; the image's cap holds. */
+static void test_result_builder(void) {
+  /* Ids past 2^53 (they travel as strings), a range near the top. */
+  const ibpt_msg_assign_t a = {.assignment = 18446744073709551557ull, .job = 9007199254740993ull,
+                               .device = 3, .technique = IBPT_TECHNIQUE_LT, .scene = H64,
+                               .sample_begin = 4000000001u, .sample_count = 77, .seed = 5,
+                               .width = 19, .height = 11, .max_depth = 8, .n_pt = 1, .n_lt = 1};
+  ibpt_msg_result_t m;
+  memset(&m, 0xab, sizeof(m)); /* init writes every field */
+  ibpt_msg_result_init(&m, &a, 123456789, 0.75);
+  ASSERT(m.assignment == a.assignment && m.job == a.job);
+  ASSERT_EQ_INT(m.raw_size, 0);
+  ASSERT_EQ_INT(m.shuffle, 0);
+  size_t n = (size_t)a.width * a.height * 3;
+  float *rgb = malloc(n * sizeof(float));
+  ASSERT(rgb != NULL);
+  for (size_t i = 0; i < n; i++) rgb[i] = (float)(rnd() % 100000) * 0.013f;
+  ibpt_buf_t b;
+  ibpt_diag_t diag;
+  ASSERT_EQ_INT(ibpt_msg_result_encode_for(&a, rgb, (1ull << 53) - 1, 2.5e-7, &b), 0);
+  ibpt_frame_t f = parse_whole(&b);
+  ASSERT_EQ_INT(f.type, IBPT_MSG_RESULT);
+  ibpt_msg_result_t g;
+  int rc = ibpt_msg_result_decode(&f, &g, &diag);
+  if (rc != 0) fprintf(stderr, "%s\n", diag.msg);
+  ASSERT_EQ_INT(rc, 0);
+  ASSERT(g.assignment == a.assignment && g.job == a.job);
+  ASSERT_EQ_INT(g.device, a.device);
+  ASSERT_EQ_INT(g.technique, a.technique);
+  ASSERT(g.sample_begin == a.sample_begin);
+  ASSERT_EQ_INT(g.sample_count, a.sample_count);
+  ASSERT_EQ_INT(g.width, a.width);
+  ASSERT_EQ_INT(g.height, a.height);
+  ASSERT(g.rays == (1ull << 53) - 1);
+  ASSERT(g.seconds == 2.5e-7);
+  ASSERT_EQ_INT(g.raw_size, n * sizeof(float));
+  ASSERT_EQ_INT(g.shuffle, 4);
+  float *img = NULL;
+  ASSERT_EQ_INT(ibpt_msg_result_image(&f, &g, n * sizeof(float) - 1, &img, &diag), IBPT_ETOOBIG);
+  ASSERT(img == NULL);
+  ASSERT_EQ_INT(ibpt_msg_result_image(&f, &g, n * sizeof(float), &img, &diag), 0);
+  ASSERT(memcmp(img, rgb, n * sizeof(float)) == 0);
+  free(img);
+  free(b.base);
+
+  /* Refused as the decoder would refuse them: nothing is allocated. */
+  const struct {
+    const char *name;
+    uint32_t width, height, count, technique;
+    uint64_t rays;
+    double seconds;
+  } bad[] = {
+      {"width past 16384", 16385, 11, 77, IBPT_TECHNIQUE_LT, 0, 1},
+      {"height 0", 19, 0, 77, IBPT_TECHNIQUE_LT, 0, 1},
+      {"sample_count 0", 19, 11, 0, IBPT_TECHNIQUE_LT, 0, 1},
+      {"technique 2", 19, 11, 77, 2, 0, 1},
+      {"rays past 2^53", 19, 11, 77, IBPT_TECHNIQUE_PT, (1ull << 53) + 1, 1},
+      {"seconds negative", 19, 11, 77, IBPT_TECHNIQUE_PT, 0, -1},
+      {"seconds NaN", 19, 11, 77, IBPT_TECHNIQUE_PT, 0, NAN},
+      {"seconds infinite", 19, 11, 77, IBPT_TECHNIQUE_PT, 0, INFINITY},
+  };
+  for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+    ibpt_msg_assign_t x = a;
+    x.width = bad[i].width;
+    x.height = bad[i].height;
+    x.sample_count = bad[i].count;
+    x.technique = bad[i].technique;
+    b.base = (char *)&x; /* must be reset */
+    ASSERT_CASE_EQ_INT(bad[i].name, ibpt_msg_result_encode_for(&x, rgb, bad[i].rays, bad[i].seconds, &b),
+                       IBPT_EINVAL);
+    ASSERT_CASE(bad[i].name, b.base == NULL);
+  }
+  ASSERT_EQ_INT(ibpt_msg_result_encode_for(&a, NULL, 0, 1, &b), IBPT_EINVAL);
   free(rgb);
 }
 
@@ -1443,6 +1560,7 @@ int main(void) {
       {"small messages round trip", test_small_roundtrips},
       {"assign round trip", test_assign_roundtrip},
       {"scene and result round trip", test_scene_result_roundtrip},
+      {"result builder", test_result_builder},
       {"reader: whole, bytes, random splits", test_reader_splits},
       {"reader: callback error stops", test_reader_callback_error},
       {"malformed table", test_bad_table},

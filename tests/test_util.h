@@ -62,6 +62,46 @@
     }                                                                    \
   } while (0)
 
+/* The same, for one case of a table: the failure names the case. */
+#define ASSERT_CASE(name, cond)                                                                \
+  do {                                                                                         \
+    if (!(cond)) {                                                                             \
+      fprintf(stderr, "%s:%d: case \"%s\": assertion failed: %s\n", __FILE__, __LINE__, (name), \
+              #cond);                                                                          \
+      abort();                                                                                 \
+    }                                                                                          \
+  } while (0)
+
+#define ASSERT_CASE_EQ_INT(name, a, b)                                                        \
+  do {                                                                                        \
+    long long a_ = (long long)(a), b_ = (long long)(b);                                       \
+    if (a_ != b_) {                                                                           \
+      fprintf(stderr, "%s:%d: case \"%s\": %s == %s failed: %lld vs %lld\n", __FILE__, __LINE__, \
+              (name), #a, #b, a_, b_);                                                        \
+      abort();                                                                                \
+    }                                                                                         \
+  } while (0)
+
+#define ASSERT_CASE_STR_EQ(name, a, b)                                                          \
+  do {                                                                                          \
+    const char *a_ = (a), *b_ = (b);                                                            \
+    if (strcmp(a_, b_) != 0) {                                                                  \
+      fprintf(stderr, "%s:%d: case \"%s\": %s == %s failed: \"%s\" vs \"%s\"\n", __FILE__,       \
+              __LINE__, (name), #a, #b, a_, b_);                                                \
+      abort();                                                                                  \
+    }                                                                                           \
+  } while (0)
+
+#define ASSERT_CASE_STR_CONTAINS(name, hay, needle)                                           \
+  do {                                                                                        \
+    const char *h_ = (hay), *n_ = (needle);                                                   \
+    if (strstr(h_, n_) == NULL) {                                                             \
+      fprintf(stderr, "%s:%d: case \"%s\": \"%s\" does not contain \"%s\"\n", __FILE__,         \
+              __LINE__, (name), h_, n_);                                                      \
+      abort();                                                                                \
+    }                                                                                         \
+  } while (0)
+
 /*
  * Exit code of a test that cannot run here (a missing OpenCL device, a
  * missing ../shared folder): CTest reports it as skipped, not passed

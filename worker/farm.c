@@ -335,17 +335,7 @@ static void *device_main(void *arg) {
     ibpt_buf_t frame = {NULL, 0};
     if (rc == 0) {
       ibpt_msg_result_t m;
-      memset(&m, 0, sizeof(m));
-      m.assignment = it->a.assignment;
-      m.job = it->a.job;
-      m.device = it->a.device;
-      m.technique = it->a.technique;
-      m.sample_begin = it->a.sample_begin;
-      m.sample_count = it->a.sample_count;
-      m.width = it->a.width;
-      m.height = it->a.height;
-      m.rays = rays;
-      m.seconds = secs > 1e-6 ? secs : 1e-6;
+      ibpt_msg_result_init(&m, &it->a, rays, secs > 1e-6 ? secs : 1e-6);
       pack_item_t *pk = malloc(sizeof(*pk));
       pthread_mutex_lock(&f->lock);
       s->failures = 0;

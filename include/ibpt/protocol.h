@@ -248,6 +248,14 @@ int ibpt_msg_assign_encode(const ibpt_msg_assign_t *m, ibpt_buf_t *out);
 int ibpt_msg_assign_decode(const ibpt_frame_t *f, ibpt_msg_assign_t *m, ibpt_diag_t *diag);
 /* RESULT compresses the width*height*3 floats `rgb` itself and sets raw_size. */
 int ibpt_msg_result_encode(const ibpt_msg_result_t *m, const float *rgb, ibpt_buf_t *out);
+/* The one RESULT builder (worker, fake workers, simulators): `*m` answers
+ * assignment `*a` (its ids, device, technique, samples and film) with the
+ * `rays` and `seconds` measured; raw_size and shuffle are left to the
+ * encoder. _encode_for builds and encodes it in one call. */
+void ibpt_msg_result_init(ibpt_msg_result_t *m, const ibpt_msg_assign_t *a, uint64_t rays,
+                          double seconds);
+int ibpt_msg_result_encode_for(const ibpt_msg_assign_t *a, const float *rgb, uint64_t rays,
+                               double seconds, ibpt_buf_t *out);
 int ibpt_msg_result_decode(const ibpt_frame_t *f, ibpt_msg_result_t *m, ibpt_diag_t *diag);
 /* A decoded RESULT's image: decompresses the payload (raw_size <= `cap`)
  * and undoes the byte planes; `*rgb` receives width*height*3 malloc'ed
