@@ -845,6 +845,51 @@ static void run_free(run_t *r) {
   free(r->err);
 }
 
+/* One command against the responder and what must come of it; a NULL (or
+ * 0) field is not checked. */
+typedef struct {
+  const char *name;
+  const char *argv[8]; /* NULL-terminated */
+  int rc;
+  const char *out;         /* the whole standard output */
+  const char *out_has[8];  /* pieces the standard output contains */
+  const char *out_lacks[2];
+  const char *out_reply; /* the standard output is this reply as it came, then "\n" */
+  const char *err;       /* the whole standard error */
+  const char *err_has;
+  const char *method, *target; /* of the last request the responder saw */
+  int sends_one;               /* exactly one request is sent */
+} cli_case_t;
+
+/* Runs every case of `cases` in order; a failure names its case. */
+static void run_cases(const cli_case_t *cases, size_t n) {
+  for (size_t i = 0; i < n; i++) {
+    const cli_case_t *c = &cases[i];
+    const char *const *a = c->argv;
+    int before = srv.requests;
+    run_t r = run_cli(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], NULL);
+    if (r.rc != c->rc) fprintf(stderr, "case \"%s\": out: %s\nerr: %s\n", c->name, r.out, r.err);
+    ASSERT_CASE_EQ_INT(c->name, r.rc, c->rc);
+    if (c->out) ASSERT_CASE_STR_EQ(c->name, r.out, c->out);
+    for (int k = 0; k < 8 && c->out_has[k]; k++) ASSERT_CASE_STR_CONTAINS(c->name, r.out, c->out_has[k]);
+    for (int k = 0; k < 2 && c->out_lacks[k]; k++) {
+      if (strstr(r.out, c->out_lacks[k])) fprintf(stderr, "case \"%s\": out: %s\n", c->name, r.out);
+      ASSERT_CASE(c->name, strstr(r.out, c->out_lacks[k]) == NULL);
+    }
+    if (c->out_reply) {
+      size_t len = strlen(c->out_reply);
+      ASSERT_CASE(c->name, strncmp(r.out, c->out_reply, len) == 0);
+      ASSERT_CASE_STR_EQ(c->name, r.out + len, "\n");
+    }
+    if (c->err) ASSERT_CASE_STR_EQ(c->name, r.err, c->err);
+    if (c->err_has) ASSERT_CASE_STR_CONTAINS(c->name, r.err, c->err_has);
+    if (c->method) ASSERT_CASE_STR_EQ(c->name, srv.method, c->method);
+    if (c->target) ASSERT_CASE_STR_EQ(c->name, srv.target, c->target);
+    if (c->sends_one) ASSERT_CASE_EQ_INT(c->name, srv.requests, before + 1);
+    run_free(&r);
+  }
+}
+
 static const char g_png[] = "\x89PNG\r\n\x1a\nrest of a png";
 
 static void test_commands(void) {
@@ -1016,59 +1061,46 @@ static void test_commands(void) {
   run_free(&r);
   ASSERT_EQ_INT(srv.requests, before);
 
-  /* status, as a table, as JSON, and of one job. */
-  r = run_cli("status", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_CONTAINS(r.out, "running  12/64   12/64");
-  run_free(&r);
-  r = run_cli("status", "--json", NULL);
-  CHECK_RC(r, 0);
-  ASSERT(strncmp(r.out, g_jobs_json, strlen(g_jobs_json)) == 0);
-  ASSERT_STR_EQ(r.out + strlen(g_jobs_json), "\n");
-  run_free(&r);
-  r = run_cli("status", "8", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_CONTAINS(r.out, "job 8\n  state        failed\n");
-  ASSERT_STR_CONTAINS(r.out, "  error        worker w1 lost\n");
-  ASSERT_STR_CONTAINS(r.out, "  devices      none\n");
-  ASSERT_STR_EQ(srv.target, "/api/v1/workers");
-  run_free(&r);
-  /* A worker name no connected worker has: the list is fetched, nothing
-   * is posted. */
-  int before_w = srv.requests;
-  r = run_cli("workers", "drain", "no-such-node", NULL);
-  CHECK_RC(r, IBPT_EXIT_FAIL);
-  ASSERT_STR_CONTAINS(r.err, "no single connected worker is named \"no-such-node\"");
-  ASSERT_EQ_INT(srv.requests, before_w + 1);
-  ASSERT_STR_EQ(srv.target, "/api/v1/workers");
-  run_free(&r);
-  /* An animation: the group's line and one row per frame, not a job's details. */
-  r = run_cli("status", "20", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_CONTAINS(r.out, "animation 20 \"walk\"\n  state        running\n");
-  ASSERT_STR_CONTAINS(r.out, "  frames       1..3: 1 of 3 done\n");
-  ASSERT_STR_CONTAINS(r.out, "  progress     50%  pt 12/24 spp  lt 12/24 spp\n");
-  ASSERT_STR_CONTAINS(r.out, "  eta          42.0s\n");
-  ASSERT_STR_CONTAINS(r.out, "FRAME  JOB  STATE    PROGRESS  PT SPP  LT SPP  ETA\n");
-  ASSERT_STR_CONTAINS(r.out, "1      21   done     100%      8/8     8/8     -\n");
-  ASSERT_STR_CONTAINS(r.out, "2      22   running  50%       4/8     4/8     4.0s\n");
-  ASSERT_STR_CONTAINS(r.out, "3      23   queued   0%        0/8     0/8     -\n");
-  ASSERT(strstr(r.out, "technique") == NULL && strstr(r.out, "devices") == NULL);
-  run_free(&r);
-  r = run_cli("status", "20", "--json", NULL);
-  CHECK_RC(r, 0);
-  ASSERT(strncmp(r.out, group, strlen(group)) == 0);
-  run_free(&r);
-  r = run_cli("status", "30", NULL);
-  CHECK_RC(r, IBPT_EXIT_FAIL);
-  ASSERT_STR_CONTAINS(r.err, "a frame without \"frame\" or \"state\"");
-  ASSERT_STR_EQ(r.out, "");
-  run_free(&r);
-  r = run_cli("status", "9/../x", NULL); /* escaped into one path segment */
-  CHECK_RC(r, IBPT_EXIT_FAIL);
-  ASSERT_STR_EQ(srv.target, "/api/v1/jobs/9%2F..%2Fx");
-  ASSERT_STR_EQ(r.err, "ibpt: no such route (HTTP 404)\n");
-  run_free(&r);
+  /* status, as a table, as JSON, and of one job; a worker name no
+   * connected worker has: the list is fetched, nothing is posted; an
+   * animation: the group's line and one row per frame, not a job's
+   * details; a job id is escaped into one path segment. */
+  const cli_case_t status_cases[] = {
+      {.name = "status", .argv = {"status"}, .out_has = {"running  12/64   12/64"}},
+      {.name = "status --json", .argv = {"status", "--json"}, .out_reply = g_jobs_json},
+      {.name = "status of a failed job",
+       .argv = {"status", "8"},
+       .out_has = {"job 8\n  state        failed\n", "  error        worker w1 lost\n",
+                   "  devices      none\n"},
+       .target = "/api/v1/workers"},
+      {.name = "drain an unknown worker",
+       .argv = {"workers", "drain", "no-such-node"},
+       .rc = IBPT_EXIT_FAIL,
+       .err_has = "no single connected worker is named \"no-such-node\"",
+       .target = "/api/v1/workers",
+       .sends_one = 1},
+      {.name = "status of an animation",
+       .argv = {"status", "20"},
+       .out_has = {"animation 20 \"walk\"\n  state        running\n", "  frames       1..3: 1 of 3 done\n",
+                   "  progress     50%  pt 12/24 spp  lt 12/24 spp\n", "  eta          42.0s\n",
+                   "FRAME  JOB  STATE    PROGRESS  PT SPP  LT SPP  ETA\n",
+                   "1      21   done     100%      8/8     8/8     -\n",
+                   "2      22   running  50%       4/8     4/8     4.0s\n",
+                   "3      23   queued   0%        0/8     0/8     -\n"},
+       .out_lacks = {"technique", "devices"}},
+      {.name = "status of an animation --json", .argv = {"status", "20", "--json"}, .out_reply = group},
+      {.name = "an animation's frame without frame or state",
+       .argv = {"status", "30"},
+       .rc = IBPT_EXIT_FAIL,
+       .out = "",
+       .err_has = "a frame without \"frame\" or \"state\""},
+      {.name = "a job id with slashes",
+       .argv = {"status", "9/../x"},
+       .rc = IBPT_EXIT_FAIL,
+       .err = "ibpt: no such route (HTTP 404)\n",
+       .target = "/api/v1/jobs/9%2F..%2Fx"},
+  };
+  run_cases(status_cases, sizeof(status_cases) / sizeof(status_cases[0]));
 
   /* watch: running, then done; a failed job exits 1 with its error. */
   r = run_cli("watch", "7", NULL);
@@ -1117,55 +1149,33 @@ static void test_commands(void) {
   ASSERT(stat(file, &st) != 0);
   run_free(&r);
 
-  /* cancel and workers. */
-  r = run_cli("cancel", "7", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_EQ(r.out, "job 7: cancel requested (state now running)\n");
-  ASSERT_STR_EQ(srv.method, "POST");
-  run_free(&r);
-  r = run_cli("cancel", "8", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_EQ(r.out, "job 8 already failed; nothing to cancel\n");
-  run_free(&r);
-  /* Lifecycle actions: the path, the query and the state after. */
-  r = run_cli("pause", "7", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_EQ(r.out, "job 7: pause requested (state now paused)\n");
-  run_free(&r);
-  r = run_cli("priority", "7", "-5", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_EQ(r.out, "job 7: priority requested (state now running)\n");
-  run_free(&r);
-  r = run_cli("priority", "7", NULL);
-  CHECK_RC(r, IBPT_EXIT_USAGE);
-  run_free(&r);
-  r = run_cli("continue", "7", "--add", "16", "--time", "2.5", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_EQ(srv.target, "/api/v1/jobs/7/continue?add=16&time=2.5");
-  ASSERT_STR_EQ(r.out, "job 7: continue requested (state now queued)\n");
-  run_free(&r);
-  r = run_cli("continue", "7", NULL); /* nothing to continue to */
-  CHECK_RC(r, IBPT_EXIT_USAGE);
-  run_free(&r);
-  r = run_cli("continue", "7", "--spp", "8", "--add", "8", NULL);
-  CHECK_RC(r, IBPT_EXIT_USAGE);
-  run_free(&r);
-  r = run_cli("continue", "7", "--spp", "0", NULL);
-  CHECK_RC(r, IBPT_EXIT_USAGE);
-  run_free(&r);
-  r = run_cli("delete", "7", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_EQ(r.out, "job 7 deleted\n");
-  ASSERT_STR_EQ(srv.method, "DELETE");
-  run_free(&r);
-  r = run_cli("delete", "8", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_CONTAINS(r.out, "deleted once its end is written (state now finishing)");
-  run_free(&r);
-  r = run_cli("workers", NULL);
-  CHECK_RC(r, 0);
-  ASSERT_STR_CONTAINS(r.out, "gpu-node-3  127.0.0.1:50312  0 pthread-x");
-  run_free(&r);
+  /* cancel, the lifecycle actions (the path, the query and the state
+   * after), delete and workers. */
+  const cli_case_t life_cases[] = {
+      {.name = "cancel",
+       .argv = {"cancel", "7"},
+       .out = "job 7: cancel requested (state now running)\n",
+       .method = "POST"},
+      {.name = "cancel a failed job", .argv = {"cancel", "8"}, .out = "job 8 already failed; nothing to cancel\n"},
+      {.name = "pause", .argv = {"pause", "7"}, .out = "job 7: pause requested (state now paused)\n"},
+      {.name = "priority",
+       .argv = {"priority", "7", "-5"},
+       .out = "job 7: priority requested (state now running)\n"},
+      {.name = "priority without a value", .argv = {"priority", "7"}, .rc = IBPT_EXIT_USAGE},
+      {.name = "continue --add --time",
+       .argv = {"continue", "7", "--add", "16", "--time", "2.5"},
+       .out = "job 7: continue requested (state now queued)\n",
+       .target = "/api/v1/jobs/7/continue?add=16&time=2.5"},
+      {.name = "continue to nothing", .argv = {"continue", "7"}, .rc = IBPT_EXIT_USAGE},
+      {.name = "continue --spp and --add", .argv = {"continue", "7", "--spp", "8", "--add", "8"}, .rc = IBPT_EXIT_USAGE},
+      {.name = "continue --spp 0", .argv = {"continue", "7", "--spp", "0"}, .rc = IBPT_EXIT_USAGE},
+      {.name = "delete", .argv = {"delete", "7"}, .out = "job 7 deleted\n", .method = "DELETE"},
+      {.name = "delete a finishing job",
+       .argv = {"delete", "8"},
+       .out_has = {"deleted once its end is written (state now finishing)"}},
+      {.name = "workers", .argv = {"workers"}, .out_has = {"gpu-node-3  127.0.0.1:50312  0 pthread-x"}},
+  };
+  run_cases(life_cases, sizeof(life_cases) / sizeof(life_cases[0]));
   server_stop();
 
   /* No daemon at all. */
