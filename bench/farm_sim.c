@@ -10,6 +10,7 @@
  *
  * usage: farm_sim DAEMON_BIN SCENE [--workers N] [--jobs M] [--sps X]
  *        [--width W] [--height H] [--spp S] [--soak K] [--max-jobs R] [--label L]
+ *        [--log FILE]  (the daemon's log there, kept: its slow-iteration lines)
  * Not a test: a benchmark (bench/run_farm_sim.sh runs it).
  */
 #include <math.h>
@@ -508,12 +509,12 @@ static int soak(const char *http, const char *data, pid_t dpid, const farm_buf_t
 int main(int argc, char **argv) {
   if (argc < 3) {
     fprintf(stderr, "usage: farm_sim DAEMON_BIN SCENE [--workers N] [--jobs M] [--sps X] [--width W] "
-                    "[--height H] [--spp S] [--soak K] [--max-jobs R] [--label L]\n");
+                    "[--height H] [--spp S] [--soak K] [--max-jobs R] [--label L] [--log FILE]\n");
     return 2;
   }
   const char *bin = argv[1];
   int nw = 100, nj = 10, width = 64, height = 64, spp = 1024, soak_k = 0, max_jobs = 1024;
-  const char *label = "daemon";
+  const char *label = "daemon", *keep_log = NULL;
   for (int i = 3; i + 1 < argc; i += 2) {
     if (!strcmp(argv[i], "--workers")) nw = atoi(argv[i + 1]);
     else if (!strcmp(argv[i], "--jobs")) nj = atoi(argv[i + 1]);
@@ -524,6 +525,7 @@ int main(int argc, char **argv) {
     else if (!strcmp(argv[i], "--soak")) soak_k = atoi(argv[i + 1]);
     else if (!strcmp(argv[i], "--max-jobs")) max_jobs = atoi(argv[i + 1]);
     else if (!strcmp(argv[i], "--label")) label = argv[i + 1];
+    else if (!strcmp(argv[i], "--log")) keep_log = argv[i + 1];
   }
   /* Why 5000: the simulator's epoll loop and the daemon's limits are what
    * is measured, not this program's memory. */
@@ -535,7 +537,8 @@ int main(int argc, char **argv) {
   char data[300], auth[300], log[300], admin[128];
   snprintf(data, sizeof(data), "%s/data", dir);
   snprintf(auth, sizeof(auth), "%s/auth.json", dir);
-  snprintf(log, sizeof(log), "%s/daemon.log", dir);
+  if (keep_log) snprintf(log, sizeof(log), "%s", keep_log);
+  else snprintf(log, sizeof(log), "%s/daemon.log", dir);
   if (farm_new_token(bin, "admin", "admin", auth, admin) != 0 ||
       farm_new_token(bin, "sim", "worker", auth, g_wtok) != 0) {
     fprintf(stderr, "farm_sim: no tokens\n");

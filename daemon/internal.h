@@ -296,6 +296,7 @@ struct daemon_s {
   uint64_t results_total, duplicates_total, bytes_in, bytes_out, dropped_workers;
   int shutting_down;
   int dirty;              /* something changed: the scheduler runs after this loop iteration */
+  uint32_t workers_to_reap; /* marked by worker_drop, not closed yet: workers_reap walks the list only then */
   uint32_t num_unauth;    /* worker-port connections that have not said HELLO */
   uint64_t bad_results_total, unknown_results_total, preauth_evicted_total, reissued_total;
   ibpt_wire_limits_t preauth_limits; /* frame caps before HELLO */

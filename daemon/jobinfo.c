@@ -196,20 +196,21 @@ static int job_open(const job_t *j) {
  * those is idle. */
 static job_wait_t wait_compute(daemon_t *d, const job_t *j) {
   if (!job_open(j) || j->paused) return JOB_WAIT_NONE;
-  int able = 0, idle = 0;
+  int able = 0;
   for (worker_t *w = d->workers; w; w = w->next) {
     if (w->closing || !w->hello_done || worker_failures(w, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
     if (!worker_may_take(w, j)) continue; /* drained, disabled, or without the job's tags */
     for (uint32_t i = 0; i < w->num_devices; i++) {
       const device_t *dv = &w->devices[i];
       if (dv->failed) continue;
-      able++;
-      idle += dv->inflight == 0 || dv->job == j->id;
+      able = 1;
+      /* The answer is known at the first able device that is idle or
+       * on this job (or at the first able one, with work in flight):
+       * every job's JSON and tick asks, so no walk of the whole farm. */
+      if (j->inflight > 0 || dv->inflight == 0 || dv->job == j->id) return JOB_WAIT_NONE;
     }
   }
-  if (!able) return JOB_WAIT_WORKERS;
-  if (j->inflight == 0 && !idle) return JOB_WAIT_DEVICES;
-  return JOB_WAIT_NONE;
+  return able ? JOB_WAIT_DEVICES : JOB_WAIT_WORKERS;
 }
 
 /* Advances the ETA clock to now and decides whether it runs from here. */

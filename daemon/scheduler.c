@@ -27,16 +27,73 @@ static int job_wants_work(daemon_t *d, job_t *j) {
   return 1;
 }
 
+/* The jobs that want work, most urgent first (priority, then age), taken
+ * once per scheduler pass: with hundreds of devices, each scanning every
+ * job held was the pass's cost (perf, 500 workers x 50 jobs). */
+typedef struct {
+  job_t **jobs;
+  uint32_t n;
+} candidates_t;
+
+/* Orders by priority, highest first; ties keep the list's age order
+ * (the sort is stable: qsort is not, so the position breaks ties). */
+typedef struct {
+  job_t *j;
+  uint32_t pos;
+} cand_sort_t;
+
+static int cand_cmp(const void *a, const void *b) {
+  const cand_sort_t *x = a, *y = b;
+  if (x->j->priority != y->j->priority) return x->j->priority > y->j->priority ? -1 : 1;
+  return x->pos < y->pos ? -1 : x->pos > y->pos;
+}
+
+/* Fills `c` with the jobs that want work; 0, or IBPT_ENOMEM (then the
+ * pass hands out nothing; the next one tries again). */
+static int candidates_take(daemon_t *d, candidates_t *c) {
+  c->jobs = NULL;
+  c->n = 0;
+  uint32_t n = 0;
+  for (job_t *j = d->jobs; j; j = j->next) n += (uint32_t)job_wants_work(d, j);
+  if (!n) return 0;
+  cand_sort_t *s = malloc(n * sizeof(*s));
+  c->jobs = malloc(n * sizeof(*c->jobs));
+  if (!s || !c->jobs) {
+    free(s);
+    free(c->jobs);
+    c->jobs = NULL;
+    return IBPT_ENOMEM;
+  }
+  uint32_t k = 0;
+  for (job_t *j = d->jobs; j && k < n; j = j->next)
+    if (job_wants_work(d, j)) {
+      s[k].j = j;
+      s[k].pos = k;
+      k++;
+    }
+  qsort(s, k, sizeof(*s), cand_cmp);
+  for (uint32_t i = 0; i < k; i++) c->jobs[i] = s[i].j;
+  c->n = k;
+  free(s);
+  return 0;
+}
+
 /* The most urgent job that still has samples to hand out and that this
- * worker has not failed too often. */
-static job_t *pick_job(daemon_t *d, const worker_t *w) {
+ * worker has not failed too often. A candidate that has handed out
+ * everything since the pass began leaves the list. */
+static job_t *pick_job(daemon_t *d, const worker_t *w, candidates_t *c) {
   job_t *best = NULL;
-  for (job_t *j = d->jobs; j; j = j->next) {
-    if (!job_wants_work(d, j)) continue;
+  uint32_t keep = 0, i = 0;
+  for (; i < c->n && !best; i++) {
+    job_t *j = c->jobs[i];
+    if (!job_wants_work(d, j)) continue; /* dropped */
+    c->jobs[keep++] = j;
     if (worker_failures(w, j->id) >= DAEMON_MAX_FAILURES_PER_JOB) continue;
     if (!worker_may_take(w, j)) continue; /* drained, disabled, or without the job's tags */
-    if (!best || j->priority > best->priority) best = j; /* list is in age order */
+    best = j;
   }
+  if (keep < i) memmove(&c->jobs[keep], &c->jobs[i], (c->n - i) * sizeof(*c->jobs));
+  c->n = keep + (c->n - i);
   /* Its scene is compressed in the pool first; the scheduler runs again
    * then. Nothing less urgent is handed out meanwhile: a job whose frame
    * happens to be ready first must not overtake a higher priority. */
@@ -94,19 +151,10 @@ static void send_assignment(daemon_t *d, worker_t *w, assignment_t *a) {
 
 /* The devices a job may count on for its tail (plan_count): the active
  * ones shared by the jobs that want work at the highest priority, which
- * get them first. */
-static uint32_t job_pool(daemon_t *d) {
-  int32_t top = INT32_MIN;
+ * get them first (the candidates, most urgent first). */
+static uint32_t job_pool(const daemon_t *d, const candidates_t *c) {
   uint32_t n = 0;
-  for (job_t *j = d->jobs; j; j = j->next) {
-    if (!job_wants_work(d, j)) continue;
-    if (!n || j->priority > top) {
-      top = j->priority;
-      n = 1;
-    } else if (j->priority == top) {
-      n++;
-    }
-  }
+  while (n < c->n && c->jobs[n]->priority == c->jobs[0]->priority) n++;
   return n ? (d->active_devices + n - 1) / n : d->active_devices;
 }
 
@@ -125,15 +173,21 @@ void scheduler_run(daemon_t *d) {
         }
         d->active_devices += dv->failed || w->admin != WORKER_ACTIVE ? 0u : 1u;
       }
-  uint32_t pool = job_pool(d);
-  /* Round-robin over devices until nothing more can be handed out. */
-  for (int pass = 0; pass < DAEMON_INFLIGHT_PER_DEVICE; pass++)
-    for (worker_t *w = d->workers; w; w = w->next) {
+  candidates_t c;
+  if (candidates_take(d, &c) != 0) {
+    d->dirty = 1; /* out of memory: try again after the next iteration */
+    return;
+  }
+  uint32_t pool = job_pool(d, &c);
+  /* Round-robin over devices until nothing more can be handed out (or no
+   * job wants work any more). */
+  for (int pass = 0; pass < DAEMON_INFLIGHT_PER_DEVICE && c.n > 0; pass++)
+    for (worker_t *w = d->workers; w && c.n > 0; w = w->next) {
       if (!w->hello_done || w->closing) continue;
-      for (uint32_t i = 0; i < w->num_devices; i++) {
+      for (uint32_t i = 0; i < w->num_devices && c.n > 0; i++) {
         device_t *dv = &w->devices[i];
         if (dv->failed || dv->inflight > (uint32_t)pass) continue;
-        job_t *j = pick_job(d, w);
+        job_t *j = pick_job(d, w, &c);
         if (!j) continue;
         int t = plan_technique(d, j, dv);
         if (t < 0) continue;
@@ -143,4 +197,5 @@ void scheduler_run(daemon_t *d) {
         if (a) send_assignment(d, w, a);
       }
     }
+  free(c.jobs);
 }

@@ -67,6 +67,7 @@ void worker_drop(worker_t *w, const char *why) {
   if (w->closing) return;
   daemon_t *d = w->d;
   w->closing = 1;
+  d->workers_to_reap++;
   if (w->unauth) {
     w->unauth = 0;
     d->num_unauth--;
@@ -83,9 +84,12 @@ void worker_drop(worker_t *w, const char *why) {
  * their jobs here, exactly once. Called from the loop, never from inside
  * a send, a frame or a drop. */
 void workers_reap(daemon_t *d) {
-  for (worker_t *w = d->workers; w; w = w->next) {
+  /* Once per loop iteration: with hundreds of workers, walking them all
+   * each time was the loop's largest CPU cost (perf, 500 workers). */
+  for (worker_t *w = d->workers; w && d->workers_to_reap > 0; w = w->next) {
     if (w->closing != 1) continue;
     w->closing = 2;
+    d->workers_to_reap--;
     assignments_release_worker(d, w);
     ibpt_conn_close(w->conn);
     d->dirty = 1;
