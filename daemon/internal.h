@@ -285,6 +285,7 @@ struct daemon_s {
   job_t *jobs;
   uint32_t num_jobs;
   uint64_t next_job_id, next_assignment_id, next_worker_id;
+  uint64_t job_id_durable; /* the counter committed: ids up to it may be handed out (store_new_job_id) */
   worker_t *workers;
   uint32_t num_workers;
   uint32_t active_devices; /* devices able to take work, counted by the scheduler */
@@ -694,8 +695,9 @@ void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops);
 void store_rows_free(daemon_t *d);
 /* 0 once the value is committed, or IBPT_EIO. */
 int store_put_meta(daemon_t *d, const char *key, uint64_t value);
-/* A new job id, committed to the database before it is returned (ids are
- * never reused). 0 or IBPT_EIO. */
+/* A new job id, at or below the counter committed to the database before
+ * it is returned (committed 64 ids at a time; ids are never reused). 0 or
+ * IBPT_EIO. */
 int store_new_job_id(daemon_t *d, uint64_t *id);
 /* Ends a job: its state becomes JOB_FINISHING until its final checkpoint
  * and image are durable, then `state` (in memory and in the database). */

@@ -268,10 +268,22 @@ int store_put_meta(daemon_t *d, const char *key, uint64_t value) {
   return 0;
 }
 
+/* Job ids are made durable this many at a time: the counter's commit is an
+ * fsync on the loop (5 to 40 ms each on a loaded disk here, one per
+ * submission and per animation frame: half the loop's fsyncs in
+ * bench/farm_sim at 500 workers), so one commit covers the next 64 ids. A
+ * restart goes on after the block, skipping its unused rest: ids stay
+ * unique and increasing, with gaps. */
+#define STORE_JOB_ID_BLOCK 64
+
 int store_new_job_id(daemon_t *d, uint64_t *id) {
   uint64_t next = d->next_job_id + 1;
-  int err = store_put_meta(d, "next_job_id", next);
-  if (err) return err;
+  if (next > d->job_id_durable) {
+    uint64_t top = next + STORE_JOB_ID_BLOCK - 1;
+    int err = store_put_meta(d, "next_job_id", top);
+    if (err) return err;
+    d->job_id_durable = top;
+  }
   d->next_job_id = next;
   *id = next;
   return 0;
