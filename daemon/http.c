@@ -568,6 +568,23 @@ static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const
   imports_start(d);
 }
 
+/* A submission's job row is durable: its 201 (the request may have gone
+ * meanwhile; a job deleted before the commit is answered 404). A failed
+ * commit is logged by the store and answered 201 as before: the job runs,
+ * and its next row write tries again. */
+static void submit_row_done(daemon_t *d, void *arg, int err) {
+  pending_t *r = arg;
+  h2o_req_t *req = pending_take_req(r);
+  job_t *j = job_find(d, r->job_id);
+  (void)err;
+  if (req && j)
+    send_json(req, 201, job_json(d, j));
+  else if (req)
+    send_error(req, IBPT_ENOTFOUND, "job %llu was deleted before its submission was answered",
+               (unsigned long long)r->job_id);
+  free(r);
+}
+
 static void submit_after(uv_work_t *w, int status) {
   pending_t *p = w->data;
   daemon_t *d = p->d;
@@ -626,9 +643,19 @@ static void submit_after(uv_work_t *w, int status) {
       j->num_require = p->num_require;
       memcpy(j->require, p->require, sizeof(j->require));
       ops_put_require(d, j); /* before the job's row: a row alone is swept at start */
-      store_put_job_sync(d, j); /* durable before its 201 */
       jobinfo_submitted(d, j);
-      if (req) send_json(req, 201, job_json(d, j));
+      /* Durable before its 201: committed in the pool with the other row
+       * writes, the reply sent from the commit's callback (a commit on the
+       * loop is an fsync there: 5 to 136 ms each under load in
+       * bench/farm_sim, one per submission). */
+      pending_t *r = req ? pending_new(d, req) : NULL;
+      if (r) {
+        r->job_id = j->id;
+        store_put_job_then(d, j, submit_row_done, r);
+      } else {
+        store_put_job_sync(d, j);
+        if (req) send_json(req, 201, job_json(d, j));
+      }
       d->dirty = 1; /* the scheduler runs after this loop iteration */
     }
   }

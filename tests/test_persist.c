@@ -83,6 +83,8 @@ static const char *worker_state(const char *name) {
   return state;
 }
 
+static long long db_int(const char *sql);
+
 static char *submit(int spp) {
   char path[1024], q[300];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
@@ -92,6 +94,11 @@ static char *submit(int spp) {
   char *id = farm_submit(g_d.http, scene.data, scene.len, q);
   free(scene.data);
   ASSERT(id != NULL);
+  /* Durable before its 201 (the row is committed in the daemon's pool and
+   * the reply sent from the commit's callback): read at once, no wait. */
+  char sql[128];
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s", id);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
   return id;
 }
 
