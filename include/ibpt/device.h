@@ -21,6 +21,7 @@ typedef struct {
   uint32_t compute_units;
   uint64_t global_mem;
   char splat[16]; /* how the LT pass adds splats: "cas", "float-atomic", "ptx-red" */
+  int regen;      /* 1: the pass kernels regenerate paths ($IBPT_REGEN, else GPUs only) */
 } ibpt_device_info_t;
 
 /*
@@ -120,7 +121,8 @@ uint32_t ibpt_device_launch_items(const ibpt_device_t *dev);
 /*
  * How ibpt_device_run_pass cuts `samples` samples of a `pixels` film:
  * `lanes` work-items per pixel (1 .. samples, about launch_items /
- * pixels) and `steps` samples per work-item and launch.
+ * pixels) and `steps` samples per work-item and launch (at least 8
+ * where the device regenerates paths: ibpt_device_info_t.regen).
  */
 void ibpt_device_launch_shape(const ibpt_device_t *dev, uint32_t pixels, uint32_t samples,
                               uint32_t *lanes, uint32_t *steps);
