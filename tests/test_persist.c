@@ -5,7 +5,13 @@
  *    reconnects to the restarted daemon: a job submitted then gets no
  *    assignment (no eligible device, the worker handed nothing) until the
  *    worker is enabled, then finishes with exact counts; a drained one
- *    stays drained;
+ *    stays drained; an admin action the database refuses is a 500 that
+ *    changes nothing; so is a submission whose rows it refuses (nothing
+ *    kept), and ratio=auto's new targets it refuses are undone (the job
+ *    ends at its old ones and loads after a restart, not quarantined);
+ *  - a job whose scene.bin and row are of blob version 5 (before two-sided
+ *    lights) loads after the restart with its sums, is stored at version
+ *    6 and renders on (not quarantined);
  *  - a job's event log (GET /api/v1/jobs/ID/log) comes back after the kill
  *    with every entry it had, in order, then a "restored" entry; a deleted
  *    job's log rows leave the database with it;
@@ -20,6 +26,9 @@
 #include <sqlite3.h>
 
 #include "farm_util.h"
+#include "ibpt/protocol.h"
+#include "ibpt/scene.h"
+#include "state_file.h"
 #include "render_util.h"
 #include "test_util.h"
 
@@ -59,7 +68,9 @@ static const cJSON *worker_get(const char *name, double secs, cJSON **all) {
   return farm_worker_get(g_d.http, name, secs, all);
 }
 
-static long worker_action(const char *name, const char *action) {
+/* POST of `action` to worker `name`; its status, and its body into
+ * `body` (malloc'ed, NUL-terminated) when `body` is not NULL. */
+static long worker_action_body(const char *name, const char *action, char **body) {
   char path[300], url[400];
   cJSON *all;
   const cJSON *w = worker_get(name, 120, &all);
@@ -69,9 +80,16 @@ static long worker_action(const char *name, const char *action) {
   snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
   farm_buf_t b;
   long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  if (body) {
+    *body = calloc(1, b.len + 1);
+    ASSERT(*body != NULL);
+    if (b.len) memcpy(*body, b.data, b.len);
+  }
   free(b.data);
   return st;
 }
+
+static long worker_action(const char *name, const char *action) { return worker_action_body(name, action, NULL); }
 
 static const char *worker_state(const char *name) {
   static char state[32];
@@ -155,6 +173,165 @@ static long long db_wait_at_least(const char *sql, long long n) {
   return v;
 }
 
+/* Runs `sql` on the database (the daemon may be running: WAL). */
+static void db_exec(const char *sql) {
+  char db[400];
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  sqlite3 *sq;
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  sqlite3_busy_timeout(sq, 60000);
+  char *msg = NULL;
+  int rc = sqlite3_exec(sq, sql, NULL, NULL, &msg);
+  if (rc != SQLITE_OK) fprintf(stderr, "sqlite: %s: %s\n", sql, msg ? msg : sqlite3_errstr(rc));
+  sqlite3_free(msg);
+  ASSERT_EQ_INT(rc, SQLITE_OK);
+  sqlite3_close(sq);
+}
+
+/* `action` on wp while the database refuses the write: a 500 naming why,
+ * and wp's state still `state` (memory and database). */
+static void expect_admin_refused(const char *action, const char *state) {
+  char *body = NULL;
+  ASSERT_EQ_INT(worker_action_body("wp", action, &body), 500);
+  cJSON *e = cJSON_Parse(body);
+  ASSERT(e != NULL);
+  ASSERT_STR_CONTAINS(farm_str(e, "error"), "could not be stored (nothing changed)");
+  ASSERT_STR_CONTAINS(farm_str(e, "error"), "test: the disk refuses");
+  cJSON_Delete(e);
+  free(body);
+  ASSERT(!strcmp(worker_state("wp"), state));
+}
+
+/* Class: an admin action answered 200 (and taken in memory) that the
+ * database did not keep, so that a restart silently undoes it. The
+ * database refuses by triggers (deterministic, unlike a full disk). */
+static void test_admin_store_fails(void) {
+  ASSERT(!strcmp(worker_state("wp"), "active"));
+  db_exec("CREATE TRIGGER test_no_insert BEFORE INSERT ON worker_admin BEGIN SELECT RAISE(ABORT, 'test: the disk "
+          "refuses'); END; CREATE TRIGGER test_no_delete BEFORE DELETE ON worker_admin BEGIN SELECT RAISE(ABORT, "
+          "'test: the disk refuses'); END;");
+  expect_admin_refused("disable", "active");
+  expect_admin_refused("drain", "active");
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
+  /* Refused while leaving a stored state: it stays, in both. */
+  db_exec("DROP TRIGGER test_no_insert");
+  ASSERT_EQ_INT(worker_action("wp", "drain"), 200);
+  expect_admin_refused("enable", "draining");
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin WHERE name = 'wp' AND admin = 1"), 1);
+  db_exec("DROP TRIGGER test_no_delete");
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  ASSERT(!strcmp(worker_state("wp"), "active"));
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
+  printf("admin state the database refused: 500 with the reason, the state unchanged in memory and on disk\n");
+}
+
+/* Occurrences of `needle` in the daemon's log (all its runs). */
+static int daemon_log_count(const char *needle) {
+  char path[300];
+  snprintf(path, sizeof(path), "%s/daemon.log", g_dir);
+  farm_buf_t f;
+  if (farm_read_file(path, &f) != 0) return 0;
+  char *t = calloc(1, f.len + 1);
+  ASSERT(t != NULL);
+  memcpy(t, f.data, f.len);
+  int n = 0;
+  for (const char *p = strstr(t, needle); p; p = strstr(p + 1, needle)) n++;
+  free(t);
+  free(f.data);
+  return n;
+}
+
+/* Class: a submission answered 201 whose row (or required tags) the
+ * database did not keep: the job is lost, or runs anywhere, after a
+ * restart. Refused instead (500 with the reason), nothing kept; one
+ * frame of an animation refused refuses the animation. */
+static void test_submit_store_fails(void) {
+  char path[1024], q[300], url[600];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  db_exec("CREATE TRIGGER test_no_job BEFORE INSERT ON jobs WHEN NEW.name LIKE 'refused%' BEGIN SELECT "
+          "RAISE(ABORT, 'test: the disk refuses'); END; CREATE TRIGGER test_no_tags BEFORE INSERT ON job_require "
+          "WHEN NEW.tags = 'refused' BEGIN SELECT RAISE(ABORT, 'test: the disk refuses'); END;");
+  const char *queries[] = {"name=refused-row", "name=tags-refused&require=refused", "name=refused-frames&frames=1..3"};
+  for (int i = 0; i < 3; i++) {
+    long long jobs = db_int("SELECT count(*) FROM jobs");
+    snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&%s", SIZE, SIZE, SPP, queries[i]);
+    snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", g_d.http, q);
+    farm_buf_t b;
+    long st = farm_http("POST", url, "application/json", scene.data, scene.len, &b);
+    char *body = calloc(1, b.len + 1);
+    ASSERT(body != NULL);
+    memcpy(body, b.data, b.len);
+    free(b.data);
+    if (st != 500) fprintf(stderr, "%s: %ld %s\n", queries[i], st, body);
+    ASSERT_EQ_INT(st, 500);
+    ASSERT_STR_CONTAINS(body, "could not be stored, so it is not kept");
+    ASSERT_STR_CONTAINS(body, "test: the disk refuses");
+    free(body);
+    /* Nothing of it is listed or kept. */
+    cJSON *all = farm_get_json(g_d.http, "/api/v1/jobs");
+    ASSERT(all != NULL);
+    char *txt = cJSON_PrintUnformatted(all);
+    if (strstr(txt, "refused")) fprintf(stderr, "%s: listed: %s\n", queries[i], txt);
+    ASSERT(strstr(txt, "refused") == NULL);
+    free(txt);
+    cJSON_Delete(all);
+    ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM jobs"), (int)jobs);
+  }
+  db_exec("DROP TRIGGER test_no_job; DROP TRIGGER test_no_tags;");
+  free(scene.data);
+  printf("submissions whose rows the database refused: 500 with the reason, nothing listed or kept\n");
+}
+
+/* Class: ratio=auto's new targets applied (and checkpointed) when their
+ * row could not be written: the checkpoint then disagrees with the row
+ * and the restarted daemon quarantines the job. Refused, the choice is
+ * undone: the job ends at its old targets and loads after a restart. */
+static void test_ratio_auto_store_fails(void) {
+  char path[1024], q[300];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  const char *needle = "ratio auto: the new targets could not be stored";
+  int seen = daemon_log_count(needle);
+  char *id = NULL;
+  uint32_t spp = 256;
+  /* The choice needs DAEMON_RATIO_MIN_RESULTS results of each pass: a
+   * job that a fast machine ends in fewer is followed by a longer one. */
+  for (int tries = 0;; tries++, spp *= 4) {
+    ASSERT(tries < 3);
+    char sql[300];
+    snprintf(sql, sizeof(sql), "CREATE TRIGGER test_no_split BEFORE INSERT ON jobs WHEN NEW.name = 'auto-refused' "
+             "AND (NEW.spp_pt != %u OR NEW.spp_lt != %u) BEGIN SELECT RAISE(ABORT, 'test: the disk refuses'); END;",
+             spp, spp);
+    db_exec(sql);
+    snprintf(q, sizeof(q), "seed=3&width=64&height=64&spp=%u&ratio=auto&name=auto-refused", spp);
+    id = farm_submit(g_d.http, scene.data, scene.len, q);
+    ASSERT(id != NULL);
+    cJSON *j = farm_job_wait(g_d.http, id, 600, farm_job_over);
+    ASSERT(j != NULL);
+    ASSERT(!strcmp(farm_str(j, "state"), "done"));
+    ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), (int)spp); /* the old targets */
+    ASSERT_EQ_INT((int)farm_num(j, "spp_lt"), (int)spp);
+    cJSON_Delete(j);
+    db_exec("DROP TRIGGER test_no_split");
+    if (daemon_log_count(needle) > seen) break;
+    free(id);
+  }
+  restart_daemon(SIGTERM);
+  cJSON *j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), (int)spp);
+  cJSON_Delete(j);
+  printf("ratio auto's targets refused by the database (%u spp): undone, the job ends at %u + %u and loads after a "
+         "restart\n", spp, spp, spp);
+  free(id);
+  free(scene.data);
+}
+
 /* Class: a worker's admin state forgotten by a daemon restart (it gets
  * work it was kept from). */
 static void test_disabled_survives(void) {
@@ -198,6 +375,120 @@ static void test_disabled_survives(void) {
   ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
   ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
   printf("drained before a kill -9: still draining after the restart; enabled: no row left\n");
+}
+
+/* The job's JSON once `pred` holds (60 s at most). */
+static int g_spp_min;
+static int has_spp(const cJSON *j) { return farm_num(j, "spp_pt") + farm_num(j, "spp_lt") >= g_spp_min; }
+static cJSON *job_when_spp(const char *id, int spp) {
+  g_spp_min = spp;
+  cJSON *j = farm_job_wait(g_d.http, id, 120, has_spp);
+  ASSERT(j != NULL && has_spp(j));
+  return j;
+}
+
+/* The job's scene.bin: its blob (malloc'ed, 16-byte aligned copy) and the
+ * version it was stored at. */
+static ibpt_buf_t read_scene_bin(const char *id, uint32_t *from) {
+  char path[600];
+  snprintf(path, sizeof(path), "%s/jobs/%s/state/scene.bin", g_data, id);
+  farm_buf_t f;
+  ASSERT(farm_read_file(path, &f) == 0);
+  ibpt_buf_t blob = {0};
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(state_scene_parse_ex(f.data, f.len, &blob, from, NULL, &diag), 0);
+  free(f.data);
+  return blob;
+}
+
+/* Class: a job stored by the previous build quarantined by an upgrade
+ * that bumped the blob version (5 -> 6, two-sided lights). The job runs
+ * partway, the daemon stops, its scene.bin and row are made what a
+ * version-5 daemon wrote (version 5, the pad word zero, the row's
+ * SHA-256 of those bytes); the restarted daemon loads it with its sums,
+ * renders on, and stores it at version 6. */
+static void test_scene_v5_restart(void) {
+  /* A target far beyond what the worker renders before it is disabled:
+   * the job is unfinished at the stop on any machine. */
+  char *id = submit(1000000);
+  cJSON *j = job_when_spp(id, 2);
+  cJSON_Delete(j);
+  ASSERT_EQ_INT(worker_action("wp", "disable"), 200);
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  g_d.pid = 0;
+  uint32_t from = 0;
+  ibpt_buf_t blob = read_scene_bin(id, &from);
+  ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
+  ibpt_scene_header_t *h = (ibpt_scene_header_t *)blob.base;
+  h->version = 5;
+  for (uint32_t i = 0; i < h->num_lights; i++) ((ibpt_light_t *)((char *)blob.base + h->off_lights))[i].flags = 0;
+  char v5_hash[IBPT_SHA256_HEX_LEN], sql[400], path[600];
+  ibpt_sha256_hex(blob.base, blob.len, v5_hash);
+  ibpt_buf_t sealed = {0};
+  ASSERT_EQ_INT(state_scene_encode(blob.base, blob.len, &sealed), 0);
+  snprintf(path, sizeof(path), "%s/jobs/%s/state/scene.bin", g_data, id);
+  ASSERT_EQ_INT(ibpt_file_write_atomic(path, sealed.base, sealed.len), 0);
+  free(sealed.base);
+  free(blob.base);
+  snprintf(sql, sizeof(sql), "UPDATE jobs SET scene_hash = '%s' WHERE id = %s", v5_hash, id);
+  db_exec(sql);
+  /* The checkpoint's counts, to see them restored. */
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s AND scene_hash = '%s'", id, v5_hash);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+  start_daemon_on(g_d.http, g_d.workers);
+  j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "job %s: %s\n", id, farm_str(j, "error"));
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(strcmp(farm_str(j, "state"), "failed"));
+  int before = (int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt"));
+  ASSERT(before >= 2); /* its sums came back with it */
+  cJSON_Delete(j);
+  /* Stored at version 6 now, the row naming those bytes. */
+  blob = read_scene_bin(id, &from);
+  ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
+  char v6_hash[IBPT_SHA256_HEX_LEN];
+  ibpt_sha256_hex(blob.base, blob.len, v6_hash);
+  free(blob.base);
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s AND scene_hash = '%s'", id, v6_hash);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+  /* It renders on. */
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  j = job_when_spp(id, before + 2);
+  cJSON_Delete(j);
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/cancel", g_d.http, id);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("POST", url, NULL, NULL, 0, &b), 200);
+  free(b.data);
+  j = farm_job_wait(g_d.http, id, 600, farm_job_over);
+  ASSERT(j != NULL);
+  ASSERT(!strcmp(farm_str(j, "state"), "cancelled"));
+  cJSON_Delete(j);
+  /* A stop between the row's commit and scene.bin's rewrite: the row names
+   * the converted bytes, the file still holds version 5. Loaded as well. */
+  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  g_d.pid = 0;
+  blob = read_scene_bin(id, &from);
+  h = (ibpt_scene_header_t *)blob.base;
+  h->version = 5;
+  ASSERT_EQ_INT(state_scene_encode(blob.base, blob.len, &sealed), 0);
+  ASSERT_EQ_INT(ibpt_file_write_atomic(path, sealed.base, sealed.len), 0);
+  free(sealed.base);
+  free(blob.base);
+  ASSERT_EQ_INT((int)db_int(sql), 1); /* the row: v6_hash */
+  start_daemon_on(g_d.http, g_d.workers);
+  j = farm_job_get_wait(g_d.http, id);
+  ASSERT(j != NULL);
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(!strcmp(farm_str(j, "state"), "cancelled"));
+  cJSON_Delete(j);
+  blob = read_scene_bin(id, &from);
+  ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
+  free(blob.base);
+  printf("a job stored at blob version 5: loaded after the restart with its %d spp, rewritten at version %u, "
+         "rendered on; a version-5 file under a row of the converted hash loads too\n", before, IBPT_SCENE_VERSION);
+  free(id);
 }
 
 /* The log's entries as "event|message|time" lines, into `out`. */
@@ -465,6 +756,10 @@ int main(int argc, char **argv) {
   test_group_status();
   test_log_survives();
   test_disabled_survives();
+  test_admin_store_fails();
+  test_submit_store_fails();
+  test_ratio_auto_store_fails();
+  test_scene_v5_restart();
   test_migration();
   test_damaged_rows();
   farm_stop(wp, SIGTERM);
