@@ -335,7 +335,12 @@ static int child_import(int is_bundle, uint32_t width, uint32_t height, uint64_t
   ibpt_diag_t diag = {{0}};
   int err = 0;
   const char *scene = "scene.json";
-  if (is_bundle == 2) {
+  if (is_bundle == IMPORT_KEPT) {
+    /* A stored job's input as an earlier import left it (unpacked). */
+    if (access(scene, F_OK) != 0) scene = access("scene.glb", F_OK) == 0 ? "scene.glb" : "scene.gltf";
+    if (access(scene, F_OK) != 0)
+      return answer(IBPT_ENOTFOUND, "the kept input has no scene.json (or scene.glb, scene.gltf)", "", NULL, 0);
+  } else if (is_bundle == 2) {
     /* A .glb body (model/gltf-binary): the model is the scene. */
     scene = "scene.glb";
     if (rename(IMPORT_UPLOAD_NAME, scene) != 0)
@@ -611,7 +616,7 @@ int import_run_frames(const char *dir, int is_bundle, uint32_t width, uint32_t h
   snprintf(a_bytes, sizeof(a_bytes), "%llu", (unsigned long long)lim->max_bytes);
   snprintf(a_files, sizeof(a_files), "%u", lim->max_files);
   snprintf(log, sizeof(log), "%s/import.log", dir);
-  char *argv[] = {"ibpt-daemon", "import", (char *)dir, is_bundle == 2 ? "2" : is_bundle ? "1" : "0", a_w, a_h, a_mem, a_cpu, a_bytes, a_files,
+  char *argv[] = {"ibpt-daemon", "import", (char *)dir, is_bundle == IMPORT_KEPT ? "3" : is_bundle == 2 ? "2" : is_bundle ? "1" : "0", a_w, a_h, a_mem, a_cpu, a_bytes, a_files,
                   a_first, a_count, a_fps, a_parent, NULL};
   int fds[2];
   if (pipe2(fds, O_CLOEXEC) != 0)

@@ -76,9 +76,15 @@ typedef struct {
   double fps;
 } import_frames_t;
 
+/* is_bundle of import_run for a stored job's input/ as an earlier import
+ * left it: unpacked, the scene scene.json, else scene.glb, else
+ * scene.gltf (store.c recompiles a blob of a version no longer read). */
+#define IMPORT_KEPT 3
+
 /*
  * Runs `ibpt-daemon import` on the job folder `dir`, which holds either
- * scene.json or (is_bundle 1: a tar/zip bundle, 2: a .glb) the upload as .upload; the child unpacks and
+ * scene.json or (is_bundle 1: a tar/zip bundle, 2: a .glb) the upload as
+ * .upload, or (IMPORT_KEPT) what an earlier import left; the child unpacks and
  * compiles it with the film size `width` x `height` (0: the scene's) under
  * `lim`. Blocks (a thread-pool thread) until the child ends or is killed
  * at the wall-clock limit. Fills `res`; on IMPORT_OK the blob has passed

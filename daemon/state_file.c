@@ -354,16 +354,16 @@ int state_scene_parse(const void *buf, size_t len, ibpt_buf_t *blob, ibpt_diag_t
   return state_scene_parse_ex(buf, len, blob, NULL, NULL, diag);
 }
 
-int state_scene_parse_ex(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *from,
-                         char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
-  if (from) *from = 0;
-  blob->base = NULL;
-  blob->len = 0;
+/* Unseals a scene state file into a malloc'ed copy of its blob (aligned
+ * for the validator, owned by the job) and hashes it (stored_sha may be
+ * NULL). Returns 0, or the envelope's error with the reason. */
+static int scene_unseal_copy(const void *buf, size_t len, char **copy_out, size_t *plen_out,
+                             char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
   const unsigned char *p = NULL;
   size_t plen = 0;
+  *copy_out = NULL;
   int err = unseal(buf, len, STATE_KIND_SCENE, &p, &plen, diag);
   if (err) return err;
-  /* A copy: the blob must be aligned for the validator and owned by the job. */
   char *copy = malloc(plen ? plen : 1);
   if (!copy) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for a scene of %zu bytes", plen);
   memcpy(copy, p, plen);
@@ -372,6 +372,46 @@ int state_scene_parse_ex(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t
     SHA256((const unsigned char *)copy, plen, h.b);
     ibpt_sha256_to_hex(&h, stored_sha);
   }
+  *copy_out = copy;
+  *plen_out = plen;
+  return 0;
+}
+
+int state_scene_parse_old(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *version,
+                          char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
+  *version = 0;
+  blob->base = NULL;
+  blob->len = 0;
+  char *copy;
+  size_t plen = 0;
+  int err = scene_unseal_copy(buf, len, &copy, &plen, stored_sha, diag);
+  if (err) return err;
+  ibpt_scene_header_t h;
+  if (plen < sizeof(h)) {
+    free(copy);
+    return ibpt_diag_set(diag, IBPT_EFORMAT, "scene blob: %zu bytes is shorter than its header", plen);
+  }
+  memcpy(&h, copy, sizeof(h));
+  if (h.magic != IBPT_SCENE_MAGIC || h.version >= IBPT_SCENE_VERSION_OLDEST || h.total_size != plen) {
+    free(copy);
+    return ibpt_diag_set(diag, IBPT_EFORMAT, "scene blob: not an ibpt blob of a version before %u",
+                         IBPT_SCENE_VERSION_OLDEST);
+  }
+  blob->base = copy;
+  blob->len = plen;
+  *version = h.version;
+  return 0;
+}
+
+int state_scene_parse_ex(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *from,
+                         char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
+  if (from) *from = 0;
+  blob->base = NULL;
+  blob->len = 0;
+  char *copy;
+  size_t plen = 0;
+  int err = scene_unseal_copy(buf, len, &copy, &plen, stored_sha, diag);
+  if (err) return err;
   ibpt_diag_t vd = {{0}};
   uint32_t version = 0;
   if (ibpt_scene_upgrade(copy, plen, &version, &vd) != 0 || ibpt_scene_validate(copy, plen, &vd) != 0) {

@@ -107,6 +107,17 @@ int state_scene_parse(const void *buf, size_t len, ibpt_buf_t *blob, ibpt_diag_t
 int state_scene_parse_ex(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *from,
                          char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag);
 
+/* A scene state file whose blob is a real ibpt blob (magic, total size)
+ * of a version older than IBPT_SCENE_VERSION_OLDEST, which no step of
+ * ibpt_scene_upgrade converts: 0 with a malloc'ed copy of the blob as
+ * stored in *blob (not validated: only its header, whose layout every
+ * version shares, may be read; the caller frees blob->base), its version
+ * in *version and its SHA-256 in stored_sha (may be NULL); else
+ * IBPT_EFORMAT / IBPT_ENOMEM with the reason. For the recompile of a
+ * stored job from its kept input (store.c). */
+int state_scene_parse_old(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *version,
+                          char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag);
+
 /* Rewrites the envelope's payload length and SHA-256 over what follows the
  * header of `file` (len >= STATE_HEADER_BYTES): what a forger with write
  * access could do; for tests and fuzz targets, to reach the checks behind

@@ -33,6 +33,7 @@
 #include "internal.h"
 #include "joblog.h"
 #include "state_file.h"
+#include "submit.h"
 
 /* The database's PRAGMA user_version: 2 is the jobs table of this layout
  * (input/ and state/ folders); 0 with tables is the layout before it; 3
@@ -1283,15 +1284,17 @@ static void load_logs(daemon_t *d) {
 }
 
 /* A job whose stored blob was of an older version (`from`) and is now
- * IBPT_SCENE_VERSION in memory, with the converted blob's SHA-256: the row
+ * IBPT_SCENE_VERSION in memory (converted by ibpt_scene_upgrade, or
+ * `recompiled` from its kept input), with the new blob's SHA-256: the row
  * first (synchronously), then scene.bin, so that a crash in between
- * leaves a pair the loader accepts (the old file converts to the row's
- * hash). A failure is logged: the job renders on from memory, and the
- * next start converts again. */
-static void scene_upgraded(daemon_t *d, job_t *j, uint32_t from) {
+ * leaves a pair the loader accepts (the old file converts, or recompiles,
+ * to the row's hash). A failure is logged: the job renders on from
+ * memory, and the next start converts again. */
+static void scene_upgraded(daemon_t *d, job_t *j, uint32_t from, int recompiled) {
   ibpt_log_fields_t lf = {.job = j->id};
-  ibpt_log_line(IBPT_LOG_INFO, &lf, "ibpt-daemon: job %llu: scene blob version %u converted to %u\n",
-                (unsigned long long)j->id, from, IBPT_SCENE_VERSION);
+  ibpt_log_line(IBPT_LOG_INFO, &lf, "ibpt-daemon: job %llu: scene blob version %u %s %u\n",
+                (unsigned long long)j->id, from, recompiled ? "recompiled from its input as" : "converted to",
+                IBPT_SCENE_VERSION);
   if (store_put_job_sync(d, j) != 0) return;
   char path[700];
   snprintf(path, sizeof(path), "%s/state/scene.bin", j->dir);
@@ -1302,6 +1305,70 @@ static void scene_upgraded(daemon_t *d, job_t *j, uint32_t from) {
   if (err)
     ibpt_log_line(IBPT_LOG_ERROR, &lf, "ibpt-daemon: job %llu: cannot rewrite %s: %s\n", (unsigned long long)j->id,
                   path, ibpt_strerror(err));
+}
+
+/* The kept input/ folder of job `id`: its own, or for a frame of an
+ * animation (`group`) the one of the group's first job that still has it
+ * (the import ran in the first frame's folder, daemon/submit.c). 0 with
+ * the path, or IBPT_ENOTFOUND. */
+static int find_input(daemon_t *d, uint64_t id, uint64_t group, char *out, size_t cap) {
+  snprintf(out, cap, "%s/jobs/%llu/input", d->data_dir, (unsigned long long)id);
+  if (access(out, F_OK) == 0) return 0;
+  if (!group) return IBPT_ENOTFOUND;
+  sqlite3_stmt *st;
+  int err = IBPT_ENOTFOUND;
+  if (sqlite3_prepare_v2(d->db, "SELECT id FROM jobs WHERE group_id = ? ORDER BY id", -1, &st, NULL) != SQLITE_OK)
+    return err;
+  sqlite3_bind_int64(st, 1, (sqlite3_int64)group);
+  while (err && sqlite3_step(st) == SQLITE_ROW) {
+    snprintf(out, cap, "%s/jobs/%llu/input", d->data_dir, (unsigned long long)sqlite3_column_int64(st, 0));
+    if (access(out, F_OK) == 0) err = 0;
+  }
+  sqlite3_finalize(st);
+  return err;
+}
+
+/* A scene.bin (`file`) that state_scene_parse_ex refused: when it holds a
+ * real ibpt blob of a version ibpt_scene_upgrade cannot convert, the
+ * job's scene is recompiled from its kept input (submit_recompile: the
+ * import child and limits of a submission, the old film, frame and
+ * max_depth, checked to be the same scene), so that the job and its sums
+ * survive the upgrade. 0 with the blob in *blob, the old version in
+ * *from and the stored blob's SHA-256 in `stored`; else IBPT_EFORMAT (or
+ * the import's error) with the reason in diag, for the quarantine. Runs
+ * before the daemon serves: it blocks for the import. */
+static int scene_recompile(daemon_t *d, uint64_t id, uint64_t group, int64_t frame, const ibpt_buf_t *file,
+                           ibpt_buf_t *blob, uint32_t *from, char stored[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
+  ibpt_buf_t old;
+  uint32_t version;
+  ibpt_diag_t od = {{0}};
+  if (state_scene_parse_old(file->base, file->len, &old, &version, stored, &od) != 0)
+    return IBPT_EFORMAT; /* not an old blob: diag says why it was refused */
+  char input[700];
+  int err;
+  if (find_input(d, id, group, input, sizeof(input)) != 0) {
+    err = ibpt_diag_set(diag, IBPT_EFORMAT, "blob version %u is no longer read and the job's input is missing",
+                        version);
+  } else if (group && (frame < -IBPT_FRAME_MAX || frame > IBPT_FRAME_MAX)) {
+    err = ibpt_diag_set(diag, IBPT_EFORMAT, "blob version %u is no longer read and frame %lld is not a frame",
+                        version, (long long)frame);
+  } else {
+    import_limits_t lim = d->import_limits; /* a submission's (http.c) */
+    lim.max_bytes = d->max_upload;
+    lim.max_files = DAEMON_MAX_BUNDLE_FILES;
+    lim.max_answer = d->memory_budget;
+    /* The animation's fps is not stored: the default; another one gives
+     * another scene, which submit_recompile refuses. */
+    import_frames_t fr = {(int32_t)frame, 1, IBPT_FPS_DEFAULT};
+    ibpt_diag_t rd = {{0}};
+    err = submit_recompile(input, old.base, old.len, group ? &fr : NULL, &lim, blob, &rd);
+    if (err)
+      ibpt_diag_set(diag, IBPT_EFORMAT, "blob version %u is no longer read and the job's input does not recompile: %s",
+                    version, rd.msg);
+  }
+  free(old.base);
+  if (!err) *from = version;
+  return err ? IBPT_EFORMAT : 0;
 }
 
 /* Workers' admin states by name (workers.c keeps them as it would have). */
@@ -1343,6 +1410,9 @@ int store_load(daemon_t *d) {
     char stored[IBPT_SHA256_HEX_LEN];
     if (!err) {
       err = state_scene_parse_ex(file.base, file.len, &blob, &from, stored, &diag);
+      if (err == IBPT_EFORMAT)
+        err = scene_recompile(d, id, (uint64_t)sqlite3_column_int64(st, 14), sqlite3_column_int64(st, 15), &file,
+                              &blob, &from, stored, &diag);
       free(file.base);
     }
     const char *hash = (const char *)sqlite3_column_text(st, 13);
@@ -1413,7 +1483,7 @@ int store_load(daemon_t *d) {
       j->state = state;
       j->finished_ms = daemon_now_ms(d);
     }
-    if (from != IBPT_SCENE_VERSION) scene_upgraded(d, j, from);
+    if (from != IBPT_SCENE_VERSION) scene_upgraded(d, j, from, from < IBPT_SCENE_VERSION_OLDEST);
   }
   sqlite3_finalize(st);
   if (next_job > d->next_job_id) d->next_job_id = next_job;

@@ -44,4 +44,17 @@ typedef struct {
  * Runs in the thread pool; touches nothing but `s` and the job's folder. */
 void submit_prepare(submit_work_t *s);
 
+/* Recompiles a stored job's scene from its kept input folder `input` (as
+ * submit_prepare's import left it) for a blob `old` of a version that
+ * ibpt_scene_upgrade cannot convert (old_len bytes, its header readable,
+ * state_scene_parse_old): the same import child and limits `lim`, at the
+ * old film size, `frame` (a one-frame animation range; NULL: a still),
+ * the old max_depth, and version 5's one-sided lights. The new blob is
+ * validated and must be the same scene (every section but the BVH's
+ * byte for byte), so that the job's sums stay valid. Returns 0 with the
+ * malloc'ed blob in *out, else the import's error or IBPT_EFORMAT with
+ * the reason. Blocks for the import (seconds). */
+int submit_recompile(const char *input, const void *old, size_t old_len, const import_frames_t *frame,
+                     const import_limits_t *lim, ibpt_buf_t *out, ibpt_diag_t *diag);
+
 #endif
