@@ -12,7 +12,10 @@
  *   Fresnel-proportional choice, Snell's law, total internal reflection,
  *   radiance/importance weights, and bsdf_eval/bsdf_is_delta on them;
  * - white-furnace energy checks, and bsdf_fresnel_dielectric at known
- *   angles.
+ *   angles;
+ * - the concentric disk map (sampling.h, lens, emission and cosine
+ *   sampling), whose octant sine and cosine are polynomials: its points
+ *   against the map in double precision with libm's sin and cos.
  */
 #include <float.h>
 #include <stdint.h>
@@ -522,6 +525,37 @@ static void run_chi2_case(const chi2_case_t *c, double significance, rng_t *rng,
   }
 }
 
+/* sample_disk_concentric against Shirley and Chiu's map evaluated in
+ * double precision on a 1024 x 1024 grid plus the octant edges (b = +-a,
+ * where the branches meet): every point within 4e-7 of it (a few float
+ * ulp at radius 1) and inside the unit disk to float rounding. */
+static void test_disk_concentric(void) {
+  double worst = 0.0, worst_r = 0.0;
+  const int n = 1024;
+  for (int i = 0; i <= n; i++)
+    for (int j = 0; j <= n + 1; j++) {
+      float u1 = (float)i / (float)n, u2 = j <= n ? (float)j / (float)n : 1.0f - u1;
+      if (u1 >= 1.0f) u1 = 0x1.fffffep-1f;
+      if (u2 >= 1.0f) u2 = 0x1.fffffep-1f;
+      vec3 d = sample_disk_concentric(u1, u2);
+      double a = 2.0 * (double)u1 - 1.0, b = 2.0 * (double)u2 - 1.0, x = 0.0, y = 0.0;
+      if (a != 0.0 || b != 0.0) {
+        double r = a * a > b * b ? a : b;
+        double phi = a * a > b * b ? (M_PI / 4.0) * (b / a) : M_PI / 2.0 - (M_PI / 4.0) * (a / b);
+        x = r * cos(phi);
+        y = r * sin(phi);
+      }
+      double e = fmax(fabs((double)d.x - x), fabs((double)d.y - y));
+      if (e > worst) worst = e;
+      double rr = sqrt((double)d.x * d.x + (double)d.y * d.y);
+      if (rr > worst_r) worst_r = rr;
+      ASSERT(d.z == 0.0f);
+    }
+  printf("disk_concentric: max error %.3g, max radius 1 + %.3g\n", worst, worst_r - 1.0);
+  ASSERT(worst <= 4e-7);
+  ASSERT(worst_r <= 1.0 + 4e-7);
+}
+
 static void test_chi2(rng_t *rng) {
   static chi2_case_t cases[128];
   int nc = 0;
@@ -1017,6 +1051,7 @@ int main(void) {
   rng_t rng = {0x1b873593a5a5a5a5ull};
   clock_t t0 = clock();
   test_gamma_q();
+  test_disk_concentric();
   test_fresnel();
   test_is_delta();
   test_mirror(&rng);
