@@ -5,8 +5,12 @@
 # Writes bench/results/kernel-ab-<host>.md with the speed-up tree / base
 # per scene and technique from CPU time (the median of the rounds: on a
 # shared machine wall time changes between runs by more than any kernel
-# change).
-# usage: bench/run_kernel_ab.sh BASE_COMMIT [SPP] [ROUNDS]
+# change), and the cost of one LT sample and one IBPT sample (PT + LT
+# pass) in PT samples, base and tree: each round also runs a 1-spp PT
+# render, whose CPU time is render_bench's fixed part (start, scene,
+# warm-up) plus one PT sample, so that with c_pt = (cpu_pt - cpu_1) /
+# (spp - 1) a technique's cost per sample is (cpu_t - cpu_1 + c_pt) / spp.
+# usage: bench/run_kernel_ab.sh BASE_COMMIT [SPP] [ROUNDS] (SPP >= 2)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 base=${1:?usage: bench/run_kernel_ab.sh BASE_COMMIT [SPP] [ROUNDS]}
@@ -36,11 +40,13 @@ export POCL_DEVICES=pthread IBPT_CACHE_DIR="$tmp/cache"
 TIMEFORMAT='%U %S'
 for r in $(seq 0 "$rounds"); do
   for sc in "${scenes[@]}"; do
-    for t in pt lt ibpt; do
+    for t in pt1 pt lt ibpt; do
       for v in base tree; do
         bin=build-bench/bench/render_bench
         [ "$v" = base ] && bin=$basedir/build/bench/render_bench
-        cpu=$( { time "$bin" --spp "$spp" --no-bvh --max-devices 1 --only "$t" "$sc" > "$tmp/out.txt"; } 2>&1 | awk '{ print $1 + $2 }')
+        n=$spp
+        [ "$t" = pt1 ] && n=1
+        cpu=$( { time "$bin" --spp "$n" --no-bvh --max-devices 1 --only "${t%1}" "$sc" > "$tmp/out.txt"; } 2>&1 | awk '{ print $1 + $2 }')
         sps=$(awk -F'|' '/^\| [a-z]/ && $2 !~ /scene/ { gsub(/ /, "", $8); print $8 }' "$tmp/out.txt")
         [ "$r" -gt 0 ] && echo "$v $r $(basename "$sc" .json) $t $sps $cpu" >> "$tmp/runs.txt"
       done
@@ -60,7 +66,7 @@ out=bench/results/kernel-ab-$(hostname -s).md
   echo
   echo "| scene | technique | base samples/s (median) | tree samples/s (median) | speed-up tree / base by CPU time |"
   echo "|---|---|---|---|---|"
-  awk '{ k = $3 " " $4; keys[k] = 1; if ($1 == "base") { bs[k] = bs[k] " " $5; bc[k] = bc[k] " " $6 } else { ts[k] = ts[k] " " $5; tc[k] = tc[k] " " $6 } }
+  awk '$4 != "pt1" { k = $3 " " $4; keys[k] = 1; if ($1 == "base") { bs[k] = bs[k] " " $5; bc[k] = bc[k] " " $6 } else { ts[k] = ts[k] " " $5; tc[k] = tc[k] " " $6 } }
     END { for (k in keys) print k "|" bs[k] "|" ts[k] "|" bc[k] "|" tc[k] }' "$tmp/runs.txt" | sort |
     while IFS='|' read -r key bs ts bc tc; do
       read -r -a bca <<< "$bc"
@@ -69,6 +75,31 @@ out=bench/results/kernel-ab-$(hostname -s).md
       for i in "${!bca[@]}"; do ratios+=("$(awk -v a="${bca[$i]}" -v b="${tca[$i]}" 'BEGIN { printf "%.3f", a / b }')"); done
       med() { printf '%s\n' "$@" | sort -g | awk '{ a[NR] = $1 } END { print a[int((NR + 1) / 2)] }'; }
       echo "| ${key% *} | ${key#* } | $(med $bs) | $(med $ts) | $(med "${ratios[@]}") (${ratios[*]}) |"
+    done
+  echo
+  echo "Cost per sample in PT samples of the same build, by CPU time less render_bench's fixed part"
+  echo "(the 1-spp PT run of the round): median over rounds, each round's in brackets."
+  echo
+  echo "| scene | build | PT CPU ms per sample | LT sample / PT sample | IBPT sample (PT + LT pass) / PT sample |"
+  echo "|---|---|---|---|---|"
+  awk -v spp="$spp" '{ c[$1 " " $2 " " $3 " " $4] = $6; k[$3 " " $1] = 1; r[$2] = 1 }
+    END {
+      for (key in k) {
+        split(key, a, " "); sc = a[1]; v = a[2]; ms = lt = ib = ""
+        for (i in r) {
+          p = v " " i " " sc; o = c[p " pt1"]; cp = (c[p " pt"] - o) / (spp - 1)
+          if (cp <= 0) continue
+          ms = ms " " sprintf("%.1f", 1000 * cp)
+          lt = lt " " sprintf("%.3f", (c[p " lt"] - o + cp) / spp / cp)
+          ib = ib " " sprintf("%.3f", (c[p " ibpt"] - o + cp) / spp / cp)
+        }
+        print sc "|" (v == "base" ? "base" : "tree") "|" ms "|" lt "|" ib
+      }
+    }' "$tmp/runs.txt" | sort |
+    while IFS='|' read -r sc v ms lt ib; do
+      med() { printf '%s\n' "$@" | sort -g | awk '{ a[NR] = $1 } END { print a[int((NR + 1) / 2)] }'; }
+      # shellcheck disable=SC2086
+      echo "| $sc | $v | $(med $ms) | $(med $lt) ($lt) | $(med $ib) ($ib) |"
     done
 } | tee "$out"
 echo "wrote $out"
