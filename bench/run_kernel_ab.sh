@@ -11,6 +11,9 @@
 # warm-up) plus one PT sample, so that with c_pt = (cpu_pt - cpu_1) /
 # (spp - 1) a technique's cost per sample is (cpu_t - cpu_1 + c_pt) / spp.
 # usage: bench/run_kernel_ab.sh BASE_COMMIT [SPP] [ROUNDS] (SPP >= 2)
+# AB_BASE_ENV / AB_TREE_ENV: VAR=VALUE words set for the base's / the
+# tree's runs only, e.g. AB_BASE_ENV=IBPT_REGEN=0 AB_TREE_ENV=IBPT_REGEN=1
+# with BASE_COMMIT HEAD compares two settings of one tree.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 base=${1:?usage: bench/run_kernel_ab.sh BASE_COMMIT [SPP] [ROUNDS]}
@@ -43,10 +46,11 @@ for r in $(seq 0 "$rounds"); do
     for t in pt1 pt lt ibpt; do
       for v in base tree; do
         bin=build-bench/bench/render_bench
-        [ "$v" = base ] && bin=$basedir/build/bench/render_bench
+        envs=${AB_TREE_ENV:-}
+        [ "$v" = base ] && bin=$basedir/build/bench/render_bench && envs=${AB_BASE_ENV:-}
         n=$spp
         [ "$t" = pt1 ] && n=1
-        cpu=$( { time "$bin" --spp "$n" --no-bvh --max-devices 1 --only "${t%1}" "$sc" > "$tmp/out.txt"; } 2>&1 | awk '{ print $1 + $2 }')
+        cpu=$( { time env $envs "$bin" --spp "$n" --no-bvh --max-devices 1 --only "${t%1}" "$sc" > "$tmp/out.txt"; } 2>&1 | awk '{ print $1 + $2 }')
         sps=$(awk -F'|' '/^\| [a-z]/ && $2 !~ /scene/ { gsub(/ /, "", $8); print $8 }' "$tmp/out.txt")
         [ "$r" -gt 0 ] && echo "$v $r $(basename "$sc" .json) $t $sps $cpu" >> "$tmp/runs.txt"
       done
@@ -59,7 +63,7 @@ out=bench/results/kernel-ab-$(hostname -s).md
   echo "# Kernel A/B on PoCL, $(date -u +%Y-%m-%d)"
   echo
   echo "Machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, shared with other jobs; one PoCL device (POCL_DEVICES=pthread)."
-  echo "Command: \`bench/run_kernel_ab.sh $base $spp $rounds\`: base \`$(git rev-parse --short "$base")\` against the"
+  echo "Command: \`${AB_BASE_ENV:+AB_BASE_ENV=$AB_BASE_ENV }${AB_TREE_ENV:+AB_TREE_ENV=$AB_TREE_ENV }bench/run_kernel_ab.sh $base $spp $rounds\`: base \`$(git rev-parse --short "$base")\` against the"
   echo "working tree at \`$(git rev-parse --short HEAD)\`$(git diff --quiet HEAD -- kernels device || echo ' (with uncommitted kernel changes)'), $rounds interleaved rounds after a warm-up, $spp spp, Release builds,"
   echo "one render_bench process per scene and technique. Speed-up = base CPU seconds / tree CPU seconds for"
   echo "the same render (median over rounds, each round's in brackets); samples/s by wall time for reference."
