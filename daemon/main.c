@@ -79,9 +79,9 @@ static void loop_measure(daemon_t *d) {
     if (busy_us > d->loop_max_us) d->loop_max_us = busy_us;
     if (cpu_us > d->loop_max_cpu_us) d->loop_max_cpu_us = cpu_us;
     if (busy_us > LOOP_SLOW_LOG_US)
-      fprintf(stderr, "ibpt-daemon: loop iteration of %llu ms (%llu ms of CPU, scheduler %llu ms)\n",
-              (unsigned long long)(busy_us / 1000), (unsigned long long)(cpu_us / 1000),
-              (unsigned long long)(d->sched_ns / 1000000));
+      ibpt_log_line(IBPT_LOG_WARN, NULL, "ibpt-daemon: loop iteration of %llu ms (%llu ms of CPU, scheduler %llu ms)\n",
+                    (unsigned long long)(busy_us / 1000), (unsigned long long)(cpu_us / 1000),
+                    (unsigned long long)(d->sched_ns / 1000000));
   }
   d->sched_ns = 0;
   d->loop_last_ns = t;
