@@ -93,7 +93,7 @@ ibpt_test(test_lifecycle LABELS integration opencl network LIBS ${IBPT_FARM_LIBS
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 
 # Continue, finished sums on disk, paused time (issue 12): exact counts and clean images, kills at each step.
-ibpt_test(test_continue LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
+ibpt_test(test_continue LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} PkgConfig::SQLITE
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
 
 # Worker admin states and job logs across kill -9, the schema 3 -> 4 migration.

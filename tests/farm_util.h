@@ -379,6 +379,34 @@ static inline int farm_read_file(const char *path, farm_buf_t *out) {
   return 0;
 }
 
+/* Whether the file `path` (a log another process writes) contains `needle`. */
+static inline int farm_file_has(const char *path, const char *needle) {
+  farm_buf_t b;
+  if (farm_read_file(path, &b) != 0) return 0;
+  int has = b.data && strstr(b.data, needle) != NULL;
+  free(b.data);
+  return has;
+}
+
+/* Waits up to `secs` until the file `path` contains `needle`: a line that
+ * a daemon or worker logs once it acted, which can be after the request
+ * that made it act was answered. Whether it came. */
+static inline int farm_wait_file_has(const char *path, const char *needle, double secs) {
+  for (double t0 = farm_now(); !farm_file_has(path, needle); usleep(100000))
+    if (farm_now() - t0 > secs) return 0;
+  return 1;
+}
+
+/* Waits up to `secs` until `path` is gone: the daemon removes a folder
+ * off its loop, after the reply of the request that removed its job (a
+ * deleted or forgotten job's, a refused submission's). Whether it is. */
+static inline int farm_wait_gone(const char *path, double secs) {
+  struct stat st;
+  for (double t0 = farm_now(); stat(path, &st) == 0; usleep(100000))
+    if (farm_now() - t0 > secs) return 0;
+  return 1;
+}
+
 /* Connects to host:port over TCP with a receive timeout of `timeout_s`
  * and, when `rcvbuf` is not 0, that receive buffer (set before connecting,
  * so it bounds the window the peer sees); -1 on failure. */
@@ -514,29 +542,56 @@ static inline const cJSON *farm_worker_get(const char *http, const char *name, d
 
 /* ---- one farm per test: a folder, tokens, a daemon and its workers ---- */
 
+/* At most this many options a test adds to every start of its daemon or
+ * of one worker (pairs like "--tag gpu" count two): the argv arrays below
+ * are fixed-size. */
+#define FARM_FIXTURE_MAX_OPTS 12
+
 /* What a farm test's main() sets up: its folder under /tmp, a token file
  * with an admin token (sent by farm_http()) and a worker token, a daemon
- * on ports chosen by the kernel (kept across restarts), and up to two
- * one-device workers named w0, w1. Logs in DIR/daemon.log and
- * DIR/workerN.log, the daemon's data in DIR/data. */
+ * on ports chosen by the kernel (kept across restarts, as is its data
+ * folder), and up to two one-device workers, by default named w0, w1 on
+ * PoCL devices 0, 1 (farm_fixture_worker_setup() for others). Logs in
+ * DIR/daemon.log and DIR/workerN.log, the daemon's data in DIR/data. */
 typedef struct {
   char dir[256], daemon_bin[512], worker_bin[512];
   char data[300], auth[300], log[300];
   char token[128]; /* the admin token */
+  char *const *daemon_opts; /* more options of every daemon start, NULL-ended (the caller's; NULL: none) */
   daemon_proc_t d;
   pid_t w[2]; /* 0: not running */
+  char wdev[2][16], wname[2][64]; /* worker i's device and name ("": i and wI) */
+  char *const *wopts[2];          /* its more options, NULL-ended (the caller's; NULL: none) */
 } farm_fixture_t;
 
+/* The daemon's argv for `http` and `workers` (host:port, port 0: chosen
+ * by the kernel): data, token file, a checkpoint every half second, the
+ * fixture's options, then `opt` and `val` (NULL: none). */
+static inline void farm_fixture_daemon_argv(farm_fixture_t *f, char *http, char *workers, const char *opt,
+                                            const char *val, char *args[16 + FARM_FIXTURE_MAX_OPTS]) {
+  int n = 0;
+  char *fixed[] = {f->daemon_bin, "--http", http, "--workers", workers, "--data", f->data, "--checkpoint", "0.5",
+                   "--auth", f->auth};
+  for (size_t i = 0; i < sizeof(fixed) / sizeof(fixed[0]); i++) args[n++] = fixed[i];
+  for (int i = 0; f->daemon_opts && f->daemon_opts[i] && i < FARM_FIXTURE_MAX_OPTS; i++) args[n++] = f->daemon_opts[i];
+  if (opt) args[n++] = (char *)opt;
+  if (opt && val) args[n++] = (char *)val;
+  args[n] = NULL;
+}
+
 /* The prologue of a farm test: stdout unbuffered, SIGPIPE ignored, the
- * folder /tmp/ibpt-test-NAME-XXXXXX, curl, the tokens, the daemon (no
- * worker yet: farm_fixture_start_workers()). 0, or -1 (said why). */
-static inline int farm_fixture_start(farm_fixture_t *f, const char *name, const char *daemon_bin,
-                                     const char *worker_bin) {
+ * folder /tmp/ibpt-test-NAME-XXXXXX, curl, the tokens, the daemon with
+ * `daemon_opts` (NULL-ended, kept by the caller for the restarts; NULL:
+ * none) and no worker yet (farm_fixture_start_workers()). 0, or -1 (said
+ * why). */
+static inline int farm_fixture_start_with(farm_fixture_t *f, const char *name, const char *daemon_bin,
+                                          const char *worker_bin, char *const *daemon_opts) {
   memset(f, 0, sizeof(*f));
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
   snprintf(f->daemon_bin, sizeof(f->daemon_bin), "%s", daemon_bin);
   snprintf(f->worker_bin, sizeof(f->worker_bin), "%s", worker_bin);
+  f->daemon_opts = daemon_opts;
   snprintf(f->dir, sizeof(f->dir), "/tmp/ibpt-test-%s-XXXXXX", name);
   if (!mkdtemp(f->dir)) {
     perror("mkdtemp");
@@ -550,18 +605,25 @@ static inline int farm_fixture_start(farm_fixture_t *f, const char *name, const 
     fprintf(stderr, "cannot write the token file %s\n", f->auth);
     return -1;
   }
-  if (farm_start_daemon(f->daemon_bin, f->data, f->log, f->auth, &f->d) != 0) return -1;
+  char *args[16 + FARM_FIXTURE_MAX_OPTS];
+  farm_fixture_daemon_argv(f, "127.0.0.1:0", "127.0.0.1:0", NULL, NULL, args);
+  if (farm_start_daemon_argv(f->daemon_bin, f->log, args, &f->d) != 0) return -1;
   printf("daemon: http %s workers %s (logs in %s)\n", f->d.http, f->d.workers, f->dir);
   return 0;
 }
 
+static inline int farm_fixture_start(farm_fixture_t *f, const char *name, const char *daemon_bin,
+                                     const char *worker_bin) {
+  return farm_fixture_start_with(f, name, daemon_bin, worker_bin, NULL);
+}
+
 /* Starts the daemon again on the same ports and data folder (the old one
- * must be gone), with one more option and its value (`opt`, `val`; NULL:
- * none); returns once it listens. The old ports may take a moment to be
- * free: tried for up to 30 s. 0, or -1. */
+ * must be gone), with its options and one more option and its value
+ * (`opt`, `val`; NULL: none); returns once it listens. The old ports may
+ * take a moment to be free: tried for up to 30 s. 0, or -1. */
 static inline int farm_fixture_restart_daemon_with(farm_fixture_t *f, const char *opt, const char *val) {
-  char *args[] = {f->daemon_bin, "--http", f->d.http, "--workers", f->d.workers, "--data", f->data,
-                  "--checkpoint", "0.5", "--auth", f->auth, (char *)opt, (char *)val, NULL};
+  char *args[16 + FARM_FIXTURE_MAX_OPTS];
+  farm_fixture_daemon_argv(f, f->d.http, f->d.workers, opt, val, args);
   daemon_proc_t d;
   for (double t0 = farm_now(); farm_start_daemon_argv(f->daemon_bin, f->log, args, &d) != 0; usleep(100000))
     if (farm_now() - t0 > 30) return -1;
@@ -573,26 +635,46 @@ static inline int farm_fixture_restart_daemon(farm_fixture_t *f) {
   return farm_fixture_restart_daemon_with(f, NULL, NULL);
 }
 
-/* Starts (or starts again) worker `i` (0 or 1): PoCL device i, named wI. */
+/* How worker `i` (0 or 1) starts from now on: PoCL device `dev`, named
+ * `name`, with `opts` (NULL-ended, kept by the caller; NULL: none). */
+static inline void farm_fixture_worker_setup(farm_fixture_t *f, int i, const char *dev, const char *name,
+                                             char *const *opts) {
+  snprintf(f->wdev[i], sizeof(f->wdev[i]), "%s", dev);
+  snprintf(f->wname[i], sizeof(f->wname[i]), "%s", name);
+  f->wopts[i] = opts;
+}
+
+/* Starts (or starts again) worker `i` (0 or 1) as set up (by default
+ * PoCL device i, named wI), its output in DIR/workerI.log. */
 static inline void farm_fixture_start_worker(farm_fixture_t *f, int i) {
-  char log[300], dev[16], name[16];
+  char log[300], dev[16], name[64];
   snprintf(log, sizeof(log), "%s/worker%d.log", f->dir, i);
-  snprintf(dev, sizeof(dev), "%d", i);
-  snprintf(name, sizeof(name), "w%d", i);
-  f->w[i] = farm_start_worker(f->worker_bin, f->d.workers, dev, name, log);
+  snprintf(dev, sizeof(dev), "%s", f->wdev[i][0] ? f->wdev[i] : (i ? "1" : "0"));
+  snprintf(name, sizeof(name), "%s", f->wname[i][0] ? f->wname[i] : (i ? "w1" : "w0"));
+  char *args[8 + FARM_FIXTURE_MAX_OPTS] = {f->worker_bin, "--connect", f->d.workers, "--devices", dev, "--name", name};
+  int n = 7;
+  for (int k = 0; f->wopts[i] && f->wopts[i][k] && k < FARM_FIXTURE_MAX_OPTS; k++) args[n++] = f->wopts[i][k];
+  args[n] = NULL;
+  f->w[i] = farm_start_worker_argv(f->worker_bin, log, args);
 }
 
 static inline void farm_fixture_start_workers(farm_fixture_t *f) {
   for (int i = 0; i < 2; i++) farm_fixture_start_worker(f, i);
 }
 
+/* Stops worker `i` with `sig` (waiting up to 30 s); its exit status (-1:
+ * it had to be killed; 0 when it was not running). */
+static inline int farm_fixture_stop_worker(farm_fixture_t *f, int i, int sig) {
+  int st = f->w[i] > 0 ? farm_stop(f->w[i], sig) : 0;
+  f->w[i] = 0;
+  return st;
+}
+
 /* Stops both workers with SIGTERM; 0 when each that ran exited 0. */
 static inline int farm_fixture_stop_workers(farm_fixture_t *f) {
   int bad = 0;
-  for (int i = 0; i < 2; i++) {
-    if (f->w[i] > 0 && farm_stop(f->w[i], SIGTERM) != 0) bad = 1;
-    f->w[i] = 0;
-  }
+  for (int i = 0; i < 2; i++)
+    if (farm_fixture_stop_worker(f, i, SIGTERM) != 0) bad = 1;
   return bad ? -1 : 0;
 }
 
@@ -602,6 +684,27 @@ static inline int farm_fixture_stop_daemon(farm_fixture_t *f, int sig) {
   int st = f->d.pid > 0 ? farm_stop(f->d.pid, sig) : 0;
   f->d.pid = 0;
   return st;
+}
+
+/* Submits scenes/cornell-caustic.json (the farm tests' scene) of the
+ * source tree to the fixture's daemon with `query`; the new job's id
+ * (malloc'ed). A test without it cannot go on: aborts (said why). */
+static inline char *farm_fixture_submit(farm_fixture_t *f, const char *query) {
+  const char *src = getenv("IBPT_SOURCE_DIR");
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", src ? src : ".");
+  farm_buf_t scene;
+  if (farm_read_file(path, &scene) != 0) {
+    fprintf(stderr, "cannot read %s\n", path);
+    abort();
+  }
+  char *id = farm_submit(f->d.http, scene.data, scene.len, query);
+  free(scene.data);
+  if (!id) {
+    fprintf(stderr, "submit of %s?%s refused\n", path, query);
+    abort();
+  }
+  return id;
 }
 
 /* The end of a farm test: workers and daemon stopped (SIGTERM), curl

@@ -16,6 +16,7 @@
  *   less, and continues to a new limit; paused time counts neither toward
  *   its limit nor its elapsed time, across a kill -9 of the daemon.
  */
+#include "farm_db.h"
 #include "farm_image.h"
 #include "farm_util.h"
 #include "render_util.h"
@@ -23,6 +24,8 @@
 
 #define ASSERT_STREQ(a, b) ASSERT(strcmp((a), (b)) == 0)
 #define SEED 9
+/* The jobs table's state of a paused job (JOB_STORED_PAUSED, daemon/internal.h). */
+#define STORED_PAUSED 100
 
 static farm_fixture_t g_f;
 
@@ -66,16 +69,7 @@ static int is_over(const cJSON *j) {
 static int is_rendering(const cJSON *j) { return farm_num(j, "spp_pt") + farm_num(j, "spp_lt") > 0; }
 static int is_quiet(const cJSON *j) { return farm_num(j, "inflight") == 0; }
 
-static char *submit(const char *query) {
-  char path[1024];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene;
-  ASSERT(farm_read_file(path, &scene) == 0);
-  char *id = farm_submit(g_f.d.http, scene.data, scene.len, query);
-  free(scene.data);
-  ASSERT(id != NULL);
-  return id;
-}
+static char *submit(const char *query) { return farm_fixture_submit(&g_f, query); }
 
 /* ibpt_memory_bytes{use="jobs"} from /metrics. */
 static double jobs_memory(void) {
@@ -319,7 +313,13 @@ static void test_time_limits(void) {
   ASSERT(e2 == e1);
   ASSERT(e1 < limit_p);
   cJSON_Delete(j);
-  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGKILL), 128 + SIGKILL); /* checkpoints every 0.5 s */
+  /* The pause is durable before the kill: its row is committed in a batch
+   * off the loop, after the pause answered (waited for); its checkpoint
+   * is one of the ten or more taken (every 0.5 s) while it stayed paused. */
+  char sql[128];
+  snprintf(sql, sizeof(sql), "SELECT state FROM jobs WHERE id = %s", id);
+  ASSERT_EQ_INT((int)farm_db_wait(g_f.data, sql, STORED_PAUSED, 0, 60), STORED_PAUSED);
+  ASSERT_EQ_INT(farm_stop(g_f.d.pid, SIGKILL), 128 + SIGKILL);
   restart_daemon();
   j = job_get(id);
   double e3 = farm_num(j, "elapsed_seconds");

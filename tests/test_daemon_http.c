@@ -166,6 +166,22 @@ static void worker_start(fake_worker_t *w, const char *addr, const char *name) {
   worker_launch(w);
 }
 
+/* Waits up to 60 s for a cancel to be visible: once the job's end is
+ * durable (written in the thread pool, after the cancel answered), and
+ * only then is the job finished, forgettable to make room. */
+static void wait_cancelled(const char *http, const char *id) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  for (double t0 = farm_now();; usleep(50000)) {
+    reply_t r;
+    http_do("GET", http, path, NULL, NULL, 0, &r);
+    int ended = r.status == 200 && strstr(r.body.data, "\"state\":\"cancelled\"") != NULL;
+    free(r.body.data);
+    if (ended) return;
+    ASSERT(farm_now() - t0 < 60);
+  }
+}
+
 static cJSON *job_wait(const char *http, const char *id, double timeout) {
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
@@ -557,15 +573,7 @@ static void test_memory_budget_refuses_huge_films(void) {
   http_do("POST", d.http, path, NULL, NULL, 0, &r2);
   ASSERT_EQ_INT(r2.status, 200);
   free(r2.body.data);
-  /* A cancel is visible (and its job forgettable) once its end is durable. */
-  snprintf(path, sizeof(path), "/api/v1/jobs/%s", a);
-  for (double t0 = farm_now();; usleep(50000)) {
-    http_do("GET", d.http, path, NULL, NULL, 0, &r2);
-    int ended = r2.status == 200 && strstr(r2.body.data, "\"state\":\"cancelled\"") != NULL;
-    free(r2.body.data);
-    if (ended) break;
-    ASSERT(farm_now() - t0 < 60);
-  }
+  wait_cancelled(d.http, a);
   free(submit_ok(d.http, "width=1024&height=1024&name=b"));
   double used = metric(d.http, "ibpt_memory_bytes{use=\"jobs\"} ");
   ASSERT(used > 0 && used <= 300000000);
@@ -627,6 +635,7 @@ static void test_forget_oldest_finished_job(void) {
     http_do("POST", d.http, path, NULL, NULL, 0, &r);
     ASSERT_EQ_INT(r.status, 200);
     free(r.body.data);
+    wait_cancelled(d.http, id[i]); /* finished only then */
   }
   id[2] = submit_ok(d.http, "width=8&height=8");
   long want[3] = {404, 200, 200};
@@ -1389,8 +1398,12 @@ static void test_eta_of_a_steady_job(void) {
   char *id = submit_ok(d.http, q);
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
-  usleep(600000);
-  cJSON *o = get_json(d.http, path);
+  /* Said once the scheduler looked (a loaded machine: later). */
+  cJSON *o = NULL;
+  for (double tw = farm_now(); (o = get_json(d.http, path)) && strcmp(farm_str(o, "waiting_for"), "workers"); usleep(50000)) {
+    ASSERT(farm_now() - tw < 60);
+    cJSON_Delete(o);
+  }
   ASSERT_STR_EQ(farm_str(o, "waiting_for"), "workers");
   ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(o, "eta_s")));
   cJSON_Delete(o);

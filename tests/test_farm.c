@@ -933,6 +933,10 @@ static void test_tls(void) {
     usleep(100000);
   }
   ASSERT(done);
+  /* The other worker has tried by now (a loaded machine may still be
+   * starting it when the job ends: waited for), so its absence from the
+   * list is its refusal, not its lateness. */
+  ASSERT(farm_wait_file_has(blog, "does not verify", 120));
   snprintf(url, sizeof(url), "https://%s/api/v1/workers", d2.http);
   ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
   ASSERT_STR_CONTAINS(b.data, "tls-good");
@@ -942,10 +946,6 @@ static void test_tls(void) {
   g_farm_ca = NULL;
   farm_stop(wb, SIGTERM);
   ASSERT_EQ_INT(farm_stop(wg, SIGTERM), 0);
-  farm_buf_t lb;
-  ASSERT_EQ_INT(farm_read_file(blog, &lb), 0);
-  ASSERT_STR_CONTAINS(lb.data, "does not verify");
-  free(lb.data);
   printf("TLS on the worker port: the worker with the right CA rendered the job, the other was refused\n");
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }

@@ -50,19 +50,9 @@ static cJSON *job_get_at(const daemon_proc_t *d, const char *id) {
 static cJSON *job_get(const char *id) { return job_get_at(&g_f.d, id); }
 
 static char *submit(int spp, int size) {
-  char path[1024], url[1400];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene, resp;
-  ASSERT(farm_read_file(path, &scene) == 0);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=9&width=%d&height=%d&name=devfault", g_f.d.http,
-           spp, size, size);
-  ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &resp), 201);
-  free(scene.data);
-  cJSON *j = cJSON_Parse(resp.data);
-  free(resp.data);
-  char *id = strdup(farm_str(j, "id"));
-  cJSON_Delete(j);
-  return id;
+  char q[200];
+  snprintf(q, sizeof(q), "spp=%d&seed=9&width=%d&height=%d&name=devfault", spp, size, size);
+  return farm_fixture_submit(&g_f, q);
 }
 
 static cJSON *wait_end(const char *id) {
@@ -307,6 +297,14 @@ static int count_job_folders(const char *data) {
   return n;
 }
 
+/* count_job_folders() once it is `n`, or after 60 s: a refused upload's
+ * folder may be removed off the loop, after the reply. */
+static int wait_job_folders(const char *data, int n) {
+  int got = count_job_folders(data);
+  for (double t0 = farm_now(); got != n && farm_now() - t0 < 60; got = count_job_folders(data)) usleep(100000);
+  return got;
+}
+
 static int exists(const char *data, const char *id, const char *rel) {
   char path[600];
   snprintf(path, sizeof(path), "%s/jobs/%s%s", data, id, rel);
@@ -420,8 +418,9 @@ static void test_db_and_disk(void) {
     char why[512] = "";
     char *id = submit_to(&g_d2, q, bad[i].ctype, bad[i].body, bad[i].len, 400, why, sizeof(why));
     ASSERT(id == NULL);
-    printf("rejected upload (%s): %s; job folders left: %d\n", bad[i].what, why, count_job_folders(g_data2));
-    ASSERT_EQ_INT(count_job_folders(g_data2), 0);
+    int left = wait_job_folders(g_data2, 0);
+    printf("rejected upload (%s): %s; job folders left: %d\n", bad[i].what, why, left);
+    ASSERT_EQ_INT(left, 0);
   }
   free(nosc.data);
   free(dotdot.data);
@@ -520,12 +519,8 @@ static void test_db_and_disk(void) {
   d2_cancel(a);
   char *b = submit_to(&g_d2, q, "application/json", scene.data, scene.len, 201, NULL, 0);
   printf("jobs %s %s %s %s; submitting a fourth forgets %s\n", planted, victim, a, b, planted);
-  int gone = 0;
-  for (int i = 0; i < 1200 && !gone; i++) { /* 60 s: a loaded machine */
-    gone = !exists(g_data2, planted, "");
-    if (!gone) usleep(50000);
-  }
-  ASSERT(gone);
+  snprintf(path, sizeof(path), "%s/jobs/%s", g_data2, planted);
+  ASSERT(farm_wait_gone(path, 60)); /* its row deleted first, then the folder, off the loop */
   ASSERT(atoll(b) > atoll(a) && atoll(a) > atoll(victim) && atoll(victim) > atoll(planted));
   ASSERT_EQ_INT(farm_stop(g_d2.pid, SIGKILL), 128 + SIGKILL);
   start_d2(NULL);
@@ -603,19 +598,11 @@ static void test_db_and_disk(void) {
  * is repeated with a job four times longer (the two kills are asserted,
  * never skipped). Returns the number of daemon kills that landed. */
 static int crash_run(int spp) {
-  char path[1024], url[1400];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene, resp;
-  ASSERT(farm_read_file(path, &scene) == 0);
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=%d&seed=5&width=%d&height=%d&name=faults", g_f.d.http, spp,
-           SIZE, SIZE);
-  ASSERT_EQ_INT(farm_http("POST", url, "application/json", scene.data, scene.len, &resp), 201);
-  free(scene.data);
-  cJSON *j = cJSON_Parse(resp.data);
-  free(resp.data);
-  char id[32];
-  snprintf(id, sizeof(id), "%s", farm_str(j, "id"));
-  cJSON_Delete(j);
+  char q[200], id[32];
+  snprintf(q, sizeof(q), "spp=%d&seed=5&width=%d&height=%d&name=faults", spp, SIZE, SIZE);
+  char *sub = farm_fixture_submit(&g_f, q);
+  snprintf(id, sizeof(id), "%s", sub);
+  free(sub);
 
   int daemon_kills = 0, worker_kills = 0;
   double t0 = farm_now(), next_worker_kill = t0 + 0.5 + urand();

@@ -382,10 +382,7 @@ static void test_group_lifecycle(void) {
   for (int i = 0; i < 3; i++) {
     char path[600];
     snprintf(path, sizeof(path), "%s/jobs/%s", g_f.data, jobs[i]);
-    struct stat st;
-    int gone = 0;
-    for (double t0 = farm_now(); !gone && farm_now() - t0 < 30; usleep(100000)) gone = stat(path, &st) != 0;
-    ASSERT(gone);
+    ASSERT(farm_wait_gone(path, 60)); /* removed off the loop, after the 204 */
   }
   printf("group pause, resume, cancel and delete reached its 3 frames\n");
   free(gid);

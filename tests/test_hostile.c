@@ -158,15 +158,12 @@ static void wait_gone(const char *name) {
   }
 }
 
-/* The daemon's log contains `what`. */
+/* The daemon's log contains `what`, waited for up to 60 s (a drop is
+ * logged by the daemon's loop, not in step with what the test sees). */
 static int daemon_log_has(const char *name, const char *what) {
   char log[400];
   snprintf(log, sizeof(log), "%s/%s-daemon.log", g_dir, name);
-  farm_buf_t b;
-  if (farm_read_file(log, &b) != 0) return 0;
-  int has = strstr(b.data, what) != NULL;
-  free(b.data);
-  return has;
+  return farm_wait_file_has(log, what, 60);
 }
 
 /* The job's scene hash. */
@@ -268,7 +265,7 @@ static void test_stalled_peer_job_end(void) {
   farm_buf_t resp;
   ASSERT_EQ_INT(farm_http("POST", url, NULL, "", 0, &resp), 200);
   free(resp.data);
-  s = wait_state(id, "cancelled", 30);
+  s = wait_state(id, "cancelled", 60);
   cJSON_Delete(s);
   wait_gone("stalled");
   ASSERT(daemon_log_has("job-end", "stalled: too much unsent data"));

@@ -634,14 +634,19 @@ int main(int argc, char **argv) {
   printf("forged_blob:\n");
   expect_hook(&d, "forge", 422, "compiled scene is invalid");
   test_importer_crash(&d);
-  /* Only the two accepted jobs keep a folder: refused ones leave nothing. */
+  /* Only the two accepted jobs keep a folder: refused ones leave nothing
+   * (a folder refused after its import is removed off the loop, after the
+   * reply: waited for). */
   char jobs[500];
   snprintf(jobs, sizeof(jobs), "%s/jobs", data);
-  DIR *jd = opendir(jobs);
-  ASSERT(jd != NULL);
-  int folders = 0;
-  for (struct dirent *e; (e = readdir(jd)) != NULL;) folders += e->d_name[0] != '.';
-  closedir(jd);
+  int folders = -1;
+  for (double t0 = farm_now(); folders != 2 && farm_now() - t0 < 60; usleep(100000)) {
+    DIR *jd = opendir(jobs);
+    ASSERT(jd != NULL);
+    folders = 0;
+    for (struct dirent *e; (e = readdir(jd)) != NULL;) folders += e->d_name[0] != '.';
+    closedir(jd);
+  }
   printf("refused submissions leave no folder: %d job folders\n", folders);
   ASSERT_EQ_INT(folders, 2);
   test_gltf_jobs(&d);

@@ -68,15 +68,9 @@ static int is_rendering_or_over(const cJSON *j) { return is_rendering(j) || is_o
  * ended, or had every sample, before the pause landed: a fast machine can
  * finish a job between two polls. */
 static char *submit_and_pause(int spp, double *pt, double *lt) {
-  char path[1024];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene;
-  ASSERT(farm_read_file(path, &scene) == 0);
   char q[200];
   snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=lifecycle", spp, SIZE, SIZE);
-  char *id = farm_submit(g_f.d.http, scene.data, scene.len, q);
-  free(scene.data);
-  ASSERT(id != NULL);
+  char *id = farm_fixture_submit(&g_f, q);
 
   cJSON *j = job_wait(id, 300, is_rendering_or_over);
   int over = is_over(j);
@@ -135,6 +129,29 @@ static void wait_workers(void) {
   }
 }
 
+static void delete_and_check(const char *id);
+
+/* That the paused job `id` (with `pt` + `lt` merged) got nothing while
+ * workers were there to take it: a probe job, younger and so queued after
+ * it, is submitted and rendered to its end, which takes the scheduler
+ * handing out work with the paused job ahead in the queue (a fixed sleep
+ * proves that only on a machine as fast as the one that chose it). The
+ * probe is deleted again. */
+static void expect_paused_untouched(const char *id, double pt, double lt) {
+  char *probe = farm_fixture_submit(&g_f, "spp=2&seed=5&width=16&height=16&name=probe");
+  cJSON *j = job_wait(probe, 300, is_over);
+  ASSERT_STREQ(farm_str(j, "state"), "done");
+  cJSON_Delete(j);
+  j = job_get(id);
+  ASSERT_STREQ(farm_str(j, "state"), "paused");
+  ASSERT(farm_num(j, "spp_pt") == pt && farm_num(j, "spp_lt") == lt);
+  ASSERT(farm_num(j, "inflight") == 0);
+  ASSERT(has_action(j, "resume"));
+  cJSON_Delete(j);
+  delete_and_check(probe);
+  free(probe);
+}
+
 /* Class: a paused job handed new work, or its pause lost on a restart.
  * The pause must land while the job renders: a job that ended first is
  * followed by one four times longer. */
@@ -143,13 +160,9 @@ static void test_pause_resume(void) {
   double pt = 0, lt = 0;
   char *id = NULL;
   for (int tries = 0; !(id = submit_and_pause(spp, &pt, &lt)); tries++, spp *= 4) ASSERT(tries < 4);
-  sleep(3);
-  cJSON *j = job_get(id);
-  ASSERT_STREQ(farm_str(j, "state"), "paused");
-  ASSERT(farm_num(j, "spp_pt") == pt && farm_num(j, "spp_lt") == lt);
-  ASSERT(farm_num(j, "inflight") == 0);
-  cJSON_Delete(j);
-  printf("paused at %.0f PT + %.0f LT spp of %d\n", pt, lt, spp);
+  expect_paused_untouched(id, pt, lt);
+  printf("paused at %.0f PT + %.0f LT spp of %d; a younger job rendered meanwhile\n", pt, lt, spp);
+  cJSON *j;
   char url[400];
   farm_buf_t b;
 
@@ -159,13 +172,7 @@ static void test_pause_resume(void) {
   restart_daemon();
   start_workers();
   wait_workers();
-  sleep(2); /* workers there, the job paused: they would have had work by now */
-  j = job_get(id);
-  ASSERT_STREQ(farm_str(j, "state"), "paused");
-  ASSERT(farm_num(j, "spp_pt") == pt && farm_num(j, "spp_lt") == lt);
-  ASSERT(farm_num(j, "inflight") == 0);
-  ASSERT(has_action(j, "resume"));
-  cJSON_Delete(j);
+  expect_paused_untouched(id, pt, lt);
 
   /* Resumed: it ends with exactly the target, in the image too. */
   ASSERT_EQ_INT(job_action(id, "resume", &j), 200);
@@ -225,15 +232,9 @@ static void delete_and_check(const char *id) {
 }
 
 static char *submit_scene_spp(const char *name, int spp, int size) {
-  char path[1024], q[200];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene;
-  ASSERT(farm_read_file(path, &scene) == 0);
+  char q[200];
   snprintf(q, sizeof(q), "spp=%d&seed=3&width=%d&height=%d&name=%s", spp, size, size, name);
-  char *id = farm_submit(g_f.d.http, scene.data, scene.len, q);
-  free(scene.data);
-  ASSERT(id != NULL);
-  return id;
+  return farm_fixture_submit(&g_f, q);
 }
 
 /* Waits up to 60 s for a job to be gone from the API and the disk. */

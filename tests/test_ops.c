@@ -31,46 +31,22 @@
 #define STR_(x) #x
 #define STR(x) STR_(x)
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_admin[128], g_auth[300], g_data[300];
-static daemon_proc_t g_d;
+static farm_fixture_t g_f;
+static char g_daemon_bin[512], g_worker_bin[512];
 
-/* Starts the daemon on these ports (0: chosen by the kernel). */
-static void start_daemon_on(const char *http, const char *workers) {
-  char log[300], h[64], w[64];
-  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  snprintf(h, sizeof(h), "%s", http);
-  snprintf(w, sizeof(w), "%s", workers);
-  char *args[] = {g_daemon_bin, "--http", h, "--workers", w, "--data", g_data, "--checkpoint", "0.5", "--auth",
-                  g_auth, "--log-format", "json", "--log-level", "debug", NULL};
-  ASSERT_EQ_INT(farm_start_daemon_argv(g_daemon_bin, log, args, &g_d), 0);
-}
-
-static void start_daemon(void) { start_daemon_on("127.0.0.1:0", "127.0.0.1:0"); }
-
-/* A worker on PoCL device `dev` named `name`, with `tags` (NULL: none)
- * and, when `metrics`, a /metrics listener on a port of its choosing. */
-static pid_t start_worker(const char *dev, const char *name, const char *tags, int metrics) {
-  char log[300];
-  snprintf(log, sizeof(log), "%s/%s.log", g_dir, name);
-  char *args[16] = {g_worker_bin, "--connect", g_d.workers, "--devices", (char *)dev, "--name", (char *)name,
-                    "--log-format", "json"};
-  int n = 9;
-  if (tags) {
-    args[n++] = "--tag";
-    args[n++] = (char *)tags;
-  }
-  if (metrics) {
-    args[n++] = "--metrics";
-    args[n++] = "127.0.0.1:0";
-  }
-  args[n] = NULL;
-  return farm_start_worker_argv(g_worker_bin, log, args);
-}
+/* Every daemon of this test logs JSON lines, debug ones too. */
+static char *const g_daemon_opts[] = {"--log-format", "json", "--log-level", "debug", NULL};
+/* The workers: wa (PoCL device 0) and wb (device 1) with their tags, wm
+ * (device 0) with a /metrics listener on a port of its choosing; logs in
+ * DIR/worker0.log, DIR/worker1.log. */
+static char *const g_wa_opts[] = {"--log-format", "json", "--tag", "gpu,a100", NULL};
+static char *const g_wb_opts[] = {"--log-format", "json", "--tag", "cpu", NULL};
+static char *const g_wm_opts[] = {"--log-format", "json", "--tag", "gpu", "--metrics", "127.0.0.1:0", NULL};
 
 /* The connected worker named `name` in /api/v1/workers (the caller frees
  * *all), waiting up to `secs` for it. */
 static const cJSON *worker_get(const char *name, double secs, cJSON **all) {
-  return farm_worker_get(g_d.http, name, secs, all);
+  return farm_worker_get(g_f.d.http, name, secs, all);
 }
 
 static double worker_num(const char *name, const char *key) {
@@ -83,21 +59,15 @@ static double worker_num(const char *name, const char *key) {
 }
 
 static char *submit(const char *extra) {
-  char path[1024], q[300];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene;
-  ASSERT(farm_read_file(path, &scene) == 0);
+  char q[300];
   snprintf(q, sizeof(q), "seed=5&width=%d&height=%d&%s", SIZE, SIZE, extra);
-  char *id = farm_submit(g_d.http, scene.data, scene.len, q);
-  free(scene.data);
-  ASSERT(id != NULL);
-  return id;
+  return farm_fixture_submit(&g_f, q);
 }
 
 static cJSON *job_wait(const char *id, double secs, int (*pred)(const cJSON *)) {
   double t0 = farm_now();
   for (;;) {
-    cJSON *j = farm_job_get(g_d.http, id);
+    cJSON *j = farm_job_get(g_f.d.http, id);
     if (j && pred(j)) return j;
     cJSON_Delete(j);
     ASSERT(farm_now() - t0 < secs);
@@ -123,7 +93,7 @@ static void expect_exact(const char *id, int spp) {
 /* Whether the job of `spp` samples per pixel has most of them still to
  * do (so that what follows is seen on a job that goes on). */
 static int is_early(const char *id, int spp) {
-  cJSON *j = farm_job_get(g_d.http, id);
+  cJSON *j = farm_job_get(g_f.d.http, id);
   ASSERT(j != NULL);
   double done = farm_num(j, "spp_pt") + farm_num(j, "spp_lt");
   cJSON_Delete(j);
@@ -133,7 +103,7 @@ static int is_early(const char *id, int spp) {
 
 static long post(const char *path, cJSON **out) {
   char url[400];
-  snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
+  snprintf(url, sizeof(url), "http://%s%s", g_f.d.http, path);
   farm_buf_t b;
   long st = farm_http("POST", url, NULL, NULL, 0, &b);
   if (out) *out = b.data ? cJSON_Parse(b.data) : NULL;
@@ -145,7 +115,7 @@ static long get_status(const char *path, const char *token) {
   const char *saved = g_farm_token;
   g_farm_token = token;
   char url[400];
-  snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
+  snprintf(url, sizeof(url), "http://%s%s", g_f.d.http, path);
   farm_buf_t b;
   long st = farm_http("GET", url, NULL, NULL, 0, &b);
   free(b.data);
@@ -296,7 +266,7 @@ static void test_require(void) {
 
   char *id = submit("spp=48&require=gpu");
   expect_exact(id, 48);
-  cJSON *j = farm_job_get(g_d.http, id);
+  cJSON *j = farm_job_get(g_f.d.http, id);
   const cJSON *req = cJSON_GetObjectItemCaseSensitive(j, "require");
   ASSERT(cJSON_GetArraySize(req) == 1 && !strcmp(cJSON_GetArrayItem(req, 0)->valuestring, "gpu"));
   cJSON_Delete(j);
@@ -315,10 +285,10 @@ static void test_require(void) {
   ASSERT_EQ_INT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")), 0);
   cJSON_Delete(j);
   /* The requirement is kept across a restart (on the same ports). */
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  start_daemon_on(g_d.http, g_d.workers);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
   j = NULL;
-  for (int i = 0; i < 600 && !(j = farm_job_get(g_d.http, id)); i++) usleep(100000);
+  for (int i = 0; i < 600 && !(j = farm_job_get(g_f.d.http, id)); i++) usleep(100000);
   ASSERT(j != NULL);
   req = cJSON_GetObjectItemCaseSensitive(j, "require");
   ASSERT(cJSON_GetArraySize(req) == 2 && !strcmp(cJSON_GetArrayItem(req, 1)->valuestring, "cpu"));
@@ -340,7 +310,7 @@ static void test_require(void) {
   const char *bad[] = {"require=GPU", "require=gpu,,x", "require=", "require=a,a"};
   for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
     char url[400];
-    snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=4&%s", g_d.http, bad[i]);
+    snprintf(url, sizeof(url), "http://%s/api/v1/jobs?spp=4&%s", g_f.d.http, bad[i]);
     farm_buf_t b;
     ASSERT_EQ_INT(farm_http("POST", url, "application/json", "{}", 2, &b), 400);
     ASSERT_STR_CONTAINS(b.data, "require");
@@ -366,19 +336,19 @@ static char *submit_and_act(int spp, const char *name, const char *action, const
 
 /* Class: a drained worker handed new work, a disabled one keeping or
  * getting work, a state lost on reconnect, or counts off after either. */
-static void test_drain_disable(pid_t *wb) {
+static void test_drain_disable(void) {
   /* Roles: a submit token may not. */
   char sub[128];
-  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "submitter", "submit", g_auth, sub), 0);
-  kill(g_d.pid, SIGHUP);
-  for (int i = 0; i < 300 && get_status("/api/v1/jobs", sub) != 200; i++) usleep(100000);
+  ASSERT_EQ_INT(farm_new_token(g_f.daemon_bin, "submitter", "submit", g_f.auth, sub), 0);
+  kill(g_f.d.pid, SIGHUP);
+  for (int i = 0; i < 600 && get_status("/api/v1/jobs", sub) != 200; i++) usleep(100000);
   const char *saved = g_farm_token;
   g_farm_token = sub;
   ASSERT_EQ_INT(worker_action("wa", "drain", NULL), 403);
   g_farm_token = saved;
   ASSERT_EQ_INT(post("/api/v1/workers/999999/drain", NULL), 404);
   ASSERT_EQ_INT(post("/api/v1/workers/1/frobnicate", NULL), 404);
-  ASSERT_EQ_INT(get_status("/api/v1/workers/1/drain", g_admin), 405);
+  ASSERT_EQ_INT(get_status("/api/v1/workers/1/drain", g_f.token), 405);
 
   /* Drain wa while it renders: its in-flight work finishes, then nothing.
    * The job is long enough that most of it is left when wa is drained
@@ -425,8 +395,8 @@ static void test_drain_disable(pid_t *wb) {
   }
 
   /* The state follows the name across a reconnect. */
-  ASSERT_EQ_INT(farm_stop(*wb, SIGTERM), 0);
-  *wb = start_worker("1", "wb", "cpu", 0);
+  ASSERT_EQ_INT(farm_fixture_stop_worker(&g_f, 1, SIGTERM), 0);
+  farm_fixture_start_worker(&g_f, 1);
   cJSON *all;
   const cJSON *w = NULL;
   for (int i = 0; i < 1200; i++) {
@@ -447,7 +417,7 @@ static void test_drain_disable(pid_t *wb) {
 /* Rewrites the auth file keeping the tokens whose name is not `drop`. */
 static void auth_drop(const char *drop) {
   farm_buf_t b;
-  ASSERT(farm_read_file(g_auth, &b) == 0);
+  ASSERT(farm_read_file(g_f.auth, &b) == 0);
   cJSON *root = cJSON_Parse(b.data);
   free(b.data);
   cJSON *list = cJSON_GetObjectItemCaseSensitive(root, "tokens");
@@ -455,63 +425,61 @@ static void auth_drop(const char *drop) {
     if (!strcmp(farm_str(cJSON_GetArrayItem(list, i), "name"), drop)) cJSON_DeleteItemFromArray(list, i);
   char *text = cJSON_Print(root);
   char tmp[320];
-  snprintf(tmp, sizeof(tmp), "%s.new", g_auth);
+  snprintf(tmp, sizeof(tmp), "%s.new", g_f.auth);
   FILE *f = fopen(tmp, "w");
   fputs(text, f);
   fclose(f);
-  ASSERT(rename(tmp, g_auth) == 0);
+  ASSERT(rename(tmp, g_f.auth) == 0);
   free(text);
   cJSON_Delete(root);
 }
 
+/* Waits up to 60 s for the log DIR/`file` to contain `needle` (a line the
+ * daemon or a worker writes once it acted, after the action answered). */
 static int log_has(const char *file, const char *needle) {
-  farm_buf_t b;
   char path[400];
-  snprintf(path, sizeof(path), "%s/%s", g_dir, file);
-  if (farm_read_file(path, &b) != 0) return 0;
-  int found = b.data && strstr(b.data, needle) != NULL;
-  free(b.data);
-  return found;
+  snprintf(path, sizeof(path), "%s/%s", g_f.dir, file);
+  return farm_wait_file_has(path, needle, 60);
 }
 
 /* Class: tokens fixed at start (SIGHUP killing the daemon), a removed
  * token still let in, a broken file losing every token, a revoked worker
  * staying connected or retrying forever. */
-static void test_reload(pid_t wb) {
+static void test_reload(void) {
   char fresh[128];
-  ASSERT_EQ_INT(farm_new_token(g_daemon_bin, "late", "read", g_auth, fresh), 0);
+  ASSERT_EQ_INT(farm_new_token(g_f.daemon_bin, "late", "read", g_f.auth, fresh), 0);
   ASSERT_EQ_INT((int)get_status("/api/v1/jobs", fresh), 401);
-  kill(g_d.pid, SIGHUP);
+  kill(g_f.d.pid, SIGHUP);
   int st = 0;
-  for (int i = 0; i < 300 && (st = (int)get_status("/api/v1/jobs", fresh)) != 200; i++) usleep(100000);
+  for (int i = 0; i < 600 && (st = (int)get_status("/api/v1/jobs", fresh)) != 200; i++) usleep(100000);
   ASSERT_EQ_INT(st, 200);
   auth_drop("late");
-  kill(g_d.pid, SIGHUP);
-  for (int i = 0; i < 300 && (st = (int)get_status("/api/v1/jobs", fresh)) != 401; i++) usleep(100000);
+  kill(g_f.d.pid, SIGHUP);
+  for (int i = 0; i < 600 && (st = (int)get_status("/api/v1/jobs", fresh)) != 401; i++) usleep(100000);
   ASSERT_EQ_INT(st, 401);
-  ASSERT_EQ_INT((int)get_status("/api/v1/jobs", g_admin), 200);
+  ASSERT_EQ_INT((int)get_status("/api/v1/jobs", g_f.token), 200);
   /* A broken file: the tokens in use stay, and the log says why. */
   farm_buf_t keep;
-  ASSERT(farm_read_file(g_auth, &keep) == 0);
-  FILE *f = fopen(g_auth, "w");
+  ASSERT(farm_read_file(g_f.auth, &keep) == 0);
+  FILE *f = fopen(g_f.auth, "w");
   fputs("{\"tokens\": [{\"name\": \"x\"", f);
   fclose(f);
-  kill(g_d.pid, SIGHUP);
-  for (int i = 0; i < 300 && !log_has("daemon.log", "token file not reloaded"); i++) usleep(100000);
+  kill(g_f.d.pid, SIGHUP);
   ASSERT(log_has("daemon.log", "token file not reloaded"));
-  ASSERT_EQ_INT((int)get_status("/api/v1/jobs", g_admin), 200);
-  ASSERT(waitpid(g_d.pid, NULL, WNOHANG) == 0); /* SIGHUP did not kill it */
-  f = fopen(g_auth, "w");
+  ASSERT_EQ_INT((int)get_status("/api/v1/jobs", g_f.token), 200);
+  ASSERT(waitpid(g_f.d.pid, NULL, WNOHANG) == 0); /* SIGHUP did not kill it */
+  f = fopen(g_f.auth, "w");
   fwrite(keep.data, 1, keep.len, f);
   fclose(f);
   free(keep.data);
   /* The workers' token removed: connected workers are dropped, and exit
    * 3 with the reason when their reconnect is refused. */
   auth_drop("workers");
-  kill(g_d.pid, SIGHUP);
-  ASSERT_EQ_INT(farm_wait_exit(wb, 60), 3);
-  ASSERT(log_has("wb.log", "refused by the daemon"));
-  ASSERT(log_has("wb.log", "authentication failed"));
+  kill(g_f.d.pid, SIGHUP);
+  ASSERT_EQ_INT(farm_wait_exit(g_f.w[1], 60), 3);
+  g_f.w[1] = 0;
+  ASSERT(log_has("worker1.log", "refused by the daemon"));
+  ASSERT(log_has("worker1.log", "authentication failed"));
   ASSERT(log_has("daemon.log", "its token was removed"));
   printf("SIGHUP: new token in, removed token 401, broken file kept the old tokens, revoked worker dropped and exited 3\n");
 }
@@ -522,7 +490,7 @@ static void test_reload(pid_t wb) {
 static void check_json_log(const char *file, int *with_job, int *with_worker) {
   farm_buf_t b;
   char path[400];
-  snprintf(path, sizeof(path), "%s/%s", g_dir, file);
+  snprintf(path, sizeof(path), "%s/%s", g_f.dir, file);
   ASSERT(farm_read_file(path, &b) == 0 && b.data);
   int lines = 0;
   for (char *line = b.data, *next; line && *line; line = next) {
@@ -553,8 +521,8 @@ static void test_json_logs(void) {
   int job = 0, worker = 0, wjob = 0, wworker = 0;
   check_json_log("daemon.log", &job, &worker);
   ASSERT(job > 0 && worker > 0);
-  check_json_log("wa.log", &wjob, &wworker);
-  check_json_log("wb.log", &wjob, &wworker);
+  check_json_log("worker0.log", &wjob, &wworker); /* wa */
+  check_json_log("worker1.log", &wjob, &wworker); /* wb */
   printf("logs: every line of the daemon and the workers is JSON with ts, level, prog, msg (%d with a job, %d with "
          "a worker)\n", job, worker);
 }
@@ -562,14 +530,15 @@ static void test_json_logs(void) {
 static int run_farm(void) {
   test_tag_parsing();
   test_log_format();
-  start_daemon();
-  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
-  pid_t wa = start_worker("0", "wa", "gpu,a100", 0), wb = start_worker("1", "wb", "cpu", 0);
+  ASSERT_EQ_INT(farm_fixture_start_with(&g_f, "ops", g_daemon_bin, g_worker_bin, g_daemon_opts), 0);
+  farm_fixture_worker_setup(&g_f, 0, "0", "wa", g_wa_opts);
+  farm_fixture_worker_setup(&g_f, 1, "1", "wb", g_wb_opts);
+  farm_fixture_start_workers(&g_f);
   test_require();
-  test_drain_disable(&wb);
-  test_reload(wb);
-  farm_stop(wa, SIGTERM);
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  test_drain_disable();
+  test_reload();
+  farm_fixture_stop_workers(&g_f); /* wa was refused with wb (exit 3): its status is not this test's */
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
   test_json_logs();
   return 0;
 }
@@ -586,7 +555,7 @@ static double metric(const char *text, const char *series) {
 /* promtool check metrics on a text; its exit status (its output shown). */
 static int promtool_check(const char *text, const char *what) {
   char path[400], cmd[900];
-  snprintf(path, sizeof(path), "%s/%s.prom", g_dir, what);
+  snprintf(path, sizeof(path), "%s/%s.prom", g_f.dir, what);
   FILE *f = fopen(path, "w");
   fputs(text, f);
   fclose(f);
@@ -606,13 +575,14 @@ static int run_promtool(void) {
     printf("promtool is not installed (Debian package prometheus): skipped\n");
     return TEST_SKIP_CODE;
   }
-  start_daemon();
-  pid_t w = start_worker("0", "wm", "gpu", 1);
+  ASSERT_EQ_INT(farm_fixture_start_with(&g_f, "ops", g_daemon_bin, g_worker_bin, g_daemon_opts), 0);
+  farm_fixture_worker_setup(&g_f, 0, "0", "wm", g_wm_opts);
+  farm_fixture_start_worker(&g_f, 0);
   char addr[128] = "";
   for (int i = 0; i < 600 && !addr[0]; i++) {
     farm_buf_t b;
     char path[400];
-    snprintf(path, sizeof(path), "%s/wm.log", g_dir);
+    snprintf(path, sizeof(path), "%s/worker0.log", g_f.dir);
     if (farm_read_file(path, &b) == 0 && b.data) {
       const char *m = strstr(b.data, "metrics on http://");
       if (m) sscanf(m + 18, "%127[0-9.:]", addr);
@@ -629,7 +599,7 @@ static int run_promtool(void) {
   cJSON_Delete(j);
 
   char url[300];
-  snprintf(url, sizeof(url), "http://%s/metrics", g_d.http);
+  snprintf(url, sizeof(url), "http://%s/metrics", g_f.d.http);
   farm_buf_t dm, wm, hz;
   ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &dm), 200);
   const char *saved = g_farm_token;
@@ -656,9 +626,9 @@ static int run_promtool(void) {
   free(dm.data);
   free(wm.data);
   /* Not connected: unhealthy. */
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
   long st = 0;
-  for (int i = 0; i < 300 && (st = farm_http("GET", url, NULL, NULL, 0, &hz)) != 503; i++) {
+  for (int i = 0; i < 600 && (st = farm_http("GET", url, NULL, NULL, 0, &hz)) != 503; i++) {
     free(hz.data);
     usleep(100000);
   }
@@ -666,7 +636,7 @@ static int run_promtool(void) {
   ASSERT_STR_CONTAINS(hz.data, "not connected");
   free(hz.data);
   g_farm_token = saved;
-  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_stop_worker(&g_f, 0, SIGTERM), 0);
   free(ids[0]);
   free(ids[1]);
   printf("promtool: daemon and worker /metrics pass; samples per technique exact; no job label; /healthz 503 when away\n");
@@ -675,20 +645,15 @@ static int run_promtool(void) {
 
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
-  signal(SIGPIPE, SIG_IGN);
   ASSERT(argc == 4);
   int promtool = !strcmp(argv[1], "promtool");
   test_require_opencl();
   snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[2]);
   snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[3]);
-  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-ops-XXXXXX");
-  ASSERT(mkdtemp(g_dir) != NULL);
-  curl_global_init(CURL_GLOBAL_ALL);
-  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
-  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
-  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_admin), 0);
   int rc = promtool ? run_promtool() : run_farm();
-  curl_global_cleanup();
-  if (rc == 0) printf("test_ops %s: passed (logs in %s)\n", argv[1], g_dir);
+  if (rc == 0) {
+    ASSERT_EQ_INT(farm_fixture_stop(&g_f, 0), 0); /* nothing left running; curl cleaned up */
+    printf("test_ops %s: passed (logs in %s)\n", argv[1], g_f.dir);
+  }
   return rc;
 }

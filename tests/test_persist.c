@@ -17,8 +17,7 @@
  *    every frame has ended, then 1) and an ETA (work left over the rate,
  *    ibpt/progress.h) that is within a factor of the time it really took.
  */
-#include <sqlite3.h>
-
+#include "farm_db.h"
 #include "farm_util.h"
 #include "render_util.h"
 #include "test_util.h"
@@ -26,37 +25,18 @@
 #define SIZE 16
 #define SPP 8
 
-static char g_dir[256], g_daemon_bin[512], g_worker_bin[512], g_client_bin[512], g_admin[128], g_auth[300],
-    g_data[300];
-static daemon_proc_t g_d;
-
-/* Starts the daemon on these ports (0: chosen by the kernel), retrying
- * for a while: a port may be held a moment by a dead daemon's sockets. */
-static void start_daemon_on(const char *http, const char *workers) {
-  char log[300], h[64], w[64];
-  snprintf(log, sizeof(log), "%s/daemon.log", g_dir);
-  snprintf(h, sizeof(h), "%s", http);
-  snprintf(w, sizeof(w), "%s", workers);
-  char *args[] = {g_daemon_bin, "--http", h, "--workers", w, "--data", g_data, "--checkpoint", "0.5", "--auth",
-                  g_auth, NULL};
-  for (int i = 0; farm_start_daemon_argv(g_daemon_bin, log, args, &g_d) != 0; i++) {
-    ASSERT(i < 100);
-    usleep(200000);
-  }
-}
+static farm_fixture_t g_f;
+static char g_client_bin[512];
 
 /* kill -9 (or `sig`), then the same ports again (the worker reconnects by itself). */
 static void restart_daemon(int sig) {
-  char http[64], workers[64];
-  snprintf(http, sizeof(http), "%s", g_d.http);
-  snprintf(workers, sizeof(workers), "%s", g_d.workers);
-  int st = farm_stop(g_d.pid, sig);
+  int st = farm_fixture_stop_daemon(&g_f, sig);
   ASSERT_EQ_INT(st, sig == SIGKILL ? 128 + SIGKILL : 0);
-  start_daemon_on(http, workers);
+  ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
 }
 
 static const cJSON *worker_get(const char *name, double secs, cJSON **all) {
-  return farm_worker_get(g_d.http, name, secs, all);
+  return farm_worker_get(g_f.d.http, name, secs, all);
 }
 
 static long worker_action(const char *name, const char *action) {
@@ -66,7 +46,7 @@ static long worker_action(const char *name, const char *action) {
   ASSERT(w != NULL);
   snprintf(path, sizeof(path), "/api/v1/workers/%s/%s", farm_str(w, "id"), action);
   cJSON_Delete(all);
-  snprintf(url, sizeof(url), "http://%s%s", g_d.http, path);
+  snprintf(url, sizeof(url), "http://%s%s", g_f.d.http, path);
   farm_buf_t b;
   long st = farm_http("POST", url, NULL, NULL, 0, &b);
   free(b.data);
@@ -84,19 +64,13 @@ static const char *worker_state(const char *name) {
 }
 
 static char *submit(int spp) {
-  char path[1024], q[300];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-  farm_buf_t scene;
-  ASSERT(farm_read_file(path, &scene) == 0);
+  char q[300];
   snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d", SIZE, SIZE, spp);
-  char *id = farm_submit(g_d.http, scene.data, scene.len, q);
-  free(scene.data);
-  ASSERT(id != NULL);
-  return id;
+  return farm_fixture_submit(&g_f, q);
 }
 
 static void expect_exact(const char *id, int spp) {
-  cJSON *j = farm_job_wait(g_d.http, id, 600, farm_job_over);
+  cJSON *j = farm_job_wait(g_f.d.http, id, 600, farm_job_over);
   ASSERT(j != NULL);
   if (strcmp(farm_str(j, "state"), "done")) fprintf(stderr, "job %s: %s %s\n", id, farm_str(j, "state"), farm_str(j, "error"));
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
@@ -109,7 +83,7 @@ static cJSON *job_log(const char *id) {
   char path[128];
   snprintf(path, sizeof(path), "/api/v1/jobs/%s/log", id);
   for (int i = 0; i < 600; i++) {
-    cJSON *l = farm_get_json(g_d.http, path);
+    cJSON *l = farm_get_json(g_f.d.http, path);
     if (l) return l;
     usleep(100000);
   }
@@ -117,36 +91,13 @@ static cJSON *job_log(const char *id) {
   return NULL;
 }
 
-/* Rows of the database for `sql` (one integer), -1 when it fails. The
- * daemon may be running (WAL: a reader sees what is committed). */
-static long long db_int(const char *sql) {
-  char db[400];
-  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
-  sqlite3 *sq;
-  long long v = -1;
-  if (sqlite3_open_v2(db, &sq, SQLITE_OPEN_READONLY, NULL) == SQLITE_OK) {
-    sqlite3_busy_timeout(sq, 10000);
-    sqlite3_stmt *st;
-    if (sqlite3_prepare_v2(sq, sql, -1, &st, NULL) == SQLITE_OK) {
-      if (sqlite3_step(st) == SQLITE_ROW) v = sqlite3_column_int64(st, 0);
-      sqlite3_finalize(st);
-    }
-  }
-  sqlite3_close(sq);
-  return v;
-}
-
-/* db_int(sql) once it reaches `n` (row writes are committed in batches
- * off the daemon's loop, so a row can land after the action that made it
- * answered), or its last value after 60 s. */
-static long long db_wait_at_least(const char *sql, long long n) {
-  long long v = db_int(sql);
-  for (int i = 0; i < 600 && v < n; i++) {
-    usleep(100000);
-    v = db_int(sql);
-  }
-  return v;
-}
+/* The one integer of `sql` on the database (-1 when it fails) once it is
+ * `n` (`at_least`: at least `n`), or its last value after 60 s. The
+ * daemon may be running (WAL: a reader sees what is committed); most row
+ * writes are committed in batches off its loop, so a row can land after
+ * the action that made it answered, and every check waits (the few
+ * synchronous writes, a worker's admin state, pass at once). */
+static long long db_wait(const char *sql, long long n, int at_least) { return farm_db_wait(g_f.data, sql, n, at_least, 60); }
 
 /* Class: a worker's admin state forgotten by a daemon restart (it gets
  * work it was kept from). */
@@ -161,7 +112,7 @@ static void test_disabled_survives(void) {
    * the daemon says so, and hands it nothing. */
   cJSON *j = NULL;
   for (int i = 0; i < 600; i++) {
-    j = farm_job_get_wait(g_d.http, id);
+    j = farm_job_get_wait(g_f.d.http, id);
     ASSERT(j != NULL);
     if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "waiting"))) break;
     cJSON_Delete(j);
@@ -189,7 +140,7 @@ static void test_disabled_survives(void) {
   restart_daemon(SIGKILL);
   ASSERT(!strcmp(worker_state("wp"), "draining"));
   ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
-  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
+  ASSERT_EQ_INT((int)db_wait("SELECT count(*) FROM worker_admin", 0, 0), 0);
   printf("drained before a kill -9: still draining after the restart; enabled: no row left\n");
 }
 
@@ -216,8 +167,7 @@ static void test_log_survives(void) {
   /* Ended: "end" is logged at the next tick, and committed soon after. */
   char sql[200];
   snprintf(sql, sizeof(sql), "SELECT count(*) FROM job_log WHERE job = %s AND event = 'end'", id);
-  for (int i = 0; i < 600 && db_int(sql) != 1; i++) usleep(100000);
-  ASSERT_EQ_INT((int)db_int(sql), 1);
+  ASSERT_EQ_INT((int)db_wait(sql, 1, 0), 1);
   cJSON *before = job_log(id);
   static char a[16384], b[16384];
   int na = log_lines(before, a, sizeof(a));
@@ -226,8 +176,7 @@ static void test_log_survives(void) {
   ASSERT_STR_CONTAINS(a, "end|done");
   /* Every entry the API shows is committed before the kill. */
   snprintf(sql, sizeof(sql), "SELECT count(*) FROM job_log WHERE job = %s", id);
-  for (int i = 0; i < 600 && db_int(sql) < na; i++) usleep(100000);
-  ASSERT_EQ_INT((int)db_int(sql), na);
+  ASSERT_EQ_INT((int)db_wait(sql, na, 1), na);
   restart_daemon(SIGKILL);
   cJSON *after = job_log(id);
   int nb = log_lines(after, b, sizeof(b));
@@ -241,13 +190,12 @@ static void test_log_survives(void) {
 
   /* A deleted job's log goes with it. */
   char url[300];
-  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_d.http, id);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_f.d.http, id);
   farm_buf_t r;
   long st = farm_http("DELETE", url, NULL, NULL, 0, &r);
   free(r.data);
   ASSERT(st == 200 || st == 204);
-  for (int i = 0; i < 600 && db_int(sql) != 0; i++) usleep(100000);
-  ASSERT_EQ_INT((int)db_int(sql), 0);
+  ASSERT_EQ_INT((int)db_wait(sql, 0, 0), 0);
   printf("job %s deleted: its log rows are gone\n", id);
   free(id);
 }
@@ -257,29 +205,28 @@ static void test_log_survives(void) {
 static void test_migration(void) {
   char *id = submit(SPP);
   expect_exact(id, SPP);
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
   char db[400];
-  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_f.data);
   sqlite3 *sq;
   ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
   ASSERT_EQ_INT(sqlite3_exec(sq, "DROP TABLE worker_admin; DROP TABLE job_log; PRAGMA user_version = 3;", NULL, NULL,
                              NULL), SQLITE_OK);
   sqlite3_close(sq);
-  g_d.pid = 0;
-  start_daemon_on(g_d.http, g_d.workers);
-  cJSON *j = farm_job_get_wait(g_d.http, id);
+  ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
+  cJSON *j = farm_job_get_wait(g_f.d.http, id);
   ASSERT(j != NULL);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
   ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), SPP);
   cJSON_Delete(j);
-  ASSERT_EQ_INT((int)db_int("PRAGMA user_version"), 5); /* and on to 5 (pt_boost, tests/test_frames.c) */
-  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin"), 0);
+  ASSERT_EQ_INT((int)db_wait("PRAGMA user_version", 5, 0), 5); /* and on to 5 (pt_boost, tests/test_frames.c) */
+  ASSERT_EQ_INT((int)db_wait("SELECT count(*) FROM worker_admin", 0, 0), 0);
   /* This start's "restored" entries: queued with the other row writes,
    * committed in a batch off the loop, so they may land after the job
    * answers (at once on a fast machine, later on a loaded one). */
-  ASSERT(db_wait_at_least("SELECT count(*) FROM job_log", 1) >= 1);
+  ASSERT(db_wait("SELECT count(*) FROM job_log", 1, 1) >= 1);
   ASSERT_EQ_INT(worker_action("wp", "disable"), 200);
-  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin WHERE name = 'wp' AND admin = 2"), 1);
+  ASSERT_EQ_INT((int)db_wait("SELECT count(*) FROM worker_admin WHERE name = 'wp' AND admin = 2", 1, 0), 1);
   ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
   printf("a schema-3 database migrated to 4 (and 5): job %s loads done, the new tables are used\n", id);
   free(id);
@@ -288,8 +235,8 @@ static void test_migration(void) {
 /* `ibpt status ID [--json]` against the daemon: its output (malloc'ed) and exit status. */
 static char *client_status(const char *id, int json, int *rc) {
   char cmd[1600];
-  snprintf(cmd, sizeof(cmd), "IBPT_TOKEN='%s' '%s' --daemon http://%s status %s %s 2>&1", g_admin, g_client_bin,
-           g_d.http, id, json ? "--json" : "");
+  snprintf(cmd, sizeof(cmd), "IBPT_TOKEN='%s' '%s' --daemon http://%s status %s %s 2>&1", g_f.token, g_client_bin,
+           g_f.d.http, id, json ? "--json" : "");
   FILE *p = popen(cmd, "r");
   ASSERT(p != NULL);
   size_t cap = 1 << 16, len = 0;
@@ -306,18 +253,13 @@ static char *client_status(const char *id, int json, int *rc) {
 static void test_group_status(void) {
   int spp = 384;
   for (int attempt = 0;; attempt++, spp *= 4) {
-    char path[1024], q[300];
-    snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
-    farm_buf_t scene;
-    ASSERT(farm_read_file(path, &scene) == 0);
+    char q[300];
     snprintf(q, sizeof(q), "frames=1..3&seed=4&width=%d&height=%d&spp=%d&name=walk", 2 * SIZE, 2 * SIZE, spp);
-    char *gid = farm_submit(g_d.http, scene.data, scene.len, q);
-    free(scene.data);
-    ASSERT(gid != NULL);
+    char *gid = farm_fixture_submit(&g_f, q);
     double seen_eta = -1, seen_at = 0, seen_progress = 0, t_end = 0;
     int shown = 0;
     for (double t0 = farm_now(); farm_now() - t0 < 600;) {
-      cJSON *g = farm_job_get_wait(g_d.http, gid);
+      cJSON *g = farm_job_get_wait(g_f.d.http, gid);
       ASSERT(g != NULL);
       ASSERT(!strcmp(farm_str(g, "kind"), "animation"));
       double pr = farm_num(g, "progress");
@@ -397,9 +339,9 @@ static void test_group_status(void) {
 static void test_damaged_rows(void) {
   char *id = submit(SPP);
   expect_exact(id, SPP);
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
   char db[400], sql[4000], big[2100];
-  snprintf(db, sizeof(db), "%s/ibpt.db", g_data);
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_f.data);
   memset(big, 'm', sizeof(big) - 1);
   big[sizeof(big) - 1] = '\0';
   snprintf(sql, sizeof(sql),
@@ -415,8 +357,7 @@ static void test_damaged_rows(void) {
   ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
   ASSERT_EQ_INT(sqlite3_exec(sq, sql, NULL, NULL, NULL), SQLITE_OK);
   sqlite3_close(sq);
-  g_d.pid = 0;
-  start_daemon_on(g_d.http, g_d.workers);
+  ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
   cJSON *l = job_log(id);
   static char lines[16384];
   int n = log_lines(l, lines, sizeof(lines));
@@ -429,7 +370,7 @@ static void test_damaged_rows(void) {
   ASSERT_EQ_INT((int)farm_num(l, "dropped"), 1); /* 49 entries counted, 48 kept */
   ASSERT_EQ_INT(n, 6); /* submitted, started, worker, end, long, restored */
   cJSON_Delete(l);
-  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM job_log WHERE job = 999999"), 0);
+  ASSERT_EQ_INT((int)db_wait("SELECT count(*) FROM job_log WHERE job = 999999", 0, 0), 0);
   ASSERT(!strcmp(worker_state("wp"), "active"));
   printf("damaged rows: %d entries shown, the out-of-slot, bad-count and bad-time rows ignored, the long message "
          "capped, orphans deleted, a bad admin state ignored\n", n);
@@ -437,32 +378,19 @@ static void test_damaged_rows(void) {
 }
 
 int main(int argc, char **argv) {
-  setvbuf(stdout, NULL, _IONBF, 0);
-  signal(SIGPIPE, SIG_IGN);
   ASSERT(argc == 4);
   test_require_opencl();
-  snprintf(g_daemon_bin, sizeof(g_daemon_bin), "%s", argv[1]);
-  snprintf(g_worker_bin, sizeof(g_worker_bin), "%s", argv[2]);
   snprintf(g_client_bin, sizeof(g_client_bin), "%s", argv[3]);
-  snprintf(g_dir, sizeof(g_dir), "/tmp/ibpt-test-persist-XXXXXX");
-  ASSERT(mkdtemp(g_dir) != NULL);
-  curl_global_init(CURL_GLOBAL_ALL);
-  snprintf(g_data, sizeof(g_data), "%s/data", g_dir);
-  snprintf(g_auth, sizeof(g_auth), "%s/auth.json", g_dir);
-  ASSERT_EQ_INT(farm_auth_setup(g_daemon_bin, g_auth, g_admin), 0);
-  start_daemon_on("127.0.0.1:0", "127.0.0.1:0");
-  printf("daemon: http %s workers %s (logs in %s)\n", g_d.http, g_d.workers, g_dir);
-  char wlog[300];
-  snprintf(wlog, sizeof(wlog), "%s/wp.log", g_dir);
-  pid_t wp = farm_start_worker(g_worker_bin, g_d.workers, "0", "wp", wlog);
+  ASSERT_EQ_INT(farm_fixture_start(&g_f, "persist", argv[1], argv[2]), 0);
+  farm_fixture_worker_setup(&g_f, 0, "0", "wp", NULL);
+  farm_fixture_start_worker(&g_f, 0);
   test_group_status();
   test_log_survives();
   test_disabled_survives();
   test_migration();
   test_damaged_rows();
-  farm_stop(wp, SIGTERM);
-  ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
-  curl_global_cleanup();
-  printf("test_persist: passed (logs in %s)\n", g_dir);
+  farm_fixture_stop_worker(&g_f, 0, SIGTERM);
+  ASSERT_EQ_INT(farm_fixture_stop(&g_f, 0), 0);
+  printf("test_persist: passed (logs in %s)\n", g_f.dir);
   return 0;
 }
