@@ -6,7 +6,8 @@
  * waiting jobs and survives a restart. DELETE removes a job, whatever its
  * state, from memory, disk and database; --keep-finished and --keep-for
  * forget ended jobs. Actions offered in the job's
- * "actions" match what the daemon accepts.
+ * "actions" match what the daemon accepts. A worker stopped (SIGTERM)
+ * mid-job takes no new assignment: it leaves once its running ones are in.
  */
 #include "farm_util.h"
 #include "render_util.h"
@@ -360,12 +361,42 @@ static void test_priority(void) {
   free(b);
 }
 
+/* Class: a worker told to stop (SIGTERM) that goes on taking the new
+ * assignments the daemon sends it (each result freeing a slot), so that
+ * it leaves only once the farm runs out of work. It finishes its running
+ * assignments and exits 0 while the job goes on with the other worker; a
+ * job that a fast machine ended first is followed by one four times
+ * longer. */
+static void test_sigterm_worker_leaves(void) {
+  char *id = NULL;
+  for (int tries = 0, spp = SPP;; tries++, spp *= 4) {
+    ASSERT(tries < 4);
+    id = submit_scene_spp("sigterm", spp, SIZE);
+    cJSON_Delete(job_wait(id, 300, is_rendering_or_over));
+    double t0 = farm_now();
+    int st = farm_fixture_stop_worker(&g_f, 0, SIGTERM); /* -1: still there after 30 s (killed) */
+    cJSON *j = job_get(id);
+    int over = is_over(j);
+    printf("worker w0 stopped (SIGTERM) while job %s (%d spp) renders: exit %d after %.1f s, the job %s\n", id, spp,
+           st, farm_now() - t0, farm_str(j, "state"));
+    cJSON_Delete(j);
+    ASSERT_EQ_INT(st, 0);
+    farm_fixture_start_worker(&g_f, 0);
+    if (!over) break;
+    delete_and_check(id);
+    free(id);
+  }
+  delete_and_check(id); /* the other worker renders the rest of it meanwhile */
+  free(id);
+}
+
 int main(int argc, char **argv) {
   test_require_opencl();
   ASSERT(argc == 3);
   ASSERT_EQ_INT(farm_fixture_start(&g_f, "lifecycle", argv[1], argv[2]), 0);
   start_workers();
   test_pause_resume();
+  test_sigterm_worker_leaves();
   test_priority();
   test_retention();
   ASSERT_EQ_INT(farm_fixture_stop(&g_f, 0), 0);

@@ -570,6 +570,10 @@ static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
       free(it);
       break;
     }
+    if (f->stopping) { /* leaving: not started; the daemon hands it out again once this worker is gone */
+      free(it);
+      break;
+    }
     pthread_mutex_lock(&f->lock);
     int have = scene_find(f, it->a.scene) != NULL;
     job_item_t **tail = &s->queue;
