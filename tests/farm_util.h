@@ -228,15 +228,30 @@ typedef struct {
   size_t len;
 } farm_buf_t;
 
+/* The smallest power of two of at least `n` bytes. */
+static inline size_t farm_pow2(size_t n) {
+  size_t c = 64;
+  while (c < n) c *= 2;
+  return c;
+}
+
+/* libcurl's write callback: appends to the farm_buf_t `u`, which started
+ * empty ({NULL, 0}) and grew only here, so that its allocation is
+ * farm_pow2(len + 1). Growing by doubling keeps a large body linear: a
+ * realloc per piece copied a 32 MiB EXR some 2000 times, minutes under
+ * ASan (whose realloc always moves), past the request's timeout. */
 static inline size_t farm_collect(char *p, size_t s, size_t n, void *u) {
   farm_buf_t *b = u;
-  char *g = realloc(b->data, b->len + s * n + 1);
-  if (!g) return 0;
-  b->data = g;
-  memcpy(b->data + b->len, p, s * n);
-  b->len += s * n;
+  size_t add = s * n, cap = farm_pow2(b->len + add + 1);
+  if (!b->data || cap > farm_pow2(b->len + 1)) {
+    char *g = realloc(b->data, cap);
+    if (!g) return 0;
+    b->data = g;
+  }
+  memcpy(b->data + b->len, p, add);
+  b->len += add;
   b->data[b->len] = '\0';
-  return s * n;
+  return add;
 }
 
 /* The bearer token farm_http() sends, and the CA file it trusts for
