@@ -33,6 +33,7 @@ int fake_hello_encode(const fake_hello_t *h, ibpt_buf_t *out) {
   snprintf(m->token, sizeof(m->token), "%s", h->token ? h->token : "");
   m->protocol = IBPT_WIRE_VERSION;
   m->pt_boost_max = h->pt_boost_max ? h->pt_boost_max : IBPT_WIRE_PT_BOOST_MAX;
+  m->pt_map = h->pt_map ? h->pt_map : IBPT_WIRE_PT_MAP_RULE;
   m->num_devices = h->ndev;
   for (uint32_t i = 0; i < h->ndev; i++) {
     ibpt_wire_device_t *d = &m->devices[i];
@@ -70,23 +71,6 @@ int fake_heartbeat_encode(uint64_t time_ms, uint32_t ndev, const char *const *st
   int err = ibpt_msg_heartbeat_encode(hb, out);
   free(hb);
   return err;
-}
-
-int fake_result_encode(const ibpt_msg_assign_t *a, const float *rgb, double seconds, uint64_t rays,
-                       ibpt_buf_t *out) {
-  ibpt_msg_result_t m;
-  memset(&m, 0, sizeof(m));
-  m.assignment = a->assignment;
-  m.job = a->job;
-  m.device = a->device;
-  m.technique = a->technique;
-  m.sample_begin = a->sample_begin;
-  m.sample_count = a->sample_count;
-  m.width = a->width;
-  m.height = a->height;
-  m.rays = rays;
-  m.seconds = seconds;
-  return ibpt_msg_result_encode(&m, rgb, out);
 }
 
 float fake_noise(size_t i, uint32_t tech) {
@@ -319,7 +303,7 @@ static int worker_on_frame(void *user, const ibpt_frame_t *f) {
   }
   ibpt_buf_t out;
   worker_heartbeat_due(w);
-  if (fake_result_encode(&a, rgb, seconds, (uint64_t)a.width * a.height * 3, &out) == 0) fake_send_frame(w->fd, out);
+  if (ibpt_msg_result_encode_for(&a, rgb, (uint64_t)a.width * a.height * 3, seconds, &out) == 0) fake_send_frame(w->fd, out);
   free(rgb);
   worker_heartbeat_due(w);
   w->results++;
@@ -328,7 +312,8 @@ static int worker_on_frame(void *user, const ibpt_frame_t *f) {
 
 static void *worker_run(void *arg) {
   fake_worker_t *w = arg;
-  fake_hello_t h = {.name = w->name, .token = w->token, .ndev = 1, .dev_name = "fake", .pt_boost_max = w->pt_boost_max};
+  fake_hello_t h = {.name = w->name, .token = w->token, .ndev = 1, .dev_name = "fake", .pt_boost_max = w->pt_boost_max,
+                   .pt_map = w->pt_map};
   ibpt_buf_t hello;
   if (fake_hello_encode(&h, &hello) != 0 || fake_send_frame(w->fd, hello) != 0) {
     w->dropped = 1;

@@ -51,6 +51,7 @@ typedef struct {
   /* The largest ASSIGN pt_boost it takes; 0: IBPT_WIRE_PT_BOOST_MAX (its
    * images are made up, so any); 1: a worker that predates the PT map. */
   uint32_t pt_boost_max;
+  uint32_t pt_map; /* its map rule; 0: IBPT_WIRE_PT_MAP_RULE */
 } fake_hello_t;
 
 /* Encodes the HELLO `h` describes; `*out` is malloc'ed (caller frees).
@@ -62,12 +63,6 @@ int fake_hello_encode(const fake_hello_t *h, ibpt_buf_t *out);
  * `*out` is malloc'ed (caller frees). */
 int fake_heartbeat_encode(uint64_t time_ms, uint32_t ndev, const char *const *states, double sps,
                           ibpt_buf_t *out);
-
-/* The RESULT answering `a`: its ids, device, technique, sample range and
- * film, `rays` and `seconds` as claimed, the width*height*3 floats `rgb`
- * (compressed by the protocol library); `*out` malloc'ed (caller frees). */
-int fake_result_encode(const ibpt_msg_assign_t *a, const float *rgb, double seconds, uint64_t rays,
-                       ibpt_buf_t *out);
 
 /* What a fake renders at pixel component i (0 .. width*height*3) for
  * technique `tech`. */
@@ -186,6 +181,7 @@ typedef struct {
   double sleep_per[2]; /* > 0: seconds per sample of PT / LT, slept and reported (a steady device) */
   unsigned poison_after; /* > 0: results after this many carry a NaN */
   uint32_t pt_boost_max; /* its HELLO's (fake_hello_t) */
+  uint32_t pt_map;       /* its HELLO's (fake_hello_t) */
   /* state, shared with the worker's thread: atomics, not volatile (a
    * volatile is no happens-before edge; ThreadSanitizer reports it) */
   atomic_int stop;

@@ -36,6 +36,7 @@
 #define BACKOFF_MAX_MS 10000
 
 _Static_assert(IBPT_WIRE_PT_BOOST_MAX == IBPT_PT_BOOST_MAX, "ASSIGN's pt_boost cap is the device's");
+_Static_assert(IBPT_WIRE_PT_MAP_RULE == IBPT_PT_MAP_RULE, "HELLO's pt_map is the device's map rule");
 
 typedef struct job_item {
   ibpt_msg_assign_t a;
@@ -335,17 +336,7 @@ static void *device_main(void *arg) {
     ibpt_buf_t frame = {NULL, 0};
     if (rc == 0) {
       ibpt_msg_result_t m;
-      memset(&m, 0, sizeof(m));
-      m.assignment = it->a.assignment;
-      m.job = it->a.job;
-      m.device = it->a.device;
-      m.technique = it->a.technique;
-      m.sample_begin = it->a.sample_begin;
-      m.sample_count = it->a.sample_count;
-      m.width = it->a.width;
-      m.height = it->a.height;
-      m.rays = rays;
-      m.seconds = secs > 1e-6 ? secs : 1e-6;
+      ibpt_msg_result_init(&m, &it->a, rays, secs > 1e-6 ? secs : 1e-6);
       pack_item_t *pk = malloc(sizeof(*pk));
       pthread_mutex_lock(&f->lock);
       s->failures = 0;
@@ -467,6 +458,7 @@ static void send_hello(farm_t *f) {
   m->protocol = IBPT_WIRE_VERSION;
   m->num_tags = f->opt->num_tags;
   m->pt_boost_max = IBPT_PT_BOOST_MAX; /* it builds the PT map for any K (see map_for) */
+  m->pt_map = IBPT_WIRE_PT_MAP_RULE;     /* ibpt_pt_map_compute's rule */
   memcpy(m->tags, f->opt->tags, sizeof(m->tags));
   /* Under the lock: a device's thread marks it failed. */
   pthread_mutex_lock(&f->lock);
