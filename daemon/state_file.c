@@ -403,6 +403,29 @@ int state_scene_parse_old(const void *buf, size_t len, ibpt_buf_t *blob, uint32_
   return 0;
 }
 
+/* Whether section `num`/`off` of `elem`-byte entries lies within `len`. */
+static int section_in(uint32_t num, uint32_t off, size_t elem, size_t len) {
+  return (uint64_t)off <= len && (uint64_t)num * elem <= len - off;
+}
+
+int state_scene_same(const void *nb, const void *ob, size_t olen, ibpt_diag_t *diag) {
+  ibpt_scene_header_t n, o;
+  memcpy(&n, nb, sizeof(n));
+  memcpy(&o, ob, sizeof(o));
+  if (memcmp(&n.camera, &o.camera, sizeof(n.camera)) || memcmp(&n.env, &o.env, sizeof(n.env)) ||
+      memcmp(n.bound_center, o.bound_center, sizeof(n.bound_center)) || n.bound_radius != o.bound_radius ||
+      n.rr_depth != o.rr_depth || n.total_power != o.total_power || n.scene_extent != o.scene_extent)
+    return ibpt_diag_set(diag, IBPT_EFORMAT, "its input compiles to another camera, environment or bounds");
+#define RECOMPILE_SAME_(name, type, num)                                                                       \
+  if (IBPT_BLOB_SEC_##name != IBPT_BLOB_SEC_nodes && IBPT_BLOB_SEC_##name != IBPT_BLOB_SEC_leaves &&         \
+      (n.num != o.num || !section_in(o.num, o.off_##name, sizeof(type), olen) ||                              \
+       memcmp((const char *)nb + n.off_##name, (const char *)ob + o.off_##name, (size_t)n.num * sizeof(type)))) \
+    return ibpt_diag_set(diag, IBPT_EFORMAT, "its input compiles to other " #name " (%u, stored %u)", n.num, o.num);
+  IBPT_BLOB_SECTIONS(RECOMPILE_SAME_)
+#undef RECOMPILE_SAME_
+  return 0;
+}
+
 int state_scene_parse_ex(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *from,
                          char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
   if (from) *from = 0;

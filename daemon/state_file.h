@@ -118,6 +118,15 @@ int state_scene_parse_ex(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t
 int state_scene_parse_old(const void *buf, size_t len, ibpt_buf_t *blob, uint32_t *version,
                           char stored_sha[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag);
 
+/* Whether `nb`, a valid blob of the current version recompiled from a
+ * stored job's input, is the scene of its stored blob `ob` (olen bytes,
+ * of an older version, from state_scene_parse_old): the same camera,
+ * environment, bounds, power and rr_depth, and every section but the
+ * BVH's (nodes and leaf packets, the layout that changed) of the same
+ * count and bytes, so that the job's sums stay valid. 0, or
+ * IBPT_EFORMAT with what differs. */
+int state_scene_same(const void *nb, const void *ob, size_t olen, ibpt_diag_t *diag);
+
 /* Rewrites the envelope's payload length and SHA-256 over what follows the
  * header of `file` (len >= STATE_HEADER_BYTES): what a forger with write
  * access could do; for tests and fuzz targets, to reach the checks behind

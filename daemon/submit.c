@@ -131,33 +131,6 @@ void submit_prepare(submit_work_t *s) {
   s->frame_lens = r.frame_lens;
 }
 
-/* Whether section `num`/`off` of `elem`-byte entries lies within `len`. */
-static int section_in(uint32_t num, uint32_t off, size_t elem, size_t len) {
-  return (uint64_t)off <= len && (uint64_t)num * elem <= len - off;
-}
-
-/* Whether the recompiled blob `nb` is the scene of the stored `ob` (an
- * older version): the same film, camera, environment and bounds, and
- * every section but the BVH's (nodes and leaf packets, the layout that
- * changed) of the same count and bytes. Else the reason in diag. */
-static int recompile_same(const void *nb, const void *ob, size_t olen, ibpt_diag_t *diag) {
-  ibpt_scene_header_t n, o;
-  memcpy(&n, nb, sizeof(n));
-  memcpy(&o, ob, sizeof(o));
-  if (memcmp(&n.camera, &o.camera, sizeof(n.camera)) || memcmp(&n.env, &o.env, sizeof(n.env)) ||
-      memcmp(n.bound_center, o.bound_center, sizeof(n.bound_center)) || n.bound_radius != o.bound_radius ||
-      n.rr_depth != o.rr_depth || n.total_power != o.total_power || n.scene_extent != o.scene_extent)
-    return ibpt_diag_set(diag, IBPT_EFORMAT, "its input compiles to another camera, environment or bounds");
-#define RECOMPILE_SAME_(name, type, num)                                                                       \
-  if (IBPT_BLOB_SEC_##name != IBPT_BLOB_SEC_nodes && IBPT_BLOB_SEC_##name != IBPT_BLOB_SEC_leaves &&         \
-      (n.num != o.num || !section_in(o.num, o.off_##name, sizeof(type), olen) ||                              \
-       memcmp((const char *)nb + n.off_##name, (const char *)ob + o.off_##name, (size_t)n.num * sizeof(type)))) \
-    return ibpt_diag_set(diag, IBPT_EFORMAT, "its input compiles to other " #name " (%u, stored %u)", n.num, o.num);
-  IBPT_BLOB_SECTIONS(RECOMPILE_SAME_)
-#undef RECOMPILE_SAME_
-  return 0;
-}
-
 int submit_recompile(const char *input, const void *old, size_t old_len, const import_frames_t *frame,
                      const import_limits_t *lim, ibpt_buf_t *out, ibpt_diag_t *diag) {
   out->base = NULL;
@@ -193,7 +166,7 @@ int submit_recompile(const char *input, const void *old, size_t old_len, const i
     for (uint32_t i = 0; i < nh->num_lights; i++) lights[i].flags = 0;
   }
   if ((err = ibpt_scene_validate(out->base, out->len, diag)) == 0)
-    err = recompile_same(out->base, old, old_len, diag);
+    err = state_scene_same(out->base, old, old_len, diag);
   if (err) {
     free(out->base);
     out->base = NULL;

@@ -401,6 +401,37 @@ static void test_scene_upgrade(void) {
     ASSERT_EQ_INT(state_scene_parse_ex(file.base, file.len, &out, &from, stored, &diag), IBPT_EFORMAT);
     ASSERT(out.base == NULL);
     printf("  version %d -> refused: %s\n", 5 + k, diag.msg);
+    /* What the daemon does instead (store.c): state_scene_parse_old takes
+     * the file as it is, and the current compiler's blob of the same
+     * scene.json at the same film (max_depth as stored, version 5's
+     * lights one-sided) is that scene, every section but the BVH's. */
+    uint32_t version = 0;
+    char old_sha[IBPT_SHA256_HEX_LEN];
+    ASSERT_EQ_INT(state_scene_parse_old(file.base, file.len, &out, &version, old_sha, &diag), 0);
+    ASSERT_EQ_INT(version, 5u + (uint32_t)k);
+    ASSERT(out.len == b.len && memcmp(out.base, b.base, b.len) == 0);
+    ASSERT(!strcmp(old_sha, stored));
+    char path[1024], name[128];
+    snprintf(path, sizeof(path), "%s/scenes/emissive-texture.json", test_source_dir());
+    ibpt_buf_t nb = {0};
+    ASSERT_EQ_INT(ibpt_scene_compile_frame(path, NULL, h->camera.width, h->camera.height, &nb, name, sizeof(name), &diag), 0);
+    ibpt_scene_header_t *nh = (ibpt_scene_header_t *)nb.base;
+    nh->max_depth = h->max_depth;
+    if (k == 0)
+      for (uint32_t i = 0; i < nh->num_lights; i++) ((ibpt_light_t *)((char *)nb.base + nh->off_lights))[i].flags = 0;
+    ASSERT_EQ_INT(ibpt_scene_validate(nb.base, nb.len, &diag), 0);
+    if (state_scene_same(nb.base, out.base, out.len, &diag) != 0) fprintf(stderr, "  %s\n", diag.msg);
+    ASSERT_EQ_INT(state_scene_same(nb.base, out.base, out.len, &diag), 0);
+    /* Another scene is not: one triangle moved, the film's camera turned. */
+    ((ibpt_triangle_t *)((char *)nb.base + nh->off_triangles))[0].v0[0] += 0.25f;
+    ASSERT_EQ_INT(state_scene_same(nb.base, out.base, out.len, &diag), IBPT_EFORMAT);
+    ASSERT_STR_CONTAINS(diag.msg, "triangles");
+    ((ibpt_triangle_t *)((char *)nb.base + nh->off_triangles))[0].v0[0] -= 0.25f;
+    nh->camera.forward[0] += 0.5f;
+    ASSERT_EQ_INT(state_scene_same(nb.base, out.base, out.len, &diag), IBPT_EFORMAT);
+    printf("  version %d -> the current compile of its scene.json is the same scene; moved or turned, not\n", 5 + k);
+    free(nb.base);
+    free(out.base);
     free(file.base);
     free(copy);
     free(b.base);
@@ -412,6 +443,9 @@ static void test_scene_upgrade(void) {
   ASSERT_EQ_INT(from, IBPT_SCENE_VERSION);
   ASSERT(out.len == cur.len && memcmp(out.base, cur.base, cur.len) == 0);
   free(out.base);
+  uint32_t version = 1;
+  ASSERT_EQ_INT(state_scene_parse_old(file.base, file.len, &out, &version, stored, &diag), IBPT_EFORMAT);
+  ASSERT(out.base == NULL && version == 0); /* not an old blob */
   free(file.base);
   free(cur.base);
 }

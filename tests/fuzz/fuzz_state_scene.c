@@ -5,6 +5,10 @@
  * byte the envelope's length and SHA-256 are recomputed over the rest, so
  * that the blob validator behind the checksum is reached. The contract: no
  * crash, an error with a reason, or a blob copy of the payload's length.
+ * A file it refuses goes to state_scene_parse_old (a blob of a version no
+ * longer read, for the recompile) and, taken, is compared with the last
+ * valid blob seen (state_scene_same, which must stay within the old
+ * blob's bytes however its header lies); a valid blob is its own scene.
  * Seeds: IBPT_WRITE_STATE_CORPUS=tests/fuzz/corpus test_state.
  */
 #include <stdint.h>
@@ -12,6 +16,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/scene.h"
 #include "state_file.h"
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
@@ -29,6 +34,23 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     abort();
   }
   if (err == 0 && blob.len != len - STATE_HEADER_BYTES) abort();
+  static ibpt_buf_t valid; /* the last valid blob, kept across inputs */
+  if (err == 0) {
+    if (state_scene_same(blob.base, blob.base, blob.len, &diag) != 0) abort();
+    free(valid.base);
+    valid = blob;
+    blob.base = NULL;
+  } else {
+    uint32_t version;
+    ibpt_buf_t old;
+    if (state_scene_parse_old(file, len, &old, &version, NULL, &diag) == 0) {
+      if (version >= IBPT_SCENE_VERSION_OLDEST || old.len != len - STATE_HEADER_BYTES) abort();
+      if (valid.base) (void)state_scene_same(valid.base, old.base, old.len, &diag);
+      free(old.base);
+    } else if (diag.msg[0] == '\0' || old.base != NULL) {
+      abort();
+    }
+  }
   free(blob.base);
   free(file);
   return 0;
