@@ -408,8 +408,9 @@ static int scene_in_row(const char *id) {
  * its samples, is stored at the current version under a row of the new
  * hash, renders on and ends with exact counts. A version-5 file under a
  * row of the recompiled hash (a stop between the row's commit and
- * scene.bin's rewrite) loads as well. The same job with an old blob and
- * its input removed is quarantined, the reason named. */
+ * scene.bin's rewrite) loads as well; so does an animation's frame, from
+ * the group's input. The same job with an old blob and its input removed
+ * is quarantined, the reason named. */
 static void test_scene_v5_restart(void) {
   /* Unfinished at the stop: a target the worker cannot reach before it is
    * disabled, retried with a larger one when it did (a fast machine). */
@@ -429,8 +430,23 @@ static void test_scene_v5_restart(void) {
     free(id);
   }
   make_old_scene(id, 6, 1);
+  /* And the last frame of test_group_status's animation, whose folder has
+   * no input/ (the import ran in the first frame's): recompiled from the
+   * group's, at its frame. */
+  char fid[32], path[600];
+  snprintf(fid, sizeof(fid), "%lld", db_int("SELECT id FROM jobs WHERE group_id != 0 AND frame = 3 ORDER BY id DESC LIMIT 1"));
+  ASSERT(atoll(fid) > 0);
+  snprintf(path, sizeof(path), "%s/jobs/%s/input", g_f.data, fid);
+  ASSERT(access(path, F_OK) != 0);
+  make_old_scene(fid, 6, 1);
   ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
-  cJSON *j = farm_job_get_wait(g_f.d.http, id);
+  cJSON *j = farm_job_get_wait(g_f.d.http, fid);
+  ASSERT(j != NULL);
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  cJSON_Delete(j);
+  ASSERT(scene_in_row(fid));
+  j = farm_job_get_wait(g_f.d.http, id);
   ASSERT(j != NULL);
   if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "job %s: %s\n", id, farm_str(j, "error"));
   ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
@@ -453,7 +469,6 @@ static void test_scene_v5_restart(void) {
   /* An old blob whose input is gone: quarantined, with the reason. */
   ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
   make_old_scene(id, 6, 1);
-  char path[600];
   snprintf(path, sizeof(path), "%s/jobs/%s/input", g_f.data, id);
   ASSERT_EQ_INT(state_tree_remove(path), 0);
   ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);

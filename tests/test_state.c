@@ -375,9 +375,12 @@ static ibpt_buf_t read_aligned(const char *rel) {
  * tests/data/blob-v5 and blob-v6 hold the blobs the version-5 and
  * version-6 compilers wrote of emissive-texture.json; version 7 changed
  * the BVH's layout (leaf packets) and converts neither
- * (IBPT_SCENE_VERSION_OLDEST 7): both are refused with the version named,
- * untouched, so that their job is quarantined with the reason; the
- * current compiler's blob (the fuzz seed) passes as it is. */
+ * (IBPT_SCENE_VERSION_OLDEST 7): ibpt_scene_upgrade and the loader
+ * refuse both with the version named, untouched; state_scene_parse_old
+ * takes them for the daemon's recompile from the job's input, and the
+ * current compile of their scene.json is their scene (state_scene_same);
+ * the current compiler's blob (the fuzz seed) passes as it is and is no
+ * old blob. */
 static void test_scene_upgrade(void) {
   printf("stored scenes of blob versions 5 and 6:\n");
   const char *old[2] = {"tests/data/blob-v5/emissive-texture.blob", "tests/data/blob-v6/emissive-texture.blob"};

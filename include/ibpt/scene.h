@@ -338,7 +338,8 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag);
 /* The oldest blob version ibpt_scene_upgrade() converts: 7 (the current
  * one). Version 7 replaced the BVH's reference table by leaf packets, a
  * larger section: no conversion in place, so blobs of 5 and 6 are refused
- * and their stored jobs quarantined (the daemon says why). */
+ * here, and the daemon recompiles their stored jobs from the kept input
+ * (daemon/store.c; quarantined, with the reason, when it cannot). */
 #define IBPT_SCENE_VERSION_OLDEST 7u
 
 /*
