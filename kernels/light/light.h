@@ -370,6 +370,7 @@ IBPT_DEVICE int light_sample(const scene_t *sc, vec3 x, float u0, float u1, floa
     ls->p = v3_gload(l->pos);
     ls->pdf = l->pdf_select;
     ls->rad = v3_gload(l->emission);
+    ls->n = v3(0.0f, 0.0f, 0.0f); /* set below, from w (said here for -O3's flow analysis) */
   }
   vec3 d = v3_sub(ls->p, x);
   ls->d2 = v3_dot(d, d);
