@@ -63,10 +63,35 @@ static double cost_per_sample(const render_state_t *st, int t) {
   return n && st->chunk_seconds[t] > 0 ? st->chunk_seconds[t] / (double)n : 1.0;
 }
 
+/* Chunks of each technique merged before --ratio auto moves off 1:1: the
+ * variance comes from the spread between chunks, and fewer than this is
+ * too noisy to act on. */
+#define RATIO_MIN_CHUNKS 3
+/* The auto share of PT time stays in [0.1, 0.9]: a technique is never
+ * starved, whatever a noisy estimate says. */
+#define RATIO_SHARE_MIN 0.1
+/* A sample-limited --ratio auto render measures with chunks of at most
+ * spp / (RATIO_PILOT_DIVISOR * RATIO_MIN_CHUNKS) samples until each
+ * technique has RATIO_MIN_CHUNKS merged chunks (as the daemon's ratio=auto
+ * measures with short assignments first): the pilot takes about a quarter
+ * of the render, so the split is chosen while most of it is still to
+ * come, whatever the devices' relative speeds. */
+#define RATIO_PILOT_DIVISOR 4
+
+/* Whether --ratio auto is still measuring: a technique has fewer than
+ * RATIO_MIN_CHUNKS merged chunks. Launches are then keyed by sample count
+ * (1:1), so that both techniques reach the count: keyed by time, the
+ * cheaper technique took the short render's launches and the other never
+ * got its chunks on a machine where their costs are far apart. */
+static int ratio_piloting(const render_state_t *st) {
+  return st->opts->ratio_auto && st->use[0] && st->use[1] &&
+         (st->chunks[0] < RATIO_MIN_CHUNKS || st->chunks[1] < RATIO_MIN_CHUNKS);
+}
+
 /* The scheduling key of technique t: the samples handed out, or with
  * --ratio auto the device time they cost over the technique's share. */
 static double launch_key(const render_state_t *st, int t) {
-  if (!st->opts->ratio_auto) return (double)st->next[t];
+  if (!st->opts->ratio_auto || ratio_piloting(st)) return (double)st->next[t];
   double share = t == IBPT_TECH_PT ? st->share_pt : 1.0 - st->share_pt;
   return (double)st->next[t] * cost_per_sample(st, t) / share;
 }
@@ -88,6 +113,11 @@ static int next_launch(render_state_t *st, uint32_t *tech, uint32_t *begin, uint
   }
   if (pick < 0) return 0;
   uint64_t n = st->launch_spp;
+  if (ratio_piloting(st) && !st->opts->chunk_spp && st->opts->spp) {
+    uint64_t pilot = st->opts->spp / (RATIO_PILOT_DIVISOR * RATIO_MIN_CHUNKS);
+    if (pilot < 1) pilot = 1;
+    if (n > pilot) n = pilot;
+  }
   if (st->target - st->next[pick] < n) n = st->target - st->next[pick];
   if (st->total_cap != UINT64_MAX && st->total_cap - st->next[0] - st->next[1] < n)
     n = st->total_cap - st->next[0] - st->next[1];
@@ -99,14 +129,6 @@ static int next_launch(render_state_t *st, uint32_t *tech, uint32_t *begin, uint
   st->next[pick] += n;
   return 1;
 }
-
-/* Chunks of each technique merged before --ratio auto moves off 1:1: the
- * variance comes from the spread between chunks, and fewer than this is
- * too noisy to act on. */
-#define RATIO_MIN_CHUNKS 3
-/* The auto share of PT time stays in [0.1, 0.9]: a technique is never
- * starved, whatever a noisy estimate says. */
-#define RATIO_SHARE_MIN 0.1
 
 /*
  * --ratio auto, under the lock after a merge of `count` samples of

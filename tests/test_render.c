@@ -765,6 +765,42 @@ static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev) {
   free(blob.base);
 }
 
+/* --ratio auto on a short sample-limited render with the default chunks
+ * (what ibpt-render --ratio auto --spp 64 does): the split is chosen
+ * whatever the devices' relative speeds. Before the pilot, launches were
+ * keyed by device time from the first chunk on, so on a machine where PT
+ * cost 1.8x LT the cheaper technique took the launches, PT never merged
+ * the chunks the variance needs, and the render stayed at 1:1 (CI's
+ * failure of test_farm's offline comparison). Each technique's pilot
+ * chunks are now counted 1:1, so both techniques reach the count on any
+ * machine; the split then moves off 1:1 (cornell-caustic's PT share is
+ * near 0.7) with exactly 2N passes. */
+static void test_ratio_auto_short(ibpt_device_t **devs, int ndev) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 64, 64, &blob), 0);
+  ibpt_render_opts_t o = {0};
+  o.technique = IBPT_TECHNIQUE_IBPT;
+  o.spp = 64;
+  o.seed = 11;
+  o.rr_depth_override = UINT32_MAX;
+  /* The multiplier map's largest K makes a PT pass several times an LT
+   * pass here, the case where the time-keyed launches starved PT. */
+  o.pt_boost = IBPT_PT_BOOST_MAX;
+  o.ratio_auto = 1;
+  ibpt_render_result_t r;
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob.base, blob.len, &o, &r, &diag), 0);
+  printf("ratio auto, 64 spp with the default chunks: PT share %.3f, %llu PT + %llu LT spp\n", r.share_pt,
+         (unsigned long long)r.spp_pt, (unsigned long long)r.spp_lt);
+  ASSERT_EQ_INT((int)(r.spp_pt + r.spp_lt), 128);
+  ASSERT(fabs(r.share_pt - 0.5) > 0.05);
+  ASSERT(r.spp_pt != 64);
+  ibpt_render_result_free(&r);
+  free(blob.base);
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
   ibpt_device_t *devs[2];
@@ -774,6 +810,7 @@ int main(void) {
   test_launch_size_independence(devs, ndev);
   test_pt_map(devs, ndev);
   test_ratio_auto_unbiased(devs, ndev);
+  test_ratio_auto_short(devs, ndev);
   test_furnace(devs, ndev, IBPT_TECHNIQUE_PT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_TECHNIQUE_PT, "pinhole-furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_TECHNIQUE_LT, "furnace.json", 16, 0.05);
