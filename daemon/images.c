@@ -339,7 +339,10 @@ static void answer(waiter_t *w, image_blob_t *b, int err, const char *msg) {
 }
 
 /* The code answered for an encode's error: 503 out of memory, else 500. */
-static int encode_status(int err) { return err == IBPT_ENOMEM ? IBPT_ENOMEM : IBPT_EIO; }
+static int encode_status(int err) {
+  int c = ibpt_err_class(err); /* a full disk stays one: the final image is written again (store.c) */
+  return c == IBPT_ENOMEM || c == IBPT_ENOSPC ? c : IBPT_EIO;
+}
 
 static void encode_after(uv_work_t *w, int status) {
   encode_t *e = w->data;

@@ -264,6 +264,7 @@ struct job {
   int continuing; /* a continue is reading its sums back */
   void *ckpt_copy; /* store.c's checkpoint whose copy of the sums is being taken */
   int delete_pending; /* DELETEd while ending: forgotten once its end is durable */
+  int final_nospc;    /* ending: its final state met a full disk; written again at each checkpoint tick */
   void *scene_work;   /* while scene_preparing: the work item reading `blob` */
   uint64_t group; /* the animation this job is a frame of (frames.c), 0 for a still */
   int32_t frame;  /* its frame number, when group != 0 */

@@ -291,7 +291,9 @@ int job_set_priority(daemon_t *d, job_t *j, int32_t priority) {
 
 int job_delete(daemon_t *d, job_t *j) {
   job_cancel(d, j);
-  if (j->state == JOB_FINISHING) { /* its final files are being written: forgotten after */
+  /* Its final files are being written: forgotten after (one waiting for
+   * disk space with nothing in flight goes at once). */
+  if (j->state == JOB_FINISHING && (j->checkpoint_pending || !j->final_nospc)) {
     j->delete_pending = 1;
     return 0;
   }

@@ -19,6 +19,7 @@
  */
 #include <dirent.h>
 #include <errno.h>
+#include <stdatomic.h>
 #include <fcntl.h>
 #include <signal.h>
 #include <sqlite3.h>
@@ -664,6 +665,11 @@ static void ckpt_work(uv_work_t *req) {
   /* The codes carry the errno back from this pool thread. */
   int err = ibpt_mkdir_p(w->dir);
   if (!err) err = state_ckpt_write(&w->c, path);
+  /* Test hook: IBPT_FAULT_NOSPC=N, the first N final checkpoints meet a
+   * full disk. */
+  static atomic_int nospc_faults;
+  const char *nospc = getenv("IBPT_FAULT_NOSPC");
+  if (!err && w->finish && nospc && atomic_fetch_add(&nospc_faults, 1) < atoi(nospc)) err = IBPT_ENOSPC;
   if (err) {
     w->err = ibpt_diag_set(&w->diag, err, "cannot write %s: %s", path,
                            err == IBPT_EINVAL ? "too many ranges" : ibpt_strerror(err));
@@ -694,9 +700,22 @@ static void end_committed(daemon_t *d, void *arg, int err) {
 /* Only now is the end visible, in the API and in the database: after the
  * final checkpoint and the final image are durable (`why`: NULL, or the
  * reason neither could be written, and the job fails with it). */
-static void job_end_visible(daemon_t *d, job_t *j, const char *why) {
+static void job_end_visible(daemon_t *d, job_t *j, const char *why, int err) {
   fault_point(3);
   j->checkpoint_pending = 0;
+  if (why && ibpt_err_class(err) == IBPT_ENOSPC && !j->delete_pending) {
+    /* A full disk is no fault of the job: it stays finishing, its sums
+     * in memory (images are served), and the end is written again at
+     * each checkpoint tick until there is room (a DELETE, which frees
+     * room, forgets it at once). Failing it lost every sample rendered. */
+    if (!j->final_nospc)
+      ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = j->id},
+                    "job %llu: its final state waits for disk space (%.400s); written again every checkpoint\n",
+                    (unsigned long long)j->id, why);
+    j->final_nospc = 1;
+    return;
+  }
+  j->final_nospc = 0;
   if (why) {
     snprintf(j->error, sizeof(j->error), "its final state could not be written: %.400s", why);
     j->state = JOB_FAILED;
@@ -726,7 +745,7 @@ static void final_written(void *arg, image_blob_t *blob, int err, const char *ms
   if (blob) image_blob_release(d, blob);
   job_t *j = job_find(d, a->job_id);
   free(a);
-  if (j && j->state == JOB_FINISHING) job_end_visible(d, j, err == 0 ? NULL : msg);
+  if (j && j->state == JOB_FINISHING) job_end_visible(d, j, err == 0 ? NULL : msg, err);
 }
 
 static void ckpt_after(uv_work_t *req, int status) {
@@ -740,19 +759,19 @@ static void ckpt_after(uv_work_t *req, int status) {
     j->checkpoint_pending = 0;
     if (w->finish) {
       if (w->err) {
-        job_end_visible(d, j, w->diag.msg);
+        job_end_visible(d, j, w->diag.msg, w->err);
       } else if (j->merged[0] + j->merged[1] > 0) {
         /* The final image next (images.c), then the end is visible. */
         final_arg_t *a = malloc(sizeof(*a));
         if (!a) {
-          job_end_visible(d, j, "out of memory");
+          job_end_visible(d, j, "out of memory", IBPT_ENOMEM);
         } else {
           *a = (final_arg_t){d, j->id};
           j->checkpoint_pending = 1;
           job_write_final(d, j, final_written, a);
         }
       } else {
-        job_end_visible(d, j, NULL);
+        job_end_visible(d, j, NULL, 0);
       }
     } else if (j->state == JOB_FINISHING) {
       /* The end waited for this periodic checkpoint. */
@@ -987,6 +1006,13 @@ static void ckpt_sync(daemon_t *d, job_t *j) {
 
 void store_checkpoint_all(daemon_t *d, int sync) {
   for (job_t *j = d->jobs; j; j = j->next) {
+    if (j->state == JOB_FINISHING && j->final_nospc && !j->checkpoint_pending) {
+      /* Its end met a full disk: again now (at shutdown, its sums as a
+       * running job's, which the next start ends at once). */
+      if (sync) ckpt_sync(d, j);
+      else ckpt_start(d, j, 1, j->end_state, 0);
+      continue;
+    }
     if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) continue;
     if (j->checkpoint_pending || (!sync && j->merged[0] + j->merged[1] == j->checkpointed_merged)) continue;
     /* ratio=auto: no periodic checkpoint before the split is chosen, so

@@ -485,19 +485,60 @@ static int result_unknown(worker_t *w, const ibpt_msg_result_t *m, ibpt_diag_t *
   return 0;
 }
 
+/* The assignment in flight that the RESULT `m` from `w` answers, or NULL
+ * (unknown, duplicate, stale, or not what was assigned). */
+static assignment_t *result_assignment(worker_t *w, const ibpt_msg_result_t *m) {
+  assignment_t *a = assignment_find(w->d, m->assignment);
+  /* Orphans (from before a restart) may be handed in by any worker. */
+  if (a && a->worker && a->worker != w) a = NULL;
+  job_t *j = a ? a->job : NULL;
+  if (!a || a->result_pending || !j || j->id != m->job || a->technique != m->technique ||
+      a->sample_begin != m->sample_begin || a->sample_count != m->sample_count || m->width != j->width ||
+      m->height != j->height)
+    return NULL;
+  return a;
+}
+
+/* A frame's headers, before its payload is buffered: a RESULT's payload
+ * is bounded by the film of the assignment it answers (zstd's bound of
+ * width x height x 12 bytes; more is a protocol error that drops the
+ * worker), and the payload of one that answers nothing in flight is
+ * discarded unread (counted as unknown), so that no worker makes the
+ * daemon hold or copy more than its assignments' results (a 1 GiB
+ * payload for a 32x32 job held 1.5 GiB per connection and stalled the
+ * loop for seconds). Other frames with a payload are capped by the
+ * limits (a worker sends no SCENE: 0). */
+static int on_conn_head(ibpt_conn_t *c, void *user, const ibpt_frame_t *f) {
+  worker_t *w = user;
+  (void)c;
+  if (w->closing) return IBPT_EIO;
+  if (!w->hello_done || f->type != IBPT_MSG_RESULT) return 0; /* on_frame refuses it */
+  ibpt_diag_t diag = {{0}};
+  ibpt_msg_result_t m;
+  int err = ibpt_msg_result_decode(f, &m, &diag);
+  if (!err && !result_assignment(w, &m)) {
+    err = result_unknown(w, &m, &diag);
+    if (!err) return IBPT_FRAME_SKIP;
+  } else if (!err) {
+    if (f->payload_len <= ibpt_zstd_bound(m.raw_size)) return 0;
+    err = ibpt_diag_set(&diag, IBPT_ETOOBIG,
+                        "RESULT: payload_len %llu exceeds the %llu bytes a %ux%u result compresses to at most",
+                        (unsigned long long)f->payload_len, (unsigned long long)ibpt_zstd_bound(m.raw_size),
+                        m.width, m.height);
+  }
+  send_error(w, diag.msg);
+  worker_drop(w, diag.msg);
+  return err;
+}
+
 static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   daemon_t *d = w->d;
   ibpt_msg_result_t m;
   int err = ibpt_msg_result_decode(f, &m, diag);
   if (err) return err;
-  assignment_t *a = assignment_find(d, m.assignment);
-  /* Orphans (from before a restart) may be handed in by any worker. */
-  if (a && a->worker && a->worker != w) a = NULL;
-  job_t *j = a ? a->job : NULL;
-  if (!a || a->result_pending || !j || j->id != m.job || a->technique != m.technique ||
-      a->sample_begin != m.sample_begin || a->sample_count != m.sample_count || m.width != j->width ||
-      m.height != j->height)
-    return result_unknown(w, &m, diag);
+  assignment_t *a = result_assignment(w, &m);
+  if (!a) return result_unknown(w, &m, diag);
+  job_t *j = a->job;
   result_work_t *r = calloc(1, sizeof(*r));
   if (!r || !(r->payload = malloc(f->payload_len ? (size_t)f->payload_len : 1))) {
     free(r);
@@ -706,7 +747,11 @@ static void on_connection(uv_stream_t *server, int status) {
   if (!w) return;
   w->d = d;
   ibpt_conn_config_t cfg = {
-      .cb = {.on_frame = on_frame, .on_error = on_conn_error, .on_close = on_conn_close, .on_bytes = on_conn_bytes},
+      .cb = {.on_frame = on_frame,
+             .on_error = on_conn_error,
+             .on_close = on_conn_close,
+             .on_bytes = on_conn_bytes,
+             .on_head = on_conn_head},
       .user = w,
       /* Tight caps until HELLO: a HELLO fits, nothing big is buffered. */
       .limits = &d->preauth_limits,
@@ -763,6 +808,7 @@ int workers_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag) {
   const char *cap = getenv("IBPT_DAEMON_TEST_WRITE_CAP");
   d->max_write_queue = cap && *cap ? strtoull(cap, NULL, 10) : WORKER_MAX_WRITE_QUEUE;
   d->test_small_buffers = cap && *cap;
+  d->limits.max_scene_payload = 0; /* a worker sends no SCENE: refused at its first 24 bytes */
   d->preauth_limits = d->limits;
   d->preauth_limits.max_header = DAEMON_PREAUTH_MAX_HEADER;
   d->preauth_limits.max_scene_payload = d->preauth_limits.max_result_payload = 0;

@@ -184,6 +184,16 @@ static int conn_frame(void *user, const ibpt_frame_t *f) {
   return rc;
 }
 
+/* The reader's head callback: as conn_frame (a negative answer stops
+ * reading). */
+static int conn_head(void *user, const ibpt_frame_t *f) {
+  ibpt_conn_t *c = user;
+  if (c->stopped) return IBPT_EIO;
+  int rc = c->cfg.cb.on_head(c, c->cfg.user, f);
+  if (rc < 0) read_stop(c);
+  return rc;
+}
+
 /* Plaintext out of the TLS session goes to the frame reader. */
 static int conn_plain(void *user, const char *data, size_t len) {
   ibpt_conn_t *c = user;
@@ -235,6 +245,7 @@ static ibpt_conn_t *conn_new(uv_loop_t *loop, const ibpt_conn_config_t *cfg) {
   c->cfg.peer_host = cfg->peer_host ? c->peer_host : NULL;
   c->cfg.limits = NULL;
   c->reader = ibpt_frame_reader_new(cfg->limits, conn_frame, c);
+  if (c->reader && cfg->cb.on_head) ibpt_frame_reader_set_head_cb(c->reader, conn_head);
   if (!c->reader || uv_tcp_init(loop, &c->tcp) != 0) {
     ibpt_frame_reader_free(c->reader);
     free(c);

@@ -235,6 +235,9 @@ struct ibpt_frame_reader {
   size_t cap;   /* bytes allocated at `buf` */
   size_t have;  /* bytes of the frame in `buf` */
   size_t total; /* the frame's size */
+  ibpt_frame_head_cb on_head; /* NULL: every frame is buffered whole */
+  int head_done;              /* on_head has seen the current frame */
+  uint64_t skip;              /* payload bytes of a skipped frame still to discard */
 };
 
 /*
@@ -261,6 +264,32 @@ static void reader_drop(ibpt_frame_reader_t *r) {
   r->buf = NULL;
   r->cap = r->have = r->total = 0;
   r->hdr_have = 0;
+  r->head_done = 0;
+}
+
+/* Sets the callback that sees each frame's headers before its payload
+ * (NULL: none). */
+void ibpt_frame_reader_set_head_cb(ibpt_frame_reader_t *r, ibpt_frame_head_cb on_head) { r->on_head = on_head; }
+
+/* The JSON header of the frame being assembled has arrived whole (and
+ * its payload not yet): on_head judges it. 0: go on buffering; 1: its
+ * payload is discarded as it arrives (r->skip); < 0: the stream fails. */
+static int reader_head(ibpt_frame_reader_t *r) {
+  ibpt_frame_t head;
+  uint32_t header_len = get_u32((const unsigned char *)r->buf + 8);
+  head.type = get_u16((const unsigned char *)r->buf + 6);
+  head.header = r->buf + IBPT_WIRE_FRAME_HEADER;
+  head.header_len = header_len;
+  head.payload = NULL;
+  head.payload_len = get_u64((const unsigned char *)r->buf + 16);
+  r->head_done = 1;
+  int rc = r->on_head(r->user, &head);
+  if (rc < 0) return rc;
+  if (rc == IBPT_FRAME_SKIP) {
+    r->skip = head.payload_len - (r->have - IBPT_WIRE_FRAME_HEADER - header_len);
+    reader_drop(r);
+  }
+  return 0;
 }
 
 static int reader_fail(ibpt_frame_reader_t *r, int err) {
@@ -302,11 +331,26 @@ int ibpt_frame_reader_feed(ibpt_frame_reader_t *r, const char *data, size_t len,
   while (len > 0) {
     ibpt_frame_t frame;
     fixed_t fx;
+    if (r->skip > 0) { /* a skipped frame's payload: never held */
+      size_t n = r->skip < len ? (size_t)r->skip : len;
+      r->skip -= n;
+      data += n;
+      len -= n;
+      continue;
+    }
     if (r->buf == NULL && r->hdr_have == 0) {
       long long n = ibpt_frame_parse(data, len, &r->lim, &frame, diag);
       if (n < 0) return reader_fail(r, (int)n);
       if (n > 0) {
-        int rc = r->on_frame(r->user, &frame);
+        int rc = 0;
+        if (r->on_head && frame.payload_len > 0) {
+          ibpt_frame_t head = frame;
+          head.payload = NULL;
+          rc = r->on_head(r->user, &head);
+          if (rc < 0) return reader_fail(r, rc);
+        }
+        if (rc != IBPT_FRAME_SKIP) rc = r->on_frame(r->user, &frame);
+        else rc = 0;
         if (rc != 0) return reader_fail(r, rc);
         data += n;
         len -= (size_t)n;
@@ -321,11 +365,18 @@ int ibpt_frame_reader_feed(ibpt_frame_reader_t *r, const char *data, size_t len,
       int rc = check_fixed((const unsigned char *)data, len, &r->lim, &fx, diag);
       if (rc < 0) return reader_fail(r, rc);
       r->total = fx.total;
-      rc = reader_reserve(r, len, diag);
+      /* With on_head, the payload waits until the headers are judged. */
+      size_t head = IBPT_WIRE_FRAME_HEADER + fx.header_len;
+      size_t take = r->on_head && fx.payload_len > 0 && len > head ? head : len;
+      rc = reader_reserve(r, take, diag);
       if (rc < 0) return reader_fail(r, rc);
-      memcpy(r->buf, data, len);
-      r->have = len;
-      return 0;
+      memcpy(r->buf, data, take);
+      r->have = take;
+      data += take;
+      len -= take;
+      if (r->on_head && fx.payload_len > 0 && r->have == head && (rc = reader_head(r)) < 0)
+        return reader_fail(r, rc);
+      continue;
     }
     if (r->buf == NULL) {
       size_t n = IBPT_WIRE_FRAME_HEADER - r->hdr_have;
@@ -346,6 +397,9 @@ int ibpt_frame_reader_feed(ibpt_frame_reader_t *r, const char *data, size_t len,
       continue;
     }
     size_t n = r->total - r->have;
+    size_t head = IBPT_WIRE_FRAME_HEADER + get_u32((const unsigned char *)r->buf + 8);
+    int judge = r->on_head && !r->head_done && r->total > head;
+    if (judge && n > head - r->have) n = head - r->have; /* up to the payload, then on_head */
     if (n > len) n = len;
     int rc = reader_reserve(r, r->have + n, diag);
     if (rc < 0) return reader_fail(r, rc);
@@ -353,6 +407,14 @@ int ibpt_frame_reader_feed(ibpt_frame_reader_t *r, const char *data, size_t len,
     r->have += n;
     data += n;
     len -= n;
+    if (judge && r->have == head) {
+      if (r->buf[IBPT_WIRE_FRAME_HEADER] != '{') { /* as ibpt_frame_parse says it */
+        long long bad = ibpt_frame_parse(r->buf, r->have, &r->lim, &frame, diag);
+        return reader_fail(r, bad < 0 ? (int)bad : IBPT_EPARSE);
+      }
+      if ((rc = reader_head(r)) < 0) return reader_fail(r, rc);
+      if (r->buf == NULL) continue; /* skipped */
+    }
     long long got = ibpt_frame_parse(r->buf, r->have, &r->lim, &frame, diag);
     if (got < 0) return reader_fail(r, (int)got);
     if (got == 0) continue; /* the frame needs more: len is 0 */
@@ -368,6 +430,7 @@ int ibpt_frame_reader_feed(ibpt_frame_reader_t *r, const char *data, size_t len,
  * holds: never more than one frame.
  */
 size_t ibpt_frame_reader_buffered(const ibpt_frame_reader_t *r) {
+  if (r->skip > 0) return 0;
   return r->buf != NULL ? r->have : r->hdr_have;
 }
 
@@ -379,6 +442,12 @@ void ibpt_frame_reader_free(ibpt_frame_reader_t *r) {
   if (r == NULL) return;
   free(r->buf);
   free(r);
+}
+
+uint64_t ibpt_zstd_bound(uint64_t len) {
+  if (len > (uint64_t)SIZE_MAX) return UINT64_MAX;
+  size_t b = ZSTD_compressBound((size_t)len);
+  return ZSTD_isError(b) || b == 0 ? UINT64_MAX : (uint64_t)b;
 }
 
 /*

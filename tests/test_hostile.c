@@ -333,6 +333,17 @@ static double metric(const char *name) {
 
 /* Item 4: NaN, Inf, negative and huge values: the worker is dropped, the
  * range reissued, the event counted; the job ends exact and finite. */
+/* A real worker `name` finishes job `id`: done with exactly `spp` samples
+ * of each pass; the worker is stopped (exit 0) and the job object
+ * returned (caller deletes). */
+static cJSON *finish_on_real_worker(const char *id, const char *name, int spp) {
+  pid_t w = start_real_worker(name);
+  cJSON *s = wait_state(id, "done", 240);
+  check_exact(s, spp, spp);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  return s;
+}
+
 static void test_bad_result_values(void) {
   start_daemon("bad-values", NULL);
   char *id = small_job("spp=16&seed=6&width=32&height=32&name=bad-values");
@@ -347,11 +358,8 @@ static void test_bad_result_values(void) {
     fake_conn_close(&c);
     wait_gone("poisoner");
   }
-  pid_t w = start_real_worker("real-values");
-  cJSON *s = wait_state(id, "done", 240);
-  check_exact(s, 16, 16);
+  cJSON *s = finish_on_real_worker(id, "real-values", 16);
   cJSON_Delete(s);
-  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
   /* The image: every value finite and sane. */
   char url[300], path[400];
   snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
@@ -373,6 +381,151 @@ static void test_bad_result_values(void) {
   ASSERT_EQ_INT(farm_num(s, "bad_results"), 4);
   cJSON_Delete(s);
   printf("bad_result_values: NaN, Inf, -1, 1e30 refused (4 counted, workers dropped), job exact\n");
+  stop_daemon();
+  free(id);
+}
+
+/* The daemon's peak resident memory (VmHWM) in KiB. */
+static long daemon_hwm_kib(void) {
+  char path[64], line[256];
+  snprintf(path, sizeof(path), "/proc/%d/status", (int)g_d.pid);
+  FILE *fp = fopen(path, "r");
+  ASSERT(fp != NULL);
+  long kib = -1;
+  while (fgets(line, sizeof(line), fp))
+    if (!strncmp(line, "VmHWM:", 6)) kib = atol(line + 6);
+  fclose(fp);
+  ASSERT(kib > 0);
+  return kib;
+}
+
+/* A RESULT for `a` with a well-formed JSON header whose payload is
+ * declared `payload_len` bytes long: the fixed and JSON headers only
+ * (the caller sends the payload, or not). */
+static void fake_send_result_head(fake_conn_t *c, const ibpt_msg_assign_t *a, uint64_t payload_len, uint16_t type) {
+  ibpt_buf_t fr = fake_result(a, 0.25f, 0.01);
+  uint32_t hl;
+  memcpy(&hl, fr.base + 8, 4); /* little-endian, as the host here */
+  unsigned char hdr[IBPT_WIRE_FRAME_HEADER];
+  fake_raw_header(hdr, type, hl, payload_len);
+  ASSERT_EQ_INT(fake_send_all(c->fd, hdr, sizeof(hdr)), 0);
+  ASSERT_EQ_INT(fake_send_all(c->fd, fr.base + IBPT_WIRE_FRAME_HEADER, hl), 0);
+  free(fr.base);
+}
+
+/* Items 5 and 9 (a worker's frames cost what its work is worth): a RESULT
+ * for a real 32x32 assignment that declares a 256 MiB payload is refused
+ * at its headers (the daemon buffered up to 1 GiB per connection for it,
+ * copied it on the loop: 3.1 GB and a 2.5 s loop stall for two such
+ * workers), one for an unknown assignment has its 256 MiB discarded as
+ * it arrives (the worker stays: a stale result is no fault) and a SCENE
+ * from a worker is refused at its first 24 bytes; the job then finishes
+ * exact on a real worker. */
+static void test_result_payload_bounded(void) {
+  start_daemon("payload", NULL);
+  char *id = small_job("spp=16&seed=8&width=32&height=32&name=payload");
+  const uint64_t big = 256u << 20;
+  long hwm0 = daemon_hwm_kib();
+  /* Declared beyond what its film compresses to: refused, nothing sent. */
+  fake_conn_t c;
+  fake_open(&c, "bloater", 1, NULL, 0);
+  ibpt_msg_assign_t a;
+  fake_next_assign(&c, &a);
+  fake_send_result_head(&c, &a, big, IBPT_MSG_RESULT);
+  ASSERT(daemon_log_has("payload", "RESULT: payload_len 268435456 exceeds the"));
+  ASSERT(fake_closed(c.fd));
+  fake_conn_close(&c);
+  wait_gone("bloater");
+  /* For an unknown assignment: streamed whole, never held. */
+  fake_open(&c, "stale", 1, NULL, 0);
+  fake_next_assign(&c, &a);
+  ibpt_msg_assign_t u = a;
+  u.assignment += 100000;
+  fake_send_result_head(&c, &u, big, IBPT_MSG_RESULT);
+  size_t chunk = 1u << 20;
+  char *zeros = calloc(1, chunk);
+  ASSERT(zeros != NULL);
+  for (uint64_t sent = 0; sent < big; sent += chunk) ASSERT_EQ_INT(fake_send_all(c.fd, zeros, chunk), 0);
+  free(zeros);
+  /* Its real result still merges on the same connection. */
+  fake_send(&c, fake_result(&a, 0.25f, 0.01));
+  fake_heartbeat(&c);
+  ASSERT(daemon_log_has("payload", "result for assignment"));
+  double t0 = farm_now();
+  for (;;) { /* the stale one counted, the connection kept */
+    cJSON *s = job_get(id);
+    int dup = farm_num(s, "duplicates");
+    cJSON_Delete(s);
+    if (dup >= 1) break;
+    ASSERT(farm_now() - t0 < 60);
+    usleep(100000);
+  }
+  ASSERT_EQ_INT(workers_listed("stale"), 1);
+  long hwm1 = daemon_hwm_kib();
+  printf("result_payload_bounded: peak RSS %ld -> %ld KiB over a refused and a discarded 256 MiB payload\n", hwm0,
+         hwm1);
+  ASSERT(hwm1 - hwm0 < 128 * 1024);
+  fake_conn_close(&c);
+  wait_gone("stale");
+  /* A SCENE from a worker. */
+  fake_open(&c, "scener", 1, NULL, 0);
+  fake_next_assign(&c, &a);
+  fake_send_result_head(&c, &a, big, IBPT_MSG_SCENE);
+  ASSERT(daemon_log_has("payload", "exceeds the cap of 0 bytes for SCENE"));
+  ASSERT(fake_closed(c.fd));
+  fake_conn_close(&c);
+  wait_gone("scener");
+  cJSON_Delete(finish_on_real_worker(id, "real-payload", 16));
+  stop_daemon();
+  free(id);
+}
+
+/* Item 13 (a full disk): a job whose final state meets a full disk is
+ * not failed (every sample it rendered was lost so): it stays finishing,
+ * its image served from memory, and is written again at each checkpoint
+ * tick until there is room, then done with exact counts; one still
+ * waiting is deleted at once (a DELETE is how room is made). The daemon's
+ * test hook IBPT_FAULT_NOSPC=N makes its first N final checkpoints fail
+ * with ENOSPC. */
+static void test_full_disk_final_state(void) {
+  setenv("IBPT_FAULT_NOSPC", "3", 1);
+  start_daemon("nospc", NULL);
+  unsetenv("IBPT_FAULT_NOSPC");
+  char *id = small_job("spp=4&seed=9&width=32&height=32&name=nospc");
+  pid_t w = start_real_worker("real-nospc");
+  ASSERT(daemon_log_has("nospc", "its final state waits for disk space"));
+  cJSON *s = wait_state(id, "done", 240);
+  check_exact(s, 4, 4);
+  ASSERT(farm_str(s, "error")[0] == 0);
+  cJSON_Delete(s);
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  farm_buf_t img;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
+  free(img.data);
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+  stop_daemon();
+  free(id);
+  /* A disk that stays full: finishing, the image served, then deleted. */
+  setenv("IBPT_FAULT_NOSPC", "1000000000", 1);
+  start_daemon("nospc-forever", NULL);
+  unsetenv("IBPT_FAULT_NOSPC");
+  id = small_job("spp=4&seed=9&width=32&height=32&name=nospc2");
+  w = start_real_worker("real-nospc2");
+  ASSERT(daemon_log_has("nospc-forever", "its final state waits for disk space"));
+  s = wait_state(id, "finishing", 60);
+  check_exact(s, 4, 4);
+  cJSON_Delete(s);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/image.exr", g_d.http, id);
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 200);
+  free(img.data);
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_d.http, id);
+  ASSERT_EQ_INT(farm_http("DELETE", url, NULL, NULL, 0, &img), 204);
+  free(img.data);
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &img), 404);
+  free(img.data);
+  printf("full_disk_final_state: 3 full-disk final writes, then done with exact counts; a job left waiting deleted\n");
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
   stop_daemon();
   free(id);
 }
@@ -749,6 +902,8 @@ int main(int argc, char **argv) {
   if (selected("stalled_peer_job_end")) test_stalled_peer_job_end();
   if (selected("bad_result_values")) test_bad_result_values();
   if (selected("unknown_result_flood")) test_unknown_result_flood();
+  if (selected("result_payload_bounded")) test_result_payload_bounded();
+  if (selected("full_disk_final_state")) test_full_disk_final_state();
   if (selected("loop_stall_keeps_workers")) test_loop_stall_keeps_workers();
   if (selected("slow_result_alive")) test_slow_result_alive();
   if (selected("hung_worker_reissued")) test_hung_worker_reissued();

@@ -842,6 +842,114 @@ static void test_reader_callback_error(void) {
   free(s.base);
 }
 
+/* The head callback (ibpt_frame_reader_set_head_cb): a global so that the
+ * callback sees the collector too. */
+static struct {
+  int heads;           /* calls */
+  int fail;            /* answer a SCENE with -78 instead of skipping it */
+  uint64_t head_plen;  /* the payload_len the last call saw */
+  collect_t *c;
+} g_head;
+
+static int head_cb(void *user, const ibpt_frame_t *f) {
+  (void)user;
+  g_head.heads++;
+  ASSERT(f->payload == NULL && f->payload_len > 0);
+  ASSERT(f->header_len >= 2 && f->header[0] == '{' && f->header[f->header_len - 1] == '}');
+  g_head.head_plen = f->payload_len;
+  /* No payload byte is held when the headers are judged. */
+  ASSERT(ibpt_frame_reader_buffered(g_head.c->r) <= IBPT_WIRE_FRAME_HEADER + f->header_len);
+  if (f->type != IBPT_MSG_SCENE) return 0;
+  return g_head.fail ? -78 : IBPT_FRAME_SKIP;
+}
+
+/* A reader with a head callback that skips the SCENE: every other frame
+ * arrives as without it, whatever the split, the SCENE's payload is never
+ * held (and on_frame not called for it), and a negative answer fails the
+ * stream before its payload. */
+static void test_reader_head(void) {
+  ibpt_buf_t s;
+  size_t sizes[16];
+  size_t n = build_stream(&s, sizes);
+  collect_t ref;
+  feed_stream(&s, sizes, n, 0, &ref);
+  size_t scene = n;
+  for (size_t i = 0; i < n; i++)
+    if (ref.recs[i].type == IBPT_MSG_SCENE) scene = i;
+  ASSERT(scene < n && sizes[scene] > (1u << 20));
+  size_t scene_off = 0, payloads = 0;
+  for (size_t i = 0; i < scene; i++) scene_off += sizes[i];
+  for (size_t i = 0; i < n; i++) payloads += ref.recs[i].payload_len > 0;
+  size_t scene_head = IBPT_WIRE_FRAME_HEADER + ref.recs[scene].header_len;
+  for (int mode = 0; mode <= 2; mode++) {
+    for (int rep = 0; rep < (mode == 2 ? 8 : 1); rep++) {
+      collect_t c;
+      memset(&c, 0, sizeof(c));
+      c.fail_at = -1;
+      ibpt_frame_reader_t *r = ibpt_frame_reader_new(NULL, collect_cb, &c);
+      ASSERT(r != NULL);
+      ibpt_frame_reader_set_head_cb(r, head_cb);
+      c.r = r;
+      memset(&g_head, 0, sizeof(g_head));
+      g_head.c = &c;
+      ibpt_diag_t diag;
+      size_t off = 0, held_in_scene = 0;
+      while (off < s.len) {
+        size_t piece = mode == 0 ? s.len : mode == 1 ? 1 : 1 + rnd() % (rnd() % 2 ? 40 : 300000);
+        if (piece > s.len - off) piece = s.len - off;
+        ASSERT_EQ_INT(ibpt_frame_reader_feed(r, s.base + off, piece, &diag), 0);
+        off += piece;
+        if (off > scene_off && off < scene_off + sizes[scene]) {
+          size_t held = ibpt_frame_reader_buffered(r);
+          if (held > held_in_scene) held_in_scene = held;
+        }
+      }
+      ASSERT(held_in_scene <= scene_head);
+      ASSERT_EQ_INT(ibpt_frame_reader_buffered(r), 0);
+      ASSERT_EQ_INT(g_head.heads, (int)payloads);
+      ASSERT_EQ_INT(c.n, n - 1);
+      for (size_t i = 0, k = 0; i < n; i++) {
+        if (i == scene) continue;
+        ASSERT_EQ_INT(c.recs[k].type, ref.recs[i].type);
+        ASSERT(c.recs[k].payload_len == ref.recs[i].payload_len);
+        ASSERT(memcmp(c.recs[k].bytes, ref.recs[i].bytes, ref.recs[i].header_len + ref.recs[i].payload_len) == 0);
+        k++;
+      }
+      ibpt_frame_reader_free(r);
+      collect_free(&c);
+    }
+  }
+  /* Refused at its headers: the error, before any payload byte. */
+  for (int mode = 0; mode <= 1; mode++) {
+    collect_t c;
+    memset(&c, 0, sizeof(c));
+    c.fail_at = -1;
+    ibpt_frame_reader_t *r = ibpt_frame_reader_new(NULL, collect_cb, &c);
+    ibpt_frame_reader_set_head_cb(r, head_cb);
+    c.r = r;
+    memset(&g_head, 0, sizeof(g_head));
+    g_head.c = &c;
+    g_head.fail = 1;
+    ibpt_diag_t diag;
+    int rc = 0;
+    size_t off = 0;
+    if (mode == 0) {
+      rc = ibpt_frame_reader_feed(r, s.base, s.len, &diag);
+    } else {
+      while (off < s.len && rc == 0) rc = ibpt_frame_reader_feed(r, s.base + off++, 1, &diag);
+      ASSERT_EQ_INT(off, scene_off + scene_head); /* stopped at the JSON header's last byte */
+    }
+    ASSERT_EQ_INT(rc, -78);
+    ASSERT_EQ_INT(c.n, scene);
+    ASSERT(g_head.head_plen == ref.recs[scene].payload_len);
+    ASSERT_EQ_INT(ibpt_frame_reader_buffered(r), 0);
+    ibpt_frame_reader_free(r);
+    collect_free(&c);
+  }
+  collect_free(&ref);
+  free(s.base);
+}
+
 /* ---- The table of malformed frames ---- */
 
 /* What a case changes in an otherwise well-formed frame. */
@@ -1569,6 +1677,7 @@ int main(void) {
       {"result builder", test_result_builder},
       {"reader: whole, bytes, random splits", test_reader_splits},
       {"reader: callback error stops", test_reader_callback_error},
+      {"reader: head callback skips and refuses before the payload", test_reader_head},
       {"malformed table", test_bad_table},
       {"forward compatibility", test_forward_compat},
       {"token files: error codes", test_token_codes},

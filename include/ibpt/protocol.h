@@ -136,6 +136,20 @@ int ibpt_frame_reader_feed(ibpt_frame_reader_t *r, const char *data, size_t len,
 /* Bytes currently buffered (for stall and memory accounting). */
 size_t ibpt_frame_reader_buffered(const ibpt_frame_reader_t *r);
 void ibpt_frame_reader_free(ibpt_frame_reader_t *r);
+/*
+ * Optional: a callback that sees each frame that carries a payload once
+ * its fixed and JSON headers have arrived, before any payload byte is
+ * buffered (`head->payload` NULL, `payload_len` as declared), so that a
+ * receiver can bound a payload by what the frame says it is for (the
+ * daemon: a RESULT by its assignment's film). It returns 0 (buffer the
+ * frame and call on_frame as usual), IBPT_FRAME_SKIP (the payload is
+ * discarded as it arrives, never held, and on_frame is not called for
+ * it) or a negative code (the stream fails with it, as a non-zero
+ * on_frame's: the callback reports through its `user`).
+ */
+#define IBPT_FRAME_SKIP 1
+typedef int (*ibpt_frame_head_cb)(void *user, const ibpt_frame_t *head);
+void ibpt_frame_reader_set_head_cb(ibpt_frame_reader_t *r, ibpt_frame_head_cb on_head);
 /* Replaces the reader's caps with a copy of `lim` from the next frame on
  * (may be called from on_frame: tight caps before authentication, the
  * usual ones after). */
@@ -144,6 +158,9 @@ void ibpt_frame_reader_set_limits(ibpt_frame_reader_t *r, const ibpt_wire_limits
 /* zstd helpers. Compress: `*out` malloc'ed. Decompress: the frame's
  * content size must equal `raw_size` (<= cap), else IBPT_EFORMAT. */
 int ibpt_zstd_compress(const void *data, size_t len, int level, ibpt_buf_t *out);
+/* The largest frame ibpt_zstd_compress makes of `len` bytes (zstd's
+ * compress bound; UINT64_MAX when `len` is beyond what zstd takes). */
+uint64_t ibpt_zstd_bound(uint64_t len);
 int ibpt_zstd_decompress(const void *data, size_t len, size_t raw_size, size_t cap, void **out,
                          ibpt_diag_t *diag);
 
@@ -401,6 +418,9 @@ typedef struct {
   void (*on_error)(ibpt_conn_t *c, void *user, int err, int gone, const char *why);
   /* The handle is closed; `c` is freed when this returns. Required. */
   void (*on_close)(ibpt_conn_t *c, void *user);
+  /* Optional: a frame's headers before its payload (ibpt_frame_head_cb:
+   * 0, IBPT_FRAME_SKIP, or negative to stop reading, as on_frame). */
+  int (*on_head)(ibpt_conn_t *c, void *user, const ibpt_frame_t *head);
   /* Optional: `n` bytes arrived (liveness: a partial frame counts). */
   void (*on_bytes)(ibpt_conn_t *c, void *user, size_t n);
   /* ibpt_conn_connect only: 0 when connected (reading has started, a TLS

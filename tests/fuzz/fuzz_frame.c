@@ -8,7 +8,10 @@
  * reader's payload caps are 16 MiB too), so that no input can make the
  * harness allocate much. A message that decodes is encoded again and must
  * decode to the same value; a refusal must be a negative code with a
- * message that names the message type.
+ * message that names the message type. A third reader with a head
+ * callback (ibpt_frame_reader_set_head_cb) skips every frame whose payload
+ * length is odd: it must deliver exactly the other frames, byte for byte,
+ * end with the same code and hold no more.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -252,11 +255,36 @@ typedef struct {
   int stop_on_bad;  /* return the decoder's error from the callback */
   uint32_t frames;
   uint64_t digest;  /* over every frame's type, lengths and decode code */
+  uint64_t kept;    /* over the bytes of the frames a head callback keeps (even payload length) */
   int decode_rcs[FUZZ_MEMO]; /* the first pass's decode codes */
 } pass_t;
 
+/* Mixes a frame's headers and payload into `h` (FNV-1a). */
+static uint64_t frame_hash(uint64_t h, const ibpt_frame_t *f) {
+  h = (h ^ f->type) * 1099511628211ull;
+  for (uint32_t i = 0; i < f->header_len; i++) h = (h ^ (unsigned char)f->header[i]) * 1099511628211ull;
+  for (uint64_t i = 0; i < f->payload_len; i++) h = (h ^ (unsigned char)f->payload[i]) * 1099511628211ull;
+  return (h ^ f->payload_len) * 1099511628211ull;
+}
+
+/* The third reader's: skips odd payload lengths, sees only headers. */
+static int on_head_skip_odd(void *user, const ibpt_frame_t *f) {
+  (void)user;
+  check(f->payload == NULL && f->payload_len > 0, "head callback frame", NULL);
+  check(f->header_len >= 2 && f->header[0] == '{', "head callback header", NULL);
+  return f->payload_len & 1 ? IBPT_FRAME_SKIP : 0;
+}
+
+static int on_frame_kept(void *user, const ibpt_frame_t *f) {
+  pass_t *p = user;
+  check(!(f->payload_len & 1), "a skipped frame was delivered", NULL);
+  p->kept = frame_hash(p->kept, f);
+  return 0;
+}
+
 static int on_frame(void *user, const ibpt_frame_t *f) {
   pass_t *p = user;
+  if (!(f->payload_len & 1)) p->kept = frame_hash(p->kept, f);
   check(f->type >= IBPT_MSG_HELLO && f->type < IBPT_MSG_TYPE_END_, "frame type", NULL);
   check(f->header_len >= 2 && f->header[0] == '{', "frame header", NULL);
   check(f->payload_len <= FUZZ_CAP, "frame payload cap", NULL);
@@ -315,6 +343,23 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   if (rcb == 0) rcb = ibpt_frame_reader_feed(r, s + split, len - split, &db);
   size_t held_b = ibpt_frame_reader_buffered(r);
   ibpt_frame_reader_free(r);
+
+  static pass_t pc;
+  memset(&pc, 0, sizeof(pc));
+  ibpt_diag_t dc;
+  memset(&dc, 0, sizeof(dc));
+  r = ibpt_frame_reader_new(&lim, on_frame_kept, &pc);
+  check(r != NULL, "reader", NULL);
+  ibpt_frame_reader_set_head_cb(r, on_head_skip_odd);
+  int rcc = ibpt_frame_reader_feed(r, s, split, &dc);
+  if (rcc == 0) rcc = ibpt_frame_reader_feed(r, s + split, len - split, &dc);
+  size_t held_c = ibpt_frame_reader_buffered(r);
+  ibpt_frame_reader_free(r);
+  if (!pa.stop_on_bad) {
+    check(rca == rcc, "a head callback changed how the stream ends", &dc);
+    check(pa.kept == pc.kept, "a head callback changed the frames kept", &dc);
+    check(held_c <= held_a, "a head callback held more", &dc);
+  }
 
   check(rca == rcb, "whole and split feeds end differently", &da);
   check(pa.frames == pb.frames && pa.digest == pb.digest, "whole and split feeds saw different frames",
