@@ -227,6 +227,12 @@ static int move_db_aside(const char *path, ibpt_diag_t *diag) {
 int store_open(daemon_t *d, int reset, ibpt_diag_t *diag) {
   char path[600];
   snprintf(path, sizeof(path), "%s/ibpt.db", d->data_dir);
+  /* A folder that cannot be written (a read-only mount, permissions) is
+   * said so, not taken for a damaged database (whose advice, --reset-db,
+   * would move a sound one aside); nothing is moved. */
+  if (access(d->data_dir, W_OK) != 0 || (access(path, F_OK) == 0 && access(path, W_OK) != 0))
+    return ibpt_diag_errno(diag, errno, "the data folder %s or its database %s cannot be written; not starting",
+                           d->data_dir, path);
   int err = open_db(d, path, diag);
   uint64_t folders = max_job_folder(d);
   if (!err && folders > get_meta(d, "next_job_id")) {

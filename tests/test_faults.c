@@ -14,6 +14,7 @@
 #include <dirent.h>
 #include <math.h>
 #include <sqlite3.h>
+#include <sys/mount.h>
 
 #include "farm_image.h"
 #include "farm_util.h"
@@ -346,6 +347,15 @@ static void expect_refusal_ex(const char *what, const char *needle, const char *
 }
 static void expect_refusal(const char *what, const char *needle) { expect_refusal_ex(what, needle, NULL); }
 
+/* The read-only bind mount of the data folder, undone when an assertion
+ * aborts the test (nothing else would). */
+static char g_ro_mount[300];
+static void ro_mount_undo(int sig) {
+  if (g_ro_mount[0]) umount(g_ro_mount);
+  signal(sig, SIG_DFL);
+  raise(sig);
+}
+
 static char *submit_to(const daemon_proc_t *d, const char *query, const char *ctype, const void *body, size_t len,
                        long expect, char *err_out, size_t err_cap) {
   char url[600];
@@ -557,6 +567,35 @@ static void test_db_and_disk(void) {
   /* Class: a damaged or empty database silently forgets every job (item
    * 10): the daemon refuses to start, naming the file; --reset-db moves it
    * aside and never reuses an id of the job folders. */
+  /* Class: a data folder that cannot be written was called a damaged
+   * database, with --reset-db as the advice: it is said so, and a
+   * --reset-db moves nothing. Read-only by a bind mount (root: the mode
+   * bits do not bind it), by the mode otherwise. */
+  {
+    int root = geteuid() == 0;
+    snprintf(cmd, sizeof(cmd), "mount --bind '%s' '%s' && mount -o remount,ro,bind '%s'", g_data2, g_data2, g_data2);
+    if (root) {
+      snprintf(g_ro_mount, sizeof(g_ro_mount), "%s", g_data2);
+      signal(SIGABRT, ro_mount_undo);
+      ASSERT_EQ_INT(system(cmd), 0);
+    } else {
+      ASSERT_EQ_INT(chmod(g_data2, 0555), 0);
+    }
+    expect_refusal("read-only data folder", "cannot be written");
+    expect_refusal_ex("read-only data folder with --reset-db", "cannot be written", "--reset-db");
+    if (root) {
+      ASSERT_EQ_INT(umount(g_data2), 0);
+      g_ro_mount[0] = '\0';
+      signal(SIGABRT, SIG_DFL);
+    } else {
+      ASSERT_EQ_INT(chmod(g_data2, 0755), 0);
+    }
+    farm_buf_t rl;
+    ASSERT(farm_read_file(g_log2, &rl) == 0);
+    ASSERT(strstr(rl.data, "damaged") == NULL);
+    free(rl.data);
+    ASSERT_EQ_INT(access(db, F_OK), 0); /* not moved aside */
+  }
   snprintf(saved, sizeof(saved), "%s.saved", db);
   ASSERT_EQ_INT(rename(db, saved), 0);
   FILE *f = fopen(db, "wb");
