@@ -27,3 +27,9 @@ target_link_libraries(scale_import PRIVATE ibpt_scene)
 # The farm at scale: the real daemon against simulated workers (bench/run_farm_sim.sh).
 add_executable(farm_sim farm_sim.c)
 target_link_libraries(farm_sim PRIVATE ibpt_fake_worker ibpt_protocol ibpt_image CURL::libcurl PkgConfig::CJSON Threads::Threads m)
+# Rays and connections per PT / LT sample by kind, from the kernels' own
+# path code on the host (bench/run_path_stats.sh).
+add_executable(path_stats path_stats.c)
+target_compile_definitions(path_stats PRIVATE IBPT_MIS_RECORD)
+target_include_directories(path_stats PRIVATE ${CMAKE_SOURCE_DIR}/kernels ${CMAKE_SOURCE_DIR}/kernels/shared)
+target_link_libraries(path_stats PRIVATE ibpt_device ibpt_scene ibpt_image m)

@@ -69,6 +69,31 @@ IBPT_DEVICE void film_atomic_add(__global float *addr, float v) {
 #else
 IBPT_DEVICE void film_atomic_add(float *addr, float v) { *addr += v; }
 #endif
+/*
+ * Asks for the pixel holding film point (fx, fy), inside the film, to be
+ * brought into the cache for writing, so that the splat that follows a
+ * shadow ray finds it there. On CPUs the splat's read of a random pixel
+ * missed the caches (a 256x256 film is 1 MiB, its pixels hit at random)
+ * and cost a sixth of an LT sample (bench/results/lt-cost-2-vm.md); the
+ * traversal in between hides the fetch. A hint only: nothing is read or
+ * written, so no value is live across the ray and the image is the same
+ * bits. OpenCL's prefetch() is a no-op on PoCL, so clang's builtin
+ * (prefetchw on x86) where the target is a CPU, nothing elsewhere (GPU
+ * atomics go to L2 without a round trip; a hint would cost a register).
+ */
+IBPT_DEVICE void film_prefetch(IBPT_GLOBAL const float *film, ibpt_u32 width, float fx, float fy) {
+#if defined(IBPT_KERNEL_CODE) && defined(__clang__) && \
+    (defined(__x86_64__) || defined(__i386__) || defined(__aarch64__))
+  ibpt_u32 px = (ibpt_u32)fx, py = (ibpt_u32)fy;
+  __builtin_prefetch(film + 4 * ((size_t)py * width + px), 1, 3);
+#else
+  (void)film;
+  (void)width;
+  (void)fx;
+  (void)fy;
+#endif
+}
+
 /* Adds `value` to the pixel holding film point (fx, fy). */
 IBPT_DEVICE void film_splat(IBPT_GLOBAL float *film, ibpt_u32 width, float fx, float fy,
                             vec3 value) {

@@ -273,6 +273,7 @@ IBPT_DEVICE_INLINE int lt_path_bounce(const scene_t *sc, const ibpt_pass_params_
     vec3 w_c = v3_neg(to_scene);
     float fx, fy;
     if (d2 > 0.0f && camera_film_coords(cam, x0, to_scene, &fx, &fy)) {
+      film_prefetch(film, pp->width, fx, fy);
       float pf, pf_rev;
       /* wo toward the camera, wi toward the light: pf = p->(v, v_prev)
        * (solid angle), pf_rev = density of sampling toward the lens. */
