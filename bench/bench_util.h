@@ -8,6 +8,7 @@
 #include <string.h>
 
 #include "ibpt/device.h"
+#include "ibpt/scene.h"
 
 /* A local render of a compiled scene with the scene's Russian roulette:
  * `spp` samples per technique, the PT multiplier map's K (`boost`, 0:
@@ -40,6 +41,33 @@ static inline void bench_pixel_errors(const float *img, const float *ref, size_t
       e[i] += d * d / 3;
     }
   }
+}
+
+/* For the programs that run the kernels' path code on the host
+ * (regen_model, path_stats): loads SCENE.json at WxH (0: its own size)
+ * into *blob and the pass parameters of `spp` samples of seed 1 with the
+ * scene's depths and counts n_PT = n_LT = 1 into *pp. Prints the reason
+ * of a failure; returns 0 or 1. */
+static inline int bench_host_scene(const char *path, uint32_t w, uint32_t h, uint32_t spp,
+                                   ibpt_buf_t *blob, char *name, size_t name_len,
+                                   ibpt_pass_params_t *pp) {
+  ibpt_diag_t d;
+  memset(&d, 0, sizeof(d));
+  if (ibpt_scene_load_blob(path, w, h, blob, name, name_len, &d)) {
+    fprintf(stderr, "%s\n", d.msg);
+    return 1;
+  }
+  const ibpt_scene_header_t *hd = (const void *)blob->base;
+  memset(pp, 0, sizeof(*pp));
+  pp->seed = 1;
+  pp->sample_count = spp;
+  pp->width = hd->camera.width;
+  pp->height = hd->camera.height;
+  pp->max_depth = hd->max_depth;
+  pp->rr_depth = hd->rr_depth;
+  pp->n_pt = 1;
+  pp->n_lt = 1;
+  return 0;
 }
 
 #endif

@@ -24,6 +24,7 @@
 
 #include "ibpt/device.h"
 #include "ibpt/scene.h"
+#include "bench_util.h"
 #include "integrator/path_lt.h"
 #include "integrator/path_pt.h"
 
@@ -69,23 +70,10 @@ int main(int argc, char **argv) {
   uint32_t w = argc > 5 ? (uint32_t)atoi(argv[4]) : 0, h = argc > 5 ? (uint32_t)atoi(argv[5]) : 0;
   if (spp < 1 || spp > 1024) return 2;
   ibpt_buf_t blob;
-  ibpt_diag_t d = {{0}};
   char name[256];
-  if (ibpt_scene_load_blob(argv[1], w, h, &blob, name, sizeof name, &d)) {
-    fprintf(stderr, "%s\n", d.msg);
-    return 1;
-  }
+  ibpt_pass_params_t pp;
+  if (bench_host_scene(argv[1], w, h, spp, &blob, name, sizeof name, &pp)) return 1;
   scene_t sc = scene_view((const unsigned char *)blob.base);
-  const ibpt_scene_header_t *hd = (const void *)blob.base;
-  ibpt_pass_params_t pp = {0};
-  pp.seed = 1;
-  pp.sample_count = spp;
-  pp.width = hd->camera.width;
-  pp.height = hd->camera.height;
-  pp.max_depth = hd->max_depth;
-  pp.rr_depth = hd->rr_depth;
-  pp.n_pt = 1;
-  pp.n_lt = 1;
   uint32_t n = pp.width * pp.height;
   float *film = calloc((size_t)n * 4, sizeof(float));
   if (!film) return 2;
