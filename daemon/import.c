@@ -298,12 +298,18 @@ static int child_test_hook(int is_bundle, uint64_t memory) {
     for (;;) pause();
   char msg[256];
   if (!strcmp(t, "hog")) {
-    /* 64 MiB blocks, touched, up to twice the cap: a cap that does not
-     * hold ends with an answer that says so instead of taking the machine. */
+    /* 64 MiB blocks, each page touched (so the memory is really used),
+     * up to twice the cap: a cap that does not hold ends with an answer
+     * that says so instead of taking the machine. One store per page, not
+     * a memset: under ThreadSanitizer on a loaded machine a memset of
+     * 512 MiB ran into the 3 s CPU limit before the memory cap (CI's TSan
+     * stage), so the test saw the wrong limit. */
+    long page = sysconf(_SC_PAGESIZE);
+    if (page <= 0) page = 4096;
     for (uint64_t got = 0; got <= 2 * memory; got += 64u << 20) {
-      char *p = malloc(64u << 20);
+      volatile char *p = malloc(64u << 20);
       if (!p) return answer(IBPT_ENOMEM, "out of memory", "", NULL, 0), 1;
-      memset(p, 1, 64u << 20);
+      for (size_t o = 0; o < (64u << 20); o += (size_t)page) p[o] = 1;
     }
     return answer(IBPT_EINVAL, "test hook: twice the memory cap allocated: it does not hold", "", NULL, 0), 1;
   }
