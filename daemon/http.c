@@ -245,6 +245,8 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
     cJSON_AddNumberToObject(a, "variance_lt", j->auto_variance[1]);
     cJSON_AddNumberToObject(a, "cost_pt", j->auto_cost[0]);
     cJSON_AddNumberToObject(a, "cost_lt", j->auto_cost[1]);
+    cJSON_AddNumberToObject(a, "results_pt", j->auto_results[0]); /* K_t: the variances' standard errors */
+    cJSON_AddNumberToObject(a, "results_lt", j->auto_results[1]);
   }
   cJSON_AddNumberToObject(o, "priority", j->priority);
   cJSON_AddNumberToObject(o, "width", j->width);

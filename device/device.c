@@ -10,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "ibpt/scene.h"
@@ -715,8 +716,27 @@ void ibpt_device_launch_shape(const ibpt_device_t *d, uint32_t pixels, uint32_t 
   *steps = st < 1 ? 1 : (uint32_t)st;
 }
 
+/* Test hook: IBPT_FAULT_SLOW_PASS=pt:F (or lt:F) makes every pass of that
+ * technique take F times its kernel time (F in 1..100: past that a test
+ * would only wait), the rest slept after it and counted as busy, as on a
+ * machine where that technique runs F times slower: the tests of speed-
+ * dependent behaviour (ratio auto, scheduling, ETAs) run on such a
+ * machine here (tests/test_farm.c). */
+static void fault_slow_pass(ibpt_device_t *d, uint32_t technique, uint64_t busy_before) {
+  const char *env = getenv("IBPT_FAULT_SLOW_PASS");
+  if (!env || strncmp(env, technique == IBPT_TECH_PT ? "pt:" : "lt:", 3)) return;
+  double f = atof(env + 3);
+  if (!(f > 1.0 && f <= 100.0)) return;
+  uint64_t extra = (uint64_t)((f - 1.0) * (double)(d->busy_ns - busy_before));
+  struct timespec ts = {(time_t)(extra / 1000000000u), (long)(extra % 1000000000u)};
+  while (nanosleep(&ts, &ts) != 0 && errno == EINTR) {
+  }
+  d->busy_ns += extra;
+}
+
 int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_params_t *pp,
                          float *out, uint64_t *rays, ibpt_diag_t *diag) {
+  uint64_t busy_before = d->busy_ns;
   if (!d->scene || pp->width != d->width || pp->height != d->height)
     return ibpt_diag_set(diag, IBPT_EINVAL, "run_pass: no scene, or a film size mismatch");
   if (technique != IBPT_TECH_PT && technique != IBPT_TECH_LT)
@@ -808,6 +828,7 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
   uint64_t total = 0;
   for (size_t i = 0; i < d->film_pixels; i++) total += d->pin_rays_host[i];
   *rays = total;
+  fault_slow_pass(d, technique, busy_before);
   return 0;
 }
 

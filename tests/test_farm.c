@@ -6,9 +6,11 @@
  *     progress while it runs; the result agrees with a local render of the
  *     same sample indices (the RNG is keyed by index, so only float
  *     summation order differs) and has exactly the requested counts.
- *     With ratio=auto the daemon's PT share of device time is within
- *     RATIO_AUTO_TOLERANCE of ibpt-render --ratio auto's on the same scene,
- *     and the image equals a clean render of the same sample indices.
+ *     With ratio=auto the daemon's variances agree with an independent
+ *     estimate within RATIO_TOL_SE standard errors, its PT share of device
+ *     time follows from them and its own costs, ibpt-render --ratio auto's
+ *     share follows from the same variances and its costs, and the image
+ *     equals a clean render of the same sample indices.
  *  2. kill -9 of one worker in the middle still yields a finished job with
  *     exactly the requested sample counts, agreeing with the local render
  *     (so no sample was lost or merged twice).
@@ -33,11 +35,16 @@
 #include "test_util.h"
 
 #define SIZE 64
-/* How far the farm's ratio=auto share may be from ibpt-render's on the
- * same scene: both estimate the same V and c, but from a few results
- * against many chunks, and with timings of other processes on a loaded
- * machine. */
-#define RATIO_AUTO_TOLERANCE 0.15
+/* ratio=auto's checks, in standard errors: a variance or share against
+ * an independent estimate of the same V (RATIO_IND_CHUNKS chunks of one
+ * sample per pixel), the standard errors from the spread of those chunks
+ * (jackknife) scaled to the estimate's own count of results. */
+#define RATIO_TOL_SE 5.0
+/* Chunks of the independent estimate: its standard error is then small
+ * next to that of the farm's few results. One sample per pixel each, the
+ * farm's smallest result, whose variance estimate spreads the most: the
+ * standard errors scaled from them hold for larger results too. */
+#define RATIO_IND_CHUNKS 128
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512];
 static char g_admin[128], g_reader[128], g_worker_token[128];
@@ -253,26 +260,34 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   free(id);
 }
 
+/* cornell-caustic at SIZE x SIZE on `dev`, with the map of `boost` (the
+ * caller frees blob->base). */
+static void caustic_on_device(ibpt_device_t *dev, uint32_t boost, ibpt_buf_t *blob) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, blob), 0);
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_device_set_scene(dev, blob->base, blob->len, &diag), 0);
+  uint8_t map[SIZE * SIZE];
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob->base, blob->len, boost, map, &diag), 0);
+  ASSERT_EQ_INT(ibpt_device_set_pt_map(dev, map, boost, &diag), 0);
+}
+
 /* A clean render of PT samples [0, spp_pt) and LT samples [0, spp_lt)
  * with the MIS weights at 1:1, each pass normalised by its own count, and
  * the default PT multiplier map in both passes (a job's default). */
-static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t spp_lt, uint32_t seed) {
-  char path[1024];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+static float *local_split_image_k(ibpt_device_t *dev, uint32_t spp_pt, uint32_t spp_lt, uint32_t seed,
+                                  uint32_t boost) {
   ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
+  caustic_on_device(dev, boost, &blob);
   ibpt_diag_t diag = {{0}};
-  ASSERT_EQ_INT(ibpt_device_set_scene(dev, blob.base, blob.len, &diag), 0);
-  uint8_t map[SIZE * SIZE];
-  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, IBPT_PT_BOOST_DEFAULT, map, &diag), 0);
-  ASSERT_EQ_INT(ibpt_device_set_pt_map(dev, map, IBPT_PT_BOOST_DEFAULT, &diag), 0);
   const ibpt_scene_header_t *h = (const void *)blob.base;
   float *film = malloc(sizeof(float) * SIZE * SIZE * 4), *rgb = calloc(SIZE * SIZE * 3, sizeof(float));
   for (uint32_t t = 0; t < 2; t++) {
     ibpt_pass_params_t pp = {0};
     pp.seed = seed;
     pp.n_pt = pp.n_lt = 1.0f;
-    pp.pt_boost = IBPT_PT_BOOST_DEFAULT;
+    pp.pt_boost = boost;
     pp.sample_begin = 0;
     pp.sample_count = t == 0 ? spp_pt : spp_lt;
     pp.width = pp.height = SIZE;
@@ -288,15 +303,131 @@ static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t sp
   return rgb;
 }
 
+static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t spp_lt, uint32_t seed) {
+  return local_split_image_k(dev, spp_pt, spp_lt, seed, IBPT_PT_BOOST_DEFAULT);
+}
+
+/* An independent estimate of each technique's per-sample variance on the
+ * job's scene (luminance, summed over the pixels, with the default map and
+ * the MIS weights at 1:1, as ratio=auto measures it): RATIO_IND_CHUNKS
+ * chunks of one sample per pixel of each technique, at sample indices no
+ * job of these tests uses, by the daemon's formula sum_i (sum_k y_ki^2 -
+ * Y_i^2 / K) / (K - 1). rel_se[t]: the jackknife standard error over the
+ * chunks, relative to v[t], times sqrt(K - 1): divided by sqrt(K' - 1) it
+ * is the relative error of an estimate from K' results. Independent of
+ * the machine: no timing enters. */
+typedef struct {
+  double v[2], rel_se[2];
+} ratio_ref_t;
+
+static void ratio_reference(ibpt_device_t *dev, uint32_t seed, uint32_t boost, ratio_ref_t *out) {
+  enum { K = RATIO_IND_CHUNKS, PIX = SIZE * SIZE };
+  ibpt_buf_t blob;
+  caustic_on_device(dev, boost, &blob);
+  ibpt_diag_t diag = {{0}};
+  const ibpt_scene_header_t *h = (const void *)blob.base;
+  float *film = malloc(sizeof(float) * PIX * 4);
+  double *y = malloc(sizeof(double) * K * PIX), *sum = malloc(sizeof(double) * PIX);
+  ASSERT(film && y && sum);
+  for (uint32_t t = 0; t < 2; t++) {
+    double q = 0, qk[K];
+    for (int i = 0; i < PIX; i++) sum[i] = 0;
+    for (int k = 0; k < K; k++) {
+      ibpt_pass_params_t pp = {0};
+      pp.seed = seed;
+      pp.n_pt = pp.n_lt = 1.0f;
+      pp.pt_boost = boost;
+      pp.sample_begin = (1u << 20) + (uint32_t)k; /* far past every job's samples */
+      pp.sample_count = 1;
+      pp.width = pp.height = SIZE;
+      pp.max_depth = h->max_depth;
+      pp.rr_depth = h->rr_depth;
+      uint64_t rays = 0;
+      ASSERT_EQ_INT(ibpt_device_run_pass(dev, t, &pp, film, &rays, &diag), 0);
+      qk[k] = 0;
+      for (int i = 0; i < PIX; i++) {
+        double l = 0.2126 * film[4 * i] + 0.7152 * film[4 * i + 1] + 0.0722 * film[4 * i + 2];
+        y[(size_t)k * PIX + i] = l;
+        sum[i] += l;
+        qk[k] += l * l;
+      }
+      q += qk[k];
+    }
+    double yy = 0;
+    for (int i = 0; i < PIX; i++) yy += sum[i] * sum[i];
+    out->v[t] = (q - yy / K) / (K - 1);
+    /* Leave chunk j out: q - qk[j] and sums sum - y_j over K - 1 chunks. */
+    double loo[K], mean = 0;
+    for (int j = 0; j < K; j++) {
+      double yyj = 0;
+      for (int i = 0; i < PIX; i++) {
+        double sj = sum[i] - y[(size_t)j * PIX + i];
+        yyj += sj * sj;
+      }
+      loo[j] = (q - qk[j] - yyj / (K - 1)) / (K - 2);
+      mean += loo[j] / K;
+    }
+    double var = 0;
+    for (int j = 0; j < K; j++) var += (loo[j] - mean) * (loo[j] - mean);
+    var *= (double)(K - 1) / K;
+    ASSERT(out->v[t] > 0);
+    out->rel_se[t] = sqrt(var) / out->v[t] * sqrt((double)(K - 1));
+  }
+  free(film);
+  free(y);
+  free(sum);
+  free(blob.base);
+}
+
+/* The sqrt(V c) rule's PT share, clamped as the daemon and ibpt-render
+ * clamp it. */
+static double ratio_rule(double v_pt, double v_lt, double c_pt, double c_lt) {
+  double a = sqrt(v_pt * c_pt), b = sqrt(v_lt * c_lt), s = a / (a + b);
+  return s < 0.1 ? 0.1 : s > 0.9 ? 0.9 : s;
+}
+
+/* The standard error of the rule's share at s from variances estimated
+ * with k_pt and k_lt results, and of the reference's own: d s / d ln(V_pt
+ * / V_lt) = s (1 - s) / 2. */
+static double ratio_share_se(const ratio_ref_t *ref, double s, double k_pt, double k_lt) {
+  double e = 0, k[2] = {k_pt, k_lt};
+  for (int t = 0; t < 2; t++)
+    e += ref->rel_se[t] * ref->rel_se[t] * (1.0 / (k[t] - 1) + 1.0 / (RATIO_IND_CHUNKS - 1));
+  return s * (1 - s) / 2 * sqrt(e);
+}
+
+typedef struct {
+  uint64_t spp[2], chunks[2];
+  double busy[2];
+} ratio_progress_t;
+
+/* ibpt-render's merges, as --ratio auto counts and times them. */
+static void ratio_on_progress(void *user, const ibpt_render_progress_t *p) {
+  ratio_progress_t *rp = user;
+  uint64_t spp[2] = {p->spp_pt, p->spp_lt};
+  for (int t = 0; t < 2; t++) rp->chunks[t] += spp[t] != rp->spp[t];
+  rp->spp[0] = p->spp_pt;
+  rp->spp[1] = p->spp_lt;
+  rp->busy[0] = p->busy_pt;
+  rp->busy[1] = p->busy_lt;
+}
+
 /* ratio=auto: the daemon chooses PT's share of device time by the same
  * sqrt(V c) rule as ibpt-render --ratio auto, from the results' spread
- * and timings; the share lands near the offline rule's answer on the
- * same scene, the total is 2 x spp, and the image equals a clean render
- * of the same sample indices (MIS at 1:1, each pass by its own count). */
-static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
+ * and timings. The costs are each one's own device times (the workers'
+ * and the offline render's, which differ with the machine: the CI
+ * failure), so each share is checked against the rule on an independent,
+ * machine-free estimate of V and the costs it measured itself, within
+ * RATIO_TOL_SE standard errors; the daemon's variances against that
+ * estimate too, its share against the rule on its own figures exactly,
+ * its targets as the split at those costs, the total 2 x spp, and the
+ * image equals a clean render of the same sample indices (MIS at 1:1,
+ * each pass by its own count). */
+static void test_ratio_auto(ibpt_device_t **devs, int ndev, uint32_t boost) {
   const uint32_t spp = 64, seed = 11;
   char q[128];
-  snprintf(q, sizeof(q), "spp=%u&seed=%u&width=%d&height=%d&ratio=auto&name=auto", spp, seed, SIZE, SIZE);
+  snprintf(q, sizeof(q), "spp=%u&seed=%u&width=%d&height=%d&ratio=auto&pt_boost=%u&name=auto", spp, seed, SIZE, SIZE,
+           boost);
   char *id = job_submit(q);
   cJSON *j = job_wait(id, 300);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
@@ -308,40 +439,81 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
   }
   ASSERT(ra != NULL && cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(ra, "chosen")));
   double share = farm_num(ra, "share_pt");
+  double fv[2] = {farm_num(ra, "variance_pt"), farm_num(ra, "variance_lt")};
+  double fc[2] = {farm_num(ra, "cost_pt"), farm_num(ra, "cost_lt")};
+  double fk[2] = {farm_num(ra, "results_pt"), farm_num(ra, "results_lt")};
   int npt = (int)farm_num(j, "spp_pt"), nlt = (int)farm_num(j, "spp_lt");
-  printf("ratio auto on the farm: PT share of device time %.3f (V %.3g : %.3g, cost %.3g : %.3g s per pass), "
-         "%d PT + %d LT spp\n", share, farm_num(ra, "variance_pt"), farm_num(ra, "variance_lt"),
-         farm_num(ra, "cost_pt"), farm_num(ra, "cost_lt"), npt, nlt);
+  printf("ratio auto, pt_boost %u, on the farm: PT share of device time %.3f (V %.4g : %.4g from %.0f : %.0f results, "
+         "cost %.3g : %.3g s per pass), %d PT + %d LT spp\n",
+         boost, share, fv[0], fv[1], fk[0], fk[1], fc[0], fc[1], npt, nlt);
   ASSERT_EQ_INT(npt + nlt, 2 * (int)spp);
   ASSERT_EQ_INT((int)farm_num(j, "spp_target_pt"), npt);
   ASSERT_EQ_INT((int)farm_num(j, "spp_target_lt"), nlt);
+  for (int t = 0; t < 2; t++) ASSERT(fk[t] >= 4 && fv[t] > 0 && fc[t] > 0);
+  /* The share is the rule on the daemon's own figures; the targets are
+   * that share of time at its costs (or, where the rule's count is below
+   * what was handed out before the choice, that count: at most the
+   * pilot's assignments, a quarter of a pass's target or so). */
+  ASSERT_NEAR(share, ratio_rule(fv[0], fv[1], fc[0], fc[1]), 1e-9);
+  double f = (share / fc[0]) / (share / fc[0] + (1 - share) / fc[1]);
+  int rule_pt = (int)llround(2.0 * spp * f);
+  printf("ratio auto on the farm: the split at its costs is %d PT spp\n", rule_pt);
+  ASSERT(npt == rule_pt || (rule_pt < npt && npt <= (int)spp / 2) || (rule_pt > npt && nlt <= (int)spp / 2));
   cJSON_Delete(j);
   int spt, slt;
   float *farm = job_image(id, &spt, &slt);
   ASSERT_EQ_INT(spt, npt);
   ASSERT_EQ_INT(slt, nlt);
-  float *local = local_split_image(devs[0], (uint32_t)npt, (uint32_t)nlt, seed);
+  float *local = local_split_image_k(devs[0], (uint32_t)npt, (uint32_t)nlt, seed, boost);
   compare_images(farm, local, "ratio auto");
   free(farm);
   free(local);
   free(id);
-  /* The offline rule on the same scene, in this process. */
+  /* The variances against the independent estimate. */
+  ratio_ref_t ref;
+  ratio_reference(devs[0], seed, boost, &ref);
+  for (int t = 0; t < 2; t++) {
+    double se = ref.rel_se[t] * sqrt(1.0 / (fk[t] - 1) + 1.0 / (RATIO_IND_CHUNKS - 1));
+    double z = log(fv[t] / ref.v[t]) / se;
+    printf("ratio auto: %s variance on the farm %.4g, independent %.4g (relative se %.3g of one from %.0f results), "
+           "z = %.2f\n", t ? "LT" : "PT", fv[t], ref.v[t], se, fk[t], z);
+    ASSERT(fabs(z) <= RATIO_TOL_SE);
+  }
+  double want = ratio_rule(ref.v[0], ref.v[1], fc[0], fc[1]);
+  double se_f = ratio_share_se(&ref, want, fk[0], fk[1]);
+  printf("ratio auto: the rule on the independent V and the farm's costs gives %.3f +- %.3f; the farm chose "
+         "%.3f (z = %.2f)\n", want, se_f, share, (share - want) / se_f);
+  ASSERT(fabs(share - want) <= RATIO_TOL_SE * se_f + 1e-9);
+  /* The offline rule on the same scene, in this process: its share against
+   * the rule on the independent V and its own costs (device seconds per
+   * pass of its merged chunks), from its count of chunks. */
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   ibpt_render_opts_t o = {0};
+  ratio_progress_t rp = {{0, 0}, {0, 0}, {0, 0}};
   o.technique = IBPT_TECHNIQUE_IBPT;
   o.spp = spp;
   o.seed = seed;
   o.ratio_auto = 1;
-  o.pt_boost = IBPT_PT_BOOST_DEFAULT; /* as the job's */
+  o.pt_boost = boost; /* as the job's */
   o.rr_depth_override = UINT32_MAX;
+  o.on_progress = ratio_on_progress;
+  o.user = &rp;
   ibpt_render_result_t r;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob.base, blob.len, &o, &r, &diag), 0);
-  printf("ratio auto offline (ibpt-render's rule): PT share %.3f; the farm's %.3f\n", r.share_pt, share);
-  ASSERT(fabs(share - r.share_pt) <= RATIO_AUTO_TOLERANCE);
+  ASSERT(rp.chunks[0] >= 3 && rp.chunks[1] >= 3 && rp.busy[0] > 0 && rp.busy[1] > 0);
+  ASSERT_EQ_INT((int)(r.spp_pt + r.spp_lt), 2 * (int)spp);
+  double oc[2] = {rp.busy[0] / (double)rp.spp[0], rp.busy[1] / (double)rp.spp[1]};
+  double want_o = ratio_rule(ref.v[0], ref.v[1], oc[0], oc[1]);
+  double se_o = ratio_share_se(&ref, want_o, (double)rp.chunks[0], (double)rp.chunks[1]);
+  printf("ratio auto offline (ibpt-render's rule): PT share %.3f from %llu : %llu chunks, cost %.3g : %.3g s per "
+         "pass; the rule on the independent V and those costs %.3f +- %.3f (z = %.2f); the farm's %.3f\n",
+         r.share_pt, (unsigned long long)rp.chunks[0], (unsigned long long)rp.chunks[1], oc[0], oc[1], want_o, se_o,
+         (r.share_pt - want_o) / se_o, share);
+  ASSERT(fabs(r.share_pt - want_o) <= RATIO_TOL_SE * se_o + 1e-9);
   ibpt_render_result_free(&r);
   free(blob.base);
 }
@@ -984,16 +1156,26 @@ int main(int argc, char **argv) {
   ibpt_device_t *devs[2];
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
-  test_render_and_status(devs, ndev);
-  test_ratio_auto(devs, ndev);
-  test_kill_worker(devs, ndev);
-  test_bad_input_while_running();
-  test_auth();
-  test_default_tokens();
-  test_slowloris();
-  test_rate_limit();
-  test_caps();
-  test_tls();
+  /* IBPT_TEST_ONLY=auto runs the ratio=auto checks alone (their runs on
+   * a skewed or loaded machine). */
+  const char *only = getenv("IBPT_TEST_ONLY");
+  int all = !only || strcmp(only, "auto");
+  if (all) test_render_and_status(devs, ndev);
+  test_ratio_auto(devs, ndev, IBPT_PT_BOOST_DEFAULT);
+  /* The largest map multiplies a PT pass's cost, as a machine where PT
+   * runs much slower than LT would (CI's, where the offline share stayed
+   * at 1:1): the same checks hold. */
+  test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
+  if (all) {
+    test_kill_worker(devs, ndev);
+    test_bad_input_while_running();
+    test_auth();
+    test_default_tokens();
+    test_slowloris();
+    test_rate_limit();
+    test_caps();
+    test_tls();
+  }
   test_ratio_auto_restart(devs, data, auth);
   /* Everything leaves cleanly on SIGTERM. */
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
