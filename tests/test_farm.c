@@ -31,20 +31,11 @@
 #include "farm_util.h"
 #include "ibpt/image.h"
 #include "ibpt/protocol.h"
+#include "ratio_ref.h"
 #include "render_util.h"
 #include "test_util.h"
 
 #define SIZE 64
-/* ratio=auto's checks, in standard errors: a variance or share against
- * an independent estimate of the same V (RATIO_IND_CHUNKS chunks of one
- * sample per pixel), the standard errors from the spread of those chunks
- * (jackknife) scaled to the estimate's own count of results. */
-#define RATIO_TOL_SE 5.0
-/* Chunks of the independent estimate: its standard error is then small
- * next to that of the farm's few results. One sample per pixel each, the
- * farm's smallest result, whose variance estimate spreads the most: the
- * standard errors scaled from them hold for larger results too. */
-#define RATIO_IND_CHUNKS 128
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512];
 static char g_admin[128], g_reader[128], g_worker_token[128];
@@ -307,111 +298,6 @@ static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t sp
   return local_split_image_k(dev, spp_pt, spp_lt, seed, IBPT_PT_BOOST_DEFAULT);
 }
 
-/* An independent estimate of each technique's per-sample variance on the
- * job's scene (luminance, summed over the pixels, with the default map and
- * the MIS weights at 1:1, as ratio=auto measures it): RATIO_IND_CHUNKS
- * chunks of one sample per pixel of each technique, at sample indices no
- * job of these tests uses, by the daemon's formula sum_i (sum_k y_ki^2 -
- * Y_i^2 / K) / (K - 1). rel_se[t]: the jackknife standard error over the
- * chunks, relative to v[t], times sqrt(K - 1): divided by sqrt(K' - 1) it
- * is the relative error of an estimate from K' results. Independent of
- * the machine: no timing enters. */
-typedef struct {
-  double v[2], rel_se[2];
-} ratio_ref_t;
-
-static void ratio_reference(ibpt_device_t *dev, uint32_t seed, uint32_t boost, ratio_ref_t *out) {
-  enum { K = RATIO_IND_CHUNKS, PIX = SIZE * SIZE };
-  ibpt_buf_t blob;
-  caustic_on_device(dev, boost, &blob);
-  ibpt_diag_t diag = {{0}};
-  const ibpt_scene_header_t *h = (const void *)blob.base;
-  float *film = malloc(sizeof(float) * PIX * 4);
-  double *y = malloc(sizeof(double) * K * PIX), *sum = malloc(sizeof(double) * PIX);
-  ASSERT(film && y && sum);
-  for (uint32_t t = 0; t < 2; t++) {
-    double q = 0, qk[K];
-    for (int i = 0; i < PIX; i++) sum[i] = 0;
-    for (int k = 0; k < K; k++) {
-      ibpt_pass_params_t pp = {0};
-      pp.seed = seed;
-      pp.n_pt = pp.n_lt = 1.0f;
-      pp.pt_boost = boost;
-      pp.sample_begin = (1u << 20) + (uint32_t)k; /* far past every job's samples */
-      pp.sample_count = 1;
-      pp.width = pp.height = SIZE;
-      pp.max_depth = h->max_depth;
-      pp.rr_depth = h->rr_depth;
-      uint64_t rays = 0;
-      ASSERT_EQ_INT(ibpt_device_run_pass(dev, t, &pp, film, &rays, &diag), 0);
-      qk[k] = 0;
-      for (int i = 0; i < PIX; i++) {
-        double l = 0.2126 * film[4 * i] + 0.7152 * film[4 * i + 1] + 0.0722 * film[4 * i + 2];
-        y[(size_t)k * PIX + i] = l;
-        sum[i] += l;
-        qk[k] += l * l;
-      }
-      q += qk[k];
-    }
-    double yy = 0;
-    for (int i = 0; i < PIX; i++) yy += sum[i] * sum[i];
-    out->v[t] = (q - yy / K) / (K - 1);
-    /* Leave chunk j out: q - qk[j] and sums sum - y_j over K - 1 chunks. */
-    double loo[K], mean = 0;
-    for (int j = 0; j < K; j++) {
-      double yyj = 0;
-      for (int i = 0; i < PIX; i++) {
-        double sj = sum[i] - y[(size_t)j * PIX + i];
-        yyj += sj * sj;
-      }
-      loo[j] = (q - qk[j] - yyj / (K - 1)) / (K - 2);
-      mean += loo[j] / K;
-    }
-    double var = 0;
-    for (int j = 0; j < K; j++) var += (loo[j] - mean) * (loo[j] - mean);
-    var *= (double)(K - 1) / K;
-    ASSERT(out->v[t] > 0);
-    out->rel_se[t] = sqrt(var) / out->v[t] * sqrt((double)(K - 1));
-  }
-  free(film);
-  free(y);
-  free(sum);
-  free(blob.base);
-}
-
-/* The sqrt(V c) rule's PT share, clamped as the daemon and ibpt-render
- * clamp it. */
-static double ratio_rule(double v_pt, double v_lt, double c_pt, double c_lt) {
-  double a = sqrt(v_pt * c_pt), b = sqrt(v_lt * c_lt), s = a / (a + b);
-  return s < 0.1 ? 0.1 : s > 0.9 ? 0.9 : s;
-}
-
-/* The standard error of the rule's share at s from variances estimated
- * with k_pt and k_lt results, and of the reference's own: d s / d ln(V_pt
- * / V_lt) = s (1 - s) / 2. */
-static double ratio_share_se(const ratio_ref_t *ref, double s, double k_pt, double k_lt) {
-  double e = 0, k[2] = {k_pt, k_lt};
-  for (int t = 0; t < 2; t++)
-    e += ref->rel_se[t] * ref->rel_se[t] * (1.0 / (k[t] - 1) + 1.0 / (RATIO_IND_CHUNKS - 1));
-  return s * (1 - s) / 2 * sqrt(e);
-}
-
-typedef struct {
-  uint64_t spp[2], chunks[2];
-  double busy[2];
-} ratio_progress_t;
-
-/* ibpt-render's merges, as --ratio auto counts and times them. */
-static void ratio_on_progress(void *user, const ibpt_render_progress_t *p) {
-  ratio_progress_t *rp = user;
-  uint64_t spp[2] = {p->spp_pt, p->spp_lt};
-  for (int t = 0; t < 2; t++) rp->chunks[t] += spp[t] != rp->spp[t];
-  rp->spp[0] = p->spp_pt;
-  rp->spp[1] = p->spp_lt;
-  rp->busy[0] = p->busy_pt;
-  rp->busy[1] = p->busy_lt;
-}
-
 /* ratio=auto: the daemon chooses PT's share of device time by the same
  * sqrt(V c) rule as ibpt-render --ratio auto, from the results' spread
  * and timings. The costs are each one's own device times (the workers'
@@ -471,7 +357,10 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev, uint32_t boost) {
   free(id);
   /* The variances against the independent estimate. */
   ratio_ref_t ref;
-  ratio_reference(devs[0], seed, boost, &ref);
+  ibpt_buf_t rblob;
+  caustic_on_device(devs[0], boost, &rblob);
+  ratio_reference(devs[0], &rblob, seed, boost, &ref);
+  free(rblob.base);
   for (int t = 0; t < 2; t++) {
     double se = ref.rel_se[t] * sqrt(1.0 / (fk[t] - 1) + 1.0 / (RATIO_IND_CHUNKS - 1));
     double z = log(fv[t] / ref.v[t]) / se;
@@ -504,16 +393,9 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev, uint32_t boost) {
   ibpt_render_result_t r;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob.base, blob.len, &o, &r, &diag), 0);
-  ASSERT(rp.chunks[0] >= 3 && rp.chunks[1] >= 3 && rp.busy[0] > 0 && rp.busy[1] > 0);
   ASSERT_EQ_INT((int)(r.spp_pt + r.spp_lt), 2 * (int)spp);
-  double oc[2] = {rp.busy[0] / (double)rp.spp[0], rp.busy[1] / (double)rp.spp[1]};
-  double want_o = ratio_rule(ref.v[0], ref.v[1], oc[0], oc[1]);
-  double se_o = ratio_share_se(&ref, want_o, (double)rp.chunks[0], (double)rp.chunks[1]);
-  printf("ratio auto offline (ibpt-render's rule): PT share %.3f from %llu : %llu chunks, cost %.3g : %.3g s per "
-         "pass; the rule on the independent V and those costs %.3f +- %.3f (z = %.2f); the farm's %.3f\n",
-         r.share_pt, (unsigned long long)rp.chunks[0], (unsigned long long)rp.chunks[1], oc[0], oc[1], want_o, se_o,
-         (r.share_pt - want_o) / se_o, share);
-  ASSERT(fabs(r.share_pt - want_o) <= RATIO_TOL_SE * se_o + 1e-9);
+  printf("ratio auto offline, the farm's share %.3f\n", share);
+  ratio_check_offline(&ref, &rp, r.share_pt, "ratio auto offline (ibpt-render's rule)");
   ibpt_render_result_free(&r);
   free(blob.base);
 }

@@ -17,6 +17,7 @@
 #include "ibpt/device.h"
 #include "camera/camera.h"
 #include "integrator/surface.h"
+#include "ratio_ref.h"
 #include "render_util.h"
 #include "pbr_ref.h"
 #include "test_util.h"
@@ -772,15 +773,19 @@ static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev) {
  * cost 1.8x LT the cheaper technique took the launches, PT never merged
  * the chunks the variance needs, and the render stayed at 1:1 (CI's
  * failure of test_farm's offline comparison). Each technique's pilot
- * chunks are now counted 1:1, so both techniques reach the count on any
- * machine; the split then moves off 1:1 (cornell-caustic's PT share is
- * near 0.7) with exactly 2N passes. */
+ * chunks are now counted 1:1, so both techniques merge the chunks on any
+ * machine; the share is then the rule's on an independent, machine-free
+ * estimate of the variances and the costs this render measured (within
+ * RATIO_TOL_SE standard errors: no fixed distance from 1:1, which the
+ * costs of another machine can bring the rule to), with exactly 2N
+ * passes. */
 static void test_ratio_auto_short(ibpt_device_t **devs, int ndev) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, 64, 64, &blob), 0);
   ibpt_render_opts_t o = {0};
+  ratio_progress_t rp = {{0, 0}, {0, 0}, {0, 0}};
   o.technique = IBPT_TECHNIQUE_IBPT;
   o.spp = 64;
   o.seed = 11;
@@ -789,14 +794,23 @@ static void test_ratio_auto_short(ibpt_device_t **devs, int ndev) {
    * pass here, the case where the time-keyed launches starved PT. */
   o.pt_boost = IBPT_PT_BOOST_MAX;
   o.ratio_auto = 1;
+  o.on_progress = ratio_on_progress;
+  o.user = &rp;
   ibpt_render_result_t r;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob.base, blob.len, &o, &r, &diag), 0);
   printf("ratio auto, 64 spp with the default chunks: PT share %.3f, %llu PT + %llu LT spp\n", r.share_pt,
          (unsigned long long)r.spp_pt, (unsigned long long)r.spp_lt);
   ASSERT_EQ_INT((int)(r.spp_pt + r.spp_lt), 128);
-  ASSERT(fabs(r.share_pt - 0.5) > 0.05);
-  ASSERT(r.spp_pt != 64);
+  /* The independent variances, on device 0 with the same map. */
+  uint8_t *map = malloc(64 * 64);
+  ASSERT(map != NULL);
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, IBPT_PT_BOOST_MAX, map, &diag), 0);
+  ASSERT_EQ_INT(ibpt_device_set_pt_map(devs[0], map, IBPT_PT_BOOST_MAX, &diag), 0);
+  free(map);
+  ratio_ref_t ref;
+  ratio_reference(devs[0], &blob, o.seed, IBPT_PT_BOOST_MAX, &ref);
+  ratio_check_offline(&ref, &rp, r.share_pt, "ratio auto, 64 spp");
   ibpt_render_result_free(&r);
   free(blob.base);
 }
@@ -806,6 +820,16 @@ int main(void) {
   ibpt_device_t *devs[2];
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
+  /* IBPT_TEST_ONLY=ratio_auto: the --ratio auto checks alone (their runs
+   * with IBPT_FAULT_SLOW_PASS, a machine where one technique is slower). */
+  const char *only = getenv("IBPT_TEST_ONLY");
+  if (only && !strcmp(only, "ratio_auto")) {
+    test_ratio_auto_unbiased(devs, ndev);
+    test_ratio_auto_short(devs, ndev);
+    for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+    printf("test_render: the ratio auto checks passed\n");
+    return 0;
+  }
   test_determinism(devs, ndev);
   test_launch_size_independence(devs, ndev);
   test_pt_map(devs, ndev);
