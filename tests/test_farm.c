@@ -435,7 +435,22 @@ static void test_ratio_auto_restart(ibpt_device_t **devs, const char *data, cons
   ASSERT_EQ_INT(npt + nlt, 2 * (int)spp);
   ASSERT_EQ_INT((int)farm_num(j, "spp_target_pt"), npt);
   ASSERT_EQ_INT((int)farm_num(j, "spp_target_lt"), nlt);
-  ASSERT(npt != (int)spp); /* the chosen split, not 1:1 */
+  /* The chosen split, as the daemon logged it right before the kill (not
+   * "not 1:1": the rule gives 1:1 counts where PT's cost over LT's is
+   * V_pt / V_lt, 2.3 here, within the costs of real machines). */
+  FILE *lf = fopen(log, "r");
+  ASSERT(lf != NULL);
+  char line[1024], want[64];
+  unsigned lpt = 0, llt = 0;
+  snprintf(want, sizeof(want), "job %s: ratio auto: PT gets", id);
+  while (fgets(line, sizeof(line), lf)) {
+    char *at = strstr(line, want), *tg = at ? strstr(at, "targets ") : NULL;
+    if (tg) ASSERT_EQ_INT(sscanf(tg, "targets %u PT + %u LT spp", &lpt, &llt), 2);
+  }
+  fclose(lf);
+  printf("ratio auto before the kill: targets %u PT + %u LT spp logged\n", lpt, llt);
+  ASSERT_EQ_INT((int)lpt, npt);
+  ASSERT_EQ_INT((int)llt, nlt);
   cJSON_Delete(j);
   int spt, slt;
   float *farm = job_image(id, &spt, &slt);
