@@ -85,6 +85,15 @@ set_tests_properties(test_render_cli PROPERTIES LABELS "integration;opencl" TIME
 # The farm, end to end.
 ibpt_test(test_farm LABELS integration opencl network LIBS ${IBPT_FARM_LIBS}
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)
+# The ratio auto checks on a machine where one technique runs 3x slower
+# (IBPT_FAULT_SLOW_PASS, device/device.c): the class of CI's failure, a
+# result that depends on the relative speed of the techniques.
+add_test(NAME test_render.ratio_auto_lt_slow COMMAND test_render)
+set_tests_properties(test_render.ratio_auto_lt_slow PROPERTIES LABELS "integration;opencl" TIMEOUT 300
+  SKIP_RETURN_CODE 77 ENVIRONMENT "${IBPT_TEST_ENV};IBPT_TEST_ONLY=ratio_auto;IBPT_FAULT_SLOW_PASS=lt:3")
+add_test(NAME test_farm.ratio_auto_pt_slow COMMAND test_farm ${IBPT_FARM_ARGS})
+set_tests_properties(test_farm.ratio_auto_pt_slow PROPERTIES LABELS "integration;opencl;network" TIMEOUT 300
+  SKIP_RETURN_CODE 77 ENVIRONMENT "${IBPT_TEST_ENV};${IBPT_FARM_ENV};IBPT_TEST_ONLY=ratio;IBPT_FAULT_SLOW_PASS=pt:3")
 # Crashes and restarts of workers and daemon while a job renders.
 ibpt_test(test_faults LABELS integration opencl network LIBS ${IBPT_FARM_LIBS} ibpt_daemon_state PkgConfig::SQLITE
   ARGS ${IBPT_FARM_ARGS} ENV ${IBPT_FARM_ENV} TIMEOUT 900)

@@ -752,37 +752,44 @@ static void test_default_tokens(void) {
   printf("a daemon without --auth made its own admin and worker tokens (only their hashes in auth.json)\n");
 }
 
+/* The slow connection's state: 1 while the daemon holds it open (one
+ * more byte of its never-ending header sent), 0 once it is cut off (a
+ * failed send, EOF, an error, or any response). */
+static int slowloris_open(int fd, int drip) {
+  if (drip && send(fd, "a", 1, MSG_NOSIGNAL) != 1) return 0;
+  char c;
+  ssize_t r = recv(fd, &c, 1, MSG_DONTWAIT);
+  return r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK);
+}
+
 static void test_slowloris(void) {
   int fd = farm_connect(g_d.http);
   ASSERT(fd >= 0);
   const char *start = "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow: ";
   ASSERT(send(fd, start, strlen(start), MSG_NOSIGNAL) > 0);
-  double t0 = farm_now(), closed_at = -1;
+  double t0 = farm_now(), closed_at = -1, dripped = t0;
   int served = 0;
+  /* One more byte of the header each second; other requests back to back
+   * meanwhile, each counted as served only if the slow connection was
+   * still open after it came back (so it was not held until the cut-off,
+   * on a machine of any speed: no bound on its seconds). */
   while (farm_now() - t0 < 30) {
-    /* One more byte of the never-ending header each second. */
-    if (send(fd, "a", 1, MSG_NOSIGNAL) != 1) {
+    double now = farm_now();
+    int drip = now - dripped >= 1.0;
+    if (drip) dripped = now;
+    if (!slowloris_open(fd, drip)) {
       closed_at = farm_now() - t0;
       break;
     }
-    char c;
-    ssize_t r = recv(fd, &c, 1, MSG_DONTWAIT);
-    if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK)) {
-      closed_at = farm_now() - t0;
-      break;
-    }
-    if (r > 0) { /* an error response before closing counts as cut off too */
-      closed_at = farm_now() - t0;
-      break;
-    }
-    /* Meanwhile others are served. */
-    double q0 = farm_now();
     cJSON *j = farm_get_json(g_d.http, "/api/v1/jobs");
     ASSERT(j != NULL);
     cJSON_Delete(j);
-    ASSERT(farm_now() - q0 < 5.0); /* not held until the cut-off (a loaded machine: seconds) */
+    if (!slowloris_open(fd, 0)) {
+      closed_at = farm_now() - t0;
+      break;
+    }
     served++;
-    sleep(1);
+    usleep(100000);
   }
   close(fd);
   printf("slowloris: cut off after %.1f s while %d other requests were served\n", closed_at, served);
@@ -1054,9 +1061,9 @@ int main(int argc, char **argv) {
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
   /* IBPT_TEST_ONLY=auto runs the ratio=auto checks alone (their runs on
-   * a skewed or loaded machine). */
+   * a skewed or loaded machine), =ratio those but the restart. */
   const char *only = getenv("IBPT_TEST_ONLY");
-  int all = !only || strcmp(only, "auto");
+  int all = !only || (strcmp(only, "auto") && strcmp(only, "ratio"));
   if (all) test_render_and_status(devs, ndev);
   test_ratio_auto(devs, ndev, IBPT_PT_BOOST_DEFAULT);
   /* The largest map multiplies a PT pass's cost, as a machine where PT
@@ -1073,7 +1080,7 @@ int main(int argc, char **argv) {
     test_caps();
     test_tls();
   }
-  test_ratio_auto_restart(devs, data, auth);
+  if (!only || strcmp(only, "ratio")) test_ratio_auto_restart(devs, data, auth);
   /* Everything leaves cleanly on SIGTERM. */
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);

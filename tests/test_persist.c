@@ -597,7 +597,7 @@ static void test_group_status(void) {
     char q[300];
     snprintf(q, sizeof(q), "frames=1..3&seed=4&width=%d&height=%d&spp=%d&name=walk", 2 * SIZE, 2 * SIZE, spp);
     char *gid = farm_fixture_submit(&g_f, q);
-    double seen_eta = -1, seen_at = 0, seen_progress = 0, t_end = 0;
+    double seen_eta = -1, seen_at = 0, seen_progress = 0, t_end = 0, first_at = -1, first_progress = 0, seen_rate = 0;
     int shown = 0;
     for (double t0 = farm_now(); farm_now() - t0 < 600;) {
       cJSON *g = farm_job_get_wait(g_f.d.http, gid);
@@ -609,10 +609,16 @@ static void test_group_status(void) {
       int over = farm_num(g, "frames_done") == 3;
       ASSERT(pr >= 0 && pr <= 1);
       if (!over) ASSERT(pr < 1);
-      if (!over && cJSON_IsNumber(eta) && seen_eta < 0 && pr >= 0.2 && pr <= 0.7) {
+      if (!over && pr > 0 && first_at < 0) { /* its first merge: from here it renders */
+        first_at = farm_now();
+        first_progress = pr;
+      }
+      if (!over && cJSON_IsNumber(eta) && seen_eta < 0 && pr >= 0.2 && pr <= 0.7 && first_at >= 0 &&
+          pr - first_progress >= 0.1) {
         seen_eta = eta->valuedouble;
         seen_at = farm_now();
         seen_progress = pr;
+        seen_rate = (pr - first_progress) / (seen_at - first_at); /* progress per second so far */
         ASSERT(seen_eta > 0);
       }
       if (!over && !shown && !strcmp(farm_str(g, "state"), "running")) { /* the client's view, mid-run */
@@ -662,12 +668,17 @@ static void test_group_status(void) {
       ASSERT(attempt < 4);
       continue;
     }
-    double took = t_end - seen_at;
-    printf("animation %s (3 frames of %d spp): at %.0f%% its ETA was %.1f s, it took %.1f s more; ended at "
-           "100%% with no ETA\n", gid, spp, 100 * seen_progress, seen_eta, took);
+    double took = t_end - seen_at, rest = (1 - seen_progress) / seen_rate;
+    printf("animation %s (3 frames of %d spp): at %.0f%% its ETA was %.1f s; its progress so far, at %.3f per "
+           "second, said %.1f s; it took %.1f s more; ended at 100%% with no ETA\n",
+           gid, spp, 100 * seen_progress, seen_eta, seen_rate, rest, took);
     /* One worker: the ETA has the right size (its units, the work of
-     * every frame left), loosely: a shared machine's speed varies. */
-    ASSERT(seen_eta < 6 * took + 3 && seen_eta > took / 6 - 3);
+     * every frame left) against the rest at the speed the group showed
+     * up to then, measured here; not against the time it then took, which
+     * a shared machine's load can stretch or shrink any number of times
+     * after the ETA was read. Loosely: the daemon times device seconds,
+     * this its merged progress at 0.1 s polls. */
+    ASSERT(seen_eta < 6 * rest + 3 && seen_eta > rest / 6 - 3);
     free(gid);
     break;
   }
