@@ -1061,7 +1061,8 @@ int main(int argc, char **argv) {
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
   /* IBPT_TEST_ONLY=auto runs the ratio=auto checks alone (their runs on
-   * a skewed or loaded machine), =ratio those but the restart. */
+   * a skewed or loaded machine), =ratio the first alone (at the default
+   * map; with IBPT_FAULT_SLOW_PASS it is the skewed machine). */
   const char *only = getenv("IBPT_TEST_ONLY");
   int all = !only || (strcmp(only, "auto") && strcmp(only, "ratio"));
   if (all) test_render_and_status(devs, ndev);
@@ -1069,7 +1070,7 @@ int main(int argc, char **argv) {
   /* The largest map multiplies a PT pass's cost, as a machine where PT
    * runs much slower than LT would (CI's, where the offline share stayed
    * at 1:1): the same checks hold. */
-  test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
+  if (!only || strcmp(only, "ratio")) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
   if (all) {
     test_kill_worker(devs, ndev);
     test_bad_input_while_running();
