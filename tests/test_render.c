@@ -206,6 +206,14 @@ static double punctual_radiance(const punctual_case_t *pc, const double x[3], in
   return 0.5 / M_PI * pc->intensity[c] * f * cos_plane / r2;
 }
 
+/* Loads and compiles the scene at `path` (width/height 0 keep the scene's)
+ * into `*blob` (the caller frees blob->base) and returns its camera. */
+static camera_t load_camera(const char *path, uint32_t width, uint32_t height, ibpt_buf_t *blob) {
+  ASSERT_EQ_INT(load_blob(path, width, height, blob), 0);
+  scene_t sc = scene_view((const unsigned char *)blob->base);
+  return camera_load(&sc);
+}
+
 /* Renders BATCHES batches (seeds seed0, seed0 + 1, ...) and returns the
  * mean of every 4x4-pixel tile per batch and channel, [batch][tile][c],
  * malloc'ed. */
@@ -243,9 +251,7 @@ static void test_punctual(ibpt_device_t **devs, int ndev, ibpt_technique_t tech,
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), pc->scene);
   ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, 0, 0, &blob), 0);
-  scene_t sc = scene_view((const unsigned char *)blob.base);
-  camera_t cam = camera_load(&sc);
+  camera_t cam = load_camera(path, 0, 0, &blob);
   uint32_t w = cam.width, hh = cam.height, tiles_x = w / 4, ntiles = tiles_x * (hh / 4);
   double *expect = calloc((size_t)ntiles * 3, sizeof(double));
   for (uint32_t y = 0; y < hh; y++)
@@ -319,9 +325,7 @@ static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_technique_t tech
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/%s", test_source_dir(), scene);
   ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, 0, 0, &blob), 0);
-  scene_t sc = scene_view((const unsigned char *)blob.base);
-  camera_t cam = camera_load(&sc);
+  camera_t cam = load_camera(path, 0, 0, &blob);
   uint32_t w = cam.width, hh = cam.height, tiles_x = w / 4, ntiles = tiles_x * (hh / 4);
   double *expect = calloc(ntiles, sizeof(double));
   for (uint32_t y = 0; y < hh; y++)
@@ -362,6 +366,84 @@ static void test_pbr_plate(ibpt_device_t **devs, int ndev, ibpt_technique_t tech
   }
   printf("%s %s: image mean %.5f, reference %.5f; %u tiles x 3 channels within %.1f standard "
          "errors (worst %.2f)\n", scene, tn, sum / compared, sum_e / compared, compared / 3, TOL_SE, worst);
+  free(expect);
+  free(tile);
+  free(blob.base);
+}
+
+/*
+ * A Blender-exported normal map (tests/data/gltf/normalmap*.glb,
+ * tools/make_gltf_normalmap.py): a diffuse PBR plane (base 0.8, roughness
+ * 1) seen straight down under a sun of irradiance 3 from (0, 1, -1) / sqrt 2,
+ * its map's quadrants tilted to +X, +Y (up the image), -Y and flat. With
+ * the exporter's tangents and with tangents derived from the UVs, every
+ * 4x4 tile away from the quadrant borders and the plate's wrapped edge
+ * must equal E f cos of the quadrant's known shading normal (the
+ * independent plastic reference of pbr_ref.h) within TOL_SE standard
+ * errors plus 1%: a flipped bitangent puts +Y's light on -Y (4x off).
+ */
+static void test_normal_map(ibpt_device_t **devs, int ndev, const char *model) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/tests/data/gltf/%s", test_source_dir(), model);
+  ibpt_buf_t blob;
+  camera_t cam = load_camera(path, 64, 64, &blob);
+  uint32_t w = cam.width, hh = cam.height, tiles_x = w / 4, ntiles = tiles_x * (hh / 4);
+  const double sun[3] = {0, M_SQRT1_2, -M_SQRT1_2}, irradiance = 3.0;
+  double *expect = calloc(ntiles, sizeof(double));
+  ASSERT(expect);
+  for (uint32_t y = 0; y < hh; y++)
+    for (uint32_t x = 0; x < w; x++)
+      for (int sy = 0; sy < 8; sy++)
+        for (int sx = 0; sx < 8; sx++) {
+          vec3 d = v3_normalize(camera_film_dir(&cam, x + (sx + 0.5f) / 8, y + (sy + 0.5f) / 8));
+          double t = -(double)cam.origin.y / d.y, px = cam.origin.x + t * d.x, pz = cam.origin.z + t * d.z;
+          double v = NAN;
+          /* Quadrants as the image shows the map: x < 0 left, z < 0 top
+           * (Blender's +y); bilinear texels blur 0.25 m around borders. */
+          if (fabs(px) > 0.3 && fabs(pz) > 0.3 && fabs(px) < 0.7 && fabs(pz) < 0.7) {
+            double tn[3] = {0, 0, 1}, n[3];
+            if (px < 0 && pz < 0) tn[0] = 0.6, tn[2] = 0.8;
+            else if (px > 0 && pz < 0) tn[1] = 0.6, tn[2] = 0.8;
+            else if (px < 0) tn[1] = -0.6, tn[2] = 0.8;
+            /* As Blender stored it (bytes of c / 2 + 1 / 2, rounded), then
+             * tangent x along +x, y up the image (-z), z out (+y). */
+            for (int i = 0; i < 3; i++) tn[i] = 2.0 * floor((tn[i] * 0.5 + 0.5) * 255.0 + 0.5) / 255.0 - 1.0;
+            double tl = sqrt(tn[0] * tn[0] + tn[1] * tn[1] + tn[2] * tn[2]);
+            n[0] = tn[0] / tl, n[1] = tn[2] / tl, n[2] = -tn[1] / tl;
+            /* A frame around n: only the dot products matter. */
+            double a[3] = {0, 0, 1};
+            double b1[3] = {a[1] * n[2] - a[2] * n[1], a[2] * n[0] - a[0] * n[2], a[0] * n[1] - a[1] * n[0]};
+            double l = sqrt(b1[0] * b1[0] + b1[1] * b1[1] + b1[2] * b1[2]);
+            for (int i = 0; i < 3; i++) b1[i] /= l;
+            double b2[3] = {n[1] * b1[2] - n[2] * b1[1], n[2] * b1[0] - n[0] * b1[2], n[0] * b1[1] - n[1] * b1[0]};
+            double o[3] = {-d.x, -d.y, -d.z}, lo[3], li[3];
+            const double *f[3] = {b1, b2, n};
+            for (int i = 0; i < 3; i++) {
+              lo[i] = o[0] * f[i][0] + o[1] * f[i][1] + o[2] * f[i][2];
+              li[i] = sun[0] * f[i][0] + sun[1] * f[i][1] + sun[2] * f[i][2];
+            }
+            v = irradiance * (0.8 * pbr_ref_f_cos(lo, li, 1.0, 1.5, 1) + pbr_ref_f_cos(lo, li, 1.0, 1.5, 2));
+          }
+          expect[(y / 4) * tiles_x + x / 4] += v / (64.0 * 16.0);
+        }
+  double *tile = render_tiles4(devs, ndev, &blob, IBPT_TECHNIQUE_PT, 2, 11000);
+  double worst = 0;
+  uint32_t compared = 0;
+  for (uint32_t t = 0; t < ntiles * 3; t++) {
+    double mean, se, e = expect[t / 3];
+    if (isnan(e)) continue;
+    compared++;
+    batch_stats(tile, BATCHES, (size_t)ntiles * 3, t, &mean, &se);
+    double err = fabs(mean - e) / (TOL_SE * se + 0.01 * e);
+    if (err > worst) worst = err;
+    if (!(err <= 1.0))
+      fprintf(stderr, "%s: tile %u channel %u: %.5f +- %.5f, reference %.5f\n", model, t / 3, t % 3, mean, se, e);
+    ASSERT(err <= 1.0);
+  }
+  /* 16 x 16 tiles, at least 2 x 2 of each quadrant away from its borders. */
+  ASSERT(compared >= 16 * 3);
+  printf("%s pt: %u tiles x 3 channels of the four normal-map quadrants match the reference (worst %.2f of "
+         "the tolerance)\n", model, compared / 3, worst);
   free(expect);
   free(tile);
   free(blob.base);
@@ -841,6 +923,9 @@ int main(void) {
     test_pbr_plate(devs, ndev, pbr_techs[t], "pbr-textured.json", checker_mean, NULL,
                    pbr_techs[t] == IBPT_TECHNIQUE_LT ? 2 * spp : 4 * spp);
   }
+  /* Normal maps of a Blender export, with and without its tangents. */
+  test_normal_map(devs, ndev, "normalmap.glb");
+  test_normal_map(devs, ndev, "normalmap-notan.glb");
   /* An OBJ quad with texture coordinates ("vt") and a texture of four
    * grey quadrants: each where the OBJ's UVs put it (issue 10). */
   test_pbr_plate(devs, ndev, IBPT_TECHNIQUE_IBPT, "pbr-textured-obj.json", 0, quadrant_base, 2);

@@ -25,6 +25,8 @@
 import bpy, json, math, os, sys, struct
 import numpy
 numpy.bool = bool  # Blender 3.4's glTF add-on still uses numpy.bool
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from blender_gltf import light  # noqa: E402
 from mathutils import Vector
 
 args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
@@ -73,20 +75,6 @@ def cube(s):
 
 def gl(v):  # Blender z-up to glTF y-up
     return [v[0], v[2], -v[1]]
-
-
-def light(name, kind, energy, loc, rot, color=(1, 1, 1), **kw):
-    ld = bpy.data.lights.new(name, kind)
-    ld.energy = energy
-    ld.color = color
-    ld.shadow_soft_size = 0
-    for k, val in kw.items():
-        setattr(ld, k, val)
-    ob = bpy.data.objects.new(name, ld)
-    ob.location = loc
-    ob.rotation_euler = rot
-    bpy.context.scene.collection.objects.link(ob)
-    return ob
 
 
 def build_main():

@@ -79,8 +79,11 @@ IBPT_DEVICE void surface_resolve_pbr(const scene_t *sc, IBPT_GLOBAL const ibpt_t
                             : frame_from_normal(n).t;
     vec3 dpdv = det != 0.0f ? v3_scale(v3_sub(v3_scale(e2, du1), v3_scale(e1, du2)), 1.0f / det)
                             : frame_from_normal(n).b;
+    /* glTF's v grows down the image and a normal map's +Y (green) points
+     * up it (the exporters' bitangent, cross(n, t) w for unmirrored UVs):
+     * the bitangent is the one of -dp/dv's side, mirrored UVs included. */
     tg = surface_ortho(dpdu, n);
-    bt = v3_scale(v3_cross(n, tg), v3_dot(v3_cross(n, tg), dpdv) < 0.0f ? -1.0f : 1.0f);
+    bt = v3_scale(v3_cross(n, tg), v3_dot(v3_cross(n, tg), dpdv) > 0.0f ? -1.0f : 1.0f);
   }
   vec3 m = v3_normalize(v3_add(v3_add(v3_scale(tg, tn.x), v3_scale(bt, tn.y)), v3_scale(n, tn.z)));
   if (ibpt_isfinite(m.x + m.y + m.z) && v3_dot(m, m) > 0.5f)

@@ -1,0 +1,19 @@
+# Helpers shared by the Blender scripts that author glTF test scenes
+# (tools/make_gltf_scenes.py, tools/make_gltf_room.py); run inside Blender.
+import bpy
+
+
+def light(name, kind, energy, loc, rot, color=(1, 1, 1), **kw):
+    """A Blender light object of radius 0 (ibpt's point lights) linked to
+    the current scene; kw sets further light-data attributes (spot_size)."""
+    ld = bpy.data.lights.new(name, kind)
+    ld.energy = energy
+    ld.color = color
+    ld.shadow_soft_size = 0
+    for k, val in kw.items():
+        setattr(ld, k, val)
+    ob = bpy.data.objects.new(name, ld)
+    ob.location = loc
+    ob.rotation_euler = rot
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
