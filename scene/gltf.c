@@ -847,7 +847,20 @@ static int choose_camera(gl_t *g, int *out) {
                      g->n_cameras);
     return *out = (int)o->camera_index, 0;
   }
-  if (o->camera_default && g->n_cameras > 0) *out = 0;
+  if (!o->camera_default) return 0;
+  /* The first perspective camera: an orthographic one (Blender exports
+   * them) is skipped, named, rather than refusing a file that was not
+   * asked for that camera; asked for by name or index, it is an error. */
+  for (int i = 0; i < g->n_cameras; i++) {
+    const char *type = get_str(g->ix_cameras[i], "type");
+    if (type && strcmp(type, "perspective") == 0) {
+      *out = i;
+      break;
+    }
+  }
+  if (*out > 0)
+    ibpt_scene_desc_warn(g->desc, "%.100s: cameras[0] is not a perspective camera (only those are supported): "
+                         "cameras[%d] is used", g->label, *out);
   return 0;
 }
 
@@ -1567,7 +1580,11 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
     }
     framing_camera(desc, first_tri, camera);
     *has_camera = 1;
-    ibpt_scene_desc_warn(desc, "%.100s: the file has no camera; a framing camera looks along -z", label);
+    if (g.n_cameras > 0)
+      ibpt_scene_desc_warn(desc, "%.100s: the file has no perspective camera (only those are supported); a "
+                           "framing camera looks along -z", label);
+    else
+      ibpt_scene_desc_warn(desc, "%.100s: the file has no camera; a framing camera looks along -z", label);
   }
 done:
   if (sc) aiReleaseImport(sc);

@@ -436,9 +436,11 @@ static const char *const tri_base =
     " \"bufferViews\": [{\"buffer\": 0, \"byteLength\": 36}, {\"buffer\": 0, \"byteOffset\": 36, \"byteLength\": 6}],"
     " \"buffers\": [{\"byteLength\": 44, \"uri\": \"data:application/octet-stream;base64," TRI_B64 "\"}]}";
 
-/* Loads tri_base with the members of `patch` (a JSON object) replaced;
- * returns the code, the reason in why[]. */
-static int load_patched(const char *patch, ibpt_scene_desc_t *d, char *why) {
+/* Loads tri_base with the members of `patch` (a JSON object) replaced,
+ * with the import options `o` (NULL: no camera wanted); returns the code,
+ * the reason in why[], the camera in *cam and *has. */
+static int load_patched_opts(const char *patch, const ibpt_gltf_opts_t *o, ibpt_scene_desc_t *d,
+                             ibpt_desc_camera_t *cam, int *has, char *why) {
   cJSON *m = cJSON_Parse(tri_base), *p = cJSON_Parse(patch);
   ASSERT(m != NULL && p != NULL);
   for (cJSON *it = p->child; it; it = it->next) {
@@ -461,16 +463,66 @@ static int load_patched(const char *patch, ibpt_scene_desc_t *d, char *why) {
   }
   ibpt_xform_t xf;
   ibpt_xform_identity(&xf);
-  ibpt_gltf_opts_t o = {&xf, NULL, -1, 0, NULL, NULL};
-  ibpt_desc_camera_t cam;
-  int has = 0;
+  ibpt_gltf_opts_t none = {&xf, NULL, -1, 0, NULL, NULL};
+  *has = 0;
   memset(d, 0, sizeof(*d));
   why[0] = '\0';
-  int err = ibpt_gltf_load_memory("tri.gltf", text, strlen(text), 0, NULL, 0, &o, d, &cam, &has, why);
+  int err = ibpt_gltf_load_memory("tri.gltf", text, strlen(text), 0, NULL, 0, o ? o : &none, d, cam, has, why);
   free(text);
   cJSON_Delete(m);
   cJSON_Delete(p);
   return err;
+}
+
+static int load_patched(const char *patch, ibpt_scene_desc_t *d, char *why) {
+  ibpt_desc_camera_t cam;
+  int has;
+  return load_patched_opts(patch, NULL, d, &cam, &has, why);
+}
+
+/*
+ * A file whose first camera is orthographic (Blender exports them) renders
+ * as its own scene from the first perspective camera, or a framing one when
+ * it has none, each named in a warning; asked for by index, the
+ * orthographic camera is an error naming it.
+ */
+static void test_gltf_orthographic_camera(void) {
+#define CAMS_ORTHO_PERSP                                                                                         \
+  "\"cameras\": [{\"type\": \"orthographic\", \"orthographic\": {\"xmag\": 1, \"ymag\": 1, \"zfar\": 10, " \
+  "\"znear\": 0.1}}, {\"type\": \"perspective\", \"perspective\": {\"yfov\": 0.7}}]"
+  const char *both = "{\"scenes\": [{\"nodes\": [0, 1, 2]}], \"nodes\": [{\"mesh\": 0}, {\"camera\": 0, "
+                     "\"translation\": [0, 0, 5]}, {\"camera\": 1, \"translation\": [0, 0, 3]}], " CAMS_ORTHO_PERSP "}";
+  const char *ortho = "{\"scenes\": [{\"nodes\": [0, 1]}], \"nodes\": [{\"mesh\": 0}, {\"camera\": 0, "
+                      "\"translation\": [0, 0, 5]}], \"cameras\": [{\"type\": \"orthographic\", "
+                      "\"orthographic\": {\"xmag\": 1, \"ymag\": 1, \"zfar\": 10, \"znear\": 0.1}}]}";
+#undef CAMS_ORTHO_PERSP
+  ibpt_xform_t xf;
+  ibpt_xform_identity(&xf);
+  ibpt_gltf_opts_t first = {&xf, NULL, -1, 1, NULL, NULL}, index0 = {&xf, NULL, 0, 0, NULL, NULL};
+  ibpt_scene_desc_t d;
+  ibpt_desc_camera_t cam;
+  int has;
+  char why[IBPT_WHY_MAX];
+  int err = load_patched_opts(both, &first, &d, &cam, &has, why);
+  if (err) fprintf(stderr, "%s\n", why);
+  ASSERT_EQ_INT(err, 0);
+  ASSERT_EQ_INT(has, 1);
+  ASSERT_NEAR(cam.origin[2], 3.0, 1e-6); /* camera 1's node */
+  ASSERT_NEAR(cam.fov_y_degrees, 0.7 * 180.0 / M_PI, 1e-4);
+  ASSERT_EQ_INT(count_in(d.warnings, "cameras[0] is not a perspective camera"), 1);
+  ASSERT_STR_CONTAINS(d.warnings, "cameras[1] is used");
+  ibpt_scene_desc_free(&d);
+  err = load_patched_opts(ortho, &first, &d, &cam, &has, why);
+  if (err) fprintf(stderr, "%s\n", why);
+  ASSERT_EQ_INT(err, 0);
+  ASSERT_EQ_INT(has, 1);
+  ASSERT_STR_CONTAINS(d.warnings, "no perspective camera (only those are supported); a framing camera");
+  ibpt_scene_desc_free(&d);
+  err = load_patched_opts(both, &index0, &d, &cam, &has, why);
+  ASSERT(err != 0);
+  ASSERT_STR_CONTAINS(why, "cameras[0]");
+  ASSERT_STR_CONTAINS(why, "only perspective cameras are supported (this one is \"orthographic\")");
+  ibpt_scene_desc_free(&d);
 }
 
 #define TEX_MAT "\"materials\": [{\"pbrMetallicRoughness\": {\"baseColorTexture\": {\"index\": 0}}}]"
@@ -652,6 +704,8 @@ int main(void) {
   test_gltf_assimp_shapes_refused();
   printf("caps\n");
   test_gltf_caps();
+  printf("orthographic camera\n");
+  test_gltf_orthographic_camera();
   cJSON_Delete(exp);
   printf("test_gltf: all passed\n");
   return 0;
