@@ -2,16 +2,16 @@
  * Compares two EXR images by region means (a 3 x 4 grid and the whole
  * image) and prints a Markdown table: ibpt's RGB, the reference's and the
  * ratio of their luminances. Used by bench/run_gltf_compare.sh (ibpt
- * against Cycles on the same glTF file).
- *   exr_regions IBPT.exr REFERENCE.exr
+ * against Cycles on the same glTF file). --grid RxC picks another grid
+ * (1..64 each way).
+ *   exr_regions [--grid RxC] IBPT.exr REFERENCE.exr
  */
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "ibpt/image.h"
 
-#define GRID_Y 3
-#define GRID_X 4
 
 static void region_mean(const float *rgb, int w, int x0, int x1, int y0, int y1, double out[3]) {
   double s[3] = {0, 0, 0};
@@ -30,8 +30,18 @@ static void row(const char *name, const double a[3], const double b[3]) {
 }
 
 int main(int argc, char **argv) {
+  int GRID_Y = 3, GRID_X = 4;
+  if (argc == 5 && strcmp(argv[1], "--grid") == 0) {
+    if (sscanf(argv[2], "%dx%d", &GRID_Y, &GRID_X) != 2 || GRID_Y < 1 || GRID_X < 1 || GRID_Y > 64 ||
+        GRID_X > 64) {
+      fprintf(stderr, "exr_regions: --grid %s: want RxC, 1..64 each\n", argv[2]);
+      return 2;
+    }
+    argv += 2;
+    argc -= 2;
+  }
   if (argc != 3) {
-    fprintf(stderr, "usage: exr_regions IBPT.exr REFERENCE.exr\n");
+    fprintf(stderr, "usage: exr_regions [--grid RxC] IBPT.exr REFERENCE.exr\n");
     return 2;
   }
   int w[2], h[2];

@@ -17,6 +17,14 @@
 # its decoded (linear) texels, so that Cycles filters after decoding, as the
 # glTF spec and ibpt do (Cycles 3.4 interpolates 8-bit sRGB texels and
 # decodes afterwards); CYCLES_SEED=S sets the sampling seed.
+# For an ibpt scene that imports the model (bench/results/gltf-handson-vm.md):
+# CYCLES_CAMERA=NAME renders that camera; CYCLES_ENV_MAP=FILE lights the
+# world with that equirectangular map (closest texels, as ibpt), turned by
+# CYCLES_ENV_ROT degrees about the up axis (ibpt's "rotation") and scaled
+# by CYCLES_ENV_STRENGTH; CYCLES_PLACE="SCALE RY TX TY TZ" moves every
+# imported object as an import's transform {"scale", "rotate": [0, 1, 0,
+# RY], "translate"} does in ibpt's y-up frame (applied after the file's
+# own transforms, so to the camera too).
 import bpy, sys, os, math
 import numpy
 numpy.bool = bool  # Blender 3.4's glTF add-on still uses numpy.bool
@@ -29,6 +37,24 @@ sc = bpy.context.scene
 cams = [o for o in bpy.data.objects if o.type == 'CAMERA']
 if cams:
     sc.camera = cams[0]
+    want = os.environ.get("CYCLES_CAMERA")
+    if want:
+        sc.camera = bpy.data.objects[want]
+place = os.environ.get("CYCLES_PLACE")
+if place:
+    from mathutils import Matrix
+    ps, ry, tx, ty, tz = (float(x) for x in place.split())
+    # y-up (x, y, z) is Blender's (x, -z, y): a turn about +y is one about +z_b.
+    m = Matrix.Translation((tx, -tz, ty)) @ Matrix.Rotation(math.radians(ry), 4, 'Z') @ Matrix.Scale(ps, 4)
+    # Under a parent, so that animated roots (whose F-curves set their own
+    # transforms at every frame) are placed too.
+    holder = bpy.data.objects.new("ibpt-place", None)
+    sc.collection.objects.link(holder)
+    holder.matrix_world = m
+    for o in list(bpy.data.objects):
+        if o.parent is None and o is not holder:
+            o.parent = holder
+            o.matrix_parent_inverse = Matrix.Identity(4)
 for o in bpy.data.objects:
     if o.type == 'LIGHT':
         o.data.shadow_soft_size = 0.0
@@ -75,6 +101,20 @@ for m in bpy.data.materials:
 w = bpy.data.worlds.new("black"); sc.world = w; w.use_nodes = True
 w.node_tree.nodes["Background"].inputs[0].default_value = (1, 1, 1, 1)
 w.node_tree.nodes["Background"].inputs[1].default_value = env
+emap = os.environ.get("CYCLES_ENV_MAP")
+if emap:
+    nt = w.node_tree
+    et = nt.nodes.new("ShaderNodeTexEnvironment")
+    et.image = bpy.data.images.load(os.path.abspath(emap))
+    et.interpolation = 'Closest'
+    mp = nt.nodes.new("ShaderNodeMapping")
+    # ibpt looks a direction up turned back by the rotation: the map turns by +rotation.
+    mp.inputs["Rotation"].default_value = (0, 0, -math.radians(float(os.environ.get("CYCLES_ENV_ROT", "0"))))
+    tc = nt.nodes.new("ShaderNodeTexCoord")
+    nt.links.new(tc.outputs["Generated"], mp.inputs["Vector"])
+    nt.links.new(mp.outputs["Vector"], et.inputs["Vector"])
+    nt.links.new(et.outputs["Color"], nt.nodes["Background"].inputs[0])
+    nt.nodes["Background"].inputs[1].default_value = float(os.environ.get("CYCLES_ENV_STRENGTH", "1"))
 sc.render.engine = 'CYCLES'
 c = sc.cycles
 c.device = 'CPU'; c.samples = spp; c.seed = int(os.environ.get("CYCLES_SEED", "0")); c.use_denoising = False; c.use_adaptive_sampling = False
