@@ -734,6 +734,19 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
       if ((unsigned char)*s < 0x20 || *s == 0x7f)
         return usage_error(c, "--name must not contain control characters");
     ibpt_query_add(q, "name", n);
+  } else if (p->npos > 0) {
+    /* A glTF model travels as scene.glb or scene.gltf (client/bundle.c),
+     * which would name the job: its own file name does, as --help says
+     * ("the scene's name"; a JSON scene's is its "name" or path). A name
+     * --name would refuse is left to the daemon's default. */
+    const char *m = p->pos[0], *base = strrchr(m, '/');
+    base = base ? base + 1 : m;
+    size_t n = strlen(base);
+    int model = (n > 4 && strcasecmp(base + n - 4, ".glb") == 0) || (n > 5 && strcasecmp(base + n - 5, ".gltf") == 0);
+    int clean = n < IBPT_SCENE_MAX_NAME;
+    for (const char *s = base; *s && clean; s++)
+      if ((unsigned char)*s < 0x20 || *s == 0x7f) clean = 0;
+    if (model && clean) ibpt_query_add(q, "name", base);
   }
   if (v[S_REQUIRE]) ibpt_query_add(q, "require", v[S_REQUIRE]); /* the daemon checks the tags */
   if (v[S_FRAMES]) {

@@ -981,6 +981,13 @@ static void test_commands(void) {
   ASSERT_STR_EQ(srv.target, "/api/v1/jobs");
   run_free(&r);
 
+  /* A glTF model is sent as scene.glb: the job is named by its own file. */
+  snprintf(scene, sizeof(scene), "%s/tests/data/gltf/normalmap.glb", test_source_dir());
+  r = run_cli("submit", "--json", scene, NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_EQ(srv.target, "/api/v1/jobs?name=normalmap.glb");
+  run_free(&r);
+
   /* Refused before anything is sent. */
   int before = srv.requests;
   static const char *const usage[][8] = {
