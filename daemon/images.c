@@ -376,7 +376,8 @@ static void encode_after(uv_work_t *w, int status) {
       }
     }
   }
-  ibpt_log_line(IBPT_LOG_ERROR, NULL,
+  /* Every encode is logged (its cost); only a failed one is an error. */
+  ibpt_log_line(e->err ? IBPT_LOG_ERROR : IBPT_LOG_INFO, NULL,
                 "image of job %s (%s, %llu+%llu spp): %s; %.1f ms on the loop (longest turn %.1f "
                 "ms, %d restarts), "
                 "%.0f ms in the pool, %zu bytes\n",

@@ -487,6 +487,8 @@ static void test_reload(void) {
 /* Class: a log line of the daemon or a worker without a timestamp and a
  * level, or one that is not JSON under --log-format json. Checks every
  * line of `file`; counts lines with a job and with a worker field. */
+static int g_image_lines; /* the daemon's "image of job" lines of made images */
+
 static void check_json_log(const char *file, int *with_job, int *with_worker) {
   farm_buf_t b;
   char path[400];
@@ -509,6 +511,13 @@ static void check_json_log(const char *file, int *with_job, int *with_worker) {
     ASSERT(!strcmp(level, "error") || !strcmp(level, "warn") || !strcmp(level, "info") || !strcmp(level, "debug"));
     ASSERT(cJSON_IsString(cJSON_GetObjectItemCaseSensitive(o, "msg")));
     ASSERT(!strncmp(farm_str(o, "prog"), "ibpt-", 5));
+    /* An image written or encoded is no error (it was logged as one). */
+    const char *msg = farm_str(o, "msg");
+    if (!strncmp(msg, "image of job ", 13) && !strstr(msg, "in the pool, 0 bytes")) {
+      if (!strcmp(level, "error")) fprintf(stderr, "%s: an image that was made, logged as an error: %s\n", file, msg);
+      ASSERT(strcmp(level, "error") != 0);
+      g_image_lines++;
+    }
     *with_job += cJSON_IsNumber(cJSON_GetObjectItemCaseSensitive(o, "job"));
     *with_worker += cJSON_IsNumber(cJSON_GetObjectItemCaseSensitive(o, "worker"));
     cJSON_Delete(o);
@@ -521,6 +530,7 @@ static void test_json_logs(void) {
   int job = 0, worker = 0, wjob = 0, wworker = 0;
   check_json_log("daemon.log", &job, &worker);
   ASSERT(job > 0 && worker > 0);
+  ASSERT(g_image_lines > 0); /* the jobs' final images */
   check_json_log("worker0.log", &wjob, &wworker); /* wa */
   check_json_log("worker1.log", &wjob, &wworker); /* wb */
   printf("logs: every line of the daemon and the workers is JSON with ts, level, prog, msg (%d with a job, %d with "
