@@ -62,6 +62,8 @@ cJSON *frames_group_json(daemon_t *d, uint64_t group) {
   ibpt_progress_t gp;
   memset(&gp, 0, sizeof(gp));
   double secs[2] = {0, 0}, samples[2] = {0, 0}, rate_s = 0, rate_n = 0, mean = 0;
+  /* The frames done, for a rate while no rendering frame has one yet. */
+  double done_spp[2] = {0, 0}, done_elapsed = 0;
   int rendering = 0;
   int32_t first = 0, last = 0;
   const job_t *any = NULL;
@@ -102,6 +104,10 @@ cJSON *frames_group_json(daemon_t *d, uint64_t group) {
       else rate_n += jp.rate;
     }
     cJSON_AddItemToArray(frames, f);
+    if (j->state == JOB_DONE) {
+      done_elapsed += job_elapsed(d, j);
+      for (int t = 0; t < 2; t++) done_spp[t] += (double)j->merged[t];
+    }
     if (job_ended(j)) {
       ended++;
       failed += j->state == JOB_FAILED;
@@ -131,9 +137,23 @@ cJSON *frames_group_json(daemon_t *d, uint64_t group) {
   ibpt_progress_eval(&gp, &ge);
   int seconds = gp.cost[0] > 0 || gp.cost[1] > 0; /* the units of ge's work */
   double rate = seconds ? rate_s : rate_n, eta = -1;
+  if (!(rate > 0) && running && done_elapsed > 0) {
+    /* A frame renders but has no rate of its own yet (its first second
+     * and two results): on a farm that renders the frames one after
+     * another (frames of a few seconds each) that is most of the time, and
+     * the ETA was null. The frames done give the rate instead: their work,
+     * in the units of ge, over the seconds they rendered (frames rendered
+     * side by side count their seconds each: then an ETA too long). */
+    ibpt_progress_t dp = gp;
+    ibpt_progress_eval_t de;
+    for (int t = 0; t < 2; t++) dp.target[t] = dp.done[t] = (uint64_t)done_spp[t];
+    dp.done_flag = 1;
+    ibpt_progress_eval(&dp, &de);
+    if (de.work_done > 0) rate = de.work_done / done_elapsed;
+  }
   if (gp.target[0] + gp.target[1] > 0) {
     progress = ge.fraction;
-    if (ended < n && rendering && rate > 0 && ge.work_left >= 0) eta = ge.work_left / rate;
+    if (ended < n && (rendering || running) && rate > 0 && ge.work_left >= 0) eta = ge.work_left / rate;
   } else {
     progress = n ? mean / n : 0; /* frames with a time limit only: no work to sum */
   }

@@ -598,7 +598,7 @@ static void test_group_status(void) {
     snprintf(q, sizeof(q), "frames=1..3&seed=4&width=%d&height=%d&spp=%d&name=walk", 2 * SIZE, 2 * SIZE, spp);
     char *gid = farm_fixture_submit(&g_f, q);
     double seen_eta = -1, seen_at = 0, seen_progress = 0, t_end = 0;
-    int shown = 0;
+    int shown = 0, after_first = 0;
     for (double t0 = farm_now(); farm_now() - t0 < 600;) {
       cJSON *g = farm_job_get_wait(g_f.d.http, gid);
       ASSERT(g != NULL);
@@ -609,6 +609,14 @@ static void test_group_status(void) {
       int over = farm_num(g, "frames_done") == 3;
       ASSERT(pr >= 0 && pr <= 1);
       if (!over) ASSERT(pr < 1);
+      /* Once a frame is done its rate stands for the next ones: an ETA
+       * even while the frame rendering now has no rate of its own (it was
+       * null for the first seconds of every frame). */
+      if (!over && farm_num(g, "frames_done") >= 1 && !strcmp(farm_str(g, "state"), "running")) {
+        if (!cJSON_IsNumber(eta)) fprintf(stderr, "animation %s: running, a frame done, no ETA\n", gid);
+        ASSERT(cJSON_IsNumber(eta));
+        after_first++;
+      }
       if (!over && cJSON_IsNumber(eta) && seen_eta < 0 && pr >= 0.2 && pr <= 0.7) {
         seen_eta = eta->valuedouble;
         seen_at = farm_now();
@@ -664,7 +672,8 @@ static void test_group_status(void) {
     }
     double took = t_end - seen_at;
     printf("animation %s (3 frames of %d spp): at %.0f%% its ETA was %.1f s, it took %.1f s more; ended at "
-           "100%% with no ETA\n", gid, spp, 100 * seen_progress, seen_eta, took);
+           "100%% with no ETA; an ETA in all %d looks after its first frame\n", gid, spp, 100 * seen_progress,
+           seen_eta, took, after_first);
     /* One worker: the ETA has the right size (its units, the work of
      * every frame left), loosely: a shared machine's speed varies. */
     ASSERT(seen_eta < 6 * took + 3 && seen_eta > took / 6 - 3);
