@@ -166,9 +166,14 @@ static int tar_error(struct archive *a, const tar_buf_t *t, const char *scene, s
                        archive_error_string(a) ? archive_error_string(a) : "libarchive failed");
 }
 
-/* Appends the mesh file `name` (resolved against `dir`) to the tar. */
+/* Appends the file `name` (resolved against `dir`) to the tar; `from` is
+ * the part of the scene that names it (its messages say so), NULL for the
+ * model sent as the scene. */
 static int add_mesh(struct archive *a, const tar_buf_t *t, const char *scene, size_t cap,
-                    const char *dir, const char *name, const char *entry, char *chunk, ibpt_diag_t *diag) {
+                    const char *dir, const char *name, const char *from, const char *entry, char *chunk,
+                    ibpt_diag_t *diag) {
+  char what[160];
+  snprintf(what, sizeof(what), "%s%s", from ? from : "", from ? ": " : "");
   size_t pn = strlen(dir) + strlen(name) + 2;
   char *path = malloc(pn);
   if (path == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
@@ -177,13 +182,13 @@ static int add_mesh(struct archive *a, const tar_buf_t *t, const char *scene, si
   int fd = open(path, O_RDONLY | O_CLOEXEC);
   struct stat st;
   if (fd < 0) {
-    err = ibpt_diag_set(diag, IBPT_EIO, "%s: mesh \"%s\": %s", scene, name, strerror(errno));
+    err = ibpt_diag_set(diag, IBPT_EIO, "%s: %s\"%s\": %s", scene, what, name, strerror(errno));
   } else if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-    err = ibpt_diag_set(diag, IBPT_EIO, "%s: mesh \"%s\": not a regular file", scene, name);
+    err = ibpt_diag_set(diag, IBPT_EIO, "%s: %s\"%s\": not a regular file", scene, what, name);
   } else if ((unsigned long long)st.st_size > IBPT_MESH_FILE_MAX) {
     err = ibpt_diag_set(diag, IBPT_ETOOBIG,
-                        "%s: mesh \"%s\": %lld bytes exceed the cap of %u (IBPT_MESH_FILE_MAX)",
-                        scene, name, (long long)st.st_size, IBPT_MESH_FILE_MAX);
+                        "%s: %s\"%s\": %lld bytes exceed the cap of %u (IBPT_MESH_FILE_MAX)",
+                        scene, what, name, (long long)st.st_size, IBPT_MESH_FILE_MAX);
   } else if ((unsigned long long)st.st_size > cap - t->len) {
     err = ibpt_diag_set(diag, IBPT_ETOOBIG,
                         "%s: the bundle (scene and meshes) exceeds the client's cap of %zu bytes",
@@ -196,7 +201,7 @@ static int add_mesh(struct archive *a, const tar_buf_t *t, const char *scene, si
       ssize_t r = read(fd, chunk, want);
       if (r < 0 && errno == EINTR) continue;
       if (r <= 0) {
-        err = ibpt_diag_set(diag, IBPT_EIO, "%s: mesh \"%s\": %s", scene, name,
+        err = ibpt_diag_set(diag, IBPT_EIO, "%s: %s\"%s\": %s", scene, what, name,
                             r < 0 ? strerror(errno) : "file shrank while being read");
         break;
       }
@@ -209,13 +214,14 @@ static int add_mesh(struct archive *a, const tar_buf_t *t, const char *scene, si
   return err;
 }
 
-/* The files of a bundle, each once, in the order they are named. */
+/* The files of a bundle, each once, in the order they are named, each
+ * with the first part of the scene that names it (NULL: the model). */
 typedef struct {
-  char **v;
+  char **v, **from;
   size_t n, cap;
 } names_t;
 
-static int names_add(names_t *l, const char *s, ibpt_diag_t *diag) {
+static int names_add(names_t *l, const char *s, const char *from, ibpt_diag_t *diag) {
   for (size_t k = 0; k < l->n; k++)
     if (strcmp(l->v[k], s) == 0) return 0;
   if (l->n == l->cap) {
@@ -223,16 +229,27 @@ static int names_add(names_t *l, const char *s, ibpt_diag_t *diag) {
     char **v = realloc(l->v, c * sizeof(*v));
     if (v == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
     l->v = v;
+    char **f = realloc(l->from, c * sizeof(*f));
+    if (f == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+    l->from = f;
     l->cap = c;
   }
-  if ((l->v[l->n] = strdup(s)) == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  l->from[l->n] = NULL;
+  if ((l->v[l->n] = strdup(s)) == NULL || (from && (l->from[l->n] = strdup(from)) == NULL)) {
+    free(l->v[l->n]);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  }
   l->n++;
   return 0;
 }
 
 static void names_free(names_t *l) {
-  for (size_t k = 0; k < l->n; k++) free(l->v[k]);
+  for (size_t k = 0; k < l->n; k++) {
+    free(l->v[k]);
+    free(l->from[k]);
+  }
   free(l->v);
+  free(l->from);
 }
 
 /* Says whether `f` ends in `ext` (any case). */
@@ -308,7 +325,7 @@ static int add_gltf_files(names_t *l, const char *dir, const char *rel, const ch
         else if ((err = ibpt_bundle_check_path(name + prefix, where, &d)) != 0)
           ibpt_diag_set(diag, err, "%s: %s", scene, d.msg);
         else
-          err = names_add(l, name, diag);
+          err = names_add(l, name, where, diag);
         free(name);
         if (err) break;
       }
@@ -334,7 +351,7 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
     return ibpt_diag_set(diag, IBPT_EINVAL, "no scene or no bundle given");
   char *json = NULL;
   size_t json_len = 0;
-  names_t names = {NULL, 0, 0};
+  names_t names = {NULL, NULL, 0, 0};
   char *dir = dir_of(scene_path);
   if (dir == NULL) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
   int err = 0;
@@ -346,7 +363,7 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
     const char *slash = strrchr(scene_path, '/');
     const char *base = slash ? slash + 1 : scene_path;
     model_entry = has_ext(base, ".glb") ? "scene.glb" : "scene.gltf";
-    if (!(err = names_add(&names, base, diag))) err = add_gltf_files(&names, dir, base, scene_path, diag);
+    if (!(err = names_add(&names, base, NULL, diag))) err = add_gltf_files(&names, dir, base, scene_path, diag);
     if (err) goto out;
     goto build;
   }
@@ -380,7 +397,7 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
         ibpt_diag_set(diag, err, "%s: %s", scene_path, d.msg);
         break;
       }
-      err = names_add(&names, file->valuestring, diag);
+      err = names_add(&names, file->valuestring, where, diag);
     }
     idx++;
   }
@@ -396,7 +413,7 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
       err = ibpt_diag_set(diag, IBPT_ESCENE, "%s: %s: must be a string", scene_path, where);
     else if ((err = ibpt_bundle_check_path(file->valuestring, where, &d)))
       ibpt_diag_set(diag, err, "%s: %s", scene_path, d.msg);
-    else if (!(err = names_add(&names, file->valuestring, diag)))
+    else if (!(err = names_add(&names, file->valuestring, where, diag)))
       err = add_gltf_files(&names, dir, file->valuestring, scene_path, diag);
   }
   /* An environment map travels like a mesh. */
@@ -410,7 +427,7 @@ int ibpt_bundle_build(const char *scene_path, size_t cap, ibpt_bundle_t *out,
     } else if ((err = ibpt_bundle_check_path(env_file->valuestring, "environment.file", &d))) {
       ibpt_diag_set(diag, err, "%s: %s", scene_path, d.msg);
     } else {
-      err = names_add(&names, env_file->valuestring, diag);
+      err = names_add(&names, env_file->valuestring, "environment.file", diag);
     }
   }
   /* The one check made here besides the file names: the format, so that a
@@ -443,7 +460,8 @@ build:;
         err = tar_error(a, &t, scene_path, cap, diag);
       /* The model itself (first, under its scene name), then its files. */
       for (size_t k = 0; !err && k < nnames; k++)
-        err = add_mesh(a, &t, scene_path, cap, dir, names.v[k], k == 0 ? model_entry : NULL, chunk, diag);
+        err = add_mesh(a, &t, scene_path, cap, dir, names.v[k], names.from[k], k == 0 ? model_entry : NULL, chunk,
+                       diag);
       if (archive_write_close(a) != ARCHIVE_OK && !err)
         err = tar_error(a, &t, scene_path, cap, diag);
     }

@@ -320,7 +320,13 @@ static void test_bundle_refusals(void) {
       {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("/abs/x.obj") "]}", IBPT_ESCENE,
        "shapes[0].file: \"/abs/x.obj\" must be a path relative"},
       {"{\"format\":\"ibpt-scene/1\",\"shapes\":[{\"type\":\"mesh\",\"file\":3}]}", IBPT_ESCENE, "shapes[0].file: must be"},
-      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("missing.obj") "]}", IBPT_EIO, "mesh \"missing.obj\""},
+      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("missing.obj") "]}", IBPT_EIO,
+       "bad.json: shapes[0].file: \"missing.obj\": No such file"},
+      /* A missing file is named with the part that names it, not as a mesh. */
+      {"{\"format\":\"ibpt-scene/1\",\"environment\":{\"type\":\"map\",\"file\":\"sky.hdr\"}}", IBPT_EIO,
+       "bad.json: environment.file: \"sky.hdr\": No such file"},
+      {"{\"format\":\"ibpt-scene/1\",\"import\":[{\"file\":\"nope.glb\"}]}", IBPT_EIO,
+       "bad.json: import[0].file: \"nope.glb\": No such file"},
       {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("meshes") "]}", IBPT_EIO, "not a regular file"},
       {"{\"format\":\"ibpt-scene/1\",\"shapes\":[", IBPT_EPARSE, "not valid JSON"},
   };
@@ -333,6 +339,17 @@ static void test_bundle_refusals(void) {
     ASSERT_EQ_INT(ibpt_bundle_build(path, IBPT_CLIENT_BUNDLE_MAX, &b, &d), scenes[i].err);
     ASSERT_STR_CONTAINS(d.msg, scenes[i].reason);
     ASSERT(b.body.base == NULL);
+  }
+  unlink(path);
+  /* A .gltf model whose image is missing: the image's part is named. */
+  static const char gltf[] = "{\"asset\": {\"version\": \"2.0\"}, \"images\": [{\"uri\": \"gone.png\"}]}";
+  write_file("model.gltf", gltf, strlen(gltf));
+  snprintf(path, sizeof(path), "%s/model.gltf", g_dir);
+  {
+    ibpt_bundle_t b;
+    ibpt_diag_t d = {{0}};
+    ASSERT_EQ_INT(ibpt_bundle_build(path, IBPT_CLIENT_BUNDLE_MAX, &b, &d), IBPT_EIO);
+    ASSERT_STR_CONTAINS(d.msg, "model.gltf: model.gltf: images[0].uri: \"gone.png\": No such file");
   }
   unlink(path);
   ibpt_bundle_t b;
