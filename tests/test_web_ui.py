@@ -260,6 +260,26 @@ def main():
         if b.js("!!" + btn % "cancel"):
             fail("a cancelled job still shows a cancel button")
         print("cancel: two clicks, the job cancelled (DOM and API)")
+        # Continue: this job has a time limit and no sample target, so the
+        # page asks for a new time limit (samples per pixel were refused:
+        # the daemon takes only time= there); 2 s more than it rendered.
+        b.wait("!!" + btn % "continue", "a continue button on the cancelled job")
+        el = http("GET", base + "/api/v1/jobs/" + jid, token)["elapsed_seconds"]
+        b.js("window.__asked = null; window.prompt = (q) => { window.__asked = q; return %s; }"
+             % json.dumps("%.1f" % (el + 2)))
+        b.js(btn % "continue" + ".click()")
+        b.wait("window.__asked !== null", "the continue prompt")
+        if "time limit" not in b.js("window.__asked"):
+            fail("continue on a time-limited job asks %r" % b.js("window.__asked"))
+        b.wait(row + ".querySelector('.state').textContent === 'done'", "the continued job done", timeout=120)
+        if b.js("document.querySelector('#message') && document.querySelector('#message').textContent"):
+            fail("continue left a message: %r" % b.js("document.querySelector('#message').textContent"))
+        print("continue: asked for a new time limit, the job rendered on to it")
+        b.js(btn % "delete" + ".click()")
+        b.wait(btn % "delete" + ".textContent.startsWith('Sure')", "the delete button asking to confirm")
+        b.js(btn % "delete" + ".click()")
+        b.wait("!" + row, "the deleted job's row gone", timeout=60)
+        print("delete: two clicks, the row gone")
         browser.close()
         browser = None
         for p in reversed(procs):

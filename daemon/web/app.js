@@ -8,7 +8,14 @@
 const ACTIONS = {
   pause: { label: 'Pause' },
   resume: { label: 'Resume' },
-  continue: { label: 'Continue', ask: 'More samples per pixel:', param: 'add' },
+  // A job with a time limit and no sample target continues to a new time
+  // limit (the daemon refuses `add` there); others by more samples.
+  continue: {
+    label: 'Continue',
+    ask: (j) => timeOnly(j) ? 'New time limit in seconds of rendering in all (' + duration(j.elapsed_seconds) + ' so far):'
+      : 'More samples per pixel:',
+    param: (j) => timeOnly(j) ? 'time' : 'add',
+  },
   priority: { label: 'Priority', ask: 'New priority:', param: 'priority' },
   cancel: { label: 'Cancel', danger: true },
   delete: { label: 'Delete', danger: true, method: 'DELETE', suffix: '' },
@@ -162,6 +169,9 @@ function bar(kind, j) {
     el('em', { text: target > 0 ? done + '/' + target : done + ' spp' }));
 }
 
+// A job that ends by its time limit alone (no sample target).
+function timeOnly(j) { return !(j.spp_target > 0) && j.time_limit > 0; }
+
 function uses(j, t) { return t === 'pt' ? j.technique !== 'lt' : j.technique !== 'pt'; }
 
 // The daemon's one definition of progress (both passes weighted by cost;
@@ -207,9 +217,9 @@ async function runAction(j, name) {
   state.armed = null;
   let query = '';
   if (a.ask) {
-    const v = window.prompt(a.ask);
+    const v = window.prompt(typeof a.ask === 'function' ? a.ask(j) : a.ask);
     if (v == null || v === '') return;
-    query = '?' + a.param + '=' + encodeURIComponent(v);
+    query = '?' + (typeof a.param === 'function' ? a.param(j) : a.param) + '=' + encodeURIComponent(v);
   }
   const path = '/api/v1/jobs/' + encodeURIComponent(j.id) + (a.suffix != null ? a.suffix : '/' + name) + query;
   try {
