@@ -20,6 +20,7 @@
 #include <unistd.h>
 
 #include "ibpt/opts.h"
+#include "ibpt/progress.h"
 #include "ibpt/scene.h"
 #include "ibpt/protocol.h"
 #include "internal.h"
@@ -807,7 +808,9 @@ static int fetch_frames(cli_t *c, const char *id, const char *pattern, int png, 
 static int wait_frames(cli_t *c, const char *id) {
   char path[128 + 3 * JOB_ID_MAX];
   int rc = job_path(c, id, "", path, sizeof(path));
-  for (double last = -1; !rc && !g_interrupted; nap(0.5)) {
+  int last_pct = -1;
+  char last_eta[32] = "";
+  for (; !rc && !g_interrupted; nap(0.5)) {
     ibpt_http_response_t resp;
     cJSON *g;
     if ((rc = call(c, "GET", path, NULL, NULL, 0, IBPT_CLIENT_JSON_MAX, &resp, &g))) break;
@@ -815,8 +818,16 @@ static int wait_frames(cli_t *c, const char *id) {
     const char *state = cJSON_IsString(st) ? st->valuestring : "";
     double pr = cJSON_GetNumberValue(cJSON_GetObjectItemCaseSensitive(g, "progress")), done = cJSON_GetNumberValue(cJSON_GetObjectItemCaseSensitive(g, "frames_done")),
            total = cJSON_GetNumberValue(cJSON_GetObjectItemCaseSensitive(g, "frames_total"));
-    if (!c->json && pr != last) fprintf(stderr, "animation %s: %.0f of %.0f frames, %.1f%%\n", id, done, total, 100 * pr);
-    last = pr;
+    /* The percent as everywhere (rounded down: 100 only when every frame
+     * has ended) and the group's ETA ("-" before a rate exists). */
+    const cJSON *eta = cJSON_GetObjectItemCaseSensitive(g, "eta_s");
+    char es[32];
+    ibpt_fmt_duration(cJSON_IsNumber(eta) ? eta->valuedouble : -1, es, sizeof(es));
+    int pct = ibpt_progress_percent(pr > 0 ? pr : 0);
+    if (!c->json && (pct != last_pct || strcmp(es, last_eta) != 0))
+      fprintf(c->err, "animation %s: %.0f of %.0f frames, %d%%, eta %s\n", id, done, total, pct, es);
+    last_pct = pct;
+    snprintf(last_eta, sizeof(last_eta), "%s", es);
     int over = !strcmp(state, "done") || !strcmp(state, "failed") || !strcmp(state, "cancelled");
     if (over && strcmp(state, "done")) rc = fail(c, "animation %s ended %s", id, state);
     cJSON_Delete(g);

@@ -935,10 +935,15 @@ static void test_commands(void) {
       " \"spp_pt\": 4, \"spp_lt\": 4, \"spp_target_pt\": 8, \"spp_target_lt\": 8},"
       " {\"frame\": 3, \"job\": \"23\", \"state\": \"queued\", \"progress\": 0, \"eta_s\": null,"
       " \"spp_pt\": 0, \"spp_lt\": 0, \"spp_target_pt\": 8, \"spp_target_lt\": 8}]}";
+  /* The same animation followed to its end by watch (wait_frames). */
+  static const char group_end[] =
+      "{\"id\": \"40\", \"kind\": \"animation\", \"state\": \"done\", \"frames_total\": 3, \"frames_done\": 3,"
+      " \"progress\": 1, \"eta_s\": null, \"frames\": []}";
   static const char group_bad[] =
       "{\"id\": \"30\", \"kind\": \"animation\", \"state\": \"running\", \"frames\": [{\"job\": \"31\"}]}";
   route_t routes[] = {
       {"GET", "/api/v1/jobs/20", 200, "application/json", {group}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs/40", 200, "application/json", {group, group, group_end}, {0}, 3, 0, 0, 0},
       {"GET", "/api/v1/jobs/30", 200, "application/json", {group_bad}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs?*", 201, "application/json", {job_queued}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs", 201, "application/json", {job_queued}, {0}, 1, 0, 0, 0},
@@ -996,6 +1001,14 @@ static void test_commands(void) {
   ASSERT(strncmp(r.out, job_queued, strlen(job_queued)) == 0);
   ASSERT_STR_EQ(r.out + strlen(job_queued), "\n");
   ASSERT_STR_EQ(srv.target, "/api/v1/jobs");
+  run_free(&r);
+
+  /* Following an animation (watch looks once, then polls the group): its
+   * frames, the percent rounded down and its ETA. */
+  r = run_cli("watch", "40", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.err, "animation 40: 1 of 3 frames, 50%, eta 42.0s\n");
+  ASSERT_STR_CONTAINS(r.err, "animation 40: 3 of 3 frames, 100%, eta -\n");
   run_free(&r);
 
   /* A glTF model is sent as scene.glb: the job is named by its own file. */
