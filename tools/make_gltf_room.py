@@ -16,7 +16,7 @@ import bpy, math, os, sys
 import numpy
 numpy.bool = bool  # Blender 3.4's glTF add-on still uses numpy.bool
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from blender_gltf import light  # noqa: E402
+from blender_gltf import light, principled  # noqa: E402
 
 args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
 out = os.path.abspath(args[0] if args else "/tmp/room")
@@ -65,15 +65,7 @@ leaf = image("leaf", lambda u, v: (0.2, 0.6, 0.1, 1.0 if (u - 0.5) ** 2 + ((v - 
 
 
 def material(name, color, metallic=0.0, roughness=0.5, transmission=0.0, ior=1.5):
-    m = bpy.data.materials.new(name)
-    m.use_nodes = True
-    p = m.node_tree.nodes["Principled BSDF"]
-    p.inputs["Base Color"].default_value = (*color, 1)
-    p.inputs["Metallic"].default_value = metallic
-    p.inputs["Roughness"].default_value = roughness
-    p.inputs["Transmission"].default_value = transmission
-    p.inputs["IOR"].default_value = ior
-    return m, p
+    return principled(name, color, metallic, roughness, Transmission=transmission, IOR=ior)
 
 
 floor, fp = material("Floor", (1, 1, 1), roughness=1.0)

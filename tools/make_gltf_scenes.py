@@ -26,7 +26,7 @@ import bpy, json, math, os, sys, struct
 import numpy
 numpy.bool = bool  # Blender 3.4's glTF add-on still uses numpy.bool
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from blender_gltf import light  # noqa: E402
+from blender_gltf import light, principled  # noqa: E402
 from mathutils import Vector
 
 args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
@@ -35,12 +35,7 @@ os.makedirs(os.path.join(out, "broken"), exist_ok=True)
 
 
 def material(name, color, metallic=0.0, roughness=0.5, emission=None, strength=1.0, image=None):
-    m = bpy.data.materials.new(name)
-    m.use_nodes = True
-    p = m.node_tree.nodes["Principled BSDF"]
-    p.inputs["Base Color"].default_value = (*color, 1)
-    p.inputs["Metallic"].default_value = metallic
-    p.inputs["Roughness"].default_value = roughness
+    m, p = principled(name, color, metallic, roughness)
     if emission:
         p.inputs["Emission"].default_value = (*emission, 1)
         p.inputs["Emission Strength"].default_value = strength
