@@ -246,6 +246,17 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-render: --ratio must be auto or 1:1, not %s\n", ratio_name);
     return 2;
   }
+  /* As --help and `ibpt submit` say: the film is overridden whole (one
+   * of the two kept the other from the scene, a stretched image), and an
+   * exposure is a PNG's (an EXR is radiance). */
+  if ((width == 0) != (height == 0)) {
+    fprintf(stderr, "ibpt-render: --width and --height go together\n");
+    return 2;
+  }
+  if (exposure != 0 && !out_png && !png_path) {
+    fprintf(stderr, "ibpt-render: --exposure applies to PNG output only (--png, or --out IMAGE.png)\n");
+    return 2;
+  }
   if (spp == 0 && time_limit == 0) spp = DEFAULT_SPP;
   char probe[4096];
   if (animated && (ibpt_frame_path(out_path, frame_first, probe, sizeof(probe)) != 0 ||

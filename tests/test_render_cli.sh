@@ -36,6 +36,9 @@ expect 1 'does not exist' "$render" "$scene" --out "$dir/x.exr" --png "$dir/none
 mkdir "$dir/adir.exr"
 expect 1 'is a folder' "$render" "$scene" --out "$dir/adir.exr" "${small[@]}"
 expect 2 'is missing' "$render" "$scene"
+expect 2 '--width and --height go together' "$render" "$scene" --out "$dir/x.exr" --width 16 --spp 4
+expect 2 '--width and --height go together' "$render" "$scene" --out "$dir/x.exr" --height 16 --spp 4
+expect 2 '--exposure applies to PNG output only' "$render" "$scene" --out "$dir/x.exr" --exposure 1 "${small[@]}"
 [ -e "$dir/x.jpg" ] || [ -e "$dir/x" ] && fail "a refused output was written"
 ls -A "$dir" | grep -q '^\.ibpt-probe' && fail "a probe file was left behind"
 
