@@ -80,17 +80,29 @@ static int tri_emissive(const ibpt_scene_desc_t *d, const ibpt_desc_triangle_t *
   return t->emissive || e[0] > 0 || e[1] > 0 || e[2] > 0;
 }
 
-/* glTF's KHR_texture_transform as a 2x3 matrix: T(offset) R(rotation) S(scale). */
+/*
+ * glTF's KHR_texture_transform as a 2x3 matrix: T(offset) R(rotation)
+ * S(scale), with R = [c s; -s c]: u' = c u + s v, v' = -s u + c v (after
+ * the scale). That is the rotation counter-clockwise in glTF's UV space,
+ * whose v points down, as Blender's exporter and importer, three.js,
+ * Babylon.js, Cesium and the TextureTransformTest sample have it; the GLSL
+ * listing of the extension's text is the transpose (glTF issue 1563), which
+ * this followed before and turned every rotated texture the other way.
+ */
 static void compile_texref(const ibpt_desc_texref_t *r, ibpt_texref_t *o) {
   memset(o, 0, sizeof(*o));
   o->texture = r->texture;
   o->wrap_s = r->wrap_s;
   o->wrap_t = r->wrap_t;
   float c = cosf(r->rotation), s = sinf(r->rotation);
+  /* Without a rotation the same values either way; computed as before so
+   * that the zeros keep their signs and a stored job's scene.json
+   * recompiles to the bytes of its stored blob (state_scene_same). */
+  float s1 = s == 0.0f ? -s : s;
   o->m[0] = c * r->scale[0];
-  o->m[1] = -s * r->scale[1];
+  o->m[1] = s1 * r->scale[1];
   o->m[2] = r->offset[0];
-  o->m[3] = s * r->scale[0];
+  o->m[3] = (s == 0.0f ? s : -s) * r->scale[0];
   o->m[4] = c * r->scale[1];
   o->m[5] = r->offset[1];
 }

@@ -151,10 +151,14 @@ static int ref_cell(const ibpt_light_t *l, vec3 p, int *edge) {
   if (i > n - 1 - j) i = n - 1 - j;
   double fx = x - i, fy = y - j;
   int flip = fx + fy > 1 && i + j + 2 <= n;
-  double m = fmin(fmin(fabs(fx), fabs(1 - fx)), fmin(fmin(fabs(fy), fabs(1 - fy)), fabs(fx + fy - 1)));
-  /* The triangle's own edges are no cell boundary. */
-  double inside = fmin(fmin(x, y), n - x - y);
-  *edge = m < 3e-5 && inside > 3e-5;
+  /* The triangle's own edges are no cell boundary, but a point on one of
+   * them can still lie on a boundary between two cells along it (near a
+   * cell corner there): each family of cell edges counts unless the point
+   * is on the triangle's edge of that family. */
+  double mx = x < 3e-5 ? 1 : fmin(fabs(fx), fabs(1 - fx));
+  double my = y < 3e-5 ? 1 : fmin(fabs(fy), fabs(1 - fy));
+  double md = n - x - y < 3e-5 ? 1 : fabs(fx + fy - 1);
+  *edge = fmin(mx, fmin(my, md)) < 3e-5;
   return 2 * n * j - j * j + 2 * i + flip;
 }
 

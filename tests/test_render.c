@@ -449,6 +449,54 @@ static void test_normal_map(ibpt_device_t **devs, int ndev, const char *model) {
   free(blob.base);
 }
 
+/*
+ * KHR_texture_transform as Blender wrote it (tests/data/gltf/
+ * texture-transform.glb): an 8 x 8 texture of four colour quadrants (red,
+ * green at the bottom, blue, yellow at the top, as Blender's rows go) seen
+ * through a Mapping node of location (0.2, 0.1), rotation 30 degrees and
+ * scale (1.5, 0.8). For UVs over the plate, the compiled material's lookup
+ * (the kernels' own code on the host) must give the quadrant that
+ * Blender's node picks in Blender's UV space (v up; T R S with R the
+ * counter-clockwise rotation there; nearest texel, repeat), wherever the
+ * point is over 0.6 texel from a colour edge (bilinear blending): the
+ * spec's GLSL listing (glTF issue 1563) turns the texture the other way.
+ */
+static void test_texture_transform(void) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/tests/data/gltf/texture-transform.glb", test_source_dir());
+  ibpt_buf_t blob;
+  ASSERT_EQ_INT(load_blob(path, 16, 16, &blob), 0);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  ASSERT(sc.h->num_pbr >= 1);
+  IBPT_GLOBAL const ibpt_texref_t *ref = &scene_pbr(&sc)[0].tex[IBPT_TEXSLOT_BASE];
+  ASSERT(ref->texture != IBPT_NO_INDEX);
+  const double c = cos(M_PI / 6), sn = sin(M_PI / 6), N = 8;
+  int checked = 0, seen[4] = {0, 0, 0, 0};
+  for (int a = 0; a <= 40; a++)
+    for (int b = 0; b <= 40; b++) {
+      double u = a / 40.0, vb = b / 40.0; /* Blender's UV */
+      double x = 0.2 + c * 1.5 * u - sn * 0.8 * vb, y = 0.1 + sn * 1.5 * u + c * 0.8 * vb;
+      double tx = (x - floor(x)) * N, ty = (y - floor(y)) * N;
+      double ex = fmin(fabs(tx - 4), fmin(tx, N - tx)), ey = fmin(fabs(ty - 4), fmin(ty, N - ty));
+      if (ex < 0.6 || ey < 0.6) continue;
+      int want = (ty >= 4) * 2 + (tx >= 4); /* 0 red, 1 green, 2 blue, 3 yellow */
+      float al;
+      vec3 got = tex_lookup(&sc, ref, (float)u, (float)(1.0 - vb), &al);
+      int r = got.x > 0.3f, g = got.y > 0.3f, bl = got.z > 0.3f;
+      int is = r && g && !bl ? 3 : r && !g && !bl ? 0 : !r && g && !bl ? 1 : !r && !g && bl ? 2 : -1;
+      if (is != want)
+        fprintf(stderr, "texture-transform.glb: uv (%.3f, %.3f): colour (%.3f %.3f %.3f), Blender's quadrant %d\n", u,
+                1.0 - vb, got.x, got.y, got.z, want);
+      ASSERT_EQ_INT(is, want);
+      seen[want]++;
+      checked++;
+    }
+  ASSERT(checked > 400 && seen[0] && seen[1] && seen[2] && seen[3]);
+  printf("texture-transform.glb: %d UVs show the quadrant Blender's Mapping node picks (offset, 30 degrees, "
+         "scale 1.5 x 0.8)\n", checked);
+  free(blob.base);
+}
+
 /* sRGB byte to linear. */
 static double srgb_linear(double b) {
   double c = b / 255.0;
@@ -888,6 +936,7 @@ int main(void) {
   ibpt_device_t *devs[2];
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
+  test_texture_transform();
   test_determinism(devs, ndev);
   test_launch_size_independence(devs, ndev);
   test_pt_map(devs, ndev);

@@ -1550,15 +1550,16 @@ static void test_emitter_blob(void) {
   ibpt_scene_blob_view_t v;
   load_valid_blob("emissive-mis.json", &blob, &v);
   const ibpt_scene_header_t *h = v.header;
-  /* The lamp's two triangles (8x4 texture, scale 1.5 and a rotation:
-   * longest edge 11.5 texels, 23 cells), the panel's (2x1 texture:
+  /* The lamp's two triangles (8x4 texture, scale 1.5 and rotation 0.4:
+   * the UV diagonal (1, 1) goes to (1.5 cos + sin, cos - 1.5 sin) = (1.771,
+   * 0.337), 14.2 texels, 29 cells), the panel's (2x1 texture:
    * diagonal sqrt(5) texels, 5 cells); the spot untextured. */
   uint32_t textured = 0, want = 0, first = IBPT_NO_INDEX;
   for (uint32_t i = 0; i < h->num_lights; i++) {
     const ibpt_light_t *l = &v.lights[i];
     if (!l->cells) continue;
     if (first == IBPT_NO_INDEX) first = i;
-    ASSERT(l->cells == 23 || l->cells == 5);
+    ASSERT(l->cells == 29 || l->cells == 5);
     want += l->cells * l->cells + 1;
     textured++;
     /* The panel's texel 0 is sRGB (255, 128, 64): red peaks at 0.9 * 4. */
