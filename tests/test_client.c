@@ -320,7 +320,13 @@ static void test_bundle_refusals(void) {
       {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("/abs/x.obj") "]}", IBPT_ESCENE,
        "shapes[0].file: \"/abs/x.obj\" must be a path relative"},
       {"{\"format\":\"ibpt-scene/1\",\"shapes\":[{\"type\":\"mesh\",\"file\":3}]}", IBPT_ESCENE, "shapes[0].file: must be"},
-      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("missing.obj") "]}", IBPT_EIO, "mesh \"missing.obj\""},
+      {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("missing.obj") "]}", IBPT_EIO,
+       "bad.json: shapes[0].file: \"missing.obj\": No such file"},
+      /* A missing file is named with the part that names it, not as a mesh. */
+      {"{\"format\":\"ibpt-scene/1\",\"environment\":{\"type\":\"map\",\"file\":\"sky.hdr\"}}", IBPT_EIO,
+       "bad.json: environment.file: \"sky.hdr\": No such file"},
+      {"{\"format\":\"ibpt-scene/1\",\"import\":[{\"file\":\"nope.glb\"}]}", IBPT_EIO,
+       "bad.json: import[0].file: \"nope.glb\": No such file"},
       {"{\"format\":\"ibpt-scene/1\",\"shapes\":[" MESH_SHAPE("meshes") "]}", IBPT_EIO, "not a regular file"},
       {"{\"format\":\"ibpt-scene/1\",\"shapes\":[", IBPT_EPARSE, "not valid JSON"},
   };
@@ -333,6 +339,17 @@ static void test_bundle_refusals(void) {
     ASSERT_EQ_INT(ibpt_bundle_build(path, IBPT_CLIENT_BUNDLE_MAX, &b, &d), scenes[i].err);
     ASSERT_STR_CONTAINS(d.msg, scenes[i].reason);
     ASSERT(b.body.base == NULL);
+  }
+  unlink(path);
+  /* A .gltf model whose image is missing: the image's part is named. */
+  static const char gltf[] = "{\"asset\": {\"version\": \"2.0\"}, \"images\": [{\"uri\": \"gone.png\"}]}";
+  write_file("model.gltf", gltf, strlen(gltf));
+  snprintf(path, sizeof(path), "%s/model.gltf", g_dir);
+  {
+    ibpt_bundle_t b;
+    ibpt_diag_t d = {{0}};
+    ASSERT_EQ_INT(ibpt_bundle_build(path, IBPT_CLIENT_BUNDLE_MAX, &b, &d), IBPT_EIO);
+    ASSERT_STR_CONTAINS(d.msg, "model.gltf: model.gltf: images[0].uri: \"gone.png\": No such file");
   }
   unlink(path);
   ibpt_bundle_t b;
@@ -918,10 +935,15 @@ static void test_commands(void) {
       " \"spp_pt\": 4, \"spp_lt\": 4, \"spp_target_pt\": 8, \"spp_target_lt\": 8},"
       " {\"frame\": 3, \"job\": \"23\", \"state\": \"queued\", \"progress\": 0, \"eta_s\": null,"
       " \"spp_pt\": 0, \"spp_lt\": 0, \"spp_target_pt\": 8, \"spp_target_lt\": 8}]}";
+  /* The same animation followed to its end by watch (wait_frames). */
+  static const char group_end[] =
+      "{\"id\": \"40\", \"kind\": \"animation\", \"state\": \"done\", \"frames_total\": 3, \"frames_done\": 3,"
+      " \"progress\": 1, \"eta_s\": null, \"frames\": []}";
   static const char group_bad[] =
       "{\"id\": \"30\", \"kind\": \"animation\", \"state\": \"running\", \"frames\": [{\"job\": \"31\"}]}";
   route_t routes[] = {
       {"GET", "/api/v1/jobs/20", 200, "application/json", {group}, {0}, 1, 0, 0, 0},
+      {"GET", "/api/v1/jobs/40", 200, "application/json", {group, group, group_end}, {0}, 3, 0, 0, 0},
       {"GET", "/api/v1/jobs/30", 200, "application/json", {group_bad}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs?*", 201, "application/json", {job_queued}, {0}, 1, 0, 0, 0},
       {"POST", "/api/v1/jobs", 201, "application/json", {job_queued}, {0}, 1, 0, 0, 0},
@@ -979,6 +1001,21 @@ static void test_commands(void) {
   ASSERT(strncmp(r.out, job_queued, strlen(job_queued)) == 0);
   ASSERT_STR_EQ(r.out + strlen(job_queued), "\n");
   ASSERT_STR_EQ(srv.target, "/api/v1/jobs");
+  run_free(&r);
+
+  /* Following an animation (watch looks once, then polls the group): its
+   * frames, the percent rounded down and its ETA. */
+  r = run_cli("watch", "40", NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_CONTAINS(r.err, "animation 40: 1 of 3 frames, 50%, eta 42.0s\n");
+  ASSERT_STR_CONTAINS(r.err, "animation 40: 3 of 3 frames, 100%, eta -\n");
+  run_free(&r);
+
+  /* A glTF model is sent as scene.glb: the job is named by its own file. */
+  snprintf(scene, sizeof(scene), "%s/tests/data/gltf/normalmap.glb", test_source_dir());
+  r = run_cli("submit", "--json", scene, NULL);
+  CHECK_RC(r, 0);
+  ASSERT_STR_EQ(srv.target, "/api/v1/jobs?name=normalmap.glb");
   run_free(&r);
 
   /* Refused before anything is sent. */
