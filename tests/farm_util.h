@@ -412,6 +412,31 @@ static inline int farm_wait_file_has(const char *path, const char *needle, doubl
   return 1;
 }
 
+/* The value of the series `series` (name and labels, as written) in a
+ * Prometheus text, or -1 when it is not there. */
+static inline double farm_metric(const char *text, const char *series) {
+  size_t n = strlen(series);
+  for (const char *p = text; p && *p; p = strchr(p, '\n'), p = p ? p + 1 : NULL)
+    if (!strncmp(p, series, n) && p[n] == ' ') return atof(p + n + 1);
+  return -1;
+}
+
+/* The HOST:PORT of a worker's --metrics listener, read from its log
+ * `path` (the line it writes once listening), within `secs`; 0, or -1. */
+static inline int farm_worker_metrics_addr(const char *path, double secs, char addr[128]) {
+  addr[0] = '\0';
+  for (double t0 = farm_now(); !addr[0]; usleep(100000)) {
+    farm_buf_t b;
+    if (farm_read_file(path, &b) == 0 && b.data) {
+      const char *m = strstr(b.data, "metrics on http://");
+      if (m) sscanf(m + 18, "%127[0-9.:]", addr);
+    }
+    free(b.data);
+    if (!addr[0] && farm_now() - t0 > secs) return -1;
+  }
+  return 0;
+}
+
 /* Waits up to `secs` until `path` is gone: the daemon removes a folder
  * off its loop, after the reply of the request that removed its job (a
  * deleted or forgotten job's, a refused submission's). Whether it is. */

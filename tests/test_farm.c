@@ -950,6 +950,47 @@ static void test_tls(void) {
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 
+/* Issue 11's PT map on a worker of two devices: computed once for the
+ * job (scene and K) and shared by both devices, which both render the job
+ * (their PT and LT passes use the map); the image equals a clean local
+ * render with the map (expect_clean), so the shared map is the one each
+ * device computed before. A second job of the same scene (another seed)
+ * computes none. Both one-device workers leave first (SIGTERM, exit 0),
+ * so that the job is this worker's alone. */
+static void test_shared_map(ibpt_device_t **devs, int ndev) {
+  ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
+  ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
+  char log[300], addr[128];
+  snprintf(log, sizeof(log), "%s/worker-two.log", g_dir);
+  char *args[] = {g_worker_bin, "--connect", g_d.workers, "--devices", "0,1", "--name", "two",
+                  "--metrics", "127.0.0.1:0", NULL};
+  pid_t w = farm_start_worker_argv(g_worker_bin, log, args);
+  ASSERT_EQ_INT(farm_worker_metrics_addr(log, 60, addr), 0);
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/metrics", addr);
+  const char *saved = g_farm_token;
+  double maps = -1, a0 = -1, a1 = -1;
+  for (int k = 0; k < 2; k++) {
+    int spp = 24, seed = 21 + k;
+    char *id = job_submit_spp(spp, seed, "two-devices");
+    expect_clean(id, spp, (uint32_t)seed, devs, ndev, "one worker of two devices (shared PT map)");
+    free(id);
+    farm_buf_t b;
+    g_farm_token = NULL; /* the worker's loopback listener asks for none */
+    ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+    g_farm_token = saved;
+    maps = farm_metric(b.data, "ibpt_worker_pt_maps_computed_total");
+    a0 = farm_metric(b.data, "ibpt_worker_assignments_total{device=\"0\"}");
+    a1 = farm_metric(b.data, "ibpt_worker_assignments_total{device=\"1\"}");
+    free(b.data);
+    printf("job %d on one worker of two devices: assignments %g + %g, PT maps computed %g\n", k + 1, a0, a1, maps);
+    /* Both devices start on the job at once (two assignments each). */
+    ASSERT(a0 >= 1 && a1 >= 1);
+    ASSERT_EQ_INT((int)maps, 1);
+  }
+  ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+}
+
 int main(int argc, char **argv) {
   setvbuf(stdout, NULL, _IONBF, 0);
   signal(SIGPIPE, SIG_IGN);
@@ -995,9 +1036,8 @@ int main(int argc, char **argv) {
   test_caps();
   test_tls();
   test_ratio_auto_restart(devs, data, auth);
-  /* Everything leaves cleanly on SIGTERM. */
-  ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
-  ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
+  /* Everything leaves cleanly on SIGTERM (the workers in test_shared_map). */
+  test_shared_map(devs, ndev);
   ASSERT_EQ_INT(farm_stop(g_d.pid, SIGTERM), 0);
   printf("workers and daemon exited with 0 on SIGTERM\n");
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);

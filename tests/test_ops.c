@@ -545,12 +545,7 @@ static int run_farm(void) {
 
 /* The value of the sample `series` (its whole name with labels) in a
  * Prometheus text, or -1. */
-static double metric(const char *text, const char *series) {
-  size_t n = strlen(series);
-  for (const char *p = text; p && *p; p = strchr(p, '\n'), p = p ? p + 1 : NULL)
-    if (!strncmp(p, series, n) && p[n] == ' ') return atof(p + n + 1);
-  return -1;
-}
+static double metric(const char *text, const char *series) { return farm_metric(text, series); }
 
 /* promtool check metrics on a text; its exit status (its output shown). */
 static int promtool_check(const char *text, const char *what) {
@@ -578,19 +573,9 @@ static int run_promtool(void) {
   ASSERT_EQ_INT(farm_fixture_start_with(&g_f, "ops", g_daemon_bin, g_worker_bin, g_daemon_opts), 0);
   farm_fixture_worker_setup(&g_f, 0, "0", "wm", g_wm_opts);
   farm_fixture_start_worker(&g_f, 0);
-  char addr[128] = "";
-  for (int i = 0; i < 600 && !addr[0]; i++) {
-    farm_buf_t b;
-    char path[400];
-    snprintf(path, sizeof(path), "%s/worker0.log", g_f.dir);
-    if (farm_read_file(path, &b) == 0 && b.data) {
-      const char *m = strstr(b.data, "metrics on http://");
-      if (m) sscanf(m + 18, "%127[0-9.:]", addr);
-    }
-    free(b.data);
-    if (!addr[0]) usleep(100000);
-  }
-  ASSERT(addr[0]);
+  char addr[128], path[400];
+  snprintf(path, sizeof(path), "%s/worker0.log", g_f.dir);
+  ASSERT_EQ_INT(farm_worker_metrics_addr(path, 60, addr), 0);
   ASSERT(strncmp(addr, "127.0.0.1:", 10) == 0);
   char *ids[2] = {submit("spp=24"), submit("spp=8&technique=pt")};
   expect_exact(ids[0], 24);

@@ -48,11 +48,29 @@ typedef struct result_item {
   struct result_item *next;
 } result_item_t;
 
+/* PT multiplier maps of one scene kept at once (one per K; a scene's jobs
+ * nearly always share the default K): beyond it the least recently used
+ * map no device is reading is replaced. */
+#define SCENE_MAPS 4
+
+/* The PT multiplier map of a scene for one K (README "Per-pixel PT
+ * samples"): computed once on this worker by the first device thread that
+ * needs it (seconds of host time at 1080p) and uploaded by every device
+ * from this copy; freed with its scene (scene_store, the worker's end). */
+typedef struct {
+  uint32_t boost;  /* its K; 0: the slot is free */
+  int computing;   /* a device thread is computing it (map still NULL) */
+  uint8_t *map;    /* width * height bytes of the scene's film */
+  unsigned users;  /* device threads uploading it right now */
+  uint64_t used;
+} scene_map_t;
+
 typedef struct {
   char hash[IBPT_SHA256_HEX_LEN];
   void *blob;
   size_t len;
   uint64_t used;
+  scene_map_t maps[SCENE_MAPS];
 } scene_entry_t;
 
 /* A finished assignment waiting to be compressed and framed, off the
@@ -116,6 +134,8 @@ struct farm {
   double started;        /* now_s() at start */
   uint64_t welcomes;     /* connections the daemon welcomed */
   char worker_id[32];    /* the daemon's id for this worker, "" before a WELCOME */
+  uint64_t maps_computed; /* PT multiplier maps computed (scene_map_get), for --metrics */
+  double map_seconds;     /* host time spent computing them */
 };
 
 static double now_s(void) {
@@ -140,6 +160,12 @@ static scene_entry_t *scene_find(farm_t *f, const char *hash) {
   return NULL;
 }
 
+/* Frees a scene's maps (no device reads them: the scene is not in use). */
+static void scene_maps_free(scene_entry_t *e) {
+  for (int k = 0; k < SCENE_MAPS; k++) free(e->maps[k].map);
+  memset(e->maps, 0, sizeof(e->maps));
+}
+
 static void scene_store(farm_t *f, const char *hash, void *blob, size_t len) {
   pthread_mutex_lock(&f->lock);
   scene_entry_t *e = scene_find(f, hash);
@@ -160,6 +186,7 @@ static void scene_store(farm_t *f, const char *hash, void *blob, size_t len) {
     } else {
       free(f->scenes[victim].blob);
       e = &f->scenes[victim];
+      scene_maps_free(e);
       snprintf(e->hash, sizeof(e->hash), "%s", hash);
       e->blob = blob;
       e->len = len;
@@ -231,24 +258,122 @@ static int assignment_cancelled(void *user) {
 }
 
 /*
- * Sets the PT multiplier map of assignment `a`'s K on the device (the
- * scene `blob` is the one on it), unless it is there already: both passes
- * of a job with pt_boost > 1 use it, and it is the same map ibpt-render
- * builds (ibpt_pt_map_compute is a deterministic function of the blob and
- * K), so farm and local images agree. A new scene clears it.
+ * The PT multiplier map of scene entry `e` for K = `boost`, for a device
+ * thread busy with that scene (so that the entry stays): the cached one,
+ * or computed now by this thread and kept for the worker's other devices
+ * (one that another thread is computing is waited for; devices on other
+ * scenes go on meanwhile, the lock is not held while computing). Returns
+ * the slot with users counted (scene_map_put), or NULL with *own set to
+ * a map of this thread's own when every slot is taken (or *own NULL and
+ * the error in diag).
  */
-static int map_for(dev_slot_t *s, const ibpt_msg_assign_t *a, const void *blob, size_t len,
+static scene_map_t *scene_map_get(farm_t *f, scene_entry_t *e, uint32_t boost, const void *blob, size_t len,
+                                  size_t pixels, uint8_t **own, int *rc, ibpt_diag_t *diag) {
+  *own = NULL;
+  *rc = 0;
+  pthread_mutex_lock(&f->lock);
+  scene_map_t *m;
+  for (;;) {
+    m = NULL;
+    for (int k = 0; k < SCENE_MAPS; k++)
+      if (e->maps[k].boost == boost) m = &e->maps[k];
+    if (!m || !m->computing || f->quit) break;
+    pthread_cond_wait(&f->cond, &f->lock);
+  }
+  if (f->quit) {
+    pthread_mutex_unlock(&f->lock);
+    *rc = IBPT_ECANCELLED;
+    return NULL;
+  }
+  if (m) {
+    m->users++;
+    m->used = ++f->scene_clock;
+    pthread_mutex_unlock(&f->lock);
+    return m;
+  }
+  /* Not there: a free slot, else the least recently used one that is
+   * neither being computed nor read. */
+  for (int k = 0; k < SCENE_MAPS; k++) {
+    scene_map_t *c = &e->maps[k];
+    if (c->computing || c->users) continue;
+    if (!m || !c->boost || (m->boost && c->used < m->used)) m = c;
+  }
+  if (m) {
+    free(m->map);
+    m->map = NULL;
+    m->boost = boost;
+    m->computing = 1;
+    m->users = 1;
+  }
+  pthread_mutex_unlock(&f->lock);
+  uint8_t *map = malloc(pixels + 1);
+  double t0 = now_s();
+  *rc = map ? ibpt_pt_map_compute(blob, len, boost, map, diag)
+            : ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the PT map");
+  double secs = now_s() - t0;
+  if (*rc) {
+    free(map);
+    map = NULL;
+  }
+  pthread_mutex_lock(&f->lock);
+  if (map) {
+    f->maps_computed++;
+    f->map_seconds += secs;
+  }
+  if (m) {
+    m->computing = 0;
+    if (map) {
+      m->map = map;
+      m->used = ++f->scene_clock;
+    } else {
+      m->boost = 0; /* the next one to ask tries again */
+      m->users = 0;
+      m = NULL;
+    }
+    pthread_cond_broadcast(&f->cond);
+  } else {
+    *own = map;
+  }
+  pthread_mutex_unlock(&f->lock);
+  if (map)
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-worker: PT map of scene %.12s (pt_boost %u) computed in %.2f s%s\n",
+                  e->hash, boost, secs, m ? ", shared by this worker's devices" : "");
+  return m;
+}
+
+static void scene_map_put(farm_t *f, scene_map_t *m) {
+  pthread_mutex_lock(&f->lock);
+  m->users--;
+  pthread_mutex_unlock(&f->lock);
+}
+
+/*
+ * Sets the PT multiplier map of assignment `a`'s K on the device (the
+ * scene `blob` of cache entry `e` is the one on it), unless it is there
+ * already: both passes of a job with pt_boost > 1 use it, and it is the
+ * same map ibpt-render builds (ibpt_pt_map_compute is a deterministic
+ * function of the blob and K; the worker computes it once per scene and
+ * K for all its devices, scene_map_get), so farm and local images agree.
+ * A new scene on the device clears it.
+ */
+static int map_for(dev_slot_t *s, const ibpt_msg_assign_t *a, scene_entry_t *e, const void *blob, size_t len,
                    ibpt_diag_t *diag) {
   if (a->pt_boost <= 1 || s->map_boost == a->pt_boost) return 0;
   if (len < sizeof(ibpt_scene_header_t)) return ibpt_diag_set(diag, IBPT_EINVAL, "PT map: scene blob too short");
   /* The map covers the scene's film (the ASSIGN's width and height are the
    * daemon's word; the pass checks they agree). */
   const ibpt_scene_header_t *h = blob;
-  uint8_t *map = malloc((size_t)h->camera.width * h->camera.height + 1);
-  if (!map) return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory for the PT map");
-  int rc = ibpt_pt_map_compute(blob, len, a->pt_boost, map, diag);
-  if (rc == 0) rc = ibpt_device_set_pt_map(s->dev, map, a->pt_boost, diag);
-  free(map);
+  uint8_t *own = NULL;
+  int rc = 0;
+  scene_map_t *m = scene_map_get(s->f, e, a->pt_boost, blob, len, (size_t)h->camera.width * h->camera.height, &own,
+                                 &rc, diag);
+  if (m) {
+    rc = ibpt_device_set_pt_map(s->dev, m->map, a->pt_boost, diag);
+    scene_map_put(s->f, m);
+  } else if (own) {
+    rc = ibpt_device_set_pt_map(s->dev, own, a->pt_boost, diag);
+    free(own);
+  }
   if (rc == 0) s->map_boost = a->pt_boost;
   return rc;
 }
@@ -330,7 +455,7 @@ static void *device_main(void *arg) {
     uint64_t rays = 0;
     double t0 = now_s();
     if (!rgb) rc = ibpt_diag_set(&diag, IBPT_ENOMEM, "out of memory for the image");
-    if (rc == 0) rc = map_for(s, &it->a, blob, len, &diag);
+    if (rc == 0) rc = map_for(s, &it->a, e, blob, len, &diag);
     if (rc == 0) rc = render_assignment(s, &it->a, rgb, &rays, &diag);
     double secs = now_s() - t0;
     ibpt_buf_t frame = {NULL, 0};
@@ -849,6 +974,11 @@ static size_t farm_http_answer(void *user, int metrics, int *status, char *b, si
       "# TYPE ibpt_worker_connected gauge\nibpt_worker_connected %d\n", f->welcomed ? 1 : 0);
   OUT("# HELP ibpt_worker_welcomes_total Connections the daemon welcomed (1 + reconnects).\n"
       "# TYPE ibpt_worker_welcomes_total counter\nibpt_worker_welcomes_total %llu\n", (unsigned long long)f->welcomes);
+  OUT("# HELP ibpt_worker_pt_maps_computed_total PT multiplier maps computed (once per scene and pt_boost, shared "
+      "by the devices).\n# TYPE ibpt_worker_pt_maps_computed_total counter\nibpt_worker_pt_maps_computed_total %llu\n",
+      (unsigned long long)f->maps_computed);
+  OUT("# HELP ibpt_worker_pt_map_seconds_total Host seconds spent computing PT multiplier maps.\n"
+      "# TYPE ibpt_worker_pt_map_seconds_total counter\nibpt_worker_pt_map_seconds_total %.6f\n", f->map_seconds);
   OUT("# HELP ibpt_worker_uptime_seconds Seconds since the worker started.\n"
       "# TYPE ibpt_worker_uptime_seconds gauge\nibpt_worker_uptime_seconds %.3f\n", up);
   int busy = 0, failed = 0;
@@ -947,7 +1077,10 @@ int farm_worker_run(const farm_options_t *opt, ibpt_device_t **devs, const int *
     free(r->frame.base);
     free(r);
   }
-  for (int i = 0; i < SCENE_CACHE; i++) free(f.scenes[i].blob);
+  for (int i = 0; i < SCENE_CACHE; i++) {
+    free(f.scenes[i].blob);
+    scene_maps_free(&f.scenes[i]);
+  }
   if (f.tls_ctx) ibpt_tls_context_free(f.tls_ctx);
   uv_loop_close(f.loop);
   pthread_mutex_destroy(&f.lock);
