@@ -11,7 +11,7 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/web_assets.c
           -P ${CMAKE_SOURCE_DIR}/cmake/embed_web.cmake
   DEPENDS ${IBPT_WEB_FILES} ${CMAKE_SOURCE_DIR}/cmake/embed_web.cmake VERBATIM)
 add_executable(ibpt-daemon main.c jobs.c continue.c frames.c assignments.c scheduler.c workers.c http.c images.c submit.c auth.c store.c bundle.c import.c ratelimit.c query.c
-  events.c web.c cookie.c jobinfo.c joblog.c ops.c ${CMAKE_CURRENT_BINARY_DIR}/web_assets.c)
+  recompile.c events.c web.c cookie.c jobinfo.c joblog.c ops.c ${CMAKE_CURRENT_BINARY_DIR}/web_assets.c)
 target_include_directories(ibpt-daemon PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(ibpt-daemon PRIVATE IBPT_VERSION="${PROJECT_VERSION}" H2O_USE_LIBUV=1)
 target_link_libraries(ibpt-daemon PRIVATE ibpt_daemon_state ibpt_scene ibpt_image ibpt_conn ibpt_protocol ibpt_kernel_types

@@ -102,6 +102,7 @@ static uint64_t job_fp(const job_t *j) {
   int s = (int)j->state;
   h = fnv(h, &s, sizeof(s));
   h = fnv(h, &j->paused, sizeof(j->paused));
+  h = fnv(h, &j->recompiling, sizeof(j->recompiling));
   h = fnv(h, &j->priority, sizeof(j->priority));
   h = fnv(h, j->error, strlen(j->error));
   job_wait_t w = jobinfo_waiting(j); /* waiting_for changed */

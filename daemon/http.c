@@ -232,6 +232,8 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   json_str(o, "id", id);
   json_str(o, "name", j->name);
   json_str(o, "state", job_shown_state(j));
+  /* Its stored scene is being recompiled after an upgrade (recompile.c). */
+  cJSON_AddBoolToObject(o, "recompiling", j->recompiling);
   ops_job_json(d, j, o);
   json_str(o, "technique", ibpt_technique_name(j->technique));
   cJSON *ratio = cJSON_AddArrayToObject(o, "ratio");
@@ -281,6 +283,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
     snprintf(id, sizeof(id), "%llu", (unsigned long long)j->group);
     json_str(o, "group", id);
     cJSON_AddNumberToObject(o, "frame", j->frame);
+    cJSON_AddNumberToObject(o, "fps", j->fps);
   }
   if (j->error[0])
     json_str(o, "error", j->error);
@@ -418,8 +421,7 @@ static uint64_t g_import_outcomes[IMPORT_OUTCOMES];
 static const char *const g_import_outcome_names[IMPORT_OUTCOMES] = {
     "ok", "refused", "crashed", "cpu_limit", "memory_cap", "timeout", "bad_output", "internal"};
 
-/* Starts queued imports while fewer than --import-jobs run. */
-static void imports_start(daemon_t *d) {
+void imports_start(daemon_t *d) {
   while (d->import_queue && d->imports_running < d->import_jobs) {
     pending_t *p = d->import_queue;
     d->import_queue = p->next_import;
@@ -438,6 +440,7 @@ static void imports_start(daemon_t *d) {
     }
     d->imports_running++;
   }
+  recompile_start(d);
 }
 
 static int job_passes(int technique) { return technique == 2 ? 2 : 1; }
@@ -546,6 +549,7 @@ static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const
     j->pt_boost = p->pt_boost;
     j->group = p->job_id;
     j->frame = (int32_t)(p->sub.frames.first + (int64_t)k);
+    j->fps = p->sub.frames.fps; /* stored: a recompile of the kept input compiles this frame at it */
     j->num_require = p->num_require;
     memcpy(j->require, p->require, sizeof(j->require));
     if ((st = job_store_new(d, j, store_msg, sizeof(store_msg))) != 0) {
@@ -1170,9 +1174,15 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
   for (int o = 0; o < IMPORT_OUTCOMES; o++)
     OUT("ibpt_imports_total{outcome=\"%s\"} %llu\n", g_import_outcome_names[o],
         (unsigned long long)g_import_outcomes[o]);
-  OUT("# HELP ibpt_imports Imports running and waiting.\n# TYPE ibpt_imports gauge\n"
+  OUT("# HELP ibpt_imports Imports running and waiting (submissions; running counts recompiles too).\n"
+      "# TYPE ibpt_imports gauge\n"
       "ibpt_imports{state=\"running\"} %u\nibpt_imports{state=\"queued\"} %u\n", d->imports_running,
       d->import_queued);
+  uint32_t rq, rr;
+  recompile_counts(d, &rq, &rr);
+  OUT("# HELP ibpt_recompiles Stored jobs' scenes of an old blob version being recompiled, and waiting.\n"
+      "# TYPE ibpt_recompiles gauge\nibpt_recompiles{state=\"running\"} %u\nibpt_recompiles{state=\"queued\"} %u\n",
+      rr, rq);
   OUT("# HELP ibpt_devices Devices by state.\n# TYPE ibpt_devices gauge\n");
   OUT("ibpt_devices{state=\"busy\"} %u\nibpt_devices{state=\"idle\"} %u\nibpt_devices{state=\"failed\"} %u\n",
       busy, idle, failed);

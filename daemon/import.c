@@ -278,12 +278,16 @@ static int child_sandbox(const char *dir, char *why, size_t cap) {
  * are in place, do WHAT: "crash" (SIGSEGV), "spin" (CPU forever), "sleep"
  * (wall clock forever), "hog" (touch memory until the cap refuses),
  * "socket" and "escape" (try the network, and files outside the job
- * folder, and answer what happened), "forge" (answer a bogus blob).
- * Returns 1 when it answered.
+ * folder, and answer what happened), "forge" (answer a bogus blob). And
+ * while the folder holds a file IMPORT_HOLD_NAME the child waits before
+ * reading anything (a test holds an import, the recompile of a stored
+ * job's input included, for as long as it needs; the wall-clock limit
+ * still ends it). Returns 1 when it answered.
  */
 static int child_test_hook(int is_bundle, uint64_t memory) {
   const char *env = getenv("IBPT_IMPORT_TEST");
   if (!env || strcmp(env, "1")) return 0;
+  while (access(IMPORT_HOLD_NAME, F_OK) == 0) usleep(20000);
   ibpt_buf_t up = {NULL, 0};
   if (ibpt_file_read(is_bundle ? IMPORT_UPLOAD_NAME : "scene.json", 1 << 20, &up, NULL) != 0) return 0;
   char t[16] = "";

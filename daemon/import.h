@@ -81,6 +81,10 @@ typedef struct {
  * scene.gltf (store.c recompiles a blob of a version no longer read). */
 #define IMPORT_KEPT 3
 
+/* With IBPT_IMPORT_TEST=1, an import child waits while its folder holds a
+ * file of this name (a test hook: child_test_hook). */
+#define IMPORT_HOLD_NAME "ibpt-import-hold"
+
 /*
  * Runs `ibpt-daemon import` on the job folder `dir`, which holds either
  * scene.json or (is_bundle 1: a tar/zip bundle, 2: a .glb) the upload as

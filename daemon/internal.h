@@ -267,6 +267,11 @@ struct job {
   void *scene_work;   /* while scene_preparing: the work item reading `blob` */
   uint64_t group; /* the animation this job is a frame of (frames.c), 0 for a still */
   int32_t frame;  /* its frame number, when group != 0 */
+  double fps;     /* the frames per second it was compiled at (stored: a recompile uses it) */
+  /* Its stored scene is of a blob version no longer read and is being
+   * recompiled from its kept input (recompile.c): blob NULL, scene_hash
+   * the row's; not scheduled, not ended, until it is back. */
+  int recompiling;
   /* Tags a worker must have for its devices to get this job's work
    * (require=, persisted by ops.c). */
   uint32_t num_require;
@@ -339,6 +344,7 @@ struct daemon_s {
   void *images; /* images.c's state */
   uint64_t memory_budget; /* --memory-budget: bytes for films, blobs and images */
   void *store_rows;       /* store.c's queue of job-table writes */
+  void *recompiles;       /* recompile.c's queue of stored scenes to recompile */
   void *ops; /* ops.c's state: token reloads, counters per technique, request durations */
 };
 
@@ -357,6 +363,17 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
 job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const char *name, void *blob,
                          size_t blob_len, int technique, const uint32_t ratio[2], int32_t priority, uint32_t spp,
                          double time_limit, uint32_t seed, ibpt_diag_t *diag);
+/* A job loaded from the database whose scene is being recompiled
+ * (recompile.c): as job_create_hashed() without a blob (NULL, no samples
+ * target: the row's are set by the caller), its film from `header`, the
+ * stored blob's ibpt_scene_header_t (checked by recompile_check);
+ * `recompiling` set. */
+job_t *job_create_recompiling(daemon_t *d, const char *scene_hash, uint64_t id, const char *name,
+                              const void *header, int technique, const uint32_t ratio[2], int32_t priority,
+                              double time_limit, uint32_t seed, ibpt_diag_t *diag);
+/* Sets the job's compiled scene (owned from now on; the old one freed),
+ * its SHA-256 and the result bound from its lights. */
+void job_set_scene(job_t *j, void *blob, size_t blob_len, const char *scene_hash);
 void job_cancel(daemon_t *d, job_t *j);
 /* The state a client sees: job_state_name(), or "paused" for a paused
  * queued or running job. */
@@ -727,6 +744,34 @@ void store_remove_folder(daemon_t *d, const char *path);
  * those whose state files are not trusted; returns how many, or IBPT_EIO
  * (logged) when the jobs table cannot be read. */
 int store_load(daemon_t *d);
+/* Quarantines job `j` (failed, error "quarantined: WHAT: WHY", no sums
+ * held, its row written); `recompiling` cleared. */
+void store_job_quarantine(daemon_t *d, job_t *j, const char *what, const char *why);
+
+/* recompile.c: stored jobs of a blob version no longer read, recompiled
+ * from their kept input after the daemon started serving. */
+/* Whether a stored blob's `header` (its ibpt_scene_header_t, of an old
+ * version) and a frame's `frame` and `fps` (is_frame: a frame of an
+ * animation) can be recompiled: 0, or IBPT_EFORMAT with the reason for
+ * the quarantine. */
+int recompile_check(const void *header, int is_frame, int64_t frame, double fps, ibpt_diag_t *diag);
+/* Queues the recompile of job `j` (created by job_create_recompiling)
+ * from `input`, its kept input folder, at `frame` and `fps` when
+ * is_frame. Started by recompile_start. 0, or IBPT_ENOMEM. */
+int recompile_queue(daemon_t *d, const job_t *j, const char *input, int is_frame, int32_t frame, double fps);
+/* Starts queued recompiles while --import-jobs allows, after submissions
+ * waiting, leaving them one slot of two or more (imports_start calls it). */
+void recompile_start(daemon_t *d);
+/* Outcomes whose job was ending or continuing, applied once it is not;
+ * then recompile_start. From the tick. */
+void recompile_tick(daemon_t *d);
+/* Recompiles waiting and running, for /metrics. */
+void recompile_counts(daemon_t *d, uint32_t *queued, uint32_t *running);
+/* At exit, after the loop: frees what waited. */
+void recompile_free(daemon_t *d);
+/* http.c: starts waiting imports (submissions, then recompiles) while
+ * fewer than --import-jobs run. */
+void imports_start(daemon_t *d);
 /* Seconds a job has been rendering, across restarts, paused time not counted. */
 double job_elapsed(daemon_t *d, const job_t *j);
 /* Test hook: kills the daemon (SIGKILL, as kill -9 would) when the

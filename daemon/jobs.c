@@ -128,9 +128,35 @@ job_t *job_create(daemon_t *d, uint64_t id, const char *name, void *blob, size_t
                            diag);
 }
 
-job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const char *name, void *blob,
-                         size_t blob_len, int technique, const uint32_t ratio[2], int32_t priority, uint32_t spp,
-                         double time_limit, uint32_t seed, ibpt_diag_t *diag) {
+/* The brightest light of the job's blob bounds what a result may hold
+ * (workers.c); a textured emitter's peak is its emission times its
+ * brightest texel. */
+static void job_radiance_bound(job_t *j) {
+  const ibpt_scene_header_t *h = j->blob;
+  ibpt_scene_blob_view_t view;
+  ibpt_scene_blob_view(j->blob, &view);
+  j->max_radiance = 0;
+  for (uint32_t i = 0; i < h->num_lights; i++) {
+    for (int c = 0; c < 3; c++)
+      if (view.lights[i].emission[c] > j->max_radiance) j->max_radiance = view.lights[i].emission[c];
+    if (view.lights[i].peak > j->max_radiance) j->max_radiance = view.lights[i].peak;
+  }
+}
+
+void job_set_scene(job_t *j, void *blob, size_t blob_len, const char *scene_hash) {
+  free(j->blob);
+  j->blob = blob;
+  j->blob_len = blob_len;
+  snprintf(j->scene_hash, sizeof(j->scene_hash), "%s", scene_hash);
+  job_radiance_bound(j);
+}
+
+/* job_create_hashed's work; `h` is the blob's header, or with blob NULL
+ * one from a stored scene being recompiled (job_create_recompiling). */
+static job_t *job_new(daemon_t *d, const char *scene_hash, uint64_t id, const char *name,
+                      const ibpt_scene_header_t *h, void *blob, size_t blob_len, int technique,
+                      const uint32_t ratio[2], int32_t priority, uint32_t spp, double time_limit, uint32_t seed,
+                      ibpt_diag_t *diag) {
   if (d->num_jobs >= d->max_jobs) {
     /* Forget the oldest finished job to make room, if there is one. */
     job_t **pp = NULL, **it;
@@ -148,7 +174,6 @@ job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const
     job_forget(d, *pp);
   }
   job_t *j = calloc(1, sizeof(*j));
-  const ibpt_scene_header_t *h = blob;
   size_t pixels = (size_t)h->camera.width * h->camera.height;
   if (j) {
     j->sum[0] = calloc(pixels * 3, sizeof(double));
@@ -181,19 +206,13 @@ job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const
   j->max_depth = h->max_depth;
   j->rr_depth = h->rr_depth;
   j->pt_boost = 1; /* no map unless the submission (or the job's row) says so */
+  j->fps = IBPT_FPS_DEFAULT; /* an animation's submission (or the job's row) says otherwise */
   j->seed = seed;
   j->time_limit = time_limit;
   j->blob = blob;
   j->blob_len = blob_len;
-  /* The brightest light bounds what a result may hold (workers.c); a
-   * textured emitter's peak is its emission times its brightest texel. */
-  ibpt_scene_blob_view_t view;
-  ibpt_scene_blob_view(blob, &view);
-  for (uint32_t i = 0; i < h->num_lights; i++) {
-    for (int c = 0; c < 3; c++)
-      if (view.lights[i].emission[c] > j->max_radiance) j->max_radiance = view.lights[i].emission[c];
-    if (view.lights[i].peak > j->max_radiance) j->max_radiance = view.lights[i].peak;
-  }
+  if (blob) job_radiance_bound(j);
+  else j->recompiling = 1;
   snprintf(j->scene_hash, sizeof(j->scene_hash), "%s", scene_hash);
   j->created_ms = daemon_now_ms(d);
   time_t now = time(NULL);
@@ -207,6 +226,19 @@ job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const
   *it = j;
   d->num_jobs++;
   return j;
+}
+
+job_t *job_create_hashed(daemon_t *d, const char *scene_hash, uint64_t id, const char *name, void *blob,
+                         size_t blob_len, int technique, const uint32_t ratio[2], int32_t priority, uint32_t spp,
+                         double time_limit, uint32_t seed, ibpt_diag_t *diag) {
+  return job_new(d, scene_hash, id, name, blob, blob, blob_len, technique, ratio, priority, spp, time_limit, seed,
+                 diag);
+}
+
+job_t *job_create_recompiling(daemon_t *d, const char *scene_hash, uint64_t id, const char *name,
+                              const void *header, int technique, const uint32_t ratio[2], int32_t priority,
+                              double time_limit, uint32_t seed, ibpt_diag_t *diag) {
+  return job_new(d, scene_hash, id, name, header, NULL, 0, technique, ratio, priority, 0, time_limit, seed, diag);
 }
 
 static void free_holes(job_t *j) {
@@ -258,6 +290,7 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
 }
 
 const char *job_shown_state(const job_t *j) {
+  if (j->recompiling && (j->state == JOB_QUEUED || j->state == JOB_RUNNING)) return "recompiling";
   if (j->paused && (j->state == JOB_QUEUED || j->state == JOB_RUNNING)) return "paused";
   return job_state_name(j->state);
 }
@@ -376,6 +409,7 @@ int job_merge(daemon_t *d, const ibpt_msg_result_t *m, const float *rgb) {
 
 void job_check_finished(daemon_t *d, job_t *j) {
   if (j->state != JOB_RUNNING && j->state != JOB_QUEUED) return;
+  if (j->recompiling) return; /* checked again once its scene is back (recompile.c) */
   /* Done when every pass has its target; a pass without one (spp 0: a
    * time limit only) is never done by counts, whatever is in flight. */
   int done = 1;

@@ -52,6 +52,7 @@ static void on_tick(uv_timer_t *t) {
   workers_tick(t->data);
   jobinfo_tick(t->data);
   jobs_retain(t->data);
+  recompile_tick(t->data);
 }
 
 /* The busy time of the iteration that ends here (wall time since the last
@@ -487,6 +488,7 @@ int main(int argc, char **argv) {
   ops_close(&d);
   store_close(&d);
   store_rows_free(&d);
+  recompile_free(&d);
   assignments_free_index(&d);
   if (d.tls_ctx) ibpt_tls_context_free(d.tls_ctx);
   ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-daemon: stopped\n");

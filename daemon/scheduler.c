@@ -21,7 +21,7 @@
 
 static int job_wants_work(daemon_t *d, job_t *j) {
   if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return 0;
-  if (j->paused) return 0;
+  if (j->paused || j->recompiling) return 0; /* recompiling: no scene to send yet (recompile.c) */
   if (j->time_limit > 0 && j->started_ms && job_elapsed(d, j) >= j->time_limit) return 0;
   if (!plan_available(d, j, 0) && !plan_available(d, j, 1)) return 0;
   return 1;

@@ -44,8 +44,16 @@
  * bounded log, daemon/jobinfo.c), to which a schema-3 database is
  * migrated (no worker drained, every log empty); 5 adds each job's PT
  * multiplier map K (pt_boost, issue 11), to which a schema-4 database is
- * migrated (its jobs rendered without the map: K = 1). */
-#define STORE_SCHEMA 5
+ * migrated (its jobs rendered without the map: K = 1); 6 adds each job's
+ * frames per second (fps: the glTF animation time its frame was compiled
+ * at, so that a recompile of its kept input gives the same scene), to
+ * which a schema-5 database is migrated (the default its recompile used,
+ * IBPT_FPS_DEFAULT). */
+#define STORE_SCHEMA 6
+/* IBPT_FPS_DEFAULT as SQL text (the fps column's default). */
+#define STORE_STR_(x) #x
+#define STORE_STR(x) STORE_STR_(x)
+#define STORE_FPS_DEFAULT STORE_STR(IBPT_FPS_DEFAULT)
 #define STORE_TABLES_4                                                                                      \
   "CREATE TABLE IF NOT EXISTS worker_admin(name TEXT PRIMARY KEY, admin INTEGER NOT NULL);"                 \
   " CREATE TABLE IF NOT EXISTS job_log(job INTEGER NOT NULL, slot INTEGER NOT NULL, seq INTEGER NOT NULL,"  \
@@ -81,7 +89,7 @@ static int64_t query_int(sqlite3 *db, const char *sql) {
 
 #define JOB_COLUMNS                                                                                          \
   "id, name, state, technique, ratio_pt, ratio_lt, priority, spp_pt, spp_lt, time_limit, seed, created, error," \
-  " scene_hash, group_id, frame, pt_boost"
+  " scene_hash, group_id, frame, pt_boost, fps"
 
 /* Checks a database that opened: integrity, schema, counter. Returns 0,
  * or a reason in diag. */
@@ -103,9 +111,10 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
                      " technique INTEGER, ratio_pt INTEGER, ratio_lt INTEGER, priority INTEGER,"
                      " spp_pt INTEGER, spp_lt INTEGER, time_limit REAL, seed INTEGER, created TEXT,"
                      " error TEXT, scene_hash TEXT, group_id INTEGER NOT NULL DEFAULT 0,"
-                     " frame INTEGER NOT NULL DEFAULT 0, pt_boost INTEGER NOT NULL DEFAULT 1);"
+                     " frame INTEGER NOT NULL DEFAULT 0, pt_boost INTEGER NOT NULL DEFAULT 1,"
+                     " fps REAL NOT NULL DEFAULT " STORE_FPS_DEFAULT ");"
                      "CREATE TABLE meta(key TEXT PRIMARY KEY, value INTEGER);" STORE_TABLES_4
-                     "PRAGMA user_version = 5;") != 0)
+                     "PRAGMA user_version = 6;") != 0)
       return ibpt_diag_set(diag, IBPT_EIO, "cannot create the tables in %s", path);
     return 0;
   }
@@ -143,6 +152,19 @@ static int check_db(sqlite3 *db, const char *path, ibpt_diag_t *diag) {
     }
     ibpt_log_info("database %s migrated from schema 4 to 5 (pt_boost: its jobs keep K = 1)\n", path);
     version = 5;
+  }
+  if (version == 5 && tables > 0) { /* schema 5 -> 6: every animation at the default fps its recompile used */
+    sqlite3_stmt *has;
+    int have = sqlite3_prepare_v2(db, "SELECT fps FROM jobs LIMIT 0", -1, &has, NULL) == SQLITE_OK;
+    if (have) sqlite3_finalize(has); /* the column is there already: only the version */
+    if (exec_sql(db, have ? "PRAGMA user_version = 6;"
+                          : "BEGIN; ALTER TABLE jobs ADD COLUMN fps REAL NOT NULL DEFAULT " STORE_FPS_DEFAULT ";"
+                            " PRAGMA user_version = 6; COMMIT;") != 0) {
+      exec_sql(db, "ROLLBACK");
+      return ibpt_diag_set(diag, IBPT_EIO, "database %s: cannot migrate schema 5 to 6", path);
+    }
+    ibpt_log_info("database %s migrated from schema 5 to 6 (fps: its animations at %s)\n", path, STORE_FPS_DEFAULT);
+    version = 6;
   }
   if (version != STORE_SCHEMA)
     return ibpt_diag_set(diag, IBPT_EIO,
@@ -324,6 +346,7 @@ typedef struct row_op {
   uint64_t group; /* an animation's frame jobs: their group and frame */
   int64_t frame;
   int pt_boost;
+  double fps;
   double time_limit;
   char folder[512];
   store_row_cb cb;
@@ -385,7 +408,7 @@ static int row_exec(sqlite3 *db, const row_op_t *o) {
     if (rc != SQLITE_DONE) return IBPT_EIO;
   }
   const char *sql = o->del ? "DELETE FROM jobs WHERE id = ?"
-                           : "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
+                           : "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
   if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
   sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
   if (!o->del) {
@@ -405,6 +428,7 @@ static int row_exec(sqlite3 *db, const row_op_t *o) {
     sqlite3_bind_int64(st, 15, (sqlite3_int64)o->group);
     sqlite3_bind_int64(st, 16, o->frame);
     sqlite3_bind_int(st, 17, o->pt_boost);
+    sqlite3_bind_double(st, 18, o->fps);
   }
   int rc = sqlite3_step(st);
   sqlite3_finalize(st);
@@ -495,6 +519,7 @@ static row_op_t *row_of(const job_t *j) {
   o->group = j->group;
   o->frame = j->frame;
   o->pt_boost = (int)j->pt_boost;
+  o->fps = j->fps;
   return o;
 }
 
@@ -1054,16 +1079,20 @@ static void quarantine(daemon_t *d, job_t *j, const char *what, const char *why)
     j->merged[t] = 0;
   }
   j->sums_on_disk = 0;
+  j->recompiling = 0;
   j->state = JOB_FAILED;
   j->finished_ms = daemon_now_ms(d);
   store_put_job(d, j);
 }
+
+void store_job_quarantine(daemon_t *d, job_t *j, const char *what, const char *why) { quarantine(d, j, what, why); }
 
 /* A job whose scene cannot be loaded has no film: a bare record. */
 static job_t *quarantine_bare(daemon_t *d, uint64_t id, const char *name, const char *why) {
   job_t *j = calloc(1, sizeof(*j));
   if (!j) return NULL;
   j->id = id;
+  j->fps = IBPT_FPS_DEFAULT;
   snprintf(j->name, sizeof(j->name), "%s", name && *name ? name : "job");
   snprintf(j->dir, sizeof(j->dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)id);
   job_t **it = &d->jobs;
@@ -1284,17 +1313,16 @@ static void load_logs(daemon_t *d) {
 }
 
 /* A job whose stored blob was of an older version (`from`) and is now
- * IBPT_SCENE_VERSION in memory (converted by ibpt_scene_upgrade, or
- * `recompiled` from its kept input), with the new blob's SHA-256: the row
- * first (synchronously), then scene.bin, so that a crash in between
- * leaves a pair the loader accepts (the old file converts, or recompiles,
- * to the row's hash). A failure is logged: the job renders on from
- * memory, and the next start converts again. */
-static void scene_upgraded(daemon_t *d, job_t *j, uint32_t from, int recompiled) {
+ * IBPT_SCENE_VERSION in memory (converted by ibpt_scene_upgrade; a
+ * recompiled one is stored by recompile.c the same way), with the new
+ * blob's SHA-256: the row first (synchronously), then scene.bin, so that
+ * a crash in between leaves a pair the loader accepts (the old file
+ * converts to the row's hash). A failure is logged: the job renders on
+ * from memory, and the next start converts again. */
+static void scene_upgraded(daemon_t *d, job_t *j, uint32_t from) {
   ibpt_log_fields_t lf = {.job = j->id};
-  ibpt_log_line(IBPT_LOG_INFO, &lf, "ibpt-daemon: job %llu: scene blob version %u %s %u\n",
-                (unsigned long long)j->id, from, recompiled ? "recompiled from its input as" : "converted to",
-                IBPT_SCENE_VERSION);
+  ibpt_log_line(IBPT_LOG_INFO, &lf, "ibpt-daemon: job %llu: scene blob version %u converted to %u\n",
+                (unsigned long long)j->id, from, IBPT_SCENE_VERSION);
   if (store_put_job_sync(d, j) != 0) return;
   char path[700];
   snprintf(path, sizeof(path), "%s/state/scene.bin", j->dir);
@@ -1328,49 +1356,6 @@ static int find_input(daemon_t *d, uint64_t id, uint64_t group, char *out, size_
   return err;
 }
 
-/* A scene.bin (`file`) that state_scene_parse_ex refused: when it holds a
- * real ibpt blob of a version ibpt_scene_upgrade cannot convert, the
- * job's scene is recompiled from its kept input (submit_recompile: the
- * import child and limits of a submission, the old film, frame and
- * max_depth, checked to be the same scene), so that the job and its sums
- * survive the upgrade. 0 with the blob in *blob, the old version in
- * *from and the stored blob's SHA-256 in `stored`; else IBPT_EFORMAT (or
- * the import's error) with the reason in diag, for the quarantine. Runs
- * before the daemon serves: it blocks for the import. */
-static int scene_recompile(daemon_t *d, uint64_t id, uint64_t group, int64_t frame, const ibpt_buf_t *file,
-                           ibpt_buf_t *blob, uint32_t *from, char stored[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
-  ibpt_buf_t old;
-  uint32_t version;
-  ibpt_diag_t od = {{0}};
-  if (state_scene_parse_old(file->base, file->len, &old, &version, stored, &od) != 0)
-    return IBPT_EFORMAT; /* not an old blob: diag says why it was refused */
-  char input[700];
-  int err;
-  if (find_input(d, id, group, input, sizeof(input)) != 0) {
-    err = ibpt_diag_set(diag, IBPT_EFORMAT, "blob version %u is no longer read and the job's input is missing",
-                        version);
-  } else if (group && (frame < -IBPT_FRAME_MAX || frame > IBPT_FRAME_MAX)) {
-    err = ibpt_diag_set(diag, IBPT_EFORMAT, "blob version %u is no longer read and frame %lld is not a frame",
-                        version, (long long)frame);
-  } else {
-    import_limits_t lim = d->import_limits; /* a submission's (http.c) */
-    lim.max_bytes = d->max_upload;
-    lim.max_files = DAEMON_MAX_BUNDLE_FILES;
-    lim.max_answer = d->memory_budget;
-    /* The animation's fps is not stored: the default; another one gives
-     * another scene, which submit_recompile refuses. */
-    import_frames_t fr = {(int32_t)frame, 1, IBPT_FPS_DEFAULT};
-    ibpt_diag_t rd = {{0}};
-    err = submit_recompile(input, old.base, old.len, group ? &fr : NULL, &lim, blob, &rd);
-    if (err)
-      ibpt_diag_set(diag, IBPT_EFORMAT, "blob version %u is no longer read and the job's input does not recompile: %s",
-                    version, rd.msg);
-  }
-  free(old.base);
-  if (!err) *from = version;
-  return err ? IBPT_EFORMAT : 0;
-}
-
 /* Workers' admin states by name (workers.c keeps them as it would have). */
 static void load_worker_admin(daemon_t *d) {
   sqlite3_stmt *st;
@@ -1393,6 +1378,11 @@ int store_load(daemon_t *d) {
     return IBPT_EIO;
   }
   int n = 0;
+  struct upgraded {
+    uint64_t id;
+    uint32_t from;
+  } *upgraded = NULL; /* the jobs whose blob was converted, and its version */
+  size_t n_upgraded = 0;
   while (sqlite3_step(st) == SQLITE_ROW) {
     uint64_t id = (uint64_t)sqlite3_column_int64(st, 0);
     if (id > next_job) next_job = id;
@@ -1408,16 +1398,40 @@ int store_load(daemon_t *d) {
     int err = ibpt_file_read(path, (size_t)IBPT_SCENE_BLOB_MAX + STATE_HEADER_BYTES, &file, &diag);
     uint32_t from = 0;
     char stored[IBPT_SHA256_HEX_LEN];
+    uint64_t group = (uint64_t)sqlite3_column_int64(st, 14);
+    int64_t frame = sqlite3_column_int64(st, 15);
+    double fps = sqlite3_column_double(st, 17);
+    /* A blob of a version ibpt_scene_upgrade cannot convert: recompiled
+     * from the kept input once the daemon serves (recompile.c), the job
+     * held meanwhile with the old blob's header. */
+    int recompile = 0;
+    ibpt_scene_header_t old_h;
+    char input[700];
     if (!err) {
       err = state_scene_parse_ex(file.base, file.len, &blob, &from, stored, &diag);
-      if (err == IBPT_EFORMAT)
-        err = scene_recompile(d, id, (uint64_t)sqlite3_column_int64(st, 14), sqlite3_column_int64(st, 15), &file,
-                              &blob, &from, stored, &diag);
+      ibpt_buf_t old = {0};
+      ibpt_diag_t od = {{0}};
+      if (err == IBPT_EFORMAT && state_scene_parse_old(file.base, file.len, &old, &from, stored, &od) == 0) {
+        memcpy(&old_h, old.base, sizeof(old_h));
+        free(old.base);
+        recompile = 1;
+        err = recompile_check(&old_h, group != 0, frame, fps, &diag);
+        if (!err && find_input(d, id, group, input, sizeof(input)) != 0)
+          err = ibpt_diag_set(&diag, IBPT_EFORMAT, "blob version %u is no longer read and the job's input is missing",
+                              from);
+      }
       free(file.base);
     }
     const char *hash = (const char *)sqlite3_column_text(st, 13);
     char got[IBPT_SHA256_HEX_LEN];
-    if (!err) {
+    if (!err && recompile) {
+      /* The row's hash, checked against the recompiled blob's (or the
+       * stored one's) when the recompile ends. */
+      if (!hash || strlen(hash) != IBPT_SHA256_HEX_LEN - 1)
+        err = ibpt_diag_set(&diag, IBPT_EFORMAT, "the job's row has no SHA-256 of its scene");
+      else
+        snprintf(got, sizeof(got), "%s", hash);
+    } else if (!err) {
       /* A blob of an older version was converted (upgraded below): the row
        * names the stored bytes, or the converted ones once it was written
        * after a conversion that scene.bin has not caught up with. */
@@ -1434,9 +1448,13 @@ int store_load(daemon_t *d) {
     uint32_t ratio[2] = {(uint32_t)sqlite3_column_int(st, 4), (uint32_t)sqlite3_column_int(st, 5)};
     int tech = sqlite3_column_int(st, 3);
     ibpt_diag_t cdiag;
-    job_t *j = job_create_hashed(d, got, id, name ? name : "job", blob.base, blob.len, tech, ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1},
-                          sqlite3_column_int(st, 6), 0, sqlite3_column_double(st, 9),
-                          (uint32_t)sqlite3_column_int64(st, 10), &cdiag);
+    const uint32_t *r2 = ratio[0] || ratio[1] ? ratio : (uint32_t[2]){1, 1};
+    job_t *j = recompile ? job_create_recompiling(d, got, id, name ? name : "job", &old_h, tech, r2,
+                                                  sqlite3_column_int(st, 6), sqlite3_column_double(st, 9),
+                                                  (uint32_t)sqlite3_column_int64(st, 10), &cdiag)
+                         : job_create_hashed(d, got, id, name ? name : "job", blob.base, blob.len, tech, r2,
+                                             sqlite3_column_int(st, 6), 0, sqlite3_column_double(st, 9),
+                                             (uint32_t)sqlite3_column_int64(st, 10), &cdiag);
     if (!j) continue;
     j->ratio[0] = ratio[0];
     j->ratio[1] = ratio[1];
@@ -1446,15 +1464,16 @@ int store_load(daemon_t *d) {
     if (created) snprintf(j->created_iso, sizeof(j->created_iso), "%s", created);
     const char *error = (const char *)sqlite3_column_text(st, 12);
     if (error) snprintf(j->error, sizeof(j->error), "%s", error);
-    j->group = (uint64_t)sqlite3_column_int64(st, 14);
-    int64_t frame = sqlite3_column_int64(st, 15);
+    j->group = group;
     j->frame = frame >= -IBPT_FRAME_MAX && frame <= IBPT_FRAME_MAX ? (int32_t)frame : 0;
     /* Outside bytes too: a K the wire cannot carry quarantines the job below. */
     int64_t boost = sqlite3_column_int64(st, 16);
     j->pt_boost = boost >= 1 && boost <= IBPT_WIRE_PT_BOOST_MAX ? (uint32_t)boost : 1;
+    if (fps > 0 && fps <= IBPT_FPS_MAX) j->fps = fps; /* else job_create's default, quarantined below for a frame */
     n++;
     if (!strncmp(j->error, "quarantined: ", 13)) {
       j->state = JOB_FAILED; /* stays as it was found, with a zero film */
+      j->recompiling = 0;
       j->finished_ms = daemon_now_ms(d);
       free(j->sum[0]);
       free(j->sum[1]);
@@ -1463,6 +1482,11 @@ int store_load(daemon_t *d) {
     }
     if (state_num < 0 || state_num > JOB_FAILED) {
       ibpt_diag_set(&diag, IBPT_EFORMAT, "state %d in the database is not a state", state_num);
+      quarantine(d, j, "ibpt.db", diag.msg);
+      continue;
+    }
+    if (j->group && !(fps > 0 && fps <= IBPT_FPS_MAX)) {
+      ibpt_diag_set(&diag, IBPT_EFORMAT, "fps %g in the database is not in (0, %g]", fps, IBPT_FPS_MAX);
       quarantine(d, j, "ibpt.db", diag.msg);
       continue;
     }
@@ -1483,9 +1507,28 @@ int store_load(daemon_t *d) {
       j->state = state;
       j->finished_ms = daemon_now_ms(d);
     }
-    if (from != IBPT_SCENE_VERSION) scene_upgraded(d, j, from, from < IBPT_SCENE_VERSION_OLDEST);
+    if (recompile && recompile_queue(d, j, input, group != 0, j->frame, j->fps) != 0) {
+      quarantine(d, j, "scene.bin", "out of memory for its recompile");
+      continue;
+    }
+    /* A converted blob is stored again once the loader's read is over (a
+     * write on this connection while the SELECT is open can find its
+     * snapshot stale: SQLITE_BUSY at once, the row not written). */
+    if (!recompile && from != IBPT_SCENE_VERSION) {
+      struct upgraded *more = realloc(upgraded, (n_upgraded + 1) * sizeof(*upgraded));
+      if (more) { /* else not stored again: converted again at the next start */
+        upgraded = more;
+        upgraded[n_upgraded++] = (struct upgraded){j->id, from};
+      }
+    }
   }
   sqlite3_finalize(st);
+  for (size_t k = 0; k < n_upgraded; k++) {
+    job_t *j = job_find(d, upgraded[k].id);
+    if (j) scene_upgraded(d, j, upgraded[k].from);
+  }
+  free(upgraded);
+  recompile_start(d);
   if (next_job > d->next_job_id) d->next_job_id = next_job;
   load_logs(d);
   load_worker_admin(d);

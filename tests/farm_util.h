@@ -412,6 +412,31 @@ static inline int farm_wait_file_has(const char *path, const char *needle, doubl
   return 1;
 }
 
+/* Appends one regular file to a ustar archive in *t (a bundle to submit). */
+static inline void farm_tar_add(farm_buf_t *t, const char *name, const void *data, size_t len) {
+  size_t blocks = 512 + (len + 511) / 512 * 512;
+  t->data = realloc(t->data, t->len + blocks + 1024);
+  if (!t->data) abort(); /* a test cannot go on without its bundle */
+  unsigned char *h = (unsigned char *)t->data + t->len;
+  memset(h, 0, blocks);
+  snprintf((char *)h, 100, "%s", name);
+  memcpy(h + 100, "0000644", 8);
+  memcpy(h + 108, "0000000", 8);
+  memcpy(h + 116, "0000000", 8);
+  snprintf((char *)h + 124, 12, "%011o", (unsigned)len);
+  memcpy(h + 136, "00000000000", 12);
+  h[156] = '0';
+  memcpy(h + 257, "ustar", 6);
+  memcpy(h + 263, "00", 2);
+  memset(h + 148, ' ', 8);
+  unsigned sum = 0;
+  for (int i = 0; i < 512; i++) sum += h[i];
+  snprintf((char *)h + 148, 8, "%06o", sum);
+  memcpy(h + 512, data, len);
+  t->len += blocks;
+  memset(t->data + t->len, 0, 1024); /* the end-of-archive blocks, until the next entry */
+}
+
 /* The value of the series `series` (name and labels, as written) in a
  * Prometheus text, or -1 when it is not there. */
 static inline double farm_metric(const char *text, const char *series) {

@@ -260,31 +260,6 @@ static void test_device_faults(void) {
 
 /* ---- disk and database (issue 9, items 2 and 10) ---- */
 
-/* Appends one regular file to a ustar archive in *t. */
-static void tar_add(farm_buf_t *t, const char *name, const void *data, size_t len) {
-  size_t blocks = 512 + (len + 511) / 512 * 512;
-  t->data = realloc(t->data, t->len + blocks + 1024);
-  ASSERT(t->data != NULL);
-  unsigned char *h = (unsigned char *)t->data + t->len;
-  memset(h, 0, blocks);
-  snprintf((char *)h, 100, "%s", name);
-  memcpy(h + 100, "0000644", 8);
-  memcpy(h + 108, "0000000", 8);
-  memcpy(h + 116, "0000000", 8);
-  snprintf((char *)h + 124, 12, "%011o", (unsigned)len);
-  memcpy(h + 136, "00000000000", 12);
-  h[156] = '0';
-  memcpy(h + 257, "ustar", 6);
-  memcpy(h + 263, "00", 2);
-  memset(h + 148, ' ', 8);
-  unsigned sum = 0;
-  for (int i = 0; i < 512; i++) sum += h[i];
-  snprintf((char *)h + 148, 8, "%06o", sum);
-  memcpy(h + 512, data, len);
-  t->len += blocks;
-  memset(t->data + t->len, 0, 1024); /* the end-of-archive blocks, until the next entry */
-}
-
 static int count_job_folders(const char *data) {
   char path[400];
   snprintf(path, sizeof(path), "%s/jobs", data);
@@ -397,12 +372,12 @@ static void test_db_and_disk(void) {
    * compile, a bundle that is not one, one without scene.json, one that
    * unpacks too far. */
   farm_buf_t nosc = {0}, dotdot = {0}, badmesh = {0};
-  tar_add(&nosc, "other.json", scene.data, scene.len);
-  tar_add(&dotdot, "scene.json", scene.data, scene.len);
-  tar_add(&dotdot, "../escape.json", "{}", 2);
+  farm_tar_add(&nosc, "other.json", scene.data, scene.len);
+  farm_tar_add(&dotdot, "scene.json", scene.data, scene.len);
+  farm_tar_add(&dotdot, "../escape.json", "{}", 2);
   const char *mesh_scene = "{\"format\": \"ibpt-scene/1\", \"shapes\": [{\"type\": \"mesh\", \"file\": \"m.obj\"}]}";
-  tar_add(&badmesh, "scene.json", mesh_scene, strlen(mesh_scene));
-  tar_add(&badmesh, "m.obj", "v 1 2\nf 9 9 9\n", 14);
+  farm_tar_add(&badmesh, "scene.json", mesh_scene, strlen(mesh_scene));
+  farm_tar_add(&badmesh, "m.obj", "v 1 2\nf 9 9 9\n", 14);
   struct {
     const char *what, *ctype;
     const void *body;
@@ -443,11 +418,11 @@ static void test_db_and_disk(void) {
   ASSERT_EQ_INT(state_ckpt_encode(&c, &ck), 0);
   ASSERT_EQ_INT(state_scene_encode("forged", 6, &sc), 0);
   farm_buf_t plant = {0};
-  tar_add(&plant, "scene.json", scene.data, scene.len);
+  farm_tar_add(&plant, "scene.json", scene.data, scene.len);
   const char *names[] = {"checkpoint.bin", "state/checkpoint.bin", "scene.bin", "state/scene.bin", "final.exr"};
   for (int i = 0; i < 5; i++) {
     int is_ckpt = strstr(names[i], "checkpoint") != NULL;
-    tar_add(&plant, names[i], is_ckpt ? ck.base : sc.base, is_ckpt ? ck.len : sc.len);
+    farm_tar_add(&plant, names[i], is_ckpt ? ck.base : sc.base, is_ckpt ? ck.len : sc.len);
   }
   char *planted = submit_to(&g_d2, q, "application/x-tar", plant.data, plant.len, 201, NULL, 0);
   free(plant.data);

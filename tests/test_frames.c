@@ -453,7 +453,7 @@ static void test_render_frames(ibpt_device_t **devs, int ndev) {
 }
 
 /* The database made as schema 2 had it (no group_id, frame, pt_boost):
- * the daemon migrates it (2 -> 3 -> 4 -> 5) and loads the jobs as stills with
+ * the daemon migrates it (2 -> 3 -> 4 -> 5 -> 6) and loads the jobs as stills with
  * their counts, rendered without the PT map (pt_boost 1, as every job
  * before schema 5 was). */
 static void test_migration(void) {
@@ -480,10 +480,10 @@ static void test_migration(void) {
   sqlite3_stmt *st;
   ASSERT_EQ_INT(sqlite3_prepare_v2(sq, "PRAGMA user_version", -1, &st, NULL), SQLITE_OK);
   ASSERT_EQ_INT(sqlite3_step(st), SQLITE_ROW);
-  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 5); /* through 4 (tests/test_persist.c) to 5 (pt_boost) */
+  ASSERT_EQ_INT(sqlite3_column_int(st, 0), 6); /* through 4 (tests/test_persist.c), 5 (pt_boost) to 6 (fps) */
   sqlite3_finalize(st);
   sqlite3_close(sq);
-  printf("a schema-2 database migrated to 5: job %s loads as a still, done, %d+%d spp, pt_boost 1\n", g_frame_job, g_frame_spp, g_frame_spp);
+  printf("a schema-2 database migrated to 6: job %s loads as a still, done, %d+%d spp, pt_boost 1\n", g_frame_job, g_frame_spp, g_frame_spp);
 }
 
 int main(int argc, char **argv) {

@@ -28,6 +28,7 @@
 #include "farm_util.h"
 #include "ibpt/protocol.h"
 #include "ibpt/scene.h"
+#include "import.h"
 #include "state_file.h"
 #include "render_util.h"
 #include "test_util.h"
@@ -344,17 +345,32 @@ static cJSON *job_when_spp(const char *id, int spp) {
   return j;
 }
 
-/* The job's scene.bin: its blob (malloc'ed, 16-byte aligned copy) and the
- * version it was stored at. */
-static ibpt_buf_t read_scene_bin(const char *id, uint32_t *from) {
+/* Job `id`'s JSON once the daemon has it and it is not recompiling its
+ * scene (a stored job of an old blob version, recompiled after a start). */
+static int not_recompiling(const cJSON *j) { return !cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(j, "recompiling")); }
+static cJSON *job_when_recompiled(const char *id) {
+  cJSON *j = farm_job_wait(g_f.d.http, id, 300, not_recompiling);
+  ASSERT(j != NULL && not_recompiling(j));
+  return j;
+}
+
+/* The job's scene.bin read as the daemon reads it: 0 with its blob
+ * (malloc'ed, 16-byte aligned copy) and the version it was stored at, or
+ * state_scene_parse_ex's code (a version it no longer reads). */
+static int try_scene_bin(const char *id, ibpt_buf_t *blob, uint32_t *from) {
   char path[600];
   snprintf(path, sizeof(path), "%s/jobs/%s/state/scene.bin", g_f.data, id);
   farm_buf_t f;
   ASSERT(farm_read_file(path, &f) == 0);
-  ibpt_buf_t blob = {0};
   ibpt_diag_t diag = {{0}};
-  ASSERT_EQ_INT(state_scene_parse_ex(f.data, f.len, &blob, from, NULL, &diag), 0);
+  int err = state_scene_parse_ex(f.data, f.len, blob, from, NULL, &diag);
   free(f.data);
+  return err;
+}
+
+static ibpt_buf_t read_scene_bin(const char *id, uint32_t *from) {
+  ibpt_buf_t blob = {0};
+  ASSERT_EQ_INT(try_scene_bin(id, &blob, from), 0);
   return blob;
 }
 
@@ -385,6 +401,14 @@ static void make_old_scene(const char *id, uint32_t version, int row) {
   db_exec(sql);
   snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s AND scene_hash = '%s'", id, old_hash);
   ASSERT_EQ_INT((int)db_int(sql), 1);
+}
+
+/* Whether job `id`'s scene.bin is stored at a version the daemon reads. */
+static int scene_is_current(const char *id) {
+  ibpt_buf_t blob = {0};
+  int ok = try_scene_bin(id, &blob, NULL) == 0;
+  free(blob.base);
+  return ok;
 }
 
 /* The SHA-256 of job `id`'s scene.bin blob, which must be stored at the
@@ -439,31 +463,62 @@ static void test_scene_v5_restart(void) {
   snprintf(path, sizeof(path), "%s/jobs/%s/input", g_f.data, fid);
   ASSERT(access(path, F_OK) != 0);
   make_old_scene(fid, 6, 1);
+  /* The recompile of `id` held in its import child (IBPT_IMPORT_TEST's
+   * hold file, IMPORT_HOLD_NAME, in the input it runs in) for as long as
+   * the checks below take: the restarted daemon serves at once. */
+  char hold[700];
+  snprintf(hold, sizeof(hold), "%s/jobs/%s/input/" IMPORT_HOLD_NAME, g_f.data, id);
+  FILE *hf = fopen(hold, "w");
+  ASSERT(hf != NULL);
+  fclose(hf);
+  setenv("IBPT_IMPORT_TEST", "1", 1);
   ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
-  cJSON *j = farm_job_get_wait(g_f.d.http, fid);
-  ASSERT(j != NULL);
-  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
-  ASSERT(!strcmp(farm_str(j, "state"), "done"));
-  cJSON_Delete(j);
-  ASSERT(scene_in_row(fid));
-  j = farm_job_get_wait(g_f.d.http, id);
+  unsetenv("IBPT_IMPORT_TEST"); /* for later starts (this one has it) */
+  cJSON *j = farm_job_get_wait(g_f.d.http, id);
   ASSERT(j != NULL);
   if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "job %s: %s\n", id, farm_str(j, "error"));
-  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
-  ASSERT(strcmp(farm_str(j, "state"), "failed"));
+  ASSERT(!strcmp(farm_str(j, "state"), "recompiling"));
+  ASSERT(cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(j, "recompiling")));
   int before = (int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt"));
   ASSERT(before >= 2); /* its sums came back with it */
   ASSERT(before < 2 * spp);
   cJSON_Delete(j);
+  /* Not scheduled meanwhile: with the worker enabled, another job renders
+   * to its end (the scheduler ran, the device was free) and `id` got
+   * nothing. */
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  char *other = submit(SPP);
+  expect_exact(other, SPP);
+  free(other);
+  j = farm_job_get_wait(g_f.d.http, id);
+  ASSERT(j != NULL && !strcmp(farm_str(j, "state"), "recompiling"));
+  ASSERT_EQ_INT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")), before);
+  cJSON_Delete(j);
+  ASSERT(!scene_is_current(id)); /* still the stored version-6 bytes (and the row names them) */
+  /* The frame of the animation recompiled meanwhile (its own recompile, not held). */
+  j = job_when_recompiled(fid);
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  cJSON_Delete(j);
+  ASSERT(scene_in_row(fid));
+  printf("job %s's recompile held: the daemon served, the job \"recompiling\" with its %d spp and not scheduled "
+         "while another job rendered\n", id, before);
+  ASSERT_EQ_INT(unlink(hold), 0);
+  j = job_when_recompiled(id);
+  if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "job %s: %s\n", id, farm_str(j, "error"));
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(strcmp(farm_str(j, "state"), "failed"));
+  ASSERT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")) >= before);
+  cJSON_Delete(j);
   ASSERT(scene_in_row(id)); /* stored at the current version, the row naming those bytes */
   /* It renders on, to exact counts. */
-  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
   expect_exact(id, spp);
   /* The crash window: the row names the recompiled bytes, the file still
    * holds the old version (5 here: one-sided lights). Loaded as well. */
   ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
   make_old_scene(id, 5, 0);
   ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
+  cJSON_Delete(job_when_recompiled(id)); /* ended: shown "done" while it recompiles */
   expect_exact(id, spp);
   ASSERT(scene_in_row(id));
   /* An old blob whose input is gone: quarantined, with the reason. */
@@ -483,6 +538,59 @@ static void test_scene_v5_restart(void) {
          "input: %s\n", before, spp, farm_str(j, "error"));
   cJSON_Delete(j);
   free(id);
+}
+
+/* Class: what a stored job's import used, lost. A glTF animation's frame
+ * submitted at a non-default fps (48: tests/data/gltf/anim.gltf's Mover
+ * and camera are elsewhere at frame 2 than at 24) is stored with its fps,
+ * made what a version-6 daemon wrote, and recompiled after the restart at
+ * that fps: the same scene, so it loads (done, its counts), not
+ * quarantined; its row keeps the fps. */
+static void test_scene_old_fps(void) {
+  farm_buf_t tar = {0}, gltf, bin;
+  char path[1200];
+  snprintf(path, sizeof(path), "%s/tests/data/gltf/anim.gltf", test_source_dir());
+  ASSERT(farm_read_file(path, &gltf) == 0);
+  snprintf(path, sizeof(path), "%s/tests/data/gltf/anim.bin", test_source_dir());
+  ASSERT(farm_read_file(path, &bin) == 0);
+  static const char scene[] = "{\"format\": \"ibpt-scene/1\", \"film\": {\"width\": 16, \"height\": 16}, \"import\": [{\"file\": \"anim.gltf\", \"camera\": \"Cam\"}]}";
+  farm_tar_add(&tar, "scene.json", scene, strlen(scene));
+  farm_tar_add(&tar, "anim.gltf", gltf.data, gltf.len);
+  farm_tar_add(&tar, "anim.bin", bin.data, bin.len);
+  free(gltf.data);
+  free(bin.data);
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs?frames=2..2&fps=48&spp=2&seed=5&width=%d&height=%d&name=fps48",
+           g_f.d.http, SIZE, SIZE);
+  farm_buf_t r;
+  long st = farm_http("POST", url, "application/x-tar", tar.data, tar.len + 1024, &r);
+  free(tar.data);
+  if (st != 201) fprintf(stderr, "submit: %ld %s\n", st, r.data ? r.data : "");
+  ASSERT_EQ_INT((int)st, 201);
+  cJSON *g = cJSON_Parse(r.data);
+  free(r.data);
+  const cJSON *f0 = cJSON_GetArrayItem(cJSON_GetObjectItemCaseSensitive(g, "frames"), 0);
+  ASSERT(f0 != NULL);
+  char fid[32];
+  snprintf(fid, sizeof(fid), "%s", farm_str(f0, "job"));
+  cJSON_Delete(g);
+  expect_exact(fid, 2);
+  char sql[300];
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s AND fps = 48.0", fid);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
+  make_old_scene(fid, 6, 1);
+  ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
+  cJSON *j = job_when_recompiled(fid);
+  if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "job %s: %s\n", fid, farm_str(j, "error"));
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), 2);
+  ASSERT(farm_num(j, "fps") == 48.0);
+  cJSON_Delete(j);
+  ASSERT(scene_in_row(fid));
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+  printf("an animation frame at 48 fps stored at blob version 6: recompiled at its fps after the restart, done\n");
 }
 
 /* The log's entries as "event|message|time" lines, into `out`. */
@@ -560,7 +668,7 @@ static void test_migration(void) {
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
   ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), SPP);
   cJSON_Delete(j);
-  ASSERT_EQ_INT((int)db_wait("PRAGMA user_version", 5, 0), 5); /* and on to 5 (pt_boost, tests/test_frames.c) */
+  ASSERT_EQ_INT((int)db_wait("PRAGMA user_version", 6, 0), 6); /* and on to 5 (pt_boost, tests/test_frames.c), 6 (fps) */
   ASSERT_EQ_INT((int)db_wait("SELECT count(*) FROM worker_admin", 0, 0), 0);
   /* This start's "restored" entries: queued with the other row writes,
    * committed in a batch off the loop, so they may land after the job
@@ -569,7 +677,28 @@ static void test_migration(void) {
   ASSERT_EQ_INT(worker_action("wp", "disable"), 200);
   ASSERT_EQ_INT((int)db_wait("SELECT count(*) FROM worker_admin WHERE name = 'wp' AND admin = 2", 1, 0), 1);
   ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
-  printf("a schema-3 database migrated to 4 (and 5): job %s loads done, the new tables are used\n", id);
+  printf("a schema-3 database migrated to 4 (and 5, 6): job %s loads done, the new tables are used\n", id);
+  /* Schema 5 (before fps): migrated to 6, each job at the default fps its
+   * recompile used before; the frame of test_scene_old_fps at 48 fps too,
+   * the truth lost with its column (as a schema-5 daemon held it). */
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM jobs WHERE fps = 48.0"), 1); /* kept through 3 -> 6 */
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  ASSERT_EQ_INT(sqlite3_exec(sq, "ALTER TABLE jobs DROP COLUMN fps; PRAGMA user_version = 5;", NULL, NULL, NULL),
+                SQLITE_OK);
+  sqlite3_close(sq);
+  ASSERT_EQ_INT(farm_fixture_restart_daemon(&g_f), 0);
+  j = farm_job_get_wait(g_f.d.http, id);
+  ASSERT(j != NULL && !strcmp(farm_str(j, "state"), "done"));
+  cJSON_Delete(j);
+  ASSERT_EQ_INT((int)db_int("PRAGMA user_version"), 6);
+  ASSERT(db_int("SELECT count(*) FROM jobs WHERE fps = 48.0") == 0); /* test_scene_old_fps's frame too */
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM jobs WHERE fps != 24.0"), 0); /* IBPT_FPS_DEFAULT */
+  ASSERT((int)db_int("SELECT count(*) FROM jobs WHERE group_id != 0") > 0);
+  /* The worker back before the next test submits (its job would log
+   * waiting for workers). */
+  ASSERT(!strcmp(worker_state("wp"), "active"));
+  printf("a schema-5 database migrated to 6: every job at fps 24\n");
   free(id);
 }
 
@@ -709,6 +838,7 @@ static void test_damaged_rows(void) {
   ASSERT(strchr(lg + 5, '|') - (lg + 5) < 120); /* the message capped as the log's own */
   ASSERT_STR_CONTAINS(lines, "restored|");
   ASSERT_EQ_INT((int)farm_num(l, "dropped"), 1); /* 49 entries counted, 48 kept */
+  if (n != 6) fprintf(stderr, "log:\n%s", lines);
   ASSERT_EQ_INT(n, 6); /* submitted, started, worker, end, long, restored */
   cJSON_Delete(l);
   ASSERT_EQ_INT((int)db_wait("SELECT count(*) FROM job_log WHERE job = 999999", 0, 0), 0);
@@ -732,6 +862,7 @@ int main(int argc, char **argv) {
   test_submit_store_fails();
   test_ratio_auto_store_fails();
   test_scene_v5_restart();
+  test_scene_old_fps();
   test_migration();
   test_damaged_rows();
   farm_fixture_stop_worker(&g_f, 0, SIGTERM);

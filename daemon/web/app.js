@@ -174,6 +174,7 @@ function percent(j) {
 
 // The measured ETA, or what the job waits for, or a dash (no rate yet).
 function etaText(j) {
+  if (j.recompiling) return 'recompiling its scene';
   if (j.waiting_for) return 'waiting for ' + j.waiting_for;
   const e = j.eta_s != null ? j.eta_s : (j.eta_seconds >= 0 ? j.eta_seconds : null);
   return e != null && !final(j.state) ? duration(e) : '–';
