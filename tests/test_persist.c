@@ -495,6 +495,15 @@ static void test_scene_v5_restart(void) {
   ASSERT_EQ_INT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")), before);
   cJSON_Delete(j);
   ASSERT(!scene_is_current(id)); /* still the stored version-6 bytes (and the row names them) */
+  /* One recompile at a time next to a submission's import (--import-jobs 2). */
+  char murl[300];
+  snprintf(murl, sizeof(murl), "http://%s/metrics", g_f.d.http);
+  farm_buf_t m;
+  ASSERT_EQ_INT((int)farm_http("GET", murl, NULL, NULL, 0, &m), 200);
+  ASSERT_EQ_INT((int)farm_metric(m.data, "ibpt_recompiles{state=\"running\"}"), 1);
+  ASSERT_EQ_INT((int)farm_metric(m.data, "ibpt_recompiles{state=\"queued\"}"), 0);
+  ASSERT_EQ_INT((int)farm_metric(m.data, "ibpt_imports{state=\"running\"}"), 1); /* the held one */
+  free(m.data);
   /* The frame of the animation recompiled meanwhile (its own recompile, not held). */
   j = job_when_recompiled(fid);
   ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
