@@ -8,14 +8,15 @@ for any daemon binary, so an old one can be compared. Inside: the daemon's
 own histogram of loop-iteration busy time (ibpt_loop_iteration_seconds in
 /metrics, when the binary has it).
 
-Scenarios: "soak" (one worker, a small job every 0.2 s and 8 clients polling
+Scenarios: "burst" (no worker: 200 submissions of a 32x32 scene from 8
+clients at once, each answered 201: the job-table commit of each), "soak" (one worker, a small job every 0.2 s and 8 clients polling
 /api/v1/workers for SECONDS), "4k" (a 3840x2160 job of 1 spp per
 technique on 4 workers, one PoCL device each) and "bigscene" (no worker:
 one submission of bench/make_scale_gltf.py's grid of N x N quads, default
 301, whose four 4096 x 4096 textures make a compiled scene of about
 300 MiB: its import, sealing and SHA-256, until the 201).
 
-usage: bench/loop_latency.py DAEMON WORKER [--scenario soak|4k|bigscene] [--seconds S] [--grid N] [--label L]
+usage: bench/loop_latency.py DAEMON WORKER [--scenario soak|4k|bigscene|burst] [--seconds S] [--grid N] [--label L]
 Prints one Markdown table row per scenario.
 """
 import argparse
@@ -148,6 +149,21 @@ def run(args):
             d.request("POST", "/api/v1/jobs?spp=2&width=32&height=32&name=soak", scene, "application/json")
             time.sleep(0.2)
         what = f"soak {args.seconds} s"
+    elif args.scenario == "burst":
+        codes = []
+
+        def submitter(k):
+            for i in range(k, 200, 8):
+                st, _ = d.request("POST", f"/api/v1/jobs?spp=1&width=32&height=32&name=burst{i}", scene,
+                                  "application/json")
+                codes.append(st)
+        ss = [threading.Thread(target=submitter, args=(k,)) for k in range(8)]
+        for s in ss:
+            s.start()
+        for s in ss:
+            s.join()
+        assert codes.count(201) == 200, codes
+        what = "200 submissions (32x32), 8 clients at once"
     elif args.scenario == "bigscene":
         st, body = d.request("POST", "/api/v1/jobs?spp=1&width=64&height=64&name=grid", bundle, "application/x-tar")
         assert st == 201, body
@@ -185,7 +201,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("daemon")
     ap.add_argument("worker")
-    ap.add_argument("--scenario", default="soak", choices=["soak", "4k", "bigscene"])
+    ap.add_argument("--scenario", default="soak", choices=["soak", "4k", "bigscene", "burst"])
     ap.add_argument("--grid", type=int, default=301)
     ap.add_argument("--seconds", type=float, default=20)
     ap.add_argument("--label", default="")

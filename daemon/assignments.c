@@ -178,10 +178,17 @@ static assignment_t *pending_twin(daemon_t *d, const job_t *j, int t, const work
   return NULL;
 }
 
+/* Where technique t's fresh indices stop: its target, and while
+ * ratio=auto's new targets are being committed the lower of the old and
+ * the new one, so that whichever the job ends with was never passed. */
+static uint32_t issue_target(const job_t *j, int t) {
+  return j->auto_storing && j->auto_target[t] < j->spp_target[t] ? j->auto_target[t] : j->spp_target[t];
+}
+
 int plan_available(daemon_t *d, const job_t *j, int t) {
   if (!j->ratio[t]) return 0;
   (void)d;
-  return j->holes[t] || j->next_sample[t] < j->spp_target[t] || j->pending_twins[t] > 0;
+  return j->holes[t] || j->next_sample[t] < issue_target(j, t) || j->pending_twins[t] > 0;
 }
 
 int plan_technique(daemon_t *d, const job_t *j, const device_t *dv) {
@@ -436,8 +443,8 @@ assignment_t *plan_issue(daemon_t *d, job_t *j, worker_t *w, uint32_t slot, int 
         r->count -= count;
       }
     } else {
-      if (j->next_sample[t] >= j->spp_target[t]) return NULL; /* only twins of another worker's */
-      uint32_t left = j->spp_target[t] - j->next_sample[t];
+      if (j->next_sample[t] >= issue_target(j, t)) return NULL; /* only twins of another worker's */
+      uint32_t left = issue_target(j, t) - j->next_sample[t];
       if (count > left) count = left;
       begin = j->next_sample[t];
       j->next_sample[t] += count;

@@ -198,6 +198,9 @@ struct pending {
   char require[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
   float exposure; /* an image's */
   pending_t *next_import; /* in the daemon's queue of imports waiting */
+  /* A submission's jobs while their rows are committed (not listed yet). */
+  job_t **jobs;
+  uint32_t num_jobs;
 };
 
 static void token_dispose(void *p) {
@@ -419,24 +422,55 @@ static const char *const g_import_outcome_names[IMPORT_OUTCOMES] = {
     "ok", "refused", "crashed", "cpu_limit", "memory_cap", "timeout", "bad_output", "internal"};
 
 /* Starts queued imports while fewer than --import-jobs run. */
+static void imports_start(daemon_t *d);
+static int frames_new_ids(daemon_t *d, pending_t *p);
+
+/* A reservation of job ids the first waiting submission needed landed
+ * (or failed: that submission is refused with the reason). */
+static void job_ids_reserved(daemon_t *d, void *arg, int err, const char *why) {
+  (void)arg;
+  pending_t *p = d->import_queue;
+  if (err && p) {
+    d->import_queue = p->next_import;
+    d->import_queued--;
+    h2o_req_t *req = pending_take_req(p);
+    if (req) send_error(req, err, "cannot record a new job id in the database: %.300s", why);
+    free(p->sub.body);
+    free(p);
+  }
+  imports_start(d);
+}
+
 static void imports_start(daemon_t *d) {
   while (d->import_queue && d->imports_running < d->import_jobs) {
     pending_t *p = d->import_queue;
+    if (!p->req) { /* the client went away while it waited */
+      d->import_queue = p->next_import;
+      d->import_queued--;
+      free(p->sub.body);
+      free(p);
+      continue;
+    }
+    /* Its ids (and its frames') are reserved in the database first; the
+     * reservation's callback starts it (job_ids_reserved). */
+    int err = store_job_ids_wait(d, 1 + p->sub.frames.count, job_ids_reserved);
+    if (err == IBPT_ELIMIT) return;
     d->import_queue = p->next_import;
     d->import_queued--;
-    if (!p->req) { /* the client went away while it waited */
-      free(p->sub.body);
-      free(p);
-      continue;
+    if (!err && store_new_job_id(d, &p->job_id) == 0 && !(p->sub.frames.count && frames_new_ids(d, p) != 0)) {
+      snprintf(p->sub.dir, sizeof(p->sub.dir), "%s/jobs/%llu", d->data_dir,
+               (unsigned long long)(p->sub.frames.count ? p->sub.frame_ids[0] : p->job_id));
+      if (uv_queue_work(d->loop, &p->work, submit_work, submit_after) == 0) {
+        d->imports_running++;
+        continue;
+      }
+      err = IBPT_ELIMIT;
     }
-    if (uv_queue_work(d->loop, &p->work, submit_work, submit_after) != 0) {
-      h2o_req_t *req = pending_take_req(p);
-      send_error(req, IBPT_ELIMIT, "cannot queue the submission");
-      free(p->sub.body);
-      free(p);
-      continue;
-    }
-    d->imports_running++;
+    h2o_req_t *req = pending_take_req(p);
+    send_error(req, err ? err : IBPT_ELIMIT, "cannot %s", err == IBPT_ELIMIT ? "queue the submission" : "record a new job id in the database");
+    free(p->sub.frame_ids);
+    free(p->sub.body);
+    free(p);
   }
 }
 
@@ -509,25 +543,62 @@ static int frames_new_ids(daemon_t *d, pending_t *p) {
   return 0;
 }
 
-/* A new job's rows, committed before its 201 (its required tags first: a
- * row alone is swept at start). 0, or the store's code with the reason in
- * `msg`: the caller forgets the job (nothing answered 201 is lost). */
-static int job_store_new(daemon_t *d, const job_t *j, char *msg, size_t cap) {
-  int err = ops_put_require(d, j);
-  if (!err) err = store_put_job_sync(d, j);
-  if (err)
-    snprintf(msg, cap, "job %llu could not be stored, so it is not kept: %s: %.300s", (unsigned long long)j->id,
-             ibpt_strerror(err), store_db_errmsg(d));
-  return err;
+/* The end of a submission, once its jobs' rows (and required tags) are
+ * committed or refused (store_put_new_jobs): only then are the jobs
+ * listed and scheduled and the 201 sent; refused, they are forgotten
+ * with their folders (nothing answered 201 is lost, nothing refused is
+ * kept) and the answer is SQLite's reason (500, or 507 for a full disk). */
+static void submit_committed(daemon_t *d, void *arg, int err, const char *why) {
+  pending_t *p = arg;
+  h2o_req_t *req = pending_take_req(p);
+  uint32_t n = p->num_jobs;
+  if (err) {
+    for (uint32_t k = 0; k < n; k++) job_forget(d, p->jobs[k]); /* its folder goes with it */
+    if (req)
+      send_error(req, err, "job %llu could not be stored, so it is not kept: %s: %.300s",
+                 (unsigned long long)p->jobs[0]->id, ibpt_strerror(err), why);
+  } else {
+    for (uint32_t k = 0; k < n; k++) {
+      job_publish(d, p->jobs[k]);
+      jobinfo_submitted(d, p->jobs[k]);
+    }
+    if (p->sub.frames.count) {
+      ibpt_log_line(IBPT_LOG_INFO, NULL, "animation %llu queued: %s, frames %ld..%ld as jobs %llu..%llu\n",
+                    (unsigned long long)p->job_id, p->jobs[0]->name, (long)p->sub.frames.first,
+                    (long)(p->sub.frames.first + (int64_t)n - 1), (unsigned long long)p->jobs[0]->id,
+                    (unsigned long long)p->jobs[n - 1]->id);
+      if (req) send_json(req, 201, frames_group_json(d, p->job_id));
+    } else {
+      const job_t *j = p->jobs[0];
+      ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu queued: %s, %ux%u, %s\n",
+                    (unsigned long long)j->id, j->name, j->width, j->height, j->scene_hash);
+      if (req) send_json(req, 201, job_json(d, j));
+    }
+    d->dirty = 1; /* the scheduler runs after this loop iteration */
+  }
+  free(p->jobs);
+  free(p->sub.frame_ids);
+  free(p);
+}
+
+/* Holds the submission's `n` new jobs (p->jobs) unlisted and queues
+ * their rows; submit_committed answers. */
+static void submit_store(daemon_t *d, pending_t *p) {
+  for (uint32_t k = 0; k < p->num_jobs; k++) job_hold(d, p->jobs[k]);
+  store_put_new_jobs(d, p->jobs, p->num_jobs, submit_committed, p);
 }
 
 /* The end of an animation's import: one job per frame (or, with `st`, the
- * refusal and every frame's folder removed); the answer is the group. */
-static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const char *name, int st,
-                                const char *msg) {
+ * refusal and every frame's folder removed); the answer is the group,
+ * once the frames' rows are committed (all or none). */
+static void submit_after_frames(daemon_t *d, pending_t *p, const char *name, int st, const char *msg) {
   uint32_t n = p->sub.frames.count, made = 0;
   ibpt_diag_t diag = {{0}};
-  char store_msg[512];
+  p->jobs = st ? NULL : calloc(n, sizeof(job_t *));
+  if (!st && !p->jobs) {
+    st = IBPT_ENOMEM;
+    msg = "out of memory";
+  }
   for (uint32_t k = 0; k < n && !st; k++, made++) {
     char fname[128];
     snprintf(fname, sizeof(fname), "%.100s", name);
@@ -548,46 +619,39 @@ static void submit_after_frames(daemon_t *d, pending_t *p, h2o_req_t *req, const
     j->frame = (int32_t)(p->sub.frames.first + (int64_t)k);
     j->num_require = p->num_require;
     memcpy(j->require, p->require, sizeof(j->require));
-    if ((st = job_store_new(d, j, store_msg, sizeof(store_msg))) != 0) {
-      made++; /* forgotten with the frames before it */
-      msg = store_msg;
-      break;
-    }
-    jobinfo_submitted(d, j);
-  }
-  if (st) {
-    for (uint32_t k = 0; k < made; k++) { /* all or nothing: none has run or been answered */
-      job_t *j = job_find(d, p->sub.frame_ids[k]);
-      if (j) job_forget(d, j);
-    }
-    for (uint32_t k = made; k < n; k++) {
-      char dir[600];
-      snprintf(dir, sizeof(dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)p->sub.frame_ids[k]);
-      store_remove_folder(d, dir);
-    }
-    if (req) send_error(req, st, "%s", msg);
-  } else {
-    ibpt_log_line(IBPT_LOG_INFO, NULL, "animation %llu queued: %s, frames %ld..%ld as jobs %llu..%llu\n",
-            (unsigned long long)p->job_id, name, (long)p->sub.frames.first,
-            (long)(p->sub.frames.first + (int64_t)n - 1), (unsigned long long)p->sub.frame_ids[0],
-            (unsigned long long)p->sub.frame_ids[n - 1]);
-    if (req) send_json(req, 201, frames_group_json(d, p->job_id));
-    d->dirty = 1;
+    job_hold(d, j); /* not listed, and not forgotten to make room for the next frame */
+    p->jobs[p->num_jobs++] = j;
   }
   for (uint32_t k = 0; k < n; k++) free(p->sub.frame_blobs[k]);
   free(p->sub.frame_hashes);
   free(p->sub.frame_blobs);
   free(p->sub.frame_lens);
   free(p->sub.body);
-  free(p->sub.frame_ids);
-  free(p);
+  p->sub.frame_hashes = NULL;
+  p->sub.frame_blobs = NULL;
+  p->sub.frame_lens = NULL;
+  p->sub.body = NULL;
+  if (st) {
+    for (uint32_t k = 0; k < made; k++) job_forget(d, p->jobs[k]); /* all or nothing: none has run or been answered */
+    for (uint32_t k = made; k < n; k++) {
+      char dir[600];
+      snprintf(dir, sizeof(dir), "%s/jobs/%llu", d->data_dir, (unsigned long long)p->sub.frame_ids[k]);
+      store_remove_folder(d, dir);
+    }
+    h2o_req_t *req = pending_take_req(p);
+    if (req) send_error(req, st, "%s", msg);
+    free(p->jobs);
+    free(p->sub.frame_ids);
+    free(p);
+  } else {
+    submit_store(d, p);
+  }
   imports_start(d);
 }
 
 static void submit_after(uv_work_t *w, int status) {
   pending_t *p = w->data;
   daemon_t *d = p->d;
-  h2o_req_t *req = pending_take_req(p);
   (void)status;
   d->imports_running--;
   if ((unsigned)p->sub.outcome < IMPORT_OUTCOMES) g_import_outcomes[p->sub.outcome]++;
@@ -618,42 +682,46 @@ static void submit_after(uv_work_t *w, int status) {
     }
   }
   if (!p->sub.err && p->sub.frames.count) {
-    submit_after_frames(d, p, req, name, st, msg);
+    submit_after_frames(d, p, name, st, msg);
     return;
   }
-  if (st) {
-    /* A failed import removed the job's folder; one refused here has it. */
-    if (!p->sub.err) store_remove_folder(d, p->sub.dir);
-    if (req) send_error(req, st, "%s", msg);
-    free(p->sub.blob);
-  } else {
+  job_t *j = NULL;
+  if (!st) {
     ibpt_diag_t diag = {{0}};
-    job_t *j = job_create_hashed(d, p->sub.scene_hash, p->job_id, name, p->sub.blob, p->sub.blob_len,
-                                 p->technique, p->ratio, p->priority, p->spp, p->time_limit, p->seed, &diag);
+    j = job_create_hashed(d, p->sub.scene_hash, p->job_id, name, p->sub.blob, p->sub.blob_len, p->technique,
+                          p->ratio, p->priority, p->spp, p->time_limit, p->seed, &diag);
+    p->sub.blob = NULL; /* the job owns it (freed already when none was made) */
     if (!j) {
-      store_remove_folder(d, p->sub.dir);
-      if (req) send_error(req, IBPT_ELIMIT, "%s", diag.msg);
-    } else {
-      j->ratio_auto = p->ratio_auto;
-      j->pt_boost = p->pt_boost;
-      ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
-                    "job %llu queued: %s, %ux%u, %s\n", (unsigned long long)j->id, j->name,
-                    j->width, j->height, j->scene_hash);
-      j->num_require = p->num_require;
-      memcpy(j->require, p->require, sizeof(j->require));
-      if ((st = job_store_new(d, j, msg, sizeof(msg))) != 0) {
-        job_forget(d, j); /* its folder and any row written go with it */
-        if (req) send_error(req, st, "%s", msg);
-      } else {
-        jobinfo_submitted(d, j);
-        if (req) send_json(req, 201, job_json(d, j));
-        d->dirty = 1; /* the scheduler runs after this loop iteration */
-      }
+      st = IBPT_ELIMIT;
+      snprintf(msg, sizeof(msg), "%s", diag.msg);
     }
   }
+  if (j) p->jobs = malloc(sizeof(job_t *));
+  if (j && !p->jobs) {
+    job_forget(d, j);
+    j = NULL;
+    st = IBPT_ENOMEM;
+    snprintf(msg, sizeof(msg), "out of memory");
+  }
   free(p->sub.body);
-  free(p->sub.frame_ids);
-  free(p);
+  p->sub.body = NULL;
+  if (!j) {
+    /* A failed import removed the job's folder; one refused here has it. */
+    if (!p->sub.err && st != IBPT_ENOMEM) store_remove_folder(d, p->sub.dir);
+    h2o_req_t *req = pending_take_req(p);
+    if (req) send_error(req, st, "%s", msg);
+    free(p->sub.blob);
+    free(p->sub.frame_ids);
+    free(p);
+  } else {
+    j->ratio_auto = p->ratio_auto;
+    j->pt_boost = p->pt_boost;
+    j->num_require = p->num_require;
+    memcpy(j->require, p->require, sizeof(j->require));
+    p->jobs[0] = j;
+    p->num_jobs = 1;
+    submit_store(d, p);
+  }
   imports_start(d);
 }
 
@@ -755,6 +823,17 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
   return 0;
 }
 
+/* An admin action on a worker, once its state is committed or refused. */
+static void worker_answered(daemon_t *d, void *arg, int status, cJSON *out, const char *msg) {
+  pending_t *p = arg;
+  h2o_req_t *req = pending_take_req(p);
+  (void)d;
+  if (req && out) send_json(req, 200, out);
+  else if (req) send_error(req, status ? status : IBPT_ENOMEM, "%s", msg);
+  else cJSON_Delete(out);
+  free(p);
+}
+
 static int route_submit(daemon_t *d, h2o_req_t *req) {
   if (d->shutting_down) return send_error(req, IBPT_ELIMIT, "the daemon is shutting down");
   pending_t *p = pending_new(d, req);
@@ -789,14 +868,6 @@ static int route_submit(daemon_t *d, h2o_req_t *req) {
     free(p);
     return 0;
   }
-  if (store_new_job_id(d, &p->job_id) != 0 || (p->sub.frames.count && frames_new_ids(d, p) != 0)) {
-    p->token->p = NULL;
-    free(p->sub.frame_ids);
-    free(p);
-    return send_error(req, IBPT_ELIMIT, "cannot record a new job id in the database");
-  }
-  snprintf(p->sub.dir, sizeof(p->sub.dir), "%s/jobs/%llu", d->data_dir,
-           (unsigned long long)(p->sub.frames.count ? p->sub.frame_ids[0] : p->job_id));
   p->sub.body = malloc(req->entity.len);
   if (!p->sub.body) {
     p->token->p = NULL;
@@ -1173,6 +1244,15 @@ static int route_metrics(daemon_t *d, h2o_req_t *req) {
   OUT("# HELP ibpt_imports Imports running and waiting.\n# TYPE ibpt_imports gauge\n"
       "ibpt_imports{state=\"running\"} %u\nibpt_imports{state=\"queued\"} %u\n", d->imports_running,
       d->import_queued);
+  uint64_t db_batches, db_writes, db_waiting;
+  store_rows_stats(d, &db_batches, &db_writes, &db_waiting);
+  OUT("# HELP ibpt_db_writes_total Database writes queued (job rows, logs, admin states, id counters).\n"
+      "# TYPE ibpt_db_writes_total counter\nibpt_db_writes_total %llu\n"
+      "# HELP ibpt_db_write_batches_total Transactions committing them (in the thread pool).\n"
+      "# TYPE ibpt_db_write_batches_total counter\nibpt_db_write_batches_total %llu\n"
+      "# HELP ibpt_db_writes_waiting Database writes queued or being committed.\n"
+      "# TYPE ibpt_db_writes_waiting gauge\nibpt_db_writes_waiting %llu\n",
+      (unsigned long long)db_writes, (unsigned long long)db_batches, (unsigned long long)db_waiting);
   OUT("# HELP ibpt_devices Devices by state.\n# TYPE ibpt_devices gauge\n");
   OUT("ibpt_devices{state=\"busy\"} %u\nibpt_devices{state=\"idle\"} %u\nibpt_devices{state=\"failed\"} %u\n",
       busy, idle, failed);
@@ -1305,11 +1385,15 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   }
   if (!strncmp(path, "/api/v1/workers/", 16)) {
     if (!allowed(role, AUTH_ADMIN)) return deny(req, role);
-    cJSON *o;
     char msg[256];
-    int st = ops_worker_action(d, path + 16, post, &o, msg, sizeof(msg));
-    if (!o) return send_error(req, st ? st : IBPT_ENOMEM, "%s", msg);
-    send_json(req, 200, o);
+    pending_t *p = pending_new(d, req);
+    if (!p) return send_error(req, IBPT_ENOMEM, "out of memory");
+    int st = ops_worker_action(d, path + 16, post, worker_answered, p, msg, sizeof(msg));
+    if (st) {
+      p->token->p = NULL;
+      free(p);
+      return send_error(req, st, "%s", msg);
+    }
     return 0;
   }
   if (!strcmp(path, "/api/v1/workers")) {

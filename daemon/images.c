@@ -154,9 +154,10 @@ static int job_finished(const job_t *j) {
 
 uint64_t jobs_memory(daemon_t *d) {
   uint64_t n = 0;
-  for (job_t *j = d->jobs; j; j = j->next)
-    n += !j->sum[0] && !j->sum[1] ? j->blob_len /* ended, its sums on disk or a zero film */
-                                  : job_memory_cost(j->width, j->height, j->blob_len, job_finished(j));
+  for (int held = 0; held < 2; held++) /* and the new jobs whose rows are being committed */
+    for (job_t *j = held ? d->jobs_storing : d->jobs; j; j = j->next)
+      n += !j->sum[0] && !j->sum[1] ? j->blob_len /* ended, its sums on disk or a zero film */
+                                    : job_memory_cost(j->width, j->height, j->blob_len, job_finished(j));
   return n;
 }
 

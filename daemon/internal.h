@@ -120,6 +120,9 @@ typedef struct worker worker_t;
 struct cJSON;
 struct st_h2o_req_t;
 typedef struct daemon_s daemon_t;
+/* A database write's end, on the loop (store.c): err 0, or IBPT_ENOSPC /
+ * IBPT_EIO with SQLite's reason in `why`. */
+typedef void (*store_row_cb)(daemon_t *d, void *arg, int err, const char *why);
 
 typedef struct {
   uint32_t index;
@@ -237,6 +240,12 @@ struct job {
   double auto_q[2];
   double split[2];
   double auto_share_pt, auto_variance[2], auto_cost[2];
+  /* The split chosen while its row is being committed (workers.c): the
+   * targets every row written meanwhile carries, and what is handed out
+   * stays within both the old and the new ones until it lands. */
+  int auto_storing;
+  uint32_t auto_target[2];
+  double auto_split[2], auto_share_new;
   /* Paths and device seconds of the results merged in this daemon's run,
    * per technique: the job's mean device speed (plan_count). */
   double measured_paths[2], measured_seconds[2];
@@ -252,6 +261,7 @@ struct job {
   uint64_t recent_ms, recent_samples;
   char dir[512];         /* data folder of the job */
   int checkpoint_pending;
+  int row_retry; /* a continue's row was refused: written again at the next checkpoint tick */
   uint64_t checkpointed_merged; /* merged[0] + merged[1] at the last checkpoint */
   double elapsed_before;        /* seconds rendered before a restart */
   job_state_t end_state;        /* while JOB_FINISHING: the state it ends in */
@@ -287,6 +297,12 @@ struct daemon_s {
   uint32_t num_jobs;
   uint64_t next_job_id, next_assignment_id, next_worker_id;
   uint64_t job_id_durable; /* the counter committed: ids up to it may be handed out (store_new_job_id) */
+  /* Assignment ids up to this one are reserved in the database (the
+   * scheduler hands out none beyond it: a restart starts above it); a
+   * reservation in flight, and when a refused one is tried again. */
+  uint64_t assignment_id_durable, assignment_id_retry_ms;
+  int assignment_ids_storing, job_ids_storing;
+  struct job *jobs_storing; /* submitted, their rows not committed yet: not listed, not scheduled */
   worker_t *workers;
   uint32_t num_workers;
   uint32_t active_devices; /* devices able to take work, counted by the scheduler */
@@ -371,6 +387,11 @@ int job_set_priority(daemon_t *d, job_t *j, int32_t priority);
 /* Frees a finished job and takes it out of the list; its row and folder
  * are removed. Safe while its scene is being compressed (the work item
  * then owns the blob). */
+/* A new job whose rows are being committed: held off the list (not
+ * listed, scheduled or checkpointed; its memory and its place under
+ * --max-jobs count), then published at the list's end (age order). */
+void job_hold(daemon_t *d, job_t *j);
+void job_publish(daemon_t *d, job_t *j);
 void job_forget(daemon_t *d, job_t *j);
 /* DELETE: an ended job is forgotten at once (returns 1); one that has not
  * ended is cancelled and forgotten once its end is durable (returns 0; `j`
@@ -623,11 +644,13 @@ typedef enum { WORKER_ACTIVE = 0, WORKER_DRAINING, WORKER_DISABLED } worker_admi
 const char *worker_admin_name(int admin);
 /* The connected, welcomed worker with this id, or NULL. */
 worker_t *worker_find(daemon_t *d, uint64_t id);
-/* Sets `w`'s admin state (and its name's), stored in the database first;
- * disabling takes its assignments back (CANCEL sent, ranges reissued).
- * Call from the loop, outside sends. 0, or store_put_worker_admin's
- * IBPT_ENOSPC / IBPT_EIO (reason in `diag`) with nothing changed. */
-int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, ibpt_diag_t *diag);
+/* Sets `w`'s admin state (its name's, and every connected worker's of
+ * that name) once it is committed to the database, then calls `cb` on
+ * the loop (err 0; or IBPT_ENOSPC / IBPT_EIO with SQLite's reason and
+ * nothing changed); disabling takes the workers' assignments back
+ * (CANCEL sent, ranges reissued). Call from the loop, outside sends.
+ * 0 (queued), or IBPT_ENOMEM (`cb` is not called). */
+int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, store_row_cb cb, void *arg);
 /* At a start: a name's state read back from the database (a value that
  * is no state is ignored). */
 void worker_admin_restore(daemon_t *d, const char *name, int admin);
@@ -656,19 +679,22 @@ void ops_count_result(daemon_t *d, uint32_t technique, uint64_t samples, uint64_
 void ops_count_request(daemon_t *d, double seconds);
 /* Appends ops' metrics (Prometheus text) to b; returns the bytes it would write. */
 size_t ops_metrics(daemon_t *d, char *b, size_t cap);
-/* Stores / loads the required tags of jobs (their own table). Storing
- * is committed before it returns: 0 (also for a job without tags), or
- * IBPT_ENOSPC / IBPT_EIO (store_db_errmsg says why). */
-int ops_put_require(daemon_t *d, const job_t *j);
+/* The required tags of a job as stored (their own table, written with
+ * a new job's row: store_put_new_jobs): `j`'s tags joined by commas into
+ * `out` ("" when none); and loading them back at start. */
+void ops_require_join(const job_t *j, char *out, size_t cap);
 void ops_load_require(daemon_t *d);
 /* Adds "require", "eligible_devices" and, when nothing can take its work,
  * "waiting" to a job's JSON. */
 void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o);
 /* POST /api/v1/workers/ID/drain|disable|enable (`rest` is "ID/ACTION"):
- * returns 0 with the worker's JSON in *out (the caller owns it), or
- * IBPT_ENOTFOUND, IBPT_EMETHOD, or worker_set_admin's IBPT_ENOSPC /
- * IBPT_EIO (the state not stored, nothing changed) with the reason in `err`. */
-int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **out, char *err, size_t cap);
+ * returns 0 when the state is being stored, then `cb` answers on the loop
+ * (`status` 0 with the worker's JSON in `out`, which it owns; or
+ * IBPT_ENOSPC / IBPT_EIO, the state not stored and nothing changed, with
+ * the reason in `msg`); else IBPT_ENOTFOUND, IBPT_EMETHOD or IBPT_ENOMEM
+ * with the reason in `err` (`cb` is not called). */
+typedef void (*ops_answer_cb)(daemon_t *d, void *arg, int status, struct cJSON *out, const char *msg);
+int ops_worker_action(daemon_t *d, const char *rest, int post, ops_answer_cb cb, void *arg, char *err, size_t cap);
 
 /* store.c */
 /* Opens DATA/ibpt.db: 0, or IBPT_EIO with the reason (naming the file)
@@ -678,39 +704,50 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
 int store_open(daemon_t *d, int reset, ibpt_diag_t *diag);
 void store_close(daemon_t *d);
 /* Writes the job's row: a snapshot of it now, committed in order with
- * the other row writes in the thread pool (a batch per transaction);
- * `cb` (may be NULL) is called on the loop once it is committed (err 0)
- * or failed. */
-typedef void (*store_row_cb)(daemon_t *d, void *arg, int err);
+ * the other writes in the thread pool (a batch per transaction, a
+ * savepoint per write); `cb` (may be NULL) is called on the loop once it
+ * is committed (err 0) or failed (IBPT_ENOSPC for a full disk or
+ * database, else IBPT_EIO, with SQLite's reason in `why`). */
 void store_put_job_then(daemon_t *d, const job_t *j, store_row_cb cb, void *arg);
 void store_put_job(daemon_t *d, const job_t *j);
-/* The same, committed before it returns (a submission's 201 promises its
- * job survives a crash; ratio=auto's new targets precede their
- * checkpoint); queued older writes of the row are dropped (their
- * callbacks called). 0, or IBPT_ENOSPC (a full disk) / IBPT_EIO
- * (store_db_errmsg says why). */
+/* New jobs' rows and their required tags, all or none (one savepoint),
+ * queued like store_put_job_then; `cb` once for all of them. */
+void store_put_new_jobs(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_cb cb, void *arg);
+/* The row committed before it returns, on the calling thread: only while
+ * the daemon starts (store_load, before the loop serves anything). 0, or
+ * IBPT_ENOSPC / IBPT_EIO (store_db_errmsg says why). */
 int store_put_job_sync(daemon_t *d, const job_t *j);
 /* Queues log entry `seq` of job `job`, in `slot` of its bounded log
  * (replacing that slot's row), with the row writes. */
 void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, double wall, const char *event,
                    const char *text);
 /* A worker name's admin state (0, active: its row deleted) and, when
- * `forget` is not NULL, that name's row deleted, committed together before
- * it returns (an admin's action is rare and its 200 promises it outlives
- * a restart). 0, or IBPT_ENOSPC / IBPT_EIO with the reason in `diag` and
- * the database unchanged. */
-int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, ibpt_diag_t *diag);
+ * `forget` is not NULL, that name's row deleted, both or neither, queued
+ * with the row writes; `cb` is called as for store_put_job_then (an
+ * admin's 200 waits for it: it promises the state outlives a restart). */
+void store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, store_row_cb cb,
+                            void *arg);
 /* SQLite's message for the last failure on the loop's connection (static
  * or SQLite's; valid until the next call on it). */
 const char *store_db_errmsg(daemon_t *d);
-/* Row-write batches and writes so far (/metrics); the queue's state, freed at exit. */
-void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops);
+/* Reserves the next block of assignment ids in the database (queued
+ * with the row writes) when less than half of the reserved ones are left
+ * and none is being reserved; `retry`: also within a second of a refused
+ * reservation (the checkpoint tick tries again; the scheduler does not). */
+void store_reserve_assignment_ids(daemon_t *d, int retry);
+/* Write batches and writes so far, and writes not committed yet
+ * (/metrics); the queue's state, freed at exit. */
+void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops, uint64_t *waiting);
 void store_rows_free(daemon_t *d);
 /* 0 once the value is committed, or IBPT_EIO. */
 int store_put_meta(daemon_t *d, const char *key, uint64_t value);
-/* A new job id, at or below the counter committed to the database before
- * it is returned (committed 64 ids at a time; ids are never reused). 0 or
- * IBPT_EIO. */
+/* Job ids: 0 when `n` more are reserved in the database; else
+ * IBPT_ELIMIT with their reservation queued (or in flight), `cb` called
+ * on the loop once it lands or fails (arg NULL), or another code when
+ * none can be queued (no database, out of memory). */
+int store_job_ids_wait(daemon_t *d, uint32_t n, store_row_cb cb);
+/* The next job id, one reserved in the database (store_job_ids_wait):
+ * ids are never reused. 0, or IBPT_ELIMIT when none is reserved. */
 int store_new_job_id(daemon_t *d, uint64_t *id);
 /* Ends a job: its state becomes JOB_FINISHING until its final checkpoint
  * and image are durable, then `state` (in memory and in the database). */

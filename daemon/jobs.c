@@ -218,13 +218,32 @@ static void free_holes(job_t *j) {
     }
 }
 
-void job_forget(daemon_t *d, job_t *j) {
-  for (job_t **pp = &d->jobs; *pp; pp = &(*pp)->next)
+/* Unlinks `j` from `*list`; 1 when it was there. */
+static int job_unlink(job_t **list, job_t *j) {
+  for (job_t **pp = list; *pp; pp = &(*pp)->next)
     if (*pp == j) {
       *pp = j->next;
-      d->num_jobs--;
-      break;
+      j->next = NULL;
+      return 1;
     }
+  return 0;
+}
+
+void job_hold(daemon_t *d, job_t *j) {
+  if (!job_unlink(&d->jobs, j)) return;
+  j->next = d->jobs_storing;
+  d->jobs_storing = j;
+}
+
+void job_publish(daemon_t *d, job_t *j) {
+  if (!job_unlink(&d->jobs_storing, j)) return;
+  job_t **it = &d->jobs; /* appended: the list stays in age order */
+  while (*it) it = &(*it)->next;
+  *it = j;
+}
+
+void job_forget(daemon_t *d, job_t *j) {
+  if (job_unlink(&d->jobs, j) || job_unlink(&d->jobs_storing, j)) d->num_jobs--;
   images_forget_job(d, j->id);
   store_forget_job(d, j); /* its row, then its folder */
   free_holes(j);

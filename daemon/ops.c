@@ -145,25 +145,7 @@ static void tags_join(const job_t *j, char *out, size_t cap) {
     n += (size_t)snprintf(out + n, cap - n, "%s%s", i ? "," : "", j->require[i]);
 }
 
-int ops_put_require(daemon_t *d, const job_t *j) {
-  if (!j->num_require) return 0;
-  if (!d->db) return IBPT_EIO;
-  char tags[IBPT_WIRE_MAX_TAGS * IBPT_WIRE_TAG_MAX + 1];
-  tags_join(j, tags, sizeof(tags));
-  sqlite3_stmt *st;
-  if (sqlite3_prepare_v2(d->db, "INSERT OR REPLACE INTO job_require(id, tags) VALUES(?, ?)", -1, &st, NULL) !=
-      SQLITE_OK)
-    return IBPT_EIO;
-  sqlite3_bind_int64(st, 1, (sqlite3_int64)j->id);
-  sqlite3_bind_text(st, 2, tags, -1, SQLITE_STATIC);
-  int rc = sqlite3_step(st);
-  int err = rc == SQLITE_DONE ? 0 : sqlite3_errcode(d->db) == SQLITE_FULL ? IBPT_ENOSPC : IBPT_EIO;
-  if (err)
-    ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = j->id}, "job %llu: cannot store its required tags: %s",
-                  (unsigned long long)j->id, sqlite3_errmsg(d->db));
-  sqlite3_finalize(st);
-  return err;
-}
+void ops_require_join(const job_t *j, char *out, size_t cap) { tags_join(j, out, cap); }
 
 void ops_load_require(daemon_t *d) {
   if (!d->db) return;
@@ -209,9 +191,41 @@ void ops_job_json(daemon_t *d, const job_t *j, struct cJSON *o) {
   cJSON_AddStringToObject(o, "waiting", why);
 }
 
-int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **out, char *err, size_t cap) {
+typedef struct {
+  uint64_t id;
+  int admin;
+  char name[IBPT_WIRE_NAME_MAX];
+  ops_answer_cb cb;
+  void *arg;
+} worker_action_t;
+
+/* worker_set_admin's answer: the worker's JSON (its state now), or why not. */
+static void worker_action_done(daemon_t *d, void *arg, int err, const char *why) {
+  worker_action_t *x = arg;
+  char msg[512];
+  cJSON *o = NULL;
+  if (err) {
+    snprintf(msg, sizeof(msg), "worker %llu: its %s state could not be stored (nothing changed): sqlite: %.300s",
+             (unsigned long long)x->id, worker_admin_name(x->admin), why);
+  } else if ((o = cJSON_CreateObject()) != NULL) {
+    char sid[32];
+    snprintf(sid, sizeof(sid), "%llu", (unsigned long long)x->id);
+    cJSON_AddStringToObject(o, "id", sid);
+    cJSON_AddStringToObject(o, "name", x->name);
+    worker_t *w = worker_find(d, x->id);
+    if (w) worker_ops_json(w, o);
+    else cJSON_AddStringToObject(o, "state", worker_admin_name(x->admin)); /* gone meanwhile: its name keeps it */
+    msg[0] = '\0';
+  } else {
+    err = IBPT_ENOMEM;
+    snprintf(msg, sizeof(msg), "out of memory");
+  }
+  x->cb(d, x->arg, err, o, msg);
+  free(x);
+}
+
+int ops_worker_action(daemon_t *d, const char *rest, int post, ops_answer_cb cb, void *arg, char *err, size_t cap) {
   char *end;
-  *out = NULL;
   unsigned long long id = strtoull(rest, &end, 10);
   if (end == rest || rest[0] < '0' || rest[0] > '9' || *end != '/') {
     snprintf(err, cap, "worker: \"%.64s\" is not a worker id followed by /drain, /disable or /enable", rest);
@@ -234,19 +248,15 @@ int ops_worker_action(daemon_t *d, const char *rest, int post, struct cJSON **ou
     snprintf(err, cap, "worker %llu: no such worker connected", id);
     return IBPT_ENOTFOUND;
   }
-  ibpt_diag_t diag = {{0}};
-  int st = worker_set_admin(d, w, admin, &diag);
-  if (st) {
-    snprintf(err, cap, "worker %llu: its %s state could not be stored (nothing changed): %s", id,
-             worker_admin_name((int)admin), diag.msg);
-    return st;
+  worker_action_t *x = calloc(1, sizeof(*x));
+  if (x) {
+    *x = (worker_action_t){.id = id, .admin = (int)admin, .cb = cb, .arg = arg};
+    snprintf(x->name, sizeof(x->name), "%s", w->name);
   }
-  cJSON *o = cJSON_CreateObject();
-  char sid[32];
-  snprintf(sid, sizeof(sid), "%llu", id);
-  cJSON_AddStringToObject(o, "id", sid);
-  cJSON_AddStringToObject(o, "name", w->name);
-  worker_ops_json(w, o);
-  *out = o;
+  if (!x || worker_set_admin(d, w, admin, worker_action_done, x) != 0) {
+    free(x);
+    snprintf(err, cap, "out of memory");
+    return IBPT_ENOMEM;
+  }
   return 0;
 }

@@ -16,6 +16,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/log.h"
 #include "ibpt_types.h"
 #include "internal.h"
 
@@ -126,6 +127,9 @@ static void send_assignment(daemon_t *d, worker_t *w, assignment_t *a) {
     snprintf(w->scenes_sent[w->scenes_sent_next], 65, "%s", j->scene_hash);
     w->scenes_sent_next = (w->scenes_sent_next + 1) % 16;
   }
+  ibpt_log_line(IBPT_LOG_DEBUG, &(ibpt_log_fields_t){.job = j->id, .worker = w->id, .assignment = a->id},
+                "assignment %llu: job %llu %s [%u, +%u)\n", (unsigned long long)a->id, (unsigned long long)j->id,
+                a->technique ? "lt" : "pt", a->sample_begin, a->sample_count);
   ibpt_msg_assign_t m;
   memset(&m, 0, sizeof(m));
   m.assignment = a->id;
@@ -193,9 +197,14 @@ void scheduler_run(daemon_t *d) {
         if (t < 0) continue;
         uint32_t count = plan_count(j, dv, t, pool);
         if (j->time_limit > 0) count = plan_fit_time(d, j, w, i, t, count, j->time_limit - job_elapsed(d, j), now);
+        /* Only ids reserved in the database (a restart starts above them:
+         * a result of this run can never match an assignment of the next). */
+        if (d->next_assignment_id >= d->assignment_id_durable) goto out;
         assignment_t *a = plan_issue(d, j, w, i, t, count, now);
         if (a) send_assignment(d, w, a);
       }
     }
+out:
+  store_reserve_assignment_ids(d, 0); /* the next block, once half of this one is used */
   free(c.jobs);
 }

@@ -280,43 +280,32 @@ int store_put_meta(daemon_t *d, const char *key, uint64_t value) {
   return 0;
 }
 
-/* Job ids are made durable this many at a time: the counter's commit is an
- * fsync on the loop (5 to 40 ms each on a loaded disk here, one per
- * submission and per animation frame: half the loop's fsyncs in
- * bench/farm_sim at 500 workers), so one commit covers the next 64 ids. A
- * restart goes on after the block, skipping its unused rest: ids stay
- * unique and increasing, with gaps. */
-#define STORE_JOB_ID_BLOCK 64
-
-int store_new_job_id(daemon_t *d, uint64_t *id) {
-  uint64_t next = d->next_job_id + 1;
-  if (next > d->job_id_durable) {
-    uint64_t top = next + STORE_JOB_ID_BLOCK - 1;
-    int err = store_put_meta(d, "next_job_id", top);
-    if (err) return err;
-    d->job_id_durable = top;
-  }
-  d->next_job_id = next;
-  *id = next;
-  return 0;
-}
-
 /*
- * The job table's writes (a commit is an fsync: milliseconds, tens on a
- * loaded disk) leave the loop: each is a snapshot of the row taken on the
- * loop, queued in order, and committed in the pool in batches (one
- * transaction for what queued up meanwhile); their callbacks run on the
- * loop in the same order once committed. One batch at a time, so a later
- * write never lands before an earlier one (a DELETE after a row's last
- * update, a continue's checkpoint after its row).
+ * The database's writes (a commit is an fsync: milliseconds, tens on a
+ * loaded disk, seconds behind another writer's lock) leave the loop: each
+ * is a snapshot taken on the loop (a job's row, a log entry, a worker's
+ * admin state, a counter), queued in order, and committed in the pool in
+ * batches (one transaction for what queued up meanwhile); their callbacks
+ * run on the loop in the same order once committed. One batch at a time,
+ * so a later write never lands before an earlier one (a DELETE after a
+ * row's last update, a continue's checkpoint after its row). Within a
+ * batch each unit (one write, or the chained writes of a submission: its
+ * rows and their tags) has a savepoint of its own: a unit the database
+ * refuses fails alone, with SQLite's reason, and the others commit.
  */
+typedef enum { ROW_JOB, ROW_DEL, ROW_LOG, ROW_ADMIN, ROW_META } row_kind_t;
+
 typedef struct row_op {
-  int del; /* DELETE the row and its log (then `folder` is removed), else INSERT OR REPLACE */
-  int log; /* a log entry of job `id` (see store_put_log), not the job's row */
+  row_kind_t kind;
+  int chain; /* the next write belongs to this one's unit: both or neither */
+  /* ROW_LOG: entry `seq` of job `id` in `slot` */
   uint32_t slot;
   uint64_t seq;
   double wall;
   char event[16], text[120];
+  /* ROW_JOB, ROW_DEL: the job (ROW_META: the value, `name` the key;
+   * ROW_ADMIN: `name`'s state in `state`, and the row of `forget` deleted
+   * when it is not empty) */
   uint64_t id;
   char name[128], created[32], error[512], hash[IBPT_SHA256_HEX_LEN];
   int state, technique, ratio[2], priority;
@@ -325,20 +314,23 @@ typedef struct row_op {
   int64_t frame;
   int pt_boost;
   double time_limit;
-  char folder[512];
+  char require[IBPT_WIRE_MAX_TAGS * IBPT_WIRE_TAG_MAX + 1]; /* ROW_JOB of a new job: its tags ("" none) */
+  char forget[IBPT_WIRE_NAME_MAX];
+  char folder[512]; /* ROW_DEL: removed once the row is gone */
   store_row_cb cb;
   void *arg;
   int err;
+  char why[256]; /* SQLite's reason when err */
   struct row_op *next;
 } row_op_t;
 
 typedef struct {
   uv_work_t req;
-  sqlite3 *db; /* a connection of its own: the loop's commits stay outside its transactions */
+  sqlite3 *db; /* a connection of its own: the loop's reads stay outside its transactions */
   row_op_t *head, *tail; /* waiting */
   row_op_t *batch;       /* being committed */
   int busy;
-  uint64_t batches, ops;
+  uint64_t batches, ops, done; /* batches started; writes queued; writes whose callbacks ran */
 } rows_t;
 
 static rows_t *rows_of(daemon_t *d) {
@@ -348,7 +340,7 @@ static rows_t *rows_of(daemon_t *d) {
   snprintf(path, sizeof(path), "%s/ibpt.db", d->data_dir);
   if (r && (sqlite3_open_v2(path, &r->db, SQLITE_OPEN_READWRITE, NULL) != SQLITE_OK ||
             exec_sql(r->db, "PRAGMA synchronous=FULL; PRAGMA busy_timeout=60000;") != 0)) {
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot open a second connection to %s; row writes stay on the loop\n", path);
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: cannot open a second connection to %s; writes stay on the loop\n", path);
     sqlite3_close(r->db);
     free(r);
     r = NULL;
@@ -357,90 +349,178 @@ static rows_t *rows_of(daemon_t *d) {
   return r;
 }
 
+/* One prepared statement stepped to its end; 0 or db_err's code. */
+static int step_done(sqlite3 *db, sqlite3_stmt *st) {
+  int rc = sqlite3_step(st);
+  int err = rc == SQLITE_DONE ? 0 : db_err(db);
+  sqlite3_finalize(st);
+  return err;
+}
+
 /* A log entry's row: the entry that held its slot before is replaced. */
 static int log_exec(sqlite3 *db, const row_op_t *o) {
   sqlite3_stmt *st;
   if (sqlite3_prepare_v2(db, "INSERT OR REPLACE INTO job_log(job, slot, seq, wall, event, message)"
                              " VALUES(?, ?, ?, ?, ?, ?)", -1, &st, NULL) != SQLITE_OK)
-    return IBPT_EIO;
+    return db_err(db);
   sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
   sqlite3_bind_int64(st, 2, (sqlite3_int64)o->slot);
   sqlite3_bind_int64(st, 3, (sqlite3_int64)o->seq);
   sqlite3_bind_double(st, 4, o->wall);
   sqlite3_bind_text(st, 5, o->event, -1, SQLITE_STATIC);
   sqlite3_bind_text(st, 6, o->text, -1, SQLITE_STATIC);
-  int rc = sqlite3_step(st);
-  sqlite3_finalize(st);
-  return rc == SQLITE_DONE ? 0 : IBPT_EIO;
+  return step_done(db, st);
 }
 
+/* One admin row: `name`'s state, or its row deleted for the active state. */
+static int admin_row(sqlite3 *db, const char *name, int admin) {
+  sqlite3_stmt *st;
+  const char *sql = admin ? "INSERT OR REPLACE INTO worker_admin(name, admin) VALUES(?, ?)"
+                          : "DELETE FROM worker_admin WHERE name = ?";
+  if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return db_err(db);
+  sqlite3_bind_text(st, 1, name, -1, SQLITE_STATIC);
+  if (admin) sqlite3_bind_int(st, 2, admin);
+  return step_done(db, st);
+}
+
+/* A value of the meta table. */
+static int meta_row(sqlite3 *db, const char *key, uint64_t value) {
+  sqlite3_stmt *st;
+  if (sqlite3_prepare_v2(db, "INSERT OR REPLACE INTO meta(key, value) VALUES(?, ?)", -1, &st, NULL) != SQLITE_OK)
+    return db_err(db);
+  sqlite3_bind_text(st, 1, key, -1, SQLITE_STATIC);
+  sqlite3_bind_int64(st, 2, (sqlite3_int64)value);
+  return step_done(db, st);
+}
+
+/* A new job's required tags (ops.c reads them back at start). */
+static int require_row(sqlite3 *db, uint64_t id, const char *tags) {
+  sqlite3_stmt *st;
+  if (sqlite3_prepare_v2(db, "INSERT OR REPLACE INTO job_require(id, tags) VALUES(?, ?)", -1, &st, NULL) != SQLITE_OK)
+    return db_err(db);
+  sqlite3_bind_int64(st, 1, (sqlite3_int64)id);
+  sqlite3_bind_text(st, 2, tags, -1, SQLITE_STATIC);
+  return step_done(db, st);
+}
+
+/* One write; 0 or db_err's code (the caller reads SQLite's message). */
 static int row_exec(sqlite3 *db, const row_op_t *o) {
   sqlite3_stmt *st;
-  if (o->log) return log_exec(db, o);
-  if (o->del) { /* the log first: the job's row is what the next start goes by */
-    if (sqlite3_prepare_v2(db, "DELETE FROM job_log WHERE job = ?", -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
+  switch (o->kind) {
+  case ROW_LOG: return log_exec(db, o);
+  case ROW_META: return meta_row(db, o->name, o->id);
+  case ROW_ADMIN: {
+    int err = admin_row(db, o->name, o->state);
+    return err || !o->forget[0] ? err : admin_row(db, o->forget, WORKER_ACTIVE);
+  }
+  case ROW_DEL: /* the log first: the job's row is what the next start goes by */
+    if (sqlite3_prepare_v2(db, "DELETE FROM job_log WHERE job = ?", -1, &st, NULL) != SQLITE_OK) return db_err(db);
     sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
-    int rc = sqlite3_step(st);
-    sqlite3_finalize(st);
-    if (rc != SQLITE_DONE) return IBPT_EIO;
+    if (step_done(db, st) != 0) return db_err(db);
+    if (sqlite3_prepare_v2(db, "DELETE FROM jobs WHERE id = ?", -1, &st, NULL) != SQLITE_OK) return db_err(db);
+    sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
+    return step_done(db, st);
+  case ROW_JOB: break;
   }
-  const char *sql = o->del ? "DELETE FROM jobs WHERE id = ?"
-                           : "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
-  if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
+  if (o->require[0]) { /* its tags first: a row alone would run the job anywhere after a restart */
+    int err = require_row(db, o->id, o->require);
+    if (err) return err;
+  }
+  if (sqlite3_prepare_v2(db, "INSERT OR REPLACE INTO jobs(" JOB_COLUMNS ") VALUES(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                         -1, &st, NULL) != SQLITE_OK)
+    return db_err(db);
   sqlite3_bind_int64(st, 1, (sqlite3_int64)o->id);
-  if (!o->del) {
-    sqlite3_bind_text(st, 2, o->name, -1, SQLITE_STATIC);
-    sqlite3_bind_int(st, 3, o->state);
-    sqlite3_bind_int(st, 4, o->technique);
-    sqlite3_bind_int(st, 5, o->ratio[0]);
-    sqlite3_bind_int(st, 6, o->ratio[1]);
-    sqlite3_bind_int(st, 7, o->priority);
-    sqlite3_bind_int64(st, 8, o->spp[0]);
-    sqlite3_bind_int64(st, 9, o->spp[1]);
-    sqlite3_bind_double(st, 10, o->time_limit);
-    sqlite3_bind_int64(st, 11, o->seed);
-    sqlite3_bind_text(st, 12, o->created, -1, SQLITE_STATIC);
-    sqlite3_bind_text(st, 13, o->error, -1, SQLITE_STATIC);
-    sqlite3_bind_text(st, 14, o->hash, -1, SQLITE_STATIC);
-    sqlite3_bind_int64(st, 15, (sqlite3_int64)o->group);
-    sqlite3_bind_int64(st, 16, o->frame);
-    sqlite3_bind_int(st, 17, o->pt_boost);
+  sqlite3_bind_text(st, 2, o->name, -1, SQLITE_STATIC);
+  sqlite3_bind_int(st, 3, o->state);
+  sqlite3_bind_int(st, 4, o->technique);
+  sqlite3_bind_int(st, 5, o->ratio[0]);
+  sqlite3_bind_int(st, 6, o->ratio[1]);
+  sqlite3_bind_int(st, 7, o->priority);
+  sqlite3_bind_int64(st, 8, o->spp[0]);
+  sqlite3_bind_int64(st, 9, o->spp[1]);
+  sqlite3_bind_double(st, 10, o->time_limit);
+  sqlite3_bind_int64(st, 11, o->seed);
+  sqlite3_bind_text(st, 12, o->created, -1, SQLITE_STATIC);
+  sqlite3_bind_text(st, 13, o->error, -1, SQLITE_STATIC);
+  sqlite3_bind_text(st, 14, o->hash, -1, SQLITE_STATIC);
+  sqlite3_bind_int64(st, 15, (sqlite3_int64)o->group);
+  sqlite3_bind_int64(st, 16, o->frame);
+  sqlite3_bind_int(st, 17, o->pt_boost);
+  return step_done(db, st);
+}
+
+/* Sets err and why on the writes from `o` to `end` (exclusive). */
+static void ops_fail(row_op_t *o, const row_op_t *end, int err, const char *why) {
+  for (; o != end; o = o->next)
+    if (!o->err) {
+      o->err = err;
+      snprintf(o->why, sizeof(o->why), "%s", why);
+    }
+}
+
+/* Commits `batch` on `db` (in the pool, or on the loop when nothing else
+ * can): one transaction, a savepoint per unit. Sets each write's err. */
+static void batch_commit(sqlite3 *db, row_op_t *batch) {
+  if (exec_sql(db, "BEGIN IMMEDIATE") != 0) {
+    ops_fail(batch, NULL, db_err(db), sqlite3_errmsg(db));
+    return;
   }
-  int rc = sqlite3_step(st);
-  sqlite3_finalize(st);
-  return rc == SQLITE_DONE ? 0 : IBPT_EIO;
+  for (row_op_t *u = batch, *end; u; u = end) {
+    end = u;
+    while (end->chain && end->next) end = end->next;
+    end = end->next; /* the unit is [u, end) */
+    int err = exec_sql(db, "SAVEPOINT unit") != 0 ? db_err(db) : 0;
+    for (row_op_t *o = u; o != end && !err; o = o->next) err = row_exec(db, o);
+    if (!err) {
+      exec_sql(db, "RELEASE unit");
+      continue;
+    }
+    char why[256];
+    snprintf(why, sizeof(why), "%s", sqlite3_errmsg(db));
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s %llu: %s\n",
+                  u->kind == ROW_ADMIN ? "worker" : u->kind == ROW_META ? "counter" : "job",
+                  (unsigned long long)(u->kind == ROW_ADMIN ? 0 : u->id), why);
+    exec_sql(db, "ROLLBACK TO unit; RELEASE unit");
+    ops_fail(u, end, err, why);
+  }
+  if (exec_sql(db, "COMMIT") != 0) {
+    ops_fail(batch, NULL, db_err(db), sqlite3_errmsg(db));
+    exec_sql(db, "ROLLBACK");
+  }
 }
 
 /* In the pool: one transaction for the batch. */
 static void rows_work(uv_work_t *req) {
   daemon_t *d = req->data;
   rows_t *r = d->store_rows;
-  sqlite3 *db = r->db;
-  int err = exec_sql(db, "BEGIN IMMEDIATE") != 0 ? IBPT_EIO : 0;
-  for (row_op_t *o = r->batch; o && !err; o = o->next)
-    if ((err = row_exec(db, o)) != 0) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: job %llu: %s\n", (unsigned long long)o->id, sqlite3_errmsg(db));
-  if (!err && exec_sql(db, "COMMIT") != 0) err = IBPT_EIO;
-  if (err) exec_sql(db, "ROLLBACK");
-  for (row_op_t *o = r->batch; o; o = o->next) o->err = err;
+  batch_commit(r->db, r->batch);
 }
 
 static void rows_start(daemon_t *d);
 
-static void rows_after(uv_work_t *req, int status) {
-  daemon_t *d = req->data;
-  rows_t *r = d->store_rows;
-  (void)status;
-  row_op_t *batch = r->batch;
-  r->batch = NULL;
-  r->busy = 0;
+/* On the loop: each write's consequence and callback, in order. */
+static void rows_done(daemon_t *d, row_op_t *batch) {
   for (row_op_t *o = batch, *next; o; o = next) {
     next = o->next;
     /* The row first: a crash in between leaves a folder without a row,
-     * which the next start removes. */
-    if (o->del) store_remove_folder(d, o->folder);
-    if (o->cb) o->cb(d, o->arg, o->err);
+     * which the next start removes. A DELETE refused keeps the folder:
+     * the job comes back whole after a restart, never as a row without
+     * its files. */
+    if (o->kind == ROW_DEL && !o->err) store_remove_folder(d, o->folder);
+    if (o->cb) o->cb(d, o->arg, o->err, o->why);
     free(o);
   }
+}
+
+static void rows_after(uv_work_t *req, int status) {
+  daemon_t *d = req->data;
+  rows_t *r = d->store_rows;
+  if (status != 0) ops_fail(r->batch, NULL, IBPT_EIO, "the write was cancelled");
+  row_op_t *batch = r->batch;
+  r->batch = NULL;
+  r->busy = 0;
+  for (row_op_t *o = batch; o; o = o->next) r->done++;
+  rows_done(d, batch);
   rows_start(d);
 }
 
@@ -458,25 +538,28 @@ static void rows_start(daemon_t *d) {
   }
 }
 
-static void rows_push(daemon_t *d, row_op_t *o) {
+/* Queues the writes `first`..`last` (linked, in order); nothing waits. */
+static void rows_push_chain(daemon_t *d, row_op_t *first, row_op_t *last) {
   rows_t *r = rows_of(d);
-  if (!r) { /* out of memory: written here */
-    o->err = d->db ? row_exec(d->db, o) : IBPT_EIO;
-    if (o->del) store_remove_folder(d, o->folder);
-    if (o->cb) o->cb(d, o->arg, o->err);
-    free(o);
+  if (!r) { /* no second connection: written here, on the loop */
+    if (d->db) batch_commit(d->db, first);
+    else ops_fail(first, NULL, IBPT_EIO, "no database is open");
+    rows_done(d, first);
     return;
   }
-  r->ops++;
-  if (r->tail) r->tail->next = o;
-  else r->head = o;
-  r->tail = o;
+  for (row_op_t *o = first; o; o = o->next) r->ops++;
+  if (r->tail) r->tail->next = first;
+  else r->head = first;
+  r->tail = last;
   rows_start(d);
 }
+
+static void rows_push(daemon_t *d, row_op_t *o) { rows_push_chain(d, o, o); }
 
 static row_op_t *row_of(const job_t *j) {
   row_op_t *o = calloc(1, sizeof(*o));
   if (!o) return NULL;
+  o->kind = ROW_JOB;
   o->id = j->id;
   snprintf(o->name, sizeof(o->name), "%s", j->name);
   int paused = j->paused && (j->state == JOB_QUEUED || j->state == JOB_RUNNING);
@@ -485,8 +568,9 @@ static row_op_t *row_of(const job_t *j) {
   o->ratio[0] = (int)j->ratio[0];
   o->ratio[1] = (int)j->ratio[1];
   o->priority = j->priority;
-  o->spp[0] = j->spp_target[0];
-  o->spp[1] = j->spp_target[1];
+  /* ratio=auto's new targets while their row is being committed: every
+   * row written from then on carries them (plan_ratio_auto). */
+  for (int t = 0; t < 2; t++) o->spp[t] = j->auto_storing ? j->auto_target[t] : j->spp_target[t];
   o->time_limit = j->time_limit;
   o->seed = j->seed;
   snprintf(o->created, sizeof(o->created), "%s", j->created_iso);
@@ -501,7 +585,7 @@ static row_op_t *row_of(const job_t *j) {
 void store_put_job_then(daemon_t *d, const job_t *j, store_row_cb cb, void *arg) {
   row_op_t *o = d->db ? row_of(j) : NULL;
   if (!o) {
-    if (cb) cb(d, arg, IBPT_EIO);
+    if (cb) cb(d, arg, IBPT_EIO, d->db ? "out of memory" : "no database is open");
     return;
   }
   o->cb = cb;
@@ -511,41 +595,42 @@ void store_put_job_then(daemon_t *d, const job_t *j, store_row_cb cb, void *arg)
 
 void store_put_job(daemon_t *d, const job_t *j) { store_put_job_then(d, j, NULL, NULL); }
 
+void store_put_new_jobs(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_cb cb, void *arg) {
+  row_op_t *first = NULL, *last = NULL;
+  for (uint32_t k = 0; k < n; k++) {
+    row_op_t *o = d->db ? row_of(jobs[k]) : NULL;
+    if (!o) {
+      while (first) {
+        row_op_t *x = first;
+        first = x->next;
+        free(x);
+      }
+      cb(d, arg, IBPT_EIO, d->db ? "out of memory" : "no database is open");
+      return;
+    }
+    ops_require_join(jobs[k], o->require, sizeof(o->require));
+    if (last) {
+      last->chain = 1;
+      last->next = o;
+    } else {
+      first = o;
+    }
+    last = o;
+  }
+  if (!first) {
+    cb(d, arg, 0, "");
+    return;
+  }
+  last->cb = cb;
+  last->arg = arg;
+  rows_push_chain(d, first, last);
+}
+
 int store_put_job_sync(daemon_t *d, const job_t *j) {
   row_op_t *o = d->db ? row_of(j) : NULL;
   int err = o ? row_exec(d->db, o) : IBPT_EIO;
-  if (err && o) {
-    err = db_err(d->db);
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
-  }
+  if (err && o) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: %s\n", sqlite3_errmsg(d->db));
   free(o);
-  /* Queued (not yet started) writes of this row hold older snapshots: this
-   * one supersedes them, so they must not land after it; their callbacks
-   * run as if they had been committed with it. (One already in a batch
-   * being committed is ordered by SQLite's lock only: a window of
-   * milliseconds, see the README's limits.) */
-  rows_t *r = d->store_rows;
-  row_op_t *done = NULL;
-  for (row_op_t **pp = r ? &r->head : NULL; pp && *pp;) {
-    row_op_t *x = *pp;
-    if (x->id == j->id && !x->del && !x->log) {
-      *pp = x->next;
-      x->next = done;
-      done = x;
-    } else {
-      pp = &x->next;
-    }
-  }
-  if (r) {
-    r->tail = NULL;
-    for (row_op_t *x = r->head; x; x = x->next) r->tail = x;
-  }
-  while (done) {
-    row_op_t *x = done;
-    done = x->next;
-    if (x->cb) x->cb(d, x->arg, err);
-    free(x);
-  }
   return err;
 }
 
@@ -553,7 +638,7 @@ void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, doubl
                    const char *text) {
   row_op_t *o = d->db ? calloc(1, sizeof(*o)) : NULL;
   if (!o) return; /* no database, or out of memory: the entry stays in memory only */
-  o->log = 1;
+  o->kind = ROW_LOG;
   o->id = job;
   o->slot = slot;
   o->seq = seq;
@@ -565,41 +650,27 @@ void store_put_log(daemon_t *d, uint64_t job, uint32_t slot, uint64_t seq, doubl
 
 const char *store_db_errmsg(daemon_t *d) { return d->db ? sqlite3_errmsg(d->db) : "no database is open"; }
 
-/* One admin row: `name`'s state, or its row deleted for the active state.
- * 0, or IBPT_ENOSPC (a full disk or database) / IBPT_EIO. */
-static int admin_row(sqlite3 *db, const char *name, int admin) {
-  sqlite3_stmt *st;
-  const char *sql = admin ? "INSERT OR REPLACE INTO worker_admin(name, admin) VALUES(?, ?)"
-                          : "DELETE FROM worker_admin WHERE name = ?";
-  if (sqlite3_prepare_v2(db, sql, -1, &st, NULL) != SQLITE_OK) return IBPT_EIO;
-  sqlite3_bind_text(st, 1, name, -1, SQLITE_STATIC);
-  if (admin) sqlite3_bind_int(st, 2, admin);
-  int rc = sqlite3_step(st);
-  sqlite3_finalize(st);
-  return rc == SQLITE_DONE ? 0 : db_err(db);
+void store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, store_row_cb cb,
+                            void *arg) {
+  row_op_t *o = d->db ? calloc(1, sizeof(*o)) : NULL;
+  if (!o) {
+    cb(d, arg, IBPT_EIO, d->db ? "out of memory" : "no database is open");
+    return;
+  }
+  o->kind = ROW_ADMIN;
+  snprintf(o->name, sizeof(o->name), "%s", name);
+  o->state = admin;
+  snprintf(o->forget, sizeof(o->forget), "%s", forget ? forget : "");
+  o->cb = cb;
+  o->arg = arg;
+  rows_push(d, o);
 }
 
-int store_put_worker_admin(daemon_t *d, const char *name, int admin, const char *forget, ibpt_diag_t *diag) {
-  if (!d->db) return ibpt_diag_set(diag, IBPT_EIO, "no database is open");
-  /* One savepoint: both rows or neither, so that a failure leaves the
-   * database as the caller's unchanged memory. */
-  if (sqlite3_exec(d->db, "SAVEPOINT worker_admin", NULL, NULL, NULL) != SQLITE_OK)
-    return ibpt_diag_set(diag, db_err(d->db), "sqlite: %s", sqlite3_errmsg(d->db));
-  int err = admin_row(d->db, name, admin);
-  if (!err && forget) err = admin_row(d->db, forget, WORKER_ACTIVE);
-  if (!err && sqlite3_exec(d->db, "RELEASE worker_admin", NULL, NULL, NULL) != SQLITE_OK)
-    err = db_err(d->db);
-  if (!err) return 0;
-  ibpt_diag_set(diag, err, "sqlite: %s", sqlite3_errmsg(d->db));
-  ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: sqlite: worker %s: %s\n", name, diag->msg);
-  sqlite3_exec(d->db, "ROLLBACK TO worker_admin; RELEASE worker_admin", NULL, NULL, NULL);
-  return err;
-}
-
-void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops) {
+void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops, uint64_t *waiting) {
   rows_t *r = d->store_rows;
   *batches = r ? r->batches : 0;
   *ops = r ? r->ops : 0;
+  *waiting = r ? r->ops - r->done : 0;
 }
 
 void store_rows_free(daemon_t *d) {
@@ -607,6 +678,123 @@ void store_rows_free(daemon_t *d) {
   if (r) sqlite3_close(r->db);
   free(r);
   d->store_rows = NULL;
+}
+
+/* ---- id counters ----
+ *
+ * Job and assignment ids are reserved in the database in blocks before
+ * any of them is handed out: a restart goes on above the last reserved
+ * block, skipping its unused rest, so ids stay unique and increasing,
+ * with gaps. The first block of each is reserved at start (before the
+ * loop serves anything); the next one is queued with the row writes when
+ * half of the current one is used, so the loop never waits for a commit.
+ * A refused reservation is logged and tried again (assignments: at the
+ * next checkpoint tick; job ids: at the next submission); meanwhile
+ * nothing is handed out beyond what is reserved.
+ *
+ * Job ids: 64 per block (a reservation per 32 submissions; an animation
+ * takes one id per frame, and its submission waits for a block that
+ * covers them, queued at once). Assignment ids: 2^24 per block, a
+ * reservation per 8 M assignments, 2^29 restarts before the ids pass
+ * 2^53 (the API's JSON numbers); IBPT_TEST_ASSIGN_ID_BLOCK=N (a test
+ * hook, 2..2^24) makes blocks of N. */
+#define STORE_JOB_ID_BLOCK 64
+#define STORE_ASSIGN_ID_BLOCK ((uint64_t)1 << 24)
+
+static uint64_t assign_id_block(void) {
+  const char *e = getenv("IBPT_TEST_ASSIGN_ID_BLOCK");
+  long long n = e ? atoll(e) : 0;
+  return n >= 2 && (uint64_t)n <= STORE_ASSIGN_ID_BLOCK ? (uint64_t)n : STORE_ASSIGN_ID_BLOCK;
+}
+
+/* Queues meta `key` = `top` with the row writes; `cb` gets `arg`. */
+static int meta_push(daemon_t *d, const char *key, uint64_t top, store_row_cb cb, void *arg) {
+  row_op_t *o = d->db ? calloc(1, sizeof(*o)) : NULL;
+  if (!o) return IBPT_ENOMEM;
+  o->kind = ROW_META;
+  snprintf(o->name, sizeof(o->name), "%s", key);
+  o->id = top;
+  o->cb = cb;
+  o->arg = arg;
+  rows_push(d, o);
+  return 0;
+}
+
+static store_row_cb g_job_ids_waiter; /* called once the reservation in flight lands */
+
+static void job_ids_committed(daemon_t *d, void *arg, int err, const char *why) {
+  uint64_t top = (uint64_t)(uintptr_t)arg;
+  d->job_ids_storing = 0;
+  if (err)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: job ids up to %llu could not be reserved: %s\n",
+                  (unsigned long long)top, why);
+  else if (top > d->job_id_durable)
+    d->job_id_durable = top;
+  store_row_cb cb = g_job_ids_waiter;
+  g_job_ids_waiter = NULL;
+  if (cb) cb(d, NULL, err, why);
+}
+
+/* Queues the reservation of job ids up to at least `n` past the ones
+ * handed out (a block more), unless one is in flight. */
+static void job_ids_reserve(daemon_t *d, uint64_t n) {
+  if (d->job_ids_storing || !d->db) return;
+  uint64_t base = d->job_id_durable > d->next_job_id ? d->job_id_durable : d->next_job_id;
+  uint64_t top = d->next_job_id + n > base ? d->next_job_id + n : base;
+  top += STORE_JOB_ID_BLOCK;
+  if (meta_push(d, "next_job_id", top, job_ids_committed, (void *)(uintptr_t)top) == 0) d->job_ids_storing = 1;
+}
+
+int store_job_ids_wait(daemon_t *d, uint32_t n, store_row_cb cb) {
+  if (d->job_id_durable >= d->next_job_id + n) return 0;
+  if (!d->db) return IBPT_EIO;
+  g_job_ids_waiter = cb;
+  job_ids_reserve(d, n);
+  return d->job_ids_storing ? IBPT_ELIMIT : IBPT_ENOMEM;
+}
+
+int store_new_job_id(daemon_t *d, uint64_t *id) {
+  if (d->next_job_id >= d->job_id_durable) return IBPT_ELIMIT; /* store_job_ids_wait first */
+  *id = ++d->next_job_id;
+  if (d->job_id_durable - d->next_job_id < STORE_JOB_ID_BLOCK / 2) job_ids_reserve(d, 0);
+  return 0;
+}
+
+static void assign_ids_committed(daemon_t *d, void *arg, int err, const char *why) {
+  uint64_t top = (uint64_t)(uintptr_t)arg;
+  d->assignment_ids_storing = 0;
+  if (err) {
+    d->assignment_id_retry_ms = daemon_now_ms(d) + 1000;
+    ibpt_log_line(IBPT_LOG_ERROR, NULL,
+                  "ibpt-daemon: assignment ids up to %llu could not be reserved: %s (tried again; none is "
+                  "handed out beyond %llu)\n",
+                  (unsigned long long)top, why, (unsigned long long)d->assignment_id_durable);
+    return;
+  }
+  if (top > d->assignment_id_durable) d->assignment_id_durable = top;
+  d->dirty = 1; /* the scheduler may have stopped at the old end */
+}
+
+void store_reserve_assignment_ids(daemon_t *d, int retry) {
+  uint64_t block = assign_id_block(), next = d->next_assignment_id, durable = d->assignment_id_durable;
+  if (d->assignment_ids_storing || !d->db || (durable > next && durable - next > block / 2)) return;
+  if (!retry && daemon_now_ms(d) < d->assignment_id_retry_ms) return;
+  uint64_t top = (durable > next ? durable : next) + block;
+  if (meta_push(d, "next_assignment_id", top, assign_ids_committed, (void *)(uintptr_t)top) == 0)
+    d->assignment_ids_storing = 1;
+}
+
+/* At start, on the loop's connection: the first block of each. */
+static void ids_reserve_at_start(daemon_t *d) {
+  uint64_t top = d->next_assignment_id + assign_id_block();
+  if (store_put_meta(d, "next_assignment_id", top) == 0) d->assignment_id_durable = top;
+  else ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: no assignment ids reserved at start (tried again)\n");
+  d->assignment_id_durable = d->assignment_id_durable < d->next_assignment_id ? d->next_assignment_id
+                                                                               : d->assignment_id_durable;
+  top = d->next_job_id + STORE_JOB_ID_BLOCK;
+  d->job_id_durable = d->next_job_id;
+  if (store_put_meta(d, "next_job_id", top) == 0) d->job_id_durable = top;
+  else ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: no job ids reserved at start (tried at each submission)\n");
 }
 
 /* ---- checkpoints and job ends ---- */
@@ -684,9 +872,12 @@ static void ckpt_free(ckpt_work_t *w) {
 static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state, int continued);
 
 /* The database says the job ended. */
-static void end_committed(daemon_t *d, void *arg, int err) {
+static void end_committed(daemon_t *d, void *arg, int err, const char *why) {
   (void)d;
   (void)arg;
+  (void)why;
+  /* Refused: the row says running, and the next start ends the job again
+   * from its final checkpoint (durable already). */
   (void)err;
   fault_point(4);
 }
@@ -920,11 +1111,20 @@ static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state, int 
 /* A continued job's row is committed: only now may a checkpoint with its
  * new targets be written (the loader would refuse the row's old targets
  * beside it). */
-static void continue_committed(daemon_t *d, void *arg, int err) {
+static void continue_committed(daemon_t *d, void *arg, int err, const char *why) {
   uint64_t *id = arg;
   job_t *j = job_find(d, *id);
+  if (err) {
+    /* No checkpoint with the new targets before their row: the row is
+     * written again at the next checkpoint tick (store_checkpoint_all);
+     * meanwhile the job renders, and an end waits for the row. */
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: job %llu: a continued job's row: %s (retried)\n",
+                  (unsigned long long)*id, why);
+    if (j) j->row_retry = 1;
+    free(id);
+    return;
+  }
   free(id);
-  if (err) ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: a continued job's row: %s\n", ibpt_strerror(err));
   store_fault_point("IBPT_FAULT_CONTINUE", 2);
   if (!j) return;
   j->checkpoint_pending = 0;
@@ -996,7 +1196,17 @@ void store_checkpoint_all(daemon_t *d, int sync) {
     if (sync) ckpt_sync(d, j);
     else ckpt_start(d, j, 0, j->state, 0);
   }
-  store_put_meta(d, "next_assignment_id", d->next_assignment_id + 1000000);
+  /* Writes refused before are tried again here: the rows a checkpoint
+   * must follow, and the next block of assignment ids. */
+  for (job_t *j = d->jobs; j && !sync; j = j->next)
+    if (j->row_retry) {
+      uint64_t *id = malloc(sizeof(*id));
+      if (!id) break;
+      *id = j->id;
+      j->row_retry = 0;
+      store_put_job_then(d, j, continue_committed, id);
+    }
+  if (!sync) store_reserve_assignment_ids(d, 1);
 }
 
 /* ---- forgetting ---- */
@@ -1030,7 +1240,7 @@ void store_forget_job(daemon_t *d, const job_t *j) {
     store_remove_folder(d, j->dir);
     return;
   }
-  o->del = 1;
+  o->kind = ROW_DEL;
   o->id = j->id;
   snprintf(o->folder, sizeof(o->folder), "%s", j->dir);
   if (!d->db) {
@@ -1487,6 +1697,7 @@ int store_load(daemon_t *d) {
   }
   sqlite3_finalize(st);
   if (next_job > d->next_job_id) d->next_job_id = next_job;
+  ids_reserve_at_start(d);
   load_logs(d);
   load_worker_admin(d);
   sweep_folders(d);

@@ -170,19 +170,13 @@ worker_t *worker_find(daemon_t *d, uint64_t id) {
   return NULL;
 }
 
-int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, ibpt_diag_t *diag) {
+/* `w` takes the admin state its name now has. */
+static void admin_apply(daemon_t *d, worker_t *w, int admin) {
   ibpt_log_fields_t lf = {.worker = w->id, .peer = w->name};
-  /* The database first: a state it could not keep is not taken (the
-   * admin is told, and a restart cannot undo what was answered). */
-  char forgot[IBPT_WIRE_NAME_MAX];
-  unsigned slot = admin_slot(w->name, (int)admin, forgot);
-  int err = store_put_worker_admin(d, w->name, (int)admin, forgot[0] ? forgot : NULL, diag);
-  if (err) return err;
-  admin_remember_at(slot, w->name, (int)admin);
-  if (w->admin != (int)admin)
+  if (w->admin != admin)
     ibpt_log_line(IBPT_LOG_INFO, &lf, "worker %llu (%s): %s", (unsigned long long)w->id, w->name,
-             worker_admin_name((int)admin));
-  w->admin = (int)admin;
+             worker_admin_name(admin));
+  w->admin = admin;
   if (admin == WORKER_DISABLED) {
     /* Its work is taken back now: the worker stops it (CANCEL of each of
      * its jobs) and the ranges go to other devices at once. A result that
@@ -204,6 +198,42 @@ int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, ibpt_diag_t
     assignments_release_worker(d, w);
   }
   d->dirty = 1;
+}
+
+typedef struct {
+  char name[IBPT_WIRE_NAME_MAX];
+  int admin;
+  store_row_cb cb;
+  void *arg;
+} admin_op_t;
+
+/* The name's state is committed (or refused: nothing changes). */
+static void admin_committed(daemon_t *d, void *arg, int err, const char *why) {
+  admin_op_t *o = arg;
+  if (!err) {
+    char forgot[IBPT_WIRE_NAME_MAX];
+    admin_remember(o->name, o->admin, forgot);
+    /* Every connected worker of that name (one that reconnected while
+     * the row was committed took the old state at its HELLO). */
+    for (worker_t *w = d->workers; w; w = w->next)
+      if (w->hello_done && !w->closing && !strcmp(w->name, o->name)) admin_apply(d, w, o->admin);
+  }
+  o->cb(d, o->arg, err, why);
+  free(o);
+}
+
+int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, store_row_cb cb, void *arg) {
+  /* The database first: a state it could not keep is not taken (the
+   * admin is told, and a restart cannot undo what was answered). */
+  admin_op_t *o = calloc(1, sizeof(*o));
+  if (!o) return IBPT_ENOMEM;
+  snprintf(o->name, sizeof(o->name), "%s", w->name);
+  o->admin = (int)admin;
+  o->cb = cb;
+  o->arg = arg;
+  char forgot[IBPT_WIRE_NAME_MAX];
+  admin_slot(w->name, (int)admin, forgot);
+  store_put_worker_admin(d, w->name, (int)admin, forgot[0] ? forgot : NULL, admin_committed, o);
   return 0;
 }
 
@@ -374,6 +404,68 @@ static void result_work(uv_work_t *req) {
 
 /* Loop: merge, or drop the worker that sent bad data (its ranges are
  * handed out again when it is reaped). */
+/* ratio=auto's new targets are committed (or refused). Committed: the job
+ * takes them and a checkpoint with them starts (none was written before:
+ * store_checkpoint_all), so the row and the checkpoint agree whenever the
+ * daemon stops. Refused: the choice is undone (a checkpoint with targets
+ * the row lacks would quarantine the job at the next start) and made
+ * again at a later result. Until then no checkpoint was started
+ * (checkpoint_pending: an end waited for this). */
+static void ratio_auto_committed(daemon_t *d, void *arg, int err, const char *why) {
+  job_t *j = job_find(d, (uint64_t)(uintptr_t)arg);
+  if (!j || !j->auto_storing) return;
+  j->auto_storing = 0;
+  j->checkpoint_pending = 0;
+  if (err) {
+    ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = j->id},
+                  "job %llu: ratio auto: the new targets could not be stored (%s), kept %u PT + %u LT spp\\n",
+                  (unsigned long long)j->id, why, j->spp_target[0], j->spp_target[1]);
+    /* Rows queued meanwhile carry the refused targets: the old ones again. */
+    store_put_job(d, j);
+  } else {
+    j->spp_target[0] = j->auto_target[0];
+    j->spp_target[1] = j->auto_target[1];
+    j->split[0] = j->auto_split[0];
+    j->split[1] = j->auto_split[1];
+    j->auto_share_pt = j->auto_share_new;
+    j->ratio_auto = 2;
+    ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
+                  "job %llu: ratio auto: PT gets %.0f%% of the device time, targets %u PT + %u LT spp\\n",
+                  (unsigned long long)j->id, 100.0 * j->auto_share_pt, j->spp_target[0], j->spp_target[1]);
+    /* Test hook (tests/test_farm.c): a crash between the new row and
+     * its checkpoint, as kill -9 would. */
+    if (getenv("IBPT_FAULT_RATIO_AUTO")) raise(SIGKILL);
+  }
+  j->checkpointed_merged = UINT64_MAX; /* (counts as changed) */
+  if (j->state == JOB_FINISHING) store_job_end(d, j, j->end_state); /* the end waited for this */
+  else if (!err) store_checkpoint_all(d, 0);
+  d->dirty = 1;
+}
+
+/* Once enough results are in, plan_ratio_auto chooses the split; the
+ * job takes it only once its row is committed (ratio_auto_committed).
+ * Meanwhile every row written carries the new targets (row_of) and what
+ * is handed out stays within the old and the new ones (plan_available). */
+static void ratio_auto_choose(daemon_t *d, job_t *j) {
+  uint32_t targets[2] = {j->spp_target[0], j->spp_target[1]};
+  double split[2] = {j->split[0], j->split[1]}, share = j->auto_share_pt;
+  if (j->checkpoint_pending || !plan_ratio_auto(j)) return; /* (one writer of the job's files at a time) */
+  j->auto_target[0] = j->spp_target[0];
+  j->auto_target[1] = j->spp_target[1];
+  j->auto_split[0] = j->split[0];
+  j->auto_split[1] = j->split[1];
+  j->auto_share_new = j->auto_share_pt;
+  j->spp_target[0] = targets[0];
+  j->spp_target[1] = targets[1];
+  j->split[0] = split[0];
+  j->split[1] = split[1];
+  j->auto_share_pt = share;
+  j->ratio_auto = 1;
+  j->auto_storing = 1;
+  j->checkpoint_pending = 1; /* none with either targets until the row lands; an end waits */
+  store_put_job_then(d, j, ratio_auto_committed, (void *)(uintptr_t)j->id);
+}
+
 static void result_after(uv_work_t *req, int status) {
   result_work_t *r = req->data;
   daemon_t *d = r->d;
@@ -422,36 +514,7 @@ static void result_after(uv_work_t *req, int status) {
       if (r->lum && j->ratio_auto == 1 && tech < 2) {
         j->auto_q[tech] += r->lum_q;
         j->auto_results[tech]++;
-        uint32_t targets[2] = {j->spp_target[0], j->spp_target[1]};
-        double split[2] = {j->split[0], j->split[1]}, share = j->auto_share_pt;
-        if (plan_ratio_auto(j)) {
-          /* The new targets, then a checkpoint with them: none was written
-           * before (store_checkpoint_all), so the row and the checkpoint
-           * agree whenever the daemon stops. */
-          if (store_put_job_sync(d, j) != 0) { /* committed before the checkpoint starts */
-            /* The row kept the old targets: the choice is undone (a
-             * checkpoint with targets the row lacks would quarantine the
-             * job at the next start) and made again at a later result. */
-            ibpt_log_line(IBPT_LOG_WARN, &(ibpt_log_fields_t){.job = j->id},
-                          "job %llu: ratio auto: the new targets could not be stored (%s), kept %u PT + %u LT spp\n",
-                          (unsigned long long)j->id, store_db_errmsg(d), targets[0], targets[1]);
-            j->spp_target[0] = targets[0];
-            j->spp_target[1] = targets[1];
-            j->split[0] = split[0];
-            j->split[1] = split[1];
-            j->auto_share_pt = share;
-            j->ratio_auto = 1;
-          } else {
-            ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
-                          "job %llu: ratio auto: PT gets %.0f%% of the device time, targets %u PT + %u LT spp\n",
-                          (unsigned long long)j->id, 100.0 * j->auto_share_pt, j->spp_target[0], j->spp_target[1]);
-            /* Test hook (tests/test_farm.c): a crash between the new row and
-             * its checkpoint, as kill -9 would. */
-            if (getenv("IBPT_FAULT_RATIO_AUTO")) raise(SIGKILL);
-            j->checkpointed_merged = UINT64_MAX; /* (counts as changed) */
-            store_checkpoint_all(d, 0);
-          }
-        }
+        if (!j->auto_storing) ratio_auto_choose(d, j);
       }
     }
   }

@@ -24,6 +24,8 @@
  *    every frame has ended, then 1) and an ETA (work left over the rate,
  *    ibpt/progress.h) that is within a factor of the time it really took.
  */
+#include <pthread.h>
+
 #include "farm_db.h"
 #include "farm_util.h"
 #include "ibpt/protocol.h"
@@ -287,6 +289,211 @@ static void test_ratio_auto_store_fails(void) {
          "restart\n", spp, spp, spp);
   free(id);
   free(scene.data);
+}
+
+/* The value of metric `name` (a line "NAME VALUE") in the daemon's
+ * /metrics, or -1 when it does not answer. */
+static double metric(const char *name) {
+  char url[300];
+  snprintf(url, sizeof(url), "http://%s/metrics", g_f.d.http);
+  farm_buf_t b;
+  long st = farm_http("GET", url, NULL, NULL, 0, &b);
+  double v = -1;
+  char *t = st == 200 ? calloc(1, b.len + 1) : NULL;
+  if (t) {
+    memcpy(t, b.data, b.len);
+    size_t n = strlen(name);
+    for (char *p = t; (p = strstr(p, name)) != NULL; p += n)
+      if ((p == t || p[-1] == '\n') && p[n] == ' ') {
+        v = atof(p + n + 1);
+        break;
+      }
+  }
+  free(t);
+  free(b.data);
+  return v;
+}
+
+typedef struct {
+  pthread_t th;
+  const char *what; /* a query for a submission; else the admin action on wp */
+  const farm_buf_t *scene;
+  long status;
+  char *body;
+  volatile int done;
+} bg_request_t;
+
+static void *bg_request(void *arg) {
+  bg_request_t *r = arg;
+  if (r->scene) {
+    char url[600];
+    snprintf(url, sizeof(url), "http://%s/api/v1/jobs?%s", g_f.d.http, r->what);
+    farm_buf_t b;
+    r->status = farm_http("POST", url, "application/json", r->scene->data, r->scene->len, &b);
+    r->body = calloc(1, b.len + 1);
+    if (r->body && b.len) memcpy(r->body, b.data, b.len);
+    free(b.data);
+  } else {
+    r->status = worker_action_body("wp", r->what, &r->body);
+  }
+  __atomic_store_n(&r->done, 1, __ATOMIC_RELEASE);
+  return NULL;
+}
+
+static int bg_done(bg_request_t *r) { return __atomic_load_n(&r->done, __ATOMIC_ACQUIRE); }
+
+/* Class (issue 8 item 3): a database commit on the event loop. A
+ * submission's row and an admin's worker state are committed in the
+ * pool and answered from the commit's callback; while the commit waits
+ * (here for another writer's lock, as for a slow disk's fsync) the loop
+ * serves every other request, the job is not listed yet and the worker
+ * keeps its old state; once the lock goes both are answered and taken. */
+static void test_slow_commit_serves(void) {
+  char path[1024], db[400], q[300];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  farm_buf_t scene;
+  ASSERT(farm_read_file(path, &scene) == 0);
+  snprintf(db, sizeof(db), "%s/ibpt.db", g_f.data);
+  sqlite3 *sq;
+  ASSERT_EQ_INT(sqlite3_open(db, &sq), SQLITE_OK);
+  sqlite3_busy_timeout(sq, 60000);
+  ASSERT_EQ_INT(sqlite3_exec(sq, "BEGIN IMMEDIATE", NULL, NULL, NULL), SQLITE_OK); /* every writer waits */
+  snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&name=slow-commit", SIZE, SIZE, SPP);
+  bg_request_t sub = {.what = q, .scene = &scene}, adm = {.what = "drain"};
+  ASSERT_EQ_INT(pthread_create(&sub.th, NULL, bg_request, &sub), 0);
+  ASSERT_EQ_INT(pthread_create(&adm.th, NULL, bg_request, &adm), 0);
+  /* Until the import is over and both writes wait for the lock, then a
+   * few requests more: each answered while neither is. */
+  int answered = 0, waiting = 0;
+  for (double t0 = farm_now(); waiting < 5; answered++) {
+    ASSERT(farm_now() - t0 < 40); /* (the daemon's commit gives up after 60 s of lock) */
+    double w = metric("ibpt_db_writes_waiting"), run = metric("ibpt_imports{state=\"running\"}"),
+           queued = metric("ibpt_imports{state=\"queued\"}");
+    ASSERT(w >= 0 && run >= 0 && queued >= 0); /* the loop answers */
+    if (bg_done(&sub) || bg_done(&adm))
+      fprintf(stderr, "answered while the database was locked: %ld %s / %ld %s\n", sub.status,
+              sub.body ? sub.body : "", adm.status, adm.body ? adm.body : "");
+    ASSERT(!bg_done(&sub) && !bg_done(&adm));
+    if (w >= 2 && run == 0 && queued == 0) waiting++;
+    else usleep(20000);
+  }
+  cJSON *all = farm_get_json(g_f.d.http, "/api/v1/jobs");
+  ASSERT(all != NULL);
+  char *txt = cJSON_PrintUnformatted(all);
+  ASSERT(strstr(txt, "slow-commit") == NULL); /* not listed before its row is durable */
+  free(txt);
+  cJSON_Delete(all);
+  ASSERT(!strcmp(worker_state("wp"), "active"));
+  ASSERT(!bg_done(&sub) && !bg_done(&adm));
+  ASSERT_EQ_INT(sqlite3_exec(sq, "COMMIT", NULL, NULL, NULL), SQLITE_OK);
+  sqlite3_close(sq);
+  pthread_join(sub.th, NULL);
+  pthread_join(adm.th, NULL);
+  if (sub.status != 201 || adm.status != 200) fprintf(stderr, "%ld %s / %ld %s\n", sub.status, sub.body, adm.status, adm.body);
+  ASSERT_EQ_INT(sub.status, 201);
+  ASSERT_EQ_INT(adm.status, 200);
+  cJSON *j = cJSON_Parse(sub.body);
+  ASSERT(j != NULL);
+  char *id = strdup(farm_str(j, "id"));
+  cJSON_Delete(j);
+  char sql[128];
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s", id);
+  ASSERT_EQ_INT((int)db_int(sql), 1); /* durable before its 201 */
+  ASSERT(!strcmp(worker_state("wp"), "draining"));
+  ASSERT_EQ_INT((int)db_int("SELECT count(*) FROM worker_admin WHERE name = 'wp' AND admin = 1"), 1);
+  ASSERT_EQ_INT(worker_action("wp", "enable"), 200);
+  expect_exact(id, SPP);
+  printf("a submission and a drain whose commits waited for a locked database: %d requests answered meanwhile, "
+         "neither taken nor answered until the commit, then 201 / 200 and the job done\n", answered);
+  free(id);
+  free(sub.body);
+  free(adm.body);
+  free(scene.data);
+}
+
+/* The ids "assignment N: job" lines of the daemon's debug log name (all
+ * its runs), into `ids` (at most `cap`); their count. */
+static int logged_assignments(uint64_t *ids, int cap) {
+  char path[300];
+  snprintf(path, sizeof(path), "%s/daemon.log", g_f.dir);
+  farm_buf_t f;
+  if (farm_read_file(path, &f) != 0) return 0;
+  char *t = calloc(1, f.len + 1);
+  ASSERT(t != NULL);
+  memcpy(t, f.data, f.len);
+  int n = 0;
+  for (char *p = strstr(t, "assignment "); p && n < cap; p = strstr(p + 1, "assignment ")) {
+    char *end;
+    unsigned long long v = strtoull(p + 11, &end, 10);
+    if (end > p + 11 && !strncmp(end, ": job ", 6)) ids[n++] = v;
+  }
+  free(t);
+  free(f.data);
+  return n;
+}
+
+/* Class: an assignment id handed out but never made durable: after a
+ * restart the ids of the previous run come again, and a late RESULT of
+ * the previous run could be merged into a new assignment of the same id.
+ * Ids are reserved in blocks (4 here) before they are handed out; the
+ * database refuses the next block: nothing is handed out beyond the
+ * reserved ones (the refusal logged, tried again), and after a kill -9
+ * the restarted daemon goes on above them: no id repeats across the
+ * runs, and the job ends with exact counts. */
+static void test_assignment_ids_refused(void) {
+  const char *needle = "could not be reserved";
+  int seen = daemon_log_count(needle);
+  setenv("IBPT_TEST_ASSIGN_ID_BLOCK", "4", 1);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGTERM), 0);
+  ASSERT_EQ_INT(farm_fixture_restart_daemon_with(&g_f, "--log-level", "debug"), 0);
+  long long top = db_int("SELECT value FROM meta WHERE key = 'next_assignment_id'");
+  db_exec("CREATE TRIGGER test_no_ids BEFORE INSERT ON meta WHEN NEW.key = 'next_assignment_id' BEGIN SELECT "
+          "RAISE(ABORT, 'test: the disk refuses'); END;");
+  cJSON *wall;
+  ASSERT(worker_get("wp", 120, &wall) != NULL); /* reconnected */
+  cJSON_Delete(wall);
+  char *id = submit(SPP);
+  /* Stopped at the reserved ids: the refusal logged, nothing in flight. */
+  double t0 = farm_now();
+  while (daemon_log_count(needle) == seen) {
+    ASSERT(farm_now() - t0 < 120);
+    usleep(100000);
+  }
+  long long issued = -1;
+  for (;;) {
+    ASSERT(farm_now() - t0 < 120);
+    cJSON *all;
+    const cJSON *w = worker_get("wp", 120, &all);
+    ASSERT(w != NULL);
+    int inflight = (int)farm_num(w, "assignments_in_flight");
+    issued = (long long)farm_num(w, "assignments_issued");
+    cJSON_Delete(all);
+    if (!inflight) break;
+    usleep(100000);
+  }
+  ASSERT(issued > 0 && issued <= 4);
+  ASSERT(db_int("SELECT value FROM meta WHERE key = 'next_assignment_id'") == top);
+  cJSON *j = farm_job_get_wait(g_f.d.http, id);
+  ASSERT(j != NULL);
+  ASSERT(strcmp(farm_str(j, "state"), "done")); /* 2 x SPP samples need more than 4 assignments */
+  cJSON_Delete(j);
+  ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGKILL), 128 + SIGKILL);
+  db_exec("DROP TRIGGER test_no_ids");
+  ASSERT_EQ_INT(farm_fixture_restart_daemon_with(&g_f, "--log-level", "debug"), 0);
+  expect_exact(id, SPP);
+  uint64_t ids[4096];
+  int n = logged_assignments(ids, 4096);
+  ASSERT(n > (int)issued);
+  for (int a = 0; a < n; a++)
+    for (int b = a + 1; b < n; b++) {
+      if (ids[a] == ids[b]) fprintf(stderr, "assignment id %llu handed out twice\n", (unsigned long long)ids[a]);
+      ASSERT(ids[a] != ids[b]);
+    }
+  unsetenv("IBPT_TEST_ASSIGN_ID_BLOCK");
+  restart_daemon(SIGTERM);
+  printf("assignment ids refused by the database: %lld handed out (the reserved block), the refusal logged; after "
+         "kill -9 the job ends exact and none of %d ids repeats\n", issued, n);
+  free(id);
 }
 
 /* Class: a worker's admin state forgotten by a daemon restart (it gets
@@ -731,6 +938,8 @@ int main(int argc, char **argv) {
   test_admin_store_fails();
   test_submit_store_fails();
   test_ratio_auto_store_fails();
+  test_slow_commit_serves();
+  test_assignment_ids_refused();
   test_scene_v5_restart();
   test_migration();
   test_damaged_rows();
