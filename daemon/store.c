@@ -929,6 +929,9 @@ static void ckpt_after(uv_work_t *req, int status) {
                   "ibpt-daemon: job %llu: %s\n", (unsigned long long)w->job_id, w->diag.msg);
   if (j) {
     j->checkpoint_pending = 0;
+    /* A periodic one that failed counts as not taken: the next tick writes
+     * it again even when nothing was merged meanwhile. */
+    if (w->err && !w->finish) j->checkpointed_merged = UINT64_MAX;
     if (w->finish) {
       if (w->err) {
         job_end_visible(d, j, w->diag.msg);
