@@ -553,10 +553,11 @@ static void submit_committed(daemon_t *d, void *arg, int err, const char *why) {
   h2o_req_t *req = pending_take_req(p);
   uint32_t n = p->num_jobs;
   if (err) {
+    uint64_t first = p->jobs[0]->id;
     for (uint32_t k = 0; k < n; k++) job_forget(d, p->jobs[k]); /* its folder goes with it */
     if (req)
-      send_error(req, err, "job %llu could not be stored, so it is not kept: %s: %.300s",
-                 (unsigned long long)p->jobs[0]->id, ibpt_strerror(err), why);
+      send_error(req, err, "job %llu could not be stored, so it is not kept: %s: %.300s", (unsigned long long)first,
+                 ibpt_strerror(err), why);
   } else {
     for (uint32_t k = 0; k < n; k++) {
       job_publish(d, p->jobs[k]);
