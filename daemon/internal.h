@@ -739,7 +739,8 @@ void store_reserve_assignment_ids(daemon_t *d, int retry);
  * (/metrics); the queue's state, freed at exit. */
 void store_rows_stats(daemon_t *d, uint64_t *batches, uint64_t *ops, uint64_t *waiting);
 void store_rows_free(daemon_t *d);
-/* 0 once the value is committed, or IBPT_EIO. */
+/* A meta value committed before it returns, on the loop's connection: only
+ * while the daemon starts (before the loop serves). 0, or IBPT_EIO. */
 int store_put_meta(daemon_t *d, const char *key, uint64_t value);
 /* Job ids: 0 when `n` more are reserved in the database; else
  * IBPT_ELIMIT with their reservation queued (or in flight), `cb` called
