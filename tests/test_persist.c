@@ -452,7 +452,11 @@ static void test_assignment_ids_refused(void) {
   cJSON *wall;
   ASSERT(worker_get("wp", 120, &wall) != NULL); /* reconnected */
   cJSON_Delete(wall);
-  char *id = submit(SPP);
+  /* ratio=auto: its pilot hands each technique out in at least 12 parts
+   * (plan_count), so the job needs more than 4 ids on any machine. */
+  char q[200];
+  snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&ratio=auto&name=ids", SIZE, SIZE, SPP);
+  char *id = farm_fixture_submit(&g_f, q);
   /* Stopped at the reserved ids: the refusal logged, nothing in flight. */
   double t0 = farm_now();
   while (daemon_log_count(needle) == seen) {
@@ -475,12 +479,18 @@ static void test_assignment_ids_refused(void) {
   ASSERT(db_int("SELECT value FROM meta WHERE key = 'next_assignment_id'") == top);
   cJSON *j = farm_job_get_wait(g_f.d.http, id);
   ASSERT(j != NULL);
-  ASSERT(strcmp(farm_str(j, "state"), "done")); /* 2 x SPP samples need more than 4 assignments */
+  ASSERT(strcmp(farm_str(j, "state"), "done"));
   cJSON_Delete(j);
   ASSERT_EQ_INT(farm_fixture_stop_daemon(&g_f, SIGKILL), 128 + SIGKILL);
   db_exec("DROP TRIGGER test_no_ids");
   ASSERT_EQ_INT(farm_fixture_restart_daemon_with(&g_f, "--log-level", "debug"), 0);
-  expect_exact(id, SPP);
+  j = farm_job_wait(g_f.d.http, id, 600, farm_job_over);
+  ASSERT(j != NULL);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT((int)(farm_num(j, "spp_pt") + farm_num(j, "spp_lt")), 2 * SPP); /* the split's targets, exactly */
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), (int)farm_num(j, "spp_target_pt"));
+  ASSERT_EQ_INT((int)farm_num(j, "spp_lt"), (int)farm_num(j, "spp_target_lt"));
+  cJSON_Delete(j);
   uint64_t ids[4096];
   int n = logged_assignments(ids, 4096);
   ASSERT(n > (int)issued);
@@ -493,6 +503,45 @@ static void test_assignment_ids_refused(void) {
   restart_daemon(SIGTERM);
   printf("assignment ids refused by the database: %lld handed out (the reserved block), the refusal logged; after "
          "kill -9 the job ends exact and none of %d ids repeats\n", issued, n);
+  free(id);
+}
+
+/* Class: a job's folder removed although its row's DELETE was refused:
+ * after a restart the row is a job without its files (quarantined). A
+ * refused DELETE keeps the folder: the job comes back whole. */
+static void test_delete_store_fails(void) {
+  char q[300], url[400], dir[600], sql[200];
+  snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&name=del-refused", SIZE, SIZE, SPP);
+  char *id = farm_fixture_submit(&g_f, q);
+  expect_exact(id, SPP);
+  db_exec("CREATE TRIGGER test_no_delete_job BEFORE DELETE ON jobs WHEN OLD.name = 'del-refused' BEGIN SELECT "
+          "RAISE(ABORT, 'test: the disk refuses'); END;");
+  int seen = daemon_log_count("test: the disk refuses");
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_f.d.http, id);
+  farm_buf_t b;
+  ASSERT_EQ_INT(farm_http("DELETE", url, NULL, NULL, 0, &b), 204);
+  free(b.data);
+  for (double t0 = farm_now(); daemon_log_count("test: the disk refuses") == seen; usleep(50000))
+    ASSERT(farm_now() - t0 < 120);
+  snprintf(dir, sizeof(dir), "%s/jobs/%s/state/scene.bin", g_f.data, id);
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s", id);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+  ASSERT(access(dir, F_OK) == 0); /* kept with its row */
+  restart_daemon(SIGTERM); /* (its work drained first: a folder removal queued would be done) */
+  ASSERT(access(dir, F_OK) == 0);
+  cJSON *j = farm_job_get_wait(g_f.d.http, id);
+  ASSERT(j != NULL);
+  if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "%s\n", farm_str(j, "error"));
+  ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), SPP);
+  cJSON_Delete(j);
+  db_exec("DROP TRIGGER test_no_delete_job");
+  ASSERT_EQ_INT(farm_http("DELETE", url, NULL, NULL, 0, &b), 204);
+  free(b.data);
+  ASSERT_EQ_INT((int)db_wait(sql, 0, 0), 0);
+  for (double t0 = farm_now(); access(dir, F_OK) == 0; usleep(50000)) ASSERT(farm_now() - t0 < 120);
+  printf("a DELETE the database refused: the job's folder kept with its row, the job back whole after a restart\n");
   free(id);
 }
 
@@ -940,6 +989,7 @@ int main(int argc, char **argv) {
   test_ratio_auto_store_fails();
   test_slow_commit_serves();
   test_assignment_ids_refused();
+  test_delete_store_fails();
   test_scene_v5_restart();
   test_migration();
   test_damaged_rows();
