@@ -545,6 +545,60 @@ static void test_delete_store_fails(void) {
   free(id);
 }
 
+/* POST .../continue?add=N of job `id`; the status. */
+static long continue_add(const char *id, int n) {
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/continue?add=%d", g_f.d.http, id, n);
+  farm_buf_t b;
+  long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  free(b.data);
+  return st;
+}
+
+/* Class: a continue's checkpoint (new targets) written although its row
+ * (new targets) was refused: after a restart the ended row and the
+ * checkpoint disagree and the job is quarantined. The row is retried at
+ * each checkpoint tick and no checkpoint precedes it: killed meanwhile,
+ * the job loads as the old ended one; once the row lands it ends at the
+ * new targets. */
+static void test_continue_store_fails(void) {
+  char q[300];
+  const char *needle = "a continued job's row";
+  snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&name=cont-refused", SIZE, SIZE, SPP);
+  char *id = farm_fixture_submit(&g_f, q);
+  expect_exact(id, SPP);
+  char sql[300];
+  snprintf(sql, sizeof(sql), "CREATE TRIGGER test_no_continue BEFORE INSERT ON jobs WHEN NEW.name = 'cont-refused' "
+           "AND NEW.spp_pt > %d BEGIN SELECT RAISE(ABORT, 'test: the disk refuses'); END;", SPP);
+  for (int round = 0; round < 2; round++) {
+    db_exec(sql);
+    int seen = daemon_log_count(needle);
+    ASSERT_EQ_INT(continue_add(id, SPP), 200);
+    for (double t0 = farm_now(); daemon_log_count(needle) == seen; usleep(50000)) ASSERT(farm_now() - t0 < 120);
+    if (round == 0) {
+      /* Killed while the row is refused: the old ended job, not quarantined. */
+      restart_daemon(SIGKILL);
+      cJSON *j = farm_job_get_wait(g_f.d.http, id);
+      ASSERT(j != NULL);
+      if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "%s\n", farm_str(j, "error"));
+      ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+      ASSERT(!strcmp(farm_str(j, "state"), "done"));
+      ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), SPP);
+      cJSON_Delete(j);
+      db_exec("DROP TRIGGER test_no_continue");
+    } else {
+      /* The row lands at a later tick once the database takes it. */
+      db_exec("DROP TRIGGER test_no_continue");
+      expect_exact(id, 2 * SPP);
+      restart_daemon(SIGTERM);
+      expect_exact(id, 2 * SPP);
+    }
+  }
+  printf("a continue whose row the database refused: no checkpoint before it (the old ended job after a kill), "
+         "retried until stored, then the job ends at the new targets\n");
+  free(id);
+}
+
 /* Class: a worker's admin state forgotten by a daemon restart (it gets
  * work it was kept from). */
 static void test_disabled_survives(void) {
@@ -990,6 +1044,7 @@ int main(int argc, char **argv) {
   test_slow_commit_serves();
   test_assignment_ids_refused();
   test_delete_store_fails();
+  test_continue_store_fails();
   test_scene_v5_restart();
   test_migration();
   test_damaged_rows();
