@@ -430,6 +430,7 @@ static int frames_new_ids(daemon_t *d, pending_t *p);
 static void job_ids_reserved(daemon_t *d, void *arg, int err, const char *why) {
   (void)arg;
   pending_t *p = d->import_queue;
+  if (d->shutting_down) return; /* the waiting submissions go with the daemon, unanswered as at any stop */
   if (err && p) {
     d->import_queue = p->next_import;
     d->import_queued--;
