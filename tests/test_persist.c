@@ -359,6 +359,8 @@ static void test_slow_commit_serves(void) {
   sqlite3_busy_timeout(sq, 60000);
   ASSERT_EQ_INT(sqlite3_exec(sq, "BEGIN IMMEDIATE", NULL, NULL, NULL), SQLITE_OK); /* every writer waits */
   snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&name=slow-commit", SIZE, SIZE, SPP);
+  double imported = metric("ibpt_imports_total{outcome=\"ok\"}");
+  ASSERT(imported >= 0);
   bg_request_t sub = {.what = q, .scene = &scene}, adm = {.what = "drain"};
   ASSERT_EQ_INT(pthread_create(&sub.th, NULL, bg_request, &sub), 0);
   ASSERT_EQ_INT(pthread_create(&adm.th, NULL, bg_request, &adm), 0);
@@ -367,14 +369,13 @@ static void test_slow_commit_serves(void) {
   int answered = 0, waiting = 0;
   for (double t0 = farm_now(); waiting < 5; answered++) {
     ASSERT(farm_now() - t0 < 40); /* (the daemon's commit gives up after 60 s of lock) */
-    double w = metric("ibpt_db_writes_waiting"), run = metric("ibpt_imports{state=\"running\"}"),
-           queued = metric("ibpt_imports{state=\"queued\"}");
-    ASSERT(w >= 0 && run >= 0 && queued >= 0); /* the loop answers */
+    double w = metric("ibpt_db_writes_waiting"), ok = metric("ibpt_imports_total{outcome=\"ok\"}");
+    ASSERT(w >= 0 && ok >= 0); /* the loop answers */
     if (bg_done(&sub) || bg_done(&adm))
       fprintf(stderr, "answered while the database was locked: %ld %s / %ld %s\n", sub.status,
               sub.body ? sub.body : "", adm.status, adm.body ? adm.body : "");
     ASSERT(!bg_done(&sub) && !bg_done(&adm));
-    if (w >= 2 && run == 0 && queued == 0) waiting++;
+    if (w >= 2 && ok > imported) waiting++; /* imported: its row waits for the lock (as does the drain) */
     else usleep(20000);
   }
   cJSON *all = farm_get_json(g_f.d.http, "/api/v1/jobs");
