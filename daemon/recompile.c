@@ -106,6 +106,32 @@ static void recompile_work(uv_work_t *req) {
   free(sealed.base);
 }
 
+/* A recompiled scene's row on its way to the database; then its file. */
+typedef struct {
+  uint64_t job;
+  char scratch[700], path[700];
+} recompile_store_t;
+
+/* The row with the recompiled scene's hash is committed (or refused): then
+ * scene.bin is replaced (a stop between the two still loads: the next
+ * start accepts the stored bytes under the new hash, see
+ * recompile_verdict). */
+static void recompile_stored(daemon_t *d, void *arg, int err, const char *why) {
+  (void)d;
+  recompile_store_t *st = arg;
+  ibpt_log_fields_t lf = {.job = st->job};
+  if (err) {
+    unlink(st->scratch);
+    ibpt_log_line(IBPT_LOG_ERROR, &lf, "ibpt-daemon: job %llu: cannot store its recompiled scene's row: %s\n",
+                  (unsigned long long)st->job, why);
+  } else if (state_file_commit(st->scratch, st->path) != 0) {
+    unlink(st->scratch);
+    ibpt_log_line(IBPT_LOG_ERROR, &lf, "ibpt-daemon: job %llu: cannot store its recompiled scene (%s)\n",
+                  (unsigned long long)st->job, st->path);
+  }
+  free(st);
+}
+
 /* The recompile's outcome for its job, on the loop. Returns 0 when the
  * job is ending or continuing (tried again from recompile_tick), else 1
  * with `r` freed. */
@@ -140,16 +166,22 @@ static int recompile_verdict(daemon_t *d, recompile_t *r) {
   ibpt_log_line(IBPT_LOG_INFO, &lf, "ibpt-daemon: job %llu: scene blob version %u recompiled from its input as %u\n",
                 (unsigned long long)j->id, r->version, IBPT_SCENE_VERSION);
   jobinfo_log(d, j, "recompiled", "scene blob version %u recompiled as %u", r->version, IBPT_SCENE_VERSION);
-  /* The row first (synchronously), then scene.bin. A failure is logged:
-   * the job renders on from memory, and the next start recompiles again. */
-  char path[700];
-  snprintf(path, sizeof(path), "%s/state/scene.bin", r->dir);
-  int err = store_put_job_sync(d, j);
-  if (!err && (!r->written || state_file_commit(scratch, path) != 0)) err = IBPT_EIO;
-  if (err) {
-    unlink(scratch);
-    ibpt_log_line(IBPT_LOG_ERROR, &lf, "ibpt-daemon: job %llu: cannot store its recompiled scene (%s): %s\n",
-                  (unsigned long long)j->id, path, ibpt_strerror(err));
+  /* The row first (committed in the pool with the other row writes: no
+   * commit on the loop, which a pool transaction could keep waiting for
+   * SQLite's busy timeout), then scene.bin, in the row's callback. A
+   * failure is logged: the job renders on from memory, and the next start
+   * recompiles again. */
+  recompile_store_t *st = calloc(1, sizeof(*st));
+  if (!st || !r->written) {
+    free(st);
+    if (r->written) unlink(scratch);
+    ibpt_log_line(IBPT_LOG_ERROR, &lf, "ibpt-daemon: job %llu: cannot store its recompiled scene: %s\n",
+                  (unsigned long long)j->id, r->written ? "out of memory" : "its scratch file was not written");
+  } else {
+    st->job = j->id;
+    snprintf(st->scratch, sizeof(st->scratch), "%s", scratch);
+    snprintf(st->path, sizeof(st->path), "%s/state/scene.bin", r->dir);
+    store_put_job_then(d, j, recompile_stored, st);
   }
   recompile_free_one(r);
   d->dirty = 1;
