@@ -7,6 +7,10 @@ target_link_libraries(convergence PRIVATE ibpt_device ibpt_scene ibpt_image m)
 # cheaper LT pass, at equal time, by region (bench/run_convergence_boost.sh).
 add_executable(convergence_boost convergence_boost.c)
 target_link_libraries(convergence_boost PRIVATE ibpt_device ibpt_scene ibpt_image m)
+# Issue 11: each IBPT strategy's variance by 8x8 block against pt's
+# (kernels' IBPT_STRATEGY_MASK; bench/results/convergence-blocks-vm.md).
+add_executable(strategy_blocks strategy_blocks.c)
+target_link_libraries(strategy_blocks PRIVATE ibpt_device ibpt_scene m)
 # Optional: ray throughput against Intel Embree 3 (libembree-dev), run by
 # run_embree_compare.sh; built only where Embree is installed.
 find_library(EMBREE_LIB embree3)

@@ -5,9 +5,11 @@
 #define IBPT_BENCH_UTIL_H
 
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "ibpt/device.h"
+#include "ibpt/scene.h"
 
 /* A local render of a compiled scene with the scene's Russian roulette:
  * `spp` samples per technique, the PT multiplier map's K (`boost`, 0:
@@ -40,6 +42,40 @@ static inline void bench_pixel_errors(const float *img, const float *ref, size_t
       e[i] += d * d / 3;
     }
   }
+}
+
+/* Loads and compiles a scene at the film size of $IBPT_CONV_SIZE=WxH (the
+ * scene's without it) into `blob` and its name. Prints the reason of a
+ * failure; returns 0, 2 (a malformed size) or 1. */
+static inline int bench_load_scene(const char *path, ibpt_buf_t *blob, char *name,
+                                   size_t name_len) {
+  unsigned sw = 0, sh = 0;
+  const char *size = getenv("IBPT_CONV_SIZE");
+  if (size && sscanf(size, "%ux%u", &sw, &sh) != 2) return 2;
+  ibpt_diag_t diag;
+  if (ibpt_scene_load_blob(path, sw, sh, blob, name, name_len, &diag)) {
+    fprintf(stderr, "%s: %s\n", path, diag.msg);
+    return 1;
+  }
+  return 0;
+}
+
+/* Opens up to `max` devices with the given extra kernel options in
+ * $IBPT_KERNEL_DEFINES (NULL: none; the program is built, or taken from
+ * the cache, at open); returns how many opened. */
+static inline int bench_open_devices(const char *defines, ibpt_device_t **devs, int max) {
+  if (defines)
+    setenv("IBPT_KERNEL_DEFINES", defines, 1);
+  else
+    unsetenv("IBPT_KERNEL_DEFINES");
+  ibpt_device_info_t *infos;
+  int n = 0, open = 0;
+  ibpt_diag_t diag;
+  if (ibpt_device_list(&infos, &n, &diag)) return 0;
+  free(infos);
+  for (int i = 0; i < n && open < max; i++)
+    if (ibpt_device_open(i, &devs[open], &diag) == 0) open++;
+  return open;
 }
 
 #endif

@@ -147,16 +147,11 @@ int main(int argc, char **argv) {
   int box[4] = {0, 0, 1 << 30, 1 << 30};
   const char *fb = getenv("IBPT_FOCUS_BOX");
   if (fb && sscanf(fb, "%d,%d,%d,%d", &box[0], &box[1], &box[2], &box[3]) != 4) return 2;
-  unsigned sw = 0, sh = 0;
-  const char *size = getenv("IBPT_CONV_SIZE");
-  if (size && sscanf(size, "%ux%u", &sw, &sh) != 2) return 2;
   ibpt_diag_t diag;
   char name[IBPT_SCENE_MAX_NAME];
   ibpt_buf_t blob;
-  if (ibpt_scene_load_blob(argv[1], sw, sh, &blob, name, sizeof(name), &diag)) {
-    fprintf(stderr, "%s: %s\n", argv[1], diag.msg);
-    return 1;
-  }
+  int lerr = bench_load_scene(argv[1], &blob, name, sizeof(name));
+  if (lerr) return lerr;
   const ibpt_scene_header_t *h = (const void *)blob.base;
   uint32_t w = h->camera.width, hh = h->camera.height;
   size_t npix = (size_t)w * hh;

@@ -33,23 +33,6 @@ enum { R_CAUSTIC, R_BOX, R_SPECULAR, R_ALL, NREG };
 enum { T_PT, T_OLD, T_NEW, NTECH };
 static const char *const tech_name[NTECH] = {"pt", "ibpt-old", "ibpt-new"};
 
-/* Opens every device with the given extra kernel options (the program
- * is built, or taken from the cache, at open). */
-static int open_all(const char *defines, ibpt_device_t **devs, int max) {
-  if (defines)
-    setenv("IBPT_KERNEL_DEFINES", defines, 1);
-  else
-    unsetenv("IBPT_KERNEL_DEFINES");
-  ibpt_device_info_t *infos;
-  int n = 0, open = 0;
-  ibpt_diag_t diag;
-  if (ibpt_device_list(&infos, &n, &diag)) return 0;
-  free(infos);
-  for (int i = 0; i < n && open < max; i++)
-    if (ibpt_device_open(i, &devs[open], &diag) == 0) open++;
-  return open;
-}
-
 int main(int argc, char **argv) {
   if (argc != 6 && argc != 7) {
     fprintf(stderr, "usage: convergence_boost SCENE.json REF_SPP MAX_SPP PREFIX X0,Y0,X1,Y1 [K]\n");
@@ -86,7 +69,7 @@ int main(int argc, char **argv) {
   snprintf(old_defs, sizeof(old_defs), "%s", extra ? extra : "");
   char *new_defs = extra ? strdup(extra) : NULL;
   ibpt_device_t *old_devs[8], *new_devs[8];
-  int nold = open_all(old_defs, old_devs, 8), nnew = open_all(new_defs, new_devs, 8);
+  int nold = bench_open_devices(old_defs, old_devs, 8), nnew = bench_open_devices(new_defs, new_devs, 8);
   if (nold == 0 || nold != nnew) return 1;
   printf("scene %s %ux%u, %d device(s) (%s), reference new IBPT %u spp with K = 4, new with "
          "K = %u, ratio %s\n", name, w, hh, nnew, ibpt_device_info(new_devs[0])->name, ref_spp, K,

@@ -110,12 +110,32 @@ static double seg_dist2(const vtx_t *X, int i, int j) {
   return (double)v3_dot(d, d);
 }
 
+/* At a delta vertex X[i], p<-(X[i], X[i-1]) / p->(X[i], X[i+1]) per unit
+ * projected solid angle (geometric normal), in double: the Jacobian of
+ * the specular map X[i-1] -> X[i+1] (1 for a reflection; for a refraction
+ * about the shading normal, étendue: (eta_prev / eta_next)^2 cos_prev /
+ * cos_next against ns) times |cos_next| / |cos_prev| against ng. */
+static double delta_ratio(const vtx_t *X, int i) {
+  vec3 a = seg_dir(X, i, i - 1), b = seg_dir(X, i, i + 1);
+  vec3 ng = X[i].ng, ns = X[i].ns;
+  double ga = v3_dot(a, ng), gb = v3_dot(b, ng);
+  double r = fabs(gb) / fabs(ga);
+  if (ga * gb < 0) {
+    double sa = v3_dot(a, ns), sb = v3_dot(b, ns), ior = X[i].mat.ior;
+    double ea = sa > 0 ? 1.0 : ior, eb = sb > 0 ? 1.0 : ior;
+    r *= (ea * ea) / (eb * eb) * fabs(sa) / fabs(sb);
+  }
+  return r;
+}
+
 /* Projected-solid-angle density at X[i] (1 <= i <= k-1) of sampling
- * toward X[j] given the other neighbour X[o]; 1 at a delta vertex. */
+ * toward X[j] given the other neighbour X[o]; at a delta vertex 1 toward
+ * the light (j > i) and delta_ratio toward the lens (j < i), so that
+ * each of the four densities carries the deltas' ratio once. */
 static double bsdf_proj(const vtx_t *X, int i, int o, int j, int *delta) {
   const ibpt_material_t *m = &X[i].mat;
   *delta = bsdf_is_delta(m);
-  if (*delta) return 1.0;
+  if (*delta) return j > i ? 1.0 : delta_ratio(X, i);
   vec3 wo = seg_dir(X, i, o);
   vec3 wi = seg_dir(X, i, j);
   float pdf, pdf_rev;
@@ -697,8 +717,78 @@ static void check_two_sided_emitters(const char *path) {
   free(blob.base);
 }
 
+/*
+ * The density ratio at a delta vertex against the LT pass's own sampling
+ * of it (issue 11): with a shading normal, the specular map about ns
+ * changes solid angle and the cosines against ng differ, so the ratio
+ * p(v -> back) / p(v -> next) is not 1 but exactly what the LT pass's
+ * adjoint correction |w_l.ns| |wi.ng| / (|w_l.ng| |wi.ns|) (path_lt.h)
+ * says about that vertex, times (eta_light / eta_camera)^2 through a
+ * refraction; and the PT pass's ratio (the other orientation) is its
+ * inverse. Counting it as 1 gave light paths through a smooth-shaded
+ * glass mesh the weight of their own fireflies. Mirror and glass, shading
+ * normals tilted up to ~27 degrees, fixed seed.
+ */
+static void check_delta_jacobian(void) {
+  uint32_t state = 12345u;
+  long checked[2] = {0, 0};
+  double worst = 0;
+  for (int mt = 0; mt < 2; mt++) {
+    ibpt_material_t m = {0};
+    m.type = mt == 0 ? IBPT_MAT_DIELECTRIC : IBPT_MAT_MIRROR;
+    m.ior = 1.5f;
+    for (int c = 0; c < 3; c++) m.reflectance[c] = 1.0f;
+    for (int t = 0; t < 20000; t++) {
+      float u[7];
+      for (int j = 0; j < 7; j++) {
+        state = state * 1664525u + 1013904223u;
+        u[j] = (float)(state >> 8) / 16777216.0f;
+      }
+      vec3 ng = v3(0, 0, 1);
+      vec3 ns = v3_normalize(v3(0.5f * (u[0] - 0.5f) * 2, 0.5f * (u[1] - 0.5f) * 2, 1));
+      float z = 2 * u[2] - 1, ph = 2 * (float)M_PI * u[3], rr = sqrtf(fmaxf(0, 1 - z * z));
+      vec3 w_l = v3(rr * cosf(ph), rr * sinf(ph), z);
+      if (fabsf(w_l.z) < 0.05f || fabsf(v3_dot(w_l, ns)) < 0.05f ||
+          v3_dot(w_l, ng) * v3_dot(w_l, ns) <= 0)
+        continue;
+      bsdf_sample_t bs;
+      if (!bsdf_sample(&m, ns, ng, w_l, u[4], u[5], u[6], 0, &bs) || !bs.delta) continue;
+      float cos_in = fabsf(v3_dot(w_l, ng)), cos_next = fabsf(v3_dot(bs.wi, ng));
+      if (cos_next < 0.05f || fabsf(v3_dot(bs.wi, ns)) < 0.05f) continue;
+      double corr = fabs((double)v3_dot(w_l, ns)) * cos_next /
+                    (cos_in * fabs((double)v3_dot(bs.wi, ns)));
+      int refr = v3_dot(w_l, ng) * v3_dot(bs.wi, ng) < 0;
+      double el = v3_dot(w_l, ns) > 0 ? 1.0 : m.ior, ec = v3_dot(bs.wi, ns) > 0 ? 1.0 : m.ior;
+      double want = corr * (refr ? (el * el) / (ec * ec) : 1.0);
+      /* The LT pass's vertex: back toward the light, next toward the lens. */
+      surface_t sf;
+      sf.p = v3_splat(0);
+      sf.ng = ng;
+      sf.ns = ns;
+      mis_vertex_t lt = mis_vertex(&m, &sf, w_l, cos_in, &bs);
+      bsdf_sample_t back = bs;
+      mis_vertex_t pt = mis_vertex(&m, &sf, bs.wi, cos_next, &back);
+      float pdf_sa, pf;
+      double r_lt = mis_segment_ratio_dir(&lt, bs.wi, &pdf_sa, &pf);
+      double r_pt = mis_segment_ratio_dir(&pt, w_l, &pdf_sa, &pf);
+      double e = fmax(fabs(r_lt / want - 1), fabs(r_lt * r_pt - 1));
+      if (e > worst) worst = e;
+      if (e > 1e-4)
+        fprintf(stderr, "delta %s: ratio %g, adjoint correction %g (want %g), product %g\n",
+                refr ? "refraction" : "reflection", r_lt, corr, want, r_lt * r_pt);
+      ASSERT(e <= 1e-4);
+      checked[refr]++;
+    }
+  }
+  printf("delta vertices with shading normals: %ld reflections, %ld refractions; density ratio "
+         "against the adjoint correction, worst relative error %.2g\n", checked[0], checked[1],
+         worst);
+  ASSERT(checked[0] > 1000 && checked[1] > 1000);
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
+  check_delta_jacobian();
   check_env_map();
   check_emitter_shares();
   char path[1024];

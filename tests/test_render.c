@@ -712,6 +712,74 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   free(blob.base);
 }
 
+/* IBPT's weights at a pixel that sees a mirror or glass first (issue 11):
+ * LE cannot pass the delta vertex x1 and LI's density there is a few 1e-5
+ * of the PT strategies' (the lens area against the film's), so the PT
+ * pass keeps the weight of those paths. Its m(p) paths per sample are
+ * keyed s m + i, the keys of pt's first m S samples at the same seed:
+ * the same paths, each weighted at most as much as in pt. So IBPT's PT
+ * layer there is pt's image at m S samples (the same error, from the same
+ * fireflies) up to the LT share of the weights, and the LT layer is that
+ * small share. A density at the delta vertex, the lens or the map's
+ * counts that gave LI (or anything but VE/VI) weight there would move
+ * both sums by far more than SPEC_SHARE_MAX, and show as IBPT-only
+ * variance at these pixels. Interior pixels only (all eight neighbours
+ * specular-first too), so that no diffuse surface shares the pixel. */
+#define SPEC_SHARE_MAX 1e-3
+static void test_specular_first(ibpt_device_t **devs, int ndev) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t blob;
+  const uint32_t W = 32, K = 4, S = 4, np = W * W;
+  ASSERT_EQ_INT(load_blob(path, W, W, &blob), 0);
+  uint8_t map[32 * 32];
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, K, map, &diag), 0);
+  ibpt_render_result_t ib, pt[2];
+  ASSERT_EQ_INT(render_blob_boost(devs, ndev, &blob, IBPT_TECHNIQUE_IBPT, S, 11, K, &ib), 0);
+  const uint32_t mult[2] = {ibpt_pt_map_multiplier(K, IBPT_PT_CLASS_SPECULAR),
+                            ibpt_pt_map_multiplier(K, IBPT_PT_CLASS_CAUSTIC)};
+  for (int k = 0; k < 2; k++)
+    ASSERT_EQ_INT(render_blob_boost(devs, ndev, &blob, IBPT_TECHNIQUE_PT, mult[k] * S, 11, 0,
+                                    &pt[k]), 0);
+  double sum_pt = 0, sum_ib = 0, sum_lt = 0, worst = 0;
+  uint32_t pixels = 0;
+  for (uint32_t y = 1; y + 1 < W; y++)
+    for (uint32_t x = 1; x + 1 < W; x++) {
+      uint32_t i = y * W + x;
+      int interior = 1;
+      for (int dy = -1; dy <= 1; dy++)
+        for (int dx = -1; dx <= 1; dx++) interior &= map[i + (uint32_t)(dy * (int)W + dx)] > 1;
+      if (!interior) continue;
+      int k = map[i] == mult[0] ? 0 : 1;
+      ASSERT_EQ_INT(map[i], mult[k]);
+      pixels++;
+      for (int c = 0; c < 3; c++) {
+        double a = pt[k].pt_sum[3 * i + c] / (double)pt[k].spp_pt;
+        double b = ib.pt_sum[3 * i + c] / (double)ib.spp_pt;
+        double l = ib.lt_sum[3 * i + c] / (double)ib.spp_lt;
+        /* The same paths, each weighted at most as in pt (float sums in
+         * another order: 1e-5). */
+        ASSERT(b <= a * (1 + 1e-5) + 1e-9);
+        if (a > 0 && 1 - b / a > worst) worst = 1 - b / a;
+        sum_pt += a;
+        sum_ib += b;
+        sum_lt += l;
+      }
+    }
+  printf("specular first: %u interior pixels (m = %u, %u): IBPT PT layer / pt at m S samples %.6f "
+         "(largest pixel drop %.3g), LT layer / pt %.3g\n", pixels, mult[0], mult[1],
+         sum_ib / sum_pt, worst, sum_lt / sum_pt);
+  ASSERT(pixels >= np / 20);
+  ASSERT(sum_pt > 0);
+  ASSERT(sum_ib >= (1 - SPEC_SHARE_MAX) * sum_pt);
+  ASSERT(worst <= 10 * SPEC_SHARE_MAX);
+  ASSERT(sum_lt <= SPEC_SHARE_MAX * sum_pt);
+  ibpt_render_result_free(&ib);
+  for (int k = 0; k < 2; k++) ibpt_render_result_free(&pt[k]);
+  free(blob.base);
+}
+
 /* --ratio auto: the split follows the measured variance and cost, the MIS
  * weights stay at 1:1, so the furnace is still 1 (within TOL_SE over
  * BATCHES independent renders), every render spends exactly 2N passes,
@@ -809,6 +877,7 @@ int main(void) {
   test_determinism(devs, ndev);
   test_launch_size_independence(devs, ndev);
   test_pt_map(devs, ndev);
+  test_specular_first(devs, ndev);
   test_ratio_auto_unbiased(devs, ndev);
   test_ratio_auto_short(devs, ndev);
   test_furnace(devs, ndev, IBPT_TECHNIQUE_PT, "furnace.json", 4, 0.05);

@@ -97,9 +97,47 @@ IBPT_DEVICE mis_vertex_t mis_vertex(const ibpt_material_t *mat, const surface_t 
 }
 
 /*
+ * p(v -> back) / p(v -> next) at a delta vertex `v` for the segment in
+ * unit direction `w` (next), both per unit projected solid angle against
+ * the geometric normal. The two deltas are in different variables: the
+ * specular map takes w_back to w, and a delta in w_back is the delta in w
+ * times J = dw / dw_back, 1 for a reflection and (eta_back / eta_next)^2
+ * |w_back . ns| / |w . ns| for a refraction about the shading normal ns
+ * (etendue); so the ratio is J |w . ng| / |w_back . ng|. With ns = ng it
+ * is 1 for a mirror and eta^2 (1/eta^2 on the way out, so 1 through a
+ * closed glass); with shading normals it is the inverse of the LT pass's
+ * adjoint correction at that vertex (Veach 5.3), which is large where the
+ * light path's density of these paths is small: counted as 1, the weights
+ * gave light paths through a smooth-shaded glass mesh the weight of their
+ * own fireflies (issue 11, bench/results/convergence-blocks-vm.md).
+ * The same function of the two directions in both passes (the LT pass's
+ * ratio is the PT pass's inverse). -DIBPT_MIS_DELTA_UNIT (benchmarks
+ * only: the rule before) counts it as 1.
+ */
+IBPT_DEVICE float mis_delta_ratio(const mis_vertex_t *v, vec3 w) {
+#ifdef IBPT_MIS_DELTA_UNIT
+  (void)v;
+  (void)w;
+  return 1.0f;
+#else
+  float cb = v->cos_back, cn = ibpt_fabs(v3_dot(v->ng, w));
+  if (!(cb > 0.0f) || !(cn > 0.0f)) return 1.0f;
+  float r = cn / cb;
+  if (v3_dot(v->w_back, v->ng) * v3_dot(w, v->ng) < 0.0f) {
+    /* A refraction: glass outside on the shading normal's side (bsdf.h). */
+    float sb = v3_dot(v->w_back, v->ns), sn = v3_dot(w, v->ns);
+    float eb = sb > 0.0f ? 1.0f : v->mat.ior, en = sn > 0.0f ? 1.0f : v->mat.ior;
+    if (!(ibpt_fabs(sn) > 0.0f)) return 1.0f;
+    r *= (eb * eb) / (en * en) * (ibpt_fabs(sb) / ibpt_fabs(sn));
+  }
+  return r;
+#endif
+}
+
+/*
  * For the segment from `v` in unit direction `w`: returns the ratio
- * p(v -> back) / p(v -> next) of projected densities (1 at a delta
- * vertex), the solid-angle pdf of sampling the segment in `*pdf_sa`, and
+ * p(v -> back) / p(v -> next) of projected densities (mis_delta_ratio
+ * at a delta vertex), the solid-angle pdf of sampling the segment in `*pdf_sa`, and
  * its projected density (1 at a delta vertex) in `*pf_proj`.
  */
 IBPT_DEVICE float mis_segment_ratio_dir(const mis_vertex_t *v, vec3 w, float *pdf_sa,
@@ -107,7 +145,7 @@ IBPT_DEVICE float mis_segment_ratio_dir(const mis_vertex_t *v, vec3 w, float *pd
   if (v->delta) {
     *pdf_sa = 0.0f;
     *pf_proj = 1.0f;
-    return 1.0f;
+    return mis_delta_ratio(v, w);
   }
   float pdf, pdf_rev;
   bsdf_eval(&v->mat, v->ns, v->ng, v->w_back, w, &pdf, &pdf_rev);
@@ -140,11 +178,22 @@ IBPT_DEVICE float mis_first_float(int delta, float inv_pg, float pf_proj, float 
   return mis_cap(connect + hit);
 }
 
-/* Strategy names, for the test hooks below. */
+/* Strategy names, for the test hooks below and the mask. */
 #define MIS_VI 0
 #define MIS_VE 1
 #define MIS_LE 2
 #define MIS_LI 3
+
+/* Benchmarks only (bench/strategy_blocks.c, through $IBPT_KERNEL_DEFINES):
+ * -DIBPT_STRATEGY_MASK=B keeps the contributions of the strategies whose
+ * bit (1 << MIS_xx) is set in B and drops the others' (their weights are
+ * unchanged), so that each strategy's share of the image and of its
+ * variance can be rendered apart. A compile-time constant: the default,
+ * all four, costs nothing. */
+#ifndef IBPT_STRATEGY_MASK
+#define IBPT_STRATEGY_MASK 15
+#endif
+#define MIS_KEEP(strategy) ((IBPT_STRATEGY_MASK >> (strategy)) & 1)
 
 /*
  * Host test builds define IBPT_MIS_RECORD and these functions to capture

@@ -163,7 +163,7 @@ IBPT_DEVICE_INLINE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t
       MIS_RECORD_WEIGHT(MIS_LE, 1, x0, cam->forward, ls.light, w);
       float scale = gl / (ls.pdf * camera_pixel_area(cam) * cos0 * cos0 * cos0) * w *
                     lt_inv_paths(pp);
-      film_splat(film, pp->width, fx, fy, v3_scale(le, scale));
+      if (MIS_KEEP(MIS_LE)) film_splat(film, pp->width, fx, fy, v3_scale(le, scale));
     }
   }
   return 1;
@@ -222,7 +222,8 @@ IBPT_DEVICE_INLINE int lt_path_bounce(const scene_t *sc, const ibpt_pass_params_
       MIS_RECORD_WEIGHT(MIS_LI, (int)n + 1, x0, cam->forward, P->light, w);
       /* We = 1 / (pi r^2 A_pix cos^4) for film points in the pixel. */
       float we = p_lens / (camera_pixel_area(cam) * cos0 * cos0 * cos0 * cos0);
-      film_splat(film, pp->width, fx, fy, v3_scale(P->beta, we * w * lt_inv_paths(pp)));
+      if (MIS_KEEP(MIS_LI))
+        film_splat(film, pp->width, fx, fy, v3_scale(P->beta, we * w * lt_inv_paths(pp)));
     }
   }
   if (!got) return 0;
@@ -302,7 +303,7 @@ IBPT_DEVICE_INLINE int lt_path_bounce(const scene_t *sc, const ibpt_pass_params_
         ++*nrays;
         if (scene_visible(sc, s.p, s.ng, x0, cam->forward)) {
           MIS_RECORD_WEIGHT(MIS_LE, (int)n + 2, x0, cam->forward, P->light, w);
-          film_splat(film, pp->width, fx, fy, splat);
+          if (MIS_KEEP(MIS_LE)) film_splat(film, pp->width, fx, fy, splat);
         }
       }
     }

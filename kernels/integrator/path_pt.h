@@ -49,7 +49,7 @@ IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, float cos_cam, vec3 w, ibpt_u32 m
   }
   float wt = mis_weight(mis_sq(r_ve) + c2 * r_l2);
   MIS_RECORD_WEIGHT(MIS_VI, (int)m, w, v3_neg(w), sc->h->env.light, wt);
-  return v3_scale(v3_mul(beta, le), wt);
+  return v3_scale(v3_mul(beta, le), MIS_KEEP(MIS_VI) ? wt : 0.0f);
 }
 
 /*
@@ -167,7 +167,7 @@ IBPT_DEVICE_INLINE int pt_path_bounce(const scene_t *sc, const ibpt_pass_params_
         r_l2 = s_float * mis_sq(pl * pe);
       float w = mis_weight(mis_sq(r_ve) + c2 * r_l2);
       MIS_RECORD_WEIGHT(MIS_VI, (int)m, s.p, s.ng, s.light, w);
-      P->radiance = v3_add(P->radiance, v3_scale(v3_mul(P->beta, le), w));
+      if (MIS_KEEP(MIS_VI)) P->radiance = v3_add(P->radiance, v3_scale(v3_mul(P->beta, le), w));
     }
   }
   if (m == max_depth) return 0;
@@ -209,7 +209,7 @@ IBPT_DEVICE_INLINE int pt_path_bounce(const scene_t *sc, const ibpt_pass_params_
       if (ls.infinite ? scene_unoccluded(sc, s.p, s.ng, wi)
                       : scene_visible(sc, s.p, s.ng, ls.p, ls.n)) {
         MIS_RECORD_WEIGHT(MIS_VE, (int)m + 1, ls.infinite ? wi : ls.p, ls.n, ls.light, w);
-        P->radiance = v3_add(P->radiance, c);
+        if (MIS_KEEP(MIS_VE)) P->radiance = v3_add(P->radiance, c);
       }
     }
   }
