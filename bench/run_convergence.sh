@@ -44,6 +44,15 @@ out=bench/results/$name-$host.md
     IBPT_FOCUS_BOX=$box "$b"/bench/convergence "$shared/scenes/$s.json" "$ref" "$max" "$b/conv-$s"
     cp "$b/conv-$s.csv" "bench/results/$name-$s-$host.csv"
     cp "$b/conv-$s-mask.png" "bench/results/$name-$s-mask.png"
+    # The 8x8 blocks by their variance over 6 seeds, each strategy's share
+    # (one render's block MSE above misranks heavy-tailed blocks: IBPT's
+    # m(p) PT paths per sample catch the rare paths pt's first ones miss;
+    # bench/results/convergence-blocks-vm.md). IBPT_CONV_BLOCKS=0 skips it.
+    if [ "${IBPT_CONV_BLOCKS:-1}" != 0 ]; then
+      echo
+      cmake --build "$b" -j"$(nproc)" --target strategy_blocks > /dev/null
+      IBPT_PT_MULT=8 "$b"/bench/strategy_blocks "$shared/scenes/$s.json" 4 6 12
+    fi
   done
 } | tee "$out"
 build-bench/venv/bin/python bench/plot_convergence.py "bench/results/$name-$host.png" \

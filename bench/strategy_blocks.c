@@ -87,7 +87,15 @@ int main(int argc, char **argv) {
   ibpt_device_t *devs[16][MAX_DEVS];
   int ndevs[16] = {0};
   const int masks[5] = {15, 1, 2, 4, 8};
+  const char *parts_env = getenv("IBPT_PARTS");
   for (int k = 0; k < 5; k++) {
+    /* Only the masks of the parts asked for (pt and ibpt use 15). */
+    if (k > 0 && parts_env) {
+      char list[64], item[16];
+      snprintf(list, sizeof(list), ",%s,", parts_env);
+      snprintf(item, sizeof(item), ",%s,", var_name[V_VI + k - 1]);
+      if (!strstr(list, item)) continue;
+    }
     /* The mask on top of the caller's own defines. */
     snprintf(defs, sizeof(defs), "%s -DIBPT_STRATEGY_MASK=%d", base_defs ? base_defs : "",
              masks[k]);

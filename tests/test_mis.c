@@ -298,7 +298,7 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
    * splat lands on (LT, checked against the vertices). */
   int lt = strategy == MIS_LE || strategy == MIS_LI;
   check_pixel(X, k, lt ? g_lt_pixel : g_pt_pixel);
-  double npt = g_n_pt * map_at(lt ? g_lt_pixel : g_pt_pixel);
+  double npt = g_n_pt * IBPT_MIS_PT_STRATA * map_at(lt ? g_lt_pixel : g_pt_pixel);
   double n[4] = {npt, npt, g_n_lt, g_n_lt};
   double sum = 0;
   for (int s = 0; s < 4; s++) sum += (n[s] * p[s]) * (n[s] * p[s]);

@@ -33,6 +33,19 @@
  * reaches this has a weight below 1e-35 under the other pass anyway. */
 #define MIS_FLOAT_MAX 1.0e35f
 
+/* Benchmarks only (-DIBPT_MIS_PT_STRATA=G through $IBPT_KERNEL_DEFINES):
+ * the power heuristic counts each PT sample G times in both passes (1,
+ * the default: its real count). A PT sample is one path per pixel, an LT
+ * pass W*H paths anywhere, so at a pixel where pLE ~ pVE the LE splats
+ * are a Poisson count of mean ~pLE/pVE whose relative variance
+ * (pVE/pLE) the densities do not see, while VE's may be near 0 (smooth
+ * direct light); G > 1 moves such paths to VE and leaves the
+ * LT-carried caustics (pLE >> pVE) to LE. Any G keeps the weights
+ * summing to one (bench/results/convergence-blocks-vm.md). */
+#ifndef IBPT_MIS_PT_STRATA
+#define IBPT_MIS_PT_STRATA 1
+#endif
+
 IBPT_DEVICE float mis_sq(float x) { return x * x; }
 
 IBPT_DEVICE float mis_cap(float x) { return x < MIS_FLOAT_MAX ? x : MIS_FLOAT_MAX; }

@@ -99,7 +99,7 @@ IBPT_DEVICE_INLINE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t
   vec3 wl = ls.w;
 
   /* Squared count ratio (n_PT / n_LT)^2 of the view strategies. */
-  float c2 = pp->n_lt > 0.0f ? mis_sq(pp->n_pt / pp->n_lt) : 0.0f;
+  float c2 = pp->n_lt > 0.0f ? mis_sq(pp->n_pt * (float)IBPT_MIS_PT_STRATA / pp->n_lt) : 0.0f;
   camera_t lcam = camera_load(sc);
   float p_lens = mis_lens_pdf(&lcam);
   P->c2 = c2;

@@ -94,7 +94,7 @@ IBPT_DEVICE_INLINE void pt_path_start(const scene_t *sc, const ibpt_pass_params_
   vec3 lens;
   P->ray = camera_ray(cam, fx, fy, u1, u2, &lens);
   MIS_RECORD_VERTEX(0, 0, lens, cam->forward, cam->forward, 0 /* no material */);
-  P->c2 = pp->n_pt > 0.0f ? mis_sq(pp->n_lt / (pp->n_pt * m)) : 0.0f;
+  P->c2 = pp->n_pt > 0.0f ? mis_sq(pp->n_lt / (pp->n_pt * m * (float)IBPT_MIS_PT_STRATA)) : 0.0f;
   P->p_lens = mis_lens_pdf(cam);
   P->p01 = mis_camera_pdf_proj(cam, P->ray.d);
   P->cos_cam = v3_dot(P->ray.d, cam->forward);
