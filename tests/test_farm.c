@@ -6,9 +6,11 @@
  *     progress while it runs; the result agrees with a local render of the
  *     same sample indices (the RNG is keyed by index, so only float
  *     summation order differs) and has exactly the requested counts.
- *     With ratio=auto the daemon's PT share of device time is within
- *     RATIO_AUTO_TOLERANCE of ibpt-render --ratio auto's on the same scene,
- *     and the image equals a clean render of the same sample indices.
+ *     With ratio=auto the daemon's variances agree with an independent
+ *     estimate within RATIO_TOL_SE standard errors, its PT share of device
+ *     time follows from them and its own costs, ibpt-render --ratio auto's
+ *     share follows from the same variances and its costs, and the image
+ *     equals a clean render of the same sample indices.
  *  2. kill -9 of one worker in the middle still yields a finished job with
  *     exactly the requested sample counts, agreeing with the local render
  *     (so no sample was lost or merged twice).
@@ -29,15 +31,11 @@
 #include "farm_util.h"
 #include "ibpt/image.h"
 #include "ibpt/protocol.h"
+#include "ratio_ref.h"
 #include "render_util.h"
 #include "test_util.h"
 
 #define SIZE 64
-/* How far the farm's ratio=auto share may be from ibpt-render's on the
- * same scene: both estimate the same V and c, but from a few results
- * against many chunks, and with timings of other processes on a loaded
- * machine. */
-#define RATIO_AUTO_TOLERANCE 0.15
 
 static char g_dir[256], g_daemon_bin[512], g_worker_bin[512];
 static char g_admin[128], g_reader[128], g_worker_token[128];
@@ -253,26 +251,34 @@ static void test_render_and_status(ibpt_device_t **devs, int ndev) {
   free(id);
 }
 
+/* cornell-caustic at SIZE x SIZE on `dev`, with the map of `boost` (the
+ * caller frees blob->base). */
+static void caustic_on_device(ibpt_device_t *dev, uint32_t boost, ibpt_buf_t *blob) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, blob), 0);
+  ibpt_diag_t diag = {{0}};
+  ASSERT_EQ_INT(ibpt_device_set_scene(dev, blob->base, blob->len, &diag), 0);
+  uint8_t map[SIZE * SIZE];
+  ASSERT_EQ_INT(ibpt_pt_map_compute(blob->base, blob->len, boost, map, &diag), 0);
+  ASSERT_EQ_INT(ibpt_device_set_pt_map(dev, map, boost, &diag), 0);
+}
+
 /* A clean render of PT samples [0, spp_pt) and LT samples [0, spp_lt)
  * with the MIS weights at 1:1, each pass normalised by its own count, and
  * the default PT multiplier map in both passes (a job's default). */
-static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t spp_lt, uint32_t seed) {
-  char path[1024];
-  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+static float *local_split_image_k(ibpt_device_t *dev, uint32_t spp_pt, uint32_t spp_lt, uint32_t seed,
+                                  uint32_t boost) {
   ibpt_buf_t blob;
-  ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
+  caustic_on_device(dev, boost, &blob);
   ibpt_diag_t diag = {{0}};
-  ASSERT_EQ_INT(ibpt_device_set_scene(dev, blob.base, blob.len, &diag), 0);
-  uint8_t map[SIZE * SIZE];
-  ASSERT_EQ_INT(ibpt_pt_map_compute(blob.base, blob.len, IBPT_PT_BOOST_DEFAULT, map, &diag), 0);
-  ASSERT_EQ_INT(ibpt_device_set_pt_map(dev, map, IBPT_PT_BOOST_DEFAULT, &diag), 0);
   const ibpt_scene_header_t *h = (const void *)blob.base;
   float *film = malloc(sizeof(float) * SIZE * SIZE * 4), *rgb = calloc(SIZE * SIZE * 3, sizeof(float));
   for (uint32_t t = 0; t < 2; t++) {
     ibpt_pass_params_t pp = {0};
     pp.seed = seed;
     pp.n_pt = pp.n_lt = 1.0f;
-    pp.pt_boost = IBPT_PT_BOOST_DEFAULT;
+    pp.pt_boost = boost;
     pp.sample_begin = 0;
     pp.sample_count = t == 0 ? spp_pt : spp_lt;
     pp.width = pp.height = SIZE;
@@ -288,15 +294,26 @@ static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t sp
   return rgb;
 }
 
+static float *local_split_image(ibpt_device_t *dev, uint32_t spp_pt, uint32_t spp_lt, uint32_t seed) {
+  return local_split_image_k(dev, spp_pt, spp_lt, seed, IBPT_PT_BOOST_DEFAULT);
+}
+
 /* ratio=auto: the daemon chooses PT's share of device time by the same
  * sqrt(V c) rule as ibpt-render --ratio auto, from the results' spread
- * and timings; the share lands near the offline rule's answer on the
- * same scene, the total is 2 x spp, and the image equals a clean render
- * of the same sample indices (MIS at 1:1, each pass by its own count). */
-static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
+ * and timings. The costs are each one's own device times (the workers'
+ * and the offline render's, which differ with the machine: the CI
+ * failure), so each share is checked against the rule on an independent,
+ * machine-free estimate of V and the costs it measured itself, within
+ * RATIO_TOL_SE standard errors; the daemon's variances against that
+ * estimate too, its share against the rule on its own figures exactly,
+ * its targets as the split at those costs, the total 2 x spp, and the
+ * image equals a clean render of the same sample indices (MIS at 1:1,
+ * each pass by its own count). */
+static void test_ratio_auto(ibpt_device_t **devs, int ndev, uint32_t boost) {
   const uint32_t spp = 64, seed = 11;
   char q[128];
-  snprintf(q, sizeof(q), "spp=%u&seed=%u&width=%d&height=%d&ratio=auto&name=auto", spp, seed, SIZE, SIZE);
+  snprintf(q, sizeof(q), "spp=%u&seed=%u&width=%d&height=%d&ratio=auto&pt_boost=%u&name=auto", spp, seed, SIZE, SIZE,
+           boost);
   char *id = job_submit(q);
   cJSON *j = job_wait(id, 300);
   ASSERT(!strcmp(farm_str(j, "state"), "done"));
@@ -308,40 +325,77 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev) {
   }
   ASSERT(ra != NULL && cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(ra, "chosen")));
   double share = farm_num(ra, "share_pt");
+  double fv[2] = {farm_num(ra, "variance_pt"), farm_num(ra, "variance_lt")};
+  double fc[2] = {farm_num(ra, "cost_pt"), farm_num(ra, "cost_lt")};
+  double fk[2] = {farm_num(ra, "results_pt"), farm_num(ra, "results_lt")};
   int npt = (int)farm_num(j, "spp_pt"), nlt = (int)farm_num(j, "spp_lt");
-  printf("ratio auto on the farm: PT share of device time %.3f (V %.3g : %.3g, cost %.3g : %.3g s per pass), "
-         "%d PT + %d LT spp\n", share, farm_num(ra, "variance_pt"), farm_num(ra, "variance_lt"),
-         farm_num(ra, "cost_pt"), farm_num(ra, "cost_lt"), npt, nlt);
+  printf("ratio auto, pt_boost %u, on the farm: PT share of device time %.3f (V %.4g : %.4g from %.0f : %.0f results, "
+         "cost %.3g : %.3g s per pass), %d PT + %d LT spp\n",
+         boost, share, fv[0], fv[1], fk[0], fk[1], fc[0], fc[1], npt, nlt);
   ASSERT_EQ_INT(npt + nlt, 2 * (int)spp);
   ASSERT_EQ_INT((int)farm_num(j, "spp_target_pt"), npt);
   ASSERT_EQ_INT((int)farm_num(j, "spp_target_lt"), nlt);
+  for (int t = 0; t < 2; t++) ASSERT(fk[t] >= 4 && fv[t] > 0 && fc[t] > 0);
+  /* The share is the rule on the daemon's own figures; the targets are
+   * that share of time at its costs (or, where the rule's count is below
+   * what was handed out before the choice, that count: at most the
+   * pilot's assignments, a quarter of a pass's target or so). */
+  ASSERT_NEAR(share, ratio_rule(fv[0], fv[1], fc[0], fc[1]), 1e-9);
+  double f = (share / fc[0]) / (share / fc[0] + (1 - share) / fc[1]);
+  int rule_pt = (int)llround(2.0 * spp * f);
+  printf("ratio auto on the farm: the split at its costs is %d PT spp\n", rule_pt);
+  ASSERT(npt == rule_pt || (rule_pt < npt && npt <= (int)spp / 2) || (rule_pt > npt && nlt <= (int)spp / 2));
   cJSON_Delete(j);
   int spt, slt;
   float *farm = job_image(id, &spt, &slt);
   ASSERT_EQ_INT(spt, npt);
   ASSERT_EQ_INT(slt, nlt);
-  float *local = local_split_image(devs[0], (uint32_t)npt, (uint32_t)nlt, seed);
+  float *local = local_split_image_k(devs[0], (uint32_t)npt, (uint32_t)nlt, seed, boost);
   compare_images(farm, local, "ratio auto");
   free(farm);
   free(local);
   free(id);
-  /* The offline rule on the same scene, in this process. */
+  /* The variances against the independent estimate. */
+  ratio_ref_t ref;
+  ibpt_buf_t rblob;
+  caustic_on_device(devs[0], boost, &rblob);
+  ratio_reference(devs[0], &rblob, seed, boost, &ref);
+  free(rblob.base);
+  for (int t = 0; t < 2; t++) {
+    double se = ref.rel_se[t] * sqrt(1.0 / (fk[t] - 1) + 1.0 / (RATIO_IND_CHUNKS - 1));
+    double z = log(fv[t] / ref.v[t]) / se;
+    printf("ratio auto: %s variance on the farm %.4g, independent %.4g (relative se %.3g of one from %.0f results), "
+           "z = %.2f\n", t ? "LT" : "PT", fv[t], ref.v[t], se, fk[t], z);
+    ASSERT(fabs(z) <= RATIO_TOL_SE);
+  }
+  double want = ratio_rule(ref.v[0], ref.v[1], fc[0], fc[1]);
+  double se_f = ratio_share_se(&ref, want, fk[0], fk[1]);
+  printf("ratio auto: the rule on the independent V and the farm's costs gives %.3f +- %.3f; the farm chose "
+         "%.3f (z = %.2f)\n", want, se_f, share, (share - want) / se_f);
+  ASSERT(fabs(share - want) <= RATIO_TOL_SE * se_f + 1e-9);
+  /* The offline rule on the same scene, in this process: its share against
+   * the rule on the independent V and its own costs (device seconds per
+   * pass of its merged chunks), from its count of chunks. */
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, SIZE, SIZE, &blob), 0);
   ibpt_render_opts_t o = {0};
+  ratio_progress_t rp = {{0, 0}, {0, 0}, {0, 0}};
   o.technique = IBPT_TECHNIQUE_IBPT;
   o.spp = spp;
   o.seed = seed;
   o.ratio_auto = 1;
-  o.pt_boost = IBPT_PT_BOOST_DEFAULT; /* as the job's */
+  o.pt_boost = boost; /* as the job's */
   o.rr_depth_override = UINT32_MAX;
+  o.on_progress = ratio_on_progress;
+  o.user = &rp;
   ibpt_render_result_t r;
   ibpt_diag_t diag = {{0}};
   ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob.base, blob.len, &o, &r, &diag), 0);
-  printf("ratio auto offline (ibpt-render's rule): PT share %.3f; the farm's %.3f\n", r.share_pt, share);
-  ASSERT(fabs(share - r.share_pt) <= RATIO_AUTO_TOLERANCE);
+  ASSERT_EQ_INT((int)(r.spp_pt + r.spp_lt), 2 * (int)spp);
+  printf("ratio auto offline, the farm's share %.3f\n", share);
+  ratio_check_offline(&ref, &rp, r.share_pt, "ratio auto offline (ibpt-render's rule)");
   ibpt_render_result_free(&r);
   free(blob.base);
 }
@@ -381,7 +435,22 @@ static void test_ratio_auto_restart(ibpt_device_t **devs, const char *data, cons
   ASSERT_EQ_INT(npt + nlt, 2 * (int)spp);
   ASSERT_EQ_INT((int)farm_num(j, "spp_target_pt"), npt);
   ASSERT_EQ_INT((int)farm_num(j, "spp_target_lt"), nlt);
-  ASSERT(npt != (int)spp); /* the chosen split, not 1:1 */
+  /* The chosen split, as the daemon logged it right before the kill (not
+   * "not 1:1": the rule gives 1:1 counts where PT's cost over LT's is
+   * V_pt / V_lt, 2.3 here, within the costs of real machines). */
+  FILE *lf = fopen(log, "r");
+  ASSERT(lf != NULL);
+  char line[1024], want[64];
+  unsigned lpt = 0, llt = 0;
+  snprintf(want, sizeof(want), "job %s: ratio auto: PT gets", id);
+  while (fgets(line, sizeof(line), lf)) {
+    char *at = strstr(line, want), *tg = at ? strstr(at, "targets ") : NULL;
+    if (tg) ASSERT_EQ_INT(sscanf(tg, "targets %u PT + %u LT spp", &lpt, &llt), 2);
+  }
+  fclose(lf);
+  printf("ratio auto before the kill: targets %u PT + %u LT spp logged\n", lpt, llt);
+  ASSERT_EQ_INT((int)lpt, npt);
+  ASSERT_EQ_INT((int)llt, nlt);
   cJSON_Delete(j);
   int spt, slt;
   float *farm = job_image(id, &spt, &slt);
@@ -683,37 +752,44 @@ static void test_default_tokens(void) {
   printf("a daemon without --auth made its own admin and worker tokens (only their hashes in auth.json)\n");
 }
 
+/* The slow connection's state: 1 while the daemon holds it open (one
+ * more byte of its never-ending header sent), 0 once it is cut off (a
+ * failed send, EOF, an error, or any response). */
+static int slowloris_open(int fd, int drip) {
+  if (drip && send(fd, "a", 1, MSG_NOSIGNAL) != 1) return 0;
+  char c;
+  ssize_t r = recv(fd, &c, 1, MSG_DONTWAIT);
+  return r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK);
+}
+
 static void test_slowloris(void) {
   int fd = farm_connect(g_d.http);
   ASSERT(fd >= 0);
   const char *start = "GET /api/v1/jobs HTTP/1.1\r\nHost: x\r\nX-Slow: ";
   ASSERT(send(fd, start, strlen(start), MSG_NOSIGNAL) > 0);
-  double t0 = farm_now(), closed_at = -1;
+  double t0 = farm_now(), closed_at = -1, dripped = t0;
   int served = 0;
+  /* One more byte of the header each second; other requests back to back
+   * meanwhile, each counted as served only if the slow connection was
+   * still open after it came back (so it was not held until the cut-off,
+   * on a machine of any speed: no bound on its seconds). */
   while (farm_now() - t0 < 30) {
-    /* One more byte of the never-ending header each second. */
-    if (send(fd, "a", 1, MSG_NOSIGNAL) != 1) {
+    double now = farm_now();
+    int drip = now - dripped >= 1.0;
+    if (drip) dripped = now;
+    if (!slowloris_open(fd, drip)) {
       closed_at = farm_now() - t0;
       break;
     }
-    char c;
-    ssize_t r = recv(fd, &c, 1, MSG_DONTWAIT);
-    if (r == 0 || (r < 0 && errno != EAGAIN && errno != EWOULDBLOCK)) {
-      closed_at = farm_now() - t0;
-      break;
-    }
-    if (r > 0) { /* an error response before closing counts as cut off too */
-      closed_at = farm_now() - t0;
-      break;
-    }
-    /* Meanwhile others are served. */
-    double q0 = farm_now();
     cJSON *j = farm_get_json(g_d.http, "/api/v1/jobs");
     ASSERT(j != NULL);
     cJSON_Delete(j);
-    ASSERT(farm_now() - q0 < 5.0); /* not held until the cut-off (a loaded machine: seconds) */
+    if (!slowloris_open(fd, 0)) {
+      closed_at = farm_now() - t0;
+      break;
+    }
     served++;
-    sleep(1);
+    usleep(100000);
   }
   close(fd);
   printf("slowloris: cut off after %.1f s while %d other requests were served\n", closed_at, served);
@@ -984,17 +1060,28 @@ int main(int argc, char **argv) {
   ibpt_device_t *devs[2];
   int ndev = open_test_devices(devs, 2);
   ASSERT(ndev >= 1);
-  test_render_and_status(devs, ndev);
-  test_ratio_auto(devs, ndev);
-  test_kill_worker(devs, ndev);
-  test_bad_input_while_running();
-  test_auth();
-  test_default_tokens();
-  test_slowloris();
-  test_rate_limit();
-  test_caps();
-  test_tls();
-  test_ratio_auto_restart(devs, data, auth);
+  /* IBPT_TEST_ONLY=auto runs the ratio=auto checks alone (their runs on
+   * a skewed or loaded machine), =ratio the first alone (at the default
+   * map; with IBPT_FAULT_SLOW_PASS it is the skewed machine). */
+  const char *only = getenv("IBPT_TEST_ONLY");
+  int all = !only || (strcmp(only, "auto") && strcmp(only, "ratio"));
+  if (all) test_render_and_status(devs, ndev);
+  test_ratio_auto(devs, ndev, IBPT_PT_BOOST_DEFAULT);
+  /* The largest map multiplies a PT pass's cost, as a machine where PT
+   * runs much slower than LT would (CI's, where the offline share stayed
+   * at 1:1): the same checks hold. */
+  if (!only || strcmp(only, "ratio")) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
+  if (all) {
+    test_kill_worker(devs, ndev);
+    test_bad_input_while_running();
+    test_auth();
+    test_default_tokens();
+    test_slowloris();
+    test_rate_limit();
+    test_caps();
+    test_tls();
+  }
+  if (!only || strcmp(only, "ratio")) test_ratio_auto_restart(devs, data, auth);
   /* Everything leaves cleanly on SIGTERM. */
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
