@@ -191,6 +191,7 @@ struct worker {
   char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
   uint32_t pt_boost_max; /* HELLO's: the largest pt_boost it renders (1: a worker without the map) */
   uint32_t pt_map;       /* HELLO's: its map rule (IBPT_WIRE_PT_MAP_RULE) */
+  uint32_t mis;          /* HELLO's: its MIS weights' rule (IBPT_WIRE_MIS_RULE) */
   int admin; /* worker_admin_t */
   char token_sha256[IBPT_SHA256_HEX_LEN];
   uint64_t assignments_issued;

@@ -240,6 +240,8 @@ int worker_set_admin(daemon_t *d, worker_t *w, worker_admin_t admin, store_row_c
 int worker_may_take(const worker_t *w, const job_t *j) {
   if (w->admin != WORKER_ACTIVE) return 0;
   if (j->pt_boost > 1 && (w->pt_boost_max < j->pt_boost || w->pt_map != IBPT_WIRE_PT_MAP_RULE)) return 0;
+  /* Both passes of an ibpt job weigh by one rule (IBPT_WIRE_MIS_RULE). */
+  if (j->technique == IBPT_TECHNIQUE_IBPT && w->mis != IBPT_WIRE_MIS_RULE) return 0;
   for (uint32_t i = 0; i < j->num_require; i++) {
     uint32_t k = 0;
     while (k < w->num_tags && strcmp(w->tags[k], j->require[i])) k++;
@@ -325,6 +327,7 @@ static int on_hello(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   memcpy(w->tags, m->tags, sizeof(w->tags));
   w->pt_boost_max = m->pt_boost_max;
   w->pt_map = m->pt_map;
+  w->mis = m->mis;
   ibpt_sha256_hex(m->token, strlen(m->token), w->token_sha256);
   free(m);
   w->admin = admin_remembered(w->name);

@@ -450,6 +450,8 @@ int ibpt_msg_hello_encode(const ibpt_msg_hello_t *m, ibpt_buf_t *out) {
   if (m->pt_boost_max > 1) enc_u53(&e, root, "pt_boost_max", m->pt_boost_max);
   if (m->pt_map > IBPT_WIRE_PT_MAP_RULE_MAX) enc_fail(&e, IBPT_EINVAL);
   if (m->pt_map > 1) enc_u53(&e, root, "pt_map", m->pt_map);
+  if (m->mis > IBPT_WIRE_MIS_RULE_MAX) enc_fail(&e, IBPT_EINVAL);
+  if (m->mis > 1) enc_u53(&e, root, "mis", m->mis);
   cJSON *tags = m->num_tags && !e.err ? enc_array(&e, root, "tags", m->num_tags) : NULL;
   for (uint32_t i = 0; tags != NULL && i < m->num_tags; i++) {
     if (!ibpt_tag_ok(m->tags[i], strnlen(m->tags[i], IBPT_WIRE_TAG_MAX))) {
@@ -550,6 +552,9 @@ int ibpt_msg_hello_decode(const ibpt_frame_t *f, ibpt_msg_hello_t *m, ibpt_diag_
   m->pt_map = 1;
   if (rc == 0 && cJSON_GetObjectItemCaseSensitive(root, "pt_map") != NULL)
     rc = dec_u32(&d, root, "pt_map", "pt_map", 1, IBPT_WIRE_PT_MAP_RULE_MAX, &m->pt_map);
+  m->mis = 1;
+  if (rc == 0 && cJSON_GetObjectItemCaseSensitive(root, "mis") != NULL)
+    rc = dec_u32(&d, root, "mis", "mis", 1, IBPT_WIRE_MIS_RULE_MAX, &m->mis);
 done:
   cJSON_Delete(root);
   return rc;

@@ -34,6 +34,7 @@ int fake_hello_encode(const fake_hello_t *h, ibpt_buf_t *out) {
   m->protocol = IBPT_WIRE_VERSION;
   m->pt_boost_max = h->pt_boost_max ? h->pt_boost_max : IBPT_WIRE_PT_BOOST_MAX;
   m->pt_map = h->pt_map ? h->pt_map : IBPT_WIRE_PT_MAP_RULE;
+  m->mis = h->mis ? h->mis : IBPT_WIRE_MIS_RULE;
   m->num_devices = h->ndev;
   for (uint32_t i = 0; i < h->ndev; i++) {
     ibpt_wire_device_t *d = &m->devices[i];
@@ -313,7 +314,7 @@ static int worker_on_frame(void *user, const ibpt_frame_t *f) {
 static void *worker_run(void *arg) {
   fake_worker_t *w = arg;
   fake_hello_t h = {.name = w->name, .token = w->token, .ndev = 1, .dev_name = "fake", .pt_boost_max = w->pt_boost_max,
-                   .pt_map = w->pt_map};
+                   .pt_map = w->pt_map, .mis = w->mis};
   ibpt_buf_t hello;
   if (fake_hello_encode(&h, &hello) != 0 || fake_send_frame(w->fd, hello) != 0) {
     w->dropped = 1;

@@ -52,6 +52,7 @@ typedef struct {
    * images are made up, so any); 1: a worker that predates the PT map. */
   uint32_t pt_boost_max;
   uint32_t pt_map; /* its map rule; 0: IBPT_WIRE_PT_MAP_RULE */
+  uint32_t mis;    /* its MIS weights' rule; 0: IBPT_WIRE_MIS_RULE */
 } fake_hello_t;
 
 /* Encodes the HELLO `h` describes; `*out` is malloc'ed (caller frees).
@@ -182,6 +183,7 @@ typedef struct {
   unsigned poison_after; /* > 0: results after this many carry a NaN */
   uint32_t pt_boost_max; /* its HELLO's (fake_hello_t) */
   uint32_t pt_map;       /* its HELLO's (fake_hello_t) */
+  uint32_t mis;          /* its HELLO's (fake_hello_t) */
   /* state, shared with the worker's thread: atomics, not volatile (a
    * volatile is no happens-before edge; ThreadSanitizer reports it) */
   atomic_int stop;

@@ -582,6 +582,19 @@ static void test_memory_budget_refuses_huge_films(void) {
   printf("memory budget: 16384^2 refused (413), 2048^2 refused under 300 MB, a second 1024^2 503 until the first ended\n");
 }
 
+/* Job `id`'s JSON, read once (caller deletes). */
+static cJSON *job_get(daemon_proc_t *d, const char *id) {
+  char path[128];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", id);
+  reply_t r;
+  http_do("GET", d->http, path, NULL, NULL, 0, &r);
+  ASSERT_EQ_INT(r.status, 200);
+  cJSON *j = cJSON_Parse(r.body.data);
+  free(r.body.data);
+  ASSERT(j != NULL);
+  return j;
+}
+
 /* Issue 11: a worker that predates the PT multiplier map (no pt_boost_max
  * in its HELLO) renders every ASSIGN with m = 1, and one of another map
  * rule (HELLO's pt_map, e.g. the first rule, without the caustic class)
@@ -602,13 +615,7 @@ static void pt_boost_worker_case(daemon_proc_t *d, const char *name, uint32_t pt
   cJSON *j = job_wait(d->http, plain, 120);
   ASSERT_EQ_INT(farm_num(j, "pt_boost"), 1);
   cJSON_Delete(j);
-  char path[128];
-  snprintf(path, sizeof(path), "/api/v1/jobs/%s", boosted);
-  reply_t r;
-  http_do("GET", d->http, path, NULL, NULL, 0, &r);
-  ASSERT_EQ_INT(r.status, 200);
-  j = cJSON_Parse(r.body.data);
-  free(r.body.data);
+  j = job_get(d, boosted);
   printf("pt_boost: worker %s (pt_boost_max %u, pt_map %u) rendered the pt_boost=1 job; the job of "
          "pt_boost %g is %s, waiting for %s\n", name, pt_boost_max, pt_map, farm_num(j, "pt_boost"),
          farm_str(j, "state"), farm_str(j, "waiting_for"));
@@ -625,6 +632,36 @@ static void pt_boost_worker_case(daemon_proc_t *d, const char *name, uint32_t pt
 static void test_pt_boost_needs_a_worker_with_the_map(daemon_proc_t *d) {
   pt_boost_worker_case(d, "old-worker", 1, 0);
   pt_boost_worker_case(d, "first-rule-worker", 0, 1);
+}
+
+/* Issue 11: a worker whose kernels weigh paths by another MIS rule
+ * (HELLO's mis: 1, the rule before mis_delta_ratio) mixed into an ibpt
+ * job would bias it (the PT pass's and the LT pass's weights of a path no
+ * longer sum to one): it renders a pt job, whose weights sum to one under
+ * either rule, never an ibpt one, which waits for workers. Without the
+ * rule in worker_may_take the ibpt job is rendered by it. */
+static void test_ibpt_needs_a_worker_of_the_weights(daemon_proc_t *d) {
+  fake_worker_t w;
+  memset(&w, 0, sizeof(w));
+  w.addr = d->workers;
+  w.name = "first-weights-worker";
+  w.mis = 1;
+  worker_launch(&w);
+  char *plain = submit_ok(d->http, "width=8&height=8&spp=2&technique=pt&name=pt-only");
+  char *ibpt = submit_ok(d->http, "width=8&height=8&spp=2&pt_boost=1&name=ibpt-weights");
+  cJSON *j = job_wait(d->http, plain, 120);
+  ASSERT_STR_EQ(farm_str(j, "state"), "done");
+  cJSON_Delete(j);
+  j = job_get(d, ibpt);
+  printf("mis: a worker of weights rule 1 rendered the pt job; the ibpt job is %s, waiting for %s\n",
+         farm_str(j, "state"), farm_str(j, "waiting_for"));
+  ASSERT_STR_EQ(farm_str(j, "state"), "queued");
+  ASSERT_STR_EQ(farm_str(j, "waiting_for"), "workers");
+  ASSERT_EQ_INT(farm_num(j, "spp_pt") + farm_num(j, "spp_lt"), 0);
+  cJSON_Delete(j);
+  fake_worker_stop(&w);
+  free(plain);
+  free(ibpt);
 }
 
 /* Making room (for --max-jobs, or in the memory budget) forgets the
@@ -1548,10 +1585,11 @@ int main(int argc, char **argv) {
     if (WANT(test_job_name_utf8_and_json)) test_job_name_utf8_and_json(&d);
     ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   }
-  if (WANT(test_pt_boost_needs_a_worker_with_the_map)) {
+  if (WANT(test_pt_boost_needs_a_worker_with_the_map) || WANT(test_ibpt_needs_a_worker_of_the_weights)) {
     daemon_proc_t d;
     ASSERT_EQ_INT(start_daemon("ptmap", NULL, &d), 0);
-    test_pt_boost_needs_a_worker_with_the_map(&d);
+    if (WANT(test_pt_boost_needs_a_worker_with_the_map)) test_pt_boost_needs_a_worker_with_the_map(&d);
+    if (WANT(test_ibpt_needs_a_worker_of_the_weights)) test_ibpt_needs_a_worker_of_the_weights(&d);
     ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);
   }
   if (WANT(test_submit_disk_errors_are_5xx)) test_submit_disk_errors_are_5xx();

@@ -97,14 +97,17 @@ static void test_hello_roundtrip(void) {
   ASSERT(strcmp(g->scenes[0], H64) == 0 && strcmp(g->scenes[1], H64B) == 0);
   ASSERT_EQ_INT(g->pt_boost_max, 1); /* absent: a worker without the PT map */
   ASSERT_EQ_INT(g->pt_map, 1);       /* absent: the first map rule */
+  ASSERT_EQ_INT(g->mis, 1);          /* absent: the first weights rule */
   free(b.base);
   m->pt_boost_max = 4;
   m->pt_map = IBPT_WIRE_PT_MAP_RULE;
+  m->mis = IBPT_WIRE_MIS_RULE;
   ASSERT_EQ_INT(ibpt_msg_hello_encode(m, &b), 0);
   f = parse_whole(&b);
   ASSERT_EQ_INT(ibpt_msg_hello_decode(&f, g, &diag), 0);
   ASSERT_EQ_INT(g->pt_boost_max, 4);
   ASSERT_EQ_INT(g->pt_map, IBPT_WIRE_PT_MAP_RULE);
+  ASSERT_EQ_INT(g->mis, IBPT_WIRE_MIS_RULE);
   /* The wrong decoder refuses the frame by type. */
   ibpt_msg_assign_t a;
   ASSERT_EQ_INT(ibpt_msg_assign_decode(&f, &a, &diag), IBPT_EPARSE);

@@ -37,6 +37,7 @@
 
 _Static_assert(IBPT_WIRE_PT_BOOST_MAX == IBPT_PT_BOOST_MAX, "ASSIGN's pt_boost cap is the device's");
 _Static_assert(IBPT_WIRE_PT_MAP_RULE == IBPT_PT_MAP_RULE, "HELLO's pt_map is the device's map rule");
+_Static_assert(IBPT_WIRE_MIS_RULE == IBPT_MIS_RULE, "HELLO's mis is the kernels' weights rule");
 
 typedef struct job_item {
   ibpt_msg_assign_t a;
@@ -584,6 +585,7 @@ static void send_hello(farm_t *f) {
   m->num_tags = f->opt->num_tags;
   m->pt_boost_max = IBPT_PT_BOOST_MAX; /* it builds the PT map for any K (see map_for) */
   m->pt_map = IBPT_WIRE_PT_MAP_RULE;     /* ibpt_pt_map_compute's rule */
+  m->mis = IBPT_WIRE_MIS_RULE;           /* the kernels' weights (IBPT_MIS_RULE) */
   memcpy(m->tags, f->opt->tags, sizeof(m->tags));
   /* Under the lock: a device's thread marks it failed. */
   pthread_mutex_lock(&f->lock);

@@ -29,7 +29,10 @@
  *                    ASSIGN with m = 1, so it gets no job with pt_boost > 1),
  *                    optional pt_map (the map rule it computes, see
  *                    IBPT_WIRE_PT_MAP_RULE; absent: 1; a worker whose rule
- *                    is not the daemon's gets no job with pt_boost > 1)
+ *                    is not the daemon's gets no job with pt_boost > 1),
+ *                    optional mis (the MIS weights' rule its kernels
+ *                    follow, see IBPT_WIRE_MIS_RULE; absent: 1; a worker
+ *                    whose rule is not the daemon's gets no ibpt job)
  *   WELCOME    d->w  worker_id, heartbeat_ms
  *   SCENE_REQ  w->d  scene
  *   SCENE      d->w  scene, raw_size; payload = zstd(compiled blob)
@@ -190,6 +193,17 @@ void ibpt_sha256_hex(const void *data, size_t len, char out[IBPT_SHA256_HEX_LEN]
 #define IBPT_WIRE_PT_MAP_RULE 2u
 /* The largest pt_map a HELLO may carry (a byte; later rules decode). */
 #define IBPT_WIRE_PT_MAP_RULE_MAX 255u
+/* The MIS weights' rule of this build's kernels (HELLO's mis): 1, the
+ * density ratio at a mirror or glass vertex counted as 1; 2, that ratio
+ * exact with shading normals (mis_delta_ratio in kernels/integrator/mis.h).
+ * An ibpt job's PT and LT passes must weigh every path by the same rule,
+ * or the weights of a path do not sum to one and the image is biased;
+ * pt-only and lt-only jobs use one pass's strategies, whose weights sum to
+ * one under either rule. So an ibpt job goes only to workers of the
+ * daemon's rule. Change it with any change of the weights. */
+#define IBPT_WIRE_MIS_RULE 2u
+/* The largest mis a HELLO may carry (later rules decode). */
+#define IBPT_WIRE_MIS_RULE_MAX 255u
 
 /* 1 when s[0..n) is a tag: 1..31 bytes of [a-z0-9_.-] starting with a
  * letter or digit. */
@@ -222,6 +236,7 @@ typedef struct {
   char tags[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
   uint32_t pt_boost_max; /* 1 when the key is absent (written only when > 1) */
   uint32_t pt_map;       /* the map rule; 1 when the key is absent (written only when > 1) */
+  uint32_t mis;          /* the MIS weights' rule; 1 when the key is absent (written only when > 1) */
 } ibpt_msg_hello_t;
 
 typedef struct {
