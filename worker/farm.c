@@ -454,9 +454,14 @@ static void *device_main(void *arg) {
     size_t n = (size_t)it->a.width * it->a.height * 3;
     float *rgb = malloc(n * sizeof(float));
     uint64_t rays = 0;
-    double t0 = now_s();
     if (!rgb) rc = ibpt_diag_set(&diag, IBPT_ENOMEM, "out of memory for the image");
     if (rc == 0) rc = map_for(s, &it->a, e, blob, len, &diag);
+    /* The result's seconds are the render's alone: the map is host work
+     * done once per scene and K for the whole worker (counted in
+     * ibpt_worker_pt_map_seconds_total), and counted in the first result
+     * it made ratio=auto's pilot costs (results of 10-40 ms here, about 1
+     * ms on a GPU) and the daemon's speed of that device wrong. */
+    double t0 = now_s();
     if (rc == 0) rc = render_assignment(s, &it->a, rgb, &rays, &diag);
     double secs = now_s() - t0;
     ibpt_buf_t frame = {NULL, 0};
