@@ -185,7 +185,17 @@ static uint64_t *group_ids(daemon_t *d, uint64_t group, unsigned *n) {
   return ids;
 }
 
-int frames_group_action(daemon_t *d, uint64_t group, const char *action, int32_t priority, char *msg, size_t cap) {
+job_t **frames_group_jobs(daemon_t *d, uint64_t group, uint32_t *n) {
+  *n = 0;
+  for (job_t *j = d->jobs; j; j = j->next) *n += j->group == group;
+  job_t **jobs = malloc(sizeof(*jobs) * (*n + 1));
+  uint32_t k = 0;
+  for (job_t *j = d->jobs; jobs && j; j = j->next)
+    if (j->group == group) jobs[k++] = j;
+  return jobs;
+}
+
+int frames_group_action(daemon_t *d, uint64_t group, const char *action, char *msg, size_t cap) {
   unsigned n;
   uint64_t *ids = group_ids(d, group, &n);
   if (!ids) return snprintf(msg, cap, "out of memory"), IBPT_ENOMEM;
@@ -195,10 +205,6 @@ int frames_group_action(daemon_t *d, uint64_t group, const char *action, int32_t
     if (!j) continue;
     if (!strcmp(action, "cancel")) {
       if (!job_ended(j)) job_cancel(d, j), changed++;
-    } else if (!strcmp(action, "pause") || !strcmp(action, "resume")) {
-      if (job_set_paused(d, j, action[0] == 'p') == 0) changed++;
-    } else if (!strcmp(action, "priority")) {
-      if (job_set_priority(d, j, priority) == 0) changed++;
     } else if (!strcmp(action, "delete")) {
       gone += job_delete(d, j) != 0;
       changed++;

@@ -23,11 +23,14 @@ job_t *frames_job(daemon_t *d, uint64_t group, int32_t frame);
  * counting), summed sample counts and targets, and each frame with its
  * job id, state and progress. The caller owns the object. */
 struct cJSON *frames_group_json(daemon_t *d, uint64_t group);
-/* Applies "cancel", "pause", "resume", "priority" (to `priority`) or
- * "delete" to every frame of `group`. Returns the HTTP status of success,
- * 200 (204 or 202 for delete: all forgotten, or some once their end is
- * durable), or a negative code with a reason in `msg`: IBPT_ESTATE when no
- * frame could take the action, IBPT_ENOMEM. */
-int frames_group_action(daemon_t *d, uint64_t group, const char *action, int32_t priority, char *msg, size_t cap);
+/* The frames of `group` (their count in `n`), malloc'ed, valid until the
+ * loop's next turn; NULL when out of memory. */
+job_t **frames_group_jobs(daemon_t *d, uint64_t group, uint32_t *n);
+/* Applies "cancel" or "delete" to every frame of `group` (pause, resume
+ * and priority: jobs_change over frames_group_jobs). Returns the HTTP
+ * status of success, 200 (204 or 202 for delete: all forgotten, or some
+ * once their end is durable), or a negative code with a reason in `msg`:
+ * IBPT_ESTATE when no frame could take the action, IBPT_ENOMEM. */
+int frames_group_action(daemon_t *d, uint64_t group, const char *action, char *msg, size_t cap);
 
 #endif

@@ -197,6 +197,8 @@ struct pending {
   uint32_t num_require; /* require=: tags a worker must have */
   char require[IBPT_WIRE_MAX_TAGS][IBPT_WIRE_TAG_MAX];
   float exposure; /* an image's */
+  job_change_t change; /* pause, resume or priority: which, and of a group (job_id its id) */
+  int group;
   pending_t *next_import; /* in the daemon's queue of imports waiting */
   /* A submission's jobs while their rows are committed (not listed yet). */
   job_t **jobs;
@@ -1012,18 +1014,60 @@ static const char *const png_keys[] = {"exposure", NULL};
 static const char *const no_keys[] = {NULL};
 static const char *const priority_keys[] = {"priority", NULL};
 
-/* POST .../priority?priority=N: the range of a submission's priority. */
-static int route_priority(daemon_t *d, h2o_req_t *req, job_t *j) {
+static const char *const change_names[] = {"pause", "resume", "priority"};
+
+/* A pause, resume or priority change's rows committed (200, the job or
+ * group as it is now) or refused (500/507 with SQLite's reason, undone). */
+static void change_stored(daemon_t *d, void *arg, int err, const char *why) {
+  pending_t *p = arg;
+  h2o_req_t *req = pending_take_req(p);
+  job_t *j = p->group ? NULL : job_find(d, p->job_id);
+  if (!req) {
+  } else if (err) {
+    send_error(req, err, "%s %llu: its %s could not be stored (nothing changed): sqlite: %.300s",
+               p->group ? "animation" : "job", (unsigned long long)p->job_id, change_names[p->change], why);
+  } else if (p->group) {
+    send_json(req, 200, frames_group_json(d, p->job_id));
+  } else if (j) {
+    send_json(req, 200, job_json(d, j));
+  } else {
+    send_error(req, IBPT_ENOTFOUND, "job %llu: forgotten while its %s was stored", (unsigned long long)p->job_id,
+               change_names[p->change]);
+  }
+  free(p);
+}
+
+/* Applies `what` to `n` jobs (of group `group` when not 0, else the job
+ * jobs[0]) and answers once their rows are committed (jobs_change). */
+static int route_change(daemon_t *d, h2o_req_t *req, job_t *const *jobs, uint32_t n, uint64_t group,
+                        job_change_t what, int32_t priority) {
+  pending_t *p = pending_new(d, req);
+  if (!p) return send_error(req, IBPT_ENOMEM, "out of memory");
+  p->job_id = group ? group : jobs[0]->id;
+  p->group = group != 0;
+  p->change = what;
+  int r = jobs_change(d, jobs, n, what, priority, change_stored, p);
+  if (r > 0) return 0;
+  pending_take_req(p);
+  free(p);
+  if (r == IBPT_ENOMEM) return send_error(req, IBPT_ENOMEM, "out of memory");
+  if (group)
+    return send_error(req, IBPT_ESTATE, "animation %llu: no frame can %s now", (unsigned long long)group,
+                      change_names[what]);
+  return send_error(req, IBPT_ESTATE, "job %llu: %s, %s", (unsigned long long)jobs[0]->id, job_shown_state(jobs[0]),
+                    what == JOB_CHANGE_PRIORITY ? "its priority no longer matters"
+                    : what == JOB_CHANGE_PAUSE  ? "it cannot pause"
+                                                : "it cannot resume");
+}
+
+/* The priority=N of POST .../priority: the range of a submission's
+ * priority. 0 with it in `x`, else -1 (answered). */
+static int priority_query(h2o_req_t *req, int64_t *x) {
   query_t q;
-  if (query_parse(req, priority_keys, &q) != 0) return 0;
-  int64_t x;
-  int r = query_int(req, &q, "priority", -1000000, 1000000, &x);
-  if (r < 0) return 0;
-  if (r == 0) return send_error(req, IBPT_EINVAL, "priority: missing (a decimal integer in -1000000..1000000)");
-  if (job_set_priority(d, j, (int32_t)x) != 0)
-    return send_error(req, IBPT_ESTATE, "job %llu: %s, its priority no longer matters", (unsigned long long)j->id,
-                      job_shown_state(j));
-  send_json(req, 200, job_json(d, j));
+  if (query_parse(req, priority_keys, &q) != 0) return -1;
+  int r = query_int(req, &q, "priority", -1000000, 1000000, x);
+  if (r < 0) return -1;
+  if (r == 0) return send_error(req, IBPT_EINVAL, "priority: missing (a decimal integer in -1000000..1000000)"), -1;
   return 0;
 }
 
@@ -1067,20 +1111,23 @@ static int route_group(daemon_t *d, h2o_req_t *req, uint64_t id, const char *end
     return 0;
   }
   if (!*end && del) {
-    st = frames_group_action(d, id, "delete", 0, msg, sizeof(msg));
+    st = frames_group_action(d, id, "delete", msg, sizeof(msg));
   } else if (!*end) {
     return send_error(req, IBPT_EMETHOD, "method: an animation takes GET or DELETE");
   } else if (!strcmp(end, "/cancel") || !strcmp(end, "/pause") || !strcmp(end, "/resume") ||
              !strcmp(end, "/priority")) {
     if (!post) return send_error(req, IBPT_EMETHOD, "method: %s takes POST", end + 1);
-    if (end[1] == 'p' && end[2] == 'r') {
-      query_t q;
-      if (query_parse(req, priority_keys, &q) != 0) return 0;
-      int r = query_int(req, &q, "priority", -1000000, 1000000, &x);
-      if (r < 0) return 0;
-      if (r == 0) return send_error(req, IBPT_EINVAL, "priority: missing (a decimal integer in -1000000..1000000)");
+    if (end[1] == 'p' && end[2] == 'r' && priority_query(req, &x) != 0) return 0;
+    if (end[1] != 'c') {
+      uint32_t n;
+      job_t **jobs = frames_group_jobs(d, id, &n);
+      if (!jobs) return send_error(req, IBPT_ENOMEM, "out of memory");
+      job_change_t what = end[1] == 'r' ? JOB_CHANGE_RESUME : end[2] == 'r' ? JOB_CHANGE_PRIORITY : JOB_CHANGE_PAUSE;
+      route_change(d, req, jobs, n, id, what, (int32_t)x);
+      free(jobs);
+      return 0;
     }
-    st = frames_group_action(d, id, end + 1, (int32_t)x, msg, sizeof(msg));
+    st = frames_group_action(d, id, end + 1, msg, sizeof(msg));
   } else {
     return send_error(req, IBPT_ENOTFOUND, "path: no route /api/v1/jobs/%llu%.64s", (unsigned long long)id, end);
   }
@@ -1462,14 +1509,13 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
     if (!strcmp(end, "/pause") || !strcmp(end, "/resume")) {
       int pause = end[1] == 'p';
       if (!post) return send_error(req, IBPT_EMETHOD, "method: %s takes POST", end + 1);
-      if (job_set_paused(d, j, pause) != 0)
-        return send_error(req, IBPT_ESTATE, "job %llu: %s, it cannot %s", id, job_shown_state(j), end + 1);
-      send_json(req, 200, job_json(d, j));
-      return 0;
+      return route_change(d, req, &j, 1, 0, pause ? JOB_CHANGE_PAUSE : JOB_CHANGE_RESUME, 0);
     }
     if (!strcmp(end, "/priority")) {
       if (!post) return send_error(req, IBPT_EMETHOD, "method: priority takes POST");
-      return route_priority(d, req, j);
+      int64_t x;
+      if (priority_query(req, &x) != 0) return 0;
+      return route_change(d, req, &j, 1, 0, JOB_CHANGE_PRIORITY, (int32_t)x);
     }
     if (!strcmp(end, "/continue")) {
       if (!post) return send_error(req, IBPT_EMETHOD, "method: continue takes POST");

@@ -101,6 +101,15 @@ typedef enum { JOB_QUEUED, JOB_PREPARING, JOB_RUNNING, JOB_DONE, JOB_CANCELLED, 
  * (j->paused), distinct from every job_state_t. */
 #define JOB_STORED_PAUSED 100
 
+/* A job's changes of one field by jobs_change: their count, those whose
+ * rows are in flight, and the values that the database holds. */
+typedef struct {
+  uint32_t gen, inflight;
+  int paused;
+  uint64_t since_ms, total_ms;
+  int32_t priority;
+} job_stored_t;
+
 typedef struct range {
   uint32_t begin, count;
   struct range *next;
@@ -269,6 +278,8 @@ struct job {
   int paused; /* queued or running, but handed no new assignments (shown as "paused") */
   /* Paused time since started_ms, which is not rendering time (job_elapsed). */
   uint64_t paused_since_ms, paused_total_ms;
+  /* Pause and priority as stored (jobs_change): a refused last change returns to them. */
+  job_stored_t pause_stored, priority_stored;
   /* Ended and durable: sum[] freed, the final checkpoint holds the sums
    * (images and a continue read them back off the loop). */
   int sums_on_disk;
@@ -396,13 +407,18 @@ void job_cancel(daemon_t *d, job_t *j);
 /* The state a client sees: job_state_name(), or "paused" for a paused
  * queued or running job. */
 const char *job_shown_state(const job_t *j);
-/* Pauses (paused = 1) or resumes (0) a queued or running job; persisted.
- * In-flight assignments of a paused job still finish and merge. Returns 0,
- * or IBPT_EINVAL if the job has ended. */
-int job_set_paused(daemon_t *d, job_t *j, int paused);
-/* Sets a queued or running job's priority (persisted; the scheduler picks
- * by it from its next run). Returns 0, or IBPT_EINVAL if the job has ended. */
-int job_set_priority(daemon_t *d, job_t *j, int32_t priority);
+typedef enum { JOB_CHANGE_PAUSE, JOB_CHANGE_RESUME, JOB_CHANGE_PRIORITY } job_change_t;
+/* Pauses, resumes or sets the priority (to `priority`) of those of the
+ * `n` jobs that are queued or running, at once in memory (a paused job is
+ * handed no new assignment from now on; its in-flight ones still finish
+ * and merge), their rows written as one unit. `cb(d, arg, err, why)` on the
+ * loop once the rows are committed (err 0), or refused (IBPT_ENOSPC /
+ * IBPT_EIO, SQLite's reason in `why`: every job's change undone first,
+ * unless a later change of the same field replaced it). Returns the
+ * number of jobs changed (cb will be called), IBPT_ESTATE when none could
+ * take it or IBPT_ENOMEM (nothing changed, cb not called). */
+int jobs_change(daemon_t *d, job_t *const *jobs, uint32_t n, job_change_t what, int32_t priority, store_row_cb cb,
+                void *arg);
 /* Frees a finished job and takes it out of the list; its row and folder
  * are removed. Safe while its scene is being compressed (the work item
  * then owns the blob). */
@@ -732,6 +748,9 @@ void store_put_job(daemon_t *d, const job_t *j);
 /* New jobs' rows and their required tags, all or none (one savepoint),
  * queued like store_put_job_then; `cb` once for all of them. */
 void store_put_new_jobs(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_cb cb, void *arg);
+/* The rows of `n` existing jobs (their tags untouched) as one unit, both
+ * or neither, queued like store_put_job_then; `cb` once for all. */
+void store_put_jobs_then(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_cb cb, void *arg);
 /* The row committed before it returns, on the calling thread: only while
  * the daemon starts (store_load, before the loop serves anything). 0, or
  * IBPT_ENOSPC / IBPT_EIO (store_db_errmsg says why). */

@@ -314,9 +314,25 @@ const char *job_shown_state(const job_t *j) {
   return job_state_name(j->state);
 }
 
-int job_set_paused(daemon_t *d, job_t *j, int paused) {
-  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return IBPT_EINVAL;
-  if (j->paused == !!paused) return 0;
+/* One job's values after a change (jobs_change). */
+typedef struct {
+  uint64_t id;
+  uint32_t gen; /* its number in j->pause_stored or j->priority_stored */
+  int paused;
+  uint64_t paused_since_ms, paused_total_ms;
+  int32_t priority;
+} job_undo_t;
+
+typedef struct {
+  job_change_t what;
+  store_row_cb cb;
+  void *arg;
+  uint32_t n;
+  job_undo_t u[];
+} job_changes_t;
+
+static void pause_apply(daemon_t *d, job_t *j, int paused) {
+  if (j->paused == !!paused) return;
   j->paused = !!paused;
   uint64_t now = daemon_now_ms(d);
   if (paused && j->started_ms) {
@@ -326,19 +342,90 @@ int job_set_paused(daemon_t *d, job_t *j, int paused) {
     j->paused_total_ms += now - j->paused_since_ms;
     j->paused_since_ms = 0;
   }
-  store_put_job(d, j);
-  d->dirty = 1; /* a resumed job takes assignments again */
-  ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n",
-                (unsigned long long)j->id, paused ? "paused" : "resumed");
-  return 0;
 }
 
-int job_set_priority(daemon_t *d, job_t *j, int32_t priority) {
-  if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) return IBPT_EINVAL;
-  j->priority = priority;
-  store_put_job(d, j);
-  d->dirty = 1;
-  return 0;
+/* The rows are committed or refused (callbacks come in queue order).
+ * Committed: the values become the stored ones. Refused: a job whose
+ * field no later change (still in flight) has touched gets the stored
+ * values back, and its row is written again, since rows queued after the
+ * refused one (a checkpoint's, an end's) carried the refused values. */
+static void changes_committed(daemon_t *d, void *arg, int err, const char *why) {
+  job_changes_t *c = arg;
+  for (uint32_t k = 0; k < c->n; k++) {
+    const job_undo_t *u = &c->u[k];
+    job_t *j = job_find(d, u->id);
+    if (!j) continue;
+    job_stored_t *s = c->what == JOB_CHANGE_PRIORITY ? &j->priority_stored : &j->pause_stored;
+    s->inflight--;
+    if (!err) {
+      s->paused = u->paused;
+      s->since_ms = u->paused_since_ms;
+      s->total_ms = u->paused_total_ms;
+      s->priority = u->priority;
+      continue;
+    }
+    if (s->gen != u->gen) continue;
+    if (c->what == JOB_CHANGE_PRIORITY) {
+      j->priority = s->priority;
+    } else {
+      j->paused = s->paused;
+      j->paused_since_ms = s->since_ms;
+      j->paused_total_ms = s->total_ms;
+      j->checkpointed_merged = UINT64_MAX; /* a checkpoint meanwhile froze the elapsed time at the pause */
+    }
+    if (j->state == JOB_QUEUED || j->state == JOB_RUNNING) store_put_job(d, j);
+    d->dirty = 1;
+  }
+  if (err)
+    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: job %llu%s: a %s could not be stored (undone): %s\n",
+                  (unsigned long long)(c->n ? c->u[0].id : 0), c->n > 1 ? " and its group" : "",
+                  c->what == JOB_CHANGE_PRIORITY ? "priority" : c->what == JOB_CHANGE_PAUSE ? "pause" : "resume", why);
+  c->cb(d, c->arg, err, why);
+  free(c);
+}
+
+int jobs_change(daemon_t *d, job_t *const *jobs, uint32_t n, job_change_t what, int32_t priority, store_row_cb cb,
+                void *arg) {
+  job_changes_t *c = calloc(1, sizeof(*c) + sizeof(job_undo_t) * (n ? n : 1));
+  job_t **rows = calloc(n ? n : 1, sizeof(*rows));
+  if (!c || !rows) {
+    free(c);
+    free(rows);
+    return IBPT_ENOMEM;
+  }
+  c->what = what;
+  c->cb = cb;
+  c->arg = arg;
+  for (uint32_t k = 0; k < n; k++) {
+    job_t *j = jobs[k];
+    if (j->state != JOB_QUEUED && j->state != JOB_RUNNING) continue;
+    job_stored_t *s = what == JOB_CHANGE_PRIORITY ? &j->priority_stored : &j->pause_stored;
+    if (s->inflight++ == 0) { /* the values now are the stored ones */
+      s->paused = j->paused;
+      s->since_ms = j->paused_since_ms;
+      s->total_ms = j->paused_total_ms;
+      s->priority = j->priority;
+    }
+    if (what == JOB_CHANGE_PRIORITY) {
+      j->priority = priority;
+    } else {
+      pause_apply(d, j, what == JOB_CHANGE_PAUSE);
+      ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu %s\n", (unsigned long long)j->id,
+                    what == JOB_CHANGE_PAUSE ? "paused" : "resumed");
+    }
+    c->u[c->n] = (job_undo_t){j->id, ++s->gen, j->paused, j->paused_since_ms, j->paused_total_ms, j->priority};
+    rows[c->n++] = j;
+  }
+  uint32_t changed = c->n;
+  if (!changed) {
+    free(c);
+    free(rows);
+    return IBPT_ESTATE;
+  }
+  d->dirty = 1; /* a paused job takes no new assignment from now on, a resumed one takes them again */
+  store_put_jobs_then(d, rows, changed, changes_committed, c);
+  free(rows);
+  return (int)changed;
 }
 
 int job_delete(daemon_t *d, job_t *j) {

@@ -627,7 +627,8 @@ void store_put_job_then(daemon_t *d, const job_t *j, store_row_cb cb, void *arg)
 
 void store_put_job(daemon_t *d, const job_t *j) { store_put_job_then(d, j, NULL, NULL); }
 
-void store_put_new_jobs(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_cb cb, void *arg) {
+/* The rows of `jobs` chained as one unit; with their tags when `tags`. */
+static void put_jobs(daemon_t *d, job_t *const *jobs, uint32_t n, int tags, store_row_cb cb, void *arg) {
   row_op_t *first = NULL, *last = NULL;
   for (uint32_t k = 0; k < n; k++) {
     row_op_t *o = d->db ? row_of(jobs[k]) : NULL;
@@ -640,7 +641,7 @@ void store_put_new_jobs(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_c
       cb(d, arg, IBPT_EIO, d->db ? "out of memory" : "no database is open");
       return;
     }
-    ops_require_join(jobs[k], o->require, sizeof(o->require));
+    if (tags) ops_require_join(jobs[k], o->require, sizeof(o->require));
     if (last) {
       last->chain = 1;
       last->next = o;
@@ -656,6 +657,14 @@ void store_put_new_jobs(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_c
   last->cb = cb;
   last->arg = arg;
   rows_push_chain(d, first, last);
+}
+
+void store_put_new_jobs(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_cb cb, void *arg) {
+  put_jobs(d, jobs, n, 1, cb, arg);
+}
+
+void store_put_jobs_then(daemon_t *d, job_t *const *jobs, uint32_t n, store_row_cb cb, void *arg) {
+  put_jobs(d, jobs, n, 0, cb, arg);
 }
 
 int store_put_job_sync(daemon_t *d, const job_t *j) {

@@ -37,6 +37,7 @@
 
 #define SIZE 16
 #define SPP 8
+#define STORED_PAUSED 100 /* daemon/internal.h JOB_STORED_PAUSED: a paused job's state code in its row */
 
 static farm_fixture_t g_f;
 static char g_client_bin[512];
@@ -601,6 +602,139 @@ static void test_continue_store_fails(void) {
   free(id);
 }
 
+/* POST of `path` (after /api/v1/jobs/); the status, the body in `body`. */
+static long job_post(const char *path, char **body) {
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_f.d.http, path);
+  farm_buf_t b;
+  long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  *body = calloc(1, b.len + 1);
+  ASSERT(*body != NULL);
+  memcpy(*body, b.data, b.len);
+  free(b.data);
+  return st;
+}
+
+/* `path` while the database refuses its row: a 500 naming why. */
+static void expect_change_refused(const char *path) {
+  char *body;
+  long st = job_post(path, &body);
+  if (st != 500) fprintf(stderr, "%s: %ld %s\n", path, st, body);
+  ASSERT_EQ_INT(st, 500);
+  ASSERT_STR_CONTAINS(body, "could not be stored (nothing changed)");
+  ASSERT_STR_CONTAINS(body, "test: the disk refuses");
+  free(body);
+}
+
+static void expect_change_ok(const char *path) {
+  char *body;
+  long st = job_post(path, &body);
+  if (st != 200) fprintf(stderr, "%s: %ld %s\n", path, st, body);
+  ASSERT_EQ_INT(st, 200);
+  free(body);
+}
+
+/* Job `id`'s state and priority in the API equal `state` and `priority`,
+ * and so do those of its row. */
+static void expect_job(const char *id, const char *state, int priority) {
+  cJSON *j = farm_job_get_wait(g_f.d.http, id);
+  ASSERT(j != NULL);
+  if (strcmp(farm_str(j, "state"), state)) fprintf(stderr, "job %s: %s, not %s\n", id, farm_str(j, "state"), state);
+  ASSERT(!strcmp(farm_str(j, "state"), state));
+  ASSERT_EQ_INT((int)farm_num(j, "priority"), priority);
+  cJSON_Delete(j);
+  char sql[200];
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s AND (state = %d) = %d AND priority = %d", id,
+           STORED_PAUSED, !strcmp(state, "paused"), priority);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+}
+
+/* The frames of animation `gid` all shown as `state` (API and rows). */
+static void expect_group(const char *gid, const char *state) {
+  char path[100], sql[200];
+  snprintf(path, sizeof(path), "/api/v1/jobs/%s", gid);
+  cJSON *g = NULL;
+  for (double t0 = farm_now(); !g && farm_now() - t0 < 60; usleep(100000)) g = farm_get_json(g_f.d.http, path);
+  ASSERT(g != NULL);
+  const cJSON *frames = cJSON_GetObjectItemCaseSensitive(g, "frames"), *f;
+  ASSERT_EQ_INT(cJSON_GetArraySize(frames), 3);
+  cJSON_ArrayForEach(f, frames) {
+    if (strcmp(farm_str(f, "state"), state)) fprintf(stderr, "a frame of %s: %s, not %s\n", gid, farm_str(f, "state"), state);
+    ASSERT(!strcmp(farm_str(f, "state"), state));
+  }
+  cJSON_Delete(g);
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE group_id = %s AND (state = %d) = %d", gid,
+           STORED_PAUSED, !strcmp(state, "paused"));
+  ASSERT_EQ_INT((int)db_int(sql), 3);
+}
+
+/* Class: a pause, resume or priority change answered 200 (and taken in
+ * memory) before its row was committed: refused, a restart silently
+ * brings the old state back. Refused now: a 500 with the reason, the
+ * change undone in memory and absent on disk, after a kill -9 too;
+ * accepted: a 200 that a kill -9 keeps. An animation's frames change as
+ * one unit: one frame's row refused refuses them all. The jobs require a
+ * tag no worker has, so they stay queued whatever the machine's speed. */
+static void test_lifecycle_store_fails(void) {
+  char q[300], path[100];
+  snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&name=life-refused&require=h4-none", SIZE, SIZE, SPP);
+  char *id = farm_fixture_submit(&g_f, q);
+  expect_job(id, "queued", 0);
+  /* Each change refused (the trigger's condition), then accepted. */
+  const struct {
+    const char *action, *when, *before, *after;
+    int prio_before, prio_after;
+  } steps[] = {{"pause", "NEW.state = 100", "queued", "paused", 0, 0},
+               {"resume", "NEW.state <> 100", "paused", "queued", 0, 0},
+               {"priority?priority=77", "NEW.priority = 77", "queued", "queued", 0, 77}};
+  for (int k = 0; k < 3; k++) {
+    char sql[300];
+    snprintf(sql, sizeof(sql), "CREATE TRIGGER test_no_change BEFORE INSERT ON jobs WHEN NEW.name = 'life-refused' "
+             "AND %s BEGIN SELECT RAISE(ABORT, 'test: the disk refuses'); END;", steps[k].when);
+    db_exec(sql);
+    snprintf(path, sizeof(path), "%s/%s", id, steps[k].action);
+    expect_change_refused(path);
+    expect_job(id, steps[k].before, steps[k].prio_before);
+    restart_daemon(SIGKILL);
+    expect_job(id, steps[k].before, steps[k].prio_before);
+    db_exec("DROP TRIGGER test_no_change");
+    expect_change_ok(path);
+    expect_job(id, steps[k].after, steps[k].prio_after);
+    restart_daemon(SIGKILL);
+    expect_job(id, steps[k].after, steps[k].prio_after);
+  }
+  /* an animation: frame 2's row refused, no frame paused */
+  snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&name=group-refused&require=h4-none&frames=1..3", SIZE,
+           SIZE, SPP);
+  char *gid = farm_fixture_submit(&g_f, q);
+  expect_group(gid, "queued");
+  db_exec("CREATE TRIGGER test_no_change BEFORE INSERT ON jobs WHEN NEW.frame = 2 AND NEW.state = 100 BEGIN "
+          "SELECT RAISE(ABORT, 'test: the disk refuses'); END;");
+  snprintf(path, sizeof(path), "%s/pause", gid);
+  expect_change_refused(path);
+  expect_group(gid, "queued");
+  restart_daemon(SIGKILL);
+  expect_group(gid, "queued");
+  db_exec("DROP TRIGGER test_no_change");
+  expect_change_ok(path);
+  expect_group(gid, "paused");
+  restart_daemon(SIGKILL);
+  expect_group(gid, "paused");
+  char url[400];
+  const char *gone[] = {id, gid};
+  for (int k = 0; k < 2; k++) {
+    snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", g_f.d.http, gone[k]);
+    farm_buf_t b;
+    long st = farm_http("DELETE", url, NULL, NULL, 0, &b);
+    free(b.data);
+    ASSERT(st == 204 || st == 202);
+  }
+  printf("pause, resume, priority (and an animation's pause) the database refused: 500 with the reason, unchanged "
+         "in the API and after kill -9; accepted: 200, kept after kill -9\n");
+  free(id);
+  free(gid);
+}
+
 /* Class: a worker's admin state forgotten by a daemon restart (it gets
  * work it was kept from). */
 static void test_disabled_survives(void) {
@@ -659,9 +793,15 @@ static cJSON *job_when_spp(const char *id, int spp) {
 /* Job `id`'s JSON once the daemon has it and it is not recompiling its
  * scene (a stored job of an old blob version, recompiled after a start). */
 static int not_recompiling(const cJSON *j) { return !cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(j, "recompiling")); }
+static int scene_is_current(const char *id);
+/* Job `id` once its recompile has ended and, unless it failed (an
+ * error), its scene.bin is replaced (in the row's callback, after the job
+ * is shown recompiled). */
 static cJSON *job_when_recompiled(const char *id) {
   cJSON *j = farm_job_wait(g_f.d.http, id, 300, not_recompiling);
   ASSERT(j != NULL && not_recompiling(j));
+  if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) return j;
+  for (double t0 = farm_now(); !scene_is_current(id); usleep(50000)) ASSERT(farm_now() - t0 < 120);
   return j;
 }
 
@@ -1205,6 +1345,7 @@ int main(int argc, char **argv) {
   test_assignment_ids_refused();
   test_delete_store_fails();
   test_continue_store_fails();
+  test_lifecycle_store_fails();
   test_scene_v5_restart();
   test_scene_old_fps();
   test_migration();
