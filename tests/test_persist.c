@@ -186,19 +186,27 @@ static void test_admin_store_fails(void) {
   printf("admin state the database refused: 500 with the reason, the state unchanged in memory and on disk\n");
 }
 
-/* Occurrences of `needle` in the daemon's log (all its runs). */
-static int daemon_log_count(const char *needle) {
+/* The daemon's log (all its runs) as one string (caller frees); NULL when
+ * it cannot be read. */
+static char *daemon_log_text(void) {
   char path[300];
   snprintf(path, sizeof(path), "%s/daemon.log", g_f.dir);
   farm_buf_t f;
-  if (farm_read_file(path, &f) != 0) return 0;
+  if (farm_read_file(path, &f) != 0) return NULL;
   char *t = calloc(1, f.len + 1);
   ASSERT(t != NULL);
   memcpy(t, f.data, f.len);
+  free(f.data);
+  return t;
+}
+
+/* Occurrences of `needle` in the daemon's log (all its runs). */
+static int daemon_log_count(const char *needle) {
+  char *t = daemon_log_text();
+  if (!t) return 0;
   int n = 0;
   for (const char *p = strstr(t, needle); p; p = strstr(p + 1, needle)) n++;
   free(t);
-  free(f.data);
   return n;
 }
 
@@ -417,13 +425,8 @@ static void test_slow_commit_serves(void) {
 /* The ids "assignment N: job" lines of the daemon's debug log name (all
  * its runs), into `ids` (at most `cap`); their count. */
 static int logged_assignments(uint64_t *ids, int cap) {
-  char path[300];
-  snprintf(path, sizeof(path), "%s/daemon.log", g_f.dir);
-  farm_buf_t f;
-  if (farm_read_file(path, &f) != 0) return 0;
-  char *t = calloc(1, f.len + 1);
-  ASSERT(t != NULL);
-  memcpy(t, f.data, f.len);
+  char *t = daemon_log_text();
+  if (!t) return 0;
   int n = 0;
   for (char *p = strstr(t, "assignment "); p && n < cap; p = strstr(p + 1, "assignment ")) {
     char *end;
@@ -431,7 +434,6 @@ static int logged_assignments(uint64_t *ids, int cap) {
     if (end > p + 11 && !strncmp(end, ": job ", 6)) ids[n++] = v;
   }
   free(t);
-  free(f.data);
   return n;
 }
 
