@@ -418,6 +418,7 @@ int state_scene_same(const void *nb, const void *ob, size_t olen, ibpt_diag_t *d
     return ibpt_diag_set(diag, IBPT_EFORMAT, "its input compiles to another camera, environment or bounds");
 #define RECOMPILE_SAME_(name, type, num)                                                                       \
   if (IBPT_BLOB_SEC_##name != IBPT_BLOB_SEC_nodes && IBPT_BLOB_SEC_##name != IBPT_BLOB_SEC_leaves &&         \
+      IBPT_BLOB_SEC_##name != IBPT_BLOB_SEC_nodes8 &&                                                          \
       (n.num != o.num || !section_in(o.num, o.off_##name, sizeof(type), olen) ||                              \
        memcmp((const char *)nb + n.off_##name, (const char *)ob + o.off_##name, (size_t)n.num * sizeof(type)))) \
     return ibpt_diag_set(diag, IBPT_EFORMAT, "its input compiles to other " #name " (%u, stored %u)", n.num, o.num);

@@ -122,7 +122,7 @@ int state_scene_parse_old(const void *buf, size_t len, ibpt_buf_t *blob, uint32_
  * stored job's input, is the scene of its stored blob `ob` (olen bytes,
  * of an older version, from state_scene_parse_old): the same camera,
  * environment, bounds, power and rr_depth, and every section but the
- * BVH's (nodes and leaf packets, the layout that changed) of the same
+ * BVH's (nodes, leaf packets and 8-wide nodes, the layout that changed) of the same
  * count and bytes, so that the job's sums stay valid. 0, or
  * IBPT_EFORMAT with what differs. */
 int state_scene_same(const void *nb, const void *ob, size_t olen, ibpt_diag_t *diag);

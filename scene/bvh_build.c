@@ -215,14 +215,19 @@ int ibpt_bvh_build(const ibpt_aabb_t *boxes, uint32_t n,
   return 0;
 }
 
-/* ---- collapsing into 4-wide nodes ---- */
+/* ---- collapsing into 4- and 8-wide nodes ---- */
+
+_Static_assert(sizeof(ibpt_bvh_node_t) == 32 * 4 && sizeof(ibpt_bvh_node8_t) == 32 * 8,
+               "a node of width w: 6 w floats, 2 w links");
 
 typedef struct {
   const bvh2_node_t *b;
-  ibpt_bvh_node_t *out;
-  uint32_t used, cap;
+  uint32_t width;       /* 4 or 8 */
+  void *out;            /* ibpt_bvh_node_t or ibpt_bvh_node8_t */
+  uint32_t used;
   bvh_packet_t *packets;
   uint32_t npackets;
+  uint32_t *packet_of;  /* per binary node: its leaf's first packet, or UINT32_MAX */
 } collapse_t;
 
 static float node_area(const bvh2_node_t *n) {
@@ -232,18 +237,18 @@ static float node_area(const bvh2_node_t *n) {
   return aabb_half_area(&a);
 }
 
-/* Builds the 4-wide node for binary node `bi`; returns its index and the
+/* Builds the wide node for binary node `bi`; returns its index and the
  * worst stack below it in *stack. */
 static uint32_t collapse(collapse_t *c, uint32_t bi, uint32_t *stack) {
   const bvh2_node_t *b = c->b;
-  uint32_t kids[4], nk = 0;
+  uint32_t kids[IBPT_BVH8_WIDTH], nk = 0, w = c->width;
   if (b[bi].count > 0) {
     kids[nk++] = bi;
   } else {
     kids[nk++] = bi + 1;
     kids[nk++] = b[bi].index;
   }
-  while (nk < 4) {
+  while (nk < w) {
     int best = -1;
     float area = -1;
     for (uint32_t i = 0; i < nk; i++)
@@ -257,70 +262,95 @@ static uint32_t collapse(collapse_t *c, uint32_t bi, uint32_t *stack) {
     kids[nk++] = b[open].index;
   }
   uint32_t self = c->used++;
-  ibpt_bvh_node_t n;
-  memset(&n, 0, sizeof(n));
+  /* Both layouts are float[6][w] (bmin xyz, bmax xyz), then child[w]
+   * and count[w]. */
+  float pl[6 * IBPT_BVH8_WIDTH];
+  uint32_t links[2 * IBPT_BVH8_WIDTH] = {0}, *child = links, *count = links + w;
   uint32_t interior = 0, deepest = 0;
-  for (int i = 0; i < 4; i++) {
-    n.child[i] = IBPT_NO_INDEX;
-    n.bmin_x[i] = n.bmin_y[i] = n.bmin_z[i] = FLT_MAX;
-    n.bmax_x[i] = n.bmax_y[i] = n.bmax_z[i] = -FLT_MAX;
+  for (uint32_t i = 0; i < w; i++) {
+    child[i] = IBPT_NO_INDEX;
+    for (int a = 0; a < 3; a++) {
+      pl[a * w + i] = FLT_MAX;
+      pl[(3 + a) * w + i] = -FLT_MAX;
+    }
   }
   for (uint32_t i = 0; i < nk; i++) {
     const bvh2_node_t *k = &b[kids[i]];
-    n.bmin_x[i] = k->bmin[0];
-    n.bmin_y[i] = k->bmin[1];
-    n.bmin_z[i] = k->bmin[2];
-    n.bmax_x[i] = k->bmax[0];
-    n.bmax_y[i] = k->bmax[1];
-    n.bmax_z[i] = k->bmax[2];
+    for (int a = 0; a < 3; a++) {
+      pl[a * w + i] = k->bmin[a];
+      pl[(3 + a) * w + i] = k->bmax[a];
+    }
     if (k->count > 0) {
-      /* The leaf's primitives, four to a packet, in order. */
-      n.child[i] = c->npackets;
-      n.count[i] = k->count;
-      for (uint32_t f = 0; f < k->count; f += IBPT_LEAF_LANES) {
-        uint32_t left = k->count - f;
-        c->packets[c->npackets].first = k->index + f;
-        c->packets[c->npackets++].count = left < IBPT_LEAF_LANES ? left : IBPT_LEAF_LANES;
+      /* The leaf's primitives, four to a packet, in order; a leaf the
+       * other width's tree already placed keeps its packets. */
+      if (c->packet_of[kids[i]] == UINT32_MAX) {
+        c->packet_of[kids[i]] = c->npackets;
+        for (uint32_t f = 0; f < k->count; f += IBPT_LEAF_LANES) {
+          uint32_t left = k->count - f;
+          c->packets[c->npackets].first = k->index + f;
+          c->packets[c->npackets++].count = left < IBPT_LEAF_LANES ? left : IBPT_LEAF_LANES;
+        }
       }
+      child[i] = c->packet_of[kids[i]];
+      count[i] = k->count;
     } else {
       uint32_t below;
-      n.child[i] = collapse(c, kids[i], &below);
+      child[i] = collapse(c, kids[i], &below);
       interior++;
       if (below > deepest) deepest = below;
     }
   }
-  c->out[self] = n;
-  /* The kernel keeps all but the nearest interior child on its stack. */
-  *stack = (interior > 0 ? interior - 1 : 0) + deepest;
+  char *dst = (char *)c->out + (size_t)32 * w * self;
+  memcpy(dst, pl, sizeof(float) * 6 * w);
+  memcpy(dst + sizeof(float) * 6 * w, links, sizeof(uint32_t) * 2 * w);
+  /* The kernel keeps all but the nearest interior child on its stack; in
+   * the 8-wide tree's closest-hit traversal all but the nearest child,
+   * leaves too (bvh_closest8). */
+  uint32_t waiting = w == 4 ? interior : nk;
+  *stack = (waiting > 0 ? waiting - 1 : 0) + deepest;
   return self;
 }
 
-int ibpt_bvh_collapse4(const bvh2_node_t *nodes, uint32_t num_nodes, ibpt_bvh_node_t **out,
-                       uint32_t *num_out, uint32_t *stack, bvh_packet_t **packets,
-                       uint32_t *num_packets) {
-  /* Every 4-wide node consumes at least one binary interior node (or is
+int ibpt_bvh_collapse(const bvh2_node_t *nodes, uint32_t num_nodes, ibpt_bvh_node_t **out,
+                      uint32_t *num_out, uint32_t *stack, ibpt_bvh_node8_t **out8,
+                      uint32_t *num_out8, uint32_t *stack8, bvh_packet_t **packets,
+                      uint32_t *num_packets) {
+  /* Every wide node consumes at least one binary interior node (or is
    * the single root leaf), so num_nodes bounds the count; each binary
    * leaf fills ceil(count / 4) packets. */
   size_t npk = 0;
   for (uint32_t i = 0; i < num_nodes; i++)
     npk += (nodes[i].count + IBPT_LEAF_LANES - 1) / IBPT_LEAF_LANES;
-  collapse_t c = {nodes, malloc(sizeof(ibpt_bvh_node_t) * (num_nodes + 1)), 0, num_nodes + 1,
-                  malloc(sizeof(bvh_packet_t) * (npk ? npk : 1)), 0};
+  ibpt_bvh_node_t *o4 = malloc(sizeof(ibpt_bvh_node_t) * (num_nodes + 1));
+  ibpt_bvh_node8_t *o8 = malloc(sizeof(ibpt_bvh_node8_t) * (num_nodes + 1));
+  bvh_packet_t *pk = malloc(sizeof(bvh_packet_t) * (npk ? npk : 1));
+  uint32_t *packet_of = malloc(sizeof(uint32_t) * (num_nodes ? num_nodes : 1));
   *out = NULL;
-  *num_out = 0;
+  *out8 = NULL;
+  *num_out = *num_out8 = 0;
   *packets = NULL;
   *num_packets = 0;
-  if (!c.out || !c.packets) {
-    free(c.out);
-    free(c.packets);
+  if (!o4 || !o8 || !pk || !packet_of) {
+    free(o4);
+    free(o8);
+    free(pk);
+    free(packet_of);
     return IBPT_ENOMEM;
   }
-  uint32_t need;
-  collapse(&c, 0, &need);
-  *out = c.out;
+  for (uint32_t i = 0; i < num_nodes; i++) packet_of[i] = UINT32_MAX;
+  /* The 4-wide tree places the packets; the 8-wide one names the same. */
+  collapse_t c = {nodes, 4, o4, 0, pk, 0, packet_of};
+  collapse(&c, 0, stack);
   *num_out = c.used;
-  *stack = need;
-  *packets = c.packets;
+  c.width = IBPT_BVH8_WIDTH;
+  c.out = o8;
+  c.used = 0;
+  collapse(&c, 0, stack8);
+  *num_out8 = c.used;
+  free(packet_of);
+  *out = o4;
+  *out8 = o8;
+  *packets = pk;
   *num_packets = c.npackets;
   return 0;
 }

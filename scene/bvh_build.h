@@ -54,17 +54,19 @@ typedef struct {
 } bvh_packet_t;
 
 /*
- * Collapses a binary tree into 4-wide nodes: each node takes the children
- * of its binary node and keeps opening the interior child with the largest
- * surface area until it has four. `*out` receives a malloc'ed array of
- * `*num_out` nodes (root first, children after parents); `*stack` the
+ * Collapses a binary tree into 4-wide and 8-wide nodes: each node takes
+ * the children of its binary node and keeps opening the interior child
+ * with the largest surface area until it has four (eight). `*out`
+ * (`*out8`) receives a malloc'ed array of `*num_out` (`*num_out8`) nodes
+ * (root first, children after parents); `*stack` (`*stack8`) the
  * traversal stack a ray needs in the worst case; `*packets` a malloc'ed
- * array of `*num_packets` leaf packets, a leaf's in a row, numbered as its
- * node slot names them. The caller frees both arrays. Returns 0 or
- * IBPT_ENOMEM.
+ * array of `*num_packets` leaf packets, a leaf's in a row, numbered as
+ * the node slots of both trees name them. The caller frees the three
+ * arrays. Returns 0 or IBPT_ENOMEM.
  */
-int ibpt_bvh_collapse4(const bvh2_node_t *nodes, uint32_t num_nodes, ibpt_bvh_node_t **out,
-                       uint32_t *num_out, uint32_t *stack, bvh_packet_t **packets,
-                       uint32_t *num_packets);
+int ibpt_bvh_collapse(const bvh2_node_t *nodes, uint32_t num_nodes, ibpt_bvh_node_t **out,
+                      uint32_t *num_out, uint32_t *stack, ibpt_bvh_node8_t **out8,
+                      uint32_t *num_out8, uint32_t *stack8, bvh_packet_t **packets,
+                      uint32_t *num_packets);
 
 #endif

@@ -486,10 +486,15 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   free(boxes);
   if (err) return ibpt_diag_set(diag, err, "BVH build: out of memory");
   ibpt_bvh_node_t *nodes = NULL;
+  ibpt_bvh_node8_t *nodes8 = NULL;
   bvh_packet_t *packets = NULL;
-  uint32_t nnodes = 0, stack = 0, npackets = 0;
-  err = ibpt_bvh_collapse4(nodes2, nnodes2, &nodes, &nnodes, &stack, &packets, &npackets);
+  uint32_t nnodes = 0, stack = 0, nnodes8 = 0, stack8 = 0, npackets = 0;
+  err = ibpt_bvh_collapse(nodes2, nnodes2, &nodes, &nnodes, &stack, &nodes8, &nnodes8, &stack8,
+                          &packets, &npackets);
   free(nodes2);
+  /* A tree whose 8-wide form would need more stack than the kernel has
+   * goes without it (CPU devices then traverse the 4-wide one). */
+  if (!err && stack8 + 1 > IBPT_BVH8_STACK) nnodes8 = 0;
   /* From here `order` holds the packets' lanes: IBPT_LEAF_LANES primitive
    * references per packet, IBPT_NO_INDEX in its unused lanes. */
   uint32_t *lanes = err ? NULL : malloc(sizeof(uint32_t) * IBPT_LEAF_LANES * (size_t)npackets);
@@ -506,11 +511,13 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   order = lanes;
   if (err || !lanes) {
     free(nodes);
+    free(nodes8);
     free(order);
     return ibpt_diag_set(diag, err ? err : IBPT_ENOMEM, "BVH build: out of memory");
   }
   if (stack + 1 > IBPT_BVH_STACK) {
     free(nodes);
+    free(nodes8);
     free(order);
     return ibpt_diag_set(diag, IBPT_ETOOBIG, "scene: its BVH needs a traversal stack of %u, more than %u",
                          stack + 1, IBPT_BVH_STACK);
@@ -524,6 +531,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     free(cells);
     free(light_tri);
     free(nodes);
+    free(nodes8);
     free(order);
     return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
   }
@@ -547,13 +555,15 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   count[IBPT_BLOB_SEC_texels] = texel_bytes;
   count[IBPT_BLOB_SEC_uvs] = nuvs;
   count[IBPT_BLOB_SEC_light_dist] = ndist;
+  count[IBPT_BLOB_SEC_nodes8] = nnodes8;
   /* The BVH's nodes and leaf packets start on a 64-byte line (the
    * device buffer's base is aligned at least so): a 128-byte node is then
    * two cache lines, not three, for every ray that reads it. */
 #define IBPT_BLOB_LAYOUT_(name, type, num)                                \
   h.num = (uint32_t)count[IBPT_BLOB_SEC_##name];                          \
   if (IBPT_BLOB_SEC_##name == IBPT_BLOB_SEC_nodes ||                      \
-      IBPT_BLOB_SEC_##name == IBPT_BLOB_SEC_leaves)                       \
+      IBPT_BLOB_SEC_##name == IBPT_BLOB_SEC_leaves ||                     \
+      IBPT_BLOB_SEC_##name == IBPT_BLOB_SEC_nodes8)                       \
     off = (off + 63u) & ~(uint64_t)63u;                                   \
   h.off_##name = (uint32_t)off;                                           \
   off = (off + count[IBPT_BLOB_SEC_##name] * sizeof(type) + 15u) & ~(uint64_t)15u;
@@ -563,6 +573,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     free(cells);
     free(light_tri);
     free(nodes);
+    free(nodes8);
     free(order);
     return ibpt_diag_set(diag, IBPT_ETOOBIG,
                          "scene: compiled size %llu bytes exceeds the cap",
@@ -573,6 +584,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     free(cells);
     free(light_tri);
     free(nodes);
+    free(nodes8);
     free(order);
     return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
   }
@@ -699,6 +711,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     free(light_tri);
     free(base);
     free(nodes);
+    free(nodes8);
     free(order);
     return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
   }
@@ -714,6 +727,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     free(power);
     free(base);
     free(nodes);
+    free(nodes8);
     free(order);
     free(cells);
     free(light_tri);
@@ -760,6 +774,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
         free(power);
         free(base);
         free(nodes);
+        free(nodes8);
         free(order);
         return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
       }
@@ -786,6 +801,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   free(power);
 
   memcpy(base + h.off_nodes, nodes, sizeof(*nodes) * nnodes);
+  memcpy(base + h.off_nodes8, nodes8, sizeof(*nodes8) * nnodes8);
   for (uint32_t k = 0; k < npackets; k++) {
     ibpt_bvh_leaf_t *lf = &leaves[k];
     for (uint32_t i = 0; i < IBPT_LEAF_LANES; i++) {
@@ -800,6 +816,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
     }
   }
   free(nodes);
+  free(nodes8);
   free(order);
   memcpy(base, &h, sizeof(h));
   blob->base = base;

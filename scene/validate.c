@@ -19,13 +19,25 @@ static int finite_n(const float *v, int n) {
   return 1;
 }
 
+/* A node of either width w (4: ibpt_bvh_node_t, 8: ibpt_bvh_node8_t),
+ * both float[6][w] (bmin xyz, bmax xyz), then child[w] and count[w]. */
+typedef struct {
+  float b[6][IBPT_BVH8_WIDTH];
+  uint32_t child[IBPT_BVH8_WIDTH], count[IBPT_BVH8_WIDTH];
+} wide_node_t;
+
+static void wide_node(const ibpt_scene_blob_view_t *v, uint32_t w, uint32_t ni, wide_node_t *n) {
+  const char *p = w == 4 ? (const char *)&v->nodes[ni] : (const char *)&v->nodes8[ni];
+  for (int k = 0; k < 6; k++) memcpy(n->b[k], p + sizeof(float) * w * k, sizeof(float) * w);
+  memcpy(n->child, p + sizeof(float) * 6 * w, sizeof(uint32_t) * w);
+  memcpy(n->count, p + sizeof(float) * 7 * w, sizeof(uint32_t) * w);
+}
+
 /* Node bounds: finite for used slots, anything but NaN for empty ones. */
-static int finite_or_empty(const ibpt_bvh_node_t *n) {
-  for (int i = 0; i < 4; i++) {
-    const float b[6] = {n->bmin_x[i], n->bmin_y[i], n->bmin_z[i], n->bmax_x[i], n->bmax_y[i], n->bmax_z[i]};
+static int finite_or_empty(const wide_node_t *n, uint32_t w) {
+  for (uint32_t i = 0; i < w; i++)
     for (int k = 0; k < 6; k++)
-      if (n->child[i] != IBPT_NO_INDEX ? !isfinite(b[k]) : b[k] != b[k]) return 0;
-  }
+      if (n->child[i] != IBPT_NO_INDEX ? !isfinite(n->b[k][i]) : n->b[k][i] != n->b[k][i]) return 0;
   return 1;
 }
 
@@ -210,47 +222,54 @@ static int validate_env(const ibpt_scene_header_t *h, const ibpt_scene_blob_view
   return 0;
 }
 
-/* The BVH walk of ibpt_scene_validate (below); stack and depth hold
- * 2 * IBPT_BVH_STACK entries. Returns 0 or IBPT_EFORMAT. */
-static int walk_bvh(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *v,
+/* The BVH walk of ibpt_scene_validate (below), of the 4-wide tree (w 4)
+ * or the 8-wide one (w 8, num_nodes8 nodes): both name the same leaf
+ * packets, each once. stack and depth hold 2 * IBPT_BVH8_STACK entries.
+ * Returns 0 or IBPT_EFORMAT. */
+static int walk_bvh(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *v, uint32_t w,
                     unsigned char *seen, uint32_t *stack, uint32_t *depth, uint32_t *visited,
                     uint64_t *leaf_prims, uint64_t *leaf_packets, ibpt_diag_t *diag) {
-  uint32_t sp = 0;
+  uint32_t sp = 0, num = w == 4 ? h->num_nodes : h->num_nodes8;
   stack[sp] = 0;
   depth[sp++] = 0;
   while (sp > 0) {
     --sp;
     uint32_t ni = stack[sp], need = depth[sp];
-    if (ni >= h->num_nodes) FAIL("scene blob: BVH node %u out of range", ni);
-    if (++*visited > h->num_nodes) FAIL("scene blob: the BVH is not a tree");
-    const ibpt_bvh_node_t *n = &v->nodes[ni];
-    if (!finite_or_empty(n)) FAIL("scene blob: BVH node %u has non-finite bounds", ni);
-    uint32_t interior = 0;
-    for (int i = 0; i < 4; i++)
-      if (n->child[i] != IBPT_NO_INDEX && n->count[i] == 0) interior++;
-    uint32_t below = need + (interior > 0 ? interior - 1 : 0);
-    if (below + 1 > IBPT_BVH_STACK) FAIL("scene blob: the BVH needs more than %u stack entries", IBPT_BVH_STACK);
-    for (int i = 0; i < 4; i++) {
-      uint32_t c = n->child[i];
+    if (ni >= num) FAIL("scene blob: BVH%u node %u out of range", w, ni);
+    if (++*visited > num) FAIL("scene blob: the BVH%u is not a tree", w);
+    wide_node_t n;
+    wide_node(v, w, ni, &n);
+    if (!finite_or_empty(&n, w)) FAIL("scene blob: BVH%u node %u has non-finite bounds", w, ni);
+    /* What the kernel keeps on its stack at this node: all but the
+     * nearest interior child, or in the 8-wide tree all but the nearest
+     * child (leaves wait there too, bvh_closest8). */
+    uint32_t waiting = 0;
+    for (uint32_t i = 0; i < w; i++)
+      if (n.child[i] != IBPT_NO_INDEX && (w == 8 || n.count[i] == 0)) waiting++;
+    uint32_t below = need + (waiting > 0 ? waiting - 1 : 0);
+    uint32_t cap = w == 4 ? IBPT_BVH_STACK : IBPT_BVH8_STACK;
+    if (below + 1 > cap) FAIL("scene blob: the BVH%u needs more than %u stack entries", w, cap);
+    for (uint32_t i = 0; i < w; i++) {
+      uint32_t c = n.child[i];
       if (c == IBPT_NO_INDEX) {
-        if (n->count[i] != 0) FAIL("scene blob: BVH node %u has a leaf without references", ni);
+        if (n.count[i] != 0) FAIL("scene blob: BVH%u node %u has a leaf without references", w, ni);
         continue;
       }
-      if (n->count[i] > 0) {
-        uint64_t npk = ((uint64_t)n->count[i] + IBPT_LEAF_LANES - 1) / IBPT_LEAF_LANES;
+      if (n.count[i] > 0) {
+        uint64_t npk = ((uint64_t)n.count[i] + IBPT_LEAF_LANES - 1) / IBPT_LEAF_LANES;
         if ((uint64_t)c + npk > h->num_leaves || *leaf_packets + npk > h->num_leaves)
-          FAIL("scene blob: BVH leaf in node %u exceeds the leaf packets", ni);
+          FAIL("scene blob: BVH%u leaf in node %u exceeds the leaf packets", w, ni);
         for (uint32_t k = 0; k < npk; k++) {
-          uint32_t left = n->count[i] - IBPT_LEAF_LANES * k;
+          uint32_t left = n.count[i] - IBPT_LEAF_LANES * k;
           if (leaf_lanes(h, v, c + k, seen) != (int)(left < IBPT_LEAF_LANES ? left : IBPT_LEAF_LANES))
             FAIL("scene blob: leaf packet %u is invalid or does not hold its leaf", c + k);
         }
-        *leaf_prims += n->count[i];
+        *leaf_prims += n.count[i];
         *leaf_packets += npk;
         continue;
       }
-      if (c <= ni || c >= h->num_nodes) FAIL("scene blob: BVH node %u has bad children", ni);
-      if (sp == 2 * IBPT_BVH_STACK) FAIL("scene blob: the BVH is too deep");
+      if (c <= ni || c >= num) FAIL("scene blob: BVH%u node %u has bad children", w, ni);
+      if (sp == 2 * IBPT_BVH8_STACK) FAIL("scene blob: the BVH%u is too deep", w);
       stack[sp] = c;
       depth[sp++] = below;
     }
@@ -261,7 +280,7 @@ static int walk_bvh(const ibpt_scene_header_t *h, const ibpt_scene_blob_view_t *
 /* Each step converts one version to the next with the same meaning; a
  * new IBPT_SCENE_VERSION needs its step here (or a higher
  * IBPT_SCENE_VERSION_OLDEST, quarantining older stored jobs). */
-_Static_assert(IBPT_SCENE_VERSION == 7u, "a new blob version: add its step to ibpt_scene_upgrade");
+_Static_assert(IBPT_SCENE_VERSION == 8u, "a new blob version: add its step to ibpt_scene_upgrade");
 
 int ibpt_scene_upgrade(void *data, size_t len, uint32_t *from, ibpt_diag_t *diag) {
   ibpt_scene_header_t h;
@@ -273,8 +292,9 @@ int ibpt_scene_upgrade(void *data, size_t len, uint32_t *from, ibpt_diag_t *diag
     return 0;
   /* No step yet: 5 -> 6 (lights' flags cleared) was one until version 7
    * changed the BVH's layout (leaf packets, a larger section than the
-   * references it replaced), which cannot be converted in place; with
-   * IBPT_SCENE_VERSION_OLDEST 7 no blob reaches here. */
+   * references it replaced), which cannot be converted in place, nor can
+   * 7 -> 8 (the 8-wide tree needs the binary one); with
+   * IBPT_SCENE_VERSION_OLDEST 8 no blob reaches here. */
   if (h.total_size != len || len > IBPT_SCENE_BLOB_MAX)
     FAIL("scene blob: version %u of the wrong size", h.version);
   return 0;
@@ -304,6 +324,11 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
   if (h.num_nodes == 0 || h.num_nodes > 2 * nprims + 1)
     FAIL("scene blob: %u BVH nodes for %llu primitives", h.num_nodes,
          (unsigned long long)nprims);
+  /* The 8-wide tree (optional): as many nodes at most, on a 64-byte line
+   * (CPU kernels load it as aligned float8). */
+  if (h.num_nodes8 > 2 * nprims + 1 || (h.num_nodes8 > 0 && h.off_nodes8 % 64 != 0))
+    FAIL("scene blob: %u BVH8 nodes at offset %u for %llu primitives", h.num_nodes8,
+         h.off_nodes8, (unsigned long long)nprims);
   if (h.num_lights > nprims + IBPT_SCENE_MAX_LIGHTS + 1)
     FAIL("scene blob: %u lights exceed the caps", h.num_lights);
   int sections_ok = 1;
@@ -419,16 +444,26 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
    * inside the leaf packets, every node reached exactly once, and no
    * path needing more than the kernel's stack (an explicit walk with a
    * bounded stack of (node, stack needed so far)). */
-  uint32_t stack[2 * IBPT_BVH_STACK], depth[2 * IBPT_BVH_STACK], visited = 0;
+  uint32_t stack[2 * IBPT_BVH8_STACK], depth[2 * IBPT_BVH8_STACK], visited = 0;
   uint64_t leaf_prims = 0, leaf_packets = 0;
   /* Leaf packets are checked as the tree reaches them, each primitive
    * marked once: every one in exactly one lane, every packet used once. */
   unsigned char *seen = calloc(nprims / 8 + 1, 1);
   if (!seen) return ibpt_diag_set(diag, IBPT_ENOMEM, "scene blob: out of memory");
-  err = walk_bvh(&h, &v, seen, stack, depth, &visited, &leaf_prims, &leaf_packets, diag);
+  err = walk_bvh(&h, &v, 4, seen, stack, depth, &visited, &leaf_prims, &leaf_packets, diag);
+  if (!err && (visited != h.num_nodes || leaf_prims != nprims || leaf_packets != h.num_leaves))
+    err = ibpt_diag_set(diag, IBPT_EFORMAT, "scene blob: the BVH does not cover every node and primitive once");
+  /* The 8-wide tree (none: 0 nodes) the same way, over the same packets. */
+  if (!err && h.num_nodes8 > 0) {
+    memset(seen, 0, nprims / 8 + 1);
+    visited = 0;
+    leaf_prims = leaf_packets = 0;
+    err = walk_bvh(&h, &v, IBPT_BVH8_WIDTH, seen, stack, depth, &visited, &leaf_prims,
+                   &leaf_packets, diag);
+    if (!err && (visited != h.num_nodes8 || leaf_prims != nprims || leaf_packets != h.num_leaves))
+      err = ibpt_diag_set(diag, IBPT_EFORMAT,
+                          "scene blob: the BVH8 does not cover every node and primitive once");
+  }
   free(seen);
-  if (err) return err;
-  if (visited != h.num_nodes || leaf_prims != nprims || leaf_packets != h.num_leaves)
-    FAIL("scene blob: the BVH does not cover every node and primitive once");
-  return 0;
+  return err;
 }

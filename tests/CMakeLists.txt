@@ -68,6 +68,11 @@ ibpt_test(test_conn LABELS unit network LIBS ibpt_conn PkgConfig::LIBUV TIMEOUT 
 ibpt_test(test_client LABELS unit network LIBS ibpt_client ibpt_protocol ibpt_kernel_types PkgConfig::CJSON)
 target_include_directories(test_client PRIVATE ${CMAKE_SOURCE_DIR}/client)
 ibpt_test(test_kernels LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)
+# The GPUs' traversal (4-wide tree, lanes looped) in a CPU device's kernels,
+# beside the CPUs' own (8-wide tree, float8): both layouts against brute force.
+add_test(NAME test_kernels.gpu_form COMMAND test_kernels)
+set_tests_properties(test_kernels.gpu_form PROPERTIES LABELS "unit;opencl" TIMEOUT 300
+  SKIP_RETURN_CODE 77 ENVIRONMENT "${IBPT_TEST_ENV};IBPT_KERNEL_DEFINES=-DIBPT_NO_CPU_SIMD")
 ibpt_test(test_splat LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m)
 ibpt_test(test_regen LABELS unit opencl LIBS ibpt_device ibpt_scene ibpt_image m TIMEOUT 600)
 ibpt_test(test_sampler LABELS unit LIBS m)

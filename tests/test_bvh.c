@@ -16,6 +16,44 @@ static int inside(const float *bmin, const float *bmax, const float *p) {
   return 1;
 }
 
+/* Checks the `count` references of the leaf whose packets begin at
+ * `first`: in range, each seen once, inside the leaf's box, the packet's
+ * lanes holding their triangles' own floats. */
+static void check_leaf(const ibpt_scene_blob_view_t *v, uint32_t first, uint32_t count,
+                       const float *bmin, const float *bmax, int *seen) {
+  for (uint32_t k = 0; k < count; k++) {
+    const ibpt_bvh_leaf_t *lf = &v->leaves[first + k / IBPT_LEAF_LANES];
+    uint32_t ref = lf->prim[k % IBPT_LEAF_LANES];
+    uint32_t slot = ref & IBPT_PRIM_SPHERE_BIT ? v->header->num_triangles + (ref & ~IBPT_PRIM_SPHERE_BIT) : ref;
+    ASSERT(slot < v->header->num_triangles + v->header->num_spheres);
+    ASSERT_EQ_INT(seen[slot], 0);
+    seen[slot] = 1;
+    if (ref & IBPT_PRIM_SPHERE_BIT) {
+      const ibpt_sphere_t *s = &v->spheres[ref & ~IBPT_PRIM_SPHERE_BIT];
+      float lo[3], hi[3];
+      for (int a = 0; a < 3; a++) {
+        lo[a] = s->center[a] - s->radius;
+        hi[a] = s->center[a] + s->radius;
+      }
+      ASSERT(inside(bmin, bmax, lo) && inside(bmin, bmax, hi));
+    } else {
+      const ibpt_triangle_t *t = &v->triangles[ref];
+      float p1[3], p2[3];
+      for (int a = 0; a < 3; a++) {
+        p1[a] = t->v0[a] + t->e1[a];
+        p2[a] = t->v0[a] + t->e2[a];
+      }
+      /* The packet's lane holds the triangle's own floats. */
+      uint32_t l = k % IBPT_LEAF_LANES;
+      ASSERT(lf->v0x[l] == t->v0[0] && lf->v0y[l] == t->v0[1] && lf->v0z[l] == t->v0[2]);
+      ASSERT(lf->e1x[l] == t->e1[0] && lf->e1y[l] == t->e1[1] && lf->e1z[l] == t->e1[2]);
+      ASSERT(lf->e2x[l] == t->e2[0] && lf->e2y[l] == t->e2[1] && lf->e2z[l] == t->e2[2]);
+      ASSERT(inside(bmin, bmax, t->v0));
+      ASSERT(inside(bmin, bmax, p1) && inside(bmin, bmax, p2));
+    }
+  }
+}
+
 /* Recursively checks that every child box lies inside its parent's box
  * and bounds its primitives; marks each reference seen once. */
 static void check_node(const ibpt_scene_blob_view_t *v, uint32_t ni, const float *pmin,
@@ -32,37 +70,30 @@ static void check_node(const ibpt_scene_blob_view_t *v, uint32_t ni, const float
       check_node(v, n->child[i], bmin, bmax, seen, depth + 1);
       continue;
     }
-    for (uint32_t k = 0; k < n->count[i]; k++) {
-      const ibpt_bvh_leaf_t *lf = &v->leaves[n->child[i] + k / IBPT_LEAF_LANES];
-      uint32_t ref = lf->prim[k % IBPT_LEAF_LANES];
-      uint32_t slot = ref & IBPT_PRIM_SPHERE_BIT ? v->header->num_triangles + (ref & ~IBPT_PRIM_SPHERE_BIT) : ref;
-      ASSERT(slot < v->header->num_triangles + v->header->num_spheres);
-      ASSERT_EQ_INT(seen[slot], 0);
-      seen[slot] = 1;
-      if (ref & IBPT_PRIM_SPHERE_BIT) {
-        const ibpt_sphere_t *s = &v->spheres[ref & ~IBPT_PRIM_SPHERE_BIT];
-        float lo[3], hi[3];
-        for (int a = 0; a < 3; a++) {
-          lo[a] = s->center[a] - s->radius;
-          hi[a] = s->center[a] + s->radius;
-        }
-        ASSERT(inside(bmin, bmax, lo) && inside(bmin, bmax, hi));
-      } else {
-        const ibpt_triangle_t *t = &v->triangles[ref];
-        float p1[3], p2[3];
-        for (int a = 0; a < 3; a++) {
-          p1[a] = t->v0[a] + t->e1[a];
-          p2[a] = t->v0[a] + t->e2[a];
-        }
-        /* The packet's lane holds the triangle's own floats. */
-        uint32_t l = k % IBPT_LEAF_LANES;
-        ASSERT(lf->v0x[l] == t->v0[0] && lf->v0y[l] == t->v0[1] && lf->v0z[l] == t->v0[2]);
-        ASSERT(lf->e1x[l] == t->e1[0] && lf->e1y[l] == t->e1[1] && lf->e1z[l] == t->e1[2]);
-        ASSERT(lf->e2x[l] == t->e2[0] && lf->e2y[l] == t->e2[1] && lf->e2z[l] == t->e2[2]);
-        ASSERT(inside(bmin, bmax, t->v0));
-        ASSERT(inside(bmin, bmax, p1) && inside(bmin, bmax, p2));
-      }
+    check_leaf(v, n->child[i], n->count[i], bmin, bmax, seen);
+  }
+}
+
+/* check_node for the 8-wide tree: boxes inside their parent's, every
+ * leaf's references (in the packets the 4-wide tree checked) seen once. */
+static void check_node8(const ibpt_scene_blob_view_t *v, uint32_t ni, const float *pmin,
+                        const float *pmax, int *seen, int depth) {
+  const ibpt_bvh_node8_t *n = &v->nodes8[ni];
+  ASSERT(ni < v->header->num_nodes8 && depth <= 62);
+  for (int i = 0; i < 8; i++) {
+    if (n->child[i] == IBPT_NO_INDEX) {
+      ASSERT_EQ_INT(n->count[i], 0);
+      continue;
     }
+    float bmin[3] = {n->bmin_x[i], n->bmin_y[i], n->bmin_z[i]};
+    float bmax[3] = {n->bmax_x[i], n->bmax_y[i], n->bmax_z[i]};
+    ASSERT(inside(pmin, pmax, bmin) && inside(pmin, pmax, bmax));
+    if (n->count[i] == 0) {
+      ASSERT(n->child[i] > ni);
+      check_node8(v, n->child[i], bmin, bmax, seen, depth + 1);
+      continue;
+    }
+    check_leaf(v, n->child[i], n->count[i], bmin, bmax, seen);
   }
 }
 
@@ -107,6 +138,43 @@ static void test_tree_and_traversal(void) {
   }
   printf("host traversal: %d of 20000 rays hit, all agree with brute force\n", hits);
   ASSERT(hits > 2000);
+
+  /* The 8-wide tree (CPU devices'): every primitive once, every box inside
+   * its parent's, fewer nodes; its traversal (the host form of the
+   * kernels') agrees with brute force, closest and any hit. */
+  ASSERT(v.header->num_nodes8 > 0 && v.header->num_nodes8 < v.header->num_nodes);
+  seen = calloc(nprims, sizeof(int));
+  check_node8(&v, 0, big_lo, big_hi, seen, 0);
+  for (uint32_t i = 0; i < nprims; i++) ASSERT_EQ_INT(seen[i], 1);
+  free(seen);
+  int hits8 = 0, occluded8 = 0;
+  for (int i = 0; i < 20000; i++) {
+    ray_t r;
+    r.o = v3(4 * gen_float(&s) - 2, 4 * gen_float(&s) - 2, 4 * gen_float(&s) - 2);
+    r.d = v3_normalize(v3(2 * gen_float(&s) - 1, 2 * gen_float(&s) - 1, 2 * gen_float(&s) - 1));
+    float tmax = i % 2 ? 1e30f : 2 * gen_float(&s);
+    hit_t h;
+    float tb;
+    uint32_t pb;
+    int gb = gen_brute_force(&sc, r, tmax, &tb, &pb);
+    ASSERT_EQ_INT(bvh_closest8(&sc, r, 0.0f, tmax, &h), gb);
+    if (gb) {
+      ASSERT_NEAR(h.t, tb, 1e-5 * tb);
+      if (h.prim != pb) ASSERT_NEAR(h.t, tb, 1e-6 * tb);
+    }
+    ASSERT_EQ_INT(bvh_traverse(&sc, r, 0.0f, tmax, 0, 1, &h), gb);
+    if (gb) {
+      hits8++;
+      ASSERT_NEAR(h.t, tb, 1e-5 * tb);
+      if (h.prim != pb) ASSERT_NEAR(h.t, tb, 1e-6 * tb); /* a tie */
+    }
+    ASSERT_EQ_INT(bvh_traverse(&sc, r, 0.0f, tmax, 1, 1, &h), gb);
+    if (gb) ASSERT(h.t < tmax && h.prim != IBPT_NO_INDEX);
+    occluded8 += gb;
+  }
+  printf("8-wide tree: %u nodes (4-wide %u), %d of 20000 rays hit, all agree with brute force\n",
+         v.header->num_nodes8, v.header->num_nodes, hits8);
+  ASSERT(hits8 > 2000 && occluded8 == hits8);
   free(blob.base);
 }
 
@@ -196,6 +264,60 @@ static void test_validate_rejects(void) {
   memcpy(copy, blob.base, blob.len);
   ((ibpt_bvh_node_t *)v.nodes)[0].bmin_x[0] = NAN;
   ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+  /* The 8-wide tree's fields, as outside bytes: a cycle, a child out of
+   * range, a NaN bound, a leaf naming a packet twice or past the end, a
+   * leaf count its packets do not hold, an offset off its 64-byte line,
+   * too many nodes. */
+  ASSERT(v.header->num_nodes8 > 1);
+  {
+    const ibpt_bvh_node8_t *r8 = v.nodes8, *l8 = v.nodes8;
+    int inner = 0, leaf = 0;
+    while (inner < 8 && !(r8->child[inner] != IBPT_NO_INDEX && r8->count[inner] == 0)) inner++;
+    ASSERT(inner < 8);
+    /* A node with a leaf: the first after the root's interior child. */
+    for (uint32_t k = 0; k < v.header->num_nodes8; k++, leaf = 0) {
+      l8 = &v.nodes8[k];
+      while (leaf < 8 && l8->count[leaf] == 0) leaf++;
+      if (leaf < 8) break;
+    }
+    ASSERT(leaf < 8);
+    size_t lo = (size_t)((const char *)l8 - (const char *)r8);
+    struct {
+      size_t off;
+      uint32_t value;
+      const char *expect;
+    } c8[] = {
+        {offsetof(ibpt_bvh_node8_t, child) + 4 * inner, 0u, "BVH8"},
+        {offsetof(ibpt_bvh_node8_t, child) + 4 * inner, 1000000u, "BVH8"},
+        {offsetof(ibpt_bvh_node8_t, bmin_y) + 4 * inner, 0x7fc00000u, "BVH8"},
+        {lo + offsetof(ibpt_bvh_node8_t, child) + 4 * leaf, l8->child[leaf] ? l8->child[leaf] - 1 : 1, "leaf"},
+        {lo + offsetof(ibpt_bvh_node8_t, child) + 4 * leaf, 0xfffffff0u, "BVH8 leaf"},
+        {lo + offsetof(ibpt_bvh_node8_t, count) + 4 * leaf, l8->count[leaf] + 1, "leaf"},
+        {offsetof(ibpt_bvh_node8_t, count) + 4 * inner, 3u, "leaf"},
+    };
+    for (size_t i = 0; i < sizeof(c8) / sizeof(c8[0]); i++) {
+      memcpy(copy, blob.base, blob.len);
+      memcpy((char *)v.nodes8 + c8[i].off, &c8[i].value, 4);
+      diag.msg[0] = 0;
+      ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+      ASSERT_STR_CONTAINS(diag.msg, c8[i].expect);
+    }
+    memcpy(copy, blob.base, blob.len);
+    h->off_nodes8 += 16;
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+    ASSERT_STR_CONTAINS(diag.msg, "BVH8 nodes");
+    memcpy(copy, blob.base, blob.len);
+    h->num_nodes8 = 2 * (h->num_triangles + h->num_spheres) + 2;
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+    memcpy(copy, blob.base, blob.len);
+    h->num_nodes8 -= 1; /* a node left out */
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
+    ASSERT_STR_CONTAINS(diag.msg, "BVH8");
+    /* No 8-wide tree at all is valid (CPU devices traverse the 4-wide). */
+    memcpy(copy, blob.base, blob.len);
+    h->num_nodes8 = 0;
+    ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), 0);
+  }
   memcpy(copy, blob.base, blob.len);
   ((ibpt_light_t *)v.lights)[0].prim = 6;
   ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);

@@ -335,12 +335,14 @@ int ibpt_scene_compile_frame(const char *path, const ibpt_scene_frame_t *frame, 
  */
 int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag);
 
-/* The oldest blob version ibpt_scene_upgrade() converts: 7 (the current
+/* The oldest blob version ibpt_scene_upgrade() converts: 8 (the current
  * one). Version 7 replaced the BVH's reference table by leaf packets, a
- * larger section: no conversion in place, so blobs of 5 and 6 are refused
- * here, and the daemon recompiles their stored jobs from the kept input
+ * larger section, and version 8 added the 8-wide tree CPU devices
+ * traverse (made from the binary SAH tree, which the blob does not
+ * keep): no conversion in place, so blobs of 5 to 7 are refused here,
+ * and the daemon recompiles their stored jobs from the kept input
  * (daemon/store.c; quarantined, with the reason, when it cannot). */
-#define IBPT_SCENE_VERSION_OLDEST 7u
+#define IBPT_SCENE_VERSION_OLDEST 8u
 
 /*
  * Converts, in place, a blob of an older version this build still reads

@@ -86,6 +86,15 @@ IBPT_DEVICE int intersect_sphere(IBPT_GLOBAL const ibpt_sphere_t *sp, ray_t r, f
   return 1;
 }
 
+/* Index of the lowest set bit of x (x != 0). */
+IBPT_DEVICE int bvh_lowest_bit(ibpt_u32 x) {
+#ifdef IBPT_KERNEL_CODE
+  return 31 - (int)clz(x & (0u - x));
+#else
+  return __builtin_ctz(x);
+#endif
+}
+
 /* Plain comparisons: the slab values are never NaN (safe_inv never
  * returns inf), so the IEEE min/max with their NaN handling are not needed. */
 IBPT_DEVICE float bvh_min(float a, float b) { return a < b ? a : b; }
@@ -114,6 +123,14 @@ IBPT_DEVICE int4 box4_slabs(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, vec3 i
   *t_enter = t0;
   return t0 <= t1 * 1.00000024f;
 }
+#endif
+
+#ifdef BVH_SIMD
+/* Starts bringing the cache line at p in (a hint; CPUs only, where the
+ * OpenCL prefetch() of PoCL does nothing). */
+#define BVH_PREFETCH(p) __builtin_prefetch((const void *)(size_t)(p))
+#else
+#define BVH_PREFETCH(p) ((void)(p))
 #endif
 
 /* Slab tests of a node's four child boxes; t[i] is the entry distance of
@@ -155,15 +172,16 @@ IBPT_DEVICE void node_links(IBPT_GLOBAL const ibpt_bvh_node_t *n, ibpt_u32 child
 #ifdef BVH_SIMD
 /*
  * Moller-Trumbore, as intersect_triangle, on the four lanes of a leaf
- * packet at once: ok[i] is 1 when lane i's triangle is hit with tmin < t
- * < tmax (empty and sphere lanes have zero edges: det 0, no hit); then
- * t[i], u[i], v[i] are its distance and barycentrics. The lanes run as
- * float4 from ten aligned 16-byte loads (the leaf section is 16-byte
- * aligned and a packet is 160 bytes): in kernels built for a CPU only
- * (IBPT_CPU_SIMD, device/device.c). Returns 1 when any lane was hit.
+ * packet at once: lane i of the mask returned is set when lane i's
+ * triangle is hit with tmin < t < tmax (empty and sphere lanes have zero
+ * edges: det 0, no hit); then lane i of *t, *u, *v is its distance and
+ * barycentrics (left unset when no lane is hit). The lanes run as float4
+ * from ten aligned 16-byte loads (the leaf section is 16-byte aligned
+ * and a packet is 160 bytes): in kernels built for a CPU only
+ * (IBPT_CPU_SIMD, device/device.c).
  */
-IBPT_DEVICE int intersect_tri4(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf, ray_t r, float tmin,
-                               float tmax, int ok[4], float t[4], float u[4], float v[4]) {
+IBPT_DEVICE int4 tri4_test(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf, ray_t r, float tmin, float tmax,
+                           float4 *t, float4 *u, float4 *v) {
   IBPT_GLOBAL const float4 *q = (IBPT_GLOBAL const float4 *)lf;
   float4 e1x = q[3], e1y = q[4], e1z = q[5], e2x = q[6], e2y = q[7], e2z = q[8];
   float4 px = r.d.y * e2z - r.d.z * e2y;
@@ -181,13 +199,34 @@ IBPT_DEVICE int intersect_tri4(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf, ray_t r, f
   float4 tt = (e2x * qx + e2y * qy + e2z * qz) * sgn;
   int4 hit = (det != 0.0f) & (uu >= 0.0f) & (uu <= adet) & (vv >= 0.0f) & (uu + vv <= adet) &
              (tt > tmin * adet) & (tt < tmax * adet);
-  if (!any(hit)) return 0;
+  if (!any(hit)) return hit;
   float4 inv = 1.0f / adet;
+  *t = tt * inv;
+  *u = uu * inv;
+  *v = vv * inv;
+  /* The divided distance below tmax too, as intersect_tri's caller
+   * compares it. */
+  return hit & (*t < tmax);
+}
+
+/* tri4_test with the lanes stored: ok[i] 1 for a hit of lane i. Returns
+ * 1 when any lane was hit. */
+IBPT_DEVICE int intersect_tri4(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf, ray_t r, float tmin,
+                               float tmax, int ok[4], float t[4], float u[4], float v[4]) {
+  float4 tt, uu, vv;
+  int4 hit = tri4_test(lf, r, tmin, tmax, &tt, &uu, &vv);
+  if (!any(hit)) return 0;
   vstore4(-hit, 0, ok);
-  vstore4(tt * inv, 0, t);
-  vstore4(uu * inv, 0, u);
-  vstore4(vv * inv, 0, v);
+  vstore4(tt, 0, t);
+  vstore4(uu, 0, u);
+  vstore4(vv, 0, v);
   return 1;
+}
+
+/* The bits (1 << lane) of an int4 mask's set lanes. */
+IBPT_DEVICE ibpt_u32 mask4_bits(int4 m) {
+  int4 b = m & (int4)(1, 2, 4, 8);
+  return (ibpt_u32)(b.x | b.y | b.z | b.w);
 }
 
 /* 1 when a lane of the packet holds a sphere (empty lanes, IBPT_NO_INDEX,
@@ -195,6 +234,45 @@ IBPT_DEVICE int intersect_tri4(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf, ray_t r, f
 IBPT_DEVICE int leaf_has_sphere(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf) {
   uint4 pr = ((IBPT_GLOBAL const uint4 *)lf)[9];
   return any(((pr & IBPT_PRIM_SPHERE_BIT) != 0u) & (pr != IBPT_NO_INDEX));
+}
+#endif
+
+#ifdef BVH_SIMD
+/*
+ * intersect_leaf for a scene of triangles without cut-outs, on CPUs: each
+ * packet's hits reduced as float4, the lane of the least distance (the
+ * first of equal ones, as a loop over the lanes in order takes) below the
+ * closest hit so far; for any_hit the first lane hit. Lanes beyond
+ * `count` are left out whatever they hold.
+ */
+IBPT_DEVICE int leaf4_intersect(const scene_t *sc, ray_t r, float tmin, ibpt_u32 first,
+                                ibpt_u32 count, int any_hit, hit_t *hit) {
+  int got = 0;
+  IBPT_GLOBAL const ibpt_bvh_leaf_t *lf = &scene_leaves(sc)[first];
+  for (ibpt_u32 k = 0; k * IBPT_LEAF_LANES < count; k++, lf++) {
+    float4 t, u, v;
+    int4 m = tri4_test(lf, r, tmin, hit->t, &t, &u, &v) &
+             ((int4)(0, 1, 2, 3) < (int4)((int)(count - k * IBPT_LEAF_LANES)));
+    if (!any(m)) continue;
+    ibpt_u32 lanes = mask4_bits(m);
+    if (!any_hit) {
+      float4 tm = select((float4)(3.4e38f), t, m);
+      float best = min(min(tm.x, tm.y), min(tm.z, tm.w));
+      lanes &= mask4_bits(tm == (float4)(best));
+    }
+    int i = bvh_lowest_bit(lanes);
+    float ta[4], ua[4], va[4];
+    vstore4(t, 0, ta);
+    vstore4(u, 0, ua);
+    vstore4(v, 0, va);
+    hit->t = ta[i];
+    hit->u = ua[i];
+    hit->v = va[i];
+    hit->prim = lf->prim[i];
+    got = 1;
+    if (any_hit) return 1;
+  }
+  return got;
 }
 #endif
 
@@ -207,6 +285,10 @@ IBPT_DEVICE int leaf_has_sphere(IBPT_GLOBAL const ibpt_bvh_leaf_t *lf) {
 IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 first, ibpt_u32 count,
                                int any_hit, hit_t *hit) {
   int got_any = 0;
+#ifdef BVH_SIMD
+  if (!sc->cutouts && sc->h->num_spheres == 0)
+    return leaf4_intersect(sc, r, tmin, first, count, any_hit, hit);
+#endif
   for (ibpt_u32 k = 0; k * IBPT_LEAF_LANES < count; k++) {
     IBPT_GLOBAL const ibpt_bvh_leaf_t *lf = &scene_leaves(sc)[first + k];
 #ifdef BVH_SIMD
@@ -254,43 +336,18 @@ IBPT_DEVICE int intersect_leaf(const scene_t *sc, ray_t r, float tmin, ibpt_u32 
   return got_any;
 }
 
-/* Index of the lowest set bit of x (x != 0). */
-IBPT_DEVICE int bvh_lowest_bit(ibpt_u32 x) {
-#ifdef IBPT_KERNEL_CODE
-  return 31 - (int)clz(x & (0u - x));
-#else
-  return __builtin_ctz(x);
-#endif
-}
-
 /*
  * One node of the traversal: the slab tests of its four boxes (as
  * intersect_box4) and its links. Returns the bits (1 << slot) of the
  * interior children whose box the ray enters before tmax, *leaf_bits
  * those of the leaves; t[i], child[i] and count[i] are slot i's entry
- * distance and links (meaningful for the slots with a bit). On CPU
- * devices (IBPT_CPU_SIMD) the masks are float4 and uint4 comparisons, so
- * that no branch depends on which boxes were hit; GPUs and the host test
- * the slots one by one (fewer registers per work-item).
+ * distance and links (meaningful for the slots with a bit). GPUs and the
+ * host test the slots one by one (fewer registers per work-item); CPU
+ * devices (IBPT_CPU_SIMD) use node4_slabs and float4 masks instead.
  */
 IBPT_DEVICE ibpt_u32 intersect_node(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o, vec3 inv_d,
                                     float tmin, float tmax, float t[4], ibpt_u32 child[4],
                                     ibpt_u32 count[4], ibpt_u32 *leaf_bits) {
-#ifdef BVH_SIMD
-  float4 t0;
-  int4 ok = box4_slabs(n, o, inv_d, tmin, tmax, &t0);
-  uint4 ch = ((IBPT_GLOBAL const uint4 *)n)[6], cn = ((IBPT_GLOBAL const uint4 *)n)[7];
-  /* Empty slots (inverted boxes) are told by their link. */
-  int4 hit = ok & (t0 <= tmax) & (ch != IBPT_NO_INDEX);
-  int4 bits = hit & (int4)(1, 2, 4, 8);
-  int4 lbits = bits & (cn != 0u);
-  vstore4(t0, 0, t);
-  vstore4(ch, 0, child);
-  vstore4(cn, 0, count);
-  ibpt_u32 all = (ibpt_u32)(bits.x | bits.y | bits.z | bits.w);
-  *leaf_bits = (ibpt_u32)(lbits.x | lbits.y | lbits.z | lbits.w);
-  return all & ~*leaf_bits;
-#else
   intersect_box4(n, o, inv_d, tmin, tmax, t);
   node_links(n, child, count);
   ibpt_u32 inner = 0, leaves = 0;
@@ -303,33 +360,138 @@ IBPT_DEVICE ibpt_u32 intersect_node(IBPT_GLOBAL const ibpt_bvh_node_t *n, vec3 o
   }
   *leaf_bits = leaves;
   return inner;
-#endif
 }
 
 /*
- * Traverses the 4-wide BVH for the closest hit with tmin < t < tmax
- * (any_hit 0), or for any hit at all (any_hit 1, for shadow rays).
+ * One 8-wide node of the traversal, as intersect_node: the slab tests of
+ * its eight boxes and its links, the bits of the interior children
+ * entered before tmax returned and those of the leaves in *leaf_bits. In
+ * kernels the eight run as float8 (one AVX instruction per step on a
+ * CPU: only CPU devices traverse this tree), on the host slot by slot
+ * with the same floats.
+ */
+IBPT_DEVICE ibpt_u32 intersect_node8(IBPT_GLOBAL const ibpt_bvh_node8_t *n, vec3 o, vec3 inv_d,
+                                     float tmin, float tmax, float t[8], ibpt_u32 child[8],
+                                     ibpt_u32 count[8], ibpt_u32 *leaf_bits) {
+#ifdef IBPT_KERNEL_CODE
+  /* Eight 32-byte loads of boxes and links: the section starts on a
+   * 64-byte line (scene/compile.c, ibpt_scene_validate) and a node is
+   * 256 bytes. */
+  IBPT_GLOBAL const float8 *q = (IBPT_GLOBAL const float8 *)n;
+  float8 tx1 = (q[0] - o.x) * inv_d.x, tx2 = (q[3] - o.x) * inv_d.x;
+  float8 ty1 = (q[1] - o.y) * inv_d.y, ty2 = (q[4] - o.y) * inv_d.y;
+  float8 tz1 = (q[2] - o.z) * inv_d.z, tz2 = (q[5] - o.z) * inv_d.z;
+  float8 t0 = max(max(min(tx1, tx2), min(ty1, ty2)), max(min(tz1, tz2), (float8)(tmin)));
+  float8 t1 = min(min(max(tx1, tx2), max(ty1, ty2)), min(max(tz1, tz2), (float8)(tmax)));
+  uint8 ch = ((IBPT_GLOBAL const uint8 *)n)[6], cn = ((IBPT_GLOBAL const uint8 *)n)[7];
+  /* Empty slots (inverted boxes) are told by their link. */
+  int8 hit = (t0 <= t1 * 1.00000024f) & (t0 <= tmax) & (ch != IBPT_NO_INDEX);
+  int8 bits = hit & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+  int8 lbits = bits & (cn != 0u);
+  vstore8(t0, 0, t);
+  vstore8(ch, 0, child);
+  vstore8(cn, 0, count);
+  int4 b4 = bits.lo | bits.hi, l4 = lbits.lo | lbits.hi;
+  ibpt_u32 all = (ibpt_u32)(b4.x | b4.y | b4.z | b4.w);
+  *leaf_bits = (ibpt_u32)(l4.x | l4.y | l4.z | l4.w);
+  return all & ~*leaf_bits;
+#else
+  ibpt_u32 inner = 0, leaves = 0;
+  for (int i = 0; i < 8; i++) {
+    float tx1 = (n->bmin_x[i] - o.x) * inv_d.x, tx2 = (n->bmax_x[i] - o.x) * inv_d.x;
+    float ty1 = (n->bmin_y[i] - o.y) * inv_d.y, ty2 = (n->bmax_y[i] - o.y) * inv_d.y;
+    float tz1 = (n->bmin_z[i] - o.z) * inv_d.z, tz2 = (n->bmax_z[i] - o.z) * inv_d.z;
+    float t0 = bvh_max(bvh_max(bvh_min(tx1, tx2), bvh_min(ty1, ty2)), bvh_max(bvh_min(tz1, tz2), tmin));
+    float t1 = bvh_min(bvh_min(bvh_max(tx1, tx2), bvh_max(ty1, ty2)), bvh_min(bvh_max(tz1, tz2), tmax));
+    t[i] = t0;
+    child[i] = n->child[i];
+    count[i] = n->count[i];
+    if (child[i] == IBPT_NO_INDEX || !(t0 <= t1 * 1.00000024f) || t0 > tmax) continue;
+    if (count[i] > 0)
+      leaves |= 1u << i;
+    else
+      inner |= 1u << i;
+  }
+  *leaf_bits = leaves;
+  return inner;
+#endif
+}
+
+/* Inserts entry e of entry distance te into the nk entries kt/kid
+ * sorted nearest first; returns the new count. */
+IBPT_DEVICE int bvh_insert(float *kt, ibpt_u32 *kid, int nk, float te, ibpt_u32 e) {
+  int j = nk;
+  while (j > 0 && kt[j - 1] > te) {
+    kt[j] = kt[j - 1];
+    kid[j] = kid[j - 1];
+    j--;
+  }
+  kt[j] = te;
+  kid[j] = e;
+  return nk + 1;
+}
+
+/* Slots of a node the traversal holds: GPUs only ever traverse the
+ * 4-wide tree (their registers and stack stay as they were), CPU devices
+ * and the host the 8-wide one too. */
+#if defined(IBPT_KERNEL_CODE) && !defined(BVH_SIMD)
+#define BVH_SLOTS 4
+#define BVH_WIDE(wide) 0
+#else
+#define BVH_SLOTS 8
+#define BVH_WIDE(wide) (wide)
+#endif
+
+/*
+ * Traverses the BVH for the closest hit with tmin < t < tmax (any_hit
+ * 0), or for any hit at all (any_hit 1, for shadow rays): the 4-wide
+ * tree (wide 0) or the 8-wide one (wide 1, which the scene must have).
  * Returns 1 on a hit. Leaves are tested when their parent is; of the
  * interior children hit, the nearest is visited next and the others wait
  * on the stack with their entry distances (skipped once beyond the hit).
  * A leaf's primitives lie in leaf packets (ibpt_bvh_leaf_t), four tested
- * at once on CPUs.
+ * at once on CPUs. `wide` is a constant at every call (and on CPUs
+ * any_hit too), so each use compiles to its own loop.
  */
-IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tmax, int any_hit,
-                                hit_t *hit) {
+IBPT_DEVICE_INLINE int bvh_traverse_on(const scene_t *sc, ray_t r, float tmin, float tmax,
+                                       int any_hit, int wide, ibpt_u32 *stack, float *stack_t,
+                                       int cap, hit_t *hit) {
   vec3 inv_d = v3(safe_inv(r.d.x), safe_inv(r.d.y), safe_inv(r.d.z));
-  ibpt_u32 stack[BVH_STACK_SIZE];
-  float stack_t[BVH_STACK_SIZE];
   int sp = 0;
   ibpt_u32 node = 0;
   hit->prim = IBPT_NO_INDEX;
   hit->t = tmax;
   hit->u = hit->v = 0.0f;
   for (;;) {
-    float t[4];
-    ibpt_u32 child[4], count[4], leaves;
-    ibpt_u32 inner = intersect_node(&scene_nodes(sc)[node], r.o, inv_d, tmin, hit->t, t, child,
-                                    count, &leaves);
+    float t[BVH_SLOTS];
+    ibpt_u32 child[BVH_SLOTS], count[BVH_SLOTS], leaves;
+    ibpt_u32 inner = BVH_WIDE(wide) ? intersect_node8(&scene_nodes8(sc)[node], r.o, inv_d, tmin, hit->t, t,
+                                            child, count, &leaves)
+                          : intersect_node(&scene_nodes(sc)[node], r.o, inv_d, tmin, hit->t, t,
+                                           child, count, &leaves);
+#ifdef BVH_SIMD
+    if (wide) {
+      /* Every child's cache lines asked for before any is tested, so
+       * that their misses overlap. */
+      for (ibpt_u32 b = inner; b; b &= b - 1u) {
+        IBPT_GLOBAL const unsigned char *c =
+            (IBPT_GLOBAL const unsigned char *)&scene_nodes8(sc)[child[bvh_lowest_bit(b)]];
+        BVH_PREFETCH(c);
+        BVH_PREFETCH(c + 64);
+        BVH_PREFETCH(c + 128);
+        BVH_PREFETCH(c + 192);
+      }
+      for (ibpt_u32 b = leaves; b; b &= b - 1u) {
+        int i = bvh_lowest_bit(b);
+        IBPT_GLOBAL const unsigned char *c =
+            (IBPT_GLOBAL const unsigned char *)&scene_leaves(sc)[child[i]];
+        BVH_PREFETCH(c);
+        BVH_PREFETCH(c + 64);
+        BVH_PREFETCH(c + 128);
+        BVH_PREFETCH(c + 159);
+      }
+    }
+#endif
     /* Leaves first, each only while it begins before the closest hit. */
     while (leaves) {
       int i = bvh_lowest_bit(leaves);
@@ -337,27 +499,19 @@ IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tm
       if (t[i] <= hit->t && intersect_leaf(sc, r, tmin, child[i], count[i], any_hit, hit) && any_hit)
         return 1;
     }
-    ibpt_u32 kid[4];
-    float kt[4];
+    ibpt_u32 kid[BVH_SLOTS];
+    float kt[BVH_SLOTS];
     int nk = 0;
     while (inner) {
       int i = bvh_lowest_bit(inner);
       inner &= inner - 1u;
       if (t[i] > hit->t) continue;
-      /* Insert by entry distance, nearest first. */
-      int j = nk++;
-      while (j > 0 && kt[j - 1] > t[i]) {
-        kt[j] = kt[j - 1];
-        kid[j] = kid[j - 1];
-        j--;
-      }
-      kt[j] = t[i];
-      kid[j] = child[i];
+      nk = bvh_insert(kt, kid, nk, t[i], child[i]);
     }
     if (nk > 0) {
       /* The farther ones wait, farthest deepest. */
       for (int j = nk - 1; j >= 1; j--) {
-        if (sp < BVH_STACK_SIZE) {
+        if (sp < cap) {
           stack_t[sp] = kt[j];
           stack[sp++] = kid[j];
         }
@@ -373,6 +527,120 @@ IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tm
     }
     node = stack[sp];
   }
+}
+
+/* bvh_traverse_on with a stack of the tree's bound: IBPT_BVH_STACK
+ * entries for the 4-wide tree, IBPT_BVH8_STACK for the 8-wide one. */
+IBPT_DEVICE_INLINE int bvh_traverse(const scene_t *sc, ray_t r, float tmin, float tmax,
+                                    int any_hit, int wide, hit_t *hit) {
+  if (BVH_WIDE(wide)) {
+    ibpt_u32 stack[IBPT_BVH8_STACK];
+    float stack_t[IBPT_BVH8_STACK];
+    return bvh_traverse_on(sc, r, tmin, tmax, any_hit, 1, stack, stack_t, (int)IBPT_BVH8_STACK, hit);
+  }
+  ibpt_u32 stack[BVH_STACK_SIZE];
+  float stack_t[BVH_STACK_SIZE];
+  return bvh_traverse_on(sc, r, tmin, tmax, any_hit, 0, stack, stack_t, BVH_STACK_SIZE, hit);
+}
+
+/* A stack entry of bvh_closest8 naming a leaf: its first packet (below
+ * 2^25: the scene caps keep packets below 17 M) and count (1..8). */
+#define BVH8_LEAF_BIT 0x80000000u
+#define BVH8_LEAF_SHIFT 25
+
+/*
+ * The closest hit in the 8-wide tree (CPU devices), as bvh_traverse but
+ * with a node's children, leaves and interior alike, visited nearest
+ * first: the leaves before the nearest interior child are tested at
+ * once, the rest wait on the stack (a leaf entry tagged BVH8_LEAF_BIT),
+ * so a near hit culls the farther leaves as it culls farther nodes. The
+ * compiler counts every child but the nearest of an 8-wide node as
+ * stack (ibpt_bvh_collapse, ibpt_scene_validate), so the stack never
+ * overflows. The kernels' form on CPUs; the host runs it for the tests.
+ */
+IBPT_DEVICE int bvh_closest8(const scene_t *sc, ray_t r, float tmin, float tmax, hit_t *hit) {
+  vec3 inv_d = v3(safe_inv(r.d.x), safe_inv(r.d.y), safe_inv(r.d.z));
+  ibpt_u32 stack[IBPT_BVH8_STACK];
+  float stack_t[IBPT_BVH8_STACK];
+  int sp = 0;
+  ibpt_u32 node = 0;
+  hit->prim = IBPT_NO_INDEX;
+  hit->t = tmax;
+  hit->u = hit->v = 0.0f;
+  for (;;) {
+    float t[8];
+    ibpt_u32 child[8], count[8], leaves;
+    ibpt_u32 all = intersect_node8(&scene_nodes8(sc)[node], r.o, inv_d, tmin, hit->t, t, child,
+                                   count, &leaves);
+    all |= leaves;
+    /* Every child's cache lines asked for before any is tested, so that
+     * their misses overlap; then all of them sorted by entry distance. */
+    ibpt_u32 kid[8];
+    float kt[8];
+    int nk = 0;
+    while (all) {
+      int i = bvh_lowest_bit(all);
+      all &= all - 1u;
+      IBPT_GLOBAL const unsigned char *c;
+      ibpt_u32 e = child[i];
+      if (count[i] > 0) {
+        c = (IBPT_GLOBAL const unsigned char *)&scene_leaves(sc)[child[i]];
+        e = BVH8_LEAF_BIT | (count[i] << BVH8_LEAF_SHIFT) | child[i];
+      } else {
+        c = (IBPT_GLOBAL const unsigned char *)&scene_nodes8(sc)[child[i]];
+        BVH_PREFETCH(c + 192);
+      }
+      BVH_PREFETCH(c);
+      BVH_PREFETCH(c + 64);
+      BVH_PREFETCH(c + 128);
+      nk = bvh_insert(kt, kid, nk, t[i], e);
+    }
+    /* The nearest run of leaves now. */
+    int k = 0;
+    for (; k < nk && (kid[k] & BVH8_LEAF_BIT); k++)
+      if (kt[k] <= hit->t)
+        intersect_leaf(sc, r, tmin, kid[k] & ((1u << BVH8_LEAF_SHIFT) - 1u),
+                       (kid[k] & ~BVH8_LEAF_BIT) >> BVH8_LEAF_SHIFT, 0, hit);
+    if (k < nk) {
+      /* The farther ones wait, farthest deepest. */
+      for (int j = nk - 1; j > k; j--) {
+        if (kt[j] > hit->t) continue;
+        if (sp < (int)IBPT_BVH8_STACK) {
+          stack_t[sp] = kt[j];
+          stack[sp++] = kid[j];
+        }
+      }
+      node = kid[k];
+      continue;
+    }
+    /* Pop, skipping entries that begin beyond the closest hit so far and
+     * testing the leaves popped. */
+    for (;;) {
+      if (sp == 0) return hit->prim != IBPT_NO_INDEX;
+      --sp;
+      if (stack_t[sp] > hit->t) continue;
+      if (!(stack[sp] & BVH8_LEAF_BIT)) break;
+      intersect_leaf(sc, r, tmin, stack[sp] & ((1u << BVH8_LEAF_SHIFT) - 1u),
+                     (stack[sp] & ~BVH8_LEAF_BIT) >> BVH8_LEAF_SHIFT, 0, hit);
+    }
+    node = stack[sp];
+  }
+}
+
+/*
+ * The closest hit with tmin < t < tmax (any_hit 0), or any hit at all
+ * (any_hit 1, for shadow rays), as bvh_traverse; returns 1 on a hit. CPU
+ * devices (IBPT_CPU_SIMD) traverse the 8-wide tree where the scene has
+ * one, GPUs and the host the 4-wide one ($IBPT_KERNEL_DEFINES
+ * -DIBPT_NO_CPU_SIMD gives a CPU device the GPUs' form, to test it).
+ */
+IBPT_DEVICE int scene_intersect(const scene_t *sc, ray_t r, float tmin, float tmax, int any_hit,
+                                hit_t *hit) {
+#ifdef BVH_SIMD
+  if (sc->h->num_nodes8 > 0)
+    return any_hit ? bvh_traverse(sc, r, tmin, tmax, 1, 1, hit) : bvh_closest8(sc, r, tmin, tmax, hit);
+#endif
+  return bvh_traverse(sc, r, tmin, tmax, any_hit, 0, hit);
 }
 
 #endif

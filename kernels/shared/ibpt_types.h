@@ -16,7 +16,7 @@
 /* "IBPS" in little-endian byte order. */
 #define IBPT_SCENE_MAGIC 0x53504249u
 /* Bumped whenever any struct below or the blob layout changes. */
-#define IBPT_SCENE_VERSION 7u
+#define IBPT_SCENE_VERSION 8u
 
 #define IBPT_MAT_DIFFUSE 0u
 #define IBPT_MAT_MIRROR 1u
@@ -34,6 +34,11 @@
 /* Entries of the traversal stack in the kernel; the scene compiler and the
  * blob validation make sure no tree needs more. */
 #define IBPT_BVH_STACK 64u
+/* The same for the 8-wide tree, which only CPU devices traverse (private
+ * memory is plain cache there): its closest-hit traversal keeps every
+ * child but the nearest on the stack, leaves too, which the 2M-triangle
+ * benchmark scene's tree needs more than 64 of. */
+#define IBPT_BVH8_STACK 160u
 
 /* Kinds of light (ibpt_light_t.type). Point, spot and directional lights
  * are delta lights: nothing can hit them (no implicit strategy). The
@@ -189,6 +194,20 @@ typedef struct {
   ibpt_u32 count[4];
 } ibpt_bvh_node_t;
 
+/*
+ * An 8-wide node, the layout CPU devices traverse (float8 slab tests):
+ * the same binary SAH tree collapsed to eight children per node, slots
+ * as in ibpt_bvh_node_t, leaves naming the same leaf packets. 256 bytes,
+ * four cache lines.
+ */
+#define IBPT_BVH8_WIDTH 8u
+typedef struct {
+  float bmin_x[8], bmin_y[8], bmin_z[8];
+  float bmax_x[8], bmax_y[8], bmax_z[8];
+  ibpt_u32 child[8];
+  ibpt_u32 count[8];
+} ibpt_bvh_node8_t;
+
 /* Primitives per leaf packet: one float4 lane each. */
 #define IBPT_LEAF_LANES 4u
 
@@ -313,7 +332,8 @@ typedef struct {
   X(textures, ibpt_texture_t, num_textures)                             \
   X(texels, unsigned char, num_texel_bytes)                             \
   X(uvs, ibpt_tri_uv_t, num_uvs)                                        \
-  X(light_dist, float, num_light_dist) /* CDFs of textured emitters' cells */
+  X(light_dist, float, num_light_dist) /* CDFs of textured emitters' cells */ \
+  X(nodes8, ibpt_bvh_node8_t, num_nodes8) /* the 8-wide tree; 0: none */
 #define IBPT_BLOB_SECTIONS(X) IBPT_BLOB_SECTIONS_A(X) IBPT_BLOB_SECTIONS_B(X)
 
 /* Section indices (IBPT_BLOB_SEC_materials, ...) and their number. */
@@ -377,6 +397,7 @@ IBPT_STATIC_ASSERT(sizeof(ibpt_triangle_t) == 48, triangle_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_tri_normals_t) == 48, tri_normals_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_sphere_t) == 32, sphere_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node_t) == 128, bvh_node_size);
+IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_node8_t) == 256, bvh_node8_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_bvh_leaf_t) == 160, bvh_leaf_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_light_t) == 80, light_size);
 IBPT_STATIC_ASSERT(sizeof(ibpt_env_t) == 48, env_size);

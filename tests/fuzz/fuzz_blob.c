@@ -70,7 +70,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   }
   /* Rays through the BVH (the kernels' traversal as host C): nodes, leaf
    * packets and the primitives they name, as far as validation let them
-   * point. Aimed from outside at the scene's centre and from the centre
+   * point, in both trees. Aimed from outside at the scene's centre and from the centre
    * out, closest and any hit. */
   vec3 c = v3_gload(sc.h->bound_center);
   float rad = sc.h->bound_radius;
@@ -81,8 +81,18 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     r.d = d;
     hit_t h;
     (void)scene_intersect(&sc, r, 0.0f, 3.0e38f, k & 1, &h);
+    /* The 8-wide tree CPU devices traverse, where the blob has one:
+     * closest hit (bvh_closest8, leaves on its stack) and any hit. */
+    if (sc.h->num_nodes8 > 0) {
+      (void)bvh_closest8(&sc, r, 0.0f, 3.0e38f, &h);
+      (void)bvh_traverse(&sc, r, 0.0f, 3.0e38f, 1, 1, &h);
+    }
     r.o = c;
     (void)scene_intersect(&sc, r, 0.0f, 3.0e38f, !(k & 1), &h);
+    if (sc.h->num_nodes8 > 0) {
+      (void)bvh_closest8(&sc, r, 0.0f, 3.0e38f, &h);
+      (void)bvh_traverse(&sc, r, 0.0f, 3.0e38f, 1, 1, &h);
+    }
   }
   free(buf);
   return 0;
