@@ -32,6 +32,12 @@
 #define DEPTH_BINS 12
 
 static double n_vertex[DEPTH_BINS], n_delta, n_pixel, n_weight[4], n_weight_k1;
+/* Weights of the paths of one segment: LT's LE and PT's VI (k = 1). */
+static double w_le_k1, n_vi_k1, w_vi_k1;
+/* Unoccluded connections (VE, LE of k >= 2) by weight: below 1e-3,
+ * 1e-2, 0.1, 0.5, and above; and the sum of their weights. */
+#define WEIGHT_BINS 5
+static double w_hist[2][WEIGHT_BINS], w_sum[2];
 static int bounce_vertex; /* a vertex was recorded in the current bounce */
 
 void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat) {
@@ -50,9 +56,14 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
   (void)endpoint;
   (void)endpoint_n;
   (void)light;
-  (void)w;
   n_weight[strategy] += 1.0;
-  if (k == 1) n_weight_k1 += 1.0;
+  if (k == 1 && strategy == MIS_LE) n_weight_k1 += 1.0, w_le_k1 += w;
+  if (k == 1 && strategy == MIS_VI) n_vi_k1 += 1.0, w_vi_k1 += w;
+  if (strategy == MIS_VE || (strategy == MIS_LE && k >= 2)) {
+    int side = strategy == MIS_LE, b = w < 1e-3f ? 0 : w < 1e-2f ? 1 : w < 0.1f ? 2 : w < 0.5f ? 3 : 4;
+    w_hist[side][b] += 1.0;
+    w_sum[side] += w;
+  }
 }
 
 void mis_record_pixel(ibpt_u32 pixel) {
@@ -135,8 +146,15 @@ int main(int argc, char **argv) {
      * when unoccluded), for LI (no ray) always. */
     double le_traced = n_pixel - n_weight[MIS_LI] - n_weight_k1;
     printf("paths that leave no light %.4f\n", no_start / samples);
-    printf("one-segment LE (light point to lens): traced %.3f, unoccluded %.3f\n", k1_rays / samples,
-           n_weight_k1 / samples);
+    uint32_t left = 0, area = 0;
+    for (uint32_t i = 0; i < sc.h->num_lights; i++) {
+      area += scene_lights(&sc)[i].type == IBPT_LIGHT_AREA;
+      left += (scene_lights(&sc)[i].flags & IBPT_LIGHT_FLAG_NO_DIRECT_LE) != 0;
+    }
+    printf("area lights left to VI without the one-segment LE (mis_direct_le): %u of %u\n", left,
+           area);
+    printf("one-segment LE (light point to lens): traced %.3f, unoccluded %.3f, mean weight %.4f\n",
+           k1_rays / samples, n_weight_k1 / samples, n_weight_k1 > 0 ? w_le_k1 / n_weight_k1 : 0.0);
     printf("vertex LE (v to lens): traced %.3f, unoccluded %.3f; LI splats %.5f\n",
            le_traced / samples, (n_weight[MIS_LE] - n_weight_k1) / samples,
            n_weight[MIS_LI] / samples);
@@ -144,10 +162,19 @@ int main(int argc, char **argv) {
            "film, black BSDF)\n",
            (verts - n_delta - le_traced) / samples);
   } else {
-    printf("VE shadow rays %.3f, unoccluded %.3f; VI hits %.4f\n", conn / samples,
-           n_weight[MIS_VE] / samples, n_weight[MIS_VI] / samples);
+    printf("VE shadow rays %.3f, unoccluded %.3f; VI hits %.4f, of one segment %.4f (mean weight "
+           "%.4f)\n", conn / samples, n_weight[MIS_VE] / samples, n_weight[MIS_VI] / samples,
+           n_vi_k1 / samples, n_vi_k1 > 0 ? w_vi_k1 / n_vi_k1 : 0.0);
     printf("non-delta vertices whose connection was culled before the ray %.3f\n",
            (verts - n_delta - conn) / samples);
+  }
+  {
+    double n = 0;
+    for (int b = 0; b < WEIGHT_BINS; b++) n += w_hist[lt][b];
+    printf("unoccluded %s connections by weight: <1e-3 %.3f, <1e-2 %.3f, <0.1 %.3f, <0.5 %.3f, "
+           ">=0.5 %.3f (per sample), mean weight %.4f\n", lt ? "vertex LE" : "VE",
+           w_hist[lt][0] / samples, w_hist[lt][1] / samples, w_hist[lt][2] / samples,
+           w_hist[lt][3] / samples, w_hist[lt][4] / samples, n > 0 ? w_sum[lt] / n : 0.0);
   }
   printf("paths ended: escaped %.3f, at max_depth %.4f, at a vertex (roulette or absorbed) %.3f\n",
          escaped / samples, at_max / samples, at_vertex / samples);

@@ -6,6 +6,6 @@
 add_library(ibpt_scene_blob STATIC validate.c)
 target_link_libraries(ibpt_scene_blob PUBLIC ibpt_base ibpt_kernel_types PRIVATE m)
 
-add_library(ibpt_scene STATIC desc.c parse.c mesh.c gltf.c gltf_anim.c compile.c bvh_build.c)
+add_library(ibpt_scene STATIC desc.c parse.c mesh.c gltf.c gltf_anim.c compile.c direct_le.c bvh_build.c)
 target_link_libraries(ibpt_scene PUBLIC ibpt_scene_blob
   PRIVATE ibpt_image PkgConfig::CJSON PkgConfig::ASSIMP m)

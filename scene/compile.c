@@ -784,6 +784,13 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
       lights[i].peak = fmaxf(lights[i].emission[0], fmaxf(lights[i].emission[1], lights[i].emission[2]));
   h.total_power = (float)total_power;
   free(power);
+  /* Which area lights keep the LT pass's path of one segment. */
+  if (ibpt_scene_direct_le_rule(lights, narea, tris, sph, &h.camera) != 0) {
+    free(base);
+    free(nodes);
+    free(order);
+    return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
+  }
 
   memcpy(base + h.off_nodes, nodes, sizeof(*nodes) * nnodes);
   for (uint32_t k = 0; k < npackets; k++) {

@@ -212,6 +212,16 @@ int ibpt_desc_pbr_ok(const ibpt_desc_pbr_t *p, uint32_t num_textures);
  * itself); returns 0, IBPT_ETOOBIG or IBPT_ENOMEM. */
 int ibpt_desc_pbr_push(ibpt_scene_desc_t *desc, const ibpt_desc_pbr_t *pbr, uint32_t *index);
 
+/*
+ * Sets IBPT_LIGHT_FLAG_NO_DIRECT_LE on each of the first `narea` lights
+ * (the area lights, their pdf_select set) where the LT pass's path of one
+ * segment does not lower the variance of the light's pixels (the rule in
+ * direct_le.c, from `cam`, the film's size and the primitives), and
+ * clears it on the others. Returns 0 or IBPT_ENOMEM (no flag set).
+ */
+int ibpt_scene_direct_le_rule(ibpt_light_t *lights, uint32_t narea, const ibpt_triangle_t *tris,
+                              const ibpt_sphere_t *spheres, const ibpt_camera_t *cam);
+
 /* A texture file is refused from its size alone beyond this: a 16k x 16k
  * PNG compresses to well under it. */
 #define IBPT_TEXTURE_FILE_MAX (256u << 20)

@@ -141,6 +141,11 @@ int main(void) {
    * correction of normal-mapped shading normals and the cut-outs must give
    * the same image in both passes. */
   agree_scene(devs, ndev, "pbr-mis.json", 1, 0);
+  /* A lamp panel seen directly whose path of one segment the compiler
+   * leaves to VI (its LE and LI of k = 1 out of both passes' weights)
+   * beside a small sphere lamp that keeps it (mis_direct_le): ibpt's
+   * weights of the light seen directly still sum to one. */
+  agree_scene(devs, ndev, "direct-light.json", 1, 0);
   for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
   printf("test_agreement: all passed\n");
   return 0;

@@ -80,6 +80,12 @@ static long g_textured, g_cell_edge;
  * strategy (two-sided emitters only; a one-sided light's back face
  * emitting is a failure). */
 static long g_back[4];
+/* Weights judged on paths of one segment: VI of lights left to VI (no
+ * LE of one segment beside a PT pass), LE, and LE of lights left to VI
+ * (light tracing alone). */
+static long g_direct_vi, g_direct_le, g_direct_le_left;
+/* Set while paths are traced only to count their rays (no judging). */
+static int g_quiet;
 
 void mis_record_vertex(int side, int index, vec3 p, vec3 ng, vec3 ns, const ibpt_material_t *mat) {
   if (index >= MAX_VERTS) return;
@@ -252,13 +258,16 @@ static void reference_densities(const vtx_t *X, int k, ibpt_u32 light, double p[
    * strategy makes their paths of one segment). */
   p[MIS_VI] = delta_pos ? 0.0 : fwd * a_k;
   p[MIS_VE] = (k >= 2 && !delta_km1) ? fwd * p_light : 0.0;
-  p[MIS_LE] = (k == 1 ? !delta_pos : !delta_1) ? rev * p_lens : 0.0;
+  /* A light the compiler left to VI has no LE of one segment beside a PT
+   * pass (mis_direct_le). */
+  int direct = !(l->flags & IBPT_LIGHT_FLAG_NO_DIRECT_LE) || !(g_n_pt > 0);
+  p[MIS_LE] = (k == 1 ? !delta_pos && direct : !delta_1) ? rev * p_lens : 0.0;
   p[MIS_LI] = r > 0 && !(k == 1 && delta_pos) ? rev * a_0 : 0.0;
 }
 
 void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt_u32 light,
                        float w) {
-  if (k + 1 > MAX_VERTS) return;
+  if (k + 1 > MAX_VERTS || g_quiet) return;
   vtx_t X[MAX_VERTS];
   if (strategy == MIS_VI || strategy == MIS_VE) {
     for (int i = 0; i <= k; i++) X[i] = g_side[0][i];
@@ -272,6 +281,12 @@ void mis_record_weight(int strategy, int k, vec3 endpoint, vec3 endpoint_n, ibpt
   int edge;
   reference_densities(X, k, light, p, &edge);
   g_by_type[scene_lights(g_sc)[light].type]++;
+  if (k == 1 && (scene_lights(g_sc)[light].flags & IBPT_LIGHT_FLAG_NO_DIRECT_LE) && strategy == MIS_VI)
+    g_direct_vi++;
+  if (k == 1 && strategy == MIS_LE) {
+    g_direct_le++;
+    g_direct_le_left += (scene_lights(g_sc)[light].flags & IBPT_LIGHT_FLAG_NO_DIRECT_LE) != 0;
+  }
   if (scene_lights(g_sc)[light].cells >= 2) g_textured++;
   if (scene_lights(g_sc)[light].type == IBPT_LIGHT_AREA &&
       (double)v3_dot(X[k].ng, v3_sub(X[k - 1].p, X[k].p)) < 0) {
@@ -381,6 +396,7 @@ static void check_scene_map(const char *path, uint32_t paths, float n_pt, float 
   g_pbr_paths = g_pbr_glass = g_pbr_metal = g_pbr_boundary = 0;
   g_textured = g_cell_edge = 0;
   memset(g_back, 0, sizeof(g_back));
+  g_direct_vi = g_direct_le = g_direct_le_left = 0;
   g_worst = 0;
   ibpt_pass_params_t pp = {0};
   pp.seed = 77;
@@ -790,6 +806,74 @@ static void check_delta_jacobian(void) {
   ASSERT(checked[0] > 1000 && checked[1] > 1000);
 }
 
+/*
+ * scenes/direct-light.json: a lamp panel that fills a tenth of the film,
+ * whose path of one segment the compiler leaves to VI (its two
+ * triangles), beside a small bright sphere lamp that keeps it. The
+ * weights of both are judged (check_scene); here the rays: every light
+ * path traced with the blob's flags and with them cleared (the rule
+ * before) makes the same draws, and differs only in the one-segment
+ * shadow ray of the panel's paths, which it no longer traces. Counted,
+ * deterministic.
+ */
+static void check_direct_rays(const char *path) {
+  ibpt_buf_t blob, before;
+  ASSERT_EQ_INT(load_blob(path, 48, 48, &blob), 0);
+  ASSERT_EQ_INT(load_blob(path, 48, 48, &before), 0);
+  scene_t sc = scene_view((const unsigned char *)blob.base);
+  scene_t sb = scene_view((const unsigned char *)before.base);
+  ibpt_light_t *lb = (ibpt_light_t *)(before.base + sb.h->off_lights);
+  int left = 0, kept = 0;
+  for (uint32_t i = 0; i < sc.h->num_lights; i++) {
+    int f = (scene_lights(&sc)[i].flags & IBPT_LIGHT_FLAG_NO_DIRECT_LE) != 0;
+    left += f;
+    kept += !f && scene_lights(&sc)[i].type == IBPT_LIGHT_AREA;
+    lb[i].flags &= ~IBPT_LIGHT_FLAG_NO_DIRECT_LE;
+  }
+  ASSERT_EQ_INT(left, 2); /* the panel's triangles */
+  ASSERT_EQ_INT(kept, 1); /* the sphere */
+  ibpt_pass_params_t pp = {0};
+  pp.seed = 5;
+  pp.width = pp.height = 48;
+  pp.max_depth = 12;
+  pp.rr_depth = 3;
+  pp.n_pt = pp.n_lt = 1;
+  uint32_t n = pp.width * pp.height, paths = 4 * n;
+  float *film = calloc((size_t)n * 4, sizeof(float));
+  long rays[2] = {0, 0}, saved = 0, panel = 0;
+  g_quiet = 1;
+  for (uint32_t i = 0; i < paths; i++) {
+    uint32_t start[2];
+    for (int b = 0; b < 2; b++) {
+      const scene_t *s = b ? &sb : &sc;
+      rng_t rng = rng_init_pass(pp.seed, IBPT_TECH_LT, i / n, i % n, n);
+      ibpt_u32 nr = 0;
+      lt_path_t P;
+      int live = lt_path_start(s, &pp, NULL, rng, film, &P, &nr);
+      start[b] = nr;
+      while (live) live = lt_path_bounce(s, &pp, NULL, film, &P, &nr);
+      rays[b] += nr;
+      if (b == 0 && live == 0 && (scene_lights(&sc)[P.light].flags & IBPT_LIGHT_FLAG_NO_DIRECT_LE)) {
+        panel++;
+        ASSERT_EQ_INT(start[0], 0);
+      }
+    }
+    saved += (long)start[1] - (long)start[0];
+  }
+  g_quiet = 0;
+  /* The same paths but for the panel's one-segment rays. */
+  ASSERT_EQ_INT(rays[1] - rays[0], saved);
+  printf("%s: %d lights left to VI, %d kept; rays per LT sample %.4f before, %.4f after "
+         "(%ld one-segment rays saved, %ld of %u paths from the panel)\n",
+         path, left, kept, (double)rays[1] / paths, (double)rays[0] / paths, saved, panel, paths);
+  /* The panel is a third of the power, seen whole: about a third of
+   * the light paths lose their ray. */
+  ASSERT(saved * 5 > (long)paths && saved <= panel);
+  free(film);
+  free(blob.base);
+  free(before.base);
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
   check_delta_jacobian();
@@ -804,6 +888,18 @@ int main(void) {
      * strategies. */
     check_scene_map(path, 20000, 0, 1, -1, 21, 51, MAP_NONE);
   }
+  /* A light left to VI without its LE of one segment beside one that
+   * keeps it: both judged (a wide lens for LI of one segment too), and
+   * their rays counted. */
+  snprintf(path, sizeof(path), "%s/scenes/direct-light.json", test_source_dir());
+  check_scene(path, 60000, 1, 1, -1);
+  ASSERT(g_direct_vi > 500 && g_direct_le > 500);
+  /* Light tracing alone keeps every light's path of one segment. */
+  check_scene_map(path, 20000, 0, 1, -1, 21, 51, MAP_NONE);
+  ASSERT(g_direct_le_left > 500);
+  check_scene(path, 30000, 1, 2, 0.3f);
+  ASSERT(g_direct_vi > 200 && g_direct_le > 200);
+  check_direct_rays(path);
   /* Punctual lights and the environment (constant and map), and an area
    * light, a point light, a sun and a map in one scene. */
   const char *lights[] = {"point-light.json", "spot-light.json", "sun.json",

@@ -1588,7 +1588,7 @@ static void test_emitter_blob(void) {
     case 5: lt[spot].cells = 2, lt[spot].dist = 0; break; /* a table on a point */
     case 6: l->dist = IBPT_NO_INDEX; break;               /* cells without a table */
     case 7: l->peak = INFINITY; break;
-    case 8: l->flags = 2u; break;                         /* an unknown light flag */
+    case 8: l->flags = 4u; break;                         /* an unknown light flag */
     case 9: lt[spot].flags = IBPT_LIGHT_FLAG_TWO_SIDED; break; /* two-sided on a spot */
     }
     ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);

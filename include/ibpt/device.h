@@ -122,9 +122,10 @@ int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t
 #define IBPT_PT_MAP_RULE 2u
 /* The rule the kernels' MIS weights follow (HELLO's mis,
  * IBPT_WIRE_MIS_RULE): 2, the exact density ratio at mirror and glass
- * vertices with shading normals (mis_delta_ratio). Change it with any
+ * vertices with shading normals (mis_delta_ratio); 3, lights left to VI
+ * without the path of one segment (mis_direct_le). Change it with any
  * change of the weights: a farm's ibpt job must not mix rules. */
-#define IBPT_MIS_RULE 2u
+#define IBPT_MIS_RULE 3u
 /* The largest multiplier of any pixel: the map holds a byte per pixel,
  * and a launch's longest work-item is this many times its shortest (only
  * at caustic-class pixels, about 1% of cornell-glass's). */

@@ -195,13 +195,14 @@ void ibpt_sha256_hex(const void *data, size_t len, char out[IBPT_SHA256_HEX_LEN]
 #define IBPT_WIRE_PT_MAP_RULE_MAX 255u
 /* The MIS weights' rule of this build's kernels (HELLO's mis): 1, the
  * density ratio at a mirror or glass vertex counted as 1; 2, that ratio
- * exact with shading normals (mis_delta_ratio in kernels/integrator/mis.h).
- * An ibpt job's PT and LT passes must weigh every path by the same rule,
+ * exact with shading normals (mis_delta_ratio in kernels/integrator/mis.h);
+ * 3, the light seen directly left to VI where the blob's light says so
+ * (IBPT_LIGHT_FLAG_NO_DIRECT_LE, mis_direct_le). An ibpt job's PT and LT passes must weigh every path by the same rule,
  * or the weights of a path do not sum to one and the image is biased;
  * pt-only and lt-only jobs use one pass's strategies, whose weights sum to
  * one under either rule. So an ibpt job goes only to workers of the
  * daemon's rule. Change it with any change of the weights. */
-#define IBPT_WIRE_MIS_RULE 2u
+#define IBPT_WIRE_MIS_RULE 3u
 /* The largest mis a HELLO may carry (later rules decode). */
 #define IBPT_WIRE_MIS_RULE_MAX 255u
 

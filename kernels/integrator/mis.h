@@ -71,6 +71,28 @@ IBPT_DEVICE float mis_proj(float pdf_sa, float abs_cos) {
   return abs_cos > 0.0f ? pdf_sa / abs_cos : 0.0f;
 }
 
+/*
+ * Whether the path of one segment from light `light` that light tracing
+ * makes, the light point connected to a lens point (LE of k = 1), is a
+ * strategy: not where the compiler left the light to the PT pass's
+ * implicit hits (IBPT_LIGHT_FLAG_NO_DIRECT_LE, scene/direct_le.c), unless
+ * the job has no PT pass (n_pt 0: light tracing alone must see the
+ * light). Both passes ask it of the same path (PT's VI of k = 1, LT's LE
+ * and LI of k = 1), so the weights of its strategies still sum to one.
+ */
+IBPT_DEVICE int mis_direct_le(const scene_t *sc, ibpt_u32 light, float n_pt) {
+#ifdef IBPT_DIRECT_LE_ALWAYS
+  /* Benchmarks only (through $IBPT_KERNEL_DEFINES): the rule before,
+   * every light keeps it. */
+  (void)sc;
+  (void)light;
+  (void)n_pt;
+  return 1;
+#else
+  return !(n_pt > 0.0f) || !(scene_lights(sc)[light].flags & IBPT_LIGHT_FLAG_NO_DIRECT_LE);
+#endif
+}
+
 /* The power-heuristic weight 1 / (1 + sum of squared density ratios). */
 IBPT_DEVICE float mis_weight(float sum_sq_ratios) { return 1.0f / (1.0f + sum_sq_ratios); }
 

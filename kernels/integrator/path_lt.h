@@ -81,7 +81,8 @@ IBPT_DEVICE float lt_inv_paths(const ibpt_pass_params_t *pp) {
 
 /* Starts the light path of draws `rng`: samples the light and its ray,
  * and splats the path of one segment (LE, k = 1: the light point itself
- * connected to a lens point, with its shadow ray) into `film`. Returns 0
+ * connected to a lens point, with its shadow ray; where mis_direct_le
+ * keeps it) into `film`. Returns 0
  * when no path leaves the light (nothing to bounce). The camera is read
  * where a connection or a lens hit needs it, not carried through the path
  * (registers, issue 11). */
@@ -138,6 +139,9 @@ IBPT_DEVICE_INLINE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t
   if (!ls.delta) {
     const camera_t *cam = &lcam;
     float uq0 = rng_next(r), uq1 = rng_next(r);
+    /* A light left to VI (mis_direct_le): no ray, no splat; the lens
+     * point's draws stay, so the rest of the path is the same. */
+    if (!mis_direct_le(sc, ls.light, pp->n_pt)) return 1;
     vec3 x0 = camera_sample_lens(cam, uq0, uq1);
     vec3 to_scene, le = ls.le;
     float d2 = 1.0f, cos_l = 1.0f, emit = ls.emit;
@@ -207,7 +211,7 @@ IBPT_DEVICE_INLINE int lt_path_bounce(const scene_t *sc, const ibpt_pass_params_
         float g = P->l_infinite
                       ? cos0
                       : cos0 * light_area_cos(sc, P->light, P->l_n, v3_neg(to_scene)) / dl2;
-        r_le = p_lens / (P->l_emit * g);
+        r_le = mis_direct_le(sc, P->light, pp->n_pt) ? p_lens / (P->l_emit * g) : 0.0f;
         r_v2 = mis_sq(p_lens * p01 / (P->l_pdf * P->l_emit));
       } else {
         float pdf_sa, pf;

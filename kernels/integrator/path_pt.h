@@ -161,8 +161,9 @@ IBPT_DEVICE_INLINE int pt_path_bounce(const scene_t *sc, const ibpt_pass_params_
       float r_ve = P->prev_delta ? 0.0f : pl * dist2 / (P->prev_pdf * cos_in);
       float r_l2;
       float pe = light_area_emit_pdf(sc, s.light);
-      if (m == 1) /* LE (light point to lens) and LI (emission hits the lens) */
-        r_l2 = mis_sq(pl * s0) + (p_lens > 0.0f ? mis_sq(pl * pe / (p_lens * p01)) : 0.0f);
+      if (m == 1) /* LE (light point to lens; mis_direct_le) and LI (emission hits the lens) */
+        r_l2 = (mis_direct_le(sc, s.light, pp->n_pt) ? mis_sq(pl * s0) : 0.0f) +
+               (p_lens > 0.0f ? mis_sq(pl * pe / (p_lens * p01)) : 0.0f);
       else
         r_l2 = s_float * mis_sq(pl * pe);
       float w = mis_weight(mis_sq(r_ve) + c2 * r_l2);

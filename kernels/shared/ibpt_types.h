@@ -242,7 +242,13 @@ typedef struct {
  * probability 1/2 each, so its emission density per unit projected solid
  * angle is 1 / (2 pi) and its power 2 pi A L. */
 #define IBPT_LIGHT_FLAG_TWO_SIDED 1u
-#define IBPT_LIGHT_FLAGS_ALL 1u
+/* Set by the compiler (scene/direct_le.c) where the LT pass's path of
+ * one segment (the light point connected to the lens, LE of k = 1) is
+ * not a strategy beside a PT pass: the light is left to the PT pass's
+ * implicit hits (VI of k = 1), whose weights then leave it out too
+ * (mis_direct_le). Light tracing alone (n_PT = 0) keeps it. */
+#define IBPT_LIGHT_FLAG_NO_DIRECT_LE 2u
+#define IBPT_LIGHT_FLAGS_ALL 3u
 
 /* Cells per edge of a textured emitter's subdivision, at most: 128^2
  * cells (64 KiB of CDF) resolve a texture finely on the few large
