@@ -52,7 +52,8 @@
 #define DIRECT_SPHERE_SECTORS 32
 /* Beyond this many area lights the rule is skipped (every light keeps
  * LE, the rule of old): its edge table is 32 bytes per triangle edge
- * (24 MiB here) and its time about a microsecond per light. */
+ * (24 MiB here) and its time a few microseconds per light (112
+ * projections). */
 #define DIRECT_MAX_LIGHTS (1u << 18)
 /* Triangles that may share one edge for it to be interior (see below). */
 #define DIRECT_EDGE_FAN 4u

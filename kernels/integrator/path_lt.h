@@ -139,9 +139,6 @@ IBPT_DEVICE_INLINE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t
   if (!ls.delta) {
     const camera_t *cam = &lcam;
     float uq0 = rng_next(r), uq1 = rng_next(r);
-    /* A light left to VI (mis_direct_le): no ray, no splat; the lens
-     * point's draws stay, so the rest of the path is the same. */
-    if (!mis_direct_le(sc, ls.light, pp->n_pt)) return 1;
     vec3 x0 = camera_sample_lens(cam, uq0, uq1);
     vec3 to_scene, le = ls.le;
     float d2 = 1.0f, cos_l = 1.0f, emit = ls.emit;
@@ -154,6 +151,11 @@ IBPT_DEVICE_INLINE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t
       le = light_eval_finite(sc, ls.light, ls.n, ls.rad, v3_neg(to_scene), &emit, &cos_l);
     }
     float fx, fy;
+    /* A light left to VI (mis_direct_le) is culled as if seen from its
+     * back: no ray, no splat; the lens point's draws stay, so the rest of
+     * the path is the same (a select, not a branch: as a branch it cost
+     * nvptx a second traversal stack, 608 B). */
+    cos_l = mis_direct_le(sc, ls.light, pp->n_pt) ? cos_l : 0.0f;
     if (d2 > 0.0f && cos_l > 0.0f && !v3_is_black(le) &&
         camera_film_coords(cam, x0, to_scene, &fx, &fy) &&
         (++*nrays, ls.infinite ? scene_unoccluded(sc, x0, cam->forward, to_scene)
