@@ -25,7 +25,9 @@
  *
  *   V_LE >= V_VI (1 + 2 r^2):
  *
- * there LE is dropped from both passes (IBPT_LIGHT_FLAG_NO_DIRECT_LE):
+ * (or where r >= DIRECT_R_MIN: LE's weight is then about 1% and its gain
+ * at most 2 / r^2), there LE is dropped from both passes
+ * (IBPT_LIGHT_FLAG_NO_DIRECT_LE):
  * one ray and one splat less per light path of that light, and the
  * light's pixels no noisier at equal samples. Any choice keeps the image
  * unbiased, as both passes read the same flag (mis_direct_le); the rule
@@ -55,6 +57,10 @@
  * (24 MiB here) and its time a few microseconds per light (112
  * projections). */
 #define DIRECT_MAX_LIGHTS (1u << 18)
+/* Where VI's density is this many times LE's (LE's weight about 1%),
+ * LE lowers the light's variance by 2 / r^2 at the most (2%), not worth
+ * a ray per light path, even where the variance test above keeps it. */
+#define DIRECT_R_MIN 10.0
 /* Triangles that may share one edge for it to be interior (see below). */
 #define DIRECT_EDGE_FAN 4u
 
@@ -272,7 +278,8 @@ int ibpt_scene_direct_le_rule(ibpt_light_t *lights, uint32_t narea, const ibpt_t
     double scale = (double)l->area / (c.w * c.h * (double)l->pdf_select);
     double v_le = scale * qj;
     double r = pj > 0 ? scale * qj / pj : 0; /* the mean of pVI / pLE over the image */
-    if (v_le * 6.0 >= edge * (1.0 + 2.0 * r * r)) l->flags |= IBPT_LIGHT_FLAG_NO_DIRECT_LE;
+    if (v_le * 6.0 >= edge * (1.0 + 2.0 * r * r) || r >= DIRECT_R_MIN)
+      l->flags |= IBPT_LIGHT_FLAG_NO_DIRECT_LE;
   }
   free(shared);
   return 0;
