@@ -148,11 +148,11 @@ int main(int argc, char **argv) {
     printf("paths that leave no light %.4f\n", no_start / samples);
     uint32_t left = 0, area = 0;
     for (uint32_t i = 0; i < sc.h->num_lights; i++) {
-      area += scene_lights(&sc)[i].type == IBPT_LIGHT_AREA;
+      area += scene_lights(&sc)[i].type == IBPT_LIGHT_AREA || scene_lights(&sc)[i].type == IBPT_LIGHT_ENV;
       left += (scene_lights(&sc)[i].flags & IBPT_LIGHT_FLAG_NO_DIRECT_LE) != 0;
     }
-    printf("area lights left to VI without the one-segment LE (mis_direct_le): %u of %u\n", left,
-           area);
+    printf("area lights and environment left to VI without the one-segment LE (mis_direct_le): %u "
+           "of %u\n", left, area);
     printf("one-segment LE (light point to lens): traced %.3f, unoccluded %.3f, mean weight %.4f\n",
            k1_rays / samples, n_weight_k1 / samples, n_weight_k1 > 0 ? w_le_k1 / n_weight_k1 : 0.0);
     printf("vertex LE (v to lens): traced %.3f, unoccluded %.3f; LI splats %.5f\n",

@@ -784,7 +784,9 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
       lights[i].peak = fmaxf(lights[i].emission[0], fmaxf(lights[i].emission[1], lights[i].emission[2]));
   h.total_power = (float)total_power;
   free(power);
-  /* Which area lights keep the LT pass's path of one segment. */
+  /* Which area lights (and environment) keep the LT pass's path of one
+   * segment. */
+  if (have_env) ibpt_scene_direct_le_env(&lights[nlights - 1], h.env.type, &h.camera);
   if (ibpt_scene_direct_le_rule(lights, narea, tris, sph, &h.camera) != 0) {
     free(base);
     free(nodes);

@@ -284,3 +284,16 @@ int ibpt_scene_direct_le_rule(ibpt_light_t *lights, uint32_t narea, const ibpt_t
   free(shared);
   return 0;
 }
+
+int ibpt_scene_direct_le_env(ibpt_light_t *env_light, uint32_t env_type, const ibpt_camera_t *cam) {
+  env_light->flags &= ~IBPT_LIGHT_FLAG_NO_DIRECT_LE;
+  /* A map's density can be high where the camera looks (a small sun):
+   * it keeps LE. */
+  if (env_type != IBPT_ENV_CONSTANT || !(env_light->pdf_select > 0)) return 0;
+  /* pVI / pLE = p->(x0, x1) cos0 / (p_sel / (4 pi)), p->(x0, x1) cos0 =
+   * 1 / (A cos0^3) with A = 4 tw th, least at the film's centre. */
+  double a = 4.0 * (double)cam->tan_half_w * cam->tan_half_h;
+  double r = 4.0 * M_PI / (a * (double)env_light->pdf_select);
+  if (a > 0 && r >= DIRECT_R_MIN) env_light->flags |= IBPT_LIGHT_FLAG_NO_DIRECT_LE;
+  return 0;
+}

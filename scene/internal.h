@@ -222,6 +222,15 @@ int ibpt_desc_pbr_push(ibpt_scene_desc_t *desc, const ibpt_desc_pbr_t *pbr, uint
 int ibpt_scene_direct_le_rule(ibpt_light_t *lights, uint32_t narea, const ibpt_triangle_t *tris,
                               const ibpt_sphere_t *spheres, const ibpt_camera_t *cam);
 
+/*
+ * The same for the environment's light `env_light` (its pdf_select set)
+ * of environment type `env_type`: a constant environment is left to VI
+ * where VI's density is at least DIRECT_R_MIN times LE's over the whole
+ * film (LE's weight below 1% on every path of one segment); a map keeps
+ * LE. Returns 0.
+ */
+int ibpt_scene_direct_le_env(ibpt_light_t *env_light, uint32_t env_type, const ibpt_camera_t *cam);
+
 /* A texture file is refused from its size alone beyond this: a 16k x 16k
  * PNG compresses to well under it. */
 #define IBPT_TEXTURE_FILE_MAX (256u << 20)

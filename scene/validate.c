@@ -388,8 +388,10 @@ int ibpt_scene_validate(const void *data, size_t len, ibpt_diag_t *diag) {
     } else if (l->prim != IBPT_NO_INDEX || l->area != 0) {
       FAIL("scene blob: light %u is not an area light but names a primitive", i);
     }
-    if ((l->flags & ~IBPT_LIGHT_FLAGS_ALL) != 0 || (l->flags != 0 && l->type != IBPT_LIGHT_AREA))
-      FAIL("scene blob: light %u has unknown flags or flags on a light that is not an area light", i);
+    if ((l->flags & ~IBPT_LIGHT_FLAGS_ALL) != 0 ||
+        (l->flags != 0 && l->type != IBPT_LIGHT_AREA &&
+         !(l->type == IBPT_LIGHT_ENV && l->flags == IBPT_LIGHT_FLAG_NO_DIRECT_LE)))
+      FAIL("scene blob: light %u has unknown flags or flags its kind of light cannot have", i);
     if (l->type == IBPT_LIGHT_ENV && (h.env.type == IBPT_ENV_NONE || h.env.light != i))
       FAIL("scene blob: light %u is an environment the header does not name", i);
     if ((l->type == IBPT_LIGHT_SPOT || l->type == IBPT_LIGHT_DIRECTIONAL) &&

@@ -24,12 +24,14 @@
  * The weighted radiance of a view path whose segment m leaves x_{m-1}
  * (pending in *pv, or the lens when m is 1) in direction w and escapes to
  * the environment: VI against VE (the environment's density for w) and
- * the light strategies (emission from the disk of the bounding sphere);
- * cos_cam is the cosine of the camera ray (w when m is 1) at the lens.
+ * the light strategies (emission from the disk of the bounding sphere;
+ * of one segment, LE only where mis_direct_le keeps it, for the job's
+ * PT count n_pt); cos_cam is the cosine of the camera ray (w when m is
+ * 1) at the lens.
  */
 IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, float cos_cam, vec3 w, ibpt_u32 m,
                             const mis_vertex_t *pv, float s0, float s_float, float p01,
-                            float p_lens, int prev_delta, float c2, vec3 beta) {
+                            float p_lens, int prev_delta, float c2, float n_pt, vec3 beta) {
   vec3 le = env_radiance(sc, w);
   if (v3_is_black(le)) return le;
   MIS_RECORD_VERTEX(0, (int)m, w, v3_neg(w), v3_neg(w), 0 /* no material */);
@@ -38,7 +40,8 @@ IBPT_DEVICE vec3 pt_env_hit(const scene_t *sc, float cos_cam, vec3 w, ibpt_u32 m
   if (m == 1) {
     /* s0 with G(x0, y) = cos at the lens for a vertex at infinity. */
     float s0e = 1.0f / (p01 * cos_cam);
-    r_l2 = mis_sq(pl * s0e) + (p_lens > 0.0f ? mis_sq(pl * e / (p_lens * p01)) : 0.0f);
+    r_l2 = (mis_direct_le(sc, sc->h->env.light, n_pt) ? mis_sq(pl * s0e) : 0.0f) +
+           (p_lens > 0.0f ? mis_sq(pl * e / (p_lens * p01)) : 0.0f);
   } else {
     float pdf_sa, pf;
     float ratio = mis_segment_ratio_dir(pv, w, &pdf_sa, &pf);
@@ -128,7 +131,7 @@ IBPT_DEVICE_INLINE int pt_path_bounce(const scene_t *sc, const ibpt_pass_params_
     if (sc->h->env.type != IBPT_ENV_NONE)
       P->radiance = v3_add(P->radiance, pt_env_hit(sc, P->cos_cam, P->ray.d, m, &P->pv, P->s0,
                                                    P->s_float, P->p01, P->p_lens, P->prev_delta,
-                                                   P->c2, P->beta));
+                                                   P->c2, pp->n_pt, P->beta));
     return 0;
   }
   surface_t s = surface_at(sc, P->ray, &hit);

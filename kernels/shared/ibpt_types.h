@@ -234,7 +234,7 @@ typedef struct {
   ibpt_u32 cells;
   ibpt_u32 dist;
   float peak; /* the largest radiance (intensity, irradiance) of any channel anywhere */
-  ibpt_u32 flags; /* IBPT_LIGHT_FLAG_*; area lights only, else 0 */
+  ibpt_u32 flags; /* IBPT_LIGHT_FLAG_*; area lights (the environment: NO_DIRECT_LE), else 0 */
 } ibpt_light_t;
 
 /* ibpt_light_t.flags. A two-sided area light (glTF doubleSided) emits its
