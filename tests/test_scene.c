@@ -1569,7 +1569,7 @@ static void test_emitter_blob(void) {
   ASSERT_EQ_INT(h->num_light_dist, want);
   char *copy = aligned_alloc(16, (blob.len + 15) & ~(size_t)15);
   ASSERT(copy != NULL);
-  enum { NCASES = 10 };
+  enum { NCASES = 11 };
   for (int k = 0; k < NCASES; k++) {
     memcpy(copy, blob.base, blob.len);
     ibpt_scene_blob_view_t w;
@@ -1590,6 +1590,7 @@ static void test_emitter_blob(void) {
     case 7: l->peak = INFINITY; break;
     case 8: l->flags = 4u; break;                         /* an unknown light flag */
     case 9: lt[spot].flags = IBPT_LIGHT_FLAG_TWO_SIDED; break; /* two-sided on a spot */
+    case 10: lt[spot].flags = IBPT_LIGHT_FLAG_NO_DIRECT_LE; break; /* no paths of one segment to drop */
     }
     ASSERT_EQ_INT(ibpt_scene_validate(copy, blob.len, &diag), IBPT_EFORMAT);
   }
