@@ -77,6 +77,8 @@ struct ibpt_device {
   uint32_t width, height;
   uint32_t launch_items; /* work-items in flight per launch */
   uint64_t busy_ns;      /* kernel time measured by event profiling */
+  ibpt_busy_span_t *spans; /* where finished pass kernels are recorded, or NULL */
+  size_t spans_cap, *spans_count;
   int (*cancel)(void *);
   void *cancel_user;
   int from_source;
@@ -686,8 +688,14 @@ static void add_busy(ibpt_device_t *d, cl_event ev) {
   cl_ulong t0 = 0, t1 = 0;
   if (clGetEventProfilingInfo(ev, CL_PROFILING_COMMAND_START, sizeof(t0), &t0, NULL) == CL_SUCCESS &&
       clGetEventProfilingInfo(ev, CL_PROFILING_COMMAND_END, sizeof(t1), &t1, NULL) == CL_SUCCESS &&
-      t1 > t0)
+      t1 > t0) {
     d->busy_ns += t1 - t0;
+    if (d->spans && *d->spans_count < d->spans_cap) {
+      d->spans[*d->spans_count].start_ns = t0;
+      d->spans[*d->spans_count].end_ns = t1;
+      ++*d->spans_count;
+    }
+  }
 }
 
 /* Waits for a launch, counts its time and releases it. */
@@ -845,6 +853,13 @@ void ibpt_device_set_cancel(ibpt_device_t *d, int (*fn)(void *), void *user) {
 }
 
 double ibpt_device_busy_seconds(const ibpt_device_t *d) { return 1e-9 * (double)d->busy_ns; }
+
+void ibpt_device_record_spans(ibpt_device_t *d, ibpt_busy_span_t *spans, size_t cap,
+                              size_t *count) {
+  d->spans = spans && count ? spans : NULL;
+  d->spans_cap = d->spans ? cap : 0;
+  d->spans_count = d->spans ? count : NULL;
+}
 
 int ibpt_device_memory(ibpt_device_t *d, uint64_t *private_pt, uint64_t *private_lt,
                        uint64_t *buffers) {

@@ -191,6 +191,23 @@ void ibpt_device_set_cancel(ibpt_device_t *dev, int (*fn)(void *), void *user);
  * (event profiling): the kernel-busy time of the render benchmark. */
 double ibpt_device_busy_seconds(const ibpt_device_t *dev);
 
+/* One pass kernel's run, on the device's profiling clock (ns). */
+typedef struct {
+  uint64_t start_ns, end_ns;
+} ibpt_busy_span_t;
+
+/*
+ * From now on, every pass kernel that finishes on `dev` is appended to
+ * spans[*count] (then ++*count) while *count < cap; later ones count
+ * only toward ibpt_device_busy_seconds. The caller owns both arrays and
+ * keeps them until it calls this again with spans NULL (which stops the
+ * recording); it reads them only while no pass runs on the device. The
+ * render benchmark's kernel-busy union over devices that share one
+ * clock (PoCL's devices of one process) comes from these.
+ */
+void ibpt_device_record_spans(ibpt_device_t *dev, ibpt_busy_span_t *spans, size_t cap,
+                              size_t *count);
+
 /*
  * Test hook: traces `n` rays (6 floats each: origin, direction) against
  * the uploaded scene; writes hit distances (-1 for a miss) and primitive
