@@ -21,6 +21,17 @@
 /* Chunks a small sample-limited render is cut into at least: enough for
  * 2-4 devices to share it. */
 #define MIN_CHUNKS 4u
+/* Paths a chunk keeps at least where a small render is cut into
+ * MIN_CHUNKS: about one device launch (IBPT_LAUNCH_PATHS_MIN in
+ * device.c). Each chunk pays fixed costs around its launches (clearing
+ * the sums, the reduction, the readback, the host merge, the device
+ * thread's wake-up: 0.2-15 ms on this loaded 2-core machine), which a
+ * chunk of a few thousand paths does not cover (a 64x64 render of 16 spp
+ * in four chunks kept its PoCL device busy 87-96% of its wall time, as
+ * one chunk 95-100%: bench/results/render-vm.md), and on a GPU a launch
+ * of so few work-items leaves most of the chip idle. A render of fewer
+ * paths is one chunk. */
+#define CHUNK_PATHS_MIN (1u << 18)
 
 typedef struct {
   pthread_mutex_t lock;
@@ -273,20 +284,26 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
                                   : (uint32_t)((PATHS_PER_LAUNCH + pixels - 1) / pixels);
   st.target = opts->spp ? opts->spp : UINT64_MAX;
   st.total_cap = UINT64_MAX;
-  /* A sample-limited render of fewer than MIN_CHUNKS chunks is cut into
-   * that many, so that every device gets a share; the same cut for any
-   * number of devices, so that the image does not depend on it. */
-  if (!opts->chunk_spp && opts->spp && st.launch_spp * (uint64_t)MIN_CHUNKS > opts->spp)
-    st.launch_spp = (opts->spp + MIN_CHUNKS - 1) / MIN_CHUNKS;
   st.use[IBPT_TECH_PT] = opts->technique != IBPT_TECHNIQUE_LT;
   st.use[IBPT_TECH_LT] = opts->technique != IBPT_TECHNIQUE_PT;
+  int auto_ratio = opts->ratio_auto && st.use[0] && st.use[1];
+  /* A sample-limited render of fewer than MIN_CHUNKS chunks is cut into
+   * that many, so that every device gets a share, but into chunks of no
+   * fewer than CHUNK_PATHS_MIN paths (--ratio auto keeps its cut: it
+   * steers the split chunk by chunk); the same cut for any number of
+   * devices, so that the image does not depend on it. */
+  if (!opts->chunk_spp && opts->spp && st.launch_spp * (uint64_t)MIN_CHUNKS > opts->spp) {
+    st.launch_spp = (opts->spp + MIN_CHUNKS - 1) / MIN_CHUNKS;
+    uint32_t floor_spp = (uint32_t)((CHUNK_PATHS_MIN + pixels - 1) / pixels);
+    if (!auto_ratio && st.launch_spp < floor_spp)
+      st.launch_spp = floor_spp < opts->spp ? floor_spp : opts->spp;
+  }
   st.result = result;
   result->width = st.width;
   result->height = st.height;
   result->pt_sum = calloc(pixels * 3, sizeof(double));
   result->lt_sum = calloc(pixels * 3, sizeof(double));
   st.share_pt = 0.5;
-  int auto_ratio = opts->ratio_auto && st.use[0] && st.use[1];
   for (int t = 0; t < 2 && auto_ratio; t++) st.lum_sq[t] = calloc(pixels, sizeof(double));
   if (auto_ratio && opts->spp) {
     /* 2N passes in all; the share's clamp keeps either technique from

@@ -520,21 +520,35 @@ static double quadrant_base(double x, double z) {
   return srgb_linear(bytes[row < 0.5 ? 0 : 1][u < 0.5 ? 0 : 1]);
 }
 
+/* test_determinism's renders: PT, 32 spp in chunks of 8, so that two
+ * devices share them (a render this small is one chunk by default). */
+static int render_det(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob, uint32_t seed,
+                      ibpt_render_result_t *r) {
+  ibpt_render_opts_t o = {0};
+  o.technique = IBPT_TECHNIQUE_PT;
+  o.spp = 32;
+  o.seed = seed;
+  o.rr_depth_override = UINT32_MAX;
+  o.chunk_spp = 8;
+  ibpt_diag_t diag = {{0}};
+  return ibpt_render_local(devs, ndev, blob->base, blob->len, &o, r, &diag);
+}
+
 static void test_determinism(ibpt_device_t **devs, int ndev) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   ibpt_buf_t blob;
   ASSERT_EQ_INT(load_blob(path, 64, 64, &blob), 0);
   ibpt_render_result_t a, b, c, other;
-  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_TECHNIQUE_PT, 32, 5, &a), 0);
-  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_TECHNIQUE_PT, 32, 5, &b), 0);
+  ASSERT_EQ_INT(render_det(devs, 1, &blob, 5, &a), 0);
+  ASSERT_EQ_INT(render_det(devs, 1, &blob, 5, &b), 0);
   size_t n = (size_t)a.width * a.height * 3;
   ASSERT(memcmp(a.pt_sum, b.pt_sum, n * sizeof(double)) == 0);
   printf("determinism: same seed, same device: identical sums\n");
-  ASSERT_EQ_INT(render_blob(devs, 1, &blob, IBPT_TECHNIQUE_PT, 32, 6, &other), 0);
+  ASSERT_EQ_INT(render_det(devs, 1, &blob, 6, &other), 0);
   ASSERT(memcmp(a.pt_sum, other.pt_sum, n * sizeof(double)) != 0);
   ASSERT(ndev >= 2);
-  ASSERT_EQ_INT(render_blob(devs, 2, &blob, IBPT_TECHNIQUE_PT, 32, 5, &c), 0);
+  ASSERT_EQ_INT(render_det(devs, 2, &blob, 5, &c), 0);
   ASSERT_EQ_INT(c.spp_pt, 32);
   double max_rel = 0;
   for (size_t i = 0; i < n; i++) {
@@ -549,6 +563,62 @@ static void test_determinism(ibpt_device_t **devs, int ndev) {
   ibpt_render_result_free(&c);
   ibpt_render_result_free(&other);
   free(blob.base);
+}
+
+/* Pass launches of one PT render of `spp` at the blob's size on `ndev`
+ * devices, with the default chunks and launch sizes. */
+static size_t render_launches(ibpt_device_t **devs, int ndev, const ibpt_buf_t *blob,
+                              uint32_t spp) {
+  enum { SPANS = 64 };
+  ibpt_busy_span_t spans[2][SPANS];
+  size_t count[2] = {0, 0};
+  for (int i = 0; i < ndev; i++) ibpt_device_record_spans(devs[i], spans[i], SPANS, &count[i]);
+  ibpt_render_result_t r;
+  ASSERT_EQ_INT(render_blob(devs, ndev, blob, IBPT_TECHNIQUE_PT, spp, 3, &r), 0);
+  ASSERT_EQ_INT(r.spp_pt, spp);
+  ibpt_render_result_free(&r);
+  for (int i = 0; i < ndev; i++) {
+    ibpt_device_record_spans(devs[i], NULL, 0, NULL);
+    for (size_t k = 0; k < count[i]; k++) ASSERT(spans[i][k].end_ns > spans[i][k].start_ns);
+  }
+  return count[0] + count[1];
+}
+
+/*
+ * Issue 11, work not tied to pixels: a small sample-limited render is not
+ * cut into chunks of fewer paths than about one device launch (2^18).
+ * 64x64 at 16 spp (65536 paths) is one chunk, one launch of the default
+ * size, on one or two devices; it was four chunks of 16384 paths, each
+ * paying its fixed costs (clearing, reduction, readback, merge, the
+ * device thread's wake-up) and on a GPU each a launch far below what
+ * the device wants in flight. A larger render still splits: 128x128 at
+ * 32 spp (2^19 paths) is two chunks of 2^18, one launch each.
+ */
+static void test_small_render_chunks(ibpt_device_t **devs, int ndev) {
+  char path[1024];
+  snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
+  ibpt_buf_t small, big;
+  ASSERT_EQ_INT(load_blob(path, 64, 64, &small), 0);
+  ASSERT_EQ_INT(load_blob(path, 128, 128, &big), 0);
+  uint32_t lanes, steps;
+  ibpt_device_launch_shape(devs[0], 64 * 64, 16, &lanes, &steps);
+  /* The default launch takes the whole 16 spp at once. */
+  ASSERT((uint64_t)lanes * steps >= 16);
+  size_t one = render_launches(devs, 1, &small, 16);
+  printf("small render: 64x64 at 16 spp, one device: %zu launch(es)\n", one);
+  ASSERT_EQ_INT(one, 1);
+  if (ndev >= 2) {
+    size_t two = render_launches(devs, 2, &small, 16);
+    printf("small render: 64x64 at 16 spp, two devices: %zu launch(es)\n", two);
+    ASSERT_EQ_INT(two, 1);
+  }
+  ibpt_device_launch_shape(devs[0], 128 * 128, 16, &lanes, &steps);
+  ASSERT((uint64_t)lanes * steps >= 16);
+  size_t split = render_launches(devs, 1, &big, 32);
+  printf("render of 2^19 paths: 128x128 at 32 spp: %zu launches\n", split);
+  ASSERT_EQ_INT(split, 2);
+  free(small.base);
+  free(big.base);
 }
 
 /* Per-pixel tolerance of test_launch_size_independence, relative to the
@@ -793,9 +863,10 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   free(film);
 
   ibpt_render_result_t off, on, on2, two;
-  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, 0, &off), 0);
-  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, K, &on), 0);
-  ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, K, &on2), 0);
+  /* Chunks of 8 spp, so that two devices share the samples below. */
+  render_shaped_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 0, 8, 0, &off);
+  render_shaped_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 0, 8, K, &on);
+  render_shaped_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 0, 8, K, &on2);
   ASSERT_EQ_INT(on.spp_pt, 32);
   ASSERT_EQ_INT(on.spp_lt, 32);
   size_t n = (size_t)np * 3;
@@ -814,7 +885,8 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
          changed, boosted);
   ASSERT(changed > boosted * 9 / 10);
   if (ndev >= 2) {
-    ASSERT_EQ_INT(render_blob_boost(devs, 2, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, K, &two), 0);
+    /* Chunks of 8 (as above): the two devices share the samples. */
+    render_shaped_boost(devs, 2, &blob, IBPT_TECHNIQUE_IBPT, 0, 8, K, &two);
     double peak;
     double dpt = max_pixel_diff(on.pt_sum, two.pt_sum, n, &peak);
     double dlt = max_pixel_diff(on.lt_sum, two.lt_sum, n, &peak);
@@ -1030,6 +1102,7 @@ int main(void) {
   }
   test_texture_transform();
   test_determinism(devs, ndev);
+  test_small_render_chunks(devs, ndev);
   test_launch_size_independence(devs, ndev);
   test_pt_map(devs, ndev);
   test_specular_first(devs, ndev);

@@ -60,10 +60,11 @@ expect 0 'warning: .*no light' "$render" "$dir/dark.json" --out "$dir/dark.exr" 
 grep -q 'no light' "$dir/err" && fail "a lit scene got the no-light warning"
 
 # The bar on a terminal (script gives a pty): every update of a render of
-# 64 + 64 passes in chunks of 16, alternating PT and LT, so PT reaches 64
-# while LT is at 48. No 100% before both are at 64.
+# 512 + 512 passes in chunks of 256 (2^18 paths: a smaller render is not
+# cut finer), alternating PT and LT, so PT reaches 512 while LT is at
+# 256. No 100% before both are at 512.
 if command -v script >/dev/null; then
-  script -qec "$render $scene --out $dir/bar.exr --width 32 --height 32 --spp 64 --ratio 1:1" /dev/null \
+  script -qec "$render $scene --out $dir/bar.exr --width 32 --height 32 --spp 512 --ratio 1:1" /dev/null \
     >"$dir/tty" 2>&1 </dev/null || fail "the render on a pty failed: $(tail -c 300 "$dir/tty")"
   tr '\r' '\n' <"$dir/tty" | grep -E '^\[[#-]+\] +[0-9]+%' >"$dir/bars"
   [ "$(wc -l <"$dir/bars")" -ge 4 ] || fail "too few progress updates: $(cat "$dir/bars")"
@@ -71,11 +72,11 @@ if command -v script >/dev/null; then
     pc=$(sed -E 's/^\[[#-]+\] +([0-9]+)%.*/\1/' <<<"$line")
     pt=$(sed -E 's/.* pt ([0-9]+) .*/\1/' <<<"$line")
     lt=$(sed -E 's/.* lt ([0-9]+) spp.*/\1/' <<<"$line")
-    if [ "$pc" -ge 100 ] && { [ "$pt" -lt 64 ] || [ "$lt" -lt 64 ]; }; then
-      fail "the bar reads $pc% with pt $pt lt $lt of 64: $line"
+    if [ "$pc" -ge 100 ] && { [ "$pt" -lt 512 ] || [ "$lt" -lt 512 ]; }; then
+      fail "the bar reads $pc% with pt $pt lt $lt of 512: $line"
     fi
   done <"$dir/bars"
-  tail -n 1 "$dir/bars" | grep -q ' 100%  pt 64  lt 64 spp' || fail "the last update is not 100%: $(tail -n 1 "$dir/bars")"
+  tail -n 1 "$dir/bars" | grep -q ' 100%  pt 512  lt 512 spp' || fail "the last update is not 100%: $(tail -n 1 "$dir/bars")"
 else
   echo "script(1) missing: the terminal bar is not checked"
 fi
