@@ -440,23 +440,36 @@ int main(int argc, char **argv) {
     if (small >= 0 && big >= 0) {
       printf("\nIssue 11's criteria on the medians (64x64 against 256x256 per pixel-sample by wall "
              "time, and by CPU time; kernel busy at 256x256 above 90%%):\n\n");
+      int rows_n = 0, wall_ok = 0, cpu_ok = 0, busy_ok = 0, overlap = 0;
       for (int a = 0; a < nscenes; a++)
         for (int t = 0; t < 3; t++)
           for (int n = 1; n <= nopen; n++) {
             size_t ks = (((size_t)a * nsizes + small) * 3 + t) * 2 + n - 1;
             size_t kb = (((size_t)a * nsizes + big) * 3 + t) * 2 + n - 1;
             if (!done[ks] || !done[kb]) continue;
-            double ms = ROW_STAT(rows[ks], rounds, rate).med;
-            double mb = ROW_STAT(rows[kb], rounds, rate).med;
+            stat_t ws = ROW_STAT(rows[ks], rounds, rate), wb = ROW_STAT(rows[kb], rounds, rate);
             double cs = ROW_STAT(rows[ks], rounds, per_cpu).med;
             double cb = ROW_STAT(rows[kb], rounds, per_cpu).med;
             double bb = ROW_STAT(rows[kb], rounds, busy).med;
-            printf("- %s %s, %d device%s: 64x64 / 256x256 = %.2f by wall time (%s), %.2f by CPU "
-                   "time; kernel busy at 256x256 %.0f%% (%s)\n",
-                   names[a], tnames[t], n, n > 1 ? "s" : "", ms / mb,
-                   ms >= mb ? "holds" : "fails", cs / cb, 100 * bb,
+            /* The two sizes' ranges over the rounds overlap: the medians'
+             * order is within the load's noise. */
+            int within = ws.lo <= wb.hi && wb.lo <= ws.hi;
+            rows_n++;
+            wall_ok += ws.med >= wb.med;
+            cpu_ok += cs >= cb;
+            busy_ok += bb > 0.9;
+            overlap += within;
+            printf("- %s %s, %d device%s: 64x64 / 256x256 = %.2f by wall time (%s%s), %.2f by CPU "
+                   "time (%s); kernel busy at 256x256 %.0f%% (%s)\n",
+                   names[a], tnames[t], n, n > 1 ? "s" : "", ws.med / wb.med,
+                   ws.med >= wb.med ? "holds" : "fails", within ? ", ranges overlap" : "",
+                   cs / cb, cs >= cb ? "holds" : "fails", 100 * bb,
                    bb > 0.9 ? "holds" : bb < 0 ? "no common clock" : "fails");
           }
+      printf("\nIn all: 64x64 no slower per pixel-sample than 256x256 in %d of %d rows by wall time "
+             "(the rounds' ranges of the two sizes overlap in %d), in %d of %d by CPU time; kernel "
+             "busy above 90%% at 256x256 in %d of %d.\n",
+             wall_ok, rows_n, overlap, cpu_ok, rows_n, busy_ok, rows_n);
     }
   }
   for (int i = 0; i < nscenes * nsizes; i++) free(blobs[i].base);

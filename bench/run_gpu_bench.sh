@@ -1,13 +1,18 @@
 #!/usr/bin/env bash
 # One command for a machine with a GPU: builds (Release), lists the OpenCL
 # devices, runs the render benchmark on the first device at 64x64, 256x256
-# and 1920x1080 for pt, lt and ibpt (cornell-glass), the furnace test and
-# the device tests, and prints one table; writes it to
+# and 1920x1080 for pt, lt and ibpt (cornell-glass), every size the same
+# PATHS paths (default 2^22: spp = PATHS / pixels, as
+# bench/run_render_bench.sh), ROUNDS rounds (default 3; medians, range,
+# kernel busy and issue 11's two criteria), the furnace test and the
+# device tests, and prints one table; writes it to
 # bench/results/gpu-<device>.md. Runs on PoCL as well (a dry run).
-# usage: bench/run_gpu_bench.sh [SPP]   (default 16 per technique)
+# usage: [PATHS=N] [ROUNDS=R] bench/run_gpu_bench.sh [SPP]   (SPP: the regeneration rows, default 16)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 spp=${1:-16}
+paths=${PATHS:-4194304}
+rounds=${ROUNDS:-3}
 shared=${IBPT_SHARED_DIR:-../shared}
 scene=$shared/scenes/cornell-glass.json
 [ -f "$scene" ] || scene=scenes/cornell-caustic.json
@@ -27,19 +32,18 @@ log=$(mktemp)
 {
   echo "# GPU benchmark, $(date -u +%Y-%m-%d)"
   echo
-  echo "Command: \`bench/run_gpu_bench.sh $spp\` (Release build, first OpenCL device, scene \`$(basename "$scene")\`)."
+  echo "Command: \`PATHS=$paths ROUNDS=$rounds bench/run_gpu_bench.sh $spp\` (Release build, first OpenCL device, scene \`$(basename "$scene")\`)."
   echo "Host: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores."
   echo
   echo '```'
   echo "$devices"
   echo '```'
   echo
-  for size in 64x64 256x256 1920x1080; do
-    echo "### $size"
-    echo
-    build-gpu/bench/render_bench --spp "$spp" --no-bvh --size "$size" --max-devices 1 "$scene"
-    echo
-  done
+  echo "### 64x64, 256x256 and 1920x1080, $paths paths per row"
+  echo
+  build-gpu/bench/render_bench --paths "$paths" --rounds "$rounds" --no-bvh \
+    --size 64x64,256x256,1920x1080 --max-devices 1 "$scene"
+  echo
   # Path regeneration (issue 11): the same render without and with it
   # (the GPU default is with it; bench/results/path-regen-vm.md has the model).
   for regen in 0 1; do
