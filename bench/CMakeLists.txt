@@ -37,3 +37,7 @@ add_executable(path_stats path_stats.c)
 target_compile_definitions(path_stats PRIVATE IBPT_MIS_RECORD)
 target_include_directories(path_stats PRIVATE ${CMAKE_SOURCE_DIR}/kernels ${CMAKE_SOURCE_DIR}/kernels/shared)
 target_link_libraries(path_stats PRIVATE ibpt_device ibpt_scene ibpt_image m)
+# Issue 11: each IBPT pass's variance per pixel and rays per sample by
+# multiplier map, for the MSE of any PT:LT split (bench/ratio_split.py).
+add_executable(ratio_split ratio_split.c)
+target_link_libraries(ratio_split PRIVATE ibpt_device ibpt_scene m)
