@@ -42,7 +42,8 @@
  * (IBPT's K, 1 off; default IBPT_PT_BOOST_DEFAULT), IBPT_CONV_SIZE=WxH
  * (another film size), IBPT_CONV_PREV=1 (also IBPT with the previous map
  * rule, K at every specular-first pixel: rows "N prev"; =S:C, S there and
- * C at the caustic class's pixels). The reference is cached in PREFIX-ref.bin; writes
+ * C at the caustic class's pixels; IBPT_CONV_TILES=1 in its place, IBPT
+ * with the tile rule of the split, --ratio tiles: rows "N tiles"). The reference is cached in PREFIX-ref.bin; writes
  * PREFIX.csv and PREFIX-mask.png (lt white, focus red, other caustic-class
  * pixels blue, the rest the dimmed reference); prints Markdown tables.
  */
@@ -55,6 +56,7 @@
 #include "bench_util.h"
 #include "ibpt/device.h"
 #include "ibpt/image.h"
+#include "ibpt/ratio.h"
 #include "ibpt/scene.h"
 
 /* A focus pixel is this many times brighter than the median diffuse-first
@@ -249,13 +251,21 @@ int main(int argc, char **argv) {
                      prev_c <= IBPT_PT_MAP_MAX
                  ? 3
                  : 2;
-  static const char *const var_name[3] = {"pt", "ibpt", "ibpt-prev"};
+  /* IBPT_CONV_TILES=1: the third variant is IBPT with the tile rule of
+   * the split (same map, same samples). */
+  const char *tiles_env = getenv("IBPT_CONV_TILES");
+  int tiles = tiles_env && !strcmp(tiles_env, "1") && ratio_auto;
+  if (tiles) nvar = 3;
+  const char *var_name[3] = {"pt", "ibpt", tiles ? "ibpt-tiles" : "ibpt-prev"};
+  const char *row_tag = tiles ? " tiles" : " prev";
   uint8_t *prev_map = malloc(npix);
   for (size_t i = 0; i < npix; i++)
     prev_map[i] = (uint8_t)(cls[i] == IBPT_PT_CLASS_DIFFUSE   ? 1
                             : cls[i] == IBPT_PT_CLASS_CAUSTIC ? prev_c
                                                               : prev_s);
-  if (nvar == 3)
+  if (nvar == 3 && tiles)
+    printf("ibpt-tiles (rows \"N tiles\"): the split by the tile rule (--ratio tiles)\n\n");
+  else if (nvar == 3)
     printf("ibpt-prev (rows \"N prev\"): map %u at specular-first pixels, %u at caustic-class ones\n\n",
            prev_s, prev_c);
   double *err[3] = {malloc(sizeof(double) * npix), malloc(sizeof(double) * npix),
@@ -275,9 +285,10 @@ int main(int argc, char **argv) {
       /* The previous rule renders the same samples as the new one. */
       o.seed = 1000 + 10 * k + (uint32_t)(t == 2 ? 1 : t);
       /* A caller's map is checked against pt_boost's largest multiplier. */
-      o.pt_boost = t == 0 ? 0 : t == 2 ? IBPT_PT_BOOST_MAX : boost;
-      o.pt_map = t == 2 ? prev_map : NULL;
+      o.pt_boost = t == 0 ? 0 : t == 2 && !tiles ? IBPT_PT_BOOST_MAX : boost;
+      o.pt_map = t == 2 && !tiles ? prev_map : NULL;
       o.ratio_auto = t > 0 && ratio_auto;
+      o.ratio_rule = t == 2 && tiles ? IBPT_RATIO_RULE_TILES : IBPT_RATIO_RULE_IMAGE;
       o.rr_depth_override = UINT32_MAX;
       if (ibpt_render_local(devs, nopen, blob.base, blob.len, &o, &r, &diag)) {
         fprintf(stderr, "render: %s\n", diag.msg);
@@ -304,7 +315,7 @@ int main(int argc, char **argv) {
       ibpt_render_result_free(&r);
     }
     for (int t = 1; t < nvar; t++) {
-      printf("| %u%s | %.2f | %.2f | %.2f |", spp, t == 2 ? " prev" : "", secs[0], secs[t],
+      printf("| %u%s | %.2f | %.2f | %.2f |", spp, t == 2 ? row_tag : "", secs[0], secs[t],
              rays[t] / rays[0]);
       for (int g = 0; g <= R_ALL; g++) printf(" %.4g / %.4g |", mse[0][g], mse[t][g]);
       for (int c = 0; c < 2; c++)

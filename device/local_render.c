@@ -12,6 +12,7 @@
 #include <time.h>
 
 #include "ibpt/device.h"
+#include "ibpt/ratio.h"
 
 /* Paths per chunk handed to a device (which cuts it into launches of its
  * own size, summing on the device): about half a second on a 2-core CPU;
@@ -38,6 +39,7 @@ typedef struct {
   uint64_t chunks[2];
   double chunk_seconds[2];
   double *lum_sq[2];
+  double *tile_var[2]; /* --ratio tiles: per tile, the variance summed over its pixels */
   double share_pt;
   double busy[2]; /* device seconds of each technique's merged chunks (progress) */
   double start, deadline;
@@ -142,7 +144,9 @@ static int next_launch(render_state_t *st, uint32_t *tech, uint32_t *begin, uint
  * share_pt. The MIS weights stay at n_pt = n_lt = 1 throughout, so every
  * sample is an unbiased estimate of its technique's weighted part, and
  * the count-aware merge (sum / count per technique) of any counts adds
- * up to the image.
+ * up to the image. With --ratio tiles (IBPT_RATIO_RULE_TILES) the same
+ * spread is summed per 8x8 tile instead and ibpt_ratio_share_tiles
+ * weighs every tile once (include/ibpt/ratio.h).
  */
 static void ratio_update(render_state_t *st, int t, const float *film, uint32_t count,
                          double seconds) {
@@ -155,19 +159,28 @@ static void ratio_update(render_state_t *st, int t, const float *film, uint32_t 
     st->lum_sq[t][i] += y * y / count;
   }
   if (st->chunks[0] < RATIO_MIN_CHUNKS || st->chunks[1] < RATIO_MIN_CHUNKS) return;
-  double sd[2];
+  double v[2], c[2];
+  size_t tx = (st->width + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE;
+  size_t ntiles = tx * ((st->height + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE);
+  int tiles = st->opts->ratio_rule == IBPT_RATIO_RULE_TILES && st->tile_var[0];
   for (int k = 0; k < 2; k++) {
     const double *sum = k == IBPT_TECH_PT ? st->result->pt_sum : st->result->lt_sum;
-    double n = (double)(k == IBPT_TECH_PT ? st->result->spp_pt : st->result->spp_lt), v = 0;
+    double n = (double)(k == IBPT_TECH_PT ? st->result->spp_pt : st->result->spp_lt);
+    double dof = (double)(st->chunks[k] - 1);
+    v[k] = 0;
+    if (tiles) memset(st->tile_var[k], 0, ntiles * sizeof(double));
     for (size_t i = 0; i < pixels; i++) {
       double y = 0.2126 * sum[3 * i] + 0.7152 * sum[3 * i + 1] + 0.0722 * sum[3 * i + 2];
-      v += st->lum_sq[k][i] - y * y / n;
+      double d = st->lum_sq[k][i] - y * y / n;
+      v[k] += d;
+      if (tiles) st->tile_var[k][(i / st->width / IBPT_RATIO_TILE) * tx + (i % st->width) / IBPT_RATIO_TILE] += d / dof;
     }
-    v = v > 0 ? v / (double)(st->chunks[k] - 1) : 0;
-    sd[k] = sqrt(v * cost_per_sample(st, k));
+    v[k] = v[k] > 0 ? v[k] / dof : 0;
+    c[k] = cost_per_sample(st, k);
   }
-  if (sd[0] + sd[1] > 0) {
-    double share = sd[0] / (sd[0] + sd[1]);
+  if (v[0] + v[1] > 0) {
+    double share = tiles ? ibpt_ratio_share_tiles(st->tile_var[0], st->tile_var[1], ntiles, c[0], c[1])
+                         : ibpt_ratio_share_image(v[0], v[1], c[0], c[1]);
     st->share_pt = share < RATIO_SHARE_MIN ? RATIO_SHARE_MIN
                    : share > 1 - RATIO_SHARE_MIN ? 1 - RATIO_SHARE_MIN : share;
   }
@@ -287,7 +300,11 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   result->lt_sum = calloc(pixels * 3, sizeof(double));
   st.share_pt = 0.5;
   int auto_ratio = opts->ratio_auto && st.use[0] && st.use[1];
+  size_t ntiles = ((st.width + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE) *
+                  ((st.height + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE);
+  int tiles = auto_ratio && opts->ratio_rule == IBPT_RATIO_RULE_TILES;
   for (int t = 0; t < 2 && auto_ratio; t++) st.lum_sq[t] = calloc(pixels, sizeof(double));
+  for (int t = 0; t < 2 && tiles; t++) st.tile_var[t] = calloc(ntiles, sizeof(double));
   if (auto_ratio && opts->spp) {
     /* 2N passes in all; the share's clamp keeps either technique from
      * taking nearly all of them. */
@@ -297,9 +314,11 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   device_thread_t *dts = calloc((size_t)num_devs, sizeof(*dts));
   pthread_t *threads = calloc((size_t)num_devs, sizeof(*threads));
   if (!result->pt_sum || !result->lt_sum || !dts || !threads ||
-      (auto_ratio && (!st.lum_sq[0] || !st.lum_sq[1]))) {
+      (auto_ratio && (!st.lum_sq[0] || !st.lum_sq[1])) || (tiles && (!st.tile_var[0] || !st.tile_var[1]))) {
     free(st.lum_sq[0]);
     free(st.lum_sq[1]);
+    free(st.tile_var[0]);
+    free(st.tile_var[1]);
     free(dts);
     free(threads);
     ibpt_render_result_free(result);
@@ -329,6 +348,8 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
     free(map);
     free(st.lum_sq[0]);
     free(st.lum_sq[1]);
+    free(st.tile_var[0]);
+    free(st.tile_var[1]);
     free(dts);
     free(threads);
     ibpt_render_result_free(result);
@@ -352,6 +373,8 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   result->share_pt = st.share_pt;
   free(st.lum_sq[0]);
   free(st.lum_sq[1]);
+  free(st.tile_var[0]);
+  free(st.tile_var[1]);
   free(dts);
   free(threads);
   if (started == 0 && !st.error)

@@ -13,6 +13,7 @@
 #include "ibpt/image.h"
 #include "ibpt/opts.h"
 #include "ibpt/progress.h"
+#include "ibpt/ratio.h"
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
 
@@ -50,8 +51,9 @@ static const ibpt_opt_t render_opts[O_COUNT] = {
     [O_SPP] = {"--spp", NULL, "N", "samples per pixel of each technique (default " STR(DEFAULT_SPP) "\n"
                                    "when no --time is given)"},
     [O_TIME] = {"--time", NULL, "SECONDS", "stop after this long (with --spp: whichever first)"},
-    [O_RATIO] = {"--ratio", NULL, "auto|1:1", "ibpt: PT:LT split, auto (default) from measured cost\n"
-                                             "and variance (--spp N is then 2N passes in all)"},
+    [O_RATIO] = {"--ratio", NULL, "auto|tiles|1:1", "ibpt: PT:LT split, auto (default) from measured cost\n"
+                                             "and variance (--spp N is then 2N passes in all);\n"
+                                             "tiles: the same, every 8x8 tile's error weighed once"},
     [O_PT_BOOST] = {"--pt-boost", NULL, "K", "ibpt: K PT paths per sample at pixels that see a\n"
                                              "specular surface first (1..16, default 8; 1: off)"},
     [O_SEED] = {"--seed", NULL, "S", "job seed (default 1)"},
@@ -242,8 +244,8 @@ int main(int argc, char **argv) {
     fprintf(stderr, "ibpt-render: --technique must be pt, lt or ibpt, not %s\n", tech_name);
     return 2;
   }
-  if (strcmp(ratio_name, "auto") != 0 && strcmp(ratio_name, "1:1") != 0) {
-    fprintf(stderr, "ibpt-render: --ratio must be auto or 1:1, not %s\n", ratio_name);
+  if (strcmp(ratio_name, "auto") != 0 && strcmp(ratio_name, "tiles") != 0 && strcmp(ratio_name, "1:1") != 0) {
+    fprintf(stderr, "ibpt-render: --ratio must be auto, tiles or 1:1, not %s\n", ratio_name);
     return 2;
   }
   /* As --help and `ibpt submit` say: the film is overridden whole (one
@@ -348,7 +350,8 @@ int main(int argc, char **argv) {
   ibpt_render_opts_t opts = {0};
   opts.technique = tech;
   opts.spp = spp;
-  opts.ratio_auto = tech == IBPT_TECHNIQUE_IBPT && !strcmp(ratio_name, "auto");
+  opts.ratio_auto = tech == IBPT_TECHNIQUE_IBPT && strcmp(ratio_name, "1:1") != 0;
+  opts.ratio_rule = !strcmp(ratio_name, "tiles") ? IBPT_RATIO_RULE_TILES : IBPT_RATIO_RULE_IMAGE;
   opts.time_limit = time_limit;
   opts.pt_boost = tech == IBPT_TECHNIQUE_IBPT ? pt_boost : 1;
   opts.seed = seed;
@@ -425,7 +428,7 @@ int main(int argc, char **argv) {
            res.seconds > 0 ? paths / res.seconds : 0.0,
            res.seconds > 0 ? (double)res.rays / res.seconds : 0.0);
   if (rc == 0 && opts.ratio_auto)
-    printf("ratio auto: PT got %.0f%% of the device time at the end\n", 100.0 * res.share_pt);
+    printf("ratio %s: PT got %.0f%% of the device time at the end\n", ratio_name, 100.0 * res.share_pt);
   if (res.dropped) fprintf(stderr, "warning: %llu non-finite samples dropped\n",
                            (unsigned long long)res.dropped);
   free(rgb);

@@ -15,6 +15,7 @@
 
 #include "ibpt/scene.h"
 #include "ibpt/device.h"
+#include "ibpt/ratio.h"
 #include "camera/camera.h"
 #include "integrator/surface.h"
 #include "ratio_ref.h"
@@ -911,11 +912,87 @@ static void test_specular_first(ibpt_device_t **devs, int ndev) {
   free(blob.base);
 }
 
-/* --ratio auto: the split follows the measured variance and cost, the MIS
- * weights stay at 1:1, so the furnace is still 1 (within TOL_SE over
- * BATCHES independent renders), every render spends exactly 2N passes,
+/* The tile rule (ibpt_ratio_share_tiles) on synthetic per-tile variances
+ * and costs: (a) identical tiles give the image rule's share; (b) on
+ * random tiles (black ones, PT-only and LT-only ones among them) the
+ * share is the minimum of its objective, the mean over tiles of MSE_b(s) /
+ * MSE_b(s_b), against a grid of 10^4 shares; (c) each tile counts once:
+ * scaling one tile's variances by 10^6 leaves the share as it was, and
+ * one PT-only firefly tile among 99 tiles at 0.3 does not move it past
+ * 0.35, where the image rule on the summed variances goes above 0.9. */
+static double tile_objective(const double *vp, const double *vl, int n, double cp, double cl, double s) {
+  double f = 0;
+  for (int b = 0; b < n; b++) {
+    double u = sqrt(vp[b] * cp), w = sqrt(vl[b] * cl);
+    if (u + w > 0) f += (u * u / s + w * w / (1 - s)) / ((u + w) * (u + w));
+  }
+  return f;
+}
+
+static void test_ratio_rule_tiles(void) {
+  enum { N = 100 };
+  double vp[N], vl[N], cp = 2.3e-3, cl = 1.1e-3;
+  for (int b = 0; b < N; b++) {
+    vp[b] = 0.7;
+    vl[b] = 3.1;
+  }
+  double s = ibpt_ratio_share_tiles(vp, vl, N, cp, cl), want = ibpt_ratio_share_image(0.7, 3.1, cp, cl);
+  printf("ratio tiles: identical tiles %.6f, the image rule %.6f\n", s, want);
+  ASSERT_NEAR(s, want, 1e-12);
+  uint64_t rng = 12345;
+  for (int b = 0; b < N; b++) {
+    rng = rng * 6364136223846793005ull + 1442695040888963407ull;
+    double x = (double)(rng >> 11) / 9007199254740992.0;
+    rng = rng * 6364136223846793005ull + 1442695040888963407ull;
+    double y = (double)(rng >> 11) / 9007199254740992.0;
+    vp[b] = pow(10.0, 6 * x - 3);
+    vl[b] = pow(10.0, 6 * y - 3);
+    if (b % 17 == 0) vl[b] = 0; /* PT only */
+    if (b % 23 == 0) vp[b] = 0; /* LT only */
+    if (b == 50) vp[b] = vl[b] = 0; /* black */
+  }
+  s = ibpt_ratio_share_tiles(vp, vl, N, cp, cl);
+  double fs = tile_objective(vp, vl, N, cp, cl, s), best = 1e300, at = 0;
+  for (int k = 1; k < 10000; k++) {
+    double f = tile_objective(vp, vl, N, cp, cl, k / 1e4);
+    if (f < best) {
+      best = f;
+      at = k / 1e4;
+    }
+  }
+  printf("ratio tiles: random tiles %.4f (objective %.9g), the grid's least %.4f (%.9g)\n", s, fs, at, best);
+  ASSERT(fs <= best * (1 + 1e-12));
+  ASSERT(fabs(s - at) <= 1e-4);
+  vp[7] *= 1e6;
+  vl[7] *= 1e6;
+  double s2 = ibpt_ratio_share_tiles(vp, vl, N, cp, cl);
+  printf("ratio tiles: one tile 10^6 x brighter in variance %.6f (was %.6f)\n", s2, s);
+  ASSERT_NEAR(s2, s, 1e-12);
+  double sum_p = 0, sum_l = 0;
+  for (int b = 0; b < N; b++) {
+    /* 99 tiles whose own split is 0.3, one PT-only firefly tile */
+    double u = 0.3, w = 0.7;
+    vp[b] = b ? u * u / cp : 1e4 / cp;
+    vl[b] = b ? w * w / cl : 0;
+    sum_p += vp[b];
+    sum_l += vl[b];
+  }
+  s = ibpt_ratio_share_tiles(vp, vl, N, cp, cl);
+  want = ibpt_ratio_share_image(sum_p, sum_l, cp, cl);
+  printf("ratio tiles: 99 tiles at 0.3 and a PT-only firefly tile: %.4f; the image rule %.4f\n", s, want);
+  ASSERT(s > 0.3 && s < 0.35);
+  ASSERT(want > 0.9);
+  /* no variance at all: 1:1 */
+  for (int b = 0; b < N; b++) vp[b] = vl[b] = 0;
+  ASSERT_NEAR(ibpt_ratio_share_tiles(vp, vl, N, cp, cl), 0.5, 0);
+}
+
+/* --ratio auto (and --ratio tiles, `rule`): the split follows the
+ * measured variance and cost, the MIS weights stay at 1:1, so the image
+ * is still unbiased (its mean within TOL_SE over BATCHES independent
+ * renders of the 1:1 reference's), every render spends exactly 2N passes,
  * and the split moved off 1:1. */
-static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev) {
+static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev, int rule) {
   char path[1024];
   snprintf(path, sizeof(path), "%s/scenes/cornell-caustic.json", test_source_dir());
   ibpt_buf_t blob;
@@ -937,6 +1014,7 @@ static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev) {
     o.rr_depth_override = UINT32_MAX;
     o.chunk_spp = 1;
     o.ratio_auto = 1;
+    o.ratio_rule = rule;
     ibpt_render_result_t r;
     ibpt_diag_t diag = {{0}};
     ASSERT_EQ_INT(ibpt_render_local(devs, ndev, blob.base, blob.len, &o, &r, &diag), 0);
@@ -954,8 +1032,8 @@ static void test_ratio_auto_unbiased(ibpt_device_t **devs, int ndev) {
   /* The 1:1 reference has 2048 spp against 16: its own error is small
    * next to se, but add it anyway (an eighth of a batch's, as spread). */
   double z = (mean - ref_mean) / (se * sqrt(1.0 + 1.0 / 128));
-  printf("ratio auto: image mean %.5f +- %.5f against 1:1 %.5f (z = %.2f); split moved by up "
-         "to %.2f from 0.5\n", mean, se, ref_mean, z, moved);
+  printf("ratio %s: image mean %.5f +- %.5f against 1:1 %.5f (z = %.2f); split moved by up "
+         "to %.2f from 0.5\n", rule == IBPT_RATIO_RULE_TILES ? "tiles" : "auto", mean, se, ref_mean, z, moved);
   ASSERT(fabs(z) <= TOL_SE);
   ASSERT(se < 0.02 * ref_mean);
   ASSERT(moved > 0.01);
@@ -1022,18 +1100,22 @@ int main(void) {
    * with IBPT_FAULT_SLOW_PASS, a machine where one technique is slower). */
   const char *only = getenv("IBPT_TEST_ONLY");
   if (only && !strcmp(only, "ratio_auto")) {
-    test_ratio_auto_unbiased(devs, ndev);
+    test_ratio_rule_tiles();
+    test_ratio_auto_unbiased(devs, ndev, IBPT_RATIO_RULE_IMAGE);
+    test_ratio_auto_unbiased(devs, ndev, IBPT_RATIO_RULE_TILES);
     test_ratio_auto_short(devs, ndev);
     for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
     printf("test_render: the ratio auto checks passed\n");
     return 0;
   }
+  test_ratio_rule_tiles();
   test_texture_transform();
   test_determinism(devs, ndev);
   test_launch_size_independence(devs, ndev);
   test_pt_map(devs, ndev);
   test_specular_first(devs, ndev);
-  test_ratio_auto_unbiased(devs, ndev);
+  test_ratio_auto_unbiased(devs, ndev, IBPT_RATIO_RULE_IMAGE);
+  test_ratio_auto_unbiased(devs, ndev, IBPT_RATIO_RULE_TILES);
   test_ratio_auto_short(devs, ndev);
   test_furnace(devs, ndev, IBPT_TECHNIQUE_PT, "furnace.json", 4, 0.05);
   test_furnace(devs, ndev, IBPT_TECHNIQUE_PT, "pinhole-furnace.json", 4, 0.05);

@@ -241,6 +241,10 @@ typedef struct {
    * as measured while the render runs (README, ibpt-render --ratio); spp, when
    * given, still caps each technique. */
   int ratio_auto;
+  /* With ratio_auto, the rule of the split (include/ibpt/ratio.h):
+   * IBPT_RATIO_RULE_IMAGE (0, --ratio auto) or IBPT_RATIO_RULE_TILES
+   * (--ratio tiles). */
+  int ratio_rule;
   /* ibpt only: the per-pixel PT multiplier map's K (ibpt_pt_map_compute;
    * 0 or 1: none): a PT sample is K paths where the pixel sees a
    * specular surface first, weighted accordingly in both passes. */
