@@ -241,6 +241,15 @@ def main():
                 s = neyman(a, b, cp, cl)
                 best.append("%s %.2f at %.2f" % (r, ratio(a, b, p, cp, cl, cref, s), s))
             print("\nbest share per region (clamped to [0.1, 0.9]): " + ", ".join(best))
+            # The criteria together: the caustic region's best with the
+            # whole image at least 2x pt (issue 11), on a fine grid.
+            ok = [(ratio(*rs["caustic"], cp, cl, cref, k / 1000), k / 1000) for k in range(100, 901)
+                  if ratio(*rs["all"], cp, cl, cref, k / 1000) >= 2]
+            if ok:
+                c, s = max(ok)
+                print("caustic at its best with the whole image >= 2x: %.2f at share %.3f (whole %.2f, lt %.2f, focus %.2f, blocks worse %d)"
+                      % (c, s, ratio(*rs["all"], cp, cl, cref, s), ratio(*rs["lt"], cp, cl, cref, s),
+                         ratio(*rs["focus"], cp, cl, cref, s), worse_blocks(bl, cp, cl, cref, s)))
             for name, rule in RULES:
                 s = rule(d, m, cp, cl)
                 print("rule %s: share %.3f -> " % (name, s) +
