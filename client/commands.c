@@ -629,10 +629,11 @@ static const ibpt_opt_t submit_opts[S_COUNT] = {
                                    "64; 0 with --time: no sample target)"},
     [S_TIME] = {"--time", NULL, "S", "stop after S seconds (with --spp: whichever comes first)"},
     [S_TECH] = {"--technique", NULL, "T", "ibpt (default), pt or lt"},
-    [S_RATIO] = {"--ratio", NULL, "A:B|auto", "PT:LT sample ratio for ibpt, integers 1..1000 (default\n"
+    [S_RATIO] = {"--ratio", NULL, "A:B|auto|tiles", "PT:LT sample ratio for ibpt, integers 1..1000 (default\n"
                                              "1:1); the larger side gets --spp samples per pixel, the\n"
                                              "other proportionally fewer; auto: the daemon splits\n"
-                                             "2 x --spp by the techniques' measured variance and cost"},
+                                             "2 x --spp by the techniques' measured variance and cost;\n"
+                                             "tiles: the same, every 8x8 tile's error weighed once"},
     [S_PRIO] = {"--priority", NULL, "P", "integer in -1000000..1000000, higher runs first (default 0)"},
     [S_WIDTH] = {"--width", NULL, "W", "override the scene's film width (with --height)"},
     [S_HEIGHT] = {"--height", NULL, "H", "override the scene's film height (with --width)"},
@@ -686,13 +687,13 @@ static int submit_query(cli_t *c, const parsed_t *p, ibpt_query_t *q) {
     return bad_value(c, "--technique", tech, "ibpt, pt or lt");
   if (v[S_TECH]) ibpt_query_add(q, "technique", tech);
   if (v[S_RATIO]) {
-    int is_auto = !strcmp(v[S_RATIO], "auto");
+    int is_auto = !strcmp(v[S_RATIO], "auto") || !strcmp(v[S_RATIO], "tiles");
     if (!is_auto && ibpt_args_ratio(v[S_RATIO], &a, &b))
-      return bad_value(c, "--ratio", v[S_RATIO], "auto, or PT:LT, two integers from 1 to 1000");
+      return bad_value(c, "--ratio", v[S_RATIO], "auto, tiles, or PT:LT, two integers from 1 to 1000");
     if (tech_id != IBPT_TECHNIQUE_IBPT)
       return usage_error(c, "--ratio applies to --technique ibpt only");
     char r[32];
-    if (is_auto) snprintf(r, sizeof(r), "auto");
+    if (is_auto) snprintf(r, sizeof(r), "%s", v[S_RATIO]);
     else snprintf(r, sizeof(r), "%u:%u", a, b);
     ibpt_query_add(q, "ratio", r);
   }

@@ -14,6 +14,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/ratio.h"
 #include "internal.h"
 
 /*
@@ -283,11 +284,47 @@ uint32_t plan_count(const job_t *j, const device_t *dv, int t, uint32_t pool) {
  * The MIS weights stay at 1:1 and each pass is normalised by its own
  * count, so any split is unbiased; it changes only between assignments.
  */
+size_t plan_ratio_tiles(uint32_t width, uint32_t height) {
+  return (size_t)((width + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE) *
+         ((height + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE);
+}
+
+/* The tile of pixel i of a film `width` pixels wide. */
+static size_t ratio_tile_of(uint32_t width, size_t i) {
+  size_t tx = (width + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE;
+  return (i / width / IBPT_RATIO_TILE) * tx + (i % width) / IBPT_RATIO_TILE;
+}
+
+void plan_ratio_tiles_add(uint32_t width, uint32_t height, const float *rgb, uint32_t count,
+                          double *tiles) {
+  size_t pixels = (size_t)width * height;
+  for (size_t i = 0; i < pixels; i++) {
+    double y = 0.2126 * rgb[3 * i] + 0.7152 * rgb[3 * i + 1] + 0.0722 * rgb[3 * i + 2];
+    tiles[ratio_tile_of(width, i)] += y * y / (double)count;
+  }
+}
+
+/* ratio=tiles: the per-sample variance of each tile of technique t,
+ * into v (plan_ratio_tiles(j) doubles), by the formula of V_t over the
+ * tile's pixels. */
+static void ratio_tile_variances(const job_t *j, int t, double *v) {
+  size_t n = plan_ratio_tiles(j->width, j->height), pixels = (size_t)j->width * j->height;
+  for (size_t b = 0; b < n; b++) v[b] = j->auto_q_tile[t][b];
+  for (size_t i = 0; i < pixels; i++) {
+    const double *s = j->sum[t] + 3 * i;
+    double y = 0.2126 * s[0] + 0.7152 * s[1] + 0.0722 * s[2];
+    v[ratio_tile_of(j->width, i)] -= y * y / (double)j->merged[t];
+  }
+  for (size_t b = 0; b < n; b++) v[b] /= (double)(j->auto_results[t] - 1);
+}
+
 int plan_ratio_auto(job_t *j) {
   if (j->ratio_auto != 1 || (j->state != JOB_RUNNING && j->state != JOB_QUEUED)) return 0;
   double pixels = (double)j->width * (double)j->height, sd[2], cost[2];
+  int tiles = j->ratio_rule == IBPT_RATIO_RULE_TILES;
   for (int t = 0; t < 2; t++) {
     if (j->auto_results[t] < DAEMON_RATIO_MIN_RESULTS || !j->merged[t] || !(j->measured_paths[t] > 0)) return 0;
+    if (tiles && !j->auto_q_tile[t]) return 0;
     double yy = 0;
     for (size_t i = 0; i < (size_t)pixels; i++) {
       const double *s = j->sum[t] + 3 * i;
@@ -301,6 +338,15 @@ int plan_ratio_auto(job_t *j) {
     sd[t] = sqrt(j->auto_variance[t] * cost[t]);
   }
   double s = sd[0] + sd[1] > 0 ? sd[0] / (sd[0] + sd[1]) : 0.5;
+  if (tiles) {
+    size_t n = plan_ratio_tiles(j->width, j->height);
+    double *v = malloc(2 * n * sizeof(double));
+    if (!v) return 0; /* chosen at a later result */
+    ratio_tile_variances(j, 0, v);
+    ratio_tile_variances(j, 1, v + n);
+    s = ibpt_ratio_share_tiles(v, v + n, n, cost[0], cost[1]);
+    free(v);
+  }
   s = s < DAEMON_RATIO_SHARE_MIN ? DAEMON_RATIO_SHARE_MIN : s > 1 - DAEMON_RATIO_SHARE_MIN ? 1 - DAEMON_RATIO_SHARE_MIN : s;
   /* Samples in proportion to time over cost. */
   double f = (s / cost[0]) / (s / cost[0] + (1 - s) / cost[1]);

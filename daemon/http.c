@@ -23,6 +23,7 @@
 #include "ibpt/image.h"
 #include "ibpt/log.h"
 #include "ibpt/scene.h"
+#include "ibpt/ratio.h"
 #include "internal.h"
 #include "query.h"
 #include "ratelimit.h"
@@ -192,6 +193,7 @@ struct pending {
   uint32_t ratio[2], spp, seed;
   uint32_t pt_boost; /* pt_boost=: the PT multiplier map's K */
   int ratio_auto;
+  int ratio_rule; /* ratio=tiles: IBPT_RATIO_RULE_TILES */
   int32_t priority;
   double time_limit;
   uint32_t num_require; /* require=: tags a worker must have */
@@ -247,6 +249,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   if (j->ratio_auto) { /* ratio=auto: what it measured and chose (plan_ratio_auto) */
     cJSON *a = cJSON_AddObjectToObject(o, "ratio_auto");
     cJSON_AddBoolToObject(a, "chosen", j->ratio_auto == 2);
+    json_str(a, "rule", j->ratio_rule == IBPT_RATIO_RULE_TILES ? "tiles" : "image");
     cJSON_AddNumberToObject(a, "share_pt", j->ratio_auto == 2 ? j->auto_share_pt : 0.5);
     cJSON_AddNumberToObject(a, "variance_pt", j->auto_variance[0]);
     cJSON_AddNumberToObject(a, "variance_lt", j->auto_variance[1]);
@@ -724,6 +727,7 @@ static void submit_after(uv_work_t *w, int status) {
     free(p);
   } else {
     j->ratio_auto = p->ratio_auto;
+    j->ratio_rule = p->ratio_rule;
     j->pt_boost = p->pt_boost;
     j->num_require = p->num_require;
     memcpy(j->require, p->require, sizeof(j->require));
@@ -755,13 +759,14 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
     else
       return send_refusal(req, IBPT_EINVAL, "technique: must be pt, lt or ibpt, not \"%.32s\"", v);
   }
-  if ((v = query_find(&q, "ratio")) && !strcmp(v, "auto")) {
+  if ((v = query_find(&q, "ratio")) && (!strcmp(v, "auto") || !strcmp(v, "tiles"))) {
     if (p->technique != IBPT_TECHNIQUE_IBPT)
-      return send_refusal(req, IBPT_EINVAL, "ratio: auto needs technique ibpt");
+      return send_refusal(req, IBPT_EINVAL, "ratio: %s needs technique ibpt", v);
     p->ratio_auto = 1; /* MIS weights at 1:1, the split measured (plan_ratio_auto) */
+    p->ratio_rule = !strcmp(v, "tiles") ? IBPT_RATIO_RULE_TILES : IBPT_RATIO_RULE_IMAGE;
   } else if (v && parse_ratio(v, 1, 1000, p->ratio) != 0) {
     return send_refusal(req, IBPT_EINVAL,
-                        "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1");
+                        "ratio: must be auto, tiles or PT:LT with decimal integers 1..1000, e.g. 1:1");
   }
   /* ibpt's PT multiplier map, by default as ibpt-render's (README "Per-pixel
    * PT samples"); pt and lt never use one. */

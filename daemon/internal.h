@@ -246,6 +246,13 @@ struct job {
    * split (the scheduler's weights, `ratio` for fixed jobs) and PT's
    * share of device time chosen. */
   int ratio_auto;
+  /* ratio=tiles: the rule of the split (IBPT_RATIO_RULE_TILES,
+   * include/ibpt/ratio.h; 0 the image rule), and per technique and 8x8
+   * tile the sum over the results of (the tile's sum over its pixels of
+   * the luminance sum^2) / the result's count (plan_ratio_tiles_add);
+   * allocated at the first such result, freed with the job. */
+  int ratio_rule;
+  double *auto_q_tile[2];
   uint32_t auto_results[2];
   double auto_q[2];
   double split[2];
@@ -614,6 +621,16 @@ void plan_measured(job_t *j, device_t *dv, int t, uint32_t count, double seconds
  * same total, never below what is issued). Returns 1 when it chose (the
  * caller persists the job), else 0. */
 int plan_ratio_auto(job_t *j);
+/* ratio=tiles: the 8x8 tiles (IBPT_RATIO_TILE) of a film of width x
+ * height pixels. */
+size_t plan_ratio_tiles(uint32_t width, uint32_t height);
+/* ratio=tiles: adds a result's per-tile terms to `tiles`
+ * (plan_ratio_tiles(width, height) doubles): per tile, the sum over its
+ * pixels of the luminance of `rgb` (the result's film, 3 floats a pixel)
+ * squared, over the result's `count` samples per pixel. Pure; runs in the
+ * pool. */
+void plan_ratio_tiles_add(uint32_t width, uint32_t height, const float *rgb, uint32_t count,
+                          double *tiles);
 /* Frees the id index (at exit, once the list is empty). */
 void assignments_free_index(daemon_t *d);
 /* A job with a time limit (time=S): caps `count`, from plan_count, so that

@@ -284,6 +284,8 @@ void job_forget(daemon_t *d, job_t *j) {
   shared_frame_unref(j->scene_frame);
   free(j->sum[0]);
   free(j->sum[1]);
+  free(j->auto_q_tile[0]);
+  free(j->auto_q_tile[1]);
   jobinfo_free(j);
   free(j);
 }

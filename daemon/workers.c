@@ -15,6 +15,7 @@
 #include "ibpt/log.h"
 #include "ibpt/protocol.h"
 #include "ibpt_types.h"
+#include "ibpt/ratio.h"
 #include "internal.h"
 
 /* Bytes a connection may have queued for sending before it counts as
@@ -363,6 +364,8 @@ typedef struct {
   int err, bad; /* bad: the image decoded but its values are not sane */
   int lum;      /* its job measures for ratio=auto: lum_q is wanted */
   double lum_q; /* sum over pixels of the luminance sum^2, over the count */
+  uint32_t width, height; /* ratio=tiles: the job's film (plan_ratio_tiles_add) */
+  double *lum_tiles; /* ratio=tiles: lum_q per 8x8 tile, else NULL */
   ibpt_diag_t diag;
 } result_work_t;
 
@@ -402,6 +405,9 @@ static void result_work(uv_work_t *req) {
       q += y * y;
     }
     r->lum_q = q / (double)r->m.sample_count;
+    if (r->lum == 2 && r->width == r->m.width && r->height == r->m.height &&
+        (r->lum_tiles = calloc(plan_ratio_tiles(r->width, r->height), sizeof(double))))
+      plan_ratio_tiles_add(r->width, r->height, r->rgb, r->m.sample_count, r->lum_tiles);
   }
 }
 
@@ -517,11 +523,22 @@ static void result_after(uv_work_t *req, int status) {
       if (r->lum && j->ratio_auto == 1 && tech < 2) {
         j->auto_q[tech] += r->lum_q;
         j->auto_results[tech]++;
+        if (j->ratio_rule == IBPT_RATIO_RULE_TILES) {
+          /* Every result's tiles, or the rule waits (plan_ratio_auto):
+           * one missed would bias the tiles' spread. */
+          size_t n = plan_ratio_tiles(j->width, j->height);
+          if (!j->auto_q_tile[tech]) j->auto_q_tile[tech] = calloc(n, sizeof(double));
+          if (j->auto_q_tile[tech] && r->lum_tiles)
+            for (size_t b = 0; b < n; b++) j->auto_q_tile[tech][b] += r->lum_tiles[b];
+          else
+            j->ratio_rule = IBPT_RATIO_RULE_IMAGE; /* out of memory: the image rule */
+        }
         if (!j->auto_storing) ratio_auto_choose(d, j);
       }
     }
   }
   free(r->rgb);
+  free(r->lum_tiles);
   free(r);
   d->dirty = 1;
 }
@@ -619,7 +636,9 @@ static int on_result(worker_t *w, const ibpt_frame_t *f, ibpt_diag_t *diag) {
   r->m = m;
   r->cap = (size_t)d->limits.max_result_raw;
   r->bound = (double)m.sample_count * DAEMON_RESULT_BOUND * (j->max_radiance > 1.0f ? j->max_radiance : 1.0);
-  r->lum = j->ratio_auto == 1;
+  r->lum = j->ratio_auto == 1 ? (j->ratio_rule == IBPT_RATIO_RULE_TILES ? 2 : 1) : 0;
+  r->width = j->width;
+  r->height = j->height;
   a->result_pending = 1;
   if (uv_queue_work(d->loop, &r->req, result_work, result_after) != 0) {
     a->result_pending = 0;

@@ -400,6 +400,41 @@ static void test_ratio_auto(ibpt_device_t **devs, int ndev, uint32_t boost) {
   free(blob.base);
 }
 
+/* ratio=tiles: the daemon's tile rule (plan_ratio_auto with
+ * IBPT_RATIO_RULE_TILES, checked against the rule in test_scheduler) runs
+ * on real results: the per-tile terms computed in the pool reach the
+ * job (the rule stays "tiles": a missing tile term falls back to the
+ * image rule), the split is chosen, the job spends 2 x spp passes and its
+ * image equals a clean render of the same sample indices. */
+static void test_ratio_tiles(ibpt_device_t **devs) {
+  const uint32_t spp = 64, seed = 12;
+  char q[128];
+  snprintf(q, sizeof(q), "spp=%u&seed=%u&width=%d&height=%d&ratio=tiles&name=tiles", spp, seed, SIZE, SIZE);
+  char *id = job_submit(q);
+  cJSON *j = job_wait(id, 300);
+  ASSERT(!strcmp(farm_str(j, "state"), "done"));
+  const cJSON *ra = cJSON_GetObjectItemCaseSensitive(j, "ratio_auto");
+  ASSERT(ra != NULL && cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(ra, "chosen")));
+  ASSERT(!strcmp(farm_str(ra, "rule"), "tiles"));
+  double share = farm_num(ra, "share_pt");
+  int npt = (int)farm_num(j, "spp_pt"), nlt = (int)farm_num(j, "spp_lt");
+  printf("ratio tiles on the farm: PT share of device time %.3f (the image rule on its figures %.3f), %d PT + %d LT "
+         "spp\n", share, ratio_rule(farm_num(ra, "variance_pt"), farm_num(ra, "variance_lt"), farm_num(ra, "cost_pt"),
+                                   farm_num(ra, "cost_lt")), npt, nlt);
+  ASSERT(share >= 0.1 && share <= 0.9);
+  ASSERT_EQ_INT(npt + nlt, 2 * (int)spp);
+  cJSON_Delete(j);
+  int spt, slt;
+  float *farm = job_image(id, &spt, &slt);
+  ASSERT_EQ_INT(spt, npt);
+  ASSERT_EQ_INT(slt, nlt);
+  float *local = local_split_image(devs[0], (uint32_t)npt, (uint32_t)nlt, seed);
+  compare_images(farm, local, "ratio tiles");
+  free(farm);
+  free(local);
+  free(id);
+}
+
 /* ratio=auto across a crash of the daemon right after the split is
  * chosen, between the new targets' database row and their first
  * checkpoint (IBPT_FAULT_RATIO_AUTO: the daemon kills itself there): the
@@ -1112,6 +1147,7 @@ int main(int argc, char **argv) {
    * runs much slower than LT would (CI's, where the offline share stayed
    * at 1:1): the same checks hold. */
   if (!only || strcmp(only, "ratio")) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
+  if (!only || strcmp(only, "ratio")) test_ratio_tiles(devs);
   if (all) {
     test_kill_worker(devs, ndev);
     test_bad_input_while_running();

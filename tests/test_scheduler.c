@@ -37,6 +37,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "ibpt/ratio.h"
 #include "internal.h"
 #include "test_util.h"
 
@@ -556,6 +557,84 @@ static int ratio_auto_case(double sd_pt, double sd_lt, double c_pt, double c_lt,
   return bad;
 }
 
+/* ratio=tiles (plan_ratio_auto with IBPT_RATIO_RULE_TILES) on a 16x8 film
+ * of two 8x8 tiles: the left one PT-carried (sd 10 : 0.1 per sample), the
+ * right one LT-carried (1 : 3), grey, costs 1e-3 : 2e-3 s a pass, K
+ * results of random sizes per technique, each result's tiles added as the
+ * pool adds them (plan_ratio_tiles_add). The share must be the tile rule
+ * on the true per-tile variances (ibpt_ratio_share_tiles: 0.554) within
+ * 0.06 (chosen at DAEMON_RATIO_MIN_RESULTS results each: a tile's
+ * variance from 64 pixels x 3 degrees of freedom has a relative error
+ * near 0.1, the share about 0.02; fixed seed), 0.15 from the image rule's
+ * 0.70 on the same job. With `rule` the image rule, the same check must
+ * fail. */
+static int ratio_tiles_case(int rule, int k) {
+  enum { W = 16, H = 8, N = W * H };
+  static job_t j;
+  memset(&j, 0, sizeof(j));
+  j.id = 1;
+  j.state = JOB_RUNNING;
+  j.width = W;
+  j.height = H;
+  j.ratio[0] = j.ratio[1] = 1;
+  j.ratio_auto = 1;
+  j.ratio_rule = rule;
+  j.spp_target[0] = j.spp_target[1] = 100000;
+  static double sum[2][N * 3], qt[2][2];
+  memset(sum, 0, sizeof(sum));
+  memset(qt, 0, sizeof(qt));
+  j.sum[0] = sum[0];
+  j.sum[1] = sum[1];
+  j.auto_q_tile[0] = qt[0];
+  j.auto_q_tile[1] = qt[1];
+  ASSERT_EQ_INT((int)plan_ratio_tiles(W, H), 2);
+  const double sd[2][2] = {{10.0, 1.0}, {0.1, 3.0}}; /* [technique][tile] */
+  const double c[2] = {1e-3, 2e-3}, mean[2] = {20.0, 1.0};
+  uint64_t rng = 0xD1B54A32D192ED03ull;
+  float rgb[N * 3];
+  device_t dv;
+  memset(&dv, 0, sizeof(dv));
+  int chosen = 0;
+  for (int r = 0; r < k && !chosen; r++)
+    for (int t = 0; t < 2 && !chosen; t++) {
+      uint32_t n = 5 + (uint32_t)(rng >> 60) * 7;
+      double q = 0;
+      for (int i = 0; i < N; i++) {
+        int b = (i % W) / 8;
+        double y = n * mean[t] + sqrt((double)n) * sd[t][b] * gauss(&rng);
+        for (int ch = 0; ch < 3; ch++) {
+          sum[t][3 * i + ch] += y;
+          rgb[3 * i + ch] = (float)y;
+        }
+        /* the luminance of the float film, as the pool sees it */
+        double yf = 0.2126 * rgb[3 * i] + 0.7152 * rgb[3 * i + 1] + 0.0722 * rgb[3 * i + 2];
+        q += yf * yf;
+      }
+      plan_ratio_tiles_add(W, H, rgb, n, j.auto_q_tile[t]);
+      j.next_sample[t] += n;
+      j.merged[t] += n;
+      plan_measured(&j, &dv, t, n, n * c[t]);
+      j.auto_q[t] += q / n;
+      j.auto_results[t]++;
+      chosen = plan_ratio_auto(&j);
+    }
+  if (!chosen) return -1;
+  double vp[2], vl[2], tp = 0, tl = 0;
+  for (int b = 0; b < 2; b++) {
+    vp[b] = 64 * sd[0][b] * sd[0][b];
+    vl[b] = 64 * sd[1][b] * sd[1][b];
+    tp += vp[b];
+    tl += vl[b];
+  }
+  double want = ibpt_ratio_share_tiles(vp, vl, 2, c[0], c[1]), image = ibpt_ratio_share_image(tp, tl, c[0], c[1]);
+  printf("  ratio %s, %u + %u results: share %.3f; the tile rule on the true variances %.3f, the image rule %.3f\n",
+         rule == IBPT_RATIO_RULE_TILES ? "tiles" : "auto (image rule)", j.auto_results[0], j.auto_results[1],
+         j.auto_share_pt, want, image);
+  int bad = fabs(j.auto_share_pt - want) > 0.06 || fabs(image - want) < 0.12;
+  bad |= j.spp_target[0] + j.spp_target[1] != 200000 || j.ratio_auto != 2;
+  return bad;
+}
+
 int main(void) {
   setvbuf(stdout, NULL, _IONBF, 0);
   const model_ops_t real = {assignments_release_worker, plan_count, plan_technique, plan_fit_time};
@@ -602,6 +681,11 @@ int main(void) {
   ASSERT_EQ_INT(ratio_auto_case(4.0, 1.0, 1e-3, 1.6e-3, 12, 0), 0);
   ASSERT_EQ_INT(ratio_auto_case(1.0, 1.0, 1e-3, 1e-3, 12, 0), 0);
   ASSERT_EQ_INT(ratio_auto_case(1.0, 30.0, 1e-3, 1e-3, 12, 0), 0); /* clamped at the share's bound */
+  printf("ratio tiles (plan_ratio_auto, tile rule) against the rule on the true tile variances:\n");
+  ASSERT_EQ_INT(ratio_tiles_case(IBPT_RATIO_RULE_TILES, 12), 0);
+  v = ratio_tiles_case(IBPT_RATIO_RULE_IMAGE, 12);
+  printf("the image rule on the same job: %s\n", v ? "caught" : "NOT caught");
+  ASSERT(v == 1);
   v = ratio_auto_case(1.0, 3.0, 1e-3, 2e-3, 12, 1);
   printf("broken variance estimate (spread about 0, not the mean): %s\n", v ? "caught" : "NOT caught");
   ASSERT(v == 1);
