@@ -12,6 +12,7 @@
 #include <time.h>
 
 #include "ibpt/device.h"
+#include "ibpt/ratio.h"
 
 /* Paths per chunk handed to a device (which cuts it into launches of its
  * own size, summing on the device): about half a second on a 2-core CPU;
@@ -21,6 +22,17 @@
 /* Chunks a small sample-limited render is cut into at least: enough for
  * 2-4 devices to share it. */
 #define MIN_CHUNKS 4u
+/* Paths a chunk keeps at least where a small render is cut into
+ * MIN_CHUNKS: about one device launch (IBPT_LAUNCH_PATHS_MIN in
+ * device.c). Each chunk pays fixed costs around its launches (clearing
+ * the sums, the reduction, the readback, the host merge, the device
+ * thread's wake-up: 0.2-15 ms on this loaded 2-core machine), which a
+ * chunk of a few thousand paths does not cover (a 64x64 render of 16 spp
+ * in four chunks kept its PoCL device busy 87-96% of its wall time, as
+ * one chunk 95-100%: bench/results/render-vm.md), and on a GPU a launch
+ * of so few work-items leaves most of the chip idle. A render of fewer
+ * paths is one chunk. */
+#define CHUNK_PATHS_MIN (1u << 18)
 
 typedef struct {
   pthread_mutex_t lock;
@@ -38,6 +50,7 @@ typedef struct {
   uint64_t chunks[2];
   double chunk_seconds[2];
   double *lum_sq[2];
+  double *tile_var[2]; /* --ratio tiles: per tile, the variance summed over its pixels */
   double share_pt;
   double busy[2]; /* device seconds of each technique's merged chunks (progress) */
   double start, deadline;
@@ -142,7 +155,9 @@ static int next_launch(render_state_t *st, uint32_t *tech, uint32_t *begin, uint
  * share_pt. The MIS weights stay at n_pt = n_lt = 1 throughout, so every
  * sample is an unbiased estimate of its technique's weighted part, and
  * the count-aware merge (sum / count per technique) of any counts adds
- * up to the image.
+ * up to the image. With --ratio tiles (IBPT_RATIO_RULE_TILES) the same
+ * spread is summed per 8x8 tile instead and ibpt_ratio_share_tiles
+ * weighs every tile once (include/ibpt/ratio.h).
  */
 static void ratio_update(render_state_t *st, int t, const float *film, uint32_t count,
                          double seconds) {
@@ -155,19 +170,28 @@ static void ratio_update(render_state_t *st, int t, const float *film, uint32_t 
     st->lum_sq[t][i] += y * y / count;
   }
   if (st->chunks[0] < RATIO_MIN_CHUNKS || st->chunks[1] < RATIO_MIN_CHUNKS) return;
-  double sd[2];
+  double v[2], c[2];
+  size_t tx = (st->width + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE;
+  size_t ntiles = tx * ((st->height + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE);
+  int tiles = st->opts->ratio_rule == IBPT_RATIO_RULE_TILES && st->tile_var[0];
   for (int k = 0; k < 2; k++) {
     const double *sum = k == IBPT_TECH_PT ? st->result->pt_sum : st->result->lt_sum;
-    double n = (double)(k == IBPT_TECH_PT ? st->result->spp_pt : st->result->spp_lt), v = 0;
+    double n = (double)(k == IBPT_TECH_PT ? st->result->spp_pt : st->result->spp_lt);
+    double dof = (double)(st->chunks[k] - 1);
+    v[k] = 0;
+    if (tiles) memset(st->tile_var[k], 0, ntiles * sizeof(double));
     for (size_t i = 0; i < pixels; i++) {
       double y = 0.2126 * sum[3 * i] + 0.7152 * sum[3 * i + 1] + 0.0722 * sum[3 * i + 2];
-      v += st->lum_sq[k][i] - y * y / n;
+      double d = st->lum_sq[k][i] - y * y / n;
+      v[k] += d;
+      if (tiles) st->tile_var[k][(i / st->width / IBPT_RATIO_TILE) * tx + (i % st->width) / IBPT_RATIO_TILE] += d / dof;
     }
-    v = v > 0 ? v / (double)(st->chunks[k] - 1) : 0;
-    sd[k] = sqrt(v * cost_per_sample(st, k));
+    v[k] = v[k] > 0 ? v[k] / dof : 0;
+    c[k] = cost_per_sample(st, k);
   }
-  if (sd[0] + sd[1] > 0) {
-    double share = sd[0] / (sd[0] + sd[1]);
+  if (v[0] + v[1] > 0) {
+    double share = tiles ? ibpt_ratio_share_tiles(st->tile_var[0], st->tile_var[1], ntiles, c[0], c[1])
+                         : ibpt_ratio_share_image(v[0], v[1], c[0], c[1]);
     st->share_pt = share < RATIO_SHARE_MIN ? RATIO_SHARE_MIN
                    : share > 1 - RATIO_SHARE_MIN ? 1 - RATIO_SHARE_MIN : share;
   }
@@ -273,21 +297,31 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
                                   : (uint32_t)((PATHS_PER_LAUNCH + pixels - 1) / pixels);
   st.target = opts->spp ? opts->spp : UINT64_MAX;
   st.total_cap = UINT64_MAX;
-  /* A sample-limited render of fewer than MIN_CHUNKS chunks is cut into
-   * that many, so that every device gets a share; the same cut for any
-   * number of devices, so that the image does not depend on it. */
-  if (!opts->chunk_spp && opts->spp && st.launch_spp * (uint64_t)MIN_CHUNKS > opts->spp)
-    st.launch_spp = (opts->spp + MIN_CHUNKS - 1) / MIN_CHUNKS;
   st.use[IBPT_TECH_PT] = opts->technique != IBPT_TECHNIQUE_LT;
   st.use[IBPT_TECH_LT] = opts->technique != IBPT_TECHNIQUE_PT;
+  int auto_ratio = opts->ratio_auto && st.use[0] && st.use[1];
+  /* A sample-limited render of fewer than MIN_CHUNKS chunks is cut into
+   * that many, so that every device gets a share, but into chunks of no
+   * fewer than CHUNK_PATHS_MIN paths (--ratio auto keeps its cut: it
+   * steers the split chunk by chunk); the same cut for any number of
+   * devices, so that the image does not depend on it. */
+  if (!opts->chunk_spp && opts->spp && st.launch_spp * (uint64_t)MIN_CHUNKS > opts->spp) {
+    st.launch_spp = (opts->spp + MIN_CHUNKS - 1) / MIN_CHUNKS;
+    uint32_t floor_spp = (uint32_t)((CHUNK_PATHS_MIN + pixels - 1) / pixels);
+    if (!auto_ratio && st.launch_spp < floor_spp)
+      st.launch_spp = floor_spp < opts->spp ? floor_spp : opts->spp;
+  }
   st.result = result;
   result->width = st.width;
   result->height = st.height;
   result->pt_sum = calloc(pixels * 3, sizeof(double));
   result->lt_sum = calloc(pixels * 3, sizeof(double));
   st.share_pt = 0.5;
-  int auto_ratio = opts->ratio_auto && st.use[0] && st.use[1];
+  size_t ntiles = ((st.width + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE) *
+                  ((st.height + IBPT_RATIO_TILE - 1) / IBPT_RATIO_TILE);
+  int tiles = auto_ratio && opts->ratio_rule == IBPT_RATIO_RULE_TILES;
   for (int t = 0; t < 2 && auto_ratio; t++) st.lum_sq[t] = calloc(pixels, sizeof(double));
+  for (int t = 0; t < 2 && tiles; t++) st.tile_var[t] = calloc(ntiles, sizeof(double));
   if (auto_ratio && opts->spp) {
     /* 2N passes in all; the share's clamp keeps either technique from
      * taking nearly all of them. */
@@ -297,9 +331,11 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   device_thread_t *dts = calloc((size_t)num_devs, sizeof(*dts));
   pthread_t *threads = calloc((size_t)num_devs, sizeof(*threads));
   if (!result->pt_sum || !result->lt_sum || !dts || !threads ||
-      (auto_ratio && (!st.lum_sq[0] || !st.lum_sq[1]))) {
+      (auto_ratio && (!st.lum_sq[0] || !st.lum_sq[1])) || (tiles && (!st.tile_var[0] || !st.tile_var[1]))) {
     free(st.lum_sq[0]);
     free(st.lum_sq[1]);
+    free(st.tile_var[0]);
+    free(st.tile_var[1]);
     free(dts);
     free(threads);
     ibpt_render_result_free(result);
@@ -329,6 +365,8 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
     free(map);
     free(st.lum_sq[0]);
     free(st.lum_sq[1]);
+    free(st.tile_var[0]);
+    free(st.tile_var[1]);
     free(dts);
     free(threads);
     ibpt_render_result_free(result);
@@ -352,6 +390,8 @@ int ibpt_render_local(ibpt_device_t **devs, int num_devs, const void *blob, size
   result->share_pt = st.share_pt;
   free(st.lum_sq[0]);
   free(st.lum_sq[1]);
+  free(st.tile_var[0]);
+  free(st.tile_var[1]);
   free(dts);
   free(threads);
   if (started == 0 && !st.error)
