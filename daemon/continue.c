@@ -4,14 +4,18 @@
  * (next_sample onwards, after the ranges it ended without), so that its
  * image is that of a clean render of every index below the new targets.
  *
- * Order (store_job_continue): the sums are in memory first (read back off
- * the loop from the final checkpoint when they were freed to disk), then
- * the database row takes the new targets and the queued state (the commit
- * point), then a checkpoint with the new targets is written. A crash
- * before the row leaves the old ended job with its checkpoint and image; a
- * crash after it restarts the continued job from the ended checkpoint (the
- * loader accepts an ended checkpoint whose targets are at most the row's
- * for a job that has not ended), with exact counts.
+ * Order: the sums are in memory first (read back off the loop from the
+ * final checkpoint when they were freed to disk, held aside), then the
+ * database row takes the new targets and the queued state (the commit
+ * point, store_put_job_continued), and only once it is committed does the
+ * job take them in memory (it gets work), the answer go out (200) and a
+ * checkpoint with the new targets start (store_job_continued). A refused
+ * row changes nothing: the job stays ended, its sums go back, 500/507
+ * with SQLite's reason. A crash before the row leaves the old ended job
+ * with its checkpoint and image; a crash after it restarts the continued
+ * job from the ended checkpoint (the loader accepts an ended checkpoint
+ * whose targets are at most the row's for a job that has not ended), with
+ * exact counts.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -30,7 +34,19 @@ typedef struct {
   double time_limit;
   job_continue_cb cb;
   void *arg;
+  /* Held until the row commits: the sums read back from disk, or a zero
+   * film's new ones (a job ended before any merge holds none). */
+  job_sums_t *sums;
+  double *fresh[2];
 } cont_t;
+
+static void cont_free(cont_t *c) {
+  if (c->sums) job_sums_free(c->sums);
+  free(c->sums);
+  free(c->fresh[0]);
+  free(c->fresh[1]);
+  free(c);
+}
 
 static int ended_for_continue(const job_t *j) { return j->state == JOB_DONE || j->state == JOB_CANCELLED; }
 
@@ -117,27 +133,21 @@ static int plan(daemon_t *d, const job_t *j, const job_more_t *m, uint32_t targe
   return 0;
 }
 
-/* The job takes its new targets and becomes queued, durably (sums: read
- * back from disk, or NULL when they are in memory). */
-static void apply(cont_t *c, job_t *j, job_sums_t *sums) {
+/* The row is committed: the job takes its new targets and sums and
+ * becomes queued, then its first checkpoint with them starts. */
+static void apply(cont_t *c, job_t *j) {
   daemon_t *d = c->d;
   j->continuing = 0;
-  if (sums) {
-    for (int t = 0; t < 2; t++)
-      if (sums->merged[t] != j->merged[t]) {
-        char why[200];
-        snprintf(why, sizeof(why), "job %llu: its checkpoint has %llu %s samples, the job %llu",
-                 (unsigned long long)j->id, (unsigned long long)sums->merged[t], t ? "LT" : "PT",
-                 (unsigned long long)j->merged[t]);
-        c->cb(c->arg, j, IBPT_EIO, why); /* the checkpoint disagrees: 500 */
-        return;
-      }
-    for (int t = 0; t < 2; t++) {
-      j->sum[t] = sums->sum[t];
-      sums->sum[t] = NULL;
+  for (int t = 0; t < 2; t++) {
+    if (c->sums) {
+      j->sum[t] = c->sums->sum[t];
+      c->sums->sum[t] = NULL;
+    } else if (!j->sum[t]) {
+      j->sum[t] = c->fresh[t];
+      c->fresh[t] = NULL;
     }
-    j->sums_on_disk = 0;
   }
+  if (c->sums) j->sums_on_disk = 0;
   j->elapsed_before = job_elapsed(d, j);
   j->started_ms = j->finished_ms = 0;
   j->paused = 0;
@@ -150,13 +160,37 @@ static void apply(cont_t *c, job_t *j, job_sums_t *sums) {
   j->error[0] = '\0';
   j->state = JOB_QUEUED; /* the ranges it ended without are its holes: handed out first */
   j->checkpointed_merged = UINT64_MAX; /* retried by the periodic checkpoint if this one cannot start */
-  int err = store_job_continue(d, j);
-  if (err) ibpt_log_line(IBPT_LOG_ERROR, NULL, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
-                   ibpt_strerror(err));
+  store_job_continued(d, j);
   d->dirty = 1;
   ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id}, "job %llu continued to %u PT + %u LT spp, time limit %g s\n", (unsigned long long)j->id,
           j->spp_target[0], j->spp_target[1], j->time_limit);
-  c->cb(c->arg, j, 0, NULL);
+}
+
+/* The continued row's commit (or refusal): answered from here. */
+static void row_stored(daemon_t *d, void *arg, int err, const char *why) {
+  cont_t *c = arg;
+  job_t *j = job_find(d, c->job);
+  if (!j) {
+    c->cb(c->arg, NULL, IBPT_ENOTFOUND, "the job was forgotten while its continue was stored");
+  } else if (err) {
+    j->continuing = 0; /* nothing changed: still ended, its sums where they were */
+    char msg[500];
+    snprintf(msg, sizeof(msg), "job %llu: its continue could not be stored (nothing changed): sqlite: %.300s",
+             (unsigned long long)j->id, why);
+    ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = j->id}, "ibpt-daemon: %s\n", msg);
+    c->cb(c->arg, j, err, msg);
+  } else {
+    apply(c, j);
+    c->cb(c->arg, j, 0, NULL);
+  }
+  cont_free(c);
+}
+
+/* The sums are at hand: the row with the new targets is queued; the job
+ * stays as it is (ended, continuing) until it commits. */
+static void store_row(cont_t *c, job_t *j) {
+  j->continuing = 1;
+  store_put_job_continued(c->d, j, c->target, c->time_limit, row_stored, c);
 }
 
 static void sums_loaded(daemon_t *d, void *arg, uint64_t id, job_sums_t *sums, int err, const char *msg) {
@@ -173,7 +207,29 @@ static void sums_loaded(daemon_t *d, void *arg, uint64_t id, job_sums_t *sums, i
     j->continuing = 0;
     c->cb(c->arg, j, IBPT_ESTATE, "the job changed while its sums were read back");
   } else {
-    apply(c, j, sums);
+    for (int t = 0; t < 2; t++)
+      if (sums->merged[t] != j->merged[t]) {
+        j->continuing = 0;
+        char why[200];
+        snprintf(why, sizeof(why), "job %llu: its checkpoint has %llu %s samples, the job %llu",
+                 (unsigned long long)j->id, (unsigned long long)sums->merged[t], t ? "LT" : "PT",
+                 (unsigned long long)j->merged[t]);
+        c->cb(c->arg, j, IBPT_EIO, why); /* the checkpoint disagrees: 500 */
+        free(c);
+        return;
+      }
+    /* Kept until the row commits (the caller frees what it was given). */
+    c->sums = malloc(sizeof(*c->sums));
+    if (!c->sums) {
+      j->continuing = 0;
+      c->cb(c->arg, j, IBPT_ENOMEM, "out of memory");
+      free(c);
+      return;
+    }
+    *c->sums = *sums;
+    memset(sums, 0, sizeof(*sums));
+    store_row(c, j);
+    return;
   }
   free(c);
 }
@@ -185,7 +241,7 @@ void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb
     cb(arg, j, IBPT_ENOMEM, "out of memory");
     return;
   }
-  *c = (cont_t){d, j->id, {0, 0}, 0, cb, arg};
+  *c = (cont_t){.d = d, .job = j->id, .cb = cb, .arg = arg};
   int status = plan(d, j, m, c->target, &c->time_limit, why, sizeof(why));
   if (!status && j->sums_on_disk) {
     /* Its sums come back into memory: they count against the budget. */
@@ -204,13 +260,12 @@ void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb
   if (!j->sums_on_disk) {
     size_t n = (size_t)j->width * j->height * 3;
     for (int t = 0; t < 2; t++) /* a zero film (ended before any merge) gets its sums */
-      if (!j->sum[t] && !(j->sum[t] = calloc(n, sizeof(double)))) {
+      if (!j->sum[t] && !(c->fresh[t] = calloc(n, sizeof(double)))) {
         cb(arg, j, IBPT_ENOMEM, "out of memory for the job's film");
-        free(c);
+        cont_free(c);
         return;
       }
-    apply(c, j, NULL);
-    free(c);
+    store_row(c, j);
     return;
   }
   j->continuing = 1;

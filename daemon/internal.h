@@ -271,7 +271,6 @@ struct job {
   uint64_t recent_ms, recent_samples;
   char dir[512];         /* data folder of the job */
   int checkpoint_pending;
-  int row_retry; /* a continue's row was refused: written again at the next checkpoint tick */
   uint64_t checkpointed_merged; /* merged[0] + merged[1] at the last checkpoint */
   double elapsed_before;        /* seconds rendered before a restart */
   job_state_t end_state;        /* while JOB_FINISHING: the state it ends in */
@@ -508,9 +507,11 @@ typedef struct {
 typedef void (*job_continue_cb)(void *arg, job_t *j, int err, const char *msg);
 /* Continues a done or cancelled job to the targets of `m`: its sums keep
  * growing from next_sample on (the ranges it ended without first), it is
- * queued again; ordered against crashes (store_job_continue). A job whose
- * sums are on disk has them read back off the loop first. `cb` is called
- * once, maybe before this returns. */
+ * queued again, once its row with the new targets is committed (until
+ * then it stays as it is; refused: nothing changes, `cb` gets
+ * IBPT_ENOSPC / IBPT_EIO with SQLite's reason). A job whose sums are on
+ * disk has them read back off the loop first. `cb` is called once, maybe
+ * before this returns. */
 void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb, void *arg);
 
 /* images.c: job images encoded in the thread pool, at most
@@ -868,10 +869,15 @@ void store_sums_load(daemon_t *d, const job_t *j, store_sums_cb cb, void *arg);
 /* A result was merged into j's technique t: a checkpoint copying the sums
  * meanwhile adds it to what it has copied (see store.c). */
 void store_ckpt_merged(job_t *j, int t, const float *rgb);
-/* Makes a continued job durable (the caller has set its new targets and
- * state, its sums in memory): the row, then a checkpoint with the new
- * targets. 0 or a code (the row is written either way). */
-int store_job_continue(daemon_t *d, job_t *j);
+/* A continue's row: `j`'s, with the state queued, sample targets
+ * `target` and `time_limit`, `j` itself unchanged; queued like
+ * store_put_job_then (`cb` answers the continue: the job takes the new
+ * values only once it is committed). */
+void store_put_job_continued(daemon_t *d, const job_t *j, const uint32_t target[2], double time_limit,
+                             store_row_cb cb, void *arg);
+/* The continued row is committed and `j` holds its new targets and sums:
+ * its first checkpoint with them starts (else the next tick writes it). */
+void store_job_continued(daemon_t *d, job_t *j);
 
 /* http.c */
 int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);

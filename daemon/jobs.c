@@ -454,7 +454,8 @@ void jobs_retain(daemon_t *d) {
   /* The list is in age order: the oldest ended jobs go first. */
   for (job_t *j = d->jobs, *next; j; j = next) {
     next = j->next;
-    if (!job_ended(j) || !strncmp(j->error, "quarantined: ", 13)) continue;
+    /* (a continue under way is answered first) */
+    if (!job_ended(j) || j->continuing || !strncmp(j->error, "quarantined: ", 13)) continue;
     int over = d->keep_finished && ended > d->keep_finished;
     int old = d->keep_for > 0 && (double)(now - j->finished_ms) / 1000.0 >= d->keep_for;
     if (!over && !old) continue;

@@ -1170,52 +1170,39 @@ static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state, int 
   return 0;
 }
 
-/* A continued job's row is committed: only now may a checkpoint with its
- * new targets be written (the loader would refuse the row's old targets
- * beside it). */
-static void continue_committed(daemon_t *d, void *arg, int err, const char *why) {
-  uint64_t *id = arg;
-  job_t *j = job_find(d, *id);
-  if (err) {
-    /* No checkpoint with the new targets before their row: the row is
-     * written again at the next checkpoint tick (store_checkpoint_all);
-     * meanwhile the job renders, and an end waits for the row. */
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: job %llu: a continued job's row: %s (retried)\n",
-                  (unsigned long long)*id, why);
-    if (j) j->row_retry = 1;
-    free(id);
-    return;
-  }
-  free(id);
-  store_fault_point("IBPT_FAULT_CONTINUE", 2);
-  if (!j) return;
-  j->checkpoint_pending = 0;
-  int e = ckpt_start(d, j, 0, j->state, 1);
-  if (e) {
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
-            ibpt_strerror(e));
-    if (j->state == JOB_FINISHING && ckpt_start(d, j, 1, j->end_state, 0) != 0) { /* the end waited for it */
-      snprintf(j->error, sizeof(j->error), "its final state could not be written: out of memory");
-      j->state = JOB_FAILED;
-      store_put_job(d, j);
-    }
-  }
-}
-
-int store_job_continue(daemon_t *d, job_t *j) {
+void store_put_job_continued(daemon_t *d, const job_t *j, const uint32_t target[2], double time_limit,
+                             store_row_cb cb, void *arg) {
   store_fault_point("IBPT_FAULT_CONTINUE", 1);
   /* The row is the commit point: before it the job is the old ended one
-   * (its ended checkpoint and image untouched); after it the loader takes
-   * that ended checkpoint for a continued job (targets at most the row's,
-   * state_ckpt_parse's continued_ok) until the next one is written. No
-   * checkpoint starts before the row is committed (checkpoint_pending);
-   * an end meanwhile waits for it as for a periodic checkpoint. */
-  uint64_t *id = malloc(sizeof(*id));
-  if (!id) return IBPT_ENOMEM;
-  *id = j->id;
-  j->checkpoint_pending = 1;
-  store_put_job_then(d, j, continue_committed, id);
-  return 0;
+   * (its ended checkpoint and image untouched, and so is the job in
+   * memory); after it the loader takes that ended checkpoint for a
+   * continued job (targets at most the row's, state_ckpt_parse's
+   * continued_ok) until the next one is written. */
+  row_op_t *o = d->db ? row_of(j) : NULL;
+  if (!o) {
+    cb(d, arg, IBPT_EIO, d->db ? "out of memory" : "no database is open");
+    return;
+  }
+  o->state = JOB_QUEUED;
+  o->spp[0] = target[0];
+  o->spp[1] = target[1];
+  o->time_limit = time_limit;
+  o->error[0] = '\0';
+  o->cb = cb;
+  o->arg = arg;
+  rows_push(d, o);
+}
+
+void store_job_continued(daemon_t *d, job_t *j) {
+  store_fault_point("IBPT_FAULT_CONTINUE", 2);
+  /* An ended job has no checkpoint in flight; one would hand over to the
+   * next tick (checkpointed_merged says not taken). */
+  if (j->checkpoint_pending) return;
+  int e = ckpt_start(d, j, 0, j->state, 1);
+  if (e)
+    ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = j->id},
+                  "job %llu: its first checkpoint after the continue: %s (retried at the next tick)\n",
+                  (unsigned long long)j->id, ibpt_strerror(e));
 }
 
 void store_job_end(daemon_t *d, job_t *j, job_state_t state) {
@@ -1265,16 +1252,7 @@ void store_checkpoint_all(daemon_t *d, int sync) {
     if (sync) ckpt_sync(d, j);
     else ckpt_start(d, j, 0, j->state, 0);
   }
-  /* Writes refused before are tried again here: the rows a checkpoint
-   * must follow, and the next block of assignment ids. */
-  for (job_t *j = d->jobs; j && !sync; j = j->next)
-    if (j->row_retry) {
-      uint64_t *id = malloc(sizeof(*id));
-      if (!id) break;
-      *id = j->id;
-      j->row_retry = 0;
-      store_put_job_then(d, j, continue_committed, id);
-    }
+  /* A refused reservation of assignment ids is tried again here. */
   if (!sync) store_reserve_assignment_ids(d, 1);
 }
 

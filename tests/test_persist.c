@@ -550,57 +550,81 @@ static void test_delete_store_fails(void) {
   free(id);
 }
 
-/* POST .../continue?add=N of job `id`; the status. */
-static long continue_add(const char *id, int n) {
+/* POST .../continue?add=N of job `id`; the status, the body in `body`
+ * (malloc'ed, NUL-terminated) when it is not NULL. */
+static long continue_add(const char *id, int n, char **body) {
   char url[400];
   snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s/continue?add=%d", g_f.d.http, id, n);
   farm_buf_t b;
   long st = farm_http("POST", url, NULL, NULL, 0, &b);
+  if (body) {
+    *body = calloc(1, b.len + 1);
+    ASSERT(*body != NULL);
+    memcpy(*body, b.data, b.len);
+  }
   free(b.data);
   return st;
 }
 
-/* Class: a continue's checkpoint (new targets) written although its row
- * (new targets) was refused: after a restart the ended row and the
- * checkpoint disagree and the job is quarantined. The row is retried at
- * each checkpoint tick and no checkpoint precedes it: killed meanwhile,
- * the job loads as the old ended one; once the row lands it ends at the
- * new targets. */
+/* Job `id`'s row: a state in `states` (SQL, "(3)"), `spp` PT samples per
+ * pixel targeted. */
+static void expect_continue_row(const char *id, const char *states, int spp) {
+  char sql[200];
+  snprintf(sql, sizeof(sql), "SELECT state * 100000 + spp_pt FROM jobs WHERE id = %s", id);
+  long long row = db_int(sql);
+  snprintf(sql, sizeof(sql), "SELECT count(*) FROM jobs WHERE id = %s AND state IN %s AND spp_pt = %d", id, states,
+           spp);
+  if (db_int(sql) != 1)
+    fprintf(stderr, "job %s: row state*100000+spp_pt %lld, expected a state in %s, spp %d\n", id, row, states, spp);
+  ASSERT_EQ_INT((int)db_int(sql), 1);
+}
+
+/* Classes: a continue answered 200 before its row committed (a refused
+ * row then lost the continue that the client was told happened, or a
+ * restart before the row landed did), and a continue's checkpoint (new
+ * targets) written although its row was refused (after a restart the
+ * ended row and the checkpoint disagree: quarantined). A refused row is
+ * a 500 with SQLite's reason and changes nothing (the API, the row, the
+ * checkpoint: the old ended job after kill -9); an accepted one is a 200
+ * once its row holds the new targets, kept through a kill -9 right after
+ * it, and the job ends at them. */
 static void test_continue_store_fails(void) {
   char q[300];
-  const char *needle = "a continued job's row";
   snprintf(q, sizeof(q), "seed=3&width=%d&height=%d&spp=%d&name=cont-refused", SIZE, SIZE, SPP);
   char *id = farm_fixture_submit(&g_f, q);
   expect_exact(id, SPP);
   char sql[300];
   snprintf(sql, sizeof(sql), "CREATE TRIGGER test_no_continue BEFORE INSERT ON jobs WHEN NEW.name = 'cont-refused' "
            "AND NEW.spp_pt > %d BEGIN SELECT RAISE(ABORT, 'test: the disk refuses'); END;", SPP);
-  for (int round = 0; round < 2; round++) {
-    db_exec(sql);
-    int seen = daemon_log_count(needle);
-    ASSERT_EQ_INT(continue_add(id, SPP), 200);
-    for (double t0 = farm_now(); daemon_log_count(needle) == seen; usleep(50000)) ASSERT(farm_now() - t0 < 120);
-    if (round == 0) {
-      /* Killed while the row is refused: the old ended job, not quarantined. */
-      restart_daemon(SIGKILL);
-      cJSON *j = farm_job_get_wait(g_f.d.http, id);
-      ASSERT(j != NULL);
-      if (cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error"))) fprintf(stderr, "%s\n", farm_str(j, "error"));
-      ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
-      ASSERT(!strcmp(farm_str(j, "state"), "done"));
-      ASSERT_EQ_INT((int)farm_num(j, "spp_pt"), SPP);
-      cJSON_Delete(j);
-      db_exec("DROP TRIGGER test_no_continue");
-    } else {
-      /* The row lands at a later tick once the database takes it. */
-      db_exec("DROP TRIGGER test_no_continue");
-      expect_exact(id, 2 * SPP);
-      restart_daemon(SIGTERM);
-      expect_exact(id, 2 * SPP);
-    }
+  db_exec(sql);
+  char *body;
+  long st = continue_add(id, SPP, &body);
+  if (st != 500) fprintf(stderr, "continue: %ld %s\n", st, body);
+  ASSERT_EQ_INT(st, 500);
+  ASSERT_STR_CONTAINS(body, "could not be stored (nothing changed)");
+  ASSERT_STR_CONTAINS(body, "test: the disk refuses");
+  free(body);
+  for (int k = 0; k < 2; k++) {
+    cJSON *j = farm_job_get_wait(g_f.d.http, id);
+    ASSERT(j != NULL);
+    ASSERT(!cJSON_IsString(cJSON_GetObjectItemCaseSensitive(j, "error")));
+    ASSERT(!strcmp(farm_str(j, "state"), "done"));
+    ASSERT(farm_has_action(j, "continue"));
+    cJSON_Delete(j);
+    expect_exact(id, SPP);
+    expect_continue_row(id, "(3)" /* done */, SPP);
+    if (k == 0) restart_daemon(SIGKILL); /* the checkpoint has the old targets too: not quarantined */
   }
-  printf("a continue whose row the database refused: no checkpoint before it (the old ended job after a kill), "
-         "retried until stored, then the job ends at the new targets\n");
+  db_exec("DROP TRIGGER test_no_continue");
+  ASSERT_EQ_INT(continue_add(id, SPP, NULL), 200);
+  /* Committed before its 200: read at once, no wait. */
+  expect_continue_row(id, "(0, 2, 3)" /* queued, running, done again */, 2 * SPP);
+  restart_daemon(SIGKILL);
+  expect_exact(id, 2 * SPP);
+  restart_daemon(SIGTERM);
+  expect_exact(id, 2 * SPP);
+  printf("a continue whose row the database refused: 500 with the reason, the job unchanged (API, row, after kill "
+         "-9); accepted: 200 once its row holds the new targets, kept through a kill -9 right after it\n");
   free(id);
 }
 
@@ -1330,6 +1354,12 @@ static void test_damaged_rows(void) {
   free(id);
 }
 
+/* IBPT_PERSIST_ONLY=NAME[,NAME]: only those cases (a developer's run). */
+static int selected(const char *name) {
+  const char *only = getenv("IBPT_PERSIST_ONLY");
+  return !only || !*only || strstr(only, name) != NULL;
+}
+
 int main(int argc, char **argv) {
   ASSERT(argc == 4);
   test_require_opencl();
@@ -1337,21 +1367,21 @@ int main(int argc, char **argv) {
   ASSERT_EQ_INT(farm_fixture_start(&g_f, "persist", argv[1], argv[2]), 0);
   farm_fixture_worker_setup(&g_f, 0, "0", "wp", NULL);
   farm_fixture_start_worker(&g_f, 0);
-  test_group_status();
-  test_log_survives();
-  test_disabled_survives();
-  test_admin_store_fails();
-  test_submit_store_fails();
-  test_ratio_auto_store_fails();
-  test_slow_commit_serves();
-  test_assignment_ids_refused();
-  test_delete_store_fails();
-  test_continue_store_fails();
-  test_lifecycle_store_fails();
-  test_scene_v5_restart();
-  test_scene_old_fps();
-  test_migration();
-  test_damaged_rows();
+  if (selected("group_status")) test_group_status();
+  if (selected("log_survives")) test_log_survives();
+  if (selected("disabled_survives")) test_disabled_survives();
+  if (selected("admin_store_fails")) test_admin_store_fails();
+  if (selected("submit_store_fails")) test_submit_store_fails();
+  if (selected("ratio_auto_store_fails")) test_ratio_auto_store_fails();
+  if (selected("slow_commit_serves")) test_slow_commit_serves();
+  if (selected("assignment_ids_refused")) test_assignment_ids_refused();
+  if (selected("delete_store_fails")) test_delete_store_fails();
+  if (selected("continue_store_fails")) test_continue_store_fails();
+  if (selected("lifecycle_store_fails")) test_lifecycle_store_fails();
+  if (selected("scene_v5_restart")) test_scene_v5_restart();
+  if (selected("scene_old_fps")) test_scene_old_fps();
+  if (selected("migration")) test_migration();
+  if (selected("damaged_rows")) test_damaged_rows();
   farm_fixture_stop_worker(&g_f, 0, SIGTERM);
   ASSERT_EQ_INT(farm_fixture_stop(&g_f, 0), 0);
   printf("test_persist: passed (logs in %s)\n", g_f.dir);
