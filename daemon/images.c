@@ -314,7 +314,13 @@ static void encode_work(uv_work_t *w) {
     char *slash = strrchr(dir, '/');
     if (slash) *slash = '\0';
     ibpt_mkdir_p(dir);
-    if (ibpt_file_write_atomic(e->path, e->out.base, e->out.len) != 0)
+    /* Test hook IBPT_FAULT_FINAL_IMAGE=NAME:N: the first N final images
+     * fail with errno NAME (store_fault_errno). */
+    static atomic_int faults;
+    int fault = store_fault_errno("IBPT_FAULT_FINAL_IMAGE", &faults);
+    if (fault)
+      e->err = ibpt_diag_set(&e->diag, fault, "cannot write %s: %s", e->path, ibpt_strerror(fault));
+    else if (ibpt_file_write_atomic(e->path, e->out.base, e->out.len) != 0)
       e->err = ibpt_diag_errno(&e->diag, errno, "cannot write %s", e->path);
   }
   e->pool_ms = now_ms() - t0;
@@ -339,10 +345,13 @@ static void answer(waiter_t *w, image_blob_t *b, int err, const char *msg) {
   free(w);
 }
 
-/* The code answered for an encode's error: 503 out of memory, else 500. */
+/* The code answered for an encode's error: 503 out of memory, 507 a full disk, else 500. */
 static int encode_status(int err) {
-  int c = ibpt_err_class(err); /* a full disk stays one: the final image is written again (store.c) */
-  return c == IBPT_ENOMEM || c == IBPT_ENOSPC ? c : IBPT_EIO;
+  /* A full disk or a read-only folder stays one: the final image is
+   * written again (store_err_waits). */
+  if (store_err_waits(err)) return err;
+  int c = ibpt_err_class(err);
+  return c == IBPT_ENOMEM ? c : IBPT_EIO;
 }
 
 static void encode_after(uv_work_t *w, int status) {

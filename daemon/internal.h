@@ -7,6 +7,7 @@
 #ifndef IBPT_DAEMON_INTERNAL_H
 #define IBPT_DAEMON_INTERNAL_H
 
+#include <stdatomic.h>
 #include <stdint.h>
 #include <uv.h>
 
@@ -789,6 +790,19 @@ int store_job_ids_wait(daemon_t *d, uint32_t n, store_row_cb cb);
 /* The next job id, one reserved in the database (store_job_ids_wait):
  * ids are never reused. 0, or IBPT_ELIMIT when none is reserved. */
 int store_new_job_id(daemon_t *d, uint64_t *id);
+/* 1 when `err`, met writing a job's final state, is the data folder's
+ * storage and not the job: a full disk or quota (the IBPT_ENOSPC class),
+ * a folder turned read-only (EROFS: a remount after a device error), a
+ * permission taken away (EACCES, EPERM), a device or network filesystem
+ * error (EIO, ESTALE). An operator can clear each, so the end waits and is
+ * written again (store_checkpoint_all); any other error (too many ranges,
+ * a folder removed, out of memory) fails the job. */
+int store_err_waits(int err);
+/* Test hook, in any thread: when the environment variable `var` is
+ * NAME:N (NAME an errno's name: ENOSPC, EDQUOT, EROFS, EIO, EACCES,
+ * EPERM, ESTALE, ENOENT), the first N calls counted by `count` return
+ * that errno's code (IBPT_EIO for another name); else 0. */
+int store_fault_errno(const char *var, atomic_int *count);
 /* Ends a job: its state becomes JOB_FINISHING until its final checkpoint
  * and image are durable, then `state` (in memory and in the database). */
 void store_job_end(daemon_t *d, job_t *j, job_state_t state);

@@ -886,6 +886,36 @@ static double mono_ms(void) {
   return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
 }
 
+int store_fault_errno(const char *var, atomic_int *count) {
+  const char *f = getenv(var), *colon = f ? strchr(f, ':') : NULL;
+  if (!colon || atomic_fetch_add(count, 1) >= atoi(colon + 1)) return 0;
+  static const struct {
+    const char *name;
+    int e;
+  } names[] = {{"ENOSPC", ENOSPC}, {"EDQUOT", EDQUOT}, {"EROFS", EROFS},   {"EIO", EIO},
+               {"EACCES", EACCES}, {"EPERM", EPERM},   {"ESTALE", ESTALE}, {"ENOENT", ENOENT}};
+  for (size_t i = 0; i < sizeof(names) / sizeof(names[0]); i++)
+    if (strlen(names[i].name) == (size_t)(colon - f) && !strncmp(f, names[i].name, (size_t)(colon - f)))
+      return ibpt_err_from_errno(names[i].e);
+  return IBPT_EIO;
+}
+
+/* Test hooks: IBPT_FAULT_NOSPC=N, the first N final checkpoints meet a
+ * full disk; IBPT_FAULT_FINAL=NAME:N, they fail with errno NAME
+ * (store_fault_errno). In any thread. */
+static int final_fault(void) {
+  static atomic_int nospc_faults, final_faults;
+  const char *nospc = getenv("IBPT_FAULT_NOSPC");
+  if (nospc && atomic_fetch_add(&nospc_faults, 1) < atoi(nospc)) return IBPT_ENOSPC;
+  return store_fault_errno("IBPT_FAULT_FINAL", &final_faults);
+}
+
+int store_err_waits(int err) {
+  if (ibpt_err_class(err) == IBPT_ENOSPC) return 1; /* ENOSPC, EDQUOT, EFBIG */
+  int e = ibpt_err_errno(err);
+  return e == EROFS || e == EIO || e == EACCES || e == EPERM || e == ESTALE;
+}
+
 static void ckpt_work(uv_work_t *req) {
   ckpt_work_t *w = req->data;
   char path[700];
@@ -893,11 +923,7 @@ static void ckpt_work(uv_work_t *req) {
   /* The codes carry the errno back from this pool thread. */
   int err = ibpt_mkdir_p(w->dir);
   if (!err) err = state_ckpt_write(&w->c, path);
-  /* Test hook: IBPT_FAULT_NOSPC=N, the first N final checkpoints meet a
-   * full disk. */
-  static atomic_int nospc_faults;
-  const char *nospc = getenv("IBPT_FAULT_NOSPC");
-  if (!err && w->finish && nospc && atomic_fetch_add(&nospc_faults, 1) < atoi(nospc)) err = IBPT_ENOSPC;
+  if (!err && w->finish) err = final_fault();
   if (err) {
     w->err = ibpt_diag_set(&w->diag, err, "cannot write %s: %s", path,
                            err == IBPT_EINVAL ? "too many ranges" : ibpt_strerror(err));
@@ -934,15 +960,17 @@ static void end_committed(daemon_t *d, void *arg, int err, const char *why) {
 static void job_end_visible(daemon_t *d, job_t *j, const char *why, int err) {
   fault_point(3);
   j->checkpoint_pending = 0;
-  if (why && ibpt_err_class(err) == IBPT_ENOSPC && !j->delete_pending) {
-    /* A full disk is no fault of the job: it stays finishing, its sums
-     * in memory (images are served), and the end is written again at
-     * each checkpoint tick until there is room (a DELETE, which frees
-     * room, forgets it at once). Failing it lost every sample rendered. */
+  if (why && store_err_waits(err) && !j->delete_pending) {
+    /* A full disk, or a data folder turned read-only, is no fault of the
+     * job: it stays finishing, its sums in memory (images are served),
+     * and the end is written again at each checkpoint tick until the
+     * folder takes it (a DELETE, which frees room, forgets it at once).
+     * Failing it lost every sample rendered. */
     if (!j->final_nospc)
       ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = j->id},
-                    "job %llu: its final state waits for disk space (%.400s); written again every checkpoint\n",
-                    (unsigned long long)j->id, why);
+                    "job %llu: its final state waits for %s (%.400s); written again every checkpoint\n",
+                    (unsigned long long)j->id,
+                    ibpt_err_class(err) == IBPT_ENOSPC ? "disk space" : "a data folder that takes it", why);
     j->final_nospc = 1;
     return;
   }

@@ -530,6 +530,58 @@ static void test_full_disk_final_state(void) {
   free(id);
 }
 
+/* Class: a data folder turned read-only (a remount after a device error)
+ * or otherwise refusing writes while the daemon runs failed a job at its
+ * end, losing every sample, although the operator can clear it as a full
+ * disk (test_full_disk_final_state). EROFS at the final checkpoint and EIO
+ * at the final image (the daemon's hooks IBPT_FAULT_FINAL=NAME:N and
+ * IBPT_FAULT_FINAL_IMAGE=NAME:N: the first N fail with errno NAME) keep
+ * the job finishing, then it is done with exact counts and its final.exr;
+ * an error of the job's own folder (ENOENT: the folder removed) fails it
+ * with the reason (store_err_waits). */
+static void test_readonly_final_state(void) {
+  const char *cases[][3] = {{"EROFS:1", "EIO:1", "done"}, {"ENOENT:1", "", "failed"}};
+  for (int k = 0; k < 2; k++) {
+    char name[32], q[200], path[600];
+    snprintf(name, sizeof(name), "final-%d", k);
+    setenv("IBPT_FAULT_FINAL", cases[k][0], 1);
+    setenv("IBPT_FAULT_FINAL_IMAGE", cases[k][1], 1);
+    start_daemon(name, NULL);
+    unsetenv("IBPT_FAULT_FINAL");
+    unsetenv("IBPT_FAULT_FINAL_IMAGE");
+    snprintf(q, sizeof(q), "spp=4&seed=9&width=32&height=32&name=%s", name);
+    char *id = small_job(q);
+    pid_t w = start_real_worker(name);
+    cJSON *s = NULL;
+    for (double t0 = farm_now(); !s; usleep(100000)) {
+      ASSERT(farm_now() - t0 < 240);
+      s = job_get(id);
+      if (s && strcmp(farm_str(s, "state"), "done") && strcmp(farm_str(s, "state"), "failed")) {
+        cJSON_Delete(s);
+        s = NULL;
+      }
+    }
+    printf("readonly_final_state: final checkpoint %s, final image %s: %s (%s)\n", cases[k][0],
+           *cases[k][1] ? cases[k][1] : "-", farm_str(s, "state"), farm_str(s, "error"));
+    ASSERT(!strcmp(farm_str(s, "state"), cases[k][2]));
+    check_exact(s, 4, 4);
+    snprintf(path, sizeof(path), "%s/%s-data/jobs/%s/state/final.exr", g_dir, name, id);
+    if (k == 0) {
+      ASSERT(farm_str(s, "error")[0] == 0);
+      ASSERT(daemon_log_has(name, "its final state waits for a data folder that takes it (cannot write"));
+      ASSERT(daemon_log_has(name, "Read-only file system"));
+      ASSERT_EQ_INT(access(path, R_OK), 0);
+    } else {
+      ASSERT_STR_CONTAINS(farm_str(s, "error"), "its final state could not be written");
+      ASSERT_STR_CONTAINS(farm_str(s, "error"), "No such file or directory");
+    }
+    cJSON_Delete(s);
+    ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
+    stop_daemon();
+    free(id);
+  }
+}
+
 /* Item 5: results for unknown assignments are dropped without decoding and
  * a flood of them drops the sender; a healthy worker stays. */
 static void test_unknown_result_flood(void) {
@@ -904,6 +956,7 @@ int main(int argc, char **argv) {
   if (selected("unknown_result_flood")) test_unknown_result_flood();
   if (selected("result_payload_bounded")) test_result_payload_bounded();
   if (selected("full_disk_final_state")) test_full_disk_final_state();
+  if (selected("readonly_final_state")) test_readonly_final_state();
   if (selected("loop_stall_keeps_workers")) test_loop_stall_keeps_workers();
   if (selected("slow_result_alive")) test_slow_result_alive();
   if (selected("hung_worker_reissued")) test_hung_worker_reissued();
