@@ -101,8 +101,11 @@ typedef struct {
   uint64_t triangles;      /* over all mesh instances */
   /* the camera chosen and where its node puts it */
   int camera_want;
-  int camera_found;
-  mat4_t camera_world;
+  int camera_default; /* no camera asked for: the first perspective one a node places (default_camera) */
+  /* Per camera: whether a node of the scene places it, and the first
+   * such node's world matrix. */
+  unsigned char *camera_placed;
+  mat4_t *camera_world;
   const ibpt_gltf_opts_t *opts;
   /* Animated local transforms at the frame's time (gltf_anim.c), per
    * node; NULL when no frame is asked for. */
@@ -799,9 +802,9 @@ static int visit_node(gl_t *g, int ni, const mat4_t *parent, unsigned depth, con
     ibpt_scene_desc_warn(g->desc, "%.100s: skins are not supported (meshes are rendered in their bind pose)",
                          g->label);
   if ((err = get_int(g, n, "camera", part, 0, g->n_cameras - 1, GL_OPT, &v))) return err;
-  if (member(n, "camera") != NULL && (int)v == g->camera_want && !g->camera_found) {
-    g->camera_found = 1;
-    g->camera_world = world;
+  if (member(n, "camera") != NULL && !g->camera_placed[(int)v]) {
+    g->camera_placed[(int)v] = 1;
+    g->camera_world[(int)v] = world;
   }
   const cJSON *ext = member(member(n, "extensions"), "KHR_lights_punctual");
   if (ext != NULL) {
@@ -847,21 +850,37 @@ static int choose_camera(gl_t *g, int *out) {
                      g->n_cameras);
     return *out = (int)o->camera_index, 0;
   }
-  if (!o->camera_default) return 0;
-  /* The first perspective camera: an orthographic one (Blender exports
-   * them) is skipped, named, rather than refusing a file that was not
-   * asked for that camera; asked for by name or index, it is an error. */
-  for (int i = 0; i < g->n_cameras; i++) {
-    const char *type = get_str(g->ix_cameras[i], "type");
-    if (type && strcmp(type, "perspective") == 0) {
-      *out = i;
-      break;
-    }
-  }
-  if (*out > 0)
-    ibpt_scene_desc_warn(g->desc, "%.100s: cameras[0] is not a perspective camera (only those are supported): "
-                         "cameras[%d] is used", g->label, *out);
+  g->camera_default = o->camera_default; /* chosen once the nodes are visited */
   return 0;
+}
+
+/* No camera asked for: the first perspective camera that a node of the
+ * scene places. Cameras before it are skipped, named in a warning, rather
+ * than refusing a file that was not asked for them: an orthographic one
+ * (Blender exports them) or one no node places (a camera kept in the
+ * file but not in its scene); asked for by name or index, either is an
+ * error (make_camera). -1 when there is none. */
+static int default_camera(gl_t *g) {
+  int first = -1;
+  for (int i = 0; i < g->n_cameras && first < 0; i++) {
+    const char *type = get_str(g->ix_cameras[i], "type");
+    if (type && strcmp(type, "perspective") == 0 && g->camera_placed[i]) first = i;
+  }
+  char skipped[200] = "";
+  size_t len = 0;
+  for (int i = 0; i < (first < 0 ? g->n_cameras : first) && len + 40 < sizeof(skipped); i++) {
+    const char *type = get_str(g->ix_cameras[i], "type");
+    int persp = type && strcmp(type, "perspective") == 0;
+    len += (size_t)snprintf(skipped + len, sizeof(skipped) - len, "%scameras[%d] (%s)", len ? ", " : "", i,
+                            persp ? "no node places it" : "not perspective");
+  }
+  if (first > 0)
+    ibpt_scene_desc_warn(g->desc, "%.100s: cameras[%d] is used, the first perspective camera a node places; "
+                         "skipped: %s", g->label, first, skipped);
+  else if (first < 0 && g->n_cameras > 0)
+    ibpt_scene_desc_warn(g->desc, "%.100s: no perspective camera is placed by a node of the scene (skipped: %s)",
+                         g->label, skipped);
+  return first;
 }
 
 static int make_camera(gl_t *g, int ci, ibpt_desc_camera_t *cam) {
@@ -876,11 +895,12 @@ static int make_camera(gl_t *g, int ci, ibpt_desc_camera_t *cam) {
   int err = get_num(g, member(c, "perspective"), "yfov", part, 1e-4, GLTF_PI - 1e-4, -1, &yfov);
   if (err) return err;
   if (yfov < 0) return gl_fail(g, IBPT_EPARSE, part, "perspective.yfov is missing");
-  if (!g->camera_found) return gl_fail(g, IBPT_ESCENE, part, "no node of the scene places this camera");
+  if (!g->camera_placed[ci]) return gl_fail(g, IBPT_ESCENE, part, "no node of the scene places this camera");
+  const mat4_t *world = &g->camera_world[ci];
   double o[3] = {0, 0, 0}, f[3] = {0, 0, -1}, u[3] = {0, 1, 0}, po[3], pf[3], pu[3];
-  place(g, &g->camera_world, o, 1, po);
-  place(g, &g->camera_world, f, 0, pf);
-  place(g, &g->camera_world, u, 0, pu);
+  place(g, world, o, 1, po);
+  place(g, world, f, 0, pf);
+  place(g, world, u, 0, pu);
   double fl = sqrt(pf[0] * pf[0] + pf[1] * pf[1] + pf[2] * pf[2]);
   double ul = sqrt(pu[0] * pu[0] + pu[1] * pu[1] + pu[2] * pu[2]);
   if (!(fl > 0) || !(ul > 0) || !isfinite(fl) || !isfinite(ul))
@@ -1488,8 +1508,10 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
   if ((err = check_buffers(&g)) || (err = check_views(&g)) || (err = check_accessors(&g))) goto done;
   tris = calloc((size_t)g.n_meshes + 1, sizeof(double));
   g.visited = calloc((size_t)g.n_nodes + 1, 1);
+  g.camera_placed = calloc((size_t)g.n_cameras + 1, 1);
+  g.camera_world = calloc((size_t)g.n_cameras + 1, sizeof(*g.camera_world));
   emission = calloc((size_t)g.n_materials + 1, sizeof(*emission));
-  if (!tris || !g.visited || !emission) {
+  if (!tris || !g.visited || !g.camera_placed || !g.camera_world || !emission) {
     err = gl_fail(&g, IBPT_ENOMEM, "(file)", "out of memory");
     goto done;
   }
@@ -1530,6 +1552,7 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
     }
     if ((err = visit_node(&g, (int)r->valuedouble, &id, 0, tris))) goto done;
   }
+  if (g.camera_default) g.camera_want = default_camera(&g);
   if (g.triangles + desc->num_triangles > IBPT_SCENE_MAX_TRIANGLES) {
     err = gl_fail(&g, IBPT_ETOOBIG, "meshes", "%llu triangles (all mesh instances) exceed the cap of %u "
                   "(IBPT_SCENE_MAX_TRIANGLES)", (unsigned long long)g.triangles, IBPT_SCENE_MAX_TRIANGLES);
@@ -1581,8 +1604,8 @@ int ibpt_gltf_load_memory(const char *label, const char *main, size_t len, int i
     framing_camera(desc, first_tri, camera);
     *has_camera = 1;
     if (g.n_cameras > 0)
-      ibpt_scene_desc_warn(desc, "%.100s: the file has no perspective camera (only those are supported); a "
-                           "framing camera looks along -z", label);
+      ibpt_scene_desc_warn(desc, "%.100s: the file has no perspective camera that a node places (only those are "
+                           "supported); a framing camera looks along -z", label);
     else
       ibpt_scene_desc_warn(desc, "%.100s: the file has no camera; a framing camera looks along -z", label);
   }
@@ -1591,6 +1614,8 @@ done:
   free(tris);
   free(emission);
   free(g.visited);
+  free(g.camera_placed);
+  free(g.camera_world);
   free(g.buffer_len);
   for (int i = 0; g.buf_owned && i < g.n_buffers; i++) free(g.buf_owned[i]);
   free(g.buf_owned);

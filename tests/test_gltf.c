@@ -509,19 +509,68 @@ static void test_gltf_orthographic_camera(void) {
   ASSERT_EQ_INT(has, 1);
   ASSERT_NEAR(cam.origin[2], 3.0, 1e-6); /* camera 1's node */
   ASSERT_NEAR(cam.fov_y_degrees, 0.7 * 180.0 / M_PI, 1e-4);
-  ASSERT_EQ_INT(count_in(d.warnings, "cameras[0] is not a perspective camera"), 1);
+  ASSERT_EQ_INT(count_in(d.warnings, "cameras[0] (not perspective)"), 1);
   ASSERT_STR_CONTAINS(d.warnings, "cameras[1] is used");
   ibpt_scene_desc_free(&d);
   err = load_patched_opts(ortho, &first, &d, &cam, &has, why);
   if (err) fprintf(stderr, "%s\n", why);
   ASSERT_EQ_INT(err, 0);
   ASSERT_EQ_INT(has, 1);
-  ASSERT_STR_CONTAINS(d.warnings, "no perspective camera (only those are supported); a framing camera");
+  ASSERT_STR_CONTAINS(d.warnings, "no perspective camera that a node places (only those are supported); a framing camera");
   ibpt_scene_desc_free(&d);
   err = load_patched_opts(both, &index0, &d, &cam, &has, why);
   ASSERT(err != 0);
   ASSERT_STR_CONTAINS(why, "cameras[0]");
   ASSERT_STR_CONTAINS(why, "only perspective cameras are supported (this one is \"orthographic\")");
+  ibpt_scene_desc_free(&d);
+}
+
+/*
+ * Class: a default camera that no node of the scene places (kept in the
+ * file, or placed only by a node outside the scene) refused the whole
+ * file, although a later camera is placed. The default is the first
+ * perspective camera, in the order of `cameras`, that a node of the scene
+ * places (not the first node's), the skipped ones named in a warning;
+ * asked for by index, an unplaced camera is still an error naming it.
+ */
+static void test_gltf_unplaced_camera(void) {
+#define PERSP(fov) "{\"type\": \"perspective\", \"perspective\": {\"yfov\": " fov "}}"
+  /* cameras[0]: placed only by node 3, outside scenes[0]; cameras[1] at
+   * z=3 and cameras[2] at z=7 (whose node comes first). */
+  const char *file = "{\"scenes\": [{\"nodes\": [0, 1, 2]}], \"nodes\": [{\"mesh\": 0}, {\"camera\": 2, "
+                     "\"translation\": [0, 0, 7]}, {\"camera\": 1, \"translation\": [0, 0, 3]}, {\"camera\": 0, "
+                     "\"translation\": [0, 0, 9]}], \"cameras\": [" PERSP("0.5") ", " PERSP("0.7") ", " PERSP("0.9") "]}";
+  const char *none = "{\"scenes\": [{\"nodes\": [0]}], \"nodes\": [{\"mesh\": 0}, {\"camera\": 0}], "
+                     "\"cameras\": [" PERSP("0.5") "]}";
+#undef PERSP
+  ibpt_xform_t xf;
+  ibpt_xform_identity(&xf);
+  ibpt_gltf_opts_t first = {&xf, NULL, -1, 1, NULL, NULL}, index0 = {&xf, NULL, 0, 0, NULL, NULL};
+  ibpt_scene_desc_t d;
+  ibpt_desc_camera_t cam;
+  int has;
+  char why[IBPT_WHY_MAX];
+  int err = load_patched_opts(file, &first, &d, &cam, &has, why);
+  if (err) fprintf(stderr, "%s\n", why);
+  ASSERT_EQ_INT(err, 0);
+  ASSERT_EQ_INT(has, 1);
+  ASSERT_NEAR(cam.origin[2], 3.0, 1e-6); /* camera 1's node */
+  ASSERT_NEAR(cam.fov_y_degrees, 0.7 * 180.0 / M_PI, 1e-4);
+  ASSERT_STR_CONTAINS(d.warnings, "cameras[1] is used, the first perspective camera a node places");
+  ASSERT_EQ_INT(count_in(d.warnings, "cameras[0] (no node places it)"), 1);
+  ibpt_scene_desc_free(&d);
+  /* No camera placed: the framing camera, warned. */
+  err = load_patched_opts(none, &first, &d, &cam, &has, why);
+  if (err) fprintf(stderr, "%s\n", why);
+  ASSERT_EQ_INT(err, 0);
+  ASSERT_EQ_INT(has, 1);
+  ASSERT_STR_CONTAINS(d.warnings, "no perspective camera is placed by a node of the scene (skipped: cameras[0]");
+  ASSERT_STR_CONTAINS(d.warnings, "a framing camera looks along -z");
+  ibpt_scene_desc_free(&d);
+  err = load_patched_opts(file, &index0, &d, &cam, &has, why);
+  ASSERT(err != 0);
+  ASSERT_STR_CONTAINS(why, "cameras[0]");
+  ASSERT_STR_CONTAINS(why, "no node of the scene places this camera");
   ibpt_scene_desc_free(&d);
 }
 
@@ -706,6 +755,7 @@ int main(void) {
   test_gltf_caps();
   printf("orthographic camera\n");
   test_gltf_orthographic_camera();
+  test_gltf_unplaced_camera();
   cJSON_Delete(exp);
   printf("test_gltf: all passed\n");
   return 0;
