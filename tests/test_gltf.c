@@ -480,6 +480,28 @@ static int load_patched(const char *patch, ibpt_scene_desc_t *d, char *why) {
   return load_patched_opts(patch, NULL, d, &cam, &has, why);
 }
 
+/* Loads the patched file `patch` with `o`: it must load and have a camera. */
+static void load_camera_ok(const char *patch, ibpt_gltf_opts_t *o, ibpt_scene_desc_t *d, ibpt_desc_camera_t *cam) {
+  int has;
+  char why[IBPT_WHY_MAX];
+  int err = load_patched_opts(patch, o, d, cam, &has, why);
+  if (err) fprintf(stderr, "%s\n", why);
+  ASSERT_EQ_INT(err, 0);
+  ASSERT_EQ_INT(has, 1);
+}
+
+/* Loads `patch` with `o`: refused, the reason naming `part` and `reason`. */
+static void load_camera_refused(const char *patch, ibpt_gltf_opts_t *o, const char *part, const char *reason) {
+  ibpt_scene_desc_t d;
+  ibpt_desc_camera_t cam;
+  int has;
+  char why[IBPT_WHY_MAX];
+  ASSERT(load_patched_opts(patch, o, &d, &cam, &has, why) != 0);
+  ASSERT_STR_CONTAINS(why, part);
+  ASSERT_STR_CONTAINS(why, reason);
+  ibpt_scene_desc_free(&d);
+}
+
 /*
  * A file whose first camera is orthographic (Blender exports them) renders
  * as its own scene from the first perspective camera, or a framing one when
@@ -501,28 +523,16 @@ static void test_gltf_orthographic_camera(void) {
   ibpt_gltf_opts_t first = {&xf, NULL, -1, 1, NULL, NULL}, index0 = {&xf, NULL, 0, 0, NULL, NULL};
   ibpt_scene_desc_t d;
   ibpt_desc_camera_t cam;
-  int has;
-  char why[IBPT_WHY_MAX];
-  int err = load_patched_opts(both, &first, &d, &cam, &has, why);
-  if (err) fprintf(stderr, "%s\n", why);
-  ASSERT_EQ_INT(err, 0);
-  ASSERT_EQ_INT(has, 1);
+  load_camera_ok(both, &first, &d, &cam);
   ASSERT_NEAR(cam.origin[2], 3.0, 1e-6); /* camera 1's node */
   ASSERT_NEAR(cam.fov_y_degrees, 0.7 * 180.0 / M_PI, 1e-4);
   ASSERT_EQ_INT(count_in(d.warnings, "cameras[0] (not perspective)"), 1);
   ASSERT_STR_CONTAINS(d.warnings, "cameras[1] is used");
   ibpt_scene_desc_free(&d);
-  err = load_patched_opts(ortho, &first, &d, &cam, &has, why);
-  if (err) fprintf(stderr, "%s\n", why);
-  ASSERT_EQ_INT(err, 0);
-  ASSERT_EQ_INT(has, 1);
+  load_camera_ok(ortho, &first, &d, &cam);
   ASSERT_STR_CONTAINS(d.warnings, "no perspective camera that a node places (only those are supported); a framing camera");
   ibpt_scene_desc_free(&d);
-  err = load_patched_opts(both, &index0, &d, &cam, &has, why);
-  ASSERT(err != 0);
-  ASSERT_STR_CONTAINS(why, "cameras[0]");
-  ASSERT_STR_CONTAINS(why, "only perspective cameras are supported (this one is \"orthographic\")");
-  ibpt_scene_desc_free(&d);
+  load_camera_refused(both, &index0, "cameras[0]", "only perspective cameras are supported (this one is \"orthographic\")");
 }
 
 /*
@@ -548,30 +558,18 @@ static void test_gltf_unplaced_camera(void) {
   ibpt_gltf_opts_t first = {&xf, NULL, -1, 1, NULL, NULL}, index0 = {&xf, NULL, 0, 0, NULL, NULL};
   ibpt_scene_desc_t d;
   ibpt_desc_camera_t cam;
-  int has;
-  char why[IBPT_WHY_MAX];
-  int err = load_patched_opts(file, &first, &d, &cam, &has, why);
-  if (err) fprintf(stderr, "%s\n", why);
-  ASSERT_EQ_INT(err, 0);
-  ASSERT_EQ_INT(has, 1);
+  load_camera_ok(file, &first, &d, &cam);
   ASSERT_NEAR(cam.origin[2], 3.0, 1e-6); /* camera 1's node */
   ASSERT_NEAR(cam.fov_y_degrees, 0.7 * 180.0 / M_PI, 1e-4);
   ASSERT_STR_CONTAINS(d.warnings, "cameras[1] is used, the first perspective camera a node places");
   ASSERT_EQ_INT(count_in(d.warnings, "cameras[0] (no node places it)"), 1);
   ibpt_scene_desc_free(&d);
   /* No camera placed: the framing camera, warned. */
-  err = load_patched_opts(none, &first, &d, &cam, &has, why);
-  if (err) fprintf(stderr, "%s\n", why);
-  ASSERT_EQ_INT(err, 0);
-  ASSERT_EQ_INT(has, 1);
+  load_camera_ok(none, &first, &d, &cam);
   ASSERT_STR_CONTAINS(d.warnings, "no perspective camera is placed by a node of the scene (skipped: cameras[0]");
   ASSERT_STR_CONTAINS(d.warnings, "a framing camera looks along -z");
   ibpt_scene_desc_free(&d);
-  err = load_patched_opts(file, &index0, &d, &cam, &has, why);
-  ASSERT(err != 0);
-  ASSERT_STR_CONTAINS(why, "cameras[0]");
-  ASSERT_STR_CONTAINS(why, "no node of the scene places this camera");
-  ibpt_scene_desc_free(&d);
+  load_camera_refused(file, &index0, "cameras[0]", "no node of the scene places this camera");
 }
 
 #define TEX_MAT "\"materials\": [{\"pbrMetallicRoughness\": {\"baseColorTexture\": {\"index\": 0}}}]"
