@@ -288,6 +288,29 @@ void job_forget(daemon_t *d, job_t *j) {
   free(j);
 }
 
+/* A job ended: when no open job uses its scene any more, the workers that
+ * hold it are told (CANCEL's ended_scene), so that they free the scene and
+ * its PT maps once nothing renders it, and it leaves their connections'
+ * record of scenes sent (a later job of it, or a continue, sends it again). */
+static void job_scene_release(daemon_t *d, const job_t *j) {
+  if (!j->scene_hash[0]) return;
+  for (const job_t *o = d->jobs; o; o = o->next)
+    if (o != j && (o->state == JOB_QUEUED || o->state == JOB_RUNNING || o->state == JOB_PREPARING) &&
+        !strcmp(o->scene_hash, j->scene_hash))
+      return;
+  for (worker_t *w = d->workers; w; w = w->next) {
+    if (w->closing || !w->hello_done) continue;
+    int held = 0;
+    for (int i = 0; i < 16; i++)
+      if (!strcmp(w->scenes_sent[i], j->scene_hash)) {
+        w->scenes_sent[i][0] = '\0';
+        held = 1;
+      }
+    ibpt_buf_t frame;
+    if (held && ibpt_msg_cancel_encode_ex(j->id, 0, j->scene_hash, &frame) == 0) worker_send(w, frame);
+  }
+}
+
 /* Ends a job: drops its assignments (workers are told to cancel); their
  * ranges join the holes, which the final checkpoint keeps, so that a
  * continue renders exactly the indices never merged. The state shows once
@@ -301,6 +324,7 @@ static void job_end(daemon_t *d, job_t *j, job_state_t state) {
     if (a->worker && ibpt_msg_cancel_encode(j->id, a->id, &frame) == 0) worker_send(a->worker, frame);
     assignment_lose(d, a); /* the range once per group of twins; removes `a` only */
   }
+  job_scene_release(d, j);
   ibpt_log_line(IBPT_LOG_INFO, &(ibpt_log_fields_t){.job = j->id},
                 "job %llu %s: %llu PT + %llu LT spp\n", (unsigned long long)j->id,
                 job_state_name(state), (unsigned long long)j->merged[0],

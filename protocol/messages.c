@@ -974,32 +974,53 @@ done:
 
 /*
  * Encodes a CANCEL of `job`; `assignment` 0 means the whole job and is
- * left out (ids start at 1). `*out` receives a malloc'ed frame the caller
- * frees. Returns 0 or IBPT_ENOMEM.
+ * left out (ids start at 1); `ended_scene` (NULL or "": left out) says
+ * the job ended and no open job of the daemon uses that scene. `*out`
+ * receives a malloc'ed frame the caller frees. Returns 0, IBPT_EINVAL (a
+ * scene that is no SHA-256) or IBPT_ENOMEM.
  */
-int ibpt_msg_cancel_encode(uint64_t job, uint64_t assignment, ibpt_buf_t *out) {
+int ibpt_msg_cancel_encode_ex(uint64_t job, uint64_t assignment, const char *ended_scene, ibpt_buf_t *out) {
+  out->base = NULL;
+  out->len = 0;
+  if (ended_scene && *ended_scene && !ibpt_sha256_hex_valid(ended_scene)) return IBPT_EINVAL;
   enc_t e;
   cJSON *root = enc_begin(&e);
   enc_id(&e, root, "job", job);
   if (assignment != 0) enc_id(&e, root, "assignment", assignment);
+  if (ended_scene && *ended_scene) enc_hash(&e, root, "ended_scene", ended_scene);
   return enc_finish(&e, IBPT_MSG_CANCEL, NULL, 0, out);
 }
 
+int ibpt_msg_cancel_encode(uint64_t job, uint64_t assignment, ibpt_buf_t *out) {
+  return ibpt_msg_cancel_encode_ex(job, assignment, NULL, out);
+}
+
 /*
- * Decodes a CANCEL frame: `*job` (required) and `*assignment` (0 when
- * absent, meaning every assignment of the job). Returns 0 or IBPT_EPARSE.
+ * Decodes a CANCEL frame: `*job` (required), `*assignment` (0 when
+ * absent, meaning every assignment of the job) and `ended_scene` ("" when
+ * absent; else 64 hex digits). Returns 0 or IBPT_EPARSE.
  */
-int ibpt_msg_cancel_decode(const ibpt_frame_t *f, uint64_t *job, uint64_t *assignment,
-                           ibpt_diag_t *diag) {
+int ibpt_msg_cancel_decode_ex(const ibpt_frame_t *f, uint64_t *job, uint64_t *assignment,
+                              char ended_scene[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag) {
   dec_t d;
   cJSON *root;
   int rc = dec_begin(&d, f, IBPT_MSG_CANCEL, &root, diag);
   if (rc != 0) return rc;
   *assignment = 0;
+  ended_scene[0] = '\0';
+  const cJSON *it = NULL;
   if ((rc = dec_id(&d, root, "job", "job", 1, job)) == 0)
     rc = dec_id(&d, root, "assignment", "assignment", 0, assignment);
+  if (rc == 0 && (rc = dec_item(&d, root, "ended_scene", "ended_scene", 0, &it)) == 0 && it)
+    rc = dec_hash_item(&d, it, "ended_scene", ended_scene);
   cJSON_Delete(root);
   return rc;
+}
+
+int ibpt_msg_cancel_decode(const ibpt_frame_t *f, uint64_t *job, uint64_t *assignment,
+                           ibpt_diag_t *diag) {
+  char scene[IBPT_SHA256_HEX_LEN];
+  return ibpt_msg_cancel_decode_ex(f, job, assignment, scene, diag);
 }
 
 /*

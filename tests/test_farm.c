@@ -1030,10 +1030,23 @@ static void test_tls(void) {
  * job (scene and K) and shared by both devices, which both render the job
  * (their PT and LT passes use the map); the image equals a clean local
  * render with the map (expect_clean), so the shared map is the one each
- * device computed before. A second job of the same scene (another seed)
- * computes none. Both one-device workers leave first (SIGTERM, exit 0),
- * so that the job is this worker's alone. */
+ * device computed before. Once the job ends the worker frees its scene
+ * and map (the daemon's CANCEL with ended_scene: no open job uses the
+ * scene; they stayed until the scene left the cache of 8 scenes): the
+ * worker's metrics show none held. A second job of the same scene
+ * (another seed) gets the scene again and computes no map: each device
+ * still has the scene and map it uploaded (device memory holds one scene
+ * per device; the host copies are what the cache of 8 held).
+ * Both one-device workers leave first (SIGTERM, exit 0), so that the job
+ * is this worker's alone. */
 static void test_shared_map(ibpt_device_t **devs, int ndev) {
+  /* Welcomed first (IBPT_TEST_ONLY=map: just started, a SIGTERM before
+   * the worker's handler is set would kill it). */
+  for (int i = 0; i < 2; i++) {
+    cJSON *all;
+    ASSERT(farm_worker_get(g_d.http, i ? "w1" : "w0", 120, &all) != NULL);
+    cJSON_Delete(all);
+  }
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
   char log[300], addr[128];
@@ -1063,6 +1076,24 @@ static void test_shared_map(ibpt_device_t **devs, int ndev) {
     /* Both devices start on the job at once (two assignments each). */
     ASSERT(a0 >= 1 && a1 >= 1);
     ASSERT_EQ_INT((int)maps, 1);
+    /* The job's scene and map released (the CANCEL reaches the worker
+     * after the job shows done: waited for). */
+    double scenes = -1, held = -1, released = -1;
+    for (double t0 = farm_now(); scenes != 0 || held != 0 || released != k + 1; usleep(100000)) {
+      if (farm_now() - t0 > 60) {
+        fprintf(stderr, "after job %d: scenes cached %g, PT maps cached %g, scenes released %g\n", k + 1, scenes,
+                held, released);
+        ASSERT(0);
+      }
+      g_farm_token = NULL;
+      ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+      g_farm_token = saved;
+      scenes = farm_metric(b.data, "ibpt_worker_scenes_cached");
+      held = farm_metric(b.data, "ibpt_worker_pt_maps_cached");
+      released = farm_metric(b.data, "ibpt_worker_scenes_released_total");
+      free(b.data);
+    }
+    printf("job %d ended: the worker holds no scene and no PT map (%g released)\n", k + 1, released);
   }
   ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
 }
@@ -1105,13 +1136,15 @@ int main(int argc, char **argv) {
    * a skewed or loaded machine), =ratio the first alone (at the default
    * map; with IBPT_FAULT_SLOW_PASS it is the skewed machine). */
   const char *only = getenv("IBPT_TEST_ONLY");
-  int all = !only || (strcmp(only, "auto") && strcmp(only, "ratio"));
+  /* =map: test_shared_map alone. */
+  int map_only = only && !strcmp(only, "map");
+  int all = !only || (strcmp(only, "auto") && strcmp(only, "ratio") && !map_only);
   if (all) test_render_and_status(devs, ndev);
-  test_ratio_auto(devs, ndev, IBPT_PT_BOOST_DEFAULT);
+  if (!map_only) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_DEFAULT);
   /* The largest map multiplies a PT pass's cost, as a machine where PT
    * runs much slower than LT would (CI's, where the offline share stayed
    * at 1:1): the same checks hold. */
-  if (!only || strcmp(only, "ratio")) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
+  if (!map_only && (!only || strcmp(only, "ratio"))) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
   if (all) {
     test_kill_worker(devs, ndev);
     test_bad_input_while_running();
@@ -1122,9 +1155,9 @@ int main(int argc, char **argv) {
     test_caps();
     test_tls();
   }
-  if (!only || strcmp(only, "ratio")) test_ratio_auto_restart(devs, data, auth);
+  if (!map_only && (!only || strcmp(only, "ratio"))) test_ratio_auto_restart(devs, data, auth);
   /* Everything leaves cleanly on SIGTERM (the workers in test_shared_map). */
-  if (all) {
+  if (all || map_only) {
     test_shared_map(devs, ndev);
   } else {
     ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);

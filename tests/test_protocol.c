@@ -1503,6 +1503,36 @@ static void test_forward_compat(void) {
   free(json);
 }
 
+/* CANCEL's ended_scene (a job ended, its scene no open job's): round
+ * trip, absent as "", a bad hash refused naming the key, and the decoder
+ * without it (an older worker's) reading the same frame. */
+static void test_cancel_ended_scene(void) {
+  ibpt_buf_t b;
+  ibpt_diag_t diag;
+  uint64_t job = 0, asg = 9;
+  char scene[IBPT_SHA256_HEX_LEN];
+  ASSERT_EQ_INT(ibpt_msg_cancel_encode_ex(7, 0, H64, &b), 0);
+  ibpt_frame_t f = parse_whole(&b);
+  ASSERT_EQ_INT(ibpt_msg_cancel_decode_ex(&f, &job, &asg, scene, &diag), 0);
+  ASSERT(job == 7 && asg == 0 && strcmp(scene, H64) == 0);
+  ASSERT_EQ_INT(ibpt_msg_cancel_decode(&f, &job, &asg, &diag), 0);
+  ASSERT(job == 7 && asg == 0);
+  free(b.base);
+  ASSERT_EQ_INT(ibpt_msg_cancel_encode(7, 3, &b), 0);
+  f = parse_whole(&b);
+  ASSERT_EQ_INT(ibpt_msg_cancel_decode_ex(&f, &job, &asg, scene, &diag), 0);
+  ASSERT(job == 7 && asg == 3 && scene[0] == 0);
+  free(b.base);
+  ASSERT_EQ_INT(ibpt_msg_cancel_encode_ex(7, 0, "abc", &b), IBPT_EINVAL);
+  char *json = dq("{'job':'7','ended_scene':'xyz'}");
+  ASSERT_EQ_INT(ibpt_frame_encode(IBPT_MSG_CANCEL, json, strlen(json), NULL, 0, &b), 0);
+  f = parse_whole(&b);
+  ASSERT_EQ_INT(ibpt_msg_cancel_decode_ex(&f, &job, &asg, scene, &diag), IBPT_EPARSE);
+  ASSERT(strstr(diag.msg, "ended_scene") != NULL);
+  free(b.base);
+  free(json);
+}
+
 /* ---- The fuzzer's seed corpus ---- */
 
 static void write_seed(const char *dir, const char *name, uint8_t sel, const ibpt_buf_t *frames,
@@ -1683,6 +1713,7 @@ int main(void) {
       {"reader: head callback skips and refuses before the payload", test_reader_head},
       {"malformed table", test_bad_table},
       {"forward compatibility", test_forward_compat},
+      {"cancel's ended_scene", test_cancel_ended_scene},
       {"token files: error codes", test_token_codes},
   };
   size_t n = sizeof(tests) / sizeof(tests[0]);

@@ -72,6 +72,9 @@ typedef struct {
   size_t len;
   uint64_t used;
   scene_map_t maps[SCENE_MAPS];
+  /* The daemon said its job ended (CANCEL's ended_scene): freed with its
+   * maps once no assignment of it is queued or running (scenes_release). */
+  int release;
 } scene_entry_t;
 
 /* A finished assignment waiting to be compressed and framed, off the
@@ -136,6 +139,7 @@ struct farm {
   uint64_t welcomes;     /* connections the daemon welcomed */
   char worker_id[32];    /* the daemon's id for this worker, "" before a WELCOME */
   uint64_t maps_computed; /* PT multiplier maps computed (scene_map_get), for --metrics */
+  uint64_t scenes_released; /* scenes freed at their jobs' end (scenes_release), for --metrics */
   double map_seconds;     /* host time spent computing them */
 };
 
@@ -167,6 +171,29 @@ static void scene_maps_free(scene_entry_t *e) {
   memset(e->maps, 0, sizeof(e->maps));
 }
 
+/* Frees the scenes marked for release that no assignment uses (none
+ * queued for them, no device rendering them; a device busy with a scene
+ * holds its maps too). Under f->lock. */
+static void scenes_release(farm_t *f) {
+  for (int i = 0; i < SCENE_CACHE; i++) {
+    scene_entry_t *e = &f->scenes[i];
+    if (!e->release || !e->blob) continue;
+    int in_use = 0;
+    for (int k = 0; k < f->ndev && !in_use; k++) {
+      dev_slot_t *s = &f->devs[k];
+      if (s->busy && !strcmp(s->current_scene, e->hash)) in_use = 1;
+      for (job_item_t *it = s->queue; it && !in_use; it = it->next)
+        if (!strcmp(it->a.scene, e->hash)) in_use = 1;
+    }
+    if (in_use) continue;
+    ibpt_log_line(IBPT_LOG_INFO, NULL, "ibpt-worker: scene %.12s released (its job ended)\n", e->hash);
+    free(e->blob);
+    scene_maps_free(e);
+    memset(e, 0, sizeof(*e));
+    f->scenes_released++;
+  }
+}
+
 static void scene_store(farm_t *f, const char *hash, void *blob, size_t len) {
   pthread_mutex_lock(&f->lock);
   scene_entry_t *e = scene_find(f, hash);
@@ -193,7 +220,10 @@ static void scene_store(farm_t *f, const char *hash, void *blob, size_t len) {
       e->len = len;
     }
   }
-  if (e) e->used = ++f->scene_clock;
+  if (e) {
+    e->used = ++f->scene_clock;
+    e->release = 0; /* wanted again */
+  }
   pthread_cond_broadcast(&f->cond);
   pthread_mutex_unlock(&f->lock);
 }
@@ -526,6 +556,7 @@ static void *device_main(void *arg) {
     free(it);
     pthread_mutex_lock(&f->lock);
     s->busy = 0;
+    scenes_release(f);
     pthread_cond_broadcast(&f->cond);
     int failed = s->failed;
     pthread_mutex_unlock(&f->lock);
@@ -699,7 +730,9 @@ static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
       break;
     }
     pthread_mutex_lock(&f->lock);
-    int have = scene_find(f, it->a.scene) != NULL;
+    scene_entry_t *e = scene_find(f, it->a.scene);
+    int have = e != NULL;
+    if (e) e->release = 0; /* a job of the scene again */
     job_item_t **tail = &s->queue;
     while (*tail) tail = &(*tail)->next;
     *tail = it;
@@ -713,7 +746,8 @@ static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
   }
   case IBPT_MSG_CANCEL: {
     uint64_t job, assignment;
-    err = ibpt_msg_cancel_decode(fr, &job, &assignment, &diag);
+    char ended[IBPT_SHA256_HEX_LEN];
+    err = ibpt_msg_cancel_decode_ex(fr, &job, &assignment, ended, &diag);
     if (err) break;
     pthread_mutex_lock(&f->lock);
     for (int i = 0; i < f->ndev; i++) {
@@ -728,6 +762,13 @@ static int on_frame(ibpt_conn_t *c, void *user, const ibpt_frame_t *fr) {
         }
       }
       if (f->devs[i].busy && f->devs[i].running_job == job) f->devs[i].abort = 1;
+    }
+    /* The job ended and no other job of the daemon uses its scene: the
+     * scene and its PT maps go once nothing renders them. */
+    scene_entry_t *e = ended[0] ? scene_find(f, ended) : NULL;
+    if (e) {
+      e->release = 1;
+      scenes_release(f);
     }
     pthread_mutex_unlock(&f->lock);
     break;
@@ -984,6 +1025,18 @@ static size_t farm_http_answer(void *user, int metrics, int *status, char *b, si
   OUT("# HELP ibpt_worker_pt_maps_computed_total PT multiplier maps computed (once per scene and pt_boost, shared "
       "by the devices).\n# TYPE ibpt_worker_pt_maps_computed_total counter\nibpt_worker_pt_maps_computed_total %llu\n",
       (unsigned long long)f->maps_computed);
+  int scenes = 0, maps = 0;
+  for (int i = 0; i < SCENE_CACHE; i++) {
+    scenes += f->scenes[i].blob != NULL;
+    for (int k = 0; k < SCENE_MAPS; k++) maps += f->scenes[i].maps[k].map != NULL;
+  }
+  OUT("# HELP ibpt_worker_scenes_cached Scenes held in memory (at most %d).\n# TYPE ibpt_worker_scenes_cached gauge\n"
+      "ibpt_worker_scenes_cached %d\n", SCENE_CACHE, scenes);
+  OUT("# HELP ibpt_worker_pt_maps_cached PT multiplier maps held in memory.\n# TYPE ibpt_worker_pt_maps_cached gauge\n"
+      "ibpt_worker_pt_maps_cached %d\n", maps);
+  OUT("# HELP ibpt_worker_scenes_released_total Scenes freed once the daemon said their jobs ended.\n"
+      "# TYPE ibpt_worker_scenes_released_total counter\nibpt_worker_scenes_released_total %llu\n",
+      (unsigned long long)f->scenes_released);
   OUT("# HELP ibpt_worker_pt_map_seconds_total Host seconds spent computing PT multiplier maps.\n"
       "# TYPE ibpt_worker_pt_map_seconds_total counter\nibpt_worker_pt_map_seconds_total %.6f\n", f->map_seconds);
   OUT("# HELP ibpt_worker_uptime_seconds Seconds since the worker started.\n"

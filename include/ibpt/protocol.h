@@ -50,7 +50,13 @@
  *                    payload = zstd(float32 R,G,B unnormalised sums, row-major)
  *   HEARTBEAT  both  time_ms; from a worker also devices[] {index, state
  *                    "idle"|"busy"|"failed", samples_per_second}
- *   CANCEL     d->w  job (and optionally assignment)
+ *   CANCEL     d->w  job (and optionally assignment), optional ended_scene
+ *                    (the job ended and no open job of the daemon uses
+ *                    that scene: the worker frees the scene and its PT
+ *                    maps once no assignment of it is queued or running;
+ *                    the daemon sends it again before a later ASSIGN of
+ *                    it; a worker that predates it ignores the key and
+ *                    keeps its cache of 8 scenes)
  *   DEVICE_FAILED w->d device, assignment, reason
  *   BYE        both  reason
  *   ERROR      both  message (the sender closes after it)
@@ -311,6 +317,11 @@ int ibpt_msg_heartbeat_decode(const ibpt_frame_t *f, ibpt_msg_heartbeat_t *m, ib
 int ibpt_msg_cancel_encode(uint64_t job, uint64_t assignment, ibpt_buf_t *out);
 int ibpt_msg_cancel_decode(const ibpt_frame_t *f, uint64_t *job, uint64_t *assignment,
                            ibpt_diag_t *diag);
+/* CANCEL with its optional ended_scene (NULL or "" when absent; decoded
+ * as "" when absent); the two above leave it out. */
+int ibpt_msg_cancel_encode_ex(uint64_t job, uint64_t assignment, const char *ended_scene, ibpt_buf_t *out);
+int ibpt_msg_cancel_decode_ex(const ibpt_frame_t *f, uint64_t *job, uint64_t *assignment,
+                              char ended_scene[IBPT_SHA256_HEX_LEN], ibpt_diag_t *diag);
 int ibpt_msg_device_failed_encode(uint32_t device, uint64_t assignment, const char *reason,
                                   ibpt_buf_t *out);
 int ibpt_msg_device_failed_decode(const ibpt_frame_t *f, uint32_t *device, uint64_t *assignment,

@@ -206,11 +206,13 @@ static int decode_frame(const ibpt_frame_t *f) {
   }
   case IBPT_MSG_CANCEL: {
     uint64_t j, a, j2, a2;
-    rc = ibpt_msg_cancel_decode(f, &j, &a, &diag);
+    char sc[IBPT_SHA256_HEX_LEN], sc2[IBPT_SHA256_HEX_LEN];
+    rc = ibpt_msg_cancel_decode_ex(f, &j, &a, sc, &diag);
     if (rc == 0) {
-      check(ibpt_msg_cancel_encode(j, a, &b) == 0, "cancel re-encode", &diag);
+      check(sc[0] == 0 || ibpt_sha256_hex_valid(sc), "cancel ended_scene", &diag);
+      check(ibpt_msg_cancel_encode_ex(j, a, sc, &b) == 0, "cancel re-encode", &diag);
       g = reparse(&b);
-      check(ibpt_msg_cancel_decode(&g, &j2, &a2, &diag) == 0 && j == j2 && a == a2,
+      check(ibpt_msg_cancel_decode_ex(&g, &j2, &a2, sc2, &diag) == 0 && j == j2 && a == a2 && !strcmp(sc, sc2),
             "cancel round trip", &diag);
     }
     break;
