@@ -1026,6 +1026,17 @@ static void test_tls(void) {
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 
+/* The worker's GET `url` (its --metrics listener, which asks for no
+ * token); the body, which the caller frees. */
+static char *worker_metrics(const char *url) {
+  const char *saved = g_farm_token;
+  farm_buf_t b;
+  g_farm_token = NULL;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  g_farm_token = saved;
+  return b.data;
+}
+
 /* Issue 11's PT map on a worker of two devices: computed once for the
  * job (scene and K) and shared by both devices, which both render the job
  * (their PT and LT passes use the map); the image equals a clean local
@@ -1057,21 +1068,17 @@ static void test_shared_map(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(farm_worker_metrics_addr(log, 60, addr), 0);
   char url[300];
   snprintf(url, sizeof(url), "http://%s/metrics", addr);
-  const char *saved = g_farm_token;
   double maps = -1, a0 = -1, a1 = -1;
   for (int k = 0; k < 2; k++) {
     int spp = 24, seed = 21 + k;
     char *id = job_submit_spp(spp, seed, "two-devices");
     expect_clean(id, spp, (uint32_t)seed, devs, ndev, "one worker of two devices (shared PT map)");
     free(id);
-    farm_buf_t b;
-    g_farm_token = NULL; /* the worker's loopback listener asks for none */
-    ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
-    g_farm_token = saved;
-    maps = farm_metric(b.data, "ibpt_worker_pt_maps_computed_total");
-    a0 = farm_metric(b.data, "ibpt_worker_assignments_total{device=\"0\"}");
-    a1 = farm_metric(b.data, "ibpt_worker_assignments_total{device=\"1\"}");
-    free(b.data);
+    char *m = worker_metrics(url);
+    maps = farm_metric(m, "ibpt_worker_pt_maps_computed_total");
+    a0 = farm_metric(m, "ibpt_worker_assignments_total{device=\"0\"}");
+    a1 = farm_metric(m, "ibpt_worker_assignments_total{device=\"1\"}");
+    free(m);
     printf("job %d on one worker of two devices: assignments %g + %g, PT maps computed %g\n", k + 1, a0, a1, maps);
     /* Both devices start on the job at once (two assignments each). */
     ASSERT(a0 >= 1 && a1 >= 1);
@@ -1085,13 +1092,11 @@ static void test_shared_map(ibpt_device_t **devs, int ndev) {
                 held, released);
         ASSERT(0);
       }
-      g_farm_token = NULL;
-      ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
-      g_farm_token = saved;
-      scenes = farm_metric(b.data, "ibpt_worker_scenes_cached");
-      held = farm_metric(b.data, "ibpt_worker_pt_maps_cached");
-      released = farm_metric(b.data, "ibpt_worker_scenes_released_total");
-      free(b.data);
+      m = worker_metrics(url);
+      scenes = farm_metric(m, "ibpt_worker_scenes_cached");
+      held = farm_metric(m, "ibpt_worker_pt_maps_cached");
+      released = farm_metric(m, "ibpt_worker_scenes_released_total");
+      free(m);
     }
     printf("job %d ended: the worker holds no scene and no PT map (%g released)\n", k + 1, released);
   }
