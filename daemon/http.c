@@ -9,6 +9,7 @@
 #include <h2o/socket/uv-binding.h>
 #include <openssl/rand.h>
 #include <stddef.h>
+#include <limits.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -1468,11 +1469,21 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   }
   if (!strncmp(path, "/api/v1/jobs/", 13)) {
     const char *rest = path + 13;
-    char *end;
-    unsigned long long id = strtoull(rest, &end, 10);
-    if (end == rest || rest[0] == '-' || rest[0] == '+')
-      return send_error(req, IBPT_ENOTFOUND, "job: \"%.*s\" is not a job id", (int)strcspn(rest, "/") > 64 ? 64 : (int)strcspn(rest, "/"),
-                        rest);
+    /* The id: the segment up to the next '/', all decimal digits, at
+     * most 2^64 - 1; anything else is a malformed id (400 naming it),
+     * not a route that does not exist. */
+    size_t seg = strcspn(rest, "/");
+    unsigned long long id = 0;
+    int ok = seg > 0 && seg <= 20;
+    for (size_t i = 0; ok && i < seg; i++) {
+      unsigned digit = (unsigned)(rest[i] - '0');
+      if (digit > 9 || id > (ULLONG_MAX - digit) / 10) ok = 0;
+      else id = id * 10 + digit;
+    }
+    if (!ok)
+      return send_error(req, IBPT_EINVAL, "job: \"%.*s%s\" is not a job id (a decimal number of a job or animation)",
+                        (int)(seg > 64 ? 64 : seg), rest, seg > 64 ? "..." : "");
+    char *end = (char *)rest + seg;
     job_t *j = job_find(d, id);
     if (!j && frames_group_exists(d, id)) {
       /* An animation: GET/DELETE it, its actions, or a frame's routes. */

@@ -909,6 +909,73 @@ static void test_strict_query(daemon_proc_t *d) {
          sizeof(cases) / sizeof(cases[0]));
 }
 
+/* Class: a malformed job id (letters after the digits, a sign, a number
+ * past 2^64 - 1, nothing) answered 404 "no route", or "no such job" for
+ * whatever number strtoull made of it. Each route's status and wording: a
+ * malformed id 400 naming it, a well-formed unknown one 404 "no such
+ * job", an unknown action of a job 404 "no route". */
+static void test_route_status_wording(daemon_proc_t *d) {
+  char *id = submit_ok(d->http, "width=8&height=8&spp=1&require=nobody-has-this");
+  char *gid = submit_ok(d->http, "width=8&height=8&spp=1&require=nobody-has-this&frames=1..2");
+  char idx[64], idslash[64], bogus[96], gbogus[96], gframe[96], idpath[64];
+  snprintf(idx, sizeof(idx), "%sx", id);
+  snprintf(idslash, sizeof(idslash), "/api/v1/jobs/%sabc/cancel", id);
+  snprintf(bogus, sizeof(bogus), "/api/v1/jobs/%s/bogus", id);
+  snprintf(gbogus, sizeof(gbogus), "/api/v1/jobs/%s/bogus", gid);
+  snprintf(gframe, sizeof(gframe), "/api/v1/jobs/%s/frames/x", gid);
+  snprintf(idpath, sizeof(idpath), "/api/v1/jobs/%s", id);
+  char p1[96];
+  snprintf(p1, sizeof(p1), "/api/v1/jobs/%s", idx);
+  static char longid[200];
+  memset(longid, 0, sizeof(longid));
+  snprintf(longid, sizeof(longid), "/api/v1/jobs/");
+  memset(longid + 13, '7', 100);
+  const struct {
+    const char *method, *path;
+    long status;
+    const char *needle;
+  } cases[] = {
+      {"GET", "/api/v1/jobs/abc", 400, "\"abc\" is not a job id"},
+      {"GET", p1, 400, "is not a job id"},
+      {"POST", idslash, 400, "abc\" is not a job id"},
+      {"GET", "/api/v1/jobs/-1", 400, "\"-1\" is not a job id"},
+      {"GET", "/api/v1/jobs/+1", 400, "\"+1\" is not a job id"},
+      {"GET", "/api/v1/jobs/18446744073709551616", 400, "\"18446744073709551616\" is not a job id"},
+      {"GET", longid, 400, "...\" is not a job id"},
+      {"GET", "/api/v1/jobs/1.5/log", 400, "\"1.5\" is not a job id"},
+      {"GET", "/api/v1/jobs/18446744073709551615", 404, "no such job"},
+      {"GET", "/api/v1/jobs/424242/log", 404, "job 424242: no such job"},
+      {"GET", bogus, 404, "no route"},
+      {"GET", gbogus, 404, "no route"},
+      {"GET", gframe, 404, "no frame"},
+      {"GET", "/api/v2/things", 404, "no route"},
+      {"GET", idpath, 200, "\"state\""},
+  };
+  reply_t r;
+  char e[600];
+  size_t n = sizeof(cases) / sizeof(cases[0]);
+  for (size_t i = 0; i < n; i++) {
+    http_do(cases[i].method, d->http, cases[i].path, NULL, NULL, 0, &r);
+    const char *body = cases[i].status >= 400 ? error_of(&r, e, sizeof(e)) : (r.body.data ? r.body.data : "");
+    if (r.status != cases[i].status || (cases[i].needle && !strstr(body, cases[i].needle)))
+      fprintf(stderr, "%s %.60s: %ld %s (expected %ld with %s)\n", cases[i].method, cases[i].path, r.status, body,
+              cases[i].status, cases[i].needle ? cases[i].needle : "-");
+    ASSERT_EQ_INT(r.status, cases[i].status);
+    if (cases[i].needle) ASSERT_STR_CONTAINS(body, cases[i].needle);
+    free(r.body.data);
+  }
+  const char *gone[] = {id, gid};
+  for (int k = 0; k < 2; k++) {
+    snprintf(idpath, sizeof(idpath), "/api/v1/jobs/%s", gone[k]);
+    http_do("DELETE", d->http, idpath, NULL, NULL, 0, &r);
+    ASSERT(r.status == 204 || r.status == 202 || r.status == 200);
+    free(r.body.data);
+  }
+  free(id);
+  free(gid);
+  printf("routes: %zu statuses and wordings (malformed ids 400 naming them, unknown ones 404)\n", n);
+}
+
 static void test_submit_disk_errors_are_5xx(void) {
   daemon_proc_t d;
   ASSERT_EQ_INT(start_daemon("fulldisk", NULL, &d), 0);
@@ -1578,9 +1645,10 @@ int main(int argc, char **argv) {
   if (WANT(test_rate_limit_bucket_collision)) test_rate_limit_bucket_collision();
   if (WANT(test_query_error_codes)) test_query_error_codes();
   if (WANT(test_worker_token_leak_to_other_daemon)) test_worker_token_leak_to_other_daemon();
-  if (WANT(test_strict_query) || WANT(test_job_name_utf8_and_json)) {
+  if (WANT(test_strict_query) || WANT(test_job_name_utf8_and_json) || WANT(test_route_status_wording)) {
     daemon_proc_t d;
     ASSERT_EQ_INT(start_daemon("main", NULL, &d), 0);
+    if (WANT(test_route_status_wording)) test_route_status_wording(&d);
     if (WANT(test_strict_query)) test_strict_query(&d);
     if (WANT(test_job_name_utf8_and_json)) test_job_name_utf8_and_json(&d);
     ASSERT_EQ_INT(farm_stop(d.pid, SIGTERM), 0);

@@ -589,7 +589,7 @@ static void bad_inputs(void) {
   bad_frame("HELLO without devices", big, 24 + strlen(nodev), "devices");
 
   bad_http("unknown job", "GET", "/api/v1/jobs/999999", NULL, NULL, 404, "no such job");
-  bad_http("job id not a number", "GET", "/api/v1/jobs/abc", NULL, NULL, 404, "not a job id");
+  bad_http("job id not a number", "GET", "/api/v1/jobs/abc", NULL, NULL, 400, "not a job id");
   bad_http("unknown route", "GET", "/api/v2/things", NULL, NULL, 404, "no route");
   bad_http("wrong method", "DELETE", "/healthz", NULL, NULL, 405, "GET");
   bad_http("spp not a number", "POST", "/api/v1/jobs?spp=lots", "application/json", "{}", 400, "spp");
