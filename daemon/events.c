@@ -6,7 +6,8 @@
  * priority, merged counts per technique) and of every worker (each
  * device's state, job, role and rounded speed) with the previous tick's
  * and sends `job`, `progress`, `job_removed`, `worker` and `worker_left`
- * events for what differs. Each client has a bounded queue of unsent
+ * events for what differs, and `group` (`group_removed`) for an
+ * animation one of whose frames had one. Each client has a bounded queue of unsent
  * bytes: one that falls behind (or whose socket stops draining) is
  * dropped, never buffered without limit.
  */
@@ -21,6 +22,7 @@
 #include <cjson/cJSON.h>
 
 #include "cookie.h"
+#include "frames.h"
 #include "ibpt/log.h"
 #include "internal.h"
 #include "query.h"
@@ -66,6 +68,7 @@ typedef struct {
   uint64_t fp;       /* state, error and priority */
   uint64_t merged[2];
   uint64_t sent_ms;  /* last progress event */
+  uint64_t group;    /* its animation, 0 for a still */
 } job_snap_t;
 
 typedef struct {
@@ -292,6 +295,38 @@ static cJSON *id_object(uint64_t id) {
   return o;
 }
 
+/* Animations whose frames had an event this tick (a set, in `*g`). */
+typedef struct {
+  uint64_t *ids;
+  size_t n, cap;
+} groups_t;
+
+static void groups_add(groups_t *g, uint64_t group) {
+  if (!group) return;
+  for (size_t i = 0; i < g->n; i++)
+    if (g->ids[i] == group) return;
+  if (g->n == g->cap) {
+    size_t cap = g->cap ? 2 * g->cap : 16;
+    uint64_t *ids = realloc(g->ids, cap * sizeof(*ids));
+    if (!ids) return; /* its row waits for the next change of a frame */
+    g->ids = ids;
+    g->cap = cap;
+  }
+  g->ids[g->n++] = group;
+}
+
+/* A `group` event (the animation as GET /api/v1/jobs/GROUP shows it:
+ * progress, ETA, actions over its frames) for each of `g`, or
+ * `group_removed` once its last frame is gone; for `only` or everyone. */
+static void groups_put(daemon_t *d, client_t *only, groups_t *g) {
+  for (size_t i = 0; i < g->n; i++) {
+    if (frames_group_exists(d, g->ids[i])) event_put(only, "group", frames_group_json(d, g->ids[i]));
+    else event_put(only, "group_removed", id_object(g->ids[i]));
+  }
+  free(g->ids);
+  memset(g, 0, sizeof(*g));
+}
+
 static void observe_jobs(daemon_t *d, uint64_t now) {
   size_t n = 0;
   for (job_t *j = d->jobs; j; j = j->next) n++;
@@ -308,6 +343,7 @@ static void observe_jobs(daemon_t *d, uint64_t now) {
     snap[k].fp = job_fp(j);
     snap[k].merged[0] = j->merged[0];
     snap[k].merged[1] = j->merged[1];
+    snap[k].group = j->group;
   }
   qsort(snap, n, sizeof(*snap), cmp_id);
   for (job_t *j = d->jobs; j; j = j->next) {
@@ -315,26 +351,31 @@ static void observe_jobs(daemon_t *d, uint64_t now) {
     job_snap_t *s = bsearch(&key, snap, n, sizeof(*snap), cmp_id);
     if (s) by[s - snap] = j;
   }
+  groups_t touched = {0};
   size_t a = 0, b = 0; /* merge of the old (sorted) and new snapshots */
   while (a < g_ev.num_jobs || b < n) {
     job_snap_t *o = a < g_ev.num_jobs ? &g_ev.jobs[a] : NULL, *s = b < n ? &snap[b] : NULL;
     if (o && (!s || o->id < s->id)) {
       event_put(NULL, "job_removed", id_object(o->id));
+      groups_add(&touched, o->group);
       a++;
       continue;
     }
     const job_t *j = by[b];
     if (!o || o->id > s->id) {
       event_put(NULL, "job", job_json(d, j));
+      groups_add(&touched, j->group);
       s->sent_ms = now;
     } else {
       s->sent_ms = o->sent_ms;
       int counts = memcmp(o->merged, s->merged, sizeof(s->merged)) != 0;
       if (o->fp != s->fp) {
         event_put(NULL, "job", job_json(d, j));
+        groups_add(&touched, j->group);
         s->sent_ms = now;
       } else if (counts && now - o->sent_ms >= EVENTS_PROGRESS_MS) {
         event_put(NULL, "progress", job_json(d, j));
+        groups_add(&touched, j->group);
         s->sent_ms = now;
       } else if (counts) {
         /* Not sent yet: keep the old counts so the change is seen later. */
@@ -344,6 +385,7 @@ static void observe_jobs(daemon_t *d, uint64_t now) {
     }
     b++;
   }
+  groups_put(d, NULL, &touched);
   free(by);
   free(g_ev.jobs);
   g_ev.jobs = snap;
@@ -536,7 +578,12 @@ int events_route(daemon_t *d, h2o_req_t *req, const char *path) {
   /* Every job and worker as it is now, then `ready`: a client that
    * reconnects (with Last-Event-ID or not) has missed nothing. */
   client_put(c, "retry: 2000\n\n", 13);
-  for (job_t *j = d->jobs; j; j = j->next) event_put(c, "job", job_json(d, j));
+  groups_t groups = {0};
+  for (job_t *j = d->jobs; j; j = j->next) {
+    event_put(c, "job", job_json(d, j));
+    groups_add(&groups, j->group);
+  }
+  groups_put(d, c, &groups);
   cJSON *all = workers_json(d), *e;
   cJSON_ArrayForEach(e, cJSON_GetObjectItemCaseSensitive(all, "workers")) event_put(c, "worker", cJSON_Duplicate(e, 1));
   cJSON_Delete(all);

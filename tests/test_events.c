@@ -12,6 +12,8 @@
  *  - test_event_stream_slow_reader: a client that never reads is dropped
  *    (its connection closed) while another client keeps getting every
  *    event and the API keeps answering;
+ *  - test_event_stream_groups: an animation is `group` events (its
+ *    progress, ETA and group actions), `group_removed` once deleted;
  *  - test_event_stream_client_cap: the 65th stream at once is a 503;
  *  - test_event_stream_shutdown: SIGTERM with streams open exits 0 and
  *    ends them;
@@ -400,6 +402,54 @@ static void test_event_stream_sequence(daemon_proc_t *d) {
   free(id);
 }
 
+/* Class: an animation had no row of its own on the page (its actions went
+ * per frame): the stream carries it as `group` events, the animation as
+ * GET /api/v1/jobs/GROUP shows it (progress, ETA, frames, the group
+ * actions), in a new client's snapshot too, again when a frame changes,
+ * and `group_removed` once its frames are gone. */
+static void test_event_stream_groups(daemon_proc_t *d) {
+  char hdr[300];
+  snprintf(hdr, sizeof(hdr), "Authorization: Bearer %s", g_reader);
+  events_t ev = {0};
+  stream_t *st = stream_ready(d->http, "", hdr, &ev);
+  int from = ev.n;
+  char *gid = submit_job(d->http, "width=16&height=16&spp=4&frames=1..2&require=nobody-has-this&name=anim");
+  int g = wait_event(st, &ev, from, "group", gid, "queued", 60);
+  const cJSON *e = ev.e[g].data;
+  ASSERT_EQ_INT(strcmp(farm_str(e, "kind"), "animation"), 0);
+  ASSERT_EQ_INT((int)farm_num(e, "frames_total"), 2);
+  ASSERT_EQ_INT((int)farm_num(e, "progress"), 0);
+  ASSERT(cJSON_IsNull(cJSON_GetObjectItemCaseSensitive(e, "eta_s")));
+  char *acts = cJSON_PrintUnformatted(cJSON_GetObjectItemCaseSensitive(e, "actions"));
+  ASSERT_EQ_INT(strcmp(acts, "[\"cancel\",\"pause\",\"priority\",\"delete\"]"), 0);
+  free(acts);
+  /* A group action: the row follows its frames. */
+  ASSERT_EQ_INT(farm_job_action(d->http, gid, "pause", NULL), 200);
+  int p = wait_event(st, &ev, g, "group", gid, "paused", 60);
+  acts = cJSON_PrintUnformatted(cJSON_GetObjectItemCaseSensitive(ev.e[p].data, "actions"));
+  ASSERT_STR_CONTAINS(acts, "\"resume\"");
+  free(acts);
+  /* A new client: the group in its snapshot, before `ready`. */
+  events_t ev2 = {0};
+  stream_t *st2 = stream_ready(d->http, "", hdr, &ev2);
+  int snap = find_event(&ev2, 0, "group", gid, "paused"), ready = find_event(&ev2, 0, "ready", NULL, NULL);
+  ASSERT(snap >= 0 && snap < ready);
+  events_free(&ev2);
+  stream_close(st2);
+  char url[400];
+  snprintf(url, sizeof(url), "http://%s/api/v1/jobs/%s", d->http, gid);
+  farm_buf_t b;
+  long del = farm_http("DELETE", url, NULL, NULL, 0, &b);
+  free(b.data);
+  ASSERT(del == 204 || del == 202);
+  wait_event(st, &ev, p, "group_removed", gid, NULL, 60);
+  printf("groups: an animation's group event (queued, 2 frames, its actions), paused by its group action, in a new "
+         "client's snapshot, group_removed once deleted\n");
+  events_free(&ev);
+  stream_close(st);
+  free(gid);
+}
+
 static int log_has(const char *name, const char *what) {
   char path[400];
   snprintf(path, sizeof(path), "%s/%s.log", g_dir, name);
@@ -633,6 +683,7 @@ int main(int argc, char **argv) {
   if (WANT(test_web_page_served)) test_web_page_served(&d);
   if (WANT(test_event_stream_auth)) test_event_stream_auth(&d);
   if (WANT(test_event_stream_sequence)) test_event_stream_sequence(&d);
+  if (WANT(test_event_stream_groups)) test_event_stream_groups(&d);
   if (WANT(test_event_stream_client_cap)) test_event_stream_client_cap(&d);
   if (WANT(test_event_stream_slow_reader)) test_event_stream_slow_reader(&d, "main");
   /* test_event_stream_shutdown: streams open, SIGTERM, exit 0, streams end. */

@@ -7,7 +7,9 @@ It loads the page, types a token, submits a job, and fails unless the DOM
 shows the job's PT and LT progress advance (two distinct readings after
 the first), the preview <img> loads (a blob: PNG with a size), pause and
 resume work where the job offers them, and the two-click cancel ends the
-job (in the DOM and in the API). A screenshot of the page with the job
+job (in the DOM and in the API); an animation has a row of its own (its
+progress, ETA and group actions) above its frames, and its pause, resume
+and delete act on every frame. A screenshot of the page with the job
 running goes to the path given last (docs/web-ui.png is one such).
 
 usage: test_web_ui.py DAEMON WORKER SCREENSHOT.png
@@ -280,6 +282,42 @@ def main():
         b.js(btn % "delete" + ".click()")
         b.wait("!" + row, "the deleted job's row gone", timeout=60)
         print("delete: two clicks, the row gone")
+        # An animation: one row for it as a whole (its progress, ETA and the
+        # group actions, from the stream's `group` events), its frames
+        # below it; its pause acts on every frame, its delete on all.
+        anim = http("POST", base + "/api/v1/jobs?width=32&height=24&spp=2&frames=1..3&require=nobody-has-this&name=web-anim",
+                    token, scene, "application/json")
+        gid = anim["id"]
+        grow = "document.querySelector('#jobs tr[data-group=\"%s\"]')" % gid
+        gbtn = grow + ".querySelector('button[data-action=\"%s\"]')"
+        frames = "[...document.querySelectorAll('#jobs tr.frame')]"
+        b.wait(grow + " !== null", "the animation's row")
+        b.wait(frames + ".length === 3", "its three frame rows")
+        text = b.js(grow + ".textContent")
+        if "frames 1–3" not in text or "0/3 done" not in text:
+            fail("the animation's row reads %r" % text)
+        if b.js(grow + ".querySelector('.progress').textContent") != "0%":
+            fail("the animation's Done column: %r" % b.js(grow + ".querySelector('.progress').textContent"))
+        if b.js(grow + ".querySelector('.eta').textContent") != "–":
+            fail("the animation's ETA column: %r" % b.js(grow + ".querySelector('.eta').textContent"))
+        if not b.js("%s.nextElementSibling && %s.nextElementSibling.classList.contains('frame')" % (grow, grow)):
+            fail("the frames do not follow their animation's row")
+        acts = b.js("[...%s.querySelectorAll('button')].map(x => x.dataset.action).join(',')" % grow)
+        if acts != "cancel,pause,priority,delete":
+            fail("the animation's actions: %r" % acts)
+        b.js(gbtn % "pause" + ".click()")
+        b.wait(grow + ".querySelector('.state').textContent === 'paused'", "the animation paused")
+        b.wait(frames + ".every(r => r.querySelector('.state').textContent === 'paused')", "every frame paused")
+        b.wait("!!" + gbtn % "resume", "the animation's resume button")
+        b.js(gbtn % "resume" + ".click()")
+        b.wait(grow + ".querySelector('.state').textContent === 'queued'", "the animation queued again")
+        if http("GET", base + "/api/v1/jobs/" + gid, token)["state"] != "queued":
+            fail("the API does not show the animation queued")
+        b.js(gbtn % "delete" + ".click()")
+        b.wait(gbtn % "delete" + ".textContent.startsWith('Sure')", "the animation's delete asking to confirm")
+        b.js(gbtn % "delete" + ".click()")
+        b.wait("!" + grow + " && " + frames + ".length === 0", "the animation and its frames gone", timeout=60)
+        print("animation: a row with its progress, ETA and group actions; pause, resume and delete acted on every frame")
         browser.close()
         browser = None
         for p in reversed(procs):

@@ -27,6 +27,7 @@ const $ = (s) => document.querySelector(s);
 const state = {
   token: sessionStorage.getItem('ibpt_token') || '',
   jobs: new Map(), workers: new Map(),
+  groups: new Map(), // animations, as GET /api/v1/jobs/GROUP shows them (`group` events)
   selected: null, es: null, poll: null, armed: null,
   preview: { job: null, key: '', at: 0, busy: false, url: null, timer: null },
 };
@@ -116,10 +117,12 @@ function startStream() {
   on('job', upsertJob);
   on('progress', upsertJob);
   on('job_removed', (d) => { state.jobs.delete(d.id); renderJobs(); });
+  on('group', (g) => { state.groups.set(g.id, g); renderJobs(); });
+  on('group_removed', (d) => { state.groups.delete(d.id); renderJobs(); });
   on('worker', (w) => { state.workers.set(w.id, w); renderWorkers(); });
   on('worker_left', (d) => { state.workers.delete(d.id); renderWorkers(); });
   on('ready', () => { setConn(true, 'live'); renderJobs(); renderWorkers(); });
-  es.onopen = () => { state.jobs.clear(); state.workers.clear(); };
+  es.onopen = () => { state.jobs.clear(); state.workers.clear(); state.groups.clear(); };
   es.onerror = async () => {
     setConn(false, 'reconnecting');
     if (es.readyState !== EventSource.CLOSED) return; // the browser retries by itself
@@ -190,6 +193,14 @@ function etaText(j) {
   return e != null && !final(j.state) ? duration(e) : '–';
 }
 
+// An animation's row: its pass bars only for the passes it renders.
+function groupBar(kind, g) {
+  if (!(g['spp_target_' + kind] > 0) && !(g['spp_' + kind] > 0)) return el('span', { class: 'muted', text: '–' });
+  return bar(kind, g);
+}
+
+function isGroup(j) { return j.kind === 'animation'; }
+
 function actionButtons(j) {
   const td = el('td', { class: 'actions' });
   for (const name of j.actions || []) {
@@ -226,39 +237,85 @@ async function runAction(j, name) {
   try {
     const r = await api(a.method || 'POST', path);
     const body = await r.json().catch(() => ({}));
-    if (!r.ok) message(a.label + ' job ' + j.id + ': ' + (body.error || 'HTTP ' + r.status));
+    if (!r.ok) message(a.label + (isGroup(j) ? ' animation ' : ' job ') + j.id + ': ' + (body.error || 'HTTP ' + r.status));
+    else if (body && isGroup(body)) { message(''); state.groups.set(body.id, body); renderJobs(); }
     else { message(''); if (body && body.id) upsertJob(body); }
   } catch (x) { message(a.label + ': ' + x.message); }
 }
 
-function renderJobs() {
-  const tb = $('#jobs tbody');
-  const jobs = [...state.jobs.values()].sort((a, b) => Number(b.id) - Number(a.id));
-  tb.replaceChildren(...jobs.map((j) => el('tr', {
-    'data-job': j.id, class: j.id === state.selected ? 'selected' : '',
+function jobRow(j, frame) {
+  return el('tr', {
+    'data-job': j.id, class: (j.id === state.selected ? 'selected' : '') + (frame ? ' frame' : ''),
     onclick: () => { state.selected = j.id; renderJobs(); },
   },
   el('td', { text: j.id }),
-  el('td', { class: 'name', text: j.name + (j.group ? ' · frame ' + j.frame : ''), title: j.group ? j.name + ': frame ' + j.frame + ' of animation ' + j.group : j.name }),
+  el('td', { class: 'name', text: frame ? 'frame ' + j.frame : j.name + (j.group ? ' · frame ' + j.frame : ''), title: j.group ? j.name + ': frame ' + j.frame + ' of animation ' + j.group : j.name }),
   el('td', { class: 'state ' + j.state, text: j.state }),
   el('td', {}, bar('pt', j)),
   el('td', {}, bar('lt', j)),
   el('td', { class: 'num progress', text: percent(j) }),
   el('td', { class: 'num', text: j.state === 'running' ? human(j.samples_per_second) : '–' }),
   el('td', { class: 'num eta', text: etaText(j) }),
-  actionButtons(j))));
-  $('#no-jobs').hidden = jobs.length > 0;
-  $('#job-count').textContent = jobs.length ? '(' + jobs.length + ')' : '';
+  actionButtons(j));
+}
+
+// An animation as a whole: its progress, ETA and the group actions (the
+// daemon's own figures, from its `group` events), its frames below it.
+function groupRow(g, frames) {
+  const sps = frames.reduce((s, f) => s + (f.state === 'running' ? f.samples_per_second || 0 : 0), 0);
+  return el('tr', {
+    'data-group': g.id, class: 'group' + (g.id === state.selected ? ' selected' : ''),
+    onclick: () => { state.selected = g.id; renderJobs(); },
+  },
+  el('td', { text: g.id }),
+  el('td', { class: 'name', text: g.name + ' · frames ' + g.frame_first + '–' + g.frame_last + ' (' + g.frames_done + '/' + g.frames_total + ' done)', title: 'animation ' + g.id + ': ' + g.frames_total + ' frames' }),
+  el('td', { class: 'state ' + g.state, text: g.state }),
+  el('td', {}, groupBar('pt', g)),
+  el('td', {}, groupBar('lt', g)),
+  el('td', { class: 'num progress', text: percent(g) }),
+  el('td', { class: 'num', text: sps > 0 ? human(sps) : '–' }),
+  el('td', { class: 'num eta', text: etaText(g) }),
+  actionButtons(g));
+}
+
+function renderJobs() {
+  const tb = $('#jobs tbody');
+  // Stills, and each animation the stream described with its frames
+  // (a frame whose animation is not described yet stands alone).
+  const units = new Map();
+  for (const j of state.jobs.values()) {
+    const g = j.group && state.groups.get(j.group);
+    if (!g) { units.set('j' + j.id, { id: Number(j.id), job: j }); continue; }
+    if (!units.has('g' + g.id)) units.set('g' + g.id, { id: Number(g.id), group: g, frames: [] });
+    units.get('g' + g.id).frames.push(j);
+  }
+  const rows = [];
+  for (const u of [...units.values()].sort((a, b) => b.id - a.id)) {
+    if (u.job) { rows.push(jobRow(u.job, false)); continue; }
+    u.frames.sort((a, b) => a.frame - b.frame);
+    rows.push(groupRow(u.group, u.frames), ...u.frames.map((f) => jobRow(f, true)));
+  }
+  tb.replaceChildren(...rows);
+  const n = state.jobs.size;
+  $('#no-jobs').hidden = n > 0;
+  $('#job-count').textContent = n ? '(' + n + ')' : '';
   renderDetail();
 }
 
 function renderDetail() {
-  const j = state.selected != null ? state.jobs.get(state.selected) : null;
+  const j = state.selected != null ? state.jobs.get(state.selected) || state.groups.get(state.selected) : null;
   $('#detail').hidden = !j;
   if (!j) return;
   $('#detail-id').textContent = j.id;
   $('#detail-name').textContent = j.name;
-  const f = [
+  const f = isGroup(j) ? [
+    ['state', j.state],
+    ['frames', j.frame_first + '–' + j.frame_last + ', ' + j.frames_done + ' of ' + j.frames_total + ' ended'],
+    ['PT spp', j.spp_pt + ' / ' + (j.spp_target_pt || '–')],
+    ['LT spp', j.spp_lt + ' / ' + (j.spp_target_lt || '–')],
+    ['progress', percent(j)],
+    ['ETA', etaText(j)],
+  ] : [
     ['state', j.state + (j.error ? ': ' + j.error : '')],
     ...(j.group ? [['frame', j.frame + ' of animation ' + j.group]] : []),
     ['technique', j.technique + (j.technique === 'ibpt' ? ' (ratio ' + j.ratio.join(':') + ')' : '')],
@@ -279,6 +336,7 @@ function renderDetail() {
     ['created', j.created],
   ];
   $('#detail-fields').replaceChildren(...f.flatMap(([k, v]) => [el('dt', { text: k }), el('dd', { text: String(v) })]));
+  $('#preview').closest('figure').hidden = isGroup(j); // an animation's images are its frames'
   const frames = Array.isArray(j.frames) ? j.frames : null;
   $('#frames').hidden = !frames;
   if (frames) {
@@ -286,7 +344,7 @@ function renderDetail() {
       text: (fr.frame != null ? fr.frame : i) + (fr.state ? ' ' + fr.state : ''),
     })));
   }
-  refreshPreview(j);
+  if (!isGroup(j)) refreshPreview(j);
 }
 
 // ---- preview ----
