@@ -322,6 +322,11 @@ static void encode_work(uv_work_t *w) {
       e->err = ibpt_diag_set(&e->diag, fault, "cannot write %s: %s", e->path, ibpt_strerror(fault));
     else if (ibpt_file_write_atomic(e->path, e->out.base, e->out.len) != 0)
       e->err = ibpt_diag_errno(&e->diag, errno, "cannot write %s", e->path);
+    if (e->err) { /* not written: the encoded file is not kept either (a full disk retries each tick) */
+      free(e->out.base);
+      e->out.base = NULL;
+      e->out.len = 0;
+    }
   }
   e->pool_ms = now_ms() - t0;
 }
