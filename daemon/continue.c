@@ -140,6 +140,7 @@ static void apply(cont_t *c, job_t *j) {
   j->continuing = 0;
   for (int t = 0; t < 2; t++) {
     if (c->sums) {
+      free(j->sum[t]); /* NULL: an ended job's sums on disk are not held */
       j->sum[t] = c->sums->sum[t];
       c->sums->sum[t] = NULL;
     } else if (!j->sum[t]) {
