@@ -1051,13 +1051,6 @@ static char *worker_metrics(const char *url) {
  * Both one-device workers leave first (SIGTERM, exit 0), so that the job
  * is this worker's alone. */
 static void test_shared_map(ibpt_device_t **devs, int ndev) {
-  /* Welcomed first (IBPT_TEST_ONLY=map: just started, a SIGTERM before
-   * the worker's handler is set would kill it). */
-  for (int i = 0; i < 2; i++) {
-    cJSON *all;
-    ASSERT(farm_worker_get(g_d.http, i ? "w1" : "w0", 120, &all) != NULL);
-    cJSON_Delete(all);
-  }
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
   char log[300], addr[128];
@@ -1163,6 +1156,13 @@ int main(int argc, char **argv) {
   if (!map_only && (!only || strcmp(only, "ratio"))) test_ratio_auto_restart(devs, data, auth);
   /* Everything leaves cleanly on SIGTERM (the workers in test_shared_map). */
   if (all || map_only) {
+    /* IBPT_TEST_ONLY=map: the workers just started are welcomed first (a
+     * SIGTERM before a worker's handler is set would kill it). */
+    for (int i = 0; map_only && i < 2; i++) {
+      cJSON *all_w;
+      ASSERT(farm_worker_get(g_d.http, i ? "w1" : "w0", 120, &all_w) != NULL);
+      cJSON_Delete(all_w);
+    }
     test_shared_map(devs, ndev);
   } else {
     ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
