@@ -9,6 +9,7 @@
 #include <h2o/socket/uv-binding.h>
 #include <openssl/rand.h>
 #include <stddef.h>
+#include <limits.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -23,6 +24,7 @@
 #include "ibpt/image.h"
 #include "ibpt/log.h"
 #include "ibpt/scene.h"
+#include "ibpt/ratio.h"
 #include "internal.h"
 #include "query.h"
 #include "ratelimit.h"
@@ -192,6 +194,7 @@ struct pending {
   uint32_t ratio[2], spp, seed;
   uint32_t pt_boost; /* pt_boost=: the PT multiplier map's K */
   int ratio_auto;
+  int ratio_rule; /* ratio=tiles: IBPT_RATIO_RULE_TILES */
   int32_t priority;
   double time_limit;
   uint32_t num_require; /* require=: tags a worker must have */
@@ -247,6 +250,7 @@ cJSON *job_json(daemon_t *d, const job_t *j) {
   if (j->ratio_auto) { /* ratio=auto: what it measured and chose (plan_ratio_auto) */
     cJSON *a = cJSON_AddObjectToObject(o, "ratio_auto");
     cJSON_AddBoolToObject(a, "chosen", j->ratio_auto == 2);
+    json_str(a, "rule", j->ratio_rule == IBPT_RATIO_RULE_TILES ? "tiles" : "image");
     cJSON_AddNumberToObject(a, "share_pt", j->ratio_auto == 2 ? j->auto_share_pt : 0.5);
     cJSON_AddNumberToObject(a, "variance_pt", j->auto_variance[0]);
     cJSON_AddNumberToObject(a, "variance_lt", j->auto_variance[1]);
@@ -724,6 +728,7 @@ static void submit_after(uv_work_t *w, int status) {
     free(p);
   } else {
     j->ratio_auto = p->ratio_auto;
+    j->ratio_rule = p->ratio_rule;
     j->pt_boost = p->pt_boost;
     j->num_require = p->num_require;
     memcpy(j->require, p->require, sizeof(j->require));
@@ -755,13 +760,14 @@ static int submit_options(h2o_req_t *req, pending_t *p) {
     else
       return send_refusal(req, IBPT_EINVAL, "technique: must be pt, lt or ibpt, not \"%.32s\"", v);
   }
-  if ((v = query_find(&q, "ratio")) && !strcmp(v, "auto")) {
+  if ((v = query_find(&q, "ratio")) && (!strcmp(v, "auto") || !strcmp(v, "tiles"))) {
     if (p->technique != IBPT_TECHNIQUE_IBPT)
-      return send_refusal(req, IBPT_EINVAL, "ratio: auto needs technique ibpt");
+      return send_refusal(req, IBPT_EINVAL, "ratio: %s needs technique ibpt", v);
     p->ratio_auto = 1; /* MIS weights at 1:1, the split measured (plan_ratio_auto) */
+    p->ratio_rule = !strcmp(v, "tiles") ? IBPT_RATIO_RULE_TILES : IBPT_RATIO_RULE_IMAGE;
   } else if (v && parse_ratio(v, 1, 1000, p->ratio) != 0) {
     return send_refusal(req, IBPT_EINVAL,
-                        "ratio: must be auto or PT:LT with decimal integers 1..1000, e.g. 1:1");
+                        "ratio: must be auto, tiles or PT:LT with decimal integers 1..1000, e.g. 1:1");
   }
   /* ibpt's PT multiplier map, by default as ibpt-render's (README "Per-pixel
    * PT samples"); pt and lt never use one. */
@@ -1468,11 +1474,21 @@ static int on_req(h2o_handler_t *self, h2o_req_t *req) {
   }
   if (!strncmp(path, "/api/v1/jobs/", 13)) {
     const char *rest = path + 13;
-    char *end;
-    unsigned long long id = strtoull(rest, &end, 10);
-    if (end == rest || rest[0] == '-' || rest[0] == '+')
-      return send_error(req, IBPT_ENOTFOUND, "job: \"%.*s\" is not a job id", (int)strcspn(rest, "/") > 64 ? 64 : (int)strcspn(rest, "/"),
-                        rest);
+    /* The id: the segment up to the next '/', all decimal digits, at
+     * most 2^64 - 1; anything else is a malformed id (400 naming it),
+     * not a route that does not exist. */
+    size_t seg = strcspn(rest, "/");
+    unsigned long long id = 0;
+    int ok = seg > 0 && seg <= 20;
+    for (size_t i = 0; ok && i < seg; i++) {
+      unsigned digit = (unsigned)(rest[i] - '0');
+      if (digit > 9 || id > (ULLONG_MAX - digit) / 10) ok = 0;
+      else id = id * 10 + digit;
+    }
+    if (!ok)
+      return send_error(req, IBPT_EINVAL, "job: \"%.*s%s\" is not a job id (a decimal number of a job or animation)",
+                        (int)(seg > 64 ? 64 : seg), rest, seg > 64 ? "..." : "");
+    char *end = (char *)rest + seg;
     job_t *j = job_find(d, id);
     if (!j && frames_group_exists(d, id)) {
       /* An animation: GET/DELETE it, its actions, or a frame's routes. */

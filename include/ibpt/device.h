@@ -122,9 +122,10 @@ int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t
 #define IBPT_PT_MAP_RULE 2u
 /* The rule the kernels' MIS weights follow (HELLO's mis,
  * IBPT_WIRE_MIS_RULE): 2, the exact density ratio at mirror and glass
- * vertices with shading normals (mis_delta_ratio). Change it with any
+ * vertices with shading normals (mis_delta_ratio); 3, lights left to VI
+ * without the path of one segment (mis_direct_le). Change it with any
  * change of the weights: a farm's ibpt job must not mix rules. */
-#define IBPT_MIS_RULE 2u
+#define IBPT_MIS_RULE 3u
 /* The largest multiplier of any pixel: the map holds a byte per pixel,
  * and a launch's longest work-item is this many times its shortest (only
  * at caustic-class pixels, about 1% of cornell-glass's). */
@@ -191,6 +192,23 @@ void ibpt_device_set_cancel(ibpt_device_t *dev, int (*fn)(void *), void *user);
  * (event profiling): the kernel-busy time of the render benchmark. */
 double ibpt_device_busy_seconds(const ibpt_device_t *dev);
 
+/* One pass kernel's run, on the device's profiling clock (ns). */
+typedef struct {
+  uint64_t start_ns, end_ns;
+} ibpt_busy_span_t;
+
+/*
+ * From now on, every pass kernel that finishes on `dev` is appended to
+ * spans[*count] (then ++*count) while *count < cap; later ones count
+ * only toward ibpt_device_busy_seconds. The caller owns both arrays and
+ * keeps them until it calls this again with spans NULL (which stops the
+ * recording); it reads them only while no pass runs on the device. The
+ * render benchmark's kernel-busy union over devices that share one
+ * clock (PoCL's devices of one process) comes from these.
+ */
+void ibpt_device_record_spans(ibpt_device_t *dev, ibpt_busy_span_t *spans, size_t cap,
+                              size_t *count);
+
 /*
  * Test hook: traces `n` rays (6 floats each: origin, direction) against
  * the uploaded scene; writes hit distances (-1 for a miss) and primitive
@@ -241,6 +259,10 @@ typedef struct {
    * as measured while the render runs (README, ibpt-render --ratio); spp, when
    * given, still caps each technique. */
   int ratio_auto;
+  /* With ratio_auto, the rule of the split (include/ibpt/ratio.h):
+   * IBPT_RATIO_RULE_IMAGE (0, --ratio auto) or IBPT_RATIO_RULE_TILES
+   * (--ratio tiles). */
+  int ratio_rule;
   /* ibpt only: the per-pixel PT multiplier map's K (ibpt_pt_map_compute;
    * 0 or 1: none): a PT sample is K paths where the pixel sees a
    * specular surface first, weighted accordingly in both passes. */
