@@ -805,6 +805,7 @@ int ibpt_scene_compile(const ibpt_scene_desc_t *desc, uint32_t width,
   if (ibpt_scene_direct_le_rule(lights, narea, tris, sph, &h.camera) != 0) {
     free(base);
     free(nodes);
+    free(nodes8);
     free(order);
     return ibpt_diag_set(diag, IBPT_ENOMEM, "out of memory");
   }
