@@ -37,3 +37,7 @@ add_executable(path_stats path_stats.c)
 target_compile_definitions(path_stats PRIVATE IBPT_MIS_RECORD)
 target_include_directories(path_stats PRIVATE ${CMAKE_SOURCE_DIR}/kernels ${CMAKE_SOURCE_DIR}/kernels/shared)
 target_link_libraries(path_stats PRIVATE ibpt_device ibpt_scene ibpt_image m)
+# Issue 11: where an ibpt render's time goes beyond its rays (the map's
+# host time, each pass's device time and CPU time per ray; run_ibpt_cost.sh).
+add_executable(ibpt_cost ibpt_cost.c)
+target_link_libraries(ibpt_cost PRIVATE ibpt_device ibpt_scene m)

@@ -7,9 +7,26 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "ibpt/device.h"
 #include "ibpt/scene.h"
+
+/* Monotonic wall-clock seconds. */
+static inline double bench_wall_now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* CPU seconds of the whole process (every thread: PoCL's workers and the
+ * map's included); on a machine shared with other work a variant's CPU
+ * time moves much less than its wall time. */
+static inline double bench_cpu_now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
 
 /* A local render of a compiled scene with the scene's Russian roulette:
  * `spp` samples per technique, the PT multiplier map's K (`boost`, 0:

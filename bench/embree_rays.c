@@ -43,26 +43,12 @@
 #include "light/light.h"
 #include "sample/sampling.h"
 #include "util/rng.h"
+#include "bench_util.h"
 
 #define MAX_BOUNCES 5
 #define CHUNK (1u << 20)
 #define CHECK_RAYS 100000u
 #define T_HUGE 3.0e38f
-
-static double now(void) {
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
-/* CPU seconds of the whole process (every thread: PoCL's and Embree's
- * workers included); on a machine shared with other work a variant's
- * CPU time moves much less than its wall time. */
-static double cpu_now(void) {
-  struct timespec ts;
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
 
 /* CPU seconds of the last ibpt_trace_set / embree_trace_set call. */
 static double g_last_cpu;
@@ -157,7 +143,7 @@ static uint32_t collect_rays(const ibpt_buf_t *blob, uint32_t seed, rayset_t *cl
 static double ibpt_trace_set(ibpt_device_t *dev, const rayset_t *s, int any_hit, float *out_t,
                              uint32_t *out_prim) {
   ibpt_diag_t diag;
-  double t0 = now(), c0 = cpu_now();
+  double t0 = bench_wall_now(), c0 = bench_cpu_now();
   for (uint32_t b = 0; b < s->n; b += CHUNK) {
     uint32_t n = s->n - b < CHUNK ? s->n - b : CHUNK;
     if (ibpt_device_trace(dev, s->rays + 6 * (size_t)b, s->tmax + b, n, any_hit, out_t + b,
@@ -166,8 +152,8 @@ static double ibpt_trace_set(ibpt_device_t *dev, const rayset_t *s, int any_hit,
       exit(1);
     }
   }
-  g_last_cpu = cpu_now() - c0;
-  return now() - t0;
+  g_last_cpu = bench_cpu_now() - c0;
+  return bench_wall_now() - t0;
 }
 
 /* ---- work per ray of ibpt's traversal ------------------------------- */
@@ -428,7 +414,7 @@ static double embree_trace_set(RTCScene scene, const rayset_t *s, int any_hit, i
   pthread_t tid[256];
   job_t jobs[256];
   uint32_t per = (s->n / (uint32_t)threads + 15) / 16 * 16;
-  double t0 = now(), c0 = cpu_now();
+  double t0 = bench_wall_now(), c0 = bench_cpu_now();
   for (int t = 0; t < threads; t++) {
     uint32_t b = per * (uint32_t)t, e = b + per;
     if (b > s->n) b = s->n;
@@ -440,8 +426,8 @@ static double embree_trace_set(RTCScene scene, const rayset_t *s, int any_hit, i
     }
   }
   for (int t = 0; t < threads; t++) pthread_join(tid[t], NULL);
-  g_last_cpu = cpu_now() - c0;
-  return now() - t0;
+  g_last_cpu = bench_cpu_now() - c0;
+  return bench_wall_now() - t0;
 }
 
 /* ---- agreement ------------------------------------------------------- */
@@ -584,10 +570,10 @@ int main(int argc, char **argv) {
     rayset_t sets[2];
     rayset_init(&sets[0], nrays);
     rayset_init(&sets[1], nrays);
-    double tg = now();
+    double tg = bench_wall_now();
     uint32_t paths = collect_rays(&blob, seed, &sets[0], &sets[1]);
     fprintf(stderr, "%s: %u paths, %u closest-hit and %u shadow rays collected in %.1f s\n",
-            name, paths, sets[0].n, sets[1].n, now() - tg);
+            name, paths, sets[0].n, sets[1].n, bench_wall_now() - tg);
 
     if (ibpt_device_set_scene(dev, blob.base, blob.len, &diag) != 0) {
       fprintf(stderr, "%s: %s\n", argv[a], diag.msg);

@@ -6,9 +6,13 @@
  * of a job (PT and LT weights of one path use it), so it uses no libm call
  * but sqrt (correctly rounded by IEEE 754) and is built without
  * floating-point contraction: IEEE single precision gives the same bits
- * everywhere.
+ * everywhere. Pixels are classified on their own, on one host thread per
+ * CPU.
  */
+#include <pthread.h>
+#include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "bsdf/bsdf.h"
 #include "bvh/intersect.h"
@@ -138,20 +142,64 @@ static int pt_map_pixel_class(const scene_t *sc, ray_t r) {
   return c;
 }
 
-int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t *diag) {
-  if (len < sizeof(ibpt_scene_header_t))
-    return ibpt_diag_set(diag, IBPT_EINVAL, "pt map: scene blob too short");
-  scene_t sc = scene_view((const unsigned char *)blob);
-  camera_t cam = camera_load(&sc);
-  for (uint32_t y = 0; y < cam.height; y++)
-    for (uint32_t x = 0; x < cam.width; x++) {
+/* Host threads the classes are computed on at most: each pixel is
+ * independent (the same classes for any number), and 16 covers the cores
+ * a GPU host gives one render. */
+#define PT_MAP_THREADS_MAX 16
+
+typedef struct {
+  scene_t sc;
+  camera_t cam;
+  uint8_t *cls;
+  uint32_t next_row; /* the next row to take (atomic) */
+} pt_map_job_t;
+
+/* A thread's share: rows taken one at a time, so the rows dense with
+ * specular pixels spread over the threads. */
+static void *pt_map_rows(void *arg) {
+  pt_map_job_t *j = arg;
+  for (;;) {
+    uint32_t y = __atomic_fetch_add(&j->next_row, 1u, __ATOMIC_RELAXED);
+    if (y >= j->cam.height) return NULL;
+    for (uint32_t x = 0; x < j->cam.width; x++) {
       /* The ray through the pixel's centre and the lens centre: the
        * film direction itself (no lens sample, no trigonometry). */
       ray_t r;
-      r.o = cam.origin;
-      r.d = v3_normalize(camera_film_dir(&cam, (float)x + 0.5f, (float)y + 0.5f));
-      cls[(size_t)y * cam.width + x] = (uint8_t)pt_map_pixel_class(&sc, r);
+      r.o = j->cam.origin;
+      r.d = v3_normalize(camera_film_dir(&j->cam, (float)x + 0.5f, (float)y + 0.5f));
+      j->cls[(size_t)y * j->cam.width + x] = (uint8_t)pt_map_pixel_class(&j->sc, r);
     }
+  }
+}
+
+int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t *diag) {
+  return ibpt_pt_map_classify_threads(blob, len, cls, 0, diag);
+}
+
+int ibpt_pt_map_classify_threads(const void *blob, size_t len, uint8_t *cls, int threads,
+                                 ibpt_diag_t *diag) {
+  if (len < sizeof(ibpt_scene_header_t))
+    return ibpt_diag_set(diag, IBPT_EINVAL, "pt map: scene blob too short");
+  pt_map_job_t j;
+  j.sc = scene_view((const unsigned char *)blob);
+  j.cam = camera_load(&j.sc);
+  j.cls = cls;
+  j.next_row = 0;
+  /* One thread per online CPU unless told (by the caller, else by
+   * $IBPT_PT_MAP_THREADS: benchmarks' A/B runs), at most
+   * PT_MAP_THREADS_MAX and one per row. */
+  const char *env = getenv("IBPT_PT_MAP_THREADS");
+  long nt = threads > 0 ? threads : env && atol(env) > 0 ? atol(env) : sysconf(_SC_NPROCESSORS_ONLN);
+  if (nt < 1) nt = 1;
+  if (nt > PT_MAP_THREADS_MAX) nt = PT_MAP_THREADS_MAX;
+  if (nt > (long)j.cam.height) nt = (long)j.cam.height;
+  pthread_t th[PT_MAP_THREADS_MAX];
+  int started = 0;
+  for (; started < nt - 1; started++)
+    if (pthread_create(&th[started], NULL, pt_map_rows, &j) != 0) break;
+  /* This thread takes rows too, so a failed pthread_create only slows it. */
+  pt_map_rows(&j);
+  for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
   return 0;
 }
 

@@ -685,6 +685,13 @@ static void test_pt_map_classes(const ibpt_buf_t *cornell) {
   ASSERT_EQ_INT(ibpt_pt_map_classify(blob.base, blob.len, cls, &diag), 0);
   ASSERT_EQ_INT(ibpt_pt_map_classify(blob.base, blob.len, again, &diag), 0);
   ASSERT(memcmp(cls, again, sizeof(cls)) == 0);
+  /* The same classes on 1 host thread and on 5 (rows shared out as they
+   * come: a row lost or taken twice shows as 0xff or a mismatch). */
+  for (int nt = 1; nt <= 5; nt += 4) {
+    memset(again, 0xff, sizeof(again));
+    ASSERT_EQ_INT(ibpt_pt_map_classify_threads(blob.base, blob.len, again, nt, &diag), 0);
+    ASSERT(memcmp(cls, again, sizeof(cls)) == 0);
+  }
   /* The specular-first pixels are those of the first-hit test. */
   scene_t sc = scene_view((const unsigned char *)blob.base);
   camera_t cam = camera_load(&sc);
@@ -1026,6 +1033,13 @@ int main(void) {
     test_ratio_auto_short(devs, ndev);
     for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
     printf("test_render: the ratio auto checks passed\n");
+    return 0;
+  }
+  /* IBPT_TEST_ONLY=pt_map: the multiplier map's checks alone. */
+  if (only && !strcmp(only, "pt_map")) {
+    test_pt_map(devs, ndev);
+    for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+    printf("test_render: the pt map checks passed\n");
     return 0;
   }
   test_texture_transform();
