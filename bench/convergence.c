@@ -24,7 +24,9 @@
  * Equal-time ratios are pt's MSE x seconds over IBPT's; equal-rays ratios
  * use the rays each render traced in place of its seconds (deterministic,
  * the same on a loaded machine: traversal is most of a path's cost, but
- * LT splats and the map's host time are left out). The reference is
+ * LT splats and the map's host time are left out; equal-CPU-time ratios
+ * use the process's CPU seconds, every thread's, the map's included: the
+ * equal-time figure to read on a loaded machine). The reference is
  * two independent IBPT renders of REF_SPP / 2 samples (1:1, K =
  * IBPT_PT_BOOST_MAX), averaged; a quarter of their squared difference is an
  * unbiased estimate of the averaged reference's own squared error, which
@@ -260,6 +262,9 @@ int main(int argc, char **argv) {
            prev_s, prev_c);
   double *err[3] = {malloc(sizeof(double) * npix), malloc(sizeof(double) * npix),
                     malloc(sizeof(double) * npix)};
+  /* pooled_cpu: MSE x the process's CPU seconds (every thread, the map's
+   * too), the equal-time figure that the machine's load moves least. */
+  double pooled_cpu[3][NREG] = {{0}}, cpu[3] = {0, 0, 0};
   double pooled[3][NREG] = {{0}}, pooled_rays[3][NREG] = {{0}}, secs[3] = {0, 0, 0},
          rays[3] = {0, 0, 0};
   uint32_t last = 0;
@@ -279,13 +284,16 @@ int main(int argc, char **argv) {
       o.pt_map = t == 2 ? prev_map : NULL;
       o.ratio_auto = t > 0 && ratio_auto;
       o.rr_depth_override = UINT32_MAX;
+      double cpu0 = bench_cpu_now();
       if (ibpt_render_local(devs, nopen, blob.base, blob.len, &o, &r, &diag)) {
         fprintf(stderr, "render: %s\n", diag.msg);
         return 1;
       }
+      cpu[t] = bench_cpu_now() - cpu0;
       if (t > 0)
-        printf("<!-- %s %u spp: PT %llu + LT %llu passes, PT time share %.2f -->\n", var_name[t],
-               spp, (unsigned long long)r.spp_pt, (unsigned long long)r.spp_lt, r.share_pt);
+        printf("<!-- %s %u spp: PT %llu + LT %llu passes, PT time share %.2f; CPU s %.2f, pt's "
+               "%.2f -->\n", var_name[t], spp, (unsigned long long)r.spp_pt,
+               (unsigned long long)r.spp_lt, r.share_pt, cpu[t], cpu[0]);
       ibpt_render_result_image(&r, img, NULL, NULL);
       bench_pixel_errors(img, ref, npix, err[t]);
       secs[t] = r.seconds;
@@ -296,6 +304,7 @@ int main(int argc, char **argv) {
         mse[t][g] = count[g] ? sum / (double)count[g] : 0;
         if (spp >= 4) {
           pooled[t][g] += (mse[t][g] - ref_noise[g]) * secs[t];
+          pooled_cpu[t][g] += (mse[t][g] - ref_noise[g]) * cpu[t];
           pooled_rays[t][g] += (mse[t][g] - ref_noise[g]) * rays[t] / spp;
         }
       }
@@ -321,10 +330,10 @@ int main(int argc, char **argv) {
     fflush(stdout);
   }
   for (int t = 1; t < nvar; t++)
-    for (int c = 0; c < 2; c++) {
-      double(*pl)[NREG] = c == 0 ? pooled : pooled_rays;
+    for (int c = 0; c < 3; c++) {
+      double(*pl)[NREG] = c == 0 ? pooled : c == 1 ? pooled_rays : pooled_cpu;
       printf("%sequal-%s ratio pt / %s, rows from 4 spp pooled, reference noise removed:",
-             c == 0 ? "\n" : "", c == 0 ? "time" : "rays", var_name[t]);
+             c == 0 ? "\n" : "", c == 0 ? "time" : c == 1 ? "rays" : "CPU-time", var_name[t]);
       for (int g = 0; g < NREG; g++)
         if (pl[t][g] > 0 && pl[0][g] > 0)
           printf(" %s %.2f%s", reg_name[g], pl[0][g] / pl[t][g], g + 1 < NREG ? "," : "\n");
