@@ -107,9 +107,10 @@ int ibpt_pt_map_compute(const void *blob, size_t len, uint32_t boost, uint8_t *m
  * specular-first pixel). Returns 0 or IBPT_EINVAL.
  */
 int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t *diag);
-/* ibpt_pt_map_classify on `threads` host threads (0: one per online CPU,
- * the default of both functions above; at most 16): every pixel is
- * classified on its own, so the classes are the same for any number. */
+/* ibpt_pt_map_classify on `threads` host threads (0: $IBPT_PT_MAP_THREADS
+ * if set, else one per online CPU, the default of both functions above;
+ * at most 16): every pixel is classified on its own, so the classes are
+ * the same for any number. */
 int ibpt_pt_map_classify_threads(const void *blob, size_t len, uint8_t *cls, int threads,
                                  ibpt_diag_t *diag);
 
