@@ -70,6 +70,7 @@ struct ibpt_device {
   size_t slots;     /* slots acc and stats hold */
   cl_mem pin_film, pin_rays; /* pinned host copies, mapped at pin_*_host */
   cl_mem pmap;      /* uchar per pixel: the PT multiplier map (1s until set) */
+  cl_mem porder;    /* uint per pixel: the PT pass's pixel order with the map (ibpt_pt_map_order) */
   uint32_t pmap_boost; /* the pt_boost pmap was made for; 0: none */
   float *pin_film_host;
   uint64_t *pin_rays_host;
@@ -510,9 +511,10 @@ static void release_film(ibpt_device_t *d) {
   if (d->film) clReleaseMemObject(d->film);
   if (d->rays) clReleaseMemObject(d->rays);
   if (d->pmap) clReleaseMemObject(d->pmap);
+  if (d->porder) clReleaseMemObject(d->porder);
   d->pin_film_host = NULL;
   d->pin_rays_host = NULL;
-  d->pin_film = d->pin_rays = d->film = d->rays = d->pmap = NULL;
+  d->pin_film = d->pin_rays = d->film = d->rays = d->pmap = d->porder = NULL;
   d->pmap_boost = 0;
   d->film_pixels = 0;
 }
@@ -533,6 +535,8 @@ static int alloc_film(ibpt_device_t *d, size_t pixels, ibpt_diag_t *diag) {
     d->rays = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE, pixels * sizeof(cl_ulong), NULL, &err);
   if (err == CL_SUCCESS)
     d->pmap = clCreateBuffer(d->ctx, CL_MEM_READ_ONLY, pixels, NULL, &err);
+  if (err == CL_SUCCESS)
+    d->porder = clCreateBuffer(d->ctx, CL_MEM_READ_ONLY, pixels * sizeof(cl_uint), NULL, &err);
   if (err == CL_SUCCESS)
     d->pin_film = clCreateBuffer(d->ctx, CL_MEM_READ_WRITE | CL_MEM_ALLOC_HOST_PTR,
                                  pixels * 4 * sizeof(float), NULL, &err);
@@ -672,7 +676,20 @@ int ibpt_device_set_pt_map(ibpt_device_t *d, const uint8_t *map, uint32_t boost,
     if (map[i] < 1 || map[i] > top)
       return ibpt_diag_set(diag, IBPT_EINVAL, "set_pt_map: pixel %zu has multiplier %u, not in 1..%u",
                            i, map[i], top);
+  /* The pixels by falling multiplier ($IBPT_PT_ORDER=0: in pixel order,
+   * for tests and A/B runs; the same sums either way). */
+  uint32_t *order = malloc(d->film_pixels * sizeof(uint32_t));
+  if (!order) return ibpt_diag_set(diag, IBPT_ENOMEM, "set_pt_map: out of memory");
+  const char *env = getenv("IBPT_PT_ORDER");
+  if (env && !strcmp(env, "0"))
+    for (size_t i = 0; i < d->film_pixels; i++) order[i] = (uint32_t)i;
+  else
+    ibpt_pt_map_order(map, d->film_pixels, order);
   cl_int err = clEnqueueWriteBuffer(d->queue, d->pmap, CL_TRUE, 0, d->film_pixels, map, 0, NULL, NULL);
+  if (err == CL_SUCCESS)
+    err = clEnqueueWriteBuffer(d->queue, d->porder, CL_TRUE, 0, d->film_pixels * sizeof(uint32_t),
+                               order, 0, NULL, NULL);
+  free(order);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "uploading the PT multiplier map");
   d->pmap_boost = boost;
   return 0;
@@ -776,6 +793,7 @@ int ibpt_device_run_pass(ibpt_device_t *d, uint32_t technique, const ibpt_pass_p
   err |= clSetKernelArg(k, 5, sizeof(cl_mem), &sums);
   err |= clSetKernelArg(k, 6, sizeof(cl_mem), &d->stats);
   err |= clSetKernelArg(k, 7, sizeof(cl_mem), &d->pmap);
+  if (technique == IBPT_TECH_PT) err |= clSetKernelArg(k, 8, sizeof(cl_mem), &d->porder);
   if (err != CL_SUCCESS) return cl_fail(diag, err, "clSetKernelArg");
   size_t ls = d->lsize[technique];
   size_t gsize = round_up(slots, ls);

@@ -223,3 +223,18 @@ int ibpt_pt_map_compute(const void *blob, size_t len, uint32_t boost, uint8_t *m
   for (size_t i = 0; i < npix; i++) map[i] = (uint8_t)ibpt_pt_map_multiplier(boost, map[i]);
   return 0;
 }
+
+void ibpt_pt_map_order(const uint8_t *map, size_t npix, uint32_t *order) {
+  /* A counting sort: where each multiplier's run begins, largest first. */
+  size_t start[IBPT_PT_MAP_MAX + 2];
+  memset(start, 0, sizeof(start));
+  for (size_t i = 0; i < npix; i++) start[map[i] > IBPT_PT_MAP_MAX ? IBPT_PT_MAP_MAX : map[i]]++;
+  size_t at = 0;
+  for (int m = (int)IBPT_PT_MAP_MAX; m >= 0; m--) {
+    size_t n = start[m];
+    start[m] = at;
+    at += n;
+  }
+  for (size_t i = 0; i < npix; i++)
+    order[start[map[i] > IBPT_PT_MAP_MAX ? IBPT_PT_MAP_MAX : map[i]]++] = (uint32_t)i;
+}

@@ -49,14 +49,22 @@ IBPT_DEVICE int slot_of(const ibpt_pass_params_t *pp, ibpt_u32 lanes, ibpt_u32 *
  * m = pmap[p] paths, keyed by sample index s * m + i (i < m; unique per
  * pixel, and sample s itself when m is 1), whose mean is the sample's
  * value: any range of sample indices still sums to its count of samples.
+ * With the map, work-item k of a lane renders pixel porder[k] (into that
+ * pixel's slot): the pixels by falling m (ibpt_pt_map_order), so the 32
+ * lanes of a warp queue the same number of paths (in pixel order, a warp
+ * where a few pixels have m = 8 or 32 idles its other lanes most of the
+ * time) and the longest work-groups start first. A slot gets the same
+ * paths in the same order either way: the same bits.
  */
 __kernel void ibpt_pt_pass(__global const uchar *restrict blob, ibpt_pass_params_t pp,
                            ibpt_u32 lanes, ibpt_u32 first, ibpt_u32 steps,
                            __global float4 *restrict acc, __global ulong *restrict stats,
-                           __global const uchar *restrict pmap) {
+                           __global const uchar *restrict pmap,
+                           __global const ibpt_u32 *restrict porder) {
   ibpt_u32 lane, pixel;
   if (!slot_of(&pp, lanes, &lane, &pixel)) return;
-  ibpt_u32 slot = (ibpt_u32)get_global_id(0);
+  if (pp.pt_boost > 1u) pixel = porder[pixel];
+  ibpt_u32 slot = lane * (pp.width * pp.height) + pixel;
   scene_t sc = scene_view(blob);
   ibpt_u32 m = pp.pt_boost > 1u ? (ibpt_u32)pmap[pixel] : 1u;
   float mf = (float)m, inv_m = 1.0f / mf;

@@ -807,6 +807,30 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(on.spp_lt, 32);
   size_t n = (size_t)np * 3;
   ASSERT(memcmp(on.pt_sum, on2.pt_sum, n * sizeof(double)) == 0);
+  /* The PT pass's work order with the map (ibpt_pt_map_order: pixels by
+   * falling m, in pixel order within one m) moves pixels between
+   * work-items, never paths between pixels' sums: in pixel order
+   * ($IBPT_PT_ORDER=0) the same PT bits. */
+  uint32_t order[32 * 32];
+  uint8_t seen[32 * 32] = {0};
+  ibpt_pt_map_order(map, np, order);
+  for (uint32_t k = 0; k < np; k++) {
+    ASSERT(order[k] < np && !seen[order[k]]);
+    seen[order[k]] = 1;
+    if (k > 0) {
+      ASSERT(map[order[k - 1]] >= map[order[k]]);
+      if (map[order[k - 1]] == map[order[k]]) ASSERT(order[k - 1] < order[k]);
+    }
+  }
+  ASSERT(map[order[0]] > 1 && map[order[np - 1]] == 1);
+  {
+    ibpt_render_result_t plain;
+    setenv("IBPT_PT_ORDER", "0", 1);
+    ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, K, &plain), 0);
+    unsetenv("IBPT_PT_ORDER");
+    ASSERT(memcmp(on.pt_sum, plain.pt_sum, n * sizeof(double)) == 0);
+    ibpt_render_result_free(&plain);
+  }
   uint32_t same = 0, changed = 0;
   for (uint32_t i = 0; i < np; i++) {
     int eq = memcmp(on.pt_sum + 3 * i, off.pt_sum + 3 * i, 3 * sizeof(double)) == 0;

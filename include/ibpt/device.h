@@ -136,6 +136,14 @@ int ibpt_pt_map_classify_threads(const void *blob, size_t len, uint8_t *cls, int
  * at caustic-class pixels, about 1% of cornell-glass's). */
 #define IBPT_PT_MAP_MAX 64u
 
+/* The order in which a PT pass with the map hands pixels to its
+ * work-items: the `npix` pixel indices of `map` by falling multiplier,
+ * in pixel order within one multiplier, into `order` (a permutation).
+ * Consecutive work-items (a GPU warp) then queue the same number of
+ * paths, and the longest work-groups start first
+ * (bench/results/glasses-time-vm.md); each pixel keeps its own sums. */
+void ibpt_pt_map_order(const uint8_t *map, size_t npix, uint32_t *order);
+
 /* The multiplier m of a pixel of class `cls` under pt_boost K = `boost`:
  * 1 for K <= 1 or a diffuse-first pixel, K for the specular class, and
  * min(IBPT_PT_CAUSTIC_FACTOR K, IBPT_PT_MAP_MAX) for the caustic class
