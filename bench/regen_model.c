@@ -18,7 +18,11 @@
  * bench/run_regen_model.sh against a copy of kernels/ whose traversal
  * counts node visits into sim_visits[any_hit].
  *
- * usage: regen_model SCENE.json pt|lt|ptmap Q [WIDTH HEIGHT]
+ * ptorder: ptmap with the work-items' pixels in the device's order with
+ * the map (ibpt_pt_map_order: by falling multiplier), as the PT kernel
+ * takes them.
+ *
+ * usage: regen_model SCENE.json pt|lt|ptmap|ptorder Q [WIDTH HEIGHT]
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -65,10 +69,11 @@ static int imax(int a, int b) { return a > b ? a : b; }
 
 int main(int argc, char **argv) {
   if (argc < 4) {
-    fprintf(stderr, "usage: regen_model SCENE.json pt|lt|ptmap Q [WIDTH HEIGHT]\n");
+    fprintf(stderr, "usage: regen_model SCENE.json pt|lt|ptmap|ptorder Q [WIDTH HEIGHT]\n");
     return 2;
   }
-  int lt = strcmp(argv[2], "lt") == 0, use_map = strcmp(argv[2], "ptmap") == 0;
+  int lt = strcmp(argv[2], "lt") == 0, use_order = strcmp(argv[2], "ptorder") == 0;
+  int use_map = use_order || strcmp(argv[2], "ptmap") == 0;
   int q = atoi(argv[3]);
   uint32_t w = argc > 5 ? (uint32_t)atoi(argv[4]) : 0, h = argc > 5 ? (uint32_t)atoi(argv[5]) : 0;
   if (q < 1 || q > 64) return 2;
@@ -86,6 +91,12 @@ int main(int argc, char **argv) {
     ibpt_diag_t d;
     if (ibpt_pt_map_compute(blob.base, blob.len, pp.pt_boost, map, &d)) return 1;
   }
+  uint32_t *order = malloc((size_t)n * sizeof(uint32_t));
+  if (!order) return 2;
+  if (use_order)
+    ibpt_pt_map_order(map, n, order);
+  else
+    for (uint32_t i = 0; i < n; i++) order[i] = i;
   float *film = calloc((size_t)n * 4, sizeof(float));
   lane_t lanes[WARP];
   memset(lanes, 0, sizeof lanes);
@@ -97,7 +108,7 @@ int main(int argc, char **argv) {
     for (int l = 0; l < nl; l++) {
       lane_t *L = &lanes[l];
       L->n = L->paths = 0;
-      uint32_t idx = w0 + (uint32_t)l, m = map[idx];
+      uint32_t idx = order[w0 + (uint32_t)l], m = map[idx];
       for (uint32_t t = 0; t < (uint32_t)q * m; t++) {
         uint32_t s = t / m;
         ibpt_u32 nr = 0;

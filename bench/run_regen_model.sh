@@ -23,7 +23,7 @@ p = sys.argv[1]
 s = open(p).read()
 hook = "extern long sim_visits[2];\nextern int sim_kind;\n"
 a = "  hit->prim = IBPT_NO_INDEX;\n"
-b = "    intersect_box4(n, r.o, inv_d, tmin, hit->t, t);\n"
+b = "    ibpt_u32 inner = intersect_node(&scene_nodes(sc)[node], r.o, inv_d, tmin, hit->t, t, child,\n"
 if s.count(a) != 1 or s.count(b) != 1:
     sys.exit("regen model: scene_intersect changed; update the patch in bench/run_regen_model.sh")
 s = s.replace('#include "../util/scene_view.h"\n', '#include "../util/scene_view.h"\n' + hook, 1)
@@ -41,7 +41,7 @@ cc -O2 -std=c11 -D_GNU_SOURCE -I "$tmp/kernels" -I "$tmp/kernels/shared" -I incl
 echo "| scene | pass | Q | rays/path | bounces/path | lane use, traced to the end | lane use, regeneration | gain | traversal efficiency, to the end | regeneration | gain |"
 echo "|---|---|---|---|---|---|---|---|---|---|---|"
 for sc in "$shared/scenes/cornell-glass.json" "$shared/scenes/glasses.json"; do
-  for pass in pt ptmap lt; do
+  for pass in pt ptmap ptorder lt; do
     for q in "${qs[@]}"; do
       "$tmp/regen_model" "$sc" "$pass" "$q"
     done
