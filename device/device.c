@@ -875,7 +875,8 @@ int ibpt_device_memory(ibpt_device_t *d, uint64_t *private_pt, uint64_t *private
   *private_lt = b;
   size_t scene = 0;
   if (d->scene) clGetMemObjectInfo(d->scene, CL_MEM_SIZE, sizeof(scene), &scene, NULL);
-  *buffers = scene + d->film_pixels * (2 * (4 * sizeof(float) + sizeof(cl_ulong)) + 1) +
+  *buffers = scene +
+             d->film_pixels * (2 * (4 * sizeof(float) + sizeof(cl_ulong)) + 1 + sizeof(cl_uint)) +
              d->slots * (4 * sizeof(float) + sizeof(cl_ulong));
   return 0;
 }
