@@ -41,3 +41,7 @@ target_link_libraries(path_stats PRIVATE ibpt_device ibpt_scene ibpt_image m)
 # host time, each pass's device time and CPU time per ray; run_ibpt_cost.sh).
 add_executable(ibpt_cost ibpt_cost.c)
 target_link_libraries(ibpt_cost PRIVATE ibpt_device ibpt_scene m)
+# Issue 11: each IBPT pass's variance per pixel and rays per sample by
+# multiplier map, for the MSE of any PT:LT split (bench/ratio_split.py).
+add_executable(ratio_split ratio_split.c)
+target_link_libraries(ratio_split PRIVATE ibpt_device ibpt_scene m)
