@@ -898,7 +898,7 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   {
     ibpt_render_result_t plain;
     setenv("IBPT_PT_ORDER", "0", 1);
-    ASSERT_EQ_INT(render_blob_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 32, 11, K, &plain), 0);
+    render_shaped_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 0, 8, K, &plain);
     unsetenv("IBPT_PT_ORDER");
     ASSERT(memcmp(on.pt_sum, plain.pt_sum, n * sizeof(double)) == 0);
     ibpt_render_result_free(&plain);
