@@ -7,6 +7,7 @@
 #ifndef IBPT_DAEMON_INTERNAL_H
 #define IBPT_DAEMON_INTERNAL_H
 
+#include <stdatomic.h>
 #include <stdint.h>
 #include <uv.h>
 
@@ -278,7 +279,6 @@ struct job {
   uint64_t recent_ms, recent_samples;
   char dir[512];         /* data folder of the job */
   int checkpoint_pending;
-  int row_retry; /* a continue's row was refused: written again at the next checkpoint tick */
   uint64_t checkpointed_merged; /* merged[0] + merged[1] at the last checkpoint */
   double elapsed_before;        /* seconds rendered before a restart */
   job_state_t end_state;        /* while JOB_FINISHING: the state it ends in */
@@ -515,9 +515,11 @@ typedef struct {
 typedef void (*job_continue_cb)(void *arg, job_t *j, int err, const char *msg);
 /* Continues a done or cancelled job to the targets of `m`: its sums keep
  * growing from next_sample on (the ranges it ended without first), it is
- * queued again; ordered against crashes (store_job_continue). A job whose
- * sums are on disk has them read back off the loop first. `cb` is called
- * once, maybe before this returns. */
+ * queued again, once its row with the new targets is committed (until
+ * then it stays as it is; refused: nothing changes, `cb` gets
+ * IBPT_ENOSPC / IBPT_EIO with SQLite's reason). A job whose sums are on
+ * disk has them read back off the loop first. `cb` is called once, maybe
+ * before this returns. */
 void job_continue(daemon_t *d, job_t *j, const job_more_t *m, job_continue_cb cb, void *arg);
 
 /* images.c: job images encoded in the thread pool, at most
@@ -805,6 +807,19 @@ int store_job_ids_wait(daemon_t *d, uint32_t n, store_row_cb cb);
 /* The next job id, one reserved in the database (store_job_ids_wait):
  * ids are never reused. 0, or IBPT_ELIMIT when none is reserved. */
 int store_new_job_id(daemon_t *d, uint64_t *id);
+/* 1 when `err`, met writing a job's final state, is the data folder's
+ * storage and not the job: a full disk or quota (the IBPT_ENOSPC class),
+ * a folder turned read-only (EROFS: a remount after a device error), a
+ * permission taken away (EACCES, EPERM), a device or network filesystem
+ * error (EIO, ESTALE). An operator can clear each, so the end waits and is
+ * written again (store_checkpoint_all); any other error (too many ranges,
+ * a folder removed, out of memory) fails the job. */
+int store_err_waits(int err);
+/* Test hook, in any thread: when the environment variable `var` is
+ * NAME:N (NAME an errno's name: ENOSPC, EDQUOT, EROFS, EIO, EACCES,
+ * EPERM, ESTALE, ENOENT), the first N calls counted by `count` return
+ * that errno's code (IBPT_EIO for another name); else 0. */
+int store_fault_errno(const char *var, atomic_int *count);
 /* Ends a job: its state becomes JOB_FINISHING until its final checkpoint
  * and image are durable, then `state` (in memory and in the database). */
 void store_job_end(daemon_t *d, job_t *j, job_state_t state);
@@ -885,10 +900,15 @@ void store_sums_load(daemon_t *d, const job_t *j, store_sums_cb cb, void *arg);
 /* A result was merged into j's technique t: a checkpoint copying the sums
  * meanwhile adds it to what it has copied (see store.c). */
 void store_ckpt_merged(job_t *j, int t, const float *rgb);
-/* Makes a continued job durable (the caller has set its new targets and
- * state, its sums in memory): the row, then a checkpoint with the new
- * targets. 0 or a code (the row is written either way). */
-int store_job_continue(daemon_t *d, job_t *j);
+/* A continue's row: `j`'s, with the state queued, sample targets
+ * `target` and `time_limit`, `j` itself unchanged; queued like
+ * store_put_job_then (`cb` answers the continue: the job takes the new
+ * values only once it is committed). */
+void store_put_job_continued(daemon_t *d, const job_t *j, const uint32_t target[2], double time_limit,
+                             store_row_cb cb, void *arg);
+/* The continued row is committed and `j` holds its new targets and sums:
+ * its first checkpoint with them starts (else the next tick writes it). */
+void store_job_continued(daemon_t *d, job_t *j);
 
 /* http.c */
 int http_listen(daemon_t *d, const char *host, int port, ibpt_diag_t *diag);

@@ -886,6 +886,36 @@ static double mono_ms(void) {
   return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
 }
 
+int store_fault_errno(const char *var, atomic_int *count) {
+  const char *f = getenv(var), *colon = f ? strchr(f, ':') : NULL;
+  if (!colon || atomic_fetch_add(count, 1) >= atoi(colon + 1)) return 0;
+  static const struct {
+    const char *name;
+    int e;
+  } names[] = {{"ENOSPC", ENOSPC}, {"EDQUOT", EDQUOT}, {"EROFS", EROFS},   {"EIO", EIO},
+               {"EACCES", EACCES}, {"EPERM", EPERM},   {"ESTALE", ESTALE}, {"ENOENT", ENOENT}};
+  for (size_t i = 0; i < sizeof(names) / sizeof(names[0]); i++)
+    if (strlen(names[i].name) == (size_t)(colon - f) && !strncmp(f, names[i].name, (size_t)(colon - f)))
+      return ibpt_err_from_errno(names[i].e);
+  return IBPT_EIO;
+}
+
+/* Test hooks: IBPT_FAULT_NOSPC=N, the first N final checkpoints meet a
+ * full disk; IBPT_FAULT_FINAL=NAME:N, they fail with errno NAME
+ * (store_fault_errno). In any thread. */
+static int final_fault(void) {
+  static atomic_int nospc_faults, final_faults;
+  const char *nospc = getenv("IBPT_FAULT_NOSPC");
+  if (nospc && atomic_fetch_add(&nospc_faults, 1) < atoi(nospc)) return IBPT_ENOSPC;
+  return store_fault_errno("IBPT_FAULT_FINAL", &final_faults);
+}
+
+int store_err_waits(int err) {
+  if (ibpt_err_class(err) == IBPT_ENOSPC) return 1; /* ENOSPC, EDQUOT, EFBIG */
+  int e = ibpt_err_errno(err);
+  return e == EROFS || e == EIO || e == EACCES || e == EPERM || e == ESTALE;
+}
+
 static void ckpt_work(uv_work_t *req) {
   ckpt_work_t *w = req->data;
   char path[700];
@@ -893,11 +923,7 @@ static void ckpt_work(uv_work_t *req) {
   /* The codes carry the errno back from this pool thread. */
   int err = ibpt_mkdir_p(w->dir);
   if (!err) err = state_ckpt_write(&w->c, path);
-  /* Test hook: IBPT_FAULT_NOSPC=N, the first N final checkpoints meet a
-   * full disk. */
-  static atomic_int nospc_faults;
-  const char *nospc = getenv("IBPT_FAULT_NOSPC");
-  if (!err && w->finish && nospc && atomic_fetch_add(&nospc_faults, 1) < atoi(nospc)) err = IBPT_ENOSPC;
+  if (!err && w->finish) err = final_fault();
   if (err) {
     w->err = ibpt_diag_set(&w->diag, err, "cannot write %s: %s", path,
                            err == IBPT_EINVAL ? "too many ranges" : ibpt_strerror(err));
@@ -934,15 +960,17 @@ static void end_committed(daemon_t *d, void *arg, int err, const char *why) {
 static void job_end_visible(daemon_t *d, job_t *j, const char *why, int err) {
   fault_point(3);
   j->checkpoint_pending = 0;
-  if (why && ibpt_err_class(err) == IBPT_ENOSPC && !j->delete_pending) {
-    /* A full disk is no fault of the job: it stays finishing, its sums
-     * in memory (images are served), and the end is written again at
-     * each checkpoint tick until there is room (a DELETE, which frees
-     * room, forgets it at once). Failing it lost every sample rendered. */
+  if (why && store_err_waits(err) && !j->delete_pending) {
+    /* A full disk, or a data folder turned read-only, is no fault of the
+     * job: it stays finishing, its sums in memory (images are served),
+     * and the end is written again at each checkpoint tick until the
+     * folder takes it (a DELETE, which frees room, forgets it at once).
+     * Failing it lost every sample rendered. */
     if (!j->final_nospc)
       ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = j->id},
-                    "job %llu: its final state waits for disk space (%.400s); written again every checkpoint\n",
-                    (unsigned long long)j->id, why);
+                    "job %llu: its final state waits for %s (%.400s); written again every checkpoint\n",
+                    (unsigned long long)j->id,
+                    ibpt_err_class(err) == IBPT_ENOSPC ? "disk space" : "a data folder that takes it", why);
     j->final_nospc = 1;
     return;
   }
@@ -1170,52 +1198,39 @@ static int ckpt_start(daemon_t *d, job_t *j, int finish, job_state_t state, int 
   return 0;
 }
 
-/* A continued job's row is committed: only now may a checkpoint with its
- * new targets be written (the loader would refuse the row's old targets
- * beside it). */
-static void continue_committed(daemon_t *d, void *arg, int err, const char *why) {
-  uint64_t *id = arg;
-  job_t *j = job_find(d, *id);
-  if (err) {
-    /* No checkpoint with the new targets before their row: the row is
-     * written again at the next checkpoint tick (store_checkpoint_all);
-     * meanwhile the job renders, and an end waits for the row. */
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "ibpt-daemon: job %llu: a continued job's row: %s (retried)\n",
-                  (unsigned long long)*id, why);
-    if (j) j->row_retry = 1;
-    free(id);
-    return;
-  }
-  free(id);
-  store_fault_point("IBPT_FAULT_CONTINUE", 2);
-  if (!j) return;
-  j->checkpoint_pending = 0;
-  int e = ckpt_start(d, j, 0, j->state, 1);
-  if (e) {
-    ibpt_log_line(IBPT_LOG_ERROR, NULL, "job %llu: its first checkpoint after the continue: %s\n", (unsigned long long)j->id,
-            ibpt_strerror(e));
-    if (j->state == JOB_FINISHING && ckpt_start(d, j, 1, j->end_state, 0) != 0) { /* the end waited for it */
-      snprintf(j->error, sizeof(j->error), "its final state could not be written: out of memory");
-      j->state = JOB_FAILED;
-      store_put_job(d, j);
-    }
-  }
-}
-
-int store_job_continue(daemon_t *d, job_t *j) {
+void store_put_job_continued(daemon_t *d, const job_t *j, const uint32_t target[2], double time_limit,
+                             store_row_cb cb, void *arg) {
   store_fault_point("IBPT_FAULT_CONTINUE", 1);
   /* The row is the commit point: before it the job is the old ended one
-   * (its ended checkpoint and image untouched); after it the loader takes
-   * that ended checkpoint for a continued job (targets at most the row's,
-   * state_ckpt_parse's continued_ok) until the next one is written. No
-   * checkpoint starts before the row is committed (checkpoint_pending);
-   * an end meanwhile waits for it as for a periodic checkpoint. */
-  uint64_t *id = malloc(sizeof(*id));
-  if (!id) return IBPT_ENOMEM;
-  *id = j->id;
-  j->checkpoint_pending = 1;
-  store_put_job_then(d, j, continue_committed, id);
-  return 0;
+   * (its ended checkpoint and image untouched, and so is the job in
+   * memory); after it the loader takes that ended checkpoint for a
+   * continued job (targets at most the row's, state_ckpt_parse's
+   * continued_ok) until the next one is written. */
+  row_op_t *o = d->db ? row_of(j) : NULL;
+  if (!o) {
+    cb(d, arg, IBPT_EIO, d->db ? "out of memory" : "no database is open");
+    return;
+  }
+  o->state = JOB_QUEUED;
+  o->spp[0] = target[0];
+  o->spp[1] = target[1];
+  o->time_limit = time_limit;
+  o->error[0] = '\0';
+  o->cb = cb;
+  o->arg = arg;
+  rows_push(d, o);
+}
+
+void store_job_continued(daemon_t *d, job_t *j) {
+  store_fault_point("IBPT_FAULT_CONTINUE", 2);
+  /* An ended job has no checkpoint in flight; one would hand over to the
+   * next tick (checkpointed_merged says not taken). */
+  if (j->checkpoint_pending) return;
+  int e = ckpt_start(d, j, 0, j->state, 1);
+  if (e)
+    ibpt_log_line(IBPT_LOG_ERROR, &(ibpt_log_fields_t){.job = j->id},
+                  "job %llu: its first checkpoint after the continue: %s (retried at the next tick)\n",
+                  (unsigned long long)j->id, ibpt_strerror(e));
 }
 
 void store_job_end(daemon_t *d, job_t *j, job_state_t state) {
@@ -1265,16 +1280,7 @@ void store_checkpoint_all(daemon_t *d, int sync) {
     if (sync) ckpt_sync(d, j);
     else ckpt_start(d, j, 0, j->state, 0);
   }
-  /* Writes refused before are tried again here: the rows a checkpoint
-   * must follow, and the next block of assignment ids. */
-  for (job_t *j = d->jobs; j && !sync; j = j->next)
-    if (j->row_retry) {
-      uint64_t *id = malloc(sizeof(*id));
-      if (!id) break;
-      *id = j->id;
-      j->row_retry = 0;
-      store_put_job_then(d, j, continue_committed, id);
-    }
+  /* A refused reservation of assignment ids is tried again here. */
   if (!sync) store_reserve_assignment_ids(d, 1);
 }
 

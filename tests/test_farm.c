@@ -624,7 +624,7 @@ static void bad_inputs(void) {
   bad_frame("HELLO without devices", big, 24 + strlen(nodev), "devices");
 
   bad_http("unknown job", "GET", "/api/v1/jobs/999999", NULL, NULL, 404, "no such job");
-  bad_http("job id not a number", "GET", "/api/v1/jobs/abc", NULL, NULL, 404, "not a job id");
+  bad_http("job id not a number", "GET", "/api/v1/jobs/abc", NULL, NULL, 400, "not a job id");
   bad_http("unknown route", "GET", "/api/v2/things", NULL, NULL, 404, "no route");
   bad_http("wrong method", "DELETE", "/healthz", NULL, NULL, 405, "GET");
   bad_http("spp not a number", "POST", "/api/v1/jobs?spp=lots", "application/json", "{}", 400, "spp");
@@ -1061,13 +1061,30 @@ static void test_tls(void) {
   ASSERT_EQ_INT(farm_stop(d2.pid, SIGTERM), 0);
 }
 
+/* The worker's GET `url` (its --metrics listener, which asks for no
+ * token); the body, which the caller frees. */
+static char *worker_metrics(const char *url) {
+  const char *saved = g_farm_token;
+  farm_buf_t b;
+  g_farm_token = NULL;
+  ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
+  g_farm_token = saved;
+  return b.data;
+}
+
 /* Issue 11's PT map on a worker of two devices: computed once for the
  * job (scene and K) and shared by both devices, which both render the job
  * (their PT and LT passes use the map); the image equals a clean local
  * render with the map (expect_clean), so the shared map is the one each
- * device computed before. A second job of the same scene (another seed)
- * computes none. Both one-device workers leave first (SIGTERM, exit 0),
- * so that the job is this worker's alone. */
+ * device computed before. Once the job ends the worker frees its scene
+ * and map (the daemon's CANCEL with ended_scene: no open job uses the
+ * scene; they stayed until the scene left the cache of 8 scenes): the
+ * worker's metrics show none held. A second job of the same scene
+ * (another seed) gets the scene again and computes no map: each device
+ * still has the scene and map it uploaded (device memory holds one scene
+ * per device; the host copies are what the cache of 8 held).
+ * Both one-device workers leave first (SIGTERM, exit 0), so that the job
+ * is this worker's alone. */
 static void test_shared_map(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);
   ASSERT_EQ_INT(farm_stop(g_w[1], SIGTERM), 0);
@@ -1079,25 +1096,37 @@ static void test_shared_map(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(farm_worker_metrics_addr(log, 60, addr), 0);
   char url[300];
   snprintf(url, sizeof(url), "http://%s/metrics", addr);
-  const char *saved = g_farm_token;
   double maps = -1, a0 = -1, a1 = -1;
   for (int k = 0; k < 2; k++) {
     int spp = 24, seed = 21 + k;
     char *id = job_submit_spp(spp, seed, "two-devices");
     expect_clean(id, spp, (uint32_t)seed, devs, ndev, "one worker of two devices (shared PT map)");
     free(id);
-    farm_buf_t b;
-    g_farm_token = NULL; /* the worker's loopback listener asks for none */
-    ASSERT_EQ_INT(farm_http("GET", url, NULL, NULL, 0, &b), 200);
-    g_farm_token = saved;
-    maps = farm_metric(b.data, "ibpt_worker_pt_maps_computed_total");
-    a0 = farm_metric(b.data, "ibpt_worker_assignments_total{device=\"0\"}");
-    a1 = farm_metric(b.data, "ibpt_worker_assignments_total{device=\"1\"}");
-    free(b.data);
+    char *m = worker_metrics(url);
+    maps = farm_metric(m, "ibpt_worker_pt_maps_computed_total");
+    a0 = farm_metric(m, "ibpt_worker_assignments_total{device=\"0\"}");
+    a1 = farm_metric(m, "ibpt_worker_assignments_total{device=\"1\"}");
+    free(m);
     printf("job %d on one worker of two devices: assignments %g + %g, PT maps computed %g\n", k + 1, a0, a1, maps);
     /* Both devices start on the job at once (two assignments each). */
     ASSERT(a0 >= 1 && a1 >= 1);
     ASSERT_EQ_INT((int)maps, 1);
+    /* The job's scene and map released (the CANCEL reaches the worker
+     * after the job shows done: waited for). */
+    double scenes = -1, held = -1, released = -1;
+    for (double t0 = farm_now(); scenes != 0 || held != 0 || released != k + 1; usleep(100000)) {
+      if (farm_now() - t0 > 60) {
+        fprintf(stderr, "after job %d: scenes cached %g, PT maps cached %g, scenes released %g\n", k + 1, scenes,
+                held, released);
+        ASSERT(0);
+      }
+      m = worker_metrics(url);
+      scenes = farm_metric(m, "ibpt_worker_scenes_cached");
+      held = farm_metric(m, "ibpt_worker_pt_maps_cached");
+      released = farm_metric(m, "ibpt_worker_scenes_released_total");
+      free(m);
+    }
+    printf("job %d ended: the worker holds no scene and no PT map (%g released)\n", k + 1, released);
   }
   ASSERT_EQ_INT(farm_stop(w, SIGTERM), 0);
 }
@@ -1140,14 +1169,16 @@ int main(int argc, char **argv) {
    * a skewed or loaded machine), =ratio the first alone (at the default
    * map; with IBPT_FAULT_SLOW_PASS it is the skewed machine). */
   const char *only = getenv("IBPT_TEST_ONLY");
-  int all = !only || (strcmp(only, "auto") && strcmp(only, "ratio"));
+  /* =map: test_shared_map alone. */
+  int map_only = only && !strcmp(only, "map");
+  int all = !only || (strcmp(only, "auto") && strcmp(only, "ratio") && !map_only);
   if (all) test_render_and_status(devs, ndev);
-  test_ratio_auto(devs, ndev, IBPT_PT_BOOST_DEFAULT);
+  if (!map_only) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_DEFAULT);
   /* The largest map multiplies a PT pass's cost, as a machine where PT
    * runs much slower than LT would (CI's, where the offline share stayed
    * at 1:1): the same checks hold. */
-  if (!only || strcmp(only, "ratio")) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
-  if (!only || strcmp(only, "ratio")) test_ratio_tiles(devs);
+  if (!map_only && (!only || strcmp(only, "ratio"))) test_ratio_auto(devs, ndev, IBPT_PT_BOOST_MAX);
+  if (!map_only && (!only || strcmp(only, "ratio"))) test_ratio_tiles(devs);
   if (all) {
     test_kill_worker(devs, ndev);
     test_bad_input_while_running();
@@ -1158,9 +1189,16 @@ int main(int argc, char **argv) {
     test_caps();
     test_tls();
   }
-  if (!only || strcmp(only, "ratio")) test_ratio_auto_restart(devs, data, auth);
+  if (!map_only && (!only || strcmp(only, "ratio"))) test_ratio_auto_restart(devs, data, auth);
   /* Everything leaves cleanly on SIGTERM (the workers in test_shared_map). */
-  if (all) {
+  if (all || map_only) {
+    /* IBPT_TEST_ONLY=map: the workers just started are welcomed first (a
+     * SIGTERM before a worker's handler is set would kill it). */
+    for (int i = 0; map_only && i < 2; i++) {
+      cJSON *all_w;
+      ASSERT(farm_worker_get(g_d.http, i ? "w1" : "w0", 120, &all_w) != NULL);
+      cJSON_Delete(all_w);
+    }
     test_shared_map(devs, ndev);
   } else {
     ASSERT_EQ_INT(farm_stop(g_w[0], SIGTERM), 0);

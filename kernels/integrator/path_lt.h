@@ -81,7 +81,8 @@ IBPT_DEVICE float lt_inv_paths(const ibpt_pass_params_t *pp) {
 
 /* Starts the light path of draws `rng`: samples the light and its ray,
  * and splats the path of one segment (LE, k = 1: the light point itself
- * connected to a lens point, with its shadow ray) into `film`. Returns 0
+ * connected to a lens point, with its shadow ray; where mis_direct_le
+ * keeps it) into `film`. Returns 0
  * when no path leaves the light (nothing to bounce). The camera is read
  * where a connection or a lens hit needs it, not carried through the path
  * (registers, issue 11). */
@@ -150,6 +151,11 @@ IBPT_DEVICE_INLINE int lt_path_start(const scene_t *sc, const ibpt_pass_params_t
       le = light_eval_finite(sc, ls.light, ls.n, ls.rad, v3_neg(to_scene), &emit, &cos_l);
     }
     float fx, fy;
+    /* A light left to VI (mis_direct_le) is culled as if seen from its
+     * back: no ray, no splat; the lens point's draws stay, so the rest of
+     * the path is the same (a select, not a branch: as a branch it cost
+     * nvptx a second traversal stack, 608 B). */
+    cos_l = mis_direct_le(sc, ls.light, pp->n_pt) ? cos_l : 0.0f;
     if (d2 > 0.0f && cos_l > 0.0f && !v3_is_black(le) &&
         camera_film_coords(cam, x0, to_scene, &fx, &fy) &&
         (++*nrays, ls.infinite ? scene_unoccluded(sc, x0, cam->forward, to_scene)
@@ -207,7 +213,7 @@ IBPT_DEVICE_INLINE int lt_path_bounce(const scene_t *sc, const ibpt_pass_params_
         float g = P->l_infinite
                       ? cos0
                       : cos0 * light_area_cos(sc, P->light, P->l_n, v3_neg(to_scene)) / dl2;
-        r_le = p_lens / (P->l_emit * g);
+        r_le = mis_direct_le(sc, P->light, pp->n_pt) ? p_lens / (P->l_emit * g) : 0.0f;
         r_v2 = mis_sq(p_lens * p01 / (P->l_pdf * P->l_emit));
       } else {
         float pdf_sa, pf;
