@@ -756,6 +756,13 @@ static void test_pt_map_classes(const ibpt_buf_t *cornell) {
   ASSERT_EQ_INT(ibpt_pt_map_classify(blob.base, blob.len, cls, &diag), 0);
   ASSERT_EQ_INT(ibpt_pt_map_classify(blob.base, blob.len, again, &diag), 0);
   ASSERT(memcmp(cls, again, sizeof(cls)) == 0);
+  /* The same classes on 1 host thread and on 5 (rows shared out as they
+   * come: a row lost or taken twice shows as 0xff or a mismatch). */
+  for (int nt = 1; nt <= 5; nt += 4) {
+    memset(again, 0xff, sizeof(again));
+    ASSERT_EQ_INT(ibpt_pt_map_classify_threads(blob.base, blob.len, again, nt, &diag), 0);
+    ASSERT(memcmp(cls, again, sizeof(cls)) == 0);
+  }
   /* The specular-first pixels are those of the first-hit test. */
   scene_t sc = scene_view((const unsigned char *)blob.base);
   camera_t cam = camera_load(&sc);
@@ -872,6 +879,30 @@ static void test_pt_map(ibpt_device_t **devs, int ndev) {
   ASSERT_EQ_INT(on.spp_lt, 32);
   size_t n = (size_t)np * 3;
   ASSERT(memcmp(on.pt_sum, on2.pt_sum, n * sizeof(double)) == 0);
+  /* The PT pass's work order with the map (ibpt_pt_map_order: pixels by
+   * falling m, in pixel order within one m) moves pixels between
+   * work-items, never paths between pixels' sums: in pixel order
+   * ($IBPT_PT_ORDER=0) the same PT bits. */
+  uint32_t order[32 * 32];
+  uint8_t seen[32 * 32] = {0};
+  ibpt_pt_map_order(map, np, order);
+  for (uint32_t k = 0; k < np; k++) {
+    ASSERT(order[k] < np && !seen[order[k]]);
+    seen[order[k]] = 1;
+    if (k > 0) {
+      ASSERT(map[order[k - 1]] >= map[order[k]]);
+      if (map[order[k - 1]] == map[order[k]]) ASSERT(order[k - 1] < order[k]);
+    }
+  }
+  ASSERT(map[order[0]] > 1 && map[order[np - 1]] == 1);
+  {
+    ibpt_render_result_t plain;
+    setenv("IBPT_PT_ORDER", "0", 1);
+    render_shaped_boost(devs, 1, &blob, IBPT_TECHNIQUE_IBPT, 0, 8, K, &plain);
+    unsetenv("IBPT_PT_ORDER");
+    ASSERT(memcmp(on.pt_sum, plain.pt_sum, n * sizeof(double)) == 0);
+    ibpt_render_result_free(&plain);
+  }
   uint32_t same = 0, changed = 0;
   for (uint32_t i = 0; i < np; i++) {
     int eq = memcmp(on.pt_sum + 3 * i, off.pt_sum + 3 * i, 3 * sizeof(double)) == 0;
@@ -1178,6 +1209,13 @@ int main(void) {
     test_ratio_auto_short(devs, ndev);
     for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
     printf("test_render: the ratio auto checks passed\n");
+    return 0;
+  }
+  /* IBPT_TEST_ONLY=pt_map: the multiplier map's checks alone. */
+  if (only && !strcmp(only, "pt_map")) {
+    test_pt_map(devs, ndev);
+    for (int i = 0; i < ndev; i++) ibpt_device_close(devs[i]);
+    printf("test_render: the pt map checks passed\n");
     return 0;
   }
   test_ratio_rule_tiles();

@@ -107,6 +107,12 @@ int ibpt_pt_map_compute(const void *blob, size_t len, uint32_t boost, uint8_t *m
  * specular-first pixel). Returns 0 or IBPT_EINVAL.
  */
 int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t *diag);
+/* ibpt_pt_map_classify on `threads` host threads (0: $IBPT_PT_MAP_THREADS
+ * if set, else one per online CPU, the default of both functions above;
+ * at most 16): every pixel is classified on its own, so the classes are
+ * the same for any number. */
+int ibpt_pt_map_classify_threads(const void *blob, size_t len, uint8_t *cls, int threads,
+                                 ibpt_diag_t *diag);
 
 /* The caustic class gets this many times K (capped at IBPT_PT_MAP_MAX):
  * the sqrt(V/c) rule (README "Per-pixel PT samples"), which minimises the
@@ -130,6 +136,14 @@ int ibpt_pt_map_classify(const void *blob, size_t len, uint8_t *cls, ibpt_diag_t
  * and a launch's longest work-item is this many times its shortest (only
  * at caustic-class pixels, about 1% of cornell-glass's). */
 #define IBPT_PT_MAP_MAX 64u
+
+/* The order in which a PT pass with the map hands pixels to its
+ * work-items: the `npix` pixel indices of `map` by falling multiplier,
+ * in pixel order within one multiplier, into `order` (a permutation).
+ * Consecutive work-items (a GPU warp) then queue the same number of
+ * paths, and the longest work-groups start first
+ * (bench/results/glasses-time-vm.md); each pixel keeps its own sums. */
+void ibpt_pt_map_order(const uint8_t *map, size_t npix, uint32_t *order);
 
 /* The multiplier m of a pixel of class `cls` under pt_boost K = `boost`:
  * 1 for K <= 1 or a diffuse-first pixel, K for the specular class, and
