@@ -1474,11 +1474,18 @@ static void test_images_log_warnings(void) {
     usleep(100000);
   }
   wait_log(d.http, b, "waiting end", events, sizeof(events));
-  if (!in_order(events, "submitted started worker bad_result worker_left waiting end") &&
-      !in_order(events, "submitted started worker worker_left bad_result waiting end"))
-    fprintf(stderr, "log: %s\n", events);
-  ASSERT(in_order(events, "submitted started worker bad_result worker_left waiting end") ||
-         in_order(events, "submitted started worker worker_left bad_result waiting end"));
+  /* Results are decoded on the pool side by side: when the NaN result is
+   * judged before the good first one, the worker is dropped first and the
+   * good one is stale (result_after), so the worker never took part and
+   * the log names no worker, and none that left. If it took part, its
+   * leaving is logged. */
+  int took_part = in_order(events, "worker");
+  int logged_ok = took_part ? in_order(events, "submitted started worker bad_result worker_left waiting end") ||
+                                  in_order(events, "submitted started worker worker_left bad_result waiting end")
+                            : in_order(events, "submitted started bad_result waiting end") &&
+                                  !in_order(events, "worker_left");
+  if (!logged_ok) fprintf(stderr, "log: %s\n", events);
+  ASSERT(logged_ok);
   free(b);
   http_do("GET", d.http, "/api/v1/jobs/999/log", NULL, NULL, 0, &r);
   ASSERT_EQ_INT(r.status, 404);
