@@ -60,24 +60,7 @@
 #include "ibpt/image.h"
 #include "ibpt/ratio.h"
 #include "ibpt/scene.h"
-
-/* A focus pixel is this many times brighter than the median diffuse-first
- * pixel: a caustic, not the walls and floor a glass or mirror shows. */
-#define FOCUS_GAIN 3.0
-static double focus_gain(void) {
-  const char *g = getenv("IBPT_FOCUS_GAIN");
-  return g ? atof(g) : FOCUS_GAIN;
-}
-
-enum { R_LT, R_FOCUS, R_CAUSTIC, R_ALL, R_OTHER, NREG };
-static const char *const reg_name[NREG] = {"lt", "focus", "caustic", "all", "other"};
-
-static int cmp_double(const void *a, const void *b) {
-  double x = *(const double *)a, y = *(const double *)b;
-  return x < y ? -1 : x > y;
-}
-
-static double lum(const float *c) { return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]; }
+#include "regions.h"
 
 /* Renders (or loads from PREFIX-ref.bin) the reference: two IBPT halves,
  * averaged into ref/ref_lt; noise[i] estimates the average's squared
@@ -183,34 +166,18 @@ int main(int argc, char **argv) {
   clock_gettime(CLOCK_MONOTONIC, &t1);
   printf("map classes computed in %.3f s (host, one thread)\n",
          (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec));
-  /* The median luminance of the diffuse-first pixels (robust to the
-   * lights and caustics among them). */
-  double *lums = malloc(sizeof(double) * npix), diffuse_lum = 0;
-  size_t ndiffuse = 0;
-  for (size_t i = 0; i < npix; i++)
-    if (cls[i] == IBPT_PT_CLASS_DIFFUSE) lums[ndiffuse++] = lum(&ref[3 * i]);
-  if (ndiffuse) {
-    qsort(lums, ndiffuse, sizeof(double), cmp_double);
-    diffuse_lum = lums[ndiffuse / 2];
-  }
-  free(lums);
+  /* The regions (bench/regions.h); the median luminance of the
+   * diffuse-first pixels (robust to the lights and caustics among them). */
+  uint8_t *reg = calloc(npix, 1);
+  double diffuse_lum = bench_regions(w, hh, ref, ref_lt, cls, box, reg);
   unsigned char *in[NREG];
   size_t count[NREG] = {0};
   double ref_noise[NREG] = {0};
   float *mask_img = calloc(npix * 3, sizeof(float));
   for (int g = 0; g < NREG; g++) in[g] = calloc(npix, 1);
   for (size_t i = 0; i < npix; i++) {
-    double tot = ref[3 * i] + ref[3 * i + 1] + ref[3 * i + 2];
-    double lt = ref_lt[3 * i] + ref_lt[3 * i + 1] + ref_lt[3 * i + 2];
-    in[R_LT][i] = tot > 1e-4 && lt >= 0.9 * tot;
-    int x = (int)(i % w), y = (int)(i / w);
-    in[R_FOCUS][i] = !in[R_LT][i] && cls[i] != IBPT_PT_CLASS_DIFFUSE && x >= box[0] && x < box[2] &&
-                     y >= box[1] && y < box[3] &&
-                     lum(&ref[3 * i]) >= focus_gain() * diffuse_lum;
-    in[R_CAUSTIC][i] = in[R_LT][i] || in[R_FOCUS][i];
-    in[R_ALL][i] = 1;
-    in[R_OTHER][i] = !in[R_CAUSTIC][i];
     for (int g = 0; g < NREG; g++) {
+      in[g][i] = reg[i] >> g & 1;
       count[g] += in[g][i];
       ref_noise[g] += in[g][i] ? noise[i] : 0;
     }
@@ -225,6 +192,7 @@ int main(int argc, char **argv) {
     for (size_t i = 0; i < npix; i++) fh += in[R_FOCUS][i] && cls[i] == IBPT_PT_CLASS_CAUSTIC;
     printf("focus pixels of the caustic class: %zu\n", fh);
   }
+  free(reg);
   for (int g = 0; g < NREG; g++) ref_noise[g] = count[g] ? ref_noise[g] / (double)count[g] : 0;
   char path[1024];
   snprintf(path, sizeof(path), "%s-mask.png", prefix);

@@ -38,16 +38,8 @@
 #include "bench_util.h"
 #include "ibpt/device.h"
 #include "ibpt/scene.h"
+#include "regions.h"
 
-enum { R_LT, R_FOCUS, R_CAUSTIC, R_ALL, R_OTHER, NREG };
-static const char *const reg_name[NREG] = {"lt", "focus", "caustic", "all", "other"};
-
-static double lumf(const float *c) { return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]; }
-
-static int cmp_double(const void *a, const void *b) {
-  double x = *(const double *)a, y = *(const double *)b;
-  return x < y ? -1 : x > y;
-}
 
 /* Per-pixel statistics of one pass over its chunks. */
 typedef struct {
@@ -82,7 +74,7 @@ static int run_chunks(ibpt_device_t *dev, uint32_t tech, const ibpt_pass_params_
         s[3 * i + c] += x;
         q[3 * i + c] += x * x;
       }
-      double y = lumf(&film[4 * i]) / (double)spp;
+      double y = bench_lum(&film[4 * i]) / (double)spp;
       ls[i] += y;
       lq[i] += y * y;
     }
@@ -164,27 +156,10 @@ int main(int argc, char **argv) {
   fclose(f);
   uint8_t *cls = malloc(npix), *reg = calloc(npix, 1);
   if (ibpt_pt_map_classify(blob.base, blob.len, cls, &diag)) return 1;
-  double *lums = malloc(sizeof(double) * npix), diffuse_lum = 0;
-  size_t ndiffuse = 0;
-  for (size_t i = 0; i < npix; i++)
-    if (cls[i] == IBPT_PT_CLASS_DIFFUSE) lums[ndiffuse++] = lumf(&ref[3 * i]);
-  if (ndiffuse) {
-    qsort(lums, ndiffuse, sizeof(double), cmp_double);
-    diffuse_lum = lums[ndiffuse / 2];
-  }
-  free(lums);
+  bench_regions(w, hh, ref, ref_lt, cls, box, reg);
   size_t count[NREG] = {0};
-  for (size_t i = 0; i < npix; i++) {
-    double tot = ref[3 * i] + ref[3 * i + 1] + ref[3 * i + 2];
-    double lt = ref_lt[3 * i] + ref_lt[3 * i + 1] + ref_lt[3 * i + 2];
-    int in_lt = tot > 1e-4 && lt >= 0.9 * tot;
-    int x = (int)(i % w), y = (int)(i / w);
-    int in_focus = !in_lt && cls[i] != IBPT_PT_CLASS_DIFFUSE && x >= box[0] && x < box[2] &&
-                   y >= box[1] && y < box[3] && lumf(&ref[3 * i]) >= 3.0 * diffuse_lum;
-    reg[i] = (uint8_t)(in_lt << R_LT | in_focus << R_FOCUS | (in_lt || in_focus) << R_CAUSTIC |
-                       1 << R_ALL | !(in_lt || in_focus) << R_OTHER);
+  for (size_t i = 0; i < npix; i++)
     for (int g = 0; g < NREG; g++) count[g] += reg[i] >> g & 1;
-  }
   printf("scene %s %ux%u; %d chunks of %u spp per pass (seed %u); regions (pixels):", name, w, hh,
          chunks, spp, seed);
   for (int g = 0; g < NREG; g++) printf(" %s %zu", reg_name[g], count[g]);
